@@ -1,0 +1,132 @@
+"""A lockstep MAVLink client of the plant: what the autopilot does on its plant link, in a small
+class, for scripted flights, tests and benchmarks. A real pymavlink connection over UDP.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl.plant import geodetic_to_ned
+from sitl.server import LOCKSTEP_FLAG, PLANT_COMPID, PLANT_SYSID
+
+
+@dataclass(frozen=True)
+class NavState:
+    """A decoded HIL_STATE_QUATERNION (SI)."""
+
+    t_us: int
+    euler_rad: np.ndarray
+    rates_radps: np.ndarray
+    vel_ned_mps: np.ndarray
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+    @staticmethod
+    def from_msg(m) -> NavState:
+        w, x, y, z = m.attitude_quaternion
+        phi = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        theta = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        psi = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        return NavState(
+            t_us=int(m.time_usec), euler_rad=np.array([phi, theta, psi]),
+            rates_radps=np.array([m.rollspeed, m.pitchspeed, m.yawspeed]),
+            vel_ned_mps=np.array([m.vx, m.vy, m.vz]) / 100.0,
+            lat_deg=m.lat * 1e-7, lon_deg=m.lon * 1e-7, alt_m=m.alt * 1e-3,
+        )
+
+    def pos_ned(self, home: tuple[float, float, float]) -> np.ndarray:
+        return geodetic_to_ned(self.lat_deg, self.lon_deg, self.alt_m, *home)
+
+
+class PlantLink:
+    """Talk to a plant at 127.0.0.1:port as its (lockstep) peer."""
+
+    def __init__(self, port: int, host: str = "127.0.0.1", source_system: int = 1,
+                 source_component: int = mavlink.MAV_COMP_ID_AUTOPILOT1,
+                 timeout_s: float = 10.0) -> None:
+        self.conn = mavutil.mavlink_connection(f"udpout:{host}:{port}",
+                                               source_system=source_system,
+                                               source_component=source_component,
+                                               dialect="ardupilotmega")
+        self.timeout_s = timeout_s
+        self.last: NavState | None = None
+        self.truth = None
+        self.statustexts: list[str] = []
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def __enter__(self) -> PlantLink:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _recv(self, types: set[str], timeout_s: float | None = None):
+        deadline = time.monotonic() + (timeout_s or self.timeout_s)
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"no {sorted(types)} from the plant")
+            m = self.conn.recv_match(blocking=True, timeout=min(left, 0.5))
+            if m is None:
+                continue
+            t = m.get_type()
+            if t == "SIM_STATE":
+                self.truth = m
+            elif t == "STATUSTEXT":
+                self.statustexts.append(m.text)
+            if t in types:
+                return m
+
+    def hello(self) -> NavState:
+        """Announce ourselves (HEARTBEAT) and wait for the plant's state."""
+        self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_HELICOPTER,
+                                     mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 0)
+        self.last = NavState.from_msg(self._recv({"HIL_STATE_QUATERNION"}))
+        return self.last
+
+    def send_controls(self, u, armed: bool, time_usec: int, lockstep: bool = True) -> None:
+        controls = [float(v) for v in u] + [0.0] * (16 - len(u))
+        mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+        self.conn.mav.hil_actuator_controls_send(time_usec, controls, mode,
+                                                 LOCKSTEP_FLAG if lockstep else 0)
+
+    def step(self, u, dt_us: int, armed: bool = True) -> NavState:
+        """Hold inputs u for dt_us of simulation time; return the state at the end."""
+        assert self.last is not None, "call hello() first"
+        target = self.last.t_us + dt_us
+        self.send_controls(u, armed, target)
+        while True:
+            m = self._recv({"HIL_STATE_QUATERNION"})
+            if m.time_usec >= target or m.time_usec <= self.last.t_us:
+                self.last = NavState.from_msg(m)
+                return self.last
+
+    # -- parameters (addressed to the plant component) -----------------------------------
+    def param_set(self, name: str, value: float) -> float:
+        """PARAM_SET and wait for the PARAM_VALUE answer; returns the value the plant holds."""
+        self.conn.mav.param_set_send(PLANT_SYSID, PLANT_COMPID, name.encode(), float(value),
+                                     mavlink.MAV_PARAM_TYPE_REAL32)
+        while True:
+            m = self._recv({"PARAM_VALUE", "PARAM_ERROR"})
+            if m.param_id == name:
+                if m.get_type() == "PARAM_ERROR":
+                    raise KeyError(f"{name}: error {m.error}")
+                return m.param_value
+
+    def param_get(self, name: str) -> float:
+        self.conn.mav.param_request_read_send(PLANT_SYSID, PLANT_COMPID, name.encode(), -1)
+        while True:
+            m = self._recv({"PARAM_VALUE", "PARAM_ERROR"})
+            if m.param_id == name:
+                if m.get_type() == "PARAM_ERROR":
+                    raise KeyError(f"{name}: error {m.error}")
+                return m.param_value

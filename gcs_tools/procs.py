@@ -1,0 +1,104 @@
+"""Starting and stopping the project's processes (for the demo, scenarios and tests).
+
+A process is started on port 0 (the OS picks a free port, no race) and reports the address it
+bound on stderr ("listening on HOST:PORT"); ``start_sitl`` waits for that line, never a sleep.
+``Proc`` is a context manager that stops its process (SIGTERM, then SIGKILL) however the block
+ends.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import select
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+_LISTEN_RE = re.compile(r"listening on ([\d.]+):(\d+)")
+
+
+class Proc:
+    """A child process whose stderr is collected (tail kept) and which is always stopped."""
+
+    def __init__(self, argv: list[str], cwd: Path | None = None, env: dict | None = None):
+        self.argv = argv
+        self.popen = subprocess.Popen(
+            argv, cwd=cwd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE, text=True, bufsize=1, env=env,
+            start_new_session=True,
+        )
+        self.lines: deque[str] = deque(maxlen=400)
+        self._ready = threading.Event()
+        self._pattern: re.Pattern | None = None
+        self.match: re.Match | None = None
+
+    def wait_for_line(self, pattern: re.Pattern, timeout_s: float = 30.0) -> re.Match:
+        """Read stderr until a line matches; raise if the process exits or time runs out."""
+        assert self.popen.stderr is not None
+        deadline = time.monotonic() + timeout_s
+        fd = self.popen.stderr
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"{self.argv[0]}: no line matching {pattern.pattern!r}; "
+                                   f"stderr: {' | '.join(self.lines)}")
+            r, _, _ = select.select([fd], [], [], left)
+            if not r:
+                continue
+            line = fd.readline()
+            if not line:
+                raise RuntimeError(f"{self.argv[0]} exited ({self.popen.wait()}): "
+                                   f"{' | '.join(self.lines)}")
+            self.lines.append(line.rstrip())
+            m = pattern.search(line)
+            if m:
+                self._drain()
+                return m
+
+    def _drain(self) -> None:
+        """Keep reading stderr in the background so the child never blocks on a full pipe."""
+        def pump():
+            assert self.popen.stderr is not None
+            for line in self.popen.stderr:
+                self.lines.append(line.rstrip())
+
+        threading.Thread(target=pump, daemon=True).start()
+
+    def stop(self, timeout_s: float = 5.0) -> int:
+        if self.popen.poll() is None:
+            try:
+                os.killpg(self.popen.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            try:
+                self.popen.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.popen.pid, signal.SIGKILL)
+                self.popen.wait()
+        return self.popen.returncode
+
+    def __enter__(self) -> Proc:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def start_sitl(*args: str, params: Path | None = None, cwd: Path | None = None,
+               timeout_s: float = 30.0) -> tuple[Proc, int]:
+    """Start ``heli-sitl --port 0 ...``; return the process and the port it bound."""
+    argv = [sys.executable, "-m", "sitl.cli", "--port", "0", *args]
+    if params is not None:
+        argv += ["--params", str(params)]
+    proc = Proc(argv, cwd=cwd)
+    try:
+        m = proc.wait_for_line(_LISTEN_RE, timeout_s)
+    except BaseException:
+        proc.stop()
+        raise
+    return proc, int(m.group(2))

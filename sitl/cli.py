@@ -1,0 +1,77 @@
+"""``heli-sitl``: the plant process."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+from sitl import sim_params
+from sitl.params import ParamStore
+from sitl.server import DEFAULT_PORT, PlantServer
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="heli-sitl",
+        description="Yamaha R-50 plant (Mettler's identified model, Castillo 2008) served over "
+                    "MAVLink 2 / UDP. Receives HIL_ACTUATOR_CONTROLS, sends HIL_STATE_QUATERNION "
+                    "(noisy navigation solution) and SIM_STATE (truth). Parameters SIM_ and FLT_ "
+                    "over the MAVLink parameter protocol, persisted in the parameter file.",
+    )
+    ap.add_argument("--model", choices=("hover", "cruise"), default="hover",
+                    help="flight condition of the linear model (default hover)")
+    ap.add_argument("--lockstep", action="store_true",
+                    help="lockstep: the plant is the clock and steps only when the autopilot "
+                         "asks (HIL_ACTUATOR_CONTROLS with flags bit 0 and time_usec = the time "
+                         "to step to); default is real time")
+    ap.add_argument("--speed", type=float, default=None, metavar="X",
+                    help="real-time speed factor, simulated seconds per wall second "
+                         "(overrides SIM_SPEEDUP for this run)")
+    ap.add_argument("--bind", default="127.0.0.1", metavar="ADDR",
+                    help="address to bind (default 127.0.0.1: loopback only)")
+    ap.add_argument("--port", type=int, default=DEFAULT_PORT,
+                    help=f"UDP port (default {DEFAULT_PORT}, the PX4 simulator convention)")
+    ap.add_argument("--seed", type=int, default=None,
+                    help="seed of the noise and turbulence (overrides SIM_SEED for this run)")
+    ap.add_argument("--params", type=Path, default=Path("heli-sitl.parm"), metavar="FILE",
+                    help="parameter file, loaded at start and rewritten on every PARAM_SET "
+                         "(MAVProxy .parm format; default ./heli-sitl.parm)")
+    ap.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="exit after this many wall-clock seconds (default: run until stopped)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    store = ParamStore(sim_params.TABLE, args.params)
+    for name, value in (("SIM_SPEEDUP", args.speed), ("SIM_SEED", args.seed)):
+        if value is not None:
+            res = store.override(name, value)
+            if not res.ok:
+                print(f"heli-sitl: {res.reason}", file=sys.stderr)
+                return 2
+    try:
+        server = PlantServer(store, condition=args.model, bind=(args.bind, args.port),
+                             lockstep=args.lockstep)
+    except OSError as e:
+        print(f"heli-sitl: cannot bind {args.bind}:{args.port}: {e}", file=sys.stderr)
+        return 1
+
+    def _stop(signum, frame):  # noqa: ARG001
+        server.stop()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    server.run(max_wall_s=args.duration)
+    s = server.link.stats
+    print(f"heli-sitl: stopped at t={server.plant.s.t_us * 1e-6:.3f} s; received "
+          f"{s.rx_messages} messages, dropped {s.dropped} datagrams ({s.rx_bad} bad, "
+          f"{s.rx_truncated} truncated), rejected {server.plant.rejected_commands} commands",
+          file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

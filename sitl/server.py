@@ -1,0 +1,347 @@
+"""The plant process: the Plant library behind a MAVLink 2 UDP socket (default 127.0.0.1:4560).
+
+Messages (see ARCHITECTURE.md):
+
+- in:  HIL_ACTUATOR_CONTROLS: controls[0..3] = d_lat, d_lon, d_ped, d_col in [-1, 1] (clamped;
+       non-finite commands rejected and counted); mode & MAV_MODE_FLAG_SAFETY_ARMED = armed
+       (disarmed: no inputs, and in the air no lift); flags bit 0 = lockstep.
+       HEARTBEAT, the parameter protocol (SIM_, FLT_), COMMAND_LONG.
+- out: HIL_STATE_QUATERNION, the noisy navigation solution stamped with simulation time_usec;
+       SIM_STATE, ground truth, at SIM_TRUTH_HZ of simulation time; HEARTBEAT at 1 Hz (wall),
+       MAV_TYPE_GENERIC / MAV_AUTOPILOT_INVALID, system_status FLIGHT_TERMINATION once crashed;
+       STATUSTEXT for crashes, faults and refusals; NAMED_VALUE_INT SIM_CRASH (0/1) and
+       SIM_DROP (datagrams dropped) with each SIM_STATE.
+
+Lockstep (the plant is the clock): the plant announces the state at t to its peer and waits. A
+HIL_ACTUATOR_CONTROLS with the lockstep flag and time_usec = T > t means "hold these inputs from
+t to T": the plant integrates [t, T] at its physics rate and sends the state at T. The autopilot
+so owns its control period (T - t) and the plant needs no matching setting. A message with
+T == t (a retry after a lost reply) is answered with the state at t again; T < t (stale or
+reordered) likewise, so the peer can resynchronise; T - t over MAX_LOCKSTEP_STEP_US is refused.
+While nothing arrives the plant re-sends its state once a second so a restarted peer picks up.
+
+Real time: the plant integrates against the wall clock times SIM_SPEEDUP and sends the
+navigation solution at SIM_SENS_HZ; actuator messages update the inputs whenever they arrive.
+
+The peer (where measurements go) is whoever last sent HIL_ACTUATOR_CONTROLS, or a HEARTBEAT
+from anything that is not a ground station. Replies to parameter and command messages go to
+their sender.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl import model, sim_params
+from sitl.mavparam import ParamProtocol, split_statustext
+from sitl.mavudp import Address, MavUdp
+from sitl.params import ParamStore
+from sitl.plant import InitialCondition, NavSensor, Plant, Truth
+from sitl.units import M_TO_FT
+
+PLANT_SYSID = 1
+PLANT_COMPID = mavlink.MAV_COMP_ID_USER1  # 25: the simulator's component (ARCHITECTURE.md)
+DEFAULT_PORT = 4560
+MAX_LOCKSTEP_STEP_US = 1_000_000
+LOCKSTEP_FLAG = 1
+IDLE_RESEND_S = 1.0
+
+
+def quaternion_from_euler(phi: float, theta: float, psi: float) -> list[float]:
+    """[w, x, y, z] of the ZYX (yaw, pitch, roll) rotation body -> NED."""
+    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+
+
+def _clip_int(x: float, lo: int, hi: int) -> int:
+    if not math.isfinite(x):
+        return 0
+    return int(max(lo, min(hi, round(x))))
+
+
+def initial_condition(store: ParamStore) -> InitialCondition:
+    alt = store["SIM_IC_ALT"]
+    psi = math.radians(store["SIM_IC_PSI"])
+    if alt <= 0.0:
+        return InitialCondition(psi_rad=psi)
+    uvw = [store[f"SIM_IC_{c}"] * M_TO_FT for c in "UVW"]
+    pqr = [store[f"SIM_IC_{c}"] for c in "PQR"]
+    return InitialCondition.airborne(alt, uvw, pqr, psi)
+
+
+class PlantServer:
+    """One plant, one socket; ``run()`` serves until ``stop()`` (or a signal)."""
+
+    def __init__(
+        self,
+        store: ParamStore,
+        condition: model.Condition = "hover",
+        bind: Address = ("127.0.0.1", DEFAULT_PORT),
+        lockstep: bool = True,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        self.store = store
+        self.condition = condition
+        self.lockstep = lockstep
+        self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+        self.link = MavUdp(bind, PLANT_SYSID, PLANT_COMPID)
+        self.mav = self.link.mav
+        self.params = ParamProtocol(store, self.mav, PLANT_SYSID, PLANT_COMPID)
+        self.peer: Address | None = None
+        self.rejected_stale = 0
+        self._stop = False
+        self._next_hb = 0.0
+        self._last_rx = time.monotonic()
+        self._reported_drops = 0
+        self._build_plant()
+        store.subscribe(self._on_param)
+        if bind[0] not in ("127.0.0.1", "localhost"):
+            self.log(f"heli-sitl: plant link bound to {bind[0]}:{bind[1]}, not loopback only")
+        for w in getattr(store, "load_warnings", []):
+            self.log(f"heli-sitl: parameter file: {w}")
+
+    # -- building ------------------------------------------------------------------------
+    def _build_plant(self) -> None:
+        st = self.store
+        seeds = np.random.SeedSequence(int(st["SIM_SEED"])).spawn(2)
+        sensor_rng, wind_rng = (np.random.default_rng(s) for s in seeds)
+        faults = sim_params.fault_schedule(st, 0)
+        self.plant = Plant(
+            params=model.load(self.condition),
+            config=sim_params.plant_config(st),
+            initial=initial_condition(st),
+            faults=faults,
+            wind=sim_params.wind_config(st),
+            rng=wind_rng,
+        )
+        self.sensor = NavSensor(sim_params.noise_std(st), faults, sensor_rng)
+        self._crash_reported = False
+        self._next_truth_us = 0
+        self._rt_anchor: tuple[float, int] | None = None
+
+    def _on_param(self, name: str, value) -> None:
+        p = self.plant
+        defn = self.store.table[name]
+        if name.startswith("SIM_NSE_"):
+            self.sensor.noise_std = np.asarray(sim_params.noise_std(self.store))
+        elif name.startswith("SIM_WIND_"):
+            from sitl.wind import Wind
+
+            p.wind = Wind(sim_params.wind_config(self.store), p.wind.rng)
+        elif name in ("SIM_RATE_HZ", "SIM_CRASH_VZ", "SIM_CRASH_ANG", "SIM_ACT_RATE"):
+            new = sim_params.plant_config(self.store)
+            p.config = dataclasses.replace(
+                p.config, rate_hz=new.rate_hz, crash_vz_mps=new.crash_vz_mps,
+                crash_angle_rad=new.crash_angle_rad, act_rate_per_s=new.act_rate_per_s)
+        elif name == "SIM_SPEEDUP":
+            self._rt_anchor = None
+        elif name.startswith("FLT_"):
+            group = sim_params.fault_group(name)
+            if group is not None:
+                text = sim_params.apply_fault_group(p.faults, self.store, group, p.s.t_us)
+                self.statustext(f"SIM: {text}", mavlink.MAV_SEVERITY_WARNING)
+        if defn.reboot_required:
+            self.statustext(f"SIM: {name} takes effect after a restart",
+                            mavlink.MAV_SEVERITY_INFO)
+
+    # -- sending -------------------------------------------------------------------------
+    def _send(self, msg, addr: Address | None = None) -> None:
+        addr = addr or self.peer
+        if addr is not None:
+            self.link.send(msg, addr)
+
+    def statustext(self, text: str, severity: int, addr: Address | None = None) -> None:
+        self.log(f"heli-sitl: {text}")
+        for chunk in split_statustext(text):
+            self._send(self.mav.statustext_encode(severity, chunk.encode()), addr)
+
+    def heartbeat(self, addr: Address | None = None) -> None:
+        status = (mavlink.MAV_STATE_FLIGHT_TERMINATION if self.plant.s.crashed
+                  else mavlink.MAV_STATE_ACTIVE)
+        self._send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GENERIC,
+                                             mavlink.MAV_AUTOPILOT_INVALID, 0, 0, status), addr)
+
+    def send_state(self) -> None:
+        """The navigation solution at the current time, plus truth when it is due."""
+        truth = self.plant.truth()
+        nav = self.sensor.measure(truth)
+        lat, lon, alt = self.plant.geodetic(nav.pos_ned_m)
+        vn, ve, vd = nav.vel_ned_mps * 100.0
+        acc = nav.accel_body_mps2 / 9.80665 * 1000.0
+        tas = float(np.linalg.norm(truth.vel_body_mps - self._wind_body(truth))) * 100.0
+        msg = self.mav.hil_state_quaternion_encode(
+            truth.t_us, quaternion_from_euler(*nav.euler_rad), *nav.rates_radps,
+            _clip_int(lat * 1e7, -900_000_000, 900_000_000),
+            _clip_int(lon * 1e7, -1_800_000_000, 1_800_000_000),
+            _clip_int(alt * 1000.0, -2**31, 2**31 - 1),
+            _clip_int(vn, -32768, 32767), _clip_int(ve, -32768, 32767),
+            _clip_int(vd, -32768, 32767), _clip_int(tas, 0, 65535), _clip_int(tas, 0, 65535),
+            *(_clip_int(a, -32768, 32767) for a in acc),
+        )
+        self._send(msg)
+        if truth.crashed and not self._crash_reported:
+            self._crash_reported = True
+            self.statustext(f"SIM: CRASH at t={truth.t_s:.2f} s: {truth.crash_reason}",
+                            mavlink.MAV_SEVERITY_CRITICAL)
+        hz = int(self.store["SIM_TRUTH_HZ"])
+        if hz > 0 and truth.t_us >= self._next_truth_us:
+            self.send_truth(truth)
+            period = 1_000_000 // hz
+            self._next_truth_us = (truth.t_us // period + 1) * period
+
+    def _wind_body(self, truth: Truth) -> np.ndarray:
+        from sitl.plant import body_to_ned
+
+        return body_to_ned(*truth.euler_rad).T @ truth.wind_ned_mps
+
+    def send_truth(self, truth: Truth) -> None:
+        lat, lon, alt = self.plant.geodetic(truth.pos_ned_m)
+        phi, th, psi = truth.euler_rad
+        acc = truth.xdot[0:3] * 0.3048
+        msg = self.mav.sim_state_encode(
+            *quaternion_from_euler(phi, th, psi), phi, th, psi, *acc,
+            *truth.x[3:6], lat, lon, alt, 0.0, 0.0, *truth.vel_ned_mps,
+            _clip_int(lat * 1e7, -900_000_000, 900_000_000),
+            _clip_int(lon * 1e7, -1_800_000_000, 1_800_000_000),
+        )
+        self._send(msg)
+        boot_ms = truth.t_us // 1000 % 2**32
+        self._send(self.mav.named_value_int_encode(boot_ms, b"SIM_CRASH", int(truth.crashed)))
+        self._send(self.mav.named_value_int_encode(boot_ms, b"SIM_DROP",
+                                                   self.link.stats.dropped))
+
+    # -- receiving -----------------------------------------------------------------------
+    def handle(self, msg, addr: Address) -> None:
+        t = msg.get_type()
+        if t == "HIL_ACTUATOR_CONTROLS":
+            self._set_peer(addr)
+            self._on_actuators(msg)
+        elif t == "HEARTBEAT":
+            if msg.type != mavlink.MAV_TYPE_GCS:
+                self._set_peer(addr)
+        elif t.startswith("PARAM_"):
+            for reply in self.params.handle(msg):
+                self.link.send(reply, addr)
+        elif t in ("COMMAND_LONG", "COMMAND_INT"):
+            self._on_command(msg, addr)
+
+    def _set_peer(self, addr: Address) -> None:
+        if addr != self.peer:
+            self.peer = addr
+            self.log(f"heli-sitl: peer {addr[0]}:{addr[1]}")
+            self.heartbeat()
+            self.send_state()
+
+    def _on_actuators(self, msg) -> None:
+        armed = bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        if not self.plant.set_command(list(msg.controls[:4]), armed):
+            if self.plant.rejected_commands in (1, 10, 100, 1000) or \
+                    self.plant.rejected_commands % 10000 == 0:
+                self.statustext(f"SIM: rejected non-finite actuator command "
+                                f"({self.plant.rejected_commands} so far)",
+                                mavlink.MAV_SEVERITY_WARNING)
+            if self.lockstep and msg.flags & LOCKSTEP_FLAG:
+                self.send_state()  # the step is not taken, but the peer hears where we are
+            return
+        if not (self.lockstep and msg.flags & LOCKSTEP_FLAG):
+            return
+        now = self.plant.s.t_us
+        dt = int(msg.time_usec) - now
+        if dt > MAX_LOCKSTEP_STEP_US:
+            self.statustext(f"SIM: lockstep step of {dt} us refused (max "
+                            f"{MAX_LOCKSTEP_STEP_US})", mavlink.MAV_SEVERITY_WARNING)
+        elif dt > 0:
+            self.plant.advance(dt)
+        elif dt < 0:
+            self.rejected_stale += 1
+        self.send_state()
+
+    def _on_command(self, msg, addr: Address) -> None:
+        if msg.target_system not in (0, PLANT_SYSID) or \
+                msg.target_component not in (0, PLANT_COMPID):
+            return
+        result = mavlink.MAV_RESULT_UNSUPPORTED
+        if msg.command == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and \
+                msg.get_type() == "COMMAND_LONG":
+            if int(msg.param1) == 1:
+                self._build_plant()
+                self.statustext("SIM: simulation restarted at t=0", mavlink.MAV_SEVERITY_INFO)
+                result = mavlink.MAV_RESULT_ACCEPTED
+            else:
+                result = mavlink.MAV_RESULT_DENIED
+        self.link.send(self.mav.command_ack_encode(msg.command, result, 0, 0,
+                                                   msg.get_srcSystem(),
+                                                   msg.get_srcComponent()), addr)
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            self.send_state()
+
+    # -- loop ----------------------------------------------------------------------------
+    def stop(self) -> None:
+        self._stop = True
+
+    def _housekeeping(self) -> None:
+        now = time.monotonic()
+        if now >= self._next_hb:
+            self._next_hb = now + 1.0
+            self.heartbeat()
+            drops = self.link.stats.dropped
+            if drops != self._reported_drops:
+                s = self.link.stats
+                self.log(f"heli-sitl: dropped {drops} datagrams so far ({s.rx_bad} bad, "
+                         f"{s.rx_truncated} truncated)")
+                self._reported_drops = drops
+            if self.lockstep and self.peer and now - self._last_rx > IDLE_RESEND_S:
+                self.send_state()
+
+    def run(self, max_wall_s: float | None = None) -> None:
+        deadline = None if max_wall_s is None else time.monotonic() + max_wall_s
+        mode = "lockstep" if self.lockstep else f"real time x{self.store['SIM_SPEEDUP']:g}"
+        self.log(f"heli-sitl: {self.condition} model, {mode}, listening on "
+                 f"{self.link.address[0]}:{self.link.address[1]}")
+        while not self._stop and (deadline is None or time.monotonic() < deadline):
+            self._housekeeping()
+            if self.lockstep:
+                msgs = self.link.recv(timeout_s=0.2)
+            else:
+                msgs = self.link.recv(timeout_s=self._realtime_step())
+            if msgs:
+                self._last_rx = time.monotonic()
+            for msg, addr in msgs:
+                self.handle(msg, addr)
+        self.link.close()
+
+    def _realtime_step(self) -> float:
+        """Advance to the wall clock; send the state when due; return the wait until next."""
+        speed = float(self.store["SIM_SPEEDUP"])
+        now = time.monotonic()
+        if self._rt_anchor is None:
+            self._rt_anchor = (now, self.plant.s.t_us)
+            self._next_sens_us = self.plant.s.t_us
+        w0, s0 = self._rt_anchor
+        target = s0 + int((now - w0) * speed * 1e6)
+        period = 1_000_000 // int(self.store["SIM_SENS_HZ"])
+        while self._next_sens_us <= target:
+            self.plant.advance(self._next_sens_us - self.plant.s.t_us)
+            self.send_state()
+            self._next_sens_us += period
+        wait_sim_us = self._next_sens_us - s0
+        return max(0.0, min(0.2, w0 + wait_sim_us / (speed * 1e6) - time.monotonic()))
+
+
+def open_store(path: Path | None) -> ParamStore:
+    return ParamStore(sim_params.TABLE, path)
