@@ -1,0 +1,728 @@
+"""State and parameter estimation: hybrid (continuous-discrete) EKF and UKF; the R-50 joint filter.
+
+Two layers:
+
+* Generic, model-agnostic cores that read like the textbook (Gelb 1974; Simon 2006, ch. 13-14):
+
+  - :class:`HybridEKF`: the mean and the covariance are integrated *together* between
+    measurements (Castillo 2008, eq. 40-41),
+
+        x' = f(x, u)                       (n,)
+        P' = F P + P F^T + Q               (n, n),   F = df/dx at the current mean,
+
+    with fourth-order Runge-Kutta (or Euler) over N substeps, then a discrete Joseph-form update.
+  - :class:`HybridUKF`: every sigma point is integrated through the same ODE x' = f(x, u)
+    (eq. 40), the prior is their weighted mean and covariance (eq. 42), on filterpy's
+    ``UnscentedKalmanFilter`` with ``MerweScaledSigmaPoints``.
+
+  Both take f(x, u) -> xdot and a continuous process-noise spectral density Q, so a second study
+  (the falling body of Athans et al. 1968) can run both filters on the same f.
+
+* :class:`JointEKF` and :class:`JointUKF`: the R-50 joint filter on the augmented state
+
+      xa = [x; theta],  x the 13 model states (sitl.model.STATE_NAMES), theta a chosen subset of
+      sitl.model.ESTIMABLE, each parameter a random walk theta' = w_theta,
+
+      f(xa, u) = [A(theta) x + B(theta) u; 0]
+      F(xa, u) = [[A(theta), G(x, u)], [0, 0]],   G[:, i] = dA_i x + dB_i u   (A, B affine in theta)
+      y = H xa + v,  y = [u v w p q r phi theta],  H a constant (8, 13 + k) selection matrix.
+
+Default tuning (all in the model's units: ft, s, rad; Q entries are spectral densities, unit^2/s)
+----------------------------------------------------------------------------------------------
+Measurement noise R = diag(sigma^2), the navigation solution the plant is assumed to report:
+
+    u v w    sigma = 0.3 ft/s   (about 0.1 m/s, an INS/GPS velocity)
+    p q r    sigma = 0.02 rad/s (about 1.1 deg/s, a MEMS gyro after filtering)
+    phi th   sigma = 0.01 rad   (about 0.6 deg, an AHRS attitude)
+
+Set R from the plant's SIM_ noise parameters when they differ (``set_measurement_noise``). The
+dissertation's R = diag(100, 100, 100, 3e-2, 3e-2, 3e-2) (chapter 3, eq. 39) is a far noisier
+plant; it works too, the parameters just converge more slowly.
+
+State process noise (the model is linear and identified; this covers gusts and the nonlinearity
+the linear model leaves out): u v w 0.01 (ft/s)^2/s, p q r 1e-4 (rad/s)^2/s, flapping a b c d
+and rfb 1e-6, phi theta 1e-7. Small, so that the residuals are explained by theta, not by x:
+the velocity noise is what Xu competes with (u' = Xu u - g theta + Xa a + w_u).
+
+Parameter process noise (the tuning knob, the "fictitious" noise of a random walk), per
+parameter and *relative to the change it must follow*: q_i = s_i^2 / T with T = 30 s, s_i the
+change the parameter must be able to follow unaided (its standard deviation grows by s_i in 30 s
+when the data say nothing):
+
+    Xu    s = 1.0   (faults of +1 ... +3)            q = 0.03     [1/s]^2/s
+    Ac    s = 1.0   (the mixer fault 0.644 -> 5)     q = 0.03     [-]^2/s
+    Alon  s = 0.03  (30 % of nominal 0.1)            q = 3e-5     [rad]^2/s
+    Zcol  s = 0.87  (about 2 % of nominal -45.8)     q = 0.025    [ft/s^2]^2/s
+    Ncol  s = 0.055 (about 2 % of nominal 3.0)       q = 1e-4     [rad/s^2]^2/s
+
+Why (measured in tests/test_estimation.py and bench/bench_estimation.py, 50 Hz, hover, an LQR
+holding the helicopter):
+
+* Xu is seen only through u' = Xu u, i.e. when u moves. Held at hover with no probing it is
+  not found at all in 25 s (u stays within about 0.1 ft/s); with a small probing signal on the
+  inputs (|du| < 0.2, u swinging about 1 ft/s) a step -0.0505 -> 1.0 reaches 80 % in about 1.5-2 s
+  and then sits within about 0.1 of the truth. Larger q is faster but noisier (q = 0.1: about
+  1.4 s, 0.13 rms; q = 0.01: about 2.1 s, 0.065 rms); 0.03 is the compromise.
+* Ac multiplies the stabilizer-bar state c, which moves little without cyclic activity: it is
+  barely moved without probing, whatever q is. Its q follows the size of its fault.
+* Zcol and Ncol multiply the collective, nearly constant at hover: their columns of F are then
+  constant and nearly collinear with the state noise, and a large q lets them drift with the
+  noise. With the collective frozen for 15 s (all five estimated) the default keeps both within
+  about 2-4 % of nominal; q 1000 times larger lets them wander 20 %, 10^4 times 40-50 % (and
+  the wrong sign is then one bad manoeuvre away). They are followed when the collective moves;
+  a fault monitor that sees a loss of effectiveness opens them up (:meth:`JointEKF.inflate_theta`
+  or :meth:`JointEKF.set_theta_noise`). All the tuning can be changed in flight.
+
+Parameter bounds (physical, clipped after every update; ``bounds=``):
+
+    Xu   [-5, 5]    Zcol [-100, 0] (up collective always climbs)
+    Ncol [0, 10]    (the torque reaction keeps its sign)   Ac [-10, 10]   Alon [-1, 1]
+
+Clipping projects the estimate onto the violated bounds with the covariance as the metric
+(Simon & Chia 2002: the minimum-variance estimate under the active constraints), so the states
+correlated with a clipped parameter move consistently with it; P is left as it was (the
+truncated distribution has a smaller covariance, so this is conservative, and it keeps the
+parameter free to leave the bound when the data say so).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Literal
+
+import numpy as np
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+from autopilot.messages import Measurement, StateEstimate
+from sitl import model
+from sitl.model import ESTIMABLE, NU, NX, R50Params, S
+
+Method = Literal["rk4", "euler"]
+Vector = np.ndarray
+Matrix = np.ndarray
+
+# Measured states, in Measurement.y order: [u v w p q r phi theta].
+MEAS_STATES: tuple[str, ...] = ("u", "v", "w", "p", "q", "r", "phi", "theta")
+MEAS_INDEX = np.array([getattr(S, n) for n in MEAS_STATES])
+NZ = len(MEAS_STATES)
+
+DEFAULT_MEAS_SIGMA = np.array([0.3, 0.3, 0.3, 0.02, 0.02, 0.02, 0.01, 0.01])
+DEFAULT_STATE_NOISE = np.array(
+    # u     v     w     p     q     r     a     b     c     d     rfb   phi   theta
+    [0.01, 0.01, 0.01, 1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-7, 1e-7]
+)
+DEFAULT_STATE_P0 = np.array(
+    [1.0, 1.0, 1.0, 0.01, 0.01, 0.01, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4]
+)
+DEFAULT_THETA_NOISE: dict[str, float] = {
+    "Xu": 0.03, "Zcol": 0.025, "Ncol": 1e-4, "Ac": 0.03, "Alon": 3e-5,
+}
+DEFAULT_THETA_P0: dict[str, float] = {  # initial standard deviation squared
+    "Xu": 0.1**2, "Zcol": 1.0**2, "Ncol": 0.1**2, "Ac": 0.1**2, "Alon": 0.01**2,
+}
+DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
+    "Xu": (-5.0, 5.0), "Zcol": (-100.0, 0.0), "Ncol": (0.0, 10.0), "Ac": (-10.0, 10.0),
+    "Alon": (-1.0, 1.0),
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# Input normalisation: every array enters through one of these and a wrong shape names itself.
+
+
+def _vector(name: str, v, n: int) -> Vector:
+    a = np.asarray(v, dtype=float)
+    if a.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
+    return a
+
+
+def _matrix(name: str, M, shape: tuple[int, int]) -> Matrix:
+    a = np.asarray(M, dtype=float)
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+    return a
+
+
+def _cov(name: str, M, n: int) -> Matrix:
+    """A covariance: (n, n), or (n,) taken as its diagonal, or a scalar times the identity."""
+    a = np.asarray(M, dtype=float)
+    if a.ndim == 0:
+        return float(a) * np.eye(n)
+    if a.ndim == 1:
+        return np.diag(_vector(name, a, n))
+    return _matrix(name, a, (n, n)).copy()
+
+
+def symmetrize(P: Matrix) -> Matrix:
+    """0.5 (P + P^T)."""
+    return 0.5 * (P + P.T)
+
+
+def ensure_pd(P: Matrix, rel_floor: float = 1e-12, abs_floor: float = 1e-15) -> Matrix:
+    """P symmetric and positive definite: unchanged when Cholesky succeeds, else eigenvalues
+    floored at max(abs_floor, rel_floor * largest eigenvalue)."""
+    P = symmetrize(P)
+    try:
+        np.linalg.cholesky(P)
+        return P
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(P)
+        floor = max(abs_floor, rel_floor * float(np.max(np.abs(w))))
+        return symmetrize((V * np.maximum(w, floor)) @ V.T)
+
+
+# ---------------------------------------------------------------------------------------------
+# Generic hybrid EKF
+
+
+class HybridEKF:
+    """Continuous-discrete extended Kalman filter (model-agnostic).
+
+    Model: x' = f(x, u) + w(t), E[w w^T] = Q delta(t);  z_k = h(x_k) + v_k, E[v v^T] = R.
+
+    Attributes (n states, m measurements of the last update):
+        x (n,), P (n, n)            current mean and covariance
+        Q (n, n)                    continuous process-noise spectral density (mutable in place)
+        F (n, n)                    Jacobian df/dx at the last evaluated mean
+        x_prior, P_prior            after the last predict
+        x_post, P_post              after the last update
+        y (m,), S (m, m), K (n, m)  innovation, its covariance, the gain of the last update
+        H (m, n), R (m, m)          of the last update
+        nis                         y^T S^-1 y of the last update (chi-square with m dof)
+    """
+
+    def __init__(
+        self,
+        f: Callable[[Vector, Vector], Vector],
+        F: Callable[[Vector, Vector], Matrix],
+        Q,
+        x0,
+        P0,
+        *,
+        steps: int = 1,
+        method: Method = "rk4",
+    ):
+        self.f = f
+        self.jacobian = F
+        x0 = np.asarray(x0, dtype=float)
+        if x0.ndim != 1:
+            raise ValueError(f"x0 must be a vector (n,), got shape {x0.shape}")
+        self.dim_x = n = x0.shape[0]
+        self.x = x0.copy()
+        self.P = _cov("P0", P0, n)
+        self.Q = _cov("Q", Q, n)
+        self.steps, self.method = steps, method
+        self._I = np.eye(n)
+        self.F = np.zeros((n, n))
+        self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
+        self.x_post, self.P_post = self.x.copy(), self.P.copy()
+        self.y = np.zeros(0)
+        self.S = np.zeros((0, 0))
+        self.K = np.zeros((n, 0))
+        self.H = np.zeros((0, n))
+        self.R = np.zeros((0, 0))
+        self.nis = float("nan")
+
+    def _deriv(self, x: Vector, P: Matrix, u) -> tuple[Vector, Matrix]:
+        """(x', P') = (f(x, u), F P + P F^T + Q)."""
+        F = self.jacobian(x, u)
+        FP = F @ P
+        self.F = F
+        return self.f(x, u), FP + FP.T + self.Q
+
+    def predict(self, u, dt: float, steps: int | None = None, method: Method | None = None):
+        """Integrate x and P together over dt in ``steps`` substeps of RK4 (or Euler).
+
+        u: the input held over [t, t + dt] (anything f and F accept; None for none).
+        """
+        steps = self.steps if steps is None else steps
+        method = self.method if method is None else method
+        if steps < 1 or dt <= 0:
+            raise ValueError(f"predict needs dt > 0 and steps >= 1, got dt={dt}, steps={steps}")
+        h = dt / steps
+        x, P = self.x, self.P
+        if method == "rk4":
+            for _ in range(steps):
+                k1x, k1P = self._deriv(x, P, u)
+                k2x, k2P = self._deriv(x + 0.5 * h * k1x, P + 0.5 * h * k1P, u)
+                k3x, k3P = self._deriv(x + 0.5 * h * k2x, P + 0.5 * h * k2P, u)
+                k4x, k4P = self._deriv(x + h * k3x, P + h * k3P, u)
+                x = x + (h / 6.0) * (k1x + 2.0 * (k2x + k3x) + k4x)
+                P = P + (h / 6.0) * (k1P + 2.0 * (k2P + k3P) + k4P)
+        elif method == "euler":
+            for _ in range(steps):
+                kx, kP = self._deriv(x, P, u)
+                x = x + h * kx
+                P = P + h * kP
+        else:
+            raise ValueError(f"method must be 'rk4' or 'euler', got {method!r}")
+        self.x, self.P = x, ensure_pd(P)
+        self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
+
+    def update(self, z, h: Callable[[Vector], Vector] | None, H, R):
+        """Discrete update with measurement z (m,).
+
+        h: x -> predicted z (m,), or None for the linear h(x) = H x.
+        H: (m, n) Jacobian dh/dx, or a callable x -> (m, n).
+        R: (m, m) measurement-noise covariance (or (m,) diagonal).
+        """
+        z = np.asarray(z, dtype=float)
+        if z.ndim != 1:
+            raise ValueError(f"z must be a vector (m,), got shape {z.shape}")
+        m, n = z.shape[0], self.dim_x
+        x, P = self.x, self.P
+        H = _matrix("H", H(x) if callable(H) else H, (m, n))
+        R = _cov("R", R, m)
+        zhat = H @ x if h is None else _vector("h(x)", h(x), m)
+        y = z - zhat
+        PHt = P @ H.T
+        S = H @ PHt + R
+        # One solve gives both K^T = S^-1 H P and S^-1 y (S is symmetric, so K = P H^T S^-1).
+        sol = np.linalg.solve(S, np.column_stack((PHt.T, y)))
+        K = sol[:, :n].T
+        self.nis = float(y @ sol[:, n])
+        self.x = x + K @ y
+        # Joseph form: (I-KH) P (I-KH)^T + K R K^T stays symmetric PSD for any K, even a
+        # slightly suboptimal one from round-off, where P - K H P does not.
+        IKH = self._I - K @ H
+        self.P = ensure_pd(IKH @ P @ IKH.T + K @ R @ K.T)
+        self.y, self.S, self.K, self.H, self.R = y, S, K, H, R
+        self.x_post, self.P_post = self.x.copy(), self.P.copy()
+        return y
+
+
+# ---------------------------------------------------------------------------------------------
+# Generic hybrid UKF
+
+
+def integrate(f: Callable[[Vector, Vector], Vector], x: Vector, u, dt: float, steps: int,
+              method: Method = "rk4") -> Vector:
+    """x(t + dt) of x' = f(x, u) with u held, by RK4 (or Euler) in ``steps`` substeps."""
+    h = dt / steps
+    if method == "rk4":
+        for _ in range(steps):
+            k1 = f(x, u)
+            k2 = f(x + 0.5 * h * k1, u)
+            k3 = f(x + 0.5 * h * k2, u)
+            k4 = f(x + h * k3, u)
+            x = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+    elif method == "euler":
+        for _ in range(steps):
+            x = x + h * f(x, u)
+    else:
+        raise ValueError(f"method must be 'rk4' or 'euler', got {method!r}")
+    return x
+
+
+class HybridUKF:
+    """Continuous-discrete unscented Kalman filter on filterpy (model-agnostic).
+
+    Every sigma point is integrated through x' = f(x, u) over dt (RK4 or Euler substeps), the
+    prior is their weighted mean and covariance plus the discrete process noise Q dt (the first
+    order discretisation of the spectral density Q: exact to O(dt^2), as the Euler step of the
+    EKF's P' = ... + Q). Same attributes as :class:`HybridEKF` where they make sense (x, P, Q,
+    x_prior, P_prior, x_post, P_post, y, S, K, nis); ``ukf`` is the filterpy object.
+
+    Sigma points: MerweScaledSigmaPoints(alpha=1, beta=2, kappa=0) by default, so that every
+    covariance weight is non-negative and the predicted P is positive semidefinite by
+    construction (the popular alpha = 1e-3 puts a weight of about -1e6 on the centre point).
+    filterpy's Cholesky needs a symmetric positive-definite P: it is symmetrised (and floored if
+    needed) after every predict and update, and ``update`` redraws the sigma points from the
+    current x and P (which may have been clipped or inflated since predict).
+    """
+
+    def __init__(
+        self,
+        f: Callable[[Vector, Vector], Vector],
+        Q,
+        x0,
+        P0,
+        *,
+        steps: int = 1,
+        method: Method = "rk4",
+        alpha: float = 1.0,
+        beta: float = 2.0,
+        kappa: float = 0.0,
+    ):
+        self.f = f
+        x0 = np.asarray(x0, dtype=float)
+        if x0.ndim != 1:
+            raise ValueError(f"x0 must be a vector (n,), got shape {x0.shape}")
+        self.dim_x = n = x0.shape[0]
+        self.Q = _cov("Q", Q, n)
+        self.steps, self.method = steps, method
+        self.points = MerweScaledSigmaPoints(n, alpha=alpha, beta=beta, kappa=kappa)
+        # dim_z is only filterpy's initial buffer size: update() rebuilds it from h.
+        self.ukf = UnscentedKalmanFilter(
+            dim_x=n, dim_z=1, dt=1.0, hx=lambda x: x[:1], fx=self._fx, points=self.points
+        )
+        self.ukf.x = x0.copy()
+        self.ukf.P = ensure_pd(_cov("P0", P0, n))
+        self.ukf.x_prior, self.ukf.P_prior = self.x.copy(), self.P.copy()
+        self.ukf.x_post, self.ukf.P_post = self.x.copy(), self.P.copy()
+        self.nis = float("nan")
+
+    # x and P live in the filterpy object.
+    @property
+    def x(self) -> Vector:
+        return self.ukf.x
+
+    @x.setter
+    def x(self, value) -> None:
+        self.ukf.x = _vector("x", value, self.dim_x).copy()
+
+    @property
+    def P(self) -> Matrix:
+        return self.ukf.P
+
+    @P.setter
+    def P(self, value) -> None:
+        self.ukf.P = ensure_pd(_matrix("P", value, (self.dim_x, self.dim_x)))
+
+    x_prior = property(lambda self: self.ukf.x_prior)
+    P_prior = property(lambda self: self.ukf.P_prior)
+    x_post = property(lambda self: self.ukf.x_post)
+    P_post = property(lambda self: self.ukf.P_post)
+    y = property(lambda self: self.ukf.y)
+    S = property(lambda self: self.ukf.S)
+    K = property(lambda self: self.ukf.K)
+
+    def _fx(self, x: Vector, dt: float, u=None, steps: int = 1, method: Method = "rk4"):
+        return integrate(self.f, x, u, dt, steps, method)
+
+    def predict(self, u, dt: float, steps: int | None = None, method: Method | None = None):
+        """Propagate the sigma points through the ODE over dt; prior = UT + Q dt."""
+        steps = self.steps if steps is None else steps
+        method = self.method if method is None else method
+        if steps < 1 or dt <= 0:
+            raise ValueError(f"predict needs dt > 0 and steps >= 1, got dt={dt}, steps={steps}")
+        if method not in ("rk4", "euler"):
+            raise ValueError(f"method must be 'rk4' or 'euler', got {method!r}")
+        k = self.ukf
+        k.Q = self.Q * dt
+        k.predict(dt=dt, u=u, steps=steps, method=method)
+        k.P = ensure_pd(k.P)
+        k.P_prior = k.P.copy()
+
+    def update(self, z, h: Callable[[Vector], Vector], R):
+        """Unscented update with z (m,), h: x -> (m,), R (m, m) (or (m,) diagonal)."""
+        z = np.asarray(z, dtype=float)
+        if z.ndim != 1:
+            raise ValueError(f"z must be a vector (m,), got shape {z.shape}")
+        m = z.shape[0]
+        R = _cov("R", R, m)
+        k = self.ukf
+        # filterpy's update uses the sigma points it drew after predict; redraw them from the
+        # current (symmetrised, possibly clipped or inflated) x and P so they match.
+        k.sigmas_f = self.points.sigma_points(k.x, k.P)
+        k._dim_z = m
+        k.update(z, R=R, hx=lambda s: _vector("h(x)", h(s), m))
+        k.P = ensure_pd(k.P)
+        k.P_post = k.P.copy()
+        self.nis = float(k.y @ np.linalg.solve(k.S, k.y))
+        return k.y
+
+
+# ---------------------------------------------------------------------------------------------
+# The R-50 joint filters
+
+
+class _JointModel:
+    """f, F, H of the augmented R-50 model [x; theta] for a chosen set of parameter names.
+
+    A(theta) = A0 + sum_i theta_i dA_i (exact: A and B are affine in theta), with A0, B0 the
+    matrices at theta = 0 and dA_i, dB_i stacked so f and F cost a few small matmuls.
+    """
+
+    def __init__(self, params: R50Params, names: tuple[str, ...]):
+        k = len(names)
+        self.k, self.n = k, NX + k
+        A0, B0 = model.system_matrices(params.with_theta(names, np.zeros(k)))
+        jac = model.parameter_jacobians(params, names)
+        self.A0, self.B0 = A0, B0
+        self.dA = np.array([dA for dA, _ in jac]).reshape(k, NX, NX)  # (k, 13, 13)
+        self.dB = np.array([dB for _, dB in jac]).reshape(k, NX, NU)  # (k, 13, 4)
+        self.dA_flat = self.dA.reshape(k, NX * NX)
+        self.dB_flat = self.dB.reshape(k, NX * NU)
+        self.H = np.zeros((NZ, self.n))
+        self.H[np.arange(NZ), MEAS_INDEX] = 1.0
+
+    def AB(self, theta: Vector) -> tuple[Matrix, Matrix]:
+        """A(theta) (13, 13), B(theta) (13, 4)."""
+        return (self.A0 + (theta @ self.dA_flat).reshape(NX, NX),
+                self.B0 + (theta @ self.dB_flat).reshape(NX, NU))
+
+    def f(self, xa: Vector, u: Vector) -> Vector:
+        """[A(theta) x + B(theta) u; 0] (13 + k,)."""
+        x, theta = xa[:NX], xa[NX:]
+        A, B = self.AB(theta)
+        out = np.zeros(self.n)
+        out[:NX] = A @ x + B @ u
+        return out
+
+    def F(self, xa: Vector, u: Vector) -> Matrix:
+        """[[A(theta), G], [0, 0]] (13 + k, 13 + k), G[:, i] = dA_i x + dB_i u."""
+        x, theta = xa[:NX], xa[NX:]
+        A, _ = self.AB(theta)
+        out = np.zeros((self.n, self.n))
+        out[:NX, :NX] = A
+        out[:NX, NX:] = (self.dA @ x + self.dB @ u).T
+        return out
+
+    def h(self, xa: Vector) -> Vector:
+        return xa[MEAS_INDEX]
+
+
+class _JointFilter:
+    """What JointEKF and JointUKF share: construction, tuning, bounds, the step API."""
+
+    def __init__(
+        self,
+        params: R50Params | None = None,
+        theta_names: Sequence[str] = ("Xu",),
+        *,
+        theta0: Sequence[float] | None = None,
+        x0=None,
+        P0_x=None,
+        P0_theta: Mapping[str, float] | None = None,
+        q_x=None,
+        q_theta: Mapping[str, float] | None = None,
+        R=None,
+        bounds: Mapping[str, tuple[float, float]] | None = None,
+        steps: int = 2,
+        method: Method = "rk4",
+        t0: float = 0.0,
+    ):
+        names = tuple(theta_names)
+        bad = [n for n in names if n not in ESTIMABLE]
+        if bad or len(set(names)) != len(names):
+            raise ValueError(f"theta_names {names}: each must be one of {ESTIMABLE}, once")
+        self.params = model.load("hover") if params is None else params
+        self.theta_names = names
+        self.model = m = _JointModel(self.params, names)
+        self.k, self.n = m.k, m.n
+        self.idx = {nm: NX + i for i, nm in enumerate(names)}
+        self.theta_nominal = self.params.theta(names)
+        b = dict(DEFAULT_BOUNDS)
+        b.update(bounds or {})
+        self.lo = np.array([b[nm][0] for nm in names])
+        self.hi = np.array([b[nm][1] for nm in names])
+        if np.any(self.lo >= self.hi):
+            raise ValueError(f"bounds: lo must be < hi for {names}, got lo={self.lo}, hi={self.hi}")
+        self.steps, self.method = steps, method
+        self.R = _cov("R", DEFAULT_MEAS_SIGMA**2 if R is None else R, NZ)
+        qx = DEFAULT_STATE_NOISE if q_x is None else q_x
+        qx = np.full(NX, float(qx)) if np.ndim(qx) == 0 else _vector("q_x", qx, NX)
+        qt = dict(DEFAULT_THETA_NOISE)
+        qt.update(q_theta or {})
+        self._Q0 = np.diag(np.concatenate([qx, [qt[nm] for nm in names]]))
+        p0x = DEFAULT_STATE_P0 if P0_x is None else P0_x
+        p0t = dict(DEFAULT_THETA_P0)
+        p0t.update(P0_theta or {})
+        P0 = np.zeros((self.n, self.n))
+        P0[:NX, :NX] = _cov("P0_x", p0x, NX)
+        P0[NX:, NX:] = np.diag([p0t[nm] for nm in names])
+        self._P0 = P0
+        self._x0 = np.zeros(NX) if x0 is None else _vector("x0", x0, NX).copy()
+        self._theta0 = (self.theta_nominal.copy() if theta0 is None
+                        else _vector("theta0", theta0, self.k).copy())
+        self.t = t0
+        self._t0 = t0
+        self.core = self._make_core(
+            np.concatenate([self._x0, self._theta0]), self._P0.copy(), self._Q0.copy()
+        )
+
+    # subclasses: the filter core and how it updates
+    def _make_core(self, xa0: Vector, P0: Matrix, Q: Matrix):
+        raise NotImplementedError
+
+    def _core_update(self, y: Vector) -> Vector:
+        raise NotImplementedError
+
+    # state access
+    @property
+    def x(self) -> Vector:
+        """The augmented mean [x; theta] (13 + k,)."""
+        return self.core.x
+
+    @property
+    def P(self) -> Matrix:
+        """The augmented covariance (13 + k, 13 + k)."""
+        return self.core.P
+
+    @property
+    def theta(self) -> Vector:
+        return self.core.x[NX:].copy()
+
+    @property
+    def Q(self) -> Matrix:
+        """Process-noise spectral density (13 + k, 13 + k), the core's own (edit via setters)."""
+        return self.core.Q
+
+    @property
+    def nis(self) -> float:
+        return self.core.nis
+
+    def f(self, xa, u) -> Vector:
+        """The augmented dynamics f(xa, u)."""
+        return self.model.f(_vector("xa", xa, self.n), _vector("u", u, NU))
+
+    def jacobian(self, xa, u) -> Matrix:
+        """The analytic Jacobian df/dxa."""
+        return self.model.F(_vector("xa", xa, self.n), _vector("u", u, NU))
+
+    # the loop
+    def predict(self, u, dt: float) -> None:
+        """Propagate over dt with the input u (4,) held (the command sent at the interval's
+        start)."""
+        self.core.predict(_vector("u", u, NU), dt, self.steps, self.method)
+        self.t += dt
+
+    def update(self, meas: Measurement | Sequence[float] | np.ndarray) -> Vector:
+        """Fuse one measurement (a Measurement, or y = [u v w p q r phi theta]); returns the
+        innovation y - H x."""
+        if isinstance(meas, Measurement):
+            y = meas.y
+            self.t = meas.t_s
+        else:
+            y = meas
+        innov = self._core_update(_vector("y", y, NZ))
+        self._clip()
+        return innov
+
+    def step(self, u, dt: float, meas: Measurement | Sequence[float] | np.ndarray | None
+             ) -> StateEstimate:
+        """predict(u, dt), then update(meas) unless meas is None; the new estimate."""
+        self.predict(u, dt)
+        if meas is not None:
+            self.update(meas)
+        return self.estimate()
+
+    def estimate(self) -> StateEstimate:
+        x = self.core.x
+        y = self.core.y
+        return StateEstimate(
+            t_s=self.t, x=x[:NX].copy(), theta=x[NX:].copy(), theta_names=self.theta_names,
+            P=self.core.P.copy(), nis=self.core.nis,
+            innovation=np.zeros(0) if y is None else np.array(y, dtype=float).ravel(),
+        )
+
+    # bounds
+    def _clip(self) -> None:
+        x, P = self.core.x, self.core.P
+        th = x[NX:]
+        viol = (th < self.lo) | (th > self.hi)
+        if not viol.any():
+            return
+        target = np.clip(th, self.lo, self.hi)
+        rows = NX + np.flatnonzero(viol)
+        # P-weighted projection onto theta_j = bound_j for the violated j (Simon & Chia 2002).
+        d = x[rows] - target[viol]
+        Pd = P[:, rows]
+        xnew = x - Pd @ np.linalg.solve(P[np.ix_(rows, rows)], d)
+        xnew[NX:] = np.clip(xnew[NX:], self.lo, self.hi)  # exact on the bound after round-off
+        self.core.x = xnew
+        if isinstance(self.core, HybridUKF):
+            self.core.ukf.x_post = xnew.copy()
+        else:
+            self.core.x_post = xnew.copy()
+
+    # tuning, all changeable in flight
+    def set_theta_noise(self, q: Mapping[str, float] | None = None, **kw: float) -> None:
+        """Parameter process noise (spectral density, unit^2/s) by name, e.g. Xu=0.1."""
+        q = {**(q or {}), **kw}
+        for nm, val in q.items():
+            if nm not in self.idx:
+                raise ValueError(f"{nm!r} is not estimated here: {self.theta_names}")
+            if val < 0:
+                raise ValueError(f"theta noise for {nm} must be >= 0, got {val}")
+            i = self.idx[nm]
+            self.core.Q[i, i] = float(val)
+
+    def theta_noise(self) -> dict[str, float]:
+        return {nm: float(self.core.Q[i, i]) for nm, i in self.idx.items()}
+
+    def set_state_noise(self, q) -> None:
+        """State process noise spectral density: (13,) per state, or a scalar for all."""
+        qx = np.full(NX, float(q)) if np.ndim(q) == 0 else _vector("q_x", q, NX)
+        Q = self.core.Q
+        Q[:NX, :NX] = np.diag(qx)
+
+    def set_measurement_noise(self, R) -> None:
+        """R: (8, 8), or (8,) variances of [u v w p q r phi theta]."""
+        self.R = _cov("R", R, NZ)
+
+    def set_bounds(self, bounds: Mapping[str, tuple[float, float]]) -> None:
+        for nm, (lo, hi) in bounds.items():
+            if nm not in self.idx or lo >= hi:
+                raise ValueError(f"bounds {nm}: ({lo}, {hi}) for one of {self.theta_names}")
+            j = self.idx[nm] - NX
+            self.lo[j], self.hi[j] = lo, hi
+        self._clip()
+
+    def inflate_theta(self, names: Sequence[str] | str, factor: float) -> None:
+        """Multiply the variance of the named parameters by ``factor`` (their cross-covariances
+        by sqrt(factor), so the correlations and positive definiteness are kept): P <- D P D,
+        D = diag(1 ... sqrt(factor) ...). The hook a fault monitor uses to let an estimate move."""
+        if isinstance(names, str):
+            names = (names,)
+        if factor <= 0:
+            raise ValueError(f"inflate factor must be > 0, got {factor}")
+        dvec = np.ones(self.n)
+        for nm in names:
+            if nm not in self.idx:
+                raise ValueError(f"{nm!r} is not estimated here: {self.theta_names}")
+            dvec[self.idx[nm]] = np.sqrt(factor)
+        self.core.P = self.core.P * np.outer(dvec, dvec)
+
+    def reset(self, x0=None, theta0=None, P0=None, t0: float | None = None) -> None:
+        """Back to an initial belief (defaults: those given at construction); tuning is kept."""
+        x = self._x0 if x0 is None else _vector("x0", x0, NX)
+        th = self._theta0 if theta0 is None else _vector("theta0", theta0, self.k)
+        self.core.x = np.concatenate([x, th])
+        self.core.P = self._P0.copy() if P0 is None else _cov("P0", P0, self.n)
+        self.core.nis = float("nan")
+        self.t = self._t0 if t0 is None else t0
+
+
+class JointEKF(_JointFilter):
+    """Joint (state + parameter) hybrid EKF for the R-50.
+
+    Construction (all optional; defaults and their rationale in the module docstring):
+        params      R50Params, the nominal model (default sitl.model.load('hover'))
+        theta_names subset of ESTIMABLE, estimated as random walks (default ('Xu',))
+        theta0      (k,) initial estimate (default: the nominal values in params)
+        x0 (13,), P0_x (13,) or (13, 13), P0_theta dict name -> variance
+        q_x (13,) state process-noise spectral density; q_theta dict name -> spectral density
+        R (8, 8) or (8,) measurement noise of y = [u v w p q r phi theta]
+        bounds dict name -> (lo, hi); steps, method: RK4/Euler substeps per predict
+
+    Loop: ``step(u, dt, meas) -> StateEstimate`` (= predict then update); the core
+    :class:`HybridEKF` is ``self.core`` (x, P, F, K, y, S, nis, prior and posterior).
+    """
+
+    def _make_core(self, xa0, P0, Q):
+        return HybridEKF(self.model.f, self.model.F, Q, xa0, P0, steps=self.steps,
+                         method=self.method)
+
+    def _core_update(self, y):
+        # h is linear (a selection): h=None lets the core use H x.
+        return self.core.update(y, None, self.model.H, self.R)
+
+
+class JointUKF(_JointFilter):
+    """Joint hybrid UKF twin of :class:`JointEKF` (same construction and step API), with
+    sigma-point options alpha, beta, kappa; the core is a :class:`HybridUKF` whose discrete
+    process noise is Q dt."""
+
+    def __init__(self, *args, alpha: float = 1.0, beta: float = 2.0, kappa: float = 0.0, **kw):
+        self._ukf_opts = dict(alpha=alpha, beta=beta, kappa=kappa)
+        super().__init__(*args, **kw)
+
+    def _make_core(self, xa0, P0, Q):
+        return HybridUKF(self.model.f, Q, xa0, P0, steps=self.steps, method=self.method,
+                         **self._ukf_opts)
+
+    def _core_update(self, y):
+        return self.core.update(y, self.model.h, self.R)

@@ -1,0 +1,366 @@
+"""Hybrid EKF/UKF cores and the R-50 joint filter: defining equations, cross-checks, tracking.
+
+The truth in the closed-loop tests is the exact zero-order-hold discretisation of the linear
+model (expm), stabilised by an LQR designed on the nominal model (the autopilot is not under test
+here), with Van Loan discrete process noise and Gaussian measurement noise; every random number
+comes from a seeded numpy Generator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import expm, solve_continuous_are
+from scipy.stats import chi2
+
+from autopilot.estimation import (
+    DEFAULT_MEAS_SIGMA,
+    DEFAULT_STATE_NOISE,
+    MEAS_INDEX,
+    HybridEKF,
+    HybridUKF,
+    JointEKF,
+    JointUKF,
+)
+from autopilot.messages import Measurement, StateEstimate
+from sitl import model
+from sitl.model import ESTIMABLE, NU, NX
+
+DT = 0.02  # 50 Hz, the autopilot's rate
+P_HOVER = model.load("hover")
+
+
+# --------------------------------------------------------------------------------------------
+# Harness: exact discretisation, an LQR to hold hover, a probing signal
+
+
+def zoh(A, B, dt):
+    """Exact zero-order-hold (Ad, Bd)."""
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = expm(M * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+def van_loan(A, Qc, dt):
+    """(Phi, Qd): Phi = e^{A dt}, Qd = int_0^dt e^{A s} Qc e^{A^T s} ds."""
+    n = A.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n], M[:n, n:], M[n:, n:] = -A, Qc, A.T
+    E = expm(M * dt)
+    Phi = E[n:, n:].T
+    return Phi, Phi @ E[:n, n:]
+
+
+def lqr_hover():
+    A, B = model.system_matrices(P_HOVER)
+    Qw = np.diag([1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0, 1, 1.0])
+    Rw = 10.0 * np.eye(NU)
+    return np.linalg.solve(Rw, B.T @ solve_continuous_are(A, B, Qw, Rw))
+
+
+def probe_direction(K):
+    """Input direction that moves the trim forward speed by 1 ft/s (with the LQR K)."""
+    A, B = model.system_matrices(P_HOVER)
+    M = np.zeros((NX + NU, NX + NU))
+    M[:NX, :NX], M[:NX, NX:] = A, B
+    for j, i in enumerate((model.S.u, model.S.v, model.S.w, model.S.r)):
+        M[NX + j, i] = 1.0
+    rhs = np.zeros(NX + NU)
+    rhs[NX] = 1.0
+    s = np.linalg.solve(M, rhs)
+    return s[NX:] + K @ s[:NX]
+
+
+def fly(filt, rng, *, T, fault=None, t_fault=0.0, probe_ft_s=0.0, f_probe=0.25,
+        u_frozen=None, q_truth=DEFAULT_STATE_NOISE):
+    """Fly the truth for T s at 50 Hz with filt in the loop; returns t, theta history, NIS,
+    inputs, and the filter's last estimate.
+
+    fault: dict of parameter changes applied at t_fault. probe_ft_s: amplitude of the probing
+    signal, an input sinusoid along the direction that swings u by about that much (ft/s).
+    u_frozen: constant input, no feedback (the truth then runs open loop).
+    """
+    A0, B0 = model.system_matrices(P_HOVER)
+    Ad0, Bd0 = zoh(A0, B0, DT)
+    Adf, Bdf = zoh(*model.system_matrices(P_HOVER.replace(**(fault or {}))), DT)
+    _, Qd = van_loan(A0, np.diag(q_truth), DT)
+    Lq = np.linalg.cholesky(Qd + 1e-18 * np.eye(NX))
+    K = lqr_hover()
+    d = probe_direction(K)
+    x = np.zeros(NX)
+    n = int(round(T / DT))
+    ts, th, nis, us = np.zeros(n), [], np.zeros(n), np.zeros((n, NU))
+    est = None
+    for k in range(n):
+        t = k * DT
+        if u_frozen is not None:
+            u = np.asarray(u_frozen, dtype=float)
+        else:
+            u = -K @ x + probe_ft_s * np.sin(2 * np.pi * f_probe * t) * d
+        Ad, Bd = (Adf, Bdf) if (fault and t >= t_fault) else (Ad0, Bd0)
+        x = Ad @ x + Bd @ u + Lq @ rng.standard_normal(NX)
+        y = x[MEAS_INDEX] + DEFAULT_MEAS_SIGMA * rng.standard_normal(8)
+        est = filt.step(u, DT, y)
+        ts[k], nis[k], us[k] = t + DT, est.nis, u
+        th.append(est.theta)
+    return ts, np.array(th), nis, us, est
+
+
+# --------------------------------------------------------------------------------------------
+# Defining equations
+
+
+def test_analytic_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(1)
+    ekf = JointEKF(P_HOVER, ESTIMABLE)
+    xa = np.concatenate([rng.normal(0, 1, NX), P_HOVER.theta(ESTIMABLE) + rng.normal(0, 0.1, 5)])
+    u = rng.uniform(-0.5, 0.5, NU)
+    F = ekf.jacobian(xa, u)
+    eps = 1e-6
+    Ffd = np.column_stack([
+        (ekf.f(xa + eps * e, u) - ekf.f(xa - eps * e, u)) / (2 * eps) for e in np.eye(xa.size)
+    ])
+    np.testing.assert_allclose(F, Ffd, rtol=1e-7, atol=1e-7)
+    # the theta columns are nonzero here (the check is not vacuous)
+    assert np.all(np.abs(F[:NX, NX:]).sum(axis=0) > 0)
+    assert np.all(F[NX:] == 0.0)
+
+
+@pytest.mark.parametrize("method, order", [("rk4", 4), ("euler", 1)])
+def test_linear_predict_converges_to_exact_discretisation(method, order):
+    rng = np.random.default_rng(2)
+    n, m, dt = 4, 2, 0.5
+    A = rng.normal(0, 1, (n, n)) - 1.5 * np.eye(n)
+    B = rng.normal(0, 1, (n, m))
+    L = rng.normal(0, 0.5, (n, n))
+    Qc = L @ L.T
+    x0 = rng.normal(0, 1, n)
+    L0 = rng.normal(0, 1, (n, n))
+    P0 = L0 @ L0.T + np.eye(n)
+    u = rng.normal(0, 1, m)
+    Ad, Bd = zoh(A, B, dt)
+    Phi, Qd = van_loan(A, Qc, dt)
+    x_exact, P_exact = Ad @ x0 + Bd @ u, Phi @ P0 @ Phi.T + Qd
+    errs = []
+    for steps in (8, 16, 32, 64):
+        ekf = HybridEKF(lambda x, u: A @ x + B @ u, lambda x, u: A, Qc, x0, P0)
+        ekf.predict(u, dt, steps=steps, method=method)
+        errs.append(max(np.abs(ekf.x - x_exact).max(), np.abs(ekf.P - P_exact).max()))
+        np.testing.assert_array_equal(ekf.x_prior, ekf.x)
+    errs = np.array(errs)
+    ratios = errs[:-1] / errs[1:]
+    # halving the step divides the error by about 2^order
+    assert np.all(ratios > 0.7 * 2**order), (errs, ratios)
+    if method == "rk4":
+        assert errs[-1] < 1e-7, errs
+
+
+def test_ekf_and_ukf_agree_after_one_prediction():
+    rng = np.random.default_rng(3)
+    names = ESTIMABLE
+    x0 = rng.normal(0, 0.5, NX)
+    theta0 = P_HOVER.theta(names) * (1 + 0.05 * rng.standard_normal(5))
+    kw = dict(theta0=theta0, x0=x0)
+    ekf = JointEKF(P_HOVER, names, **kw)
+    ukf = JointUKF(P_HOVER, names, **kw)
+    Lp = 0.05 * rng.standard_normal((18, 18))
+    P0 = ekf.P + Lp @ Lp.T * np.diag(ekf.P).max() * 1e-2
+    ekf.reset(P0=P0)
+    ukf.reset(P0=P0)
+    np.testing.assert_array_equal(ekf.P, ukf.P)
+    u = rng.uniform(-0.2, 0.2, NU)
+    ekf.predict(u, DT)
+    ukf.predict(u, DT)
+    scale = np.sqrt(np.diag(ekf.P))
+    # means agree to a small fraction of a standard deviation (the gap is the UKF's second-order
+    # term: f is bilinear in (x, theta), so its mean picks up dA_i P[x, theta_i] dt)
+    assert np.max(np.abs(ekf.x - ukf.x) / scale) < 5e-3
+    # covariances agree once normalised by the standard deviations (correlation scale); the
+    # remaining gap is the UKF's Q dt against the EKF's integrated Q, O(|F| dt) of Q dt
+    Pn_e = ekf.P / np.outer(scale, scale)
+    Pn_u = ukf.P / np.outer(scale, scale)
+    assert np.max(np.abs(Pn_e - Pn_u)) < 2e-2
+    # without process noise the two agree far more tightly
+    ekf.reset(P0=P0)
+    ukf.reset(P0=P0)
+    ekf.core.Q[:] = 0.0
+    ukf.core.Q[:] = 0.0
+    ekf.predict(u, DT)
+    ukf.predict(u, DT)
+    assert np.max(np.abs(ekf.P - ukf.P) / np.outer(scale, scale)) < 1e-3
+
+
+def test_joseph_update_keeps_P_symmetric_positive_definite():
+    rng = np.random.default_rng(4)
+    n = 6
+    ekf = HybridEKF(lambda x, u: -x, lambda x, u: -np.eye(n), 1e-3 * np.eye(n),
+                    np.zeros(n), np.diag(10.0 ** rng.uniform(-4, 4, n)))
+    for _ in range(500):
+        m = int(rng.integers(1, 4))
+        H = rng.normal(0, 1, (m, n)) * 10.0 ** rng.uniform(-3, 3, (m, 1))
+        R = np.diag(10.0 ** rng.uniform(-8, 0, m))
+        z = rng.normal(0, 1, m)
+        ekf.update(z, None, H, R)
+        assert np.array_equal(ekf.P, ekf.P.T)
+        np.linalg.cholesky(ekf.P)  # raises if not positive definite
+        assert np.isfinite(ekf.nis) and ekf.nis >= 0
+        if rng.random() < 0.2:
+            ekf.predict(None, 0.1)
+    # and on a well-conditioned update the Joseph form equals the textbook (I - KH) P
+    P = ekf.P.copy()
+    H = rng.normal(0, 1, (2, n))
+    R = np.eye(2)
+    ekf.update(np.zeros(2), None, H, R)
+    K = P @ H.T @ np.linalg.solve(H @ P @ H.T + R, np.eye(2))
+    np.testing.assert_allclose(ekf.P, (np.eye(n) - K @ H) @ P, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(ekf.K, K, rtol=1e-8, atol=1e-12)
+
+
+def test_nis_averages_the_measurement_dimension_on_a_consistent_run():
+    """Truth noise = filter noise, parameters constant: NIS ~ chi-square with 8 dof."""
+    rng = np.random.default_rng(5)
+    ekf = JointEKF(P_HOVER, ("Xu",), q_theta={"Xu": 1e-8}, P0_theta={"Xu": 1e-8},
+                   P0_x=np.full(NX, 1e-8))
+    _, _, nis, _, _ = fly(ekf, rng, T=40.0, probe_ft_s=1.0)
+    nis = nis[250:]  # after the initial transient
+    lo, hi = chi2.ppf([0.001, 0.999], df=8 * nis.size) / nis.size
+    # loose band: twice the 99.8 % interval of the mean of independent chi-square(8) samples
+    assert 8 - 2 * (8 - lo) < nis.mean() < 8 + 2 * (hi - 8), nis.mean()
+
+
+# --------------------------------------------------------------------------------------------
+# The joint filter on the R-50
+
+
+def test_joint_ekf_tracks_an_xu_step_with_probing():
+    """Xu -0.0505 -> 1.0 at t = 2 s, hover, probing of 1 ft/s: 80 % within 3 s, then within 0.1."""
+    rng = np.random.default_rng(6)
+    ekf = JointEKF(P_HOVER, ("Xu",))
+    ts, th, _, us, est = fly(ekf, rng, T=14.0, fault={"Xu": 1.0}, t_fault=2.0, probe_ft_s=1.0)
+    xu = th[:, 0]
+    assert np.max(np.abs(us)) < 0.25  # the probing is small
+    assert np.all(np.abs(xu[ts < 2.0] + 0.0505) < 0.3)  # no false move before the fault
+    reached = ts[(ts > 2.0) & (xu > -0.0505 + 0.8 * 1.0505)]
+    assert reached.size and reached[0] - 2.0 < 3.0, reached[:1]
+    assert abs(xu[ts > 7.0].mean() - 1.0) < 0.1
+    assert np.all(np.abs(xu[ts > 7.0] - 1.0) < 0.4)
+    assert isinstance(est, StateEstimate) and est.theta_names == ("Xu",)
+    assert est.theta_std[0] < 0.2
+
+
+def test_joint_ekf_without_probing_does_not_find_xu_in_hover():
+    """The identifiability note: held at hover without probing, u hardly moves and Xu with it."""
+    rng = np.random.default_rng(6)
+    ekf = JointEKF(P_HOVER, ("Xu",))
+    ts, th, _, _, _ = fly(ekf, rng, T=10.0, fault={"Xu": 1.0}, t_fault=2.0, probe_ft_s=0.0)
+    assert th[ts > 5.0, 0].mean() < 0.8
+
+
+def test_joint_ukf_tracks_an_xu_step_with_probing():
+    rng = np.random.default_rng(6)
+    ukf = JointUKF(P_HOVER, ("Xu",))
+    ts, th, nis, _, est = fly(ukf, rng, T=10.0, fault={"Xu": 1.0}, t_fault=2.0, probe_ft_s=1.0)
+    assert abs(th[ts > 7.0, 0].mean() - 1.0) < 0.15
+    assert np.isfinite(nis).all()
+    np.linalg.cholesky(est.P)
+
+
+def test_estimate_is_kept_inside_bounds():
+    rng = np.random.default_rng(7)
+    ekf = JointEKF(P_HOVER, ("Xu",), bounds={"Xu": (-1.0, 0.5)})
+    ts, th, _, _, est = fly(ekf, rng, T=8.0, fault={"Xu": 1.0}, t_fault=1.0, probe_ft_s=1.0)
+    assert th.max() <= 0.5 and th.min() >= -1.0
+    assert np.any(th[:, 0] == 0.5)  # it did hit the bound (the truth is outside)
+    np.linalg.cholesky(est.P)
+    # default bounds hold too, however absurd the data
+    ekf = JointEKF(P_HOVER, ESTIMABLE)
+    for _ in range(50):
+        ekf.step(np.full(NU, 0.5), DT, np.full(8, 1e4))
+    lo = np.array([ekf.lo, ekf.hi])
+    assert np.all(ekf.theta >= lo[0]) and np.all(ekf.theta <= lo[1])
+    np.linalg.cholesky(ekf.P)
+
+
+def test_frozen_input_does_not_make_zcol_ncol_wander():
+    """No excitation (constant inputs, open loop, 15 s): Zcol and Ncol stay within 5 % with
+    the default tuning, and wander several times more with 1000x their process noise."""
+    names = ESTIMABLE
+    nominal = P_HOVER.theta(names)
+    iz, inc = names.index("Zcol"), names.index("Ncol")
+    u0 = [0.02, 0.02, 0.02, 0.05]
+    dev = {}
+    for scale in (1.0, 1e3):
+        ekf = JointEKF(P_HOVER, names)
+        q = ekf.theta_noise()
+        ekf.set_theta_noise(Zcol=q["Zcol"] * scale, Ncol=q["Ncol"] * scale)
+        _, th, _, _, _ = fly(ekf, np.random.default_rng(8), T=15.0, u_frozen=u0)
+        rel = np.abs(th / nominal - 1.0).max(axis=0)
+        dev[scale] = rel[[iz, inc]]
+    assert np.all(dev[1.0] < 0.05), dev
+    assert np.all(dev[1e3] > 2 * dev[1.0]), dev
+
+
+# --------------------------------------------------------------------------------------------
+# API: tuning in flight, inflation, reset, measurement types, shape errors
+
+
+def test_tuning_changes_in_flight_and_inflation_keeps_correlations():
+    ekf = JointEKF(P_HOVER, ("Xu", "Ac"))
+    core = ekf.core
+    ekf.set_theta_noise(Xu=0.5)
+    ekf.set_theta_noise({"Ac": 0.2})
+    assert ekf.core is core and ekf.theta_noise() == {"Xu": 0.5, "Ac": 0.2}
+    ekf.set_measurement_noise(np.full(8, 0.5))
+    ekf.set_state_noise(0.02)
+    rng = np.random.default_rng(9)
+    fly(ekf, rng, T=1.0, probe_ft_s=1.0)
+    P = ekf.P.copy()
+    i = ekf.idx["Xu"]
+    ekf.inflate_theta("Xu", 100.0)
+    assert np.isclose(ekf.P[i, i], 100.0 * P[i, i])
+    corr = lambda M: M / np.sqrt(np.outer(np.diag(M), np.diag(M)))  # noqa: E731
+    np.testing.assert_allclose(corr(ekf.P), corr(P), atol=1e-12)
+    np.linalg.cholesky(ekf.P)
+    ukf = JointUKF(P_HOVER, ("Xu",))
+    ukf.inflate_theta(["Xu"], 4.0)
+    assert np.isclose(ukf.P[NX, NX], 4.0 * ekf._P0[NX, NX])
+    ekf.reset()
+    np.testing.assert_array_equal(ekf.P, ekf._P0)
+    assert ekf.theta_noise()["Xu"] == 0.5  # tuning survives a reset
+
+
+def test_step_accepts_a_measurement_and_returns_state_estimate():
+    ekf = JointEKF(P_HOVER, ("Xu", "Zcol"))
+    meas = Measurement(t_s=0.02, vel_body_fps=np.zeros(3), rates_radps=np.zeros(3),
+                       euler_rad=np.zeros(3), pos_ned_m=np.zeros(3))
+    est = ekf.step(np.zeros(NU), DT, meas)
+    assert est.t_s == 0.02 and est.x.shape == (NX,) and est.P.shape == (15, 15)
+    assert est.innovation.shape == (8,) and np.isfinite(est.nis)
+    ukf = JointUKF(P_HOVER, ("Xu", "Zcol"))
+    est_u = ukf.step(np.zeros(NU), DT, meas)
+    np.testing.assert_allclose(est_u.x, est.x, atol=1e-6)
+    assert ekf.step(np.zeros(NU), DT, None).t_s == pytest.approx(0.04)
+
+
+def test_shape_errors_name_the_matrix():
+    n = 3
+    with pytest.raises(ValueError, match=r"Q must have shape \(3, 3\), got \(2, 2\)"):
+        HybridEKF(lambda x, u: x, lambda x, u: np.eye(n), np.eye(2), np.zeros(n), np.eye(n))
+    with pytest.raises(ValueError, match="P0"):
+        HybridUKF(lambda x, u: x, np.eye(n), np.zeros(n), np.eye(4))
+    ekf = HybridEKF(lambda x, u: x, lambda x, u: np.eye(n), np.eye(n), np.zeros(n), np.eye(n))
+    with pytest.raises(ValueError, match=r"H must have shape \(2, 3\)"):
+        ekf.update(np.zeros(2), None, np.eye(3), np.eye(2))
+    with pytest.raises(ValueError, match=r"R must have shape \(2, 2\)"):
+        ekf.update(np.zeros(2), None, np.eye(2, 3), np.eye(3))
+    j = JointEKF(P_HOVER, ("Xu",))
+    with pytest.raises(ValueError, match=r"y must have shape \(8,\)"):
+        j.update(np.zeros(6))
+    with pytest.raises(ValueError, match=r"u must have shape \(4,\)"):
+        j.predict(np.zeros(3), DT)
+    with pytest.raises(ValueError, match="R"):
+        JointUKF(P_HOVER, ("Xu",), R=np.eye(6))
+    with pytest.raises(ValueError, match="theta_names"):
+        JointEKF(P_HOVER, ("Xu", "Zw"))
