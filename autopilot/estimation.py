@@ -29,13 +29,14 @@ Two layers:
 
 Default tuning (all in the model's units: ft, s, rad; Q entries are spectral densities, unit^2/s)
 ----------------------------------------------------------------------------------------------
-Measurement noise R = diag(sigma^2), the navigation solution the plant is assumed to report:
+Measurement noise R = diag(sigma^2), the plant's default navigation noise (SIM_NSE_U ... THE,
+"a good GNSS/INS solution"), converted to model units:
 
-    u v w    sigma = 0.3 ft/s   (about 0.1 m/s, an INS/GPS velocity)
-    p q r    sigma = 0.02 rad/s (about 1.1 deg/s, a MEMS gyro after filtering)
-    phi th   sigma = 0.01 rad   (about 0.6 deg, an AHRS attitude)
+    u v w    sigma = 0.164 ft/s  (0.05 m/s)
+    p q r    sigma = 0.005 rad/s (0.3 deg/s)
+    phi th   sigma = 0.002 rad   (0.11 deg)
 
-Set R from the plant's SIM_ noise parameters when they differ (``set_measurement_noise``). The
+Set R from the plant's SIM_NSE_ parameters when they are changed (``set_measurement_noise``). The
 dissertation's R = diag(100, 100, 100, 3e-2, 3e-2, 3e-2) (chapter 3, eq. 39) is a far noisier
 plant; it works too, the parameters just converge more slowly.
 
@@ -96,6 +97,7 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from autopilot.messages import Measurement, StateEstimate
 from sitl import model
 from sitl.model import ESTIMABLE, NU, NX, R50Params, S
+from sitl.units import M_TO_FT
 
 Method = Literal["rk4", "euler"]
 Vector = np.ndarray
@@ -106,7 +108,9 @@ MEAS_STATES: tuple[str, ...] = ("u", "v", "w", "p", "q", "r", "phi", "theta")
 MEAS_INDEX = np.array([getattr(S, n) for n in MEAS_STATES])
 NZ = len(MEAS_STATES)
 
-DEFAULT_MEAS_SIGMA = np.array([0.3, 0.3, 0.3, 0.02, 0.02, 0.02, 0.01, 0.01])
+# The plant's default navigation noise (sitl SIM_NSE_U.. SIM_NSE_THE: 0.05 m/s, 0.005 rad/s,
+# 0.002 rad), in model units.
+DEFAULT_MEAS_SIGMA = np.array([0.05 * M_TO_FT] * 3 + [0.005] * 3 + [0.002] * 2)
 DEFAULT_STATE_NOISE = np.array(
     # u     v     w     p     q     r     a     b     c     d     rfb   phi   theta
     [0.01, 0.01, 0.01, 1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-7, 1e-7]
