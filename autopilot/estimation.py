@@ -59,18 +59,19 @@ when the data say nothing):
 Why (measured in tests/test_estimation.py and bench/bench_estimation.py, 50 Hz, hover, an LQR
 holding the helicopter):
 
-* Xu is seen only through u' = Xu u, i.e. when u moves. Held at hover with no probing it is
-  not found at all in 25 s (u stays within about 0.1 ft/s); with a small probing signal on the
-  inputs (|du| < 0.2, u swinging about 1 ft/s) a step -0.0505 -> 1.0 reaches 80 % in about 1.5-2 s
-  and then sits within about 0.1 of the truth. Larger q is faster but noisier (q = 0.1: about
-  1.4 s, 0.13 rms; q = 0.01: about 2.1 s, 0.065 rms); 0.03 is the compromise.
+* Xu is seen only through u' = Xu u, i.e. when u moves. Held at hover with no probing (u within
+  about 0.1 ft/s) it is found late or not at all: of four seeded 25 s runs, two at about 10 s,
+  two never. With a small probing signal on the inputs (|du| < 0.2, u swinging about 1 ft/s) a
+  step -0.0505 -> 1.0 reaches 80 % in 1.4-1.7 s and then sits within about 0.1 rms of the truth.
+  Larger q is faster but noisier (q = 0.1: 1.2-1.4 s, 0.10-0.15 rms; q = 0.01: 1.6-2.1 s,
+  0.05-0.07 rms); 0.03 is the compromise.
 * Ac multiplies the stabilizer-bar state c, which moves little without cyclic activity: it is
   barely moved without probing, whatever q is. Its q follows the size of its fault.
 * Zcol and Ncol multiply the collective, nearly constant at hover: their columns of F are then
   constant and nearly collinear with the state noise, and a large q lets them drift with the
-  noise. With the collective frozen for 15 s (all five estimated) the default keeps both within
-  about 2-4 % of nominal; q 1000 times larger lets them wander 20 %, 10^4 times 40-50 % (and
-  the wrong sign is then one bad manoeuvre away). They are followed when the collective moves;
+  noise. With the inputs frozen for 15 s (open loop, all five estimated) the default keeps both
+  within 1-4 % of nominal; q 1000 times larger lets them wander 11-19 %, 10^4 times about 40-50 %
+  (and the wrong sign is then one bad manoeuvre away). They are followed when the collective moves;
   a fault monitor that sees a loss of effectiveness opens them up (:meth:`JointEKF.inflate_theta`
   or :meth:`JointEKF.set_theta_noise`). All the tuning can be changed in flight.
 
