@@ -70,7 +70,7 @@ holding the helicopter):
 * Zcol and Ncol multiply the collective, nearly constant at hover: their columns of F are then
   constant and nearly collinear with the state noise, and a large q lets them drift with the
   noise. With the inputs frozen for 15 s (open loop, all five estimated) the default keeps both
-  within 1-4 % of nominal; q 1000 times larger lets them wander 11-19 %, 10^4 times about 40-50 %
+  within 1-4 % of nominal; q 1000 times larger lets them wander 11-19 %, 10^4 times 30-43 %
   (and the wrong sign is then one bad manoeuvre away). They are followed when the collective moves;
   a fault monitor that sees a loss of effectiveness opens them up (:meth:`JointEKF.inflate_theta`
   or :meth:`JointEKF.set_theta_noise`). All the tuning can be changed in flight.
