@@ -228,3 +228,22 @@ def nominal(condition: Condition = "hover") -> tuple[np.ndarray, np.ndarray]:
 def provenance(condition: Condition = "hover") -> Mapping[str, str]:
     """Provenance code (D, D*, S, R, P, physics) of every derivative for a condition."""
     return {row.name: getattr(row, f"prov_{condition}") for row in table()}
+
+
+TRACKED_OUTPUTS: tuple[int, ...] = (S.u, S.v, S.w, S.r)
+
+
+def trim(p: R50Params, u_fps: float = 0.0, v_fps: float = 0.0, w_fps: float = 0.0,
+         r_radps: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The steady state (x_ss, u_ss) with body velocities (u, v, w) and yaw rate r.
+
+    Solves A x + B u = 0, C x = [u v w r] (17 equations, 17 unknowns): the trim the plant can
+    start from and the steady-state target an offset-free controller aims at.
+    """
+    A, B = system_matrices(p)
+    C = np.zeros((len(TRACKED_OUTPUTS), NX))
+    C[range(len(TRACKED_OUTPUTS)), TRACKED_OUTPUTS] = 1.0
+    K = np.block([[A, B], [C, np.zeros((C.shape[0], NU))]])
+    rhs = np.concatenate([np.zeros(NX), [u_fps, v_fps, w_fps, r_radps]])
+    z = np.linalg.solve(K, rhs)
+    return z[:NX], z[NX:]

@@ -41,6 +41,7 @@ from sitl.wind import Wind, WindConfig
 
 # Extended input: [d_lat d_lon d_ped d_col | rotor_off | wind_u wind_v wind_w (ft/s, body)]
 _NE = NU + 1 + 3
+MAX_STRETCH = 50  # physics steps integrated by one matrix product (bounds the matrix size)
 MAX_SPEED_FPS = 200.0  # beyond this the linear model means nothing: a divergence
 EARTH_RADIUS_M = 6_378_137.0
 
@@ -80,6 +81,16 @@ class InitialCondition:
         x = np.zeros(NX)
         x[S.u:S.w + 1] = uvw_fps
         x[S.p:S.r + 1] = pqr_radps
+        return InitialCondition(alt_m=alt_m, psi_rad=psi_rad, x=tuple(x))
+
+    @staticmethod
+    def trimmed(p: R50Params, alt_m: float, uvw_fps=(0.0, 0.0, 0.0), r_radps: float = 0.0,
+                psi_rad: float = 0.0) -> InitialCondition:
+        """Airborne in the steady state of the given body velocities and yaw rate.
+
+        Hold ``sitl.model.trim(p, ...)[1]`` on the inputs and the vehicle stays in it.
+        """
+        x, _ = model.trim(p, *uvw_fps, r_radps)
         return InitialCondition(alt_m=alt_m, psi_rad=psi_rad, x=tuple(x))
 
 
@@ -254,6 +265,8 @@ class Plant:
                 nb = -(-nb // step) * step  # round up to the physics grid
                 stop = min(stop, max(nb, t + step))
             n_full, rem = divmod(stop - t, step)
+            if n_full > MAX_STRETCH:
+                n_full, rem = MAX_STRETCH, 0
             if self.s.on_ground:
                 self._ground_steps(n_full + (1 if rem else 0), step, stop)
                 continue

@@ -74,13 +74,15 @@ def _clip_int(x: float, lo: int, hi: int) -> int:
     return int(max(lo, min(hi, round(x))))
 
 
-def initial_condition(store: ParamStore) -> InitialCondition:
+def initial_condition(store: ParamStore, condition: model.Condition) -> InitialCondition:
     alt = store["SIM_IC_ALT"]
     psi = math.radians(store["SIM_IC_PSI"])
     if alt <= 0.0:
         return InitialCondition(psi_rad=psi)
     uvw = [store[f"SIM_IC_{c}"] * M_TO_FT for c in "UVW"]
     pqr = [store[f"SIM_IC_{c}"] for c in "PQR"]
+    if store["SIM_IC_TRIM"]:
+        return InitialCondition.trimmed(model.load(condition), alt, uvw, pqr[2], psi)
     return InitialCondition.airborne(alt, uvw, pqr, psi)
 
 
@@ -124,7 +126,7 @@ class PlantServer:
         self.plant = Plant(
             params=model.load(self.condition),
             config=sim_params.plant_config(st),
-            initial=initial_condition(st),
+            initial=initial_condition(st, self.condition),
             faults=faults,
             wind=sim_params.wind_config(st),
             rng=wind_rng,
