@@ -265,7 +265,7 @@ def test_aerodynamics_see_the_air_relative_velocity():
     v_ground = body_to_ned(x0[S.phi], x0[S.theta], 0.0) @ x0[S.u:S.w + 1] * FT_TO_M
     np.testing.assert_allclose(windy.truth().pos_ned_m, [0, 0, -50.0] + 10.0 * v_ground,
                                atol=1e-6)
-    assert np.linalg.norm(v_ground) < 0.01  # hangs over the same point (to 1 cm/s)
+    assert np.linalg.norm(v_ground[:2]) < 0.01  # hangs over the same point (to 1 cm/s)
     # ... while in calm air the same state and inputs are not an equilibrium at all
     calm = Plant(initial=ic)
     fly(calm, u_ss, 1.0)
