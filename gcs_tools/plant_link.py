@@ -110,6 +110,14 @@ class PlantLink:
                 self.last = NavState.from_msg(m)
                 return self.last
 
+    def wait_statustext(self, substring: str, timeout_s: float | None = None) -> str:
+        """The first STATUSTEXT (already seen or arriving) containing substring."""
+        while True:
+            for t in self.statustexts:
+                if substring in t:
+                    return t
+            self._recv({"STATUSTEXT"}, timeout_s)
+
     # -- parameters (addressed to the plant component) -----------------------------------
     def param_set(self, name: str, value: float) -> float:
         """PARAM_SET and wait for the PARAM_VALUE answer; returns the value the plant holds."""
