@@ -85,9 +85,25 @@ are accepted (the latter meets 10x the tolerances; the first move is clipped to 
 bounds anyway, and a late-but-nearly-optimal move beats a stale plan); pass
 ``accept_inaccurate=False`` to treat it as a failure. Any other status (max iterations, time
 limit, infeasible, non-finite solution) applies the previous plan shifted by one more step (held at
-its end; ``u_prev`` when there is no plan yet) and counts a consecutive failure; after
+its end; when there is no plan yet, the terminal cost's LQR law :meth:`AdaptiveMPC.lqr_move`,
+which stabilises the current model) and counts a consecutive failure; after
 ``max_failures`` consecutive failures the result carries ``handover=True`` so the vehicle can hand
 over to the baseline controller (:mod:`autopilot.baseline`). A success resets the count.
+
+Solver settings and cost
+------------------------
+OSQP runs with warm starting, no polishing, ``check_termination=5``, ``eps_abs = eps_rel = 1e-3``
+and **no Ruiz scaling** (``scaling=0``): with scaling on, every ``Px``/``Ax`` update re-scales the
+problem and the warm start stops matching (pushing identical matrices every cycle raised the mean
+iteration count from 13 to 79). Measured by bench/bench_mpc.py on a loaded 2-core machine, Hp = 25,
+a new model every cycle: update_model + solve median 2.7 ms (SciPy DARE) / 1.7 ms (doubling),
+p99 6 / 4 ms; bare OSQP solve median 0.26 ms, p99 1.3 ms, at most 60 iterations. The DARE
+dominates. Run the autopilot with ``OPENBLAS_NUM_THREADS=1``: on these small matrices a
+multithreaded BLAS under load made the DARE six times slower.
+
+Known limit: a tight input-rate bound (``du_max`` <= 0.03 per step) with Hp = 25 can diverge on
+the unstable hover model, because the Riccati tail ignores the rate bound; ``hp=50`` holds
+``du_max=0.02`` (tests/test_mpc.py).
 
 Default weights (inputs normalised, velocities in ft/s, yaw rate in rad/s)
 -------------------------------------------------------------------------
@@ -354,6 +370,11 @@ class AdaptiveMPC:
             verbose=False,
             check_termination=5,
             adaptive_rho_interval=25,
+            # No Ruiz scaling: with it, every Px/Ax update re-scales the problem and the warm
+            # start no longer matches (pushing *identical* matrices every cycle took the mean
+            # iteration count from 13 to 79 and 17 % of solves past 200 iterations); without it,
+            # model updates cost the warm start nothing (bench/bench_mpc.py).
+            scaling=0,
         )
         self._cache: OrderedDict[tuple, ModelData] = OrderedDict()
         self._cache_size = int(model_cache_size)
@@ -619,6 +640,7 @@ class AdaptiveMPC:
         q, lo, hi = self._vectors(x, u_prev, r)
         self.prob.update(q=q, l=lo, u=hi)
         res = self.prob.solve(raise_error=False)
+        self.last_info = res.info  # OSQP's info of the last solve (solve_time, update_time, ...)
         status_val = res.info.status_val
         ok = status_val in _ACCEPTED or (self.accept_inaccurate and status_val == _INACCURATE)
         z = np.array(res.x, copy=True) if ok else None

@@ -172,9 +172,9 @@ def test_oracle_mpc_recovers_xu_fault_of_3_at_low_speed(hover, how):
     # Given the Xu = +3 fault (a real mode near +3 rad/s) at 1 ft/s, and the MPC knowing it
     faulted = hover.replace(Xu=3.0)
     if how == "constructed":
-        ctrl = AdaptiveMPC(faulted)
+        ctrl = AdaptiveMPC(faulted, time_limit_s=1.0)
     else:
-        ctrl = AdaptiveMPC(hover)
+        ctrl = AdaptiveMPC(hover, time_limit_s=1.0)
         ctrl.solve(np.zeros(NX), np.zeros(NU), np.zeros(4))
         ctrl.update_model(faulted)
     x0 = np.zeros(NX)
@@ -222,7 +222,7 @@ def test_failed_solves_use_the_shifted_plan_then_ask_for_handover(hover):
     for k, res in enumerate(results):
         assert res.status not in ("solved", "solved inaccurate")
         assert res.from_fallback
-        np.testing.assert_allclose(res.u, plan[k + 1])
+        np.testing.assert_allclose(res.u, np.clip(plan[k + 1], -1.0, 1.0))
         assert res.consecutive_failures == k + 1
     assert [res.handover for res in results] == [False, False, True, True]
     # and a successful solve clears it
