@@ -56,7 +56,7 @@ when the data say nothing):
     Zcol  s = 0.87  (about 2 % of nominal -45.8)     q = 0.025    [ft/s^2]^2/s
     Ncol  s = 0.055 (about 2 % of nominal 3.0)       q = 1e-4     [rad/s^2]^2/s
 
-Why (measured in tests/test_estimation.py and bench/bench_estimation.py, 50 Hz, hover, an LQR
+Why (measured in tests/test_estimation.py and tests/bench/bench_estimation.py, 50 Hz, hover, an LQR
 holding the helicopter):
 
 * Xu is seen only through u' = Xu u, i.e. when u moves. Held at hover with no probing (u within

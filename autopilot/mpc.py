@@ -95,8 +95,8 @@ Solver settings and cost
 OSQP runs with warm starting, no polishing, ``check_termination=5``, ``eps_abs = eps_rel = 1e-3``
 and **no Ruiz scaling** (``scaling=0``): with scaling on, every ``Px``/``Ax`` update re-scales the
 problem and the warm start stops matching (pushing identical matrices every cycle raised the mean
-iteration count from 13 to 79). Measured by bench/bench_mpc.py on a loaded 2-core machine, Hp = 25,
-a new model every cycle: update_model + solve median 2.7 ms (SciPy DARE) / 1.7 ms (doubling),
+iteration count from 13 to 79). Measured by tests/bench/bench_mpc.py on a loaded 2-core machine, Hp
+= 25, a new model every cycle: update_model + solve median 2.7 ms (SciPy DARE) / 1.7 ms (doubling),
 p99 6 / 4 ms; bare OSQP solve median 0.26 ms, p99 1.3 ms, at most 60 iterations. The DARE
 dominates. Run the autopilot with ``OPENBLAS_NUM_THREADS=1``: on these small matrices a
 multithreaded BLAS under load made the DARE six times slower.

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import os
+
+# Small matrices: multithreaded BLAS only costs on a shared 2-core machine (also for children).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import pytest
 

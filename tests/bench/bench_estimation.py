@@ -1,6 +1,6 @@
 """Per-step cost of the R-50 joint filters at 50 Hz (prints numbers; asserts nothing).
 
-    python bench/bench_estimation.py [--steps N]
+    python tests/bench/bench_estimation.py [--steps N]
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Benchmark of the adaptive MPC cycle: update_model + solve, and the bare OSQP solve.
 
-    python bench/bench_mpc.py [--cycles 1500] [--hp 25]
+    python tests/bench/bench_mpc.py [--cycles 1500] [--hp 25]
 
 Closed loop on the exact-ZOH nominal hover model: a 10 ft/s forward step, a 5 ft/s sideways step,
 then hover. Every cycle the controller gets a new parameter estimate (Xu, Zcol drifting slowly, as
