@@ -1,0 +1,575 @@
+"""Guidance: the mission (inertial, NED metres) into body-frame velocity and yaw-rate setpoints.
+
+Pure core: ``Guidance.update(t_s, pos_ned_m, vel_ned_mps, euler_rad, landed)`` returns the
+:class:`~autopilot.messages.Setpoint` the MPC tracks (ft/s, rad/s) and a :class:`GuidanceStatus`
+(for MISSION_CURRENT, MISSION_ITEM_REACHED, NAV_CONTROLLER_OUTPUT and the logs). No clock: time is
+the ``t_s`` argument, used only for hold timers.
+
+The velocity command is built in NED (m/s), limited, then rotated into the body with the current
+attitude, Castillo's eq. 43 (T_i^b = ``body_to_ned(phi, theta, psi).T``), and converted to the
+model's ft/s with :mod:`sitl.units`.
+
+State machine (``phase``)::
+
+    idle --start()--> takeoff --> waypoint (hold) --> ... --> land --landed--> done
+                               \\-> rtl_climb -> rtl_return -> land (an RTL item or rtl())
+    any airborne phase --hold()--> loiter --start()--> back to the current item
+    any airborne phase --rtl()--> rtl_climb ...; --land()--> land (where it is)
+
+- takeoff: a vertical climb where the vehicle is to the item's altitude (ArduCopter ignores the
+  takeoff item's latitude and longitude too); done within ``takeoff_tol_m``.
+- waypoint: path following along the leg from the previous target to this one: along-track speed
+  plus a cross-track correction towards the line with gain v / ``lookahead_m`` (an L1-style
+  look-ahead: at a cross-track error of one look-ahead the command points 45 degrees into the
+  line). A waypoint is passed, without stopping, within its acceptance radius or once the
+  along-track progress passes it; the vehicle slows (sqrt profile at ``accel_mps2``) only before a
+  stop: the final waypoint, one with a hold time, one followed by land or takeoff, or a corner
+  sharper than ``corner_stop_deg`` (and partially for corners between ``corner_free_deg`` and
+  that). A densely sampled circle is therefore flown at cruise speed.
+- land: fly to above the landing point (if it has one), then descend at ``land_speed_mps``
+  (``land_speed_low_mps`` below ``land_low_alt_m``) until the estimator says landed.
+- rtl: climb to max(current height, ``rtl_alt_m``), fly to above home, land.
+- loiter: hold the position where it began.
+
+Speed limits: horizontal <= the cruise speed (``cruise_speed_mps``, DO_CHANGE_SPEED,
+:meth:`Guidance.set_speed`), climb <= ``climb_speed_mps``, descent <= ``descent_speed_mps``. The
+path-following command is scaled as a whole (its direction kept) to meet them.
+
+Heading: this helicopter flies the mission with body velocities at a constant heading -- the
+heading it had when the mission started -- like the dissertation's double circle, flown with u and
+v while psi is held. An item's yaw (param4, finite) replaces the held heading from that item on.
+``yaw_mode="path"`` instead points the nose along the horizontal path velocity. The yaw-rate
+setpoint is a saturated proportional law on the wrapped heading error:
+r = clip(yaw_gain * wrap(psi_ref - psi), -yaw_rate_max, yaw_rate_max).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from autopilot.messages import Setpoint
+from autopilot.mission import SPEED_CLIMB, SPEED_DESCENT, SPEED_HORIZONTAL, Mission, Waypoint
+from sitl.plant import body_to_ned
+from sitl.units import M_TO_FT
+
+MissionState = Literal["idle", "active", "paused", "complete"]
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """Tuning (the WPNAV_ parameters), SI units."""
+
+    cruise_speed_mps: float = 2.0  # WPNAV_SPEED: horizontal speed limit
+    climb_speed_mps: float = 1.0  # WPNAV_SPEED_UP
+    descent_speed_mps: float = 1.0  # WPNAV_SPEED_DN
+    max_speed_mps: float = 10.0  # set_speed / DO_CHANGE_SPEED refuse more
+    accept_radius_m: float = 1.0  # WPNAV_RADIUS: default acceptance radius
+    accel_mps2: float = 0.5  # WPNAV_ACCEL: horizontal deceleration before a stop
+    accel_z_mps2: float = 0.5  # vertical deceleration before a stop
+    pos_gain: float = 1.0  # 1/s: position-hold and final-approach gain
+    lookahead_m: float = 3.0  # cross-track gain = max(v, min_xtrack_speed) / lookahead
+    min_xtrack_speed_mps: float = 0.5
+    corner_free_deg: float = 30.0  # turns up to this are flown at full speed
+    corner_stop_deg: float = 90.0  # turns from this on stop at the waypoint
+    takeoff_tol_m: float = 0.2  # takeoff complete within this of the altitude
+    land_speed_mps: float = 0.5  # LAND_SPEED_HIGH
+    land_speed_low_mps: float = 0.3  # LAND_SPEED below land_low_alt_m
+    land_low_alt_m: float = 2.0
+    rtl_alt_m: float = 10.0  # RTL_ALT: minimum return height above home
+    yaw_gain: float = 1.0  # 1/s
+    yaw_rate_max_radps: float = 0.5
+    yaw_mode: Literal["hold", "path"] = "hold"
+
+
+@dataclass(frozen=True)
+class GuidanceStatus:
+    """What guidance is doing, for telemetry (MISSION_CURRENT, MISSION_ITEM_REACHED, ...)."""
+
+    t_s: float
+    seq: int  # current mission item (MISSION_CURRENT.seq); 0 without a mission
+    phase: str  # idle takeoff waypoint hold loiter land rtl_climb rtl_return done
+    mission_state: MissionState  # MISSION_CURRENT.mission_state: not started/active/paused/done
+    target_ned_m: np.ndarray  # (3,) current target position, m, NED from home
+    wp_dist_m: float  # distance to the target, m (3-D)
+    xtrack_m: float  # distance from the leg being followed, m (0 when not following a leg)
+    reached: tuple[int, ...] = ()  # seqs reached during this update (MISSION_ITEM_REACHED)
+    vel_cmd_ned_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))  # before rotation
+    yaw_target_rad: float = 0.0
+
+
+def wrap_pi(a: float) -> float:
+    """An angle wrapped to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def sqrt_controller(err: float, k: float, accel: float) -> float:
+    """ArduPilot's sqrt_controller: k * err near zero, sqrt(2 accel |err|) far, continuous."""
+    if k <= 0.0:
+        return math.copysign(math.sqrt(2.0 * accel * abs(err)), err)
+    lin = accel / (k * k)
+    if abs(err) <= lin:
+        return k * err
+    return math.copysign(math.sqrt(2.0 * accel * (abs(err) - 0.5 * lin)), err)
+
+
+def _limit(v: np.ndarray, vh_max: float, climb_max: float, descent_max: float) -> np.ndarray:
+    """Scale the whole NED vector (direction kept) so every limit holds."""
+    scale = 1.0
+    vh = math.hypot(v[0], v[1])
+    if vh > vh_max:
+        scale = min(scale, vh_max / vh)
+    vz_max = climb_max if v[2] < 0.0 else descent_max
+    if abs(v[2]) > vz_max:
+        scale = min(scale, vz_max / abs(v[2]))
+    return v * scale
+
+
+class Guidance:
+    """Mission sequencing and path following for the R-50 (see the module docstring)."""
+
+    def __init__(self, mission: Mission | None = None, config: GuidanceConfig | None = None):
+        self.config = config or GuidanceConfig()
+        self.set_mission(mission)
+
+    # -- commands --------------------------------------------------------------------------------
+    def set_mission(self, mission: Mission | None) -> None:
+        """Replace the mission; guidance goes idle (or loiters, if airborne) at its first item."""
+        cfg = self.config
+        self.mission = mission
+        self.cruise_mps = cfg.cruise_speed_mps
+        self.climb_mps = cfg.climb_speed_mps
+        self.descent_mps = cfg.descent_speed_mps
+        self._i = 0  # index into mission.waypoints
+        self._mission_state: MissionState = "idle"
+        self._mode = "idle"  # idle auto loiter rtl land done
+        self._sub = ""  # the step of a multi-step phase
+        self._origin: np.ndarray | None = None  # start of the current leg (None: where it is)
+        self._target: np.ndarray | None = None  # the resolved target of the current item
+        self._hold_until: float | None = None
+        self._loiter_pos: np.ndarray | None = None
+        self._yaw_ref: float | None = None
+        self._landed = True
+        self._entry_seq = 0  # the seq the current item was entered from (for DO_ items)
+        self._need_activate = False
+        self._reached: list[int] = []
+        self._xtrack = 0.0
+        self._land_xy = np.zeros(2)
+        self._approach_from = self._approach_to = np.zeros(3)
+        self._rtl_down = 0.0
+        self._rtl_climb_at = self._rtl_from = np.zeros(3)
+
+    def start(self) -> tuple[bool, str]:
+        """Fly the mission (AUTO / MISSION_START) from the current item; resume if paused.
+
+        A complete mission restarts from its first item. On the ground the current item must be a
+        takeoff.
+        """
+        m = self.mission
+        if m is None or not m.waypoints:
+            return False, "no mission"
+        if self._mission_state == "complete":
+            self._i = 0
+            self._entry_seq = 1
+        if self._landed and m.waypoints[self._i].kind != "takeoff":
+            return False, f"on the ground: item {m.waypoints[self._i].seq} is not a takeoff"
+        if self._mission_state == "idle" or self._mode in ("idle", "done"):
+            self._yaw_ref = None  # the heading is captured at the next update
+        self._mode = "auto"
+        self._mission_state = "active"
+        self._origin = None
+        self._need_activate = True
+        return True, ""
+
+    def set_current(self, seq: int) -> bool:
+        """Make ``seq`` the current item (MISSION_SET_CURRENT); False if there is no such item.
+
+        Seq 0 (home) means the first item. A DO_ item runs, then its following navigation item
+        becomes current. Flying the mission, the vehicle turns towards it at once (the leg starts
+        where it is); otherwise it is where start() begins.
+        """
+        m = self.mission
+        if m is None or not 0 <= seq < len(m.items):
+            return False
+        seq = max(seq, 1)
+        j = m.nav_index(seq)
+        if j is None:
+            return False
+        self._i = j
+        self._entry_seq = seq
+        if self._mission_state == "complete":
+            self._mission_state = "idle"
+        if self._mode == "auto":
+            self._origin = None
+            self._need_activate = True
+        return True
+
+    def hold(self, pos_ned_m=None) -> None:
+        """Loiter at ``pos_ned_m`` (default: where the vehicle is at the next update)."""
+        self._mode = "loiter"
+        self._loiter_pos = None if pos_ned_m is None else np.asarray(pos_ned_m, dtype=float)
+        if self._mission_state == "active":
+            self._mission_state = "paused"
+
+    def rtl(self) -> bool:
+        """Return to launch and land. False (ignored) on the ground."""
+        if self._landed:
+            return False
+        self._mode = "rtl"
+        self._sub = ""
+        if self._mission_state == "active":
+            self._mission_state = "paused"
+        return True
+
+    def land(self) -> bool:
+        """Land where the vehicle is. False (ignored) on the ground."""
+        if self._landed:
+            return False
+        self._mode = "land"
+        self._sub = ""
+        self._target = None
+        if self._mission_state == "active":
+            self._mission_state = "paused"
+        return True
+
+    def set_speed(self, speed_mps: float, kind: str = SPEED_HORIZONTAL) -> bool:
+        """Change the horizontal cruise (or climb / descent) speed limit; False if out of range."""
+        if not (math.isfinite(speed_mps) and 0.0 < speed_mps <= self.config.max_speed_mps):
+            return False
+        if kind == SPEED_HORIZONTAL:
+            self.cruise_mps = float(speed_mps)
+        elif kind == SPEED_CLIMB:
+            self.climb_mps = float(speed_mps)
+        elif kind == SPEED_DESCENT:
+            self.descent_mps = float(speed_mps)
+        else:
+            return False
+        return True
+
+    @property
+    def mission_state(self) -> MissionState:
+        return self._mission_state
+
+    @property
+    def current_seq(self) -> int:
+        m = self.mission
+        if m is None or not m.waypoints:
+            return 0
+        return m.waypoints[min(self._i, len(m.waypoints) - 1)].seq
+
+    # -- the loop --------------------------------------------------------------------------------
+    def update(self, t_s: float, pos_ned_m, vel_ned_mps, euler_rad,
+               landed: bool) -> tuple[Setpoint, GuidanceStatus]:
+        """One guidance step: the setpoint for the MPC and the status.
+
+        pos_ned_m (3,) m from home; vel_ned_mps (3,) m/s (unused by the laws, kept in the
+        interface for feed-forward and logging); euler_rad (3,) phi theta psi; landed from the
+        estimator / land detector.
+        """
+        pos = np.asarray(pos_ned_m, dtype=float)
+        euler = np.asarray(euler_rad, dtype=float)
+        psi = float(euler[2])
+        self._landed = bool(landed)
+        self._reached = []
+        self._xtrack = 0.0
+        if self._yaw_ref is None:
+            self._yaw_ref = psi
+
+        if self._mode == "idle" and not landed:
+            self._mode = "loiter"  # airborne without a job: hold where it is
+            self._loiter_pos = None
+        if self._mode == "auto":
+            v = self._auto(t_s, pos, landed)
+        elif self._mode == "loiter":
+            if self._loiter_pos is None:
+                self._loiter_pos = pos.copy()
+            self._target = self._loiter_pos
+            v = self._hold_at(pos, self._loiter_pos)
+        elif self._mode == "rtl":
+            v = self._rtl(pos, landed, None)
+        elif self._mode == "land":
+            v = self._land(pos, landed, None, None)
+        else:
+            v = np.zeros(3)
+
+        if self._mode in ("idle", "done"):
+            v = np.zeros(3)
+            self._yaw_ref = psi
+            r = 0.0
+            target = pos.copy() if self._target is None else self._target
+        else:
+            v = _limit(v, self.cruise_mps, self.climb_mps, self.descent_mps)
+            if self.config.yaw_mode == "path" and math.hypot(v[0], v[1]) > 0.5:
+                self._yaw_ref = math.atan2(v[1], v[0])
+            err = wrap_pi(self._yaw_ref - psi)
+            lim = self.config.yaw_rate_max_radps
+            r = float(np.clip(self.config.yaw_gain * err, -lim, lim))
+            target = pos.copy() if self._target is None else self._target
+
+        v_body = body_to_ned(*euler).T @ v  # eq. 43: inertial to body
+        sp = Setpoint(t_s, *(float(c) for c in v_body * M_TO_FT), r)
+        status = GuidanceStatus(
+            t_s=t_s, seq=self.current_seq, phase=self.phase,
+            mission_state=self._mission_state, target_ned_m=np.array(target, dtype=float),
+            wp_dist_m=float(np.linalg.norm(np.asarray(target) - pos)), xtrack_m=self._xtrack,
+            reached=tuple(self._reached), vel_cmd_ned_mps=v.copy(),
+            yaw_target_rad=float(self._yaw_ref),
+        )
+        return sp, status
+
+    @property
+    def phase(self) -> str:
+        if self._mode == "auto" and self.mission is not None:
+            wp = self.mission.waypoints[self._i]
+            if wp.kind == "waypoint":
+                return "hold" if self._hold_until is not None else "waypoint"
+            if wp.kind in ("rtl", "land") and self._sub:
+                return self._sub
+            return wp.kind
+        if self._mode in ("rtl", "land"):
+            return self._sub or self._mode
+        return self._mode
+
+    # -- AUTO ------------------------------------------------------------------------------------
+    def _activate(self, pos: np.ndarray) -> None:
+        """Enter waypoint self._i: its DO_ items, its yaw, its target."""
+        wp = self.mission.waypoints[self._i]
+        for sc in wp.speed_changes:
+            if sc.seq >= self._entry_seq:
+                self.set_speed(sc.speed_mps, sc.kind)
+        if wp.yaw_rad is not None:
+            self._yaw_ref = wp.yaw_rad
+        tgt = np.array(wp.pos_ned_m, dtype=float)
+        if wp.here:
+            tgt[:2] = pos[:2]
+        if self._origin is None:
+            self._origin = pos.copy()
+        self._target = tgt
+        self._hold_until = None
+        self._sub = ""
+        self._need_activate = False
+
+    def _advance(self, pos: np.ndarray, report: bool = True) -> None:
+        """Item done: report it, go to the next one (the leg starts at the old target).
+
+        After the last item the mission is complete: done if it ended on the ground, else
+        loitering at the last target (as ArduCopter does).
+        """
+        m = self.mission
+        wp = m.waypoints[self._i]
+        if report:
+            self._reached.append(wp.seq)
+        self._entry_seq = wp.seq + 1
+        if self._i + 1 >= len(m.waypoints):
+            self._mission_state = "complete"
+            if wp.kind in ("land", "rtl"):
+                self._mode = "done"
+            else:
+                self._mode = "loiter"
+                self._loiter_pos = self._target.copy()
+            return
+        self._origin = self._target.copy()
+        self._i += 1
+        self._activate(pos)
+
+    def _auto(self, t_s: float, pos: np.ndarray, landed: bool) -> np.ndarray:
+        if self._need_activate:
+            self._activate(pos)
+        # several items may complete in one step (a takeoff already at altitude, ...)
+        for _ in range(len(self.mission.waypoints) + 1):
+            if self._mode != "auto":
+                return np.zeros(3)
+            wp = self.mission.waypoints[self._i]
+            before = self._i
+            if wp.kind == "takeoff":
+                v = self._takeoff(pos, wp)
+            elif wp.kind == "waypoint":
+                v = self._waypoint(t_s, pos, wp)
+            elif wp.kind == "land":
+                v = self._land(pos, landed, wp, self._target)
+            else:
+                v = self._rtl(pos, landed, wp)
+            if self._i == before and self._mode == "auto":
+                return v
+        return np.zeros(3)
+
+    def _takeoff(self, pos: np.ndarray, wp: Waypoint) -> np.ndarray:
+        cfg = self.config
+        tgt = self._target
+        if -pos[2] >= -tgt[2] - cfg.takeoff_tol_m:
+            self._advance(pos)
+            return np.zeros(3)
+        v = self._hold_at(pos, tgt)
+        v[2] = -min(sqrt_controller(pos[2] - tgt[2], cfg.pos_gain, cfg.accel_z_mps2),
+                    self.climb_mps)
+        return v
+
+    def _waypoint(self, t_s: float, pos: np.ndarray, wp: Waypoint) -> np.ndarray:
+        tgt = self._target
+        if self._hold_until is not None:  # arrived, holding
+            if t_s >= self._hold_until:
+                self._advance(pos, report=False)  # reported on arrival
+                return np.zeros(3)
+            return self._hold_at(pos, tgt)
+        radius = wp.accept_radius_m or self.config.accept_radius_m
+        v_end = self._pass_speed(self._i, self._origin)
+        stop = v_end <= 0.0
+        v, passed = self._follow(pos, self._origin, tgt, v_end)
+        if np.linalg.norm(tgt - pos) <= radius or (passed and not stop):
+            if wp.hold_s > 0.0:
+                self._reached.append(wp.seq)
+                self._hold_until = t_s + wp.hold_s
+                return self._hold_at(pos, tgt)
+            self._advance(pos)
+            return np.zeros(3)
+        return v
+
+    # -- path following ----------------------------------------------------------------------------
+    def _corner_speed(self, j: int, incoming: np.ndarray) -> float:
+        """Speed allowed passing waypoint j, arriving along ``incoming`` (0: stop there)."""
+        cfg = self.config
+        wps = self.mission.waypoints
+        wp = wps[j]
+        if (wp.kind != "waypoint" or wp.hold_s > 0.0 or j + 1 >= len(wps)
+                or wps[j + 1].kind != "waypoint" or wps[j + 1].here):
+            return 0.0
+        out = np.asarray(wps[j + 1].pos_ned_m) - np.asarray(wp.pos_ned_m)
+        n_in, n_out = np.linalg.norm(incoming), np.linalg.norm(out)
+        if n_in < 1e-6 or n_out < 1e-6:
+            return self.cruise_mps
+        cosang = float(np.clip(incoming @ out / (n_in * n_out), -1.0, 1.0))
+        ang = math.degrees(math.acos(cosang))
+        if ang <= cfg.corner_free_deg:
+            return self.cruise_mps
+        if ang >= cfg.corner_stop_deg:
+            return 0.0
+        return self.cruise_mps * (cfg.corner_stop_deg - ang) / (cfg.corner_stop_deg
+                                                               - cfg.corner_free_deg)
+
+    def _pass_speed(self, i: int, origin: np.ndarray) -> float:
+        """Speed allowed at waypoint i, looking ahead at the stops and corners after it."""
+        wps = self.mission.waypoints
+        a = self.config.accel_mps2
+        horizon = self.cruise_mps**2 / (2.0 * a)
+        v_allowed = math.inf
+        dist = 0.0
+        incoming = self._target - origin
+        for j in range(i, len(wps)):
+            vj = self._corner_speed(j, incoming)
+            v_allowed = min(v_allowed, math.sqrt(vj * vj + 2.0 * a * dist))
+            if vj <= 0.0 or v_allowed <= 0.0:
+                break
+            nxt = np.asarray(wps[j + 1].pos_ned_m)
+            incoming = nxt - np.asarray(wps[j].pos_ned_m)
+            dist += float(np.linalg.norm(incoming))
+            if dist > horizon:
+                break
+        return v_allowed
+
+    def _follow(self, pos: np.ndarray, a: np.ndarray, b: np.ndarray,
+                v_end: float) -> tuple[np.ndarray, bool]:
+        """Command along the leg a -> b, passing b at v_end (0: stop at b).
+
+        Returns (NED velocity, whether the along-track progress has passed b).
+        """
+        cfg = self.config
+        seg = b - a
+        length = float(np.linalg.norm(seg))
+        if length < 1e-6:
+            return self._hold_at(pos, b), True
+        t_hat = seg / length
+        s = float((pos - a) @ t_hat)
+        closest = a + min(max(s, 0.0), length) * t_hat
+        e = closest - pos
+        self._xtrack = float(np.linalg.norm(e))
+        remaining = length - s
+        # the path speed that puts the horizontal (or vertical) component at its limit
+        th = math.hypot(t_hat[0], t_hat[1])
+        vz_lim = self.climb_mps if t_hat[2] < 0.0 else self.descent_mps
+        v_path = min(self.cruise_mps / th if th > 1e-9 else math.inf,
+                     vz_lim / abs(t_hat[2]) if abs(t_hat[2]) > 1e-9 else math.inf)
+        if v_end <= 0.0:
+            k = cfg.pos_gain
+            acc = cfg.accel_mps2 if th >= abs(t_hat[2]) else cfg.accel_z_mps2
+            v_at = min(v_path, sqrt_controller(remaining, k, acc))
+        else:
+            v_at = min(v_path, math.sqrt(v_end**2 + 2.0 * cfg.accel_mps2 * max(remaining, 0.0)))
+        k_xt = max(abs(v_at), cfg.min_xtrack_speed_mps) / cfg.lookahead_m
+        corr = k_xt * e
+        nc = float(np.linalg.norm(corr))
+        if nc > self.cruise_mps:
+            corr *= self.cruise_mps / nc
+        return v_at * t_hat + corr, s >= length
+
+    def _hold_at(self, pos: np.ndarray, tgt: np.ndarray) -> np.ndarray:
+        """Position hold: sqrt controller on the horizontal and the vertical errors."""
+        cfg = self.config
+        err = tgt - pos
+        eh = math.hypot(err[0], err[1])
+        v = np.zeros(3)
+        if eh > 1e-9:
+            v[:2] = err[:2] / eh * sqrt_controller(eh, cfg.pos_gain, cfg.accel_mps2)
+        v[2] = sqrt_controller(err[2], cfg.pos_gain, cfg.accel_z_mps2)
+        return v
+
+    # -- land and RTL ------------------------------------------------------------------------------
+    def _land(self, pos: np.ndarray, landed: bool, wp: Waypoint | None,
+              tgt: np.ndarray | None) -> np.ndarray:
+        """Fly to above the landing point at the current height, then descend until landed."""
+        cfg = self.config
+        if not self._sub:
+            if tgt is None:
+                tgt = np.array([pos[0], pos[1], 0.0])
+            self._land_xy = tgt[:2].copy()
+            far = math.hypot(*(tgt[:2] - pos[:2])) > cfg.accept_radius_m
+            self._sub = "land_approach" if far else "land"
+            self._approach_from = pos.copy()
+            self._approach_to = np.array([tgt[0], tgt[1], pos[2]])
+        if self._sub == "land_approach":
+            self._target = self._approach_to
+            v, _ = self._follow(pos, self._approach_from, self._approach_to, 0.0)
+            if math.hypot(*(self._approach_to[:2] - pos[:2])) <= cfg.accept_radius_m:
+                self._sub = "land"
+            else:
+                return v
+        self._target = np.array([self._land_xy[0], self._land_xy[1], 0.0])
+        if landed:
+            self._sub = ""
+            if wp is not None:
+                self._advance(pos)  # the mission goes on (or is complete, and done)
+            else:
+                self._mode = "done"  # a commanded land or RTL: the mission stays paused
+            return np.zeros(3)
+        v = self._hold_at(pos, np.array([self._land_xy[0], self._land_xy[1], pos[2]]))
+        height = -pos[2]
+        v[2] = cfg.land_speed_mps if height > cfg.land_low_alt_m else cfg.land_speed_low_mps
+        return v
+
+    def _rtl(self, pos: np.ndarray, landed: bool, wp: Waypoint | None) -> np.ndarray:
+        """Climb to max(height, rtl_alt_m), fly to above home, land."""
+        cfg = self.config
+        if not self._sub:
+            self._rtl_down = min(pos[2], -cfg.rtl_alt_m)
+            self._rtl_climb_at = np.array([pos[0], pos[1], self._rtl_down])
+            self._sub = "rtl_climb"
+        if self._sub == "rtl_climb":
+            self._target = self._rtl_climb_at
+            if pos[2] <= self._rtl_down + cfg.takeoff_tol_m:
+                self._sub = "rtl_return"
+                self._rtl_from = np.array([pos[0], pos[1], self._rtl_down])
+            else:
+                v = self._hold_at(pos, self._rtl_climb_at)
+                v[2] = -min(sqrt_controller(pos[2] - self._rtl_down, cfg.pos_gain,
+                                            cfg.accel_z_mps2), self.climb_mps)
+                return v
+        if self._sub == "rtl_return":
+            home_above = np.array([0.0, 0.0, self._rtl_down])
+            self._target = home_above
+            if math.hypot(pos[0], pos[1]) > cfg.accept_radius_m:
+                v, _ = self._follow(pos, self._rtl_from, home_above, 0.0)
+                return v
+            self._sub = ""  # landing at home: _land keeps its own sub-step ("land") from here
+        return self._land(pos, landed, wp, np.zeros(3))
