@@ -54,9 +54,10 @@ class _PreciseWPLoader(mavwp.MAVWPLoader):
         with open(filename, "w") as f:
             f.write("QGC WPL 110\n")
             for w in self.wpoints:
-                f.write("%u\t%u\t%u\t%u\t%f\t%f\t%f\t%f\t%.8f\t%.8f\t%f\t%u\n" % (
-                    w.seq, w.current, w.frame, w.command, w.param1, w.param2, w.param3,
-                    w.param4, w.x, w.y, w.z, w.autocontinue))
+                cols = [f"{w.seq:d}", f"{w.current:d}", f"{w.frame:d}", f"{w.command:d}",
+                        f"{w.param1:f}", f"{w.param2:f}", f"{w.param3:f}", f"{w.param4:f}",
+                        f"{w.x:.8f}", f"{w.y:.8f}", f"{w.z:f}", f"{w.autocontinue:d}"]
+                f.write("\t".join(cols) + "\n")
 
 
 def _e7(deg: float) -> int:

@@ -1,0 +1,171 @@
+"""FaultMonitor (parameter change: k sigma, floors, persistence) and NisMonitor (consistency).
+
+Given a stream of StateEstimates at the autopilot's 50 Hz, When the estimates move, Then the
+events come at the right times with the right fields; noise within k sigma never raises. Random
+numbers from a seeded numpy Generator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from autopilot.fault_monitor import FaultMonitor, NisMonitor
+from autopilot.messages import StateEstimate
+from sitl import model
+
+DT = 0.02
+NAMES = ("Xu", "Zcol", "Ac")
+NOMINAL = {n: getattr(model.load("hover"), n) for n in NAMES}
+
+
+def estimate(t, values, std):
+    """A StateEstimate with the given parameter values and standard deviations."""
+    k = len(NAMES)
+    P = np.zeros((model.NX + k, model.NX + k))
+    P[model.NX:, model.NX:] = np.diag(np.asarray(std, dtype=float) ** 2)
+    return StateEstimate(t_s=t, x=np.zeros(model.NX), theta=np.asarray(values, dtype=float),
+                         theta_names=NAMES, P=P)
+
+
+def run(mon, times, values_of_t, std_of_t):
+    events = []
+    for t in times:
+        events += mon.update(estimate(t, values_of_t(t), std_of_t(t)))
+    return events
+
+
+def nominal_vec():
+    return np.array([NOMINAL[n] for n in NAMES])
+
+
+def test_raises_after_hold_not_before_with_the_right_fields():
+    # Given a Zcol estimate that leaves nominal by 50 % at t = 1 s, sigma 2 % of nominal
+    mon = FaultMonitor(NOMINAL, k_sigma=3.0, hold_s=1.0, clear_s=2.0)
+    nom = nominal_vec()
+    sigma = 0.02 * np.abs(nom)
+    faulty = nom.copy()
+    faulty[1] *= 1.5
+
+    def values(t):
+        return faulty if t >= 1.0 - 1e-9 else nom
+
+    times = np.round(np.arange(0.0, 1.98 + 1e-9, DT), 9)
+    # When it has been off for 0.98 s: nothing yet
+    assert run(mon, times, values, lambda t: sigma) == []
+    assert mon.active == {}
+    # Then at 1.0 s off (t = 2.0) it raises, once
+    events = mon.update(estimate(2.0, faulty, sigma))
+    assert len(events) == 1
+    ev = events[0]
+    assert (ev.param, ev.active, ev.t_s) == ("Zcol", True, 2.0)
+    assert ev.estimate == pytest.approx(faulty[1])
+    assert ev.nominal == pytest.approx(nom[1])
+    assert ev.sigma == pytest.approx(sigma[1])
+    assert set(mon.active) == {"Zcol"}
+    assert mon.update(estimate(2.02, faulty, sigma)) == []  # no repeat
+
+
+def test_clears_after_clear_s_back_at_nominal():
+    mon = FaultMonitor(NOMINAL, hold_s=1.0, clear_s=2.0)
+    nom = nominal_vec()
+    sigma = 0.02 * np.abs(nom)
+    faulty = nom.copy()
+    faulty[0] *= 2.0  # Xu doubles from 0 s to 5 s, then returns
+    times = np.round(np.arange(0.0, 10.0, DT), 9)
+    events = run(mon, times, lambda t: faulty if t < 5.0 else nom, lambda t: sigma)
+    assert [(e.param, e.active) for e in events] == [("Xu", True), ("Xu", False)]
+    assert events[0].t_s == pytest.approx(1.0)
+    assert events[1].t_s == pytest.approx(7.0)  # back at 5.0 s, clear_s = 2 s
+    assert events[1].estimate == pytest.approx(nom[0])
+    assert mon.active == {}
+
+
+def test_short_excursion_does_not_raise():
+    mon = FaultMonitor(NOMINAL, hold_s=1.0)
+    nom = nominal_vec()
+    off = nom * 2.0
+    times = np.round(np.arange(0.0, 5.0, DT), 9)
+    assert run(mon, times, lambda t: off if 1.0 <= t < 1.9 else nom, lambda t: 0.01 * abs(nom)) \
+        == []
+
+
+def test_noise_within_k_sigma_never_raises():
+    # Given estimates scattered about nominal with their own sigma (seeded), 100 s at 50 Hz
+    rng = np.random.default_rng(42)
+    mon = FaultMonitor(NOMINAL, k_sigma=3.0, hold_s=1.0, min_rel=0.0)
+    nom = nominal_vec()
+    sigma = 0.05 * np.abs(nom)
+    times = np.round(np.arange(0.0, 100.0, DT), 9)
+    events = run(mon, times, lambda t: nom + sigma * rng.standard_normal(3), lambda t: sigma)
+    assert events == [] and mon.active == {}
+
+
+def test_floor_guards_against_tiny_sigma():
+    # A converged filter (sigma 1e-6 of nominal): a 5 % change is below the 10 % floor, 20 % not
+    nom = nominal_vec()
+    sigma = 1e-6 * np.abs(nom)
+    times = np.round(np.arange(0.0, 3.0, DT), 9)
+    small = FaultMonitor(NOMINAL, min_rel=0.1)
+    assert run(small, times, lambda t: nom * 1.05, lambda t: sigma) == []
+    big = FaultMonitor(NOMINAL, min_rel=0.1)
+    events = run(big, times, lambda t: nom * 1.2, lambda t: sigma)
+    assert sorted(e.param for e in events) == sorted(NAMES)
+    # an absolute floor per parameter works the same way
+    absf = FaultMonitor(NOMINAL, min_rel=0.0, min_abs={"Xu": 1.0, "Zcol": 1e3, "Ac": 1.0})
+    assert run(absf, times, lambda t: nom * 1.2, lambda t: sigma) == []
+
+
+def test_unknown_names_and_non_finite_estimates_are_ignored():
+    mon = FaultMonitor({"Xu": NOMINAL["Xu"]}, hold_s=0.5)
+    nom = nominal_vec()
+    bad = nom * 3.0
+    bad[0] = np.nan
+    times = np.round(np.arange(0.0, 3.0, DT), 9)
+    assert run(mon, times, lambda t: bad, lambda t: 0.01 * abs(nom)) == []
+
+
+def test_nis_monitor_consistent_window_is_not_flagged():
+    # Given NIS samples from the chi-square law of a consistent 8-measurement filter, 60 s
+    rng = np.random.default_rng(7)
+    mon = NisMonitor(dof=8, window_s=2.0, threshold=0.999)
+    flags = [mon.update(t, rng.chisquare(8)).inconsistent for t in np.arange(0.0, 60.0, DT)]
+    assert not any(flags)
+    # the bound is the chi-square quantile of the window's sum, per sample
+    n = 100
+    assert mon.bound(n) == pytest.approx(chi2.ppf(0.999, 8 * n) / n)
+    assert 8.0 < mon.bound(n) < 10.0
+
+
+def test_nis_monitor_flags_inflated_nis_within_a_window_and_recovers():
+    rng = np.random.default_rng(8)
+    mon = NisMonitor(dof=8, window_s=2.0, threshold=0.999)
+    times = np.arange(0.0, 30.0, DT)
+    raised, cleared = [], []
+    for t in times:
+        scale = 3.0 if 10.0 <= t < 20.0 else 1.0  # the innovations 1.7 times too large
+        h = mon.update(t, scale * rng.chisquare(8))
+        if h.changed:
+            (raised if h.inconsistent else cleared).append(t)
+    assert len(raised) == 1 and 10.0 < raised[0] < 12.0
+    assert len(cleared) == 1 and 20.0 < cleared[0] < 22.0
+    assert not mon.inconsistent
+
+
+def test_nis_monitor_waits_for_samples_and_skips_nan():
+    mon = NisMonitor(dof=4, window_s=1.0, min_samples=10)
+    for k in range(9):
+        h = mon.update(k * DT, 1e6)
+        assert not h.inconsistent and np.isnan(h.mean_nis)
+    assert mon.update(0.2, np.nan).n == 9  # no measurement update: skipped
+    assert mon.update(0.22, 1e6).inconsistent
+
+
+def test_invalid_arguments_are_refused():
+    with pytest.raises(ValueError):
+        NisMonitor(dof=0)
+    with pytest.raises(ValueError):
+        NisMonitor(dof=8, threshold=3.0)
+    with pytest.raises(ValueError):
+        FaultMonitor(NOMINAL, k_sigma=0.0)
