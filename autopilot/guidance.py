@@ -75,6 +75,7 @@ class GuidanceConfig:
     min_xtrack_speed_mps: float = 0.5
     corner_free_deg: float = 30.0  # turns up to this are flown at full speed
     corner_stop_deg: float = 90.0  # turns from this on stop at the waypoint
+    stop_speed_mps: float = 0.3  # a leg from standstill starts at this; a stop is reached below
     takeoff_tol_m: float = 0.2  # takeoff complete within this of the altitude
     land_speed_mps: float = 0.5  # LAND_SPEED_HIGH
     land_speed_low_mps: float = 0.3  # LAND_SPEED below land_low_alt_m
@@ -148,6 +149,9 @@ class Guidance:
         self._mode = "idle"  # idle auto loiter rtl land done
         self._sub = ""  # the step of a multi-step phase
         self._origin: np.ndarray | None = None  # start of the current leg (None: where it is)
+        self._origin_speed = 0.0  # m/s along the leg at its start (the acceleration ramp)
+        self._v_at = 0.0  # the last along-track speed command
+        self._vel = np.zeros(3)
         self._target: np.ndarray | None = None  # the resolved target of the current item
         self._hold_until: float | None = None
         self._loiter_pos: np.ndarray | None = None
@@ -265,14 +269,15 @@ class Guidance:
                landed: bool) -> tuple[Setpoint, GuidanceStatus]:
         """One guidance step: the setpoint for the MPC and the status.
 
-        pos_ned_m (3,) m from home; vel_ned_mps (3,) m/s (unused by the laws, kept in the
-        interface for feed-forward and logging); euler_rad (3,) phi theta psi; landed from the
+        pos_ned_m (3,) m from home; vel_ned_mps (3,) m/s (the speed a leg starts from when it
+        begins where the vehicle is); euler_rad (3,) phi theta psi; landed from the
         estimator / land detector.
         """
         pos = np.asarray(pos_ned_m, dtype=float)
         euler = np.asarray(euler_rad, dtype=float)
         psi = float(euler[2])
         self._landed = bool(landed)
+        self._vel = np.asarray(vel_ned_mps, dtype=float)
         self._reached = []
         self._xtrack = 0.0
         if self._yaw_ref is None:
@@ -347,6 +352,7 @@ class Guidance:
             tgt[:2] = pos[:2]
         if self._origin is None:
             self._origin = pos.copy()
+            self._origin_speed = float(np.linalg.norm(self._vel))
         self._target = tgt
         self._hold_until = None
         self._sub = ""
@@ -372,6 +378,8 @@ class Guidance:
                 self._loiter_pos = self._target.copy()
             return
         self._origin = self._target.copy()
+        self._origin_speed = self._v_at if wp.kind == "waypoint" and self._hold_until is None \
+            else 0.0
         self._i += 1
         self._activate(pos)
 
@@ -403,8 +411,10 @@ class Guidance:
             self._advance(pos)
             return np.zeros(3)
         v = self._hold_at(pos, tgt)
+        climbed = max(self._origin[2] - pos[2], 0.0)
+        ramp = math.sqrt(cfg.stop_speed_mps**2 + 2.0 * cfg.accel_z_mps2 * climbed)
         v[2] = -min(sqrt_controller(pos[2] - tgt[2], cfg.pos_gain, cfg.accel_z_mps2),
-                    self.climb_mps)
+                    self.climb_mps, ramp)
         return v
 
     def _waypoint(self, t_s: float, pos: np.ndarray, wp: Waypoint) -> np.ndarray:
@@ -417,8 +427,10 @@ class Guidance:
         radius = wp.accept_radius_m or self.config.accept_radius_m
         v_end = self._pass_speed(self._i, self._origin)
         stop = v_end <= 0.0
-        v, passed = self._follow(pos, self._origin, tgt, v_end)
-        if np.linalg.norm(tgt - pos) <= radius or (passed and not stop):
+        v, passed = self._follow(pos, self._origin, tgt, v_end, self._origin_speed)
+        arrived = np.linalg.norm(tgt - pos) <= radius and (
+            not stop or self._v_at <= self.config.stop_speed_mps)
+        if arrived or (passed and not stop):
             if wp.hold_s > 0.0:
                 self._reached.append(wp.seq)
                 self._hold_until = t_s + wp.hold_s
@@ -469,9 +481,13 @@ class Guidance:
                 break
         return v_allowed
 
-    def _follow(self, pos: np.ndarray, a: np.ndarray, b: np.ndarray,
-                v_end: float) -> tuple[np.ndarray, bool]:
-        """Command along the leg a -> b, passing b at v_end (0: stop at b).
+    def _follow(self, pos: np.ndarray, a: np.ndarray, b: np.ndarray, v_end: float,
+                v_start: float = 0.0) -> tuple[np.ndarray, bool]:
+        """Command along the leg a -> b, leaving a at v_start, passing b at v_end (0: stop at b).
+
+        The along-track speed is the least of: the path speed at the limits, the deceleration
+        profile into b, and the acceleration ramp out of a (from max(v_start, stop_speed_mps) at
+        ``accel_mps2``), so a stop-and-go corner does not step the command.
 
         Returns (NED velocity, whether the along-track progress has passed b).
         """
@@ -497,6 +513,9 @@ class Guidance:
             v_at = min(v_path, sqrt_controller(remaining, k, acc))
         else:
             v_at = min(v_path, math.sqrt(v_end**2 + 2.0 * cfg.accel_mps2 * max(remaining, 0.0)))
+        v0 = max(v_start, cfg.stop_speed_mps)
+        v_at = min(v_at, math.sqrt(v0 * v0 + 2.0 * cfg.accel_mps2 * max(s, 0.0)))
+        self._v_at = v_at
         k_xt = max(abs(v_at), cfg.min_xtrack_speed_mps) / cfg.lookahead_m
         corr = k_xt * e
         nc = float(np.linalg.norm(corr))

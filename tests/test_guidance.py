@@ -1,0 +1,363 @@
+"""Guidance flown against an ideal point-mass vehicle.
+
+The vehicle follows the velocity setpoint exactly: the body setpoint (ft/s) is rotated back into
+NED with the current attitude (eq. 44, level here) and integrated, the heading integrates r, the
+ground stops it (landed when on the ground and not climbing). Given a mission, When guidance flies
+it in simulation time (50 Hz), Then the sequence, path error, speed limits, heading and events are
+as specified.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from autopilot.guidance import Guidance, GuidanceConfig, sqrt_controller, wrap_pi
+from autopilot.mission import (
+    CMD_LAND,
+    CMD_RTL,
+    CMD_TAKEOFF,
+    CMD_WAYPOINT,
+    FRAME_GLOBAL,
+    FRAME_RELATIVE_ALT,
+    Mission,
+    MissionItem,
+    path_error_m,
+)
+from gcs_tools.mission_files import DEFAULT_HOME, double_circle
+from sitl.plant import body_to_ned, ned_to_geodetic
+from sitl.units import FT_TO_M, M_TO_FT
+
+DT = 0.02
+LAT, LON, ALT = DEFAULT_HOME
+
+
+@dataclass
+class Log:
+    t: list = field(default_factory=list)
+    pos: list = field(default_factory=list)
+    vel: list = field(default_factory=list)
+    psi: list = field(default_factory=list)
+    phase: list = field(default_factory=list)
+    reached: list = field(default_factory=list)
+    status: list = field(default_factory=list)
+
+    def arrays(self):
+        return np.array(self.t), np.array(self.pos), np.array(self.vel), np.array(self.psi)
+
+
+class PointMass:
+    """Follows the body velocity setpoint exactly; level attitude; heading from r."""
+
+    def __init__(self, pos=(0.0, 0.0, 0.0), psi=0.0):
+        self.pos = np.array(pos, dtype=float)
+        self.psi = float(psi)
+        self.landed = self.pos[2] >= 0.0
+        self.t = 0.0
+
+    def step(self, g: Guidance, log: Log | None = None):
+        euler = np.array([0.0, 0.0, self.psi])
+        sp, st = g.update(self.t, self.pos.copy(), np.zeros(3), euler, self.landed)
+        v_body = np.array([sp.u_fps, sp.v_fps, sp.w_fps]) * FT_TO_M
+        v = body_to_ned(*euler) @ v_body
+        self.pos = self.pos + v * DT
+        self.psi += sp.r_radps * DT
+        self.t = round(self.t + DT, 9)
+        if self.pos[2] >= 0.0:
+            self.pos[2] = 0.0
+            self.landed = v[2] >= 0.0
+        else:
+            self.landed = False
+        if log is not None:
+            log.t.append(self.t)
+            log.pos.append(self.pos.copy())
+            log.vel.append(v)
+            log.psi.append(self.psi)
+            log.phase.append(st.phase)
+            log.reached += st.reached
+            log.status.append(st)
+        return sp, st
+
+    def fly(self, g: Guidance, t_max: float, until=None, log: Log | None = None):
+        while self.t < t_max:
+            _, st = self.step(g, log)
+            if until is not None and until(st):
+                return st
+        return None
+
+
+def circle_mission(**kw) -> Mission:
+    return Mission.from_items(double_circle(*DEFAULT_HOME, **kw), *DEFAULT_HOME)
+
+
+def items_from_ned(points, land=True):
+    """Home, takeoff to the first point's height, waypoints (north, east, alt), land."""
+    def geo(n, e):
+        lat, lon, _ = ned_to_geodetic((n, e, 0.0), LAT, LON, ALT)
+        return round(lat * 1e7), round(lon * 1e7)
+    hx, hy = geo(0.0, 0.0)
+    items = [MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=hx, y=hy, z=ALT),
+             MissionItem(1, FRAME_RELATIVE_ALT, CMD_TAKEOFF, param4=math.nan, z=points[0][2])]
+    for p in points:
+        extra = p[3] if len(p) > 3 else {}
+        x, y = geo(p[0], p[1])
+        items.append(MissionItem(len(items), FRAME_RELATIVE_ALT, CMD_WAYPOINT, x=x, y=y, z=p[2],
+                                 param4=extra.get("yaw", math.nan),
+                                 param1=extra.get("hold", 0.0)))
+    if land:
+        items.append(MissionItem(len(items), FRAME_RELATIVE_ALT, CMD_LAND, param4=math.nan))
+    return items
+
+
+def started(mission, psi=0.0, config=None):
+    g = Guidance(mission, config)
+    veh = PointMass(psi=psi)
+    veh.step(g)  # guidance learns it is on the ground
+    ok, why = g.start()
+    assert ok, why
+    return g, veh
+
+
+# -- the double circle --------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def double_circle_flight():
+    m = circle_mission()
+    g, veh = started(m, psi=0.3)
+    log = Log()
+    end = veh.fly(g, 200.0, until=lambda s: s.phase == "done", log=log)
+    return m, g, log, end
+
+
+def test_double_circle_is_flown_in_order_and_completes(double_circle_flight):
+    m, g, log, end = double_circle_flight
+    assert end is not None and end.mission_state == "complete" and g.mission_state == "complete"
+    assert log.reached == [w.seq for w in m.waypoints]  # 1, 3, 4, ..., 50, 51 (land)
+    phases = [p for i, p in enumerate(log.phase) if i == 0 or p != log.phase[i - 1]]
+    assert phases == ["takeoff", "waypoint", "land", "done"]
+    t, pos, _, _ = log.arrays()
+    assert np.allclose(pos[-1], 0.0, atol=0.1)  # landed at home
+    # 2 * 62.8 m at 2 m/s plus takeoff and landing: about 95 s
+    assert 85.0 < t[-1] < 105.0
+
+
+def test_double_circle_stays_on_the_path_at_cruise_speed(double_circle_flight):
+    m, _, log, _ = double_circle_flight
+    t, pos, vel, _ = log.arrays()
+    err = path_error_m(pos, m)
+    assert err.max() < 1.0  # measured 0.40 m (at the top, where the climb turns into descent)
+    on_circle = np.array([p == "waypoint" for p in log.phase])
+    vh = np.hypot(vel[:, 0], vel[:, 1])
+    # flown smoothly: once up to speed (a 0.5 m/s^2 ramp from the takeoff) it never slows
+    settle = on_circle & (t > t[on_circle][0] + 5.0)
+    last = np.nonzero(on_circle)[0][-1]
+    settle[last - 250:] = False  # the last 5 s: slowing to stop above the landing point
+    assert vh[settle].min() > 1.95
+    # the radius of the flown circle
+    r = np.hypot(pos[settle, 0] - 10.0, pos[settle, 1])
+    assert np.all(np.abs(r - 10.0) < 1.0)
+
+
+def test_double_circle_respects_the_speed_limits(double_circle_flight):
+    _, _, log, _ = double_circle_flight
+    _, pos, vel, _ = log.arrays()
+    cfg = GuidanceConfig()
+    assert np.hypot(vel[:, 0], vel[:, 1]).max() <= 2.0 + 1e-9  # DO_CHANGE_SPEED 2 m/s
+    assert -vel[:, 2].max() >= -cfg.descent_speed_mps - 1e-9
+    assert -vel[:, 2].min() <= cfg.climb_speed_mps + 1e-9
+    landing = np.array([p == "land" for p in log.phase])
+    low = landing & (-pos[:, 2] < 1.9)
+    high = landing & (-pos[:, 2] > 2.1)
+    assert vel[low, 2].max() == pytest.approx(0.3)  # slower near the ground
+    assert vel[high, 2].max() == pytest.approx(0.5)
+
+
+def test_double_circle_keeps_the_initial_heading(double_circle_flight):
+    _, _, log, _ = double_circle_flight
+    _, _, _, psi = log.arrays()
+    assert np.allclose(psi, 0.3, atol=1e-9)  # body velocities at constant heading
+
+
+def test_slower_cruise_from_do_change_speed():
+    g, veh = started(circle_mission(speed_mps=1.0))
+    log = Log()
+    veh.fly(g, 60.0, log=log)
+    _, _, vel, _ = log.arrays()
+    assert np.hypot(vel[:, 0], vel[:, 1]).max() == pytest.approx(1.0)
+    assert g.set_speed(1.5) and g.cruise_mps == 1.5
+    assert not g.set_speed(-1.0) and not g.set_speed(100.0)
+
+
+# -- body frame, heading law --------------------------------------------------------------------
+
+def test_body_frame_conversion_heading_east_going_north_is_negative_v():
+    # Given a vehicle facing east (psi = 90 deg) asked to go north (loiter target 5 m north)
+    g = Guidance(None)
+    g.update(0.0, [0.0, 0.0, -10.0], np.zeros(3), [0.0, 0.0, math.pi / 2], False)
+    g.hold([5.0, 0.0, -10.0])
+    sp, st = g.update(0.02, [0.0, 0.0, -10.0], np.zeros(3), [0.0, 0.0, math.pi / 2], False)
+    # Then north is to its left: v < 0, u = w = 0 (eq. 43: v_b = T_i^b v_ned)
+    assert st.vel_cmd_ned_mps[0] > 0.5
+    assert sp.u_fps == pytest.approx(0.0, abs=1e-9) and sp.w_fps == pytest.approx(0.0, abs=1e-9)
+    assert sp.v_fps == pytest.approx(-st.vel_cmd_ned_mps[0] * M_TO_FT)
+    # and with a tilted attitude the full rotation is used
+    euler = np.array([0.1, -0.2, 2.5])
+    sp, st = g.update(0.04, [0.0, 0.0, -10.0], np.zeros(3), euler, False)
+    expect = body_to_ned(*euler).T @ st.vel_cmd_ned_mps * M_TO_FT
+    assert np.allclose(sp.vector[:3], expect)
+    assert np.allclose(body_to_ned(*euler) @ (sp.vector[:3] * FT_TO_M), st.vel_cmd_ned_mps)
+
+
+def test_yaw_rate_is_a_saturated_wrapped_proportional_law():
+    cfg = GuidanceConfig(yaw_gain=1.0, yaw_rate_max_radps=0.5)
+    items = items_from_ned([(0.0, 0.0, 10.0, {"yaw": -170.0})])
+    g = Guidance(Mission.from_items(items, *DEFAULT_HOME), cfg)
+    g.update(0.0, [0, 0, -10.0], np.zeros(3), [0, 0, math.radians(170.0)], False)
+    assert g.start()[0]
+    # from 170 deg to -170 deg the short way is +20 deg: r = +0.349, not -5.9 saturated
+    sp, st = g.update(0.02, [0, 0, -10.0], np.zeros(3), [0, 0, math.radians(170.0)], False)
+    sp, st = g.update(0.04, [0, 0, -10.0], np.zeros(3), [0, 0, math.radians(170.0)], False)
+    assert st.yaw_target_rad == pytest.approx(math.radians(-170.0))
+    assert sp.r_radps == pytest.approx(math.radians(20.0))
+    sp, _ = g.update(0.06, [0, 0, -10.0], np.zeros(3), [0, 0, math.radians(-100.0)], False)
+    assert sp.r_radps == pytest.approx(-0.5)  # -70 deg: saturated
+    assert wrap_pi(math.radians(350.0)) == pytest.approx(math.radians(-10.0))
+
+
+def test_item_yaw_is_flown_to():
+    items = items_from_ned([(10.0, 0.0, 5.0, {"yaw": 90.0}), (10.0, 10.0, 5.0)])
+    g, veh = started(Mission.from_items(items, *DEFAULT_HOME))
+    log = Log()
+    veh.fly(g, 120.0, until=lambda s: s.phase == "done", log=log)
+    assert abs(wrap_pi(veh.psi - math.pi / 2)) < 1e-3
+
+
+# -- stops, holds, corners -----------------------------------------------------------------------
+
+def test_sharp_corner_and_final_waypoint_slow_down_and_hold_time_is_kept():
+    items = items_from_ned([(0.0, 0.0, 5.0), (20.0, 0.0, 5.0), (20.0, 20.0, 5.0, {"hold": 3.0}),
+                            (0.0, 20.0, 5.0)])
+    m = Mission.from_items(items, *DEFAULT_HOME)
+    g, veh = started(m)
+    log = Log()
+    veh.fly(g, 200.0, until=lambda s: s.phase == "done", log=log)
+    t, pos, vel, _ = log.arrays()
+    assert log.reached == [1, 2, 3, 4, 5, 6]
+    vh = np.hypot(vel[:, 0], vel[:, 1])
+    near = lambda n, e: np.hypot(pos[:, 0] - n, pos[:, 1] - e) < 1.0  # noqa: E731
+    assert vh[near(20.0, 0.0)].min() < 0.6  # the 90 deg corner: a stop
+    assert vh.max() == pytest.approx(2.0)
+    hold = np.array([p == "hold" for p in log.phase])
+    assert hold.sum() * DT == pytest.approx(3.0, abs=0.05)
+    assert np.all(np.hypot(pos[hold, 0] - 20.0, pos[hold, 1] - 20.0) < 1.0)
+    assert path_error_m(pos, m).max() < 1.0
+
+
+def test_set_current_jumps_ahead():
+    m = circle_mission()
+    g, veh = started(m)
+    log = Log()
+    veh.fly(g, 30.0, until=lambda s: 3 in s.reached, log=log)
+    assert g.set_current(40)
+    assert g.current_seq == 40
+    veh.fly(g, 200.0, until=lambda s: s.phase == "done", log=log)
+    assert log.reached == [1, 3] + list(range(40, 52))
+    assert not g.set_current(99)
+    # a DO_ item: it runs, the next navigation item becomes current
+    g2 = Guidance(circle_mission(speed_mps=1.2), GuidanceConfig(cruise_speed_mps=3.0))
+    veh2 = PointMass(pos=(0.0, 0.0, -10.0))
+    veh2.step(g2)
+    assert g2.set_current(2) and g2.current_seq == 3
+    assert g2.start()[0]
+    veh2.step(g2)
+    assert g2.cruise_mps == 1.2
+
+
+def test_start_needs_a_takeoff_on_the_ground_and_a_mission():
+    assert Guidance(None).start() == (False, "no mission")
+    g = Guidance(circle_mission())
+    PointMass().step(g)
+    assert g.set_current(10)
+    ok, why = g.start()
+    assert not ok and "not a takeoff" in why
+    sp, st = g.update(0.0, np.zeros(3), np.zeros(3), np.zeros(3), True)
+    assert np.allclose(sp.vector, 0.0) and st.phase == "idle" and st.mission_state == "idle"
+
+
+# -- RTL and hold --------------------------------------------------------------------------------
+
+def test_rtl_climbs_returns_and_lands_at_home():
+    items = items_from_ned([(0.0, 0.0, 4.0), (30.0, 20.0, 4.0), (30.0, 40.0, 4.0)])
+    g, veh = started(Mission.from_items(items, *DEFAULT_HOME))
+    veh.fly(g, 100.0, until=lambda s: 3 in s.reached)
+    assert g.rtl()
+    log = Log()
+    end = veh.fly(g, 200.0, until=lambda s: s.phase == "done", log=log)
+    assert end is not None and end.mission_state == "paused"
+    phases = [p for i, p in enumerate(log.phase) if i == 0 or p != log.phase[i - 1]]
+    assert phases == ["rtl_climb", "rtl_return", "land", "done"]
+    _, pos, vel, _ = log.arrays()
+    assert (-pos[:, 2]).max() == pytest.approx(10.0, abs=0.25)  # climbed to RTL_ALT first
+    ret = np.array([p == "rtl_return" for p in log.phase])
+    assert np.all(np.abs(pos[ret, 2] + 10.0) < 0.25)  # returned at that height
+    assert np.hypot(vel[:, 0], vel[:, 1]).max() <= 2.0 + 1e-9
+    assert np.hypot(*pos[-1, :2]) < 1.0 and pos[-1, 2] == 0.0
+    assert not g.rtl()  # on the ground: ignored
+
+
+def test_rtl_item_in_a_mission_completes_it():
+    items = items_from_ned([(0.0, 0.0, 12.0), (15.0, 0.0, 12.0)], land=False)
+    items.append(MissionItem(len(items), FRAME_RELATIVE_ALT, CMD_RTL))
+    g, veh = started(Mission.from_items(items, *DEFAULT_HOME))
+    log = Log()
+    end = veh.fly(g, 200.0, until=lambda s: s.phase == "done", log=log)
+    assert end.mission_state == "complete" and log.reached == [1, 2, 3, 4]
+    _, pos, _, _ = log.arrays()
+    assert (-pos[:, 2]).max() == pytest.approx(12.0, abs=0.25)  # above RTL_ALT: no extra climb
+    assert np.hypot(*pos[-1, :2]) < 1.0
+
+
+def test_hold_keeps_position_then_start_resumes():
+    m = circle_mission()
+    g, veh = started(m)
+    veh.fly(g, 60.0, until=lambda s: 10 in s.reached)
+    g.hold()
+    log = Log()
+    veh.fly(g, veh.t + 10.0, log=log)
+    _, pos, _, _ = log.arrays()
+    assert set(log.phase) == {"loiter"} and log.status[-1].mission_state == "paused"
+    assert np.linalg.norm(pos - pos[0], axis=1).max() < 0.1  # stopped where it was
+    assert g.start()[0]
+    log2 = Log()
+    end = veh.fly(g, 200.0, until=lambda s: s.phase == "done", log=log2)
+    assert end.mission_state == "complete"
+    assert log2.reached == list(range(11, 52))
+    assert path_error_m(np.array(log2.pos), m).max() < 1.0
+
+
+def test_land_command_lands_where_it_is():
+    g, veh = started(circle_mission())
+    veh.fly(g, 60.0, until=lambda s: 8 in s.reached)
+    here = veh.pos.copy()
+    assert g.land()
+    log = Log()
+    veh.fly(g, 200.0, until=lambda s: s.phase == "done", log=log)
+    assert np.hypot(*(veh.pos[:2] - here[:2])) < 1.0 and veh.landed
+
+
+def test_airborne_without_a_job_loiters_and_status_fields():
+    g = Guidance(None)
+    veh = PointMass(pos=(3.0, 4.0, -7.0))
+    _, st = veh.step(g)
+    assert st.phase == "loiter" and st.seq == 0 and st.reached == ()
+    assert np.allclose(st.target_ned_m, [3.0, 4.0, -7.0]) and st.wp_dist_m == pytest.approx(0.0)
+
+
+def test_sqrt_controller_is_continuous():
+    k, a = 1.0, 0.5
+    lin = a / k**2
+    assert sqrt_controller(lin - 1e-9, k, a) == pytest.approx(sqrt_controller(lin + 1e-9, k, a))
+    assert sqrt_controller(-2.0, k, a) == -sqrt_controller(2.0, k, a)
