@@ -25,7 +25,10 @@ State machine (``phase``)::
   along-track progress passes it; the vehicle slows (sqrt profile at ``accel_mps2``) only before a
   stop: the final waypoint, one with a hold time, one followed by land or takeoff, or a corner
   sharper than ``corner_stop_deg`` (and partially for corners between ``corner_free_deg`` and
-  that). A densely sampled circle is therefore flown at cruise speed.
+  that); a stop counts as reached within the radius once the command is below
+  ``stop_speed_mps``. Out of a stop the along-track speed ramps up from ``stop_speed_mps`` at
+  ``accel_mps2`` (a profile in distance, so the core stays stateless in time). A densely sampled
+  circle is therefore flown at cruise speed.
 - land: fly to above the landing point (if it has one), then descend at ``land_speed_mps``
   (``land_speed_low_mps`` below ``land_low_alt_m``) until the estimator says landed.
 - rtl: climb to max(current height, ``rtl_alt_m``), fly to above home, land.
@@ -92,7 +95,7 @@ class GuidanceStatus:
 
     t_s: float
     seq: int  # current mission item (MISSION_CURRENT.seq); 0 without a mission
-    phase: str  # idle takeoff waypoint hold loiter land rtl_climb rtl_return done
+    phase: str  # idle takeoff waypoint hold loiter land_approach land rtl_climb rtl_return done
     mission_state: MissionState  # MISSION_CURRENT.mission_state: not started/active/paused/done
     target_ned_m: np.ndarray  # (3,) current target position, m, NED from home
     wp_dist_m: float  # distance to the target, m (3-D)
