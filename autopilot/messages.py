@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sitl.units import M_TO_FT
+
 
 @dataclass(frozen=True)
 class Measurement:
@@ -24,6 +26,13 @@ class Measurement:
     rates_radps: np.ndarray  # (3,) p q r, rad/s, body FRD
     euler_rad: np.ndarray  # (3,) phi theta psi, rad
     pos_ned_m: np.ndarray  # (3,) north east down, m, from home
+
+    @staticmethod
+    def from_si(t_s: float, vel_body_mps, rates_radps, euler_rad, pos_ned_m) -> Measurement:
+        """From the navigation solution as MAVLink carries it (SI): the one conversion."""
+        return Measurement(t_s, np.asarray(vel_body_mps, dtype=float) * M_TO_FT,
+                           np.asarray(rates_radps, dtype=float),
+                           np.asarray(euler_rad, dtype=float), np.asarray(pos_ned_m, dtype=float))
 
     @property
     def y(self) -> np.ndarray:

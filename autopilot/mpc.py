@@ -305,6 +305,14 @@ class _Pattern:
         return np.bincount(self._inverse, weights=vals, minlength=self.nnz)
 
 
+_PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(R50Params))
+
+
+def _params_key(p: R50Params) -> tuple[float, ...]:
+    """The derivatives as a flat tuple (dataclasses.astuple deep-copies: 50x slower)."""
+    return tuple(getattr(p, n) for n in _PARAM_FIELDS)
+
+
 class AdaptiveMPC:
     """Linear MPC on OSQP whose model is replaced in place every cycle (see the module docstring).
 
@@ -431,7 +439,7 @@ class AdaptiveMPC:
 
     # ------------------------------------------------------------------ model data
     def _model_data(self, params: R50Params) -> ModelData:
-        key = dataclasses.astuple(params)
+        key = _params_key(params)
         hit = self._cache.get(key)
         if hit is not None:
             self._cache.move_to_end(key)
@@ -563,7 +571,7 @@ class AdaptiveMPC:
         parameter tuple) and updates ``Px``/``Ax`` in place. Returns False (and does nothing)
         when the parameters are those already in use.
         """
-        if dataclasses.astuple(params) == self.model.key:
+        if _params_key(params) == self.model.key:
             return False
         self.params = params
         self.model = self._model_data(params)

@@ -1,0 +1,240 @@
+"""The flight core: one control cycle of the FTA-MPC, as a pure function of the measurement.
+
+    Measurement -> JointEKF -> StateEstimate -> FaultMonitor -> FaultReport
+    Guidance -> Setpoint -> AdaptiveMPC (model from theta) -> (+ probing) -> ActuatorCommand
+
+No sockets, no clocks: time comes in with the measurement. The vehicle process (MAVLink) and
+the in-process scenarios both drive ``FlightCore.step``.
+
+Controllers (CTRL_TYPE):
+
+- ``fta-mpc``: the dissertation's system. The MPC's prediction model is rebuilt from the joint
+  EKF's parameter estimates (pushed into the same OSQP problem) whenever they have moved by more
+  than ``adapt_tol`` of their standard deviation (or 0.1 % of their value): a new model costs a
+  Riccati solve (~2 ms), an unchanged one nothing.
+- ``mpc``: the same MPC on the nominal model (the dissertation's "standard MPC").
+- ``baseline``: the LQR-with-integral-action comparison controller (autopilot.baseline).
+- ``oracle``: the MPC and the filter given the true faulted parameters at the fault instant
+  (``set_oracle``): the reference for how good adaptation can be. Scenarios only.
+
+Whatever the controller, the joint EKF runs and the fault monitor watches its parameters.
+When the monitor raises a fault, the parameter's covariance is inflated (so the filter follows a
+large step at once instead of creeping towards it) and the probing signal is switched on.
+
+Persistent excitation (the dissertation's future work): a small multi-sine, bounded by
+``probe_amp`` per input, added to the MPC's move while a fault is suspected or active and for
+``probe_hold_s`` after, so that the parameters that only show in rarely-excited states (Ac through
+the stabilizer bar, Zcol and Ncol through the collective) can be identified.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from autopilot.baseline import BaselineController
+from autopilot.estimation import JointEKF
+from autopilot.fault_monitor import FaultMonitor
+from autopilot.messages import ActuatorCommand, FaultReport, Measurement, Setpoint, StateEstimate
+from autopilot.mpc import AdaptiveMPC, MPCResult
+from sitl.model import ESTIMABLE, NU, NX, R50Params
+
+CONTROLLERS = ("fta-mpc", "mpc", "baseline", "oracle")
+
+# Probing multi-sine: per input, (frequency Hz, relative amplitude) pairs, incommensurate.
+PROBE_SINES = (
+    ((0.37, 0.6), (1.13, 0.4)),  # d_lat
+    ((0.29, 0.6), (0.83, 0.4)),  # d_lon: excites a, c (Ac, Alon) and u (Xu)
+    ((0.41, 0.5), (1.31, 0.5)),  # d_ped
+    ((0.23, 0.6), (0.71, 0.4)),  # d_col: Zcol, Ncol
+)
+
+
+# Smallest parameter change worth a new prediction model (model units): ~2 % of the nominal
+# value, or 0.02 1/s for Xu, whose nominal value is close to zero.
+ADAPT_FLOOR = {"Xu": 0.02, "Zcol": 1.0, "Ncol": 0.06, "Ac": 0.02, "Alon": 0.002}
+
+# Probe while a parameter's standard deviation is above this: about a tenth of the fault it must
+# see (Xu, Ac), or a few percent of the nominal value (Alon, Zcol, Ncol).
+PROBE_SIGMA = {"Xu": 0.3, "Ac": 0.5, "Alon": 0.02, "Zcol": 3.0, "Ncol": 0.3}
+
+
+@dataclass
+class CoreConfig:
+    controller: str = "fta-mpc"
+    rate_hz: float = 50.0
+    theta_names: tuple[str, ...] = ESTIMABLE
+    # MPC
+    hp: int = 25
+    q_weights: tuple[float, ...] | None = None
+    r_weights: tuple[float, ...] | None = None
+    max_iter: int = 400
+    time_limit_s: float = 1e10  # wall clock: off in lockstep (results must not depend on load)
+    # rebuild the prediction model when theta has moved by more than adapt_tol sigma and more
+    # than ADAPT_FLOOR (changes below it move the prediction by less than the noise)
+    adapt_tol: float = 0.5
+    # Fault monitor
+    fault_k_sigma: float = 3.0
+    fault_hold_s: float = 0.5
+    inflate_on_fault: float = 50.0
+    # Probing
+    probe: bool = True
+    probe_amp: float = 0.03
+    probe_hold_s: float = 15.0
+    # ... and while a parameter's standard deviation exceeds this (model units)
+    probe_sigma: dict[str, float] = field(default_factory=lambda: dict(PROBE_SIGMA))
+    q_theta: dict[str, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller {self.controller!r}: choose from {CONTROLLERS}")
+        bad = set(self.theta_names) - set(ESTIMABLE)
+        if bad:
+            raise ValueError(f"theta_names: {sorted(bad)} not estimable ({ESTIMABLE})")
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True)
+class CycleOutput:
+    t_s: float
+    command: ActuatorCommand
+    estimate: StateEstimate
+    setpoint: Setpoint
+    mpc: MPCResult | None
+    fault_events: tuple[FaultReport, ...]
+    controller: str  # the controller that produced the command this cycle
+    probing: bool
+
+
+@dataclass
+class CoreStats:
+    cycles: int = 0
+    model_updates: int = 0
+    mpc_fallbacks: int = 0
+    handovers: int = 0
+    solve_time_s: list[float] = field(default_factory=list)
+
+
+class FlightCore:
+    """Joint EKF + fault monitor + (adaptive) MPC for one vehicle."""
+
+    def __init__(self, nominal: R50Params, config: CoreConfig | None = None) -> None:
+        self.nominal = nominal
+        self.config = cfg = config or CoreConfig()
+        names = cfg.theta_names
+        kw = {} if cfg.q_theta is None else {"q_theta": cfg.q_theta}
+        self.ekf = JointEKF(nominal, theta_names=names, **kw)
+        mpc_kw = {}
+        if cfg.q_weights is not None:
+            mpc_kw["q_weights"] = cfg.q_weights
+        if cfg.r_weights is not None:
+            mpc_kw["r_weights"] = cfg.r_weights
+        self.mpc = AdaptiveMPC(nominal, dt=cfg.dt, hp=cfg.hp, max_iter=cfg.max_iter,
+                               time_limit_s=cfg.time_limit_s, **mpc_kw)
+        self.baseline = BaselineController(nominal, dt=cfg.dt)
+        self.monitor = FaultMonitor({n: getattr(nominal, n) for n in names},
+                                    k_sigma=cfg.fault_k_sigma, hold_s=cfg.fault_hold_s)
+        self.stats = CoreStats()
+        self.u_prev = np.zeros(NU)
+        self.t_prev: float | None = None
+        self.mpc_theta = nominal.theta(names)
+        self._adapt_floor = np.array([ADAPT_FLOOR[n] for n in names])
+        self.oracle: R50Params | None = None
+        self.handed_over = False
+        self.first_fault_s: float | None = None
+        self._probe_until = -math.inf
+        self._probe_t0 = 0.0
+
+    # -- configuration -------------------------------------------------------------------
+    def set_oracle(self, truth: R50Params) -> None:
+        """Oracle controller: from now on the MPC and the filter know the true parameters."""
+        self.oracle = truth
+        names = self.config.theta_names
+        self.ekf.reset(x0=self.ekf.x, theta0=truth.theta(names))
+        self.ekf.set_theta_noise({n: 0.0 for n in names})
+
+    def reset_on_ground(self) -> None:
+        """Resting on the ground: states are known to be zero; the parameters are kept."""
+        self.ekf.reset(x0=np.zeros(NX), theta0=self.ekf.theta,
+                       P0=self.ekf.core.P.copy())
+        self.ekf.core.x[:NX] = 0.0
+        self.u_prev = np.zeros(NU)
+        self.mpc.reset()
+
+    # -- the cycle -----------------------------------------------------------------------
+    def step(self, meas: Measurement, setpoint: Setpoint) -> CycleOutput:
+        cfg = self.config
+        dt = cfg.dt if self.t_prev is None else max(1e-6, meas.t_s - self.t_prev)
+        self.t_prev = meas.t_s
+        est = self.ekf.step(self.u_prev, dt, meas)
+        events = tuple(self.monitor.update(est))
+        for ev in events:
+            if ev.active:
+                if self.first_fault_s is None:
+                    self.first_fault_s = ev.t_s
+                if cfg.inflate_on_fault > 1.0 and cfg.controller != "oracle":
+                    self.ekf.inflate_theta([ev.param], cfg.inflate_on_fault)
+                self._probe_until = max(self._probe_until, ev.t_s + cfg.probe_hold_s)
+        if self.monitor.active:
+            self._probe_until = max(self._probe_until, meas.t_s + cfg.probe_hold_s)
+
+        sp = setpoint.vector
+        res: MPCResult | None = None
+        used = cfg.controller
+        if cfg.controller == "baseline" or self.handed_over:
+            res = self.baseline.solve(est.x, self.u_prev, sp)
+            used = "baseline"
+        else:
+            self._update_model(est)
+            res = self.mpc.solve(est.x, self.u_prev, sp)
+            self.stats.solve_time_s.append(res.solve_time_s)
+            if res.from_fallback:
+                self.stats.mpc_fallbacks += 1
+            if res.handover:
+                self.handed_over = True
+                self.stats.handovers += 1
+                self.baseline.reset(est.x, self.u_prev, sp)
+        u = res.u
+        probing = cfg.probe and (meas.t_s < self._probe_until or self._uncertain(est))
+        if probing:
+            u = u + self._probe(meas.t_s)
+        u = np.clip(u, -1.0, 1.0)
+        if not np.all(np.isfinite(u)):  # never command a non-finite value
+            u = np.clip(np.nan_to_num(self.u_prev), -1.0, 1.0)
+        self.u_prev = u
+        self.stats.cycles += 1
+        cmd = ActuatorCommand(meas.t_s, u, source=used)
+        return CycleOutput(meas.t_s, cmd, est, setpoint, res, events, used, probing)
+
+    def _update_model(self, est: StateEstimate) -> None:
+        cfg = self.config
+        if cfg.controller == "mpc":
+            return
+        if cfg.controller == "oracle":
+            if self.oracle is not None and self.mpc.update_model(self.oracle):
+                self.stats.model_updates += 1
+            return
+        theta, sigma = est.theta, est.theta_std
+        moved = np.abs(theta - self.mpc_theta)
+        tol = np.maximum(cfg.adapt_tol * sigma, self._adapt_floor)
+        if np.any(moved > tol):
+            self.mpc_theta = theta.copy()
+            if self.mpc.update_theta(theta, cfg.theta_names):
+                self.stats.model_updates += 1
+
+    def _uncertain(self, est: StateEstimate) -> bool:
+        lim = self.config.probe_sigma
+        return any(s > lim.get(n, math.inf) for n, s in zip(est.theta_names, est.theta_std,
+                                                           strict=True))
+
+    def _probe(self, t_s: float) -> np.ndarray:
+        amp = self.config.probe_amp
+        out = np.zeros(NU)
+        for i, sines in enumerate(PROBE_SINES):
+            out[i] = amp * sum(a * math.sin(2 * math.pi * f * t_s) for f, a in sines)
+        return out

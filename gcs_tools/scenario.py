@@ -1,0 +1,284 @@
+"""Scenarios: a mission, an initial condition, a fault schedule, a controller and pass criteria,
+shipped as JSON files in gcs_tools/scenarios/, and the runner that flies them.
+
+``run_inproc`` flies a scenario with the plant library and the flight core in one process, in
+lockstep, in simulation time: the fault cases run in seconds. The MAVLink transport (three
+processes) reuses the same files and the same metrics.
+
+Scenario file fields:
+
+    name, description
+    controller          fta-mpc | mpc | baseline | oracle
+    model               hover | cruise
+    mission             null, or {"name": "double_circle", "speed_mps": 0.5, ...} (the keyword
+                        arguments of gcs_tools.mission_files.double_circle)
+    initial             {"alt_m": 0} resting on the ground (default), or airborne:
+                        {"alt_m": 50, "uvw_fps": [6, -1, -1], "pqr_radps": [-1, -1, -1],
+                         "rfb": -1}
+    faults              [{"param": "Xu", "value": 3.0, "at_s": 5.0, "ramp_s": 0}, ...]
+                        (param: Xu, Ac, Alon or col; at_s from the mission start, t = 0)
+    noise               optional SIM_NSE_ overrides, SI: {"U": 0.05, ...}
+    duration_s          simulated time at most
+    seed                noise seed
+    criteria            what a pass needs: {"completed": true, "crashed": false,
+                        "max_path_error_m": 5, "final_output_error_max": 0.5,
+                        "converged_s_max": {"Xu": 10}}
+
+Metrics (keys other tools read): scenario, controller, completed, crashed, sim_s, wall_s,
+rms_path_error_m, max_path_error_m, final_output_error, fault_detected_s, params (per
+estimated parameter: truth, final, abs_err, converged_s), plus passed and failures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autopilot.core import CoreConfig, FlightCore
+from autopilot.guidance import Guidance
+from autopilot.messages import Measurement, Setpoint
+from autopilot.mission import Mission, path_error_m
+from gcs_tools import mission_files
+from sitl import model
+from sitl.faults import FaultSchedule, ModelFault
+from sitl.model import S
+from sitl.plant import InitialCondition, NavSensor, Plant, PlantConfig
+from sitl.sim_params import DEFAULT_NOISE
+
+HOME = (28.0587, -82.4139, 10.0)
+CONVERGE_TOL = 0.10  # "converged": within 10 % of the truth and staying there
+
+
+@dataclass
+class Scenario:
+    name: str
+    description: str = ""
+    controller: str = "fta-mpc"
+    model: str = "hover"
+    mission: dict | None = None
+    initial: dict = field(default_factory=dict)
+    faults: list[dict] = field(default_factory=list)
+    noise: dict = field(default_factory=dict)
+    duration_s: float = 400.0
+    seed: int = 1
+    criteria: dict = field(default_factory=dict)
+    rate_hz: float = 50.0
+    core: dict = field(default_factory=dict)  # CoreConfig overrides (probe, theta_names, ...)
+
+    @staticmethod
+    def from_dict(d: dict) -> Scenario:
+        known = Scenario.__dataclass_fields__.keys()
+        unknown = set(d) - set(known)
+        if unknown:
+            raise ValueError(f"scenario {d.get('name')!r}: unknown fields {sorted(unknown)}")
+        return Scenario(**d)
+
+
+def shipped_names() -> list[str]:
+    root = resources.files("gcs_tools").joinpath("scenarios")
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".json"))
+
+
+def load(name_or_path: str | Path) -> Scenario:
+    """A shipped scenario by name, or a scenario file by path."""
+    p = Path(name_or_path)
+    if p.suffix == ".json" and p.exists():
+        text = p.read_text()
+    else:
+        res = resources.files("gcs_tools").joinpath("scenarios", f"{name_or_path}.json")
+        if not res.is_file():
+            raise FileNotFoundError(f"no scenario {name_or_path!r}; shipped: "
+                                    f"{', '.join(shipped_names())}")
+        text = res.read_text()
+    return Scenario.from_dict(json.loads(text))
+
+
+def _initial(scn: Scenario) -> InitialCondition:
+    ic = scn.initial
+    alt = float(ic.get("alt_m", 0.0))
+    if alt <= 0.0:
+        return InitialCondition(psi_rad=math.radians(ic.get("psi_deg", 0.0)))
+    x = np.zeros(model.NX)
+    x[S.u:S.w + 1] = ic.get("uvw_fps", [0, 0, 0])
+    x[S.p:S.r + 1] = ic.get("pqr_radps", [0, 0, 0])
+    x[S.rfb] = ic.get("rfb", 0.0)
+    return InitialCondition(alt_m=alt, psi_rad=math.radians(ic.get("psi_deg", 0.0)),
+                            x=tuple(x))
+
+
+def _schedule(scn: Scenario) -> FaultSchedule:
+    sched = FaultSchedule()
+    for f in scn.faults:
+        sched.set_model_fault(ModelFault(f["param"], float(f["value"]),
+                                         int(round(f["at_s"] * 1e6)),
+                                         int(round(f.get("ramp_s", 0.0) * 1e6))))
+    return sched
+
+
+def build_mission(scn: Scenario) -> Mission | None:
+    if not scn.mission:
+        return None
+    spec = dict(scn.mission)
+    name = spec.pop("name")
+    if name != "double_circle":
+        raise ValueError(f"unknown mission {name!r}")
+    items = mission_files.double_circle(*HOME, **spec)
+    return Mission.from_items(items, *HOME)
+
+
+@dataclass
+class _Trace:
+    t: list[float] = field(default_factory=list)
+    theta: list[np.ndarray] = field(default_factory=list)
+    path_err: list[float] = field(default_factory=list)
+
+
+def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = None,
+               progress: Callable[[float, float], None] | None = None,
+               record: list | None = None) -> dict[str, Any]:
+    """Fly a scenario in one process; return its metrics (and append per-cycle rows to record)."""
+    wall0 = time.monotonic()
+    ctrl = controller or scn.controller
+    seed = scn.seed if seed is None else seed
+    nominal = model.load(scn.model)
+    sched = _schedule(scn)
+    s_rng, w_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+    plant = Plant(nominal, PlantConfig(home_lat_deg=HOME[0], home_lon_deg=HOME[1],
+                                       home_alt_m=HOME[2]), _initial(scn), sched, rng=w_rng)
+    noise = dict(DEFAULT_NOISE)
+    noise.update(scn.noise)
+    sensor = NavSensor([noise[k] for k in DEFAULT_NOISE], sched, s_rng)
+    cfg = CoreConfig(controller=ctrl, rate_hz=scn.rate_hz, **scn.core)
+    core = FlightCore(nominal, cfg)
+    mission = build_mission(scn)
+    guidance = Guidance(mission) if mission is not None else None
+    if guidance is not None:
+        ok, why = guidance.start()
+        if not ok:
+            raise ValueError(f"scenario {scn.name}: mission does not start: {why}")
+    dt_us = int(round(1e6 / scn.rate_hz))
+    fault_t = min((f["at_s"] for f in scn.faults), default=None)
+    oracle_set = False
+    trace = _Trace()
+    completed = False
+    armed = True
+    landed_for = 0.0
+    t_end_us = int(scn.duration_s * 1e6)
+    while plant.s.t_us < t_end_us:
+        truth = plant.truth()
+        t = truth.t_s
+        if truth.crashed:
+            break
+        nav = sensor.measure(truth)
+        meas = Measurement.from_si(t, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
+                                   nav.pos_ned_m)
+        if ctrl == "oracle" and fault_t is not None and not oracle_set and t >= fault_t:
+            core.set_oracle(sched.true_params(nominal, truth.t_us))
+            oracle_set = True
+        if guidance is not None:
+            landed = truth.on_ground  # the ground contact switch the vehicle would read
+            sp, status = guidance.update(t, nav.pos_ned_m, nav.vel_ned_mps, nav.euler_rad,
+                                         landed)
+            trace.path_err.append(float(path_error_m(truth.pos_ned_m, mission)))
+            if status.mission_state == "complete":
+                landed_for += 1.0 / scn.rate_hz
+                if landed_for >= 1.0:
+                    completed = True
+                    armed = False
+                    break
+        else:
+            sp = Setpoint(t, 0.0, 0.0, 0.0, 0.0)
+        if truth.on_ground and armed and guidance is not None and status.phase in (
+                "idle", "done"):
+            core.reset_on_ground()
+        out = core.step(meas, sp)
+        plant.set_command(out.command.u, armed)
+        plant.advance(dt_us)
+        trace.t.append(t)
+        trace.theta.append(out.estimate.theta)
+        if record is not None:
+            record.append((t, truth, out))
+        if progress is not None and len(trace.t) % 250 == 0:
+            progress(t, scn.duration_s)
+    truth = plant.truth()
+    if guidance is None:
+        completed = not truth.crashed
+    return _metrics(scn, ctrl, core, truth, trace, completed, fault_t, nominal, sched,
+                    time.monotonic() - wall0)
+
+
+def _converged_s(t: np.ndarray, est: np.ndarray, truth: float, t0: float) -> float | None:
+    ok = np.abs(est - truth) <= CONVERGE_TOL * max(abs(truth), 1e-9)
+    after = t >= t0
+    if not after.any() or not ok[after][-1]:
+        return None
+    bad = np.nonzero(after & ~ok)[0]
+    first_ok = t0 if not bad.size else t[bad[-1] + 1] if bad[-1] + 1 < len(t) else None
+    return None if first_ok is None else float(first_ok - t0)
+
+
+def _metrics(scn, ctrl, core: FlightCore, truth, trace: _Trace, completed, fault_t, nominal,
+             sched, wall_s) -> dict[str, Any]:
+    t = np.array(trace.t)
+    theta = np.array(trace.theta) if trace.theta else np.zeros((0, len(core.config.theta_names)))
+    final_truth = sched.true_params(nominal, truth.t_us)
+    params = {}
+    for i, n in enumerate(core.config.theta_names):
+        tv = getattr(final_truth, n)
+        fin = float(theta[-1, i]) if len(theta) else float("nan")
+        params[n] = {
+            "truth": tv, "final": fin, "abs_err": abs(fin - tv),
+            "converged_s": _converged_s(t, theta[:, i], tv, fault_t or 0.0) if len(t) else None,
+        }
+    pe = np.array(trace.path_err)
+    y = truth.x[[S.u, S.v, S.w, S.p, S.q, S.r]]
+    m = {
+        "scenario": scn.name,
+        "controller": ctrl,
+        "completed": bool(completed and not truth.crashed),
+        "crashed": bool(truth.crashed),
+        "crash_reason": truth.crash_reason,
+        "sim_s": truth.t_s,
+        "wall_s": wall_s,
+        "rms_path_error_m": float(np.sqrt(np.mean(pe ** 2))) if pe.size else None,
+        "max_path_error_m": float(pe.max()) if pe.size else None,
+        "final_output_error": float(np.linalg.norm(y)),
+        "fault_detected_s": (None if core.first_fault_s is None or fault_t is None
+                             else core.first_fault_s - fault_t),
+        "params": params,
+        "model_updates": core.stats.model_updates,
+        "mpc_fallbacks": core.stats.mpc_fallbacks,
+        "handovers": core.stats.handovers,
+    }
+    m["failures"] = check(scn, m)
+    m["passed"] = not m["failures"]
+    return m
+
+
+def check(scn: Scenario, m: dict) -> list[str]:
+    """The scenario's criteria that the metrics miss (empty: passed)."""
+    c = scn.criteria
+    out = []
+    if "completed" in c and m["completed"] != c["completed"]:
+        out.append(f"completed={m['completed']} (wanted {c['completed']})")
+    if "crashed" in c and m["crashed"] != c["crashed"]:
+        out.append(f"crashed={m['crashed']} ({m['crash_reason']})")
+    if "max_path_error_m" in c and m["max_path_error_m"] is not None and \
+            m["max_path_error_m"] > c["max_path_error_m"]:
+        out.append(f"max_path_error_m={m['max_path_error_m']:.2f} > {c['max_path_error_m']}")
+    if "final_output_error_max" in c and m["final_output_error"] > c["final_output_error_max"]:
+        out.append(f"final_output_error={m['final_output_error']:.3f} > "
+                   f"{c['final_output_error_max']}")
+    for name, lim in c.get("converged_s_max", {}).items():
+        conv = m["params"].get(name, {}).get("converged_s")
+        if conv is None or conv > lim:
+            out.append(f"{name} converged_s={conv} (wanted <= {lim})")
+    return out
