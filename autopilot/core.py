@@ -52,6 +52,13 @@ PROBE_SINES = (
 )
 
 
+# The core's filter can run Xu with far less random-walk noise than a free-running joint filter
+# (JointEKF's default 0.03 follows a step unaided): the fault monitor opens the covariance when
+# Xu moves, and between faults the small noise keeps the estimate still when the flight gives
+# little information about it (hover, vertical flight). Measured on fault-case-1: q = 0.03 wanders
+# out of 10 % of the truth at low speed; 0.003 converges in 10.8 s; 0.0005 in 9.7 s.
+CORE_THETA_NOISE = {"Xu": 0.0005}
+
 # Smallest parameter change worth a new prediction model (model units): ~2 % of the nominal
 # value, or 0.02 1/s for Xu, whose nominal value is close to zero.
 ADAPT_FLOOR = {"Xu": 0.02, "Zcol": 1.0, "Ncol": 0.06, "Ac": 0.02, "Alon": 0.002}
@@ -85,7 +92,11 @@ class CoreConfig:
     probe_hold_s: float = 15.0
     # ... and while a parameter's standard deviation exceeds this (model units)
     probe_sigma: dict[str, float] = field(default_factory=lambda: dict(PROBE_SIGMA))
-    q_theta: dict[str, float] | None = None
+    # parameter random-walk noise (JointEKF's q_theta), overriding its defaults per name
+    q_theta: dict[str, float] = field(default_factory=lambda: dict(CORE_THETA_NOISE))
+    # Innovation gate: chi-square(8) at 1 - 1e-6; after this many rejections in a row, fuse
+    gate_nis: float = 45.0
+    gate_max_rejects: int = 10
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -117,6 +128,7 @@ class CoreStats:
     model_updates: int = 0
     mpc_fallbacks: int = 0
     handovers: int = 0
+    gated: int = 0
     solve_time_s: list[float] = field(default_factory=list)
 
 
@@ -127,8 +139,9 @@ class FlightCore:
         self.nominal = nominal
         self.config = cfg = config or CoreConfig()
         names = cfg.theta_names
-        kw = {} if cfg.q_theta is None else {"q_theta": cfg.q_theta}
-        self.ekf = JointEKF(nominal, theta_names=names, **kw)
+        q_theta = {n: q for n, q in cfg.q_theta.items() if n in names}
+        self.ekf = JointEKF(nominal, theta_names=names, q_theta=q_theta)
+        self._P0_x = self.ekf.core.P[:NX, :NX].copy()
         mpc_kw = {}
         if cfg.q_weights is not None:
             mpc_kw["q_weights"] = cfg.q_weights
@@ -148,6 +161,7 @@ class FlightCore:
         self.handed_over = False
         self.first_fault_s: float | None = None
         self._probe_until = -math.inf
+        self._rejected_run = 0
         self._probe_t0 = 0.0
 
     # -- configuration -------------------------------------------------------------------
@@ -158,21 +172,44 @@ class FlightCore:
         self.ekf.reset(x0=self.ekf.x, theta0=truth.theta(names))
         self.ekf.set_theta_noise({n: 0.0 for n in names})
 
-    def reset_on_ground(self) -> None:
-        """Resting on the ground: states are known to be zero; the parameters are kept."""
-        self.ekf.reset(x0=np.zeros(NX), theta0=self.ekf.theta,
-                       P0=self.ekf.core.P.copy())
-        self.ekf.core.x[:NX] = 0.0
-        self.u_prev = np.zeros(NU)
-        self.mpc.reset()
+    def _hold_on_ground(self, t_s: float) -> StateEstimate:
+        """Resting on the ground the states are known (zero) and the rotor's response says
+        nothing about the parameters: hold the states at zero, freeze the parameter belief."""
+        core = self.ekf.core
+        core.x[:NX] = 0.0
+        P = core.P.copy()
+        P[:NX, :] = 0.0
+        P[:, :NX] = 0.0
+        P[:NX, :NX] = self._P0_x
+        core.P = P
+        self.ekf.t = t_s
+        return self.ekf.estimate()
 
     # -- the cycle -----------------------------------------------------------------------
-    def step(self, meas: Measurement, setpoint: Setpoint) -> CycleOutput:
+    def step(self, meas: Measurement, setpoint: Setpoint, landed: bool = False,
+             excite: bool = True) -> CycleOutput:
+        """One cycle. ``landed``: the land detector says the vehicle rests on the ground;
+        ``excite``: probing is allowed now (the caller forbids it near the ground)."""
         cfg = self.config
         dt = cfg.dt if self.t_prev is None else max(1e-6, meas.t_s - self.t_prev)
         self.t_prev = meas.t_s
-        est = self.ekf.step(self.u_prev, dt, meas)
-        events = tuple(self.monitor.update(est))
+        if landed:
+            est = self._hold_on_ground(meas.t_s)
+            events: tuple[FaultReport, ...] = ()
+        else:
+            # Innovation gate: one measurement far outside the filter's belief (touchdown,
+            # a glitch) is not fused; a run of them is (the belief is what is wrong), and the
+            # parameter covariance is opened so the filter can follow.
+            force = self._rejected_run >= cfg.gate_max_rejects
+            est = self.ekf.step(self.u_prev, dt, meas, gate=None if force else cfg.gate_nis)
+            if self.ekf.core.rejected:
+                self._rejected_run += 1
+                self.stats.gated += 1
+            else:
+                if force and cfg.inflate_on_fault > 1.0:
+                    self.ekf.inflate_theta(cfg.theta_names, cfg.inflate_on_fault)
+                self._rejected_run = 0
+            events = tuple(self.monitor.update(est))
         for ev in events:
             if ev.active:
                 if self.first_fault_s is None:
@@ -200,7 +237,8 @@ class FlightCore:
                 self.stats.handovers += 1
                 self.baseline.reset(est.x, self.u_prev, sp)
         u = res.u
-        probing = cfg.probe and (meas.t_s < self._probe_until or self._uncertain(est))
+        probing = cfg.probe and excite and not landed and (meas.t_s < self._probe_until or
+                                                self._uncertain(est))
         if probing:
             u = u + self._probe(meas.t_s)
         u = np.clip(u, -1.0, 1.0)

@@ -228,6 +228,7 @@ class HybridEKF:
         self.H = np.zeros((0, n))
         self.R = np.zeros((0, 0))
         self.nis = float("nan")
+        self.rejected = False
 
     def _deriv(self, x: Vector, P: Matrix, u) -> tuple[Vector, Matrix]:
         """(x', P') = (f(x, u), F P + P F^T + Q)."""
@@ -265,12 +266,14 @@ class HybridEKF:
         self.x, self.P = x, ensure_pd(P)
         self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
 
-    def update(self, z, h: Callable[[Vector], Vector] | None, H, R):
+    def update(self, z, h: Callable[[Vector], Vector] | None, H, R, gate: float | None = None):
         """Discrete update with measurement z (m,).
 
         h: x -> predicted z (m,), or None for the linear h(x) = H x.
         H: (m, n) Jacobian dh/dx, or a callable x -> (m, n).
         R: (m, m) measurement-noise covariance (or (m,) diagonal).
+        gate: innovation gate; when NIS exceeds it the measurement is rejected (x and P are
+        left as predicted, ``rejected`` is set), as PX4's EKF2 gates its aiding sources.
         """
         z = np.asarray(z, dtype=float)
         if z.ndim != 1:
@@ -287,6 +290,10 @@ class HybridEKF:
         sol = np.linalg.solve(S, np.column_stack((PHt.T, y)))
         K = sol[:, :n].T
         self.nis = float(y @ sol[:, n])
+        self.rejected = gate is not None and not self.nis <= gate
+        if self.rejected:
+            self.y, self.S, self.H, self.R = y, S, H, R
+            return y
         self.x = x + K @ y
         # Joseph form: (I-KH) P (I-KH)^T + K R K^T stays symmetric PSD for any K, even a
         # slightly suboptimal one from round-off, where P - K H P does not.
@@ -584,24 +591,26 @@ class _JointFilter:
         self.core.predict(_vector("u", u, NU), dt, self.steps, self.method)
         self.t += dt
 
-    def update(self, meas: Measurement | Sequence[float] | np.ndarray) -> Vector:
+    def update(self, meas: Measurement | Sequence[float] | np.ndarray,
+               gate: float | None = None) -> Vector:
         """Fuse one measurement (a Measurement, or y = [u v w p q r phi theta]); returns the
-        innovation y - H x."""
+        innovation y - H x. With ``gate`` (EKF only) a measurement whose NIS exceeds it is
+        rejected (``self.core.rejected``)."""
         if isinstance(meas, Measurement):
             y = meas.y
             self.t = meas.t_s
         else:
             y = meas
-        innov = self._core_update(_vector("y", y, NZ))
+        innov = self._core_update(_vector("y", y, NZ), gate)
         self._clip()
         return innov
 
-    def step(self, u, dt: float, meas: Measurement | Sequence[float] | np.ndarray | None
-             ) -> StateEstimate:
+    def step(self, u, dt: float, meas: Measurement | Sequence[float] | np.ndarray | None,
+             gate: float | None = None) -> StateEstimate:
         """predict(u, dt), then update(meas) unless meas is None; the new estimate."""
         self.predict(u, dt)
         if meas is not None:
-            self.update(meas)
+            self.update(meas, gate)
         return self.estimate()
 
     def estimate(self) -> StateEstimate:
@@ -711,9 +720,9 @@ class JointEKF(_JointFilter):
         return HybridEKF(self.model.f, self.model.F, Q, xa0, P0, steps=self.steps,
                          method=self.method)
 
-    def _core_update(self, y):
+    def _core_update(self, y, gate=None):
         # h is linear (a selection): h=None lets the core use H x.
-        return self.core.update(y, None, self.model.H, self.R)
+        return self.core.update(y, None, self.model.H, self.R, gate)
 
 
 class JointUKF(_JointFilter):
@@ -729,5 +738,7 @@ class JointUKF(_JointFilter):
         return HybridUKF(self.model.f, Q, xa0, P0, steps=self.steps, method=self.method,
                          **self._ukf_opts)
 
-    def _core_update(self, y):
+    def _core_update(self, y, gate=None):
+        if gate is not None:
+            raise ValueError("JointUKF: innovation gating is not implemented")
         return self.core.update(y, self.model.h, self.R)

@@ -196,10 +196,9 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
                     break
         else:
             sp = Setpoint(t, 0.0, 0.0, 0.0, 0.0)
-        if truth.on_ground and armed and guidance is not None and status.phase in (
-                "idle", "done"):
-            core.reset_on_ground()
-        out = core.step(meas, sp)
+        near_ground = nav.pos_ned_m[2] > -3.0 or (guidance is not None and status.phase in (
+            "land", "land_approach", "idle", "done"))
+        out = core.step(meas, sp, landed=truth.on_ground, excite=not near_ground)
         plant.set_command(out.command.u, armed)
         plant.advance(dt_us)
         trace.t.append(t)
@@ -257,6 +256,7 @@ def _metrics(scn, ctrl, core: FlightCore, truth, trace: _Trace, completed, fault
         "model_updates": core.stats.model_updates,
         "mpc_fallbacks": core.stats.mpc_fallbacks,
         "handovers": core.stats.handovers,
+        "gated": core.stats.gated,
     }
     m["failures"] = check(scn, m)
     m["passed"] = not m["failures"]
