@@ -94,8 +94,11 @@ class CoreConfig:
     probe_sigma: dict[str, float] = field(default_factory=lambda: dict(PROBE_SIGMA))
     # parameter random-walk noise (JointEKF's q_theta), overriding its defaults per name
     q_theta: dict[str, float] = field(default_factory=lambda: dict(CORE_THETA_NOISE))
-    # Innovation gate: chi-square(8) at 1 - 1e-6; after this many rejections in a row, fuse
-    gate_nis: float = 45.0
+    # Innovation gate (off by default): a measurement whose NIS exceeds gate_nis is not fused,
+    # unless gate_max_rejects in a row were not (then it is, and theta's covariance is opened).
+    # chi-square(8) at 1 - 1e-6 is 45. Off, because a large fault (Ac -> 5) makes innovations of
+    # that size for a few cycles, and those are exactly the ones the filter must fuse.
+    gate_nis: float | None = None
     gate_max_rejects: int = 10
 
     def __post_init__(self) -> None:
@@ -200,13 +203,13 @@ class FlightCore:
             # Innovation gate: one measurement far outside the filter's belief (touchdown,
             # a glitch) is not fused; a run of them is (the belief is what is wrong), and the
             # parameter covariance is opened so the filter can follow.
-            force = self._rejected_run >= cfg.gate_max_rejects
+            force = cfg.gate_nis is None or self._rejected_run >= cfg.gate_max_rejects
             est = self.ekf.step(self.u_prev, dt, meas, gate=None if force else cfg.gate_nis)
             if self.ekf.core.rejected:
                 self._rejected_run += 1
                 self.stats.gated += 1
             else:
-                if force and cfg.inflate_on_fault > 1.0:
+                if force and self._rejected_run and cfg.inflate_on_fault > 1.0:
                     self.ekf.inflate_theta(cfg.theta_names, cfg.inflate_on_fault)
                 self._rejected_run = 0
             events = tuple(self.monitor.update(est))
