@@ -172,7 +172,12 @@ class FlightCore:
         """Oracle controller: from now on the MPC and the filter know the true parameters."""
         self.oracle = truth
         names = self.config.theta_names
-        self.ekf.reset(x0=self.ekf.x, theta0=truth.theta(names))
+        P = self.ekf.core.P.copy()
+        P[NX:, :] = 0.0
+        P[:, NX:] = 0.0
+        P[NX:, NX:] = np.eye(len(names)) * 1e-12  # known
+        self.ekf.reset(x0=self.ekf.core.x[:NX].copy(), theta0=truth.theta(names), P0=P,
+                       t0=self.ekf.t)
         self.ekf.set_theta_noise({n: 0.0 for n in names})
 
     def _hold_on_ground(self, t_s: float) -> StateEstimate:

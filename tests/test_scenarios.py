@@ -68,3 +68,12 @@ def test_standard_mpc_crashes_where_the_adaptive_one_survives():
     # the dissertation's point: the same MPC on the nominal model loses the Bell-mixer case
     m = run("fault-case-3", controller="mpc")
     assert m["crashed"] and not m["completed"], m
+
+
+def test_oracle_knows_the_faulted_model_from_the_fault_instant():
+    scn = scenario.load("fault-case-3")
+    scn.duration_s = 40.0  # 20 s past the fault: the standard MPC is down by 22 s
+    m = scenario.run_inproc(scn, controller="oracle")
+    assert not m["crashed"], m["crash_reason"]
+    assert m["params"]["Ac"]["final"] == 5.0  # the filter was told, not left to find out
+    assert m["model_updates"] >= 1
