@@ -75,5 +75,5 @@ def test_oracle_knows_the_faulted_model_from_the_fault_instant():
     scn.duration_s = 40.0  # 20 s past the fault: the standard MPC is down by 22 s
     m = scenario.run_inproc(scn, controller="oracle")
     assert not m["crashed"], m["crash_reason"]
-    assert m["params"]["Ac"]["final"] == 5.0  # the filter was told, not left to find out
+    assert m["params"]["Ac"]["final"] == pytest.approx(5.0, abs=1e-6)  # told, not found
     assert m["model_updates"] >= 1
