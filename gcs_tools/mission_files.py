@@ -1,6 +1,7 @@
 """Mission files: QGC WPL 110 text (.waypoints) and QGroundControl .plan JSON; the double circle.
 
-- ``.waypoints`` (also ``.txt``): read with pymavlink's ``mavwp.MAVWPLoader`` (versions 100, 110),
+- ``.waypoints`` (also ``.txt``; the code is in :mod:`autopilot.mission_store`, which the vehicle
+  persists its mission with): read with pymavlink's ``mavwp.MAVWPLoader`` (versions 100, 110),
   written in its QGC WPL 110 layout (tab separated: seq current frame command p1 p2 p3 p4 lat lon
   alt autocontinue) by a loader subclass that prints latitude and longitude with 8 decimals, as
   Mission Planner does: mavwp's own ``save`` prints 6 (0.11 m), which would not survive a
@@ -27,7 +28,6 @@ from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
-from pymavlink import mavwp
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mission import (
@@ -40,6 +40,7 @@ from autopilot.mission import (
     FRAME_RELATIVE_ALT,
     MissionItem,
 )
+from autopilot.mission_store import PreciseWPLoader, load_waypoints, save_waypoints
 from sitl.plant import ned_to_geodetic
 
 DEFAULT_HOME = (28.0587, -82.4139, 10.0)  # lat deg, lon deg, alt m AMSL (sitl PlantConfig)
@@ -47,45 +48,15 @@ WAYPOINT_SUFFIXES = (".waypoints", ".txt", ".mission")
 PLAN_SUFFIX = ".plan"
 
 
-class _PreciseWPLoader(mavwp.MAVWPLoader):
-    """mavwp's loader, saving latitude and longitude to 1e-8 degrees (mavwp: 1e-6)."""
-
-    def save(self, filename):
-        with open(filename, "w") as f:
-            f.write("QGC WPL 110\n")
-            for w in self.wpoints:
-                cols = [f"{w.seq:d}", f"{w.current:d}", f"{w.frame:d}", f"{w.command:d}",
-                        f"{w.param1:f}", f"{w.param2:f}", f"{w.param3:f}", f"{w.param4:f}",
-                        f"{w.x:.8f}", f"{w.y:.8f}", f"{w.z:f}", f"{w.autocontinue:d}"]
-                f.write("\t".join(cols) + "\n")
-
-
 def _e7(deg: float) -> int:
     return int(round(deg * 1e7))
 
 
-# -- .waypoints ---------------------------------------------------------------------------------
+# -- .waypoints: the format lives in autopilot.mission_store (the vehicle persists with it) -----
 
-def _load_waypoints(path: Path) -> list[MissionItem]:
-    wp = mavwp.MAVWPLoader()
-    wp.load(str(path))
-    return [
-        MissionItem(
-            seq=i, frame=int(w.frame), command=int(w.command), current=int(w.current),
-            autocontinue=int(w.autocontinue), param1=float(w.param1), param2=float(w.param2),
-            param3=float(w.param3), param4=float(w.param4), x=_e7(w.x), y=_e7(w.y), z=float(w.z),
-        )
-        for i, w in enumerate(wp.wpoints)
-    ]
-
-
-def _save_waypoints(path: Path, items: Sequence[MissionItem]) -> None:
-    wp = _PreciseWPLoader()
-    for it in items:
-        wp.add(mavlink.MAVLink_mission_item_message(
-            0, 0, it.seq, it.frame, it.command, it.current, it.autocontinue,
-            it.param1, it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.z))
-    wp.save(str(path))
+_PreciseWPLoader = PreciseWPLoader
+_load_waypoints = load_waypoints
+_save_waypoints = save_waypoints
 
 
 # -- .plan --------------------------------------------------------------------------------------

@@ -1,0 +1,485 @@
+"""The vehicle side of the MAVLink mission protocol, as a pure state machine.
+
+:class:`MissionServer` turns one received message into the messages to send back, each with the
+link to send it on; it never touches a socket or a clock (the caller passes the time in, from a
+monotonic clock or the simulation's). The vehicle wrapper feeds it every message (``handle``),
+calls ``tick`` every cycle for the re-requests and timeouts, and sends what both return.
+
+    MISSION_COUNT          upload: MISSION_REQUEST_INT seq 0, 1, ... one at a time, each answered
+                           by MISSION_ITEM_INT (or legacy MISSION_ITEM); after the last one the
+                           whole mission is checked and MISSION_ACK says the verdict
+    MISSION_REQUEST_LIST   download: MISSION_COUNT; then MISSION_REQUEST_INT -> MISSION_ITEM_INT,
+                           MISSION_REQUEST -> MISSION_ITEM; the GCS's MISSION_ACK ends it
+    MISSION_CLEAR_ALL      items = [home], MISSION_ACK ACCEPTED
+    MISSION_SET_CURRENT    MISSION_CURRENT (bad seq: STATUSTEXT, no change)
+
+Reference: https://mavlink.io/en/services/mission.html and ArduPilot's
+libraries/GCS_MAVLink/MissionItemProtocol.cpp. Where the two differ we follow ArduPilot and say so
+where it happens (comments tagged "ArduPilot:"). The main ones:
+
+- Item 0 is home (ArduPilot; PX4's seq 0 is the first real item). An upload's seq 0 is accepted
+  whatever it holds (MAVProxy sends its idea of home there) and is not checked as a waypoint;
+  the vehicle keeps its own home there, so a download's seq 0 is always the vehicle's home
+  (ArduPilot's AP_Mission reads index 0 from the AHRS home). An empty mission downloads as
+  count 1 (just home), as ArduPilot's does.
+- Only one upload at a time: a MISSION_COUNT from the same (sysid, compid) restarts it, from
+  anyone else gets MISSION_ACK DENIED and the upload in progress carries on. While an upload is
+  in progress, downloads are refused with DENIED and MISSION_CLEAR_ALL with ERROR (ArduPilot).
+- A MISSION_ITEM(_INT) repeating a seq already received (the GCS did not see our next request) is
+  ignored and the expected seq re-requested; a seq beyond the one requested gets MISSION_ACK
+  INVALID_SEQUENCE and aborts the upload. (ArduPilot answers any wrong seq with INVALID_SEQUENCE
+  and keeps waiting; the spec and PX4 abort. We re-request what we can and abort what we must.)
+- A missing item is re-requested every ``timeout_s``, ``retries`` times; then the upload is
+  aborted with MISSION_ACK OPERATION_CANCELLED (ArduPilot's timeout ack) to the uploader.
+- The uploader may cancel with a MISSION_ACK carrying an error (spec; ArduPilot ignores it and
+  times out). The upload ends silently, the old mission stays.
+- Download is stateless (ArduPilot): any request for a seq we hold is answered, also repeated
+  ones; a seq beyond the mission gets MISSION_COUNT (the actual size, as ArduPilot's
+  GCS_MAVLink does) and MISSION_ACK INVALID_SEQUENCE.
+- FENCE and RALLY are not supported: their download is MISSION_COUNT 0 of that type (as PX4
+  answers a type it holds nothing of; ArduPilot without the library answers UNSUPPORTED), their
+  upload or clear MISSION_ACK UNSUPPORTED of that type.
+
+A new mission replaces the old one only when complete and accepted: every item passes
+``validate`` (seq 0 excepted), :meth:`autopilot.mission.Mission.from_items` builds it, and it is
+written to the file. Any failure leaves the old mission, in memory and on disk.
+
+Persistence: ``path`` holds the accepted mission as QGC WPL 110 (:mod:`autopilot.mission_store`),
+rewritten atomically on every accepted upload or clear, loaded at construction. A file that does
+not load (damaged, truncated, or a mission ``Mission.from_items`` refuses with this home) is
+reported in ``load_warnings``, moved to ``<path>.corrupt``, and the vehicle starts empty.
+
+Messages not addressed to us (target_system neither ours nor 0, target_component neither ours
+nor 0 = MAV_COMP_ID_ALL) and messages of other protocols give []. Malformed values (NaN, absurd
+counts, negative or non-integer seq, fields missing on a message built by hand) never raise:
+they are refused with the MAV_MISSION_RESULT that fits, or ignored when there is nobody to answer.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from autopilot.mission import CMD_WAYPOINT, FRAME_GLOBAL, Mission, MissionItem, validate_item
+from autopilot.mission_store import MissionStore
+from sitl.mavparam import split_statustext
+
+MISSION = mavlink2.MAV_MISSION_TYPE_MISSION
+FENCE = mavlink2.MAV_MISSION_TYPE_FENCE
+RALLY = mavlink2.MAV_MISSION_TYPE_RALLY
+ALL = mavlink2.MAV_MISSION_TYPE_ALL  # MISSION_CLEAR_ALL only
+
+ACCEPTED = mavlink2.MAV_MISSION_ACCEPTED
+ERROR = mavlink2.MAV_MISSION_ERROR
+UNSUPPORTED = mavlink2.MAV_MISSION_UNSUPPORTED
+NO_SPACE = mavlink2.MAV_MISSION_NO_SPACE
+INVALID = mavlink2.MAV_MISSION_INVALID
+INVALID_SEQUENCE = mavlink2.MAV_MISSION_INVALID_SEQUENCE
+DENIED = mavlink2.MAV_MISSION_DENIED
+CANCELLED = mavlink2.MAV_MISSION_OPERATION_CANCELLED
+
+UINT16_MAX = 65535  # MISSION_COUNT.count and every seq are uint16
+_SEVERITY = {"warning": mavlink2.MAV_SEVERITY_WARNING, "info": mavlink2.MAV_SEVERITY_INFO}
+
+Reply = tuple[Any, Any]  # (pymavlink message, link to send it on)
+Validator = Callable[[MissionItem, float, float], tuple[bool, int, str]]
+Peer = tuple[int, int]  # (sysid, compid) of a ground station
+
+
+@dataclass
+class _Upload:
+    """An upload in progress: who sends it, what has arrived, when we last asked."""
+
+    peer: Peer
+    link: Any
+    count: int
+    received: list[MissionItem]  # seq 0 .. len - 1; the next one expected is len(received)
+    requested_at_s: float  # when the request for the expected item was last sent
+    retries_left: int
+
+    @property
+    def expected(self) -> int:
+        return len(self.received)
+
+
+def home_item(lat: float, lon: float, alt: float) -> MissionItem:
+    """Seq 0 as ArduPilot sends it: NAV_WAYPOINT, frame GLOBAL, z = home altitude AMSL."""
+    return MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=_e7(lat), y=_e7(lon), z=float(alt))
+
+
+def _e7(deg: float) -> int:
+    return int(round(deg * 1e7))
+
+
+def _int_field(msg: Any, name: str) -> int | None:
+    """An integer field as sent, None if missing or not an int (a message built by hand)."""
+    value = getattr(msg, name, None)
+    if isinstance(value, bool) or not isinstance(value, int):
+        return None
+    return value
+
+
+def _source(msg: Any) -> Peer | None:
+    """(sysid, compid) of the sender, None if the message has no usable header."""
+    try:
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+    except (AttributeError, TypeError):
+        return None
+    for v in (sysid, compid):
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255:
+            return None
+    return sysid, compid
+
+
+class MissionServer:
+    """The mission protocol for one vehicle component (sysid, compid of ``mav``).
+
+    ``mav`` is a pymavlink ``MAVLink`` object (``ardupilotmega.MAVLink(None, sysid, compid)``),
+    used to build messages and to know who we are. ``path`` is the mission file (None: not
+    persisted). ``home`` is (lat deg, lon deg, alt m AMSL). ``max_items`` counts seq 0.
+    ``validate(item, home_lat, home_lon) -> (ok, MAV_MISSION_RESULT, reason)`` checks each
+    uploaded item but seq 0.
+
+    ``on_change(items)`` is called after a new mission is accepted or the mission cleared (not for
+    the one loaded at construction); ``on_set_current(seq)`` after the current item changes by
+    MISSION_SET_CURRENT or :meth:`set_current`. An exception from a callback propagates to the
+    caller of ``handle``/``set_current`` (after the change is held and saved).
+    """
+
+    def __init__(self, mav: Any, path: Path | str | None,
+                 home: tuple[float, float, float], *, max_items: int = 700,
+                 timeout_s: float = 1.5, retries: int = 5, validate: Validator = validate_item):
+        if not 1 <= max_items <= UINT16_MAX:
+            raise ValueError(f"max_items={max_items}: must be in [1, {UINT16_MAX}]")
+        if not (math.isfinite(timeout_s) and timeout_s > 0):
+            raise ValueError(f"timeout_s={timeout_s}: must be a positive number")
+        if retries < 0:
+            raise ValueError(f"retries={retries}: must be >= 0")
+        self.mav = mav
+        self.sysid: int = mav.srcSystem
+        self.compid: int = mav.srcComponent
+        self.max_items = max_items
+        self.timeout_s = float(timeout_s)
+        self.retries = int(retries)
+        self.validate = validate
+        self.home: tuple[float, float, float] = tuple(float(v) for v in home)  # type: ignore
+        self.store = MissionStore(path)
+        self.on_change: Callable[[list[MissionItem]], None] | None = None
+        self.on_set_current: Callable[[int], None] | None = None
+        self.current = 0  # 0: not started (home); the vehicle moves it as the mission runs
+        self._items: list[MissionItem] = [self._home_item()]
+        self._upload: _Upload | None = None
+        self._last_done: tuple[Peer, int, Any] | None = None  # (uploader, last seq, its ACK)
+        self.load_warnings: list[str] = []
+        self._load()
+        self._handlers: dict[str, Callable[[Any, Any, float], list[Reply]]] = {
+            "MISSION_COUNT": self._on_count,
+            "MISSION_ITEM_INT": self._on_item,
+            "MISSION_ITEM": self._on_item,
+            "MISSION_REQUEST_LIST": self._on_request_list,
+            "MISSION_REQUEST_INT": self._on_request,
+            "MISSION_REQUEST": self._on_request,
+            "MISSION_ACK": self._on_ack,
+            "MISSION_CLEAR_ALL": self._on_clear_all,
+            "MISSION_SET_CURRENT": self._on_set_current,
+        }
+
+    # -- state -----------------------------------------------------------------------------
+
+    @property
+    def items(self) -> list[MissionItem]:
+        """The accepted mission, seq 0 = the vehicle's home; [home] when empty (a copy)."""
+        return list(self._items)
+
+    @property
+    def mission(self) -> Mission:
+        """The accepted mission, built for guidance."""
+        return Mission.from_items(self._items, *self.home)
+
+    @property
+    def uploading(self) -> bool:
+        return self._upload is not None
+
+    def set_home(self, lat: float, lon: float, alt: float) -> None:
+        """The vehicle's home moved: seq 0 follows it (the file keeps the home of the upload)."""
+        self.home = (float(lat), float(lon), float(alt))
+        self._items[0] = self._home_item()
+
+    def set_current(self, seq: int) -> bool:
+        """Make seq the current item; False (nothing changes) unless 1 <= seq < len(items).
+
+        Seq 0 is home, never flown, so it is refused.
+        """
+        if isinstance(seq, bool) or not isinstance(seq, int) or not 0 < seq < len(self._items):
+            return False
+        self.current = seq
+        if self.on_set_current is not None:
+            self.on_set_current(seq)
+        return True
+
+    def current_message(self, mission_state: int = 0) -> Any:
+        """MISSION_CURRENT as the vehicle streams it (total excludes home, as ArduPilot's)."""
+        total = len(self._items) - 1
+        if total == 0:
+            mission_state = mavlink2.MISSION_STATE_NO_MISSION
+        return self.mav.mission_current_encode(self.current, total, mission_state)
+
+    # -- entry points ----------------------------------------------------------------------
+
+    def handle(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
+        """The replies to one received message, each with the link to send it on."""
+        get_type = getattr(msg, "get_type", None)
+        if not callable(get_type):
+            return []
+        handler = self._handlers.get(get_type())
+        if handler is None or not self._addressed_to_us(msg):
+            return []
+        return handler(msg, link, now_s)
+
+    def tick(self, now_s: float) -> list[Reply]:
+        """Re-request a missing item after ``timeout_s``; after ``retries`` re-requests, cancel."""
+        up = self._upload
+        if up is None or not now_s - up.requested_at_s >= self.timeout_s:  # NaN: not yet
+            return []
+        if up.retries_left > 0:
+            up.retries_left -= 1
+            return self._request_next(up, now_s)
+        self._upload = None
+        # ArduPilot: MISSION_ACK OPERATION_CANCELLED to the uploader when it goes silent.
+        why = f"Mission upload timed out at item {up.expected} of {up.count}"
+        return [(self._ack(up.peer, CANCELLED, MISSION), up.link),
+                *self._text(why, up.link)]
+
+    # -- upload ----------------------------------------------------------------------------
+
+    def _on_count(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
+        peer = _source(msg)
+        if peer is None:
+            return []
+        mtype = _int_field(msg, "mission_type")
+        if mtype != MISSION:
+            return [(self._ack(peer, UNSUPPORTED, mtype), link)]
+        up = self._upload
+        if up is not None and up.peer != peer:
+            # ArduPilot: someone else is uploading; refuse without disturbing them.
+            return [(self._ack(peer, DENIED, MISSION), link),
+                    *self._text("Mission upload in progress from another GCS", link)]
+        self._upload = None  # the same GCS starting over (or nobody uploading)
+        self._last_done = None
+        count = _int_field(msg, "count")
+        if count is None or count < 0:
+            return [(self._ack(peer, ERROR, MISSION), link)]
+        if count > self.max_items:
+            return [(self._ack(peer, NO_SPACE, MISSION), link),
+                    *self._text(f"Only {self.max_items} mission items are supported", link)]
+        if count == 0:
+            return self._accept([self._home_item()], peer, link)  # count 0: clear
+        self._upload = _Upload(peer, link, count, [], now_s, self.retries)
+        return self._request_next(self._upload, now_s)
+
+    def _on_item(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
+        peer = _source(msg)
+        if peer is None:
+            return []
+        mtype = _int_field(msg, "mission_type")
+        if mtype != MISSION:
+            return [(self._ack(peer, UNSUPPORTED, mtype), link)]
+        up = self._upload
+        done = self._last_done
+        if up is None and done is not None and done[:2] == (peer, _int_field(msg, "seq")):
+            # The uploader repeats its last item: our ACK was lost. Say it again (spec; PX4).
+            return [(done[2], link)]
+        if up is None:
+            # ArduPilot: an item when no upload is in progress is an error. (Its guided-mode
+            # "fly to here" items, current = 2, are not supported by this vehicle.)
+            return [(self._ack(peer, ERROR, MISSION), link)]
+        if up.peer != peer:
+            return [(self._ack(peer, DENIED, MISSION), link)]  # ArduPilot: not the uploader
+        seq = _int_field(msg, "seq")
+        if seq is None or seq < 0 or seq > up.expected:
+            self._upload = None
+            shown = getattr(msg, "seq", None)
+            return [(self._ack(peer, INVALID_SEQUENCE, MISSION), link),
+                    *self._text(f"Mission upload: got item {shown!r}, expected {up.expected}",
+                                link)]
+        if seq < up.expected:
+            # A repeat: the GCS missed our last request. Ask again for the one we need.
+            up.link = link
+            return self._request_next(up, now_s)
+        try:
+            item = MissionItem.from_msg(msg)
+        except (TypeError, ValueError, OverflowError, AttributeError):
+            self._upload = None
+            return [(self._ack(peer, ERROR, MISSION), link)]
+        if seq > 0:  # seq 0 is home, taken as sent and replaced by ours (ArduPilot)
+            ok, code, reason = self._check(item)
+            if not ok:
+                self._upload = None
+                return [(self._ack(peer, code, MISSION), link), *self._text(reason, link)]
+        up.received.append(item)
+        up.link = link
+        up.retries_left = self.retries
+        if up.expected < up.count:
+            return self._request_next(up, now_s)
+        self._upload = None
+        replies = self._accept([self._home_item(), *up.received[1:]], peer, link)
+        self._last_done = (peer, seq, replies[0][0])
+        return replies
+
+    def _check(self, item: MissionItem) -> tuple[bool, int, str]:
+        try:
+            ok, code, reason = self.validate(item, self.home[0], self.home[1])
+        except (TypeError, ValueError, OverflowError, ArithmeticError) as exc:
+            return False, INVALID, f"seq {item.seq}: {exc}"
+        if not ok and (isinstance(code, bool) or not isinstance(code, int)
+                       or code in (ACCEPTED,) or not 0 <= code <= 255):
+            code = INVALID  # a validator that refuses must say how; never ack "accepted"
+        return bool(ok), int(code), str(reason)
+
+    def _accept(self, items: list[MissionItem], peer: Peer, link: Any) -> list[Reply]:
+        """Check the complete mission, persist it, make it current; the ACK saying so."""
+        try:
+            Mission.from_items(items, *self.home)
+        except (ValueError, TypeError, ArithmeticError) as exc:
+            return [(self._ack(peer, INVALID, MISSION), link), *self._text(str(exc), link)]
+        try:
+            self.store.save(items)
+        except (OSError, ValueError) as exc:  # the old mission stays, in memory and on disk
+            return [(self._ack(peer, ERROR, MISSION), link),
+                    *self._text(f"Mission not saved: {exc}", link)]
+        self._items = list(items)
+        self.current = 0
+        replies = [(self._ack(peer, ACCEPTED, MISSION), link)]
+        if self.on_change is not None:
+            self.on_change(self.items)
+        return replies
+
+    # -- download --------------------------------------------------------------------------
+
+    def _on_request_list(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
+        peer = _source(msg)
+        if peer is None:
+            return []
+        mtype = _int_field(msg, "mission_type")
+        if mtype in (FENCE, RALLY):
+            return [(self.mav.mission_count_encode(peer[0], peer[1], 0, mtype), link)]
+        if mtype != MISSION:
+            return [(self._ack(peer, UNSUPPORTED, mtype), link)]
+        if self._upload is not None:
+            return [(self._ack(peer, DENIED, MISSION), link)]  # ArduPilot: busy receiving
+        return [(self.mav.mission_count_encode(peer[0], peer[1], len(self._items), MISSION),
+                 link)]
+
+    def _on_request(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
+        peer = _source(msg)
+        if peer is None:
+            return []
+        mtype = _int_field(msg, "mission_type")
+        if mtype != MISSION:
+            # We hold no fence or rally items: any seq is beyond the (empty) list.
+            code = INVALID_SEQUENCE if mtype in (FENCE, RALLY) else UNSUPPORTED
+            return [(self._ack(peer, code, mtype), link)]
+        if self._upload is not None:
+            return [(self._ack(peer, DENIED, MISSION), link)]  # ArduPilot: busy receiving
+        seq = _int_field(msg, "seq")
+        if seq is None or not 0 <= seq < len(self._items):
+            # ArduPilot's GCS_MAVLink tells the GCS the real size first.
+            count = self.mav.mission_count_encode(peer[0], peer[1], len(self._items), MISSION)
+            return [(count, link), (self._ack(peer, INVALID_SEQUENCE, MISSION), link)]
+        it = self._items[seq]
+        if msg.get_type() == "MISSION_REQUEST":
+            # ArduPilot answers the legacy request with the legacy item (lat/lon as floats).
+            reply = self.mav.mission_item_encode(
+                peer[0], peer[1], seq, it.frame, it.command, it.current, it.autocontinue,
+                it.param1, it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.z,
+                MISSION)
+        else:
+            reply = it.to_msg(peer[0], peer[1])
+        return [(reply, link)]
+
+    def _on_ack(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
+        """The GCS's ACK ends a download (nothing to do: downloads hold no state). From the
+        uploader with an error, it cancels the upload (spec; ArduPilot would wait for the
+        timeout)."""
+        up = self._upload
+        result = _int_field(msg, "type")
+        if (up is not None and _source(msg) == up.peer and result is not None
+                and result != ACCEPTED and _int_field(msg, "mission_type") == MISSION):
+            self._upload = None
+        return []
+
+    # -- clear, set current ----------------------------------------------------------------
+
+    def _on_clear_all(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
+        peer = _source(msg)
+        if peer is None:
+            return []
+        mtype = _int_field(msg, "mission_type")
+        if mtype not in (MISSION, ALL):
+            return [(self._ack(peer, UNSUPPORTED, mtype), link)]
+        if self._upload is not None:
+            return [(self._ack(peer, ERROR, mtype), link)]  # ArduPilot: not while receiving
+        self._last_done = None
+        replies = self._accept([self._home_item()], peer, link)
+        if mtype == ALL:  # the ack names what was asked for
+            replies[0] = (self._ack(peer, replies[0][0].type, ALL), link)
+        return replies
+
+    def _on_set_current(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
+        seq = _int_field(msg, "seq")
+        if not self.set_current(seq):  # type: ignore[arg-type]
+            why = (f"Mission seq {getattr(msg, 'seq', None)!r} refused: valid 1 to "
+                   f"{len(self._items) - 1}" if len(self._items) > 1
+                   else "No mission: cannot set the current item")
+            return self._text(why, link)
+        return [(self.current_message(), link)]
+
+    # -- helpers ---------------------------------------------------------------------------
+
+    def _addressed_to_us(self, msg: Any) -> bool:
+        system = _int_field(msg, "target_system")
+        component = _int_field(msg, "target_component")
+        return system in (0, self.sysid) and component in (0, self.compid)
+
+    def _home_item(self) -> MissionItem:
+        return home_item(*self.home)
+
+    def _request_next(self, up: _Upload, now_s: float) -> list[Reply]:
+        up.requested_at_s = now_s
+        req = self.mav.mission_request_int_encode(up.peer[0], up.peer[1], up.expected, MISSION)
+        return [(req, up.link)]
+
+    def _ack(self, peer: Peer, result: int, mission_type: int | None) -> Any:
+        if mission_type is None or not 0 <= mission_type <= 255:
+            mission_type = MISSION
+        return self.mav.mission_ack_encode(peer[0], peer[1], result, mission_type)
+
+    def _text(self, text: str, link: Any, severity: str = "warning") -> list[Reply]:
+        return [(self.mav.statustext_encode(_SEVERITY[severity], line.encode("ascii")), link)
+                for line in split_statustext(text)]
+
+    def _load(self) -> None:
+        items, warnings = self.store.load()
+        self.load_warnings = warnings
+        if items is None:
+            return
+        if not items:
+            return  # a header and no items: empty
+        items = [self._home_item(), *items[1:]]
+        try:
+            Mission.from_items(items, *self.home)
+        except (ValueError, TypeError, ArithmeticError) as exc:
+            self.load_warnings = self.store.set_aside(f"mission refused: {exc}")
+            return
+        self._items = items
+
+
+__all__ = [
+    "MissionServer",
+    "home_item",
+]

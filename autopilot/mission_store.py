@@ -1,0 +1,182 @@
+"""Mission files on the vehicle: QGC WPL 110 (.waypoints), read and written with mavwp.
+
+Pure file format, no protocol. Two layers:
+
+- :func:`load_waypoints` / :func:`save_waypoints`: the .waypoints format as ground stations write
+  it (QGC WPL 100 and 110 read by ``mavwp.MAVWPLoader``; written as QGC WPL 110, tab separated:
+  seq current frame command p1 p2 p3 p4 lat lon alt autocontinue). Latitude and longitude are
+  printed with 8 decimals, as Mission Planner does: mavwp's own ``save`` prints 6 (0.11 m), which
+  would not survive a round trip of MISSION_ITEM_INT's 1e-7 degrees. :mod:`gcs_tools.mission_files`
+  uses these (the autopilot never imports gcs_tools).
+- :class:`MissionStore`: the vehicle's own mission file. ``save`` replaces the file atomically
+  (a crash leaves the old mission or the new one, never half of one); ``load`` is strict, because
+  a file the vehicle wrote itself that does not read back cleanly is damaged: anything mavwp
+  refuses, a file not ending in a newline (truncated), seq numbers not 0, 1, 2, ... A damaged
+  file is moved aside to ``<path>.corrupt`` and reported, and the vehicle starts empty.
+
+Item 0 is home (ArduPilot's convention, see :mod:`autopilot.mission`).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+from pymavlink import mavwp
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.mission import MissionItem
+from sitl.params import _atomic_write
+
+WPL_HEADER = "QGC WPL 110"
+_HEADERS = ("QGC WPL 100", "QGC WPL 110")  # what mavwp.MAVWPLoader.load reads as text
+CORRUPT_SUFFIX = ".corrupt"
+
+
+class PreciseWPLoader(mavwp.MAVWPLoader):
+    """mavwp's loader, writing latitude and longitude to 1e-8 degrees (mavwp: 1e-6)."""
+
+    def text(self) -> str:
+        """The QGC WPL 110 file contents."""
+        out = io.StringIO()
+        out.write(WPL_HEADER + "\n")
+        for w in self.wpoints:
+            cols = [f"{w.seq:d}", f"{w.current:d}", f"{w.frame:d}", f"{w.command:d}",
+                    f"{w.param1:f}", f"{w.param2:f}", f"{w.param3:f}", f"{w.param4:f}",
+                    f"{w.x:.8f}", f"{w.y:.8f}", f"{w.z:f}", f"{w.autocontinue:d}"]
+            out.write("\t".join(cols) + "\n")
+        return out.getvalue()
+
+    def save(self, filename):
+        _atomic_write(Path(filename), self.text().encode("ascii"))
+
+
+def _e7(deg: float) -> int:
+    return int(round(deg * 1e7))
+
+
+def load_waypoints(path) -> list[MissionItem]:
+    """Read a .waypoints file (QGC WPL 100 or 110) with mavwp; item i gets seq i.
+
+    Raises what mavwp raises for a file it cannot read (``mavwp.MAVWPError``, ``ValueError``,
+    ``OSError``, ``UnicodeDecodeError``).
+    """
+    wp = mavwp.MAVWPLoader()
+    wp.load(str(path))
+    return [
+        MissionItem(
+            seq=i, frame=int(w.frame), command=int(w.command), current=int(w.current),
+            autocontinue=int(w.autocontinue), param1=float(w.param1), param2=float(w.param2),
+            param3=float(w.param3), param4=float(w.param4), x=_e7(w.x), y=_e7(w.y), z=float(w.z),
+        )
+        for i, w in enumerate(wp.wpoints)
+    ]
+
+
+def waypoints_text(items: Sequence[MissionItem]) -> str:
+    """Items as the QGC WPL 110 text :func:`save_waypoints` writes."""
+    wp = PreciseWPLoader()
+    for it in items:
+        wp.add(mavlink.MAVLink_mission_item_message(
+            0, 0, it.seq, it.frame, it.command, it.current, it.autocontinue,
+            it.param1, it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.z))
+    return wp.text()
+
+
+def save_waypoints(path, items: Sequence[MissionItem]) -> None:
+    """Write items as a QGC WPL 110 file, atomically (temp file, fsync, rename)."""
+    _atomic_write(Path(path), waypoints_text(items).encode("ascii"))
+
+
+def _check_layout(text: str) -> list[str]:
+    """Why a file the vehicle wrote does not read back cleanly ([] if it does)."""
+    if not text:
+        return ["empty file (truncated?)"]
+    if not text.endswith("\n"):
+        return ["no newline at the end: truncated"]
+    lines = text.splitlines()
+    if lines[0].strip() not in _HEADERS:
+        return [f"first line {lines[0][:40]!r} is not a QGC WPL 100/110 header"]
+    seq = 0
+    for n, line in enumerate(lines[1:], start=2):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = line.split()
+        if len(fields) != 12:
+            return [f"line {n}: {len(fields)} fields, expected 12"]
+        if fields[0] != str(seq):
+            return [f"line {n}: seq {fields[0][:12]!r}, expected {seq}"]
+        seq += 1
+    return []
+
+
+class MissionStore:
+    """The vehicle's mission file at ``path`` (None: nothing is persisted)."""
+
+    def __init__(self, path: Path | str | None):
+        self.path: Path | None = None if path is None else Path(path)
+
+    def load(self) -> tuple[list[MissionItem] | None, list[str]]:
+        """(items, warnings). items is None when there is no usable file (missing or damaged).
+
+        A damaged file is moved to ``<path>.corrupt`` (replacing an older one) and named in the
+        warnings; a missing file gives (None, []). Never raises.
+        """
+        if self.path is None:
+            return None, []
+        try:
+            raw = self.path.read_bytes()
+        except FileNotFoundError:
+            return None, []
+        except OSError as exc:
+            return None, [f"{self.path}: cannot read ({exc.strerror or exc}); starting with an "
+                          "empty mission"]
+        try:
+            text = raw.decode("ascii")
+        except UnicodeDecodeError as exc:
+            problems = [f"not ASCII text (byte {exc.start})"]
+        else:
+            problems = _check_layout(text)
+        items: list[MissionItem] | None = None
+        if not problems:
+            try:
+                items = load_waypoints(self.path)
+            except (mavwp.MAVWPError, ValueError, OverflowError, OSError) as exc:
+                problems = [f"unreadable: {exc}"]
+        if not problems:
+            return items, []
+        return None, self.set_aside(problems[0])
+
+    def set_aside(self, why: str) -> list[str]:
+        """Move the file to ``<path>.corrupt``; the warnings saying so. Never raises."""
+        assert self.path is not None
+        corrupt = self.path.with_name(self.path.name + CORRUPT_SUFFIX)
+        warnings = [f"{self.path}: {why}; starting with an empty mission"]
+        try:
+            os.replace(self.path, corrupt)
+        except OSError as exc:
+            warnings.append(f"{self.path}: cannot move it to {corrupt} ({exc.strerror or exc})")
+        else:
+            warnings.append(f"{self.path}: kept as {corrupt}")
+        return warnings
+
+    def save(self, items: Sequence[MissionItem]) -> None:
+        """Replace the file with items (atomically). Raises OSError if it cannot be written."""
+        if self.path is None:
+            return
+        data = waypoints_text(items).encode("ascii")
+        _atomic_write(self.path, data)
+
+
+__all__ = [
+    "CORRUPT_SUFFIX",
+    "MissionStore",
+    "PreciseWPLoader",
+    "WPL_HEADER",
+    "load_waypoints",
+    "save_waypoints",
+    "waypoints_text",
+]
