@@ -692,15 +692,22 @@ class GroundStation:
                 problems.append(str(exc))
         return done, problems
 
-    def param_show(self, name: str, component: int | None = None,
-                   value: float | None = None) -> str:
-        """The description line of a parameter (range, units, meaning) from the tables."""
+    def param_show(self, name: str, component: int | None = None, fetch: bool = False,
+                   echo: bool = True) -> str:
+        """Print (echo) and return the description line of a parameter: value, range, units,
+        meaning, from the component's table (sitl.sim_params / autopilot.ap_params). The value
+        shown is the default, or the vehicle's current one with fetch=True."""
         found = find_param_def(name, component)
         if found is None:
             known = ", ".join(f"{c}" for c in param_tables())
-            return f"{name.upper()}: no description (tables known for components {known})"
-        comp, pdef = found
-        return f"[{comp}] {pdef.describe(value)}"
+            line = f"{name.upper()}: no description (tables known for components {known})"
+        else:
+            comp, pdef = found
+            value = self.param_get(pdef.name, comp) if fetch else None
+            line = f"[component {comp}] {pdef.describe(value)}"
+        if echo:
+            print(line)
+        return line
 
     # -- commands -------------------------------------------------------------------------
     def command_long(self, command: int, *params: float, component: int | None = None,

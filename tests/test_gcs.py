@@ -152,11 +152,14 @@ def test_param_save_load_round_trip(plant, tmp_path):
     gs.param_set("SIM_WIND_TLEN", 50.0, PLANT_COMPID)
 
 
-def test_param_show_describes_from_the_table(plant):
+def test_param_show_describes_from_the_table(plant, capsys):
     _, gs = plant
-    text = gs.param_show("SIM_WIND_SPD")
-    assert "m/s" in text and "steady wind speed" in text and "[0, 30]" in text
-    assert "no description" in gs.param_show("NOPE_PARAM")
+    gs.param_set("SIM_WIND_SPD", 2.5, PLANT_COMPID)
+    text = gs.param_show("SIM_WIND_SPD", fetch=True)
+    assert capsys.readouterr().out.strip() == text
+    assert "= 2.5 [0, 30] m/s" in text and "steady wind speed" in text
+    assert "no description" in gs.param_show("NOPE_PARAM", echo=False)
+    gs.param_set("SIM_WIND_SPD", 0, PLANT_COMPID)
 
 
 def test_fault_sets_the_flt_parameters(plant):
@@ -221,3 +224,11 @@ def test_param_cli_against_the_plant(plant, capsys):
     args = ap.parse_args(["--connect", url, "param", "set", "FLT_AC_VAL", "99", "--sysid", "1"])
     assert args.func(args) == 1
     assert "out of range" in capsys.readouterr().err
+    args = ap.parse_args(["--connect", url, "fault", "alon", "0.2", "--at", "7", "--sysid", "1"])
+    assert args.func(args) == 0
+    assert "FLT_ALON_EN" in capsys.readouterr().out
+    _, gs = plant
+    assert gs.param_get("FLT_ALON_T", PLANT_COMPID) == pytest.approx(7.0)
+    args = ap.parse_args(["--connect", url, "fault", "--clear", "alon", "--sysid", "1"])
+    assert args.func(args) == 0
+    assert gs.param_get("FLT_ALON_EN", PLANT_COMPID) == 0
