@@ -7,13 +7,17 @@ usage problem (bad file, unknown name), 130 interrupted.
 
     status                                    one line: mode, armed, position, battery, wp, est
     param get NAME | set NAME VALUE | show NAME | list | save FILE | load FILE
-          [--component N] [--sysid N]         (component default: 25 for SIM_/FLT_, else 1)
+          [--component N]                     (component default: 25 for SIM_/FLT_, else 1)
     mission upload FILE | download FILE | clear
     fault NAME VALUE [--at S] [--ramp S] | --list | --clear NAME
-    arm | takeoff ALT | start
+    arm [--disarm [--force]] | takeoff ALT | start
     fly FILE [--timeout S]                    upload, arm, start, wait until landed
     watch                                     live status line until Ctrl-C
     record FILE [--duration S]                .tlog of everything received
+
+Every command but record also takes --wait S (how long to wait for the vehicle's HEARTBEAT,
+default 10) and --sysid N (talk to system N at once, without a HEARTBEAT: e.g. the plant
+reached directly with --connect udpout:127.0.0.1:4560, which sends none to a GCS).
 """
 
 from __future__ import annotations
