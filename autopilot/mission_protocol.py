@@ -116,6 +116,10 @@ def _e7(deg: float) -> int:
     return int(round(deg * 1e7))
 
 
+def _finite(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
 def _int_field(msg: Any, name: str) -> int | None:
     """An integer field as sent, None if missing or not an int (a message built by hand)."""
     value = getattr(msg, name, None)
@@ -244,7 +248,7 @@ class MissionServer:
     def tick(self, now_s: float) -> list[Reply]:
         """Re-request a missing item after ``timeout_s``; after ``retries`` re-requests, cancel."""
         up = self._upload
-        if up is None or not now_s - up.requested_at_s >= self.timeout_s:  # NaN: not yet
+        if up is None or not _finite(now_s) or not now_s - up.requested_at_s >= self.timeout_s:
             return []
         if up.retries_left > 0:
             up.retries_left -= 1
@@ -450,7 +454,8 @@ class MissionServer:
         return home_item(*self.home)
 
     def _request_next(self, up: _Upload, now_s: float) -> list[Reply]:
-        up.requested_at_s = now_s
+        # A clock that is not a number must not wedge the upload: the next tick re-requests.
+        up.requested_at_s = now_s if _finite(now_s) else -math.inf
         req = self.mav.mission_request_int_encode(up.peer[0], up.peer[1], up.expected, MISSION)
         return [(req, up.link)]
 

@@ -12,7 +12,7 @@ import math
 import struct
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -590,6 +590,45 @@ class _Raw:
         return self._src[1]
 
 
+def test_garbage_values_are_refused_with_a_code(loaded, path):
+    server, gcs, old = loaded
+
+    def send(kind, **fields):
+        msg = _Raw(kind, **({"target_system": 1, "target_component": 1,
+                             "mission_type": MISSION} | fields))
+        return [wire(m, server.mav) for m, _ in server.handle(msg, LINK, 0.0)]
+
+    assert acks(send("MISSION_COUNT", count=-5)) == [M.MAV_MISSION_ERROR]
+    assert acks(send("MISSION_COUNT", count=math.nan)) == [M.MAV_MISSION_ERROR]
+    assert acks(send("MISSION_COUNT", count=10**9)) == [M.MAV_MISSION_NO_SPACE]
+    assert acks(send("MISSION_REQUEST_INT", seq=-1)) == [M.MAV_MISSION_INVALID_SEQUENCE]
+    assert acks(send("MISSION_COUNT", count=4, mission_type=None)) == [M.MAV_MISSION_UNSUPPORTED]
+    (req,) = send("MISSION_COUNT", count=4)
+    assert req.seq == 0
+    assert acks(send("MISSION_ITEM_INT", seq=-1)) == [M.MAV_MISSION_INVALID_SEQUENCE]
+    send("MISSION_COUNT", count=4)
+    fields = {f: getattr(home_item(*HOME), f) for f in home_item(*HOME).__dataclass_fields__}
+    assert acks(send("MISSION_ITEM_INT", **(fields | {"frame": math.nan}))) \
+        == [M.MAV_MISSION_ERROR]  # not even an item
+    assert_intact(server, path, old)
+    assert server.handle(_Raw("MISSION_COUNT", src=(None, 1), target_system=1,
+                              target_component=1, count=3, mission_type=0), LINK, 0.0) == []
+
+
+def test_a_clock_that_is_not_a_number_does_not_wedge_an_upload(loaded, path):
+    server, gcs, old = loaded
+    gcs.now = math.nan
+    gcs.send("mission_count", 1, 1, 4, MISSION)
+    assert gcs.tick(math.nan) == []
+    gcs.now = 10.0
+    (req,) = gcs.tick(0.0)  # the first real time re-requests
+    assert req.seq == 0
+    for _ in range(server.retries - 1):  # that was the first retry
+        assert len(gcs.tick(2.0)) == 1
+    assert acks(gcs.tick(2.0)) == [M.MAV_MISSION_OPERATION_CANCELLED]
+    assert_intact(server, path, old)
+
+
 _RAW_VALUES = st.one_of(st.none(), st.integers(-2**40, 2**40), st.floats(), st.text(max_size=3),
                         st.booleans(), st.just(b"\x00"))
 _KINDS = ["MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
@@ -621,7 +660,7 @@ _VALID.append(MissionItem(1, FRAME_RELATIVE_ALT, CMD_TAKEOFF, z=10.0))
 _FLOATS = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32),
                     st.sampled_from([0.0, -1.0, 1.0, 5.0]))
 _ITEMS = st.one_of(
-    st.sampled_from(_VALID),
+    st.sampled_from(_VALID), st.sampled_from(_VALID), st.sampled_from(_VALID),
     st.builds(MissionItem, seq=st.just(1), frame=st.integers(0, 20),
               command=st.sampled_from([16, 20, 21, 22, 178, 31, 177, 0, 65535]),
               current=st.integers(0, 3), autocontinue=st.integers(0, 1),
@@ -629,10 +668,14 @@ _ITEMS = st.one_of(
               x=st.integers(-2**31, 2**31 - 1), y=st.integers(-2**31, 2**31 - 1), z=_FLOATS),
 )
 _PEERS = [(GCS_SYS, GCS_COMP), (254, 190)]
+_COUNT = st.tuples(st.just("count"), st.sampled_from([0, 1, 2, 3, 4, 700, 701, 65535]),
+                   st.sampled_from([0, 0, 0, 1, 2, 255]))
+_ANSWER = st.tuples(st.just("answer"), _ITEMS, st.booleans())  # answer the last request
+# a whole upload by one GCS (home + the items), stopping after `answers` answers
+_UPLOAD = st.tuples(st.just("upload"), st.lists(_ITEMS, min_size=1, max_size=5),
+                    st.integers(0, 7), st.booleans())
 _ACTION = st.one_of(
-    st.tuples(st.just("count"), st.sampled_from([0, 1, 2, 3, 4, 700, 701, 65535]),
-              st.sampled_from([0, 1, 2, 255])),
-    st.tuples(st.just("answer"), _ITEMS, st.booleans()),  # answer the last request
+    _UPLOAD, _UPLOAD, _COUNT, _ANSWER,
     st.tuples(st.just("item"), _ITEMS, st.integers(0, 65535)),  # any seq
     st.tuples(st.just("request"), st.integers(0, 65535), st.booleans()),
     st.tuples(st.just("list"), st.sampled_from([0, 1, 2, 255])),
@@ -645,7 +688,7 @@ _ACTION = st.one_of(
 
 @settings(max_examples=200, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(st.lists(st.tuples(st.sampled_from([0, 1]), _ACTION), max_size=40))
+@given(st.lists(st.tuples(st.sampled_from([0, 0, 0, 1]), _ACTION), max_size=40))
 def test_random_mission_traffic_never_corrupts_the_mission(tmp_path, actions):
     """Given two GCSs sending any mission messages, When the vehicle answers, Then it never
     raises, every reply encodes, and the mission (memory and file) changes only with an
@@ -661,7 +704,15 @@ def test_random_mission_traffic_never_corrupts_the_mission(tmp_path, actions):
         g.now = now
         before = server.items
         kind = action[0]
-        if kind == "count":
+        if kind == "upload":
+            items, answers, legacy = [home_item(*HOME), *action[1]], action[2], action[3]
+            replies = g.send("mission_count", 1, 1, len(items), MISSION)
+            for _ in range(answers):
+                reqs = [r for r in replies if r.get_type() == "MISSION_REQUEST_INT"]
+                if not reqs:
+                    break
+                replies = g.item(items[reqs[0].seq], legacy=legacy, seq=reqs[0].seq)
+        elif kind == "count":
             replies = g.send("mission_count", 1, 1, action[1], action[2])
         elif kind == "answer":
             it, legacy = action[1], action[2]
@@ -694,8 +745,11 @@ def test_random_mission_traffic_never_corrupts_the_mission(tmp_path, actions):
             if r.get_type() == "MISSION_REQUEST_INT":
                 last_req[who] = r.seq
         after = server.items
+        for a in acks(replies):
+            event(f"ack {a}")
         if after != before:
             assert ACCEPTED in acks(replies), (action, replies)
+            event(f"new mission of {len(after)} items")
         assert after[0] == home_item(*HOME)
         Mission.from_items(after, *HOME)
         if path.exists():
