@@ -6,7 +6,7 @@ Declared once here (type, units, range, default, description); the vehicle appli
 
 from __future__ import annotations
 
-from autopilot.core import ADAPT_FLOOR, CORE_THETA_NOISE, PROBE_SIGMA  # noqa: F401
+from autopilot.core import CORE_THETA_NOISE
 from autopilot.estimation import DEFAULT_THETA_NOISE
 from autopilot.mpc import DEFAULT_Q, DEFAULT_R
 from sitl import model

@@ -195,9 +195,11 @@ class FlightCore:
 
     # -- the cycle -----------------------------------------------------------------------
     def step(self, meas: Measurement, setpoint: Setpoint, landed: bool = False,
-             excite: bool = True) -> CycleOutput:
+             excite: bool = True, freeze_theta: bool = False) -> CycleOutput:
         """One cycle. ``landed``: the land detector says the vehicle rests on the ground;
-        ``excite``: probing is allowed now (the caller forbids it near the ground)."""
+        ``excite``: probing is allowed now (the caller forbids it near the ground);
+        ``freeze_theta``: estimate the states but hold the parameters (touching down: the
+        ground's reaction is not in the model and must not be read as a fault)."""
         cfg = self.config
         dt = cfg.dt if self.t_prev is None else max(1e-6, meas.t_s - self.t_prev)
         self.t_prev = meas.t_s
@@ -209,7 +211,18 @@ class FlightCore:
             # a glitch) is not fused; a run of them is (the belief is what is wrong), and the
             # parameter covariance is opened so the filter can follow.
             force = cfg.gate_nis is None or self._rejected_run >= cfg.gate_max_rejects
+            if freeze_theta:
+                theta, P_tt = self.ekf.core.x[NX:].copy(), self.ekf.core.P[NX:, NX:].copy()
             est = self.ekf.step(self.u_prev, dt, meas, gate=None if force else cfg.gate_nis)
+            if freeze_theta:
+                core = self.ekf.core
+                core.x[NX:] = theta
+                P = core.P.copy()
+                P[NX:, :] = 0.0
+                P[:, NX:] = 0.0
+                P[NX:, NX:] = P_tt  # block-diagonal of two PD blocks: still PD
+                core.P = P
+                est = self.ekf.estimate()
             if self.ekf.core.rejected:
                 self._rejected_run += 1
                 self.stats.gated += 1

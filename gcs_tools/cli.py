@@ -66,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--json", metavar="FILE", help="also write the metrics to FILE")
     sc.add_argument("--quiet", action="store_true", help="no progress line")
     sc.set_defaults(func=_scenario)
+    from gcs_tools import gcs_cli
+
+    gcs_cli.register(sub)
     return ap
 
 

@@ -198,7 +198,10 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
             sp = Setpoint(t, 0.0, 0.0, 0.0, 0.0)
         near_ground = nav.pos_ned_m[2] > -3.0 or (guidance is not None and status.phase in (
             "land", "land_approach", "idle", "done"))
-        out = core.step(meas, sp, landed=truth.on_ground, excite=not near_ground)
+        touching = guidance is not None and nav.pos_ned_m[2] > -1.0 and status.phase in (
+            "land", "land_approach")
+        out = core.step(meas, sp, landed=truth.on_ground, excite=not near_ground,
+                        freeze_theta=touching)
         plant.set_command(out.command.u, armed)
         plant.advance(dt_us)
         trace.t.append(t)

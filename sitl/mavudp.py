@@ -44,6 +44,7 @@ class MavUdp:
         self.parser = mavlink.MAVLink(None)
         self.parser.robust_parsing = True
         self.stats = LinkStats()
+        self.last_peer: Address | None = None  # who sent the last datagram (udpin replies)
 
     @property
     def address(self) -> Address:
@@ -70,6 +71,7 @@ class MavUdp:
             except ConnectionError:  # ICMP port unreachable from an earlier send: ignore
                 continue
             self.stats.rx_datagrams += 1
+            self.last_peer = addr
             for msg in self._parse(data):
                 out.append((msg, addr))
 

@@ -1,0 +1,83 @@
+"""``heli-autopilot``: the autopilot process."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+from pathlib import Path
+
+# Small matrices: a multithreaded BLAS only costs here (six times, measured, on 2 cores).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from autopilot import ap_params  # noqa: E402
+from sitl.params import ParamStore  # noqa: E402
+
+
+def _hostport(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not port.isdigit():
+        raise argparse.ArgumentTypeError(f"{text!r}: expected HOST:PORT")
+    return host or "127.0.0.1", int(port)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="heli-autopilot",
+        description="Fault-tolerant adaptive MPC autopilot (joint EKF + MPC, Castillo 2008) "
+                    "for the R-50 helicopter: a MAVLink 2 vehicle (sysid MAV_SYS_ID, compid 1, "
+                    "MAV_TYPE_HELICOPTER) flying the heli-sitl plant.")
+    ap.add_argument("--plant", type=_hostport, default=("127.0.0.1", 4560), metavar="HOST:PORT",
+                    help="the plant's address (default 127.0.0.1:4560)")
+    ap.add_argument("--gcs", action="append", metavar="URL",
+                    help="a ground-station / API link as pymavlink writes it: udpout:HOST:PORT "
+                         "(we send there) or udpin:HOST:PORT (we listen); repeatable; default "
+                         "udpout:127.0.0.1:14550 and udpout:127.0.0.1:14540")
+    ap.add_argument("--lockstep", action="store_true",
+                    help="run one cycle per plant step (the plant is the clock); default: real "
+                         "time at CTRL_RATE_HZ")
+    ap.add_argument("--rate", type=int, default=None, metavar="HZ",
+                    help="control rate (overrides CTRL_RATE_HZ for this run)")
+    ap.add_argument("--params", type=Path, default=Path("heli-autopilot.parm"), metavar="FILE",
+                    help="parameter file (MAVProxy .parm; default ./heli-autopilot.parm)")
+    ap.add_argument("--mission-file", type=Path, default=None, metavar="FILE",
+                    help="where the accepted mission persists (QGC WPL; default beside the "
+                         "parameter file, <params>.mission.waypoints)")
+    ap.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="exit after this many wall-clock seconds")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    store = ParamStore(ap_params.TABLE, args.params)
+    if args.rate is not None:
+        res = store.override("CTRL_RATE_HZ", args.rate)
+        if not res.ok:
+            print(f"heli-autopilot: {res.reason}", file=sys.stderr)
+            return 2
+    from autopilot.vehicle import Vehicle
+
+    mission_file = args.mission_file or args.params.with_suffix(".mission.waypoints")
+    gcs = tuple(args.gcs or ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540"))
+    try:
+        v = Vehicle(store, plant=args.plant, gcs_urls=gcs, lockstep=args.lockstep,
+                    mission_path=mission_file)
+    except (OSError, ValueError) as e:
+        print(f"heli-autopilot: {e}", file=sys.stderr)
+        return 1
+
+    def _stop(signum, frame):  # noqa: ARG001
+        v.stop()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    v.run(max_wall_s=args.duration)
+    print(f"heli-autopilot: stopped after {v.cycles} cycles, {v.overruns} overruns",
+          file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
