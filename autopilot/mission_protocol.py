@@ -341,7 +341,7 @@ class MissionServer:
         except (TypeError, ValueError, OverflowError, ArithmeticError) as exc:
             return False, INVALID, f"seq {item.seq}: {exc}"
         if not ok and (isinstance(code, bool) or not isinstance(code, int)
-                       or code in (ACCEPTED,) or not 0 <= code <= 255):
+                       or code == ACCEPTED or not 0 <= code <= 255):
             code = INVALID  # a validator that refuses must say how; never ack "accepted"
         return bool(ok), int(code), str(reason)
 
