@@ -1,0 +1,138 @@
+"""heli-autopilot as a MAVLink vehicle: three real processes on loopback, a real ground station.
+
+Flights run in lockstep, in simulation time; waits are on events (messages), never sleeps.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.mission import MissionItem
+from gcs_tools import mission_files
+from gcs_tools.gcs import CommandFailed, MissionError, ParamRefused
+
+HOME = (28.0587, -82.4139, 10.0)
+
+
+def texts(s) -> list[str]:
+    return [text for _, _, _, text in s.gcs.statustexts]
+
+
+def test_identity_heartbeat_and_autopilot_version(stack):
+    s = stack()
+    hb = s.gcs.last("HEARTBEAT", component=1)
+    assert hb.type == mavlink.MAV_TYPE_HELICOPTER and hb.get_srcComponent() == 1
+    assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    assert s.gcs.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE,
+                              mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == \
+        mavlink.MAV_RESULT_ACCEPTED
+    v = s.gcs.last("AUTOPILOT_VERSION")  # sent before the ACK
+    assert v.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    assert v.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    # unknown commands are UNSUPPORTED, bad parameters DENIED
+    assert s.gcs.command_long(31999) == mavlink.MAV_RESULT_UNSUPPORTED
+    assert s.gcs.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 7) == \
+        mavlink.MAV_RESULT_DENIED
+    assert not s.gcs.armed
+
+
+def test_double_circle_mission_flies_to_the_end_and_lands(stack):
+    s = stack()
+    items = mission_files.double_circle(*HOME, speed_mps=2.0)
+    s.gcs.mission_upload(items)
+    back = s.gcs.mission_download()
+    assert [(i.command, i.x, i.y) for i in back[1:]] == [(i.command, i.x, i.y)
+                                                        for i in items[1:]]
+    s.gcs.arm()
+    s.gcs.mission_start()
+    s.gcs.wait_mission_complete(timeout_s=300)
+    assert s.gcs.last("MISSION_ITEM_REACHED", component=1).seq == len(items) - 1
+    ext = s.gcs.last("EXTENDED_SYS_STATE", component=1)
+    assert ext.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+    assert not any("CRASH" in t for t in texts(s))
+    pos = s.gcs.last("GLOBAL_POSITION_INT", component=1)
+    assert abs(pos.relative_alt) < 300  # mm: on the ground at home
+    # disarmed itself after landing (heartbeats come once a wall-clock second)
+    s.gcs.wait_message("HEARTBEAT", lambda m: not m.base_mode & 128, timeout_s=5, component=1)
+
+
+def test_fault_case_1_injected_from_the_gcs_is_survived_and_identified(stack):
+    s = stack()
+    s.gcs.mission_upload(mission_files.double_circle(*HOME, speed_mps=0.5))
+    s.gcs.arm()
+    s.gcs.mission_start()
+    # "Xu to 3.0 at 5 s after mission start": the plant's FLT_ parameters, set through the
+    # autopilot's routing (component 25), with the onset in simulation time
+    t0 = s.gcs.vehicle_time_s()
+    s.gcs.fault("xu", 3.0, at_s=t0 + 5.0)
+    assert s.gcs.param_get("FLT_XU_EN", component=25) == 1
+    s.gcs.wait_mission_complete(timeout_s=600)
+    assert not any("CRASH" in t for t in texts(s))
+    assert any("FAULT Xu" in t for t in texts(s))
+    xu = s.gcs.named_values.get((1, "XU_EST"))
+    assert xu is not None and xu == pytest.approx(3.0, rel=0.1)
+
+
+def test_parameters_own_and_routed_refusals_and_persistence(stack):
+    s = stack()
+    assert s.gcs.param_get("MPC_HP") == 25
+    assert s.gcs.param_set("WPNAV_SPEED", 1.5) == 1.5
+    with pytest.raises(ParamRefused, match="out of range"):
+        s.gcs.param_set("WPNAV_SPEED", 99.0)
+    with pytest.raises(KeyError):
+        s.gcs.param_get("NO_SUCH_PARAM")
+    # a plant parameter through the autopilot's router
+    assert s.gcs.param_set("SIM_WIND_SPD", 2.5, component=25) == 2.5
+    # restart the autopilot on the ground: its parameters and mission survive
+    items = mission_files.double_circle(*HOME, speed_mps=2.0)
+    s.gcs.mission_upload(items)
+    s.autopilot.stop()
+    s.start_autopilot()
+    assert s.gcs.param_get("WPNAV_SPEED") == 1.5
+    assert len(s.gcs.mission_download()) == len(items)
+
+
+def test_bad_mission_is_refused_and_the_old_one_kept(stack):
+    s = stack()
+    good = mission_files.double_circle(*HOME, speed_mps=2.0)
+    s.gcs.mission_upload(good)
+    bad = list(good)
+    bad[5] = MissionItem(5, 99, mavlink.MAV_CMD_NAV_WAYPOINT, x=bad[5].x, y=bad[5].y, z=10.0)
+    with pytest.raises(MissionError, match="UNSUPPORTED_FRAME"):
+        s.gcs.mission_upload(bad)
+    assert len(s.gcs.mission_download()) == len(good)
+
+
+def test_takeoff_hold_and_land_by_command(stack):
+    s = stack()
+    with pytest.raises(CommandFailed):
+        s.gcs.takeoff(10.0)  # not armed
+    s.gcs.arm()
+    s.gcs.takeoff(8.0)
+    s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 7500, timeout_s=60)
+    s.gcs.set_mode("AUTO.LOITER")
+    s.gcs.land()
+    s.gcs.wait_message("EXTENDED_SYS_STATE",
+                       lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
+                       timeout_s=120)
+    assert not any("CRASH" in t for t in texts(s))
+
+
+def test_plant_restart_mid_flight_is_reported_and_the_autopilot_resynchronises(stack):
+    s = stack()
+    s.gcs.arm()
+    s.gcs.takeoff(5.0)
+    s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 3000, timeout_s=60)
+    s.sitl.stop()
+    s.gcs.wait_message("STATUSTEXT", lambda m: "plant link lost" in m.text, timeout_s=30)
+    s.start_sitl()
+    s.gcs.wait_message("STATUSTEXT", lambda m: "restarted" in m.text, timeout_s=30)
+    # the new plant starts on the ground; the autopilot disarmed and is ready again
+    s.gcs.wait_message("HEARTBEAT", lambda m: not m.base_mode & 128, timeout_s=10)
+    s.wait_ready()
+    s.gcs.arm()
+    assert math.isfinite(s.gcs.vehicle_time_s())
