@@ -8,10 +8,22 @@ from pathlib import Path
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from gcs_tools import demo_hop
+    if args.hop:
+        from gcs_tools import demo_hop
 
-    summary = demo_hop.run(duration_s=args.duration)
-    return 0 if summary["landed"] else 1
+        return 0 if demo_hop.run()["landed"] else 1
+    from gcs_tools import demo
+
+    try:
+        summary = demo.run(speed_mps=args.speed, fault=args.fault,
+                           lockstep=not args.realtime, workdir=args.workdir)
+    except KeyboardInterrupt:
+        print("heli-gcs demo: interrupted; processes stopped", file=sys.stderr)
+        return 130
+    except ValueError as e:
+        print(f"heli-gcs demo: {e}", file=sys.stderr)
+        return 2
+    return 0 if summary["completed"] else 1
 
 
 def _scenario(args: argparse.Namespace) -> int:
@@ -50,8 +62,18 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--connect", default="udpin:0.0.0.0:14550", metavar="URL",
                     help="MAVLink connection (pymavlink URL; default udpin:0.0.0.0:14550)")
     sub = ap.add_subparsers(dest="cmd", required=True)
-    d = sub.add_parser("demo", help="start the plant and fly the demo (lockstep, headless)")
-    d.add_argument("--duration", type=float, default=80.0, help="simulated seconds at most")
+    d = sub.add_parser("demo", help="start the plant and the autopilot, fly the double circle, "
+                       "shut down (lockstep, headless)")
+    d.add_argument("--speed", type=float, default=2.0, help="mission speed, m/s (default 2)")
+    d.add_argument("--fault", metavar="NAME=VALUE[@S]",
+                   help="inject a plant fault S seconds after the mission starts, e.g. "
+                        "xu=3.0@5 (fault case 1; fly it at --speed 0.5)")
+    d.add_argument("--realtime", action="store_true", help="real time instead of lockstep")
+    d.add_argument("--workdir", type=Path, default=None,
+                   help="where the processes keep their parameter and mission files "
+                        "(default: a new temporary directory)")
+    d.add_argument("--hop", action="store_true",
+                   help="the plant alone against a scripted collective (no autopilot)")
     d.set_defaults(func=_demo)
     sc = sub.add_parser("scenario", help="fly a shipped scenario (or a scenario file) and print "
                         "its metrics")

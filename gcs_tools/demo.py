@@ -1,0 +1,101 @@
+"""``heli-gcs demo``: the whole system in one command.
+
+Starts the plant (``heli-sitl``) and the autopilot (``heli-autopilot``) as subprocesses on free
+loopback ports, connects this ground station, uploads the shipped double circle, arms, starts the
+mission, optionally injects a fault through the plant's FLT_ parameters, waits for the landing and
+shuts everything down (Ctrl-C too). Lockstep by default: a flight of minutes takes seconds.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from gcs_tools import mission_files
+from gcs_tools.gcs import GroundStation
+from gcs_tools.procs import Proc
+
+HOME = mission_files.DEFAULT_HOME
+
+
+def parse_fault(text: str) -> tuple[str, float, float]:
+    """'xu=3.0@5' -> ('xu', 3.0, 5.0): fault NAME to VALUE at S seconds after mission start."""
+    m = re.fullmatch(r"([a-z]+)=([-+0-9.eE]+)(?:@([0-9.]+))?", text.strip())
+    if not m:
+        raise ValueError(f"fault {text!r}: expected NAME=VALUE[@SECONDS], e.g. xu=3.0@5")
+    return m.group(1), float(m.group(2)), float(m.group(3) or 0.0)
+
+
+def estimates(gs: GroundStation) -> str:
+    """'Xu -0.051+-0.020  Zcol ...' from the autopilot's NAMED_VALUE_FLOAT estimates."""
+    nv = gs.named_values
+    out = []
+    for name, key in (("Xu", "XU"), ("Zcol", "ZCOL"), ("Ncol", "NCOL"), ("Ac", "AC"),
+                      ("Alon", "ALON")):
+        v, sd = nv.get((1, f"{key}_EST")), nv.get((1, f"{key}_SD"))
+        if v is not None and sd is not None:
+            out.append(f"{name} {v:.3g}+-{sd:.2g}")
+    return "  ".join(out)
+
+
+def run(speed_mps: float = 2.0, fault: str | None = None, lockstep: bool = True,
+        workdir: Path | None = None, out=sys.stdout) -> dict:
+    work = Path(workdir or tempfile.mkdtemp(prefix="heli-demo-"))
+    work.mkdir(parents=True, exist_ok=True)
+    flt = parse_fault(fault) if fault else None
+    step = ["--lockstep"] if lockstep else []
+    wall0 = time.monotonic()
+    with GroundStation("udpin:127.0.0.1:0") as gs:
+        gport = gs.conn.port.getsockname()[1]
+        with Proc([sys.executable, "-m", "sitl.cli", *step, "--port", "0", "--params",
+                   str(work / "heli-sitl.parm")]) as sitl:
+            port = int(sitl.wait_for_line(re.compile(r"listening on [\d.]+:(\d+)")).group(1))
+            with Proc([sys.executable, "-m", "autopilot.cli", *step, "--plant",
+                       f"127.0.0.1:{port}", "--gcs", f"udpout:127.0.0.1:{gport}",
+                       "--params", str(work / "heli-autopilot.parm")]) as ap:
+                ap.wait_for_line(re.compile("ready"))
+                gs.wait_vehicle(timeout_s=30)
+                ahrs = 1 << 21
+                gs.wait_message("SYS_STATUS", lambda m: m.onboard_control_sensors_health & ahrs,
+                                timeout_s=30, component=1)
+                items = mission_files.double_circle(*HOME, speed_mps=speed_mps)
+                print(f"plant 127.0.0.1:{port}, autopilot -> ground station 127.0.0.1:{gport}"
+                      f" ({'lockstep' if lockstep else 'real time'}); work dir {work}", file=out)
+                gs.mission_upload(items)
+                print(f"uploaded the double circle: {len(items) - 1} items at {speed_mps:g} m/s",
+                      file=out)
+                gs.arm()
+                gs.mission_start()
+                if flt is not None:
+                    name, value, at = flt
+                    t0 = gs.vehicle_time_s() or 0.0
+                    gs.fault(name, value, at_s=t0 + at)
+                    print(f"fault {name} -> {value:g} at t = {t0 + at:.1f} s", file=out)
+                last = [None]
+
+                def progress(seq: int, dist: float | None) -> None:
+                    vt = gs.vehicle_time_s() or 0.0
+                    if last[0] is None or vt - last[0] >= 10.0:
+                        last[0] = vt
+                        pos = gs.last("GLOBAL_POSITION_INT", component=1)
+                        alt = pos.relative_alt / 1000 if pos else float("nan")
+                        print(f"  t={vt:6.1f} s  item {seq:2d}/{len(items) - 1}  alt "
+                              f"{alt:5.1f} m  {estimates(gs)}", file=out, flush=True)
+
+                gs.wait_mission_complete(timeout_s=3000, progress=progress,
+                                         last_seq=len(items) - 1)
+                crashed = any("CRASH" in t for _, _, _, t in gs.statustexts)
+                faults = [t for _, _, _, t in gs.statustexts if t.startswith("FAULT")]
+                summary = {
+                    "completed": not crashed, "crashed": crashed,
+                    "sim_s": gs.vehicle_time_s(), "wall_s": time.monotonic() - wall0,
+                    "faults_reported": faults, "estimates": estimates(gs),
+                }
+    print(f"{'landed' if not crashed else 'CRASHED'}: {summary['sim_s']:.1f} simulated s in "
+          f"{summary['wall_s']:.1f} wall s; {summary['estimates']}", file=out)
+    for f in faults:
+        print(f"  reported: {f}", file=out)
+    return summary
