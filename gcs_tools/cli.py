@@ -35,18 +35,19 @@ def _scenario(args: argparse.Namespace) -> int:
         for name in scenario.shipped_names():
             print(f"{name:14s} {scenario.load(name).description}")
         return 0
-    if args.transport != "inproc":
-        print("heli-gcs: the mavlink transport arrives with the vehicle process; use "
-              "--transport inproc", file=sys.stderr)
-        return 2
     scn = scenario.load(args.name)
 
     def progress(t, total):
         print(f"\r  {scn.name}: t = {t:6.1f} / {total:.0f} s", end="", file=sys.stderr,
               flush=True)
 
-    m = scenario.run_inproc(scn, controller=args.controller, seed=args.seed,
-                            progress=None if args.quiet else progress)
+    run = scenario.run_inproc if args.transport == "inproc" else scenario.run_mavlink
+    try:
+        m = run(scn, controller=args.controller, seed=args.seed,
+                progress=None if args.quiet else progress)
+    except ValueError as e:
+        print(f"heli-gcs: {e}", file=sys.stderr)
+        return 2
     if not args.quiet:
         print(file=sys.stderr)
     text = json.dumps(m, indent=2)
@@ -82,8 +83,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="scenario name (see 'scenario list') or a .json file")
     sc.add_argument("--controller", choices=("fta-mpc", "mpc", "baseline", "oracle"),
                     help="override the scenario's controller")
-    sc.add_argument("--transport", choices=("inproc", "mavlink"), default="inproc",
-                    help="inproc: plant library and flight core in one process (fast)")
+    sc.add_argument("--transport", choices=("inproc", "mavlink"), default="mavlink",
+                    help="mavlink (default): heli-sitl and heli-autopilot processes flown from "
+                         "this ground station; inproc: plant library and flight core in one "
+                         "process (fastest; the only one with the oracle controller)")
     sc.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     sc.add_argument("--json", metavar="FILE", help="also write the metrics to FILE")
     sc.add_argument("--quiet", action="store_true", help="no progress line")

@@ -471,6 +471,11 @@ class GroundStation:
             with self._state_lock:
                 self._waiters.remove(w)
 
+    def subscribe(self, types: Iterable[str], predicate: Callable[[Any], bool] | None = None):
+        """A context manager yielding a waiter that queues every message of the types
+        arriving from now on (``w.get(timeout_s)`` -> message or None)."""
+        return self._expect(types, predicate)
+
     def _from(self, component: int | None = None) -> Callable[[Any], bool]:
         def pred(m) -> bool:
             return m.get_srcSystem() == self.target_system and (

@@ -285,3 +285,184 @@ def check(scn: Scenario, m: dict) -> list[str]:
         if conv is None or conv > lim:
             out.append(f"{name} converged_s={conv} (wanted <= {lim})")
     return out
+
+
+# -- the MAVLink transport: the same scenario through the three processes ----------------------
+
+MAVLINK_CTRL = {"fta-mpc": 0, "mpc": 1, "baseline": 2}
+_FAULT_NAMES = {"Xu": "xu", "Ac": "ac", "Alon": "alon", "col": "col"}
+
+
+def _sitl_params(scn: Scenario, seed: int) -> dict[str, float]:
+    from sitl.units import FT_TO_M
+
+    p: dict[str, float] = {"SIM_SEED": seed, "SIM_TRUTH_HZ": 25}
+    for k, v in scn.noise.items():
+        p[f"SIM_NSE_{k}"] = v
+    ic = scn.initial
+    if ic.get("alt_m", 0.0) > 0.0:
+        p["SIM_IC_ALT"] = ic["alt_m"]
+        for c, v in zip("UVW", ic.get("uvw_fps", [0, 0, 0]), strict=True):
+            p[f"SIM_IC_{c}"] = v * FT_TO_M
+        for c, v in zip("PQR", ic.get("pqr_radps", [0, 0, 0]), strict=True):
+            p[f"SIM_IC_{c}"] = v
+        p["SIM_IC_RFB"] = ic.get("rfb", 0.0)
+    if "psi_deg" in ic:
+        p["SIM_IC_PSI"] = ic["psi_deg"]
+    return p
+
+
+def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None = None,
+                progress: Callable[[float, float], None] | None = None,
+                workdir: Path | None = None) -> dict[str, Any]:
+    """Fly a scenario through heli-sitl and heli-autopilot (lockstep) from a ground station.
+
+    The metrics are those of run_inproc; the truth comes from the plant's SIM_STATE (routed by
+    the autopilot), the estimates from the autopilot's NAMED_VALUE_FLOAT stream. The oracle
+    needs the truth inside the autopilot: in-process only.
+    """
+    import re
+    import sys
+    import tempfile
+
+    from gcs_tools.gcs import GroundStation
+    from gcs_tools.procs import Proc
+    from sitl.plant import body_to_ned, geodetic_to_ned
+    from sitl.units import M_TO_FT
+
+    ctrl = controller or scn.controller
+    if ctrl not in MAVLINK_CTRL:
+        raise ValueError(f"controller {ctrl!r} runs in process only (--transport inproc)")
+    seed = scn.seed if seed is None else seed
+    work = Path(workdir or tempfile.mkdtemp(prefix=f"heli-{scn.name}-"))
+    (work / "sitl.parm").write_text("".join(f"{k} {v}\n" for k, v in
+                                            _sitl_params(scn, seed).items()))
+    ap = {"CTRL_TYPE": MAVLINK_CTRL[ctrl], "MAV_RATE_EST": 10,
+          "CTRL_RATE_HZ": int(scn.rate_hz)}
+    if "probe" in scn.core:
+        ap["EST_PROBE_EN"] = int(bool(scn.core["probe"]))
+    (work / "ap.parm").write_text("".join(f"{k} {v}\n" for k, v in ap.items()))
+    wall0 = time.monotonic()
+    mission = build_mission(scn)
+    nominal = model.load(scn.model)
+    names = tuple(scn.core.get("theta_names", model.ESTIMABLE))
+    with GroundStation("udpin:127.0.0.1:0") as gs:
+        gport = gs.conn.port.getsockname()[1]
+        with Proc([sys.executable, "-m", "sitl.cli", "--lockstep", "--model", scn.model,
+                   "--port", "0", "--params", str(work / "sitl.parm")]) as sitl:
+            port = int(sitl.wait_for_line(re.compile(r"listening on [\d.]+:(\d+)")).group(1))
+            with Proc([sys.executable, "-m", "autopilot.cli", "--lockstep", "--plant",
+                       f"127.0.0.1:{port}", "--gcs", f"udpout:127.0.0.1:{gport}",
+                       "--params", str(work / "ap.parm")]) as autopilot:
+                autopilot.wait_for_line(re.compile("ready"))
+                gs.wait_vehicle(timeout_s=30)
+                gs.wait_message("SYS_STATUS",
+                                lambda m: m.onboard_control_sensors_health & (1 << 21),
+                                timeout_s=30, component=1)
+                types = ["SIM_STATE", "NAMED_VALUE_FLOAT", "STATUSTEXT", "MISSION_ITEM_REACHED",
+                         "EXTENDED_SYS_STATE", "ATTITUDE"]
+                with gs.subscribe(types) as w:
+                    if mission is not None:
+                        items = mission_files.double_circle(*HOME, **{
+                            k: v for k, v in scn.mission.items() if k != "name"})
+                        gs.mission_upload(items)
+                        gs.arm()
+                        gs.mission_start()
+                    else:
+                        items = None
+                        res = gs.command_long(400, 1, 21196)  # airborne: forced arm
+                        if res != 0:
+                            raise RuntimeError(f"scenario {scn.name}: arming refused ({res})")
+                    t0 = gs.vehicle_time_s() or 0.0
+                    for f in scn.faults:
+                        gs.fault(_FAULT_NAMES[f["param"]], f["value"], at_s=t0 + f["at_s"],
+                                 ramp_s=f.get("ramp_s", 0.0))
+                    m = _collect(w, gs, scn, items, t0, progress)
+    out = _mavlink_metrics(scn, ctrl, m, mission, nominal, names, body_to_ned,
+                           geodetic_to_ned, M_TO_FT)
+    out["wall_s"] = time.monotonic() - wall0
+    return out
+
+
+def _collect(w, gs, scn: Scenario, items, t0: float, progress) -> dict:
+    last_seq = len(items) - 1 if items else None
+    truth, est, texts = [], {}, []
+    reached_last = landed = crashed = False
+    vt = t0
+    stall = time.monotonic()
+    while vt < t0 + scn.duration_s:
+        msg = w.get(0.5)
+        if msg is None:
+            if time.monotonic() - stall > 30.0:
+                raise RuntimeError(f"scenario {scn.name}: the vehicle's clock stopped at {vt}")
+            continue
+        stall = time.monotonic()
+        t = msg.get_type()
+        vt = gs.vehicle_time_s() or vt
+        comp = msg.get_srcComponent()
+        if t == "SIM_STATE":
+            truth.append((vt, msg))
+        elif t == "NAMED_VALUE_FLOAT" and comp == 1:
+            est.setdefault(msg.name, []).append((msg.time_boot_ms * 1e-3, msg.value))
+        elif t == "STATUSTEXT":
+            texts.append((vt, comp, msg.text))
+            if "CRASH" in msg.text:
+                crashed = True
+                break
+        elif t == "MISSION_ITEM_REACHED" and comp == 1 and msg.seq == last_seq:
+            reached_last = True
+        elif t == "EXTENDED_SYS_STATE" and comp == 1 and reached_last:
+            landed = msg.landed_state == 1
+            if landed:
+                break
+        if progress is not None and t == "ATTITUDE" and msg.time_boot_ms % 5000 < 100:
+            progress(vt - t0, scn.duration_s)
+    return {"truth": truth, "est": est, "texts": texts, "crashed": crashed,
+            "completed": (landed if items else not crashed), "t0": t0, "t_end": vt}
+
+
+def _mavlink_metrics(scn, ctrl, c, mission, nominal, names, body_to_ned, geodetic_to_ned,
+                     M_TO_FT) -> dict[str, Any]:
+    t0 = c["t0"]
+    fault_t = min((f["at_s"] for f in scn.faults), default=None)
+    sched = _schedule(scn)
+    final_truth = sched.true_params(nominal, int(1e12))
+    pe = []
+    y = np.zeros(6)
+    for _, s in c["truth"]:
+        pos = geodetic_to_ned(s.lat, s.lon, s.alt, *HOME)
+        if mission is not None:
+            pe.append(float(path_error_m(pos, mission)))
+        v_b = body_to_ned(s.roll, s.pitch, s.yaw).T @ np.array([s.vn, s.ve, s.vd])
+        y = np.concatenate([v_b * M_TO_FT, [s.xgyro, s.ygyro, s.zgyro]])
+    params = {}
+    for n in names:
+        key = {"Xu": "XU", "Zcol": "ZCOL", "Ncol": "NCOL", "Ac": "AC", "Alon": "ALON"}[n]
+        series = c["est"].get(f"{key}_EST", [])
+        tv = getattr(final_truth, n)
+        if series:
+            ts = np.array([a for a, _ in series]) - t0
+            vs = np.array([b for _, b in series])
+            fin = float(vs[-1])
+            conv = _converged_s(ts, vs, tv, fault_t or 0.0)
+        else:
+            fin, conv = float("nan"), None
+        params[n] = {"truth": tv, "final": fin, "abs_err": abs(fin - tv), "converged_s": conv}
+    detected = [vt for vt, comp, text in c["texts"] if comp == 1 and text.startswith("FAULT")]
+    pe_a = np.array(pe)
+    crash = [text for _, _, text in c["texts"] if "CRASH" in text]
+    m = {
+        "scenario": scn.name, "controller": ctrl, "transport": "mavlink",
+        "completed": bool(c["completed"] and not c["crashed"]), "crashed": bool(c["crashed"]),
+        "crash_reason": crash[0] if crash else "",
+        "sim_s": c["t_end"] - t0,
+        "rms_path_error_m": float(np.sqrt(np.mean(pe_a ** 2))) if pe_a.size else None,
+        "max_path_error_m": float(pe_a.max()) if pe_a.size else None,
+        "final_output_error": float(np.linalg.norm(y)),
+        "fault_detected_s": (detected[0] - t0 - fault_t if detected and fault_t is not None
+                             else None),
+        "params": params,
+    }
+    m["failures"] = check(scn, m)
+    m["passed"] = not m["failures"]
+    return m

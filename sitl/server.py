@@ -83,7 +83,10 @@ def initial_condition(store: ParamStore, condition: model.Condition) -> InitialC
     pqr = [store[f"SIM_IC_{c}"] for c in "PQR"]
     if store["SIM_IC_TRIM"]:
         return InitialCondition.trimmed(model.load(condition), alt, uvw, pqr[2], psi)
-    return InitialCondition.airborne(alt, uvw, pqr, psi)
+    ic = InitialCondition.airborne(alt, uvw, pqr, psi)
+    x = list(ic.x)
+    x[model.S.rfb] = store["SIM_IC_RFB"]
+    return dataclasses.replace(ic, x=tuple(x))
 
 
 class PlantServer:

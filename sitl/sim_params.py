@@ -84,6 +84,8 @@ def _defs() -> list[ParamDef]:
         d.append(ParamDef(f"SIM_IC_{ch}", "float", 0.0, -10.0, 10.0, "rad/s",
                           f"initial body rate {ch.lower()} (airborne start)",
                           reboot_required=True))
+    d.append(ParamDef("SIM_IC_RFB", "float", 0.0, -10.0, 10.0, "",
+                      "initial yaw-damper state rfb (airborne start)", reboot_required=True))
     d.append(ParamDef("SIM_IC_TRIM", "int", 0, 0, 1, "",
                       "airborne start: 1 = in the model's steady state for the initial u, v, w "
                       "and r (hold the trim inputs, sitl.model.trim, to stay in it)",
