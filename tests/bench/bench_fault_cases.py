@@ -3,8 +3,8 @@
     OPENBLAS_NUM_THREADS=1 python tests/bench/bench_fault_cases.py [--workers 2] [--cases ...]
 
 In-process scenarios (plant library + flight core), independent runs on a local process pool.
-Prints a table; asserts nothing. Also prints the cost of the probing signal: the rms path
-error of fta-mpc with and without it on the nominal double circle.
+Prints a table; asserts nothing. Also prints the cost and the use of the probing signal: rms
+path error and parameter convergence of fta-mpc with and without it.
 """
 
 from __future__ import annotations
@@ -43,7 +43,8 @@ def main() -> None:
     ap.add_argument("--cases", nargs="*", default=[f"fault-case-{i}" for i in range(1, 5)])
     a = ap.parse_args()
     jobs = [(c, k, None) for c in a.cases for k in CONTROLLERS]
-    jobs += [("nominal", "fta-mpc", True), ("nominal", "fta-mpc", False)]
+    probe_cases = ("nominal", "fault-case-1", "fault-case-3")
+    jobs += [(c, "fta-mpc", False) for c in probe_cases]
     with ProcessPoolExecutor(a.workers) as pool:
         res = dict(pool.map(_run, jobs))
     print(f"{'case':14s}" + "".join(f"{k:>14s}" for k in CONTROLLERS) + "   fta/oracle")
@@ -53,9 +54,14 @@ def main() -> None:
         ratio = (f"{f['rms_path_error_m'] / o['rms_path_error_m']:10.2f}"
                  if f["completed"] and o["completed"] else "       n/a")
         print(f"{c:14s}" + "".join(f"{fmt(m):>14s}" for m in row) + "  " + ratio)
-    on, off = res[("nominal", "fta-mpc", True)], res[("nominal", "fta-mpc", False)]
-    print(f"probing cost on the nominal double circle: rms path error "
-          f"{on['rms_path_error_m']:.3f} m with, {off['rms_path_error_m']:.3f} m without")
+    print("probing (persistent excitation), fta-mpc with / without:")
+    for c in probe_cases:
+        on = res.get((c, "fta-mpc", None)) or _run((c, "fta-mpc", None))[1]
+        off = res[(c, "fta-mpc", False)]
+        conv = {n: (on["params"][n]["converged_s"], off["params"][n]["converged_s"])
+                for n in ("Xu", "Ac") if n in on["params"]}
+        print(f"  {c:14s} rms path error {fmt(on)} / {fmt(off)}; converged_s (with, "
+              f"without) {conv}")
 
 
 if __name__ == "__main__":
