@@ -136,3 +136,18 @@ def test_plant_restart_mid_flight_is_reported_and_the_autopilot_resynchronises(s
     s.wait_ready()
     s.gcs.arm()
     assert math.isfinite(s.gcs.vehicle_time_s())
+
+
+def test_gcs_link_loss_holds_then_returns_and_lands(stack):
+    s = stack(ap_params={"FS_GCS_TIMEOUT": 1.0, "FS_GCS_HOLD": 3.0})
+    s.gcs.arm()
+    s.gcs.takeoff(6.0)
+    s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 5000, timeout_s=60)
+    s.gcs._heartbeat = False  # the ground station goes silent (its link is "lost")
+    s.gcs.wait_message("STATUSTEXT", lambda m: "GCS link lost: holding" in m.text,
+                       timeout_s=30)
+    s.gcs.wait_message("STATUSTEXT", lambda m: "returning to launch" in m.text, timeout_s=60)
+    s.gcs.wait_message("EXTENDED_SYS_STATE",
+                       lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
+                       timeout_s=120, component=1)
+    assert not any("CRASH" in t for t in texts(s))
