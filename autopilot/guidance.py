@@ -17,7 +17,11 @@ State machine (``phase``)::
     any airborne phase --rtl()--> rtl_climb ...; --land()--> land (where it is)
 
 - takeoff: a vertical climb where the vehicle is to the item's altitude (ArduCopter ignores the
-  takeoff item's latitude and longitude too); done within ``takeoff_tol_m``.
+  takeoff item's latitude and longitude too); done within ``takeoff_tol_m``. Started on the
+  ground at a waypoint with ``start(auto_takeoff=True)`` (PX4's navigator does this for a
+  mission without a takeoff item, as MAVSDK uploads them), guidance first climbs the same way to
+  that waypoint's altitude (at least ``min_takeoff_alt_m``, PX4's MIS_TAKEOFF_ALT), reported as
+  phase "takeoff" but no item, then flies the waypoint.
 - waypoint: path following along the leg from the previous target to this one: along-track speed
   plus a cross-track correction towards the line with gain v / ``lookahead_m`` (an L1-style
   look-ahead: at a cross-track error of one look-ahead the command points 45 degrees into the
@@ -80,6 +84,7 @@ class GuidanceConfig:
     corner_stop_deg: float = 90.0  # turns from this on stop at the waypoint
     stop_speed_mps: float = 0.3  # a leg from standstill starts at this; a stop is reached below
     takeoff_tol_m: float = 0.2  # takeoff complete within this of the altitude
+    min_takeoff_alt_m: float = 2.5  # implicit takeoff's lowest altitude (PX4 MIS_TAKEOFF_ALT)
     land_speed_mps: float = 0.5  # LAND_SPEED_HIGH
     land_speed_low_mps: float = 0.3  # LAND_SPEED below land_low_alt_m
     land_low_alt_m: float = 2.0
@@ -162,6 +167,8 @@ class Guidance:
         self._landed = True
         self._entry_seq = 0  # the seq the current item was entered from (for DO_ items)
         self._need_activate = False
+        self._implicit_takeoff = False  # climb first (start(auto_takeoff=True) on the ground)
+        self._takeoff_to: np.ndarray | None = None  # where that climb goes
         self._reached: list[int] = []
         self._xtrack = 0.0
         self._land_xy = np.zeros(2)
@@ -169,11 +176,11 @@ class Guidance:
         self._rtl_down = 0.0
         self._rtl_climb_at = self._rtl_from = np.zeros(3)
 
-    def start(self) -> tuple[bool, str]:
+    def start(self, auto_takeoff: bool = False) -> tuple[bool, str]:
         """Fly the mission (AUTO / MISSION_START) from the current item; resume if paused.
 
         A complete mission restarts from its first item. On the ground the current item must be a
-        takeoff.
+        takeoff -- or, with ``auto_takeoff``, a waypoint, which guidance climbs to first (PX4).
         """
         m = self.mission
         if m is None or not m.waypoints:
@@ -181,7 +188,10 @@ class Guidance:
         if self._mission_state == "complete":
             self._i = 0
             self._entry_seq = 1
-        if self._landed and m.waypoints[self._i].kind != "takeoff":
+        kind = m.waypoints[self._i].kind
+        self._implicit_takeoff = self._landed and auto_takeoff and kind == "waypoint"
+        self._takeoff_to = None
+        if self._landed and kind != "takeoff" and not self._implicit_takeoff:
             return False, f"on the ground: item {m.waypoints[self._i].seq} is not a takeoff"
         if self._mission_state == "idle" or self._mode in ("idle", "done"):
             self._yaw_ref = None  # the heading is captured at the next update
@@ -330,6 +340,8 @@ class Guidance:
 
     @property
     def phase(self) -> str:
+        if self._mode == "auto" and self._implicit_takeoff:
+            return "takeoff"
         if self._mode == "auto" and self.mission is not None:
             wp = self.mission.waypoints[self._i]
             if wp.kind == "waypoint":
@@ -389,6 +401,15 @@ class Guidance:
     def _auto(self, t_s: float, pos: np.ndarray, landed: bool) -> np.ndarray:
         if self._need_activate:
             self._activate(pos)
+        if self._implicit_takeoff:  # PX4: climb where it is to the waypoint's altitude first
+            if self._takeoff_to is None:
+                down = min(self._target[2], -self.config.min_takeoff_alt_m)
+                self._takeoff_to = np.array([self._origin[0], self._origin[1], down])
+            if -pos[2] < -self._takeoff_to[2] - self.config.takeoff_tol_m:
+                return self._climb(pos, self._takeoff_to)
+            self._implicit_takeoff = False  # at altitude: the leg starts here, from a stop
+            self._origin = pos.copy()
+            self._origin_speed = 0.0
         # several items may complete in one step (a takeoff already at altitude, ...)
         for _ in range(len(self.mission.waypoints) + 1):
             if self._mode != "auto":
@@ -413,6 +434,11 @@ class Guidance:
         if -pos[2] >= -tgt[2] - cfg.takeoff_tol_m:
             self._advance(pos)
             return np.zeros(3)
+        return self._climb(pos, tgt)
+
+    def _climb(self, pos: np.ndarray, tgt: np.ndarray) -> np.ndarray:
+        """Vertical climb to tgt holding its north and east, ramped up from the leg's origin."""
+        cfg = self.config
         v = self._hold_at(pos, tgt)
         climbed = max(self._origin[2] - pos[2], 0.0)
         ramp = math.sqrt(cfg.stop_speed_mps**2 + 2.0 * cfg.accel_z_mps2 * climbed)

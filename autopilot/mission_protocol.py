@@ -22,6 +22,23 @@ where it happens (comments tagged "ArduPilot:"). The main ones:
   the vehicle keeps its own home there, so a download's seq 0 is always the vehicle's home
   (ArduPilot's AP_Mission reads index 0 from the AHRS home). An empty mission downloads as
   count 1 (just home), as ArduPilot's does.
+- PX4-style uploads (MAVSDK, QGroundControl for a non-ArduPilot autopilot): their seq 0 is the
+  first real item. Seq 0 is taken as home only when it looks like one -- NAV_WAYPOINT in
+  MAV_FRAME_GLOBAL(_INT), as MAVProxy, Mission Planner and QGC-for-ArduPilot send it -- or is
+  no command we know (garbage is dropped as ArduPilot drops it). Any other known command at
+  seq 0 (MAVSDK's first NAV_WAYPOINT in GLOBAL_RELATIVE_ALT_INT, QGC's NAV_TAKEOFF) makes the
+  upload PX4-style: seq 0 is checked like every item and the vehicle puts its home in front
+  (internally seq 0 is always home). The mission remembers the convention it came in, and
+  speaks it on the wire: a download returns it as uploaded (no home, seq from 0, as PX4
+  answers), and MISSION_CURRENT, MISSION_ITEM_REACHED, MISSION_SET_CURRENT and
+  DO_SET_MISSION_CURRENT use its numbering (:meth:`MissionServer.to_wire`,
+  :meth:`MissionServer.from_wire`), which is what MAVSDK's mission progress counts in. The
+  convention is not persisted: a mission loaded from the file at start is ArduPilot-style. (A
+  PX4-style first item that is a NAV_WAYPOINT in the AMSL frame is read as home: the one
+  ambiguous case, which neither MAVSDK nor QGC sends.)
+- Fields the vehicle does not read (a DO_ command's position, NAV_LAND's abort altitude, ...)
+  may hold NaN, as MAVSDK sends them (DO_CHANGE_SPEED z, NAV_LAND param1): stored as 0, since
+  PX4 and ArduPilot ignore them too. Fields it reads are still checked.
 - Only one upload at a time: a MISSION_COUNT from the same (sysid, compid) restarts it, from
   anyone else gets MISSION_ACK DENIED and the upload in progress carries on. While an upload is
   in progress, downloads are refused with DENIED and MISSION_CLEAR_ALL with ERROR (ArduPilot).
@@ -59,13 +76,25 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from autopilot.mission import CMD_WAYPOINT, FRAME_GLOBAL, Mission, MissionItem, validate_item
+from autopilot.mission import (
+    AMSL_FRAMES,
+    CMD_CHANGE_SPEED,
+    CMD_LAND,
+    CMD_RTL,
+    CMD_TAKEOFF,
+    CMD_WAYPOINT,
+    FRAME_GLOBAL,
+    SUPPORTED_COMMANDS,
+    Mission,
+    MissionItem,
+    validate_item,
+)
 from autopilot.mission_store import MissionStore
 from sitl.mavparam import split_statustext
 
@@ -101,6 +130,7 @@ class _Upload:
     received: list[MissionItem]  # seq 0 .. len - 1; the next one expected is len(received)
     requested_at_s: float  # when the request for the expected item was last sent
     retries_left: int
+    px4_style: bool = False  # seq 0 is the first real item (decided when it arrives)
 
     @property
     def expected(self) -> int:
@@ -110,6 +140,33 @@ class _Upload:
 def home_item(lat: float, lon: float, alt: float) -> MissionItem:
     """Seq 0 as ArduPilot sends it: NAV_WAYPOINT, frame GLOBAL, z = home altitude AMSL."""
     return MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=_e7(lat), y=_e7(lon), z=float(alt))
+
+
+def looks_like_home(item: MissionItem) -> bool:
+    """Whether an uploaded seq 0 is ArduPilot's home slot rather than PX4's first real item:
+    NAV_WAYPOINT in the AMSL frame (MAVProxy, Mission Planner, QGC-for-ArduPilot), or no
+    command we know (taken as sent and dropped, as ArduPilot does)."""
+    if item.command not in SUPPORTED_COMMANDS:
+        return True
+    return item.command == CMD_WAYPOINT and item.frame in AMSL_FRAMES
+
+
+# Fields this vehicle does not read, per command (MAVLink's reserved / optional ones): MAVSDK
+# sends NaN in several (NAV_LAND param1 abort altitude, DO_CHANGE_SPEED z, ...); PX4 and
+# ArduPilot ignore them, so do we.
+_UNUSED = {
+    CMD_TAKEOFF: ("param1", "param2", "param3"),  # pitch, empty, empty
+    CMD_WAYPOINT: ("param3",),  # pass radius
+    CMD_LAND: ("param1", "param2", "param3"),  # abort altitude, precision land, empty
+    CMD_RTL: ("param1", "param2", "param3", "param4", "z"),
+    CMD_CHANGE_SPEED: ("param3", "param4", "z"),  # throttle, relative flag, no position
+}
+
+
+def _unused_fields_cleared(item: MissionItem) -> MissionItem:
+    """The item with non-finite values in fields the vehicle ignores stored as 0."""
+    bad = {f: 0.0 for f in _UNUSED.get(item.command, ()) if not math.isfinite(getattr(item, f))}
+    return replace(item, **bad) if bad else item
 
 
 def _e7(deg: float) -> int:
@@ -177,6 +234,7 @@ class MissionServer:
         self.on_set_current: Callable[[int], None] | None = None
         self.current = 0  # 0: not started (home); the vehicle moves it as the mission runs
         self._items: list[MissionItem] = [self._home_item()]
+        self._px4_style = False  # the accepted mission came PX4-style (no home on the wire)
         self._upload: _Upload | None = None
         self._last_done: tuple[Peer, int, Any] | None = None  # (uploader, last seq, its ACK)
         self.load_warnings: list[str] = []
@@ -209,6 +267,20 @@ class MissionServer:
     def uploading(self) -> bool:
         return self._upload is not None
 
+    @property
+    def px4_style(self) -> bool:
+        """The accepted mission was uploaded PX4-style: on the wire its seq 0 is the first real
+        item, internally (``items``) it is seq 1 behind the vehicle's home."""
+        return self._px4_style
+
+    def to_wire(self, seq: int) -> int:
+        """An internal seq (home = 0) as the mission's uploader numbers it."""
+        return max(0, seq - 1) if self._px4_style else seq
+
+    def from_wire(self, seq: int) -> int:
+        """A seq as the mission's uploader numbers it, as an internal seq (home = 0)."""
+        return seq + 1 if self._px4_style else seq
+
     def set_home(self, lat: float, lon: float, alt: float) -> None:
         """The vehicle's home moved: seq 0 follows it (the file keeps the home of the upload)."""
         self.home = (float(lat), float(lon), float(alt))
@@ -227,11 +299,12 @@ class MissionServer:
         return True
 
     def current_message(self, mission_state: int = 0) -> Any:
-        """MISSION_CURRENT as the vehicle streams it (total excludes home, as ArduPilot's)."""
+        """MISSION_CURRENT as the vehicle streams it (total excludes home, as ArduPilot's; for a
+        PX4-style mission that is the uploaded count, and seq is in its numbering)."""
         total = len(self._items) - 1
         if total == 0:
             mission_state = mavlink2.MISSION_STATE_NO_MISSION
-        return self.mav.mission_current_encode(self.current, total, mission_state)
+        return self.mav.mission_current_encode(self.to_wire(self.current), total, mission_state)
 
     # -- entry points ----------------------------------------------------------------------
 
@@ -316,11 +389,15 @@ class MissionServer:
             up.link = link
             return self._request_next(up, now_s)
         try:
-            item = MissionItem.from_msg(msg)
+            item = _unused_fields_cleared(MissionItem.from_msg(msg))
         except (TypeError, ValueError, OverflowError, AttributeError):
             self._upload = None
             return [(self._ack(peer, ERROR, MISSION), link)]
-        if seq > 0:  # seq 0 is home, taken as sent and replaced by ours (ArduPilot)
+        if seq == 0:
+            up.px4_style = not looks_like_home(item)
+        # seq 0 as home is taken as sent and replaced by ours (ArduPilot); a PX4-style seq 0
+        # is a real item, checked like the rest
+        if seq > 0 or up.px4_style:
             ok, code, reason = self._check(item)
             if not ok:
                 self._upload = None
@@ -331,7 +408,11 @@ class MissionServer:
         if up.expected < up.count:
             return self._request_next(up, now_s)
         self._upload = None
-        replies = self._accept([self._home_item(), *up.received[1:]], peer, link)
+        if up.px4_style:  # our home in front: the uploaded items move one seq up
+            items = [self._home_item(), *(replace(it, seq=it.seq + 1) for it in up.received)]
+        else:
+            items = [self._home_item(), *up.received[1:]]
+        replies = self._accept(items, peer, link, px4_style=up.px4_style)
         self._last_done = (peer, seq, replies[0][0])
         return replies
 
@@ -345,7 +426,8 @@ class MissionServer:
             code = INVALID  # a validator that refuses must say how; never ack "accepted"
         return bool(ok), int(code), str(reason)
 
-    def _accept(self, items: list[MissionItem], peer: Peer, link: Any) -> list[Reply]:
+    def _accept(self, items: list[MissionItem], peer: Peer, link: Any,
+                px4_style: bool = False) -> list[Reply]:
         """Check the complete mission, persist it, make it current; the ACK saying so."""
         try:
             Mission.from_items(items, *self.home)
@@ -357,6 +439,7 @@ class MissionServer:
             return [(self._ack(peer, ERROR, MISSION), link),
                     *self._text(f"Mission not saved: {exc}", link)]
         self._items = list(items)
+        self._px4_style = px4_style and len(items) > 1
         self.current = 0
         replies = [(self._ack(peer, ACCEPTED, MISSION), link)]
         if self.on_change is not None:
@@ -376,7 +459,7 @@ class MissionServer:
             return [(self._ack(peer, UNSUPPORTED, mtype), link)]
         if self._upload is not None:
             return [(self._ack(peer, DENIED, MISSION), link)]  # ArduPilot: busy receiving
-        return [(self.mav.mission_count_encode(peer[0], peer[1], len(self._items), MISSION),
+        return [(self.mav.mission_count_encode(peer[0], peer[1], self._wire_count(), MISSION),
                  link)]
 
     def _on_request(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
@@ -391,11 +474,11 @@ class MissionServer:
         if self._upload is not None:
             return [(self._ack(peer, DENIED, MISSION), link)]  # ArduPilot: busy receiving
         seq = _int_field(msg, "seq")
-        if seq is None or not 0 <= seq < len(self._items):
+        if seq is None or not 0 <= seq < self._wire_count():
             # ArduPilot's GCS_MAVLink tells the GCS the real size first.
-            count = self.mav.mission_count_encode(peer[0], peer[1], len(self._items), MISSION)
+            count = self.mav.mission_count_encode(peer[0], peer[1], self._wire_count(), MISSION)
             return [(count, link), (self._ack(peer, INVALID_SEQUENCE, MISSION), link)]
-        it = self._items[seq]
+        it = replace(self._items[self.from_wire(seq)], seq=seq)
         if msg.get_type() == "MISSION_REQUEST":
             # ArduPilot answers the legacy request with the legacy item (lat/lon as floats).
             reply = self.mav.mission_item_encode(
@@ -436,9 +519,10 @@ class MissionServer:
 
     def _on_set_current(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
         seq = _int_field(msg, "seq")
-        if not self.set_current(seq):  # type: ignore[arg-type]
-            why = (f"Mission seq {getattr(msg, 'seq', None)!r} refused: valid 1 to "
-                   f"{len(self._items) - 1}" if len(self._items) > 1
+        if seq is None or not self.set_current(self.from_wire(seq)):
+            lo, hi = self.to_wire(1), self.to_wire(len(self._items) - 1)
+            why = (f"Mission seq {getattr(msg, 'seq', None)!r} refused: valid {lo} to "
+                   f"{hi}" if len(self._items) > 1
                    else "No mission: cannot set the current item")
             return self._text(why, link)
         return [(self.current_message(), link)]
@@ -452,6 +536,10 @@ class MissionServer:
 
     def _home_item(self) -> MissionItem:
         return home_item(*self.home)
+
+    def _wire_count(self) -> int:
+        """MISSION_COUNT of a download: with home (ArduPilot) or as uploaded (PX4-style)."""
+        return len(self._items) - 1 if self._px4_style else len(self._items)
 
     def _request_next(self, up: _Upload, now_s: float) -> list[Reply]:
         # A clock that is not a number must not wedge the upload: the next tick re-requests.

@@ -23,6 +23,17 @@ Telemetry rates are in simulation time; link liveness (heartbeats, failsafe time
 Modes, HEARTBEAT.custom_mode in PX4's encoding (main_mode << 16 | sub_mode << 24), which MAVSDK
 uses for a generic autopilot; DO_SET_MODE also accepts ArduCopter's mode numbers (MAVProxy, which
 maps a helicopter's modes with ArduCopter's table): AUTO 3, LOITER 5, RTL 6, LAND 9, POSHOLD 16.
+DO_SET_MODE as PX4 reads it -- param2 = main mode, param3 = sub mode, which MAVSDK sends for any
+non-ArduPilot autopilot (start_mission is AUTO/MISSION = 4/4) -- is recognised by a non-zero
+param3 with main mode AUTO; param3 = 0 keeps ArduCopter's numbers (pymavlink's set_mode_apm,
+MAVProxy), so PX4's main-only modes (POSCTL = 3 would read as ArduCopter AUTO) are not offered.
+
+Interoperability with MAVSDK, as PX4 behaves (ArduPilot-style clients are unaffected):
+a mission without a takeoff item started on the ground climbs to its first waypoint's altitude
+first; PX4-style missions (no home at seq 0) keep their own numbering on the wire
+(:mod:`autopilot.mission_protocol`); SYS_STATUS carries MAV_SYS_STATUS_PREARM_CHECK (healthy
+when arming is allowed, as ArduPilot reports it; MAVSDK's health.is_armable reads it); command
+parameters a command does not use may be NaN (MAVSDK sends them so) and are ignored.
 """
 
 from __future__ import annotations
@@ -74,9 +85,15 @@ def px4_custom_mode(name: str) -> int:
     return (main << 16) | (sub << 24)
 
 
-def decode_mode(custom_mode: int) -> str | None:
-    """Our mode name for a DO_SET_MODE custom_mode: PX4 encoding, or ArduCopter's numbers."""
+def decode_mode(custom_mode: int, sub_mode: float = 0.0) -> str | None:
+    """Our mode name for a DO_SET_MODE custom_mode: PX4 encoding, or ArduCopter's numbers.
+
+    ``sub_mode`` is DO_SET_MODE's param3: PX4 (and MAVSDK for any non-ArduPilot autopilot) puts
+    the main mode in param2 and the AUTO sub-mode there; ArduPilot leaves it 0.
+    """
     cm = int(custom_mode)
+    if cm == PX4_AUTO and math.isfinite(sub_mode) and 0 < sub_mode < 256:
+        cm = (PX4_AUTO << 16) | (int(sub_mode) << 24)
     if cm >= 1 << 16:
         main, sub = (cm >> 16) & 0xFF, (cm >> 24) & 0xFF
         for name, (m, s) in MODES.items():
@@ -369,6 +386,12 @@ class Vehicle:
                 health = 0
             elif self._ekf_bad_since is not None:
                 health &= ~mavlink.MAV_SYS_STATUS_AHRS
+            # ArduPilot's pre-arm bit: present and enabled always, healthy when arming would be
+            # allowed now (MAVSDK's health.is_armable and QGC's "ready to arm" read it)
+            prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            if self.armed or not self.prearm():
+                health |= prearm
+            sensors |= prearm
             drops = sum(g.link.stats.dropped for g in self.gcs) + self.plant.stats.dropped
             self.to_gcs(mav.sys_status_encode(sensors, sensors, health, 0, 0, -1, -1,
                                               min(10000, drops), 0, 0, 0, 0, 0))
@@ -407,7 +430,7 @@ class Vehicle:
         ms = state.get(self.guidance.mission_state, mavlink.MISSION_STATE_UNKNOWN)
         if total == 0:
             ms = mavlink.MISSION_STATE_NO_MISSION
-        self.to_gcs(self.mav.mission_current_encode(seq, total, ms,
+        self.to_gcs(self.mav.mission_current_encode(self.missions.to_wire(seq), total, ms,
                                                     1 if self.mode == "AUTO.MISSION" else 0))
 
     # -- missions and modes ----------------------------------------------------------------
@@ -439,7 +462,7 @@ class Vehicle:
                 if not ok:
                     return False, why
             if self.armed:
-                ok, why = self.guidance.start()
+                ok, why = self.guidance.start(auto_takeoff=True)  # PX4: takes off by itself
                 if not ok:
                     return False, why
         elif name in ("AUTO.LOITER", "POSCTL"):
@@ -525,13 +548,16 @@ class Vehicle:
         cmd = msg.command
         R = mavlink
         result, why = R.MAV_RESULT_UNSUPPORTED, ""
-        finite = all(math.isfinite(v) for v in p + [float(p7)])
+        # Only the parameters a command uses must be numbers: MAVSDK sends the others as NaN
+        # (PX4 ignores them), so one NaN must not spoil a REQUEST_MESSAGE or a DO_SET_MODE.
+        finite0 = math.isfinite(p[0])
+        finite = finite0 and math.isfinite(p[1])
         try:
             if cmd == R.MAV_CMD_COMPONENT_ARM_DISARM:
                 if p[0] not in (0.0, 1.0):
                     result, why = R.MAV_RESULT_DENIED, f"arm: param1 {p[0]} not 0 or 1"
                 else:
-                    ok, why = self.arm(p[0] == 1.0, force=int(p[1]) == 21196)
+                    ok, why = self.arm(p[0] == 1.0, force=p[1] == 21196)
                     result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
             elif cmd == R.MAV_CMD_NAV_TAKEOFF:
                 if not math.isfinite(p7):
@@ -542,12 +568,12 @@ class Vehicle:
             elif cmd == R.MAV_CMD_MISSION_START:
                 ok, why = self._load_mission()
                 if ok and self.armed:
-                    ok, why = self.guidance.start()
+                    ok, why = self.guidance.start(auto_takeoff=True)
                 if ok:
                     self.mode = "AUTO.MISSION"
                 result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
             elif cmd == R.MAV_CMD_DO_SET_MODE:
-                name = decode_mode(int(p[1])) if finite else None
+                name = decode_mode(int(p[1]), p[2]) if finite else None
                 if not (int(p[0]) & R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) or name is None:
                     result, why = R.MAV_RESULT_DENIED, f"mode {p[0]:g}/{p[1]:g} not supported"
                 else:
@@ -560,7 +586,7 @@ class Vehicle:
                 ok, why = self.set_mode("AUTO.RTL")
                 result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
             elif cmd == R.MAV_CMD_DO_SET_MISSION_CURRENT:
-                ok = finite and self.missions.set_current(int(p[0]))
+                ok = finite0 and self.missions.set_current(self.missions.from_wire(int(p[0])))
                 why = "" if ok else f"no mission item {p[0]:g}"
                 result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
             elif cmd == R.MAV_CMD_DO_CHANGE_SPEED:
@@ -570,10 +596,10 @@ class Vehicle:
                 why = "" if ok else f"speed {p[1]:g} refused"
                 result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
             elif cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
-                ok, why = self._set_interval(int(p[0]) if finite else -1, p[1])
+                ok, why = self._set_interval(int(p[0]) if finite0 else -1, p[1])
                 result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
             elif cmd == R.MAV_CMD_REQUEST_MESSAGE:
-                ok, why = self._request_message(int(p[0]) if finite else -1, link, addr)
+                ok, why = self._request_message(int(p[0]) if finite0 else -1, link, addr)
                 result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
             elif cmd == R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
                 link.link.send(self.autopilot_version(), addr)
@@ -694,8 +720,14 @@ class Vehicle:
         self._detect_landed(alt)
         sp, status = self.guidance.update(t, pos, self.vel_ned, meas.euler_rad, self.landed)
         self._status = status
-        for seq in status.reached:
-            self.to_gcs(self.mav.mission_item_reached_encode(seq))
+        reached = list(status.reached)
+        if reached and status.mission_state == "complete" and self._mission_loaded:
+            # DO_ items after the last navigation item (MAVSDK appends a DO_CHANGE_SPEED to a
+            # waypoint whose speed changes) are done when the mission is: reported reached,
+            # as PX4 reports every item, so that MAVSDK's "finished" (last item reached) holds
+            reached += range(reached[-1] + 1, len(self.missions.items))
+        for seq in reached:
+            self.to_gcs(self.mav.mission_item_reached_encode(self.missions.to_wire(seq)))
         near_ground = alt < 3.0 or status.phase in ("land", "land_approach", "idle", "done")
         if not self.armed:
             sp = Setpoint(t, 0.0, 0.0, 0.0, 0.0)
@@ -729,8 +761,13 @@ class Vehicle:
     def _detect_landed(self, alt: float) -> None:
         vz = self.vel_ned[2]
         on_ground_now = alt < 0.15 and abs(vz) < 0.2
+        # Disarmed, only a clear lift-off counts (1 m, 10 sigma of the plant's default altitude
+        # noise): ArduCopter and PX4 hold "landed" while disarmed; 0.3 m alone is crossed by the
+        # noise every few seconds on the ground, which refused arming ("not on the ground") to
+        # MAVSDK and MAVProxy at random. An airborne initial condition is still seen at once.
+        lift_off_m = 0.3 if self.armed else 1.0
         if self.landed:
-            if alt > 0.3:
+            if alt > lift_off_m:
                 self.landed = False
                 self._landed_for = 0.0
         elif on_ground_now:

@@ -1,0 +1,361 @@
+"""Real ground stations against the vehicle: MAVProxy and MAVSDK, unchanged, from PyPI.
+
+Each test starts heli-sitl + heli-autopilot (both lockstep: a flight takes seconds of wall time)
+with the autopilot's ``--gcs udpout:127.0.0.1:PORT`` pointing at the port the client listens on,
+as a vehicle in the field sends to 14550. Waits are on events (lines, messages), each bounded by
+a timeout; every process is stopped at teardown, pass or fail.
+
+- MAVProxy (ArduPilot-style: home at seq 0, ArduCopter mode numbers for a helicopter), driven
+  through a pipe on its stdin exactly as typed at its prompt: ``wp load``, ``arm throttle``,
+  ``mode AUTO``; completion read from its console output.
+- MAVSDK (the native binding, 4.x; PX4-style for a MAV_AUTOPILOT_GENERIC vehicle: no home at
+  seq 0, DO_SET_MODE with PX4's main/sub mode, NaN in unused command parameters, no takeoff item).
+
+Below them, the vehicle behaviours those clients rely on, checked message by message.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import os
+import queue
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.mission import MissionItem
+from autopilot.vehicle import decode_mode, px4_custom_mode
+from gcs_tools import mission_files
+from gcs_tools.procs import Proc
+from sitl.plant import ned_to_geodetic
+
+HOME = (28.0587, -82.4139, 10.0)
+ARM_TIMEOUT_S = 60.0
+
+
+def _free_udp_port() -> int:
+    """A port free now: the client binds it right after (the OS does not hand it out again at
+    once; a test that lost the race fails on its first wait, loudly)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def vehicle(tmp_path):
+    """Factory: heli-sitl + heli-autopilot (lockstep), the autopilot sending to udp PORT."""
+    stack = contextlib.ExitStack()
+
+    def start(gcs_port: int) -> tuple[Proc, Proc]:
+        sitl = Proc([sys.executable, "-m", "sitl.cli", "--lockstep", "--port", "0",
+                     "--params", str(tmp_path / "sitl.parm")])
+        stack.callback(sitl.stop)
+        m = sitl.wait_for_line(re.compile(r"listening on [\d.]+:(\d+)"))
+        ap = Proc([sys.executable, "-m", "autopilot.cli", "--lockstep",
+                   "--plant", f"127.0.0.1:{m.group(1)}",
+                   "--gcs", f"udpout:127.0.0.1:{gcs_port}",
+                   "--params", str(tmp_path / "ap.parm"),
+                   "--mission-file", str(tmp_path / "mission.waypoints")])
+        stack.callback(ap.stop)
+        ap.wait_for_line(re.compile("ready"))
+        return sitl, ap
+
+    with stack:
+        yield start
+
+
+# -- MAVProxy ----------------------------------------------------------------------------------
+
+class MavProxy:
+    """mavproxy.py with its prompt on a pipe: commands in, console lines out (kept, queued)."""
+
+    def __init__(self, master: str, cwd) -> None:
+        argv = [sys.executable, "-u", "-m", "MAVProxy.mavproxy", f"--master={master}",
+                "--no-state", "--default-modules=wp,param,arm,mode,misc,cmdlong"]
+        self.popen = subprocess.Popen(argv, cwd=cwd, stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                      text=True, bufsize=1, start_new_session=True)
+        self.lines: list[str] = []
+        self._q: queue.Queue[str | None] = queue.Queue()
+        threading.Thread(target=self._pump, daemon=True).start()
+
+    def _pump(self) -> None:
+        assert self.popen.stdout is not None
+        for line in self.popen.stdout:
+            line = line.rstrip()
+            self.lines.append(line)
+            self._q.put(line)
+        self._q.put(None)
+
+    def send(self, command: str) -> None:
+        assert self.popen.stdin is not None
+        self.popen.stdin.write(command + "\n")
+        self.popen.stdin.flush()
+
+    def expect(self, pattern: str, timeout_s: float = 30.0) -> re.Match:
+        """The first line from now on matching ``pattern``; TimeoutError with the tail."""
+        rx = re.compile(pattern)
+        deadline = time.monotonic() + timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                line = self._q.get(timeout=left)
+            except queue.Empty:
+                break
+            if line is None:
+                raise RuntimeError(f"MAVProxy exited ({self.popen.wait()}): {self.tail()}")
+            if m := rx.search(line):
+                return m
+        raise TimeoutError(f"MAVProxy: no line matching {pattern!r} in {timeout_s:g} s: "
+                           f"{self.tail()}")
+
+    def tail(self, n: int = 40) -> str:
+        return " | ".join(line for line in self.lines[-n:] if line.strip())
+
+    def stop(self) -> None:
+        if self.popen.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.popen.pid, signal.SIGTERM)
+            try:
+                self.popen.wait(5)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.popen.pid, signal.SIGKILL)
+                self.popen.wait()
+
+
+def test_mavproxy_loads_the_double_circle_arms_and_flies_it_in_auto(vehicle, tmp_path):
+    pytest.importorskip("MAVProxy")
+    port = _free_udp_port()
+    mp = MavProxy(f"udpin:127.0.0.1:{port}", cwd=tmp_path)
+    try:
+        vehicle(port)
+        mp.expect(r"online system 1", timeout_s=60)
+        path = mission_files.shipped("double_circle.waypoints")
+        n_items = len(mission_files.load_mission(path))
+        mp.send(f"wp load {path}")
+        mp.expect(r"MISSION_ACK: TYPE_MISSION: ACCEPTED")
+        mp.send("wp list")  # downloaded back: home + the same items, as ArduPilot answers
+        mp.expect(rf"Requesting {n_items} waypoints")
+        # arm as an operator would: again while the vehicle says it is not ready yet
+        deadline = time.monotonic() + ARM_TIMEOUT_S
+        while True:
+            mp.send("arm throttle")
+            m = mp.expect(r"COMPONENT_ARM_DISARM: (\w+)")
+            if m.group(1) == "ACCEPTED":
+                break
+            assert time.monotonic() < deadline, f"never armed: {mp.tail()}"
+            mp.expect(r"PreArm|AP:", timeout_s=5)  # the vehicle's reason, then try again
+        mp.send("mode AUTO")  # ArduCopter's AUTO = 3 for a helicopter
+        mp.expect(r"DO_SET_MODE: ACCEPTED")
+        mp.expect(rf"waypoint {n_items - 1}\b", timeout_s=240)  # MAVProxy's MISSION_CURRENT
+        mp.expect(r"AP: mission complete, landed", timeout_s=120)
+        assert not any("CRASH" in line for line in mp.lines), mp.tail()
+        mp.send("exit")
+    finally:
+        mp.stop()
+
+
+# -- MAVSDK ------------------------------------------------------------------------------------
+
+def _square(side_m: float, alt_m: float) -> list[tuple[float, float]]:
+    """Lat/lon of a square's corners from home, ending back over home."""
+    pts = [(side_m, 0.0), (side_m, side_m), (0.0, side_m), (0.0, 0.0)]
+    out = []
+    for n, e in pts:
+        lat, lon, _ = ned_to_geodetic((n, e, -alt_m), *HOME)
+        out.append((lat, lon))
+    return out
+
+
+async def _mavsdk_flight(port: int, timeout_s: float) -> dict:
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+    from mavsdk.plugins.telemetry import LandedState
+
+    async def first(gen, pred, what: str, within_s: float = timeout_s):
+        async def run():
+            async for v in gen:
+                if pred(v):
+                    return v
+        try:
+            return await asyncio.wait_for(run(), within_s)
+        except TimeoutError:
+            raise TimeoutError(f"MAVSDK: {what} not seen in {within_s:g} s") from None
+
+    out: dict = {}
+    alt = 12.0
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(cfg) as sdk:
+        await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        drone = await sdk.first_autopilot(timeout_s=30.0)
+        assert drone is not None, "MAVSDK found no autopilot"
+        tel, act, mis = TelemetryAsync(drone), ActionAsync(drone), MissionAsync(drone)
+        await first(tel.subscribe_health(), lambda h: h.is_armable and h.is_global_position_ok
+                    and h.is_home_position_ok, "health: armable with a position and home",
+                    ARM_TIMEOUT_S)
+        NONE, LAND = MissionItem.VehicleAction.NONE, MissionItem.VehicleAction.LAND
+        corners = _square(12.0, alt)
+        plan = MissionPlan([
+            MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=alt,
+                        speed_m_s=2.0, is_fly_through=True,
+                        vehicle_action=LAND if k == len(corners) - 1 else NONE)
+            for k, (lat, lon) in enumerate(corners)])
+        await mis.upload_mission(plan)
+        back = await mis.download_mission()
+        out["uploaded"] = [(i.latitude_deg, i.longitude_deg, i.relative_altitude_m)
+                           for i in plan.mission_items]
+        out["downloaded"] = [(i.latitude_deg, i.longitude_deg, i.relative_altitude_m)
+                             for i in back.mission_items]
+        in_air: list[bool] = []
+
+        async def watch_in_air():
+            async for v in tel.subscribe_in_air():
+                in_air.append(v)
+
+        watcher = asyncio.ensure_future(watch_in_air())
+        try:
+            await act.arm()
+            await mis.start_mission()  # PX4: DO_SET_MODE AUTO/MISSION; no takeoff item
+            p = await first(mis.subscribe_mission_progress(),
+                            lambda p: p.total > 0 and p.current == p.total, "mission finished")
+            out["progress"] = (p.current, p.total)
+            out["finished"] = await mis.is_mission_finished()
+            await first(tel.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND,
+                        "landed", 120.0)
+            await first(tel.subscribe_armed(), lambda a: not a, "disarmed", 30.0)
+        finally:
+            watcher.cancel()
+        out["in_air"] = in_air
+    return out
+
+
+def test_mavsdk_uploads_a_px4_style_mission_arms_starts_and_sees_it_finish(vehicle):
+    pytest.importorskip("mavsdk.asyncio")
+    port = _free_udp_port()
+    _, ap = vehicle(port)
+    out = asyncio.run(asyncio.wait_for(_mavsdk_flight(port, 180.0), 300.0))
+    # the download is the upload (PX4-style: no home in front), to float32 precision
+    assert len(out["downloaded"]) == len(out["uploaded"])
+    for got, want in zip(out["downloaded"], out["uploaded"], strict=True):
+        assert got == pytest.approx(want, abs=1e-6)
+    assert out["progress"] == (4, 4) and out["finished"]
+    assert True in out["in_air"]  # it took off by itself (no takeoff item, as PX4 does)
+    assert not any("CRASH" in line for line in ap.lines)
+
+
+# -- what those clients rely on, message by message ---------------------------------------------
+
+def test_do_set_mode_px4_main_and_sub_mode_and_arducopter_numbers():
+    assert decode_mode(4, 4) == "AUTO.MISSION"  # MAVSDK start_mission: param2 4, param3 4
+    assert decode_mode(4, 3) == "AUTO.LOITER"  # MAVSDK hold
+    assert decode_mode(4, 5) == "AUTO.RTL" and decode_mode(4, 6) == "AUTO.LAND"
+    assert decode_mode(4, 2) == "AUTO.TAKEOFF"
+    assert decode_mode(4, 0) == "AUTO.LOITER"  # ArduCopter GUIDED (param3 0, MAVProxy)
+    assert decode_mode(4, math.nan) == "AUTO.LOITER"
+    assert decode_mode(3) == "AUTO.MISSION" and decode_mode(3, 0) == "AUTO.MISSION"  # AUTO
+    assert decode_mode(px4_custom_mode("AUTO.RTL")) == "AUTO.RTL"  # SET_MODE, whole
+
+
+def _command_nan(s, command: int, *params: float) -> int:
+    """COMMAND_LONG as MAVSDK sends it: the parameters it does not set are NaN."""
+    p = list(params) + [math.nan] * (7 - len(params))
+    return s.gcs.command_long(command, *p)
+
+
+def test_unused_command_params_may_be_nan_and_sys_status_reports_prearm(stack):
+    s = stack()
+    assert _command_nan(s, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                        mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == mavlink.MAV_RESULT_ACCEPTED
+    assert _command_nan(s, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                        mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 100_000) == \
+        mavlink.MAV_RESULT_ACCEPTED
+    prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    st = s.gcs.wait_message("SYS_STATUS", lambda m: m.onboard_control_sensors_health & prearm,
+                            timeout_s=30, component=1)
+    assert st.onboard_control_sensors_present & prearm
+    assert _command_nan(s, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == \
+        mavlink.MAV_RESULT_ACCEPTED
+    # PX4's DO_SET_MODE: main mode AUTO, sub mode LOITER (param3)
+    assert _command_nan(s, mavlink.MAV_CMD_DO_SET_MODE, 1.0, 4.0, 3.0) == \
+        mavlink.MAV_RESULT_ACCEPTED
+    s.gcs.wait_message("HEARTBEAT", lambda m: m.custom_mode == px4_custom_mode("AUTO.LOITER"),
+                       timeout_s=5, component=1)
+    assert _command_nan(s, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0) == \
+        mavlink.MAV_RESULT_ACCEPTED  # forced (param2), the rest NaN
+
+
+def _px4_items(alt_m: float) -> list[MissionItem]:
+    """A PX4-style mission as MAVSDK sends it: seq 0 is the first waypoint (relative frame),
+    DO_CHANGE_SPEED with z NaN after it, a NAV_LAND with param1 NaN; no home, no takeoff."""
+    frame = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    (a, b, c, d) = _square(10.0, alt_m)
+    wp = mavlink.MAV_CMD_NAV_WAYPOINT
+
+    def at(seq, cmd, ll, **kw):
+        return MissionItem(seq, frame, cmd, x=round(ll[0] * 1e7), y=round(ll[1] * 1e7),
+                           z=alt_m, param4=math.nan, **kw)
+
+    return [at(0, wp, a, current=1),
+            MissionItem(1, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_DO_CHANGE_SPEED,
+                        param1=1.0, param2=2.0, param3=-1.0, z=math.nan),
+            at(2, wp, b), at(3, wp, c),
+            at(4, mavlink.MAV_CMD_NAV_LAND, d, param1=math.nan)]
+
+
+def test_px4_style_mission_numbering_implicit_takeoff_and_landing(stack):
+    s = stack()
+    items = _px4_items(8.0)
+    s.gcs.mission_upload(items)
+    back = s.gcs.mission_download()  # as uploaded: no home in front, NaNs unused stored as 0
+    assert [(i.seq, i.command, i.x, i.y, i.z) for i in back[:1] + back[2:]] == \
+        [(i.seq, i.command, i.x, i.y, i.z) for i in items[:1] + items[2:]]
+    assert back[1].z == 0.0 and back[4].param1 == 0.0
+    cur = s.gcs.wait_message("MISSION_CURRENT", timeout_s=10, component=1)
+    assert cur.total == len(items) and cur.seq == 0
+    s.gcs.arm()
+    s.gcs.mission_start()  # on the ground, no takeoff item: it climbs first (PX4)
+    s.gcs.wait_message("EXTENDED_SYS_STATE",
+                       lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_TAKEOFF,
+                       timeout_s=30, component=1)
+    s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 7000, timeout_s=60,
+                       component=1)
+    s.gcs.wait_message("STATUSTEXT", lambda m: "mission complete, landed" in m.text,
+                       timeout_s=180)
+    reached = s.gcs.last("MISSION_ITEM_REACHED", component=1)
+    assert reached.seq == len(items) - 1  # in the uploader's numbering (MAVSDK: finished)
+    assert not any("CRASH" in t for _, _, _, t in s.gcs.statustexts)
+
+
+def test_disarmed_on_the_ground_altitude_noise_is_not_a_lift_off(tmp_path):
+    """Sitting disarmed, 0.5 m of altitude noise keeps "landed" (arming stays possible); armed,
+    it is a lift-off; disarmed, a clear height (an airborne start) is one too."""
+    import numpy as np
+
+    from autopilot import ap_params
+    from autopilot.vehicle import Vehicle
+    from sitl.params import ParamStore
+
+    v = Vehicle(ParamStore(ap_params.TABLE, tmp_path / "ap.parm"), gcs_urls=(),
+                mission_path=None)
+    try:
+        v.vel_ned = np.zeros(3)
+        v._detect_landed(0.5)
+        assert v.landed
+        v.armed = True
+        v._detect_landed(0.5)
+        assert not v.landed
+        v.armed, v.landed = False, True
+        v._detect_landed(5.0)
+        assert not v.landed
+    finally:
+        v.plant.close()
