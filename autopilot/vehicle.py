@@ -187,6 +187,7 @@ class Vehicle:
         self._last_est = None
         self._intervals: dict[str, int] = {}  # SET_MESSAGE_INTERVAL overrides, us (-1 = off)
         self._fresh = False
+        self._next_cycle_us: int | None = None  # real time: simulation time of the next cycle
         self._handover_reported = False
 
     # -- building --------------------------------------------------------------------------
@@ -700,6 +701,7 @@ class Vehicle:
             self.armed = False
             self.landed = True
             self._stream_next.clear()
+            self._next_cycle_us = None
         elif self.t_us is not None and t_us == self.t_us and self.meas is not None:
             return  # a duplicate (our retry crossed its answer)
         self.t_us = t_us
@@ -866,8 +868,6 @@ class Vehicle:
                  f"{self.rate_hz} Hz, links "
                  + ", ".join(f"{g.name} ({g.link.address[0]}:{g.link.address[1]})"
                              for g in self.gcs) + "; ready")
-        next_cycle = time.monotonic()
-        period = 1.0 / self.rate_hz
         while not self._stop and (deadline is None or time.monotonic() < deadline):
             self._housekeeping()
             for out, link in self.missions.tick(self._now_s()):
@@ -876,10 +876,7 @@ class Vehicle:
                         dest = g.dest or g.link.last_peer
                         if dest is not None:
                             g.link.send(out, dest)
-            timeout = 0.05
-            if not self.lockstep:
-                timeout = max(0.0, next_cycle - time.monotonic())
-            r, _, _ = select.select(list(socks), [], [], timeout)
+            r, _, _ = select.select(list(socks), [], [], 0.05)
             for s in r:
                 g = socks[s]
                 link = self.plant if g is None else g.link
@@ -888,23 +885,28 @@ class Vehicle:
                         self._from_plant_rt(msg) if not self.lockstep else self._from_plant(msg)
                     else:
                         self._from_gcs(msg, g, addr)
-            if not self.lockstep and time.monotonic() >= next_cycle:
-                if self.meas is not None and self._fresh:
-                    self._fresh = False
-                    self._cycle()
-                    self._send_controls(0)
-                next_cycle += period
-                if time.monotonic() > next_cycle:
-                    self.overruns += 1
-                    next_cycle = time.monotonic() + period
         for g in self.gcs:
             g.link.close()
         self.plant.close()
 
     def _from_plant_rt(self, msg) -> None:
-        """Real time: keep the latest measurement; the cycle runs on its own deadline."""
+        """Real time: the plant streams its state (SIM_SENS_HZ); a cycle runs on the first
+        measurement at or after the next cycle time, in simulation time, and its command goes
+        out at once, so the input the filter assumes held from the measurement on is applied
+        within the cycle's computing time. A measurement a whole period past the cycle time
+        means cycles were missed: those are the deadline overruns."""
         if msg.get_type() != "HIL_STATE_QUATERNION":
             self._from_plant(msg)
             return
         self.last_plant_rx = time.monotonic()
         self._on_state(msg, run_cycle=False)
+        if self.t_us is None:
+            return
+        nxt = self._next_cycle_us
+        if nxt is not None and self.t_us < nxt:
+            return
+        if nxt is not None and self.t_us >= nxt + self.dt_us:
+            self.overruns += (self.t_us - nxt) // self.dt_us
+        self._cycle()
+        self._send_controls(0)
+        self._next_cycle_us = self.t_us + self.dt_us

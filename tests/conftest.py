@@ -59,13 +59,15 @@ def stack(tmp_path):
             self.gcs_port = self.gcs.conn.port.getsockname()[1]
             self.sitl = self.autopilot = None
             self.sitl_port = None
+            self.speed: float | None = None  # None: lockstep; else real time at this factor
 
         def start_sitl(self, *args, params: dict | None = None):
             pfile = tmp_path / "sitl.parm"
             if params:
                 pfile.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
             port_args = () if self.sitl_port is None else ("--port", str(self.sitl_port))
-            argv = [sys.executable, "-m", "sitl.cli", "--lockstep", "--params", str(pfile),
+            mode = ["--lockstep"] if self.speed is None else ["--speed", str(self.speed)]
+            argv = [sys.executable, "-m", "sitl.cli", *mode, "--params", str(pfile),
                     *port_args, *args]
             if self.sitl_port is None:
                 argv += ["--port", "0"]
@@ -79,7 +81,8 @@ def stack(tmp_path):
             pfile = tmp_path / "ap.parm"
             if params:
                 pfile.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
-            self.autopilot = Proc([sys.executable, "-m", "autopilot.cli", "--lockstep",
+            mode = ["--lockstep"] if self.speed is None else []
+            self.autopilot = Proc([sys.executable, "-m", "autopilot.cli", *mode,
                                    "--plant", f"127.0.0.1:{self.sitl_port}",
                                    "--gcs", f"udpout:127.0.0.1:{self.gcs_port}",
                                    "--params", str(pfile), *args])
@@ -96,8 +99,10 @@ def stack(tmp_path):
             self.gcs.wait_message("SYS_STATUS", lambda m: m.onboard_control_sensors_health & ahrs,
                                   timeout_s=30, component=1)
 
-    def start(sitl_params: dict | None = None, ap_params: dict | None = None) -> Stack:
+    def start(sitl_params: dict | None = None, ap_params: dict | None = None,
+              speed: float | None = None) -> Stack:
         s = Stack()
+        s.speed = speed
         s.start_sitl(params=sitl_params)
         s.start_autopilot(params=ap_params)
         return s

@@ -151,3 +151,19 @@ def test_gcs_link_loss_holds_then_returns_and_lands(stack):
                        lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
                        timeout_s=120, component=1)
     assert not any("CRASH" in t for t in texts(s))
+
+
+def test_real_time_mode_flies_against_the_wall_clock(stack):
+    # both processes on the wall clock: the same loop, no lockstep
+    s = stack(speed=1.0)
+    s.gcs.arm()
+    s.gcs.takeoff(5.0)
+    s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 4500, timeout_s=60,
+                       component=1)
+    t_end = s.gcs.vehicle_time_s() + 4.0  # hover 4 seconds
+    m = s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.time_boot_ms > t_end * 1000,
+                           timeout_s=60, component=1)
+    assert abs(m.relative_alt - 5000) < 1000
+    assert not any("FAULT" in t or "CRASH" in t for t in texts(s))
+    s.autopilot.stop()
+    assert any("overruns" in line for line in s.autopilot.lines)
