@@ -58,7 +58,7 @@ from sitl import model
 from sitl.mavparam import PARAM_CAPABILITIES, ParamProtocol, split_statustext
 from sitl.mavudp import Address, MavUdp
 from sitl.params import ParamStore
-from sitl.plant import body_to_ned, geodetic_to_ned, ned_to_geodetic
+from sitl.plant import body_to_ned, euler_from_quaternion, geodetic_to_ned, ned_to_geodetic
 from sitl.server import LOCKSTEP_FLAG, PLANT_COMPID
 
 COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -685,11 +685,7 @@ class Vehicle:
             self.to_gcs_raw(msg.get_msgbuf())
 
     def _on_state(self, m, run_cycle: bool = True) -> None:
-        w, x, y, z = m.attitude_quaternion
-        phi = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-        theta = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-        psi = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        euler = np.array([phi, theta, psi])
+        euler = euler_from_quaternion(m.attitude_quaternion)
         vel_ned = np.array([m.vx, m.vy, m.vz]) / 100.0
         pos = geodetic_to_ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, *self.home)
         vel_body = body_to_ned(*euler).T @ vel_ned

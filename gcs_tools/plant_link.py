@@ -4,7 +4,6 @@ class, for scripted flights, tests and benchmarks. A real pymavlink connection o
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
@@ -12,7 +11,7 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl.plant import geodetic_to_ned
+from sitl.plant import euler_from_quaternion, geodetic_to_ned
 from sitl.server import LOCKSTEP_FLAG, PLANT_COMPID, PLANT_SYSID
 
 
@@ -30,12 +29,8 @@ class NavState:
 
     @staticmethod
     def from_msg(m) -> NavState:
-        w, x, y, z = m.attitude_quaternion
-        phi = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-        theta = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-        psi = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
         return NavState(
-            t_us=int(m.time_usec), euler_rad=np.array([phi, theta, psi]),
+            t_us=int(m.time_usec), euler_rad=euler_from_quaternion(m.attitude_quaternion),
             rates_radps=np.array([m.rollspeed, m.pitchspeed, m.yawspeed]),
             vel_ned_mps=np.array([m.vx, m.vy, m.vz]) / 100.0,
             lat_deg=m.lat * 1e-7, lon_deg=m.lon * 1e-7, alt_m=m.alt * 1e-3,

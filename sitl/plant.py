@@ -145,6 +145,29 @@ def body_to_ned(phi: float, theta: float, psi: float) -> np.ndarray:
     return Tib.T
 
 
+def quaternion_from_euler(phi: float, theta: float, psi: float) -> list[float]:
+    """[w, x, y, z] of the ZYX (yaw, pitch, roll) rotation body -> NED (MAVLink's order)."""
+    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+
+
+def euler_from_quaternion(q) -> np.ndarray:
+    """[phi, theta, psi] of a [w, x, y, z] quaternion (the inverse of quaternion_from_euler)."""
+    w, x, y, z = q
+    return np.array([
+        math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+        math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
+        math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)),
+    ])
+
+
 def _body_to_ned_many(phi, theta, psi, u, v, w):
     """Vectorised eq. 44 applied to velocity components: returns (vn, ve, vd) arrays."""
     cf, sf, ct, st, cp, sp = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),

@@ -44,8 +44,16 @@ from sitl import model, sim_params
 from sitl.mavparam import ParamProtocol, split_statustext
 from sitl.mavudp import Address, MavUdp
 from sitl.params import ParamStore
-from sitl.plant import InitialCondition, NavSensor, Plant, Truth
+from sitl.plant import (
+    InitialCondition,
+    NavSensor,
+    Plant,
+    Truth,
+    body_to_ned,
+    quaternion_from_euler,
+)
 from sitl.units import M_TO_FT
+from sitl.wind import Wind
 
 PLANT_SYSID = 1
 PLANT_COMPID = mavlink.MAV_COMP_ID_USER1  # 25: the simulator's component (ARCHITECTURE.md)
@@ -53,19 +61,6 @@ DEFAULT_PORT = 4560
 MAX_LOCKSTEP_STEP_US = 1_000_000
 LOCKSTEP_FLAG = 1
 IDLE_RESEND_S = 1.0
-
-
-def quaternion_from_euler(phi: float, theta: float, psi: float) -> list[float]:
-    """[w, x, y, z] of the ZYX (yaw, pitch, roll) rotation body -> NED."""
-    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
-    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
 
 
 def _clip_int(x: float, lo: int, hi: int) -> int:
@@ -145,8 +140,6 @@ class PlantServer:
         if name.startswith("SIM_NSE_"):
             self.sensor.noise_std = np.asarray(sim_params.noise_std(self.store))
         elif name.startswith("SIM_WIND_"):
-            from sitl.wind import Wind
-
             p.wind = Wind(sim_params.wind_config(self.store), p.wind.rng)
         elif name in ("SIM_RATE_HZ", "SIM_CRASH_VZ", "SIM_CRASH_ANG", "SIM_ACT_RATE"):
             new = sim_params.plant_config(self.store)
@@ -210,8 +203,6 @@ class PlantServer:
             self._next_truth_us = (truth.t_us // period + 1) * period
 
     def _wind_body(self, truth: Truth) -> np.ndarray:
-        from sitl.plant import body_to_ned
-
         return body_to_ned(*truth.euler_rad).T @ truth.wind_ned_mps
 
     def send_truth(self, truth: Truth) -> None:

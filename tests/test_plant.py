@@ -285,3 +285,14 @@ def test_turbulence_is_seeded_and_off_by_default():
     np.testing.assert_array_equal(run(3, turb), run(3, turb))
     assert not np.allclose(run(3, turb), run(4, turb))
     assert np.abs(run(3, turb)).max() > 1e-3
+
+
+def test_quaternion_round_trip():
+    from sitl.plant import euler_from_quaternion, quaternion_from_euler
+
+    rng = np.random.default_rng(5)
+    for _ in range(100):
+        e = rng.uniform([-1.5, -1.5, -3.1], [1.5, 1.5, 3.1])
+        q = quaternion_from_euler(*e)
+        assert np.linalg.norm(q) == pytest.approx(1.0)
+        np.testing.assert_allclose(euler_from_quaternion(q), e, atol=1e-9)
