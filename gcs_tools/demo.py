@@ -16,7 +16,7 @@ from pathlib import Path
 
 from gcs_tools import mission_files
 from gcs_tools.gcs import GroundStation
-from gcs_tools.procs import Proc
+from gcs_tools.procs import launch
 
 HOME = mission_files.DEFAULT_HOME
 
@@ -46,54 +46,42 @@ def run(speed_mps: float = 2.0, fault: str | None = None, lockstep: bool = True,
     work = Path(workdir or tempfile.mkdtemp(prefix="heli-demo-"))
     work.mkdir(parents=True, exist_ok=True)
     flt = parse_fault(fault) if fault else None
-    step = ["--lockstep"] if lockstep else []
     wall0 = time.monotonic()
-    with GroundStation("udpin:127.0.0.1:0") as gs:
-        gport = gs.conn.port.getsockname()[1]
-        with Proc([sys.executable, "-m", "sitl.cli", *step, "--port", "0", "--params",
-                   str(work / "heli-sitl.parm")]) as sitl:
-            port = int(sitl.wait_for_line(re.compile(r"listening on [\d.]+:(\d+)")).group(1))
-            with Proc([sys.executable, "-m", "autopilot.cli", *step, "--plant",
-                       f"127.0.0.1:{port}", "--gcs", f"udpout:127.0.0.1:{gport}",
-                       "--params", str(work / "heli-autopilot.parm")]) as ap:
-                ap.wait_for_line(re.compile("ready"))
-                gs.wait_vehicle(timeout_s=30)
-                ahrs = 1 << 21
-                gs.wait_message("SYS_STATUS", lambda m: m.onboard_control_sensors_health & ahrs,
-                                timeout_s=30, component=1)
-                items = mission_files.double_circle(*HOME, speed_mps=speed_mps)
-                print(f"plant 127.0.0.1:{port}, autopilot -> ground station 127.0.0.1:{gport}"
-                      f" ({'lockstep' if lockstep else 'real time'}); work dir {work}", file=out)
-                gs.mission_upload(items)
-                print(f"uploaded the double circle: {len(items) - 1} items at {speed_mps:g} m/s",
-                      file=out)
-                gs.arm()
-                gs.mission_start()
-                if flt is not None:
-                    name, value, at = flt
-                    t0 = gs.vehicle_time_s() or 0.0
-                    gs.fault(name, value, at_s=t0 + at)
-                    print(f"fault {name} -> {value:g} at t = {t0 + at:.1f} s", file=out)
-                last = [None]
+    with launch(work, lockstep=lockstep) as gs:
+        port, gport = gs.processes["plant_port"], gs.processes["gcs_port"]
+        items = mission_files.double_circle(*HOME, speed_mps=speed_mps)
+        print(f"plant 127.0.0.1:{port}, autopilot -> ground station 127.0.0.1:{gport}"
+              f" ({'lockstep' if lockstep else 'real time'}); work dir {work}", file=out)
+        gs.mission_upload(items)
+        print(f"uploaded the double circle: {len(items) - 1} items at {speed_mps:g} m/s",
+              file=out)
+        gs.arm()
+        gs.mission_start()
+        if flt is not None:
+            name, value, at = flt
+            t0 = gs.vehicle_time_s() or 0.0
+            gs.fault(name, value, at_s=t0 + at)
+            print(f"fault {name} -> {value:g} at t = {t0 + at:.1f} s", file=out)
+        last = [None]
 
-                def progress(seq: int, dist: float | None) -> None:
-                    vt = gs.vehicle_time_s() or 0.0
-                    if last[0] is None or vt - last[0] >= 10.0:
-                        last[0] = vt
-                        pos = gs.last("GLOBAL_POSITION_INT", component=1)
-                        alt = pos.relative_alt / 1000 if pos else float("nan")
-                        print(f"  t={vt:6.1f} s  item {seq:2d}/{len(items) - 1}  alt "
-                              f"{alt:5.1f} m  {estimates(gs)}", file=out, flush=True)
+        def progress(seq: int, dist: float | None) -> None:
+            vt = gs.vehicle_time_s() or 0.0
+            if last[0] is None or vt - last[0] >= 10.0:
+                last[0] = vt
+                pos = gs.last("GLOBAL_POSITION_INT", component=1)
+                alt = pos.relative_alt / 1000 if pos else float("nan")
+                print(f"  t={vt:6.1f} s  item {seq:2d}/{len(items) - 1}  alt "
+                      f"{alt:5.1f} m  {estimates(gs)}", file=out, flush=True)
 
-                gs.wait_mission_complete(timeout_s=3000, progress=progress,
-                                         last_seq=len(items) - 1)
-                crashed = any("CRASH" in t for _, _, _, t in gs.statustexts)
-                faults = [t for _, _, _, t in gs.statustexts if t.startswith("FAULT")]
-                summary = {
-                    "completed": not crashed, "crashed": crashed,
-                    "sim_s": gs.vehicle_time_s(), "wall_s": time.monotonic() - wall0,
-                    "faults_reported": faults, "estimates": estimates(gs),
-                }
+        gs.wait_mission_complete(timeout_s=3000, progress=progress,
+                                 last_seq=len(items) - 1)
+        crashed = any("CRASH" in t for _, _, _, t in gs.statustexts)
+        faults = [t for _, _, _, t in gs.statustexts if t.startswith("FAULT")]
+        summary = {
+            "completed": not crashed, "crashed": crashed,
+            "sim_s": gs.vehicle_time_s(), "wall_s": time.monotonic() - wall0,
+            "faults_reported": faults, "estimates": estimates(gs),
+        }
     print(f"{'landed' if not crashed else 'CRASHED'}: {summary['sim_s']:.1f} simulated s in "
           f"{summary['wall_s']:.1f} wall s; {summary['estimates']}", file=out)
     for f in faults:

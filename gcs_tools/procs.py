@@ -8,6 +8,7 @@ ends.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import select
@@ -102,3 +103,37 @@ def start_sitl(*args: str, params: Path | None = None, cwd: Path | None = None,
         proc.stop()
         raise
     return proc, int(m.group(2))
+
+
+AHRS_HEALTHY = 1 << 21  # MAV_SYS_STATUS_AHRS
+
+
+@contextlib.contextmanager
+def launch(workdir: Path, lockstep: bool = True, sitl_args: tuple[str, ...] = (),
+           timeout_s: float = 30.0):
+    """The plant and the autopilot as subprocesses on free loopback ports, and a ground
+    station connected to the autopilot and waiting until it is healthy (as MAVSDK waits before
+    arming). Yields the GroundStation; both processes are stopped however the block ends.
+
+    Parameter files: workdir/heli-sitl.parm and workdir/heli-autopilot.parm (written by the
+    caller beforehand if it wants values other than the defaults).
+    """
+    from gcs_tools.gcs import GroundStation
+
+    step = ["--lockstep"] if lockstep else []
+    with GroundStation("udpin:127.0.0.1:0") as gs:
+        gport = gs.conn.port.getsockname()[1]
+        with Proc([sys.executable, "-m", "sitl.cli", *step, *sitl_args, "--port", "0",
+                   "--params", str(workdir / "heli-sitl.parm")]) as sitl:
+            port = int(sitl.wait_for_line(_LISTEN_RE, timeout_s).group(2))
+            with Proc([sys.executable, "-m", "autopilot.cli", *step, "--plant",
+                       f"127.0.0.1:{port}", "--gcs", f"udpout:127.0.0.1:{gport}",
+                       "--params", str(workdir / "heli-autopilot.parm")]) as ap:
+                ap.wait_for_line(re.compile("ready"), timeout_s)
+                gs.wait_vehicle(timeout_s=timeout_s)
+                gs.wait_message("SYS_STATUS",
+                                lambda m: m.onboard_control_sensors_health & AHRS_HEALTHY,
+                                timeout_s=timeout_s, component=1)
+                gs.processes = {"sitl": sitl, "autopilot": ap, "plant_port": port,
+                                "gcs_port": gport}
+                yield gs

@@ -321,12 +321,9 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
     the autopilot), the estimates from the autopilot's NAMED_VALUE_FLOAT stream. The oracle
     needs the truth inside the autopilot: in-process only.
     """
-    import re
-    import sys
     import tempfile
 
-    from gcs_tools.gcs import GroundStation
-    from gcs_tools.procs import Proc
+    from gcs_tools.procs import launch
     from sitl.plant import body_to_ned, geodetic_to_ned
     from sitl.units import M_TO_FT
 
@@ -335,49 +332,36 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
         raise ValueError(f"controller {ctrl!r} runs in process only (--transport inproc)")
     seed = scn.seed if seed is None else seed
     work = Path(workdir or tempfile.mkdtemp(prefix=f"heli-{scn.name}-"))
-    (work / "sitl.parm").write_text("".join(f"{k} {v}\n" for k, v in
-                                            _sitl_params(scn, seed).items()))
+    (work / "heli-sitl.parm").write_text("".join(f"{k} {v}\n" for k, v in
+                                                 _sitl_params(scn, seed).items()))
     ap = {"CTRL_TYPE": MAVLINK_CTRL[ctrl], "MAV_RATE_EST": 10,
           "CTRL_RATE_HZ": int(scn.rate_hz)}
     if "probe" in scn.core:
         ap["EST_PROBE_EN"] = int(bool(scn.core["probe"]))
-    (work / "ap.parm").write_text("".join(f"{k} {v}\n" for k, v in ap.items()))
+    (work / "heli-autopilot.parm").write_text("".join(f"{k} {v}\n" for k, v in ap.items()))
     wall0 = time.monotonic()
     mission = build_mission(scn)
     nominal = model.load(scn.model)
     names = tuple(scn.core.get("theta_names", model.ESTIMABLE))
-    with GroundStation("udpin:127.0.0.1:0") as gs:
-        gport = gs.conn.port.getsockname()[1]
-        with Proc([sys.executable, "-m", "sitl.cli", "--lockstep", "--model", scn.model,
-                   "--port", "0", "--params", str(work / "sitl.parm")]) as sitl:
-            port = int(sitl.wait_for_line(re.compile(r"listening on [\d.]+:(\d+)")).group(1))
-            with Proc([sys.executable, "-m", "autopilot.cli", "--lockstep", "--plant",
-                       f"127.0.0.1:{port}", "--gcs", f"udpout:127.0.0.1:{gport}",
-                       "--params", str(work / "ap.parm")]) as autopilot:
-                autopilot.wait_for_line(re.compile("ready"))
-                gs.wait_vehicle(timeout_s=30)
-                gs.wait_message("SYS_STATUS",
-                                lambda m: m.onboard_control_sensors_health & (1 << 21),
-                                timeout_s=30, component=1)
-                types = ["SIM_STATE", "NAMED_VALUE_FLOAT", "STATUSTEXT", "MISSION_ITEM_REACHED",
-                         "EXTENDED_SYS_STATE", "ATTITUDE"]
-                with gs.subscribe(types) as w:
-                    if mission is not None:
-                        items = mission_files.double_circle(*HOME, **{
-                            k: v for k, v in scn.mission.items() if k != "name"})
-                        gs.mission_upload(items)
-                        gs.arm()
-                        gs.mission_start()
-                    else:
-                        items = None
-                        res = gs.command_long(400, 1, 21196)  # airborne: forced arm
-                        if res != 0:
-                            raise RuntimeError(f"scenario {scn.name}: arming refused ({res})")
-                    t0 = gs.vehicle_time_s() or 0.0
-                    for f in scn.faults:
-                        gs.fault(_FAULT_NAMES[f["param"]], f["value"], at_s=t0 + f["at_s"],
-                                 ramp_s=f.get("ramp_s", 0.0))
-                    m = _collect(w, gs, scn, items, t0, progress)
+    types = ["SIM_STATE", "NAMED_VALUE_FLOAT", "STATUSTEXT", "MISSION_ITEM_REACHED",
+             "EXTENDED_SYS_STATE", "ATTITUDE"]
+    with launch(work, sitl_args=("--model", scn.model)) as gs, gs.subscribe(types) as w:
+        if mission is not None:
+            items = mission_files.double_circle(*HOME, **{
+                k: v for k, v in scn.mission.items() if k != "name"})
+            gs.mission_upload(items)
+            gs.arm()
+            gs.mission_start()
+        else:
+            items = None
+            res = gs.command_long(400, 1, 21196)  # airborne: a forced arm
+            if res != 0:
+                raise RuntimeError(f"scenario {scn.name}: arming refused ({res})")
+        t0 = gs.vehicle_time_s() or 0.0
+        for f in scn.faults:
+            gs.fault(_FAULT_NAMES[f["param"]], f["value"], at_s=t0 + f["at_s"],
+                     ramp_s=f.get("ramp_s", 0.0))
+        m = _collect(w, gs, scn, items, t0, progress)
     out = _mavlink_metrics(scn, ctrl, m, mission, nominal, names, body_to_ned,
                            geodetic_to_ned, M_TO_FT)
     out["wall_s"] = time.monotonic() - wall0
