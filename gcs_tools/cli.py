@@ -57,6 +57,24 @@ def _scenario(args: argparse.Namespace) -> int:
     return 0 if m["passed"] else 1
 
 
+def _report(args: argparse.Namespace) -> int:
+    from gcs_tools import report
+
+    last = [""]
+
+    def progress(what: str, frac: float) -> None:
+        bar = "#" * int(round(30 * frac))
+        line = f"\r  {what[:40]:40s} [{bar:30s}] {100 * frac:5.1f} %"
+        if line != last[0]:
+            last[0] = line
+            print(line, end="", file=sys.stderr, flush=True)
+
+    path = report.build(args.out, quick=args.quick, workers=args.workers, progress=progress)
+    print(file=sys.stderr)
+    print(f"report written: {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="heli-gcs", description="Ground station for the R-50 "
                                  "fault-tolerant SITL autopilot.")
@@ -91,6 +109,14 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--json", metavar="FILE", help="also write the metrics to FILE")
     sc.add_argument("--quiet", action="store_true", help="no progress line")
     sc.set_defaults(func=_scenario)
+    rp = sub.add_parser("report", help="regenerate the dissertation's experiments beside its "
+                        "numbers: Markdown + PNG figures + CSV/JSON")
+    rp.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    rp.add_argument("--quick", action="store_true",
+                    help="a reduced version (a few minutes; what the tests run)")
+    rp.add_argument("--workers", type=int, default=2,
+                    help="processes for the independent runs (default 2)")
+    rp.set_defaults(func=_report)
     from gcs_tools import gcs_cli
 
     gcs_cli.register(sub)
