@@ -115,6 +115,12 @@ def test_takeoff_hold_and_land_by_command(stack):
     s.gcs.takeoff(8.0)
     s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 7500, timeout_s=60)
     s.gcs.set_mode("AUTO.LOITER")
+    # MPC_ and EST_ changes take effect in flight, without a restart
+    assert s.gcs.param_set("MPC_HP", 30) == 30
+    assert s.gcs.param_set("EST_XU_Q", 0.01) == pytest.approx(0.01)
+    assert s.gcs.param_set("CTRL_TYPE", 2) == 2  # the baseline flies now ...
+    assert "controller: baseline" in texts(s)  # announced before the PARAM_VALUE
+    assert s.gcs.param_set("CTRL_TYPE", 0) == 0  # ... and the adaptive MPC again
     s.gcs.land()
     s.gcs.wait_message("EXTENDED_SYS_STATE",
                        lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
