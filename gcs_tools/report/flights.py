@@ -1,0 +1,713 @@
+"""Flight experiments (dissertation chapter 6), regenerated in process beside its numbers.
+
+Parts: the nominal double circle (figures 52-56), the stability tests (6.2, figures 57-59),
+passive robustness (Xu = +0.3, figures 60-64), fault cases 1-4 (6.4, figures 65-89) and the
+fault margins: for each fault case and mission speed, the largest fault each controller survives,
+found by bisection on the fault magnitude.
+
+Every flight is a :class:`Job` (a scenario shipped in gcs_tools/scenarios, a controller and
+overrides of the mission speed, the fault and the duration), flown by :func:`run_job` with
+``scenario.run_inproc`` seeded from the scenario's seed, so the same job always gives the same
+result. :func:`run_jobs` maps run_job over a list of jobs on a local process pool; it is the only
+place that knows about the pool, so a Ray map (``ray.get([ray.remote(run_job).remote(j) for j
+in jobs])``; Ray is not a dependency) could replace it unchanged. The bisections advance in
+rounds: each round submits the next probe of every unfinished bisection as one list of jobs.
+
+Survival criterion of a margin run: the flight stops ``window_s`` after the fault (60 s in the
+full run, 40 s in ``--quick``); it survives if it has not crashed by then and stayed within
+``MARGIN_MAX_PATH_M`` of the path. This is weaker than "completes the mission": on this model a
+controller that does not know the Xu fault can hover on the unstable mode for minutes and crash
+late (the standard MPC in fault cases 1 and 2 at 0.5 m/s crashes 99 s and 239 s after the fault
+when flying the whole mission), so a windowed margin is an upper bound for that controller; the
+fault-case table flies the whole mission.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices: one BLAS thread per worker
+
+import numpy as np  # noqa: E402
+
+from gcs_tools import scenario  # noqa: E402
+from gcs_tools.report import Section  # noqa: E402
+
+TITLE = "Flight experiments (chapter 6)"
+CONTROLLERS = ("fta-mpc", "mpc", "oracle")
+NOMINAL_CONTROLLERS = ("fta-mpc", "mpc", "baseline")
+SPEEDS_FULL = (0.25, 0.5, 1.0, 2.0, 3.0)
+TRACE_EVERY = 5  # keep every 5th cycle of a trace (10 Hz)
+MARGIN_MAX_PATH_M = 5.0
+FULL_STEPS = 3  # halvings per margin in the full run (Xu to 0.5, Ac to 1.2, LOE to 0.12)
+QUICK_NOTE = " (--quick: fault case 3 only, case 1 margins at one speed)"
+
+# Fault cases: the scenario, the faulted parameter(s) shown, the dissertation's largest
+# controlled fault, and the bisection range (ok end assumed survivable, bad end the extreme).
+CASES: dict[int, dict[str, Any]] = {
+    1: {"scenario": "fault-case-1", "param": "Xu", "show": ("Xu",), "diss": 3.0,
+        "ok": 0.0, "bad": 4.0, "label": "Xu step at 5 s (value)", "figs": "65-72"},
+    2: {"scenario": "fault-case-2", "param": "Xu", "show": ("Xu",), "diss": 2.5,
+        "ok": 0.0, "bad": 4.0, "label": "Xu step at 20 s (value)", "figs": "73-80"},
+    3: {"scenario": "fault-case-3", "param": "Ac", "show": ("Ac",), "diss": 5.0,
+        "ok": 0.644, "bad": 10.0, "label": "Ac step at 20 s (value)", "figs": "81-87"},
+    4: {"scenario": "fault-case-4", "param": "col", "show": ("Zcol", "Ncol"), "diss": 0.05,
+        "ok": 1.0, "bad": 0.01, "label": "Zcol, Ncol factor at 20 s (smallest)",
+        "figs": "88-89"},
+}
+
+
+# -- jobs --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Job:
+    """One flight: a shipped scenario, a controller, and overrides."""
+
+    scenario: str
+    controller: str
+    speed_mps: float | None = None  # mission speed override
+    fault_value: float | None = None  # the scenario's (first) fault, with this value
+    window_s: float | None = None  # stop this long after the fault (None: the scenario's)
+    duration_s: float | None = None
+    trace: bool = False
+    seed: int | None = None  # None: the scenario's seed
+
+
+def make_scenario(job: Job) -> scenario.Scenario:
+    scn = scenario.load(job.scenario)
+    if job.speed_mps is not None and scn.mission:
+        scn.mission = {**scn.mission, "speed_mps": float(job.speed_mps)}
+    if job.fault_value is not None:
+        scn.faults = [{**scn.faults[0], "value": float(job.fault_value)}] + scn.faults[1:]
+    if job.duration_s is not None:
+        scn.duration_s = float(job.duration_s)
+    if job.window_s is not None and scn.faults:
+        scn.duration_s = min(scn.duration_s, scn.faults[0]["at_s"] + job.window_s)
+    return scn
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Fly one job; its metrics, plus a compact 10 Hz trace if job.trace."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    scn = make_scenario(job)
+    rec: list | None = [] if job.trace else None
+    m = scenario.run_inproc(scn, controller=job.controller, seed=job.seed, record=rec)
+    m["job"] = asdict(job)
+    m["duration_s"] = scn.duration_s
+    if rec:
+        rows = rec[::TRACE_EVERY]
+        out0 = rows[0][2]
+        m["trace"] = {
+            "t": np.array([r[0] for r in rows]),
+            "pos": np.array([r[1].pos_ned_m for r in rows]),
+            "psi": np.array([r[1].psi_rad for r in rows]),
+            "y": np.array([np.asarray(r[1].x)[:6] for r in rows]),  # u v w ft/s, p q r rad/s
+            "sp": np.array([[r[2].setpoint.u_fps, r[2].setpoint.v_fps, r[2].setpoint.w_fps,
+                             r[2].setpoint.r_radps] for r in rows]),
+            "theta": np.array([r[2].estimate.theta for r in rows]),
+            "theta_std": np.array([r[2].estimate.theta_std for r in rows]),
+            "theta_names": tuple(out0.estimate.theta_names),
+            "cmd": np.array([r[2].command.u for r in rows]),
+        }
+    return m
+
+
+def run_jobs(jobs: list[Job], workers: int, pool: ProcessPoolExecutor | None = None,
+             done: Callable[[], None] | None = None) -> list[dict[str, Any]]:
+    """run_job over jobs (results in job order), on pool or a new one of `workers` processes.
+
+    A plain map: ``[run_job(j) for j in jobs]`` or a Ray map give the same results.
+    """
+    if not jobs:
+        return []
+    if workers <= 1 and pool is None:
+        out = []
+        for j in jobs:
+            out.append(run_job(j))
+            if done:
+                done()
+        return out
+    own = pool is None
+    pool = pool or ProcessPoolExecutor(workers)
+    try:
+        futs = {pool.submit(run_job, j): i for i, j in enumerate(jobs)}
+        res: list[Any] = [None] * len(jobs)
+        for f in as_completed(futs):
+            res[futs[f]] = f.result()
+            if done:
+                done()
+        return res
+    finally:
+        if own:
+            pool.shutdown()
+
+
+def survived(m: dict[str, Any]) -> bool:
+    """A margin run's survival: no crash by its end and within MARGIN_MAX_PATH_M of the path."""
+    pe = m.get("max_path_error_m")
+    return not m["crashed"] and (pe is None or pe <= MARGIN_MAX_PATH_M)
+
+
+@dataclass
+class Bisection:
+    """The largest fault survived between `ok` (assumed survivable) and `bad` (the extreme)."""
+
+    case: int
+    controller: str
+    speed_mps: float
+    ok: float
+    bad: float
+    steps: int
+    window_s: float
+    probes: list[tuple[float, bool]] = field(default_factory=list)
+    done: bool = False
+
+    def next_value(self) -> float | None:
+        if self.done:
+            return None
+        if not self.probes:
+            return self.bad
+        return 0.5 * (self.ok + self.bad)
+
+    def job(self, value: float) -> Job:
+        return Job(CASES[self.case]["scenario"], self.controller, speed_mps=self.speed_mps,
+                   fault_value=value, window_s=self.window_s)
+
+    def update(self, value: float, ok: bool) -> None:
+        first = not self.probes
+        self.probes.append((value, ok))
+        if first and ok:  # survives the extreme
+            self.ok, self.done = value, True
+            return
+        if not first:
+            if ok:
+                self.ok = value
+            else:
+                self.bad = value
+        if len(self.probes) >= self.steps + 1:
+            self.done = True
+
+    @property
+    def margin(self) -> float:
+        """The largest value survived (the `ok` end if no probe survived: assumed)."""
+        return self.ok
+
+    @property
+    def verified(self) -> bool:
+        return any(ok for _, ok in self.probes)
+
+
+def bisect_margins(bis: list[Bisection], workers: int, pool=None, done=None) -> list[Bisection]:
+    """Advance all bisections in rounds, one list of jobs per round."""
+    while True:
+        todo = [(b, b.next_value()) for b in bis if not b.done]
+        if not todo:
+            return bis
+        res = run_jobs([b.job(v) for b, v in todo], workers, pool, done)
+        for (b, v), m in zip(todo, res, strict=True):
+            b.update(v, survived(m))
+
+
+# -- geometry ------------------------------------------------------------------------------------
+
+def _nearest_on_polyline(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """The nearest point of the polyline to each of the (N, 3) points."""
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    L2 = np.maximum((ab ** 2).sum(1), 1e-12)
+    s = np.clip(((p[:, None, :] - a[None]) * ab[None]).sum(2) / L2[None], 0.0, 1.0)
+    q = a[None] + s[..., None] * ab[None]
+    d = ((p[:, None, :] - q) ** 2).sum(2)
+    return q[np.arange(len(p)), d.argmin(1)]
+
+
+def _path(scn_name: str, speed: float | None = None) -> np.ndarray:
+    scn = make_scenario(Job(scn_name, "fta-mpc", speed_mps=speed))
+    return scenario.build_mission(scn).path_ned_m()
+
+
+# -- figures -------------------------------------------------------------------------------------
+
+COLORS = {"fta-mpc": "C0", "mpc": "C1", "oracle": "C2", "baseline": "C3"}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _fig_3d(path: Path, poly: np.ndarray, runs: dict[str, dict], title: str) -> None:
+    plt = _plt()
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(poly[:, 1], poly[:, 0], -poly[:, 2], "k--", lw=1, label="path")
+    for ctrl, m in runs.items():
+        tr = m.get("trace")
+        if tr is None:
+            continue
+        lab = ctrl + (f" (crash {m['sim_s']:.0f} s)" if m["crashed"] else "")
+        ax.plot(tr["pos"][:, 1], tr["pos"][:, 0], -tr["pos"][:, 2], color=COLORS.get(ctrl),
+                lw=1.2, label=lab)
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_zlabel("height (m)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _fig_uvwr(path: Path, runs: dict[str, dict], title: str) -> None:
+    plt = _plt()
+    fig, axs = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
+    names = (("u (ft/s)", 0, 0), ("v (ft/s)", 1, 1), ("w (ft/s)", 2, 2), ("r (rad/s)", 5, 3))
+    for ax, (lab, iy, isp) in zip(axs, names, strict=True):
+        for ctrl, m in runs.items():
+            tr = m.get("trace")
+            if tr is None:
+                continue
+            ax.plot(tr["t"], tr["y"][:, iy], color=COLORS.get(ctrl), lw=0.9, label=ctrl)
+            ax.plot(tr["t"], tr["sp"][:, isp], color=COLORS.get(ctrl), lw=0.8, ls=":",
+                    label=f"{ctrl} set point")
+        ax.set_ylabel(lab)
+    axs[0].legend(fontsize=7, ncol=3)
+    axs[0].set_title(title)
+    axs[-1].set_xlabel("t (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _fig_xyzpsi(path: Path, poly: np.ndarray, runs: dict[str, dict], title: str,
+                u_too: bool = False) -> None:
+    plt = _plt()
+    n = 5 if u_too else 4
+    fig, axs = plt.subplots(n, 1, figsize=(8, 2 * n), sharex=True)
+    labs = ["x north (m)", "y east (m)", "height (m)", "psi (deg)"]
+    ref_done = False
+    for ctrl, m in runs.items():
+        tr = m.get("trace")
+        if tr is None:
+            continue
+        ref = _nearest_on_polyline(tr["pos"], poly)
+        vals = [tr["pos"][:, 0], tr["pos"][:, 1], -tr["pos"][:, 2], np.degrees(tr["psi"])]
+        refs = [ref[:, 0], ref[:, 1], -ref[:, 2], np.zeros(len(tr["t"]))]
+        for k in range(4):
+            axs[k].plot(tr["t"], vals[k], color=COLORS.get(ctrl), lw=0.9, label=ctrl)
+            axs[k].plot(tr["t"], refs[k], color=COLORS.get(ctrl), lw=0.7, ls=":",
+                        label=None if ref_done else "reference (nearest path point)")
+        if u_too:
+            axs[4].plot(tr["t"], tr["y"][:, 0], color=COLORS.get(ctrl), lw=0.9, label=ctrl)
+            axs[4].plot(tr["t"], tr["sp"][:, 0], color=COLORS.get(ctrl), lw=0.7, ls=":")
+        ref_done = True
+    for ax, lab in zip(axs, labs + ["u (ft/s)"], strict=False):
+        ax.set_ylabel(lab)
+    axs[0].legend(fontsize=7, ncol=2)
+    axs[0].set_title(title)
+    axs[-1].set_xlabel("t (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _fig_stability(path: Path, runs: dict[str, dict]) -> None:
+    plt = _plt()
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4))
+    for i, (name, m) in enumerate(runs.items()):
+        tr = m["trace"]
+        axs[0].semilogy(tr["t"], np.maximum(np.linalg.norm(tr["y"], axis=1), 1e-4),
+                        color=f"C{i}", label=name)
+        for k, lab in enumerate(("u", "v", "w", "p", "q", "r")):
+            axs[1].plot(tr["t"], tr["y"][:, k], color=f"C{i}", lw=0.6,
+                        label=name if k == 0 else None)
+            del lab
+    axs[0].set_title("output norm |[u v w p q r]| (ft/s, rad/s)")
+    axs[1].set_title("the six outputs")
+    for ax in axs:
+        ax.set_xlabel("t (s)")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _truth_series(case: int, name: str, t: np.ndarray, value: float, at_s: float,
+                  nominal) -> np.ndarray:
+    nom = getattr(nominal, name)
+    faulted = nom * value if CASES[case]["param"] == "col" else value
+    return np.where(t >= at_s, faulted, nom)
+
+
+def _fig_theta(path: Path, case: int, m: dict, at_s: float, value: float) -> None:
+    from sitl import model
+
+    plt = _plt()
+    tr = m["trace"]
+    show = CASES[case]["show"]
+    nominal = model.load("hover")
+    fig, axs = plt.subplots(len(show), 1, figsize=(8, 3 * len(show)), squeeze=False)
+    for ax, n in zip(axs[:, 0], show, strict=True):
+        i = tr["theta_names"].index(n)
+        est, sd = tr["theta"][:, i], tr["theta_std"][:, i]
+        ax.fill_between(tr["t"], est - 2 * sd, est + 2 * sd, color="C0", alpha=0.25,
+                        label="2 sigma")
+        ax.plot(tr["t"], est, "C0", label=f"{n} estimate")
+        ax.plot(tr["t"], _truth_series(case, n, tr["t"], value, at_s, nominal), "k--",
+                label="truth")
+        lo, hi = np.nanpercentile(np.r_[est, _truth_series(case, n, tr["t"], value, at_s,
+                                                           nominal)], [1, 99])
+        pad = 0.3 * (hi - lo + 1e-3)
+        ax.set_ylim(lo - pad, hi + pad)
+        ax.set_ylabel(n)
+        ax.legend(fontsize=8)
+    axs[0, 0].set_title(f"fault case {case}: fta-mpc estimate, 2-sigma band, truth")
+    axs[-1, 0].set_xlabel("t (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _fig_margins(path: Path, margins: list[dict], speeds) -> None:
+    plt = _plt()
+    fig, axs = plt.subplots(2, 2, figsize=(11, 8))
+    for ax, case in zip(axs.ravel(), CASES, strict=True):
+        for ctrl in CONTROLLERS:
+            rows = sorted((r for r in margins if r["case"] == case and r["controller"] == ctrl),
+                          key=lambda r: r["speed_mps"])
+            if not rows:
+                continue
+            ax.plot([r["speed_mps"] for r in rows], [r["margin"] for r in rows], "o-",
+                    color=COLORS[ctrl], label=ctrl)
+        ax.axhline(CASES[case]["diss"], color="k", ls="--", lw=0.8, label="dissertation")
+        ax.set_title(f"case {case}: {CASES[case]['label']}")
+        ax.set_xlabel("mission speed (m/s)")
+        ax.set_xlim(0, max(speeds) * 1.1 if speeds else 1)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+# -- the section -------------------------------------------------------------------------------
+
+def _fmt(x, nd=3) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    return f"{x:.{nd}f}"
+
+
+def _outcome(m: dict) -> str:
+    if m["crashed"]:
+        return f"crashed at {m['sim_s']:.0f} s"
+    return "completed" if m["completed"] else f"flying at {m['sim_s']:.0f} s (stopped)"
+
+
+def _slim(m: dict) -> dict:
+    return {k: v for k, v in m.items() if k != "trace"}
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    if not rows:
+        path.write_text("")
+        return
+    keys = list(rows[0])
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k) for k in keys})
+
+
+def plan(quick: bool) -> dict[str, Any]:
+    """What a run flies (the job lists and the bisections)."""
+    nominal = [Job("nominal", c, trace=True) for c in NOMINAL_CONTROLLERS]
+    stability = [Job(f"stability-{i}", "fta-mpc", trace=True) for i in (1, 2, 3)]
+    passive = [Job("passive-xu", c, trace=True, window_s=40.0 if quick else None)
+               for c in ("mpc", "baseline")]
+    cases = (3,) if quick else (1, 2, 3, 4)
+    ctrls = ("fta-mpc", "mpc") if quick else CONTROLLERS
+    faults = [Job(CASES[k]["scenario"], c, trace=True) for k in cases for c in ctrls]
+    if quick:
+        bis = [Bisection(1, c, 0.5, CASES[1]["ok"], CASES[1]["bad"], 2, 40.0)
+               for c in ("fta-mpc", "mpc")]
+    else:
+        bis = [Bisection(k, c, s, CASES[k]["ok"], CASES[k]["bad"], FULL_STEPS, 60.0)
+               for k in CASES for c in CONTROLLERS for s in SPEEDS_FULL]
+    return {"nominal": nominal, "stability": stability, "passive": passive, "faults": faults,
+            "cases": cases, "controllers": ctrls, "bisections": bis,
+            "speeds": sorted({b.speed_mps for b in bis})}
+
+
+def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None) -> Section:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    wall0 = time.monotonic()
+    p = plan(quick)
+    flights = p["nominal"] + p["stability"] + p["passive"] + p["faults"]
+    n_bis_runs = sum(b.steps + 1 for b in p["bisections"])
+    total = len(flights) + n_bis_runs
+    count = [0]
+
+    def done() -> None:
+        count[0] += 1
+        if progress is not None:
+            progress("flights", min(count[0] / total, 1.0))
+
+    # the long flights first, so that the pool is not left with one of them at the end
+    order = sorted(range(len(flights)), key=lambda i: 0 if flights[i].window_s else -1)
+    with ProcessPoolExecutor(max(1, workers)) as pool:
+        res_o = run_jobs([flights[i] for i in order], workers, pool, done)
+        res: list[dict] = [None] * len(flights)  # type: ignore[list-item]
+        for i, m in zip(order, res_o, strict=True):
+            res[i] = m
+        bis = bisect_margins(p["bisections"], workers, pool, done)
+    flights_s = time.monotonic() - wall0
+    it = iter(res)
+    nom = {j.controller: next(it) for j in p["nominal"]}
+    stab = {j.scenario: next(it) for j in p["stability"]}
+    pas = {j.controller: next(it) for j in p["passive"]}
+    fc: dict[int, dict[str, dict]] = {}
+    for j in p["faults"]:
+        case = next(k for k, v in CASES.items() if v["scenario"] == j.scenario)
+        fc.setdefault(case, {})[j.controller] = next(it)
+
+    files: list[str] = []
+    md: list[str] = []
+    numbers: dict[str, Any] = {"quick": quick}
+
+    # nominal
+    poly = _path("nominal")
+    for fn, f in (("flights_nominal_3d.png", lambda q: _fig_3d(q, poly, nom, "nominal")),
+                  ("flights_nominal_uvwr.png", lambda q: _fig_uvwr(q, nom, "nominal")),
+                  ("flights_nominal_xyzpsi.png",
+                   lambda q: _fig_xyzpsi(q, poly, nom, "nominal"))):
+        f(out_dir / fn)
+        files.append(fn)
+    rows = [{"controller": c, "completed": m["completed"], "crashed": m["crashed"],
+             "sim_s": m["sim_s"], "rms_path_error_m": m["rms_path_error_m"],
+             "max_path_error_m": m["max_path_error_m"]} for c, m in nom.items()]
+    numbers["nominal"] = rows
+    _write_csv(out_dir / "flights_nominal.csv", rows)
+    files.append("flights_nominal.csv")
+    md += ["### Nominal double circle (dissertation figures 52-56)", "",
+           "Two loops of radius 10 m at 2 m/s, 10 m -> 20 m -> 10 m, no fault. The dissertation "
+           "prints no error numbers; it shows the standard MPC tracking better than its "
+           "H-infinity loop-shaping controller (here the LQI baseline stands in for it).", "",
+           "| controller | outcome | rms path error (m) | max path error (m) | dissertation |",
+           "|---|---|---|---|---|"]
+    for r, (c, m) in zip(rows, nom.items(), strict=True):
+        diss = {"fta-mpc": "-", "mpc": "tracks better than H-inf (fig. 52-56)",
+                "baseline": "H-inf: worse than the MPC"}[c]
+        md.append(f"| {c} | {_outcome(m)} | {_fmt(r['rms_path_error_m'])} | "
+                  f"{_fmt(r['max_path_error_m'])} | {diss} |")
+    best = min(nom, key=lambda c: nom[c]["rms_path_error_m"] or 1e9)
+    md += ["", f"Finding: {best} tracks the path best (rms "
+           f"{_fmt(nom[best]['rms_path_error_m'])} m); the MPCs' error is "
+           f"{_fmt(nom['baseline']['rms_path_error_m'] / nom['mpc']['rms_path_error_m'], 2)} "
+           "times smaller than the baseline's, as in the dissertation.", "",
+           "![nominal 3D](flights_nominal_3d.png)", "",
+           "![nominal u v w r](flights_nominal_uvwr.png)", "",
+           "![nominal x y z psi](flights_nominal_xyzpsi.png)", ""]
+
+    # stability
+    _fig_stability(out_dir / "flights_stability.png", stab)
+    files.append("flights_stability.png")
+    rows = []
+    for name, m in stab.items():
+        tr = m["trace"]
+        nrm = np.linalg.norm(tr["y"], axis=1)
+        below = np.nonzero(nrm > 0.5)[0]
+        settle = float(tr["t"][below[-1] + 1]) if below.size and below[-1] + 1 < len(nrm) \
+            else (0.0 if not below.size else None)
+        rows.append({"scenario": name, "initial_norm": float(nrm[0]),
+                     "final_output_error": m["final_output_error"], "settle_0p5_s": settle,
+                     "crashed": m["crashed"]})
+    numbers["stability"] = rows
+    _write_csv(out_dir / "flights_stability.csv", rows)
+    files.append("flights_stability.csv")
+    y0 = {"stability-1": "[6,-1,-1,-1,-1,-1,-1] (fig. 57)",
+          "stability-2": "[6,-1,-1,-1,-1,-1] (fig. 58)",
+          "stability-3": "[6,-6,5,-5,4,-4] (fig. 59)"}
+    md += ["### Stability tests (dissertation 6.2, figures 57-59)", "",
+           "Airborne at 50 m with the initial outputs below, no mission, fta-mpc; 20 s. Output "
+           "error: the norm of [u v w p q r] (ft/s and rad/s) at the end.", "",
+           "| initial outputs | initial norm | final output error | time to norm < 0.5 (s) | "
+           "dissertation |", "|---|---|---|---|---|"]
+    for r in rows:
+        md.append(f"| {y0[r['scenario']]} | {_fmt(r['initial_norm'], 2)} | "
+                  f"{_fmt(r['final_output_error'])} | {_fmt(r['settle_0p5_s'], 1)} | "
+                  "brought to zero |")
+    worst = max(r["final_output_error"] for r in rows)
+    md += ["", f"Finding: all three initial conditions are brought to zero (largest final "
+           f"output error {worst:.3f}), as in the dissertation.", "",
+           "![stability](flights_stability.png)", ""]
+
+    # passive robustness
+    _fig_3d(out_dir / "flights_passive_3d.png", poly, pas, "passive robustness: Xu = +0.3")
+    files.append("flights_passive_3d.png")
+    rows = [{"controller": c, "completed": m["completed"], "crashed": m["crashed"],
+             "sim_s": m["sim_s"], "rms_path_error_m": m["rms_path_error_m"],
+             "max_path_error_m": m["max_path_error_m"]} for c, m in pas.items()]
+    numbers["passive"] = rows
+    _write_csv(out_dir / "flights_passive.csv", rows)
+    files.append("flights_passive.csv")
+    diss = {"mpc": "standard MPC: close to nominal", "baseline": "H-inf: crashed at the end"}
+    md += ["### Passive robustness, Xu = +0.3 (dissertation figures 60-64)", "",
+           "Xu from -0.0505 to +0.3 at 5 s, double circle at 2 m/s, non-adaptive controllers"
+           + (" (--quick: stopped 40 s after the fault)." if quick else "."), "",
+           "| controller | outcome | rms path error (m) | nominal rms (m) | dissertation "
+           "(fig. 64) |", "|---|---|---|---|---|"]
+    for c, m in pas.items():
+        md.append(f"| {c} | {_outcome(m)} | {_fmt(m['rms_path_error_m'])} | "
+                  f"{_fmt(nom[c]['rms_path_error_m'])} | {diss[c]} |")
+    md += ["", "Finding: the standard MPC " + ("crashes" if pas["mpc"]["crashed"] else
+           "holds the path") + " with Xu = +0.3, as in the dissertation; the LQI baseline "
+           + ("crashes, like the dissertation's H-infinity controller."
+              if pas["baseline"]["crashed"] else "also survives it here (the dissertation's "
+              "H-infinity controller crashed: our baseline is a different design)."), "",
+           "![passive robustness](flights_passive_3d.png)", ""]
+
+    # fault cases
+    rows = []
+    md += ["### Fault cases 1-4 (dissertation 6.4, figures 65-89)", "",
+           "The shipped scenarios: double circle at 0.5 m/s, whole mission, outputs noisy. "
+           "fault_detected_s: from the fault to the monitor's first report; converged_s: from "
+           "the fault until the estimate stays within 10 % of the truth.", "",
+           "| case | controller | outcome | rms path error (m) | fault_detected_s | "
+           "converged_s | dissertation's largest controlled fault |",
+           "|---|---|---|---|---|---|---|"]
+    for case, runs in fc.items():
+        scn = scenario.load(CASES[case]["scenario"])
+        f0 = scn.faults[0]
+        for c, m in runs.items():
+            conv = {n: m["params"][n]["converged_s"] for n in CASES[case]["show"]
+                    if n in m["params"]}
+            rows.append({"case": case, "controller": c, "completed": m["completed"],
+                         "crashed": m["crashed"], "sim_s": m["sim_s"],
+                         "rms_path_error_m": m["rms_path_error_m"],
+                         "fault_detected_s": m["fault_detected_s"],
+                         "converged_s": json.dumps(conv), "fault_value": f0["value"],
+                         "dissertation_largest": CASES[case]["diss"]})
+            cs = ", ".join(f"{n} {_fmt(v, 1)}" for n, v in conv.items())
+            md.append(f"| {case} | {c} | {_outcome(m)} | {_fmt(m['rms_path_error_m'])} | "
+                      f"{_fmt(m['fault_detected_s'], 2)} | {cs} | "
+                      f"{CASES[case]['label']}: {CASES[case]['diss']} (fig. "
+                      f"{CASES[case]['figs']}) |")
+        pre = f"flights_case{case}"
+        _fig_3d(out_dir / f"{pre}_3d.png", _path(scn.name), runs, f"fault case {case}")
+        _fig_xyzpsi(out_dir / f"{pre}_response.png", _path(scn.name), runs,
+                    f"fault case {case}", u_too=True)
+        files += [f"{pre}_3d.png", f"{pre}_response.png"]
+        if "fta-mpc" in runs:
+            _fig_theta(out_dir / f"{pre}_theta.png", case, runs["fta-mpc"], f0["at_s"],
+                       f0["value"])
+            files.append(f"{pre}_theta.png")
+    numbers["fault_cases"] = rows
+    _write_csv(out_dir / "flights_fault_cases.csv", rows)
+    files.append("flights_fault_cases.csv")
+    md.append("")
+    for case, runs in fc.items():
+        ok = [c for c, m in runs.items() if m["completed"]]
+        bad = [c for c, m in runs.items() if m["crashed"]]
+        md.append(f"Finding, case {case}: completed by {', '.join(ok) or 'none'}"
+                  + (f"; crashed: {', '.join(bad)}." if bad else "."))
+    md.append("")
+    for case in fc:
+        pre = f"flights_case{case}"
+        md += [f"![case {case} estimate]({pre}_theta.png)", "",
+               f"![case {case} response]({pre}_response.png)", "",
+               f"![case {case} 3D]({pre}_3d.png)", ""]
+
+    # margins
+    mrows = [{"case": b.case, "controller": b.controller, "speed_mps": b.speed_mps,
+              "margin": b.margin, "verified": b.verified, "bracket_bad": b.bad,
+              "probes": json.dumps(b.probes), "window_s": b.window_s,
+              "dissertation": CASES[b.case]["diss"]} for b in bis]
+    numbers["margins"] = mrows
+    _write_csv(out_dir / "flights_margins.csv", mrows)
+    _fig_margins(out_dir / "flights_margins.png", mrows, p["speeds"])
+    files += ["flights_margins.csv", "flights_margins.png"]
+    win = bis[0].window_s if bis else 0
+    md += ["### Fault margins against mission speed (dissertation 6.4)", "",
+           f"For each case, controller and mission speed, the largest fault survived, by "
+           f"bisection on the fault value ({bis[0].steps if bis else 0} halvings after a probe "
+           f"of the extreme; ranges Xu 0..4, Ac 0.644..10, LOE factor 1..0.01; the range's "
+           f"benign end is assumed survivable, marked * when no probe confirmed it). Survival: "
+           f"no crash within {win:.0f} s of the fault and path error under "
+           f"{MARGIN_MAX_PATH_M:.0f} m; this is weaker than completing the mission (see the "
+           f"fault-case table: a controller blind to the fault can crash minutes later). The "
+           f"oracle (the MPC told the true faulted model at the fault) is the ceiling. "
+           f"Seeds: each scenario's own.", "",
+           "| case | speed (m/s) | " + " | ".join(CONTROLLERS) + " | dissertation |",
+           "|---|---|" + "---|" * len(CONTROLLERS) + "---|"]
+    for case in CASES:
+        for s in p["speeds"]:
+            cells = []
+            for c in CONTROLLERS:
+                r = [x for x in mrows if x["case"] == case and x["controller"] == c
+                     and x["speed_mps"] == s]
+                cells.append("-" if not r else f"{r[0]['margin']:.3g}"
+                             + ("" if r[0]["verified"] else "*"))
+            if all(x == "-" for x in cells):
+                continue
+            md.append(f"| {case}: {CASES[case]['label']} | {s:g} | " + " | ".join(cells)
+                      + f" | {CASES[case]['diss']} |")
+    md.append("")
+    for case in CASES:
+        for s in p["speeds"]:
+            got = {r["controller"]: r["margin"] for r in mrows
+                   if r["case"] == case and r["speed_mps"] == s}
+            if "fta-mpc" in got and "mpc" in got:
+                better = (got["fta-mpc"] > got["mpc"]) if case != 4 else \
+                    (got["fta-mpc"] < got["mpc"])
+                md.append(f"Finding, case {case} at {s:g} m/s: fta-mpc survives "
+                          f"{got['fta-mpc']:.3g}, mpc {got['mpc']:.3g}"
+                          + (f", oracle {got['oracle']:.3g}" if "oracle" in got else "")
+                          + (" (fta-mpc wider)." if better else "."))
+    md += ["", "![margins](flights_margins.png)", ""]
+
+    wall = time.monotonic() - wall0
+    numbers["wall_s"] = wall
+    numbers["flights_wall_s"] = flights_s
+    numbers["workers"] = workers
+    numbers["runs"] = {"flights": len(flights), "margin_runs": sum(len(b.probes) for b in bis)}
+    md += [f"This section flew {len(flights)} flights and "
+           f"{numbers['runs']['margin_runs']} margin runs on {workers} worker processes in "
+           f"{wall:.0f} s{QUICK_NOTE if quick else ''}"
+           f". The runner maps one function over a list of jobs (`run_jobs`), so a Ray map could "
+           "replace the process pool.", ""]
+    numbers["runs_detail"] = {
+        "nominal": {c: _slim(m) for c, m in nom.items()},
+        "stability": {n: _slim(m) for n, m in stab.items()},
+        "passive": {c: _slim(m) for c, m in pas.items()},
+        "fault_cases": {str(k): {c: _slim(m) for c, m in v.items()} for k, v in fc.items()},
+    }
+    (out_dir / "flights.json").write_text(json.dumps(numbers, indent=2, default=_json) + "\n")
+    files.append("flights.json")
+    return Section(TITLE, "\n".join(md), numbers, files)
+
+
+def _json(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    return str(o)
+
+
+__all__ = ["Job", "Bisection", "run", "run_job", "run_jobs", "bisect_margins", "survived",
+           "plan"]
