@@ -12,6 +12,7 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from autopilot import ap_params  # noqa: E402
+from sitl import rerun_log  # noqa: E402
 from sitl.params import ParamStore  # noqa: E402
 
 
@@ -46,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "parameter file, <params>.mission.waypoints)")
     ap.add_argument("--duration", type=float, default=None, metavar="S",
                     help="exit after this many wall-clock seconds")
+    rerun_log.add_arguments(ap)
     return ap
 
 
@@ -61,11 +63,13 @@ def main(argv: list[str] | None = None) -> int:
 
     mission_file = args.mission_file or args.params.with_suffix(".mission.waypoints")
     gcs = tuple(args.gcs or ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540"))
+    rerun = rerun_log.open_log(args.rerun, args.rerun_id, args.params, "autopilot")
     try:
         v = Vehicle(store, plant=args.plant, gcs_urls=gcs, lockstep=args.lockstep,
-                    mission_path=mission_file)
+                    mission_path=mission_file, rerun=rerun)
     except (OSError, ValueError) as e:
         print(f"heli-autopilot: {e}", file=sys.stderr)
+        rerun.close()
         return 1
 
     def _stop(signum, frame):  # noqa: ARG001
@@ -74,7 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     v.run(max_wall_s=args.duration)
-    print(f"heli-autopilot: stopped after {v.cycles} cycles, {v.overruns} overruns",
+    rerun.close()
+    print(f"heli-autopilot: stopped after {v.cycles} cycles, {v.overruns} overruns"
+          + (f"; rerun: {rerun.failures} failed calls" if rerun.failures else ""),
           file=sys.stderr)
     return 0
 

@@ -59,6 +59,7 @@ from sitl.mavparam import PARAM_CAPABILITIES, ParamProtocol, split_statustext
 from sitl.mavudp import Address, MavUdp
 from sitl.params import ParamStore
 from sitl.plant import body_to_ned, euler_from_quaternion, geodetic_to_ned, ned_to_geodetic
+from sitl.rerun_log import FlightLog
 from sitl.server import LOCKSTEP_FLAG, PLANT_COMPID
 
 COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -131,9 +132,12 @@ class Vehicle:
         mission_path: Path | None = None,
         home: tuple[float, float, float] = HOME_DEFAULT,
         log: Callable[[str], None] | None = None,
+        rerun: FlightLog | None = None,
     ) -> None:
         self.store = store
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+        self.rerun = rerun or FlightLog()  # the flight view (sitl.rerun_log); off by default
+        self.rerun.home(*home)
         self.lockstep = lockstep
         self.sysid = int(store["MAV_SYS_ID"])
         self.rate_hz = int(store["CTRL_RATE_HZ"])
@@ -281,6 +285,7 @@ class Vehicle:
 
     def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         self.log(f"heli-autopilot: {text}")
+        self.rerun.event(text, severity)
         for chunk in split_statustext(text):
             self.to_gcs(self.mav.statustext_encode(severity, chunk.encode()))
 
@@ -438,6 +443,11 @@ class Vehicle:
     def _on_mission_change(self, items: list[MissionItem]) -> None:
         self._mission_loaded = False
         self.statustext(f"mission: {max(0, len(items) - 1)} items", mavlink.MAV_SEVERITY_INFO)
+        if self.rerun.enabled:
+            try:
+                self.rerun.mission(Mission.from_items(items, *self.home))
+            except ValueError:
+                pass
 
     def _on_set_current(self, seq: int) -> None:
         if self._mission_loaded:
@@ -735,6 +745,8 @@ class Vehicle:
         out = self.core.step(meas, sp, landed=self.landed, excite=not near_ground,
                              freeze_theta=touching)
         self._last_est = out.estimate
+        self.rerun.cycle(meas, sp, out)
+        self.rerun.mode(self.mode, self.armed)
         for ev in out.fault_events:
             if ev.active:
                 self.statustext(f"FAULT {ev.param}: {ev.estimate:.3g} (nominal {ev.nominal:.3g},"

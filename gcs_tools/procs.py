@@ -93,7 +93,7 @@ class Proc:
 def start_sitl(*args: str, params: Path | None = None, cwd: Path | None = None,
                timeout_s: float = 30.0) -> tuple[Proc, int]:
     """Start ``heli-sitl --port 0 ...``; return the process and the port it bound."""
-    argv = [sys.executable, "-m", "sitl.cli", "--port", "0", *args]
+    argv = [sys.executable, "-m", "sitl.cli", "--port", "0", "--rerun", "off", *args]
     if params is not None:
         argv += ["--params", str(params)]
     proc = Proc(argv, cwd=cwd)
@@ -108,32 +108,69 @@ def start_sitl(*args: str, params: Path | None = None, cwd: Path | None = None,
 AHRS_HEALTHY = 1 << 21  # MAV_SYS_STATUS_AHRS
 
 
+def _rerun_args(rerun: str, rerun_id: str) -> tuple[list[str], list[str], Path | None]:
+    """The --rerun flags of the plant and the autopilot; save=FILE: a part each, merged later."""
+    from sitl.rerun_log import parse_mode, part_path
+
+    mode = parse_mode(rerun)
+    if mode.kind == "off":
+        return ["--rerun", "off"], ["--rerun", "off"], None
+    ident = ["--rerun-id", rerun_id]
+    if mode.kind == "save":
+        out = Path(mode.target)
+        return (["--rerun", f"save={part_path(out, 'sitl')}", *ident],
+                ["--rerun", f"save={part_path(out, 'autopilot')}", *ident], out)
+    return ["--rerun", str(mode), *ident], ["--rerun", str(mode), *ident], None
+
+
 @contextlib.contextmanager
 def launch(workdir: Path, lockstep: bool = True, sitl_args: tuple[str, ...] = (),
-           timeout_s: float = 30.0):
+           timeout_s: float = 30.0, rerun: str = "off", rerun_id: str | None = None):
     """The plant and the autopilot as subprocesses on free loopback ports, and a ground
     station connected to the autopilot and waiting until it is healthy (as MAVSDK waits before
     arming). Yields the GroundStation; both processes are stopped however the block ends.
 
     Parameter files: workdir/heli-sitl.parm and workdir/heli-autopilot.parm (written by the
     caller beforehand if it wants values other than the defaults).
+
+    rerun: the flight view of both processes (sitl.rerun_log: spawn, connect[=URL],
+    save=FILE.rrd, off), one recording (id rerun_id, default a new UUID). save=FILE: each
+    process writes FILE's stem + .sitl.rrd / .autopilot.rrd, merged into FILE (one recording)
+    once both have stopped; the parts are removed when the merge succeeds.
     """
+    import uuid
+
     from gcs_tools.gcs import GroundStation
 
+    rid = rerun_id or str(uuid.uuid4())
+    rr_sitl, rr_ap, rr_out = _rerun_args(rerun, rid)
     step = ["--lockstep"] if lockstep else []
-    with GroundStation("udpin:127.0.0.1:0") as gs:
-        gport = gs.conn.port.getsockname()[1]
-        with Proc([sys.executable, "-m", "sitl.cli", *step, *sitl_args, "--port", "0",
-                   "--params", str(workdir / "heli-sitl.parm")]) as sitl:
-            port = int(sitl.wait_for_line(_LISTEN_RE, timeout_s).group(2))
-            with Proc([sys.executable, "-m", "autopilot.cli", *step, "--plant",
-                       f"127.0.0.1:{port}", "--gcs", f"udpout:127.0.0.1:{gport}",
-                       "--params", str(workdir / "heli-autopilot.parm")]) as ap:
-                ap.wait_for_line(re.compile("ready"), timeout_s)
-                gs.wait_vehicle(timeout_s=timeout_s)
-                gs.wait_message("SYS_STATUS",
-                                lambda m: m.onboard_control_sensors_health & AHRS_HEALTHY,
-                                timeout_s=timeout_s, component=1)
-                gs.processes = {"sitl": sitl, "autopilot": ap, "plant_port": port,
-                                "gcs_port": gport}
-                yield gs
+    try:
+        with GroundStation("udpin:127.0.0.1:0") as gs:
+            gport = gs.conn.port.getsockname()[1]
+            with Proc([sys.executable, "-m", "sitl.cli", *step, *sitl_args, "--port", "0",
+                       "--params", str(workdir / "heli-sitl.parm"), *rr_sitl]) as sitl:
+                port = int(sitl.wait_for_line(_LISTEN_RE, timeout_s).group(2))
+                with Proc([sys.executable, "-m", "autopilot.cli", *step, "--plant",
+                           f"127.0.0.1:{port}", "--gcs", f"udpout:127.0.0.1:{gport}",
+                           "--params", str(workdir / "heli-autopilot.parm"), *rr_ap]) as ap:
+                    ap.wait_for_line(re.compile("ready"), timeout_s)
+                    gs.wait_vehicle(timeout_s=timeout_s)
+                    gs.wait_message("SYS_STATUS",
+                                    lambda m: m.onboard_control_sensors_health & AHRS_HEALTHY,
+                                    timeout_s=timeout_s, component=1)
+                    gs.processes = {"sitl": sitl, "autopilot": ap, "plant_port": port,
+                                    "gcs_port": gport, "rerun_id": rid}
+                    yield gs
+    finally:
+        if rr_out is not None:
+            _merge_parts(rr_out)
+
+
+def _merge_parts(out: Path) -> None:
+    from sitl.rerun_log import merge_rrd, part_path
+
+    parts = [part_path(out, "sitl"), part_path(out, "autopilot")]
+    if merge_rrd(parts, out):
+        for p in parts:
+            p.unlink(missing_ok=True)

@@ -7,7 +7,7 @@ import signal
 import sys
 from pathlib import Path
 
-from sitl import sim_params
+from sitl import rerun_log, sim_params
 from sitl.params import ParamStore
 from sitl.server import DEFAULT_PORT, PlantServer
 
@@ -40,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "(MAVProxy .parm format; default ./heli-sitl.parm)")
     ap.add_argument("--duration", type=float, default=None, metavar="S",
                     help="exit after this many wall-clock seconds (default: run until stopped)")
+    rerun_log.add_arguments(ap)
     return ap
 
 
@@ -52,11 +53,13 @@ def main(argv: list[str] | None = None) -> int:
             if not res.ok:
                 print(f"heli-sitl: {res.reason}", file=sys.stderr)
                 return 2
+    rerun = rerun_log.open_log(args.rerun, args.rerun_id, args.params, "sitl")
     try:
         server = PlantServer(store, condition=args.model, bind=(args.bind, args.port),
-                             lockstep=args.lockstep)
+                             lockstep=args.lockstep, rerun=rerun)
     except OSError as e:
         print(f"heli-sitl: cannot bind {args.bind}:{args.port}: {e}", file=sys.stderr)
+        rerun.close()
         return 1
 
     def _stop(signum, frame):  # noqa: ARG001
@@ -65,10 +68,12 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     server.run(max_wall_s=args.duration)
+    rerun.close()
     s = server.link.stats
     print(f"heli-sitl: stopped at t={server.plant.s.t_us * 1e-6:.3f} s; received "
           f"{s.rx_messages} messages, dropped {s.dropped} datagrams ({s.rx_bad} bad, "
-          f"{s.rx_truncated} truncated), rejected {server.plant.rejected_commands} commands",
+          f"{s.rx_truncated} truncated), rejected {server.plant.rejected_commands} commands"
+          + (f"; rerun: {rerun.failures} failed calls" if rerun.failures else ""),
           file=sys.stderr)
     return 0
 

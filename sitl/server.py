@@ -52,6 +52,7 @@ from sitl.plant import (
     body_to_ned,
     quaternion_from_euler,
 )
+from sitl.rerun_log import FlightLog
 from sitl.units import M_TO_FT
 from sitl.wind import Wind
 
@@ -94,8 +95,10 @@ class PlantServer:
         bind: Address = ("127.0.0.1", DEFAULT_PORT),
         lockstep: bool = True,
         log: Callable[[str], None] | None = None,
+        rerun: FlightLog | None = None,
     ) -> None:
         self.store = store
+        self.rerun = rerun or FlightLog()  # the flight view (sitl.rerun_log); off by default
         self.condition = condition
         self.lockstep = lockstep
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
@@ -165,6 +168,7 @@ class PlantServer:
 
     def statustext(self, text: str, severity: int, addr: Address | None = None) -> None:
         self.log(f"heli-sitl: {text}")
+        self.rerun.event(text, severity, self.plant.s.t_us * 1e-6)
         for chunk in split_statustext(text):
             self._send(self.mav.statustext_encode(severity, chunk.encode()), addr)
 
@@ -177,6 +181,9 @@ class PlantServer:
     def send_state(self) -> None:
         """The navigation solution at the current time, plus truth when it is due."""
         truth = self.plant.truth()
+        if self.rerun.enabled:
+            self.rerun.truth(truth)
+            self.rerun.faults(truth.t_us, self.plant.faults)
         nav = self.sensor.measure(truth)
         lat, lon, alt = self.plant.geodetic(nav.pos_ned_m)
         vn, ve, vd = nav.vel_ned_mps * 100.0
