@@ -277,7 +277,9 @@ def _xu_zoh(p, xu: float):
 
 def _xu_excitation(t: float) -> tuple[float, np.ndarray]:
     """The u reference (ft/s) the rig follows and a small dither on the four inputs."""
-    u_ref = 8.0 * (math.sin(2 * math.pi * 0.12 * t) + 0.5 * math.sin(2 * math.pi * 0.31 * t + 0.5))
+    fade = 0.5 * (1.0 - math.cos(math.pi * min(t, 2.0) / 2.0))  # eased in over 2 s
+    u_ref = 8.0 * fade * (math.sin(2 * math.pi * 0.12 * t)
+                          + 0.5 * math.sin(2 * math.pi * 0.31 * t + 0.5))
     dither = 0.3 * np.array([
         0.05 * math.sin(2 * math.pi * 0.4 * t + 1.0),
         0.1 * math.sin(2 * math.pi * 0.2 * t) + 0.05 * math.sin(2 * math.pi * 0.9 * t),
@@ -467,15 +469,14 @@ def run(out_dir: Path, quick: bool, workers: int, progress: Progress | None) -> 
             fig, axs = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
             for j, ax in enumerate(axs):
                 for fl, ls in zip(FB_FILTERS, ("-", "--"), strict=True):
-                    ax.semilogy(tt, np.maximum(curves[fl][:, j], 1e-12), ls,
-                                label=fl.upper())
+                    ax.semilogy(tt[1:], curves[fl][1:, j], ls, label=fl.upper())
                 ax.set_ylabel(f"|{names[j]} error| ({units[j]})")
                 ax.grid(True, which="both", alpha=0.3)
                 ax.legend()
             axs[-1].set_xlabel("t (s)")
             nr = agg[(c.key, m, "ekf")]["n"]
-            axs[0].set_title(f"Falling body, {c.label}, {m.upper()}: mean |error| over {nr} runs "
-                             f"(cf. dissertation Fig. {c.figs[m]})")
+            axs[0].set_title(f"Falling body, {c.label}, {m.upper()}: mean |error|, {nr} runs "
+                             f"(cf. Fig. {c.figs[m]})", fontsize=10)
             fig.tight_layout()
             png = f"fb_errors_{c.key}_{m}.png"
             fig.savefig(out_dir / png, dpi=90)
@@ -701,8 +702,11 @@ def _markdown(quick, workers, numbers, fb_rows, fig_links, cases, wall, fb_wall,
           f"attitude the pitch term -g theta and Xu u are confounded at this noise level). "
           f"The truth: the cruise model discretised exactly (zero-order hold), the helicopter "
           f"held by an LQR on the true state (the cruise model is open-loop unstable; the "
-          f"LQR holds it for every Xu from -3 to 3; inputs peak at "
-          f"{max(v[f]['u_max'] for v in xu['table'].values() for f in XU_FILTERS):.2f}) that "
+          f"LQR holds it for every Xu from -3 to 3; the normalised inputs peak at "
+          f"{max(xu['table'][c[0]]['ekf']['u_max'] for c in XU_CASES[:4]):.2f} in the small-"
+          f"change cases and at "
+          f"{max(v['ekf']['u_max'] for v in xu['table'].values()):.2f} after the largest "
+          f"steps, where the linear truth is not clipped) that "
           f"follows a u reference of two sines (about 8 ft/s rms) with a small dither on all four "
           f"inputs; the truth's Xu steps at {XU_T_STEP:.0f} s. Runs of {xu['duration_s']:.0f} s "
           f"(the dissertation's figures span about 20-30 s), {xu['seeds']} seed(s) each; the "
