@@ -746,7 +746,7 @@ class Vehicle:
                              freeze_theta=touching)
         self._last_est = out.estimate
         self.rerun.cycle(meas, sp, out)
-        self.rerun.mode(self.mode, self.armed)
+        self.rerun.flight_mode(self.mode, self.armed)
         for ev in out.fault_events:
             if ev.active:
                 self.statustext(f"FAULT {ev.param}: {ev.estimate:.3g} (nominal {ev.nominal:.3g},"

@@ -16,7 +16,7 @@ def _demo(args: argparse.Namespace) -> int:
 
     try:
         summary = demo.run(speed_mps=args.speed, fault=args.fault,
-                           lockstep=not args.realtime, workdir=args.workdir)
+                           lockstep=not args.realtime, workdir=args.workdir, rerun=args.rerun)
     except KeyboardInterrupt:
         print("heli-gcs demo: interrupted; processes stopped", file=sys.stderr)
         return 130
@@ -42,9 +42,15 @@ def _scenario(args: argparse.Namespace) -> int:
               flush=True)
 
     run = scenario.run_inproc if args.transport == "inproc" else scenario.run_mavlink
+    kw = {}
+    if args.rerun != "off":
+        if args.transport == "inproc":
+            print("heli-gcs: --rerun needs --transport mavlink", file=sys.stderr)
+            return 2
+        kw["rerun"] = args.rerun
     try:
         m = run(scn, controller=args.controller, seed=args.seed,
-                progress=None if args.quiet else progress)
+                progress=None if args.quiet else progress, **kw)
     except ValueError as e:
         print(f"heli-gcs: {e}", file=sys.stderr)
         return 2
@@ -75,6 +81,23 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _rerun_mode(text: str) -> str:
+    from sitl.rerun_log import parse_mode
+
+    try:
+        return str(parse_mode(text))
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _rerun_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rerun", type=_rerun_mode, default="off", metavar="MODE",
+                   help="flight view: both processes log to one Rerun recording (a shared "
+                        "recording id): spawn (a viewer), connect[=URL] (a running viewer), "
+                        "save=FILE.rrd (one file, merged from both processes) or off "
+                        "(default off)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="heli-gcs", description="Ground station for the R-50 "
                                  "fault-tolerant SITL autopilot.")
@@ -88,6 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="inject a plant fault S seconds after the mission starts, e.g. "
                         "xu=3.0@5 (fault case 1; fly it at --speed 0.5)")
     d.add_argument("--realtime", action="store_true", help="real time instead of lockstep")
+    d.add_argument("--lockstep", action="store_true",
+                   help="lockstep (the plant is the clock; the default already: accepted for "
+                        "clarity, --realtime overrides it)")
+    _rerun_option(d)
     d.add_argument("--workdir", type=Path, default=None,
                    help="where the processes keep their parameter and mission files "
                         "(default: a new temporary directory)")
@@ -108,6 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     sc.add_argument("--json", metavar="FILE", help="also write the metrics to FILE")
     sc.add_argument("--quiet", action="store_true", help="no progress line")
+    _rerun_option(sc)
     sc.set_defaults(func=_scenario)
     rp = sub.add_parser("report", help="regenerate the dissertation's experiments beside its "
                         "numbers: Markdown + PNG figures + CSV/JSON")

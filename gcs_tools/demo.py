@@ -42,16 +42,19 @@ def estimates(gs: GroundStation) -> str:
 
 
 def run(speed_mps: float = 2.0, fault: str | None = None, lockstep: bool = True,
-        workdir: Path | None = None, out=sys.stdout) -> dict:
+        workdir: Path | None = None, out=sys.stdout, rerun: str = "off",
+        rerun_id: str | None = None) -> dict:
     work = Path(workdir or tempfile.mkdtemp(prefix="heli-demo-"))
     work.mkdir(parents=True, exist_ok=True)
     flt = parse_fault(fault) if fault else None
     wall0 = time.monotonic()
-    with launch(work, lockstep=lockstep) as gs:
+    with launch(work, lockstep=lockstep, rerun=rerun, rerun_id=rerun_id) as gs:
         port, gport = gs.processes["plant_port"], gs.processes["gcs_port"]
         items = mission_files.double_circle(*HOME, speed_mps=speed_mps)
         print(f"plant 127.0.0.1:{port}, autopilot -> ground station 127.0.0.1:{gport}"
               f" ({'lockstep' if lockstep else 'real time'}); work dir {work}", file=out)
+        if rerun != "off":
+            print(f"flight view: rerun {rerun}, recording {gs.processes['rerun_id']}", file=out)
         gs.mission_upload(items)
         print(f"uploaded the double circle: {len(items) - 1} items at {speed_mps:g} m/s",
               file=out)

@@ -30,7 +30,9 @@ class Proc:
         self.argv = argv
         self.popen = subprocess.Popen(
             argv, cwd=cwd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE, text=True, bufsize=1, env=env,
+            # unbuffered bytes: select() on the pipe then sees every line not yet read (a text
+            # reader may buffer two lines at once and select would then wait for a third)
+            stderr=subprocess.PIPE, bufsize=0, env=env,
             start_new_session=True,
         )
         self.lines: deque[str] = deque(maxlen=400)
@@ -51,7 +53,7 @@ class Proc:
             r, _, _ = select.select([fd], [], [], left)
             if not r:
                 continue
-            line = fd.readline()
+            line = fd.readline().decode(errors="replace")
             if not line:
                 raise RuntimeError(f"{self.argv[0]} exited ({self.popen.wait()}): "
                                    f"{' | '.join(self.lines)}")
@@ -66,7 +68,7 @@ class Proc:
         def pump():
             assert self.popen.stderr is not None
             for line in self.popen.stderr:
-                self.lines.append(line.rstrip())
+                self.lines.append(line.decode(errors="replace").rstrip())
 
         threading.Thread(target=pump, daemon=True).start()
 
@@ -117,7 +119,7 @@ def _rerun_args(rerun: str, rerun_id: str) -> tuple[list[str], list[str], Path |
         return ["--rerun", "off"], ["--rerun", "off"], None
     ident = ["--rerun-id", rerun_id]
     if mode.kind == "save":
-        out = Path(mode.target)
+        out = Path(mode.target).resolve()
         return (["--rerun", f"save={part_path(out, 'sitl')}", *ident],
                 ["--rerun", f"save={part_path(out, 'autopilot')}", *ident], out)
     return ["--rerun", str(mode), *ident], ["--rerun", str(mode), *ident], None

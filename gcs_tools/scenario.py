@@ -314,7 +314,7 @@ def _sitl_params(scn: Scenario, seed: int) -> dict[str, float]:
 
 def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None = None,
                 progress: Callable[[float, float], None] | None = None,
-                workdir: Path | None = None) -> dict[str, Any]:
+                workdir: Path | None = None, rerun: str = "off") -> dict[str, Any]:
     """Fly a scenario through heli-sitl and heli-autopilot (lockstep) from a ground station.
 
     The metrics are those of run_inproc; the truth comes from the plant's SIM_STATE (routed by
@@ -345,7 +345,8 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
     names = tuple(scn.core.get("theta_names", model.ESTIMABLE))
     types = ["SIM_STATE", "NAMED_VALUE_FLOAT", "STATUSTEXT", "MISSION_ITEM_REACHED",
              "EXTENDED_SYS_STATE", "ATTITUDE"]
-    with launch(work, sitl_args=("--model", scn.model)) as gs, gs.subscribe(types) as w:
+    with launch(work, sitl_args=("--model", scn.model), rerun=rerun) as gs, \
+            gs.subscribe(types) as w:
         if mission is not None:
             items = mission_files.double_circle(*HOME, **{
                 k: v for k, v in scn.mission.items() if k != "name"})

@@ -388,7 +388,7 @@ class FlightLog:
                 self.event(f"fault ended: {f}", 5, t_s)
 
     # -- the autopilot ---------------------------------------------------------------------
-    def mode(self, name: str, armed: bool) -> None:
+    def flight_mode(self, name: str, armed: bool) -> None:
         """An event when the flight mode or the arming state changes (however it changed)."""
         if not self.enabled or (name, armed) == self._mode:
             return
