@@ -20,6 +20,12 @@ controller that does not know the Xu fault can hover on the unstable mode for mi
 late (the standard MPC in fault cases 1 and 2 at 0.5 m/s crashes 99 s and 239 s after the fault
 when flying the whole mission), so a windowed margin is an upper bound for that controller; the
 fault-case table flies the whole mission.
+
+Cost (two cores): ``--quick`` flies 10 flights and 6 margin runs (fault case 3 with fta-mpc and
+mpc, the case 1 margin at 0.5 m/s for fta-mpc and mpc, 2 halvings, 40 s windows) in about 105 s
+on an otherwise idle machine. The full run flies 15 flights (fault cases 1-4 with fta-mpc, mpc
+and the oracle, whole missions) and 240 margin runs (4 cases x 3 controllers x 5 speeds x 4
+probes, 60 s windows), tens of minutes on two cores, longer when the machine is shared.
 """
 
 from __future__ import annotations
