@@ -359,3 +359,92 @@ def test_disarmed_on_the_ground_altitude_noise_is_not_a_lift_off(tmp_path):
         assert not v.landed
     finally:
         v.plant.close()
+
+
+# -- the pure cores: mission server and guidance -------------------------------------------------
+
+def _server(tmp_path):
+    from autopilot.mission_protocol import MissionServer
+
+    return MissionServer(mavlink.MAVLink(None, 1, 1), tmp_path / "m.waypoints", HOME)
+
+
+def _upload(server, items) -> list:
+    """Answer the server's requests as a GCS (255, 190) would; the replies to the last item."""
+    mav = mavlink.MAVLink(None, 255, 190)
+
+    def wire(msg):
+        return mav.parse_char(msg.pack(mav))
+
+    replies = server.handle(wire(mav.mission_count_encode(1, 1, len(items), 0)), "L", 0.0)
+    while (reqs := [r for r, _ in replies if r.get_type() == "MISSION_REQUEST_INT"]):
+        it = replace_seq(items[reqs[0].seq], reqs[0].seq)
+        replies = server.handle(wire(it.to_msg(1, 1)), "L", 0.0)
+    return [r for r, _ in replies]
+
+
+def test_mission_server_px4_style_upload_keeps_its_numbering_on_the_wire(tmp_path):
+    from autopilot.mission_protocol import home_item
+
+    server = _server(tmp_path)
+    items = _px4_items(8.0)
+    replies = _upload(server, items)
+    assert [r.type for r in replies if r.get_type() == "MISSION_ACK"] == [0]
+    assert server.px4_style
+    assert server.items[0] == home_item(*HOME) and len(server.items) == len(items) + 1
+    assert [(i.seq, i.command) for i in server.items[1:]] == \
+        [(i.seq + 1, i.command) for i in items]
+    assert server.items[2].z == 0.0 and server.items[5].param1 == 0.0  # NaN, unused: 0
+    assert server.to_wire(5) == 4 and server.from_wire(0) == 1
+    mav = mavlink.MAVLink(None, 255, 190)
+    (count, _), = server.handle(mav.parse_char(
+        mav.mission_request_list_encode(1, 1, 0).pack(mav)), "L", 0.0)
+    assert count.count == len(items)
+    (first, _), = server.handle(mav.parse_char(
+        mav.mission_request_int_encode(1, 1, 0, 0).pack(mav)), "L", 0.0)
+    assert (first.seq, first.command, first.x) == (0, items[0].command, items[0].x)
+    (cur, _), = server.handle(mav.parse_char(
+        mav.mission_set_current_encode(1, 1, 0).pack(mav)), "L", 0.0)
+    assert cur.seq == 0 and server.current == 1  # wire 0 = the first real item
+    # an ArduPilot-style upload afterwards is ArduPilot-style again
+    replies = _upload(server, [home_item(*HOME), *items[:1]])
+    assert not server.px4_style and len(server.items) == 2
+
+
+def test_mission_server_nan_in_a_used_field_is_still_refused(tmp_path):
+    from dataclasses import replace
+
+    server = _server(tmp_path)
+    items = _px4_items(8.0)
+    items[2] = replace(items[2], z=math.nan)  # a waypoint's altitude
+    replies = _upload(server, items)
+    assert [r.type for r in replies if r.get_type() == "MISSION_ACK"] == \
+        [mavlink.MAV_MISSION_INVALID_PARAM7]
+    assert len(server.items) == 1
+
+
+def test_guidance_implicit_takeoff_climbs_first_then_flies_the_waypoint(tmp_path):
+    import numpy as np
+
+    from autopilot.guidance import Guidance
+
+    server = _server(tmp_path)
+    _upload(server, _px4_items(6.0))  # no takeoff item
+    g = Guidance(server.mission)
+    zero = np.zeros(3)
+    g.update(0.0, zero, zero, zero, True)
+    assert not g.start()[0]  # ArduPilot's rule stays the default
+    assert g.start(auto_takeoff=True) == (True, "")
+    sp, st = g.update(0.1, zero, zero, zero, True)
+    assert st.phase == "takeoff" and st.vel_cmd_ned_mps[2] < 0.0  # climbing
+    assert np.allclose(st.vel_cmd_ned_mps[:2], 0.0)  # straight up, where it is
+    at_alt = np.array([0.0, 0.0, -6.0])
+    sp, st = g.update(20.0, at_alt, zero, zero, False)
+    assert st.phase == "waypoint" and st.seq == 1 and not st.reached
+    assert np.linalg.norm(st.vel_cmd_ned_mps[:2]) > 0.0  # off towards the first waypoint
+
+
+def replace_seq(item, seq):
+    from dataclasses import replace
+
+    return replace(item, seq=seq)
