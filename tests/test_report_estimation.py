@@ -13,6 +13,9 @@ import pytest
 from gcs_tools.report import Section
 from gcs_tools.report import estimation as est
 
+# one worker runs the whole module: its quick report is built once, not once per worker
+pytestmark = pytest.mark.xdist_group("report-estimation")
+
 
 @pytest.fixture(scope="module")
 def section(tmp_path_factory) -> tuple[Section, object]:

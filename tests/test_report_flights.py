@@ -14,6 +14,9 @@ import pytest  # noqa: E402
 
 from gcs_tools.report import Section, flights  # noqa: E402
 
+# one worker runs the whole module: its quick report is built once, not once per worker
+pytestmark = pytest.mark.xdist_group("report-flights")
+
 
 @pytest.fixture(scope="module")
 def section(tmp_path_factory):
