@@ -19,7 +19,8 @@ Timeline ``sim_time`` (simulation seconds). World frame: NED metres from home, l
 Velocities in model units (ft/s, rad/s). Entity paths: see ``README.md`` (Flight view).
 
 Cost: scalars are buffered and sent with ``send_columns`` every ``FLUSH_S`` of simulation time
-(one call per series, not one per sample); 3-D at ``POSE_HZ``, trails at ``TRAIL_HZ``. Every call
+(one call per series, not one per sample): every cycle, except the +-2 sigma bounds and the
+plant's true parameters (10 Hz); 3-D at ``POSE_HZ``, trails at ``TRAIL_HZ``. Every call
 into rerun is guarded: an exception is counted (``failures``) and reported now and then, never
 raised, so a slow or dead viewer cannot stop a flight (the SDK itself buffers and drops).
 """
@@ -45,8 +46,10 @@ DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 POSE_HZ = 10.0  # 3-D vehicle pose
 TRAIL_HZ = 2.0  # re-sending the recent path
 TRAIL_POINTS = 600  # recent positions kept (at POSE_HZ: a minute)
-FLUSH_S = 0.5  # scalar batches, simulation seconds
-TRUTH_PARAM_HZ = 10.0
+FLUSH_S = 1.0  # scalar batches to a viewer, simulation seconds (live plots lag by this)
+FLUSH_SAVE_S = 2.0  # to a file: nobody watches, fewer and bigger chunks cost less
+TRUTH_PARAM_HZ = 10.0  # /estimates/*_truth from the plant
+SIGMA_HZ = 10.0  # /estimates/*_hi, *_lo (the estimates themselves every cycle)
 PARAM_NAMES = ("Xu", "Zcol", "Ncol", "Ac", "Alon")  # sitl.model.ESTIMABLE
 INPUTS = ("d_lat", "d_lon", "d_ped", "d_col")  # sitl.model.INPUT_NAMES
 AXES = ("u", "v", "w", "r")
@@ -268,8 +271,8 @@ class FlightLog:
         s.add(t_s, row)
 
     def _maybe_flush(self, t_s: float) -> None:
-        if t_s >= self._next_flush or t_s < self._next_flush - 2 * FLUSH_S:
-            self._next_flush = t_s + FLUSH_S
+        if t_s >= self._next_flush or t_s < self._next_flush - 2 * FLUSH_SAVE_S:
+            self._next_flush = t_s + (FLUSH_SAVE_S if self.mode.kind == "save" else FLUSH_S)
             self.flush_series()
 
     def flush_series(self) -> None:
@@ -433,10 +436,10 @@ class FlightLog:
             self._static("autopilot-style", self._series_style)
             self._vehicle("estimate", t, meas.pos_ned_m, meas.euler_rad, (245, 130, 48))
             names = est.theta_names
-            th, sd = est.theta, est.theta_std
+            th = est.theta
             mpc = out.mpc
             row = np.concatenate([
-                est.x[:3], est.x[5:6], sp.vector, out.command.u, th, th + 2 * sd, th - 2 * sd,
+                est.x[:3], est.x[5:6], sp.vector, out.command.u, th,
                 [est.nis, mpc.solve_time_s * 1e3 if mpc else math.nan,
                  mpc.iterations if mpc else math.nan]])
             paths = self._paths.get(names)
@@ -444,10 +447,14 @@ class FlightLog:
                 paths = self._paths[names] = (
                     [f"/timeseries/{a}" for a in AXES] + [f"/timeseries/{a}_sp" for a in AXES]
                     + [f"/inputs/{n}" for n in INPUTS] + [f"/estimates/{n}" for n in names]
-                    + [f"/estimates/{n}_hi" for n in names]
-                    + [f"/estimates/{n}_lo" for n in names]
                     + ["/ekf/nis", "/mpc/solve_ms", "/mpc/iterations"])
+                self._paths[("sigma", *names)] = (
+                    [f"/estimates/{n}_hi" for n in names] + [f"/estimates/{n}_lo" for n in names])
             self._add("cycle", paths, t, row)
+            if self._due(self._next_pose, "sigma", t, SIGMA_HZ):  # the bounds move slowly
+                sd = est.theta_std
+                self._add("sigma", self._paths[("sigma", *names)], t,
+                          np.concatenate([th + 2 * sd, th - 2 * sd]))
             self._maybe_flush(t)
         except Exception as e:
             self._fail(e)

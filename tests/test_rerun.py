@@ -147,10 +147,11 @@ def test_a_short_flight_records_one_recording_from_both_processes(tmp_path):
     assert span >= fly_s
     assert abs(rows["/estimates/Xu"] - (span * RATE_HZ + 1)) <= 2
     assert np.allclose(np.diff(t), 1.0 / RATE_HZ, atol=1e-6)
-    for p in ("/estimates/Xu_hi", "/timeseries/u", "/timeseries/u_sp", "/ekf/nis"):
+    for p in ("/timeseries/u", "/timeseries/u_sp", "/inputs/d_col", "/ekf/nis", "/mpc/solve_ms"):
         assert rows[p] == rows["/estimates/Xu"], p
-    # 3-D at 10 Hz of simulation time, truth parameters at 10 Hz from the plant
-    for p in ("/world/estimate/vehicle", "/world/truth/vehicle", "/estimates/Xu_truth"):
+    # 3-D at 10 Hz of simulation time, the bounds and the plant's truth parameters too
+    for p in ("/world/estimate/vehicle", "/world/truth/vehicle", "/estimates/Xu_truth",
+              "/estimates/Xu_hi", "/estimates/Alon_lo"):
         tt = np.asarray(times[p])
         expect = (tt.max() - tt.min()) * rerun_log.POSE_HZ + 1
         assert abs(rows[p] - expect) <= 2, (p, rows[p], expect)

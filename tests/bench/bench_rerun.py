@@ -1,0 +1,134 @@
+"""What the flight view costs the autopilot: cycle time with Rerun logging (saved to a temp file)
+against no logging, in the same run (prints numbers; asserts nothing; target ratio <= 1.10).
+
+    python tests/bench/bench_rerun.py [--seconds S] [--scenario NAME]
+
+The cycle is the flight core's work per control period (guidance + joint EKF + fault monitor +
+MPC), flown in process on the plant library at the default 50 Hz, exactly as the autopilot
+calls it; "on" adds sitl.rerun_log.FlightLog.cycle (and the mode check) as Vehicle._cycle does.
+Also timed: the plant's per-step logging (FlightLog.truth), and the process CPU time of each
+run (it includes rerun's own encoder and file-writer threads).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as heli-autopilot runs
+
+import numpy as np  # noqa: E402
+
+from autopilot.core import CoreConfig, FlightCore  # noqa: E402
+from autopilot.guidance import Guidance  # noqa: E402
+from autopilot.messages import Measurement  # noqa: E402
+from gcs_tools import scenario as sc  # noqa: E402
+from sitl import model  # noqa: E402
+from sitl.plant import NavSensor, Plant, PlantConfig  # noqa: E402
+from sitl.rerun_log import FlightLog, RerunMode  # noqa: E402
+
+
+def fly(scn, seconds: float, ap_log: FlightLog | None, plant_log: FlightLog | None) -> dict:
+    nominal = model.load(scn.model)
+    sched = sc._schedule(scn)
+    s_rng, w_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(2))
+    plant = Plant(nominal, PlantConfig(home_lat_deg=sc.HOME[0], home_lon_deg=sc.HOME[1],
+                                       home_alt_m=sc.HOME[2]), sc._initial(scn), sched,
+                  rng=w_rng)
+    noise = dict(sc.DEFAULT_NOISE)
+    noise.update(scn.noise)
+    sensor = NavSensor([noise[k] for k in sc.DEFAULT_NOISE], sched, s_rng)
+    core = FlightCore(nominal, CoreConfig(controller=scn.controller, rate_hz=scn.rate_hz,
+                                          **scn.core))
+    mission = sc.build_mission(scn)
+    guidance = Guidance(mission)
+    guidance.start()
+    if ap_log is not None:
+        ap_log.home(*sc.HOME)
+        ap_log.mission(mission)
+    dt_us = int(round(1e6 / scn.rate_hz))
+    cyc, logc, plantc = [], [], []
+    cpu0 = time.process_time()
+    while plant.s.t_us < seconds * 1e6:
+        truth = plant.truth()
+        if plant_log is not None:
+            a = time.perf_counter()
+            plant_log.truth(truth)
+            plant_log.faults(truth.t_us, plant.faults)
+            plantc.append(time.perf_counter() - a)
+        nav = sensor.measure(truth)
+        meas = Measurement.from_si(truth.t_s, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
+                                   nav.pos_ned_m)
+        t0 = time.perf_counter()
+        sp, status = guidance.update(truth.t_s, nav.pos_ned_m, nav.vel_ned_mps, nav.euler_rad,
+                                     truth.on_ground)
+        out = core.step(meas, sp, landed=truth.on_ground, excite=-nav.pos_ned_m[2] > 3.0)
+        t1 = time.perf_counter()
+        if ap_log is not None:
+            ap_log.cycle(meas, sp, out)
+            ap_log.flight_mode("AUTO.MISSION", True)
+        t2 = time.perf_counter()
+        cyc.append(t2 - t0)
+        logc.append(t2 - t1)
+        plant.set_command(out.command.u, True)
+        plant.advance(dt_us)
+    cpu = time.process_time() - cpu0
+    for log in (ap_log, plant_log):
+        if log is not None:
+            log.close()
+    return {"cycle": np.asarray(cyc), "log": np.asarray(logc), "plant": np.asarray(plantc),
+            "cpu": cpu, "n": len(cyc)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds per run")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="off/on pairs, interleaved (a shared machine's load hits both alike)")
+    ap.add_argument("--scenario", default="nominal")
+    args = ap.parse_args()
+    scn = sc.load(args.scenario)
+    quiet = lambda s: None  # noqa: E731
+    fly(scn, 2.0, None, None)  # warm-up (imports, first solves)
+    offs, ons, size = [], [], 0
+    with tempfile.TemporaryDirectory() as d:
+        for k in range(args.rounds):
+            offs.append(fly(scn, args.seconds, None, None))
+            ap_file, pl_file = Path(d) / f"ap{k}.rrd", Path(d) / f"plant{k}.rrd"
+            ons.append(fly(scn, args.seconds,
+                           FlightLog(RerunMode("save", str(ap_file)), f"b{k}", "autopilot", quiet),
+                           FlightLog(RerunMode("save", str(pl_file)), f"b{k}", "sitl", quiet)))
+            size = ap_file.stat().st_size + pl_file.stat().st_size
+    ratios = [b["cycle"].mean() / a["cycle"].mean() for a, b in zip(offs, ons, strict=True)]
+    med_ratios = [np.median(b["cycle"]) / np.median(a["cycle"])
+                  for a, b in zip(offs, ons, strict=True)]
+    cpu_ratios = [b["cpu"] / a["cpu"] for a, b in zip(offs, ons, strict=True)]
+    off = {"cycle": np.concatenate([r["cycle"] for r in offs])}
+    on = {k: np.concatenate([r[k] for r in ons]) for k in ("cycle", "log", "plant")}
+    on["n"] = len(on["cycle"])
+    m_off, m_on = off["cycle"].mean() * 1e3, on["cycle"].mean() * 1e3
+    print(f"{args.scenario}: {on['n']} cycles at {scn.rate_hz:g} Hz per mode ({args.rounds} "
+          f"rounds of {args.seconds:g} s simulated, off and on interleaved)")
+    print(f"  autopilot cycle, mean ms      off {m_off:7.3f}   on {m_on:7.3f}   "
+          f"ratio {m_on / m_off:5.3f} (per round: {', '.join(f'{r:.3f}' for r in ratios)})")
+    print(f"  autopilot cycle, median ms    off {np.median(off['cycle']) * 1e3:7.3f}   "
+          f"on {np.median(on['cycle']) * 1e3:7.3f}   ratio of medians per round: "
+          f"{', '.join(f'{r:.3f}' for r in med_ratios)}")
+    lg = on["log"] * 1e3
+    print(f"  logging alone, ms per cycle   mean {lg.mean():.3f}  median {np.median(lg):.3f}  "
+          f"p99 {np.percentile(lg, 99):.3f}  max {lg.max():.3f}  "
+          f"-> {lg.mean() / m_off * 100:.1f} % of the cycle")
+    pl = on["plant"] * 1e3
+    print(f"  plant logging, ms per step    mean {pl.mean():.3f}  p99 {np.percentile(pl, 99):.3f}")
+    print(f"  process CPU (all threads)     ratio on/off per round: "
+          f"{', '.join(f'{r:.3f}' for r in cpu_ratios)} (plant and autopilot logging both in "
+          f"this one process, rerun's threads included)")
+    print(f"  recorded {size / 1e6:.2f} MB per round ({size / args.seconds / 1e3:.0f} kB per "
+          f"simulated s, before launch's merge compacts it)")
+
+
+if __name__ == "__main__":
+    main()
