@@ -67,7 +67,8 @@ def stack(tmp_path):
                 pfile.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
             port_args = () if self.sitl_port is None else ("--port", str(self.sitl_port))
             mode = ["--lockstep"] if self.speed is None else ["--speed", str(self.speed)]
-            argv = [sys.executable, "-m", "sitl.cli", *mode, "--params", str(pfile),
+            argv = [sys.executable, "-m", "sitl.cli", *mode, "--rerun", "off",
+                    "--params", str(pfile),
                     *port_args, *args]
             if self.sitl_port is None:
                 argv += ["--port", "0"]
@@ -82,7 +83,7 @@ def stack(tmp_path):
             if params:
                 pfile.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
             mode = ["--lockstep"] if self.speed is None else []
-            self.autopilot = Proc([sys.executable, "-m", "autopilot.cli", *mode,
+            self.autopilot = Proc([sys.executable, "-m", "autopilot.cli", *mode, "--rerun", "off",
                                    "--plant", f"127.0.0.1:{self.sitl_port}",
                                    "--gcs", f"udpout:127.0.0.1:{self.gcs_port}",
                                    "--params", str(pfile), *args])

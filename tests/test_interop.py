@@ -56,11 +56,12 @@ def vehicle(tmp_path):
     stack = contextlib.ExitStack()
 
     def start(gcs_port: int) -> tuple[Proc, Proc]:
-        sitl = Proc([sys.executable, "-m", "sitl.cli", "--lockstep", "--port", "0",
+        sitl = Proc([sys.executable, "-m", "sitl.cli", "--lockstep", "--rerun", "off",
+                     "--port", "0",
                      "--params", str(tmp_path / "sitl.parm")])
         stack.callback(sitl.stop)
         m = sitl.wait_for_line(re.compile(r"listening on [\d.]+:(\d+)"))
-        ap = Proc([sys.executable, "-m", "autopilot.cli", "--lockstep",
+        ap = Proc([sys.executable, "-m", "autopilot.cli", "--lockstep", "--rerun", "off",
                    "--plant", f"127.0.0.1:{m.group(1)}",
                    "--gcs", f"udpout:127.0.0.1:{gcs_port}",
                    "--params", str(tmp_path / "ap.parm"),
