@@ -145,10 +145,13 @@ def test_plant_restart_mid_flight_is_reported_and_the_autopilot_resynchronises(s
 
 
 def test_gcs_link_loss_holds_then_returns_and_lands(stack):
-    s = stack(ap_params={"FS_GCS_TIMEOUT": 1.0, "FS_GCS_HOLD": 3.0})
+    # 3 s of silence (wall clock: it is the link's liveness); shorter trips on a loaded machine
+    # when the ground station's own heartbeat thread is late
+    s = stack(ap_params={"FS_GCS_TIMEOUT": 3.0, "FS_GCS_HOLD": 3.0})
     s.gcs.arm()
     s.gcs.takeoff(6.0)
     s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 5000, timeout_s=60)
+    assert not any("GCS link lost" in t for t in texts(s))
     s.gcs._heartbeat = False  # the ground station goes silent (its link is "lost")
     s.gcs.wait_message("STATUSTEXT", lambda m: "GCS link lost: holding" in m.text,
                        timeout_s=30)
