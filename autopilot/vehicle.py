@@ -190,7 +190,6 @@ class Vehicle:
         self._status = None
         self._last_est = None
         self._intervals: dict[str, int] = {}  # SET_MESSAGE_INTERVAL overrides, us (-1 = off)
-        self._fresh = False
         self._next_cycle_us: int | None = None  # real time: simulation time of the next cycle
         self._handover_reported = False
 
@@ -714,7 +713,6 @@ class Vehicle:
         self.vel_ned = vel_ned
         self.meas = Measurement.from_si(t_us * 1e-6, vel_body, [m.rollspeed, m.pitchspeed,
                                                                m.yawspeed], euler, pos)
-        self._fresh = True
         if run_cycle:
             self._cycle()
 

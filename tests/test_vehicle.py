@@ -152,7 +152,10 @@ def test_gcs_link_loss_holds_then_returns_and_lands(stack):
     s.gcs.takeoff(6.0)
     s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 5000, timeout_s=60)
     assert not any("GCS link lost" in t for t in texts(s))
-    s.gcs._heartbeat = False  # the ground station goes silent (its link is "lost")
+    # a vehicle that never heard a GCS heartbeat is flown by a script and has no GCS failsafe:
+    # make sure it heard one (the flight so far may have taken less than a wall second)
+    s.gcs.send("heartbeat", mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    s.gcs._heartbeat = False  # then the ground station goes silent (its link is "lost")
     s.gcs.wait_message("STATUSTEXT", lambda m: "GCS link lost: holding" in m.text,
                        timeout_s=30)
     s.gcs.wait_message("STATUSTEXT", lambda m: "returning to launch" in m.text, timeout_s=60)
