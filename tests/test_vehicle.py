@@ -181,3 +181,76 @@ def test_real_time_mode_flies_against_the_wall_clock(stack):
     assert not any("CRASH" in t for t in texts(s))
     s.autopilot.stop()
     assert any("overruns" in line for line in s.autopilot.lines)
+
+
+def test_mission_protocol_error_paths_through_the_vehicle_keep_the_old_mission(stack):
+    """The refusals a ground station meets, from the real process, each leaving the old
+    mission intact (the pure state machine's full list is in test_mission_protocol.py)."""
+    s = stack()
+    good = mission_files.double_circle(*HOME, speed_mps=2.0)
+    s.gcs.mission_upload(good)
+    R = mavlink
+
+    def count(n: int, conn=None):
+        (conn or s.gcs.conn.mav).mission_count_send(1, 1, n, R.MAV_MISSION_TYPE_MISSION)
+
+    # too many items: NO_SPACE at once
+    with s.gcs.subscribe(["MISSION_ACK"]) as w:
+        with s.gcs._send_lock:
+            count(100_000 % 65535)
+        m = w.get(10)
+    assert m is not None and m.type == R.MAV_MISSION_NO_SPACE
+    # an unsupported command at seq 3: UNSUPPORTED
+    with s.gcs.subscribe(["MISSION_REQUEST_INT", "MISSION_ACK"]) as w:
+        with s.gcs._send_lock:
+            count(5)
+        result = None
+        while result is None:
+            m = w.get(10)
+            assert m is not None, "no answer"
+            if m.get_type() == "MISSION_ACK":
+                result = m.type
+                break
+            item = good[m.seq] if m.seq != 3 else MissionItem(
+                3, R.MAV_FRAME_GLOBAL_RELATIVE_ALT, 31999, x=good[3].x, y=good[3].y, z=10.0)
+            with s.gcs._send_lock:
+                s.gcs.conn.mav.send(item.to_msg(1, 1))
+    assert result == R.MAV_MISSION_UNSUPPORTED
+    # a sequence beyond the one asked for: INVALID_SEQUENCE
+    with s.gcs.subscribe(["MISSION_REQUEST_INT", "MISSION_ACK"]) as w:
+        with s.gcs._send_lock:
+            count(5)
+        m = w.get(10)
+        assert m.get_type() == "MISSION_REQUEST_INT" and m.seq == 0
+        with s.gcs._send_lock:
+            s.gcs.conn.mav.send(good[4].to_msg(1, 1))  # seq 4 while 0 is wanted
+        while (m := w.get(10)) is not None and m.get_type() != "MISSION_ACK":
+            pass
+    assert m is not None and m.type == R.MAV_MISSION_INVALID_SEQUENCE
+    # a second uploader mid-transfer: DENIED, and the first transfer completes
+    other = mavlink.MAVLink(None, srcSystem=254, srcComponent=190)
+    with s.gcs.subscribe(["MISSION_REQUEST_INT", "MISSION_ACK"]) as w:
+        with s.gcs._send_lock:
+            count(len(good))
+        m = w.get(10)
+        assert m.get_type() == "MISSION_REQUEST_INT" and m.seq == 0
+        for dest in list(s.gcs.conn.clients):  # the vehicle's link (pymavlink udpin peers)
+            s.gcs.conn.port.sendto(other.mission_count_encode(1, 1, 3, 0).pack(other), dest)
+        denied = done = None
+        with s.gcs._send_lock:
+            s.gcs.conn.mav.send(good[0].to_msg(1, 1))
+        while done is None:
+            m = w.get(10)
+            assert m is not None, "transfer stalled"
+            if m.get_type() == "MISSION_ACK":
+                if m.target_system == 254:
+                    denied = m.type
+                else:
+                    done = m.type
+            elif m.target_system == 255:
+                with s.gcs._send_lock:
+                    s.gcs.conn.mav.send(good[m.seq].to_msg(1, 1))
+    assert denied == R.MAV_MISSION_DENIED and done == R.MAV_MISSION_ACCEPTED
+    # after all that, the mission is the good one
+    assert [(i.command, i.x, i.y) for i in s.gcs.mission_download()[1:]] == \
+        [(i.command, i.x, i.y) for i in good[1:]]
