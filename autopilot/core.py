@@ -165,6 +165,7 @@ class FlightCore:
         self.first_fault_s: float | None = None
         self._probe_until = -math.inf
         self._rejected_run = 0
+        self._last_used = cfg.controller
         self._probe_t0 = 0.0
 
     # -- configuration -------------------------------------------------------------------
@@ -245,9 +246,13 @@ class FlightCore:
         res: MPCResult | None = None
         used = cfg.controller
         if cfg.controller == "baseline" or self.handed_over:
+            if self._last_used != "baseline":  # switched over (CTRL_TYPE): bumpless
+                self.baseline.reset(est.x, self.u_prev, sp)
             res = self.baseline.solve(est.x, self.u_prev, sp)
             used = "baseline"
         else:
+            if self._last_used == "baseline":  # back from the baseline: no stale plan
+                self.mpc.reset()
             self._update_model(est)
             res = self.mpc.solve(est.x, self.u_prev, sp)
             self.stats.solve_time_s.append(res.solve_time_s)
@@ -257,6 +262,7 @@ class FlightCore:
                 self.handed_over = True
                 self.stats.handovers += 1
                 self.baseline.reset(est.x, self.u_prev, sp)
+        self._last_used = used
         u = res.u
         probing = cfg.probe and excite and not landed and (meas.t_s < self._probe_until or
                                                 self._uncertain(est))

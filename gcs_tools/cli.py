@@ -84,18 +84,23 @@ def _report(args: argparse.Namespace) -> int:
 def _rerun_mode(text: str) -> str:
     from sitl.rerun_log import parse_mode
 
+    if text == "auto":
+        return text
     try:
         return str(parse_mode(text))
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
-def _rerun_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--rerun", type=_rerun_mode, default="off", metavar="MODE",
+_AUTO_HELP = "spawn with a display, otherwise save=<work dir>/flight.rrd"
+
+
+def _rerun_option(p: argparse.ArgumentParser, default: str = "off") -> None:
+    p.add_argument("--rerun", type=_rerun_mode, default=default, metavar="MODE",
                    help="flight view: both processes log to one Rerun recording (a shared "
                         "recording id): spawn (a viewer), connect[=URL] (a running viewer), "
                         "save=FILE.rrd (one file, merged from both processes) or off "
-                        "(default off)")
+                        f"(default {_AUTO_HELP if default == 'auto' else default})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -114,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--lockstep", action="store_true",
                    help="lockstep (the plant is the clock; the default already: accepted for "
                         "clarity, --realtime overrides it)")
-    _rerun_option(d)
+    _rerun_option(d, default="auto")
     d.add_argument("--workdir", type=Path, default=None,
                    help="where the processes keep their parameter and mission files "
                         "(default: a new temporary directory)")

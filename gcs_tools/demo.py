@@ -46,6 +46,10 @@ def run(speed_mps: float = 2.0, fault: str | None = None, lockstep: bool = True,
         rerun_id: str | None = None) -> dict:
     work = Path(workdir or tempfile.mkdtemp(prefix="heli-demo-"))
     work.mkdir(parents=True, exist_ok=True)
+    if rerun == "auto":  # the default: a viewer when there is a display, else a file
+        from sitl.rerun_log import has_display
+
+        rerun = "spawn" if has_display() else f"save={work / 'flight.rrd'}"
     flt = parse_fault(fault) if fault else None
     wall0 = time.monotonic()
     with launch(work, lockstep=lockstep, rerun=rerun, rerun_id=rerun_id) as gs:
@@ -89,4 +93,6 @@ def run(speed_mps: float = 2.0, fault: str | None = None, lockstep: bool = True,
           f"{summary['wall_s']:.1f} wall s; {summary['estimates']}", file=out)
     for f in faults:
         print(f"  reported: {f}", file=out)
+    if rerun.startswith("save="):
+        print(f"flight view saved: open it with  rerun {rerun[5:]}", file=out)
     return summary
