@@ -166,7 +166,6 @@ class FlightCore:
         self._probe_until = -math.inf
         self._rejected_run = 0
         self._last_used = cfg.controller
-        self._probe_t0 = 0.0
 
     # -- configuration -------------------------------------------------------------------
     def set_oracle(self, truth: R50Params) -> None:

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import json
 import math
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -47,11 +48,20 @@ from autopilot.guidance import Guidance
 from autopilot.messages import Measurement, Setpoint
 from autopilot.mission import Mission, path_error_m
 from gcs_tools import mission_files
+from gcs_tools.procs import launch
 from sitl import model
 from sitl.faults import FaultSchedule, ModelFault
 from sitl.model import S
-from sitl.plant import InitialCondition, NavSensor, Plant, PlantConfig
+from sitl.plant import (
+    InitialCondition,
+    NavSensor,
+    Plant,
+    PlantConfig,
+    body_to_ned,
+    geodetic_to_ned,
+)
 from sitl.sim_params import DEFAULT_NOISE
+from sitl.units import FT_TO_M, M_TO_FT
 
 HOME = (28.0587, -82.4139, 10.0)
 CONVERGE_TOL = 0.10  # "converged": within 10 % of the truth and staying there
@@ -294,8 +304,6 @@ _FAULT_NAMES = {"Xu": "xu", "Ac": "ac", "Alon": "alon", "col": "col"}
 
 
 def _sitl_params(scn: Scenario, seed: int) -> dict[str, float]:
-    from sitl.units import FT_TO_M
-
     p: dict[str, float] = {"SIM_SEED": seed, "SIM_TRUTH_HZ": 25}
     for k, v in scn.noise.items():
         p[f"SIM_NSE_{k}"] = v
@@ -321,12 +329,6 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
     the autopilot), the estimates from the autopilot's NAMED_VALUE_FLOAT stream. The oracle
     needs the truth inside the autopilot: in-process only.
     """
-    import tempfile
-
-    from gcs_tools.procs import launch
-    from sitl.plant import body_to_ned, geodetic_to_ned
-    from sitl.units import M_TO_FT
-
     ctrl = controller or scn.controller
     if ctrl not in MAVLINK_CTRL:
         raise ValueError(f"controller {ctrl!r} runs in process only (--transport inproc)")
@@ -363,8 +365,7 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
             gs.fault(_FAULT_NAMES[f["param"]], f["value"], at_s=t0 + f["at_s"],
                      ramp_s=f.get("ramp_s", 0.0))
         m = _collect(w, gs, scn, items, t0, progress)
-    out = _mavlink_metrics(scn, ctrl, m, mission, nominal, names, body_to_ned,
-                           geodetic_to_ned, M_TO_FT)
+    out = _mavlink_metrics(scn, ctrl, m, mission, nominal, names)
     out["wall_s"] = time.monotonic() - wall0
     return out
 
@@ -406,8 +407,7 @@ def _collect(w, gs, scn: Scenario, items, t0: float, progress) -> dict:
             "completed": (landed if items else not crashed), "t0": t0, "t_end": vt}
 
 
-def _mavlink_metrics(scn, ctrl, c, mission, nominal, names, body_to_ned, geodetic_to_ned,
-                     M_TO_FT) -> dict[str, Any]:
+def _mavlink_metrics(scn, ctrl, c, mission, nominal, names) -> dict[str, Any]:
     t0 = c["t0"]
     fault_t = min((f["at_s"] for f in scn.faults), default=None)
     sched = _schedule(scn)

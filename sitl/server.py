@@ -35,7 +35,6 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -345,6 +344,3 @@ class PlantServer:
         wait_sim_us = self._next_sens_us - s0
         return max(0.0, min(0.2, w0 + wait_sim_us / (speed * 1e6) - time.monotonic()))
 
-
-def open_store(path: Path | None) -> ParamStore:
-    return ParamStore(sim_params.TABLE, path)
