@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
+
+# Small matrices: a multithreaded BLAS only costs (as in heli-autopilot); before numpy loads.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -43,11 +47,11 @@ def _scenario(args: argparse.Namespace) -> int:
 
     run = scenario.run_inproc if args.transport == "inproc" else scenario.run_mavlink
     kw = {}
-    if args.rerun != "off":
-        if args.transport == "inproc":
-            print("heli-gcs: --rerun needs --transport mavlink", file=sys.stderr)
-            return 2
+    if args.transport == "mavlink":
         kw["rerun"] = args.rerun
+    elif args.rerun not in ("off", "auto"):
+        print("heli-gcs: --rerun needs --transport mavlink", file=sys.stderr)
+        return 2
     try:
         m = run(scn, controller=args.controller, seed=args.seed,
                 progress=None if args.quiet else progress, **kw)
@@ -56,6 +60,8 @@ def _scenario(args: argparse.Namespace) -> int:
         return 2
     if not args.quiet:
         print(file=sys.stderr)
+    if "flight_view" in m:
+        print(f"flight view saved: open it with  rerun {m['flight_view']}", file=sys.stderr)
     text = json.dumps(m, indent=2)
     print(text)
     if args.json:
@@ -79,6 +85,18 @@ def _report(args: argparse.Namespace) -> int:
     print(file=sys.stderr)
     print(f"report written: {path}")
     return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from gcs_tools import bench
+
+    history = args.history
+    if history is None and bench.DEFAULT_HISTORY.parent.is_dir():  # a checkout
+        history = bench.DEFAULT_HISTORY
+    if args.no_history:
+        history = None
+    sections = tuple(args.only) if args.only else bench.SECTIONS
+    return bench.main(args.quick, args.json, history, note=args.note, sections=sections)
 
 
 def _rerun_mode(text: str) -> str:
@@ -140,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     sc.add_argument("--json", metavar="FILE", help="also write the metrics to FILE")
     sc.add_argument("--quiet", action="store_true", help="no progress line")
-    _rerun_option(sc)
+    _rerun_option(sc, default="auto")
     sc.set_defaults(func=_scenario)
     rp = sub.add_parser("report", help="regenerate the dissertation's experiments beside its "
                         "numbers: Markdown + PNG figures + CSV/JSON")
@@ -150,6 +168,21 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--workers", type=int, default=2,
                     help="processes for the independent runs (default 2)")
     rp.set_defaults(func=_report)
+    bp = sub.add_parser("bench", help="measure the project's speed, each number beside its "
+                        "floor in the same run; print a table, write JSON, append to history")
+    bp.add_argument("--quick", action="store_true",
+                    help="short segments instead of whole missions (about a minute; what the "
+                         "test runs); the full run takes about ten minutes")
+    bp.add_argument("--json", type=Path, metavar="FILE", help="write the results to FILE")
+    bp.add_argument("--history", type=Path, default=None, metavar="FILE",
+                    help="append this run to FILE (JSON lines; default the checkout's "
+                         "tests/bench/history.jsonl)")
+    bp.add_argument("--no-history", action="store_true", help="append to no history file")
+    bp.add_argument("--note", default="", help="a note stored with the history entry")
+    bp.add_argument("--only", nargs="+", metavar="SECTION",
+                    choices=("lockstep", "cycle", "realtime", "scenarios", "campaign", "growth"),
+                    help="measure only these sections")
+    bp.set_defaults(func=_bench)
     from gcs_tools import gcs_cli
 
     gcs_cli.register(sub)

@@ -39,6 +39,7 @@ class Proc:
         self._ready = threading.Event()
         self._pattern: re.Pattern | None = None
         self.match: re.Match | None = None
+        self._pump: threading.Thread | None = None
 
     def wait_for_line(self, pattern: re.Pattern, timeout_s: float = 30.0) -> re.Match:
         """Read stderr until a line matches; raise if the process exits or time runs out."""
@@ -70,7 +71,8 @@ class Proc:
             for line in self.popen.stderr:
                 self.lines.append(line.decode(errors="replace").rstrip())
 
-        threading.Thread(target=pump, daemon=True).start()
+        self._pump = threading.Thread(target=pump, daemon=True)
+        self._pump.start()
 
     def stop(self, timeout_s: float = 5.0) -> int:
         if self.popen.poll() is None:
@@ -83,6 +85,8 @@ class Proc:
             except subprocess.TimeoutExpired:
                 os.killpg(self.popen.pid, signal.SIGKILL)
                 self.popen.wait()
+        if self._pump is not None:  # read to the end: the last lines (an exit summary) too
+            self._pump.join(timeout_s)
         return self.popen.returncode
 
     def __enter__(self) -> Proc:
@@ -108,6 +112,16 @@ def start_sitl(*args: str, params: Path | None = None, cwd: Path | None = None,
 
 
 AHRS_HEALTHY = 1 << 21  # MAV_SYS_STATUS_AHRS
+
+
+def resolve_rerun(rerun: str, workdir: Path) -> str:
+    """'auto' (the launchers' default) -> spawn with a display, else save=<workdir>/flight.rrd;
+    any other mode as given."""
+    if rerun != "auto":
+        return rerun
+    from sitl.rerun_log import has_display
+
+    return "spawn" if has_display() else f"save={Path(workdir) / 'flight.rrd'}"
 
 
 def _rerun_args(rerun: str, rerun_id: str) -> tuple[list[str], list[str], Path | None]:

@@ -48,7 +48,7 @@ from autopilot.guidance import Guidance
 from autopilot.messages import Measurement, Setpoint
 from autopilot.mission import Mission, path_error_m
 from gcs_tools import mission_files
-from gcs_tools.procs import launch
+from gcs_tools.procs import launch, resolve_rerun
 from sitl import model
 from sitl.faults import FaultSchedule, ModelFault
 from sitl.model import S
@@ -153,8 +153,11 @@ class _Trace:
 
 def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = None,
                progress: Callable[[float, float], None] | None = None,
-               record: list | None = None) -> dict[str, Any]:
-    """Fly a scenario in one process; return its metrics (and append per-cycle rows to record)."""
+               record: list | None = None,
+               on_core: Callable[[FlightCore], None] | None = None) -> dict[str, Any]:
+    """Fly a scenario in one process; return its metrics (and append per-cycle rows to record).
+
+    on_core(core) is called once the flight core is built (the benchmark times its steps)."""
     wall0 = time.monotonic()
     ctrl = controller or scn.controller
     seed = scn.seed if seed is None else seed
@@ -168,6 +171,8 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
     sensor = NavSensor([noise[k] for k in DEFAULT_NOISE], sched, s_rng)
     cfg = CoreConfig(controller=ctrl, rate_hz=scn.rate_hz, **scn.core)
     core = FlightCore(nominal, cfg)
+    if on_core is not None:
+        on_core(core)
     mission = build_mission(scn)
     guidance = Guidance(mission) if mission is not None else None
     if guidance is not None:
@@ -325,6 +330,9 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
                 workdir: Path | None = None, rerun: str = "off") -> dict[str, Any]:
     """Fly a scenario through heli-sitl and heli-autopilot (lockstep) from a ground station.
 
+    rerun: the flight view (gcs_tools.procs.launch); 'auto' = a viewer with a display, else
+    <workdir>/flight.rrd (its path in the result's 'flight_view').
+
     The metrics are those of run_inproc; the truth comes from the plant's SIM_STATE (routed by
     the autopilot), the estimates from the autopilot's NAMED_VALUE_FLOAT stream. The oracle
     needs the truth inside the autopilot: in-process only.
@@ -341,6 +349,7 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
     if "probe" in scn.core:
         ap["EST_PROBE_EN"] = int(bool(scn.core["probe"]))
     (work / "heli-autopilot.parm").write_text("".join(f"{k} {v}\n" for k, v in ap.items()))
+    rerun = resolve_rerun(rerun, work)
     wall0 = time.monotonic()
     mission = build_mission(scn)
     nominal = model.load(scn.model)
@@ -367,6 +376,8 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
         m = _collect(w, gs, scn, items, t0, progress)
     out = _mavlink_metrics(scn, ctrl, m, mission, nominal, names)
     out["wall_s"] = time.monotonic() - wall0
+    if rerun.startswith("save="):
+        out["flight_view"] = rerun[5:]
     return out
 
 

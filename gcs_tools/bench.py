@@ -1,0 +1,604 @@
+"""``heli-gcs bench``: the project's speed, each number beside its floor measured in the same run.
+
+Absolute times on a shared machine are noise; ratios measured side by side in one run are not.
+Sections (keys of the JSON):
+
+- ``lockstep``: real-time factor (simulated s per wall s) of the three-process lockstep flight of
+  the double circle (heli-sitl + heli-autopilot + this ground station, CTRL_RATE_HZ 50,
+  SIM_RATE_HZ 1000), from MISSION_START to the landing, beside its floor: a bare pymavlink
+  request/response ping-pong between two processes over loopback (HIL_ACTUATOR_CONTROLS ->
+  HIL_STATE_QUATERNION, nothing else), one exchange per control period, so floor RTF =
+  exchanges per s / 50. The ping-pong runs before and after the flight (mean of both).
+- ``cycle``: the autopilot's cycle in process (plant library + flight core on fault case 1:
+  takeoff, the Xu fault at 5 s, adaptation), per part: joint-EKF step, MPC model update (when
+  one is made), OSQP solve (the ``prob.solve`` call inside the MPC), telemetry (the vehicle's
+  own stream encoder ``Vehicle._telemetry``, at its default rates, sent over loopback UDP),
+  the whole cycle (``FlightCore.step`` + telemetry); median / p99 / max in ms. Beside them the
+  bare OSQP solve of the identical QP: every ``CAPTURE_EVERY``-th cycle's P, q, A, l, u are
+  captured and solved, after the flight, by a fresh ``osqp.OSQP`` with the MPC's settings,
+  warm-started from the previous cycle's solution. ``cycle_over_bare_solve`` = median cycle /
+  median bare solve: how much the project adds around the solver. At MPC_HP 25 (the default),
+  20 and 40.
+- ``realtime``: overruns per thousand cycles of heli-autopilot in real-time mode (the plant
+  against the wall clock at 1x) at 50 and 100 Hz, from the autopilot's exit summary ("stopped
+  after N cycles, M overruns": its whole run, startup and landing included). The full run flies
+  the whole mission (about 100 wall s each); ``--quick`` a short segment after MISSION_START.
+- ``scenarios``: in-process speed (simulated s per wall s) of fault cases 1-4
+  (``scenario.run_inproc``); ``--quick`` flies the first seconds of each.
+- ``campaign``: a reduced margin search of the report (``report.flights.bisect_margins``) on 1
+  and on 2 worker processes, its wall time and the speed-up (and whether the margins agree).
+- ``growth``: median cycle and bare OSQP solve against the prediction horizon (10, 20, 25, 40,
+  60) and against the number of estimated parameters (1..5 of Xu, Zcol, Ncol, Ac, Alon).
+
+Every run appends one line (date, git commit, machine, load, results) to a history file,
+by default ``tests/bench/history.jsonl`` of the checkout, so a regression is a number that moved.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import math
+import multiprocessing as mp
+import os
+import platform
+import re
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices; inherited by children
+
+import numpy as np  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+
+from gcs_tools import mission_files  # noqa: E402
+
+CTRL_HZ = 50
+CAPTURE_EVERY = 10
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_HISTORY = REPO / "tests" / "bench" / "history.jsonl"
+_SUMMARY_RE = re.compile(r"stopped after (\d+) cycles, (\d+) overruns")
+
+
+def plan(quick: bool) -> dict[str, Any]:
+    """How much each section measures (the full run takes about ten minutes on two cores)."""
+    if quick:
+        return {"exchanges": 400, "lockstep_segment_s": 10.0, "realtime_segment_s": 3.0,
+                "cycle_sim_s": 6.0, "scenario_sim_s": 8.0, "campaign_steps": 1,
+                "campaign_window_s": 3.0, "campaign_cases": (1,)}
+    return {"exchanges": 3000, "lockstep_segment_s": None, "realtime_segment_s": None,
+            "cycle_sim_s": 30.0, "scenario_sim_s": None, "campaign_steps": 2,
+            "campaign_window_s": 30.0, "campaign_cases": (1, 3)}
+
+
+# -- statistics -----------------------------------------------------------------------------
+
+def stats_ms(seconds) -> dict[str, float]:
+    """median / p99 / max (ms) and the count of a list of durations in seconds."""
+    v = np.asarray(seconds, dtype=float) * 1e3
+    if v.size == 0:
+        return {"n": 0}
+    return {"n": int(v.size), "median_ms": float(np.median(v)),
+            "p99_ms": float(np.percentile(v, 99)), "max_ms": float(v.max())}
+
+
+# -- 1. lockstep flight against the ping-pong floor ----------------------------------------
+
+def _echo(port_q) -> None:
+    """The ping-pong's far end: answer each HIL_ACTUATOR_CONTROLS with a HIL_STATE_QUATERNION."""
+    conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", dialect="ardupilotmega")
+    port_q.put(conn.port.getsockname()[1])
+    while True:
+        m = conn.recv_match(type=["HIL_ACTUATOR_CONTROLS"], blocking=True, timeout=5)
+        if m is None:
+            return
+        conn.mav.hil_state_quaternion_send(m.time_usec, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, 0, 0,
+                                           0, 0, 0, 0, 0, 0)
+
+
+def pingpong_rate(n: int) -> float:
+    """Exchanges per wall second of a bare pymavlink request/response between two processes
+    over loopback: the same two messages as a lockstep step, and nothing else."""
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    child = ctx.Process(target=_echo, args=(q,), daemon=True)
+    child.start()
+    conn = None
+    try:
+        port = q.get(timeout=60)
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", dialect="ardupilotmega")
+        t0 = time.perf_counter()
+        for k in range(n):
+            conn.mav.hil_actuator_controls_send((k + 1) * 20_000, [0.0] * 16, 128, 1)
+            while conn.recv_match(type="HIL_STATE_QUATERNION", blocking=True,
+                                  timeout=5) is None:
+                pass
+        return n / (time.perf_counter() - t0)
+    finally:
+        if conn is not None:
+            conn.close()
+        child.terminate()
+        child.join()
+
+
+def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_HZ,
+                      segment_s: float | None = None, speed_mps: float = 2.0) -> dict[str, Any]:
+    """Fly the double circle with heli-sitl + heli-autopilot (gcs_tools.procs.launch).
+
+    segment_s None: the whole mission, MISSION_START to the landing; else that many simulated
+    seconds after MISSION_START. Returns simulated and wall seconds of that span and the
+    autopilot's cycles and overruns from its exit summary (its whole run).
+    """
+    from gcs_tools.procs import launch
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    if rate_hz != CTRL_HZ:
+        (workdir / "heli-autopilot.parm").write_text(f"CTRL_RATE_HZ {rate_hz}\n")
+    items = mission_files.double_circle(*mission_files.DEFAULT_HOME, speed_mps=speed_mps)
+    with launch(workdir, lockstep=lockstep) as gs:
+        ap = gs.processes["autopilot"]
+        gs.mission_upload(items)
+        gs.arm()
+        sim0, wall0 = gs.vehicle_time_s() or 0.0, time.perf_counter()
+        gs.mission_start()
+        if segment_s is None:
+            gs.wait_mission_complete(timeout_s=3000, last_seq=len(items) - 1)
+        else:
+            end_ms = (sim0 + segment_s) * 1e3
+            gs.wait_message("ATTITUDE", lambda m: m.time_boot_ms >= end_ms,
+                            timeout_s=30 + 5 * segment_s, component=1)
+        sim1, wall1 = gs.vehicle_time_s() or 0.0, time.perf_counter()
+        crashed = any("CRASH" in t for _, _, _, t in gs.statustexts)
+    out: dict[str, Any] = {"sim_s": sim1 - sim0, "wall_s": wall1 - wall0,
+                           "whole_mission": segment_s is None, "crashed": crashed}
+    summary = [m for m in map(_SUMMARY_RE.search, ap.lines) if m]
+    if summary:
+        out["cycles"], out["overruns"] = int(summary[-1].group(1)), int(summary[-1].group(2))
+    return out
+
+
+def bench_lockstep(p: dict, work: Path, log: Callable[[str], None]) -> dict[str, Any]:
+    log("lockstep: ping-pong floor")
+    before = pingpong_rate(p["exchanges"])
+    log("lockstep: three-process flight of the double circle")
+    fl = fly_double_circle(work / "lockstep", lockstep=True, segment_s=p["lockstep_segment_s"])
+    after = pingpong_rate(p["exchanges"])
+    floor = 0.5 * (before + after)
+    rtf = fl["sim_s"] / fl["wall_s"]
+    return {"flight_sim_s": fl["sim_s"], "flight_wall_s": fl["wall_s"],
+            "whole_mission": fl["whole_mission"], "crashed": fl["crashed"],
+            "flight_rtf": rtf, "flight_exchanges_per_s": rtf * CTRL_HZ,
+            "floor_exchanges_per_s": floor, "floor_exchanges_per_s_before": before,
+            "floor_exchanges_per_s_after": after, "floor_rtf": floor / CTRL_HZ,
+            "floor_over_flight": floor / CTRL_HZ / rtf}
+
+
+# -- 2. the autopilot cycle, part by part -------------------------------------------------
+
+class _Telemetry:
+    """The vehicle's telemetry path in process: a Vehicle (its sockets on loopback, no plant)
+    whose ``_telemetry()`` encodes and sends every stream due at its default rate."""
+
+    def __init__(self, work: Path) -> None:
+        from autopilot import ap_params
+        from autopilot.vehicle import Vehicle
+        from sitl.params import ParamStore
+
+        self.sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sink.bind(("127.0.0.1", 0))
+        self.sink.setblocking(False)
+        port = self.sink.getsockname()[1]
+        store = ParamStore(ap_params.TABLE, work / "telemetry.parm")
+        self.vehicle = Vehicle(store, plant=("127.0.0.1", port),
+                               gcs_urls=(f"udpout:127.0.0.1:{port}",),
+                               mission_path=work / "telemetry.waypoints", log=lambda s: None)
+        self.datagrams = 0
+
+    def time(self, meas, est) -> float:
+        v = self.vehicle
+        v.meas, v.t_us, v._last_est = meas, int(round(meas.t_s * 1e6)), est
+        t0 = time.perf_counter()
+        v._telemetry()
+        dt = time.perf_counter() - t0
+        with contextlib.suppress(BlockingIOError):
+            while True:
+                self.sink.recv(4096)
+                self.datagrams += 1
+        return dt
+
+    def close(self) -> None:
+        for g in self.vehicle.gcs:
+            g.link.close()
+        self.vehicle.plant.close()
+        self.sink.close()
+
+
+def _capture(mpc, qlu, prev) -> dict[str, Any]:
+    P = mpc._Ppat.matrix(mpc._P_values(mpc.model))
+    A = mpc._Apat.matrix(mpc._A_values(mpc.model))
+    return {"P": P, "A": A, "q": qlu[0], "l": qlu[1], "u": qlu[2], "settings": dict(
+        mpc._settings), "warm": prev}
+
+
+def bare_solves(captures: list[dict]) -> tuple[list[float], list[int]]:
+    """Solve each captured QP with a fresh OSQP (same settings, warm-started from the previous
+    cycle's primal and dual solution as the MPC's solver is); wall time of solve() alone."""
+    import osqp
+
+    times, iters = [], []
+    for c in captures:
+        s = osqp.OSQP()
+        s.setup(c["P"], c["q"], c["A"], c["l"], c["u"], **c["settings"])
+        if c["warm"] is not None:
+            s.warm_start(x=c["warm"][0], y=c["warm"][1])
+        t0 = time.perf_counter()
+        r = s.solve(raise_error=False)
+        times.append(time.perf_counter() - t0)
+        iters.append(int(r.info.iter))
+    return times, iters
+
+
+def cycle_profile(work: Path, sim_s: float, hp: int = 25,
+                  theta_names: tuple[str, ...] | None = None,
+                  scenario_name: str = "fault-case-1") -> dict[str, Any]:
+    """Fly the scenario's first sim_s seconds in process and time the cycle's parts."""
+    from gcs_tools import scenario
+    from sitl.model import ESTIMABLE
+
+    names = tuple(theta_names or ESTIMABLE)
+    scn = scenario.load(scenario_name)
+    scn.duration_s = float(sim_s)
+    scn.core = {**scn.core, "hp": int(hp), "theta_names": names}
+    parts = ("cycle", "step", "ekf", "model_update", "osqp_solve", "telemetry")
+    rec: dict[str, list[float]] = {k: [] for k in parts}
+    live_iters: list[int] = []
+    captures: list[dict] = []
+    telem = _Telemetry(work)
+
+    def on_core(core) -> None:
+        cur: dict[str, float] = {}
+        mpc, prob = core.mpc, core.mpc.prob
+        state: dict[str, Any] = {"qlu": None, "prev": None, "solves": 0}
+        ekf_step, update_model, step = core.ekf.step, mpc.update_model, core.step
+        prob_update, prob_solve = prob.update, prob.solve
+
+        def timed(name, f):
+            def g(*a, **k):
+                t0 = time.perf_counter()
+                try:
+                    return f(*a, **k)
+                finally:
+                    cur[name] = cur.get(name, 0.0) + time.perf_counter() - t0
+            return g
+
+        def p_update(**kw):
+            if "q" in kw:
+                state["qlu"] = (np.array(kw["q"]), np.array(kw["l"]), np.array(kw["u"]))
+            return prob_update(**kw)
+
+        def p_solve(*a, **k):
+            t0 = time.perf_counter()
+            res = prob_solve(*a, **k)
+            cur["osqp_solve"] = cur.get("osqp_solve", 0.0) + time.perf_counter() - t0
+            live_iters.append(int(res.info.iter))
+            state["solves"] += 1
+            if state["solves"] % CAPTURE_EVERY == 0 and state["qlu"] is not None:
+                captures.append(_capture(mpc, state["qlu"], state["prev"]))
+            state["prev"] = (np.array(res.x), np.array(res.y))
+            return res
+
+        def model_update(params):
+            t0 = time.perf_counter()
+            changed = update_model(params)
+            if changed:
+                cur["model_update"] = time.perf_counter() - t0
+            return changed
+
+        def cycle(meas, *a, **k):
+            cur.clear()
+            t0 = time.perf_counter()
+            out = step(meas, *a, **k)
+            cur["step"] = time.perf_counter() - t0
+            cur["telemetry"] = telem.time(meas, out.estimate)
+            cur["cycle"] = cur["step"] + cur["telemetry"]
+            for name, v in cur.items():
+                rec[name].append(v)
+            return out
+
+        core.ekf.step = timed("ekf", ekf_step)
+        mpc.update_model = model_update
+        prob.update, prob.solve = p_update, p_solve
+        core.step = cycle
+
+    try:
+        wall0 = time.perf_counter()
+        m = scenario.run_inproc(scn, on_core=on_core)
+        wall = time.perf_counter() - wall0
+    finally:
+        telem.close()
+    bare, bare_iters = bare_solves(captures)
+    out: dict[str, Any] = {k: stats_ms(v) for k, v in rec.items()}
+    out["bare_osqp_solve"] = stats_ms(bare)
+    out["osqp_iterations_live"] = float(np.median(live_iters)) if live_iters else 0.0
+    out["osqp_iterations_bare"] = float(np.median(bare_iters)) if bare_iters else 0.0
+    out["captured_qps"] = len(captures)
+    out["hp"], out["theta"], out["sim_s"], out["wall_s"] = hp, list(names), m["sim_s"], wall
+    out["crashed"] = m["crashed"]
+    out["telemetry_datagrams"] = telem.datagrams
+    if bare:
+        out["cycle_over_bare_solve"] = out["cycle"]["median_ms"] / out["bare_osqp_solve"][
+            "median_ms"]
+        out["live_solve_over_bare_solve"] = out["osqp_solve"]["median_ms"] / out[
+            "bare_osqp_solve"]["median_ms"]
+    return out
+
+
+def bench_cycle_and_growth(p: dict, work: Path, log) -> tuple[dict, dict]:
+    from sitl.model import ESTIMABLE
+
+    runs: dict[tuple[int, int], dict] = {}
+    for hp in (25, 20, 40, 10, 60):
+        log(f"cycle: MPC_HP {hp}")
+        runs[(hp, len(ESTIMABLE))] = cycle_profile(work, p["cycle_sim_s"], hp=hp)
+    for n in range(1, len(ESTIMABLE)):
+        log(f"cycle: {n} estimated parameter(s)")
+        runs[(25, n)] = cycle_profile(work, p["cycle_sim_s"], hp=25,
+                                      theta_names=ESTIMABLE[:n])
+    cycle = {f"hp{hp}": runs[(hp, len(ESTIMABLE))] for hp in (25, 20, 40)}
+
+    def row(r: dict) -> dict[str, float]:
+        return {"cycle_median_ms": r["cycle"]["median_ms"], "cycle_p99_ms": r["cycle"]["p99_ms"],
+                "bare_osqp_median_ms": r["bare_osqp_solve"]["median_ms"],
+                "ekf_median_ms": r["ekf"]["median_ms"]}
+
+    growth = {
+        "by_horizon": {str(hp): row(runs[(hp, len(ESTIMABLE))]) for hp in (10, 20, 25, 40, 60)},
+        "by_parameters": {str(n): {**row(runs[(25, n)]), "theta": list(ESTIMABLE[:n])}
+                          for n in range(1, len(ESTIMABLE) + 1)},
+    }
+    return cycle, growth
+
+
+# -- 3. real-time deadlines ----------------------------------------------------------------
+
+def bench_realtime(p: dict, work: Path, log) -> dict[str, Any]:
+    out: dict[str, Any] = {"whole_mission": p["realtime_segment_s"] is None,
+                           "counted_over": "the autopilot's whole run (startup, upload, "
+                                           "mission, landing), from its exit summary"}
+    for hz in (50, 100):
+        log(f"real time: {hz} Hz" + ("" if p["realtime_segment_s"] is None else
+                                      f", {p['realtime_segment_s']:g} s segment"))
+        fl = fly_double_circle(work / f"rt{hz}", lockstep=False, rate_hz=hz,
+                               segment_s=p["realtime_segment_s"])
+        cycles, overruns = fl.get("cycles", 0), fl.get("overruns", 0)
+        out[f"hz{hz}"] = {"cycles": cycles, "overruns": overruns,
+                          "overruns_per_1000": 1000.0 * overruns / max(cycles, 1),
+                          "mission_sim_s": fl["sim_s"], "mission_wall_s": fl["wall_s"],
+                          "crashed": fl["crashed"], "summary_read": "cycles" in fl}
+    return out
+
+
+# -- 4. in-process scenarios ---------------------------------------------------------------
+
+def bench_scenarios(p: dict, log) -> dict[str, Any]:
+    from gcs_tools import scenario
+
+    out: dict[str, Any] = {"whole_scenario": p["scenario_sim_s"] is None}
+    for k in range(1, 5):
+        name = f"fault-case-{k}"
+        log(f"scenario: {name}")
+        scn = scenario.load(name)
+        if p["scenario_sim_s"] is not None:
+            scn.duration_s = p["scenario_sim_s"]
+        t0 = time.perf_counter()
+        m = scenario.run_inproc(scn)
+        wall = time.perf_counter() - t0
+        out[name] = {"sim_s": m["sim_s"], "wall_s": wall, "rtf": m["sim_s"] / wall,
+                     "completed": m["completed"], "crashed": m["crashed"]}
+    return out
+
+
+# -- 5. a campaign on 1 and 2 workers ------------------------------------------------------
+
+def _bisections(p: dict) -> list:
+    from gcs_tools.report.flights import CASES, Bisection
+
+    return [Bisection(k, c, 0.5, CASES[k]["ok"], CASES[k]["bad"], p["campaign_steps"],
+                      p["campaign_window_s"])
+            for k in p["campaign_cases"] for c in ("fta-mpc", "mpc")]
+
+
+def bench_campaign(p: dict, log) -> dict[str, Any]:
+    from gcs_tools.report.flights import bisect_margins
+
+    out: dict[str, Any] = {}
+    margins = {}
+    for workers in (1, 2):
+        log(f"campaign: margin search on {workers} worker(s)")
+        t0 = time.perf_counter()
+        bis = bisect_margins(_bisections(p), workers)
+        wall = time.perf_counter() - t0
+        margins[workers] = [round(b.margin, 6) for b in bis]
+        out[f"workers{workers}"] = {"wall_s": wall, "jobs": sum(len(b.probes) for b in bis)}
+    out["speedup"] = out["workers1"]["wall_s"] / out["workers2"]["wall_s"]
+    out["same_margins"] = margins[1] == margins[2]
+    out["margins"] = [{"case": b.case, "controller": b.controller, "margin": b.margin}
+                      for b in bis]
+    out["bisections"] = len(bis)
+    out["window_s"], out["halvings"] = p["campaign_window_s"], p["campaign_steps"]
+    return out
+
+
+# -- history and machine -----------------------------------------------------------------
+
+def machine() -> dict[str, Any]:
+    cpu = platform.processor()
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    import osqp
+    import scipy
+
+    return {"host": platform.node(), "cpu": cpu, "cpus": os.cpu_count(),
+            "python": platform.python_version(), "platform": platform.platform(),
+            "numpy": np.__version__, "scipy": scipy.__version__, "osqp": osqp.__version__,
+            "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS")}
+
+
+def git_commit() -> dict[str, Any]:
+    def git(*args: str) -> str | None:
+        try:
+            r = subprocess.run(["git", "-C", str(REPO), *args], capture_output=True, text=True,
+                               timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return r.stdout.strip() if r.returncode == 0 else None
+
+    dirty = git("status", "--porcelain", "--untracked-files=no")
+    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(dirty) if dirty is not None
+            else None}
+
+
+def append_history(path: Path, entry: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a") as f:
+        f.write(json.dumps(entry, sort_keys=True, default=_json) + "\n")
+
+
+def read_history(path: Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _json(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"not JSON: {type(o)}")
+
+
+# -- the run -----------------------------------------------------------------------------
+
+SECTIONS = ("lockstep", "cycle", "realtime", "scenarios", "campaign", "growth")
+
+
+def run(quick: bool = False, log: Callable[[str], None] | None = None,
+        sections: tuple[str, ...] = SECTIONS, note: str = "") -> dict[str, Any]:
+    """Measure every section; return the history entry (results under "results")."""
+    log = log or (lambda s: None)
+    p = plan(quick)
+    load0 = os.getloadavg()
+    wall0 = time.perf_counter()
+    res: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory(prefix="heli-bench-") as tmp:
+        work = Path(tmp)
+        if "lockstep" in sections:
+            res["lockstep"] = bench_lockstep(p, work, log)
+        if "cycle" in sections or "growth" in sections:
+            res["cycle"], res["growth"] = bench_cycle_and_growth(p, work, log)
+        if "realtime" in sections:
+            res["realtime"] = bench_realtime(p, work, log)
+        if "scenarios" in sections:
+            res["scenarios"] = bench_scenarios(p, log)
+        if "campaign" in sections:
+            res["campaign"] = bench_campaign(p, log)
+    load1 = os.getloadavg()
+    entry = {"date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+             **git_commit(), "mode": "quick" if quick else "full",
+             "machine": machine(), "load_start": list(load0), "load_end": list(load1),
+             "wall_s": time.perf_counter() - wall0, "note": note, "results": res}
+    return entry
+
+
+def table(entry: dict[str, Any]) -> str:
+    """The short table printed after a run."""
+    r = entry["results"]
+    lines = [f"heli-gcs bench ({entry['mode']}), commit {str(entry.get('commit'))[:10]}"
+             f"{'+dirty' if entry.get('dirty') else ''}, {entry['machine']['cpus']} CPUs, load "
+             f"{entry['load_start'][0]:.1f} -> {entry['load_end'][0]:.1f}, "
+             f"{entry['wall_s']:.0f} s"]
+
+    def f(x, nd=2):
+        return "n/a" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
+
+    if "lockstep" in r:
+        s = r["lockstep"]
+        span = "whole mission" if s["whole_mission"] else f"{s['flight_sim_s']:.0f} s segment"
+        lines += ["", "lockstep flight (sim s per wall s)          measured    floor   ratio",
+                  f"  double circle, 3 processes ({span:>13s}) {s['flight_rtf']:8.1f} "
+                  f"{s['floor_rtf']:8.1f} {s['floor_over_flight']:7.2f}"
+                  f"   (floor: pymavlink ping-pong, {s['floor_exchanges_per_s']:.0f}/s / 50)"]
+    if "cycle" in r:
+        lines += ["", "autopilot cycle, ms: median / p99 / max (n)"]
+        for key, c in r["cycle"].items():
+            lines.append(f"  MPC_HP {c['hp']}  (cycle / bare OSQP solve of the same QP = "
+                         f"{f(c.get('cycle_over_bare_solve'), 1)} x; in-loop solve / bare = "
+                         f"{f(c.get('live_solve_over_bare_solve'), 2)} x)")
+            for part, label in (("ekf", "EKF step"), ("model_update", "MPC model update"),
+                                ("osqp_solve", "OSQP solve (in loop)"),
+                                ("bare_osqp_solve", "bare OSQP solve"),
+                                ("telemetry", "telemetry"), ("cycle", "whole cycle")):
+                st = c[part]
+                if st.get("n"):
+                    lines.append(f"    {label:22s} {st['median_ms']:7.3f} {st['p99_ms']:7.3f} "
+                                 f"{st['max_ms']:7.2f}  ({st['n']})")
+            del key
+    if "growth" in r:
+        g = r["growth"]
+        lines += ["", "cost growth, median ms    cycle  bare OSQP  EKF"]
+        for hp, row in g["by_horizon"].items():
+            lines.append(f"  Hp {hp:>3s}, 5 parameters {row['cycle_median_ms']:7.3f} "
+                         f"{row['bare_osqp_median_ms']:9.3f} {row['ekf_median_ms']:6.3f}")
+        for n, row in g["by_parameters"].items():
+            lines.append(f"  Hp  25, {n} parameter(s) {row['cycle_median_ms']:7.3f} "
+                         f"{row['bare_osqp_median_ms']:9.3f} {row['ekf_median_ms']:6.3f}")
+    if "realtime" in r:
+        s = r["realtime"]
+        span = "whole mission" if s["whole_mission"] else "short segment (--quick)"
+        lines += ["", f"real time at 1x, {span}: overruns per 1000 cycles"]
+        for hz in (50, 100):
+            x = s[f"hz{hz}"]
+            lines.append(f"  {hz:3d} Hz  {x['overruns_per_1000']:7.2f}  ({x['overruns']} of "
+                         f"{x['cycles']} cycles{', CRASHED' if x['crashed'] else ''})")
+    if "scenarios" in r:
+        s = r["scenarios"]
+        span = "whole scenarios" if s["whole_scenario"] else "first seconds (--quick)"
+        lines += ["", f"in-process scenarios, {span} (sim s per wall s)"]
+        for name, x in s.items():
+            if isinstance(x, dict):
+                lines.append(f"  {name:14s} {x['rtf']:7.1f}  ({x['sim_s']:.0f} sim s in "
+                             f"{x['wall_s']:.1f} wall s)")
+    if "campaign" in r:
+        s = r["campaign"]
+        lines += ["", f"campaign: {s['bisections']} margin bisections, {s['workers1']['jobs']} "
+                  f"flights of <= {s['window_s']:g} s after the fault",
+                  f"  1 worker {s['workers1']['wall_s']:6.1f} s, 2 workers "
+                  f"{s['workers2']['wall_s']:6.1f} s: speed-up {s['speedup']:.2f}"
+                  f"{'' if s['same_margins'] else ' (MARGINS DIFFER)'}"]
+    return "\n".join(lines)
+
+
+def main(quick: bool, json_path: Path | None, history: Path | None, note: str = "",
+         sections: tuple[str, ...] = SECTIONS, out=sys.stdout) -> int:
+    def log(s: str) -> None:
+        print(f"  bench: {s}", file=sys.stderr, flush=True)
+
+    entry = run(quick=quick, log=log, sections=sections, note=note)
+    print(table(entry), file=out)
+    if json_path is not None:
+        json_path.write_text(json.dumps(entry, indent=2, default=_json) + "\n")
+    if history is not None:
+        append_history(history, entry)
+        print(f"history: appended to {history}", file=out)
+    return 0
