@@ -13,13 +13,12 @@ floor measured in the same run. Prints numbers; asserts nothing.
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import statistics
 import time
 
 import numpy as np
-from pymavlink import mavutil
 
+from gcs_tools.bench import pingpong_rate
 from gcs_tools.plant_link import PlantLink
 from gcs_tools.procs import start_sitl
 from sitl.plant import InitialCondition, Plant
@@ -40,37 +39,6 @@ def bench_library(seconds: float) -> tuple[float, float]:
         x = A @ x
     floor = (time.perf_counter() - t0) / seconds
     return lib, floor
-
-
-def _echo(port_q) -> None:
-    conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", dialect="ardupilotmega")
-    port_q.put(conn.port.getsockname()[1])
-    t = 0
-    while True:
-        m = conn.recv_match(type=["HIL_ACTUATOR_CONTROLS"], blocking=True, timeout=5)
-        if m is None:
-            return
-        t = m.time_usec
-        conn.mav.hil_state_quaternion_send(t, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
-                                           0, 0, 0)
-
-
-def bench_pingpong(n: int) -> float:
-    q = mp.Queue()
-    child = mp.Process(target=_echo, args=(q,), daemon=True)
-    child.start()
-    port = q.get(timeout=30)
-    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", dialect="ardupilotmega")
-    try:
-        t0 = time.perf_counter()
-        for k in range(n):
-            conn.mav.hil_actuator_controls_send((k + 1) * 20_000, [0.0] * 16, 128, 1)
-            while conn.recv_match(type="HIL_STATE_QUATERNION", blocking=True, timeout=5) is None:
-                pass
-        return n / (time.perf_counter() - t0)
-    finally:
-        child.terminate()
-        child.join()
 
 
 def bench_lockstep(n: int) -> float:
@@ -97,7 +65,7 @@ def main() -> None:
         x, y = bench_library(a.seconds)
         lib.append(x)
         floor.append(y)
-        pp.append(bench_pingpong(a.exchanges))
+        pp.append(pingpong_rate(a.exchanges))
         ls.append(bench_lockstep(a.exchanges))
     med = statistics.median
     print(f"plant library   {med(lib) * 1e3:8.2f} ms per simulated s (real-time factor "

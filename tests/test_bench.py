@@ -1,0 +1,75 @@
+"""heli-gcs bench --quick: every section measured, finite numbers, one history line appended.
+
+Runs the real command (its processes on free loopback ports). Asserts what was measured, never
+how fast: wall-clock numbers only have to be finite and positive.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from gcs_tools import bench
+
+
+def _numbers(o, path=""):
+    if isinstance(o, bool) or o is None or isinstance(o, str):
+        return
+    if isinstance(o, int | float):
+        yield path, float(o)
+    elif isinstance(o, dict):
+        for k, v in o.items():
+            yield from _numbers(v, f"{path}.{k}")
+    elif isinstance(o, list):
+        for i, v in enumerate(o):
+            yield from _numbers(v, f"{path}[{i}]")
+
+
+@pytest.mark.timeout(240)
+def test_bench_quick_json_and_history(tmp_path):
+    out, hist = tmp_path / "bench.json", tmp_path / "history.jsonl"
+    hist.write_text(json.dumps({"date": "earlier", "results": {}}) + "\n")  # kept as is
+    r = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "bench", "--quick", "--json",
+                        str(out), "--history", str(hist)], capture_output=True, text=True,
+                       timeout=200)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "lockstep flight" in r.stdout and "overruns per 1000" in r.stdout
+
+    entry = json.loads(out.read_text())
+    res = entry["results"]
+    assert set(res) == set(bench.SECTIONS)
+    assert entry["mode"] == "quick" and entry["machine"]["cpus"] >= 1
+    for path, v in _numbers(entry):
+        assert math.isfinite(v) and v >= 0, path
+
+    ls = res["lockstep"]
+    for k in ("flight_rtf", "floor_rtf", "floor_over_flight", "floor_exchanges_per_s"):
+        assert ls[k] > 0, k
+    assert not ls["crashed"]
+    for c in res["cycle"].values():
+        for part in ("cycle", "ekf", "osqp_solve", "bare_osqp_solve", "telemetry"):
+            assert c[part]["n"] > 0 and c[part]["median_ms"] > 0, part
+        assert c["model_update"]["n"] > 0  # fault case 1: the Xu fault moves the model
+        assert c["cycle_over_bare_solve"] > 0 and c["captured_qps"] > 0
+    assert [c["hp"] for c in res["cycle"].values()] == [25, 20, 40]
+    for hz in (50, 100):
+        rt = res["realtime"][f"hz{hz}"]
+        assert rt["summary_read"] and rt["cycles"] > 0 and rt["overruns_per_1000"] >= 0
+    for k in range(1, 5):
+        assert res["scenarios"][f"fault-case-{k}"]["rtf"] > 0
+    camp = res["campaign"]
+    assert camp["speedup"] > 0 and camp["same_margins"]  # the same jobs: the same margins
+    assert camp["workers1"]["jobs"] == camp["workers2"]["jobs"] > 0
+    g = res["growth"]
+    assert set(g["by_horizon"]) == {"10", "20", "25", "40", "60"}
+    assert set(g["by_parameters"]) == {"1", "2", "3", "4", "5"}
+    for row in [*g["by_horizon"].values(), *g["by_parameters"].values()]:
+        assert row["cycle_median_ms"] > 0 and row["bare_osqp_median_ms"] > 0
+
+    lines = bench.read_history(hist)
+    assert len(lines) == 2 and lines[0]["date"] == "earlier"
+    assert lines[1]["results"] == res and lines[1]["commit"] == entry["commit"]
