@@ -16,7 +16,7 @@ from pathlib import Path
 
 from gcs_tools import mission_files
 from gcs_tools.gcs import GroundStation
-from gcs_tools.procs import launch
+from gcs_tools.procs import launch, resolve_rerun
 
 HOME = mission_files.DEFAULT_HOME
 
@@ -46,10 +46,7 @@ def run(speed_mps: float = 2.0, fault: str | None = None, lockstep: bool = True,
         rerun_id: str | None = None) -> dict:
     work = Path(workdir or tempfile.mkdtemp(prefix="heli-demo-"))
     work.mkdir(parents=True, exist_ok=True)
-    if rerun == "auto":  # the default: a viewer when there is a display, else a file
-        from sitl.rerun_log import has_display
-
-        rerun = "spawn" if has_display() else f"save={work / 'flight.rrd'}"
+    rerun = resolve_rerun(rerun, work)
     flt = parse_fault(fault) if fault else None
     wall0 = time.monotonic()
     with launch(work, lockstep=lockstep, rerun=rerun, rerun_id=rerun_id) as gs:

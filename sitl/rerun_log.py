@@ -20,7 +20,9 @@ Velocities in model units (ft/s, rad/s). Entity paths: see ``README.md`` (Flight
 
 Cost: scalars are buffered and sent with ``send_columns`` every ``FLUSH_S`` of simulation time
 (one call per series, not one per sample): every cycle, except the +-2 sigma bounds and the
-plant's true parameters (10 Hz); 3-D at ``POSE_HZ``, trails at ``TRAIL_HZ``. Every call
+plant's true parameters (10 Hz); 3-D poses at ``POSE_HZ`` (to a viewer at once, so it moves
+smoothly; to a file batched with the scalars), the trails re-sent at each flush, thinned to
+``TRAIL_STRIDE``. Every call
 into rerun is guarded: an exception is counted (``failures``) and reported now and then, never
 raised, so a slow or dead viewer cannot stop a flight (the SDK itself buffers and drops).
 """
@@ -44,10 +46,10 @@ APP_ID = "heli-ftampc"
 TIMELINE = "sim_time"
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 POSE_HZ = 10.0  # 3-D vehicle pose
-TRAIL_HZ = 2.0  # re-sending the recent path
 TRAIL_POINTS = 600  # recent positions kept (at POSE_HZ: a minute)
+TRAIL_STRIDE = 2  # every second one of them drawn (0.2 s apart: a smooth curve at these speeds)
 FLUSH_S = 1.0  # scalar batches to a viewer, simulation seconds (live plots lag by this)
-FLUSH_SAVE_S = 2.0  # to a file: nobody watches, fewer and bigger chunks cost less
+FLUSH_SAVE_S = 5.0  # to a file: nobody watches, fewer and bigger chunks cost less
 TRUTH_PARAM_HZ = 10.0  # /estimates/*_truth from the plant
 SIGMA_HZ = 10.0  # /estimates/*_hi, *_lo (the estimates themselves every cycle)
 PARAM_NAMES = ("Xu", "Zcol", "Ncol", "Ac", "Alon")  # sitl.model.ESTIMABLE
@@ -204,6 +206,7 @@ class FlightLog:
         self.recording_id = recording_id or str(uuid.uuid4())
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.failures = 0
+        self.sink_lost = False  # close() could not flush: the viewer is gone or hung
         # the autopilot's events at /events, the plant's below it
         self.events_path = "/events" if role == "autopilot" else "/events/plant"
         self.enabled = False
@@ -213,8 +216,10 @@ class FlightLog:
         self._series: dict[str, _Series] = {}
         self._next_flush = -math.inf
         self._next_pose: dict[str, float] = {}
-        self._next_trail: dict[str, float] = {}
         self._trails: dict[str, deque] = {}
+        self._trail_sent: dict[str, float] = {}
+        self._trail_color: dict[str, tuple[int, int, int]] = {}
+        self._poses: dict[str, tuple[list, list, list]] = {}  # file mode: t, pos, quat batches
         self._static_done: set[str] = set()
         self._last_truth_t = math.nan
         self._mode: tuple[str, bool] | None = None
@@ -276,8 +281,26 @@ class FlightLog:
             self.flush_series()
 
     def flush_series(self) -> None:
+        rr, rec = self._rr, self.rec
         for s in self._series.values():
-            s.flush(self.rec, self._rr)
+            s.flush(rec, rr)
+        for who, (ts, pos, quat) in self._poses.items():
+            if ts:
+                rec.send_columns(f"/world/{who}/vehicle",
+                                 indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(ts))],
+                                 columns=rr.Transform3D.columns(translation=np.asarray(pos),
+                                                                quaternion=np.asarray(quat)))
+                ts.clear(), pos.clear(), quat.clear()
+        for who, trail in self._trails.items():
+            if len(trail) > 1 and trail[-1][0] != self._trail_sent.get(who):
+                t_last, last = trail[-1]
+                self._trail_sent[who] = t_last
+                pts = [p for _, p in list(trail)[::-1][::TRAIL_STRIDE]][::-1]
+                if pts[-1] is not last:
+                    pts.append(last)
+                self._at(t_last)
+                rec.log(f"/world/{who}/path", rr.LineStrips3D(
+                    [pts], colors=[self._trail_color[who]], radii=[0.05]))
 
     def _static(self, key: str, fn: Callable[[], None]) -> None:
         if key not in self._static_done:
@@ -306,6 +329,7 @@ class FlightLog:
                 labels=["x fwd", "y right", "z down"]), static=True)
 
         self._static(ent, geometry)
+        self._trail_color[who] = color
         if not self._due(self._next_pose, who, t_s, POSE_HZ):
             return
         pos = [float(v) for v in pos_ned_m]
@@ -313,12 +337,13 @@ class FlightLog:
         if trail and t_s < trail[-1][0]:
             trail.clear()
         trail.append((t_s, pos))
+        quat = _quat_xyzw(*(float(a) for a in euler_rad))
+        if self.mode.kind == "save":
+            ts, ps, qs = self._poses.setdefault(who, ([], [], []))
+            ts.append(t_s), ps.append(pos), qs.append(quat)
+            return
         self._at(t_s)
-        rec.log(ent, rr.Transform3D(translation=pos, quaternion=rr.Quaternion(
-            xyzw=_quat_xyzw(*(float(a) for a in euler_rad)))))
-        if self._due(self._next_trail, who, t_s, TRAIL_HZ) and len(trail) > 1:
-            rec.log(f"/world/{who}/path", rr.LineStrips3D([[p for _, p in trail]],
-                                                          colors=[color], radii=[0.05]))
+        rec.log(ent, rr.Transform3D(translation=pos, quaternion=rr.Quaternion(xyzw=quat)))
 
     def _series_style(self) -> None:
         rr, rec = self._rr, self.rec
@@ -470,10 +495,21 @@ class FlightLog:
             self.rec.flush(timeout_sec=timeout_s)
         except Exception as e:
             self._fail(e)
+            self.sink_lost = True
             try:  # a dead viewer: do not wait for it again at exit
                 self._rr.unregister_shutdown()
             except Exception:
                 pass
+
+    def finish(self, code: int) -> int:
+        """The process's exit, after close(): when the viewer was unreachable, rerun-sdk 0.46
+        still waits up to 5 s per sink for a final connection while the stream is dropped at
+        interpreter exit; nothing is left to send, so leave at once (stdio flushed first)."""
+        if not self.sink_lost:
+            return code
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
 
 
 def open_log(mode: RerunMode | None, recording_id: str | None, state_file: Path, role: str,

@@ -161,3 +161,42 @@ def test_a_short_flight_records_one_recording_from_both_processes(tmp_path):
     assert onset, texts["/events/plant"]
     assert "armed" in texts["/events"]
     assert any(s.startswith("mode AUTO.MISSION") for s in texts["/events"]), texts["/events"]
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("viewer", ["gone", "hung"])
+def test_the_flight_goes_on_when_the_viewer_is_gone_or_hung(tmp_path, viewer):
+    """connect= to a port nobody listens on, or to a TCP peer that accepts and never answers
+    (a hung viewer): the mission flies at full lockstep pace and both processes stop cleanly."""
+    import socket
+
+    from gcs_tools import mission_files
+    from gcs_tools.procs import launch
+
+    with socket.socket() as sink:
+        sink.bind(("127.0.0.1", 0))
+        port = sink.getsockname()[1]
+        if viewer == "hung":
+            sink.listen(8)  # the kernel accepts; nobody ever reads or answers
+        else:
+            sink.close()  # nothing listens there any more
+        fly_s = 15.0
+        with launch(tmp_path, rerun=f"connect=rerun+http://127.0.0.1:{port}/proxy") as gs:
+            procs = gs.processes
+            gs.mission_upload(mission_files.double_circle(*mission_files.DEFAULT_HOME,
+                                                          speed_mps=2.0))
+            gs.arm()
+            gs.mission_start()
+            t0 = gs.vehicle_time_s()
+            wall0 = time.monotonic()
+            deadline = wall0 + 120
+            while (gs.vehicle_time_s() or 0.0) < t0 + fly_s and time.monotonic() < deadline:
+                time.sleep(0.1)
+            assert gs.vehicle_time_s() >= t0 + fly_s
+            cur = gs.last("MISSION_CURRENT", component=1)
+            assert cur is not None and cur.seq >= 2  # took off and is on its way round
+            assert not any("CRASH" in t for _, _, _, t in gs.statustexts)
+        for name in ("sitl", "autopilot"):
+            p = procs[name]
+            assert p.popen.returncode == 0, (name, p.popen.returncode, list(p.lines)[-5:])
+            assert any("rerun connect" in line for line in p.lines), list(p.lines)[:5]

@@ -89,6 +89,10 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3,
                     help="off/on pairs, interleaved (a shared machine's load hits both alike)")
     ap.add_argument("--scenario", default="nominal")
+    ap.add_argument("--plant-log", action="store_true",
+                    help="also run the plant's logging in this process (in a flight it runs in "
+                         "heli-sitl, another process; here its rerun threads compete with the "
+                         "cycle for the same cores)")
     args = ap.parse_args()
     scn = sc.load(args.scenario)
     quiet = lambda s: None  # noqa: E731
@@ -100,8 +104,9 @@ def main() -> None:
             ap_file, pl_file = Path(d) / f"ap{k}.rrd", Path(d) / f"plant{k}.rrd"
             ons.append(fly(scn, args.seconds,
                            FlightLog(RerunMode("save", str(ap_file)), f"b{k}", "autopilot", quiet),
-                           FlightLog(RerunMode("save", str(pl_file)), f"b{k}", "sitl", quiet)))
-            size = ap_file.stat().st_size + pl_file.stat().st_size
+                           FlightLog(RerunMode("save", str(pl_file)), f"b{k}", "sitl", quiet)
+                           if args.plant_log else None))
+            size = ap_file.stat().st_size + (pl_file.stat().st_size if args.plant_log else 0)
     ratios = [b["cycle"].mean() / a["cycle"].mean() for a, b in zip(offs, ons, strict=True)]
     med_ratios = [np.median(b["cycle"]) / np.median(a["cycle"])
                   for a, b in zip(offs, ons, strict=True)]
@@ -121,11 +126,13 @@ def main() -> None:
     print(f"  logging alone, ms per cycle   mean {lg.mean():.3f}  median {np.median(lg):.3f}  "
           f"p99 {np.percentile(lg, 99):.3f}  max {lg.max():.3f}  "
           f"-> {lg.mean() / m_off * 100:.1f} % of the cycle")
-    pl = on["plant"] * 1e3
-    print(f"  plant logging, ms per step    mean {pl.mean():.3f}  p99 {np.percentile(pl, 99):.3f}")
+    if args.plant_log:
+        pl = on["plant"] * 1e3
+        print(f"  plant logging, ms per step    mean {pl.mean():.3f}  "
+              f"p99 {np.percentile(pl, 99):.3f}")
     print(f"  process CPU (all threads)     ratio on/off per round: "
-          f"{', '.join(f'{r:.3f}' for r in cpu_ratios)} (plant and autopilot logging both in "
-          f"this one process, rerun's threads included)")
+          f"{', '.join(f'{r:.3f}' for r in cpu_ratios)} (rerun's threads included; plant logging "
+          f"{'in this process too' if args.plant_log else 'off: it runs in heli-sitl'})")
     print(f"  recorded {size / 1e6:.2f} MB per round ({size / args.seconds / 1e3:.0f} kB per "
           f"simulated s, before launch's merge compacts it)")
 
