@@ -47,6 +47,16 @@ def build_parser() -> argparse.ArgumentParser:
                          "parameter file, <params>.mission.waypoints)")
     ap.add_argument("--duration", type=float, default=None, metavar="S",
                     help="exit after this many wall-clock seconds")
+    ap.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                    help="MAVLink 2 signing on the GCS links: FILE's first line is the key as "
+                         "64 hex digits, or a passphrase whose SHA-256 is the key (MAVProxy's "
+                         "'signing setup'); default $HELI_SIGNING_KEY (the same text), else "
+                         "no signing. When on, unsigned or wrongly signed commands, parameter "
+                         "sets and mission uploads are refused and counted; we sign all we send")
+    ap.add_argument("--signing-strict", action="store_true",
+                    help="with signing: refuse every unsigned message but RADIO_STATUS/RADIO "
+                         "(ArduPilot's rule); default: read-only requests (HEARTBEAT, parameter "
+                         "and mission reads, TIMESYNC) pass unsigned")
     rerun_log.add_arguments(ap)
     return ap
 
@@ -60,13 +70,26 @@ def main(argv: list[str] | None = None) -> int:
             print(f"heli-autopilot: {res.reason}", file=sys.stderr)
             return 2
     from autopilot.vehicle import Vehicle
+    from sitl.mavudp import ALWAYS_UNSIGNED, READ_ONLY, Signing, load_signing_key
+
+    signing = None
+    try:
+        found = load_signing_key(args.signing_key)
+    except ValueError as e:
+        print(f"heli-autopilot: {e}", file=sys.stderr)
+        return 2
+    if found is not None:
+        allowed = ALWAYS_UNSIGNED if args.signing_strict else ALWAYS_UNSIGNED | READ_ONLY
+        signing = Signing(found[0], accept_unsigned=allowed)
+        print(f"heli-autopilot: MAVLink 2 signing on the GCS links (key from {found[1]}; "
+              f"unsigned allowed: {', '.join(sorted(allowed))})", file=sys.stderr, flush=True)
 
     mission_file = args.mission_file or args.params.with_suffix(".mission.waypoints")
     gcs = tuple(args.gcs or ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540"))
     rerun = rerun_log.open_log(args.rerun, args.rerun_id, args.params, "autopilot")
     try:
         v = Vehicle(store, plant=args.plant, gcs_urls=gcs, lockstep=args.lockstep,
-                    mission_path=mission_file, rerun=rerun)
+                    mission_path=mission_file, rerun=rerun, signing=signing)
     except (OSError, ValueError) as e:
         print(f"heli-autopilot: {e}", file=sys.stderr)
         rerun.close()
@@ -80,9 +103,10 @@ def main(argv: list[str] | None = None) -> int:
     v.run(max_wall_s=args.duration)
     rerun.close()
     print(f"heli-autopilot: stopped after {v.cycles} cycles, {v.overruns} overruns"
-          + (f"; rerun: {rerun.failures} failed calls" if rerun.failures else ""),
+          + (f"; rerun: {rerun.failures} failed calls" if rerun.failures else "")
+          + (f"; {signing.summary()}" if signing is not None else ""),
           file=sys.stderr)
-    return 0
+    return rerun.finish(0)
 
 
 if __name__ == "__main__":

@@ -56,7 +56,7 @@ from autopilot.messages import Measurement, Setpoint
 from autopilot.mission import Mission, MissionItem
 from sitl import model
 from sitl.mavparam import PARAM_CAPABILITIES, ParamProtocol, split_statustext
-from sitl.mavudp import Address, MavUdp
+from sitl.mavudp import Address, MavUdp, Signing
 from sitl.params import ParamStore
 from sitl.plant import body_to_ned, euler_from_quaternion, geodetic_to_ned, ned_to_geodetic
 from sitl.rerun_log import FlightLog
@@ -133,6 +133,7 @@ class Vehicle:
         home: tuple[float, float, float] = HOME_DEFAULT,
         log: Callable[[str], None] | None = None,
         rerun: FlightLog | None = None,
+        signing: Signing | None = None,
     ) -> None:
         self.store = store
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
@@ -155,6 +156,14 @@ class Vehicle:
                 self.gcs.append(GcsLink(MavUdp(None, self.sysid, COMPID), addr, url))
         for g in self.gcs:  # one sequence counter for everything we originate
             g.link.mav = self.mav
+        # MAVLink 2 signing on the GCS links: everything we send is signed, what arrives
+        # unsigned or wrongly signed is dropped unless allowed (sitl.mavudp.Signing); the
+        # refusals are counted (NAMED_VALUE_INT SIGN_REJ at 1 Hz, STATUSTEXT, exit summary)
+        self.signing = signing
+        if signing is not None:
+            signing.attach(self.mav)
+            for g in self.gcs:
+                g.link.signing = signing
         self.params = ParamProtocol(store, self.mav, self.sysid, COMPID)
         from autopilot.mission_protocol import MissionServer
 
@@ -823,6 +832,7 @@ class Vehicle:
         if now >= self._next_hb:
             self._next_hb = now + 1.0
             self.heartbeat()
+            self._signing_report(now)
             self.plant.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_HELICOPTER,
                                                       mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 0),
                             self.plant_addr)
@@ -836,6 +846,15 @@ class Vehicle:
                 now - self.last_send_wall > LOCKSTEP_RESEND_S:
             self._send_controls(self.pending_target_us)  # the reply (or our message) was lost
         self._gcs_failsafe_check(now)
+
+    def _signing_report(self, now: float) -> None:
+        if self.signing is None:
+            return
+        self.to_gcs(self.mav.named_value_int_encode(self.time_boot_ms, b"SIGN_REJ",
+                                                    self.signing.refused_total))
+        text = self.signing.report_text(now)
+        if text is not None:
+            self.statustext(text, mavlink.MAV_SEVERITY_WARNING)
 
     def _gcs_failsafe_check(self, now: float) -> None:
         if not self.store["FS_GCS_ENABLE"] or not self.armed or self.landed:

@@ -349,7 +349,7 @@ class GroundStation:
 
     def __init__(self, url: str = DEFAULT_URL, target_system: int = 1,
                  target_component: int = AUTOPILOT_COMPID, heartbeat: bool = True,
-                 timeout_s: float = 1.0) -> None:
+                 timeout_s: float = 1.0, signing_key: bytes | None = None) -> None:
         self.url = url
         self.timeout_s = timeout_s
         self.target_system = target_system
@@ -363,6 +363,12 @@ class GroundStation:
         self.conn.mav.robust_parsing = True
         self.conn.WIRE_PROTOCOL_VERSION = "2.0"
         self.conn.first_byte = False
+        if signing_key is not None:
+            # MAVLink 2 signing (sitl.mavudp.load_signing_key makes the 32-byte key): all we
+            # send is signed; what arrives unsigned is accepted, as MAVProxy's allow_unsigned
+            # default does (the plant's messages reach us routed, unsigned)
+            self.conn.setup_signing(bytes(signing_key), sign_outgoing=True,
+                                    allow_unsigned_callback=lambda mav, msg_id: True)
         self._send_lock = threading.Lock()
         self._state_lock = threading.Lock()
         self._waiters: list[_Waiter] = []

@@ -51,7 +51,7 @@ def _progress(label: str) -> Callable[[int, int], None]:
 def _station(args: argparse.Namespace) -> Iterator[GroundStation]:
     """A GroundStation on args.connect targeting the vehicle (its HEARTBEAT), or system
     args.sysid without waiting when given (e.g. the plant reached directly)."""
-    gs = GroundStation(args.connect)
+    gs = GroundStation(args.connect, signing_key=_signing_key(args))
     try:
         sysid = getattr(args, "sysid", None)
         if sysid is not None:
@@ -307,7 +307,18 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
 # -- the hook ---------------------------------------------------------------------------------
 
+def _signing_key(args: argparse.Namespace) -> bytes | None:
+    """--signing-key FILE, else $HELI_SIGNING_KEY, else None (ValueError if unusable)."""
+    from sitl.mavudp import load_signing_key
+
+    found = load_signing_key(getattr(args, "signing_key", None))
+    return None if found is None else found[0]
+
+
 def _target_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                   help="sign what we send (MAVLink 2): FILE's first line is 64 hex digits or "
+                        "a passphrase (key = its SHA-256); default $HELI_SIGNING_KEY")
     p.add_argument("--sysid", type=int, default=None, metavar="N",
                    help="talk to system N without waiting for its HEARTBEAT (e.g. the plant "
                    "reached directly with --connect udpout:127.0.0.1:4560)")
@@ -387,3 +398,7 @@ def register(subparsers) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S wall seconds (default: until Ctrl-C)")
     p.set_defaults(func=cmd_record)
+
+    from gcs_tools import relay
+
+    relay.register(subparsers)

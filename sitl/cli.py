@@ -40,6 +40,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "(MAVProxy .parm format; default ./heli-sitl.parm)")
     ap.add_argument("--duration", type=float, default=None, metavar="S",
                     help="exit after this many wall-clock seconds (default: run until stopped)")
+    ap.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                    help="MAVLink 2 signing on the plant link (optional; the autopilot must "
+                         "use the same key): FILE's first line is 64 hex digits or a "
+                         "passphrase (key = its SHA-256). Unsigned or wrongly signed messages "
+                         "but read-only requests are refused and counted; all we send is signed")
     rerun_log.add_arguments(ap)
     return ap
 
@@ -62,6 +67,21 @@ def main(argv: list[str] | None = None) -> int:
         rerun.close()
         return 1
 
+    signing = None
+    if args.signing_key is not None:
+        from sitl.mavudp import Signing, load_signing_key
+
+        try:
+            key, where = load_signing_key(args.signing_key)
+        except ValueError as e:
+            print(f"heli-sitl: {e}", file=sys.stderr)
+            rerun.close()
+            return 2
+        signing = Signing(key)
+        signing.attach(server.mav)
+        server.link.signing = signing
+        print(f"heli-sitl: MAVLink 2 signing on (key from {where})", file=sys.stderr, flush=True)
+
     def _stop(signum, frame):  # noqa: ARG001
         server.stop()
 
@@ -73,9 +93,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"heli-sitl: stopped at t={server.plant.s.t_us * 1e-6:.3f} s; received "
           f"{s.rx_messages} messages, dropped {s.dropped} datagrams ({s.rx_bad} bad, "
           f"{s.rx_truncated} truncated), rejected {server.plant.rejected_commands} commands"
-          + (f"; rerun: {rerun.failures} failed calls" if rerun.failures else ""),
+          + (f"; rerun: {rerun.failures} failed calls" if rerun.failures else "")
+          + (f"; {signing.summary()}" if signing is not None else ""),
           file=sys.stderr)
-    return 0
+    return rerun.finish(0)
 
 
 if __name__ == "__main__":
