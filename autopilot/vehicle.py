@@ -65,6 +65,8 @@ from sitl.server import LOCKSTEP_FLAG, PLANT_COMPID
 COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
 HOME_DEFAULT = (28.0587, -82.4139, 10.0)
 LOCKSTEP_RESEND_S = 0.25
+MAX_PLANT_TIME_US = 2**53  # simulation time beyond this (285 years) is garbage
+MAX_PLANT_JUMP_US = 60_000_000  # a measurement this far past the last one is garbage
 
 # PX4 main modes and AUTO sub-modes
 PX4_POSCTL, PX4_AUTO = 3, 4
@@ -189,6 +191,7 @@ class Vehicle:
         self.pending_target_us: int | None = None
         self.last_send_wall = -math.inf
         self.overruns = 0
+        self.rejected_states = 0  # HIL_STATE_QUATERNION with an impossible time (_on_state)
         self.cycles = 0
         self._stop = False
         self._next_hb = 0.0
@@ -406,9 +409,13 @@ class Vehicle:
             if self.armed or not self.prearm():
                 health |= prearm
             sensors |= prearm
-            drops = sum(g.link.stats.dropped for g in self.gcs) + self.plant.stats.dropped
+            # datagrams dropped on every link (garbage, bad CRC, unknown id, truncated):
+            # errors_comm counts them, drop_rate_comm is their share of all received in c%
+            links = [g.link.stats for g in self.gcs] + [self.plant.stats]
+            drops, rx = sum(k.dropped for k in links), sum(k.rx_datagrams for k in links)
+            rate = min(10000, drops * 10000 // rx) if rx else 0
             self.to_gcs(mav.sys_status_encode(sensors, sensors, health, 0, 0, -1, -1,
-                                              min(10000, drops), 0, 0, 0, 0, 0))
+                                              rate, min(65535, drops), 0, 0, 0, 0))
         elif stream == "EXTENDED_SYS_STATE":
             self.to_gcs(mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED,
                                                       self.landed_state))
@@ -708,6 +715,15 @@ class Vehicle:
         pos = geodetic_to_ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, *self.home)
         vel_body = body_to_ned(*euler).T @ vel_ned
         t_us = int(m.time_usec)
+        if t_us > MAX_PLANT_TIME_US or (self.t_us is not None
+                                        and t_us - self.t_us > MAX_PLANT_JUMP_US):
+            # no plant jumps so far ahead (lockstep steps <= 1 s; real time catches up in
+            # SIM_SENS_HZ steps); predicting over it would overflow the estimator
+            self.rejected_states += 1
+            if self.rejected_states in (1, 10, 100, 1000) or self.rejected_states % 10000 == 0:
+                self.statustext(f"plant state at t={t_us} us refused: too far ahead "
+                                f"({self.rejected_states} so far)", mavlink.MAV_SEVERITY_WARNING)
+            return
         if self.t_us is not None and t_us < self.t_us:
             self.statustext(f"plant time went back ({self.t_us} -> {t_us} us): restarted; "
                             "estimator reset", mavlink.MAV_SEVERITY_WARNING)

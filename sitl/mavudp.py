@@ -89,6 +89,8 @@ class MavUdp:
                 self.stats.rx_refused = self.signing.refused_total
                 if not msgs:
                     continue
+            if not msgs:  # garbage does not steer where a udpin link answers either
+                continue
             self.last_peer = addr
             for msg in msgs:
                 out.append((msg, addr))
@@ -100,12 +102,17 @@ class MavUdp:
         except Exception:  # noqa: BLE001 - a datagram must never take the process down
             msgs = [None]
         good = []
+        bad = not data  # an empty datagram is garbage too
         for m in msgs:
-            if m is None or m.get_type() == "BAD_DATA":
-                self.stats.rx_bad += 1
+            # an unknown message id (pymavlink's MAVLink_unknown) has no CRC extra to check it
+            if m is None or m.get_type() == "BAD_DATA" or isinstance(m, mavlink.MAVLink_unknown):
+                bad = True
             else:
                 good.append(m)
-        if p.buf_len() > 0:
+        # counted per datagram (SIM_DROP, SYS_STATUS say datagrams): bad, else truncated
+        if bad:
+            self.stats.rx_bad += 1
+        elif p.buf_len() > 0:
             self.stats.rx_truncated += 1
         # start the next datagram from a clean parser
         p.buf = bytearray()

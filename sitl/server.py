@@ -280,7 +280,7 @@ class PlantServer:
         result = mavlink.MAV_RESULT_UNSUPPORTED
         if msg.command == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and \
                 msg.get_type() == "COMMAND_LONG":
-            if int(msg.param1) == 1:
+            if msg.param1 == 1:  # exactly 1: NaN, inf or 1.5 are refused, never int()ed
                 self._build_plant()
                 self.statustext("SIM: simulation restarted at t=0", mavlink.MAV_SEVERITY_INFO)
                 result = mavlink.MAV_RESULT_ACCEPTED
