@@ -231,7 +231,8 @@ class PlantServer:
     def handle(self, msg, addr: Address) -> None:
         t = msg.get_type()
         if t == "HIL_ACTUATOR_CONTROLS":
-            self._set_peer(addr)
+            if all(math.isfinite(c) for c in msg.controls[:4]):  # a rejected one steers nothing
+                self._set_peer(addr)
             self._on_actuators(msg)
         elif t == "HEARTBEAT":
             if msg.type != mavlink.MAV_TYPE_GCS:

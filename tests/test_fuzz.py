@@ -270,10 +270,11 @@ def _reboot(param1: float) -> bytes:
 @example([_reboot(1.5)])
 def test_the_plant_survives_any_datagram_and_changes_only_what_it_must(plant, datagrams):
     srv = plant
-    addr = ("127.0.0.1", 9)
-    for data in datagrams:
+    for i, data in enumerate(datagrams):
+        addr = ("127.0.0.1", 9 + i % 2)  # two senders: who the plant answers is state too
         params = dict(srv.store.items())
         t_us, u, armed = srv.plant.s.t_us, srv.plant.u_cmd.copy(), srv.plant.armed
+        peer = srv.peer
         dropped = srv.link.stats.dropped
         srv.sent.clear()
         msgs = srv.link._parse(data)
@@ -300,6 +301,9 @@ def test_the_plant_survives_any_datagram_and_changes_only_what_it_must(plant, da
             assert steps and max(int(m.time_usec) for m in steps) <= t_us + \
                 MAX_LOCKSTEP_STEP_US * len(steps)
         assert np.all(np.isfinite(srv.plant.u_cmd))
+        if srv.peer != peer:  # only a command it obeys or a vehicle's heartbeat
+            assert actuators or any(m.get_type() == "HEARTBEAT" and
+                                    m.type != mavlink.MAV_TYPE_GCS for m in msgs), msgs
         for m in msgs:
             if m.get_type() == "COMMAND_LONG" and _addressed(m, 1, PLANT_COMPID):
                 assert any(r.get_type() == "COMMAND_ACK" and r.command == m.command
@@ -488,3 +492,122 @@ def test_every_command_with_every_special_value_is_acknowledged_and_harmless(veh
                     and m.command == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
                     and m.param1 == 1):
                 assert srv.plant.s.t_us == t_us
+
+
+# -- end to end: garbage over real UDP at both real processes -----------------------------------
+
+
+def _corpus(rng: np.random.Generator) -> tuple[list[bytes], list[bytes]]:
+    """(garbage, bad_values): datagrams with no valid frame in them (each one must be counted
+    as dropped), and well-framed messages with NaN / infinite / out-of-range fields, wrong
+    targets, oversized names (each one must be refused or ignored, never obeyed)."""
+    gcs = mavlink.MAVLink(None, GCS_SYS, GCS_COMP)
+    nan, inf = math.nan, math.inf
+    bad_values = [
+        mavlink.MAVLink_command_long_message(1, 1, 400, 0, nan, 0, 0, 0, 0, 0, 0),  # arm NaN
+        mavlink.MAVLink_command_long_message(1, 1, 400, 0, inf, 21196, 0, 0, 0, 0, 0),
+        mavlink.MAVLink_command_long_message(1, 1, 22, 0, 0, 0, 0, 0, 0, 0, inf),  # takeoff
+        mavlink.MAVLink_command_long_message(1, 1, 176, 0, nan, nan, nan, 0, 0, 0, 0),
+        mavlink.MAVLink_command_long_message(1, 1, 511, 0, 30, nan, 0, 0, 0, 0, 0),
+        mavlink.MAVLink_command_long_message(1, 1, 178, 0, 1, inf, 0, 0, 0, 0, 0),
+        mavlink.MAVLink_command_int_message(1, 1, 0, 224, 0, 0, nan, 0, 0, 0, 2**31 - 1, 0, 0),
+        mavlink.MAVLink_command_long_message(1, PLANT_COMPID, 246, 0, nan, 0, 0, 0, 0, 0, 0),
+        mavlink.MAVLink_command_long_message(1, PLANT_COMPID, 246, 0, inf, 0, 0, 0, 0, 0, 0),
+        # wrong target system / component: would arm, restart or set if obeyed
+        mavlink.MAVLink_command_long_message(2, 1, 400, 0, 1, 21196, 0, 0, 0, 0, 0),
+        mavlink.MAVLink_command_long_message(1, 7, 400, 0, 1, 21196, 0, 0, 0, 0, 0),
+        mavlink.MAVLink_command_long_message(3, PLANT_COMPID, 246, 0, 1, 0, 0, 0, 0, 0, 0),
+        mavlink.MAVLink_param_set_message(2, 1, b"WPNAV_SPEED", 7.5, 9),
+        mavlink.MAVLink_param_set_message(1, 7, b"WPNAV_SPEED", 7.5, 9),
+        mavlink.MAVLink_param_set_message(2, PLANT_COMPID, b"SIM_WIND_SPD", 7.5, 9),
+        # values a parameter cannot hold
+        mavlink.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED", nan, 9),
+        mavlink.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED", inf, 9),
+        mavlink.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED", -3.4e38, 9),
+        mavlink.MAVLink_param_set_message(1, 1, b"CTRL_TYPE", 1.5, 6),
+        mavlink.MAVLink_param_set_message(1, PLANT_COMPID, b"SIM_WIND_SPD", nan, 9),
+        mavlink.MAVLink_param_set_message(1, PLANT_COMPID, b"FLT_DLAT_MODE", 99, 6),
+        # 17+ character names (the wire carries 16: these arrive as 16 unknown ones)
+        mavlink.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED_TOO_LONG_NAME", 1.0, 9),
+        mavlink.MAVLink_param_set_message(1, 0, b"XXXXXXXXXXXXXXXXXXXXXXXXXXXXXXXX", 1.0, 9),
+        mavlink.MAVLink_param_request_read_message(1, 1, b"\xff" * 16, -1),
+        mavlink.MAVLink_param_request_read_message(1, 1, b"", 32767),
+        # mission items out of any upload, with NaN
+        mavlink.MAVLink_mission_item_int_message(1, 1, 1, 3, 16, 0, 1, nan, nan, nan, nan,
+                                                 2**31 - 1, -2**31, nan, 0),
+        mavlink.MAVLink_mission_set_current_message(1, 1, 65535),
+        mavlink.MAVLink_mission_request_int_message(1, 1, 65535, 0),
+        # actuators the plant must refuse (and not take their sender for its peer)
+        mavlink.MAVLink_hil_actuator_controls_message(2**64 - 1, [nan] * 16, 128, 1),
+        mavlink.MAVLink_hil_actuator_controls_message(0, [inf, -inf, 0, 0] + [0] * 12, 128, 1),
+        mavlink.MAVLink_set_mode_message(2, 1, 3),  # wrong system
+    ]
+    frames_ = [m.pack(gcs) for m in bad_values]
+    garbage_ = [rng.bytes(int(n)) for n in rng.integers(1, 280, 40)]
+    garbage_ = [g.replace(b"\xfd", b"\x00").replace(b"\xfe", b"\x00") or b"\x00"
+                for g in garbage_[:20]] + garbage_[20:]  # half without any frame start
+    for f in frames_:
+        cut = bytearray(f)
+        garbage_.append(bytes(cut[:int(rng.integers(1, len(cut)))]))  # truncated
+        i = int(rng.integers(1, len(cut)))
+        cut[i] ^= int(rng.integers(1, 256))
+        garbage_.append(bytes(cut))  # a bad CRC (or a bad header: garbage either way)
+        unknown = bytearray(f)
+        unknown[7:10] = int(rng.integers(60000, 2**24)).to_bytes(3, "little")
+        garbage_.append(bytes(unknown))  # an id nobody defines
+    garbage_ += [bytes([0xFE, 4, 0, GCS_SYS, GCS_COMP, 254]) + rng.bytes(6), b""]
+    return garbage_, frames_
+
+
+def test_garbage_over_udp_at_both_processes_is_counted_and_changes_nothing(stack):
+    s = stack()
+    gcs = s.gcs
+    (ap_addr,) = gcs.conn.clients  # the autopilot's GCS link (its udpout socket)
+    plant_addr = ("127.0.0.1", s.sitl_port)
+    watched = {1: ["WPNAV_SPEED", "CTRL_TYPE", "FS_PLANT_TIMEOUT"],
+               PLANT_COMPID: ["SIM_WIND_SPD", "FLT_DLAT_MODE", "SIM_SEED"]}
+    before = {(c, n): gcs.param_get(n, component=c) for c, ns in watched.items() for n in ns}
+    mission = gcs.mission_download()
+    garbage_, bad = _corpus(np.random.default_rng(20260315))
+    # wrong-target and bad-value messages are well formed: not drops. The rest is.
+    expected = {ap_addr: 0, plant_addr: 0}
+    blaster = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        batch = 24
+        items = [(d, True) for d in garbage_] + [(d, False) for d in bad]
+        order = np.random.default_rng(1).permutation(len(items))
+        for start in range(0, len(items), batch):
+            for k in order[start:start + batch]:
+                data, is_garbage = items[k]
+                for addr in (ap_addr, plant_addr):
+                    blaster.sendto(data, addr)
+                    expected[addr] += is_garbage
+            # a round trip to each process after each batch: the batch has been read (one
+            # socket, in order) and nothing overflowed a receive buffer
+            assert s.autopilot.popen.poll() is None and s.sitl.popen.poll() is None
+            gcs.param_get("WPNAV_SPEED")
+            gcs.param_get("SIM_SEED", component=PLANT_COMPID)
+    finally:
+        blaster.close()
+    # both alive, nothing they hold changed
+    assert s.autopilot.popen.poll() is None and s.sitl.popen.poll() is None
+    after = {(c, n): gcs.param_get(n, component=c) for c, ns in watched.items() for n in ns}
+    assert after == before
+    assert gcs.mission_download() == mission
+    assert not gcs.armed
+    # and they say what they dropped: the plant's SIM_DROP (routed by the autopilot) and the
+    # autopilot's SYS_STATUS errors_comm count exactly the garbage datagrams
+    gcs.wait_message("NAMED_VALUE_INT", lambda m: m.name == "SIM_DROP"
+                     and m.value == expected[plant_addr], timeout_s=10, component=PLANT_COMPID)
+    st_ = gcs.wait_message("SYS_STATUS", lambda m: m.errors_comm == expected[ap_addr],
+                           timeout_s=10, component=1)
+    assert 0 < st_.drop_rate_comm < 10000
+    # and a normal flight still works: up to 3 m, and down again
+    gcs.arm()
+    gcs.takeoff(3.0)
+    gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 2500, timeout_s=60)
+    gcs.land()
+    gcs.wait_message("EXTENDED_SYS_STATE",
+                     lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
+                     timeout_s=120)
+    assert not any("CRASH" in text for _, _, _, text in gcs.statustexts)
