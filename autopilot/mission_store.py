@@ -12,7 +12,9 @@ Pure file format, no protocol. Two layers:
   (a crash leaves the old mission or the new one, never half of one); ``load`` is strict, because
   a file the vehicle wrote itself that does not read back cleanly is damaged: anything mavwp
   refuses, a file not ending in a newline (truncated), seq numbers not 0, 1, 2, ... A damaged
-  file is moved aside to ``<path>.corrupt`` and reported, and the vehicle starts empty.
+  file is moved aside to ``<path>.corrupt`` and reported; the last good copy ``<path>.bak``
+  (written before every save, the same text) is restored and used if it reads back cleanly,
+  else the vehicle starts empty.
 
 Item 0 is home (ArduPilot's convention, see :mod:`autopilot.mission`).
 """
@@ -28,7 +30,7 @@ from pymavlink import mavwp
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mission import MissionItem
-from sitl.params import _atomic_write
+from sitl.params import _atomic_write, backup_path
 
 WPL_HEADER = "QGC WPL 110"
 _HEADERS = ("QGC WPL 100", "QGC WPL 110")  # what mavwp.MAVWPLoader.load reads as text
@@ -134,27 +136,31 @@ class MissionStore:
         except OSError as exc:
             return None, [f"{self.path}: cannot read ({exc.strerror or exc}); starting with an "
                           "empty mission"]
-        try:
-            text = raw.decode("ascii")
-        except UnicodeDecodeError as exc:
-            problems = [f"not ASCII text (byte {exc.start})"]
-        else:
-            problems = _check_layout(text)
-        items: list[MissionItem] | None = None
-        if not problems:
-            try:
-                items = load_waypoints(self.path)
-            except (mavwp.MAVWPError, ValueError, OverflowError, OSError) as exc:
-                problems = [f"unreadable: {exc}"]
-        if not problems:
+        items, problem = _read(self.path, raw)
+        if problem is None:
             return items, []
-        return None, self.set_aside(problems[0])
+        warnings = self.set_aside(problem)
+        # the last good copy (written before every save): restored as the file, if sound
+        bak = backup_path(self.path)
+        try:
+            bak_raw = bak.read_bytes()
+        except OSError:
+            return None, warnings
+        items, problem = _read(bak, bak_raw)
+        if problem is not None:
+            return None, [*warnings, f"{bak}: damaged too ({problem})"]
+        try:
+            _atomic_write(self.path, bak_raw)
+        except OSError as exc:
+            warnings.append(f"{self.path}: cannot restore it ({exc.strerror or exc})")
+        return items, [*warnings, f"{self.path}: the last good copy {bak} is used instead "
+                                  f"({max(0, len(items or []) - 1)} items)"]
 
     def set_aside(self, why: str) -> list[str]:
         """Move the file to ``<path>.corrupt``; the warnings saying so. Never raises."""
         assert self.path is not None
         corrupt = self.path.with_name(self.path.name + CORRUPT_SUFFIX)
-        warnings = [f"{self.path}: {why}; starting with an empty mission"]
+        warnings = [f"{self.path}: {why}; not used"]
         try:
             os.replace(self.path, corrupt)
         except OSError as exc:
@@ -168,7 +174,23 @@ class MissionStore:
         if self.path is None:
             return
         data = waypoints_text(items).encode("ascii")
+        _atomic_write(backup_path(self.path), data)  # the last good copy first (see load)
         _atomic_write(self.path, data)
+
+
+def _read(path: Path, raw: bytes) -> tuple[list[MissionItem] | None, str | None]:
+    """(items, None) if raw (the contents of path) reads back cleanly, else (None, why)."""
+    try:
+        text = raw.decode("ascii")
+    except UnicodeDecodeError as exc:
+        return None, f"not ASCII text (byte {exc.start})"
+    problems = _check_layout(text)
+    if problems:
+        return None, problems[0]
+    try:
+        return load_waypoints(path), None
+    except (mavwp.MAVWPError, ValueError, OverflowError, OSError) as exc:
+        return None, f"unreadable: {exc}"
 
 
 __all__ = [

@@ -909,6 +909,11 @@ class Vehicle:
                  f"{self.rate_hz} Hz, links "
                  + ", ".join(f"{g.name} ({g.link.address[0]}:{g.link.address[1]})"
                              for g in self.gcs) + "; ready")
+        for what, warns in (("parameter file", getattr(self.store, "load_warnings", [])),
+                            ("mission file", getattr(self.missions, "load_warnings", []))):
+            if warns:  # told to the ground station too (the details are on stderr)
+                self.statustext(f"{what} damaged, {len(warns)} problems: {warns[-1]}",
+                                mavlink.MAV_SEVERITY_WARNING)
         while not self._stop and (deadline is None or time.monotonic() < deadline):
             self._housekeeping()
             for out, link in self.missions.tick(self._now_s()):

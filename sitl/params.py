@@ -293,8 +293,12 @@ class ParamStore:
 
     Construction loads ``path``: a missing file gives the defaults; anything it cannot use
     (unparsable lines, unknown names, refused values, undecodable bytes) is reported in
-    ``load_warnings`` and skipped, so that parameter keeps its default. If anything was
-    skipped the file as found is kept as ``<path>.corrupt`` before a save can overwrite it.
+    ``load_warnings`` and skipped. If anything was skipped the file is damaged (truncated,
+    garbage, a bad edit): the parameters it does not give take their value from the last good
+    copy ``<path>.bak`` (written, atomically, before every save of the file: the same text),
+    if that reads back cleanly, else their default; and the file as found is kept as
+    ``<path>.corrupt`` before a save can overwrite it. Every save is atomic (temp file, fsync,
+    rename, fsync of the directory).
 
     Listeners (``subscribe``) are called as ``callback(name, value)`` after each successful
     set / override / load_file entry, after the value is held and saved; an exception from a
@@ -448,10 +452,17 @@ class ParamStore:
             return
         except OSError as exc:
             self.load_warnings.append(f"{path}: cannot read ({exc.strerror or exc}); "
-                                      "using defaults")
+                                      "using the last good copy or the defaults")
+            for name, value in self._last_good(path).items():
+                self._values[name] = value
+                self._saved[name] = value
             return
         entries, warnings = self._parse_bytes(raw, path)
+        if not raw and backup_path(path).exists():  # we never write an empty file: cut short
+            warnings = [f"{path}: empty (truncated?)"]
         self.load_warnings.extend(warnings)
+        if warnings:  # damaged: what it cannot give comes from the last good copy, if any
+            entries = {**self._last_good(path), **entries}
         for name, value in entries.items():
             self._values[name] = value
             self._saved[name] = value
@@ -464,6 +475,26 @@ class ParamStore:
                                           f"({exc.strerror or exc})")
             else:
                 self.load_warnings.append(f"{path}: copy kept as {corrupt}")
+
+    def _last_good(self, path: Path) -> dict[str, Value]:
+        """The entries of ``<path>.bak`` (the copy written before every save) if it reads back
+        cleanly, reported in ``load_warnings``; {} (and why) if not."""
+        bak = backup_path(path)
+        try:
+            raw = bak.read_bytes()
+        except OSError as exc:
+            why = "none" if isinstance(exc, FileNotFoundError) else exc.strerror or str(exc)
+            self.load_warnings.append(f"{path}: no last good copy ({bak}: {why}); the values "
+                                      "it lacks are the defaults")
+            return {}
+        entries, warnings = self._parse_bytes(raw, bak)
+        if warnings:
+            self.load_warnings.append(f"{bak}: damaged too ({warnings[0]}); the values "
+                                      f"{path.name} lacks are the defaults")
+            return {}
+        self.load_warnings.append(f"{path}: the values it lacks are taken from the last good "
+                                  f"copy {bak} ({len(entries)} set there)")
+        return entries
 
     def _parse_file(self, path: Path) -> tuple[dict[str, Value], list[str]]:
         try:
@@ -522,11 +553,19 @@ class ParamStore:
         header = ("# Parameters set by the user; the ones not listed keep their defaults.\n"
                   "# NAME VALUE, one per line (MAVProxy / ArduPilot .parm format)\n")
         ordered = ((d.name, values[d.name]) for d in self.table if d.name in values)
-        self._write_text(path, header + _format_lines(ordered))
+        text = header + _format_lines(ordered)
+        if path == self.path:  # the last good copy first: a damaged file falls back on it
+            self._write_text(backup_path(path), text)
+        self._write_text(path, text)
 
     @staticmethod
     def _write_text(path: Path, text: str) -> None:
         _atomic_write(path, text.encode("utf-8"))
+
+
+def backup_path(path: Path) -> Path:
+    """``<path>.bak``: the last good copy of a file this package writes (params, missions)."""
+    return path.with_name(path.name + ".bak")
 
 
 def _format_lines(items: Iterable[tuple[str, Value]]) -> str:

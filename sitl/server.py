@@ -110,6 +110,7 @@ class PlantServer:
         self._next_hb = 0.0
         self._last_rx = time.monotonic()
         self._reported_drops = 0
+        self._load_reported = False
         self._build_plant()
         store.subscribe(self._on_param)
         if bind[0] not in ("127.0.0.1", "localhost"):
@@ -248,6 +249,11 @@ class PlantServer:
             self.peer = addr
             self.log(f"heli-sitl: peer {addr[0]}:{addr[1]}")
             self.heartbeat()
+            warns = getattr(self.store, "load_warnings", [])
+            if warns and not self._load_reported:  # once, to the first peer (stderr has all)
+                self._load_reported = True
+                self.statustext(f"SIM: parameter file damaged, {len(warns)} problems: "
+                                f"{warns[-1]}", mavlink.MAV_SEVERITY_WARNING)
             self.send_state()
 
     def _on_actuators(self, msg) -> None:

@@ -557,17 +557,23 @@ def test_corrupt_file_is_set_aside(loaded, path, damage):
     assert bad != good
     path.write_bytes(bad)
     again = MissionServer(mavlink2.MAVLink(None, 1, 1), path, HOME)
-    assert again.items == [home_item(*HOME)]
     assert again.load_warnings and any(".corrupt" in w for w in again.load_warnings)
     corrupt = path.with_name(path.name + ".corrupt")
     assert corrupt.read_bytes() == bad
-    assert not path.exists()
+    if b"\t31\t" in bad:  # reads back, but a mission the vehicle refuses: starts empty
+        assert again.items == [home_item(*HOME)]
+        assert not path.exists()
+    else:  # damaged: the last good copy (<path>.bak, written before each save) restored
+        assert same_list(again.items, server.items)
+        assert path.read_bytes() == good
+        assert any(".bak is used" in w for w in again.load_warnings)
     ack, _ = Gcs(again).upload(short_mission())  # and the vehicle works on
     assert ack.type == ACCEPTED and path.exists()
 
 
 def test_file_written_atomically_leaves_no_temp(loaded, path):
-    assert sorted(p.name for p in path.parent.iterdir()) == [path.name]
+    # no temp files; the last good copy beside the file (sitl.params.backup_path)
+    assert sorted(p.name for p in path.parent.iterdir()) == [path.name, path.name + ".bak"]
     assert MissionStore(path).load()[1] == []
 
 

@@ -239,7 +239,8 @@ def test_atomic_write_leaves_no_temp_files(tmp_path):
     for rate in (100, 200, 300):
         store.set("SIM_RATE_HZ", rate)
     store.save_file(tmp_path / "export.parm")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["export.parm", "p.parm"]
+    # no temp files; the last good copy beside the file (sitl.params.backup_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["export.parm", "p.parm", "p.parm.bak"]
 
 
 def test_failed_save_refuses_and_changes_nothing(tmp_path):
