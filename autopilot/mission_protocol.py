@@ -64,7 +64,9 @@ written to the file. Any failure leaves the old mission, in memory and on disk.
 Persistence: ``path`` holds the accepted mission as QGC WPL 110 (:mod:`autopilot.mission_store`),
 rewritten atomically on every accepted upload or clear, loaded at construction. A file that does
 not load (damaged, truncated, or a mission ``Mission.from_items`` refuses with this home) is
-reported in ``load_warnings``, moved to ``<path>.corrupt``, and the vehicle starts empty.
+reported in ``load_warnings`` and moved to ``<path>.corrupt``; a damaged one is replaced by the
+last good copy ``<path>.bak`` if that reads back (:class:`MissionStore`), else the vehicle starts
+empty.
 
 Messages not addressed to us (target_system neither ours nor 0, target_component neither ours
 nor 0 = MAV_COMP_ID_ALL) and messages of other protocols give []. Malformed values (NaN, absurd
