@@ -30,6 +30,7 @@ the stabilizer bar, Zcol and Ncol through the collective) can be identified.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,7 +40,9 @@ from autopilot.estimation import JointEKF
 from autopilot.fault_monitor import FaultMonitor
 from autopilot.messages import ActuatorCommand, FaultReport, Measurement, Setpoint, StateEstimate
 from autopilot.mpc import AdaptiveMPC, MPCResult
+from autopilot.nav_check import NavCheck, NavHealth
 from sitl.model import ESTIMABLE, NU, NX, R50Params
+from sitl.units import FT_TO_M
 
 CONTROLLERS = ("fta-mpc", "mpc", "baseline", "oracle")
 
@@ -58,6 +61,10 @@ PROBE_SINES = (
 # little information about it (hover, vertical flight). Measured on fault-case-1: q = 0.03 wanders
 # out of 10 % of the truth at low speed; 0.003 converges in 10.8 s; 0.0005 in 9.7 s.
 CORE_THETA_NOISE = {"Xu": 0.0005}
+
+# When the sensors are found inconsistent (autopilot.nav_check, a 1 s window), the parameters go
+# back to their belief this long before: what they learnt from the faulty readings is undone.
+NAV_ROLLBACK_S = 1.5
 
 # Smallest parameter change worth a new prediction model (model units): ~2 % of the nominal
 # value, or 0.02 1/s for Xu, whose nominal value is close to zero.
@@ -100,6 +107,9 @@ class CoreConfig:
     # that size for a few cycles, and those are exactly the ones the filter must fuse.
     gate_nis: float | None = None
     gate_max_rejects: int = 10
+    # Sensor faults (autopilot.nav_check): while the navigation channels disagree with each
+    # other kinematically, the parameters are held (a sensor bias is not a changed derivative)
+    nav_check: bool = True
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -123,6 +133,7 @@ class CycleOutput:
     fault_events: tuple[FaultReport, ...]
     controller: str  # the controller that produced the command this cycle
     probing: bool
+    nav: NavHealth | None = None  # the sensors' kinematic consistency (None: check off)
 
 
 @dataclass
@@ -155,6 +166,7 @@ class FlightCore:
         self.baseline = BaselineController(nominal, dt=cfg.dt)
         self.monitor = FaultMonitor({n: getattr(nominal, n) for n in names},
                                     k_sigma=cfg.fault_k_sigma, hold_s=cfg.fault_hold_s)
+        self.nav = NavCheck() if cfg.nav_check else None
         self.stats = CoreStats()
         self.u_prev = np.zeros(NU)
         self.t_prev: float | None = None
@@ -163,6 +175,9 @@ class FlightCore:
         self.oracle: R50Params | None = None
         self.handed_over = False
         self.first_fault_s: float | None = None
+        self.faults_raised: list[str] = []  # parameters the monitor raised, in order
+        self.first_sensor_fault_s: float | None = None  # the sensors first disagreed
+        self._theta_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._probe_until = -math.inf
         self._rejected_run = 0
         self._last_used = cfg.controller
@@ -203,6 +218,18 @@ class FlightCore:
         cfg = self.config
         dt = cfg.dt if self.t_prev is None else max(1e-6, meas.t_s - self.t_prev)
         self.t_prev = meas.t_s
+        nav = None
+        if self.nav is not None:
+            if landed:  # resting: the ground's contact moves the attitude without the rates
+                self.nav.reset()
+            nav = self.nav.update(meas.t_s, meas.vel_body_fps * FT_TO_M, meas.rates_radps,
+                                  meas.euler_rad, meas.pos_ned_m)
+            if nav.inconsistent and nav.changed:
+                self._roll_back_theta(meas.t_s - NAV_ROLLBACK_S)
+            freeze_theta = freeze_theta or nav.inconsistent
+            if nav.inconsistent and self.first_sensor_fault_s is None:
+                self.first_sensor_fault_s = meas.t_s
+        finite = bool(np.all(np.isfinite(meas.y)))  # a non-finite sample is not fused
         if landed:
             est = self._hold_on_ground(meas.t_s)
             events: tuple[FaultReport, ...] = ()
@@ -213,7 +240,8 @@ class FlightCore:
             force = cfg.gate_nis is None or self._rejected_run >= cfg.gate_max_rejects
             if freeze_theta:
                 theta, P_tt = self.ekf.core.x[NX:].copy(), self.ekf.core.P[NX:, NX:].copy()
-            est = self.ekf.step(self.u_prev, dt, meas, gate=None if force else cfg.gate_nis)
+            est = self.ekf.step(self.u_prev, dt, meas if finite else None,
+                                gate=None if force else cfg.gate_nis)
             if freeze_theta:
                 core = self.ekf.core
                 core.x[NX:] = theta
@@ -230,11 +258,19 @@ class FlightCore:
                 if force and self._rejected_run and cfg.inflate_on_fault > 1.0:
                     self.ekf.inflate_theta(cfg.theta_names, cfg.inflate_on_fault)
                 self._rejected_run = 0
-            events = tuple(self.monitor.update(est))
+            if nav is not None and nav.inconsistent:
+                events = ()  # the parameters are held: nothing to judge
+            else:
+                events = tuple(self.monitor.update(est))
+            self._theta_hist.append((meas.t_s, self.ekf.core.x[NX:].copy(),
+                                     self.ekf.core.P[NX:, NX:].copy()))
+            while self._theta_hist and self._theta_hist[0][0] < meas.t_s - 2 * NAV_ROLLBACK_S:
+                self._theta_hist.popleft()
         for ev in events:
             if ev.active:
                 if self.first_fault_s is None:
                     self.first_fault_s = ev.t_s
+                self.faults_raised.append(ev.param)
                 if cfg.inflate_on_fault > 1.0 and cfg.controller != "oracle":
                     self.ekf.inflate_theta([ev.param], cfg.inflate_on_fault)
                 self._probe_until = max(self._probe_until, ev.t_s + cfg.probe_hold_s)
@@ -273,7 +309,22 @@ class FlightCore:
         self.u_prev = u
         self.stats.cycles += 1
         cmd = ActuatorCommand(meas.t_s, u, source=used)
-        return CycleOutput(meas.t_s, cmd, est, setpoint, res, events, used, probing)
+        return CycleOutput(meas.t_s, cmd, est, setpoint, res, events, used, probing, nav)
+
+    def _roll_back_theta(self, t_s: float) -> None:
+        """The sensors were found to disagree: what the parameters learnt from the contaminated
+        measurements before the check fired is undone (back to their belief at t_s)."""
+        past = [h for h in self._theta_hist if h[0] <= t_s]
+        if not past:
+            return
+        _, theta, P_tt = past[-1]
+        core = self.ekf.core
+        core.x[NX:] = theta
+        P = core.P.copy()
+        P[NX:, :] = 0.0
+        P[:, NX:] = 0.0
+        P[NX:, NX:] = P_tt
+        core.P = P
 
     def _update_model(self, est: StateEstimate) -> None:
         cfg = self.config

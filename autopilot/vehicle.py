@@ -54,6 +54,7 @@ from autopilot.fault_monitor import NisMonitor
 from autopilot.guidance import Guidance, GuidanceConfig
 from autopilot.messages import Measurement, Setpoint
 from autopilot.mission import Mission, MissionItem
+from autopilot.nav_check import SUSPECTS
 from sitl import model
 from sitl.mavparam import PARAM_CAPABILITIES, ParamProtocol, split_statustext
 from sitl.mavudp import Address, MavUdp, Signing
@@ -169,7 +170,9 @@ class Vehicle:
         self.params = ParamProtocol(store, self.mav, self.sysid, COMPID)
         from autopilot.mission_protocol import MissionServer
 
-        self.missions = MissionServer(self.mav, mission_path, home)
+        # a missing upload item re-requested every 0.5 s, the upload given up after 8 s
+        # without one (ArduPilot: 1 s and 8 s; PX4: 0.25 s and 5 s): survives 20 % loss
+        self.missions = MissionServer(self.mav, mission_path, home, timeout_s=0.5, retries=16)
         self.missions.on_change = self._on_mission_change
         self.missions.on_set_current = self._on_set_current
         for w in getattr(self.missions, "load_warnings", []):
@@ -199,6 +202,7 @@ class Vehicle:
         self._landed_for = 0.0
         self._gcs_failsafe = False
         self._ekf_bad_since: float | None = None
+        self._nav = None  # the last NavHealth (sensor consistency)
         self._status = None
         self._last_est = None
         self._intervals: dict[str, int] = {}  # SET_MESSAGE_INTERVAL overrides, us (-1 = off)
@@ -401,7 +405,8 @@ class Vehicle:
             health = sensors
             if self.plant_lost:
                 health = 0
-            elif self._ekf_bad_since is not None:
+            elif self._ekf_bad_since is not None or (self._nav is not None
+                                                     and self._nav.inconsistent):
                 health &= ~mavlink.MAV_SYS_STATUS_AHRS
             # ArduPilot's pre-arm bit: present and enabled always, healthy when arming would be
             # allowed now (MAVSDK's health.is_armable and QGC's "ready to arm" read it)
@@ -440,6 +445,10 @@ class Vehicle:
                 self.to_gcs(mav.named_value_float_encode(ms, f"{key}_SD".encode(), float(sd)))
             nis = est.nis if math.isfinite(est.nis) else -1.0
             self.to_gcs(mav.named_value_float_encode(ms, b"EKF_NIS", float(nis)))
+            nav = self._nav
+            if nav is not None:
+                mean = nav.mean_nis if math.isfinite(nav.mean_nis) else -1.0
+                self.to_gcs(mav.named_value_float_encode(ms, b"NAV_NIS", float(mean)))
 
     def _send_mission_current(self) -> None:
         total = max(0, len(self.missions.items) - 1)
@@ -776,6 +785,15 @@ class Vehicle:
                                 f" sigma {ev.sigma:.2g})", mavlink.MAV_SEVERITY_CRITICAL)
             else:
                 self.statustext(f"fault {ev.param} cleared", mavlink.MAV_SEVERITY_NOTICE)
+        nav = out.nav
+        self._nav = nav
+        if nav is not None and nav.changed:
+            if nav.inconsistent:
+                self.statustext(f"EKF: sensors disagree ({SUSPECTS.get(nav.worst, nav.worst)}"
+                                f", mean NIS {nav.mean_nis:.0f}): sensor fault, parameters held",
+                                mavlink.MAV_SEVERITY_CRITICAL)
+            else:
+                self.statustext("EKF: sensors consistent again", mavlink.MAV_SEVERITY_NOTICE)
         if self.core.handed_over and not self._handover_reported:
             self._handover_reported = True
             self.statustext("MPC failing: baseline controller took over",

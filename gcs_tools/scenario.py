@@ -50,7 +50,7 @@ from autopilot.mission import Mission, path_error_m
 from gcs_tools import mission_files
 from gcs_tools.procs import launch, resolve_rerun
 from sitl import model
-from sitl.faults import FaultSchedule, ModelFault
+from sitl.faults import SENSOR_CHANNELS, FaultSchedule, ModelFault, SensorFault, SensorMode
 from sitl.model import S
 from sitl.plant import (
     InitialCondition,
@@ -127,10 +127,19 @@ def _initial(scn: Scenario) -> InitialCondition:
 def _schedule(scn: Scenario) -> FaultSchedule:
     sched = FaultSchedule()
     for f in scn.faults:
+        if "sensor" in f:  # {"sensor": "U", "mode": "bias"|"drift"|"freeze", "value", "at_s"}
+            sched.set_sensor_fault(SensorFault(
+                SENSOR_CHANNELS.index(f["sensor"].upper()), SensorMode[f["mode"].upper()],
+                float(f.get("value", 0.0)), int(round(f["at_s"] * 1e6))))
+            continue
         sched.set_model_fault(ModelFault(f["param"], float(f["value"]),
                                          int(round(f["at_s"] * 1e6)),
                                          int(round(f.get("ramp_s", 0.0) * 1e6))))
     return sched
+
+
+def _sensor_fault_t(scn: Scenario) -> float | None:
+    return min((f["at_s"] for f in scn.faults if "sensor" in f), default=None)
 
 
 def build_mission(scn: Scenario) -> Mission | None:
@@ -180,7 +189,7 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
         if not ok:
             raise ValueError(f"scenario {scn.name}: mission does not start: {why}")
     dt_us = int(round(1e6 / scn.rate_hz))
-    fault_t = min((f["at_s"] for f in scn.faults), default=None)
+    fault_t = min((f["at_s"] for f in scn.faults if "sensor" not in f), default=None)
     oracle_set = False
     trace = _Trace()
     completed = False
@@ -270,6 +279,9 @@ def _metrics(scn, ctrl, core: FlightCore, truth, trace: _Trace, completed, fault
         "final_output_error": float(np.linalg.norm(y)),
         "fault_detected_s": (None if core.first_fault_s is None or fault_t is None
                              else core.first_fault_s - fault_t),
+        "faults_reported": list(dict.fromkeys(core.faults_raised)),
+        "sensor_fault_detected_s": _since(core.first_sensor_fault_s, _sensor_fault_t(scn)),
+        "sensor_fault_first_s": core.first_sensor_fault_s,
         "params": params,
         "model_updates": core.stats.model_updates,
         "mpc_fallbacks": core.stats.mpc_fallbacks,
@@ -279,6 +291,12 @@ def _metrics(scn, ctrl, core: FlightCore, truth, trace: _Trace, completed, fault
     m["failures"] = check(scn, m)
     m["passed"] = not m["failures"]
     return m
+
+
+def _since(t: float | None, onset: float | None) -> float | None:
+    """Detection delay: t - onset; None if nothing was detected or nothing was injected;
+    negative: a detection before the fault (a false alarm)."""
+    return None if t is None or onset is None else t - onset
 
 
 def check(scn: Scenario, m: dict) -> list[str]:
@@ -295,6 +313,16 @@ def check(scn: Scenario, m: dict) -> list[str]:
     if "final_output_error_max" in c and m["final_output_error"] > c["final_output_error_max"]:
         out.append(f"final_output_error={m['final_output_error']:.3f} > "
                    f"{c['final_output_error_max']}")
+    if _sensor_fault_t(scn) is None and m.get("sensor_fault_first_s") is not None:
+        out.append(f"sensors flagged inconsistent at {m['sensor_fault_first_s']:.2f} s with no "
+                   "sensor fault injected (a false alarm)")
+    if "sensor_detected_s_max" in c:
+        d = m.get("sensor_fault_detected_s")
+        if d is None or not 0.0 <= d <= c["sensor_detected_s_max"]:
+            out.append(f"sensor_fault_detected_s={d} (wanted 0 .. {c['sensor_detected_s_max']})")
+    if "faults_reported" in c and sorted(m.get("faults_reported", [])) != \
+            sorted(c["faults_reported"]):
+        out.append(f"faults_reported={m.get('faults_reported')} (wanted {c['faults_reported']})")
     for name, lim in c.get("converged_s_max", {}).items():
         conv = m["params"].get(name, {}).get("converged_s")
         if conv is None or conv > lim:
@@ -371,6 +399,12 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
                 raise RuntimeError(f"scenario {scn.name}: arming refused ({res})")
         t0 = gs.vehicle_time_s() or 0.0
         for f in scn.faults:
+            if "sensor" in f:
+                mode = f["mode"].lower()
+                gs.fault(f"s{f['sensor'].lower()}",
+                         mode if mode == "freeze" else f"{mode}:{f.get('value', 0.0)}",
+                         at_s=t0 + f["at_s"])
+                continue
             gs.fault(_FAULT_NAMES[f["param"]], f["value"], at_s=t0 + f["at_s"],
                      ramp_s=f.get("ramp_s", 0.0))
         m = _collect(w, gs, scn, items, t0, progress)
@@ -420,7 +454,7 @@ def _collect(w, gs, scn: Scenario, items, t0: float, progress) -> dict:
 
 def _mavlink_metrics(scn, ctrl, c, mission, nominal, names) -> dict[str, Any]:
     t0 = c["t0"]
-    fault_t = min((f["at_s"] for f in scn.faults), default=None)
+    fault_t = min((f["at_s"] for f in scn.faults if "sensor" not in f), default=None)
     sched = _schedule(scn)
     final_truth = sched.true_params(nominal, int(1e12))
     pe = []
@@ -445,6 +479,10 @@ def _mavlink_metrics(scn, ctrl, c, mission, nominal, names) -> dict[str, Any]:
             fin, conv = float("nan"), None
         params[n] = {"truth": tv, "final": fin, "abs_err": abs(fin - tv), "converged_s": conv}
     detected = [vt for vt, comp, text in c["texts"] if comp == 1 and text.startswith("FAULT")]
+    raised = [text[6:].split(":")[0] for _, comp, text in c["texts"]
+              if comp == 1 and text.startswith("FAULT ")]
+    sensor = [vt for vt, comp, text in c["texts"]
+              if comp == 1 and text.startswith("EKF: sensors disagree")]
     pe_a = np.array(pe)
     crash = [text for _, _, text in c["texts"] if "CRASH" in text]
     m = {
@@ -457,6 +495,10 @@ def _mavlink_metrics(scn, ctrl, c, mission, nominal, names) -> dict[str, Any]:
         "final_output_error": float(np.linalg.norm(y)),
         "fault_detected_s": (detected[0] - t0 - fault_t if detected and fault_t is not None
                              else None),
+        "faults_reported": list(dict.fromkeys(raised)),
+        "sensor_fault_detected_s": _since(sensor[0] - t0 if sensor else None,
+                                          _sensor_fault_t(scn)),
+        "sensor_fault_first_s": sensor[0] - t0 if sensor else None,
         "params": params,
     }
     m["failures"] = check(scn, m)

@@ -11,7 +11,11 @@ from gcs_tools import scenario
 
 
 def run(name: str, controller: str | None = None) -> dict:
-    return scenario.run_inproc(scenario.load(name), controller=controller)
+    scn = scenario.load(name)
+    m = scenario.run_inproc(scn, controller=controller)
+    if not any("sensor" in f for f in scn.faults):  # the sensor check never cries wolf
+        assert m["sensor_fault_first_s"] is None, m["sensor_fault_first_s"]
+    return m
 
 
 def test_nominal_double_circle_is_flown_close_to_the_path():
