@@ -114,3 +114,15 @@ def test_a_frozen_position_reading_is_flagged():
     m = scenario.run_inproc(scenario.load("sensor-freeze-n"))
     assert m["passed"], m["failures"]
     assert 0.0 <= m["sensor_fault_detected_s"] <= 2.0
+
+
+@pytest.mark.timeout(300)
+def test_a_velocity_bias_injected_over_mavlink_is_reported_as_a_sensor_fault():
+    """The same through heli-sitl and heli-autopilot: the bias set by PARAM_SET (FLT_SU_*)
+    through the routing; the vehicle says so by STATUSTEXT and reports no parameter fault."""
+    scn = dataclasses.replace(scenario.load("sensor-bias-u"), duration_s=50.0)
+    m = scenario.run_mavlink(scn)
+    assert not m["crashed"], m["crash_reason"]
+    assert m["sensor_fault_detected_s"] is not None
+    assert 0.0 <= m["sensor_fault_detected_s"] <= 2.0, m["sensor_fault_detected_s"]
+    assert m["faults_reported"] == [], m["faults_reported"]
