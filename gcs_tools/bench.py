@@ -20,9 +20,10 @@ Sections (keys of the JSON):
   median bare solve: how much the project adds around the solver. At MPC_HP 25 (the default),
   20 and 40.
 - ``realtime``: overruns per thousand cycles of heli-autopilot in real-time mode (the plant
-  against the wall clock at 1x) at 50 and 100 Hz, from the autopilot's exit summary ("stopped
-  after N cycles, M overruns": its whole run, startup and landing included). The full run flies
-  the whole mission (about 100 wall s each); ``--quick`` a short segment after MISSION_START.
+  against the wall clock at 1x, streaming at SIM_SENS_HZ = twice the control rate) at 50 and
+  100 Hz, from the autopilot's exit summary ("stopped after N cycles, M overruns": its whole
+  run, startup and landing included). The full run flies the whole mission (about 100 wall s
+  each); ``--quick`` a short segment after MISSION_START.
 - ``scenarios``: in-process speed (simulated s per wall s) of fault cases 1-4
   (``scenario.run_inproc``); ``--quick`` flies the first seconds of each.
 - ``campaign``: a reduced margin search of the report (``report.flights.bisect_margins``) on 1
@@ -64,6 +65,8 @@ CTRL_HZ = 50
 CAPTURE_EVERY = 10
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_HISTORY = REPO / "tests" / "bench" / "history.jsonl"
+MISSION_TIMEOUT_S = 400.0  # simulated s; the double circle at 2 m/s takes about 100
+RT_TIMEOUT_S = 250.0  # real time: given up after this (wall = simulated s at 1x)
 _SUMMARY_RE = re.compile(r"stopped after (\d+) cycles, (\d+) overruns")
 
 
@@ -129,35 +132,47 @@ def pingpong_rate(n: int) -> float:
 
 
 def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_HZ,
-                      segment_s: float | None = None, speed_mps: float = 2.0) -> dict[str, Any]:
+                      segment_s: float | None = None, speed_mps: float = 2.0,
+                      sitl_params: dict[str, float] | None = None,
+                      timeout_s: float = MISSION_TIMEOUT_S) -> dict[str, Any]:
     """Fly the double circle with heli-sitl + heli-autopilot (gcs_tools.procs.launch).
 
-    segment_s None: the whole mission, MISSION_START to the landing; else that many simulated
-    seconds after MISSION_START. Returns simulated and wall seconds of that span and the
-    autopilot's cycles and overruns from its exit summary (its whole run).
+    segment_s None: the whole mission, MISSION_START to the landing (given up after timeout_s
+    simulated seconds: ``completed`` False); else that many simulated seconds after
+    MISSION_START. Returns simulated and wall seconds of that span and the autopilot's cycles
+    and overruns from its exit summary (its whole run).
     """
+    from gcs_tools.gcs import LinkTimeout, MissionError
     from gcs_tools.procs import launch
 
     workdir.mkdir(parents=True, exist_ok=True)
     if rate_hz != CTRL_HZ:
         (workdir / "heli-autopilot.parm").write_text(f"CTRL_RATE_HZ {rate_hz}\n")
+    if sitl_params:
+        (workdir / "heli-sitl.parm").write_text(
+            "".join(f"{k} {v}\n" for k, v in sitl_params.items()))
     items = mission_files.double_circle(*mission_files.DEFAULT_HOME, speed_mps=speed_mps)
+    error = None
     with launch(workdir, lockstep=lockstep) as gs:
         ap = gs.processes["autopilot"]
         gs.mission_upload(items)
         gs.arm()
         sim0, wall0 = gs.vehicle_time_s() or 0.0, time.perf_counter()
         gs.mission_start()
-        if segment_s is None:
-            gs.wait_mission_complete(timeout_s=3000, last_seq=len(items) - 1)
-        else:
-            end_ms = (sim0 + segment_s) * 1e3
-            gs.wait_message("ATTITUDE", lambda m: m.time_boot_ms >= end_ms,
-                            timeout_s=30 + 5 * segment_s, component=1)
+        try:
+            if segment_s is None:
+                gs.wait_mission_complete(timeout_s=timeout_s, last_seq=len(items) - 1)
+            else:
+                end_ms = (sim0 + segment_s) * 1e3
+                gs.wait_message("ATTITUDE", lambda m: m.time_boot_ms >= end_ms,
+                                timeout_s=30 + 5 * segment_s, component=1)
+        except (LinkTimeout, MissionError) as e:
+            error = str(e)
         sim1, wall1 = gs.vehicle_time_s() or 0.0, time.perf_counter()
         crashed = any("CRASH" in t for _, _, _, t in gs.statustexts)
     out: dict[str, Any] = {"sim_s": sim1 - sim0, "wall_s": wall1 - wall0,
-                           "whole_mission": segment_s is None, "crashed": crashed}
+                           "whole_mission": segment_s is None, "crashed": crashed,
+                           "completed": error is None and not crashed, "error": error}
     summary = [m for m in map(_SUMMARY_RE.search, ap.lines) if m]
     if summary:
         out["cycles"], out["overruns"] = int(summary[-1].group(1)), int(summary[-1].group(2))
@@ -174,6 +189,7 @@ def bench_lockstep(p: dict, work: Path, log: Callable[[str], None]) -> dict[str,
     rtf = fl["sim_s"] / fl["wall_s"]
     return {"flight_sim_s": fl["sim_s"], "flight_wall_s": fl["wall_s"],
             "whole_mission": fl["whole_mission"], "crashed": fl["crashed"],
+            "completed": fl["completed"], "error": fl["error"],
             "flight_rtf": rtf, "flight_exchanges_per_s": rtf * CTRL_HZ,
             "floor_exchanges_per_s": floor, "floor_exchanges_per_s_before": before,
             "floor_exchanges_per_s_after": after, "floor_rtf": floor / CTRL_HZ,
@@ -376,12 +392,15 @@ def bench_realtime(p: dict, work: Path, log) -> dict[str, Any]:
         log(f"real time: {hz} Hz" + ("" if p["realtime_segment_s"] is None else
                                       f", {p['realtime_segment_s']:g} s segment"))
         fl = fly_double_circle(work / f"rt{hz}", lockstep=False, rate_hz=hz,
-                               segment_s=p["realtime_segment_s"])
+                               segment_s=p["realtime_segment_s"],
+                               sitl_params={"SIM_SENS_HZ": 2 * hz}, timeout_s=RT_TIMEOUT_S)
         cycles, overruns = fl.get("cycles", 0), fl.get("overruns", 0)
         out[f"hz{hz}"] = {"cycles": cycles, "overruns": overruns,
                           "overruns_per_1000": 1000.0 * overruns / max(cycles, 1),
                           "mission_sim_s": fl["sim_s"], "mission_wall_s": fl["wall_s"],
-                          "crashed": fl["crashed"], "summary_read": "cycles" in fl}
+                          "crashed": fl["crashed"], "completed": fl["completed"],
+                          "error": fl["error"], "sim_sens_hz": 2 * hz,
+                          "summary_read": "cycles" in fl}
     return out
 
 
@@ -570,7 +589,8 @@ def table(entry: dict[str, Any]) -> str:
         for hz in (50, 100):
             x = s[f"hz{hz}"]
             lines.append(f"  {hz:3d} Hz  {x['overruns_per_1000']:7.2f}  ({x['overruns']} of "
-                         f"{x['cycles']} cycles{', CRASHED' if x['crashed'] else ''})")
+                         f"{x['cycles']} cycles{', CRASHED' if x['crashed'] else ''}"
+                         f"{'' if x['completed'] else ', mission NOT completed'})")
     if "scenarios" in r:
         s = r["scenarios"]
         span = "whole scenarios" if s["whole_scenario"] else "first seconds (--quick)"
