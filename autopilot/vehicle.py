@@ -66,6 +66,10 @@ from sitl.server import LOCKSTEP_FLAG, PLANT_COMPID
 COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
 HOME_DEFAULT = (28.0587, -82.4139, 10.0)
 LOCKSTEP_RESEND_S = 0.25
+# A plant already this far into its simulation and this high when the autopilot starts is a
+# restart in the air (a fresh plant with an airborne initial condition starts at t = 0)
+IN_AIR_RESTART_MIN_US = 1_000_000
+IN_AIR_RESTART_ALT_M = 1.0
 MAX_PLANT_TIME_US = 2**53  # simulation time beyond this (285 years) is garbage
 MAX_PLANT_JUMP_US = 60_000_000  # a measurement this far past the last one is garbage
 
@@ -539,6 +543,22 @@ class Vehicle:
             self.statustext(f"takeoff to {alt_m:g} m", mavlink.MAV_SEVERITY_INFO)
         return ok, why
 
+    def _in_air_restart(self) -> None:
+        """This process started while the plant was already flying (the autopilot crashed or
+        was restarted in the air): disarming would drop the helicopter, so the vehicle arms
+        itself at once and holds its position (AUTO.LOITER) with a fresh estimator; the
+        ground station decides what next (MISSION_START resumes the persisted mission, RTL,
+        LAND), and without one the GCS failsafe brings it home."""
+        self.landed = False
+        self._landed_for = 0.0
+        self.armed = True
+        self.core.handed_over = False
+        self.guidance.hold(self.meas.pos_ned_m if self.meas else None)
+        self.mode = "AUTO.LOITER"
+        alt = -self.meas.pos_ned_m[2] if self.meas else float("nan")
+        self.statustext(f"in-air restart at {alt:.1f} m: armed, holding position",
+                        mavlink.MAV_SEVERITY_CRITICAL)
+
     def prearm(self) -> str:
         """'' when arming is allowed, else the reason (ArduPilot-style 'PreArm: ...')."""
         if self.meas is None or self.plant_lost:
@@ -743,10 +763,13 @@ class Vehicle:
             self._next_cycle_us = None
         elif self.t_us is not None and t_us == self.t_us and self.meas is not None:
             return  # a duplicate (our retry crossed its answer)
+        first = self.t_us is None
         self.t_us = t_us
         self.vel_ned = vel_ned
         self.meas = Measurement.from_si(t_us * 1e-6, vel_body, [m.rollspeed, m.pitchspeed,
                                                                m.yawspeed], euler, pos)
+        if first and t_us >= IN_AIR_RESTART_MIN_US and -pos[2] > IN_AIR_RESTART_ALT_M:
+            self._in_air_restart()
         if run_cycle:
             self._cycle()
 

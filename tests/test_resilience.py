@@ -1,0 +1,77 @@
+"""What goes wrong in flight, through the three real processes (lockstep, loopback): the
+autopilot killed and restarted in the air, a storm of solver failures."""
+
+from __future__ import annotations
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from gcs_tools import mission_files
+
+HOME = (28.0587, -82.4139, 10.0)
+
+
+def texts(s) -> list[str]:
+    return [text for _, _, _, text in s.gcs.statustexts]
+
+
+def on_ground(s, timeout_s=120.0):
+    s.gcs.wait_message("EXTENDED_SYS_STATE",
+                       lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
+                       timeout_s=timeout_s, component=1)
+
+
+@pytest.mark.timeout(300)
+def test_autopilot_killed_in_the_air_restarts_armed_holding_and_resumes_the_mission(stack):
+    """Killed mid-mission (SIGKILL: no goodbye), the plant waits (lockstep: no commands, no
+    time); a new autopilot process finds it flying: arms itself, holds position, keeps the
+    persisted mission; MISSION_START resumes it to the end."""
+    s = stack()
+    items = mission_files.double_circle(*HOME, speed_mps=2.0)
+    s.gcs.mission_upload(items)
+    s.gcs.arm()
+    s.gcs.mission_start()
+    s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 9000, timeout_s=120,
+                       component=1)
+    s.autopilot.popen.kill()
+    s.autopilot.popen.wait()
+    s.start_autopilot()  # returns once the new process is up and healthy
+    hb = s.gcs.wait_message("HEARTBEAT", lambda m: m.base_mode & 128, timeout_s=10, component=1)
+    assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    assert any("in-air restart" in t for t in texts(s)), texts(s)  # said at its first state
+    t0 = s.gcs.vehicle_time_s()
+    # holding: still flying 10 simulated seconds later, at about the same height
+    pos = s.gcs.wait_message("GLOBAL_POSITION_INT",
+                             lambda m: s.gcs.vehicle_time_s() > t0 + 10.0, timeout_s=60,
+                             component=1)
+    assert pos.relative_alt > 7000, pos
+    back = s.gcs.mission_download()  # the mission survived in the persisted file
+    assert [(i.command, i.x, i.y) for i in back[1:]] == [(i.command, i.x, i.y)
+                                                        for i in items[1:]]
+    s.gcs.mission_start()
+    s.gcs.wait_mission_complete(timeout_s=300, last_seq=len(items) - 1)
+    on_ground(s)
+    assert not any("CRASH" in t for t in texts(s)), texts(s)
+
+
+@pytest.mark.timeout(300)
+def test_a_solver_failure_storm_hands_over_to_the_baseline_and_the_flight_goes_on(stack):
+    """Every OSQP solve stopped by a 1 us time limit: the MPC falls back on its shifted plan,
+    then hands over to the baseline (announced); the helicopter keeps hovering and lands."""
+    s = stack()
+    s.gcs.arm()
+    s.gcs.takeoff(8.0)
+    s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 7500, timeout_s=60,
+                       component=1)
+    s.gcs.set_mode("AUTO.LOITER")
+    assert s.gcs.param_set("MPC_TLIM_MS", 0.001) == pytest.approx(0.001)
+    s.gcs.wait_message("STATUSTEXT", lambda m: "baseline controller took over" in m.text,
+                       timeout_s=30)
+    t0 = s.gcs.vehicle_time_s()
+    pos = s.gcs.wait_message("GLOBAL_POSITION_INT",
+                             lambda m: s.gcs.vehicle_time_s() > t0 + 15.0, timeout_s=60,
+                             component=1)
+    assert 6000 < pos.relative_alt < 10000, pos  # mm: holding about 8 m
+    s.gcs.land()
+    on_ground(s)
+    assert not any("CRASH" in t for t in texts(s)), texts(s)
