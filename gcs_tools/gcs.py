@@ -38,7 +38,7 @@ import queue
 import struct
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,9 +61,16 @@ DEFAULT_URL = "udpin:0.0.0.0:14550"
 HEARTBEAT_PERIOD_S = 1.0
 FORCE_DISARM_MAGIC = 21196
 
-# Mission protocol timing (the spec's defaults: 1500 ms per step, a few retries).
-MISSION_TIMEOUT_S = 1.5
-MISSION_RETRIES = 5
+# Mission protocol timing. The spec (and QGC) wait 1500 ms per step and retry 5 times: at 20 %
+# loss each way a step then fails once in 450, a 52-item mission one time in 9. Like the
+# implementations that survive lossy links -- ArduPilot re-requests a missing item every 1 s and
+# gives up after 8 s without one, PX4 every 0.25 s for 5 s, MAVProxy re-requests missing items
+# every 2 s until complete -- a step is repeated every 0.5 s and given up after 8 s of silence.
+MISSION_TIMEOUT_S = 0.5
+MISSION_RETRIES = 16
+# Parameter get/set: re-sent every timeout_s (1 s) up to 10 times (MAVProxy: 3 times at 1 s,
+# which fails one set in 20 at 20 % loss each way; here one in 80000).
+PARAM_RETRIES = 10
 
 
 class GcsError(RuntimeError):
@@ -382,6 +389,7 @@ class GroundStation:
         self._stop = threading.Event()
         self.mission_count: int | None = None
         self.named_values: dict[tuple[int, str], float] = {}  # (compid, name) -> last value
+        self.resends: Counter[str] = Counter()  # requests sent again (no answer in time), by type
         self._thread = threading.Thread(target=self._io_loop, name="gcs-io", daemon=True)
         self._thread.start()
 
@@ -555,7 +563,8 @@ class GroundStation:
         return bool(hb is not None and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
     # -- parameters -----------------------------------------------------------------------
-    def param_get(self, name: str, component: int = AUTOPILOT_COMPID, retries: int = 3,
+    def param_get(self, name: str, component: int = AUTOPILOT_COMPID,
+                  retries: int = PARAM_RETRIES,
                   timeout_s: float | None = None) -> float:
         """PARAM_REQUEST_READ by name; the value (float cast). KeyError if it does not exist."""
         timeout_s = timeout_s or self.timeout_s
@@ -563,7 +572,9 @@ class GroundStation:
         src = self._from(component)
         with self._expect(["PARAM_VALUE", "PARAM_ERROR"],
                           lambda m: src(m) and m.param_id == name) as w:
-            for _ in range(retries + 1):
+            for attempt in range(retries + 1):
+                if attempt:
+                    self.resends["PARAM_REQUEST_READ"] += 1
                 self.send("param_request_read", self.target_system, component,
                           name.encode(), -1)
                 m = w.get(timeout_s)
@@ -577,7 +588,7 @@ class GroundStation:
                           f"after {retries + 1} requests")
 
     def param_set(self, name: str, value: float, component: int = AUTOPILOT_COMPID,
-                  retries: int = 3, timeout_s: float | None = None) -> float:
+                  retries: int = PARAM_RETRIES, timeout_s: float | None = None) -> float:
         """PARAM_SET and wait for the PARAM_VALUE echo; returns the value now held.
 
         Re-sent on timeout (up to retries times). Raises :class:`ParamRefused` (with the
@@ -593,7 +604,9 @@ class GroundStation:
             ptype = mavlink.MAV_PARAM_TYPE_INT32  # the value still travels as a float cast
         started = time.monotonic()
         with self._expect(["PARAM_VALUE", "PARAM_ERROR", "STATUSTEXT"], src) as w:
-            for _ in range(retries + 1):
+            for attempt in range(retries + 1):
+                if attempt:
+                    self.resends["PARAM_SET"] += 1
                 self.send("param_set", self.target_system, component, name.encode(), value,
                           ptype)
                 deadline = time.monotonic() + timeout_s
@@ -736,6 +749,8 @@ class GroundStation:
         src = self._from(component)
         with self._expect(["COMMAND_ACK"], lambda m: src(m) and m.command == command) as w:
             for confirmation in range(retries + 1):
+                if confirmation:
+                    self.resends["COMMAND_LONG"] += 1
                 self.send("command_long", self.target_system, component, command,
                           confirmation, *p)
                 deadline = time.monotonic() + timeout_s
@@ -828,9 +843,11 @@ class GroundStation:
                         raise MissionError(f"mission upload: no answer after {tries} "
                                            f"timeouts ({len(requested)} of {n} items sent)")
                     if not requested:
+                        self.resends["MISSION_COUNT"] += 1
                         self.send("mission_count", self.target_system, self.target_component,
                                   n, mtype, 0)
                     elif last_sent is not None and last_sent[1] == n - 1:
+                        self.resends["MISSION_ITEM_INT"] += 1
                         self._send_item(items[n - 1], last_sent[0])
                     continue
                 tries = 0
@@ -846,6 +863,8 @@ class GroundStation:
                                        " ".join(self.statustexts_since(started)))
                 if not 0 <= m.seq < n:
                     continue  # a request for an item that does not exist: ignore, it times out
+                if m.seq in requested:
+                    self.resends["MISSION_ITEM_INT"] += 1  # asked again: ours was lost
                 self._send_item(items[m.seq], t)
                 last_sent = (t, m.seq)
                 if m.seq not in requested:
@@ -877,7 +896,9 @@ class GroundStation:
         with self._expect(["MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"],
                           lambda m: src(m) and getattr(m, "mission_type", mtype) == mtype) as w:
             count = None
-            for _ in range(retries + 1):
+            for attempt in range(retries + 1):
+                if attempt:
+                    self.resends["MISSION_REQUEST_LIST"] += 1
                 self.send("mission_request_list", tsys, tcomp, mtype)
                 deadline = time.monotonic() + timeout_s
                 while (m := w.get(deadline - time.monotonic())) is not None:
@@ -894,7 +915,9 @@ class GroundStation:
             items: list[MissionItem] = []
             for seq in range(count):
                 item = None
-                for _ in range(retries + 1):
+                for attempt in range(retries + 1):
+                    if attempt:
+                        self.resends["MISSION_REQUEST_INT"] += 1
                     self.send("mission_request_int", tsys, tcomp, seq, mtype)
                     deadline = time.monotonic() + timeout_s
                     while (m := w.get(deadline - time.monotonic())) is not None:
