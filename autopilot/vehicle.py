@@ -39,6 +39,7 @@ parameters a command does not use may be NaN (MAVSDK sends them so) and are igno
 from __future__ import annotations
 
 import math
+import socket
 import sys
 import time
 from collections.abc import Callable
@@ -152,7 +153,11 @@ class Vehicle:
         self.dt_us = int(round(1e6 / self.rate_hz))
         self.home = home
         self.plant_addr = plant
-        self.plant = MavUdp(None, self.sysid, COMPID)
+        # only the plant may speak on the plant link (a forged state could fake a restart)
+        self._plant_peer = (socket.gethostbyname(plant[0]), int(plant[1]))
+        self.foreign_plant_msgs = 0
+        local = "127.0.0.1" if self._plant_peer[0].startswith("127.") else "0.0.0.0"
+        self.plant = MavUdp((local, 0), self.sysid, COMPID)
         self.mav = self.plant.mav
         self.gcs: list[GcsLink] = []
         for url in gcs_urls:
@@ -946,7 +951,8 @@ class Vehicle:
         for g in self.gcs:
             socks[g.link.sock] = g
         self.log(f"heli-autopilot: sysid {self.sysid}, plant {self.plant_addr[0]}:"
-                 f"{self.plant_addr[1]}, {'lockstep' if self.lockstep else 'real time'} at "
+                 f"{self.plant_addr[1]} (from port {self.plant.address[1]}), "
+                 f"{'lockstep' if self.lockstep else 'real time'} at "
                  f"{self.rate_hz} Hz, links "
                  + ", ".join(f"{g.name} ({g.link.address[0]}:{g.link.address[1]})"
                              for g in self.gcs) + "; ready")
@@ -969,12 +975,21 @@ class Vehicle:
                 link = self.plant if g is None else g.link
                 for msg, addr in link.recv():
                     if g is None:
+                        if (addr[0], addr[1]) != self._plant_peer:
+                            self._foreign_plant_msg(addr)
+                            continue
                         self._from_plant_rt(msg) if not self.lockstep else self._from_plant(msg)
                     else:
                         self._from_gcs(msg, g, addr)
         for g in self.gcs:
             g.link.close()
         self.plant.close()
+
+    def _foreign_plant_msg(self, addr: Address) -> None:
+        self.foreign_plant_msgs += 1
+        if self.foreign_plant_msgs in (1, 10, 100) or self.foreign_plant_msgs % 1000 == 0:
+            self.statustext(f"plant link: ignored {self.foreign_plant_msgs} from "
+                            f"{addr[0]}:{addr[1]}", mavlink.MAV_SEVERITY_WARNING)
 
     def _from_plant_rt(self, msg) -> None:
         """Real time: the plant streams its state (SIM_SENS_HZ); a cycle runs on the first

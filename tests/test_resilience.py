@@ -75,3 +75,34 @@ def test_a_solver_failure_storm_hands_over_to_the_baseline_and_the_flight_goes_o
     s.gcs.land()
     on_ground(s)
     assert not any("CRASH" in t for t in texts(s)), texts(s)
+
+
+def test_only_the_plant_may_speak_on_the_plant_link(stack):
+    """A forged plant state (an earlier time would read as a plant restart and disarm the
+    vehicle) sent to the autopilot's plant-link port from another socket is ignored, counted
+    and reported; the flight goes on."""
+    import re
+    import socket
+
+    s = stack()
+    line = next(ln for ln in s.autopilot.lines if "from port" in ln)
+    port = int(re.search(r"from port (\d+)", line).group(1))
+    s.gcs.arm()
+    s.gcs.takeoff(5.0)
+    s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 4000, timeout_s=60,
+                       component=1)
+    forger = mavlink.MAVLink(None, srcSystem=1, srcComponent=25)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        msg = forger.hil_state_quaternion_encode(0, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                                                 0, 0, 0, 0, 0)
+        for _ in range(3):
+            sock.sendto(msg.pack(forger), ("127.0.0.1", port))
+    # the report goes out at once (it may arrive before a wait could start): the ground
+    # station keeps every STATUSTEXT; two heartbeats later it has certainly arrived
+    for _ in range(2):
+        hb = s.gcs.wait_message("HEARTBEAT", timeout_s=10, component=1)
+    assert any(t.startswith("plant link: ignored") for t in texts(s)), texts(s)
+    assert not any("restarted" in t for t in texts(s)), texts(s)
+    assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # still flying, still armed
+    s.gcs.land()
+    on_ground(s)
