@@ -81,9 +81,13 @@ def test_a_failing_sink_never_raises(tmp_path):
 
 def _read(path: Path):
     """(recording entries, blueprint count, {entity: rows}, {entity: [sim_time s]}, texts)."""
+    import warnings
+
     import rerun.chunk as rc
 
-    reader = rc.RrdReader(path)
+    with warnings.catch_warnings():  # a live receiver's file has no footer: a full scan
+        warnings.filterwarnings("ignore", message="RRD file has no footer")
+        reader = rc.RrdReader(path)
     rows: dict[str, int] = collections.Counter()
     times: dict[str, list] = collections.defaultdict(list)
     texts: dict[str, list] = collections.defaultdict(list)
@@ -200,3 +204,44 @@ def test_the_flight_goes_on_when_the_viewer_is_gone_or_hung(tmp_path, viewer):
             p = procs[name]
             assert p.popen.returncode == 0, (name, p.popen.returncode, list(p.lines)[-5:])
             assert any("rerun connect" in line for line in p.lines), list(p.lines)[:5]
+
+
+@pytest.mark.timeout(240)
+def test_connect_streams_both_processes_live_into_one_recording(tmp_path):
+    """--rerun connect=URL against rerun's own gRPC receiver (`rerun --port P --save FILE`,
+    the viewer's server without a window): what arrives live is one recording holding both
+    processes' entities."""
+    import re
+    import socket
+    import sys
+
+    from gcs_tools import mission_files
+    from gcs_tools.procs import Proc, launch
+
+    with socket.socket() as probe:  # a free port for the receiver
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    out = tmp_path / "live.rrd"
+    rid = str(uuid.uuid4())
+    with Proc([sys.executable, "-m", "rerun", "--port", str(port), "--save", str(out)]) as rx:
+        rx.wait_for_line(re.compile("Listening for gRPC connections"), timeout_s=60)
+        with launch(tmp_path, rerun=f"connect=rerun+http://127.0.0.1:{port}/proxy",
+                    rerun_id=rid) as gs:
+            gs.mission_upload(mission_files.double_circle(*mission_files.DEFAULT_HOME,
+                                                          speed_mps=2.0))
+            gs.arm()
+            gs.mission_start()
+            t0 = gs.vehicle_time_s()
+            deadline = time.monotonic() + 120
+            while (gs.vehicle_time_s() or 0.0) < t0 + 8.0 and time.monotonic() < deadline:
+                time.sleep(0.1)
+        # both processes flushed at exit; the receiver writes what it got when stopped
+    assert out.exists() and out.stat().st_size > 0
+    recs, _, rows, times, texts = _read(out)
+    assert [r.recording_id for r in recs] == [rid]
+    for p in ("/world/estimate/vehicle", "/world/truth/vehicle", "/estimates/Xu",
+              "/estimates/Xu_truth", "/timeseries/u", "/timeseries/u_truth", "/ekf/nis"):
+        assert rows.get(p, 0) > 0, (p, sorted(rows))
+    t = np.asarray(times["/estimates/Xu"])
+    assert t.max() - t.min() >= 8.0
+    assert any(s.startswith("mode AUTO.MISSION") for s in texts["/events"]), texts["/events"]
