@@ -6,8 +6,11 @@ against no logging, in the same run (prints numbers; asserts nothing; target rat
 The cycle is the flight core's work per control period (guidance + joint EKF + fault monitor +
 MPC), flown in process on the plant library at the default 50 Hz, exactly as the autopilot
 calls it; "on" adds sitl.rerun_log.FlightLog.cycle (and the mode check) as Vehicle._cycle does.
-Also timed: the plant's per-step logging (FlightLog.truth), and the process CPU time of each
-run (it includes rerun's own encoder and file-writer threads).
+Also timed: the plant's per-step logging (FlightLog.truth, with --plant-log), and the CPU time
+of each run: wall-time ratios swing by +-30 % on a loaded shared machine, CPU time does not, so
+the headline is the logging's CPU (the calls on the cycle's thread plus what rerun's own encoder
+and writer threads burn, i.e. the process's other threads, on minus off) per cycle against the
+cycle's own CPU.
 """
 
 from __future__ import annotations
@@ -51,7 +54,8 @@ def fly(scn, seconds: float, ap_log: FlightLog | None, plant_log: FlightLog | No
         ap_log.mission(mission)
     dt_us = int(round(1e6 / scn.rate_hz))
     cyc, logc, plantc = [], [], []
-    cpu0 = time.process_time()
+    core_cpu = log_cpu = 0.0  # CPU time of this thread: the cycle's and the logging calls
+    cpu0, th0 = time.process_time(), time.thread_time()
     while plant.s.t_us < seconds * 1e6:
         truth = plant.truth()
         if plant_log is not None:
@@ -62,25 +66,29 @@ def fly(scn, seconds: float, ap_log: FlightLog | None, plant_log: FlightLog | No
         nav = sensor.measure(truth)
         meas = Measurement.from_si(truth.t_s, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
                                    nav.pos_ned_m)
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         sp, status = guidance.update(truth.t_s, nav.pos_ned_m, nav.vel_ned_mps, nav.euler_rad,
                                      truth.on_ground)
         out = core.step(meas, sp, landed=truth.on_ground, excite=-nav.pos_ned_m[2] > 3.0)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.thread_time()
         if ap_log is not None:
             ap_log.cycle(meas, sp, out)
             ap_log.flight_mode("AUTO.MISSION", True)
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.thread_time()
+        core_cpu += c1 - c0
+        log_cpu += c2 - c1
         cyc.append(t2 - t0)
         logc.append(t2 - t1)
         plant.set_command(out.command.u, True)
         plant.advance(dt_us)
-    cpu = time.process_time() - cpu0
     for log in (ap_log, plant_log):
         if log is not None:
-            log.close()
+            log.close()  # its flush is part of the cost
+    cpu, main = time.process_time() - cpu0, time.thread_time() - th0
     return {"cycle": np.asarray(cyc), "log": np.asarray(logc), "plant": np.asarray(plantc),
-            "cpu": cpu, "n": len(cyc)}
+            "cpu": cpu, "main_cpu": main, "core_cpu": core_cpu, "log_cpu": log_cpu,
+            "n": len(cyc)}
 
 
 def main() -> None:
@@ -133,6 +141,16 @@ def main() -> None:
     print(f"  process CPU (all threads)     ratio on/off per round: "
           f"{', '.join(f'{r:.3f}' for r in cpu_ratios)} (rerun's threads included; plant logging "
           f"{'in this process too' if args.plant_log else 'off: it runs in heli-sitl'})")
+    # CPU time, not wall time: what the load of a shared machine does not change. The main
+    # thread's logging calls plus what rerun's own threads burn, against the cycle's CPU.
+    per_cycle = [(b["log_cpu"] + (b["cpu"] - b["main_cpu"]) - (a["cpu"] - a["main_cpu"]))
+                 / b["n"] for a, b in zip(offs, ons, strict=True)]
+    cyc_cpu = [a["core_cpu"] / a["n"] for a in offs]
+    shares = [p / c for p, c in zip(per_cycle, cyc_cpu, strict=True)]
+    print(f"  logging CPU (calls + rerun's threads) per cycle, ms: "
+          f"{', '.join(f'{p * 1e3:.3f}' for p in per_cycle)}; as a share of the "
+          f"cycle's CPU (guidance + core, logging off): median {np.median(shares) * 100:.1f} % "
+          f"(per round: {', '.join(f'{x * 100:.1f}' for x in shares)})")
     print(f"  recorded {size / 1e6:.2f} MB per round ({size / args.seconds / 1e3:.0f} kB per "
           f"simulated s, before launch's merge compacts it)")
 
