@@ -211,6 +211,7 @@ class Vehicle:
         self._landed_for = 0.0
         self._gcs_failsafe = False
         self._ekf_bad_since: float | None = None
+        self._above_for = 0.0  # land detector: time above the lift-off height while landed
         self._nav = None  # the last NavHealth (sensor consistency)
         self._status = None
         self._last_est = None
@@ -846,9 +847,13 @@ class Vehicle:
         # MAVSDK and MAVProxy at random. An airborne initial condition is still seen at once.
         lift_off_m = 0.3 if self.armed else 1.0
         if self.landed:
-            if alt > lift_off_m:
+            # above it for 0.3 s (a single noisy sample at 3 sigma is not a lift-off: armed on
+            # the ground it refused a disarm "in the air" now and then), or clearly above it
+            self._above_for = self._above_for + self.dt_us * 1e-6 if alt > lift_off_m else 0.0
+            if self._above_for >= 0.3 or alt > 3.0 * lift_off_m:
                 self.landed = False
                 self._landed_for = 0.0
+                self._above_for = 0.0
         elif on_ground_now:
             self._landed_for += self.dt_us * 1e-6
             if self._landed_for >= 0.5:

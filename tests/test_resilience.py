@@ -106,3 +106,21 @@ def test_only_the_plant_may_speak_on_the_plant_link(stack):
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # still flying, still armed
     s.gcs.land()
     on_ground(s)
+
+
+def test_armed_on_the_ground_stays_landed_and_disarms(stack):
+    """Altitude noise (0.1 m, 1 sigma) must not read as a lift-off: armed and idle on the
+    ground for 30 simulated seconds the vehicle reports ON_GROUND throughout, then disarms."""
+    s = stack()
+    s.gcs.arm()
+    t0 = s.gcs.vehicle_time_s()
+    states = []
+    with s.gcs.subscribe(["EXTENDED_SYS_STATE"]) as w:
+        while (s.gcs.vehicle_time_s() or 0.0) < t0 + 30.0:
+            m = w.get(10.0)
+            assert m is not None
+            if m.get_srcComponent() == 1:
+                states.append(m.landed_state)
+    assert len(states) > 20 and set(states) == {mavlink.MAV_LANDED_STATE_ON_GROUND}, states
+    s.gcs.disarm()  # CommandFailed ("in the air") if the detector had been fooled
+    s.gcs.wait_message("HEARTBEAT", lambda m: not m.base_mode & 128, timeout_s=10, component=1)
