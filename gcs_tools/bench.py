@@ -520,18 +520,26 @@ def run(quick: bool = False, log: Callable[[str], None] | None = None,
     load0 = os.getloadavg()
     wall0 = time.perf_counter()
     res: dict[str, Any] = {}
+
+    def measure(names: tuple[str, ...], f: Callable[[], Any]) -> None:
+        """One section (or two measured together); a failure is recorded, the run goes on."""
+        if not set(names) & set(sections):
+            return
+        try:
+            out = f()
+        except Exception as e:  # a benchmark reports what failed and measures the rest
+            log(f"{'/'.join(names)} FAILED: {type(e).__name__}: {e}")
+            out = ({"error": f"{type(e).__name__}: {e}"},) * len(names)
+        for name, r in zip(names, out if len(names) > 1 else (out,), strict=True):
+            res[name] = r
+
     with tempfile.TemporaryDirectory(prefix="heli-bench-") as tmp:
         work = Path(tmp)
-        if "lockstep" in sections:
-            res["lockstep"] = bench_lockstep(p, work, log)
-        if "cycle" in sections or "growth" in sections:
-            res["cycle"], res["growth"] = bench_cycle_and_growth(p, work, log)
-        if "realtime" in sections:
-            res["realtime"] = bench_realtime(p, work, log)
-        if "scenarios" in sections:
-            res["scenarios"] = bench_scenarios(p, log)
-        if "campaign" in sections:
-            res["campaign"] = bench_campaign(p, log)
+        measure(("lockstep",), lambda: bench_lockstep(p, work, log))
+        measure(("cycle", "growth"), lambda: bench_cycle_and_growth(p, work, log))
+        measure(("realtime",), lambda: bench_realtime(p, work, log))
+        measure(("scenarios",), lambda: bench_scenarios(p, log))
+        measure(("campaign",), lambda: bench_campaign(p, log))
     load1 = os.getloadavg()
     entry = {"date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
              **git_commit(), "mode": "quick" if quick else "full",
@@ -551,6 +559,10 @@ def table(entry: dict[str, Any]) -> str:
     def f(x, nd=2):
         return "n/a" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
 
+    failed = {k: v["error"] for k, v in r.items() if "error" in v}
+    r = {k: v for k, v in r.items() if k not in failed}
+    for k, e in failed.items():
+        lines.append(f"{k}: FAILED ({e})")
     if "lockstep" in r:
         s = r["lockstep"]
         span = "whole mission" if s["whole_mission"] else f"{s['flight_sim_s']:.0f} s segment"
@@ -621,4 +633,4 @@ def main(quick: bool, json_path: Path | None, history: Path | None, note: str = 
     if history is not None:
         append_history(history, entry)
         print(f"history: appended to {history}", file=out)
-    return 0
+    return 1 if any("error" in v for v in entry["results"].values()) else 0
