@@ -23,6 +23,7 @@ the estimator is flagged inconsistent (a sensor fault, an unmodelled change, div
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from collections.abc import Mapping
@@ -122,6 +123,12 @@ class NisHealth:
     changed: bool  # the flag changed with this update
 
 
+@functools.lru_cache(maxsize=4096)
+def _chi2_ppf(q: float, dof: int) -> float:
+    """chi2.ppf, memoised: the windowed monitors ask for the same few bounds every cycle."""
+    return float(chi2.ppf(q, dof))
+
+
 class NisMonitor:
     """Windowed mean NIS against its chi-square bound: "estimator inconsistent"."""
 
@@ -144,7 +151,7 @@ class NisMonitor:
 
     def bound(self, n: int) -> float:
         """The mean NIS of n consistent samples stays below this with probability threshold."""
-        return float(chi2.ppf(self.threshold, n * self.dof)) / n
+        return _chi2_ppf(self.threshold, n * self.dof) / n
 
     def update(self, t_s: float, nis: float) -> NisHealth:
         """Add one NIS sample (NaN: no measurement update, skipped; +inf counts, as divergence)."""

@@ -81,7 +81,9 @@ def _report(args: argparse.Namespace) -> int:
             last[0] = line
             print(line, end="", file=sys.stderr, flush=True)
 
-    path = report.build(args.out, quick=args.quick, workers=args.workers, progress=progress)
+    path = report.build(args.out, quick=args.quick, workers=args.workers, progress=progress,
+                        backend=args.backend, address=args.ray_address,
+                        budget_s=None if args.budget_min is None else 60.0 * args.budget_min)
     print(file=sys.stderr)
     print(f"report written: {path}")
     return 0
@@ -167,6 +169,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a reduced version (a few minutes; what the tests run)")
     rp.add_argument("--workers", type=int, default=2,
                     help="processes for the independent runs (default 2)")
+    rp.add_argument("--backend", choices=("local", "ray"), default="local",
+                    help="local: a process pool of --workers (default); ray: the same jobs on "
+                         "Ray (pip install 'heli-ftampc[ray]'), identical results")
+    rp.add_argument("--ray-address", default=None, metavar="ADDR",
+                    help="with --backend ray: a cluster to join ('auto', 'ray://HOST:10001'); "
+                         "default: a local Ray of --workers CPUs")
+    rp.add_argument("--budget-min", type=float, default=None, metavar="MIN",
+                    help="start no margin probe after MIN minutes (unfinished searches are "
+                         "reported as such); default: no limit")
     rp.set_defaults(func=_report)
     bp = sub.add_parser("bench", help="measure the project's speed, each number beside its "
                         "floor in the same run; print a table, write JSON, append to history")

@@ -46,7 +46,7 @@ import numpy as np
 from autopilot.core import CoreConfig, FlightCore
 from autopilot.guidance import Guidance
 from autopilot.messages import Measurement, Setpoint
-from autopilot.mission import Mission, path_error_m
+from autopilot.mission import Mission, _point_to_polyline, path_error_m
 from gcs_tools import mission_files
 from gcs_tools.procs import launch, resolve_rerun
 from sitl import model
@@ -163,10 +163,14 @@ class _Trace:
 def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = None,
                progress: Callable[[float, float], None] | None = None,
                record: list | None = None,
-               on_core: Callable[[FlightCore], None] | None = None) -> dict[str, Any]:
+               on_core: Callable[[FlightCore], None] | None = None,
+               stop: Callable[[float, Any, Any, float | None], str | None] | None = None,
+               ) -> dict[str, Any]:
     """Fly a scenario in one process; return its metrics (and append per-cycle rows to record).
 
-    on_core(core) is called once the flight core is built (the benchmark times its steps)."""
+    on_core(core) is called once the flight core is built (the benchmark times its steps).
+    stop(t, truth, out, path_error_m) is called every cycle after the core's step; a string it
+    returns ends the flight there and is the metrics' ``stopped`` (None when it ran out)."""
     wall0 = time.monotonic()
     ctrl = controller or scn.controller
     seed = scn.seed if seed is None else seed
@@ -196,6 +200,8 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
     armed = True
     landed_for = 0.0
     t_end_us = int(scn.duration_s * 1e6)
+    poly = mission.path_ned_m() if mission is not None else None  # path_error_m's polyline
+    stopped = None
     while plant.s.t_us < t_end_us:
         truth = plant.truth()
         t = truth.t_s
@@ -211,7 +217,7 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
             landed = truth.on_ground  # the ground contact switch the vehicle would read
             sp, status = guidance.update(t, nav.pos_ned_m, nav.vel_ned_mps, nav.euler_rad,
                                          landed)
-            trace.path_err.append(float(path_error_m(truth.pos_ned_m, mission)))
+            trace.path_err.append(float(_point_to_polyline(truth.pos_ned_m[None, :], poly)[0]))
             if status.mission_state == "complete":
                 landed_for += 1.0 / scn.rate_hz
                 if landed_for >= 1.0:
@@ -226,6 +232,12 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
             "land", "land_approach")
         out = core.step(meas, sp, landed=truth.on_ground, excite=not near_ground,
                         freeze_theta=touching)
+        if stop is not None:
+            stopped = stop(t, truth, out, trace.path_err[-1] if guidance is not None else None)
+            if stopped is not None:
+                trace.t.append(t)
+                trace.theta.append(out.estimate.theta)
+                break
         plant.set_command(out.command.u, armed)
         plant.advance(dt_us)
         trace.t.append(t)
@@ -237,8 +249,10 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
     truth = plant.truth()
     if guidance is None:
         completed = not truth.crashed
-    return _metrics(scn, ctrl, core, truth, trace, completed, fault_t, nominal, sched,
-                    time.monotonic() - wall0)
+    m = _metrics(scn, ctrl, core, truth, trace, completed, fault_t, nominal, sched,
+                 time.monotonic() - wall0)
+    m["stopped"] = stopped
+    return m
 
 
 def _converged_s(t: np.ndarray, est: np.ndarray, truth: float, t0: float) -> float | None:

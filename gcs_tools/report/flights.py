@@ -34,9 +34,11 @@ import csv
 import json
 import math
 import os
+import pickle
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor
+from concurrent.futures import wait as futures_wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -54,20 +56,25 @@ NOMINAL_CONTROLLERS = ("fta-mpc", "mpc", "baseline")
 SPEEDS_FULL = (0.25, 0.5, 1.0, 2.0, 3.0)
 TRACE_EVERY = 5  # keep every 5th cycle of a trace (10 Hz)
 MARGIN_MAX_PATH_M = 5.0
-FULL_STEPS = 3  # halvings per margin in the full run (Xu to 0.5, Ac to 1.2, LOE to 0.12)
+FULL_STEPS = 6  # at most this many halvings per margin in the full run (tol ends it first)
+VALIDATE_SPEEDS = (1.0, 3.0)  # early "survived" verdicts flown again to the end at these
 QUICK_NOTE = " (--quick: fault case 3 only, case 1 margins at one speed)"
 
 # Fault cases: the scenario, the faulted parameter(s) shown, the dissertation's largest
 # controlled fault, and the bisection range (ok end assumed survivable, bad end the extreme).
 CASES: dict[int, dict[str, Any]] = {
     1: {"scenario": "fault-case-1", "param": "Xu", "show": ("Xu",), "diss": 3.0,
-        "ok": 0.0, "bad": 4.0, "label": "Xu step at 5 s (value)", "figs": "65-72"},
+        "ok": 0.0, "bad": 4.0, "tol": 0.25, "log": False, "label": "Xu step at 5 s (value)",
+        "figs": "65-72"},
     2: {"scenario": "fault-case-2", "param": "Xu", "show": ("Xu",), "diss": 2.5,
-        "ok": 0.0, "bad": 4.0, "label": "Xu step at 20 s (value)", "figs": "73-80"},
+        "ok": 0.0, "bad": 4.0, "tol": 0.25, "log": False, "label": "Xu step at 20 s (value)",
+        "figs": "73-80"},
     3: {"scenario": "fault-case-3", "param": "Ac", "show": ("Ac",), "diss": 5.0,
-        "ok": 0.644, "bad": 10.0, "label": "Ac step at 20 s (value)", "figs": "81-87"},
+        "ok": 0.644, "bad": 10.0, "tol": 0.6, "log": False, "label": "Ac step at 20 s (value)",
+        "figs": "81-87"},
     4: {"scenario": "fault-case-4", "param": "col", "show": ("Zcol", "Ncol"), "diss": 0.05,
-        "ok": 1.0, "bad": 0.01, "label": "Zcol, Ncol factor at 20 s (smallest)",
+        "ok": 1.0, "bad": 0.01, "tol": 0.15, "log": True,
+        "label": "Zcol, Ncol factor at 20 s (smallest)",
         "figs": "88-89"},
 }
 
@@ -86,12 +93,16 @@ class Job:
     duration_s: float | None = None
     trace: bool = False
     seed: int | None = None  # None: the scenario's seed
+    watch: bool = False  # a margin run: end it as soon as its outcome is certain (SurvivalWatch)
 
 
 def make_scenario(job: Job) -> scenario.Scenario:
     scn = scenario.load(job.scenario)
     if job.speed_mps is not None and scn.mission:
+        base = float(scn.mission.get("speed_mps", job.speed_mps))
         scn.mission = {**scn.mission, "speed_mps": float(job.speed_mps)}
+        # a slower mission takes longer: leave it the same margin over its length
+        scn.duration_s *= max(1.0, base / float(job.speed_mps))
     if job.fault_value is not None:
         scn.faults = [{**scn.faults[0], "value": float(job.fault_value)}] + scn.faults[1:]
     if job.duration_s is not None:
@@ -101,12 +112,79 @@ def make_scenario(job: Job) -> scenario.Scenario:
     return scn
 
 
+FAULTED = {"Xu": ("Xu",), "Ac": ("Ac",), "Alon": ("Alon",), "col": ("Zcol", "Ncol")}
+
+
+class SurvivalWatch:
+    """When a margin run's outcome is certain; the ``stop`` hook of ``scenario.run_inproc``.
+
+    Fails at once when the vehicle leaves the ``corridor_m`` corridor around the path (a crash
+    ends the flight anyway). Declares survival early only for a controller whose prediction
+    model is the faulted one: the oracle (given the true model at the fault), or the adaptive
+    MPC once its estimate of every faulted parameter is within ``tol`` (10 %) of the truth.
+    Then it waits until, with the model still right and the vehicle within ``on_path_m`` of the
+    path at no less than ``min_speed`` of the mission speed, the course has turned through a
+    full circle: every direction of flight -- every split of the speed between u and v, which
+    is what an Xu or Ac fault acts on -- has been flown at cruise speed with the fault in. The
+    rest of the double circle repeats that loop and lands slower, with the same model. The
+    standard MPC's model never matches a fault, so its runs fly to the end (they can fail
+    minutes after the fault). The early verdict is checked in the full run: the largest value
+    declared survived early is flown again to the end (``VALIDATE_SPEEDS``).
+    """
+
+    def __init__(self, scn: scenario.Scenario, controller: str, corridor_m: float,
+                 on_path_m: float = 1.0, min_speed: float = 0.8, tol: float = 0.10) -> None:
+        f0 = scn.faults[0]
+        self.fault_t = float(f0["at_s"])
+        self.names = FAULTED[f0["param"]]
+        self.oracle = controller == "oracle"
+        self.learns = controller == "fta-mpc"
+        self.speed = float(scn.mission["speed_mps"]) if scn.mission else 0.0
+        self.corridor_m, self.on_path_m = corridor_m, on_path_m
+        self.min_speed, self.tol = min_speed, tol
+        self.turned = 0.0  # rad, signed, since the conditions last held
+        self.course: float | None = None
+        self._idx: list[int] | None = None
+
+    def _identified(self, truth, out) -> bool:
+        if self.oracle:
+            return True
+        est = out.estimate
+        if self._idx is None:
+            self._idx = [est.theta_names.index(n) for n in self.names]
+        for i, n in zip(self._idx, self.names, strict=True):
+            tv = getattr(truth.params, n)
+            if abs(est.theta[i] - tv) > self.tol * abs(tv):
+                return False
+        return True
+
+    def __call__(self, t: float, truth, out, path_err: float | None) -> str | None:
+        if path_err is not None and path_err > self.corridor_m:
+            return f"failed: left the {self.corridor_m:g} m corridor at {t:.1f} s"
+        if not (self.oracle or self.learns) or t < self.fault_t or path_err is None:
+            return None
+        v = truth.vel_ned_mps
+        if (path_err > self.on_path_m or math.hypot(v[0], v[1]) < self.min_speed * self.speed
+                or not self._identified(truth, out)):
+            self.turned, self.course = 0.0, None
+            return None
+        c = math.atan2(v[1], v[0])
+        if self.course is not None:
+            self.turned += math.remainder(c - self.course, 2 * math.pi)
+        self.course = c
+        if abs(self.turned) >= 2 * math.pi:
+            return f"survived: model right and a full turn on the path at {t:.1f} s"
+        return None
+
+
 def run_job(job: Job) -> dict[str, Any]:
     """Fly one job; its metrics, plus a compact 10 Hz trace if job.trace."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     scn = make_scenario(job)
     rec: list | None = [] if job.trace else None
-    m = scenario.run_inproc(scn, controller=job.controller, seed=job.seed, record=rec)
+    stop = SurvivalWatch(scn, job.controller, MARGIN_MAX_PATH_M) if job.watch else None
+    m = scenario.run_inproc(scn, controller=job.controller, seed=job.seed, record=rec,
+                            stop=stop)
     m["job"] = asdict(job)
     m["duration_s"] = scn.duration_s
     if rec:
@@ -127,45 +205,138 @@ def run_job(job: Job) -> dict[str, Any]:
     return m
 
 
-def run_jobs(jobs: list[Job], workers: int, pool: ProcessPoolExecutor | None = None,
-             done: Callable[[], None] | None = None) -> list[dict[str, Any]]:
-    """run_job over jobs (results in job order), on pool or a new one of `workers` processes.
+# -- backends: where the jobs run ----------------------------------------------------------------
 
-    A plain map: ``[run_job(j) for j in jobs]`` or a Ray map give the same results.
+class LocalBackend:
+    """A local process pool of `workers` processes (in this process when workers <= 1)."""
+
+    name = "local"
+
+    def __init__(self, workers: int = 2, pool: ProcessPoolExecutor | None = None) -> None:
+        self.slots = max(1, int(workers))
+        self._own = pool is None and self.slots > 1
+        self.pool = pool if pool is not None else (
+            ProcessPoolExecutor(self.slots) if self.slots > 1 else None)
+
+    def submit(self, job: Job) -> Future:
+        if self.pool is None:
+            f: Future = Future()
+            f.set_result(run_job(job))
+            return f
+        return self.pool.submit(run_job, job)
+
+    def wait(self, handles: list) -> list:
+        """Some of handles that are done (at least one)."""
+        done, _ = futures_wait(handles, return_when=FIRST_COMPLETED)
+        return [h for h in handles if h in done]
+
+    @staticmethod
+    def result(handle: Future) -> dict[str, Any]:
+        return handle.result()
+
+    def close(self) -> None:
+        if self._own and self.pool is not None:
+            self.pool.shutdown()
+
+
+class RayBackend:
+    """The same jobs on Ray (``pip install 'heli-ftampc[ray]'``): ``ray.remote(run_job)``.
+
+    address None starts a local Ray with `workers` CPUs; "auto" or "ray://HOST:PORT" joins a
+    cluster (its nodes need this package installed). Each job is seeded from its scenario, so a
+    job gives the same result wherever it runs.
     """
+
+    name = "ray"
+
+    def __init__(self, address: str | None = None, workers: int = 2) -> None:
+        import ray
+
+        self.ray = ray
+        env = {"env_vars": {"OPENBLAS_NUM_THREADS": "1"}}
+        self._own = not ray.is_initialized()
+        if self._own:
+            kw: dict[str, Any] = {"runtime_env": env, "log_to_driver": False,
+                                  "include_dashboard": False}
+            if address is None:
+                kw["num_cpus"] = max(1, int(workers))
+            ray.init(address=address, **kw)
+        self._fn = ray.remote(num_cpus=1)(run_job)
+        self.slots = max(1, int(ray.cluster_resources().get("CPU", workers)))
+
+    def submit(self, job: Job):
+        return self._fn.remote(job)
+
+    def wait(self, handles: list) -> list:
+        ready, _ = self.ray.wait(handles, num_returns=1)
+        return ready
+
+    def result(self, handle) -> dict[str, Any]:
+        return self.ray.get(handle)
+
+    def close(self) -> None:
+        if self._own:
+            self.ray.shutdown()
+
+
+def make_backend(name: str = "local", workers: int = 2, address: str | None = None):
+    if name == "local":
+        return LocalBackend(workers)
+    if name == "ray":
+        return RayBackend(address, workers)
+    raise ValueError(f"backend must be 'local' or 'ray', got {name!r}")
+
+
+def run_jobs(jobs: list[Job], workers: int = 2, pool: ProcessPoolExecutor | None = None,
+             done: Callable[[], None] | None = None, backend=None) -> list[dict[str, Any]]:
+    """run_job over jobs (results in job order): on `backend`, else on pool or a new local pool
+    of `workers` processes. ``[run_job(j) for j in jobs]`` gives the same results."""
     if not jobs:
         return []
-    if workers <= 1 and pool is None:
-        out = []
-        for j in jobs:
-            out.append(run_job(j))
-            if done:
-                done()
-        return out
-    own = pool is None
-    pool = pool or ProcessPoolExecutor(workers)
+    be = backend or LocalBackend(workers, pool)
     try:
-        futs = {pool.submit(run_job, j): i for i, j in enumerate(jobs)}
+        left = {be.submit(j): i for i, j in enumerate(jobs)}
         res: list[Any] = [None] * len(jobs)
-        for f in as_completed(futs):
-            res[futs[f]] = f.result()
-            if done:
-                done()
+        while left:
+            for h in be.wait(list(left)):
+                res[left.pop(h)] = be.result(h)
+                if done:
+                    done()
         return res
     finally:
-        if own:
-            pool.shutdown()
+        if backend is None:
+            be.close()
 
 
 def survived(m: dict[str, Any]) -> bool:
-    """A margin run's survival: no crash by its end and within MARGIN_MAX_PATH_M of the path."""
+    """A margin run's survival.
+
+    A watched run (no window) survives if it completed the mission without a crash and within
+    MARGIN_MAX_PATH_M of the path, or was declared survived early by its SurvivalWatch. A
+    windowed run (``--quick``) survives if it has not crashed by the window's end and stayed
+    within MARGIN_MAX_PATH_M of the path.
+    """
+    stopped = m.get("stopped") or ""
+    if stopped.startswith("survived"):
+        return True
+    if stopped.startswith("failed") or m["crashed"]:
+        return False
     pe = m.get("max_path_error_m")
-    return not m["crashed"] and (pe is None or pe <= MARGIN_MAX_PATH_M)
+    if pe is not None and pe > MARGIN_MAX_PATH_M:
+        return False
+    windowed = (m.get("job") or {}).get("window_s") is not None
+    return bool(windowed or m["completed"])
 
 
 @dataclass
 class Bisection:
-    """The largest fault survived between `ok` (assumed survivable) and `bad` (the extreme)."""
+    """The largest fault survived between `ok` (assumed survivable) and `bad` (the extreme).
+
+    The search probes its `guesses` first (those still inside the bracket; the other
+    controllers take the oracle's bracket as theirs), then the extreme if no probe has failed
+    yet, then halves the bracket until it is no wider than `tol` (on a log10 scale when `log`)
+    or `steps` halvings are done. A survived probe raises `ok`, a failed one lowers `bad`.
+    """
 
     case: int
     controller: str
@@ -173,33 +344,77 @@ class Bisection:
     ok: float
     bad: float
     steps: int
-    window_s: float
+    window_s: float | None = None  # None: to the mission's end, with the SurvivalWatch
+    tol: float | None = None
+    log: bool = False
+    guesses: list[float] = field(default_factory=list)
     probes: list[tuple[float, bool]] = field(default_factory=list)
+    outcomes: list[str] = field(default_factory=list)  # per probe: how it ended
     done: bool = False
+    halvings: int = 0
+    bad_verified: bool = False
+    extreme: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.extreme is None:
+            self.extreme = self.bad
+        self._sign = 1.0 if self._f(self.bad) > self._f(self.ok) else -1.0
+
+    def _f(self, v: float) -> float:
+        return math.log10(v) if self.log else v
+
+    def x(self, v: float) -> float:
+        """Severity: grows from the benign end to the extreme."""
+        return self._sign * self._f(v)
+
+    def _inv(self, x: float) -> float:
+        y = x / self._sign
+        return 10.0 ** y if self.log else y
+
+    @property
+    def width(self) -> float:
+        return self.x(self.bad) - self.x(self.ok)
+
+    def _narrow(self) -> bool:
+        return (self.tol is not None and self.width <= self.tol + 1e-12) or \
+            self.halvings >= self.steps
 
     def next_value(self) -> float | None:
         if self.done:
             return None
-        if not self.probes:
+        while self.guesses:
+            g = self.guesses[0]
+            if self.x(self.ok) < self.x(g) < self.x(self.bad) or (
+                    g == self.bad and not self.bad_verified):
+                return g
+            self.guesses.pop(0)
+        if not self.bad_verified:
             return self.bad
-        return 0.5 * (self.ok + self.bad)
+        if self._narrow():
+            self.done = True
+            return None
+        return self._inv(0.5 * (self.x(self.ok) + self.x(self.bad)))
 
     def job(self, value: float) -> Job:
         return Job(CASES[self.case]["scenario"], self.controller, speed_mps=self.speed_mps,
-                   fault_value=value, window_s=self.window_s)
+                   fault_value=value, window_s=self.window_s, watch=self.window_s is None)
 
-    def update(self, value: float, ok: bool) -> None:
-        first = not self.probes
+    def update(self, value: float, ok: bool, outcome: str = "") -> None:
         self.probes.append((value, ok))
-        if first and ok:  # survives the extreme
-            self.ok, self.done = value, True
-            return
-        if not first:
-            if ok:
+        self.outcomes.append(outcome)
+        if self.guesses and self.guesses[0] == value:
+            self.guesses.pop(0)
+        elif value != self.bad or self.bad_verified:
+            self.halvings += 1
+        if ok:
+            if self.x(value) > self.x(self.ok):
                 self.ok = value
-            else:
-                self.bad = value
-        if len(self.probes) >= self.steps + 1:
+            if value == self.bad:  # survives the extreme
+                self.done = True
+                return
+        else:
+            self.bad, self.bad_verified = value, True
+        if self.bad_verified and self._narrow():
             self.done = True
 
     @property
@@ -211,16 +426,132 @@ class Bisection:
     def verified(self) -> bool:
         return any(ok for _, ok in self.probes)
 
+    def seed_from(self, ceiling: Bisection) -> None:
+        """Probe the ceiling's (the oracle's) bracket first: its margin, then its first fail."""
+        g = [ceiling.ok] if ceiling.verified else []
+        if ceiling.bad_verified:
+            g.append(ceiling.bad)
+        self.guesses = g + [v for v in self.guesses if v not in g]
 
-def bisect_margins(bis: list[Bisection], workers: int, pool=None, done=None) -> list[Bisection]:
-    """Advance all bisections in rounds, one list of jobs per round."""
+
+def _outcome_of(m: dict[str, Any]) -> str:
+    if m.get("stopped"):
+        return m["stopped"]
+    if m["crashed"]:
+        return f"crashed at {m['sim_s']:.1f} s"
+    if m["completed"]:
+        return f"completed at {m['sim_s']:.1f} s"
+    return f"flying at {m['sim_s']:.1f} s (time out)"
+
+
+@dataclass
+class CampaignResult:
+    flights: list[dict[str, Any]]
+    bisections: list[Bisection]
+    validation: list[dict[str, Any]]
+    unfinished: list[Bisection]
+    jobs_run: int
+    wall_s: float = math.nan
+
+
+def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
+             ceiling: Callable[[Bisection], Bisection | None] | None = None,
+             validate: Callable[[Bisection], Job | None] | None = None,
+             done: Callable[[], None] | None = None,
+             budget_s: float | None = None) -> CampaignResult:
+    """Fly the bisections and the fixed flights on `backend`, keeping its slots busy.
+
+    A bisection with a ceiling (the oracle's bisection of its case and speed) starts when that
+    one has finished, seeded with its bracket. Each finished bisection may add one validation
+    job. Probes go first, validations next, the fixed flights fill the rest. The results depend
+    only on the jobs (each seeded), not on the order they finish in: the same on every backend.
+    After `budget_s` no new probe starts (unfinished bisections are returned as such).
+    """
+    t0 = time.monotonic()
+    flights = list(flights)
+    fixed = sorted(range(len(flights)), key=lambda i: 0 if flights[i].window_s else -1)
+    f_res: list[dict[str, Any] | None] = [None] * len(flights)
+    inflight: dict[Any, tuple] = {}
+    busy: set[int] = set()
+    seeded: set[int] = set()
+    vjobs: list[tuple[int, Job]] = []
+    v_res: dict[int, dict[str, Any]] = {}
+    validated: set[int] = set()
+    n = 0
+
+    def next_probe() -> tuple[int, float] | None:
+        if budget_s is not None and time.monotonic() - t0 > budget_s:
+            return None
+        for i, b in enumerate(bis):
+            if b.done or i in busy:
+                continue
+            c = ceiling(b) if ceiling else None
+            if c is not None:
+                if not c.done:
+                    continue
+                if i not in seeded:
+                    b.seed_from(c)
+                    seeded.add(i)
+            v = b.next_value()
+            if v is not None:
+                return i, v
+        return None
+
     while True:
-        todo = [(b, b.next_value()) for b in bis if not b.done]
-        if not todo:
-            return bis
-        res = run_jobs([b.job(v) for b, v in todo], workers, pool, done)
-        for (b, v), m in zip(todo, res, strict=True):
-            b.update(v, survived(m))
+        for i, b in enumerate(bis):
+            if b.done and validate and i not in validated:
+                validated.add(i)
+                j = validate(b)
+                if j is not None:
+                    vjobs.append((i, j))
+        while len(inflight) < backend.slots:
+            p = next_probe()
+            if p is not None:
+                i, v = p
+                busy.add(i)
+                inflight[backend.submit(bis[i].job(v))] = ("probe", i, v)
+            elif vjobs:
+                i, j = vjobs.pop(0)
+                inflight[backend.submit(j)] = ("validate", i, None)
+            elif fixed:
+                k = fixed.pop(0)
+                inflight[backend.submit(flights[k])] = ("flight", k, None)
+            else:
+                break
+        if not inflight:
+            break
+        for h in backend.wait(list(inflight)):
+            kind, i, v = inflight.pop(h)
+            m = backend.result(h)
+            n += 1
+            if kind == "probe":
+                busy.discard(i)
+                bis[i].update(v, survived(m), _outcome_of(m))
+            elif kind == "validate":
+                v_res[i] = m
+            else:
+                f_res[i] = m
+            if done:
+                done()
+    val = [{"bisection": i, "case": bis[i].case, "controller": bis[i].controller,
+            "speed_mps": bis[i].speed_mps, "value": m["job"]["fault_value"],
+            "early": next(o for (pv, ok), o in zip(bis[i].probes, bis[i].outcomes, strict=True)
+                          if ok and pv == m["job"]["fault_value"]),
+            "full": _outcome_of(m), "full_survived": survived(m)}
+           for i, m in sorted(v_res.items())]
+    return CampaignResult(f_res, bis, val, [b for b in bis if not b.done], n)
+
+
+def bisect_margins(bis: list[Bisection], workers: int = 2, pool=None, done=None,
+                   backend=None) -> list[Bisection]:
+    """Advance all bisections (each on its own, no ceilings) on backend or a local pool."""
+    be = backend or LocalBackend(workers, pool)
+    try:
+        campaign(bis, be, done=done)
+    finally:
+        if backend is None:
+            be.close()
+    return bis
 
 
 # -- geometry ------------------------------------------------------------------------------------
@@ -408,6 +739,61 @@ def _fig_margins(path: Path, margins: list[dict], speeds) -> None:
     plt.close(fig)
 
 
+def margin_method(quick: bool, bis: list[Bisection]) -> str:
+    """The margin search and its survival criterion, in words (the report states it)."""
+    rng = "ranges Xu 0..4, Ac 0.644..10, collective factor 1..0.01"
+    if quick:
+        return (f"For each controller, the largest fault survived, by bisection ({rng}; "
+                f"{bis[0].steps if bis else 0} halvings after a probe of the extreme). "
+                "--quick survival criterion (windowed, weaker than completing the mission): no "
+                f"crash within {bis[0].window_s if bis else 0:.0f} s of the fault and path error "
+                f"under {MARGIN_MAX_PATH_M:g} m. The full run flies to the mission's end.")
+    return ("For each case, controller and mission speed, the largest fault survived, by "
+            f"bisection on the fault value ({rng}; to a bracket no wider than 0.25 in Xu, 0.6 "
+            "in Ac and a factor 1.41 (0.15 in log10) in the collective factor; the oracle's "
+            "search starts at the extreme, the other controllers' searches probe the oracle's "
+            "bracket first, then halve as usual). **Survival = the mission completed (landed) "
+            f"without a crash and never more than {MARGIN_MAX_PATH_M:g} m from the path.** A run "
+            "ends early only when its outcome is certain: at once when it crashes or leaves "
+            f"the {MARGIN_MAX_PATH_M:g} m corridor (failed); survived early only for a "
+            "controller whose model is the faulted one -- the oracle, or fta-mpc once its "
+            "estimate of every faulted parameter is within 10 % of the truth -- after it has "
+            "then flown a full turn of the circle (every direction of flight) within 1 m of the "
+            "path at 80 % of the mission speed or more with the model still right: the rest of "
+            "the double circle repeats that loop and lands slower. The standard MPC never "
+            "qualifies (its model never matches the fault; it can crash minutes later), so "
+            "its runs fly to the end. Cells: the largest value survived, then the smallest that "
+            "failed; >= when it survived the extreme; * when no probe survived (the benign end "
+            "is assumed); ? when the search did not finish. The oracle (the MPC told the true "
+            "faulted model at the fault) is the ceiling. Seeds: each scenario's own.")
+
+
+def _cell(r: dict) -> str:
+    if r["probes"] and not r["bad_verified"] and r["verified"]:
+        k = CASES[r["case"]]
+        return f"{'>=' if k['bad'] > k['ok'] else '<='} {r['margin']:.3g}"
+    txt = f"{r['margin']:.3g}" + ("" if r["verified"] else "*")
+    if r["bad_verified"]:
+        txt += f" (fails {r['bracket_bad']:.3g})"
+    return txt + ("" if r.get("finished", True) else " ?")
+
+
+def margin_table_rows(mrows: list[dict], speeds) -> list[str]:
+    out = []
+    for case in CASES:
+        for s in speeds:
+            cells = []
+            for c in CONTROLLERS:
+                r = [x for x in mrows if x["case"] == case and x["controller"] == c
+                     and x["speed_mps"] == s]
+                cells.append("-" if not r else _cell(r[0]))
+            if all(x == "-" for x in cells):
+                continue
+            out.append(f"| {case}: {CASES[case]['label']} | {s:g} | " + " | ".join(cells)
+                       + f" | {CASES[case]['diss']} |")
+    return out
+
+
 # -- the section -------------------------------------------------------------------------------
 
 def _fmt(x, nd=3) -> str:
@@ -438,7 +824,7 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
             w.writerow({k: r.get(k) for k in keys})
 
 
-def plan(quick: bool) -> dict[str, Any]:
+def plan(quick: bool, speeds: tuple[float, ...] = SPEEDS_FULL) -> dict[str, Any]:
     """What a run flies (the job lists and the bisections)."""
     nominal = [Job("nominal", c, trace=True) for c in NOMINAL_CONTROLLERS]
     stability = [Job(f"stability-{i}", "fta-mpc", trace=True) for i in (1, 2, 3)]
@@ -447,41 +833,82 @@ def plan(quick: bool) -> dict[str, Any]:
     cases = (3,) if quick else (1, 2, 3, 4)
     ctrls = ("fta-mpc", "mpc") if quick else CONTROLLERS
     faults = [Job(CASES[k]["scenario"], c, trace=True) for k in cases for c in ctrls]
-    if quick:
+    if quick:  # windowed survival (40 s after the fault), no ceiling: a CI-sized search
         bis = [Bisection(1, c, 0.5, CASES[1]["ok"], CASES[1]["bad"], 2, 40.0)
                for c in ("fta-mpc", "mpc")]
-    else:
-        bis = [Bisection(k, c, s, CASES[k]["ok"], CASES[k]["bad"], FULL_STEPS, 60.0)
-               for k in CASES for c in CONTROLLERS for s in SPEEDS_FULL]
+    else:  # the oracle's searches first: they seed the others'
+        bis = [Bisection(k, c, s, CASES[k]["ok"], CASES[k]["bad"], FULL_STEPS, None,
+                         tol=CASES[k]["tol"], log=CASES[k]["log"])
+               for c in CONTROLLERS[::-1] for k in CASES for s in speeds]
     return {"nominal": nominal, "stability": stability, "passive": passive, "faults": faults,
             "cases": cases, "controllers": ctrls, "bisections": bis,
             "speeds": sorted({b.speed_mps for b in bis})}
 
 
-def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None) -> Section:
+def oracle_ceiling(bis: list[Bisection]) -> Callable[[Bisection], Bisection | None]:
+    """The oracle's bisection of the same case and speed (None for the oracle's own)."""
+    idx = {(b.case, b.speed_mps): b for b in bis if b.controller == "oracle"}
+    return lambda b: None if b.controller == "oracle" else idx.get((b.case, b.speed_mps))
+
+
+def early_validation(speeds=VALIDATE_SPEEDS) -> Callable[[Bisection], Job | None]:
+    """The largest value a bisection declared survived early, flown to the end (at speeds)."""
+    def job(b: Bisection) -> Job | None:
+        if b.speed_mps not in speeds or not b.verified:
+            return None
+        o = next(o for (v, ok), o in zip(b.probes, b.outcomes, strict=True)
+                 if ok and v == b.ok)
+        if not o.startswith("survived"):
+            return None
+        return Job(CASES[b.case]["scenario"], b.controller, speed_mps=b.speed_mps,
+                   fault_value=b.ok)
+    return job
+
+
+def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None,
+        backend: str = "local", address: str | None = None,
+        budget_s: float | None = None, raw: Path | None = None) -> Section:
+    """The section. backend: "local" (a process pool of `workers`) or "ray" (`address`: None
+    starts a local Ray, else the cluster's); budget_s: no new margin probe after this long.
+
+    Every run's results are kept in out_dir/flights_raw.pkl; raw: such a file, to write the
+    section again from it without flying."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     wall0 = time.monotonic()
     p = plan(quick)
     flights = p["nominal"] + p["stability"] + p["passive"] + p["faults"]
-    n_bis_runs = sum(b.steps + 1 for b in p["bisections"])
+    # the progress bar's denominator: each search's most probes (most end sooner)
+    n_bis_runs = sum(min(b.steps, math.ceil(math.log2(max(b.width / b.tol, 1.0))))
+                     if b.tol else b.steps for b in p["bisections"]) + len(p["bisections"])
     total = len(flights) + n_bis_runs
     count = [0]
 
     def done() -> None:
         count[0] += 1
         if progress is not None:
-            progress("flights", min(count[0] / total, 1.0))
+            progress("flights", min(count[0] / total, 0.99))
 
-    # the long flights first, so that the pool is not left with one of them at the end
-    order = sorted(range(len(flights)), key=lambda i: 0 if flights[i].window_s else -1)
-    with ProcessPoolExecutor(max(1, workers)) as pool:
-        res_o = run_jobs([flights[i] for i in order], workers, pool, done)
-        res: list[dict] = [None] * len(flights)  # type: ignore[list-item]
-        for i, m in zip(order, res_o, strict=True):
-            res[i] = m
-        bis = bisect_margins(p["bisections"], workers, pool, done)
-    flights_s = time.monotonic() - wall0
+    if raw is not None:
+        with Path(raw).open("rb") as f:
+            cres = pickle.load(f)
+    else:
+        be = make_backend(backend, workers, address)
+        try:
+            cres = campaign(p["bisections"], be, flights,
+                            ceiling=None if quick else oracle_ceiling(p["bisections"]),
+                            validate=None if quick else early_validation(), done=done,
+                            budget_s=budget_s)
+        finally:
+            be.close()
+        cres.wall_s = time.monotonic() - wall0
+        with (out_dir / "flights_raw.pkl").open("wb") as f:
+            pickle.dump(cres, f)
+    if progress is not None:
+        progress("flights", 1.0)
+    res = cres.flights
+    bis = cres.bisections
+    flights_s = cres.wall_s
     it = iter(res)
     nom = {j.controller: next(it) for j in p["nominal"]}
     stab = {j.scenario: next(it) for j in p["stability"]}
@@ -639,40 +1066,40 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None) -> 
                f"![case {case} 3D]({pre}_3d.png)", ""]
 
     # margins
+    unfinished = {id(b) for b in cres.unfinished}
     mrows = [{"case": b.case, "controller": b.controller, "speed_mps": b.speed_mps,
               "margin": b.margin, "verified": b.verified, "bracket_bad": b.bad,
-              "probes": json.dumps(b.probes), "window_s": b.window_s,
+              "bad_verified": b.bad_verified, "finished": id(b) not in unfinished,
+              "probes": json.dumps(b.probes), "outcomes": json.dumps(b.outcomes),
+              "window_s": b.window_s, "tol": b.tol, "log": b.log,
               "dissertation": CASES[b.case]["diss"]} for b in bis]
     numbers["margins"] = mrows
+    numbers["margin_validation"] = cres.validation
     _write_csv(out_dir / "flights_margins.csv", mrows)
     _fig_margins(out_dir / "flights_margins.png", mrows, p["speeds"])
     files += ["flights_margins.csv", "flights_margins.png"]
-    win = bis[0].window_s if bis else 0
     md += ["### Fault margins against mission speed (dissertation 6.4)", "",
-           f"For each case, controller and mission speed, the largest fault survived, by "
-           f"bisection on the fault value ({bis[0].steps if bis else 0} halvings after a probe "
-           f"of the extreme; ranges Xu 0..4, Ac 0.644..10, LOE factor 1..0.01; the range's "
-           f"benign end is assumed survivable, marked * when no probe confirmed it). Survival: "
-           f"no crash within {win:.0f} s of the fault and path error under "
-           f"{MARGIN_MAX_PATH_M:.0f} m; this is weaker than completing the mission (see the "
-           f"fault-case table: a controller blind to the fault can crash minutes later). The "
-           f"oracle (the MPC told the true faulted model at the fault) is the ceiling. "
-           f"Seeds: each scenario's own.", "",
+           margin_method(quick, bis), "",
            "| case | speed (m/s) | " + " | ".join(CONTROLLERS) + " | dissertation |",
            "|---|---|" + "---|" * len(CONTROLLERS) + "---|"]
-    for case in CASES:
-        for s in p["speeds"]:
-            cells = []
-            for c in CONTROLLERS:
-                r = [x for x in mrows if x["case"] == case and x["controller"] == c
-                     and x["speed_mps"] == s]
-                cells.append("-" if not r else f"{r[0]['margin']:.3g}"
-                             + ("" if r[0]["verified"] else "*"))
-            if all(x == "-" for x in cells):
-                continue
-            md.append(f"| {case}: {CASES[case]['label']} | {s:g} | " + " | ".join(cells)
-                      + f" | {CASES[case]['diss']} |")
+    md += margin_table_rows(mrows, p["speeds"])
     md.append("")
+    if cres.validation:
+        agree = sum(v["full_survived"] for v in cres.validation)
+        md += [f"Early verdicts checked: {agree} of {len(cres.validation)} runs declared "
+               "survived early (the largest value of each search at "
+               + ", ".join(f"{s:g}" for s in VALIDATE_SPEEDS) + " m/s) also completed the "
+               "mission when flown to the end.", "",
+               "| case | controller | speed (m/s) | value | early verdict | flown to the end |",
+               "|---|---|---|---|---|---|"]
+        for v in cres.validation:
+            md.append(f"| {v['case']} | {v['controller']} | {v['speed_mps']:g} | "
+                      f"{v['value']:.3g} | {v['early']} | {v['full']} |")
+        md.append("")
+    if cres.unfinished:
+        md += ["Not finished within the time budget (their bracket so far is in the table, "
+               "marked ?): " + ", ".join(f"case {b.case} {b.controller} {b.speed_mps:g} m/s"
+                                         for b in cres.unfinished) + ".", ""]
     for case in CASES:
         for s in p["speeds"]:
             got = {r["controller"]: r["margin"] for r in mrows
@@ -686,16 +1113,19 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None) -> 
                           + (" (fta-mpc wider)." if better else "."))
     md += ["", "![margins](flights_margins.png)", ""]
 
-    wall = time.monotonic() - wall0
+    wall = flights_s
     numbers["wall_s"] = wall
     numbers["flights_wall_s"] = flights_s
     numbers["workers"] = workers
-    numbers["runs"] = {"flights": len(flights), "margin_runs": sum(len(b.probes) for b in bis)}
-    md += [f"This section flew {len(flights)} flights and "
-           f"{numbers['runs']['margin_runs']} margin runs on {workers} worker processes in "
-           f"{wall:.0f} s{QUICK_NOTE if quick else ''}"
-           f". The runner maps one function over a list of jobs (`run_jobs`), so a Ray map could "
-           "replace the process pool.", ""]
+    numbers["backend"] = backend
+    numbers["runs"] = {"flights": len(flights), "margin_runs": sum(len(b.probes) for b in bis),
+                       "validation_runs": len(cres.validation), "jobs": cres.jobs_run}
+    md += [f"This section flew {len(flights)} flights, "
+           f"{numbers['runs']['margin_runs']} margin runs and "
+           f"{numbers['runs']['validation_runs']} validation runs on the {backend} backend "
+           f"({workers} workers) in {wall:.0f} s{QUICK_NOTE if quick else ''}. "
+           "`heli-gcs report --backend ray [--ray-address ADDR]` hands the same jobs to Ray; "
+           "each job is seeded from its scenario, so the results are the same.", ""]
     numbers["runs_detail"] = {
         "nominal": {c: _slim(m) for c, m in nom.items()},
         "stability": {n: _slim(m) for n, m in stab.items()},

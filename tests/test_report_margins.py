@@ -1,0 +1,102 @@
+"""The margin search of the report (gcs_tools.report.flights): the bisection, the early verdicts
+of a margin run, and the same campaign on the local pool and on Ray (if installed)."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import pytest  # noqa: E402
+
+from gcs_tools.report import flights  # noqa: E402
+
+
+def _search(b: flights.Bisection, survives) -> flights.Bisection:
+    """Run a bisection against an outcome rule (the campaign's loop without the flights)."""
+    while (v := b.next_value()) is not None:
+        b.update(v, survives(v))
+    return b
+
+
+def test_bisection_brackets_the_threshold_to_its_tolerance():
+    b = _search(flights.Bisection(1, "oracle", 1.0, 0.0, 4.0, 10, None, tol=0.25),
+                lambda v: v <= 2.6)
+    assert b.done and b.verified and b.bad_verified
+    assert b.margin <= 2.6 < b.bad
+    assert b.bad - b.margin <= 0.25
+    assert b.probes[0] == (4.0, False)  # the extreme first
+
+
+def test_bisection_that_survives_the_extreme_stops_there():
+    b = _search(flights.Bisection(3, "oracle", 1.0, 0.644, 10.0, 10, None, tol=0.6),
+                lambda v: True)
+    assert b.probes == [(10.0, True)] and b.margin == 10.0 and not b.bad_verified
+
+
+def test_log_scale_bisection_on_a_loss_of_effectiveness_factor():
+    # smaller is worse: survives down to 0.03
+    b = _search(flights.Bisection(4, "oracle", 1.0, 1.0, 0.01, 10, None, tol=0.15, log=True),
+                lambda v: v >= 0.03)
+    assert b.margin >= 0.03 > b.bad
+    assert b.margin / b.bad <= 10 ** 0.15 + 1e-9
+
+
+def test_a_search_seeded_with_the_ceiling_needs_two_probes_when_it_matches_it():
+    rule = lambda v: v <= 2.6  # noqa: E731
+    oracle = _search(flights.Bisection(1, "oracle", 1.0, 0.0, 4.0, 10, None, tol=0.25), rule)
+    b = flights.Bisection(1, "fta-mpc", 1.0, 0.0, 4.0, 10, None, tol=0.25)
+    b.seed_from(oracle)
+    _search(b, rule)
+    assert (b.margin, b.bad) == (oracle.margin, oracle.bad)
+    assert len(b.probes) == 2 < len(oracle.probes)
+    # and one that is worse than the ceiling still finds its own margin
+    w = flights.Bisection(1, "mpc", 1.0, 0.0, 4.0, 10, None, tol=0.25)
+    w.seed_from(oracle)
+    _search(w, lambda v: v <= 1.1)
+    assert w.margin <= 1.1 < w.bad and w.bad - w.margin <= 0.25
+
+
+def test_margin_runs_end_when_their_outcome_is_certain():
+    # case 1 at 3 m/s: the oracle survives Xu = 0.5 (declared after a full turn on the path,
+    # and the same flight flown to the end completes), crashes Xu = 4; the standard MPC is
+    # never declared early: it flies to the end
+    jobs = [flights.Job("fault-case-1", "oracle", speed_mps=3.0, fault_value=0.5, watch=True),
+            flights.Job("fault-case-1", "oracle", speed_mps=3.0, fault_value=0.5),
+            flights.Job("fault-case-1", "oracle", speed_mps=3.0, fault_value=4.0, watch=True),
+            flights.Job("fault-case-1", "mpc", speed_mps=3.0, fault_value=0.5, watch=True)]
+    early, full, crash, mpc = flights.run_jobs(jobs, workers=2)
+    assert early["stopped"].startswith("survived") and flights.survived(early)
+    assert early["sim_s"] < full["sim_s"]
+    assert full["completed"] and not full["crashed"] and flights.survived(full)
+    assert crash["crashed"] and not flights.survived(crash)
+    assert mpc["stopped"] is None and mpc["completed"] and flights.survived(mpc)
+
+
+def _tiny_campaign():
+    jobs = [flights.Job("stability-1", "fta-mpc", duration_s=4.0),
+            flights.Job("fault-case-1", "oracle", speed_mps=3.0, fault_value=4.0, watch=True)]
+    bis = [flights.Bisection(1, c, 3.0, 0.0, 4.0, 1, 2.0) for c in ("oracle", "mpc")]
+    return jobs, bis
+
+
+def _strip(m: dict) -> dict:
+    return {k: v for k, v in m.items() if k != "wall_s"}
+
+
+def test_the_campaign_on_ray_gives_the_local_results():
+    pytest.importorskip("ray")
+    results = {}
+    for name in ("local", "ray"):
+        jobs, bis = _tiny_campaign()
+        be = flights.make_backend(name, workers=2)
+        try:
+            assert be.name == name
+            res = flights.campaign(bis, be, jobs, ceiling=flights.oracle_ceiling(bis))
+        finally:
+            be.close()
+        results[name] = ([_strip(m) for m in res.flights],
+                         [(b.probes, b.outcomes, b.margin) for b in res.bisections])
+    assert results["ray"] == results["local"]
+    flown, searches = results["local"]
+    assert flown[1]["crashed"] and len(searches) == 2
