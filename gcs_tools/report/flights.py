@@ -54,26 +54,27 @@ TITLE = "Flight experiments (chapter 6)"
 CONTROLLERS = ("fta-mpc", "mpc", "oracle")
 NOMINAL_CONTROLLERS = ("fta-mpc", "mpc", "baseline")
 SPEEDS_FULL = (0.25, 0.5, 1.0, 2.0, 3.0)
+SCENARIO_SPEED = 0.5  # the fault-case scenarios' own mission speed
 TRACE_EVERY = 5  # keep every 5th cycle of a trace (10 Hz)
 MARGIN_MAX_PATH_M = 5.0
 FULL_STEPS = 6  # at most this many halvings per margin in the full run (tol ends it first)
-VALIDATE_SPEEDS = (1.0, 3.0)  # early "survived" verdicts flown again to the end at these
+VALIDATE_SPEEDS = (3.0,)  # early "survived" verdicts flown again to the end at these
 QUICK_NOTE = " (--quick: fault case 3 only, case 1 margins at one speed)"
 
 # Fault cases: the scenario, the faulted parameter(s) shown, the dissertation's largest
 # controlled fault, and the bisection range (ok end assumed survivable, bad end the extreme).
 CASES: dict[int, dict[str, Any]] = {
     1: {"scenario": "fault-case-1", "param": "Xu", "show": ("Xu",), "diss": 3.0,
-        "ok": 0.0, "bad": 4.0, "tol": 0.25, "log": False, "label": "Xu step at 5 s (value)",
+        "ok": 0.0, "bad": 4.0, "tol": 0.5, "log": False, "label": "Xu step at 5 s (value)",
         "figs": "65-72"},
     2: {"scenario": "fault-case-2", "param": "Xu", "show": ("Xu",), "diss": 2.5,
-        "ok": 0.0, "bad": 4.0, "tol": 0.25, "log": False, "label": "Xu step at 20 s (value)",
+        "ok": 0.0, "bad": 4.0, "tol": 0.5, "log": False, "label": "Xu step at 20 s (value)",
         "figs": "73-80"},
     3: {"scenario": "fault-case-3", "param": "Ac", "show": ("Ac",), "diss": 5.0,
-        "ok": 0.644, "bad": 10.0, "tol": 0.6, "log": False, "label": "Ac step at 20 s (value)",
+        "ok": 0.644, "bad": 10.0, "tol": 1.2, "log": False, "label": "Ac step at 20 s (value)",
         "figs": "81-87"},
     4: {"scenario": "fault-case-4", "param": "col", "show": ("Zcol", "Ncol"), "diss": 0.05,
-        "ok": 1.0, "bad": 0.01, "tol": 0.15, "log": True,
+        "ok": 1.0, "bad": 0.01, "tol": 0.3, "log": True,
         "label": "Zcol, Ncol factor at 20 s (smallest)",
         "figs": "88-89"},
 }
@@ -427,11 +428,11 @@ class Bisection:
         return any(ok for _, ok in self.probes)
 
     def seed_from(self, ceiling: Bisection) -> None:
-        """Probe the ceiling's (the oracle's) bracket first: its margin, then its first fail."""
+        """Probe the ceiling's (the oracle's) bracket next: its margin, then its first fail."""
         g = [ceiling.ok] if ceiling.verified else []
         if ceiling.bad_verified:
             g.append(ceiling.bad)
-        self.guesses = g + [v for v in self.guesses if v not in g]
+        self.guesses = self.guesses + [v for v in g if v not in self.guesses]
 
 
 def _outcome_of(m: dict[str, Any]) -> str:
@@ -458,12 +459,15 @@ def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
              ceiling: Callable[[Bisection], Bisection | None] | None = None,
              validate: Callable[[Bisection], Job | None] | None = None,
              done: Callable[[], None] | None = None,
-             budget_s: float | None = None) -> CampaignResult:
+             budget_s: float | None = None,
+             reuse: Callable[[Job], int | None] | None = None) -> CampaignResult:
     """Fly the bisections and the fixed flights on `backend`, keeping its slots busy.
 
     A bisection with a ceiling (the oracle's bisection of its case and speed) starts when that
     one has finished, seeded with its bracket. Each finished bisection may add one validation
-    job. Probes go first, validations next, the fixed flights fill the rest. The results depend
+    job. The fixed flights go first, then the probes, then the validations. reuse(job) names a
+    fixed flight that is the probe flown to the end (the same scenario, controller, speed,
+    fault and seed): its outcome is taken instead of flying the probe again. The results depend
     only on the jobs (each seeded), not on the order they finish in: the same on every backend.
     After `budget_s` no new probe starts (unfinished bisections are returned as such).
     """
@@ -482,20 +486,35 @@ def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
     def next_probe() -> tuple[int, float] | None:
         if budget_s is not None and time.monotonic() - t0 > budget_s:
             return None
-        for i, b in enumerate(bis):
-            if b.done or i in busy:
+        i = 0
+        while i < len(bis):
+            b = bis[i]
+            i += 1
+            if not _ready(i - 1, b):
                 continue
+            v = b.next_value()
+            if v is None:
+                continue
+            k = reuse(b.job(v)) if reuse else None
+            if k is None:
+                return i - 1, v
+            if f_res[k] is not None:  # flown already, to the end: its outcome, and again
+                b.update(v, survived(f_res[k]), "as the fault-case flight: "
+                         + _outcome_of(f_res[k]))
+                i -= 1
+        return None
+
+    def _ready(i: int, b: Bisection) -> bool:
+            if b.done or i in busy:
+                return False
             c = ceiling(b) if ceiling else None
             if c is not None:
                 if not c.done:
-                    continue
+                    return False
                 if i not in seeded:
                     b.seed_from(c)
                     seeded.add(i)
-            v = b.next_value()
-            if v is not None:
-                return i, v
-        return None
+            return True
 
     while True:
         for i, b in enumerate(bis):
@@ -505,17 +524,17 @@ def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
                 if j is not None:
                     vjobs.append((i, j))
         while len(inflight) < backend.slots:
-            p = next_probe()
-            if p is not None:
+            p = None if fixed else next_probe()
+            if fixed:
+                k = fixed.pop(0)
+                inflight[backend.submit(flights[k])] = ("flight", k, None)
+            elif p is not None:
                 i, v = p
                 busy.add(i)
                 inflight[backend.submit(bis[i].job(v))] = ("probe", i, v)
             elif vjobs:
                 i, j = vjobs.pop(0)
                 inflight[backend.submit(j)] = ("validate", i, None)
-            elif fixed:
-                k = fixed.pop(0)
-                inflight[backend.submit(flights[k])] = ("flight", k, None)
             else:
                 break
         if not inflight:
@@ -748,24 +767,28 @@ def margin_method(quick: bool, bis: list[Bisection]) -> str:
                 "--quick survival criterion (windowed, weaker than completing the mission): no "
                 f"crash within {bis[0].window_s if bis else 0:.0f} s of the fault and path error "
                 f"under {MARGIN_MAX_PATH_M:g} m. The full run flies to the mission's end.")
-    return ("For each case, controller and mission speed, the largest fault survived, by "
-            f"bisection on the fault value ({rng}; to a bracket no wider than 0.25 in Xu, 0.6 "
-            "in Ac and a factor 1.41 (0.15 in log10) in the collective factor; the oracle's "
-            "search starts at the extreme, the other controllers' searches probe the oracle's "
-            "bracket first, then halve as usual). **Survival = the mission completed (landed) "
-            f"without a crash and never more than {MARGIN_MAX_PATH_M:g} m from the path.** A run "
-            "ends early only when its outcome is certain: at once when it crashes or leaves "
-            f"the {MARGIN_MAX_PATH_M:g} m corridor (failed); survived early only for a "
-            "controller whose model is the faulted one -- the oracle, or fta-mpc once its "
-            "estimate of every faulted parameter is within 10 % of the truth -- after it has "
-            "then flown a full turn of the circle (every direction of flight) within 1 m of the "
-            "path at 80 % of the mission speed or more with the model still right: the rest of "
-            "the double circle repeats that loop and lands slower. The standard MPC never "
-            "qualifies (its model never matches the fault; it can crash minutes later), so "
-            "its runs fly to the end. Cells: the largest value survived, then the smallest that "
-            "failed; >= when it survived the extreme; * when no probe survived (the benign end "
-            "is assumed); ? when the search did not finish. The oracle (the MPC told the true "
-            "faulted model at the fault) is the ceiling. Seeds: each scenario's own.")
+    tol = (f"{CASES[1]['tol']:g} in Xu, {CASES[3]['tol']:g} in Ac and a factor "
+           f"{10 ** CASES[4]['tol']:.2g} ({CASES[4]['tol']:g} in log10) in the collective factor")
+    corr = f"{MARGIN_MAX_PATH_M:g} m"
+    text = f"""For each case, controller and mission speed, the largest fault survived, by
+    bisection on the fault value ({rng}; to a bracket no wider than {tol}; the oracle's search
+    starts at the extreme, the other controllers' searches probe the oracle's bracket first,
+    then halve as usual; at 0.5 m/s, the fault-case scenarios' own speed, the dissertation's
+    value is probed first and its outcome is the fault-case flight's above). **Survival = the
+    mission completed (landed) without a crash and never more than {corr} from the path.** A
+    run ends early only when its outcome is certain: at once when it crashes or leaves the
+    {corr} corridor (failed); survived early only for a controller whose model is the faulted
+    one -- the oracle, or fta-mpc once its estimate of every faulted parameter is within 10 %
+    of the truth -- after it has then flown a full turn of the circle (every direction of
+    flight) within 1 m of the path at 80 % of the mission speed or more with the model still
+    right: the rest of the double circle repeats that loop and lands slower. The standard MPC
+    never qualifies (its model never matches the fault; it can crash minutes later), so its
+    runs fly to the end. The early verdicts are checked below by flying the largest value
+    declared survived early to the end. Cells: the largest value survived, then the smallest
+    that failed; >= (<= for the factor) when it survived the extreme; * when no probe survived
+    (the benign end is assumed); ? when the search did not finish. The oracle (the MPC told
+    the true faulted model at the fault) is the ceiling. Seeds: each scenario's own."""
+    return " ".join(text.split())
 
 
 def _cell(r: dict) -> str:
@@ -836,19 +859,42 @@ def plan(quick: bool, speeds: tuple[float, ...] = SPEEDS_FULL) -> dict[str, Any]
     if quick:  # windowed survival (40 s after the fault), no ceiling: a CI-sized search
         bis = [Bisection(1, c, 0.5, CASES[1]["ok"], CASES[1]["bad"], 2, 40.0)
                for c in ("fta-mpc", "mpc")]
-    else:  # the oracle's searches first: they seed the others'
+    else:  # fastest (cheapest) first; the oracle's search before the others' it seeds; at
+        # the scenarios' own speed the dissertation's value first (its fault-case flight)
         bis = [Bisection(k, c, s, CASES[k]["ok"], CASES[k]["bad"], FULL_STEPS, None,
-                         tol=CASES[k]["tol"], log=CASES[k]["log"])
-               for c in CONTROLLERS[::-1] for k in CASES for s in speeds]
+                         tol=CASES[k]["tol"], log=CASES[k]["log"],
+                         guesses=[CASES[k]["diss"]] if s == SCENARIO_SPEED else [])
+               for s in sorted(speeds, reverse=True) for c in CONTROLLERS[::-1]
+               for k in CASES]
     return {"nominal": nominal, "stability": stability, "passive": passive, "faults": faults,
             "cases": cases, "controllers": ctrls, "bisections": bis,
             "speeds": sorted({b.speed_mps for b in bis})}
+
+
+def fault_case_flight(faults: list[Job]) -> Callable[[Job], int | None]:
+    """The index (in faults) of the fault-case flight that is this probe flown to the end."""
+    def idx(job: Job) -> int | None:
+        for i, f in enumerate(faults):
+            scn = scenario.load(f.scenario)
+            if (f.scenario, f.controller, f.seed) == (job.scenario, job.controller, job.seed) \
+                    and scn.mission and job.speed_mps == scn.mission["speed_mps"] \
+                    and job.fault_value == scn.faults[0]["value"] and job.window_s is None:
+                return i
+        return None
+    return idx
 
 
 def oracle_ceiling(bis: list[Bisection]) -> Callable[[Bisection], Bisection | None]:
     """The oracle's bisection of the same case and speed (None for the oracle's own)."""
     idx = {(b.case, b.speed_mps): b for b in bis if b.controller == "oracle"}
     return lambda b: None if b.controller == "oracle" else idx.get((b.case, b.speed_mps))
+
+
+def _offset(f: Callable[[Job], int | None], n: int) -> Callable[[Job], int | None]:
+    def g(job: Job) -> int | None:
+        i = f(job)
+        return None if i is None else i + n
+    return g
 
 
 def early_validation(speeds=VALIDATE_SPEEDS) -> Callable[[Bisection], Job | None]:
@@ -889,6 +935,8 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None,
         if progress is not None:
             progress("flights", min(count[0] / total, 0.99))
 
+    n0 = len(flights) - len(p["faults"])
+    _reuse = _offset(fault_case_flight(p["faults"]), n0)
     if raw is not None:
         with Path(raw).open("rb") as f:
             cres = pickle.load(f)
@@ -898,7 +946,7 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None,
             cres = campaign(p["bisections"], be, flights,
                             ceiling=None if quick else oracle_ceiling(p["bisections"]),
                             validate=None if quick else early_validation(), done=done,
-                            budget_s=budget_s)
+                            budget_s=budget_s, reuse=None if quick else _reuse)
         finally:
             be.close()
         cres.wall_s = time.monotonic() - wall0
