@@ -100,3 +100,13 @@ def test_the_campaign_on_ray_gives_the_local_results():
     assert results["ray"] == results["local"]
     flown, searches = results["local"]
     assert flown[1]["crashed"] and len(searches) == 2
+
+
+def test_report_command_offers_the_backends():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "report", "--help"],
+                         capture_output=True, text=True, check=True).stdout
+    for opt in ("--backend", "{local,ray}", "--ray-address", "--budget-min", "--quick"):
+        assert opt in out

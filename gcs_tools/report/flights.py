@@ -8,29 +8,33 @@ found by bisection on the fault magnitude.
 Every flight is a :class:`Job` (a scenario shipped in gcs_tools/scenarios, a controller and
 overrides of the mission speed, the fault and the duration), flown by :func:`run_job` with
 ``scenario.run_inproc`` seeded from the scenario's seed, so the same job always gives the same
-result. :func:`run_jobs` maps run_job over a list of jobs on a local process pool; it is the only
-place that knows about the pool, so a Ray map (``ray.get([ray.remote(run_job).remote(j) for j
-in jobs])``; Ray is not a dependency) could replace it unchanged. The bisections advance in
-rounds: each round submits the next probe of every unfinished bisection as one list of jobs.
+result, wherever it runs. A backend runs jobs: :class:`LocalBackend` (a process pool, the
+default) or :class:`RayBackend` (``ray.remote(run_job)``, the optional ``ray`` extra; a local
+Ray or a cluster). :func:`campaign` keeps the backend's slots busy: the fixed flights first,
+then the margin probes (each bisection proposes its next probe as soon as its last one is
+back), then the validation runs; the results depend only on the jobs, not on the order they
+finish in, so both backends give the same numbers (tests/test_report_margins.py).
 
-Survival criterion of a margin run: the flight stops ``window_s`` after the fault (60 s in the
-full run, 40 s in ``--quick``); it survives if it has not crashed by then and stayed within
-``MARGIN_MAX_PATH_M`` of the path. This is weaker than "completes the mission": on this model a
-controller that does not know the Xu fault can hover on the unstable mode for minutes and crash
-late (the standard MPC in fault cases 1 and 2 at 0.5 m/s crashes 99 s and 239 s after the fault
-when flying the whole mission), so a windowed margin is an upper bound for that controller; the
-fault-case table flies the whole mission.
+Survival of a margin run (full run): the mission completed (landed) without a crash and never
+more than ``MARGIN_MAX_PATH_M`` from the path. :class:`SurvivalWatch` ends a run as soon as its
+outcome is certain: a crash or a corridor exit fails it at once; the oracle, or fta-mpc once it
+has identified the fault (every faulted parameter within 10 % of the truth), is declared
+survived after a further full turn on the path at cruise speed with the model still right (the
+rest of the mission repeats that loop and lands slower); the standard MPC's runs fly to the end.
+The early verdicts are checked: the largest value declared survived early at
+``VALIDATE_SPEEDS`` is flown again to the end. ``--quick`` keeps a windowed criterion (no crash
+within 40 s of the fault), weaker, to stay CI-sized.
 
-Cost (two cores): ``--quick`` flies 10 flights and 6 margin runs (fault case 3 with fta-mpc and
-mpc, the case 1 margin at 0.5 m/s for fta-mpc and mpc, 2 halvings, 40 s windows) in about 105 s
-on an otherwise idle machine. The full run flies 15 flights (fault cases 1-4 with fta-mpc, mpc
-and the oracle, whole missions) and 240 margin runs (4 cases x 3 controllers x 5 speeds x 4
-probes, 60 s windows), tens of minutes on two cores, longer when the machine is shared.
+Cost (two cores): ``--quick`` flies 10 flights and 6 margin runs in about 105 s on an otherwise
+idle machine. The full run flies 15 flights (fault cases 1-4 with fta-mpc, mpc and the oracle,
+whole missions) and the margins of 4 cases x 3 controllers x 5 speeds (measured duration in
+the README).
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import os
@@ -455,12 +459,20 @@ class CampaignResult:
     wall_s: float = math.nan
 
 
+class _Done:
+    """A result at hand (from the cache), in place of a backend's handle."""
+
+    def __init__(self, m: dict[str, Any], job: Job) -> None:
+        self.m, self.job = m, job
+
+
 def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
              ceiling: Callable[[Bisection], Bisection | None] | None = None,
              validate: Callable[[Bisection], Job | None] | None = None,
              done: Callable[[], None] | None = None,
              budget_s: float | None = None,
-             reuse: Callable[[Job], int | None] | None = None) -> CampaignResult:
+             reuse: Callable[[Job], int | None] | None = None,
+             cache_dir: Path | None = None) -> CampaignResult:
     """Fly the bisections and the fixed flights on `backend`, keeping its slots busy.
 
     A bisection with a ceiling (the oracle's bisection of its case and speed) starts when that
@@ -470,8 +482,36 @@ def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
     fault and seed): its outcome is taken instead of flying the probe again. The results depend
     only on the jobs (each seeded), not on the order they finish in: the same on every backend.
     After `budget_s` no new probe starts (unfinished bisections are returned as such).
+    cache_dir: every result is kept there, one file per job, and taken from there when the
+    same job comes again (a stopped campaign resumed; valid for the same code only).
     """
     t0 = time.monotonic()
+
+    def _key(job: Job) -> Path:
+        return Path(cache_dir) / (hashlib.sha1(repr(job).encode()).hexdigest() + ".pkl")
+
+    def submit(job: Job):
+        if cache_dir is not None and _key(job).is_file():
+            with _key(job).open("rb") as f:
+                return _Done(pickle.load(f), job)
+        h = backend.submit(job)
+        jobs_of[h] = job
+        return h
+
+    def result(h) -> dict[str, Any]:
+        if isinstance(h, _Done):
+            return h.m
+        m = backend.result(h)
+        job = jobs_of.pop(h)
+        if cache_dir is not None:
+            Path(cache_dir).mkdir(parents=True, exist_ok=True)
+            tmp = _key(job).with_suffix(".tmp")
+            with tmp.open("wb") as f:
+                pickle.dump(m, f)
+            tmp.replace(_key(job))
+        return m
+
+    jobs_of: dict[Any, Job] = {}
     flights = list(flights)
     fixed = sorted(range(len(flights)), key=lambda i: 0 if flights[i].window_s else -1)
     f_res: list[dict[str, Any] | None] = [None] * len(flights)
@@ -527,21 +567,23 @@ def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
             p = None if fixed else next_probe()
             if fixed:
                 k = fixed.pop(0)
-                inflight[backend.submit(flights[k])] = ("flight", k, None)
+                inflight[submit(flights[k])] = ("flight", k, None)
             elif p is not None:
                 i, v = p
                 busy.add(i)
-                inflight[backend.submit(bis[i].job(v))] = ("probe", i, v)
+                inflight[submit(bis[i].job(v))] = ("probe", i, v)
             elif vjobs:
                 i, j = vjobs.pop(0)
-                inflight[backend.submit(j)] = ("validate", i, None)
+                inflight[submit(j)] = ("validate", i, None)
             else:
                 break
         if not inflight:
             break
-        for h in backend.wait(list(inflight)):
+        ready = [h for h in inflight if isinstance(h, _Done)] or backend.wait(
+            [h for h in inflight if not isinstance(h, _Done)])
+        for h in ready:
             kind, i, v = inflight.pop(h)
-            m = backend.result(h)
+            m = result(h)
             n += 1
             if kind == "probe":
                 busy.discard(i)
@@ -913,7 +955,8 @@ def early_validation(speeds=VALIDATE_SPEEDS) -> Callable[[Bisection], Job | None
 
 def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None,
         backend: str = "local", address: str | None = None,
-        budget_s: float | None = None, raw: Path | None = None) -> Section:
+        budget_s: float | None = None, raw: Path | None = None,
+        cache_dir: Path | None = None) -> Section:
     """The section. backend: "local" (a process pool of `workers`) or "ray" (`address`: None
     starts a local Ray, else the cluster's); budget_s: no new margin probe after this long.
 
@@ -946,7 +989,8 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None,
             cres = campaign(p["bisections"], be, flights,
                             ceiling=None if quick else oracle_ceiling(p["bisections"]),
                             validate=None if quick else early_validation(), done=done,
-                            budget_s=budget_s, reuse=None if quick else _reuse)
+                            budget_s=budget_s, reuse=None if quick else _reuse,
+                            cache_dir=cache_dir)
         finally:
             be.close()
         cres.wall_s = time.monotonic() - wall0
