@@ -33,6 +33,9 @@ Sections (keys of the JSON):
 
 Every run appends one line (date, git commit, machine, load, results) to a history file,
 by default ``tests/bench/history.jsonl`` of the checkout, so a regression is a number that moved.
+
+Not a section here: the soak (an hour of simulated missions with random faults: memory growth,
+overruns, outcomes; 15-25 wall minutes) is ``python3 tests/bench/bench_soak.py``.
 """
 
 from __future__ import annotations
@@ -73,8 +76,8 @@ _SUMMARY_RE = re.compile(r"stopped after (\d+) cycles, (\d+) overruns")
 def plan(quick: bool) -> dict[str, Any]:
     """How much each section measures (the full run takes about ten minutes on two cores)."""
     if quick:
-        return {"exchanges": 400, "lockstep_segment_s": 10.0, "realtime_segment_s": 3.0,
-                "cycle_sim_s": 6.0, "scenario_sim_s": 8.0, "campaign_steps": 1,
+        return {"exchanges": 400, "lockstep_segment_s": 6.0, "realtime_segment_s": 3.0,
+                "cycle_sim_s": 5.5, "scenario_sim_s": 6.0, "campaign_steps": 1,
                 "campaign_window_s": 3.0, "campaign_cases": (1,)}
     return {"exchanges": 3000, "lockstep_segment_s": None, "realtime_segment_s": None,
             "cycle_sim_s": 30.0, "scenario_sim_s": None, "campaign_steps": 2,
@@ -529,7 +532,7 @@ def run(quick: bool = False, log: Callable[[str], None] | None = None,
             out = f()
         except Exception as e:  # a benchmark reports what failed and measures the rest
             log(f"{'/'.join(names)} FAILED: {type(e).__name__}: {e}")
-            out = ({"error": f"{type(e).__name__}: {e}"},) * len(names)
+            out = ({"failed": f"{type(e).__name__}: {e}"},) * len(names)
         for name, r in zip(names, out if len(names) > 1 else (out,), strict=True):
             res[name] = r
 
@@ -559,7 +562,7 @@ def table(entry: dict[str, Any]) -> str:
     def f(x, nd=2):
         return "n/a" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
 
-    failed = {k: v["error"] for k, v in r.items() if "error" in v}
+    failed = {k: v["failed"] for k, v in r.items() if "failed" in v}
     r = {k: v for k, v in r.items() if k not in failed}
     for k, e in failed.items():
         lines.append(f"{k}: FAILED ({e})")
@@ -633,4 +636,4 @@ def main(quick: bool, json_path: Path | None, history: Path | None, note: str = 
     if history is not None:
         append_history(history, entry)
         print(f"history: appended to {history}", file=out)
-    return 1 if any("error" in v for v in entry["results"].values()) else 0
+    return 1 if any("failed" in v for v in entry["results"].values()) else 0

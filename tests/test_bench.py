@@ -42,6 +42,7 @@ def test_bench_quick_json_and_history(tmp_path):
     entry = json.loads(out.read_text())
     res = entry["results"]
     assert set(res) == set(bench.SECTIONS)
+    assert not {k: v["failed"] for k, v in res.items() if "failed" in v}
     assert entry["mode"] == "quick" and entry["machine"]["cpus"] >= 1
     for path, v in _numbers(entry):
         assert math.isfinite(v) and v >= 0, path
