@@ -74,7 +74,7 @@ _SUMMARY_RE = re.compile(r"stopped after (\d+) cycles, (\d+) overruns")
 
 
 def plan(quick: bool) -> dict[str, Any]:
-    """How much each section measures (the full run takes about ten minutes on two cores)."""
+    """How much each section measures (the full run: about 15 minutes on two cores)."""
     if quick:
         return {"exchanges": 400, "lockstep_segment_s": 6.0, "realtime_segment_s": 3.0,
                 "cycle_sim_s": 5.5, "scenario_sim_s": 6.0, "campaign_steps": 1,
@@ -521,6 +521,7 @@ def run(quick: bool = False, log: Callable[[str], None] | None = None,
     log = log or (lambda s: None)
     p = plan(quick)
     load0 = os.getloadavg()
+    date = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")  # the start
     wall0 = time.perf_counter()
     res: dict[str, Any] = {}
 
@@ -544,7 +545,7 @@ def run(quick: bool = False, log: Callable[[str], None] | None = None,
         measure(("scenarios",), lambda: bench_scenarios(p, log))
         measure(("campaign",), lambda: bench_campaign(p, log))
     load1 = os.getloadavg()
-    entry = {"date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+    entry = {"date": date,
              **git_commit(), "mode": "quick" if quick else "full",
              "machine": machine(), "load_start": list(load0), "load_end": list(load1),
              "wall_s": time.perf_counter() - wall0, "note": note, "results": res}

@@ -183,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "floor in the same run; print a table, write JSON, append to history")
     bp.add_argument("--quick", action="store_true",
                     help="short segments instead of whole missions (about a minute; what the "
-                         "test runs); the full run takes about ten minutes")
+                         "test runs); the full run takes about 15 minutes")
     bp.add_argument("--json", type=Path, metavar="FILE", help="write the results to FILE")
     bp.add_argument("--history", type=Path, default=None, metavar="FILE",
                     help="append this run to FILE (JSON lines; default the checkout's "
