@@ -14,8 +14,9 @@ import pytest  # noqa: E402
 
 from gcs_tools.report import Section, flights  # noqa: E402
 
-# one worker runs the whole module: its quick report is built once, not once per worker
-pytestmark = pytest.mark.xdist_group("report-flights")
+# one worker runs the whole module: its quick report is built once, not once per worker; about
+# 2 minutes on two idle cores, several times that when the machine is shared (hence the timeout)
+pytestmark = [pytest.mark.xdist_group("report-flights"), pytest.mark.timeout(1200)]
 
 
 @pytest.fixture(scope="module")
