@@ -781,6 +781,7 @@ def _fig_theta(path: Path, case: int, m: dict, at_s: float, value: float) -> Non
 
 def _fig_margins(path: Path, margins: list[dict], speeds) -> None:
     plt = _plt()
+    from matplotlib.ticker import NullLocator
     fig, axs = plt.subplots(2, 2, figsize=(11, 8))
     for ax, case in zip(axs.ravel(), CASES, strict=True):
         for ctrl in CONTROLLERS:
@@ -788,13 +789,26 @@ def _fig_margins(path: Path, margins: list[dict], speeds) -> None:
                           key=lambda r: r["speed_mps"])
             if not rows:
                 continue
-            ax.plot([r["speed_mps"] for r in rows], [r["margin"] for r in rows], "o-",
-                    color=COLORS[ctrl], label=ctrl)
+            off = {"fta-mpc": -0.03, "mpc": 0.0, "oracle": 0.03}[ctrl]  # side by side
+            sp = [r["speed_mps"] * (1 + off) for r in rows]
+            ax.plot(sp, [r["margin"] for r in rows], "o-", color=COLORS[ctrl],
+                    label=f"{ctrl} (survived; bar: to the first failure)")
+            for x, r in zip(sp, rows, strict=True):
+                if r.get("bad_verified"):
+                    ax.plot([x, x], [r["margin"], r["bracket_bad"]], color=COLORS[ctrl], lw=3,
+                            alpha=0.35)
         ax.axhline(CASES[case]["diss"], color="k", ls="--", lw=0.8, label="dissertation")
+        if CASES[case]["log"]:
+            ax.set_yscale("log")
+            ax.invert_yaxis()  # a smaller factor is a larger fault
         ax.set_title(f"case {case}: {CASES[case]['label']}")
         ax.set_xlabel("mission speed (m/s)")
-        ax.set_xlim(0, max(speeds) * 1.1 if speeds else 1)
-        ax.legend(fontsize=8)
+        ax.set_xscale("log")
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.set_xticks(list(speeds) or [1.0])
+        ax.set_xticklabels([f"{s:g}" for s in speeds] or ["1"])
+        ax.set_ylabel("largest fault survived")
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
