@@ -136,6 +136,9 @@ class CycleOutput:
     nav: NavHealth | None = None  # the sensors' kinematic consistency (None: check off)
 
 
+SOLVE_TIMES_KEPT = 3000  # one minute at 50 Hz
+
+
 @dataclass
 class CoreStats:
     cycles: int = 0
@@ -143,7 +146,9 @@ class CoreStats:
     mpc_fallbacks: int = 0
     handovers: int = 0
     gated: int = 0
-    solve_time_s: list[float] = field(default_factory=list)
+    # the last SOLVE_TIMES_KEPT solve times only: a list of every one grew by 32 bytes a cycle
+    # (7 MB per simulated hour in the soak, tests/bench/bench_soak.py)
+    solve_time_s: deque[float] = field(default_factory=lambda: deque(maxlen=SOLVE_TIMES_KEPT))
 
 
 class FlightCore:
