@@ -375,7 +375,8 @@ def bench_cycle_and_growth(p: dict, work: Path, log) -> tuple[dict, dict]:
     def row(r: dict) -> dict[str, float]:
         return {"cycle_median_ms": r["cycle"]["median_ms"], "cycle_p99_ms": r["cycle"]["p99_ms"],
                 "bare_osqp_median_ms": r["bare_osqp_solve"]["median_ms"],
-                "ekf_median_ms": r["ekf"]["median_ms"]}
+                "ekf_median_ms": r["ekf"]["median_ms"],
+                "model_updates_per_1000": 1000.0 * r["model_update"]["n"] / max(1, r["cycle"]["n"])}
 
     growth = {
         "by_horizon": {str(hp): row(runs[(hp, len(ESTIMABLE))]) for hp in (10, 20, 25, 40, 60)},
@@ -591,13 +592,13 @@ def table(entry: dict[str, Any]) -> str:
             del key
     if "growth" in r:
         g = r["growth"]
-        lines += ["", "cost growth, median ms    cycle  bare OSQP  EKF"]
-        for hp, row in g["by_horizon"].items():
-            lines.append(f"  Hp {hp:>3s}, 5 parameters {row['cycle_median_ms']:7.3f} "
-                         f"{row['bare_osqp_median_ms']:9.3f} {row['ekf_median_ms']:6.3f}")
-        for n, row in g["by_parameters"].items():
-            lines.append(f"  Hp  25, {n} parameter(s) {row['cycle_median_ms']:7.3f} "
-                         f"{row['bare_osqp_median_ms']:9.3f} {row['ekf_median_ms']:6.3f}")
+        lines += ["", "cost growth, median ms      cycle  bare OSQP    EKF  model updates/1000"]
+        rows = [(f"Hp {hp:>3s}, 5 parameters ", row) for hp, row in g["by_horizon"].items()]
+        rows += [(f"Hp  25, {n} parameter(s)", row) for n, row in g["by_parameters"].items()]
+        for label, row in rows:
+            lines.append(f"  {label} {row['cycle_median_ms']:7.3f} "
+                         f"{row['bare_osqp_median_ms']:9.3f} {row['ekf_median_ms']:6.3f} "
+                         f"{f(row.get('model_updates_per_1000'), 0):>8s}")
     if "realtime" in r:
         s = r["realtime"]
         span = "whole mission" if s["whole_mission"] else "short segment (--quick)"
