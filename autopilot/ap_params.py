@@ -46,6 +46,10 @@ def _defs() -> list[ParamDef]:
                  "fault monitor: how long the deviation must last"),
         ParamDef("EST_INFLATE", "float", 50.0, 1.0, 1e4, "",
                  "factor on a parameter's variance when its fault is raised"),
+        ParamDef("EST_APPLIED", "int", 1, 0, 1, "",
+                 "real time: the filter predicts with the inputs the plant reports it held "
+                 "(a late or lost command included); 0 = assume each command applied at "
+                 "once", choices={0: "assume", 1: "as reported"}),
     ]
     d += [
         ParamDef("MPC_HP", "int", 25, 5, 200, "steps", "prediction horizon"),

@@ -215,11 +215,16 @@ class FlightCore:
 
     # -- the cycle -----------------------------------------------------------------------
     def step(self, meas: Measurement, setpoint: Setpoint, landed: bool = False,
-             excite: bool = True, freeze_theta: bool = False) -> CycleOutput:
+             excite: bool = True, freeze_theta: bool = False,
+             applied: list[tuple[float, np.ndarray]] | None = None) -> CycleOutput:
         """One cycle. ``landed``: the land detector says the vehicle rests on the ground;
         ``excite``: probing is allowed now (the caller forbids it near the ground);
         ``freeze_theta``: estimate the states but hold the parameters (touching down: the
-        ground's reaction is not in the model and must not be read as a fault)."""
+        ground's reaction is not in the model and must not be read as a fault);
+        ``applied``: what the plant says it held since the last cycle, as (until_s, u) in time
+        order (real time: a command can be late or lost); the filter predicts with those
+        pieces, and with the last command for what they do not cover. None: the last command
+        held all along (lockstep, in process)."""
         cfg = self.config
         dt = cfg.dt if self.t_prev is None else max(1e-6, meas.t_s - self.t_prev)
         self.t_prev = meas.t_s
@@ -245,8 +250,19 @@ class FlightCore:
             force = cfg.gate_nis is None or self._rejected_run >= cfg.gate_max_rejects
             if freeze_theta:
                 theta, P_tt = self.ekf.core.x[NX:].copy(), self.ekf.core.P[NX:, NX:].copy()
-            est = self.ekf.step(self.u_prev, dt, meas if finite else None,
-                                gate=None if force else cfg.gate_nis)
+            if not applied:
+                self.ekf.predict(self.u_prev, dt)
+            else:
+                t0 = meas.t_s - dt
+                for until, u_held in applied:
+                    if t0 + 1e-9 < until <= meas.t_s + 1e-9:
+                        self.ekf.predict(u_held, until - t0)
+                        t0 = until
+                if meas.t_s - t0 > 1e-9:  # not covered (an echo lost): the last command
+                    self.ekf.predict(self.u_prev, meas.t_s - t0)
+            if finite:
+                self.ekf.update(meas, None if force else cfg.gate_nis)
+            est = self.ekf.estimate()
             if freeze_theta:
                 core = self.ekf.core
                 core.x[NX:] = theta

@@ -62,7 +62,7 @@ from sitl.mavudp import Address, MavUdp, Signing
 from sitl.params import ParamStore
 from sitl.plant import body_to_ned, euler_from_quaternion, geodetic_to_ned, ned_to_geodetic
 from sitl.rerun_log import FlightLog
-from sitl.server import LOCKSTEP_FLAG, PLANT_COMPID
+from sitl.server import APPLIED_FLAG, LOCKSTEP_FLAG, PLANT_COMPID
 
 COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
 HOME_DEFAULT = (28.0587, -82.4139, 10.0)
@@ -212,6 +212,7 @@ class Vehicle:
         self._gcs_failsafe = False
         self._ekf_bad_since: float | None = None
         self._above_for = 0.0  # land detector: time above the lift-off height while landed
+        self._applied: list[tuple[float, np.ndarray]] = []  # real time: the plant's echoes
         self._nav = None  # the last NavHealth (sensor consistency)
         self._status = None
         self._last_est = None
@@ -741,6 +742,11 @@ class Vehicle:
         t = msg.get_type()
         if t == "HIL_STATE_QUATERNION":
             self._on_state(msg)
+        elif t == "HIL_ACTUATOR_CONTROLS" and msg.flags & APPLIED_FLAG:
+            # real time: the inputs the plant held until time_usec (for the filter)
+            u = np.array(msg.controls[:4], dtype=float)
+            if np.all(np.isfinite(u)) and len(self._applied) < 64:
+                self._applied.append((int(msg.time_usec) * 1e-6, u))
         else:
             self.to_gcs_raw(msg.get_msgbuf())
 
@@ -803,8 +809,12 @@ class Vehicle:
         # touching down: the land detector confirms 0.5 s later; the touchdown's jolt must
         # not reach the parameter estimates meanwhile
         touching = alt < 1.0 and status.phase in ("land", "land_approach")
+        applied = None
+        if not self.lockstep and self.store["EST_APPLIED"]:  # what the plant held (echoes)
+            applied = sorted((a for a in self._applied if a[0] <= t + 1e-9), key=lambda a: a[0])
+            self._applied = [a for a in self._applied if a[0] > t + 1e-9]
         out = self.core.step(meas, sp, landed=self.landed, excite=not near_ground,
-                             freeze_theta=touching)
+                             freeze_theta=touching, applied=applied)
         self._last_est = out.estimate
         self.rerun.cycle(meas, sp, out)
         self.rerun.flight_mode(self.mode, self.armed)

@@ -22,6 +22,11 @@ While nothing arrives the plant re-sends its state once a second so a restarted 
 
 Real time: the plant integrates against the wall clock times SIM_SPEEDUP and sends the
 navigation solution at SIM_SENS_HZ; actuator messages update the inputs whenever they arrive.
+Before each state it sends the inputs it held over the interval that ends there: a
+HIL_ACTUATOR_CONTROLS back to its peer with flags bit 1 (APPLIED_FLAG), time_usec = the state's
+time, controls = the command as received (before actuator faults, which stay the plant's
+secret). A command lost or late by more than a sensor period is so no longer a silent error in
+the autopilot's filter, which would otherwise read the mismatch as a parameter change.
 
 The peer (where measurements go) is whoever last sent HIL_ACTUATOR_CONTROLS, or a HEARTBEAT
 from anything that is not a ground station. Replies to parameter and command messages go to
@@ -60,6 +65,7 @@ PLANT_COMPID = mavlink.MAV_COMP_ID_USER1  # 25: the simulator's component (ARCHI
 DEFAULT_PORT = 4560
 MAX_LOCKSTEP_STEP_US = 1_000_000
 LOCKSTEP_FLAG = 1
+APPLIED_FLAG = 2  # plant -> autopilot, real time: the inputs held until time_usec
 IDLE_RESEND_S = 1.0
 
 
@@ -185,6 +191,12 @@ class PlantServer:
             self.rerun.truth(truth)
             self.rerun.faults(truth.t_us, self.plant.faults)
         nav = self.sensor.measure(truth)
+        if not self.lockstep:
+            held = self.plant.u_cmd if self.plant.armed else np.zeros(4)  # disarmed: none
+            u = [float(v) for v in held] + [0.0] * 12
+            armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.plant.armed else 0
+            self._send(self.mav.hil_actuator_controls_encode(truth.t_us, u, armed,
+                                                             APPLIED_FLAG))
         lat, lon, alt = self.plant.geodetic(nav.pos_ned_m)
         vn, ve, vd = nav.vel_ned_mps * 100.0
         acc = nav.accel_body_mps2 / 9.80665 * 1000.0

@@ -140,13 +140,13 @@ def test_double_circle_in_real_time_with_5_percent_loss_on_the_plant_link(tmp_pa
 
 
 # Real time at this factor (simulated seconds per wall second): the double circle at 2 m/s is
-# about 100 simulated seconds, so about 105 wall seconds here. Faster is not reliable on a shared
-# 2-core machine: the cycle's wall-clock latency (the command reaches the plant a few ms after
-# the measurement it answers, while the filter assumes it applied from the measurement on) is
-# multiplied by the speed factor in simulation time. Measured: x2 passed once and crashed twice
-# (at 21 s: NIS blow-up, false faults on every parameter), x4 crashed; x1 completed and landed,
-# though with false fault reports and a handover to the baseline on the way, which the fault
-# tolerance rides out (not asserted, as in test_vehicle's real-time hover).
+# about 100 simulated seconds, so about 105 wall seconds here. A command that reaches the plant
+# after its next integration step is held one sensor period late, and a lost one not at all;
+# the plant reports what it held (APPLIED_FLAG echoes) and the filter predicts with that
+# (EST_APPLIED, tests/test_input_timing.py). Measured with 5 % loss at x1: 12 false FAULT
+# reports without the echoes, none with them. Faster is not reliable yet on a shared 2-core
+# machine: x2 still crashed at about 25 s (before the echoes: x2 passed once and crashed twice,
+# x4 crashed), the controller itself then running half a period late.
 REALTIME_SPEED = 1.0
 
 
