@@ -230,7 +230,9 @@ class FlightCore:
         self.t_prev = meas.t_s
         nav = None
         if self.nav is not None:
-            if landed:  # resting: the ground's contact moves the attitude without the rates
+            # resting, or touching down (the caller's freeze_theta): the ground's contact moves
+            # the attitude and stops the descent without the rates and velocities saying so
+            if landed or freeze_theta:
                 self.nav.reset()
             nav = self.nav.update(meas.t_s, meas.vel_body_fps * FT_TO_M, meas.rates_radps,
                                   meas.euler_rad, meas.pos_ned_m)
