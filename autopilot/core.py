@@ -252,8 +252,9 @@ class FlightCore:
             force = cfg.gate_nis is None or self._rejected_run >= cfg.gate_max_rejects
             if freeze_theta:
                 theta, P_tt = self.ekf.core.x[NX:].copy(), self.ekf.core.P[NX:, NX:].copy()
+            gate = None if force else cfg.gate_nis
             if not applied:
-                self.ekf.predict(self.u_prev, dt)
+                est = self.ekf.step(self.u_prev, dt, meas if finite else None, gate=gate)
             else:
                 t0 = meas.t_s - dt
                 for until, u_held in applied:
@@ -261,10 +262,12 @@ class FlightCore:
                         self.ekf.predict(u_held, until - t0)
                         t0 = until
                 if meas.t_s - t0 > 1e-9:  # not covered (an echo lost): the last command
-                    self.ekf.predict(self.u_prev, meas.t_s - t0)
-            if finite:
-                self.ekf.update(meas, None if force else cfg.gate_nis)
-            est = self.ekf.estimate()
+                    est = self.ekf.step(self.u_prev, meas.t_s - t0, meas if finite else None,
+                                        gate=gate)
+                else:
+                    if finite:
+                        self.ekf.update(meas, gate)
+                    est = self.ekf.estimate()
             if freeze_theta:
                 core = self.ekf.core
                 core.x[NX:] = theta

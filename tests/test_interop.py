@@ -339,7 +339,7 @@ def test_px4_style_mission_numbering_implicit_takeoff_and_landing(stack):
 
 def test_disarmed_on_the_ground_altitude_noise_is_not_a_lift_off(tmp_path):
     """Sitting disarmed, 0.5 m of altitude noise keeps "landed" (arming stays possible); armed,
-    it is a lift-off; disarmed, a clear height (an airborne start) is one too."""
+    0.5 m held for 0.3 s is a lift-off; disarmed, a clear height (an airborne start) is one."""
     import numpy as np
 
     from autopilot import ap_params
@@ -354,6 +354,9 @@ def test_disarmed_on_the_ground_altitude_noise_is_not_a_lift_off(tmp_path):
         assert v.landed
         v.armed = True
         v._detect_landed(0.5)
+        assert v.landed  # armed, one noisy sample above 0.3 m is not a lift-off ...
+        for _ in range(20):  # ... 0.4 s of them is
+            v._detect_landed(0.5)
         assert not v.landed
         v.armed, v.landed = False, True
         v._detect_landed(5.0)
