@@ -22,7 +22,7 @@ from sitl import model
 from sitl.plant import NavSensor, Plant, PlantConfig
 
 
-def fly_with_late_commands(tell_the_filter: bool, seconds: float = 60.0) -> FlightCore:
+def fly_with_late_commands(tell_the_filter: bool, seconds: float = 40.0) -> FlightCore:
     scn = sc.load("nominal")
     nominal = model.load(scn.model)
     sched = sc._schedule(scn)

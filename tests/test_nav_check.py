@@ -95,7 +95,7 @@ def test_non_finite_readings_are_skipped():
 def test_a_velocity_bias_is_a_sensor_fault_not_an_xu_fault():
     """In flight: the u reading's 1.5 m/s bias is flagged and no parameter fault is reported;
     without the check, the same flight reports a (false) Xu fault."""
-    scn = scenario.load("sensor-bias-u")
+    scn = dataclasses.replace(scenario.load("sensor-bias-u"), duration_s=60.0)
     m = scenario.run_inproc(scn)
     assert m["passed"], m["failures"]
     assert not m["crashed"]
@@ -103,7 +103,7 @@ def test_a_velocity_bias_is_a_sensor_fault_not_an_xu_fault():
     assert m["faults_reported"] == []
     assert abs(m["params"]["Xu"]["final"] - m["params"]["Xu"]["truth"]) < 0.1
 
-    blind = dataclasses.replace(scn, duration_s=60.0, core={**scn.core, "nav_check": False})
+    blind = dataclasses.replace(scn, core={**scn.core, "nav_check": False})
     b = scenario.run_inproc(blind)
     assert b["sensor_fault_first_s"] is None
     assert "Xu" in b["faults_reported"], b["faults_reported"]
