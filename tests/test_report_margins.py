@@ -58,19 +58,20 @@ def test_a_search_seeded_with_the_ceiling_needs_two_probes_when_it_matches_it():
 
 
 def test_margin_runs_end_when_their_outcome_is_certain():
-    # case 1 at 3 m/s: the oracle survives Xu = 0.5 (declared after a full turn on the path,
-    # and the same flight flown to the end completes), crashes Xu = 4; the standard MPC is
-    # never declared early: it flies to the end
+    # case 1 at 3 m/s: the oracle completes Xu = 0.5 (a watched run flies it to the end, the
+    # same flight as an unwatched one) and crashes Xu = 4; the standard MPC leaves the 5 m
+    # corridor with Xu = 1 and is failed there, before it crashes
     jobs = [flights.Job("fault-case-1", "oracle", speed_mps=3.0, fault_value=0.5, watch=True),
             flights.Job("fault-case-1", "oracle", speed_mps=3.0, fault_value=0.5),
             flights.Job("fault-case-1", "oracle", speed_mps=3.0, fault_value=4.0, watch=True),
-            flights.Job("fault-case-1", "mpc", speed_mps=3.0, fault_value=0.5, watch=True)]
-    early, full, crash, mpc = flights.run_jobs(jobs, workers=2)
-    assert early["stopped"].startswith("survived") and flights.survived(early)
-    assert early["sim_s"] < full["sim_s"]
-    assert full["completed"] and not full["crashed"] and flights.survived(full)
+            flights.Job("fault-case-1", "mpc", speed_mps=3.0, fault_value=1.0, watch=True)]
+    watched, full, crash, left = flights.run_jobs(jobs, workers=2)
+    assert watched["stopped"] is None and watched["completed"] and flights.survived(watched)
+    assert (watched["sim_s"], watched["rms_path_error_m"]) == (full["sim_s"],
+                                                               full["rms_path_error_m"])
     assert crash["crashed"] and not flights.survived(crash)
-    assert mpc["stopped"] is None and mpc["completed"] and flights.survived(mpc)
+    assert left["stopped"].startswith("failed: left the 5 m corridor")
+    assert not left["crashed"] and not flights.survived(left)
 
 
 def _tiny_campaign():

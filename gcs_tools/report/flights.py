@@ -16,14 +16,12 @@ back), then the validation runs; the results depend only on the jobs, not on the
 finish in, so both backends give the same numbers (tests/test_report_margins.py).
 
 Survival of a margin run (full run): the mission completed (landed) without a crash and never
-more than ``MARGIN_MAX_PATH_M`` from the path. :class:`SurvivalWatch` ends a run as soon as its
-outcome is certain: a crash or a corridor exit fails it at once; the oracle, or fta-mpc once it
-has identified the fault (every faulted parameter within 10 % of the truth), is declared
-survived after a further full turn on the path at cruise speed with the model still right (the
-rest of the mission repeats that loop and lands slower); the standard MPC's runs fly to the end.
-The early verdicts are checked: the largest value declared survived early at
-``VALIDATE_SPEEDS`` is flown again to the end. ``--quick`` keeps a windowed criterion (no crash
-within 40 s of the fault), weaker, to stay CI-sized.
+more than ``MARGIN_MAX_PATH_M`` from the path. :class:`SurvivalWatch` ends a run as soon as it
+has failed (a crash, or a corridor exit); every other run flies to the mission's end. An early
+"survived" verdict (the model right and a full turn flown on the path after the fault) exists
+as an option, off: its check (``VALIDATE_SPEEDS``: the largest value declared survived early,
+flown again to the end) refuted it once in six. ``--quick`` keeps a windowed criterion (no
+crash within 40 s of the fault), weaker, to stay CI-sized.
 
 Cost (two cores): ``--quick`` flies 10 flights and 6 margin runs in about 105 s on an otherwise
 idle machine. The full run flies 15 flights (fault cases 1-4 with fta-mpc, mpc and the oracle,
@@ -135,11 +133,18 @@ class SurvivalWatch:
     standard MPC's model never matches a fault, so its runs fly to the end (they can fail
     minutes after the fault). The early verdict is checked in the full run: the largest value
     declared survived early is flown again to the end (``VALIDATE_SPEEDS``).
+
+    The early survival is OFF by default (``early_survival``): that check refuted it. In the
+    full campaign the oracle at 3 m/s with Xu = 2.0 (case 1) was declared survived at 38.6 s and,
+    flown to the end, crashed at 55.4 s (5 of 6 early verdicts held). The report's margins fail
+    runs early (crash, corridor) and otherwise fly every run to the mission's end.
     """
 
     def __init__(self, scn: scenario.Scenario, controller: str, corridor_m: float,
-                 on_path_m: float = 1.0, min_speed: float = 0.8, tol: float = 0.10) -> None:
+                 on_path_m: float = 1.0, min_speed: float = 0.8, tol: float = 0.10,
+                 early_survival: bool = False) -> None:
         f0 = scn.faults[0]
+        self.early_survival = early_survival
         self.fault_t = float(f0["at_s"])
         self.names = FAULTED[f0["param"]]
         self.oracle = controller == "oracle"
@@ -166,7 +171,8 @@ class SurvivalWatch:
     def __call__(self, t: float, truth, out, path_err: float | None) -> str | None:
         if path_err is not None and path_err > self.corridor_m:
             return f"failed: left the {self.corridor_m:g} m corridor at {t:.1f} s"
-        if not (self.oracle or self.learns) or t < self.fault_t or path_err is None:
+        if not self.early_survival or not (self.oracle or self.learns) or t < self.fault_t \
+                or path_err is None:
             return None
         v = truth.vel_ned_mps
         if (path_err > self.on_path_m or math.hypot(v[0], v[1]) < self.min_speed * self.speed
@@ -832,17 +838,14 @@ def margin_method(quick: bool, bis: list[Bisection]) -> str:
     then halve as usual; at 0.5 m/s, the fault-case scenarios' own speed, the dissertation's
     value is probed first and its outcome is the fault-case flight's above). **Survival = the
     mission completed (landed) without a crash and never more than {corr} from the path.** A
-    run ends early only when its outcome is certain: at once when it crashes or leaves the
-    {corr} corridor (failed); survived early only for a controller whose model is the faulted
-    one -- the oracle, or fta-mpc once its estimate of every faulted parameter is within 10 %
-    of the truth -- after it has then flown a full turn of the circle (every direction of
-    flight) within 1 m of the path at 80 % of the mission speed or more with the model still
-    right: the rest of the double circle repeats that loop and lands slower. The standard MPC
-    never qualifies (its model never matches the fault; it can crash minutes later), so its
-    runs fly to the end. The early verdicts are checked below by flying the largest value
-    declared survived early to the end. Cells: the largest value survived, then the smallest
-    that failed; >= (<= for the factor) when it survived the extreme; * when no probe survived
-    (the benign end is assumed); ? when the search did not finish. The oracle (the MPC told
+    run is ended early only when it has failed: at once when it crashes or leaves the {corr}
+    corridor; every other run flies to the mission's end. (An early "survived" verdict -- the
+    controller's model right and a full turn flown on the path after the fault -- was tried and
+    refuted: the oracle at 3 m/s with Xu = 2.0 was declared survived at 38.6 s and crashed at
+    55.4 s when flown on; the standard MPC fails as late as the landing.) Cells: the largest
+    value survived, then the smallest that failed; >= (<= for the factor) when it survived the
+    extreme; * when no probe survived (the benign end is assumed); ? when the search did not
+    finish. The oracle (the MPC told
     the true faulted model at the fault) is the ceiling. Seeds: each scenario's own."""
     return " ".join(text.split())
 
