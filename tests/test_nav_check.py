@@ -18,7 +18,8 @@ DT = 0.02
 
 def _flight(rng: np.random.Generator, seconds: float, fault=None):
     """A helicopter on a turning, climbing path (exact kinematics) read by noisy sensors
-    (the plant's default noise). fault(t, y) may alter the readings [u v w p q r phi th psi N E D]."""
+    (the plant's default noise). fault(t, y) may alter the readings
+    [u v w p q r phi th psi N E D]."""
     pos = np.zeros(3)
     psi = 3.0  # near the wrap at +-pi: the heading crosses it
     nc = NavCheck()
