@@ -253,29 +253,20 @@ class FlightCore:
             if freeze_theta:
                 theta, P_tt = self.ekf.core.x[NX:].copy(), self.ekf.core.P[NX:, NX:].copy()
             gate = None if force else cfg.gate_nis
-            if not applied:
-                est = self.ekf.step(self.u_prev, dt, meas if finite else None, gate=gate)
+            rest = dt  # what the plant's reports of held inputs leave to the last command
+            for until, u_held in applied or ():
+                start = meas.t_s - rest
+                if start + 1e-9 < until <= meas.t_s + 1e-9:
+                    self.ekf.predict(u_held, until - start)
+                    rest = meas.t_s - until
+            if rest > 1e-9:
+                est = self.ekf.step(self.u_prev, rest, meas if finite else None, gate=gate)
             else:
-                t0 = meas.t_s - dt
-                for until, u_held in applied:
-                    if t0 + 1e-9 < until <= meas.t_s + 1e-9:
-                        self.ekf.predict(u_held, until - t0)
-                        t0 = until
-                if meas.t_s - t0 > 1e-9:  # not covered (an echo lost): the last command
-                    est = self.ekf.step(self.u_prev, meas.t_s - t0, meas if finite else None,
-                                        gate=gate)
-                else:
-                    if finite:
-                        self.ekf.update(meas, gate)
-                    est = self.ekf.estimate()
+                if finite:
+                    self.ekf.update(meas, gate)
+                est = self.ekf.estimate()
             if freeze_theta:
-                core = self.ekf.core
-                core.x[NX:] = theta
-                P = core.P.copy()
-                P[NX:, :] = 0.0
-                P[:, NX:] = 0.0
-                P[NX:, NX:] = P_tt  # block-diagonal of two PD blocks: still PD
-                core.P = P
+                self._set_theta(theta, P_tt)
                 est = self.ekf.estimate()
             if self.ekf.core.rejected:
                 self._rejected_run += 1
@@ -288,10 +279,11 @@ class FlightCore:
                 events = ()  # the parameters are held: nothing to judge
             else:
                 events = tuple(self.monitor.update(est))
-            self._theta_hist.append((meas.t_s, self.ekf.core.x[NX:].copy(),
-                                     self.ekf.core.P[NX:, NX:].copy()))
-            while self._theta_hist and self._theta_hist[0][0] < meas.t_s - 2 * NAV_ROLLBACK_S:
-                self._theta_hist.popleft()
+            if self.nav is not None:  # the belief a sensor fault can roll back to
+                self._theta_hist.append((meas.t_s, self.ekf.core.x[NX:].copy(),
+                                         self.ekf.core.P[NX:, NX:].copy()))
+                while self._theta_hist[0][0] < meas.t_s - 2 * NAV_ROLLBACK_S:
+                    self._theta_hist.popleft()
         for ev in events:
             if ev.active:
                 if self.first_fault_s is None:
@@ -341,9 +333,12 @@ class FlightCore:
         """The sensors were found to disagree: what the parameters learnt from the contaminated
         measurements before the check fired is undone (back to their belief at t_s)."""
         past = [h for h in self._theta_hist if h[0] <= t_s]
-        if not past:
-            return
-        _, theta, P_tt = past[-1]
+        if past:
+            self._set_theta(*past[-1][1:])
+
+    def _set_theta(self, theta: np.ndarray, P_tt: np.ndarray) -> None:
+        """The parameter belief replaced, uncorrelated with the states (a block-diagonal of
+        two PD blocks: still PD)."""
         core = self.ekf.core
         core.x[NX:] = theta
         P = core.P.copy()
