@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from autopilot.core import CORE_THETA_NOISE
 from autopilot.estimation import DEFAULT_THETA_NOISE
+from autopilot.lib import model
+from autopilot.lib.params import ParamDef, ParamTable
 from autopilot.mpc import DEFAULT_Q, DEFAULT_R
-from sitl import model
-from sitl.params import ParamDef, ParamTable
 
 CTRL_TYPES = {0: "fta-mpc", 1: "mpc", 2: "baseline"}
 THETA_KEYS = {"Xu": "XU", "Zcol": "ZCOL", "Ncol": "NCOL", "Ac": "AC", "Alon": "ALON"}

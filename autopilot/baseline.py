@@ -32,8 +32,8 @@ from collections.abc import Sequence
 import numpy as np
 import scipy.linalg as sla
 
+from autopilot.lib.model import NU, NX, R50Params, system_matrices
 from autopilot.mpc import NY, MPCResult, discretise, output_matrix
-from sitl.model import NU, NX, R50Params, system_matrices
 
 
 class BaselineController:

@@ -3,17 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 from pathlib import Path
 
-# Small matrices: a multithreaded BLAS only costs here (six times, measured, on 2 cores).
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-from autopilot import ap_params  # noqa: E402
-from sitl import rerun_log  # noqa: E402
-from sitl.params import ParamStore  # noqa: E402
+from autopilot import ap_params
+from autopilot.lib import rerun_log
+from autopilot.lib.params import ParamStore
 
 
 def _hostport(text: str) -> tuple[str, int]:
@@ -69,8 +65,8 @@ def main(argv: list[str] | None = None) -> int:
         if not res.ok:
             print(f"heli-autopilot: {res.reason}", file=sys.stderr)
             return 2
+    from autopilot.lib.mavlink.signing import ALWAYS_UNSIGNED, READ_ONLY, Signing, load_signing_key
     from autopilot.vehicle import Vehicle
-    from sitl.mavudp import ALWAYS_UNSIGNED, READ_ONLY, Signing, load_signing_key
 
     signing = None
     try:

@@ -38,11 +38,11 @@ import numpy as np
 from autopilot.baseline import BaselineController
 from autopilot.estimation import JointEKF
 from autopilot.fault_monitor import FaultMonitor
+from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params
+from autopilot.lib.units import FT_TO_M
 from autopilot.messages import ActuatorCommand, FaultReport, Measurement, Setpoint, StateEstimate
 from autopilot.mpc import AdaptiveMPC, MPCResult
 from autopilot.nav_check import NavCheck, NavHealth
-from sitl.model import ESTIMABLE, NU, NX, R50Params
-from sitl.units import FT_TO_M
 
 CONTROLLERS = ("fta-mpc", "mpc", "baseline", "oracle")
 

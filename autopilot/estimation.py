@@ -20,8 +20,8 @@ Two layers:
 
 * :class:`JointEKF` and :class:`JointUKF`: the R-50 joint filter on the augmented state
 
-      xa = [x; theta],  x the 13 model states (sitl.model.STATE_NAMES), theta a chosen subset of
-      sitl.model.ESTIMABLE, each parameter a random walk theta' = w_theta,
+      xa = [x; theta],  x the 13 model states (lib.model.STATE_NAMES), theta a chosen subset of
+      autopilot.lib.model.ESTIMABLE, each parameter a random walk theta' = w_theta,
 
       f(xa, u) = [A(theta) x + B(theta) u; 0]
       F(xa, u) = [[A(theta), G(x, u)], [0, 0]],   G[:, i] = dA_i x + dB_i u   (A, B affine in theta)
@@ -95,10 +95,10 @@ from typing import Literal
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
+from autopilot.lib import model
+from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, S
+from autopilot.lib.units import M_TO_FT
 from autopilot.messages import Measurement, StateEstimate
-from sitl import model
-from sitl.model import ESTIMABLE, NU, NX, R50Params, S
-from sitl.units import M_TO_FT
 
 Method = Literal["rk4", "euler"]
 Vector = np.ndarray
@@ -704,7 +704,7 @@ class JointEKF(_JointFilter):
     """Joint (state + parameter) hybrid EKF for the R-50.
 
     Construction (all optional; defaults and their rationale in the module docstring):
-        params      R50Params, the nominal model (default sitl.model.load('hover'))
+        params      R50Params, the nominal model (default autopilot.lib.model.load('hover'))
         theta_names subset of ESTIMABLE, estimated as random walks (default ('Xu',))
         theta0      (k,) initial estimate (default: the nominal values in params)
         x0 (13,), P0_x (13,) or (13, 13), P0_theta dict name -> variance

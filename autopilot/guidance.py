@@ -7,7 +7,7 @@ the ``t_s`` argument, used only for hold timers.
 
 The velocity command is built in NED (m/s), limited, then rotated into the body with the current
 attitude, Castillo's eq. 43 (T_i^b = ``body_to_ned(phi, theta, psi).T``), and converted to the
-model's ft/s with :mod:`sitl.units`.
+model's ft/s with :mod:`autopilot.lib.units`.
 
 State machine (``phase``)::
 
@@ -58,10 +58,10 @@ from typing import Literal
 
 import numpy as np
 
+from autopilot.lib.frames import body_to_ned, wrap_pi
+from autopilot.lib.units import M_TO_FT
 from autopilot.messages import Setpoint
 from autopilot.mission import SPEED_CLIMB, SPEED_DESCENT, SPEED_HORIZONTAL, Mission, Waypoint
-from sitl.plant import body_to_ned
-from sitl.units import M_TO_FT
 
 MissionState = Literal["idle", "active", "paused", "complete"]
 
@@ -108,11 +108,6 @@ class GuidanceStatus:
     reached: tuple[int, ...] = ()  # seqs reached during this update (MISSION_ITEM_REACHED)
     vel_cmd_ned_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))  # before rotation
     yaw_target_rad: float = 0.0
-
-
-def wrap_pi(a: float) -> float:
-    """An angle wrapped to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def sqrt_controller(err: float, k: float, accel: float) -> float:

@@ -4,8 +4,8 @@
     Mission + Guidance -> Setpoint -> AdaptiveMPC (model from theta) -> ActuatorCommand
 
 Inside the autopilot the helicopter's states are in the model's identified units (ft/s, rad/s,
-rad: see sitl.model); positions are metres, NED, relative to home. Every field says its unit. The
-vehicle wrapper converts from MAVLink's SI once, with sitl.units.
+rad: see lib.model); positions are metres, NED, relative to home. Every field says its unit. The
+vehicle wrapper converts from MAVLink's SI once, with autopilot.lib.units.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sitl.units import M_TO_FT
+from autopilot.lib.units import M_TO_FT
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,7 @@ class StateEstimate:
     """The joint filter's belief: the 13 model states, the estimated parameters, covariance."""
 
     t_s: float
-    x: np.ndarray  # (13,) model states, sitl.model.STATE_NAMES order, model units
+    x: np.ndarray  # (13,) model states, autopilot.lib.model.STATE_NAMES order, model units
     theta: np.ndarray  # (k,) estimated parameters, in theta_names order
     theta_names: tuple[str, ...]
     P: np.ndarray  # (13 + k, 13 + k) covariance of [x; theta]

@@ -41,7 +41,7 @@ from typing import Literal
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.plant import geodetic_to_ned
+from autopilot.lib.geodesy import deg_to_e7, e7_to_deg, geodetic_to_ned
 
 # -- the MAVLink numbers this module speaks -------------------------------------------------------
 CMD_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT  # 16
@@ -107,11 +107,11 @@ class MissionItem:
 
     @property
     def lat_deg(self) -> float:
-        return self.x / 1e7
+        return e7_to_deg(self.x)
 
     @property
     def lon_deg(self) -> float:
-        return self.y / 1e7
+        return e7_to_deg(self.y)
 
     @property
     def params(self) -> tuple[float, float, float, float]:
@@ -121,7 +121,7 @@ class MissionItem:
     def from_msg(msg) -> MissionItem:
         """From a pymavlink MISSION_ITEM_INT or MISSION_ITEM (lat/lon in degrees) message."""
         if msg.get_type() == "MISSION_ITEM":
-            x, y = _deg_to_e7(msg.x), _deg_to_e7(msg.y)
+            x, y = deg_to_e7(msg.x), deg_to_e7(msg.y)
         else:
             x, y = int(msg.x), int(msg.y)
         return MissionItem(
@@ -138,13 +138,6 @@ class MissionItem:
             self.autocontinue, self.param1, self.param2, self.param3, self.param4, self.x, self.y,
             self.z, mavlink.MAV_MISSION_TYPE_MISSION,
         )
-
-
-def _deg_to_e7(deg: float) -> int:
-    """Degrees to degrees * 1e7, rounded; non-finite stays an (invalid) sentinel out of range."""
-    if not math.isfinite(deg):
-        return 2**31 - 1  # out of range for both latitude and longitude: refused
-    return int(round(deg * 1e7))
 
 
 def validate_item(

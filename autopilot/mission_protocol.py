@@ -84,6 +84,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from autopilot.lib.geodesy import deg_to_e7
+from autopilot.lib.mavlink.statustext import split_statustext
 from autopilot.mission import (
     AMSL_FRAMES,
     CMD_CHANGE_SPEED,
@@ -98,7 +100,6 @@ from autopilot.mission import (
     validate_item,
 )
 from autopilot.mission_store import MissionStore
-from sitl.mavparam import split_statustext
 
 MISSION = mavlink2.MAV_MISSION_TYPE_MISSION
 FENCE = mavlink2.MAV_MISSION_TYPE_FENCE
@@ -141,7 +142,8 @@ class _Upload:
 
 def home_item(lat: float, lon: float, alt: float) -> MissionItem:
     """Seq 0 as ArduPilot sends it: NAV_WAYPOINT, frame GLOBAL, z = home altitude AMSL."""
-    return MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=_e7(lat), y=_e7(lon), z=float(alt))
+    return MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=deg_to_e7(lat), y=deg_to_e7(lon),
+                       z=float(alt))
 
 
 def looks_like_home(item: MissionItem) -> bool:
@@ -169,10 +171,6 @@ def _unused_fields_cleared(item: MissionItem) -> MissionItem:
     """The item with non-finite values in fields the vehicle ignores stored as 0."""
     bad = {f: 0.0 for f in _UNUSED.get(item.command, ()) if not math.isfinite(getattr(item, f))}
     return replace(item, **bad) if bad else item
-
-
-def _e7(deg: float) -> int:
-    return int(round(deg * 1e7))
 
 
 def _finite(x: Any) -> bool:

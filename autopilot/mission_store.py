@@ -29,8 +29,9 @@ from pathlib import Path
 from pymavlink import mavwp
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.lib.atomic import atomic_write, backup_path
+from autopilot.lib.geodesy import deg_to_e7
 from autopilot.mission import MissionItem
-from sitl.params import _atomic_write, backup_path
 
 WPL_HEADER = "QGC WPL 110"
 _HEADERS = ("QGC WPL 100", "QGC WPL 110")  # what mavwp.MAVWPLoader.load reads as text
@@ -52,11 +53,7 @@ class PreciseWPLoader(mavwp.MAVWPLoader):
         return out.getvalue()
 
     def save(self, filename):
-        _atomic_write(Path(filename), self.text().encode("ascii"))
-
-
-def _e7(deg: float) -> int:
-    return int(round(deg * 1e7))
+        atomic_write(Path(filename), self.text().encode("ascii"))
 
 
 def load_waypoints(path) -> list[MissionItem]:
@@ -71,7 +68,8 @@ def load_waypoints(path) -> list[MissionItem]:
         MissionItem(
             seq=i, frame=int(w.frame), command=int(w.command), current=int(w.current),
             autocontinue=int(w.autocontinue), param1=float(w.param1), param2=float(w.param2),
-            param3=float(w.param3), param4=float(w.param4), x=_e7(w.x), y=_e7(w.y), z=float(w.z),
+            param3=float(w.param3), param4=float(w.param4), x=deg_to_e7(w.x), y=deg_to_e7(w.y),
+            z=float(w.z),
         )
         for i, w in enumerate(wp.wpoints)
     ]
@@ -89,7 +87,7 @@ def waypoints_text(items: Sequence[MissionItem]) -> str:
 
 def save_waypoints(path, items: Sequence[MissionItem]) -> None:
     """Write items as a QGC WPL 110 file, atomically (temp file, fsync, rename)."""
-    _atomic_write(Path(path), waypoints_text(items).encode("ascii"))
+    atomic_write(Path(path), waypoints_text(items).encode("ascii"))
 
 
 def _check_layout(text: str) -> list[str]:
@@ -150,7 +148,7 @@ class MissionStore:
         if problem is not None:
             return None, [*warnings, f"{bak}: damaged too ({problem})"]
         try:
-            _atomic_write(self.path, bak_raw)
+            atomic_write(self.path, bak_raw)
         except OSError as exc:
             warnings.append(f"{self.path}: cannot restore it ({exc.strerror or exc})")
         return items, [*warnings, f"{self.path}: the last good copy {bak} is used instead "
@@ -174,8 +172,8 @@ class MissionStore:
         if self.path is None:
             return
         data = waypoints_text(items).encode("ascii")
-        _atomic_write(backup_path(self.path), data)  # the last good copy first (see load)
-        _atomic_write(self.path, data)
+        atomic_write(backup_path(self.path), data)  # the last good copy first (see load)
+        atomic_write(self.path, data)
 
 
 def _read(path: Path, raw: bytes) -> tuple[list[MissionItem] | None, str | None]:

@@ -8,7 +8,7 @@ problem (``prob.update(Px=..., Ax=...)``). Setup is never called again in the lo
 
 Model and discretisation
 ------------------------
-``x' = A(theta) x + B(theta) u`` from :func:`sitl.model.system_matrices`, discretised by an exact
+``x' = A(theta) x + B(theta) u`` from :func:`lib.model.system_matrices`, discretised by an exact
 zero-order hold: ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]``. Prediction model::
 
     x_{k+1} = Ad x_k + Bd u_k + d                                   (d: disturbance estimate)
@@ -128,7 +128,7 @@ import osqp
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from sitl.model import ESTIMABLE, NU, NX, R50Params, S, system_matrices
+from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, S, system_matrices
 
 NY = 4
 #: Tracked outputs y = C x: u, v, w (ft/s), r (rad/s).
@@ -317,7 +317,7 @@ class AdaptiveMPC:
     """Linear MPC on OSQP whose model is replaced in place every cycle (see the module docstring).
 
     Args:
-        params: the initial model (belief), e.g. ``sitl.model.load("hover")``.
+        params: the initial model (belief), e.g. ``autopilot.lib.model.load("hover")``.
         dt: control period, s (50 Hz default).
         hp, hu, hw: prediction horizon, control horizon (None: = hp), output-window start.
         q_weights: output error weights on (u, v, w, r).

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot.fault_monitor import NisMonitor
-from sitl.plant import body_to_ned
+from autopilot.lib.frames import body_to_ned, wrap_pi
 
 CHANNELS = ("N", "E", "D", "PHI", "THE", "PSI")
 # Which sensors a steady innovation on a channel accuses: the integrated rate or the measurement.
@@ -67,10 +67,6 @@ def euler_rates(phi: float, theta: float, pqr) -> np.ndarray:
     p, q, r = pqr
     ct = max(math.cos(theta), 1e-3)
     return np.array([p, q, (q * math.sin(phi) + r * math.cos(phi)) / ct])
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class NavCheck:
@@ -119,12 +115,12 @@ class NavCheck:
         P = self.P + self.q_rate * dt * dt + self.q_walk * dt
         y = z - s
         for i in (3, 4, 5):
-            y[i] = _wrap(y[i])
+            y[i] = wrap_pi(y[i])
         S = P + self.r
         K = P / S
         self.s = s + K * y
         for i in (3, 4, 5):
-            self.s[i] = _wrap(self.s[i])
+            self.s[i] = wrap_pi(self.s[i])
         self.P = (1.0 - K) * P
         nis_i = y * y / S
         return self._health(t_s, float(nis_i.sum()), True, nis_i)

@@ -53,16 +53,20 @@ from autopilot import ap_params
 from autopilot.core import CoreConfig, FlightCore
 from autopilot.fault_monitor import NisMonitor
 from autopilot.guidance import Guidance, GuidanceConfig
+from autopilot.lib import model
+from autopilot.lib.frames import body_to_ned, euler_from_quaternion
+from autopilot.lib.geodesy import deg_to_e7, e7_to_deg, geodetic_to_ned, lat_lon_e7, ned_to_geodetic
+from autopilot.lib.mavlink import modes
+from autopilot.lib.mavlink.params import PARAM_CAPABILITIES, ParamProtocol
+from autopilot.lib.mavlink.plant_link import APPLIED_FLAG, LOCKSTEP_FLAG, PLANT_COMPID
+from autopilot.lib.mavlink.signing import Signing
+from autopilot.lib.mavlink.statustext import split_statustext
+from autopilot.lib.mavlink.udp import Address, MavUdp
+from autopilot.lib.params import ParamStore
+from autopilot.lib.rerun_log import FlightLog
 from autopilot.messages import Measurement, Setpoint
 from autopilot.mission import Mission, MissionItem
 from autopilot.nav_check import SUSPECTS
-from sitl import model
-from sitl.mavparam import PARAM_CAPABILITIES, ParamProtocol, split_statustext
-from sitl.mavudp import Address, MavUdp, Signing
-from sitl.params import ParamStore
-from sitl.plant import body_to_ned, euler_from_quaternion, geodetic_to_ned, ned_to_geodetic
-from sitl.rerun_log import FlightLog
-from sitl.server import APPLIED_FLAG, LOCKSTEP_FLAG, PLANT_COMPID
 
 COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
 HOME_DEFAULT = (28.0587, -82.4139, 10.0)
@@ -73,46 +77,6 @@ IN_AIR_RESTART_MIN_US = 1_000_000
 IN_AIR_RESTART_ALT_M = 1.0
 MAX_PLANT_TIME_US = 2**53  # simulation time beyond this (285 years) is garbage
 MAX_PLANT_JUMP_US = 60_000_000  # a measurement this far past the last one is garbage
-
-# PX4 main modes and AUTO sub-modes
-PX4_POSCTL, PX4_AUTO = 3, 4
-AUTO_TAKEOFF, AUTO_LOITER, AUTO_MISSION, AUTO_RTL, AUTO_LAND = 2, 3, 4, 5, 6
-MODES = {  # name -> (main, sub)
-    "AUTO.MISSION": (PX4_AUTO, AUTO_MISSION),
-    "AUTO.LOITER": (PX4_AUTO, AUTO_LOITER),
-    "AUTO.RTL": (PX4_AUTO, AUTO_RTL),
-    "AUTO.LAND": (PX4_AUTO, AUTO_LAND),
-    "AUTO.TAKEOFF": (PX4_AUTO, AUTO_TAKEOFF),
-    "POSCTL": (PX4_POSCTL, 0),
-}
-ARDUCOPTER_MODES = {3: "AUTO.MISSION", 5: "AUTO.LOITER", 6: "AUTO.RTL", 9: "AUTO.LAND",
-                    16: "POSCTL", 4: "AUTO.LOITER", 17: "AUTO.LOITER"}
-
-
-def px4_custom_mode(name: str) -> int:
-    main, sub = MODES[name]
-    return (main << 16) | (sub << 24)
-
-
-def decode_mode(custom_mode: int, sub_mode: float = 0.0) -> str | None:
-    """Our mode name for a DO_SET_MODE custom_mode: PX4 encoding, or ArduCopter's numbers.
-
-    ``sub_mode`` is DO_SET_MODE's param3: PX4 (and MAVSDK for any non-ArduPilot autopilot) puts
-    the main mode in param2 and the AUTO sub-mode there; ArduPilot leaves it 0.
-    """
-    cm = int(custom_mode)
-    if cm == PX4_AUTO and math.isfinite(sub_mode) and 0 < sub_mode < 256:
-        cm = (PX4_AUTO << 16) | (int(sub_mode) << 24)
-    if cm >= 1 << 16:
-        main, sub = (cm >> 16) & 0xFF, (cm >> 24) & 0xFF
-        for name, (m, s) in MODES.items():
-            if m == main and (s == sub or (m == PX4_POSCTL)):
-                return name
-        if main == PX4_AUTO and sub == 1:  # AUTO.READY: as loiter
-            return "AUTO.LOITER"
-        return None
-    return ARDUCOPTER_MODES.get(cm)
-
 
 @dataclass
 class GcsLink:
@@ -145,7 +109,7 @@ class Vehicle:
     ) -> None:
         self.store = store
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
-        self.rerun = rerun or FlightLog()  # the flight view (sitl.rerun_log); off by default
+        self.rerun = rerun or FlightLog()  # the flight view (lib.rerun_log); off by default
         self.rerun.home(*home)
         self.lockstep = lockstep
         self.sysid = int(store["MAV_SYS_ID"])
@@ -169,7 +133,7 @@ class Vehicle:
         for g in self.gcs:  # one sequence counter for everything we originate
             g.link.mav = self.mav
         # MAVLink 2 signing on the GCS links: everything we send is signed, what arrives
-        # unsigned or wrongly signed is dropped unless allowed (sitl.mavudp.Signing); the
+        # unsigned or wrongly signed is dropped unless allowed (lib.mavlink.signing); the
         # refusals are counted (NAMED_VALUE_INT SIGN_REJ at 1 Hz, STATUSTEXT, exit summary)
         self.signing = signing
         if signing is not None:
@@ -333,7 +297,7 @@ class Vehicle:
             status = mavlink.MAV_STATE_STANDBY
         self.to_gcs(self.mav.heartbeat_encode(mavlink.MAV_TYPE_HELICOPTER,
                                               mavlink.MAV_AUTOPILOT_GENERIC, base,
-                                              px4_custom_mode(self.mode), status))
+                                              modes.encode(self.mode), status))
 
     def autopilot_version(self):
         caps = (PARAM_CAPABILITIES | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
@@ -401,12 +365,12 @@ class Vehicle:
             lat, lon, alt = ned_to_geodetic(m.pos_ned_m, *self.home)
             hdg = int(round(math.degrees(m.euler_rad[2]) % 360 * 100)) % 36000
             self.to_gcs(mav.global_position_int_encode(
-                ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                ms, *lat_lon_e7(lat, lon), int(round(alt * 1000)),
                 int(round(-m.pos_ned_m[2] * 1000)), *(int(round(v * 100)) for v in self.vel_ned),
                 hdg))
         elif stream == "HOME_POSITION":
             lat, lon, alt = self.home
-            self.to_gcs(mav.home_position_encode(int(lat * 1e7), int(lon * 1e7),
+            self.to_gcs(mav.home_position_encode(*lat_lon_e7(lat, lon),
                                                  int(alt * 1000), 0, 0, 0, [1, 0, 0, 0],
                                                  0, 0, 0))
         elif stream == "SYS_STATUS":
@@ -538,10 +502,10 @@ class Vehicle:
             return False, f"takeoff altitude {alt_m} m out of [0.5, 500]"
         lat, lon, alt0 = self.home
         items = [MissionItem(0, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_NAV_WAYPOINT,
-                             x=int(lat * 1e7), y=int(lon * 1e7), z=alt0),
+                             x=deg_to_e7(lat), y=deg_to_e7(lon), z=alt0),
                  MissionItem(1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                              mavlink.MAV_CMD_NAV_TAKEOFF, param4=float("nan"),
-                             x=int(lat * 1e7), y=int(lon * 1e7), z=float(alt_m))]
+                             x=deg_to_e7(lat), y=deg_to_e7(lon), z=float(alt_m))]
         self.guidance.set_mission(Mission.from_items(items, *self.home))
         self._mission_loaded = False  # a MISSION_START loads the real one
         ok, why = self.guidance.start()
@@ -635,7 +599,7 @@ class Vehicle:
                     self.mode = "AUTO.MISSION"
                 result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
             elif cmd == R.MAV_CMD_DO_SET_MODE:
-                name = decode_mode(int(p[1]), p[2]) if finite else None
+                name = modes.vehicle_mode(int(p[1]), p[2]) if finite else None
                 if not (int(p[0]) & R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) or name is None:
                     result, why = R.MAV_RESULT_DENIED, f"mode {p[0]:g}/{p[1]:g} not supported"
                 else:
@@ -725,7 +689,7 @@ class Vehicle:
             now_ns = (self.t_us or 0) * 1000
             g.link.send(self.mav.timesync_encode(now_ns, msg.ts1), addr)
         elif t == "SET_MODE":
-            name = decode_mode(msg.custom_mode)
+            name = modes.vehicle_mode(msg.custom_mode)
             if name is not None:
                 ok, why = self.set_mode(name)
                 if not ok:
@@ -753,7 +717,7 @@ class Vehicle:
     def _on_state(self, m, run_cycle: bool = True) -> None:
         euler = euler_from_quaternion(m.attitude_quaternion)
         vel_ned = np.array([m.vx, m.vy, m.vz]) / 100.0
-        pos = geodetic_to_ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, *self.home)
+        pos = geodetic_to_ned(e7_to_deg(m.lat), e7_to_deg(m.lon), m.alt * 1e-3, *self.home)
         vel_body = body_to_ned(*euler).T @ vel_ned
         t_us = int(m.time_usec)
         if t_us > MAX_PLANT_TIME_US or (self.t_us is not None

@@ -57,12 +57,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices; inherited by children
+import numpy as np
+from pymavlink import mavutil
 
-import numpy as np  # noqa: E402
-from pymavlink import mavutil  # noqa: E402
-
-from gcs_tools import mission_files  # noqa: E402
+from gcs_tools import mission_files
 
 CTRL_HZ = 50
 CAPTURE_EVERY = 10
@@ -207,8 +205,8 @@ class _Telemetry:
 
     def __init__(self, work: Path) -> None:
         from autopilot import ap_params
+        from autopilot.lib.params import ParamStore
         from autopilot.vehicle import Vehicle
-        from sitl.params import ParamStore
 
         self.sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sink.bind(("127.0.0.1", 0))
@@ -268,8 +266,8 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
                   theta_names: tuple[str, ...] | None = None,
                   scenario_name: str = "fault-case-1") -> dict[str, Any]:
     """Fly the scenario's first sim_s seconds in process and time the cycle's parts."""
+    from autopilot.lib.model import ESTIMABLE
     from gcs_tools import scenario
-    from sitl.model import ESTIMABLE
 
     names = tuple(theta_names or ESTIMABLE)
     scn = scenario.load(scenario_name)
@@ -360,7 +358,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
 
 
 def bench_cycle_and_growth(p: dict, work: Path, log) -> tuple[dict, dict]:
-    from sitl.model import ESTIMABLE
+    from autopilot.lib.model import ESTIMABLE
 
     runs: dict[tuple[int, int], dict] = {}
     for hp in (25, 20, 40, 10, 60):

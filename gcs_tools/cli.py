@@ -3,12 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
-
-# Small matrices: a multithreaded BLAS only costs (as in heli-autopilot); before numpy loads.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -102,7 +98,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _rerun_mode(text: str) -> str:
-    from sitl.rerun_log import parse_mode
+    from autopilot.lib.rerun_log import parse_mode
 
     if text == "auto":
         return text

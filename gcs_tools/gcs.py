@@ -47,16 +47,18 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.lib.geodesy import e7_to_deg
+from autopilot.lib.mavlink import modes, plant_link
+from autopilot.lib.params import ParamDef, ParamTable, fmt_value
 from autopilot.mission import MissionItem
 from sitl.faults import ACTUATOR_CHANNELS, SENSOR_CHANNELS, SENSOR_UNITS, ActuatorMode, SensorMode
-from sitl.params import ParamDef, ParamTable, fmt_value
 from sitl.sim_params import MODEL_FAULT_PARAMS
 from sitl.sim_params import TABLE as SIM_TABLE
 
 GCS_SYSID = 255
 GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
-PLANT_COMPID = mavlink.MAV_COMP_ID_USER1  # 25 (sitl.server.PLANT_COMPID)
+PLANT_COMPID = plant_link.PLANT_COMPID  # 25
 DEFAULT_URL = "udpin:0.0.0.0:14550"
 HEARTBEAT_PERIOD_S = 1.0
 FORCE_DISARM_MAGIC = 21196
@@ -112,46 +114,10 @@ def enum_name(enum: str, value: int) -> str:
 
 # -- flight modes: PX4 custom modes, as MAVSDK sends them to a generic autopilot ----------------
 
-PX4_MAIN_MODES = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6,
-                  "STABILIZED": 7}
-PX4_AUTO_SUB_MODES = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
-
-# name -> (main_mode, sub_mode); AUTO.<SUB> and the bare sub-mode names both work.
-MODES: dict[str, tuple[int, int]] = {name: (main, 0) for name, main in PX4_MAIN_MODES.items()}
-MODES.update({f"AUTO.{sub}": (4, n) for sub, n in PX4_AUTO_SUB_MODES.items()})
-MODES.update({sub: (4, n) for sub, n in PX4_AUTO_SUB_MODES.items()})
-MODE_ALIASES = {"HOLD": "LOITER", "RETURN": "RTL", "POSITION": "POSCTL", "ALTITUDE": "ALTCTL",
-                "STABILIZE": "STABILIZED"}
-
-
-def mode_numbers(name: str) -> tuple[int, int]:
-    """(main_mode, sub_mode) of a mode name (case-insensitive); ValueError if unknown."""
-    key = name.strip().upper()
-    key = MODE_ALIASES.get(key, key)
-    if key not in MODES:
-        raise ValueError(f"unknown mode {name!r}; known: {', '.join(sorted(MODES))}")
-    return MODES[key]
-
-
-def encode_custom_mode(name: str) -> int:
-    """HEARTBEAT.custom_mode of a mode: main_mode << 16 | sub_mode << 24 (PX4's layout)."""
-    main, sub = mode_numbers(name)
-    return main << 16 | sub << 24
-
-
-def decode_custom_mode(custom_mode: int) -> str:
-    """The mode name of a PX4-style custom_mode ('AUTO.MISSION', 'POSCTL'); 'MODE(n)' else."""
-    main = (custom_mode >> 16) & 0xFF
-    sub = (custom_mode >> 24) & 0xFF
-    for name, m in PX4_MAIN_MODES.items():
-        if m == main:
-            if main != 4:
-                return name
-            for sname, s in PX4_AUTO_SUB_MODES.items():
-                if s == sub:
-                    return f"AUTO.{sname}"
-            return "AUTO"
-    return f"MODE({custom_mode})"
+MODES = modes.PX4_MODES
+mode_numbers = modes.numbers
+encode_custom_mode = modes.encode
+decode_custom_mode = modes.decode
 
 
 # -- faults: the plant's FLT_ parameters --------------------------------------------------------
@@ -371,7 +337,7 @@ class GroundStation:
         self.conn.WIRE_PROTOCOL_VERSION = "2.0"
         self.conn.first_byte = False
         if signing_key is not None:
-            # MAVLink 2 signing (sitl.mavudp.load_signing_key makes the 32-byte key): all we
+            # MAVLink 2 signing (load_signing_key makes the 32-byte key): all we
             # send is signed; what arrives unsigned is accepted, as MAVProxy's allow_unsigned
             # default does (the plant's messages reach us routed, unsigned)
             self.conn.setup_signing(bytes(signing_key), sign_outgoing=True,
@@ -697,7 +663,7 @@ class GroundStation:
         """Set every parameter of a .parm file whose value differs from the vehicle's.
 
         Returns (number set, problems): refused values and unknown names are reported, the
-        rest still set. The file is parsed as sitl.params reads it (NAME VALUE, NAME,VALUE or
+        rest still set. The file is parsed as lib.params reads it (NAME VALUE, NAME,VALUE or
         QGC's 5 columns; # comments).
         """
         entries = read_parm(path)
@@ -1095,7 +1061,7 @@ class GroundStation:
         parts = [f"{self.mode:<13}", "ARMED   " if self.armed else "disarmed"]
         gp = self.last("GLOBAL_POSITION_INT")
         if gp is not None:
-            parts.append(f"lat {gp.lat * 1e-7:.7f} lon {gp.lon * 1e-7:.7f} "
+            parts.append(f"lat {e7_to_deg(gp.lat):.7f} lon {e7_to_deg(gp.lon):.7f} "
                          f"alt {gp.relative_alt * 1e-3:6.1f} m")
         else:
             parts.append("pos n/a")

@@ -29,9 +29,9 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from autopilot.lib.params import fmt_value
 from gcs_tools import gcs
 from gcs_tools.gcs import GcsError, GroundStation
-from sitl.params import fmt_value
 
 VEHICLE_WAIT_S = 10.0
 
@@ -309,7 +309,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
 def _signing_key(args: argparse.Namespace) -> bytes | None:
     """--signing-key FILE, else $HELI_SIGNING_KEY, else None (ValueError if unusable)."""
-    from sitl.mavudp import load_signing_key
+    from autopilot.lib.mavlink.signing import load_signing_key
 
     found = load_signing_key(getattr(args, "signing_key", None))
     return None if found is None else found[0]

@@ -30,6 +30,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.lib.geodesy import deg_to_e7, ned_to_geodetic
 from autopilot.mission import (
     CMD_CHANGE_SPEED,
     CMD_LAND,
@@ -41,15 +42,10 @@ from autopilot.mission import (
     MissionItem,
 )
 from autopilot.mission_store import PreciseWPLoader, load_waypoints, save_waypoints
-from sitl.plant import ned_to_geodetic
 
 DEFAULT_HOME = (28.0587, -82.4139, 10.0)  # lat deg, lon deg, alt m AMSL (sitl PlantConfig)
 WAYPOINT_SUFFIXES = (".waypoints", ".txt", ".mission")
 PLAN_SUFFIX = ".plan"
-
-
-def _e7(deg: float) -> int:
-    return int(round(deg * 1e7))
 
 
 # -- .waypoints: the format lives in autopilot.mission_store (the vehicle persists with it) -----
@@ -115,7 +111,7 @@ def _load_plan(path: Path) -> list[MissionItem]:
         raise ValueError(f"{path}: fileType {doc.get('fileType')!r}, expected 'Plan'")
     mission = doc["mission"]
     lat, lon, alt = (float(v) for v in mission["plannedHomePosition"])
-    items = [MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=_e7(lat), y=_e7(lon), z=alt)]
+    items = [MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=deg_to_e7(lat), y=deg_to_e7(lon), z=alt)]
     for entry in mission["items"]:
         if entry.get("type") != "SimpleItem":
             raise ValueError(f"{path}: item type {entry.get('type')!r} is not supported "
@@ -127,7 +123,8 @@ def _load_plan(path: Path) -> list[MissionItem]:
             seq=len(items), frame=int(entry["frame"]), command=int(entry["command"]),
             autocontinue=int(bool(entry.get("autoContinue", True))),
             param1=p[0], param2=p[1], param3=p[2], param4=p[3],
-            x=_e7(p[4]) if math.isfinite(p[4]) else 0, y=_e7(p[5]) if math.isfinite(p[5]) else 0,
+            x=deg_to_e7(p[4]) if math.isfinite(p[4]) else 0,
+            y=deg_to_e7(p[5]) if math.isfinite(p[5]) else 0,
             z=p[6] if math.isfinite(p[6]) else 0.0,
         ))
     return items
@@ -174,7 +171,7 @@ def double_circle(home_lat: float, home_lon: float, home_alt: float, radius_m: f
     n_loop = round(360.0 / step_deg)
     if n_loop < 3 or abs(n_loop * step_deg - 360.0) > 1e-9:
         raise ValueError(f"step_deg={step_deg}: must divide 360 into at least 3 steps")
-    home_x, home_y = _e7(home_lat), _e7(home_lon)
+    home_x, home_y = deg_to_e7(home_lat), deg_to_e7(home_lon)
     items = [
         MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=home_x, y=home_y, z=float(home_alt)),
         MissionItem(1, FRAME_RELATIVE_ALT, CMD_TAKEOFF, param4=math.nan, x=home_x, y=home_y,
@@ -190,7 +187,7 @@ def double_circle(home_lat: float, home_lon: float, home_alt: float, radius_m: f
         alt = alt_lo + (alt_hi - alt_lo) * (frac if k <= n_loop else 2.0 - frac)
         lat, lon, _ = ned_to_geodetic((north, east, 0.0), home_lat, home_lon, home_alt)
         items.append(MissionItem(len(items), FRAME_RELATIVE_ALT, CMD_WAYPOINT, param4=math.nan,
-                                 x=_e7(lat), y=_e7(lon), z=round(alt, 6)))
+                                 x=deg_to_e7(lat), y=deg_to_e7(lon), z=round(alt, 6)))
     items.append(MissionItem(len(items), FRAME_RELATIVE_ALT, CMD_LAND, param4=math.nan,
                              x=home_x, y=home_y, z=0.0))
     return items

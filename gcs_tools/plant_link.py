@@ -11,8 +11,9 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl.plant import euler_from_quaternion, geodetic_to_ned
-from sitl.server import LOCKSTEP_FLAG, PLANT_COMPID, PLANT_SYSID
+from autopilot.lib.frames import euler_from_quaternion
+from autopilot.lib.geodesy import e7_to_deg, geodetic_to_ned
+from autopilot.lib.mavlink.plant_link import LOCKSTEP_FLAG, PLANT_COMPID, PLANT_SYSID
 
 
 @dataclass(frozen=True)
@@ -33,7 +34,7 @@ class NavState:
             t_us=int(m.time_usec), euler_rad=euler_from_quaternion(m.attitude_quaternion),
             rates_radps=np.array([m.rollspeed, m.pitchspeed, m.yawspeed]),
             vel_ned_mps=np.array([m.vx, m.vy, m.vz]) / 100.0,
-            lat_deg=m.lat * 1e-7, lon_deg=m.lon * 1e-7, alt_m=m.alt * 1e-3,
+            lat_deg=e7_to_deg(m.lat), lon_deg=e7_to_deg(m.lon), alt_m=m.alt * 1e-3,
         )
 
     def pos_ned(self, home: tuple[float, float, float]) -> np.ndarray:

@@ -119,14 +119,14 @@ def resolve_rerun(rerun: str, workdir: Path) -> str:
     any other mode as given."""
     if rerun != "auto":
         return rerun
-    from sitl.rerun_log import has_display
+    from autopilot.lib.rerun_log import has_display
 
     return "spawn" if has_display() else f"save={Path(workdir) / 'flight.rrd'}"
 
 
 def _rerun_args(rerun: str, rerun_id: str) -> tuple[list[str], list[str], Path | None]:
     """The --rerun flags of the plant and the autopilot; save=FILE: a part each, merged later."""
-    from sitl.rerun_log import parse_mode, part_path
+    from autopilot.lib.rerun_log import parse_mode, part_path
 
     mode = parse_mode(rerun)
     if mode.kind == "off":
@@ -149,7 +149,7 @@ def launch(workdir: Path, lockstep: bool = True, sitl_args: tuple[str, ...] = ()
     Parameter files: workdir/heli-sitl.parm and workdir/heli-autopilot.parm (written by the
     caller beforehand if it wants values other than the defaults).
 
-    rerun: the flight view of both processes (sitl.rerun_log: spawn, connect[=URL],
+    rerun: the flight view of both processes (autopilot.lib.rerun_log: spawn, connect[=URL],
     save=FILE.rrd, off), one recording (id rerun_id, default a new UUID). save=FILE: each
     process writes FILE's stem + .sitl.rrd / .autopilot.rrd, merged into FILE (one recording)
     once both have stopped; the parts are removed when the merge succeeds.
@@ -184,7 +184,7 @@ def launch(workdir: Path, lockstep: bool = True, sitl_args: tuple[str, ...] = ()
 
 
 def _merge_parts(out: Path) -> None:
-    from sitl.rerun_log import merge_rrd, part_path
+    from autopilot.lib.rerun_log import merge_rrd, part_path
 
     parts = [part_path(out, "sitl"), part_path(out, "autopilot")]
     if merge_rrd(parts, out):

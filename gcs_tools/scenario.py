@@ -45,23 +45,18 @@ import numpy as np
 
 from autopilot.core import CoreConfig, FlightCore
 from autopilot.guidance import Guidance
+from autopilot.lib import model
+from autopilot.lib.frames import body_to_ned
+from autopilot.lib.geodesy import geodetic_to_ned
+from autopilot.lib.model import S
+from autopilot.lib.units import FT_TO_M, M_TO_FT
 from autopilot.messages import Measurement, Setpoint
 from autopilot.mission import Mission, _point_to_polyline, path_error_m
 from gcs_tools import mission_files
 from gcs_tools.procs import launch, resolve_rerun
-from sitl import model
 from sitl.faults import SENSOR_CHANNELS, FaultSchedule, ModelFault, SensorFault, SensorMode
-from sitl.model import S
-from sitl.plant import (
-    InitialCondition,
-    NavSensor,
-    Plant,
-    PlantConfig,
-    body_to_ned,
-    geodetic_to_ned,
-)
+from sitl.plant import InitialCondition, NavSensor, Plant, PlantConfig
 from sitl.sim_params import DEFAULT_NOISE
-from sitl.units import FT_TO_M, M_TO_FT
 
 HOME = (28.0587, -82.4139, 10.0)
 CONVERGE_TOL = 0.10  # "converged": within 10 % of the truth and staying there

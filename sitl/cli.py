@@ -7,9 +7,11 @@ import signal
 import sys
 from pathlib import Path
 
-from sitl import rerun_log, sim_params
-from sitl.params import ParamStore
-from sitl.server import DEFAULT_PORT, PlantServer
+from autopilot.lib import rerun_log
+from autopilot.lib.mavlink.plant_link import DEFAULT_PORT
+from autopilot.lib.params import ParamStore
+from sitl import sim_params
+from sitl.server import PlantServer
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -69,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
 
     signing = None
     if args.signing_key is not None:
-        from sitl.mavudp import Signing, load_signing_key
+        from autopilot.lib.mavlink.signing import Signing, load_signing_key
 
         try:
             key, where = load_signing_key(args.signing_key)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.model import R50Params
+from autopilot.lib.model import R50Params
 
 MODEL_FAULTS: tuple[str, ...] = ("Xu", "Ac", "Alon", "col")
 ACTUATOR_CHANNELS: tuple[str, ...] = ("DLAT", "DLON", "DPED", "DCOL")
@@ -56,7 +56,7 @@ class ModelFault:
 
 @dataclass(frozen=True)
 class ActuatorFault:
-    channel: int  # index into ACTUATOR_CHANNELS / sitl.model.INPUT_NAMES
+    channel: int  # index into ACTUATOR_CHANNELS / autopilot.lib.model.INPUT_NAMES
     mode: ActuatorMode
     value: float
     start_us: int

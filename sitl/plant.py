@@ -33,17 +33,18 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import expm
 
-from sitl import model
+from autopilot.lib import model
+from autopilot.lib.frames import body_to_ned
+from autopilot.lib.geodesy import ned_to_geodetic
+from autopilot.lib.model import NU, NX, RATES, VEL, R50Params, S, U
+from autopilot.lib.units import FT_TO_M, M_TO_FT
 from sitl.faults import SENSOR_CHANNELS, FaultSchedule
-from sitl.model import NU, NX, R50Params, S, U
-from sitl.units import FT_TO_M, M_TO_FT
 from sitl.wind import Wind, WindConfig
 
 # Extended input: [d_lat d_lon d_ped d_col | rotor_off | wind_u wind_v wind_w (ft/s, body)]
 _NE = NU + 1 + 3
 MAX_STRETCH = 50  # physics steps integrated by one matrix product (bounds the matrix size)
 MAX_SPEED_FPS = 200.0  # beyond this the linear model means nothing: a divergence
-EARTH_RADIUS_M = 6_378_137.0
 
 
 @dataclass(frozen=True)
@@ -79,8 +80,8 @@ class InitialCondition:
     def airborne(alt_m: float, uvw_fps=(0.0, 0.0, 0.0), pqr_radps=(0.0, 0.0, 0.0),
                  psi_rad: float = 0.0) -> InitialCondition:
         x = np.zeros(NX)
-        x[S.u:S.w + 1] = uvw_fps
-        x[S.p:S.r + 1] = pqr_radps
+        x[VEL] = uvw_fps
+        x[RATES] = pqr_radps
         return InitialCondition(alt_m=alt_m, psi_rad=psi_rad, x=tuple(x))
 
     @staticmethod
@@ -88,7 +89,7 @@ class InitialCondition:
                 psi_rad: float = 0.0) -> InitialCondition:
         """Airborne in the steady state of the given body velocities and yaw rate.
 
-        Hold ``sitl.model.trim(p, ...)[1]`` on the inputs and the vehicle stays in it.
+        Hold ``autopilot.lib.model.trim(p, ...)[1]`` on the inputs and the vehicle stays in it.
         """
         x, _ = model.trim(p, *uvw_fps, r_radps)
         return InitialCondition(alt_m=alt_m, psi_rad=psi_rad, x=tuple(x))
@@ -117,7 +118,7 @@ class Truth:
 
     @property
     def vel_body_mps(self) -> np.ndarray:
-        return self.x[S.u:S.w + 1] * FT_TO_M
+        return self.x[VEL] * FT_TO_M
 
     @property
     def vel_ned_mps(self) -> np.ndarray:
@@ -130,42 +131,6 @@ class Truth:
     @property
     def t_s(self) -> float:
         return self.t_us * 1e-6
-
-
-def body_to_ned(phi: float, theta: float, psi: float) -> np.ndarray:
-    """T_b^i of Castillo's eq. 44: the transpose of the inertial-to-body rotation of eq. 43."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    Tib = np.array([
-        [ct * cp, ct * sp, -st],
-        [sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct],
-        [cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct],
-    ])
-    return Tib.T
-
-
-def quaternion_from_euler(phi: float, theta: float, psi: float) -> list[float]:
-    """[w, x, y, z] of the ZYX (yaw, pitch, roll) rotation body -> NED (MAVLink's order)."""
-    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
-    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
-
-
-def euler_from_quaternion(q) -> np.ndarray:
-    """[phi, theta, psi] of a [w, x, y, z] quaternion (the inverse of quaternion_from_euler)."""
-    w, x, y, z = q
-    return np.array([
-        math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
-        math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
-        math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)),
-    ])
 
 
 def _body_to_ned_many(phi, theta, psi, u, v, w):
@@ -306,7 +271,7 @@ class Plant:
             Bext = np.zeros((NX, _NE))
             Bext[:, :NU] = B
             Bext[S.w, NU] = p.g  # rotor off: the lift is gone, the vehicle falls
-            Bext[:, NU + 1:] = -A[:, S.u:S.w + 1]  # aerodynamics see the air-relative velocity
+            Bext[:, NU + 1:] = -A[:, VEL]  # aerodynamics see the air-relative velocity
             hit = (A, Bext)
             self._mats[p] = hit
             if len(self._mats) > 8:
@@ -348,7 +313,7 @@ class Plant:
         st = self._stretch(p, h_us, n)
         u = self._inputs(n, h)
         phi0, th0 = s.x[S.phi], s.x[S.theta]
-        vair = float(np.linalg.norm(s.x[S.u:S.w + 1])) * FT_TO_M
+        vair = float(np.linalg.norm(s.x[VEL])) * FT_TO_M
         wind_ned = self.wind.sample(n, h, vair)
         wind_b = wind_ned @ body_to_ned(phi0, th0, s.psi) * M_TO_FT  # (n, 3): R^T w per row
         ext = np.empty((n, _NE))
@@ -404,7 +369,7 @@ class Plant:
         lim = self.config.crash_angle_rad
         finite = np.isfinite(full).all(axis=1)
         tilt = np.maximum(np.abs(full[:, S.phi]), np.abs(full[:, S.theta]))
-        speed = np.abs(full[:, S.u:S.w + 1]).max(axis=1)
+        speed = np.abs(full[:, VEL]).max(axis=1)
         bad = ~finite | (tilt > lim) | (speed > MAX_SPEED_FPS)
         idx = np.nonzero(bad)[0]
         if not idx.size:
@@ -444,8 +409,8 @@ class Plant:
         s.crashed = True
         s.crash_reason = reason
         s.x[:] = np.where(np.isfinite(s.x), s.x, 0.0)
-        s.x[S.u:S.w + 1] = 0.0
-        s.x[S.p:S.r + 1] = 0.0
+        s.x[VEL] = 0.0
+        s.x[RATES] = 0.0
         s.pos = np.where(np.isfinite(s.pos), s.pos, 0.0)
         s.pos[2] = min(s.pos[2], 0.0)
 
@@ -478,22 +443,6 @@ class Plant:
                                self.config.home_alt_m)
 
 
-def ned_to_geodetic(pos_ned_m, lat0_deg: float, lon0_deg: float, alt0_m: float):
-    """Flat-earth conversion of a NED offset from home to latitude, longitude, altitude."""
-    n, e, d = (float(v) for v in pos_ned_m)
-    lat = lat0_deg + math.degrees(n / EARTH_RADIUS_M)
-    lon = lon0_deg + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0_deg))))
-    return lat, lon, alt0_m - d
-
-
-def geodetic_to_ned(lat_deg: float, lon_deg: float, alt_m: float, lat0_deg: float,
-                    lon0_deg: float, alt0_m: float) -> np.ndarray:
-    """Inverse of ned_to_geodetic."""
-    n = math.radians(lat_deg - lat0_deg) * EARTH_RADIUS_M
-    e = math.radians(lon_deg - lon0_deg) * EARTH_RADIUS_M * math.cos(math.radians(lat0_deg))
-    return np.array([n, e, alt0_m - alt_m])
-
-
 # -- sensors -----------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -524,14 +473,14 @@ class NavSensor:
         self.rng = rng
 
     def measure(self, truth: Truth) -> NavSolution:
-        y = np.concatenate([truth.vel_body_mps, truth.x[S.p:S.r + 1], truth.euler_rad,
+        y = np.concatenate([truth.vel_body_mps, truth.x[RATES], truth.euler_rad,
                             truth.pos_ned_m])
         y = y + self.noise_std * self.rng.standard_normal(y.shape)
         y = self.faults.sensors(y, truth.t_us)
         phi, th = truth.x[S.phi], truth.x[S.theta]
         g_body = model.load("hover").g * np.array(
             [-math.sin(th), math.sin(phi) * math.cos(th), math.cos(phi) * math.cos(th)])
-        accel = (truth.xdot[S.u:S.w + 1] - g_body) * FT_TO_M
+        accel = (truth.xdot[VEL] - g_body) * FT_TO_M
         if truth.on_ground:
             accel = -g_body * FT_TO_M
         return NavSolution(truth.t_us, y[0:3], y[3:6], y[6:9], y[9:12], accel)

@@ -44,28 +44,28 @@ from collections.abc import Callable
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl import model, sim_params
-from sitl.mavparam import ParamProtocol, split_statustext
-from sitl.mavudp import Address, MavUdp
-from sitl.params import ParamStore
-from sitl.plant import (
-    InitialCondition,
-    NavSensor,
-    Plant,
-    Truth,
-    body_to_ned,
-    quaternion_from_euler,
+from autopilot.lib import model
+from autopilot.lib.frames import body_to_ned, quaternion_from_euler
+from autopilot.lib.geodesy import lat_lon_e7
+from autopilot.lib.mavlink.params import ParamProtocol
+from autopilot.lib.mavlink.plant_link import (
+    APPLIED_FLAG,
+    DEFAULT_PORT,
+    LOCKSTEP_FLAG,
+    MAX_LOCKSTEP_STEP_US,
+    PLANT_COMPID,
+    PLANT_SYSID,
 )
-from sitl.rerun_log import FlightLog
-from sitl.units import M_TO_FT
+from autopilot.lib.mavlink.statustext import split_statustext
+from autopilot.lib.mavlink.udp import Address, MavUdp
+from autopilot.lib.model import RATES, VEL
+from autopilot.lib.params import ParamStore
+from autopilot.lib.rerun_log import FlightLog
+from autopilot.lib.units import FT_TO_M, M_TO_FT
+from sitl import sim_params
+from sitl.plant import InitialCondition, NavSensor, Plant, Truth
 from sitl.wind import Wind
 
-PLANT_SYSID = 1
-PLANT_COMPID = mavlink.MAV_COMP_ID_USER1  # 25: the simulator's component (ARCHITECTURE.md)
-DEFAULT_PORT = 4560
-MAX_LOCKSTEP_STEP_US = 1_000_000
-LOCKSTEP_FLAG = 1
-APPLIED_FLAG = 2  # plant -> autopilot, real time: the inputs held until time_usec
 IDLE_RESEND_S = 1.0
 
 
@@ -103,7 +103,7 @@ class PlantServer:
         rerun: FlightLog | None = None,
     ) -> None:
         self.store = store
-        self.rerun = rerun or FlightLog()  # the flight view (sitl.rerun_log); off by default
+        self.rerun = rerun or FlightLog()  # the flight view (lib.rerun_log); off by default
         self.condition = condition
         self.lockstep = lockstep
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
@@ -203,8 +203,7 @@ class PlantServer:
         tas = float(np.linalg.norm(truth.vel_body_mps - self._wind_body(truth))) * 100.0
         msg = self.mav.hil_state_quaternion_encode(
             truth.t_us, quaternion_from_euler(*nav.euler_rad), *nav.rates_radps,
-            _clip_int(lat * 1e7, -900_000_000, 900_000_000),
-            _clip_int(lon * 1e7, -1_800_000_000, 1_800_000_000),
+            *lat_lon_e7(lat, lon),
             _clip_int(alt * 1000.0, -2**31, 2**31 - 1),
             _clip_int(vn, -32768, 32767), _clip_int(ve, -32768, 32767),
             _clip_int(vd, -32768, 32767), _clip_int(tas, 0, 65535), _clip_int(tas, 0, 65535),
@@ -227,12 +226,11 @@ class PlantServer:
     def send_truth(self, truth: Truth) -> None:
         lat, lon, alt = self.plant.geodetic(truth.pos_ned_m)
         phi, th, psi = truth.euler_rad
-        acc = truth.xdot[0:3] * 0.3048
+        acc = truth.xdot[VEL] * FT_TO_M
         msg = self.mav.sim_state_encode(
             *quaternion_from_euler(phi, th, psi), phi, th, psi, *acc,
-            *truth.x[3:6], lat, lon, alt, 0.0, 0.0, *truth.vel_ned_mps,
-            _clip_int(lat * 1e7, -900_000_000, 900_000_000),
-            _clip_int(lon * 1e7, -1_800_000_000, 1_800_000_000),
+            *truth.x[RATES], lat, lon, alt, 0.0, 0.0, *truth.vel_ned_mps,
+            *lat_lon_e7(lat, lon),
         )
         self._send(msg)
         boot_ms = truth.t_us // 1000 % 2**32

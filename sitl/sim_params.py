@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+from autopilot.lib.params import ParamDef, ParamStore, ParamTable
 from sitl.faults import (
     ACTUATOR_CHANNELS,
     SENSOR_CHANNELS,
@@ -20,7 +21,6 @@ from sitl.faults import (
     SensorFault,
     SensorMode,
 )
-from sitl.params import ParamDef, ParamStore, ParamTable
 from sitl.plant import PlantConfig
 from sitl.wind import WindConfig
 
@@ -88,7 +88,7 @@ def _defs() -> list[ParamDef]:
                       "initial yaw-damper state rfb (airborne start)", reboot_required=True))
     d.append(ParamDef("SIM_IC_TRIM", "int", 0, 0, 1, "",
                       "airborne start: 1 = in the model's steady state for the initial u, v, w "
-                      "and r (hold the trim inputs, sitl.model.trim, to stay in it)",
+                      "and r (hold the trim inputs, autopilot.lib.model.trim, to stay in it)",
                       choices={0: "off", 1: "on"}, reboot_required=True))
     d.append(ParamDef("SIM_IC_PSI", "float", 0.0, -180.0, 360.0, "deg", "initial heading",
                       reboot_required=True))

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import contextlib
-import os
+import autopilot  # noqa: F401  (first: one BLAS thread before numpy loads)
 
-# Small matrices: multithreaded BLAS only costs on a shared 2-core machine (also for children).
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# isort: split
+import contextlib
 
 import pytest
 

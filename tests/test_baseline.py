@@ -7,8 +7,8 @@ import pytest
 import scipy.linalg as sla
 
 from autopilot.baseline import BaselineController
+from autopilot.lib.model import NU, NX, S, load, system_matrices
 from autopilot.mpc import MPCResult
-from sitl.model import NU, NX, S, load, system_matrices
 
 DT = 0.02
 Y_IDX = [S.u, S.v, S.w, S.r]

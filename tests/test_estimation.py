@@ -22,9 +22,9 @@ from autopilot.estimation import (
     JointEKF,
     JointUKF,
 )
+from autopilot.lib import model
+from autopilot.lib.model import ESTIMABLE, NU, NX
 from autopilot.messages import Measurement, StateEstimate
-from sitl import model
-from sitl.model import ESTIMABLE, NU, NX
 
 DT = 0.02  # 50 Hz, the autopilot's rate
 P_HOVER = model.load("hover")

@@ -12,8 +12,8 @@ import pytest
 from scipy.stats import chi2
 
 from autopilot.fault_monitor import FaultMonitor, NisMonitor
+from autopilot.lib import model
 from autopilot.messages import StateEstimate
-from sitl import model
 
 DT = 0.02
 NAMES = ("Xu", "Zcol", "Ac")

@@ -28,11 +28,12 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot import ap_params
+from autopilot.lib.mavlink.plant_link import LOCKSTEP_FLAG, MAX_LOCKSTEP_STEP_US, PLANT_COMPID
+from autopilot.lib.mavlink.udp import MavUdp
+from autopilot.lib.params import NAME_MAX_LEN, ParamStore
 from autopilot.vehicle import Vehicle
 from sitl import sim_params
-from sitl.mavudp import MavUdp
-from sitl.params import NAME_MAX_LEN, ParamStore
-from sitl.server import LOCKSTEP_FLAG, MAX_LOCKSTEP_STEP_US, PLANT_COMPID, PlantServer
+from sitl.server import PlantServer
 
 GCS_SYS, GCS_COMP = 255, 190
 FUZZ = settings(max_examples=300, deadline=None, derandomize=True, database=None,

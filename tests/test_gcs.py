@@ -15,11 +15,11 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.lib.params import ParamStore
 from gcs_tools import gcs, gcs_cli
 from gcs_tools.gcs import PLANT_COMPID, GroundStation, ParamRefused
 from gcs_tools.procs import start_sitl
 from sitl import sim_params
-from sitl.params import ParamStore
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from autopilot.guidance import Guidance, GuidanceConfig, sqrt_controller, wrap_pi
+from autopilot.guidance import Guidance, GuidanceConfig, sqrt_controller
+from autopilot.lib.frames import body_to_ned, wrap_pi
+from autopilot.lib.geodesy import ned_to_geodetic
+from autopilot.lib.units import FT_TO_M, M_TO_FT
 from autopilot.mission import (
     CMD_LAND,
     CMD_RTL,
@@ -28,8 +31,6 @@ from autopilot.mission import (
     path_error_m,
 )
 from gcs_tools.mission_files import DEFAULT_HOME, double_circle
-from sitl.plant import body_to_ned, ned_to_geodetic
-from sitl.units import FT_TO_M, M_TO_FT
 
 DT = 0.02
 LAT, LON, ALT = DEFAULT_HOME

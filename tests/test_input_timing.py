@@ -16,9 +16,9 @@ import pytest
 
 from autopilot.core import CoreConfig, FlightCore
 from autopilot.guidance import Guidance
+from autopilot.lib import model
 from autopilot.messages import Measurement
 from gcs_tools import scenario as sc
-from sitl import model
 from sitl.plant import NavSensor, Plant, PlantConfig
 
 

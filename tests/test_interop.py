@@ -32,11 +32,11 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.lib.geodesy import ned_to_geodetic
 from autopilot.mission import MissionItem
 from autopilot.vehicle import decode_mode, px4_custom_mode
 from gcs_tools import mission_files
 from gcs_tools.procs import Proc
-from sitl.plant import ned_to_geodetic
 
 HOME = (28.0587, -82.4139, 10.0)
 ARM_TIMEOUT_S = 60.0
@@ -343,8 +343,8 @@ def test_disarmed_on_the_ground_altitude_noise_is_not_a_lift_off(tmp_path):
     import numpy as np
 
     from autopilot import ap_params
+    from autopilot.lib.params import ParamStore
     from autopilot.vehicle import Vehicle
-    from sitl.params import ParamStore
 
     v = Vehicle(ParamStore(ap_params.TABLE, tmp_path / "ap.parm"), gcs_urls=(),
                 mission_path=None)

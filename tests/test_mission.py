@@ -15,6 +15,7 @@ import pytest
 from pymavlink import mavwp
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.lib.geodesy import geodetic_to_ned
 from autopilot.mission import (
     CMD_CHANGE_SPEED,
     CMD_LAND,
@@ -38,7 +39,6 @@ from gcs_tools.mission_files import (
     save_mission,
     shipped,
 )
-from sitl.plant import geodetic_to_ned
 
 LAT, LON, ALT = DEFAULT_HOME
 HX, HY = round(LAT * 1e7), round(LON * 1e7)
@@ -64,7 +64,7 @@ def wp(seq, north=0.0, east=0.0, alt=10.0, frame=FRAME_RELATIVE_ALT, cmd=CMD_WAY
 
 
 def _geo(north, east):
-    from sitl.plant import ned_to_geodetic
+    from autopilot.lib.geodesy import ned_to_geodetic
     return ned_to_geodetic((north, east, 0.0), LAT, LON, ALT)
 
 

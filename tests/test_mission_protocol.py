@@ -16,6 +16,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from autopilot.lib.geodesy import ned_to_geodetic
 from autopilot.mission import (
     CMD_TAKEOFF,
     CMD_WAYPOINT,
@@ -26,7 +27,6 @@ from autopilot.mission import (
 from autopilot.mission_protocol import MissionServer, home_item
 from autopilot.mission_store import MissionStore, load_waypoints
 from gcs_tools.mission_files import DEFAULT_HOME, double_circle, load_mission
-from sitl.plant import ned_to_geodetic
 
 HOME = DEFAULT_HOME
 LAT, LON, ALT = HOME
@@ -572,7 +572,7 @@ def test_corrupt_file_is_set_aside(loaded, path, damage):
 
 
 def test_file_written_atomically_leaves_no_temp(loaded, path):
-    # no temp files; the last good copy beside the file (sitl.params.backup_path)
+    # no temp files; the last good copy beside the file (autopilot.lib.atomic.backup_path)
     assert sorted(p.name for p in path.parent.iterdir()) == [path.name, path.name + ".bak"]
     assert MissionStore(path).load()[1] == []
 

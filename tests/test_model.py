@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from sitl import model
-from sitl.model import ESTIMABLE, NU, NX, S, U
-from sitl.units import FT_TO_M, M_TO_FT, ft_to_m, m_to_ft
+from autopilot.lib import model
+from autopilot.lib.model import ESTIMABLE, NU, NX, S, U
+from autopilot.lib.units import FT_TO_M, M_TO_FT, ft_to_m, m_to_ft
 
 # Golden values: ../shared/reference/r50-model.md, hover column (and the cruise facts).
 HOVER_TABLE = {

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
+from autopilot.lib.model import NU, NX, S, load, system_matrices
 from autopilot.mpc import AdaptiveMPC, MPCResult, dare_doubling
-from sitl.model import NU, NX, S, load, system_matrices
 
 DT = 0.02
 Y_IDX = [S.u, S.v, S.w, S.r]

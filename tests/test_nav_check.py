@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
+from autopilot.lib.frames import body_to_ned
 from autopilot.nav_check import CHANNELS, NavCheck
 from gcs_tools import scenario
-from sitl.plant import body_to_ned
 
 DT = 0.02
 

@@ -1,4 +1,4 @@
-"""The parameter core (sitl.params) and the MAVLink parameter protocol over it (sitl.mavparam).
+"""The parameter core (lib.params) and the MAVLink parameter protocol over it (lib.mavlink.params).
 
 Pure and fast: no sockets, no clocks; files only under tmp_path.
 """
@@ -14,8 +14,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl.mavparam import ParamProtocol, normalise_param_id, split_statustext
-from sitl.params import ParamDef, ParamError, ParamStore, ParamTable, fmt_value
+from autopilot.lib.mavlink.params import ParamProtocol, normalise_param_id
+from autopilot.lib.mavlink.statustext import split_statustext
+from autopilot.lib.params import ParamDef, ParamError, ParamStore, ParamTable, fmt_value
 
 SYSID, COMPID = 1, 1
 GCS_SYSID, GCS_COMPID = 255, 190
@@ -239,7 +240,7 @@ def test_atomic_write_leaves_no_temp_files(tmp_path):
     for rate in (100, 200, 300):
         store.set("SIM_RATE_HZ", rate)
     store.save_file(tmp_path / "export.parm")
-    # no temp files; the last good copy beside the file (sitl.params.backup_path)
+    # no temp files; the last good copy beside the file (autopilot.lib.atomic.backup_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["export.parm", "p.parm", "p.parm.bak"]
 
 

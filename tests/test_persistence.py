@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from autopilot import ap_params
+from autopilot.lib.atomic import backup_path
+from autopilot.lib.params import ParamStore
 from autopilot.mission_protocol import MissionServer, home_item
 from autopilot.mission_store import MissionStore
 from gcs_tools import mission_files
 from sitl import sim_params
-from sitl.params import ParamStore, backup_path
 
 HOME = (28.0587, -82.4139, 10.0)
 SETS = {"SIM_RATE_HZ": 400, "SIM_WIND_SPD": 3.5, "SIM_SEED": 42, "FLT_DLAT_MODE": 2}

@@ -5,7 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from sitl import model
+from autopilot.lib import model
+from autopilot.lib.frames import body_to_ned
+from autopilot.lib.model import S, U
+from autopilot.lib.units import FT_TO_M
 from sitl.faults import (
     ActuatorFault,
     ActuatorMode,
@@ -14,9 +17,7 @@ from sitl.faults import (
     SensorFault,
     SensorMode,
 )
-from sitl.model import S, U
-from sitl.plant import InitialCondition, NavSensor, Plant, PlantConfig, body_to_ned
-from sitl.units import FT_TO_M
+from sitl.plant import InitialCondition, NavSensor, Plant, PlantConfig
 from sitl.wind import WindConfig
 
 HOVER = model.load("hover")
@@ -288,7 +289,7 @@ def test_turbulence_is_seeded_and_off_by_default():
 
 
 def test_quaternion_round_trip():
-    from sitl.plant import euler_from_quaternion, quaternion_from_euler
+    from autopilot.lib.frames import euler_from_quaternion, quaternion_from_euler
 
     rng = np.random.default_rng(5)
     for _ in range(100):

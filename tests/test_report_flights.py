@@ -6,13 +6,10 @@ One module-scoped quick run (about 2 minutes on two cores) feeds every test.
 from __future__ import annotations
 
 import json
-import os
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import pytest
 
-import pytest  # noqa: E402
-
-from gcs_tools.report import Section, flights  # noqa: E402
+from gcs_tools.report import Section, flights
 
 # one worker runs the whole module: its quick report is built once, not once per worker; about
 # 2 minutes on two idle cores, several times that when the machine is shared (hence the timeout)

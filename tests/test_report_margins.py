@@ -3,13 +3,9 @@ of a margin run, and the same campaign on the local pool and on Ray (if installe
 
 from __future__ import annotations
 
-import os
+import pytest
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-import pytest  # noqa: E402
-
-from gcs_tools.report import flights  # noqa: E402
+from gcs_tools.report import flights
 
 
 def _search(b: flights.Bisection, survives) -> flights.Bisection:

@@ -13,8 +13,8 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from sitl import rerun_log
-from sitl.rerun_log import FlightLog, RerunMode, parse_mode
+from autopilot.lib import rerun_log
+from autopilot.lib.rerun_log import FlightLog, RerunMode, parse_mode
 
 RATE_HZ = 50  # CTRL_RATE_HZ default
 

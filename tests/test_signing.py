@@ -1,7 +1,7 @@
 """MAVLink 2 signing: a vehicle with a key obeys only signed commands, parameter sets and mission
 uploads; everyone may still read. Real processes on loopback, real ground stations.
 
-Also the plant link's loopback-only default, and the signing core (sitl.mavudp.Signing) alone.
+Also the plant link's loopback-only default, and the signing core (lib.mavlink.signing) alone.
 """
 
 from __future__ import annotations
@@ -14,10 +14,7 @@ from types import SimpleNamespace
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from gcs_tools import mission_files
-from gcs_tools.gcs import GroundStation, LinkTimeout, MissionError
-from gcs_tools.procs import Proc, start_sitl
-from sitl.mavudp import (
+from autopilot.lib.mavlink.signing import (
     ALWAYS_UNSIGNED,
     READ_ONLY,
     SIGNING_ENV,
@@ -25,6 +22,9 @@ from sitl.mavudp import (
     load_signing_key,
     signing_key_from_text,
 )
+from gcs_tools import mission_files
+from gcs_tools.gcs import GroundStation, LinkTimeout, MissionError
+from gcs_tools.procs import Proc, start_sitl
 
 HOME = (28.0587, -82.4139, 10.0)
 PASSPHRASE = "correct horse battery staple"

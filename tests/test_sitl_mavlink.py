@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.lib import model
+from autopilot.lib.frames import body_to_ned
+from autopilot.lib.mavlink.plant_link import PLANT_COMPID
+from autopilot.lib.units import FT_TO_M
 from gcs_tools.plant_link import NavState
-from sitl import model
-from sitl.plant import body_to_ned
-from sitl.server import PLANT_COMPID
-from sitl.units import FT_TO_M
 
 HOVER = model.load("hover")
 HOME = (28.0587, -82.4139, 10.0)

@@ -250,7 +250,7 @@ def _xu_rig():
     open-loop unstable: a pole at +0.34) following a u reference, and its trim direction."""
     import scipy.linalg as sl
 
-    from sitl import model
+    from autopilot.lib import model
 
     p = model.load("cruise")
     A, B = model.system_matrices(p)
@@ -265,7 +265,7 @@ def _xu_zoh(p, xu: float):
     """Exact zero-order-hold discretisation of the cruise model with Xu = xu."""
     import scipy.linalg as sl
 
-    from sitl import model
+    from autopilot.lib import model
 
     A, B = model.system_matrices(p.replace(Xu=xu))
     nx, nu = B.shape

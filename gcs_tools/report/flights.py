@@ -35,7 +35,6 @@ import csv
 import hashlib
 import json
 import math
-import os
 import pickle
 import time
 from collections.abc import Callable
@@ -45,12 +44,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices: one BLAS thread per worker
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from gcs_tools import scenario  # noqa: E402
-from gcs_tools.report import Section  # noqa: E402
+import autopilot
+from autopilot.lib.model import VEL_RATES
+from gcs_tools import scenario
+from gcs_tools.report import Section
 
 TITLE = "Flight experiments (chapter 6)"
 CONTROLLERS = ("fta-mpc", "mpc", "oracle")
@@ -190,7 +189,6 @@ class SurvivalWatch:
 
 def run_job(job: Job) -> dict[str, Any]:
     """Fly one job; its metrics, plus a compact 10 Hz trace if job.trace."""
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     scn = make_scenario(job)
     rec: list | None = [] if job.trace else None
     stop = SurvivalWatch(scn, job.controller, MARGIN_MAX_PATH_M) if job.watch else None
@@ -205,7 +203,7 @@ def run_job(job: Job) -> dict[str, Any]:
             "t": np.array([r[0] for r in rows]),
             "pos": np.array([r[1].pos_ned_m for r in rows]),
             "psi": np.array([r[1].psi_rad for r in rows]),
-            "y": np.array([np.asarray(r[1].x)[:6] for r in rows]),  # u v w ft/s, p q r rad/s
+            "y": np.array([np.asarray(r[1].x)[VEL_RATES] for r in rows]),  # ft/s, rad/s
             "sp": np.array([[r[2].setpoint.u_fps, r[2].setpoint.v_fps, r[2].setpoint.w_fps,
                              r[2].setpoint.r_radps] for r in rows]),
             "theta": np.array([r[2].estimate.theta for r in rows]),
@@ -264,7 +262,7 @@ class RayBackend:
         import ray
 
         self.ray = ray
-        env = {"env_vars": {"OPENBLAS_NUM_THREADS": "1"}}
+        env = {"env_vars": dict(autopilot.BLAS_ENV)}  # a Ray worker loads numpy first
         self._own = not ray.is_initialized()
         if self._own:
             kw: dict[str, Any] = {"runtime_env": env, "log_to_driver": False,
@@ -757,7 +755,7 @@ def _truth_series(case: int, name: str, t: np.ndarray, value: float, at_s: float
 
 
 def _fig_theta(path: Path, case: int, m: dict, at_s: float, value: float) -> None:
-    from sitl import model
+    from autopilot.lib import model
 
     plt = _plt()
     tr = m["trace"]

@@ -5,14 +5,17 @@
 
 from __future__ import annotations
 
+import autopilot  # noqa: F401  (first: one BLAS thread before numpy loads)
+
+# isort: split
 import argparse
 import time
 
 import numpy as np
 
 from autopilot.estimation import JointEKF, JointUKF
-from sitl import model
-from sitl.model import ESTIMABLE, NU
+from autopilot.lib import model
+from autopilot.lib.model import ESTIMABLE, NU
 
 DT = 0.02
 

@@ -10,12 +10,9 @@ path error and parameter convergence of fta-mpc with and without it.
 from __future__ import annotations
 
 import argparse
-import os
 from concurrent.futures import ProcessPoolExecutor
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-from gcs_tools import scenario  # noqa: E402
+from gcs_tools import scenario
 
 CONTROLLERS = ("fta-mpc", "mpc", "oracle", "baseline")
 

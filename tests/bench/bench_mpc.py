@@ -12,20 +12,17 @@ Prints medians and 99th percentiles in ms; timings are informational (no pass/fa
 
 from __future__ import annotations
 
+import autopilot  # noqa: F401  (first: one BLAS thread before numpy loads)
+
+# isort: split
+import argparse
 import os
+import time
 
-# Small matrices: multithreaded OpenBLAS only adds contention (the DARE was 6x slower with it on a
-# loaded 2-core machine). Must be set before numpy loads; `--threads` overrides.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+import numpy as np
 
-import argparse  # noqa: E402
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from autopilot.mpc import AdaptiveMPC, discretise  # noqa: E402
-from sitl.model import NU, NX, S, load, system_matrices  # noqa: E402
+from autopilot.lib.model import NU, NX, S, load, system_matrices
+from autopilot.mpc import AdaptiveMPC, discretise
 
 
 def run(riccati: str, adapt: bool, cycles: int, hp: int) -> dict[str, np.ndarray]:

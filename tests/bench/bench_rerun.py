@@ -5,7 +5,7 @@ against no logging, in the same run (prints numbers; asserts nothing; target rat
 
 The cycle is the flight core's work per control period (guidance + joint EKF + fault monitor +
 MPC), flown in process on the plant library at the default 50 Hz, exactly as the autopilot
-calls it; "on" adds sitl.rerun_log.FlightLog.cycle (and the mode check) as Vehicle._cycle does.
+calls it; "on" adds FlightLog.cycle (and the mode check) as Vehicle._cycle does.
 Also timed: the plant's per-step logging (FlightLog.truth, with --plant-log), and the CPU time
 of each run: wall-time ratios swing by +-30 % on a loaded shared machine, CPU time does not, so
 the headline is the logging's CPU (the calls on the cycle's thread plus what rerun's own encoder
@@ -15,23 +15,23 @@ cycle's own CPU.
 
 from __future__ import annotations
 
+import autopilot  # noqa: F401  (first: one BLAS thread before numpy loads)
+
+# isort: split
 import argparse
-import os
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as heli-autopilot runs
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from autopilot.core import CoreConfig, FlightCore  # noqa: E402
-from autopilot.guidance import Guidance  # noqa: E402
-from autopilot.messages import Measurement  # noqa: E402
-from gcs_tools import scenario as sc  # noqa: E402
-from sitl import model  # noqa: E402
-from sitl.plant import NavSensor, Plant, PlantConfig  # noqa: E402
-from sitl.rerun_log import FlightLog, RerunMode  # noqa: E402
+from autopilot.core import CoreConfig, FlightCore
+from autopilot.guidance import Guidance
+from autopilot.lib import model
+from autopilot.lib.rerun_log import FlightLog, RerunMode
+from autopilot.messages import Measurement
+from gcs_tools import scenario as sc
+from sitl.plant import NavSensor, Plant, PlantConfig
 
 
 def fly(scn, seconds: float, ap_log: FlightLog | None, plant_log: FlightLog | None) -> dict:

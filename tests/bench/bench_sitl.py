@@ -12,6 +12,9 @@ floor measured in the same run. Prints numbers; asserts nothing.
 
 from __future__ import annotations
 
+import autopilot  # noqa: F401  (first: one BLAS thread before numpy loads)
+
+# isort: split
 import argparse
 import statistics
 import time

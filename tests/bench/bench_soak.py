@@ -27,6 +27,9 @@ exit summaries), wall time and real-time factor. A benchmark: it prints, it asse
 
 from __future__ import annotations
 
+import autopilot  # noqa: F401  (first: one BLAS thread before numpy loads)
+
+# isort: split
 import argparse
 import json
 import math
@@ -38,16 +41,14 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # inherited by the two processes
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-import numpy as np  # noqa: E402
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
-
-from autopilot.mission import Mission, path_error_m  # noqa: E402
-from gcs_tools import mission_files  # noqa: E402
-from gcs_tools.gcs import PLANT_COMPID, GcsError  # noqa: E402
-from gcs_tools.procs import AHRS_HEALTHY, launch  # noqa: E402
-from sitl.plant import geodetic_to_ned  # noqa: E402
+from autopilot.lib.geodesy import geodetic_to_ned
+from autopilot.mission import Mission, path_error_m
+from gcs_tools import mission_files
+from gcs_tools.gcs import PLANT_COMPID, GcsError
+from gcs_tools.procs import AHRS_HEALTHY, launch
 
 HOME = mission_files.DEFAULT_HOME
 AP_SUMMARY = re.compile(r"stopped after (\d+) cycles, (\d+) overruns")

@@ -14,13 +14,14 @@ The estimable parameters (Xu, Zcol, Ncol, Ac, Alon) each enter exactly one entry
 linearly, so A and B are affine in theta and their derivatives with respect to theta are constant
 matrices (:func:`parameter_jacobians`).
 
-Units stay the model's identified ones (ft, s, rad); :mod:`sitl.units` converts to SI at the edge.
+Units stay the model's identified ones (ft, s, rad); :mod:`.units` converts to SI at the edge.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import enum
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cache
@@ -31,18 +32,52 @@ import numpy as np
 
 Condition = Literal["hover", "cruise"]
 
-STATE_NAMES: tuple[str, ...] = (
-    "u", "v", "w", "p", "q", "r", "a", "b", "c", "d", "rfb", "phi", "theta",
-)
-INPUT_NAMES: tuple[str, ...] = ("d_lat", "d_lon", "d_ped", "d_col")
+
+
+class StateIndex(enum.IntEnum):
+    """Index of every state by its name, so code says ``x[S.u]`` rather than ``x[0]``."""
+
+    u = 0  # body velocity, ft/s
+    v = 1
+    w = 2
+    p = 3  # body rates, rad/s
+    q = 4
+    r = 5
+    a = 6  # main-rotor flapping (longitudinal, lateral), rad
+    b = 7
+    c = 8  # stabilizer-bar flapping (longitudinal, lateral), rad
+    d = 9
+    rfb = 10  # yaw-damper (rate feedback) state
+    phi = 11  # roll, pitch, rad
+    theta = 12
+
+
+class InputIndex(enum.IntEnum):
+    """Index of every input: lateral and longitudinal cyclic, pedal, collective, all in [-1, 1]."""
+
+    d_lat = 0
+    d_lon = 1
+    d_ped = 2
+    d_col = 3
+
+
+S = StateIndex
+U = InputIndex
+STATE_NAMES: tuple[str, ...] = tuple(s.name for s in StateIndex)
+INPUT_NAMES: tuple[str, ...] = tuple(i.name for i in InputIndex)
 ESTIMABLE: tuple[str, ...] = ("Xu", "Zcol", "Ncol", "Ac", "Alon")
 
 NX = len(STATE_NAMES)
 NU = len(INPUT_NAMES)
 
-# Index of every state and input by its name, so code says S.u rather than 0.
-S = type("StateIndex", (), {n: i for i, n in enumerate(STATE_NAMES)})
-U = type("InputIndex", (), {n: i for i, n in enumerate(INPUT_NAMES)})
+# Named slices of the state vector, so code says x[VEL] rather than x[0:3].
+VEL = slice(int(S.u), int(S.w) + 1)  # u v w, ft/s
+RATES = slice(int(S.p), int(S.r) + 1)  # p q r, rad/s
+VEL_RATES = slice(int(S.u), int(S.r) + 1)  # u v w p q r
+FLAP = slice(int(S.a), int(S.b) + 1)  # a b, rad
+BAR = slice(int(S.c), int(S.d) + 1)  # c d, rad
+ATT = slice(int(S.phi), int(S.theta) + 1)  # phi theta, rad
+YAW_RATE = slice(int(S.r), int(S.r) + 1)  # r alone, as a 1-vector
 
 
 @dataclass(frozen=True)
@@ -123,7 +158,7 @@ class ParamRow:
 @cache
 def table() -> tuple[ParamRow, ...]:
     """The data file, row by row (read once)."""
-    text = resources.files("sitl").joinpath("data/r50.csv").read_text()
+    text = resources.files("autopilot.lib").joinpath("data/r50.csv").read_text()
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
     rows = []
     for rec in csv.DictReader(lines):

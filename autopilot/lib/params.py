@@ -2,7 +2,7 @@
 
 Pure: no sockets, no clocks. Both processes (the plant owns SIM_ and FLT_, the autopilot MDL_,
 EST_, MPC_, CTRL_, WPNAV_, FS_, MAV_) build a :class:`ParamTable` of :class:`ParamDef` and hold
-the values in a :class:`ParamStore`; :mod:`sitl.mavparam` speaks the MAVLink parameter protocol
+the values in a :class:`ParamStore`; :mod:`.mavlink.params` speaks the MAVLink parameter protocol
 on top of it.
 
 Values and where they come from, lowest precedence first:
@@ -22,19 +22,19 @@ import contextlib
 import enum
 import math
 import numbers
-import os
 import re
 import struct
-import tempfile
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import Literal
 
+from autopilot.lib.atomic import atomic_write, backup_path
+
 NAME_MAX_LEN = 16  # MAVLink param_id is char[16], no terminator when full
 _NAME_RE = re.compile(r"[A-Z][A-Z0-9_]*")
-# Ints travel as float casts (see sitl.mavparam): every int up to 2**24 survives float32 exactly.
+# Ints travel as float casts (see .mavlink.params): every int up to 2**24 survives float32 exactly.
 INT_LIMIT = 2**24
 _FLOAT32_MAX = 3.4028234663852886e38
 MAX_PARAMS = 32767  # PARAM_REQUEST_READ.param_index is int16
@@ -469,7 +469,7 @@ class ParamStore:
         if warnings:
             corrupt = path.with_name(path.name + ".corrupt")
             try:
-                _atomic_write(corrupt, raw)
+                atomic_write(corrupt, raw)
             except OSError as exc:
                 self.load_warnings.append(f"{corrupt}: cannot keep a copy "
                                           f"({exc.strerror or exc})")
@@ -560,54 +560,9 @@ class ParamStore:
 
     @staticmethod
     def _write_text(path: Path, text: str) -> None:
-        _atomic_write(path, text.encode("utf-8"))
-
-
-def backup_path(path: Path) -> Path:
-    """``<path>.bak``: the last good copy of a file this package writes (params, missions)."""
-    return path.with_name(path.name + ".bak")
+        atomic_write(path, text.encode("utf-8"))
 
 
 def _format_lines(items: Iterable[tuple[str, Value]]) -> str:
     # repr of a float is the shortest text that reads back to the same float
     return "".join(f"{name:<{NAME_MAX_LEN}} {value!r}\n" for name, value in items)
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Replace path with data so that a crash leaves either the old file or the new one.
-
-    Temp file in the same directory, flush, fsync, os.replace, fsync the directory (so the
-    rename itself survives a power cut).
-    """
-    directory = path.parent
-    directory.mkdir(parents=True, exist_ok=True)
-    try:
-        mode = path.stat().st_mode & 0o777
-    except OSError:
-        mode = 0o644
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    _fsync_directory(directory)
-
-
-def _fsync_directory(directory: Path) -> None:
-    try:
-        fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-    except OSError:
-        return  # platforms that cannot open a directory (Windows) cannot fsync one either
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)

@@ -42,6 +42,9 @@ from typing import Any
 
 import numpy as np
 
+from autopilot.lib.frames import quaternion_xyzw
+from autopilot.lib.model import ESTIMABLE, INPUT_NAMES, VEL, YAW_RATE
+
 APP_ID = "heli-ftampc"
 TIMELINE = "sim_time"
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -52,8 +55,8 @@ FLUSH_S = 1.0  # scalar batches to a viewer, simulation seconds (live plots lag 
 FLUSH_SAVE_S = 5.0  # to a file: nobody watches, fewer and bigger chunks cost less
 TRUTH_PARAM_HZ = 10.0  # /estimates/*_truth from the plant
 SIGMA_HZ = 10.0  # /estimates/*_hi, *_lo (the estimates themselves every cycle)
-PARAM_NAMES = ("Xu", "Zcol", "Ncol", "Ac", "Alon")  # sitl.model.ESTIMABLE
-INPUTS = ("d_lat", "d_lon", "d_ped", "d_col")  # sitl.model.INPUT_NAMES
+PARAM_NAMES = ESTIMABLE
+INPUTS = INPUT_NAMES
 AXES = ("u", "v", "w", "r")
 # fuselage about 3.6 m long; rotor 3.07 m across
 BODY_HALF_SIZE = (1.8, 0.3, 0.45)
@@ -181,14 +184,6 @@ class _Series:
         index = [rr.TimeColumn(TIMELINE, duration=np.asarray(t))]
         for j, path in enumerate(self.paths):
             rec.send_columns(path, indexes=index, columns=rr.Scalars.columns(scalars=data[:, j]))
-
-
-def _quat_xyzw(phi: float, theta: float, psi: float) -> list[float]:
-    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
-    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return [sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy]
 
 
 _LEVELS = {0: "CRITICAL", 1: "CRITICAL", 2: "CRITICAL", 3: "ERROR", 4: "WARN", 5: "INFO",
@@ -337,7 +332,7 @@ class FlightLog:
         if trail and t_s < trail[-1][0]:
             trail.clear()
         trail.append((t_s, pos))
-        quat = _quat_xyzw(*(float(a) for a in euler_rad))
+        quat = quaternion_xyzw(*(float(a) for a in euler_rad))
         if self.mode.kind == "save":
             ts, ps, qs = self._poses.setdefault(who, ([], [], []))
             ts.append(t_s), ps.append(pos), qs.append(quat)
@@ -386,7 +381,7 @@ class FlightLog:
             x = truth.x
             self._static("truth-style", self._series_style)
             self._vehicle("truth", t, truth.pos_ned_m, truth.euler_rad, (60, 180, 75))
-            row = np.concatenate([x[:3], x[5:6], truth.u_applied])
+            row = np.concatenate([x[VEL], x[YAW_RATE], truth.u_applied])
             self._add("plant", [f"/timeseries/{a}_truth" for a in AXES]
                       + [f"/plant/inputs/{n}" for n in INPUTS], t, row)
             if self._due(self._next_pose, "params", t, TRUTH_PARAM_HZ):
@@ -464,7 +459,7 @@ class FlightLog:
             th = est.theta
             mpc = out.mpc
             row = np.concatenate([
-                est.x[:3], est.x[5:6], sp.vector, out.command.u, th,
+                est.x[VEL], est.x[YAW_RATE], sp.vector, out.command.u, th,
                 [est.nis, mpc.solve_time_s * 1e3 if mpc else math.nan,
                  mpc.iterations if mpc else math.nan]])
             paths = self._paths.get(names)

@@ -1,4 +1,4 @@
-"""The MAVLink parameter protocol over a :class:`sitl.params.ParamStore`, as a pure handler.
+"""The MAVLink parameter protocol over a :class:`~autopilot.lib.params.ParamStore`, purely.
 
 :class:`ParamProtocol` turns one received message into the messages to send back; it never
 touches a socket or a clock. The I/O wrapper feeds it every message and sends (and paces) what
@@ -16,23 +16,21 @@ Value encoding: every value travels as a float cast (MAV_PROTOCOL_CAPABILITY_PAR
 an int parameter holding 5 is sent as param_value 5.0 with param_type MAV_PARAM_TYPE_INT32.
 PX4 instead encodes ints bytewise (the int32's bits reinterpreted as the float,
 MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE); ArduPilot and MAVProxy use casts, and we match
-ArduPilot. Int parameters are limited to +-2**24 (sitl.params.INT_LIMIT) so the cast is exact.
+ArduPilot. Int parameters are limited to +-2**24 (params.INT_LIMIT) so the cast is exact.
 A GCS that sends bytewise ints has its value refused (a denormal float is not an integer).
 """
 
 from __future__ import annotations
 
-import textwrap
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl.params import NAME_MAX_LEN, ParamDef, ParamError, ParamStore, printable_name
+from autopilot.lib.mavlink.statustext import split_statustext
+from autopilot.lib.params import NAME_MAX_LEN, ParamDef, ParamError, ParamStore, printable_name
 
 # What the vehicle advertises in AUTOPILOT_VERSION.capabilities for this encoding.
 PARAM_CAPABILITIES = mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-STATUSTEXT_LEN = 50  # STATUSTEXT.text is char[50]
-STATUSTEXT_MAX_CHUNKS = 3
 
 _PARAM_TYPE = {"float": mavlink2.MAV_PARAM_TYPE_REAL32, "int": mavlink2.MAV_PARAM_TYPE_INT32}
 
@@ -47,22 +45,6 @@ def normalise_param_id(raw: object) -> str | None:
     if not isinstance(raw, str):
         return None
     return raw.split("\x00", 1)[0].strip()
-
-
-def split_statustext(text: str, width: int = STATUSTEXT_LEN,
-                     max_chunks: int = STATUSTEXT_MAX_CHUNKS) -> list[str]:
-    """Text cut into lines of at most width ASCII characters, at word boundaries where possible.
-
-    Each line goes out as its own STATUSTEXT (id 0), so every ground station shows it as it
-    arrives. Past max_chunks lines the last one ends in '...'.
-    """
-    ascii_text = text.encode("ascii", errors="replace").decode("ascii")
-    lines = textwrap.wrap(ascii_text, width=width, break_long_words=True,
-                          break_on_hyphens=False) or [""]
-    if len(lines) > max_chunks:
-        lines = lines[:max_chunks]
-        lines[-1] = lines[-1][: width - 3].rstrip() + "..."
-    return lines
 
 
 def _int_field(msg: Any, name: str) -> int | None:

@@ -1,0 +1,59 @@
+"""Rotations between the body (FRD) and the inertial (NED) frame, quaternions, angle wrapping.
+
+One of each, used by the plant, the autopilot and the tools alike. Euler angles are the ZYX
+(yaw psi, pitch theta, roll phi) sequence of Castillo's eq. 43-44; quaternions are [w, x, y, z]
+as MAVLink orders them (:func:`quaternion_xyzw` reorders for Rerun and scipy).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def body_to_ned(phi: float, theta: float, psi: float) -> np.ndarray:
+    """T_b^i of Castillo's eq. 44: the transpose of the inertial-to-body rotation of eq. 43."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    Tib = np.array([
+        [ct * cp, ct * sp, -st],
+        [sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct],
+        [cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct],
+    ])
+    return Tib.T
+
+
+def quaternion_from_euler(phi: float, theta: float, psi: float) -> list[float]:
+    """[w, x, y, z] of the ZYX (yaw, pitch, roll) rotation body -> NED (MAVLink's order)."""
+    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+
+
+def quaternion_xyzw(phi: float, theta: float, psi: float) -> list[float]:
+    """The same rotation as :func:`quaternion_from_euler`, ordered [x, y, z, w] (Rerun, scipy)."""
+    w, x, y, z = quaternion_from_euler(phi, theta, psi)
+    return [x, y, z, w]
+
+
+def euler_from_quaternion(q) -> np.ndarray:
+    """[phi, theta, psi] of a [w, x, y, z] quaternion (the inverse of quaternion_from_euler)."""
+    w, x, y, z = q
+    return np.array([
+        math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+        math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
+        math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)),
+    ])
+
+
+def wrap_pi(a: float) -> float:
+    """An angle wrapped to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi

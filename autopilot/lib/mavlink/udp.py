@@ -1,0 +1,138 @@
+"""A MAVLink 2 endpoint on one UDP socket, datagram by datagram.
+
+pymavlink's parser is a byte-stream parser; over UDP every datagram must stand alone, so the
+parser is reset after each one (a truncated frame must not swallow the start of the next
+datagram). Garbage, bad CRCs, unknown message ids and truncated frames are counted and dropped.
+Used by the plant and the autopilot; sockets live here and nowhere in the pure cores.
+
+MAVLink 2 message signing (:mod:`autopilot.lib.mavlink.signing`): a link with ``signing`` set
+verifies every message it receives and drops (and counts, ``stats.rx_refused``) the ones that are
+neither correctly signed nor of a type allowed unsigned; what its MAVLink object packs goes out
+signed.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.lib.mavlink.signing import Address, Signing
+
+
+@dataclass
+class LinkStats:
+    rx_datagrams: int = 0
+    rx_messages: int = 0
+    rx_bad: int = 0  # garbage, bad CRC, unknown message id, malformed
+    rx_truncated: int = 0  # a datagram ending inside a frame
+    tx_messages: int = 0
+    tx_errors: int = 0
+    rx_refused: int = 0  # signing on: unsigned or wrongly signed, not allowed unsigned
+
+    @property
+    def dropped(self) -> int:
+        return self.rx_bad + self.rx_truncated
+
+
+class MavUdp:
+    """Bind (or not) a UDP socket; receive parsed messages with their sender; send to any peer."""
+
+    def __init__(self, bind: Address | None, src_system: int, src_component: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        if bind is not None:
+            self.sock.bind(bind)
+        self.sock.setblocking(False)
+        self.mav = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.stats = LinkStats()
+        self.last_peer: Address | None = None  # who sent the last datagram (udpin replies)
+        self.signing: Signing | None = None  # set: incoming verified (see Signing)
+
+    @property
+    def address(self) -> Address:
+        return self.sock.getsockname()
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block until a datagram is waiting or the timeout passes; True if one is waiting."""
+        r, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
+        return bool(r)
+
+    def recv(self, timeout_s: float = 0.0) -> list[tuple[mavlink.MAVLink_message, Address]]:
+        """Every message waiting (after at most timeout_s for the first), with its sender."""
+        out: list[tuple[mavlink.MAVLink_message, Address]] = []
+        if timeout_s > 0.0 and not self.wait(timeout_s):
+            return out
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except ConnectionError:  # ICMP port unreachable from an earlier send: ignore
+                continue
+            self.stats.rx_datagrams += 1
+            msgs = self._parse(data)
+            if self.signing is not None:
+                # only an authenticated sender may steer where a udpin link answers
+                msgs = [m for m in msgs if self.signing.accept(m, addr)]
+                self.stats.rx_refused = self.signing.refused_total
+                if not msgs:
+                    continue
+            if not msgs:  # garbage does not steer where a udpin link answers either
+                continue
+            self.last_peer = addr
+            for msg in msgs:
+                out.append((msg, addr))
+
+    def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        p = self.parser
+        try:
+            msgs = p.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - a datagram must never take the process down
+            msgs = [None]
+        good = []
+        bad = not data  # an empty datagram is garbage too
+        for m in msgs:
+            # an unknown message id (pymavlink's MAVLink_unknown) has no CRC extra to check it
+            if m is None or m.get_type() == "BAD_DATA" or isinstance(m, mavlink.MAVLink_unknown):
+                bad = True
+            else:
+                good.append(m)
+        # counted per datagram (SIM_DROP, SYS_STATUS say datagrams): bad, else truncated
+        if bad:
+            self.stats.rx_bad += 1
+        elif p.buf_len() > 0:
+            self.stats.rx_truncated += 1
+        # start the next datagram from a clean parser
+        p.buf = bytearray()
+        p.buf_index = 0
+        p.expected_length = mavlink.HEADER_LEN_V1 + 2
+        p.have_prefix_error = False
+        self.stats.rx_messages += len(good)
+        return good
+
+    def send(self, msg: mavlink.MAVLink_message, addr: Address) -> None:
+        if self.mav.signing.sign_outgoing:
+            Signing.stamp(self.mav)
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        try:
+            self.sock.sendto(buf, addr)
+            self.stats.tx_messages += 1
+        except OSError:
+            self.stats.tx_errors += 1
+
+    def send_raw(self, buf: bytes, addr: Address) -> None:
+        """Forward an already packed frame unchanged (routing)."""
+        try:
+            self.sock.sendto(buf, addr)
+            self.stats.tx_messages += 1
+        except OSError:
+            self.stats.tx_errors += 1
