@@ -33,8 +33,9 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.lib.geodesy import ned_to_geodetic
+from autopilot.lib.mavlink.modes import encode as px4_custom_mode
+from autopilot.lib.mavlink.modes import vehicle_mode as decode_mode
 from autopilot.mission import MissionItem
-from autopilot.vehicle import decode_mode, px4_custom_mode
 from gcs_tools import mission_files
 from gcs_tools.procs import Proc
 
