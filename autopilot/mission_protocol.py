@@ -85,7 +85,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from autopilot.lib.geodesy import deg_to_e7
-from autopilot.lib.mavlink.statustext import split_statustext
+from autopilot.lib.mavlink.service import Microservice, Peer, finite, int_field, source
 from autopilot.mission import (
     AMSL_FRAMES,
     CMD_CHANGE_SPEED,
@@ -120,7 +120,6 @@ _SEVERITY = {"warning": mavlink2.MAV_SEVERITY_WARNING, "info": mavlink2.MAV_SEVE
 
 Reply = tuple[Any, Any]  # (pymavlink message, link to send it on)
 Validator = Callable[[MissionItem, float, float], tuple[bool, int, str]]
-Peer = tuple[int, int]  # (sysid, compid) of a ground station
 
 
 @dataclass
@@ -173,31 +172,7 @@ def _unused_fields_cleared(item: MissionItem) -> MissionItem:
     return replace(item, **bad) if bad else item
 
 
-def _finite(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def _int_field(msg: Any, name: str) -> int | None:
-    """An integer field as sent, None if missing or not an int (a message built by hand)."""
-    value = getattr(msg, name, None)
-    if isinstance(value, bool) or not isinstance(value, int):
-        return None
-    return value
-
-
-def _source(msg: Any) -> Peer | None:
-    """(sysid, compid) of the sender, None if the message has no usable header."""
-    try:
-        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-    except (AttributeError, TypeError):
-        return None
-    for v in (sysid, compid):
-        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255:
-            return None
-    return sysid, compid
-
-
-class MissionServer:
+class MissionServer(Microservice):
     """The mission protocol for one vehicle component (sysid, compid of ``mav``).
 
     ``mav`` is a pymavlink ``MAVLink`` object (``ardupilotmega.MAVLink(None, sysid, compid)``),
@@ -212,6 +187,18 @@ class MissionServer:
     caller of ``handle``/``set_current`` (after the change is held and saved).
     """
 
+    HANDLERS = {
+        "MISSION_COUNT": "_on_count",
+        "MISSION_ITEM_INT": "_on_item",
+        "MISSION_ITEM": "_on_item",
+        "MISSION_REQUEST_LIST": "_on_request_list",
+        "MISSION_REQUEST_INT": "_on_request",
+        "MISSION_REQUEST": "_on_request",
+        "MISSION_ACK": "_on_ack",
+        "MISSION_CLEAR_ALL": "_on_clear_all",
+        "MISSION_SET_CURRENT": "_on_set_current",
+    }
+
     def __init__(self, mav: Any, path: Path | str | None,
                  home: tuple[float, float, float], *, max_items: int = 700,
                  timeout_s: float = 1.5, retries: int = 5, validate: Validator = validate_item):
@@ -221,9 +208,7 @@ class MissionServer:
             raise ValueError(f"timeout_s={timeout_s}: must be a positive number")
         if retries < 0:
             raise ValueError(f"retries={retries}: must be >= 0")
-        self.mav = mav
-        self.sysid: int = mav.srcSystem
-        self.compid: int = mav.srcComponent
+        super().__init__(mav, mav.srcSystem, mav.srcComponent)
         self.max_items = max_items
         self.timeout_s = float(timeout_s)
         self.retries = int(retries)
@@ -239,17 +224,6 @@ class MissionServer:
         self._last_done: tuple[Peer, int, Any] | None = None  # (uploader, last seq, its ACK)
         self.load_warnings: list[str] = []
         self._load()
-        self._handlers: dict[str, Callable[[Any, Any, float], list[Reply]]] = {
-            "MISSION_COUNT": self._on_count,
-            "MISSION_ITEM_INT": self._on_item,
-            "MISSION_ITEM": self._on_item,
-            "MISSION_REQUEST_LIST": self._on_request_list,
-            "MISSION_REQUEST_INT": self._on_request,
-            "MISSION_REQUEST": self._on_request,
-            "MISSION_ACK": self._on_ack,
-            "MISSION_CLEAR_ALL": self._on_clear_all,
-            "MISSION_SET_CURRENT": self._on_set_current,
-        }
 
     # -- state -----------------------------------------------------------------------------
 
@@ -308,20 +282,14 @@ class MissionServer:
 
     # -- entry points ----------------------------------------------------------------------
 
-    def handle(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
+    def handle(self, msg: Any, link: Any, now_s: float) -> list[Reply]:  # type: ignore[override]
         """The replies to one received message, each with the link to send it on."""
-        get_type = getattr(msg, "get_type", None)
-        if not callable(get_type):
-            return []
-        handler = self._handlers.get(get_type())
-        if handler is None or not self._addressed_to_us(msg):
-            return []
-        return handler(msg, link, now_s)
+        return super().handle(msg, link, now_s)
 
     def tick(self, now_s: float) -> list[Reply]:
         """Re-request a missing item after ``timeout_s``; after ``retries`` re-requests, cancel."""
         up = self._upload
-        if up is None or not _finite(now_s) or not now_s - up.requested_at_s >= self.timeout_s:
+        if up is None or not finite(now_s) or not now_s - up.requested_at_s >= self.timeout_s:
             return []
         if up.retries_left > 0:
             up.retries_left -= 1
@@ -335,10 +303,10 @@ class MissionServer:
     # -- upload ----------------------------------------------------------------------------
 
     def _on_count(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
-        peer = _source(msg)
+        peer = source(msg)
         if peer is None:
             return []
-        mtype = _int_field(msg, "mission_type")
+        mtype = int_field(msg, "mission_type")
         if mtype != MISSION:
             return [(self._ack(peer, UNSUPPORTED, mtype), link)]
         up = self._upload
@@ -348,7 +316,7 @@ class MissionServer:
                     *self._text("Mission upload in progress from another GCS", link)]
         self._upload = None  # the same GCS starting over (or nobody uploading)
         self._last_done = None
-        count = _int_field(msg, "count")
+        count = int_field(msg, "count")
         if count is None or count < 0:
             return [(self._ack(peer, ERROR, MISSION), link)]
         if count > self.max_items:
@@ -360,15 +328,15 @@ class MissionServer:
         return self._request_next(self._upload, now_s)
 
     def _on_item(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
-        peer = _source(msg)
+        peer = source(msg)
         if peer is None:
             return []
-        mtype = _int_field(msg, "mission_type")
+        mtype = int_field(msg, "mission_type")
         if mtype != MISSION:
             return [(self._ack(peer, UNSUPPORTED, mtype), link)]
         up = self._upload
         done = self._last_done
-        if up is None and done is not None and done[:2] == (peer, _int_field(msg, "seq")):
+        if up is None and done is not None and done[:2] == (peer, int_field(msg, "seq")):
             # The uploader repeats its last item: our ACK was lost. Say it again (spec; PX4).
             return [(done[2], link)]
         if up is None:
@@ -377,7 +345,7 @@ class MissionServer:
             return [(self._ack(peer, ERROR, MISSION), link)]
         if up.peer != peer:
             return [(self._ack(peer, DENIED, MISSION), link)]  # ArduPilot: not the uploader
-        seq = _int_field(msg, "seq")
+        seq = int_field(msg, "seq")
         if seq is None or seq < 0 or seq > up.expected:
             self._upload = None
             shown = getattr(msg, "seq", None)
@@ -449,10 +417,10 @@ class MissionServer:
     # -- download --------------------------------------------------------------------------
 
     def _on_request_list(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
-        peer = _source(msg)
+        peer = source(msg)
         if peer is None:
             return []
-        mtype = _int_field(msg, "mission_type")
+        mtype = int_field(msg, "mission_type")
         if mtype in (FENCE, RALLY):
             return [(self.mav.mission_count_encode(peer[0], peer[1], 0, mtype), link)]
         if mtype != MISSION:
@@ -463,17 +431,17 @@ class MissionServer:
                  link)]
 
     def _on_request(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
-        peer = _source(msg)
+        peer = source(msg)
         if peer is None:
             return []
-        mtype = _int_field(msg, "mission_type")
+        mtype = int_field(msg, "mission_type")
         if mtype != MISSION:
             # We hold no fence or rally items: any seq is beyond the (empty) list.
             code = INVALID_SEQUENCE if mtype in (FENCE, RALLY) else UNSUPPORTED
             return [(self._ack(peer, code, mtype), link)]
         if self._upload is not None:
             return [(self._ack(peer, DENIED, MISSION), link)]  # ArduPilot: busy receiving
-        seq = _int_field(msg, "seq")
+        seq = int_field(msg, "seq")
         if seq is None or not 0 <= seq < self._wire_count():
             # ArduPilot's GCS_MAVLink tells the GCS the real size first.
             count = self.mav.mission_count_encode(peer[0], peer[1], self._wire_count(), MISSION)
@@ -494,19 +462,19 @@ class MissionServer:
         uploader with an error, it cancels the upload (spec; ArduPilot would wait for the
         timeout)."""
         up = self._upload
-        result = _int_field(msg, "type")
-        if (up is not None and _source(msg) == up.peer and result is not None
-                and result != ACCEPTED and _int_field(msg, "mission_type") == MISSION):
+        result = int_field(msg, "type")
+        if (up is not None and source(msg) == up.peer and result is not None
+                and result != ACCEPTED and int_field(msg, "mission_type") == MISSION):
             self._upload = None
         return []
 
     # -- clear, set current ----------------------------------------------------------------
 
     def _on_clear_all(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
-        peer = _source(msg)
+        peer = source(msg)
         if peer is None:
             return []
-        mtype = _int_field(msg, "mission_type")
+        mtype = int_field(msg, "mission_type")
         if mtype not in (MISSION, ALL):
             return [(self._ack(peer, UNSUPPORTED, mtype), link)]
         if self._upload is not None:
@@ -518,7 +486,7 @@ class MissionServer:
         return replies
 
     def _on_set_current(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
-        seq = _int_field(msg, "seq")
+        seq = int_field(msg, "seq")
         if seq is None or not self.set_current(self.from_wire(seq)):
             lo, hi = self.to_wire(1), self.to_wire(len(self._items) - 1)
             why = (f"Mission seq {getattr(msg, 'seq', None)!r} refused: valid {lo} to "
@@ -529,11 +497,6 @@ class MissionServer:
 
     # -- helpers ---------------------------------------------------------------------------
 
-    def _addressed_to_us(self, msg: Any) -> bool:
-        system = _int_field(msg, "target_system")
-        component = _int_field(msg, "target_component")
-        return system in (0, self.sysid) and component in (0, self.compid)
-
     def _home_item(self) -> MissionItem:
         return home_item(*self.home)
 
@@ -543,7 +506,7 @@ class MissionServer:
 
     def _request_next(self, up: _Upload, now_s: float) -> list[Reply]:
         # A clock that is not a number must not wedge the upload: the next tick re-requests.
-        up.requested_at_s = now_s if _finite(now_s) else -math.inf
+        up.requested_at_s = now_s if finite(now_s) else -math.inf
         req = self.mav.mission_request_int_encode(up.peer[0], up.peer[1], up.expected, MISSION)
         return [(req, up.link)]
 
@@ -553,8 +516,7 @@ class MissionServer:
         return self.mav.mission_ack_encode(peer[0], peer[1], result, mission_type)
 
     def _text(self, text: str, link: Any, severity: str = "warning") -> list[Reply]:
-        return [(self.mav.statustext_encode(_SEVERITY[severity], line.encode("ascii")), link)
-                for line in split_statustext(text)]
+        return [(m, link) for m in self.statustext(text, _SEVERITY[severity])]
 
     def _load(self) -> None:
         items, warnings = self.store.load()

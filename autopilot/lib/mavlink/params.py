@@ -26,7 +26,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from autopilot.lib.mavlink.statustext import split_statustext
+from autopilot.lib.mavlink.service import Microservice, int_field, source
 from autopilot.lib.params import NAME_MAX_LEN, ParamDef, ParamError, ParamStore, printable_name
 
 # What the vehicle advertises in AUTOPILOT_VERSION.capabilities for this encoding.
@@ -47,14 +47,7 @@ def normalise_param_id(raw: object) -> str | None:
     return raw.split("\x00", 1)[0].strip()
 
 
-def _int_field(msg: Any, name: str) -> int | None:
-    value = getattr(msg, name, None)
-    if isinstance(value, bool) or not isinstance(value, int):
-        return None
-    return value
-
-
-class ParamProtocol:
+class ParamProtocol(Microservice):
     """Answers the parameter protocol for one component (target_system, target_component).
 
     ``mav`` is a pymavlink ``MAVLink`` object (``ardupilotmega.MAVLink(None, sysid, compid)``)
@@ -68,29 +61,16 @@ class ParamProtocol:
     ``answer_unknown_on_broadcast=True`` to answer those too.
     """
 
+    HANDLERS = {"PARAM_REQUEST_LIST": "_on_request_list", "PARAM_REQUEST_READ": "_on_request_read",
+                "PARAM_SET": "_on_set"}
+
     def __init__(self, store: ParamStore, mav: Any, target_system: int, target_component: int,
                  *, answer_unknown_on_broadcast: bool = False):
+        super().__init__(mav, target_system, target_component)
         self.store = store
-        self.mav = mav
-        self.target_system = target_system  # our sysid: what messages must address
-        self.target_component = target_component  # our compid
         self.answer_unknown_on_broadcast = answer_unknown_on_broadcast
-        self._handlers = {
-            "PARAM_REQUEST_LIST": self._on_request_list,
-            "PARAM_REQUEST_READ": self._on_request_read,
-            "PARAM_SET": self._on_set,
-        }
 
     # -- entry points ----------------------------------------------------------------------
-
-    def handle(self, msg: Any) -> list[Any]:
-        get_type = getattr(msg, "get_type", None)
-        if not callable(get_type):
-            return []
-        handler = self._handlers.get(get_type())
-        if handler is None or not self._addressed_to_us(msg):
-            return []
-        return handler(msg)
 
     def value_message(self, name_or_index: str | int) -> Any:
         """PARAM_VALUE for one parameter as held now (also to announce a change made locally,
@@ -107,26 +87,18 @@ class ParamProtocol:
 
     # -- handlers --------------------------------------------------------------------------
 
-    def _addressed_to_us(self, msg: Any) -> bool:
-        system = _int_field(msg, "target_system")
-        component = _int_field(msg, "target_component")
-        return system in (0, self.target_system) and component in (0, self.target_component)
-
-    def _broadcast(self, msg: Any) -> bool:
-        return _int_field(msg, "target_component") == 0
-
     def _on_request_list(self, msg: Any) -> list[Any]:
         return self.all_value_messages()
 
     def _on_request_read(self, msg: Any) -> list[Any]:
-        index = _int_field(msg, "param_index")
+        index = int_field(msg, "param_index")
         if index is None:
             index = -1
         table = self.store.table
         if index >= 0:
             if index < len(table):
                 return [self._value(table.at(index))]
-            if self._broadcast(msg) and not self.answer_unknown_on_broadcast:
+            if self.broadcast(msg) and not self.answer_unknown_on_broadcast:
                 return []
             reason = f"param index {index} does not exist (count {len(table)})"
             return self._error(msg, "", index, ParamError.DOES_NOT_EXIST, reason,
@@ -152,7 +124,7 @@ class ParamProtocol:
                         else mavlink2.MAV_SEVERITY_WARNING)
             out += self._error(msg, pdef.name, index, result.error, result.reason, severity)
         elif result.reboot_required:
-            out += self._statustext(f"{pdef.name}: reboot required to take effect",
+            out += self.statustext(f"{pdef.name}: reboot required to take effect",
                                     mavlink2.MAV_SEVERITY_NOTICE)
         return out
 
@@ -164,7 +136,7 @@ class ParamProtocol:
         return self.store.table.get(name)
 
     def _unknown(self, msg: Any, name: str | None) -> list[Any]:
-        if self._broadcast(msg) and not self.answer_unknown_on_broadcast:
+        if self.broadcast(msg) and not self.answer_unknown_on_broadcast:
             return []
         shown = printable_name(name if name is not None else getattr(msg, "param_id", None))
         if name is not None and len(name) > NAME_MAX_LEN:
@@ -192,34 +164,13 @@ class ParamProtocol:
                severity: int) -> list[Any]:
         param_id = name.encode("ascii", errors="replace")[:NAME_MAX_LEN]
         index = -1 if index is None or not -32768 <= index <= 32767 else index
-        err = self.mav.param_error_encode(
-            _source(msg, "get_srcSystem"), _source(msg, "get_srcComponent"),
-            param_id, index, int(error),
-        )
-        return [err, *self._statustext(reason, severity)]
-
-    def _statustext(self, text: str, severity: int) -> list[Any]:
-        return [self.mav.statustext_encode(severity, line.encode("ascii"))
-                for line in split_statustext(text)]
-
-
-def _source(msg: Any, getter: str) -> int:
-    """Who sent msg (PARAM_ERROR is addressed back to them); 0 if unknown."""
-    get = getattr(msg, getter, None)
-    if not callable(get):
-        return 0
-    try:
-        value = get()
-    except AttributeError:  # a message built by hand has no header
-        return 0
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 255:
-        return 0
-    return value
+        peer = source(msg) or (0, 0)  # PARAM_ERROR goes back to the sender; 0 if unknown
+        err = self.mav.param_error_encode(*peer, param_id, index, int(error))
+        return [err, *self.statustext(reason, severity)]
 
 
 __all__ = [
     "PARAM_CAPABILITIES",
     "ParamProtocol",
     "normalise_param_id",
-    "split_statustext",
 ]
