@@ -95,11 +95,11 @@ Solver settings and cost
 OSQP runs with warm starting, no polishing, ``check_termination=5``, ``eps_abs = eps_rel = 1e-3``
 and **no Ruiz scaling** (``scaling=0``): with scaling on, every ``Px``/``Ax`` update re-scales the
 problem and the warm start stops matching (pushing identical matrices every cycle raised the mean
-iteration count from 13 to 79). Measured by tests/bench/bench_mpc.py on a loaded 2-core machine, Hp
-= 25, a new model every cycle: update_model + solve median 2.7 ms (SciPy DARE) / 1.7 ms (doubling),
-p99 6 / 4 ms; bare OSQP solve median 0.26 ms, p99 1.3 ms, at most 60 iterations. The DARE
-dominates. Run the autopilot with ``OPENBLAS_NUM_THREADS=1``: on these small matrices a
-multithreaded BLAS under load made the DARE six times slower.
+iteration count from 13 to 79). With a new model every cycle the Riccati solve dominates
+``update_model`` + ``solve``, and the bare OSQP solve is a fraction of either
+(``python3 tests/bench/bench_mpc.py`` measures them side by side). On matrices this small a
+multithreaded BLAS is several times slower under load, hence ``OPENBLAS_NUM_THREADS=1``
+(set in autopilot/__init__.py).
 
 Known limit: a tight input-rate bound (``du_max`` <= 0.03 per step) with Hp = 25 can diverge on
 the unstable hover model, because the Riccati tail ignores the rate bound; ``hp=50`` holds
@@ -169,8 +169,9 @@ def dare_doubling(
 ) -> np.ndarray | None:
     """Stabilising DARE solution by the structured doubling algorithm (None if not converged).
 
-    About 3x faster than :func:`scipy.linalg.solve_discrete_are` at this size and equal to it to
-    round-off (tests/test_mpc.py); an option, the default is SciPy's solver.
+    Faster than :func:`scipy.linalg.solve_discrete_are` at this size (tests/bench/bench_mpc.py
+    times both) and equal to it to round-off (tests/test_mpc.py); an option, the default is
+    SciPy's solver.
     """
     n = A.shape[0]
     eye = np.eye(n)
@@ -309,7 +310,7 @@ _PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(R50Params))
 
 
 def _params_key(p: R50Params) -> tuple[float, ...]:
-    """The derivatives as a flat tuple (dataclasses.astuple deep-copies: 50x slower)."""
+    """The derivatives as a flat tuple (dataclasses.astuple deep-copies, far slower)."""
     return tuple(getattr(p, n) for n in _PARAM_FIELDS)
 
 
@@ -381,7 +382,7 @@ class AdaptiveMPC:
             # No Ruiz scaling: with it, every Px/Ax update re-scales the problem and the warm
             # start no longer matches (pushing *identical* matrices every cycle took the mean
             # iteration count from 13 to 79 and 17 % of solves past 200 iterations); without it,
-            # model updates cost the warm start nothing (bench/bench_mpc.py).
+            # model updates cost the warm start nothing (tests/bench/bench_mpc.py).
             scaling=0,
         )
         self._cache: OrderedDict[tuple, ModelData] = OrderedDict()

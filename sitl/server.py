@@ -1,6 +1,6 @@
 """The plant process: the Plant library behind a MAVLink 2 UDP socket (default 127.0.0.1:4560).
 
-Messages (see ARCHITECTURE.md):
+Messages (the numbers both sides share: autopilot.lib.mavlink.plant_link; sitl/README.md):
 
 - in:  HIL_ACTUATOR_CONTROLS: controls[0..3] = d_lat, d_lon, d_ped, d_col in [-1, 1] (clamped;
        non-finite commands rejected and counted); mode & MAV_MODE_FLAG_SAFETY_ARMED = armed

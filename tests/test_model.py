@@ -7,7 +7,8 @@ from autopilot.lib import model
 from autopilot.lib.model import ESTIMABLE, NU, NX, S, U
 from autopilot.lib.units import FT_TO_M, M_TO_FT, ft_to_m, m_to_ft
 
-# Golden values: ../shared/reference/r50-model.md, hover column (and the cruise facts).
+# Golden values: the hover model's derivatives, typed here independently of
+# autopilot/lib/data/r50.csv (which gives each one's provenance), and the cruise facts.
 HOVER_TABLE = {
     "Xu": -0.0505, "Xa": -32.2, "Yv": -0.154, "Yb": 32.2, "Yped": 0.0, "Za": -9.75,
     "Zb": -131.0, "Zw": -0.614, "Zr": 0.93, "Zcol": -45.8, "Lu": -0.144, "Lv": 0.143,

@@ -16,7 +16,7 @@ the process's working state (``<params>.rrd``).
 
 Timeline ``sim_time`` (simulation seconds). World frame: NED metres from home, logged as is, with
 ``ViewCoordinates.FRD`` on ``/world`` (x north, y east, z down) so that the viewer shows up as up.
-Velocities in model units (ft/s, rad/s). Entity paths: see ``README.md`` (Flight view).
+Velocities in model units (ft/s, rad/s). Entity paths: gcs_tools/README.md (Flight view).
 
 Cost: scalars are buffered and sent with ``send_columns`` every ``FLUSH_S`` of simulation time
 (one call per series, not one per sample): every cycle, except the +-2 sigma bounds and the
