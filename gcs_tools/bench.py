@@ -156,20 +156,20 @@ def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_
     error = None
     with launch(workdir, lockstep=lockstep) as gs:
         ap = gs.processes["autopilot"]
-        gs.mission_upload(items)
-        gs.arm()
-        sim0, wall0 = gs.vehicle_time_s() or 0.0, time.perf_counter()
-        gs.mission_start()
+        gs.mission.upload(items)
+        gs.action.arm()
+        sim0, wall0 = gs.telemetry.vehicle_time_s() or 0.0, time.perf_counter()
+        gs.mission.start()
         try:
             if segment_s is None:
-                gs.wait_mission_complete(timeout_s=timeout_s, last_seq=len(items) - 1)
+                gs.mission.wait_complete(timeout_s=timeout_s, last_seq=len(items) - 1)
             else:
                 end_ms = (sim0 + segment_s) * 1e3
                 gs.wait_message("ATTITUDE", lambda m: m.time_boot_ms >= end_ms,
                                 timeout_s=30 + 5 * segment_s, component=1)
         except (LinkTimeout, MissionError) as e:
             error = str(e)
-        sim1, wall1 = gs.vehicle_time_s() or 0.0, time.perf_counter()
+        sim1, wall1 = gs.telemetry.vehicle_time_s() or 0.0, time.perf_counter()
         crashed = any("CRASH" in t for _, _, _, t in gs.statustexts)
     out: dict[str, Any] = {"sim_s": sim1 - sim0, "wall_s": wall1 - wall0,
                            "whole_mission": segment_s is None, "crashed": crashed,

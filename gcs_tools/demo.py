@@ -56,20 +56,20 @@ def run(speed_mps: float = 2.0, fault: str | None = None, lockstep: bool = True,
               f" ({'lockstep' if lockstep else 'real time'}); work dir {work}", file=out)
         if rerun != "off":
             print(f"flight view: rerun {rerun}, recording {gs.processes['rerun_id']}", file=out)
-        gs.mission_upload(items)
+        gs.mission.upload(items)
         print(f"uploaded the double circle: {len(items) - 1} items at {speed_mps:g} m/s",
               file=out)
-        gs.arm()
-        gs.mission_start()
+        gs.action.arm()
+        gs.mission.start()
         if flt is not None:
             name, value, at = flt
-            t0 = gs.vehicle_time_s() or 0.0
-            gs.fault(name, value, at_s=t0 + at)
+            t0 = gs.telemetry.vehicle_time_s() or 0.0
+            gs.faults.inject(name, value, at_s=t0 + at)
             print(f"fault {name} -> {value:g} at t = {t0 + at:.1f} s", file=out)
         last = [None]
 
         def progress(seq: int, dist: float | None) -> None:
-            vt = gs.vehicle_time_s() or 0.0
+            vt = gs.telemetry.vehicle_time_s() or 0.0
             if last[0] is None or vt - last[0] >= 10.0:
                 last[0] = vt
                 pos = gs.last("GLOBAL_POSITION_INT", component=1)
@@ -77,13 +77,13 @@ def run(speed_mps: float = 2.0, fault: str | None = None, lockstep: bool = True,
                 print(f"  t={vt:6.1f} s  item {seq:2d}/{len(items) - 1}  alt "
                       f"{alt:5.1f} m  {estimates(gs)}", file=out, flush=True)
 
-        gs.wait_mission_complete(timeout_s=3000, progress=progress,
+        gs.mission.wait_complete(timeout_s=3000, progress=progress,
                                  last_seq=len(items) - 1)
         crashed = any("CRASH" in t for _, _, _, t in gs.statustexts)
         faults = [t for _, _, _, t in gs.statustexts if t.startswith("FAULT")]
         summary = {
             "completed": not crashed, "crashed": crashed,
-            "sim_s": gs.vehicle_time_s(), "wall_s": time.monotonic() - wall0,
+            "sim_s": gs.telemetry.vehicle_time_s(), "wall_s": time.monotonic() - wall0,
             "faults_reported": faults, "estimates": estimates(gs),
         }
     print(f"{'landed' if not crashed else 'CRASHED'}: {summary['sim_s']:.1f} simulated s in "

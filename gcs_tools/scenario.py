@@ -398,23 +398,23 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
         if mission is not None:
             items = mission_files.double_circle(*HOME, **{
                 k: v for k, v in scn.mission.items() if k != "name"})
-            gs.mission_upload(items)
-            gs.arm()
-            gs.mission_start()
+            gs.mission.upload(items)
+            gs.action.arm()
+            gs.mission.start()
         else:
             items = None
             res = gs.command_long(400, 1, 21196)  # airborne: a forced arm
             if res != 0:
                 raise RuntimeError(f"scenario {scn.name}: arming refused ({res})")
-        t0 = gs.vehicle_time_s() or 0.0
+        t0 = gs.telemetry.vehicle_time_s() or 0.0
         for f in scn.faults:
             if "sensor" in f:
                 mode = f["mode"].lower()
-                gs.fault(f"s{f['sensor'].lower()}",
+                gs.faults.inject(f"s{f['sensor'].lower()}",
                          mode if mode == "freeze" else f"{mode}:{f.get('value', 0.0)}",
                          at_s=t0 + f["at_s"])
                 continue
-            gs.fault(_FAULT_NAMES[f["param"]], f["value"], at_s=t0 + f["at_s"],
+            gs.faults.inject(_FAULT_NAMES[f["param"]], f["value"], at_s=t0 + f["at_s"],
                      ramp_s=f.get("ramp_s", 0.0))
         m = _collect(w, gs, scn, items, t0, progress)
     out = _mavlink_metrics(scn, ctrl, m, mission, nominal, names)
@@ -438,7 +438,7 @@ def _collect(w, gs, scn: Scenario, items, t0: float, progress) -> dict:
             continue
         stall = time.monotonic()
         t = msg.get_type()
-        vt = gs.vehicle_time_s() or vt
+        vt = gs.telemetry.vehicle_time_s() or vt
         comp = msg.get_srcComponent()
         if t == "SIM_STATE":
             truth.append((vt, msg))

@@ -567,8 +567,8 @@ def test_garbage_over_udp_at_both_processes_is_counted_and_changes_nothing(stack
     plant_addr = ("127.0.0.1", s.sitl_port)
     watched = {1: ["WPNAV_SPEED", "CTRL_TYPE", "FS_PLANT_TIMEOUT"],
                PLANT_COMPID: ["SIM_WIND_SPD", "FLT_DLAT_MODE", "SIM_SEED"]}
-    before = {(c, n): gcs.param_get(n, component=c) for c, ns in watched.items() for n in ns}
-    mission = gcs.mission_download()
+    before = {(c, n): gcs.param.get(n, component=c) for c, ns in watched.items() for n in ns}
+    mission = gcs.mission.download()
     garbage_, bad = _corpus(np.random.default_rng(20260315))
     # wrong-target and bad-value messages are well formed: not drops. The rest is.
     expected = {ap_addr: 0, plant_addr: 0}
@@ -586,16 +586,16 @@ def test_garbage_over_udp_at_both_processes_is_counted_and_changes_nothing(stack
             # a round trip to each process after each batch: the batch has been read (one
             # socket, in order) and nothing overflowed a receive buffer
             assert s.autopilot.popen.poll() is None and s.sitl.popen.poll() is None
-            gcs.param_get("WPNAV_SPEED")
-            gcs.param_get("SIM_SEED", component=PLANT_COMPID)
+            gcs.param.get("WPNAV_SPEED")
+            gcs.param.get("SIM_SEED", component=PLANT_COMPID)
     finally:
         blaster.close()
     # both alive, nothing they hold changed
     assert s.autopilot.popen.poll() is None and s.sitl.popen.poll() is None
-    after = {(c, n): gcs.param_get(n, component=c) for c, ns in watched.items() for n in ns}
+    after = {(c, n): gcs.param.get(n, component=c) for c, ns in watched.items() for n in ns}
     assert after == before
-    assert gcs.mission_download() == mission
-    assert not gcs.armed
+    assert gcs.mission.download() == mission
+    assert not gcs.telemetry.armed
     # and they say what they dropped: the plant's SIM_DROP (routed by the autopilot) and the
     # autopilot's SYS_STATUS errors_comm count exactly the garbage datagrams
     gcs.wait_message("NAMED_VALUE_INT", lambda m: m.name == "SIM_DROP"
@@ -604,10 +604,10 @@ def test_garbage_over_udp_at_both_processes_is_counted_and_changes_nothing(stack
                            timeout_s=10, component=1)
     assert 0 < st_.drop_rate_comm < 10000
     # and a normal flight still works: up to 3 m, and down again
-    gcs.arm()
-    gcs.takeoff(3.0)
+    gcs.action.arm()
+    gcs.action.takeoff(3.0)
     gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 2500, timeout_s=60)
-    gcs.land()
+    gcs.action.land()
     gcs.wait_message("EXTENDED_SYS_STATE",
                      lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
                      timeout_s=120)

@@ -317,15 +317,15 @@ def _px4_items(alt_m: float) -> list[MissionItem]:
 def test_px4_style_mission_numbering_implicit_takeoff_and_landing(stack):
     s = stack()
     items = _px4_items(8.0)
-    s.gcs.mission_upload(items)
-    back = s.gcs.mission_download()  # as uploaded: no home in front, NaNs unused stored as 0
+    s.gcs.mission.upload(items)
+    back = s.gcs.mission.download()  # as uploaded: no home in front, NaNs unused stored as 0
     assert [(i.seq, i.command, i.x, i.y, i.z) for i in back[:1] + back[2:]] == \
         [(i.seq, i.command, i.x, i.y, i.z) for i in items[:1] + items[2:]]
     assert back[1].z == 0.0 and back[4].param1 == 0.0
     cur = s.gcs.wait_message("MISSION_CURRENT", timeout_s=10, component=1)
     assert cur.total == len(items) and cur.seq == 0
-    s.gcs.arm()
-    s.gcs.mission_start()  # on the ground, no takeoff item: it climbs first (PX4)
+    s.gcs.action.arm()
+    s.gcs.mission.start()  # on the ground, no takeoff item: it climbs first (PX4)
     s.gcs.wait_message("EXTENDED_SYS_STATE",
                        lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_TAKEOFF,
                        timeout_s=30, component=1)

@@ -92,14 +92,14 @@ def test_mission_upload_and_parameter_set_survive_20_percent_loss_on_the_gcs_lin
     with lossy_stack(tmp_path, gcs_link=impair, seed=7) as s:
         gs = s.gcs
         items = mission_files.double_circle(*HOME, speed_mps=2.0)
-        gs.mission_upload(items)
-        back = gs.mission_download()
+        gs.mission.upload(items)
+        back = gs.mission.download()
         assert len(back) == len(items)
         assert [_fields(i) for i in back[1:]] == [_fields(i) for i in items[1:]]  # 0 is home
-        assert gs.param_set("WPNAV_SPEED", 1.5) == 1.5
-        assert gs.param_get("WPNAV_SPEED") == 1.5
-        assert gs.param_set("SIM_WIND_SPD", 0.5, component=25) == 0.5  # routed to the plant
-        assert gs.param_get("SIM_WIND_SPD", component=25) == 0.5
+        assert gs.param.set("WPNAV_SPEED", 1.5) == 1.5
+        assert gs.param.get("WPNAV_SPEED") == 1.5
+        assert gs.param.set("SIM_WIND_SPD", 0.5, component=25) == 0.5  # routed to the plant
+        assert gs.param.get("SIM_WIND_SPD", component=25) == 0.5
         resends = dict(gs.resends)
         st = s.stats("gcs")
     # the loss really happened, both ways, at about the rate asked for ...
@@ -118,14 +118,14 @@ def test_double_circle_in_real_time_with_5_percent_loss_on_the_plant_link(tmp_pa
     with lossy_stack(tmp_path, plant_link=impair, speed=REALTIME_SPEED, seed=3) as s:
         gs = s.gcs
         items = mission_files.double_circle(*HOME, speed_mps=2.0)  # the full double circle
-        gs.mission_upload(items)
-        gs.arm()
-        gs.mission_start()
+        gs.mission.upload(items)
+        gs.action.arm()
+        gs.mission.start()
         def no_crash(seq, dist):  # noqa: ARG001 - fail at once, not at the timeout
             texts = [t for _, _, _, t in gs.statustexts]
             assert not any("CRASH" in t for t in texts), texts
 
-        gs.wait_mission_complete(timeout_s=400, progress=no_crash)
+        gs.mission.wait_complete(timeout_s=400, progress=no_crash)
         assert gs.last("MISSION_ITEM_REACHED", component=1).seq == len(items) - 1
         assert gs.last("EXTENDED_SYS_STATE", component=1).landed_state == \
             mavlink.MAV_LANDED_STATE_ON_GROUND

@@ -170,9 +170,9 @@ def test_both_processes_start_on_damaged_files_report_them_and_answer(stack, tmp
                              timeout_s=10, component=comp)
     assert any("sitl.parm" in line and "last good copy" in line for line in s.sitl.lines)
     assert any("ap.parm" in line and "last good copy" in line for line in s.autopilot.lines)
-    assert gcs.param_get("SIM_WIND_SPD", component=25) == 1.5
-    assert gcs.param_get("WPNAV_SPEED") == 3.5
-    assert gcs.param_get("FS_GCS_TIMEOUT") == 9.0
-    assert len(gcs.mission_download()) == len(items)
-    gcs.arm()
-    gcs.disarm()
+    assert gcs.param.get("SIM_WIND_SPD", component=25) == 1.5
+    assert gcs.param.get("WPNAV_SPEED") == 3.5
+    assert gcs.param.get("FS_GCS_TIMEOUT") == 9.0
+    assert len(gcs.mission.download()) == len(items)
+    gcs.action.arm()
+    gcs.action.disarm()

@@ -117,15 +117,15 @@ def test_a_short_flight_records_one_recording_from_both_processes(tmp_path):
     with launch(tmp_path, rerun=f"save={out}", rerun_id=rid) as gs:
         assert gs.processes["rerun_id"] == rid
         items = mission_files.double_circle(*mission_files.DEFAULT_HOME, speed_mps=2.0)
-        gs.mission_upload(items)
-        gs.arm()
-        gs.mission_start()
-        t0 = gs.vehicle_time_s()
-        gs.fault("xu", 3.0, at_s=t0 + 4.0)
+        gs.mission.upload(items)
+        gs.action.arm()
+        gs.mission.start()
+        t0 = gs.telemetry.vehicle_time_s()
+        gs.faults.inject("xu", 3.0, at_s=t0 + 4.0)
         deadline = time.monotonic() + 120
-        while (gs.vehicle_time_s() or 0.0) < t0 + fly_s and time.monotonic() < deadline:
+        while (gs.telemetry.vehicle_time_s() or 0.0) < t0 + fly_s and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert gs.vehicle_time_s() >= t0 + fly_s
+        assert gs.telemetry.vehicle_time_s() >= t0 + fly_s
     # both processes wrote a part with the same recording id; launch merged them into one
     assert out.exists()
     assert not list(tmp_path.glob("flight.*.rrd")), "parts are removed once merged"
@@ -187,16 +187,17 @@ def test_the_flight_goes_on_when_the_viewer_is_gone_or_hung(tmp_path, viewer):
         fly_s = 15.0
         with launch(tmp_path, rerun=f"connect=rerun+http://127.0.0.1:{port}/proxy") as gs:
             procs = gs.processes
-            gs.mission_upload(mission_files.double_circle(*mission_files.DEFAULT_HOME,
+            gs.mission.upload(mission_files.double_circle(*mission_files.DEFAULT_HOME,
                                                           speed_mps=2.0))
-            gs.arm()
-            gs.mission_start()
-            t0 = gs.vehicle_time_s()
+            gs.action.arm()
+            gs.mission.start()
+            t0 = gs.telemetry.vehicle_time_s()
             wall0 = time.monotonic()
             deadline = wall0 + 120
-            while (gs.vehicle_time_s() or 0.0) < t0 + fly_s and time.monotonic() < deadline:
+            while (gs.telemetry.vehicle_time_s() or 0.0) < t0 + fly_s \
+                    and time.monotonic() < deadline:
                 time.sleep(0.1)
-            assert gs.vehicle_time_s() >= t0 + fly_s
+            assert gs.telemetry.vehicle_time_s() >= t0 + fly_s
             cur = gs.last("MISSION_CURRENT", component=1)
             assert cur is not None and cur.seq >= 2  # took off and is on its way round
             assert not any("CRASH" in t for _, _, _, t in gs.statustexts)
@@ -227,13 +228,13 @@ def test_connect_streams_both_processes_live_into_one_recording(tmp_path):
         rx.wait_for_line(re.compile("Listening for gRPC connections"), timeout_s=60)
         with launch(tmp_path, rerun=f"connect=rerun+http://127.0.0.1:{port}/proxy",
                     rerun_id=rid) as gs:
-            gs.mission_upload(mission_files.double_circle(*mission_files.DEFAULT_HOME,
+            gs.mission.upload(mission_files.double_circle(*mission_files.DEFAULT_HOME,
                                                           speed_mps=2.0))
-            gs.arm()
-            gs.mission_start()
-            t0 = gs.vehicle_time_s()
+            gs.action.arm()
+            gs.mission.start()
+            t0 = gs.telemetry.vehicle_time_s()
             deadline = time.monotonic() + 120
-            while (gs.vehicle_time_s() or 0.0) < t0 + 8.0 and time.monotonic() < deadline:
+            while (gs.telemetry.vehicle_time_s() or 0.0) < t0 + 8.0 and time.monotonic() < deadline:
                 time.sleep(0.1)
         # both processes flushed at exit; the receiver writes what it got when stopped
     assert out.exists() and out.stat().st_size > 0

@@ -79,13 +79,13 @@ def signed(tmp_path):
 def test_the_right_key_uploads_a_mission_sets_a_parameter_and_arms(signed):
     gs = signed.good
     items = mission_files.double_circle(*HOME, speed_mps=2.0)
-    gs.mission_upload(items)
-    back = gs.mission_download()
+    gs.mission.upload(items)
+    back = gs.mission.download()
     assert [_fields(i) for i in back[1:]] == [_fields(i) for i in items[1:]]  # 0 is home
-    assert gs.param_set("WPNAV_SPEED", 1.5) == 1.5
-    assert gs.param_get("WPNAV_SPEED") == 1.5
-    assert gs.param_set("SIM_WIND_SPD", 1.0, component=25) == 1.0  # routed to the plant
-    gs.arm()
+    assert gs.param.set("WPNAV_SPEED", 1.5) == 1.5
+    assert gs.param.get("WPNAV_SPEED") == 1.5
+    assert gs.param.set("SIM_WIND_SPD", 1.0, component=25) == 1.0  # routed to the plant
+    gs.action.arm()
     gs.wait_message("HEARTBEAT", lambda m: m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
                     timeout_s=5, component=1)
     # what the vehicle sends is signed (readable by all; authenticated for the keyholder)
@@ -98,24 +98,24 @@ def test_the_right_key_uploads_a_mission_sets_a_parameter_and_arms(signed):
 def test_no_key_or_a_wrong_key_is_refused_but_can_read(signed, who):
     good, bad = signed.good, getattr(signed, who)
     items = mission_files.double_circle(*HOME, speed_mps=2.0)
-    good.mission_upload(items)
+    good.mission.upload(items)
     before = _sign_rej(good)
     # a command: no answer at all (dropped, as ArduPilot drops it), the vehicle stays disarmed
     with pytest.raises(LinkTimeout):
         bad.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, retries=0, timeout_s=1.0)
     # a parameter set, on the autopilot and routed to the plant (fault injection)
     with pytest.raises(LinkTimeout):
-        bad.param_set("WPNAV_SPEED", 1.7, retries=0, timeout_s=1.0)
+        bad.param.set("WPNAV_SPEED", 1.7, retries=0, timeout_s=1.0)
     with pytest.raises(LinkTimeout):
-        bad.param_set("FLT_XU_EN", 1, component=25, retries=0, timeout_s=1.0)
+        bad.param.set("FLT_XU_EN", 1, component=25, retries=0, timeout_s=1.0)
     # a mission upload (MISSION_COUNT dropped: never a request)
     with pytest.raises(MissionError, match="no answer"):
-        bad.mission_upload(items[:4], retries=0, timeout_s=1.0)
+        bad.mission.upload(items[:4], retries=0, timeout_s=1.0)
     # the state is unchanged, as the keyholder sees it
-    assert not good.armed
-    assert good.param_get("WPNAV_SPEED") == 2.0  # the default
-    assert good.param_get("FLT_XU_EN", component=25) == 0
-    assert len(good.mission_download()) == len(items)
+    assert not good.telemetry.armed
+    assert good.param.get("WPNAV_SPEED") == 2.0  # the default
+    assert good.param.get("FLT_XU_EN", component=25) == 0
+    assert len(good.mission.download()) == len(items)
     # ... and the refusals were counted (4 messages at least) and reported
     after = _sign_rej(good, at_least=before + 4)
     assert after >= before + 4
@@ -123,8 +123,8 @@ def test_no_key_or_a_wrong_key_is_refused_but_can_read(signed, who):
                       timeout_s=15, component=1)
     # reading stays open: telemetry arrives, read-only requests are answered
     assert bad.wait_message("ATTITUDE", timeout_s=5, component=1) is not None
-    assert bad.param_get("MPC_HP") == 25
-    assert bad.mission_download()[-1].command == items[-1].command
+    assert bad.param.get("MPC_HP") == 25
+    assert bad.mission.download()[-1].command == items[-1].command
     # the exit summary says it too
     signed.autopilot.stop()
     summary = [line for line in signed.autopilot.lines if "stopped after" in line]
@@ -153,8 +153,8 @@ def test_strict_signing_refuses_unsigned_reads_too(tmp_path):
         nokey.wait_vehicle(timeout_s=20)
         good.wait_vehicle(timeout_s=20)
         with pytest.raises(LinkTimeout):
-            nokey.param_get("MPC_HP", retries=0, timeout_s=1.0)
-        assert good.param_get("MPC_HP") == 25
+            nokey.param.get("MPC_HP", retries=0, timeout_s=1.0)
+        assert good.param.get("MPC_HP") == 25
         assert nokey.wait_message("ATTITUDE", timeout_s=5, component=1) is not None
 
 

@@ -37,19 +37,19 @@ def test_identity_heartbeat_and_autopilot_version(stack):
     assert s.gcs.command_long(31999) == mavlink.MAV_RESULT_UNSUPPORTED
     assert s.gcs.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 7) == \
         mavlink.MAV_RESULT_DENIED
-    assert not s.gcs.armed
+    assert not s.gcs.telemetry.armed
 
 
 def test_double_circle_mission_flies_to_the_end_and_lands(stack):
     s = stack()
     items = mission_files.double_circle(*HOME, speed_mps=2.0)
-    s.gcs.mission_upload(items)
-    back = s.gcs.mission_download()
+    s.gcs.mission.upload(items)
+    back = s.gcs.mission.download()
     assert [(i.command, i.x, i.y) for i in back[1:]] == [(i.command, i.x, i.y)
                                                         for i in items[1:]]
-    s.gcs.arm()
-    s.gcs.mission_start()
-    s.gcs.wait_mission_complete(timeout_s=300)
+    s.gcs.action.arm()
+    s.gcs.mission.start()
+    s.gcs.mission.wait_complete(timeout_s=300)
     assert s.gcs.last("MISSION_ITEM_REACHED", component=1).seq == len(items) - 1
     ext = s.gcs.last("EXTENDED_SYS_STATE", component=1)
     assert ext.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
@@ -62,15 +62,15 @@ def test_double_circle_mission_flies_to_the_end_and_lands(stack):
 
 def test_fault_case_1_injected_from_the_gcs_is_survived_and_identified(stack):
     s = stack()
-    s.gcs.mission_upload(mission_files.double_circle(*HOME, speed_mps=0.5))
-    s.gcs.arm()
-    s.gcs.mission_start()
+    s.gcs.mission.upload(mission_files.double_circle(*HOME, speed_mps=0.5))
+    s.gcs.action.arm()
+    s.gcs.mission.start()
     # "Xu to 3.0 at 5 s after mission start": the plant's FLT_ parameters, set through the
     # autopilot's routing (component 25), with the onset in simulation time
-    t0 = s.gcs.vehicle_time_s()
-    s.gcs.fault("xu", 3.0, at_s=t0 + 5.0)
-    assert s.gcs.param_get("FLT_XU_EN", component=25) == 1
-    s.gcs.wait_mission_complete(timeout_s=600)
+    t0 = s.gcs.telemetry.vehicle_time_s()
+    s.gcs.faults.inject("xu", 3.0, at_s=t0 + 5.0)
+    assert s.gcs.param.get("FLT_XU_EN", component=25) == 1
+    s.gcs.mission.wait_complete(timeout_s=600)
     assert not any("CRASH" in t for t in texts(s))
     assert any("FAULT Xu" in t for t in texts(s))
     xu = s.gcs.named_values.get((1, "XU_EST"))
@@ -79,49 +79,49 @@ def test_fault_case_1_injected_from_the_gcs_is_survived_and_identified(stack):
 
 def test_parameters_own_and_routed_refusals_and_persistence(stack):
     s = stack()
-    assert s.gcs.param_get("MPC_HP") == 25
-    assert s.gcs.param_set("WPNAV_SPEED", 1.5) == 1.5
+    assert s.gcs.param.get("MPC_HP") == 25
+    assert s.gcs.param.set("WPNAV_SPEED", 1.5) == 1.5
     with pytest.raises(ParamRefused, match="out of range"):
-        s.gcs.param_set("WPNAV_SPEED", 99.0)
+        s.gcs.param.set("WPNAV_SPEED", 99.0)
     with pytest.raises(KeyError):
-        s.gcs.param_get("NO_SUCH_PARAM")
+        s.gcs.param.get("NO_SUCH_PARAM")
     # a plant parameter through the autopilot's router
-    assert s.gcs.param_set("SIM_WIND_SPD", 2.5, component=25) == 2.5
+    assert s.gcs.param.set("SIM_WIND_SPD", 2.5, component=25) == 2.5
     # restart the autopilot on the ground: its parameters and mission survive
     items = mission_files.double_circle(*HOME, speed_mps=2.0)
-    s.gcs.mission_upload(items)
+    s.gcs.mission.upload(items)
     s.autopilot.stop()
     s.start_autopilot()
-    assert s.gcs.param_get("WPNAV_SPEED") == 1.5
-    assert len(s.gcs.mission_download()) == len(items)
+    assert s.gcs.param.get("WPNAV_SPEED") == 1.5
+    assert len(s.gcs.mission.download()) == len(items)
 
 
 def test_bad_mission_is_refused_and_the_old_one_kept(stack):
     s = stack()
     good = mission_files.double_circle(*HOME, speed_mps=2.0)
-    s.gcs.mission_upload(good)
+    s.gcs.mission.upload(good)
     bad = list(good)
     bad[5] = MissionItem(5, 99, mavlink.MAV_CMD_NAV_WAYPOINT, x=bad[5].x, y=bad[5].y, z=10.0)
     with pytest.raises(MissionError, match="UNSUPPORTED_FRAME"):
-        s.gcs.mission_upload(bad)
-    assert len(s.gcs.mission_download()) == len(good)
+        s.gcs.mission.upload(bad)
+    assert len(s.gcs.mission.download()) == len(good)
 
 
 def test_takeoff_hold_and_land_by_command(stack):
     s = stack()
     with pytest.raises(CommandFailed):
-        s.gcs.takeoff(10.0)  # not armed
-    s.gcs.arm()
-    s.gcs.takeoff(8.0)
+        s.gcs.action.takeoff(10.0)  # not armed
+    s.gcs.action.arm()
+    s.gcs.action.takeoff(8.0)
     s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 7500, timeout_s=60)
-    s.gcs.set_mode("AUTO.LOITER")
+    s.gcs.action.set_mode("AUTO.LOITER")
     # MPC_ and EST_ changes take effect in flight, without a restart
-    assert s.gcs.param_set("MPC_HP", 30) == 30
-    assert s.gcs.param_set("EST_XU_Q", 0.01) == pytest.approx(0.01)
-    assert s.gcs.param_set("CTRL_TYPE", 2) == 2  # the baseline flies now ...
+    assert s.gcs.param.set("MPC_HP", 30) == 30
+    assert s.gcs.param.set("EST_XU_Q", 0.01) == pytest.approx(0.01)
+    assert s.gcs.param.set("CTRL_TYPE", 2) == 2  # the baseline flies now ...
     assert "controller: baseline" in texts(s)  # announced before the PARAM_VALUE
-    assert s.gcs.param_set("CTRL_TYPE", 0) == 0  # ... and the adaptive MPC again
-    s.gcs.land()
+    assert s.gcs.param.set("CTRL_TYPE", 0) == 0  # ... and the adaptive MPC again
+    s.gcs.action.land()
     s.gcs.wait_message("EXTENDED_SYS_STATE",
                        lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
                        timeout_s=120)
@@ -130,8 +130,8 @@ def test_takeoff_hold_and_land_by_command(stack):
 
 def test_plant_restart_mid_flight_is_reported_and_the_autopilot_resynchronises(stack):
     s = stack()
-    s.gcs.arm()
-    s.gcs.takeoff(5.0)
+    s.gcs.action.arm()
+    s.gcs.action.takeoff(5.0)
     s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 3000, timeout_s=60)
     s.sitl.stop()
     s.gcs.wait_message("STATUSTEXT", lambda m: "plant link lost" in m.text, timeout_s=30)
@@ -140,16 +140,16 @@ def test_plant_restart_mid_flight_is_reported_and_the_autopilot_resynchronises(s
     # the new plant starts on the ground; the autopilot disarmed and is ready again
     s.gcs.wait_message("HEARTBEAT", lambda m: not m.base_mode & 128, timeout_s=10)
     s.wait_ready()
-    s.gcs.arm()
-    assert math.isfinite(s.gcs.vehicle_time_s())
+    s.gcs.action.arm()
+    assert math.isfinite(s.gcs.telemetry.vehicle_time_s())
 
 
 def test_gcs_link_loss_holds_then_returns_and_lands(stack):
     # 3 s of silence (wall clock: it is the link's liveness); shorter trips on a loaded machine
     # when the ground station's own heartbeat thread is late
     s = stack(ap_params={"FS_GCS_TIMEOUT": 3.0, "FS_GCS_HOLD": 3.0})
-    s.gcs.arm()
-    s.gcs.takeoff(6.0)
+    s.gcs.action.arm()
+    s.gcs.action.takeoff(6.0)
     s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 5000, timeout_s=60)
     assert not any("GCS link lost" in t for t in texts(s))
     # a vehicle that never heard a GCS heartbeat is flown by a script and has no GCS failsafe:
@@ -168,11 +168,11 @@ def test_gcs_link_loss_holds_then_returns_and_lands(stack):
 def test_real_time_mode_flies_against_the_wall_clock(stack):
     # both processes on the wall clock: the same loop, no lockstep
     s = stack(speed=1.0)
-    s.gcs.arm()
-    s.gcs.takeoff(5.0)
+    s.gcs.action.arm()
+    s.gcs.action.takeoff(5.0)
     s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 4500, timeout_s=60,
                        component=1)
-    t_end = s.gcs.vehicle_time_s() + 4.0  # hover 4 seconds
+    t_end = s.gcs.telemetry.vehicle_time_s() + 4.0  # hover 4 seconds
     m = s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.time_boot_ms > t_end * 1000,
                            timeout_s=60, component=1)
     assert abs(m.relative_alt - 5000) < 1000
@@ -188,7 +188,7 @@ def test_mission_protocol_error_paths_through_the_vehicle_keep_the_old_mission(s
     mission intact (the pure state machine's full list is in test_mission_protocol.py)."""
     s = stack()
     good = mission_files.double_circle(*HOME, speed_mps=2.0)
-    s.gcs.mission_upload(good)
+    s.gcs.mission.upload(good)
     R = mavlink
 
     def count(n: int, conn=None):
@@ -252,5 +252,5 @@ def test_mission_protocol_error_paths_through_the_vehicle_keep_the_old_mission(s
                     s.gcs.conn.mav.send(good[m.seq].to_msg(1, 1))
     assert denied == R.MAV_MISSION_DENIED and done == R.MAV_MISSION_ACCEPTED
     # after all that, the mission is the good one
-    assert [(i.command, i.x, i.y) for i in s.gcs.mission_download()[1:]] == \
+    assert [(i.command, i.x, i.y) for i in s.gcs.mission.download()[1:]] == \
         [(i.command, i.x, i.y) for i in good[1:]]

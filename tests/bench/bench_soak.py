@@ -143,7 +143,7 @@ class Soak:
         self.pids = {"sitl": gs.processes["sitl"].popen.pid,
                      "autopilot": gs.processes["autopilot"].popen.pid, "gcs": os.getpid()}
         self.sim_total = 0.0  # simulated seconds the plant has advanced (over restarts)
-        self._last_vt: float | None = gs.vehicle_time_s()
+        self._last_vt: float | None = gs.telemetry.vehicle_time_s()
         self._last_change = time.monotonic()
         self.memory: list[dict] = []  # {sim_s, wall_s, sitl, autopilot, gcs} in kB
         self._next_sample = 0.0
@@ -160,7 +160,7 @@ class Soak:
         self._next_sample += 60.0
 
     def _tick(self) -> None:
-        vt = self.gs.vehicle_time_s()
+        vt = self.gs.telemetry.vehicle_time_s()
         now = time.monotonic()
         if vt is not None and vt != self._last_vt:
             if self._last_vt is not None and vt > self._last_vt:
@@ -191,14 +191,14 @@ class Soak:
         return None
 
     def vt(self) -> float:
-        return self.gs.vehicle_time_s() or 0.0
+        return self.gs.telemetry.vehicle_time_s() or 0.0
 
     # -- one mission ------------------------------------------------------------------------
     def arm(self, tries: int = 20) -> None:
         last = None
         for _ in range(tries):
             try:
-                self.gs.arm()
+                self.gs.action.arm()
                 return
             except GcsError as e:
                 last = e
@@ -212,13 +212,13 @@ class Soak:
         mission = Mission.from_items(items, *HOME)
         last_seq = len(items) - 1
         wall0 = time.monotonic()
-        gs.mission_upload(items)
+        gs.mission.upload(items)
         self.arm()
         t0 = self.vt()
-        gs.mission_start()
+        gs.mission.start()
         pending = []  # (clear at vehicle s, name)
         for f in rec.faults:
-            gs.fault(f.name, f.value, at_s=t0 + f.at_s)
+            gs.faults.inject(f.name, f.value, at_s=t0 + f.at_s)
             if f.clear_after_s is not None:
                 pending.append((t0 + f.at_s + f.clear_after_s, f.name))
         timeout = 2.5 * mission_length_s(rec.speed_mps) + 60.0
@@ -228,7 +228,7 @@ class Soak:
             m = self.get()
             vt = self.vt()
             for item in [p for p in pending if vt >= p[0]]:
-                gs.fault_clear(item[1])
+                gs.faults.clear(item[1])
                 pending.remove(item)
             if vt - t0 > timeout:
                 rec.outcome = "timed out"
@@ -276,7 +276,7 @@ class Soak:
     # -- between missions -------------------------------------------------------------------
     def clear_faults(self, rec: MissionRecord) -> None:
         for name in dict.fromkeys(f.name for f in rec.faults):
-            self.gs.fault_clear(name)
+            self.gs.faults.clear(name)
 
     def restart_simulation(self) -> None:
         """Restart the plant's simulation (t = 0, on the ground); the autopilot sees its time go
@@ -298,7 +298,7 @@ class Soak:
     def land(self, timeout_sim_s: float = 150.0) -> bool:
         """NAV_LAND, wait for the touchdown (simulated time), disarm; False if that failed."""
         try:
-            self.gs.land()
+            self.gs.action.land()
         except GcsError:
             pass  # on the ground already, or refused: judged by the landed state below
         t0 = self.vt()
@@ -310,7 +310,7 @@ class Soak:
                     m.get_srcComponent() == 1 and \
                     m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:
                 try:
-                    self.gs.disarm()
+                    self.gs.action.disarm()
                 except GcsError:
                     return False
                 return True
@@ -329,8 +329,8 @@ class Soak:
                                         and "restarted" not in steps[-1]):
             self.restart_simulation()
             steps.append("simulation restarted")
-        elif self.gs.armed:  # completed: the vehicle disarms itself; make sure
-            self.gs.disarm()
+        elif self.gs.telemetry.armed:  # completed: the vehicle disarms itself; make sure
+            self.gs.action.disarm()
             steps.append("disarmed")
         rec.recovery = ", ".join(steps)
 

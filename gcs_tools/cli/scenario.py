@@ -1,0 +1,66 @@
+"""``heli-gcs scenario run | list``: fly a shipped scenario (or a file), print its metrics."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from gcs_tools.cli.common import rerun_option
+
+
+def cmd_scenario(args: argparse.Namespace) -> int:
+    from gcs_tools import scenario
+
+    if args.action == "list":
+        for name in scenario.shipped_names():
+            print(f"{name:14s} {scenario.load(name).description}")
+        return 0
+    scn = scenario.load(args.name)
+
+    def progress(t, total):
+        print(f"\r  {scn.name}: t = {t:6.1f} / {total:.0f} s", end="", file=sys.stderr,
+              flush=True)
+
+    run = scenario.run_inproc if args.transport == "inproc" else scenario.run_mavlink
+    kw = {}
+    if args.transport == "mavlink":
+        kw["rerun"] = args.rerun
+    elif args.rerun not in ("off", "auto"):
+        print("heli-gcs: --rerun needs --transport mavlink", file=sys.stderr)
+        return 2
+    try:
+        m = run(scn, controller=args.controller, seed=args.seed,
+                progress=None if args.quiet else progress, **kw)
+    except ValueError as e:
+        print(f"heli-gcs: {e}", file=sys.stderr)
+        return 2
+    if not args.quiet:
+        print(file=sys.stderr)
+    if "flight_view" in m:
+        print(f"flight view saved: open it with  rerun {m['flight_view']}", file=sys.stderr)
+    text = json.dumps(m, indent=2)
+    print(text)
+    if args.json:
+        Path(args.json).write_text(text + "\n")
+    return 0 if m["passed"] else 1
+
+
+def register(subparsers) -> None:
+    sc = subparsers.add_parser("scenario", help="fly a shipped scenario (or a scenario file) "
+                               "and print its metrics")
+    sc.add_argument("action", choices=("run", "list"))
+    sc.add_argument("name", nargs="?", default="nominal",
+                    help="scenario name (see 'scenario list') or a .json file")
+    sc.add_argument("--controller", choices=("fta-mpc", "mpc", "baseline", "oracle"),
+                    help="override the scenario's controller")
+    sc.add_argument("--transport", choices=("inproc", "mavlink"), default="mavlink",
+                    help="mavlink (default): heli-sitl and heli-autopilot processes flown from "
+                         "this ground station; inproc: plant library and flight core in one "
+                         "process (fastest; the only one with the oracle controller)")
+    sc.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    sc.add_argument("--json", metavar="FILE", help="also write the metrics to FILE")
+    sc.add_argument("--quiet", action="store_true", help="no progress line")
+    rerun_option(sc, default="auto")
+    sc.set_defaults(func=cmd_scenario)

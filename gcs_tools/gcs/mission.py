@@ -1,0 +1,292 @@
+"""``gs.mission``: the mission microservice, client side (MAVSDK's MissionRaw).
+
+MISSION_ITEM_INT, per https://mavlink.io/en/services/mission.html: upload, download, clear,
+set the current item, start, from and to .waypoints / .plan files (gcs_tools.mission_files),
+and wait until the mission is flown and the vehicle has landed.
+
+Timing. The spec (and QGC) wait 1500 ms per step and retry 5 times: at 20 % loss each way a
+step then fails once in 450, a 52-item mission one time in 9. Like the implementations that
+survive lossy links -- ArduPilot re-requests a missing item every 1 s and gives up after 8 s
+without one, PX4 every 0.25 s for 5 s, MAVProxy re-requests missing items every 2 s until
+complete -- a step is repeated every 0.5 s and given up after 8 s of silence.
+
+:meth:`Mission.wait_complete` measures its timeout in the vehicle's time (SYSTEM_TIME /
+ATTITUDE time_boot_ms, HIL_STATE_QUATERNION time_usec), so a lockstep flight that runs faster
+or slower than real time is timed by simulation seconds; a wall-clock guard only catches a
+dead link (the vehicle's clock standing still).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.mission import MissionItem
+from gcs_tools.gcs.errors import CommandFailed, LinkTimeout, MissionError
+
+if TYPE_CHECKING:
+    from gcs_tools.gcs.core import GroundStation
+
+MISSION_TIMEOUT_S = 0.5
+MISSION_RETRIES = 16
+_MTYPE = mavlink.MAV_MISSION_TYPE_MISSION
+
+
+def _with_seq(it: MissionItem, seq: int) -> MissionItem:
+    return it if it.seq == seq else replace(it, seq=seq)
+
+
+class Mission:
+    """The mission on the vehicle (``gs.mission``). ``count`` is the number of items last
+    uploaded or downloaded (None before either)."""
+
+    def __init__(self, gs: GroundStation) -> None:
+        self._gs = gs
+        self.count: int | None = None
+
+    def upload(self, items: list[MissionItem], timeout_s: float = MISSION_TIMEOUT_S,
+               retries: int = MISSION_RETRIES,
+               progress: Callable[[int, int], None] | None = None) -> None:
+        """Upload a mission (MISSION_COUNT, answer each request, finish on MISSION_ACK).
+
+        No answer to MISSION_COUNT: it is re-sent. A silence after the last item: the last
+        item is re-sent (the vehicle answers a duplicate with its ACK again). A silence in
+        between: wait (the vehicle re-requests), counting retries. Raises MissionError with
+        the MAV_MISSION_RESULT name when refused.
+        """
+        gs = self._gs
+        items = [_with_seq(it, i) for i, it in enumerate(items)]
+        n = len(items)
+        src = gs._from(gs.target_component)
+        started = time.monotonic()
+
+        def wanted(m) -> bool:
+            return src(m) and getattr(m, "mission_type", _MTYPE) == _MTYPE
+
+        with gs._expect(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
+                        wanted) as w:
+            gs.send("mission_count", gs.target_system, gs.target_component, n, _MTYPE, 0)
+            requested: set[int] = set()
+            last_sent: tuple[str, int] | None = None
+            tries = 0
+            while True:
+                m = w.get(timeout_s)
+                if m is None:
+                    tries += 1
+                    if tries > retries:
+                        raise MissionError(f"mission upload: no answer after {tries} "
+                                           f"timeouts ({len(requested)} of {n} items sent)")
+                    if not requested:
+                        gs.resends["MISSION_COUNT"] += 1
+                        gs.send("mission_count", gs.target_system, gs.target_component,
+                                n, _MTYPE, 0)
+                    elif last_sent is not None and last_sent[1] == n - 1:
+                        gs.resends["MISSION_ITEM_INT"] += 1
+                        self._send_item(items[n - 1], last_sent[0])
+                    continue
+                tries = 0
+                t = m.get_type()
+                if t == "MISSION_ACK":
+                    if m.type == mavlink.MAV_MISSION_ACCEPTED:
+                        if len(requested) < n:
+                            raise MissionError(f"mission upload: accepted after only "
+                                               f"{len(requested)} of {n} items")
+                        self.count = n
+                        return
+                    raise MissionError("mission upload refused", m.type,
+                                       " ".join(gs.statustexts_since(started)))
+                if not 0 <= m.seq < n:
+                    continue  # a request for an item that does not exist: ignore, it times out
+                if m.seq in requested:
+                    gs.resends["MISSION_ITEM_INT"] += 1  # asked again: ours was lost
+                self._send_item(items[m.seq], t)
+                last_sent = (t, m.seq)
+                if m.seq not in requested:
+                    requested.add(m.seq)
+                    if progress is not None:
+                        progress(len(requested), n)
+
+    def _send_item(self, it: MissionItem, request_type: str) -> None:
+        gs = self._gs
+        if request_type == "MISSION_REQUEST":  # the (deprecated) float variant was asked for
+            gs.send("mission_item", gs.target_system, gs.target_component, it.seq,
+                    it.frame, it.command, it.current, it.autocontinue, it.param1,
+                    it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.z, _MTYPE)
+        else:
+            gs.send("mission_item_int", gs.target_system, gs.target_component, it.seq,
+                    it.frame, it.command, it.current, it.autocontinue, it.param1,
+                    it.param2, it.param3, it.param4, it.x, it.y, it.z, _MTYPE)
+
+    def download(self, timeout_s: float = MISSION_TIMEOUT_S, retries: int = MISSION_RETRIES,
+                 progress: Callable[[int, int], None] | None = None) -> list[MissionItem]:
+        """Download the mission: MISSION_REQUEST_LIST, MISSION_REQUEST_INT per item (re-sent
+        on timeout), MISSION_ACK at the end."""
+        gs = self._gs
+        tsys, tcomp = gs.target_system, gs.target_component
+        src = gs._from(tcomp)
+        with gs._expect(["MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"],
+                        lambda m: src(m) and getattr(m, "mission_type", _MTYPE) == _MTYPE) as w:
+            count = None
+            for attempt in range(retries + 1):
+                if attempt:
+                    gs.resends["MISSION_REQUEST_LIST"] += 1
+                gs.send("mission_request_list", tsys, tcomp, _MTYPE)
+                deadline = time.monotonic() + timeout_s
+                while (m := w.get(deadline - time.monotonic())) is not None:
+                    if m.get_type() == "MISSION_COUNT":
+                        count = int(m.count)
+                        break
+                    if m.get_type() == "MISSION_ACK" and m.type != mavlink.MAV_MISSION_ACCEPTED:
+                        raise MissionError("mission download refused", m.type)
+                if count is not None:
+                    break
+            if count is None:
+                raise MissionError(f"mission download: no MISSION_COUNT after {retries + 1} "
+                                   "requests")
+            items: list[MissionItem] = []
+            for seq in range(count):
+                item = None
+                for attempt in range(retries + 1):
+                    if attempt:
+                        gs.resends["MISSION_REQUEST_INT"] += 1
+                    gs.send("mission_request_int", tsys, tcomp, seq, _MTYPE)
+                    deadline = time.monotonic() + timeout_s
+                    while (m := w.get(deadline - time.monotonic())) is not None:
+                        if m.get_type().startswith("MISSION_ITEM") and m.seq == seq:
+                            item = MissionItem.from_msg(m)
+                            break
+                    if item is not None:
+                        break
+                if item is None:
+                    raise MissionError(f"mission download: item {seq} of {count} never came")
+                items.append(item)
+                if progress is not None:
+                    progress(seq + 1, count)
+            gs.send("mission_ack", tsys, tcomp, mavlink.MAV_MISSION_ACCEPTED, _MTYPE, 0)
+        self.count = count
+        return items
+
+    def clear(self, timeout_s: float = MISSION_TIMEOUT_S, retries: int = MISSION_RETRIES,
+              ) -> None:
+        """MISSION_CLEAR_ALL, re-sent until MISSION_ACK; MissionError if refused."""
+        gs = self._gs
+        src = gs._from(gs.target_component)
+        with gs._expect(["MISSION_ACK"], src) as w:
+            for _ in range(retries + 1):
+                gs.send("mission_clear_all", gs.target_system, gs.target_component, _MTYPE)
+                m = w.get(timeout_s)
+                if m is None:
+                    continue
+                if m.type != mavlink.MAV_MISSION_ACCEPTED:
+                    raise MissionError("mission clear refused", m.type)
+                self.count = 0
+                return
+        raise MissionError(f"mission clear: no MISSION_ACK after {retries + 1} tries")
+
+    def set_current(self, seq: int, timeout_s: float = MISSION_TIMEOUT_S,
+                    retries: int = 3) -> None:
+        """Make seq the current item: MAV_CMD_DO_SET_MISSION_CURRENT, or (if the vehicle does
+        not support the command) MISSION_SET_CURRENT confirmed by MISSION_CURRENT."""
+        gs = self._gs
+        try:
+            result = gs.command_long(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, seq,
+                                     retries=1, timeout_s=timeout_s)
+        except LinkTimeout:
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            return
+        if result != mavlink.MAV_RESULT_UNSUPPORTED:
+            raise CommandFailed(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, result)
+        src = gs._from(gs.target_component)
+        with gs._expect(["MISSION_CURRENT"], lambda m: src(m) and m.seq == seq) as w:
+            for _ in range(retries + 1):
+                gs.send("mission_set_current", gs.target_system, gs.target_component, seq)
+                if w.get(timeout_s) is not None:
+                    return
+        raise MissionError(f"mission set current {seq}: not confirmed")
+
+    def start(self, first: int = 0, last: int = 0) -> None:
+        """MAV_CMD_MISSION_START (param1 first item, param2 last; 0, 0 = the whole mission)."""
+        self._gs.command(mavlink.MAV_CMD_MISSION_START, first, last)
+
+    def upload_file(self, path: str | Path, **kw) -> list[MissionItem]:
+        """Upload a .waypoints or .plan file (gcs_tools.mission_files); returns its items."""
+        from gcs_tools.mission_files import load_mission
+
+        items = load_mission(path)
+        self.upload(items, **kw)
+        return items
+
+    def download_file(self, path: str | Path, **kw) -> list[MissionItem]:
+        """Download the mission and save it as .waypoints or .plan (by the suffix)."""
+        from gcs_tools.mission_files import save_mission
+
+        items = self.download(**kw)
+        save_mission(path, items)
+        return items
+
+    def wait_complete(self, timeout_s: float = 600.0,
+                      progress: Callable[[int, float | None], None] | None = None,
+                      last_seq: int | None = None, stall_s: float = 15.0) -> None:
+        """Until MISSION_ITEM_REACHED of the last item and EXTENDED_SYS_STATE landed_state
+        ON_GROUND after it.
+
+        timeout_s is vehicle (simulation) time once the vehicle reports its clock, wall time
+        until then; LinkTimeout if the vehicle's clock (or, without one, every message from
+        it) stands still for stall_s wall seconds. ``progress(seq, distance_m)`` is called on
+        each MISSION_CURRENT (distance from NAV_CONTROLLER_OUTPUT.wp_dist, None if unknown).
+        ``last_seq`` defaults to the last uploaded or downloaded mission's, else
+        MISSION_CURRENT.total - 1.
+        """
+        gs = self._gs
+        clock = gs.telemetry.vehicle_time_s
+        reached_last = False
+        src = gs._from(gs.target_component)
+        wall_start = time.monotonic()
+        sim_start = clock()
+        last_progress = (time.monotonic(), clock())
+        types = ["MISSION_ITEM_REACHED", "EXTENDED_SYS_STATE", "MISSION_CURRENT", "HEARTBEAT",
+                 "SYSTEM_TIME", "ATTITUDE"]
+        if last_seq is None and self.count:
+            last_seq = self.count - 1
+        with gs._expect(types, src) as w:
+            while True:
+                m = w.get(0.2)
+                now = time.monotonic()
+                vt = clock()
+                if vt is not None and sim_start is None:
+                    sim_start = vt
+                if vt != last_progress[1] or (vt is None and m is not None):
+                    last_progress = (now, vt)
+                elif now - last_progress[0] > stall_s:
+                    raise LinkTimeout(f"mission: the vehicle has been silent (or its clock "
+                                      f"stopped) for {stall_s:g} s")
+                elapsed = (vt - sim_start) if (vt is not None and sim_start is not None) \
+                    else now - wall_start
+                if elapsed > timeout_s:
+                    raise LinkTimeout(f"mission not complete after {timeout_s:g} s "
+                                      f"({'simulation' if vt is not None else 'wall'} time)")
+                if m is None:
+                    continue
+                t = m.get_type()
+                if t == "MISSION_CURRENT":
+                    if last_seq is None and getattr(m, "total", 0) not in (0, 65535):
+                        last_seq = int(m.total) - 1
+                    if progress is not None:
+                        nav = gs.last("NAV_CONTROLLER_OUTPUT")
+                        progress(int(m.seq), None if nav is None else float(nav.wp_dist))
+                elif t == "MISSION_ITEM_REACHED":
+                    if last_seq is not None and m.seq >= last_seq:
+                        reached_last = True
+                elif t == "EXTENDED_SYS_STATE":
+                    if reached_last and m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:
+                        return
+                elif t == "HEARTBEAT" and \
+                        m.system_status == mavlink.MAV_STATE_FLIGHT_TERMINATION:
+                    raise MissionError("mission aborted: vehicle in FLIGHT_TERMINATION: "
+                                       + " ".join(gs.statustexts_since(wall_start)))
