@@ -15,6 +15,10 @@ subscribes *before* it sends its request, so no answer can slip past between the
 The vehicle is the first HEARTBEAT whose type is not GCS and whose autopilot is not INVALID
 (:meth:`GroundStation.wait_vehicle`). Commands are COMMAND_LONG with retries and an increasing
 confirmation (:meth:`GroundStation.command_long`).
+
+A namespace is a small class holding the GroundStation; it speaks its microservice through
+``send``, ``_expect`` (register a waiter, then send) and ``_from`` (a source predicate), which
+are the package's internal interface to the link.
 """
 
 from __future__ import annotations
