@@ -1,0 +1,40 @@
+"""The flight experiments' settings: the controllers, the mission speeds, the survival corridor,
+and the four fault cases (the scenario, the faulted parameter(s), the dissertation's largest
+controlled fault, and the margin search's range)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+TITLE = "Flight experiments (chapter 6)"
+CONTROLLERS = ("fta-mpc", "mpc", "oracle")
+NOMINAL_CONTROLLERS = ("fta-mpc", "mpc", "baseline")
+SPEEDS_FULL = (0.25, 0.5, 1.0, 2.0, 3.0)
+SCENARIO_SPEED = 0.5  # the fault-case scenarios' own mission speed
+MARGIN_MAX_PATH_M = 5.0
+FULL_STEPS = 6  # at most this many halvings per margin in the full run (tol ends it first)
+VALIDATE_SPEEDS = (3.0,)  # early "survived" verdicts flown again to the end at these
+QUICK_NOTE = " (--quick: fault case 3 only, case 1 margins at one speed)"
+
+# Fault cases: the scenario, the faulted parameter(s) shown, the dissertation's largest
+# controlled fault, and the bisection range (ok end assumed survivable, bad end the extreme).
+CASES: dict[int, dict[str, Any]] = {
+    1: {"scenario": "fault-case-1", "param": "Xu", "show": ("Xu",), "diss": 3.0,
+        "ok": 0.0, "bad": 4.0, "tol": 0.5, "log": False, "label": "Xu step at 5 s (value)",
+        "figs": "65-72"},
+    2: {"scenario": "fault-case-2", "param": "Xu", "show": ("Xu",), "diss": 2.5,
+        "ok": 0.0, "bad": 4.0, "tol": 0.5, "log": False, "label": "Xu step at 20 s (value)",
+        "figs": "73-80"},
+    3: {"scenario": "fault-case-3", "param": "Ac", "show": ("Ac",), "diss": 5.0,
+        "ok": 0.644, "bad": 10.0, "tol": 1.2, "log": False, "label": "Ac step at 20 s (value)",
+        "figs": "81-87"},
+    4: {"scenario": "fault-case-4", "param": "col", "show": ("Zcol", "Ncol"), "diss": 0.05,
+        "ok": 1.0, "bad": 0.01, "tol": 0.3, "log": True,
+        "label": "Zcol, Ncol factor at 20 s (smallest)",
+        "figs": "88-89"},
+}
+
+
+def case_of(scenario_name: str) -> int:
+    """The fault case a scenario is."""
+    return next(k for k, v in CASES.items() if v["scenario"] == scenario_name)

@@ -1,0 +1,197 @@
+"""The experiments: what a run flies (:func:`plan`), and each experiment's share of the section
+from its flights (:class:`Part`: the numbers for report.json, the Markdown, the files written):
+the nominal double circle (figures 52-56), the stability tests (6.2, figures 57-59), passive
+robustness (Xu = +0.3, figures 60-64), fault cases 1-4 (6.4, figures 65-89) and the fault
+margins against mission speed."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs_tools import scenario
+from gcs_tools.report.flights import figures, tables
+from gcs_tools.report.flights.cases import (
+    CASES,
+    CONTROLLERS,
+    FULL_STEPS,
+    NOMINAL_CONTROLLERS,
+    SCENARIO_SPEED,
+    SPEEDS_FULL,
+    case_of,
+)
+from gcs_tools.report.flights.jobs import Job, mission_path
+from gcs_tools.report.flights.margins import Bisection, CampaignResult
+
+# -- what a run flies ----------------------------------------------------------------------------
+
+
+def plan(quick: bool, speeds: tuple[float, ...] = SPEEDS_FULL) -> dict[str, Any]:
+    """What a run flies (the job lists and the bisections)."""
+    nominal = [Job("nominal", c, trace=True) for c in NOMINAL_CONTROLLERS]
+    stability = [Job(f"stability-{i}", "fta-mpc", trace=True) for i in (1, 2, 3)]
+    passive = [Job("passive-xu", c, trace=True, window_s=40.0 if quick else None)
+               for c in ("mpc", "baseline")]
+    cases = (3,) if quick else (1, 2, 3, 4)
+    ctrls = ("fta-mpc", "mpc") if quick else CONTROLLERS
+    faults = [Job(CASES[k]["scenario"], c, trace=True) for k in cases for c in ctrls]
+    if quick:  # windowed survival (40 s after the fault), no ceiling: a CI-sized search
+        bis = [Bisection(1, c, 0.5, CASES[1]["ok"], CASES[1]["bad"], 2, 40.0)
+               for c in ("fta-mpc", "mpc")]
+    else:  # fastest (cheapest) first; the oracle's search before the others' it seeds; at
+        # the scenarios' own speed the dissertation's value first (its fault-case flight)
+        bis = [Bisection(k, c, s, CASES[k]["ok"], CASES[k]["bad"], FULL_STEPS, None,
+                         tol=CASES[k]["tol"], log=CASES[k]["log"],
+                         guesses=[CASES[k]["diss"]] if s == SCENARIO_SPEED else [])
+               for s in sorted(speeds, reverse=True) for c in CONTROLLERS[::-1]
+               for k in CASES]
+    return {"nominal": nominal, "stability": stability, "passive": passive, "faults": faults,
+            "cases": cases, "controllers": ctrls, "bisections": bis,
+            "speeds": sorted({b.speed_mps for b in bis})}
+
+
+def fixed_flights(p: dict[str, Any]) -> list[Job]:
+    """The plan's flights other than the margin searches, in the order their results come."""
+    return p["nominal"] + p["stability"] + p["passive"] + p["faults"]
+
+
+@dataclass
+class Flown:
+    """The fixed flights' results, by experiment."""
+
+    nominal: dict[str, dict]  # controller -> metrics
+    stability: dict[str, dict]  # scenario -> metrics
+    passive: dict[str, dict]  # controller -> metrics
+    faults: dict[int, dict[str, dict]]  # case -> controller -> metrics
+
+
+def sort_results(p: dict[str, Any], results: list[dict[str, Any]]) -> Flown:
+    """The results of fixed_flights(p), in that order, by experiment."""
+    it = iter(results)
+    nom = {j.controller: next(it) for j in p["nominal"]}
+    stab = {j.scenario: next(it) for j in p["stability"]}
+    pas = {j.controller: next(it) for j in p["passive"]}
+    fc: dict[int, dict[str, dict]] = {}
+    for j in p["faults"]:
+        fc.setdefault(case_of(j.scenario), {})[j.controller] = next(it)
+    return Flown(nom, stab, pas, fc)
+
+
+# -- each experiment's share of the section ------------------------------------------------------
+
+@dataclass
+class Part:
+    """One experiment's share of the section."""
+
+    numbers: dict[str, Any]  # into flights.json and report.json
+    md: list[str]  # Markdown lines
+    files: list[str]  # written, relative to out_dir
+
+
+def _path_rows(runs: dict[str, dict]) -> list[dict]:
+    return [{"controller": c, "completed": m["completed"], "crashed": m["crashed"],
+             "sim_s": m["sim_s"], "rms_path_error_m": m["rms_path_error_m"],
+             "max_path_error_m": m["max_path_error_m"]} for c, m in runs.items()]
+
+
+def nominal(out_dir: Path, nom: dict[str, dict]) -> Part:
+    poly = mission_path("nominal")
+    files = []
+    for fn, f in (("flights_nominal_3d.png", lambda q: figures.fig_3d(q, poly, nom, "nominal")),
+                  ("flights_nominal_uvwr.png", lambda q: figures.fig_uvwr(q, nom, "nominal")),
+                  ("flights_nominal_xyzpsi.png",
+                   lambda q: figures.fig_xyzpsi(q, poly, nom, "nominal"))):
+        f(out_dir / fn)
+        files.append(fn)
+    rows = _path_rows(nom)
+    tables.write_csv(out_dir / "flights_nominal.csv", rows)
+    files.append("flights_nominal.csv")
+    return Part({"nominal": rows}, tables.nominal_md(rows, nom), files)
+
+
+def settle_time(t: np.ndarray, norm: np.ndarray, level: float = 0.5) -> float | None:
+    """The time from which the output norm stays at or below level (None: above it at the end)."""
+    below = np.nonzero(norm > level)[0]
+    return float(t[below[-1] + 1]) if below.size and below[-1] + 1 < len(norm) \
+        else (0.0 if not below.size else None)
+
+
+def stability(out_dir: Path, stab: dict[str, dict]) -> Part:
+    figures.fig_stability(out_dir / "flights_stability.png", stab)
+    rows = []
+    for name, m in stab.items():
+        tr = m["trace"]
+        nrm = np.linalg.norm(tr["y"], axis=1)
+        rows.append({"scenario": name, "initial_norm": float(nrm[0]),
+                     "final_output_error": m["final_output_error"],
+                     "settle_0p5_s": settle_time(tr["t"], nrm), "crashed": m["crashed"]})
+    tables.write_csv(out_dir / "flights_stability.csv", rows)
+    return Part({"stability": rows}, tables.stability_md(rows),
+                ["flights_stability.png", "flights_stability.csv"])
+
+
+def passive(out_dir: Path, pas: dict[str, dict], nom: dict[str, dict], quick: bool) -> Part:
+    figures.fig_3d(out_dir / "flights_passive_3d.png", mission_path("nominal"), pas,
+                   "passive robustness: Xu = +0.3")
+    rows = _path_rows(pas)
+    tables.write_csv(out_dir / "flights_passive.csv", rows)
+    return Part({"passive": rows}, tables.passive_md(quick, pas, nom),
+                ["flights_passive_3d.png", "flights_passive.csv"])
+
+
+def fault_case_figures(out_dir: Path, case: int, scn: scenario.Scenario,
+                       runs: dict[str, dict]) -> list[str]:
+    """The case's 3D paths and responses, and the fta-mpc estimate; the files written."""
+    pre = f"flights_case{case}"
+    poly = mission_path(scn.name)
+    f0 = scn.faults[0]
+    figures.fig_3d(out_dir / f"{pre}_3d.png", poly, runs, f"fault case {case}")
+    figures.fig_xyzpsi(out_dir / f"{pre}_response.png", poly, runs, f"fault case {case}",
+                       u_too=True)
+    files = [f"{pre}_3d.png", f"{pre}_response.png"]
+    if "fta-mpc" in runs:
+        figures.fig_theta(out_dir / f"{pre}_theta.png", case, runs["fta-mpc"], f0["at_s"],
+                          f0["value"])
+        files.append(f"{pre}_theta.png")
+    return files
+
+
+def fault_cases(out_dir: Path, fc: dict[int, dict[str, dict]]) -> Part:
+    rows, lines, files = [], [], []
+    for case, runs in fc.items():
+        scn = scenario.load(CASES[case]["scenario"])
+        f0 = scn.faults[0]
+        for c, m in runs.items():
+            conv = {n: m["params"][n]["converged_s"] for n in CASES[case]["show"]
+                    if n in m["params"]}
+            rows.append({"case": case, "controller": c, "completed": m["completed"],
+                         "crashed": m["crashed"], "sim_s": m["sim_s"],
+                         "rms_path_error_m": m["rms_path_error_m"],
+                         "fault_detected_s": m["fault_detected_s"],
+                         "converged_s": json.dumps(conv), "fault_value": f0["value"],
+                         "dissertation_largest": CASES[case]["diss"]})
+            lines.append(tables.fault_case_row(case, c, m, conv))
+        files += fault_case_figures(out_dir, case, scn, runs)
+    tables.write_csv(out_dir / "flights_fault_cases.csv", rows)
+    files.append("flights_fault_cases.csv")
+    return Part({"fault_cases": rows}, tables.fault_cases_md(lines, fc), files)
+
+
+def margins(out_dir: Path, cres: CampaignResult, speeds, quick: bool) -> Part:
+    bis = cres.bisections
+    unfinished = {id(b) for b in cres.unfinished}
+    mrows = [{"case": b.case, "controller": b.controller, "speed_mps": b.speed_mps,
+              "margin": b.margin, "verified": b.verified, "bracket_bad": b.bad,
+              "bad_verified": b.bad_verified, "finished": id(b) not in unfinished,
+              "probes": json.dumps(b.probes), "outcomes": json.dumps(b.outcomes),
+              "window_s": b.window_s, "tol": b.tol, "log": b.log,
+              "dissertation": CASES[b.case]["diss"]} for b in bis]
+    tables.write_csv(out_dir / "flights_margins.csv", mrows)
+    figures.fig_margins(out_dir / "flights_margins.png", mrows, speeds)
+    return Part({"margins": mrows, "margin_validation": cres.validation},
+                tables.margins_md(quick, bis, mrows, speeds, cres.validation, cres.unfinished),
+                ["flights_margins.csv", "flights_margins.png"])

@@ -1,0 +1,359 @@
+"""The fault margins: for each fault case, controller and mission speed, the largest fault
+survived, found by bisection on the fault magnitude (:class:`Bisection`), and the campaign that
+flies the searches and the fixed flights on a backend (:func:`campaign`).
+
+:func:`campaign` keeps the backend's slots busy: the fixed flights first, then the margin probes
+(each bisection proposes its next probe as soon as its last one is back), then the validation
+runs; the results depend only on the jobs, not on the order they finish in, so both backends
+give the same numbers (tests/test_report_margins.py). The oracle's search of a case and speed is
+the ceiling of the others' (:func:`oracle_ceiling`); :func:`early_validation` flies an early
+"survived" verdict again to the end; :func:`fault_case_flight` names the fault-case flight that
+is a probe flown to the end, so it is not flown twice.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import pickle
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gcs_tools import scenario
+from gcs_tools.report.flights.backends import LocalBackend
+from gcs_tools.report.flights.cases import CASES, VALIDATE_SPEEDS
+from gcs_tools.report.flights.jobs import Job
+from gcs_tools.report.flights.watch import survived
+
+
+@dataclass
+class Bisection:
+    """The largest fault survived between `ok` (assumed survivable) and `bad` (the extreme).
+
+    The search probes its `guesses` first (those still inside the bracket; the other
+    controllers take the oracle's bracket as theirs), then the extreme if no probe has failed
+    yet, then halves the bracket until it is no wider than `tol` (on a log10 scale when `log`)
+    or `steps` halvings are done. A survived probe raises `ok`, a failed one lowers `bad`.
+    """
+
+    case: int
+    controller: str
+    speed_mps: float
+    ok: float
+    bad: float
+    steps: int
+    window_s: float | None = None  # None: to the mission's end, with the SurvivalWatch
+    tol: float | None = None
+    log: bool = False
+    guesses: list[float] = field(default_factory=list)
+    probes: list[tuple[float, bool]] = field(default_factory=list)
+    outcomes: list[str] = field(default_factory=list)  # per probe: how it ended
+    done: bool = False
+    halvings: int = 0
+    bad_verified: bool = False
+    extreme: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.extreme is None:
+            self.extreme = self.bad
+        self._sign = 1.0 if self._f(self.bad) > self._f(self.ok) else -1.0
+
+    def _f(self, v: float) -> float:
+        return math.log10(v) if self.log else v
+
+    def x(self, v: float) -> float:
+        """Severity: grows from the benign end to the extreme."""
+        return self._sign * self._f(v)
+
+    def _inv(self, x: float) -> float:
+        y = x / self._sign
+        return 10.0 ** y if self.log else y
+
+    @property
+    def width(self) -> float:
+        return self.x(self.bad) - self.x(self.ok)
+
+    def _narrow(self) -> bool:
+        return (self.tol is not None and self.width <= self.tol + 1e-12) or \
+            self.halvings >= self.steps
+
+    def next_value(self) -> float | None:
+        if self.done:
+            return None
+        while self.guesses:
+            g = self.guesses[0]
+            if self.x(self.ok) < self.x(g) < self.x(self.bad) or (
+                    g == self.bad and not self.bad_verified):
+                return g
+            self.guesses.pop(0)
+        if not self.bad_verified:
+            return self.bad
+        if self._narrow():
+            self.done = True
+            return None
+        return self._inv(0.5 * (self.x(self.ok) + self.x(self.bad)))
+
+    def job(self, value: float) -> Job:
+        return Job(CASES[self.case]["scenario"], self.controller, speed_mps=self.speed_mps,
+                   fault_value=value, window_s=self.window_s, watch=self.window_s is None)
+
+    def update(self, value: float, ok: bool, outcome: str = "") -> None:
+        self.probes.append((value, ok))
+        self.outcomes.append(outcome)
+        if self.guesses and self.guesses[0] == value:
+            self.guesses.pop(0)
+        elif value != self.bad or self.bad_verified:
+            self.halvings += 1
+        if ok:
+            if self.x(value) > self.x(self.ok):
+                self.ok = value
+            if value == self.bad:  # survives the extreme
+                self.done = True
+                return
+        else:
+            self.bad, self.bad_verified = value, True
+        if self.bad_verified and self._narrow():
+            self.done = True
+
+    @property
+    def margin(self) -> float:
+        """The largest value survived (the `ok` end if no probe survived: assumed)."""
+        return self.ok
+
+    @property
+    def verified(self) -> bool:
+        return any(ok for _, ok in self.probes)
+
+    def seed_from(self, ceiling: Bisection) -> None:
+        """Probe the ceiling's (the oracle's) bracket next: its margin, then its first fail."""
+        g = [ceiling.ok] if ceiling.verified else []
+        if ceiling.bad_verified:
+            g.append(ceiling.bad)
+        self.guesses = self.guesses + [v for v in g if v not in self.guesses]
+
+
+def _outcome_of(m: dict[str, Any]) -> str:
+    if m.get("stopped"):
+        return m["stopped"]
+    if m["crashed"]:
+        return f"crashed at {m['sim_s']:.1f} s"
+    if m["completed"]:
+        return f"completed at {m['sim_s']:.1f} s"
+    return f"flying at {m['sim_s']:.1f} s (time out)"
+
+
+@dataclass
+class CampaignResult:
+    flights: list[dict[str, Any]]
+    bisections: list[Bisection]
+    validation: list[dict[str, Any]]
+    unfinished: list[Bisection]
+    jobs_run: int
+    wall_s: float = math.nan
+
+
+class _Done:
+    """A result at hand (from the cache), in place of a backend's handle."""
+
+    def __init__(self, m: dict[str, Any], job: Job) -> None:
+        self.m, self.job = m, job
+
+
+def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
+             ceiling: Callable[[Bisection], Bisection | None] | None = None,
+             validate: Callable[[Bisection], Job | None] | None = None,
+             done: Callable[[], None] | None = None,
+             budget_s: float | None = None,
+             reuse: Callable[[Job], int | None] | None = None,
+             cache_dir: Path | None = None) -> CampaignResult:
+    """Fly the bisections and the fixed flights on `backend`, keeping its slots busy.
+
+    A bisection with a ceiling (the oracle's bisection of its case and speed) starts when that
+    one has finished, seeded with its bracket. Each finished bisection may add one validation
+    job. The fixed flights go first, then the probes, then the validations. reuse(job) names a
+    fixed flight that is the probe flown to the end (the same scenario, controller, speed,
+    fault and seed): its outcome is taken instead of flying the probe again. The results depend
+    only on the jobs (each seeded), not on the order they finish in: the same on every backend.
+    After `budget_s` no new probe starts (unfinished bisections are returned as such).
+    cache_dir: every result is kept there, one file per job, and taken from there when the
+    same job comes again (a stopped campaign resumed; valid for the same code only).
+    """
+    t0 = time.monotonic()
+
+    def _key(job: Job) -> Path:
+        return Path(cache_dir) / (hashlib.sha1(repr(job).encode()).hexdigest() + ".pkl")
+
+    def submit(job: Job):
+        if cache_dir is not None and _key(job).is_file():
+            with _key(job).open("rb") as f:
+                return _Done(pickle.load(f), job)
+        h = backend.submit(job)
+        jobs_of[h] = job
+        return h
+
+    def result(h) -> dict[str, Any]:
+        if isinstance(h, _Done):
+            return h.m
+        m = backend.result(h)
+        job = jobs_of.pop(h)
+        if cache_dir is not None:
+            Path(cache_dir).mkdir(parents=True, exist_ok=True)
+            tmp = _key(job).with_suffix(".tmp")
+            with tmp.open("wb") as f:
+                pickle.dump(m, f)
+            tmp.replace(_key(job))
+        return m
+
+    jobs_of: dict[Any, Job] = {}
+    flights = list(flights)
+    fixed = sorted(range(len(flights)), key=lambda i: 0 if flights[i].window_s else -1)
+    f_res: list[dict[str, Any] | None] = [None] * len(flights)
+    inflight: dict[Any, tuple] = {}
+    busy: set[int] = set()
+    seeded: set[int] = set()
+    vjobs: list[tuple[int, Job]] = []
+    v_res: dict[int, dict[str, Any]] = {}
+    validated: set[int] = set()
+    n = 0
+
+    def next_probe() -> tuple[int, float] | None:
+        if budget_s is not None and time.monotonic() - t0 > budget_s:
+            return None
+        i = 0
+        while i < len(bis):
+            b = bis[i]
+            i += 1
+            if not _ready(i - 1, b):
+                continue
+            v = b.next_value()
+            if v is None:
+                continue
+            k = reuse(b.job(v)) if reuse else None
+            if k is None:
+                return i - 1, v
+            if f_res[k] is not None:  # flown already, to the end: its outcome, and again
+                b.update(v, survived(f_res[k]), "as the fault-case flight: "
+                         + _outcome_of(f_res[k]))
+                i -= 1
+        return None
+
+    def _ready(i: int, b: Bisection) -> bool:
+            if b.done or i in busy:
+                return False
+            c = ceiling(b) if ceiling else None
+            if c is not None:
+                if not c.done:
+                    return False
+                if i not in seeded:
+                    b.seed_from(c)
+                    seeded.add(i)
+            return True
+
+    while True:
+        for i, b in enumerate(bis):
+            if b.done and validate and i not in validated:
+                validated.add(i)
+                j = validate(b)
+                if j is not None:
+                    vjobs.append((i, j))
+        while len(inflight) < backend.slots:
+            p = None if fixed else next_probe()
+            if fixed:
+                k = fixed.pop(0)
+                inflight[submit(flights[k])] = ("flight", k, None)
+            elif p is not None:
+                i, v = p
+                busy.add(i)
+                inflight[submit(bis[i].job(v))] = ("probe", i, v)
+            elif vjobs:
+                i, j = vjobs.pop(0)
+                inflight[submit(j)] = ("validate", i, None)
+            else:
+                break
+        if not inflight:
+            break
+        ready = [h for h in inflight if isinstance(h, _Done)] or backend.wait(
+            [h for h in inflight if not isinstance(h, _Done)])
+        for h in ready:
+            kind, i, v = inflight.pop(h)
+            m = result(h)
+            n += 1
+            if kind == "probe":
+                busy.discard(i)
+                bis[i].update(v, survived(m), _outcome_of(m))
+            elif kind == "validate":
+                v_res[i] = m
+            else:
+                f_res[i] = m
+            if done:
+                done()
+    val = [{"bisection": i, "case": bis[i].case, "controller": bis[i].controller,
+            "speed_mps": bis[i].speed_mps, "value": m["job"]["fault_value"],
+            "early": next(o for (pv, ok), o in zip(bis[i].probes, bis[i].outcomes, strict=True)
+                          if ok and pv == m["job"]["fault_value"]),
+            "full": _outcome_of(m), "full_survived": survived(m)}
+           for i, m in sorted(v_res.items())]
+    return CampaignResult(f_res, bis, val, [b for b in bis if not b.done], n)
+
+
+def bisect_margins(bis: list[Bisection], workers: int = 2, pool=None, done=None,
+                   backend=None) -> list[Bisection]:
+    """Advance all bisections (each on its own, no ceilings) on backend or a local pool."""
+    be = backend or LocalBackend(workers, pool)
+    try:
+        campaign(bis, be, done=done)
+    finally:
+        if backend is None:
+            be.close()
+    return bis
+
+
+def fault_case_flight(faults: list[Job]) -> Callable[[Job], int | None]:
+    """The index (in faults) of the fault-case flight that is this probe flown to the end."""
+    def idx(job: Job) -> int | None:
+        for i, f in enumerate(faults):
+            scn = scenario.load(f.scenario)
+            if (f.scenario, f.controller, f.seed) == (job.scenario, job.controller, job.seed) \
+                    and scn.mission and job.speed_mps == scn.mission["speed_mps"] \
+                    and job.fault_value == scn.faults[0]["value"] and job.window_s is None:
+                return i
+        return None
+    return idx
+
+
+def oracle_ceiling(bis: list[Bisection]) -> Callable[[Bisection], Bisection | None]:
+    """The oracle's bisection of the same case and speed (None for the oracle's own)."""
+    idx = {(b.case, b.speed_mps): b for b in bis if b.controller == "oracle"}
+    return lambda b: None if b.controller == "oracle" else idx.get((b.case, b.speed_mps))
+
+
+def offset(f: Callable[[Job], int | None], n: int) -> Callable[[Job], int | None]:
+    """f, its index shifted by n (an index into a longer list)."""
+    def g(job: Job) -> int | None:
+        i = f(job)
+        return None if i is None else i + n
+    return g
+
+
+def early_validation(speeds=VALIDATE_SPEEDS) -> Callable[[Bisection], Job | None]:
+    """The largest value a bisection declared survived early, flown to the end (at speeds)."""
+    def job(b: Bisection) -> Job | None:
+        if b.speed_mps not in speeds or not b.verified:
+            return None
+        o = next(o for (v, ok), o in zip(b.probes, b.outcomes, strict=True)
+                 if ok and v == b.ok)
+        if not o.startswith("survived"):
+            return None
+        return Job(CASES[b.case]["scenario"], b.controller, speed_mps=b.speed_mps,
+                   fault_value=b.ok)
+    return job
+
+
+def max_probes(bis: list[Bisection]) -> int:
+    """The most probes the searches can take (the progress bar's denominator; most end
+    sooner)."""
+    return sum(min(b.steps, math.ceil(math.log2(max(b.width / b.tol, 1.0))))
+               if b.tol else b.steps for b in bis) + len(bis)
