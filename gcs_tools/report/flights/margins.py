@@ -162,6 +162,40 @@ class _Done:
         self.m, self.job = m, job
 
 
+class _Cached:
+    """A backend's jobs, their results kept in cache_dir (one file per job) and taken from
+    there when the same job comes again; no cache when cache_dir is None."""
+
+    def __init__(self, backend, cache_dir: Path | None) -> None:
+        self.backend, self.cache_dir = backend, cache_dir
+        self.jobs_of: dict[Any, Job] = {}
+
+    def _key(self, job: Job) -> Path:
+        return Path(self.cache_dir) / (hashlib.sha1(repr(job).encode()).hexdigest() + ".pkl")
+
+    def submit(self, job: Job):
+        """The backend's handle, or a _Done when the result is kept already."""
+        if self.cache_dir is not None and self._key(job).is_file():
+            with self._key(job).open("rb") as f:
+                return _Done(pickle.load(f), job)
+        h = self.backend.submit(job)
+        self.jobs_of[h] = job
+        return h
+
+    def result(self, h) -> dict[str, Any]:
+        if isinstance(h, _Done):
+            return h.m
+        m = self.backend.result(h)
+        job = self.jobs_of.pop(h)
+        if self.cache_dir is not None:
+            Path(self.cache_dir).mkdir(parents=True, exist_ok=True)
+            tmp = self._key(job).with_suffix(".tmp")
+            with tmp.open("wb") as f:
+                pickle.dump(m, f)
+            tmp.replace(self._key(job))
+        return m
+
+
 def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
              ceiling: Callable[[Bisection], Bisection | None] | None = None,
              validate: Callable[[Bisection], Job | None] | None = None,
@@ -182,32 +216,8 @@ def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
     same job comes again (a stopped campaign resumed; valid for the same code only).
     """
     t0 = time.monotonic()
-
-    def _key(job: Job) -> Path:
-        return Path(cache_dir) / (hashlib.sha1(repr(job).encode()).hexdigest() + ".pkl")
-
-    def submit(job: Job):
-        if cache_dir is not None and _key(job).is_file():
-            with _key(job).open("rb") as f:
-                return _Done(pickle.load(f), job)
-        h = backend.submit(job)
-        jobs_of[h] = job
-        return h
-
-    def result(h) -> dict[str, Any]:
-        if isinstance(h, _Done):
-            return h.m
-        m = backend.result(h)
-        job = jobs_of.pop(h)
-        if cache_dir is not None:
-            Path(cache_dir).mkdir(parents=True, exist_ok=True)
-            tmp = _key(job).with_suffix(".tmp")
-            with tmp.open("wb") as f:
-                pickle.dump(m, f)
-            tmp.replace(_key(job))
-        return m
-
-    jobs_of: dict[Any, Job] = {}
+    cached = _Cached(backend, cache_dir)
+    submit, result = cached.submit, cached.result
     flights = list(flights)
     fixed = sorted(range(len(flights)), key=lambda i: 0 if flights[i].window_s else -1)
     f_res: list[dict[str, Any] | None] = [None] * len(flights)
@@ -241,16 +251,16 @@ def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
         return None
 
     def _ready(i: int, b: Bisection) -> bool:
-            if b.done or i in busy:
+        if b.done or i in busy:
+            return False
+        c = ceiling(b) if ceiling else None
+        if c is not None:
+            if not c.done:
                 return False
-            c = ceiling(b) if ceiling else None
-            if c is not None:
-                if not c.done:
-                    return False
-                if i not in seeded:
-                    b.seed_from(c)
-                    seeded.add(i)
-            return True
+            if i not in seeded:
+                b.seed_from(c)
+                seeded.add(i)
+        return True
 
     while True:
         for i, b in enumerate(bis):
