@@ -1,8 +1,9 @@
 """``heli-gcs report``: the dissertation's experiments regenerated, beside its numbers.
 
-Each part of the report is a module with ``run(out_dir, quick, workers, progress) -> Section``;
-this package assembles them into ``out_dir/report.md`` (Markdown with PNG figures) and
-``out_dir/report.json`` (every number). ``--quick`` runs reduced versions fast enough for CI.
+Each part of the report is a package (``estimation``, ``flights``) whose ``run(out_dir, quick,
+workers, progress) -> Section`` writes its section; this package assembles them into
+``out_dir/report.md`` (Markdown with PNG figures) and ``out_dir/report.json`` (every number).
+``--quick`` runs reduced versions fast enough for CI.
 """
 
 from __future__ import annotations
