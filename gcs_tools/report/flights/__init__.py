@@ -23,10 +23,9 @@ as an option, off: its check (``VALIDATE_SPEEDS``: the largest value declared su
 flown again to the end) refuted it once in six. ``--quick`` keeps a windowed criterion (no
 crash within 40 s of the fault), weaker, to stay CI-sized.
 
-Cost (two cores): ``--quick`` flies 10 flights and 6 margin runs in about 105 s on an otherwise
-idle machine. The full run flies 15 flights (fault cases 1-4 with fta-mpc, mpc and the oracle,
-whole missions) and the margins of 4 cases x 3 controllers x 5 speeds (measured duration in
-the README).
+Size: ``--quick`` flies 10 flights and 6 margin runs; the full run flies 15 flights (fault
+cases 1-4 with fta-mpc, mpc and the oracle, whole missions) and the margins of 4 cases x 3
+controllers x 5 speeds. The section reports its own run time.
 
 The modules, in the order a run uses them (each imports only those above it):
 
