@@ -38,7 +38,7 @@ import numpy as np
 from autopilot.baseline import BaselineController
 from autopilot.estimation import JointEKF
 from autopilot.fault_monitor import FaultMonitor
-from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params
+from autopilot.lib.model import ESTIMABLE, NU, R50Params
 from autopilot.lib.units import FT_TO_M
 from autopilot.messages import ActuatorCommand, FaultReport, Measurement, Setpoint, StateEstimate
 from autopilot.mpc import AdaptiveMPC, MPCResult
@@ -160,7 +160,6 @@ class FlightCore:
         names = cfg.theta_names
         q_theta = {n: q for n, q in cfg.q_theta.items() if n in names}
         self.ekf = JointEKF(nominal, theta_names=names, q_theta=q_theta)
-        self._P0_x = self.ekf.core.P[:NX, :NX].copy()
         mpc_kw = {}
         if cfg.q_weights is not None:
             mpc_kw["q_weights"] = cfg.q_weights
@@ -191,26 +190,12 @@ class FlightCore:
     def set_oracle(self, truth: R50Params) -> None:
         """Oracle controller: from now on the MPC and the filter know the true parameters."""
         self.oracle = truth
-        names = self.config.theta_names
-        P = self.ekf.core.P.copy()
-        P[NX:, :] = 0.0
-        P[:, NX:] = 0.0
-        P[NX:, NX:] = np.eye(len(names)) * 1e-12  # known
-        self.ekf.reset(x0=self.ekf.core.x[:NX].copy(), theta0=truth.theta(names), P0=P,
-                       t0=self.ekf.t)
-        self.ekf.set_theta_noise({n: 0.0 for n in names})
+        self.ekf.know_theta(truth.theta(self.config.theta_names))
 
     def _hold_on_ground(self, t_s: float) -> StateEstimate:
         """Resting on the ground the states are known (zero) and the rotor's response says
         nothing about the parameters: hold the states at zero, freeze the parameter belief."""
-        core = self.ekf.core
-        core.x[:NX] = 0.0
-        P = core.P.copy()
-        P[:NX, :] = 0.0
-        P[:, :NX] = 0.0
-        P[:NX, :NX] = self._P0_x
-        core.P = P
-        self.ekf.t = t_s
+        self.ekf.hold_states(t_s)
         return self.ekf.estimate()
 
     # -- the cycle -----------------------------------------------------------------------
@@ -251,7 +236,7 @@ class FlightCore:
             # parameter covariance is opened so the filter can follow.
             force = cfg.gate_nis is None or self._rejected_run >= cfg.gate_max_rejects
             if freeze_theta:
-                theta, P_tt = self.ekf.core.x[NX:].copy(), self.ekf.core.P[NX:, NX:].copy()
+                theta, P_tt = self.ekf.theta_belief()
             gate = None if force else cfg.gate_nis
             rest = dt  # what the plant's reports of held inputs leave to the last command
             for until, u_held in applied or ():
@@ -266,9 +251,9 @@ class FlightCore:
                     self.ekf.update(meas, gate)
                 est = self.ekf.estimate()
             if freeze_theta:
-                self._set_theta(theta, P_tt)
+                self.ekf.set_theta_belief(theta, P_tt)
                 est = self.ekf.estimate()
-            if self.ekf.core.rejected:
+            if self.ekf.rejected:
                 self._rejected_run += 1
                 self.stats.gated += 1
             else:
@@ -280,8 +265,7 @@ class FlightCore:
             else:
                 events = tuple(self.monitor.update(est))
             if self.nav is not None:  # the belief a sensor fault can roll back to
-                self._theta_hist.append((meas.t_s, self.ekf.core.x[NX:].copy(),
-                                         self.ekf.core.P[NX:, NX:].copy()))
+                self._theta_hist.append((meas.t_s, *self.ekf.theta_belief()))
                 while self._theta_hist[0][0] < meas.t_s - 2 * NAV_ROLLBACK_S:
                     self._theta_hist.popleft()
         for ev in events:
@@ -334,18 +318,7 @@ class FlightCore:
         measurements before the check fired is undone (back to their belief at t_s)."""
         past = [h for h in self._theta_hist if h[0] <= t_s]
         if past:
-            self._set_theta(*past[-1][1:])
-
-    def _set_theta(self, theta: np.ndarray, P_tt: np.ndarray) -> None:
-        """The parameter belief replaced, uncorrelated with the states (a block-diagonal of
-        two PD blocks: still PD)."""
-        core = self.ekf.core
-        core.x[NX:] = theta
-        P = core.P.copy()
-        P[NX:, :] = 0.0
-        P[:, NX:] = 0.0
-        P[NX:, NX:] = P_tt
-        core.P = P
+            self.ekf.set_theta_belief(*past[-1][1:])
 
     def _update_model(self, est: StateEstimate) -> None:
         cfg = self.config

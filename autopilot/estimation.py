@@ -595,7 +595,7 @@ class _JointFilter:
                gate: float | None = None) -> Vector:
         """Fuse one measurement (a Measurement, or y = [u v w p q r phi theta]); returns the
         innovation y - H x. With ``gate`` (EKF only) a measurement whose NIS exceeds it is
-        rejected (``self.core.rejected``)."""
+        rejected (:attr:`rejected`)."""
         if isinstance(meas, Measurement):
             y = meas.y
             self.t = meas.t_s
@@ -689,6 +689,50 @@ class _JointFilter:
                 raise ValueError(f"{nm!r} is not estimated here: {self.theta_names}")
             dvec[self.idx[nm]] = np.sqrt(factor)
         self.core.P = self.core.P * np.outer(dvec, dvec)
+
+    # the belief, as a flight core handles it (FlightCore: touchdown, ground, sensor faults)
+    @property
+    def rejected(self) -> bool:
+        """Whether the innovation gate refused the last update's measurement (EKF only)."""
+        return bool(getattr(self.core, "rejected", False))
+
+    def theta_belief(self) -> tuple[Vector, Matrix]:
+        """The parameter belief: (theta (k,), its covariance (k, k)), copies."""
+        return self.core.x[NX:].copy(), self.core.P[NX:, NX:].copy()
+
+    def set_theta_belief(self, theta, P_tt) -> None:
+        """Replace the parameter belief (an earlier one from :meth:`theta_belief`: freeze, hold,
+        roll back), uncorrelated with the states (a block-diagonal of two PD blocks: still
+        PD). The states' belief is kept."""
+        core = self.core
+        core.x[NX:] = theta
+        P = core.P.copy()
+        P[NX:, :] = 0.0
+        P[:, NX:] = 0.0
+        P[NX:, NX:] = P_tt
+        core.P = P
+
+    def hold_states(self, t_s: float) -> None:
+        """The states known: zero (at rest), with their covariance at construction,
+        uncorrelated with the parameters, whose belief is kept; the filter's time is t_s."""
+        core = self.core
+        core.x[:NX] = 0.0
+        P = core.P.copy()
+        P[:NX, :] = 0.0
+        P[:, :NX] = 0.0
+        P[:NX, :NX] = self._P0[:NX, :NX]
+        core.P = P
+        self.t = t_s
+
+    def know_theta(self, theta, var: float = 1e-12) -> None:
+        """The parameters known from now on: theta with variance ``var``, uncorrelated with the
+        states (whose belief is kept), and no random walk (q_theta = 0)."""
+        P = self.core.P.copy()
+        P[NX:, :] = 0.0
+        P[:, NX:] = 0.0
+        P[NX:, NX:] = np.eye(self.k) * var
+        self.reset(x0=self.core.x[:NX].copy(), theta0=theta, P0=P, t0=self.t)
+        self.set_theta_noise({n: 0.0 for n in self.theta_names})
 
     def reset(self, x0=None, theta0=None, P0=None, t0: float | None = None) -> None:
         """Back to an initial belief (defaults: those given at construction); tuning is kept."""
