@@ -1,0 +1,348 @@
+"""The vehicle: the autopilot process, its flight core, guidance and mission behind MAVLink.
+
+:class:`Vehicle` is one object made of parts, one module each (as ArduCopter splits its Copter
+class over GCS_Mavlink.cpp, land_detector.cpp, events.cpp, AP_Arming):
+
+- this module: building the cores from the parameters, the select loop, the control cycle,
+  housekeeping (heartbeats, link checks, lockstep re-sends);
+- :mod:`~autopilot.vehicle.plant`: the plant link, lockstep and real time, restarts;
+- :mod:`~autopilot.vehicle.links`: the GCS links, sending, STATUSTEXT;
+- :mod:`~autopilot.vehicle.commands`: routing and the GCS's messages, the command handlers;
+- :mod:`~autopilot.vehicle.telemetry`: HEARTBEAT, AUTOPILOT_VERSION, the streams;
+- :mod:`~autopilot.vehicle.actions`: the commander's decisions carried out;
+- :mod:`~autopilot.vehicle.commander`: arming, modes, the land detector, the failsafes: pure.
+
+It owns the sockets, the clocks, the files; the cores (FlightCore, Guidance, Commander,
+MissionServer, ParamProtocol) get data and return data. Telemetry rates are in simulation time;
+link liveness (heartbeats, failsafe timeouts) in wall time.
+
+One cycle (``_cycle``, on each measurement in lockstep): the land detector; guidance's setpoint
+and mission progress (MISSION_ITEM_REACHED); FlightCore.step (estimate, fault monitor, MPC);
+the fault, sensor and handover reports; the estimator's health; the command (zero disarmed);
+a mission complete and landed disarms; the telemetry due; the command to the plant.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot import ap_params
+from autopilot.core import CoreConfig, FlightCore
+from autopilot.guidance import Guidance, GuidanceConfig
+from autopilot.lib import model
+from autopilot.lib.mavlink.params import ParamProtocol
+from autopilot.lib.mavlink.signing import Signing
+from autopilot.lib.mavlink.udp import Address, MavUdp
+from autopilot.lib.params import ParamStore
+from autopilot.lib.rerun_log import FlightLog
+from autopilot.messages import Setpoint
+from autopilot.mission_protocol import MissionServer
+from autopilot.nav_check import SUSPECTS
+from autopilot.vehicle.actions import ActionsMixin
+from autopilot.vehicle.commander import Commander, CommanderConfig
+from autopilot.vehicle.commands import CommandsMixin
+from autopilot.vehicle.links import COMPID, GcsLink, LinksMixin, parse_url
+from autopilot.vehicle.plant import LOCKSTEP_RESEND_S, PlantLinkMixin
+from autopilot.vehicle.telemetry import TelemetryMixin
+
+HOME_DEFAULT = (28.0587, -82.4139, 10.0)
+
+
+class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, LinksMixin):
+    """The autopilot process (module docstring); ``run`` is its loop."""
+
+    def __init__(
+        self,
+        store: ParamStore,
+        plant: Address = ("127.0.0.1", 4560),
+        gcs_urls: tuple[str, ...] = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540"),
+        lockstep: bool = True,
+        mission_path: Path | None = None,
+        home: tuple[float, float, float] = HOME_DEFAULT,
+        log: Callable[[str], None] | None = None,
+        rerun: FlightLog | None = None,
+        signing: Signing | None = None,
+    ) -> None:
+        self.store = store
+        self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+        self.rerun = rerun or FlightLog()  # the flight view (lib.rerun_log); off by default
+        self.rerun.home(*home)
+        self.lockstep = lockstep
+        self.sysid = int(store["MAV_SYS_ID"])
+        self.rate_hz = int(store["CTRL_RATE_HZ"])
+        self.dt_us = int(round(1e6 / self.rate_hz))
+        self.home = home
+        self.plant_addr = plant
+        # only the plant may speak on the plant link (a forged state could fake a restart)
+        self._plant_peer = (socket.gethostbyname(plant[0]), int(plant[1]))
+        self.foreign_plant_msgs = 0
+        local = "127.0.0.1" if self._plant_peer[0].startswith("127.") else "0.0.0.0"
+        self.plant = MavUdp((local, 0), self.sysid, COMPID)
+        self.mav = self.plant.mav
+        self.gcs: list[GcsLink] = []
+        for url in gcs_urls:
+            kind, addr = parse_url(url)
+            if kind == "udpin":
+                self.gcs.append(GcsLink(MavUdp(addr, self.sysid, COMPID), None, url))
+            else:
+                self.gcs.append(GcsLink(MavUdp(None, self.sysid, COMPID), addr, url))
+        for g in self.gcs:  # one sequence counter for everything we originate
+            g.link.mav = self.mav
+        # MAVLink 2 signing on the GCS links: everything we send is signed, what arrives
+        # unsigned or wrongly signed is dropped unless allowed (lib.mavlink.signing); the
+        # refusals are counted (NAMED_VALUE_INT SIGN_REJ at 1 Hz, STATUSTEXT, exit summary)
+        self.signing = signing
+        if signing is not None:
+            signing.attach(self.mav)
+            for g in self.gcs:
+                g.link.signing = signing
+        self.params = ParamProtocol(store, self.mav, self.sysid, COMPID)
+        # a missing upload item re-requested every 0.5 s, the upload given up after 8 s
+        # without one (ArduPilot: 1 s and 8 s; PX4: 0.25 s and 5 s): survives 20 % loss
+        self.missions = MissionServer(self.mav, mission_path, home, timeout_s=0.5, retries=16)
+        self.missions.on_change = self._on_mission_change
+        self.missions.on_set_current = self._on_set_current
+        for w in getattr(self.missions, "load_warnings", []):
+            self.log(f"heli-autopilot: mission file: {w}")
+        for w in getattr(store, "load_warnings", []):
+            self.log(f"heli-autopilot: parameter file: {w}")
+        self.commander = Commander(self._commander_config())
+        self._build_core()
+        store.subscribe(self._on_param)
+        self.meas = None
+        self.vel_ned = np.zeros(3)
+        self.t_us = None  # simulation time of the last measurement
+        self.last_plant_rx = -math.inf
+        self.u = np.zeros(4)
+        self.pending_target_us: int | None = None
+        self.last_send_wall = -math.inf
+        self.overruns = 0
+        self.rejected_states = 0  # HIL_STATE_QUATERNION with an impossible time (_on_state)
+        self.cycles = 0
+        self._stop = False
+        self._next_hb = 0.0
+        self._stream_next: dict[str, int] = {}
+        self._applied: list[tuple[float, np.ndarray]] = []  # real time: the plant's echoes
+        self._nav = None  # the last NavHealth (sensor consistency)
+        self._status = None
+        self._last_est = None
+        self._intervals: dict[str, int] = {}  # SET_MESSAGE_INTERVAL overrides, us (-1 = off)
+        self._next_cycle_us: int | None = None  # real time: simulation time of the next cycle
+        self._handover_reported = False
+
+    # -- building --------------------------------------------------------------------------
+    def _core_config(self) -> CoreConfig:
+        st = self.store
+        names = tuple(n for n, k in ap_params.THETA_KEYS.items() if st[f"EST_{k}_EN"])
+        return CoreConfig(
+            controller=ap_params.CTRL_TYPES[int(st["CTRL_TYPE"])],
+            rate_hz=self.rate_hz, theta_names=names, hp=int(st["MPC_HP"]),
+            q_weights=tuple(st[f"MPC_Q_{c}"] for c in "UVWR"),
+            r_weights=tuple(st[f"MPC_R_{c}"] for c in ("LAT", "LON", "PED", "COL")),
+            max_iter=int(st["MPC_MAX_ITER"]),
+            time_limit_s=(st["MPC_TLIM_MS"] * 1e-3) if st["MPC_TLIM_MS"] > 0 else 1e10,
+            fault_k_sigma=st["EST_FLT_K"], fault_hold_s=st["EST_FLT_T"],
+            inflate_on_fault=st["EST_INFLATE"], probe=bool(st["EST_PROBE_EN"]),
+            probe_amp=st["EST_PROBE_AMP"],
+            q_theta={n: st[f"EST_{ap_params.THETA_KEYS[n]}_Q"] for n in names},
+        )
+
+    def _nominal(self):
+        st = self.store
+        p = model.load("hover")
+        return p.replace(**{n: st[f"MDL_{k}"] for n, k in ap_params.THETA_KEYS.items()})
+
+    def _guidance_config(self) -> GuidanceConfig:
+        st = self.store
+        return GuidanceConfig(
+            cruise_speed_mps=st["WPNAV_SPEED"], climb_speed_mps=st["WPNAV_SPEED_UP"],
+            descent_speed_mps=st["WPNAV_SPEED_DN"], accept_radius_m=st["WPNAV_RADIUS"],
+            accel_mps2=st["WPNAV_ACCEL"], land_speed_mps=st["WPNAV_LAND_SPD"],
+            rtl_alt_m=st["WPNAV_RTL_ALT"],
+        )
+
+    def _commander_config(self) -> CommanderConfig:
+        return CommanderConfig.from_params(self.store, self.dt_us * 1e-6)
+
+    def _build_core(self) -> None:
+        self.core = FlightCore(self._nominal(), self._core_config())
+        self.commander.reset_ekf_monitor()
+        self.guidance = Guidance(None, self._guidance_config())
+        self._mission_loaded = False
+
+    def _on_param(self, name: str, value) -> None:
+        cfg = self.core.config
+        st = self.store
+        if name.startswith("MPC_"):
+            if name == "MPC_HP":
+                cfg.hp = int(value)
+                self.core.mpc.retune(hp=int(value))
+            elif name.startswith("MPC_Q_"):
+                cfg.q_weights = tuple(st[f"MPC_Q_{c}"] for c in "UVWR")
+                self.core.mpc.retune(q_weights=cfg.q_weights)
+            elif name.startswith("MPC_R_"):
+                cfg.r_weights = tuple(st[f"MPC_R_{c}"] for c in ("LAT", "LON", "PED", "COL"))
+                self.core.mpc.retune(r_weights=cfg.r_weights)
+            elif name == "MPC_MAX_ITER":
+                self.core.mpc.retune(max_iter=int(value))
+            elif name == "MPC_TLIM_MS":
+                self.core.mpc.retune(time_limit_s=value * 1e-3 if value > 0 else 1e10)
+        elif name.startswith("EST_") and name.endswith("_Q"):
+            pname = next(n for n, k in ap_params.THETA_KEYS.items() if f"EST_{k}_Q" == name)
+            if pname in cfg.theta_names:
+                self.core.ekf.set_theta_noise({pname: float(value)})
+        elif name == "EST_PROBE_EN":
+            cfg.probe = bool(value)
+        elif name == "EST_PROBE_AMP":
+            cfg.probe_amp = float(value)
+        elif name == "EST_FLT_K":
+            self.core.monitor.k_sigma = float(value)
+        elif name == "EST_FLT_T":
+            self.core.monitor.hold_s = float(value)
+        elif name == "EST_INFLATE":
+            cfg.inflate_on_fault = float(value)
+        elif name == "CTRL_TYPE":
+            cfg.controller = ap_params.CTRL_TYPES[int(value)]
+            self.statustext(f"controller: {cfg.controller}", mavlink.MAV_SEVERITY_NOTICE)
+        elif name.startswith("WPNAV_"):
+            self.guidance.config = self._guidance_config()
+        elif name.startswith("FS_"):
+            self.commander.reconfigure(self._commander_config())
+            if name == "FS_EKF_TIME":
+                self.commander.reset_ekf_monitor()
+
+    # -- the control cycle -----------------------------------------------------------------
+    def _cycle(self) -> None:
+        meas = self.meas
+        assert meas is not None and self.t_us is not None
+        t = meas.t_s
+        pos = meas.pos_ned_m
+        alt = -pos[2]
+        self._detect_landed(alt)
+        sp, status = self.guidance.update(t, pos, self.vel_ned, meas.euler_rad, self.landed)
+        self._status = status
+        reached = list(status.reached)
+        if reached and status.mission_state == "complete" and self._mission_loaded:
+            # DO_ items after the last navigation item (MAVSDK appends a DO_CHANGE_SPEED to a
+            # waypoint whose speed changes) are done when the mission is: reported reached,
+            # as PX4 reports every item, so that MAVSDK's "finished" (last item reached) holds
+            reached += range(reached[-1] + 1, len(self.missions.items))
+        for seq in reached:
+            self.to_gcs(self.mav.mission_item_reached_encode(self.missions.to_wire(seq)))
+        near_ground = alt < 3.0 or status.phase in ("land", "land_approach", "idle", "done")
+        if not self.armed:
+            sp = Setpoint(t, 0.0, 0.0, 0.0, 0.0)
+        # touching down: the land detector confirms 0.5 s later; the touchdown's jolt must
+        # not reach the parameter estimates meanwhile
+        touching = alt < 1.0 and status.phase in ("land", "land_approach")
+        applied = None
+        if not self.lockstep and self.store["EST_APPLIED"]:  # what the plant held (echoes)
+            applied = sorted((a for a in self._applied if a[0] <= t + 1e-9), key=lambda a: a[0])
+            self._applied = [a for a in self._applied if a[0] > t + 1e-9]
+        out = self.core.step(meas, sp, landed=self.landed, excite=not near_ground,
+                             freeze_theta=touching, applied=applied)
+        self._last_est = out.estimate
+        self.rerun.cycle(meas, sp, out)
+        self.rerun.flight_mode(self.mode, self.armed)
+        for ev in out.fault_events:
+            if ev.active:
+                self.statustext(f"FAULT {ev.param}: {ev.estimate:.3g} (nominal {ev.nominal:.3g},"
+                                f" sigma {ev.sigma:.2g})", mavlink.MAV_SEVERITY_CRITICAL)
+            else:
+                self.statustext(f"fault {ev.param} cleared", mavlink.MAV_SEVERITY_NOTICE)
+        nav = out.nav
+        self._nav = nav
+        if nav is not None and nav.changed:
+            if nav.inconsistent:
+                self.statustext(f"EKF: sensors disagree ({SUSPECTS.get(nav.worst, nav.worst)}"
+                                f", mean NIS {nav.mean_nis:.0f}): sensor fault, parameters held",
+                                mavlink.MAV_SEVERITY_CRITICAL)
+            else:
+                self.statustext("EKF: sensors consistent again", mavlink.MAV_SEVERITY_NOTICE)
+        if self.core.handed_over and not self._handover_reported:
+            self._handover_reported = True
+            self.statustext("MPC failing: baseline controller took over",
+                            mavlink.MAV_SEVERITY_CRITICAL)
+        if not touching:
+            self._ekf_health(out.estimate)
+        self.u = out.command.u if self.armed else np.zeros(4)
+        self._mission_progress(status.mission_state == "complete")
+        self.cycles += 1
+        self._telemetry()
+        if self.lockstep:
+            self._send_controls(self.t_us + self.dt_us)
+
+    # -- housekeeping ---------------------------------------------------------------------
+    def _housekeeping(self) -> None:
+        now = time.monotonic()
+        if now >= self._next_hb:
+            self._next_hb = now + 1.0
+            self.heartbeat()
+            self._signing_report(now)
+            self.plant.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_HELICOPTER,
+                                                      mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 0),
+                            self.plant_addr)
+            if self.meas is None:
+                return
+        self.tell(self.commander.plant_link(now, self.last_plant_rx, self.meas is not None))
+        if self.lockstep and self.pending_target_us is not None and \
+                now - self.last_send_wall > LOCKSTEP_RESEND_S:
+            self._send_controls(self.pending_target_us)  # the reply (or our message) was lost
+        self._gcs_failsafe_check(now)
+
+    # -- loop ------------------------------------------------------------------------------
+    def stop(self) -> None:
+        self._stop = True
+
+    def run(self, max_wall_s: float | None = None) -> None:
+        import select
+
+        deadline = None if max_wall_s is None else time.monotonic() + max_wall_s
+        socks = {self.plant.sock: None}
+        for g in self.gcs:
+            socks[g.link.sock] = g
+        self.log(f"heli-autopilot: sysid {self.sysid}, plant {self.plant_addr[0]}:"
+                 f"{self.plant_addr[1]} (from port {self.plant.address[1]}), "
+                 f"{'lockstep' if self.lockstep else 'real time'} at "
+                 f"{self.rate_hz} Hz, links "
+                 + ", ".join(f"{g.name} ({g.link.address[0]}:{g.link.address[1]})"
+                             for g in self.gcs) + "; ready")
+        for what, warns in (("parameter file", getattr(self.store, "load_warnings", [])),
+                            ("mission file", getattr(self.missions, "load_warnings", []))):
+            if warns:  # told to the ground station too (the details are on stderr)
+                self.statustext(f"{what} damaged, {len(warns)} problems: {warns[-1]}",
+                                mavlink.MAV_SEVERITY_WARNING)
+        while not self._stop and (deadline is None or time.monotonic() < deadline):
+            self._housekeeping()
+            for out, link in self.missions.tick(self._now_s()):
+                for g in self.gcs:
+                    if id(g) == link:
+                        dest = g.dest or g.link.last_peer
+                        if dest is not None:
+                            g.link.send(out, dest)
+            r, _, _ = select.select(list(socks), [], [], 0.05)
+            for s in r:
+                g = socks[s]
+                link = self.plant if g is None else g.link
+                for msg, addr in link.recv():
+                    if g is None:
+                        if (addr[0], addr[1]) != self._plant_peer:
+                            self._foreign_plant_msg(addr)
+                            continue
+                        self._from_plant_rt(msg) if not self.lockstep else self._from_plant(msg)
+                    else:
+                        self._from_gcs(msg, g, addr)
+        for g in self.gcs:
+            g.link.close()
+        self.plant.close()
+
+    def _now_s(self) -> float:
+        return time.monotonic()

@@ -1,0 +1,127 @@
+"""The plant link: the plant's state in, our command out, in lockstep or in real time.
+
+The plant at HOST:PORT (default 127.0.0.1:4560): we are its peer, and only it may speak on this
+link (a forged state could fake a restart): anything from another address is counted and
+dropped. Everything the plant sends but its measurements (and, in real time, its echoes of the
+inputs it held) goes to every GCS link.
+
+Clock. Lockstep: the plant is the clock; each measurement at t runs one cycle, whose command
+holds until t + 1/CTRL_RATE_HZ (HIL_ACTUATOR_CONTROLS.time_usec, lockstep flag). A lost reply is
+recovered by re-sending the same command (after LOCKSTEP_RESEND_S of wall time). Real time: a
+cycle runs on the first measurement at or after the next cycle time (``_from_plant_rt``), uses
+the latest measurement and counts deadline overruns.
+
+Restarts. The plant's time going back is a restarted plant: a fresh estimator, disarmed, on the
+ground. A plant already far into its simulation and in the air when this process hears it first
+is an in-air restart of the autopilot (autopilot.vehicle.actions). A state from an impossible
+time (beyond MAX_PLANT_TIME_US, or MAX_PLANT_JUMP_US past the last one) is refused.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.lib.frames import body_to_ned, euler_from_quaternion
+from autopilot.lib.geodesy import e7_to_deg, geodetic_to_ned
+from autopilot.lib.mavlink.plant_link import APPLIED_FLAG, LOCKSTEP_FLAG
+from autopilot.lib.mavlink.udp import Address
+from autopilot.messages import Measurement
+from autopilot.vehicle.state import VehicleState
+
+LOCKSTEP_RESEND_S = 0.25
+# A plant already this far into its simulation and this high when the autopilot starts is a
+# restart in the air (a fresh plant with an airborne initial condition starts at t = 0)
+IN_AIR_RESTART_MIN_US = 1_000_000
+IN_AIR_RESTART_ALT_M = 1.0
+MAX_PLANT_TIME_US = 2**53  # simulation time beyond this (285 years) is garbage
+MAX_PLANT_JUMP_US = 60_000_000  # a measurement this far past the last one is garbage
+
+
+class PlantLinkMixin(VehicleState):
+    def _from_plant(self, msg) -> None:
+        self.last_plant_rx = time.monotonic()
+        self.tell(self.commander.plant_heard())
+        t = msg.get_type()
+        if t == "HIL_STATE_QUATERNION":
+            self._on_state(msg)
+        elif t == "HIL_ACTUATOR_CONTROLS" and msg.flags & APPLIED_FLAG:
+            # real time: the inputs the plant held until time_usec (for the filter)
+            u = np.array(msg.controls[:4], dtype=float)
+            if np.all(np.isfinite(u)) and len(self._applied) < 64:
+                self._applied.append((int(msg.time_usec) * 1e-6, u))
+        else:
+            self.to_gcs_raw(msg.get_msgbuf())
+
+    def _on_state(self, m, run_cycle: bool = True) -> None:
+        euler = euler_from_quaternion(m.attitude_quaternion)
+        vel_ned = np.array([m.vx, m.vy, m.vz]) / 100.0
+        pos = geodetic_to_ned(e7_to_deg(m.lat), e7_to_deg(m.lon), m.alt * 1e-3, *self.home)
+        vel_body = body_to_ned(*euler).T @ vel_ned
+        t_us = int(m.time_usec)
+        if t_us > MAX_PLANT_TIME_US or (self.t_us is not None
+                                        and t_us - self.t_us > MAX_PLANT_JUMP_US):
+            # no plant jumps so far ahead (lockstep steps <= 1 s; real time catches up in
+            # SIM_SENS_HZ steps); predicting over it would overflow the estimator
+            self.rejected_states += 1
+            if self.rejected_states in (1, 10, 100, 1000) or self.rejected_states % 10000 == 0:
+                self.statustext(f"plant state at t={t_us} us refused: too far ahead "
+                                f"({self.rejected_states} so far)", mavlink.MAV_SEVERITY_WARNING)
+            return
+        if self.t_us is not None and t_us < self.t_us:
+            self.statustext(f"plant time went back ({self.t_us} -> {t_us} us): restarted; "
+                            "estimator reset", mavlink.MAV_SEVERITY_WARNING)
+            self._build_core()
+            self.commander.plant_restarted()
+            self._stream_next.clear()
+            self._next_cycle_us = None
+        elif self.t_us is not None and t_us == self.t_us and self.meas is not None:
+            return  # a duplicate (our retry crossed its answer)
+        first = self.t_us is None
+        self.t_us = t_us
+        self.vel_ned = vel_ned
+        self.meas = Measurement.from_si(t_us * 1e-6, vel_body, [m.rollspeed, m.pitchspeed,
+                                                               m.yawspeed], euler, pos)
+        if first and t_us >= IN_AIR_RESTART_MIN_US and -pos[2] > IN_AIR_RESTART_ALT_M:
+            self._in_air_restart()
+        if run_cycle:
+            self._cycle()
+
+    def _foreign_plant_msg(self, addr: Address) -> None:
+        self.foreign_plant_msgs += 1
+        if self.foreign_plant_msgs in (1, 10, 100) or self.foreign_plant_msgs % 1000 == 0:
+            self.statustext(f"plant link: ignored {self.foreign_plant_msgs} from "
+                            f"{addr[0]}:{addr[1]}", mavlink.MAV_SEVERITY_WARNING)
+
+    def _from_plant_rt(self, msg) -> None:
+        """Real time: the plant streams its state (SIM_SENS_HZ); a cycle runs on the first
+        measurement at or after the next cycle time, in simulation time, and its command goes
+        out at once, so the input the filter assumes held from the measurement on is applied
+        within the cycle's computing time. A measurement a whole period past the cycle time
+        means cycles were missed: those are the deadline overruns."""
+        if msg.get_type() != "HIL_STATE_QUATERNION":
+            self._from_plant(msg)
+            return
+        self.last_plant_rx = time.monotonic()
+        self._on_state(msg, run_cycle=False)
+        if self.t_us is None:
+            return
+        nxt = self._next_cycle_us
+        if nxt is not None and self.t_us < nxt:
+            return
+        if nxt is not None and self.t_us >= nxt + self.dt_us:
+            self.overruns += (self.t_us - nxt) // self.dt_us
+        self._cycle()
+        self._send_controls(0)
+        self._next_cycle_us = self.t_us + self.dt_us
+
+    def _send_controls(self, target_us: int) -> None:
+        controls = [float(v) for v in self.u] + [0.0] * 12
+        mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
+        flags = LOCKSTEP_FLAG if self.lockstep else 0
+        self.plant.send(self.mav.hil_actuator_controls_encode(target_us, controls, mode, flags),
+                        self.plant_addr)
+        self.pending_target_us = target_us
+        self.last_send_wall = time.monotonic()

@@ -1,0 +1,129 @@
+"""What the vehicle holds, declared once: the parts of :class:`autopilot.vehicle.Vehicle`
+(links, plant, telemetry, commands, actions, loop) are mixins of one object, and each reads
+and writes these. Assigned in :meth:`autopilot.vehicle.loop.Vehicle.__init__`."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from pymavlink.dialects.v20.ardupilotmega import MAVLink
+
+    from autopilot.core import FlightCore
+    from autopilot.guidance import Guidance, GuidanceStatus
+    from autopilot.lib.mavlink.params import ParamProtocol
+    from autopilot.lib.mavlink.signing import Signing
+    from autopilot.lib.mavlink.udp import Address, MavUdp
+    from autopilot.lib.params import ParamStore
+    from autopilot.lib.rerun_log import FlightLog
+    from autopilot.messages import Measurement, StateEstimate
+    from autopilot.mission_protocol import MissionServer
+    from autopilot.nav_check import NavHealth
+    from autopilot.vehicle.commander import Commander, Decision
+    from autopilot.vehicle.links import GcsLink
+
+
+class VehicleState:
+    # configuration
+    store: ParamStore
+    log: Callable[[str], None]
+    rerun: FlightLog
+    lockstep: bool
+    sysid: int
+    rate_hz: int
+    dt_us: int  # the control period
+    home: tuple[float, float, float]  # lat deg, lon deg, alt m (AMSL)
+    # links
+    plant_addr: Address
+    _plant_peer: tuple[str, int]  # its resolved address: nothing else may speak there
+    plant: MavUdp
+    mav: MAVLink  # one sequence counter for everything we originate
+    gcs: list[GcsLink]
+    signing: Signing | None
+    # the microservices and the pure cores
+    params: ParamProtocol
+    missions: MissionServer
+    core: FlightCore
+    guidance: Guidance
+    commander: Commander
+    _mission_loaded: bool  # guidance flies the uploaded mission (not a takeoff's own)
+    # the plant link
+    meas: Measurement | None  # the last state from the plant
+    vel_ned: np.ndarray  # its NED velocity, m/s
+    t_us: int | None  # simulation time of the last measurement
+    last_plant_rx: float  # wall clock
+    u: np.ndarray  # the command of the last cycle
+    pending_target_us: int | None  # lockstep: the command waiting for its reply
+    last_send_wall: float
+    overruns: int
+    rejected_states: int
+    foreign_plant_msgs: int
+    cycles: int
+    _applied: list[tuple[float, np.ndarray]]  # real time: the plant's echoes of held inputs
+    _next_cycle_us: int | None  # real time: simulation time of the next cycle
+    # the last cycle's outputs
+    _status: GuidanceStatus | None
+    _last_est: StateEstimate | None
+    _nav: NavHealth | None  # the sensors' consistency
+    _handover_reported: bool
+    # telemetry
+    _stream_next: dict[str, int]  # stream -> simulation time it is next due, us
+    _intervals: dict[str, int]  # SET_MESSAGE_INTERVAL overrides, us (-1 = off)
+    _next_hb: float  # wall clock of the next HEARTBEAT
+
+
+    # the commander's state (autopilot.vehicle.commander), as the vehicle has always shown it
+    @property
+    def armed(self) -> bool:
+        return self.commander.armed
+
+    @armed.setter
+    def armed(self, value: bool) -> None:
+        self.commander.armed = value
+
+    @property
+    def mode(self) -> str:
+        return self.commander.mode
+
+    @mode.setter
+    def mode(self, value: str) -> None:
+        self.commander.mode = value
+
+    @property
+    def landed(self) -> bool:
+        return self.commander.landed
+
+    @landed.setter
+    def landed(self, value: bool) -> None:
+        self.commander.landed = value
+
+    @property
+    def landed_state(self) -> int:
+        return int(self.commander.landed_state)
+
+    @property
+    def plant_lost(self) -> bool:
+        return self.commander.plant_lost
+
+    if TYPE_CHECKING:  # provided by the parts, used across them
+        def statustext(self, text: str, severity: int = ...) -> None: ...
+        def tell(self, decision: Decision) -> None: ...
+        def to_gcs(self, msg) -> None: ...
+        def to_gcs_raw(self, buf: bytes) -> None: ...
+        def _now_s(self) -> float: ...
+        def prearm(self) -> str: ...
+        def arm(self, on: bool, force: bool = False) -> tuple[bool, str]: ...
+        def set_mode(self, name: str) -> tuple[bool, str]: ...
+        def takeoff(self, alt_m: float) -> tuple[bool, str]: ...
+        def _load_mission(self) -> tuple[bool, str]: ...
+        def start_mission(self) -> tuple[bool, str]: ...
+        def _in_air_restart(self) -> None: ...
+        def _build_core(self) -> None: ...
+        def _cycle(self) -> None: ...
+        def _send_controls(self, target_us: int) -> None: ...
+        def _send_stream(self, stream: str) -> None: ...
+        def _set_interval(self, msg_id: int, interval_us: float) -> tuple[bool, str]: ...
+        def autopilot_version(self): ...

@@ -1,0 +1,207 @@
+"""Telemetry: HEARTBEAT, AUTOPILOT_VERSION, and the streams at their rates.
+
+Stream rates are the MAV_RATE_* parameters (Hz, 0 off), overridden per message by
+MAV_CMD_SET_MESSAGE_INTERVAL (0: back to the default, < 0: off) and one-off by
+MAV_CMD_REQUEST_MESSAGE. Rates are in simulation time (a stream is due at whole multiples of
+its interval); HEARTBEAT is at 1 Hz of wall time (link liveness).
+
+SYS_STATUS carries MAV_SYS_STATUS_PREARM_CHECK (healthy when arming is allowed, as ArduPilot
+reports it; MAVSDK's health.is_armable reads it), the AHRS bit unhealthy while the estimator or
+the sensors are inconsistent (everything unhealthy while the plant link is lost), and the
+datagrams dropped on every link (errors_comm, drop_rate_comm).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot import ap_params
+from autopilot.lib.geodesy import lat_lon_e7, ned_to_geodetic
+from autopilot.lib.mavlink import modes
+from autopilot.lib.mavlink.params import PARAM_CAPABILITIES
+from autopilot.vehicle.state import VehicleState
+
+
+class TelemetryMixin(VehicleState):
+    STREAMS = {  # name -> rate parameter
+        "ATTITUDE": "MAV_RATE_ATT",
+        "LOCAL_POSITION_NED": "MAV_RATE_POS",
+        "GLOBAL_POSITION_INT": "MAV_RATE_POS",
+        "ESTIMATES": "MAV_RATE_EST",
+        "SYS_STATUS": "MAV_RATE_EXTRA",
+        "EXTENDED_SYS_STATE": "MAV_RATE_EXTRA",
+        "MISSION_CURRENT": "MAV_RATE_EXTRA",
+        "NAV_CONTROLLER_OUTPUT": "MAV_RATE_EXTRA",
+        "HOME_POSITION": "MAV_RATE_EXTRA",
+        "SYSTEM_TIME": "MAV_RATE_EXTRA",
+    }
+    MSG_IDS = {
+        mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
+        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
+        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT",
+        mavlink.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS",
+        mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE",
+        mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: "MISSION_CURRENT",
+        mavlink.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: "NAV_CONTROLLER_OUTPUT",
+        mavlink.MAVLINK_MSG_ID_HOME_POSITION: "HOME_POSITION",
+        mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: "SYSTEM_TIME",
+        mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: "ESTIMATES",
+    }
+
+    @property
+    def time_boot_ms(self) -> int:
+        return 0 if self.t_us is None else (self.t_us // 1000) % 2**32
+
+    def heartbeat(self) -> None:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.mode.startswith("AUTO"):
+            base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.plant_lost or self.core.handed_over:
+            status = mavlink.MAV_STATE_CRITICAL
+        elif self.armed:
+            status = mavlink.MAV_STATE_ACTIVE
+        else:
+            status = mavlink.MAV_STATE_STANDBY
+        self.to_gcs(self.mav.heartbeat_encode(mavlink.MAV_TYPE_HELICOPTER,
+                                              mavlink.MAV_AUTOPILOT_GENERIC, base,
+                                              modes.encode(self.mode), status))
+
+    def autopilot_version(self):
+        caps = (PARAM_CAPABILITIES | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+        return self.mav.autopilot_version_encode(caps, 1 << 24, 0, 0, 0, [0] * 8, [0] * 8,
+                                                 [0] * 8, 0, 0, 0, [0] * 18)
+
+    def _interval_us(self, stream: str) -> int | None:
+        override = self._intervals.get(stream)
+        if override is not None:
+            return override if override > 0 else None
+        hz = float(self.store[self.STREAMS[stream]])
+        return None if hz <= 0 else int(1e6 / hz)
+
+    def _telemetry(self) -> None:
+        if self.t_us is None:
+            return
+        for stream in self.STREAMS:
+            iv = self._interval_us(stream)
+            if iv is None:
+                continue
+            due = self._stream_next.get(stream, 0)
+            if self.t_us >= due:
+                self._stream_next[stream] = (self.t_us // iv + 1) * iv
+                self._send_stream(stream)
+
+    def _send_stream(self, stream: str) -> None:
+        m = self.meas
+        if m is None:
+            return
+        mav = self.mav
+        ms = self.time_boot_ms
+        if stream == "ATTITUDE":
+            self.to_gcs(mav.attitude_encode(ms, *m.euler_rad, *m.rates_radps))
+        elif stream == "LOCAL_POSITION_NED":
+            self.to_gcs(mav.local_position_ned_encode(ms, *m.pos_ned_m, *self.vel_ned))
+        elif stream == "GLOBAL_POSITION_INT":
+            lat, lon, alt = ned_to_geodetic(m.pos_ned_m, *self.home)
+            hdg = int(round(math.degrees(m.euler_rad[2]) % 360 * 100)) % 36000
+            self.to_gcs(mav.global_position_int_encode(
+                ms, *lat_lon_e7(lat, lon), int(round(alt * 1000)),
+                int(round(-m.pos_ned_m[2] * 1000)), *(int(round(v * 100)) for v in self.vel_ned),
+                hdg))
+        elif stream == "HOME_POSITION":
+            lat, lon, alt = self.home
+            self.to_gcs(mav.home_position_encode(*lat_lon_e7(lat, lon),
+                                                 int(alt * 1000), 0, 0, 0, [1, 0, 0, 0],
+                                                 0, 0, 0))
+        elif stream == "SYS_STATUS":
+            sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+                       | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                       | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS)
+            health = sensors
+            if self.plant_lost:
+                health = 0
+            elif self.commander.ekf_bad_since is not None or (self._nav is not None
+                                                     and self._nav.inconsistent):
+                health &= ~mavlink.MAV_SYS_STATUS_AHRS
+            # ArduPilot's pre-arm bit: present and enabled always, healthy when arming would be
+            # allowed now (MAVSDK's health.is_armable and QGC's "ready to arm" read it)
+            prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            if self.armed or not self.prearm():
+                health |= prearm
+            sensors |= prearm
+            # datagrams dropped on every link (garbage, bad CRC, unknown id, truncated):
+            # errors_comm counts them, drop_rate_comm is their share of all received in c%
+            links = [g.link.stats for g in self.gcs] + [self.plant.stats]
+            drops, rx = sum(k.dropped for k in links), sum(k.rx_datagrams for k in links)
+            rate = min(10000, drops * 10000 // rx) if rx else 0
+            self.to_gcs(mav.sys_status_encode(sensors, sensors, health, 0, 0, -1, -1,
+                                              rate, min(65535, drops), 0, 0, 0, 0))
+        elif stream == "EXTENDED_SYS_STATE":
+            self.to_gcs(mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED,
+                                                      self.landed_state))
+        elif stream == "MISSION_CURRENT":
+            self._send_mission_current()
+        elif stream == "NAV_CONTROLLER_OUTPUT" and self._status is not None:
+            s = self._status
+            tgt = s.target_ned_m - m.pos_ned_m
+            bearing = int(round(math.degrees(math.atan2(tgt[1], tgt[0]))))
+            self.to_gcs(mav.nav_controller_output_encode(
+                math.degrees(m.euler_rad[0]), math.degrees(m.euler_rad[1]), bearing, bearing,
+                min(65535, int(round(s.wp_dist_m))), float(tgt[2]), 0.0, float(s.xtrack_m)))
+        elif stream == "SYSTEM_TIME":
+            self.to_gcs(mav.system_time_encode(int(time.time() * 1e6), ms))
+        elif stream == "ESTIMATES":
+            est = self._last_est
+            if est is None:
+                return
+            for n, v, sd in zip(est.theta_names, est.theta, est.theta_std, strict=True):
+                key = ap_params.THETA_KEYS[n]
+                self.to_gcs(mav.named_value_float_encode(ms, f"{key}_EST".encode(), float(v)))
+                self.to_gcs(mav.named_value_float_encode(ms, f"{key}_SD".encode(), float(sd)))
+            nis = est.nis if math.isfinite(est.nis) else -1.0
+            self.to_gcs(mav.named_value_float_encode(ms, b"EKF_NIS", float(nis)))
+            nav = self._nav
+            if nav is not None:
+                mean = nav.mean_nis if math.isfinite(nav.mean_nis) else -1.0
+                self.to_gcs(mav.named_value_float_encode(ms, b"NAV_NIS", float(mean)))
+
+    def _send_mission_current(self) -> None:
+        total = max(0, len(self.missions.items) - 1)
+        seq = self._status.seq if self._status is not None else self.missions.current
+        state = {"idle": mavlink.MISSION_STATE_NOT_STARTED,
+                 "active": mavlink.MISSION_STATE_ACTIVE,
+                 "paused": mavlink.MISSION_STATE_PAUSED,
+                 "complete": mavlink.MISSION_STATE_COMPLETE}
+        ms = state.get(self.guidance.mission_state, mavlink.MISSION_STATE_UNKNOWN)
+        if total == 0:
+            ms = mavlink.MISSION_STATE_NO_MISSION
+        self.to_gcs(self.mav.mission_current_encode(self.missions.to_wire(seq), total, ms,
+                                                    1 if self.mode == "AUTO.MISSION" else 0))
+
+    def _set_interval(self, msg_id: int, interval_us: float) -> tuple[bool, str]:
+        stream = self.MSG_IDS.get(msg_id)
+        if stream is None:
+            return False, f"message {msg_id} cannot be streamed"
+        if interval_us == 0:  # default rate
+            self._intervals.pop(stream, None)
+        elif interval_us < 0:  # disable
+            self._intervals[stream] = -1
+        else:
+            self._intervals[stream] = max(1000, int(interval_us))
+        self._stream_next.pop(stream, None)
+        return True, ""
+
+    def _signing_report(self, now: float) -> None:
+        if self.signing is None:
+            return
+        self.to_gcs(self.mav.named_value_int_encode(self.time_boot_ms, b"SIGN_REJ",
+                                                    self.signing.refused_total))
+        text = self.signing.report_text(now)
+        if text is not None:
+            self.statustext(text, mavlink.MAV_SEVERITY_WARNING)
