@@ -40,9 +40,9 @@ over FS_EKF_TIME) and above FS_EKF_NIS is reported (SYS_STATUS AHRS unhealthy, a
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import Enum, IntEnum
+from typing import Any, Protocol
 
 from autopilot.fault_monitor import NisMonitor
 
@@ -122,6 +122,10 @@ def refused(why: str) -> Decision:
     return Decision(False, why)
 
 
+class _Params(Protocol):  # a ParamStore, or a dict of the FS_ parameters
+    def __getitem__(self, name: str, /) -> Any: ...
+
+
 @dataclass(frozen=True)
 class CommanderConfig:
     """The commander's thresholds: the FS_ parameters (autopilot.ap_params) and the cycle."""
@@ -135,7 +139,7 @@ class CommanderConfig:
     ekf_window_s: float = 2.0  # FS_EKF_TIME
 
     @staticmethod
-    def from_params(p: Mapping[str, float], cycle_s: float) -> CommanderConfig:
+    def from_params(p: _Params, cycle_s: float) -> CommanderConfig:
         return CommanderConfig(cycle_s=cycle_s, gcs_enable=bool(p["FS_GCS_ENABLE"]),
                                gcs_timeout_s=p["FS_GCS_TIMEOUT"], gcs_hold_s=p["FS_GCS_HOLD"],
                                plant_timeout_s=p["FS_PLANT_TIMEOUT"], ekf_nis=p["FS_EKF_NIS"],

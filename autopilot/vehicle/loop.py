@@ -306,7 +306,7 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         import select
 
         deadline = None if max_wall_s is None else time.monotonic() + max_wall_s
-        socks = {self.plant.sock: None}
+        socks: dict[socket.socket, GcsLink | None] = {self.plant.sock: None}
         for g in self.gcs:
             socks[g.link.sock] = g
         self.log(f"heli-autopilot: sysid {self.sysid}, plant {self.plant_addr[0]}:"
@@ -330,16 +330,16 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
                             g.link.send(out, dest)
             r, _, _ = select.select(list(socks), [], [], 0.05)
             for s in r:
-                g = socks[s]
-                link = self.plant if g is None else g.link
+                gcs = socks[s]  # None: the plant
+                link = self.plant if gcs is None else gcs.link
                 for msg, addr in link.recv():
-                    if g is None:
+                    if gcs is None:
                         if (addr[0], addr[1]) != self._plant_peer:
                             self._foreign_plant_msg(addr)
                             continue
                         self._from_plant_rt(msg) if not self.lockstep else self._from_plant(msg)
                     else:
-                        self._from_gcs(msg, g, addr)
+                        self._from_gcs(msg, gcs, addr)
         for g in self.gcs:
             g.link.close()
         self.plant.close()

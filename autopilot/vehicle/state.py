@@ -5,7 +5,7 @@ and writes these. Assigned in :meth:`autopilot.vehicle.loop.Vehicle.__init__`.""
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
@@ -70,6 +70,7 @@ class VehicleState:
     _nav: NavHealth | None  # the sensors' consistency
     _handover_reported: bool
     # telemetry
+    MSG_IDS: ClassVar[dict[int, str]]  # message id -> stream name
     _stream_next: dict[str, int]  # stream -> simulation time it is next due, us
     _intervals: dict[str, int]  # SET_MESSAGE_INTERVAL overrides, us (-1 = off)
     _next_hb: float  # wall clock of the next HEARTBEAT
