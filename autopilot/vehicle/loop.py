@@ -38,6 +38,7 @@ from autopilot import ap_params
 from autopilot.core import CoreConfig, FlightCore
 from autopilot.guidance import Guidance, GuidanceConfig
 from autopilot.lib import model
+from autopilot.lib.mavlink import plant_link
 from autopilot.lib.mavlink.params import ParamProtocol
 from autopilot.lib.mavlink.signing import Signing
 from autopilot.lib.mavlink.udp import Address, MavUdp
@@ -62,7 +63,7 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
     def __init__(
         self,
         store: ParamStore,
-        plant: Address = ("127.0.0.1", 4560),
+        plant: Address = ("127.0.0.1", plant_link.DEFAULT_PORT),
         gcs_urls: tuple[str, ...] = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540"),
         lockstep: bool = True,
         mission_path: Path | None = None,
