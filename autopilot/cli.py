@@ -27,7 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "for the R-50 helicopter: a MAVLink 2 vehicle (sysid MAV_SYS_ID, compid 1, "
                     "MAV_TYPE_HELICOPTER) flying the heli-sitl plant.")
     ap.add_argument("--plant", type=_hostport, default=("127.0.0.1", DEFAULT_PORT),
-                    metavar="HOST:PORT", help=f"the plant's address (default 127.0.0.1:{DEFAULT_PORT})")
+                    metavar="HOST:PORT",
+                    help=f"the plant's address (default 127.0.0.1:{DEFAULT_PORT})")
     ap.add_argument("--gcs", action="append", metavar="URL",
                     help="a ground-station / API link as pymavlink writes it: udpout:HOST:PORT "
                          "(we send there) or udpin:HOST:PORT (we listen); repeatable; default "
