@@ -1,4 +1,26 @@
-"""Shared fixtures: real processes on loopback, always stopped."""
+"""Shared fixtures (real processes on loopback, always stopped) and the test groups.
+
+Every test is in exactly one group, registered in pyproject.toml (``--strict-markers``):
+
+    unit     the pure cores: no process started, no flight through FlightCore
+    inproc   flights in this process: the plant and FlightCore (or the whole Vehicle) stepped
+             together, e.g. gcs_tools.scenario.run_inproc
+    stack    starts heli-sitl / heli-autopilot / heli-gcs processes (the fixtures below,
+             gcs_tools.procs, scenario.run_mavlink, or the programs themselves by subprocess)
+    interop  real third-party clients (MAVProxy, MAVSDK) against the stack
+    report   the report's experiments (anything of gcs_tools.report)
+
+A group mark on the test, its class or its module (``pytestmark``) decides. Without one the
+group comes from what the test's code names (see `_RULES`): the test function, the fixtures it
+uses (defined in tests/), and the tests' own helpers those call, followed transitively; nothing
+named gives ``unit``. A run-time guard keeps the rule honest: a ``unit`` or ``inproc`` test that
+starts one of the project's programs or a third-party client fails, and so does a ``unit`` test
+that steps FlightCore, each with the group it should have.
+
+    python3 -m pytest -q -m unit                  # a developer's loop: the pure cores
+    python3 -m pytest -q -m "unit or inproc"      # plus the in-process flights
+    python3 -m pytest -q                          # everything (CI)
+"""
 
 from __future__ import annotations
 
@@ -6,6 +28,12 @@ import autopilot  # noqa: F401  (first: one BLAS thread before numpy loads)
 
 # isort: split
 import contextlib
+import inspect
+import shlex
+import subprocess
+import types
+from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import pytest
 
@@ -109,3 +137,172 @@ def stack(tmp_path):
 
     with stack:
         yield start
+
+
+# -- test groups -------------------------------------------------------------------------------
+
+GROUPS = ("unit", "inproc", "stack", "interop", "report")
+TESTS = Path(__file__).resolve().parent
+
+# (group, modules, names, strings), first match wins. A test's code names a module when it
+# imports it (or a name from it); a name is any global or attribute it uses; a string is a
+# literal, e.g. an argv element.
+_RULES: tuple[tuple[str, tuple[str, ...], frozenset[str], frozenset[str]], ...] = (
+    ("interop", ("mavsdk", "MAVProxy"), frozenset(), frozenset({"MAVProxy.mavproxy"})),
+    ("report", ("gcs_tools.report",), frozenset(), frozenset()),
+    ("stack", ("gcs_tools.procs",), frozenset({"run_mavlink"}),
+     frozenset({"sitl.cli", "autopilot.cli", "gcs_tools.cli",
+                "heli-sitl", "heli-autopilot", "heli-gcs"})),
+    ("inproc", (), frozenset({"run_inproc", "FlightCore", "Vehicle"}), frozenset()),
+)
+# argv elements of a process only a stack (or interop) test may start
+_PROGRAMS = frozenset({"sitl.cli", "autopilot.cli", "gcs_tools.cli", "MAVProxy.mavproxy",
+                       "heli-sitl", "heli-autopilot", "heli-gcs", "mavproxy.py"})
+
+
+class _Refs:
+    """What some code names: modules, names, string literals."""
+
+    def __init__(self) -> None:
+        self.modules: set[str] = set()
+        self.names: set[str] = set()
+        self.strings: set[str] = set()
+        self._seen: set[int] = set()
+
+    def add(self, obj: object) -> None:
+        """Add a function's or a class's code, and that of the tests' helpers it uses."""
+        obj = inspect.unwrap(obj) if callable(obj) else obj
+        if id(obj) in self._seen:
+            return
+        self._seen.add(id(obj))
+        if isinstance(obj, type):
+            for v in vars(obj).values():
+                if isinstance(v, staticmethod | classmethod):
+                    v = v.__func__
+                if isinstance(v, types.FunctionType | property):
+                    self.add(v.fget if isinstance(v, property) else v)
+            return
+        code = getattr(obj, "__code__", None)
+        if code is not None:
+            self._code(code, getattr(obj, "__globals__", {}))
+
+    def _code(self, code: types.CodeType, glob: dict) -> None:
+        for name in code.co_names:
+            self.names.add(name)
+            self.modules.add(name)  # the dotted names of import statements
+            if name in glob:
+                v = glob[name]
+                v = inspect.unwrap(v) if isinstance(v, types.FunctionType) else v
+                mod = v.__name__ if isinstance(v, types.ModuleType) else \
+                    getattr(v, "__module__", None)
+                if isinstance(mod, str):
+                    self.modules.add(mod)
+                if _in_tests(v):
+                    self.add(v)
+        for c in code.co_consts:
+            if isinstance(c, types.CodeType):
+                self._code(c, glob)
+            elif isinstance(c, str):
+                self.strings.add(c)
+            elif isinstance(c, tuple | frozenset):
+                self.strings.update(x for x in c if isinstance(x, str))
+
+
+def _in_tests(obj: object) -> bool:
+    """A function or class defined in this folder (a test helper, to be followed)."""
+    if not isinstance(obj, type | types.FunctionType):
+        return False
+    try:
+        path = inspect.getsourcefile(obj)
+    except TypeError:
+        return False
+    return path is not None and Path(path).resolve().is_relative_to(TESTS)
+
+
+def rule_group(item: pytest.Item) -> str:
+    """The group `_RULES` give a test (its explicit marks aside)."""
+    refs = _Refs()
+    refs.add(getattr(item, "obj", None))
+    info = getattr(item, "_fixtureinfo", None)
+    for defs in (info.name2fixturedefs.values() if info else ()):
+        func = defs[-1].func
+        if _in_tests(inspect.unwrap(func)):
+            refs.add(func)
+    for group, modules, names, strings in _RULES:
+        if any(m == p or m.startswith(p + ".") for m in refs.modules for p in modules) \
+                or refs.names & names or refs.strings & strings:
+            return group
+    return "unit"
+
+
+def group_of(item: pytest.Item) -> str:
+    marks = {m.name for m in item.iter_markers() if m.name in GROUPS}
+    assert len(marks) == 1, (item.nodeid, marks)
+    return marks.pop()
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects by these marks
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        marks = {m.name for m in item.iter_markers() if m.name in GROUPS}
+        if len(marks) > 1:
+            raise pytest.UsageError(f"{item.nodeid} is marked {' and '.join(sorted(marks))}: "
+                                    f"a test is in one group of {', '.join(GROUPS)}")
+        if not marks:
+            item.add_marker(rule_group(item))
+
+
+def _argv(args: object) -> list[str]:
+    if isinstance(args, str | bytes):
+        return shlex.split(args if isinstance(args, str) else args.decode())
+    try:
+        return [str(a) for a in args]  # type: ignore[attr-defined]
+    except TypeError:
+        return [str(args)]
+
+
+@contextlib.contextmanager
+def _guard(item: pytest.Item) -> Iterator[None]:
+    """Fail a test that does what its group says it does not."""
+    group = group_of(item)
+    undo: list[Callable[[], None]] = []
+    if group in ("unit", "inproc"):
+        real_init = subprocess.Popen.__init__
+
+        def init(self, args, *a, **kw):
+            argv = _argv(args)
+            if any(x in _PROGRAMS or Path(x).name in _PROGRAMS for x in argv):
+                raise RuntimeError(f"{item.nodeid} is grouped {group!r} but starts "
+                                   f"{shlex.join(argv)}: mark it pytest.mark.stack (or interop)")
+            real_init(self, args, *a, **kw)
+
+        subprocess.Popen.__init__ = init  # type: ignore[method-assign]
+        undo.append(lambda: setattr(subprocess.Popen, "__init__", real_init))
+    if group == "unit":
+        from autopilot.core import FlightCore
+
+        real_step = FlightCore.step
+
+        def step(self, *a, **kw):
+            raise RuntimeError(f"{item.nodeid} is grouped 'unit' but flies FlightCore: "
+                               "mark it pytest.mark.inproc")
+
+        FlightCore.step = step  # type: ignore[method-assign]
+        undo.append(lambda: setattr(FlightCore, "step", real_step))
+    try:
+        yield
+    finally:
+        for u in reversed(undo):
+            u()
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_setup(item: pytest.Item):
+    with _guard(item):
+        return (yield)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_call(item: pytest.Item):
+    with _guard(item):
+        return (yield)
