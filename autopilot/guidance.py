@@ -323,7 +323,8 @@ class Guidance:
             target = pos.copy() if self._target is None else self._target
 
         v_body = body_to_ned(*euler).T @ v  # eq. 43: inertial to body
-        sp = Setpoint(t_s, *(float(c) for c in v_body * M_TO_FT), r)
+        u_fps, v_fps, w_fps = (float(c) for c in v_body * M_TO_FT)
+        sp = Setpoint(t_s, u_fps, v_fps, w_fps, r)
         status = GuidanceStatus(
             t_s=t_s, seq=self.current_seq, phase=self.phase,
             mission_state=self._mission_state, target_ned_m=np.array(target, dtype=float),
@@ -349,9 +350,23 @@ class Guidance:
         return self._mode
 
     # -- AUTO ------------------------------------------------------------------------------------
+    # What AUTO always has once an item is entered (_activate): a mission, the item's target and
+    # the leg's origin. These say so to the type checker (and fail loudly if it ever were not).
+    def _waypoints(self) -> tuple[Waypoint, ...]:
+        assert self.mission is not None, "AUTO without a mission"
+        return self.mission.waypoints
+
+    def _current_target(self) -> np.ndarray:
+        assert self._target is not None, "an item without a target"
+        return self._target
+
+    def _leg_origin(self) -> np.ndarray:
+        assert self._origin is not None, "a leg without an origin"
+        return self._origin
+
     def _activate(self, pos: np.ndarray) -> None:
         """Enter waypoint self._i: its DO_ items, its yaw, its target."""
-        wp = self.mission.waypoints[self._i]
+        wp = self._waypoints()[self._i]
         for sc in wp.speed_changes:
             if sc.seq >= self._entry_seq:
                 self.set_speed(sc.speed_mps, sc.kind)
@@ -374,20 +389,20 @@ class Guidance:
         After the last item the mission is complete: done if it ended on the ground, else
         loitering at the last target (as ArduCopter does).
         """
-        m = self.mission
-        wp = m.waypoints[self._i]
+        wps = self._waypoints()
+        wp = wps[self._i]
         if report:
             self._reached.append(wp.seq)
         self._entry_seq = wp.seq + 1
-        if self._i + 1 >= len(m.waypoints):
+        if self._i + 1 >= len(wps):
             self._mission_state = "complete"
             if wp.kind in ("land", "rtl"):
                 self._mode = "done"
             else:
                 self._mode = "loiter"
-                self._loiter_pos = self._target.copy()
+                self._loiter_pos = self._current_target().copy()
             return
-        self._origin = self._target.copy()
+        self._origin = self._current_target().copy()
         self._origin_speed = self._v_at if wp.kind == "waypoint" and self._hold_until is None \
             else 0.0
         self._i += 1
@@ -398,18 +413,20 @@ class Guidance:
             self._activate(pos)
         if self._implicit_takeoff:  # PX4: climb where it is to the waypoint's altitude first
             if self._takeoff_to is None:
-                down = min(self._target[2], -self.config.min_takeoff_alt_m)
-                self._takeoff_to = np.array([self._origin[0], self._origin[1], down])
+                origin = self._leg_origin()
+                down = min(self._current_target()[2], -self.config.min_takeoff_alt_m)
+                self._takeoff_to = np.array([origin[0], origin[1], down])
             if -pos[2] < -self._takeoff_to[2] - self.config.takeoff_tol_m:
                 return self._climb(pos, self._takeoff_to)
             self._implicit_takeoff = False  # at altitude: the leg starts here, from a stop
             self._origin = pos.copy()
             self._origin_speed = 0.0
         # several items may complete in one step (a takeoff already at altitude, ...)
-        for _ in range(len(self.mission.waypoints) + 1):
+        wps = self._waypoints()
+        for _ in range(len(wps) + 1):
             if self._mode != "auto":
                 return np.zeros(3)
-            wp = self.mission.waypoints[self._i]
+            wp = wps[self._i]
             before = self._i
             if wp.kind == "takeoff":
                 v = self._takeoff(pos, wp)
@@ -425,7 +442,7 @@ class Guidance:
 
     def _takeoff(self, pos: np.ndarray, wp: Waypoint) -> np.ndarray:
         cfg = self.config
-        tgt = self._target
+        tgt = self._current_target()
         if -pos[2] >= -tgt[2] - cfg.takeoff_tol_m:
             self._advance(pos)
             return np.zeros(3)
@@ -435,23 +452,24 @@ class Guidance:
         """Vertical climb to tgt holding its north and east, ramped up from the leg's origin."""
         cfg = self.config
         v = self._hold_at(pos, tgt)
-        climbed = max(self._origin[2] - pos[2], 0.0)
+        climbed = max(self._leg_origin()[2] - pos[2], 0.0)
         ramp = math.sqrt(cfg.stop_speed_mps**2 + 2.0 * cfg.accel_z_mps2 * climbed)
         v[2] = -min(sqrt_controller(pos[2] - tgt[2], cfg.pos_gain, cfg.accel_z_mps2),
                     self.climb_mps, ramp)
         return v
 
     def _waypoint(self, t_s: float, pos: np.ndarray, wp: Waypoint) -> np.ndarray:
-        tgt = self._target
+        tgt = self._current_target()
         if self._hold_until is not None:  # arrived, holding
             if t_s >= self._hold_until:
                 self._advance(pos, report=False)  # reported on arrival
                 return np.zeros(3)
             return self._hold_at(pos, tgt)
         radius = wp.accept_radius_m or self.config.accept_radius_m
-        v_end = self._pass_speed(self._i, self._origin)
+        origin = self._leg_origin()
+        v_end = self._pass_speed(self._i, origin)
         stop = v_end <= 0.0
-        v, passed = self._follow(pos, self._origin, tgt, v_end, self._origin_speed)
+        v, passed = self._follow(pos, origin, tgt, v_end, self._origin_speed)
         arrived = np.linalg.norm(tgt - pos) <= radius and (
             not stop or self._v_at <= self.config.stop_speed_mps)
         if arrived or (passed and not stop):
@@ -467,7 +485,7 @@ class Guidance:
     def _corner_speed(self, j: int, incoming: np.ndarray) -> float:
         """Speed allowed passing waypoint j, arriving along ``incoming`` (0: stop there)."""
         cfg = self.config
-        wps = self.mission.waypoints
+        wps = self._waypoints()
         wp = wps[j]
         if (wp.kind != "waypoint" or wp.hold_s > 0.0 or j + 1 >= len(wps)
                 or wps[j + 1].kind != "waypoint" or wps[j + 1].here):
@@ -487,12 +505,12 @@ class Guidance:
 
     def _pass_speed(self, i: int, origin: np.ndarray) -> float:
         """Speed allowed at waypoint i, looking ahead at the stops and corners after it."""
-        wps = self.mission.waypoints
+        wps = self._waypoints()
         a = self.config.accel_mps2
         horizon = self.cruise_mps**2 / (2.0 * a)
         v_allowed = math.inf
         dist = 0.0
-        incoming = self._target - origin
+        incoming = self._current_target() - origin
         for j in range(i, len(wps)):
             vj = self._corner_speed(j, incoming)
             v_allowed = min(v_allowed, math.sqrt(vj * vj + 2.0 * a * dist))

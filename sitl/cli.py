@@ -74,11 +74,13 @@ def main(argv: list[str] | None = None) -> int:
         from autopilot.lib.mavlink.signing import Signing, load_signing_key
 
         try:
-            key, where = load_signing_key(args.signing_key)
+            loaded = load_signing_key(args.signing_key)
         except ValueError as e:
             print(f"heli-sitl: {e}", file=sys.stderr)
             rerun.close()
             return 2
+        assert loaded is not None  # a path given: a key or ValueError, never None
+        key, where = loaded
         signing = Signing(key)
         signing.attach(server.mav)
         server.link.signing = signing

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -85,13 +86,14 @@ class InitialCondition:
         return InitialCondition(alt_m=alt_m, psi_rad=psi_rad, x=tuple(x))
 
     @staticmethod
-    def trimmed(p: R50Params, alt_m: float, uvw_fps=(0.0, 0.0, 0.0), r_radps: float = 0.0,
-                psi_rad: float = 0.0) -> InitialCondition:
+    def trimmed(p: R50Params, alt_m: float, uvw_fps: Sequence[float] = (0.0, 0.0, 0.0),
+                r_radps: float = 0.0, psi_rad: float = 0.0) -> InitialCondition:
         """Airborne in the steady state of the given body velocities and yaw rate.
 
         Hold ``autopilot.lib.model.trim(p, ...)[1]`` on the inputs and the vehicle stays in it.
         """
-        x, _ = model.trim(p, *uvw_fps, r_radps)
+        u, v, w = uvw_fps
+        x, _ = model.trim(p, u, v, w, r_radps)
         return InitialCondition(alt_m=alt_m, psi_rad=psi_rad, x=tuple(x))
 
 

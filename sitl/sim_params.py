@@ -182,22 +182,22 @@ def apply_fault_group(schedule: FaultSchedule, store: ParamStore, group: str,
         if not store[f"FLT_{group}_EN"]:
             schedule.set_model_fault(None, name=mname)
             return f"fault {mname} cleared"
-        f = ModelFault(mname, store[f"FLT_{group}_VAL"], onset(group),
-                       int(round(store[f"FLT_{group}_RAMP"] * 1e6)))
-        schedule.set_model_fault(f)
-        return f"fault {mname} -> {f.value:g} at {f.start_us * 1e-6:.3f} s"
+        mf = ModelFault(mname, store[f"FLT_{group}_VAL"], onset(group),
+                        int(round(store[f"FLT_{group}_RAMP"] * 1e6)))
+        schedule.set_model_fault(mf)
+        return f"fault {mname} -> {mf.value:g} at {mf.start_us * 1e-6:.3f} s"
     if group in ACTUATOR_CHANNELS:
         ch = ACTUATOR_CHANNELS.index(group)
-        mode = ActuatorMode(int(store[f"FLT_{group}_MODE"]))
-        f = ActuatorFault(ch, mode, store[f"FLT_{group}_VAL"], onset(group))
-        schedule.set_actuator_fault(f)
-        return f"actuator {group} {mode.name.lower()} at {f.start_us * 1e-6:.3f} s"
+        amode = ActuatorMode(int(store[f"FLT_{group}_MODE"]))
+        af = ActuatorFault(ch, amode, store[f"FLT_{group}_VAL"], onset(group))
+        schedule.set_actuator_fault(af)
+        return f"actuator {group} {amode.name.lower()} at {af.start_us * 1e-6:.3f} s"
     if group.startswith("S") and group[1:] in SENSOR_CHANNELS:
         ch = SENSOR_CHANNELS.index(group[1:])
-        mode = SensorMode(int(store[f"FLT_{group}_MODE"]))
-        f = SensorFault(ch, mode, store[f"FLT_{group}_VAL"], onset(group))
-        schedule.set_sensor_fault(f)
-        return f"sensor {group[1:]} {mode.name.lower()} at {f.start_us * 1e-6:.3f} s"
+        smode = SensorMode(int(store[f"FLT_{group}_MODE"]))
+        sf = SensorFault(ch, smode, store[f"FLT_{group}_VAL"], onset(group))
+        schedule.set_sensor_fault(sf)
+        return f"sensor {group[1:]} {smode.name.lower()} at {sf.start_us * 1e-6:.3f} s"
     raise ValueError(f"unknown fault group {group!r}")
 
 

@@ -27,6 +27,7 @@ import struct
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 from types import MappingProxyType
 from typing import Literal
 
@@ -116,6 +117,7 @@ class ParamDef:
             v = getattr(self, what)
             if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
                 raise ValueError(f"{name}: {what} must be a finite number, not {v!r}")
+            v = cast(float, v)  # a finite real (the stubs give numbers.Real no arithmetic)
             if self.kind == "int":
                 if v != int(v):
                     raise ValueError(f"{name}: {what} {v!r} is not an integer")

@@ -243,6 +243,8 @@ class FlightLog:
             elif kind == "connect":
                 self.rec.connect_grpc(target)
             else:
+                if target is None:  # parse_mode and default_mode always name the file
+                    raise ValueError("save needs a file (save=FILE.rrd)")
                 Path(target).parent.mkdir(parents=True, exist_ok=True)
                 self.rec.save(target)
             self.rec.send_blueprint(blueprint(), make_active=True, make_default=True)
@@ -285,7 +287,9 @@ class FlightLog:
                                  indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(ts))],
                                  columns=rr.Transform3D.columns(translation=np.asarray(pos),
                                                                 quaternion=np.asarray(quat)))
-                ts.clear(), pos.clear(), quat.clear()
+                ts.clear()
+                pos.clear()
+                quat.clear()
         for who, trail in self._trails.items():
             if len(trail) > 1 and trail[-1][0] != self._trail_sent.get(who):
                 t_last, last = trail[-1]
@@ -335,7 +339,9 @@ class FlightLog:
         quat = quaternion_xyzw(*(float(a) for a in euler_rad))
         if self.mode.kind == "save":
             ts, ps, qs = self._poses.setdefault(who, ([], [], []))
-            ts.append(t_s), ps.append(pos), qs.append(quat)
+            ts.append(t_s)
+            ps.append(pos)
+            qs.append(quat)
             return
         self._at(t_s)
         rec.log(ent, rr.Transform3D(translation=pos, quaternion=rr.Quaternion(xyzw=quat)))
