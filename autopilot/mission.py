@@ -163,7 +163,9 @@ def validate_item(
         return False, RESULT_UNSUPPORTED_FRAME, f"seq {item.seq}: frame {frame} for a DO_ command"
 
     def bad(n: int, why: str) -> tuple[bool, int, str]:
-        return False, RESULT_INVALID_PARAM[n], f"seq {item.seq}: param{n} {why}"
+        code = RESULT_INVALID_PARAM[n]
+        assert code is not None, n  # n is 1..7
+        return False, code, f"seq {item.seq}: param{n} {why}"
 
     # yaw (param4) may be NaN ("keep the heading mode") on takeoff, waypoint and land
     nan_ok = {4} if cmd in (CMD_TAKEOFF, CMD_WAYPOINT, CMD_LAND) else set()
@@ -201,7 +203,8 @@ def validate_item(
 
 
 NavKind = Literal["takeoff", "waypoint", "land", "rtl"]
-_KIND = {CMD_TAKEOFF: "takeoff", CMD_WAYPOINT: "waypoint", CMD_LAND: "land", CMD_RTL: "rtl"}
+_KIND: dict[int, NavKind] = {CMD_TAKEOFF: "takeoff", CMD_WAYPOINT: "waypoint", CMD_LAND: "land",
+                             CMD_RTL: "rtl"}
 
 
 @dataclass(frozen=True)

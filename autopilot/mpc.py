@@ -185,7 +185,7 @@ def dare_doubling(
         Ak = Ak @ WA
         if not np.all(np.isfinite(H_new)):
             return None
-        done = np.linalg.norm(H_new - H, 1) <= tol * max(1.0, np.linalg.norm(H_new, 1))
+        done = np.linalg.norm(H_new - H, 1) <= tol * max(1.0, float(np.linalg.norm(H_new, 1)))
         G, H = G_new, H_new
         if done:
             return 0.5 * (H + H.T)
@@ -239,7 +239,7 @@ class ModelData:
         P, R = self.Pf, self.Ra
         BtPA = Ba.T @ P @ Aa
         res = Aa.T @ P @ Aa - P - BtPA.T @ np.linalg.solve(R + Ba.T @ P @ Ba, BtPA) + Qa
-        return float(np.linalg.norm(res) / max(1.0, np.linalg.norm(P)))
+        return float(np.linalg.norm(res) / max(1.0, float(np.linalg.norm(P))))
 
 
 EPS_U = 1e-6
@@ -401,7 +401,8 @@ class AdaptiveMPC:
             raise ValueError(f"need hp >= 1, 1 <= hu <= hp, 1 <= hw <= hp; got {hp}, {hu}, {hw}")
         self.hp, self.hu, self.hw = int(hp), int(hu), int(hw)
 
-    def _set_weights(self, q_weights: Sequence[float], r_weights: Sequence[float]) -> None:
+    def _set_weights(self, q_weights: Sequence[float] | np.ndarray,
+                     r_weights: Sequence[float] | np.ndarray) -> None:
         q = np.asarray(q_weights, dtype=float)
         r = np.asarray(r_weights, dtype=float)
         if q.shape != (NY,) or r.shape != (NU,) or np.any(q < 0) or np.any(r <= 0):
@@ -524,7 +525,7 @@ class AdaptiveMPC:
         q, lo, hi = self._vectors(np.zeros(NX), np.zeros(NU), np.zeros(NY))
         self.prob = osqp.OSQP()
         self.prob.setup(P, q, A, lo, hi, **self._settings)
-        self._plan = None
+        self._plan: np.ndarray | None = None  # the last accepted input plan (hu, NU)
         self._plan_age = 0
 
     def _vectors(self, x: np.ndarray, u_prev: np.ndarray, r: np.ndarray):
@@ -559,7 +560,7 @@ class AdaptiveMPC:
         """Forget the disturbance estimate, plan and failure count (e.g. after a handover)."""
         self.d_hat = np.zeros(NX)
         self._x_last: np.ndarray | None = None
-        self._plan: np.ndarray | None = None
+        self._plan = None
         self._plan_age = 0
         self.consecutive_failures = 0
         self.x_ss, self.u_ss = np.zeros(NX), np.zeros(NU)
@@ -578,7 +579,8 @@ class AdaptiveMPC:
         self.prob.update(Px=self._P_values(self.model), Ax=self._A_values(self.model))
         return True
 
-    def update_theta(self, theta: Sequence[float], names: Sequence[str] = ESTIMABLE) -> bool:
+    def update_theta(self, theta: Sequence[float] | np.ndarray,
+                     names: Sequence[str] = ESTIMABLE) -> bool:
         """:meth:`update_model` from an estimate vector of the named parameters."""
         return self.update_model(self.params.with_theta(names, theta))
 
@@ -608,7 +610,10 @@ class AdaptiveMPC:
             self.prob.update_settings(
                 max_iter=self._settings["max_iter"], time_limit=self._settings["time_limit"]
             )
-        if not (isinstance(du_max, str) and du_max == "keep"):
+        if isinstance(du_max, str):
+            if du_max != "keep":
+                raise ValueError(f"du_max: a bound, None or 'keep', not {du_max!r}")
+        else:
             self._set_rate(du_max)
         weights_changed = q_weights is not None or r_weights is not None
         if weights_changed:
@@ -655,6 +660,7 @@ class AdaptiveMPC:
         if z is not None and not np.all(np.isfinite(z)):
             ok = False
         if ok:
+            assert z is not None  # accepted: the solution, finite
             self._plan = z[self._u_all].reshape(self.hu, NU)
             self._plan_age = 0
             self.consecutive_failures = 0

@@ -134,7 +134,8 @@ class R50Params:
         """The values of the named estimable parameters, as a vector."""
         return np.array([getattr(self, n) for n in names], dtype=float)
 
-    def with_theta(self, names: Sequence[str], values: Sequence[float]) -> R50Params:
+    def with_theta(self, names: Sequence[str],
+                   values: Sequence[float] | np.ndarray) -> R50Params:
         """A copy with the named parameters set from a vector (the estimator's belief)."""
         if len(names) != len(values):
             raise ValueError(f"theta: {len(names)} names but {len(values)} values")

@@ -27,9 +27,8 @@ import struct
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import cast
 from types import MappingProxyType
-from typing import Literal
+from typing import Literal, cast
 
 from autopilot.lib.atomic import atomic_write, backup_path
 
