@@ -272,6 +272,7 @@ def _guard(item: pytest.Item) -> Iterator[None]:
         def init(self, args, *a, **kw):
             argv = _argv(args)
             if any(x in _PROGRAMS or Path(x).name in _PROGRAMS for x in argv):
+                self.args, self.returncode = args, None  # (for its repr in the report)
                 raise RuntimeError(f"{item.nodeid} is grouped {group!r} but starts "
                                    f"{shlex.join(argv)}: mark it pytest.mark.stack (or interop)")
             real_init(self, args, *a, **kw)
