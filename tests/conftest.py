@@ -34,6 +34,7 @@ import subprocess
 import types
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -236,6 +237,7 @@ def rule_group(item: pytest.Item) -> str:
 
 
 def group_of(item: pytest.Item) -> str:
+    """The group of a collected test (its mark, or the one the rule gave it)."""
     marks = {m.name for m in item.iter_markers() if m.name in GROUPS}
     assert len(marks) == 1, (item.nodeid, marks)
     return marks.pop()
@@ -252,12 +254,13 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(rule_group(item))
 
 
-def _argv(args: object) -> list[str]:
+def _argv(args: Any) -> list[str]:
+    """Popen's args as a list of strings (a command line is split as the shell would)."""
     if isinstance(args, str | bytes):
         return shlex.split(args if isinstance(args, str) else args.decode())
     try:
-        return [str(a) for a in args]  # type: ignore[attr-defined]
-    except TypeError:
+        return [str(a) for a in args]
+    except TypeError:  # one path-like
         return [str(args)]
 
 
@@ -277,7 +280,7 @@ def _guard(item: pytest.Item) -> Iterator[None]:
                                    f"{shlex.join(argv)}: mark it pytest.mark.stack (or interop)")
             real_init(self, args, *a, **kw)
 
-        subprocess.Popen.__init__ = init  # type: ignore[method-assign]
+        subprocess.Popen.__init__ = init
         undo.append(lambda: setattr(subprocess.Popen, "__init__", real_init))
     if group == "unit":
         from autopilot.core import FlightCore
@@ -288,7 +291,7 @@ def _guard(item: pytest.Item) -> Iterator[None]:
             raise RuntimeError(f"{item.nodeid} is grouped 'unit' but flies FlightCore: "
                                "mark it pytest.mark.inproc")
 
-        FlightCore.step = step  # type: ignore[method-assign]
+        FlightCore.step = step
         undo.append(lambda: setattr(FlightCore, "step", real_step))
     try:
         yield
