@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Literal
+from typing import Literal, cast
 
 from autopilot.lib.atomic import atomic_write, backup_path
 
@@ -116,6 +116,7 @@ class ParamDef:
             v = getattr(self, what)
             if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
                 raise ValueError(f"{name}: {what} must be a finite number, not {v!r}")
+            v = cast(float, v)  # a finite real (the stubs give numbers.Real no arithmetic)
             if self.kind == "int":
                 if v != int(v):
                     raise ValueError(f"{name}: {what} {v!r} is not an integer")
