@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -160,7 +161,7 @@ class FlightCore:
         names = cfg.theta_names
         q_theta = {n: q for n, q in cfg.q_theta.items() if n in names}
         self.ekf = JointEKF(nominal, theta_names=names, q_theta=q_theta)
-        mpc_kw = {}
+        mpc_kw: dict[str, Any] = {}
         if cfg.q_weights is not None:
             mpc_kw["q_weights"] = cfg.q_weights
         if cfg.r_weights is not None:

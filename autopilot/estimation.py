@@ -549,7 +549,7 @@ class _JointFilter:
     def _make_core(self, xa0: Vector, P0: Matrix, Q: Matrix):
         raise NotImplementedError
 
-    def _core_update(self, y: Vector) -> Vector:
+    def _core_update(self, y: Vector, gate: float | None = None) -> Vector:
         raise NotImplementedError
 
     # state access
@@ -597,10 +597,8 @@ class _JointFilter:
         innovation y - H x. With ``gate`` (EKF only) a measurement whose NIS exceeds it is
         rejected (:attr:`rejected`)."""
         if isinstance(meas, Measurement):
-            y = meas.y
             self.t = meas.t_s
-        else:
-            y = meas
+        y = meas.y if isinstance(meas, Measurement) else meas
         innov = self._core_update(_vector("y", y, NZ), gate)
         self._clip()
         return innov

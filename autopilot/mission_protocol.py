@@ -168,7 +168,8 @@ _UNUSED = {
 
 def _unused_fields_cleared(item: MissionItem) -> MissionItem:
     """The item with non-finite values in fields the vehicle ignores stored as 0."""
-    bad = {f: 0.0 for f in _UNUSED.get(item.command, ()) if not math.isfinite(getattr(item, f))}
+    bad: dict[str, Any] = {f: 0.0 for f in _UNUSED.get(item.command, ())
+                           if not math.isfinite(getattr(item, f))}
     return replace(item, **bad) if bad else item
 
 
@@ -282,7 +283,7 @@ class MissionServer(Microservice):
 
     # -- entry points ----------------------------------------------------------------------
 
-    def handle(self, msg: Any, link: Any, now_s: float) -> list[Reply]:  # type: ignore[override]
+    def handle(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
         """The replies to one received message, each with the link to send it on."""
         return super().handle(msg, link, now_s)
 
