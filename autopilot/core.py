@@ -11,7 +11,7 @@ Controllers (CTRL_TYPE):
 - ``fta-mpc``: the dissertation's system. The MPC's prediction model is rebuilt from the joint
   EKF's parameter estimates (pushed into the same OSQP problem) whenever they have moved by more
   than ``adapt_tol`` of their standard deviation (or 0.1 % of their value): a new model costs a
-  Riccati solve (~2 ms), an unchanged one nothing.
+  Riccati solve, an unchanged one nothing.
 - ``mpc``: the same MPC on the nominal model (the dissertation's "standard MPC").
 - ``baseline``: the LQR-with-integral-action comparison controller (autopilot.baseline).
 - ``oracle``: the MPC and the filter given the true faulted parameters at the fault instant
@@ -59,8 +59,8 @@ PROBE_SINES = (
 # The core's filter can run Xu with far less random-walk noise than a free-running joint filter
 # (JointEKF's default 0.03 follows a step unaided): the fault monitor opens the covariance when
 # Xu moves, and between faults the small noise keeps the estimate still when the flight gives
-# little information about it (hover, vertical flight). Measured on fault-case-1: q = 0.03 wanders
-# out of 10 % of the truth at low speed; 0.003 converges in 10.8 s; 0.0005 in 9.7 s.
+# little information about it (hover, vertical flight). On fault-case-1 q = 0.03 wanders out of
+# 10 % of the truth at low speed, and of the smaller values tried 0.0005 converges fastest.
 CORE_THETA_NOISE = {"Xu": 0.0005}
 
 # When the sensors are found inconsistent (autopilot.nav_check, a 1 s window), the parameters go

@@ -35,7 +35,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from autopilot.lib import model
-from autopilot.lib.frames import body_to_ned
+from autopilot.lib.frames import body_to_ned, body_to_ned_many
 from autopilot.lib.geodesy import ned_to_geodetic
 from autopilot.lib.model import NU, NX, RATES, VEL, R50Params, S, U
 from autopilot.lib.units import FT_TO_M, M_TO_FT
@@ -133,16 +133,6 @@ class Truth:
     @property
     def t_s(self) -> float:
         return self.t_us * 1e-6
-
-
-def _body_to_ned_many(phi, theta, psi, u, v, w):
-    """Vectorised eq. 44 applied to velocity components: returns (vn, ve, vd) arrays."""
-    cf, sf, ct, st, cp, sp = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
-                              np.cos(psi), np.sin(psi))
-    vn = ct * cp * u + (sf * st * cp - cf * sp) * v + (cf * st * cp + sf * sp) * w
-    ve = ct * sp * u + (sf * st * sp + cf * cp) * v + (cf * st * sp - sf * cp) * w
-    vd = -st * u + sf * ct * v + cf * ct * w
-    return vn, ve, vd
 
 
 class _Stretch:
@@ -333,7 +323,7 @@ class Plant:
         psi_mid = psi_full[:-1] + h / 24.0 * (5 * gk + 8 * gm - gk1)
         psi = np.empty(2 * n + 1)
         psi[0::2], psi[1::2] = psi_full, psi_mid
-        vn, ve, vd = _body_to_ned_many(phi, th, psi, nodes[:, S.u] * FT_TO_M,
+        vn, ve, vd = body_to_ned_many(phi, th, psi, nodes[:, S.u] * FT_TO_M,
                                        nodes[:, S.v] * FT_TO_M, nodes[:, S.w] * FT_TO_M)
         vel = np.stack([vn, ve, vd], axis=1)
         incr = h / 6.0 * (vel[0:-1:2] + 4 * vel[1::2] + vel[2::2])

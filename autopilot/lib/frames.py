@@ -25,6 +25,17 @@ def body_to_ned(phi: float, theta: float, psi: float) -> np.ndarray:
     return Tib.T
 
 
+def body_to_ned_many(phi, theta, psi, u, v, w):
+    """:func:`body_to_ned` applied to many body vectors at once (arrays of angles and of
+    components, the plant's integration nodes): returns (n, e, d) arrays."""
+    cf, sf, ct, st, cp, sp = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
+                              np.cos(psi), np.sin(psi))
+    vn = ct * cp * u + (sf * st * cp - cf * sp) * v + (cf * st * cp + sf * sp) * w
+    ve = ct * sp * u + (sf * st * sp + cf * cp) * v + (cf * st * sp - sf * cp) * w
+    vd = -st * u + sf * ct * v + cf * ct * w
+    return vn, ve, vd
+
+
 def quaternion_from_euler(phi: float, theta: float, psi: float) -> list[float]:
     """[w, x, y, z] of the ZYX (yaw, pitch, roll) rotation body -> NED (MAVLink's order)."""
     cr, sr = math.cos(phi / 2), math.sin(phi / 2)

@@ -1,6 +1,6 @@
 """Fault cases 1-4 flown by every controller: rms path error and fta-mpc / oracle ratio.
 
-    OPENBLAS_NUM_THREADS=1 python tests/bench/bench_fault_cases.py [--workers 2] [--cases ...]
+    python tests/bench/bench_fault_cases.py [--workers 2] [--cases ...]
 
 In-process scenarios (plant library + flight core), independent runs on a local process pool.
 Prints a table; asserts nothing. Also prints the cost and the use of the probing signal: rms

@@ -1,7 +1,7 @@
 """Soak: one simulated hour of repeated missions, faults injected at random times.
 
-    OPENBLAS_NUM_THREADS=1 python tests/bench/bench_soak.py [--sim-s 3600] [--seed 7]
-                                                           [--between clear|reboot] [--json F]
+    python tests/bench/bench_soak.py [--sim-s 3600] [--seed 7]
+                                     [--between clear|reboot] [--json F]
 
 Three real processes (heli-sitl, heli-autopilot and this ground station, gcs_tools.procs.launch,
 lockstep, loopback UDP on free ports) fly the double circle again and again at a speed drawn from
