@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from autopilot.lib.atomic import atomic_write
 from gcs_tools import scenario
 from gcs_tools.report.flights.backends import LocalBackend
 from gcs_tools.report.flights.cases import CASES, VALIDATE_SPEEDS
@@ -188,11 +189,7 @@ class _Cached:
         m = self.backend.result(h)
         job = self.jobs_of.pop(h)
         if self.cache_dir is not None:
-            Path(self.cache_dir).mkdir(parents=True, exist_ok=True)
-            tmp = self._key(job).with_suffix(".tmp")
-            with tmp.open("wb") as f:
-                pickle.dump(m, f)
-            tmp.replace(self._key(job))
+            atomic_write(self._key(job), pickle.dumps(m))
         return m
 
 
