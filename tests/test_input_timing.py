@@ -63,7 +63,7 @@ def fly_with_late_commands(tell_the_filter: bool, seconds: float = 40.0) -> Flig
 @pytest.mark.parametrize("tell", [False, True])
 def test_late_commands_are_false_faults_unless_the_filter_is_told(tell):
     core = fly_with_late_commands(tell)
-    ncol = core.ekf.core.x[13 + core.config.theta_names.index("Ncol")]
+    ncol = core.ekf.theta_belief()[0][core.config.theta_names.index("Ncol")]
     if tell:
         assert core.faults_raised == [], core.faults_raised
         assert ncol == pytest.approx(3.0, rel=0.05)
