@@ -365,12 +365,10 @@ class ParamStore:
 
     def set(self, name: str, value: object) -> SetResult:
         """Validate, hold and persist a value. On refusal nothing changes."""
-        pdef, refused = self._check(name, value)
-        if refused is not None:
-            return refused
-        assert pdef is not None
-        new, _ = pdef.validate(value)
-        assert new is not None
+        checked = self._check(name, value)
+        if isinstance(checked, SetResult):
+            return checked
+        pdef, new = checked
         if self.path is not None:
             try:
                 self._write_params(self.path, {**self._saved, pdef.name: new})
@@ -388,27 +386,26 @@ class ParamStore:
         """Hold a value for this run only (command-line flags): validated as set, not saved.
 
         A later set replaces it (and is saved)."""
-        pdef, refused = self._check(name, value)
-        if refused is not None:
-            return refused
-        assert pdef is not None
-        new, _ = pdef.validate(value)
-        assert new is not None
+        checked = self._check(name, value)
+        if isinstance(checked, SetResult):
+            return checked
+        pdef, new = checked
         self._overridden.add(pdef.name)
         self._values[pdef.name] = new
         self._notify(pdef.name, new)
         return SetResult(True, new, reboot_required=pdef.reboot_required)
 
-    def _check(self, name: object, value: object) -> tuple[ParamDef | None, SetResult | None]:
+    def _check(self, name: object, value: object) -> tuple[ParamDef, Value] | SetResult:
+        """(the definition, the validated value), or the refusal (nothing changed)."""
         pdef = self.table.get(name)
         if pdef is None:
-            return None, SetResult(False, math.nan, f"{printable_name(name)}: unknown parameter",
-                                   ParamError.DOES_NOT_EXIST)
+            return SetResult(False, math.nan, f"{printable_name(name)}: unknown parameter",
+                             ParamError.DOES_NOT_EXIST)
         new, reason = pdef.validate(value)
         if new is None:
-            return pdef, SetResult(False, self._values[pdef.name], reason,
-                                   ParamError.VALUE_OUT_OF_RANGE)
-        return pdef, None
+            return SetResult(False, self._values[pdef.name], reason,
+                             ParamError.VALUE_OUT_OF_RANGE)
+        return pdef, new
 
     def _notify(self, name: str, value: Value) -> None:
         for callback in list(self._listeners):
