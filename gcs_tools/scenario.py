@@ -18,6 +18,10 @@ Scenario file fields:
     faults              [{"param": "Xu", "value": 3.0, "at_s": 5.0, "ramp_s": 0}, ...]
                         (param: Xu, Ac, Alon or col; at_s from the mission start, t = 0)
     noise               optional SIM_NSE_ overrides, SI: {"U": 0.05, ...}
+    wind                optional steady wind and turbulence (the plant's SIM_WIND_*):
+                        {"speed_mps": 3, "from_deg": 270, "turb_mps": 0.5, "length_m": 50}
+                        (from_deg: the direction it blows from, degrees from north; each key
+                        optional, defaults calm; out of range or not a number: refused)
     duration_s          simulated time at most
     seed                noise seed
     criteria            what a pass needs: {"completed": true, "crashed": false,
@@ -57,6 +61,8 @@ from gcs_tools.procs import launch, resolve_rerun
 from sitl.faults import SENSOR_CHANNELS, FaultSchedule, ModelFault, SensorFault, SensorMode
 from sitl.plant import InitialCondition, NavSensor, Plant, PlantConfig
 from sitl.sim_params import DEFAULT_NOISE
+from sitl.sim_params import TABLE as SIM_TABLE
+from sitl.wind import WindConfig
 
 HOME = (28.0587, -82.4139, 10.0)
 CONVERGE_TOL = 0.10  # "converged": within 10 % of the truth and staying there
@@ -77,6 +83,14 @@ class Scenario:
     criteria: dict = field(default_factory=dict)
     rate_hz: float = 50.0
     core: dict = field(default_factory=dict)  # CoreConfig overrides (probe, theta_names, ...)
+    wind: dict = field(default_factory=dict)  # WIND_FIELDS keys; {} is calm air
+
+    def __post_init__(self) -> None:
+        self.wind_config  # noqa: B018 -- a bad wind field is refused when the file is read
+
+    @property
+    def wind_config(self) -> WindConfig:
+        return wind_config(self.wind, f"scenario {self.name!r}")
 
     @staticmethod
     def from_dict(d: dict) -> Scenario:
@@ -85,6 +99,33 @@ class Scenario:
         if unknown:
             raise ValueError(f"scenario {d.get('name')!r}: unknown fields {sorted(unknown)}")
         return Scenario(**d)
+
+
+# Scenario wind keys -> the plant parameter whose range and meaning they take.
+WIND_FIELDS = {"speed_mps": "SIM_WIND_SPD", "from_deg": "SIM_WIND_DIR",
+               "turb_mps": "SIM_WIND_TURB", "length_m": "SIM_WIND_TLEN"}
+
+
+def wind_config(wind: object, where: str = "wind") -> WindConfig:
+    """A scenario's ``wind`` field as the plant's WindConfig, checked against the ranges of the
+    plant's SIM_WIND_ parameters (ValueError naming the key and the range otherwise)."""
+    if not isinstance(wind, dict):
+        raise ValueError(f"{where}: wind must be an object with keys {sorted(WIND_FIELDS)}, "
+                         f"got {type(wind).__name__}")
+    unknown = set(wind) - set(WIND_FIELDS)
+    if unknown:
+        raise ValueError(f"{where}: unknown wind keys {sorted(unknown)}; known: "
+                         f"{sorted(WIND_FIELDS)}")
+    values: dict[str, float] = {}
+    for key, value in wind.items():
+        pdef = SIM_TABLE[WIND_FIELDS[key]]
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
+                value):
+            raise ValueError(f"{where}: wind {key} must be a finite number, got {value!r}")
+        if not pdef.min <= value <= pdef.max:
+            raise ValueError(f"{where}: wind {key} = {value} is outside {pdef.range_text()}")
+        values[key] = float(value)
+    return WindConfig(**values)
 
 
 def shipped_names() -> list[str]:
@@ -173,7 +214,8 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
     sched = _schedule(scn)
     s_rng, w_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
     plant = Plant(nominal, PlantConfig(home_lat_deg=HOME[0], home_lon_deg=HOME[1],
-                                       home_alt_m=HOME[2]), _initial(scn), sched, rng=w_rng)
+                                       home_alt_m=HOME[2]), _initial(scn), sched,
+                  wind=scn.wind_config, rng=w_rng)
     noise = dict(DEFAULT_NOISE)
     noise.update(scn.noise)
     sensor = NavSensor([noise[k] for k in DEFAULT_NOISE], sched, s_rng)
@@ -349,6 +391,8 @@ def _sitl_params(scn: Scenario, seed: int) -> dict[str, float]:
     p: dict[str, float] = {"SIM_SEED": seed, "SIM_TRUTH_HZ": 25}
     for k, v in scn.noise.items():
         p[f"SIM_NSE_{k}"] = v
+    for key, value in scn.wind.items():
+        p[WIND_FIELDS[key]] = value
     ic = scn.initial
     if ic.get("alt_m", 0.0) > 0.0:
         p["SIM_IC_ALT"] = ic["alt_m"]

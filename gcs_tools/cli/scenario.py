@@ -3,11 +3,25 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
 
 from gcs_tools.cli.common import rerun_option
+
+
+def parse_wind(text: str) -> dict[str, float]:
+    """``SPEED[,FROM_DEG[,TURB]]`` (m/s, degrees from north, m/s) as a scenario wind field."""
+    parts = text.split(",")
+    if not 1 <= len(parts) <= 3:
+        raise ValueError(f"--wind {text!r}: give SPEED[,FROM_DEG[,TURB]], e.g. 3,270,0.5")
+    try:
+        values = [float(v) for v in parts]
+    except ValueError:
+        raise ValueError(f"--wind {text!r}: not numbers; give SPEED[,FROM_DEG[,TURB]], "
+                         "e.g. 3,270,0.5") from None
+    return dict(zip(("speed_mps", "from_deg", "turb_mps"), values, strict=False))
 
 
 def cmd_scenario(args: argparse.Namespace) -> int:
@@ -17,7 +31,13 @@ def cmd_scenario(args: argparse.Namespace) -> int:
         for name in scenario.shipped_names():
             print(f"{name:14s} {scenario.load(name).description}")
         return 0
-    scn = scenario.load(args.name)
+    try:
+        scn = scenario.load(args.name)
+        if args.wind is not None:
+            scn = dataclasses.replace(scn, wind=parse_wind(args.wind))
+    except (ValueError, FileNotFoundError) as e:
+        print(f"heli-gcs: {e}", file=sys.stderr)
+        return 2
 
     def progress(t, total):
         print(f"\r  {scn.name}: t = {t:6.1f} / {total:.0f} s", end="", file=sys.stderr,
@@ -61,6 +81,9 @@ def register(subparsers) -> None:
                          "process (fastest; the only one with the oracle controller)")
     sc.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     sc.add_argument("--json", metavar="FILE", help="also write the metrics to FILE")
+    sc.add_argument("--wind", metavar="SPD[,DIR[,TURB]]", default=None,
+                    help="fly in this wind instead of the scenario's: steady speed m/s, the "
+                         "direction it blows from (degrees from north), turbulence m/s")
     sc.add_argument("--quiet", action="store_true", help="no progress line")
     rerun_option(sc, default="auto")
     sc.set_defaults(func=cmd_scenario)

@@ -1,0 +1,61 @@
+"""The scenario files' wind field: checked when read, flown in process, set on the plant over
+MAVLink (the SIM_WIND_ parameters), and refused with a clear error when it is out of range."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from gcs_tools import scenario
+from gcs_tools.cli.scenario import parse_wind
+from sitl.wind import WindConfig
+
+WEST_3 = {"speed_mps": 3.0, "from_deg": 270.0, "turb_mps": 0.5}
+
+
+def test_a_wind_field_becomes_the_plants_wind_config():
+    scn = scenario.Scenario.from_dict({"name": "w", "wind": WEST_3})
+    assert scn.wind_config == WindConfig(speed_mps=3.0, from_deg=270.0, turb_mps=0.5)
+    assert scenario.load("nominal").wind_config == WindConfig()  # no field: calm air
+
+
+@pytest.mark.parametrize("wind, words", [
+    ({"speed_mps": 31.0}, "outside [0, 30]"),
+    ({"from_deg": -1}, "outside [0, 360]"),
+    ({"turb_mps": 11}, "outside [0, 10]"),
+    ({"length_m": 0.5}, "outside [1, 2000]"),
+    ({"speed_mps": "3"}, "finite number"),
+    ({"speed_mps": float("inf")}, "finite number"),
+    ({"speed_mps": True}, "finite number"),
+    ({"speed": 3}, "unknown wind keys ['speed']"),
+    ([3, 270], "must be an object"),
+])
+def test_a_bad_wind_field_is_refused_naming_what_is_wrong(wind, words):
+    with pytest.raises(ValueError) as e:
+        scenario.Scenario.from_dict({"name": "bad", "wind": wind})
+    assert words in str(e.value) and "'bad'" in str(e.value)
+
+
+def test_the_wind_reaches_the_plant_over_mavlink_as_its_sim_wind_parameters():
+    scn = scenario.Scenario.from_dict({"name": "w", "wind": WEST_3})
+    p = scenario._sitl_params(scn, seed=4)
+    assert (p["SIM_WIND_SPD"], p["SIM_WIND_DIR"], p["SIM_WIND_TURB"]) == (3.0, 270.0, 0.5)
+    assert not any(k.startswith("SIM_WIND") for k in scenario._sitl_params(
+        scenario.load("nominal"), seed=4))
+
+
+def test_the_wind_is_flown_in_process():
+    scn = dataclasses.replace(scenario.load("nominal"), duration_s=1.0,
+                              wind={"speed_mps": 3.0, "from_deg": 270.0})
+    rows: list = []
+    scenario.run_inproc(scn, record=rows)
+    # from the west: the air moves east at 3 m/s
+    np.testing.assert_allclose(rows[-1][1].wind_ned_mps, [0.0, 3.0, 0.0], atol=1e-9)
+
+
+def test_the_cli_wind_option_reads_speed_direction_turbulence():
+    assert parse_wind("3") == {"speed_mps": 3.0}
+    assert parse_wind("3,270,0.5") == WEST_3
+    for bad in ("", "3,270,0.5,1", "3,west"):
+        with pytest.raises(ValueError, match="SPEED"):
+            parse_wind(bad)
