@@ -89,18 +89,20 @@ parameter free to leave the bound when the data say so).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Literal
 
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+from scipy.linalg import lapack
 
 from autopilot.lib import model
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, S
 from autopilot.lib.units import M_TO_FT
 from autopilot.messages import Measurement, StateEstimate
 
-Method = Literal["rk4", "euler"]
+Method = Literal["discrete", "rk4", "euler"]
 Vector = np.ndarray
 Matrix = np.ndarray
 
@@ -177,6 +179,63 @@ def ensure_pd(P: Matrix, rel_floor: float = 1e-12, abs_floor: float = 1e-15) -> 
         return symmetrize((V * np.maximum(w, floor)) @ V.T)
 
 
+def _ensure_pd_inplace(P: Matrix) -> Matrix:
+    """:func:`ensure_pd` at a fraction of its cost: symmetrised, tested by one LAPACK Cholesky
+    (potrf, without numpy's exception machinery), repaired by :func:`ensure_pd` (eigenvalue
+    floor) only when that fails."""
+    P = P + P.T  # exactly symmetric (a + b == b + a)
+    P *= 0.5
+    if _potrf(P, lower=1, clean=0)[1] == 0:
+        return P
+    return ensure_pd(P)
+
+
+_potrf = lapack.dpotrf
+_posv = lapack.dposv
+
+# Taylor coefficients 1/j! of e^Z, j = 3a + b (a, b = 0, 1, 2), laid out for the
+# Paterson-Stockmeyer evaluation p(Z) = B0 + Z^3 (B1 + Z^3 B2), B_a = sum_b C[a, b] Z^b.
+_PS_C = np.array([[1.0 / math.factorial(3 * a + b) for b in range(3)] for a in range(3)])
+_PS_J = np.array([[3 * a + b for b in range(3)] for a in range(3)], dtype=float)
+_PS_COEF: dict[int, Matrix] = {}  # C[a, b] / 2^(s (3a + b)), by the number of squarings s
+# Scaling: Z / 2^s with ||Z^3||_F^(1/3) / 2^s <= _EXPM_RHO, so the first term left out of the
+# degree-8 series, ||(Z / 2^s)^9|| / 9! <= 0.7^9 / 9! ~ 1e-7 (||Z^9|| <= ||Z^3||^3; much less in
+# practice: the R-50's Jacobian over 20 ms has ||Z^3||_F^(1/3) ~ 1.0-1.3, ||Z^9||^(1/9) ~ 0.6-0.8).
+_EXPM_RHO = 0.7
+
+
+class _Expm:
+    """e^Z and e^(Z/2) of a small square Z, by scaling and squaring of the degree-8 Taylor
+    polynomial (Paterson-Stockmeyer: four products, then s >= 1 squarings; e^(Z/2) is the last
+    square root met on the way). The caller writes Z into :attr:`Z`; every buffer is reused."""
+
+    def __init__(self, m: int):
+        self.W = np.zeros((3, m, m))  # I, Z, Z^2
+        self.W[0] = np.eye(m)
+        self.Z = self.W[1]
+        self._Z3 = np.empty((m, m))
+        self._T = np.empty((m, m))
+
+    def __call__(self) -> tuple[Matrix, Matrix]:
+        W, Z3, T = self.W, self._Z3, self._T
+        np.matmul(W[1], W[1], out=W[2])
+        np.matmul(W[2], W[1], out=Z3)
+        r = math.sqrt(float(np.vdot(Z3, Z3))) ** (1.0 / 3.0)
+        s = 1 if r <= 2.0 * _EXPM_RHO else math.ceil(math.log2(r / _EXPM_RHO))
+        C = _PS_COEF.get(s)
+        if C is None:
+            C = _PS_COEF[s] = _PS_C * (0.5**s) ** _PS_J
+        B = np.matmul(C, W.reshape(3, -1)).reshape(W.shape)
+        np.matmul(Z3, B[2], out=T)
+        T += B[1]
+        E = np.matmul(Z3, T)
+        E += B[0]
+        Eh = E
+        for _ in range(s):
+            Eh, E = E, E @ E
+        return E, Eh
+
+
 # ---------------------------------------------------------------------------------------------
 # Generic hybrid EKF
 
@@ -229,6 +288,8 @@ class HybridEKF:
         self.R = np.zeros((0, 0))
         self.nis = float("nan")
         self.rejected = False
+        self._expm: _Expm | None = None  # the discrete method's buffers, made on first use
+        self._H_sel: dict[bytes, Matrix] = {}  # update_selected's H, by selection
 
     def _deriv(self, x: Vector, P: Matrix, u) -> tuple[Vector, Matrix]:
         """(x', P') = (f(x, u), F P + P F^T + Q)."""
@@ -238,7 +299,8 @@ class HybridEKF:
         return self.f(x, u), FP + FP.T + self.Q
 
     def predict(self, u, dt: float, steps: int | None = None, method: Method | None = None):
-        """Integrate x and P together over dt in ``steps`` substeps of RK4 (or Euler).
+        """Propagate x and P over dt in ``steps`` substeps: RK4 (or Euler) on the two ODEs
+        together, or ``"discrete"`` (:meth:`_discrete_step`).
 
         u: the input held over [t, t + dt] (anything f and F accept; None for none).
         """
@@ -248,6 +310,12 @@ class HybridEKF:
             raise ValueError(f"predict needs dt > 0 and steps >= 1, got dt={dt}, steps={steps}")
         h = dt / steps
         x, P = self.x, self.P
+        if method == "discrete":
+            for _ in range(steps):
+                x, P = self._discrete_step(x, P, u, h)
+            self.x, self.P = x, _ensure_pd_inplace(P)
+            self.x_prior, self.P_prior = x.copy(), self.P.copy()
+            return
         if method == "rk4":
             for _ in range(steps):
                 k1x, k1P = self._deriv(x, P, u)
@@ -262,9 +330,67 @@ class HybridEKF:
                 x = x + h * kx
                 P = P + h * kP
         else:
-            raise ValueError(f"method must be 'rk4' or 'euler', got {method!r}")
+            raise ValueError(f"method must be 'discrete', 'rk4' or 'euler', got {method!r}")
         self.x, self.P = x, ensure_pd(P)
         self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
+
+    def _discrete_step(self, x: Vector, P: Matrix, u, h: float) -> tuple[Vector, Matrix]:
+        """One step of the discrete propagation over h: the transition matrix of the Jacobian
+        instead of the two ODEs integrated.
+
+        The mean, with F0 = df/dx and f0 = f at the step's start (x, u):
+
+            [[Phi0, g], [0, 1]] = exp([[F0 h, f0 h], [0, 0]]),   x(h) = x + g
+
+        (g = phi1(F0 h) f0 h, phi1(Z) = (e^Z - I) / Z), and x(h/2) from exp of half that. This
+        is the exact zero-order hold when f is affine in the states for fixed parameters and the
+        parameters do not move (the joint model, f = [A(theta) x + B(theta) u; 0]: theta, and
+        with it the Jacobian's parameter columns, stays out of its linearisation about x); for
+        another f it is the local linearisation (second order).
+
+        The covariance: P(h) = Phi P Phi^T + Qd with Phi the transition of the Jacobian F(t)
+        along the mean. F moves during the step (the joint model's parameter columns G = dA x +
+        dB u move with x), so Phi is Phi0 plus the first-order (Dyson) term in dF(s) = F(x(s)) -
+        F0, by Simpson on s = 0, h/2, h:
+
+            Phi ~ Phi0 + (h/6) (4 Phi0_h dF(h/2) Phi0_h + dF(h) Phi0),   Phi0_h = e^(F0 h/2)
+
+        which is exact for the joint model's structure (dF is nonzero only in columns whose rows
+        of F are zero, so every higher term vanishes) but for the quadrature. Qd = int_0^h
+        Phi(h, s) Q Phi(h, s)^T ds by Simpson, Qd ~ h/6 (Phi Q Phi^T + 4 Phi_h Q Phi_h^T + Q),
+        Phi_h = Phi(h, h/2) corrected the same way (trapezoid). The exponentials are
+        :class:`_Expm` (degree-8 Taylor, scaling and squaring); the dimension comes from f.
+        """
+        n = self.dim_x
+        f0 = self.f(x, u)
+        ex = self._expm
+        if ex is None:
+            ex = self._expm = _Expm(n + 1)
+        Z = ex.Z  # [[F0 h, f0 h], [0, 0]]: its last row stays zero
+        Zn = Z[:n, :n]
+        F0 = self.jacobian(x, u).copy()
+        np.multiply(F0, h, out=Zn)
+        np.multiply(f0, h, out=Z[:n, n])
+        E, Eh = ex()
+        Phi0, Phih0 = E[:n, :n], Eh[:n, :n]
+        x_end = x + E[:n, n]
+        Dm = self.jacobian(x + Eh[:n, n], u) - F0  # dF(h/2)
+        self.F = F = self.jacobian(x_end, u)
+        De = F - F0  # dF(h)
+        T = Phih0 @ Dm
+        C = T @ Phih0
+        C *= 4.0
+        C += De @ Phi0
+        C *= h / 6.0
+        Phi = Phi0 + C
+        T += De @ Phih0
+        T *= 0.5 * h
+        T += 2.0 * Phih0  # 2 Phi(h, h/2), the trapezoid on [h/2, h]
+        Qs = self.Q * (h / 6.0)
+        P = Phi @ (P + Qs) @ Phi.T
+        P += Qs
+        P += T @ Qs @ T.T
+        return x_end, P
 
     def update(self, z, h: Callable[[Vector], Vector] | None, H, R, gate: float | None = None):
         """Discrete update with measurement z (m,).
@@ -299,6 +425,53 @@ class HybridEKF:
         # slightly suboptimal one from round-off, where P - K H P does not.
         IKH = self._I - K @ H
         self.P = ensure_pd(IKH @ P @ IKH.T + K @ R @ K.T)
+        self.y, self.S, self.K, self.H, self.R = y, S, K, H, R
+        self.x_post, self.P_post = self.x.copy(), self.P.copy()
+        return y
+
+    def update_selected(self, z, idx: np.ndarray, R, gate: float | None = None):
+        """The update for a measurement of some of the states, z = x[idx] + v (H the selection
+        matrix of rows idx): the same update as :meth:`update` with h=None and that H, written
+        with slices (H P H^T = P[idx][:, idx], P H^T = P[:, idx], (I - K H) P = P - K P[idx]);
+        one LAPACK Cholesky solve (posv) of S gives the gain and the NIS.
+
+        idx: (m,) integer indices of the measured states; R: (m, m) (or (m,) diagonal)."""
+        z = np.asarray(z, dtype=float)
+        m, n = idx.shape[0], self.dim_x
+        if z.shape != (m,):
+            raise ValueError(f"z must have shape ({m},), got {z.shape}")
+        if not (isinstance(R, np.ndarray) and R.shape == (m, m)):
+            R = _cov("R", R, m)
+        x, P = self.x, self.P
+        y = z - x.take(idx)
+        rhs = np.empty((n + 1, m))  # [P H^T; y^T]: posv solves S X = rhs^T
+        C = P.take(idx, axis=1, out=rhs[:n])  # P H^T
+        rhs[n] = y
+        S = C.take(idx, axis=0)
+        S += R
+        key = idx.tobytes()
+        H = self._H_sel.get(key)
+        if H is None:
+            H = self._H_sel[key] = np.zeros((m, n))
+            H[np.arange(m), idx] = 1.0
+        _, sol, info = _posv(S, rhs.T, lower=1)
+        if info != 0:  # S not positive definite (P or R broken): the general solve decides
+            return self.update(z, None, H, R, gate)
+        solT = sol.T  # (n + 1, m): [K; (S^-1 y)^T]
+        K = solT[:n]
+        self.nis = float(y @ solT[n])
+        self.rejected = gate is not None and not self.nis <= gate
+        if self.rejected:
+            self.y, self.S, self.H, self.R = y, S, H, R
+            return y
+        self.x = x + K @ y
+        # Joseph form (I - K H) P (I - K H)^T + K R K^T = T + (K R - T H^T) K^T,
+        # T = (I - K H) P = P - K C^T
+        T = P - K @ C.T
+        KR = K @ R
+        KR -= T.take(idx, axis=1)
+        T += KR @ K.T
+        self.P = _ensure_pd_inplace(T)
         self.y, self.S, self.K, self.H, self.R = y, S, K, H, R
         self.x_post, self.P_post = self.x.copy(), self.P.copy()
         return y
@@ -444,7 +617,9 @@ class _JointModel:
     """f, F, H of the augmented R-50 model [x; theta] for a chosen set of parameter names.
 
     A(theta) = A0 + sum_i theta_i dA_i (exact: A and B are affine in theta), with A0, B0 the
-    matrices at theta = 0 and dA_i, dB_i stacked so f and F cost a few small matmuls.
+    matrices at theta = 0 and dA_i, dB_i stacked so f and F cost a few small matmuls. [A B] is
+    kept for the last theta (it changes only with theta, once per step at most), and F is
+    filled into one buffer: its A block when theta changed, its parameter columns always.
     """
 
     def __init__(self, params: R50Params, names: tuple[str, ...]):
@@ -457,29 +632,57 @@ class _JointModel:
         self.dB = np.array([dB for _, dB in jac]).reshape(k, NX, NU)  # (k, 13, 4)
         self.dA_flat = self.dA.reshape(k, NX * NX)
         self.dB_flat = self.dB.reshape(k, NX * NU)
+        # [A0 B0] and [dA_i dB_i] side by side: [A B] = AB0 + sum_i theta_i dAB_i, and
+        # G[:, i] = dA_i x + dB_i u = dAB_i [x; u]
+        self.AB0 = np.hstack([A0, B0])  # (13, 17)
+        self.dAB = np.concatenate([self.dA, self.dB], axis=2)  # (k, 13, 17)
+        self._dAB_flat = self.dAB.reshape(k, NX * (NX + NU))
+        self._dAB_rows = self.dAB.reshape(k * NX, NX + NU)
         self.H = np.zeros((NZ, self.n))
         self.H[np.arange(NZ), MEAS_INDEX] = 1.0
+        self._key: bytes | None = None  # theta of the cached [A B]
+        self._AB = np.empty((NX, NX + NU))
+        self._xu = np.empty(NX + NU)
+        self._F = np.zeros((self.n, self.n))
+        self._F_key: bytes | None = None  # theta of the A block in _F
+
+    def _ab(self, theta: Vector) -> Matrix:
+        """[A(theta) B(theta)] (13, 17), cached for the last theta (read only)."""
+        key = theta.tobytes()
+        if key != self._key:
+            np.dot(theta, self._dAB_flat, out=self._AB.reshape(-1))
+            self._AB += self.AB0
+            self._key = key
+        return self._AB
 
     def AB(self, theta: Vector) -> tuple[Matrix, Matrix]:
         """A(theta) (13, 13), B(theta) (13, 4)."""
-        return (self.A0 + (theta @ self.dA_flat).reshape(NX, NX),
-                self.B0 + (theta @ self.dB_flat).reshape(NX, NU))
+        AB = self._ab(np.asarray(theta, dtype=float))
+        return AB[:, :NX].copy(), AB[:, NX:].copy()
 
     def f(self, xa: Vector, u: Vector) -> Vector:
         """[A(theta) x + B(theta) u; 0] (13 + k,)."""
-        x, theta = xa[:NX], xa[NX:]
-        A, B = self.AB(theta)
+        AB = self._ab(xa[NX:])
+        xu = self._xu
+        xu[:NX] = xa[:NX]
+        xu[NX:] = u
         out = np.zeros(self.n)
-        out[:NX] = A @ x + B @ u
+        np.dot(AB, xu, out=out[:NX])
         return out
 
     def F(self, xa: Vector, u: Vector) -> Matrix:
-        """[[A(theta), G], [0, 0]] (13 + k, 13 + k), G[:, i] = dA_i x + dB_i u."""
-        x, theta = xa[:NX], xa[NX:]
-        A, _ = self.AB(theta)
-        out = np.zeros((self.n, self.n))
-        out[:NX, :NX] = A
-        out[:NX, NX:] = (self.dA @ x + self.dB @ u).T
+        """[[A(theta), G], [0, 0]] (13 + k, 13 + k), G[:, i] = dA_i x + dB_i u. The model's
+        buffer, rewritten by the next call: copy it to keep it."""
+        theta = xa[NX:]
+        AB = self._ab(theta)
+        out = self._F
+        if self._F_key != self._key:
+            out[:NX, :NX] = AB[:, :NX]
+            self._F_key = self._key
+        xu = self._xu
+        xu[:NX] = xa[:NX]
+        xu[NX:] = u
+        out[:NX, NX:] = (self._dAB_rows @ xu).reshape(self.k, NX).T
         return out
 
     def h(self, xa: Vector) -> Vector:
@@ -488,6 +691,9 @@ class _JointModel:
 
 class _JointFilter:
     """What JointEKF and JointUKF share: construction, tuning, bounds, the step API."""
+
+    DEFAULT_METHOD: Method = "rk4"
+    METHODS: tuple[Method, ...] = ("rk4", "euler")
 
     def __init__(
         self,
@@ -502,8 +708,8 @@ class _JointFilter:
         q_theta: Mapping[str, float] | None = None,
         R=None,
         bounds: Mapping[str, tuple[float, float]] | None = None,
-        steps: int = 2,
-        method: Method = "rk4",
+        steps: int | None = None,
+        method: Method | None = None,
         t0: float = 0.0,
     ):
         names = tuple(theta_names)
@@ -522,6 +728,12 @@ class _JointFilter:
         self.hi = np.array([b[nm][1] for nm in names])
         if np.any(self.lo >= self.hi):
             raise ValueError(f"bounds: lo must be < hi for {names}, got lo={self.lo}, hi={self.hi}")
+        method = self.DEFAULT_METHOD if method is None else method
+        if method not in self.METHODS:
+            raise ValueError(f"method must be one of {self.METHODS}, got {method!r}")
+        steps = (1 if method == "discrete" else 2) if steps is None else steps
+        if steps < 1:
+            raise ValueError(f"steps must be >= 1, got {steps}")
         self.steps, self.method = steps, method
         self.R = _cov("R", DEFAULT_MEAS_SIGMA**2 if R is None else R, NZ)
         qx = DEFAULT_STATE_NOISE if q_x is None else q_x
@@ -581,8 +793,8 @@ class _JointFilter:
         return self.model.f(_vector("xa", xa, self.n), _vector("u", u, NU))
 
     def jacobian(self, xa, u) -> Matrix:
-        """The analytic Jacobian df/dxa."""
-        return self.model.F(_vector("xa", xa, self.n), _vector("u", u, NU))
+        """The analytic Jacobian df/dxa (a new array)."""
+        return self.model.F(_vector("xa", xa, self.n), _vector("u", u, NU)).copy()
 
     # the loop
     def predict(self, u, dt: float) -> None:
@@ -612,21 +824,25 @@ class _JointFilter:
         return self.estimate()
 
     def estimate(self) -> StateEstimate:
-        x = self.core.x
+        x = self.core.x.copy()  # x and theta: views of one copy
         y = self.core.y
         return StateEstimate(
-            t_s=self.t, x=x[:NX].copy(), theta=x[NX:].copy(), theta_names=self.theta_names,
+            t_s=self.t, x=x[:NX], theta=x[NX:], theta_names=self.theta_names,
             P=self.core.P.copy(), nis=self.core.nis,
-            innovation=np.zeros(0) if y is None else np.array(y, dtype=float).ravel(),
+            innovation=np.zeros(0) if y is None else np.array(y, dtype=float).reshape(-1),
         )
 
     # bounds
     def _clip(self) -> None:
         x, P = self.core.x, self.core.P
         th = x[NX:]
-        viol = (th < self.lo) | (th > self.hi)
-        if not viol.any():
+        # the common case (inside every bound) in plain floats: no array temporaries
+        for v, a, b in zip(th.tolist(), self.lo.tolist(), self.hi.tolist(), strict=True):
+            if v < a or v > b:
+                break
+        else:
             return
+        viol = (th < self.lo) | (th > self.hi)
         target = np.clip(th, self.lo, self.hi)
         rows = NX + np.flatnonzero(viol)
         # P-weighted projection onto theta_j = bound_j for the violated j (Simon & Chia 2002).
@@ -752,19 +968,28 @@ class JointEKF(_JointFilter):
         x0 (13,), P0_x (13,) or (13, 13), P0_theta dict name -> variance
         q_x (13,) state process-noise spectral density; q_theta dict name -> spectral density
         R (8, 8) or (8,) measurement noise of y = [u v w p q r phi theta]
-        bounds dict name -> (lo, hi); steps, method: RK4/Euler substeps per predict
+        bounds dict name -> (lo, hi)
+        method      "discrete" (default): the covariance through the transition matrix of the
+                    Jacobian over the step, the mean by the exact zero-order hold
+                    (:meth:`HybridEKF._discrete_step`); "rk4" or "euler": the mean and
+                    covariance ODEs integrated together
+        steps       substeps per predict (default 1 for "discrete", 2 for "rk4"/"euler")
 
     Loop: ``step(u, dt, meas) -> StateEstimate`` (= predict then update); the core
-    :class:`HybridEKF` is ``self.core`` (x, P, F, K, y, S, nis, prior and posterior).
+    :class:`HybridEKF` is ``self.core`` (x, P, F, K, y, S, nis, prior and posterior). The update
+    is :meth:`HybridEKF.update_selected` (y measures 8 of the states).
     """
+
+    DEFAULT_METHOD: Method = "discrete"
+    METHODS: tuple[Method, ...] = ("discrete", "rk4", "euler")
 
     def _make_core(self, xa0, P0, Q):
         return HybridEKF(self.model.f, self.model.F, Q, xa0, P0, steps=self.steps,
                          method=self.method)
 
     def _core_update(self, y, gate=None):
-        # h is linear (a selection): h=None lets the core use H x.
-        return self.core.update(y, None, self.model.H, self.R, gate)
+        # h is linear, a selection of the states: the update by slices
+        return self.core.update_selected(y, MEAS_INDEX, self.R, gate)
 
 
 class JointUKF(_JointFilter):
