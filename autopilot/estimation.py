@@ -254,6 +254,13 @@ class HybridEKF:
         y (m,), S (m, m), K (n, m)  innovation, its covariance, the gain of the last update
         H (m, n), R (m, m)          of the last update
         nis                         y^T S^-1 y of the last update (chi-square with m dof)
+
+    ``method`` (and ``steps`` substeps): "rk4" or "euler" integrate the mean and covariance ODEs
+    together; "discrete" propagates them with the transition matrix of the Jacobian
+    (:meth:`_discrete_step`). ``dF(x, dX, u) -> (m, n, n)``, optional: F(x + dX[j], u) - F(x, u)
+    for the rows of dX, the change of the Jacobian along the step that the discrete method
+    needs (default: from F; a model whose F is affine in x gives it in one product);
+    ``fF(x, u) -> (f, F)``, optional: both at once, for the discrete method.
     """
 
     def __init__(
@@ -266,9 +273,13 @@ class HybridEKF:
         *,
         steps: int = 1,
         method: Method = "rk4",
+        dF: Callable[[Vector, Matrix, Vector], np.ndarray] | None = None,
+        fF: Callable[[Vector, Vector], tuple[Vector, Matrix]] | None = None,
     ):
         self.f = f
         self.jacobian = F
+        self.jacobian_change = dF
+        self.linearize = fF
         x0 = np.asarray(x0, dtype=float)
         if x0.ndim != 1:
             raise ValueError(f"x0 must be a vector (n,), got shape {x0.shape}")
@@ -362,35 +373,48 @@ class HybridEKF:
         :class:`_Expm` (degree-8 Taylor, scaling and squaring); the dimension comes from f.
         """
         n = self.dim_x
-        f0 = self.f(x, u)
         ex = self._expm
         if ex is None:
             ex = self._expm = _Expm(n + 1)
+            self._dX = np.empty((2, n))
         Z = ex.Z  # [[F0 h, f0 h], [0, 0]]: its last row stays zero
         Zn = Z[:n, :n]
-        F0 = self.jacobian(x, u).copy()
+        if self.linearize is None:
+            f0, F0 = self.f(x, u), self.jacobian(x, u)
+        else:
+            f0, F0 = self.linearize(x, u)
+        self.F = F0
         np.multiply(F0, h, out=Zn)
         np.multiply(f0, h, out=Z[:n, n])
         E, Eh = ex()
         Phi0, Phih0 = E[:n, :n], Eh[:n, :n]
-        x_end = x + E[:n, n]
-        Dm = self.jacobian(x + Eh[:n, n], u) - F0  # dF(h/2)
-        self.F = F = self.jacobian(x_end, u)
-        De = F - F0  # dF(h)
-        T = Phih0 @ Dm
-        C = T @ Phih0
-        C *= 4.0
-        C += De @ Phi0
-        C *= h / 6.0
-        Phi = Phi0 + C
-        T += De @ Phih0
-        T *= 0.5 * h
-        T += 2.0 * Phih0  # 2 Phi(h, h/2), the trapezoid on [h/2, h]
+        dX = self._dX  # the mean's moves to h/2 and h
+        dX[0] = Eh[:n, n]
+        dX[1] = E[:n, n]
+        if self.jacobian_change is None:
+            F0 = F0.copy()  # F may hand back one buffer
+            Dm, De = self.jacobian(x + dX[0], u) - F0, self.jacobian(x + dX[1], u) - F0
+            self.F = F0
+        else:
+            Dm, De = self.jacobian_change(x, dX, u)
+        # Phi = Phi0 + (h/6) (4 Phi0_h Dm + De Phi0_h) Phi0_h   (Phi0 = Phi0_h^2)
+        # 2 Phi(h, h/2) = 2 Phi0_h + (h/2) (Phi0_h Dm + De Phi0_h)
+        U = Phih0 @ Dm
+        V = De @ Phih0
+        W = U * 4.0
+        W += V
+        Phi = W @ Phih0
+        Phi *= h / 6.0
+        Phi += Phi0
+        U += V
+        U *= 0.5 * h
+        U += Phih0
+        U += Phih0  # 2 Phi(h, h/2)
         Qs = self.Q * (h / 6.0)
         P = Phi @ (P + Qs) @ Phi.T
         P += Qs
-        P += T @ Qs @ T.T
-        return x_end, P
+        P += U @ Qs @ U.T
+        return x + dX[1], P
 
     def update(self, z, h: Callable[[Vector], Vector] | None, H, R, gate: float | None = None):
         """Discrete update with measurement z (m,).
@@ -637,11 +661,16 @@ class _JointModel:
         self.AB0 = np.hstack([A0, B0])  # (13, 17)
         self.dAB = np.concatenate([self.dA, self.dB], axis=2)  # (k, 13, 17)
         self._dAB_flat = self.dAB.reshape(k, NX * (NX + NU))
-        self._dAB_rows = self.dAB.reshape(k * NX, NX + NU)
         self.H = np.zeros((NZ, self.n))
         self.H[np.arange(NZ), MEAS_INDEX] = 1.0
         self._key: bytes | None = None  # theta of the cached [A B]
-        self._AB = np.empty((NX, NX + NU))
+        # [A B] on top of the [dA_i dB_i] rows stacked by row then parameter: one product with
+        # [x; u] gives f's states and the parameter columns G (linearize)
+        self._stack = np.empty((NX * (1 + k), NX + NU))
+        self._stack[NX:] = self.dAB.transpose(1, 0, 2).reshape(NX * k, NX + NU)
+        self._AB = self._stack[:NX]
+        self._fg = np.empty(NX * (1 + k))
+        self._f = np.zeros(self.n)
         self._xu = np.empty(NX + NU)
         self._F = np.zeros((self.n, self.n))
         self._F_key: bytes | None = None  # theta of the A block in _F
@@ -682,7 +711,33 @@ class _JointModel:
         xu = self._xu
         xu[:NX] = xa[:NX]
         xu[NX:] = u
-        out[:NX, NX:] = (self._dAB_rows @ xu).reshape(self.k, NX).T
+        out[:NX, NX:] = (self._stack[NX:] @ xu).reshape(NX, self.k)
+        return out
+
+    def linearize(self, xa: Vector, u: Vector) -> tuple[Vector, Matrix]:
+        """(f, F) at (xa, u) from one product: the model's buffers, rewritten by the next call."""
+        AB = self._ab(xa[NX:])
+        out = self._F
+        if self._F_key != self._key:
+            out[:NX, :NX] = AB[:, :NX]
+            self._F_key = self._key
+        xu = self._xu
+        xu[:NX] = xa[:NX]
+        xu[NX:] = u
+        fg = self._fg
+        np.dot(self._stack, xu, out=fg)
+        f = self._f
+        f[:NX] = fg[:NX]
+        out[:NX, NX:] = fg[NX:].reshape(NX, self.k)
+        return f, out
+
+    def dF(self, xa: Vector, dXa: Matrix, u: Vector) -> np.ndarray:
+        """F(xa + dXa[j], u) - F(xa, u) (m, 13 + k, 13 + k): F is affine in x, so the change is
+        the parameter columns' dA_i dx_j alone (one product for every j)."""
+        m = dXa.shape[0]
+        out = np.zeros((m, self.n, self.n))
+        G = self._stack[NX:, :NX] @ dXa[:, :NX].T  # (13 k, m): dA_i dx_j, row r k + i
+        out[:, :NX, NX:] = G.reshape(NX, self.k, m).transpose(2, 0, 1)
         return out
 
     def h(self, xa: Vector) -> Vector:
@@ -985,7 +1040,7 @@ class JointEKF(_JointFilter):
 
     def _make_core(self, xa0, P0, Q):
         return HybridEKF(self.model.f, self.model.F, Q, xa0, P0, steps=self.steps,
-                         method=self.method)
+                         method=self.method, dF=self.model.dF, fF=self.model.linearize)
 
     def _core_update(self, y, gate=None):
         # h is linear, a selection of the states: the update by slices
