@@ -21,6 +21,8 @@ from autopilot.estimation import (
     HybridUKF,
     JointEKF,
     JointUKF,
+    _ensure_pd_inplace,
+    _Expm,
 )
 from autopilot.lib import model
 from autopilot.lib.model import ESTIMABLE, NU, NX
@@ -155,6 +157,195 @@ def test_linear_predict_converges_to_exact_discretisation(method, order):
     assert np.all(ratios > 0.7 * 2**order), (errs, ratios)
     if method == "rk4":
         assert errs[-1] < 1e-7, errs
+
+
+def test_discrete_predict_on_a_linear_model_is_exact_zoh_and_fourth_order_in_qd():
+    """Constant F: the discrete mean is the exact zero-order hold in one step, and the
+    covariance's only error is Simpson's rule on Qd (fourth order: halving h divides it by
+    about 16)."""
+    rng = np.random.default_rng(2)
+    n, m, dt = 4, 2, 0.5
+    A = rng.normal(0, 1, (n, n)) - 1.5 * np.eye(n)
+    B = rng.normal(0, 1, (n, m))
+    L = rng.normal(0, 0.5, (n, n))
+    Qc = L @ L.T
+    x0 = rng.normal(0, 1, n)
+    L0 = rng.normal(0, 1, (n, n))
+    P0 = L0 @ L0.T + np.eye(n)
+    u = rng.normal(0, 1, m)
+    Ad, Bd = zoh(A, B, dt)
+    Phi, Qd = van_loan(A, Qc, dt)
+    x_exact, P_exact = Ad @ x0 + Bd @ u, Phi @ P0 @ Phi.T + Qd
+    errs = []
+    for steps in (1, 2, 4, 8):
+        ekf = HybridEKF(lambda x, u: A @ x + B @ u, lambda x, u: A, Qc, x0, P0)
+        ekf.predict(u, dt, steps=steps, method="discrete")
+        assert np.abs(ekf.x - x_exact).max() < 1e-10
+        errs.append(np.abs(ekf.P - P_exact).max())
+        # without process noise the covariance is exact too: Phi P0 Phi^T
+        ekf0 = HybridEKF(lambda x, u: A @ x + B @ u, lambda x, u: A, 0.0, x0, P0)
+        ekf0.predict(u, dt, steps=steps, method="discrete")
+        np.testing.assert_allclose(ekf0.P, Phi @ P0 @ Phi.T, rtol=1e-8, atol=1e-12)
+    ratios = np.array(errs[:-1]) / np.array(errs[1:])
+    assert np.all(ratios > 0.7 * 16), (errs, ratios)
+
+
+def _moving_joint_case(seed=3):
+    """The joint model (all five parameters) off equilibrium in every state, with an input and
+    a full covariance: the parameter columns of F move fast during the step."""
+    rng = np.random.default_rng(seed)
+    x0 = rng.normal(0, 0.5, NX)
+    theta0 = P_HOVER.theta(ESTIMABLE) * (1 + 0.05 * rng.standard_normal(5))
+    Lp = 0.05 * rng.standard_normal((18, 18))
+    P0 = JointEKF(P_HOVER, ESTIMABLE)._P0
+    P0 = P0 + Lp @ Lp.T * np.diag(P0).max() * 1e-2
+    u = rng.uniform(-0.2, 0.2, NU)
+    return x0, theta0, P0, u
+
+
+# The pin: the discrete propagation against RK4 with many substeps (the continuous-discrete
+# filter's exact prediction), in correlation units (P_ij / sqrt(P_ii P_jj)) and standard
+# deviations. Measured: mean 1e-12 sd; covariance 6e-5 (3e-5 without process noise), where
+# RK4 with the two substeps it used to take is 7e-4.
+DISCRETE_P_TOL = 2e-4
+DISCRETE_X_TOL = 1e-9
+
+
+@pytest.mark.parametrize("zero_q", [False, True])
+def test_discrete_predict_matches_fine_rk4_on_a_moving_joint_state(zero_q):
+    x0, theta0, P0, u = _moving_joint_case()
+    out = {}
+    for method, steps in (("discrete", 1), ("rk4", 400), ("rk4", 2)):
+        ekf = JointEKF(P_HOVER, ESTIMABLE, theta0=theta0, x0=x0, method=method, steps=steps)
+        ekf.reset(P0=P0)
+        if zero_q:
+            ekf.core.Q[:] = 0.0
+        ekf.predict(u, DT)
+        out[method, steps] = ekf.x.copy(), ekf.P.copy()
+    x_ref, P_ref = out["rk4", 400]
+    sd = np.sqrt(np.diag(P_ref))
+    corr_err = {k: np.max(np.abs(P - P_ref) / np.outer(sd, sd)) for k, (_, P) in out.items()}
+    x, _ = out["discrete", 1]
+    assert np.max(np.abs(x - x_ref) / sd) < DISCRETE_X_TOL
+    assert corr_err["discrete", 1] < DISCRETE_P_TOL, corr_err
+    # closer than the filter's former RK4 with two substeps (not a vacuous tolerance)
+    assert corr_err["discrete", 1] < 0.5 * corr_err["rk4", 2], corr_err
+    np.linalg.cholesky(out["discrete", 1][1])
+
+
+def test_discrete_filter_matches_fine_rk4_over_a_flight():
+    """The whole filter (predict and update, 20 s, Xu and Ac faults, probing): the estimates
+    and the final covariance of the discrete filter and of RK4 with 10 substeps. Measured:
+    theta within 2e-4 of its standard deviation, P within 7e-5 (correlation units); the
+    Jacobian frozen at the step's midpoint (no Dyson term) misses by 1e-2 and 5e-3."""
+    runs = {}
+    for method, steps in (("discrete", 1), ("rk4", 10)):
+        ekf = JointEKF(P_HOVER, ESTIMABLE, method=method, steps=steps)
+        _, th, nis, _, est = fly(ekf, np.random.default_rng(6), T=20.0,
+                                 fault={"Xu": 1.0, "Ac": 2.0}, t_fault=5.0, probe_ft_s=1.0)
+        runs[method] = th, nis, est
+    th_d, nis_d, est_d = runs["discrete"]
+    th_r, nis_r, est_r = runs["rk4"]
+    assert abs(th_r[-1, 0] - 1.0) < 0.2  # the run did track the fault (Xu -> 1.0)
+    sd = np.sqrt(np.diag(est_r.P))
+    assert np.max(np.abs(th_d - th_r) / est_r.theta_std) < 2e-3
+    assert np.max(np.abs(est_d.x - est_r.x) / sd[:NX]) < 2e-3
+    assert np.max(np.abs(est_d.P - est_r.P) / np.outer(sd, sd)) < 1e-3
+    np.testing.assert_allclose(nis_d, nis_r, rtol=1e-3)
+
+
+def test_expm_matches_scipy_over_step_sizes():
+    """The scaling-and-squaring exponential and its half step, on the joint model's augmented
+    [[F h, f h], [0, 0]], from a tenth of a step to 50 steps (more squarings)."""
+    x0, theta0, _, u = _moving_joint_case()
+    ekf = JointEKF(P_HOVER, ESTIMABLE, theta0=theta0, x0=x0)
+    F = ekf.jacobian(ekf.x, u)
+    f = ekf.f(ekf.x, u)
+    n = F.shape[0]
+    ex = _Expm(n + 1)
+    for h in (0.002, DT, 0.1, 1.0):
+        ex.Z[:n, :n] = F * h
+        ex.Z[:n, n] = f * h
+        E, Eh = ex()
+        for got, want in ((E, expm(ex.Z)), (Eh, expm(0.5 * ex.Z))):
+            assert np.max(np.abs(got - want)) < 1e-9 * np.max(np.abs(want)), h
+        assert np.all(ex.Z[n] == 0.0)
+
+
+def test_update_by_slices_equals_the_general_update():
+    rng = np.random.default_rng(11)
+    n = 18
+    L = rng.normal(0, 1, (n, n))
+    P0 = L @ L.T / n + 1e-3 * np.eye(n)
+    x0 = rng.normal(0, 1, n)
+    R = np.diag(10.0 ** rng.uniform(-5, -1, 8))
+    H = np.zeros((8, n))
+    H[np.arange(8), MEAS_INDEX] = 1.0
+    for gate in (None, 1e6, 1e-3):
+        z = x0[MEAS_INDEX] + rng.normal(0, 0.1, 8)
+        a = HybridEKF(lambda x, u: x, lambda x, u: np.eye(n), 0.0, x0, P0)
+        b = HybridEKF(lambda x, u: x, lambda x, u: np.eye(n), 0.0, x0, P0)
+        ya = a.update(z, None, H, R, gate)
+        yb = b.update_selected(z, MEAS_INDEX, R, gate)
+        np.testing.assert_array_equal(ya, yb)
+        assert a.rejected == b.rejected == (gate == 1e-3)
+        assert np.isclose(a.nis, b.nis, rtol=1e-10)
+        np.testing.assert_allclose(b.x, a.x, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(b.P, a.P, rtol=1e-9, atol=1e-14)
+        np.testing.assert_allclose(b.S, a.S, rtol=1e-12)
+        np.testing.assert_array_equal(b.H, H)
+        assert np.array_equal(b.P, b.P.T)
+    with pytest.raises(ValueError, match=r"z must have shape \(8,\)"):
+        b.update_selected(np.zeros(6), MEAS_INDEX, R)
+
+
+def test_pd_repair_in_place_keeps_a_pd_matrix_and_floors_a_broken_one():
+    rng = np.random.default_rng(12)
+    L = rng.normal(0, 1, (6, 6))
+    P = L @ L.T + np.eye(6)
+    P[0, 1] += 1e-15  # a round-off asymmetry
+    out = _ensure_pd_inplace(P.copy())
+    np.testing.assert_array_equal(out, 0.5 * (P + P.T))
+    w, V = np.linalg.eigh(0.5 * (P + P.T))
+    bad = (V * np.r_[-1e-9, w[1:]]) @ V.T  # one slightly negative eigenvalue
+    out = _ensure_pd_inplace(bad)
+    assert np.array_equal(out, out.T)
+    np.linalg.cholesky(out)
+    assert np.linalg.eigvalsh(out).min() > 0
+
+
+def test_known_parameters_keep_P_positive_definite_for_a_long_run():
+    """know_theta: variance 1e-12 and no random walk, so the parameter block only shrinks,
+    the hardest case for the covariance's conditioning; P stays symmetric and PD."""
+    ekf = JointEKF(P_HOVER, ESTIMABLE)
+    ekf.know_theta(P_HOVER.theta(ESTIMABLE))
+    rng = np.random.default_rng(13)
+    for _ in range(500):
+        est = ekf.step(rng.uniform(-0.1, 0.1, NU), DT, rng.normal(0, 0.05, 8))
+        assert np.array_equal(est.P, est.P.T)
+        np.linalg.cholesky(est.P)
+
+
+def test_method_option():
+    assert JointEKF(P_HOVER).method == "discrete" and JointEKF(P_HOVER).steps == 1
+    assert JointEKF(P_HOVER, method="rk4").steps == 2
+    assert JointUKF(P_HOVER).method == "rk4"
+    with pytest.raises(ValueError, match="method"):
+        JointEKF(P_HOVER, method="bogus")
+    with pytest.raises(ValueError, match="method"):
+        JointUKF(P_HOVER, method="discrete")
+    with pytest.raises(ValueError, match="steps"):
+        JointEKF(P_HOVER, steps=0)
+    # the model's one-product hooks give what F gives
+    x0, theta0, P0, u = _moving_joint_case()
+    a = JointEKF(P_HOVER, ESTIMABLE, theta0=theta0, x0=x0)
+    b = JointEKF(P_HOVER, ESTIMABLE, theta0=theta0, x0=x0)
+    b.core.jacobian_change = b.core.linearize = None  # the generic path: f and F only
+    for e in (a, b):
+        e.reset(P0=P0)
+        e.predict(u, DT)
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(a.P, b.P, rtol=1e-10, atol=1e-16)
 
 
 def test_ekf_and_ukf_agree_after_one_prediction():
