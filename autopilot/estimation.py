@@ -10,7 +10,9 @@ Two layers:
         x' = f(x, u)                       (n,)
         P' = F P + P F^T + Q               (n, n),   F = df/dx at the current mean,
 
-    with fourth-order Runge-Kutta (or Euler) over N substeps, then a discrete Joseph-form update.
+    with fourth-order Runge-Kutta (or Euler) over N substeps, or ("discrete") through the
+    transition matrix of F over the step, P <- Phi P Phi^T + Qd, the mean by its zero-order
+    hold (:meth:`HybridEKF._discrete_step`); then a discrete Joseph-form update.
   - :class:`HybridUKF`: every sigma point is integrated through the same ODE x' = f(x, u)
     (eq. 40), the prior is their weighted mean and covariance (eq. 42), on filterpy's
     ``UnscentedKalmanFilter`` with ``MerweScaledSigmaPoints``.
@@ -26,6 +28,14 @@ Two layers:
       f(xa, u) = [A(theta) x + B(theta) u; 0]
       F(xa, u) = [[A(theta), G(x, u)], [0, 0]],   G[:, i] = dA_i x + dB_i u   (A, B affine in theta)
       y = H xa + v,  y = [u v w p q r phi theta],  H a constant (8, 13 + k) selection matrix.
+
+  JointEKF propagates by the discrete method: f is affine in x for a fixed theta and theta does
+  not move between measurements, so the mean's zero-order hold is exact and the transition matrix
+  follows the parameter columns G as x moves during the step (exactly but for Simpson's rule).
+  It agrees with RK4 of many substeps to about 1e-4 of the correlations and 1e-12 standard
+  deviations of the mean (tests/test_estimation.py pins it), closer than RK4 with the two
+  substeps the filter took before, for a fraction of the cost. The update uses that H selects:
+  H P H^T = P[idx][:, idx], P H^T = P[:, idx], one Cholesky solve of S.
 
 Default tuning (all in the model's units: ft, s, rad; Q entries are spectral densities, unit^2/s)
 ----------------------------------------------------------------------------------------------
@@ -213,19 +223,24 @@ class _Expm:
         self.W = np.zeros((3, m, m))  # I, Z, Z^2
         self.W[0] = np.eye(m)
         self.Z = self.W[1]
+        self.Zn, self.zc = self.Z[: m - 1, : m - 1], self.Z[: m - 1, m - 1]  # F h and f h
+        self._Z2 = self.W[2]
+        self._Wf = self.W.reshape(3, m * m)
+        self._Bf = np.empty((3, m * m))
+        self._B = self._Bf.reshape(3, m, m)
         self._Z3 = np.empty((m, m))
         self._T = np.empty((m, m))
 
     def __call__(self) -> tuple[Matrix, Matrix]:
-        W, Z3, T = self.W, self._Z3, self._T
-        np.matmul(W[1], W[1], out=W[2])
-        np.matmul(W[2], W[1], out=Z3)
+        Z, Z2, Z3, T, B = self.Z, self._Z2, self._Z3, self._T, self._B
+        np.matmul(Z, Z, out=Z2)
+        np.matmul(Z2, Z, out=Z3)
         r = math.sqrt(float(np.vdot(Z3, Z3))) ** (1.0 / 3.0)
         s = 1 if r <= 2.0 * _EXPM_RHO else math.ceil(math.log2(r / _EXPM_RHO))
         C = _PS_COEF.get(s)
         if C is None:
             C = _PS_COEF[s] = _PS_C * (0.5**s) ** _PS_J
-        B = np.matmul(C, W.reshape(3, -1)).reshape(W.shape)
+        np.matmul(C, self._Wf, out=self._Bf)
         np.matmul(Z3, B[2], out=T)
         T += B[1]
         E = np.matmul(Z3, T)
@@ -301,6 +316,8 @@ class HybridEKF:
         self.rejected = False
         self._expm: _Expm | None = None  # the discrete method's buffers, made on first use
         self._H_sel: dict[bytes, Matrix] = {}  # update_selected's H, by selection
+        self._sel_idx: np.ndarray | None = None  # the last selection and its H
+        self._sel_H = np.zeros((0, n))
 
     def _deriv(self, x: Vector, P: Matrix, u) -> tuple[Vector, Matrix]:
         """(x', P') = (f(x, u), F P + P F^T + Q)."""
@@ -377,15 +394,14 @@ class HybridEKF:
         if ex is None:
             ex = self._expm = _Expm(n + 1)
             self._dX = np.empty((2, n))
-        Z = ex.Z  # [[F0 h, f0 h], [0, 0]]: its last row stays zero
-        Zn = Z[:n, :n]
+        Zn = ex.Zn  # of Z = [[F0 h, f0 h], [0, 0]], whose last row stays zero
         if self.linearize is None:
             f0, F0 = self.f(x, u), self.jacobian(x, u)
         else:
             f0, F0 = self.linearize(x, u)
         self.F = F0
         np.multiply(F0, h, out=Zn)
-        np.multiply(f0, h, out=Z[:n, n])
+        np.multiply(f0, h, out=ex.zc)
         E, Eh = ex()
         Phi0, Phih0 = E[:n, :n], Eh[:n, :n]
         dX = self._dX  # the mean's moves to h/2 and h
@@ -473,11 +489,16 @@ class HybridEKF:
         rhs[n] = y
         S = C.take(idx, axis=0)
         S += R
-        key = idx.tobytes()
-        H = self._H_sel.get(key)
-        if H is None:
-            H = self._H_sel[key] = np.zeros((m, n))
-            H[np.arange(m), idx] = 1.0
+        if idx is self._sel_idx:
+            H = self._sel_H
+        else:
+            key = idx.tobytes()
+            if key not in self._H_sel:
+                Hk = np.zeros((m, n))
+                Hk[np.arange(m), idx] = 1.0
+                self._H_sel[key] = Hk
+            H = self._H_sel[key]
+            self._sel_idx, self._sel_H = idx, H
         _, sol, info = _posv(S, rhs.T, lower=1)
         if info != 0:  # S not positive definite (P or R broken): the general solve decides
             return self.update(z, None, H, R, gate)
@@ -674,6 +695,13 @@ class _JointModel:
         self._xu = np.empty(NX + NU)
         self._F = np.zeros((self.n, self.n))
         self._F_key: bytes | None = None  # theta of the A block in _F
+        # views of the buffers, made once
+        self._xu_x, self._xu_u = self._xu[:NX], self._xu[NX:]
+        self._f_x, self._fg_x = self._f[:NX], self._fg[:NX]
+        self._fg_G = self._fg[NX:].reshape(NX, k)
+        self._F_A, self._F_G = self._F[:NX, :NX], self._F[:NX, NX:]
+        self._AB_A = self._AB[:, :NX]
+        self._dA_rk = self._stack[NX:, :NX]
 
     def _ab(self, theta: Vector) -> Matrix:
         """[A(theta) B(theta)] (13, 17), cached for the last theta (read only)."""
@@ -716,27 +744,23 @@ class _JointModel:
 
     def linearize(self, xa: Vector, u: Vector) -> tuple[Vector, Matrix]:
         """(f, F) at (xa, u) from one product: the model's buffers, rewritten by the next call."""
-        AB = self._ab(xa[NX:])
-        out = self._F
+        self._ab(xa[NX:])
         if self._F_key != self._key:
-            out[:NX, :NX] = AB[:, :NX]
+            self._F_A[...] = self._AB_A
             self._F_key = self._key
-        xu = self._xu
-        xu[:NX] = xa[:NX]
-        xu[NX:] = u
-        fg = self._fg
-        np.dot(self._stack, xu, out=fg)
-        f = self._f
-        f[:NX] = fg[:NX]
-        out[:NX, NX:] = fg[NX:].reshape(NX, self.k)
-        return f, out
+        self._xu_x[...] = xa[:NX]
+        self._xu_u[...] = u
+        np.dot(self._stack, self._xu, out=self._fg)
+        self._f_x[...] = self._fg_x
+        self._F_G[...] = self._fg_G
+        return self._f, self._F
 
     def dF(self, xa: Vector, dXa: Matrix, u: Vector) -> np.ndarray:
         """F(xa + dXa[j], u) - F(xa, u) (m, 13 + k, 13 + k): F is affine in x, so the change is
         the parameter columns' dA_i dx_j alone (one product for every j)."""
         m = dXa.shape[0]
         out = np.zeros((m, self.n, self.n))
-        G = self._stack[NX:, :NX] @ dXa[:, :NX].T  # (13 k, m): dA_i dx_j, row r k + i
+        G = self._dA_rk @ dXa[:, :NX].T  # (13 k, m): dA_i dx_j, row r k + i
         out[:, :NX, NX:] = G.reshape(NX, self.k, m).transpose(2, 0, 1)
         return out
 
