@@ -11,6 +11,7 @@ vehicle wrapper converts from MAVLink's SI once, with autopilot.lib.units.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -52,11 +53,14 @@ class StateEstimate:
     nis: float = float("nan")  # normalised innovation squared of the last update
     innovation: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
-    @property
+    @cached_property
     def theta_std(self) -> np.ndarray:
-        """Standard deviations of the parameter estimates."""
+        """Standard deviations of the parameter estimates (computed once, read only: the fault
+        monitor, the flight core and the telemetry all read it every cycle)."""
         n = self.x.shape[0]
-        return np.sqrt(np.clip(np.diag(self.P)[n:], 0.0, None))
+        sd = np.sqrt(np.maximum(self.P.diagonal()[n:], 0.0))
+        sd.flags.writeable = False
+        return sd
 
 
 @dataclass(frozen=True)
