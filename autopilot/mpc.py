@@ -137,8 +137,13 @@ OUTPUT_STATES: tuple[int, ...] = (S.u, S.v, S.w, S.r)
 DEFAULT_Q: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 20.0)
 DEFAULT_R: tuple[float, float, float, float] = (20.0, 20.0, 20.0, 20.0)
 
+RICCATI = ("newton", "doubling", "scipy")
+
 _ACCEPTED = {osqp.SolverStatus.OSQP_SOLVED}
 _INACCURATE = osqp.SolverStatus.OSQP_SOLVED_INACCURATE
+
+NA = NX + NU  # augmented state [x; u_prev]
+NW = NX + NX + NY + NU  # the data vector w = [x; d; r; u_prev] the linear cost is a map of
 
 
 def output_matrix() -> np.ndarray:
@@ -159,6 +164,66 @@ def discretise(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.
     return E[:nx, :nx], E[:nx, nx:]
 
 
+# ---------------------------------------------------------------------- Riccati solvers
+def stein_doubling(A: np.ndarray, W: np.ndarray, tol: float = 1e-16,
+                   max_doublings: int = 40, unchecked: int = 6) -> np.ndarray | None:
+    """X = A^T X A + W by Smith's doubling, X = sum_j (A^T)^j W A^j (None unless A is Schur
+    stable enough for the sum to converge within ``max_doublings``).
+
+    After k doublings the sum has 2^k terms and the rest is of the order of
+    ``|A^(2^k)|^2 |X|``; it stops when that is below ``tol``. The first ``unchecked`` doublings
+    skip the test (64 terms cannot be enough for a closed loop of spectral radius near 1, nor
+    overflow for a diverging one).
+    """
+    X = W.copy()
+    Ak = A
+    for i in range(max_doublings):
+        X += Ak.T @ (X @ Ak)
+        Ak = Ak @ Ak
+        if i < unchecked:
+            continue
+        s = float(np.abs(Ak).sum())
+        if s * s < tol:
+            return X
+        if not s < 1e6:  # diverging (or not finite)
+            return None
+    return None
+
+
+def dare_newton(
+    A: np.ndarray,
+    B: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    P0: np.ndarray,
+    tol: float = 2e-5,
+    max_iter: int = 12,
+) -> np.ndarray | None:
+    """Stabilising DARE solution by Newton-Kleinman (Hewer) iterations from ``P0``.
+
+    Each step takes the gain of the current iterate, ``K = (R + B^T P B)^{-1} B^T P A``, and
+    solves the Stein equation of its closed loop, ``P+ = Acl^T P+ Acl + Q + K^T R K``
+    (:func:`stein_doubling`). Convergence is quadratic: a step that changes P by a relative
+    ``delta`` (max-norm) leaves an error of order ``delta^2``, so it stops at ``delta <= tol``.
+    None when the gain of ``P0`` does not stabilise ``A`` (the Stein sum diverges) or the
+    iterations do not converge: the caller falls back to a solver from scratch.
+    """
+    P = P0
+    for _ in range(max_iter):
+        BtP = B.T @ P
+        K = np.linalg.solve(R + BtP @ B, BtP @ A)
+        Pn = stein_doubling(A - B @ K, Q + K.T @ R @ K)
+        if Pn is None:
+            return None
+        Pn = 0.5 * (Pn + Pn.T)
+        scale = float(np.abs(Pn).max())
+        done = float(np.abs(Pn - P).max()) <= tol * scale
+        P = Pn
+        if done:
+            return P
+    return None
+
+
 def dare_doubling(
     A: np.ndarray,
     B: np.ndarray,
@@ -169,9 +234,9 @@ def dare_doubling(
 ) -> np.ndarray | None:
     """Stabilising DARE solution by the structured doubling algorithm (None if not converged).
 
-    Faster than :func:`scipy.linalg.solve_discrete_are` at this size (tests/bench/bench_mpc.py
-    times both) and equal to it to round-off (tests/test_mpc.py); an option, the default is
-    SciPy's solver.
+    From scratch (no initial guess); several times faster than
+    :func:`scipy.linalg.solve_discrete_are` at this size and equal to it to round-off
+    (tests/test_mpc.py).
     """
     n = A.shape[0]
     eye = np.eye(n)
@@ -180,8 +245,9 @@ def dare_doubling(
     Ak = A.copy()
     for _ in range(max_iter):
         W = eye + G @ H
-        WA = np.linalg.solve(W, Ak)
-        G_new = G + Ak @ np.linalg.solve(W, G) @ Ak.T
+        WAG = np.linalg.solve(W, np.hstack([Ak, G]))
+        WA, WG = WAG[:, :n], WAG[:, n:]
+        G_new = G + Ak @ WG @ Ak.T
         H_new = H + Ak.T @ H @ WA
         Ak = Ak @ WA
         if not np.all(np.isfinite(H_new)):
@@ -191,6 +257,41 @@ def dare_doubling(
         if done:
             return 0.5 * (H + H.T)
     return None
+
+
+def dare_residual(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                  P: np.ndarray) -> float:
+    """Relative residual ``|A^T P A - P - A^T P B (R + B^T P B)^{-1} B^T P A + Q| / max(1, |P|)``
+    (Frobenius; about 1e-12 when solved)."""
+    BtPA = B.T @ P @ A
+    res = A.T @ P @ A - P - BtPA.T @ np.linalg.solve(R + B.T @ P @ B, BtPA) + Q
+    return float(np.linalg.norm(res) / max(1.0, float(np.linalg.norm(P))))
+
+
+def solve_dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
+               P0: np.ndarray | None = None, method: str = "newton",
+               max_residual: float = 1e-8) -> tuple[np.ndarray, str]:
+    """The stabilising DARE solution and the solver that produced it.
+
+    ``method="newton"``: :func:`dare_newton` from ``P0`` (the previous model's solution), else
+    :func:`dare_doubling`; ``"doubling"``: :func:`dare_doubling`; ``"scipy"``:
+    :func:`scipy.linalg.solve_discrete_are`. A fast solver that does not converge, or whose
+    answer leaves a relative residual above ``max_residual``, falls through to the next one;
+    SciPy's QZ-based solver is the last resort. Returns ``(P, "newton" | "doubling" |
+    "scipy")``.
+    """
+    if method not in RICCATI:
+        raise ValueError(f"method must be one of {RICCATI}, got {method!r}")
+    if method == "newton" and P0 is not None:
+        P = dare_newton(A, B, Q, R, P0)
+        if P is not None and dare_residual(A, B, Q, R, P) <= max_residual:
+            return P, "newton"
+    if method in ("newton", "doubling"):
+        P = dare_doubling(A, B, Q, R)
+        if P is not None and dare_residual(A, B, Q, R, P) <= max_residual:
+            return P, "doubling"
+    P = sla.solve_discrete_are(A, B, Q, R)
+    return 0.5 * (P + P.T), "scipy"
 
 
 @dataclass(frozen=True)
@@ -219,16 +320,20 @@ class MPCResult:
 
 @dataclass(frozen=True)
 class ModelData:
-    """Everything derived from one parameter estimate (and the weights)."""
+    """Everything derived from one parameter estimate (for the current weights and horizons)."""
 
     key: tuple
     Ad: np.ndarray  # (13, 13)
     Bd: np.ndarray  # (13, 4)
-    Pf: np.ndarray  # (17, 17) terminal cost on [x_N; u_{M-1}] (augmented DARE)
-    target_map: np.ndarray  # (17, 17) pinv of [[I - Ad, -Bd], [C, 0]]
+    Pf: np.ndarray  # (17, 17) terminal cost on [x_N; u_{N-1}] (augmented DARE)
+    target_map: np.ndarray  # (17, 17) inverse of [[I - Ad, -Bd], [C, 0]]
     Qx: np.ndarray  # (13, 13) stage weight used in the DARE
     Ra: np.ndarray  # (4, 4) move weight used in the DARE
     K: np.ndarray  # (4, 17) LQR gain of the augmented DARE: du = -K [x - x_ss; u_prev - u_ss]
+    H: np.ndarray  # (nv, nv) the condensed QP's Hessian (OSQP's P)
+    F: np.ndarray  # (nv, 34) its linear term: q = F [x; d; r; u_prev]
+    Px: np.ndarray  # H's upper triangle as OSQP's P data vector
+    riccati: str  # the solver that produced Pf: "newton", "doubling" or "scipy"
 
     def target(self, d: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = self.target_map @ np.concatenate([d, r])
@@ -236,74 +341,30 @@ class ModelData:
 
     def dare_residual(self) -> float:
         """Relative residual of the DARE that Pf solves (about 1e-12 when solved)."""
-        Aa, Ba, Qa = _augmented(self.Ad, self.Bd, self.Qx, self.Pf.shape[0] - NX)
-        P, R = self.Pf, self.Ra
-        BtPA = Ba.T @ P @ Aa
-        res = Aa.T @ P @ Aa - P - BtPA.T @ np.linalg.solve(R + Ba.T @ P @ Ba, BtPA) + Qa
-        return float(np.linalg.norm(res) / max(1.0, float(np.linalg.norm(P))))
+        Aa, Ba = _augmented(self.Ad, self.Bd)
+        return dare_residual(Aa, Ba, _augmented_q(self.Qx), self.Ra, self.Pf)
 
 
 EPS_U = 1e-6
 
 
-def _augmented(Ad, Bd, Qx, nu):
-    nx = Ad.shape[0]
-    Aa = np.block([[Ad, Bd], [np.zeros((nu, nx)), np.eye(nu)]])
-    Ba = np.vstack([Bd, np.eye(nu)])
-    Qa = sla.block_diag(Qx, EPS_U * np.eye(nu))
-    return Aa, Ba, Qa
+def _augmented(Ad: np.ndarray, Bd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Aa = [[Ad, Bd], [0, I]], Ba = [[Bd], [I]] of the state augmented with the last input."""
+    Aa = np.zeros((NA, NA))
+    Aa[:NX, :NX] = Ad
+    Aa[:NX, NX:] = Bd
+    Aa[NX:, NX:] = np.eye(NU)
+    Ba = np.zeros((NA, NU))
+    Ba[:NX] = Bd
+    Ba[NX:] = np.eye(NU)
+    return Aa, Ba
 
 
-class _Pattern:
-    """A CSC matrix whose sparsity pattern is fixed by named blocks, not by their values.
-
-    ``add(kind, mask, placements)`` registers the entries ``mask`` (bool, m x n) of a block placed
-    at each (row, col) offset; ``data(values)`` turns ``{kind: (m, n) array}`` into the CSC data
-    vector in the fixed order (entries that coincide are summed), so a matrix with new values is
-    pushed with ``prob.update(Px=...)`` / ``Ax=``. ``upper=True`` keeps the upper triangle (OSQP's
-    P).
-    """
-
-    def __init__(self, shape: tuple[int, int], upper: bool = False):
-        self.shape = shape
-        self.upper = upper
-        self._kinds: list[tuple[str, np.ndarray, int]] = []  # (kind, mask, n placements)
-        self._rows: list[np.ndarray] = []
-        self._cols: list[np.ndarray] = []
-
-    def add(self, kind: str, mask: np.ndarray, placements: Sequence[tuple[int, int]]) -> None:
-        if not placements:
-            return
-        mask = np.asarray(mask, dtype=bool)
-        mr, mc = np.nonzero(mask)
-        offs = np.asarray(placements, dtype=np.int64)
-        self._kinds.append((kind, mask, len(placements)))
-        self._rows.append((offs[:, :1] + mr[None, :]).ravel())
-        self._cols.append((offs[:, 1:] + mc[None, :]).ravel())
-
-    def finalize(self) -> sp.csc_matrix:
-        rows = np.concatenate(self._rows)
-        cols = np.concatenate(self._cols)
-        self._keep = rows <= cols if self.upper else np.ones(rows.size, dtype=bool)
-        m, n = self.shape
-        key = cols[self._keep] * m + rows[self._keep]
-        uniq, self._inverse = np.unique(key, return_inverse=True)
-        self.nnz = uniq.size
-        indices = (uniq % m).astype(np.int64)
-        counts = np.bincount(uniq // m, minlength=n)
-        indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        self._indices, self._indptr = indices, indptr
-        return self.matrix(np.ones(self.nnz))
-
-    def matrix(self, data: np.ndarray) -> sp.csc_matrix:
-        M = sp.csc_matrix((data, self._indices.copy(), self._indptr.copy()), shape=self.shape)
-        M.has_sorted_indices = True
-        return M
-
-    def data(self, values: dict[str, np.ndarray]) -> np.ndarray:
-        parts = [np.tile(np.asarray(values[k])[mask], reps) for k, mask, reps in self._kinds]
-        vals = np.concatenate(parts)[self._keep]
-        return np.bincount(self._inverse, weights=vals, minlength=self.nnz)
+def _augmented_q(Qx: np.ndarray) -> np.ndarray:
+    Qa = np.zeros((NA, NA))
+    Qa[:NX, :NX] = Qx
+    Qa[NX:, NX:] = EPS_U * np.eye(NU)
+    return Qa
 
 
 _PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(R50Params))
@@ -315,12 +376,17 @@ def _params_key(p: R50Params) -> tuple[float, ...]:
 
 
 class AdaptiveMPC:
-    """Linear MPC on OSQP whose model is replaced in place every cycle (see the module docstring).
+    """Linear MPC on OSQP whose model is replaced in place (see the module docstring).
 
     Args:
         params: the initial model (belief), e.g. ``autopilot.lib.model.load("hover")``.
         dt: control period, s (50 Hz default).
-        hp, hu, hw: prediction horizon, control horizon (None: = hp), output-window start.
+        hp: prediction horizon (steps).
+        hu: control horizon: the number of free inputs, each held one step and the last to the
+            end of the horizon (None: = hp, every step free).
+        hw: output-window start.
+        blocks: explicit move blocking, the number of steps each free input is held (the last
+            one is held to the end of the horizon); overrides ``hu``.
         q_weights: output error weights on (u, v, w, r).
         r_weights: move weights on (d_lat, d_lon, d_ped, d_col) per step.
         du_max: input-rate bound per step (scalar or (4,)); None: unbounded.
@@ -328,9 +394,11 @@ class AdaptiveMPC:
         max_failures: consecutive non-accepted solves after which results say ``handover``.
         disturbance_gain: gain of the one-step prediction-error disturbance estimate (0: off).
         eps_x: regulariser on all 13 states in the stage cost and DARE.
-        riccati: "scipy" (scipy.linalg.solve_discrete_are) or "doubling" (faster, same answer).
+        riccati: "newton" (warm-started Newton-Kleinman, the default), "doubling" (from scratch)
+            or "scipy" (scipy.linalg.solve_discrete_are); the fast ones fall back to SciPy.
         accept_inaccurate: accept OSQP's "solved inaccurate" as a success.
         eps_abs, eps_rel: OSQP tolerances.
+        model_cache_size: models kept (by parameter tuple) so a return to one costs nothing.
     """
 
     def __init__(
@@ -348,16 +416,17 @@ class AdaptiveMPC:
         max_failures: int = 5,
         disturbance_gain: float = 0.2,
         eps_x: float = 1e-3,
-        riccati: str = "scipy",
+        riccati: str = "newton",
         accept_inaccurate: bool = True,
         eps_abs: float = 1e-3,
         eps_rel: float = 1e-3,
         model_cache_size: int = 8,
+        blocks: Sequence[int] | None = None,
     ):
         if dt <= 0:
             raise ValueError(f"dt must be positive, got {dt}")
-        if riccati not in ("scipy", "doubling"):
-            raise ValueError(f"riccati must be 'scipy' or 'doubling', got {riccati!r}")
+        if riccati not in RICCATI:
+            raise ValueError(f"riccati must be one of {RICCATI}, got {riccati!r}")
         if max_failures < 1:
             raise ValueError(f"max_failures must be >= 1, got {max_failures}")
         if not 0.0 <= disturbance_gain <= 1.0:
@@ -379,28 +448,45 @@ class AdaptiveMPC:
             verbose=False,
             check_termination=5,
             adaptive_rho_interval=25,
-            # No Ruiz scaling: with it, every Px/Ax update re-scales the problem and the warm
-            # start no longer matches (pushing *identical* matrices every cycle took the mean
-            # iteration count from 13 to 79 and 17 % of solves past 200 iterations); without it,
-            # model updates cost the warm start nothing (tests/bench/bench_mpc.py).
             scaling=0,
         )
         self._cache: OrderedDict[tuple, ModelData] = OrderedDict()
         self._cache_size = int(model_cache_size)
-        self._set_horizons(hp, hu, hw)
+        self._blocks_mode = "hu"
+        self._blocks_arg: tuple[int, ...] | None = None if blocks is None else tuple(blocks)
+        self._set_horizons(*self._horizons(hp, hu, hw, blocks))
         self._set_weights(q_weights, r_weights)
         self._set_rate(du_max)
         self.params = params
-        self.model = self._model_data(params)
+        self._w = np.zeros(NW)  # [x; d; r; u_prev], the data the linear cost is a map of
+        self._v: np.ndarray | None = None  # the last accepted free inputs (hu, NU)
         self.reset()
         self._setup()
 
     # ------------------------------------------------------------------ configuration
-    def _set_horizons(self, hp: int, hu: int | None, hw: int) -> None:
-        hu = hp if hu is None else hu
-        if not (hp >= 1 and 1 <= hu <= hp and 1 <= hw <= hp):
-            raise ValueError(f"need hp >= 1, 1 <= hu <= hp, 1 <= hw <= hp; got {hp}, {hu}, {hw}")
-        self.hp, self.hu, self.hw = int(hp), int(hu), int(hw)
+    def _horizons(self, hp: int, hu: int | None, hw: int,
+                  blocks: Sequence[int] | None) -> tuple[int, int, tuple[int, ...], str]:
+        """Validate (nothing changes on an error): (hp, hw, blocks, how the blocks were given)."""
+        hp, hw = int(hp), int(hw)
+        if not (hp >= 1 and 1 <= hw <= hp):
+            raise ValueError(f"need hp >= 1, 1 <= hw <= hp; got hp={hp}, hw={hw}")
+        if blocks is not None:
+            b = tuple(int(x) for x in blocks)
+            if not b or min(b) < 1 or sum(b) > hp or (hu is not None and int(hu) != len(b)):
+                raise ValueError(f"blocks: positive lengths summing to at most hp={hp} "
+                                 f"(and len(blocks) = hu when both are given); got {blocks}")
+            b = b[:-1] + (hp - sum(b[:-1]),)
+            return hp, hw, b, "explicit"
+        hu = hp if hu is None else int(hu)
+        if not 1 <= hu <= hp:
+            raise ValueError(f"need 1 <= hu <= hp; got hp={hp}, hu={hu}")
+        return hp, hw, (1,) * (hu - 1) + (hp - hu + 1,), "hu"
+
+    def _set_horizons(self, hp: int, hw: int, blocks: tuple[int, ...], mode: str) -> None:
+        self.hp, self.hw, self.blocks, self._blocks_mode = hp, hw, blocks, mode
+        self.hu = len(blocks)
+        #: block of each prediction step (its input is v[block])
+        self._step_block = np.repeat(np.arange(self.hu), blocks)
 
     def _set_weights(self, q_weights: Sequence[float] | np.ndarray,
                      r_weights: Sequence[float] | np.ndarray) -> None:
@@ -424,20 +510,113 @@ class AdaptiveMPC:
     # ------------------------------------------------------------------ decision vector
     @property
     def n_z(self) -> int:
-        return NX * (self.hp + 1) + NU * self.hu
-
-    def x_slice(self, k: int) -> slice:
-        """Slice of x_k (k = 0..Hp) in the decision vector."""
-        return slice(NX * k, NX * (k + 1))
+        """Decision variables: the free inputs, 4 per block."""
+        return NU * self.hu
 
     def u_slice(self, j: int) -> slice:
-        """Slice of u_j (j = 0..Hu-1) in the decision vector."""
-        o = NX * (self.hp + 1) + NU * j
-        return slice(o, o + NU)
+        """Slice of the input of block j (j = 0..hu-1) in the decision vector."""
+        return slice(NU * j, NU * (j + 1))
 
     @property
-    def _u_all(self) -> slice:
-        return slice(NX * (self.hp + 1), self.n_z)
+    def _plan(self) -> np.ndarray | None:
+        """The last accepted plan, one input per prediction step (hp, 4)."""
+        return None if self._v is None else self._v[self._step_block]
+
+    # ------------------------------------------------------------------ QP structure
+    def _build_structure(self) -> None:
+        """Index arrays of the condensation and the fixed parts of the QP (horizons, weights)."""
+        N, nb, hw = self.hp, self.hu, self.hw
+        nv = NU * nb
+        starts = np.concatenate([[0], np.cumsum(self.blocks)[:-1]])
+        ends = np.concatenate([starts[1:], [N]])
+        k = np.arange(N + 1)[:, None]
+        # x_k's response to block b's input: Gam[k - s_b] - Gam[k - min(e_b, k)]
+        self._idx_hi = np.maximum(k - starts[None, :], 0)
+        self._idx_lo = np.maximum(k - ends[None, :], 0)
+        self._stage = np.arange(hw, N)
+        # moves: D v = [v_0; v_1 - v_0; ...]; cost sum |D v - [u_prev; 0]|^2_R
+        D = np.eye(nv) - np.eye(nv, k=-NU)
+        self._D = D
+        Rb = np.kron(np.eye(nb), self.R)
+        self._H_moves = D.T @ Rb @ D
+        F_moves = np.zeros((nv, NW))
+        F_moves[:NU, NX + NX + NY:] = -self.R  # from |v_0 - u_prev|^2_R
+        self._F_moves = F_moves
+        # Condensation by one gather: every predicted x_k = Phi_k x + Psi_k d + S_k v is read
+        # from the powers of Z = [[Ad, Bd, I], [0, I, 0], [0, 0, I]], whose top rows are
+        # [Ad^k | Gam_k | Psi_k] with Gam_k = Psi_k Bd (a unit input held k steps).
+        nz = NA + NX
+        self._Zp = np.zeros((N + 1, nz, nz))
+        self._Zp[:] = np.eye(nz)
+        self._Zp[1, :NX, :NX] = 0.0
+        self._Zp[1, :NX, NA:] = np.eye(NX)
+        size = self._Zp.size
+        t_off, zero, one = size, size + NA * NA, size + NA * NA + 1
+        self._src = np.zeros(size + NA * NA + 2)
+        self._src[one] = 1.0
+        ks = np.concatenate([self._stage, [N]])  # stage rows, then the terminal state's
+        ncol = nv + 2 * NX + NY
+        hi_idx = np.full((ks.size, NX, ncol), zero, dtype=np.intp)
+        lo_idx = np.full((ks.size, NX, ncol), zero, dtype=np.intp)
+        i = np.arange(NX)[None, :, None]
+        kk = ks[:, None, None]
+        jj = np.arange(NU)
+        # S_k: block b's column j = Gam[hi(k, b)] - Gam[lo(k, b)], column j
+        hb = self._idx_hi[ks][:, None, :, None]  # (nk, 1, nb, 1)
+        lb = self._idx_lo[ks][:, None, :, None]
+        hi_idx[:, :, :nv] = (hb * nz * nz + i[..., None] * nz + NX + jj).reshape(ks.size, NX, nv)
+        lo_idx[:, :, :nv] = (lb * nz * nz + i[..., None] * nz + NX + jj).reshape(ks.size, NX, nv)
+        c13 = np.arange(NX)[None, None, :]
+        hi_idx[:, :, nv:nv + NX] = kk * nz * nz + i * nz + c13  # Phi_k
+        hi_idx[:, :, nv + NX:nv + 2 * NX] = kk * nz * nz + i * nz + NA + c13  # Psi_k ...
+        lo_idx[:, :, nv + NX:nv + 2 * NX] = t_off + i * NA + c13  # ... minus Tinv[x, d]
+        lo_idx[:, :, nv + 2 * NX:] = t_off + i * NA + NX + jj[None, None, :]  # -Tinv[x, r]
+        term_hi = np.full((NU, ncol), zero, dtype=np.intp)
+        term_lo = np.full((NU, ncol), zero, dtype=np.intp)
+        term_hi[jj, nv - NU + jj] = one  # u_{N-1} = the last block's input ...
+        iu = (NX + jj)[:, None]
+        term_lo[:, nv + NX:nv + 2 * NX] = t_off + iu * NA + np.arange(NX)  # ... minus u_ss
+        term_lo[:, nv + 2 * NX:] = t_off + iu * NA + NX + jj
+        self._gather_hi = np.concatenate([hi_idx.reshape(-1, ncol), term_hi])
+        self._gather_lo = np.concatenate([lo_idx.reshape(-1, ncol), term_lo])
+        self._qrow = np.tile(np.diag(self.Qx), self._stage.size)[:, None]
+        # OSQP's P: the dense upper triangle, column by column
+        rows, cols = np.triu_indices(nv)
+        order = np.lexsort((rows, cols))
+        self._triu = (rows[order], cols[order])
+        counts = np.bincount(cols[order], minlength=nv)
+        self._P_indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self._P_indices = rows[order].astype(np.int64)
+        # constraints: [I; D] v in [l, u]: inputs in [-1, 1], moves in [-du, du]
+        self._A = sp.csc_matrix(np.vstack([np.eye(nv), D]))
+        self._l = np.concatenate([-np.ones(nv), np.full(nv, -np.inf)])
+        self._u = np.concatenate([np.ones(nv), np.full(nv, np.inf)])
+        self._rate_rows(np.zeros(NU))
+
+    def _rate_rows(self, u_prev: np.ndarray) -> None:
+        """The move bounds of l, u (the first relative to the applied input)."""
+        nv = self.n_z
+        if self.du_max is None:
+            self._l[nv:] = -np.inf
+            self._u[nv:] = np.inf
+            return
+        du = np.tile(self.du_max, self.hu)
+        self._l[nv:] = -du
+        self._u[nv:] = du
+        self._l[nv:nv + NU] += u_prev
+        self._u[nv:nv + NU] += u_prev
+
+    def P_matrix(self, md: ModelData | None = None) -> sp.csc_matrix:
+        """OSQP's P (upper triangle, CSC) of a model's QP (default: the current one)."""
+        md = self.model if md is None else md
+        nv = self.n_z
+        return sp.csc_matrix((md.Px.copy(), self._P_indices.copy(), self._P_indptr.copy()),
+                             shape=(nv, nv))
+
+    def qp(self) -> dict[str, np.ndarray | sp.csc_matrix]:
+        """The QP of the last :meth:`solve` as OSQP was given it: P, q, A, l, u."""
+        return {"P": self.P_matrix(), "q": self._q.copy(), "A": self._A.copy(),
+                "l": self._l.copy(), "u": self._u.copy()}
 
     # ------------------------------------------------------------------ model data
     def _model_data(self, params: R50Params) -> ModelData:
@@ -448,136 +627,97 @@ class AdaptiveMPC:
             return hit
         A, B = system_matrices(params)
         Ad, Bd = discretise(A, B, self.dt)
-        Aa, Ba, Qa = _augmented(Ad, Bd, self.Qx, NU)
-        Pf = None
-        if self.riccati == "doubling":
-            Pf = dare_doubling(Aa, Ba, Qa, self.R)
-        if Pf is None:
-            Pf = sla.solve_discrete_are(Aa, Ba, Qa, self.R)
-            Pf = 0.5 * (Pf + Pf.T)
-        T = np.block([[np.eye(NX) - Ad, -Bd], [self.C, np.zeros((NY, NU))]])
-        K = np.linalg.solve(self.R + Ba.T @ Pf @ Ba, Ba.T @ Pf @ Aa)
-        data = ModelData(key, Ad, Bd, Pf, np.linalg.pinv(T), self.Qx.copy(), self.R.copy(), K)
+        Aa, Ba = _augmented(Ad, Bd)
+        prev = getattr(self, "model", None)
+        P0 = prev.Pf if prev is not None and prev.Qx is self.Qx else None
+        Pf, how = solve_dare(Aa, Ba, self._Qa, self.R, P0, self.riccati)
+        BtP = Ba.T @ Pf
+        K = np.linalg.solve(self.R + BtP @ Ba, BtP @ Aa)
+        T = np.zeros((NA, NA))
+        T[:NX, :NX] = np.eye(NX) - Ad
+        T[:NX, NX:] = -Bd
+        T[NX:, :NX] = self.C
+        try:
+            Tinv = np.linalg.solve(T, np.eye(NA))
+        except np.linalg.LinAlgError:  # no unique target: least squares
+            Tinv = np.linalg.pinv(T)
+        H, F = self._condense(Ad, Bd, Pf, Tinv)
+        data = ModelData(key, Ad, Bd, Pf, Tinv, self.Qx, self.R, K, H, F,
+                         H[self._triu], how)
         self._cache[key] = data
         while len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
         return data
 
-    # ------------------------------------------------------------------ QP structure
-    def _build_patterns(self) -> None:
-        N, M, hw = self.hp, self.hu, self.hw
-        nz = self.n_z
-        ux = NX * (N + 1)  # offset of u_0
-        dense_x = np.ones((NX, NX), dtype=bool)
-        dense_xu = np.ones((NX, NU), dtype=bool)
-        diag_x = np.eye(NX, dtype=bool)
-        diag_u = np.eye(NU, dtype=bool)
-
-        # Hessian (upper triangle): stage, terminal, moves.
-        Pp = _Pattern((nz, nz), upper=True)
-        Pp.add("Qx", diag_x, [(NX * k, NX * k) for k in range(hw, N)])
-        xN, uL = NX * N, ux + NU * (M - 1)
-        Pp.add("Pxx", dense_x, [(xN, xN)])
-        Pp.add("Pxu", dense_xu, [(xN, uL)])
-        Pp.add("Pux", dense_xu.T, [(uL, xN)])
-        Pp.add("Puu", np.ones((NU, NU), dtype=bool), [(uL, uL)])
-        # D^T blockdiag(R) D: R on each u_j from du_j, R on u_{j-1} and -R off-diagonal from
-        # du_j (j >= 1).
-        Pp.add("R", diag_u, [(ux + NU * j, ux + NU * j) for j in range(M)])
-        Pp.add("R", diag_u, [(ux + NU * (j - 1), ux + NU * (j - 1)) for j in range(1, M)])
-        Pp.add("-R", diag_u, [(ux + NU * j, ux + NU * (j - 1)) for j in range(1, M)])
-        Pp.add("-R", diag_u, [(ux + NU * (j - 1), ux + NU * j) for j in range(1, M)])
-
-        # Constraints: equalities (initial + dynamics), input bounds, rate bounds.
-        n_eq = NX * (N + 1)
-        m = n_eq + 2 * NU * M
-        Ap = _Pattern((m, nz))
-        Ap.add("I", diag_x, [(NX * k, NX * k) for k in range(N + 1)])
-        Ap.add("-Ad", dense_x, [(NX * (k + 1), NX * k) for k in range(N)])
-        Ap.add("-Bd", dense_xu, [(NX * (k + 1), ux + NU * min(k, M - 1)) for k in range(N)])
-        Ap.add("Iu", diag_u, [(n_eq + NU * j, ux + NU * j) for j in range(M)])
-        r0 = n_eq + NU * M
-        Ap.add("Iu", diag_u, [(r0 + NU * j, ux + NU * j) for j in range(M)])
-        Ap.add("-Iu", diag_u, [(r0 + NU * j, ux + NU * (j - 1)) for j in range(1, M)])
-        Pp.finalize()
-        Ap.finalize()
-        self._Ppat, self._Apat = Pp, Ap
-        self._n_eq, self._m = n_eq, m
-        self._rows_box = slice(n_eq, n_eq + NU * M)
-        self._rows_rate = slice(r0, m)
-
-    def _P_values(self, md: ModelData) -> np.ndarray:
-        Pf = md.Pf
-        return self._Ppat.data({
-            "Qx": self.Qx, "Pxx": Pf[:NX, :NX], "Pxu": Pf[:NX, NX:], "Pux": Pf[NX:, :NX],
-            "Puu": Pf[NX:, NX:], "R": self.R, "-R": -self.R,
-        })
-
-    def _A_values(self, md: ModelData) -> np.ndarray:
-        return self._Apat.data({
-            "I": np.eye(NX), "-Ad": -md.Ad, "-Bd": -md.Bd, "Iu": np.eye(NU), "-Iu": -np.eye(NU),
-        })
+    def _condense(self, Ad: np.ndarray, Bd: np.ndarray, Pf: np.ndarray,
+                  Tinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The states eliminated: Hessian H (nv, nv) and linear map F (nv, 34) of the cost."""
+        N, nv = self.hp, self.n_z
+        Zp = self._Zp  # powers of Z = [[Ad, Bd, I], [0, I, 0], [0, 0, I]], by batched doubling
+        Zp[1, :NX, :NX] = Ad
+        Zp[1, :NX, NX:NA] = Bd
+        m = 1
+        while m < N:
+            hi = min(2 * m, N)
+            np.matmul(Zp[m], Zp[1:hi - m + 1], out=Zp[m + 1:hi + 1])
+            m = hi
+        src = self._src
+        src[:Zp.size] = Zp.ravel()
+        src[Zp.size:Zp.size + NA * NA] = Tinv.ravel()
+        rows = src[self._gather_hi] - src[self._gather_lo]  # [stage rows; terminal rows]
+        ns = rows.shape[0] - NA
+        stage, term = rows[:ns], rows[ns:]
+        G = (stage[:, :nv] * self._qrow).T @ stage
+        G += term[:, :nv].T @ (Pf @ term)
+        F = self._F_moves.copy()
+        F[:, :2 * NX + NY] = G[:, nv:]
+        return G[:, :nv] + self._H_moves, F
 
     def _setup(self) -> None:
-        """Build the fixed-pattern QP and set OSQP up (construction and :meth:`retune` only)."""
-        self._build_patterns()
-        P = self._Ppat.matrix(self._P_values(self.model))
-        A = self._Apat.matrix(self._A_values(self.model))
-        q, lo, hi = self._vectors(np.zeros(NX), np.zeros(NU), np.zeros(NY))
+        """Build the QP of the current horizons and set OSQP up (construction, :meth:`retune`)."""
+        self._Qa = _augmented_q(self.Qx)
+        self._cache.clear()
+        self._build_structure()
+        self.model = self._model_data(self.params)
+        self._q = self.model.F @ self._w
         self.prob = osqp.OSQP()
-        self.prob.setup(P, q, A, lo, hi, **self._settings)
-        self._plan: np.ndarray | None = None  # the last accepted input plan (hu, NU)
+        self.prob.setup(self.P_matrix(), self._q, self._A, self._l, self._u, **self._settings)
+        self._v = None  # no plan of these horizons yet
         self._plan_age = 0
-
-    def _vectors(self, x: np.ndarray, u_prev: np.ndarray, r: np.ndarray):
-        md = self.model
-        x_ss, u_ss = md.target(self.d_hat, r)
-        self.x_ss, self.u_ss = x_ss, u_ss
-        q = np.zeros(self.n_z)
-        qx = -self.Qx @ x_ss
-        for k in range(self.hw, self.hp):
-            q[self.x_slice(k)] = qx
-        ref = np.concatenate([x_ss, u_ss])
-        qf = -md.Pf @ ref
-        q[self.x_slice(self.hp)] += qf[:NX]
-        q[self.u_slice(self.hu - 1)] += qf[NX:]
-        q[self.u_slice(0)] += -self.R @ u_prev
-
-        lo = np.empty(self._m)
-        hi = np.empty(self._m)
-        lo[:NX] = hi[:NX] = x
-        lo[NX:self._n_eq] = hi[NX:self._n_eq] = np.tile(self.d_hat, self.hp)
-        lo[self._rows_box], hi[self._rows_box] = -1.0, 1.0
-        du = np.full(NU, np.inf) if self.du_max is None else self.du_max
-        rate_lo = np.tile(-du, self.hu)
-        rate_hi = np.tile(du, self.hu)
-        rate_lo[:NU] += u_prev
-        rate_hi[:NU] += u_prev
-        lo[self._rows_rate], hi[self._rows_rate] = rate_lo, rate_hi
-        return q, lo, hi
 
     # ------------------------------------------------------------------ public API
     def reset(self) -> None:
         """Forget the disturbance estimate, plan and failure count (e.g. after a handover)."""
         self.d_hat = np.zeros(NX)
+        self._r = np.zeros(NY)
         self._x_last: np.ndarray | None = None
-        self._plan = None
+        self._v = None  # the last accepted free inputs (hu, NU)
         self._plan_age = 0
         self.consecutive_failures = 0
-        self.x_ss, self.u_ss = np.zeros(NX), np.zeros(NU)
+
+    @property
+    def x_ss(self) -> np.ndarray:
+        """State target of the last :meth:`solve` (current model, disturbance and setpoint)."""
+        return self.model.target(self.d_hat, self._r)[0]
+
+    @property
+    def u_ss(self) -> np.ndarray:
+        """Input target of the last :meth:`solve`."""
+        return self.model.target(self.d_hat, self._r)[1]
 
     def update_model(self, params: R50Params) -> bool:
         """Push the model of ``params`` into the existing OSQP problem (no setup).
 
-        Rebuilds Ad, Bd (ZOH), the Riccati terminal cost and the target map (cached by the
-        parameter tuple) and updates ``Px``/``Ax`` in place. Returns False (and does nothing)
-        when the parameters are those already in use.
+        Rebuilds Ad, Bd (ZOH), the Riccati terminal cost (warm-started from the current one),
+        the target map and the condensed Hessian (cached by the parameter tuple) and updates
+        ``Px`` in place. Returns False (and does nothing) when the parameters are those already
+        in use.
         """
         if _params_key(params) == self.model.key:
             return False
         self.params = params
         self.model = self._model_data(params)
-        self.prob.update(Px=self._P_values(self.model), Ax=self._A_values(self.model))
+        self.prob.update(Px=self.model.Px)
         return True
 
     def update_theta(self, theta: Sequence[float] | np.ndarray,
@@ -595,14 +735,36 @@ class AdaptiveMPC:
         du_max: float | Sequence[float] | None | str = "keep",
         max_iter: int | None = None,
         time_limit_s: float | None = None,
+        blocks: Sequence[int] | None = None,
     ) -> None:
-        """Change weights, horizons, rate bound or effort caps in flight.
+        """Change weights, horizons, move blocking, rate bound or effort caps in flight.
 
-        Weights are pushed in place (same pattern); a horizon change rebuilds the QP and sets
-        OSQP up again (rare). ``du_max="keep"`` leaves the rate bound, None removes it. The
-        disturbance estimate and failure count survive; the fall-back plan survives unless the
-        horizons change.
+        Every change rebuilds the model data; weights and the rate bound are pushed into the
+        same problem, a horizon or blocking change sets OSQP up again (rare).
+        ``du_max="keep"`` leaves the rate bound, None removes it. The disturbance estimate and
+        failure count survive; the fall-back plan survives unless the horizons change. A bad
+        value raises ValueError and changes nothing.
         """
+        if isinstance(du_max, str) and du_max != "keep":
+            raise ValueError(f"du_max: a bound, None or 'keep', not {du_max!r}")
+        new_hp = self.hp if hp is None else int(hp)
+        new_hw = self.hw if hw is None else int(hw)
+        if blocks is None and hu is None:
+            if self._blocks_mode == "hu":
+                hu = new_hp if self.hu == self.hp else min(self.hu, new_hp)
+            elif self._blocks_mode == "explicit":
+                blocks = self.blocks if new_hp == self.hp else self._blocks_arg
+        horizons = self._horizons(new_hp, hu, new_hw, blocks)
+        old_q, old_r, old_du = self.q_weights, self.r_weights, self.du_max
+        if q_weights is not None or r_weights is not None:
+            self._set_weights(old_q if q_weights is None else q_weights,
+                              old_r if r_weights is None else r_weights)
+        if not isinstance(du_max, str):
+            try:
+                self._set_rate(du_max)
+            except ValueError:
+                self._set_weights(old_q, old_r)
+                raise
         if max_iter is not None:
             self._settings["max_iter"] = int(max_iter)
         if time_limit_s is not None:
@@ -611,75 +773,74 @@ class AdaptiveMPC:
             self.prob.update_settings(
                 max_iter=self._settings["max_iter"], time_limit=self._settings["time_limit"]
             )
-        if isinstance(du_max, str):
-            if du_max != "keep":
-                raise ValueError(f"du_max: a bound, None or 'keep', not {du_max!r}")
-        else:
-            self._set_rate(du_max)
+        if blocks is not None:
+            self._blocks_arg = tuple(blocks)
         weights_changed = q_weights is not None or r_weights is not None
-        if weights_changed:
-            self._set_weights(
-                self.q_weights if q_weights is None else q_weights,
-                self.r_weights if r_weights is None else r_weights,
-            )
-            self._cache.clear()
-            self.model = self._model_data(self.params)
-        new_hp = self.hp if hp is None else int(hp)
-        if hu is not None:
-            new_hu = int(hu)
-        elif self.hu == self.hp:
-            new_hu = new_hp  # hu followed hp: keep following it
-        else:
-            new_hu = min(self.hu, new_hp)
-        new_h = (new_hp, new_hu, self.hw if hw is None else int(hw))
-        if new_h != (self.hp, self.hu, self.hw):
-            self._set_horizons(*new_h)
+        if horizons[:3] != (self.hp, self.hw, self.blocks):
+            self._set_horizons(*horizons)
             self._setup()
-        elif weights_changed:
-            self.prob.update(Px=self._P_values(self.model))
+        elif weights_changed or self.du_max is not old_du:
+            self._setup_in_place()
+
+    def _setup_in_place(self) -> None:
+        """New weights or rate bound, same sizes: the model data rebuilt, pushed in place."""
+        self._Qa = _augmented_q(self.Qx)
+        self._cache.clear()
+        self._build_structure()
+        self.model = self._model_data(self.params)
+        self.prob.update(Px=self.model.Px, l=self._l, u=self._u)
 
     def solve(self, x: np.ndarray, u_prev: np.ndarray, setpoint: np.ndarray) -> MPCResult:
         """One control cycle: state ``x`` (13,), applied input ``u_prev`` (4,), ``setpoint``
         ``[u_fps, v_fps, w_fps, r_radps]`` -> :class:`MPCResult`."""
         t0 = time.perf_counter()
         x = np.asarray(x, dtype=float).reshape(NX)
-        u_prev = np.clip(np.asarray(u_prev, dtype=float).reshape(NU), -1.0, 1.0)
-        r = np.asarray(setpoint, dtype=float).reshape(NY)
+        u_prev = np.asarray(u_prev, dtype=float).reshape(NU)
+        u_prev = np.minimum(np.maximum(u_prev, -1.0), 1.0)
         md = self.model
         if self._x_last is not None and self.disturbance_gain > 0.0:
             innov = x - md.Ad @ self._x_last - md.Bd @ u_prev
             self.d_hat = self.d_hat + self.disturbance_gain * (innov - self.d_hat)
         self._x_last = x.copy()
-
-        q, lo, hi = self._vectors(x, u_prev, r)
-        self.prob.update(q=q, l=lo, u=hi)
+        w = self._w
+        w[:NX] = x
+        w[NX:2 * NX] = self.d_hat
+        w[2 * NX:2 * NX + NY] = setpoint
+        w[2 * NX + NY:] = u_prev
+        self._r = w[2 * NX:2 * NX + NY].copy()
+        self._q = q = md.F @ w
+        if self.du_max is None:
+            self.prob.update(q=q)
+        else:
+            self._rate_rows(u_prev)
+            self.prob.update(q=q, l=self._l, u=self._u)
         res = self.prob.solve(raise_error=False)
-        self.last_info = res.info  # OSQP's info of the last solve (solve_time, update_time, ...)
-        status_val = res.info.status_val
+        self.last_info = info = res.info  # OSQP's info (solve_time, update_time, ...)
+        status_val = info.status_val
         ok = status_val in _ACCEPTED or (self.accept_inaccurate and status_val == _INACCURATE)
-        z = np.array(res.x, copy=True) if ok else None
-        if z is not None and not np.all(np.isfinite(z)):
+        z = res.x if ok else None
+        if z is not None and not np.isfinite(z).all():
             ok = False
         if ok:
             assert z is not None  # accepted: the solution, finite
-            self._plan = z[self._u_all].reshape(self.hu, NU)
+            self._v = v = z.reshape(self.hu, NU).copy()
             self._plan_age = 0
             self.consecutive_failures = 0
-            u = self._plan[0]
+            u = v[0]
         else:
             self.consecutive_failures += 1
-            if self._plan is None:
+            if self._v is None:
                 u = self.lqr_move(x, u_prev)
             else:
                 self._plan_age += 1
-                u = self._plan[min(self._plan_age, self.hu - 1)]
-        u = np.clip(u, -1.0, 1.0)
+                u = self._v[self._step_block[min(self._plan_age, self.hp - 1)]]
+        u = np.minimum(np.maximum(u, -1.0), 1.0)
         if self.du_max is not None:
-            u = np.clip(u, u_prev - self.du_max, u_prev + self.du_max)
+            u = np.minimum(np.maximum(u, u_prev - self.du_max), u_prev + self.du_max)
         return MPCResult(
-            u=u.copy(),
-            status=str(res.info.status),
-            iterations=int(res.info.iter),
+            u=u,
+            status=str(info.status),
+            iterations=int(info.iter),
             solve_time_s=time.perf_counter() - t0,
             from_fallback=not ok,
             handover=self.consecutive_failures >= self.max_failures,
@@ -690,11 +851,12 @@ class AdaptiveMPC:
         """The terminal-cost LQR law ``u = u_prev - K [x - x_ss; u_prev - u_ss]`` (unclipped).
 
         The fall-back when no plan exists yet (first cycle, after a horizon retune): it is the
-        unconstrained optimum of the same cost when Hu = Hp, and it stabilises the current model.
-        Uses the target of the last :meth:`solve`.
+        unconstrained optimum of the same cost when every step is free, and it stabilises the
+        current model. Uses the target of the last :meth:`solve`.
         """
         md = self.model
-        xi = np.concatenate([x - self.x_ss, u_prev - self.u_ss])
+        x_ss, u_ss = md.target(self.d_hat, self._r)
+        xi = np.concatenate([x - x_ss, u_prev - u_ss])
         return u_prev - md.K @ xi
 
     @property

@@ -11,14 +11,15 @@ Sections (keys of the JSON):
   exchanges per s / 50. The ping-pong runs before and after the flight (mean of both).
 - ``cycle``: the autopilot's cycle in process (plant library + flight core on fault case 1:
   takeoff, the Xu fault at 5 s, adaptation), per part: joint-EKF step, MPC model update (when
-  one is made), OSQP solve (the ``prob.solve`` call inside the MPC), telemetry (the vehicle's
+  one is made), MPC solve (``AdaptiveMPC.solve``: the disturbance estimate, q, l, u and the
+  OSQP solve), OSQP solve (the ``prob.solve`` call inside it), telemetry (the vehicle's
   own stream encoder ``Vehicle._telemetry``, at its default rates, sent over loopback UDP),
   the whole cycle (``FlightCore.step`` + telemetry); median / p99 / max in ms. Beside them the
-  bare OSQP solve of the identical QP: every ``CAPTURE_EVERY``-th cycle's P, q, A, l, u are
-  captured and solved, after the flight, by a fresh ``osqp.OSQP`` with the MPC's settings,
-  warm-started from the previous cycle's solution. ``cycle_over_bare_solve`` = median cycle /
-  median bare solve: how much the project adds around the solver. At MPC_HP 25 (the default),
-  20 and 40.
+  bare OSQP solve of the identical QP: every ``CAPTURE_EVERY``-th cycle's P, q, A, l, u
+  (``AdaptiveMPC.qp``) are captured and solved, after the flight, by a fresh ``osqp.OSQP`` with
+  the MPC's settings, warm-started from the previous cycle's solution.
+  ``cycle_over_bare_solve`` = median cycle / median bare solve: how much the project adds
+  around the solver. At MPC_HP 25 (the default), 20 and 40.
 - ``realtime``: overruns per thousand cycles of heli-autopilot in real-time mode (the plant
   against the wall clock at 1x, streaming at SIM_SENS_HZ = twice the control rate) at 50 and
   100 Hz, from the autopilot's exit summary ("stopped after N cycles, M overruns": its whole
@@ -237,11 +238,9 @@ class _Telemetry:
         self.sink.close()
 
 
-def _capture(mpc, qlu, prev) -> dict[str, Any]:
-    P = mpc._Ppat.matrix(mpc._P_values(mpc.model))
-    A = mpc._Apat.matrix(mpc._A_values(mpc.model))
-    return {"P": P, "A": A, "q": qlu[0], "l": qlu[1], "u": qlu[2], "settings": dict(
-        mpc._settings), "warm": prev}
+def _capture(mpc, prev) -> dict[str, Any]:
+    """The QP the MPC has just handed OSQP (``AdaptiveMPC.qp``), its settings and warm start."""
+    return {**mpc.qp(), "settings": dict(mpc._settings), "warm": prev}
 
 
 def bare_solves(captures: list[dict]) -> tuple[list[float], list[int]]:
@@ -273,7 +272,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     scn = scenario.load(scenario_name)
     scn.duration_s = float(sim_s)
     scn.core = {**scn.core, "hp": int(hp), "theta_names": names}
-    parts = ("cycle", "step", "ekf", "model_update", "osqp_solve", "telemetry")
+    parts = ("cycle", "step", "ekf", "model_update", "mpc_solve", "osqp_solve", "telemetry")
     rec: dict[str, list[float]] = {k: [] for k in parts}
     live_iters: list[int] = []
     captures: list[dict] = []
@@ -282,9 +281,9 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     def on_core(core) -> None:
         cur: dict[str, float] = {}
         mpc, prob = core.mpc, core.mpc.prob
-        state: dict[str, Any] = {"qlu": None, "prev": None, "solves": 0}
+        state: dict[str, Any] = {"prev": None, "solves": 0}
         ekf_step, update_model, step = core.ekf.step, mpc.update_model, core.step
-        prob_update, prob_solve = prob.update, prob.solve
+        prob_solve = prob.solve
 
         def timed(name, f):
             def g(*a, **k):
@@ -295,19 +294,14 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
                     cur[name] = cur.get(name, 0.0) + time.perf_counter() - t0
             return g
 
-        def p_update(**kw):
-            if "q" in kw:
-                state["qlu"] = (np.array(kw["q"]), np.array(kw["l"]), np.array(kw["u"]))
-            return prob_update(**kw)
-
         def p_solve(*a, **k):
             t0 = time.perf_counter()
             res = prob_solve(*a, **k)
             cur["osqp_solve"] = cur.get("osqp_solve", 0.0) + time.perf_counter() - t0
             live_iters.append(int(res.info.iter))
             state["solves"] += 1
-            if state["solves"] % CAPTURE_EVERY == 0 and state["qlu"] is not None:
-                captures.append(_capture(mpc, state["qlu"], state["prev"]))
+            if state["solves"] % CAPTURE_EVERY == 0:
+                captures.append(_capture(mpc, state["prev"]))
             state["prev"] = (np.array(res.x), np.array(res.y))
             return res
 
@@ -330,8 +324,9 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
             return out
 
         core.ekf.step = timed("ekf", ekf_step)
+        mpc.solve = timed("mpc_solve", mpc.solve)
         mpc.update_model = model_update
-        prob.update, prob.solve = p_update, p_solve
+        prob.solve = p_solve
         core.step = cycle
 
     try:
@@ -580,6 +575,7 @@ def table(entry: dict[str, Any]) -> str:
                          f"{f(c.get('cycle_over_bare_solve'), 1)} x; in-loop solve / bare = "
                          f"{f(c.get('live_solve_over_bare_solve'), 2)} x)")
             for part, label in (("ekf", "EKF step"), ("model_update", "MPC model update"),
+                                ("mpc_solve", "MPC solve (q, l, u + OSQP)"),
                                 ("osqp_solve", "OSQP solve (in loop)"),
                                 ("bare_osqp_solve", "bare OSQP solve"),
                                 ("telemetry", "telemetry"), ("cycle", "whole cycle")):

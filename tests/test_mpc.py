@@ -7,11 +7,14 @@ independent of the controller's own discretisation), with the real OSQP.
 from __future__ import annotations
 
 import numpy as np
+import osqp
 import pytest
 import scipy.linalg as sla
+import scipy.sparse as sp
 
+from autopilot import mpc
 from autopilot.lib.model import NU, NX, S, load, system_matrices
-from autopilot.mpc import AdaptiveMPC, MPCResult, dare_doubling
+from autopilot.mpc import DEFAULT_Q, AdaptiveMPC, MPCResult, dare_doubling
 
 DT = 0.02
 Y_IDX = [S.u, S.v, S.w, S.r]
@@ -99,43 +102,209 @@ def test_dare_doubling_matches_scipy_on_a_random_stabilisable_system():
                                rtol=1e-8)
 
 
-def test_qp_matrices_match_a_dense_construction_and_keep_their_pattern(hover):
-    # Given controllers on two models, one with a derivative set to exactly zero
-    a = AdaptiveMPC(hover, hp=6, hu=4, hw=2)
-    b = AdaptiveMPC(hover.replace(Xu=0.0, Ac=0.0, Alon=0.0), hp=6, hu=4, hw=2)
-    # Then the sparsity patterns are identical (values never shape the structure)
-    for pa, pb in ((a._Apat, b._Apat), (a._Ppat, b._Ppat)):
-        np.testing.assert_array_equal(pa._indices, pb._indices)
-        np.testing.assert_array_equal(pa._indptr, pb._indptr)
-    # and the constraint matrix is the documented one
-    md = a.model
-    A = a._Apat.matrix(a._A_values(md)).toarray()
-    ref = np.zeros_like(A)
-    for k in range(a.hp + 1):
-        ref[a.x_slice(k), a.x_slice(k)] = np.eye(NX)
-    for k in range(a.hp):
-        rows = a.x_slice(k + 1)
-        ref[rows, a.x_slice(k)] = -md.Ad
-        ref[rows, a.u_slice(min(k, a.hu - 1))] = -md.Bd
-    n_eq = NX * (a.hp + 1)
-    for j in range(a.hu):
-        ref[n_eq + NU * j: n_eq + NU * (j + 1), a.u_slice(j)] = np.eye(NU)
-        r0 = n_eq + NU * a.hu + NU * j
-        ref[r0: r0 + NU, a.u_slice(j)] = np.eye(NU)
+def augmented_dare(params, ctrl):
+    """The augmented DARE data (Aa, Ba, Qa, R) of a model, as the controller builds it."""
+    A, B = system_matrices(params)
+    Ad, Bd = mpc.discretise(A, B, ctrl.dt)
+    Aa, Ba = mpc._augmented(Ad, Bd)
+    return Aa, Ba, mpc._augmented_q(ctrl.Qx), ctrl.R
+
+
+# Faults from the nominal model, and the small steps the adaptation makes (about ADAPT_FLOOR)
+RICCATI_CASES = [
+    {"Xu": 0.3}, {"Xu": 1.0}, {"Xu": 3.0}, {"Ac": 5.0}, {"Zcol": -22.9}, {"Ncol": 1.5},
+    {"Zcol": -22.9, "Ncol": 1.5}, {"Xu": 3.0, "Ac": 5.0, "Zcol": -22.9, "Ncol": 1.5},
+    {"Xu": -0.0305}, {"Zcol": -46.8}, {"Ncol": 3.06}, {"Ac": 0.664}, {"Alon": 0.102},
+]
+
+
+@pytest.mark.parametrize("change", RICCATI_CASES)
+def test_fast_riccati_matches_scipy_on_perturbed_and_faulted_models(hover, change):
+    # Given the nominal model's terminal cost and a changed model (a fault, or a small step)
+    ctrl = AdaptiveMPC(hover)
+    P0 = ctrl.model.Pf
+    data = augmented_dare(hover.replace(**change), ctrl)
+    want = sla.solve_discrete_are(*data)
+    # When its DARE is solved by the fast path, warm-started from the old solution
+    got, how = mpc.solve_dare(*data, P0=P0)
+    newton = mpc.dare_newton(*data, P0)
+    # Then it equals SciPy's to a relative 1e-8 (whichever fast solver answered)
+    err = np.linalg.norm(got - want) / np.linalg.norm(want)
+    print(f"{change}: {how}, relative error {err:.1e}, Newton "
+          f"{'diverged' if newton is None else 'converged'}")
+    assert how in ("newton", "doubling")
+    assert err < 1e-8
+    # and Newton itself, where the old gain stabilises the new model, converged to it
+    if newton is not None:
+        assert np.linalg.norm(newton - want) / np.linalg.norm(want) < 1e-8
+    # and only the Ac = 5 jumps needed more than Newton from the old solution
+    assert (how == "newton") == (change.get("Ac") != 5.0)
+
+
+def test_riccati_falls_back_when_the_fast_solvers_fail(hover, monkeypatch):
+    # Given a jump (nominal -> Ac = 5) that the nominal gain does not stabilise
+    ctrl = AdaptiveMPC(hover)
+    data = augmented_dare(hover.replace(Ac=5.0), ctrl)
+    want = sla.solve_discrete_are(*data)
+    assert mpc.dare_newton(*data, ctrl.model.Pf) is None  # the Stein sum diverges
+    # When it is solved: the doubling answers
+    P, how = mpc.solve_dare(*data, P0=ctrl.model.Pf)
+    assert how == "doubling"
+    np.testing.assert_allclose(P, want, rtol=1e-7, atol=1e-9 * np.abs(want).max())
+    # and when the doubling fails too (patched not to converge), SciPy's QZ does
+    monkeypatch.setattr(mpc, "dare_doubling", lambda *a, **k: None)
+    P, how = mpc.solve_dare(*data, P0=ctrl.model.Pf)
+    assert how == "scipy"
+    np.testing.assert_allclose(P, want, rtol=1e-10, atol=1e-12 * np.abs(want).max())
+    # and so does the controller: the faulted model's terminal cost comes from SciPy
+    assert ctrl.update_model(hover.replace(Ac=5.0))
+    assert ctrl.model.riccati == "scipy" and ctrl.model.dare_residual() < 1e-9
+    # and a fast answer with a large residual is not accepted
+    monkeypatch.setattr(mpc, "dare_newton", lambda *a, **k: want * 1.01)
+    P, how = mpc.solve_dare(*data, P0=want)
+    assert how == "scipy"
+
+
+def test_model_updates_in_flight_use_the_warm_newton_path(hover):
+    # Given a controller adapting in small steps (as the core's gate makes them)
+    ctrl = AdaptiveMPC(hover)
+    used = []
+    for k in range(1, 8):
+        ctrl.update_model(hover.replace(Xu=hover.Xu + 0.02 * k, Zcol=hover.Zcol * (1 - 0.02 * k)))
+        used.append(ctrl.model.riccati)
+        # Then every terminal cost solves its DARE
+        assert ctrl.model.dare_residual() < 1e-9
+    assert used == ["newton"] * 7
+
+
+def sparse_reference_qp(ctrl, x, u_prev, r):
+    """The QP with the states kept (the formulation before condensing), built densely from the
+    controller's model data: z = [x_0..x_N, u_0..u_{N-1}], one input per step, the move blocks as
+    equalities. Solved by OSQP to 1e-10 with polishing; returns the inputs (N, 4)."""
+    md, N, hw = ctrl.model, ctrl.hp, ctrl.hw
+    x_ss, u_ss = md.target(ctrl.d_hat, r)
+    nz = NX * (N + 1) + NU * N
+
+    def xs(k):
+        return slice(NX * k, NX * (k + 1))
+
+    def us(j):
+        return slice(NX * (N + 1) + NU * j, NX * (N + 1) + NU * (j + 1))
+
+    P, q = np.zeros((nz, nz)), np.zeros(nz)
+    for k in range(hw, N):
+        P[xs(k), xs(k)] += ctrl.Qx
+        q[xs(k)] -= ctrl.Qx @ x_ss
+    idx = np.r_[np.arange(nz)[xs(N)], np.arange(nz)[us(N - 1)]]
+    P[np.ix_(idx, idx)] += md.Pf
+    q[idx] -= md.Pf @ np.r_[x_ss, u_ss]
+    for j in range(N):
+        P[us(j), us(j)] += ctrl.R
         if j:
-            ref[r0: r0 + NU, a.u_slice(j - 1)] = -np.eye(NU)
-    np.testing.assert_allclose(A, ref, atol=1e-14)
-    # and the Hessian's upper triangle is the documented one
-    P = a._Ppat.matrix(a._P_values(md)).toarray()
-    H = np.zeros_like(P)
-    for k in range(a.hw, a.hp):
-        H[a.x_slice(k), a.x_slice(k)] = a.Qx
-    idx = np.r_[a.x_slice(a.hp), a.u_slice(a.hu - 1)]
-    H[np.ix_(idx, idx)] += md.Pf
-    D = np.eye(NU * a.hu) - np.kron(np.eye(a.hu, k=-1), np.eye(NU))
-    uu = slice(NX * (a.hp + 1), a.n_z)
-    H[uu, uu] += D.T @ np.kron(np.eye(a.hu), a.R) @ D
-    np.testing.assert_allclose(P, np.triu(H), atol=1e-12)
+            P[us(j - 1), us(j - 1)] += ctrl.R
+            P[us(j), us(j - 1)] -= ctrl.R
+            P[us(j - 1), us(j)] -= ctrl.R
+    q[us(0)] -= ctrl.R @ u_prev
+    rows, lo, hi = [], [], []
+
+    def row(block, l_, u_):
+        rows.append(block)
+        lo.append(l_)
+        hi.append(u_)
+
+    e0 = np.zeros((NX, nz))
+    e0[:, xs(0)] = np.eye(NX)
+    row(e0, x, x)
+    for k in range(N):
+        e = np.zeros((NX, nz))
+        e[:, xs(k + 1)], e[:, xs(k)], e[:, us(k)] = np.eye(NX), -md.Ad, -md.Bd
+        row(e, ctrl.d_hat, ctrl.d_hat)
+    starts = set(np.cumsum((0,) + ctrl.blocks[:-1]).tolist())
+    du = np.full(NU, np.inf) if ctrl.du_max is None else ctrl.du_max
+    for j in range(N):
+        e = np.zeros((NU, nz))
+        e[:, us(j)] = np.eye(NU)
+        row(e.copy(), -np.ones(NU), np.ones(NU))
+        if j:
+            e[:, us(j - 1)] = -np.eye(NU)
+        if j in starts:
+            row(e, -du + (u_prev if j == 0 else 0.0), du + (u_prev if j == 0 else 0.0))
+        else:  # inside a block: the input is held
+            row(e, np.zeros(NU), np.zeros(NU))
+    A = np.vstack(rows)
+    lo, hi = np.concatenate(lo), np.concatenate(hi)
+    Pu = np.triu(P) + np.triu(P, 1).T
+    prob = osqp.OSQP()
+    prob.setup(sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(A), lo, hi, eps_abs=1e-7,
+               eps_rel=1e-7, max_iter=50000, verbose=False)
+    res = prob.solve(raise_error=False)
+    assert res.info.status in ("solved", "solved inaccurate")
+    # from the active set of that solution, active-set steps on the exact KKT system until it
+    # is feasible and every multiplier has the sign of its bound
+    eq = lo == hi
+    side = np.where(res.y < 0, -1, 1) * (eq | (np.abs(res.y) > 1e-6))  # -1 lower, +1 upper
+    for _ in range(50):
+        act = side != 0
+        b_act = np.where(side < 0, lo, hi)[act]
+        Aa = A[act]
+        kkt = np.block([[Pu, Aa.T], [Aa, np.zeros((Aa.shape[0], Aa.shape[0]))]])
+        sol = np.linalg.lstsq(kkt, np.r_[-q, b_act], rcond=None)[0]
+        z, lam = sol[:nz], np.zeros(A.shape[0])
+        lam[act] = sol[nz:]
+        Az = A @ z
+        wrong = ~eq & (side * lam < -1e-9)
+        low, high = Az < lo - 1e-9, Az > hi + 1e-9
+        if not (wrong.any() or low.any() or high.any()):
+            break
+        side[wrong] = 0
+        side[low], side[high] = -1, 1
+    else:
+        raise AssertionError("reference active set did not settle")
+    return z[NX * (N + 1):].reshape(N, NU)
+
+
+TIGHT = dict(eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, time_limit_s=10.0,
+             disturbance_gain=0.0)
+
+
+@pytest.mark.parametrize("fault", [{}, {"Xu": 3.0}, {"Ac": 5.0}, {"Zcol": -22.9, "Ncol": 1.5}])
+@pytest.mark.parametrize("shape", [dict(hp=8), dict(hp=8, hu=5), dict(hp=9, hw=3, du_max=0.1),
+                                   dict(hp=10, blocks=(2, 1, 3))])
+def test_condensed_qp_solution_equals_the_sparse_formulations(hover, fault, shape):
+    # Given a controller (move blocked, or every step free) on a possibly faulted model, a
+    # disturbance estimate and random states, inputs and setpoints, some pushing the inputs
+    # onto their bounds
+    rng = np.random.default_rng(11)
+    ctrl = AdaptiveMPC(hover.replace(**fault), **shape, **TIGHT)
+    worst, active = 0.0, 0
+    for _ in range(3):
+        ctrl.d_hat = rng.normal(size=NX) * 0.02
+        x = rng.normal(size=NX) * 0.3
+        u_prev = rng.uniform(-0.5, 0.5, NU)
+        r = rng.normal(size=4) * np.array([4.0, 4.0, 2.0, 0.2])
+        res = ctrl.solve(x, u_prev, r)
+        assert res.status == "solved"
+        # When the same data is solved in the formulation with the states kept
+        want = sparse_reference_qp(ctrl, x, u_prev, r)
+        # Then every planned input agrees (to the solvers' tolerance)
+        worst = max(worst, float(np.abs(ctrl._plan - want).max()))
+        active += int(np.sum(np.abs(want) > 1 - 1e-6))
+    print(f"{fault} {shape}: max |du| {worst:.1e}, active bounds {active}")
+    assert worst < 1e-6
+
+
+def test_unblocked_unconstrained_mpc_is_the_terminal_lqr(hover):
+    # Given every step free (Hu = Hp) and a small deviation, no bound active
+    ctrl = AdaptiveMPC(hover.replace(Xu=1.0), **TIGHT)
+    x = np.zeros(NX)
+    x[S.u], x[S.v] = 0.2, -0.1
+    u_prev = np.array([0.01, -0.02, 0.0, 0.01])
+    res = ctrl.solve(x, u_prev, np.array([0.5, 0.0, 0.0, 0.0]))
+    # Then the first move is the Riccati tail's LQR move (up to the eps_u on u_prev it adds)
+    lqr = ctrl.lqr_move(x, u_prev)
+    print(f"MPC {res.u}, LQR {lqr}")
+    assert np.abs(res.u).max() < 0.5
+    np.testing.assert_allclose(res.u, lqr, atol=1e-5)
 
 
 def test_update_model_pushes_in_place_and_matches_a_fresh_controller(hover):
@@ -287,4 +456,15 @@ def test_rejects_bad_configuration(hover):
     with pytest.raises(ValueError):
         AdaptiveMPC(hover, r_weights=(1.0, 0.0, 1.0, 1.0))
     with pytest.raises(ValueError):
-        AdaptiveMPC(hover, riccati="newton")
+        AdaptiveMPC(hover, riccati="qz")
+    with pytest.raises(ValueError):
+        AdaptiveMPC(hover, hp=10, blocks=(4, 4, 4))  # longer than the horizon
+    with pytest.raises(ValueError):
+        AdaptiveMPC(hover, hp=10, blocks=(2, 0, 3))
+    ctrl = AdaptiveMPC(hover)
+    with pytest.raises(ValueError):
+        ctrl.retune(hp=5, blocks=(3, 3))
+    with pytest.raises(ValueError):
+        ctrl.retune(q_weights=(2.0, 2.0, 2.0, 2.0), du_max=-1.0)
+    assert (ctrl.hp, ctrl.blocks) == (25, (1,) * 25)  # nothing changed
+    np.testing.assert_array_equal(ctrl.q_weights, DEFAULT_Q)
