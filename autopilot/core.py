@@ -329,11 +329,13 @@ class FlightCore:
             if self.oracle is not None and self.mpc.update_model(self.oracle):
                 self.stats.model_updates += 1
             return
-        theta, sigma = est.theta, est.theta_std
-        moved = np.abs(theta - self.mpc_theta)
-        tol = np.maximum(cfg.adapt_tol * sigma, self._adapt_floor)
-        if np.any(moved > tol):
-            self.mpc_theta = theta.copy()
+        # the gate in plain floats (five of them: numpy's call overhead would be most of it)
+        theta = est.theta.tolist()
+        k = cfg.adapt_tol
+        if any(abs(t - m) > max(k * s, f) for t, m, s, f in
+               zip(theta, self.mpc_theta.tolist(), est.theta_std.tolist(),
+                   self._adapt_floor.tolist(), strict=True)):
+            self.mpc_theta = np.array(theta)
             if self.mpc.update_theta(theta, cfg.theta_names):
                 self.stats.model_updates += 1
 

@@ -3,8 +3,9 @@
 The controller tracks body-frame setpoints of ``y = C x = [u, v, w, r]`` (ft/s, ft/s, ft/s, rad/s)
 with the four normalised inputs ``[d_lat, d_lon, d_ped, d_col]`` in [-1, 1]. Every cycle the
 adaptive loop may hand it a new parameter estimate (:meth:`AdaptiveMPC.update_model`); the new
-discrete model, terminal cost and steady-state target map are pushed into the *existing* OSQP
-problem (``prob.update(Px=..., Ax=...)``). Setup is never called again in the loop.
+discrete model, terminal cost and steady-state target map are condensed into a QP in the inputs
+alone and pushed into the *existing* OSQP problem (``prob.update(Px=...)``). Setup is never called
+again in the loop.
 
 Model and discretisation
 ------------------------
@@ -26,27 +27,31 @@ Both mechanisms are used (``disturbance_gain=0`` switches the estimate off):
       [ I - Ad   -Bd ] [x_ss]   [d]
       [   C       0  ] [u_ss] = [r]
 
-  in the least-squares (pseudo-inverse) sense; on the R-50 hover model it is square and
-  non-singular (cond ~ 300), so the solution is exact. The pseudo-inverse is part of the model data
-  recomputed on :meth:`~AdaptiveMPC.update_model`. The target is not clipped: a setpoint whose
-  ``u_ss`` is outside [-1, 1] is unreachable and the MPC settles at the best bounded compromise.
+  by an LU solve (``T^{-1}``, the pseudo-inverse should it be singular); on the R-50 hover model it
+  is square and non-singular (cond ~ 300), so the solution is exact. ``T^{-1}`` is part of the
+  model data recomputed on :meth:`~AdaptiveMPC.update_model` and folded into ``F`` below. The
+  target is not clipped: a setpoint whose ``u_ss`` is outside [-1, 1] is unreachable and the MPC
+  settles at the best bounded compromise.
 
 Every cost term is in deviations from this target, so at a closed-loop steady state the only
 equilibrium of the (unconstrained) controller is ``y = r``.
 
 The QP
 ------
-Horizons: prediction ``Hp = N``, control ``Hu = M <= N`` (inputs are held after ``M - 1``),
-output window start ``Hw >= 1``. With ``j(k) = min(k, M - 1)``, ``u_{-1} = u_prev``::
+Horizons: prediction ``Hp = N``, output window start ``Hw >= 1``, and the free inputs: by default
+one per step (``Hu = Hp``); ``hu = M`` holds the input after step ``M - 1`` (the classical control
+horizon) and ``blocks = (L_0, L_1, ...)`` holds input ``v_b`` for ``L_b`` steps (move blocking; the
+last block runs to the end of the horizon). With ``u_j = v_{b(j)}`` and ``u_{-1} = u_prev``::
 
-    min   sum_{k=Hw}^{N-1} |x_k - x_ss|^2_Qx  +  |[x_N - x_ss; u_{M-1} - u_ss]|^2_Pf
-        + sum_{j=0}^{M-1} |u_j - u_{j-1}|^2_R
+    min   sum_{k=Hw}^{N-1} |x_k - x_ss|^2_Qx  +  |[x_N - x_ss; u_{N-1} - u_ss]|^2_Pf
+        + sum_{j=0}^{N-1} |u_j - u_{j-1}|^2_R
     s.t.  x_0 = x
-          x_{k+1} = Ad x_k + Bd u_{j(k)} + d          k = 0 .. N-1
-          -1 <= u_j <= 1                               j = 0 .. M-1
-          -du_max <= u_j - u_{j-1} <= du_max           j = 0 .. M-1  (rows always present;
-                                                                      +-inf when du_max is None)
+          x_{k+1} = Ad x_k + Bd u_k + d          k = 0 .. N-1
+          -1 <= v_b <= 1                          every block
+          -du_max <= v_b - v_{b-1} <= du_max      every block (v_{-1} = u_prev; rows always
+                                                  present, +-inf when du_max is None)
 
+(inside a block the moves are zero, so the move cost and the rate bound act at block starts).
 ``Qx = C^T Q C + eps_x I`` (``Q = diag(q_weights)``; since ``C x_ss = r``, the first sum is
 eq. 45's output error ``|y_k - r|^2_Q`` plus a small regulariser ``eps_x`` on the unmeasured
 states), ``R = diag(r_weights)`` weighs the moves (eq. 45's delta-u term) and ``Pf`` (17 x 17) is
@@ -56,27 +61,46 @@ augmented with the previous input, ``xi = [x; u_prev]``, input ``du``::
     Aa = [[Ad, Bd], [0, I]],  Ba = [[Bd], [I]],  Qa = blockdiag(Qx, eps_u I),  Ra = R
 
 so ``|xi_N|^2_Pf`` is the infinite-horizon cost-to-go of the same stage cost under the LQR tail
-(with ``Hu = Hp`` the unconstrained MPC equals that LQR). The hover model is open-loop unstable
-and an ``Xu = +3`` fault adds a real mode near +3 rad/s: the terminal cost is what keeps a 0.5 s
-horizon stabilising.
+(with every step free the unconstrained MPC equals that LQR, :meth:`AdaptiveMPC.lqr_move`). The
+hover model is open-loop unstable and an ``Xu = +3`` fault adds a real mode near +3 rad/s: the
+terminal cost is what keeps a 0.5 s horizon stabilising.
 
-Decision vector and OSQP form
------------------------------
-``z = [x_0, x_1, ..., x_N, u_0, ..., u_{M-1}]``, ``n = 13 (N + 1) + 4 M``; named slices
-:meth:`AdaptiveMPC.x_slice` / :meth:`AdaptiveMPC.u_slice`. OSQP solves
-``min 1/2 z^T P z + q^T z  s.t.  l <= A z <= u`` with ``P`` = the Hessian of half the cost above
-(upper triangle) and ``q`` its linear part::
+Condensed form: the states eliminated
+-------------------------------------
+The dynamics are solved forward, ``x_k = Phi_k x + Psi_k d + S_k v`` with ``Phi_k = Ad^k``,
+``Psi_k = sum_{i<k} Ad^i`` and ``S_k`` the response to the free inputs ``v`` (4 per block). Every
+one is read off the powers of ``Z = [[Ad, Bd, I], [0, I, 0], [0, 0, I]]``, whose top rows are
+``[Ad^k | Gam_k | Psi_k]`` with ``Gam_k = Psi_k Bd`` (a unit input held ``k`` steps): block b's
+column of ``S_k`` is ``Gam_{k - s_b} - Gam_{k - min(e_b, k)}`` (block b spans steps
+``s_b .. e_b - 1``). The powers are one batched doubling, ``S_k`` for all k one gather with
+index arrays fixed at setup. Half the cost is then ``1/2 v^T H v + v^T F w + const`` with the
+data vector ``w = [x; d; r; u_prev]`` (34)::
 
-    P:  Qx on x_k (k = Hw..N-1, diagonal),  Pf on (x_N, u_{M-1}) (dense),
-        D^T blockdiag(R) D on the u's (block tridiagonal, diagonal blocks)
-    q:  -Qx x_ss on x_k,  -Pf [x_ss; u_ss] on (x_N, u_{M-1}),  -R u_prev on u_0
-    A rows:  [13 (N+1) dynamics/initial equalities | 4M input bounds | 4M rate bounds]
-        dynamics row k+1:  I on x_{k+1},  -Ad on x_k,  -Bd on u_{j(k)};  l = u = d
-        initial row 0:     I on x_0;  l = u = x
+    H = sum_k S_k^T Qx S_k + St^T Pf St + D^T blockdiag(R) D      St = [S_N; E_last]
+    F = sum_k S_k^T Qx [Phi_k, Psi_k - X_d, -X_r, 0] + St^T Pf G_N - D^T blockdiag(R) [0 0 0 E_0]
 
-Sparsity patterns are fixed at setup and independent of the values: ``Ad``, ``Bd`` and ``Pf``
-blocks are structurally dense, the weight blocks structurally diagonal, so a new model (or new
-weights) is a new ``Px``/``Ax`` data vector in the same order (:class:`_Pattern`).
+where ``[x_ss; u_ss] = T^{-1} [d; r]`` (``X_d``, ``X_r`` its state rows), ``D`` the block-difference
+matrix and ``E_last``, ``E_0`` select the last and first block. ``H`` and ``F`` depend on the
+model and the weights only: they are rebuilt on :meth:`~AdaptiveMPC.update_model`, and a cycle
+costs one matrix-vector product ``q = F w``.
+
+OSQP form: ``min 1/2 v^T P v + q^T v  s.t.  l <= A v <= u`` with ``P = H`` (its upper triangle,
+structurally dense), ``q = F w``, and the constant ``A = [I; D]`` (input bounds, then move
+bounds). A new model is a new ``Px`` vector in the same order (``prob.update(Px=...)``, no setup);
+``l``, ``u`` change only through ``u_prev`` in the first move row when a rate bound is set.
+:meth:`AdaptiveMPC.qp` returns the QP of the last solve as OSQP got it.
+
+The terminal cost: a warm Riccati solve
+---------------------------------------
+A model update moves the DARE's solution a little, so it is found by Newton-Kleinman (Hewer)
+iterations from the previous model's ``Pf`` (:func:`dare_newton`: the gain of the current
+iterate, then the Stein equation of its closed loop by Smith's doubling); convergence is
+quadratic, two to four steps from the size of step the adaptation makes. When the old gain does
+not stabilise the new model (a large jump such as Ac -> 5) the Stein sum diverges and the
+structured doubling algorithm solves from scratch (:func:`dare_doubling`); an answer from either
+that does not converge, or leaves a relative DARE residual above 1e-8, falls through to
+:func:`scipy.linalg.solve_discrete_are` (:func:`solve_dare`; ``ModelData.riccati`` says which
+one answered). ``riccati="doubling"`` or ``"scipy"`` start further down that chain.
 
 Bounded effort and fall-back
 ----------------------------
@@ -93,13 +117,16 @@ over to the baseline controller (:mod:`autopilot.baseline`). A success resets th
 Solver settings and cost
 ------------------------
 OSQP runs with warm starting, no polishing, ``check_termination=5``, ``eps_abs = eps_rel = 1e-3``
-and **no Ruiz scaling** (``scaling=0``): with scaling on, every ``Px``/``Ax`` update re-scales the
-problem and the warm start stops matching (pushing identical matrices every cycle raised the mean
-iteration count from 13 to 79). With a new model every cycle the Riccati solve dominates
-``update_model`` + ``solve``, and the bare OSQP solve is a fraction of either
-(``python3 tests/bench/bench_mpc.py`` measures them side by side). On matrices this small a
-multithreaded BLAS is several times slower under load, hence ``OPENBLAS_NUM_THREADS=1``
-(set in autopilot/__init__.py).
+and no Ruiz scaling (``scaling=0``: a scaled problem is re-scaled on every ``Px`` update and the
+warm start stops matching it). The condensed QP has ``4 Hu`` variables and ``8 Hu`` constraint
+rows (100 and 200 at Hp = 25) against ``13 (Hp + 1) + 4 Hu`` variables with the states kept, and
+a cycle builds one vector. A model update costs the discretisation (one 17 x 17 ``expm``), the
+warm Riccati solve, the LU solve of the target system, the condensation (one batched power, one
+gather, one product) and OSQP's refactorisation of the new ``P``; ``python3
+tests/bench/bench_mpc.py`` times them. Move blocking (``blocks=``) shrinks the QP several-fold and
+every per-update cost with it, but changes the closed loop (the held tail plans differently): it
+is an option, not the default. On matrices this small a multithreaded BLAS is several times
+slower under load, hence ``OPENBLAS_NUM_THREADS=1`` (set in autopilot/__init__.py).
 
 Known limit: a tight input-rate bound (``du_max`` <= 0.03 per step) with Hp = 25 can diverge on
 the unstable hover model, because the Riccati tail ignores the rate bound; ``hp=50`` holds

@@ -4,10 +4,11 @@
 
 Closed loop on the exact-ZOH nominal hover model: a 10 ft/s forward step, a 5 ft/s sideways step,
 then hover. Every cycle the controller gets a new parameter estimate (Xu, Zcol drifting slowly, as
-a joint filter's would), so update_model recomputes Ad, Bd, the Riccati terminal cost and the target
-map and pushes Px/Ax into the existing OSQP problem (a KKT refactorisation) before solving. Also
-measured: the same loop with unchanged parameters (update_model is a cache hit).
-Prints medians and 99th percentiles in ms; timings are informational (no pass/fail).
+a joint filter's would), so update_model recomputes Ad, Bd, the Riccati terminal cost (each
+``riccati`` option), the target map and the condensed Hessian and pushes Px into the existing
+OSQP problem (a KKT refactorisation) before solving. Also measured: the same loop with unchanged
+parameters (update_model is a cache hit), and with move blocking (``blocks``, an option).
+Prints CPU-time medians and 99th percentiles in ms; timings are informational (no pass/fail).
 """
 
 from __future__ import annotations
@@ -25,9 +26,10 @@ from autopilot.lib.model import NU, NX, S, load, system_matrices
 from autopilot.mpc import AdaptiveMPC, discretise
 
 
-def run(riccati: str, adapt: bool, cycles: int, hp: int) -> dict[str, np.ndarray]:
+def run(riccati: str, adapt: bool, cycles: int, hp: int,
+        blocks: tuple[int, ...] | None = None) -> dict[str, np.ndarray]:
     p = load("hover")
-    ctrl = AdaptiveMPC(p, hp=hp, riccati=riccati)
+    ctrl = AdaptiveMPC(p, hp=hp, riccati=riccati, blocks=blocks)
     Ad, Bd = discretise(*system_matrices(p), ctrl.dt)
     x, u = np.zeros(NX), np.zeros(NU)
     t_update, t_cycle, t_osqp, t_osqp_upd, iters, fallbacks = [], [], [], [], [], 0
@@ -36,12 +38,12 @@ def run(riccati: str, adapt: bool, cycles: int, hp: int) -> dict[str, np.ndarray
         r = [np.array([10.0, 0, 0, 0]), np.array([10.0, 5.0, 0, 0]), np.zeros(4)][phase]
         drift = 0.01 * k
         est = p.replace(Xu=p.Xu + 0.02 * np.sin(drift), Zcol=p.Zcol * (1 + 0.01 * np.cos(drift)))
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         if adapt:
             ctrl.update_model(est)
-        t1 = time.perf_counter()
+        t1 = time.process_time()
         res = ctrl.solve(x, u, r)
-        t2 = time.perf_counter()
+        t2 = time.process_time()
         u = res.u
         x = Ad @ x + Bd @ u
         t_update.append(t1 - t0)
@@ -68,21 +70,25 @@ def main() -> None:
     args = ap.parse_args()
     print(f"Hp={args.hp}, {args.cycles} cycles at 50 Hz, {os.cpu_count()} CPUs, load "
           f"{os.getloadavg()[0]:.1f}, OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']}")
-    for riccati in ("scipy", "doubling"):
-        for adapt in (True, False):
-            out = run(riccati, adapt, args.cycles, args.hp)
-            label = f"riccati={riccati:8s} model {'new every cycle' if adapt else 'unchanged'}"
-            print(label)
-            for name in ("update_model", "update_model+solve", "bare OSQP solve"):
-                v = out[name] * 1e3
-                med, p99 = np.median(v), np.percentile(v, 99)
-                print(f"    {name:22s} median {med:6.3f} ms   p99 {p99:6.3f} ms   "
-                      f"max {v.max():6.2f} ms")
-            it = out["iterations"]
-            print(f"    {'iterations':22s} median {np.median(it):6.0f}      p99 "
-                  f"{np.percentile(it, 99):6.0f}      max {it.max():6.0f}   "
-                  f"fallbacks {int(out['fallbacks'][0])}")
-
+    head = (1, 1, 1, 2, 2, 3, 4)  # a move blocking for comparison (the last block runs to Hp)
+    runs: list[tuple[str, bool, tuple[int, ...] | None]] = [
+        (r, a, None) for r in ("newton", "doubling", "scipy") for a in (True, False)]
+    if args.hp > sum(head):
+        runs.append(("newton", True, head + (args.hp - sum(head),)))
+    for riccati, adapt, blocks in runs:
+        out = run(riccati, adapt, args.cycles, args.hp, blocks)
+        label = (f"riccati={riccati:8s} model {'new every cycle' if adapt else 'unchanged'}"
+                 + (f", move blocking {blocks}" if blocks else ""))
+        print(label)
+        for name in ("update_model", "update_model+solve", "bare OSQP solve"):
+            v = out[name] * 1e3
+            med, p99 = np.median(v), np.percentile(v, 99)
+            print(f"    {name:22s} median {med:6.3f} ms   p99 {p99:6.3f} ms   "
+                  f"max {v.max():6.2f} ms")
+        it = out["iterations"]
+        print(f"    {'iterations':22s} median {np.median(it):6.0f}      p99 "
+              f"{np.percentile(it, 99):6.0f}      max {it.max():6.0f}   "
+              f"fallbacks {int(out['fallbacks'][0])}")
 
 if __name__ == "__main__":
     main()
