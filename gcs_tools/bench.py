@@ -575,7 +575,7 @@ def table(entry: dict[str, Any]) -> str:
                          f"{f(c.get('cycle_over_bare_solve'), 1)} x; in-loop solve / bare = "
                          f"{f(c.get('live_solve_over_bare_solve'), 2)} x)")
             for part, label in (("ekf", "EKF step"), ("model_update", "MPC model update"),
-                                ("mpc_solve", "MPC solve (q, l, u + OSQP)"),
+                                ("mpc_solve", "MPC solve (all of it)"),
                                 ("osqp_solve", "OSQP solve (in loop)"),
                                 ("bare_osqp_solve", "bare OSQP solve"),
                                 ("telemetry", "telemetry"), ("cycle", "whole cycle")):
