@@ -39,9 +39,10 @@ equilibrium of the (unconstrained) controller is ``y = r``.
 The QP
 ------
 Horizons: prediction ``Hp = N``, output window start ``Hw >= 1``, and the free inputs: by default
-one per step (``Hu = Hp``); ``hu = M`` holds the input after step ``M - 1`` (the classical control
-horizon) and ``blocks = (L_0, L_1, ...)`` holds input ``v_b`` for ``L_b`` steps (move blocking; the
-last block runs to the end of the horizon). With ``u_j = v_{b(j)}`` and ``u_{-1} = u_prev``::
+one per step up to ``DEFAULT_HU_MAX = 25`` steps (``Hu = min(Hp, 25)``, every step free at the
+default Hp = 25); ``hu = M`` holds the input after step ``M - 1`` (the classical control
+horizon) and ``blocks = (L_0, L_1, ...)`` holds input ``v_b`` for ``L_b`` steps (move blocking;
+the last block runs to the end of the horizon). With ``u_j = v_{b(j)}`` and ``u_{-1} = u_prev``::
 
     min   sum_{k=Hw}^{N-1} |x_k - x_ss|^2_Qx  +  |[x_N - x_ss; u_{N-1} - u_ss]|^2_Pf
         + sum_{j=0}^{N-1} |u_j - u_{j-1}|^2_R
@@ -165,6 +166,10 @@ DEFAULT_Q: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 20.0)
 DEFAULT_R: tuple[float, float, float, float] = (20.0, 20.0, 20.0, 20.0)
 
 RICCATI = ("newton", "doubling", "scipy")
+
+#: Default control horizon: every step free up to this many, held after (longer horizons keep
+#: the condensed QP at 4 * DEFAULT_HU_MAX variables; its cost grows with their cube).
+DEFAULT_HU_MAX = 25
 
 _ACCEPTED = {osqp.SolverStatus.OSQP_SOLVED}
 _INACCURATE = osqp.SolverStatus.OSQP_SOLVED_INACCURATE
@@ -410,7 +415,7 @@ class AdaptiveMPC:
         dt: control period, s (50 Hz default).
         hp: prediction horizon (steps).
         hu: control horizon: the number of free inputs, each held one step and the last to the
-            end of the horizon (None: = hp, every step free).
+            end of the horizon (None: ``min(hp, DEFAULT_HU_MAX)``, every step free up to 25).
         hw: output-window start.
         blocks: explicit move blocking, the number of steps each free input is held (the last
             one is held to the end of the horizon); overrides ``hu``.
@@ -479,7 +484,7 @@ class AdaptiveMPC:
         )
         self._cache: OrderedDict[tuple, ModelData] = OrderedDict()
         self._cache_size = int(model_cache_size)
-        self._blocks_mode = "hu"
+        self._blocks_mode = "default"
         self._blocks_arg: tuple[int, ...] | None = None if blocks is None else tuple(blocks)
         self._set_horizons(*self._horizons(hp, hu, hw, blocks))
         self._set_weights(q_weights, r_weights)
@@ -504,10 +509,11 @@ class AdaptiveMPC:
                                  f"(and len(blocks) = hu when both are given); got {blocks}")
             b = b[:-1] + (hp - sum(b[:-1]),)
             return hp, hw, b, "explicit"
-        hu = hp if hu is None else int(hu)
+        mode = "default" if hu is None else "hu"
+        hu = min(hp, DEFAULT_HU_MAX) if hu is None else int(hu)
         if not 1 <= hu <= hp:
             raise ValueError(f"need 1 <= hu <= hp; got hp={hp}, hu={hu}")
-        return hp, hw, (1,) * (hu - 1) + (hp - hu + 1,), "hu"
+        return hp, hw, (1,) * (hu - 1) + (hp - hu + 1,), mode
 
     def _set_horizons(self, hp: int, hw: int, blocks: tuple[int, ...], mode: str) -> None:
         self.hp, self.hw, self.blocks, self._blocks_mode = hp, hw, blocks, mode
