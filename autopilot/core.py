@@ -111,6 +111,10 @@ class CoreConfig:
     # Sensor faults (autopilot.nav_check): while the navigation channels disagree with each
     # other kinematically, the parameters are held (a sensor bias is not a changed derivative)
     nav_check: bool = True
+    # Wind: the joint filter estimates the NED wind (three random-walk states) and its model's
+    # aerodynamics act on the air-relative velocity, as the plant's do; off, the filter has no
+    # wind and explains a wind by changed derivatives (false faults in wind)
+    wind_states: bool = True
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -160,7 +164,7 @@ class FlightCore:
         self.config = cfg = config or CoreConfig()
         names = cfg.theta_names
         q_theta = {n: q for n, q in cfg.q_theta.items() if n in names}
-        self.ekf = JointEKF(nominal, theta_names=names, q_theta=q_theta)
+        self.ekf = JointEKF(nominal, theta_names=names, q_theta=q_theta, wind=cfg.wind_states)
         mpc_kw: dict[str, Any] = {}
         if cfg.q_weights is not None:
             mpc_kw["q_weights"] = cfg.q_weights

@@ -96,7 +96,8 @@ import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from autopilot.lib import model
-from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, S
+from autopilot.lib.frames import body_to_ned
+from autopilot.lib.model import ESTIMABLE, NU, NX, VEL, R50Params, S
 from autopilot.lib.units import M_TO_FT
 from autopilot.messages import Measurement, StateEstimate
 
@@ -125,6 +126,13 @@ DEFAULT_THETA_NOISE: dict[str, float] = {
 DEFAULT_THETA_P0: dict[str, float] = {  # initial standard deviation squared
     "Xu": 0.1**2, "Zcol": 1.0**2, "Ncol": 0.1**2, "Ac": 0.1**2, "Alon": 0.01**2,
 }
+# Wind states (NED, ft/s): random walks. Spectral density sized for turbulence of up to 1 m/s
+# (3.3 ft/s) per axis with a correlation time of 15-50 s (the Dryden length 50 m at 1-3 m/s):
+# the Gauss-Markov process's increments have the density 2 sigma^2 / tau, 0.4-1.4 (ft/s)^2/s.
+NW = 3
+WIND_NAMES: tuple[str, ...] = ("wind_n", "wind_e", "wind_d")
+DEFAULT_WIND_NOISE = np.array([1.0, 1.0, 0.5])
+DEFAULT_WIND_P0 = np.array([(5.0 * M_TO_FT) ** 2] * 2 + [(1.0 * M_TO_FT) ** 2])
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
     "Xu": (-5.0, 5.0), "Zcol": (-100.0, 0.0), "Ncol": (0.0, 10.0), "Ac": (-10.0, 10.0),
     "Alon": (-1.0, 1.0),
@@ -441,15 +449,29 @@ class HybridUKF:
 
 
 class _JointModel:
-    """f, F, H of the augmented R-50 model [x; theta] for a chosen set of parameter names.
+    """f, F, H of the augmented R-50 model [x; theta] (or [x; theta; w]) for a chosen set of
+    parameter names.
 
     A(theta) = A0 + sum_i theta_i dA_i (exact: A and B are affine in theta), with A0, B0 the
     matrices at theta = 0 and dA_i, dB_i stacked so f and F cost a few small matmuls.
+
+    With ``wind`` the augmented state ends with the NED wind w (3,), ft/s, and the
+    aerodynamics act on the velocity relative to the air, as in the plant:
+
+        x' = A(theta) (x - E C w) + B(theta) u,   E = [I3; 0] (13, 3),  C = T_i^b (3, 3),
+
+    C the inertial-to-body rotation of the measured attitude, carried in the input: the model's
+    input is then ``ue = [u (4,); C.ravel() (9,)]`` (:meth:`wind_input`), held over the
+    prediction like u. Then F = [[A, G, -A E C], [0, 0, 0], [0, 0, 0]] with
+    G[:, i] = dA_i (x - E C w) + dB_i u.
     """
 
-    def __init__(self, params: R50Params, names: tuple[str, ...]):
+    def __init__(self, params: R50Params, names: tuple[str, ...], wind: bool = False):
         k = len(names)
-        self.k, self.n = k, NX + k
+        self.k = k
+        self.nw = NW if wind else 0
+        self.n = NX + k + self.nw
+        self.wind = wind
         A0, B0 = model.system_matrices(params.with_theta(names, np.zeros(k)))
         jac = model.parameter_jacobians(params, names)
         self.A0, self.B0 = A0, B0
@@ -457,8 +479,15 @@ class _JointModel:
         self.dB = np.array([dB for _, dB in jac]).reshape(k, NX, NU)  # (k, 13, 4)
         self.dA_flat = self.dA.reshape(k, NX * NX)
         self.dB_flat = self.dB.reshape(k, NX * NU)
+        self.dA_vel = self.dA[:, :, VEL]  # (k, 13, 3): the parameters' action on the air velocity
         self.H = np.zeros((NZ, self.n))
         self.H[np.arange(NZ), MEAS_INDEX] = 1.0
+        self.nu = NU + (9 if wind else 0)  # the input f and F take
+
+    @staticmethod
+    def wind_input(u: Vector, euler: Vector) -> Vector:
+        """[u; C.ravel()] with C = T_i^b(phi, theta, psi), the NED-to-body rotation."""
+        return np.concatenate([u, body_to_ned(*euler).T.ravel()])
 
     def AB(self, theta: Vector) -> tuple[Matrix, Matrix]:
         """A(theta) (13, 13), B(theta) (13, 4)."""
@@ -466,20 +495,32 @@ class _JointModel:
                 self.B0 + (theta @ self.dB_flat).reshape(NX, NU))
 
     def f(self, xa: Vector, u: Vector) -> Vector:
-        """[A(theta) x + B(theta) u; 0] (13 + k,)."""
-        x, theta = xa[:NX], xa[NX:]
+        """[A(theta) (x - E C w) + B(theta) u; 0] (n,)."""
+        k = self.k
+        x, theta = xa[:NX], xa[NX:NX + k]
         A, B = self.AB(theta)
         out = np.zeros(self.n)
-        out[:NX] = A @ x + B @ u
+        if self.wind:
+            wb = u[NU:].reshape(3, 3) @ xa[NX + k:]
+            out[:NX] = A @ x - A[:, VEL] @ wb + B @ u[:NU]
+        else:
+            out[:NX] = A @ x + B @ u
         return out
 
     def F(self, xa: Vector, u: Vector) -> Matrix:
-        """[[A(theta), G], [0, 0]] (13 + k, 13 + k), G[:, i] = dA_i x + dB_i u."""
-        x, theta = xa[:NX], xa[NX:]
+        """df/dxa (n, n): [[A(theta), G, -A E C], 0], G[:, i] = dA_i (x - E C w) + dB_i u."""
+        k = self.k
+        x, theta = xa[:NX], xa[NX:NX + k]
         A, _ = self.AB(theta)
         out = np.zeros((self.n, self.n))
         out[:NX, :NX] = A
-        out[:NX, NX:] = (self.dA @ x + self.dB @ u).T
+        if self.wind:
+            C = u[NU:].reshape(3, 3)
+            wb = C @ xa[NX + k:]
+            out[:NX, NX:NX + k] = (self.dA @ x - self.dA_vel @ wb + self.dB @ u[:NU]).T
+            out[:NX, NX + k:] = -A[:, VEL] @ C
+        else:
+            out[:NX, NX:] = (self.dA @ x + self.dB @ u).T
         return out
 
     def h(self, xa: Vector) -> Vector:
@@ -505,6 +546,10 @@ class _JointFilter:
         steps: int = 2,
         method: Method = "rk4",
         t0: float = 0.0,
+        wind: bool = False,
+        wind0=None,
+        P0_wind=None,
+        q_wind=None,
     ):
         names = tuple(theta_names)
         bad = [n for n in names if n not in ESTIMABLE]
@@ -512,8 +557,12 @@ class _JointFilter:
             raise ValueError(f"theta_names {names}: each must be one of {ESTIMABLE}, once")
         self.params = model.load("hover") if params is None else params
         self.theta_names = names
-        self.model = m = _JointModel(self.params, names)
-        self.k, self.n = m.k, m.n
+        self.model = m = _JointModel(self.params, names, wind=wind)
+        self.k, self.n, self.nw = m.k, m.n, m.nw
+        self.wind = wind
+        self._th = slice(NX, NX + m.k)  # theta's rows in the augmented state
+        self._w = slice(NX + m.k, m.n)  # the wind's (empty without wind)
+        self.euler = np.zeros(3)  # the attitude the wind is rotated with (the last measured)
         self.idx = {nm: NX + i for i, nm in enumerate(names)}
         self.theta_nominal = self.params.theta(names)
         b = dict(DEFAULT_BOUNDS)
@@ -528,21 +577,32 @@ class _JointFilter:
         qx = np.full(NX, float(qx)) if np.ndim(qx) == 0 else _vector("q_x", qx, NX)
         qt = dict(DEFAULT_THETA_NOISE)
         qt.update(q_theta or {})
-        self._Q0 = np.diag(np.concatenate([qx, [qt[nm] for nm in names]]))
+        if not wind and (wind0 is not None or P0_wind is not None or q_wind is not None):
+            raise ValueError("wind0, P0_wind and q_wind need wind=True")
+        qw = DEFAULT_WIND_NOISE if q_wind is None else q_wind
+        qw = np.full(NW, float(qw)) if np.ndim(qw) == 0 else _vector("q_wind", qw, NW)
+        self._Q0 = np.diag(np.concatenate([qx, [qt[nm] for nm in names],
+                                           qw if wind else []]))
         p0x = DEFAULT_STATE_P0 if P0_x is None else P0_x
         p0t = dict(DEFAULT_THETA_P0)
         p0t.update(P0_theta or {})
         P0 = np.zeros((self.n, self.n))
         P0[:NX, :NX] = _cov("P0_x", p0x, NX)
-        P0[NX:, NX:] = np.diag([p0t[nm] for nm in names])
+        P0[self._th, self._th] = np.diag([p0t[nm] for nm in names])
+        if wind:
+            P0[self._w, self._w] = _cov("P0_wind", DEFAULT_WIND_P0 if P0_wind is None
+                                        else P0_wind, NW)
         self._P0 = P0
         self._x0 = np.zeros(NX) if x0 is None else _vector("x0", x0, NX).copy()
         self._theta0 = (self.theta_nominal.copy() if theta0 is None
                         else _vector("theta0", theta0, self.k).copy())
+        self._wind0 = (np.zeros(self.nw) if wind0 is None
+                       else _vector("wind0", wind0, NW).copy())
         self.t = t0
         self._t0 = t0
         self.core = self._make_core(
-            np.concatenate([self._x0, self._theta0]), self._P0.copy(), self._Q0.copy()
+            np.concatenate([self._x0, self._theta0, self._wind0]), self._P0.copy(),
+            self._Q0.copy()
         )
 
     # subclasses: the filter core and how it updates
@@ -555,40 +615,64 @@ class _JointFilter:
     # state access
     @property
     def x(self) -> Vector:
-        """The augmented mean [x; theta] (13 + k,)."""
+        """The augmented mean [x; theta] (13 + k,), or [x; theta; w] (13 + k + 3,) with wind."""
         return self.core.x
 
     @property
     def P(self) -> Matrix:
-        """The augmented covariance (13 + k, 13 + k)."""
+        """The augmented covariance (n, n), n = 13 + k (+ 3 with wind)."""
         return self.core.P
 
     @property
     def theta(self) -> Vector:
-        return self.core.x[NX:].copy()
+        return self.core.x[self._th].copy()
+
+    def wind_belief(self) -> tuple[Vector, Matrix] | None:
+        """The wind estimate: (NED wind (3,) ft/s, its covariance (3, 3)), copies; None without
+        wind states."""
+        if not self.wind:
+            return None
+        return self.core.x[self._w].copy(), self.core.P[self._w, self._w].copy()
 
     @property
     def Q(self) -> Matrix:
-        """Process-noise spectral density (13 + k, 13 + k), the core's own (edit via setters)."""
+        """Process-noise spectral density (n, n), the core's own (edit via setters)."""
         return self.core.Q
 
     @property
     def nis(self) -> float:
         return self.core.nis
 
-    def f(self, xa, u) -> Vector:
-        """The augmented dynamics f(xa, u)."""
-        return self.model.f(_vector("xa", xa, self.n), _vector("u", u, NU))
+    def _input(self, u, euler=None) -> Vector:
+        """The model's input: u (4,), with wind [u; C.ravel()] (C from ``euler``, default the
+        last measured attitude)."""
+        u = _vector("u", u, NU)
+        if not self.wind:
+            return u
+        eul = self.euler if euler is None else _vector("euler", euler, 3)
+        return self.model.wind_input(u, eul)
 
-    def jacobian(self, xa, u) -> Matrix:
+    def f(self, xa, u, euler=None) -> Vector:
+        """The augmented dynamics f(xa, u) (with wind: at the attitude ``euler``, default the
+        last measured)."""
+        return self.model.f(_vector("xa", xa, self.n), self._input(u, euler))
+
+    def jacobian(self, xa, u, euler=None) -> Matrix:
         """The analytic Jacobian df/dxa."""
-        return self.model.F(_vector("xa", xa, self.n), _vector("u", u, NU))
+        return self.model.F(_vector("xa", xa, self.n), self._input(u, euler))
 
     # the loop
+    def set_attitude(self, euler) -> None:
+        """The attitude [phi theta psi] (rad) the wind is rotated into body axes with over the
+        next predictions; a Measurement given to update sets it (non-finite: kept)."""
+        e = _vector("euler", euler, 3)
+        if np.all(np.isfinite(e)):
+            self.euler = e.copy()
+
     def predict(self, u, dt: float) -> None:
         """Propagate over dt with the input u (4,) held (the command sent at the interval's
-        start)."""
-        self.core.predict(_vector("u", u, NU), dt, self.steps, self.method)
+        start); with wind, the wind is rotated with the attitude last measured."""
+        self.core.predict(self._input(u), dt, self.steps, self.method)
         self.t += dt
 
     def update(self, meas: Measurement | Sequence[float] | np.ndarray,
@@ -598,9 +682,15 @@ class _JointFilter:
         rejected (:attr:`rejected`)."""
         if isinstance(meas, Measurement):
             self.t = meas.t_s
-        y = meas.y if isinstance(meas, Measurement) else meas
-        innov = self._core_update(_vector("y", y, NZ), gate)
+        y = _vector("y", meas.y if isinstance(meas, Measurement) else meas, NZ)
+        innov = self._core_update(y, gate)
         self._clip()
+        # the attitude for the next predictions: the measured one (a bare y has no heading:
+        # the last one is kept)
+        if isinstance(meas, Measurement):
+            self.set_attitude(meas.euler_rad)
+        else:
+            self.set_attitude([y[6], y[7], self.euler[2]])
         return innov
 
     def step(self, u, dt: float, meas: Measurement | Sequence[float] | np.ndarray | None,
@@ -614,16 +704,20 @@ class _JointFilter:
     def estimate(self) -> StateEstimate:
         x = self.core.x
         y = self.core.y
+        P = self.core.P
+        nxt = NX + self.k
         return StateEstimate(
-            t_s=self.t, x=x[:NX].copy(), theta=x[NX:].copy(), theta_names=self.theta_names,
-            P=self.core.P.copy(), nis=self.core.nis,
+            t_s=self.t, x=x[:NX].copy(), theta=x[self._th].copy(), theta_names=self.theta_names,
+            P=P[:nxt, :nxt].copy(), nis=self.core.nis,
             innovation=np.zeros(0) if y is None else np.array(y, dtype=float).ravel(),
+            wind_ned_fps=x[self._w].copy() if self.wind else None,
+            wind_P=P[self._w, self._w].copy() if self.wind else None,
         )
 
     # bounds
     def _clip(self) -> None:
         x, P = self.core.x, self.core.P
-        th = x[NX:]
+        th = x[self._th]
         viol = (th < self.lo) | (th > self.hi)
         if not viol.any():
             return
@@ -633,7 +727,7 @@ class _JointFilter:
         d = x[rows] - target[viol]
         Pd = P[:, rows]
         xnew = x - Pd @ np.linalg.solve(P[np.ix_(rows, rows)], d)
-        xnew[NX:] = np.clip(xnew[NX:], self.lo, self.hi)  # exact on the bound after round-off
+        xnew[self._th] = np.clip(xnew[self._th], self.lo, self.hi)  # exact on the bound after round-off
         self.core.x = xnew
         if isinstance(self.core, HybridUKF):
             self.core.ukf.x_post = xnew.copy()
@@ -660,6 +754,16 @@ class _JointFilter:
         qx = np.full(NX, float(q)) if np.ndim(q) == 0 else _vector("q_x", q, NX)
         Q = self.core.Q
         Q[:NX, :NX] = np.diag(qx)
+
+    def set_wind_noise(self, q) -> None:
+        """Wind process noise spectral density ((ft/s)^2/s): (3,) north, east, down, or a
+        scalar for all."""
+        if not self.wind:
+            raise ValueError("no wind states (wind=False)")
+        qw = np.full(NW, float(q)) if np.ndim(q) == 0 else _vector("q_wind", q, NW)
+        if np.any(qw < 0):
+            raise ValueError(f"wind noise must be >= 0, got {qw}")
+        self.core.Q[self._w, self._w] = np.diag(qw)
 
     def set_measurement_noise(self, R) -> None:
         """R: (8, 8), or (8,) variances of [u v w p q r phi theta]."""
@@ -696,23 +800,25 @@ class _JointFilter:
 
     def theta_belief(self) -> tuple[Vector, Matrix]:
         """The parameter belief: (theta (k,), its covariance (k, k)), copies."""
-        return self.core.x[NX:].copy(), self.core.P[NX:, NX:].copy()
+        th = self._th
+        return self.core.x[th].copy(), self.core.P[th, th].copy()
 
     def set_theta_belief(self, theta, P_tt) -> None:
         """Replace the parameter belief (an earlier one from :meth:`theta_belief`: freeze, hold,
         roll back), uncorrelated with the states (a block-diagonal of two PD blocks: still
-        PD). The states' belief is kept."""
-        core = self.core
-        core.x[NX:] = theta
+        PD). The states' (and the wind's) belief is kept."""
+        core, th = self.core, self._th
+        core.x[th] = theta
         P = core.P.copy()
-        P[NX:, :] = 0.0
-        P[:, NX:] = 0.0
-        P[NX:, NX:] = P_tt
+        P[th, :] = 0.0
+        P[:, th] = 0.0
+        P[th, th] = P_tt
         core.P = P
 
     def hold_states(self, t_s: float) -> None:
         """The states known: zero (at rest), with their covariance at construction,
-        uncorrelated with the parameters, whose belief is kept; the filter's time is t_s."""
+        uncorrelated with the parameters and the wind, whose belief is kept; the filter's time
+        is t_s."""
         core = self.core
         core.x[:NX] = 0.0
         P = core.P.copy()
@@ -724,19 +830,25 @@ class _JointFilter:
 
     def know_theta(self, theta, var: float = 1e-12) -> None:
         """The parameters known from now on: theta with variance ``var``, uncorrelated with the
-        states (whose belief is kept), and no random walk (q_theta = 0)."""
+        states and the wind (whose belief is kept), and no random walk (q_theta = 0)."""
+        th = self._th
         P = self.core.P.copy()
-        P[NX:, :] = 0.0
-        P[:, NX:] = 0.0
-        P[NX:, NX:] = np.eye(self.k) * var
-        self.reset(x0=self.core.x[:NX].copy(), theta0=theta, P0=P, t0=self.t)
+        P[th, :] = 0.0
+        P[:, th] = 0.0
+        P[th, th] = np.eye(self.k) * var
+        self.reset(x0=self.core.x[:NX].copy(), theta0=theta, P0=P, t0=self.t,
+                   wind0=self.core.x[self._w].copy() if self.wind else None)
         self.set_theta_noise({n: 0.0 for n in self.theta_names})
 
-    def reset(self, x0=None, theta0=None, P0=None, t0: float | None = None) -> None:
+    def reset(self, x0=None, theta0=None, P0=None, t0: float | None = None,
+              wind0=None) -> None:
         """Back to an initial belief (defaults: those given at construction); tuning is kept."""
         x = self._x0 if x0 is None else _vector("x0", x0, NX)
         th = self._theta0 if theta0 is None else _vector("theta0", theta0, self.k)
-        self.core.x = np.concatenate([x, th])
+        if wind0 is not None and not self.wind:
+            raise ValueError("wind0 needs wind=True")
+        w = self._wind0 if wind0 is None else _vector("wind0", wind0, NW)
+        self.core.x = np.concatenate([x, th, w])
         self.core.P = self._P0.copy() if P0 is None else _cov("P0", P0, self.n)
         self.core.nis = float("nan")
         self.t = self._t0 if t0 is None else t0

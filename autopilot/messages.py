@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autopilot.lib.units import M_TO_FT
+from autopilot.lib.units import FT_TO_M, M_TO_FT
 
 
 @dataclass(frozen=True)
@@ -48,15 +48,31 @@ class StateEstimate:
     x: np.ndarray  # (13,) model states, autopilot.lib.model.STATE_NAMES order, model units
     theta: np.ndarray  # (k,) estimated parameters, in theta_names order
     theta_names: tuple[str, ...]
-    P: np.ndarray  # (13 + k, 13 + k) covariance of [x; theta]
+    P: np.ndarray  # (13 + k, 13 + k) covariance of [x; theta] (the wind's is wind_P)
     nis: float = float("nan")  # normalised innovation squared of the last update
     innovation: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # the wind estimate (the filter's wind states, None when it has none): NED, ft/s, the
+    # velocity of the air over the ground, and its covariance (3, 3)
+    wind_ned_fps: np.ndarray | None = None
+    wind_P: np.ndarray | None = None
 
     @property
     def theta_std(self) -> np.ndarray:
         """Standard deviations of the parameter estimates."""
         n = self.x.shape[0]
         return np.sqrt(np.clip(np.diag(self.P)[n:], 0.0, None))
+
+    @property
+    def wind_ned_mps(self) -> np.ndarray | None:
+        """The estimated wind, NED, m/s (None: not estimated)."""
+        return None if self.wind_ned_fps is None else self.wind_ned_fps * FT_TO_M
+
+    @property
+    def wind_std_mps(self) -> np.ndarray | None:
+        """Standard deviations of the wind estimate, NED, m/s (None: not estimated)."""
+        if self.wind_P is None:
+            return None
+        return np.sqrt(np.clip(np.diag(self.wind_P), 0.0, None)) * FT_TO_M
 
 
 @dataclass(frozen=True)
