@@ -17,7 +17,10 @@ Controllers (CTRL_TYPE):
 - ``oracle``: the MPC and the filter given the true faulted parameters at the fault instant
   (``set_oracle``): the reference for how good adaptation can be. Scenarios only.
 
-Whatever the controller, the joint EKF runs and the fault monitor watches its parameters.
+Whatever the controller, the joint EKF runs and the fault monitor watches its parameters. The
+filter estimates the wind too (``CoreConfig.wind_states``, three NED random-walk states; the
+model's aerodynamics act on the air-relative velocity, as the plant's do), so that a wind is not
+read as a fault; the MPC's offset-free disturbance estimate absorbs the wind's steady force.
 When the monitor raises a fault, the parameter's covariance is inflated (so the filter follows a
 large step at once instead of creeping towards it) and the probing signal is switched on.
 
@@ -115,6 +118,8 @@ class CoreConfig:
     # aerodynamics act on the air-relative velocity, as the plant's do; off, the filter has no
     # wind and explains a wind by changed derivatives (false faults in wind)
     wind_states: bool = True
+    # the wind's random-walk spectral density, (ft/s)^2/s, north east down (None: JointEKF's)
+    q_wind: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -164,7 +169,8 @@ class FlightCore:
         self.config = cfg = config or CoreConfig()
         names = cfg.theta_names
         q_theta = {n: q for n, q in cfg.q_theta.items() if n in names}
-        self.ekf = JointEKF(nominal, theta_names=names, q_theta=q_theta, wind=cfg.wind_states)
+        self.ekf = JointEKF(nominal, theta_names=names, q_theta=q_theta, wind=cfg.wind_states,
+                            q_wind=cfg.q_wind if cfg.wind_states else None)
         mpc_kw: dict[str, Any] = {}
         if cfg.q_weights is not None:
             mpc_kw["q_weights"] = cfg.q_weights

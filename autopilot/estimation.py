@@ -27,6 +27,28 @@ Two layers:
       F(xa, u) = [[A(theta), G(x, u)], [0, 0]],   G[:, i] = dA_i x + dB_i u   (A, B affine in theta)
       y = H xa + v,  y = [u v w p q r phi theta],  H a constant (8, 13 + k) selection matrix.
 
+  With ``wind=True`` (the flight core's default) the augmented state ends with the wind:
+
+      xa = [x; theta; w],  w = [w_n w_e w_d] the NED wind (ft/s), each a random walk w' = w_w,
+
+      f = [A(theta) (x - E C w) + B(theta) u; 0; 0],   E = [I3; 0] (13, 3),
+      F = [[A(theta), G, -A(theta) E C], [0, 0, 0], [0, 0, 0]],
+      G[:, i] = dA_i (x - E C w) + dB_i u,
+
+  the plant's form: u v w are the velocity over the ground (what the navigation solution
+  measures), the aerodynamic derivatives act on the velocity relative to the air, and
+  C = T_i^b(phi, theta, psi) rotates the wind into body axes with the measured attitude (the
+  last Measurement's, held over the prediction like the input). Without the wind states a wind
+  can only be explained by changed derivatives: a steady 3 m/s wind moves Xu, Zcol, Ncol, Ac
+  and Alon far enough for the fault monitor to report them.
+
+  Observability: the wind is seen through the moments and forces it makes on the airframe
+  (Lu, Lv, Mu, Mv in p' and q', Xu, Yv, Zw in u' v' w', Nv, Nw in r'), a fixed pattern per
+  axis unlike any parameter's, which multiplies a state or an input: a constant offset of that
+  pattern is wind, a change proportional to the collective is Zcol and Ncol. Heading changes
+  (the pattern turning with the body) and manoeuvres separate them further; in a hover at a
+  held heading the steady wind is still found, from the trim it needs.
+
 Default tuning (all in the model's units: ft, s, rad; Q entries are spectral densities, unit^2/s)
 ----------------------------------------------------------------------------------------------
 Measurement noise R = diag(sigma^2), the plant's default navigation noise (SIM_NSE_U ... THE,
@@ -74,6 +96,13 @@ holding the helicopter):
   (and the wrong sign is then one bad manoeuvre away). They are followed when the collective moves;
   a fault monitor that sees a loss of effectiveness opens them up (:meth:`JointEKF.inflate_theta`
   or :meth:`JointEKF.set_theta_noise`). All the tuning can be changed in flight.
+
+Wind process noise (``q_wind``, ft/s, north east down): 1.0, 1.0, 0.5 (ft/s)^2/s, sized for
+turbulence of up to 1 m/s per axis with a correlation time of 15-50 s (the plant's Dryden
+length of 50 m at 1-3 m/s): a Gauss-Markov process's increments have the spectral density
+2 sigma^2 / tau, 0.4-1.4 (ft/s)^2/s. Initial standard deviation 5 m/s horizontal, 1 m/s down
+(``P0_wind``), from zero (``wind0``). The estimate is ``StateEstimate.wind_ned_fps`` (and
+``wind_ned_mps``) with its covariance ``wind_P``; ``StateEstimate.P`` stays that of [x; theta].
 
 Parameter bounds (physical, clipped after every update; ``bounds=``):
 
@@ -727,7 +756,8 @@ class _JointFilter:
         d = x[rows] - target[viol]
         Pd = P[:, rows]
         xnew = x - Pd @ np.linalg.solve(P[np.ix_(rows, rows)], d)
-        xnew[self._th] = np.clip(xnew[self._th], self.lo, self.hi)  # exact on the bound after round-off
+        # exact on the bound after round-off
+        xnew[self._th] = np.clip(xnew[self._th], self.lo, self.hi)
         self.core.x = xnew
         if isinstance(self.core, HybridUKF):
             self.core.ukf.x_post = xnew.copy()
@@ -865,6 +895,8 @@ class JointEKF(_JointFilter):
         q_x (13,) state process-noise spectral density; q_theta dict name -> spectral density
         R (8, 8) or (8,) measurement noise of y = [u v w p q r phi theta]
         bounds dict name -> (lo, hi); steps, method: RK4/Euler substeps per predict
+        wind        estimate the NED wind (three more states; default False), with wind0 (3,)
+                    ft/s, P0_wind (3,) or (3, 3), q_wind (3,) or a scalar
 
     Loop: ``step(u, dt, meas) -> StateEstimate`` (= predict then update); the core
     :class:`HybridEKF` is ``self.core`` (x, P, F, K, y, S, nis, prior and posterior).
@@ -880,7 +912,8 @@ class JointEKF(_JointFilter):
 
 
 class JointUKF(_JointFilter):
-    """Joint hybrid UKF twin of :class:`JointEKF` (same construction and step API), with
+    """Joint hybrid UKF twin of :class:`JointEKF` (same construction and step API, wind states
+    included: the sigma points go through the same f), with
     sigma-point options alpha, beta, kappa; the core is a :class:`HybridUKF` whose discrete
     process noise is Q dt."""
 

@@ -26,11 +26,14 @@ Scenario file fields:
     seed                noise seed
     criteria            what a pass needs: {"completed": true, "crashed": false,
                         "max_path_error_m": 5, "final_output_error_max": 0.5,
-                        "converged_s_max": {"Xu": 10}}
+                        "converged_s_max": {"Xu": 10}, "faults_reported": [],
+                        "wind_rms_error_mps_max": 0.5}
 
 Metrics (keys other tools read): scenario, controller, completed, crashed, sim_s, wall_s,
-rms_path_error_m, max_path_error_m, final_output_error, fault_detected_s, params (per
-estimated parameter: truth, final, abs_err, converged_s), plus passed and failures.
+rms_path_error_m, max_path_error_m, final_output_error, fault_detected_s, faults_reported,
+params (per estimated parameter: truth, final, abs_err, converged_s), wind_rms_error_mps and
+wind_final_mps (the filter's wind estimate against the plant's wind, in process; None without
+wind states), plus passed and failures.
 """
 
 from __future__ import annotations
@@ -194,6 +197,8 @@ class _Trace:
     t: list[float] = field(default_factory=list)
     theta: list[np.ndarray] = field(default_factory=list)
     path_err: list[float] = field(default_factory=list)
+    wind_err: list[float] = field(default_factory=list)  # |estimated - true wind|, airborne
+    wind_last: tuple[np.ndarray, np.ndarray] | None = None  # (estimate, truth), m/s
 
 
 def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = None,
@@ -275,6 +280,10 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
                 trace.t.append(t)
                 trace.theta.append(out.estimate.theta)
                 break
+        w_est = out.estimate.wind_ned_mps
+        if w_est is not None and not truth.on_ground:
+            trace.wind_err.append(float(np.linalg.norm(w_est - truth.wind_ned_mps)))
+            trace.wind_last = (w_est, truth.wind_ned_mps)
         plant.set_command(out.command.u, armed)
         plant.advance(dt_us)
         trace.t.append(t)
@@ -334,6 +343,13 @@ def _metrics(scn, ctrl, core: FlightCore, truth, trace: _Trace, completed, fault
         "sensor_fault_detected_s": _since(core.first_sensor_fault_s, _sensor_fault_t(scn)),
         "sensor_fault_first_s": core.first_sensor_fault_s,
         "params": params,
+        # the joint EKF's wind estimate against the plant's wind (steady plus gusts), airborne;
+        # None when the filter has no wind states (CoreConfig.wind_states off)
+        "wind_rms_error_mps": (float(np.sqrt(np.mean(np.square(trace.wind_err))))
+                               if trace.wind_err else None),
+        "wind_final_mps": (None if trace.wind_last is None else
+                           {"estimate": [round(float(v), 3) for v in trace.wind_last[0]],
+                            "truth": [round(float(v), 3) for v in trace.wind_last[1]]}),
         "model_updates": core.stats.model_updates,
         "mpc_fallbacks": core.stats.mpc_fallbacks,
         "handovers": core.stats.handovers,
@@ -374,6 +390,10 @@ def check(scn: Scenario, m: dict) -> list[str]:
     if "faults_reported" in c and sorted(m.get("faults_reported", [])) != \
             sorted(c["faults_reported"]):
         out.append(f"faults_reported={m.get('faults_reported')} (wanted {c['faults_reported']})")
+    if "wind_rms_error_mps_max" in c:
+        we = m.get("wind_rms_error_mps")
+        if we is None or we > c["wind_rms_error_mps_max"]:
+            out.append(f"wind_rms_error_mps={we} (wanted <= {c['wind_rms_error_mps_max']})")
     for name, lim in c.get("converged_s_max", {}).items():
         conv = m["params"].get(name, {}).get("converged_s")
         if conv is None or conv > lim:

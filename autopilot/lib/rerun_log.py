@@ -58,6 +58,8 @@ SIGMA_HZ = 10.0  # /estimates/*_hi, *_lo (the estimates themselves every cycle)
 PARAM_NAMES = ESTIMABLE
 INPUTS = INPUT_NAMES
 AXES = ("u", "v", "w", "r")
+WIND_AXES = ("north", "east", "down")  # /wind/<axis>: the filter's wind, NED m/s
+WIND_HZ = 10.0  # /wind/* (estimate, +-2 sigma) and /wind/*_truth
 # R-50: fuselage about 3.6 m long; rotor 3.07 m across
 BODY_HALF_SIZE = (1.8, 0.3, 0.45)
 AXIS_LEN_M = 1.5
@@ -148,6 +150,9 @@ def blueprint():
     estimates = rrb.Grid(*(series(n, f"/estimates/{n}", f"/estimates/{n}_hi",
                                   f"/estimates/{n}_lo", f"/estimates/{n}_truth")
                            for n in PARAM_NAMES), grid_columns=3, name="estimates")
+    wind = rrb.Grid(*(series(a, f"/wind/{a}", f"/wind/{a}_hi", f"/wind/{a}_lo",
+                             f"/wind/{a}_truth") for a in WIND_AXES),
+                    grid_columns=3, name="wind")
     inputs = series("inputs", "/inputs/**", "/plant/inputs/**")
     health = rrb.Horizontal(series("EKF NIS", "/ekf/**"), series("MPC", "/mpc/**"),
                             name="EKF / MPC")
@@ -156,7 +161,7 @@ def blueprint():
             rrb.Vertical(rrb.Spatial3DView(name="world (NED, up is up)", origin="/world"),
                          rrb.TextLogView(name="events", origin="/events"),
                          row_shares=[3, 1]),
-            rrb.Tabs(velocities, estimates, inputs, health, name="time series"),
+            rrb.Tabs(velocities, estimates, wind, inputs, health, name="time series"),
             column_shares=[1, 1],
         ),
         collapse_panels=True,
@@ -360,6 +365,13 @@ class FlightLog:
                 rec.log(f"/estimates/{n}{suffix}", rr.SeriesLines(
                     names=[f"{n}{suffix or ' estimate'}"], colors=[color], widths=[width]),
                     static=True)
+        for a in WIND_AXES:
+            for suffix, color, width in (("", (31, 119, 180), 2.0), ("_hi", (160, 190, 230), 1.0),
+                                         ("_lo", (160, 190, 230), 1.0),
+                                         ("_truth", (44, 160, 44), 2.0)):
+                rec.log(f"/wind/{a}{suffix}", rr.SeriesLines(
+                    names=[f"wind {a}{suffix or ' estimate'}"], colors=[color], widths=[width]),
+                    static=True)
 
     def event(self, text: str, severity: int = 6, t_s: float | None = None,
               path: str | None = None) -> None:
@@ -376,7 +388,8 @@ class FlightLog:
     # -- the plant -------------------------------------------------------------------------
     def truth(self, truth) -> None:
         """One plant step: /world/truth/*, /plant/inputs/*, /timeseries/*_truth,
-        /estimates/*_truth, and fault onsets and ends as events."""
+        /estimates/*_truth, /wind/*_truth (the plant's wind, NED m/s, steady plus gusts), and
+        fault onsets and ends as events."""
         if not self.enabled:
             return
         try:
@@ -394,6 +407,9 @@ class FlightLog:
                 p = truth.params
                 self._add("truth-params", [f"/estimates/{n}_truth" for n in PARAM_NAMES], t,
                           [float(getattr(p, n)) for n in PARAM_NAMES])
+            wind = getattr(truth, "wind_ned_mps", None)
+            if wind is not None and self._due(self._next_pose, "wind-truth", t, WIND_HZ):
+                self._add("truth-wind", [f"/wind/{a}_truth" for a in WIND_AXES], t, wind)
             self._maybe_flush(t)
         except Exception as e:
             self._fail(e)
@@ -452,7 +468,8 @@ class FlightLog:
 
     def cycle(self, meas, sp, out) -> None:
         """One autopilot cycle: pose, velocities and setpoints, inputs, estimates with +-2
-        sigma, NIS, MPC solve time and iterations."""
+        sigma, the wind estimate with +-2 sigma (when the filter has one), NIS, MPC solve time
+        and iterations."""
         if not self.enabled:
             return
         try:
@@ -481,6 +498,12 @@ class FlightLog:
                 sd = est.theta_std
                 self._add("sigma", self._paths[("sigma", *names)], t,
                           np.concatenate([th + 2 * sd, th - 2 * sd]))
+            wind = getattr(est, "wind_ned_mps", None)
+            if wind is not None and self._due(self._next_pose, "wind", t, WIND_HZ):
+                wsd = est.wind_std_mps
+                self._add("wind", [f"/wind/{a}{s}" for s in ("", "_hi", "_lo")
+                                   for a in WIND_AXES], t,
+                          np.concatenate([wind, wind + 2 * wsd, wind - 2 * wsd]))
             self._maybe_flush(t)
         except Exception as e:
             self._fail(e)

@@ -164,6 +164,11 @@ class TelemetryMixin(VehicleState):
                 key = ap_params.THETA_KEYS[n]
                 self.to_gcs(mav.named_value_float_encode(ms, f"{key}_EST".encode(), float(v)))
                 self.to_gcs(mav.named_value_float_encode(ms, f"{key}_SD".encode(), float(sd)))
+            wind = est.wind_ned_mps
+            if wind is not None:  # the filter's wind estimate, NED m/s
+                for key, v in zip(("WIND_N_EST", "WIND_E_EST", "WIND_D_EST"), wind,
+                                  strict=True):
+                    self.to_gcs(mav.named_value_float_encode(ms, key.encode(), float(v)))
             nis = est.nis if math.isfinite(est.nis) else -1.0
             self.to_gcs(mav.named_value_float_encode(ms, b"EKF_NIS", float(nis)))
             nav = self._nav
