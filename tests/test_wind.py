@@ -21,6 +21,7 @@ from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, VEL, S
 from autopilot.lib.units import M_TO_FT
 from autopilot.messages import Measurement
+from gcs_tools import scenario
 
 DT = 0.02
 P_HOVER = model.load("hover")
@@ -118,8 +119,6 @@ def test_no_false_fault_in_wind_nominal_double_circle():
     """The double circle in 5 m/s of wind from the south-west with 1 m/s of turbulence: no
     fault is reported and the parameters end near nominal (without the wind states the filter
     reports all five)."""
-    from gcs_tools import scenario
-
     m = scenario.run_inproc(scenario.load("nominal-wind"))
     assert m["completed"] and not m["crashed"], m
     assert m["faults_reported"] == [] and m["fault_detected_s"] is None, m["faults_reported"]
@@ -132,8 +131,6 @@ def test_no_false_fault_in_wind_nominal_double_circle():
 def test_an_xu_fault_in_wind_is_detected_and_identified():
     """Xu steps to 1.0 in 3 m/s of wind from the west: the fault is reported (Xu alone) and
     identified, and the mission goes on (checked for 40 s past the fault)."""
-    from gcs_tools import scenario
-
     scn = scenario.load("fault-case-xu-wind")
     scn = dataclasses.replace(scn, duration_s=45.0)
     m = scenario.run_inproc(scn)
@@ -142,3 +139,36 @@ def test_an_xu_fault_in_wind_is_detected_and_identified():
     assert m["fault_detected_s"] is not None and 0.0 < m["fault_detected_s"] < 5.0
     xu = m["params"]["Xu"]
     assert xu["abs_err"] < 0.15 * abs(xu["truth"]), xu
+
+
+def test_the_wind_estimate_is_logged_beside_the_plants_wind(tmp_path):
+    """The flight view: /wind/{north,east,down} (estimate, +-2 sigma) from the autopilot and
+    /wind/*_truth from the plant, at 10 Hz of simulation time."""
+    import collections
+    import warnings
+
+    import rerun.chunk as rc
+
+    from autopilot.lib import rerun_log
+
+    rows: list = []
+    scenario.run_inproc(dataclasses.replace(scenario.load("nominal-wind"), duration_s=4.0),
+                        record=rows)
+    path = tmp_path / "wind.rrd"
+    log = rerun_log.FlightLog(rerun_log.parse_mode(f"save={path}"), role="autopilot")
+    for t, truth, out in rows:
+        log.truth(truth)
+        log.cycle(Measurement(t, truth.x[:3], truth.x[3:6], truth.euler_rad, truth.pos_ned_m),
+                  out.setpoint, out)
+    log.close()
+    assert log.failures == 0
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="RRD file has no footer")
+        reader = rc.RrdReader(path)
+    count: collections.Counter = collections.Counter()
+    for ch in reader.stream():
+        if not ch.is_static:
+            count[ch.entity_path] += ch.num_rows
+    for a in rerun_log.WIND_AXES:
+        for suffix in ("", "_hi", "_lo", "_truth"):
+            assert abs(count[f"/wind/{a}{suffix}"] - 4.0 * rerun_log.WIND_HZ) <= 2, (a, suffix)
