@@ -120,6 +120,17 @@ class CoreConfig:
     wind_states: bool = True
     # the wind's random-walk spectral density, (ft/s)^2/s, north east down (None: JointEKF's)
     q_wind: tuple[float, float, float] | None = None
+    # While a fault is being identified the horizontal wind is held: when the monitor raises
+    # a fault, the horizontal wind goes back to its belief wind_rollback_s before (what it took
+    # of the fault before the monitor saw it is undone), its covariance scaled by
+    # wind_hold_p_scale, and for wind_hold_s its random walk by wind_hold_scale. A fault is a
+    # fast change of the dynamics, the wind a slow one, and at low speed the two are nearly
+    # interchangeable (u' = Xu (u - wind): with u nearly steady, an Xu error looks like a
+    # wind); the vertical wind goes on being followed (its gusts are not Zcol or Ncol).
+    wind_hold_s: float = 30.0
+    wind_hold_scale: float = 0.0
+    wind_rollback_s: float = 3.0
+    wind_hold_p_scale: float = 0.01
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -196,6 +207,11 @@ class FlightCore:
         self._probe_until = -math.inf
         self._rejected_run = 0
         self._last_used = cfg.controller
+        self._q_wind = (np.diag(self.ekf.Q)[self.ekf._w].copy() if cfg.wind_states
+                        else np.zeros(0))
+        self._wind_hold_until = -math.inf
+        self._wind_held = False
+        self._wind_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
 
     # -- configuration -------------------------------------------------------------------
     def set_oracle(self, truth: R50Params) -> None:
@@ -287,6 +303,31 @@ class FlightCore:
                 if cfg.inflate_on_fault > 1.0 and cfg.controller != "oracle":
                     self.ekf.inflate_theta([ev.param], cfg.inflate_on_fault)
                 self._probe_until = max(self._probe_until, ev.t_s + cfg.probe_hold_s)
+                if cfg.wind_states and meas.t_s >= self._wind_hold_until:
+                    past = [h for h in self._wind_hist if h[0] <= ev.t_s - cfg.wind_rollback_s]
+                    if cfg.wind_rollback_s > 0 and past:
+                        w, P_ww = past[-1][1:]
+                        w_now, P_now = self.ekf.wind_belief()  # type: ignore[misc]
+                        # the horizontal wind held; the vertical goes on being followed
+                        w_new, P_new = w_now.copy(), P_now.copy()
+                        w_new[:2] = w[:2]
+                        P_new[:2, :] = 0.0
+                        P_new[:, :2] = 0.0
+                        P_new[:2, :2] = P_ww[:2, :2] * cfg.wind_hold_p_scale
+                        self.ekf.set_wind_belief(w_new, P_new)
+                self._wind_hold_until = max(self._wind_hold_until, ev.t_s + cfg.wind_hold_s)
+        if cfg.wind_states:
+            if cfg.wind_rollback_s > 0 and not landed:
+                wb = self.ekf.wind_belief()
+                assert wb is not None
+                self._wind_hist.append((meas.t_s, *wb))
+                while self._wind_hist[0][0] < meas.t_s - 2 * cfg.wind_rollback_s:
+                    self._wind_hist.popleft()
+            hold = meas.t_s < self._wind_hold_until
+            if hold != self._wind_held:
+                self._wind_held = hold
+                scale = np.array([cfg.wind_hold_scale if hold else 1.0] * 2 + [1.0])
+                self.ekf.set_wind_noise(self._q_wind * scale)
         if self.monitor.active:
             self._probe_until = max(self._probe_until, meas.t_s + cfg.probe_hold_s)
 

@@ -845,6 +845,19 @@ class _JointFilter:
         P[th, th] = P_tt
         core.P = P
 
+    def set_wind_belief(self, wind, P_ww) -> None:
+        """Replace the wind belief (an earlier one from :meth:`wind_belief`: hold, roll back),
+        uncorrelated with the states and the parameters, whose belief is kept."""
+        if not self.wind:
+            raise ValueError("no wind states (wind=False)")
+        core, w = self.core, self._w
+        core.x[w] = _vector("wind", wind, NW)
+        P = core.P.copy()
+        P[w, :] = 0.0
+        P[:, w] = 0.0
+        P[w, w] = _matrix("P_ww", P_ww, (NW, NW))
+        core.P = P
+
     def hold_states(self, t_s: float) -> None:
         """The states known: zero (at rest), with their covariance at construction,
         uncorrelated with the parameters and the wind, whose belief is kept; the filter's time
