@@ -129,8 +129,9 @@ def test_no_false_fault_in_wind_nominal_double_circle():
 
 
 def test_an_xu_fault_in_wind_is_detected_and_identified():
-    """Xu steps to 1.0 in 3 m/s of wind from the west: the fault is reported (Xu alone) and
-    identified, and the mission goes on (checked for 40 s past the fault)."""
+    """Xu steps to 1.0 in a 2 m/s head wind: the fault is reported (Xu alone) and identified,
+    and the mission goes on (checked for 40 s past the fault; without the wind states the
+    filter reports all five parameters and the helicopter crashes)."""
     scn = scenario.load("fault-case-xu-wind")
     scn = dataclasses.replace(scn, duration_s=45.0)
     m = scenario.run_inproc(scn)
