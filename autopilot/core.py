@@ -123,7 +123,8 @@ class CoreConfig:
     # While a fault is being identified the horizontal wind is held: when the monitor raises
     # a fault, the horizontal wind goes back to its belief wind_rollback_s before (what it took
     # of the fault before the monitor saw it is undone), its covariance scaled by
-    # wind_hold_p_scale, and for wind_hold_s its random walk by wind_hold_scale. A fault is a
+    # wind_hold_p_scale, and while the fault is active and wind_hold_s after, its random walk
+    # by wind_hold_scale. A fault is a
     # fast change of the dynamics, the wind a slow one, and at low speed the two are nearly
     # interchangeable (u' = Xu (u - wind): with u nearly steady, an Xu error looks like a
     # wind); the vertical wind goes on being followed (its gusts are not Zcol or Ncol).
@@ -330,6 +331,8 @@ class FlightCore:
                 self.ekf.set_wind_noise(self._q_wind * scale)
         if self.monitor.active:
             self._probe_until = max(self._probe_until, meas.t_s + cfg.probe_hold_s)
+            if cfg.wind_states and self._wind_held:
+                self._wind_hold_until = max(self._wind_hold_until, meas.t_s + cfg.wind_hold_s)
 
         sp = setpoint.vector
         res: MPCResult | None = None
