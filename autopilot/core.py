@@ -124,10 +124,9 @@ class CoreConfig:
     # a fault, the horizontal wind goes back to its belief wind_rollback_s before (what it took
     # of the fault before the monitor saw it is undone), its covariance scaled by
     # wind_hold_p_scale, and while the fault is active and wind_hold_s after, its random walk
-    # by wind_hold_scale. A fault is a
-    # fast change of the dynamics, the wind a slow one, and at low speed the two are nearly
-    # interchangeable (u' = Xu (u - wind): with u nearly steady, an Xu error looks like a
-    # wind); the vertical wind goes on being followed (its gusts are not Zcol or Ncol).
+    # by wind_hold_scale. A fault is a fast change of the dynamics, the wind a slow one, and at
+    # low speed the two are nearly interchangeable (u' = Xu (u - wind): with u nearly steady,
+    # an Xu error looks like a wind); the vertical wind goes on being followed.
     wind_hold_s: float = 30.0
     wind_hold_scale: float = 0.0
     wind_rollback_s: float = 3.0
@@ -208,8 +207,7 @@ class FlightCore:
         self._probe_until = -math.inf
         self._rejected_run = 0
         self._last_used = cfg.controller
-        self._q_wind = (np.diag(self.ekf.Q)[self.ekf._w].copy() if cfg.wind_states
-                        else np.zeros(0))
+        self._q_wind = self.ekf.wind_noise() if cfg.wind_states else np.zeros(0)
         self._wind_hold_until = -math.inf
         self._wind_held = False
         self._wind_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
@@ -305,17 +303,7 @@ class FlightCore:
                     self.ekf.inflate_theta([ev.param], cfg.inflate_on_fault)
                 self._probe_until = max(self._probe_until, ev.t_s + cfg.probe_hold_s)
                 if cfg.wind_states and meas.t_s >= self._wind_hold_until:
-                    past = [h for h in self._wind_hist if h[0] <= ev.t_s - cfg.wind_rollback_s]
-                    if cfg.wind_rollback_s > 0 and past:
-                        w, P_ww = past[-1][1:]
-                        w_now, P_now = self.ekf.wind_belief()  # type: ignore[misc]
-                        # the horizontal wind held; the vertical goes on being followed
-                        w_new, P_new = w_now.copy(), P_now.copy()
-                        w_new[:2] = w[:2]
-                        P_new[:2, :] = 0.0
-                        P_new[:, :2] = 0.0
-                        P_new[:2, :2] = P_ww[:2, :2] * cfg.wind_hold_p_scale
-                        self.ekf.set_wind_belief(w_new, P_new)
+                    self._roll_back_wind(ev.t_s - cfg.wind_rollback_s)
                 self._wind_hold_until = max(self._wind_hold_until, ev.t_s + cfg.wind_hold_s)
         if cfg.wind_states:
             if cfg.wind_rollback_s > 0 and not landed:
@@ -367,6 +355,22 @@ class FlightCore:
         self.stats.cycles += 1
         cmd = ActuatorCommand(meas.t_s, u, source=used)
         return CycleOutput(meas.t_s, cmd, est, setpoint, res, events, used, probing, nav)
+
+    def _roll_back_wind(self, t_s: float) -> None:
+        """A fault was raised: the horizontal wind back to its belief at t_s (before the fault
+        moved it), held (its covariance scaled by wind_hold_p_scale, uncorrelated); the vertical
+        wind kept as it is."""
+        past = [h for h in self._wind_hist if h[0] <= t_s]
+        belief = self.ekf.wind_belief()
+        if not past or belief is None:
+            return
+        w_then, P_then = past[-1][1:]
+        w, P = belief
+        w[:2] = w_then[:2]
+        P[:2, :] = 0.0
+        P[:, :2] = 0.0
+        P[:2, :2] = P_then[:2, :2] * self.config.wind_hold_p_scale
+        self.ekf.set_wind_belief(w, P)
 
     def _roll_back_theta(self, t_s: float) -> None:
         """The sensors were found to disagree: what the parameters learnt from the contaminated

@@ -795,6 +795,12 @@ class _JointFilter:
             raise ValueError(f"wind noise must be >= 0, got {qw}")
         self.core.Q[self._w, self._w] = np.diag(qw)
 
+    def wind_noise(self) -> Vector:
+        """The wind's process noise spectral density (3,), north east down ((ft/s)^2/s)."""
+        if not self.wind:
+            raise ValueError("no wind states (wind=False)")
+        return np.diag(self.core.Q)[self._w].copy()
+
     def set_measurement_noise(self, R) -> None:
         """R: (8, 8), or (8,) variances of [u v w p q r phi theta]."""
         self.R = _cov("R", R, NZ)
