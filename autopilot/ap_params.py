@@ -46,6 +46,11 @@ def _defs() -> list[ParamDef]:
                  "fault monitor: how long the deviation must last"),
         ParamDef("EST_INFLATE", "float", 50.0, 1.0, 1e4, "",
                  "factor on a parameter's variance when its fault is raised"),
+        ParamDef("EST_WIND_EN", "int", 1, 0, 1, "",
+                 "estimate the NED wind in the joint EKF (the aerodynamics act on the "
+                 "air-relative velocity); 0 = no wind states, as the dissertation's filter "
+                 "(a wind is then read as changed derivatives)", choices={0: "off", 1: "on"},
+                 reboot_required=True),
         ParamDef("EST_APPLIED", "int", 1, 0, 1, "",
                  "real time: the filter predicts with the inputs the plant reports it held "
                  "(a late or lost command included); 0 = assume each command applied at "

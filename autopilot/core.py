@@ -17,7 +17,10 @@ Controllers (CTRL_TYPE):
 - ``oracle``: the MPC and the filter given the true faulted parameters at the fault instant
   (``set_oracle``): the reference for how good adaptation can be. Scenarios only.
 
-Whatever the controller, the joint EKF runs and the fault monitor watches its parameters.
+Whatever the controller, the joint EKF runs and the fault monitor watches its parameters. The
+filter estimates the wind too (``CoreConfig.wind_states``, three NED random-walk states; the
+model's aerodynamics act on the air-relative velocity, as the plant's do), so that a wind is not
+read as a fault; the MPC's offset-free disturbance estimate absorbs the wind's steady force.
 When the monitor raises a fault, the parameter's covariance is inflated (so the filter follows a
 large step at once instead of creeping towards it) and the probing signal is switched on.
 
@@ -111,6 +114,23 @@ class CoreConfig:
     # Sensor faults (autopilot.nav_check): while the navigation channels disagree with each
     # other kinematically, the parameters are held (a sensor bias is not a changed derivative)
     nav_check: bool = True
+    # Wind: the joint filter estimates the NED wind (three random-walk states) and its model's
+    # aerodynamics act on the air-relative velocity, as the plant's do; off, the filter has no
+    # wind and explains a wind by changed derivatives (false faults in wind)
+    wind_states: bool = True
+    # the wind's random-walk spectral density, (ft/s)^2/s, north east down (None: JointEKF's)
+    q_wind: tuple[float, float, float] | None = None
+    # While a fault is being identified the horizontal wind is held: when the monitor raises
+    # a fault, the horizontal wind goes back to its belief wind_rollback_s before (what it took
+    # of the fault before the monitor saw it is undone), its covariance scaled by
+    # wind_hold_p_scale, and while the fault is active and wind_hold_s after, its random walk
+    # by wind_hold_scale. A fault is a fast change of the dynamics, the wind a slow one, and at
+    # low speed the two are nearly interchangeable (u' = Xu (u - wind): with u nearly steady,
+    # an Xu error looks like a wind); the vertical wind goes on being followed.
+    wind_hold_s: float = 30.0
+    wind_hold_scale: float = 0.0
+    wind_rollback_s: float = 3.0
+    wind_hold_p_scale: float = 0.01
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -160,7 +180,8 @@ class FlightCore:
         self.config = cfg = config or CoreConfig()
         names = cfg.theta_names
         q_theta = {n: q for n, q in cfg.q_theta.items() if n in names}
-        self.ekf = JointEKF(nominal, theta_names=names, q_theta=q_theta)
+        self.ekf = JointEKF(nominal, theta_names=names, q_theta=q_theta, wind=cfg.wind_states,
+                            q_wind=cfg.q_wind if cfg.wind_states else None)
         mpc_kw: dict[str, Any] = {}
         if cfg.q_weights is not None:
             mpc_kw["q_weights"] = cfg.q_weights
@@ -186,6 +207,10 @@ class FlightCore:
         self._probe_until = -math.inf
         self._rejected_run = 0
         self._last_used = cfg.controller
+        self._q_wind = self.ekf.wind_noise() if cfg.wind_states else np.zeros(0)
+        self._wind_hold_until = -math.inf
+        self._wind_held = False
+        self._wind_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
 
     # -- configuration -------------------------------------------------------------------
     def set_oracle(self, truth: R50Params) -> None:
@@ -277,8 +302,25 @@ class FlightCore:
                 if cfg.inflate_on_fault > 1.0 and cfg.controller != "oracle":
                     self.ekf.inflate_theta([ev.param], cfg.inflate_on_fault)
                 self._probe_until = max(self._probe_until, ev.t_s + cfg.probe_hold_s)
+                if cfg.wind_states and meas.t_s >= self._wind_hold_until:
+                    self._roll_back_wind(ev.t_s - cfg.wind_rollback_s)
+                self._wind_hold_until = max(self._wind_hold_until, ev.t_s + cfg.wind_hold_s)
+        if cfg.wind_states:
+            if cfg.wind_rollback_s > 0 and not landed:
+                wb = self.ekf.wind_belief()
+                assert wb is not None
+                self._wind_hist.append((meas.t_s, *wb))
+                while self._wind_hist[0][0] < meas.t_s - 2 * cfg.wind_rollback_s:
+                    self._wind_hist.popleft()
+            hold = meas.t_s < self._wind_hold_until
+            if hold != self._wind_held:
+                self._wind_held = hold
+                scale = np.array([cfg.wind_hold_scale if hold else 1.0] * 2 + [1.0])
+                self.ekf.set_wind_noise(self._q_wind * scale)
         if self.monitor.active:
             self._probe_until = max(self._probe_until, meas.t_s + cfg.probe_hold_s)
+            if cfg.wind_states and self._wind_held:
+                self._wind_hold_until = max(self._wind_hold_until, meas.t_s + cfg.wind_hold_s)
 
         sp = setpoint.vector
         res: MPCResult | None = None
@@ -313,6 +355,22 @@ class FlightCore:
         self.stats.cycles += 1
         cmd = ActuatorCommand(meas.t_s, u, source=used)
         return CycleOutput(meas.t_s, cmd, est, setpoint, res, events, used, probing, nav)
+
+    def _roll_back_wind(self, t_s: float) -> None:
+        """A fault was raised: the horizontal wind back to its belief at t_s (before the fault
+        moved it), held (its covariance scaled by wind_hold_p_scale, uncorrelated); the vertical
+        wind kept as it is."""
+        past = [h for h in self._wind_hist if h[0] <= t_s]
+        belief = self.ekf.wind_belief()
+        if not past or belief is None:
+            return
+        w_then, P_then = past[-1][1:]
+        w, P = belief
+        w[:2] = w_then[:2]
+        P[:2, :] = 0.0
+        P[:, :2] = 0.0
+        P[:2, :2] = P_then[:2, :2] * self.config.wind_hold_p_scale
+        self.ekf.set_wind_belief(w, P)
 
     def _roll_back_theta(self, t_s: float) -> None:
         """The sensors were found to disagree: what the parameters learnt from the contaminated

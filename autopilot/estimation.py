@@ -37,6 +37,28 @@ Two layers:
   substeps the filter took before, for a fraction of the cost. The update uses that H selects:
   H P H^T = P[idx][:, idx], P H^T = P[:, idx], one Cholesky solve of S.
 
+  With ``wind=True`` (the flight core's default) the augmented state ends with the wind:
+
+      xa = [x; theta; w],  w = [w_n w_e w_d] the NED wind (ft/s), each a random walk w' = w_w,
+
+      f = [A(theta) (x - E C w) + B(theta) u; 0; 0],   E = [I3; 0] (13, 3),
+      F = [[A(theta), G, -A(theta) E C], [0, 0, 0], [0, 0, 0]],
+      G[:, i] = dA_i (x - E C w) + dB_i u,
+
+  the plant's form: u v w are the velocity over the ground (what the navigation solution
+  measures), the aerodynamic derivatives act on the velocity relative to the air, and
+  C = T_i^b(phi, theta, psi) rotates the wind into body axes with the measured attitude (the
+  last Measurement's, held over the prediction like the input). Without the wind states a wind
+  can only be explained by changed derivatives: a steady 3 m/s wind moves Xu, Zcol, Ncol, Ac
+  and Alon far enough for the fault monitor to report them.
+
+  Observability: the wind is seen through the moments and forces it makes on the airframe
+  (Lu, Lv, Mu, Mv in p' and q', Xu, Yv, Zw in u' v' w', Nv, Nw in r'), a fixed pattern per
+  axis unlike any parameter's, which multiplies a state or an input: a constant offset of that
+  pattern is wind, a change proportional to the collective is Zcol and Ncol. Heading changes
+  (the pattern turning with the body) and manoeuvres separate them further; in a hover at a
+  held heading the steady wind is still found, from the trim it needs.
+
 Default tuning (all in the model's units: ft, s, rad; Q entries are spectral densities, unit^2/s)
 ----------------------------------------------------------------------------------------------
 Measurement noise R = diag(sigma^2), the plant's default navigation noise (SIM_NSE_U ... THE,
@@ -85,6 +107,13 @@ holding the helicopter):
   a fault monitor that sees a loss of effectiveness opens them up (:meth:`JointEKF.inflate_theta`
   or :meth:`JointEKF.set_theta_noise`). All the tuning can be changed in flight.
 
+Wind process noise (``q_wind``, ft/s, north east down): 1.0, 1.0, 0.5 (ft/s)^2/s, sized for
+turbulence of up to 1 m/s per axis with a correlation time of 15-50 s (the plant's Dryden
+length of 50 m at 1-3 m/s): a Gauss-Markov process's increments have the spectral density
+2 sigma^2 / tau, 0.4-1.4 (ft/s)^2/s. Initial standard deviation 5 m/s horizontal, 1 m/s down
+(``P0_wind``), from zero (``wind0``). The estimate is ``StateEstimate.wind_ned_fps`` (and
+``wind_ned_mps``) with its covariance ``wind_P``; ``StateEstimate.P`` stays that of [x; theta].
+
 Parameter bounds (physical, clipped after every update; ``bounds=``):
 
     Xu   [-5, 5]    Zcol [-100, 0] (up collective always climbs)
@@ -108,7 +137,8 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.linalg import lapack
 
 from autopilot.lib import model
-from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, S
+from autopilot.lib.frames import body_to_ned
+from autopilot.lib.model import ESTIMABLE, NU, NX, VEL, R50Params, S
 from autopilot.lib.units import M_TO_FT
 from autopilot.messages import Measurement, StateEstimate
 
@@ -137,6 +167,13 @@ DEFAULT_THETA_NOISE: dict[str, float] = {
 DEFAULT_THETA_P0: dict[str, float] = {  # initial standard deviation squared
     "Xu": 0.1**2, "Zcol": 1.0**2, "Ncol": 0.1**2, "Ac": 0.1**2, "Alon": 0.01**2,
 }
+# Wind states (NED, ft/s): random walks. Spectral density sized for turbulence of up to 1 m/s
+# (3.3 ft/s) per axis with a correlation time of 15-50 s (the Dryden length 50 m at 1-3 m/s):
+# the Gauss-Markov process's increments have the density 2 sigma^2 / tau, 0.4-1.4 (ft/s)^2/s.
+NW = 3
+WIND_NAMES: tuple[str, ...] = ("wind_n", "wind_e", "wind_d")
+DEFAULT_WIND_NOISE = np.array([1.0, 1.0, 0.5])
+DEFAULT_WIND_P0 = np.array([(5.0 * M_TO_FT) ** 2] * 2 + [(1.0 * M_TO_FT) ** 2])
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
     "Xu": (-5.0, 5.0), "Zcol": (-100.0, 0.0), "Ncol": (0.0, 10.0), "Ac": (-10.0, 10.0),
     "Alon": (-1.0, 1.0),
@@ -659,17 +696,32 @@ class HybridUKF:
 
 
 class _JointModel:
-    """f, F, H of the augmented R-50 model [x; theta] for a chosen set of parameter names.
+    """f, F, H of the augmented R-50 model [x; theta] (or [x; theta; w]) for a chosen set of
+    parameter names.
 
     A(theta) = A0 + sum_i theta_i dA_i (exact: A and B are affine in theta), with A0, B0 the
     matrices at theta = 0 and dA_i, dB_i stacked so f and F cost a few small matmuls. [A B] is
     kept for the last theta (it changes only with theta, once per step at most), and F is
     filled into one buffer: its A block when theta changed, its parameter columns always.
+
+    With ``wind`` the augmented state ends with the NED wind w (3,), ft/s, and the
+    aerodynamics act on the velocity relative to the air, as in the plant:
+
+        x' = A(theta) (x - E C w) + B(theta) u,   E = [I3; 0] (13, 3),  C = T_i^b (3, 3),
+
+    C the inertial-to-body rotation of the measured attitude, carried in the input: the model's
+    input is then ``ue = [u (4,); C.ravel() (9,)]`` (:meth:`wind_input`), held over the
+    prediction like u. Then F = [[A, G, -A E C], [0, 0, 0], [0, 0, 0]] with
+    G[:, i] = dA_i (x - E C w) + dB_i u: with x_air = x - E C w every product is the windless
+    one on [x_air; u].
     """
 
-    def __init__(self, params: R50Params, names: tuple[str, ...]):
+    def __init__(self, params: R50Params, names: tuple[str, ...], wind: bool = False):
         k = len(names)
-        self.k, self.n = k, NX + k
+        self.k = k
+        self.nw = NW if wind else 0
+        self.n = NX + k + self.nw
+        self.wind = wind
         A0, B0 = model.system_matrices(params.with_theta(names, np.zeros(k)))
         jac = model.parameter_jacobians(params, names)
         self.A0, self.B0 = A0, B0
@@ -677,8 +729,10 @@ class _JointModel:
         self.dB = np.array([dB for _, dB in jac]).reshape(k, NX, NU)  # (k, 13, 4)
         self.dA_flat = self.dA.reshape(k, NX * NX)
         self.dB_flat = self.dB.reshape(k, NX * NU)
+        self.dA_vel = self.dA[:, :, VEL]  # (k, 13, 3): the parameters' action on the air velocity
+        self.nu = NU + (9 if wind else 0)  # the input f and F take
         # [A0 B0] and [dA_i dB_i] side by side: [A B] = AB0 + sum_i theta_i dAB_i, and
-        # G[:, i] = dA_i x + dB_i u = dAB_i [x; u]
+        # G[:, i] = dA_i x_air + dB_i u = dAB_i [x_air; u]
         self.AB0 = np.hstack([A0, B0])  # (13, 17)
         self.dAB = np.concatenate([self.dA, self.dB], axis=2)  # (k, 13, 17)
         self._dAB_flat = self.dAB.reshape(k, NX * (NX + NU))
@@ -686,7 +740,7 @@ class _JointModel:
         self.H[np.arange(NZ), MEAS_INDEX] = 1.0
         self._key: bytes | None = None  # theta of the cached [A B]
         # [A B] on top of the [dA_i dB_i] rows stacked by row then parameter: one product with
-        # [x; u] gives f's states and the parameter columns G (linearize)
+        # [x_air; u] gives f's states and the parameter columns G (linearize)
         self._stack = np.empty((NX * (1 + k), NX + NU))
         self._stack[NX:] = self.dAB.transpose(1, 0, 2).reshape(NX * k, NX + NU)
         self._AB = self._stack[:NX]
@@ -697,11 +751,19 @@ class _JointModel:
         self._F_key: bytes | None = None  # theta of the A block in _F
         # views of the buffers, made once
         self._xu_x, self._xu_u = self._xu[:NX], self._xu[NX:]
+        self._xu_vel = self._xu[VEL]
         self._f_x, self._fg_x = self._f[:NX], self._fg[:NX]
         self._fg_G = self._fg[NX:].reshape(NX, k)
-        self._F_A, self._F_G = self._F[:NX, :NX], self._F[:NX, NX:]
+        self._F_A, self._F_G = self._F[:NX, :NX], self._F[:NX, NX:NX + k]
+        self._F_W = self._F[:NX, NX + k:]
         self._AB_A = self._AB[:, :NX]
+        self._AB_vel = self._AB[:, VEL]
         self._dA_rk = self._stack[NX:, :NX]
+
+    @staticmethod
+    def wind_input(u: Vector, euler: Vector) -> Vector:
+        """[u; C.ravel()] with C = T_i^b(phi, theta, psi), the NED-to-body rotation."""
+        return np.concatenate([u, body_to_ned(*euler).T.ravel()])
 
     def _ab(self, theta: Vector) -> Matrix:
         """[A(theta) B(theta)] (13, 17), cached for the last theta (read only)."""
@@ -717,51 +779,65 @@ class _JointModel:
         AB = self._ab(np.asarray(theta, dtype=float))
         return AB[:, :NX].copy(), AB[:, NX:].copy()
 
+    def _load(self, xa: Vector, u: Vector) -> Matrix | None:
+        """[A B] of xa's theta cached, and [x_air; u] in the product buffer; C (with wind)."""
+        k = self.k
+        self._ab(xa[NX:NX + k])
+        self._xu_x[...] = xa[:NX]
+        if not self.wind:
+            self._xu_u[...] = u
+            return None
+        self._xu_u[...] = u[:NU]
+        C = u[NU:].reshape(3, 3)
+        self._xu_vel -= C @ xa[NX + k:]
+        return C
+
     def f(self, xa: Vector, u: Vector) -> Vector:
-        """[A(theta) x + B(theta) u; 0] (13 + k,)."""
-        AB = self._ab(xa[NX:])
-        xu = self._xu
-        xu[:NX] = xa[:NX]
-        xu[NX:] = u
+        """[A(theta) (x - E C w) + B(theta) u; 0] (n,)."""
+        self._load(xa, u)
         out = np.zeros(self.n)
-        np.dot(AB, xu, out=out[:NX])
+        np.dot(self._AB, self._xu, out=out[:NX])
         return out
 
     def F(self, xa: Vector, u: Vector) -> Matrix:
-        """[[A(theta), G], [0, 0]] (13 + k, 13 + k), G[:, i] = dA_i x + dB_i u. The model's
-        buffer, rewritten by the next call: copy it to keep it."""
-        theta = xa[NX:]
-        AB = self._ab(theta)
-        out = self._F
-        if self._F_key != self._key:
-            out[:NX, :NX] = AB[:, :NX]
-            self._F_key = self._key
-        xu = self._xu
-        xu[:NX] = xa[:NX]
-        xu[NX:] = u
-        out[:NX, NX:] = (self._stack[NX:] @ xu).reshape(NX, self.k)
-        return out
-
-    def linearize(self, xa: Vector, u: Vector) -> tuple[Vector, Matrix]:
-        """(f, F) at (xa, u) from one product: the model's buffers, rewritten by the next call."""
-        self._ab(xa[NX:])
+        """df/dxa (n, n): [[A(theta), G, -A E C], 0], G[:, i] = dA_i (x - E C w) + dB_i u. The
+        model's buffer, rewritten by the next call: copy it to keep it."""
+        C = self._load(xa, u)
         if self._F_key != self._key:
             self._F_A[...] = self._AB_A
             self._F_key = self._key
-        self._xu_x[...] = xa[:NX]
-        self._xu_u[...] = u
+        self._F_G[...] = (self._stack[NX:] @ self._xu).reshape(NX, self.k)
+        if C is not None:
+            np.negative(self._AB_vel @ C, out=self._F_W)
+        return self._F
+
+    def linearize(self, xa: Vector, u: Vector) -> tuple[Vector, Matrix]:
+        """(f, F) at (xa, u) from one product: the model's buffers, rewritten by the next call."""
+        C = self._load(xa, u)
+        if self._F_key != self._key:
+            self._F_A[...] = self._AB_A
+            self._F_key = self._key
         np.dot(self._stack, self._xu, out=self._fg)
         self._f_x[...] = self._fg_x
         self._F_G[...] = self._fg_G
+        if C is not None:
+            np.negative(self._AB_vel @ C, out=self._F_W)
         return self._f, self._F
 
     def dF(self, xa: Vector, dXa: Matrix, u: Vector) -> np.ndarray:
-        """F(xa + dXa[j], u) - F(xa, u) (m, 13 + k, 13 + k): F is affine in x, so the change is
-        the parameter columns' dA_i dx_j alone (one product for every j)."""
+        """F(xa + dXa[j], u) - F(xa, u) (m, n, n): F is affine in x and w, so the change is the
+        parameter columns' dA_i dx_air_j alone (one product for every j; theta's rows of dXa
+        must be zero, as they are along the mean, where theta' = 0)."""
         m = dXa.shape[0]
+        k = self.k
         out = np.zeros((m, self.n, self.n))
-        G = self._dA_rk @ dXa[:, :NX].T  # (13 k, m): dA_i dx_j, row r k + i
-        out[:, :NX, NX:] = G.reshape(NX, self.k, m).transpose(2, 0, 1)
+        dx = dXa[:, :NX]
+        if self.wind:
+            C = u[NU:].reshape(3, 3)
+            dx = dx.copy()
+            dx[:, VEL] -= dXa[:, NX + k:] @ C.T
+        G = self._dA_rk @ dx.T  # (13 k, m): dA_i dx_j, row r k + i
+        out[:, :NX, NX:NX + k] = G.reshape(NX, k, m).transpose(2, 0, 1)
         return out
 
     def h(self, xa: Vector) -> Vector:
@@ -790,6 +866,10 @@ class _JointFilter:
         steps: int | None = None,
         method: Method | None = None,
         t0: float = 0.0,
+        wind: bool = False,
+        wind0=None,
+        P0_wind=None,
+        q_wind=None,
     ):
         names = tuple(theta_names)
         bad = [n for n in names if n not in ESTIMABLE]
@@ -797,8 +877,12 @@ class _JointFilter:
             raise ValueError(f"theta_names {names}: each must be one of {ESTIMABLE}, once")
         self.params = model.load("hover") if params is None else params
         self.theta_names = names
-        self.model = m = _JointModel(self.params, names)
-        self.k, self.n = m.k, m.n
+        self.model = m = _JointModel(self.params, names, wind=wind)
+        self.k, self.n, self.nw = m.k, m.n, m.nw
+        self.wind = wind
+        self._th = slice(NX, NX + m.k)  # theta's rows in the augmented state
+        self._w = slice(NX + m.k, m.n)  # the wind's (empty without wind)
+        self.euler = np.zeros(3)  # the attitude the wind is rotated with (the last measured)
         self.idx = {nm: NX + i for i, nm in enumerate(names)}
         self.theta_nominal = self.params.theta(names)
         b = dict(DEFAULT_BOUNDS)
@@ -819,21 +903,32 @@ class _JointFilter:
         qx = np.full(NX, float(qx)) if np.ndim(qx) == 0 else _vector("q_x", qx, NX)
         qt = dict(DEFAULT_THETA_NOISE)
         qt.update(q_theta or {})
-        self._Q0 = np.diag(np.concatenate([qx, [qt[nm] for nm in names]]))
+        if not wind and (wind0 is not None or P0_wind is not None or q_wind is not None):
+            raise ValueError("wind0, P0_wind and q_wind need wind=True")
+        qw = DEFAULT_WIND_NOISE if q_wind is None else q_wind
+        qw = np.full(NW, float(qw)) if np.ndim(qw) == 0 else _vector("q_wind", qw, NW)
+        self._Q0 = np.diag(np.concatenate([qx, [qt[nm] for nm in names],
+                                           qw if wind else []]))
         p0x = DEFAULT_STATE_P0 if P0_x is None else P0_x
         p0t = dict(DEFAULT_THETA_P0)
         p0t.update(P0_theta or {})
         P0 = np.zeros((self.n, self.n))
         P0[:NX, :NX] = _cov("P0_x", p0x, NX)
-        P0[NX:, NX:] = np.diag([p0t[nm] for nm in names])
+        P0[self._th, self._th] = np.diag([p0t[nm] for nm in names])
+        if wind:
+            P0[self._w, self._w] = _cov("P0_wind", DEFAULT_WIND_P0 if P0_wind is None
+                                        else P0_wind, NW)
         self._P0 = P0
         self._x0 = np.zeros(NX) if x0 is None else _vector("x0", x0, NX).copy()
         self._theta0 = (self.theta_nominal.copy() if theta0 is None
                         else _vector("theta0", theta0, self.k).copy())
+        self._wind0 = (np.zeros(self.nw) if wind0 is None
+                       else _vector("wind0", wind0, NW).copy())
         self.t = t0
         self._t0 = t0
         self.core = self._make_core(
-            np.concatenate([self._x0, self._theta0]), self._P0.copy(), self._Q0.copy()
+            np.concatenate([self._x0, self._theta0, self._wind0]), self._P0.copy(),
+            self._Q0.copy()
         )
 
     # subclasses: the filter core and how it updates
@@ -846,40 +941,64 @@ class _JointFilter:
     # state access
     @property
     def x(self) -> Vector:
-        """The augmented mean [x; theta] (13 + k,)."""
+        """The augmented mean [x; theta] (13 + k,), or [x; theta; w] (13 + k + 3,) with wind."""
         return self.core.x
 
     @property
     def P(self) -> Matrix:
-        """The augmented covariance (13 + k, 13 + k)."""
+        """The augmented covariance (n, n), n = 13 + k (+ 3 with wind)."""
         return self.core.P
 
     @property
     def theta(self) -> Vector:
-        return self.core.x[NX:].copy()
+        return self.core.x[self._th].copy()
+
+    def wind_belief(self) -> tuple[Vector, Matrix] | None:
+        """The wind estimate: (NED wind (3,) ft/s, its covariance (3, 3)), copies; None without
+        wind states."""
+        if not self.wind:
+            return None
+        return self.core.x[self._w].copy(), self.core.P[self._w, self._w].copy()
 
     @property
     def Q(self) -> Matrix:
-        """Process-noise spectral density (13 + k, 13 + k), the core's own (edit via setters)."""
+        """Process-noise spectral density (n, n), the core's own (edit via setters)."""
         return self.core.Q
 
     @property
     def nis(self) -> float:
         return self.core.nis
 
-    def f(self, xa, u) -> Vector:
-        """The augmented dynamics f(xa, u)."""
-        return self.model.f(_vector("xa", xa, self.n), _vector("u", u, NU))
+    def _input(self, u, euler=None) -> Vector:
+        """The model's input: u (4,), with wind [u; C.ravel()] (C from ``euler``, default the
+        last measured attitude)."""
+        u = _vector("u", u, NU)
+        if not self.wind:
+            return u
+        eul = self.euler if euler is None else _vector("euler", euler, 3)
+        return self.model.wind_input(u, eul)
 
-    def jacobian(self, xa, u) -> Matrix:
+    def f(self, xa, u, euler=None) -> Vector:
+        """The augmented dynamics f(xa, u) (with wind: at the attitude ``euler``, default the
+        last measured)."""
+        return self.model.f(_vector("xa", xa, self.n), self._input(u, euler))
+
+    def jacobian(self, xa, u, euler=None) -> Matrix:
         """The analytic Jacobian df/dxa (a new array)."""
-        return self.model.F(_vector("xa", xa, self.n), _vector("u", u, NU)).copy()
+        return self.model.F(_vector("xa", xa, self.n), self._input(u, euler)).copy()
 
     # the loop
+    def set_attitude(self, euler) -> None:
+        """The attitude [phi theta psi] (rad) the wind is rotated into body axes with over the
+        next predictions; a Measurement given to update sets it (non-finite: kept)."""
+        e = _vector("euler", euler, 3)
+        if np.all(np.isfinite(e)):
+            self.euler = e.copy()
+
     def predict(self, u, dt: float) -> None:
         """Propagate over dt with the input u (4,) held (the command sent at the interval's
-        start)."""
-        self.core.predict(_vector("u", u, NU), dt, self.steps, self.method)
+        start); with wind, the wind is rotated with the attitude last measured."""
+        self.core.predict(self._input(u), dt, self.steps, self.method)
         self.t += dt
 
     def update(self, meas: Measurement | Sequence[float] | np.ndarray,
@@ -889,9 +1008,15 @@ class _JointFilter:
         rejected (:attr:`rejected`)."""
         if isinstance(meas, Measurement):
             self.t = meas.t_s
-        y = meas.y if isinstance(meas, Measurement) else meas
-        innov = self._core_update(_vector("y", y, NZ), gate)
+        y = _vector("y", meas.y if isinstance(meas, Measurement) else meas, NZ)
+        innov = self._core_update(y, gate)
         self._clip()
+        # the attitude for the next predictions: the measured one (a bare y has no heading:
+        # the last one is kept)
+        if isinstance(meas, Measurement):
+            self.set_attitude(meas.euler_rad)
+        else:
+            self.set_attitude([y[6], y[7], self.euler[2]])
         return innov
 
     def step(self, u, dt: float, meas: Measurement | Sequence[float] | np.ndarray | None,
@@ -905,16 +1030,20 @@ class _JointFilter:
     def estimate(self) -> StateEstimate:
         x = self.core.x.copy()  # x and theta: views of one copy
         y = self.core.y
+        P = self.core.P
+        nxt = NX + self.k
         return StateEstimate(
-            t_s=self.t, x=x[:NX], theta=x[NX:], theta_names=self.theta_names,
-            P=self.core.P.copy(), nis=self.core.nis,
+            t_s=self.t, x=x[:NX], theta=x[self._th], theta_names=self.theta_names,
+            P=P[:nxt, :nxt].copy(), nis=self.core.nis,
             innovation=np.zeros(0) if y is None else np.array(y, dtype=float).reshape(-1),
+            wind_ned_fps=x[self._w] if self.wind else None,
+            wind_P=P[self._w, self._w].copy() if self.wind else None,
         )
 
     # bounds
     def _clip(self) -> None:
         x, P = self.core.x, self.core.P
-        th = x[NX:]
+        th = x[self._th]
         # the common case (inside every bound) in plain floats: no array temporaries
         for v, a, b in zip(th.tolist(), self.lo.tolist(), self.hi.tolist(), strict=True):
             if v < a or v > b:
@@ -928,7 +1057,8 @@ class _JointFilter:
         d = x[rows] - target[viol]
         Pd = P[:, rows]
         xnew = x - Pd @ np.linalg.solve(P[np.ix_(rows, rows)], d)
-        xnew[NX:] = np.clip(xnew[NX:], self.lo, self.hi)  # exact on the bound after round-off
+        # exact on the bound after round-off
+        xnew[self._th] = np.clip(xnew[self._th], self.lo, self.hi)
         self.core.x = xnew
         if isinstance(self.core, HybridUKF):
             self.core.ukf.x_post = xnew.copy()
@@ -955,6 +1085,22 @@ class _JointFilter:
         qx = np.full(NX, float(q)) if np.ndim(q) == 0 else _vector("q_x", q, NX)
         Q = self.core.Q
         Q[:NX, :NX] = np.diag(qx)
+
+    def set_wind_noise(self, q) -> None:
+        """Wind process noise spectral density ((ft/s)^2/s): (3,) north, east, down, or a
+        scalar for all."""
+        if not self.wind:
+            raise ValueError("no wind states (wind=False)")
+        qw = np.full(NW, float(q)) if np.ndim(q) == 0 else _vector("q_wind", q, NW)
+        if np.any(qw < 0):
+            raise ValueError(f"wind noise must be >= 0, got {qw}")
+        self.core.Q[self._w, self._w] = np.diag(qw)
+
+    def wind_noise(self) -> Vector:
+        """The wind's process noise spectral density (3,), north east down ((ft/s)^2/s)."""
+        if not self.wind:
+            raise ValueError("no wind states (wind=False)")
+        return np.diag(self.core.Q)[self._w].copy()
 
     def set_measurement_noise(self, R) -> None:
         """R: (8, 8), or (8,) variances of [u v w p q r phi theta]."""
@@ -991,23 +1137,38 @@ class _JointFilter:
 
     def theta_belief(self) -> tuple[Vector, Matrix]:
         """The parameter belief: (theta (k,), its covariance (k, k)), copies."""
-        return self.core.x[NX:].copy(), self.core.P[NX:, NX:].copy()
+        th = self._th
+        return self.core.x[th].copy(), self.core.P[th, th].copy()
 
     def set_theta_belief(self, theta, P_tt) -> None:
         """Replace the parameter belief (an earlier one from :meth:`theta_belief`: freeze, hold,
         roll back), uncorrelated with the states (a block-diagonal of two PD blocks: still
-        PD). The states' belief is kept."""
-        core = self.core
-        core.x[NX:] = theta
+        PD). The states' (and the wind's) belief is kept."""
+        core, th = self.core, self._th
+        core.x[th] = theta
         P = core.P.copy()
-        P[NX:, :] = 0.0
-        P[:, NX:] = 0.0
-        P[NX:, NX:] = P_tt
+        P[th, :] = 0.0
+        P[:, th] = 0.0
+        P[th, th] = P_tt
+        core.P = P
+
+    def set_wind_belief(self, wind, P_ww) -> None:
+        """Replace the wind belief (an earlier one from :meth:`wind_belief`: hold, roll back),
+        uncorrelated with the states and the parameters, whose belief is kept."""
+        if not self.wind:
+            raise ValueError("no wind states (wind=False)")
+        core, w = self.core, self._w
+        core.x[w] = _vector("wind", wind, NW)
+        P = core.P.copy()
+        P[w, :] = 0.0
+        P[:, w] = 0.0
+        P[w, w] = _matrix("P_ww", P_ww, (NW, NW))
         core.P = P
 
     def hold_states(self, t_s: float) -> None:
         """The states known: zero (at rest), with their covariance at construction,
-        uncorrelated with the parameters, whose belief is kept; the filter's time is t_s."""
+        uncorrelated with the parameters and the wind, whose belief is kept; the filter's time
+        is t_s."""
         core = self.core
         core.x[:NX] = 0.0
         P = core.P.copy()
@@ -1019,19 +1180,25 @@ class _JointFilter:
 
     def know_theta(self, theta, var: float = 1e-12) -> None:
         """The parameters known from now on: theta with variance ``var``, uncorrelated with the
-        states (whose belief is kept), and no random walk (q_theta = 0)."""
+        states and the wind (whose belief is kept), and no random walk (q_theta = 0)."""
+        th = self._th
         P = self.core.P.copy()
-        P[NX:, :] = 0.0
-        P[:, NX:] = 0.0
-        P[NX:, NX:] = np.eye(self.k) * var
-        self.reset(x0=self.core.x[:NX].copy(), theta0=theta, P0=P, t0=self.t)
+        P[th, :] = 0.0
+        P[:, th] = 0.0
+        P[th, th] = np.eye(self.k) * var
+        self.reset(x0=self.core.x[:NX].copy(), theta0=theta, P0=P, t0=self.t,
+                   wind0=self.core.x[self._w].copy() if self.wind else None)
         self.set_theta_noise({n: 0.0 for n in self.theta_names})
 
-    def reset(self, x0=None, theta0=None, P0=None, t0: float | None = None) -> None:
+    def reset(self, x0=None, theta0=None, P0=None, t0: float | None = None,
+              wind0=None) -> None:
         """Back to an initial belief (defaults: those given at construction); tuning is kept."""
         x = self._x0 if x0 is None else _vector("x0", x0, NX)
         th = self._theta0 if theta0 is None else _vector("theta0", theta0, self.k)
-        self.core.x = np.concatenate([x, th])
+        if wind0 is not None and not self.wind:
+            raise ValueError("wind0 needs wind=True")
+        w = self._wind0 if wind0 is None else _vector("wind0", wind0, NW)
+        self.core.x = np.concatenate([x, th, w])
         self.core.P = self._P0.copy() if P0 is None else _cov("P0", P0, self.n)
         self.core.nis = float("nan")
         self.t = self._t0 if t0 is None else t0
@@ -1053,6 +1220,8 @@ class JointEKF(_JointFilter):
                     (:meth:`HybridEKF._discrete_step`); "rk4" or "euler": the mean and
                     covariance ODEs integrated together
         steps       substeps per predict (default 1 for "discrete", 2 for "rk4"/"euler")
+        wind        estimate the NED wind (three more states; default False), with wind0 (3,)
+                    ft/s, P0_wind (3,) or (3, 3), q_wind (3,) or a scalar
 
     Loop: ``step(u, dt, meas) -> StateEstimate`` (= predict then update); the core
     :class:`HybridEKF` is ``self.core`` (x, P, F, K, y, S, nis, prior and posterior). The update
@@ -1072,7 +1241,8 @@ class JointEKF(_JointFilter):
 
 
 class JointUKF(_JointFilter):
-    """Joint hybrid UKF twin of :class:`JointEKF` (same construction and step API), with
+    """Joint hybrid UKF twin of :class:`JointEKF` (same construction and step API, wind states
+    included: the sigma points go through the same f), with
     sigma-point options alpha, beta, kappa; the core is a :class:`HybridUKF` whose discrete
     process noise is Q dt."""
 

@@ -154,6 +154,7 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
             inflate_on_fault=st["EST_INFLATE"], probe=bool(st["EST_PROBE_EN"]),
             probe_amp=st["EST_PROBE_AMP"],
             q_theta={n: st[f"EST_{ap_params.THETA_KEYS[n]}_Q"] for n in names},
+            wind_states=bool(st["EST_WIND_EN"]),
         )
 
     def _nominal(self):
