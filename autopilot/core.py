@@ -39,6 +39,7 @@ import numpy as np
 from autopilot.baseline import BaselineController
 from autopilot.estimation import JointEKF
 from autopilot.fault_monitor import FaultMonitor
+from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, R50Params
 from autopilot.lib.units import FT_TO_M
 from autopilot.messages import ActuatorCommand, FaultReport, Measurement, Setpoint, StateEstimate
@@ -182,6 +183,7 @@ class FlightCore:
         self.first_fault_s: float | None = None
         self.faults_raised: list[str] = []  # parameters the monitor raised, in order
         self.first_sensor_fault_s: float | None = None  # the sensors first disagreed
+        self.sensor_fault: tuple[str, str, float] | None = None  # (reading, mode, t) found
         self._theta_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._probe_until = -math.inf
         self._rejected_run = 0
@@ -198,6 +200,18 @@ class FlightCore:
         nothing about the parameters: hold the states at zero, freeze the parameter belief."""
         self.ekf.hold_states(t_s)
         return self.ekf.estimate()
+
+    def navigation(self, meas: Measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What guidance steers by at meas.t_s, before this cycle's step: (position NED m,
+        velocity NED m/s, euler rad), from the sensor check's filters (the position filtered,
+        a faulty reading corrected or dropped); the raw readings with the check off."""
+        vb, pqr, euler, pos = (meas.vel_body_fps * FT_TO_M, meas.rates_radps, meas.euler_rad,
+                               meas.pos_ned_m)
+        if self.nav is None:
+            return pos, body_to_ned(*euler) @ vb, euler
+        pos_f = self.nav.predict(meas.t_s, vb, pqr, euler, pos)
+        vb, _, euler, _ = self.nav.correct(vb, pqr, euler, pos)
+        return pos_f, body_to_ned(*euler) @ vb, euler
 
     # -- the cycle -----------------------------------------------------------------------
     def step(self, meas: Measurement, setpoint: Setpoint, landed: bool = False,
@@ -222,6 +236,12 @@ class FlightCore:
                 self.nav.reset()
             nav = self.nav.update(meas.t_s, meas.vel_body_fps * FT_TO_M, meas.rates_radps,
                                   meas.euler_rad, meas.pos_ned_m)
+            if nav.identified:
+                self.sensor_fault = (nav.sensor, nav.mode, meas.t_s)
+            if self.nav.sensor:  # a faulty reading: the filter sees it corrected or dropped
+                meas = Measurement.from_si(meas.t_s, *self.nav.correct(
+                    meas.vel_body_fps * FT_TO_M, meas.rates_radps, meas.euler_rad,
+                    meas.pos_ned_m))
             if nav.inconsistent and nav.changed:
                 self._roll_back_theta(meas.t_s - NAV_ROLLBACK_S)
             freeze_theta = freeze_theta or nav.inconsistent

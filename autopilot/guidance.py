@@ -42,6 +42,12 @@ Speed limits: horizontal <= the cruise speed (``cruise_speed_mps``, DO_CHANGE_SP
 :meth:`Guidance.set_speed`), climb <= ``climb_speed_mps``, descent <= ``descent_speed_mps``. The
 path-following command is scaled as a whole (its direction kept) to meet them.
 
+Command rate: the velocity command changes by at most ``cmd_accel_mps2`` per second (a vector
+limit in NED, before the rotation), so a waypoint's corner or a jump of the path correction
+ramps instead of stepping the setpoint; the MPC, which holds the setpoint constant over its
+horizon, answers a step with a ringing attitude (the double circle's 15 degree corners at
+2 m/s rang at about 1.4 Hz, the commands moving 0.04 of their travel per cycle).
+
 Heading: this helicopter flies the mission with body velocities at a constant heading -- the
 heading it had when the mission started -- like the dissertation's double circle, flown with u and
 v while psi is held. An item's yaw (param4, finite) replaces the held heading from that item on.
@@ -92,6 +98,7 @@ class GuidanceConfig:
     yaw_gain: float = 1.0  # 1/s
     yaw_rate_max_radps: float = 0.5
     yaw_mode: Literal["hold", "path"] = "hold"
+    cmd_accel_mps2: float = 1.0  # the velocity command changes no faster (0: unlimited)
 
 
 @dataclass(frozen=True)
@@ -170,6 +177,8 @@ class Guidance:
         self._approach_from = self._approach_to = np.zeros(3)
         self._rtl_down = 0.0
         self._rtl_climb_at = self._rtl_from = np.zeros(3)
+        self._v_cmd: np.ndarray | None = None  # the last velocity command (NED) and its time
+        self._t_cmd = 0.0
 
     def start(self, auto_takeoff: bool = False) -> tuple[bool, str]:
         """Fly the mission (AUTO / MISSION_START) from the current item; resume if paused.
@@ -310,11 +319,12 @@ class Guidance:
 
         if self._mode in ("idle", "done"):
             v = np.zeros(3)
+            self._v_cmd, self._t_cmd = v, t_s
             self._yaw_ref = psi
             r = 0.0
             target = pos.copy() if self._target is None else self._target
         else:
-            v = _limit(v, self.cruise_mps, self.climb_mps, self.descent_mps)
+            v = self._slew(t_s, _limit(v, self.cruise_mps, self.climb_mps, self.descent_mps))
             if self.config.yaw_mode == "path" and math.hypot(v[0], v[1]) > 0.5:
                 self._yaw_ref = math.atan2(v[1], v[0])
             err = wrap_pi(self._yaw_ref - psi)
@@ -333,6 +343,23 @@ class Guidance:
             yaw_target_rad=float(self._yaw_ref),
         )
         return sp, status
+
+    def _slew(self, t_s: float, v: np.ndarray) -> np.ndarray:
+        """The velocity command moved from the last one by at most cmd_accel_mps2 * dt: a
+        leg's corner (15 degrees at each waypoint of the double circle: a 0.5 m/s step at
+        2 m/s) and the path corrections reach the MPC as ramps, not steps. The first command,
+        or one after a gap of more than 0.2 s, is not limited."""
+        a = self.config.cmd_accel_mps2
+        prev, dt = self._v_cmd, t_s - self._t_cmd
+        if a > 0.0 and prev is not None and 0.0 < dt <= 0.2:
+            dv = v - prev
+            n = float(np.linalg.norm(dv))
+            if n > a * dt:
+                v = prev + dv * (a * dt / n)
+        elif prev is not None and dt == 0.0:
+            v = prev.copy()
+        self._v_cmd, self._t_cmd = v, t_s
+        return v
 
     @property
     def phase(self) -> str:

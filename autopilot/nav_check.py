@@ -23,6 +23,36 @@ steady innovation on the channel it integrates into: the report names that chann
 
 The noise figures are the plant's defaults (sitl.sim_params.DEFAULT_NOISE), inflated by
 ``margin`` for what the trapezoid misses within a step.
+
+The same filters are the navigation solution guidance steers by (:meth:`NavCheck.predict`):
+the position (and attitude) integrated from the velocities (rates) and corrected by the fixes
+with a gain of a few percent, so the position noise (0.05 m) does not reach the velocity
+setpoint, with no lag (the velocity carries the motion, the fix only its drift).
+
+Which sensor, and flying through it. When the test flags, the faulty reading of the twelve
+(``SENSORS``: u v w p q r phi theta psi N E D) is identified from the last ``HISTORY_S``:
+
+1. a reading that has not moved for ``STUCK_N`` samples (by less than ``STUCK_FRAC`` of its
+   noise) is frozen: a noisy sensor never repeats itself;
+2. else, within the pair the flagged channel accuses (velocity and position, or rates and
+   attitude), the reading that jumped first: a velocity or rate reading by the step between
+   the means of ``JUMP_N`` readings after and before, a position or angle reading by its
+   filter's normalised innovation, each against ``JUMP_SIGMA``; a velocity or rate that jumps
+   is biased (the step is the first bias estimate), a position or angle whose innovation leaps
+   from below half the bound is biased, one that creeps up to it drifts;
+3. else the position or angle reading of the flagged channel drifts.
+
+A velocity or rate that drifts without a jump reads, over the second the test takes, like a
+position or angle that drifts (the innovation grows either way): it is taken for the latter.
+
+A velocity or rate reading found faulty is corrected: a 4-state Kalman filter of the pair's
+three integrated channels and that reading's bias (a random walk, fast for a frozen reading)
+estimates the bias from the position or attitude fixes, and the reading minus the bias is used
+from then on (by the integrators, the joint filter, guidance). A position or angle reading
+found faulty is dropped: its channel is integrated from the (good) velocities or rates alone,
+restarted from its estimate of ``REWIND_S`` before the flag. The identification is reported
+in :class:`NavHealth` (``sensor``, ``mode``) and stays for the flight: the correction is what
+the vehicle flies on (:meth:`NavCheck.correct`).
 """
 
 from __future__ import annotations
@@ -37,6 +67,24 @@ from autopilot.fault_monitor import NisMonitor
 from autopilot.lib.frames import body_to_ned, wrap_pi
 
 CHANNELS = ("N", "E", "D", "PHI", "THE", "PSI")
+# The readings, in the order [u v w | p q r | phi theta psi | N E D] (the plant's sensor channels)
+SENSORS = ("U", "V", "W", "P", "Q", "R", "PHI", "THE", "PSI", "N", "E", "D")
+SENSOR_SIGMA = np.array([0.05] * 3 + [0.005] * 3 + [0.002, 0.002, 0.005] + [0.05, 0.05, 0.1])
+# The integrated readings (velocity, rates) and the integrating ones (position, attitude) of the
+# two pairs, as indices into SENSORS, by filter channel
+INTEGRAND = (0, 1, 2, 3, 4, 5)
+INTEGRATED = (9, 10, 11, 6, 7, 8)
+# The readings a fault is corrected on (their bias estimated); the others are dropped
+SENSOR_FIXED = tuple(SENSORS[i] for i in INTEGRAND)
+HISTORY_S = 2.0  # the readings kept for the identification
+STUCK_N = 10  # samples a reading must not move to be frozen
+STUCK_FRAC = 0.1  # "not moved": by less than this fraction of its noise
+JUMP_SIGMA = 6.0  # a step (or innovation) this many sigma is a jump
+JUMP_N = 5  # a velocity or rate step: the mean of the next JUMP_N readings less the last JUMP_N
+REWIND_S = 1.0  # a dropped position or angle restarts from its estimate this long before
+# Bias random walk of a corrected reading per mode (units^2 / s): a bias holds, a drift moves, a
+# frozen reading's "bias" is the whole motion of the true value
+BIAS_WALK = {"bias": 1e-4, "drift": 0.05, "freeze": 5.0}
 # Which sensors a steady innovation on a channel accuses: the integrated rate or the measurement.
 SUSPECTS = {"N": "velocity or north position", "E": "velocity or east position",
             "D": "velocity or down position", "PHI": "rates or roll", "THE": "rates or pitch",
@@ -57,6 +105,10 @@ class NavHealth:
     inconsistent: bool
     changed: bool  # the flag changed with this update
     worst: str  # the channel with the largest mean normalised innovation in the window
+    sensor: str = ""  # the reading found faulty (SENSORS), "" while none is
+    mode: str = ""  # its fault: freeze, bias or drift
+    identified: bool = False  # the faulty reading was identified with this update
+    bias: float = math.nan  # the corrected reading's estimated bias (SI), nan otherwise
 
 
 def euler_rates(phi: float, theta: float, pqr) -> np.ndarray:
@@ -69,9 +121,49 @@ def euler_rates(phi: float, theta: float, pqr) -> np.ndarray:
     return np.array([p, q, (q * math.sin(phi) + r * math.cos(phi)) / ct])
 
 
+def _rate_map(group: int, euler: np.ndarray) -> np.ndarray:
+    """d(integrated channels)/d(readings) of a pair: R(euler) for the velocities, the Euler
+    kinematics of euler_rates for the rates (linear in pqr)."""
+    if group == 0:
+        return body_to_ned(*euler)
+    ct = max(math.cos(euler[1]), 1e-3)
+    return np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0],
+                     [0.0, math.sin(euler[0]) / ct, math.cos(euler[0]) / ct]])
+
+
+class _BiasFilter:
+    """The pair's three integrated channels and one reading's bias: x = [s0 s1 s2 b].
+
+    predict  s += dt M (v - b e_k),  b random walk;  update  with the pair's three fixes."""
+
+    def __init__(self, group: int, k: int, s0: np.ndarray, b0: float, p_b0: float,
+                 q: np.ndarray, r: np.ndarray, q_b: float) -> None:
+        self.group, self.k = group, k
+        self.x = np.concatenate([s0, [b0]])
+        self.P = np.diag(np.concatenate([r, [p_b0]]))
+        self.q, self.r, self.q_b = q, r, q_b
+
+    def step(self, dt: float, rate: np.ndarray, M: np.ndarray, z: np.ndarray) -> None:
+        """rate: the pair's integrated rate from the raw readings (trapezoid)."""
+        F = np.eye(4)
+        F[:3, 3] = -dt * M[:, self.k]
+        x = self.x.copy()
+        x[:3] += dt * rate - dt * M[:, self.k] * x[3]
+        P = F @ self.P @ F.T
+        P[np.diag_indices(3)] += self.q
+        P[3, 3] += self.q_b * dt
+        y = z - x[:3]
+        if self.group == 1:
+            y = np.array([wrap_pi(v) for v in y])
+        S = P[:3, :3] + np.diag(self.r)
+        K = P[:, :3] @ np.linalg.inv(S)
+        self.x = x + K @ y
+        self.P = P - K @ S @ K.T
+
+
 class NavCheck:
     """Velocity against position, rates against attitude: six scalar Kalman filters and the
-    windowed mean of their total NIS."""
+    windowed mean of their total NIS; the faulty reading identified and flown through."""
 
     def __init__(self, rate_sigma=RATE_SIGMA, meas_sigma=MEAS_SIGMA, margin: float = 2.0,
                  q_walk=Q_WALK, window_s: float = 1.0, threshold: float = 0.9999,
@@ -84,33 +176,103 @@ class NavCheck:
         self.q_walk = np.asarray(q_walk, dtype=float)
         self.floor = float(floor)
         self.monitor = NisMonitor(dof=len(CHANNELS), window_s=window_s, threshold=threshold)
+        self.sensor = ""  # the reading found faulty, kept until reset()
+        self.mode = ""
         self.reset()
 
     def reset(self) -> None:
+        """Forget the filters and the history (on the ground). A reading found faulty stays
+        faulty (a sensor does not heal by landing); its correction restarts."""
+        bias = getattr(self, "_bias", None)
+        self._b0: float | None = None if bias is None else float(bias.x[3])
         self.s: np.ndarray | None = None
         self.P = self.r.copy()
         self.t_s: float | None = None
         self.rate_prev = np.zeros(len(CHANNELS))
         self.monitor.reset()
         self._per_channel: deque[tuple[float, np.ndarray]] = deque()
-        self.inconsistent = False
+        self.inconsistent = bool(self.sensor)
+        self._hist: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque()
+        self._stuck = np.zeros(len(SENSORS), dtype=int)
+        self._last: np.ndarray | None = None
+        self._bias: _BiasFilter | None = None
+        self._pending = bool(self.sensor)  # restart the correction with the next samples
 
+    # -- the navigation solution ---------------------------------------------------------
+    def correct(self, vel_body_mps, rates_radps, euler_rad, pos_ned_m):
+        """The readings with the faulty one corrected (a velocity or rate: minus its estimated
+        bias; a position or angle: replaced by its integrated estimate, predicted to now from
+        the last sample); unchanged while none is found faulty. SI, as update() takes them."""
+        y = np.concatenate([np.asarray(vel_body_mps, dtype=float),
+                            np.asarray(rates_radps, dtype=float),
+                            np.asarray(euler_rad, dtype=float), np.asarray(pos_ned_m, dtype=float)])
+        if self.sensor and np.all(np.isfinite(y)):
+            y = self._corrected(y, None)
+        return y[0:3], y[3:6], y[6:9], y[9:12]
+
+    def predict(self, t_s: float, vel_body_mps, rates_radps, euler_rad, pos_ned_m) -> np.ndarray:
+        """Filtered position (NED, m) at t_s for these readings: the last estimate carried to
+        t_s with the (corrected) velocity, without the fix of t_s (update() fuses it); the
+        corrected position reading itself before the first sample or after a gap."""
+        vb, pqr, euler, pos = self.correct(vel_body_mps, rates_radps, euler_rad, pos_ned_m)
+        if self.s is None or self.t_s is None or not (0.0 < t_s - self.t_s <= 0.2) or not (
+                np.all(np.isfinite(vb)) and np.all(np.isfinite(euler))):
+            return pos
+        rate = body_to_ned(*euler) @ vb
+        return self.s[:3] + (t_s - self.t_s) * 0.5 * (self.rate_prev[:3] + rate)
+
+    def _corrected(self, y: np.ndarray, s_pred: np.ndarray | None) -> np.ndarray:
+        y = y.copy()
+        c = SENSORS.index(self.sensor)
+        if c in INTEGRAND:
+            if self._bias is not None:
+                y[c] -= self._bias.x[3]
+        else:
+            ch = INTEGRATED.index(c)
+            if s_pred is not None:
+                y[c] = s_pred[ch]
+            elif self.s is not None and self.t_s is not None:
+                y[c] = self.s[ch]  # the caller carries it to now (predict)
+        return y
+
+    # -- the cycle -----------------------------------------------------------------------
     def update(self, t_s: float, vel_body_mps, rates_radps, euler_rad, pos_ned_m) -> NavHealth:
         """One navigation sample (SI). Non-finite samples are skipped (they say nothing)."""
-        euler = np.asarray(euler_rad, dtype=float)
-        z = np.concatenate([np.asarray(pos_ned_m, dtype=float), euler])
-        vb = np.asarray(vel_body_mps, dtype=float)
-        pqr = np.asarray(rates_radps, dtype=float)
-        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(vb)) and np.all(np.isfinite(pqr))):
+        raw = np.concatenate([np.asarray(vel_body_mps, dtype=float),
+                              np.asarray(rates_radps, dtype=float),
+                              np.asarray(euler_rad, dtype=float),
+                              np.asarray(pos_ned_m, dtype=float)])
+        if not np.all(np.isfinite(raw)):
             return self._health(t_s, math.nan, False)
+        if self._last is not None:
+            moved = np.abs(raw - self._last) > STUCK_FRAC * SENSOR_SIGMA
+            self._stuck = np.where(moved, 0, self._stuck + 1)
+        self._last = raw
+        first = self.s is None or self.t_s is None or t_s <= self.t_s
+        dt = 0.0 if first or self.t_s is None else min(t_s - self.t_s, 1.0)
+        if self.sensor and (self._pending or self._bias is None) and not first:
+            self._start_fix(raw)
+        y12 = raw
+        if self.sensor and self._bias is not None and not first:
+            self._step_bias(dt, raw)
+        s_pred = None
+        if not first and self.s is not None:
+            y_int = raw.copy()
+            if self.sensor and SENSORS.index(self.sensor) in INTEGRAND and self._bias is not None:
+                y_int[SENSORS.index(self.sensor)] -= self._bias.x[3]
+            rate_now = self._rates(y_int)
+            s_pred = self.s + dt * 0.5 * (self.rate_prev + rate_now)
+        if self.sensor:
+            y12 = self._corrected(raw, s_pred)
+        vb, pqr, euler, pos = y12[0:3], y12[3:6], y12[6:9], y12[9:12]
+        z = np.concatenate([pos, euler])
         rate = np.concatenate([body_to_ned(*euler) @ vb, euler_rates(euler[0], euler[1], pqr)])
-        if self.s is None or self.t_s is None or t_s <= self.t_s:
+        if first or s_pred is None:
             self.s, self.P = z.copy(), self.r.copy()  # (re)start on the first sample
             self.t_s, self.rate_prev = t_s, rate
             return self._health(t_s, math.nan, False)
-        dt = min(t_s - self.t_s, 1.0)
         self.t_s = t_s
-        s = self.s + dt * 0.5 * (self.rate_prev + rate)
+        s = s_pred
         self.rate_prev = rate
         P = self.P + self.q_rate * dt * dt + self.q_walk * dt
         y = z - s
@@ -123,7 +285,108 @@ class NavCheck:
             self.s[i] = wrap_pi(self.s[i])
         self.P = (1.0 - K) * P
         nis_i = y * y / S
+        self._hist.append((t_s, raw, y / np.sqrt(S), self.s.copy()))
+        while self._hist and self._hist[0][0] < t_s - HISTORY_S:
+            self._hist.popleft()
         return self._health(t_s, float(nis_i.sum()), True, nis_i)
+
+    @staticmethod
+    def _rates(y: np.ndarray) -> np.ndarray:
+        euler = y[6:9]
+        return np.concatenate([body_to_ned(*euler) @ y[0:3], euler_rates(euler[0], euler[1],
+                                                                         y[3:6])])
+
+    # -- identification and correction ---------------------------------------------------
+    def _identify(self, worst: str) -> tuple[str, str, float]:
+        """(reading, mode, first bias estimate) from the history (see the module docstring)."""
+        stuck = [i for i in range(len(SENSORS)) if self._stuck[i] >= STUCK_N]
+        if stuck:
+            return SENSORS[stuck[0]], "freeze", 0.0
+        ch = CHANNELS.index(worst) if worst in CHANNELS else 0
+        group = 0 if ch < 3 else 1
+        hist = list(self._hist)
+        n = JUMP_N
+        first: tuple[int, int, str, float] | None = None  # (sample, reading, mode, step)
+        for j in range(3):
+            c_int = INTEGRAND[3 * group + j]
+            c_meas = INTEGRATED[3 * group + j]
+            vals = np.array([h[1][c_int] for h in hist])
+            lim = JUMP_SIGMA * math.sqrt(2.0 / n) * SENSOR_SIGMA[c_int]
+            for k in range(n, len(hist) - n + 1):
+                step = vals[k:k + n].mean() - vals[k - n:k].mean()
+                if abs(step) > lim:
+                    # the window straddles the step: the largest of the next n is centred on it
+                    ks = range(k, min(k + n, len(hist) - n + 1))
+                    steps = [vals[i:i + n].mean() - vals[i - n:i].mean() for i in ks]
+                    best = int(np.argmax(np.abs(steps)))
+                    if first is None or k < first[0]:
+                        first = (k, c_int, "bias", float(steps[best]))
+                    break
+            for k in range(len(hist)):
+                if abs(hist[k][2][3 * group + j]) > JUMP_SIGMA:
+                    jump = k > 0 and abs(hist[k - 1][2][3 * group + j]) < 0.5 * JUMP_SIGMA
+                    if first is None or k < first[0]:
+                        first = (k, c_meas, "bias" if jump else "drift", 0.0)
+                    break
+        if first is not None:
+            return SENSORS[first[1]], first[2], first[3]
+        return SENSORS[INTEGRATED[ch]], "drift", 0.0
+
+    @staticmethod
+    def _step_size(hist, k: int, c: int, n: int = 5) -> float:
+        before = [h[1][c] for h in hist[max(0, k - n):k]]
+        after = [h[1][c] for h in hist[k:k + n]]
+        return float(np.mean(after) - np.mean(before))
+
+    def _start_fix(self, raw: np.ndarray) -> None:
+        """Begin (or, after a reset, restart) the correction of the faulty reading."""
+        self._pending = False
+        c = SENSORS.index(self.sensor)
+        if c not in INTEGRAND:
+            if self.s is not None and self._hist:
+                # drop the reading: its channel restarts from its estimate REWIND_S ago,
+                # carried to now by the integrated rate (the samples in between were faulty)
+                t_now = self._hist[-1][0]
+                old = [h for h in self._hist if h[0] <= t_now - REWIND_S] or [self._hist[0]]
+                t0, _, _, s0 = old[-1]
+                ch = INTEGRATED.index(c)
+                acc = s0[ch]
+                prev = None
+                for t, r, _, _ in self._hist:
+                    if t <= t0:
+                        continue
+                    rate = self._rates(r)[ch]
+                    if prev is not None:
+                        acc += (t - prev[0]) * 0.5 * (prev[1] + rate)
+                    prev = (t, rate)
+                self.s[ch] = acc
+                self.P[ch] = self.r[ch]
+            return
+        group, k = divmod(c, 3)
+        z = raw[[9, 10, 11]] if group == 0 else raw[[6, 7, 8]]
+        chans = slice(0, 3) if group == 0 else slice(3, 6)
+        b0 = self._b0 if self._b0 is not None else 0.0
+        p_b0 = 4.0 * SENSOR_SIGMA[c] ** 2 if self._b0 else (20.0 * SENSOR_SIGMA[c]) ** 2
+        q = self.q_rate[chans] * 4e-4 + self.q_walk[chans] * 0.02  # per 20 ms sample
+        walk = BIAS_WALK[self.mode] * (1.0 if group == 0 else 1e-2)
+        self._bias = _BiasFilter(group, k, z.copy(), b0, p_b0, q, self.r[chans], walk)
+        self._b0 = None
+        self._bias_rate_prev: np.ndarray | None = None
+        if self.s is not None:
+            self.s[chans] = z  # the fixes are good: the integrators restart on them
+            self.P[chans] = self.r[chans]
+
+    def _step_bias(self, dt: float, raw: np.ndarray) -> None:
+        bf = self._bias
+        assert bf is not None
+        euler = raw[6:9]
+        M = _rate_map(bf.group, euler)
+        v = raw[0:3] if bf.group == 0 else raw[3:6]
+        rate = M @ v
+        prev = self._bias_rate_prev if self._bias_rate_prev is not None else rate
+        self._bias_rate_prev = rate
+        z = raw[[9, 10, 11]] if bf.group == 0 else raw[[6, 7, 8]]
+        bf.step(dt, 0.5 * (prev + rate), M, z)
 
     def _health(self, t_s: float, nis: float, fused: bool,
                 nis_i: np.ndarray | None = None) -> NavHealth:
@@ -136,10 +399,18 @@ class NavCheck:
         before = self.inconsistent
         bound = max(h.bound, self.floor) if math.isfinite(h.bound) else math.nan
         if math.isfinite(h.mean_nis):
-            self.inconsistent = h.mean_nis > bound
+            self.inconsistent = h.mean_nis > bound or bool(self.sensor)
         worst = ""
         if self._per_channel:
             mean_i = np.mean([v for _, v in self._per_channel], axis=0)
             worst = CHANNELS[int(np.argmax(mean_i))]
+        identified = False
+        if self.inconsistent and not self.sensor and self._hist:
+            self.sensor, self.mode, b0 = self._identify(worst)
+            self._b0 = b0
+            self._pending = True
+            identified = True
+        bias = self._bias.x[3] if self._bias is not None else math.nan
         return NavHealth(float(t_s), nis, h.mean_nis, bound, self.inconsistent,
-                         self.inconsistent != before, worst)
+                         self.inconsistent != before, worst, self.sensor, self.mode, identified,
+                         float(bias))

@@ -252,8 +252,8 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
             oracle_set = True
         if guidance is not None:
             landed = truth.on_ground  # the ground contact switch the vehicle would read
-            sp, status = guidance.update(t, nav.pos_ned_m, nav.vel_ned_mps, nav.euler_rad,
-                                         landed)
+            pos, vel, euler = core.navigation(meas)  # filtered, a faulty reading corrected
+            sp, status = guidance.update(t, pos, vel, euler, landed)
             trace.path_err.append(float(_point_to_polyline(truth.pos_ned_m[None, :], poly)[0]))
             if status.mission_state == "complete":
                 landed_for += 1.0 / scn.rate_hz
@@ -333,6 +333,7 @@ def _metrics(scn, ctrl, core: FlightCore, truth, trace: _Trace, completed, fault
         "faults_reported": list(dict.fromkeys(core.faults_raised)),
         "sensor_fault_detected_s": _since(core.first_sensor_fault_s, _sensor_fault_t(scn)),
         "sensor_fault_first_s": core.first_sensor_fault_s,
+        "sensor_fault": None if core.sensor_fault is None else list(core.sensor_fault[:2]),
         "params": params,
         "model_updates": core.stats.model_updates,
         "mpc_fallbacks": core.stats.mpc_fallbacks,

@@ -196,7 +196,7 @@ def test_slower_cruise_from_do_change_speed():
 
 def test_body_frame_conversion_heading_east_going_north_is_negative_v():
     # Given a vehicle facing east (psi = 90 deg) asked to go north (loiter target 5 m north)
-    g = Guidance(None)
+    g = Guidance(None, GuidanceConfig(cmd_accel_mps2=0.0))  # the command at once, unramped
     g.update(0.0, [0.0, 0.0, -10.0], np.zeros(3), [0.0, 0.0, math.pi / 2], False)
     g.hold([5.0, 0.0, -10.0])
     sp, st = g.update(0.02, [0.0, 0.0, -10.0], np.zeros(3), [0.0, 0.0, math.pi / 2], False)
@@ -330,7 +330,10 @@ def test_hold_keeps_position_then_start_resumes():
     veh.fly(g, veh.t + 10.0, log=log)
     _, pos, _, _ = log.arrays()
     assert set(log.phase) == {"loiter"} and log.status[-1].mission_state == "paused"
-    assert np.linalg.norm(pos - pos[0], axis=1).max() < 0.1  # stopped where it was
+    # it brakes at the command's rate limit (2 m/s at 1 m/s^2: 2 m) and comes back
+    brake = g.cruise_mps ** 2 / (2 * g.config.cmd_accel_mps2)
+    assert np.linalg.norm(pos - pos[0], axis=1).max() < brake + 0.2
+    assert np.linalg.norm(pos[-1] - pos[0]) < 0.1  # held where it was
     assert g.start()[0]
     log2 = Log()
     end = veh.fly(g, 200.0, until=lambda s: s.phase == "done", log=log2)

@@ -46,7 +46,7 @@ from autopilot.lib.params import ParamStore
 from autopilot.lib.rerun_log import FlightLog
 from autopilot.messages import Setpoint
 from autopilot.mission_protocol import MissionServer
-from autopilot.nav_check import SUSPECTS
+from autopilot.nav_check import SENSOR_FIXED, SUSPECTS
 from autopilot.vehicle.actions import ActionsMixin
 from autopilot.vehicle.commander import Commander, CommanderConfig
 from autopilot.vehicle.commands import CommandsMixin
@@ -228,7 +228,8 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         pos = meas.pos_ned_m
         alt = -pos[2]
         self._detect_landed(alt)
-        sp, status = self.guidance.update(t, pos, self.vel_ned, meas.euler_rad, self.landed)
+        g_pos, g_vel, g_euler = self.core.navigation(meas)  # filtered, a faulty reading fixed
+        sp, status = self.guidance.update(t, g_pos, g_vel, g_euler, self.landed)
         self._status = status
         reached = list(status.reached)
         if reached and status.mission_state == "complete" and self._mission_loaded:
@@ -268,6 +269,10 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
                                 mavlink.MAV_SEVERITY_CRITICAL)
             else:
                 self.statustext("EKF: sensors consistent again", mavlink.MAV_SEVERITY_NOTICE)
+        if nav is not None and nav.identified:
+            self.statustext(f"EKF: sensor fault {nav.sensor} ({nav.mode}): "
+                            f"{'corrected' if nav.sensor in SENSOR_FIXED else 'dropped'}",
+                            mavlink.MAV_SEVERITY_CRITICAL)
         if self.core.handed_over and not self._handover_reported:
             self._handover_reported = True
             self.statustext("MPC failing: baseline controller took over",

@@ -1,0 +1,97 @@
+"""Command smoothness and path error on the nominal double circle, calm and windy.
+
+Per flight: the rms change per control cycle of each command (d_lat, d_lon, d_ped, d_col,
+fractions of the [-1, 1] travel) while airborne on the mission, the same in the steady climb
+(3.5-8 s) and in cruise, the rms noise of the u setpoint in the climb (ft/s, about its 0.5 s
+moving average), the rms and max path error (m), and whether the mission completed.
+
+    PYTHONPATH=. python3 tests/bench/bench_smoothness.py [--speeds 0.5 2] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+
+import numpy as np
+
+from gcs_tools import scenario
+
+WIND = {"speed_mps": 3.0, "from_deg": 270.0, "turb_mps": 0.5}
+
+
+def _rms_step(u: np.ndarray) -> list[float]:
+    return [float(x) for x in np.sqrt(np.mean(np.diff(u, axis=0) ** 2, axis=0))]
+
+
+def _noise(x: np.ndarray, n: int = 25) -> float:
+    if len(x) < n:
+        return float("nan")
+    smooth = np.convolve(x, np.ones(n) / n, mode="same")
+    core = slice(n, len(x) - n)
+    return float(np.sqrt(np.mean((x - smooth)[core] ** 2)))
+
+
+def fly(speed: float, wind: bool, core: dict | None = None, name: str = "nominal",
+        faults: list | None = None) -> dict:
+    scn = scenario.load(name)
+    mission = {**scn.mission, "speed_mps": speed}
+    scn = dataclasses.replace(scn, mission=mission, duration_s=200.0 if speed >= 1.5 else 400.0,
+                              wind=WIND if wind else {}, core={**scn.core, **(core or {})})
+    if faults is not None:
+        scn = dataclasses.replace(scn, faults=faults)
+    rec: list = []
+    c0 = time.process_time()
+    m = scenario.run_inproc(scn, record=rec)
+    cpu = time.process_time() - c0
+    t = np.array([r[0] for r in rec])
+    u = np.array([r[2].command.u for r in rec])
+    usp = np.array([r[2].setpoint.u_fps for r in rec])
+    utrue = np.array([r[1].x[0] for r in rec])
+    alt = np.array([-r[1].pos_ned_m[2] for r in rec])
+    air = alt > 0.5
+    climb = (t >= 3.5) & (t <= 8.0)
+    cruise = air & (t > 20.0) & (alt > 9.0)
+    probing = np.array([r[2].probing for r in rec])
+    return {
+        "speed": speed, "wind": wind, "completed": m["completed"],
+        "rms_path_m": m["rms_path_error_m"], "max_path_m": m["max_path_error_m"],
+        "step_air": _rms_step(u[air]), "step_climb": _rms_step(u[climb]),
+        "step_cruise": _rms_step(u[cruise]),
+        "usp_noise_climb": _noise(usp[climb]), "u_noise_climb": _noise(utrue[climb]),
+        "probing_frac": float(probing[air].mean()), "sensor_first_s": m["sensor_fault_first_s"],
+        "faults": m["faults_reported"], "cpu_s": cpu,
+    }
+
+
+def fmt(r: dict) -> str:
+    f = lambda xs: "/".join(f"{x:.3f}" for x in xs)  # noqa: E731
+    return (f"v={r['speed']:.1f} wind={'y' if r['wind'] else 'n'} done={r['completed']!s:5} "
+            f"path rms {r['rms_path_m']:.2f} max {r['max_path_m']:.2f} | step air {f(r['step_air'])}"
+            f" climb {f(r['step_climb'])} cruise {f(r['step_cruise'])} | u_sp noise "
+            f"{r['usp_noise_climb']:.3f} (u {r['u_noise_climb']:.3f}) probe {r['probing_frac']:.2f}"
+            f" sensor {r['sensor_first_s']} faults {r['faults']} cpu {r['cpu_s']:.0f}s")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--speeds", type=float, nargs="+", default=[0.5, 2.0])
+    ap.add_argument("--calm-only", action="store_true")
+    ap.add_argument("--core", type=json.loads, default=None, help="CoreConfig overrides, JSON")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args()
+    out = []
+    for speed in a.speeds:
+        for wind in (False,) if a.calm_only else (False, True):
+            r = fly(speed, wind, a.core)
+            print(fmt(r), flush=True)
+            out.append(r)
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
