@@ -33,7 +33,9 @@ Which sensor, and flying through it. When the test flags, the faulty reading of 
 (``SENSORS``: u v w p q r phi theta psi N E D) is identified from the last ``HISTORY_S``:
 
 1. a reading that has not moved for ``STUCK_N`` samples (by less than ``STUCK_FRAC`` of its
-   noise) is frozen: a noisy sensor never repeats itself;
+   noise) after moving like a noisy sensor (a mean step of ``LIVELY_FRAC`` of its noise) is
+   frozen: a noisy sensor never repeats itself. This flags on its own, in 0.2 s, whether or
+   not the vehicle moves (a frozen reading of a still vehicle is wrong too, only harmless);
 2. else, within the pair the flagged channel accuses (velocity and position, or rates and
    attitude), the reading that jumped first: a velocity or rate reading by the step between
    the means of ``JUMP_N`` readings after and before, a position or angle reading by its
@@ -79,6 +81,10 @@ SENSOR_FIXED = tuple(SENSORS[i] for i in INTEGRAND)
 HISTORY_S = 2.0  # the readings kept for the identification
 STUCK_N = 10  # samples a reading must not move to be frozen
 STUCK_FRAC = 0.1  # "not moved": by less than this fraction of its noise
+# ... and it moved before: its mean step (about 1.13 sigma for noise alone) was at least this
+# fraction of its noise (a reading without noise, as in a noise-free simulation, is never frozen)
+LIVELY_FRAC = 0.5
+LIVELY_GAIN = 0.05  # the mean step's averaging gain per sample (about 1 s)
 JUMP_SIGMA = 6.0  # a step (or innovation) this many sigma is a jump
 JUMP_N = 5  # a velocity or rate step: the mean of the next JUMP_N readings less the last JUMP_N
 REWIND_S = 1.0  # a dropped position or angle restarts from its estimate this long before
@@ -194,6 +200,8 @@ class NavCheck:
         self.inconsistent = bool(self.sensor)
         self._hist: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque()
         self._stuck = np.zeros(len(SENSORS), dtype=int)
+        self._step_avg = np.zeros(len(SENSORS))  # mean |step| of each reading (noise + motion)
+        self._lively = np.zeros(len(SENSORS))  # ... when its current run of stillness began
         self._last: np.ndarray | None = None
         self._bias: _BiasFilter | None = None
         self._pending = bool(self.sensor)  # restart the correction with the next samples
@@ -245,8 +253,11 @@ class NavCheck:
         if not np.all(np.isfinite(raw)):
             return self._health(t_s, math.nan, False)
         if self._last is not None:
-            moved = np.abs(raw - self._last) > STUCK_FRAC * SENSOR_SIGMA
+            step = np.abs(raw - self._last)
+            moved = step > STUCK_FRAC * SENSOR_SIGMA
+            self._lively = np.where(self._stuck == 0, self._step_avg, self._lively)
             self._stuck = np.where(moved, 0, self._stuck + 1)
+            self._step_avg += LIVELY_GAIN * (step - self._step_avg)
         self._last = raw
         first = self.s is None or self.t_s is None or t_s <= self.t_s
         dt = 0.0 if first or self.t_s is None else min(t_s - self.t_s, 1.0)
@@ -297,9 +308,14 @@ class NavCheck:
                                                                          y[3:6])])
 
     # -- identification and correction ---------------------------------------------------
+    def _frozen(self) -> list[int]:
+        """Readings that moved like noisy sensors and then stopped for STUCK_N samples."""
+        return [i for i in range(len(SENSORS)) if self._stuck[i] >= STUCK_N
+                and self._lively[i] >= LIVELY_FRAC * SENSOR_SIGMA[i]]
+
     def _identify(self, worst: str) -> tuple[str, str, float]:
         """(reading, mode, first bias estimate) from the history (see the module docstring)."""
-        stuck = [i for i in range(len(SENSORS)) if self._stuck[i] >= STUCK_N]
+        stuck = self._frozen()
         if stuck:
             return SENSORS[stuck[0]], "freeze", 0.0
         ch = CHANNELS.index(worst) if worst in CHANNELS else 0
@@ -400,6 +416,8 @@ class NavCheck:
         bound = max(h.bound, self.floor) if math.isfinite(h.bound) else math.nan
         if math.isfinite(h.mean_nis):
             self.inconsistent = h.mean_nis > bound or bool(self.sensor)
+        if not self.inconsistent and fused and self._frozen():
+            self.inconsistent = True  # a frozen reading needs no NIS to be a fault
         worst = ""
         if self._per_channel:
             mean_i = np.mean([v for _, v in self._per_channel], axis=0)

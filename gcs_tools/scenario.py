@@ -26,7 +26,8 @@ Scenario file fields:
     seed                noise seed
     criteria            what a pass needs: {"completed": true, "crashed": false,
                         "max_path_error_m": 5, "final_output_error_max": 0.5,
-                        "converged_s_max": {"Xu": 10}}
+                        "converged_s_max": {"Xu": 10}, "sensor_detected_s_max": 1,
+                        "sensor_fault": ["U", "bias"]}  (the reading found faulty, and how)
 
 Metrics (keys other tools read): scenario, controller, completed, crashed, sim_s, wall_s,
 rms_path_error_m, max_path_error_m, final_output_error, fault_detected_s, params (per
@@ -372,6 +373,8 @@ def check(scn: Scenario, m: dict) -> list[str]:
         d = m.get("sensor_fault_detected_s")
         if d is None or not 0.0 <= d <= c["sensor_detected_s_max"]:
             out.append(f"sensor_fault_detected_s={d} (wanted 0 .. {c['sensor_detected_s_max']})")
+    if "sensor_fault" in c and m.get("sensor_fault") != list(c["sensor_fault"]):
+        out.append(f"sensor_fault={m.get('sensor_fault')} (wanted {c['sensor_fault']})")
     if "faults_reported" in c and sorted(m.get("faults_reported", [])) != \
             sorted(c["faults_reported"]):
         out.append(f"faults_reported={m.get('faults_reported')} (wanted {c['faults_reported']})")
@@ -537,6 +540,8 @@ def _mavlink_metrics(scn, ctrl, c, mission, nominal, names) -> dict[str, Any]:
               if comp == 1 and text.startswith("FAULT ")]
     sensor = [vt for vt, comp, text in c["texts"]
               if comp == 1 and text.startswith("EKF: sensors disagree")]
+    named = [text.split()[3:5] for _, comp, text in c["texts"]
+             if comp == 1 and text.startswith("EKF: sensor fault ")]  # "... U (bias): ..."
     pe_a = np.array(pe)
     crash = [text for _, _, text in c["texts"] if "CRASH" in text]
     m = {
@@ -553,6 +558,7 @@ def _mavlink_metrics(scn, ctrl, c, mission, nominal, names) -> dict[str, Any]:
         "sensor_fault_detected_s": _since(sensor[0] - t0 if sensor else None,
                                           _sensor_fault_t(scn)),
         "sensor_fault_first_s": sensor[0] - t0 if sensor else None,
+        "sensor_fault": [named[0][0], named[0][1].strip("():")] if named else None,
         "params": params,
     }
     m["failures"] = check(scn, m)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from autopilot.lib.frames import body_to_ned
-from autopilot.nav_check import CHANNELS, NavCheck
+from autopilot.nav_check import CHANNELS, SENSORS, NavCheck
 from gcs_tools import scenario
 
 DT = 0.02
@@ -82,6 +82,72 @@ def test_sensor_faults_are_flagged_within_two_seconds(channel, mode, value, wors
     assert first.worst in CHANNELS
 
 
+@pytest.mark.parametrize("channel,mode,value,sensor,found", [
+    (0, "bias", 1.5, "U", "bias"),
+    (0, "bias", 0.5, "U", "bias"),
+    (1, "bias", 0.8, "V", "bias"),
+    (5, "bias", 0.05, "R", "bias"),
+    (9, "freeze", 0.0, "N", "freeze"),
+    (0, "freeze", 0.0, "U", "freeze"),
+    (6, "freeze", 0.0, "PHI", "freeze"),
+    (10, "bias", 1.0, "E", "bias"),
+    (11, "drift", 1.0, "D", "drift"),
+])
+def test_the_faulty_reading_is_named_and_flown_through(channel, mode, value, sensor, found):
+    """The check names the reading (of the twelve) and how it fails; after that the corrected
+    readings are consistent again (the mean NIS back near its 6 dof) and a bias is estimated."""
+    frozen = {}
+
+    def fault(t, y):
+        if t < 10.0:
+            return y
+        y = y.copy()
+        if mode == "bias":
+            y[channel] += value
+        elif mode == "drift":
+            y[channel] += value * (t - 10.0)
+        else:
+            y[channel] = frozen.setdefault(channel, y[channel])
+        return y
+
+    hs = _flight(np.random.default_rng(2), 30.0, fault)
+    named = [h for h in hs if h.identified]
+    assert len(named) == 1, named  # once, when the check first flags
+    first = next(h for h in hs if h.inconsistent)
+    assert named[0] is first and first.t_s <= 11.5, first
+    assert (first.sensor, first.mode) == (sensor, found)
+    assert SENSORS[channel] == sensor
+    late = [h.mean_nis for h in hs if h.t_s > 25.0]
+    assert np.mean(late) < 10.0, np.mean(late)  # flown on the corrected readings
+    if channel in (0, 1, 5) and mode == "bias":
+        assert hs[-1].bias == pytest.approx(value, abs=0.1 * value)
+    assert all(h.inconsistent and h.sensor == sensor for h in hs if h.t_s >= first.t_s)
+
+
+def test_the_position_guidance_reads_is_filtered():
+    """NavCheck.predict: the position carried by the velocity and corrected by the fixes has a
+    fraction of the fixes' noise (0.05 m) and no lag."""
+    rng = np.random.default_rng(5)
+    nc = NavCheck()
+    err_raw, err_f = [], []
+    pos = np.zeros(3)
+    v = np.array([2.0, 0.5, -0.3])
+    for k in range(3000):
+        t = k * DT
+        vb = v + 0.05 * rng.standard_normal(3)
+        z = pos + np.array([0.05, 0.05, 0.1]) * rng.standard_normal(3)
+        euler = 0.002 * rng.standard_normal(3)
+        f = nc.predict(t, vb, np.zeros(3), euler, z)
+        nc.update(t, vb, np.zeros(3), euler, z)
+        if k > 100:
+            err_raw.append(z - pos)
+            err_f.append(f - pos)
+        pos = pos + DT * v
+    rms = lambda e: np.sqrt(np.mean(np.square(e), axis=0))  # noqa: E731
+    assert np.all(rms(err_f) < 0.4 * rms(err_raw)), (rms(err_f), rms(err_raw))
+    assert np.all(np.abs(np.mean(err_f, axis=0)) < 0.01)  # no lag at 2 m/s
+
+
 def test_non_finite_readings_are_skipped():
     nc = NavCheck()
     nan3 = [math.nan] * 3
@@ -93,37 +159,57 @@ def test_non_finite_readings_are_skipped():
 
 
 @pytest.mark.timeout(300)
-def test_a_velocity_bias_is_a_sensor_fault_not_an_xu_fault():
-    """In flight: the u reading's 1.5 m/s bias is flagged and no parameter fault is reported;
-    without the check, the same flight reports a (false) Xu fault."""
-    scn = dataclasses.replace(scenario.load("sensor-bias-u"), duration_s=60.0)
+def test_a_velocity_bias_is_flown_through_not_read_as_an_xu_fault():
+    """In flight: the u reading's 1.5 m/s bias is flagged within a second, the u reading named,
+    its bias estimated and removed: the mission completes within 3 m of the path and no
+    parameter fault is reported; without the check, the same flight reports a (false) Xu
+    fault."""
+    scn = scenario.load("sensor-bias-u")
     m = scenario.run_inproc(scn)
     assert m["passed"], m["failures"]
-    assert not m["crashed"]
-    assert 0.0 <= m["sensor_fault_detected_s"] <= 2.0
+    assert m["completed"] and m["max_path_error_m"] < 3.0, m["max_path_error_m"]
+    assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0
+    assert m["sensor_fault"] == ["U", "bias"]
     assert m["faults_reported"] == []
     assert abs(m["params"]["Xu"]["final"] - m["params"]["Xu"]["truth"]) < 0.1
 
-    blind = dataclasses.replace(scn, core={**scn.core, "nav_check": False})
+    blind = dataclasses.replace(scn, duration_s=60.0, core={**scn.core, "nav_check": False})
     b = scenario.run_inproc(blind)
     assert b["sensor_fault_first_s"] is None
     assert "Xu" in b["faults_reported"], b["faults_reported"]
 
 
 @pytest.mark.timeout(300)
-def test_a_frozen_position_reading_is_flagged():
+def test_a_frozen_position_reading_is_dropped_and_the_mission_completes():
     m = scenario.run_inproc(scenario.load("sensor-freeze-n"))
     assert m["passed"], m["failures"]
-    assert 0.0 <= m["sensor_fault_detected_s"] <= 2.0
+    assert m["completed"] and m["max_path_error_m"] < 3.0, m["max_path_error_m"]
+    assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0
+    assert m["sensor_fault"] == ["N", "freeze"]
 
 
 @pytest.mark.timeout(300)
-def test_a_velocity_bias_injected_over_mavlink_is_reported_as_a_sensor_fault():
+def test_a_drifting_height_reading_is_dropped_and_the_mission_completes():
+    """A barometer-like drift: the down position reading drifts 0.5 m/s from 20 s."""
+    scn = dataclasses.replace(scenario.load("sensor-freeze-n"), name="sensor-drift-d", faults=[
+        {"sensor": "D", "mode": "drift", "value": 0.5, "at_s": 20.0}],
+        criteria={"completed": True, "crashed": False, "max_path_error_m": 3.0,
+                  "sensor_detected_s_max": 1.0, "faults_reported": [],
+                  "sensor_fault": ["D", "drift"]})
+    m = scenario.run_inproc(scn)
+    assert m["passed"], m["failures"]
+
+
+@pytest.mark.timeout(300)
+def test_a_velocity_bias_injected_over_mavlink_is_reported_and_named():
     """The same through heli-sitl and heli-autopilot: the bias set by PARAM_SET (FLT_SU_*)
-    through the routing; the vehicle says so by STATUSTEXT and reports no parameter fault."""
-    scn = dataclasses.replace(scenario.load("sensor-bias-u"), duration_s=50.0)
+    through the routing; the vehicle says so by STATUSTEXT, naming the u reading, flies on the
+    corrected reading and reports no parameter fault."""
+    scn = scenario.load("sensor-bias-u")
     m = scenario.run_mavlink(scn)
     assert not m["crashed"], m["crash_reason"]
     assert m["sensor_fault_detected_s"] is not None
-    assert 0.0 <= m["sensor_fault_detected_s"] <= 2.0, m["sensor_fault_detected_s"]
+    assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0, m["sensor_fault_detected_s"]
+    assert m["sensor_fault"] == ["U", "bias"], m["sensor_fault"]
     assert m["faults_reported"] == [], m["faults_reported"]
+    assert m["completed"] and m["max_path_error_m"] < 3.0, m["max_path_error_m"]
