@@ -191,20 +191,23 @@ class NavCheck:
         faulty (a sensor does not heal by landing); its correction restarts."""
         bias = getattr(self, "_bias", None)
         self._b0: float | None = None if bias is None else float(bias.x[3])
+        self.monitor.reset()
+        self._per_channel: deque[tuple[float, np.ndarray]] = deque()
+        self.inconsistent = bool(self.sensor)
+        if self.sensor in SENSORS and SENSORS.index(self.sensor) not in INTEGRAND and \
+                getattr(self, "s", None) is not None:
+            return  # a dropped reading: its integrator is all there is of it, and goes on
         self.s: np.ndarray | None = None
         self.P = self.r.copy()
         self.t_s: float | None = None
         self.rate_prev = np.zeros(len(CHANNELS))
-        self.monitor.reset()
-        self._per_channel: deque[tuple[float, np.ndarray]] = deque()
-        self.inconsistent = bool(self.sensor)
         self._hist: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque()
         self._stuck = np.zeros(len(SENSORS), dtype=int)
         self._step_avg = np.zeros(len(SENSORS))  # mean |step| of each reading (noise + motion)
         self._lively = np.zeros(len(SENSORS))  # ... when its current run of stillness began
         self._last: np.ndarray | None = None
         self._bias: _BiasFilter | None = None
-        self._pending = bool(self.sensor)  # restart the correction with the next samples
+        self._pending = bias is not None  # the correction restarts with the next samples
 
     # -- the navigation solution ---------------------------------------------------------
     def correct(self, vel_body_mps, rates_radps, euler_rad, pos_ned_m):
@@ -261,7 +264,7 @@ class NavCheck:
         self._last = raw
         first = self.s is None or self.t_s is None or t_s <= self.t_s
         dt = 0.0 if first or self.t_s is None else min(t_s - self.t_s, 1.0)
-        if self.sensor and (self._pending or self._bias is None) and not first:
+        if self._pending and not first:
             self._start_fix(raw)
         y12 = raw
         if self.sensor and self._bias is not None and not first:
