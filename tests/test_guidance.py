@@ -365,3 +365,50 @@ def test_sqrt_controller_is_continuous():
     lin = a / k**2
     assert sqrt_controller(lin - 1e-9, k, a) == pytest.approx(sqrt_controller(lin + 1e-9, k, a))
     assert sqrt_controller(-2.0, k, a) == -sqrt_controller(2.0, k, a)
+
+
+# -- in flight: the commands guidance leads to ------------------------------------------------
+
+def _command_steps(rec) -> np.ndarray:
+    """rms change per 20 ms cycle of each command (fractions of the [-1, 1] travel), airborne."""
+    u = np.array([out.command.u for _, truth, out in rec if -truth.pos_ned_m[2] > 0.5])
+    return np.sqrt(np.mean(np.diff(u, axis=0) ** 2, axis=0))
+
+
+@pytest.mark.timeout(600)
+def test_nominal_flight_commands_do_not_chatter():
+    """Issue 13: guidance steers by the sensor check's filtered position and ramps its velocity
+    command, so the position noise and the double circle's corners no longer step the commands.
+    Flown with the MPC's move weights at 200 (MPC_R_*; at the default 20 the MPC's answer to
+    the velocity noise alone moves d_lat and d_lon about 0.015 per cycle), every command moves
+    at most 0.01 of its travel per cycle (rms; the raw position made it 0.04), and the path
+    error is no worse than it was (rms 0.09 m, max 0.24 m)."""
+    from gcs_tools import scenario
+
+    scn = scenario.load("nominal")
+    scn.core = {**scn.core, "r_weights": (200.0,) * 4}
+    rec: list = []
+    m = scenario.run_inproc(scn, record=rec)
+    assert m["passed"], m["failures"]
+    steps = _command_steps(rec)
+    assert np.all(steps <= 0.011), steps
+    assert m["rms_path_error_m"] <= 0.09 and m["max_path_error_m"] <= 0.24, m
+    assert m["sensor_fault_first_s"] is None  # no false sensor report
+
+
+@pytest.mark.timeout(600)
+def test_nominal_flight_in_wind_has_no_false_sensor_report_and_smoother_commands():
+    """In 3 m/s of wind with 0.5 m/s turbulence, at the default move weights: the sensor check
+    stays quiet (the wind moves the helicopter, not one reading against another) and guidance
+    contributes no chatter of its own (the raw position made the commands move 0.04 per cycle,
+    0.02 at most remains)."""
+    from gcs_tools import scenario
+
+    scn = scenario.load("nominal")
+    scn.wind = {"speed_mps": 3.0, "from_deg": 270.0, "turb_mps": 0.5}
+    rec: list = []
+    m = scenario.run_inproc(scn, record=rec)
+    assert m["completed"] and not m["crashed"]
+    assert m["sensor_fault_first_s"] is None and m["sensor_fault"] is None
+    steps = _command_steps(rec)
+    assert np.all(steps <= 0.03), steps

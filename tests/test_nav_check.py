@@ -78,7 +78,8 @@ def test_sensor_faults_are_flagged_within_two_seconds(channel, mode, value, wors
     assert not any(h.inconsistent for h in hs if h.t_s < 10.0)
     first = next(h for h in hs if h.inconsistent)
     assert 10.0 <= first.t_s <= 12.0, first
-    assert first.changed and first.worst in worst, first
+    # the pair accused, or (a frozen reading flags before its innovation grows) the reading
+    assert first.changed and (first.worst in worst or first.sensor == SENSORS[channel]), first
     assert first.worst in CHANNELS
 
 
