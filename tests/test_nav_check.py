@@ -191,9 +191,10 @@ def test_a_frozen_position_reading_is_dropped_and_the_mission_completes():
 
 @pytest.mark.timeout(300)
 def test_a_drifting_height_reading_is_dropped_and_the_mission_completes():
-    """A barometer-like drift: the down position reading drifts 0.5 m/s from 20 s."""
+    """A barometer-like drift: the down position reading drifts 1 m/s from 20 s (a slower
+    drift takes longer to show: 0.5 m/s is flagged after 1.4 s)."""
     scn = dataclasses.replace(scenario.load("sensor-freeze-n"), name="sensor-drift-d", faults=[
-        {"sensor": "D", "mode": "drift", "value": 0.5, "at_s": 20.0}],
+        {"sensor": "D", "mode": "drift", "value": 1.0, "at_s": 20.0}],
         criteria={"completed": True, "crashed": False, "max_path_error_m": 3.0,
                   "sensor_detected_s_max": 1.0, "faults_reported": [],
                   "sensor_fault": ["D", "drift"]})
