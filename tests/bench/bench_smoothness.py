@@ -69,7 +69,8 @@ def fly(speed: float, wind: bool, core: dict | None = None, name: str = "nominal
 def fmt(r: dict) -> str:
     f = lambda xs: "/".join(f"{x:.3f}" for x in xs)  # noqa: E731
     return (f"v={r['speed']:.1f} wind={'y' if r['wind'] else 'n'} done={r['completed']!s:5} "
-            f"path rms {r['rms_path_m']:.2f} max {r['max_path_m']:.2f} | step air {f(r['step_air'])}"
+            f"path rms {r['rms_path_m']:.2f} max {r['max_path_m']:.2f} | "
+            f"step air {f(r['step_air'])}"
             f" climb {f(r['step_climb'])} cruise {f(r['step_cruise'])} | u_sp noise "
             f"{r['usp_noise_climb']:.3f} (u {r['u_noise_climb']:.3f}) probe {r['probing_frac']:.2f}"
             f" sensor {r['sensor_first_s']} faults {r['faults']} cpu {r['cpu_s']:.0f}s")
