@@ -27,7 +27,8 @@ Scenario file fields:
     criteria            what a pass needs: {"completed": true, "crashed": false,
                         "max_path_error_m": 5, "final_output_error_max": 0.5,
                         "converged_s_max": {"Xu": 10}, "faults_reported": [],
-                        "wind_rms_error_mps_max": 0.5}
+                        "wind_rms_error_mps_max": 0.5, "sensor_detected_s_max": 1,
+                        "sensor_fault": ["U", "bias"]}  (the reading found faulty, and how)
 
 Metrics (keys other tools read): scenario, controller, completed, crashed, sim_s, wall_s,
 rms_path_error_m, max_path_error_m, final_output_error, fault_detected_s, faults_reported,
@@ -257,8 +258,8 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
             oracle_set = True
         if guidance is not None:
             landed = truth.on_ground  # the ground contact switch the vehicle would read
-            sp, status = guidance.update(t, nav.pos_ned_m, nav.vel_ned_mps, nav.euler_rad,
-                                         landed)
+            pos, vel, euler = core.navigation(meas)  # filtered, a faulty reading corrected
+            sp, status = guidance.update(t, pos, vel, euler, landed)
             trace.path_err.append(float(_point_to_polyline(truth.pos_ned_m[None, :], poly)[0]))
             if status.mission_state == "complete":
                 landed_for += 1.0 / scn.rate_hz
@@ -342,6 +343,7 @@ def _metrics(scn, ctrl, core: FlightCore, truth, trace: _Trace, completed, fault
         "faults_reported": list(dict.fromkeys(core.faults_raised)),
         "sensor_fault_detected_s": _since(core.first_sensor_fault_s, _sensor_fault_t(scn)),
         "sensor_fault_first_s": core.first_sensor_fault_s,
+        "sensor_fault": None if core.sensor_fault is None else list(core.sensor_fault[:2]),
         "params": params,
         # the joint EKF's wind estimate against the plant's wind (steady plus gusts), airborne;
         # None when the filter has no wind states (CoreConfig.wind_states off)
@@ -387,6 +389,8 @@ def check(scn: Scenario, m: dict) -> list[str]:
         d = m.get("sensor_fault_detected_s")
         if d is None or not 0.0 <= d <= c["sensor_detected_s_max"]:
             out.append(f"sensor_fault_detected_s={d} (wanted 0 .. {c['sensor_detected_s_max']})")
+    if "sensor_fault" in c and m.get("sensor_fault") != list(c["sensor_fault"]):
+        out.append(f"sensor_fault={m.get('sensor_fault')} (wanted {c['sensor_fault']})")
     if "faults_reported" in c and sorted(m.get("faults_reported", [])) != \
             sorted(c["faults_reported"]):
         out.append(f"faults_reported={m.get('faults_reported')} (wanted {c['faults_reported']})")
@@ -558,6 +562,8 @@ def _mavlink_metrics(scn, ctrl, c, mission, nominal, names) -> dict[str, Any]:
               if comp == 1 and text.startswith("FAULT ")]
     sensor = [vt for vt, comp, text in c["texts"]
               if comp == 1 and text.startswith("EKF: sensors disagree")]
+    named = [text.split()[3:5] for _, comp, text in c["texts"]
+             if comp == 1 and text.startswith("EKF: sensor fault ")]  # "... U (bias): ..."
     pe_a = np.array(pe)
     crash = [text for _, _, text in c["texts"] if "CRASH" in text]
     m = {
@@ -574,6 +580,7 @@ def _mavlink_metrics(scn, ctrl, c, mission, nominal, names) -> dict[str, Any]:
         "sensor_fault_detected_s": _since(sensor[0] - t0 if sensor else None,
                                           _sensor_fault_t(scn)),
         "sensor_fault_first_s": sensor[0] - t0 if sensor else None,
+        "sensor_fault": [named[0][0], named[0][1].strip("():")] if named else None,
         "params": params,
     }
     m["failures"] = check(scn, m)
