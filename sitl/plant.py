@@ -26,6 +26,7 @@ and inertia on the ground velocity. ``rotor_off`` (disarmed in the air) removes 
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -35,7 +36,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from autopilot.lib import model
-from autopilot.lib.frames import body_to_ned, body_to_ned_many
+from autopilot.lib.frames import body_to_ned
 from autopilot.lib.geodesy import ned_to_geodetic
 from autopilot.lib.model import NU, NX, RATES, VEL, R50Params, S, U
 from autopilot.lib.units import FT_TO_M, M_TO_FT
@@ -46,6 +47,15 @@ from sitl.wind import Wind, WindConfig
 _NE = NU + 1 + 3
 MAX_STRETCH = 50  # physics steps integrated by one matrix product (bounds the matrix size)
 MAX_SPEED_FPS = 200.0  # beyond this the linear model means nothing: a divergence
+_ATT = [S.phi, S.theta]
+
+
+def _ned_velocity(cf, sf, ct, st, cp, sp, u, v, w, out: np.ndarray) -> None:
+    """``frames.body_to_ned_many`` with the angles' cosines and sines already at hand (the
+    same expressions, so the same numbers): NED velocity rows into out (n, 3)."""
+    out[:, 0] = ct * cp * u + (sf * st * cp - cf * sp) * v + (cf * st * cp + sf * sp) * w
+    out[:, 1] = ct * sp * u + (sf * st * sp + cf * cp) * v + (cf * st * sp - sf * cp) * w
+    out[:, 2] = -st * u + sf * ct * v + cf * ct * w
 
 
 @dataclass(frozen=True)
@@ -159,6 +169,15 @@ class _Stretch:
             prev = cur
         self.n = n
         self.M = M.reshape(2 * n * NX, NX + n * _NE)
+        # buffers of Plant._fly (one stretch is flown at a time; nothing escapes uncopied)
+        self.z = np.zeros(NX + n * _NE)
+        self.ext = self.z[NX:].reshape(n, _NE)
+        self.nodes = np.zeros((2 * n + 1, NX))
+        self.flat = self.nodes[1:].reshape(-1)
+        self.psi_full = np.zeros(n + 1)
+        self.psi = np.zeros(2 * n + 1)
+        self.vel = np.zeros((2 * n + 1, 3))
+        self.pos = np.zeros((n + 1, 3))
 
 
 @dataclass
@@ -217,11 +236,14 @@ class Plant:
 
     def set_command(self, u, armed: bool) -> bool:
         """Command the four inputs. Clamped to [-1, 1]; a non-finite command is rejected."""
-        u = np.asarray(u, dtype=float)
-        if u.shape != (NU,) or not np.all(np.isfinite(u)):
+        vals: list[float] = []
+        if not isinstance(u, np.ndarray) or u.shape == (NU,):
+            with contextlib.suppress(TypeError, ValueError):
+                vals = [float(v) for v in u]
+        if len(vals) != NU or not all(math.isfinite(v) for v in vals):
             self.rejected_commands += 1
             return False
-        self.u_cmd = np.clip(u, -1.0, 1.0)
+        self.u_cmd = np.array([-1.0 if v < -1.0 else 1.0 if v > 1.0 else v for v in vals])
         self.armed = bool(armed)
         return True
 
@@ -304,30 +326,42 @@ class Plant:
         p = self.faults.true_params(self.nominal, s.t_us)
         st = self._stretch(p, h_us, n)
         u = self._inputs(n, h)
-        phi0, th0 = s.x[S.phi], s.x[S.theta]
-        vair = float(np.linalg.norm(s.x[VEL])) * FT_TO_M
-        wind_ned = self.wind.sample(n, h, vair)
-        wind_b = wind_ned @ body_to_ned(phi0, th0, s.psi) * M_TO_FT  # (n, 3): R^T w per row
-        ext = np.empty((n, _NE))
+        x0 = s.x
+        phi0, th0 = x0[S.phi], x0[S.theta]
+        z, ext, nodes = st.z, st.ext, st.nodes  # the stretch's buffers, reused every call
+        z[:NX] = x0
         ext[:, :NU] = u
         ext[:, NU] = 0.0 if self.armed else 1.0
-        ext[:, NU + 1:] = wind_b
-        z = np.concatenate([s.x, ext.ravel()])
-        X = (st.M @ z).reshape(2 * n, NX)
-        nodes = np.vstack([s.x, X])  # (2n + 1, 13): t0, t0 + h/2, ..., t0 + n h
+        if self.wind.config.enabled:
+            vair = float(np.linalg.norm(x0[VEL])) * FT_TO_M
+            wind_ned = self.wind.sample(n, h, vair)
+            # (n, 3): R^T w per row
+            ext[:, NU + 1:] = wind_ned @ body_to_ned(phi0, th0, s.psi) * M_TO_FT
+        else:
+            ext[:, NU + 1:] = 0.0
+        nodes[0] = x0
+        np.matmul(st.M, z, out=st.flat)  # the 2n half-step nodes after t0
+        # nodes: (2n + 1, 13): t0, t0 + h/2, ..., t0 + n h
         phi, th = nodes[:, S.phi], nodes[:, S.theta]
-        cphi, sphi, cth = np.cos(phi), np.sin(phi), np.cos(th)
+        cphi, sphi, cth, sth = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th)
         g = (nodes[:, S.q] * sphi + nodes[:, S.r] * cphi) / cth
         gk, gm, gk1 = g[0:-1:2], g[1::2], g[2::2]
-        psi_full = s.psi + np.concatenate([[0.0], np.cumsum(h / 6.0 * (gk + 4 * gm + gk1))])
+        psi_full = st.psi_full
+        psi_full[0] = 0.0
+        np.cumsum(h / 6.0 * (gk + 4 * gm + gk1), out=psi_full[1:])
+        psi_full += s.psi
         psi_mid = psi_full[:-1] + h / 24.0 * (5 * gk + 8 * gm - gk1)
-        psi = np.empty(2 * n + 1)
+        psi = st.psi
         psi[0::2], psi[1::2] = psi_full, psi_mid
-        vn, ve, vd = body_to_ned_many(phi, th, psi, nodes[:, S.u] * FT_TO_M,
-                                       nodes[:, S.v] * FT_TO_M, nodes[:, S.w] * FT_TO_M)
-        vel = np.stack([vn, ve, vd], axis=1)
+        vel = st.vel
+        _ned_velocity(cphi, sphi, cth, sth, np.cos(psi), np.sin(psi), nodes[:, S.u] * FT_TO_M,
+                      nodes[:, S.v] * FT_TO_M, nodes[:, S.w] * FT_TO_M, vel)
         incr = h / 6.0 * (vel[0:-1:2] + 4 * vel[1::2] + vel[2::2])
-        pos = s.pos + np.vstack([np.zeros(3), np.cumsum(incr, axis=0)])  # (n + 1, 3)
+        pos = st.pos
+        pos[0] = 0.0
+        np.cumsum(incr, axis=0, out=pos[1:])
+        pos += s.pos  # (n + 1, 3)
+        vd = vel[:, 2]
 
         full = nodes[2::2]
         bad = self._first_divergence(full)
@@ -335,7 +369,7 @@ class Plant:
         k_end = n
         event = None
         if touch.size and (bad is None or touch[0] <= bad[0]):
-            k_end, event = int(touch[0]) + 1, ("touch", vd[2 * (int(touch[0]) + 1)])
+            k_end, event = int(touch[0]) + 1, ("touch", float(vd[2 * (int(touch[0]) + 1)]))
         elif bad is not None:
             k_end, event = bad[0] + 1, ("diverge", bad[1])
         s.x = full[k_end - 1].copy()
@@ -359,6 +393,9 @@ class Plant:
 
     def _first_divergence(self, full: np.ndarray) -> tuple[int, str] | None:
         lim = self.config.crash_angle_rad
+        a = np.abs(full)  # the usual case first: all finite (NaN fails every comparison)
+        if a.max() < math.inf and a[:, _ATT].max() <= lim and a[:, VEL].max() <= MAX_SPEED_FPS:
+            return None
         finite = np.isfinite(full).all(axis=1)
         tilt = np.maximum(np.abs(full[:, S.phi]), np.abs(full[:, S.theta]))
         speed = np.abs(full[:, VEL]).max(axis=1)

@@ -47,6 +47,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.lib import model
 from autopilot.lib.frames import body_to_ned, quaternion_from_euler
 from autopilot.lib.geodesy import lat_lon_e7
+from autopilot.lib.mavlink import wire
 from autopilot.lib.mavlink.params import ParamProtocol
 from autopilot.lib.mavlink.plant_link import (
     APPLIED_FLAG,
@@ -73,6 +74,12 @@ def _clip_int(x: float, lo: int, hi: int) -> int:
     if not math.isfinite(x):
         return 0
     return int(max(lo, min(hi, round(x))))
+
+
+# the messages sent every step, packed straight from their fields (autopilot.lib.mavlink.wire)
+_HSQ = wire.layout(mavlink.MAVLink_hil_state_quaternion_message)
+_HAC = wire.layout(mavlink.MAVLink_hil_actuator_controls_message)
+_ZEROS12 = (0.0,) * 12
 
 
 def initial_condition(store: ParamStore, condition: model.Condition) -> InitialCondition:
@@ -191,25 +198,23 @@ class PlantServer:
             self.rerun.truth(truth)
             self.rerun.faults(truth.t_us, self.plant.faults)
         nav = self.sensor.measure(truth)
-        if not self.lockstep:
-            held = self.plant.u_cmd if self.plant.armed else np.zeros(4)  # disarmed: none
-            u = [float(v) for v in held] + [0.0] * 12
+        if not self.lockstep and self.peer is not None:
+            held = self.plant.u_cmd if self.plant.armed else (0.0,) * 4  # disarmed: none
             armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.plant.armed else 0
-            self._send(self.mav.hil_actuator_controls_encode(truth.t_us, u, armed,
-                                                             APPLIED_FLAG))
+            self._send_payload(_HAC, _HAC.struct.pack(truth.t_us, APPLIED_FLAG, *held,
+                                                      *_ZEROS12, armed))
         lat, lon, alt = self.plant.geodetic(nav.pos_ned_m)
-        vn, ve, vd = nav.vel_ned_mps * 100.0
-        acc = nav.accel_body_mps2 / 9.80665 * 1000.0
-        tas = float(np.linalg.norm(truth.vel_body_mps - self._wind_body(truth))) * 100.0
-        msg = self.mav.hil_state_quaternion_encode(
-            truth.t_us, quaternion_from_euler(*nav.euler_rad), *nav.rates_radps,
-            *lat_lon_e7(lat, lon),
-            _clip_int(alt * 1000.0, -2**31, 2**31 - 1),
-            _clip_int(vn, -32768, 32767), _clip_int(ve, -32768, 32767),
-            _clip_int(vd, -32768, 32767), _clip_int(tas, 0, 65535), _clip_int(tas, 0, 65535),
-            *(_clip_int(a, -32768, 32767) for a in acc),
-        )
-        self._send(msg)
+        vn, ve, vd = (float(v) for v in nav.vel_ned_mps * 100.0)
+        ax, ay, az = (float(v) for v in nav.accel_body_mps2 / 9.80665 * 1000.0)
+        tas = _clip_int(float(np.linalg.norm(truth.vel_body_mps - self._wind_body(truth)))
+                        * 100.0, 0, 65535)
+        if self.peer is not None:
+            self._send_payload(_HSQ, _HSQ.struct.pack(
+                truth.t_us, *quaternion_from_euler(*nav.euler_rad), *nav.rates_radps,
+                *lat_lon_e7(lat, lon), _clip_int(alt * 1000.0, -2**31, 2**31 - 1),
+                _clip_int(vn, -32768, 32767), _clip_int(ve, -32768, 32767),
+                _clip_int(vd, -32768, 32767), tas, tas, _clip_int(ax, -32768, 32767),
+                _clip_int(ay, -32768, 32767), _clip_int(az, -32768, 32767)))
         if truth.crashed and not self._crash_reported:
             self._crash_reported = True
             self.statustext(f"SIM: CRASH at t={truth.t_s:.2f} s: {truth.crash_reason}",
@@ -219,6 +224,11 @@ class PlantServer:
             self.send_truth(truth)
             period = 1_000_000 // hz
             self._next_truth_us = (truth.t_us // period + 1) * period
+
+    def _send_payload(self, lay: wire.Layout, payload: bytes) -> None:
+        """A hot message to the peer from its packed payload (no pymavlink object built)."""
+        if self.peer is not None:
+            self.link.send_raw(self.link.pack_payload(lay, payload), self.peer)
 
     def _wind_body(self, truth: Truth) -> np.ndarray:
         return body_to_ned(*truth.euler_rad).T @ truth.wind_ned_mps

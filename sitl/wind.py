@@ -13,8 +13,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import lfilter
 
 V_MIN_MPS = 1.0
+_ONE = (1.0,)
 
 
 @dataclass(frozen=True)
@@ -43,14 +45,12 @@ class Wind:
     def sample(self, n: int, h_s: float, airspeed_mps: float) -> np.ndarray:
         """(n, 3) wind velocities in NED, m/s, one per physics step of h_s seconds."""
         c = self.config
-        if c.turb_mps <= 0.0:
-            return np.broadcast_to(self.steady_ned, (n, 3))
+        if c.turb_mps <= 0.0 or n <= 0:
+            return np.broadcast_to(self.steady_ned, (max(n, 0), 3))
         a = math.exp(-max(airspeed_mps, V_MIN_MPS) * h_s / c.length_m)
         drive = c.turb_mps * math.sqrt(1.0 - a * a) * self.rng.standard_normal((n, 3))
-        out = np.empty((n, 3))
-        g = self.gust_ned
-        for k in range(n):
-            g = a * g + drive[k]
-            out[k] = g
-        self.gust_ned = g
+        # the recursion g <- a g + drive[k] per step, run by lfilter (the same operations in
+        # the same order, so the same numbers: tests/test_plant.py pins it to the loop)
+        out, _ = lfilter(_ONE, (1.0, -a), drive, axis=0, zi=(a * self.gust_ned)[None, :])
+        self.gust_ned = out[-1].copy()
         return out + self.steady_ned

@@ -288,6 +288,36 @@ def test_turbulence_is_seeded_and_off_by_default():
     assert np.abs(run(3, turb)).max() > 1e-3
 
 
+def test_turbulence_sampler_gives_the_gusts_of_the_step_by_step_recursion():
+    """Wind.sample runs g <- a g + sigma sqrt(1 - a^2) n per step as one filter call: for a
+    seed, the very same gusts (bit for bit) as the plain loop it replaced."""
+    import math
+
+    from sitl.wind import V_MIN_MPS, Wind
+
+    def loop_sample(state, rng, cfg, n, h, v):  # the sampler as first written
+        a = math.exp(-max(v, V_MIN_MPS) * h / cfg.length_m)
+        drive = cfg.turb_mps * math.sqrt(1.0 - a * a) * rng.standard_normal((n, 3))
+        out = np.empty((n, 3))
+        g = state[0]
+        for k in range(n):
+            g = a * g + drive[k]
+            out[k] = g
+        state[0] = g
+        return out
+
+    cfg = WindConfig(speed_mps=3.0, from_deg=40.0, turb_mps=1.5, length_m=30.0)
+    wind = Wind(cfg, np.random.default_rng(11))
+    ref_rng, state = np.random.default_rng(11), [np.zeros(3)]
+    plan = np.random.default_rng(0)
+    for _ in range(200):
+        n, v = int(plan.integers(1, 51)), float(plan.uniform(0.0, 20.0))
+        got = wind.sample(n, 1e-3, v)
+        want = loop_sample(state, ref_rng, cfg, n, 1e-3, v) + wind.steady_ned
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(wind.gust_ned, state[0])
+
+
 def test_quaternion_round_trip():
     from autopilot.lib.frames import euler_from_quaternion, quaternion_from_euler
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.lib.mavlink import wire
 from autopilot.lib.mavlink.signing import Address, Signing
 
 
@@ -92,6 +93,10 @@ class MavUdp:
                 out.append((msg, addr))
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        fast = wire.decode_datagram(data)  # clean unsigned MAVLink 2 frames (the usual case)
+        if fast is not None:
+            self.stats.rx_messages += len(fast)
+            return fast
         p = self.parser
         try:
             msgs = p.parse_buffer(data) or []
@@ -118,16 +123,27 @@ class MavUdp:
         self.stats.rx_messages += len(good)
         return good
 
+    def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+        """The frame of msg from this endpoint (signed if it signs); advances the sequence."""
+        mav = self.mav
+        if mav.signing.sign_outgoing:
+            Signing.stamp(mav)
+        buf = wire.pack(mav, msg)
+        mav.seq = (mav.seq + 1) % 256
+        return buf
+
+    def pack_payload(self, lay: wire.Layout, payload: bytes) -> bytes:
+        """The frame of an already packed payload of a type (``wire.layout``), as ``pack``:
+        the hot messages skip building a pymavlink message object."""
+        mav = self.mav
+        if mav.signing.sign_outgoing:
+            Signing.stamp(mav)
+        buf = wire.frame(mav, lay, payload)
+        mav.seq = (mav.seq + 1) % 256
+        return buf
+
     def send(self, msg: mavlink.MAVLink_message, addr: Address) -> None:
-        if self.mav.signing.sign_outgoing:
-            Signing.stamp(self.mav)
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
-        try:
-            self.sock.sendto(buf, addr)
-            self.stats.tx_messages += 1
-        except OSError:
-            self.stats.tx_errors += 1
+        self.send_raw(self.pack(msg), addr)
 
     def send_raw(self, buf: bytes, addr: Address) -> None:
         """Forward an already packed frame unchanged (routing)."""
