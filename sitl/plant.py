@@ -31,6 +31,7 @@ import math
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
@@ -367,7 +368,7 @@ class Plant:
         bad = self._first_divergence(full)
         touch = np.nonzero(pos[1:, 2] >= 0.0)[0]
         k_end = n
-        event = None
+        event: tuple[str, Any] | None = None
         if touch.size and (bad is None or touch[0] <= bad[0]):
             k_end, event = int(touch[0]) + 1, ("touch", float(vd[2 * (int(touch[0]) + 1)]))
         elif bad is not None:

@@ -41,10 +41,14 @@ class LinksMixin(VehicleState):
     """Sending to the ground stations."""
 
     def to_gcs(self, msg) -> None:
+        """msg to every ground station: packed once (one sequence number), sent to each."""
+        buf = None
         for g in self.gcs:
             dest = g.dest or g.link.last_peer
             if dest is not None:
-                g.link.send(msg, dest)
+                if buf is None:  # the links share one MAVLink object (sequence, signing)
+                    buf = g.link.pack(msg)
+                g.link.send_raw(buf, dest)
 
     def to_gcs_raw(self, buf: bytes) -> None:
         for g in self.gcs:

@@ -55,6 +55,9 @@ from autopilot.vehicle.plant import LOCKSTEP_RESEND_S, PlantLinkMixin
 from autopilot.vehicle.telemetry import TelemetryMixin
 
 HOME_DEFAULT = (28.0587, -82.4139, 10.0)
+# the loop's wall-clock checks (heartbeats, link and failsafe timeouts, lockstep re-sends) run at
+# most this often, not on every datagram: their timeouts are 0.25 s and more
+HOUSEKEEPING_S = 0.01
 
 
 class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, LinksMixin):
@@ -131,6 +134,7 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         self._stop = False
         self._next_hb = 0.0
         self._stream_next: dict[str, int] = {}
+        self._telemetry_due = 0
         self._applied: list[tuple[float, np.ndarray]] = []  # real time: the plant's echoes
         self._nav = None  # the last NavHealth (sensor consistency)
         self._status = None
@@ -215,6 +219,8 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
             self.statustext(f"controller: {cfg.controller}", mavlink.MAV_SEVERITY_NOTICE)
         elif name.startswith("WPNAV_"):
             self.guidance.config = self._guidance_config()
+        elif name.startswith("MAV_RATE_"):
+            self._rates_changed()
         elif name.startswith("FS_"):
             self.commander.reconfigure(self._commander_config())
             if name == "FS_EKF_TIME":
@@ -321,15 +327,20 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
             if warns:  # told to the ground station too (the details are on stderr)
                 self.statustext(f"{what} damaged, {len(warns)} problems: {warns[-1]}",
                                 mavlink.MAV_SEVERITY_WARNING)
+        rlist = list(socks)
+        next_housekeeping = 0.0
         while not self._stop and (deadline is None or time.monotonic() < deadline):
-            self._housekeeping()
+            now = time.monotonic()
+            if now >= next_housekeeping:  # wall-clock checks, every HOUSEKEEPING_S at most
+                next_housekeeping = now + HOUSEKEEPING_S
+                self._housekeeping()
             for out, link in self.missions.tick(self._now_s()):
                 for g in self.gcs:
                     if id(g) == link:
                         dest = g.dest or g.link.last_peer
                         if dest is not None:
                             g.link.send(out, dest)
-            r, _, _ = select.select(list(socks), [], [], 0.05)
+            r, _, _ = select.select(rlist, [], [], 0.05)
             for s in r:
                 gcs = socks[s]  # None: the plant
                 link = self.plant if gcs is None else gcs.link

@@ -26,11 +26,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.lib.frames import body_to_ned, euler_from_quaternion
 from autopilot.lib.geodesy import e7_to_deg, geodetic_to_ned
+from autopilot.lib.mavlink import wire
 from autopilot.lib.mavlink.plant_link import APPLIED_FLAG, LOCKSTEP_FLAG
 from autopilot.lib.mavlink.udp import Address
 from autopilot.messages import Measurement
 from autopilot.vehicle.state import VehicleState
 
+_HAC = wire.layout(mavlink.MAVLink_hil_actuator_controls_message)
+_ZEROS12 = (0.0,) * 12
 LOCKSTEP_RESEND_S = 0.25
 # A plant already this far into its simulation and this high when the autopilot starts is a
 # restart in the air (a fresh plant with an airborne initial condition starts at t = 0)
@@ -76,6 +79,7 @@ class PlantLinkMixin(VehicleState):
             self._build_core()
             self.commander.plant_restarted()
             self._stream_next.clear()
+            self._rates_changed()
             self._next_cycle_us = None
         elif self.t_us is not None and t_us == self.t_us and self.meas is not None:
             return  # a duplicate (our retry crossed its answer)
@@ -118,10 +122,11 @@ class PlantLinkMixin(VehicleState):
         self._next_cycle_us = self.t_us + self.dt_us
 
     def _send_controls(self, target_us: int) -> None:
-        controls = [float(v) for v in self.u] + [0.0] * 12
         mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
         flags = LOCKSTEP_FLAG if self.lockstep else 0
-        self.plant.send(self.mav.hil_actuator_controls_encode(target_us, controls, mode, flags),
-                        self.plant_addr)
+        # packed straight from the fields (wire order: time_usec, flags, controls[16], mode)
+        payload = _HAC.struct.pack(target_us, flags, *(float(v) for v in self.u), *_ZEROS12,
+                                   mode)
+        self.plant.send_raw(self.plant.pack_payload(_HAC, payload), self.plant_addr)
         self.pending_target_us = target_us
         self.last_send_wall = time.monotonic()

@@ -86,16 +86,28 @@ class TelemetryMixin(VehicleState):
         return None if hz <= 0 else int(1e6 / hz)
 
     def _telemetry(self) -> None:
-        if self.t_us is None:
+        """The streams due at this measurement's time. Between due times (most cycles) one
+        comparison: ``_telemetry_due`` is the earliest due time of a stream that is on, reset
+        to 0 whenever a rate or the clock changes (``_rates_changed``)."""
+        t = self.t_us
+        if t is None or t < self._telemetry_due:
             return
+        nxt = None
         for stream in self.STREAMS:
             iv = self._interval_us(stream)
             if iv is None:
                 continue
             due = self._stream_next.get(stream, 0)
-            if self.t_us >= due:
-                self._stream_next[stream] = (self.t_us // iv + 1) * iv
+            if t >= due:
+                due = self._stream_next[stream] = (t // iv + 1) * iv
                 self._send_stream(stream)
+            nxt = due if nxt is None or due < nxt else nxt
+        self._telemetry_due = 2**63 if nxt is None else nxt
+
+    def _rates_changed(self) -> None:
+        """A stream rate, an interval override or the clock changed: look at every stream at
+        the next cycle."""
+        self._telemetry_due = 0
 
     def _send_stream(self, stream: str) -> None:
         m = self.meas
@@ -195,6 +207,7 @@ class TelemetryMixin(VehicleState):
         else:
             self._intervals[stream] = max(1000, int(interval_us))
         self._stream_next.pop(stream, None)
+        self._rates_changed()
         return True, ""
 
     def _signing_report(self, now: float) -> None:

@@ -24,10 +24,12 @@ from __future__ import annotations
 
 import hashlib
 import struct
+from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+_mcrf4xx: Callable[[bytes], int] | None
 try:  # pymavlink's own CRC accelerator (a dependency of pymavlink)
     from fastcrc.crc16 import mcrf4xx as _mcrf4xx
 except ImportError:  # pragma: no cover - pymavlink's pure Python CRC instead
@@ -53,7 +55,7 @@ class Layout:
     __slots__ = ("cls", "msgid", "crc_extra", "struct", "size", "wire", "fields", "template",
                  "name")
 
-    def __init__(self, cls: type) -> None:
+    def __init__(self, cls: Any) -> None:
         self.cls = cls
         self.msgid = int(cls.id)
         self.name = cls.msgname
@@ -133,10 +135,10 @@ class Layout:
 
 
 _LAYOUTS: dict[int, Layout] = {}
-_BY_CLASS: dict[type, Layout] = {}
+_BY_CLASS: dict[Any, Layout] = {}
 
 
-def layout(cls: type) -> Layout:
+def layout(cls: Any) -> Layout:
     """The layout of a pymavlink message class, built on first use."""
     lay = _BY_CLASS.get(cls)
     if lay is None:
