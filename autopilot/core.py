@@ -39,7 +39,7 @@ import numpy as np
 from autopilot.baseline import BaselineController
 from autopilot.estimation import JointEKF
 from autopilot.fault_monitor import FaultMonitor
-from autopilot.lib.model import ESTIMABLE, NU, R50Params
+from autopilot.lib.model import ESTIMABLE, NU, R50Params, system_matrices
 from autopilot.lib.units import FT_TO_M
 from autopilot.messages import ActuatorCommand, FaultReport, Measurement, Setpoint, StateEstimate
 from autopilot.mpc import AdaptiveMPC, MPCResult
@@ -139,6 +139,28 @@ class CycleOutput:
 
 SOLVE_TIMES_KEPT = 3000  # one minute at 50 Hz
 
+# FlightCore.step's lead_s: at most this far ahead (a longer delay is a late cycle, not a
+# delay to predict across), in RK4 sub-steps of at most LEAD_STEP_S
+LEAD_MAX_S = 0.1
+LEAD_STEP_S = 0.01
+
+
+def predict_ahead(x: np.ndarray, u: np.ndarray, A: np.ndarray, B: np.ndarray,
+                  dt_s: float) -> np.ndarray:
+    """The state dt_s later under x' = A x + B u with u held (RK4, sub-steps of at most
+    LEAD_STEP_S): where the vehicle will be when a command computed now takes effect."""
+    n = max(1, math.ceil(dt_s / LEAD_STEP_S - 1e-9))
+    h = dt_s / n
+    bu = B @ np.asarray(u, dtype=float)
+    x = np.array(x, dtype=float)
+    for _ in range(n):
+        k1 = A @ x + bu
+        k2 = A @ (x + 0.5 * h * k1) + bu
+        k3 = A @ (x + 0.5 * h * k2) + bu
+        k4 = A @ (x + h * k3) + bu
+        x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
 
 @dataclass
 class CoreStats:
@@ -186,6 +208,7 @@ class FlightCore:
         self._probe_until = -math.inf
         self._rejected_run = 0
         self._last_used = cfg.controller
+        self._lead_cache: tuple[R50Params, np.ndarray, np.ndarray] | None = None
 
     # -- configuration -------------------------------------------------------------------
     def set_oracle(self, truth: R50Params) -> None:
@@ -202,7 +225,8 @@ class FlightCore:
     # -- the cycle -----------------------------------------------------------------------
     def step(self, meas: Measurement, setpoint: Setpoint, landed: bool = False,
              excite: bool = True, freeze_theta: bool = False,
-             applied: list[tuple[float, np.ndarray]] | None = None) -> CycleOutput:
+             applied: list[tuple[float, np.ndarray]] | None = None,
+             lead_s: float = 0.0) -> CycleOutput:
         """One cycle. ``landed``: the land detector says the vehicle rests on the ground;
         ``excite``: probing is allowed now (the caller forbids it near the ground);
         ``freeze_theta``: estimate the states but hold the parameters (touching down: the
@@ -210,7 +234,13 @@ class FlightCore:
         ``applied``: what the plant says it held since the last cycle, as (until_s, u) in time
         order (real time: a command can be late or lost); the filter predicts with those
         pieces, and with the last command for what they do not cover. None: the last command
-        held all along (lockstep, in process)."""
+        held all along (lockstep, in process);
+        ``lead_s``: how long after the measurement this cycle's command will take effect at
+        the plant (real time: the computing and link delay the caller measured). The
+        controller then plans from the estimate predicted to that time with its current model
+        and the command in force meanwhile (``predict_ahead``), as PX4's estimator predicts to
+        its output time; the returned estimate stays the one at the measurement. 0: lockstep,
+        in process."""
         cfg = self.config
         dt = cfg.dt if self.t_prev is None else max(1e-6, meas.t_s - self.t_prev)
         self.t_prev = meas.t_s
@@ -283,23 +313,27 @@ class FlightCore:
         sp = setpoint.vector
         res: MPCResult | None = None
         used = cfg.controller
+        x_plan = est.x
+        if lead_s > 0.0 and not landed and math.isfinite(lead_s):
+            A, B = self._lead_model()
+            x_plan = predict_ahead(est.x, self.u_prev, A, B, min(lead_s, LEAD_MAX_S))
         if cfg.controller == "baseline" or self.handed_over:
             if self._last_used != "baseline":  # switched over (CTRL_TYPE): bumpless
-                self.baseline.reset(est.x, self.u_prev, sp)
-            res = self.baseline.solve(est.x, self.u_prev, sp)
+                self.baseline.reset(x_plan, self.u_prev, sp)
+            res = self.baseline.solve(x_plan, self.u_prev, sp)
             used = "baseline"
         else:
             if self._last_used == "baseline":  # back from the baseline: no stale plan
                 self.mpc.reset()
             self._update_model(est)
-            res = self.mpc.solve(est.x, self.u_prev, sp)
+            res = self.mpc.solve(x_plan, self.u_prev, sp)
             self.stats.solve_time_s.append(res.solve_time_s)
             if res.from_fallback:
                 self.stats.mpc_fallbacks += 1
             if res.handover:
                 self.handed_over = True
                 self.stats.handovers += 1
-                self.baseline.reset(est.x, self.u_prev, sp)
+                self.baseline.reset(x_plan, self.u_prev, sp)
         self._last_used = used
         u = res.u
         probing = cfg.probe and excite and not landed and (meas.t_s < self._probe_until or
@@ -336,6 +370,21 @@ class FlightCore:
             self.mpc_theta = theta.copy()
             if self.mpc.update_theta(theta, cfg.theta_names):
                 self.stats.model_updates += 1
+
+    def _lead_model(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A, B) of the model the controller plans with now (for ``lead_s``), cached."""
+        cfg = self.config
+        if cfg.controller == "oracle" and self.oracle is not None:
+            p = self.oracle
+        elif cfg.controller in ("mpc", "baseline") or self.handed_over:
+            p = self.nominal
+        else:
+            p = self.nominal.replace(**{n: float(v) for n, v in zip(cfg.theta_names,
+                                                                     self.mpc_theta,
+                                                                     strict=True)})
+        if self._lead_cache is None or self._lead_cache[0] != p:
+            self._lead_cache = (p, *system_matrices(p))
+        return self._lead_cache[1], self._lead_cache[2]
 
     def _uncertain(self, est: StateEstimate) -> bool:
         lim = self.config.probe_sigma

@@ -9,6 +9,9 @@ Sections (keys of the JSON):
   request/response ping-pong between two processes over loopback (HIL_ACTUATOR_CONTROLS ->
   HIL_STATE_QUATERNION, nothing else), one exchange per control period, so floor RTF =
   exchanges per s / 50. The ping-pong runs before and after the flight (mean of both).
+  ``per_step_ms``: per 20 ms step of the same span, the wall time and each process's CPU time
+  (heli-sitl and heli-autopilot from /proc, this ground station's own), the autopilot's split
+  into its flight core (``FlightCore.step``, from its exit log) and the rest.
 - ``cycle``: the autopilot's cycle in process (plant library + flight core on fault case 1:
   takeoff, the Xu fault at 5 s, adaptation), per part: joint-EKF step, MPC model update (when
   one is made), OSQP solve (the ``prob.solve`` call inside the MPC), telemetry (the vehicle's
@@ -20,10 +23,13 @@ Sections (keys of the JSON):
   median bare solve: how much the project adds around the solver. At MPC_HP 25 (the default),
   20 and 40.
 - ``realtime``: overruns per thousand cycles of heli-autopilot in real-time mode (the plant
-  against the wall clock at 1x, streaming at SIM_SENS_HZ = twice the control rate) at 50 and
-  100 Hz, from the autopilot's exit summary ("stopped after N cycles, M overruns": its whole
-  run, startup and landing included). The full run flies the whole mission (about 100 wall s
-  each); ``--quick`` a short segment after MISSION_START.
+  against the wall clock, streaming at SIM_SENS_HZ = twice the control rate) at 50 and
+  100 Hz at 1x, and at 50 Hz at the speed factors SPEEDS (SIM_SPEEDUP: 2, 4, 8) and once more
+  at BURN_SPEED with a CPU-burning process on the machine's last CPU beside it, each with
+  crashed / completed; from the autopilot's exit summary ("stopped after N cycles, M
+  overruns": its whole run, startup and landing included). The full run flies the whole
+  mission (about 100 wall s at 1x, 13 s at 8x); ``--quick`` a short segment after
+  MISSION_START.
 - ``scenarios``: in-process speed (simulated s per wall s) of fault cases 1-4
   (``scenario.run_inproc``); ``--quick`` flies the first seconds of each.
 - ``campaign``: a reduced margin search of the report (``report.flights.bisect_margins``) on 1
@@ -69,6 +75,7 @@ DEFAULT_HISTORY = REPO / "tests" / "bench" / "history.jsonl"
 MISSION_TIMEOUT_S = 400.0  # simulated s; the double circle at 2 m/s takes about 100
 RT_TIMEOUT_S = 250.0  # real time: given up after this (wall = simulated s at 1x)
 _SUMMARY_RE = re.compile(r"stopped after (\d+) cycles, (\d+) overruns")
+_CORE_RE = re.compile(r"flight core ([\d.]+) s CPU in (\d+) cycles")
 
 
 def plan(quick: bool) -> dict[str, Any]:
@@ -132,10 +139,20 @@ def pingpong_rate(n: int) -> float:
         child.join()
 
 
+def proc_cpu_s(pid: int) -> float | None:
+    """CPU seconds (user + system) a process has used so far; None where /proc is not."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_HZ,
                       segment_s: float | None = None, speed_mps: float = 2.0,
                       sitl_params: dict[str, float] | None = None,
-                      timeout_s: float = MISSION_TIMEOUT_S) -> dict[str, Any]:
+                      timeout_s: float = MISSION_TIMEOUT_S,
+                      sitl_args: tuple[str, ...] = ()) -> dict[str, Any]:
     """Fly the double circle with heli-sitl + heli-autopilot (gcs_tools.procs.launch).
 
     segment_s None: the whole mission, MISSION_START to the landing (given up after timeout_s
@@ -154,11 +171,14 @@ def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_
             "".join(f"{k} {v}\n" for k, v in sitl_params.items()))
     items = mission_files.double_circle(*mission_files.DEFAULT_HOME, speed_mps=speed_mps)
     error = None
-    with launch(workdir, lockstep=lockstep) as gs:
+    with launch(workdir, lockstep=lockstep, sitl_args=sitl_args) as gs:
         ap = gs.processes["autopilot"]
+        pids = {"sitl": gs.processes["sitl"].popen.pid, "autopilot": ap.popen.pid}
         gs.mission.upload(items)
         gs.action.arm()
         sim0, wall0 = gs.telemetry.vehicle_time_s() or 0.0, time.perf_counter()
+        cpu0 = {k: proc_cpu_s(pid) for k, pid in pids.items()}
+        cpu0["gcs"] = time.process_time()
         gs.mission.start()
         try:
             if segment_s is None:
@@ -170,13 +190,20 @@ def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_
         except (LinkTimeout, MissionError) as e:
             error = str(e)
         sim1, wall1 = gs.telemetry.vehicle_time_s() or 0.0, time.perf_counter()
+        cpu1 = {k: proc_cpu_s(pid) for k, pid in pids.items()}
+        cpu1["gcs"] = time.process_time()
         crashed = any("CRASH" in t for _, _, _, t in gs.statustexts)
     out: dict[str, Any] = {"sim_s": sim1 - sim0, "wall_s": wall1 - wall0,
                            "whole_mission": segment_s is None, "crashed": crashed,
                            "completed": error is None and not crashed, "error": error}
+    if all(v is not None for v in (*cpu0.values(), *cpu1.values())):
+        out["cpu_s"] = {k: cpu1[k] - cpu0[k] for k in cpu0}
     summary = [m for m in map(_SUMMARY_RE.search, ap.lines) if m]
     if summary:
         out["cycles"], out["overruns"] = int(summary[-1].group(1)), int(summary[-1].group(2))
+    core = [m for m in map(_CORE_RE.search, ap.lines) if m]
+    if core and int(core[-1].group(2)):
+        out["core_cpu_ms_per_cycle"] = 1e3 * float(core[-1].group(1)) / int(core[-1].group(2))
     return out
 
 
@@ -188,7 +215,14 @@ def bench_lockstep(p: dict, work: Path, log: Callable[[str], None]) -> dict[str,
     after = pingpong_rate(p["exchanges"])
     floor = 0.5 * (before + after)
     rtf = fl["sim_s"] / fl["wall_s"]
-    return {"flight_sim_s": fl["sim_s"], "flight_wall_s": fl["wall_s"],
+    steps = max(1.0, fl["sim_s"] * CTRL_HZ)
+    split: dict[str, float] = {"wall": 1e3 * fl["wall_s"] / steps}
+    for k, v in fl.get("cpu_s", {}).items():
+        split[f"cpu_{k}"] = 1e3 * v / steps
+    if "core_cpu_ms_per_cycle" in fl and "cpu_autopilot" in split:
+        split["cpu_autopilot_core"] = fl["core_cpu_ms_per_cycle"]
+        split["cpu_autopilot_rest"] = split["cpu_autopilot"] - fl["core_cpu_ms_per_cycle"]
+    return {"per_step_ms": split,"flight_sim_s": fl["sim_s"], "flight_wall_s": fl["wall_s"],
             "whole_mission": fl["whole_mission"], "crashed": fl["crashed"],
             "completed": fl["completed"], "error": fl["error"],
             "flight_rtf": rtf, "flight_exchanges_per_s": rtf * CTRL_HZ,
@@ -386,6 +420,42 @@ def bench_cycle_and_growth(p: dict, work: Path, log) -> tuple[dict, dict]:
 
 # -- 3. real-time deadlines ----------------------------------------------------------------
 
+SPEEDS = (2, 4, 8)  # real-time speed factors (SIM_SPEEDUP) flown at 50 Hz
+BURN_SPEED = 8  # ... and this one again with a CPU-burning process beside it
+
+
+def _burn() -> None:
+    """Other work beside the flight: spin on the machine's last CPU until terminated."""
+    with contextlib.suppress(AttributeError, OSError):
+        cpus = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpus[-1]})
+    x = 0
+    while True:
+        x += 1
+
+
+@contextlib.contextmanager
+def cpu_burner():
+    """A process burning one CPU (the last one) for the duration of the block."""
+    ctx = mp.get_context("spawn")
+    proc = ctx.Process(target=_burn, daemon=True)
+    proc.start()
+    try:
+        yield proc
+    finally:
+        proc.terminate()
+        proc.join(10)
+
+
+def _rt_row(fl: dict[str, Any], **extra) -> dict[str, Any]:
+    cycles, overruns = fl.get("cycles", 0), fl.get("overruns", 0)
+    return {"cycles": cycles, "overruns": overruns,
+            "overruns_per_1000": 1000.0 * overruns / max(cycles, 1),
+            "mission_sim_s": fl["sim_s"], "mission_wall_s": fl["wall_s"],
+            "crashed": fl["crashed"], "completed": fl["completed"], "error": fl["error"],
+            "summary_read": "cycles" in fl, **extra}
+
+
 def bench_realtime(p: dict, work: Path, log) -> dict[str, Any]:
     out: dict[str, Any] = {"whole_mission": p["realtime_segment_s"] is None,
                            "counted_over": "the autopilot's whole run (startup, upload, "
@@ -396,13 +466,20 @@ def bench_realtime(p: dict, work: Path, log) -> dict[str, Any]:
         fl = fly_double_circle(work / f"rt{hz}", lockstep=False, rate_hz=hz,
                                segment_s=p["realtime_segment_s"],
                                sitl_params={"SIM_SENS_HZ": 2 * hz}, timeout_s=RT_TIMEOUT_S)
-        cycles, overruns = fl.get("cycles", 0), fl.get("overruns", 0)
-        out[f"hz{hz}"] = {"cycles": cycles, "overruns": overruns,
-                          "overruns_per_1000": 1000.0 * overruns / max(cycles, 1),
-                          "mission_sim_s": fl["sim_s"], "mission_wall_s": fl["wall_s"],
-                          "crashed": fl["crashed"], "completed": fl["completed"],
-                          "error": fl["error"], "sim_sens_hz": 2 * hz,
-                          "summary_read": "cycles" in fl}
+        out[f"hz{hz}"] = _rt_row(fl, sim_sens_hz=2 * hz)
+    runs = [(x, False) for x in SPEEDS] + [(BURN_SPEED, True)]
+    for speed, burn in runs:
+        key = f"x{speed}" + ("_burn" if burn else "")
+        log(f"real time: x{speed}, 50 Hz" + (", a CPU burner beside it" if burn else "")
+            + ("" if p["realtime_segment_s"] is None else
+               f", {p['realtime_segment_s']:g} s segment"))
+        with cpu_burner() if burn else contextlib.nullcontext():
+            fl = fly_double_circle(work / f"rt-{key}", lockstep=False, rate_hz=CTRL_HZ,
+                                   segment_s=p["realtime_segment_s"],
+                                   sitl_params={"SIM_SENS_HZ": 2 * CTRL_HZ,
+                                                "SIM_SPEEDUP": speed},
+                                   timeout_s=RT_TIMEOUT_S)
+        out[key] = _rt_row(fl, speed=speed, cpu_burner=burn, sim_sens_hz=2 * CTRL_HZ)
     return out
 
 
@@ -573,6 +650,13 @@ def table(entry: dict[str, Any]) -> str:
                   f"  double circle, 3 processes ({span:>13s}) {s['flight_rtf']:8.1f} "
                   f"{s['floor_rtf']:8.1f} {s['floor_over_flight']:7.2f}"
                   f"   (floor: pymavlink ping-pong, {s['floor_exchanges_per_s']:.0f}/s / 50)"]
+        ps = s.get("per_step_ms", {})
+        if "cpu_sitl" in ps:
+            core = (f" (flight core {ps['cpu_autopilot_core']:.3f}, the rest "
+                    f"{ps['cpu_autopilot_rest']:.3f})" if "cpu_autopilot_core" in ps else "")
+            lines.append(f"  per 20 ms step, ms: wall {ps['wall']:.3f}; CPU heli-sitl "
+                         f"{ps['cpu_sitl']:.3f}, heli-autopilot {ps['cpu_autopilot']:.3f}{core}, "
+                         f"ground station {ps['cpu_gcs']:.3f}")
     if "cycle" in r:
         lines += ["", "autopilot cycle, ms: median / p99 / max (n)"]
         for key, c in r["cycle"].items():
@@ -600,12 +684,21 @@ def table(entry: dict[str, Any]) -> str:
     if "realtime" in r:
         s = r["realtime"]
         span = "whole mission" if s["whole_mission"] else "short segment (--quick)"
-        lines += ["", f"real time at 1x, {span}: overruns per 1000 cycles"]
+        lines += ["", f"real time, {span}: overruns per 1000 cycles (at 1x unless a speed "
+                      "factor is given)"]
         for hz in (50, 100):
             x = s[f"hz{hz}"]
             lines.append(f"  {hz:3d} Hz  {x['overruns_per_1000']:7.2f}  ({x['overruns']} of "
                          f"{x['cycles']} cycles{', CRASHED' if x['crashed'] else ''}"
                          f"{'' if x['completed'] else ', mission NOT completed'})")
+        for key, x in s.items():
+            if not (isinstance(x, dict) and "speed" in x):
+                continue
+            label = f"x{x['speed']} 50 Hz" + (" + CPU burner" if x["cpu_burner"] else "")
+            lines.append(f"  {label:21s} {x['overruns_per_1000']:7.2f}  ({x['overruns']} of "
+                         f"{x['cycles']} cycles{', CRASHED' if x['crashed'] else ''}"
+                         f"{'' if x['completed'] else ', mission NOT completed'})")
+            del key
     if "scenarios" in r:
         s = r["scenarios"]
         span = "whole scenarios" if s["whole_scenario"] else "first seconds (--quick)"

@@ -57,9 +57,12 @@ def test_bench_quick_json_and_history(tmp_path):
         assert c["model_update"]["n"] > 0  # fault case 1: the Xu fault moves the model
         assert c["cycle_over_bare_solve"] > 0 and c["captured_qps"] > 0
     assert [c["hp"] for c in res["cycle"].values()] == [25, 20, 40]
-    for hz in (50, 100):
-        rt = res["realtime"][f"hz{hz}"]
-        assert rt["summary_read"] and rt["cycles"] > 0 and rt["overruns_per_1000"] >= 0
+    for key in ("hz50", "hz100", *(f"x{x}" for x in bench.SPEEDS), f"x{bench.BURN_SPEED}_burn"):
+        rt = res["realtime"][key]
+        assert rt["summary_read"] and rt["cycles"] > 0 and rt["overruns_per_1000"] >= 0, key
+    assert res["realtime"][f"x{bench.BURN_SPEED}_burn"]["cpu_burner"]
+    ps = ls["per_step_ms"]
+    assert ps["wall"] > 0 and ps["cpu_autopilot_core"] > 0 and ps["cpu_sitl"] > 0
     for k in range(1, 5):
         assert res["scenarios"][f"fault-case-{k}"]["rtf"] > 0
     camp = res["campaign"]

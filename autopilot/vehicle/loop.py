@@ -51,7 +51,7 @@ from autopilot.vehicle.actions import ActionsMixin
 from autopilot.vehicle.commander import Commander, CommanderConfig
 from autopilot.vehicle.commands import CommandsMixin
 from autopilot.vehicle.links import COMPID, GcsLink, LinksMixin, parse_url
-from autopilot.vehicle.plant import LOCKSTEP_RESEND_S, PlantLinkMixin
+from autopilot.vehicle.plant import LOCKSTEP_RESEND_S, CommandLatency, PlantLinkMixin
 from autopilot.vehicle.telemetry import TelemetryMixin
 
 HOME_DEFAULT = (28.0587, -82.4139, 10.0)
@@ -131,6 +131,8 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         self.overruns = 0
         self.rejected_states = 0  # HIL_STATE_QUATERNION with an impossible time (_on_state)
         self.cycles = 0
+        self.latency = CommandLatency()
+        self.core_cpu_s = 0.0  # CPU time spent in FlightCore.step (the exit summary's split)
         self._stop = False
         self._next_hb = 0.0
         self._stream_next: dict[str, int] = {}
@@ -254,8 +256,11 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         if not self.lockstep and self.store["EST_APPLIED"]:  # what the plant held (echoes)
             applied = sorted((a for a in self._applied if a[0] <= t + 1e-9), key=lambda a: a[0])
             self._applied = [a for a in self._applied if a[0] > t + 1e-9]
+        cpu0 = time.thread_time()
+        lead = 0.0 if self.lockstep else self.latency.lead_s()
         out = self.core.step(meas, sp, landed=self.landed, excite=not near_ground,
-                             freeze_theta=touching, applied=applied)
+                             freeze_theta=touching, applied=applied, lead_s=lead)
+        self.core_cpu_s += time.thread_time() - cpu0
         self._last_est = out.estimate
         self.rerun.cycle(meas, sp, out)
         self.rerun.flight_mode(self.mode, self.armed)
@@ -352,6 +357,8 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
                         self._from_plant_rt(msg) if not self.lockstep else self._from_plant(msg)
                     else:
                         self._from_gcs(msg, gcs, addr)
+        self.log(f"heli-autopilot: flight core {self.core_cpu_s:.3f} s CPU in {self.cycles} "
+                 f"cycles, process {time.process_time():.3f} s CPU")
         for g in self.gcs:
             g.link.close()
         self.plant.close()

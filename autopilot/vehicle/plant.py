@@ -20,6 +20,7 @@ time (beyond MAX_PLANT_TIME_US, or MAX_PLANT_JUMP_US past the last one) is refus
 from __future__ import annotations
 
 import time
+from collections import deque
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -43,6 +44,55 @@ MAX_PLANT_TIME_US = 2**53  # simulation time beyond this (285 years) is garbage
 MAX_PLANT_JUMP_US = 60_000_000  # a measurement this far past the last one is garbage
 
 
+class CommandLatency:
+    """How long after its measurement a command takes effect at the plant (real time).
+
+    The plant reports, with each state at T, the inputs it held over the interval that ended
+    there (APPLIED_FLAG): the first report carrying a command shows it was held from the
+    previous report's time on, so its delay is that time minus the time of the measurement it
+    was computed from (computing time, the link, and the plant's sensor period, in simulation
+    time). ``lead_s`` is the mean of the last WINDOW delays: FlightCore.step's lead_s.
+    """
+
+    WINDOW = 10
+    MAX_PENDING = 8
+
+    def __init__(self) -> None:
+        self._pending: deque[tuple[int, tuple[float, ...]]] = deque()
+        self._last_until_us: int | None = None
+        self._last_sent: tuple[float, ...] | None = None
+        self.delays_s: deque[float] = deque(maxlen=self.WINDOW)
+
+    @staticmethod
+    def _key(u) -> tuple[float, ...]:
+        return tuple(float(np.float32(v)) for v in u)  # what the wire carries
+
+    def sent(self, t_meas_us: int, u) -> None:
+        """The command computed from the measurement at t_meas_us has gone out."""
+        key = self._key(u)
+        if key != self._last_sent:  # a repeated command cannot be told from the last one
+            self._pending.append((t_meas_us, key))
+            if len(self._pending) > self.MAX_PENDING:
+                self._pending.popleft()
+        self._last_sent = key
+
+    def echoed(self, until_us: int, u) -> None:
+        """The plant held u over the interval that ended at until_us."""
+        key = self._key(u)
+        start = self._last_until_us
+        self._last_until_us = until_us
+        for i, (t_meas, k) in enumerate(self._pending):
+            if k == key:
+                for _ in range(i + 1):  # this one and any older one are settled
+                    self._pending.popleft()
+                if start is not None and start >= t_meas:
+                    self.delays_s.append((start - t_meas) * 1e-6)
+                return
+
+    def lead_s(self) -> float:
+        return sum(self.delays_s) / len(self.delays_s) if self.delays_s else 0.0
+
+
 class PlantLinkMixin(VehicleState):
     def _from_plant(self, msg) -> None:
         self.last_plant_rx = time.monotonic()
@@ -53,8 +103,10 @@ class PlantLinkMixin(VehicleState):
         elif t == "HIL_ACTUATOR_CONTROLS" and msg.flags & APPLIED_FLAG:
             # real time: the inputs the plant held until time_usec (for the filter)
             u = np.array(msg.controls[:4], dtype=float)
-            if np.all(np.isfinite(u)) and len(self._applied) < 64:
-                self._applied.append((int(msg.time_usec) * 1e-6, u))
+            if np.all(np.isfinite(u)):
+                self.latency.echoed(int(msg.time_usec), u)
+                if len(self._applied) < 64:
+                    self._applied.append((int(msg.time_usec) * 1e-6, u))
         else:
             self.to_gcs_raw(msg.get_msgbuf())
 
@@ -128,5 +180,7 @@ class PlantLinkMixin(VehicleState):
         payload = _HAC.struct.pack(target_us, flags, *(float(v) for v in self.u), *_ZEROS12,
                                    mode)
         self.plant.send_raw(self.plant.pack_payload(_HAC, payload), self.plant_addr)
+        if not self.lockstep and self.t_us is not None:
+            self.latency.sent(self.t_us, self.u)
         self.pending_target_us = target_us
         self.last_send_wall = time.monotonic()

@@ -24,6 +24,7 @@ if TYPE_CHECKING:
     from autopilot.nav_check import NavHealth
     from autopilot.vehicle.commander import Commander, Decision
     from autopilot.vehicle.links import GcsLink
+    from autopilot.vehicle.plant import CommandLatency
 
 
 class VehicleState:
@@ -62,6 +63,8 @@ class VehicleState:
     rejected_states: int
     foreign_plant_msgs: int
     cycles: int
+    latency: CommandLatency  # real time: when commands take effect (FlightCore's lead_s)
+    core_cpu_s: float
     _applied: list[tuple[float, np.ndarray]]  # real time: the plant's echoes of held inputs
     _next_cycle_us: int | None  # real time: simulation time of the next cycle
     # the last cycle's outputs
