@@ -10,6 +10,8 @@ The vehicle measures d from the plant's reports of what it held (``CommandLatenc
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -75,7 +77,9 @@ def _fly_delayed(delay_s: float, lead: bool, duration_s: float = 45.0) -> dict:
     poly = mission.path_ned_m()
     dt_us = int(round(1e6 / scn.rate_hz))
     d_us = int(round(delay_s * 1e6))
-    held, prev = np.zeros(4), np.zeros(4)  # the command now held, the one before it
+    held = np.zeros(4)
+    queue: deque[tuple[int, np.ndarray]] = deque()  # (when it takes effect, command)
+    pieces: list[tuple[float, np.ndarray]] = []  # what was held since the last cycle
     errors = []
     while plant.s.t_us < duration_s * 1e6:
         truth = plant.truth()
@@ -89,13 +93,19 @@ def _fly_delayed(delay_s: float, lead: bool, duration_s: float = 45.0) -> dict:
                                      truth.on_ground)
         errors.append(float(_point_to_polyline(truth.pos_ned_m[None, :], poly)[0]))
         near = nav.pos_ned_m[2] > -3.0 or status.phase in ("land", "land_approach", "idle")
-        applied = [(t - (dt_us - d_us) * 1e-6, prev), (t, held)] if errors[1:] else None
-        out = core.step(meas, sp, landed=truth.on_ground, excite=not near, applied=applied,
-                        lead_s=delay_s if lead else 0.0)
-        plant.advance(d_us)  # the last command holds until this one arrives
-        prev, held = held, out.command.u
-        plant.set_command(held, True)
-        plant.advance(dt_us - d_us)
+        out = core.step(meas, sp, landed=truth.on_ground, excite=not near,
+                        applied=pieces or None, lead_s=delay_s if lead else 0.0)
+        pieces = []
+        queue.append((truth.t_us + d_us, out.command.u))
+        t_end = truth.t_us + dt_us
+        while plant.s.t_us < t_end:  # the plant holds each command from when it arrives
+            nxt = min(queue[0][0], t_end) if queue else t_end
+            if nxt > plant.s.t_us:
+                plant.advance(nxt - plant.s.t_us)
+                pieces.append((plant.s.t_us * 1e-6, held))
+            if queue and queue[0][0] <= plant.s.t_us:
+                held = queue.popleft()[1]
+                plant.set_command(held, True)
     pe = np.array(errors)
     return {"crashed": plant.s.crashed, "rms_m": float(np.sqrt(np.mean(pe ** 2))),
             "max_m": float(pe.max())}

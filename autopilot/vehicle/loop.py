@@ -349,12 +349,23 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
             for s in r:
                 gcs = socks[s]  # None: the plant
                 link = self.plant if gcs is None else gcs.link
-                for msg, addr in link.recv():
+                batch = link.recv()
+                # real time: of the states that queued up meanwhile, only the newest runs a
+                # cycle (an older one would only make the command later still)
+                newest = -1
+                if gcs is None and not self.lockstep:
+                    for i, (msg, _) in enumerate(batch):
+                        if msg.get_type() == "HIL_STATE_QUATERNION":
+                            newest = i
+                for i, (msg, addr) in enumerate(batch):
                     if gcs is None:
                         if (addr[0], addr[1]) != self._plant_peer:
                             self._foreign_plant_msg(addr)
                             continue
-                        self._from_plant_rt(msg) if not self.lockstep else self._from_plant(msg)
+                        if self.lockstep:
+                            self._from_plant(msg)
+                        else:
+                            self._from_plant_rt(msg, stale=i < newest)
                     else:
                         self._from_gcs(msg, gcs, addr)
         self.log(f"heli-autopilot: flight core {self.core_cpu_s:.3f} s CPU in {self.cycles} "

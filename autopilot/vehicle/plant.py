@@ -151,18 +151,19 @@ class PlantLinkMixin(VehicleState):
             self.statustext(f"plant link: ignored {self.foreign_plant_msgs} from "
                             f"{addr[0]}:{addr[1]}", mavlink.MAV_SEVERITY_WARNING)
 
-    def _from_plant_rt(self, msg) -> None:
+    def _from_plant_rt(self, msg, stale: bool = False) -> None:
         """Real time: the plant streams its state (SIM_SENS_HZ); a cycle runs on the first
         measurement at or after the next cycle time, in simulation time, and its command goes
         out at once, so the input the filter assumes held from the measurement on is applied
         within the cycle's computing time. A measurement a whole period past the cycle time
-        means cycles were missed: those are the deadline overruns."""
+        means cycles were missed: those are the deadline overruns. ``stale``: a newer state
+        is already waiting; this one is taken in (time, measurement) but runs no cycle."""
         if msg.get_type() != "HIL_STATE_QUATERNION":
             self._from_plant(msg)
             return
         self.last_plant_rx = time.monotonic()
         self._on_state(msg, run_cycle=False)
-        if self.t_us is None:
+        if self.t_us is None or stale:
             return
         nxt = self._next_cycle_us
         if nxt is not None and self.t_us < nxt:
