@@ -38,7 +38,7 @@ def _defs() -> list[ParamDef]:
         ParamDef("EST_PROBE_EN", "int", 1, 0, 1, "",
                  "persistent excitation: probing signal while a fault is suspected or a "
                  "parameter uncertain", choices={0: "off", 1: "on"}),
-        ParamDef("EST_PROBE_AMP", "float", 0.03, 0.0, 0.2, "",
+        ParamDef("EST_PROBE_AMP", "float", 0.05, 0.0, 0.2, "",
                  "probing amplitude per input (normalised)"),
         ParamDef("EST_FLT_K", "float", 3.0, 0.5, 20.0, "sigma",
                  "fault monitor: deviation from nominal, in standard deviations"),

@@ -51,10 +51,13 @@ from autopilot.vehicle.actions import ActionsMixin
 from autopilot.vehicle.commander import Commander, CommanderConfig
 from autopilot.vehicle.commands import CommandsMixin
 from autopilot.vehicle.links import COMPID, GcsLink, LinksMixin, parse_url
-from autopilot.vehicle.plant import LOCKSTEP_RESEND_S, PlantLinkMixin
+from autopilot.vehicle.plant import LOCKSTEP_RESEND_S, CommandLatency, PlantLinkMixin
 from autopilot.vehicle.telemetry import TelemetryMixin
 
 HOME_DEFAULT = (28.0587, -82.4139, 10.0)
+# the loop's wall-clock checks (heartbeats, link and failsafe timeouts, lockstep re-sends) run at
+# most this often, not on every datagram: their timeouts are 0.25 s and more
+HOUSEKEEPING_S = 0.01
 
 
 class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, LinksMixin):
@@ -128,9 +131,12 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         self.overruns = 0
         self.rejected_states = 0  # HIL_STATE_QUATERNION with an impossible time (_on_state)
         self.cycles = 0
+        self.latency = CommandLatency()
+        self.core_cpu_s = 0.0  # CPU time spent in FlightCore.step (the exit summary's split)
         self._stop = False
         self._next_hb = 0.0
         self._stream_next: dict[str, int] = {}
+        self._telemetry_due = 0
         self._applied: list[tuple[float, np.ndarray]] = []  # real time: the plant's echoes
         self._nav = None  # the last NavHealth (sensor consistency)
         self._status = None
@@ -216,6 +222,8 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
             self.statustext(f"controller: {cfg.controller}", mavlink.MAV_SEVERITY_NOTICE)
         elif name.startswith("WPNAV_"):
             self.guidance.config = self._guidance_config()
+        elif name.startswith("MAV_RATE_"):
+            self._rates_changed()
         elif name.startswith("FS_"):
             self.commander.reconfigure(self._commander_config())
             if name == "FS_EKF_TIME":
@@ -250,8 +258,11 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         if not self.lockstep and self.store["EST_APPLIED"]:  # what the plant held (echoes)
             applied = sorted((a for a in self._applied if a[0] <= t + 1e-9), key=lambda a: a[0])
             self._applied = [a for a in self._applied if a[0] > t + 1e-9]
+        cpu0 = time.thread_time()
+        lead = 0.0 if self.lockstep else self.latency.lead_s()
         out = self.core.step(meas, sp, landed=self.landed, excite=not near_ground,
-                             freeze_theta=touching, applied=applied)
+                             freeze_theta=touching, applied=applied, lead_s=lead)
+        self.core_cpu_s += time.thread_time() - cpu0
         self._last_est = out.estimate
         self.rerun.cycle(meas, sp, out)
         self.rerun.flight_mode(self.mode, self.armed)
@@ -327,26 +338,44 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
             if warns:  # told to the ground station too (the details are on stderr)
                 self.statustext(f"{what} damaged, {len(warns)} problems: {warns[-1]}",
                                 mavlink.MAV_SEVERITY_WARNING)
+        rlist = list(socks)
+        next_housekeeping = 0.0
         while not self._stop and (deadline is None or time.monotonic() < deadline):
-            self._housekeeping()
+            now = time.monotonic()
+            if now >= next_housekeeping:  # wall-clock checks, every HOUSEKEEPING_S at most
+                next_housekeeping = now + HOUSEKEEPING_S
+                self._housekeeping()
             for out, link in self.missions.tick(self._now_s()):
                 for g in self.gcs:
                     if id(g) == link:
                         dest = g.dest or g.link.last_peer
                         if dest is not None:
                             g.link.send(out, dest)
-            r, _, _ = select.select(list(socks), [], [], 0.05)
+            r, _, _ = select.select(rlist, [], [], 0.05)
             for s in r:
                 gcs = socks[s]  # None: the plant
                 link = self.plant if gcs is None else gcs.link
-                for msg, addr in link.recv():
+                batch = link.recv()
+                # real time: of the states that queued up meanwhile, only the newest runs a
+                # cycle (an older one would only make the command later still)
+                newest = -1
+                if gcs is None and not self.lockstep:
+                    for i, (msg, _) in enumerate(batch):
+                        if msg.get_type() == "HIL_STATE_QUATERNION":
+                            newest = i
+                for i, (msg, addr) in enumerate(batch):
                     if gcs is None:
                         if (addr[0], addr[1]) != self._plant_peer:
                             self._foreign_plant_msg(addr)
                             continue
-                        self._from_plant_rt(msg) if not self.lockstep else self._from_plant(msg)
+                        if self.lockstep:
+                            self._from_plant(msg)
+                        else:
+                            self._from_plant_rt(msg, stale=i < newest)
                     else:
                         self._from_gcs(msg, gcs, addr)
+        self.log(f"heli-autopilot: flight core {self.core_cpu_s:.3f} s CPU in {self.cycles} "
+                 f"cycles, process {time.process_time():.3f} s CPU")
         for g in self.gcs:
             g.link.close()
         self.plant.close()

@@ -24,6 +24,7 @@ if TYPE_CHECKING:
     from autopilot.nav_check import NavHealth
     from autopilot.vehicle.commander import Commander, Decision
     from autopilot.vehicle.links import GcsLink
+    from autopilot.vehicle.plant import CommandLatency
 
 
 class VehicleState:
@@ -62,6 +63,8 @@ class VehicleState:
     rejected_states: int
     foreign_plant_msgs: int
     cycles: int
+    latency: CommandLatency  # real time: when commands take effect (FlightCore's lead_s)
+    core_cpu_s: float
     _applied: list[tuple[float, np.ndarray]]  # real time: the plant's echoes of held inputs
     _next_cycle_us: int | None  # real time: simulation time of the next cycle
     # the last cycle's outputs
@@ -73,6 +76,7 @@ class VehicleState:
     MSG_IDS: ClassVar[dict[int, str]]  # message id -> stream name
     _stream_next: dict[str, int]  # stream -> simulation time it is next due, us
     _intervals: dict[str, int]  # SET_MESSAGE_INTERVAL overrides, us (-1 = off)
+    _telemetry_due: int  # the earliest _stream_next of a stream that is on (0: look again)
     _next_hb: float  # wall clock of the next HEARTBEAT
 
 
@@ -127,4 +131,5 @@ class VehicleState:
         def _send_controls(self, target_us: int) -> None: ...
         def _send_stream(self, stream: str) -> None: ...
         def _set_interval(self, msg_id: int, interval_us: float) -> tuple[bool, str]: ...
+        def _rates_changed(self) -> None: ...
         def autopilot_version(self): ...
