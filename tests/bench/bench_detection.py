@@ -1,0 +1,142 @@
+"""The detection campaign: precision, recall, false alarms per flight hour, detection delays
+and identification times of the fault decision, over a seeded set of flights.
+
+    python tests/bench/bench_detection.py [--size test|quick|short|full] [--seed 13]
+        [--nominal-s S] [--faults-per-kind N] [--calm-only | --windy-only]
+        [--mavlink N] [--backend local|ray] [--workers 2] [--json F]
+
+The campaign (gcs_tools.report.detection): nominal double circles over the speed and wind grid
+(0.25-3 m/s; calm, or 0-5 m/s of wind from any direction with up to 1 m/s of turbulence) until
+``--nominal-s`` simulated seconds of them, and ``--faults-per-kind`` model faults of each kind
+(Xu, Ac, Alon, col) between half and the whole of the dissertation's magnitude at random onset
+times, half of them in wind; shuffled into chains of 1-4 missions flown by one flight core (the
+estimator carried over, as between a vehicle's missions). The chains fly in process on the
+report's campaign runner (a local process pool of ``--workers``, or Ray); ``--mavlink N`` also
+flies N single missions (drawn the same way, fresh estimator) through heli-sitl and
+heli-autopilot, one at a time.
+
+Sizes (nominal simulated seconds, fault missions per kind): test (0, 0; with --nominal-s for a
+hand-sized run), quick (600, 1), short (1800, 3), full (7200, 8: the issue's two hours of
+nominal flight and 32 faults). ``heli-gcs report`` flies the same campaign as its "Fault
+detection campaign" section (quick with --quick). A benchmark: it prints, it asserts nothing.
+"""
+
+from __future__ import annotations
+
+import autopilot  # noqa: F401  (first: one BLAS thread before numpy loads)
+
+# isort: split
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gcs_tools.report import detection as det
+
+
+def git_state() -> str:
+    import subprocess
+
+    repo = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "-C", str(repo), "rev-parse", "--short", "HEAD"],
+                              capture_output=True, text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "-uno"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return head + ("+dirty" if dirty else "")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--size", choices=sorted(det.SIZES), default="short")
+    ap.add_argument("--seed", type=int, default=13)
+    ap.add_argument("--nominal-s", type=float, help="override the size's nominal seconds")
+    ap.add_argument("--faults-per-kind", type=int, help="override the size's fault count")
+    ap.add_argument("--max-chain", type=int, default=4, help="missions per chain at most")
+    wind = ap.add_mutually_exclusive_group()
+    wind.add_argument("--calm-only", action="store_true", help="drop the windy missions")
+    wind.add_argument("--windy-only", action="store_true", help="drop the calm missions")
+    ap.add_argument("--kinds", nargs="+", choices=det.KINDS, help="fault kinds kept")
+    ap.add_argument("--mavlink", type=int, default=0, help="also fly N missions over MAVLink")
+    ap.add_argument("--backend", choices=("local", "ray"), default="local")
+    ap.add_argument("--address", help="Ray cluster address (default: a local Ray)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", type=Path, help="write the score and every mission here")
+    args = ap.parse_args(argv)
+
+    nominal_s, per_kind = det.SIZES[args.size]
+    if args.nominal_s is not None:
+        nominal_s = args.nominal_s
+    if args.faults_per_kind is not None:
+        per_kind = args.faults_per_kind
+    rng = np.random.default_rng(args.seed)
+    chains = det.plan(rng, nominal_s, per_kind, args.max_chain)
+    chains = [c for c in (filter_chain(c, args) for c in chains) if c.missions]
+    n_m = sum(len(c.missions) for c in chains)
+    print(f"detection campaign: size {args.size}, seed {args.seed}, {len(chains)} chains, "
+          f"{n_m} missions in process, {args.mavlink} over MAVLink; commit {git_state()}; "
+          f"load {os.getloadavg()[0]:.1f}", file=sys.stderr, flush=True)
+    wall0 = time.monotonic()
+    cpu0 = time.process_time()
+    count = [0]
+
+    def done() -> None:
+        count[0] += 1
+        print(f"  {count[0]}/{len(chains)} chains flown, wall {time.monotonic() - wall0:.0f} s",
+              file=sys.stderr, flush=True)
+
+    results = det.fly(chains, args.backend, args.workers, args.address, done)
+    m_rng = np.random.default_rng([args.seed, 1])
+    for i in range(args.mavlink):
+        spec = mavlink_spec(m_rng, i, args)
+        r = det.run_mavlink_mission(spec, int(m_rng.integers(2 ** 31)), name=f"m{i + 1:02d}")
+        print(f"  mavlink {i + 1}/{args.mavlink}: {r.outcome}, reports {r.reports}",
+              file=sys.stderr, flush=True)
+        results.append(r)
+    wall = time.monotonic() - wall0
+    sc = det.score(results)
+    print("\n".join(det.mission_table(results)))
+    print()
+    print("\n".join(det.summary_md(sc)))
+    cpu = sum(r.cpu_s for r in results)
+    flown = sum(r.flown_s for r in results)
+    print(f"\nflown {flown:.0f} simulated s in {wall:.0f} wall s ({cpu:.0f} CPU s in the "
+          f"flights, {time.process_time() - cpu0:.0f} here); load {os.getloadavg()[0]:.1f}")
+    if args.json is not None:
+        args.json.write_text(json.dumps({"commit": git_state(), "args": vars(args) | {
+            "json": str(args.json)}, "score": sc, "missions": det.to_json(results)},
+            indent=2, default=str) + "\n")
+    return 0
+
+
+def filter_chain(c: det.Chain, args) -> det.Chain:
+    keep = [m for m in c.missions
+            if not (args.calm_only and m.windy) and not (args.windy_only and not m.windy)
+            and (args.kinds is None or m.fault_kind is None or m.fault_kind in args.kinds)]
+    return det.Chain(c.name, tuple(keep), c.seed, c.core)
+
+
+def mavlink_spec(rng: np.random.Generator, i: int, args) -> det.MissionSpec:
+    """The i-th MAVLink mission: the fault kinds in turn (every fifth nominal), calm and windy
+    alternating."""
+    speed = round(float(rng.uniform(*det.SPEEDS)), 2)
+    wind = () if i % 2 == 0 or args.calm_only else (det.draw_wind(rng) or (
+        ("speed_mps", 3.0), ("from_deg", 270.0), ("turb_mps", 0.5)))
+    if args.windy_only and not wind:
+        wind = (("speed_mps", 3.0), ("from_deg", 270.0), ("turb_mps", 0.5))
+    kinds = list(args.kinds or det.KINDS)
+    if i % 5 == 4:
+        return det.MissionSpec(speed, wind)
+    kind = kinds[i % len(kinds)]
+    value, onset = det.draw_fault(rng, kind, det.mission_length_s(det.MissionSpec(speed)))
+    return det.MissionSpec(speed, wind, kind, value, onset)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

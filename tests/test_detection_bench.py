@@ -1,0 +1,126 @@
+"""The detection campaign's arithmetic (gcs_tools.report.detection, tests/bench/bench_detection.py):
+what counts as a true or a false report, precision, recall, false alarms per hour, delays and
+identification times, on hand-checked missions; the seeded plan; one short chain flown."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs_tools.report import detection as det
+
+CALM = ()
+WIND = (("speed_mps", 3.0), ("from_deg", 270.0), ("turb_mps", 0.5))
+
+
+def mission(spec, reports=(), sensor=(), flown_s=360.0, converged=None, chain="c", index=0):
+    return det.MissionResult(chain, index, spec, outcome="completed", flown_s=flown_s,
+                             reports=list(reports), sensor_reports=list(sensor),
+                             converged_s=dict(converged or {}))
+
+
+def hand_checked():
+    """Four missions of 360 s (0.4 flight hours), scored by hand:
+
+    - nominal, calm: FAULT Alon at 30 s (false);
+    - Xu fault at 50 s, calm: Alon at 20 s (false: before the onset), Xu at 51.5 s (true,
+      delay 1.5 s), Ncol at 60 s (false: not the faulted parameter); Xu within 10 % after 8 s;
+    - col fault at 100 s, windy: Ncol at 103 s (true, delay 3 s), Zcol at 104 s (true); one
+      sensor report (false: none injected); Zcol within 10 % after 30 s, Ncol never;
+    - Ac fault at 40 s, windy: nothing reported (missed).
+
+    Reports: 3 true of 6; precision 50 %. Faults detected 2 of 3; named right 1 (col).
+    False fault reports 3 in 0.4 h: 7.5 per hour; in the nominal missions 1 in 0.1 h: 10 per h.
+    Sensor reports 1 in 0.4 h: 2.5 per hour. Delays 1.5 and 3 s: median 2.25, max 3."""
+    return [
+        mission(det.MissionSpec(1.0, CALM), reports=[(30.0, "Alon")]),
+        mission(det.MissionSpec(1.0, CALM, "Xu", 2.0, 50.0),
+                reports=[(20.0, "Alon"), (51.5, "Xu"), (60.0, "Ncol")], converged={"Xu": 8.0}),
+        mission(det.MissionSpec(2.0, WIND, "col", 0.3, 100.0),
+                reports=[(103.0, "Ncol"), (104.0, "Zcol")], sensor=[200.0],
+                converged={"Zcol": 30.0, "Ncol": None}),
+        mission(det.MissionSpec(0.5, WIND, "Ac", 4.0, 40.0)),
+    ]
+
+
+@pytest.mark.unit
+def test_a_false_report_counts_against_precision_and_the_false_alarm_rate():
+    s = det.score(hand_checked())["all"]
+    assert (s["true_reports"], s["false_reports"], s["fault_reports"]) == (3, 3, 6)
+    assert s["precision"] == pytest.approx(0.5)
+    assert (s["detected"], s["fault_missions"], s["named_right"]) == (2, 3, 1)
+    assert s["recall"] == pytest.approx(2 / 3)
+    assert s["flown_h"] == pytest.approx(0.4) and s["nominal_h"] == pytest.approx(0.1)
+    assert s["false_per_h"] == pytest.approx(7.5)
+    assert s["false_nominal"] == 1 and s["false_nominal_per_h"] == pytest.approx(10.0)
+    assert s["sensor_reports"] == 1 and s["sensor_per_h"] == pytest.approx(2.5)
+    assert s["delay_s"] == {"n": 2, "median": pytest.approx(2.25), "max": pytest.approx(3.0)}
+    ident = s["identification_s"]
+    assert ident["Xu"]["within_10s"] == 1 and ident["Xu"]["median"] == 8.0
+    assert ident["Zcol"]["within_10s"] == 0 and ident["Zcol"]["max"] == 30.0
+    assert ident["Ncol"]["never"] == 1 and ident["Ncol"]["n"] == 0
+    assert s["per_kind"]["Ac"] == {"missions": 1, "detected": 0, "named_right": 0}
+
+
+@pytest.mark.unit
+def test_calm_and_windy_are_scored_apart():
+    sc = det.score(hand_checked())
+    calm, windy = sc["calm"], sc["windy"]
+    assert (calm["missions"], windy["missions"]) == (2, 2)
+    assert (calm["true_reports"], calm["false_reports"]) == (1, 3)
+    assert (windy["true_reports"], windy["false_reports"]) == (2, 0)
+    assert windy["precision"] == 1.0 and windy["recall"] == 0.5
+    assert calm["sensor_reports"] == 0 and windy["sensor_reports"] == 1
+
+
+@pytest.mark.unit
+def test_a_report_before_the_onset_or_for_another_parameter_is_false():
+    spec = det.MissionSpec(1.0, CALM, "col", 0.3, 10.0)
+    assert det.is_true(spec, 10.0, "Zcol") and det.is_true(spec, 11.0, "Ncol")
+    assert not det.is_true(spec, 9.9, "Zcol")
+    assert not det.is_true(spec, 11.0, "Xu")
+    assert not det.is_true(det.MissionSpec(1.0), 11.0, "Xu")
+
+
+@pytest.mark.unit
+def test_the_plan_is_seeded_and_sized():
+    a = det.plan(np.random.default_rng(5), 1200.0, 2)
+    b = det.plan(np.random.default_rng(5), 1200.0, 2)
+    assert a == b
+    missions = [m for c in a for m in c.missions]
+    nominal = [m for m in missions if m.fault_kind is None]
+    assert sum(det.mission_length_s(m) for m in nominal) >= 1200.0
+    for kind in det.KINDS:
+        fs = [m for m in missions if m.fault_kind == kind]
+        assert len(fs) == 2 and sum(m.windy for m in fs) == 1
+        nom, full = det.MAGNITUDE[kind]
+        for m in fs:
+            assert 0.5 - 1e-3 <= abs(m.fault_value - nom) / abs(full - nom) <= 1.0 + 1e-3
+            assert 5.0 <= m.onset_s <= 0.8 * det.mission_length_s(m)
+    assert all(det.SPEEDS[0] <= m.speed_mps <= det.SPEEDS[1] for m in missions)
+    assert all(1 <= len(c.missions) <= 4 for c in a)
+    with pytest.raises(ValueError):
+        det.plan(np.random.default_rng(5), -1.0, 2)
+
+
+@pytest.mark.inproc
+def test_a_short_chain_is_flown_and_scored():
+    """An Ac fault (Ac 0.644 -> 4) on a small fast circle, then a nominal
+    mission with the estimator carried over: the Ac fault is reported within 3 s of its onset,
+    and the score counts exactly the reports the table marks false."""
+    chain = det.Chain("t", (det.MissionSpec(3.0, CALM, "Ac", 4.0, 20.0, radius_m=5.0),
+                            det.MissionSpec(3.0, CALM, radius_m=5.0)), seed=5)
+    res = det.run_chain(chain)
+    assert [r.outcome for r in res] == ["completed", "completed"]
+    assert [r.index for r in res] == [0, 1]
+    first_ac = [t for t, p in res[0].reports if p == "Ac"]
+    assert first_ac and 20.0 <= first_ac[0] <= 23.0
+    false = sum(not det.is_true(r.spec, t, p) for r in res for t, p in r.reports)
+    s = det.score(res)["all"]
+    assert s["false_reports"] == false
+    assert s["true_reports"] + s["false_reports"] == sum(len(r.reports) for r in res)
+    assert s["recall"] == 1.0
+    assert s["delay_s"]["max"] == pytest.approx(first_ac[0] - 20.0)
+    assert s["flown_h"] == pytest.approx(sum(r.flown_s for r in res) / 3600.0)
+    table = "\n".join(det.mission_table(res)[1:])  # the rows, not the header
+    assert table.count("*") == false
