@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.baseline import BaselineController
-from autopilot.estimation import JointEKF
+from autopilot.estimation import DEFAULT_THETA_P0, JointEKF
 from autopilot.fault_monitor import FaultMonitor
 from autopilot.lib.model import ESTIMABLE, NU, R50Params
 from autopilot.lib.units import FT_TO_M
@@ -66,6 +66,10 @@ CORE_THETA_NOISE = {"Xu": 0.0005}
 # When the sensors are found inconsistent (autopilot.nav_check, a 1 s window), the parameters go
 # back to their belief this long before: what they learnt from the faulty readings is undone.
 NAV_ROLLBACK_S = 1.5
+
+# At arming a parameter in fault gets a standard deviation of at least its distance from
+# nominal over this (FlightCore.arm).
+ARM_REOPEN_K = 2.0
 
 # Smallest parameter change worth a new prediction model (model units): ~2 % of the nominal
 # value, or 0.02 1/s for Xu, whose nominal value is close to zero.
@@ -198,6 +202,29 @@ class FlightCore:
         nothing about the parameters: hold the states at zero, freeze the parameter belief."""
         self.ekf.hold_states(t_s)
         return self.ekf.estimate()
+
+    def arm(self) -> None:
+        """A fresh arming (a new mission): the MPC gets its chance again, the fault monitor's
+        timers restart, and the parameter belief is re-opened: every variance at least its
+        prior (a belief narrowed over earlier flights must not turn the next take-off's
+        transient into a fault), and a parameter in fault widened until nominal is within
+        ARM_REOPEN_K of its standard deviations (the next flight decides whether the fault is
+        still there)."""
+        self.handed_over = False
+        self.monitor.rearm()
+        if self.config.controller == "oracle":
+            return
+        theta, P = self.ekf.theta_belief()
+        names = self.config.theta_names
+        factors = np.ones(len(names))
+        for i, n in enumerate(names):
+            want = DEFAULT_THETA_P0[n]
+            if n in self.monitor.active:
+                want = max(want, ((theta[i] - getattr(self.nominal, n)) / ARM_REOPEN_K) ** 2)
+            if P[i, i] > 0.0 and want > P[i, i]:
+                factors[i] = want / P[i, i]
+        d = np.sqrt(factors)
+        self.ekf.set_theta_belief(theta, P * np.outer(d, d))
 
     # -- the cycle -----------------------------------------------------------------------
     def step(self, meas: Measurement, setpoint: Setpoint, landed: bool = False,

@@ -106,7 +106,7 @@ def test_floor_guards_against_tiny_sigma():
     # A converged filter (sigma 1e-6 of nominal): a 5 % change is below the 10 % floor, 20 % not
     nom = nominal_vec()
     sigma = 1e-6 * np.abs(nom)
-    times = np.round(np.arange(0.0, 3.0, DT), 9)
+    times = np.round(np.arange(0.0, 10.0, DT), 9)  # one raise, then two more (hold_more_s)
     small = FaultMonitor(NOMINAL, min_rel=0.1)
     assert run(small, times, lambda t: nom * 1.05, lambda t: sigma) == []
     big = FaultMonitor(NOMINAL, min_rel=0.1)
@@ -169,3 +169,86 @@ def test_invalid_arguments_are_refused():
         NisMonitor(dof=8, threshold=3.0)
     with pytest.raises(ValueError):
         FaultMonitor(NOMINAL, k_sigma=0.0)
+
+
+# -- the hypotheses: which parameter changed ---------------------------------------------------
+
+NAMES5 = ("Xu", "Zcol", "Ncol", "Ac", "Alon")
+NOM5 = {n: getattr(model.load("hover"), n) for n in NAMES5}
+
+
+def estimate5(t, values, P):
+    k = len(NAMES5)
+    Pa = np.zeros((model.NX + k, model.NX + k))
+    Pa[model.NX:, model.NX:] = P
+    return StateEstimate(t_s=t, x=np.zeros(model.NX), theta=np.asarray(values, dtype=float),
+                         theta_names=NAMES5, P=Pa)
+
+
+def feed(mon, times, values, P):
+    events = []
+    for t in times:
+        events += mon.update(estimate5(t, values(t) if callable(values) else values, P))
+    return events
+
+
+def correlated_ac_alon():
+    """sigma Ac 0.1, Alon 0.002, correlation 0.95: a step of Ac drags Alon with it."""
+    sd = np.array([0.05, 1.0, 0.1, 0.1, 0.002])
+    C = np.eye(5)
+    C[3, 4] = C[4, 3] = 0.95
+    P = C * np.outer(sd, sd)
+    nom = np.array([NOM5[n] for n in NAMES5])
+    off = nom.copy()
+    off[3] += 1.0  # Ac +10 sigma
+    off[4] += 0.95 * 10 * 0.002 + 0.0  # Alon where the correlation puts it: +9.5 sigma
+    return P, nom, off
+
+
+def test_a_parameter_dragged_by_a_correlated_one_is_not_reported():
+    # Given Ac stepped at 0 s and Alon dragged along the joint covariance's correlation for
+    # 2.5 s (9.5 sigma and 19 % of its nominal value off on its own), then back
+    P, nom, off = correlated_ac_alon()
+    ac_only = off.copy()
+    ac_only[4] = nom[4]
+    times = np.round(np.arange(0.0, 10.0, DT), 9)
+
+    def values(t):
+        return off if t < 2.5 else ac_only
+    # When the hypotheses judge it: Ac alone, once; Alon (explained by Ac at first, then a
+    # further hypothesis held for hold_more_s) never
+    joint = FaultMonitor(NOM5, hold_s=0.5)
+    events = feed(joint, times, values, P)
+    assert [(e.param, e.active) for e in events] == [("Ac", True)]
+    assert events[0].t_s == pytest.approx(0.5)
+    # parameter by parameter with one hold (the k-sigma test), Alon as well
+    alone = FaultMonitor(NOM5, hold_s=0.5, joint=False, hold_more_s=0.0)
+    assert sorted(e.param for e in feed(alone, times, values, P) if e.active) == ["Ac", "Alon"]
+
+
+def test_collective_loss_names_zcol_and_ncol():
+    sd = np.array([0.05, 1.0, 0.1, 0.1, 0.002])
+    P = np.diag(sd ** 2)
+    nom = np.array([NOM5[n] for n in NAMES5])
+    off = nom.copy()
+    off[1:3] *= 0.5  # the collective's effectiveness halved
+    events = feed(FaultMonitor(NOM5, hold_s=0.5), np.round(np.arange(0.0, 2.0, DT), 9), off, P)
+    assert sorted(e.param for e in events) == ["Ncol", "Zcol"]
+    assert [e.t_s for e in events] == [pytest.approx(0.5)] * 2
+
+
+def test_a_second_fault_waits_the_longer_hold_and_rearm_keeps_the_faults_in_force():
+    sd = np.array([0.05, 1.0, 0.1, 0.1, 0.002])
+    P = np.diag(sd ** 2)
+    nom = np.array([NOM5[n] for n in NAMES5])
+    xu = nom.copy()
+    xu[0] = 2.0
+    both = xu.copy()
+    both[3] = 3.0
+    mon = FaultMonitor(NOM5, hold_s=0.5, hold_more_s=3.0)
+    times = np.round(np.arange(0.0, 20.0, DT), 9)
+    events = feed(mon, times, lambda t: both if t >= 10.0 else xu, P)
+    assert [(e.param, round(e.t_s, 2)) for e in events] == [("Xu", 0.5), ("Ac", 13.0)]
+    mon.rearm()
+    assert set(mon.active) == {"Xu", "Ac"}
+    assert feed(mon, [20.0, 20.02], both, P) == []  # in force: not raised again

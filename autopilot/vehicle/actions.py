@@ -45,7 +45,7 @@ class ActionsMixin(VehicleState):
         if not d.ok:
             return False, d.why
         if self.armed and not was:
-            self.core.handed_over = False  # a fresh arming gives the MPC its chance again
+            self.core.arm()  # a fresh arming: the MPC gets its chance again, the belief re-opened
         self.tell(d)
         if d.nav is not None:
             ok, why = self._navigate(d.nav)

@@ -58,7 +58,7 @@ from autopilot.lib import model
 from autopilot.messages import Measurement
 from autopilot.mission import _point_to_polyline
 from gcs_tools import scenario
-from gcs_tools.report.flights.backends import LocalBackend, RayBackend, run_jobs
+from gcs_tools.report.flights.backends import LocalBackend, RayBackend
 from gcs_tools.report.flights.watch import FAULTED
 
 KINDS = ("Xu", "Ac", "Alon", "col")
@@ -393,20 +393,40 @@ class _ChainRay(RayBackend):
 
 
 def fly(chains: Sequence[Chain], backend: str = "local", workers: int = 2,
-        address: str | None = None, done: Callable[[], None] | None = None
+        address: str | None = None, done: Callable[[list[MissionResult]], None] | None = None
         ) -> list[MissionResult]:
-    """Fly the chains on the campaign runner (results in plan order)."""
+    """Fly the chains on the campaign runner; the results in plan order. done(results of one
+    chain) is called as each chain comes back (a long campaign can keep them as it goes)."""
     if backend == "local":
         be: Any = _ChainLocal(workers)
     elif backend == "ray":
         be = _ChainRay(address, workers)
     else:
         raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
+    res: list[list[MissionResult]] = [[] for _ in chains]
     try:
-        res = run_jobs(list(chains), backend=be, done=done)  # type: ignore[arg-type]
+        left = {be.submit(c): i for i, c in enumerate(chains)}
+        while left:
+            for h in be.wait(list(left)):
+                i = left.pop(h)
+                res[i] = be.result(h)
+                if done is not None:
+                    done(res[i])
     finally:
         be.close()
     return [m for chain in res for m in chain]
+
+
+def from_json(rows: Sequence[dict[str, Any]]) -> list[MissionResult]:
+    """MissionResults back from :func:`to_json`'s rows."""
+    out = []
+    for r in rows:
+        spec = dict(r["spec"])
+        spec["wind"] = tuple(tuple(w) for w in spec["wind"])
+        out.append(MissionResult(**{**r, "spec": MissionSpec(**spec),
+                                    "reports": [tuple(x) for x in r["reports"]],
+                                    "clears": [tuple(x) for x in r["clears"]]}))
+    return out
 
 
 # -- scoring -------------------------------------------------------------------------------------
@@ -597,7 +617,7 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None,
     wall0 = time.monotonic()
     count = [0]
 
-    def done() -> None:
+    def done(_: list[MissionResult]) -> None:
         count[0] += 1
         if progress is not None:
             progress("detection", min(count[0] / len(chains), 0.99))

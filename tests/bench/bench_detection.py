@@ -68,7 +68,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--address", help="Ray cluster address (default: a local Ray)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", type=Path, help="write the score and every mission here")
+    ap.add_argument("--partial", type=Path,
+                    help="append each mission's result here (JSON lines) as its chain ends")
+    ap.add_argument("--score", type=Path, nargs="+", metavar="FILE",
+                    help="fly nothing: score the missions in these --json or --partial files")
     args = ap.parse_args(argv)
+    if args.score:
+        results = []
+        for f in args.score:
+            text = f.read_text()
+            rows = (json.loads(text)["missions"] if text.lstrip().startswith("{\n")
+                    else [json.loads(line) for line in text.splitlines() if line.strip()])
+            results += det.from_json(rows)
+        print_results(results)
+        return 0
 
     nominal_s, per_kind = det.SIZES[args.size]
     if args.nominal_s is not None:
@@ -86,8 +99,12 @@ def main(argv: list[str] | None = None) -> int:
     cpu0 = time.process_time()
     count = [0]
 
-    def done() -> None:
+    def done(chain: list[det.MissionResult]) -> None:
         count[0] += 1
+        if args.partial is not None:
+            with args.partial.open("a") as f:
+                for row in det.to_json(chain):
+                    f.write(json.dumps(row, default=str) + "\n")
         print(f"  {count[0]}/{len(chains)} chains flown, wall {time.monotonic() - wall0:.0f} s",
               file=sys.stderr, flush=True)
 
@@ -100,10 +117,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr, flush=True)
         results.append(r)
     wall = time.monotonic() - wall0
-    sc = det.score(results)
-    print("\n".join(det.mission_table(results)))
-    print()
-    print("\n".join(det.summary_md(sc)))
+    sc = print_results(results)
     cpu = sum(r.cpu_s for r in results)
     flown = sum(r.flown_s for r in results)
     print(f"\nflown {flown:.0f} simulated s in {wall:.0f} wall s ({cpu:.0f} CPU s in the "
@@ -113,6 +127,14 @@ def main(argv: list[str] | None = None) -> int:
             "json": str(args.json)}, "score": sc, "missions": det.to_json(results)},
             indent=2, default=str) + "\n")
     return 0
+
+
+def print_results(results: list[det.MissionResult]) -> dict:
+    sc = det.score(results)
+    print("\n".join(det.mission_table(results)))
+    print()
+    print("\n".join(det.summary_md(sc)))
+    return sc
 
 
 def filter_chain(c: det.Chain, args) -> det.Chain:
