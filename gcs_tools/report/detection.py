@@ -15,8 +15,9 @@ A campaign is a list of :class:`Chain` flights drawn by :func:`plan` from one nu
 The missions are shuffled and cut into chains of 1-4: the missions of a chain are flown one
 after the other by one :class:`~autopilot.core.FlightCore` (a fresh plant each, its faults
 gone, the estimator carried over as the vehicle carries it between missions), the first of each
-chain with a fresh estimator. :func:`run_chain` flies one chain in process (the plant library
-and the flight core, lockstep, simulation time); the chains run on the report's campaign
+chain, and the one after a crash (the simulation restarted), with a fresh estimator.
+:func:`run_chain` flies one chain in process (the plant library and the flight core, lockstep,
+simulation time); the chains run on the report's campaign
 runner (:mod:`gcs_tools.report.flights.backends`: a local process pool or Ray).
 :func:`run_mavlink_mission` flies one mission through heli-sitl and heli-autopilot instead.
 
@@ -220,6 +221,9 @@ def run_chain(chain: Chain) -> list[MissionResult]:
     t_offset = 0.0
     out = []
     for i, (spec, ss) in enumerate(zip(chain.missions, seeds, strict=True)):
+        if out and out[-1].outcome == "crashed":  # the simulation restarted: a fresh core
+            core = FlightCore(nominal, CoreConfig(**dict(chain.core)))
+            t_offset = 0.0
         rec = MissionResult(chain.name, i, spec)
         cpu0 = time.process_time()
         t_offset = _fly_mission(core, nominal, spec, ss, t_offset, rec)
