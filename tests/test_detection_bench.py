@@ -124,3 +124,15 @@ def test_a_short_chain_is_flown_and_scored():
     assert s["flown_h"] == pytest.approx(sum(r.flown_s for r in res) / 3600.0)
     table = "\n".join(det.mission_table(res)[1:])  # the rows, not the header
     assert table.count("*") == false
+
+
+@pytest.mark.unit
+def test_the_report_section_tabulates_the_numbers():
+    sec = det.section(hand_checked(), "test", 1, "local", 0.0)
+    assert sec.title == det.TITLE and sec.files == ["detection.json"]
+    assert sec.numbers["score"]["all"]["precision"] == pytest.approx(0.5)
+    md = sec.markdown
+    assert "| precision (true / all fault reports) | 50 % (3/6) | 25 % (1/4) | 100 % (2/2) |" \
+        in md
+    assert "| recall | 67 % (2/3) | 100 % (1/1) | 50 % (1/2) |" in md
+    assert "Alon@30.0*" in md and "Xu@51.5 " in md

@@ -1,8 +1,9 @@
 """``heli-gcs report``: the dissertation's experiments regenerated, beside its numbers.
 
-Each part of the report is a package (``estimation``, ``flights``) whose ``run(out_dir, quick,
-workers, progress) -> Section`` writes its section; this package assembles them into
-``out_dir/report.md`` (Markdown with PNG figures) and ``out_dir/report.json`` (every number).
+Each part of the report is a package or module (``estimation``, ``flights``, ``detection``)
+whose ``run(out_dir, quick, workers, progress) -> Section`` writes its section; this package
+assembles them into ``out_dir/report.md`` (Markdown with PNG figures) and
+``out_dir/report.json`` (every number).
 ``--quick`` runs reduced versions fast enough for CI.
 """
 
@@ -26,7 +27,7 @@ class Section:
     files: list[str] = field(default_factory=list)  # files written, relative to out_dir
 
 
-PARTS = ("gcs_tools.report.estimation", "gcs_tools.report.flights")
+PARTS = ("gcs_tools.report.estimation", "gcs_tools.report.flights", "gcs_tools.report.detection")
 
 
 def build(out_dir: Path, quick: bool = False, workers: int = 2,

@@ -608,10 +608,9 @@ TITLE = "Fault detection campaign"
 
 def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None,
         backend: str = "local", address: str | None = None, seed: int = 13):
-    """The report's section: the campaign ("quick" size with --quick, else "full")."""
+    """The report's section: the campaign ("quick" size with --quick, else "full"), flown on
+    the backend; its numbers and every mission also in out_dir/detection.json."""
     import json
-
-    from gcs_tools.report import Section
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -627,22 +626,34 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None,
             progress("detection", min(count[0] / len(chains), 0.99))
 
     results = fly(chains, backend, workers, address, done)
-    sc = score(results)
-    wall = time.monotonic() - wall0
+    sec = section(results, size, seed, backend, time.monotonic() - wall0)
     (out_dir / "detection.json").write_text(json.dumps(
-        {"size": size, "seed": seed, "score": sc, "missions": to_json(results)}, indent=2,
-        default=str) + "\n")
-    md = [f"A seeded campaign (size {size!r}, seed {seed}; {len(chains)} chains of "
-          f"{len(results)} missions, in process, {backend} backend, {wall:.0f} s): nominal "
-          "double circles at 0.25-3 m/s in calm air and in wind (0-5 m/s from any direction, "
-          "turbulence up to 1 m/s) and model faults of each kind (Xu, Ac, Alon, col) between "
-          "half and the whole of the dissertation's magnitude at random onsets, flown in "
-          "chains by one flight core (the estimator carried over between missions). A report "
-          "is true when it names a faulted parameter while its fault is in force "
-          "(`tests/bench/bench_detection.py`).", "", *summary_md(sc), "",
-          "Per mission (t after the mission's start; * a false report):", "", "```",
-          *mission_table(results), "```"]
+        {"size": size, "seed": seed, "score": sec.numbers["score"],
+         "missions": to_json(results)}, indent=2, default=str) + "\n")
     if progress is not None:
         progress("detection", 1.0)
+    return sec
+
+
+def section(results: Sequence[MissionResult], size: str, seed: int, backend: str,
+            wall_s: float):
+    """The section's Markdown and numbers from a campaign's results."""
+    from gcs_tools.report import Section
+
+    chains = len({r.chain for r in results})
+    sc = score(results)
+    md = [f"A seeded campaign (size {size!r}, seed {seed}; {chains} chains of "
+          f"{len(results)} missions, {backend} backend, {wall_s:.0f} s): nominal double "
+          "circles at 0.25-3 m/s in calm air and in wind (0-5 m/s from any direction, "
+          "turbulence up to 1 m/s), and model faults of each kind (Xu, Ac, Alon, col) between "
+          "half and the whole of the dissertation's magnitude at random onsets, flown in "
+          "chains by one flight core (the estimator carried over between missions, as the "
+          "vehicle carries it). A fault report is true when it names a faulted parameter "
+          "while its fault is in force; no sensor fault is injected, so every sensor report "
+          "is false (`python3 tests/bench/bench_detection.py --size full` flies the same).", "",
+          *summary_md(sc), "",
+          "Per mission (t after the mission's start; * a false report; id: the faulted "
+          "parameters' time to within 10 % of the truth):", "", "```",
+          *mission_table(results), "```"]
     return Section(TITLE, "\n".join(md), {"size": size, "seed": seed, "score": sc},
                    ["detection.json"])
