@@ -252,3 +252,37 @@ def test_a_second_fault_waits_the_longer_hold_and_rearm_keeps_the_faults_in_forc
     mon.rearm()
     assert set(mon.active) == {"Xu", "Ac"}
     assert feed(mon, [20.0, 20.02], both, P) == []  # in force: not raised again
+
+
+# -- the flight core at arming ------------------------------------------------------------------
+
+@pytest.mark.unit
+def test_arming_reopens_the_parameter_belief_and_keeps_the_faults_in_force():
+    from autopilot.core import ARM_REOPEN_K, FlightCore
+    from autopilot.estimation import DEFAULT_THETA_P0
+
+    nominal = model.load("hover")
+    core = FlightCore(nominal)
+    names = core.config.theta_names
+    theta, P = core.ekf.theta_belief()
+    i_xu = names.index("Xu")
+    theta[i_xu] = 2.0  # an Xu fault learnt on the last flight, believed to 1e-4 ...
+    P = P * 1e-4  # ... and every parameter narrowed by it
+    core.ekf.set_theta_belief(theta, P)
+    mon = core.monitor
+    est = core.ekf.estimate()
+    for t in np.round(np.arange(0.0, 1.1, DT), 9):
+        mon.update(StateEstimate(t_s=t, x=est.x, theta=est.theta, theta_names=names, P=est.P))
+    assert set(mon.active) == {"Xu"}
+    core.handed_over = True
+    core.arm()
+    theta2, P2 = core.ekf.theta_belief()
+    assert np.array_equal(theta2, theta)  # the values are kept: the data decides
+    for i, n in enumerate(names):
+        want = DEFAULT_THETA_P0[n]
+        if n == "Xu":
+            want = ((2.0 - nominal.Xu) / ARM_REOPEN_K) ** 2
+        assert P2[i, i] == pytest.approx(want), n
+    corr = P / np.sqrt(np.outer(np.diag(P), np.diag(P)))
+    assert np.allclose(P2 / np.sqrt(np.outer(np.diag(P2), np.diag(P2))), corr)
+    assert set(mon.active) == {"Xu"} and not core.handed_over
