@@ -17,7 +17,8 @@ param1 = 1 to component 25); a mission that does not finish in time is landed (N
 the simulation is restarted; the soak goes on.
 
 Reported (a table, and all of it as JSON with --json): per mission the speed, the faults, the
-outcome (completed / crashed / timed out), the autopilot's FAULT and sensor-fault STATUSTEXTs, the
+outcome (completed / crashed / timed out), the autopilot's FAULT and sensor-fault STATUSTEXTs
+(a FAULT naming no parameter of a model fault in force counts as unexpected: a false report), the
 rms distance of the true position (SIM_STATE) to the path; over the run the resident memory
 (VmRSS) of the plant, the autopilot and this ground station sampled every simulated minute (start,
 end, max, growth per simulated hour: least-squares slope after the first ten minutes), the
@@ -49,6 +50,7 @@ from autopilot.mission import Mission, path_error_m
 from gcs_tools import mission_files
 from gcs_tools.gcs import PLANT_COMPID, GcsError
 from gcs_tools.procs import AHRS_HEALTHY, launch
+from gcs_tools.report.flights.watch import FAULTED
 
 HOME = mission_files.DEFAULT_HOME
 AP_SUMMARY = re.compile(r"stopped after (\d+) cycles, (\d+) overruns")
@@ -60,6 +62,7 @@ SITL_SUMMARY = re.compile(r"stopped at t=([\d.]+) s; received (\d+) messages, dr
 # process, fault at 45 s: Xu 2 crashed at 1.5 m/s, survived at 1 and 2 m/s; Xu 3 crashed at 1
 # and 1.5 m/s), Xu up to 1.5 was survived in every probe at 1, 1.5 and 2 m/s: hence 0.5-1.5.
 MODEL_FAULTS = {"xu": (0.5, 1.5), "ac": (2.0, 5.0), "col": (0.3, 0.8)}
+FAULT_KIND = {"xu": "Xu", "ac": "Ac", "alon": "Alon", "col": "col"}  # -> FAULTED's keys
 SENSOR_FAULTS = (("su", "bias:1.0"), ("sv", "bias:1.0"), ("sn", "freeze"), ("se", "freeze"))
 P_MODEL, P_SENSOR = 0.7, 0.3  # chance a mission gets a model / a sensor fault
 TYPES = ["SIM_STATE", "STATUSTEXT", "MISSION_ITEM_REACHED", "EXTENDED_SYS_STATE", "HEARTBEAT",
@@ -107,7 +110,8 @@ class MissionRecord:
     fault_reports: list[str] = field(default_factory=list)  # the autopilot's FAULT ... texts
     sensor_reports: list[str] = field(default_factory=list)  # EKF: sensors disagree ...
     false_sensor_reports: int = 0  # of those, outside every sensor fault (onset to clear + 5 s)
-    unexpected_fault_reports: int = 0  # FAULT texts with no model fault injected before them
+    # FAULT texts naming no parameter of a model fault injected before them (a false report)
+    unexpected_fault_reports: int = 0
     crash: str = ""
     rms_path_error_m: float | None = None
     max_path_error_m: float | None = None
@@ -243,7 +247,9 @@ class Soak:
                 ts = vt - t0
                 if comp == 1 and text.startswith("FAULT "):
                     rec.fault_reports.append(f"{ts:.0f}s {text}")
-                    if not any(f.clear_after_s is None and f.at_s <= ts for f in rec.faults):
+                    param = text[6:].split(":")[0]
+                    if not any(f.clear_after_s is None and f.at_s <= ts
+                               and param in FAULTED[FAULT_KIND[f.name]] for f in rec.faults):
                         rec.unexpected_fault_reports += 1
                 elif comp == 1 and text.startswith("EKF: sensors disagree"):
                     rec.sensor_reports.append(f"{ts:.0f}s {text}")
@@ -408,8 +414,8 @@ def table(records: list[MissionRecord], summary: dict) -> str:
     s = summary
     outcomes = ", ".join(f"{v} {k}" for k, v in s["outcomes"].items())
     lines += ["", f"missions {len(records)}: {outcomes}; simulation restarts {s['restarts']}; "
-              f"FAULT reports {s['fault_reports']} ({s['unexpected_fault_reports']} without a "
-              f"model fault), sensor-fault reports {s['sensor_reports']} "
+              f"FAULT reports {s['fault_reports']} ({s['unexpected_fault_reports']} naming no "
+              f"injected model fault's parameter), sensor-fault reports {s['sensor_reports']} "
               f"({s['false_sensor_reports']} outside a sensor fault)",
               f"simulated {s['sim_s']:.0f} s ({s['flown_s']:.0f} s in missions) in "
               f"{s['wall_s']:.0f} wall s: real-time factor {s['rtf']:.2f}"]
