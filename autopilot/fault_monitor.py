@@ -209,7 +209,10 @@ class FaultMonitor:
                 break
             lam, name, hyp = max(scored, key=lambda s: s[0])
             busy = bool(self._raised) or t - self._last_change < self.hold_more_s
-            if t - self._since[name] < (self.hold_more_s if busy else self.hold_s):
+            # persistent: something about these parameters has been significant that long
+            # (Zcol alone first, then the collective as the better explanation: one fault)
+            since = min(self._since[h[0]] for _, _, h in scored if set(h[1]) & set(hyp[1]))
+            if t - since < (self.hold_more_s if busy else self.hold_s):
                 break  # the best explanation is not yet persistent: wait for it
             del self._since[name]
             self._last_change = t
