@@ -191,6 +191,7 @@ class FaultMonitor:
         # raise: the candidate that explains most of what the faults in force leave
         while True:
             base = [H[a] for a in self._raised if a in H]
+            red = _fit(d, W, base)  # what the faults in force explain: the same for every
             scored = []
             for hyp in hyps:
                 name = hyp[0]
@@ -199,7 +200,7 @@ class FaultMonitor:
                 if any(p in self._active for p in hyp[1]):
                     self._since.pop(name, None)  # its parameters are explained already
                     continue
-                lam, delta = _glr(d, W, base, H[name])
+                lam, delta = (0.0, 0.0) if red is None else _glr(d, W, base, H[name], red)
                 if lam > thr and abs(delta) > self._floor(hyp):
                     self._since.setdefault(name, t)
                     scored.append((lam, name, hyp))
@@ -245,13 +246,21 @@ def _direction(hyp: Hypothesis, col: Mapping[str, int], n: int) -> np.ndarray:
 
 
 def _glr(d: np.ndarray, W: np.ndarray, base: list[np.ndarray],
-         h: np.ndarray) -> tuple[float, float]:
+         h: np.ndarray, red: float | None = None) -> tuple[float, float]:
     """The generalised likelihood ratio (2 log) of adding the change direction h to those in
     base to explain the deviation d whose information matrix is W, and h's fitted size.
 
     With the columns of G = [base, h], the weighted least-squares fit of d is
     G (G' W G)^-1 G' W d; the statistic is the drop of the residual's d' W d when h joins,
     chi-square with one degree of freedom when h has not changed."""
+    if not base:  # the common case, one column: the same fit in scalars (no solve, no stack)
+        Wh = W @ h
+        a = float(h @ Wh)
+        if a == 0.0 or not math.isfinite(a):
+            return 0.0, 0.0
+        b1 = float(d @ Wh)
+        coef1 = b1 / a
+        return max(b1 * coef1, 0.0), coef1
     G = np.column_stack([*base, h])
     A = G.T @ W @ G
     b = G.T @ W @ d
@@ -260,16 +269,24 @@ def _glr(d: np.ndarray, W: np.ndarray, base: list[np.ndarray],
     except np.linalg.LinAlgError:
         return 0.0, 0.0
     full = float(b @ coef)
-    if base:
-        G0 = G[:, :-1]
-        try:
-            c0 = np.linalg.solve(G0.T @ W @ G0, G0.T @ W @ d)
-        except np.linalg.LinAlgError:
+    if red is None:
+        red = _fit(d, W, base)
+        if red is None:
             return 0.0, 0.0
-        red = float((G0.T @ W @ d) @ c0)
-    else:
-        red = 0.0
     return max(full - red, 0.0), float(coef[-1])
+
+
+def _fit(d: np.ndarray, W: np.ndarray, base: list[np.ndarray]) -> float | None:
+    """d' W G0 (G0' W G0)^-1 G0' W d for the columns G0 of base: what they explain of d (0
+    with none; None when their fit is singular)."""
+    if not base:
+        return 0.0
+    G0 = np.column_stack(base)
+    try:
+        c0 = np.linalg.solve(G0.T @ W @ G0, G0.T @ W @ d)
+    except np.linalg.LinAlgError:
+        return None
+    return float((G0.T @ W @ d) @ c0)
 
 
 @dataclass(frozen=True)
