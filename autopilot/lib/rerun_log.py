@@ -358,19 +358,14 @@ class FlightLog:
                                          ("_truth", (44, 160, 44), 1.0)):
                 rec.log(f"/timeseries/{a}{suffix}", rr.SeriesLines(
                     names=[f"{a}{suffix}"], colors=[color], widths=[width]), static=True)
-        for n in PARAM_NAMES:
-            for suffix, color, width in (("", (31, 119, 180), 2.0), ("_hi", (160, 190, 230), 1.0),
-                                         ("_lo", (160, 190, 230), 1.0),
-                                         ("_truth", (44, 160, 44), 2.0)):
-                rec.log(f"/estimates/{n}{suffix}", rr.SeriesLines(
-                    names=[f"{n}{suffix or ' estimate'}"], colors=[color], widths=[width]),
-                    static=True)
-        for a in WIND_AXES:
-            for suffix, color, width in (("", (31, 119, 180), 2.0), ("_hi", (160, 190, 230), 1.0),
-                                         ("_lo", (160, 190, 230), 1.0),
-                                         ("_truth", (44, 160, 44), 2.0)):
-                rec.log(f"/wind/{a}{suffix}", rr.SeriesLines(
-                    names=[f"wind {a}{suffix or ' estimate'}"], colors=[color], widths=[width]),
+        # an estimate with its 2-sigma band and the truth: the parameters, and the wind
+        band = (("", (31, 119, 180), 2.0), ("_hi", (160, 190, 230), 1.0),
+                ("_lo", (160, 190, 230), 1.0), ("_truth", (44, 160, 44), 2.0))
+        for path, label in ([(f"/estimates/{n}", n) for n in PARAM_NAMES]
+                            + [(f"/wind/{a}", f"wind {a}") for a in WIND_AXES]):
+            for suffix, color, width in band:
+                rec.log(f"{path}{suffix}", rr.SeriesLines(
+                    names=[f"{label}{suffix or ' estimate'}"], colors=[color], widths=[width]),
                     static=True)
 
     def event(self, text: str, severity: int = 6, t_s: float | None = None,
