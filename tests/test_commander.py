@@ -195,6 +195,20 @@ def test_armed_a_lift_off_is_0_3_s_above_0_3_m(c):
     assert not c.landed and c.landed_state == LandedState.TAKEOFF
 
 
+def test_rising_before_the_lift_off_is_confirmed_the_states_are_not_held(c):
+    # Given armed on the ground, resting: the estimator may hold its states at zero
+    assert c.arm(READY).ok
+    cycles(c, 5, 0.0)
+    assert c.landed and c.resting
+    # When it rises at 0.5 m/s (the lift-off is confirmed only 0.3 s above 0.3 m)
+    cycles(c, 1, 0.05, vz=-0.5, phase="takeoff")
+    # Then it still counts as landed, but not as resting
+    assert c.landed and not c.resting
+    # and settling back (no vertical speed) it rests again
+    cycles(c, 1, 0.05, vz=0.0, phase="takeoff")
+    assert c.resting
+
+
 def test_a_single_sample_below_the_lift_off_height_restarts_the_count(c):
     assert c.arm(READY).ok
     cycles(c, 14, 0.5)

@@ -113,7 +113,17 @@ def test_takeoff_hold_and_land_by_command(stack):
         s.gcs.action.takeoff(10.0)  # not armed
     s.gcs.action.arm()
     s.gcs.action.takeoff(8.0)
-    s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 7500, timeout_s=60)
+    vz = []  # cm/s, down
+
+    def climbed(m) -> bool:
+        vz.append(m.vz)
+        return m.relative_alt > 7500
+
+    s.gcs.wait_message("GLOBAL_POSITION_INT", climbed, timeout_s=60)
+    # a smooth lift-off: the climb never much faster than guidance's 1 m/s (with the states
+    # held at zero until the lift-off was confirmed it reached 4.7 m/s, the collective at its
+    # stop)
+    assert -min(vz) < 160, min(vz)
     s.gcs.action.set_mode("AUTO.LOITER")
     # MPC_ and EST_ changes take effect in flight, without a restart
     assert s.gcs.param.set("MPC_HP", 30) == 30

@@ -163,11 +163,13 @@ class LandDetector:
         self.state = LandedState.ON_GROUND
         self.landed_for = 0.0  # flying: time on the ground so far
         self.above_for = 0.0  # landed: time above the lift-off height so far
+        self.climbing = False  # this cycle's vertical speed says it is rising
 
     def update(self, alt_m: float, vz_mps: float, armed: bool, phase: str) -> LandedState:
         """One cycle: alt_m above home, vz_mps down; ``phase`` is guidance's (the last one)."""
         on_ground_now = alt_m < ON_GROUND_ALT_M and abs(vz_mps) < ON_GROUND_VZ_MPS
         lift_off_m = LIFT_OFF_ARMED_M if armed else LIFT_OFF_DISARMED_M
+        self.climbing = vz_mps < -ON_GROUND_VZ_MPS
         if self.landed:
             # above it for 0.3 s (a single noisy sample at 3 sigma is not a lift-off: armed on
             # the ground it refused a disarm "in the air" now and then), or clearly above it
@@ -191,6 +193,14 @@ class LandDetector:
         else:
             self.state = LandedState.IN_AIR
         return self.state
+
+    @property
+    def resting(self) -> bool:
+        """Landed and not rising: the states are known to be zero (the estimator may hold
+        them). A lift-off is confirmed LIFT_OFF_CONFIRM_S after the climb begins; the states
+        are not held meanwhile (held, the controller saw w = 0 while the helicopter rose at
+        4 m/s, and drove the collective to its stop)."""
+        return self.landed and not self.climbing
 
 
 class Commander:
@@ -218,6 +228,10 @@ class Commander:
     @landed.setter
     def landed(self, value: bool) -> None:
         self.land.landed = value
+
+    @property
+    def resting(self) -> bool:
+        return self.land.resting
 
     @property
     def landed_state(self) -> LandedState:

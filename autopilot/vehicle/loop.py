@@ -260,7 +260,7 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
             self._applied = [a for a in self._applied if a[0] > t + 1e-9]
         cpu0 = time.thread_time()
         lead = 0.0 if self.lockstep else self.latency.lead_s()
-        out = self.core.step(meas, sp, landed=self.landed, excite=not near_ground,
+        out = self.core.step(meas, sp, landed=self.commander.resting, excite=not near_ground,
                              freeze_theta=touching, applied=applied, lead_s=lead)
         self.core_cpu_s += time.thread_time() - cpu0
         self._last_est = out.estimate
