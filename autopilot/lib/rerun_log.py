@@ -63,6 +63,8 @@ WIND_HZ = 10.0  # /wind/* (estimate, +-2 sigma) and /wind/*_truth
 # R-50: fuselage about 3.6 m long; rotor 3.07 m across
 BODY_HALF_SIZE = (1.8, 0.3, 0.45)
 AXIS_LEN_M = 1.5
+MIN_FRAME_M = 10.0  # the 3-D view frames at least this half-size around the mission
+EYE_DISTANCE = 2.6  # eye distance from the frame's middle, in frame half-sizes
 
 
 @dataclass(frozen=True)
@@ -137,12 +139,35 @@ def merge_rrd(parts: Sequence[Path], out: Path, timeout_s: float = 60.0) -> bool
     return r.returncode == 0 and Path(out).exists()
 
 
-def blueprint():
-    """The default layout: the 3-D world and the events on the left, time series on the right."""
+def mission_eye(points_ned_m) -> dict[str, list[float]]:
+    """Where the 3-D view's eye goes to frame these points (NED m: home, the waypoints, the
+    flight's extent): above and to the south-west of their middle, far enough back that the
+    box around them fills about two thirds of the view, looking at the middle, up is up. The
+    keywords of ``rerun.blueprint.EyeControls3D`` (``position``, ``look_target``,
+    ``eye_up``), in /world's coordinates (FRD)."""
+    pts = np.asarray(points_ned_m, dtype=float).reshape(-1, 3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    mid = (lo + hi) / 2.0
+    extent = max(MIN_FRAME_M, float(np.max(hi - lo)) / 2.0)
+    back = EYE_DISTANCE * extent
+    eye = mid + back * np.array([-0.62, -0.62, -0.48])  # south-west, above (z is down)
+    return {"position": [float(v) for v in eye], "look_target": [float(v) for v in mid],
+            "eye_up": [0.0, 0.0, -1.0]}
+
+
+def blueprint(eye: dict[str, list[float]] | None = None):
+    """The default layout: the 3-D world and the events on the left, time series on the right.
+
+    The plots span the whole flight (not the viewer's default window around the time cursor);
+    the 3-D view's eye frames the mission when ``eye`` is given (:func:`mission_eye`), else the
+    viewer frames what it has."""
     import rerun.blueprint as rrb
 
+    whole = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
+                                                  end=rrb.TimeRangeBoundary.infinite()))
+
     def series(name: str, *paths: str) -> Any:
-        return rrb.TimeSeriesView(name=name, origin="/", contents=list(paths))
+        return rrb.TimeSeriesView(name=name, origin="/", contents=list(paths), axis_x=whole)
 
     velocities = rrb.Grid(*(series(a, f"/timeseries/{a}", f"/timeseries/{a}_sp",
                                    f"/timeseries/{a}_truth") for a in AXES),
@@ -156,10 +181,11 @@ def blueprint():
     inputs = series("inputs", "/inputs/**", "/plant/inputs/**")
     health = rrb.Horizontal(series("EKF NIS", "/ekf/**"), series("MPC", "/mpc/**"),
                             name="EKF / MPC")
+    world = rrb.Spatial3DView(name="world (NED, up is up)", origin="/world",
+                              eye_controls=rrb.EyeControls3D(**eye) if eye else None)
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(rrb.Spatial3DView(name="world (NED, up is up)", origin="/world"),
-                         rrb.TextLogView(name="events", origin="/events"),
+            rrb.Vertical(world, rrb.TextLogView(name="events", origin="/events"),
                          row_shares=[3, 1]),
             rrb.Tabs(velocities, estimates, wind, inputs, health, name="time series"),
             column_shares=[1, 1],
@@ -453,11 +479,46 @@ class FlightLog:
             rr = self._rr
             wps = [list(w.pos_ned_m) for w in mission.waypoints]
             self._at(self.t_s)
+            path = mission.path_ned_m()
             self.rec.log("/world/mission",
                          rr.Points3D(wps, radii=[0.25], colors=[(255, 200, 0)],
                                      labels=[f"{w.seq} {w.kind}" for w in mission.waypoints]),
-                         rr.LineStrips3D([mission.path_ned_m()], colors=[(255, 200, 0)],
-                                         radii=[0.04]))
+                         rr.LineStrips3D([path], colors=[(255, 200, 0)], radii=[0.04]))
+            self.frame([[0.0, 0.0, 0.0], *wps, *path])
+        except Exception as e:
+            self._fail(e)
+
+    def frame(self, points_ned_m) -> None:
+        """Send the layout again with the 3-D eye framing these points (a mission arrived)."""
+        if not self.enabled:
+            return
+        try:
+            self.rec.send_blueprint(blueprint(mission_eye(points_ned_m)), make_active=True,
+                                    make_default=True)
+        except Exception as e:
+            self._fail(e)
+
+    # -- a replay (gcs_tools.view): the same entities from another source ------------------
+    def pose(self, who: str, t_s: float, pos_ned_m, euler_rad,
+             color: tuple[int, int, int] = (245, 130, 48)) -> None:
+        """/world/<who>/vehicle and its trail, as a live flight logs them."""
+        if not self.enabled:
+            return
+        try:
+            self.t_s = t_s
+            self._static("autopilot-style", self._series_style)
+            self._vehicle(who, t_s, pos_ned_m, euler_rad, color)
+            self._maybe_flush(t_s)
+        except Exception as e:
+            self._fail(e)
+
+    def scalars(self, group: str, paths: Sequence[str], t_s: float, row) -> None:
+        """One row of scalar series (``paths``, one value each) at t_s."""
+        if not self.enabled:
+            return
+        try:
+            self._add(group, paths, t_s, row)
+            self._maybe_flush(t_s)
         except Exception as e:
             self._fail(e)
 
