@@ -28,6 +28,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -80,9 +81,12 @@ def vehicle(tmp_path):
 class MavProxy:
     """mavproxy.py with its prompt on a pipe: commands in, console lines out (kept, queued)."""
 
-    def __init__(self, master: str, cwd) -> None:
+    def __init__(self, master: str, cwd, tlog: Path | None = None) -> None:
+        # --no-state keeps MAVProxy's logs and state off the disk; with tlog, its telemetry
+        # log goes there (MAVProxy's own --logfile)
+        state = ["--no-state"] if tlog is None else [f"--logfile={tlog}"]
         argv = [sys.executable, "-u", "-m", "MAVProxy.mavproxy", f"--master={master}",
-                "--no-state", "--default-modules=wp,param,arm,mode,misc,cmdlong"]
+                *state, "--default-modules=wp,param,arm,mode,misc,cmdlong"]
         self.popen = subprocess.Popen(argv, cwd=cwd, stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                       text=True, bufsize=1, start_new_session=True)
@@ -136,7 +140,8 @@ class MavProxy:
 def test_mavproxy_loads_the_double_circle_arms_and_flies_it_in_auto(vehicle, tmp_path):
     pytest.importorskip("MAVProxy")
     port = _free_udp_port()
-    mp = MavProxy(f"udpin:127.0.0.1:{port}", cwd=tmp_path)
+    tlog = tmp_path / "mav.tlog"
+    mp = MavProxy(f"udpin:127.0.0.1:{port}", cwd=tmp_path, tlog=tlog)
     try:
         vehicle(port)
         mp.expect(r"online system 1", timeout_s=60)
@@ -163,6 +168,18 @@ def test_mavproxy_loads_the_double_circle_arms_and_flies_it_in_auto(vehicle, tmp
         mp.send("exit")
     finally:
         mp.stop()
+    # the flight MAVProxy recorded opens in the flight view with a live flight's entities
+    from test_view import TELEMETRY_PATHS, read_paths
+
+    from gcs_tools import view
+
+    s = view.replay(tlog, tmp_path / "mav.rrd")
+    assert s.vehicle == (1, 1) and s.mission_items == n_items and s.span_s > 60
+    rows, texts, _ = read_paths(tmp_path / "mav.rrd")
+    missing = [p for p in TELEMETRY_PATHS if p not in rows]
+    assert not missing, missing
+    # (the last seconds can still be in MAVProxy's log queue when it is stopped)
+    assert "mode AUTO.MISSION, armed" in texts["/events"] and "armed" in texts["/events"]
 
 
 # -- MAVSDK ------------------------------------------------------------------------------------

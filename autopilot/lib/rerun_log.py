@@ -63,8 +63,10 @@ WIND_HZ = 10.0  # /wind/* (estimate, +-2 sigma) and /wind/*_truth
 # R-50: fuselage about 3.6 m long; rotor 3.07 m across
 BODY_HALF_SIZE = (1.8, 0.3, 0.45)
 AXIS_LEN_M = 1.5
+TRUTH_COLOR = (60, 180, 75)  # the plant's vehicle and trail
+ESTIMATE_COLOR = (245, 130, 48)  # the autopilot's
 MIN_FRAME_M = 10.0  # the 3-D view frames at least this half-size around the mission
-EYE_DISTANCE = 2.6  # eye distance from the frame's middle, in frame half-sizes
+EYE_DISTANCE = 3.2  # eye distance from the frame's middle, in frame half-sizes
 
 
 @dataclass(frozen=True)
@@ -182,7 +184,9 @@ def blueprint(eye: dict[str, list[float]] | None = None):
     health = rrb.Horizontal(series("EKF NIS", "/ekf/**"), series("MPC", "/mpc/**"),
                             name="EKF / MPC")
     world = rrb.Spatial3DView(name="world (NED, up is up)", origin="/world",
-                              eye_controls=rrb.EyeControls3D(**eye) if eye else None)
+                              eye_controls=None if eye is None else rrb.EyeControls3D(
+                                  position=eye["position"], look_target=eye["look_target"],
+                                  eye_up=eye["eye_up"]))
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(world, rrb.TextLogView(name="events", origin="/events"),
@@ -230,6 +234,10 @@ class FlightLog:
         self.mode = mode or RerunMode("off")
         self.role = role
         self.recording_id = recording_id or str(uuid.uuid4())
+        # one layout per recording: a process sharing the autopilot's recording (the plant
+        # launched beside it) leaves the layout to the autopilot, whose later one (framing the
+        # mission) would otherwise compete with it in the merged file
+        self.sends_layout = role == "autopilot" or recording_id is None
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.failures = 0
         self.sink_lost = False  # close() could not flush: the viewer is gone or hung
@@ -278,7 +286,8 @@ class FlightLog:
                     raise ValueError("save needs a file (save=FILE.rrd)")
                 Path(target).parent.mkdir(parents=True, exist_ok=True)
                 self.rec.save(target)
-            self.rec.send_blueprint(blueprint(), make_active=True, make_default=True)
+            if self.sends_layout:
+                self.rec.send_blueprint(blueprint(), make_active=True, make_default=True)
             self.rec.log("/world", rr.ViewCoordinates.FRD, static=True)
             self.enabled = True
             self.log(f"heli-{self.role}: rerun {self.mode}, recording {self.recording_id}")
@@ -420,7 +429,7 @@ class FlightLog:
             self._last_truth_t = self.t_s = t
             x = truth.x
             self._static("truth-style", self._series_style)
-            self._vehicle("truth", t, truth.pos_ned_m, truth.euler_rad, (60, 180, 75))
+            self._vehicle("truth", t, truth.pos_ned_m, truth.euler_rad, TRUTH_COLOR)
             row = np.concatenate([x[VEL], x[YAW_RATE], truth.u_applied])
             self._add("plant", [f"/timeseries/{a}_truth" for a in AXES]
                       + [f"/plant/inputs/{n}" for n in INPUTS], t, row)
@@ -478,19 +487,22 @@ class FlightLog:
         try:
             rr = self._rr
             wps = [list(w.pos_ned_m) for w in mission.waypoints]
-            self._at(self.t_s)
             path = mission.path_ned_m()
+            # static: the mission in force is drawn over the whole timeline (a recording opens
+            # at its start, before the upload), and a new one replaces it, as a ground
+            # station's map shows the vehicle's current mission
             self.rec.log("/world/mission",
                          rr.Points3D(wps, radii=[0.25], colors=[(255, 200, 0)],
                                      labels=[f"{w.seq} {w.kind}" for w in mission.waypoints]),
-                         rr.LineStrips3D([path], colors=[(255, 200, 0)], radii=[0.04]))
+                         rr.LineStrips3D([path], colors=[(255, 200, 0)], radii=[0.04]),
+                         static=True)
             self.frame([[0.0, 0.0, 0.0], *wps, *path])
         except Exception as e:
             self._fail(e)
 
     def frame(self, points_ned_m) -> None:
         """Send the layout again with the 3-D eye framing these points (a mission arrived)."""
-        if not self.enabled:
+        if not self.enabled or not self.sends_layout:
             return
         try:
             self.rec.send_blueprint(blueprint(mission_eye(points_ned_m)), make_active=True,
@@ -500,7 +512,7 @@ class FlightLog:
 
     # -- a replay (gcs_tools.view): the same entities from another source ------------------
     def pose(self, who: str, t_s: float, pos_ned_m, euler_rad,
-             color: tuple[int, int, int] = (245, 130, 48)) -> None:
+             color: tuple[int, int, int] = ESTIMATE_COLOR) -> None:
         """/world/<who>/vehicle and its trail, as a live flight logs them."""
         if not self.enabled:
             return
@@ -533,7 +545,7 @@ class FlightLog:
             self.t_s = t
             est = out.estimate
             self._static("autopilot-style", self._series_style)
-            self._vehicle("estimate", t, meas.pos_ned_m, meas.euler_rad, (245, 130, 48))
+            self._vehicle("estimate", t, meas.pos_ned_m, meas.euler_rad, ESTIMATE_COLOR)
             names = est.theta_names
             th = est.theta
             mpc = out.mpc

@@ -7,6 +7,7 @@ module          commands
 ``scenario``    scenario run NAME | list: fly a scenario, print its metrics
 ``report``      report --out DIR: the dissertation's experiments beside its numbers
 ``bench``       bench: the project's speed, each number beside its floor
+``view``        view FILE: a .tlog replayed into the flight view (or an .rrd opened)
 ``watch``       status, watch, record FILE: what the vehicle reports
 ``param``       param get | set | show | list | save | load: parameters on any component
 ``mission``     mission upload | download | clear: the mission (.waypoints, .plan)
@@ -28,7 +29,19 @@ from __future__ import annotations
 import argparse
 import sys
 
-from gcs_tools.cli import bench, demo, fault, flight, mission, param, relay, report, scenario, watch
+from gcs_tools.cli import (
+    bench,
+    demo,
+    fault,
+    flight,
+    mission,
+    param,
+    relay,
+    report,
+    scenario,
+    view,
+    watch,
+)
 
 
 def register_vehicle_commands(subparsers) -> None:
@@ -49,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--connect", default="udpin:0.0.0.0:14550", metavar="URL",
                     help="MAVLink connection (pymavlink URL; default udpin:0.0.0.0:14550)")
     sub = ap.add_subparsers(dest="cmd", required=True)
-    for group in (demo, scenario, report, bench):
+    for group in (demo, scenario, report, bench, view):
         group.register(sub)
     register_vehicle_commands(sub)
     return ap
