@@ -8,6 +8,7 @@ shuts everything down (Ctrl-C too). Lockstep by default: a flight of minutes tak
 
 from __future__ import annotations
 
+import concurrent.futures
 import re
 import sys
 import tempfile
@@ -93,3 +94,45 @@ def run(speed_mps: float = 2.0, fault: str | None = None, lockstep: bool = True,
     if rerun.startswith("save="):
         print(f"flight view saved: open it with  rerun {rerun[5:]}", file=out)
     return summary
+
+
+def run_fleet(n: int, speed_mps: float = 2.0, lockstep: bool = True,
+              workdir: Path | None = None, out=sys.stdout) -> dict:
+    """The double circle on N vehicles at once (system ids 1..N, one ground station): uploaded
+    to each, each armed and started, then waited for; a line per vehicle as it lands."""
+    from gcs_tools.procs import MAX_VEHICLES, launch_fleet
+
+    if not 1 <= n <= MAX_VEHICLES:
+        raise ValueError(f"--vehicles {n} out of range (1..{MAX_VEHICLES})")
+    work = Path(workdir or tempfile.mkdtemp(prefix="heli-fleet-"))
+    wall0 = time.monotonic()
+    items = mission_files.double_circle(*HOME, speed_mps=speed_mps)
+    results: dict[int, dict] = {}
+    with launch_fleet(work, n, lockstep=lockstep) as fleet:
+        print(f"{n} vehicles (system ids 1..{n}) -> ground station 127.0.0.1:{fleet.gcs_port}"
+              f" ({'lockstep' if lockstep else 'real time'}); work dir {work}", file=out)
+        for v in fleet.vehicles.values():
+            v.mission.upload(items)
+        for v in fleet.vehicles.values():
+            v.action.arm()
+        with concurrent.futures.ThreadPoolExecutor(n) as pool:  # each lands in its own time
+            waits = {}
+            for sysid, v in fleet.vehicles.items():
+                v.mission.start()
+                waits[sysid] = pool.submit(v.mission.wait_complete, timeout_s=3000,
+                                           last_seq=len(items) - 1)
+            for w in waits.values():
+                w.result()
+        for sysid, v in fleet.vehicles.items():
+            texts = v.statustexts_since(0.0)
+            crashed = any("CRASH" in t for t in texts)
+            results[sysid] = {"completed": not crashed, "sim_s": v.telemetry.vehicle_time_s(),
+                              "estimates": estimates(v)}
+            print(f"  vehicle {sysid}: {'landed' if not crashed else 'CRASHED'} at t = "
+                  f"{results[sysid]['sim_s']:.1f} s; {results[sysid]['estimates']}", file=out,
+                  flush=True)
+    wall = time.monotonic() - wall0
+    print(f"{sum(r['completed'] for r in results.values())}/{n} landed in {wall:.1f} wall s",
+          file=out)
+    return {"completed": all(r["completed"] for r in results.values()), "vehicles": results,
+            "wall_s": wall}

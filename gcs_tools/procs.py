@@ -18,7 +18,9 @@ import sys
 import threading
 import time
 from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 _LISTEN_RE = re.compile(r"listening on ([\d.]+):(\d+)")
 
@@ -181,6 +183,73 @@ def launch(workdir: Path, lockstep: bool = True, sitl_args: tuple[str, ...] = ()
     finally:
         if rr_out is not None:
             _merge_parts(rr_out)
+
+
+MAX_VEHICLES = 32  # what one ground-station port and this machine are meant to carry
+
+
+@dataclass
+class Fleet:
+    """N vehicles against one ground station (:func:`launch_fleet`)."""
+
+    gs: Any  # the GroundStation owning the link (it targets vehicle 1)
+    vehicles: dict[int, Any]  # system id -> GroundStation.vehicle(sysid)
+    processes: dict[int, dict[str, Any]]  # system id -> {"sitl", "autopilot", "plant_port"}
+    gcs_port: int
+
+    def __getitem__(self, sysid: int) -> Any:
+        return self.vehicles[sysid]
+
+
+@contextlib.contextmanager
+def launch_fleet(workdir: Path, n: int, lockstep: bool = True,
+                 sitl_args: tuple[str, ...] = (), timeout_s: float = 30.0):
+    """N plant+autopilot pairs, system ids 1..N, each pair on its own free loopback ports, all
+    reporting to one ground-station port, as ArduPilot's ``sim_vehicle.py -I N`` instances or
+    PX4's multi-vehicle SITL report to one MAVProxy or QGroundControl. Each vehicle's files are
+    in workdir/vehicle-N/ (heli-sitl.parm, heli-autopilot.parm: MAV_SYS_ID is written there;
+    the rest as the caller left it). Yields a :class:`Fleet` once every vehicle is healthy;
+    every process is stopped however the block ends. ValueError for n outside 1..MAX_VEHICLES,
+    before anything starts."""
+    from gcs_tools.gcs import GroundStation
+
+    if not isinstance(n, int) or not 1 <= n <= MAX_VEHICLES:
+        raise ValueError(f"vehicles: {n!r} out of range (1..{MAX_VEHICLES})")
+    step = ["--lockstep"] if lockstep else []
+    with contextlib.ExitStack() as stack:
+        gs = stack.enter_context(GroundStation("udpin:127.0.0.1:0"))
+        gport = gs.conn.port.getsockname()[1]
+        procs: dict[int, dict[str, Any]] = {}
+        for sysid in range(1, n + 1):
+            d = Path(workdir) / f"vehicle-{sysid}"
+            d.mkdir(parents=True, exist_ok=True)
+            _set_param_line(d / "heli-autopilot.parm", "MAV_SYS_ID", sysid)
+            sitl = stack.enter_context(Proc(
+                [sys.executable, "-m", "sitl.cli", *step, *sitl_args, "--port", "0",
+                 "--sysid", str(sysid), "--params", str(d / "heli-sitl.parm"),
+                 "--rerun", "off"]))
+            port = int(sitl.wait_for_line(_LISTEN_RE, timeout_s).group(2))
+            ap = stack.enter_context(Proc(
+                [sys.executable, "-m", "autopilot.cli", *step, "--plant", f"127.0.0.1:{port}",
+                 "--gcs", f"udpout:127.0.0.1:{gport}", "--params",
+                 str(d / "heli-autopilot.parm"), "--rerun", "off"]))
+            procs[sysid] = {"sitl": sitl, "autopilot": ap, "plant_port": port}
+        vehicles = {}
+        for sysid, p in procs.items():
+            p["autopilot"].wait_for_line(re.compile("ready"), timeout_s)
+            v = vehicles[sysid] = gs.vehicle(sysid)
+            v.wait_message("SYS_STATUS",
+                           lambda m: m.onboard_control_sensors_health & AHRS_HEALTHY,
+                           timeout_s=timeout_s, component=1)
+        gs.target_system = 1
+        yield Fleet(gs, vehicles, procs, gport)
+
+
+def _set_param_line(path: Path, name: str, value) -> None:
+    """NAME VALUE in a .parm file (added, or its line replaced); the other lines kept."""
+    lines = path.read_text().splitlines() if path.exists() else []
+    lines = [ln for ln in lines if ln.split()[:1] != [name]] + [f"{name} {value}"]
+    path.write_text("\n".join(lines) + "\n")
 
 
 def _merge_parts(out: Path) -> None:

@@ -35,6 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="address to bind (default 127.0.0.1: loopback only)")
     ap.add_argument("--port", type=int, default=DEFAULT_PORT,
                     help=f"UDP port (default {DEFAULT_PORT}, the PX4 simulator convention)")
+    ap.add_argument("--sysid", type=int, default=1, metavar="N",
+                    help="MAVLink system id, the vehicle's (default 1; several vehicles: "
+                         "one plant each, with its autopilot's MAV_SYS_ID)")
     ap.add_argument("--seed", type=int, default=None,
                     help="seed of the noise and turbulence (overrides SIM_SEED for this run)")
     ap.add_argument("--params", type=Path, default=Path("heli-sitl.parm"), metavar="FILE",
@@ -53,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if not 1 <= args.sysid <= 254:
+        print(f"heli-sitl: --sysid {args.sysid} out of range (1..254)", file=sys.stderr)
+        return 2
     store = ParamStore(sim_params.TABLE, args.params)
     for name, value in (("SIM_SPEEDUP", args.speed), ("SIM_SEED", args.seed)):
         if value is not None:
@@ -63,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     rerun = rerun_log.open_log(args.rerun, args.rerun_id, args.params, "sitl")
     try:
         server = PlantServer(store, condition=args.model, bind=(args.bind, args.port),
-                             lockstep=args.lockstep, rerun=rerun)
+                             lockstep=args.lockstep, rerun=rerun, sysid=args.sysid)
     except OSError as e:
         print(f"heli-sitl: cannot bind {args.bind}:{args.port}: {e}", file=sys.stderr)
         rerun.close()

@@ -108,15 +108,19 @@ class PlantServer:
         lockstep: bool = True,
         log: Callable[[str], None] | None = None,
         rerun: FlightLog | None = None,
+        sysid: int = PLANT_SYSID,
     ) -> None:
+        if not 1 <= int(sysid) <= 254:
+            raise ValueError(f"system id {sysid} out of range (1..254)")
+        self.sysid = int(sysid)  # the vehicle's: one plant per vehicle, sharing its system id
         self.store = store
         self.rerun = rerun or FlightLog()  # the flight view (lib.rerun_log); off by default
         self.condition = condition
         self.lockstep = lockstep
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
-        self.link = MavUdp(bind, PLANT_SYSID, PLANT_COMPID)
+        self.link = MavUdp(bind, self.sysid, PLANT_COMPID)
         self.mav = self.link.mav
-        self.params = ParamProtocol(store, self.mav, PLANT_SYSID, PLANT_COMPID)
+        self.params = ParamProtocol(store, self.mav, self.sysid, PLANT_COMPID)
         self.peer: Address | None = None
         self.rejected_stale = 0
         self._stop = False
@@ -301,7 +305,7 @@ class PlantServer:
         self.send_state()
 
     def _on_command(self, msg, addr: Address) -> None:
-        if msg.target_system not in (0, PLANT_SYSID) or \
+        if msg.target_system not in (0, self.sysid) or \
                 msg.target_component not in (0, PLANT_COMPID):
             return
         result = mavlink.MAV_RESULT_UNSUPPORTED

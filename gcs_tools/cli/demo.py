@@ -17,6 +17,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from gcs_tools import demo
 
     try:
+        if args.vehicles != 1:
+            if args.fault:
+                raise ValueError("--fault is for one vehicle (with --vehicles N use "
+                                 "heli-gcs fault --sysid K on the one to fail)")
+            summary = demo.run_fleet(args.vehicles, speed_mps=args.speed,
+                                     lockstep=not args.realtime, workdir=args.workdir)
+            return 0 if summary["completed"] else 1
         summary = demo.run(speed_mps=args.speed, fault=args.fault,
                            lockstep=not args.realtime, workdir=args.workdir, rerun=args.rerun)
     except KeyboardInterrupt:
@@ -36,6 +43,10 @@ def register(subparsers) -> None:
                    help="inject a plant fault S seconds after the mission starts, e.g. "
                         "xu=3.0@5 (fault case 1; fly it at --speed 0.5)")
     d.add_argument("--realtime", action="store_true", help="real time instead of lockstep")
+    d.add_argument("--vehicles", type=int, default=1, metavar="N",
+                   help="fly N vehicles at once, system ids 1..N, each plant+autopilot pair on "
+                        "its own ports, all reporting to one ground station (default 1; "
+                        "--fault and the flight view are for one vehicle)")
     d.add_argument("--lockstep", action="store_true",
                    help="lockstep (the plant is the clock; the default already: accepted for "
                         "clarity, --realtime overrides it)")

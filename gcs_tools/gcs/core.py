@@ -24,6 +24,7 @@ are the package's internal interface to the link.
 from __future__ import annotations
 
 import contextlib
+import copy
 import queue
 import threading
 import time
@@ -119,21 +120,52 @@ class GroundStation:
         self.messages: dict[tuple[int, int], dict[str, Any]] = {}
         self.statustexts: deque[tuple[float, int, int, str]] = deque(maxlen=500)
         self.last_rx_s: dict[tuple[int, int], float] = {}
-        # the target's clock as last reported: (vehicle s, monotonic s); see telemetry
-        self.vehicle_clock: tuple[float, float] | None = None
+        # each system's clock as last reported: sysid -> (vehicle s, monotonic s); telemetry
+        self._clocks: dict[int, tuple[float, float]] = {}
         self._recording: Recording | None = None
         self._heartbeat = heartbeat
         self._next_hb = 0.0
         self._stop = threading.Event()
-        self.named_values: dict[tuple[int, str], float] = {}  # (compid, name) -> last value
+        self._named: dict[tuple[int, int, str], float] = {}  # (sysid, compid, name) -> value
+        self._view_of: GroundStation | None = None  # vehicle(): the station owning the link
         self.resends: Counter[str] = Counter()  # requests sent again (no answer in time), by type
+        self._bind_apis()
+        self._thread = threading.Thread(target=self._io_loop, name="gcs-io", daemon=True)
+        self._thread.start()
+
+    def _bind_apis(self) -> None:
         self.action = Action(self)
         self.mission = Mission(self)
         self.param = Param(self)
         self.telemetry = Telemetry(self)
         self.faults = Faults(self)
-        self._thread = threading.Thread(target=self._io_loop, name="gcs-io", daemon=True)
-        self._thread.start()
+
+    def vehicle(self, sysid: int, component: int = AUTOPILOT_COMPID) -> GroundStation:
+        """A ground station for one vehicle of several on this link, by system id: the same
+        connection, I/O thread and message cache, its own target (and so its own action,
+        mission, param, telemetry and faults). Several vehicles reporting to one ground-station
+        port is how MAVProxy and QGroundControl see a multi-vehicle SITL; what we send reaches
+        every vehicle on the port (pymavlink's udpin sends to each client) and each acts only
+        on what is addressed to its system id. Closing the view leaves the link open."""
+        if not 1 <= int(sysid) <= 254:
+            raise ValueError(f"system id {sysid} out of range (1..254)")
+        view = copy.copy(self)
+        view.target_system, view.target_component = int(sysid), int(component)
+        view._view_of = self._view_of or self
+        view._bind_apis()
+        return view
+
+    @property
+    def vehicle_clock(self) -> tuple[float, float] | None:
+        """The target's clock as last reported: (vehicle s, monotonic s), or None."""
+        return self._clocks.get(self.target_system)
+
+    @property
+    def named_values(self) -> dict[tuple[int, str], float]:
+        """The target system's NAMED_VALUE_FLOATs: (compid, name) -> last value."""
+        with self._state_lock:
+            return {(c, n): v for (sy, c, n), v in self._named.items()
+                    if sy == self.target_system}
 
     @classmethod
     def connect(cls, url: str = DEFAULT_URL, timeout_s: float = 10.0, **kw) -> GroundStation:
@@ -147,6 +179,8 @@ class GroundStation:
         return gs
 
     def close(self) -> None:
+        if self._view_of is not None:  # a vehicle() view: the link is its owner's
+            return
         self._stop.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(2.0)
@@ -199,11 +233,10 @@ class GroundStation:
             if t == "STATUSTEXT":
                 self.statustexts.append((now, key[0], key[1], msg.text))
             elif t == "NAMED_VALUE_FLOAT":
-                self.named_values[(key[1], msg.name)] = float(msg.value)
-            if key[0] == self.target_system:
-                vt = _vehicle_time_s(msg)
-                if vt is not None:
-                    self.vehicle_clock = (vt, now)
+                self._named[(key[0], key[1], msg.name)] = float(msg.value)
+            vt = _vehicle_time_s(msg)
+            if vt is not None:
+                self._clocks[key[0]] = (vt, now)
             rec = self._recording
             waiters = list(self._waiters)
         if rec is not None:

@@ -72,9 +72,8 @@ class Telemetry:
     def estimates_text(self) -> str:
         """The autopilot's NAMED_VALUE_FLOAT values (parameter estimates), 'NAME=v ...'."""
         gs = self._gs
-        with gs._state_lock:
-            named = {name: v for (comp, name), v in gs.named_values.items()
-                     if comp == gs.target_component}
+        named = {name: v for (comp, name), v in gs.named_values.items()
+                 if comp == gs.target_component}
         return " ".join(f"{k}={fmt_value(round(v, 4))}" for k, v in sorted(named.items()))
 
     def status_line(self) -> str:
