@@ -8,9 +8,12 @@ import sys
 from pathlib import Path
 
 from autopilot import ap_params
-from autopilot.lib import rerun_log
+from autopilot.lib import proc_hints, rerun_log
 from autopilot.lib.mavlink.plant_link import DEFAULT_PORT
 from autopilot.lib.params import ParamStore
+
+# real time: the nice value asked for (lib.proc_hints; granted to a privileged process only)
+RT_NICE = -10
 
 
 def _hostport(text: str) -> tuple[str, int]:
@@ -98,6 +101,10 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
+    if not args.lockstep:  # a deadline every period: ask to be scheduled before other work
+        print(f"heli-autopilot: {proc_hints.raise_priority(RT_NICE)[1]}", file=sys.stderr,
+              flush=True)
+    proc_hints.settle_gc()  # start-up's objects out of the collector's way (lib.proc_hints)
     v.run(max_wall_s=args.duration)
     rerun.close()
     print(f"heli-autopilot: stopped after {v.cycles} cycles, {v.overruns} overruns"

@@ -7,11 +7,14 @@ import signal
 import sys
 from pathlib import Path
 
-from autopilot.lib import rerun_log
+from autopilot.lib import proc_hints, rerun_log
 from autopilot.lib.mavlink.plant_link import DEFAULT_PORT
 from autopilot.lib.params import ParamStore
 from sitl import sim_params
 from sitl.server import PlantServer
+
+# real time: the nice value asked for (lib.proc_hints; granted to a privileged process only)
+RT_NICE = -10
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -91,6 +94,10 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
+    if not args.lockstep:  # the clock of a real-time flight: ask to be scheduled first
+        print(f"heli-sitl: {proc_hints.raise_priority(RT_NICE)[1]}", file=sys.stderr,
+              flush=True)
+    proc_hints.settle_gc()  # start-up's objects out of the collector's way (lib.proc_hints)
     server.run(max_wall_s=args.duration)
     rerun.close()
     s = server.link.stats

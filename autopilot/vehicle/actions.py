@@ -139,7 +139,7 @@ class ActionsMixin(VehicleState):
         self._mission_loaded = True
         return True, ""
 
-    # -- each cycle: the land detector, the estimator's health, the mission's end -----------
+    # -- each cycle: the land detector, the estimator's health ------------------------------
     def _detect_landed(self, alt: float) -> None:
         """The land detector's cycle; guidance's phase is the last cycle's."""
         phase = self._status.phase if self._status is not None else "idle"
@@ -147,9 +147,6 @@ class ActionsMixin(VehicleState):
 
     def _ekf_health(self, est: StateEstimate) -> None:
         self.tell(self.commander.ekf_health(est.t_s, est.nis))
-
-    def _mission_progress(self, mission_complete: bool) -> None:
-        self.tell(self.commander.mission_progress(mission_complete))
 
     # -- failsafes and restarts ------------------------------------------------------------
     def _gcs_failsafe_check(self, now: float) -> None:

@@ -18,8 +18,9 @@ link liveness (heartbeats, failsafe timeouts) in wall time.
 
 One cycle (``_cycle``, on each measurement in lockstep): the land detector; guidance's setpoint
 and mission progress (MISSION_ITEM_REACHED); FlightCore.step (estimate, fault monitor, MPC);
-the fault, sensor and handover reports; the estimator's health; the command (zero disarmed);
-a mission complete and landed disarms; the telemetry due; the command to the plant.
+the command (zero disarmed; a mission complete and landed disarms) to the plant at once; then,
+while the plant works, the fault, sensor and handover reports, the estimator's health and the
+telemetry due.
 """
 
 from __future__ import annotations
@@ -263,6 +264,13 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         out = self.core.step(meas, sp, landed=self.landed, excite=not near_ground,
                              freeze_theta=touching, applied=applied, lead_s=lead)
         self.core_cpu_s += time.thread_time() - cpu0
+        # the command goes out first: everything after it (reports, telemetry, the flight
+        # view) runs while the plant integrates the step (lockstep) or holds the new command
+        # (real time), no longer between the measurement and the output
+        self.u = out.command.u if self.armed else np.zeros(4)
+        done = self.commander.mission_progress(status.mission_state == "complete")
+        self._output()
+        self.tell(done)
         self._last_est = out.estimate
         self.rerun.cycle(meas, sp, out)
         self.rerun.flight_mode(self.mode, self.armed)
@@ -291,12 +299,18 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
                             mavlink.MAV_SEVERITY_CRITICAL)
         if not touching:
             self._ekf_health(out.estimate)
-        self.u = out.command.u if self.armed else np.zeros(4)
-        self._mission_progress(status.mission_state == "complete")
         self.cycles += 1
         self._telemetry()
+
+    def _output(self) -> None:
+        """This cycle's command to the plant: lockstep, held until the next cycle's time;
+        real time, at once (and the next cycle's time set)."""
+        assert self.t_us is not None
         if self.lockstep:
             self._send_controls(self.t_us + self.dt_us)
+        else:
+            self._send_controls(0)
+            self._next_cycle_us = self.t_us + self.dt_us
 
     # -- housekeeping ---------------------------------------------------------------------
     def _housekeeping(self) -> None:

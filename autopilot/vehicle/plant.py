@@ -170,9 +170,7 @@ class PlantLinkMixin(VehicleState):
             return
         if nxt is not None and self.t_us >= nxt + self.dt_us:
             self.overruns += (self.t_us - nxt) // self.dt_us
-        self._cycle()
-        self._send_controls(0)
-        self._next_cycle_us = self.t_us + self.dt_us
+        self._cycle()  # its command goes out as soon as it is computed (Vehicle._output)
 
     def _send_controls(self, target_us: int) -> None:
         mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
