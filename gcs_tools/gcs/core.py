@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.lib.mavlink import wire
 from gcs_tools.gcs.action import Action
 from gcs_tools.gcs.errors import CommandFailed, GcsError, LinkTimeout, enum_name
 from gcs_tools.gcs.faults import Faults
@@ -179,15 +180,40 @@ class GroundStation:
                 with contextlib.suppress(OSError):
                     self._send_heartbeat()
             try:
-                msg = self.conn.recv_match(blocking=True, timeout=0.1)
+                msgs = self._receive(0.1)
             except (OSError, ValueError):
                 if self._stop.is_set():
                     return
                 self._stop.wait(0.1)  # a closed or failing socket: do not spin
                 continue
-            if msg is None or msg.get_type() == "BAD_DATA":
-                continue
-            self._on_message(msg)
+            for msg in msgs:
+                if msg.get_type() != "BAD_DATA":
+                    self._on_message(msg)
+
+    def _receive(self, timeout_s: float) -> list:
+        """The messages of the next datagram (after at most timeout_s); [] if none came.
+
+        A UDP link without signing reads whole datagrams and decodes the clean ones with the
+        autopilot's precomputed layouts (autopilot.lib.mavlink.wire: the same message objects
+        as pymavlink's parser, at a fraction of its per-frame cost; the ground station sees
+        every message the vehicle sends); anything else (garbage, a bad CRC, MAVLink 1, a
+        signed frame) goes through pymavlink's parser as before. Other links (TCP, serial) and
+        signed ones: pymavlink's recv_match."""
+        conn = self.conn
+        if not isinstance(conn, mavutil.mavudp) or conn.mav.signing.secret_key is not None:
+            msg = conn.recv_match(blocking=True, timeout=timeout_s)
+            return [] if msg is None else [msg]
+        if not conn.select(timeout_s):  # (what pymavlink buffered is never a whole frame)
+            return []
+        data = conn.recv()
+        if not data:
+            return []
+        msgs = wire.decode_datagram(data) if conn.mav.buf_len() == 0 else None
+        if msgs is None:  # the slow way (or the rest of a stream pymavlink has begun)
+            msgs = conn.mav.parse_buffer(data) or []
+        for m in msgs:
+            conn.post_message(m)
+        return msgs
 
     def _on_message(self, msg) -> None:
         key = (msg.get_srcSystem(), msg.get_srcComponent())

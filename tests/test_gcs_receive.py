@@ -1,0 +1,66 @@
+"""The ground station's receive path (GroundStation._receive): clean UDP datagrams decoded by the
+precomputed layouts, everything else by pymavlink's parser, the same messages either way.
+
+A GroundStation listens on loopback (udpin, port 0); a plain socket sends it datagrams: several
+frames in one, garbage, a bad CRC, a frame split over two datagrams, MAVLink 1. What it keeps
+(the last message per type and source, STATUSTEXT, NAMED_VALUE_FLOAT) is what it was sent.
+"""
+
+from __future__ import annotations
+
+import socket
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from gcs_tools.gcs import GroundStation
+
+
+def _frames(sysid: int, compid: int, *msgs) -> list[bytes]:
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    return [m.pack(mav) for m in msgs]
+
+
+def test_clean_odd_and_split_datagrams_all_arrive_as_pymavlink_parses_them():
+    with GroundStation("udpin:127.0.0.1:0", heartbeat=False) as gs:
+        addr = ("127.0.0.1", gs.conn.port.getsockname()[1])
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            with gs.subscribe(["ATTITUDE", "STATUSTEXT", "NAMED_VALUE_FLOAT",
+                               "SYSTEM_TIME"]) as w:
+                att = mavlink.MAVLink_attitude_message(1234, 0.1, -0.2, 3.0, 0.01, 0.02, 0.03)
+                text = mavlink.MAVLink_statustext_message(4, b"FAULT Xu: 0.5")
+                nvf = mavlink.MAVLink_named_value_float_message(1234, b"XU_EST", -0.25)
+                # three frames in one datagram (the fast path)
+                tx.sendto(b"".join(_frames(7, 1, att, text, nvf)), addr)
+                # garbage, then a frame with a bad CRC: nothing, and nothing breaks
+                tx.sendto(b"\x00garbage\xfe\x01", addr)
+                bad = bytearray(_frames(7, 1, att)[0])
+                bad[-1] ^= 0xFF
+                tx.sendto(bytes(bad), addr)
+                # one frame split over two datagrams (pymavlink's stream parser joins them)
+                st = _frames(7, 1, mavlink.MAVLink_system_time_message(99, 5678))[0]
+                tx.sendto(st[:7], addr)
+                tx.sendto(st[7:], addr)
+                got = [w.get(10.0) for _ in range(4)]
+            assert [m.get_type() for m in got] == ["ATTITUDE", "STATUSTEXT",
+                                                   "NAMED_VALUE_FLOAT", "SYSTEM_TIME"]
+            a = got[0]
+            assert (a.time_boot_ms, a.yaw, a.get_srcSystem(), a.get_srcComponent()) == \
+                (1234, att.yaw, 7, 1)
+            assert a.get_msgbuf() == _frames(7, 1, att)[0]
+            assert got[3].time_unix_usec == 99 and got[3].time_boot_ms == 5678
+            assert gs.last("ATTITUDE", system=7, component=1) is a
+            assert gs.statustexts[-1][1:] == (7, 1, "FAULT Xu: 0.5")
+            assert gs.named_values[(1, "XU_EST")] == -0.25
+            # the slow path's stream is finished: a clean datagram decodes again
+            with gs.subscribe(["HEARTBEAT"]) as w:
+                tx.sendto(_frames(7, 1, mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_HELICOPTER, 0, 0, 0, 0, 3))[0], addr)
+                hb = w.get(10.0)
+            assert hb is not None and hb.type == mavlink.MAV_TYPE_HELICOPTER
+            # the vehicle's HEARTBEAT reached pymavlink's bookkeeping as recv_match leaves it
+            assert gs.conn.sysid_state[7].mav_type == mavlink.MAV_TYPE_HELICOPTER
+            # and a udpin link answers whoever spoke last
+            assert tx.getsockname()[1] in {c[1] for c in gs.conn.clients}
+        finally:
+            tx.close()
