@@ -149,6 +149,21 @@ def proc_cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def proc_preemptions(pid: int) -> int | None:
+    """How often the kernel has taken the CPU from a process against its will so far
+    (nonvoluntary_ctxt_switches of its main thread); None where /proc is not."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("nonvoluntary_ctxt_switches:"):
+                return int(line.split()[1])
+    except (OSError, ValueError):
+        return None
+    return None
+
+
+_NICE_RE = re.compile(r"process priority: (.*)$")
+
+
 def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_HZ,
                       segment_s: float | None = None, speed_mps: float = 2.0,
                       sitl_params: dict[str, float] | None = None,
@@ -180,6 +195,7 @@ def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_
         sim0, wall0 = gs.telemetry.vehicle_time_s() or 0.0, time.perf_counter()
         cpu0 = {k: proc_cpu_s(pid) for k, pid in pids.items()}
         cpu0["gcs"] = time.process_time()
+        pre0 = {k: proc_preemptions(pid) for k, pid in pids.items()}
         gs.mission.start()
         try:
             if segment_s is None:
@@ -193,12 +209,19 @@ def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_
         sim1, wall1 = gs.telemetry.vehicle_time_s() or 0.0, time.perf_counter()
         cpu1 = {k: proc_cpu_s(pid) for k, pid in pids.items()}
         cpu1["gcs"] = time.process_time()
+        pre1 = {k: proc_preemptions(pid) for k, pid in pids.items()}
         crashed = any("CRASH" in t for _, _, _, t in gs.statustexts)
     out: dict[str, Any] = {"sim_s": sim1 - sim0, "wall_s": wall1 - wall0,
                            "whole_mission": segment_s is None, "crashed": crashed,
                            "completed": error is None and not crashed, "error": error}
     if all(v is not None for v in (*cpu0.values(), *cpu1.values())):
         out["cpu_s"] = {k: cpu1[k] - cpu0[k] for k in cpu0}
+    pre = {k: b - a for k, a in pre0.items() if a is not None and (b := pre1[k]) is not None}
+    if len(pre) == len(pre0):
+        out["preemptions"] = pre
+    nice = [m for m in map(_NICE_RE.search, ap.lines) if m]
+    if nice:  # real time: what the autopilot's priority hint got (lib.proc_hints)
+        out["priority"] = nice[-1].group(1)
     summary = [m for m in map(_SUMMARY_RE.search, ap.lines) if m]
     if summary:
         out["cycles"], out["overruns"] = int(summary[-1].group(1)), int(summary[-1].group(2))
@@ -220,6 +243,8 @@ def bench_lockstep(p: dict, work: Path, log: Callable[[str], None]) -> dict[str,
     split: dict[str, float] = {"wall": 1e3 * fl["wall_s"] / steps}
     for k, v in fl.get("cpu_s", {}).items():
         split[f"cpu_{k}"] = 1e3 * v / steps
+    for k, v in fl.get("preemptions", {}).items():
+        split[f"preempted_{k}"] = v / steps  # times a step the process lost the CPU
     if "core_cpu_ms_per_cycle" in fl and "cpu_autopilot" in split:
         split["cpu_autopilot_core"] = fl["core_cpu_ms_per_cycle"]
         split["cpu_autopilot_rest"] = split["cpu_autopilot"] - fl["core_cpu_ms_per_cycle"]
@@ -448,7 +473,10 @@ def _rt_row(fl: dict[str, Any], **extra) -> dict[str, Any]:
             "overruns_per_1000": 1000.0 * overruns / max(cycles, 1),
             "mission_sim_s": fl["sim_s"], "mission_wall_s": fl["wall_s"],
             "crashed": fl["crashed"], "completed": fl["completed"], "error": fl["error"],
-            "summary_read": "cycles" in fl, **extra}
+            "summary_read": "cycles" in fl,
+            "preempted_per_1000": {k: 1000.0 * v / max(cycles, 1)
+                                   for k, v in fl.get("preemptions", {}).items()},
+            "priority": fl.get("priority"), **extra}
 
 
 def bench_realtime(p: dict, work: Path, log) -> dict[str, Any]:
@@ -652,6 +680,10 @@ def table(entry: dict[str, Any]) -> str:
             lines.append(f"  per 20 ms step, ms: wall {ps['wall']:.3f}; CPU heli-sitl "
                          f"{ps['cpu_sitl']:.3f}, heli-autopilot {ps['cpu_autopilot']:.3f}{core}, "
                          f"ground station {ps['cpu_gcs']:.3f}")
+        if "preempted_sitl" in ps:
+            lines.append(f"  preempted per step (the CPU taken by other work): heli-sitl "
+                         f"{ps['preempted_sitl']:.2f}, heli-autopilot "
+                         f"{ps['preempted_autopilot']:.2f}")
     if "cycle" in r:
         lines += ["", "autopilot cycle, ms: median / p99 / max (n)"]
         for key, c in r["cycle"].items():
@@ -691,9 +723,14 @@ def table(entry: dict[str, Any]) -> str:
             if not (isinstance(x, dict) and "speed" in x):
                 continue
             label = f"x{x['speed']} 50 Hz" + (" + CPU burner" if x["cpu_burner"] else "")
+            pre = x.get("preempted_per_1000") or {}
             lines.append(f"  {label:21s} {x['overruns_per_1000']:7.2f}  ({x['overruns']} of "
                          f"{x['cycles']} cycles{', CRASHED' if x['crashed'] else ''}"
-                         f"{'' if x['completed'] else ', mission NOT completed'})")
+                         f"{'' if x['completed'] else ', mission NOT completed'})"
+                         + (f"; preempted per 1000 cycles: autopilot "
+                            f"{pre['autopilot']:.0f}, sitl {pre['sitl']:.0f}"
+                            if "autopilot" in pre else "")
+                         + (f"; {x['priority']}" if x.get("priority") else ""))
             del key
     if "scenarios" in r:
         s = r["scenarios"]

@@ -60,9 +60,12 @@ def test_bench_quick_json_and_history(tmp_path):
     for key in ("hz50", "hz100", *(f"x{x}" for x in bench.SPEEDS), f"x{bench.BURN_SPEED}_burn"):
         rt = res["realtime"][key]
         assert rt["summary_read"] and rt["cycles"] > 0 and rt["overruns_per_1000"] >= 0, key
+        assert set(rt["preempted_per_1000"]) == {"sitl", "autopilot"}, key
+        assert rt["priority"].startswith("nice"), key  # the hint's outcome, from the log
     assert res["realtime"][f"x{bench.BURN_SPEED}_burn"]["cpu_burner"]
     ps = ls["per_step_ms"]
     assert ps["wall"] > 0 and ps["cpu_autopilot_core"] > 0 and ps["cpu_sitl"] > 0
+    assert ps["preempted_sitl"] >= 0 and ps["preempted_autopilot"] >= 0
     for k in range(1, 5):
         assert res["scenarios"][f"fault-case-{k}"]["rtf"] > 0
     camp = res["campaign"]
