@@ -12,7 +12,9 @@ from autopilot.lib import proc_hints, rerun_log
 from autopilot.lib.mavlink.plant_link import DEFAULT_PORT
 from autopilot.lib.params import ParamStore
 
-# real time: the nice value asked for (lib.proc_hints; granted to a privileged process only)
+# real time: the scheduling asked for (lib.proc_hints; granted to a privileged process only):
+# SCHED_FIFO at this priority (below the plant, the clock), else this nice value
+RT_FIFO = 10
 RT_NICE = -10
 
 
@@ -102,8 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     if not args.lockstep:  # a deadline every period: ask to be scheduled before other work
-        print(f"heli-autopilot: {proc_hints.raise_priority(RT_NICE)[1]}", file=sys.stderr,
-              flush=True)
+        print(f"heli-autopilot: {proc_hints.realtime_priority(RT_FIFO, RT_NICE)[1]}",
+              file=sys.stderr, flush=True)
     proc_hints.settle_gc()  # start-up's objects out of the collector's way (lib.proc_hints)
     v.run(max_wall_s=args.duration)
     rerun.close()

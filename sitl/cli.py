@@ -13,7 +13,9 @@ from autopilot.lib.params import ParamStore
 from sitl import sim_params
 from sitl.server import PlantServer
 
-# real time: the nice value asked for (lib.proc_hints; granted to a privileged process only)
+# real time: the scheduling asked for (lib.proc_hints; granted to a privileged process only):
+# SCHED_FIFO at this priority (the plant, the clock, above the autopilot), else this nice value
+RT_FIFO = 20
 RT_NICE = -10
 
 
@@ -95,8 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     if not args.lockstep:  # the clock of a real-time flight: ask to be scheduled first
-        print(f"heli-sitl: {proc_hints.raise_priority(RT_NICE)[1]}", file=sys.stderr,
-              flush=True)
+        print(f"heli-sitl: {proc_hints.realtime_priority(RT_FIFO, RT_NICE)[1]}",
+              file=sys.stderr, flush=True)
     proc_hints.settle_gc()  # start-up's objects out of the collector's way (lib.proc_hints)
     server.run(max_wall_s=args.duration)
     rerun.close()

@@ -61,7 +61,7 @@ def test_bench_quick_json_and_history(tmp_path):
         rt = res["realtime"][key]
         assert rt["summary_read"] and rt["cycles"] > 0 and rt["overruns_per_1000"] >= 0, key
         assert set(rt["preempted_per_1000"]) == {"sitl", "autopilot"}, key
-        assert rt["priority"].startswith("nice"), key  # the hint's outcome, from the log
+        assert rt["priority"].startswith(("SCHED_FIFO", "nice")), key  # the hint's outcome
     assert res["realtime"][f"x{bench.BURN_SPEED}_burn"]["cpu_burner"]
     ps = ls["per_step_ms"]
     assert ps["wall"] > 0 and ps["cpu_autopilot_core"] > 0 and ps["cpu_sitl"] > 0

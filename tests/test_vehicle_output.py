@@ -117,3 +117,20 @@ def test_raise_priority_is_granted_or_says_why_not_and_refuses_nonsense():
         proc_hints.raise_priority(-21)
     with pytest.raises(ValueError, match="at least 1"):
         proc_hints.settle_gc(0)
+
+
+def test_realtime_priority_is_fifo_or_the_nice_fallback_and_refuses_nonsense():
+    out = _python(
+        "import os\n"
+        "from autopilot.lib import proc_hints\n"
+        "ok, text = proc_hints.realtime_priority(3, fallback_nice=19)\n"
+        "print(int(ok), os.sched_getscheduler(0) == os.SCHED_FIFO,\n"
+        "      os.sched_getparam(0).sched_priority, text)\n")
+    ok, fifo, prio, text = out.split(maxsplit=3)
+    if fifo == "True":  # privileged: the real-time class at the priority asked
+        assert ok == "1" and prio == "3" and text.strip() == "process priority: SCHED_FIFO 3"
+    else:  # refused: the nice fallback (19: never worse than asked), and the log says why
+        assert ok == "1" and "SCHED_FIFO refused" in text and "nice" in text
+    for bad in (0, 100):
+        with pytest.raises(ValueError, match="1..99"):
+            proc_hints.realtime_priority(bad)

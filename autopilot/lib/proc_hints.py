@@ -10,9 +10,15 @@ advise for a long-lived process after start-up): later collections only walk wha
 itself allocated since, and the young generation's threshold is raised so that they come less
 often (the loop allocates no reference cycles of its own to speak of).
 
-Priority. ``raise_priority`` asks the kernel for a better nice value (``os.setpriority``; only
-a privileged process may lower its nice value below 0, anyone may leave it as it is). Refused,
-it changes nothing and says so: a hint, never a requirement.
+Priority. ``realtime_priority`` asks for the real-time class (SCHED_FIFO at a given priority,
+as ArduPilot's Linux HAL runs its main loop): such a process runs as soon as it is ready,
+before any ordinary one, whatever the machine's load (the kernel still keeps 5 % of each CPU
+for ordinary processes, ``sched_rt_runtime_us``; the loops block in select between cycles, so
+they take only what their work needs). Refused (not privileged, or a container without the
+capability), it falls back to ``raise_priority``, a better nice value (``os.setpriority``); and
+refused again, it changes nothing and says so: a hint, never a requirement. Measured on the
+project's 2-core machine under a load of 20-28 (other engineers' test runs): at ``--speed 8``
+the autopilot at nice -10 still lost the CPU 407 times in 147 cycles and the flight crashed.
 """
 
 from __future__ import annotations
@@ -50,3 +56,19 @@ def raise_priority(nice: int) -> tuple[bool, str]:
     except OSError as e:
         return False, f"process priority: nice {nice} refused ({e.strerror or e})"
     return True, f"process priority: nice {nice}"
+
+
+def realtime_priority(fifo_priority: int, fallback_nice: int = -10) -> tuple[bool, str]:
+    """SCHED_FIFO at fifo_priority (1..99) for this process, else the nice value fallback_nice
+    (``raise_priority``); (granted, what happened) for the log."""
+    if not 1 <= fifo_priority <= 99:
+        raise ValueError(f"fifo_priority={fifo_priority}: must be in 1..99")
+    why = "not available on this system"
+    if hasattr(os, "sched_setscheduler"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
+            return True, f"process priority: SCHED_FIFO {fifo_priority}"
+        except OSError as e:
+            why = f"refused ({e.strerror or e})"
+    ok, text = raise_priority(fallback_nice)
+    return ok, f"{text}; SCHED_FIFO {why}"
