@@ -11,6 +11,7 @@ import socket
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -134,3 +135,14 @@ def test_realtime_priority_is_fifo_or_the_nice_fallback_and_refuses_nonsense():
     for bad in (0, 100):
         with pytest.raises(ValueError, match="1..99"):
             proc_hints.realtime_priority(bad)
+
+
+def test_command_latency_key_is_the_float32_the_wire_carries():
+    from autopilot.vehicle.plant import CommandLatency
+
+    rng = np.random.default_rng(14)
+    for scale in (1e-40, 1e-3, 1.0, 1e30):  # subnormal, small, the travel, huge
+        for u in rng.uniform(-1.5, 1.5, (500, 4)) * scale:
+            assert CommandLatency._key(u) == tuple(float(np.float32(v)) for v in u)
+    assert CommandLatency._key([0.1, 0.2, 0.3, 0.4]) == \
+        tuple(float(v) for v in np.array([0.1, 0.2, 0.3, 0.4], dtype=np.float32))

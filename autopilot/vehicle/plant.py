@@ -19,6 +19,8 @@ time (beyond MAX_PLANT_TIME_US, or MAX_PLANT_JUMP_US past the last one) is refus
 
 from __future__ import annotations
 
+import math
+import struct
 import time
 from collections import deque
 
@@ -63,9 +65,16 @@ class CommandLatency:
         self._last_sent: tuple[float, ...] | None = None
         self.delays_s: deque[float] = deque(maxlen=self.WINDOW)
 
+    _F4 = struct.Struct("<4f")
+
     @staticmethod
     def _key(u) -> tuple[float, ...]:
-        return tuple(float(np.float32(v)) for v in u)  # what the wire carries
+        """u as the wire carries it (float32), as plain floats."""
+        vals = [float(v) for v in u]
+        try:  # struct rounds to float32 as numpy does, without its per-value call overhead
+            return CommandLatency._F4.unpack(CommandLatency._F4.pack(*vals))
+        except (OverflowError, struct.error):  # beyond float32 (-> inf), or not 4 values
+            return tuple(float(np.float32(v)) for v in vals)
 
     def sent(self, t_meas_us: int, u) -> None:
         """The command computed from the measurement at t_meas_us has gone out."""
@@ -101,12 +110,13 @@ class PlantLinkMixin(VehicleState):
         if t == "HIL_STATE_QUATERNION":
             self._on_state(msg)
         elif t == "HIL_ACTUATOR_CONTROLS" and msg.flags & APPLIED_FLAG:
-            # real time: the inputs the plant held until time_usec (for the filter)
-            u = np.array(msg.controls[:4], dtype=float)
-            if np.all(np.isfinite(u)):
-                self.latency.echoed(int(msg.time_usec), u)
+            # real time: the inputs the plant held until time_usec (for the filter); four
+            # plain floats checked in Python (numpy's call overhead would be most of it)
+            held = [float(v) for v in msg.controls[:4]]
+            if len(held) == 4 and all(math.isfinite(v) for v in held):
+                self.latency.echoed(int(msg.time_usec), held)
                 if len(self._applied) < 64:
-                    self._applied.append((int(msg.time_usec) * 1e-6, u))
+                    self._applied.append((int(msg.time_usec) * 1e-6, np.array(held)))
         else:
             self.to_gcs_raw(msg.get_msgbuf())
 
