@@ -44,7 +44,7 @@ from collections.abc import Callable
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.lib import model
+from autopilot.lib import model, proc_hints
 from autopilot.lib.frames import body_to_ned, quaternion_from_euler
 from autopilot.lib.geodesy import lat_lon_e7
 from autopilot.lib.mavlink import wire
@@ -126,6 +126,9 @@ class PlantServer:
         self._load_reported = False
         self._build_plant()
         store.subscribe(self._on_param)
+        # real time: the clock may run in SCHED_FIFO (sitl.cli); if it cannot keep up, it must
+        # not hold a CPU against everything else (lib.proc_hints.FifoGuard)
+        self._fifo_guard = proc_hints.FifoGuard()
         if bind[0] not in ("127.0.0.1", "localhost"):
             self.log(f"heli-sitl: plant link bound to {bind[0]}:{bind[1]}, not loopback only")
         for w in getattr(store, "load_warnings", []):
@@ -336,6 +339,9 @@ class PlantServer:
                 self._reported_drops = drops
             if self.lockstep and self.peer and now - self._last_rx > IDLE_RESEND_S:
                 self.send_state()
+            demoted = self._fifo_guard.check(now, time.process_time())
+            if demoted is not None:
+                self.log(f"heli-sitl: {demoted}")
 
     def run(self, max_wall_s: float | None = None) -> None:
         deadline = None if max_wall_s is None else time.monotonic() + max_wall_s

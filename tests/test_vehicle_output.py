@@ -146,3 +146,27 @@ def test_command_latency_key_is_the_float32_the_wire_carries():
             assert CommandLatency._key(u) == tuple(float(np.float32(v)) for v in u)
     assert CommandLatency._key([0.1, 0.2, 0.3, 0.4]) == \
         tuple(float(v) for v in np.array([0.1, 0.2, 0.3, 0.4], dtype=np.float32))
+
+
+def test_fifo_guard_returns_a_process_that_holds_its_cpu_to_the_ordinary_class():
+    out = _python(
+        "import os\n"
+        "from autopilot.lib import proc_hints\n"
+        "ok, _ = proc_hints.realtime_priority(2, fallback_nice=19)\n"
+        "fifo = os.sched_getscheduler(0) == os.SCHED_FIFO\n"
+        "g = proc_hints.FifoGuard(max_share=0.5, window_s=1.0, fallback_nice=19)\n"
+        "quiet = [g.check(t, c) for t, c in ((0.0, 0.0), (0.5, 0.4), (1.0, 0.3))]\n"
+        "busy = [g.check(t, c) for t, c in ((1.5, 0.7), (2.0, 1.2))]\n"
+        "print(fifo, quiet == [None] * 3, busy[0] is None, g.demoted,\n"
+        "      os.sched_getscheduler(0) == os.SCHED_FIFO, busy[1])\n")
+    fifo, quiet, first, demoted, still, text = out.split(maxsplit=5)
+    assert quiet == "True" and first == "True"  # 30 % of a CPU over the window: kept
+    if fifo == "True":  # 90 % over the next window: back to the ordinary class, and said so
+        assert demoted == "True" and still == "False"
+        assert "90% of a CPU" in text and "ordinary class" in text
+    else:  # not in SCHED_FIFO at all: inert
+        assert demoted == "False" and text.strip() == "None"
+    g = proc_hints.FifoGuard()  # this process is not in SCHED_FIFO: never acts
+    assert g.check(0.0, 0.0) is None and g.check(10.0, 10.0) is None and not g.demoted
+    with pytest.raises(ValueError, match="max_share"):
+        proc_hints.FifoGuard(max_share=0.0)

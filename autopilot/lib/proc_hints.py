@@ -72,3 +72,46 @@ def realtime_priority(fifo_priority: int, fallback_nice: int = -10) -> tuple[boo
             why = f"refused ({e.strerror or e})"
     ok, text = raise_priority(fallback_nice)
     return ok, f"{text}; SCHED_FIFO {why}"
+
+
+class FifoGuard:
+    """The real-time class's safety valve: a process in SCHED_FIFO whose work has outgrown its
+    CPU (the plant at a speed factor it cannot keep up with) would leave ordinary processes
+    only the kernel's 5 % reserve for as long as it runs; ``check``, called about once a
+    second, puts it back in the ordinary class (at fallback_nice) once its CPU share over the
+    last window_s passed max_share. Inert in a process that is not in SCHED_FIFO."""
+
+    def __init__(self, max_share: float = 0.9, window_s: float = 2.0,
+                 fallback_nice: int = -10) -> None:
+        if not 0.0 < max_share <= 1.0 or window_s <= 0.0:
+            raise ValueError(f"FifoGuard: 0 < max_share={max_share} <= 1, "
+                             f"window_s={window_s} > 0")
+        self.max_share = max_share
+        self.window_s = window_s
+        self.fallback_nice = fallback_nice
+        self._start: tuple[float, float] | None = None
+        self.demoted = False
+
+    def check(self, wall_s: float, cpu_s: float) -> str | None:
+        """At wall time wall_s (monotonic) with cpu_s of CPU used so far: the log line when
+        this demoted the process, else None."""
+        if self.demoted or not hasattr(os, "sched_getscheduler") or \
+                os.sched_getscheduler(0) != os.SCHED_FIFO:
+            return None
+        if self._start is None or wall_s < self._start[0]:
+            self._start = (wall_s, cpu_s)
+            return None
+        w0, c0 = self._start
+        if wall_s - w0 < self.window_s:
+            return None
+        self._start = (wall_s, cpu_s)
+        share = (cpu_s - c0) / (wall_s - w0)
+        if share <= self.max_share:
+            return None
+        self.demoted = True
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except OSError as e:
+            return f"process priority: {share:.0%} of a CPU, SCHED_FIFO kept ({e})"
+        return (f"process priority: {share:.0%} of a CPU over {wall_s - w0:.1f} s in SCHED_FIFO:"
+                f" back to the ordinary class ({raise_priority(self.fallback_nice)[1]})")
