@@ -90,13 +90,16 @@ class FifoGuard:
         self.window_s = window_s
         self.fallback_nice = fallback_nice
         self._start: tuple[float, float] | None = None
+        self._fifo: bool | None = None  # in SCHED_FIFO at the first check (else inert)
         self.demoted = False
 
     def check(self, wall_s: float, cpu_s: float) -> str | None:
         """At wall time wall_s (monotonic) with cpu_s of CPU used so far: the log line when
         this demoted the process, else None."""
-        if self.demoted or not hasattr(os, "sched_getscheduler") or \
-                os.sched_getscheduler(0) != os.SCHED_FIFO:
+        if self._fifo is None:
+            self._fifo = hasattr(os, "sched_getscheduler") and \
+                os.sched_getscheduler(0) == os.SCHED_FIFO
+        if self.demoted or not self._fifo:
             return None
         if self._start is None or wall_s < self._start[0]:
             self._start = (wall_s, cpu_s)
