@@ -130,6 +130,7 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         self.pending_target_us: int | None = None
         self.last_send_wall = -math.inf
         self.overruns = 0
+        self.overrun_events = 0  # times cycles were missed (overruns counts the cycles)
         self.rejected_states = 0  # HIL_STATE_QUATERNION with an impossible time (_on_state)
         self.cycles = 0
         self.latency = CommandLatency()

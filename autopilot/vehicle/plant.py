@@ -179,7 +179,13 @@ class PlantLinkMixin(VehicleState):
         if nxt is not None and self.t_us < nxt:
             return
         if nxt is not None and self.t_us >= nxt + self.dt_us:
-            self.overruns += (self.t_us - nxt) // self.dt_us
+            missed = (self.t_us - nxt) // self.dt_us
+            self.overruns += missed
+            self.overrun_events += 1
+            if self.overrun_events <= 10 or self.overrun_events % 100 == 0:  # where, on stderr
+                self.log(f"heli-autopilot: overrun at t={self.t_us * 1e-6:.2f} s: {missed} "
+                         f"cycle(s) missed ({self.overruns} so far, armed {self.armed}, "
+                         f"mode {self.mode})")
         self._cycle()  # its command goes out as soon as it is computed (Vehicle._output)
 
     def _send_controls(self, target_us: int) -> None:

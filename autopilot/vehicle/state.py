@@ -60,6 +60,7 @@ class VehicleState:
     pending_target_us: int | None  # lockstep: the command waiting for its reply
     last_send_wall: float
     overruns: int
+    overrun_events: int
     rejected_states: int
     foreign_plant_msgs: int
     cycles: int
