@@ -3,8 +3,10 @@ scheduling priority asked for where the system grants it.
 
 Garbage collector. Start-up (numpy, scipy, pymavlink's dialect, the model tables) leaves about
 100,000 objects the cyclic collector walks again on every full collection; measured in the
-autopilot over MAVLink, a generation-2 collection took 26-58 ms of CPU and a generation-1 one
-up to 3.5 ms, where a control period at ``--speed 8`` is 2.5 ms. ``settle_gc`` collects once,
+autopilot over MAVLink (a 30 s lockstep flight, start-up included), a generation-2 collection
+took 26-58 ms of CPU and a generation-1 one up to 3.5 ms, where a control period at
+``--speed 8`` is 2.5 ms; settled, the same processes made no collection at all in a 20 s
+flight at ``--speed 8``. ``settle_gc`` collects once,
 then moves everything alive into the permanent generation (``gc.freeze``, as CPython's docs
 advise for a long-lived process after start-up): later collections only walk what the loop
 itself allocated since, and the young generation's threshold is raised so that they come less
