@@ -1,0 +1,122 @@
+"""Process hints for a loop with a deadline: the garbage collector settled after start-up, and a
+scheduling priority asked for where the system grants it.
+
+Garbage collector. Start-up (numpy, scipy, pymavlink's dialect, the model tables) leaves about
+100,000 objects the cyclic collector walks again on every full collection; measured in the
+autopilot over MAVLink (a 30 s lockstep flight, start-up included), a generation-2 collection
+took 26-58 ms of CPU and a generation-1 one up to 3.5 ms, where a control period at
+``--speed 8`` is 2.5 ms; settled, the same processes made no collection at all in a 20 s
+flight at ``--speed 8``. ``settle_gc`` collects once,
+then moves everything alive into the permanent generation (``gc.freeze``, as CPython's docs
+advise for a long-lived process after start-up): later collections only walk what the loop
+itself allocated since, and the young generation's threshold is raised so that they come less
+often (the loop allocates no reference cycles of its own to speak of).
+
+Priority. ``realtime_priority`` asks for the real-time class (SCHED_FIFO at a given priority,
+as ArduPilot's Linux HAL runs its main loop): such a process runs as soon as it is ready,
+before any ordinary one, whatever the machine's load (the kernel still keeps 5 % of each CPU
+for ordinary processes, ``sched_rt_runtime_us``; the loops block in select between cycles, so
+they take only what their work needs). Refused (not privileged, or a container without the
+capability), it falls back to ``raise_priority``, a better nice value (``os.setpriority``); and
+refused again, it changes nothing and says so: a hint, never a requirement. Measured on the
+project's 2-core machine under a load of 20-28 (other engineers' test runs): at ``--speed 8``
+the autopilot at nice -10 still lost the CPU 407 times in 147 cycles and the flight crashed.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+
+GEN0_THRESHOLD = 10_000  # young objects between collections (CPython's default: 700)
+
+
+def settle_gc(gen0_threshold: int = GEN0_THRESHOLD) -> int:
+    """Collect, freeze what is alive, raise the young generation's threshold; returns the
+    number of objects frozen."""
+    if gen0_threshold < 1:
+        raise ValueError(f"gen0_threshold={gen0_threshold}: must be at least 1")
+    gc.collect()
+    gc.freeze()
+    _, g1, g2 = gc.get_threshold()
+    gc.set_threshold(gen0_threshold, g1, g2)
+    return gc.get_freeze_count()
+
+
+def raise_priority(nice: int) -> tuple[bool, str]:
+    """Ask for the nice value ``nice`` (-20 best .. 19 worst) for this process; (granted, what
+    happened) for the log. Already at it or better: nothing to do."""
+    if not -20 <= nice <= 19:
+        raise ValueError(f"nice={nice}: must be in -20..19")
+    if not hasattr(os, "setpriority"):
+        return False, "process priority: not available on this system"
+    try:
+        now = os.getpriority(os.PRIO_PROCESS, 0)
+        if now <= nice:
+            return True, f"process priority: nice {now} already"
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except OSError as e:
+        return False, f"process priority: nice {nice} refused ({e.strerror or e})"
+    return True, f"process priority: nice {nice}"
+
+
+def realtime_priority(fifo_priority: int, fallback_nice: int = -10) -> tuple[bool, str]:
+    """SCHED_FIFO at fifo_priority (1..99) for this process, else the nice value fallback_nice
+    (``raise_priority``); (granted, what happened) for the log."""
+    if not 1 <= fifo_priority <= 99:
+        raise ValueError(f"fifo_priority={fifo_priority}: must be in 1..99")
+    why = "not available on this system"
+    if hasattr(os, "sched_setscheduler"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
+            return True, f"process priority: SCHED_FIFO {fifo_priority}"
+        except OSError as e:
+            why = f"refused ({e.strerror or e})"
+    ok, text = raise_priority(fallback_nice)
+    return ok, f"{text}; SCHED_FIFO {why}"
+
+
+class FifoGuard:
+    """The real-time class's safety valve: a process in SCHED_FIFO whose work has outgrown its
+    CPU (the plant at a speed factor it cannot keep up with) would leave ordinary processes
+    only the kernel's 5 % reserve for as long as it runs; ``check``, called about once a
+    second, puts it back in the ordinary class (at fallback_nice) once its CPU share over the
+    last window_s passed max_share. Inert in a process that is not in SCHED_FIFO."""
+
+    def __init__(self, max_share: float = 0.9, window_s: float = 2.0,
+                 fallback_nice: int = -10) -> None:
+        if not 0.0 < max_share <= 1.0 or window_s <= 0.0:
+            raise ValueError(f"FifoGuard: 0 < max_share={max_share} <= 1, "
+                             f"window_s={window_s} > 0")
+        self.max_share = max_share
+        self.window_s = window_s
+        self.fallback_nice = fallback_nice
+        self._start: tuple[float, float] | None = None
+        self._fifo: bool | None = None  # in SCHED_FIFO at the first check (else inert)
+        self.demoted = False
+
+    def check(self, wall_s: float, cpu_s: float) -> str | None:
+        """At wall time wall_s (monotonic) with cpu_s of CPU used so far: the log line when
+        this demoted the process, else None."""
+        if self._fifo is None:
+            self._fifo = hasattr(os, "sched_getscheduler") and \
+                os.sched_getscheduler(0) == os.SCHED_FIFO
+        if self.demoted or not self._fifo:
+            return None
+        if self._start is None or wall_s < self._start[0]:
+            self._start = (wall_s, cpu_s)
+            return None
+        w0, c0 = self._start
+        if wall_s - w0 < self.window_s:
+            return None
+        self._start = (wall_s, cpu_s)
+        share = (cpu_s - c0) / (wall_s - w0)
+        if share <= self.max_share:
+            return None
+        self.demoted = True
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except OSError as e:
+            return f"process priority: {share:.0%} of a CPU, SCHED_FIFO kept ({e})"
+        return (f"process priority: {share:.0%} of a CPU over {wall_s - w0:.1f} s in SCHED_FIFO:"
+                f" back to the ordinary class ({raise_priority(self.fallback_nice)[1]})")
