@@ -51,7 +51,7 @@ def test_clean_odd_and_split_datagrams_all_arrive_as_pymavlink_parses_them():
             assert got[3].time_unix_usec == 99 and got[3].time_boot_ms == 5678
             assert gs.last("ATTITUDE", system=7, component=1) is a
             assert gs.statustexts[-1][1:] == (7, 1, "FAULT Xu: 0.5")
-            assert gs.named_values[(1, "XU_EST")] == -0.25
+            assert gs.vehicle(7).named_values[(1, "XU_EST")] == -0.25  # system 7, component 1
             # the slow path's stream is finished: a clean datagram decodes again
             with gs.subscribe(["HEARTBEAT"]) as w:
                 tx.sendto(_frames(7, 1, mavlink.MAVLink_heartbeat_message(
