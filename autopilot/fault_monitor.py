@@ -102,6 +102,10 @@ class FaultMonitor:
         self.min_rel = float(min_rel)
         self.joint = bool(joint)
         self.hypotheses = hypotheses(self.nominal)
+        # per theta_names: the monitored names, their indices and the covariance block;
+        # per monitored names: the hypotheses over them (the work that changes with neither)
+        self._views: dict[tuple[tuple[str, ...], int], tuple] = {}
+        self._hyps: dict[tuple[str, ...], list[_Hyp]] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -144,36 +148,22 @@ class FaultMonitor:
         no information and leaves the timers as they are.
         """
         t = float(est.t_s)
-        names = [n for n in est.theta_names if n in self.nominal]
-        idx = [est.theta_names.index(n) for n in names]
-        theta = np.asarray(est.theta, dtype=float)[idx]
-        nx = len(est.x)
-        P = np.asarray(est.P, dtype=float)[np.ix_([nx + i for i in idx], [nx + i for i in idx])]
-        ok = np.isfinite(theta) & np.isfinite(np.diag(P))
-        if not ok.all():
-            names = [n for n, g in zip(names, ok, strict=True) if g]
-            theta, P = theta[ok], P[np.ix_(ok, ok)]
-        if not names:
+        b = self._belief(est)
+        if b is None:
             return []
-        d = theta - np.array([self.nominal[n] for n in names])
-        sigma = np.sqrt(np.maximum(np.diag(P), 0.0))
-        if not self.joint:
-            P = np.diag(np.diag(P))
-        W = _inverse(P)
-        col = {n: i for i, n in enumerate(names)}
-        hyps = [h for h in self.hypotheses if all(n in col for n in h[1])]
-        H = {h[0]: _direction(h, col, len(names)) for h in hyps}
+        hyps = b.hyps
+        by_name = {h.name: h for h in hyps}
         thr = self.k_sigma ** 2
         events: list[FaultReport] = []
         # clear: a hypothesis in force no longer needed to explain the departure
         for name in list(self._raised):
-            if name not in H:
+            hyp = by_name.get(name)
+            if hyp is None:
                 continue
-            others = [H[a] for a in self._raised if a != name and a in H]
-            lam, delta = _glr(d, W, others, H[name])
-            hyp = next(h for h in hyps if h[0] == name)
-            off = lam > thr and abs(delta) > self._floor(hyp)
-            if off:
+            fit = b.fit([by_name[a].direction for a in self._raised
+                         if a != name and a in by_name])
+            lam, delta = (0.0, 0.0) if fit is None else fit.glr(hyp.direction)
+            if lam > thr and abs(delta) > hyp.floor:
                 self._since.pop(name, None)
                 continue
             start = self._since.setdefault(name, t)
@@ -182,52 +172,301 @@ class FaultMonitor:
             del self._since[name]
             self._last_change = t
             for p in self._raised.pop(name):
-                i = col.get(p)
-                value = float(theta[i]) if i is not None else math.nan
-                s = float(sigma[i]) if i is not None else math.nan
+                i = b.col.get(p)
+                value = b.theta[i] if i is not None else math.nan
+                s = b.sigma[i] if i is not None else math.nan
                 events.append(FaultReport(t_s=t, param=p, estimate=value, sigma=s,
                                           nominal=self.nominal[p], active=False))
                 self._active.pop(p, None)
         # raise: the candidate that explains most of what the faults in force leave
         while True:
-            base = [H[a] for a in self._raised if a in H]
-            red = _fit(d, W, base)  # what the faults in force explain: the same for every
+            # what the faults in force explain: the same for every candidate, fitted once
+            fit = b.fit([by_name[a].direction for a in self._raised if a in by_name])
             scored = []
             for hyp in hyps:
-                name = hyp[0]
+                name = hyp.name
                 if name in self._raised:
                     continue
-                if any(p in self._active for p in hyp[1]):
+                if any(p in self._active for p in hyp.params):
                     self._since.pop(name, None)  # its parameters are explained already
                     continue
-                lam, delta = (0.0, 0.0) if red is None else _glr(d, W, base, H[name], red)
-                if lam > thr and abs(delta) > self._floor(hyp):
+                lam, delta = (0.0, 0.0) if fit is None else fit.glr(hyp.direction)
+                if lam > thr and abs(delta) > hyp.floor:
                     self._since.setdefault(name, t)
-                    scored.append((lam, name, hyp))
+                    scored.append((lam, hyp))
                 else:
                     self._since.pop(name, None)
             if not scored:
                 break
-            lam, name, hyp = max(scored, key=lambda s: s[0])
+            lam, hyp = max(scored, key=lambda s: s[0])
             busy = bool(self._raised) or t - self._last_change < self.hold_more_s
             # persistent: something about these parameters has been significant that long
             # (Zcol alone first, then the collective as the better explanation: one fault)
-            since = min(self._since[h[0]] for _, _, h in scored if set(h[1]) & set(hyp[1]))
+            since = min(self._since[h.name] for _, h in scored if h.pset & hyp.pset)
             if t - since < (self.hold_more_s if busy else self.hold_s):
                 break  # the best explanation is not yet persistent: wait for it
-            del self._since[name]
+            del self._since[hyp.name]
             self._last_change = t
             # the parameters this hypothesis moves (for "col", those of the collective)
-            params = [p for p in hyp[1] if p in col]
-            self._raised[name] = params
-            for p in params:
-                i = col[p]
-                report = FaultReport(t_s=t, param=p, estimate=float(theta[i]),
-                                     sigma=float(sigma[i]), nominal=self.nominal[p],
-                                     active=True)
+            self._raised[hyp.name] = list(hyp.params)
+            for p in hyp.params:
+                i = b.col[p]
+                report = FaultReport(t_s=t, param=p, estimate=b.theta[i], sigma=b.sigma[i],
+                                     nominal=self.nominal[p], active=True)
                 self._active[p] = report
                 events.append(report)
         return events
+
+    def statistics(self, est: StateEstimate) -> dict[str, tuple[float, float]]:
+        """Each hypothesis's (likelihood ratio, fitted size) for this estimate, as ``update``
+        judges it: one in force given the others in force, the rest given all in force (for
+        logs and plots; the monitor's state is not changed)."""
+        b = self._belief(est)
+        if b is None:
+            return {}
+        by_name = {h.name: h for h in b.hyps}
+        out: dict[str, tuple[float, float]] = {}
+        for h in b.hyps:
+            base = [by_name[a].direction for a in self._raised if a != h.name and a in by_name]
+            fit = b.fit(base)
+            out[h.name] = (0.0, 0.0) if fit is None else fit.glr(h.direction)
+        return out
+
+    # -- the fast path: one estimate's monitored part in floats ---------------------------
+    def _belief(self, est: StateEstimate) -> _Belief | None:
+        """The monitored parameters of one estimate (the finite ones), their deviation from
+        nominal, W = P^-1 and the hypotheses over them; None when none is left."""
+        key = (est.theta_names, len(est.x))
+        view = self._views.get(key)
+        if view is None:
+            view = self._views[key] = self._view(*key)
+        names, idx, block = view
+        theta_all = est.theta.tolist()
+        theta = [float(theta_all[i]) for i in idx]
+        P = est.P[block].tolist()
+        ok = [math.isfinite(theta[i]) and math.isfinite(P[i][i]) for i in range(len(idx))]
+        if not all(ok):
+            keep = [i for i, g in enumerate(ok) if g]
+            names = tuple(names[i] for i in keep)
+            theta = [theta[i] for i in keep]
+            P = [[P[i][j] for j in keep] for i in keep]
+        if not names:
+            return None
+        hyps = self._hyps.get(names)
+        if hyps is None:
+            hyps = self._hyps[names] = self._hyps_over(names)
+        return _Belief(names, theta, [self.nominal[n] for n in names], P, self.joint, hyps)
+
+    def _view(self, theta_names: tuple[str, ...], nx: int
+              ) -> tuple[tuple[str, ...], list[int], tuple]:
+        names = tuple(n for n in theta_names if n in self.nominal)
+        idx = [theta_names.index(n) for n in names]
+        rows = [nx + i for i in idx]
+        if rows and rows == list(range(rows[0], rows[0] + len(rows))):
+            block: tuple = (slice(rows[0], rows[-1] + 1),) * 2
+        else:
+            block = np.ix_(rows, rows)
+        return names, idx, block
+
+    def _hyps_over(self, names: tuple[str, ...]) -> list[_Hyp]:
+        """The hypotheses whose parameters are all among ``names``, as sparse directions over
+        their columns, with their floors."""
+        col = {n: i for i, n in enumerate(names)}
+        return [_Hyp(h[0], tuple((col[p], float(a)) for p, a in h[1].items()),
+                     self._floor(h), tuple(h[1]), frozenset(h[1]))
+                for h in self.hypotheses if all(n in col for n in h[1])]
+
+
+# A change direction over the monitored parameters' columns, sparse: ((column, amount), ...).
+Direction = tuple[tuple[int, float], ...]
+
+
+@dataclass(frozen=True)
+class _Hyp:
+    name: str
+    direction: Direction
+    floor: float  # the smallest change worth a report, in the hypothesis's units
+    params: tuple[str, ...]  # the parameters it moves (raised together)
+    pset: frozenset[str]
+
+
+class _Belief:
+    """One estimate's monitored parameters in plain floats (a handful of them: numpy's call
+    overhead would be most of the work): the deviation d from nominal, W = P^-1 and z = W d;
+    :meth:`fit` the faults in force, once per update. W is the reference's (:func:`_inverse`:
+    the correlation matrix plus 1e-9 I, inverted) computed as (P + 1e-9 diag P)^-1, the same
+    matrix, by Cholesky; a P that is not positive definite goes to the reference."""
+
+    __slots__ = ("col", "d", "hyps", "sigma", "theta", "W", "z")
+
+    def __init__(self, names: tuple[str, ...], theta: list[float], nominal: list[float],
+                 P: list[list[float]], joint: bool, hyps: list[_Hyp]) -> None:
+        n = len(names)
+        self.col = {p: i for i, p in enumerate(names)}
+        self.theta = theta
+        self.hyps = hyps
+        self.d = d = [a - b for a, b in zip(theta, nominal, strict=True)]
+        diag = [P[i][i] for i in range(n)]
+        self.sigma = [math.sqrt(v) if v > 0.0 else 0.0 for v in diag]
+        if joint:
+            A = [row[:] for row in P]
+        else:
+            A = [[0.0] * n for _ in range(n)]
+        for i in range(n):
+            A[i][i] = diag[i] * (1.0 + 1e-9)
+        W = _chol_inverse(A) if min(diag) > 1e-300 else None
+        if W is None:  # not positive definite, or a parameter known exactly: the reference's
+            # W (a known parameter's row is inf: its hypothesis gets no statistic, and the
+            # others, whose inner products here never touch that row, are judged without it)
+            Pa = np.array(P) if joint else np.diag(diag)
+            with np.errstate(over="ignore", invalid="ignore"):
+                W = _inverse(Pa).tolist()
+        self.W = W
+        self.z = [sum(Wi[j] * d[j] for j in range(n)) for Wi in W]
+
+    def inner(self, u: Direction, v: Direction) -> float:
+        W = self.W
+        return sum(a * W[i][j] * c for i, a in u for j, c in v)
+
+    def fit(self, base: list[Direction]) -> _Fit | None:
+        """The weighted least-squares fit of d by the columns of base (None: singular)."""
+        return _Fit(self, base) if not base else _Fit.of(self, base)
+
+
+class _Fit:
+    """What the directions of a base explain of d, and the likelihood ratio of a further
+    direction given them, by the Schur complement of the base's normal matrix: with
+    M = G0' W G0, c = G0' W d, m = G0' W h, the drop of the residual when h joins is
+    s^2 / q with s = h' W d - m' M^-1 c and q = h' W h - m' M^-1 m (h's fitted size s / q):
+    the same as the reference's solve of [G0 h]' W [G0 h] (:func:`_glr`), in floats."""
+
+    __slots__ = ("b", "base", "Mi", "Mic")
+
+    def __init__(self, b: _Belief, base: list[Direction], Mi: list[list[float]] | None = None,
+                 Mic: list[float] | None = None) -> None:
+        self.b = b
+        self.base = base
+        self.Mi = Mi or []
+        self.Mic = Mic or []
+
+    @staticmethod
+    def of(b: _Belief, base: list[Direction]) -> _Fit | None:
+        M = [[b.inner(u, v) for v in base] for u in base]
+        Mi = _small_inverse(M)
+        if Mi is None:
+            return None
+        c = [_dot_z(b.z, u) for u in base]
+        Mic = [sum(r[j] * c[j] for j in range(len(c))) for r in Mi]
+        if not all(math.isfinite(x) for x in Mic):
+            return None
+        return _Fit(b, base, Mi, Mic)
+
+    def glr(self, h: Direction) -> tuple[float, float]:
+        """(2 log likelihood ratio, fitted size) of adding h to the base."""
+        b = self.b
+        a = b.inner(h, h)
+        if a == 0.0 or not math.isfinite(a):
+            return 0.0, 0.0
+        s = _dot_z(b.z, h)
+        q = a
+        if self.base:
+            m = [b.inner(u, h) for u in self.base]
+            k = len(m)
+            s -= sum(m[i] * self.Mic[i] for i in range(k))
+            q -= sum(m[i] * self.Mi[i][j] * m[j] for i in range(k) for j in range(k))
+            if not q > 1e-12 * a:  # h (numerically) among the base: nothing more to explain
+                return 0.0, 0.0
+        delta = s / q
+        return max(s * delta, 0.0), delta
+
+
+def _dot_z(z: list[float], u: Direction) -> float:
+    return sum(a * z[i] for i, a in u)
+
+
+def _chol_inverse(A: list[list[float]]) -> list[list[float]] | None:
+    """A^-1 of a small symmetric positive definite matrix by Cholesky (A = L L',
+    A^-1 = L^-T L^-1), in floats; None when A is not positive definite."""
+    n = len(A)
+    L = [[0.0] * n for _ in range(n)]
+    rd = [0.0] * n  # 1 / L_jj
+    for j in range(n):
+        Lj = L[j]
+        s = A[j][j]
+        for k in range(j):
+            s -= Lj[k] * Lj[k]
+        if not s > 0.0:
+            return None
+        r = 1.0 / math.sqrt(s)
+        Lj[j] = 1.0 / r
+        rd[j] = r
+        for i in range(j + 1, n):
+            Li = L[i]
+            s = A[i][j]
+            for k in range(j):
+                s -= Li[k] * Lj[k]
+            Li[j] = s * r
+    Y = [[0.0] * n for _ in range(n)]  # L^-1, lower triangular
+    for i in range(n):
+        Li, Yi = L[i], Y[i]
+        Yi[i] = rd[i]
+        for j in range(i):
+            s = 0.0
+            for k in range(j, i):
+                s += Li[k] * Y[k][j]
+            Yi[j] = -s * rd[i]
+    out = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        oi = out[i]
+        for j in range(i, n):
+            s = 0.0
+            for k in range(j, n):
+                Yk = Y[k]
+                s += Yk[i] * Yk[j]
+            oi[j] = s
+            out[j][i] = s
+    return out
+
+
+def _small_inverse(M: list[list[float]]) -> list[list[float]] | None:
+    """M^-1 of a k x k matrix (k: the faults in force, one or two), closed form for one and
+    two, Gauss-Jordan with partial pivoting beyond (None: singular or not finite)."""
+    k = len(M)
+    if k == 1:
+        m = M[0][0]
+        return [[1.0 / m]] if m != 0.0 and math.isfinite(m) else None
+    if k == 2:
+        (p, q), (r, s) = M
+        det = p * s - q * r
+        if det == 0.0 or not math.isfinite(det):
+            return None
+        return [[s / det, -q / det], [-r / det, p / det]]
+    A = [[*row, *(1.0 if i == j else 0.0 for j in range(k))] for i, row in enumerate(M)]
+    for c in range(k):
+        piv = max(range(c, k), key=lambda r: abs(A[r][c]))
+        if A[piv][c] == 0.0 or not math.isfinite(A[piv][c]):
+            return None
+        A[c], A[piv] = A[piv], A[c]
+        pc = A[c]
+        inv = 1.0 / pc[c]
+        pc[:] = [x * inv for x in pc]
+        for r in range(k):
+            if r != c and A[r][c] != 0.0:
+                f = A[r][c]
+                A[r] = [x - f * y for x, y in zip(A[r], pc, strict=True)]
+    return [row[k:] for row in A]
+
+
+# -- the reference: the same statistics with numpy, as the decision was first written ---------
+
+def glr_reference(d: np.ndarray, P: np.ndarray, base: list[np.ndarray], h: np.ndarray,
+                  joint: bool = True) -> tuple[float, float]:
+    """The likelihood ratio of direction h given the directions in base, and h's fitted size,
+    for the deviation d with covariance P, by the reference formulas (pseudo-inverse and
+    solves): the fast path (``FaultMonitor.update``) is pinned to this by a test."""
+    Pj = np.asarray(P, dtype=float)
+    W = _inverse(Pj if joint else np.diag(np.diag(Pj)))
+    return _glr(np.asarray(d, dtype=float), W, list(base), np.asarray(h, dtype=float))
 
 
 def _inverse(P: np.ndarray) -> np.ndarray:
@@ -236,13 +475,6 @@ def _inverse(P: np.ndarray) -> np.ndarray:
     C = P / np.outer(scale, scale)  # the correlation matrix: well scaled
     Ci = np.linalg.pinv(C + 1e-9 * np.eye(len(C)), hermitian=True)
     return Ci / np.outer(scale, scale)
-
-
-def _direction(hyp: Hypothesis, col: Mapping[str, int], n: int) -> np.ndarray:
-    v = np.zeros(n)
-    for p, a in hyp[1].items():
-        v[col[p]] = a
-    return v
 
 
 def _glr(d: np.ndarray, W: np.ndarray, base: list[np.ndarray],

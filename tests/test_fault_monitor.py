@@ -286,3 +286,79 @@ def test_arming_reopens_the_parameter_belief_and_keeps_the_faults_in_force():
     corr = P / np.sqrt(np.outer(np.diag(P), np.diag(P)))
     assert np.allclose(P2 / np.sqrt(np.outer(np.diag(P2), np.diag(P2))), corr)
     assert set(mon.active) == {"Xu"} and not core.handed_over
+
+
+# -- the fast path against the reference formulas -----------------------------------------------
+
+def direction_vector(mon, name):
+    hyp = dict(mon.hypotheses)[name]
+    return np.array([hyp.get(n, 0.0) for n in NAMES5])
+
+
+def random_belief(rng, n=5):
+    """Random correlated covariances with the joint filter's spread of scales (Zcol's variance
+    ~1, Alon's ~1e-4), some correlations near +-1, and a deviation of a few sigma."""
+    sd = np.array([0.1, 1.0, 0.1, 0.1, 0.01]) * np.exp(rng.uniform(-3.0, 1.0, n))
+    A = rng.standard_normal((n, n + int(rng.integers(0, 3))))
+    C = A @ A.T + rng.uniform(1e-4, 1.0) * np.eye(n)
+    C /= np.sqrt(np.outer(np.diag(C), np.diag(C)))
+    P = C * np.outer(sd, sd)
+    d = sd * rng.normal(0.0, 4.0, n)
+    return d, P
+
+
+def test_the_fast_statistics_match_the_reference_formula():
+    # Given 200 seeded random beliefs, and the faults in force none, one or two hypotheses
+    from autopilot.fault_monitor import glr_reference
+
+    rng = np.random.default_rng(14)
+    names = [h for h, _ in FaultMonitor(NOM5).hypotheses]
+    nom = np.array([NOM5[n] for n in NAMES5])
+    worst = 0.0
+    for trial in range(200):
+        d, P = random_belief(rng)
+        joint = trial % 5 != 4
+        mon = FaultMonitor(NOM5, joint=joint)
+        raised = list(rng.choice(names, size=int(rng.integers(0, 3)), replace=False))
+        if "col" in raised:
+            raised = [r for r in raised if r not in ("Zcol", "Ncol")]
+        mon._raised = {r: [] for r in raised}  # the faults in force (their reports aside)
+        # When the monitor's fast path computes every hypothesis's statistic
+        stats = mon.statistics(estimate5(0.0, nom + d, P))
+        # Then each the monitor judges equals the reference's (pseudo-inverse, solves) to
+        # 1e-6 (a candidate whose parameters are in force already is not judged)
+        in_force = {p for r in raised for p in dict(mon.hypotheses)[r]}
+        for h in names:
+            if h not in raised and in_force & set(dict(mon.hypotheses)[h]):
+                continue
+            base = [direction_vector(mon, r) for r in raised if r != h]
+            ref = glr_reference(d, P, base, direction_vector(mon, h), joint=joint)
+            got = stats[h]
+            for g, r in zip(got, ref, strict=True):
+                err = abs(g - r) / max(abs(r), 1e-6 * (1.0 + abs(r)), 1e-12)
+                worst = max(worst, err)
+                assert g == pytest.approx(r, rel=1e-6, abs=1e-9), (trial, h, raised, got, ref)
+    assert worst < 1e-6
+
+
+def test_the_fast_path_falls_back_to_the_reference_off_positive_definite():
+    # A parameter known exactly (variance 0) and a covariance that is not positive definite
+    from autopilot.fault_monitor import glr_reference
+
+    nom = np.array([NOM5[n] for n in NAMES5])
+    sd = np.array([0.05, 1.0, 0.1, 0.1, 0.002])
+    d = 5.0 * sd
+    mon = FaultMonitor(NOM5)
+    known = np.diag(sd ** 2)
+    known[4, 4] = 0.0
+    stats = mon.statistics(estimate5(0.0, nom + d, known))
+    assert stats["Alon"] == (0.0, 0.0)  # nothing to test on a parameter known exactly
+    # the others are judged as without it (the reference's inf * 0 would blind them all)
+    rest = glr_reference(d[:4], known[:4, :4], [], np.eye(4)[0])
+    assert stats["Xu"] == pytest.approx(rest, rel=1e-9)
+    indefinite = np.diag(sd ** 2)
+    indefinite[0, 1] = indefinite[1, 0] = 2.0 * sd[0] * sd[1]  # correlation 2
+    stats = mon.statistics(estimate5(0.0, nom + d, indefinite))
+    for i, h in enumerate(NAMES5):
+        assert stats[h] == pytest.approx(glr_reference(d, indefinite, [], np.eye(5)[i]),
+                                         rel=1e-9, abs=1e-12)
