@@ -322,11 +322,24 @@ class _Belief:
             with np.errstate(over="ignore", invalid="ignore"):
                 W = _inverse(Pa).tolist()
         self.W = W
-        self.z = [sum(Wi[j] * d[j] for j in range(n)) for Wi in W]
+        z = [0.0] * n
+        for i in range(n):
+            Wi = W[i]
+            acc = 0.0
+            for j in range(n):
+                acc += Wi[j] * d[j]
+            z[i] = acc
+        self.z = z
 
     def inner(self, u: Direction, v: Direction) -> float:
+        """u' W v."""
         W = self.W
-        return sum(a * W[i][j] * c for i, a in u for j, c in v)
+        acc = 0.0
+        for i, a in u:
+            Wi = W[i]
+            for j, c in v:
+                acc += a * Wi[j] * c
+        return acc
 
     def fit(self, base: list[Direction]) -> _Fit | None:
         """The weighted least-squares fit of d by the columns of base (None: singular)."""
@@ -371,9 +384,12 @@ class _Fit:
         q = a
         if self.base:
             m = [b.inner(u, h) for u in self.base]
-            k = len(m)
-            s -= sum(m[i] * self.Mic[i] for i in range(k))
-            q -= sum(m[i] * self.Mi[i][j] * m[j] for i in range(k) for j in range(k))
+            Mi, Mic = self.Mi, self.Mic
+            for i, mi in enumerate(m):
+                s -= mi * Mic[i]
+                row = Mi[i]
+                for j, mj in enumerate(m):
+                    q -= mi * row[j] * mj
             if not q > 1e-12 * a:  # h (numerically) among the base: nothing more to explain
                 return 0.0, 0.0
         delta = s / q
@@ -381,7 +397,10 @@ class _Fit:
 
 
 def _dot_z(z: list[float], u: Direction) -> float:
-    return sum(a * z[i] for i, a in u)
+    acc = 0.0
+    for i, a in u:
+        acc += a * z[i]
+    return acc
 
 
 def _chol_inverse(A: list[list[float]]) -> list[list[float]] | None:
