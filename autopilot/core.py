@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.baseline import BaselineController
-from autopilot.estimation import DEFAULT_THETA_P0, JointEKF
+from autopilot.estimation import DEFAULT_THETA_P0, DEFAULT_WIND_P0, JointEKF
 from autopilot.fault_monitor import FaultMonitor
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, R50Params, system_matrices
@@ -273,9 +273,22 @@ class FlightCore:
         prior (a belief narrowed over earlier flights must not turn the next take-off's
         transient into a fault), and a parameter in fault widened until nominal is within
         ARM_REOPEN_K of its standard deviations (the next flight decides whether the fault is
-        still there)."""
+        still there). The wind is this flight's: its hold (a fault's identification on the last
+        flight) ends and its variances are at least the prior's again (a wind believed to
+        centimetres per second at the last landing, held since, would make the next flight's
+        wind look like changed derivatives)."""
         self.handed_over = False
         self.monitor.rearm()
+        if self.config.wind_states:
+            self._wind_hold_until = -math.inf
+            self._wind_held = False
+            self._wind_hist.clear()
+            self.ekf.set_wind_noise(self._q_wind)
+            wb = self.ekf.wind_belief()
+            assert wb is not None
+            w, P = wb
+            d = np.sqrt(np.maximum(DEFAULT_WIND_P0 / np.maximum(np.diag(P), 1e-300), 1.0))
+            self.ekf.set_wind_belief(w, P * np.outer(d, d))
         if self.config.controller == "oracle":
             return
         theta, P = self.ekf.theta_belief()
