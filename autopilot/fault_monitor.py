@@ -30,6 +30,12 @@ given the others, stays below the threshold for ``clear_s`` clears (active=False
 returns only these events; ``active`` holds the faulted parameters; ``rearm`` (a new flight)
 restarts the timers and keeps the faults in force.
 
+The statistics are computed in plain floats (five parameters: numpy's per-call overhead was
+most of the monitor's time, a quarter of the flight core's): W once per update by Cholesky, the
+faults in force fitted once, each candidate's ratio from the Schur complement of their normal
+matrix (:class:`_Fit`). :func:`glr_reference` is the same statistic by the first formulas
+(pseudo-inverse and stacked solves); a test pins the two together.
+
 :class:`NisMonitor` -- the filter is inconsistent. For a consistent filter the normalised
 innovation squared NIS_k = y_k^T S_k^-1 y_k is chi-square with ``dof`` degrees of freedom and
 independent over time, so the sum of the N values in a window is chi-square with N dof degrees:

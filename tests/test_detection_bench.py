@@ -136,3 +136,34 @@ def test_the_report_section_tabulates_the_numbers():
         in md
     assert "| recall | 67 % (2/3) | 100 % (1/1) | 50 % (1/2) |" in md
     assert "Alon@30.0*" in md and "Xu@51.5 " in md
+
+
+WIND_49 = (("speed_mps", 4.9), ("from_deg", 194.0), ("turb_mps", 0.7))
+
+
+@pytest.mark.inproc
+@pytest.mark.parametrize("still", [False, True], ids=["repaired", "still-present"])
+def test_a_fault_mission_then_a_windy_one_with_the_estimator_carried_over(still):
+    """Given an Ac fault (0.644 -> 4 at 15 s) on a fast calm circle, When the same flight core
+    arms again and flies the next mission in 4.9 m/s of wind with 0.7 m/s of turbulence (the
+    estimator and the monitor carried over), the fault repaired in between or still there,
+    Then the first mission reports Ac within 3 s and nothing else, and the second reports
+    nothing at all: repaired, Ac clears within 10 s of the start; still there, it stays in
+    force. (Before the wind's belief was re-opened at arming, the repaired case raised seven
+    false reports: Alon, Xu, Ncol, Zcol.)"""
+    second = (det.MissionSpec(1.0, WIND_49, "Ac", 4.0, 0.0, radius_m=5.0) if still
+              else det.MissionSpec(1.0, WIND_49, radius_m=5.0))
+    chain = det.Chain("carry", (det.MissionSpec(3.0, CALM, "Ac", 4.0, 15.0, radius_m=5.0),
+                                second), seed=5)
+    in_force: list[set[str]] = []
+    res = det.run_chain(chain, lambda core, rec: in_force.append(set(core.monitor.active)))
+    assert [r.outcome for r in res] == ["completed", "completed"]
+    assert [p for _, p in res[0].reports] == ["Ac"]
+    assert 15.0 <= res[0].reports[0][0] <= 18.0
+    assert in_force[0] == {"Ac"}
+    assert res[1].reports == [] and res[1].sensor_reports == []
+    if still:
+        assert res[1].clears == [] and in_force[1] == {"Ac"}
+    else:
+        assert [p for _, p in res[1].clears] == ["Ac"] and res[1].clears[0][0] < 10.0
+        assert in_force[1] == set()

@@ -362,3 +362,31 @@ def test_the_fast_path_falls_back_to_the_reference_off_positive_definite():
     for i, h in enumerate(NAMES5):
         assert stats[h] == pytest.approx(glr_reference(d, indefinite, [], np.eye(5)[i]),
                                          rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.unit
+def test_arming_ends_the_wind_hold_and_reopens_the_wind_belief():
+    # Given a core whose horizontal wind was held after a fault (random walk 0, covariance
+    # narrowed to 0.05 ft/s) until well after the landing
+    from autopilot.core import FlightCore
+    from autopilot.estimation import DEFAULT_WIND_P0
+
+    core = FlightCore(model.load("hover"))
+    q = core.ekf.wind_noise()
+    w = np.array([3.0, -1.0, 0.2])
+    core.ekf.set_wind_belief(w, np.diag([0.05 ** 2, 0.05 ** 2, 0.3 ** 2]))
+    core.ekf.set_wind_noise(q * np.array([0.0, 0.0, 1.0]))
+    core._wind_held, core._wind_hold_until = True, 1e9
+    # When it arms for the next flight
+    core.arm()
+    # Then the wind is the new flight's to learn: its noise back, at least its prior variance,
+    # the mean kept, and no hold pending
+    w2, P2 = core.ekf.wind_belief()
+    assert np.array_equal(w2, w)
+    assert np.allclose(np.diag(P2), DEFAULT_WIND_P0)
+    assert np.array_equal(core.ekf.wind_noise(), q)
+    assert not core._wind_held and core._wind_hold_until == -np.inf
+    # a wind belief already wider than the prior is left as it is
+    core.ekf.set_wind_belief(w, np.diag(4.0 * DEFAULT_WIND_P0))
+    core.arm()
+    assert np.allclose(np.diag(core.ekf.wind_belief()[1]), 4.0 * DEFAULT_WIND_P0)

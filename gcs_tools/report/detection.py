@@ -213,8 +213,10 @@ def plan(rng: np.random.Generator, nominal_s: float, faults_per_kind: int,
 
 # -- flying --------------------------------------------------------------------------------------
 
-def run_chain(chain: Chain) -> list[MissionResult]:
-    """Fly a chain in process: one flight core for all its missions, a fresh plant each."""
+def run_chain(chain: Chain, on_mission: Callable[[FlightCore, MissionResult], None] | None = None
+              ) -> list[MissionResult]:
+    """Fly a chain in process: one flight core for all its missions, a fresh plant each.
+    on_mission(core, result) is called after each mission (what the core believes then)."""
     nominal = model.load("hover")
     core = FlightCore(nominal, CoreConfig(**dict(chain.core)))
     seeds = np.random.SeedSequence(chain.seed).spawn(len(chain.missions))
@@ -229,6 +231,8 @@ def run_chain(chain: Chain) -> list[MissionResult]:
         t_offset = _fly_mission(core, nominal, spec, ss, t_offset, rec)
         rec.cpu_s = time.process_time() - cpu0
         out.append(rec)
+        if on_mission is not None:
+            on_mission(core, rec)
     return out
 
 
