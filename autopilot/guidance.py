@@ -179,6 +179,8 @@ class Guidance:
         self._rtl_climb_at = self._rtl_from = np.zeros(3)
         self._v_cmd: np.ndarray | None = None  # the last velocity command (NED) and its time
         self._t_cmd = 0.0
+        # _pass_speed's answer: it depends on the mission, the leg and the speed limit only
+        self._pass_cache: tuple[GuidanceConfig, tuple, float] | None = None
 
     def start(self, auto_takeoff: bool = False) -> tuple[bool, str]:
         """Fly the mission (AUTO / MISSION_START) from the current item; resume if paused.
@@ -531,7 +533,17 @@ class Guidance:
                                                                - cfg.corner_free_deg)
 
     def _pass_speed(self, i: int, origin: np.ndarray) -> float:
-        """Speed allowed at waypoint i, looking ahead at the stops and corners after it."""
+        """Speed allowed at waypoint i, looking ahead at the stops and corners after it (a
+        function of the mission, the leg and the speed limit: computed once per leg)."""
+        key = (i, self.cruise_mps, *origin.tolist(), *self._current_target().tolist())
+        c = self._pass_cache
+        if c is not None and c[0] is self.config and c[1] == key:  # (the config is replaced
+            return c[2]  # whole when a WPNAV_ parameter changes)
+        v = self._pass_speed_of(i, origin)
+        self._pass_cache = (self.config, key, v)
+        return v
+
+    def _pass_speed_of(self, i: int, origin: np.ndarray) -> float:
         wps = self._waypoints()
         a = self.config.accel_mps2
         horizon = self.cruise_mps**2 / (2.0 * a)

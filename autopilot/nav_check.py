@@ -100,6 +100,8 @@ RATE_SIGMA = np.array([0.05, 0.05, 0.05, 0.005, 0.005, 0.005])  # of v_ned (m/s)
 MEAS_SIGMA = np.array([0.05, 0.05, 0.1, 0.002, 0.002, 0.005])  # of N E D (m), phi theta psi
 # What the trapezoid and the quantisation of the MAVLink fields miss, per second (m^2, rad^2)
 Q_WALK = np.array([1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6])
+_STILL_STEP = STUCK_FRAC * SENSOR_SIGMA  # a step below this has "not moved"
+_LIVELY_STEP = LIVELY_FRAC * SENSOR_SIGMA
 
 
 @dataclass(frozen=True)
@@ -193,6 +195,7 @@ class NavCheck:
         self._b0: float | None = None if bias is None else float(bias.x[3])
         self.monitor.reset()
         self._per_channel: deque[tuple[float, np.ndarray]] = deque()
+        self._per_sum = np.zeros(len(CHANNELS))  # the sum of the window's per-channel NIS
         self.inconsistent = bool(self.sensor)
         if self.sensor in SENSORS and SENSORS.index(self.sensor) not in INTEGRAND and \
                 getattr(self, "s", None) is not None:
@@ -214,10 +217,13 @@ class NavCheck:
         """The readings with the faulty one corrected (a velocity or rate: minus its estimated
         bias; a position or angle: replaced by its integrated estimate, predicted to now from
         the last sample); unchanged while none is found faulty. SI, as update() takes them."""
+        if not self.sensor:  # nothing to correct (copies, as the corrected readings are)
+            return (np.array(vel_body_mps, dtype=float), np.array(rates_radps, dtype=float),
+                    np.array(euler_rad, dtype=float), np.array(pos_ned_m, dtype=float))
         y = np.concatenate([np.asarray(vel_body_mps, dtype=float),
                             np.asarray(rates_radps, dtype=float),
                             np.asarray(euler_rad, dtype=float), np.asarray(pos_ned_m, dtype=float)])
-        if self.sensor and np.all(np.isfinite(y)):
+        if np.all(np.isfinite(y)):
             y = self._corrected(y, None)
         return y[0:3], y[3:6], y[6:9], y[9:12]
 
@@ -257,7 +263,7 @@ class NavCheck:
             return self._health(t_s, math.nan, False)
         if self._last is not None:
             step = np.abs(raw - self._last)
-            moved = step > STUCK_FRAC * SENSOR_SIGMA
+            moved = step > _STILL_STEP
             self._lively = np.where(self._stuck == 0, self._step_avg, self._lively)
             self._stuck = np.where(moved, 0, self._stuck + 1)
             self._step_avg += LIVELY_GAIN * (step - self._step_avg)
@@ -269,18 +275,21 @@ class NavCheck:
         y12 = raw
         if self.sensor and self._bias is not None and not first:
             self._step_bias(dt, raw)
-        s_pred = None
+        s_pred = rate_now = None
         if not first and self.s is not None:
-            y_int = raw.copy()
+            y_int = raw
             if self.sensor and SENSORS.index(self.sensor) in INTEGRAND and self._bias is not None:
+                y_int = raw.copy()
                 y_int[SENSORS.index(self.sensor)] -= self._bias.x[3]
             rate_now = self._rates(y_int)
             s_pred = self.s + dt * 0.5 * (self.rate_prev + rate_now)
         if self.sensor:
             y12 = self._corrected(raw, s_pred)
-        vb, pqr, euler, pos = y12[0:3], y12[3:6], y12[6:9], y12[9:12]
-        z = np.concatenate([pos, euler])
-        rate = np.concatenate([body_to_ned(*euler) @ vb, euler_rates(euler[0], euler[1], pqr)])
+        z = np.concatenate([y12[9:12], y12[6:9]])  # [pos; euler]
+        if rate_now is not None and not self.sensor:
+            rate = rate_now  # the same readings: the same rates
+        else:
+            rate = self._rates(y12)
         if first or s_pred is None:
             self.s, self.P = z.copy(), self.r.copy()  # (re)start on the first sample
             self.t_s, self.rate_prev = t_s, rate
@@ -313,8 +322,9 @@ class NavCheck:
     # -- identification and correction ---------------------------------------------------
     def _frozen(self) -> list[int]:
         """Readings that moved like noisy sensors and then stopped for STUCK_N samples."""
-        return [i for i in range(len(SENSORS)) if self._stuck[i] >= STUCK_N
-                and self._lively[i] >= LIVELY_FRAC * SENSOR_SIGMA[i]]
+        if self._stuck.max() < STUCK_N:  # the common case, in one comparison
+            return []
+        return np.flatnonzero((self._stuck >= STUCK_N) & (self._lively >= _LIVELY_STEP)).tolist()
 
     def _identify(self, worst: str) -> tuple[str, str, float]:
         """(reading, mode, first bias estimate) from the history (see the module docstring)."""
@@ -413,8 +423,11 @@ class NavCheck:
         h = mon.update(t_s, nis)
         if nis_i is not None:
             self._per_channel.append((t_s, nis_i))
+            self._per_sum += nis_i
         while self._per_channel and self._per_channel[0][0] <= t_s - mon.window_s:
-            self._per_channel.popleft()
+            self._per_sum -= self._per_channel.popleft()[1]
+        if not self._per_channel:
+            self._per_sum[:] = 0.0  # no round-off carried into the next window
         before = self.inconsistent
         bound = max(h.bound, self.floor) if math.isfinite(h.bound) else math.nan
         if math.isfinite(h.mean_nis):
@@ -422,9 +435,8 @@ class NavCheck:
         if not self.inconsistent and fused and self._frozen():
             self.inconsistent = True  # a frozen reading needs no NIS to be a fault
         worst = ""
-        if self._per_channel:
-            mean_i = np.mean([v for _, v in self._per_channel], axis=0)
-            worst = CHANNELS[int(np.argmax(mean_i))]
+        if self._per_channel:  # the largest mean is the largest sum
+            worst = CHANNELS[int(np.argmax(self._per_sum))]
         identified = False
         if self.inconsistent and not self.sensor and self._hist:
             self.sensor, self.mode, b0 = self._identify(worst)

@@ -257,6 +257,38 @@ def test_sharp_corner_and_final_waypoint_slow_down_and_hold_time_is_kept():
     assert path_error_m(pos, m).max() < 1.0
 
 
+class UncachedGuidance(Guidance):
+    """The reference: the look-ahead speed computed afresh every cycle (no per-leg cache)."""
+
+    def _pass_speed(self, i, origin):
+        return self._pass_speed_of(i, origin)
+
+
+def test_the_per_leg_pass_speed_is_the_one_computed_every_cycle():
+    # Given a mission with a stop, a partial corner, a hold and a speed change half-way
+    items = items_from_ned([(0.0, 0.0, 5.0), (20.0, 0.0, 5.0), (30.0, 8.0, 5.0),
+                            (30.0, 20.0, 5.0, {"hold": 1.0}), (0.0, 20.0, 5.0)])
+    m = Mission.from_items(items, *DEFAULT_HOME)
+    (g, veh), (g_ref, veh_ref) = started(m), started(m, config=None)
+    g_ref.__class__ = UncachedGuidance
+    # When both fly it (the speed limit and then the config changed in flight, as DO_CHANGE_SPEED
+    # and a WPNAV_ parameter do)
+    for k in range(6000):
+        if k == 1500:
+            assert g.set_speed(1.2) and g_ref.set_speed(1.2)
+        if k == 3000:
+            g.config = g_ref.config = GuidanceConfig(accel_mps2=0.3)
+        sp, st = veh.step(g)
+        sp_ref, st_ref = veh_ref.step(g_ref)
+        # Then the setpoints are identical, cycle by cycle
+        assert (sp.u_fps, sp.v_fps, sp.w_fps, sp.r_radps) == (
+            sp_ref.u_fps, sp_ref.v_fps, sp_ref.w_fps, sp_ref.r_radps), k
+        assert st.phase == st_ref.phase
+        if st.phase == "done":
+            break
+    assert st.phase == "done"
+
+
 def test_set_current_jumps_ahead():
     m = circle_mission()
     g, veh = started(m)

@@ -16,10 +16,10 @@ from gcs_tools import scenario
 DT = 0.02
 
 
-def _flight(rng: np.random.Generator, seconds: float, fault=None):
+def _flight(rng: np.random.Generator, seconds: float, fault=None, after=None):
     """A helicopter on a turning, climbing path (exact kinematics) read by noisy sensors
     (the plant's default noise). fault(t, y) may alter the readings
-    [u v w p q r phi th psi N E D]."""
+    [u v w p q r phi th psi N E D]; after(nc) is called after every update."""
     pos = np.zeros(3)
     psi = 3.0  # near the wrap at +-pi: the heading crosses it
     nc = NavCheck()
@@ -38,6 +38,8 @@ def _flight(rng: np.random.Generator, seconds: float, fault=None):
             y = fault(t, y)
         y[8] = (y[8] + math.pi) % (2 * math.pi) - math.pi
         out.append(nc.update(t, y[0:3], y[3:6], y[6:9], y[9:12]))
+        if after is not None:
+            after(nc)
         # exact kinematics to the next sample (fine sub-steps)
         for _ in range(20):
             pos = pos + DT / 20 * (body_to_ned(phi, th, psi) @ vb)
@@ -123,6 +125,45 @@ def test_the_faulty_reading_is_named_and_flown_through(channel, mode, value, sen
     if channel in (0, 1, 5) and mode == "bias":
         assert hs[-1].bias == pytest.approx(value, abs=0.1 * value)
     assert all(h.inconsistent and h.sensor == sensor for h in hs if h.t_s >= first.t_s)
+
+
+def test_the_running_window_sums_equal_the_window_recomputed():
+    # Given a flight whose u reading freezes at 10 s (found, then corrected), and one whose
+    # north position drifts (found, then dropped)
+    worst = []
+
+    def check(nc):
+        # Then after every update the running per-channel NIS sum is the window's sum, so the
+        # worst channel is the one of the window's mean (as recomputed from the window) ...
+        if nc._per_channel:
+            window = np.array([v for _, v in nc._per_channel])
+            np.testing.assert_allclose(nc._per_sum, window.sum(axis=0), rtol=1e-9, atol=1e-9)
+            worst.append(CHANNELS[int(np.argmax(window.mean(axis=0)))] == CHANNELS[int(
+                np.argmax(nc._per_sum))])
+        # ... and the frozen readings are those of the per-reading test
+        ref = [i for i in range(len(SENSORS)) if nc._stuck[i] >= 10
+               and nc._lively[i] >= 0.5 * nc_sigma[i]]
+        assert nc._frozen() == ref
+
+    nc_sigma = np.array([0.05] * 3 + [0.005] * 3 + [0.002, 0.002, 0.005] + [0.05, 0.05, 0.1])
+    frozen = {}
+
+    def freeze_u(t, y):
+        if t >= 10.0:
+            y = y.copy()
+            y[0] = frozen.setdefault(0, y[0])
+        return y
+
+    def drift_n(t, y):
+        if t >= 10.0:
+            y = y.copy()
+            y[9] += 1.0 * (t - 10.0)
+        return y
+
+    for fault in (freeze_u, drift_n):
+        hs = _flight(np.random.default_rng(5), 20.0, fault, after=check)
+        assert any(h.sensor for h in hs)  # the fault paths ran
+    assert len(worst) > 1500 and all(worst)
 
 
 def test_the_position_guidance_reads_is_filtered():
