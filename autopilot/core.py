@@ -91,6 +91,10 @@ class CoreConfig:
     theta_names: tuple[str, ...] = ESTIMABLE
     # MPC
     hp: int = 25
+    # MPC move blocking (AdaptiveMPC's blocks): "auto" (mpc.auto_blocks: 8 free inputs at Hp 25,
+    # 32 QP variables instead of 100; on fault cases 1-4 the same path error and convergence,
+    # tests/bench/bench_fault_cases.py), explicit block lengths, or None: every step free
+    blocks: tuple[int, ...] | str | None = "auto"
     q_weights: tuple[float, ...] | None = None
     r_weights: tuple[float, ...] | None = None
     max_iter: int = 400
@@ -217,7 +221,7 @@ class FlightCore:
         if cfg.r_weights is not None:
             mpc_kw["r_weights"] = cfg.r_weights
         self.mpc = AdaptiveMPC(nominal, dt=cfg.dt, hp=cfg.hp, max_iter=cfg.max_iter,
-                               time_limit_s=cfg.time_limit_s, **mpc_kw)
+                               time_limit_s=cfg.time_limit_s, blocks=cfg.blocks, **mpc_kw)
         self.baseline = BaselineController(nominal, dt=cfg.dt)
         self.monitor = FaultMonitor({n: getattr(nominal, n) for n in names},
                                     k_sigma=cfg.fault_k_sigma, hold_s=cfg.fault_hold_s)
@@ -431,7 +435,7 @@ class FlightCore:
                                                 self._uncertain(est))
         if probing:
             u = u + self._probe(meas.t_s)
-        u = np.clip(u, -1.0, 1.0)
+        u = np.minimum(np.maximum(u, -1.0), 1.0)  # (np.clip's dispatch costs more, on 4 values)
         if not np.all(np.isfinite(u)):  # never command a non-finite value
             u = np.clip(np.nan_to_num(self.u_prev), -1.0, 1.0)
         self.u_prev = u

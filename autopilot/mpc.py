@@ -45,14 +45,20 @@ horizon) and ``blocks = (L_0, L_1, ...)`` holds input ``v_b`` for ``L_b`` steps 
 the last block runs to the end of the horizon). With ``u_j = v_{b(j)}`` and ``u_{-1} = u_prev``::
 
     min   sum_{k=Hw}^{N-1} |x_k - x_ss|^2_Qx  +  |[x_N - x_ss; u_{N-1} - u_ss]|^2_Pf
-        + sum_{j=0}^{N-1} |u_j - u_{j-1}|^2_R
+        + sum_{j=0}^{N-1} c_j |u_j - u_{j-1}|^2_R
     s.t.  x_0 = x
           x_{k+1} = Ad x_k + Bd u_k + d          k = 0 .. N-1
           -1 <= v_b <= 1                          every block
           -du_max <= v_b - v_{b-1} <= du_max      every block (v_{-1} = u_prev; rows always
                                                   present, +-inf when du_max is None)
 
-(inside a block the moves are zero, so the move cost and the rate bound act at block starts).
+(inside a block the moves are zero, so the move cost and the rate bound act at block starts;
+there the weight's factor is ``c = 2 / (L_{b-1} + L_b)`` with ``L_{-1} = 1``, :func:`move_scale`:
+the per-step move cost charges a change spread as a ramp over ``m`` steps ``|du|^2 R / m``, and a
+blocked plan, which can only jump between held inputs, is charged the same for the jump across
+the steps between the blocks' centres; every step free, ``c = 1``. Unscaled, a long block's
+moves cost as much as one step's and the plan is slow to move: at MPC_R 200 the nominal mission's
+rms path error was 23 % above the unblocked one's, scaled it is 0.5 % below).
 ``Qx = C^T Q C + eps_x I`` (``Q = diag(q_weights)``; since ``C x_ss = r``, the first sum is
 eq. 45's output error ``|y_k - r|^2_Q`` plus a small regulariser ``eps_x`` on the unmeasured
 states), ``R = diag(r_weights)`` weighs the moves (eq. 45's delta-u term) and ``Pf`` (17 x 17) is
@@ -77,13 +83,13 @@ column of ``S_k`` is ``Gam_{k - s_b} - Gam_{k - min(e_b, k)}`` (block b spans st
 index arrays fixed at setup. Half the cost is then ``1/2 v^T H v + v^T F w + const`` with the
 data vector ``w = [x; d; r; u_prev]`` (34)::
 
-    H = sum_k S_k^T Qx S_k + St^T Pf St + D^T blockdiag(R) D      St = [S_N; E_last]
-    F = sum_k S_k^T Qx [Phi_k, Psi_k - X_d, -X_r, 0] + St^T Pf G_N - D^T blockdiag(R) [0 0 0 E_0]
+    H = sum_k S_k^T Qx S_k + St^T Pf St + D^T blockdiag(c_b R) D   St = [S_N; E_last]
+    F = sum_k S_k^T Qx [Phi_k, Psi_k - X_d, -X_r, 0] + St^T Pf G_N - c_0 D^T R_b [0 0 0 E_0]
 
 where ``[x_ss; u_ss] = T^{-1} [d; r]`` (``X_d``, ``X_r`` its state rows), ``D`` the block-difference
-matrix and ``E_last``, ``E_0`` select the last and first block. ``H`` and ``F`` depend on the
-model and the weights only: they are rebuilt on :meth:`~AdaptiveMPC.update_model`, and a cycle
-costs one matrix-vector product ``q = F w``.
+matrix, ``R_b = blockdiag(R)`` and ``E_last``, ``E_0`` select the last and first block. ``H``
+and ``F`` depend on the model and the weights only: they are rebuilt on
+:meth:`~AdaptiveMPC.update_model`, and a cycle costs one matrix-vector product ``q = F w``.
 
 OSQP form: ``min 1/2 v^T P v + q^T v  s.t.  l <= A v <= u`` with ``P = H`` (its upper triangle,
 structurally dense), ``q = F w``, and the constant ``A = [I; D]`` (input bounds, then move
@@ -125,9 +131,15 @@ a cycle builds one vector. A model update costs the discretisation (one 17 x 17 
 warm Riccati solve, the LU solve of the target system, the condensation (one batched power, one
 gather, one product) and OSQP's refactorisation of the new ``P``; ``python3
 tests/bench/bench_mpc.py`` times them. Move blocking (``blocks=``) shrinks the QP several-fold and
-every per-update cost with it, but changes the closed loop (the held tail plans differently): it
-is an option, not the default. On matrices this small a multithreaded BLAS is several times
-slower under load, hence ``OPENBLAS_NUM_THREADS=1`` (set in autopilot/__init__.py).
+every per-update cost with it, and changes the closed loop a little (the held tail plans
+differently). ``blocks="auto"`` (:func:`auto_blocks`: held 1, 1, 1, 2, 2, 3, 4 steps, then the
+rest of the horizon; 32 variables at Hp = 25) is the flight core's default
+(``CoreConfig.blocks``): on fault cases 1-4 its path error is 2-3 % lower and the faulted
+parameters converge as fast, and its solve is about 3x, its model update about 2x cheaper than
+with every step free (tests/bench/bench_fault_cases.py, bench_mpc.py). This class's own default
+stays every step free (the unconstrained MPC is then the terminal LQR). On matrices this small a
+multithreaded BLAS is several times slower under load, hence ``OPENBLAS_NUM_THREADS=1`` (set in
+autopilot/__init__.py).
 
 Known limit: a tight input-rate bound (``du_max`` <= 0.03 per step) with Hp = 25 can diverge on
 the unstable hover model, because the Riccati tail ignores the rate bound; ``hp=50`` holds
@@ -170,6 +182,32 @@ RICCATI = ("newton", "doubling", "scipy")
 #: Default control horizon: every step free up to this many, held after (longer horizons keep
 #: the condensed QP at 4 * DEFAULT_HU_MAX variables; its cost grows with their cube).
 DEFAULT_HU_MAX = 25
+
+#: ``blocks="auto"``: free inputs held for these many steps first (those that fit the horizon),
+#: the last one to the end of the horizon: 8 free inputs, 32 QP variables, at Hp = 25.
+AUTO_BLOCK_HEAD: tuple[int, ...] = (1, 1, 1, 2, 2, 3, 4)
+
+
+def move_scale(blocks: Sequence[int]) -> np.ndarray:
+    """The move weight's factor at each block start, ``c_b = 2 / (L_{b-1} + L_b)`` (``L_{-1} = 1``,
+    the applied input): a jump between two held inputs costs what the per-step move cost charges
+    the same change spread over the steps between the blocks' centres (a ramp of ``m`` steps costs
+    ``|du|^2 R / m``). All ones with every step free."""
+    L = np.asarray(blocks, dtype=float)
+    return 2.0 / (np.concatenate([[1.0], L[:-1]]) + L)
+
+
+def auto_blocks(hp: int) -> tuple[int, ...]:
+    """The move blocking of ``blocks="auto"`` for a horizon of ``hp`` steps (see
+    AUTO_BLOCK_HEAD): the head's blocks that end before the horizon does, then the rest."""
+    out: list[int] = []
+    used = 0
+    for length in AUTO_BLOCK_HEAD:
+        if used + length >= hp:
+            break
+        out.append(length)
+        used += length
+    return (*out, hp - used)
 
 _ACCEPTED = {osqp.SolverStatus.OSQP_SOLVED}
 _INACCURATE = osqp.SolverStatus.OSQP_SOLVED_INACCURATE
@@ -418,7 +456,8 @@ class AdaptiveMPC:
             end of the horizon (None: ``min(hp, DEFAULT_HU_MAX)``, every step free up to 25).
         hw: output-window start.
         blocks: explicit move blocking, the number of steps each free input is held (the last
-            one is held to the end of the horizon); overrides ``hu``.
+            one is held to the end of the horizon); overrides ``hu``. ``"auto"``:
+            :func:`auto_blocks` of the horizon (recomputed when a retune changes it).
         q_weights: output error weights on (u, v, w, r).
         r_weights: move weights on (d_lat, d_lon, d_ped, d_col) per step.
         du_max: input-rate bound per step (scalar or (4,)); None: unbounded.
@@ -453,7 +492,7 @@ class AdaptiveMPC:
         eps_abs: float = 1e-3,
         eps_rel: float = 1e-3,
         model_cache_size: int = 8,
-        blocks: Sequence[int] | None = None,
+        blocks: Sequence[int] | str | None = None,
     ):
         if dt <= 0:
             raise ValueError(f"dt must be positive, got {dt}")
@@ -485,7 +524,8 @@ class AdaptiveMPC:
         self._cache: OrderedDict[tuple, ModelData] = OrderedDict()
         self._cache_size = int(model_cache_size)
         self._blocks_mode = "default"
-        self._blocks_arg: tuple[int, ...] | None = None if blocks is None else tuple(blocks)
+        self._blocks_arg: tuple[int, ...] | None = (None if blocks is None or isinstance(
+            blocks, str) else tuple(blocks))
         self._set_horizons(*self._horizons(hp, hu, hw, blocks))
         self._set_weights(q_weights, r_weights)
         self._set_rate(du_max)
@@ -497,11 +537,15 @@ class AdaptiveMPC:
 
     # ------------------------------------------------------------------ configuration
     def _horizons(self, hp: int, hu: int | None, hw: int,
-                  blocks: Sequence[int] | None) -> tuple[int, int, tuple[int, ...], str]:
+                  blocks: Sequence[int] | str | None) -> tuple[int, int, tuple[int, ...], str]:
         """Validate (nothing changes on an error): (hp, hw, blocks, how the blocks were given)."""
         hp, hw = int(hp), int(hw)
         if not (hp >= 1 and 1 <= hw <= hp):
             raise ValueError(f"need hp >= 1, 1 <= hw <= hp; got hp={hp}, hw={hw}")
+        if isinstance(blocks, str):
+            if blocks != "auto" or hu is not None:
+                raise ValueError(f"blocks: lengths or 'auto' (without hu), not {blocks!r}")
+            return hp, hw, auto_blocks(hp), "auto"
         if blocks is not None:
             b = tuple(int(x) for x in blocks)
             if not b or min(b) < 1 or sum(b) > hp or (hu is not None and int(hu) != len(b)):
@@ -567,26 +611,29 @@ class AdaptiveMPC:
         self._idx_hi = np.maximum(k - starts[None, :], 0)
         self._idx_lo = np.maximum(k - ends[None, :], 0)
         self._stage = np.arange(hw, N)
-        # moves: D v = [v_0; v_1 - v_0; ...]; cost sum |D v - [u_prev; 0]|^2_R
+        # moves: D v = [v_0; v_1 - v_0; ...]; cost sum_b c_b |(D v - [u_prev; 0])_b|^2_R
         D = np.eye(nv) - np.eye(nv, k=-NU)
         self._D = D
-        Rb = np.kron(np.eye(nb), self.R)
+        self.move_weight_scale = c = move_scale(self.blocks)  # per block start
+        Rb = np.kron(np.diag(c), self.R)
         self._H_moves = D.T @ Rb @ D
         F_moves = np.zeros((nv, NW))
-        F_moves[:NU, NX + NX + NY:] = -self.R  # from |v_0 - u_prev|^2_R
+        F_moves[:NU, NX + NX + NY:] = -c[0] * self.R  # from c_0 |v_0 - u_prev|^2_R
         self._F_moves = F_moves
         # Condensation by one gather: every predicted x_k = Phi_k x + Psi_k d + S_k v is read
         # from the powers of Z = [[Ad, Bd, I], [0, I, 0], [0, 0, I]], whose top rows are
         # [Ad^k | Gam_k | Psi_k] with Gam_k = Psi_k Bd (a unit input held k steps).
         nz = NA + NX
-        self._Zp = np.zeros((N + 1, nz, nz))
+        size = (N + 1) * nz * nz
+        t_off, zero, one = size, size + NA * NA, size + NA * NA + 1
+        # the gather's source: the powers (a view: the doubling writes them in place), T^{-1},
+        # a zero and a one
+        self._src = np.zeros(size + NA * NA + 2)
+        self._src[one] = 1.0
+        self._Zp = self._src[:size].reshape(N + 1, nz, nz)
         self._Zp[:] = np.eye(nz)
         self._Zp[1, :NX, :NX] = 0.0
         self._Zp[1, :NX, NA:] = np.eye(NX)
-        size = self._Zp.size
-        t_off, zero, one = size, size + NA * NA, size + NA * NA + 1
-        self._src = np.zeros(size + NA * NA + 2)
-        self._src[one] = 1.0
         ks = np.concatenate([self._stage, [N]])  # stage rows, then the terminal state's
         ncol = nv + 2 * NX + NY
         hi_idx = np.full((ks.size, NX, ncol), zero, dtype=np.intp)
@@ -694,10 +741,10 @@ class AdaptiveMPC:
             hi = min(2 * m, N)
             np.matmul(Zp[m], Zp[1:hi - m + 1], out=Zp[m + 1:hi + 1])
             m = hi
-        src = self._src
-        src[:Zp.size] = Zp.ravel()
+        src = self._src  # (Zp is its head)
         src[Zp.size:Zp.size + NA * NA] = Tinv.ravel()
-        rows = src[self._gather_hi] - src[self._gather_lo]  # [stage rows; terminal rows]
+        rows = src.take(self._gather_hi)
+        rows -= src.take(self._gather_lo)  # [stage rows; terminal rows]
         ns = rows.shape[0] - NA
         stage, term = rows[:ns], rows[ns:]
         G = (stage[:, :nv] * self._qrow).T @ stage
@@ -768,7 +815,7 @@ class AdaptiveMPC:
         du_max: float | Sequence[float] | None | str = "keep",
         max_iter: int | None = None,
         time_limit_s: float | None = None,
-        blocks: Sequence[int] | None = None,
+        blocks: Sequence[int] | str | None = None,
     ) -> None:
         """Change weights, horizons, move blocking, rate bound or effort caps in flight.
 
@@ -787,6 +834,8 @@ class AdaptiveMPC:
                 hu = new_hp if self.hu == self.hp else min(self.hu, new_hp)
             elif self._blocks_mode == "explicit":
                 blocks = self.blocks if new_hp == self.hp else self._blocks_arg
+            elif self._blocks_mode == "auto":
+                blocks = "auto"
         horizons = self._horizons(new_hp, hu, new_hw, blocks)
         old_q, old_r, old_du = self.q_weights, self.r_weights, self.du_max
         if q_weights is not None or r_weights is not None:
@@ -806,7 +855,7 @@ class AdaptiveMPC:
             self.prob.update_settings(
                 max_iter=self._settings["max_iter"], time_limit=self._settings["time_limit"]
             )
-        if blocks is not None:
+        if blocks is not None and not isinstance(blocks, str):
             self._blocks_arg = tuple(blocks)
         weights_changed = q_weights is not None or r_weights is not None
         if horizons[:3] != (self.hp, self.hw, self.blocks):

@@ -180,7 +180,8 @@ def test_model_updates_in_flight_use_the_warm_newton_path(hover):
 def sparse_reference_qp(ctrl, x, u_prev, r):
     """The QP with the states kept (the formulation before condensing), built densely from the
     controller's model data: z = [x_0..x_N, u_0..u_{N-1}], one input per step, the move blocks as
-    equalities. Solved by OSQP to 1e-10 with polishing; returns the inputs (N, 4)."""
+    equalities (the move into block b weighted by 2 / (L_{b-1} + L_b)). Solved by OSQP to 1e-10
+    with polishing; returns the inputs (N, 4)."""
     md, N, hw = ctrl.model, ctrl.hp, ctrl.hw
     x_ss, u_ss = md.target(ctrl.d_hat, r)
     nz = NX * (N + 1) + NU * N
@@ -198,13 +199,19 @@ def sparse_reference_qp(ctrl, x, u_prev, r):
     idx = np.r_[np.arange(nz)[xs(N)], np.arange(nz)[us(N - 1)]]
     P[np.ix_(idx, idx)] += md.Pf
     q[idx] -= md.Pf @ np.r_[x_ss, u_ss]
+    # the move cost at each block start, its weight scaled by 2 / (L_{b-1} + L_b) (L_{-1} = 1);
+    # inside a block the move is zero (the equality rows below), so its weight does not matter
+    L = (1,) + ctrl.blocks
+    c = {int(s0): 2.0 / (L[b] + L[b + 1])
+         for b, s0 in enumerate(np.cumsum((0,) + ctrl.blocks[:-1]))}
     for j in range(N):
-        P[us(j), us(j)] += ctrl.R
+        Rj = ctrl.R * c.get(j, 1.0)
+        P[us(j), us(j)] += Rj
         if j:
-            P[us(j - 1), us(j - 1)] += ctrl.R
-            P[us(j), us(j - 1)] -= ctrl.R
-            P[us(j - 1), us(j)] -= ctrl.R
-    q[us(0)] -= ctrl.R @ u_prev
+            P[us(j - 1), us(j - 1)] += Rj
+            P[us(j), us(j - 1)] -= Rj
+            P[us(j - 1), us(j)] -= Rj
+    q[us(0)] -= c[0] * ctrl.R @ u_prev
     rows, lo, hi = [], [], []
 
     def row(block, l_, u_):
@@ -269,7 +276,7 @@ TIGHT = dict(eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, time_limit_s=10.0,
 
 @pytest.mark.parametrize("fault", [{}, {"Xu": 3.0}, {"Ac": 5.0}, {"Zcol": -22.9, "Ncol": 1.5}])
 @pytest.mark.parametrize("shape", [dict(hp=8), dict(hp=8, hu=5), dict(hp=9, hw=3, du_max=0.1),
-                                   dict(hp=10, blocks=(2, 1, 3))])
+                                   dict(hp=10, blocks=(2, 1, 3)), dict(hp=25, blocks="auto")])
 def test_condensed_qp_solution_equals_the_sparse_formulations(hover, fault, shape):
     # Given a controller (move blocked, or every step free) on a possibly faulted model, a
     # disturbance estimate and random states, inputs and setpoints, some pushing the inputs
@@ -448,6 +455,46 @@ def test_retune_in_flight(hover):
     ys, us, results = fly(ctrl, plant, x, r, 300)
     assert np.abs(ys[-1] - r).max() < 1e-2
     assert not any(res.from_fallback for res in results[1:])
+
+
+def test_auto_blocks_cover_every_horizon_and_follow_a_retune(hover):
+    # Given the automatic move blocking
+    assert mpc.auto_blocks(25) == (1, 1, 1, 2, 2, 3, 4, 11)
+    for hp in range(1, 201):
+        b = mpc.auto_blocks(hp)
+        # Then every horizon is covered by positive blocks, the head's first
+        assert sum(b) == hp and min(b) >= 1
+        assert b[:-1] == mpc.AUTO_BLOCK_HEAD[:len(b) - 1]
+    ctrl = AdaptiveMPC(hover, blocks="auto")
+    assert (ctrl.blocks, ctrl.n_z) == (mpc.auto_blocks(25), 32)
+    # and a horizon retune (MPC_HP) re-blocks the new horizon, down to the parameter's minimum
+    for hp in (10, 5, 60):
+        ctrl.retune(hp=hp)
+        assert ctrl.blocks == mpc.auto_blocks(hp)
+    with pytest.raises(ValueError):
+        AdaptiveMPC(hover, blocks="geometric")
+    with pytest.raises(ValueError):
+        AdaptiveMPC(hover, blocks="auto", hu=5)
+
+
+@pytest.mark.parametrize("fault", [{}, {"Xu": 3.0}])
+@pytest.mark.parametrize("name", ["v 5 ft/s", "w -3 ft/s", "r 0.3 rad/s"])
+def test_auto_blocked_closed_loop_follows_the_unblocked_one(hover, fault, name):
+    # Given the same model as plant and belief, every step free or auto-blocked
+    p = hover.replace(**fault)
+    r = STEPS[name]
+    full = AdaptiveMPC(p, time_limit_s=1.0)
+    blocked = AdaptiveMPC(p, time_limit_s=1.0, blocks="auto")
+    # When a step setpoint is flown for 6 s by each
+    y_full, _, _ = fly(full, ZohPlant(p), np.zeros(NX), r, 300)
+    y_blk, u_blk, res = fly(blocked, ZohPlant(p), np.zeros(NX), r, 300)
+    # Then the blocked loop's outputs stay within 5 % of the step of the unblocked loop's (the
+    # held tail plans the transient a little differently: 2.4 % measured on the v step), and it
+    # settles on the setpoint as well, every solve accepted
+    assert np.abs(y_blk - y_full).max() <= 0.05 * np.abs(r).max()
+    assert np.abs(y_blk[-1] - r).max() < 1e-3
+    assert np.abs(u_blk).max() <= 1.0 + 1e-9
+    assert not any(x.from_fallback for x in res)
 
 
 def test_rejects_bad_configuration(hover):
