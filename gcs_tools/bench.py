@@ -13,11 +13,13 @@ Sections (keys of the JSON):
   (heli-sitl and heli-autopilot from /proc, this ground station's own), the autopilot's split
   into its flight core (``FlightCore.step``, from its exit log) and the rest.
 - ``cycle``: the autopilot's cycle in process (plant library + flight core on fault case 1:
-  takeoff, the Xu fault at 5 s, adaptation), per part: joint-EKF step, MPC model update (when
-  one is made), MPC solve (``AdaptiveMPC.solve``: the disturbance estimate, q, l, u and the
-  OSQP solve), OSQP solve (the ``prob.solve`` call inside it), telemetry (the vehicle's
-  own stream encoder ``Vehicle._telemetry``, at its default rates, sent over loopback UDP),
-  the whole cycle (``FlightCore.step`` + telemetry); median / p99 / max in ms. Beside them the
+  takeoff, the Xu fault at 5 s, adaptation), per part: the sensor check (``NavCheck.update``),
+  joint-EKF step, fault monitor, MPC model update (when one is made), MPC solve
+  (``AdaptiveMPC.solve``: the disturbance estimate, q, l, u and the OSQP solve), OSQP solve (the
+  ``prob.solve`` call inside it), telemetry (the vehicle's own stream encoder
+  ``Vehicle._telemetry``, at its default rates, sent over loopback UDP), the whole cycle
+  (``FlightCore.step`` + telemetry); median / p99 / max in ms of CPU time (``process_time``:
+  on a shared machine the wall time of a 0.3 ms part is mostly the other processes'). Beside the
   bare OSQP solve of the identical QP: every ``CAPTURE_EVERY``-th cycle's P, q, A, l, u
   (``AdaptiveMPC.qp``) are captured and solved, after the flight, by a fresh ``osqp.OSQP`` with
   the MPC's settings, warm-started from the previous cycle's solution.
@@ -71,6 +73,9 @@ from gcs_tools import mission_files
 
 CTRL_HZ = 50
 CAPTURE_EVERY = 10
+# the cycle section's clock: CPU time of this process (the other processes on a shared machine
+# are not in it)
+_cpu = time.process_time
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_HISTORY = REPO / "tests" / "bench" / "history.jsonl"
 MISSION_TIMEOUT_S = 400.0  # simulated s; the double circle at 2 m/s takes about 100
@@ -256,9 +261,9 @@ class _Telemetry:
     def time(self, meas, est) -> float:
         v = self.vehicle
         v.meas, v.t_us, v._last_est = meas, int(round(meas.t_s * 1e6)), est
-        t0 = time.perf_counter()
+        t0 = _cpu()
         v._telemetry()
-        dt = time.perf_counter() - t0
+        dt = _cpu() - t0
         with contextlib.suppress(BlockingIOError):
             while True:
                 self.sink.recv(4096)
@@ -279,7 +284,7 @@ def _capture(mpc, prev) -> dict[str, Any]:
 
 def bare_solves(captures: list[dict]) -> tuple[list[float], list[int]]:
     """Solve each captured QP with a fresh OSQP (same settings, warm-started from the previous
-    cycle's primal and dual solution as the MPC's solver is); wall time of solve() alone."""
+    cycle's primal and dual solution as the MPC's solver is); CPU time of solve() alone."""
     import osqp
 
     times, iters = [], []
@@ -288,17 +293,19 @@ def bare_solves(captures: list[dict]) -> tuple[list[float], list[int]]:
         s.setup(c["P"], c["q"], c["A"], c["l"], c["u"], **c["settings"])
         if c["warm"] is not None:
             s.warm_start(x=c["warm"][0], y=c["warm"][1])
-        t0 = time.perf_counter()
+        t0 = _cpu()
         r = s.solve(raise_error=False)
-        times.append(time.perf_counter() - t0)
+        times.append(_cpu() - t0)
         iters.append(int(r.info.iter))
     return times, iters
 
 
 def cycle_profile(work: Path, sim_s: float, hp: int = 25,
                   theta_names: tuple[str, ...] | None = None,
-                  scenario_name: str = "fault-case-1") -> dict[str, Any]:
-    """Fly the scenario's first sim_s seconds in process and time the cycle's parts."""
+                  scenario_name: str = "fault-case-1",
+                  blocks: Any = "default") -> dict[str, Any]:
+    """Fly the scenario's first sim_s seconds in process and time the cycle's parts
+    (``blocks``: the MPC's move blocking, CoreConfig.blocks; "default": CoreConfig's own)."""
     from autopilot.lib.model import ESTIMABLE
     from gcs_tools import scenario
 
@@ -306,13 +313,19 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     scn = scenario.load(scenario_name)
     scn.duration_s = float(sim_s)
     scn.core = {**scn.core, "hp": int(hp), "theta_names": names}
-    parts = ("cycle", "step", "ekf", "model_update", "mpc_solve", "osqp_solve", "telemetry")
+    if blocks != "default":
+        scn.core["blocks"] = blocks
+    parts = ("cycle", "step", "nav_check", "ekf", "monitor", "model_update", "mpc_solve",
+             "osqp_solve", "telemetry")
     rec: dict[str, list[float]] = {k: [] for k in parts}
     live_iters: list[int] = []
     captures: list[dict] = []
     telem = _Telemetry(work)
 
+    seen: dict[str, Any] = {}
+
     def on_core(core) -> None:
+        seen["blocks"] = core.mpc.blocks
         cur: dict[str, float] = {}
         mpc, prob = core.mpc, core.mpc.prob
         state: dict[str, Any] = {"prev": None, "solves": 0}
@@ -321,17 +334,17 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
 
         def timed(name, f):
             def g(*a, **k):
-                t0 = time.perf_counter()
+                t0 = _cpu()
                 try:
                     return f(*a, **k)
                 finally:
-                    cur[name] = cur.get(name, 0.0) + time.perf_counter() - t0
+                    cur[name] = cur.get(name, 0.0) + _cpu() - t0
             return g
 
         def p_solve(*a, **k):
-            t0 = time.perf_counter()
+            t0 = _cpu()
             res = prob_solve(*a, **k)
-            cur["osqp_solve"] = cur.get("osqp_solve", 0.0) + time.perf_counter() - t0
+            cur["osqp_solve"] = cur.get("osqp_solve", 0.0) + _cpu() - t0
             live_iters.append(int(res.info.iter))
             state["solves"] += 1
             if state["solves"] % CAPTURE_EVERY == 0:
@@ -340,17 +353,17 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
             return res
 
         def model_update(params):
-            t0 = time.perf_counter()
+            t0 = _cpu()
             changed = update_model(params)
             if changed:
-                cur["model_update"] = time.perf_counter() - t0
+                cur["model_update"] = _cpu() - t0
             return changed
 
         def cycle(meas, *a, **k):
             cur.clear()
-            t0 = time.perf_counter()
+            t0 = _cpu()
             out = step(meas, *a, **k)
-            cur["step"] = time.perf_counter() - t0
+            cur["step"] = _cpu() - t0
             cur["telemetry"] = telem.time(meas, out.estimate)
             cur["cycle"] = cur["step"] + cur["telemetry"]
             for name, v in cur.items():
@@ -358,6 +371,9 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
             return out
 
         core.ekf.step = timed("ekf", ekf_step)
+        core.monitor.update = timed("monitor", core.monitor.update)
+        if core.nav is not None:
+            core.nav.update = timed("nav_check", core.nav.update)
         mpc.solve = timed("mpc_solve", mpc.solve)
         mpc.update_model = model_update
         prob.solve = p_solve
@@ -376,6 +392,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     out["osqp_iterations_bare"] = float(np.median(bare_iters)) if bare_iters else 0.0
     out["captured_qps"] = len(captures)
     out["hp"], out["theta"], out["sim_s"], out["wall_s"] = hp, list(names), m["sim_s"], wall
+    out["blocks"] = list(seen.get("blocks", ()))
     out["crashed"] = m["crashed"]
     out["telemetry_datagrams"] = telem.datagrams
     if bare:
@@ -398,6 +415,8 @@ def bench_cycle_and_growth(p: dict, work: Path, log) -> tuple[dict, dict]:
         runs[(25, n)] = cycle_profile(work, p["cycle_sim_s"], hp=25,
                                       theta_names=ESTIMABLE[:n])
     cycle = {f"hp{hp}": runs[(hp, len(ESTIMABLE))] for hp in (25, 20, 40)}
+    log("cycle: MPC_HP 25, every step free (no move blocking)")
+    cycle["hp25_unblocked"] = cycle_profile(work, p["cycle_sim_s"], hp=25, blocks=None)
 
     def row(r: dict) -> dict[str, float]:
         return {"cycle_median_ms": r["cycle"]["median_ms"], "cycle_p99_ms": r["cycle"]["p99_ms"],
@@ -653,24 +672,29 @@ def table(entry: dict[str, Any]) -> str:
                          f"{ps['cpu_sitl']:.3f}, heli-autopilot {ps['cpu_autopilot']:.3f}{core}, "
                          f"ground station {ps['cpu_gcs']:.3f}")
     if "cycle" in r:
-        lines += ["", "autopilot cycle, ms: median / p99 / max (n)"]
+        lines += ["", "autopilot cycle, CPU ms: median / p99 / max (n)"]
         for key, c in r["cycle"].items():
-            lines.append(f"  MPC_HP {c['hp']}  (cycle / bare OSQP solve of the same QP = "
+            nb = len(c.get("blocks") or ())
+            free = "" if not nb else (", every step free" if nb == c["hp"] else
+                                      f", {nb} move blocks")
+            lines.append(f"  MPC_HP {c['hp']}{free}  (cycle / bare OSQP solve of the same QP = "
                          f"{f(c.get('cycle_over_bare_solve'), 1)} x; in-loop solve / bare = "
                          f"{f(c.get('live_solve_over_bare_solve'), 2)} x)")
-            for part, label in (("ekf", "EKF step"), ("model_update", "MPC model update"),
+            for part, label in (("nav_check", "sensor check"), ("ekf", "EKF step"),
+                                ("monitor", "fault monitor"),
+                                ("model_update", "MPC model update"),
                                 ("mpc_solve", "MPC solve (all of it)"),
                                 ("osqp_solve", "OSQP solve (in loop)"),
                                 ("bare_osqp_solve", "bare OSQP solve"),
                                 ("telemetry", "telemetry"), ("cycle", "whole cycle")):
-                st = c[part]
+                st = c.get(part, {})
                 if st.get("n"):
                     lines.append(f"    {label:22s} {st['median_ms']:7.3f} {st['p99_ms']:7.3f} "
                                  f"{st['max_ms']:7.2f}  ({st['n']})")
             del key
     if "growth" in r:
         g = r["growth"]
-        lines += ["", "cost growth, median ms      cycle  bare OSQP    EKF  model updates/1000"]
+        lines += ["", "cost growth, median CPU ms  cycle  bare OSQP    EKF  model updates/1000"]
         rows = [(f"Hp {hp:>3s}, 5 parameters ", row) for hp, row in g["by_horizon"].items()]
         rows += [(f"Hp  25, {n} parameter(s)", row) for n, row in g["by_parameters"].items()]
         for label, row in rows:

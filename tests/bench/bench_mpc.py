@@ -7,7 +7,8 @@ then hover. Every cycle the controller gets a new parameter estimate (Xu, Zcol d
 a joint filter's would), so update_model recomputes Ad, Bd, the Riccati terminal cost (each
 ``riccati`` option), the target map and the condensed Hessian and pushes Px into the existing
 OSQP problem (a KKT refactorisation) before solving. Also measured: the same loop with unchanged
-parameters (update_model is a cache hit), and with move blocking (``blocks``, an option).
+parameters (update_model is a cache hit), and both with the flight core's default move blocking
+(``blocks="auto"``, ``mpc.auto_blocks``: 8 free inputs at Hp 25).
 Prints CPU-time medians and 99th percentiles in ms; timings are informational (no pass/fail).
 """
 
@@ -23,11 +24,11 @@ import time
 import numpy as np
 
 from autopilot.lib.model import NU, NX, S, load, system_matrices
-from autopilot.mpc import AdaptiveMPC, discretise
+from autopilot.mpc import AdaptiveMPC, auto_blocks, discretise
 
 
 def run(riccati: str, adapt: bool, cycles: int, hp: int,
-        blocks: tuple[int, ...] | None = None) -> dict[str, np.ndarray]:
+        blocks: tuple[int, ...] | str | None = None) -> dict[str, np.ndarray]:
     p = load("hover")
     ctrl = AdaptiveMPC(p, hp=hp, riccati=riccati, blocks=blocks)
     Ad, Bd = discretise(*system_matrices(p), ctrl.dt)
@@ -70,15 +71,14 @@ def main() -> None:
     args = ap.parse_args()
     print(f"Hp={args.hp}, {args.cycles} cycles at 50 Hz, {os.cpu_count()} CPUs, load "
           f"{os.getloadavg()[0]:.1f}, OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']}")
-    head = (1, 1, 1, 2, 2, 3, 4)  # a move blocking for comparison (the last block runs to Hp)
-    runs: list[tuple[str, bool, tuple[int, ...] | None]] = [
+    runs: list[tuple[str, bool, tuple[int, ...] | str | None]] = [
         (r, a, None) for r in ("newton", "doubling", "scipy") for a in (True, False)]
-    if args.hp > sum(head):
-        runs.append(("newton", True, head + (args.hp - sum(head),)))
+    # the flight core's default move blocking (mpc.auto_blocks), every step free above
+    runs += [("newton", True, "auto"), ("newton", False, "auto")]
     for riccati, adapt, blocks in runs:
         out = run(riccati, adapt, args.cycles, args.hp, blocks)
         label = (f"riccati={riccati:8s} model {'new every cycle' if adapt else 'unchanged'}"
-                 + (f", move blocking {blocks}" if blocks else ""))
+                 + (f", move blocking {auto_blocks(args.hp)}" if blocks == "auto" else ""))
         print(label)
         for name in ("update_model", "update_model+solve", "bare OSQP solve"):
             v = out[name] * 1e3
