@@ -91,10 +91,11 @@ class CoreConfig:
     theta_names: tuple[str, ...] = ESTIMABLE
     # MPC
     hp: int = 25
-    # MPC move blocking (AdaptiveMPC's blocks): "auto" (mpc.auto_blocks: 8 free inputs at Hp 25,
-    # 32 QP variables instead of 100; on fault cases 1-4 the same path error and convergence,
-    # tests/bench/bench_fault_cases.py), explicit block lengths, or None: every step free
-    blocks: tuple[int, ...] | str | None = "auto"
+    # MPC move blocking (AdaptiveMPC's blocks): None, every step free; "auto" (mpc.auto_blocks:
+    # 8 free inputs at Hp 25, 32 QP variables instead of 100, the MPC about 2-3x cheaper; fault
+    # cases 1-4 fly 0.3-1 % lower rms path error, but fault case 4's Ncol ends at 10.5 % from the
+    # truth instead of 9.8 %, outside tests/test_scenarios.py's 10 %); or explicit lengths
+    blocks: tuple[int, ...] | str | None = None
     q_weights: tuple[float, ...] | None = None
     r_weights: tuple[float, ...] | None = None
     max_iter: int = 400

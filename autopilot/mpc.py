@@ -133,10 +133,10 @@ gather, one product) and OSQP's refactorisation of the new ``P``; ``python3
 tests/bench/bench_mpc.py`` times them. Move blocking (``blocks=``) shrinks the QP several-fold and
 every per-update cost with it, and changes the closed loop a little (the held tail plans
 differently). ``blocks="auto"`` (:func:`auto_blocks`: held 1, 1, 1, 2, 2, 3, 4 steps, then the
-rest of the horizon; 32 variables at Hp = 25) is the flight core's default
-(``CoreConfig.blocks``): on fault cases 1-4 its path error is 2-3 % lower and the faulted
-parameters converge as fast, and its solve is about 3x, its model update about 2x cheaper than
-with every step free (tests/bench/bench_fault_cases.py, bench_mpc.py). This class's own default
+rest of the horizon; 32 variables at Hp = 25; ``CoreConfig.blocks="auto"`` in the flight core)
+solves about 3x and updates the model about 2x cheaper than every step free; on fault cases 1-4
+its rms path error is 0.3-1 % lower and Xu and Ac converge as fast, but fault case 4's Ncol ends
+at 10.5 % from the truth instead of 9.8 % (the scenario test's bound is 10 %), so the default
 stays every step free (the unconstrained MPC is then the terminal LQR). On matrices this small a
 multithreaded BLAS is several times slower under load, hence ``OPENBLAS_NUM_THREADS=1`` (set in
 autopilot/__init__.py).

@@ -24,7 +24,8 @@ Sections (keys of the JSON):
   (``AdaptiveMPC.qp``) are captured and solved, after the flight, by a fresh ``osqp.OSQP`` with
   the MPC's settings, warm-started from the previous cycle's solution.
   ``cycle_over_bare_solve`` = median cycle / median bare solve: how much the project adds
-  around the solver. At MPC_HP 25 (the default), 20 and 40.
+  around the solver. At MPC_HP 25 (the default), 20 and 40, and at 25 with the MPC's move
+  blocking (``hp25_auto_blocks``, CoreConfig.blocks="auto").
 - ``realtime``: overruns per thousand cycles of heli-autopilot in real-time mode (the plant
   against the wall clock, streaming at SIM_SENS_HZ = twice the control rate) at 50 and
   100 Hz at 1x, and at 50 Hz at the speed factors SPEEDS (SIM_SPEEDUP: 2, 4, 8) and once more
@@ -415,8 +416,8 @@ def bench_cycle_and_growth(p: dict, work: Path, log) -> tuple[dict, dict]:
         runs[(25, n)] = cycle_profile(work, p["cycle_sim_s"], hp=25,
                                       theta_names=ESTIMABLE[:n])
     cycle = {f"hp{hp}": runs[(hp, len(ESTIMABLE))] for hp in (25, 20, 40)}
-    log("cycle: MPC_HP 25, every step free (no move blocking)")
-    cycle["hp25_unblocked"] = cycle_profile(work, p["cycle_sim_s"], hp=25, blocks=None)
+    log("cycle: MPC_HP 25, move blocking (blocks=\"auto\")")
+    cycle["hp25_auto_blocks"] = cycle_profile(work, p["cycle_sim_s"], hp=25, blocks="auto")
 
     def row(r: dict) -> dict[str, float]:
         return {"cycle_median_ms": r["cycle"]["median_ms"], "cycle_p99_ms": r["cycle"]["p99_ms"],

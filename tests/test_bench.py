@@ -57,8 +57,8 @@ def test_bench_quick_json_and_history(tmp_path):
         assert c["model_update"]["n"] > 0  # fault case 1: the Xu fault moves the model
         assert c["cycle_over_bare_solve"] > 0 and c["captured_qps"] > 0
     assert [c["hp"] for c in res["cycle"].values()] == [25, 20, 40, 25]
-    assert len(res["cycle"]["hp25"]["blocks"]) < 25  # the default: move blocking
-    assert res["cycle"]["hp25_unblocked"]["blocks"] == [1] * 25  # beside it, every step free
+    assert res["cycle"]["hp25"]["blocks"] == [1] * 25  # the default: every step free
+    assert len(res["cycle"]["hp25_auto_blocks"]["blocks"]) == 8  # beside it, move blocking
     for key in ("hz50", "hz100", *(f"x{x}" for x in bench.SPEEDS), f"x{bench.BURN_SPEED}_burn"):
         rt = res["realtime"][key]
         assert rt["summary_read"] and rt["cycles"] > 0 and rt["overruns_per_1000"] >= 0, key
