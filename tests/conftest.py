@@ -29,6 +29,7 @@ import autopilot  # noqa: F401  (first: one BLAS thread before numpy loads)
 # isort: split
 import contextlib
 import inspect
+import json
 import shlex
 import subprocess
 import types
@@ -138,6 +139,24 @@ def stack(tmp_path):
 
     with stack:
         yield start
+
+
+@pytest.fixture(scope="session")
+def quick_flights(tmp_path_factory):
+    """The report's flight experiments (``gcs_tools.report.flights.run``, --quick), flown once a
+    session: the out dir, the Section and the fixed flights' metrics by experiment (a
+    ``Flown``). Its fixed flights are the shipped scenarios as ``heli-gcs scenario run`` flies
+    them (nominal, stability 1-3, fault case 3), so tests/test_scenarios.py checks those flights
+    here rather than flying them a second time. Its users are in xdist group "report-flights"
+    (one worker flies it) with a timeout for it (about 2 minutes on two idle cores)."""
+    from gcs_tools.report import flights
+    from gcs_tools.report.flights.experiments import sort_results
+    from gcs_tools.report.flights.section import load_raw
+
+    out = tmp_path_factory.mktemp("report_flights")
+    s = flights.run(out, quick=True, workers=2, progress=None)
+    flown = sort_results(flights.plan(True), load_raw(out / "flights_raw.pkl").flights)
+    return out, s, flown
 
 
 # -- test groups -------------------------------------------------------------------------------
@@ -252,6 +271,74 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
                                     f"a test is in one group of {', '.join(GROUPS)}")
         if not marks:
             item.add_marker(rule_group(item))
+
+
+# -- the order of the run ------------------------------------------------------------------------
+#
+# xdist (--dist loadgroup, --no-loadscope-reorder) hands the work out in collection order, one
+# unit at a time to whichever worker runs short: a test, or a whole xdist_group. The longest
+# blocks go first (longest-processing-time first), so that the two workers finish together
+# rather than one idling while the other flies the last long flight; a block is an xdist group,
+# else a module (kept together: a module fixture is set up once per worker, not per test). The
+# costs are tests/durations.json (seconds per test id, a quiet run's setup + call + teardown):
+# `python3 -m pytest --store-durations` updates it from the run it finishes.
+
+DURATIONS = TESTS / "durations.json"
+# a test not in the file: a guess by its group (the slow ones are in the file)
+_DEFAULT_S = {"unit": 0.05, "inproc": 5.0, "stack": 5.0, "interop": 10.0, "report": 10.0}
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--store-durations", action="store_true", default=False,
+                     help=f"write each test's duration (setup + call + teardown, s) to "
+                          f"{DURATIONS.relative_to(TESTS.parent)}: the order of later runs")
+
+
+def _block(item: pytest.Item) -> str:
+    """What is scheduled together: the test's xdist group, else its module."""
+    mark = item.get_closest_marker("xdist_group")
+    if mark is not None:
+        return "group:" + str(mark.args[0] if mark.args else mark.kwargs.get("name", "default"))
+    return "module:" + item.nodeid.split("::", 1)[0]
+
+
+def schedule_order(items: list[pytest.Item], costs: dict[str, float]) -> list[pytest.Item]:
+    """The items, their blocks longest first (ties: as collected), each block as collected."""
+    first: dict[str, int] = {}
+    total: dict[str, float] = {}
+    for i, item in enumerate(items):
+        b = _block(item)
+        first.setdefault(b, i)
+        total[b] = total.get(b, 0.0) + costs.get(item.nodeid, _DEFAULT_S[group_of(item)])
+    return sorted(items, key=lambda it: (-total[_block(it)], first[_block(it)]))
+
+
+class _Schedule:
+    """The order (above) and --store-durations, registered as a plugin by pytest_configure (its
+    collection hook runs after the one that gives the groups)."""
+
+    def __init__(self, store: bool) -> None:
+        self.store = store
+        self.durations: dict[str, float] = {}
+
+    @pytest.hookimpl(trylast=True)
+    def pytest_collection_modifyitems(self, items: list[pytest.Item]) -> None:
+        costs = json.loads(DURATIONS.read_text()) if DURATIONS.is_file() else {}
+        items[:] = schedule_order(items, costs)
+
+    def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
+        self.durations[report.nodeid] = self.durations.get(report.nodeid, 0.0) + report.duration
+
+    def pytest_sessionfinish(self, session: pytest.Session) -> None:
+        if self.store and not hasattr(session.config, "workerinput"):  # the controller
+            old = json.loads(DURATIONS.read_text()) if DURATIONS.is_file() else {}
+            new = {**old, **{k: round(v, 2) for k, v in self.durations.items()}}  # a part run
+            DURATIONS.write_text(json.dumps(dict(sorted(new.items())), indent=0) + "\n")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.pluginmanager.register(_Schedule(config.getoption("store_durations")),
+                                  "heli-schedule")
 
 
 def _argv(args: Any) -> list[str]:

@@ -1,6 +1,7 @@
 """The report's flight experiments (gcs_tools.report.flights), --quick: files and headline numbers.
 
-One module-scoped quick run (about 2 minutes on two cores) feeds every test.
+One quick run a session (tests/conftest.py's ``quick_flights``, about 2 minutes on two cores)
+feeds every test here and test_scenarios.py's checks of the same flights.
 """
 
 from __future__ import annotations
@@ -11,15 +12,15 @@ import pytest
 
 from gcs_tools.report import Section, flights
 
-# one worker runs the whole module: its quick report is built once, not once per worker; about
-# 2 minutes on two idle cores, several times that when the machine is shared (hence the timeout)
+# one worker runs the whole module (and test_scenarios.py's users of the same run): its quick
+# report is built once, not once per worker; about 2 minutes on two idle cores, several times
+# that when the machine is shared (hence the timeout)
 pytestmark = [pytest.mark.xdist_group("report-flights"), pytest.mark.timeout(1200)]
 
 
 @pytest.fixture(scope="module")
-def section(tmp_path_factory):
-    out = tmp_path_factory.mktemp("report_flights")
-    s = flights.run(out, quick=True, workers=2, progress=None)
+def section(quick_flights):
+    out, s, _ = quick_flights
     return out, s
 
 

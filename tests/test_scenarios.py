@@ -1,6 +1,9 @@
 """The dissertation's flights, in process (plant library + flight core), in simulation time.
 
-Each test flies a shipped scenario file exactly as `heli-gcs scenario run NAME` does.
+Each test flies a shipped scenario file exactly as `heli-gcs scenario run NAME` does. The report's
+quick run (tests/conftest.py's ``quick_flights``) flies some of the same scenarios as shipped
+(nominal, stability 1-3, fault case 3 with fta-mpc and with the standard MPC): their tests
+check that run's flights (``flown``) instead of flying each again, and so share its xdist group.
 """
 
 from __future__ import annotations
@@ -10,24 +13,55 @@ import pytest
 from gcs_tools import scenario
 
 
-def run(name: str, controller: str | None = None) -> dict:
-    scn = scenario.load(name)
-    m = scenario.run_inproc(scn, controller=controller)
+def shared(test):
+    """A user of the report's quick flights: on its worker, with its timeout (its first user
+    waits for the whole quick run)."""
+    return pytest.mark.timeout(1200)(pytest.mark.xdist_group("report-flights")(test))
+
+
+def _check(scn: scenario.Scenario, m: dict) -> dict:
     if not any("sensor" in f for f in scn.faults):  # the sensor check never cries wolf
         assert m["sensor_fault_first_s"] is None, m["sensor_fault_first_s"]
     return m
 
 
-def test_nominal_double_circle_is_flown_close_to_the_path():
-    m = run("nominal")
+def run(name: str, controller: str | None = None) -> dict:
+    scn = scenario.load(name)
+    return _check(scn, scenario.run_inproc(scn, controller=controller))
+
+
+def flown(quick_flights, name: str, controller: str | None = None) -> dict:
+    """The metrics of run(name, controller), from the report's quick run, which flew that very
+    flight (the shipped scenario, its seed, no override: checked here)."""
+    _, _, got = quick_flights
+    scn = scenario.load(name)
+    ctrl = controller or scn.controller
+    if name == "nominal":
+        m = got.nominal[ctrl]
+    elif name.startswith("stability-"):
+        m = got.stability[name]
+    else:
+        m = got.faults[int(name.rsplit("-", 1)[1])][ctrl]
+    job = m["job"]
+    assert (job["scenario"], job["controller"]) == (name, ctrl), job
+    assert all(job[k] is None for k in ("speed_mps", "fault_value", "window_s", "duration_s",
+                                        "seed")) and not job["watch"], job
+    assert m["duration_s"] == scn.duration_s and m["controller"] == ctrl, m["duration_s"]
+    return _check(scn, m)
+
+
+@shared
+def test_nominal_double_circle_is_flown_close_to_the_path(quick_flights):
+    m = flown(quick_flights, "nominal")
     assert m["completed"] and not m["crashed"], m
     assert m["max_path_error_m"] < 1.0 and m["rms_path_error_m"] < 0.3
     assert m["fault_detected_s"] is None
 
 
+@shared
 @pytest.mark.parametrize("name", ["stability-1", "stability-2", "stability-3"])
-def test_stability_cases_bring_the_outputs_to_zero(name):
-    m = run(name)
+def test_stability_cases_bring_the_outputs_to_zero(quick_flights, name):
+    m = flown(quick_flights, name)
     assert not m["crashed"], m["crash_reason"]
     assert m["final_output_error"] < 0.5, m
     assert m["passed"], m["failures"]
@@ -51,8 +85,9 @@ def test_xu_faults_are_survived_and_identified_within_10_s(name, param):
     assert m["passed"], m["failures"]
 
 
-def test_bell_mixer_fault_is_survived_and_ac_identified():
-    m = run("fault-case-3")
+@shared
+def test_bell_mixer_fault_is_survived_and_ac_identified(quick_flights):
+    m = flown(quick_flights, "fault-case-3")
     assert m["completed"] and not m["crashed"], m
     ac = m["params"]["Ac"]
     assert ac["truth"] == 5.0 and ac["converged_s"] is not None, ac
@@ -68,9 +103,10 @@ def test_collective_loss_of_effectiveness_is_survived_and_identified():
         assert p["abs_err"] < 0.1 * abs(p["truth"]), (n, p)
 
 
-def test_standard_mpc_crashes_where_the_adaptive_one_survives():
+@shared
+def test_standard_mpc_crashes_where_the_adaptive_one_survives(quick_flights):
     # the dissertation's point: the same MPC on the nominal model loses the Bell-mixer case
-    m = run("fault-case-3", controller="mpc")
+    m = flown(quick_flights, "fault-case-3", controller="mpc")
     assert m["crashed"] and not m["completed"], m
 
 
