@@ -133,7 +133,6 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Literal
 
 import numpy as np
-from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.linalg import lapack
 
 from autopilot.lib import model
@@ -619,6 +618,10 @@ class HybridUKF:
         self.dim_x = n = x0.shape[0]
         self.Q = _cov("Q", Q, n)
         self.steps, self.method = steps, method
+        # imported here: filterpy (and the scipy.stats it loads) costs each started process
+        # about 0.6 s of CPU, and only the UKF (the report's studies) needs it
+        from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
         self.points = MerweScaledSigmaPoints(n, alpha=alpha, beta=beta, kappa=kappa)
         # dim_z is only filterpy's initial buffer size: update() rebuilds it from h.
         self.ukf = UnscentedKalmanFilter(

@@ -46,7 +46,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from autopilot.messages import FaultReport, StateEstimate
 
@@ -303,8 +303,11 @@ class NisHealth:
 
 @functools.lru_cache(maxsize=4096)
 def _chi2_ppf(q: float, dof: int) -> float:
-    """chi2.ppf, memoised: the windowed monitors ask for the same few bounds every cycle."""
-    return float(chi2.ppf(q, dof))
+    """chi2.ppf, memoised: the windowed monitors ask for the same few bounds every cycle.
+
+    As scipy.stats.chi2 computes it (2 gammaincinv(dof / 2, q), the same float), from
+    scipy.special: importing scipy.stats costs each started process about 0.6 s of CPU."""
+    return float(2.0 * gammaincinv(dof / 2, q))
 
 
 class NisMonitor:

@@ -13,7 +13,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 V_MIN_MPS = 1.0
 _ONE = (1.0,)
@@ -50,7 +49,11 @@ class Wind:
         a = math.exp(-max(airspeed_mps, V_MIN_MPS) * h_s / c.length_m)
         drive = c.turb_mps * math.sqrt(1.0 - a * a) * self.rng.standard_normal((n, 3))
         # the recursion g <- a g + drive[k] per step, run by lfilter (the same operations in
-        # the same order, so the same numbers: tests/test_plant.py pins it to the loop)
+        # the same order, so the same numbers: tests/test_plant.py pins it to the loop);
+        # imported here, on the first gust: scipy.signal costs each plant process about 1 s
+        # of CPU to import, and calm air needs none of it
+        from scipy.signal import lfilter
+
         out, _ = lfilter(_ONE, (1.0, -a), drive, axis=0, zi=(a * self.gust_ned)[None, :])
         self.gust_ned = out[-1].copy()
         return out + self.steady_ned
