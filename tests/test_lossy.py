@@ -146,7 +146,11 @@ def test_double_circle_in_real_time_with_5_percent_loss_on_the_plant_link(tmp_pa
 # (EST_APPLIED, tests/test_input_timing.py). Measured with 5 % loss at x1: 12 false FAULT
 # reports without the echoes, none with them. Faster is not reliable yet on a shared 2-core
 # machine: x2 still crashed at about 25 s (before the echoes: x2 passed once and crashed twice,
-# x4 crashed), the controller itself then running half a period late.
+# x4 crashed), the controller itself then running half a period late. Lockstep is no stand-in:
+# it holds no command late (what the echoes are for), and each lost exchange waits the
+# autopilot's 0.25 s resend, so the same 5 % would cost about as many wall seconds. The flight
+# uses a fraction of a core: tests/durations.json starts it among the first, beside the CPU-bound
+# blocks on the other worker, so that it never runs alone at the end.
 REALTIME_SPEED = 1.0
 
 
