@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import json
 import subprocess
 import sys
 from types import SimpleNamespace
@@ -129,3 +130,21 @@ def test_the_guard_refuses_a_program_and_a_flight_in_a_unit_test():
     core = importlib.import_module("autopilot.core")
     with pytest.raises(RuntimeError, match="mark it pytest.mark.inproc"):
         getattr(core, "".join(["Flight", "Core"])).step(None, None, None)
+
+
+def test_the_run_takes_the_longest_blocks_first_each_in_one_piece(request):
+    """The collection order xdist hands out (conftest.schedule_order): each block (an xdist
+    group, else a module) in one piece, the blocks by their cost in tests/durations.json."""
+    items = request.session.items
+    costs = json.loads(conftest.DURATIONS.read_text())
+    order: list[str] = []
+    total: dict[str, float] = {}
+    for item in items:
+        b = conftest._block(item)
+        if not order or order[-1] != b:
+            assert b not in order, f"{b} is split: {item.nodeid}"
+            order.append(b)
+        total[b] = total.get(b, 0.0) + costs.get(item.nodeid,
+                                                 conftest._DEFAULT_S[conftest.group_of(item)])
+    totals = [total[b] for b in order]
+    assert totals == sorted(totals, reverse=True), list(zip(order, totals, strict=True))
