@@ -21,8 +21,12 @@ Whatever the controller, the joint EKF runs and the fault monitor watches its pa
 filter estimates the wind too (``CoreConfig.wind_states``, three NED random-walk states; the
 model's aerodynamics act on the air-relative velocity, as the plant's do), so that a wind is not
 read as a fault; the MPC's offset-free disturbance estimate absorbs the wind's steady force.
-When the monitor raises a fault, the parameter's covariance is inflated (so the filter follows a
-large step at once instead of creeping towards it) and the probing signal is switched on.
+When a parameter leaves the monitor's one-parameter band (suspected) or the monitor raises it,
+the parameter's covariance is inflated (so the filter follows a large step at once instead of
+creeping towards it), the probing signal is switched on, and the wind that could explain the
+change is held while it is identified (``CoreConfig.wind_hold_s``). The collective's loss of
+effectiveness is one parameter while it is in force: Zcol and Ncol keep their nominal ratio
+(``JointEKF.constrain_theta``) and their noise is relative to their value (``COL``).
 
 Persistent excitation (the dissertation's future work): a small multi-sine, bounded by
 ``probe_amp`` per input, added to the MPC's move while a fault is suspected or active and for
@@ -40,10 +44,10 @@ from typing import Any
 import numpy as np
 
 from autopilot.baseline import BaselineController
-from autopilot.estimation import DEFAULT_THETA_P0, JointEKF
+from autopilot.estimation import DEFAULT_THETA_NOISE, DEFAULT_THETA_P0, JointEKF
 from autopilot.fault_monitor import FaultMonitor
 from autopilot.lib.frames import body_to_ned
-from autopilot.lib.model import ESTIMABLE, NU, R50Params, system_matrices
+from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, system_matrices
 from autopilot.lib.units import FT_TO_M
 from autopilot.messages import ActuatorCommand, FaultReport, Measurement, Setpoint, StateEstimate
 from autopilot.mpc import AdaptiveMPC, MPCResult
@@ -65,7 +69,32 @@ PROBE_SINES = (
 # Xu moves, and between faults the small noise keeps the estimate still when the flight gives
 # little information about it (hover, vertical flight). On fault-case-1 q = 0.03 wanders out of
 # 10 % of the truth at low speed, and of the smaller values tried 0.0005 converges fastest.
-CORE_THETA_NOISE = {"Xu": 0.0005}
+CORE_THETA_NOISE = {"Xu": 0.0005, "Zcol": 0.5, "Ncol": 0.002}
+
+# The collective's loss of effectiveness (the fault monitor's "col" hypothesis) scales Zcol and
+# Ncol alike: one effectiveness k, Zcol = k Zcol_0, Ncol = k Ncol_0. Before a fault the two
+# random walks run with 20 times JointEKF's default noise (s = 10 % of nominal in 30 s: the
+# loss is found in seconds, not minutes; at the default, fault case 4 was reported 8.6 s after
+# the onset). While the collective is in fault:
+# - their noise is relative, q_i = q_i0 (theta_i / nominal_i)^2 (at least COL_NOISE_FLOOR^2 of
+#   it): a random walk on the effectiveness' logarithm, which at 5 % of nominal leaves the
+#   estimate still enough to sit within 10 % of it (absolute noise kept it +-0.9 about -2.3);
+# - the ratio is held: the pseudo-measurement Zcol / Zcol_0 - Ncol / Ncol_0 = 0 every cycle,
+#   its standard deviation COL_RATIO_REL of the effectiveness (JointEKF.constrain_theta), so
+#   the two columns are one parameter, seen through w' and r' both;
+# - the vertical wind is held (WIND_HOLD_AXES): at a near-constant collective the wind-down
+#   state's column is nearly collinear with Zcol's, and its random walk absorbed the fault.
+COL = ("Zcol", "Ncol")
+COL_NOISE_FLOOR = 0.02
+COL_RATIO_REL = 0.01
+
+# The wind axes (north, east, down) a fault holds while it is identified: an Xu fault (and
+# the others) the horizontal wind, the collective's the vertical one.
+WIND_HOLD_AXES: dict[str, tuple[int, ...]] = {"Zcol": (2,), "Ncol": (2,)}
+WIND_HOLD_DEFAULT = (0, 1)
+
+# A parameter opened (FlightCore._open) is not inflated again within this
+OPEN_AGAIN_S = 5.0
 
 # When the sensors are found inconsistent (autopilot.nav_check, a 1 s window), the parameters go
 # back to their belief this long before: what they learnt from the faulty readings is undone.
@@ -127,17 +156,28 @@ class CoreConfig:
     wind_states: bool = True
     # the wind's random-walk spectral density, (ft/s)^2/s, north east down (None: JointEKF's)
     q_wind: tuple[float, float, float] | None = None
-    # While a fault is being identified the horizontal wind is held: when the monitor raises
-    # a fault, the horizontal wind goes back to its belief wind_rollback_s before (what it took
-    # of the fault before the monitor saw it is undone), its covariance scaled by
-    # wind_hold_p_scale, and while the fault is active and wind_hold_s after, its random walk
-    # by wind_hold_scale. A fault is a fast change of the dynamics, the wind a slow one, and at
+    # While a fault is being identified the wind that could explain it is held: when a
+    # parameter is opened (suspected or raised, FlightCore._open), the wind on its
+    # WIND_HOLD_AXES (Xu and the others: north and east; Zcol, Ncol: down) goes back to its
+    # belief wind_rollback_s before (what it took of the fault before it was seen is undone),
+    # its covariance scaled by wind_hold_p_scale, and for wind_hold_s its random walk by
+    # wind_hold_scale. A fault is a fast change of the dynamics, the wind a slow one, and at
     # low speed the two are nearly interchangeable (u' = Xu (u - wind): with u nearly steady,
-    # an Xu error looks like a wind); the vertical wind goes on being followed.
-    wind_hold_s: float = 30.0
+    # an Xu error looks like a wind). After wind_hold_s the wind is followed again (the
+    # parameter is identified by then, its covariance small): a wind held for as long as the
+    # fault is in force (wind_hold_while_active, the earlier behaviour, with a 30 s hold)
+    # cannot follow the turbulence, whose gusts then bias the faulted parameter (fault case 1
+    # in 3 m/s from the west, 0.5 m/s turbulence: Xu 3.37 for 3.0 at 30 s, and a false Ncol
+    # report; released after 10 s: 3.19, none).
+    wind_hold_s: float = 10.0
     wind_hold_scale: float = 0.0
     wind_rollback_s: float = 3.0
     wind_hold_p_scale: float = 0.01
+    wind_hold_while_active: bool = False
+    # A parameter outside the monitor's one-parameter band is opened (inflated, probed, the
+    # wind axes that could explain it held) at once, not half a second later when the
+    # monitor's hold confirms it (fault case 1 in that cross wind crashed in that half second)
+    open_on_suspicion: bool = True
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -238,8 +278,13 @@ class FlightCore:
         self._rejected_run = 0
         self._last_used = cfg.controller
         self._q_wind = self.ekf.wind_noise() if cfg.wind_states else np.zeros(0)
-        self._wind_hold_until = -math.inf
-        self._wind_held = False
+        self._wind_hold_until = [-math.inf] * 3  # north, east, down
+        self._wind_held: tuple[bool, ...] = (False, False, False)
+        self._col = [n for n in COL if n in names]
+        self._col_nominal = {n: getattr(nominal, n) for n in self._col}
+        self._col_noise = False  # the relative effectiveness noise in force
+        self._opened: dict[str, float] = {}  # parameter -> when it was last opened (_open)
+        self._suspected: set[str] = set()
         self._wind_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._lead_cache: tuple[R50Params, np.ndarray, np.ndarray] | None = None
 
@@ -378,12 +423,9 @@ class FlightCore:
                 if self.first_fault_s is None:
                     self.first_fault_s = ev.t_s
                 self.faults_raised.append(ev.param)
-                if cfg.inflate_on_fault > 1.0 and cfg.controller != "oracle":
-                    self.ekf.inflate_theta([ev.param], cfg.inflate_on_fault)
-                self._probe_until = max(self._probe_until, ev.t_s + cfg.probe_hold_s)
-                if cfg.wind_states and meas.t_s >= self._wind_hold_until:
-                    self._roll_back_wind(ev.t_s - cfg.wind_rollback_s)
-                self._wind_hold_until = max(self._wind_hold_until, ev.t_s + cfg.wind_hold_s)
+                self._open(ev.param, ev.t_s)
+        if cfg.open_on_suspicion and not landed and not (nav is not None and nav.inconsistent):
+            self._suspect(est)
         if cfg.wind_states:
             if cfg.wind_rollback_s > 0 and not landed:
                 wb = self.ekf.wind_belief()
@@ -391,15 +433,22 @@ class FlightCore:
                 self._wind_hist.append((meas.t_s, *wb))
                 while self._wind_hist[0][0] < meas.t_s - 2 * cfg.wind_rollback_s:
                     self._wind_hist.popleft()
-            hold = meas.t_s < self._wind_hold_until
+            hold = tuple(meas.t_s < h for h in self._wind_hold_until)
             if hold != self._wind_held:
                 self._wind_held = hold
-                scale = np.array([cfg.wind_hold_scale if hold else 1.0] * 2 + [1.0])
+                scale = np.array([cfg.wind_hold_scale if h else 1.0 for h in hold])
                 self.ekf.set_wind_noise(self._q_wind * scale)
-        if self.monitor.active:
+        active = self.monitor.active
+        if active:
             self._probe_until = max(self._probe_until, meas.t_s + cfg.probe_hold_s)
-            if cfg.wind_states and self._wind_held:
-                self._wind_hold_until = max(self._wind_hold_until, meas.t_s + cfg.wind_hold_s)
+            if cfg.wind_states and cfg.wind_hold_while_active:
+                for a in {a for p in active for a in WIND_HOLD_AXES.get(p, WIND_HOLD_DEFAULT)}:
+                    if self._wind_held[a]:
+                        self._wind_hold_until[a] = max(self._wind_hold_until[a],
+                                                       meas.t_s + cfg.wind_hold_s)
+        if not landed and cfg.controller != "oracle" and (
+                self._col_noise or any(n in active for n in self._col)):
+            self._effectiveness(active)
 
         sp = setpoint.vector
         res: MPCResult | None = None
@@ -439,21 +488,83 @@ class FlightCore:
         cmd = ActuatorCommand(meas.t_s, u, source=used)
         return CycleOutput(meas.t_s, cmd, est, setpoint, res, events, used, probing, nav)
 
-    def _roll_back_wind(self, t_s: float) -> None:
-        """A fault was raised: the horizontal wind back to its belief at t_s (before the fault
-        moved it), held (its covariance scaled by wind_hold_p_scale, uncorrelated); the vertical
-        wind kept as it is."""
+    def _open(self, name: str, t_s: float) -> None:
+        """A parameter found (or suspected) in fault: its variance inflated (so the filter
+        follows a step at once instead of creeping towards it), the probing on, and the wind
+        axes that could explain it (WIND_HOLD_AXES) rolled back and held while it is
+        identified. Once per episode: a parameter opened in the last OPEN_AGAIN_S is not
+        inflated again (the suspicion opened it, the monitor's report half a second later
+        must not open it a second time)."""
+        cfg = self.config
+        if t_s - self._opened.get(name, -math.inf) >= OPEN_AGAIN_S:
+            if cfg.inflate_on_fault > 1.0 and cfg.controller != "oracle":
+                self.ekf.inflate_theta([name], cfg.inflate_on_fault)
+        self._opened[name] = t_s
+        self._probe_until = max(self._probe_until, t_s + cfg.probe_hold_s)
+        axes = WIND_HOLD_AXES.get(name, WIND_HOLD_DEFAULT)
+        fresh = [a for a in axes if t_s >= self._wind_hold_until[a]]
+        if cfg.wind_states and fresh:
+            self._roll_back_wind(t_s - cfg.wind_rollback_s, fresh)
+        for a in axes:
+            self._wind_hold_until[a] = max(self._wind_hold_until[a], t_s + cfg.wind_hold_s)
+
+    def _suspect(self, est: StateEstimate) -> None:
+        """A parameter suspected: outside the monitor's one-parameter band (k_sigma of its
+        standard deviation and its floor, FaultMonitor.threshold) before the monitor's hold
+        has confirmed it. It is opened at once (``_open``); the monitor then decides what is
+        reported. Plain floats: five comparisons a cycle."""
+        mon = self.monitor
+        active = mon.active
+        now = set()
+        for n, v, sd in zip(est.theta_names, est.theta.tolist(), est.theta_std.tolist(),
+                            strict=True):
+            if n in active or n not in mon.nominal:
+                continue
+            if abs(v - mon.nominal[n]) > mon.threshold(n, sd):
+                now.add(n)
+                if n not in self._suspected:
+                    self._open(n, est.t_s)
+        self._suspected = now
+
+    def _roll_back_wind(self, t_s: float, axes: list[int]) -> None:
+        """A fault was raised: the wind on these axes (north, east, down: WIND_HOLD_AXES) back
+        to its belief at t_s (before the fault moved it), held (its covariance scaled by
+        wind_hold_p_scale, uncorrelated); the other axes kept as they are."""
         past = [h for h in self._wind_hist if h[0] <= t_s]
         belief = self.ekf.wind_belief()
         if not past or belief is None:
             return
         w_then, P_then = past[-1][1:]
         w, P = belief
-        w[:2] = w_then[:2]
-        P[:2, :] = 0.0
-        P[:, :2] = 0.0
-        P[:2, :2] = P_then[:2, :2] * self.config.wind_hold_p_scale
+        ax = np.array(sorted(axes))
+        w[ax] = w_then[ax]
+        P[ax, :] = 0.0
+        P[:, ax] = 0.0
+        P[np.ix_(ax, ax)] = P_then[np.ix_(ax, ax)] * self.config.wind_hold_p_scale
         self.ekf.set_wind_belief(w, P)
+
+    def _effectiveness(self, active: dict[str, FaultReport]) -> None:
+        """The collective in fault (COL): Zcol and Ncol one effectiveness, their noise relative
+        to it; back to the core's noise when it clears."""
+        col = [n for n in self._col if n in active]
+        base = self.config.q_theta
+        q0 = {n: base.get(n, DEFAULT_THETA_NOISE[n]) for n in self._col}
+        if not col:
+            self.ekf.set_theta_noise(q0)
+            self._col_noise = False
+            return
+        self._col_noise = True
+        theta = self.ekf.theta
+        idx = self.ekf.idx
+        k = {n: theta[idx[n] - NX] / self._col_nominal[n] for n in self._col}
+        self.ekf.set_theta_noise({n: q0[n] * max(abs(k[n]), COL_NOISE_FLOOR) ** 2
+                                  for n in col})
+        if len(self._col) == 2 and "col" in self.monitor.active_hypotheses:
+            z, n = self._col
+            kk = max(abs(0.5 * (k[z] + k[n])), COL_NOISE_FLOOR)
+            self.ekf.constrain_theta({z: 1.0 / self._col_nominal[z],
+                                      n: -1.0 / self._col_nominal[n]},
+                                     0.0, (COL_RATIO_REL * kk) ** 2)
 
     def _roll_back_theta(self, t_s: float) -> None:
         """The sensors were found to disagree: what the parameters learnt from the contaminated

@@ -523,6 +523,39 @@ def test_tuning_changes_in_flight_and_inflation_keeps_correlations():
     assert ekf.theta_noise()["Xu"] == 0.5  # tuning survives a reset
 
 
+def test_a_linear_constraint_on_the_parameters_is_fused_as_a_pseudo_measurement():
+    """constrain_theta: c . theta = value with variance var is the Kalman update of that
+    scalar measurement (the same numbers as HybridEKF.update with H = c), and a near-perfect
+    one leaves the estimate on the constraint with no variance along c (the collective's loss
+    of effectiveness: Zcol / Zcol_0 = Ncol / Ncol_0)."""
+    rng = np.random.default_rng(4)
+    ekf = JointEKF(P_HOVER, ("Xu", "Zcol", "Ncol"), wind=True)
+    fly(ekf, rng, T=1.0, probe_ft_s=1.0)
+    ekf.core.x[ekf.idx["Zcol"]] = -20.0  # a departure from nominal that breaks the ratio
+    ekf.inflate_theta(["Zcol", "Ncol"], 30.0)
+    x0, P0 = ekf.x.copy(), ekf.P.copy()
+    z0, n0 = P_HOVER.Zcol, P_HOVER.Ncol
+    coef = {"Zcol": 1.0 / z0, "Ncol": -1.0 / n0}
+    c = np.zeros(ekf.n)
+    c[ekf.idx["Zcol"]], c[ekf.idx["Ncol"]] = coef["Zcol"], coef["Ncol"]
+    ref = HybridEKF(lambda x, u: x, lambda x, u: np.zeros((ekf.n, ekf.n)), np.zeros(ekf.n),
+                    x0, P0)
+    ref.update(np.array([0.0]), None, c[None, :], np.array([[1e-4]]))
+    r = ekf.constrain_theta(coef, 0.0, 1e-4)
+    assert r == pytest.approx(-(c @ x0))
+    np.testing.assert_allclose(ekf.x, ref.x, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(ekf.P, ref.P, rtol=1e-7, atol=1e-10)
+    ekf.constrain_theta(coef, 0.0, 1e-12)
+    th = ekf.theta
+    assert th[1] / z0 == pytest.approx(th[2] / n0, abs=1e-5)
+    assert c @ ekf.P @ c < 1e-9
+    np.linalg.cholesky(ekf.P)
+    with pytest.raises(ValueError, match="not estimated"):
+        ekf.constrain_theta({"Ac": 1.0})
+    with pytest.raises(ValueError, match="var=-1"):
+        ekf.constrain_theta(coef, 0.0, -1.0)
+
+
 def test_step_accepts_a_measurement_and_returns_state_estimate():
     ekf = JointEKF(P_HOVER, ("Xu", "Zcol"))
     meas = Measurement(t_s=0.02, vel_body_fps=np.zeros(3), rates_radps=np.zeros(3),

@@ -142,6 +142,23 @@ def test_an_xu_fault_in_wind_is_detected_and_identified():
     assert xu["abs_err"] < 0.15 * abs(xu["truth"]), xu
 
 
+def test_fault_case_1_in_a_cross_wind_is_survived_where_the_oracle_survives():
+    """Xu -> 3.0 in 3 m/s from the west with 0.5 m/s of turbulence: the gusts along the body's
+    x axis drive the unstable surge mode at once. The oracle holds it; fta-mpc holds it too
+    because the filter opens Xu (and holds the horizontal wind) as soon as Xu leaves the
+    monitor's band, not after the monitor's hold (then it crashed at 7.4 s, the Xu estimate
+    at 1.1 while the pitch swung past 60 deg). Checked for 25 s past the onset."""
+    scn = dataclasses.replace(scenario.load("fault-case-1-wind"), duration_s=30.0)
+    for ctrl in ("oracle", "fta-mpc"):
+        m = scenario.run_inproc(scn, controller=ctrl)
+        assert not m["crashed"], (ctrl, m["crash_reason"], m["sim_s"])
+        assert m["max_path_error_m"] < 3.0, (ctrl, m["max_path_error_m"])
+    assert m["faults_reported"][:1] == ["Xu"], m["faults_reported"]
+    assert m["fault_detected_s"] is not None and 0.0 < m["fault_detected_s"] < 2.0
+    xu = m["params"]["Xu"]
+    assert xu["converged_s"] is not None and xu["converged_s"] <= 10.0, xu
+
+
 def test_the_wind_estimate_is_logged_beside_the_plants_wind(tmp_path):
     """The flight view: /wind/{north,east,down} (estimate, +-2 sigma) from the autopilot and
     /wind/*_truth from the plant, at 10 Hz of simulation time."""

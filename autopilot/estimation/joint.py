@@ -119,6 +119,7 @@ from autopilot.estimation.filters import (
     Method,
     Vector,
     _cov,
+    _ensure_pd_inplace,
     _matrix,
     _vector,
 )
@@ -597,6 +598,37 @@ class _JointFilter:
                 raise ValueError(f"{nm!r} is not estimated here: {self.theta_names}")
             dvec[self.idx[nm]] = np.sqrt(factor)
         self.core.P = self.core.P * np.outer(dvec, dvec)
+
+    def constrain_theta(self, coef: Mapping[str, float], value: float = 0.0,
+                        var: float = 0.0) -> float:
+        """Fuse the linear pseudo-measurement sum_i coef_i theta_i = value with variance
+        ``var`` (0: a perfect one, the estimate projected onto the constraint with the
+        covariance as the metric, Simon & Chia 2002): one scalar update of the whole augmented
+        state, so the states and the wind correlated with the parameters move with them.
+        The hook a fault hypothesis that ties parameters together uses (the collective's loss
+        of effectiveness scales Zcol and Ncol alike: Zcol / Zcol_0 - Ncol / Ncol_0 = 0).
+        Returns the constraint's residual before the update."""
+        if var < 0 or not np.isfinite(var) or not np.isfinite(value):
+            raise ValueError(f"constrain_theta: var={var} must be >= 0, value={value} finite")
+        c = np.zeros(self.n)
+        for nm, a in coef.items():
+            if nm not in self.idx:
+                raise ValueError(f"{nm!r} is not estimated here: {self.theta_names}")
+            c[self.idx[nm]] = float(a)
+        core = self.core
+        x, P = core.x, core.P
+        Pc = P @ c
+        s = float(c @ Pc) + var
+        r = float(value - c @ x)
+        if not s > 0.0:
+            return r
+        K = Pc / s
+        core.x = x + K * r
+        # (I - K c^T) P (I - K c^T)^T + var K K^T = P - s K K^T = P - K (P c)^T: the Joseph
+        # form and the short one agree for the optimal gain; symmetrised and checked
+        core.P = _ensure_pd_inplace(P - np.outer(K, Pc))
+        self._clip()
+        return r
 
     # the belief, as a flight core handles it (FlightCore: touchdown, ground, sensor faults)
     @property
