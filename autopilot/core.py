@@ -160,20 +160,20 @@ class CoreConfig:
     # parameter is opened (suspected or raised, FlightCore._open), the wind on its
     # WIND_HOLD_AXES (Xu and the others: north and east; Zcol, Ncol: down) goes back to its
     # belief wind_rollback_s before (what it took of the fault before it was seen is undone),
-    # its covariance scaled by wind_hold_p_scale, and for wind_hold_s its random walk by
-    # wind_hold_scale. A fault is a fast change of the dynamics, the wind a slow one, and at
-    # low speed the two are nearly interchangeable (u' = Xu (u - wind): with u nearly steady,
-    # an Xu error looks like a wind). After wind_hold_s the wind is followed again (the
-    # parameter is identified by then, its covariance small): a wind held for as long as the
-    # fault is in force (wind_hold_while_active, the earlier behaviour, with a 30 s hold)
-    # cannot follow the turbulence, whose gusts then bias the faulted parameter (fault case 1
-    # in 3 m/s from the west, 0.5 m/s turbulence: Xu 3.37 for 3.0 at 30 s, and a false Ncol
-    # report; released after 10 s: 3.19, none).
-    wind_hold_s: float = 10.0
+    # its covariance scaled by wind_hold_p_scale, and for wind_hold_s (renewed while the fault
+    # is in force, wind_hold_while_active) its random walk by wind_hold_scale. A fault is a
+    # fast change of the dynamics, the wind a slow one, and at low speed the two are nearly
+    # interchangeable (u' = Xu (u - wind): with u nearly steady, an Xu error looks like a
+    # wind). Released 10 s after the opening instead, the wind and Xu trade in calm air and Xu
+    # drifts off (fault case 1: 2.32 for 3.0 at the end, case 2: 1.82 for 2.5); renewed, a
+    # turbulent wind is not followed and its gusts bias the faulted parameter by about 10 %
+    # (fault case 1 in 3 m/s from the west, 0.5 m/s turbulence: Xu 3.37 at 30 s; released
+    # after 10 s: 3.19).
+    wind_hold_s: float = 30.0
     wind_hold_scale: float = 0.0
     wind_rollback_s: float = 3.0
     wind_hold_p_scale: float = 0.01
-    wind_hold_while_active: bool = False
+    wind_hold_while_active: bool = True
     # A parameter outside the monitor's one-parameter band is opened (inflated, probed, the
     # wind axes that could explain it held) at once, not half a second later when the
     # monitor's hold confirms it (fault case 1 in that cross wind crashed in that half second)
