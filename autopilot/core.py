@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.baseline import BaselineController
-from autopilot.estimation import DEFAULT_THETA_NOISE, DEFAULT_THETA_P0, JointEKF
+from autopilot.estimation import DEFAULT_THETA_P0, JointEKF
 from autopilot.fault_monitor import FaultMonitor
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, system_matrices
@@ -283,6 +283,7 @@ class FlightCore:
         self._col = [n for n in COL if n in names]
         self._col_nominal = {n: getattr(nominal, n) for n in self._col}
         self._col_noise = False  # the relative effectiveness noise in force
+        self._col_q0: dict[str, float] = {}  # ... and the noise it replaced
         self._opened: dict[str, float] = {}  # parameter -> when it was last opened (_open)
         self._suspected: set[str] = set()
         self._wind_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
@@ -547,8 +548,10 @@ class FlightCore:
         """The collective in fault (COL): Zcol and Ncol one effectiveness, their noise relative
         to it; back to the core's noise when it clears."""
         col = [n for n in self._col if n in active]
-        base = self.config.q_theta
-        q0 = {n: base.get(n, DEFAULT_THETA_NOISE[n]) for n in self._col}
+        if not self._col_noise:  # the noise in force before (EST_ZCOL_Q / EST_NCOL_Q)
+            q = self.ekf.theta_noise()
+            self._col_q0 = {n: q[n] for n in self._col}
+        q0 = self._col_q0
         if not col:
             self.ekf.set_theta_noise(q0)
             self._col_noise = False

@@ -15,12 +15,13 @@ import numpy as np
 import pytest
 from scipy.linalg import expm, solve_continuous_are
 
-from autopilot.estimation import DEFAULT_MEAS_SIGMA, MEAS_INDEX, JointEKF
+from autopilot.core import FlightCore
+from autopilot.estimation import DEFAULT_MEAS_SIGMA, DEFAULT_WIND_NOISE, MEAS_INDEX, JointEKF
 from autopilot.lib import model
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, VEL, S
 from autopilot.lib.units import M_TO_FT
-from autopilot.messages import Measurement
+from autopilot.messages import Measurement, Setpoint
 from gcs_tools import scenario
 
 DT = 0.02
@@ -109,6 +110,31 @@ def test_the_wind_belief_survives_the_filters_belief_handling():
         JointEKF(P_HOVER, ("Xu",)).set_wind_noise(1.0)
     with pytest.raises(ValueError, match=r"q_wind must have shape \(3,\)"):
         ekf.set_wind_noise([1.0, 2.0])
+
+
+def test_a_suspected_parameter_is_opened_and_only_the_wind_that_could_explain_it_held():
+    """FlightCore: a parameter outside the monitor's band is opened at once (its variance
+    inflated, before the monitor's hold has raised it), and the wind axes that could explain
+    it stop their random walk: the vertical wind for the collective, the horizontal wind for
+    Xu."""
+    for name, frac, held in (("Zcol", 0.5, [False, False, True]),
+                             ("Xu", None, [True, True, False])):
+        core = FlightCore(P_HOVER)
+        zero = np.zeros(3)
+        for k in range(1, 6):  # hovering at rest, airborne
+            core.step(Measurement(k * DT, zero, zero, zero, np.array([0.0, 0.0, -10.0])),
+                      Setpoint(k * DT, 0.0, 0.0, 0.0, 0.0))
+        ekf = core.ekf
+        np.testing.assert_allclose(ekf.wind_noise(), DEFAULT_WIND_NOISE)
+        i = ekf.idx[name]
+        ekf.core.x[i] = P_HOVER.Zcol * frac if frac else 1.0  # far outside the band
+        var = ekf.P[i, i]
+        out = core.step(Measurement(6 * DT, zero, zero, zero, np.array([0.0, 0.0, -10.0])),
+                        Setpoint(6 * DT, 0.0, 0.0, 0.0, 0.0))
+        assert out.fault_events == () and not core.monitor.active  # not raised yet
+        assert ekf.P[i, i] > 20.0 * var, (name, ekf.P[i, i], var)
+        np.testing.assert_array_equal(ekf.wind_noise() == 0.0, held)
+        assert out.probing
 
 
 # --------------------------------------------------------------------------------------------
