@@ -69,13 +69,11 @@ PROBE_SINES = (
 # Xu moves, and between faults the small noise keeps the estimate still when the flight gives
 # little information about it (hover, vertical flight). On fault-case-1 q = 0.03 wanders out of
 # 10 % of the truth at low speed, and of the smaller values tried 0.0005 converges fastest.
-CORE_THETA_NOISE = {"Xu": 0.0005, "Zcol": 0.5, "Ncol": 0.002}
+CORE_THETA_NOISE = {"Xu": 0.0005}
 
 # The collective's loss of effectiveness (the fault monitor's "col" hypothesis) scales Zcol and
-# Ncol alike: one effectiveness k, Zcol = k Zcol_0, Ncol = k Ncol_0. Before a fault the two
-# random walks run with 20 times JointEKF's default noise (s = 10 % of nominal in 30 s: the
-# loss is found in seconds, not minutes; at the default, fault case 4 was reported 8.6 s after
-# the onset). While the collective is in fault:
+# Ncol alike: one effectiveness k, Zcol = k Zcol_0, Ncol = k Ncol_0. While the collective is in
+# fault:
 # - their noise is relative, q_i = q_i0 (theta_i / nominal_i)^2 (at least COL_NOISE_FLOOR^2 of
 #   it): a random walk on the effectiveness' logarithm, which at 5 % of nominal leaves the
 #   estimate still enough to sit within 10 % of it (absolute noise kept it +-0.9 about -2.3);
@@ -84,6 +82,12 @@ CORE_THETA_NOISE = {"Xu": 0.0005, "Zcol": 0.5, "Ncol": 0.002}
 #   the two columns are one parameter, seen through w' and r' both;
 # - the vertical wind is held (WIND_HOLD_AXES): at a near-constant collective the wind-down
 #   state's column is nearly collinear with Zcol's, and its random walk absorbed the fault.
+# Before a fault the two keep JointEKF's small noise. With 20 times it (s = 10 % of nominal in
+# 30 s) fault case 4 was reported 3.6-3.9 s after the onset instead of 8.6 s and both were
+# within 10 % of the truth after 8.1 s, but in turbulence Zcol wandered: a false Zcol report in
+# fault-case-xu-wind within 45 s, and Zcol and Ncol reported in fault-case-1-wind, which then
+# crashed at 134 s. Finding the loss fast without that needs a detection on the collective's
+# own evidence (the w and r innovations against d_col), not a freer random walk.
 COL = ("Zcol", "Ncol")
 COL_NOISE_FLOOR = 0.02
 COL_RATIO_REL = 0.01

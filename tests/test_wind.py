@@ -173,8 +173,8 @@ def test_fault_case_1_in_a_cross_wind_is_survived_where_the_oracle_survives():
     x axis drive the unstable surge mode at once. The oracle holds it; fta-mpc holds it too
     because the filter opens Xu (and holds the horizontal wind) as soon as Xu leaves the
     monitor's band, not after the monitor's hold (then it crashed at 7.4 s, the Xu estimate
-    at 1.1 while the pitch swung past 60 deg). Checked for 25 s past the onset (the whole
-    mission: tests/bench/bench_fault_cases.py --cases fault-case-1-wind)."""
+    at 1.1 while the pitch swung past 60 deg). The scenario's 25 s past the onset (over the
+    whole mission the oracle crashes too, at 240 s)."""
     scn = dataclasses.replace(scenario.load("fault-case-1-wind"), duration_s=30.0)
     for ctrl in ("oracle", "fta-mpc"):
         m = scenario.run_inproc(scn, controller=ctrl)
