@@ -90,8 +90,9 @@ def test_bell_mixer_fault_is_survived_and_ac_identified(quick_flights):
     m = flown(quick_flights, "fault-case-3")
     assert m["completed"] and not m["crashed"], m
     ac = m["params"]["Ac"]
-    assert ac["truth"] == 5.0 and ac["converged_s"] is not None, ac
+    assert ac["truth"] == 5.0 and ac["converged_s"] is not None and ac["converged_s"] <= 10, ac
     assert ac["abs_err"] < 0.5
+    assert m["passed"], m["failures"]
 
 
 def test_collective_loss_of_effectiveness_is_survived_and_identified():

@@ -15,12 +15,13 @@ import numpy as np
 import pytest
 from scipy.linalg import expm, solve_continuous_are
 
-from autopilot.estimation import DEFAULT_MEAS_SIGMA, MEAS_INDEX, JointEKF
+from autopilot.core import FlightCore
+from autopilot.estimation import DEFAULT_MEAS_SIGMA, DEFAULT_WIND_NOISE, MEAS_INDEX, JointEKF
 from autopilot.lib import model
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, VEL, S
 from autopilot.lib.units import M_TO_FT
-from autopilot.messages import Measurement
+from autopilot.messages import Measurement, Setpoint
 from gcs_tools import scenario
 
 DT = 0.02
@@ -111,6 +112,31 @@ def test_the_wind_belief_survives_the_filters_belief_handling():
         ekf.set_wind_noise([1.0, 2.0])
 
 
+def test_a_suspected_parameter_is_opened_and_only_the_wind_that_could_explain_it_held():
+    """FlightCore: a parameter outside the monitor's band is opened at once (its variance
+    inflated, before the monitor's hold has raised it), and the wind axes that could explain
+    it stop their random walk: the vertical wind for the collective, the horizontal wind for
+    Xu."""
+    for name, frac, held in (("Zcol", 0.5, [False, False, True]),
+                             ("Xu", None, [True, True, False])):
+        core = FlightCore(P_HOVER)
+        zero = np.zeros(3)
+        for k in range(1, 6):  # hovering at rest, airborne
+            core.step(Measurement(k * DT, zero, zero, zero, np.array([0.0, 0.0, -10.0])),
+                      Setpoint(k * DT, 0.0, 0.0, 0.0, 0.0))
+        ekf = core.ekf
+        np.testing.assert_allclose(ekf.wind_noise(), DEFAULT_WIND_NOISE)
+        i = ekf.idx[name]
+        ekf.core.x[i] = P_HOVER.Zcol * frac if frac else 1.0  # far outside the band
+        var = ekf.P[i, i]
+        out = core.step(Measurement(6 * DT, zero, zero, zero, np.array([0.0, 0.0, -10.0])),
+                        Setpoint(6 * DT, 0.0, 0.0, 0.0, 0.0))
+        assert out.fault_events == () and not core.monitor.active  # not raised yet
+        assert ekf.P[i, i] > 20.0 * var, (name, ekf.P[i, i], var)
+        np.testing.assert_array_equal(ekf.wind_noise() == 0.0, held)
+        assert out.probing
+
+
 # --------------------------------------------------------------------------------------------
 # The windy scenarios, in process
 
@@ -139,6 +165,24 @@ def test_an_xu_fault_in_wind_is_detected_and_identified():
     assert m["faults_reported"] == ["Xu"], m["faults_reported"]
     assert m["fault_detected_s"] is not None and 0.0 < m["fault_detected_s"] < 5.0
     xu = m["params"]["Xu"]
+    assert xu["abs_err"] < 0.15 * abs(xu["truth"]), xu
+
+
+def test_fault_case_1_in_a_cross_wind_is_survived_where_the_oracle_survives():
+    """Xu -> 3.0 in 3 m/s from the west with 0.5 m/s of turbulence: the gusts along the body's
+    x axis drive the unstable surge mode at once. The oracle holds it; fta-mpc holds it too
+    because the filter opens Xu (and holds the horizontal wind) as soon as Xu leaves the
+    monitor's band, not after the monitor's hold (then it crashed at 7.4 s, the Xu estimate
+    at 1.1 while the pitch swung past 60 deg). The scenario's 25 s past the onset (over the
+    whole mission the oracle crashes too, at 240 s)."""
+    scn = dataclasses.replace(scenario.load("fault-case-1-wind"), duration_s=30.0)
+    for ctrl in ("oracle", "fta-mpc"):
+        m = scenario.run_inproc(scn, controller=ctrl)
+        assert not m["crashed"], (ctrl, m["crash_reason"], m["sim_s"])
+        assert m["max_path_error_m"] < 3.0, (ctrl, m["max_path_error_m"])
+    assert m["faults_reported"][:1] == ["Xu"], m["faults_reported"]
+    assert m["fault_detected_s"] is not None and 0.0 < m["fault_detected_s"] < 2.0
+    xu = m["params"]["Xu"]  # in turbulence Xu wanders about 10 % (3.19 at 30 s)
     assert xu["abs_err"] < 0.15 * abs(xu["truth"]), xu
 
 
