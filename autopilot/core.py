@@ -335,8 +335,8 @@ class FlightCore:
         self.handed_over = False
         self.monitor.rearm()
         if self.config.wind_states:
-            self._wind_hold_until = -math.inf
-            self._wind_held = False
+            self._wind_hold_until = [-math.inf] * 3
+            self._wind_held = (False, False, False)
             self._wind_hist.clear()
             self.ekf.set_wind_noise(self._q_wind)
             wb = self.ekf.wind_belief()
