@@ -184,12 +184,7 @@ def fault_cases(out_dir: Path, fc: dict[int, dict[str, dict]]) -> Part:
 def margins(out_dir: Path, cres: CampaignResult, speeds, quick: bool) -> Part:
     bis = cres.bisections
     unfinished = {id(b) for b in cres.unfinished}
-    mrows = [{"case": b.case, "controller": b.controller, "speed_mps": b.speed_mps,
-              "margin": b.margin, "verified": b.verified, "bracket_bad": b.bad,
-              "bad_verified": b.bad_verified, "finished": id(b) not in unfinished,
-              "probes": json.dumps(b.probes), "outcomes": json.dumps(b.outcomes),
-              "window_s": b.window_s, "tol": b.tol, "log": b.log,
-              "dissertation": CASES[b.case]["diss"]} for b in bis]
+    mrows = [tables.margin_row(b, id(b) not in unfinished) for b in bis]
     tables.write_csv(out_dir / "flights_margins.csv", mrows)
     figures.fig_margins(out_dir / "flights_margins.png", mrows, speeds)
     return Part({"margins": mrows, "margin_validation": cres.validation},

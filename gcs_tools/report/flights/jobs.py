@@ -1,9 +1,10 @@
 """Jobs: one flight each, and :func:`run_job`, which flies one.
 
 A :class:`Job` is a scenario shipped in gcs_tools/scenarios, a controller and overrides of the
-mission speed, the fault and the duration. :func:`run_job` flies it with
-``scenario.run_inproc`` seeded from the scenario's seed, so the same job always gives the same
-result, wherever it runs (the backends pickle it, and ``run_job`` by its module path).
+mission speed, the fault, the duration, the wind and the flight core's settings.
+:func:`run_job` flies it with ``scenario.run_inproc`` seeded from the scenario's seed (or the
+job's), so the same job always gives the same result, wherever it runs (the backends pickle
+it, and ``run_job`` by its module path).
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ class Job:
     trace: bool = False
     seed: int | None = None  # None: the scenario's seed
     watch: bool = False  # a margin run: end it as soon as its outcome is certain (SurvivalWatch)
+    wind: tuple[tuple[str, float], ...] = ()  # the scenario's wind replaced (its keys); () keeps it
+    core: tuple[tuple[str, Any], ...] = ()  # CoreConfig overrides on top of the scenario's
 
 
 def make_scenario(job: Job) -> scenario.Scenario:
@@ -47,6 +50,11 @@ def make_scenario(job: Job) -> scenario.Scenario:
         scn.faults = [{**scn.faults[0], "value": float(job.fault_value)}] + scn.faults[1:]
     if job.duration_s is not None:
         scn.duration_s = float(job.duration_s)
+    if job.wind:
+        scn.wind = dict(job.wind)
+        scenario.wind_config(scn.wind, f"job {job.scenario!r}")  # refused here if out of range
+    if job.core:
+        scn.core = {**scn.core, **dict(job.core)}
     if job.window_s is not None and scn.faults:
         scn.duration_s = min(scn.duration_s, scn.faults[0]["at_s"] + job.window_s)
     return scn

@@ -56,6 +56,14 @@ class Bisection:
     halvings: int = 0
     bad_verified: bool = False
     extreme: float | None = None
+    # the flights' conditions beyond the case and speed (the wind sweep's): the scenario's wind
+    # replaced, CoreConfig overrides, the seed (None: the scenario's)
+    wind: tuple[tuple[str, float], ...] = ()
+    core: tuple[tuple[str, Any], ...] = ()
+    seed: int | None = None
+    # seeded by a ceiling: search only up to its margin (is the ceiling's margin survived, and
+    # if not, how far short), instead of probing its bracket
+    capped: bool = False
 
     def __post_init__(self) -> None:
         if self.extreme is None:
@@ -97,9 +105,15 @@ class Bisection:
             return None
         return self._inv(0.5 * (self.x(self.ok) + self.x(self.bad)))
 
+    @property
+    def cell(self) -> tuple:
+        """The conditions it searches in (all but the controller): its ceiling's are the same."""
+        return (self.case, self.speed_mps, self.wind, self.core, self.seed)
+
     def job(self, value: float) -> Job:
         return Job(CASES[self.case]["scenario"], self.controller, speed_mps=self.speed_mps,
-                   fault_value=value, window_s=self.window_s, watch=self.window_s is None)
+                   fault_value=value, window_s=self.window_s, watch=self.window_s is None,
+                   seed=self.seed, wind=self.wind, core=self.core)
 
     def update(self, value: float, ok: bool, outcome: str = "") -> None:
         self.probes.append((value, ok))
@@ -129,7 +143,16 @@ class Bisection:
         return any(ok for _, ok in self.probes)
 
     def seed_from(self, ceiling: Bisection) -> None:
-        """Probe the ceiling's (the oracle's) bracket next: its margin, then its first fail."""
+        """Probe the ceiling's (the oracle's) bracket next: its margin, then its first fail.
+
+        capped: the ceiling's margin becomes this search's extreme (probed first; below it on
+        a fail); nothing to fly when the ceiling survived no probe."""
+        if self.capped:
+            if ceiling.verified:
+                self.bad = self.extreme = ceiling.ok
+            else:
+                self.done = True
+            return
         g = [ceiling.ok] if ceiling.verified else []
         if ceiling.bad_verified:
             g.append(ceiling.bad)
@@ -325,16 +348,18 @@ def fault_case_flight(faults: list[Job]) -> Callable[[Job], int | None]:
             scn = scenario.load(f.scenario)
             if (f.scenario, f.controller, f.seed) == (job.scenario, job.controller, job.seed) \
                     and scn.mission and job.speed_mps == scn.mission["speed_mps"] \
-                    and job.fault_value == scn.faults[0]["value"] and job.window_s is None:
+                    and job.fault_value == scn.faults[0]["value"] and job.window_s is None \
+                    and (f.wind, f.core) == (job.wind, job.core):
                 return i
         return None
     return idx
 
 
 def oracle_ceiling(bis: list[Bisection]) -> Callable[[Bisection], Bisection | None]:
-    """The oracle's bisection of the same case and speed (None for the oracle's own)."""
-    idx = {(b.case, b.speed_mps): b for b in bis if b.controller == "oracle"}
-    return lambda b: None if b.controller == "oracle" else idx.get((b.case, b.speed_mps))
+    """The oracle's bisection of the same cell (case, speed, wind, core settings, seed; None
+    for the oracle's own)."""
+    idx = {b.cell: b for b in bis if b.controller == "oracle"}
+    return lambda b: None if b.controller == "oracle" else idx.get(b.cell)
 
 
 def offset(f: Callable[[Job], int | None], n: int) -> Callable[[Job], int | None]:

@@ -5,6 +5,7 @@ CSV files."""
 from __future__ import annotations
 
 import csv
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -219,7 +220,18 @@ def margin_method(quick: bool, bis: list[Bisection]) -> str:
     return " ".join(text.split())
 
 
-def _cell(r: dict) -> str:
+def margin_row(b: Bisection, finished: bool = True) -> dict[str, Any]:
+    """A search's row (flights_margins.csv, the tables' cells)."""
+    return {"case": b.case, "controller": b.controller, "speed_mps": b.speed_mps,
+            "margin": b.margin, "verified": b.verified, "bracket_bad": b.bad,
+            "bad_verified": b.bad_verified, "finished": finished,
+            "probes": json.dumps(b.probes), "outcomes": json.dumps(b.outcomes),
+            "window_s": b.window_s, "tol": b.tol, "log": b.log,
+            "dissertation": CASES[b.case]["diss"]}
+
+
+def margin_cell(r: dict) -> str:
+    """A margin_row as a table cell: the largest value survived, then the smallest failed."""
     if r["probes"] and not r["bad_verified"] and r["verified"]:
         k = CASES[r["case"]]
         return f"{'>=' if k['bad'] > k['ok'] else '<='} {r['margin']:.3g}"
@@ -237,7 +249,7 @@ def margin_table_rows(mrows: list[dict], speeds) -> list[str]:
             for c in CONTROLLERS:
                 r = [x for x in mrows if x["case"] == case and x["controller"] == c
                      and x["speed_mps"] == s]
-                cells.append("-" if not r else _cell(r[0]))
+                cells.append("-" if not r else margin_cell(r[0]))
             if all(x == "-" for x in cells):
                 continue
             out.append(f"| {case}: {CASES[case]['label']} | {s:g} | " + " | ".join(cells)
