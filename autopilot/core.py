@@ -112,6 +112,9 @@ class CoreConfig:
     probe_sigma: dict[str, float] = field(default_factory=lambda: dict(PROBE_SIGMA))
     # parameter random-walk noise (JointEKF's q_theta), overriding its defaults per name
     q_theta: dict[str, float] = field(default_factory=lambda: dict(CORE_THETA_NOISE))
+    # the joint filter's state process noise, 13 spectral densities in model units (JointEKF's
+    # q_x; None: its DEFAULT_STATE_NOISE)
+    q_x: tuple[float, ...] | None = None
     # Innovation gate (off by default): a measurement whose NIS exceeds gate_nis is not fused,
     # unless gate_max_rejects in a row were not (then it is, and theta's covariance is opened).
     # chi-square(8) at 1 - 1e-6 is 45. Off, because a large fault (Ac -> 5) makes innovations of
@@ -210,7 +213,8 @@ class FlightCore:
         names = cfg.theta_names
         q_theta = {n: q for n, q in cfg.q_theta.items() if n in names}
         self.ekf = JointEKF(nominal, theta_names=names, q_theta=q_theta, wind=cfg.wind_states,
-                            q_wind=cfg.q_wind if cfg.wind_states else None)
+                            q_wind=cfg.q_wind if cfg.wind_states else None,
+                            q_x=None if cfg.q_x is None else np.asarray(cfg.q_x, dtype=float))
         mpc_kw: dict[str, Any] = {}
         if cfg.q_weights is not None:
             mpc_kw["q_weights"] = cfg.q_weights

@@ -1,6 +1,7 @@
 """``heli-gcs report``: the dissertation's experiments regenerated, beside its numbers.
 
-Each part of the report is a package or module (``estimation``, ``flights``, ``detection``)
+Each part of the report is a package or module (``estimation``, ``flights``, ``detection``,
+``wind_sweep``)
 whose ``run(out_dir, quick, workers, progress) -> Section`` writes its section; this package
 assembles them into ``out_dir/report.md`` (Markdown with PNG figures) and
 ``out_dir/report.json`` (every number).
@@ -27,7 +28,8 @@ class Section:
     files: list[str] = field(default_factory=list)  # files written, relative to out_dir
 
 
-PARTS = ("gcs_tools.report.estimation", "gcs_tools.report.flights", "gcs_tools.report.detection")
+PARTS = ("gcs_tools.report.estimation", "gcs_tools.report.flights", "gcs_tools.report.detection",
+         "gcs_tools.report.wind_sweep")
 
 
 def build(out_dir: Path, quick: bool = False, workers: int = 2,
