@@ -3,12 +3,14 @@ fault and fta-mpc does not, and what happens in one of them.
 
     python tests/bench/bench_wind_sweep.py [--size quick|medium|full] [--backend local|ray]
         [--workers 2] [--ray-address ADDR] [--cache DIR] [--json F] [--trace N]
+        [--speeds S ...] [--cases K ...]
 
 The sweep (gcs_tools.report.wind_sweep): per cell the oracle's largest survived fault by
 bisection, then fta-mpc flown at it (and below it when it fails), on the report's campaign
 runner. Prints the table, the shortfall cells and the CPU time of this process and its
-workers. --trace N: fly the N-th shortfall's failing fta-mpc flight again (in this process)
-and print its estimates over time (the faulted parameter, its standard deviation, the wind,
+workers. --speeds, --cases: the size's grid cut to these (with --cache, the part of a stopped
+sweep that was flown). --trace N: fly the N-th shortfall's failing fta-mpc flight again (in
+this process) and print its estimates over time (the faulted parameter, its standard deviation, the wind,
 the path error, the monitor's reports). ``heli-gcs report`` shows the same sweep as its "Fault
 margins in wind" section (quick with --quick, else full). A benchmark: it prints, it asserts
 nothing.
@@ -20,6 +22,7 @@ import autopilot  # noqa: F401  (first: one BLAS thread before numpy loads)
 
 # isort: split
 import argparse
+import dataclasses
 import json
 import os
 import resource
@@ -95,10 +98,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trace", type=int, default=None, metavar="N",
                     help="fly the N-th shortfall's failing fta-mpc flight again and print its "
                          "estimates over time")
+    ap.add_argument("--speeds", type=float, nargs="+", default=None)
+    ap.add_argument("--cases", type=int, nargs="+", default=None)
     a = ap.parse_args(argv)
     if a.cache is not None:
         a.cache.mkdir(parents=True, exist_ok=True)
     size = ws.SIZES[a.size]
+    size = dataclasses.replace(size, speeds=tuple(a.speeds or size.speeds),
+                               cases=tuple(a.cases or size.cases))
     print(f"wind sweep, size {a.size}: {size.cells} cells; {a.backend} backend, "
           f"{a.workers} workers; pid {os.getpid()}", flush=True)
     c0, w0 = cpu_s(), time.monotonic()
