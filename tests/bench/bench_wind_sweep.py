@@ -10,8 +10,8 @@ bisection, then fta-mpc flown at it (and below it when it fails), on the report'
 runner. Prints the table, the shortfall cells and the CPU time of this process and its
 workers. --speeds, --cases: the size's grid cut to these (with --cache, the part of a stopped
 sweep that was flown). --trace N: fly the N-th shortfall's failing fta-mpc flight again (in
-this process) and print its estimates over time (the faulted parameter, its standard deviation, the wind,
-the path error, the monitor's reports). ``heli-gcs report`` shows the same sweep as its "Fault
+this process) and print its estimates over time (the faulted parameter, its standard deviation,
+the wind, the path error, the monitor's reports). ``heli-gcs report`` shows the same sweep as its "Fault
 margins in wind" section (quick with --quick, else full). A benchmark: it prints, it asserts
 nothing.
 """
