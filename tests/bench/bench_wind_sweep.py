@@ -7,11 +7,11 @@ fault and fta-mpc does not, and what happens in one of them.
 
 The sweep (gcs_tools.report.wind_sweep): per cell the oracle's largest survived fault by
 bisection, then fta-mpc flown at it (and below it when it fails), on the report's campaign
-runner. Prints the table, the shortfall cells and the CPU time of this process and its
-workers. --speeds, --cases: the size's grid cut to these (with --cache, the part of a stopped
-sweep that was flown). --trace N: fly the N-th shortfall's failing fta-mpc flight again (in
-this process) and print its estimates over time (the faulted parameter, its standard deviation,
-the wind, the path error, the monitor's reports). ``heli-gcs report`` shows the same sweep as its "Fault
+runner. Prints the table, the shortfall cells and the CPU time of this process and its workers.
+--speeds, --cases: the size's grid cut to these (with --cache, the part of a stopped sweep that
+was flown). --trace N: fly the N-th shortfall's failing fta-mpc flight again (in this process)
+and print its estimates over time (the faulted parameter, its standard deviation, the wind, the
+path error, the monitor's reports). ``heli-gcs report`` shows the same sweep as its "Fault
 margins in wind" section (quick with --quick, else full). A benchmark: it prints, it asserts
 nothing.
 """
