@@ -180,7 +180,13 @@ def table_md(sc: dict[str, Any]) -> list[str]:
     md = ["| case | speed (m/s) | wind | seed | oracle | fta-mpc (capped at the oracle's) | "
           "shortfall |", "|---|---|---|---|---|---|---|"]
     for c in sc["cells"]:
-        fta = margin_cell(c["fta-mpc"]) if c["fta-mpc"]["probes"] != "[]" else "(not flown)"
+        f = c["fta-mpc"]
+        if f["probes"] == "[]":
+            fta = "(not flown)"
+        elif f["verified"] and not f["bad_verified"]:
+            fta = f"{f['margin']:.3g} (met)"  # survived the oracle's margin, its search's cap
+        else:
+            fta = margin_cell(f)
         mark = "**yes**" if c["shortfall"] else ("-" if c["oracle_survives_none"] else "no")
         md.append(f"| {c['case']}: {CASES[c['case']]['label']} | {c['speed_mps']:g} | "
                   f"{c['wind_label']} | {c['seed'] if c['seed'] is not None else 'own'} | "
@@ -204,7 +210,8 @@ def method_md(size_name: str, size: Size) -> str:
             "filter (wind states on). The heading is held north: wind from 0 deg is a head wind "
             "on the body's u axis (what Xu acts on), 90 deg on the right side, 180 deg on the "
             "tail. Cells: the largest value survived, then the smallest failed; >= when the "
-            "extreme survived; * when no probe survived; ? when unfinished.")
+            "extreme survived, (met) when fta-mpc survived the oracle's margin; * when no "
+            "probe survived; ? when unfinished.")
 
 
 def fig_sweep(path: Path, sc: dict[str, Any]) -> None:

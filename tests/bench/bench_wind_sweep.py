@@ -58,7 +58,8 @@ def trace(cell: dict, every_s: float = 1.0) -> list[str]:
     stop = SurvivalWatch(scn, "fta-mpc", MARGIN_MAX_PATH_M) if job.watch else None
     m = scenario.run_inproc(scn, controller="fta-mpc", seed=job.seed, record=rec, stop=stop)
     out = [f"{job}", f"outcome: crashed={m['crashed']} completed={m['completed']} "
-           f"sim_s={m['sim_s']:.1f} stopped={m.get('stopped')} reports={m['faults_reported']}",
+           f"sim_s={m['sim_s']:.1f} ({m.get('crash_reason') or ''}) stopped={m.get('stopped')} "
+           f"reports={m['faults_reported']}",
            "t (s) | " + " | ".join(f"{n} est +- sd (truth)" for n in names)
            + " | wind est N E (truth) m/s | u v (ft/s) | path err (m) | probing | faults"]
     poly = scenario.build_mission(scn).path_ned_m()
