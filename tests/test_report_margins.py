@@ -107,3 +107,20 @@ def test_report_command_offers_the_backends():
                          capture_output=True, text=True, check=True).stdout
     for opt in ("--backend", "{local,ray}", "--ray-address", "--budget-min", "--quick"):
         assert opt in out
+
+
+@pytest.mark.unit
+def test_the_margins_part_tabulates_hand_run_searches(tmp_path):
+    from gcs_tools.report.flights import experiments
+
+    rule = {"oracle": 2.6, "fta-mpc": 2.6, "mpc": 1.1}
+    bis = [flights.Bisection(1, c, 1.0, 0.0, 4.0, 10, None, tol=0.5) for c in rule]
+    for b in bis:
+        _search(b, lambda v, c=b.controller: v <= rule[c])
+    part = experiments.margins(tmp_path, flights.CampaignResult([], bis, [], [], 0), [1.0], False)
+    rows = {r["controller"]: r for r in part.numbers["margins"]}
+    assert rows["mpc"]["margin"] <= 1.1 < rows["mpc"]["bracket_bad"]
+    (line,) = [x for x in part.md if x.startswith("| 1: ")]
+    cells = [c.strip() for c in line.split("|")[3:6]]  # fta-mpc, mpc, oracle
+    assert cells[1] == f"{rows['mpc']['margin']:.3g} (fails {rows['mpc']['bracket_bad']:.3g})"
+    assert (tmp_path / "flights_margins.csv").stat().st_size > 0
