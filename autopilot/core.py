@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.baseline import BaselineController
-from autopilot.estimation import DEFAULT_THETA_P0, JointEKF
+from autopilot.estimation import DEFAULT_STATE_NOISE, DEFAULT_THETA_P0, JointEKF
 from autopilot.fault_monitor import FaultMonitor
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, R50Params, system_matrices
@@ -66,6 +66,15 @@ PROBE_SINES = (
 # little information about it (hover, vertical flight). On fault-case-1 q = 0.03 wanders out of
 # 10 % of the truth at low speed, and of the smaller values tried 0.0005 converges fastest.
 CORE_THETA_NOISE = {"Xu": 0.0005}
+
+# Quieter velocities for the core's filter, tried for smooth commands and NOT the default: u v w
+# with a tenth of JointEKF's process noise (0.001 instead of 0.01 (ft/s)^2/s) halves the
+# commands' chatter (nominal double circle at 0.5 m/s, tests/bench/bench_smoothness.py: the rms
+# change per cycle of d_lat / d_lon 0.014 / 0.017 -> 0.008 / 0.009 of the travel, calm and wind,
+# path error 0.19 m unchanged), but fault case 1 then crashes at 11 s and fault case 2's largest
+# path error doubles (0.40 -> 0.78 m; tests/bench/bench_fault_cases.py --core): the velocity
+# noise is what Xu competes with. CoreConfig(q_x=CORE_STATE_NOISE) flies it.
+CORE_STATE_NOISE = (1e-3, 1e-3, 1e-3) + tuple(float(q) for q in DEFAULT_STATE_NOISE[3:])
 
 # When the sensors are found inconsistent (autopilot.nav_check, a 1 s window), the parameters go
 # back to their belief this long before: what they learnt from the faulty readings is undone.
@@ -113,7 +122,7 @@ class CoreConfig:
     # parameter random-walk noise (JointEKF's q_theta), overriding its defaults per name
     q_theta: dict[str, float] = field(default_factory=lambda: dict(CORE_THETA_NOISE))
     # the joint filter's state process noise, 13 spectral densities in model units (JointEKF's
-    # q_x; None: its DEFAULT_STATE_NOISE)
+    # q_x; None: its DEFAULT_STATE_NOISE; CORE_STATE_NOISE: quieter velocities, see there)
     q_x: tuple[float, ...] | None = None
     # Innovation gate (off by default): a measurement whose NIS exceeds gate_nis is not fused,
     # unless gate_max_rejects in a row were not (then it is, and theta's covariance is opened).

@@ -6,6 +6,11 @@ fractions of the [-1, 1] travel) while airborne on the mission, the same in the 
 moving average), the rms and max path error (m), and whether the mission completed.
 
     PYTHONPATH=. python3 tests/bench/bench_smoothness.py [--speeds 0.5 2] [--json FILE]
+        [--core JSON] [--noise JSON] [--duration S]
+
+--noise: navigation noise overrides (SIM_NSE_ keys, SI: {"U": 0, ...}) to find where the chatter
+comes from (one channel's noise at a time); --core: CoreConfig overrides; --duration: a shorter
+flight (the climb is 3.5-8 s, cruise from 20 s).
 """
 
 from __future__ import annotations
@@ -35,11 +40,14 @@ def _noise(x: np.ndarray, n: int = 25) -> float:
 
 
 def fly(speed: float, wind: bool, core: dict | None = None, name: str = "nominal",
-        faults: list | None = None) -> dict:
+        faults: list | None = None, noise: dict | None = None,
+        duration_s: float | None = None) -> dict:
     scn = scenario.load(name)
     mission = {**scn.mission, "speed_mps": speed}
-    scn = dataclasses.replace(scn, mission=mission, duration_s=200.0 if speed >= 1.5 else 400.0,
-                              wind=WIND if wind else {}, core={**scn.core, **(core or {})})
+    dur = duration_s or (200.0 if speed >= 1.5 else 400.0)
+    scn = dataclasses.replace(scn, mission=mission, duration_s=dur,
+                              wind=WIND if wind else {}, core={**scn.core, **(core or {})},
+                              noise={**scn.noise, **(noise or {})})
     if faults is not None:
         scn = dataclasses.replace(scn, faults=faults)
     rec: list = []
@@ -81,12 +89,15 @@ def main() -> None:
     ap.add_argument("--speeds", type=float, nargs="+", default=[0.5, 2.0])
     ap.add_argument("--calm-only", action="store_true")
     ap.add_argument("--core", type=json.loads, default=None, help="CoreConfig overrides, JSON")
+    ap.add_argument("--noise", type=json.loads, default=None,
+                    help="navigation noise overrides (SIM_NSE_ keys, SI), JSON")
+    ap.add_argument("--duration", type=float, default=None, help="simulated s (a segment)")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     out = []
     for speed in a.speeds:
         for wind in (False,) if a.calm_only else (False, True):
-            r = fly(speed, wind, a.core)
+            r = fly(speed, wind, a.core, noise=a.noise, duration_s=a.duration)
             print(fmt(r), flush=True)
             out.append(r)
     if a.json:
