@@ -39,6 +39,7 @@ wind states), plus passed and failures.
 
 from __future__ import annotations
 
+import concurrent.futures
 import json
 import math
 import tempfile
@@ -442,11 +443,55 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
     the autopilot), the estimates from the autopilot's NAMED_VALUE_FLOAT stream. The oracle
     needs the truth inside the autopilot: in-process only.
     """
+    ctrl = _mavlink_controller(scn, controller)
+    seed = scn.seed if seed is None else seed
+    work = Path(workdir or tempfile.mkdtemp(prefix=f"heli-{scn.name}-"))
+    _write_params(scn, ctrl, seed, work)
+    rerun = resolve_rerun(rerun, work)
+    wall0 = time.monotonic()
+    with launch(work, sitl_args=("--model", scn.model), rerun=rerun) as gs:
+        out = _fly_one(gs, scn, ctrl, progress)
+    out["wall_s"] = time.monotonic() - wall0
+    if rerun.startswith("save="):
+        out["flight_view"] = rerun[5:]
+    return out
+
+
+def run_fleet(scn: Scenario, n: int, controller: str | None = None, seed: int | None = None,
+              workdir: Path | None = None) -> dict[str, Any]:
+    """The scenario on N vehicles at once (system ids 1..N, one ground station; vehicle K's
+    plant seeded seed + K - 1, so each flies its own noise and turbulence): the metrics of
+    run_mavlink per vehicle (``vehicles``: system id -> metrics), ``passed`` when all pass."""
+    from gcs_tools.procs import MAX_VEHICLES, launch_fleet
+
+    if not isinstance(n, int) or not 1 <= n <= MAX_VEHICLES:
+        raise ValueError(f"vehicles: {n!r} out of range (1..{MAX_VEHICLES})")
+    ctrl = _mavlink_controller(scn, controller)
+    seed = scn.seed if seed is None else seed
+    work = Path(workdir or tempfile.mkdtemp(prefix=f"heli-{scn.name}-fleet-"))
+    for k in range(1, n + 1):
+        _write_params(scn, ctrl, seed + k - 1, work / f"vehicle-{k}")
+    wall0 = time.monotonic()
+    with launch_fleet(work, n, sitl_args=("--model", scn.model)) as fleet, \
+            concurrent.futures.ThreadPoolExecutor(n) as pool:
+        jobs = {k: pool.submit(_fly_one, v, scn, ctrl, None)
+                for k, v in fleet.vehicles.items()}
+        per = {k: j.result() for k, j in jobs.items()}
+    return {"scenario": scn.name, "vehicles": per, "passed": all(m["passed"] for m in
+                                                                 per.values()),
+            "wall_s": time.monotonic() - wall0}
+
+
+def _mavlink_controller(scn: Scenario, controller: str | None) -> str:
     ctrl = controller or scn.controller
     if ctrl not in MAVLINK_CTRL:
         raise ValueError(f"controller {ctrl!r} runs in process only (--transport inproc)")
-    seed = scn.seed if seed is None else seed
-    work = Path(workdir or tempfile.mkdtemp(prefix=f"heli-{scn.name}-"))
+    return ctrl
+
+
+def _write_params(scn: Scenario, ctrl: str, seed: int, work: Path) -> None:
+    """The plant's and the autopilot's parameter files for this scenario in work/."""
+    work.mkdir(parents=True, exist_ok=True)
     (work / "heli-sitl.parm").write_text("".join(f"{k} {v}\n" for k, v in
                                                  _sitl_params(scn, seed).items()))
     ap = {"CTRL_TYPE": MAVLINK_CTRL[ctrl], "MAV_RATE_EST": 10,
@@ -456,15 +501,18 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
     if "wind_states" in scn.core:
         ap["EST_WIND_EN"] = int(bool(scn.core["wind_states"]))
     (work / "heli-autopilot.parm").write_text("".join(f"{k} {v}\n" for k, v in ap.items()))
-    rerun = resolve_rerun(rerun, work)
-    wall0 = time.monotonic()
+
+
+def _fly_one(gs, scn: Scenario, ctrl: str, progress) -> dict[str, Any]:
+    """The scenario flown on the vehicle gs targets: mission, arming, faults, the flight's
+    messages from that system only, its metrics."""
     mission = build_mission(scn)
     nominal = model.load(scn.model)
     names = tuple(scn.core.get("theta_names", model.ESTIMABLE))
     types = ["SIM_STATE", "NAMED_VALUE_FLOAT", "STATUSTEXT", "MISSION_ITEM_REACHED",
              "EXTENDED_SYS_STATE", "ATTITUDE"]
-    with launch(work, sitl_args=("--model", scn.model), rerun=rerun) as gs, \
-            gs.subscribe(types) as w:
+    sysid = gs.target_system
+    with gs.subscribe(types, lambda m: m.get_srcSystem() == sysid) as w:
         if mission is not None:
             items = mission_files.double_circle(*HOME, **{
                 k: v for k, v in scn.mission.items() if k != "name"})
@@ -487,11 +535,7 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
             gs.faults.inject(_FAULT_NAMES[f["param"]], f["value"], at_s=t0 + f["at_s"],
                      ramp_s=f.get("ramp_s", 0.0))
         m = _collect(w, gs, scn, items, t0, progress)
-    out = _mavlink_metrics(scn, ctrl, m, mission, nominal, names)
-    out["wall_s"] = time.monotonic() - wall0
-    if rerun.startswith("save="):
-        out["flight_view"] = rerun[5:]
-    return out
+    return _mavlink_metrics(scn, ctrl, m, mission, nominal, names)
 
 
 def _collect(w, gs, scn: Scenario, items, t0: float, progress) -> dict:

@@ -6,7 +6,8 @@ Every test is in exactly one group, registered in pyproject.toml (``--strict-mar
     inproc   flights in this process: the plant and FlightCore (or the whole Vehicle) stepped
              together, e.g. gcs_tools.scenario.run_inproc
     stack    starts heli-sitl / heli-autopilot / heli-gcs processes (the fixtures below,
-             gcs_tools.procs, scenario.run_mavlink, or the programs themselves by subprocess)
+             gcs_tools.procs, scenario.run_mavlink or run_fleet, or the programs themselves
+             by subprocess)
     interop  real third-party clients (MAVProxy, MAVSDK) against the stack
     report   the report's experiments (anything of gcs_tools.report)
 
@@ -170,7 +171,7 @@ TESTS = Path(__file__).resolve().parent
 _RULES: tuple[tuple[str, tuple[str, ...], frozenset[str], frozenset[str]], ...] = (
     ("interop", ("mavsdk", "MAVProxy"), frozenset(), frozenset({"MAVProxy.mavproxy"})),
     ("report", ("gcs_tools.report",), frozenset(), frozenset()),
-    ("stack", ("gcs_tools.procs",), frozenset({"run_mavlink"}),
+    ("stack", ("gcs_tools.procs",), frozenset({"run_mavlink", "run_fleet"}),
      frozenset({"sitl.cli", "autopilot.cli", "gcs_tools.cli",
                 "heli-sitl", "heli-autopilot", "heli-gcs"})),
     ("inproc", (), frozenset({"run_inproc", "FlightCore", "Vehicle"}), frozenset()),

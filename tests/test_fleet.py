@@ -98,3 +98,16 @@ def test_two_plants_asked_for_the_same_port_the_second_is_refused_the_first_serv
                            target_component=PLANT) as gs:
             assert gs.param.get("SIM_CRASH_VZ", PLANT) > 0
             assert gs.last("PARAM_VALUE", component=PLANT).get_srcSystem() == 2
+
+
+@pytest.mark.timeout(600)
+def test_a_scenario_flies_on_two_vehicles_each_with_its_own_fault_and_noise(tmp_path):
+    from gcs_tools import scenario
+
+    scn = scenario.load("fault-case-3")  # the Bell-mixer failure, Ac identified
+    m = scenario.run_fleet(scn, 2, workdir=tmp_path)
+    assert set(m["vehicles"]) == {1, 2} and m["passed"], m
+    for k, r in m["vehicles"].items():
+        assert r["completed"] and "Ac" in r["faults_reported"], (k, r)
+    # each its own seed: the same mission, different noise
+    assert m["vehicles"][1]["rms_path_error_m"] != m["vehicles"][2]["rms_path_error_m"]

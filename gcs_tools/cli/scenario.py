@@ -43,6 +43,22 @@ def cmd_scenario(args: argparse.Namespace) -> int:
         print(f"\r  {scn.name}: t = {t:6.1f} / {total:.0f} s", end="", file=sys.stderr,
               flush=True)
 
+    if args.vehicles != 1:
+        if args.transport != "mavlink" or args.rerun not in ("off", "auto"):
+            print("heli-gcs: --vehicles needs --transport mavlink, without --rerun",
+                  file=sys.stderr)
+            return 2
+        try:
+            m = scenario.run_fleet(scn, args.vehicles, controller=args.controller,
+                                   seed=args.seed)
+        except ValueError as e:
+            print(f"heli-gcs: {e}", file=sys.stderr)
+            return 2
+        text = json.dumps(m, indent=2)
+        print(text)
+        if args.json:
+            Path(args.json).write_text(text + "\n")
+        return 0 if m["passed"] else 1
     run = scenario.run_inproc if args.transport == "inproc" else scenario.run_mavlink
     kw = {}
     if args.transport == "mavlink":
@@ -85,5 +101,8 @@ def register(subparsers) -> None:
                     help="fly in this wind instead of the scenario's: steady speed m/s, the "
                          "direction it blows from (degrees from north), turbulence m/s")
     sc.add_argument("--quiet", action="store_true", help="no progress line")
+    sc.add_argument("--vehicles", type=int, default=1, metavar="N",
+                    help="fly it on N vehicles at once (system ids 1..N, one ground station, "
+                         "vehicle K seeded SEED + K - 1; over MAVLink): the metrics per vehicle")
     rerun_option(sc, default="auto")
     sc.set_defaults(func=cmd_scenario)
