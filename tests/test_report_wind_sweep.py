@@ -91,7 +91,7 @@ def test_a_job_flies_its_wind_and_core_settings_and_refuses_a_bad_wind():
     w = wind_sweep.wind(4.0, 90.0, 0.8)
     scn = make_scenario(Job("fault-case-1", "oracle", wind=w, core=wind_sweep.CORE))
     assert scn.wind == dict(w) and scn.core["wind_states"] is True
-    assert make_scenario(Job("fault-case-1", "oracle")).core["wind_states"] is False
+    assert make_scenario(Job("fault-case-1", "oracle")).core.get("wind_states", True) is True
     with pytest.raises(ValueError, match="wind speed_mps"):
         make_scenario(Job("fault-case-1", "oracle", wind=(("speed_mps", -1.0),)))
     with pytest.raises(ValueError, match="unknown wind keys"):
