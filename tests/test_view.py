@@ -121,6 +121,15 @@ def test_a_truncated_tlog_replays_up_to_its_last_whole_message(tmp_path):
     assert "/world/mission" in rows
 
 
+def test_the_command_warns_of_a_truncated_tlog_and_replays_it(tmp_path, capsys):
+    whole = b"".join(synthetic_flight(2.0))
+    tlog = tmp_path / "cut.tlog"
+    tlog.write_bytes(whole[:-5])
+    assert gcs_main(["view", str(tlog), "--no-viewer"]) == 0
+    out = capsys.readouterr()
+    assert "ends inside a record" in out.err and (tmp_path / "cut.rrd").exists()
+
+
 @pytest.mark.parametrize("content", ["random", "empty", "text"])
 def test_not_a_tlog_is_refused_and_nothing_is_written(tmp_path, content, capsys):
     rng = np.random.default_rng(17)

@@ -26,6 +26,9 @@ def cmd_view(args: argparse.Namespace) -> int:
             print(f"heli-gcs view: {e}", file=sys.stderr)
             return 2
         print(f"replayed {path}: {summary.text()}")
+        if summary.truncated:  # as log viewers do: what is whole is shown, and said so
+            print(f"heli-gcs view: warning: {path} ends inside a record (cut short while it "
+                  "was written?); replayed up to its last whole message", file=sys.stderr)
     if args.no_viewer or not rerun_log.has_display():
         print(f"open it with  rerun {rrd}")
         return 0
