@@ -132,6 +132,7 @@ class Mission:
         with gs._expect(["MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"],
                         lambda m: src(m) and getattr(m, "mission_type", _MTYPE) == _MTYPE) as w:
             count = None
+            refused = 0
             for attempt in range(retries + 1):
                 if attempt:
                     gs.resends["MISSION_REQUEST_LIST"] += 1
@@ -142,7 +143,13 @@ class Mission:
                         count = int(m.count)
                         break
                     if m.get_type() == "MISSION_ACK" and m.type != mavlink.MAV_MISSION_ACCEPTED:
-                        raise MissionError("mission download refused", m.type)
+                        # MISSION_ACK names no request: one error can be a late answer to the
+                        # upload before (a duplicated or reordered item on a lossy link). A
+                        # vehicle that refuses the download refuses the request sent again too.
+                        refused += 1
+                        if refused >= 2:
+                            raise MissionError("mission download refused", m.type)
+                        break  # ask again at once
                 if count is not None:
                     break
             if count is None:
