@@ -100,11 +100,19 @@ class PlantLink:
         assert self.last is not None, "call hello() first"
         target = self.last.t_us + dt_us
         self.send_controls(u, armed, target)
+        refused = len([t for t in self.statustexts if "refused" in t])
         while True:
             m = self._recv({"HIL_STATE_QUATERNION"})
-            if m.time_usec >= target or m.time_usec <= self.last.t_us:
+            if m.time_usec >= target or m.time_usec < self.last.t_us:  # answered, or restarted
                 self.last = NavState.from_msg(m)
                 return self.last
+            # Not yet at the target: the plant's idle re-send of its state (once a second
+            # while nothing arrives) crossed our request, or the request was refused. The
+            # plant treats a repeated target as a retry, so asking again is safe.
+            if len([t for t in self.statustexts if "refused" in t]) > refused:
+                raise ValueError(f"the plant refused the step to t={target} us: "
+                                 f"{self.statustexts[-1]}")
+            self.send_controls(u, armed, target)
 
     def wait_statustext(self, substring: str, timeout_s: float | None = None) -> str:
         """The first STATUSTEXT (already seen or arriving) containing substring."""

@@ -75,6 +75,21 @@ def test_same_seed_gives_a_bit_identical_trajectory(sitl):
     assert not np.array_equal(runs[0], runs[2])
 
 
+def test_a_step_crossing_the_plants_idle_resend_still_advances(sitl):
+    # While nothing arrives the plant re-sends its state once a second. A step asked just as
+    # that re-send is queued must not take it for the answer (it failed the determinism test
+    # above once under load in CI: two rows at the same time).
+    import select
+
+    _, _, link = sitl()
+    link.hello()
+    t0 = link.step([0, 0, 0, 0.1], 20_000).t_us
+    ready, _, _ = select.select([link.conn.port], [], [], 5.0)  # the re-send, unread
+    assert ready, "the plant did not re-send its state while idle"
+    assert link.step([0, 0, 0, 0.1], 20_000).t_us == t0 + 20_000
+    assert link.step([0, 0, 0, 0.1], 20_000).t_us == t0 + 40_000
+
+
 def test_straight_flight_at_10_fps_heading_90_ends_east_by_the_expected_distance(sitl):
     u_fps = 10.0
     _, _, link = sitl(params={"SIM_IC_ALT": 50, "SIM_IC_U": u_fps * FT_TO_M, "SIM_IC_TRIM": 1,
