@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from autopilot.lib.proc_hints import PARENT_ENV
+
 _LISTEN_RE = re.compile(r"listening on ([\d.]+):(\d+)")
 
 
@@ -30,6 +32,8 @@ class Proc:
 
     def __init__(self, argv: list[str], cwd: Path | None = None, env: dict | None = None):
         self.argv = argv
+        # the child stops when this process is gone, however it dies (lib.proc_hints)
+        env = {**(os.environ if env is None else env), PARENT_ENV: str(os.getpid())}
         self.popen = subprocess.Popen(
             argv, cwd=cwd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
             # unbuffered bytes: select() on the pipe then sees every line not yet read (a text

@@ -102,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
+    proc_hints.exit_with_parent()  # started by a launcher: stop when it is gone
     if not args.lockstep:  # the clock of a real-time flight: ask to be scheduled first
         print(f"heli-sitl: {proc_hints.realtime_priority(RT_FIFO, RT_NICE)[1]}",
               file=sys.stderr, flush=True)

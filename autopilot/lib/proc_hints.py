@@ -21,12 +21,21 @@ capability), it falls back to ``raise_priority``, a better nice value (``os.setp
 refused again, it changes nothing and says so: a hint, never a requirement. Measured on the
 project's 2-core machine under a load of 20-28 (other engineers' test runs): at ``--speed 8``
 the autopilot at nice -10 still lost the CPU 407 times in 147 cycles and the flight crashed.
+
+Launcher. A process started by a launcher (``gcs_tools.procs``: the demo, scenarios, tests) runs
+in its own session, so a terminal's Ctrl-C or a killed test runner would leave it flying on.
+The launcher names itself in the environment (:data:`PARENT_ENV`); ``exit_with_parent`` then
+stops the process, through its own SIGTERM handler, when that launcher is gone, however it died.
 """
 
 from __future__ import annotations
 
 import gc
 import os
+import select
+import signal
+import threading
+import time
 
 GEN0_THRESHOLD = 10_000  # young objects between collections (CPython's default: 700)
 
@@ -41,6 +50,59 @@ def settle_gc(gen0_threshold: int = GEN0_THRESHOLD) -> int:
     _, g1, g2 = gc.get_threshold()
     gc.set_threshold(gen0_threshold, g1, g2)
     return gc.get_freeze_count()
+
+
+PARENT_ENV = "HELI_PARENT_PID"  # set by the launcher: the pid whose death ends this process
+
+
+def exit_with_parent(environ: dict[str, str] | None = None,
+                     poll_s: float = 0.5) -> threading.Thread | None:
+    """If the environment names a launcher (:data:`PARENT_ENV`), send this process SIGTERM when
+    the launcher exits; returns the watching (daemon) thread, None when no launcher is named.
+
+    The watch blocks on a pidfd of the launcher (Linux), else polls ``os.getppid`` every
+    poll_s. (Not PR_SET_PDEATHSIG: it fires when the launcher's *thread* that started us ends,
+    which a launcher's worker thread does long before the launcher.) A launcher already gone
+    when this is called signals at once; one alive that is not our parent (the variable
+    inherited through a process in between) is not ours to watch."""
+    raw = (os.environ if environ is None else environ).get(PARENT_ENV)
+    if not raw:
+        return None
+    try:
+        parent = int(raw)
+    except ValueError:
+        raise ValueError(f"{PARENT_ENV}={raw!r}: not a process id") from None
+
+    def gone() -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    if os.getppid() != parent:
+        try:
+            os.kill(parent, 0)
+        except ProcessLookupError:  # the launcher died before we looked: orphaned already
+            gone()
+            return None
+        except PermissionError:
+            pass
+        return None  # named by a launcher further up (inherited through another process)
+    pidfd = None
+    if hasattr(os, "pidfd_open"):
+        try:
+            pidfd = os.pidfd_open(parent)
+        except OSError:
+            pidfd = None
+
+    def watch() -> None:
+        if pidfd is not None:
+            select.select([pidfd], [], [])  # readable once the launcher has exited
+        else:
+            while os.getppid() == parent:
+                time.sleep(poll_s)
+        gone()
+
+    t = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
+    t.start()
+    return t
 
 
 def raise_priority(nice: int) -> tuple[bool, str]:
