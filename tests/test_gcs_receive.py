@@ -64,3 +64,22 @@ def test_clean_odd_and_split_datagrams_all_arrive_as_pymavlink_parses_them():
             assert tx.getsockname()[1] in {c[1] for c in gs.conn.clients}
         finally:
             tx.close()
+
+
+def test_a_message_in_flight_while_the_recording_stops_is_dropped_not_an_error(tmp_path):
+    # The I/O thread takes the recording, then writes outside the state lock; stop() may close
+    # the file in between. That write must neither raise (it would end the I/O thread) nor
+    # write into a closed file; what was written before stays a whole tlog.
+    from pymavlink import mavutil
+
+    with GroundStation("udpin:127.0.0.1:0", heartbeat=False) as gs:
+        rec = gs.telemetry.record(tmp_path / "x.tlog")
+        hb = mavlink.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3)
+        _frames(1, 1, hb)  # packs hb (get_msgbuf needs a packed message)
+        rec.write(hb)
+        rec.stop()
+        rec.write(hb)  # the late one, as the I/O thread would after taking rec
+        assert rec.count == 1
+    log = mavutil.mavlink_connection(str(tmp_path / "x.tlog"))
+    assert log.recv_match(type="HEARTBEAT").type == 2
+    assert log.recv_match(type="HEARTBEAT") is None

@@ -9,6 +9,7 @@ of everything received (pymavlink's format: 8-byte big-endian microseconds, then
 from __future__ import annotations
 
 import struct
+import threading
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -29,16 +30,23 @@ class Recording:
     def __init__(self, gs: GroundStation, path: Path, file: Any) -> None:
         self.gs, self.path, self._file = gs, path, file
         self.count = 0
+        # the I/O thread may be inside write() while stop() runs: one lock, so the file is
+        # never written after it is closed (a message arriving then is simply not recorded)
+        self._lock = threading.Lock()
 
     def write(self, msg) -> None:
         """One message (called by the I/O thread)."""
         usec = int(time.time() * 1e6) & ~3  # the tlog stamp is wall time (pymavlink's)
-        self._file.write(struct.pack(">Q", usec) + msg.get_msgbuf())
-        self.count += 1
+        with self._lock:
+            if self._file.closed:
+                return
+            self._file.write(struct.pack(">Q", usec) + msg.get_msgbuf())
+            self.count += 1
 
     def stop(self) -> None:
         if self.gs._stop_recording(self):
-            self._file.close()
+            with self._lock:
+                self._file.close()
 
     def __enter__(self) -> Recording:
         return self
