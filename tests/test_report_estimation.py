@@ -75,23 +75,148 @@ def test_xu_tables_complete(section):
         for fl, v in row.items():
             assert math.isfinite(v["rmse"]) and v["rmse"] >= 0, (case, fl)
             assert math.isfinite(v["mae"]) and v["mae"] <= v["rmse"] + 1e-12, (case, fl)
-    # small changes are tracked to a few hundredths (measured 0.018-0.031)
-    for case in ("init_-0.061", "init_-0.183", "step_0", "step_-0.244"):
-        assert table[case]["ekf"]["rmse"] < 0.1, case
     noise = s.numbers["xu"]["noise"]
     assert len(noise) == 3
     for v in noise.values():
         assert math.isfinite(v["ekf"]["rmse"]) and math.isfinite(v["ukf"]["rmse"])
+    assert s.numbers["xu"]["measured"] == ["u", "v", "w", "p", "q", "r"]  # eq. 39
+    assert "(xu_q_tradeoff.png)" in s.markdown
 
 
-def test_detector_tracks_large_step(section):
+def _ratio(table, case, fl):
+    diss = next(c[4] for c in est.XU_CASES if c[0] == case)
+    return table[case][fl]["rmse"] / diss[f"{fl}_rmse"]
+
+
+# The rows of Tables 6-12 each plain filter reproduces within a factor 1.5 of the
+# dissertation's RMSE (quick: one seed). Measured ratios, Tables 6-12: EKF 1.07 1.41 1.80 1.31
+# 0.49 0.55 0.70; UKF 0.90 0.97 2.13 1.35 0.68 0.81 1.06. The others (the step to 0 for both,
+# the steps to 1 and 2 for the EKF) are outside for the reason the q sweep shows: no one
+# fictitious noise gives the dissertation's small-step and large-step errors together.
+IN_BAND = {
+    "ekf": ("init_-0.061", "init_-0.183", "step_-0.244", "step_3"),
+    "ukf": ("init_-0.061", "init_-0.183", "step_-0.244", "step_1", "step_2", "step_3"),
+}
+
+
+def test_plain_filters_reproduce_the_dissertation_within_a_factor_1_5(section):
     s, _ = section
-    t3 = s.numbers["xu"]["table"]["step_3"]
-    # measured: plain EKF 6.6 (runs away before recovering), EKF + detector 0.6
-    assert t3["aekf"]["rmse"] < t3["ekf"]["rmse"]
-    assert t3["aekf"]["rmse"] < 1.0
+    table = s.numbers["xu"]["table"]
+    for fl, cases in IN_BAND.items():
+        for case in cases:
+            r = _ratio(table, case, fl)
+            assert 1 / 1.5 <= r <= 1.5, (fl, case, r)
+    for case, row in table.items():  # neither runs away: every final estimate near the truth
+        truth = next(c[2] for c in est.XU_CASES if c[0] == case)
+        for fl in ("ekf", "ukf"):
+            assert abs(row[fl]["final"] - truth) < 0.25 * max(1.0, abs(truth)), (case, fl)
+
+
+def test_no_single_q_reproduces_every_table(section):
+    """The figure's claim, checked on its numbers: at every q of the sweep some table of the
+    plain EKF is outside the band, and the step to 0 wants a larger q than the step to 1."""
+    s, _ = section
+    sweep = s.numbers["xu"]["q_sweep"]
+    diss = {c[0]: c[4]["ekf_rmse"] for c in est.XU_CASES if c[4]}
+    for q in (f"{v:g}" for v in est.XU_Q_SWEEP):
+        ratios = [sweep[c][q] / diss[c] for c in diss]
+        assert not all(1 / 1.5 <= r <= 1.5 for r in ratios), q
+    in_band_8 = {q for q in sweep["step_0"] if sweep["step_0"][q] / diss["step_0"] <= 1.5}
+    in_band_10 = {q for q in sweep["step_1"] if sweep["step_1"][q] / diss["step_1"] >= 1 / 1.5}
+    assert not in_band_8 & in_band_10
+
+
+def test_detector_halves_the_dissertation_on_large_steps(section):
+    s, _ = section
+    table = s.numbers["xu"]["table"]
+    # measured (quick): 0.183, 0.290, 0.391 against the better of the dissertation's two,
+    # 0.435, 0.679, 0.885 (0.42, 0.43, 0.44 of it)
+    for case in ("step_1", "step_2", "step_3"):
+        diss = next(c[4] for c in est.XU_CASES if c[0] == case)
+        best = min(diss["ekf_rmse"], diss["ukf_rmse"])
+        row = table[case]
+        assert row["aekf"]["rmse"] <= 0.5 * best, (case, row["aekf"]["rmse"], best)
+        assert row["aekf"]["rmse"] < row["ekf"]["rmse"]
+        assert any(row["aekf"]["alarms"]), case
+    t3 = table["step_3"]
     assert abs(t3["aekf"]["final"] - 3.0) < 0.3
-    assert any(t3["aekf"]["alarms"])
-    # and it costs nothing on the small changes
-    small = s.numbers["xu"]["table"]["init_-0.061"]
-    assert small["aekf"]["rmse"] < 1.5 * small["ekf"]["rmse"] + 0.01
+    # and it costs nothing on the small changes: no alarm, no worse than the plain EKF's
+    # tuning (measured: the same errors as the plain EKF at its q)
+    for case in ("init_-0.061", "init_-0.183"):
+        assert not any(table[case]["aekf"]["alarms"]), case
+        assert table[case]["aekf"]["rmse"] <= table[case]["ekf"]["rmse"] * 1.05, case
+
+
+def test_small_changes_bound_is_reported(section):
+    """The EKF told when Xu steps bounds what any detector gets on Tables 6-9; it is at least as
+    good as the detector's (a check that the bound is one)."""
+    s, _ = section
+    told, table = s.numbers["xu"]["told"], s.numbers["xu"]["table"]
+    assert set(told) == {"init_-0.061", "init_-0.183", "step_0", "step_-0.244"}
+    for case, v in told.items():
+        assert v["rmse"] <= table[case]["aekf"]["rmse"] * 1.1, case
+
+
+# The joint filters' options the experiment uses (their defaults are today's filters, which
+# tests/test_estimation.py pins).
+
+def _rig_steps(n=40, seed=3):
+    import numpy as np
+
+    from autopilot.lib import model
+
+    p = model.load("cruise")
+    X, U = est.xu_truth(1.0, T=n * 0.02)
+    rng = np.random.default_rng(seed)
+    Y = X[:, [0, 1, 2, 3, 4, 5, 11, 12]] + rng.normal(0.0, 1.0, (n, 8))
+    return p, U, Y
+
+
+def test_measured_subset_is_the_update_with_those_rows_of_H():
+    import numpy as np
+
+    from autopilot.estimation import MEAS_INDEX, HybridEKF, JointEKF
+
+    p, U, Y = _rig_steps(5)
+    m6 = ("u", "v", "w", "p", "q", "r")
+    R6 = np.array([100.0, 100, 100, 3e-2, 3e-2, 3e-2])
+    f = JointEKF(params=p, measured=m6, R=R6)
+    ref = JointEKF(params=p, R=np.ones(8))  # its core, updated by hand with the six rows
+    H = np.zeros((6, f.n))
+    H[np.arange(6), MEAS_INDEX[:6]] = 1.0
+    for k in range(5):
+        f.step(U[k], 0.02, Y[k])
+        ref.predict(U[k], 0.02)
+        HybridEKF.update(ref.core, Y[k, :6], None, H, R6)
+        np.testing.assert_allclose(f.x, ref.x, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(f.P, ref.P, rtol=1e-9, atol=1e-12)
+    assert f.R.shape == (6, 6) and f.core.y.shape == (6,)
+
+
+def test_measured_subset_rejects_bad_input():
+    import numpy as np
+
+    from autopilot.estimation import JointEKF, JointUKF
+
+    for bad in ((), ("u", "u"), ("u", "psi")):
+        with pytest.raises(ValueError, match="measured"):
+            JointEKF(measured=bad)
+    with pytest.raises(ValueError, match="R"):
+        JointUKF(measured=("u", "v"), R=np.ones(8))
+
+
+def test_ukf_sigma_points_together_equal_one_by_one():
+    import numpy as np
+
+    from autopilot.estimation import JointUKF
+
+    p, U, Y = _rig_steps(20)
+    a = JointUKF(params=p, measured=("u", "v", "w", "p", "q", "r"),
+                 R=np.array([100.0, 100, 100, 3e-2, 3e-2, 3e-2]))
+    b = JointUKF(params=p, measured=("u", "v", "w", "p", "q", "r"),
+                 R=np.array([100.0, 100, 100, 3e-2, 3e-2, 3e-2]), together=True)
+    for k in range(20):
+        a.step(U[k], 0.02, Y[k])
+        b.step(U[k], 0.02, Y[k])
+    np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(b.P, a.P, rtol=1e-8, atol=1e-14)

@@ -444,6 +444,9 @@ class HybridUKF:
     EKF's P' = ... + Q). Same attributes as :class:`HybridEKF` where they make sense (x, P, Q,
     x_prior, P_prior, x_post, P_post, y, S, K, nis); ``ukf`` is the filterpy object.
 
+    ``f_rows(X, u) -> (m, n)``, optional: f of every row of X at once, so the sigma points are
+    integrated together (the same steps, equal up to round-off; a fraction of the cost).
+
     Sigma points: MerweScaledSigmaPoints(alpha=1, beta=2, kappa=0) by default, so that every
     covariance weight is non-negative and the predicted P is positive semidefinite by
     construction (the popular alpha = 1e-3 puts a weight of about -1e6 on the centre point).
@@ -464,8 +467,12 @@ class HybridUKF:
         alpha: float = 1.0,
         beta: float = 2.0,
         kappa: float = 0.0,
+        f_rows: Callable[[Matrix, Vector], Matrix] | None = None,
     ):
         self.f = f
+        # optional: f of every row of an (m, n) array at once (the sigma points propagated
+        # together, the same RK4 or Euler steps; equal to f row by row up to round-off)
+        self.f_rows = f_rows
         x0 = np.asarray(x0, dtype=float)
         if x0.ndim != 1:
             raise ValueError(f"x0 must be a vector (n,), got shape {x0.shape}")
@@ -525,7 +532,17 @@ class HybridUKF:
             raise ValueError(f"method must be 'rk4' or 'euler', got {method!r}")
         k = self.ukf
         k.Q = self.Q * dt
-        k.predict(dt=dt, u=u, steps=steps, method=method)
+        if self.f_rows is None:
+            k.predict(dt=dt, u=u, steps=steps, method=method)
+        else:  # filterpy's predict with the sigma points integrated together
+            from filterpy.kalman import unscented_transform
+
+            sig = integrate(self.f_rows, self.points.sigma_points(k.x, k.P), u, dt, steps,
+                            method)
+            k.sigmas_f = sig
+            k.x, k.P = unscented_transform(sig, k.Wm, k.Wc, k.Q, k.x_mean, k.residual_x)
+            k.sigmas_f = self.points.sigma_points(k.x, k.P)
+            k.x_prior = k.x.copy()
         k.P = ensure_pd(k.P)
         k.P_prior = k.P.copy()
 

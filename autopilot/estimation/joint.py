@@ -310,6 +310,20 @@ class _JointModel:
         out[:, :NX, NX:NX + k] = G.reshape(NX, k, m).transpose(2, 0, 1)
         return out
 
+    def f_rows(self, X: Matrix, u: Vector) -> Matrix:
+        """f of every row of X (m, n) at once (the UKF's sigma points)."""
+        k = self.k
+        xu = np.empty((X.shape[0], NX + NU))
+        xu[:, :NX] = X[:, :NX]
+        xu[:, NX:] = u[:NU]
+        if self.wind:
+            xu[:, VEL] -= X[:, NX + k:] @ u[NU:].reshape(3, 3).T
+        out = np.zeros_like(X)
+        out[:, :NX] = xu @ self.AB0.T
+        for i in range(k):
+            out[:, :NX] += X[:, NX + i:NX + i + 1] * (xu @ self.dAB[i].T)
+        return out
+
     def h(self, xa: Vector) -> Vector:
         return xa[MEAS_INDEX]
 
@@ -340,8 +354,21 @@ class _JointFilter:
         wind0=None,
         P0_wind=None,
         q_wind=None,
+        measured: Sequence[str] | None = None,
     ):
         names = tuple(theta_names)
+        # the measured subset of y = [u v w p q r phi theta] (default all of it): y keeps its
+        # 8 entries, the update uses these, R is theirs
+        if measured is None:
+            self.measured, self._ysel, self._meas_idx = MEAS_STATES, None, MEAS_INDEX
+        else:
+            ms = tuple(measured)
+            if not ms or len(set(ms)) != len(ms) or any(m not in MEAS_STATES for m in ms):
+                raise ValueError(f"measured {ms}: a non-empty subset of {MEAS_STATES}, once each")
+            self.measured = ms
+            self._ysel = np.array([MEAS_STATES.index(m) for m in ms])
+            self._meas_idx = MEAS_INDEX[self._ysel]
+        self._nz = len(self.measured)
         bad = [n for n in names if n not in ESTIMABLE]
         if bad or len(set(names)) != len(names):
             raise ValueError(f"theta_names {names}: each must be one of {ESTIMABLE}, once")
@@ -368,7 +395,9 @@ class _JointFilter:
         if steps < 1:
             raise ValueError(f"steps must be >= 1, got {steps}")
         self.steps, self.method = steps, method
-        self.R = _cov("R", DEFAULT_MEAS_SIGMA**2 if R is None else R, NZ)
+        self.R = _cov("R", (DEFAULT_MEAS_SIGMA**2 if self._ysel is None
+                            else DEFAULT_MEAS_SIGMA[self._ysel]**2) if R is None else R,
+                      self._nz)
         qx = DEFAULT_STATE_NOISE if q_x is None else q_x
         qx = np.full(NX, float(qx)) if np.ndim(qx) == 0 else _vector("q_x", qx, NX)
         qt = dict(DEFAULT_THETA_NOISE)
@@ -479,14 +508,19 @@ class _JointFilter:
         if isinstance(meas, Measurement):
             self.t = meas.t_s
         y = _vector("y", meas.y if isinstance(meas, Measurement) else meas, NZ)
-        innov = self._core_update(y, gate)
+        innov = self._core_update(y if self._ysel is None else y[self._ysel], gate)
         self._clip()
         # the attitude for the next predictions: the measured one (a bare y has no heading:
         # the last one is kept)
         if isinstance(meas, Measurement):
             self.set_attitude(meas.euler_rad)
-        else:
+        elif self._ysel is None:
             self.set_attitude([y[6], y[7], self.euler[2]])
+        else:  # the attitude measured where it is, estimated where not
+            x = self.core.x
+            self.set_attitude([y[6] if "phi" in self.measured else x[S.phi],
+                               y[7] if "theta" in self.measured else x[S.theta],
+                               self.euler[2]])
         return innov
 
     def step(self, u, dt: float, meas: Measurement | Sequence[float] | np.ndarray | None,
@@ -573,8 +607,9 @@ class _JointFilter:
         return np.diag(self.core.Q)[self._w].copy()
 
     def set_measurement_noise(self, R) -> None:
-        """R: (8, 8), or (8,) variances of [u v w p q r phi theta]."""
-        self.R = _cov("R", R, NZ)
+        """R: (8, 8), or (8,) variances of [u v w p q r phi theta] (of the ``measured``
+        subset, when one was given)."""
+        self.R = _cov("R", R, self._nz)
 
     def set_bounds(self, bounds: Mapping[str, tuple[float, float]]) -> None:
         for nm, (lo, hi) in bounds.items():
@@ -723,6 +758,9 @@ class JointEKF(_JointFilter):
         steps       substeps per predict (default 1 for "discrete", 2 for "rk4"/"euler")
         wind        estimate the NED wind (three more states; default False), with wind0 (3,)
                     ft/s, P0_wind (3,) or (3, 3), q_wind (3,) or a scalar
+        measured    the states of y = [u v w p q r phi theta] the update uses (default all;
+                    e.g. the dissertation's chapter 3 set, u v w p q r); y keeps its 8 entries,
+                    the others ignored, and R is the subset's
 
     Loop: ``step(u, dt, meas) -> StateEstimate`` (= predict then update); the core
     :class:`HybridEKF` is ``self.core`` (x, P, F, K, y, S, nis, prior and posterior). The update
@@ -738,24 +776,31 @@ class JointEKF(_JointFilter):
 
     def _core_update(self, y, gate=None):
         # h is linear, a selection of the states: the update by slices
-        return self.core.update_selected(y, MEAS_INDEX, self.R, gate)
+        return self.core.update_selected(y, self._meas_idx, self.R, gate)
 
 
 class JointUKF(_JointFilter):
     """Joint hybrid UKF twin of :class:`JointEKF` (same construction and step API, wind states
     included: the sigma points go through the same f), with
     sigma-point options alpha, beta, kappa; the core is a :class:`HybridUKF` whose discrete
-    process noise is Q dt."""
+    process noise is Q dt. ``together=True`` integrates the sigma points as one array (the same
+    RK4 steps, equal to round-off, several times cheaper; default False: one by one)."""
 
-    def __init__(self, *args, alpha: float = 1.0, beta: float = 2.0, kappa: float = 0.0, **kw):
+    def __init__(self, *args, alpha: float = 1.0, beta: float = 2.0, kappa: float = 0.0,
+                 together: bool = False, **kw):
         self._ukf_opts = dict(alpha=alpha, beta=beta, kappa=kappa)
+        self._together = together
         super().__init__(*args, **kw)
 
     def _make_core(self, xa0, P0, Q):
         return HybridUKF(self.model.f, Q, xa0, P0, steps=self.steps, method=self.method,
+                         f_rows=self.model.f_rows if self._together else None,
                          **self._ukf_opts)
 
     def _core_update(self, y, gate=None):
         if gate is not None:
             raise ValueError("JointUKF: innovation gating is not implemented")
-        return self.core.update(y, self.model.h, self.R)
+        if self._ysel is None:
+            return self.core.update(y, self.model.h, self.R)
+        idx = self._meas_idx
+        return self.core.update(y, lambda xa: xa[idx], self.R)

@@ -49,19 +49,26 @@ from gcs_tools.report.estimation.falling_body import (
 )
 from gcs_tools.report.estimation.xu_tracking import (
     XU_ALPHA,
+    XU_BOUND,
     XU_CASES,
     XU_DT,
     XU_FILTER_LABEL,
     XU_FILTERS,
     XU_INFLATE_TO,
+    XU_MEASURED,
     XU_NOISE_CASE,
     XU_NOISE_FACTORS,
     XU_P0,
+    XU_Q_SWEEP,
     XU_Q_THETA,
+    XU_Q_X,
     XU_R,
+    XU_T,
     XU_T_STEP,
     XU_TRUE,
+    XU_U_AMP,
     XU_WIN,
+    xu_truth,
 )
 
 TITLE = "Estimation study (chapter 3)"
@@ -89,4 +96,5 @@ __all__ = ["run", "TITLE", "SEED", "FBCase", "FB_CASES", "FB_DISS_TABLE4", "FB_F
            "FB_X0_EST", "FB_X0_TRUE", "fb_f", "fb_F", "fb_h", "fb_Hjac", "fb_truth",
            "fb_truth_check", "XU_ALPHA", "XU_CASES", "XU_DT", "XU_FILTER_LABEL", "XU_FILTERS",
            "XU_INFLATE_TO", "XU_NOISE_CASE", "XU_NOISE_FACTORS", "XU_P0", "XU_Q_THETA", "XU_R",
-           "XU_T_STEP", "XU_TRUE", "XU_WIN"]
+           "XU_T_STEP", "XU_TRUE", "XU_WIN", "XU_BOUND", "XU_MEASURED", "XU_Q_SWEEP", "XU_Q_X",
+           "XU_T", "XU_U_AMP", "xu_truth"]

@@ -115,14 +115,24 @@ def fb_truth_check(t_meas: np.ndarray, truth: np.ndarray) -> float:
     return float(np.max(np.abs(sol.y.T[:, :2] - truth[:, :2])))
 
 
-class _Counted:
-    """A function wrapper that counts its calls (the cost measure the tests assert on)."""
+def fb_f_rows(X, u=None):
+    """fb_f of every row of X (m, 3) at once (the UKF's sigma points, integrated together)."""
+    e = np.exp(-FB_GAMMA * X[:, 0])
+    out = np.zeros_like(X)
+    out[:, 0] = -X[:, 1]
+    out[:, 1] = -e * X[:, 1] * X[:, 1] * X[:, 2]
+    return out
 
-    def __init__(self, fn):
-        self.fn, self.n = fn, 0
+
+class _Counted:
+    """A function wrapper that counts its evaluations (the cost measure the tests assert on):
+    one per call, or one per row with ``rows`` (f of every sigma point at once)."""
+
+    def __init__(self, fn, rows: bool = False):
+        self.fn, self.n, self.rows = fn, 0, rows
 
     def __call__(self, *a):
-        self.n += 1
+        self.n += len(a[0]) if self.rows else 1
         return self.fn(*a)
 
 
@@ -149,7 +159,9 @@ def _fb_job(args) -> dict[str, Any]:
                           method=method)
         else:
             F = None
-            k = HybridUKF(f, np.zeros((3, 3)), FB_X0_EST, np.diag(FB_P0), steps=steps,
+            f = _Counted(fb_f_rows, rows=True)  # the sigma points' f evaluations, counted
+            k = HybridUKF(fb_f, np.zeros((3, 3)), FB_X0_EST, np.diag(FB_P0), f_rows=f,
+                          steps=steps,
                           method=method)
         err = np.full((nt + 1, 3), np.nan)
         err[0] = np.abs(np.asarray(FB_X0_EST) - np.asarray(FB_X0_TRUE))
@@ -194,13 +206,22 @@ class Result:
 
 
 def truths(cases: list[FBCase]) -> dict[float, tuple[np.ndarray, np.ndarray]]:
-    """Per measurement period: the measurement times and the true state at them."""
+    """Per measurement period: the measurement times and the true state at them. The finest
+    period is integrated; a period that is a multiple of it is sampled from that trajectory
+    (the same RK4 steps, so the same numbers as its own integration)."""
     truth_by_ts: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-    for c in cases:
-        if c.ts not in truth_by_ts:
-            nt = int(round(FB_T / c.ts))
-            tm = np.arange(1, nt + 1) * c.ts
-            truth_by_ts[c.ts] = (tm, fb_truth(tm))
+    periods = sorted({c.ts for c in cases})
+    fine = periods[0]
+    nt = int(round(FB_T / fine))
+    tm_f = np.arange(1, nt + 1) * fine
+    tr_f = fb_truth(tm_f)
+    for ts in periods:
+        k = int(round(ts / fine))
+        if abs(k * fine - ts) < 1e-12 * ts:
+            truth_by_ts[ts] = (np.arange(1, nt // k + 1) * ts, tr_f[k - 1::k].copy())
+        else:
+            tm = np.arange(1, int(round(FB_T / ts)) + 1) * ts
+            truth_by_ts[ts] = (tm, fb_truth(tm))
     return truth_by_ts
 
 
@@ -277,7 +298,7 @@ def fig_errors(path: Path, c: FBCase, m: str, tt: np.ndarray, curves: dict[str, 
 def experiment(out_dir: Path, quick: bool, workers: int, progress: Progress | None) -> Result:
     """Run the Monte Carlo, write the error curves (CSV and PNG) and the summary CSV."""
     n_runs = 5 if quick else 50
-    n_runs_100hz = 2 if quick else 50  # 100 Hz with 1 ms steps: 10x the cost of 1 Hz / 10 ms
+    n_runs_100hz = 1 if quick else 50  # 100 Hz with 1 ms steps: 10x the cost of 1 Hz / 10 ms
     n_runs_fine = 0 if quick else 6  # the 0.1 ms case: 100x the cost of 1 Hz / 10 ms
     cases = [c for c in FB_CASES if not (quick and c.key == "1Hz_0.1ms")]
     t_truth = time.monotonic()

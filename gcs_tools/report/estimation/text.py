@@ -3,19 +3,21 @@ per call), the Xu-tracking tables and findings, and the run time."""
 
 from __future__ import annotations
 
-import numpy as np
-
 from gcs_tools.report.estimation.common import fmt
 from gcs_tools.report.estimation.falling_body import FB_DISS_TABLE4, FB_FILTERS, FB_METHODS
 from gcs_tools.report.estimation.xu_tracking import (
     XU_ALPHA,
+    XU_BOUND,
     XU_CASES,
     XU_DT,
     XU_INFLATE_TO,
+    XU_MEASURED,
     XU_NOISE_CASE,
     XU_NOISE_FACTORS,
     XU_P0,
+    XU_Q_SWEEP,
     XU_T_STEP,
+    XU_U_AMP,
     XU_WIN,
 )
 
@@ -111,79 +113,165 @@ def falling_body_md(workers: int, fb: dict, fb_rows, fig_links) -> list[str]:
 
 
 def xu_md(xu: dict) -> list[str]:
-    """The Xu-tracking setup, its table beside Tables 6-12, the findings, the noise table."""
+    """The Xu-tracking setup, why the first version differed, its table beside Tables 6-12,
+    the findings, the noise table."""
     L: list[str] = []
+    qt = xu["q_theta"]
+    tb0 = xu["table"]
     L += ["### Xu tracking on the cruise model (Tables 6-12, figures 37-48)", "",
-          f"A joint filter on [x; Xu] (13 states + Xu) of the cruise model (Xu = -0.122), "
-          f"`JointEKF` and `JointUKF` with the same tuning: Xu a random walk with spectral "
-          f"density q = {xu['q_theta']:g} /s^2/s, initial variance {XU_P0:g}, the project's "
-          f"default state process noise, RK4 with one step per {XU_DT * 1e3:.0f} ms "
-          f"measurement. Measured y = [u v w p q r] with the dissertation's R = diag(100, 100, "
-          f"100, 3e-2, 3e-2, 3e-2), plus the attitude [phi theta] that our joint filter also "
-          f"measures, at sigma = 0.002 rad (the project's navigation noise; without a usable "
-          f"attitude the pitch term -g theta and Xu u are confounded at this noise level). "
-          f"The truth: the cruise model discretised exactly (zero-order hold), the helicopter "
-          f"held by an LQR on the true state (the cruise model is open-loop unstable; the "
-          f"LQR holds it for every Xu from -3 to 3; the normalised inputs peak at "
-          f"{max(xu['table'][c[0]]['ekf']['u_max'] for c in XU_CASES[:4]):.2f} in the small-"
-          f"change cases and at "
-          f"{max(v['ekf']['u_max'] for v in xu['table'].values()):.2f} after the largest "
-          f"steps, where the linear truth is not clipped) that "
-          f"follows a u reference of two sines (about 8 ft/s rms) with a small dither on all four "
-          f"inputs; the truth's Xu steps at {XU_T_STEP:.0f} s. Runs of {xu['duration_s']:.0f} s "
-          f"(the dissertation's figures span about 20-30 s), {xu['seeds']} seed(s) each; the "
-          f"numbers are means over the seeds.", "",
+          "**The dissertation's stated setup, as run here**: a joint filter on [x; Xu] (13 states "
+          "+ Xu) of the cruise model (Xu = -0.122), `JointEKF` and `JointUKF`; Xu a random walk "
+          "whose fictitious noise is the tuning knob; measured y = ["
+          + " ".join(XU_MEASURED) + "] (eq. 39, `measured=` of the joint filters) with R = "
+          "diag(100, 100, 100, 3e-2, 3e-2, 3e-2) in the truth and in both filters; the "
+          f"truth's Xu steps at {XU_T_STEP:.0f} s; RK4 for the UKF's sigma points (the EKF's "
+          "default exact zero-order hold, equal to RK4 to 1e-9 here); no bound on Xu (a "
+          f"+-{XU_BOUND:g} one that is never reached).", "",
+          "**What the dissertation does not state, and our choices**: the sample rate "
+          f"({1 / XU_DT:.0f} Hz), the run length ({xu['duration_s']:.0f} s), the state process "
+          "noise (u v w " + f"{xu['q_x'][0]:g}" + " (ft/s)^2/s, the rest the project's "
+          f"default), the initial Xu variance ({XU_P0:g}), the fictitious noise q (EKF "
+          f"{qt['ekf']:g}, UKF {qt['ukf']:g} (1/s)^2/s, chosen from the sweep below), and the "
+          "flight: the helicopter held by an LQR on the true state (the cruise model is "
+          "open-loop unstable), redesigned for the true Xu when it steps (a pilot who adapts; "
+          "the filters are given its inputs), following a u reference of two sines of amplitude "
+          f"{XU_U_AMP:g} ft/s (u rms {max(v['ekf']['u_rms'] for v in tb0.values()):.0f} ft/s) "
+          "with a small dither on all four inputs. The truth is the cruise model discretised "
+          "exactly (zero-order hold), linear and not clipped: its states are perturbations, "
+          "and after the step to 3 its pitch reaches "
+          f"{max(v['ekf']['theta_max'] for v in tb0.values()):.1f} rad (holding u with "
+          "Xu = 3 takes a pitch of Xu u / g). The amplitude is what sets the information "
+          "against the 10 ft/s noise: on a linear truth, a reference 8 times smaller with every "
+          "noise 8 times smaller is the same experiment. With 8 ft/s (our first rig) even the "
+          "EKF told when Xu steps (below) has 1.6-5.2 times the better of the dissertation's "
+          "two errors on Tables 6-9, so its rig must have moved u far more than its 10 ft/s "
+          "noise; at 64 ft/s the plain filters' Tables 6-7 come out at 0.9-1.4 times the "
+          "dissertation's. "
+          f"{xu['seeds']} seed(s) per row, the numbers are means over the seeds.", "",
+          "**Why the first version differed (Tables 10-12 at 5-8 times the dissertation's)**: "
+          "(1) it measured the attitude [phi theta] too, at 0.002 rad, which the dissertation "
+          "does not: with an exact pitch, the small changes were found faster than the "
+          "dissertation's and the large steps were found or lost within a second or two; "
+          "(2) its rig followed an 8 ft/s reference with the LQR designed for the nominal Xu "
+          "only, so that after the step to 2 or 3 the pitch swung to 1.4-2.7 rad and the "
+          "inputs to 2-3 times their range; (3) the state noise of u was the project's "
+          "0.01 (ft/s)^2/s, tuned for a 0.16 ft/s navigation noise, not the dissertation's "
+          "10 ft/s: the filter trusted its model of u over the measurement, and after a large "
+          "step (model error Xu u of 20-60 ft/s^2) its u estimate ran off to the mirror "
+          "solution (u of the wrong sign: +24 ft/s against a true -24 ft/s, 1 s after the "
+          "step to 3), which the 10 ft/s-noisy u measurement corrects only slowly; Xu then "
+          "followed it with the wrong sign to the -5 bound. The bound, the integration and "
+          "P(0) were not the cause; the sample rate only scales the information (100 Hz "
+          "lowers the small-change errors by up to 40 % and leaves the runaway: the steps to 2 "
+          "and 3 at 3.6 and 4.5 times). With a u state "
+          "noise that lets u follow its measurement (10 (ft/s)^2/s; 3 still runs away on the "
+          "step to 3) and the pilot's LQR redesigned for the true Xu, neither filter runs "
+          "away.", "",
           "**How the errors are computed**: e_k = Xu_hat(t_k) - Xu_true(t_k) at every "
           f"measurement instant ({XU_DT * 1e3:.0f} ms) of the whole run; RMSE = sqrt(mean "
           "e_k^2), MAE = mean |e_k|. The dissertation's \"RMAE\" is not defined in its text "
-          "and comes out larger than its RMSE in every row (impossible for a root of a mean "
-          "of |e|, which is <= RMSE), so it is shown as printed, not compared.", "",
+          "and is larger than its RMSE in every row, impossible for a root of a mean of e^2 "
+          "over |e|; it is consistent in every row with sqrt(MAE) (the root of the mean "
+          "absolute error: then its MAE = RMAE^2 <= RMSE everywhere), which the table shows "
+          "as \"diss. MAE = RMAE^2\".", "",
           "**The third filter (ours)**: the same joint EKF plus a change detector on its "
-          f"innovations. The NIS y^T S^-1 y of every update is summed over a sliding window of "
+          "innovations. The normalised innovation squared of the u channel, y_u^2 / S_uu (Xu "
+          "acts on u' alone), is summed over a sliding window of "
           f"{XU_WIN} updates ({XU_WIN * XU_DT:.1f} s); for a consistent filter that sum is "
-          f"chi-square with {8 * XU_WIN} degrees of freedom. When it exceeds its "
-          f"1 - {XU_ALPHA:g} quantile the Xu variance is raised to at least "
+          f"chi-square with {XU_WIN} degrees of freedom (the six-channel NIS dilutes the change "
+          "in five channels it does not reach). When it exceeds "
+          f"its 1 - {XU_ALPHA:g} quantile the Xu variance is raised to at least "
           f"{XU_INFLATE_TO:g} (`JointEKF.inflate_theta`, which keeps the correlations), and "
-          "the window restarts. Between alarms it is the plain EKF, with its small q and its "
-          "accuracy on small changes; after a large change it re-opens the parameter at once "
-          "instead of waiting for the random walk's slow growth.", "",
-          "| case | diss. | EKF RMSE | EKF MAE | diss. EKF RMSE | diss. EKF RMAE | UKF RMSE | "
-          "UKF MAE | diss. UKF RMSE | diss. UKF RMAE | EKF+detector RMSE | EKF+detector MAE |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+          f"the window restarts; its q is {qt['aekf']:g}. Between alarms it is a plain EKF "
+          "with a smaller q than the plain filters' (so a lower floor); after a large change "
+          "it re-opens the parameter at once instead of waiting for the random walk's slow "
+          "growth.", "",
+          "| case | diss. | EKF RMSE | x diss. | EKF MAE | diss. EKF RMSE | diss. EKF MAE = "
+          "RMAE^2 | UKF RMSE | x diss. | UKF MAE | diss. UKF RMSE | diss. UKF MAE = RMAE^2 | "
+          "EKF+detector RMSE | x better diss. | EKF+detector MAE |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+
+    def ratio(v, d):
+        return "-" if not d else f"{v / d:.2f}"
+
     for ck in XU_CASES:
         t = xu["table"][ck[0]]
         d = ck[4] or {}
-        L.append(f"| {ck[0]} | {ck[3]} | {fmt(t['ekf']['rmse'])} | {fmt(t['ekf']['mae'])} | "
-                 f"{fmt(d.get('ekf_rmse'))} | {fmt(d.get('ekf_rmae'))} | "
-                 f"{fmt(t['ukf']['rmse'])} | {fmt(t['ukf']['mae'])} | "
-                 f"{fmt(d.get('ukf_rmse'))} | {fmt(d.get('ukf_rmae'))} | "
-                 f"{fmt(t['aekf']['rmse'])} | {fmt(t['aekf']['mae'])} |")
+        best = min(d["ekf_rmse"], d["ukf_rmse"]) if d else None
+        L.append(f"| {ck[0]} | {ck[3]} | {fmt(t['ekf']['rmse'])} | "
+                 f"{ratio(t['ekf']['rmse'], d.get('ekf_rmse'))} | {fmt(t['ekf']['mae'])} | "
+                 f"{fmt(d.get('ekf_rmse'))} | "
+                 f"{fmt(d['ekf_rmae'] ** 2 if d else None)} | {fmt(t['ukf']['rmse'])} | "
+                 f"{ratio(t['ukf']['rmse'], d.get('ukf_rmse'))} | {fmt(t['ukf']['mae'])} | "
+                 f"{fmt(d.get('ukf_rmse'))} | {fmt(d['ukf_rmae'] ** 2 if d else None)} | "
+                 f"{fmt(t['aekf']['rmse'])} | {ratio(t['aekf']['rmse'], best)} | "
+                 f"{fmt(t['aekf']['mae'])} |")
     L += ["", "Figures: [Xu tracking, all eight cases (cf. Fig. 37-44)](xu_tracking.png); "
-          "[noise sensitivity (cf. Fig. 46-48)](xu_noise.png).", ""]
+          "[noise sensitivity (cf. Fig. 46-48)](xu_noise.png); [the plain EKF against its "
+          "fictitious noise, every table](xu_q_tradeoff.png).", ""]
+    sw = xu["q_sweep"]
+    diss = {ck[0]: ck[4] for ck in XU_CASES if ck[4]}
+
+    def inband(c, q):
+        r = sw[c][f"{q:g}"] / diss[c]["ekf_rmse"]
+        return 1 / 1.5 <= r <= 1.5
+
+    full = [q for q in XU_Q_SWEEP if all(inband(c, q) for c in sw)]
+    L.append("- **The tuning trade-off** ([figure](xu_q_tradeoff.png), seed 0): the plain "
+             "EKF's RMSE over the dissertation's at q = "
+             + ", ".join(f"{q:g}" for q in XU_Q_SWEEP) + ": "
+             + "; ".join(f"{c} " + "/".join(f"{sw[c][f'{q:g}'] / diss[c]['ekf_rmse']:.2f}"
+                                           for q in XU_Q_SWEEP) for c in sw) + ". "
+             + ("Every table is within a factor 1.5 at q = " + ", ".join(f"{q:g}" for q in full)
+                + "." if full else
+                "No q puts every table within a factor 1.5: the step to 0 (Table 8) wants a "
+                "larger q than the large steps (Tables 10-11) allow. The dissertation's RMSE "
+                "grows 26 times from the step of 0.122 (Table 8) to the step of 1.122 (Table "
+                "10), nine times larger; a random walk's tracking error grows about in "
+                "proportion to the step (ours 7-10 times), so its large steps look slower, "
+                "relative to its small ones, than any one q of a plain random walk gives on "
+                "this rig. Those rows are left outside the band rather than fitted with a "
+                "different rig per table."))
     tb = xu["table"]
     small = [ck[0] for ck in XU_CASES[:4]]
     big = ["step_1", "step_2", "step_3"]
-    ek_s = np.mean([tb[c]["ekf"]["rmse"] for c in small])
-    uk_s = np.mean([tb[c]["ukf"]["rmse"] for c in small])
-    ak_s = np.mean([tb[c]["aekf"]["rmse"] for c in small])
-    L.append(f"- Small changes (Tables 6-9): mean RMSE EKF {fmt(ek_s)}, UKF {fmt(uk_s)}, "
-             f"EKF+detector {fmt(ak_s)} (the dissertation: EKF 0.021-0.026, UKF 0.020-0.031).")
+
+    def within(fl):
+        return [ck[3].split(",")[0] for ck in XU_CASES if ck[4]
+                and 1 / 1.5 <= tb[ck[0]][fl]["rmse"] / ck[4][f"{fl}_rmse"] <= 1.5]
+
+    for fl, name in (("ekf", "EKF"), ("ukf", "UKF")):
+        w = within(fl)
+        L.append(f"- **Plain {name}**, within a factor 1.5 of the dissertation's RMSE on "
+                 f"{len(w)} of 7 tables ({', '.join(w) or 'none'}); ratios "
+                 + ", ".join(f"{tb[ck[0]][fl]['rmse'] / ck[4][f'{fl}_rmse']:.2f}"
+                             for ck in XU_CASES if ck[4]) + " (Tables 6-12).")
     L.append("- Large steps (Tables 10-12): RMSE EKF "
              + ", ".join(fmt(tb[c]["ekf"]["rmse"]) for c in big) + "; UKF "
              + ", ".join(fmt(tb[c]["ukf"]["rmse"]) for c in big) + "; EKF+detector "
              + ", ".join(fmt(tb[c]["aekf"]["rmse"]) for c in big)
-             + " (to 1, 2, 3; the dissertation: EKF 0.61, 1.00, 1.34; UKF 0.44, 0.68, 0.88); "
-             "final estimates EKF " + ", ".join(fmt(tb[c]["ekf"]["final"]) for c in big)
+             + " (to 1, 2, 3; the dissertation: EKF 0.61, 1.00, 1.34; UKF 0.44, 0.68, 0.88; "
+             "half the better of the two: 0.22, 0.34, 0.44); final estimates EKF "
+             + ", ".join(fmt(tb[c]["ekf"]["final"]) for c in big)
              + ", UKF " + ", ".join(fmt(tb[c]["ukf"]["final"]) for c in big)
              + ", EKF+detector " + ", ".join(fmt(tb[c]["aekf"]["final"]) for c in big)
-             + ". With the small q that the small changes want, the plain filters' Xu variance "
-             "is too small when a large step comes: they lag it, and on the largest steps the "
-             "state estimate absorbs the error first and Xu can run away to its bound (+-5) "
-             "before it recovers, if it does. The detector fires within a window or two of the "
-             "step (alarm times in report.json) and the EKF then follows it; the price is some "
-             "overshoot after the inflation (its RMSE on the step to 1 can exceed the plain "
-             "EKF's while its MAE is lower). On this linear-in-x model the UKF and the EKF give "
-             "nearly the same numbers: the only nonlinearity is the product Xu u.")
+             + ". No filter runs away. The dissertation's UKF tracked the large positive steps "
+             "faster than its EKF; ours, with the same q, give nearly the same numbers (the "
+             "only nonlinearity of this model is the product Xu u), so ours sit nearer the "
+             "dissertation's UKF than its EKF.")
+    L.append("- Small changes (Tables 6-9): RMSE EKF "
+             + ", ".join(fmt(tb[c]["ekf"]["rmse"]) for c in small) + "; UKF "
+             + ", ".join(fmt(tb[c]["ukf"]["rmse"]) for c in small) + "; EKF+detector "
+             + ", ".join(fmt(tb[c]["aekf"]["rmse"]) for c in small)
+             + " (the dissertation: EKF 0.022, 0.021, 0.024, 0.026; UKF 0.026, 0.031, 0.020, "
+             "0.025). A bound on what a detector can give here: the EKF *told* when Xu steps "
+             f"(q {qt['told']:g}, its Xu variance raised to {xu['told_to']:g} at the step) "
+             "gets " + ", ".join(fmt(xu["told"][c]["rmse"]) for c in small)
+             + ": where that is above the better of the dissertation's two, no detector on "
+             "this rig reaches it; the information the rig's excitation and the 10 ft/s noise "
+             "give sets the floor, and a richer excitation would lower every row at once "
+             "(and speed up the large steps further, away from the dissertation's plain "
+             "filters).")
     m3 = tb["step_-3"]
     L.append(f"- Step to -3 (Fig. 44): final estimates EKF {fmt(m3['ekf']['final'])}, UKF "
              f"{fmt(m3['ukf']['final'])}, EKF+detector {fmt(m3['aekf']['final'])}.")
@@ -208,7 +296,7 @@ def runtime_md(quick: bool, workers: int, wall: float, fb_wall: float,
     L += [f"Run time: {wall:.0f} s for this section ({'--quick' if quick else 'full'}, "
           f"{workers} worker(s)): falling body {fb_wall:.0f} s, Xu tracking {xu_wall:.0f} s. "
           "The full run (50 Monte-Carlo runs at 1 Hz / 10 ms and 100 Hz / 1 ms, 6 at 0.1 ms, "
-          "5 seeds of 30 s for Xu) takes about 15-20 minutes on 2 workers (about 35 CPU-minutes, "
-          "half of them in the 0.1 ms case); --quick uses 5 runs (2 at 100 Hz), skips "
-          "the 0.1 ms case and runs one 20 s seed for Xu."]
+          "5 seeds of 20 s for Xu) takes about 15-20 minutes on 2 workers (about 35 CPU-minutes, "
+          "half of them in the 0.1 ms case); --quick uses 5 runs (1 at 100 Hz), skips "
+          "the 0.1 ms case and runs one seed for Xu."]
     return L

@@ -18,19 +18,35 @@ from gcs_tools.report import Progress
 from gcs_tools.report.estimation.common import SEED, map_jobs, plt, write_csv
 
 XU_TRUE = -0.122
-XU_DT = 0.02  # s: 50 Hz measurements (the project's control rate); filter RK4, 1 step
+XU_DT = 0.02  # s: 50 Hz measurements (not stated in the dissertation); EKF exact ZOH, UKF RK4
 XU_T_STEP = 5.0  # s: when the truth changes
-# Measurement noise: the dissertation's R for [u v w p q r] (ft/s, rad/s); attitude [phi theta]
-# (which our joint filter also measures) at the project's navigation noise, 0.002 rad.
-XU_R = np.array([100.0, 100.0, 100.0, 3e-2, 3e-2, 3e-2, 0.002**2, 0.002**2])
-XU_Q_THETA = 1e-3  # Xu random-walk spectral density, both dissertation filters
+XU_T = 20.0  # s: every run (quick and full; the full report runs more seeds)
+# The dissertation's measurement set (eq. 39) and R, in the truth and in the filters.
+XU_MEASURED = ("u", "v", "w", "p", "q", "r")
+XU_R = np.array([100.0, 100.0, 100.0, 3e-2, 3e-2, 3e-2])
+# The rig (not stated there): a u reference of two sines, XU_U_AMP ft/s (about 0.8 XU_U_AMP
+# rms), followed by an LQR on the true state that is redesigned for the true Xu when it steps.
+XU_U_AMP = 64.0
+XU_LQR_Q = (100.0, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0, 10, 10)
+# The filters' tuning: the fictitious Xu random walk (spectral density, per filter), the state
+# process noise (u v w 10 (ft/s)^2/s: the project's 0.01 lets the 10 ft/s-noisy u estimate run
+# away from the truth after a large step), the initial Xu variance, and no effective bound.
+XU_Q_THETA = {"ekf": 3e-4, "ukf": 3e-4, "aekf": 1e-4, "told": 1e-5}
+XU_Q_X = np.array([10.0] * 3 + [1e-4] * 3 + [1e-6] * 5 + [1e-7] * 2)
 XU_P0 = 0.1**2  # initial Xu variance
-# The adaptive EKF's change detector: the NIS summed over a sliding window of XU_WIN updates is
-# chi-square with 8 * XU_WIN degrees of freedom when the filter is consistent; above its
-# 1 - XU_ALPHA quantile the Xu variance is raised to at least XU_INFLATE_TO.
+XU_BOUND = 50.0
+# The adaptive EKF's change detector: the u channel's normalised innovation squared y_u^2 / S_uu
+# (the only channel Xu acts on directly: u' = Xu u + ...) summed over a sliding window of
+# XU_WIN updates is chi-square with XU_WIN degrees of freedom when the filter is consistent;
+# above its 1 - XU_ALPHA quantile the Xu variance is raised to at least XU_INFLATE_TO.
 XU_WIN = 25
-XU_ALPHA = 1e-4
-XU_INFLATE_TO = 1.0**2
+XU_ALPHA = 1e-3
+XU_INFLATE_TO = 0.1
+# A bound on what detection can give on the small changes: the EKF told when Xu steps ("told",
+# q = 1e-5, its Xu variance raised to XU_TOLD_TO at the step; Tables 6-9 only).
+XU_TOLD_TO = 0.01
+# The tuning trade-off: the plain EKF at these q (seed 0), every table.
+XU_Q_SWEEP = (3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
 
 XU_CASES: tuple[tuple[str, float, float, str, dict[str, float] | None], ...] = (
     # key, initial estimate, value after the step, the dissertation's table/figure, its numbers
@@ -64,20 +80,16 @@ XU_NOISE_FACTORS = (1e-10, 1e-2, 1.0)
 XU_NOISE_CASE = "step_1"
 
 
-def _xu_rig():
-    """The test rig: the true cruise model, an LQR on the true state (the cruise model is
-    open-loop unstable: a pole at +0.34) following a u reference, and its trim direction."""
+def _xu_lqr(p, xu: float):
+    """The rig's LQR gain for the cruise model with Xu = xu (the cruise model is open-loop
+    unstable: a pole at +0.34 at the nominal Xu, near +xu after a large step)."""
     import scipy.linalg as sl
 
     from autopilot.lib import model
 
-    p = model.load("cruise")
-    A, B = model.system_matrices(p)
-    Qc = np.diag([10.0, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0, 10, 10])
-    X = sl.solve_continuous_are(A, B, Qc, np.eye(4))
-    K = B.T @ X
-    xs, us = model.trim(p, u_fps=1.0)
-    return p, K, xs, us
+    A, B = model.system_matrices(p.replace(Xu=xu))
+    X = sl.solve_continuous_are(A, B, np.diag(XU_LQR_Q), np.eye(4))
+    return B.T @ X
 
 
 def _xu_zoh(p, xu: float):
@@ -97,8 +109,8 @@ def _xu_zoh(p, xu: float):
 def _xu_excitation(t: float) -> tuple[float, np.ndarray]:
     """The u reference (ft/s) the rig follows and a small dither on the four inputs."""
     fade = 0.5 * (1.0 - math.cos(math.pi * min(t, 2.0) / 2.0))  # eased in over 2 s
-    u_ref = 8.0 * fade * (math.sin(2 * math.pi * 0.12 * t)
-                          + 0.5 * math.sin(2 * math.pi * 0.31 * t + 0.5))
+    u_ref = XU_U_AMP * fade * (math.sin(2 * math.pi * 0.12 * t)
+                               + 0.5 * math.sin(2 * math.pi * 0.31 * t + 0.5))
     dither = 0.3 * np.array([
         0.05 * math.sin(2 * math.pi * 0.4 * t + 1.0),
         0.1 * math.sin(2 * math.pi * 0.2 * t) + 0.05 * math.sin(2 * math.pi * 0.9 * t),
@@ -108,49 +120,74 @@ def _xu_excitation(t: float) -> tuple[float, np.ndarray]:
     return u_ref, dither
 
 
+def xu_truth(xu_after: float, T: float = XU_T) -> tuple[np.ndarray, np.ndarray]:
+    """The true states (n, 13) after each step and the inputs (n, 4) held over it: the cruise
+    model by exact ZOH, Xu stepping to xu_after at XU_T_STEP, the rig's LQR following the u
+    reference. Deterministic (the noise is only on the measurements)."""
+    from autopilot.lib import model
+
+    p = model.load("cruise")
+    xs, us = model.trim(p, u_fps=1.0)
+    rig = {xu: (_xu_zoh(p, xu), _xu_lqr(p, xu)) for xu in {XU_TRUE, xu_after}}
+    n = int(round(T / XU_DT))
+    x = np.zeros(13)
+    X, U = np.empty((n, 13)), np.empty((n, 4))
+    for k in range(n):
+        t = k * XU_DT
+        (Ad, Bd), K = rig[XU_TRUE if t < XU_T_STEP else xu_after]
+        u_ref, dither = _xu_excitation(t)
+        u_in = us * u_ref - K @ (x - xs * u_ref) + dither
+        x = Ad @ x + Bd @ u_in
+        X[k], U[k] = x, u_in
+    return X, U
+
+
 def _xu_job(args) -> dict[str, Any]:
-    """One Xu-tracking run: truth by exact ZOH, one filter; RMSE/MAE and the Xu trace."""
+    """One Xu-tracking run of one filter on the truth of one case: RMSE/MAE and the Xu trace."""
     from scipy.stats import chi2
 
     from autopilot.estimation import MEAS_INDEX, JointEKF, JointUKF
+    from autopilot.lib import model
 
-    case_key, filt, seed, T, noise_factor = args
+    case_key, filt, seed, T, noise_factor, q_theta = args
     _, x0_est, xu_after, _, _ = next(c for c in XU_CASES if c[0] == case_key)
-    p, K, xs, us = _xu_rig()
-    Ds = {XU_TRUE: _xu_zoh(p, XU_TRUE), xu_after: _xu_zoh(p, xu_after)}
+    p = model.load("cruise")
+    X, U = xu_truth(xu_after, T)
     R = XU_R * noise_factor
     rng = np.random.default_rng([SEED, 1000 + seed])  # the same draws scaled for every R factor
+    kw: dict[str, Any] = dict(together=True) if filt == "ukf" else {}
     cls = JointUKF if filt == "ukf" else JointEKF
-    flt = cls(params=p, theta_names=("Xu",), theta0=[x0_est], R=R,
-              q_theta={"Xu": XU_Q_THETA}, P0_theta={"Xu": XU_P0}, steps=1)
-    thresh = float(chi2.ppf(1.0 - XU_ALPHA, 8 * XU_WIN))
+    flt = cls(params=p, theta_names=("Xu",), theta0=[x0_est], R=R, measured=XU_MEASURED,
+              q_x=XU_Q_X, q_theta={"Xu": q_theta}, P0_theta={"Xu": XU_P0},
+              bounds={"Xu": (-XU_BOUND, XU_BOUND)}, steps=1, **kw)
+    nz = len(XU_MEASURED)
+    thresh = float(chi2.ppf(1.0 - XU_ALPHA, XU_WIN))
+    k_step = int(round(XU_T_STEP / XU_DT)) - 1 if xu_after != XU_TRUE else -1
     window: list[float] = []
-    n = int(round(T / XU_DT))
-    x = np.zeros(13)
+    n = len(X)
     t_s = np.arange(1, n + 1) * XU_DT
     est = np.empty(n)
     truth = np.where(t_s < XU_T_STEP, XU_TRUE, xu_after)
+    y = np.zeros(8)
+    sel = MEAS_INDEX[:nz]
+    noise = np.sqrt(R) * rng.standard_normal((n, nz))
     alarms: list[float] = []
     ok = True
-    u_max = 0.0
     t0 = time.perf_counter()
     for k in range(n):
-        t = k * XU_DT
-        Ad, Bd = Ds[XU_TRUE if t < XU_T_STEP else xu_after]
-        u_ref, dither = _xu_excitation(t)
-        u_in = us * u_ref - K @ (x - xs * u_ref) + dither
-        u_max = max(u_max, float(np.max(np.abs(u_in))))
-        x = Ad @ x + Bd @ u_in
-        y = x[MEAS_INDEX] + np.sqrt(R) * rng.standard_normal(8)
+        if filt == "told" and k == k_step:
+            flt.inflate_theta("Xu", XU_TOLD_TO / float(flt.P[flt.idx["Xu"], flt.idx["Xu"]]))
+        y[:nz] = X[k, sel] + noise[k]
         try:
-            flt.step(u_in, XU_DT, y)
+            flt.step(U[k], XU_DT, y)
         except (np.linalg.LinAlgError, ValueError):
             ok = False
             est[k:] = np.nan
             break
         est[k] = flt.theta[0]
         if filt == "aekf":
-            window.append(flt.nis)
+            c = flt.core
+            window.append(float(c.y[0] ** 2 / c.S[0, 0]))
             if len(window) > XU_WIN:
                 window.pop(0)
             if len(window) == XU_WIN and sum(window) > thresh:
@@ -158,15 +195,17 @@ def _xu_job(args) -> dict[str, Any]:
                 pxx = float(flt.P[i, i])
                 if pxx < XU_INFLATE_TO:
                     flt.inflate_theta("Xu", XU_INFLATE_TO / pxx)
-                alarms.append(t + XU_DT)
+                alarms.append(float(t_s[k]))
                 window.clear()  # hold off for a window: the next test uses fresh innovations
     err = est - truth
     ok = ok and bool(np.all(np.isfinite(err)))
-    return dict(case=case_key, filt=filt, seed=seed, noise=noise_factor, t=t_s, est=est,
-                truth=truth, rmse=float(np.sqrt(np.mean(err**2))) if ok else float("nan"),
+    return dict(case=case_key, filt=filt, seed=seed, noise=noise_factor, q=q_theta, t=t_s,
+                est=est, truth=truth,
+                rmse=float(np.sqrt(np.mean(err**2))) if ok else float("nan"),
                 mae=float(np.mean(np.abs(err))) if ok else float("nan"),
                 final=float(est[-1]), alarms=alarms, wall_s=time.perf_counter() - t0, ok=ok,
-                u_max=u_max)
+                u_max=float(np.max(np.abs(U))), u_rms=float(np.sqrt(np.mean(X[:, 0] ** 2))),
+                theta_max=float(np.max(np.abs(X[:, 12]))))
 
 
 # -- the experiment ------------------------------------------------------------------------------
@@ -181,12 +220,18 @@ class Result:
 
 
 def make_jobs(T_xu: float, seeds: tuple[int, ...]) -> list[tuple]:
-    """Every (case, filter, seed) at the nominal noise, and the noise-sensitivity runs
-    (_xu_job's arguments), the UKF's first."""
-    xjobs = [(ck[0], fl, s, T_xu, 1.0) for ck in XU_CASES for fl in XU_FILTERS for s in seeds]
-    xjobs += [(XU_NOISE_CASE, fl, s, T_xu, nf) for nf in XU_NOISE_FACTORS if nf != 1.0
-              for fl in ("ekf", "ukf") for s in seeds]
-    xjobs.sort(key=lambda j: 0 if j[1] == "ukf" else 1)  # the UKF runs cost ~8x the EKF's
+    """Every (case, filter, seed) at the nominal noise and each filter's q, the
+    noise-sensitivity runs and the plain EKF's q sweep (seed 0) (_xu_job's arguments), the UKF's
+    first."""
+    xjobs = [(ck[0], fl, s, T_xu, 1.0, XU_Q_THETA[fl]) for ck in XU_CASES for fl in XU_FILTERS
+             for s in seeds]
+    xjobs += [(XU_NOISE_CASE, fl, s, T_xu, nf, XU_Q_THETA[fl]) for nf in XU_NOISE_FACTORS
+              if nf != 1.0 for fl in ("ekf", "ukf") for s in seeds]
+    xjobs += [(ck[0], "ekf", 0, T_xu, 1.0, q) for ck in XU_CASES if ck[4]
+              for q in XU_Q_SWEEP if q != XU_Q_THETA["ekf"]]
+    xjobs += [(ck[0], "told", s, T_xu, 1.0, XU_Q_THETA["told"]) for ck in XU_CASES[:4]
+              for s in seeds]
+    xjobs.sort(key=lambda j: 0 if j[1] == "ukf" else 1)  # the UKF runs cost ~5x the EKF's
     return xjobs
 
 
@@ -199,6 +244,7 @@ def stat(rs: list[dict[str, Any]]) -> dict[str, Any]:
                 final=float(np.mean([r["final"] for r in rs])),
                 diverged=int(sum(not r["ok"] for r in rs)),
                 alarms=[r["alarms"] for r in rs], u_max=max(r["u_max"] for r in rs),
+                u_rms=max(r["u_rms"] for r in rs), theta_max=max(r["theta_max"] for r in rs),
                 wall_s=float(np.mean([r["wall_s"] for r in rs])))
 
 
@@ -207,7 +253,7 @@ def fig_tracking(path: Path, by: dict) -> None:
     pyplot = plt()
     fig, axs = pyplot.subplots(4, 2, figsize=(11, 12), sharex=True)
     for ax, ck in zip(axs.ravel(), XU_CASES, strict=True):
-        r0 = {fl: by[(ck[0], fl, 1.0)][0] for fl in XU_FILTERS}
+        r0 = {fl: by[(ck[0], fl, 1.0, XU_Q_THETA[fl])][0] for fl in XU_FILTERS}
         ax.plot(r0["ekf"]["t"], r0["ekf"]["truth"], "k", lw=2, label="truth")
         for fl, ls in zip(XU_FILTERS, ("-", "--", ":"), strict=True):
             ax.plot(r0[fl]["t"], r0[fl]["est"], ls, label=XU_FILTER_LABEL[fl])
@@ -230,7 +276,7 @@ def fig_noise(path: Path, by: dict) -> None:
     pyplot = plt()
     fig, axs = pyplot.subplots(1, 3, figsize=(13, 4), sharey=True)
     for ax, nf in zip(axs, XU_NOISE_FACTORS, strict=True):
-        r0 = {fl: by[(XU_NOISE_CASE, fl, nf)][0] for fl in ("ekf", "ukf")}
+        r0 = {fl: by[(XU_NOISE_CASE, fl, nf, XU_Q_THETA[fl])][0] for fl in ("ekf", "ukf")}
         ax.plot(r0["ekf"]["t"], r0["ekf"]["truth"], "k", lw=2, label="truth")
         for fl, ls in (("ekf", "-"), ("ukf", "--")):
             ax.plot(r0[fl]["t"], r0[fl]["est"], ls, label=XU_FILTER_LABEL[fl])
@@ -244,21 +290,50 @@ def fig_noise(path: Path, by: dict) -> None:
     pyplot.close(fig)
 
 
+def fig_tradeoff(path: Path, sweep: dict[str, dict[float, float]]) -> None:
+    """The plain EKF's RMSE over the dissertation's (seed 0) against its fictitious noise q,
+    one line per table, the band of a factor 1.5 either way shaded: where no q puts every
+    line in the band, the random walk cannot reproduce every table at once."""
+    pyplot = plt()
+    fig, ax = pyplot.subplots(figsize=(8, 5))
+    for ck in XU_CASES:
+        if not ck[4]:
+            continue
+        qs = sorted(sweep[ck[0]])
+        ax.plot(qs, [sweep[ck[0]][q] / ck[4]["ekf_rmse"] for q in qs], "o-",
+                label=f"{ck[3].split(',')[0]} ({ck[0]})")
+    ax.axhspan(1 / 1.5, 1.5, color="g", alpha=0.12)
+    ax.axvline(XU_Q_THETA["ekf"], color="k", ls=":", lw=1)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("Xu random-walk spectral density q ((1/s)^2/s)")
+    ax.set_ylabel("plain EKF RMSE / the dissertation's")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("One fictitious noise for every table (band: a factor 1.5 either way)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    pyplot.close(fig)
+
+
 def experiment(out_dir: Path, quick: bool, workers: int, progress: Progress | None) -> Result:
     """Run every case, filter and seed; write the tables, the seed-0 traces and the figures."""
-    T_xu = 20.0 if quick else 30.0
+    T_xu = XU_T
     seeds = (0,) if quick else (0, 1, 2, 3, 4)
     xjobs = make_jobs(T_xu, seeds)
     t_xu = time.monotonic()
     xres = map_jobs(_xu_job, xjobs, workers, progress, "Xu tracking", 0.5, 0.5)
     xu_wall = time.monotonic() - t_xu
-    by: dict[tuple[str, str, float], list[dict[str, Any]]] = {}
+    by: dict[tuple[str, str, float, float], list[dict[str, Any]]] = {}
     for r in xres:
-        by.setdefault((r["case"], r["filt"], r["noise"]), []).append(r)
-
-    xu_table = {ck[0]: {fl: stat(by[(ck[0], fl, 1.0)]) for fl in XU_FILTERS} for ck in XU_CASES}
-    xu_noise = {f"{nf:g}": {fl: stat(by[(XU_NOISE_CASE, fl, nf)]) for fl in ("ekf", "ukf")}
-                for nf in XU_NOISE_FACTORS}
+        by.setdefault((r["case"], r["filt"], r["noise"], r["q"]), []).append(r)
+    xu_table = {ck[0]: {fl: stat(by[(ck[0], fl, 1.0, XU_Q_THETA[fl])]) for fl in XU_FILTERS}
+                for ck in XU_CASES}
+    xu_noise = {f"{nf:g}": {fl: stat(by[(XU_NOISE_CASE, fl, nf, XU_Q_THETA[fl])])
+                            for fl in ("ekf", "ukf")} for nf in XU_NOISE_FACTORS}
+    sweep = {ck[0]: {q: by[(ck[0], "ekf", 1.0, q)][0]["rmse"] for q in XU_Q_SWEEP}
+             for ck in XU_CASES if ck[4]}
+    told = {ck[0]: stat(by[(ck[0], "told", 1.0, XU_Q_THETA["told"])]) for ck in XU_CASES[:4]}
     write_csv(out_dir / "xu_table.csv",
               ["case", "filter", "rmse", "mae", "final", "diverged_runs", "diss_rmse",
                "diss_rmae"],
@@ -273,7 +348,7 @@ def experiment(out_dir: Path, quick: bool, workers: int, progress: Progress | No
     # traces of seed 0
     tr_rows = []
     for ck in XU_CASES:
-        r0 = {fl: by[(ck[0], fl, 1.0)][0] for fl in XU_FILTERS}
+        r0 = {fl: by[(ck[0], fl, 1.0, XU_Q_THETA[fl])][0] for fl in XU_FILTERS}
         for i in range(len(r0["ekf"]["t"])):
             tr_rows.append((ck[0], float(r0["ekf"]["t"][i]), float(r0["ekf"]["truth"][i]),
                             *[float(r0[fl]["est"][i]) for fl in XU_FILTERS]))
@@ -283,8 +358,15 @@ def experiment(out_dir: Path, quick: bool, workers: int, progress: Progress | No
     files.append("xu_tracking.png")
     fig_noise(out_dir / "xu_noise.png", by)
     files.append("xu_noise.png")
-    numbers = dict(duration_s=T_xu, dt_s=XU_DT, seeds=len(seeds), q_theta=XU_Q_THETA,
+    write_csv(out_dir / "xu_q_sweep.csv", ["case", "q", "ekf_rmse", "diss_ekf_rmse"],
+              ((ck[0], q, sweep[ck[0]][q], ck[4]["ekf_rmse"]) for ck in XU_CASES if ck[4]
+               for q in XU_Q_SWEEP))
+    fig_tradeoff(out_dir / "xu_q_tradeoff.png", sweep)
+    files += ["xu_q_sweep.csv", "xu_q_tradeoff.png"]
+    numbers = dict(duration_s=T_xu, dt_s=XU_DT, seeds=len(seeds), q_theta=dict(XU_Q_THETA),
+                   q_x=XU_Q_X.tolist(), measured=list(XU_MEASURED), u_amp=XU_U_AMP,
+                   q_sweep={c: {f"{q:g}": v for q, v in d.items()} for c, d in sweep.items()},
                    R=XU_R.tolist(), detector=dict(window=XU_WIN, alpha=XU_ALPHA,
                                                   inflate_to=XU_INFLATE_TO),
-                   table=xu_table, noise=xu_noise)
+                   told=told, told_to=XU_TOLD_TO, table=xu_table, noise=xu_noise)
     return Result(numbers, files, xu_wall)
