@@ -129,8 +129,8 @@ def test_no_single_q_reproduces_every_table(section):
 def test_detector_halves_the_dissertation_on_large_steps(section):
     s, _ = section
     table = s.numbers["xu"]["table"]
-    # measured (quick): 0.183, 0.290, 0.391 against the better of the dissertation's two,
-    # 0.435, 0.679, 0.885 (0.42, 0.43, 0.44 of it)
+    # measured (quick): 0.194, 0.308, 0.405 against the better of the dissertation's two,
+    # 0.435, 0.679, 0.885 (0.45, 0.45, 0.46 of it; five seeds 0.42, 0.43, 0.46)
     for case in ("step_1", "step_2", "step_3"):
         diss = next(c[4] for c in est.XU_CASES if c[0] == case)
         best = min(diss["ekf_rmse"], diss["ukf_rmse"])

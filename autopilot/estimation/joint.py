@@ -8,6 +8,7 @@
       f(xa, u) = [A(theta) x + B(theta) u; 0]
       F(xa, u) = [[A(theta), G(x, u)], [0, 0]],   G[:, i] = dA_i x + dB_i u   (A, B affine in theta)
       y = H xa + v,  y = [u v w p q r phi theta],  H a constant (8, 13 + k) selection matrix.
+      (``measured=`` selects a subset of y, e.g. the dissertation's chapter-3 u v w p q r.)
 
   JointEKF propagates by the discrete method: f is affine in x for a fixed theta and theta does
   not move between measurements, so the mean's zero-order hold is exact and the transition matrix

@@ -6,7 +6,7 @@
    RK4 and Euler, three (measurement rate, integration step) pairs.
 2. Xu tracking on the cruise model (Tables 6-12, figures 37-48): :class:`JointEKF` and
    :class:`JointUKF` estimating Xu alone, and a third filter that goes past the dissertation: the
-   same joint EKF with a windowed-NIS change detector that inflates the Xu covariance
+   same joint EKF with a change detector on its u innovations that inflates the Xu covariance
    (:meth:`JointEKF.inflate_theta`) when the innovations stop looking white.
 
 ``run(out_dir, quick, workers, progress) -> Section``; figures (PNG) and CSV files are written

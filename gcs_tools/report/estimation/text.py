@@ -124,8 +124,11 @@ def xu_md(xu: dict) -> list[str]:
           "whose fictitious noise is the tuning knob; measured y = ["
           + " ".join(XU_MEASURED) + "] (eq. 39, `measured=` of the joint filters) with R = "
           "diag(100, 100, 100, 3e-2, 3e-2, 3e-2) in the truth and in both filters; the "
-          f"truth's Xu steps at {XU_T_STEP:.0f} s; RK4 for the UKF's sigma points (the EKF's "
-          "default exact zero-order hold, equal to RK4 to 1e-9 here); no bound on Xu (a "
+          f"truth's Xu steps at {XU_T_STEP:.0f} s; RK4 for the UKF's sigma points, one step per "
+          "measurement (the EKF's default propagation, the exact zero-order hold of the "
+          "mean, which the module's tests pin to RK4 of many substeps; the two filters' "
+          "numbers agree to about 1 % in every row, so the integration is not what differs "
+          "from the dissertation); no bound on Xu (a "
           f"+-{XU_BOUND:g} one that is never reached).", "",
           "**What the dissertation does not state, and our choices**: the sample rate "
           f"({1 / XU_DT:.0f} Hz), the run length ({xu['duration_s']:.0f} s), the state process "

@@ -1,6 +1,6 @@
 """Xu tracking on the cruise model (Tables 6-12, figures 37-48): :class:`JointEKF` and
 :class:`JointUKF` estimating Xu alone, and a third filter that goes past the dissertation: the
-same joint EKF with a windowed-NIS change detector that inflates the Xu covariance
+same joint EKF with a change detector on its u innovations that inflates the Xu covariance
 (:meth:`JointEKF.inflate_theta`) when the innovations stop looking white. :func:`experiment`
 runs it and writes its CSV files and figures."""
 
@@ -40,7 +40,7 @@ XU_BOUND = 50.0
 # XU_WIN updates is chi-square with XU_WIN degrees of freedom when the filter is consistent;
 # above its 1 - XU_ALPHA quantile the Xu variance is raised to at least XU_INFLATE_TO.
 XU_WIN = 25
-XU_ALPHA = 1e-3
+XU_ALPHA = 1e-5  # tested ~1000 times a run: 1e-3 false-alarmed on the small changes (seeds 1-4)
 XU_INFLATE_TO = 0.1
 # A bound on what detection can give on the small changes: the EKF told when Xu steps ("told",
 # q = 1e-5, its Xu variance raised to XU_TOLD_TO at the step; Tables 6-9 only).
@@ -75,7 +75,7 @@ XU_CASES: tuple[tuple[str, float, float, str, dict[str, float] | None], ...] = (
 )
 XU_FILTERS = ("ekf", "ukf", "aekf")
 XU_FILTER_LABEL = {"ekf": "hybrid EKF", "ukf": "hybrid UKF",
-                   "aekf": "EKF + NIS detector (ours)"}
+                   "aekf": "EKF + u-innovation detector (ours)"}
 XU_NOISE_FACTORS = (1e-10, 1e-2, 1.0)
 XU_NOISE_CASE = "step_1"
 
