@@ -231,7 +231,9 @@ def xu_md(xu: dict) -> list[str]:
                 "larger q than the large steps (Tables 10-11) allow. The dissertation's RMSE "
                 "grows 26 times from the step of 0.122 (Table 8) to the step of 1.122 (Table "
                 "10), nine times larger; a random walk's tracking error grows about in "
-                "proportion to the step (ours 7-10 times), so its large steps look slower, "
+                "proportion to the step (ours "
+                + f"{tb0['step_1']['ekf']['rmse'] / tb0['step_0']['ekf']['rmse']:.1f} times, "
+                "EKF), so its large steps look slower, "
                 "relative to its small ones, than any one q of a plain random walk gives on "
                 "this rig. Those rows are left outside the band rather than fitted with a "
                 "different rig per table."))
