@@ -75,13 +75,9 @@ terminal cost is what keeps a 0.5 s horizon stabilising.
 Condensed form: the states eliminated
 -------------------------------------
 The dynamics are solved forward, ``x_k = Phi_k x + Psi_k d + S_k v`` with ``Phi_k = Ad^k``,
-``Psi_k = sum_{i<k} Ad^i`` and ``S_k`` the response to the free inputs ``v`` (4 per block). Every
-one is read off the powers of ``Z = [[Ad, Bd, I], [0, I, 0], [0, 0, I]]``, whose top rows are
-``[Ad^k | Gam_k | Psi_k]`` with ``Gam_k = Psi_k Bd`` (a unit input held ``k`` steps): block b's
-column of ``S_k`` is ``Gam_{k - s_b} - Gam_{k - min(e_b, k)}`` (block b spans steps
-``s_b .. e_b - 1``). The powers are one batched doubling, ``S_k`` for all k one gather with
-index arrays fixed at setup. Half the cost is then ``1/2 v^T H v + v^T F w + const`` with the
-data vector ``w = [x; d; r; u_prev]`` (34)::
+``Psi_k = sum_{i<k} Ad^i`` and ``S_k`` the response to the free inputs ``v`` (4 per block). Half
+the cost is then ``1/2 v^T H v + v^T F w + const`` with the data vector ``w = [x; d; r; u_prev]``
+(34)::
 
     H = sum_k S_k^T Qx S_k + St^T Pf St + D^T blockdiag(c_b R) D   St = [S_N; E_last]
     F = sum_k S_k^T Qx [Phi_k, Psi_k - X_d, -X_r, 0] + St^T Pf G_N - c_0 D^T R_b [0 0 0 E_0]
@@ -89,7 +85,10 @@ data vector ``w = [x; d; r; u_prev]`` (34)::
 where ``[x_ss; u_ss] = T^{-1} [d; r]`` (``X_d``, ``X_r`` its state rows), ``D`` the block-difference
 matrix, ``R_b = blockdiag(R)`` and ``E_last``, ``E_0`` select the last and first block. ``H``
 and ``F`` depend on the model and the weights only: they are rebuilt on
-:meth:`~AdaptiveMPC.update_model`, and a cycle costs one matrix-vector product ``q = F w``.
+:meth:`~AdaptiveMPC.update_model` (:func:`autopilot.condense.condense`: one input per step by a
+backward recursion of the cost-to-go weights, ``O(N)`` small products instead of the sums of
+``S_k^T Qx S_k``; then ``E^T H E``, ``E^T F`` for the blocks, ``u = E v``), and a cycle costs one
+matrix-vector product ``q = F w``.
 
 OSQP form: ``min 1/2 v^T P v + q^T v  s.t.  l <= A v <= u`` with ``P = H`` (its upper triangle,
 structurally dense), ``q = F w``, and the constant ``A = [I; D]`` (input bounds, then move
@@ -104,7 +103,8 @@ iterations from the previous model's ``Pf`` (:func:`dare_newton`: the gain of th
 iterate, then the Stein equation of its closed loop by Smith's doubling); convergence is
 quadratic, two to four steps from the size of step the adaptation makes. When the old gain does
 not stabilise the new model (a large jump such as Ac -> 5) the Stein sum diverges and the
-structured doubling algorithm solves from scratch (:func:`dare_doubling`); an answer from either
+structured doubling algorithm solves from scratch (:func:`dare_doubling`; the solvers live in
+:mod:`autopilot.riccati`); an answer from either
 that does not converge, or leaves a relative DARE residual above 1e-8, falls through to
 :func:`scipy.linalg.solve_discrete_are` (:func:`solve_dare`; ``ModelData.riccati`` says which
 one answered). ``riccati="doubling"`` or ``"scipy"`` start further down that chain.
@@ -128,8 +128,8 @@ and no Ruiz scaling (``scaling=0``: a scaled problem is re-scaled on every ``Px`
 warm start stops matching it). The condensed QP has ``4 Hu`` variables and ``8 Hu`` constraint
 rows (100 and 200 at Hp = 25) against ``13 (Hp + 1) + 4 Hu`` variables with the states kept, and
 a cycle builds one vector. A model update costs the discretisation (one 17 x 17 ``expm``), the
-warm Riccati solve, the LU solve of the target system, the condensation (one batched power, one
-gather, one product) and OSQP's refactorisation of the new ``P``; ``python3
+warm Riccati solve, the LU solve of the target system, the condensation (a batched power and a
+backward recursion over the horizon) and OSQP's refactorisation of the new ``P``; ``python3
 tests/bench/bench_mpc.py`` times them. Move blocking (``blocks=``) shrinks the QP several-fold and
 every per-update cost with it, and changes the closed loop a little (the held tail plans
 differently). ``blocks="auto"`` (:func:`auto_blocks`: held 1, 1, 1, 2, 2, 3, 4 steps, then the
@@ -168,7 +168,16 @@ import osqp
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from autopilot.condense import NWM, block_expansion, block_sum, condense, mirror_index
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, S, system_matrices
+from autopilot.riccati import (  # noqa: F401  (re-exported: the solvers' old home)
+    RICCATI,
+    dare_doubling,
+    dare_newton,
+    dare_residual,
+    solve_dare,
+    stein_doubling,
+)
 
 NY = 4
 #: Tracked outputs y = C x: u, v, w (ft/s), r (rad/s).
@@ -177,7 +186,6 @@ OUTPUT_STATES: tuple[int, ...] = (S.u, S.v, S.w, S.r)
 DEFAULT_Q: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 20.0)
 DEFAULT_R: tuple[float, float, float, float] = (20.0, 20.0, 20.0, 20.0)
 
-RICCATI = ("newton", "doubling", "scipy")
 
 #: Default control horizon: every step free up to this many, held after (longer horizons keep
 #: the condensed QP at 4 * DEFAULT_HU_MAX variables; its cost grows with their cube).
@@ -232,136 +240,6 @@ def discretise(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.
     M[:nx, nx:] = B
     E = sla.expm(M * dt)
     return E[:nx, :nx], E[:nx, nx:]
-
-
-# ---------------------------------------------------------------------- Riccati solvers
-def stein_doubling(A: np.ndarray, W: np.ndarray, tol: float = 1e-16,
-                   max_doublings: int = 40, unchecked: int = 6) -> np.ndarray | None:
-    """X = A^T X A + W by Smith's doubling, X = sum_j (A^T)^j W A^j (None unless A is Schur
-    stable enough for the sum to converge within ``max_doublings``).
-
-    After k doublings the sum has 2^k terms and the rest is of the order of
-    ``|A^(2^k)|^2 |X|``; it stops when that is below ``tol``. The first ``unchecked`` doublings
-    skip the test (64 terms cannot be enough for a closed loop of spectral radius near 1, nor
-    overflow for a diverging one).
-    """
-    X = W.copy()
-    Ak = A
-    for i in range(max_doublings):
-        X += Ak.T @ (X @ Ak)
-        Ak = Ak @ Ak
-        if i < unchecked:
-            continue
-        s = float(np.abs(Ak).sum())
-        if s * s < tol:
-            return X
-        if not s < 1e6:  # diverging (or not finite)
-            return None
-    return None
-
-
-def dare_newton(
-    A: np.ndarray,
-    B: np.ndarray,
-    Q: np.ndarray,
-    R: np.ndarray,
-    P0: np.ndarray,
-    tol: float = 2e-5,
-    max_iter: int = 12,
-) -> np.ndarray | None:
-    """Stabilising DARE solution by Newton-Kleinman (Hewer) iterations from ``P0``.
-
-    Each step takes the gain of the current iterate, ``K = (R + B^T P B)^{-1} B^T P A``, and
-    solves the Stein equation of its closed loop, ``P+ = Acl^T P+ Acl + Q + K^T R K``
-    (:func:`stein_doubling`). Convergence is quadratic: a step that changes P by a relative
-    ``delta`` (max-norm) leaves an error of order ``delta^2``, so it stops at ``delta <= tol``.
-    None when the gain of ``P0`` does not stabilise ``A`` (the Stein sum diverges) or the
-    iterations do not converge: the caller falls back to a solver from scratch.
-    """
-    P = P0
-    for _ in range(max_iter):
-        BtP = B.T @ P
-        K = np.linalg.solve(R + BtP @ B, BtP @ A)
-        Pn = stein_doubling(A - B @ K, Q + K.T @ R @ K)
-        if Pn is None:
-            return None
-        Pn = 0.5 * (Pn + Pn.T)
-        scale = float(np.abs(Pn).max())
-        done = float(np.abs(Pn - P).max()) <= tol * scale
-        P = Pn
-        if done:
-            return P
-    return None
-
-
-def dare_doubling(
-    A: np.ndarray,
-    B: np.ndarray,
-    Q: np.ndarray,
-    R: np.ndarray,
-    tol: float = 1e-13,
-    max_iter: int = 60,
-) -> np.ndarray | None:
-    """Stabilising DARE solution by the structured doubling algorithm (None if not converged).
-
-    From scratch (no initial guess); several times faster than
-    :func:`scipy.linalg.solve_discrete_are` at this size and equal to it to round-off
-    (tests/test_mpc.py).
-    """
-    n = A.shape[0]
-    eye = np.eye(n)
-    G = B @ np.linalg.solve(R, B.T)
-    H = Q.copy()
-    Ak = A.copy()
-    for _ in range(max_iter):
-        W = eye + G @ H
-        WAG = np.linalg.solve(W, np.hstack([Ak, G]))
-        WA, WG = WAG[:, :n], WAG[:, n:]
-        G_new = G + Ak @ WG @ Ak.T
-        H_new = H + Ak.T @ H @ WA
-        Ak = Ak @ WA
-        if not np.all(np.isfinite(H_new)):
-            return None
-        done = np.linalg.norm(H_new - H, 1) <= tol * max(1.0, float(np.linalg.norm(H_new, 1)))
-        G, H = G_new, H_new
-        if done:
-            return 0.5 * (H + H.T)
-    return None
-
-
-def dare_residual(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
-                  P: np.ndarray) -> float:
-    """Relative residual ``|A^T P A - P - A^T P B (R + B^T P B)^{-1} B^T P A + Q| / max(1, |P|)``
-    (Frobenius; about 1e-12 when solved)."""
-    BtPA = B.T @ P @ A
-    res = A.T @ P @ A - P - BtPA.T @ np.linalg.solve(R + B.T @ P @ B, BtPA) + Q
-    return float(np.linalg.norm(res) / max(1.0, float(np.linalg.norm(P))))
-
-
-def solve_dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
-               P0: np.ndarray | None = None, method: str = "newton",
-               max_residual: float = 1e-8) -> tuple[np.ndarray, str]:
-    """The stabilising DARE solution and the solver that produced it.
-
-    ``method="newton"``: :func:`dare_newton` from ``P0`` (the previous model's solution), else
-    :func:`dare_doubling`; ``"doubling"``: :func:`dare_doubling`; ``"scipy"``:
-    :func:`scipy.linalg.solve_discrete_are`. A fast solver that does not converge, or whose
-    answer leaves a relative residual above ``max_residual``, falls through to the next one;
-    SciPy's QZ-based solver is the last resort. Returns ``(P, "newton" | "doubling" |
-    "scipy")``.
-    """
-    if method not in RICCATI:
-        raise ValueError(f"method must be one of {RICCATI}, got {method!r}")
-    if method == "newton" and P0 is not None:
-        P = dare_newton(A, B, Q, R, P0)
-        if P is not None and dare_residual(A, B, Q, R, P) <= max_residual:
-            return P, "newton"
-    if method in ("newton", "doubling"):
-        P = dare_doubling(A, B, Q, R)
-        if P is not None and dare_residual(A, B, Q, R, P) <= max_residual:
-            return P, "doubling"
-    P = sla.solve_discrete_are(A, B, Q, R)
-    return 0.5 * (P + P.T), "scipy"
 
 
 @dataclass(frozen=True)
@@ -601,16 +479,9 @@ class AdaptiveMPC:
 
     # ------------------------------------------------------------------ QP structure
     def _build_structure(self) -> None:
-        """Index arrays of the condensation and the fixed parts of the QP (horizons, weights)."""
-        N, nb, hw = self.hp, self.hu, self.hw
+        """The fixed parts of the QP (horizons, weights) and the condensation's index arrays."""
+        N, nb = self.hp, self.hu
         nv = NU * nb
-        starts = np.concatenate([[0], np.cumsum(self.blocks)[:-1]])
-        ends = np.concatenate([starts[1:], [N]])
-        k = np.arange(N + 1)[:, None]
-        # x_k's response to block b's input: Gam[k - s_b] - Gam[k - min(e_b, k)]
-        self._idx_hi = np.maximum(k - starts[None, :], 0)
-        self._idx_lo = np.maximum(k - ends[None, :], 0)
-        self._stage = np.arange(hw, N)
         # moves: D v = [v_0; v_1 - v_0; ...]; cost sum_b c_b |(D v - [u_prev; 0])_b|^2_R
         D = np.eye(nv) - np.eye(nv, k=-NU)
         self._D = D
@@ -620,46 +491,10 @@ class AdaptiveMPC:
         F_moves = np.zeros((nv, NW))
         F_moves[:NU, NX + NX + NY:] = -c[0] * self.R  # from c_0 |v_0 - u_prev|^2_R
         self._F_moves = F_moves
-        # Condensation by one gather: every predicted x_k = Phi_k x + Psi_k d + S_k v is read
-        # from the powers of Z = [[Ad, Bd, I], [0, I, 0], [0, 0, I]], whose top rows are
-        # [Ad^k | Gam_k | Psi_k] with Gam_k = Psi_k Bd (a unit input held k steps).
-        nz = NA + NX
-        size = (N + 1) * nz * nz
-        t_off, zero, one = size, size + NA * NA, size + NA * NA + 1
-        # the gather's source: the powers (a view: the doubling writes them in place), T^{-1},
-        # a zero and a one
-        self._src = np.zeros(size + NA * NA + 2)
-        self._src[one] = 1.0
-        self._Zp = self._src[:size].reshape(N + 1, nz, nz)
-        self._Zp[:] = np.eye(nz)
-        self._Zp[1, :NX, :NX] = 0.0
-        self._Zp[1, :NX, NA:] = np.eye(NX)
-        ks = np.concatenate([self._stage, [N]])  # stage rows, then the terminal state's
-        ncol = nv + 2 * NX + NY
-        hi_idx = np.full((ks.size, NX, ncol), zero, dtype=np.intp)
-        lo_idx = np.full((ks.size, NX, ncol), zero, dtype=np.intp)
-        i = np.arange(NX)[None, :, None]
-        kk = ks[:, None, None]
-        jj = np.arange(NU)
-        # S_k: block b's column j = Gam[hi(k, b)] - Gam[lo(k, b)], column j
-        hb = self._idx_hi[ks][:, None, :, None]  # (nk, 1, nb, 1)
-        lb = self._idx_lo[ks][:, None, :, None]
-        hi_idx[:, :, :nv] = (hb * nz * nz + i[..., None] * nz + NX + jj).reshape(ks.size, NX, nv)
-        lo_idx[:, :, :nv] = (lb * nz * nz + i[..., None] * nz + NX + jj).reshape(ks.size, NX, nv)
-        c13 = np.arange(NX)[None, None, :]
-        hi_idx[:, :, nv:nv + NX] = kk * nz * nz + i * nz + c13  # Phi_k
-        hi_idx[:, :, nv + NX:nv + 2 * NX] = kk * nz * nz + i * nz + NA + c13  # Psi_k ...
-        lo_idx[:, :, nv + NX:nv + 2 * NX] = t_off + i * NA + c13  # ... minus Tinv[x, d]
-        lo_idx[:, :, nv + 2 * NX:] = t_off + i * NA + NX + jj[None, None, :]  # -Tinv[x, r]
-        term_hi = np.full((NU, ncol), zero, dtype=np.intp)
-        term_lo = np.full((NU, ncol), zero, dtype=np.intp)
-        term_hi[jj, nv - NU + jj] = one  # u_{N-1} = the last block's input ...
-        iu = (NX + jj)[:, None]
-        term_lo[:, nv + NX:nv + 2 * NX] = t_off + iu * NA + np.arange(NX)  # ... minus u_ss
-        term_lo[:, nv + 2 * NX:] = t_off + iu * NA + NX + jj
-        self._gather_hi = np.concatenate([hi_idx.reshape(-1, ncol), term_hi])
-        self._gather_lo = np.concatenate([lo_idx.reshape(-1, ncol), term_lo])
-        self._qrow = np.tile(np.diag(self.Qx), self._stage.size)[:, None]
+        # the condensation (autopilot.condense): one input per step, then summed over the blocks
+        self._blocked = bool(nb < N)
+        self._E = block_expansion(self.blocks) if self._blocked else None
+        self._mirror = mirror_index(N)
         # OSQP's P: the dense upper triangle, column by column
         rows, cols = np.triu_indices(nv)
         order = np.lexsort((rows, cols))
@@ -732,26 +567,13 @@ class AdaptiveMPC:
     def _condense(self, Ad: np.ndarray, Bd: np.ndarray, Pf: np.ndarray,
                   Tinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The states eliminated: Hessian H (nv, nv) and linear map F (nv, 34) of the cost."""
-        N, nv = self.hp, self.n_z
-        Zp = self._Zp  # powers of Z = [[Ad, Bd, I], [0, I, 0], [0, 0, I]], by batched doubling
-        Zp[1, :NX, :NX] = Ad
-        Zp[1, :NX, NX:NA] = Bd
-        m = 1
-        while m < N:
-            hi = min(2 * m, N)
-            np.matmul(Zp[m], Zp[1:hi - m + 1], out=Zp[m + 1:hi + 1])
-            m = hi
-        src = self._src  # (Zp is its head)
-        src[Zp.size:Zp.size + NA * NA] = Tinv.ravel()
-        rows = src.take(self._gather_hi)
-        rows -= src.take(self._gather_lo)  # [stage rows; terminal rows]
-        ns = rows.shape[0] - NA
-        stage, term = rows[:ns], rows[ns:]
-        G = (stage[:, :nv] * self._qrow).T @ stage
-        G += term[:, :nv].T @ (Pf @ term)
+        H, Fm = condense(Ad, Bd, Pf, Tinv, self.Qx, self.hp, self.hw, self._mirror)
+        if self._E is not None:
+            H, Fm = block_sum(H, Fm, self._E)
         F = self._F_moves.copy()
-        F[:, :2 * NX + NY] = G[:, nv:]
-        return G[:, :nv] + self._H_moves, F
+        F[:, :NWM] = Fm
+        H += self._H_moves
+        return H, F
 
     def _setup(self) -> None:
         """Build the QP of the current horizons and set OSQP up (construction, :meth:`retune`)."""

@@ -12,7 +12,7 @@ import pytest
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from autopilot import mpc
+from autopilot import mpc, riccati
 from autopilot.lib.model import NU, NX, S, load, system_matrices
 from autopilot.mpc import DEFAULT_Q, AdaptiveMPC, MPCResult, dare_doubling
 
@@ -152,7 +152,7 @@ def test_riccati_falls_back_when_the_fast_solvers_fail(hover, monkeypatch):
     assert how == "doubling"
     np.testing.assert_allclose(P, want, rtol=1e-7, atol=1e-9 * np.abs(want).max())
     # and when the doubling fails too (patched not to converge), SciPy's QZ does
-    monkeypatch.setattr(mpc, "dare_doubling", lambda *a, **k: None)
+    monkeypatch.setattr(riccati, "dare_doubling", lambda *a, **k: None)
     P, how = mpc.solve_dare(*data, P0=ctrl.model.Pf)
     assert how == "scipy"
     np.testing.assert_allclose(P, want, rtol=1e-10, atol=1e-12 * np.abs(want).max())
@@ -160,7 +160,7 @@ def test_riccati_falls_back_when_the_fast_solvers_fail(hover, monkeypatch):
     assert ctrl.update_model(hover.replace(Ac=5.0))
     assert ctrl.model.riccati == "scipy" and ctrl.model.dare_residual() < 1e-9
     # and a fast answer with a large residual is not accepted
-    monkeypatch.setattr(mpc, "dare_newton", lambda *a, **k: want * 1.01)
+    monkeypatch.setattr(riccati, "dare_newton", lambda *a, **k: want * 1.01)
     P, how = mpc.solve_dare(*data, P0=want)
     assert how == "scipy"
 
@@ -268,6 +268,57 @@ def sparse_reference_qp(ctrl, x, u_prev, r):
     else:
         raise AssertionError("reference active set did not settle")
     return z[NX * (N + 1):].reshape(N, NU)
+
+
+def dense_condensation(ctrl):
+    """H and F of the controller's QP from the prediction matrices written out (the textbook
+    condensation): x_k = Phi_k x + Psi_k d + S_k v, summed term by term."""
+    md, N, hw, nv = ctrl.model, ctrl.hp, ctrl.hw, ctrl.n_z
+    Ad, Bd, Tinv = md.Ad, md.Bd, md.target_map
+    step_block = np.repeat(np.arange(ctrl.hu), ctrl.blocks)
+    # x_k = G_k w + S_k v, w = [x; d; r; u_prev]; the target [x_ss; u_ss] = Tinv [d; r]
+    nw = 2 * NX + 4 + NU
+    G, S = np.zeros((NX, nw)), np.zeros((NX, nv))
+    G[:, :NX] = np.eye(NX)
+    tgt = np.zeros((NX + NU, nw))
+    tgt[:, NX:2 * NX + 4] = Tinv
+    H, F = np.zeros((nv, nv)), np.zeros((nv, nw))
+    for k in range(N + 1):
+        if hw <= k < N:
+            ex = G - tgt[:NX]  # x_k - x_ss = ex w + S v
+            H += S.T @ ctrl.Qx @ S
+            F += S.T @ ctrl.Qx @ ex
+        if k == N:
+            E_last = np.zeros((NU, nv))
+            E_last[:, ctrl.u_slice(ctrl.hu - 1)] = np.eye(NU)
+            St = np.vstack([S, E_last])
+            et = np.vstack([G - tgt[:NX], -tgt[NX:]])
+            H += St.T @ md.Pf @ St
+            F += St.T @ md.Pf @ et
+            break
+        Gn = Ad @ G
+        Gn[:, NX:2 * NX] += np.eye(NX)  # + d
+        S = Ad @ S
+        S[:, ctrl.u_slice(step_block[k])] += Bd
+        G = Gn
+    return H + ctrl._H_moves, F + ctrl._F_moves
+
+
+@pytest.mark.parametrize("fault", [{}, {"Xu": 3.0}, {"Zcol": -22.9, "Ncol": 1.5}])
+@pytest.mark.parametrize("shape", [dict(), dict(hp=1), dict(hp=9, hw=3), dict(hp=10, hu=4),
+                                   dict(hp=10, blocks=(2, 1, 3)), dict(hp=25, blocks="auto"),
+                                   dict(hp=40)])
+def test_condensation_by_recursion_equals_the_prediction_matrices_written_out(hover, fault,
+                                                                             shape):
+    # Given a controller of some horizon and blocking on a possibly faulted model
+    ctrl = AdaptiveMPC(hover.replace(**fault), **shape)
+    # When its condensed Hessian and linear map (the backward recursion, autopilot.condense)
+    # are compared with the sums of the prediction matrices written out
+    H, F = dense_condensation(ctrl)
+    # Then they agree to round-off
+    scale = max(np.abs(H).max(), np.abs(F).max())
+    assert np.abs(ctrl.model.H - H).max() < 1e-12 * scale
+    assert np.abs(ctrl.model.F - F).max() < 1e-12 * scale
 
 
 TIGHT = dict(eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, time_limit_s=10.0,
