@@ -140,18 +140,19 @@ def test_double_circle_in_real_time_with_5_percent_loss_on_the_plant_link(tmp_pa
 
 
 # Real time at this factor (simulated seconds per wall second): the double circle at 2 m/s is
-# about 100 simulated seconds, so about 105 wall seconds here. A command that reaches the plant
-# after its next integration step is held one sensor period late, and a lost one not at all;
-# the plant reports what it held (APPLIED_FLAG echoes) and the filter predicts with that
+# about 100 simulated seconds, so about 55 wall seconds at x2 (107 at x1). A command that reaches
+# the plant after its next integration step is held one sensor period late, and a lost one not
+# at all; the plant reports what it held (APPLIED_FLAG echoes) and the filter predicts with that
 # (EST_APPLIED, tests/test_input_timing.py). Measured with 5 % loss at x1: 12 false FAULT
-# reports without the echoes, none with them. Faster is not reliable yet on a shared 2-core
-# machine: x2 still crashed at about 25 s (before the echoes: x2 passed once and crashed twice,
-# x4 crashed), the controller itself then running half a period late. Lockstep is no stand-in:
-# it holds no command late (what the echoes are for), and each lost exchange waits the
-# autopilot's 0.25 s resend, so the same 5 % would cost about as many wall seconds. The flight
-# uses a fraction of a core: tests/durations.json starts it among the first, beside the CPU-bound
-# blocks on the other worker, so that it never runs alone at the end.
-REALTIME_SPEED = 1.0
+# reports without the echoes, none with them. x2 crashed at about 25 s before the cycle got
+# shorter and the command went first (the controller then ran half a period late); it now
+# flies with a few overruns in 5,000 cycles (heli-gcs bench, real time), and this test passed
+# at x2 on a machine at load 9. Lockstep is no stand-in: it holds no command late (what the
+# echoes are for), and each lost exchange waits the autopilot's 0.25 s resend, so the same 5 %
+# would cost about as many wall seconds. The flight uses a fraction of a core:
+# tests/durations.json starts it among the first, beside the CPU-bound blocks on the other
+# worker, so that it never runs alone at the end.
+REALTIME_SPEED = 2.0
 
 
 def test_relay_core_is_seeded_and_applies_its_rates():
