@@ -282,6 +282,8 @@ class ModelData:
     F: np.ndarray  # (nv, 34) its linear term: q = F [x; d; r; u_prev]
     Px: np.ndarray  # H's upper triangle as OSQP's P data vector
     riccati: str  # the solver that produced Pf: "newton", "doubling" or "scipy"
+    # CPU s of building it, by part: discretise, riccati, target, condense
+    cost_s: dict[str, float] = dataclasses.field(default_factory=dict, compare=False)
 
     def target(self, d: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = self.target_map @ np.concatenate([d, r])
@@ -401,6 +403,7 @@ class AdaptiveMPC:
         )
         self._cache: OrderedDict[tuple, ModelData] = OrderedDict()
         self._cache_size = int(model_cache_size)
+        self.update_cost_s: dict[str, float] = {}  # (update_model)
         self._blocks_mode = "default"
         self._blocks_arg: tuple[int, ...] | None = (None if blocks is None or isinstance(
             blocks, str) else tuple(blocks))
@@ -540,14 +543,18 @@ class AdaptiveMPC:
         if hit is not None:
             self._cache.move_to_end(key)
             return hit
+        clock = time.process_time
+        t0 = clock()
         A, B = system_matrices(params)
         Ad, Bd = discretise(A, B, self.dt)
         Aa, Ba = _augmented(Ad, Bd)
+        t1 = clock()
         prev = getattr(self, "model", None)
         P0 = prev.Pf if prev is not None and prev.Qx is self.Qx else None
         Pf, how = solve_dare(Aa, Ba, self._Qa, self.R, P0, self.riccati)
         BtP = Ba.T @ Pf
         K = np.linalg.solve(self.R + BtP @ Ba, BtP @ Aa)
+        t2 = clock()
         T = np.zeros((NA, NA))
         T[:NX, :NX] = np.eye(NX) - Ad
         T[:NX, NX:] = -Bd
@@ -556,9 +563,12 @@ class AdaptiveMPC:
             Tinv = np.linalg.solve(T, np.eye(NA))
         except np.linalg.LinAlgError:  # no unique target: least squares
             Tinv = np.linalg.pinv(T)
+        t3 = clock()
         H, F = self._condense(Ad, Bd, Pf, Tinv)
-        data = ModelData(key, Ad, Bd, Pf, Tinv, self.Qx, self.R, K, H, F,
-                         H[self._triu], how)
+        Px = H[self._triu]
+        cost = {"discretise": t1 - t0, "riccati": t2 - t1, "target": t3 - t2,
+                "condense": clock() - t3}
+        data = ModelData(key, Ad, Bd, Pf, Tinv, self.Qx, self.R, K, H, F, Px, how, cost)
         self._cache[key] = data
         while len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
@@ -618,8 +628,14 @@ class AdaptiveMPC:
         if _params_key(params) == self.model.key:
             return False
         self.params = params
+        cached = _params_key(params) in self._cache
         self.model = self._model_data(params)
+        t0 = time.process_time()
         self.prob.update(Px=self.model.Px)
+        # CPU s of this update by part (the bench's): the model data's (none from the cache)
+        # and OSQP's refactorisation of the new P
+        self.update_cost_s = {**({} if cached else self.model.cost_s),
+                              "osqp": time.process_time() - t0}
         return True
 
     def update_theta(self, theta: Sequence[float] | np.ndarray,

@@ -14,7 +14,9 @@ Sections (keys of the JSON):
   into its flight core (``FlightCore.step``, from its exit log) and the rest.
 - ``cycle``: the autopilot's cycle in process (plant library + flight core on fault case 1:
   takeoff, the Xu fault at 5 s, adaptation), per part: the sensor check (``NavCheck.update``),
-  joint-EKF step, fault monitor, MPC model update (when one is made), MPC solve
+  joint-EKF step, fault monitor, MPC model update (when one is made; and its parts,
+  ``AdaptiveMPC.update_cost_s``: discretisation, warm Riccati solve, target map, condensation,
+  OSQP's refactorisation of the new P), MPC solve
   (``AdaptiveMPC.solve``: the disturbance estimate, q, l, u and the OSQP solve), OSQP solve (the
   ``prob.solve`` call inside it), telemetry (the vehicle's own stream encoder
   ``Vehicle._telemetry``, at its default rates, sent over loopback UDP), the whole cycle
@@ -34,8 +36,9 @@ Sections (keys of the JSON):
   overruns": its whole run, startup and landing included). The full run flies the whole
   mission (about 100 wall s at 1x, 13 s at 8x); ``--quick`` a short segment after
   MISSION_START.
-- ``scenarios``: in-process speed (simulated s per wall s) of fault cases 1-4
-  (``scenario.run_inproc``); ``--quick`` flies the first seconds of each.
+- ``scenarios``: in-process speed (simulated s per wall s, and per CPU s of this process: the
+  figure a loaded machine does not move) of fault cases 1-4 (``scenario.run_inproc``), beside
+  the lockstep section's floor when it ran; ``--quick`` flies the first seconds of each.
 - ``campaign``: a reduced margin search of the report (``report.flights.bisect_margins``) on 1
   and on 2 worker processes, its wall time and the speed-up (and whether the margins agree).
 - ``growth``: median cycle and bare OSQP solve against the prediction horizon (10, 20, 25, 40,
@@ -74,6 +77,10 @@ from gcs_tools import mission_files
 
 CTRL_HZ = 50
 CAPTURE_EVERY = 10
+# a model update's parts (AdaptiveMPC.update_cost_s): the discretisation, the warm Riccati solve,
+# the target map, the condensation, OSQP's refactorisation of the new P
+UPDATE_PARTS = ("update_discretise", "update_riccati", "update_target", "update_condense",
+                "update_osqp")
 # the cycle section's clock: CPU time of this process (the other processes on a shared machine
 # are not in it)
 _cpu = time.process_time
@@ -341,8 +348,8 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     scn.core = {**scn.core, "hp": int(hp), "theta_names": names}
     if blocks != "default":
         scn.core["blocks"] = blocks
-    parts = ("cycle", "step", "nav_check", "ekf", "monitor", "model_update", "mpc_solve",
-             "osqp_solve", "telemetry")
+    parts = ("cycle", "step", "nav_check", "ekf", "monitor", "model_update", *UPDATE_PARTS,
+             "mpc_solve", "osqp_solve", "telemetry")
     rec: dict[str, list[float]] = {k: [] for k in parts}
     live_iters: list[int] = []
     captures: list[dict] = []
@@ -383,6 +390,8 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
             changed = update_model(params)
             if changed:
                 cur["model_update"] = _cpu() - t0
+                for k, v in mpc.update_cost_s.items():
+                    cur[f"update_{k}"] = v
             return changed
 
         def cycle(meas, *a, **k):
@@ -538,10 +547,11 @@ def bench_scenarios(p: dict, log) -> dict[str, Any]:
         scn = scenario.load(name)
         if p["scenario_sim_s"] is not None:
             scn.duration_s = p["scenario_sim_s"]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu()
         m = scenario.run_inproc(scn)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, _cpu() - c0
         out[name] = {"sim_s": m["sim_s"], "wall_s": wall, "rtf": m["sim_s"] / wall,
+                     "cpu_s": cpu, "rtf_cpu": m["sim_s"] / cpu,
                      "completed": m["completed"], "crashed": m["crashed"]}
     return out
 
@@ -716,6 +726,11 @@ def table(entry: dict[str, Any]) -> str:
             for part, label in (("nav_check", "sensor check"), ("ekf", "EKF step"),
                                 ("monitor", "fault monitor"),
                                 ("model_update", "MPC model update"),
+                                ("update_discretise", "  discretise (expm)"),
+                                ("update_riccati", "  Riccati (warm)"),
+                                ("update_target", "  target map"),
+                                ("update_condense", "  condensation"),
+                                ("update_osqp", "  OSQP refactorisation"),
                                 ("mpc_solve", "MPC solve (all of it)"),
                                 ("osqp_solve", "OSQP solve (in loop)"),
                                 ("bare_osqp_solve", "bare OSQP solve"),
@@ -760,11 +775,16 @@ def table(entry: dict[str, Any]) -> str:
     if "scenarios" in r:
         s = r["scenarios"]
         span = "whole scenarios" if s["whole_scenario"] else "first seconds (--quick)"
-        lines += ["", f"in-process scenarios, {span} (sim s per wall s)"]
+        floor = r.get("lockstep", {}).get("floor_rtf")
+        lines += ["", f"in-process scenarios, {span}: sim s per wall s, per CPU s"
+                      + (", and the wall figure over the lockstep section's floor" if floor
+                         else "")]
         for name, x in s.items():
             if isinstance(x, dict):
-                lines.append(f"  {name:14s} {x['rtf']:7.1f}  ({x['sim_s']:.0f} sim s in "
-                             f"{x['wall_s']:.1f} wall s)")
+                cpu = (f"{x['rtf_cpu']:7.1f}" if "rtf_cpu" in x else "    n/a")
+                of = f" {x['rtf'] / floor:6.3f}" if floor else ""
+                lines.append(f"  {name:14s} {x['rtf']:7.1f} {cpu}{of}  ({x['sim_s']:.0f} sim s "
+                             f"in {x['wall_s']:.1f} wall s)")
     if "campaign" in r:
         s = r["campaign"]
         lines += ["", f"campaign: {s['bisections']} margin bisections, {s['workers1']['jobs']} "

@@ -55,6 +55,12 @@ def test_bench_quick_json_and_history(tmp_path):
         for part in ("cycle", "ekf", "osqp_solve", "bare_osqp_solve", "telemetry"):
             assert c[part]["n"] > 0 and c[part]["median_ms"] > 0, part
         assert c["model_update"]["n"] > 0  # fault case 1: the Xu fault moves the model
+        # and each update's parts are timed (OSQP's refactorisation in every one, the model
+        # data's in those not from the cache), each within the whole update
+        assert c["update_osqp"]["n"] == c["model_update"]["n"]
+        for part in bench.UPDATE_PARTS:
+            assert 0 < c[part]["n"] <= c["model_update"]["n"], part
+            assert c[part]["median_ms"] <= c["model_update"]["max_ms"], part
         assert c["cycle_over_bare_solve"] > 0 and c["captured_qps"] > 0
     assert [c["hp"] for c in res["cycle"].values()] == [25, 20, 40, 25]
     assert res["cycle"]["hp25"]["blocks"] == [1] * 25  # the default: every step free
@@ -69,7 +75,8 @@ def test_bench_quick_json_and_history(tmp_path):
     assert ps["wall"] > 0 and ps["cpu_autopilot_core"] > 0 and ps["cpu_sitl"] > 0
     assert ps["preempted_sitl"] >= 0 and ps["preempted_autopilot"] >= 0
     for k in range(1, 5):
-        assert res["scenarios"][f"fault-case-{k}"]["rtf"] > 0
+        sc = res["scenarios"][f"fault-case-{k}"]
+        assert sc["rtf"] > 0 and sc["rtf_cpu"] > 0 and sc["cpu_s"] > 0
     camp = res["campaign"]
     assert camp["speedup"] > 0 and camp["same_margins"]  # the same jobs: the same margins
     assert camp["workers1"]["jobs"] == camp["workers2"]["jobs"] > 0
