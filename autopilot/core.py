@@ -134,9 +134,12 @@ class CoreConfig:
     # MPC
     hp: int = 25
     # MPC move blocking (AdaptiveMPC's blocks): None, every step free; "auto" (mpc.auto_blocks:
-    # 8 free inputs at Hp 25, 32 QP variables instead of 100, the MPC about 2-3x cheaper; fault
-    # cases 1-4 fly 0.3-1 % lower rms path error, but fault case 4's Ncol ends at 10.5 % from the
-    # truth instead of 9.8 %, outside tests/test_scenarios.py's 10 %); or explicit lengths
+    # 8 free inputs at Hp 25, 32 QP variables instead of 100, the MPC about 2-3x cheaper, whole
+    # flights 15-20 % less CPU); or explicit lengths. Not the default, as it moves the fault-case
+    # table by more than 5 % (measured on the whole scenarios: rms path error 0.5-2 % lower in
+    # fault cases 1, 2, 4, Xu converged in 3.3 / 7.1 s instead of 4.1 / 7.8, fault case 4's
+    # Zcol / Ncol in 94 / 127 s instead of 114 / 135 and 4.9 % / 0.6 % from the truth instead of
+    # 5.8 % / 1.5 %; but the nominal double circle's rms path error 4.9 % higher)
     blocks: tuple[int, ...] | str | None = None
     q_weights: tuple[float, ...] | None = None
     r_weights: tuple[float, ...] | None = None

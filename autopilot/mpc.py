@@ -134,12 +134,11 @@ tests/bench/bench_mpc.py`` times them. Move blocking (``blocks=``) shrinks the Q
 every per-update cost with it, and changes the closed loop a little (the held tail plans
 differently). ``blocks="auto"`` (:func:`auto_blocks`: held 1, 1, 1, 2, 2, 3, 4 steps, then the
 rest of the horizon; 32 variables at Hp = 25; ``CoreConfig.blocks="auto"`` in the flight core)
-solves about 3x and updates the model about 2x cheaper than every step free; on fault cases 1-4
-its rms path error is 0.3-1 % lower and Xu and Ac converge as fast, but fault case 4's Ncol ends
-at 10.5 % from the truth instead of 9.8 % (the scenario test's bound is 10 %), so the default
-stays every step free (the unconstrained MPC is then the terminal LQR). On matrices this small a
-multithreaded BLAS is several times slower under load, hence ``OPENBLAS_NUM_THREADS=1`` (set in
-autopilot/__init__.py).
+solves about 3x cheaper than every step free and refactors OSQP's P about 4x cheaper; the
+flight core flies with it as well or better (CoreConfig.blocks has the numbers) but not the
+same, so the default stays every step free (the unconstrained MPC is then the terminal LQR).
+On matrices this small a multithreaded BLAS is several times slower under load, hence
+``OPENBLAS_NUM_THREADS=1`` (set in autopilot/__init__.py).
 
 Known limit: a tight input-rate bound (``du_max`` <= 0.03 per step) with Hp = 25 can diverge on
 the unstable hover model, because the Riccati tail ignores the rate bound; ``hp=50`` holds

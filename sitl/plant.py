@@ -213,6 +213,9 @@ class Plant:
         self.wind = Wind(wind or WindConfig(), self.rng)
         self._stretches: OrderedDict[tuple, _Stretch] = OrderedDict()
         self._mats: OrderedDict[R50Params, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        # the last entry of each cache, found by identity
+        self._last_mats: tuple[R50Params, tuple[np.ndarray, np.ndarray]] | None = None
+        self._last_stretch: tuple[R50Params, int, int, _Stretch] | None = None
         self.u_cmd = np.zeros(NU)
         self.armed = False
         self.rejected_commands = 0
@@ -280,6 +283,9 @@ class Plant:
         self._update_xdot()
 
     def _matrices(self, p: R50Params) -> tuple[np.ndarray, np.ndarray]:
+        last = self._last_mats
+        if last is not None and last[0] is p:  # the same object (FaultSchedule.true_params
+            return last[1]  # hands back one per model): no hash of its 40 fields
         hit = self._mats.get(p)
         if hit is None:
             A, B = model.system_matrices(p)
@@ -291,9 +297,13 @@ class Plant:
             self._mats[p] = hit
             if len(self._mats) > 8:
                 self._mats.popitem(last=False)
+        self._last_mats = (p, hit)
         return hit
 
     def _stretch(self, p: R50Params, h_us: int, n: int) -> _Stretch:
+        last = self._last_stretch
+        if last is not None and last[0] is p and last[1] == h_us and last[2] == n:
+            return last[3]  # (as _matrices)
         key = (p, h_us, n)
         st = self._stretches.get(key)
         if st is None:
@@ -304,6 +314,7 @@ class Plant:
                 self._stretches.popitem(last=False)
         else:
             self._stretches.move_to_end(key)
+        self._last_stretch = (p, h_us, n, st)
         return st
 
     def _inputs(self, n: int, h_s: float) -> np.ndarray:
