@@ -136,3 +136,92 @@ def block_sum(H: np.ndarray, F: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, 
     ``E^T H E`` and ``E^T F``."""
     ET = E.T
     return ET @ H @ E, ET @ F
+
+
+#: At most this many free inputs, :class:`GatherCondensation` is the cheaper (measured on the
+#: R-50 at Hp 25: 0.12 ms for auto_blocks' 8 against 0.30 ms by :func:`condense` and E^T H E;
+#: every step free, 25 inputs, 2.2 ms against 0.26)
+GATHER_MAX_BLOCKS = 12
+
+
+class GatherCondensation:
+    """The condensed cost of held inputs read off one batched power and one gather (few blocks).
+
+    Every predicted ``x_k = Phi_k x + Psi_k d + S_k v`` comes from the powers of
+    ``Z = [[Ad, Bd, I], [0, I, 0], [0, 0, I]]``, whose top rows are ``[Ad^k | Gam_k | Psi_k]``
+    with ``Gam_k = Psi_k Bd`` (a unit input held k steps): block b's column of ``S_k`` is
+    ``Gam_{k - s_b} - Gam_{k - min(e_b, k)}`` (block b spans steps ``s_b .. e_b - 1``). The
+    index arrays are fixed here; a call is one batched doubling, two gathers and two products,
+    ``sum_k S_k^T Qx S_k`` written out (its cost grows with the number of blocks times the
+    horizon). Same result as :func:`condense` then :func:`block_sum` (tests/test_mpc.py).
+    """
+
+    def __init__(self, hp: int, hw: int, blocks: Sequence[int], Qx: np.ndarray) -> None:
+        N, nb = int(hp), len(blocks)
+        nv = NU * nb
+        na = NX + NU
+        self.hp, self.nv = N, nv
+        starts = np.concatenate([[0], np.cumsum(blocks)[:-1]])
+        ends = np.concatenate([starts[1:], [N]])
+        k = np.arange(N + 1)[:, None]
+        idx_hi = np.maximum(k - starts[None, :], 0)  # x_k's response to block b's input:
+        idx_lo = np.maximum(k - ends[None, :], 0)  # Gam[k - s_b] - Gam[k - min(e_b, k)]
+        stage = np.arange(hw, N)
+        nz = na + NX
+        size = (N + 1) * nz * nz
+        t_off, zero, one = size, size + na * na, size + na * na + 1
+        # the gather's source: the powers (a view: the doubling writes them in place), T^{-1},
+        # a zero and a one
+        self._src = np.zeros(size + na * na + 2)
+        self._src[one] = 1.0
+        self._Zp = self._src[:size].reshape(N + 1, nz, nz)
+        self._Zp[:] = np.eye(nz)
+        self._Zp[1, :NX, :NX] = 0.0
+        self._Zp[1, :NX, na:] = np.eye(NX)
+        ks = np.concatenate([stage, [N]])  # stage rows, then the terminal state's
+        ncol = nv + NWM
+        hi_idx = np.full((ks.size, NX, ncol), zero, dtype=np.intp)
+        lo_idx = np.full((ks.size, NX, ncol), zero, dtype=np.intp)
+        i = np.arange(NX)[None, :, None]
+        kk = ks[:, None, None]
+        jj = np.arange(NU)
+        hb = idx_hi[ks][:, None, :, None]  # (nk, 1, nb, 1)
+        lb = idx_lo[ks][:, None, :, None]
+        hi_idx[:, :, :nv] = (hb * nz * nz + i[..., None] * nz + NX + jj).reshape(ks.size, NX, nv)
+        lo_idx[:, :, :nv] = (lb * nz * nz + i[..., None] * nz + NX + jj).reshape(ks.size, NX, nv)
+        c13 = np.arange(NX)[None, None, :]
+        hi_idx[:, :, nv:nv + NX] = kk * nz * nz + i * nz + c13  # Phi_k
+        hi_idx[:, :, nv + NX:nv + 2 * NX] = kk * nz * nz + i * nz + na + c13  # Psi_k ...
+        lo_idx[:, :, nv + NX:nv + 2 * NX] = t_off + i * na + c13  # ... minus Tinv[x, d]
+        lo_idx[:, :, nv + 2 * NX:] = t_off + i * na + NX + jj[None, None, :]  # -Tinv[x, r]
+        term_hi = np.full((NU, ncol), zero, dtype=np.intp)
+        term_lo = np.full((NU, ncol), zero, dtype=np.intp)
+        term_hi[jj, nv - NU + jj] = one  # u_{N-1} = the last block's input ...
+        iu = (NX + jj)[:, None]
+        term_lo[:, nv + NX:nv + 2 * NX] = t_off + iu * na + np.arange(NX)  # ... minus u_ss
+        term_lo[:, nv + 2 * NX:] = t_off + iu * na + NX + jj
+        self._gather_hi = np.concatenate([hi_idx.reshape(-1, ncol), term_hi])
+        self._gather_lo = np.concatenate([lo_idx.reshape(-1, ncol), term_lo])
+        self._qrow = np.tile(np.diagonal(Qx), stage.size)[:, None]
+
+    def __call__(self, Ad: np.ndarray, Bd: np.ndarray, Pf: np.ndarray,
+                 target_map: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``H`` (4 nb, 4 nb) and ``F`` (4 nb, 30), as :func:`condense` + :func:`block_sum`."""
+        N, nv = self.hp, self.nv
+        Zp = self._Zp
+        Zp[1, :NX, :NX] = Ad
+        Zp[1, :NX, NX:NX + NU] = Bd
+        m = 1
+        while m < N:
+            hi = min(2 * m, N)
+            np.matmul(Zp[m], Zp[1:hi - m + 1], out=Zp[m + 1:hi + 1])
+            m = hi
+        src = self._src  # (Zp is its head)
+        src[Zp.size:Zp.size + target_map.size] = target_map.ravel()
+        rows = src.take(self._gather_hi)
+        rows -= src.take(self._gather_lo)  # [stage rows; terminal rows]
+        ns = rows.shape[0] - (NX + NU)
+        stage, term = rows[:ns], rows[ns:]
+        G = (stage[:, :nv] * self._qrow).T @ stage
+        G += term[:, :nv].T @ (Pf @ term)
+        return G[:, :nv], G[:, nv:]

@@ -167,7 +167,15 @@ import osqp
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from autopilot.condense import NWM, block_expansion, block_sum, condense, mirror_index
+from autopilot.condense import (
+    GATHER_MAX_BLOCKS,
+    NWM,
+    GatherCondensation,
+    block_expansion,
+    block_sum,
+    condense,
+    mirror_index,
+)
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, S, system_matrices
 from autopilot.riccati import (  # noqa: F401  (re-exported: the solvers' old home)
     RICCATI,
@@ -494,8 +502,9 @@ class AdaptiveMPC:
         F_moves[:NU, NX + NX + NY:] = -c[0] * self.R  # from c_0 |v_0 - u_prev|^2_R
         self._F_moves = F_moves
         # the condensation (autopilot.condense): one input per step, then summed over the blocks
-        self._blocked = bool(nb < N)
-        self._E = block_expansion(self.blocks) if self._blocked else None
+        self._E = block_expansion(self.blocks) if nb < N else None
+        self._gather = (GatherCondensation(N, self.hw, self.blocks, self.Qx)
+                        if nb <= GATHER_MAX_BLOCKS and nb < N else None)
         self._mirror = mirror_index(N)
         # OSQP's P: the dense upper triangle, column by column
         rows, cols = np.triu_indices(nv)
@@ -576,9 +585,12 @@ class AdaptiveMPC:
     def _condense(self, Ad: np.ndarray, Bd: np.ndarray, Pf: np.ndarray,
                   Tinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The states eliminated: Hessian H (nv, nv) and linear map F (nv, 34) of the cost."""
-        H, Fm = condense(Ad, Bd, Pf, Tinv, self.Qx, self.hp, self.hw, self._mirror)
-        if self._E is not None:
-            H, Fm = block_sum(H, Fm, self._E)
+        if self._gather is not None:  # a few blocks: the gather is cheaper
+            H, Fm = self._gather(Ad, Bd, Pf, Tinv)
+        else:
+            H, Fm = condense(Ad, Bd, Pf, Tinv, self.Qx, self.hp, self.hw, self._mirror)
+            if self._E is not None:
+                H, Fm = block_sum(H, Fm, self._E)
         F = self._F_moves.copy()
         F[:, :NWM] = Fm
         H += self._H_moves

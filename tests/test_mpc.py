@@ -12,7 +12,7 @@ import pytest
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from autopilot import mpc, riccati
+from autopilot import condense, mpc, riccati
 from autopilot.lib.model import NU, NX, S, load, system_matrices
 from autopilot.mpc import DEFAULT_Q, AdaptiveMPC, MPCResult, dare_doubling
 
@@ -307,18 +307,27 @@ def dense_condensation(ctrl):
 @pytest.mark.parametrize("fault", [{}, {"Xu": 3.0}, {"Zcol": -22.9, "Ncol": 1.5}])
 @pytest.mark.parametrize("shape", [dict(), dict(hp=1), dict(hp=9, hw=3), dict(hp=10, hu=4),
                                    dict(hp=10, blocks=(2, 1, 3)), dict(hp=25, blocks="auto"),
-                                   dict(hp=40)])
+                                   dict(hp=40), dict(hp=30, hw=2, blocks=(1,) * 14 + (16,))])
 def test_condensation_by_recursion_equals_the_prediction_matrices_written_out(hover, fault,
                                                                              shape):
-    # Given a controller of some horizon and blocking on a possibly faulted model
+    # Given a controller of some horizon and blocking on a possibly faulted model (few blocks
+    # condensed by the gather, many by the backward recursion and E^T H E)
     ctrl = AdaptiveMPC(hover.replace(**fault), **shape)
-    # When its condensed Hessian and linear map (the backward recursion, autopilot.condense)
-    # are compared with the sums of the prediction matrices written out
+    # When its condensed Hessian and linear map are compared with the sums of the prediction
+    # matrices written out
     H, F = dense_condensation(ctrl)
     # Then they agree to round-off
     scale = max(np.abs(H).max(), np.abs(F).max())
     assert np.abs(ctrl.model.H - H).max() < 1e-12 * scale
     assert np.abs(ctrl.model.F - F).max() < 1e-12 * scale
+    # and so do the two ways of condensing, wherever the controller uses one
+    md = ctrl.model
+    Hr, Fr = condense.condense(md.Ad, md.Bd, md.Pf, md.target_map, ctrl.Qx, ctrl.hp, ctrl.hw)
+    if ctrl.hu < ctrl.hp:
+        Hr, Fr = condense.block_sum(Hr, Fr, condense.block_expansion(ctrl.blocks))
+    Hg, Fg = condense.GatherCondensation(ctrl.hp, ctrl.hw, ctrl.blocks, ctrl.Qx)(
+        md.Ad, md.Bd, md.Pf, md.target_map)
+    assert np.abs(Hr - Hg).max() < 1e-12 * scale and np.abs(Fr - Fg).max() < 1e-12 * scale
 
 
 TIGHT = dict(eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, time_limit_s=10.0,
