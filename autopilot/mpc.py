@@ -509,7 +509,7 @@ class AdaptiveMPC:
         # OSQP's P: the dense upper triangle, column by column
         rows, cols = np.triu_indices(nv)
         order = np.lexsort((rows, cols))
-        self._triu = (rows[order], cols[order])
+        self._triu = (rows[order] * nv + cols[order]).astype(np.intp)  # flat, into H
         counts = np.bincount(cols[order], minlength=nv)
         self._P_indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self._P_indices = rows[order].astype(np.int64)
@@ -573,7 +573,7 @@ class AdaptiveMPC:
             Tinv = np.linalg.pinv(T)
         t3 = clock()
         H, F = self._condense(Ad, Bd, Pf, Tinv)
-        Px = H[self._triu]
+        Px = H.ravel().take(self._triu)
         cost = {"discretise": t1 - t0, "riccati": t2 - t1, "target": t3 - t2,
                 "condense": clock() - t3}
         data = ModelData(key, Ad, Bd, Pf, Tinv, self.Qx, self.R, K, H, F, Px, how, cost)
