@@ -105,6 +105,9 @@ def _defs() -> list[ParamDef]:
         ParamDef("MAV_RATE_EXTRA", "float", 1.0, 0.0, 50.0, "Hz",
                  "SYS_STATUS, EXTENDED_SYS_STATE, MISSION_CURRENT, NAV_CONTROLLER_OUTPUT, "
                  "HOME_POSITION rate"),
+        ParamDef("SYS_FAILURE_EN", "int", 1, 0, 1, "",
+                 "MAV_CMD_INJECT_FAILURE (PX4's name; 1 here: the plant is simulated)",
+                 choices={0: "refused", 1: "accepted"}),
     ]
     return d
 

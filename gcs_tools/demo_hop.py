@@ -12,10 +12,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from autopilot.lib.geodesy import DEFAULT_HOME
 from gcs_tools.plant_link import PlantLink
 from gcs_tools.procs import start_sitl
 
-HOME = (28.0587, -82.4139, 10.0)
+HOME = DEFAULT_HOME
 # (until t, d_col): climb, let the climb decay, hover, descend at about 0.45 m/s
 SCRIPT = ((3.0, 0.2), (9.0, 0.0), (12.0, 0.0), (80.0, -0.02))
 

@@ -30,6 +30,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.lib import geodesy
 from autopilot.lib.geodesy import deg_to_e7, ned_to_geodetic
 from autopilot.mission import (
     CMD_CHANGE_SPEED,
@@ -43,7 +44,7 @@ from autopilot.mission import (
 )
 from autopilot.mission_store import PreciseWPLoader, load_waypoints, save_waypoints
 
-DEFAULT_HOME = (28.0587, -82.4139, 10.0)  # lat deg, lon deg, alt m AMSL (sitl PlantConfig)
+DEFAULT_HOME = geodesy.DEFAULT_HOME  # lat deg, lon deg, alt m AMSL (the plant's SIM_HOME_*)
 WAYPOINT_SUFFIXES = (".waypoints", ".txt", ".mission")
 PLAN_SUFFIX = ".plan"
 

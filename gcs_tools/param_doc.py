@@ -31,6 +31,7 @@ GROUPS = {
     "WPNAV": "guidance: speeds, acceptance radius, landing, return to launch",
     "FS": "failsafes: GCS link, plant link, estimator consistency",
     "MAV": "MAVLink: system id and telemetry stream rates",
+    "SYS": "system: failure injection (PX4's parameter name)",
     "SIM": "the simulation: physics rate, timing, home, crash limits, wind, initial condition, "
            "sensor noise",
     "FLT": "fault injection: model, actuator and sensor faults, each at a time or at once",

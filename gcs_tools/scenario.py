@@ -56,7 +56,7 @@ from autopilot.core import CoreConfig, FlightCore
 from autopilot.guidance import Guidance
 from autopilot.lib import model
 from autopilot.lib.frames import body_to_ned
-from autopilot.lib.geodesy import geodetic_to_ned
+from autopilot.lib.geodesy import DEFAULT_HOME, geodetic_to_ned
 from autopilot.lib.model import S
 from autopilot.lib.units import FT_TO_M, M_TO_FT
 from autopilot.messages import Measurement, Setpoint
@@ -69,7 +69,7 @@ from sitl.sim_params import DEFAULT_NOISE
 from sitl.sim_params import TABLE as SIM_TABLE
 from sitl.wind import WindConfig
 
-HOME = (28.0587, -82.4139, 10.0)
+HOME = DEFAULT_HOME
 CONVERGE_TOL = 0.10  # "converged": within 10 % of the truth and staying there
 
 

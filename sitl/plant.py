@@ -38,7 +38,7 @@ from scipy.linalg import expm
 
 from autopilot.lib import model
 from autopilot.lib.frames import body_to_ned
-from autopilot.lib.geodesy import ned_to_geodetic
+from autopilot.lib.geodesy import DEFAULT_HOME, ned_to_geodetic
 from autopilot.lib.model import NU, NX, RATES, VEL, R50Params, S, U
 from autopilot.lib.units import FT_TO_M, M_TO_FT
 from sitl.faults import SENSOR_CHANNELS, FaultSchedule
@@ -65,9 +65,9 @@ class PlantConfig:
     crash_vz_mps: float = 1.5  # touchdown faster than this (down) is a crash
     crash_angle_rad: float = math.radians(60.0)
     act_rate_per_s: float = 0.0  # actuator slew limit, normalised units per second; 0 = none
-    home_lat_deg: float = 28.0587  # University of South Florida, Tampa
-    home_lon_deg: float = -82.4139
-    home_alt_m: float = 10.0  # ground altitude at home, AMSL
+    home_lat_deg: float = DEFAULT_HOME[0]  # University of South Florida, Tampa
+    home_lon_deg: float = DEFAULT_HOME[1]
+    home_alt_m: float = DEFAULT_HOME[2]  # ground altitude at home, AMSL
 
     def __post_init__(self) -> None:
         if self.rate_hz <= 0 or 1_000_000 % self.rate_hz:

@@ -5,7 +5,9 @@ Messages (the numbers both sides share: autopilot.lib.mavlink.plant_link; sitl/R
 - in:  HIL_ACTUATOR_CONTROLS: controls[0..3] = d_lat, d_lon, d_ped, d_col in [-1, 1] (clamped;
        non-finite commands rejected and counted); mode & MAV_MODE_FLAG_SAFETY_ARMED = armed
        (disarmed: no inputs, and in the air no lift); flags bit 0 = lockstep.
-       HEARTBEAT, the parameter protocol (SIM_, FLT_), COMMAND_LONG.
+       HEARTBEAT, the parameter protocol (SIM_, FLT_), COMMAND_LONG (PREFLIGHT_REBOOT_SHUTDOWN
+       param1 = 1 restarts the simulation) and COMMAND_LONG/INT MAV_CMD_INJECT_FAILURE (PX4's
+       failure units and types onto the FLT_ faults: sitl.failure_inject).
 - out: HIL_STATE_QUATERNION, the noisy navigation solution stamped with simulation time_usec;
        SIM_STATE, ground truth, at SIM_TRUTH_HZ of simulation time; HEARTBEAT at 1 Hz (wall),
        MAV_TYPE_GENERIC / MAV_AUTOPILOT_INVALID, system_status FLIGHT_TERMINATION once crashed;
@@ -63,7 +65,7 @@ from autopilot.lib.model import RATES, VEL
 from autopilot.lib.params import ParamStore
 from autopilot.lib.rerun_log import FlightLog
 from autopilot.lib.units import FT_TO_M, M_TO_FT
-from sitl import sim_params
+from sitl import failure_inject, sim_params
 from sitl.plant import InitialCondition, NavSensor, Plant, Truth
 from sitl.wind import Wind
 
@@ -312,7 +314,9 @@ class PlantServer:
                 msg.target_component not in (0, PLANT_COMPID):
             return
         result = mavlink.MAV_RESULT_UNSUPPORTED
-        if msg.command == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and \
+        if msg.command == mavlink.MAV_CMD_INJECT_FAILURE:
+            result = self._inject_failure(msg, addr)
+        elif msg.command == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and \
                 msg.get_type() == "COMMAND_LONG":
             if msg.param1 == 1:  # exactly 1: NaN, inf or 1.5 are refused, never int()ed
                 self._build_plant()
@@ -323,8 +327,29 @@ class PlantServer:
         self.link.send(self.mav.command_ack_encode(msg.command, result, 0, 0,
                                                    msg.get_srcSystem(),
                                                    msg.get_srcComponent()), addr)
-        if result == mavlink.MAV_RESULT_ACCEPTED:
+        if result == mavlink.MAV_RESULT_ACCEPTED and \
+                msg.command == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             self.send_state()
+
+    def _inject_failure(self, msg, addr: Address) -> int:
+        """MAV_CMD_INJECT_FAILURE (sitl.failure_inject): the FLT_ parameters set as a PARAM_SET
+        would set them (so the schedule is rebuilt by _on_param), all or none; the result, with
+        a STATUSTEXT to the sender saying what was done or why not."""
+        inj = failure_inject.resolve(msg.param1, msg.param2, msg.param3)
+        result = inj.result
+        text = inj.text
+        before = [(name, self.store[name]) for name, _ in inj.assignments]
+        for name, value in inj.assignments:
+            res = self.store.set(name, value)
+            if not res.ok:  # not saved (the file): put back what was set, report FAILED
+                for n, v in reversed(before):
+                    self.store.set(n, v)
+                result, text = mavlink.MAV_RESULT_FAILED, f"{text}: {res.reason}"
+                break
+        sev = (mavlink.MAV_SEVERITY_WARNING if result == mavlink.MAV_RESULT_ACCEPTED
+               else mavlink.MAV_SEVERITY_ERROR)
+        self.statustext(f"SIM: {text}", sev, addr)
+        return result
 
     # -- loop ----------------------------------------------------------------------------
     def stop(self) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+from autopilot.lib.geodesy import DEFAULT_HOME
 from autopilot.lib.params import ParamDef, ParamStore, ParamTable
 from sitl.faults import (
     ACTUATOR_CHANNELS,
@@ -55,11 +56,11 @@ def _defs() -> list[ParamDef]:
                  "rate of SIM_STATE ground truth in simulation time; 0 = off"),
         ParamDef("SIM_SEED", "int", 0, 0, 2**24, "",
                  "seed of the noise and turbulence generators", reboot_required=True),
-        ParamDef("SIM_HOME_LAT", "float", 28.0587, -90.0, 90.0, "deg", "home latitude",
+        ParamDef("SIM_HOME_LAT", "float", DEFAULT_HOME[0], -90.0, 90.0, "deg", "home latitude",
                  reboot_required=True),
-        ParamDef("SIM_HOME_LON", "float", -82.4139, -180.0, 180.0, "deg", "home longitude",
+        ParamDef("SIM_HOME_LON", "float", DEFAULT_HOME[1], -180.0, 180.0, "deg", "home longitude",
                  reboot_required=True),
-        ParamDef("SIM_HOME_ALT", "float", 10.0, -500.0, 9000.0, "m",
+        ParamDef("SIM_HOME_ALT", "float", DEFAULT_HOME[2], -500.0, 9000.0, "m",
                  "ground altitude at home, AMSL", reboot_required=True),
         ParamDef("SIM_CRASH_VZ", "float", 1.5, 0.1, 20.0, "m/s",
                  "touching down faster than this is a crash"),

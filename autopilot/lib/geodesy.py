@@ -13,6 +13,10 @@ import math
 import numpy as np
 
 EARTH_RADIUS_M = 6_378_137.0
+# The home every default uses: the plant's SIM_HOME_* defaults, the shipped missions' home, the
+# autopilot's guess before it learns home from the plant (University of South Florida, Tampa):
+# lat deg, lon deg, alt m AMSL. The one place these coordinates are written.
+DEFAULT_HOME = (28.0587, -82.4139, 10.0)
 E7_INVALID = 2**31 - 1  # deg_to_e7 of a non-finite value: out of range as latitude and longitude
 
 

@@ -69,7 +69,8 @@ class CommandsMixin(VehicleState):
         p5, p6, p7 = (msg.x, msg.y, msg.z) if is_int else (msg.param5, msg.param6, msg.param7)
         cmd = msg.command
         R = mavlink
-        result, why = R.MAV_RESULT_UNSUPPORTED, ""
+        result: int | None = R.MAV_RESULT_UNSUPPORTED
+        why = ""
         # Only the parameters a command uses must be numbers: MAVSDK sends the others as NaN
         # (PX4 ignores them), so one NaN must not spoil a REQUEST_MESSAGE or a DO_SET_MODE.
         finite0 = math.isfinite(p[0])
@@ -122,8 +123,14 @@ class CommandsMixin(VehicleState):
             elif cmd == R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
                 link.link.send(self.autopilot_version(), addr)
                 result = R.MAV_RESULT_ACCEPTED
+            elif cmd == R.MAV_CMD_INJECT_FAILURE:  # answered once the plant has (None: later)
+                result, why = self._inject_failure(p, msg, link, addr)
+            elif cmd == R.MAV_CMD_DO_SET_HOME:
+                result, why = self._do_set_home(p, p5, p6, p7, is_int)
         except (ValueError, OverflowError) as e:  # a malformed command never takes us down
             result, why = R.MAV_RESULT_DENIED, str(e)
+        if result is None:
+            return
         link.link.send(self.mav.command_ack_encode(cmd, result, 0, 0, msg.get_srcSystem(),
                                                    msg.get_srcComponent()), addr)
         if why and result != R.MAV_RESULT_ACCEPTED:
@@ -132,6 +139,9 @@ class CommandsMixin(VehicleState):
     def _request_message(self, msg_id: int, link: GcsLink, addr: Address) -> tuple[bool, str]:
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             link.link.send(self.autopilot_version(), addr)
+            return True, ""
+        if msg_id == mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN and self.meas is not None:
+            link.link.send(self.gps_global_origin_msg(), addr)
             return True, ""
         stream = self.MSG_IDS.get(msg_id)
         if stream is None or self.meas is None:

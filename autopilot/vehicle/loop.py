@@ -10,7 +10,9 @@ class over GCS_Mavlink.cpp, land_detector.cpp, events.cpp, AP_Arming):
 - :mod:`~autopilot.vehicle.commands`: routing and the GCS's messages, the command handlers;
 - :mod:`~autopilot.vehicle.telemetry`: HEARTBEAT, AUTOPILOT_VERSION, the streams;
 - :mod:`~autopilot.vehicle.actions`: the commander's decisions carried out;
-- :mod:`~autopilot.vehicle.commander`: arming, modes, the land detector, the failsafes: pure.
+- :mod:`~autopilot.vehicle.commander`: arming, modes, the land detector, the failsafes: pure;
+- :mod:`~autopilot.vehicle.home`: home learnt from the plant's fixes, DO_SET_HOME, persisted;
+- :mod:`~autopilot.vehicle.failure_inject`: MAV_CMD_INJECT_FAILURE relayed to the plant.
 
 It owns the sockets, the clocks, the files; the cores (FlightCore, Guidance, Commander,
 MissionServer, ParamProtocol) get data and return data. Telemetry rates are in simulation time;
@@ -39,6 +41,7 @@ from autopilot import ap_params
 from autopilot.core import CoreConfig, FlightCore
 from autopilot.guidance import Guidance, GuidanceConfig
 from autopilot.lib import model
+from autopilot.lib.geodesy import DEFAULT_HOME
 from autopilot.lib.mavlink import plant_link
 from autopilot.lib.mavlink.params import ParamProtocol
 from autopilot.lib.mavlink.signing import Signing
@@ -51,17 +54,20 @@ from autopilot.nav_check import SENSOR_FIXED, SUSPECTS
 from autopilot.vehicle.actions import ActionsMixin
 from autopilot.vehicle.commander import Commander, CommanderConfig
 from autopilot.vehicle.commands import CommandsMixin
+from autopilot.vehicle.failure_inject import FailureInjectMixin
+from autopilot.vehicle.home import HomeMixin
 from autopilot.vehicle.links import COMPID, GcsLink, LinksMixin, parse_url
 from autopilot.vehicle.plant import LOCKSTEP_RESEND_S, CommandLatency, PlantLinkMixin
 from autopilot.vehicle.telemetry import TelemetryMixin
 
-HOME_DEFAULT = (28.0587, -82.4139, 10.0)
+HOME_DEFAULT = DEFAULT_HOME  # the guess until home is learnt from the plant (vehicle.home)
 # the loop's wall-clock checks (heartbeats, link and failsafe timeouts, lockstep re-sends) run at
 # most this often, not on every datagram: their timeouts are 0.25 s and more
 HOUSEKEEPING_S = 0.01
 
 
-class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, LinksMixin):
+class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, TelemetryMixin,
+              PlantLinkMixin, LinksMixin):
     """The autopilot process (module docstring); ``run`` is its loop."""
 
     def __init__(
@@ -79,12 +85,13 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         self.store = store
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.rerun = rerun or FlightLog()  # the flight view (lib.rerun_log); off by default
-        self.rerun.home(*home)
+        # home: the persisted one, else the argument, until the plant's fixes say (vehicle.home)
+        self._init_home(home)
+        self.rerun.home(*self.home)
         self.lockstep = lockstep
         self.sysid = int(store["MAV_SYS_ID"])
         self.rate_hz = int(store["CTRL_RATE_HZ"])
         self.dt_us = int(round(1e6 / self.rate_hz))
-        self.home = home
         self.plant_addr = plant
         # only the plant may speak on the plant link (a forged state could fake a restart)
         self._plant_peer = (socket.gethostbyname(plant[0]), int(plant[1]))
@@ -112,7 +119,8 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         self.params = ParamProtocol(store, self.mav, self.sysid, COMPID)
         # a missing upload item re-requested every 0.5 s, the upload given up after 8 s
         # without one (ArduPilot: 1 s and 8 s; PX4: 0.25 s and 5 s): survives 20 % loss
-        self.missions = MissionServer(self.mav, mission_path, home, timeout_s=0.5, retries=16)
+        self.missions = MissionServer(self.mav, mission_path, self.home, timeout_s=0.5,
+                                      retries=16)
         self.missions.on_change = self._on_mission_change
         self.missions.on_set_current = self._on_set_current
         for w in getattr(self.missions, "load_warnings", []):
@@ -146,6 +154,7 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         self._intervals: dict[str, int] = {}  # SET_MESSAGE_INTERVAL overrides, us (-1 = off)
         self._next_cycle_us: int | None = None  # real time: simulation time of the next cycle
         self._handover_reported = False
+        self._pending_failures = []  # MAV_CMD_INJECT_FAILURE waiting for the plant's answer
 
     # -- building --------------------------------------------------------------------------
     def _core_config(self) -> CoreConfig:
@@ -330,6 +339,14 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
                 now - self.last_send_wall > LOCKSTEP_RESEND_S:
             self._send_controls(self.pending_target_us)  # the reply (or our message) was lost
         self._gcs_failsafe_check(now)
+        self._failure_timeouts(now)
+
+    def arm(self, on: bool, force: bool = False) -> tuple[bool, str]:
+        """Arming (autopilot.vehicle.actions), home first moved to the vehicle if it stands
+        elsewhere (autopilot.vehicle.home), as ArduPilot and PX4 set home at arming."""
+        if on and not self.armed and (force or not self.prearm()):
+            self._home_at_arming()
+        return super().arm(on, force)
 
     # -- loop ------------------------------------------------------------------------------
     def stop(self) -> None:

@@ -117,13 +117,14 @@ class PlantLinkMixin(VehicleState):
                 self.latency.echoed(int(msg.time_usec), held)
                 if len(self._applied) < 64:
                     self._applied.append((int(msg.time_usec) * 1e-6, np.array(held)))
+        elif t == "COMMAND_ACK" and self._plant_command_ack(msg):
+            pass  # the plant's answer to a command we forwarded, relayed to its sender
         else:
             self.to_gcs_raw(msg.get_msgbuf())
 
     def _on_state(self, m, run_cycle: bool = True) -> None:
         euler = euler_from_quaternion(m.attitude_quaternion)
         vel_ned = np.array([m.vx, m.vy, m.vz]) / 100.0
-        pos = geodetic_to_ned(e7_to_deg(m.lat), e7_to_deg(m.lon), m.alt * 1e-3, *self.home)
         vel_body = body_to_ned(*euler).T @ vel_ned
         t_us = int(m.time_usec)
         if t_us > MAX_PLANT_TIME_US or (self.t_us is not None
@@ -135,7 +136,8 @@ class PlantLinkMixin(VehicleState):
                 self.statustext(f"plant state at t={t_us} us refused: too far ahead "
                                 f"({self.rejected_states} so far)", mavlink.MAV_SEVERITY_WARNING)
             return
-        if self.t_us is not None and t_us < self.t_us:
+        restarted = self.t_us is not None and t_us < self.t_us
+        if restarted:
             self.statustext(f"plant time went back ({self.t_us} -> {t_us} us): restarted; "
                             "estimator reset", mavlink.MAV_SEVERITY_WARNING)
             self._build_core()
@@ -146,6 +148,10 @@ class PlantLinkMixin(VehicleState):
         elif self.t_us is not None and t_us == self.t_us and self.meas is not None:
             return  # a duplicate (our retry crossed its answer)
         first = self.t_us is None
+        # home from the plant's fixes (autopilot.vehicle.home), then the fix decoded against it
+        lat, lon, alt = e7_to_deg(m.lat), e7_to_deg(m.lon), m.alt * 1e-3
+        self._home_from_fix(lat, lon, alt, restart=first or restarted)
+        pos = geodetic_to_ned(lat, lon, alt, *self.home)
         self.t_us = t_us
         self.vel_ned = vel_ned
         self.meas = Measurement.from_si(t_us * 1e-6, vel_body, [m.rollspeed, m.pitchspeed,

@@ -126,11 +126,8 @@ class TelemetryMixin(VehicleState):
                 ms, *lat_lon_e7(lat, lon), int(round(alt * 1000)),
                 int(round(-m.pos_ned_m[2] * 1000)), *(int(round(v * 100)) for v in self.vel_ned),
                 hdg))
-        elif stream == "HOME_POSITION":
-            lat, lon, alt = self.home
-            self.to_gcs(mav.home_position_encode(*lat_lon_e7(lat, lon),
-                                                 int(alt * 1000), 0, 0, 0, [1, 0, 0, 0],
-                                                 0, 0, 0))
+        elif stream == "HOME_POSITION":  # home as learnt (autopilot.vehicle.home)
+            self.to_gcs(self.home_position_msg())
         elif stream == "SYS_STATUS":
             sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
                        | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
