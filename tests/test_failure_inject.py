@@ -17,6 +17,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.lib.params import ParamStore
+from gcs_tools.gcs import CommandFailed
 from sitl import failure_inject, sim_params
 from sitl.faults import ACTUATOR_CHANNELS, SENSOR_CHANNELS, ActuatorMode, SensorMode
 
@@ -167,3 +168,10 @@ def test_bad_injections_are_refused_with_a_reason_and_change_nothing(stack):
     s.gcs.wait_message("COMMAND_ACK", lambda m: m.command == INJECT and m.result == 0,
                        timeout_s=10, component=1)
     assert s.gcs.param.get("FLT_DPED_MODE", component=25) == int(ActuatorMode.HARDOVER)
+    # the ground station's own call (gs.faults.inject_failure), by name
+    s.gcs.faults.inject_failure("gps", "wrong", 1)
+    assert s.gcs.param.get("FLT_SN_MODE", component=25) == int(SensorMode.BIAS)
+    with pytest.raises(CommandFailed, match="UNSUPPORTED"):
+        s.gcs.faults.inject_failure("motor", "off")
+    with pytest.raises(ValueError, match="known: sensor_gyro"):
+        s.gcs.faults.inject_failure("rotor", "off")

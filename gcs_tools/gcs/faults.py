@@ -4,7 +4,8 @@
 (sitl.faults, sitl.sim_params): model faults (a parameter step or ramp), actuator faults
 (lock, hardover, float, loss of effectiveness) and sensor faults (bias, drift, freeze).
 :func:`fault_params` turns one into the FLT_ assignments to send, in order; ``gs.faults``
-sends them to the plant (compid 25) through ``gs.param``.
+sends them to the plant (compid 25) through ``gs.param``; ``gs.faults.inject_failure`` sends
+MAV_CMD_INJECT_FAILURE (PX4's failure units and types) to the vehicle instead.
 """
 
 from __future__ import annotations
@@ -12,8 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from autopilot.lib.params import fmt_value
-from gcs_tools.gcs.ids import PLANT_COMPID
+from gcs_tools.gcs.ids import AUTOPILOT_COMPID, PLANT_COMPID
 from sitl.faults import ACTUATOR_CHANNELS, SENSOR_CHANNELS, SENSOR_UNITS, ActuatorMode, SensorMode
 from sitl.sim_params import MODEL_FAULT_PARAMS
 
@@ -142,7 +145,31 @@ class Faults:
         """Clear a fault (see :func:`fault_clear_params`); returns what was set."""
         return self._send(fault_clear_params(name))
 
+    def inject_failure(self, unit: int | str, ftype: int | str, instance: int = 0) -> None:
+        """MAV_CMD_INJECT_FAILURE to the vehicle, as MAVSDK's failure plugin sends it: unit
+        and type by MAVLink number or name ("servo" / "SYSTEM_SERVO", "stuck"); instance 0 =
+        all. The plant maps it onto its FLT_ faults (sitl.failure_inject); CommandFailed
+        (UNSUPPORTED, DENIED) with the plant's reason unless ACCEPTED."""
+        self._gs.command(mavlink.MAV_CMD_INJECT_FAILURE, float(_enum_value("FAILURE_UNIT", unit)),
+                         float(_enum_value("FAILURE_TYPE", ftype)), float(instance),
+                         component=AUTOPILOT_COMPID)
+
     def _send(self, assignments: list[tuple[str, float]]) -> list[tuple[str, float]]:
         for pname, v in assignments:
             self._gs.param.set(pname, v, PLANT_COMPID)
         return assignments
+
+
+def _enum_value(enum: str, value: int | str) -> int:
+    """A FAILURE_UNIT / FAILURE_TYPE by number or name (with or without the enum prefix, and
+    for units without SENSOR_ / SYSTEM_); ValueError naming the choices if unknown."""
+    entries = {k: v.name for k, v in mavlink.enums[enum].items() if not v.name.endswith("END")}
+    if isinstance(value, int):
+        return value
+    key = value.strip().upper().removeprefix(enum + "_")
+    for k, name in entries.items():
+        short = name.removeprefix(enum + "_")
+        if key in (short, short.removeprefix("SENSOR_"), short.removeprefix("SYSTEM_")):
+            return k
+    choices = ", ".join(n.removeprefix(enum + "_").lower() for n in entries.values())
+    raise ValueError(f"unknown {enum.lower()} {value!r}; known: {choices}")
