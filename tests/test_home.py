@@ -102,6 +102,8 @@ def test_a_home_on_another_continent_is_learnt_flown_kept_across_an_in_air_resta
         here = _ned(pos.lat, pos.lon, pos.alt)
         assert truth and np_dist(here, _truth_ned(truth[-1])) < 2.0, (here, truth[-1])
         assert abs(pos.relative_alt * 1e-3 + here[2]) < 0.2  # height above the learnt home
+        # in the air home does not move (the vehicle's frame is home)
+        assert s.gcs.command_long(mavlink.MAV_CMD_DO_SET_HOME, 1) == mavlink.MAV_RESULT_DENIED
         s.gcs.mission.start()  # resumes the persisted mission: the waypoint, then land
         s.gcs.mission.wait_complete(timeout_s=300, last_seq=len(items) - 1)
         pump()
@@ -164,4 +166,16 @@ def test_do_set_home_on_the_ground_its_refusals_and_a_restart_keep_it(stack):
     s.start_autopilot()
     again = _learnt_home(s)
     d = _ned(again.latitude, again.longitude, again.altitude, start)
+    assert math.hypot(d[0], d[1]) < 0.1 and abs(d[2]) < 0.1, d
+    # the plant restarted with its home in Sydney (SIM_HOME_* take effect at its restart): its
+    # time goes back, and the vehicle learns the new home from the new fixes
+    assert s.gcs.param.set("SIM_HOME_LAT", SYDNEY[0], component=25) == pytest.approx(SYDNEY[0])
+    assert s.gcs.param.set("SIM_HOME_LON", SYDNEY[1], component=25) == pytest.approx(SYDNEY[1])
+    assert s.gcs.command_long(mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1, component=25) == \
+        mavlink.MAV_RESULT_ACCEPTED
+    s.gcs.wait_message("HOME_POSITION", lambda m: m.latitude < 0, timeout_s=30, component=1)
+    sydney = _learnt_home(s)
+    # (set over MAVLink, the plant's home is the float32 PARAM_SET carried: 0.6 m east here)
+    as_sent = (float(np.float32(SYDNEY[0])), float(np.float32(SYDNEY[1])), SYDNEY[2])
+    d = _ned(sydney.latitude, sydney.longitude, sydney.altitude, as_sent)
     assert math.hypot(d[0], d[1]) < 0.1 and abs(d[2]) < 0.1, d

@@ -72,8 +72,15 @@ def valid_home(lat: float, lon: float, alt: float) -> bool:
 
 class HomeMixin(VehicleState):
     home_path: Path | None
-    home_source: str  # "guess" (no fix yet), "fix" (learnt), "arming", "set" (DO_SET_HOME)
+    home_source: str  # "guess" (no fix yet), "fix" (learnt), "kept", "arming", "set"
     _home_n: int  # fixes averaged into home so far (learning while < HOME_SAMPLES)
+    _home_news: bool  # HOME_POSITION, GPS_GLOBAL_ORIGIN and a STATUSTEXT are due
+
+    @property
+    def home_learnt(self) -> bool:
+        """Home is known (learnt, kept, or set): until then the vehicle does not arm and its
+        AHRS is reported unhealthy (the positions' reference is still settling)."""
+        return self._home_n >= HOME_SAMPLES
 
     def _init_home(self, guess: tuple[float, float, float]) -> None:
         store_path = getattr(self.store, "path", None)
@@ -82,6 +89,7 @@ class HomeMixin(VehicleState):
         self.home = persisted or tuple(float(v) for v in guess)  # type: ignore[assignment]
         self.home_source = "guess"
         self._home_n = 0
+        self._home_news = False
 
     # -- learning -------------------------------------------------------------------------
     def _home_from_fix(self, lat: float, lon: float, alt: float, restart: bool) -> None:
@@ -108,7 +116,7 @@ class HomeMixin(VehicleState):
             h = self.home
             new = (h[0] + (lat - h[0]) / n, h[1] + (lon - h[1]) / n, h[2] + (alt - h[2]) / n)
         self._home_n = n
-        self._move_home(new, announce=n == 1, persist=n in (1, HOME_SAMPLES))
+        self._move_home(new, announce=n in (1, HOME_SAMPLES), persist=n in (1, HOME_SAMPLES))
 
     def _home_at_arming(self) -> None:
         """About to arm on the ground: home moves to the vehicle if it is farther than
@@ -120,6 +128,7 @@ class HomeMixin(VehicleState):
         if math.hypot(pos[0], pos[1]) > HOME_MOVED_M or abs(pos[2]) > HOME_MOVED_M:
             self.home_source = "arming"
             self._move_home(ned_to_geodetic(pos, *self.home), announce=True, persist=True)
+            self._home_news_out()
         else:
             self._persist_home()
 
@@ -129,7 +138,7 @@ class HomeMixin(VehicleState):
         (ok, why not). Only on the ground, within MAX_RANGE_M of the vehicle."""
         if not valid_home(lat, lon, alt):
             return False, f"home {lat:g}, {lon:g}, {alt:g} m: not a valid position"
-        if self.armed and not self.landed:
+        if not self.landed:
             return False, "home is set on the ground only (in flight the frame would move)"
         if self.meas is not None:
             here = ned_to_geodetic(self.meas.pos_ned_m, *self.home)
@@ -140,6 +149,7 @@ class HomeMixin(VehicleState):
         self.home_source = "set"
         self._home_n = HOME_SAMPLES
         self._move_home((lat, lon, alt), announce=True, persist=True)
+        self._home_news_out()
         return True, ""
 
     def set_home_here(self) -> tuple[bool, str]:
@@ -169,11 +179,18 @@ class HomeMixin(VehicleState):
             self._load_mission()
         if persist:
             self._persist_home()
-        if announce:
-            self._send_home()
-            self.statustext(f"home {self.home[0]:.7f}, {self.home[1]:.7f}, "
-                            f"{self.home[2]:.1f} m ({self.home_source})",
-                            mavlink.MAV_SEVERITY_INFO)
+        self._home_news = self._home_news or announce
+
+    def _home_news_out(self) -> None:
+        """Tell the ground stations about a new home, if there is news: after the cycle's
+        command has gone out (a cycle calls this last), or at once for a command."""
+        if not self._home_news:
+            return
+        self._home_news = False
+        self._send_home()
+        self.statustext(f"home {self.home[0]:.7f}, {self.home[1]:.7f}, {self.home[2]:.1f} m "
+                        f"({self.home_source}{'' if self.home_learnt else ', learning'})",
+                        mavlink.MAV_SEVERITY_INFO)
 
     def _persist_home(self) -> None:
         if self.home_path is None:

@@ -55,7 +55,7 @@ from autopilot.vehicle.actions import ActionsMixin
 from autopilot.vehicle.commander import Commander, CommanderConfig
 from autopilot.vehicle.commands import CommandsMixin
 from autopilot.vehicle.failure_inject import FailureInjectMixin
-from autopilot.vehicle.home import HomeMixin
+from autopilot.vehicle.home import HOME_SAMPLES, HomeMixin
 from autopilot.vehicle.links import COMPID, GcsLink, LinksMixin, parse_url
 from autopilot.vehicle.plant import LOCKSTEP_RESEND_S, CommandLatency, PlantLinkMixin
 from autopilot.vehicle.telemetry import TelemetryMixin
@@ -311,6 +311,7 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
             self._ekf_health(out.estimate)
         self.cycles += 1
         self._telemetry()
+        self._home_news_out()
 
     def _output(self) -> None:
         """This cycle's command to the plant: lockstep, held until the next cycle's time;
@@ -340,6 +341,13 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
             self._send_controls(self.pending_target_us)  # the reply (or our message) was lost
         self._gcs_failsafe_check(now)
         self._failure_timeouts(now)
+
+    def prearm(self) -> str:
+        """The commander's pre-arm checks (autopilot.vehicle.actions), and home learnt."""
+        why = super().prearm()
+        if not why and not self.home_learnt:
+            return f"PreArm: home not learnt yet ({self._home_n} of {HOME_SAMPLES} fixes)"
+        return why
 
     def arm(self, on: bool, force: bool = False) -> tuple[bool, str]:
         """Arming (autopilot.vehicle.actions), home first moved to the vehicle if it stands

@@ -135,8 +135,8 @@ class TelemetryMixin(VehicleState):
             health = sensors
             if self.plant_lost:
                 health = 0
-            elif self.commander.ekf_bad_since is not None or (self._nav is not None
-                                                     and self._nav.inconsistent):
+            elif self.commander.ekf_bad_since is not None or not self.home_learnt or (
+                    self._nav is not None and self._nav.inconsistent):
                 health &= ~mavlink.MAV_SYS_STATUS_AHRS
             # ArduPilot's pre-arm bit: present and enabled always, healthy when arming would be
             # allowed now (MAVSDK's health.is_armable and QGC's "ready to arm" read it)
