@@ -174,7 +174,8 @@ class HomeMixin(VehicleState):
     def _move_home(self, home, announce: bool, persist: bool) -> None:
         self.home = (float(home[0]), float(home[1]), float(home[2]))
         self.missions.set_home(*self.home)
-        self.rerun.home(*self.home)
+        if announce:
+            self.rerun.home(*self.home)
         if self._mission_loaded and not self.armed:  # flown from the new home
             self._load_mission()
         if persist:
