@@ -12,7 +12,7 @@ from autopilot.lib import model
 from autopilot.lib.params import ParamDef, ParamTable
 from autopilot.mpc import DEFAULT_Q, DEFAULT_R
 
-CTRL_TYPES = {0: "fta-mpc", 1: "mpc", 2: "baseline"}
+CTRL_TYPES = {0: "fta-mpc", 1: "mpc", 2: "baseline", 3: "hinf"}
 THETA_KEYS = {"Xu": "XU", "Zcol": "ZCOL", "Ncol": "NCOL", "Ac": "AC", "Alon": "ALON"}
 MDL_RANGES = {"Xu": (-10.0, 10.0), "Zcol": (-200.0, 0.0), "Ncol": (-20.0, 20.0),
               "Ac": (-20.0, 20.0), "Alon": (-2.0, 2.0)}
@@ -72,7 +72,8 @@ def _defs() -> list[ParamDef]:
     d += [
         ParamDef("CTRL_RATE_HZ", "int", 50, 10, 400, "Hz", "control rate",
                  reboot_required=True),
-        ParamDef("CTRL_TYPE", "int", 0, 0, 2, "", "controller: 0 fta-mpc, 1 mpc, 2 baseline",
+        ParamDef("CTRL_TYPE", "int", 0, 0, 3, "",
+                 "controller: 0 fta-mpc, 1 mpc, 2 baseline, 3 hinf",
                  choices=CTRL_TYPES),
         ParamDef("WPNAV_SPEED", "float", 2.0, 0.1, 10.0, "m/s", "horizontal cruise speed"),
         ParamDef("WPNAV_SPEED_UP", "float", 1.0, 0.1, 5.0, "m/s", "climb speed"),

@@ -14,6 +14,8 @@ Controllers (CTRL_TYPE):
   Riccati solve, an unchanged one nothing.
 - ``mpc``: the same MPC on the nominal model (the dissertation's "standard MPC").
 - ``baseline``: the LQR-with-integral-action comparison controller (autopilot.baseline).
+- ``hinf``: the dissertation's comparison controller, H-infinity loop shaping on the nominal
+  model (autopilot.hinf).
 - ``oracle``: the MPC and the filter given the true faulted parameters at the fault instant
   (``set_oracle``): the reference for how good adaptation can be. Scenarios only.
 
@@ -46,6 +48,7 @@ import numpy as np
 from autopilot.baseline import BaselineController
 from autopilot.estimation import DEFAULT_STATE_NOISE, DEFAULT_THETA_P0, DEFAULT_WIND_P0, JointEKF
 from autopilot.fault_monitor import FaultMonitor
+from autopilot.hinf import HinfController
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, system_matrices
 from autopilot.lib.units import FT_TO_M
@@ -53,7 +56,7 @@ from autopilot.messages import ActuatorCommand, FaultReport, Measurement, Setpoi
 from autopilot.mpc import AdaptiveMPC, MPCResult
 from autopilot.nav_check import NavCheck, NavHealth
 
-CONTROLLERS = ("fta-mpc", "mpc", "baseline", "oracle")
+CONTROLLERS = ("fta-mpc", "mpc", "baseline", "oracle", "hinf")
 
 # Probing multi-sine: per input, (frequency Hz, relative amplitude) pairs, incommensurate.
 PROBE_SINES = (
@@ -281,6 +284,7 @@ class FlightCore:
         self.mpc = AdaptiveMPC(nominal, dt=cfg.dt, hp=cfg.hp, max_iter=cfg.max_iter,
                                time_limit_s=cfg.time_limit_s, blocks=cfg.blocks, **mpc_kw)
         self.baseline = BaselineController(nominal, dt=cfg.dt)
+        self.hinf = HinfController(nominal, dt=cfg.dt)
         self.monitor = FaultMonitor({n: getattr(nominal, n) for n in names},
                                     k_sigma=cfg.fault_k_sigma, hold_s=cfg.fault_hold_s)
         self.nav = NavCheck() if cfg.nav_check else None
@@ -346,6 +350,7 @@ class FlightCore:
         centimetres per second at the last landing, held since, would make the next flight's
         wind look like changed derivatives)."""
         self.handed_over = False
+        self.hinf.reset()  # its integrators start from zero on each flight
         self.monitor.rearm()
         if self.config.wind_states:
             self._wind_hold_until = [-math.inf] * 3
@@ -493,13 +498,17 @@ class FlightCore:
         if lead_s > 0.0 and not landed and math.isfinite(lead_s):
             A, B = self._lead_model()
             x_plan = predict_ahead(est.x, self.u_prev, A, B, min(lead_s, LEAD_MAX_S))
-        if cfg.controller == "baseline" or self.handed_over:
+        if cfg.controller == "hinf":
+            if self._last_used != "hinf":  # switched over (CTRL_TYPE): bumpless
+                self.hinf.reset(x_plan, self.u_prev, sp)
+            res = self.hinf.solve(x_plan, self.u_prev, sp)
+        elif cfg.controller == "baseline" or self.handed_over:
             if self._last_used != "baseline":  # switched over (CTRL_TYPE): bumpless
                 self.baseline.reset(x_plan, self.u_prev, sp)
             res = self.baseline.solve(x_plan, self.u_prev, sp)
             used = "baseline"
         else:
-            if self._last_used == "baseline":  # back from the baseline: no stale plan
+            if self._last_used in ("baseline", "hinf"):  # back from them: no stale plan
                 self.mpc.reset()
             self._update_model(est)
             res = self.mpc.solve(x_plan, self.u_prev, sp)
@@ -634,7 +643,7 @@ class FlightCore:
         cfg = self.config
         if cfg.controller == "oracle" and self.oracle is not None:
             p = self.oracle
-        elif cfg.controller in ("mpc", "baseline") or self.handed_over:
+        elif cfg.controller in ("mpc", "baseline", "hinf") or self.handed_over:
             p = self.nominal
         else:
             p = self.nominal.replace(**{n: float(v) for n, v in zip(cfg.theta_names,

@@ -8,7 +8,7 @@ processes) reuses the same files and the same metrics.
 Scenario file fields:
 
     name, description
-    controller          fta-mpc | mpc | baseline | oracle
+    controller          fta-mpc | mpc | baseline | hinf | oracle
     model               hover | cruise
     mission             null, or {"name": "double_circle", "speed_mps": 0.5, ...} (the keyword
                         arguments of gcs_tools.mission_files.double_circle)
@@ -408,7 +408,7 @@ def check(scn: Scenario, m: dict) -> list[str]:
 
 # -- the MAVLink transport: the same scenario through the three processes ----------------------
 
-MAVLINK_CTRL = {"fta-mpc": 0, "mpc": 1, "baseline": 2}
+MAVLINK_CTRL = {"fta-mpc": 0, "mpc": 1, "baseline": 2, "hinf": 3}
 _FAULT_NAMES = {"Xu": "xu", "Ac": "ac", "Alon": "alon", "col": "col"}
 
 

@@ -89,7 +89,7 @@ def register(subparsers) -> None:
     sc.add_argument("action", choices=("run", "list"))
     sc.add_argument("name", nargs="?", default="nominal",
                     help="scenario name (see 'scenario list') or a .json file")
-    sc.add_argument("--controller", choices=("fta-mpc", "mpc", "baseline", "oracle"),
+    sc.add_argument("--controller", choices=("fta-mpc", "mpc", "baseline", "hinf", "oracle"),
                     help="override the scenario's controller")
     sc.add_argument("--transport", choices=("inproc", "mavlink"), default="mavlink",
                     help="mavlink (default): heli-sitl and heli-autopilot processes flown from "
