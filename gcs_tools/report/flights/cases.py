@@ -8,7 +8,16 @@ from typing import Any
 
 TITLE = "Flight experiments (chapter 6)"
 CONTROLLERS = ("fta-mpc", "mpc", "oracle")
-NOMINAL_CONTROLLERS = ("fta-mpc", "mpc", "baseline")
+# the nominal double circle and passive robustness: the dissertation's H-infinity comparison
+# controller (hinf) beside the MPCs, and the project's LQI (baseline), not in the dissertation
+NOMINAL_CONTROLLERS = ("fta-mpc", "mpc", "hinf", "baseline")
+PASSIVE_CONTROLLERS = ("mpc", "hinf", "baseline")
+# Dissertation 6.3's sweep: Xu values (beside passive robustness's 0.3) flown by these, on the
+# passive-robustness flight; --quick two of them, stopped 40 s after the fault
+XU_SWEEP_CONTROLLERS = ("mpc", "hinf")
+XU_SWEEP_FULL = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
+XU_SWEEP_QUICK = (1.0, 2.0)
+QUICK_WINDOW_S = 40.0
 SPEEDS_FULL = (0.25, 0.5, 1.0, 2.0, 3.0)
 SCENARIO_SPEED = 0.5  # the fault-case scenarios' own mission speed
 MARGIN_MAX_PATH_M = 5.0

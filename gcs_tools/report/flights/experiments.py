@@ -7,12 +7,16 @@ margins against mission speed."""
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from autopilot.core import CoreConfig
+from autopilot.hinf import HinfController, LoopShape, xu_limit
+from autopilot.lib import model
+from autopilot.mpc import AdaptiveMPC, discretise
 from gcs_tools import scenario
 from gcs_tools.report.flights import figures, tables
 from gcs_tools.report.flights.cases import (
@@ -20,12 +24,21 @@ from gcs_tools.report.flights.cases import (
     CONTROLLERS,
     FULL_STEPS,
     NOMINAL_CONTROLLERS,
+    PASSIVE_CONTROLLERS,
+    QUICK_WINDOW_S,
     SCENARIO_SPEED,
     SPEEDS_FULL,
+    XU_SWEEP_CONTROLLERS,
+    XU_SWEEP_FULL,
+    XU_SWEEP_QUICK,
     case_of,
 )
 from gcs_tools.report.flights.jobs import Job, mission_path
 from gcs_tools.report.flights.margins import Bisection, CampaignResult
+from gcs_tools.report.flights.watch import survived
+
+# the H-infinity design's crossovers scaled by these for the table of its linear Xu limit
+HINF_BANDWIDTH_SCALES = (0.25, 0.5, 0.75, 1.0)
 
 # -- what a run flies ----------------------------------------------------------------------------
 
@@ -34,8 +47,11 @@ def plan(quick: bool, speeds: tuple[float, ...] = SPEEDS_FULL) -> dict[str, Any]
     """What a run flies (the job lists and the bisections)."""
     nominal = [Job("nominal", c, trace=True) for c in NOMINAL_CONTROLLERS]
     stability = [Job(f"stability-{i}", "fta-mpc", trace=True) for i in (1, 2, 3)]
-    passive = [Job("passive-xu", c, trace=True, window_s=40.0 if quick else None)
-               for c in ("mpc", "baseline")]
+    window = QUICK_WINDOW_S if quick else None
+    passive = [Job("passive-xu", c, trace=True, window_s=window) for c in PASSIVE_CONTROLLERS]
+    # 6.3's sweep: each run ended once it has failed (a crash, or 5 m off the path)
+    sweep = [Job("passive-xu", c, fault_value=v, window_s=window, watch=True)
+             for v in (XU_SWEEP_QUICK if quick else XU_SWEEP_FULL) for c in XU_SWEEP_CONTROLLERS]
     cases = (3,) if quick else (1, 2, 3, 4)
     ctrls = ("fta-mpc", "mpc") if quick else CONTROLLERS
     faults = [Job(CASES[k]["scenario"], c, trace=True) for k in cases for c in ctrls]
@@ -49,14 +65,16 @@ def plan(quick: bool, speeds: tuple[float, ...] = SPEEDS_FULL) -> dict[str, Any]
                          guesses=[CASES[k]["diss"]] if s == SCENARIO_SPEED else [])
                for s in sorted(speeds, reverse=True) for c in CONTROLLERS[::-1]
                for k in CASES]
-    return {"nominal": nominal, "stability": stability, "passive": passive, "faults": faults,
+    return {"nominal": nominal, "stability": stability, "passive": passive, "sweep": sweep,
+            "faults": faults,
             "cases": cases, "controllers": ctrls, "bisections": bis,
             "speeds": sorted({b.speed_mps for b in bis})}
 
 
 def fixed_flights(p: dict[str, Any]) -> list[Job]:
-    """The plan's flights other than the margin searches, in the order their results come."""
-    return p["nominal"] + p["stability"] + p["passive"] + p["faults"]
+    """The plan's flights other than the margin searches, in the order their results come (the
+    fault cases last: the campaign reuses them as margin probes by their place at the end)."""
+    return p["nominal"] + p["stability"] + p["passive"] + p.get("sweep", []) + p["faults"]
 
 
 @dataclass
@@ -67,6 +85,7 @@ class Flown:
     stability: dict[str, dict]  # scenario -> metrics
     passive: dict[str, dict]  # controller -> metrics
     faults: dict[int, dict[str, dict]]  # case -> controller -> metrics
+    sweep: dict[float, dict[str, dict]] = field(default_factory=dict)  # Xu -> controller -> m
 
 
 def sort_results(p: dict[str, Any], results: list[dict[str, Any]]) -> Flown:
@@ -75,10 +94,14 @@ def sort_results(p: dict[str, Any], results: list[dict[str, Any]]) -> Flown:
     nom = {j.controller: next(it) for j in p["nominal"]}
     stab = {j.scenario: next(it) for j in p["stability"]}
     pas = {j.controller: next(it) for j in p["passive"]}
+    sweep: dict[float, dict[str, dict]] = {}
+    for j in p.get("sweep", []):
+        assert j.fault_value is not None
+        sweep.setdefault(j.fault_value, {})[j.controller] = next(it)
     fc: dict[int, dict[str, dict]] = {}
     for j in p["faults"]:
         fc.setdefault(case_of(j.scenario), {})[j.controller] = next(it)
-    return Flown(nom, stab, pas, fc)
+    return Flown(nom, stab, pas, fc, sweep)
 
 
 # -- each experiment's share of the section ------------------------------------------------------
@@ -98,7 +121,7 @@ def _path_rows(runs: dict[str, dict]) -> list[dict]:
              "max_path_error_m": m["max_path_error_m"]} for c, m in runs.items()]
 
 
-def nominal(out_dir: Path, nom: dict[str, dict]) -> Part:
+def nominal(out_dir: Path, nom: dict[str, dict], design: dict[str, Any]) -> Part:
     poly = mission_path("nominal")
     files = []
     for fn, f in (("flights_nominal_3d.png", lambda q: figures.fig_3d(q, poly, nom, "nominal")),
@@ -110,7 +133,8 @@ def nominal(out_dir: Path, nom: dict[str, dict]) -> Part:
     rows = _path_rows(nom)
     tables.write_csv(out_dir / "flights_nominal.csv", rows)
     files.append("flights_nominal.csv")
-    return Part({"nominal": rows}, tables.nominal_md(rows, nom), files)
+    return Part({"nominal": rows, "hinf_design": design}, tables.nominal_md(rows, nom, design),
+                files)
 
 
 def settle_time(t: np.ndarray, norm: np.ndarray, level: float = 0.5) -> float | None:
@@ -141,6 +165,65 @@ def passive(out_dir: Path, pas: dict[str, dict], nom: dict[str, dict], quick: bo
     tables.write_csv(out_dir / "flights_passive.csv", rows)
     return Part({"passive": rows}, tables.passive_md(quick, pas, nom),
                 ["flights_passive_3d.png", "flights_passive.csv"])
+
+
+def xu_sweep(out_dir: Path, sweep: dict[float, dict[str, dict]], pas: dict[str, dict],
+             quick: bool, design: dict[str, Any]) -> Part:
+    """Dissertation 6.3's claim, swept: the largest Xu each of the MPC and the H-infinity
+    controller holds (passive robustness's Xu = +0.3 flight as the first value), and the
+    H-infinity design's linear limit against its bandwidth."""
+    runs = {0.3: {c: pas[c] for c in XU_SWEEP_CONTROLLERS if c in pas}}
+    runs.update(sweep)
+    rows = []
+    for xu in sorted(runs):
+        for c, m in runs[xu].items():
+            rows.append({"xu": xu, "controller": c, "survived": survived(m),
+                         "crashed": m["crashed"], "completed": m["completed"],
+                         "sim_s": m["sim_s"], "rms_path_error_m": m["rms_path_error_m"],
+                         "max_path_error_m": m["max_path_error_m"],
+                         "stopped": m.get("stopped")})
+    tables.write_csv(out_dir / "flights_xu_sweep.csv", rows)
+    figures.fig_xu_sweep(out_dir / "flights_xu_sweep.png", rows)
+    return Part({"xu_sweep": rows},
+                tables.xu_sweep_md(quick, rows, design),
+                ["flights_xu_sweep.csv", "flights_xu_sweep.png"])
+
+
+def step_t90(ctrl: Any, params: model.R50Params, step_fps: float = 10.0,
+             seconds: float = 4.0) -> float | None:
+    """When a u step reaches 90 % under ``ctrl`` (anything with ``solve(x, u_prev, setpoint)``)
+    on the exact-ZOH linear model (None: not within ``seconds``)."""
+    Ad, Bd = discretise(*model.system_matrices(params), ctrl.dt)
+    x, u = np.zeros(model.NX), np.zeros(model.NU)
+    sp = np.array([step_fps, 0.0, 0.0, 0.0])
+    for k in range(int(round(seconds / ctrl.dt))):
+        u = ctrl.solve(x, u, sp).u
+        x = Ad @ x + Bd @ u
+        if x[model.S.u] >= 0.9 * step_fps:
+            return (k + 1) * ctrl.dt
+    return None
+
+
+def hinf_design(scales: tuple[float, ...] = HINF_BANDWIDTH_SCALES) -> dict[str, Any]:
+    """The H-infinity controller as the vehicle flies it (its weights, gamma and epsilon, the
+    Xu its nominal linear loop holds) and the same design at lower crossovers: a few ms each."""
+    nominal = model.load("hover")
+    shape = LoopShape()
+    ctrl = HinfController(nominal, dt=CoreConfig().dt, shape=shape)
+    limits = []
+    for k in scales:
+        sh = replace(shape, crossover_radps=tuple(k * w for w in shape.crossover_radps))
+        c = ctrl if k == 1.0 else HinfController(nominal, dt=ctrl.dt, shape=sh)
+        limits.append({"scale": k, "crossover_radps": list(sh.crossover_radps),
+                       "gamma_min": c.gamma_min, "epsilon_max": c.epsilon_max,
+                       "xu_limit": xu_limit(c)})
+    mpc = AdaptiveMPC(nominal, dt=ctrl.dt)
+    return {"weights": shape.describe(), "gamma_min": ctrl.gamma_min,
+            "t90_u_step_s": {"hinf": step_t90(ctrl, nominal), "mpc": step_t90(mpc, nominal)},
+            "gamma": ctrl.design.gamma, "epsilon_max": ctrl.epsilon_max,
+            "epsilon": ctrl.epsilon, "rate_hz": 1.0 / ctrl.dt,
+            "spectral_radius": ctrl.closed_loop_spectral_radius(),
+            "xu_limit": xu_limit(ctrl), "bandwidth": limits}
 
 
 def fault_case_figures(out_dir: Path, case: int, scn: scenario.Scenario,

@@ -22,7 +22,7 @@ def _nearest_on_polyline(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return q[np.arange(len(p)), d.argmin(1)]
 
 
-COLORS = {"fta-mpc": "C0", "mpc": "C1", "oracle": "C2", "baseline": "C3"}
+COLORS = {"fta-mpc": "C0", "mpc": "C1", "oracle": "C2", "baseline": "C3", "hinf": "C4"}
 
 
 def _plt():
@@ -200,3 +200,26 @@ def fig_margins(path: Path, margins: list[dict], speeds) -> None:
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
+
+
+def fig_xu_sweep(path: Path, rows: list[dict]) -> None:
+    """Dissertation 6.3 swept: rms path error against Xu per controller, a failed run (crash or
+    off the path) marked x at its rms until then."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    for c in dict.fromkeys(r["controller"] for r in rows):
+        rs = sorted((r for r in rows if r["controller"] == c), key=lambda r: r["xu"])
+        ax.plot([r["xu"] for r in rs], [r["rms_path_error_m"] for r in rs], "-",
+                color=COLORS.get(c), lw=1, label=c)
+        for r in rs:
+            ax.plot(r["xu"], r["rms_path_error_m"], "o" if r["survived"] else "x",
+                    color=COLORS.get(c), ms=7 if r["survived"] else 9)
+    ax.set_xlabel("Xu after the fault (1/s); nominal -0.0505")
+    ax.set_ylabel("rms path error (m)")
+    ax.set_yscale("log")
+    ax.set_title("passive robustness against Xu: o held, x failed (crash or 5 m off the path)")
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

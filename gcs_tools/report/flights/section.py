@@ -50,10 +50,12 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None,
     if progress is not None:
         progress("flights", 1.0)
     got = sort_results(p, cres.flights)
+    design = experiments.hinf_design()
     return write_section(out_dir, quick, [
-        experiments.nominal(out_dir, got.nominal),
+        experiments.nominal(out_dir, got.nominal, design),
         experiments.stability(out_dir, got.stability),
         experiments.passive(out_dir, got.passive, got.nominal, quick),
+        experiments.xu_sweep(out_dir, got.sweep, got.passive, quick, design),
         experiments.fault_cases(out_dir, got.faults),
         experiments.margins(out_dir, cres, p["speeds"], quick),
         summary(p, cres, got, quick, workers, backend),
@@ -115,6 +117,8 @@ def summary(p: dict[str, Any], cres: CampaignResult, got: Flown, quick: bool, wo
             "nominal": {c: slim(m) for c, m in got.nominal.items()},
             "stability": {n: slim(m) for n, m in got.stability.items()},
             "passive": {c: slim(m) for c, m in got.passive.items()},
+            "xu_sweep": {str(v): {c: slim(m) for c, m in r.items()}
+                         for v, r in got.sweep.items()},
             "fault_cases": {str(k): {c: slim(m) for c, m in v.items()}
                             for k, v in got.faults.items()},
         }}

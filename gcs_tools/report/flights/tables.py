@@ -15,6 +15,7 @@ from gcs_tools.report.flights.cases import (
     CONTROLLERS,
     MARGIN_MAX_PATH_M,
     QUICK_NOTE,
+    QUICK_WINDOW_S,
     VALIDATE_SPEEDS,
 )
 from gcs_tools.report.flights.margins import Bisection
@@ -52,24 +53,62 @@ def write_csv(path: Path, rows: list[dict]) -> None:
 
 # -- the experiments -----------------------------------------------------------------------------
 
-def nominal_md(rows: list[dict], nom: dict[str, dict]) -> list[str]:
-    md = ["### Nominal double circle (dissertation figures 52-56)", "",
+DISS_NOMINAL = {"fta-mpc": "-", "mpc": "tracks better than H-inf (fig. 52-56)",
+                "hinf": "H-inf: worse than the MPC (fig. 54-56)",
+                "baseline": "- (the project's LQI, not in the dissertation)"}
+
+
+def hinf_design_md(d: dict[str, Any]) -> str:
+    """The H-infinity controller's design in words: weights, gamma, epsilon."""
+    lim, t90 = d["xu_limit"], d["t90_u_step_s"]
+    return (f"The H-infinity controller (`CTRL_TYPE` 3, `hinf`, autopilot/hinf.py) is the "
+            "McFarlane-Glover loop-shaping design on the nominal hover model, on the MPC's "
+            "inputs and tracked outputs (u, v, w, r). The dissertation prints no weights (its "
+            "reference [68], a decentralised PID robustified by loop shaping, is not at hand); "
+            "ours: "
+            f"{d['weights']}. Two Riccati equations give gamma_min = {d['gamma_min']:.3f}, the "
+            f"largest achievable stability margin **epsilon_max = {d['epsilon_max']:.3f}**; at "
+            f"gamma = {d['gamma']:.3f} the controller guarantees epsilon = {d['epsilon']:.3f} "
+            "(normalised coprime factor uncertainty). Discretised at "
+            f"{d['rate_hz']:.0f} Hz (K_inf by Tustin, W1 by zero-order hold), the nominal "
+            f"discrete closed loop's spectral radius is {d['spectral_radius']:.4f}; inputs "
+            "clipped to [-1, 1], anti-windup by the self-conditioned (Hanus) W1, the reference "
+            "through K_inf(0). Its nominal linear loop holds Xu up to "
+            + (f"{lim:.2f}" if lim is not None else "> 5") + " (1/s). The velocity crossovers "
+            "were chosen to make its u step about as fast as the MPC's (a 10 ft/s step on the "
+            f"linear model at 90 % after {fmt(t90['hinf'], 2)} s, the MPC's after "
+            f"{fmt(t90['mpc'], 2)} s).")
+
+
+def nominal_md(rows: list[dict], nom: dict[str, dict], design: dict[str, Any]) -> list[str]:
+    md = ["### Nominal double circle (dissertation 6.1, figures 52-56)", "",
           "Two loops of radius 10 m at 2 m/s, 10 m -> 20 m -> 10 m, no fault. The dissertation "
           "prints no error numbers; it shows the standard MPC tracking better than its "
-          "H-infinity loop-shaping controller (here the LQI baseline stands in for it).", "",
+          "H-infinity loop-shaping controller.", "", hinf_design_md(design), "",
           "| controller | outcome | rms path error (m) | max path error (m) | dissertation |",
           "|---|---|---|---|---|"]
     for r, (c, m) in zip(rows, nom.items(), strict=True):
-        diss = {"fta-mpc": "-", "mpc": "tracks better than H-inf (fig. 52-56)",
-                "baseline": "H-inf: worse than the MPC"}[c]
         md.append(f"| {c} | {outcome(m)} | {fmt(r['rms_path_error_m'])} | "
-                  f"{fmt(r['max_path_error_m'])} | {diss} |")
+                  f"{fmt(r['max_path_error_m'])} | {DISS_NOMINAL.get(c, '-')} |")
     best = min(nom, key=lambda c: nom[c]["rms_path_error_m"] or 1e9)
     md += ["", f"Finding: {best} tracks the path best (rms "
-           f"{fmt(nom[best]['rms_path_error_m'])} m); the MPCs' error is "
-           f"{fmt(nom['baseline']['rms_path_error_m'] / nom['mpc']['rms_path_error_m'], 2)} "
-           "times smaller than the baseline's, as in the dissertation.", "",
-           "![nominal 3D](flights_nominal_3d.png)", "",
+           f"{fmt(nom[best]['rms_path_error_m'])} m)."]
+    if "hinf" in nom and "mpc" in nom:
+        ratio = nom["hinf"]["rms_path_error_m"] / nom["mpc"]["rms_path_error_m"]
+        md[-1] += (f" The standard MPC's rms path error is {fmt(ratio, 1)} times smaller than "
+                   "the H-infinity controller's"
+                   + (", as in the dissertation (6.1: the MPC outperforms the H-infinity "
+                      "controller)." if ratio > 1.0 else
+                      ", which is NOT the dissertation's finding (6.1)."))
+        md[-1] += (" The difference is the information each acts on, more than the robust "
+                   "design: the MPC (and the LQI) feed back the whole estimated state, the "
+                   "loop-shaping controller only the four tracked outputs, so its velocity "
+                   "loops must wait for the attitude they command.")
+    if "baseline" in nom and "mpc" in nom:
+        md[-1] += (f" The LQI baseline (full state, no robust design): "
+                   f"{fmt(nom['baseline']['rms_path_error_m'] / nom['mpc']['rms_path_error_m'], 1)}"
+                   " times the MPC's.")
+    md += ["", "![nominal 3D](flights_nominal_3d.png)", "",
            "![nominal u v w r](flights_nominal_uvwr.png)", "",
            "![nominal x y z psi](flights_nominal_xyzpsi.png)", ""]
     return md
@@ -98,21 +137,97 @@ def stability_md(rows: list[dict]) -> list[str]:
 
 
 def passive_md(quick: bool, pas: dict[str, dict], nom: dict[str, dict]) -> list[str]:
-    diss = {"mpc": "standard MPC: close to nominal", "baseline": "H-inf: crashed at the end"}
-    md = ["### Passive robustness, Xu = +0.3 (dissertation figures 60-64)", "",
+    diss = {"mpc": "standard MPC: close to nominal", "hinf": "H-inf: crashed at the end",
+            "baseline": "- (LQI, not in the dissertation)"}
+    md = ["### Passive robustness, Xu = +0.3 (dissertation 6.3, figures 60-64)", "",
           "Xu from -0.0505 to +0.3 at 5 s, double circle at 2 m/s, non-adaptive controllers"
           + (" (--quick: stopped 40 s after the fault)." if quick else "."), "",
           "| controller | outcome | rms path error (m) | nominal rms (m) | dissertation "
           "(fig. 64) |", "|---|---|---|---|---|"]
     for c, m in pas.items():
         md.append(f"| {c} | {outcome(m)} | {fmt(m['rms_path_error_m'])} | "
-                  f"{fmt(nom[c]['rms_path_error_m'])} | {diss[c]} |")
+                  f"{fmt(nom[c]['rms_path_error_m']) if c in nom else '-'} | "
+                  f"{diss.get(c, '-')} |")
     md += ["", "Finding: the standard MPC " + ("crashes" if pas["mpc"]["crashed"] else
-           "holds the path") + " with Xu = +0.3, as in the dissertation; the LQI baseline "
-           + ("crashes, like the dissertation's H-infinity controller."
-              if pas["baseline"]["crashed"] else "also survives it here (the dissertation's "
-              "H-infinity controller crashed: our baseline is a different design)."), "",
-           "![passive robustness](flights_passive_3d.png)", ""]
+           "holds the path") + " with Xu = +0.3, as in the dissertation"]
+    if "hinf" in pas:
+        h = pas["hinf"]
+        md[-1] += ("; the H-infinity controller " + (
+            "crashes, as the dissertation's did." if h["crashed"] else
+            f"holds it too (rms {fmt(h['rms_path_error_m'])} m against "
+            f"{fmt(nom['hinf']['rms_path_error_m']) if 'hinf' in nom else '-'} m nominal), "
+            "where the dissertation's crashed at the end: the Xu our design holds is in the "
+            "sweep below."))
+    if "baseline" in pas:
+        md[-1] += (" The LQI baseline " + ("crashes." if pas["baseline"]["crashed"] else
+                                          "survives it."))
+    md += ["", "![passive robustness](flights_passive_3d.png)", ""]
+    return md
+
+
+def xu_sweep_md(quick: bool, rows: list[dict], design: dict[str, Any]) -> list[str]:
+    """6.3's "the H-infinity controller cannot hold any Xu above 0.3", swept."""
+    ctrls = list(dict.fromkeys(r["controller"] for r in rows))
+    xus = sorted({r["xu"] for r in rows})
+    md = ["### Passive robustness against Xu (dissertation 6.3 and 6.4.1)", "",
+          "The dissertation: the H-infinity controller \"was not able to maintain stability for "
+          "any values of Xu greater than 0.3\", while the standard MPC stayed close to nominal "
+          "at 0.3. The passive-robustness flight with larger Xu steps (at 5 s), each run ended "
+          "once it failed (a crash, or 5 m off the path)"
+          + (f"; --quick: stopped {QUICK_WINDOW_S:.0f} s after the fault, so a late crash "
+             "is not seen." if quick else "; otherwise the whole mission."), "",
+          "| Xu (1/s) | " + " | ".join(f"{c}: outcome, rms path (m)" for c in ctrls)
+          + " | dissertation |", "|---|" + "---|" * len(ctrls) + "---|"]
+    for xu in xus:
+        cells = []
+        for c in ctrls:
+            r = next((r for r in rows if r["xu"] == xu and r["controller"] == c), None)
+            if r is None:
+                cells.append("-")
+                continue
+            what = ("held" if r["survived"] else
+                    f"crashed at {r['sim_s']:.0f} s" if r["crashed"] else
+                    f"failed at {r['sim_s']:.0f} s (off the path)")
+            cells.append(f"{what}, {fmt(r['rms_path_error_m'])}")
+        diss = ("MPC close to nominal, H-inf crashed at the end (fig. 60-64)" if xu == 0.3
+                else "H-inf not stable above 0.3")
+        md.append(f"| {xu:g} | " + " | ".join(cells) + f" | {diss} |")
+    held = {c: max((r["xu"] for r in rows if r["controller"] == c and r["survived"]),
+                   default=None) for c in ctrls}
+    failed = {c: min((r["xu"] for r in rows if r["controller"] == c and not r["survived"]),
+                     default=None) for c in ctrls}
+
+    def span(c: str) -> str:
+        return (f"holds Xu up to {held[c]:g}" if held[c] is not None else "holds none")  \
+            + (f" and fails from {failed[c]:g}" if failed[c] is not None else
+               " (all flown)")
+    md += ["", "Finding: " + "; ".join(f"{c} {span(c)}" for c in ctrls) + "."]
+    if "hinf" in held and "mpc" in held and held["hinf"] is not None:
+        h, m = held["hinf"], held["mpc"]
+        md[-1] += (" The MPC holds a larger Xu than the H-infinity controller, the "
+                   "dissertation's ordering," if m is not None and m > h else
+                   " The H-infinity controller holds as large an Xu as the MPC here, unlike "
+                   "the dissertation,")
+        md[-1] += (f" but our H-infinity design holds Xu well above the dissertation's 0.3 "
+                   f"(up to {h:g})." if h > 0.3 else " and, as in the dissertation, not above "
+                   "0.3.")
+    bw = design["bandwidth"]
+    md += ["", "Why the limit differs: the Xu a loop-shaping design holds is set by its "
+           "bandwidth, which the dissertation does not give. The same design with every "
+           "crossover scaled (its nominal linear closed loop, no mission, no bounds):", "",
+           "| crossovers u, v, w, r (rad/s) | epsilon_max | linear loop stable up to Xu |",
+           "|---|---|---|"]
+    for b in bw:
+        lim = b["xu_limit"]
+        md.append(f"| {', '.join(f'{w:g}' for w in b['crossover_radps'])} | "
+                  f"{b['epsilon_max']:.3f} | {'> 5' if lim is None else f'{lim:.2f}'} |")
+    md += ["", "A slower design, as a decentralised PID robustified ([68]) may well have "
+           "been, holds a smaller Xu: at a quarter of our crossovers the linear limit is "
+           + (f"{bw[0]['xu_limit']:.2f}" if bw[0]["xu_limit"] is not None else "> 5")
+           + ", near the dissertation's 0.3; epsilon_max hardly changes, so the coprime "
+           "factor margin does not measure this fault: a positive Xu is a slow unstable pole "
+           "that only loop gain at low frequency holds.", "",
+           "![Xu sweep](flights_xu_sweep.png)", ""]
     return md
 
 
