@@ -1,9 +1,10 @@
 """The classical comparison controller: discrete LQR with integral action (LQI) on y = [u v w r].
 
-Castillo (2008) compares the adaptive MPC against an H-infinity loop-shaping controller; its
-weights are not printed, so this project substitutes an LQI designed once on the *nominal* model.
-It is also the controller the vehicle hands over to when :class:`autopilot.mpc.AdaptiveMPC` reports
-``handover=True``. It never adapts.
+Castillo (2008) compares the adaptive MPC against an H-infinity loop-shaping controller; that one
+is :mod:`autopilot.hinf` (``CTRL_TYPE`` 3). This LQI, designed once on the *nominal* model, is the
+controller the vehicle hands over to when :class:`autopilot.mpc.AdaptiveMPC` reports
+``handover=True`` (it feeds back the whole state, as the MPC does), and a second comparison in the
+report. It never adapts.
 
 Design (once, in ``__init__``): exact-ZOH discretisation ``Ad, Bd`` of the nominal model, the
 integrator ``z_{k+1} = z_k + dt (C x_k - r)`` and the augmented system::

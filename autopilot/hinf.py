@@ -72,7 +72,7 @@ model; it never adapts.
    first command reproduces the last one (bumpless switch).
 
 Default weights and why: crossovers (4, 4, 6, 8) rad/s on (u, v, w, r), the velocity loops as
-fast as the MPC's (a 10 ft/s step in u reaches 90 % in 0.94 s, the MPC's in 0.82 s, on the
+fast as the MPC's (a 10 ft/s step in u reaches 90 % in 0.96 s, the MPC's in 0.84 s, on the
 discrete nominal plant) and the heave and yaw loops faster, as fast as the design allows while
 ``gamma_min`` stays under 4 (epsilon_max 0.27; the procedure's rule of thumb: above 4 the
 weights are at odds with robust stability); ``integral_ratio`` 0.3; the lag from 3 to 15 times

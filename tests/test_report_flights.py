@@ -44,7 +44,7 @@ def test_markdown_links_the_figures_and_cites_the_dissertation(section):
     for f in s.files:
         if f.endswith(".png"):
             assert f"({f})" in s.markdown, f
-    for ref in ("figures 52-56", "6.2", "figures 60-64", "6.4"):
+    for ref in ("figures 52-56", "6.2", "figures 60-64", "6.4", "6.3"):
         assert ref in s.markdown
 
 
@@ -88,3 +88,24 @@ def test_a_margin_job_is_reproducible(section):
         m.pop("wall_s")
     assert a == c
     assert flights.survived(a) == ok  # the same outcome as inside the bisection
+
+
+def test_the_h_infinity_comparison_is_flown_and_its_design_stated(section):
+    # Given the quick report's nominal, passive-robustness and Xu-sweep flights
+    _, s = section
+    d = s.numbers["hinf_design"]
+    # Then the design's margin is stated in the text, beside the dissertation's finding
+    assert 0.0 < d["epsilon"] < d["epsilon_max"] < 1.0
+    assert f"epsilon_max = {d['epsilon_max']:.3f}" in s.markdown
+    assert "LQI baseline stands in" not in s.markdown
+    nom = {r["controller"]: r for r in s.numbers["nominal"]}
+    assert {"hinf", "mpc", "baseline"} <= set(nom)
+    # 6.1: the MPC tracks the double circle better than the H-infinity controller
+    assert nom["mpc"]["rms_path_error_m"] < nom["hinf"]["rms_path_error_m"]
+    # 6.3: the sweep has both controllers at every Xu, the passive flight's 0.3 first
+    sweep = s.numbers["xu_sweep"]
+    xus = sorted({r["xu"] for r in sweep})
+    assert xus[0] == 0.3 and len(xus) >= 3
+    for xu in xus:
+        assert {r["controller"] for r in sweep if r["xu"] == xu} == {"mpc", "hinf"}
+    assert "flights_xu_sweep.png" in s.files
