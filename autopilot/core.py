@@ -48,7 +48,7 @@ import numpy as np
 from autopilot.baseline import BaselineController
 from autopilot.estimation import DEFAULT_STATE_NOISE, DEFAULT_THETA_P0, DEFAULT_WIND_P0, JointEKF
 from autopilot.fault_monitor import FaultMonitor
-from autopilot.hinf import HinfController
+from autopilot.hinf import HinfController, LoopShape
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, system_matrices
 from autopilot.lib.units import FT_TO_M
@@ -202,6 +202,9 @@ class CoreConfig:
     # wind axes that could explain it held) at once, not half a second later when the
     # monitor's hold confirms it (fault case 1 in that cross wind crashed in that half second)
     open_on_suspicion: bool = True
+    # the H-infinity controller's crossovers (autopilot.hinf.LoopShape) scaled by this: the
+    # report flies a slower design beside the default (1.0)
+    hinf_bandwidth: float = 1.0
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -284,7 +287,8 @@ class FlightCore:
         self.mpc = AdaptiveMPC(nominal, dt=cfg.dt, hp=cfg.hp, max_iter=cfg.max_iter,
                                time_limit_s=cfg.time_limit_s, blocks=cfg.blocks, **mpc_kw)
         self.baseline = BaselineController(nominal, dt=cfg.dt)
-        self.hinf = HinfController(nominal, dt=cfg.dt)
+        self.hinf = HinfController(nominal, dt=cfg.dt,
+                                   shape=LoopShape().scaled(cfg.hinf_bandwidth))
         self.monitor = FaultMonitor({n: getattr(nominal, n) for n in names},
                                     k_sigma=cfg.fault_k_sigma, hold_s=cfg.fault_hold_s)
         self.nav = NavCheck() if cfg.nav_check else None

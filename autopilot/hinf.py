@@ -83,6 +83,7 @@ crossovers (1, 1, 1.5, 2), 1.6 at the default): :func:`xu_limit`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -131,6 +132,13 @@ class LoopShape:
         if self.gamma_rel <= 1.0:
             raise ValueError(f"gamma_rel: above 1 (gamma_min is the optimum's limit), "
                              f"got {self.gamma_rel}")
+
+    def scaled(self, k: float) -> LoopShape:
+        """The same shape with every crossover times k (k > 0)."""
+        if not k > 0.0:
+            raise ValueError(f"crossover scale: positive, got {k}")
+        return dataclasses.replace(self, crossover_radps=tuple(k * w
+                                                               for w in self.crossover_radps))
 
     def describe(self) -> str:
         """The weights in words (the report states them)."""

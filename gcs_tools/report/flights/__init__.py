@@ -1,9 +1,11 @@
 """Flight experiments (dissertation chapter 6), regenerated in process beside its numbers.
 
-Parts: the nominal double circle (figures 52-56), the stability tests (6.2, figures 57-59),
-passive robustness (Xu = +0.3, figures 60-64), fault cases 1-4 (6.4, figures 65-89) and the
-fault margins: for each fault case and mission speed, the largest fault each controller survives,
-found by bisection on the fault magnitude.
+Parts: the nominal double circle (6.1, figures 52-56: the MPCs against the dissertation's
+H-infinity loop-shaping controller, autopilot/hinf.py, and the LQI), the stability tests (6.2,
+figures 57-59), passive robustness (Xu = +0.3, figures 60-64) and its sweep in Xu (6.3: the MPC
+against the H-infinity controller, with that design's weights, gamma and epsilon), fault cases
+1-4 (6.4, figures 65-89) and the fault margins: for each fault case and mission speed, the
+largest fault each controller survives, found by bisection on the fault magnitude.
 
 Every flight is a :class:`Job` (a scenario shipped in gcs_tools/scenarios, a controller and
 overrides of the mission speed, the fault and the duration), flown by :func:`run_job` with
@@ -23,8 +25,9 @@ as an option, off: its check (``VALIDATE_SPEEDS``: the largest value declared su
 flown again to the end) refuted it once in six. ``--quick`` keeps a windowed criterion (no
 crash within 40 s of the fault), weaker, to stay CI-sized.
 
-Size: ``--quick`` flies 10 flights and 6 margin runs; the full run flies 15 flights (fault
-cases 1-4 with fta-mpc, mpc and the oracle, whole missions) and the margins of 4 cases x 3
+Size: ``--quick`` flies 16 flights (4 of them the Xu sweep, 40 s after the fault) and 6 margin
+runs; the full run flies 34 flights (the sweep's 12 and fault cases 1-4 with fta-mpc, mpc and
+the oracle, whole missions) and the margins of 4 cases x 3
 controllers x 5 speeds. The section reports its own run time.
 
 The modules, in the order a run uses them (each imports only those above it):

@@ -18,6 +18,10 @@ XU_SWEEP_CONTROLLERS = ("mpc", "hinf")
 XU_SWEEP_FULL = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
 XU_SWEEP_QUICK = (1.0, 2.0)
 QUICK_WINDOW_S = 40.0
+# ... and the H-infinity design with its crossovers scaled by this, whose nominal linear loop
+# holds Xu to about the dissertation's 0.3 (autopilot.hinf.xu_limit): Xu = +0.3 (and, in the
+# full run, the nominal double circle)
+HINF_SLOW_SCALE = 0.15
 SPEEDS_FULL = (0.25, 0.5, 1.0, 2.0, 3.0)
 SCENARIO_SPEED = 0.5  # the fault-case scenarios' own mission speed
 MARGIN_MAX_PATH_M = 5.0

@@ -7,7 +7,7 @@ margins against mission speed."""
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ from gcs_tools.report.flights.cases import (
     CASES,
     CONTROLLERS,
     FULL_STEPS,
+    HINF_SLOW_SCALE,
     NOMINAL_CONTROLLERS,
     PASSIVE_CONTROLLERS,
     QUICK_WINDOW_S,
@@ -38,7 +39,7 @@ from gcs_tools.report.flights.margins import Bisection, CampaignResult
 from gcs_tools.report.flights.watch import survived
 
 # the H-infinity design's crossovers scaled by these for the table of its linear Xu limit
-HINF_BANDWIDTH_SCALES = (0.25, 0.5, 0.75, 1.0)
+HINF_BANDWIDTH_SCALES = (0.15, 0.25, 0.5, 0.75, 1.0)
 
 # -- what a run flies ----------------------------------------------------------------------------
 
@@ -52,6 +53,10 @@ def plan(quick: bool, speeds: tuple[float, ...] = SPEEDS_FULL) -> dict[str, Any]
     # 6.3's sweep: each run ended once it has failed (a crash, or 5 m off the path)
     sweep = [Job("passive-xu", c, fault_value=v, window_s=window, watch=True)
              for v in (XU_SWEEP_QUICK if quick else XU_SWEEP_FULL) for c in XU_SWEEP_CONTROLLERS]
+    slow_core = (("hinf_bandwidth", HINF_SLOW_SCALE),)
+    sweep += [Job("passive-xu", "hinf", window_s=window, watch=True, core=slow_core)]
+    if not quick:
+        sweep += [Job("nominal", "hinf", core=slow_core)]
     cases = (3,) if quick else (1, 2, 3, 4)
     ctrls = ("fta-mpc", "mpc") if quick else CONTROLLERS
     faults = [Job(CASES[k]["scenario"], c, trace=True) for k in cases for c in ctrls]
@@ -86,6 +91,7 @@ class Flown:
     passive: dict[str, dict]  # controller -> metrics
     faults: dict[int, dict[str, dict]]  # case -> controller -> metrics
     sweep: dict[float, dict[str, dict]] = field(default_factory=dict)  # Xu -> controller -> m
+    slow: dict[str, dict] = field(default_factory=dict)  # the slow hinf: scenario -> metrics
 
 
 def sort_results(p: dict[str, Any], results: list[dict[str, Any]]) -> Flown:
@@ -95,13 +101,17 @@ def sort_results(p: dict[str, Any], results: list[dict[str, Any]]) -> Flown:
     stab = {j.scenario: next(it) for j in p["stability"]}
     pas = {j.controller: next(it) for j in p["passive"]}
     sweep: dict[float, dict[str, dict]] = {}
+    slow: dict[str, dict] = {}
     for j in p.get("sweep", []):
+        if j.core:  # the slower H-infinity design
+            slow[j.scenario] = next(it)
+            continue
         assert j.fault_value is not None
         sweep.setdefault(j.fault_value, {})[j.controller] = next(it)
     fc: dict[int, dict[str, dict]] = {}
     for j in p["faults"]:
         fc.setdefault(case_of(j.scenario), {})[j.controller] = next(it)
-    return Flown(nom, stab, pas, fc, sweep)
+    return Flown(nom, stab, pas, fc, sweep, slow)
 
 
 # -- each experiment's share of the section ------------------------------------------------------
@@ -168,7 +178,7 @@ def passive(out_dir: Path, pas: dict[str, dict], nom: dict[str, dict], quick: bo
 
 
 def xu_sweep(out_dir: Path, sweep: dict[float, dict[str, dict]], pas: dict[str, dict],
-             quick: bool, design: dict[str, Any]) -> Part:
+             quick: bool, design: dict[str, Any], slow: dict[str, dict]) -> Part:
     """Dissertation 6.3's claim, swept: the largest Xu each of the MPC and the H-infinity
     controller holds (passive robustness's Xu = +0.3 flight as the first value), and the
     H-infinity design's linear limit against its bandwidth."""
@@ -184,8 +194,13 @@ def xu_sweep(out_dir: Path, sweep: dict[float, dict[str, dict]], pas: dict[str, 
                          "stopped": m.get("stopped")})
     tables.write_csv(out_dir / "flights_xu_sweep.csv", rows)
     figures.fig_xu_sweep(out_dir / "flights_xu_sweep.png", rows)
-    return Part({"xu_sweep": rows},
-                tables.xu_sweep_md(quick, rows, design),
+    slow_rows = {n: {"scenario": n, "survived": survived(m), "crashed": m["crashed"],
+                     "completed": m["completed"], "sim_s": m["sim_s"],
+                     "rms_path_error_m": m["rms_path_error_m"],
+                     "max_path_error_m": m["max_path_error_m"], "stopped": m.get("stopped")}
+                 for n, m in slow.items()}
+    return Part({"xu_sweep": rows, "hinf_slow": {"scale": HINF_SLOW_SCALE, **slow_rows}},
+                tables.xu_sweep_md(quick, rows, design, slow_rows),
                 ["flights_xu_sweep.csv", "flights_xu_sweep.png"])
 
 
@@ -212,7 +227,7 @@ def hinf_design(scales: tuple[float, ...] = HINF_BANDWIDTH_SCALES) -> dict[str, 
     ctrl = HinfController(nominal, dt=CoreConfig().dt, shape=shape)
     limits = []
     for k in scales:
-        sh = replace(shape, crossover_radps=tuple(k * w for w in shape.crossover_radps))
+        sh = shape.scaled(k)
         c = ctrl if k == 1.0 else HinfController(nominal, dt=ctrl.dt, shape=sh)
         limits.append({"scale": k, "crossover_radps": list(sh.crossover_radps),
                        "gamma_min": c.gamma_min, "epsilon_max": c.epsilon_max,

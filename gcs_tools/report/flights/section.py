@@ -55,7 +55,7 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None,
         experiments.nominal(out_dir, got.nominal, design),
         experiments.stability(out_dir, got.stability),
         experiments.passive(out_dir, got.passive, got.nominal, quick),
-        experiments.xu_sweep(out_dir, got.sweep, got.passive, quick, design),
+        experiments.xu_sweep(out_dir, got.sweep, got.passive, quick, design, got.slow),
         experiments.fault_cases(out_dir, got.faults),
         experiments.margins(out_dir, cres, p["speeds"], quick),
         summary(p, cres, got, quick, workers, backend),
@@ -119,6 +119,7 @@ def summary(p: dict[str, Any], cres: CampaignResult, got: Flown, quick: bool, wo
             "passive": {c: slim(m) for c, m in got.passive.items()},
             "xu_sweep": {str(v): {c: slim(m) for c, m in r.items()}
                          for v, r in got.sweep.items()},
+            "hinf_slow": {n: slim(m) for n, m in got.slow.items()},
             "fault_cases": {str(k): {c: slim(m) for c, m in v.items()}
                             for k, v in got.faults.items()},
         }}

@@ -13,6 +13,7 @@ from typing import Any
 from gcs_tools.report.flights.cases import (
     CASES,
     CONTROLLERS,
+    HINF_SLOW_SCALE,
     MARGIN_MAX_PATH_M,
     QUICK_NOTE,
     QUICK_WINDOW_S,
@@ -165,7 +166,8 @@ def passive_md(quick: bool, pas: dict[str, dict], nom: dict[str, dict]) -> list[
     return md
 
 
-def xu_sweep_md(quick: bool, rows: list[dict], design: dict[str, Any]) -> list[str]:
+def xu_sweep_md(quick: bool, rows: list[dict], design: dict[str, Any],
+                slow: dict[str, dict] | None = None) -> list[str]:
     """6.3's "the H-infinity controller cannot hold any Xu above 0.3", swept."""
     ctrls = list(dict.fromkeys(r["controller"] for r in rows))
     xus = sorted({r["xu"] for r in rows})
@@ -221,12 +223,28 @@ def xu_sweep_md(quick: bool, rows: list[dict], design: dict[str, Any]) -> list[s
         lim = b["xu_limit"]
         md.append(f"| {', '.join(f'{w:g}' for w in b['crossover_radps'])} | "
                   f"{b['epsilon_max']:.3f} | {'> 5' if lim is None else f'{lim:.2f}'} |")
-    md += ["", "A slower design, as a decentralised PID robustified ([68]) may well have "
-           "been, holds a smaller Xu: at a quarter of our crossovers the linear limit is "
-           + (f"{bw[0]['xu_limit']:.2f}" if bw[0]["xu_limit"] is not None else "> 5")
-           + ", near the dissertation's 0.3; epsilon_max hardly changes, so the coprime "
-           "factor margin does not measure this fault: a positive Xu is a slow unstable pole "
-           "that only loop gain at low frequency holds.", "",
+    near = next((b for b in bw if b["scale"] == HINF_SLOW_SCALE), bw[0])
+    xo = ", ".join(f"{w:g}" for w in near["crossover_radps"])
+    md += ["", f"A slower design holds a smaller Xu: at {near['scale']:g} of our crossovers "
+           f"({xo} rad/s) the linear limit is {fmt(near['xu_limit'], 2)} (the dissertation: "
+           "0.3). epsilon_max hardly changes with the bandwidth, so the coprime-factor margin "
+           "does not measure this fault: a positive Xu is a slow unstable mode that only loop "
+           "gain at low frequency holds."]
+    if slow:
+        bits = []
+        if "nominal" in slow:
+            n = slow["nominal"]
+            bits.append("the nominal double circle "
+                        + ("completed" if n["completed"] else outcome(n))
+                        + f", rms {fmt(n['rms_path_error_m'])} m")
+        if "passive-xu" in slow:
+            x = slow["passive-xu"]
+            bits.append("Xu = +0.3 " + ("held" if x["survived"] else
+                                        f"crashed at {x['sim_s']:.0f} s" if x["crashed"] else
+                                        f"lost the path at {x['sim_s']:.0f} s (5 m off)")
+                        + f", rms {fmt(x['rms_path_error_m'])} m until then")
+        md[-1] += f" Flown, that slower design: {'; '.join(bits)}."
+    md += ["",
            "![Xu sweep](flights_xu_sweep.png)", ""]
     return md
 
