@@ -95,6 +95,13 @@ def test_bad_weights_are_refused(kw):
         LoopShape(**kw)
 
 
+def test_scaled_shape_scales_the_crossovers_and_refuses_a_non_positive_scale():
+    s = LoopShape()
+    assert s.scaled(0.5).crossover_radps == tuple(0.5 * w for w in s.crossover_radps)
+    with pytest.raises(ValueError, match="positive"):
+        s.scaled(0.0)
+
+
 def test_bad_reference_mode_is_refused(hover):
     with pytest.raises(ValueError, match="reference"):
         HinfController(hover, reference="feedforward")
