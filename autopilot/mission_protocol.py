@@ -33,7 +33,8 @@ where it happens (comments tagged "ArduPilot:"). The main ones:
   answers), and MISSION_CURRENT, MISSION_ITEM_REACHED, MISSION_SET_CURRENT and
   DO_SET_MISSION_CURRENT use its numbering (:meth:`MissionServer.to_wire`,
   :meth:`MissionServer.from_wire`), which is what MAVSDK's mission progress counts in. The
-  convention is not persisted: a mission loaded from the file at start is ArduPilot-style. (A
+  convention is persisted with the mission (:mod:`autopilot.mission_store`), so the mission
+  downloaded after a restart is the one accepted, item for item, in either numbering. (A
   PX4-style first item that is a NAV_WAYPOINT in the AMSL frame is read as home: the one
   ambiguous case, which neither MAVSDK nor QGC sends.)
 - Fields the vehicle does not read (a DO_ command's position, NAV_LAND's abort altitude, ...)
@@ -403,7 +404,7 @@ class MissionServer(Microservice):
         except (ValueError, TypeError, ArithmeticError) as exc:
             return [(self._ack(peer, INVALID, MISSION), link), *self._text(str(exc), link)]
         try:
-            self.store.save(items)
+            self.store.save(items, px4_numbering=px4_style and len(items) > 1)
         except (OSError, ValueError) as exc:  # the old mission stays, in memory and on disk
             return [(self._ack(peer, ERROR, MISSION), link),
                     *self._text(f"Mission not saved: {exc}", link)]
@@ -533,6 +534,7 @@ class MissionServer(Microservice):
             self.load_warnings = self.store.set_aside(f"mission refused: {exc}")
             return
         self._items = items
+        self._px4_style = self.store.px4_numbering and len(items) > 1
 
 
 __all__ = [

@@ -16,16 +16,26 @@ Pure file format, no protocol. Two layers:
   (written before every save, the same text) is restored and used if it reads back cleanly,
   else the vehicle starts empty.
 
-Item 0 is home (ArduPilot's convention, see :mod:`autopilot.mission`).
+Item 0 is home (ArduPilot's convention, see :mod:`autopilot.mission`). A mission uploaded with
+PX4's numbering (its seq 0 a real item, no home on the wire) is stored the same way, home first,
+with the comment line ``# numbering: px4`` after the header (mavwp and ground stations skip
+``#`` lines), so that the reload gives it back in the numbering it was accepted in: without it, a
+restart read the uploaded seq 0 as home and the mission came back one item longer. Fence and
+rally lists (:mod:`autopilot.fence`) are stored in the same layout, seq from 0, no home.
+
+Numbers are written so that MISSION_ITEM_INT's float32 values read back the same (``%f`` where
+that is exact, as Mission Planner writes them, else nine significant digits).
 """
 
 from __future__ import annotations
 
 import io
+import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 from pymavlink import mavwp
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -36,19 +46,33 @@ from autopilot.mission import MissionItem
 WPL_HEADER = "QGC WPL 110"
 _HEADERS = ("QGC WPL 100", "QGC WPL 110")  # what mavwp.MAVWPLoader.load reads as text
 CORRUPT_SUFFIX = ".corrupt"
+PX4_NUMBERING = "# numbering: px4"  # the line that marks a mission uploaded PX4-style
+
+
+def _num(v: float) -> str:
+    """A float32 field as text that reads back as the same float32."""
+    text = f"{v:f}"
+    if not math.isfinite(v) or np.float32(float(text)) == np.float32(v):
+        return text
+    return f"{v:.9g}"
 
 
 class PreciseWPLoader(mavwp.MAVWPLoader):
-    """mavwp's loader, writing latitude and longitude to 1e-8 degrees (mavwp: 1e-6)."""
+    """mavwp's loader, writing latitude and longitude to 1e-8 degrees (mavwp: 1e-6) and the
+    other numbers so that a float32 reads back the same (mavwp: 6 decimals)."""
+
+    comment_lines: tuple[str, ...] = ()  # written after the header
 
     def text(self) -> str:
         """The QGC WPL 110 file contents."""
         out = io.StringIO()
         out.write(WPL_HEADER + "\n")
+        for line in self.comment_lines:
+            out.write(line + "\n")
         for w in self.wpoints:
             cols = [f"{w.seq:d}", f"{w.current:d}", f"{w.frame:d}", f"{w.command:d}",
-                    f"{w.param1:f}", f"{w.param2:f}", f"{w.param3:f}", f"{w.param4:f}",
-                    f"{w.x:.8f}", f"{w.y:.8f}", f"{w.z:f}", f"{w.autocontinue:d}"]
+                    _num(w.param1), _num(w.param2), _num(w.param3), _num(w.param4),
+                    f"{w.x:.8f}", f"{w.y:.8f}", _num(w.z), f"{w.autocontinue:d}"]
             out.write("\t".join(cols) + "\n")
         return out.getvalue()
 
@@ -75,9 +99,11 @@ def load_waypoints(path) -> list[MissionItem]:
     ]
 
 
-def waypoints_text(items: Sequence[MissionItem]) -> str:
-    """Items as the QGC WPL 110 text :func:`save_waypoints` writes."""
+def waypoints_text(items: Sequence[MissionItem], px4_numbering: bool = False) -> str:
+    """Items as the QGC WPL 110 text :func:`save_waypoints` writes (with ``px4_numbering``, the
+    line saying the mission was uploaded PX4-style)."""
     wp = PreciseWPLoader()
+    wp.comment_lines = (PX4_NUMBERING,) if px4_numbering else ()
     for it in items:
         wp.add(mavlink.MAVLink_mission_item_message(
             0, 0, it.seq, it.frame, it.command, it.current, it.autocontinue,
@@ -118,6 +144,7 @@ class MissionStore:
 
     def __init__(self, path: Path | str | None):
         self.path: Path | None = None if path is None else Path(path)
+        self.px4_numbering = False  # the mission last loaded was uploaded PX4-style
 
     def load(self) -> tuple[list[MissionItem] | None, list[str]]:
         """(items, warnings). items is None when there is no usable file (missing or damaged).
@@ -125,6 +152,7 @@ class MissionStore:
         A damaged file is moved to ``<path>.corrupt`` (replacing an older one) and named in the
         warnings; a missing file gives (None, []). Never raises.
         """
+        self.px4_numbering = False
         if self.path is None:
             return None, []
         try:
@@ -136,6 +164,7 @@ class MissionStore:
                           "empty mission"]
         items, problem = _read(self.path, raw)
         if problem is None:
+            self.px4_numbering = _px4_numbering(raw)
             return items, []
         warnings = self.set_aside(problem)
         # the last good copy (written before every save): restored as the file, if sound
@@ -147,6 +176,7 @@ class MissionStore:
         items, problem = _read(bak, bak_raw)
         if problem is not None:
             return None, [*warnings, f"{bak}: damaged too ({problem})"]
+        self.px4_numbering = _px4_numbering(bak_raw)
         try:
             atomic_write(self.path, bak_raw)
         except OSError as exc:
@@ -167,13 +197,19 @@ class MissionStore:
             warnings.append(f"{self.path}: kept as {corrupt}")
         return warnings
 
-    def save(self, items: Sequence[MissionItem]) -> None:
-        """Replace the file with items (atomically). Raises OSError if it cannot be written."""
+    def save(self, items: Sequence[MissionItem], px4_numbering: bool = False) -> None:
+        """Replace the file with items (atomically), marked as uploaded PX4-style if so.
+        Raises OSError if it cannot be written."""
         if self.path is None:
             return
-        data = waypoints_text(items).encode("ascii")
+        data = waypoints_text(items, px4_numbering).encode("ascii")
         atomic_write(backup_path(self.path), data)  # the last good copy first (see load)
         atomic_write(self.path, data)
+
+
+def _px4_numbering(raw: bytes) -> bool:
+    """Whether a sound file says its mission was uploaded PX4-style."""
+    return any(line.strip() == PX4_NUMBERING for line in raw.decode("ascii").splitlines())
 
 
 def _read(path: Path, raw: bytes) -> tuple[list[MissionItem] | None, str | None]:
@@ -194,6 +230,7 @@ def _read(path: Path, raw: bytes) -> tuple[list[MissionItem] | None, str | None]
 __all__ = [
     "CORRUPT_SUFFIX",
     "MissionStore",
+    "PX4_NUMBERING",
     "PreciseWPLoader",
     "WPL_HEADER",
     "load_waypoints",

@@ -176,3 +176,62 @@ def test_both_processes_start_on_damaged_files_report_them_and_answer(stack, tmp
     assert len(gcs.mission.download()) == len(items)
     gcs.action.arm()
     gcs.action.disarm()
+
+
+# -- a mission survives a restart exactly as accepted (issue 17 part 6) ------------------------
+
+def _fields(items):
+    """Every field of each item as MISSION_ITEM_INT carries it (float32; NaN comparable)."""
+    def f(v):
+        return "nan" if v != v else float(np.float32(v))
+    return [(it.seq, it.frame, it.command, f(it.param1), f(it.param2), f(it.param3),
+             f(it.param4), it.x, it.y, f(it.z), it.autocontinue) for it in items]
+
+
+def _px4_mission():
+    """PX4's numbering (MAVSDK, QGC for a non-ArduPilot vehicle): seq 0 is a real item, here a
+    waypoint at 0 m over home; 3 items, nothing of home on the wire."""
+    from autopilot.lib.geodesy import deg_to_e7
+    from autopilot.mission import CMD_LAND, CMD_WAYPOINT, FRAME_RELATIVE_ALT, MissionItem
+
+    lat, lon = deg_to_e7(HOME[0]), deg_to_e7(HOME[1])
+    return [MissionItem(0, FRAME_RELATIVE_ALT, CMD_WAYPOINT, param2=0.75, x=lat, y=lon, z=0.0),
+            MissionItem(1, FRAME_RELATIVE_ALT, CMD_WAYPOINT, param1=1.25, x=lat + 450, y=lon,
+                        z=6.5),
+            MissionItem(2, FRAME_RELATIVE_ALT, CMD_LAND, x=lat, y=lon, z=0.0)]
+
+
+def test_a_px4_numbered_mission_reloads_item_for_item(tmp_path):
+    """In process: the file written for a PX4-numbered upload gives the same mission back to a
+    new server (3 items on the wire, not 4), and an ArduPilot-numbered one stays ArduPilot's."""
+    from tests.test_mission_protocol import Gcs
+
+    path = tmp_path / "m.waypoints"
+    for items, px4 in ((_px4_mission(), True),
+                       ([home_item(*HOME), *mission_files.double_circle(*HOME)[1:6]], False)):
+        first = MissionServer(mavlink_obj(), path, HOME)
+        ack, _ = Gcs(first).upload(items)
+        assert ack.type == 0 and first.px4_style is px4
+        accepted = Gcs(first).download()
+        again = MissionServer(mavlink_obj(), path, HOME)  # the restart
+        assert again.load_warnings == [] and again.px4_style is px4
+        assert _fields(Gcs(again).download()) == _fields(accepted)
+        assert len(accepted) == (3 if px4 else 6)
+        assert _fields(accepted) == _fields(items if px4 else [home_item(*HOME), *items[1:]])
+
+
+def test_killed_right_after_mission_ack_the_mission_comes_back_as_accepted(stack):
+    """heli-autopilot killed (SIGKILL) the moment MISSION_ACK arrives, restarted, three rounds
+    alternating the numberings: every download equals the mission accepted, item for item."""
+    import signal
+
+    s = stack()
+    gcs = s.gcs
+    ardu = [home_item(*HOME), *mission_files.double_circle(*HOME)[1:5]]
+    for items in (_px4_mission(), ardu, _px4_mission()):
+        gcs.mission.upload(items)  # returns on MISSION_ACK ACCEPTED
+        os.killpg(s.autopilot.popen.pid, signal.SIGKILL)
+        s.autopilot.stop()
+        s.start_autopilot()
+        got = gcs.mission.download()
+        assert _fields(got) == _fields(items), (len(got), len(items))
