@@ -37,6 +37,22 @@ State machine (``phase``)::
   (``land_speed_low_mps`` below ``land_low_alt_m``) until the estimator says landed.
 - rtl: climb to max(current height, ``rtl_alt_m``), fly to above home, land.
 - loiter: hold the position where it began.
+- the mission's loiters (:mod:`autopilot.mission`): NAV_LOITER_UNLIM and NAV_LOITER_TIME fly to
+  their location and stop there as a waypoint with a hold does (for ever, or for the time);
+  NAV_DELAY holds where it is for its time; NAV_LOITER_TURNS (phase "circle" once on it) flies
+  to the nearest point of its circle, then a circle of setpoints (:mod:`autopilot.loiter`:
+  the tangent at the circle's speed, a radial correction, the height held) until it has swept
+  its turns, and goes on from there.
+- DO_JUMP: the mission is walked by :meth:`autopilot.mission.Mission.next_nav` with the jump
+  counts, so after a jump the current item (MISSION_CURRENT) is the jump's target. A waypoint
+  before a jump is a stop (the next leg is not known ahead).
+- DO_ and CONDITION_ items: queued when the mission reaches them and run in order while the
+  next navigation item flies; CONDITION_DELAY and CONDITION_YAW hold back the ones after them
+  (the delay; until the heading is within 2 degrees). DO_SET_HOME is reported once in
+  :attr:`GuidanceStatus.set_home` (lat, lon, alt AMSL) for the vehicle to apply, and RTL goes to
+  the new home from then on.
+- RTL goes to the nearest of home and the rally points (:meth:`Guidance.set_rally`), at the
+  return height, and lands there.
 
 Speed limits: horizontal <= the cruise speed (``cruise_speed_mps``, DO_CHANGE_SPEED,
 :meth:`Guidance.set_speed`), climb <= ``climb_speed_mps``, descent <= ``descent_speed_mps``. The
@@ -51,8 +67,10 @@ horizon, answers a step with a ringing attitude (the double circle's 15 degree c
 Heading: this helicopter flies the mission with body velocities at a constant heading -- the
 heading it had when the mission started -- like the dissertation's double circle, flown with u and
 v while psi is held. An item's yaw (param4, finite) replaces the held heading from that item on.
-``yaw_mode="path"`` instead points the nose along the horizontal path velocity. The yaw-rate
-setpoint is a saturated proportional law on the wrapped heading error:
+``yaw_mode="path"`` instead points the nose along the horizontal path velocity. A region of
+interest (DO_SET_ROI_LOCATION) points the nose at it every cycle; CONDITION_YAW sets a heading
+(absolute or relative, a direction, a rate limit), which replaces the ROI, as an item's yaw
+does. The yaw-rate setpoint is a saturated proportional law on the wrapped heading error:
 r = clip(yaw_gain * wrap(psi_ref - psi), -yaw_rate_max, yaw_rate_max).
 """
 
@@ -64,10 +82,25 @@ from typing import Literal
 
 import numpy as np
 
-from autopilot.lib.frames import body_to_ned, wrap_pi
+from autopilot import loiter
+from autopilot.lib.frames import body_to_ned
+from autopilot.lib.geodesy import geodetic_to_ned, ned_to_geodetic
 from autopilot.lib.units import M_TO_FT
 from autopilot.messages import Setpoint
-from autopilot.mission import SPEED_CLIMB, SPEED_DESCENT, SPEED_HORIZONTAL, Mission, Waypoint
+from autopilot.mission import (
+    SPEED_CLIMB,
+    SPEED_DESCENT,
+    SPEED_HORIZONTAL,
+    STOP_KINDS,
+    Action,
+    ConditionDelay,
+    ConditionYaw,
+    Mission,
+    SetHome,
+    SetRoi,
+    SpeedChange,
+    Waypoint,
+)
 
 MissionState = Literal["idle", "active", "paused", "complete"]
 
@@ -107,7 +140,8 @@ class GuidanceStatus:
 
     t_s: float
     seq: int  # current mission item (MISSION_CURRENT.seq); 0 without a mission
-    phase: str  # idle takeoff waypoint hold loiter land_approach land rtl_climb rtl_return done
+    phase: str  # idle takeoff waypoint hold loiter circle delay land_approach land rtl_climb
+    # rtl_return done
     mission_state: MissionState  # MISSION_CURRENT.mission_state: not started/active/paused/done
     target_ned_m: np.ndarray  # (3,) current target position, m, NED from home
     wp_dist_m: float  # distance to the target, m (3-D)
@@ -115,6 +149,7 @@ class GuidanceStatus:
     reached: tuple[int, ...] = ()  # seqs reached during this update (MISSION_ITEM_REACHED)
     vel_cmd_ned_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))  # before rotation
     yaw_target_rad: float = 0.0
+    set_home: tuple[float, float, float] | None = None  # DO_SET_HOME: (lat, lon, alt AMSL)
 
 
 def sqrt_controller(err: float, k: float, accel: float) -> float:
@@ -155,6 +190,22 @@ class Guidance:
         self.climb_mps = cfg.climb_speed_mps
         self.descent_mps = cfg.descent_speed_mps
         self._i = 0  # index into mission.waypoints
+        self._jumps: dict[int, int] = {}  # DO_JUMP seq -> times it jumped
+        self._actions: list[Action] = []  # DO_ / CONDITION_ items waiting to run
+        self._gate: float | None = None  # the running CONDITION_DELAY's end
+        self._yaw_wait = False  # a CONDITION_YAW holds the actions back until reached
+        self._roi: np.ndarray | None = None  # DO_SET_ROI_LOCATION, NED
+        self._yaw_dir = 0  # CONDITION_YAW's direction (0: the shorter way)
+        self._yaw_rate: float | None = None  # CONDITION_YAW's rate limit
+        self._home_ned = np.zeros(3)  # RTL's home (DO_SET_HOME moves it)
+        self._set_home: tuple[float, float, float] | None = None  # to report this update
+        self._rally: tuple[np.ndarray, ...] = getattr(self, "_rally", ())
+        self._rtl_to = np.zeros(3)  # where this RTL goes (home or a rally point)
+        self._circle_angle = 0.0  # loiter_turns: the bearing last update, swept so far
+        self._circle_swept = 0.0
+        self._circling = False
+        self._psi = 0.0
+        self._goto(1)
         self._mission_state: MissionState = "idle"
         self._mode = "idle"  # idle auto loiter rtl land done
         self._sub = ""  # the step of a multi-step phase
@@ -167,7 +218,6 @@ class Guidance:
         self._loiter_pos: np.ndarray | None = None
         self._yaw_ref: float | None = None
         self._landed = True
-        self._entry_seq = 0  # the seq the current item was entered from (for DO_ items)
         self._need_activate = False
         self._implicit_takeoff = False  # climb first (start(auto_takeoff=True) on the ground)
         self._takeoff_to: np.ndarray | None = None  # where that climb goes
@@ -191,9 +241,10 @@ class Guidance:
         m = self.mission
         if m is None or not m.waypoints:
             return False, "no mission"
-        if self._mission_state == "complete":
-            self._i = 0
-            self._entry_seq = 1
+        if self._mission_state in ("complete", "idle") and self._mode in ("idle", "done"):
+            self._jumps = {}  # a fresh start: the jump counts too (AP_Mission's start)
+            if self._mission_state == "complete" and not self._goto(1):
+                return False, "no mission"
         kind = m.waypoints[self._i].kind
         self._implicit_takeoff = self._landed and auto_takeoff and kind == "waypoint"
         self._takeoff_to = None
@@ -217,12 +268,8 @@ class Guidance:
         m = self.mission
         if m is None or not 0 <= seq < len(m.items):
             return False
-        seq = max(seq, 1)
-        j = m.nav_index(seq)
-        if j is None:
+        if not self._goto(max(seq, 1)):
             return False
-        self._i = j
-        self._entry_seq = seq
         if self._mission_state == "complete":
             self._mission_state = "idle"
         if self._mode == "auto":
@@ -272,6 +319,27 @@ class Guidance:
             return False
         return True
 
+    def set_rally(self, points_ned_m) -> None:
+        """The rally points RTL may go to (NED metres, (3,) each; () for none)."""
+        self._rally = tuple(np.asarray(p, dtype=float) for p in points_ned_m)
+
+    @property
+    def rally(self) -> tuple[np.ndarray, ...]:
+        return self._rally
+
+    def _goto(self, seq: int) -> bool:
+        """Make the navigation item reached walking from seq current, with the actions met on
+        the way queued and the jumps counted; False (nothing changes) if the walk ends."""
+        m = self.mission
+        if m is None:
+            return False
+        j, actions, jumps = m.next_nav(seq, self._jumps)
+        if j is None:
+            return False
+        self._i, self._jumps = j, jumps
+        self._actions, self._gate, self._yaw_wait = list(actions), None, False
+        return True
+
     @property
     def mission_state(self) -> MissionState:
         return self._mission_state
@@ -299,6 +367,8 @@ class Guidance:
         self._vel = np.asarray(vel_ned_mps, dtype=float)
         self._reached = []
         self._xtrack = 0.0
+        self._set_home = None
+        self._psi = psi
         if self._yaw_ref is None:
             self._yaw_ref = psi
 
@@ -327,10 +397,16 @@ class Guidance:
             target = pos.copy() if self._target is None else self._target
         else:
             v = self._slew(t_s, _limit(v, self.cruise_mps, self.climb_mps, self.descent_mps))
-            if self.config.yaw_mode == "path" and math.hypot(v[0], v[1]) > 0.5:
+            roi = None if self._roi is None else loiter.roi_heading(pos, self._roi)
+            if roi is not None:
+                self._yaw_ref = roi
+            elif self.config.yaw_mode == "path" and math.hypot(v[0], v[1]) > 0.5 \
+                    and self._roi is None:
                 self._yaw_ref = math.atan2(v[1], v[0])
-            err = wrap_pi(self._yaw_ref - psi)
+            err = loiter.yaw_error(self._yaw_ref, psi, self._yaw_dir)
             lim = self.config.yaw_rate_max_radps
+            if self._yaw_rate is not None:
+                lim = min(lim, self._yaw_rate)
             r = float(np.clip(self.config.yaw_gain * err, -lim, lim))
             target = pos.copy() if self._target is None else self._target
 
@@ -342,7 +418,7 @@ class Guidance:
             mission_state=self._mission_state, target_ned_m=np.array(target, dtype=float),
             wp_dist_m=float(np.linalg.norm(np.asarray(target) - pos)), xtrack_m=self._xtrack,
             reached=tuple(self._reached), vel_cmd_ned_mps=v.copy(),
-            yaw_target_rad=float(self._yaw_ref),
+            yaw_target_rad=float(self._yaw_ref), set_home=self._set_home,
         )
         return sp, status
 
@@ -371,6 +447,10 @@ class Guidance:
             wp = self.mission.waypoints[self._i]
             if wp.kind == "waypoint":
                 return "hold" if self._hold_until is not None else "waypoint"
+            if wp.kind in STOP_KINDS:
+                return "loiter" if self._hold_until is not None else "waypoint"
+            if wp.kind == "loiter_turns":
+                return "circle" if self._circling else "waypoint"
             if wp.kind in ("rtl", "land") and self._sub:
                 return self._sub
             return wp.kind
@@ -381,9 +461,12 @@ class Guidance:
     # -- AUTO ------------------------------------------------------------------------------------
     # What AUTO always has once an item is entered (_activate): a mission, the item's target and
     # the leg's origin. These say so to the type checker (and fail loudly if it ever were not).
-    def _waypoints(self) -> tuple[Waypoint, ...]:
+    def _mission(self) -> Mission:
         assert self.mission is not None, "AUTO without a mission"
-        return self.mission.waypoints
+        return self.mission
+
+    def _waypoints(self) -> tuple[Waypoint, ...]:
+        return self._mission().waypoints
 
     def _current_target(self) -> np.ndarray:
         assert self._target is not None, "an item without a target"
@@ -396,14 +479,17 @@ class Guidance:
     def _activate(self, pos: np.ndarray) -> None:
         """Enter waypoint self._i: its DO_ items, its yaw, its target."""
         wp = self._waypoints()[self._i]
-        for sc in wp.speed_changes:
-            if sc.seq >= self._entry_seq:
-                self.set_speed(sc.speed_mps, sc.kind)
         if wp.yaw_rad is not None:
-            self._yaw_ref = wp.yaw_rad
+            self._fixed_yaw(wp.yaw_rad)
         tgt = np.array(wp.pos_ned_m, dtype=float)
         if wp.here:
             tgt[:2] = pos[:2]
+        if wp.alt_here:
+            tgt[2] = pos[2]
+        self._circling = False
+        if wp.kind == "loiter_turns":  # the circle's centre: first to its nearest point
+            self._circle_center = tgt.copy()
+            tgt[:2] = loiter.circle_entry(tgt[:2], wp.radius_m, pos[:2])
         if self._origin is None:
             self._origin = pos.copy()
             self._origin_speed = float(np.linalg.norm(self._vel))
@@ -422,8 +508,11 @@ class Guidance:
         wp = wps[self._i]
         if report:
             self._reached.append(wp.seq)
-        self._entry_seq = wp.seq + 1
-        if self._i + 1 >= len(wps):
+        j, actions, jumps = self._mission().next_nav(wp.seq + 1, self._jumps)
+        self._jumps = jumps
+        # AP_Mission: a new navigation item drops the DO_ items still waiting on a condition
+        self._actions, self._gate, self._yaw_wait = list(actions), None, False
+        if j is None:
             self._mission_state = "complete"
             if wp.kind in ("land", "rtl"):
                 self._mode = "done"
@@ -431,15 +520,16 @@ class Guidance:
                 self._mode = "loiter"
                 self._loiter_pos = self._current_target().copy()
             return
-        self._origin = self._current_target().copy()
+        self._origin = self._current_target().copy() if wp.kind != "loiter_turns" else pos.copy()
         self._origin_speed = self._v_at if wp.kind == "waypoint" and self._hold_until is None \
-            else 0.0
-        self._i += 1
+            and self._mission().flows_on(self._i) else 0.0
+        self._i = j
         self._activate(pos)
 
     def _auto(self, t_s: float, pos: np.ndarray, landed: bool) -> np.ndarray:
         if self._need_activate:
             self._activate(pos)
+        self._run_actions(t_s, pos)
         if self._implicit_takeoff:  # PX4: climb where it is to the waypoint's altitude first
             if self._takeoff_to is None:
                 origin = self._leg_origin()
@@ -459,8 +549,12 @@ class Guidance:
             before = self._i
             if wp.kind == "takeoff":
                 v = self._takeoff(pos, wp)
-            elif wp.kind == "waypoint":
+            elif wp.kind == "waypoint" or wp.kind in STOP_KINDS:
                 v = self._waypoint(t_s, pos, wp)
+            elif wp.kind == "delay":
+                v = self._delay(t_s, pos, wp)
+            elif wp.kind == "loiter_turns":
+                v = self._circle(pos, wp)
             elif wp.kind == "land":
                 v = self._land(pos, landed, wp, self._target)
             else:
@@ -516,7 +610,7 @@ class Guidance:
         cfg = self.config
         wps = self._waypoints()
         wp = wps[j]
-        if (wp.kind != "waypoint" or wp.hold_s > 0.0 or j + 1 >= len(wps)
+        if (wp.kind != "waypoint" or wp.hold_s > 0.0 or not self._mission().flows_on(j)
                 or wps[j + 1].kind != "waypoint" or wps[j + 1].here):
             return 0.0
         out = np.asarray(wps[j + 1].pos_ned_m) - np.asarray(wp.pos_ned_m)
@@ -652,6 +746,7 @@ class Guidance:
         """Climb to max(height, rtl_alt_m), fly to above home, land."""
         cfg = self.config
         if not self._sub:
+            self._rtl_to = self._rtl_point(pos)
             self._rtl_down = min(pos[2], -cfg.rtl_alt_m)
             self._rtl_climb_at = np.array([pos[0], pos[1], self._rtl_down])
             self._sub = "rtl_climb"
@@ -666,10 +761,101 @@ class Guidance:
                                             cfg.accel_z_mps2), self.climb_mps)
                 return v
         if self._sub == "rtl_return":
-            home_above = np.array([0.0, 0.0, self._rtl_down])
+            to = self._rtl_to
+            home_above = np.array([to[0], to[1], self._rtl_down])
             self._target = home_above
-            if math.hypot(pos[0], pos[1]) > cfg.accept_radius_m:
+            if math.hypot(pos[0] - to[0], pos[1] - to[1]) > cfg.accept_radius_m:
                 v, _ = self._follow(pos, self._rtl_from, home_above, 0.0)
                 return v
             self._sub = ""  # landing at home: _land keeps its own sub-step ("land") from here
-        return self._land(pos, landed, wp, np.zeros(3))
+        return self._land(pos, landed, wp, np.array([self._rtl_to[0], self._rtl_to[1], 0.0]))
+
+    def _rtl_point(self, pos: np.ndarray) -> np.ndarray:
+        """The nearest (horizontally) of home and the rally points (ArduPilot's RTL with
+        RALLY_INCL_HOME)."""
+        best = self._home_ned
+        for p in self._rally:
+            if math.hypot(*(p[:2] - pos[:2])) < math.hypot(*(best[:2] - pos[:2])):
+                best = p
+        return best.copy()
+
+    # -- the mission's loiters, DO_ and CONDITION_ items ---------------------------------------
+    def _delay(self, t_s: float, pos: np.ndarray, wp: Waypoint) -> np.ndarray:
+        """NAV_DELAY: hold where the item began for its time."""
+        tgt = self._current_target()
+        if self._hold_until is None:
+            self._hold_until = t_s + wp.hold_s
+        if t_s >= self._hold_until:
+            self._advance(pos)
+            return np.zeros(3)
+        return self._hold_at(pos, tgt)
+
+    def _circle(self, pos: np.ndarray, wp: Waypoint) -> np.ndarray:
+        """NAV_LOITER_TURNS: to the circle's nearest point (a stop), then round it."""
+        cfg = self.config
+        center = self._circle_center
+        if not self._circling:
+            tgt = self._current_target()
+            v, _ = self._follow(pos, self._leg_origin(), tgt, 0.0, self._origin_speed)
+            if np.linalg.norm(tgt - pos) > cfg.accept_radius_m:
+                return v
+            self._circling = True
+            self._circle_angle = loiter.circle_angle(center[:2], pos[:2])
+            self._circle_swept = 0.0
+        angle = loiter.circle_angle(center[:2], pos[:2])
+        self._circle_swept += loiter.swept(self._circle_angle, angle, wp.ccw)
+        self._circle_angle = angle
+        if self._circle_swept >= 2.0 * math.pi * wp.turns:
+            self._target = pos.copy()  # the next leg starts where the circle ends
+            self._advance(pos)
+            return np.zeros(3)
+        speed = loiter.circle_speed(wp.radius_m, self.cruise_mps, cfg.accel_mps2)
+        self._target = center
+        return loiter.circle_command(center, wp.radius_m, wp.ccw, speed, pos, cfg.pos_gain)
+
+    def _fixed_yaw(self, yaw_rad: float, direction: int = 0,
+                   rate: float | None = None) -> None:
+        """A heading target (an item's yaw, CONDITION_YAW): the ROI is over."""
+        self._roi = None
+        self._yaw_ref, self._yaw_dir, self._yaw_rate = yaw_rad, direction, rate
+
+    def _run_actions(self, t_s: float, pos: np.ndarray) -> None:
+        """Run the queued DO_ items in order until one waits (a CONDITION_ item not done)."""
+        while self._actions:
+            a = self._actions[0]
+            if isinstance(a, ConditionDelay):
+                if self._gate is None:
+                    self._gate = t_s + a.delay_s
+                if t_s < self._gate:
+                    return
+                self._gate = None
+            elif isinstance(a, ConditionYaw):
+                if not self._yaw_wait:
+                    ref = self._yaw_ref if self._yaw_ref is not None else self._psi
+                    yaw, d = loiter.fixed_yaw_target(a.angle_rad, a.relative, a.direction, ref)
+                    self._fixed_yaw(yaw, d, a.rate_radps)
+                    self._yaw_wait = True
+                if abs(loiter.yaw_error(self._yaw_ref or 0.0, self._psi, 0)) \
+                        > loiter.YAW_REACHED_RAD:
+                    return
+                self._yaw_wait = False
+                self._yaw_dir = 0
+            elif isinstance(a, SpeedChange):
+                self.set_speed(a.speed_mps, a.kind)
+            elif isinstance(a, SetRoi):
+                self._roi = None if a.pos_ned_m is None else np.array(a.pos_ned_m)
+                self._yaw_dir, self._yaw_rate = 0, None
+            elif isinstance(a, SetHome):
+                self._do_set_home(a, pos)
+            self._actions.pop(0)
+
+    def _do_set_home(self, a: SetHome, pos: np.ndarray) -> None:
+        m = self._mission()
+        origin = (m.home_lat_deg, m.home_lon_deg, m.home_alt_m)
+        if a.lat_lon_alt is None:
+            lat, lon, alt = ned_to_geodetic(pos, *origin)
+            self._home_ned = pos.copy()
+        else:
+            lat, lon, alt = a.lat_lon_alt
+            self._home_ned = np.asarray(geodetic_to_ned(lat, lon, alt, *origin), dtype=float)
+        self._set_home = (float(lat), float(lon), float(alt))

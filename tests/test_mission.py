@@ -78,8 +78,8 @@ HOME = MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=HX, y=HY, z=ALT)
     (wp(1, frame=mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT),
      mavlink.MAV_MISSION_UNSUPPORTED_FRAME),
     (wp(1, frame=mavlink.MAV_FRAME_LOCAL_NED), mavlink.MAV_MISSION_UNSUPPORTED_FRAME),
-    (wp(1, cmd=mavlink.MAV_CMD_NAV_LOITER_TURNS), mavlink.MAV_MISSION_UNSUPPORTED),
-    (MissionItem(1, FRAME_MISSION, mavlink.MAV_CMD_DO_JUMP, param1=1, param2=2),
+    (wp(1, cmd=mavlink.MAV_CMD_NAV_SPLINE_WAYPOINT), mavlink.MAV_MISSION_UNSUPPORTED),
+    (MissionItem(1, FRAME_MISSION, mavlink.MAV_CMD_DO_SET_SERVO, param1=1, param2=2),
      mavlink.MAV_MISSION_UNSUPPORTED),
     (MissionItem(1, FRAME_RELATIVE_ALT, CMD_WAYPOINT, x=91 * 10**7, y=HY, z=10),
      mavlink.MAV_MISSION_INVALID_PARAM5_X),
@@ -157,7 +157,7 @@ def test_from_items_converts_frames_and_params_to_ned_waypoints():
 
 
 def test_from_items_refuses_a_bad_item_or_sequence():
-    with pytest.raises(ValueError, match="seq 1: frame 10"):
+    with pytest.raises(ValueError, match="seq 1 NAV_WAYPOINT: frame 10"):
         Mission.from_items([HOME, wp(1, frame=10)], LAT, LON, ALT)
     with pytest.raises(ValueError, match="seq"):
         Mission.from_items([HOME, wp(2)], LAT, LON, ALT)

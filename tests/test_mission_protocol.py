@@ -332,8 +332,8 @@ def _bad(**kw) -> MissionItem:
 @pytest.mark.parametrize("bad, code", [
     (_bad(frame=M.MAV_FRAME_GLOBAL_TERRAIN_ALT), M.MAV_MISSION_UNSUPPORTED_FRAME),
     (_bad(frame=M.MAV_FRAME_LOCAL_NED), M.MAV_MISSION_UNSUPPORTED_FRAME),
-    (_bad(command=M.MAV_CMD_NAV_LOITER_TURNS), M.MAV_MISSION_UNSUPPORTED),
-    (_bad(command=M.MAV_CMD_DO_JUMP, frame=M.MAV_FRAME_MISSION), M.MAV_MISSION_UNSUPPORTED),
+    (_bad(command=M.MAV_CMD_NAV_SPLINE_WAYPOINT), M.MAV_MISSION_UNSUPPORTED),
+    (_bad(command=M.MAV_CMD_DO_SET_SERVO, frame=M.MAV_FRAME_MISSION), M.MAV_MISSION_UNSUPPORTED),
     (_bad(x=91 * 10**7), M.MAV_MISSION_INVALID_PARAM5_X),  # latitude 91 deg
     (_bad(y=-181 * 10**7), M.MAV_MISSION_INVALID_PARAM6_Y),
     (_bad(x=round((LAT + 1.0) * 1e7)), M.MAV_MISSION_INVALID_PARAM5_X),  # 111 km from home
