@@ -398,8 +398,10 @@ class Guidance:
         else:
             v = self._slew(t_s, _limit(v, self.cruise_mps, self.climb_mps, self.descent_mps))
             roi = None if self._roi is None else loiter.roi_heading(pos, self._roi)
-            if roi is not None:
+            ff = 0.0  # the ROI's bearing turns as the vehicle moves: fed forward
+            if roi is not None and self._roi is not None:
                 self._yaw_ref = roi
+                ff = loiter.bearing_rate(pos, self._roi, v)
             elif self.config.yaw_mode == "path" and math.hypot(v[0], v[1]) > 0.5 \
                     and self._roi is None:
                 self._yaw_ref = math.atan2(v[1], v[0])
@@ -407,7 +409,7 @@ class Guidance:
             lim = self.config.yaw_rate_max_radps
             if self._yaw_rate is not None:
                 lim = min(lim, self._yaw_rate)
-            r = float(np.clip(self.config.yaw_gain * err, -lim, lim))
+            r = float(np.clip(self.config.yaw_gain * err + ff, -lim, lim))
             target = pos.copy() if self._target is None else self._target
 
         v_body = body_to_ned(*euler).T @ v  # eq. 43: inertial to body

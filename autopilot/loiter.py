@@ -83,6 +83,16 @@ def roi_heading(pos_ned: np.ndarray, roi_ned: np.ndarray) -> float | None:
     return math.atan2(de, dn)
 
 
+def bearing_rate(pos_ned: np.ndarray, roi_ned: np.ndarray, vel_ned: np.ndarray) -> float:
+    """How fast the bearing to the ROI turns at velocity vel_ned, rad/s (the heading's
+    feed-forward, so that the nose stays on a region of interest it flies past)."""
+    dn, de = roi_ned[0] - pos_ned[0], roi_ned[1] - pos_ned[1]
+    r2 = dn * dn + de * de
+    if r2 < ROI_MIN_DIST_M**2:
+        return 0.0
+    return float((de * vel_ned[0] - dn * vel_ned[1]) / r2)
+
+
 def yaw_error(target_rad: float, psi_rad: float, direction: int) -> float:
     """Heading error to turn through: the shorter way (direction 0), or the way asked for
     (1 clockwise, -1 counter-clockwise) until within 5 degrees of the target, where the
