@@ -1,4 +1,4 @@
-"""The autopilot's parameter table: MDL_, EST_, MPC_, CTRL_, WPNAV_, FS_, MAV_.
+"""The autopilot's parameter table: MDL_, EST_, MPC_, CTRL_, WPNAV_, FS_, FENCE_, MAV_.
 
 Declared once here (type, units, range, default, description); the vehicle applies changes live
 (MPC_ and EST_ take effect in flight without a restart) except where ``reboot_required``.
@@ -6,6 +6,7 @@ Declared once here (type, units, range, default, description); the vehicle appli
 
 from __future__ import annotations
 
+from autopilot import fence_rally
 from autopilot.core import CORE_THETA_NOISE
 from autopilot.estimation import DEFAULT_THETA_NOISE
 from autopilot.lib import model
@@ -94,6 +95,18 @@ def _defs() -> list[ParamDef]:
         ParamDef("FS_EKF_NIS", "float", 60.0, 5.0, 1e6, "",
                  "estimator divergence: mean NIS above this ..."),
         ParamDef("FS_EKF_TIME", "float", 2.0, 0.1, 60.0, "s", "... for this long"),
+        ParamDef("FENCE_ENABLE", "int", 0, 0, 1, "",
+                 "geofence (ArduPilot's FENCE_): breaches trigger FENCE_ACTION while flying",
+                 choices={0: "off", 1: "on"}),
+        ParamDef("FENCE_TYPE", "int", 7, 0, 7, "",
+                 "fences enforced, a bitmask: 1 FENCE_ALT_MAX, 2 FENCE_RADIUS round home, 4 "
+                 "the uploaded zones (MAV_MISSION_TYPE_FENCE)"),
+        ParamDef("FENCE_ACTION", "int", 1, 0, 5, "", "what a fence breach does",
+                 choices=fence_rally.ACTION_NAMES),
+        ParamDef("FENCE_ALT_MAX", "float", 100.0, 1.0, 1000.0, "m",
+                 "fence: maximum height above home"),
+        ParamDef("FENCE_RADIUS", "float", 300.0, 5.0, 10000.0, "m",
+                 "fence: maximum distance from home"),
         ParamDef("MAV_SYS_ID", "int", 1, 1, 254, "", "MAVLink system id",
                  reboot_required=True),
         ParamDef("MAV_RATE_ATT", "float", 10.0, 0.0, 100.0, "Hz",

@@ -321,7 +321,9 @@ class Guidance:
 
     def set_rally(self, points_ned_m) -> None:
         """The rally points RTL may go to (NED metres, (3,) each; () for none)."""
-        self._rally = tuple(np.asarray(p, dtype=float) for p in points_ned_m)
+        pts = tuple(points_ned_m)
+        self._rally = pts if all(isinstance(p, np.ndarray) for p in pts) else tuple(
+            np.asarray(p, dtype=float) for p in pts)
 
     @property
     def rally(self) -> tuple[np.ndarray, ...]:

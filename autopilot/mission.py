@@ -146,7 +146,7 @@ _SPEED_TYPES = {0: SPEED_HORIZONTAL, 1: SPEED_HORIZONTAL, 2: SPEED_CLIMB, 3: SPE
 
 @dataclass(frozen=True)
 class MissionItem:
-    """One mission item, field for field MISSION_ITEM_INT (mission_type: always MISSION)."""
+    """One mission item, field for field MISSION_ITEM_INT (the mission_type is the list's)."""
 
     seq: int
     frame: int  # MAV_FRAME
@@ -187,12 +187,13 @@ class MissionItem:
             param4=float(msg.param4), x=x, y=y, z=float(msg.z),
         )
 
-    def to_msg(self, target_system: int = 0, target_component: int = 0):
-        """As a pymavlink MISSION_ITEM_INT message (mission_type MISSION)."""
+    def to_msg(self, target_system: int = 0, target_component: int = 0,
+               mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION):
+        """As a pymavlink MISSION_ITEM_INT message (of mission_type: MISSION, FENCE, RALLY)."""
         return mavlink.MAVLink_mission_item_int_message(
             target_system, target_component, self.seq, self.frame, self.command, self.current,
             self.autocontinue, self.param1, self.param2, self.param3, self.param4, self.x, self.y,
-            self.z, mavlink.MAV_MISSION_TYPE_MISSION,
+            self.z, mission_type,
         )
 
 

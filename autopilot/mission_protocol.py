@@ -54,9 +54,14 @@ where it happens (comments tagged "ArduPilot:"). The main ones:
 - Download is stateless (ArduPilot): any request for a seq we hold is answered, also repeated
   ones; a seq beyond the mission gets MISSION_COUNT (the actual size, as ArduPilot's
   GCS_MAVLink does) and MISSION_ACK INVALID_SEQUENCE.
-- FENCE and RALLY are not supported: their download is MISSION_COUNT 0 of that type (as PX4
-  answers a type it holds nothing of; ArduPilot without the library answers UNSUPPORTED), their
-  upload or clear MISSION_ACK UNSUPPORTED of that type.
+- FENCE and RALLY (:mod:`autopilot.fence_rally`) use the same protocol with their
+  mission_type, as ArduPilot's MissionItemProtocol_Fence / _Rally do: seq from 0 (no home), each
+  item checked as it arrives, the whole list when complete (a polygon's vertices), persisted
+  beside the mission (``<mission file>`` with ``.fence`` / ``.rally`` before its suffix), every
+  ACK carrying the type. One upload at a time, whatever its type. MISSION_CLEAR_ALL clears the
+  type it names; MAV_MISSION_TYPE_ALL clears all three.
+- A refusal is the MISSION_ACK code (UNSUPPORTED, INVALID_PARAMn, ...) and a STATUSTEXT naming
+  the item's seq and command and why ("seq 3 DO_SET_SERVO: not supported by this vehicle").
 
 A new mission replaces the old one only when complete and accepted: every item passes
 ``validate`` (seq 0 excepted), :meth:`autopilot.mission.Mission.from_items` builds it, and it is
@@ -85,13 +90,30 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from autopilot.fence_rally import (
+    Fence,
+    rally_points_ned,
+    validate_fence_item,
+    validate_rally_item,
+)
 from autopilot.lib.geodesy import deg_to_e7
 from autopilot.lib.mavlink.service import Microservice, Peer, finite, int_field, source
 from autopilot.mission import (
     AMSL_FRAMES,
     CMD_CHANGE_SPEED,
+    CMD_CONDITION_DELAY,
+    CMD_CONDITION_YAW,
+    CMD_JUMP,
     CMD_LAND,
+    CMD_LOITER_TIME,
+    CMD_LOITER_TURNS,
+    CMD_LOITER_UNLIM,
+    CMD_NAV_DELAY,
+    CMD_ROI,
+    CMD_ROI_LOCATION,
+    CMD_ROI_NONE,
     CMD_RTL,
+    CMD_SET_HOME,
     CMD_TAKEOFF,
     CMD_WAYPOINT,
     FRAME_GLOBAL,
@@ -134,6 +156,7 @@ class _Upload:
     requested_at_s: float  # when the request for the expected item was last sent
     retries_left: int
     px4_style: bool = False  # seq 0 is the first real item (decided when it arrives)
+    mtype: int = MISSION  # MAV_MISSION_TYPE: MISSION, FENCE or RALLY
 
     @property
     def expected(self) -> int:
@@ -164,7 +187,20 @@ _UNUSED = {
     CMD_LAND: ("param1", "param2", "param3"),  # abort altitude, precision land, empty
     CMD_RTL: ("param1", "param2", "param3", "param4", "z"),
     CMD_CHANGE_SPEED: ("param3", "param4", "z"),  # throttle, relative flag, no position
+    CMD_LOITER_UNLIM: ("param1", "param2", "param3", "param4"),  # empty, empty, radius, yaw
+    CMD_LOITER_TURNS: ("param2", "param4"),  # heading required, xtrack location
+    CMD_LOITER_TIME: ("param2", "param3", "param4"),  # heading required, radius, xtrack
+    CMD_NAV_DELAY: ("param2", "param3", "param4", "z"),  # hour, minute, second (time of day)
+    CMD_CONDITION_DELAY: ("param2", "param3", "param4", "z"),
+    CMD_CONDITION_YAW: ("z",),
+    CMD_JUMP: ("param3", "param4", "z"),
+    CMD_SET_HOME: ("param2", "param3", "param4"),  # empty, empty, yaw
+    CMD_ROI_LOCATION: ("param1", "param2", "param3", "param4"),  # gimbal id, empty...
+    CMD_ROI_NONE: ("param1", "param2", "param3", "param4", "z"),
+    CMD_ROI: ("param2", "param3", "param4"),  # MAV_ROI mode in param1
 }
+SEQUENCE_TYPES = (MISSION, FENCE, RALLY)
+TYPE_NAMES = {MISSION: "mission", FENCE: "fence", RALLY: "rally"}
 
 
 def _unused_fields_cleared(item: MissionItem) -> MissionItem:
@@ -216,7 +252,13 @@ class MissionServer(Microservice):
         self.retries = int(retries)
         self.validate = validate
         self.home: tuple[float, float, float] = tuple(float(v) for v in home)  # type: ignore
+        self.origin = self.home  # the NED origin fence and rally are built in (set_home: kept)
         self.store = MissionStore(path)
+        self.stores = {FENCE: MissionStore(_beside(path, "fence")),
+                       RALLY: MissionStore(_beside(path, "rally"))}
+        self._lists: dict[int, list[MissionItem]] = {FENCE: [], RALLY: []}
+        self.fence = Fence()  # the accepted fence, built (NED from home)
+        self.rally_ned: tuple = ()  # the accepted rally points, NED from home
         self.on_change: Callable[[list[MissionItem]], None] | None = None
         self.on_set_current: Callable[[int], None] | None = None
         self.current = 0  # 0: not started (home); the vehicle moves it as the mission runs
@@ -233,6 +275,10 @@ class MissionServer(Microservice):
     def items(self) -> list[MissionItem]:
         """The accepted mission, seq 0 = the vehicle's home; [home] when empty (a copy)."""
         return list(self._items)
+
+    def list_of(self, mission_type: int) -> list[MissionItem]:
+        """The accepted items of a type (MISSION: with home at seq 0), a copy."""
+        return list(self._items if mission_type == MISSION else self._lists[mission_type])
 
     @property
     def mission(self) -> Mission:
@@ -309,24 +355,27 @@ class MissionServer(Microservice):
         if peer is None:
             return []
         mtype = int_field(msg, "mission_type")
-        if mtype != MISSION:
+        if mtype is None or mtype not in SEQUENCE_TYPES:
             return [(self._ack(peer, UNSUPPORTED, mtype), link)]
         up = self._upload
         if up is not None and up.peer != peer:
             # ArduPilot: someone else is uploading; refuse without disturbing them.
-            return [(self._ack(peer, DENIED, MISSION), link),
+            return [(self._ack(peer, DENIED, mtype), link),
                     *self._text("Mission upload in progress from another GCS", link)]
         self._upload = None  # the same GCS starting over (or nobody uploading)
         self._last_done = None
         count = int_field(msg, "count")
         if count is None or count < 0:
-            return [(self._ack(peer, ERROR, MISSION), link)]
+            return [(self._ack(peer, ERROR, mtype), link)]
         if count > self.max_items:
-            return [(self._ack(peer, NO_SPACE, MISSION), link),
-                    *self._text(f"Only {self.max_items} mission items are supported", link)]
-        if count == 0:
-            return self._accept([self._home_item()], peer, link)  # count 0: clear
-        self._upload = _Upload(peer, link, count, [], now_s, self.retries)
+            return [(self._ack(peer, NO_SPACE, mtype), link),
+                    *self._text(f"Only {self.max_items} {TYPE_NAMES[mtype]} items are "
+                                "supported", link)]
+        if count == 0:  # count 0: clear
+            if mtype != MISSION:
+                return self._accept_list(mtype, [], peer, link)
+            return self._accept([self._home_item()], peer, link)
+        self._upload = _Upload(peer, link, count, [], now_s, self.retries, mtype=mtype)
         return self._request_next(self._upload, now_s)
 
     def _on_item(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
@@ -334,24 +383,27 @@ class MissionServer(Microservice):
         if peer is None:
             return []
         mtype = int_field(msg, "mission_type")
-        if mtype != MISSION:
+        if mtype is None or mtype not in SEQUENCE_TYPES:
             return [(self._ack(peer, UNSUPPORTED, mtype), link)]
         up = self._upload
         done = self._last_done
-        if up is None and done is not None and done[:2] == (peer, int_field(msg, "seq")):
+        if up is None and done is not None and done[:2] == (peer, int_field(msg, "seq")) \
+                and done[2].mission_type == mtype:
             # The uploader repeats its last item: our ACK was lost. Say it again (spec; PX4).
             return [(done[2], link)]
         if up is None:
             # ArduPilot: an item when no upload is in progress is an error. (Its guided-mode
             # "fly to here" items, current = 2, are not supported by this vehicle.)
-            return [(self._ack(peer, ERROR, MISSION), link)]
+            return [(self._ack(peer, ERROR, mtype), link)]
         if up.peer != peer:
-            return [(self._ack(peer, DENIED, MISSION), link)]  # ArduPilot: not the uploader
+            return [(self._ack(peer, DENIED, mtype), link)]  # ArduPilot: not the uploader
+        if up.mtype != mtype:  # an item of another type than the one being uploaded
+            return [(self._ack(peer, ERROR, mtype), link)]
         seq = int_field(msg, "seq")
         if seq is None or seq < 0 or seq > up.expected:
             self._upload = None
             shown = getattr(msg, "seq", None)
-            return [(self._ack(peer, INVALID_SEQUENCE, MISSION), link),
+            return [(self._ack(peer, INVALID_SEQUENCE, mtype), link),
                     *self._text(f"Mission upload: got item {shown!r}, expected {up.expected}",
                                 link)]
         if seq < up.expected:
@@ -362,22 +414,26 @@ class MissionServer(Microservice):
             item = _unused_fields_cleared(MissionItem.from_msg(msg))
         except (TypeError, ValueError, OverflowError, AttributeError):
             self._upload = None
-            return [(self._ack(peer, ERROR, MISSION), link)]
-        if seq == 0:
+            return [(self._ack(peer, ERROR, mtype), link)]
+        if seq == 0 and mtype == MISSION:
             up.px4_style = not looks_like_home(item)
         # seq 0 as home is taken as sent and replaced by ours (ArduPilot); a PX4-style seq 0
-        # is a real item, checked like the rest
-        if seq > 0 or up.px4_style:
-            ok, code, reason = self._check(item)
+        # is a real item, checked like the rest; fence and rally have no home
+        if seq > 0 or up.px4_style or mtype != MISSION:
+            ok, code, reason = self._check(item, mtype)
             if not ok:
                 self._upload = None
-                return [(self._ack(peer, code, MISSION), link), *self._text(reason, link)]
+                return [(self._ack(peer, code, mtype), link), *self._text(reason, link)]
         up.received.append(item)
         up.link = link
         up.retries_left = self.retries
         if up.expected < up.count:
             return self._request_next(up, now_s)
         self._upload = None
+        if mtype != MISSION:
+            replies = self._accept_list(mtype, up.received, peer, link)
+            self._last_done = (peer, seq, replies[0][0])
+            return replies
         if up.px4_style:  # our home in front: the uploaded items move one seq up
             items = [self._home_item(), *(replace(it, seq=it.seq + 1) for it in up.received)]
         else:
@@ -386,9 +442,11 @@ class MissionServer(Microservice):
         self._last_done = (peer, seq, replies[0][0])
         return replies
 
-    def _check(self, item: MissionItem) -> tuple[bool, int, str]:
+    def _check(self, item: MissionItem, mtype: int = MISSION) -> tuple[bool, int, str]:
+        validate = {FENCE: validate_fence_item, RALLY: validate_rally_item}.get(
+            mtype, self.validate)
         try:
-            ok, code, reason = self.validate(item, self.home[0], self.home[1])
+            ok, code, reason = validate(item, self.home[0], self.home[1])
         except (TypeError, ValueError, OverflowError, ArithmeticError) as exc:
             return False, INVALID, f"seq {item.seq}: {exc}"
         if not ok and (isinstance(code, bool) or not isinstance(code, int)
@@ -416,6 +474,37 @@ class MissionServer(Microservice):
             self.on_change(self.items)
         return replies
 
+    def _built(self, mtype: int, items: list[MissionItem]) -> tuple[Fence | None, tuple]:
+        """The fence or the rally points of a list; ValueError if it does not make one."""
+        if mtype == FENCE:
+            return Fence.from_items(items, self.origin[0], self.origin[1]), ()
+        return None, rally_points_ned(items, *self.origin)
+
+    def _accept_list(self, mtype: int, items: list[MissionItem], peer: Peer,
+                     link: Any) -> list[Reply]:
+        """Check a complete FENCE or RALLY list, persist it, hold it; the ACK saying so."""
+        try:
+            fence, rally = self._built(mtype, items)
+        except (ValueError, TypeError, ArithmeticError) as exc:
+            return [(self._ack(peer, INVALID, mtype), link), *self._text(str(exc), link)]
+        try:
+            self.stores[mtype].save(items)
+        except (OSError, ValueError) as exc:
+            return [(self._ack(peer, ERROR, mtype), link),
+                    *self._text(f"{TYPE_NAMES[mtype].capitalize()} not saved: {exc}", link)]
+        self._hold(mtype, items, fence, rally)
+        return [(self._ack(peer, ACCEPTED, mtype), link),
+                *self._text(f"{TYPE_NAMES[mtype]}: {len(items)} items", link, "info")]
+
+    def _hold(self, mtype: int, items: list[MissionItem], fence: Fence | None,
+              rally: tuple) -> None:
+        self._lists[mtype] = list(items)
+        if mtype == FENCE:
+            assert fence is not None
+            self.fence = fence
+        else:
+            self.rally_ned = rally
+
     # -- download --------------------------------------------------------------------------
 
     def _on_request_list(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
@@ -423,40 +512,40 @@ class MissionServer(Microservice):
         if peer is None:
             return []
         mtype = int_field(msg, "mission_type")
-        if mtype in (FENCE, RALLY):
-            return [(self.mav.mission_count_encode(peer[0], peer[1], 0, mtype), link)]
-        if mtype != MISSION:
+        if mtype is None or mtype not in SEQUENCE_TYPES:
             return [(self._ack(peer, UNSUPPORTED, mtype), link)]
         if self._upload is not None:
-            return [(self._ack(peer, DENIED, MISSION), link)]  # ArduPilot: busy receiving
-        return [(self.mav.mission_count_encode(peer[0], peer[1], self._wire_count(), MISSION),
-                 link)]
+            return [(self._ack(peer, DENIED, mtype), link)]  # ArduPilot: busy receiving
+        return [(self.mav.mission_count_encode(peer[0], peer[1], self._wire_count(mtype),
+                                               mtype), link)]
 
     def _on_request(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
         peer = source(msg)
         if peer is None:
             return []
         mtype = int_field(msg, "mission_type")
-        if mtype != MISSION:
-            # We hold no fence or rally items: any seq is beyond the (empty) list.
-            code = INVALID_SEQUENCE if mtype in (FENCE, RALLY) else UNSUPPORTED
-            return [(self._ack(peer, code, mtype), link)]
+        if mtype is None or mtype not in SEQUENCE_TYPES:
+            return [(self._ack(peer, UNSUPPORTED, mtype), link)]
         if self._upload is not None:
-            return [(self._ack(peer, DENIED, MISSION), link)]  # ArduPilot: busy receiving
+            return [(self._ack(peer, DENIED, mtype), link)]  # ArduPilot: busy receiving
         seq = int_field(msg, "seq")
-        if seq is None or not 0 <= seq < self._wire_count():
+        n = self._wire_count(mtype)
+        if seq is None or not 0 <= seq < n:
             # ArduPilot's GCS_MAVLink tells the GCS the real size first.
-            count = self.mav.mission_count_encode(peer[0], peer[1], self._wire_count(), MISSION)
-            return [(count, link), (self._ack(peer, INVALID_SEQUENCE, MISSION), link)]
-        it = replace(self._items[self.from_wire(seq)], seq=seq)
+            count = self.mav.mission_count_encode(peer[0], peer[1], n, mtype)
+            return [(count, link), (self._ack(peer, INVALID_SEQUENCE, mtype), link)]
+        if mtype == MISSION:
+            it = replace(self._items[self.from_wire(seq)], seq=seq)
+        else:
+            it = self._lists[mtype][seq]
         if msg.get_type() == "MISSION_REQUEST":
             # ArduPilot answers the legacy request with the legacy item (lat/lon as floats).
             reply = self.mav.mission_item_encode(
                 peer[0], peer[1], seq, it.frame, it.command, it.current, it.autocontinue,
                 it.param1, it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.z,
-                MISSION)
+                mtype)
         else:
-            reply = it.to_msg(peer[0], peer[1])
+            reply = it.to_msg(peer[0], peer[1], mtype)
         return [(reply, link)]
 
     def _on_ack(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
@@ -466,7 +555,7 @@ class MissionServer(Microservice):
         up = self._upload
         result = int_field(msg, "type")
         if (up is not None and source(msg) == up.peer and result is not None
-                and result != ACCEPTED and int_field(msg, "mission_type") == MISSION):
+                and result != ACCEPTED and int_field(msg, "mission_type") == up.mtype):
             self._upload = None
         return []
 
@@ -477,14 +566,20 @@ class MissionServer(Microservice):
         if peer is None:
             return []
         mtype = int_field(msg, "mission_type")
-        if mtype not in (MISSION, ALL):
+        if mtype is None or mtype not in (*SEQUENCE_TYPES, ALL):
             return [(self._ack(peer, UNSUPPORTED, mtype), link)]
         if self._upload is not None:
             return [(self._ack(peer, ERROR, mtype), link)]  # ArduPilot: not while receiving
         self._last_done = None
+        if mtype in (FENCE, RALLY):
+            return self._accept_list(mtype, [], peer, link)[:1]
         replies = self._accept([self._home_item()], peer, link)
-        if mtype == ALL:  # the ack names what was asked for
-            replies[0] = (self._ack(peer, replies[0][0].type, ALL), link)
+        if mtype == ALL:  # the ack names what was asked for; the fence and rally go too
+            result = replies[0][0].type
+            for t in (FENCE, RALLY):
+                if result == ACCEPTED:
+                    result = self._accept_list(t, [], peer, link)[0][0].type
+            replies[0] = (self._ack(peer, result, ALL), link)
         return replies
 
     def _on_set_current(self, msg: Any, link: Any, now_s: float) -> list[Reply]:
@@ -502,14 +597,18 @@ class MissionServer(Microservice):
     def _home_item(self) -> MissionItem:
         return home_item(*self.home)
 
-    def _wire_count(self) -> int:
-        """MISSION_COUNT of a download: with home (ArduPilot) or as uploaded (PX4-style)."""
+    def _wire_count(self, mtype: int = MISSION) -> int:
+        """MISSION_COUNT of a download: with home (ArduPilot) or as uploaded (PX4-style); a
+        fence or rally list as it is."""
+        if mtype != MISSION:
+            return len(self._lists[mtype])
         return len(self._items) - 1 if self._px4_style else len(self._items)
 
     def _request_next(self, up: _Upload, now_s: float) -> list[Reply]:
         # A clock that is not a number must not wedge the upload: the next tick re-requests.
         up.requested_at_s = now_s if finite(now_s) else -math.inf
-        req = self.mav.mission_request_int_encode(up.peer[0], up.peer[1], up.expected, MISSION)
+        req = self.mav.mission_request_int_encode(up.peer[0], up.peer[1], up.expected,
+                                                  up.mtype)
         return [(req, up.link)]
 
     def _ack(self, peer: Peer, result: int, mission_type: int | None) -> Any:
@@ -521,8 +620,19 @@ class MissionServer(Microservice):
         return [(m, link) for m in self.statustext(text, _SEVERITY[severity])]
 
     def _load(self) -> None:
+        for mtype, store in self.stores.items():
+            got, warns = store.load()
+            self.load_warnings += warns
+            if not got:
+                continue
+            try:
+                fence, rally = self._built(mtype, got)
+            except (ValueError, TypeError, ArithmeticError) as exc:
+                self.load_warnings += store.set_aside(f"{TYPE_NAMES[mtype]} refused: {exc}")
+                continue
+            self._hold(mtype, got, fence, rally)
         items, warnings = self.store.load()
-        self.load_warnings = warnings
+        self.load_warnings += warnings
         if items is None:
             return
         if not items:
@@ -531,10 +641,18 @@ class MissionServer(Microservice):
         try:
             Mission.from_items(items, *self.home)
         except (ValueError, TypeError, ArithmeticError) as exc:
-            self.load_warnings = self.store.set_aside(f"mission refused: {exc}")
+            self.load_warnings += self.store.set_aside(f"mission refused: {exc}")
             return
         self._items = items
         self._px4_style = self.store.px4_numbering and len(items) > 1
+
+
+def _beside(path: Path | str | None, kind: str) -> Path | None:
+    """The fence or rally file beside the mission file: m.waypoints -> m.fence.waypoints."""
+    if path is None:
+        return None
+    p = Path(path)
+    return p.with_name(f"{p.stem}.{kind}{p.suffix}")
 
 
 __all__ = [

@@ -10,7 +10,13 @@
 - ``.plan``: QGroundControl's JSON (fileType "Plan", version 1; mission version 2 with
   plannedHomePosition [lat, lon, alt AMSL] and SimpleItems: command, frame, params[7] with NaN as
   null, autoContinue, doJumpId). The home is plannedHomePosition, not an item; loading puts it
-  back as item 0 (frame GLOBAL, NAV_WAYPOINT, z AMSL).
+  back as item 0 (frame GLOBAL, NAV_WAYPOINT, z AMSL). Its ``geoFence`` (version 2: circles
+  ``{"circle": {"center": [lat, lon], "radius": m}, "inclusion": bool}`` and polygons
+  ``{"polygon": [[lat, lon], ...], "inclusion": bool}``) and ``rallyPoints`` (version 2:
+  ``points`` [[lat, lon, alt above home], ...]) are read by :func:`load_plan` as the FENCE and
+  RALLY items QGroundControl uploads for them (NAV_FENCE_CIRCLE_* with the radius in param1,
+  NAV_FENCE_POLYGON_VERTEX_* with the vertex count in param1, frame GLOBAL; NAV_RALLY_POINT in
+  GLOBAL_RELATIVE_ALT), and written back by :func:`save_mission`.
 
 Frames: the files use MAV_FRAME_GLOBAL_RELATIVE_ALT (3), what Mission Planner and QGroundControl
 write (the _INT variant, 6, is the deprecated alias; the vehicle accepts both), and
@@ -30,6 +36,14 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.fence_rally import (
+    CMD_CIRCLE_EXCLUSION,
+    CMD_CIRCLE_INCLUSION,
+    CMD_POLY_EXCLUSION,
+    CMD_POLY_INCLUSION,
+    CMD_RALLY,
+    POLYGON_COMMANDS,
+)
 from autopilot.lib.geodesy import deg_to_e7, ned_to_geodetic
 from autopilot.mission import (
     CMD_CHANGE_SPEED,
@@ -65,7 +79,51 @@ def _num(v) -> float:
     return math.nan if v is None else float(v)
 
 
-def _plan_dict(items: Sequence[MissionItem]) -> dict:
+def _fence_dict(fence: Sequence[MissionItem]) -> dict:
+    circles, polygons = [], []
+    i = 0
+    while i < len(fence):
+        it = fence[i]
+        if it.command in POLYGON_COMMANDS:
+            n = int(it.param1)
+            polygons.append({"inclusion": it.command == CMD_POLY_INCLUSION,
+                             "polygon": [[v.lat_deg, v.lon_deg] for v in fence[i:i + n]],
+                             "version": 1})
+            i += max(n, 1)
+        else:
+            circles.append({"circle": {"center": [it.lat_deg, it.lon_deg],
+                                       "radius": it.param1},
+                            "inclusion": it.command == CMD_CIRCLE_INCLUSION, "version": 1})
+            i += 1
+    return {"circles": circles, "polygons": polygons, "version": 2}
+
+
+def _fence_items(doc: dict, path: Path) -> list[MissionItem]:
+    fence: list[MissionItem] = []
+    geo = doc.get("geoFence") or {}
+    for poly in geo.get("polygons", []):
+        pts = poly["polygon"]
+        cmd = CMD_POLY_INCLUSION if poly.get("inclusion", True) else CMD_POLY_EXCLUSION
+        for lat, lon in pts:
+            fence.append(MissionItem(len(fence), FRAME_GLOBAL, cmd, param1=float(len(pts)),
+                                     x=deg_to_e7(float(lat)), y=deg_to_e7(float(lon))))
+    for c in geo.get("circles", []):
+        lat, lon = c["circle"]["center"]
+        cmd = CMD_CIRCLE_INCLUSION if c.get("inclusion", True) else CMD_CIRCLE_EXCLUSION
+        fence.append(MissionItem(len(fence), FRAME_GLOBAL, cmd,
+                                 param1=float(c["circle"]["radius"]),
+                                 x=deg_to_e7(float(lat)), y=deg_to_e7(float(lon))))
+    return fence
+
+
+def _rally_items(doc: dict) -> list[MissionItem]:
+    pts = (doc.get("rallyPoints") or {}).get("points", [])
+    return [MissionItem(i, FRAME_RELATIVE_ALT, CMD_RALLY, x=deg_to_e7(float(p[0])),
+                        y=deg_to_e7(float(p[1])), z=float(p[2])) for i, p in enumerate(pts)]
+
+
+def _plan_dict(items: Sequence[MissionItem], fence: Sequence[MissionItem] = (),
+               rally: Sequence[MissionItem] = ()) -> dict:
     if not items:
         raise ValueError("a .plan needs at least the home item (seq 0)")
     home = items[0]
@@ -88,7 +146,7 @@ def _plan_dict(items: Sequence[MissionItem]) -> dict:
         out.append(dict(sorted(entry.items())))
     return {
         "fileType": "Plan",
-        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "geoFence": _fence_dict(fence),
         "groundStation": "QGroundControl",
         "mission": {
             "cruiseSpeed": 2,
@@ -100,9 +158,20 @@ def _plan_dict(items: Sequence[MissionItem]) -> dict:
             "vehicleType": mavlink.MAV_TYPE_HELICOPTER,
             "version": 2,
         },
-        "rallyPoints": {"points": [], "version": 2},
+        "rallyPoints": {"points": [[r.lat_deg, r.lon_deg, r.z] for r in rally], "version": 2},
         "version": 1,
     }
+
+
+def load_plan(path) -> tuple[list[MissionItem], list[MissionItem], list[MissionItem]]:
+    """A .plan's (mission, fence, rally) items: the mission with home as item 0, the fence and
+    rally lists seq from 0. ValueError (KeyError, TypeError) for what is not a plan."""
+    path = Path(path)
+    doc = json.loads(path.read_text())
+    try:
+        return _load_plan(path), _fence_items(doc, path), _rally_items(doc)
+    except (KeyError, TypeError, IndexError) as exc:
+        raise ValueError(f"{path}: malformed geoFence or rallyPoints ({exc!r})") from exc
 
 
 def _load_plan(path: Path) -> list[MissionItem]:
@@ -142,12 +211,17 @@ def load_mission(path) -> list[MissionItem]:
     raise ValueError(f"{path}: unknown mission file type (expected .waypoints or .plan)")
 
 
-def save_mission(path, items: Sequence[MissionItem]) -> None:
-    """Write items (item 0 = home) as .waypoints or .plan, chosen by the suffix."""
+def save_mission(path, items: Sequence[MissionItem], fence: Sequence[MissionItem] = (),
+                 rally: Sequence[MissionItem] = ()) -> None:
+    """Write items (item 0 = home) as .waypoints or .plan, chosen by the suffix (a .plan also
+    holds the fence and rally items; a .waypoints file cannot)."""
     path = Path(path)
     if path.suffix == PLAN_SUFFIX:
-        path.write_text(json.dumps(_plan_dict(items), indent=4) + "\n")
+        path.write_text(json.dumps(_plan_dict(items, fence, rally), indent=4) + "\n")
     elif path.suffix in WAYPOINT_SUFFIXES:
+        if fence or rally:
+            raise ValueError(f"{path}: a .waypoints file holds no fence or rally points "
+                             "(use .plan)")
         _save_waypoints(path, items)
     else:
         raise ValueError(f"{path}: unknown mission file type (expected .waypoints or .plan)")

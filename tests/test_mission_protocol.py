@@ -73,19 +73,20 @@ class Gcs:
         self.now += dt
         return self.receive(self.server.tick(self.now))
 
-    def item(self, it: MissionItem, legacy=False, seq=None, target=(1, 1)) -> list:
+    def item(self, it: MissionItem, legacy=False, seq=None, target=(1, 1),
+             mtype=MISSION) -> list:
         seq = it.seq if seq is None else seq
         if legacy:
             return self.send("mission_item", *target, seq, it.frame, it.command, it.current,
                              it.autocontinue, it.param1, it.param2, it.param3, it.param4,
-                             it.lat_deg, it.lon_deg, it.z, MISSION)
+                             it.lat_deg, it.lon_deg, it.z, mtype)
         return self.send("mission_item_int", *target, seq, it.frame, it.command, it.current,
                          it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x,
-                         it.y, it.z, MISSION)
+                         it.y, it.z, mtype)
 
-    def upload(self, items, legacy=False):
+    def upload(self, items, legacy=False, mtype=MISSION):
         """The GCS side of an upload, answering every request: (final ACK, requested seqs)."""
-        replies = self.send("mission_count", 1, 1, len(items), MISSION)
+        replies = self.send("mission_count", 1, 1, len(items), mtype)
         asked = []
         while True:
             assert len(replies) >= 1, "the vehicle stopped answering"
@@ -95,22 +96,23 @@ class Gcs:
                 return first, asked
             assert first.get_type() == "MISSION_REQUEST_INT", first
             assert (first.target_system, first.target_component) == (GCS_SYS, GCS_COMP)
-            assert first.mission_type == MISSION
+            assert first.mission_type == mtype
             asked.append(first.seq)
-            replies = self.item(items[first.seq], legacy=legacy)
+            replies = self.item(items[first.seq], legacy=legacy, mtype=mtype)
 
-    def download(self, legacy=False) -> list:
-        (count,) = self.send("mission_request_list", 1, 1, MISSION)
+    def download(self, legacy=False, mtype=MISSION) -> list:
+        (count,) = self.send("mission_request_list", 1, 1, mtype)
         assert count.get_type() == "MISSION_COUNT"
         assert (count.target_system, count.target_component) == (GCS_SYS, GCS_COMP)
         got = []
         for seq in range(count.count):
             (msg,) = self.send("mission_request" if legacy else "mission_request_int",
-                               1, 1, seq, MISSION)
+                               1, 1, seq, mtype)
             assert msg.get_type() == ("MISSION_ITEM" if legacy else "MISSION_ITEM_INT")
             assert msg.seq == seq and msg.target_system == GCS_SYS
+            assert msg.mission_type == mtype
             got.append(MissionItem.from_msg(msg))
-        assert self.send("mission_ack", 1, 1, ACCEPTED, MISSION) == []
+        assert self.send("mission_ack", 1, 1, ACCEPTED, mtype) == []
         return got
 
 
@@ -479,15 +481,13 @@ def test_set_current_without_mission(server, gcs):
 
 
 @pytest.mark.parametrize("mtype", [M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY])
-def test_fence_and_rally_unsupported(loaded, path, mtype):
+def test_fence_and_rally_start_empty_and_other_types_are_unsupported(loaded, path, mtype):
     server, gcs, old = loaded
     (count,) = gcs.send("mission_request_list", 1, 1, mtype)
     assert count.get_type() == "MISSION_COUNT" and count.count == 0
     assert count.mission_type == mtype
-    (ack,) = gcs.send("mission_count", 1, 1, 3, mtype)
-    assert ack.type == M.MAV_MISSION_UNSUPPORTED and ack.mission_type == mtype
-    (ack,) = gcs.send("mission_clear_all", 1, 1, mtype)
-    assert ack.type == M.MAV_MISSION_UNSUPPORTED and ack.mission_type == mtype
+    (ack,) = gcs.send("mission_count", 1, 1, 3, 7)  # no such mission type
+    assert ack.type == M.MAV_MISSION_UNSUPPORTED and ack.mission_type == 7
     assert_intact(server, path, old)
 
 

@@ -55,6 +55,9 @@ LIFT_OFF_DISARMED_M = 1.0  # ... (disarmed: 10 sigma of the plant's default alti
 LIFT_OFF_CONFIRM_S = 0.3  # ... for this long, ...
 LIFT_OFF_CLEAR = 3.0  # ... or above this many times it at once: flying
 
+# FENCE_ACTION -> the mode a breach switches to (ArduCopter's: 3 SmartRTL-or-RTL and 5
+# SmartRTL-or-land are RTL here, 4 brake-or-land is a hold); 0 reports only
+FENCE_MODES = {1: "AUTO.RTL", 2: "AUTO.LAND", 3: "AUTO.RTL", 4: "AUTO.LOITER", 5: "AUTO.RTL"}
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: arm or disarm whatever the checks
 NIS_DOF = 8  # the estimator's measurement dimension (autopilot.estimation)
 
@@ -219,6 +222,7 @@ class Commander:
         self.gcs_failsafe = False
         self.gcs_failsafe_since = 0.0  # simulation time the GCS failsafe began
         self.ekf_bad_since: float | None = None
+        self.fence_breached: tuple[str, ...] = ()  # the fences breached last cycle
         self.reset_ekf_monitor()
 
     @property
@@ -381,6 +385,26 @@ class Commander:
             self.gcs_failsafe = False
             return Decision(notices=(Notice("GCS link back", Severity.NOTICE),))
         return NOTHING
+
+    def fence_breach(self, breaches: tuple[str, ...], action: int) -> Decision:
+        """The geofence (autopilot.fence_rally), once a cycle: the fences the vehicle is outside
+        of now. A new breach, armed and flying, is announced and acts (FENCE_ACTION: 0 report,
+        1/3/5 RTL, 2 land, 4 hold), unless the vehicle is already landing or returning;
+        back inside, the breach clears (and may trigger again)."""
+        was = self.fence_breached
+        self.fence_breached = breaches
+        if not breaches:
+            return Decision(notices=(Notice("fence breach cleared", Severity.NOTICE),)) \
+                if was else NOTHING
+        new = tuple(b for b in breaches if b not in was)
+        if not new or not self.armed or self.landed:
+            return NOTHING
+        notice = Notice(f"fence breach: {', '.join(new)}", Severity.CRITICAL)
+        mode = FENCE_MODES.get(action)
+        if mode is None or self.mode in ("AUTO.RTL", "AUTO.LAND") or self.mode == mode:
+            return Decision(notices=(notice,))
+        d = self.set_mode(mode)
+        return Decision(notices=(notice, *d.notices), nav=d.nav)
 
     def plant_link(self, now_s: float, last_rx_s: float, navigation: bool) -> Decision:
         """The plant-link check at wall time now_s, the plant last heard at last_rx_s (wall);

@@ -51,6 +51,7 @@ from autopilot.nav_check import SENSOR_FIXED, SUSPECTS
 from autopilot.vehicle.actions import ActionsMixin
 from autopilot.vehicle.commander import Commander, CommanderConfig
 from autopilot.vehicle.commands import CommandsMixin
+from autopilot.vehicle.fence import mission_cycle
 from autopilot.vehicle.links import COMPID, GcsLink, LinksMixin, parse_url
 from autopilot.vehicle.plant import LOCKSTEP_RESEND_S, CommandLatency, PlantLinkMixin
 from autopilot.vehicle.telemetry import TelemetryMixin
@@ -242,6 +243,7 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         g_pos, g_vel, g_euler = self.core.navigation(meas)  # filtered, a faulty reading fixed
         sp, status = self.guidance.update(t, g_pos, g_vel, g_euler, self.landed)
         self._status = status
+        mission_cycle(self, status, g_pos)  # DO_SET_HOME, rally points, geofence (issue 17)
         reached = list(status.reached)
         if reached and status.mission_state == "complete" and self._mission_loaded:
             # DO_ items after the last navigation item (MAVSDK appends a DO_CHANGE_SPEED to a

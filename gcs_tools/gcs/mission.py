@@ -51,13 +51,15 @@ class Mission:
 
     def upload(self, items: list[MissionItem], timeout_s: float = MISSION_TIMEOUT_S,
                retries: int = MISSION_RETRIES,
-               progress: Callable[[int, int], None] | None = None) -> None:
+               progress: Callable[[int, int], None] | None = None,
+               mission_type: int = _MTYPE) -> None:
         """Upload a mission (MISSION_COUNT, answer each request, finish on MISSION_ACK).
 
         No answer to MISSION_COUNT: it is re-sent. A silence after the last item: the last
         item is re-sent (the vehicle answers a duplicate with its ACK again). A silence in
         between: wait (the vehicle re-requests), counting retries. Raises MissionError with
-        the MAV_MISSION_RESULT name when refused.
+        the MAV_MISSION_RESULT name (and the vehicle's STATUSTEXT) when refused.
+        ``mission_type``: MAV_MISSION_TYPE_MISSION, _FENCE or _RALLY (the same protocol).
         """
         gs = self._gs
         items = [_with_seq(it, i) for i, it in enumerate(items)]
@@ -66,11 +68,11 @@ class Mission:
         started = time.monotonic()
 
         def wanted(m) -> bool:
-            return src(m) and getattr(m, "mission_type", _MTYPE) == _MTYPE
+            return src(m) and getattr(m, "mission_type", mission_type) == mission_type
 
         with gs._expect(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
                         wanted) as w:
-            gs.send("mission_count", gs.target_system, gs.target_component, n, _MTYPE, 0)
+            gs.send("mission_count", gs.target_system, gs.target_component, n, mission_type, 0)
             requested: set[int] = set()
             last_sent: tuple[str, int] | None = None
             tries = 0
@@ -84,10 +86,10 @@ class Mission:
                     if not requested:
                         gs.resends["MISSION_COUNT"] += 1
                         gs.send("mission_count", gs.target_system, gs.target_component,
-                                n, _MTYPE, 0)
+                                n, mission_type, 0)
                     elif last_sent is not None and last_sent[1] == n - 1:
                         gs.resends["MISSION_ITEM_INT"] += 1
-                        self._send_item(items[n - 1], last_sent[0])
+                        self._send_item(items[n - 1], last_sent[0], mission_type)
                     continue
                 tries = 0
                 t = m.get_type()
@@ -96,7 +98,8 @@ class Mission:
                         if len(requested) < n:
                             raise MissionError(f"mission upload: accepted after only "
                                                f"{len(requested)} of {n} items")
-                        self.count = n
+                        if mission_type == _MTYPE:
+                            self.count = n
                         return
                     raise MissionError("mission upload refused", m.type,
                                        " ".join(gs.statustexts_since(started)))
@@ -104,39 +107,43 @@ class Mission:
                     continue  # a request for an item that does not exist: ignore, it times out
                 if m.seq in requested:
                     gs.resends["MISSION_ITEM_INT"] += 1  # asked again: ours was lost
-                self._send_item(items[m.seq], t)
+                self._send_item(items[m.seq], t, mission_type)
                 last_sent = (t, m.seq)
                 if m.seq not in requested:
                     requested.add(m.seq)
                     if progress is not None:
                         progress(len(requested), n)
 
-    def _send_item(self, it: MissionItem, request_type: str) -> None:
+    def _send_item(self, it: MissionItem, request_type: str, mission_type: int) -> None:
         gs = self._gs
         if request_type == "MISSION_REQUEST":  # the (deprecated) float variant was asked for
             gs.send("mission_item", gs.target_system, gs.target_component, it.seq,
                     it.frame, it.command, it.current, it.autocontinue, it.param1,
-                    it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.z, _MTYPE)
+                    it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.z, mission_type)
         else:
             gs.send("mission_item_int", gs.target_system, gs.target_component, it.seq,
                     it.frame, it.command, it.current, it.autocontinue, it.param1,
-                    it.param2, it.param3, it.param4, it.x, it.y, it.z, _MTYPE)
+                    it.param2, it.param3, it.param4, it.x, it.y, it.z, mission_type)
 
     def download(self, timeout_s: float = MISSION_TIMEOUT_S, retries: int = MISSION_RETRIES,
-                 progress: Callable[[int, int], None] | None = None) -> list[MissionItem]:
+                 progress: Callable[[int, int], None] | None = None,
+                 mission_type: int = _MTYPE) -> list[MissionItem]:
         """Download the mission: MISSION_REQUEST_LIST, MISSION_REQUEST_INT per item (re-sent
         on timeout), MISSION_ACK at the end."""
         gs = self._gs
         tsys, tcomp = gs.target_system, gs.target_component
         src = gs._from(tcomp)
+        def wanted(m) -> bool:
+            return src(m) and getattr(m, "mission_type", mission_type) == mission_type
+
         with gs._expect(["MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"],
-                        lambda m: src(m) and getattr(m, "mission_type", _MTYPE) == _MTYPE) as w:
+                        wanted) as w:
             count = None
             refused = 0
             for attempt in range(retries + 1):
                 if attempt:
                     gs.resends["MISSION_REQUEST_LIST"] += 1
-                gs.send("mission_request_list", tsys, tcomp, _MTYPE)
+                gs.send("mission_request_list", tsys, tcomp, mission_type)
                 deadline = time.monotonic() + timeout_s
                 while (m := w.get(deadline - time.monotonic())) is not None:
                     if m.get_type() == "MISSION_COUNT":
@@ -161,7 +168,7 @@ class Mission:
                 for attempt in range(retries + 1):
                     if attempt:
                         gs.resends["MISSION_REQUEST_INT"] += 1
-                    gs.send("mission_request_int", tsys, tcomp, seq, _MTYPE)
+                    gs.send("mission_request_int", tsys, tcomp, seq, mission_type)
                     deadline = time.monotonic() + timeout_s
                     while (m := w.get(deadline - time.monotonic())) is not None:
                         if m.get_type().startswith("MISSION_ITEM") and m.seq == seq:
@@ -174,24 +181,26 @@ class Mission:
                 items.append(item)
                 if progress is not None:
                     progress(seq + 1, count)
-            gs.send("mission_ack", tsys, tcomp, mavlink.MAV_MISSION_ACCEPTED, _MTYPE, 0)
-        self.count = count
+            gs.send("mission_ack", tsys, tcomp, mavlink.MAV_MISSION_ACCEPTED, mission_type, 0)
+        if mission_type == _MTYPE:
+            self.count = count
         return items
 
     def clear(self, timeout_s: float = MISSION_TIMEOUT_S, retries: int = MISSION_RETRIES,
-              ) -> None:
+              mission_type: int = _MTYPE) -> None:
         """MISSION_CLEAR_ALL, re-sent until MISSION_ACK; MissionError if refused."""
         gs = self._gs
         src = gs._from(gs.target_component)
         with gs._expect(["MISSION_ACK"], src) as w:
             for _ in range(retries + 1):
-                gs.send("mission_clear_all", gs.target_system, gs.target_component, _MTYPE)
+                gs.send("mission_clear_all", gs.target_system, gs.target_component, mission_type)
                 m = w.get(timeout_s)
                 if m is None:
                     continue
                 if m.type != mavlink.MAV_MISSION_ACCEPTED:
                     raise MissionError("mission clear refused", m.type)
-                self.count = 0
+                if mission_type == _MTYPE:
+                    self.count = 0
                 return
         raise MissionError(f"mission clear: no MISSION_ACK after {retries + 1} tries")
 
@@ -222,10 +231,19 @@ class Mission:
         self._gs.command(mavlink.MAV_CMD_MISSION_START, first, last)
 
     def upload_file(self, path: str | Path, **kw) -> list[MissionItem]:
-        """Upload a .waypoints or .plan file (gcs_tools.mission_files); returns its items."""
-        from gcs_tools.mission_files import load_mission
+        """Upload a .waypoints or .plan file (gcs_tools.mission_files); returns its mission
+        items. A .plan's geofence and rally points, if it has any, are uploaded first (mission
+        types FENCE and RALLY), as QGroundControl uploads a plan."""
+        from gcs_tools.mission_files import PLAN_SUFFIX, load_mission, load_plan
 
-        items = load_mission(path)
+        if Path(path).suffix == PLAN_SUFFIX:
+            items, fence, rally = load_plan(path)
+            for mtype, extra in ((mavlink.MAV_MISSION_TYPE_FENCE, fence),
+                                 (mavlink.MAV_MISSION_TYPE_RALLY, rally)):
+                if extra:
+                    self.upload(extra, mission_type=mtype, **kw)
+        else:
+            items = load_mission(path)
         self.upload(items, **kw)
         return items
 

@@ -1,0 +1,132 @@
+"""A QGroundControl plan with loiters, a jump and a geofence, flown over MAVLink (issue 17 part
+5): heli-sitl and heli-autopilot as processes in lockstep, the plan uploaded by the ground
+station as QGC uploads one (fence, rally, mission), armed and started.
+
+Given the plan (takeoff; one turn of a 2 m loiter circle; two waypoints and a DO_JUMP back to
+the first, repeated twice; a 1 s loiter; a waypoint outside the fence's 15 m inclusion circle),
+When it flies, Then the items are reached in the order the jump makes (MISSION_ITEM_REACHED and
+MISSION_CURRENT show it jumping back), the circle is flown on its radius, and crossing the fence
+is announced and returns the vehicle (FENCE_ACTION 1, RTL) to the rally point nearer than home,
+where it lands; the waypoint beyond the fence is never reached. One short flight in simulation
+time (about 80 s) holds all of it, as flights are the suite's main cost.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.fence_rally import CMD_CIRCLE_INCLUSION, CMD_RALLY
+from autopilot.lib.geodesy import deg_to_e7, ned_to_geodetic
+from autopilot.mission import (
+    CMD_JUMP,
+    CMD_LAND,
+    CMD_LOITER_TIME,
+    CMD_LOITER_TURNS,
+    CMD_TAKEOFF,
+    CMD_WAYPOINT,
+    FRAME_GLOBAL,
+    FRAME_MISSION,
+    FRAME_RELATIVE_ALT,
+    MissionItem,
+)
+from gcs_tools.mission_files import DEFAULT_HOME, load_plan, save_mission
+
+LAT, LON, ALT = DEFAULT_HOME
+CIRCLE_C, CIRCLE_R = (4.0, 0.0), 2.0
+RALLY = (9.0, -3.0)
+FENCE_R = 15.0
+
+
+def _xy(n: float, e: float) -> tuple[int, int]:
+    lat, lon, _ = ned_to_geodetic((n, e, 0.0), LAT, LON, ALT)
+    return deg_to_e7(lat), deg_to_e7(lon)
+
+
+def _plan_items():
+    rel = FRAME_RELATIVE_ALT
+    hx, hy = _xy(0.0, 0.0)
+
+    def at(seq, cmd, n, e, alt=4.0, **kw):
+        x, y = _xy(n, e)
+        return MissionItem(seq, rel, cmd, x=x, y=y, z=alt, **kw)
+
+    items = [
+        MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=hx, y=hy, z=ALT),
+        MissionItem(1, rel, CMD_TAKEOFF, param4=math.nan, x=hx, y=hy, z=4.0),
+        at(2, CMD_LOITER_TURNS, *CIRCLE_C, param1=1.0, param3=CIRCLE_R),
+        at(3, CMD_WAYPOINT, 6.0, 3.0, param4=math.nan),
+        at(4, CMD_WAYPOINT, 3.0, 3.0, param4=math.nan),
+        MissionItem(5, FRAME_MISSION, CMD_JUMP, param1=3, param2=2),
+        at(6, CMD_LOITER_TIME, 3.0, 0.0, param1=1.0),
+        at(7, CMD_WAYPOINT, 30.0, 0.0, param4=math.nan),  # beyond the fence
+        MissionItem(8, rel, CMD_LAND, param4=math.nan, x=hx, y=hy),
+    ]
+    fence = [MissionItem(0, FRAME_GLOBAL, CMD_CIRCLE_INCLUSION, param1=FENCE_R, x=hx, y=hy)]
+    rally = [MissionItem(0, rel, CMD_RALLY, z=5.0, x=_xy(*RALLY)[0], y=_xy(*RALLY)[1])]
+    return items, fence, rally
+
+
+def test_plan_with_loiters_a_jump_and_a_fence_flies_and_the_breach_returns_to_rally(
+        stack, tmp_path):
+    items, fence, rally = _plan_items()
+    plan = tmp_path / "loiter_jump_fence.plan"
+    save_mission(plan, items, fence, rally)
+    assert [len(x) for x in load_plan(plan)] == [9, 1, 1]
+    s = stack(ap_params={"FENCE_ENABLE": 1, "WPNAV_RTL_ALT": 4.0, "MAV_RATE_EXTRA": 10.0})
+    gcs = s.gcs
+    gcs.mission.upload_file(plan)
+    for mtype, want in ((mavlink.MAV_MISSION_TYPE_FENCE, fence),
+                        (mavlink.MAV_MISSION_TYPE_RALLY, rally)):
+        got = gcs.mission.download(mission_type=mtype)
+        assert [(i.command, i.param1, i.x, i.y) for i in got] == \
+            [(i.command, i.param1, i.x, i.y) for i in want]
+    reached, current, texts, pos = [], [], [], []
+    breach_at = None
+    clock = gcs.telemetry.vehicle_time_s
+    types = ["MISSION_ITEM_REACHED", "MISSION_CURRENT", "STATUSTEXT", "EXTENDED_SYS_STATE",
+             "LOCAL_POSITION_NED"]
+    with gcs.subscribe(types, gcs._from(1)) as w:
+        gcs.action.arm()
+        gcs.mission.start()
+        t0 = clock()
+        landed = False
+        while not landed:
+            m = w.get(20.0)
+            assert m is not None, "the vehicle went silent"
+            now = clock()
+            assert now is None or t0 is None or now - t0 < 240.0, (reached, texts[-5:])
+            t = m.get_type()
+            if t == "MISSION_ITEM_REACHED":
+                reached.append(m.seq)
+            elif t == "MISSION_CURRENT" and (not current or current[-1] != m.seq):
+                current.append(m.seq)
+            elif t == "STATUSTEXT":
+                texts.append(m.text)
+                if m.text.startswith("fence breach") and breach_at is None:
+                    breach_at = len(pos)
+            elif t == "LOCAL_POSITION_NED":
+                pos.append((current[-1] if current else 0, m.x, m.y, m.z))
+            elif t == "EXTENDED_SYS_STATE" and breach_at is not None:
+                landed = m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+    # the jump: 3, 4 flown three times, then on; the waypoint beyond the fence never reached
+    assert reached[:9] == [1, 2, 3, 4, 3, 4, 3, 4, 6], reached
+    assert 7 not in reached and 8 not in reached
+    assert current[:10] == [0, 1, 2, 3, 4, 3, 4, 3, 4, 6] or \
+        current[:9] == [1, 2, 3, 4, 3, 4, 3, 4, 6], current
+    # the circle: on its radius once on it (the NED positions from the plant's telemetry)
+    p = np.array(pos)
+    on = p[p[:, 0] == 2]
+    d = np.hypot(on[:, 1] - CIRCLE_C[0], on[:, 2] - CIRCLE_C[1])
+    circling = d[np.argmax(np.abs(d - CIRCLE_R) < 0.5):]
+    assert len(circling) > 20 and np.abs(circling - CIRCLE_R).max() < 1.0, circling
+    assert np.ptp(np.unwrap(np.arctan2(on[:, 2] - CIRCLE_C[1], on[:, 1] - CIRCLE_C[0]))) > 5.5
+    # the breach: announced as the fence was crossed, then RTL to the rally point, landed there
+    assert breach_at is not None and any("fence breach: zone 0" in t for t in texts), texts
+    n, e = p[breach_at, 1], p[breach_at, 2]
+    assert abs(math.hypot(n, e) - FENCE_R) < 1.5, (n, e)
+    assert "RTL" in gcs.telemetry.flight_mode
+    last = p[-1]
+    assert math.hypot(last[1] - RALLY[0], last[2] - RALLY[1]) < 1.5 and abs(last[3]) < 0.5
