@@ -204,7 +204,7 @@ class Guidance:
         self._circle_angle = 0.0  # loiter_turns: the bearing last update, swept so far
         self._circle_swept = 0.0
         self._circling = False
-        self._psi = 0.0
+        self._psi = self._t = 0.0
         self._goto(1)
         self._mission_state: MissionState = "idle"
         self._mode = "idle"  # idle auto loiter rtl land done
@@ -370,7 +370,7 @@ class Guidance:
         self._reached = []
         self._xtrack = 0.0
         self._set_home = None
-        self._psi = psi
+        self._psi, self._t = psi, t_s
         if self._yaw_ref is None:
             self._yaw_ref = psi
 
@@ -501,6 +501,7 @@ class Guidance:
         self._hold_until = None
         self._sub = ""
         self._need_activate = False
+        self._run_actions(self._t, pos)  # the DO_ items before it, in this same cycle
 
     def _advance(self, pos: np.ndarray, report: bool = True) -> None:
         """Item done: report it, go to the next one (the leg starts at the old target).
