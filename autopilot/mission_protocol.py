@@ -32,7 +32,8 @@ where it happens (comments tagged "ArduPilot:"). The main ones:
   speaks it on the wire: a download returns it as uploaded (no home, seq from 0, as PX4
   answers), and MISSION_CURRENT, MISSION_ITEM_REACHED, MISSION_SET_CURRENT and
   DO_SET_MISSION_CURRENT use its numbering (:meth:`MissionServer.to_wire`,
-  :meth:`MissionServer.from_wire`), which is what MAVSDK's mission progress counts in. The
+  :meth:`MissionServer.from_wire`), which is what MAVSDK's mission progress counts in, and
+  so does a DO_JUMP's target (param1). The
   convention is persisted with the mission (:mod:`autopilot.mission_store`), so the mission
   downloaded after a restart is the one accepted, item for item, in either numbering. (A
   PX4-style first item that is a NAV_WAYPOINT in the AMSL frame is read as home: the one
@@ -435,7 +436,7 @@ class MissionServer(Microservice):
             self._last_done = (peer, seq, replies[0][0])
             return replies
         if up.px4_style:  # our home in front: the uploaded items move one seq up
-            items = [self._home_item(), *(replace(it, seq=it.seq + 1) for it in up.received)]
+            items = [self._home_item(), *(_shifted(it, +1) for it in up.received)]
         else:
             items = [self._home_item(), *up.received[1:]]
         replies = self._accept(items, peer, link, px4_style=up.px4_style)
@@ -535,7 +536,7 @@ class MissionServer(Microservice):
             count = self.mav.mission_count_encode(peer[0], peer[1], n, mtype)
             return [(count, link), (self._ack(peer, INVALID_SEQUENCE, mtype), link)]
         if mtype == MISSION:
-            it = replace(self._items[self.from_wire(seq)], seq=seq)
+            it = _shifted(self._items[self.from_wire(seq)], self.to_wire(1) - 1)
         else:
             it = self._lists[mtype][seq]
         if msg.get_type() == "MISSION_REQUEST":
@@ -645,6 +646,16 @@ class MissionServer(Microservice):
             return
         self._items = items
         self._px4_style = self.store.px4_numbering and len(items) > 1
+
+
+def _shifted(it: MissionItem, by: int) -> MissionItem:
+    """An item moved ``by`` seqs (a PX4-numbered item to the internal numbering, +1, or back,
+    -1), a DO_JUMP's target with it: PX4's numbering is the uploader's for the target too."""
+    if not by:
+        return it
+    if it.command == CMD_JUMP:
+        return replace(it, seq=it.seq + by, param1=it.param1 + by)
+    return replace(it, seq=it.seq + by)
 
 
 def _beside(path: Path | str | None, kind: str) -> Path | None:

@@ -78,11 +78,11 @@ def test_plan_with_loiters_a_jump_and_a_fence_flies_and_the_breach_returns_to_ra
     s = stack(ap_params={"FENCE_ENABLE": 1, "WPNAV_RTL_ALT": 4.0, "MAV_RATE_EXTRA": 10.0})
     gcs = s.gcs
     gcs.mission.upload_file(plan)
-    for mtype, want in ((mavlink.MAV_MISSION_TYPE_FENCE, fence),
-                        (mavlink.MAV_MISSION_TYPE_RALLY, rally)):
-        got = gcs.mission.download(mission_type=mtype)
-        assert [(i.command, i.param1, i.x, i.y) for i in got] == \
-            [(i.command, i.param1, i.x, i.y) for i in want]
+    back = tmp_path / "downloaded.plan"  # mission, fence and rally, as QGC saves a plan
+    gcs.mission.download_file(back)
+    got_items, got_fence, got_rally = load_plan(back)
+    assert (got_fence, got_rally) == (fence, rally)
+    assert [(i.command, i.x, i.y) for i in got_items] == [(i.command, i.x, i.y) for i in items]
     reached, current, texts, pos = [], [], [], []
     breach_at = None
     clock = gcs.telemetry.vehicle_time_s

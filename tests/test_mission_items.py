@@ -337,3 +337,59 @@ def test_a_jump_to_nowhere_or_to_itself_is_refused_by_the_mission():
         mission(pos_item(CMD_WAYPOINT, 3.0), do(CMD_JUMP, param1=9, param2=1))
     with pytest.raises(ValueError, match="seq 2 DO_JUMP: param1 = 2"):
         mission(do(CMD_JUMP, param1=2, param2=1))
+
+
+# -- over the protocol ---------------------------------------------------------------------------
+
+def _server(tmp_path):
+    from pymavlink.dialects.v20 import ardupilotmega as m2
+
+    from autopilot.mission_protocol import MissionServer
+    return MissionServer(m2.MAVLink(None, 1, 1), tmp_path / "m.waypoints", DEFAULT_HOME)
+
+
+def test_a_px4_numbered_jump_targets_the_uploaders_numbering_and_reads_back_as_sent(tmp_path):
+    """PX4 numbering (seq 0 a real item): DO_JUMP param1 = 1 is the uploader's item 1, which
+    the vehicle holds as seq 2 behind its home; the download gives param1 = 1 back."""
+    from tests.test_mission_protocol import Gcs
+
+    server = _server(tmp_path)
+    items = list(_jump_mission(2).items[1:])  # takeoff, A, B, jump, C, land: no home
+    items = [MissionItem(**{**it.__dict__, "seq": i}) for i, it in enumerate(items)]
+    items[3] = MissionItem(3, FRAME_MISSION, CMD_JUMP, param1=1, param2=2)  # to A (wire 1)
+    ack, _ = Gcs(server).upload(items)
+    assert ack.type == mavlink.MAV_MISSION_ACCEPTED and server.px4_style
+    assert walk(server.mission, 50) == [1, 2, 3, 2, 3, 2, 3, 5, 6]  # internal seqs
+    back = Gcs(server).download()
+    assert [(b.seq, b.command, b.param1) for b in back] == \
+        [(i.seq, i.command, i.param1) for i in items]
+    again = Gcs(_server(tmp_path)).download()  # after a restart too
+    assert [(b.seq, b.command, b.param1) for b in again] == \
+        [(i.seq, i.command, i.param1) for i in items]
+
+
+def test_an_unflyable_item_in_an_upload_is_refused_naming_it_and_the_old_mission_stays(tmp_path):
+    from tests.test_mission_protocol import Gcs
+
+    server = _server(tmp_path)
+    gcs = Gcs(server)
+    good = list(_jump_mission(2).items)
+    assert gcs.upload(good)[0].type == mavlink.MAV_MISSION_ACCEPTED
+    before = (tmp_path / "m.waypoints").read_bytes()
+    for bad, code, text in (
+            (pos_item(CMD_LOITER_TURNS, param1=1.0, param3=0.5),
+             mavlink.MAV_MISSION_INVALID_PARAM3, "seq 3 NAV_LOITER_TURNS: param3 = 0.5 m"),
+            (do(mavlink.MAV_CMD_DO_SET_SERVO, param1=5, param2=1500),
+             mavlink.MAV_MISSION_UNSUPPORTED, "seq 3 DO_SET_SERVO: not supported"),
+            (do(CMD_JUMP, param1=40, param2=1), mavlink.MAV_MISSION_INVALID,
+             "seq 3 DO_JUMP: param1 = 40: no item to jump to")):
+        new = list(good)
+        new[3] = MissionItem(**{**bad.__dict__, "seq": 3})
+        replies = gcs.send("mission_count", 1, 1, len(new), 0)
+        while replies[0].get_type() == "MISSION_REQUEST_INT":
+            replies = gcs.item(new[replies[0].seq])
+        assert replies[0].get_type() == "MISSION_ACK" and replies[0].type == code
+        said = " ".join(m.text for m in replies[1:])  # STATUSTEXT lines of 50
+        assert text in said, said
+        assert (tmp_path / "m.waypoints").read_bytes() == before
+        assert [b.command for b in gcs.download()] == [g.command for g in good]

@@ -47,7 +47,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     items = load_mission(args.file)
     with station(args) as gs:
-        gs.mission.upload(items, progress=progress_bar("upload"))
+        gs.mission.upload_file(args.file, progress=progress_bar("upload"))  # + fence, rally
         gs.action.arm()
         gs.mission.start()
         print(f"flying {args.file} ({len(items)} items)", file=sys.stderr, flush=True)

@@ -20,7 +20,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
         items = load_mission(args.file)  # parse before connecting: a bad file fails fast
     with station(args) as gs:
         if args.action == "upload":
-            gs.mission.upload(items, progress=progress_bar("upload"))
+            gs.mission.upload_file(args.file, progress=progress_bar("upload"))  # + fence, rally
             print(f"{len(items)} items uploaded from {args.file}")
         elif args.action == "download":
             items = gs.mission.download_file(args.file, progress=progress_bar("download"))

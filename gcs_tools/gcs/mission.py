@@ -248,11 +248,17 @@ class Mission:
         return items
 
     def download_file(self, path: str | Path, **kw) -> list[MissionItem]:
-        """Download the mission and save it as .waypoints or .plan (by the suffix)."""
-        from gcs_tools.mission_files import save_mission
+        """Download the mission and save it as .waypoints or .plan (by the suffix); a .plan
+        gets the geofence and the rally points too. Returns the mission items."""
+        from gcs_tools.mission_files import PLAN_SUFFIX, save_mission
 
         items = self.download(**kw)
-        save_mission(path, items)
+        if Path(path).suffix == PLAN_SUFFIX:
+            fence = self.download(mission_type=mavlink.MAV_MISSION_TYPE_FENCE, **kw)
+            rally = self.download(mission_type=mavlink.MAV_MISSION_TYPE_RALLY, **kw)
+            save_mission(path, items, fence, rally)
+        else:
+            save_mission(path, items)
         return items
 
     def wait_complete(self, timeout_s: float = 600.0,
