@@ -241,9 +241,9 @@ class Guidance:
         m = self.mission
         if m is None or not m.waypoints:
             return False, "no mission"
-        if self._mission_state in ("complete", "idle") and self._mode in ("idle", "done"):
-            self._jumps = {}  # a fresh start: the jump counts too (AP_Mission's start)
-            if self._mission_state == "complete" and not self._goto(1):
+        if self._mission_state == "complete":  # from the start, the jump counts too (AP_Mission)
+            self._jumps = {}
+            if not self._goto(1):
                 return False, "no mission"
         kind = m.waypoints[self._i].kind
         self._implicit_takeoff = self._landed and auto_takeoff and kind == "waypoint"

@@ -142,6 +142,22 @@ def test_guidance_shows_the_jump_in_the_current_item_and_completes():
     assert log.reached == [1, 2, 3, 2, 3, 2, 3, 5, 6]
 
 
+def test_a_mission_flown_again_counts_its_jumps_afresh():
+    m = _jump_mission(1)
+    m = Mission.from_items(m.items[:-1], *DEFAULT_HOME)  # no land: it ends in the air
+    g = Guidance(m)
+    veh = PointMass()
+    veh.step(g)
+    assert g.start()[0]
+    log = Log()
+    veh.fly(g, 200.0, until=lambda s: s.mission_state == "complete", log=log)
+    assert log.reached == [1, 2, 3, 2, 3, 5] and g.phase == "loiter"
+    assert g.start()[0] and g.current_seq == 1  # again from the start, airborne
+    again = Log()
+    veh.fly(g, 200.0, until=lambda s: s.mission_state == "complete", log=again)
+    assert again.reached == log.reached
+
+
 # -- loiters and delays --------------------------------------------------------------------------
 
 @pytest.mark.parametrize("radius, turns", [(3.0, 2.0), (-3.0, 1.0)])
