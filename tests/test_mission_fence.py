@@ -206,7 +206,9 @@ def test_no_breach_action_on_the_ground_or_while_already_returning():
     c = Commander()
     c.armed = True
     assert c.fence_breach(("circle",), 1).notices == ()  # landed
-    c.landed, c.mode = False, "AUTO.RTL"
+    c.landed = False  # took off outside the fence: the breach acts now
+    assert c.fence_breach(("circle",), 1).nav is NavAction.RTL and c.mode == "AUTO.RTL"
+    c.fence_breached = ()
     d = c.fence_breach(("altitude",), 1)
     assert d.texts == ["fence breach: altitude"] and d.nav is None and c.mode == "AUTO.RTL"
 

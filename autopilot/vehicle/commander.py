@@ -392,12 +392,13 @@ class Commander:
         1/3/5 RTL, 2 land, 4 hold), unless the vehicle is already landing or returning;
         back inside, the breach clears (and may trigger again)."""
         was = self.fence_breached
-        self.fence_breached = breaches
+        # on the ground nothing is held: a vehicle that takes off outside the fence breaches it
+        self.fence_breached = breaches if self.armed and not self.landed else ()
         if not breaches:
             return Decision(notices=(Notice("fence breach cleared", Severity.NOTICE),)) \
                 if was else NOTHING
         new = tuple(b for b in breaches if b not in was)
-        if not new or not self.armed or self.landed:
+        if not new or not self.fence_breached:
             return NOTHING
         notice = Notice(f"fence breach: {', '.join(new)}", Severity.CRITICAL)
         mode = FENCE_MODES.get(action)
