@@ -77,6 +77,13 @@ def test_plan_with_loiters_a_jump_and_a_fence_flies_and_the_breach_returns_to_ra
     assert [len(x) for x in load_plan(plan)] == [9, 1, 1]
     s = stack(ap_params={"FENCE_ENABLE": 1, "WPNAV_RTL_ALT": 4.0, "MAV_RATE_EXTRA": 10.0})
     gcs = s.gcs
+    # QGroundControl plans a fence and rally points only for a vehicle that says it takes them
+    with gcs.subscribe(["AUTOPILOT_VERSION"], gcs._from(1)) as w:
+        gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        version = w.get(10.0)
+    caps = mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | \
+        mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    assert version is not None and version.capabilities & caps == caps
     gcs.mission.upload_file(plan)
     back = tmp_path / "downloaded.plan"  # mission, fence and rally, as QGC saves a plan
     gcs.mission.download_file(back)

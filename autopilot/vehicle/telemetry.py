@@ -74,7 +74,9 @@ class TelemetryMixin(VehicleState):
     def autopilot_version(self):
         caps = (PARAM_CAPABILITIES | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE  # QGC then plans them
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
         return self.mav.autopilot_version_encode(caps, 1 << 24, 0, 0, 0, [0] * 8, [0] * 8,
                                                  [0] * 8, 0, 0, 0, [0] * 18)
 
