@@ -9,7 +9,9 @@
   autopilot.mission).
 - ``.plan``: QGroundControl's JSON (fileType "Plan", version 1; mission version 2 with
   plannedHomePosition [lat, lon, alt AMSL] and SimpleItems: command, frame, params[7] with NaN as
-  null, autoContinue, doJumpId). The home is plannedHomePosition, not an item; loading puts it
+  null, autoContinue, doJumpId: a DO_JUMP's param1 names its target's doJumpId, which loading
+  turns into the target's seq and saving writes as the seq). The home is plannedHomePosition,
+  not an item; loading puts it
   back as item 0 (frame GLOBAL, NAV_WAYPOINT, z AMSL). Its ``geoFence`` (version 2: circles
   ``{"circle": {"center": [lat, lon], "radius": m}, "inclusion": bool}`` and polygons
   ``{"polygon": [[lat, lon], ...], "inclusion": bool}``) and ``rallyPoints`` (version 2:
@@ -31,6 +33,7 @@ import json
 import math
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
@@ -47,6 +50,7 @@ from autopilot.fence_rally import (
 from autopilot.lib.geodesy import deg_to_e7, ned_to_geodetic
 from autopilot.mission import (
     CMD_CHANGE_SPEED,
+    CMD_JUMP,
     CMD_LAND,
     CMD_TAKEOFF,
     CMD_WAYPOINT,
@@ -181,7 +185,10 @@ def _load_plan(path: Path) -> list[MissionItem]:
     mission = doc["mission"]
     lat, lon, alt = (float(v) for v in mission["plannedHomePosition"])
     items = [MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=deg_to_e7(lat), y=deg_to_e7(lon), z=alt)]
+    jump_ids: dict[int, int] = {}  # QGC's doJumpId -> seq (a DO_JUMP's param1 is a doJumpId)
     for entry in mission["items"]:
+        if "doJumpId" in entry:
+            jump_ids[int(entry["doJumpId"])] = len(items)
         if entry.get("type") != "SimpleItem":
             raise ValueError(f"{path}: item type {entry.get('type')!r} is not supported "
                              f"(only SimpleItem; complex items such as surveys are not)")
@@ -196,6 +203,13 @@ def _load_plan(path: Path) -> list[MissionItem]:
             y=deg_to_e7(p[5]) if math.isfinite(p[5]) else 0,
             z=p[6] if math.isfinite(p[6]) else 0.0,
         ))
+    for i, it in enumerate(items):
+        if it.command == CMD_JUMP and math.isfinite(it.param1):
+            target = jump_ids.get(int(it.param1))
+            if target is None:
+                raise ValueError(f"{path}: item {i} DO_JUMP to doJumpId {it.param1:g}, which "
+                                 "no item has")
+            items[i] = replace(it, param1=float(target))
     return items
 
 

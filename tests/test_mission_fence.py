@@ -243,3 +243,29 @@ def test_plan_geofence_and_rally_points_as_qgroundcontrol_writes_them(tmp_path):
     assert load_plan(out) == (mission, fence, rally)
     with pytest.raises(ValueError, match="no fence or rally"):
         save_mission(tmp_path / "x.waypoints", mission, fence, rally)
+
+
+def test_a_plans_do_jump_names_its_target_by_doJumpId(tmp_path):
+    """QGroundControl numbers items by doJumpId (not always their seq); a DO_JUMP's param1 is
+    the target's doJumpId and loads as the target's seq; one naming no item is refused."""
+    def entry(jump_id, command, params, frame=FRAME_RELATIVE_ALT):
+        return {"type": "SimpleItem", "autoContinue": True, "command": command,
+                "doJumpId": jump_id, "frame": frame, "params": params}
+
+    items = [entry(10, 22, [0, 0, 0, None, LAT, LON, 5]),
+             entry(11, 16, [0, 0, 0, None, LAT + 1e-4, LON, 5]),
+             entry(12, 16, [0, 0, 0, None, LAT, LON + 1e-4, 5]),
+             entry(13, M.MAV_CMD_DO_JUMP, [11, 2, 0, 0, 0, 0, 0], frame=2)]
+    plan = {"fileType": "Plan", "version": 1,
+            "mission": {"version": 2, "plannedHomePosition": [LAT, LON, ALT], "items": items}}
+    path = tmp_path / "jump.plan"
+    path.write_text(json.dumps(plan))
+    mission, _, _ = load_plan(path)
+    assert mission[4].command == M.MAV_CMD_DO_JUMP and mission[4].param1 == 2.0  # seq of id 11
+    again = tmp_path / "again.plan"
+    save_mission(again, mission)
+    assert load_plan(again)[0] == mission
+    items[3]["params"][0] = 99
+    path.write_text(json.dumps(plan))
+    with pytest.raises(ValueError, match="doJumpId 99"):
+        load_plan(path)
