@@ -24,7 +24,8 @@ Frames: the files use MAV_FRAME_GLOBAL_RELATIVE_ALT (3), what Mission Planner an
 write (the _INT variant, 6, is the deprecated alias; the vehicle accepts both), and
 MAV_FRAME_MISSION (2) for DO_CHANGE_SPEED.
 
-``python -m gcs_tools.mission_files`` rewrites the shipped double-circle files.
+``python -m gcs_tools.mission_files`` rewrites the shipped files: the double circle, and
+``loiter_jump_fence.plan`` (:func:`loiter_jump_fence`).
 """
 
 from __future__ import annotations
@@ -52,6 +53,8 @@ from autopilot.mission import (
     CMD_CHANGE_SPEED,
     CMD_JUMP,
     CMD_LAND,
+    CMD_LOITER_TIME,
+    CMD_LOITER_TURNS,
     CMD_TAKEOFF,
     CMD_WAYPOINT,
     FRAME_GLOBAL,
@@ -281,6 +284,47 @@ def double_circle(home_lat: float, home_lon: float, home_alt: float, radius_m: f
     return items
 
 
+def loiter_jump_fence(home_lat: float, home_lon: float, home_alt: float
+                      ) -> tuple[list[MissionItem], list[MissionItem], list[MissionItem]]:
+    """A short plan of the items beyond waypoints, with a geofence and a rally point: (mission,
+    fence, rally) items, NED metres from home below.
+
+    Mission: 1 NAV_TAKEOFF to 4 m; 2 NAV_LOITER_TURNS, one clockwise turn of radius 2 m round
+    (4, 0); 3, 4 waypoints (6, 3) and (3, 3); 5 DO_JUMP to 3, repeated twice (3, 4 are flown three
+    times); 6 NAV_LOITER_TIME 1 s at (3, 0); 7 a waypoint at (30, 0), beyond the fence; 8
+    NAV_LAND at home (not reached with the fence on). Fence: an inclusion circle of 15 m round
+    home. Rally: (9, -3) at 5 m. With FENCE_ENABLE = 1 the vehicle breaches the fence on its way
+    to item 7 and returns (FENCE_ACTION 1, RTL) to the rally point, nearer than home, where it
+    lands; about 80 s of flight.
+    """
+    def xy(n: float, e: float) -> tuple[int, int]:
+        lat, lon, _ = ned_to_geodetic((n, e, 0.0), home_lat, home_lon, home_alt)
+        return deg_to_e7(lat), deg_to_e7(lon)
+
+    rel = FRAME_RELATIVE_ALT
+    hx, hy = xy(0.0, 0.0)
+
+    def at(seq: int, cmd: int, n: float, e: float, **kw) -> MissionItem:
+        x, y = xy(n, e)
+        return MissionItem(seq, rel, cmd, x=x, y=y, z=4.0, **kw)
+
+    items = [
+        MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=hx, y=hy, z=float(home_alt)),
+        MissionItem(1, rel, CMD_TAKEOFF, param4=math.nan, x=hx, y=hy, z=4.0),
+        at(2, CMD_LOITER_TURNS, 4.0, 0.0, param1=1.0, param3=2.0),
+        at(3, CMD_WAYPOINT, 6.0, 3.0, param4=math.nan),
+        at(4, CMD_WAYPOINT, 3.0, 3.0, param4=math.nan),
+        MissionItem(5, FRAME_MISSION, CMD_JUMP, param1=3, param2=2),
+        at(6, CMD_LOITER_TIME, 3.0, 0.0, param1=1.0),
+        at(7, CMD_WAYPOINT, 30.0, 0.0, param4=math.nan),
+        MissionItem(8, rel, CMD_LAND, param4=math.nan, x=hx, y=hy),
+    ]
+    fence = [MissionItem(0, FRAME_GLOBAL, CMD_CIRCLE_INCLUSION, param1=15.0, x=hx, y=hy)]
+    rx, ry = xy(9.0, -3.0)
+    rally = [MissionItem(0, rel, CMD_RALLY, x=rx, y=ry, z=5.0)]
+    return items, fence, rally
+
+
 def shipped(name: str) -> Path:
     """Path of a mission shipped with gcs_tools (package data), e.g. "double_circle.waypoints"."""
     folder = resources.files("gcs_tools").joinpath("missions")
@@ -292,13 +336,15 @@ def shipped(name: str) -> Path:
 
 
 def write_shipped(folder=None) -> list[Path]:
-    """(Re)write the shipped double-circle files (default: the package's missions folder)."""
+    """(Re)write the shipped mission files (default: the package's missions folder)."""
     folder = Path(folder) if folder is not None else Path(__file__).parent / "missions"
     folder.mkdir(parents=True, exist_ok=True)
     items = double_circle(*DEFAULT_HOME)
     paths = [folder / "double_circle.waypoints", folder / "double_circle.plan"]
     for p in paths:
         save_mission(p, items)
+    paths.append(folder / "loiter_jump_fence.plan")
+    save_mission(paths[-1], *loiter_jump_fence(*DEFAULT_HOME))
     return paths
 
 

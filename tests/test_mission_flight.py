@@ -18,21 +18,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.fence_rally import CMD_CIRCLE_INCLUSION, CMD_RALLY
-from autopilot.lib.geodesy import deg_to_e7, ned_to_geodetic
-from autopilot.mission import (
-    CMD_JUMP,
-    CMD_LAND,
-    CMD_LOITER_TIME,
-    CMD_LOITER_TURNS,
-    CMD_TAKEOFF,
-    CMD_WAYPOINT,
-    FRAME_GLOBAL,
-    FRAME_MISSION,
-    FRAME_RELATIVE_ALT,
-    MissionItem,
-)
-from gcs_tools.mission_files import DEFAULT_HOME, load_plan, save_mission
+from gcs_tools.mission_files import DEFAULT_HOME, load_plan, loiter_jump_fence, shipped
 
 LAT, LON, ALT = DEFAULT_HOME
 CIRCLE_C, CIRCLE_R = (4.0, 0.0), 2.0
@@ -40,41 +26,17 @@ RALLY = (9.0, -3.0)
 FENCE_R = 15.0
 
 
-def _xy(n: float, e: float) -> tuple[int, int]:
-    lat, lon, _ = ned_to_geodetic((n, e, 0.0), LAT, LON, ALT)
-    return deg_to_e7(lat), deg_to_e7(lon)
-
-
-def _plan_items():
-    rel = FRAME_RELATIVE_ALT
-    hx, hy = _xy(0.0, 0.0)
-
-    def at(seq, cmd, n, e, alt=4.0, **kw):
-        x, y = _xy(n, e)
-        return MissionItem(seq, rel, cmd, x=x, y=y, z=alt, **kw)
-
-    items = [
-        MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=hx, y=hy, z=ALT),
-        MissionItem(1, rel, CMD_TAKEOFF, param4=math.nan, x=hx, y=hy, z=4.0),
-        at(2, CMD_LOITER_TURNS, *CIRCLE_C, param1=1.0, param3=CIRCLE_R),
-        at(3, CMD_WAYPOINT, 6.0, 3.0, param4=math.nan),
-        at(4, CMD_WAYPOINT, 3.0, 3.0, param4=math.nan),
-        MissionItem(5, FRAME_MISSION, CMD_JUMP, param1=3, param2=2),
-        at(6, CMD_LOITER_TIME, 3.0, 0.0, param1=1.0),
-        at(7, CMD_WAYPOINT, 30.0, 0.0, param4=math.nan),  # beyond the fence
-        MissionItem(8, rel, CMD_LAND, param4=math.nan, x=hx, y=hy),
-    ]
-    fence = [MissionItem(0, FRAME_GLOBAL, CMD_CIRCLE_INCLUSION, param1=FENCE_R, x=hx, y=hy)]
-    rally = [MissionItem(0, rel, CMD_RALLY, z=5.0, x=_xy(*RALLY)[0], y=_xy(*RALLY)[1])]
-    return items, fence, rally
+def _key(it) -> tuple:
+    """An item's fields, NaN comparable."""
+    return tuple("nan" if v != v else v for v in it.__dict__.values())
 
 
 def test_plan_with_loiters_a_jump_and_a_fence_flies_and_the_breach_returns_to_rally(
         stack, tmp_path):
-    items, fence, rally = _plan_items()
-    plan = tmp_path / "loiter_jump_fence.plan"
-    save_mission(plan, items, fence, rally)
-    assert [len(x) for x in load_plan(plan)] == [9, 1, 1]
+    items, fence, rally = loiter_jump_fence(*DEFAULT_HOME)  # the plan, as built
+    plan = shipped("loiter_jump_fence.plan")  # ... and as shipped for users, the one flown
+    assert [[_key(i) for i in lst] for lst in load_plan(plan)] == \
+        [[_key(i) for i in lst] for lst in (items, fence, rally)]
     s = stack(ap_params={"FENCE_ENABLE": 1, "WPNAV_RTL_ALT": 4.0, "MAV_RATE_EXTRA": 10.0})
     gcs = s.gcs
     # QGroundControl plans a fence and rally points only for a vehicle that says it takes them
