@@ -346,7 +346,7 @@ class MissionServer(Microservice):
         self._upload = None
         # ArduPilot: MISSION_ACK OPERATION_CANCELLED to the uploader when it goes silent.
         why = f"Mission upload timed out at item {up.expected} of {up.count}"
-        return [(self._ack(up.peer, CANCELLED, MISSION), up.link),
+        return [(self._ack(up.peer, CANCELLED, up.mtype), up.link),
                 *self._text(why, up.link)]
 
     # -- upload ----------------------------------------------------------------------------
@@ -421,7 +421,10 @@ class MissionServer(Microservice):
         # seq 0 as home is taken as sent and replaced by ours (ArduPilot); a PX4-style seq 0
         # is a real item, checked like the rest; fence and rally have no home
         if seq > 0 or up.px4_style or mtype != MISSION:
-            ok, code, reason = self._check(item, mtype)
+            checked = item  # a PX4-numbered jump target counts from 0: checked as held (+1)
+            if up.px4_style and item.command == CMD_JUMP:
+                checked = replace(item, param1=item.param1 + 1)
+            ok, code, reason = self._check(checked, mtype)
             if not ok:
                 self._upload = None
                 return [(self._ack(peer, code, mtype), link), *self._text(reason, link)]

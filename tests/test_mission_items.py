@@ -375,6 +375,11 @@ def test_a_px4_numbered_jump_targets_the_uploaders_numbering_and_reads_back_as_s
     items[3] = MissionItem(3, FRAME_MISSION, CMD_JUMP, param1=1, param2=2)  # to A (wire 1)
     ack, _ = Gcs(server).upload(items)
     assert ack.type == mavlink.MAV_MISSION_ACCEPTED and server.px4_style
+    to_first = [*items[:3], MissionItem(3, FRAME_MISSION, CMD_JUMP, param1=0, param2=0),
+                *items[4:]]  # a jump to PX4's item 0 is a jump to a real item
+    other = tmp_path / "other"
+    other.mkdir()
+    assert Gcs(_server(other)).upload(to_first)[0].type == mavlink.MAV_MISSION_ACCEPTED
     assert walk(server.mission, 50) == [1, 2, 3, 2, 3, 2, 3, 5, 6]  # internal seqs
     back = Gcs(server).download()
     assert [(b.seq, b.command, b.param1) for b in back] == \
