@@ -49,8 +49,8 @@ State machine (``phase``)::
 - DO_ and CONDITION_ items: queued when the mission reaches them and run in order while the
   next navigation item flies; CONDITION_DELAY and CONDITION_YAW hold back the ones after them
   (the delay; until the heading is within 2 degrees). DO_SET_HOME is reported once in
-  :attr:`GuidanceStatus.set_home` (lat, lon, alt AMSL) for the vehicle to apply, and RTL goes to
-  the new home from then on.
+  :attr:`GuidanceStatus.set_home` (lat, lon, alt AMSL) for the vehicle to apply; the vehicle
+  says where home is then (:meth:`Guidance.set_home_ned`) and RTL goes there.
 - RTL goes to the nearest of home and the rally points (:meth:`Guidance.set_rally`), at the
   return height, and lands there.
 
@@ -84,7 +84,7 @@ import numpy as np
 
 from autopilot import loiter
 from autopilot.lib.frames import body_to_ned
-from autopilot.lib.geodesy import geodetic_to_ned, ned_to_geodetic
+from autopilot.lib.geodesy import ned_to_geodetic
 from autopilot.lib.units import M_TO_FT
 from autopilot.messages import Setpoint
 from autopilot.mission import (
@@ -855,12 +855,15 @@ class Guidance:
             self._actions.pop(0)
 
     def _do_set_home(self, a: SetHome, pos: np.ndarray) -> None:
+        """DO_SET_HOME is the vehicle's to apply (it owns home): reported in the status; the
+        vehicle says where home is then with :meth:`set_home_ned`."""
         m = self._mission()
-        origin = (m.home_lat_deg, m.home_lon_deg, m.home_alt_m)
         if a.lat_lon_alt is None:
-            lat, lon, alt = ned_to_geodetic(pos, *origin)
-            self._home_ned = pos.copy()
+            lat, lon, alt = ned_to_geodetic(pos, m.home_lat_deg, m.home_lon_deg, m.home_alt_m)
         else:
             lat, lon, alt = a.lat_lon_alt
-            self._home_ned = np.asarray(geodetic_to_ned(lat, lon, alt, *origin), dtype=float)
         self._set_home = (float(lat), float(lon), float(alt))
+
+    def set_home_ned(self, pos_ned_m) -> None:
+        """Where home is in this frame (NED metres), as the vehicle holds it: RTL goes there."""
+        self._home_ned = np.asarray(pos_ned_m, dtype=float).copy()

@@ -55,6 +55,7 @@ from autopilot.mission import (
     CMD_LAND,
     CMD_LOITER_TIME,
     CMD_LOITER_TURNS,
+    CMD_SET_HOME,
     CMD_TAKEOFF,
     CMD_WAYPOINT,
     FRAME_GLOBAL,
@@ -291,11 +292,12 @@ def loiter_jump_fence(home_lat: float, home_lon: float, home_alt: float
 
     Mission: 1 NAV_TAKEOFF to 4 m; 2 NAV_LOITER_TURNS, one clockwise turn of radius 2 m round
     (4, 0); 3, 4 waypoints (6, 3) and (3, 3); 5 DO_JUMP to 3, repeated twice (3, 4 are flown three
-    times); 6 NAV_LOITER_TIME 1 s at (3, 0); 7 a waypoint at (30, 0), beyond the fence; 8
-    NAV_LAND at home (not reached with the fence on). Fence: an inclusion circle of 15 m round
-    home. Rally: (9, -3) at 5 m. With FENCE_ENABLE = 1 the vehicle breaches the fence on its way
-    to item 7 and returns (FENCE_ACTION 1, RTL) to the rally point, nearer than home, where it
-    lands; about 80 s of flight.
+    times); 6 NAV_LOITER_TIME 1 s at (3, 0); 7 DO_SET_HOME there (param1 = 1, the current
+    position); 8 a waypoint at (30, 0), beyond the fence; 9 NAV_LAND at home (not reached with
+    the fence on). Fence: an inclusion circle of 15 m round the takeoff point. Rally: (9, -3)
+    at 5 m. With FENCE_ENABLE = 1 the vehicle breaches the fence on its way to item 8 and
+    returns (FENCE_ACTION 1, RTL) to the rally point, nearer than home, where it lands; about
+    80 s of flight.
     """
     def xy(n: float, e: float) -> tuple[int, int]:
         lat, lon, _ = ned_to_geodetic((n, e, 0.0), home_lat, home_lon, home_alt)
@@ -316,8 +318,9 @@ def loiter_jump_fence(home_lat: float, home_lon: float, home_alt: float
         at(4, CMD_WAYPOINT, 3.0, 3.0, param4=math.nan),
         MissionItem(5, FRAME_MISSION, CMD_JUMP, param1=3, param2=2),
         at(6, CMD_LOITER_TIME, 3.0, 0.0, param1=1.0),
-        at(7, CMD_WAYPOINT, 30.0, 0.0, param4=math.nan),
-        MissionItem(8, rel, CMD_LAND, param4=math.nan, x=hx, y=hy),
+        MissionItem(7, FRAME_MISSION, CMD_SET_HOME, param1=1.0),  # home: here
+        at(8, CMD_WAYPOINT, 30.0, 0.0, param4=math.nan),
+        MissionItem(9, rel, CMD_LAND, param4=math.nan, x=hx, y=hy),
     ]
     fence = [MissionItem(0, FRAME_GLOBAL, CMD_CIRCLE_INCLUSION, param1=15.0, x=hx, y=hy)]
     rx, ry = xy(9.0, -3.0)

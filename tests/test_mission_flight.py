@@ -3,9 +3,10 @@
 station as QGC uploads one (fence, rally, mission), armed and started.
 
 Given the plan (takeoff; one turn of a 2 m loiter circle; two waypoints and a DO_JUMP back to
-the first, repeated twice; a 1 s loiter; a waypoint outside the fence's 15 m inclusion circle),
-When it flies, Then the items are reached in the order the jump makes (MISSION_ITEM_REACHED and
-MISSION_CURRENT show it jumping back), the circle is flown on its radius, and crossing the fence
+the first, repeated twice; a 1 s loiter; DO_SET_HOME; a waypoint outside the fence's 15 m
+inclusion circle), When it flies, Then the items are reached in the order the jump makes
+(MISSION_ITEM_REACHED and MISSION_CURRENT show it jumping back), the circle is flown on its
+radius, home moves where DO_SET_HOME was met, and crossing the fence
 is announced and returns the vehicle (FENCE_ACTION 1, RTL) to the rally point nearer than home,
 where it lands; the waypoint beyond the fence is never reached. One short flight in simulation
 time (about 80 s) holds all of it, as flights are the suite's main cost.
@@ -18,6 +19,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.lib.geodesy import geodetic_to_ned
 from gcs_tools.mission_files import DEFAULT_HOME, load_plan, loiter_jump_fence, shipped
 
 LAT, LON, ALT = DEFAULT_HOME
@@ -82,7 +84,12 @@ def test_plan_with_loiters_a_jump_and_a_fence_flies_and_the_breach_returns_to_ra
                 landed = m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
     # the jump: 3, 4 flown three times, then on; the waypoint beyond the fence never reached
     assert reached[:9] == [1, 2, 3, 4, 3, 4, 3, 4, 6], reached
-    assert 7 not in reached and 8 not in reached
+    assert 8 not in reached and 9 not in reached
+    # DO_SET_HOME (item 7, "here") after the loiter at (3, 0): the mission's home moved there
+    assert any(t.startswith("home set to") for t in texts), texts
+    home = gcs.mission.download()[0]
+    ne = geodetic_to_ned(home.lat_deg, home.lon_deg, home.z, *DEFAULT_HOME)
+    assert math.hypot(ne[0] - 3.0, ne[1]) < 1.5 and abs(ne[2] + 4.0) < 0.5, ne
     assert current[:10] == [0, 1, 2, 3, 4, 3, 4, 3, 4, 6] or \
         current[:9] == [1, 2, 3, 4, 3, 4, 3, 4, 6], current
     # the circle: on its radius once on it (the NED positions from the plant's telemetry)

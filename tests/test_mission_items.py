@@ -18,7 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot import loiter
 from autopilot.guidance import Guidance
 from autopilot.lib.frames import wrap_pi
-from autopilot.lib.geodesy import ned_to_geodetic
+from autopilot.lib.geodesy import geodetic_to_ned, ned_to_geodetic
 from autopilot.mission import (
     CMD_CHANGE_SPEED,
     CMD_CONDITION_DELAY,
@@ -298,12 +298,21 @@ def test_do_set_home_is_reported_once_and_rtl_goes_to_the_new_home():
                 pos_item(CMD_WAYPOINT, 10.0, 5.0))
     m = Mission.from_items([*m.items[:-1], MissionItem(len(m.items) - 1, FRAME_RELATIVE_ALT,
                                                        CMD_RTL)], *DEFAULT_HOME)
-    _, log = fly(m)
-    homes = [s.set_home for s in log.status if s.set_home is not None]
+    g = Guidance(m)
+    veh = PointMass()
+    veh.step(g)
+    assert g.start()[0]
+    homes = []
+    while veh.t < 300.0:  # the vehicle's part: apply the home, tell guidance where it is
+        _, st = veh.step(g)
+        if st.set_home is not None:
+            homes.append(st.set_home)
+            g.set_home_ned(geodetic_to_ned(*st.set_home, *DEFAULT_HOME))
+        if st.phase == "done":
+            break
     assert len(homes) == 1
     assert homes[0] == pytest.approx((x * 1e-7, y * 1e-7, ALT + 2.0), abs=1e-7)
-    _, pos, _, _ = log.arrays()
-    assert np.hypot(pos[-1, 0] + 6.0, pos[-1, 1] - 4.0) < 1.0
+    assert np.hypot(veh.pos[0] + 6.0, veh.pos[1] - 4.0) < 1.0
 
 
 def test_do_set_home_here_reports_the_current_position():
