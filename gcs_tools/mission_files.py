@@ -9,14 +9,23 @@
   autopilot.mission).
 - ``.plan``: QGroundControl's JSON (fileType "Plan", version 1; mission version 2 with
   plannedHomePosition [lat, lon, alt AMSL] and SimpleItems: command, frame, params[7] with NaN as
-  null, autoContinue, doJumpId). The home is plannedHomePosition, not an item; loading puts it
-  back as item 0 (frame GLOBAL, NAV_WAYPOINT, z AMSL).
+  null, autoContinue, doJumpId: a DO_JUMP's param1 names its target's doJumpId, which loading
+  turns into the target's seq and saving writes as the seq). The home is plannedHomePosition,
+  not an item; loading puts it
+  back as item 0 (frame GLOBAL, NAV_WAYPOINT, z AMSL). Its ``geoFence`` (version 2: circles
+  ``{"circle": {"center": [lat, lon], "radius": m}, "inclusion": bool}`` and polygons
+  ``{"polygon": [[lat, lon], ...], "inclusion": bool}``) and ``rallyPoints`` (version 2:
+  ``points`` [[lat, lon, alt above home], ...]) are read by :func:`load_plan` as the FENCE and
+  RALLY items QGroundControl uploads for them (NAV_FENCE_CIRCLE_* with the radius in param1,
+  NAV_FENCE_POLYGON_VERTEX_* with the vertex count in param1, frame GLOBAL; NAV_RALLY_POINT in
+  GLOBAL_RELATIVE_ALT), and written back by :func:`save_mission`.
 
 Frames: the files use MAV_FRAME_GLOBAL_RELATIVE_ALT (3), what Mission Planner and QGroundControl
 write (the _INT variant, 6, is the deprecated alias; the vehicle accepts both), and
 MAV_FRAME_MISSION (2) for DO_CHANGE_SPEED.
 
-``python -m gcs_tools.mission_files`` rewrites the shipped double-circle files.
+``python -m gcs_tools.mission_files`` rewrites the shipped files: the double circle, and
+``loiter_jump_fence.plan`` (:func:`loiter_jump_fence`).
 """
 
 from __future__ import annotations
@@ -25,16 +34,29 @@ import json
 import math
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.fence_rally import (
+    CMD_CIRCLE_EXCLUSION,
+    CMD_CIRCLE_INCLUSION,
+    CMD_POLY_EXCLUSION,
+    CMD_POLY_INCLUSION,
+    CMD_RALLY,
+    POLYGON_COMMANDS,
+)
 from autopilot.lib import geodesy
 from autopilot.lib.geodesy import deg_to_e7, ned_to_geodetic
 from autopilot.mission import (
     CMD_CHANGE_SPEED,
+    CMD_JUMP,
     CMD_LAND,
+    CMD_LOITER_TIME,
+    CMD_LOITER_TURNS,
+    CMD_SET_HOME,
     CMD_TAKEOFF,
     CMD_WAYPOINT,
     FRAME_GLOBAL,
@@ -66,7 +88,51 @@ def _num(v) -> float:
     return math.nan if v is None else float(v)
 
 
-def _plan_dict(items: Sequence[MissionItem]) -> dict:
+def _fence_dict(fence: Sequence[MissionItem]) -> dict:
+    circles, polygons = [], []
+    i = 0
+    while i < len(fence):
+        it = fence[i]
+        if it.command in POLYGON_COMMANDS:
+            n = int(it.param1)
+            polygons.append({"inclusion": it.command == CMD_POLY_INCLUSION,
+                             "polygon": [[v.lat_deg, v.lon_deg] for v in fence[i:i + n]],
+                             "version": 1})
+            i += max(n, 1)
+        else:
+            circles.append({"circle": {"center": [it.lat_deg, it.lon_deg],
+                                       "radius": it.param1},
+                            "inclusion": it.command == CMD_CIRCLE_INCLUSION, "version": 1})
+            i += 1
+    return {"circles": circles, "polygons": polygons, "version": 2}
+
+
+def _fence_items(doc: dict, path: Path) -> list[MissionItem]:
+    fence: list[MissionItem] = []
+    geo = doc.get("geoFence") or {}
+    for poly in geo.get("polygons", []):
+        pts = poly["polygon"]
+        cmd = CMD_POLY_INCLUSION if poly.get("inclusion", True) else CMD_POLY_EXCLUSION
+        for lat, lon in pts:
+            fence.append(MissionItem(len(fence), FRAME_GLOBAL, cmd, param1=float(len(pts)),
+                                     x=deg_to_e7(float(lat)), y=deg_to_e7(float(lon))))
+    for c in geo.get("circles", []):
+        lat, lon = c["circle"]["center"]
+        cmd = CMD_CIRCLE_INCLUSION if c.get("inclusion", True) else CMD_CIRCLE_EXCLUSION
+        fence.append(MissionItem(len(fence), FRAME_GLOBAL, cmd,
+                                 param1=float(c["circle"]["radius"]),
+                                 x=deg_to_e7(float(lat)), y=deg_to_e7(float(lon))))
+    return fence
+
+
+def _rally_items(doc: dict) -> list[MissionItem]:
+    pts = (doc.get("rallyPoints") or {}).get("points", [])
+    return [MissionItem(i, FRAME_RELATIVE_ALT, CMD_RALLY, x=deg_to_e7(float(p[0])),
+                        y=deg_to_e7(float(p[1])), z=float(p[2])) for i, p in enumerate(pts)]
+
+
+def _plan_dict(items: Sequence[MissionItem], fence: Sequence[MissionItem] = (),
+               rally: Sequence[MissionItem] = ()) -> dict:
     if not items:
         raise ValueError("a .plan needs at least the home item (seq 0)")
     home = items[0]
@@ -89,7 +155,7 @@ def _plan_dict(items: Sequence[MissionItem]) -> dict:
         out.append(dict(sorted(entry.items())))
     return {
         "fileType": "Plan",
-        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "geoFence": _fence_dict(fence),
         "groundStation": "QGroundControl",
         "mission": {
             "cruiseSpeed": 2,
@@ -101,9 +167,20 @@ def _plan_dict(items: Sequence[MissionItem]) -> dict:
             "vehicleType": mavlink.MAV_TYPE_HELICOPTER,
             "version": 2,
         },
-        "rallyPoints": {"points": [], "version": 2},
+        "rallyPoints": {"points": [[r.lat_deg, r.lon_deg, r.z] for r in rally], "version": 2},
         "version": 1,
     }
+
+
+def load_plan(path) -> tuple[list[MissionItem], list[MissionItem], list[MissionItem]]:
+    """A .plan's (mission, fence, rally) items: the mission with home as item 0, the fence and
+    rally lists seq from 0. ValueError (KeyError, TypeError) for what is not a plan."""
+    path = Path(path)
+    doc = json.loads(path.read_text())
+    try:
+        return _load_plan(path), _fence_items(doc, path), _rally_items(doc)
+    except (KeyError, TypeError, IndexError) as exc:
+        raise ValueError(f"{path}: malformed geoFence or rallyPoints ({exc!r})") from exc
 
 
 def _load_plan(path: Path) -> list[MissionItem]:
@@ -113,7 +190,10 @@ def _load_plan(path: Path) -> list[MissionItem]:
     mission = doc["mission"]
     lat, lon, alt = (float(v) for v in mission["plannedHomePosition"])
     items = [MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=deg_to_e7(lat), y=deg_to_e7(lon), z=alt)]
+    jump_ids: dict[int, int] = {}  # QGC's doJumpId -> seq (a DO_JUMP's param1 is a doJumpId)
     for entry in mission["items"]:
+        if "doJumpId" in entry:
+            jump_ids[int(entry["doJumpId"])] = len(items)
         if entry.get("type") != "SimpleItem":
             raise ValueError(f"{path}: item type {entry.get('type')!r} is not supported "
                              f"(only SimpleItem; complex items such as surveys are not)")
@@ -128,6 +208,13 @@ def _load_plan(path: Path) -> list[MissionItem]:
             y=deg_to_e7(p[5]) if math.isfinite(p[5]) else 0,
             z=p[6] if math.isfinite(p[6]) else 0.0,
         ))
+    for i, it in enumerate(items):
+        if it.command == CMD_JUMP and math.isfinite(it.param1):
+            target = jump_ids.get(int(it.param1))
+            if target is None:
+                raise ValueError(f"{path}: item {i} DO_JUMP to doJumpId {it.param1:g}, which "
+                                 "no item has")
+            items[i] = replace(it, param1=float(target))
     return items
 
 
@@ -143,12 +230,17 @@ def load_mission(path) -> list[MissionItem]:
     raise ValueError(f"{path}: unknown mission file type (expected .waypoints or .plan)")
 
 
-def save_mission(path, items: Sequence[MissionItem]) -> None:
-    """Write items (item 0 = home) as .waypoints or .plan, chosen by the suffix."""
+def save_mission(path, items: Sequence[MissionItem], fence: Sequence[MissionItem] = (),
+                 rally: Sequence[MissionItem] = ()) -> None:
+    """Write items (item 0 = home) as .waypoints or .plan, chosen by the suffix (a .plan also
+    holds the fence and rally items; a .waypoints file cannot)."""
     path = Path(path)
     if path.suffix == PLAN_SUFFIX:
-        path.write_text(json.dumps(_plan_dict(items), indent=4) + "\n")
+        path.write_text(json.dumps(_plan_dict(items, fence, rally), indent=4) + "\n")
     elif path.suffix in WAYPOINT_SUFFIXES:
+        if fence or rally:
+            raise ValueError(f"{path}: a .waypoints file holds no fence or rally points "
+                             "(use .plan)")
         _save_waypoints(path, items)
     else:
         raise ValueError(f"{path}: unknown mission file type (expected .waypoints or .plan)")
@@ -194,6 +286,49 @@ def double_circle(home_lat: float, home_lon: float, home_alt: float, radius_m: f
     return items
 
 
+def loiter_jump_fence(home_lat: float, home_lon: float, home_alt: float
+                      ) -> tuple[list[MissionItem], list[MissionItem], list[MissionItem]]:
+    """A short plan of the items beyond waypoints, with a geofence and a rally point: (mission,
+    fence, rally) items, NED metres from home below.
+
+    Mission: 1 NAV_TAKEOFF to 4 m; 2 NAV_LOITER_TURNS, one clockwise turn of radius 2 m round
+    (4, 0); 3, 4 waypoints (6, 3) and (3, 3); 5 DO_JUMP to 3, repeated twice (3, 4 are flown three
+    times); 6 NAV_LOITER_TIME 1 s at (3, 0); 7 DO_SET_HOME there (param1 = 1, the current
+    position); 8 a waypoint at (30, 0), beyond the fence; 9 NAV_LAND at home (not reached with
+    the fence on). Fence: an inclusion circle of 15 m round the takeoff point. Rally: (9, -3)
+    at 5 m. With FENCE_ENABLE = 1 the vehicle breaches the fence on its way to item 8 and
+    returns (FENCE_ACTION 1, RTL) to the rally point, nearer than home, where it lands; about
+    80 s of flight.
+    """
+    def xy(n: float, e: float) -> tuple[int, int]:
+        lat, lon, _ = ned_to_geodetic((n, e, 0.0), home_lat, home_lon, home_alt)
+        return deg_to_e7(lat), deg_to_e7(lon)
+
+    rel = FRAME_RELATIVE_ALT
+    hx, hy = xy(0.0, 0.0)
+
+    def at(seq: int, cmd: int, n: float, e: float, **kw) -> MissionItem:
+        x, y = xy(n, e)
+        return MissionItem(seq, rel, cmd, x=x, y=y, z=4.0, **kw)
+
+    items = [
+        MissionItem(0, FRAME_GLOBAL, CMD_WAYPOINT, x=hx, y=hy, z=float(home_alt)),
+        MissionItem(1, rel, CMD_TAKEOFF, param4=math.nan, x=hx, y=hy, z=4.0),
+        at(2, CMD_LOITER_TURNS, 4.0, 0.0, param1=1.0, param3=2.0),
+        at(3, CMD_WAYPOINT, 6.0, 3.0, param4=math.nan),
+        at(4, CMD_WAYPOINT, 3.0, 3.0, param4=math.nan),
+        MissionItem(5, FRAME_MISSION, CMD_JUMP, param1=3, param2=2),
+        at(6, CMD_LOITER_TIME, 3.0, 0.0, param1=1.0),
+        MissionItem(7, FRAME_MISSION, CMD_SET_HOME, param1=1.0),  # home: here
+        at(8, CMD_WAYPOINT, 30.0, 0.0, param4=math.nan),
+        MissionItem(9, rel, CMD_LAND, param4=math.nan, x=hx, y=hy),
+    ]
+    fence = [MissionItem(0, FRAME_GLOBAL, CMD_CIRCLE_INCLUSION, param1=15.0, x=hx, y=hy)]
+    rx, ry = xy(9.0, -3.0)
+    rally = [MissionItem(0, rel, CMD_RALLY, x=rx, y=ry, z=5.0)]
+    return items, fence, rally
+
+
 def shipped(name: str) -> Path:
     """Path of a mission shipped with gcs_tools (package data), e.g. "double_circle.waypoints"."""
     folder = resources.files("gcs_tools").joinpath("missions")
@@ -205,13 +340,15 @@ def shipped(name: str) -> Path:
 
 
 def write_shipped(folder=None) -> list[Path]:
-    """(Re)write the shipped double-circle files (default: the package's missions folder)."""
+    """(Re)write the shipped mission files (default: the package's missions folder)."""
     folder = Path(folder) if folder is not None else Path(__file__).parent / "missions"
     folder.mkdir(parents=True, exist_ok=True)
     items = double_circle(*DEFAULT_HOME)
     paths = [folder / "double_circle.waypoints", folder / "double_circle.plan"]
     for p in paths:
         save_mission(p, items)
+    paths.append(folder / "loiter_jump_fence.plan")
+    save_mission(paths[-1], *loiter_jump_fence(*DEFAULT_HOME))
     return paths
 
 
