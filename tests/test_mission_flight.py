@@ -53,7 +53,10 @@ def test_plan_with_loiters_a_jump_and_a_fence_flies_and_the_breach_returns_to_ra
     gcs.mission.download_file(back)
     got_items, got_fence, got_rally = load_plan(back)
     assert (got_fence, got_rally) == (fence, rally)
-    assert [(i.command, i.x, i.y) for i in got_items] == [(i.command, i.x, i.y) for i in items]
+    assert [(i.command, i.x, i.y) for i in got_items[1:]] == \
+        [(i.command, i.x, i.y) for i in items[1:]]
+    # seq 0 is the vehicle's home, learnt from the plant's first fixes (within their noise)
+    assert abs(got_items[0].x - items[0].x) < 30 and abs(got_items[0].y - items[0].y) < 30
     reached, current, texts, pos = [], [], [], []
     breach_at = None
     clock = gcs.telemetry.vehicle_time_s

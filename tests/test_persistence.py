@@ -234,4 +234,9 @@ def test_killed_right_after_mission_ack_the_mission_comes_back_as_accepted(stack
         s.autopilot.stop()
         s.start_autopilot()
         got = gcs.mission.download()
-        assert _fields(got) == _fields(items), (len(got), len(items))
+        assert len(got) == len(items)
+        if items is ardu:  # ArduPilot's seq 0 is the vehicle's home, learnt from the plant's
+            assert _fields(got)[1:] == _fields(items)[1:]  # fixes: a noise's width from ours
+            assert abs(got[0].x - items[0].x) < 30 and abs(got[0].y - items[0].y) < 30  # 3 m
+        else:
+            assert _fields(got) == _fields(items)
