@@ -133,6 +133,7 @@ class _Upload:
     requested_at_s: float  # when the request for the expected item was last sent
     retries_left: int
     px4_style: bool = False  # seq 0 is the first real item (decided when it arrives)
+    int_requests: bool = False  # asked with MISSION_REQUEST_INT (legacy_requests refused)
 
     @property
     def expected(self) -> int:
@@ -202,7 +203,8 @@ class MissionServer(Microservice):
 
     def __init__(self, mav: Any, path: Path | str | None,
                  home: tuple[float, float, float], *, max_items: int = 700,
-                 timeout_s: float = 1.5, retries: int = 5, validate: Validator = validate_item):
+                 timeout_s: float = 1.5, retries: int = 5, validate: Validator = validate_item,
+                 legacy_requests: bool = False):
         if not 1 <= max_items <= UINT16_MAX:
             raise ValueError(f"max_items={max_items}: must be in [1, {UINT16_MAX}]")
         if not (math.isfinite(timeout_s) and timeout_s > 0):
@@ -214,6 +216,10 @@ class MissionServer(Microservice):
         self.timeout_s = float(timeout_s)
         self.retries = int(retries)
         self.validate = validate
+        # ask for upload items with MISSION_REQUEST (answered with MISSION_ITEM_INT or
+        # MISSION_ITEM), as ArduPilot does (MissionItemProtocol::queued_request_send), for an
+        # ArduPilot identity: DroneKit answers nothing else; else MISSION_REQUEST_INT (PX4)
+        self.legacy_requests = legacy_requests
         self.home: tuple[float, float, float] = tuple(float(v) for v in home)  # type: ignore
         self.store = MissionStore(path)
         self.on_change: Callable[[list[MissionItem]], None] | None = None
@@ -466,6 +472,11 @@ class MissionServer(Microservice):
         result = int_field(msg, "type")
         if (up is not None and source(msg) == up.peer and result is not None
                 and result != ACCEPTED and int_field(msg, "mission_type") == MISSION):
+            if result == UNSUPPORTED and self.legacy_requests and not up.int_requests:
+                # MAVSDK refuses MISSION_REQUEST so, "to tell the autopilot to use int"
+                # (mavlink_mission_transfer_client.cpp): ask again with MISSION_REQUEST_INT
+                up.int_requests = True
+                return self._request_next(up, now_s)
             self._upload = None
         return []
 
@@ -508,7 +519,10 @@ class MissionServer(Microservice):
     def _request_next(self, up: _Upload, now_s: float) -> list[Reply]:
         # A clock that is not a number must not wedge the upload: the next tick re-requests.
         up.requested_at_s = now_s if finite(now_s) else -math.inf
-        req = self.mav.mission_request_int_encode(up.peer[0], up.peer[1], up.expected, MISSION)
+        encode = (self.mav.mission_request_encode
+                  if self.legacy_requests and not up.int_requests
+                  else self.mav.mission_request_int_encode)
+        req = encode(up.peer[0], up.peer[1], up.expected, MISSION)
         return [(req, up.link)]
 
     def _ack(self, peer: Peer, result: int, mission_type: int | None) -> Any:

@@ -5,11 +5,15 @@ with the autopilot's ``--gcs udpout:127.0.0.1:PORT`` pointing at the port the cl
 as a vehicle in the field sends to 14550. Waits are on events (lines, messages), each bounded by
 a timeout; every process is stopped at teardown, pass or fail.
 
+The vehicle claims MAV_AUTOPILOT_ARDUPILOTMEGA with ArduCopter's mode numbers (the README's
+Identity; DroneKit and MAVProxy by mode name are in tests/test_identity.py).
+
 - MAVProxy (ArduPilot-style: home at seq 0, ArduCopter mode numbers for a helicopter), driven
   through a pipe on its stdin exactly as typed at its prompt: ``wp load``, ``arm throttle``,
   ``mode AUTO``; completion read from its console output.
-- MAVSDK (the native binding, 4.x; PX4-style for a MAV_AUTOPILOT_GENERIC vehicle: no home at
-  seq 0, DO_SET_MODE with PX4's main/sub mode, NaN in unused command parameters, no takeoff item).
+- MAVSDK (the native binding, 4.x; for an ArduPilot helicopter its ArduPilot copter mode mapping:
+  start_mission is DO_SET_MODE AUTO = 3; its Mission plugin still uploads PX4-style, no home at
+  seq 0, which the vehicle detects; NaN in unused command parameters; no takeoff item).
 
 Below them, the vehicle behaviours those clients rely on, checked message by message.
 """
@@ -34,6 +38,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.lib.geodesy import ned_to_geodetic
+from autopilot.lib.mavlink.modes import custom_mode
 from autopilot.lib.mavlink.modes import encode as px4_custom_mode
 from autopilot.lib.mavlink.modes import vehicle_mode as decode_mode
 from autopilot.mission import MissionItem
@@ -179,7 +184,8 @@ def test_mavproxy_loads_the_double_circle_arms_and_flies_it_in_auto(vehicle, tmp
     missing = [p for p in TELEMETRY_PATHS if p not in rows]
     assert not missing, missing
     # (the last seconds can still be in MAVProxy's log queue when it is stopped)
-    assert "mode AUTO.MISSION, armed" in texts["/events"] and "armed" in texts["/events"]
+    # (the view names an ArduPilot vehicle's modes as pymavlink does: AUTO)
+    assert "mode AUTO, armed" in texts["/events"] and "armed" in texts["/events"]
 
 
 # -- MAVSDK ------------------------------------------------------------------------------------
@@ -236,15 +242,22 @@ async def _mavsdk_flight(port: int, timeout_s: float) -> dict:
         out["downloaded"] = [(i.latitude_deg, i.longitude_deg, i.relative_altitude_m)
                              for i in back.mission_items]
         in_air: list[bool] = []
+        flight_modes: list[str] = []
 
         async def watch_in_air():
             async for v in tel.subscribe_in_air():
                 in_air.append(v)
 
+        async def watch_modes():  # MAVSDK's names, from its ArduPilot copter mapping
+            async for fm in tel.subscribe_flight_mode():
+                if not flight_modes or flight_modes[-1] != fm.name:
+                    flight_modes.append(fm.name)
+
         watcher = asyncio.ensure_future(watch_in_air())
+        mode_watcher = asyncio.ensure_future(watch_modes())
         try:
             await act.arm()
-            await mis.start_mission()  # PX4: DO_SET_MODE AUTO/MISSION; no takeoff item
+            await mis.start_mission()  # ArduPilot: DO_SET_MODE AUTO (3); no takeoff item
             p = await first(mis.subscribe_mission_progress(),
                             lambda p: p.total > 0 and p.current == p.total, "mission finished")
             out["progress"] = (p.current, p.total)
@@ -254,7 +267,9 @@ async def _mavsdk_flight(port: int, timeout_s: float) -> dict:
             await first(tel.subscribe_armed(), lambda a: not a, "disarmed", 30.0)
         finally:
             watcher.cancel()
+            mode_watcher.cancel()
         out["in_air"] = in_air
+        out["flight_modes"] = flight_modes
     return out
 
 
@@ -269,6 +284,9 @@ def test_mavsdk_uploads_a_px4_style_mission_arms_starts_and_sees_it_finish(vehic
         assert got == pytest.approx(want, abs=1e-6)
     assert out["progress"] == (4, 4) and out["finished"]
     assert True in out["in_air"]  # it took off by itself (no takeoff item, as PX4 does)
+    # MAVSDK named the mode the mission flew in (ArduCopter's AUTO) from HEARTBEAT
+    assert "MISSION" in out["flight_modes"] and "UNKNOWN" not in out["flight_modes"], \
+        out["flight_modes"]
     assert not any("CRASH" in line for line in ap.lines)
 
 
@@ -279,8 +297,8 @@ def test_do_set_mode_px4_main_and_sub_mode_and_arducopter_numbers():
     assert decode_mode(4, 3) == "AUTO.LOITER"  # MAVSDK hold
     assert decode_mode(4, 5) == "AUTO.RTL" and decode_mode(4, 6) == "AUTO.LAND"
     assert decode_mode(4, 2) == "AUTO.TAKEOFF"
-    assert decode_mode(4, 0) == "AUTO.LOITER"  # ArduCopter GUIDED (param3 0, MAVProxy)
-    assert decode_mode(4, math.nan) == "AUTO.LOITER"
+    assert decode_mode(4, 0) == "GUIDED"  # ArduCopter GUIDED (param3 0, MAVProxy)
+    assert decode_mode(4, math.nan) == "GUIDED"
     assert decode_mode(3) == "AUTO.MISSION" and decode_mode(3, 0) == "AUTO.MISSION"  # AUTO
     assert decode_mode(px4_custom_mode("AUTO.RTL")) == "AUTO.RTL"  # SET_MODE, whole
 
@@ -307,7 +325,7 @@ def test_unused_command_params_may_be_nan_and_sys_status_reports_prearm(stack):
     # PX4's DO_SET_MODE: main mode AUTO, sub mode LOITER (param3)
     assert _command_nan(s, mavlink.MAV_CMD_DO_SET_MODE, 1.0, 4.0, 3.0) == \
         mavlink.MAV_RESULT_ACCEPTED
-    s.gcs.wait_message("HEARTBEAT", lambda m: m.custom_mode == px4_custom_mode("AUTO.LOITER"),
+    s.gcs.wait_message("HEARTBEAT", lambda m: m.custom_mode == custom_mode("AUTO.LOITER"),
                        timeout_s=5, component=1)
     assert _command_nan(s, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0) == \
         mavlink.MAV_RESULT_ACCEPTED  # forced (param2), the rest NaN

@@ -211,7 +211,7 @@ def test_mission_protocol_error_paths_through_the_vehicle_keep_the_old_mission(s
         m = w.get(10)
     assert m is not None and m.type == R.MAV_MISSION_NO_SPACE
     # an unsupported command at seq 3: UNSUPPORTED
-    with s.gcs.subscribe(["MISSION_REQUEST_INT", "MISSION_ACK"]) as w:
+    with s.gcs.subscribe(["MISSION_REQUEST", "MISSION_ACK"]) as w:
         with s.gcs._send_lock:
             count(5)
         result = None
@@ -227,11 +227,11 @@ def test_mission_protocol_error_paths_through_the_vehicle_keep_the_old_mission(s
                 s.gcs.conn.mav.send(item.to_msg(1, 1))
     assert result == R.MAV_MISSION_UNSUPPORTED
     # a sequence beyond the one asked for: INVALID_SEQUENCE
-    with s.gcs.subscribe(["MISSION_REQUEST_INT", "MISSION_ACK"]) as w:
+    with s.gcs.subscribe(["MISSION_REQUEST", "MISSION_ACK"]) as w:
         with s.gcs._send_lock:
             count(5)
         m = w.get(10)
-        assert m.get_type() == "MISSION_REQUEST_INT" and m.seq == 0
+        assert m.get_type() == "MISSION_REQUEST" and m.seq == 0  # as ArduPilot asks
         with s.gcs._send_lock:
             s.gcs.conn.mav.send(good[4].to_msg(1, 1))  # seq 4 while 0 is wanted
         while (m := w.get(10)) is not None and m.get_type() != "MISSION_ACK":
@@ -239,11 +239,11 @@ def test_mission_protocol_error_paths_through_the_vehicle_keep_the_old_mission(s
     assert m is not None and m.type == R.MAV_MISSION_INVALID_SEQUENCE
     # a second uploader mid-transfer: DENIED, and the first transfer completes
     other = mavlink.MAVLink(None, srcSystem=254, srcComponent=190)
-    with s.gcs.subscribe(["MISSION_REQUEST_INT", "MISSION_ACK"]) as w:
+    with s.gcs.subscribe(["MISSION_REQUEST", "MISSION_ACK"]) as w:
         with s.gcs._send_lock:
             count(len(good))
         m = w.get(10)
-        assert m.get_type() == "MISSION_REQUEST_INT" and m.seq == 0
+        assert m.get_type() == "MISSION_REQUEST" and m.seq == 0  # as ArduPilot asks
         for dest in list(s.gcs.conn.clients):  # the vehicle's link (pymavlink udpin peers)
             s.gcs.conn.port.sendto(other.mission_count_encode(1, 1, 3, 0).pack(other), dest)
         denied = done = None

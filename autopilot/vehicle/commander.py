@@ -18,9 +18,10 @@ estimate, a consistent estimator), unless forced. Disarming in the air is refuse
 (MAV_CMD_COMPONENT_ARM_DISARM param2 = 21196, as ArduPilot and PX4). Arming in AUTO.MISSION
 starts the mission (PX4: takes off by itself).
 
-Modes (``request_mode``, then ``enter_mode``): RTL and LAND are refused on the ground; LOITER
-and POSCTL hold the position in the air; AUTO.MISSION loads the mission when none is loaded (or
-the last one is complete) and starts it when armed; AUTO.TAKEOFF is a takeoff to WPNAV_RTL_ALT.
+Modes (``request_mode``, then ``enter_mode``): RTL and LAND are refused on the ground; LOITER,
+POSCTL and GUIDED hold the position in the air; AUTO.MISSION loads the mission when none is
+loaded (or the last one is complete) and starts it when armed; AUTO.TAKEOFF is a takeoff to
+WPNAV_RTL_ALT.
 
 Land detector (``detect_landed``, once a control cycle). Landed -> flying: above the lift-off
 height for 0.3 s, or above three times it at once; the lift-off height is 0.3 m armed and 1 m
@@ -288,7 +289,7 @@ class Commander:
         takes off instead (:meth:`takeoff_check`, :meth:`took_off`)."""
         if name == "AUTO.MISSION":
             return Decision(nav=NavAction.MISSION)
-        if name in ("AUTO.LOITER", "POSCTL"):
+        if name in ("AUTO.LOITER", "POSCTL", "GUIDED"):  # GUIDED: ArduCopter's, holds here
             return NOTHING if self.landed else Decision(nav=NavAction.HOLD)
         if name in ("AUTO.RTL", "AUTO.LAND"):
             if self.landed:

@@ -23,6 +23,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.lib.mavlink import modes
 from autopilot.lib.mavlink.plant_link import PLANT_COMPID
 from autopilot.lib.mavlink.udp import Address
+from autopilot.vehicle import standard_modes
 from autopilot.vehicle.commander import FORCE_MAGIC
 from autopilot.vehicle.links import COMPID, GcsLink
 from autopilot.vehicle.state import VehicleState
@@ -58,6 +59,7 @@ class CommandsMixin(VehicleState):
             g.link.send(self.mav.timesync_encode(now_ns, msg.ts1), addr)
         elif t == "SET_MODE":
             name = modes.vehicle_mode(msg.custom_mode)
+            standard_modes.note_intended(self, name)
             if name is not None:
                 ok, why = self.set_mode(name)
                 if not ok:
@@ -92,11 +94,14 @@ class CommandsMixin(VehicleState):
                 result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
             elif cmd == R.MAV_CMD_DO_SET_MODE:
                 name = modes.vehicle_mode(int(p[1]), p[2]) if finite else None
+                standard_modes.note_intended(self, name)
                 if not (int(p[0]) & R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) or name is None:
                     result, why = R.MAV_RESULT_DENIED, f"mode {p[0]:g}/{p[1]:g} not supported"
                 else:
                     ok, why = self.set_mode(name)
                     result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
+            elif cmd == R.MAV_CMD_DO_SET_STANDARD_MODE:
+                result, why = standard_modes.set_standard_mode(self, p[0])
             elif cmd == R.MAV_CMD_NAV_LAND:
                 ok, why = self.set_mode("AUTO.LAND")
                 result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
@@ -117,7 +122,7 @@ class CommandsMixin(VehicleState):
                 ok, why = self._set_interval(int(p[0]) if finite0 else -1, p[1])
                 result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
             elif cmd == R.MAV_CMD_REQUEST_MESSAGE:
-                ok, why = self._request_message(int(p[0]) if finite0 else -1, link, addr)
+                ok, why = self._request_message(int(p[0]) if finite0 else -1, link, addr, p[1])
                 result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
             elif cmd == R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
                 link.link.send(self.autopilot_version(), addr)
@@ -129,7 +134,10 @@ class CommandsMixin(VehicleState):
         if why and result != R.MAV_RESULT_ACCEPTED:
             self.statustext(why, mavlink.MAV_SEVERITY_WARNING)
 
-    def _request_message(self, msg_id: int, link: GcsLink, addr: Address) -> tuple[bool, str]:
+    def _request_message(self, msg_id: int, link: GcsLink, addr: Address,
+                         param2: float = 0.0) -> tuple[bool, str]:
+        if msg_id == standard_modes.AVAILABLE_MODES_ID:
+            return standard_modes.send_available(self, param2, link, addr)
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             link.link.send(self.autopilot_version(), addr)
             return True, ""

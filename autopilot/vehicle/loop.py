@@ -112,7 +112,8 @@ class Vehicle(ActionsMixin, CommandsMixin, TelemetryMixin, PlantLinkMixin, Links
         self.params = ParamProtocol(store, self.mav, self.sysid, COMPID)
         # a missing upload item re-requested every 0.5 s, the upload given up after 8 s
         # without one (ArduPilot: 1 s and 8 s; PX4: 0.25 s and 5 s): survives 20 % loss
-        self.missions = MissionServer(self.mav, mission_path, home, timeout_s=0.5, retries=16)
+        self.missions = MissionServer(self.mav, mission_path, home, timeout_s=0.5, retries=16,
+                                      legacy_requests=True)  # as ArduPilot (modes.AUTOPILOT)
         self.missions.on_change = self._on_mission_change
         self.missions.on_set_current = self._on_set_current
         for w in getattr(self.missions, "load_warnings", []):

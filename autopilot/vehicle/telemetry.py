@@ -1,5 +1,15 @@
 """Telemetry: HEARTBEAT, AUTOPILOT_VERSION, and the streams at their rates.
 
+HEARTBEAT claims MAV_AUTOPILOT_ARDUPILOTMEGA with ArduCopter's mode number in custom_mode
+(autopilot.lib.mavlink.modes; why, in the README's Identity). What ArduPilot clients then
+expect is streamed too: GPS_RAW_INT (DroneKit's ``wait_ready`` waits for it: the plant's
+navigation solution as a 3D fix), EKF_STATUS_REPORT (DroneKit's ``ekf_ok`` / ``is_armable``,
+MAVProxy's EKF status: the estimator's health), BATTERY_STATUS (QGC's ArduPilot plugin
+re-requests every stream rate on each message after 10 s without one; the R-50 is
+petrol-engined, so every value says "not measured"), and the standard modes' CURRENT_MODE
+(autopilot.vehicle.standard_modes). AVAILABLE_MODES_MONITOR is off unless asked for (its set of
+modes never changes).
+
 Stream rates are the MAV_RATE_* parameters (Hz, 0 off), overridden per message by
 MAV_CMD_SET_MESSAGE_INTERVAL (0: back to the default, < 0: off) and one-off by
 MAV_CMD_REQUEST_MESSAGE. Rates are in simulation time (a stream is due at whole multiples of
@@ -22,11 +32,12 @@ from autopilot import ap_params
 from autopilot.lib.geodesy import lat_lon_e7, ned_to_geodetic
 from autopilot.lib.mavlink import modes
 from autopilot.lib.mavlink.params import PARAM_CAPABILITIES
+from autopilot.vehicle import standard_modes
 from autopilot.vehicle.state import VehicleState
 
 
 class TelemetryMixin(VehicleState):
-    STREAMS = {  # name -> rate parameter
+    STREAMS: dict[str, str | None] = {  # name -> rate parameter (None: off unless asked)
         "ATTITUDE": "MAV_RATE_ATT",
         "LOCAL_POSITION_NED": "MAV_RATE_POS",
         "GLOBAL_POSITION_INT": "MAV_RATE_POS",
@@ -37,6 +48,11 @@ class TelemetryMixin(VehicleState):
         "NAV_CONTROLLER_OUTPUT": "MAV_RATE_EXTRA",
         "HOME_POSITION": "MAV_RATE_EXTRA",
         "SYSTEM_TIME": "MAV_RATE_EXTRA",
+        "GPS_RAW_INT": "MAV_RATE_POS",
+        "EKF_STATUS_REPORT": "MAV_RATE_EXTRA",
+        "BATTERY_STATUS": "MAV_RATE_EXTRA",
+        "CURRENT_MODE": "MAV_RATE_EXTRA",
+        "AVAILABLE_MODES_MONITOR": None,  # off unless asked for (the modes never change)
     }
     MSG_IDS = {
         mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
@@ -49,7 +65,13 @@ class TelemetryMixin(VehicleState):
         mavlink.MAVLINK_MSG_ID_HOME_POSITION: "HOME_POSITION",
         mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: "SYSTEM_TIME",
         mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: "ESTIMATES",
+        mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: "GPS_RAW_INT",
+        mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: "EKF_STATUS_REPORT",
+        mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: "BATTERY_STATUS",
+        standard_modes.CURRENT_MODE_ID: "CURRENT_MODE",
+        standard_modes.AVAILABLE_MODES_MONITOR_ID: "AVAILABLE_MODES_MONITOR",
     }
+    _intended_mode: str | None = None  # the mode last asked for (CURRENT_MODE)
 
     @property
     def time_boot_ms(self) -> int:
@@ -61,15 +83,16 @@ class TelemetryMixin(VehicleState):
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         if self.mode.startswith("AUTO"):
             base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        elif self.mode == "GUIDED":
+            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
         if self.plant_lost or self.core.handed_over:
             status = mavlink.MAV_STATE_CRITICAL
         elif self.armed:
             status = mavlink.MAV_STATE_ACTIVE
         else:
             status = mavlink.MAV_STATE_STANDBY
-        self.to_gcs(self.mav.heartbeat_encode(mavlink.MAV_TYPE_HELICOPTER,
-                                              mavlink.MAV_AUTOPILOT_GENERIC, base,
-                                              modes.encode(self.mode), status))
+        self.to_gcs(self.mav.heartbeat_encode(modes.VEHICLE_TYPE, modes.AUTOPILOT, base,
+                                              modes.custom_mode(self.mode), status))
 
     def autopilot_version(self):
         caps = (PARAM_CAPABILITIES | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
@@ -82,7 +105,10 @@ class TelemetryMixin(VehicleState):
         override = self._intervals.get(stream)
         if override is not None:
             return override if override > 0 else None
-        hz = float(self.store[self.STREAMS[stream]])
+        rate_param = self.STREAMS[stream]
+        if rate_param is None:
+            return None
+        hz = float(self.store[rate_param])
         return None if hz <= 0 else int(1e6 / hz)
 
     def _telemetry(self) -> None:
@@ -166,6 +192,12 @@ class TelemetryMixin(VehicleState):
             self.to_gcs(mav.nav_controller_output_encode(
                 math.degrees(m.euler_rad[0]), math.degrees(m.euler_rad[1]), bearing, bearing,
                 min(65535, int(round(s.wp_dist_m))), float(tgt[2]), 0.0, float(s.xtrack_m)))
+        elif stream in ("GPS_RAW_INT", "EKF_STATUS_REPORT", "BATTERY_STATUS"):
+            self._send_ardupilot_expected(stream)
+        elif stream == "CURRENT_MODE":
+            self.to_gcs(standard_modes.current_mode(self.mode, self._intended_mode))
+        elif stream == "AVAILABLE_MODES_MONITOR":
+            self.to_gcs(standard_modes.monitor())
         elif stream == "SYSTEM_TIME":
             self.to_gcs(mav.system_time_encode(int(time.time() * 1e6), ms))
         elif stream == "ESTIMATES":
@@ -187,6 +219,39 @@ class TelemetryMixin(VehicleState):
             if nav is not None:
                 mean = nav.mean_nis if math.isfinite(nav.mean_nis) else -1.0
                 self.to_gcs(mav.named_value_float_encode(ms, b"NAV_NIS", float(mean)))
+
+    def _send_ardupilot_expected(self, stream: str) -> None:
+        """The messages ArduPilot clients wait for (module docstring)."""
+        m = self.meas
+        if m is None:
+            return
+        mav = self.mav
+        if stream == "GPS_RAW_INT":
+            lat, lon, alt = ned_to_geodetic(m.pos_ned_m, *self.home)
+            vn, ve = float(self.vel_ned[0]), float(self.vel_ned[1])
+            cog = int(round(math.degrees(math.atan2(ve, vn)) % 360 * 100)) % 36000
+            # eph/epv and the satellites are not modelled: UINT16_MAX / 255, "unknown"
+            self.to_gcs(mav.gps_raw_int_encode(
+                self.t_us or 0, mavlink.GPS_FIX_TYPE_3D_FIX, *lat_lon_e7(lat, lon),
+                int(round(alt * 1000)), 65535, 65535, int(round(math.hypot(vn, ve) * 100)),
+                cog, 255))
+        elif stream == "EKF_STATUS_REPORT":
+            est = self._last_est
+            bad = est is None or self.commander.ekf_bad_since is not None or \
+                (self._nav is not None and self._nav.inconsistent)
+            ok_flags = (mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ
+                        | mavlink.EKF_VELOCITY_VERT | mavlink.EKF_POS_HORIZ_REL
+                        | mavlink.EKF_POS_HORIZ_ABS | mavlink.EKF_POS_VERT_ABS
+                        | mavlink.EKF_PRED_POS_HORIZ_REL | mavlink.EKF_PRED_POS_HORIZ_ABS)
+            # the variances are ArduPilot's test ratios (< 0.5 good, > 1 failing): 0 when the
+            # filter is consistent, 1 when it is not (the fault monitor judges, not a ratio)
+            v = 1.0 if bad else 0.0
+            self.to_gcs(mav.ekf_status_report_encode(
+                mavlink.EKF_UNINITIALIZED if bad else ok_flags, v, v, v, 0.0, 0.0))
+        elif stream == "BATTERY_STATUS":
+            self.to_gcs(mav.battery_status_encode(
+                0, mavlink.MAV_BATTERY_FUNCTION_UNKNOWN, mavlink.MAV_BATTERY_TYPE_UNKNOWN,
+                32767, [65535] * 10, -1, -1, -1, -1))
 
     def _send_mission_current(self) -> None:
         total = max(0, len(self.missions.items) - 1)

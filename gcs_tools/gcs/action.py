@@ -2,8 +2,10 @@
 
 Each is one COMMAND_LONG through :meth:`GroundStation.command` (retries, an increasing
 confirmation; :class:`CommandFailed` with the vehicle's STATUSTEXT reason unless ACCEPTED).
-Modes are PX4-style custom modes, sent as MAVSDK sends them to a generic autopilot
-(autopilot.lib.mavlink.modes). Starting the mission is ``gs.mission.start``.
+Modes are named as the vehicle names them (AUTO.MISSION, AUTO.LOITER, GUIDED ...), or by
+PX4's or ArduCopter's names ('mission', 'hold', 'AUTO', 'LOITER'), and sent as ArduPilot clients
+send them to an ArduPilot vehicle: ArduCopter's mode number (autopilot.lib.mavlink.modes).
+Starting the mission is ``gs.mission.start``.
 """
 
 from __future__ import annotations
@@ -49,13 +51,16 @@ class Action:
         self._gs.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
 
     def set_mode(self, name: str) -> None:
-        """MAV_CMD_DO_SET_MODE as MAVSDK sends it: param1 base mode (CUSTOM_MODE_ENABLED, plus
-        SAFETY_ARMED when armed), param2 PX4 main mode, param3 sub mode."""
-        main, sub = modes.numbers(name)
+        """MAV_CMD_DO_SET_MODE as MAVSDK and pymavlink send it to an ArduPilot vehicle:
+        param1 base mode (CUSTOM_MODE_ENABLED, plus SAFETY_ARMED when armed), param2
+        ArduCopter's mode number, param3 0 (AUTO.TAKEOFF, which has no number of its own:
+        PX4's main and sub mode); ValueError, nothing sent, for a mode the vehicle does not
+        fly."""
+        custom, sub = modes.request_params(modes.resolve(name))
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if self._gs.telemetry.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        self._gs.command(mavlink.MAV_CMD_DO_SET_MODE, base, main, sub)
+        self._gs.command(mavlink.MAV_CMD_DO_SET_MODE, base, custom, sub)
 
     def set_current_speed(self, mps: float) -> None:
         """MAV_CMD_DO_CHANGE_SPEED: ground speed (type 1), throttle unchanged (-1)."""

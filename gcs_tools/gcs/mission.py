@@ -113,7 +113,10 @@ class Mission:
 
     def _send_item(self, it: MissionItem, request_type: str) -> None:
         gs = self._gs
-        if request_type == "MISSION_REQUEST":  # the (deprecated) float variant was asked for
+        hb = gs.last("HEARTBEAT")
+        ardupilot = hb is not None and hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+        # ArduPilot asks with MISSION_REQUEST and takes MISSION_ITEM_INT (as MAVSDK answers it)
+        if request_type == "MISSION_REQUEST" and not ardupilot:  # the float variant
             gs.send("mission_item", gs.target_system, gs.target_component, it.seq,
                     it.frame, it.command, it.current, it.autocontinue, it.param1,
                     it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.z, _MTYPE)

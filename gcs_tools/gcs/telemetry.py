@@ -55,9 +55,10 @@ class Telemetry:
 
     @property
     def flight_mode(self) -> str:
-        """The PX4-style mode name of the last HEARTBEAT ('AUTO.MISSION'), '?' before one."""
+        """The vehicle's name of the last HEARTBEAT's mode ('AUTO.MISSION', 'GUIDED'), '?'
+        before one (autopilot.lib.mavlink.modes.decode)."""
         hb = self._gs.last("HEARTBEAT")
-        return "?" if hb is None else modes.decode(hb.custom_mode)
+        return "?" if hb is None else modes.decode(hb.custom_mode, hb.autopilot)
 
     @property
     def armed(self) -> bool:
