@@ -33,13 +33,11 @@ recovered by re-sending the same command. Real time: the loop runs at CTRL_RATE_
 monotonic clock, uses the latest measurement and counts deadline overruns.
 Telemetry rates are in simulation time; link liveness (heartbeats, failsafe timeouts) in wall time.
 
-Modes, HEARTBEAT.custom_mode in PX4's encoding (main_mode << 16 | sub_mode << 24), which MAVSDK
-uses for a generic autopilot; DO_SET_MODE also accepts ArduCopter's mode numbers (MAVProxy, which
-maps a helicopter's modes with ArduCopter's table): AUTO 3, LOITER 5, RTL 6, LAND 9, POSHOLD 16.
-DO_SET_MODE as PX4 reads it -- param2 = main mode, param3 = sub mode, which MAVSDK sends for any
-non-ArduPilot autopilot (start_mission is AUTO/MISSION = 4/4) -- is recognised by a non-zero
-param3 with main mode AUTO; param3 = 0 keeps ArduCopter's numbers (pymavlink's set_mode_apm,
-MAVProxy), so PX4's main-only modes (POSCTL = 3 would read as ArduCopter AUTO) are not offered.
+Modes: HEARTBEAT claims MAV_AUTOPILOT_ARDUPILOTMEGA with ArduCopter's mode number in
+custom_mode (autopilot.lib.mavlink.modes); DO_SET_MODE takes those numbers and PX4's layout
+(param2 = main mode, param3 = sub mode, as MAVSDK sends it to a non-ArduPilot autopilot,
+recognised by a non-zero param3 with main mode AUTO). The standard modes microservice is in
+autopilot.vehicle.standard_modes.
 
 Interoperability with MAVSDK, as PX4 behaves (ArduPilot-style clients are unaffected):
 a mission without a takeoff item started on the ground climbs to its first waypoint's altitude

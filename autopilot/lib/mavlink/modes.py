@@ -99,10 +99,10 @@ def decode_px4(custom_mode: int) -> str:
     return f"MODE({custom_mode})"
 
 
-def decode(custom_mode: int, autopilot: int = AUTOPILOT) -> str:
+def decode(custom_mode: int, autopilot: int | None = None) -> str:
     """The vehicle's name of a HEARTBEAT's mode: ArduCopter's number for an ArduPilot
-    identity ('AUTO.MISSION' for 3, 'GUIDED' for 4; an ArduCopter mode the vehicle does not
-    fly by ArduCopter's name, 'Mode(n)' if none), PX4's layout otherwise."""
+    autopilot ('AUTO.MISSION' for 3, 'GUIDED' for 4; an ArduCopter mode the vehicle does not
+    fly by ArduCopter's name, 'Mode(n)' if none), PX4's layout for any other (or None)."""
     if autopilot != mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
         return decode_px4(custom_mode)
     name = ARDUCOPTER_MODES.get(custom_mode)
