@@ -78,12 +78,12 @@ class TelemetryMixin(VehicleState):
         return 0 if self.t_us is None else (self.t_us // 1000) % 2**32
 
     def heartbeat(self) -> None:
-        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        # base_mode as ArduCopter's send_heartbeat: STABILIZE always, GUIDED in the modes that
+        # steer to a position (every one here but LAND), AUTO_ENABLED never
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         if self.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.mode.startswith("AUTO"):
-            base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-        elif self.mode == "GUIDED":
+        if self.mode != "AUTO.LAND":
             base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
         if self.plant_lost or self.core.handed_over:
             status = mavlink.MAV_STATE_CRITICAL
