@@ -14,6 +14,8 @@ Controllers (CTRL_TYPE):
   Riccati solve, an unchanged one nothing.
 - ``mpc``: the same MPC on the nominal model (the dissertation's "standard MPC").
 - ``baseline``: the LQR-with-integral-action comparison controller (autopilot.baseline).
+- ``hinf``: the dissertation's comparison controller, H-infinity loop shaping on the nominal
+  model (autopilot.hinf).
 - ``oracle``: the MPC and the filter given the true faulted parameters at the fault instant
   (``set_oracle``): the reference for how good adaptation can be. Scenarios only.
 
@@ -46,6 +48,7 @@ import numpy as np
 from autopilot.baseline import BaselineController
 from autopilot.estimation import DEFAULT_STATE_NOISE, DEFAULT_THETA_P0, DEFAULT_WIND_P0, JointEKF
 from autopilot.fault_monitor import FaultMonitor
+from autopilot.hinf import HinfController, LoopShape
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, system_matrices
 from autopilot.lib.units import FT_TO_M
@@ -53,7 +56,7 @@ from autopilot.messages import ActuatorCommand, FaultReport, Measurement, Setpoi
 from autopilot.mpc import AdaptiveMPC, MPCResult
 from autopilot.nav_check import NavCheck, NavHealth
 
-CONTROLLERS = ("fta-mpc", "mpc", "baseline", "oracle")
+CONTROLLERS = ("fta-mpc", "mpc", "baseline", "oracle", "hinf")
 
 # Probing multi-sine: per input, (frequency Hz, relative amplitude) pairs, incommensurate.
 PROBE_SINES = (
@@ -134,9 +137,12 @@ class CoreConfig:
     # MPC
     hp: int = 25
     # MPC move blocking (AdaptiveMPC's blocks): None, every step free; "auto" (mpc.auto_blocks:
-    # 8 free inputs at Hp 25, 32 QP variables instead of 100, the MPC about 2-3x cheaper; fault
-    # cases 1-4 fly 0.3-1 % lower rms path error, but fault case 4's Ncol ends at 10.5 % from the
-    # truth instead of 9.8 %, outside tests/test_scenarios.py's 10 %); or explicit lengths
+    # 8 free inputs at Hp 25, 32 QP variables instead of 100, the MPC about 2-3x cheaper, whole
+    # flights 15-20 % less CPU); or explicit lengths. Not the default, as it moves the fault-case
+    # table by more than 5 % (measured on the whole scenarios: rms path error 0.5-2 % lower in
+    # fault cases 1, 2, 4, Xu converged in 3.3 / 7.1 s instead of 4.1 / 7.8, fault case 4's
+    # Zcol / Ncol in 94 / 127 s instead of 114 / 135 and 4.9 % / 0.6 % from the truth instead of
+    # 5.8 % / 1.5 %; but the nominal double circle's rms path error 4.9 % higher)
     blocks: tuple[int, ...] | str | None = None
     q_weights: tuple[float, ...] | None = None
     r_weights: tuple[float, ...] | None = None
@@ -199,6 +205,9 @@ class CoreConfig:
     # wind axes that could explain it held) at once, not half a second later when the
     # monitor's hold confirms it (fault case 1 in that cross wind crashed in that half second)
     open_on_suspicion: bool = True
+    # the H-infinity controller's crossovers (autopilot.hinf.LoopShape) scaled by this: the
+    # report flies a slower design beside the default (1.0)
+    hinf_bandwidth: float = 1.0
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -281,6 +290,8 @@ class FlightCore:
         self.mpc = AdaptiveMPC(nominal, dt=cfg.dt, hp=cfg.hp, max_iter=cfg.max_iter,
                                time_limit_s=cfg.time_limit_s, blocks=cfg.blocks, **mpc_kw)
         self.baseline = BaselineController(nominal, dt=cfg.dt)
+        self.hinf = HinfController(nominal, dt=cfg.dt,
+                                   shape=LoopShape().scaled(cfg.hinf_bandwidth))
         self.monitor = FaultMonitor({n: getattr(nominal, n) for n in names},
                                     k_sigma=cfg.fault_k_sigma, hold_s=cfg.fault_hold_s)
         self.nav = NavCheck() if cfg.nav_check else None
@@ -346,6 +357,7 @@ class FlightCore:
         centimetres per second at the last landing, held since, would make the next flight's
         wind look like changed derivatives)."""
         self.handed_over = False
+        self.hinf.reset()  # its integrators start from zero on each flight
         self.monitor.rearm()
         if self.config.wind_states:
             self._wind_hold_until = [-math.inf] * 3
@@ -493,13 +505,17 @@ class FlightCore:
         if lead_s > 0.0 and not landed and math.isfinite(lead_s):
             A, B = self._lead_model()
             x_plan = predict_ahead(est.x, self.u_prev, A, B, min(lead_s, LEAD_MAX_S))
-        if cfg.controller == "baseline" or self.handed_over:
+        if cfg.controller == "hinf":
+            if self._last_used != "hinf":  # switched over (CTRL_TYPE): bumpless
+                self.hinf.reset(x_plan, self.u_prev, sp)
+            res = self.hinf.solve(x_plan, self.u_prev, sp)
+        elif cfg.controller == "baseline" or self.handed_over:
             if self._last_used != "baseline":  # switched over (CTRL_TYPE): bumpless
                 self.baseline.reset(x_plan, self.u_prev, sp)
             res = self.baseline.solve(x_plan, self.u_prev, sp)
             used = "baseline"
         else:
-            if self._last_used == "baseline":  # back from the baseline: no stale plan
+            if self._last_used in ("baseline", "hinf"):  # back from them: no stale plan
                 self.mpc.reset()
             self._update_model(est)
             res = self.mpc.solve(x_plan, self.u_prev, sp)
@@ -634,7 +650,7 @@ class FlightCore:
         cfg = self.config
         if cfg.controller == "oracle" and self.oracle is not None:
             p = self.oracle
-        elif cfg.controller in ("mpc", "baseline") or self.handed_over:
+        elif cfg.controller in ("mpc", "baseline", "hinf") or self.handed_over:
             p = self.nominal
         else:
             p = self.nominal.replace(**{n: float(v) for n, v in zip(cfg.theta_names,

@@ -8,7 +8,7 @@ processes) reuses the same files and the same metrics.
 Scenario file fields:
 
     name, description
-    controller          fta-mpc | mpc | baseline | oracle
+    controller          fta-mpc | mpc | baseline | hinf | oracle
     model               hover | cruise
     mission             null, or {"name": "double_circle", "speed_mps": 0.5, ...} (the keyword
                         arguments of gcs_tools.mission_files.double_circle)
@@ -56,7 +56,7 @@ from autopilot.core import CoreConfig, FlightCore
 from autopilot.guidance import Guidance
 from autopilot.lib import model
 from autopilot.lib.frames import body_to_ned
-from autopilot.lib.geodesy import geodetic_to_ned
+from autopilot.lib.geodesy import DEFAULT_HOME, geodetic_to_ned
 from autopilot.lib.model import S
 from autopilot.lib.units import FT_TO_M, M_TO_FT
 from autopilot.messages import Measurement, Setpoint
@@ -69,7 +69,7 @@ from sitl.sim_params import DEFAULT_NOISE
 from sitl.sim_params import TABLE as SIM_TABLE
 from sitl.wind import WindConfig
 
-HOME = (28.0587, -82.4139, 10.0)
+HOME = DEFAULT_HOME
 CONVERGE_TOL = 0.10  # "converged": within 10 % of the truth and staying there
 
 
@@ -408,7 +408,7 @@ def check(scn: Scenario, m: dict) -> list[str]:
 
 # -- the MAVLink transport: the same scenario through the three processes ----------------------
 
-MAVLINK_CTRL = {"fta-mpc": 0, "mpc": 1, "baseline": 2}
+MAVLINK_CTRL = {"fta-mpc": 0, "mpc": 1, "baseline": 2, "hinf": 3}
 _FAULT_NAMES = {"Xu": "xu", "Ac": "ac", "Alon": "alon", "col": "col"}
 
 

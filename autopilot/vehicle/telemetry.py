@@ -152,11 +152,8 @@ class TelemetryMixin(VehicleState):
                 ms, *lat_lon_e7(lat, lon), int(round(alt * 1000)),
                 int(round(-m.pos_ned_m[2] * 1000)), *(int(round(v * 100)) for v in self.vel_ned),
                 hdg))
-        elif stream == "HOME_POSITION":
-            lat, lon, alt = self.home
-            self.to_gcs(mav.home_position_encode(*lat_lon_e7(lat, lon),
-                                                 int(alt * 1000), 0, 0, 0, [1, 0, 0, 0],
-                                                 0, 0, 0))
+        elif stream == "HOME_POSITION":  # home as learnt (autopilot.vehicle.home)
+            self.to_gcs(self.home_position_msg())
         elif stream == "SYS_STATUS":
             sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
                        | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -164,8 +161,8 @@ class TelemetryMixin(VehicleState):
             health = sensors
             if self.plant_lost:
                 health = 0
-            elif self.commander.ekf_bad_since is not None or (self._nav is not None
-                                                     and self._nav.inconsistent):
+            elif self.commander.ekf_bad_since is not None or not self.home_learnt or (
+                    self._nav is not None and self._nav.inconsistent):
                 health &= ~mavlink.MAV_SYS_STATUS_AHRS
             # ArduPilot's pre-arm bit: present and enabled always, healthy when arming would be
             # allowed now (MAVSDK's health.is_armable and QGC's "ready to arm" read it)
