@@ -261,13 +261,16 @@ class Guidance:
     def set_current(self, seq: int) -> bool:
         """Make ``seq`` the current item (MISSION_SET_CURRENT); False if there is no such item.
 
-        Seq 0 (home) means the first item. A DO_ item runs, then its following navigation item
-        becomes current. Flying the mission, the vehicle turns towards it at once (the leg starts
-        where it is); otherwise it is where start() begins.
+        Seq 0 (home) means the first item, the jump counts cleared (a restart, as AP_Mission).
+        A DO_ item runs, then its following navigation item becomes current. Flying the
+        mission, the vehicle turns towards it at once (the leg starts where it is); otherwise
+        it is where start() begins.
         """
         m = self.mission
         if m is None or not 0 <= seq < len(m.items):
             return False
+        if seq == 0:
+            self._jumps = {}
         if not self._goto(max(seq, 1)):
             return False
         if self._mission_state == "complete":

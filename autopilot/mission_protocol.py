@@ -316,13 +316,17 @@ class MissionServer(Microservice):
         self._items[0] = self._home_item()
 
     def set_current(self, seq: int) -> bool:
-        """Make seq the current item; False (nothing changes) unless 1 <= seq < len(items).
+        """Make seq the current item; False (nothing changes) unless 0 <= seq < len(items).
 
-        Seq 0 is home, never flown, so it is refused.
+        Seq 0 is home, never flown: asked for, it restarts the mission at its first item with
+        the jump counts cleared, as ArduPilot's AP_Mission::set_current_cmd does ("index zero:
+        the user wants to completely restart the mission"; DroneKit's mission example sets
+        ``commands.next = 0`` so).
         """
-        if isinstance(seq, bool) or not isinstance(seq, int) or not 0 < seq < len(self._items):
+        if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq < len(self._items) \
+                or len(self._items) < 2:
             return False
-        self.current = seq
+        self.current = max(seq, 1)
         if self.on_set_current is not None:
             self.on_set_current(seq)
         return True

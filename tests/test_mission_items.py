@@ -423,3 +423,19 @@ def test_an_unflyable_item_in_an_upload_is_refused_naming_it_and_the_old_mission
         assert text in said, said
         assert (tmp_path / "m.waypoints").read_bytes() == before
         assert [b.command for b in gcs.download()] == [g.command for g in good]
+
+
+def test_set_current_zero_restarts_with_the_jump_counts_cleared():
+    # AP_Mission::set_current_cmd(0): "the user wants to completely restart the mission"
+    m = _jump_mission(1)
+    g = Guidance(m)
+    veh = PointMass()
+    veh.step(g)
+    assert g.start()[0]
+    log = Log()
+    veh.fly(g, 200.0, until=lambda s: s.seq == 5, log=log)  # the loop flown once, jump spent
+    assert log.reached == [1, 2, 3, 2, 3]
+    assert g.set_current(0) and g.current_seq == 1
+    again = Log()
+    veh.fly(g, 300.0, until=lambda s: s.phase == "done", log=again)
+    assert again.reached == [1, 2, 3, 2, 3, 5, 6]  # the jump repeats again

@@ -465,12 +465,16 @@ def test_set_current(loaded):
     assert cur.get_type() == "MISSION_CURRENT" and cur.seq == 3
     assert cur.total == len(server.items) - 1  # ArduPilot: home not counted
     assert server.current == 3 and seen == [3]
-    for bad in (0, len(server.items), 65535):
+    for bad in (len(server.items), 65535):
         replies = gcs.send("mission_set_current", 1, 1, bad)
         assert [m.get_type() for m in replies] == ["STATUSTEXT"]
         assert server.current == 3
     assert server.set_current(2) and server.current == 2 and seen == [3, 2]
     assert not server.set_current(-1) and not server.set_current(99)
+    # seq 0 (home) restarts the mission at its first item, as ArduPilot (DroneKit's example)
+    (cur,) = gcs.send("mission_set_current", 1, 1, 0)
+    assert cur.get_type() == "MISSION_CURRENT" and cur.seq == 1
+    assert server.current == 1 and seen == [3, 2, 0]
 
 
 def test_set_current_without_mission(server, gcs):
