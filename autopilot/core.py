@@ -27,6 +27,9 @@ creeping towards it), the probing signal is switched on, and the wind that could
 change is held while it is identified (``CoreConfig.wind_hold_s``). The collective's loss of
 effectiveness is one parameter while it is in force: Zcol and Ncol keep their nominal ratio
 (``JointEKF.constrain_theta``) and their noise is relative to their value (``COL``).
+A sudden loss of the collective is found from the heave and yaw innovations it leaves
+(``CoreConfig.jump_hypotheses``, autopilot.jump_glr: a likelihood ratio on the filter's own
+jump signatures), and the filter's belief is moved to where the jump puts it at once.
 
 Persistent excitation (the dissertation's future work): a small multi-sine, bounded by
 ``probe_amp`` per input, added to the MPC's move while a fault is suspected or active and for
@@ -45,7 +48,9 @@ import numpy as np
 
 from autopilot.baseline import BaselineController
 from autopilot.estimation import DEFAULT_STATE_NOISE, DEFAULT_THETA_P0, DEFAULT_WIND_P0, JointEKF
+from autopilot.estimation.joint import MEAS_INDEX
 from autopilot.fault_monitor import FaultMonitor
+from autopilot.jump_glr import Jump, JumpGLR, directions_for
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, system_matrices
 from autopilot.lib.units import FT_TO_M
@@ -199,6 +204,21 @@ class CoreConfig:
     # wind axes that could explain it held) at once, not half a second later when the
     # monitor's hold confirms it (fault case 1 in that cross wind crashed in that half second)
     open_on_suspicion: bool = True
+    # A jump of the parameters found from the innovations (autopilot.jump_glr: Willsky and
+    # Jones' likelihood ratio on the joint filter's own signatures), for these fault
+    # hypotheses (FaultMonitor's names: "col", "Xu", ...; empty: off): the filter's belief is
+    # moved to where the jump puts it (the parameters, and the wind and states that had taken
+    # it up), and the monitor then decides what is reported. The random walks are slow, so
+    # without it the collective's 95 % loss was explained by a vertical wind and Zcol crept
+    # after it for minutes.
+    jump_hypotheses: tuple[str, ...] = ("col",)
+    # ... and the explanations they must beat (a jump is applied only when its likelihood
+    # ratio is the largest): other parameters, and a step of the wind on each axis ("wind_n",
+    # "wind_e", "wind_d": a gust, which the filter does not follow while the wind is held)
+    jump_competitors: tuple[str, ...] = ("Xu", "Ac", "Alon", "wind_n", "wind_e", "wind_d")
+    jump_threshold: float = 30.0  # on the likelihood ratio (chi-square, one dof)
+    jump_window_s: float = 3.0  # onsets tried this far back, every jump_spacing_s
+    jump_spacing_s: float = 0.25
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -284,6 +304,11 @@ class FlightCore:
         self.monitor = FaultMonitor({n: getattr(nominal, n) for n in names},
                                     k_sigma=cfg.fault_k_sigma, hold_s=cfg.fault_hold_s)
         self.nav = NavCheck() if cfg.nav_check else None
+        self.jump = self._jump_bank()
+        # the parameters the bank's jumps move (a fault of theirs in force does not stop it)
+        self._jump_params = {p for h, d in self.monitor.hypotheses
+                             if h in cfg.jump_hypotheses for p in d}
+        self.jumps: list[Jump] = []  # the jumps applied, in order
         self.stats = CoreStats()
         self.u_prev = np.zeros(NU)
         self.t_prev: float | None = None
@@ -310,6 +335,34 @@ class FlightCore:
         self._suspected: set[str] = set()
         self._wind_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._lead_cache: tuple[R50Params, np.ndarray, np.ndarray] | None = None
+
+    def _jump_bank(self) -> JumpGLR | None:
+        cfg = self.config
+        if not cfg.jump_hypotheses or cfg.controller == "oracle":
+            return None
+        mon = self.monitor
+        wind_axes = ("wind_n", "wind_e", "wind_d") if cfg.wind_states else ()
+        known = {h[0] for h in mon.hypotheses}
+        unknown = (set(cfg.jump_hypotheses) - known) | (
+            set(cfg.jump_competitors) - known - set(wind_axes))
+        if unknown:
+            raise ValueError(f"jump_hypotheses / jump_competitors: {sorted(unknown)} not among "
+                             f"{sorted(known | set(wind_axes))}")
+        want = set(cfg.jump_hypotheses) | set(cfg.jump_competitors)
+        hyps = [h for h in mon.hypotheses if h[0] in want]
+        dirs = directions_for(hyps, self.ekf.idx, self.ekf.n)
+        floors = {h[0]: mon.floor(h) for h in hyps if h[0] in dirs}
+        for i, w in enumerate(wind_axes):
+            if w in want:
+                dirs[w] = np.zeros(self.ekf.n)
+                dirs[w][self.ekf.n - 3 + i] = 1.0
+                floors[w] = 0.0
+        act = [h for h in cfg.jump_hypotheses if h in dirs]
+        if not act:
+            return None
+        return JumpGLR(self.ekf.n, MEAS_INDEX, dirs, floors, act=act,
+                       threshold=cfg.jump_threshold, window_s=cfg.jump_window_s,
+                       spacing_s=cfg.jump_spacing_s)
 
     # -- configuration -------------------------------------------------------------------
     def set_oracle(self, truth: R50Params) -> None:
@@ -446,6 +499,11 @@ class FlightCore:
                 if force and self._rejected_run and cfg.inflate_on_fault > 1.0:
                     self.ekf.inflate_theta(cfg.theta_names, cfg.inflate_on_fault)
                 self._rejected_run = 0
+            if self.jump is not None:
+                if freeze_theta:
+                    self.jump.reset()  # the parameter belief was replaced, not learnt
+                else:
+                    est = self._jump_step(meas.t_s, dt, finite, est)
             if nav is not None and nav.inconsistent:
                 events = ()  # the parameters are held: nothing to judge
             else:
@@ -524,7 +582,8 @@ class FlightCore:
         cmd = ActuatorCommand(meas.t_s, u, source=used)
         return CycleOutput(meas.t_s, cmd, est, setpoint, res, events, used, probing, nav)
 
-    def _open(self, name: str, t_s: float) -> None:
+    def _open(self, name: str, t_s: float, inflate: bool = True,
+              roll_back: bool = True) -> None:
         """A parameter found (or suspected) in fault: its variance inflated (so the filter
         follows a step at once instead of creeping towards it), the probing on, and the wind
         axes that could explain it (WIND_HOLD_AXES) rolled back and held while it is
@@ -532,17 +591,43 @@ class FlightCore:
         inflated again (the suspicion opened it, the monitor's report half a second later
         must not open it a second time)."""
         cfg = self.config
-        if t_s - self._opened.get(name, -math.inf) >= OPEN_AGAIN_S:
+        if inflate and t_s - self._opened.get(name, -math.inf) >= OPEN_AGAIN_S:
             if cfg.inflate_on_fault > 1.0 and cfg.controller != "oracle":
                 self.ekf.inflate_theta([name], cfg.inflate_on_fault)
         self._opened[name] = t_s
         self._probe_until = max(self._probe_until, t_s + cfg.probe_hold_s)
         axes = WIND_HOLD_AXES.get(name, WIND_HOLD_DEFAULT)
         fresh = [a for a in axes if t_s >= self._wind_hold_until[a]]
-        if cfg.wind_states and fresh:
+        if cfg.wind_states and fresh and roll_back:
             self._roll_back_wind(t_s - cfg.wind_rollback_s, fresh)
         for a in axes:
             self._wind_hold_until[a] = max(self._wind_hold_until[a], t_s + cfg.wind_hold_s)
+
+    def _jump_step(self, t_s: float, dt: float, fused: bool,
+                   est: StateEstimate) -> StateEstimate:
+        """The jump bank after the filter's update (autopilot.jump_glr); a jump found is
+        applied to the filter (its parameters, and the wind and states that had taken it up)
+        and its parameters are opened as a suspicion opens them, without a second inflation
+        or the wind's roll-back (the jump has put both where they belong)."""
+        assert self.jump is not None
+        # while another fault is in force its wind is held, and the gusts the filter then
+        # leaves in the innovations look like a jump (fault-case-xu-wind: false collective
+        # jumps): a second fault is left to the monitor
+        if any(p not in self._jump_params for p in self.monitor.active):
+            self.jump.reset()
+            return est
+        c = self.ekf.core
+        ok = fused and not self.ekf.rejected
+        j = self.jump.update(t_s, c.F, dt, c.K if ok else None, c.S, c.y)
+        if j is None:
+            return est
+        self.ekf.apply_jump(j.direction, j.nu, j.var)
+        self.jumps.append(j)
+        for name, direction in self.monitor.hypotheses:
+            if name == j.name:
+                for p in direction:
+                    self._open(p, t_s, inflate=False, roll_back=False)
+        return self.ekf.estimate()
 
     def _suspect(self, est: StateEstimate) -> None:
         """A parameter suspected: outside the monitor's one-parameter band (k_sigma of its

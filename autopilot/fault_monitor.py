@@ -139,7 +139,7 @@ class FaultMonitor:
         n = self.nominal[name]
         return max(self.k_sigma * sigma, self.min_abs[name], self.min_rel * abs(n))
 
-    def _floor(self, hyp: Hypothesis) -> float:
+    def floor(self, hyp: Hypothesis) -> float:
         """The smallest change of a hypothesis worth a report, in its own units."""
         _, direction = hyp
         if len(direction) == 1:
@@ -279,7 +279,7 @@ class FaultMonitor:
         their columns, with their floors."""
         col = {n: i for i, n in enumerate(names)}
         return [_Hyp(h[0], tuple((col[p], float(a)) for p, a in h[1].items()),
-                     self._floor(h), tuple(h[1]), frozenset(h[1]))
+                     self.floor(h), tuple(h[1]), frozenset(h[1]))
                 for h in self.hypotheses if all(n in col for n in h[1])]
 
 

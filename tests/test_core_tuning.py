@@ -22,3 +22,19 @@ def test_the_core_passes_its_state_process_noise_to_the_filter():
     assert np.allclose(q0, DEFAULT_STATE_NOISE)
     with pytest.raises(ValueError, match="q_x"):
         FlightCore(nominal, CoreConfig(q_x=(1e-3,) * 12))
+
+
+@pytest.mark.unit
+def test_the_jump_bank_tests_the_hypotheses_asked_for_and_refuses_unknown_ones():
+    nominal = model.load("hover")
+    core = FlightCore(nominal, CoreConfig())
+    assert core.jump is not None
+    assert set(core.jump.names) == {
+        "col", "Xu", "Ac", "Alon", "wind_n", "wind_e", "wind_d"}
+    assert [h for h, a in zip(core.jump.names, core.jump.act, strict=True) if a] == ["col"]
+    assert FlightCore(nominal, CoreConfig(jump_hypotheses=())).jump is None  # off
+    assert FlightCore(nominal, CoreConfig(controller="oracle")).jump is None  # told the truth
+    with pytest.raises(ValueError, match="wind_x"):
+        FlightCore(nominal, CoreConfig(jump_competitors=("wind_x",)))
+    with pytest.raises(ValueError, match="Zw"):
+        FlightCore(nominal, CoreConfig(jump_hypotheses=("Zw",)))

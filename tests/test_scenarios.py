@@ -95,13 +95,18 @@ def test_bell_mixer_fault_is_survived_and_ac_identified(quick_flights):
     assert m["passed"], m["failures"]
 
 
-def test_collective_loss_of_effectiveness_is_survived_and_identified():
+def test_collective_loss_of_effectiveness_is_survived_and_identified_within_10_s():
+    # the jump of the collective found from the heave and yaw innovations (autopilot.jump_glr):
+    # without it Zcol and Ncol reached 10 % of the truth 114 and 135 s after the onset
     m = run("fault-case-4")
     assert m["completed"] and not m["crashed"], m
+    assert m["faults_reported"] == ["Zcol", "Ncol"], m["faults_reported"]
+    assert m["fault_detected_s"] is not None and 0.0 < m["fault_detected_s"] <= 3.0, m
     for n in ("Zcol", "Ncol"):
         p = m["params"][n]
-        assert p["converged_s"] is not None, (n, p)  # converged before the mission ended
+        assert p["converged_s"] is not None and p["converged_s"] <= 10.0, (n, p)
         assert p["abs_err"] < 0.1 * abs(p["truth"]), (n, p)
+    assert m["rms_path_error_m"] <= 0.1998, m["rms_path_error_m"]  # no worse than before
 
 
 @shared

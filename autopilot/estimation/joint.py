@@ -108,6 +108,7 @@ parameter free to leave the bound when the data say so).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -598,6 +599,19 @@ class _JointFilter:
                 raise ValueError(f"{nm!r} is not estimated here: {self.theta_names}")
             dvec[self.idx[nm]] = np.sqrt(factor)
         self.core.P = self.core.P * np.outer(dvec, dvec)
+
+    def apply_jump(self, direction, size: float, var: float) -> None:
+        """A jump of the truth found after the fact (autopilot.jump_glr): the filter's error
+        it left is ``size`` times ``direction`` (n,) with ``var`` the size's variance; the
+        mean moves by it and the covariance grows by var direction direction' (Willsky and
+        Jones' correction), then the bounds are enforced."""
+        e = _vector("direction", direction, self.n)
+        if not (math.isfinite(size) and math.isfinite(var) and var >= 0.0):
+            raise ValueError(f"apply_jump: size={size} and var={var} >= 0 must be finite")
+        core = self.core
+        core.x = core.x + size * e
+        core.P = _ensure_pd_inplace(core.P + var * np.outer(e, e))
+        self._clip()
 
     def constrain_theta(self, coef: Mapping[str, float], value: float = 0.0,
                         var: float = 0.0) -> float:

@@ -1,0 +1,206 @@
+"""A jump of the joint filter's parameters, found from the innovations it leaves (Willsky and
+Jones' generalised likelihood ratio for an abrupt change, on the joint EKF).
+
+Pure core: it takes the filter's own matrices after each update and returns data.
+
+The joint filter carries each parameter as a slow random walk (so that turbulence and noise do
+not move it), so a sudden large change -- the collective losing 95 % of its effectiveness -- is
+first explained by everything faster (the wind, the states' process noise) and the parameter
+creeps after it for minutes. The innovations say at once what happened. If the true parameters
+jumped by nu g at step k0 (g a fault hypothesis's direction, as
+:func:`autopilot.fault_monitor.hypotheses` gives it: one parameter, or Zcol and Ncol scaled
+together), the filter's error gains the deterministic part nu e_k, with
+
+    e_k0|k0 = [0; g; 0],   e_k|k-1 = Phi_k-1 e_k-1|k-1,   e_k|k = (I - K_k H) e_k|k-1
+
+(the filter's own transition and gains: the part of the jump it has followed so far, through
+the parameter, the wind and the states, is taken out), and its innovations gain nu rho_k,
+rho_k = H e_k|k-1. Over the steps since k0, with a = sum rho' S^-1 y and b = sum rho' S^-1 rho,
+the maximum-likelihood size is nu = a / b and
+
+    lambda = a^2 / b
+
+is chi-square with one degree of freedom when nothing jumped. The onset is not known: a
+signature is started every ``spacing_s`` for each hypothesis, and the last ``window_s`` of them
+are kept (the bank). The largest lambda whose size exceeds its floor, among the onsets at
+least ``min_age_s`` old, is the candidate; above
+``threshold`` it is returned as a :class:`Jump` whose ``shift`` (nu e_k|k) is the error it
+leaves in the filter now, and ``var`` (1 / b) the variance of nu: the caller adds nu e to the
+mean and e e' / b to the covariance (the correction of Willsky and Jones), which moves the
+parameters, the wind and the states to where the jump puts them, and leaves the filter's own
+fault monitor to decide what is reported.
+
+Phi is the transition of the filter's Jacobian F over the step, exp(F dt) by a fourth-order
+Taylor series applied to the signatures (the filter's step is 20 ms; its own transition adds a
+correction for the Jacobian moving along the step, which a signature does not need).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Jump:
+    """A parameter jump found: hypothesis ``name`` of size ``nu`` (its direction's units),
+    ``lam`` its likelihood ratio, since ``onset_s``; the filter's error it leaves now is
+    ``shift`` (n,), nu's variance ``var``."""
+
+    t_s: float
+    name: str
+    nu: float
+    lam: float
+    onset_s: float
+    shift: np.ndarray
+    direction: np.ndarray  # e_k|k (n,): shift = nu direction
+    var: float
+
+
+class JumpGLR:
+    """The bank of jump signatures of one joint filter: hypotheses x onsets."""
+
+    def __init__(self, n: int, meas_index: np.ndarray,
+                 directions: Mapping[str, np.ndarray], floors: Mapping[str, float],
+                 threshold: float = 30.0, window_s: float = 3.0, spacing_s: float = 0.25,
+                 refractory_s: float = 2.0, min_age_s: float = 0.5,
+                 act: Sequence[str] | None = None) -> None:
+        """n: the augmented state's size; meas_index: the measured states (H selects them);
+        directions: hypothesis name -> its direction (n,) in the augmented state (zero but for
+        the parameters' rows); floors: name -> the smallest |nu| worth a jump; threshold: on
+        lambda (chi-square, one dof); window_s / spacing_s: how far back onsets are tried, and
+        how far apart; refractory_s: after a jump, none for that long (the filter settles);
+        min_age_s: an onset is judged once it is that old (an onset tried just after the
+        true one fits the state error already built up with too large a jump, and on a few
+        samples can pass the threshold before the right one does); act: the hypotheses a jump
+        is reported for (default all); the others only compete: a jump is reported when its
+        lambda is also the largest of every hypothesis's (a gust, a wind state's jump, that
+        explains the innovations as well is not a loss of the collective)."""
+        if not directions:
+            raise ValueError("JumpGLR: no hypothesis")
+        if threshold <= 0.0 or window_s <= 0.0 or spacing_s <= 0.0 or refractory_s < 0.0:
+            raise ValueError(f"JumpGLR: threshold={threshold}, window_s={window_s}, "
+                             f"spacing_s={spacing_s} must be > 0, refractory_s={refractory_s} "
+                             ">= 0")
+        missing = set(directions) - set(floors)
+        if missing:
+            raise ValueError(f"JumpGLR: no floor for {sorted(missing)}")
+        self.n = int(n)
+        self.meas_index = np.asarray(meas_index)
+        self.names = tuple(directions)
+        G = np.column_stack([np.asarray(directions[h], dtype=float) for h in self.names])
+        if G.shape[0] != n:
+            raise ValueError(f"JumpGLR: directions have {G.shape[0]} rows, the state {n}")
+        self.G = G
+        self.floor = np.array([float(floors[h]) for h in self.names])
+        acts = set(self.names if act is None else act)
+        if not acts <= set(self.names):
+            raise ValueError(f"JumpGLR: act {sorted(acts - set(self.names))} not a hypothesis")
+        self.act = np.array([h in acts for h in self.names])
+        self.threshold = float(threshold)
+        self.window_s = float(window_s)
+        self.spacing_s = float(spacing_s)
+        self.refractory_s = float(refractory_s)
+        self.min_age_s = float(min_age_s)
+        self.slots = max(1, int(math.ceil(window_s / spacing_s - 1e-9)))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every signature (the filter's belief was replaced: the landing, a frozen
+        parameter belief, a jump applied)."""
+        nh = len(self.names)
+        c = nh * self.slots
+        self.E = np.zeros((self.n, c))  # the signatures e_k|k, hypothesis-major
+        self.a = np.zeros(c)
+        self.b = np.zeros(c)
+        self.born = np.full(c, math.nan)  # onset time of each slot (nan: empty)
+        self._next = 0  # the slot the next onset takes (per hypothesis, round robin)
+        self._next_t = -math.inf
+        self._quiet_until = -math.inf
+
+    def statistics(self) -> dict[str, tuple[float, float, float]]:
+        """Each hypothesis's best slot: (lambda, nu, onset time) (for logs and tests)."""
+        out = {}
+        lam, nu = self._lam_nu()
+        for i, h in enumerate(self.names):
+            sl = slice(i * self.slots, (i + 1) * self.slots)
+            j = int(np.argmax(lam[sl]))
+            out[h] = (float(lam[sl][j]), float(nu[sl][j]), float(self.born[sl][j]))
+        return out
+
+    def _lam_nu(self) -> tuple[np.ndarray, np.ndarray]:
+        b = self.b
+        ok = b > 0.0
+        safe = np.where(ok, b, 1.0)
+        lam = np.where(ok, self.a * self.a / safe, 0.0)
+        return lam, np.where(ok, self.a / safe, 0.0)
+
+    def update(self, t_s: float, F: np.ndarray, dt: float, K: np.ndarray | None,
+               S: np.ndarray | None, y: np.ndarray | None) -> Jump | None:
+        """One filter step (predict over dt with Jacobian F, then the update with gain K,
+        innovation covariance S and innovation y; K None: no measurement fused); the jump
+        found, if any. Call it after the filter's update, before anything else changes it."""
+        # e_k|k-1 = exp(F dt) e_k-1|k-1, exp by Taylor to fourth order (Horner: three n x n
+        # products, then one with the signatures)
+        Fh = F * dt
+        Phi = Fh * 0.25
+        for k in (3.0, 2.0, 1.0):
+            Phi.flat[:: self.n + 1] += 1.0
+            Phi = Fh @ Phi
+            if k != 1.0:
+                Phi /= k
+        Phi.flat[:: self.n + 1] += 1.0
+        Ep = Phi @ self.E
+        if K is not None and S is not None and y is not None:
+            R = Ep[self.meas_index]  # rho = H e_k|k-1
+            sol = np.linalg.solve(S, np.column_stack((y, R)))
+            self.a += R.T @ sol[:, 0]
+            self.b += np.einsum("ij,ij->j", R, sol[:, 1:])
+            Ep -= K @ R  # (I - K H) e
+        self.E = Ep
+        # a new onset every spacing_s: each hypothesis's oldest slot starts again from g
+        if t_s >= self._next_t:
+            self._next_t = t_s + self.spacing_s - 1e-9
+            cols = np.arange(len(self.names)) * self.slots + self._next
+            self.E[:, cols] = self.G
+            self.a[cols] = 0.0
+            self.b[cols] = 0.0
+            self.born[cols] = t_s
+            self._next = (self._next + 1) % self.slots
+        if t_s < self._quiet_until:
+            return None
+        lam, nu = self._lam_nu()
+        old = self.born <= t_s - self.min_age_s  # (nan: an empty slot, never)
+        best_other = float(np.max(np.where(old & ~np.repeat(self.act, self.slots), lam, 0.0)))
+        big = old & (np.abs(nu) > np.repeat(self.floor, self.slots))
+        big &= np.repeat(self.act, self.slots)
+        lam = np.where(big, lam, 0.0)
+        j = int(np.argmax(lam))
+        if not lam[j] > max(self.threshold, best_other):
+            return None
+        e = self.E[:, j].copy()
+        v = float(nu[j])
+        jump = Jump(t_s=float(t_s), name=self.names[j // self.slots], nu=v, lam=float(lam[j]),
+                    onset_s=float(self.born[j]), shift=v * e, direction=e,
+                    var=1.0 / float(self.b[j]))
+        # the caller corrects the filter by it: every signature is then out of date
+        self.reset()
+        self._quiet_until = t_s + self.refractory_s
+        return jump
+
+
+def directions_for(hyps: Sequence[tuple[str, Mapping[str, float]]], rows: Mapping[str, int],
+                   n: int) -> dict[str, np.ndarray]:
+    """The augmented-state directions (n,) of fault hypotheses ((name, {param: amount}), as
+    :func:`autopilot.fault_monitor.hypotheses` gives them) whose parameters are all at ``rows``."""
+    out = {}
+    for name, d in hyps:
+        if all(p in rows for p in d):
+            g = np.zeros(n)
+            for p, amount in d.items():
+                g[rows[p]] = float(amount)
+            out[name] = g
+    return out

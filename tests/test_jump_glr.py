@@ -1,0 +1,91 @@
+"""The parameter-jump likelihood ratio (autopilot.jump_glr) on a filter small enough to check by
+hand: x' = theta u, theta a slow random walk, x measured; and on the joint EKF's collective."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from autopilot.jump_glr import JumpGLR, directions_for
+
+DT = 0.02
+SIGMA = 0.05  # measurement noise of x
+Q_THETA = 1e-6  # theta's random walk: far too slow to follow a jump unaided
+
+
+def _fly(jump_at: float | None, jump: float, t_end: float, seed: int, threshold: float = 30.0):
+    """A Kalman filter on [x, theta] (x' = theta u, u a known sine) with the bank watching
+    it; the truth's theta steps from 1 by ``jump`` at ``jump_at``. Returns the jumps found and
+    the filter's theta (with each jump applied as the flight core applies it)."""
+    rng = np.random.default_rng(seed)
+    bank = JumpGLR(2, np.array([0]), {"theta": np.array([0.0, 1.0])}, {"theta": 0.1},
+                   threshold=threshold, window_s=3.0, spacing_s=0.25)
+    x_true, th_true = 0.0, 1.0
+    xh = np.array([0.0, 1.0])
+    P = np.diag([0.01, 0.01])
+    Q = np.diag([1e-4, Q_THETA])
+    found = []
+    t = 0.0
+    while t < t_end - 1e-9:
+        u = np.sin(2 * np.pi * 0.5 * t)
+        if jump_at is not None and t >= jump_at and not found and th_true == 1.0:
+            th_true = 1.0 + jump
+        x_true += th_true * u * DT + rng.normal(0.0, 1e-3)
+        t += DT
+        F = np.array([[0.0, u], [0.0, 0.0]])
+        Phi = np.eye(2) + F * DT  # exact: F is nilpotent
+        xh = Phi @ xh
+        P = Phi @ P @ Phi.T + Q * DT
+        z = x_true + rng.normal(0.0, SIGMA)
+        y = np.array([z - xh[0]])
+        S = P[:1, :1] + SIGMA ** 2
+        K = P[:, :1] / S[0, 0]
+        xh = xh + (K @ y)
+        P = P - K @ P[:1, :]
+        j = bank.update(t, F, DT, K, S, y)
+        if j is not None:
+            xh = xh + j.shift
+            P = P + j.var * np.outer(j.direction, j.direction)
+            found.append(j)
+    return found, xh[1], th_true
+
+
+@pytest.mark.parametrize("jump", [-0.95, -0.5, 2.0])
+def test_a_jump_is_found_within_a_second_and_its_size_estimated(jump):
+    found, theta, truth = _fly(10.0, jump, 20.0, seed=3)
+    assert found, "no jump found"
+    j = found[0]
+    assert j.name == "theta" and 10.0 <= j.t_s <= 11.0, j
+    assert 9.5 <= j.onset_s <= 10.0 + 1e-9, j.onset_s  # the onset tried nearest before it
+    assert j.nu == pytest.approx(jump, rel=0.1), j.nu
+    assert theta == pytest.approx(truth, rel=0.05)  # applied: the filter is there at once
+
+
+def test_no_jump_in_noise_alone():
+    for seed in range(3):
+        found, theta, _ = _fly(None, 0.0, 120.0, seed=seed)
+        assert not found, found
+        assert theta == pytest.approx(1.0, abs=0.05)
+
+
+def test_below_its_floor_a_significant_change_is_no_jump():
+    # a 5 % step is seen (lambda far above the threshold) but is below the 0.1 floor
+    found, _, _ = _fly(10.0, 0.05, 20.0, seed=1)
+    assert not found
+
+
+def test_bad_configuration_is_refused():
+    g = {"theta": np.array([0.0, 1.0])}
+    with pytest.raises(ValueError, match="no floor"):
+        JumpGLR(2, np.array([0]), g, {})
+    with pytest.raises(ValueError, match="threshold"):
+        JumpGLR(2, np.array([0]), g, {"theta": 0.1}, threshold=0.0)
+    with pytest.raises(ValueError, match="rows"):
+        JumpGLR(3, np.array([0]), g, {"theta": 0.1})
+
+
+def test_directions_of_the_monitor_hypotheses():
+    d = directions_for([("Zcol", {"Zcol": 1.0}), ("col", {"Zcol": -45.8, "Ncol": 3.0}),
+                        ("Xu", {"Xu": 1.0})], {"Zcol": 14, "Ncol": 15}, 21)
+    assert set(d) == {"Zcol", "col"}  # Xu is not in the filter
+    assert d["col"][14] == -45.8 and d["col"][15] == 3.0 and np.count_nonzero(d["col"]) == 2
