@@ -219,6 +219,14 @@ class CoreConfig:
     jump_threshold: float = 30.0  # on the likelihood ratio (chi-square, one dof)
     jump_window_s: float = 3.0  # onsets tried this far back, every jump_spacing_s
     jump_spacing_s: float = 0.25
+    # A fault found by a jump has its wind and its size separated already: its wind axes are
+    # held softly, their random walk scaled by jump_wind_scale instead of wind_hold_scale, and
+    # not rolled back. Held (0), the gusts the wind no longer follows are read as changes of
+    # the fault's size (a 50 % collective loss in 3 m/s of wind with 0.5 m/s of turbulence
+    # ended 28 % off); free (1), in calm air the vertical wind and the loss trade slowly at a
+    # steady collective (fault case 4 ended 14 % off after 400 s; 0.1: within 10 % only after
+    # 51 s; 0.02: after 8 s, and fault-case-4-wind's within 0.9 s)
+    jump_wind_scale: float = 0.02
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -308,6 +316,7 @@ class FlightCore:
         # the parameters the bank's jumps move (a fault of theirs in force does not stop it)
         self._jump_params = {p for h, d in self.monitor.hypotheses
                              if h in cfg.jump_hypotheses for p in d}
+        self._jumped: dict[str, float] = {}  # parameter -> when a jump opened it (its fault's)
         self.jumps: list[Jump] = []  # the jumps applied, in order
         self.stats = CoreStats()
         self.u_prev = np.zeros(NU)
@@ -327,6 +336,8 @@ class FlightCore:
         self._q_wind = self.ekf.wind_noise() if cfg.wind_states else np.zeros(0)
         self._wind_hold_until = [-math.inf] * 3  # north, east, down
         self._wind_held: tuple[bool, ...] = (False, False, False)
+        self._wind_soft = [False] * 3  # a held axis held softly (CoreConfig.jump_wind_scale)
+        self._wind_soft_in_force: tuple[bool, ...] = (False, False, False)
         self._col = [n for n in COL if n in names]
         self._col_nominal = {n: getattr(nominal, n) for n in self._col}
         self._col_noise = False  # the relative effectiveness noise in force
@@ -403,6 +414,7 @@ class FlightCore:
         if self.config.wind_states:
             self._wind_hold_until = [-math.inf] * 3
             self._wind_held = (False, False, False)
+            self._wind_soft = [False] * 3
             self._wind_hist.clear()
             self.ekf.set_wind_noise(self._q_wind)
             wb = self.ekf.wind_belief()
@@ -513,11 +525,16 @@ class FlightCore:
                 while self._theta_hist[0][0] < meas.t_s - 2 * NAV_ROLLBACK_S:
                     self._theta_hist.popleft()
         for ev in events:
+            if not ev.active:
+                self._jumped.pop(ev.param, None)
             if ev.active:
                 if self.first_fault_s is None:
                     self.first_fault_s = ev.t_s
                 self.faults_raised.append(ev.param)
                 self._open(ev.param, ev.t_s)
+        for p in [p for p, tj in self._jumped.items()
+                  if p not in self.monitor.active and meas.t_s - tj >= OPEN_AGAIN_S]:
+            del self._jumped[p]  # a jump the monitor never raised: its wind is held again
         if cfg.open_on_suspicion and not landed and not (nav is not None and nav.inconsistent):
             self._suspect(est)
         if cfg.wind_states:
@@ -528,9 +545,12 @@ class FlightCore:
                 while self._wind_hist[0][0] < meas.t_s - 2 * cfg.wind_rollback_s:
                     self._wind_hist.popleft()
             hold = tuple(meas.t_s < h for h in self._wind_hold_until)
-            if hold != self._wind_held:
+            soft = tuple(self._wind_soft)
+            if hold != self._wind_held or soft != self._wind_soft_in_force:
                 self._wind_held = hold
-                scale = np.array([cfg.wind_hold_scale if h else 1.0 for h in hold])
+                self._wind_soft_in_force = soft
+                scale = np.array([(cfg.jump_wind_scale if s else cfg.wind_hold_scale)
+                                  if h else 1.0 for h, s in zip(hold, soft, strict=True)])
                 self.ekf.set_wind_noise(self._q_wind * scale)
         active = self.monitor.active
         if active:
@@ -597,7 +617,16 @@ class FlightCore:
         self._opened[name] = t_s
         self._probe_until = max(self._probe_until, t_s + cfg.probe_hold_s)
         axes = WIND_HOLD_AXES.get(name, WIND_HOLD_DEFAULT)
+        # a fault a jump found (until it clears, or OPEN_AGAIN_S if it is never raised): its
+        # wind is separated already, held softly and not rolled back; another's holds hard
+        soft = name in self._jumped
         fresh = [a for a in axes if t_s >= self._wind_hold_until[a]]
+        for a in axes:
+            if fresh and a in fresh:
+                self._wind_soft[a] = soft
+            elif not soft:
+                self._wind_soft[a] = False
+        roll_back = roll_back and not soft
         if cfg.wind_states and fresh and roll_back:
             self._roll_back_wind(t_s - cfg.wind_rollback_s, fresh)
         for a in axes:
@@ -626,6 +655,7 @@ class FlightCore:
         for name, direction in self.monitor.hypotheses:
             if name == j.name:
                 for p in direction:
+                    self._jumped[p] = t_s
                     self._open(p, t_s, inflate=False, roll_back=False)
         return self.ekf.estimate()
 

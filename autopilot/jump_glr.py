@@ -43,6 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+_TINY = 1e-300  # b of a slot with no information yet (so that lambda = a^2 / b is 0)
+
 
 @dataclass(frozen=True)
 class Jump:
@@ -96,16 +98,19 @@ class JumpGLR:
             raise ValueError(f"JumpGLR: directions have {G.shape[0]} rows, the state {n}")
         self.G = G
         self.floor = np.array([float(floors[h]) for h in self.names])
+        self.slots = max(1, int(math.ceil(window_s / spacing_s - 1e-9)))
         acts = set(self.names if act is None else act)
         if not acts <= set(self.names):
             raise ValueError(f"JumpGLR: act {sorted(acts - set(self.names))} not a hypothesis")
         self.act = np.array([h in acts for h in self.names])
+        self._act_slots = np.repeat(self.act, self.slots)  # per slot (hypothesis-major)
+        self._other_slots = ~self._act_slots
+        self._floor_slots = np.repeat(self.floor, self.slots)
         self.threshold = float(threshold)
         self.window_s = float(window_s)
         self.spacing_s = float(spacing_s)
         self.refractory_s = float(refractory_s)
         self.min_age_s = float(min_age_s)
-        self.slots = max(1, int(math.ceil(window_s / spacing_s - 1e-9)))
         self.reset()
 
     def reset(self) -> None:
@@ -115,7 +120,7 @@ class JumpGLR:
         c = nh * self.slots
         self.E = np.zeros((self.n, c))  # the signatures e_k|k, hypothesis-major
         self.a = np.zeros(c)
-        self.b = np.zeros(c)
+        self.b = np.full(c, _TINY)  # (an empty or fresh slot: lambda = nu = 0)
         self.born = np.full(c, math.nan)  # onset time of each slot (nan: empty)
         self._next = 0  # the slot the next onset takes (per hypothesis, round robin)
         self._next_t = -math.inf
@@ -132,11 +137,8 @@ class JumpGLR:
         return out
 
     def _lam_nu(self) -> tuple[np.ndarray, np.ndarray]:
-        b = self.b
-        ok = b > 0.0
-        safe = np.where(ok, b, 1.0)
-        lam = np.where(ok, self.a * self.a / safe, 0.0)
-        return lam, np.where(ok, self.a / safe, 0.0)
+        nu = self.a / self.b
+        return self.a * nu, nu
 
     def update(self, t_s: float, F: np.ndarray, dt: float, K: np.ndarray | None,
                S: np.ndarray | None, y: np.ndarray | None) -> Jump | None:
@@ -167,20 +169,21 @@ class JumpGLR:
             cols = np.arange(len(self.names)) * self.slots + self._next
             self.E[:, cols] = self.G
             self.a[cols] = 0.0
-            self.b[cols] = 0.0
+            self.b[cols] = _TINY
             self.born[cols] = t_s
             self._next = (self._next + 1) % self.slots
         if t_s < self._quiet_until:
             return None
         lam, nu = self._lam_nu()
         old = self.born <= t_s - self.min_age_s  # (nan: an empty slot, never)
-        best_other = float(np.max(np.where(old & ~np.repeat(self.act, self.slots), lam, 0.0)))
-        big = old & (np.abs(nu) > np.repeat(self.floor, self.slots))
-        big &= np.repeat(self.act, self.slots)
-        lam = np.where(big, lam, 0.0)
-        j = int(np.argmax(lam))
-        if not lam[j] > max(self.threshold, best_other):
+        cand = old & self._act_slots
+        cand &= np.abs(nu) > self._floor_slots
+        lam_c = lam * cand
+        j = int(lam_c.argmax())
+        if not lam_c[j] > self.threshold:
             return None
+        if float((lam * (old & self._other_slots)).max()) >= lam_c[j]:
+            return None  # another explanation fits as well
         e = self.E[:, j].copy()
         v = float(nu[j])
         jump = Jump(t_s=float(t_s), name=self.names[j // self.slots], nu=v, lam=float(lam[j]),

@@ -109,6 +109,20 @@ def test_collective_loss_of_effectiveness_is_survived_and_identified_within_10_s
     assert m["rms_path_error_m"] <= 0.1998, m["rms_path_error_m"]  # no worse than before
 
 
+def test_a_collective_loss_in_wind_is_identified_within_10_s():
+    # half the collective lost in 3 m/s of cross wind with 0.5 m/s of turbulence: the jump
+    # separates the loss from the wind, and the wind is then not held (held, the gusts were
+    # read as changes of the loss: a second jump, Zcol 28 % off at 80 s)
+    m = run("fault-case-4-wind")
+    assert not m["crashed"], m["crash_reason"]
+    assert m["faults_reported"] == ["Zcol", "Ncol"], m["faults_reported"]
+    assert m["fault_detected_s"] is not None and 0.0 < m["fault_detected_s"] <= 3.0, m
+    for n in ("Zcol", "Ncol"):
+        p = m["params"][n]
+        assert p["converged_s"] is not None and p["converged_s"] <= 10.0, (n, p)
+    assert m["passed"], m["failures"]
+
+
 @shared
 def test_standard_mpc_crashes_where_the_adaptive_one_survives(quick_flights):
     # the dissertation's point: the same MPC on the nominal model loses the Bell-mixer case
