@@ -42,6 +42,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _posv
 
 _TINY = 1e-300  # b of a slot with no information yet (so that lambda = a^2 / b is 0)
 
@@ -158,7 +159,10 @@ class JumpGLR:
         Ep = Phi @ self.E
         if K is not None and S is not None and y is not None:
             R = Ep[self.meas_index]  # rho = H e_k|k-1
-            sol = np.linalg.solve(S, np.column_stack((y, R)))
+            rhs = np.column_stack((y, R))
+            _, sol, info = _posv(S, rhs, lower=1)  # S is symmetric positive definite
+            if info != 0:
+                sol = np.linalg.solve(S, rhs)
             self.a += R.T @ sol[:, 0]
             self.b += np.einsum("ij,ij->j", R, sol[:, 1:])
             Ep -= K @ R  # (I - K H) e
