@@ -364,12 +364,13 @@ class FlightCore:
             return None
         mon = self.monitor
         wind_axes = ("wind_n", "wind_e", "wind_d") if cfg.wind_states else ()
-        known = {h[0] for h in mon.hypotheses}
-        unknown = (set(cfg.jump_hypotheses) - known) | (
-            set(cfg.jump_competitors) - known - set(wind_axes))
+        # a name that is no hypothesis at all is an error; one whose parameters this filter
+        # does not estimate (EST_ chose fewer, or no wind states) is simply not tested
+        every = set(ESTIMABLE) | {"col", "wind_n", "wind_e", "wind_d"}
+        unknown = (set(cfg.jump_hypotheses) | set(cfg.jump_competitors)) - every
         if unknown:
             raise ValueError(f"jump_hypotheses / jump_competitors: {sorted(unknown)} not among "
-                             f"{sorted(known | set(wind_axes))}")
+                             f"{sorted(every)}")
         want = set(cfg.jump_hypotheses) | set(cfg.jump_competitors)
         hyps = [h for h in mon.hypotheses if h[0] in want]
         dirs = directions_for(hyps, self.ekf.idx, self.ekf.n)

@@ -38,3 +38,16 @@ def test_the_jump_bank_tests_the_hypotheses_asked_for_and_refuses_unknown_ones()
         FlightCore(nominal, CoreConfig(jump_competitors=("wind_x",)))
     with pytest.raises(ValueError, match="Zw"):
         FlightCore(nominal, CoreConfig(jump_hypotheses=("Zw",)))
+
+
+@pytest.mark.unit
+def test_the_jump_bank_tests_only_what_the_filter_estimates():
+    # EST_ may estimate fewer parameters (here Xu alone, as the bench's growth rows do): the
+    # hypotheses whose parameters are not estimated are not tested, not an error
+    nominal = model.load("hover")
+    only_xu = FlightCore(nominal, CoreConfig(theta_names=("Xu",)))
+    assert only_xu.jump is None  # the collective is not estimated: nothing to detect a jump of
+    xu = FlightCore(nominal, CoreConfig(theta_names=("Xu",), jump_hypotheses=("Xu",)))
+    assert xu.jump is not None and "Ac" not in xu.jump.names and "Xu" in xu.jump.names
+    no_wind = FlightCore(nominal, CoreConfig(wind_states=False))
+    assert no_wind.jump is not None and "wind_n" not in no_wind.jump.names
