@@ -503,7 +503,12 @@ class NavSolution:
 
 
 class NavSensor:
-    """Per-channel Gaussian noise (SENSOR_CHANNELS order, SI std devs) plus sensor faults."""
+    """Per-channel Gaussian noise (SENSOR_CHANNELS order, SI std devs) plus sensor faults.
+
+    One noise draw per sample time: the state read again at the same time (a lockstep retry's
+    answer, the plant's idle re-send) is the same reading, so how often the peer asks, which
+    the wall clock decides, never shifts the random stream: the same seed flies the same
+    trajectory."""
 
     def __init__(self, noise_std, faults: FaultSchedule, rng: np.random.Generator) -> None:
         self.noise_std = np.asarray(noise_std, dtype=float)
@@ -512,11 +517,14 @@ class NavSensor:
                              f"got {self.noise_std.shape}")
         self.faults = faults
         self.rng = rng
+        self._draw: tuple[int, np.ndarray] | None = None  # (t_us, its standard normals)
 
     def measure(self, truth: Truth) -> NavSolution:
         y = np.concatenate([truth.vel_body_mps, truth.x[RATES], truth.euler_rad,
                             truth.pos_ned_m])
-        y = y + self.noise_std * self.rng.standard_normal(y.shape)
+        if self._draw is None or self._draw[0] != truth.t_us:
+            self._draw = (truth.t_us, self.rng.standard_normal(y.shape))
+        y = y + self.noise_std * self._draw[1]
         y = self.faults.sensors(y, truth.t_us)
         phi, th = truth.x[S.phi], truth.x[S.theta]
         g_body = model.load("hover").g * np.array(

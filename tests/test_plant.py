@@ -1,5 +1,6 @@
 """The plant library: kinematics, ground, crash, actuators, faults, wind, sensors."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -238,15 +239,21 @@ def test_sensor_noise_has_the_configured_spread_and_is_seeded():
     std = np.array([0.05, 0.05, 0.05, 0.005, 0.005, 0.005, 0.002, 0.002, 0.005, 0.05, 0.05, 0.1])
     plant = Plant(initial=InitialCondition.airborne(50.0))
 
-    def draws(seed):
+    truth = plant.truth()
+
+    def draws(seed, times=range(4000)):
         s = NavSensor(std, FaultSchedule(), np.random.default_rng(seed))
         return np.array([np.concatenate([m.vel_body_mps, m.rates_radps, m.euler_rad,
                                          m.pos_ned_m]) for m in
-                         (s.measure(plant.truth()) for _ in range(4000))])
+                         (s.measure(dataclasses.replace(truth, t_us=t)) for t in times)])
 
     a, b = draws(7), draws(7)
     np.testing.assert_array_equal(a, b)
     np.testing.assert_allclose(a.std(axis=0), std, rtol=0.06)
+    # one reading per sample time: read again at the same time (a lockstep retry's answer, the
+    # idle re-send), the same values, and the stream after it is not shifted
+    again = draws(7, [0, 0, 0, 1, 1, 2])
+    np.testing.assert_array_equal(again, a[[0, 0, 0, 1, 1, 2]])
 
 
 def test_aerodynamics_see_the_air_relative_velocity():

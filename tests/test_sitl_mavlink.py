@@ -90,6 +90,25 @@ def test_a_step_crossing_the_plants_idle_resend_still_advances(sitl):
     assert link.step([0, 0, 0, 0.1], 20_000).t_us == t0 + 40_000
 
 
+def test_the_idle_resend_does_not_change_the_seeded_trajectory(sitl):
+    # the re-sent state is the same reading (one noise draw per sample time), so a pause that
+    # lets the plant re-send, which the wall clock decides, leaves the same seed's flight as it
+    # was (it shifted the noise stream and failed the determinism test once in CI)
+    import select
+
+    runs = []
+    for i, pause in enumerate((False, True)):
+        proc, _, link = sitl("--seed", "5", name=f"idle{i}")
+        link.hello()
+        out = [link.step([0, 0, 0, 0.3], 20_000)]
+        if pause:
+            assert select.select([link.conn.port], [], [], 5.0)[0], "no idle re-send"
+        out += [link.step([0, 0, 0, 0.3], 20_000) for _ in range(5)]
+        runs.append(_as_array(out))
+        proc.stop()
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
 def test_straight_flight_at_10_fps_heading_90_ends_east_by_the_expected_distance(sitl):
     u_fps = 10.0
     _, _, link = sitl(params={"SIM_IC_ALT": 50, "SIM_IC_U": u_fps * FT_TO_M, "SIM_IC_TRIM": 1,

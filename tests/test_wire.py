@@ -130,3 +130,17 @@ def test_the_link_counts_and_parses_as_before():
         assert link.stats.dropped == 1
     finally:
         link.close()
+
+
+def test_a_class_of_another_dialect_packs_but_never_becomes_what_is_decoded():
+    # a message built with pymavlink's common dialect (mission files) or its development one
+    # (the standard modes) is sent through its layout; decoding still gives the ardupilotmega
+    # classes pymavlink's own parser gives, whatever was sent first in the process
+    from pymavlink.dialects.v20 import common
+
+    wire.layout(common.MAVLink_mission_item_int_message)
+    mav = _mav(False)
+    frame_ = mavlink.MAVLink_mission_item_int_message(
+        1, 1, 0, 6, 16, 0, 1, 0, 0, 0, 0, 1, 2, 3.0, 0).pack(mav)
+    (got,) = wire.decode_datagram(frame_)
+    assert type(got) is mavlink.MAVLink_mission_item_int_message

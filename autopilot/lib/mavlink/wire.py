@@ -143,7 +143,13 @@ def layout(cls: Any) -> Layout:
     lay = _BY_CLASS.get(cls)
     if lay is None:
         lay = Layout(cls)
-        _BY_CLASS[cls] = _LAYOUTS[lay.msgid] = lay
+        _BY_CLASS[cls] = lay
+        # what is decoded is the dialect's own class, as pymavlink's parser gives it: a class
+        # of another dialect (common's, development's) packs by its layout but never becomes
+        # the decoder's (it made decode return common's MISSION_ITEM_INT after a mission file
+        # was sent; a development-only message must stay unknown here, as to pymavlink)
+        if mavlink.mavlink_map.get(lay.msgid) is cls:
+            _LAYOUTS[lay.msgid] = lay
     return lay
 
 
