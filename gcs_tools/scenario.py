@@ -510,7 +510,7 @@ def _fly_one(gs, scn: Scenario, ctrl: str, progress) -> dict[str, Any]:
     nominal = model.load(scn.model)
     names = tuple(scn.core.get("theta_names", model.ESTIMABLE))
     types = ["SIM_STATE", "NAMED_VALUE_FLOAT", "STATUSTEXT", "MISSION_ITEM_REACHED",
-             "EXTENDED_SYS_STATE", "ATTITUDE"]
+             "MISSION_CURRENT", "EXTENDED_SYS_STATE", "ATTITUDE"]
     sysid = gs.target_system
     with gs.subscribe(types, lambda m: m.get_srcSystem() == sysid) as w:
         if mission is not None:
@@ -564,6 +564,12 @@ def _collect(w, gs, scn: Scenario, items, t0: float, progress) -> dict:
                 crashed = True
                 break
         elif t == "MISSION_ITEM_REACHED" and comp == 1 and msg.seq == last_seq:
+            reached_last = True
+        elif t == "MISSION_CURRENT" and comp == 1 and last_seq and msg.seq == last_seq:
+            # the last item (the landing) current: MISSION_ITEM_REACHED is sent once, and a
+            # datagram lost on a loaded loopback left a flown mission "not completed" (as QGC
+            # follows progress, by the streamed MISSION_CURRENT too); landed while the last
+            # item is current is the end
             reached_last = True
         elif t == "EXTENDED_SYS_STATE" and comp == 1 and reached_last:
             landed = msg.landed_state == 1
