@@ -58,6 +58,8 @@ def test_double_circle_mission_flies_to_the_end_and_lands(stack):
     assert abs(pos.relative_alt) < 300  # mm: on the ground at home
     # disarmed itself after landing (heartbeats come once a wall-clock second)
     s.gcs.wait_message("HEARTBEAT", lambda m: not m.base_mode & 128, timeout_s=5, component=1)
+    # waited for again once it has ended (its MISSION_ITEM_REACHED long gone): done at once
+    s.gcs.mission.wait_complete(timeout_s=5)
 
 
 def test_fault_case_1_injected_from_the_gcs_is_survived_and_identified(stack):

@@ -267,8 +267,9 @@ class Mission:
     def wait_complete(self, timeout_s: float = 600.0,
                       progress: Callable[[int, float | None], None] | None = None,
                       last_seq: int | None = None, stall_s: float = 15.0) -> None:
-        """Until MISSION_ITEM_REACHED of the last item and EXTENDED_SYS_STATE landed_state
-        ON_GROUND after it.
+        """Until MISSION_ITEM_REACHED of the last item (or MISSION_CURRENT's mission_state
+        COMPLETE, so a mission that ended before the call is seen too) and EXTENDED_SYS_STATE
+        landed_state ON_GROUND after it.
 
         timeout_s is vehicle (simulation) time once the vehicle reports its clock, wall time
         until then; LinkTimeout if the vehicle's clock (or, without one, every message from
@@ -311,6 +312,11 @@ class Mission:
                 if t == "MISSION_CURRENT":
                     if last_seq is None and getattr(m, "total", 0) not in (0, 65535):
                         last_seq = int(m.total) - 1
+                    # a mission that ended before this call: its MISSION_ITEM_REACHED is gone,
+                    # but MISSION_CURRENT (MAVLink 2's mission_state, as ArduPilot 4.4+ and
+                    # PX4 fill it) still says COMPLETE until a new mission or a restart
+                    if getattr(m, "mission_state", 0) == mavlink.MISSION_STATE_COMPLETE:
+                        reached_last = True
                     if progress is not None:
                         nav = gs.last("NAV_CONTROLLER_OUTPUT")
                         progress(int(m.seq), None if nav is None else float(nav.wp_dist))
