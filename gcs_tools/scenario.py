@@ -433,11 +433,14 @@ def _sitl_params(scn: Scenario, seed: int) -> dict[str, float]:
 
 def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None = None,
                 progress: Callable[[float, float], None] | None = None,
-                workdir: Path | None = None, rerun: str = "off") -> dict[str, Any]:
+                workdir: Path | None = None, rerun: str = "off",
+                after: Callable[[Any], None] | None = None) -> dict[str, Any]:
     """Fly a scenario through heli-sitl and heli-autopilot (lockstep) from a ground station.
 
     rerun: the flight view (gcs_tools.procs.launch); 'auto' = a viewer with a display, else
-    <workdir>/flight.rrd (its path in the result's 'flight_view').
+    <workdir>/flight.rrd (its path in the result's 'flight_view'). after: called with the
+    ground station once the flight is over, before the processes stop (a caller's own checks
+    of the vehicle, e.g. a test's).
 
     The metrics are those of run_inproc; the truth comes from the plant's SIM_STATE (routed by
     the autopilot), the estimates from the autopilot's NAMED_VALUE_FLOAT stream. The oracle
@@ -451,6 +454,8 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
     wall0 = time.monotonic()
     with launch(work, sitl_args=("--model", scn.model), rerun=rerun) as gs:
         out = _fly_one(gs, scn, ctrl, progress)
+        if after is not None:
+            after(gs)
     out["wall_s"] = time.monotonic() - wall0
     if rerun.startswith("save="):
         out["flight_view"] = rerun[5:]

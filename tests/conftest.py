@@ -334,7 +334,17 @@ class _Schedule:
         if self.store and not hasattr(session.config, "workerinput"):  # the controller
             old = json.loads(DURATIONS.read_text()) if DURATIONS.is_file() else {}
             new = {**old, **{k: round(v, 2) for k, v in self.durations.items()}}  # a part run
+            new = {k: v for k, v in new.items() if _still_defined(k)}
             DURATIONS.write_text(json.dumps(dict(sorted(new.items())), indent=0) + "\n")
+
+
+def _still_defined(nodeid: str) -> bool:
+    """A test id whose module still defines its function (a renamed or removed test's cost
+    would go on weighing on its block's place in the order)."""
+    path, _, rest = nodeid.partition("::")
+    f = TESTS.parent / path
+    name = rest.split("::")[-1].split("[", 1)[0]
+    return f.is_file() and f"def {name}(" in f.read_text()
 
 
 def pytest_configure(config: pytest.Config) -> None:

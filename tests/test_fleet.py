@@ -105,6 +105,11 @@ def test_a_scenario_flies_on_two_vehicles_each_with_its_own_fault_and_noise(tmp_
     from gcs_tools import scenario
 
     scn = scenario.load("fault-case-3")  # the Bell-mixer failure, Ac identified
+    # the fleet, not the fault case, is under test here (tests/test_scenarios.py flies the case
+    # as shipped): its double circle at 2 m/s rather than 0.5, about 100 simulated seconds a
+    # vehicle instead of 280 (in process it completes, Ac within 10 % 1.8 s after the onset)
+    assert scn.mission["speed_mps"] == 0.5
+    scn.mission = {**scn.mission, "speed_mps": 2.0}
     m = scenario.run_fleet(scn, 2, workdir=tmp_path)
     assert set(m["vehicles"]) == {1, 2} and m["passed"], m
     for k, r in m["vehicles"].items():

@@ -1,9 +1,9 @@
 """Lossy links: ``heli-gcs relay`` (a real process, real UDP on loopback) between the ground
 station and the autopilot, or between the autopilot and the plant.
 
-- 20 % loss each way on the GCS link (plus duplicates, reordering, delay): the mission upload
-  and a parameter set succeed through the protocols' retries, and the mission read back is the
-  one sent.
+- 20 % loss each way on the GCS link (plus duplicates, reordering, delay), real time: the
+  mission upload and a parameter set succeed through the protocols' retries, and the mission
+  read back is the one sent.
 - 5 % loss each way on the plant link, real time: the full double circle is flown and landed.
 
 Plus the relay's pure decision core (seeded: the same seed, the same fates).
@@ -89,7 +89,10 @@ def lossy_stack(tmp_path, gcs_link: dict | None = None, plant_link: dict | None 
 
 def test_mission_upload_and_parameter_set_survive_20_percent_loss_on_the_gcs_link(tmp_path):
     impair = {"loss": 0.2, "dup": 0.01, "reorder": 0.05, "delay_ms": 5}
-    with lossy_stack(tmp_path, gcs_link=impair, seed=7) as s:
+    # in real time: the vehicle stays on the ground while both ends wait out the lost datagrams
+    # (0.5 s each, wall clock: about 30 s), and in lockstep it would run the simulation flat
+    # out meanwhile (22 CPU s here, against a few in real time)
+    with lossy_stack(tmp_path, gcs_link=impair, speed=1.0, seed=7) as s:
         gs = s.gcs
         items = mission_files.double_circle(*HOME, speed_mps=2.0)
         gs.mission.upload(items)

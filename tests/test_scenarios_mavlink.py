@@ -4,12 +4,34 @@ and the same metrics as in process."""
 from __future__ import annotations
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from gcs_tools import scenario
+from gcs_tools import mission_files, scenario
+
+
+def _double_circle_flown_to_the_end_and_landed(gs) -> None:
+    """The vehicle after the nominal scenario's flight, the double circle at 2 m/s (what
+    tests/test_vehicle.py checked of its own flight of the same mission)."""
+    items = mission_files.double_circle(*scenario.HOME, speed_mps=2.0)
+    back = gs.mission.download()  # the mission read back is the one sent (0 is home)
+    assert [(i.command, i.x, i.y) for i in back[1:]] == [(i.command, i.x, i.y)
+                                                        for i in items[1:]]
+    assert gs.last("MISSION_ITEM_REACHED", component=1).seq == len(items) - 1
+    ext = gs.last("EXTENDED_SYS_STATE", component=1)
+    assert ext.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+    assert not any("CRASH" in t for _, _, _, t in gs.statustexts)
+    pos = gs.last("GLOBAL_POSITION_INT", component=1)
+    assert abs(pos.relative_alt) < 300  # mm: on the ground at home
+    # disarmed itself after landing (heartbeats come once a wall-clock second)
+    gs.wait_message("HEARTBEAT", lambda m: not m.base_mode & 128, timeout_s=5, component=1)
 
 
 def test_nominal_over_mavlink_completes_close_to_the_path():
-    m = scenario.run_mavlink(scenario.load("nominal"))
+    # the double circle through the real processes, flown once for both the scenario's
+    # metrics and the vehicle's state after it (tests/test_vehicle.py flew it a second time)
+    scn = scenario.load("nominal")
+    assert scn.mission == {"name": "double_circle", "speed_mps": 2.0}
+    m = scenario.run_mavlink(scn, after=_double_circle_flown_to_the_end_and_landed)
     assert m["transport"] == "mavlink"
     assert m["completed"] and not m["crashed"], m
     assert m["max_path_error_m"] < 1.5

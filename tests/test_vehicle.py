@@ -40,29 +40,13 @@ def test_identity_heartbeat_and_autopilot_version(stack):
     assert not s.gcs.telemetry.armed
 
 
-def test_double_circle_mission_flies_to_the_end_and_lands(stack):
-    s = stack()
-    items = mission_files.double_circle(*HOME, speed_mps=2.0)
-    s.gcs.mission.upload(items)
-    back = s.gcs.mission.download()
-    assert [(i.command, i.x, i.y) for i in back[1:]] == [(i.command, i.x, i.y)
-                                                        for i in items[1:]]
-    s.gcs.action.arm()
-    s.gcs.mission.start()
-    s.gcs.mission.wait_complete(timeout_s=300)
-    assert s.gcs.last("MISSION_ITEM_REACHED", component=1).seq == len(items) - 1
-    ext = s.gcs.last("EXTENDED_SYS_STATE", component=1)
-    assert ext.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
-    assert not any("CRASH" in t for t in texts(s))
-    pos = s.gcs.last("GLOBAL_POSITION_INT", component=1)
-    assert abs(pos.relative_alt) < 300  # mm: on the ground at home
-    # disarmed itself after landing (heartbeats come once a wall-clock second)
-    s.gcs.wait_message("HEARTBEAT", lambda m: not m.base_mode & 128, timeout_s=5, component=1)
-
-
 def test_fault_case_1_injected_from_the_gcs_is_survived_and_identified(stack):
+    # the injection, the report and the estimate's stream over MAVLink are under test here;
+    # tests/test_scenarios.py flies the case as shipped (its double circle at 0.5 m/s, 280
+    # simulated seconds). At 2 m/s it takes 100, and in process Xu is detected 3.8 s after the
+    # onset and within 10 % of 3.0 in 4.1 s
     s = stack()
-    s.gcs.mission.upload(mission_files.double_circle(*HOME, speed_mps=0.5))
+    s.gcs.mission.upload(mission_files.double_circle(*HOME, speed_mps=2.0))
     s.gcs.action.arm()
     s.gcs.mission.start()
     # "Xu to 3.0 at 5 s after mission start": the plant's FLT_ parameters, set through the
