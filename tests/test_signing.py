@@ -44,9 +44,16 @@ def _sign_rej(gs: GroundStation, at_least: int = 0, timeout_s: float = 10.0) -> 
     return int(m.value)
 
 
+# Nothing here flies: the tests wait on the wall clock (refusals answered by silence, 1 s
+# timeouts; the 1 Hz SIGN_REJ count; the refusal STATUSTEXT at most every 10 s), so the stack
+# runs in real time, where a vehicle on the ground costs little; in lockstep it ran its
+# simulation flat out all the while (9-10 CPU s a test, against about 3)
+REAL_TIME = ("--speed", "1")
+
+
 @pytest.fixture
 def signed(tmp_path):
-    """heli-sitl + heli-autopilot --signing-key (lockstep) and three ground stations on their
+    """heli-sitl + heli-autopilot --signing-key (real time) and three ground stations on their
     own GCS links: the right key, no key, a wrong key. Everything stopped at teardown."""
     keyfile = tmp_path / "signing.key"
     keyfile.write_text(PASSPHRASE + "\n")
@@ -59,12 +66,12 @@ def signed(tmp_path):
         good = station(signing_key_from_text(PASSPHRASE))
         nokey = station(None)
         wrong = station(signing_key_from_text("not the passphrase"))
-        sitl, port = start_sitl("--lockstep", params=tmp_path / "sitl.parm")
+        sitl, port = start_sitl(*REAL_TIME, params=tmp_path / "sitl.parm")
         stack.callback(sitl.stop)
         links = []
         for gs in (good, nokey, wrong):
             links += ["--gcs", f"udpout:127.0.0.1:{gs.conn.port.getsockname()[1]}"]
-        ap = Proc([sys.executable, "-m", "autopilot.cli", "--lockstep", "--rerun", "off",
+        ap = Proc([sys.executable, "-m", "autopilot.cli", "--rerun", "off",
                    "--plant", f"127.0.0.1:{port}", *links, "--params", str(tmp_path / "ap.parm"),
                    "--signing-key", str(keyfile)])
         stack.callback(ap.stop)
@@ -140,9 +147,9 @@ def test_strict_signing_refuses_unsigned_reads_too(tmp_path):
         stack.callback(nokey.close)
         good = GroundStation("udpin:127.0.0.1:0", signing_key=bytes.fromhex("ab" * 32))
         stack.callback(good.close)
-        sitl, port = start_sitl("--lockstep", params=tmp_path / "sitl.parm")
+        sitl, port = start_sitl(*REAL_TIME, params=tmp_path / "sitl.parm")
         stack.callback(sitl.stop)
-        ap = Proc([sys.executable, "-m", "autopilot.cli", "--lockstep", "--rerun", "off",
+        ap = Proc([sys.executable, "-m", "autopilot.cli", "--rerun", "off",
                    "--plant", f"127.0.0.1:{port}",
                    "--gcs", f"udpout:127.0.0.1:{nokey.conn.port.getsockname()[1]}",
                    "--gcs", f"udpout:127.0.0.1:{good.conn.port.getsockname()[1]}",
