@@ -160,8 +160,9 @@ def test_gcs_link_loss_holds_then_returns_and_lands(stack):
 
 
 def test_real_time_mode_flies_against_the_wall_clock(stack):
-    # both processes on the wall clock: the same loop, no lockstep
-    s = stack(speed=1.0)
+    # both processes on the wall clock: the same loop, no lockstep; at x2 (simulated seconds
+    # per wall second), as test_lossy's real-time flight: half the wall time
+    s = stack(speed=2.0)
     s.gcs.action.arm()
     s.gcs.action.takeoff(5.0)
     s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 4500, timeout_s=60,
