@@ -29,6 +29,7 @@ import autopilot  # noqa: F401  (first: one BLAS thread before numpy loads)
 
 # isort: split
 import contextlib
+import functools
 import inspect
 import json
 import shlex
@@ -342,9 +343,14 @@ def _still_defined(nodeid: str) -> bool:
     """A test id whose module still defines its function (a renamed or removed test's cost
     would go on weighing on its block's place in the order)."""
     path, _, rest = nodeid.partition("::")
-    f = TESTS.parent / path
     name = rest.split("::")[-1].split("[", 1)[0]
-    return f.is_file() and f"def {name}(" in f.read_text()
+    return f"def {name}(" in _source(path)
+
+
+@functools.cache
+def _source(path: str) -> str:
+    f = TESTS.parent / path
+    return f.read_text() if f.is_file() else ""
 
 
 def pytest_configure(config: pytest.Config) -> None:
