@@ -29,6 +29,7 @@ import autopilot  # noqa: F401  (first: one BLAS thread before numpy loads)
 
 # isort: split
 import contextlib
+import functools
 import inspect
 import json
 import shlex
@@ -334,7 +335,22 @@ class _Schedule:
         if self.store and not hasattr(session.config, "workerinput"):  # the controller
             old = json.loads(DURATIONS.read_text()) if DURATIONS.is_file() else {}
             new = {**old, **{k: round(v, 2) for k, v in self.durations.items()}}  # a part run
+            new = {k: v for k, v in new.items() if _still_defined(k)}
             DURATIONS.write_text(json.dumps(dict(sorted(new.items())), indent=0) + "\n")
+
+
+def _still_defined(nodeid: str) -> bool:
+    """A test id whose module still defines its function (a renamed or removed test's cost
+    would go on weighing on its block's place in the order)."""
+    path, _, rest = nodeid.partition("::")
+    name = rest.split("::")[-1].split("[", 1)[0]
+    return f"def {name}(" in _source(path)
+
+
+@functools.cache
+def _source(path: str) -> str:
+    f = TESTS.parent / path
+    return f.read_text() if f.is_file() else ""
 
 
 def pytest_configure(config: pytest.Config) -> None:
