@@ -391,7 +391,10 @@ def test_dronekit_connects_uploads_its_mission_flies_it_in_auto_and_sees_the_lan
     assert out["first_mode"] == "LOITER" and out["gps_fix"] >= 3
     assert out["count"] == 5 and out["back"] == [mavlink.MAV_CMD_NAV_TAKEOFF] + \
         [mavlink.MAV_CMD_NAV_WAYPOINT] * 3 + [mavlink.MAV_CMD_NAV_LAND]
-    assert out["home"] == pytest.approx(HOME[:2], abs=1e-6)
+    # DroneKit sets home_location from HOME_POSITION (1e-7 deg) and from item 0 of the mission
+    # it downloads, which MISSION_ITEM carries in float32 degrees (ArduPilot's too): 2.3e-6 deg,
+    # 0.2 m, off at this longitude, whichever came last (it failed 3 runs in 10 at 1e-6)
+    assert out["home"] == pytest.approx(HOME[:2], abs=5e-6)
     # commands.next walked the mission in order, to its last item
     seen = [n for n in out["next_seen"] if n > 0]
     assert seen == sorted(seen) and seen[-1] == 5 and {1, 2, 3, 4, 5} <= set(seen)
