@@ -46,8 +46,9 @@ model; it never adapts.
    are within ``1 / gamma`` of ``Gs``'s (in the H-infinity norm).
 
 3. Discrete time at the autopilot's rate: ``K_inf`` by Tustin's rule
-   (``scipy.signal.cont2discrete``, "bilinear": the frequency response kept to well above the
-   crossover at 50 Hz, the command reacting to this cycle's measurement as the MPC's does),
+   (:func:`tustin`, scipy.signal.cont2discrete's "bilinear": the frequency response kept to
+   well above the crossover at 50 Hz, the command reacting to this cycle's measurement as the
+   MPC's does),
    ``W1`` by the exact zero-order hold (its input, the K_inf output, is held over the period).
 
 4. The law. The reference enters through the constant ``K_inf(0)``, not through ``K_inf``'s
@@ -90,7 +91,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.signal import cont2discrete
 
 from autopilot.lib.model import INPUT_NAMES, NU, NX, R50Params, system_matrices
 from autopilot.mpc import NY, MPCResult, discretise, output_matrix
@@ -197,6 +197,22 @@ def pre_weight(A: np.ndarray, B: np.ndarray, C: np.ndarray, shape: LoopShape) ->
                       P @ sla.block_diag(*[s.D for s in blocks]))
 
 
+def tustin(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray,
+           dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C, D) discretised by Tustin's rule over dt: scipy.signal.cont2discrete's
+    "bilinear" (its generalised bilinear transform at alpha 1/2, the same LAPACK solves), here
+    so that the autopilot does not import scipy.signal (with scipy.stats and scipy.interpolate
+    behind it, most of a started process's import time). tests/test_startup.py pins it to scipy's.
+    """
+    n = A.shape[0]
+    ima = np.eye(n) - 0.5 * dt * A
+    Ad = sla.solve(ima, np.eye(n) + 0.5 * dt * A)
+    Bd = sla.solve(ima, dt * B)
+    Cd = sla.solve(ima.T, C.T).T
+    Dd = D + 0.5 * (C @ Bd)
+    return Ad, Bd, Cd, Dd
+
+
 def series(g: StateSpace, w1: StateSpace, w2: np.ndarray) -> StateSpace:
     """W2 G W1 for a strictly proper G: states [plant; W1]."""
     n, nw = g.A.shape[0], w1.A.shape[0]
@@ -284,7 +300,7 @@ class HinfController:
         self.shaped = series(self.plant, self.w1_c, self.W2)
         self.design = ncf_synthesis(self.shaped, shape.gamma_rel)
         k = self.design.K
-        Akd, Bkd, Ckd, Dkd, _ = cont2discrete((k.A, k.B, k.C, k.D), self.dt, method="bilinear")
+        Akd, Bkd, Ckd, Dkd = tustin(k.A, k.B, k.C, k.D, self.dt)
         self.k_inf = StateSpace(Akd, Bkd, Ckd, Dkd)
         self._kdc = Ckd @ np.linalg.solve(np.eye(Akd.shape[0]) - Akd, Bkd) + Dkd
         Awd, Bwd = discretise(self.w1_c.A, self.w1_c.B, self.dt)
