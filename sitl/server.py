@@ -47,7 +47,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.lib import model, proc_hints
-from autopilot.lib.frames import body_to_ned, quaternion_from_euler
+from autopilot.lib.frames import body_to_ned_vec, ned_to_body, quaternion_from_euler
 from autopilot.lib.geodesy import lat_lon_e7
 from autopilot.lib.mavlink import wire
 from autopilot.lib.mavlink.params import ParamProtocol
@@ -61,7 +61,7 @@ from autopilot.lib.mavlink.plant_link import (
 )
 from autopilot.lib.mavlink.statustext import split_statustext
 from autopilot.lib.mavlink.udp import Address, MavUdp
-from autopilot.lib.model import RATES, VEL
+from autopilot.lib.model import RATES, VEL, S
 from autopilot.lib.params import ParamStore
 from autopilot.lib.rerun_log import FlightLog
 from autopilot.lib.units import FT_TO_M, M_TO_FT
@@ -212,14 +212,23 @@ class PlantServer:
             armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.plant.armed else 0
             self._send_payload(_HAC, _HAC.struct.pack(truth.t_us, APPLIED_FLAG, *held,
                                                       *_ZEROS12, armed))
-        lat, lon, alt = self.plant.geodetic(nav.pos_ned_m)
-        vn, ve, vd = (float(v) for v in nav.vel_ned_mps * 100.0)
-        ax, ay, az = (float(v) for v in nav.accel_body_mps2 / 9.80665 * 1000.0)
-        tas = _clip_int(float(np.linalg.norm(truth.vel_body_mps - self._wind_body(truth)))
-                        * 100.0, 0, 65535)
         if self.peer is not None:
+            # in plain floats: numpy's per-call overhead on these 3-vectors was most of the
+            # cost of a state (the same arithmetic: body_to_ned, m/s -> cm/s, g -> mg)
+            euler = nav.euler_rad.tolist()
+            lat, lon, alt = self.plant.geodetic(nav.pos_ned_m.tolist())
+            vn, ve, vd = (v * 100.0 for v in body_to_ned_vec(*euler,
+                                                           *nav.vel_body_mps.tolist()))
+            ax, ay, az = (a / 9.80665 * 1000.0 for a in nav.accel_body_mps2.tolist())
+            # airspeed: the body velocity less the wind in body axes
+            x = truth.x
+            wind = ned_to_body(float(x[S.phi]), float(x[S.theta]), truth.psi_rad,
+                               *truth.wind_ned_mps.tolist())
+            u, v, w = (float(c) * FT_TO_M for c in x[VEL])
+            tas = _clip_int(math.hypot(u - wind[0], v - wind[1], w - wind[2]) * 100.0,
+                            0, 65535)
             self._send_payload(_HSQ, _HSQ.struct.pack(
-                truth.t_us, *quaternion_from_euler(*nav.euler_rad), *nav.rates_radps,
+                truth.t_us, *quaternion_from_euler(*euler), *nav.rates_radps.tolist(),
                 *lat_lon_e7(lat, lon), _clip_int(alt * 1000.0, -2**31, 2**31 - 1),
                 _clip_int(vn, -32768, 32767), _clip_int(ve, -32768, 32767),
                 _clip_int(vd, -32768, 32767), tas, tas, _clip_int(ax, -32768, 32767),
@@ -238,9 +247,6 @@ class PlantServer:
         """A hot message to the peer from its packed payload (no pymavlink object built)."""
         if self.peer is not None:
             self.link.send_raw(self.link.pack_payload(lay, payload), self.peer)
-
-    def _wind_body(self, truth: Truth) -> np.ndarray:
-        return body_to_ned(*truth.euler_rad).T @ truth.wind_ned_mps
 
     def send_truth(self, truth: Truth) -> None:
         lat, lon, alt = self.plant.geodetic(truth.pos_ned_m)

@@ -17,12 +17,39 @@ def body_to_ned(phi: float, theta: float, psi: float) -> np.ndarray:
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)
     cp, sp = math.cos(psi), math.sin(psi)
-    Tib = np.array([
-        [ct * cp, ct * sp, -st],
-        [sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct],
-        [cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct],
-    ])
-    return Tib.T
+    sfst, cfst = sf * st, cf * st
+    # eq. 43's T_i^b, written column by column: its transpose, row-major (one flat array is
+    # a third cheaper to build than nested lists transposed, on every call of every cycle)
+    return np.array((ct * cp, sfst * cp - cf * sp, cfst * cp + sf * sp,
+                     ct * sp, sfst * sp + cf * cp, cfst * sp - sf * cp,
+                     -st, sf * ct, cf * ct)).reshape(3, 3)
+
+
+def body_to_ned_vec(phi: float, theta: float, psi: float, u: float, v: float,
+                    w: float) -> tuple[float, float, float]:
+    """A body vector in NED axes, ``body_to_ned(phi, theta, psi) @ (u, v, w)`` in plain
+    floats (the plant's per-state conversion)."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    sfst, cfst = sf * st, cf * st
+    return (ct * cp * u + (sfst * cp - cf * sp) * v + (cfst * cp + sf * sp) * w,
+            ct * sp * u + (sfst * sp + cf * cp) * v + (cfst * sp - sf * cp) * w,
+            -st * u + sf * ct * v + cf * ct * w)
+
+
+def ned_to_body(phi: float, theta: float, psi: float, n: float, e: float,
+                d: float) -> tuple[float, float, float]:
+    """A NED vector in body axes, ``body_to_ned(phi, theta, psi).T @ (n, e, d)`` in plain
+    floats (eq. 43's T_i^b applied): the autopilot's per-measurement conversion, where numpy's
+    call overhead on a 3-vector would be most of the cost."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    sfst, cfst = sf * st, cf * st
+    return (ct * cp * n + ct * sp * e - st * d,
+            (sfst * cp - cf * sp) * n + (sfst * sp + cf * cp) * e + sf * ct * d,
+            (cfst * cp + sf * sp) * n + (cfst * sp - sf * cp) * e + cf * ct * d)
 
 
 def body_to_ned_many(phi, theta, psi, u, v, w):
@@ -55,14 +82,18 @@ def quaternion_xyzw(phi: float, theta: float, psi: float) -> list[float]:
     return [x, y, z, w]
 
 
-def euler_from_quaternion(q) -> np.ndarray:
-    """[phi, theta, psi] of a [w, x, y, z] quaternion (the inverse of quaternion_from_euler)."""
+def euler_angles(q) -> tuple[float, float, float]:
+    """(phi, theta, psi) of a [w, x, y, z] quaternion (the inverse of quaternion_from_euler),
+    as plain floats."""
     w, x, y, z = q
-    return np.array([
-        math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
-        math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
-        math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)),
-    ])
+    return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+            math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
+            math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def euler_from_quaternion(q) -> np.ndarray:
+    """[phi, theta, psi] of a [w, x, y, z] quaternion (:func:`euler_angles` as an array)."""
+    return np.array(euler_angles(q))
 
 
 def wrap_pi(a: float) -> float:

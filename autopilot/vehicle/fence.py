@@ -36,7 +36,9 @@ def mission_cycle(vehicle: Vehicle, status: GuidanceStatus, pos_ned_m) -> None:
         apply_home(v, *status.set_home)
     if v.guidance.rally is not v.missions.rally_ned:
         v.guidance.set_rally(v.missions.rally_ned)  # kept as given: compared by identity
-    cfg = FenceConfig.from_params(v.store)
+    cfg = v._fence_config  # the FENCE_ parameters, read again when one changes (Vehicle)
+    if cfg is None:
+        cfg = v._fence_config = FenceConfig.from_params(v.store)
     d = v.commander.fence_breach(breaches(pos_ned_m, cfg, v.missions.fence), cfg.action)
     if d.nav is not None:
         v._navigate(d.nav)

@@ -66,8 +66,8 @@ def read_home_file(path: Path | None) -> tuple[float, float, float] | None:
 
 
 def valid_home(lat: float, lon: float, alt: float) -> bool:
-    return (all(math.isfinite(v) for v in (lat, lon, alt)) and -90.0 <= lat <= 90.0
-            and -180.0 <= lon <= 180.0 and -500.0 <= alt <= 9000.0)
+    # NaN fails every comparison, an infinity its range: no isfinite needed (every cycle)
+    return -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and -500.0 <= alt <= 9000.0
 
 
 class HomeMixin(VehicleState):

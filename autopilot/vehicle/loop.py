@@ -149,6 +149,8 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         self._next_hb = 0.0
         self._stream_next: dict[str, int] = {}
         self._telemetry_due = 0
+        self._stream_ivs: list[tuple[str, int]] | None = None  # telemetry: on, with intervals
+        self._fence_config = None  # vehicle.fence: FENCE_ parameters, None until read
         self._applied: list[tuple[float, np.ndarray]] = []  # real time: the plant's echoes
         self._nav = None  # the last NavHealth (sensor consistency)
         self._status = None
@@ -237,6 +239,8 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
             self.guidance.config = self._guidance_config()
         elif name.startswith("MAV_RATE_"):
             self._rates_changed()
+        elif name.startswith("FENCE_"):
+            self._fence_config = None  # read again at the next cycle (vehicle.fence)
         elif name.startswith("FS_"):
             self.commander.reconfigure(self._commander_config())
             if name == "FS_EKF_TIME":

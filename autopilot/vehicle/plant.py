@@ -27,7 +27,7 @@ from collections import deque
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.lib.frames import body_to_ned, euler_from_quaternion
+from autopilot.lib.frames import euler_angles, ned_to_body
 from autopilot.lib.geodesy import e7_to_deg, geodetic_to_ned
 from autopilot.lib.mavlink import wire
 from autopilot.lib.mavlink.plant_link import APPLIED_FLAG, LOCKSTEP_FLAG
@@ -123,9 +123,9 @@ class PlantLinkMixin(VehicleState):
             self.to_gcs_raw(msg.get_msgbuf())
 
     def _on_state(self, m, run_cycle: bool = True) -> None:
-        euler = euler_from_quaternion(m.attitude_quaternion)
-        vel_ned = np.array([m.vx, m.vy, m.vz]) / 100.0
-        vel_body = body_to_ned(*euler).T @ vel_ned
+        euler = euler_angles(m.attitude_quaternion)
+        vn, ve, vd = m.vx * 0.01, m.vy * 0.01, m.vz * 0.01  # cm/s -> m/s
+        vel_body = ned_to_body(*euler, vn, ve, vd)
         t_us = int(m.time_usec)
         if t_us > MAX_PLANT_TIME_US or (self.t_us is not None
                                         and t_us - self.t_us > MAX_PLANT_JUMP_US):
@@ -153,7 +153,7 @@ class PlantLinkMixin(VehicleState):
         self._home_from_fix(lat, lon, alt, restart=first or restarted)
         pos = geodetic_to_ned(lat, lon, alt, *self.home)
         self.t_us = t_us
-        self.vel_ned = vel_ned
+        self.vel_ned = np.array((vn, ve, vd))
         self.meas = Measurement.from_si(t_us * 1e-6, vel_body, [m.rollspeed, m.pitchspeed,
                                                                m.yawspeed], euler, pos)
         if first and t_us >= IN_AIR_RESTART_MIN_US and -pos[2] > IN_AIR_RESTART_ALT_M:
@@ -198,8 +198,8 @@ class PlantLinkMixin(VehicleState):
         mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
         flags = LOCKSTEP_FLAG if self.lockstep else 0
         # packed straight from the fields (wire order: time_usec, flags, controls[16], mode)
-        payload = _HAC.struct.pack(target_us, flags, *(float(v) for v in self.u), *_ZEROS12,
-                                   mode)
+        u = self.u.tolist() if isinstance(self.u, np.ndarray) else [float(v) for v in self.u]
+        payload = _HAC.struct.pack(target_us, flags, *u, *_ZEROS12, mode)
         self.plant.send_raw(self.plant.pack_payload(_HAC, payload), self.plant_addr)
         if not self.lockstep and self.t_us is not None:
             self.latency.sent(self.t_us, self.u)

@@ -13,6 +13,7 @@ if TYPE_CHECKING:
     from pymavlink.dialects.v20.ardupilotmega import MAVLink
 
     from autopilot.core import FlightCore
+    from autopilot.fence_rally import FenceConfig
     from autopilot.guidance import Guidance, GuidanceStatus
     from autopilot.lib.mavlink.params import ParamProtocol
     from autopilot.lib.mavlink.signing import Signing
@@ -77,6 +78,8 @@ class VehicleState:
     MSG_IDS: ClassVar[dict[int, str]]  # message id -> stream name
     _stream_next: dict[str, int]  # stream -> simulation time it is next due, us
     _intervals: dict[str, int]  # SET_MESSAGE_INTERVAL overrides, us (-1 = off)
+    _stream_ivs: list[tuple[str, int]] | None  # the streams on and their intervals, us (cache)
+    _fence_config: FenceConfig | None  # the FENCE_ parameters as last read (vehicle.fence)
     _telemetry_due: int  # the earliest _stream_next of a stream that is on (0: look again)
     _next_hb: float  # wall clock of the next HEARTBEAT
 

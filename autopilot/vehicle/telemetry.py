@@ -120,11 +120,12 @@ class TelemetryMixin(VehicleState):
         t = self.t_us
         if t is None or t < self._telemetry_due:
             return
+        ivs = self._stream_ivs  # the intervals, read again after _rates_changed
+        if ivs is None:
+            ivs = self._stream_ivs = [(s, iv) for s in self.STREAMS
+                                      if (iv := self._interval_us(s)) is not None]
         nxt = None
-        for stream in self.STREAMS:
-            iv = self._interval_us(stream)
-            if iv is None:
-                continue
+        for stream, iv in ivs:
             due = self._stream_next.get(stream, 0)
             if t >= due:
                 due = self._stream_next[stream] = (t // iv + 1) * iv
@@ -136,6 +137,7 @@ class TelemetryMixin(VehicleState):
         """A stream rate, an interval override or the clock changed: look at every stream at
         the next cycle."""
         self._telemetry_due = 0
+        self._stream_ivs = None
 
     def _send_stream(self, stream: str) -> None:
         m = self.meas

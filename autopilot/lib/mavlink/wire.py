@@ -23,6 +23,7 @@ module does the same work with precomputed per-type layouts:
 from __future__ import annotations
 
 import hashlib
+import operator
 import struct
 from collections.abc import Callable
 from typing import Any
@@ -53,7 +54,7 @@ class Layout:
     """One message type's wire layout: how its fields go in and out of the payload."""
 
     __slots__ = ("cls", "msgid", "crc_extra", "struct", "size", "wire", "fields", "template",
-                 "name")
+                 "name", "crc_tail", "scalars", "scalar_at", "others")
 
     def __init__(self, cls: Any) -> None:
         self.cls = cls
@@ -88,6 +89,18 @@ class Layout:
                        for name, t, n, text in self.fields]
         self.wire = [(f"_{name}_raw" if f"_{name}_raw" in keeps else name, n)
                      for name, n in self.wire]
+        # decoding: the single numbers in one step (names, and a getter of their tuple
+        # indices), then the arrays and texts one by one
+        self.crc_tail = bytes((self.crc_extra,))
+        single = [(name, t) for name, t, n, text in self.fields if not n and not text]
+        self.scalars = tuple(name for name, _ in single)
+        at = [t for _, t in single]
+        self.scalar_at: Callable[[tuple], tuple] | None = None
+        if len(at) == 1:  # (itemgetter of one index gives the value, not a tuple)
+            self.scalar_at = lambda values, i=at[0]: (values[i],)
+        elif at:
+            self.scalar_at = operator.itemgetter(*at)
+        self.others = [f for f in self.fields if f[2] or f[3]]
         self.template: dict[str, Any] = {
             "_fieldnames": cls.fieldnames, "_type": cls.msgname, "_signed": False,
             "_link_id": None, "_instances": None, "_instance_field": cls.instance_field,
@@ -106,15 +119,18 @@ class Layout:
 
     def message(self, buf: bytearray, start: int, end: int, mlen: int, header: tuple):
         """The pymavlink message of the frame buf[start:end] (CRC already checked)."""
-        body = bytes(buf[start + 10: start + 10 + mlen])
-        if mlen < self.size:
-            body += bytes(self.size - mlen)
-        t = self.struct.unpack(body[:self.size])
+        if mlen < self.size:  # trailing zeros stripped (MAVLink 2): put back
+            t = self.struct.unpack(bytes(buf[start + 10: start + 10 + mlen])
+                                   + bytes(self.size - mlen))
+        else:
+            t = self.struct.unpack_from(buf, start + 10)
         cls = self.cls
         m = cls.__new__(cls)
         d = m.__dict__
         d.update(self.template)
-        for name, i, n, text in self.fields:
+        if self.scalar_at is not None:
+            d.update(zip(self.scalars, self.scalar_at(t), strict=True))
+        for name, i, n, text in self.others:
             if n:
                 d[name] = list(t[i:i + n])
             elif text:
@@ -123,8 +139,6 @@ class Layout:
                     d[f"_{name}_raw"] = raw
                     raw = raw.split(b"\x00", 1)[0].decode("ascii", errors="replace")
                 d[name] = raw
-            else:
-                d[name] = t[i]
         msgbuf = buf[start:end]
         d["_msgbuf"] = msgbuf
         d["_payload"] = msgbuf[6:-2]  # as pymavlink slices it
@@ -176,7 +190,7 @@ def frame(mav: mavlink.MAVLink, lay: Layout, payload: bytes) -> bytes:
     head = _HEADER.pack(_V2, plen, _SIGNED if signed else 0, 0, mav.seq, mav.srcSystem,
                         mav.srcComponent, msgid & 0xFFFF, msgid >> 16)
     body = head + payload[:plen]
-    out = body + _CRC.pack(crc_x25(body[1:] + bytes((lay.crc_extra,))))
+    out = body + _CRC.pack(crc_x25(body[1:] + lay.crc_tail))
     if signed:  # pymavlink's sign_packet: link id, 48-bit timestamp, SHA-256 over all that
         out += _SIGN.pack(signing.link_id, signing.timestamp)[:7]
         out += hashlib.sha256(signing.secret_key + out).digest()[:6]
@@ -217,7 +231,7 @@ def decode_datagram(data: bytes) -> list | None:
         lay = _LAYOUTS.get(msgid) or layout_by_id(msgid)
         if lay is None:
             return None
-        crc = crc_x25(bytes(buf[pos + 1: end - 2]) + bytes((lay.crc_extra,)))
+        crc = crc_x25(bytes(buf[pos + 1: end - 2]) + lay.crc_tail)
         if crc != _CRC.unpack_from(buf, end - 2)[0]:
             return None
         out.append(lay.message(buf, pos, end, mlen, header))
