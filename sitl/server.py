@@ -70,6 +70,7 @@ from sitl.plant import InitialCondition, NavSensor, Plant, Truth
 from sitl.wind import Wind
 
 IDLE_RESEND_S = 1.0
+LOCKSTEP_WAIT_S = 0.2  # lockstep: the longest wait for a datagram before the housekeeping
 
 
 def _clip_int(x: float, lo: int, hi: int) -> int:
@@ -121,6 +122,8 @@ class PlantServer:
         self.lockstep = lockstep
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.link = MavUdp(bind, self.sysid, PLANT_COMPID)
+        if lockstep:  # one recvfrom a step, no select before it (MavUdp.recv_next)
+            self.link.block_on_receive(LOCKSTEP_WAIT_S)
         self.mav = self.link.mav
         self.params = ParamProtocol(store, self.mav, self.sysid, PLANT_COMPID)
         self.peer: Address | None = None
@@ -385,8 +388,8 @@ class PlantServer:
                  f"{self.link.address[0]}:{self.link.address[1]}")
         while not self._stop and (deadline is None or time.monotonic() < deadline):
             self._housekeeping()
-            if self.lockstep:
-                msgs = self.link.recv(timeout_s=0.2)
+            if self.lockstep:  # one datagram at a time: each step is one
+                msgs = self.link.recv_next(LOCKSTEP_WAIT_S)
             else:
                 msgs = self.link.recv(timeout_s=self._realtime_step())
             if msgs:

@@ -402,7 +402,9 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
             for s in r:
                 gcs = socks[s]  # None: the plant
                 link = self.plant if gcs is None else gcs.link
-                batch = link.recv()
+                # lockstep: one datagram per select (a step is one; no recvfrom to find the
+                # queue empty); real time: all that queued, for the newest state below
+                batch = link.recv_next(None) if self.lockstep else link.recv()
                 # real time: of the states that queued up meanwhile, only the newest runs a
                 # cycle (an older one would only make the command later still)
                 newest = -1

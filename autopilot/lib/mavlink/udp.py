@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import select
 import socket
+import struct
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -53,6 +54,23 @@ class MavUdp:
         self.stats = LinkStats()
         self.last_peer: Address | None = None  # who sent the last datagram (udpin replies)
         self.signing: Signing | None = None  # set: incoming verified (see Signing)
+        self._send_flags = 0  # MSG_DONTWAIT once the socket blocks on receive
+
+    def block_on_receive(self, timeout_s: float) -> bool:
+        """Wait for a datagram in the receive itself, for at most timeout_s (SO_RCVTIMEO),
+        instead of select() then recvfrom(): :meth:`recv_next` is then one system call per
+        datagram in (a lockstep server on its one socket: one recvfrom and one sendto a step).
+        Sends stay non-blocking (MSG_DONTWAIT). False (nothing changed) where the system does
+        not take the option; then ``recv_next`` selects first."""
+        sec = int(timeout_s)
+        try:
+            tv = struct.pack("@ll", sec, int((timeout_s - sec) * 1e6))  # struct timeval
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, tv)
+            self.sock.setblocking(True)
+        except (OSError, struct.error, AttributeError):
+            return False
+        self._send_flags = getattr(socket, "MSG_DONTWAIT", 0)
+        return True
 
     @property
     def address(self) -> Address:
@@ -72,8 +90,8 @@ class MavUdp:
         if timeout_s > 0.0 and not self.wait(timeout_s):
             return out
         while True:
-            try:
-                data, addr = self.sock.recvfrom(65535)
+            try:  # (a socket that blocks on receive is drained without waiting)
+                data, addr = self.sock.recvfrom(65535, self._send_flags)
             except (BlockingIOError, InterruptedError):
                 return out
             except ConnectionError:  # ICMP port unreachable from an earlier send: ignore
@@ -91,6 +109,32 @@ class MavUdp:
             self.last_peer = addr
             for msg in msgs:
                 out.append((msg, addr))
+
+    def recv_next(self, timeout_s: float | None = 0.2
+                  ) -> list[tuple[mavlink.MAVLink_message, Address]]:
+        """The messages of the next datagram, with its sender, after at most the blocking
+        timeout (:meth:`block_on_receive`; else timeout_s, by select; None: no wait, the
+        caller's select said one is there); [] if none came or it held nothing this link
+        accepts. Queued datagrams are read by the next calls."""
+        if not self._send_flags and timeout_s is not None and not self.wait(timeout_s):
+            return []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError, TimeoutError):
+                return []
+            except ConnectionError:  # ICMP port unreachable from an earlier send: ignore
+                continue
+            break
+        self.stats.rx_datagrams += 1
+        msgs = self._parse(data)
+        if self.signing is not None:
+            msgs = [m for m in msgs if self.signing.accept(m, addr)]
+            self.stats.rx_refused = self.signing.refused_total
+        if not msgs:
+            return []
+        self.last_peer = addr
+        return [(m, addr) for m in msgs]
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
         fast = wire.decode_datagram(data)  # clean unsigned MAVLink 2 frames (the usual case)
@@ -148,7 +192,7 @@ class MavUdp:
     def send_raw(self, buf: bytes, addr: Address) -> None:
         """Forward an already packed frame unchanged (routing)."""
         try:
-            self.sock.sendto(buf, addr)
+            self.sock.sendto(buf, self._send_flags, addr)
             self.stats.tx_messages += 1
         except OSError:
             self.stats.tx_errors += 1
