@@ -136,3 +136,27 @@ def test_a_fence_parameter_set_in_flight_takes_effect_at_the_next_cycle(lockstep
     assert ls.v.store.set("FENCE_ENABLE", 1).ok
     ls.step(1)
     assert ls.v.commander.fence_breached == ("altitude",)
+
+
+def test_a_link_that_blocks_on_receive_reads_one_datagram_a_call_and_times_out_empty():
+    from autopilot.lib.mavlink.udp import MavUdp
+
+    rx = MavUdp(("127.0.0.1", 0), 1, 25)
+    tx = MavUdp(("127.0.0.1", 0), 1, 1)
+    try:
+        assert rx.block_on_receive(0.05)
+        assert rx.recv_next() == []  # nothing came: back after the kernel's timeout
+        for k in range(2):
+            tx.send(tx.mav.heartbeat_encode(mavlink.MAV_TYPE_HELICOPTER,
+                                            mavlink.MAV_AUTOPILOT_GENERIC, 0, k, 0), rx.address)
+        rx.sock.sendto(b"\xfd garbage", rx.address)
+        first, second = rx.recv_next(), rx.recv_next()
+        assert [m.custom_mode for m, _ in first + second] == [0, 1]  # one datagram each
+        assert first[0][1] == tx.address
+        assert rx.recv_next() == [] and rx.stats.dropped == 1  # the garbage: counted, dropped
+        assert rx.recv() == []  # the draining receive does not wait on a blocking socket
+        rx.send(rx.mav.heartbeat_encode(0, 0, 0, 0, 0), tx.address)  # sends still go out
+        assert [m.get_type() for m, _ in tx.recv(timeout_s=5.0)] == ["HEARTBEAT"]
+    finally:
+        rx.close()
+        tx.close()
