@@ -11,7 +11,9 @@ Sections (keys of the JSON):
   exchanges per s / 50. The ping-pong runs before and after the flight (mean of both).
   ``per_step_ms``: per 20 ms step of the same span, the wall time and each process's CPU time
   (heli-sitl and heli-autopilot from /proc, this ground station's own), the autopilot's split
-  into its flight core (``FlightCore.step``, from its exit log) and the rest.
+  into its flight core (``FlightCore.step``, from its exit log) and the rest;
+  ``sim_s_per_cpu_s``: simulated seconds per CPU second of each process (sitl, autopilot, gcs),
+  the figure the machine's other load moves least.
 - ``cycle``: the autopilot's cycle in process (plant library + flight core on fault case 1:
   takeoff, the Xu fault at 5 s, adaptation), per part: the sensor check (``NavCheck.update``),
   joint-EKF step, fault monitor, MPC model update (when one is made; and its parts,
@@ -254,14 +256,18 @@ def bench_lockstep(p: dict, work: Path, log: Callable[[str], None]) -> dict[str,
     rtf = fl["sim_s"] / fl["wall_s"]
     steps = max(1.0, fl["sim_s"] * CTRL_HZ)
     split: dict[str, float] = {"wall": 1e3 * fl["wall_s"] / steps}
+    per_cpu_s: dict[str, float] = {}  # simulated s per CPU s of each process (load-proof)
     for k, v in fl.get("cpu_s", {}).items():
         split[f"cpu_{k}"] = 1e3 * v / steps
+        if v > 0:
+            per_cpu_s[k] = fl["sim_s"] / v
     for k, v in fl.get("preemptions", {}).items():
         split[f"preempted_{k}"] = v / steps  # times a step the process lost the CPU
     if "core_cpu_ms_per_cycle" in fl and "cpu_autopilot" in split:
         split["cpu_autopilot_core"] = fl["core_cpu_ms_per_cycle"]
         split["cpu_autopilot_rest"] = split["cpu_autopilot"] - fl["core_cpu_ms_per_cycle"]
-    return {"per_step_ms": split,"flight_sim_s": fl["sim_s"], "flight_wall_s": fl["wall_s"],
+    return {"per_step_ms": split, "sim_s_per_cpu_s": per_cpu_s,
+            "flight_sim_s": fl["sim_s"], "flight_wall_s": fl["wall_s"],
             "whole_mission": fl["whole_mission"], "crashed": fl["crashed"],
             "completed": fl["completed"], "error": fl["error"],
             "flight_rtf": rtf, "flight_exchanges_per_s": rtf * CTRL_HZ,
@@ -710,6 +716,10 @@ def table(entry: dict[str, Any]) -> str:
             lines.append(f"  per 20 ms step, ms: wall {ps['wall']:.3f}; CPU heli-sitl "
                          f"{ps['cpu_sitl']:.3f}, heli-autopilot {ps['cpu_autopilot']:.3f}{core}, "
                          f"ground station {ps['cpu_gcs']:.3f}")
+        pc = s.get("sim_s_per_cpu_s", {})
+        if {"sitl", "autopilot", "gcs"} <= set(pc):
+            lines.append(f"  sim s per CPU s: heli-sitl {pc['sitl']:.1f}, heli-autopilot "
+                         f"{pc['autopilot']:.1f}, ground station {pc['gcs']:.1f}")
         if "preempted_sitl" in ps:
             lines.append(f"  preempted per step (the CPU taken by other work): heli-sitl "
                          f"{ps['preempted_sitl']:.2f}, heli-autopilot "
