@@ -9,6 +9,7 @@ frames in one, garbage, a bad CRC, a frame split over two datagrams, MAVLink 1. 
 from __future__ import annotations
 
 import socket
+from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -83,3 +84,13 @@ def test_a_message_in_flight_while_the_recording_stops_is_dropped_not_an_error(t
     log = mavutil.mavlink_connection(str(tmp_path / "x.tlog"))
     assert log.recv_match(type="HEARTBEAT").type == 2
     assert log.recv_match(type="HEARTBEAT") is None
+
+
+def test_the_udp_link_has_room_for_a_fleets_bursts():
+    # three lockstep vehicles stream into one port; the kernel's default 208 KB (about 270
+    # small datagrams) overflowed while the I/O thread waited for the CPU on a loaded machine
+    # (an unprivileged process gets at most net.core.rmem_max; Linux reports twice what it set)
+    cap = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    with GroundStation("udpin:127.0.0.1:0", heartbeat=False) as gs:
+        assert gs.conn.port.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) >= \
+            2 * min(1 << 22, cap)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import queue
+import socket
 import threading
 import time
 from collections import Counter, deque
@@ -109,6 +110,9 @@ class GroundStation:
         self.conn.mav.robust_parsing = True
         self.conn.WIRE_PROTOCOL_VERSION = "2.0"
         self.conn.first_byte = False
+        port = getattr(self.conn, "port", None)  # a UDP link: room for a fleet's bursts in
+        if isinstance(port, socket.socket) and port.type == socket.SOCK_DGRAM:  # lockstep
+            port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)  # while we are busy
         if signing_key is not None:
             # MAVLink 2 signing (load_signing_key makes the 32-byte key): all we
             # send is signed; what arrives unsigned is accepted, as MAVProxy's allow_unsigned
