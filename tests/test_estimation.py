@@ -589,3 +589,32 @@ def test_shape_errors_name_the_matrix():
         JointUKF(P_HOVER, ("Xu",), R=np.eye(6))
     with pytest.raises(ValueError, match="theta_names"):
         JointEKF(P_HOVER, ("Xu", "Zw"))
+
+
+def test_fast_joint_propagation_is_the_reference_discrete_step():
+    """JointPropagator (the default) against HybridEKF._discrete_step (fast=False), wind
+    states on, over 300 predict-update cycles of random inputs and readings that keep the
+    parameters moving (Ac moves A every cycle): the same propagation by blocks, so equal up to
+    round-off. Measured: mean 2e-12 of its standard deviation, covariance 1e-15 (correlation
+    units); the tolerances leave room for the round-off to accumulate."""
+    rng = np.random.default_rng(3)
+    fast, ref = (JointEKF(P_HOVER, ESTIMABLE, wind=True, fast=f) for f in (True, False))
+    assert fast.propagator is not None and ref.propagator is None
+    x0 = rng.normal(0.0, 0.3, NX)
+    for e in (fast, ref):
+        e.core.x[:NX] = x0
+        e.set_attitude([0.05, -0.03, 1.0])
+    worst_x = worst_p = 0.0
+    for _ in range(300):
+        u = rng.uniform(-0.2, 0.2, NU)
+        for e in (fast, ref):
+            e.predict(u, DT)
+        sd = np.sqrt(np.diag(ref.P))
+        worst_x = max(worst_x, float(np.max(np.abs(fast.x - ref.x) / sd)))
+        worst_p = max(worst_p, float(np.max(np.abs(fast.P - ref.P) / np.outer(sd, sd))))
+        np.testing.assert_allclose(fast.core.F, ref.core.F, rtol=1e-9, atol=1e-12)  # at the start
+        y = ref.x[MEAS_INDEX] + rng.normal(0.0, 0.01, 8)
+        for e in (fast, ref):
+            e.update(y)
+    assert worst_x < 1e-9 and worst_p < 1e-10, (worst_x, worst_p)
+    np.linalg.cholesky(fast.P)

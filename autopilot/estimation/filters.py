@@ -165,7 +165,10 @@ class HybridEKF:
     (:meth:`_discrete_step`). ``dF(x, dX, u) -> (m, n, n)``, optional: F(x + dX[j], u) - F(x, u)
     for the rows of dX, the change of the Jacobian along the step that the discrete method
     needs (default: from F; a model whose F is affine in x gives it in one product);
-    ``fF(x, u) -> (f, F)``, optional: both at once, for the discrete method.
+    ``fF(x, u) -> (f, F)``, optional: both at once, for the discrete method;
+    ``propagate(x, P, u, h, Q) -> (x, P, F) | None``, optional: the discrete method's step
+    done faster for the model's structure (autopilot.estimation.propagate), None where it
+    declines (then :meth:`_discrete_step`, its reference, runs).
     """
 
     def __init__(
@@ -180,11 +183,13 @@ class HybridEKF:
         method: Method = "rk4",
         dF: Callable[[Vector, Matrix, Vector], np.ndarray] | None = None,
         fF: Callable[[Vector, Vector], tuple[Vector, Matrix]] | None = None,
+        propagate: Callable[..., tuple[Vector, Matrix, Matrix] | None] | None = None,
     ):
         self.f = f
         self.jacobian = F
         self.jacobian_change = dF
         self.linearize = fF
+        self.propagate = propagate
         x0 = np.asarray(x0, dtype=float)
         if x0.ndim != 1:
             raise ValueError(f"x0 must be a vector (n,), got shape {x0.shape}")
@@ -229,8 +234,13 @@ class HybridEKF:
         h = dt / steps
         x, P = self.x, self.P
         if method == "discrete":
+            fast = self.propagate
             for _ in range(steps):
-                x, P = self._discrete_step(x, P, u, h)
+                r = None if fast is None else fast(x, P, u, h, self.Q)
+                if r is None:
+                    x, P = self._discrete_step(x, P, u, h)
+                else:
+                    x, P, self.F = r
             self.x, self.P = x, _ensure_pd_inplace(P)
             self.x_prior, self.P_prior = x.copy(), self.P.copy()
             return

@@ -125,6 +125,7 @@ from autopilot.estimation.filters import (
     _matrix,
     _vector,
 )
+from autopilot.estimation.propagate import JointPropagator
 from autopilot.lib import model
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, VEL, R50Params, S
@@ -776,6 +777,9 @@ class JointEKF(_JointFilter):
         measured    the states of y = [u v w p q r phi theta] the update uses (default all;
                     e.g. the dissertation's chapter 3 set, u v w p q r); y keeps its 8 entries,
                     the others ignored, and R is the subset's
+        fast        the discrete prediction by :class:`JointPropagator` (default True: the
+                    same propagation with its parameter-only blocks cached, pinned to the
+                    reference :meth:`HybridEKF._discrete_step` in tests/test_estimation.py)
 
     Loop: ``step(u, dt, meas) -> StateEstimate`` (= predict then update); the core
     :class:`HybridEKF` is ``self.core`` (x, P, F, K, y, S, nis, prior and posterior). The update
@@ -785,9 +789,15 @@ class JointEKF(_JointFilter):
     DEFAULT_METHOD: Method = "discrete"
     METHODS: tuple[Method, ...] = ("discrete", "rk4", "euler")
 
+    def __init__(self, *args, fast: bool = True, **kw):
+        self._fast = fast
+        super().__init__(*args, **kw)
+
     def _make_core(self, xa0, P0, Q):
+        self.propagator = JointPropagator(self.model) if self._fast else None
         return HybridEKF(self.model.f, self.model.F, Q, xa0, P0, steps=self.steps,
-                         method=self.method, dF=self.model.dF, fF=self.model.linearize)
+                         method=self.method, dF=self.model.dF, fF=self.model.linearize,
+                         propagate=self.propagator)
 
     def _core_update(self, y, gate=None):
         # h is linear, a selection of the states: the update by slices
