@@ -68,6 +68,9 @@ class PlantConfig:
     home_lat_deg: float = DEFAULT_HOME[0]  # University of South Florida, Tampa
     home_lon_deg: float = DEFAULT_HOME[1]
     home_alt_m: float = DEFAULT_HOME[2]  # ground altitude at home, AMSL
+    # an input held over a whole stretch (no slew limit, actuator fault or turbulence) is
+    # integrated with its summed matrix (_Stretch.M_held); False: always the per-step one
+    held_fast: bool = True
 
     def __post_init__(self) -> None:
         if self.rate_hz <= 0 or 1_000_000 % self.rate_hz:
@@ -170,6 +173,12 @@ class _Stretch:
             prev = cur
         self.n = n
         self.M = M.reshape(2 * n * NX, NX + n * _NE)
+        # the same map for an input held over the whole stretch (no slew limit, actuator fault
+        # or turbulence: every e_j equal), z = [x0; e]: the input columns summed, a matrix a
+        # seventh the size (the nodes agree with M's to round-off; tests/test_plant.py)
+        self.M_held = np.hstack([self.M[:, :NX],
+                                 self.M[:, NX:].reshape(2 * n * NX, n, _NE).sum(axis=1)])
+        self.z_held = np.zeros(NX + _NE)
         # buffers of Plant._fly (one stretch is flown at a time; nothing escapes uncopied)
         self.z = np.zeros(NX + n * _NE)
         self.ext = self.z[NX:].reshape(n, _NE)
@@ -241,7 +250,9 @@ class Plant:
     def set_command(self, u, armed: bool) -> bool:
         """Command the four inputs. Clamped to [-1, 1]; a non-finite command is rejected."""
         vals: list[float] = []
-        if not isinstance(u, np.ndarray) or u.shape == (NU,):
+        if isinstance(u, np.ndarray) and u.shape == (NU,) and u.dtype == np.float64:
+            vals = u.tolist()
+        elif not isinstance(u, np.ndarray) or u.shape == (NU,):
             with contextlib.suppress(TypeError, ValueError):
                 vals = [float(v) for v in u]
         if len(vals) != NU or not all(math.isfinite(v) for v in vals):
@@ -337,25 +348,43 @@ class Plant:
         h = h_us * 1e-6
         p = self.faults.true_params(self.nominal, s.t_us)
         st = self._stretch(p, h_us, n)
-        u = self._inputs(n, h)
         x0 = s.x
         phi0, th0 = x0[S.phi], x0[S.theta]
-        z, ext, nodes = st.z, st.ext, st.nodes  # the stretch's buffers, reused every call
-        z[:NX] = x0
-        ext[:, :NU] = u
-        ext[:, NU] = 0.0 if self.armed else 1.0
-        if self.wind.config.enabled:
-            vair = float(np.linalg.norm(x0[VEL])) * FT_TO_M
-            wind_ned = self.wind.sample(n, h, vair)
-            # (n, 3): R^T w per row
-            ext[:, NU + 1:] = wind_ned @ body_to_ned(phi0, th0, s.psi) * M_TO_FT
+        wcfg = self.wind.config
+        held = (self.config.held_fast and self.config.act_rate_per_s <= 0.0
+                and not self.faults.actuator and wcfg.turb_mps <= 0.0)
+        nodes = st.nodes  # the stretch's buffers, reused every call
+        if held:
+            u = self.u_cmd if self.armed else np.zeros(NU)
+            zh = st.z_held
+            zh[:NX] = x0
+            zh[NX:NX + NU] = u
+            zh[NX + NU] = 0.0 if self.armed else 1.0
+            if wcfg.enabled:  # steady: the same body-axes wind on every step
+                zh[NX + NU + 1:] = self.wind.steady_ned @ body_to_ned(phi0, th0, s.psi) \
+                    * M_TO_FT
+            else:
+                zh[NX + NU + 1:] = 0.0
+            np.matmul(st.M_held, zh, out=st.flat)
         else:
-            ext[:, NU + 1:] = 0.0
+            u = self._inputs(n, h)
+            z, ext = st.z, st.ext
+            z[:NX] = x0
+            ext[:, :NU] = u
+            ext[:, NU] = 0.0 if self.armed else 1.0
+            if wcfg.enabled:
+                vair = float(np.linalg.norm(x0[VEL])) * FT_TO_M
+                wind_ned = self.wind.sample(n, h, vair)
+                # (n, 3): R^T w per row
+                ext[:, NU + 1:] = wind_ned @ body_to_ned(phi0, th0, s.psi) * M_TO_FT
+            else:
+                ext[:, NU + 1:] = 0.0
+            np.matmul(st.M, z, out=st.flat)  # the 2n half-step nodes after t0
         nodes[0] = x0
-        np.matmul(st.M, z, out=st.flat)  # the 2n half-step nodes after t0
         # nodes: (2n + 1, 13): t0, t0 + h/2, ..., t0 + n h
-        phi, th = nodes[:, S.phi], nodes[:, S.theta]
-        cphi, sphi, cth, sth = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th)
+        att = nodes[:, S.phi:S.theta + 1]
+        catt, satt = np.cos(att), np.sin(att)
+        cphi, cth, sphi, sth = catt[:, 0], catt[:, 1], satt[:, 0], satt[:, 1]
         g = (nodes[:, S.q] * sphi + nodes[:, S.r] * cphi) / cth
         gk, gm, gk1 = g[0:-1:2], g[1::2], g[2::2]
         psi_full = st.psi_full
@@ -387,7 +416,7 @@ class Plant:
         s.x = full[k_end - 1].copy()
         s.pos = pos[k_end].copy()
         s.psi = float(psi_full[k_end])
-        s.u_applied = u[k_end - 1].copy()
+        s.u_applied = u.copy() if held else u[k_end - 1].copy()
         s.t_us += k_end * h_us
         if event is None:
             return

@@ -334,3 +334,32 @@ def test_quaternion_round_trip():
         q = quaternion_from_euler(*e)
         assert np.linalg.norm(q) == pytest.approx(1.0)
         np.testing.assert_allclose(euler_from_quaternion(q), e, atol=1e-9)
+
+
+def test_a_held_input_integrates_as_the_per_step_matrix_does():
+    """The summed matrix of a held input (PlantConfig.held_fast, the default) against the
+    per-step stacked matrix it stands for: a varying command flown for 20 s in a steady wind,
+    with a model fault on the way, takes the same trajectory to round-off. Measured: states
+    5e-14 ft/s, position and heading 3e-14."""
+    _, u_ss = model.trim(HOVER, 5.0)
+    runs = []
+    for held in (True, False):
+        faults = FaultSchedule()
+        faults.set_model_fault(ModelFault("Xu", 1.0, start_us=8_000_000))
+        p = Plant(config=PlantConfig(held_fast=held), faults=faults,
+                  initial=InitialCondition.trimmed(HOVER, 50.0, (5.0, 0, 0)),
+                  wind=WindConfig(speed_mps=3.0, from_deg=40.0))
+        r = np.random.default_rng(11)
+        traj = []
+        for k in range(1000):
+            p.set_command(u_ss + 0.02 * np.sin(0.05 * k + np.arange(4)) +
+                          0.005 * r.standard_normal(4), armed=True)
+            p.advance(STEP if k % 7 else STEP + 500)  # a partial step now and then
+            t = p.truth()
+            traj.append(np.concatenate([t.x, t.pos_ned_m, [t.psi_rad]]))
+        runs.append(np.array(traj))
+    fast, ref = runs
+    assert not np.array_equal(fast, ref[0])  # it flew
+    np.testing.assert_allclose(fast[:, :13], ref[:, :13], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(fast[:, 13:], ref[:, 13:], rtol=0, atol=1e-9)
+    assert np.ptp(ref[:, 13]) > 10.0  # it went somewhere (m)
