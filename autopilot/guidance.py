@@ -414,16 +414,17 @@ class Guidance:
             lim = self.config.yaw_rate_max_radps
             if self._yaw_rate is not None:
                 lim = min(lim, self._yaw_rate)
-            r = float(np.clip(self.config.yaw_gain * err + ff, -lim, lim))
+            r = min(max(self.config.yaw_gain * err + ff, -lim), lim)
             target = pos.copy() if self._target is None else self._target
 
-        v_body = body_to_ned(*euler).T @ v  # eq. 43: inertial to body
-        u_fps, v_fps, w_fps = (float(c) for c in v_body * M_TO_FT)
-        sp = Setpoint(t_s, u_fps, v_fps, w_fps, r)
+        v_body = body_to_ned(*euler.tolist()).T @ v  # eq. 43: inertial to body
+        u_fps, v_fps, w_fps = (v_body * M_TO_FT).tolist()
+        sp = Setpoint(t_s, u_fps, v_fps, w_fps, float(r))
+        target = np.array(target, dtype=float)
         status = GuidanceStatus(
             t_s=t_s, seq=self.current_seq, phase=self.phase,
-            mission_state=self._mission_state, target_ned_m=np.array(target, dtype=float),
-            wp_dist_m=float(np.linalg.norm(np.asarray(target) - pos)), xtrack_m=self._xtrack,
+            mission_state=self._mission_state, target_ned_m=target,
+            wp_dist_m=math.hypot(*(target - pos).tolist()), xtrack_m=self._xtrack,
             reached=tuple(self._reached), vel_cmd_ned_mps=v.copy(),
             yaw_target_rad=float(self._yaw_ref), set_home=self._set_home,
         )
@@ -438,7 +439,7 @@ class Guidance:
         prev, dt = self._v_cmd, t_s - self._t_cmd
         if a > 0.0 and prev is not None and 0.0 < dt <= 0.2:
             dv = v - prev
-            n = float(np.linalg.norm(dv))
+            n = math.hypot(*dv.tolist())  # (plain floats: a 3-vector's norm)
             if n > a * dt:
                 v = prev + dv * (a * dt / n)
         elif prev is not None and dt == 0.0:
@@ -601,7 +602,7 @@ class Guidance:
         v_end = self._pass_speed(self._i, origin)
         stop = v_end <= 0.0
         v, passed = self._follow(pos, origin, tgt, v_end, self._origin_speed)
-        arrived = np.linalg.norm(tgt - pos) <= radius and (
+        arrived = math.hypot(*(tgt - pos).tolist()) <= radius and (
             not stop or self._v_at <= self.config.stop_speed_mps)
         if arrived or (passed and not stop):
             if wp.hold_s > 0.0:
@@ -675,24 +676,28 @@ class Guidance:
         Returns (NED velocity, whether the along-track progress has passed b).
         """
         cfg = self.config
-        seg = b - a
-        length = float(np.linalg.norm(seg))
+        # the leg's geometry and the command in plain floats (3-vectors: numpy's per-call
+        # cost is most of the work)
+        ax, ay, az = a.tolist()
+        sx, sy, sz = b[0] - ax, b[1] - ay, b[2] - az
+        length = math.sqrt(sx * sx + sy * sy + sz * sz)
         if length < 1e-6:
             return self._hold_at(pos, b), True
-        t_hat = seg / length
-        s = float((pos - a) @ t_hat)
-        closest = a + min(max(s, 0.0), length) * t_hat
-        e = closest - pos
-        self._xtrack = float(np.linalg.norm(e))
+        tx, ty, tz = sx / length, sy / length, sz / length
+        px, py, pz = pos.tolist()
+        s = (px - ax) * tx + (py - ay) * ty + (pz - az) * tz
+        c = min(max(s, 0.0), length)
+        ex, ey, ez = ax + c * tx - px, ay + c * ty - py, az + c * tz - pz
+        self._xtrack = math.sqrt(ex * ex + ey * ey + ez * ez)
         remaining = length - s
         # the path speed that puts the horizontal (or vertical) component at its limit
-        th = math.hypot(t_hat[0], t_hat[1])
-        vz_lim = self.climb_mps if t_hat[2] < 0.0 else self.descent_mps
+        th = math.hypot(tx, ty)
+        vz_lim = self.climb_mps if tz < 0.0 else self.descent_mps
         v_path = min(self.cruise_mps / th if th > 1e-9 else math.inf,
-                     vz_lim / abs(t_hat[2]) if abs(t_hat[2]) > 1e-9 else math.inf)
+                     vz_lim / abs(tz) if abs(tz) > 1e-9 else math.inf)
         if v_end <= 0.0:
             k = cfg.pos_gain
-            acc = cfg.accel_mps2 if th >= abs(t_hat[2]) else cfg.accel_z_mps2
+            acc = cfg.accel_mps2 if th >= abs(tz) else cfg.accel_z_mps2
             v_at = min(v_path, sqrt_controller(remaining, k, acc))
         else:
             v_at = min(v_path, math.sqrt(v_end**2 + 2.0 * cfg.accel_mps2 * max(remaining, 0.0)))
@@ -700,11 +705,12 @@ class Guidance:
         v_at = min(v_at, math.sqrt(v0 * v0 + 2.0 * cfg.accel_mps2 * max(s, 0.0)))
         self._v_at = v_at
         k_xt = max(abs(v_at), cfg.min_xtrack_speed_mps) / cfg.lookahead_m
-        corr = k_xt * e
-        nc = float(np.linalg.norm(corr))
+        cx, cy, cz = k_xt * ex, k_xt * ey, k_xt * ez
+        nc = math.sqrt(cx * cx + cy * cy + cz * cz)
         if nc > self.cruise_mps:
-            corr *= self.cruise_mps / nc
-        return v_at * t_hat + corr, s >= length
+            f = self.cruise_mps / nc
+            cx, cy, cz = cx * f, cy * f, cz * f
+        return np.array([v_at * tx + cx, v_at * ty + cy, v_at * tz + cz]), s >= length
 
     def _hold_at(self, pos: np.ndarray, tgt: np.ndarray) -> np.ndarray:
         """Position hold: sqrt controller on the horizontal and the vertical errors."""

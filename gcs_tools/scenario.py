@@ -44,7 +44,7 @@ import json
 import math
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -201,6 +201,17 @@ class _Trace:
     path_err: list[float] = field(default_factory=list)
     wind_err: list[float] = field(default_factory=list)  # |estimated - true wind|, airborne
     wind_last: tuple[np.ndarray, np.ndarray] | None = None  # (estimate, truth), m/s
+    path_pos: list[np.ndarray] = field(default_factory=list)  # truth positions, path_err's
+
+
+def path_errors(points: Sequence[np.ndarray], poly: np.ndarray, chunk: int = 512) -> list[float]:
+    """The distance of each (3,) point to the polyline (M, 3): mission._point_to_polyline's
+    numbers, taken a chunk of points at a time (a flight's worth in a few calls instead of one
+    call per cycle)."""
+    out: list[float] = []
+    for i in range(0, len(points), chunk):
+        out.extend(_point_to_polyline(np.array(points[i:i + chunk]), poly).tolist())
+    return out
 
 
 def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = None,
@@ -261,7 +272,11 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
             landed = truth.on_ground  # the ground contact switch the vehicle would read
             pos, vel, euler = core.navigation(meas)  # filtered, a faulty reading corrected
             sp, status = guidance.update(t, pos, vel, euler, landed)
-            trace.path_err.append(float(_point_to_polyline(truth.pos_ned_m[None, :], poly)[0]))
+            if stop is None:  # the path errors are taken together after the flight
+                trace.path_pos.append(truth.pos_ned_m)
+            else:  # the caller reads them as the flight goes
+                trace.path_err.append(float(_point_to_polyline(truth.pos_ned_m[None, :],
+                                                               poly)[0]))
             if status.mission_state == "complete":
                 landed_for += 1.0 / scn.rate_hz
                 if landed_for >= 1.0:
@@ -295,6 +310,8 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
         if progress is not None and len(trace.t) % 250 == 0:
             progress(t, scn.duration_s)
     truth = plant.truth()
+    if poly is not None and trace.path_pos:
+        trace.path_err = path_errors(trace.path_pos, poly)
     if guidance is None:
         completed = not truth.crashed
     m = _metrics(scn, ctrl, core, truth, trace, completed, fault_t, nominal, sched,
