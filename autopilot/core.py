@@ -407,9 +407,7 @@ class FlightCore:
                                meas.pos_ned_m)
         if self.nav is None:
             return pos, body_to_ned(*euler) @ vb, euler
-        pos_f = self.nav.predict(meas.t_s, vb, pqr, euler, pos)
-        vb, _, euler, _ = self.nav.correct(vb, pqr, euler, pos)
-        return pos_f, body_to_ned(*euler) @ vb, euler
+        return self.nav.navigation(meas.t_s, vb, pqr, euler, pos)
 
     def arm(self) -> None:
         """A fresh arming (a new mission): the MPC gets its chance again, the fault monitor's

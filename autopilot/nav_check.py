@@ -104,6 +104,15 @@ _STILL_STEP = STUCK_FRAC * SENSOR_SIGMA  # a step below this has "not moved"
 _LIVELY_STEP = LIVELY_FRAC * SENSOR_SIGMA
 
 
+def _wrap_angles(y: np.ndarray) -> None:
+    """wrap_pi of the three angle channels (3:6) of a six-channel vector, in place
+    (numpy's remainder is Python's %: the same numbers)."""
+    a = y[3:6]
+    a += math.pi
+    np.remainder(a, 2.0 * math.pi, out=a)
+    a -= math.pi
+
+
 @dataclass(frozen=True)
 class NavHealth:
     t_s: float
@@ -238,6 +247,17 @@ class NavCheck:
         rate = body_to_ned(*euler) @ vb
         return self.s[:3] + (t_s - self.t_s) * 0.5 * (self.rate_prev[:3] + rate)
 
+    def navigation(self, t_s: float, vel_body_mps, rates_radps, euler_rad, pos_ned_m
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What guidance steers by, in one pass: (:meth:`predict`'s filtered position, the
+        corrected velocity in NED, the corrected attitude) for these readings (SI)."""
+        vb, _, euler, pos = self.correct(vel_body_mps, rates_radps, euler_rad, pos_ned_m)
+        vel = body_to_ned(*euler.tolist()) @ vb
+        if self.s is None or self.t_s is None or not (0.0 < t_s - self.t_s <= 0.2) or not (
+                np.isfinite(vb).all() and np.isfinite(euler).all()):
+            return pos, vel, euler
+        return self.s[:3] + (t_s - self.t_s) * 0.5 * (self.rate_prev[:3] + vel), vel, euler
+
     def _corrected(self, y: np.ndarray, s_pred: np.ndarray | None) -> np.ndarray:
         y = y.copy()
         c = SENSORS.index(self.sensor)
@@ -255,11 +275,10 @@ class NavCheck:
     # -- the cycle -----------------------------------------------------------------------
     def update(self, t_s: float, vel_body_mps, rates_radps, euler_rad, pos_ned_m) -> NavHealth:
         """One navigation sample (SI). Non-finite samples are skipped (they say nothing)."""
-        raw = np.concatenate([np.asarray(vel_body_mps, dtype=float),
-                              np.asarray(rates_radps, dtype=float),
-                              np.asarray(euler_rad, dtype=float),
-                              np.asarray(pos_ned_m, dtype=float)])
-        if not np.all(np.isfinite(raw)):
+        raw = np.concatenate((vel_body_mps, rates_radps, euler_rad, pos_ned_m), dtype=float)
+        if raw.shape != (12,):
+            raise ValueError(f"NavCheck.update: 12 readings (3 + 3 + 3 + 3), got {raw.shape}")
+        if not np.isfinite(raw).all():
             return self._health(t_s, math.nan, False)
         if self._last is not None:
             step = np.abs(raw - self._last)
@@ -299,13 +318,11 @@ class NavCheck:
         self.rate_prev = rate
         P = self.P + self.q_rate * dt * dt + self.q_walk * dt
         y = z - s
-        for i in (3, 4, 5):
-            y[i] = wrap_pi(y[i])
+        _wrap_angles(y)
         S = P + self.r
         K = P / S
         self.s = s + K * y
-        for i in (3, 4, 5):
-            self.s[i] = wrap_pi(self.s[i])
+        _wrap_angles(self.s)
         self.P = (1.0 - K) * P
         nis_i = y * y / S
         self._hist.append((t_s, raw, y / np.sqrt(S), self.s.copy()))
@@ -315,9 +332,18 @@ class NavCheck:
 
     @staticmethod
     def _rates(y: np.ndarray) -> np.ndarray:
-        euler = y[6:9]
-        return np.concatenate([body_to_ned(*euler) @ y[0:3], euler_rates(euler[0], euler[1],
-                                                                         y[3:6])])
+        """[R(euler) v_body; euler_rates(pqr)] (6,): body_to_ned and euler_rates written out
+        in plain floats (the same expressions; tests/test_nav_check.py pins them)."""
+        u, v, w, p, q, r, phi, th, psi = y[:9].tolist()
+        cf, sf = math.cos(phi), math.sin(phi)
+        ct, st = math.cos(th), math.sin(th)
+        cp, sp = math.cos(psi), math.sin(psi)
+        cti = max(ct, 1e-3)
+        return np.array([
+            ct * cp * u + (sf * st * cp - cf * sp) * v + (cf * st * cp + sf * sp) * w,
+            ct * sp * u + (sf * st * sp + cf * cp) * v + (cf * st * sp - sf * cp) * w,
+            -st * u + sf * ct * v + cf * ct * w,
+            p, q, (q * sf + r * cf) / cti])
 
     # -- identification and correction ---------------------------------------------------
     def _frozen(self) -> list[int]:

@@ -49,6 +49,7 @@ _NE = NU + 1 + 3
 MAX_STRETCH = 50  # physics steps integrated by one matrix product (bounds the matrix size)
 MAX_SPEED_FPS = 200.0  # beyond this the linear model means nothing: a divergence
 _ATT = [S.phi, S.theta]
+_G_FPS2 = model.load("hover").g  # the accelerometer's gravity (ft/s^2)
 
 
 def _ned_velocity(cf, sf, ct, st, cp, sp, u, v, w, out: np.ndarray) -> None:
@@ -549,15 +550,20 @@ class NavSensor:
         self._draw: tuple[int, np.ndarray] | None = None  # (t_us, its standard normals)
 
     def measure(self, truth: Truth) -> NavSolution:
-        y = np.concatenate([truth.vel_body_mps, truth.x[RATES], truth.euler_rad,
-                            truth.pos_ned_m])
+        x = truth.x
+        y = np.empty(12)  # [u v w (m/s) | p q r | phi theta psi | N E D]
+        np.multiply(x[VEL], FT_TO_M, out=y[0:3])
+        y[3:6] = x[RATES]
+        y[6:8] = x[S.phi:S.theta + 1]
+        y[8] = truth.psi_rad
+        y[9:12] = truth.pos_ned_m
         if self._draw is None or self._draw[0] != truth.t_us:
             self._draw = (truth.t_us, self.rng.standard_normal(y.shape))
-        y = y + self.noise_std * self._draw[1]
+        y += self.noise_std * self._draw[1]
         y = self.faults.sensors(y, truth.t_us)
-        phi, th = truth.x[S.phi], truth.x[S.theta]
-        g_body = model.load("hover").g * np.array(
-            [-math.sin(th), math.sin(phi) * math.cos(th), math.cos(phi) * math.cos(th)])
+        phi, th = float(x[S.phi]), float(x[S.theta])
+        ct = math.cos(th)
+        g_body = _G_FPS2 * np.array([-math.sin(th), math.sin(phi) * ct, math.cos(phi) * ct])
         accel = (truth.xdot[VEL] - g_body) * FT_TO_M
         if truth.on_ground:
             accel = -g_body * FT_TO_M

@@ -256,3 +256,45 @@ def test_a_velocity_bias_injected_over_mavlink_is_reported_and_named():
     assert m["sensor_fault"] == ["U", "bias"], m["sensor_fault"]
     assert m["faults_reported"] == [], m["faults_reported"]
     assert m["completed"] and m["max_path_error_m"] < 3.0, m["max_path_error_m"]
+
+
+def test_the_plain_float_pieces_equal_the_numpy_ones_they_replace():
+    """NavCheck._rates (body_to_ned and euler_rates written out in floats), the angle wrap (in
+    place, numpy's remainder) and navigation() (predict, correct and the rotation in one
+    pass) against the expressions they replace, over a flight with a bias found and
+    corrected: equal to 1e-15 of the products' size (the same expressions; some sums in another
+    order)."""
+    from autopilot.lib.frames import wrap_pi
+    from autopilot.nav_check import _wrap_angles, euler_rates
+
+    rng = np.random.default_rng(8)
+    for _ in range(2000):
+        y = rng.normal(0.0, 2.0, 12) * rng.choice([1e-3, 1.0, 50.0])
+        e = y[6:9]
+        ref = np.concatenate([body_to_ned(*e) @ y[0:3], euler_rates(e[0], e[1], y[3:6])])
+        scale = 1.0 + float(np.abs(y).max()) ** 2  # the products' size: the round-off's
+        np.testing.assert_allclose(NavCheck._rates(y), ref, rtol=0, atol=1e-15 * scale)
+        w, w_ref = y[:6].copy(), y[:6].copy()
+        _wrap_angles(w)
+        w_ref[3:] = [wrap_pi(a) for a in w_ref[3:]]
+        np.testing.assert_array_equal(w, w_ref)
+    seen = []
+
+    def after(nc: NavCheck) -> None:
+        r = rng.normal(0.0, 1.0, 12)
+        t = (nc.t_s or 0.0) + DT
+        got = nc.navigation(t, r[0:3], r[3:6], r[6:9], r[9:12])
+        vb, _, eul, _ = nc.correct(r[0:3], r[3:6], r[6:9], r[9:12])
+        want = (nc.predict(t, r[0:3], r[3:6], r[6:9], r[9:12]), body_to_ned(*eul) @ vb, eul)
+        for g, w_ in zip(got, want, strict=True):
+            np.testing.assert_allclose(g, w_, rtol=1e-14, atol=1e-14)
+        seen.append(nc.sensor)
+
+    def bias(t, y):
+        y = y.copy()
+        if t >= 5.0:
+            y[0] += 0.5
+        return y
+
+    _flight(np.random.default_rng(4), 12.0, bias, after)
+    assert seen[0] == "" and seen[-1] == "U"  # before and after the reading was corrected

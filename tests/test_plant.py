@@ -363,3 +363,24 @@ def test_a_held_input_integrates_as_the_per_step_matrix_does():
     np.testing.assert_allclose(fast[:, :13], ref[:, :13], rtol=0, atol=1e-10)
     np.testing.assert_allclose(fast[:, 13:], ref[:, 13:], rtol=0, atol=1e-9)
     assert np.ptp(ref[:, 13]) > 10.0  # it went somewhere (m)
+
+
+def test_the_sensor_reads_the_channels_it_always_read():
+    """NavSensor.measure (the readings filled into one buffer) against the expressions it
+    replaced, bit for bit: the velocity in m/s, the rates, the attitude with the heading, the
+    position, plus the seeded noise; the specific force from the state derivative and gravity."""
+    plant = Plant(initial=InitialCondition.trimmed(HOVER, 30.0, (8.0, 1.0, -0.5), 0.1, 0.7))
+    fly(plant, model.trim(HOVER, 8.0, 1.0, -0.5, 0.1)[1], 1.3)
+    t = plant.truth()
+    noise = np.linspace(0.01, 0.1, 12)
+    nav = NavSensor(noise, FaultSchedule(), np.random.default_rng(5)).measure(t)
+    draw = np.random.default_rng(5).standard_normal(12)
+    y = np.concatenate([t.vel_body_mps, t.x[S.p:S.r + 1], t.euler_rad, t.pos_ned_m]) \
+        + noise * draw
+    got = np.concatenate([nav.vel_body_mps, nav.rates_radps, nav.euler_rad, nav.pos_ned_m])
+    np.testing.assert_array_equal(got, y)
+    phi, th = t.x[S.phi], t.x[S.theta]
+    g_body = HOVER.g * np.array([-math.sin(th), math.sin(phi) * math.cos(th),
+                                 math.cos(phi) * math.cos(th)])
+    np.testing.assert_array_equal(nav.accel_body_mps2, (t.xdot[S.u:S.w + 1] - g_body) * FT_TO_M)
+    assert abs(t.psi_rad - 0.7) > 0.05  # the heading moved: psi is the truth's, not a constant
