@@ -39,7 +39,7 @@ from scipy.linalg import expm
 from autopilot.lib import model
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.geodesy import DEFAULT_HOME, ned_to_geodetic
-from autopilot.lib.model import NU, NX, RATES, VEL, R50Params, S, U
+from autopilot.lib.model import ATT, NU, NX, RATES, VEL, R50Params, S, U
 from autopilot.lib.units import FT_TO_M, M_TO_FT
 from sitl.faults import SENSOR_CHANNELS, FaultSchedule
 from sitl.wind import Wind, WindConfig
@@ -48,16 +48,20 @@ from sitl.wind import Wind, WindConfig
 _NE = NU + 1 + 3
 MAX_STRETCH = 50  # physics steps integrated by one matrix product (bounds the matrix size)
 MAX_SPEED_FPS = 200.0  # beyond this the linear model means nothing: a divergence
-_ATT = [S.phi, S.theta]
 _G_FPS2 = model.load("hover").g  # the accelerometer's gravity (ft/s^2)
 
 
 def _ned_velocity(cf, sf, ct, st, cp, sp, u, v, w, out: np.ndarray) -> None:
-    """``frames.body_to_ned_many`` with the angles' cosines and sines already at hand (the
-    same expressions, so the same numbers): NED velocity rows into out (n, 3)."""
-    out[:, 0] = ct * cp * u + (sf * st * cp - cf * sp) * v + (cf * st * cp + sf * sp) * w
-    out[:, 1] = ct * sp * u + (sf * st * sp + cf * cp) * v + (cf * st * sp - sf * cp) * w
-    out[:, 2] = -st * u + sf * ct * v + cf * ct * w
+    """``frames.body_to_ned_many`` with the angles' cosines and sines already at hand, as the
+    three rotations it is made of (roll, pitch, yaw: R = Rz(psi) Ry(theta) Rx(phi), about half
+    the products of the expanded matrix; equal to it to round-off, tests/test_plant.py): NED
+    velocity rows into out (n, 3)."""
+    m = sf * v + cf * w  # Rx(phi) v = [u, y, m]
+    y = cf * v - sf * w
+    x = ct * u + st * m  # Ry(theta) [u, y, m] = [x, y, ct m - st u]
+    out[:, 0] = cp * x - sp * y
+    out[:, 1] = sp * x + cp * y
+    out[:, 2] = ct * m - st * u
 
 
 @dataclass(frozen=True)
@@ -396,8 +400,9 @@ class Plant:
         psi = st.psi
         psi[0::2], psi[1::2] = psi_full, psi_mid
         vel = st.vel
-        _ned_velocity(cphi, sphi, cth, sth, np.cos(psi), np.sin(psi), nodes[:, S.u] * FT_TO_M,
-                      nodes[:, S.v] * FT_TO_M, nodes[:, S.w] * FT_TO_M, vel)
+        _ned_velocity(cphi, sphi, cth, sth, np.cos(psi), np.sin(psi), nodes[:, S.u],
+                      nodes[:, S.v], nodes[:, S.w], vel)
+        vel *= FT_TO_M
         incr = h / 6.0 * (vel[0:-1:2] + 4 * vel[1::2] + vel[2::2])
         pos = st.pos
         pos[0] = 0.0
@@ -436,7 +441,7 @@ class Plant:
     def _first_divergence(self, full: np.ndarray) -> tuple[int, str] | None:
         lim = self.config.crash_angle_rad
         a = np.abs(full)  # the usual case first: all finite (NaN fails every comparison)
-        if a.max() < math.inf and a[:, _ATT].max() <= lim and a[:, VEL].max() <= MAX_SPEED_FPS:
+        if a.max() < math.inf and a[:, ATT].max() <= lim and a[:, VEL].max() <= MAX_SPEED_FPS:
             return None
         finite = np.isfinite(full).all(axis=1)
         tilt = np.maximum(np.abs(full[:, S.phi]), np.abs(full[:, S.theta]))

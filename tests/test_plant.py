@@ -384,3 +384,23 @@ def test_the_sensor_reads_the_channels_it_always_read():
                                  math.cos(phi) * math.cos(th)])
     np.testing.assert_array_equal(nav.accel_body_mps2, (t.xdot[S.u:S.w + 1] - g_body) * FT_TO_M)
     assert abs(t.psi_rad - 0.7) > 0.05  # the heading moved: psi is the truth's, not a constant
+
+
+def test_the_kinematics_rotation_is_body_to_ned():
+    """The plant's NED velocity (three rotations) against frames.body_to_ned_many (the
+    expanded matrix), over attitudes up to 80 degrees and every heading: equal to 1e-15 of
+    the speed."""
+    from autopilot.lib.frames import body_to_ned_many
+    from sitl.plant import _ned_velocity
+
+    rng = np.random.default_rng(9)
+    n = 4000
+    phi, th = rng.uniform(-1.4, 1.4, n), rng.uniform(-1.4, 1.4, n)
+    psi = rng.uniform(-math.pi, math.pi, n)
+    u, v, w = rng.normal(0.0, 10.0, (3, n))
+    out = np.empty((n, 3))
+    _ned_velocity(np.cos(phi), np.sin(phi), np.cos(th), np.sin(th), np.cos(psi), np.sin(psi),
+                  u, v, w, out)
+    ref = np.column_stack(body_to_ned_many(phi, th, psi, u, v, w))
+    speed = np.sqrt(u * u + v * v + w * w)[:, None]
+    assert np.max(np.abs(out - ref) / speed) < 1e-15 * 4
