@@ -104,13 +104,36 @@ _STILL_STEP = STUCK_FRAC * SENSOR_SIGMA  # a step below this has "not moved"
 _LIVELY_STEP = LIVELY_FRAC * SENSOR_SIGMA
 
 
-def _wrap_angles(y: np.ndarray) -> None:
-    """wrap_pi of the three angle channels (3:6) of a six-channel vector, in place
-    (numpy's remainder is Python's %: the same numbers)."""
-    a = y[3:6]
-    a += math.pi
-    np.remainder(a, 2.0 * math.pi, out=a)
-    a -= math.pi
+_TWO_PI = 2.0 * math.pi
+
+
+def _filter_step(z: np.ndarray, s_pred: np.ndarray, P: np.ndarray, q_rate: np.ndarray,
+                 q_walk: np.ndarray, r: np.ndarray, dt: float):
+    """The six scalar filters' predict (P) and update, in plain floats (six channels: numpy's
+    per-call cost was most of the work), element by element the array expressions
+
+        P += q_rate dt^2 + q_walk dt;  y = z - s (angles 3:6 wrapped);  S = P + r;  K = P / S
+        s += K y (wrapped);  P = (1 - K) P;  nis = y^2 / S;  y / sqrt(S)
+
+    so the same numbers (tests/test_nav_check.py). Returns (s, P, nis, y / sqrt(S)), (6,)."""
+    s_l, P_l, nis_l, yn_l = [], [], [], []
+    for i, (zi, si, Pi, qr, qw, ri) in enumerate(zip(
+            z.tolist(), s_pred.tolist(), P.tolist(), q_rate.tolist(), q_walk.tolist(),
+            r.tolist(), strict=True)):
+        Pi = Pi + qr * dt * dt + qw * dt
+        yi = zi - si
+        if i >= 3:
+            yi = (yi + math.pi) % _TWO_PI - math.pi  # wrap_pi
+        Si = Pi + ri
+        Ki = Pi / Si
+        si = si + Ki * yi
+        if i >= 3:
+            si = (si + math.pi) % _TWO_PI - math.pi
+        s_l.append(si)
+        P_l.append((1.0 - Ki) * Pi)
+        nis_l.append(yi * yi / Si)
+        yn_l.append(yi / math.sqrt(Si))
+    return np.array(s_l), np.array(P_l), np.array(nis_l), np.array(yn_l)
 
 
 @dataclass(frozen=True)
@@ -314,18 +337,10 @@ class NavCheck:
             self.t_s, self.rate_prev = t_s, rate
             return self._health(t_s, math.nan, False)
         self.t_s = t_s
-        s = s_pred
         self.rate_prev = rate
-        P = self.P + self.q_rate * dt * dt + self.q_walk * dt
-        y = z - s
-        _wrap_angles(y)
-        S = P + self.r
-        K = P / S
-        self.s = s + K * y
-        _wrap_angles(self.s)
-        self.P = (1.0 - K) * P
-        nis_i = y * y / S
-        self._hist.append((t_s, raw, y / np.sqrt(S), self.s.copy()))
+        self.s, self.P, nis_i, yn = _filter_step(z, s_pred, self.P, self.q_rate, self.q_walk,
+                                                 self.r, dt)
+        self._hist.append((t_s, raw, yn, self.s.copy()))
         while self._hist and self._hist[0][0] < t_s - HISTORY_S:
             self._hist.popleft()
         return self._health(t_s, float(nis_i.sum()), True, nis_i)

@@ -259,13 +259,13 @@ def test_a_velocity_bias_injected_over_mavlink_is_reported_and_named():
 
 
 def test_the_plain_float_pieces_equal_the_numpy_ones_they_replace():
-    """NavCheck._rates (body_to_ned and euler_rates written out in floats), the angle wrap (in
-    place, numpy's remainder) and navigation() (predict, correct and the rotation in one
-    pass) against the expressions they replace, over a flight with a bias found and
-    corrected: equal to 1e-15 of the products' size (the same expressions; some sums in another
-    order)."""
+    """NavCheck._rates (body_to_ned and euler_rates written out in floats), the six filters'
+    step in floats (bit for bit the array expressions) and navigation() (predict, correct and
+    the rotation in one pass) against the expressions they replace, over a flight with a bias
+    found and corrected: equal to 1e-15 of the products' size (the same expressions; some sums
+    in another order)."""
     from autopilot.lib.frames import wrap_pi
-    from autopilot.nav_check import _wrap_angles, euler_rates
+    from autopilot.nav_check import _filter_step, euler_rates
 
     rng = np.random.default_rng(8)
     for _ in range(2000):
@@ -274,10 +274,21 @@ def test_the_plain_float_pieces_equal_the_numpy_ones_they_replace():
         ref = np.concatenate([body_to_ned(*e) @ y[0:3], euler_rates(e[0], e[1], y[3:6])])
         scale = 1.0 + float(np.abs(y).max()) ** 2  # the products' size: the round-off's
         np.testing.assert_allclose(NavCheck._rates(y), ref, rtol=0, atol=1e-15 * scale)
-        w, w_ref = y[:6].copy(), y[:6].copy()
-        _wrap_angles(w)
-        w_ref[3:] = [wrap_pi(a) for a in w_ref[3:]]
-        np.testing.assert_array_equal(w, w_ref)
+        # the filters' step against the array expressions it replaced
+        P, sp, z = rng.uniform(1e-4, 1.0, 6), rng.normal(0.0, 3.0, 6), rng.normal(0.0, 3.0, 6)
+        qr, qw, r = rng.uniform(0, 1e-2, 6), rng.uniform(0, 1e-4, 6), rng.uniform(1e-6, 1e-2, 6)
+        dt = float(rng.uniform(0.005, 0.05))
+        Pp = P + qr * dt * dt + qw * dt
+        yy = z - sp
+        yy[3:] = [wrap_pi(a) for a in yy[3:]]
+        S = Pp + r
+        K = Pp / S
+        s_ref = sp + K * yy
+        s_ref[3:] = [wrap_pi(a) for a in s_ref[3:]]
+        got = _filter_step(z, sp, P, qr, qw, r, dt)
+        for g, w_ in zip(got, (s_ref, (1.0 - K) * Pp, yy * yy / S, yy / np.sqrt(S)),
+                         strict=True):
+            np.testing.assert_array_equal(g, w_)
     seen = []
 
     def after(nc: NavCheck) -> None:
