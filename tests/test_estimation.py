@@ -618,3 +618,16 @@ def test_fast_joint_propagation_is_the_reference_discrete_step():
             e.update(y)
     assert worst_x < 1e-9 and worst_p < 1e-10, (worst_x, worst_p)
     np.linalg.cholesky(fast.P)
+
+
+def test_the_wind_input_is_the_rotation_of_body_to_ned():
+    """_JointModel.wind_input ([u; C.ravel()], C written out) against frames.body_to_ned's
+    transpose, bit for bit."""
+    from autopilot.estimation.joint import _JointModel
+    from autopilot.lib.frames import body_to_ned
+
+    rng = np.random.default_rng(12)
+    for _ in range(500):
+        u, e = rng.normal(size=NU), rng.uniform(-3.5, 3.5, 3)
+        np.testing.assert_array_equal(_JointModel.wind_input(u, e),
+                                      np.concatenate([u, body_to_ned(*e).T.ravel()]))

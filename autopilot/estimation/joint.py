@@ -127,7 +127,6 @@ from autopilot.estimation.filters import (
 )
 from autopilot.estimation.propagate import JointPropagator
 from autopilot.lib import model
-from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, VEL, R50Params, S
 from autopilot.lib.units import M_TO_FT
 from autopilot.messages import Measurement, StateEstimate
@@ -235,8 +234,16 @@ class _JointModel:
 
     @staticmethod
     def wind_input(u: Vector, euler: Vector) -> Vector:
-        """[u; C.ravel()] with C = T_i^b(phi, theta, psi), the NED-to-body rotation."""
-        return np.concatenate([u, body_to_ned(*euler).T.ravel()])
+        """[u; C.ravel()] with C = T_i^b(phi, theta, psi), the NED-to-body rotation (Castillo's
+        eq. 43, frames.body_to_ned's transpose: its expressions, row by row, in one array)."""
+        phi, th, psi = (float(a) for a in euler)
+        cf, sf = math.cos(phi), math.sin(phi)
+        ct, st = math.cos(th), math.sin(th)
+        cp, sp = math.cos(psi), math.sin(psi)
+        return np.array([*(float(a) for a in u),
+                         ct * cp, ct * sp, -st,
+                         sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct,
+                         cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct])
 
     def _ab(self, theta: Vector) -> Matrix:
         """[A(theta) B(theta)] (13, 17), cached for the last theta (read only)."""
@@ -494,7 +501,7 @@ class _JointFilter:
         """The attitude [phi theta psi] (rad) the wind is rotated into body axes with over the
         next predictions; a Measurement given to update sets it (non-finite: kept)."""
         e = _vector("euler", euler, 3)
-        if np.all(np.isfinite(e)):
+        if np.isfinite(e).all():
             self.euler = e.copy()
 
     def predict(self, u, dt: float) -> None:
