@@ -488,7 +488,7 @@ class FlightCore:
             freeze_theta = freeze_theta or nav.inconsistent
             if nav.inconsistent and self.first_sensor_fault_s is None:
                 self.first_sensor_fault_s = meas.t_s
-        finite = bool(np.all(np.isfinite(meas.y)))  # a non-finite sample is not fused
+        finite = bool(np.isfinite(meas.y).all())  # a non-finite sample is not fused
         if landed:
             est = self._hold_on_ground(meas.t_s)
             events: tuple[FaultReport, ...] = ()
@@ -610,7 +610,7 @@ class FlightCore:
         if probing:
             u = u + self._probe(meas.t_s)
         u = np.minimum(np.maximum(u, -1.0), 1.0)  # (np.clip's dispatch costs more, on 4 values)
-        if not np.all(np.isfinite(u)):  # never command a non-finite value
+        if not np.isfinite(u).all():  # never command a non-finite value
             u = np.clip(np.nan_to_num(self.u_prev), -1.0, 1.0)
         self.u_prev = u
         self.stats.cycles += 1
@@ -780,8 +780,6 @@ class FlightCore:
                                                            strict=True))
 
     def _probe(self, t_s: float) -> np.ndarray:
-        amp = self.config.probe_amp
-        out = np.zeros(NU)
-        for i, sines in enumerate(PROBE_SINES):
-            out[i] = amp * sum(a * math.sin(2 * math.pi * f * t_s) for f, a in sines)
-        return out
+        amp = self.config.probe_amp  # (one sum of sines per input, PROBE_SINES: NU rows)
+        return np.array([amp * sum([a * math.sin(2 * math.pi * f * t_s) for f, a in sines])
+                         for sines in PROBE_SINES])
