@@ -17,7 +17,8 @@ reference's Dyson term and its half-step transition reduce to 13-row blocks:
 E(h/2) the state block of Phi0_h = e^(F h/2) and dG(s)[:, i] = dA_i dx(s) along the mean's
 move dx(s): the reference's products with those zero rows and columns, without them (the same
 sums, so the same numbers up to round-off). Qd and P are then the reference's,
-P = Phi (P + Qs) Phi^T + Qs + (2 Phi_h) Qs (2 Phi_h)^T, Qs = Q h/6.
+P = Phi (P + Qs) Phi^T + Qs + (2 Phi_h) Qs (2 Phi_h)^T, Qs = Q h/6, as one congruence
+[Phi, 2 Phi_h] blockdiag(P + Qs, Qs) [Phi, 2 Phi_h]^T.
 """
 
 from __future__ import annotations
@@ -40,8 +41,14 @@ class JointPropagator:
         self.model = m = model
         self.n, self.k = n, _ = m.n, m.k
         self._ex = _Expm(n + 1)
-        self.Phi = np.eye(n)
-        self.U = 2.0 * np.eye(n)  # 2 Phi(h, h/2)
+        # [Phi, 2 Phi(h, h/2)] side by side and blockdiag(P + Qs, Qs): the two congruences of
+        # P = Phi (P + Qs) Phi^T + (2 Phi_h) Qs (2 Phi_h)^T + Qs in two products
+        self._L = np.zeros((n, 2 * n))
+        self.Phi, self.U = self._L[:, :n], self._L[:, n:]
+        self.Phi[NX:, NX:] = np.eye(n - NX)
+        self.U[NX:, NX:] = 2.0 * np.eye(n - NX)
+        self._M = np.zeros((2 * n, 2 * n))
+        self._M_P, self._M_Q = self._M[:n, :n], self._M[n:, n:]
         self._dx = np.empty((NX, 2))  # the mean's move to h/2 and h (the states' rows)
 
     def __call__(self, x: Vector, P: Matrix, u, h: float, Q: Matrix):
@@ -63,8 +70,9 @@ class JointPropagator:
         Phi[:NX, NX:NX + k] += (h / 6.0) * (4.0 * EdGm + dGe)
         np.multiply(Eh[:NX, :n], 2.0, out=U[:NX])
         U[:NX, NX:NX + k] += (0.5 * h) * (EdGm + dGe)
-        Qs = Q * (h / 6.0)
-        Pn = Phi @ (P + Qs) @ Phi.T
+        Qs = np.multiply(Q, h / 6.0, out=self._M_Q)
+        np.add(P, Qs, out=self._M_P)
+        L = self._L
+        Pn = L @ self._M @ L.T
         Pn += Qs
-        Pn += U @ Qs @ U.T
         return x + E[:n, n], Pn, F
