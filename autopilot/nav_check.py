@@ -102,9 +102,30 @@ MEAS_SIGMA = np.array([0.05, 0.05, 0.1, 0.002, 0.002, 0.005])  # of N E D (m), p
 Q_WALK = np.array([1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6])
 _STILL_STEP = STUCK_FRAC * SENSOR_SIGMA  # a step below this has "not moved"
 _LIVELY_STEP = LIVELY_FRAC * SENSOR_SIGMA
+_STILL_STEP_L = _STILL_STEP.tolist()
 
 
 _TWO_PI = 2.0 * math.pi
+
+
+def _track_still(raw: np.ndarray, last: np.ndarray, stuck: np.ndarray, step_avg: np.ndarray,
+                 lively: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The twelve readings' stillness bookkeeping for one new sample, in plain floats, element
+    by element the array expressions
+
+        step = |raw - last|;  lively = where(stuck == 0, step_avg, lively)
+        stuck = where(step > _STILL_STEP, 0, stuck + 1);  step_avg += LIVELY_GAIN (step - step_avg)
+
+    (the same numbers; tests/test_nav_check.py). Returns new (stuck, step_avg, lively)."""
+    st, av, lv = stuck.tolist(), step_avg.tolist(), lively.tolist()
+    for i, (r, q, still) in enumerate(zip(raw.tolist(), last.tolist(), _STILL_STEP_L,
+                                          strict=True)):
+        d = abs(r - q)
+        if st[i] == 0:
+            lv[i] = av[i]
+        st[i] = 0 if d > still else st[i] + 1
+        av[i] += LIVELY_GAIN * (d - av[i])
+    return np.array(st), np.array(av), np.array(lv)
 
 
 def _filter_step(z: np.ndarray, s_pred: np.ndarray, P: np.ndarray, q_rate: np.ndarray,
@@ -304,11 +325,8 @@ class NavCheck:
         if not np.isfinite(raw).all():
             return self._health(t_s, math.nan, False)
         if self._last is not None:
-            step = np.abs(raw - self._last)
-            moved = step > _STILL_STEP
-            self._lively = np.where(self._stuck == 0, self._step_avg, self._lively)
-            self._stuck = np.where(moved, 0, self._stuck + 1)
-            self._step_avg += LIVELY_GAIN * (step - self._step_avg)
+            self._stuck, self._step_avg, self._lively = _track_still(
+                raw, self._last, self._stuck, self._step_avg, self._lively)
         self._last = raw
         first = self.s is None or self.t_s is None or t_s <= self.t_s
         dt = 0.0 if first or self.t_s is None else min(t_s - self.t_s, 1.0)

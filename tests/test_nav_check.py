@@ -260,12 +260,19 @@ def test_a_velocity_bias_injected_over_mavlink_is_reported_and_named():
 
 def test_the_plain_float_pieces_equal_the_numpy_ones_they_replace():
     """NavCheck._rates (body_to_ned and euler_rates written out in floats), the six filters'
-    step in floats (bit for bit the array expressions) and navigation() (predict, correct and
+    step and the stillness bookkeeping in floats (bit for bit the array expressions) and
+    navigation() (predict, correct and
     the rotation in one pass) against the expressions they replace, over a flight with a bias
     found and corrected: equal to 1e-15 of the products' size (the same expressions; some sums
     in another order)."""
     from autopilot.lib.frames import wrap_pi
-    from autopilot.nav_check import _filter_step, euler_rates
+    from autopilot.nav_check import (
+        _STILL_STEP,
+        LIVELY_GAIN,
+        _filter_step,
+        _track_still,
+        euler_rates,
+    )
 
     rng = np.random.default_rng(8)
     for _ in range(2000):
@@ -285,6 +292,17 @@ def test_the_plain_float_pieces_equal_the_numpy_ones_they_replace():
         K = Pp / S
         s_ref = sp + K * yy
         s_ref[3:] = [wrap_pi(a) for a in s_ref[3:]]
+        # the stillness bookkeeping against its array expressions (some readings repeated)
+        raw, last = rng.normal(0.0, 0.01, 12), rng.normal(0.0, 0.01, 12)
+        rep = rng.random(12) < 0.4  # these did not move
+        raw[rep] = last[rep]
+        stuck = rng.integers(0, 3, 12)
+        avg, lively = rng.uniform(0, 0.01, 12), rng.uniform(0, 0.01, 12)
+        step = np.abs(raw - last)
+        want = (np.where(step > _STILL_STEP, 0, stuck + 1), avg + LIVELY_GAIN * (step - avg),
+                np.where(stuck == 0, avg, lively))
+        for g, w_ in zip(_track_still(raw, last, stuck, avg, lively), want, strict=True):
+            np.testing.assert_array_equal(g, w_)
         got = _filter_step(z, sp, P, qr, qw, r, dt)
         for g, w_ in zip(got, (s_ref, (1.0 - K) * Pp, yy * yy / S, yy / np.sqrt(S)),
                          strict=True):
