@@ -444,3 +444,51 @@ def test_nominal_flight_in_wind_has_no_false_sensor_report_and_smoother_commands
     assert m["sensor_fault_first_s"] is None and m["sensor_fault"] is None
     steps = _command_steps(rec)
     assert np.all(steps <= 0.03), steps
+
+
+def _follow_reference(g: Guidance, pos, a, b, v_end, v_start):
+    """Guidance._follow as it was, in numpy (the reference its plain-float form is pinned to):
+    (command, passed, cross-track, along-track speed)."""
+    cfg = g.config
+    seg = b - a
+    length = float(np.linalg.norm(seg))
+    t_hat = seg / length
+    s = float((pos - a) @ t_hat)
+    e = a + min(max(s, 0.0), length) * t_hat - pos
+    remaining = length - s
+    th = math.hypot(t_hat[0], t_hat[1])
+    vz_lim = g.climb_mps if t_hat[2] < 0.0 else g.descent_mps
+    v_path = min(g.cruise_mps / th if th > 1e-9 else math.inf,
+                 vz_lim / abs(t_hat[2]) if abs(t_hat[2]) > 1e-9 else math.inf)
+    if v_end <= 0.0:
+        acc = cfg.accel_mps2 if th >= abs(t_hat[2]) else cfg.accel_z_mps2
+        v_at = min(v_path, sqrt_controller(remaining, cfg.pos_gain, acc))
+    else:
+        v_at = min(v_path, math.sqrt(v_end**2 + 2.0 * cfg.accel_mps2 * max(remaining, 0.0)))
+    v0 = max(v_start, cfg.stop_speed_mps)
+    v_at = min(v_at, math.sqrt(v0 * v0 + 2.0 * cfg.accel_mps2 * max(s, 0.0)))
+    corr = max(abs(v_at), cfg.min_xtrack_speed_mps) / cfg.lookahead_m * e
+    nc = float(np.linalg.norm(corr))
+    if nc > g.cruise_mps:
+        corr *= g.cruise_mps / nc
+    return v_at * t_hat + corr, s >= length, float(np.linalg.norm(e)), v_at
+
+
+def test_the_plain_float_path_following_is_the_numpy_one():
+    """Guidance._follow (the leg's geometry in plain floats) against its numpy form, over
+    random legs (level, climbing, vertical), positions before, along, beside and past them,
+    and stops or pass speeds: the same command, progress, cross-track error and speed to
+    1e-12 m/s (the same expressions; numpy's dot sums in its own order)."""
+    rng = np.random.default_rng(21)
+    g = Guidance()
+    for k in range(3000):
+        a = rng.normal(0.0, 20.0, 3)
+        b = a + rng.normal(0.0, 15.0, 3) * ([1.0, 1.0, 0.1] if k % 3 else [0.01, 0.01, 1.0])
+        pos = a + rng.uniform(-0.3, 1.3) * (b - a) + rng.normal(0.0, 3.0, 3)
+        v_end, v_start = (0.0, 0.0) if k % 2 else rng.uniform(0.0, 3.0, 2)
+        v, passed = g._follow(pos, a, b, v_end, v_start)
+        v_ref, passed_ref, xt_ref, vat_ref = _follow_reference(g, pos, a, b, v_end, v_start)
+        np.testing.assert_allclose(v, v_ref, rtol=0, atol=1e-12)
+        assert passed == passed_ref
+        assert g._xtrack == pytest.approx(xt_ref, abs=1e-12)
+        assert g._v_at == pytest.approx(vat_ref, abs=1e-12)
