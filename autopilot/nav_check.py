@@ -102,6 +102,59 @@ MEAS_SIGMA = np.array([0.05, 0.05, 0.1, 0.002, 0.002, 0.005])  # of N E D (m), p
 Q_WALK = np.array([1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6])
 _STILL_STEP = STUCK_FRAC * SENSOR_SIGMA  # a step below this has "not moved"
 _LIVELY_STEP = LIVELY_FRAC * SENSOR_SIGMA
+_STILL_STEP_L = _STILL_STEP.tolist()
+
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _track_still(raw: np.ndarray, last: np.ndarray, stuck: np.ndarray, step_avg: np.ndarray,
+                 lively: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The twelve readings' stillness bookkeeping for one new sample, in plain floats, element
+    by element the array expressions
+
+        step = |raw - last|;  lively = where(stuck == 0, step_avg, lively)
+        stuck = where(step > _STILL_STEP, 0, stuck + 1);  step_avg += LIVELY_GAIN (step - step_avg)
+
+    (the same numbers; tests/test_nav_check.py). Returns new (stuck, step_avg, lively)."""
+    st, av, lv = stuck.tolist(), step_avg.tolist(), lively.tolist()
+    for i, (r, q, still) in enumerate(zip(raw.tolist(), last.tolist(), _STILL_STEP_L,
+                                          strict=True)):
+        d = abs(r - q)
+        if st[i] == 0:
+            lv[i] = av[i]
+        st[i] = 0 if d > still else st[i] + 1
+        av[i] += LIVELY_GAIN * (d - av[i])
+    return np.array(st), np.array(av), np.array(lv)
+
+
+def _filter_step(z: np.ndarray, s_pred: np.ndarray, P: np.ndarray, q_rate: np.ndarray,
+                 q_walk: np.ndarray, r: np.ndarray, dt: float):
+    """The six scalar filters' predict (P) and update, in plain floats (six channels: numpy's
+    per-call cost was most of the work), element by element the array expressions
+
+        P += q_rate dt^2 + q_walk dt;  y = z - s (angles 3:6 wrapped);  S = P + r;  K = P / S
+        s += K y (wrapped);  P = (1 - K) P;  nis = y^2 / S;  y / sqrt(S)
+
+    so the same numbers (tests/test_nav_check.py). Returns (s, P, nis, y / sqrt(S)), (6,)."""
+    s_l, P_l, nis_l, yn_l = [], [], [], []
+    for i, (zi, si, Pi, qr, qw, ri) in enumerate(zip(
+            z.tolist(), s_pred.tolist(), P.tolist(), q_rate.tolist(), q_walk.tolist(),
+            r.tolist(), strict=True)):
+        Pi = Pi + qr * dt * dt + qw * dt
+        yi = zi - si
+        if i >= 3:
+            yi = (yi + math.pi) % _TWO_PI - math.pi  # wrap_pi
+        Si = Pi + ri
+        Ki = Pi / Si
+        si = si + Ki * yi
+        if i >= 3:
+            si = (si + math.pi) % _TWO_PI - math.pi
+        s_l.append(si)
+        P_l.append((1.0 - Ki) * Pi)
+        nis_l.append(yi * yi / Si)
+        yn_l.append(yi / math.sqrt(Si))
+    return np.array(s_l), np.array(P_l), np.array(nis_l), np.array(yn_l)
 
 
 @dataclass(frozen=True)
@@ -238,6 +291,17 @@ class NavCheck:
         rate = body_to_ned(*euler) @ vb
         return self.s[:3] + (t_s - self.t_s) * 0.5 * (self.rate_prev[:3] + rate)
 
+    def navigation(self, t_s: float, vel_body_mps, rates_radps, euler_rad, pos_ned_m
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What guidance steers by, in one pass: (:meth:`predict`'s filtered position, the
+        corrected velocity in NED, the corrected attitude) for these readings (SI)."""
+        vb, _, euler, pos = self.correct(vel_body_mps, rates_radps, euler_rad, pos_ned_m)
+        vel = body_to_ned(*euler.tolist()) @ vb
+        if self.s is None or self.t_s is None or not (0.0 < t_s - self.t_s <= 0.2) or not (
+                np.isfinite(vb).all() and np.isfinite(euler).all()):
+            return pos, vel, euler
+        return self.s[:3] + (t_s - self.t_s) * 0.5 * (self.rate_prev[:3] + vel), vel, euler
+
     def _corrected(self, y: np.ndarray, s_pred: np.ndarray | None) -> np.ndarray:
         y = y.copy()
         c = SENSORS.index(self.sensor)
@@ -255,18 +319,14 @@ class NavCheck:
     # -- the cycle -----------------------------------------------------------------------
     def update(self, t_s: float, vel_body_mps, rates_radps, euler_rad, pos_ned_m) -> NavHealth:
         """One navigation sample (SI). Non-finite samples are skipped (they say nothing)."""
-        raw = np.concatenate([np.asarray(vel_body_mps, dtype=float),
-                              np.asarray(rates_radps, dtype=float),
-                              np.asarray(euler_rad, dtype=float),
-                              np.asarray(pos_ned_m, dtype=float)])
-        if not np.all(np.isfinite(raw)):
+        raw = np.concatenate((vel_body_mps, rates_radps, euler_rad, pos_ned_m), dtype=float)
+        if raw.shape != (12,):
+            raise ValueError(f"NavCheck.update: 12 readings (3 + 3 + 3 + 3), got {raw.shape}")
+        if not np.isfinite(raw).all():
             return self._health(t_s, math.nan, False)
         if self._last is not None:
-            step = np.abs(raw - self._last)
-            moved = step > _STILL_STEP
-            self._lively = np.where(self._stuck == 0, self._step_avg, self._lively)
-            self._stuck = np.where(moved, 0, self._stuck + 1)
-            self._step_avg += LIVELY_GAIN * (step - self._step_avg)
+            self._stuck, self._step_avg, self._lively = _track_still(
+                raw, self._last, self._stuck, self._step_avg, self._lively)
         self._last = raw
         first = self.s is None or self.t_s is None or t_s <= self.t_s
         dt = 0.0 if first or self.t_s is None else min(t_s - self.t_s, 1.0)
@@ -295,29 +355,28 @@ class NavCheck:
             self.t_s, self.rate_prev = t_s, rate
             return self._health(t_s, math.nan, False)
         self.t_s = t_s
-        s = s_pred
         self.rate_prev = rate
-        P = self.P + self.q_rate * dt * dt + self.q_walk * dt
-        y = z - s
-        for i in (3, 4, 5):
-            y[i] = wrap_pi(y[i])
-        S = P + self.r
-        K = P / S
-        self.s = s + K * y
-        for i in (3, 4, 5):
-            self.s[i] = wrap_pi(self.s[i])
-        self.P = (1.0 - K) * P
-        nis_i = y * y / S
-        self._hist.append((t_s, raw, y / np.sqrt(S), self.s.copy()))
+        self.s, self.P, nis_i, yn = _filter_step(z, s_pred, self.P, self.q_rate, self.q_walk,
+                                                 self.r, dt)
+        self._hist.append((t_s, raw, yn, self.s.copy()))
         while self._hist and self._hist[0][0] < t_s - HISTORY_S:
             self._hist.popleft()
         return self._health(t_s, float(nis_i.sum()), True, nis_i)
 
     @staticmethod
     def _rates(y: np.ndarray) -> np.ndarray:
-        euler = y[6:9]
-        return np.concatenate([body_to_ned(*euler) @ y[0:3], euler_rates(euler[0], euler[1],
-                                                                         y[3:6])])
+        """[R(euler) v_body; euler_rates(pqr)] (6,): body_to_ned and euler_rates written out
+        in plain floats (the same expressions; tests/test_nav_check.py pins them)."""
+        u, v, w, p, q, r, phi, th, psi = y[:9].tolist()
+        cf, sf = math.cos(phi), math.sin(phi)
+        ct, st = math.cos(th), math.sin(th)
+        cp, sp = math.cos(psi), math.sin(psi)
+        cti = max(ct, 1e-3)
+        return np.array([
+            ct * cp * u + (sf * st * cp - cf * sp) * v + (cf * st * cp + sf * sp) * w,
+            ct * sp * u + (sf * st * sp + cf * cp) * v + (cf * st * sp - sf * cp) * w,
+            -st * u + sf * ct * v + cf * ct * w,
+            p, q, (q * sf + r * cf) / cti])
 
     # -- identification and correction ---------------------------------------------------
     def _frozen(self) -> list[int]:

@@ -39,7 +39,7 @@ from scipy.linalg import expm
 from autopilot.lib import model
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.geodesy import DEFAULT_HOME, ned_to_geodetic
-from autopilot.lib.model import NU, NX, RATES, VEL, R50Params, S, U
+from autopilot.lib.model import ATT, NU, NX, RATES, VEL, R50Params, S, U
 from autopilot.lib.units import FT_TO_M, M_TO_FT
 from sitl.faults import SENSOR_CHANNELS, FaultSchedule
 from sitl.wind import Wind, WindConfig
@@ -48,15 +48,20 @@ from sitl.wind import Wind, WindConfig
 _NE = NU + 1 + 3
 MAX_STRETCH = 50  # physics steps integrated by one matrix product (bounds the matrix size)
 MAX_SPEED_FPS = 200.0  # beyond this the linear model means nothing: a divergence
-_ATT = [S.phi, S.theta]
+_G_FPS2 = model.load("hover").g  # the accelerometer's gravity (ft/s^2)
 
 
 def _ned_velocity(cf, sf, ct, st, cp, sp, u, v, w, out: np.ndarray) -> None:
-    """``frames.body_to_ned_many`` with the angles' cosines and sines already at hand (the
-    same expressions, so the same numbers): NED velocity rows into out (n, 3)."""
-    out[:, 0] = ct * cp * u + (sf * st * cp - cf * sp) * v + (cf * st * cp + sf * sp) * w
-    out[:, 1] = ct * sp * u + (sf * st * sp + cf * cp) * v + (cf * st * sp - sf * cp) * w
-    out[:, 2] = -st * u + sf * ct * v + cf * ct * w
+    """``frames.body_to_ned_many`` with the angles' cosines and sines already at hand, as the
+    three rotations it is made of (roll, pitch, yaw: R = Rz(psi) Ry(theta) Rx(phi), about half
+    the products of the expanded matrix; equal to it to round-off, tests/test_plant.py): NED
+    velocity rows into out (n, 3)."""
+    m = sf * v + cf * w  # Rx(phi) v = [u, y, m]
+    y = cf * v - sf * w
+    x = ct * u + st * m  # Ry(theta) [u, y, m] = [x, y, ct m - st u]
+    out[:, 0] = cp * x - sp * y
+    out[:, 1] = sp * x + cp * y
+    out[:, 2] = ct * m - st * u
 
 
 @dataclass(frozen=True)
@@ -68,6 +73,9 @@ class PlantConfig:
     home_lat_deg: float = DEFAULT_HOME[0]  # University of South Florida, Tampa
     home_lon_deg: float = DEFAULT_HOME[1]
     home_alt_m: float = DEFAULT_HOME[2]  # ground altitude at home, AMSL
+    # an input held over a whole stretch (no slew limit, actuator fault or turbulence) is
+    # integrated with its summed matrix (_Stretch.M_held); False: always the per-step one
+    held_fast: bool = True
 
     def __post_init__(self) -> None:
         if self.rate_hz <= 0 or 1_000_000 % self.rate_hz:
@@ -170,6 +178,12 @@ class _Stretch:
             prev = cur
         self.n = n
         self.M = M.reshape(2 * n * NX, NX + n * _NE)
+        # the same map for an input held over the whole stretch (no slew limit, actuator fault
+        # or turbulence: every e_j equal), z = [x0; e]: the input columns summed, a matrix a
+        # seventh the size (the nodes agree with M's to round-off; tests/test_plant.py)
+        self.M_held = np.hstack([self.M[:, :NX],
+                                 self.M[:, NX:].reshape(2 * n * NX, n, _NE).sum(axis=1)])
+        self.z_held = np.zeros(NX + _NE)
         # buffers of Plant._fly (one stretch is flown at a time; nothing escapes uncopied)
         self.z = np.zeros(NX + n * _NE)
         self.ext = self.z[NX:].reshape(n, _NE)
@@ -241,7 +255,9 @@ class Plant:
     def set_command(self, u, armed: bool) -> bool:
         """Command the four inputs. Clamped to [-1, 1]; a non-finite command is rejected."""
         vals: list[float] = []
-        if not isinstance(u, np.ndarray) or u.shape == (NU,):
+        if isinstance(u, np.ndarray) and u.shape == (NU,) and u.dtype == np.float64:
+            vals = u.tolist()
+        elif not isinstance(u, np.ndarray) or u.shape == (NU,):
             with contextlib.suppress(TypeError, ValueError):
                 vals = [float(v) for v in u]
         if len(vals) != NU or not all(math.isfinite(v) for v in vals):
@@ -337,25 +353,43 @@ class Plant:
         h = h_us * 1e-6
         p = self.faults.true_params(self.nominal, s.t_us)
         st = self._stretch(p, h_us, n)
-        u = self._inputs(n, h)
         x0 = s.x
         phi0, th0 = x0[S.phi], x0[S.theta]
-        z, ext, nodes = st.z, st.ext, st.nodes  # the stretch's buffers, reused every call
-        z[:NX] = x0
-        ext[:, :NU] = u
-        ext[:, NU] = 0.0 if self.armed else 1.0
-        if self.wind.config.enabled:
-            vair = float(np.linalg.norm(x0[VEL])) * FT_TO_M
-            wind_ned = self.wind.sample(n, h, vair)
-            # (n, 3): R^T w per row
-            ext[:, NU + 1:] = wind_ned @ body_to_ned(phi0, th0, s.psi) * M_TO_FT
+        wcfg = self.wind.config
+        held = (self.config.held_fast and self.config.act_rate_per_s <= 0.0
+                and not self.faults.actuator and wcfg.turb_mps <= 0.0)
+        nodes = st.nodes  # the stretch's buffers, reused every call
+        if held:
+            u = self.u_cmd if self.armed else np.zeros(NU)
+            zh = st.z_held
+            zh[:NX] = x0
+            zh[NX:NX + NU] = u
+            zh[NX + NU] = 0.0 if self.armed else 1.0
+            if wcfg.enabled:  # steady: the same body-axes wind on every step
+                zh[NX + NU + 1:] = self.wind.steady_ned @ body_to_ned(phi0, th0, s.psi) \
+                    * M_TO_FT
+            else:
+                zh[NX + NU + 1:] = 0.0
+            np.matmul(st.M_held, zh, out=st.flat)
         else:
-            ext[:, NU + 1:] = 0.0
+            u = self._inputs(n, h)
+            z, ext = st.z, st.ext
+            z[:NX] = x0
+            ext[:, :NU] = u
+            ext[:, NU] = 0.0 if self.armed else 1.0
+            if wcfg.enabled:
+                vair = float(np.linalg.norm(x0[VEL])) * FT_TO_M
+                wind_ned = self.wind.sample(n, h, vair)
+                # (n, 3): R^T w per row
+                ext[:, NU + 1:] = wind_ned @ body_to_ned(phi0, th0, s.psi) * M_TO_FT
+            else:
+                ext[:, NU + 1:] = 0.0
+            np.matmul(st.M, z, out=st.flat)  # the 2n half-step nodes after t0
         nodes[0] = x0
-        np.matmul(st.M, z, out=st.flat)  # the 2n half-step nodes after t0
         # nodes: (2n + 1, 13): t0, t0 + h/2, ..., t0 + n h
-        phi, th = nodes[:, S.phi], nodes[:, S.theta]
-        cphi, sphi, cth, sth = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th)
+        att = nodes[:, S.phi:S.theta + 1]
+        catt, satt = np.cos(att), np.sin(att)
+        cphi, cth, sphi, sth = catt[:, 0], catt[:, 1], satt[:, 0], satt[:, 1]
         g = (nodes[:, S.q] * sphi + nodes[:, S.r] * cphi) / cth
         gk, gm, gk1 = g[0:-1:2], g[1::2], g[2::2]
         psi_full = st.psi_full
@@ -366,8 +400,9 @@ class Plant:
         psi = st.psi
         psi[0::2], psi[1::2] = psi_full, psi_mid
         vel = st.vel
-        _ned_velocity(cphi, sphi, cth, sth, np.cos(psi), np.sin(psi), nodes[:, S.u] * FT_TO_M,
-                      nodes[:, S.v] * FT_TO_M, nodes[:, S.w] * FT_TO_M, vel)
+        _ned_velocity(cphi, sphi, cth, sth, np.cos(psi), np.sin(psi), nodes[:, S.u],
+                      nodes[:, S.v], nodes[:, S.w], vel)
+        vel *= FT_TO_M
         incr = h / 6.0 * (vel[0:-1:2] + 4 * vel[1::2] + vel[2::2])
         pos = st.pos
         pos[0] = 0.0
@@ -387,7 +422,7 @@ class Plant:
         s.x = full[k_end - 1].copy()
         s.pos = pos[k_end].copy()
         s.psi = float(psi_full[k_end])
-        s.u_applied = u[k_end - 1].copy()
+        s.u_applied = u.copy() if held else u[k_end - 1].copy()
         s.t_us += k_end * h_us
         if event is None:
             return
@@ -406,7 +441,7 @@ class Plant:
     def _first_divergence(self, full: np.ndarray) -> tuple[int, str] | None:
         lim = self.config.crash_angle_rad
         a = np.abs(full)  # the usual case first: all finite (NaN fails every comparison)
-        if a.max() < math.inf and a[:, _ATT].max() <= lim and a[:, VEL].max() <= MAX_SPEED_FPS:
+        if a.max() < math.inf and a[:, ATT].max() <= lim and a[:, VEL].max() <= MAX_SPEED_FPS:
             return None
         finite = np.isfinite(full).all(axis=1)
         tilt = np.maximum(np.abs(full[:, S.phi]), np.abs(full[:, S.theta]))
@@ -520,15 +555,20 @@ class NavSensor:
         self._draw: tuple[int, np.ndarray] | None = None  # (t_us, its standard normals)
 
     def measure(self, truth: Truth) -> NavSolution:
-        y = np.concatenate([truth.vel_body_mps, truth.x[RATES], truth.euler_rad,
-                            truth.pos_ned_m])
+        x = truth.x
+        y = np.empty(12)  # [u v w (m/s) | p q r | phi theta psi | N E D]
+        np.multiply(x[VEL], FT_TO_M, out=y[0:3])
+        y[3:6] = x[RATES]
+        y[6:8] = x[S.phi:S.theta + 1]
+        y[8] = truth.psi_rad
+        y[9:12] = truth.pos_ned_m
         if self._draw is None or self._draw[0] != truth.t_us:
             self._draw = (truth.t_us, self.rng.standard_normal(y.shape))
-        y = y + self.noise_std * self._draw[1]
+        y += self.noise_std * self._draw[1]
         y = self.faults.sensors(y, truth.t_us)
-        phi, th = truth.x[S.phi], truth.x[S.theta]
-        g_body = model.load("hover").g * np.array(
-            [-math.sin(th), math.sin(phi) * math.cos(th), math.cos(phi) * math.cos(th)])
+        phi, th = float(x[S.phi]), float(x[S.theta])
+        ct = math.cos(th)
+        g_body = _G_FPS2 * np.array([-math.sin(th), math.sin(phi) * ct, math.cos(phi) * ct])
         accel = (truth.xdot[VEL] - g_body) * FT_TO_M
         if truth.on_ground:
             accel = -g_body * FT_TO_M

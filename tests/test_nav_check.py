@@ -256,3 +256,74 @@ def test_a_velocity_bias_injected_over_mavlink_is_reported_and_named():
     assert m["sensor_fault"] == ["U", "bias"], m["sensor_fault"]
     assert m["faults_reported"] == [], m["faults_reported"]
     assert m["completed"] and m["max_path_error_m"] < 3.0, m["max_path_error_m"]
+
+
+def test_the_plain_float_pieces_equal_the_numpy_ones_they_replace():
+    """NavCheck._rates (body_to_ned and euler_rates written out in floats), the six filters'
+    step and the stillness bookkeeping in floats (bit for bit the array expressions) and
+    navigation() (predict, correct and
+    the rotation in one pass) against the expressions they replace, over a flight with a bias
+    found and corrected: equal to 1e-15 of the products' size (the same expressions; some sums
+    in another order)."""
+    from autopilot.lib.frames import wrap_pi
+    from autopilot.nav_check import (
+        _STILL_STEP,
+        LIVELY_GAIN,
+        _filter_step,
+        _track_still,
+        euler_rates,
+    )
+
+    rng = np.random.default_rng(8)
+    for _ in range(2000):
+        y = rng.normal(0.0, 2.0, 12) * rng.choice([1e-3, 1.0, 50.0])
+        e = y[6:9]
+        ref = np.concatenate([body_to_ned(*e) @ y[0:3], euler_rates(e[0], e[1], y[3:6])])
+        scale = 1.0 + float(np.abs(y).max()) ** 2  # the products' size: the round-off's
+        np.testing.assert_allclose(NavCheck._rates(y), ref, rtol=0, atol=1e-15 * scale)
+        # the filters' step against the array expressions it replaced
+        P, sp, z = rng.uniform(1e-4, 1.0, 6), rng.normal(0.0, 3.0, 6), rng.normal(0.0, 3.0, 6)
+        qr, qw, r = rng.uniform(0, 1e-2, 6), rng.uniform(0, 1e-4, 6), rng.uniform(1e-6, 1e-2, 6)
+        dt = float(rng.uniform(0.005, 0.05))
+        Pp = P + qr * dt * dt + qw * dt
+        yy = z - sp
+        yy[3:] = [wrap_pi(a) for a in yy[3:]]
+        S = Pp + r
+        K = Pp / S
+        s_ref = sp + K * yy
+        s_ref[3:] = [wrap_pi(a) for a in s_ref[3:]]
+        # the stillness bookkeeping against its array expressions (some readings repeated)
+        raw, last = rng.normal(0.0, 0.01, 12), rng.normal(0.0, 0.01, 12)
+        rep = rng.random(12) < 0.4  # these did not move
+        raw[rep] = last[rep]
+        stuck = rng.integers(0, 3, 12)
+        avg, lively = rng.uniform(0, 0.01, 12), rng.uniform(0, 0.01, 12)
+        step = np.abs(raw - last)
+        want = (np.where(step > _STILL_STEP, 0, stuck + 1), avg + LIVELY_GAIN * (step - avg),
+                np.where(stuck == 0, avg, lively))
+        for g, w_ in zip(_track_still(raw, last, stuck, avg, lively), want, strict=True):
+            np.testing.assert_array_equal(g, w_)
+        got = _filter_step(z, sp, P, qr, qw, r, dt)
+        for g, w_ in zip(got, (s_ref, (1.0 - K) * Pp, yy * yy / S, yy / np.sqrt(S)),
+                         strict=True):
+            np.testing.assert_array_equal(g, w_)
+    seen = []
+
+    def after(nc: NavCheck) -> None:
+        r = rng.normal(0.0, 1.0, 12)
+        t = (nc.t_s or 0.0) + DT
+        got = nc.navigation(t, r[0:3], r[3:6], r[6:9], r[9:12])
+        vb, _, eul, _ = nc.correct(r[0:3], r[3:6], r[6:9], r[9:12])
+        want = (nc.predict(t, r[0:3], r[3:6], r[6:9], r[9:12]), body_to_ned(*eul) @ vb, eul)
+        for g, w_ in zip(got, want, strict=True):
+            np.testing.assert_allclose(g, w_, rtol=1e-14, atol=1e-14)
+        seen.append(nc.sensor)
+
+    def bias(t, y):
+        y = y.copy()
+        if t >= 5.0:
+            y[0] += 0.5
+        return y
+
+    _flight(np.random.default_rng(4), 12.0, bias, after)
+    assert seen[0] == "" and seen[-1] == "U"  # before and after the reading was corrected

@@ -334,3 +334,73 @@ def test_quaternion_round_trip():
         q = quaternion_from_euler(*e)
         assert np.linalg.norm(q) == pytest.approx(1.0)
         np.testing.assert_allclose(euler_from_quaternion(q), e, atol=1e-9)
+
+
+def test_a_held_input_integrates_as_the_per_step_matrix_does():
+    """The summed matrix of a held input (PlantConfig.held_fast, the default) against the
+    per-step stacked matrix it stands for: a varying command flown for 20 s in a steady wind,
+    with a model fault on the way, takes the same trajectory to round-off. Measured: states
+    5e-14 ft/s, position and heading 3e-14."""
+    _, u_ss = model.trim(HOVER, 5.0)
+    runs = []
+    for held in (True, False):
+        faults = FaultSchedule()
+        faults.set_model_fault(ModelFault("Xu", 1.0, start_us=8_000_000))
+        p = Plant(config=PlantConfig(held_fast=held), faults=faults,
+                  initial=InitialCondition.trimmed(HOVER, 50.0, (5.0, 0, 0)),
+                  wind=WindConfig(speed_mps=3.0, from_deg=40.0))
+        r = np.random.default_rng(11)
+        traj = []
+        for k in range(1000):
+            p.set_command(u_ss + 0.02 * np.sin(0.05 * k + np.arange(4)) +
+                          0.005 * r.standard_normal(4), armed=True)
+            p.advance(STEP if k % 7 else STEP + 500)  # a partial step now and then
+            t = p.truth()
+            traj.append(np.concatenate([t.x, t.pos_ned_m, [t.psi_rad]]))
+        runs.append(np.array(traj))
+    fast, ref = runs
+    assert not np.array_equal(fast, ref[0])  # it flew
+    np.testing.assert_allclose(fast[:, :13], ref[:, :13], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(fast[:, 13:], ref[:, 13:], rtol=0, atol=1e-9)
+    assert np.ptp(ref[:, 13]) > 10.0  # it went somewhere (m)
+
+
+def test_the_sensor_reads_the_channels_it_always_read():
+    """NavSensor.measure (the readings filled into one buffer) against the expressions it
+    replaced, bit for bit: the velocity in m/s, the rates, the attitude with the heading, the
+    position, plus the seeded noise; the specific force from the state derivative and gravity."""
+    plant = Plant(initial=InitialCondition.trimmed(HOVER, 30.0, (8.0, 1.0, -0.5), 0.1, 0.7))
+    fly(plant, model.trim(HOVER, 8.0, 1.0, -0.5, 0.1)[1], 1.3)
+    t = plant.truth()
+    noise = np.linspace(0.01, 0.1, 12)
+    nav = NavSensor(noise, FaultSchedule(), np.random.default_rng(5)).measure(t)
+    draw = np.random.default_rng(5).standard_normal(12)
+    y = np.concatenate([t.vel_body_mps, t.x[S.p:S.r + 1], t.euler_rad, t.pos_ned_m]) \
+        + noise * draw
+    got = np.concatenate([nav.vel_body_mps, nav.rates_radps, nav.euler_rad, nav.pos_ned_m])
+    np.testing.assert_array_equal(got, y)
+    phi, th = t.x[S.phi], t.x[S.theta]
+    g_body = HOVER.g * np.array([-math.sin(th), math.sin(phi) * math.cos(th),
+                                 math.cos(phi) * math.cos(th)])
+    np.testing.assert_array_equal(nav.accel_body_mps2, (t.xdot[S.u:S.w + 1] - g_body) * FT_TO_M)
+    assert abs(t.psi_rad - 0.7) > 0.05  # the heading moved: psi is the truth's, not a constant
+
+
+def test_the_kinematics_rotation_is_body_to_ned():
+    """The plant's NED velocity (three rotations) against frames.body_to_ned_many (the
+    expanded matrix), over attitudes up to 80 degrees and every heading: equal to 1e-15 of
+    the speed."""
+    from autopilot.lib.frames import body_to_ned_many
+    from sitl.plant import _ned_velocity
+
+    rng = np.random.default_rng(9)
+    n = 4000
+    phi, th = rng.uniform(-1.4, 1.4, n), rng.uniform(-1.4, 1.4, n)
+    psi = rng.uniform(-math.pi, math.pi, n)
+    u, v, w = rng.normal(0.0, 10.0, (3, n))
+    out = np.empty((n, 3))
+    _ned_velocity(np.cos(phi), np.sin(phi), np.cos(th), np.sin(th), np.cos(psi), np.sin(psi),
+                  u, v, w, out)
+    ref = np.column_stack(body_to_ned_many(phi, th, psi, u, v, w))
+    speed = np.sqrt(u * u + v * v + w * w)[:, None]
+    assert np.max(np.abs(out - ref) / speed) < 1e-15 * 4

@@ -125,8 +125,8 @@ from autopilot.estimation.filters import (
     _matrix,
     _vector,
 )
+from autopilot.estimation.propagate import JointPropagator
 from autopilot.lib import model
-from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, VEL, R50Params, S
 from autopilot.lib.units import M_TO_FT
 from autopilot.messages import Measurement, StateEstimate
@@ -234,8 +234,16 @@ class _JointModel:
 
     @staticmethod
     def wind_input(u: Vector, euler: Vector) -> Vector:
-        """[u; C.ravel()] with C = T_i^b(phi, theta, psi), the NED-to-body rotation."""
-        return np.concatenate([u, body_to_ned(*euler).T.ravel()])
+        """[u; C.ravel()] with C = T_i^b(phi, theta, psi), the NED-to-body rotation (Castillo's
+        eq. 43, frames.body_to_ned's transpose: its expressions, row by row, in one array)."""
+        phi, th, psi = (float(a) for a in euler)
+        cf, sf = math.cos(phi), math.sin(phi)
+        ct, st = math.cos(th), math.sin(th)
+        cp, sp = math.cos(psi), math.sin(psi)
+        return np.array([*(float(a) for a in u),
+                         ct * cp, ct * sp, -st,
+                         sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct,
+                         cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct])
 
     def _ab(self, theta: Vector) -> Matrix:
         """[A(theta) B(theta)] (13, 17), cached for the last theta (read only)."""
@@ -493,7 +501,7 @@ class _JointFilter:
         """The attitude [phi theta psi] (rad) the wind is rotated into body axes with over the
         next predictions; a Measurement given to update sets it (non-finite: kept)."""
         e = _vector("euler", euler, 3)
-        if np.all(np.isfinite(e)):
+        if np.isfinite(e).all():
             self.euler = e.copy()
 
     def predict(self, u, dt: float) -> None:
@@ -776,6 +784,9 @@ class JointEKF(_JointFilter):
         measured    the states of y = [u v w p q r phi theta] the update uses (default all;
                     e.g. the dissertation's chapter 3 set, u v w p q r); y keeps its 8 entries,
                     the others ignored, and R is the subset's
+        fast        the discrete prediction by :class:`JointPropagator` (default True: the
+                    same propagation with its parameter-only blocks cached, pinned to the
+                    reference :meth:`HybridEKF._discrete_step` in tests/test_estimation.py)
 
     Loop: ``step(u, dt, meas) -> StateEstimate`` (= predict then update); the core
     :class:`HybridEKF` is ``self.core`` (x, P, F, K, y, S, nis, prior and posterior). The update
@@ -785,9 +796,15 @@ class JointEKF(_JointFilter):
     DEFAULT_METHOD: Method = "discrete"
     METHODS: tuple[Method, ...] = ("discrete", "rk4", "euler")
 
+    def __init__(self, *args, fast: bool = True, **kw):
+        self._fast = fast
+        super().__init__(*args, **kw)
+
     def _make_core(self, xa0, P0, Q):
+        self.propagator = JointPropagator(self.model) if self._fast else None
         return HybridEKF(self.model.f, self.model.F, Q, xa0, P0, steps=self.steps,
-                         method=self.method, dF=self.model.dF, fF=self.model.linearize)
+                         method=self.method, dF=self.model.dF, fF=self.model.linearize,
+                         propagate=self.propagator)
 
     def _core_update(self, y, gate=None):
         # h is linear, a selection of the states: the update by slices
