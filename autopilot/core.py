@@ -217,10 +217,11 @@ class CoreConfig:
     # Jones' likelihood ratio on the joint filter's own signatures), for these fault
     # hypotheses (FaultMonitor's names: "col", "Xu", ...; empty: off): the filter's belief is
     # moved to where the jump puts it (the parameters, and the wind and states that had taken
-    # it up), and the monitor then decides what is reported. The random walks are slow, so
+    # it up; for jump_params_only, the parameters), and the monitor then decides what is
+    # reported. The random walks are slow, so
     # without it the collective's 95 % loss was explained by a vertical wind and Zcol crept
     # after it for minutes.
-    jump_hypotheses: tuple[str, ...] = ("col",)
+    jump_hypotheses: tuple[str, ...] = ("col", "Xu")
     # ... and the explanations they must beat (a jump is applied only when its likelihood
     # ratio is the largest): other parameters, and a step of the wind on each axis ("wind_n",
     # "wind_e", "wind_d": a gust, which the filter does not follow while the wind is held)
@@ -236,6 +237,26 @@ class CoreConfig:
     # steady collective (fault case 4 ended 14 % off after 400 s; 0.1: within 10 % only after
     # 51 s; 0.02: after 8 s, and fault-case-4-wind's within 0.9 s)
     jump_wind_scale: float = 0.02
+    # the hypotheses among jump_hypotheses whose jump moves their parameters only, not the
+    # states, and whose wind is rolled back and held hard, as a suspicion's (_open). On little
+    # information the jump's linear signature puts the states where they are not: fault case
+    # 1's Xu jump at nearly zero airspeed moved the u estimate by 5 of its sigmas, and the
+    # measurements pulling it back pulled Xu with it (2.6 -> 1.9 for 3.0). Tried and worse
+    # there: only opening the parameter instead of moving it (reported 4.3 s after the onset,
+    # the estimate 20 % low at 13 s), or inflating it after the jump (Xu swung to -3.7)
+    jump_params_only: tuple[str, ...] = ("Xu",)
+    # per hypothesis, how long its jump must stay the significant best before it is applied
+    # (JumpGLR's confirm_s: at the first crossing the size is the one the noise favoured; fault
+    # case 1's Xu: 5.7 then, for 3.0), and the monitor's hold counts from the first crossing
+    # (FaultMonitor.evidence). Fault case 1 (Xu -> 3 at 5 s, in the vertical climb at nearly
+    # zero airspeed): the jump at 7.38 s, 2.64; reported 2.38 s after the onset instead of 3.76
+    # (the filter alone crept to the band at 8.1 s), Xu within 10 % after 8.2 s instead of 4.1
+    # (the jump leaves it 12-18 % low until the circle's airspeed informs it), rms path error
+    # 0.1985 m instead of 0.1975. Confirmed 0.3 s or 0.7 s, Xu was within 10 % only after 11.8
+    # and 11.5 s. A jump of a hypothesis the filter has opened already (suspected, or in force)
+    # is not applied: fault case 2's Xu (at cruise) is found by the filter in 1.1 s, and its
+    # jump, 4.6 for 2.5, took the estimate's convergence from 7.8 to 9.5 s
+    jump_confirm_s: dict[str, float] = field(default_factory=lambda: {"Xu": 0.5})
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -324,9 +345,12 @@ class FlightCore:
                                     k_sigma=cfg.fault_k_sigma, hold_s=cfg.fault_hold_s)
         self.nav = NavCheck() if cfg.nav_check else None
         self.jump = self._jump_bank()
-        # the parameters the bank's jumps move (a fault of theirs in force does not stop it)
+        # the parameters the bank's jumps move (a fault of theirs in force does not stop it;
+        # a jump_params_only hypothesis's does, as any other fault's: its size is then the
+        # filter's to refine, and with its wind held hard the gusts would look like jumps)
         self._jump_params = {p for h, d in self.monitor.hypotheses
-                             if h in cfg.jump_hypotheses for p in d}
+                             if h in cfg.jump_hypotheses and h not in cfg.jump_params_only
+                             for p in d}
         self._jumped: dict[str, float] = {}  # parameter -> when a jump opened it (its fault's)
         self.jumps: list[Jump] = []  # the jumps applied, in order
         self.stats = CoreStats()
@@ -367,10 +391,11 @@ class FlightCore:
         # a name that is no hypothesis at all is an error; one whose parameters this filter
         # does not estimate (EST_ chose fewer, or no wind states) is simply not tested
         every = set(ESTIMABLE) | {"col", "wind_n", "wind_e", "wind_d"}
-        unknown = (set(cfg.jump_hypotheses) | set(cfg.jump_competitors)) - every
+        unknown = (set(cfg.jump_hypotheses) | set(cfg.jump_competitors) |
+                   set(cfg.jump_params_only) | set(cfg.jump_confirm_s)) - every
         if unknown:
-            raise ValueError(f"jump_hypotheses / jump_competitors: {sorted(unknown)} not among "
-                             f"{sorted(every)}")
+            raise ValueError(f"jump_hypotheses / jump_competitors / jump_params_only / "
+                             f"jump_confirm_s: {sorted(unknown)} not among {sorted(every)}")
         want = set(cfg.jump_hypotheses) | set(cfg.jump_competitors)
         hyps = [h for h in mon.hypotheses if h[0] in want]
         dirs = directions_for(hyps, self.ekf.idx, self.ekf.n)
@@ -385,7 +410,8 @@ class FlightCore:
             return None
         return JumpGLR(self.ekf.n, MEAS_INDEX, dirs, floors, act=act,
                        threshold=cfg.jump_threshold, window_s=cfg.jump_window_s,
-                       spacing_s=cfg.jump_spacing_s)
+                       spacing_s=cfg.jump_spacing_s,
+                       confirm_s={h: v for h, v in cfg.jump_confirm_s.items() if h in dirs})
 
     # -- configuration -------------------------------------------------------------------
     def set_oracle(self, truth: R50Params) -> None:
@@ -667,13 +693,24 @@ class FlightCore:
         j = self.jump.update(t_s, c.F, dt, c.K if ok else None, c.S, c.y)
         if j is None:
             return est
-        self.ekf.apply_jump(j.direction, j.nu, j.var)
+        hard = j.name in self.config.jump_params_only
+        params = next((tuple(d) for h, d in self.monitor.hypotheses if h == j.name), ())
+        if hard and any(p in self._suspected or p in self.monitor.active for p in params):
+            return est  # the filter has it already (opened): its size is the filter's to find
         self.jumps.append(j)
+        e = j.direction
+        if hard:
+            e = e.copy()
+            e[:NX] = 0.0
+        self.ekf.apply_jump(e, j.nu, j.var)
+        if math.isfinite(j.since_s):  # confirmed for a while: the monitor's hold counts too
+            self.monitor.evidence(j.name, j.since_s)
         for name, direction in self.monitor.hypotheses:
             if name == j.name:
                 for p in direction:
-                    self._jumped[p] = t_s
-                    self._open(p, t_s, inflate=False, roll_back=False)
+                    if not hard:  # its wind held softly (jump_wind_scale), not rolled back
+                        self._jumped[p] = t_s
+                    self._open(p, t_s, inflate=False, roll_back=hard)
         return self.ekf.estimate()
 
     def _suspect(self, est: StateEstimate) -> None:

@@ -85,17 +85,21 @@ class FaultMonitor:
         min_rel: float = 0.1,
         joint: bool = True,
         hold_more_s: float = 3.0,
+        min_rel_more: float = 0.25,
     ) -> None:
         """nominal: parameter name -> nominal value (the model's units); min_abs: one floor for
         all, or one per name (names not given: 0); min_rel: fraction of |nominal|; joint: the
         hypotheses tested with the joint covariance (False: each parameter alone against
         k_sigma times its own standard deviation, the hypotheses' cross-talk ignored);
         hold_more_s: the hold of a further hypothesis while another is in force or cleared
-        less than that long ago (a fault's transient drags the correlated estimates)."""
-        if k_sigma <= 0.0 or min(hold_s, clear_s, min_rel, hold_more_s) < 0.0:
+        less than that long ago (a fault's transient drags the correlated estimates);
+        min_rel_more: min_rel for a further hypothesis while another is in force (see
+        ``threshold``)."""
+        if k_sigma <= 0.0 or min(hold_s, clear_s, min_rel, hold_more_s, min_rel_more) < 0.0:
             raise ValueError(f"FaultMonitor: k_sigma={k_sigma} must be > 0; hold_s={hold_s}, "
-                             f"clear_s={clear_s}, min_rel={min_rel}, hold_more_s={hold_more_s} "
-                             "must be >= 0")
+                             f"clear_s={clear_s}, min_rel={min_rel}, hold_more_s={hold_more_s}, "
+                             f"min_rel_more={min_rel_more} must be >= 0")
+        self.min_rel_more = float(min_rel_more)
         self.hold_more_s = float(hold_more_s)
         self.nominal = {k: float(v) for k, v in nominal.items()}
         self.k_sigma = float(k_sigma)
@@ -135,17 +139,37 @@ class FaultMonitor:
         return tuple(self._raised)
 
     def threshold(self, name: str, sigma: float) -> float:
-        """The deviation from nominal above which ``name`` alone counts as changed."""
+        """The deviation from nominal above which ``name`` alone counts as changed: k_sigma of
+        its standard deviation, min_abs, and min_rel of its nominal value, or min_rel_more of
+        it while a fault is in force. A fault in force holds the wind that could explain it
+        (autopilot.core), and in turbulence the gusts the held wind no longer follows move the
+        other estimates: fault-case-xu-wind's collective went 12 % off during a 0.85 m/s gust
+        60 s into its Xu fault, was raised, and its own vertical wind hold then took the next
+        vertical gust for a 47 % loss. A second fault of the sizes the monitor is for (half the
+        dissertation's: the collective losing half its effectiveness, Alon 50 % off, Ac x4)
+        clears min_rel_more with room to spare."""
         n = self.nominal[name]
-        return max(self.k_sigma * sigma, self.min_abs[name], self.min_rel * abs(n))
+        rel = self.min_rel_more if self._raised else self.min_rel
+        return max(self.k_sigma * sigma, self.min_abs[name], rel * abs(n))
 
-    def floor(self, hyp: Hypothesis) -> float:
-        """The smallest change of a hypothesis worth a report, in its own units."""
+    def floor(self, hyp: Hypothesis, more: bool = False) -> float:
+        """The smallest change of a hypothesis worth a report, in its own units (``more``:
+        while another fault is in force, the floor min_rel_more gives)."""
         _, direction = hyp
+        rel = self.min_rel_more if more else self.min_rel
         if len(direction) == 1:
             (n, scale), = direction.items()
-            return self.threshold(n, 0.0) / abs(scale)
-        return self.min_rel
+            return max(self.min_abs[n], rel * abs(self.nominal[n])) / abs(scale)
+        return rel
+
+    def evidence(self, name: str, since_s: float) -> None:
+        """Other evidence (autopilot.jump_glr: a jump the innovations have shown for a while)
+        says hypothesis ``name`` has held since ``since_s``: its hold counts from then, if the
+        next ``update`` finds it significant (if not, the evidence is dropped with its timer).
+        Names that are no hypothesis, or are in force, are ignored."""
+        if name in self._raised or all(h[0] != name for h in self.hypotheses):
+            return
+        self._since[name] = min(self._since.get(name, since_s), float(since_s))
 
     def update(self, est: StateEstimate) -> list[FaultReport]:
         """Feed one estimate; the faults raised or cleared by it (usually none).
@@ -197,7 +221,7 @@ class FaultMonitor:
                     self._since.pop(name, None)  # its parameters are explained already
                     continue
                 lam, delta = (0.0, 0.0) if fit is None else fit.glr(hyp.direction)
-                if lam > thr and abs(delta) > hyp.floor:
+                if lam > thr and abs(delta) > (hyp.floor_more if self._raised else hyp.floor):
                     self._since.setdefault(name, t)
                     scored.append((lam, hyp))
                 else:
@@ -279,7 +303,7 @@ class FaultMonitor:
         their columns, with their floors."""
         col = {n: i for i, n in enumerate(names)}
         return [_Hyp(h[0], tuple((col[p], float(a)) for p, a in h[1].items()),
-                     self.floor(h), tuple(h[1]), frozenset(h[1]))
+                     self.floor(h), tuple(h[1]), frozenset(h[1]), self.floor(h, more=True))
                 for h in self.hypotheses if all(n in col for n in h[1])]
 
 
@@ -294,6 +318,7 @@ class _Hyp:
     floor: float  # the smallest change worth a report, in the hypothesis's units
     params: tuple[str, ...]  # the parameters it moves (raised together)
     pset: frozenset[str]
+    floor_more: float  # ... while another hypothesis is in force (min_rel_more)
 
 
 class _Belief:

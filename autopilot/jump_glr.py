@@ -61,6 +61,7 @@ class Jump:
     shift: np.ndarray
     direction: np.ndarray  # e_k|k (n,): shift = nu direction
     var: float
+    since_s: float = math.nan  # it has been the significant best since (JumpGLR's confirm_s)
 
 
 class JumpGLR:
@@ -70,7 +71,8 @@ class JumpGLR:
                  directions: Mapping[str, np.ndarray], floors: Mapping[str, float],
                  threshold: float = 30.0, window_s: float = 3.0, spacing_s: float = 0.25,
                  refractory_s: float = 2.0, min_age_s: float = 0.5,
-                 act: Sequence[str] | None = None) -> None:
+                 act: Sequence[str] | None = None,
+                 confirm_s: Mapping[str, float] | None = None) -> None:
         """n: the augmented state's size; meas_index: the measured states (H selects them);
         directions: hypothesis name -> its direction (n,) in the augmented state (zero but for
         the parameters' rows); floors: name -> the smallest |nu| worth a jump; threshold: on
@@ -81,13 +83,22 @@ class JumpGLR:
         samples can pass the threshold before the right one does); act: the hypotheses a jump
         is reported for (default all); the others only compete: a jump is reported when its
         lambda is also the largest of every hypothesis's (a gust, a wind state's jump, that
-        explains the innovations as well is not a loss of the collective)."""
+        explains the innovations as well is not a loss of the collective); confirm_s: name ->
+        how long a hypothesis must stay the significant best before its jump is reported (0 for
+        names not given), its size then taken from the best onset at that time: the first
+        crossing of the threshold picks, among the onsets and cycles tested, the one the noise
+        favoured most, and on little information (an Xu fault at nearly zero airspeed) its size
+        is far too large (fault case 1: 5.7 for a jump of 3.0 at the first crossing, 2.5 half a
+        second later)."""
         if not directions:
             raise ValueError("JumpGLR: no hypothesis")
         if threshold <= 0.0 or window_s <= 0.0 or spacing_s <= 0.0 or refractory_s < 0.0:
             raise ValueError(f"JumpGLR: threshold={threshold}, window_s={window_s}, "
                              f"spacing_s={spacing_s} must be > 0, refractory_s={refractory_s} "
                              ">= 0")
+        confirm = dict(confirm_s or {})
+        if any(not (math.isfinite(v) and v >= 0.0) for v in confirm.values()):
+            raise ValueError(f"JumpGLR: confirm_s {confirm} must be finite and >= 0")
         missing = set(directions) - set(floors)
         if missing:
             raise ValueError(f"JumpGLR: no floor for {sorted(missing)}")
@@ -104,6 +115,10 @@ class JumpGLR:
         if not acts <= set(self.names):
             raise ValueError(f"JumpGLR: act {sorted(acts - set(self.names))} not a hypothesis")
         self.act = np.array([h in acts for h in self.names])
+        unknown = set(confirm) - set(self.names)
+        if unknown:
+            raise ValueError(f"JumpGLR: confirm_s {sorted(unknown)} not a hypothesis")
+        self.confirm_s = {h: float(confirm.get(h, 0.0)) for h in self.names}
         self._act_slots = np.repeat(self.act, self.slots)  # per slot (hypothesis-major)
         self._other_slots = ~self._act_slots
         self._floor_slots = np.repeat(self.floor, self.slots)
@@ -126,6 +141,7 @@ class JumpGLR:
         self._next = 0  # the slot the next onset takes (per hypothesis, round robin)
         self._next_t = -math.inf
         self._quiet_until = -math.inf
+        self._best_since: tuple[str, float] | None = None  # (hypothesis, since) confirming
 
     def statistics(self) -> dict[str, tuple[float, float, float]]:
         """Each hypothesis's best slot: (lambda, nu, onset time) (for logs and tests)."""
@@ -184,15 +200,20 @@ class JumpGLR:
         cand &= np.abs(nu) > self._floor_slots
         lam_c = lam * cand
         j = int(lam_c.argmax())
-        if not lam_c[j] > self.threshold:
+        if not lam_c[j] > self.threshold or (
+                float((lam * (old & self._other_slots)).max()) >= lam_c[j]):
+            self._best_since = None  # none, or another explanation fits as well
             return None
-        if float((lam * (old & self._other_slots)).max()) >= lam_c[j]:
-            return None  # another explanation fits as well
+        name = self.names[j // self.slots]
+        if self._best_since is None or self._best_since[0] != name:
+            self._best_since = (name, float(t_s))
+        if t_s - self._best_since[1] < self.confirm_s[name] - 1e-9:
+            return None  # not yet confirmed
         e = self.E[:, j].copy()
         v = float(nu[j])
-        jump = Jump(t_s=float(t_s), name=self.names[j // self.slots], nu=v, lam=float(lam[j]),
+        jump = Jump(t_s=float(t_s), name=name, nu=v, lam=float(lam[j]),
                     onset_s=float(self.born[j]), shift=v * e, direction=e,
-                    var=1.0 / float(self.b[j]))
+                    var=1.0 / float(self.b[j]), since_s=self._best_since[1])
         # the caller corrects the filter by it: every signature is then out of date
         self.reset()
         self._quiet_until = t_s + self.refractory_s

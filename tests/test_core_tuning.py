@@ -31,7 +31,9 @@ def test_the_jump_bank_tests_the_hypotheses_asked_for_and_refuses_unknown_ones()
     assert core.jump is not None
     assert set(core.jump.names) == {
         "col", "Xu", "Ac", "Alon", "wind_n", "wind_e", "wind_d"}
-    assert [h for h, a in zip(core.jump.names, core.jump.act, strict=True) if a] == ["col"]
+    assert [h for h, a in zip(core.jump.names, core.jump.act, strict=True) if a] == [
+        "Xu", "col"]
+    assert core.jump.confirm_s["Xu"] == 0.5 and core.jump.confirm_s["col"] == 0.0
     assert FlightCore(nominal, CoreConfig(jump_hypotheses=())).jump is None  # off
     assert FlightCore(nominal, CoreConfig(controller="oracle")).jump is None  # told the truth
     with pytest.raises(ValueError, match="wind_x"):
@@ -45,9 +47,32 @@ def test_the_jump_bank_tests_only_what_the_filter_estimates():
     # EST_ may estimate fewer parameters (here Xu alone, as the bench's growth rows do): the
     # hypotheses whose parameters are not estimated are not tested, not an error
     nominal = model.load("hover")
-    only_xu = FlightCore(nominal, CoreConfig(theta_names=("Xu",)))
-    assert only_xu.jump is None  # the collective is not estimated: nothing to detect a jump of
-    xu = FlightCore(nominal, CoreConfig(theta_names=("Xu",), jump_hypotheses=("Xu",)))
-    assert xu.jump is not None and "Ac" not in xu.jump.names and "Xu" in xu.jump.names
+    only_col = FlightCore(nominal, CoreConfig(theta_names=("Xu",), jump_hypotheses=("col",)))
+    assert only_col.jump is None  # the collective is not estimated: nothing to detect a jump of
+    xu = FlightCore(nominal, CoreConfig(theta_names=("Xu",)))
+    assert xu.jump is not None and "Ac" not in xu.jump.names and "col" not in xu.jump.names
+    assert [h for h, a in zip(xu.jump.names, xu.jump.act, strict=True) if a] == ["Xu"]
     no_wind = FlightCore(nominal, CoreConfig(wind_states=False))
     assert no_wind.jump is not None and "wind_n" not in no_wind.jump.names
+
+
+def test_fault_case_1_is_reported_within_3_s_though_it_starts_at_nearly_zero_airspeed():
+    """Xu -> 3.0 at 5 s, in the vertical climb: Xu acts on an airspeed of centimetres per
+    second, and the filter's slow random walk reached the monitor's band only at 8.1 s (reported
+    3.76 s after the onset). The jump bank finds it from the innovations, confirmed for 0.5 s
+    (CoreConfig.jump_confirm_s), and moves Xu to where the jump puts it: reported within 3 s,
+    Xu alone, the estimate within 20 % of the truth at once."""
+    from gcs_tools import scenario
+
+    scn = scenario.load("fault-case-1")
+    box: dict = {}
+    m = scenario.run_inproc(scn, on_core=lambda c: box.setdefault("core", c),
+                            stop=lambda t, truth, out, pe: "enough" if t >= 9.0 else None)
+    core = box["core"]
+    assert m["stopped"] == "enough" and not m["crashed"]
+    assert core.faults_raised == ["Xu"], core.faults_raised
+    assert m["fault_detected_s"] is not None and 0.0 < m["fault_detected_s"] <= 3.0, m
+    assert [j.name for j in core.jumps] == ["Xu"]
+    assert abs(core.jumps[0].nu - 3.0) < 0.6, core.jumps[0]
+    xu = core.ekf.theta[core.ekf.idx["Xu"] - model.NX]
+    assert abs(xu - 3.0) < 0.2 * 3.0, xu

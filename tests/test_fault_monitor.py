@@ -103,14 +103,14 @@ def test_noise_within_k_sigma_never_raises():
 
 
 def test_floor_guards_against_tiny_sigma():
-    # A converged filter (sigma 1e-6 of nominal): a 5 % change is below the 10 % floor, 20 % not
+    # A converged filter (sigma 1e-6 of nominal): a 5 % change is below the 10 % floor, 30 % not
     nom = nominal_vec()
     sigma = 1e-6 * np.abs(nom)
     times = np.round(np.arange(0.0, 10.0, DT), 9)  # one raise, then two more (hold_more_s)
     small = FaultMonitor(NOMINAL, min_rel=0.1)
     assert run(small, times, lambda t: nom * 1.05, lambda t: sigma) == []
-    big = FaultMonitor(NOMINAL, min_rel=0.1)
-    events = run(big, times, lambda t: nom * 1.2, lambda t: sigma)
+    big = FaultMonitor(NOMINAL, min_rel=0.1)  # (the two more: above min_rel_more, 0.25)
+    events = run(big, times, lambda t: nom * 1.3, lambda t: sigma)
     assert sorted(e.param for e in events) == sorted(NAMES)
     # an absolute floor per parameter works the same way
     absf = FaultMonitor(NOMINAL, min_rel=0.0, min_abs={"Xu": 1.0, "Zcol": 1e3, "Ac": 1.0})
@@ -222,7 +222,7 @@ def test_a_parameter_dragged_by_a_correlated_one_is_not_reported():
     assert [(e.param, e.active) for e in events] == [("Ac", True)]
     assert events[0].t_s == pytest.approx(0.5)
     # parameter by parameter with one hold (the k-sigma test), Alon as well
-    alone = FaultMonitor(NOM5, hold_s=0.5, joint=False, hold_more_s=0.0)
+    alone = FaultMonitor(NOM5, hold_s=0.5, joint=False, hold_more_s=0.0, min_rel_more=0.1)
     assert sorted(e.param for e in feed(alone, times, values, P) if e.active) == ["Ac", "Alon"]
 
 
@@ -252,6 +252,35 @@ def test_a_second_fault_waits_the_longer_hold_and_rearm_keeps_the_faults_in_forc
     mon.rearm()
     assert set(mon.active) == {"Xu", "Ac"}
     assert feed(mon, [20.0, 20.02], both, P) == []  # in force: not raised again
+
+
+def test_while_a_fault_is_in_force_a_further_one_needs_the_larger_floor():
+    # Given Xu in force (its wind held: the gusts it no longer follows drag the others), When
+    # the collective then drifts 12 % off with a small sigma (fault-case-xu-wind's collective
+    # during a gust), Then it is not reported; a 40 % loss, a fault of the monitor's sizes, is
+    sd = np.array([0.05, 0.3, 0.02, 0.1, 0.002])
+    P = np.diag(sd ** 2)
+    nom = np.array([NOM5[n] for n in NAMES5])
+    xu = nom.copy()
+    xu[0] = 1.0
+    drift, loss = xu.copy(), xu.copy()
+    drift[1:3] *= 0.88
+    loss[1:3] *= 0.6
+    mon = FaultMonitor(NOM5, hold_s=0.5, hold_more_s=3.0)
+    assert mon.threshold("Zcol", 0.0) == pytest.approx(0.1 * abs(NOM5["Zcol"]))
+    times = np.round(np.arange(0.0, 30.0, DT), 9)
+    events = feed(mon, times, lambda t: drift if t >= 10.0 else xu, P)
+    assert [e.param for e in events] == ["Xu"]
+    assert mon.threshold("Zcol", 0.0) == pytest.approx(0.25 * abs(NOM5["Zcol"]))  # in force
+    events = feed(mon, np.round(np.arange(30.0, 40.0, DT), 9), loss, P)
+    assert sorted(e.param for e in events) == ["Ncol", "Zcol"]
+    # alone, the same 12 % drift is a fault (the floor is min_rel then)
+    alone = nom.copy()
+    alone[1:3] *= 0.88
+    fresh = FaultMonitor(NOM5, hold_s=0.5, hold_more_s=3.0)
+    assert sorted(e.param for e in feed(fresh, times[:100], alone, P)) == ["Ncol", "Zcol"]
+    with pytest.raises(ValueError, match="min_rel_more"):
+        FaultMonitor(NOM5, min_rel_more=-0.1)
 
 
 # -- the flight core at arming ------------------------------------------------------------------

@@ -13,13 +13,15 @@ SIGMA = 0.05  # measurement noise of x
 Q_THETA = 1e-6  # theta's random walk: far too slow to follow a jump unaided
 
 
-def _fly(jump_at: float | None, jump: float, t_end: float, seed: int, threshold: float = 30.0):
-    """A Kalman filter on [x, theta] (x' = theta u, u a known sine) with the bank watching
-    it; the truth's theta steps from 1 by ``jump`` at ``jump_at``. Returns the jumps found and
-    the filter's theta (with each jump applied as the flight core applies it)."""
+def _fly(jump_at: float | None, jump: float, t_end: float, seed: int, threshold: float = 30.0,
+         amp: float = 1.0, confirm_s: dict[str, float] | None = None):
+    """A Kalman filter on [x, theta] (x' = theta u, u a known sine of amplitude ``amp``) with
+    the bank watching it; the truth's theta steps from 1 by ``jump`` at ``jump_at``. Returns
+    the jumps found and the filter's theta (with each jump applied as the flight core applies
+    it)."""
     rng = np.random.default_rng(seed)
     bank = JumpGLR(2, np.array([0]), {"theta": np.array([0.0, 1.0])}, {"theta": 0.1},
-                   threshold=threshold, window_s=3.0, spacing_s=0.25)
+                   threshold=threshold, window_s=3.0, spacing_s=0.25, confirm_s=confirm_s)
     x_true, th_true = 0.0, 1.0
     xh = np.array([0.0, 1.0])
     P = np.diag([0.01, 0.01])
@@ -27,7 +29,7 @@ def _fly(jump_at: float | None, jump: float, t_end: float, seed: int, threshold:
     found = []
     t = 0.0
     while t < t_end - 1e-9:
-        u = np.sin(2 * np.pi * 0.5 * t)
+        u = amp * np.sin(2 * np.pi * 0.5 * t)
         if jump_at is not None and t >= jump_at and not found and th_true == 1.0:
             th_true = 1.0 + jump
         x_true += th_true * u * DT + rng.normal(0.0, 1e-3)
@@ -61,6 +63,24 @@ def test_a_jump_is_found_within_a_second_and_its_size_estimated(jump):
     assert theta == pytest.approx(truth, rel=0.05)  # applied: the filter is there at once
 
 
+def test_on_little_information_a_confirmed_jump_has_the_right_size():
+    # Given a fifth of the excitation (an Xu fault at nearly zero airspeed), When the bank
+    # reports at the first crossing of its threshold, Then the size is the one the noise
+    # favoured (up to 40 % off); confirmed for 0.5 s it is within 10 %, 0.5 s later
+    first, confirmed = [], []
+    for seed in range(8):
+        found, _, _ = _fly(10.0, 2.0, 16.0, seed=seed, amp=0.2)
+        late, _, _ = _fly(10.0, 2.0, 16.0, seed=seed, amp=0.2, confirm_s={"theta": 0.5})
+        assert found and late, seed
+        first.append(found[0].nu)
+        confirmed.append(late[0].nu)
+        assert 0.5 - 1e-6 <= late[0].t_s - found[0].t_s <= 0.6  # (0.5 after its last start)
+        assert late[0].since_s == pytest.approx(late[0].t_s - 0.5, abs=1e-6)
+        assert late[0].since_s >= found[0].t_s - 1e-6
+    assert max(abs(v - 2.0) for v in first) > 0.5, first
+    assert max(abs(v - 2.0) for v in confirmed) < 0.2, confirmed
+
+
 def test_no_jump_in_noise_alone():
     for seed in range(3):
         found, theta, _ = _fly(None, 0.0, 120.0, seed=seed)
@@ -82,6 +102,10 @@ def test_bad_configuration_is_refused():
         JumpGLR(2, np.array([0]), g, {"theta": 0.1}, threshold=0.0)
     with pytest.raises(ValueError, match="rows"):
         JumpGLR(3, np.array([0]), g, {"theta": 0.1})
+    with pytest.raises(ValueError, match="confirm_s"):
+        JumpGLR(2, np.array([0]), g, {"theta": 0.1}, confirm_s={"theta": -1.0})
+    with pytest.raises(ValueError, match="confirm_s"):
+        JumpGLR(2, np.array([0]), g, {"theta": 0.1}, confirm_s={"phi": 0.5})
 
 
 def test_directions_of_the_monitor_hypotheses():

@@ -59,3 +59,18 @@ def test_the_cli_wind_option_reads_speed_direction_turbulence():
     for bad in ("", "3,270,0.5,1", "3,west"):
         with pytest.raises(ValueError, match="SPEED"):
             parse_wind(bad)
+
+
+def test_an_xu_fault_in_gusts_names_xu_alone_for_the_whole_mission():
+    """fault-case-xu-wind whole: the Xu fault holds the horizontal wind while it is in force,
+    and a 0.85 m/s gust 60 s later moved the collective 12 % off; raised as a second fault, its
+    own vertical wind hold then took the next vertical gust for a 47 % loss (Zcol and Ncol
+    reported, ending 71 % and 112 % off). A further fault while one is in force needs
+    FaultMonitor.min_rel_more (25 %): only Xu is reported, and the mission completes."""
+    m = scenario.run_inproc(scenario.load("fault-case-xu-wind"))
+    assert m["completed"] and not m["crashed"], m["crash_reason"]
+    assert m["faults_reported"] == ["Xu"], m["faults_reported"]
+    for name in ("Zcol", "Ncol"):
+        p = m["params"][name]
+        assert p["abs_err"] < 0.2 * abs(p["truth"]), (name, p)
+    assert m["passed"], m["failures"]

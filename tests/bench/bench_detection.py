@@ -3,7 +3,7 @@ and identification times of the fault decision, over a seeded set of flights.
 
     python tests/bench/bench_detection.py [--size test|quick|short|full] [--seed 13]
         [--nominal-s S] [--faults-per-kind N] [--calm-only | --windy-only]
-        [--mavlink N] [--backend local|ray] [--workers 2] [--json F]
+        [--mavlink N] [--backend local|ray] [--workers 2] [--json F] [--core JSON]
 
 The campaign (gcs_tools.report.detection): nominal double circles over the speed and wind grid
 (0.25-3 m/s; calm, or 0-5 m/s of wind from any direction with up to 1 m/s of turbulence) until
@@ -68,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--address", help="Ray cluster address (default: a local Ray)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", type=Path, help="write the score and every mission here")
+    ap.add_argument("--core", type=json.loads, default={}, metavar="JSON",
+                    help="CoreConfig overrides for every chain (in process), e.g. "
+                         "'{\"jump_hypotheses\": [\"col\"]}': an A/B of a tuning")
     ap.add_argument("--partial", type=Path,
                     help="append each mission's result here (JSON lines) as its chain ends")
     ap.add_argument("--score", type=Path, nargs="+", metavar="FILE",
@@ -91,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(args.seed)
     chains = det.plan(rng, nominal_s, per_kind, args.max_chain)
     chains = [c for c in (filter_chain(c, args) for c in chains) if c.missions]
+    if args.core:
+        if not isinstance(args.core, dict):
+            ap.error("--core: a JSON object of CoreConfig fields")
+        chains = [det.Chain(c.name, c.missions, c.seed, tuple(args.core.items()))
+                  for c in chains]
     n_m = sum(len(c.missions) for c in chains)
     print(f"detection campaign: size {args.size}, seed {args.seed}, {len(chains)} chains, "
           f"{n_m} missions in process, {args.mavlink} over MAVLink; commit {git_state()}; "
