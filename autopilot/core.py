@@ -117,6 +117,11 @@ OPEN_AGAIN_S = 5.0
 # noise is what Xu competes with. CoreConfig(q_x=CORE_STATE_NOISE) flies it.
 CORE_STATE_NOISE = (1e-3, 1e-3, 1e-3) + tuple(float(q) for q in DEFAULT_STATE_NOISE[3:])
 
+# The air's gustiness (FlightCore.gustiness): the free wind estimate's horizontal change over
+# GUST_SAMPLE_S, its mean square averaged over GUST_TAU_S
+GUST_SAMPLE_S = 1.0
+GUST_TAU_S = 10.0
+
 # When the sensors are found inconsistent (autopilot.nav_check, a 1 s window), the parameters go
 # back to their belief this long before: what they learnt from the faulty readings is undone.
 NAV_ROLLBACK_S = 1.5
@@ -206,6 +211,17 @@ class CoreConfig:
     wind_rollback_s: float = 3.0
     wind_hold_p_scale: float = 0.01
     wind_hold_while_active: bool = True
+    # ... but in gusty air (FlightCore.gustiness above wind_gust_fps when the hold begins, as
+    # it was wind_rollback_s before; inf: never) the held wind's random walk is scaled by
+    # wind_hold_gust_scale instead. Held hard, the gusts it no longer follows are read as the
+    # fault's size and as other faults: fault-case-xu-wind's Xu ended 1.26 for 1.0 (within 10 %
+    # after 0.3 s and staying, with 0.05), and fault case 1 at 3 m/s in 3 m/s from the right
+    # with 0.5 m/s of turbulence crashed at Xu 2.0 (the oracle flies it; with 0.05 fta-mpc
+    # does too, 0.74 m from the path at most). Held softly in calm air, a few cm/s of wind
+    # error at low speed is an Xu error of 10 % (fault case 2 with 0.02: 2.23 for 2.5): the
+    # calm-air estimate's gustiness is 0.3-0.5 ft/s, the windy scenarios' 1.3-2.6
+    wind_gust_fps: float = 0.8
+    wind_hold_gust_scale: float = 0.05
     # A parameter outside the monitor's one-parameter band is opened (inflated, probed, the
     # wind axes that could explain it held) at once, not half a second later when the
     # monitor's hold confirms it (fault case 1 in that cross wind crashed in that half second)
@@ -373,6 +389,13 @@ class FlightCore:
         self._wind_held: tuple[bool, ...] = (False, False, False)
         self._wind_soft = [False] * 3  # a held axis held softly (CoreConfig.jump_wind_scale)
         self._wind_soft_in_force: tuple[bool, ...] = (False, False, False)
+        # the air's gustiness as the free wind estimate shows it (GUST_SAMPLE_S increments of
+        # the horizontal wind, their mean square over GUST_TAU_S, (ft/s)^2), sampled with time
+        self._gust_ms = 0.0
+        self._gust_last: tuple[float, np.ndarray] | None = None
+        self._gust_hist: deque[tuple[float, float]] = deque()
+        self._wind_gusty = [False] * 3  # a held axis held in gusty air (wind_hold_gust_scale)
+        self._wind_gusty_in_force: tuple[bool, ...] = (False, False, False)
         self._col = [n for n in COL if n in names]
         self._col_nominal = {n: getattr(nominal, n) for n in self._col}
         self._col_noise = False  # the relative effectiveness noise in force
@@ -454,6 +477,8 @@ class FlightCore:
             self._wind_hold_until = [-math.inf] * 3
             self._wind_held = (False, False, False)
             self._wind_soft = [False] * 3
+            self._wind_gusty = [False] * 3
+            self._gust_last = None  # (the last flight's wind sample is not this one's)
             self._wind_hist.clear()
             self.ekf.set_wind_noise(self._q_wind)
             wb = self.ekf.wind_belief()
@@ -583,13 +608,19 @@ class FlightCore:
                 self._wind_hist.append((meas.t_s, *wb))
                 while self._wind_hist[0][0] < meas.t_s - 2 * cfg.wind_rollback_s:
                     self._wind_hist.popleft()
+            if not landed and not any(self._wind_held):
+                self._gust_sample(meas.t_s)
             hold = tuple(meas.t_s < h for h in self._wind_hold_until)
             soft = tuple(self._wind_soft)
-            if hold != self._wind_held or soft != self._wind_soft_in_force:
+            gusty = tuple(self._wind_gusty)
+            if hold != self._wind_held or soft != self._wind_soft_in_force or (
+                    gusty != self._wind_gusty_in_force):
                 self._wind_held = hold
                 self._wind_soft_in_force = soft
-                scale = np.array([(cfg.jump_wind_scale if s else cfg.wind_hold_scale)
-                                  if h else 1.0 for h, s in zip(hold, soft, strict=True)])
+                self._wind_gusty_in_force = gusty
+                scale = np.array([(cfg.jump_wind_scale if s else cfg.wind_hold_gust_scale if g
+                                   else cfg.wind_hold_scale) if h else 1.0
+                                  for h, s, g in zip(hold, soft, gusty, strict=True)])
                 self.ekf.set_wind_noise(self._q_wind * scale)
         active = self.monitor.active
         if active:
@@ -664,9 +695,11 @@ class FlightCore:
         # wind is separated already, held softly and not rolled back; another's holds hard
         soft = name in self._jumped
         fresh = [a for a in axes if t_s >= self._wind_hold_until[a]]
+        gusty = self.gustiness(t_s - cfg.wind_rollback_s) > cfg.wind_gust_fps
         for a in axes:
             if fresh and a in fresh:
                 self._wind_soft[a] = soft
+                self._wind_gusty[a] = gusty
             elif not soft:
                 self._wind_soft[a] = False
         roll_back = roll_back and not soft
@@ -674,6 +707,32 @@ class FlightCore:
             self._roll_back_wind(t_s - cfg.wind_rollback_s, fresh)
         for a in axes:
             self._wind_hold_until[a] = max(self._wind_hold_until[a], t_s + cfg.wind_hold_s)
+
+    def _gust_sample(self, t_s: float) -> None:
+        """The free wind estimate's horizontal change over the last GUST_SAMPLE_S, into the
+        mean square of such changes over GUST_TAU_S (a first-order average)."""
+        if self._gust_last is not None and t_s - self._gust_last[0] < GUST_SAMPLE_S - 1e-9:
+            return
+        wb = self.ekf.wind_belief()
+        assert wb is not None
+        w = wb[0][:2].copy()
+        if self._gust_last is not None:
+            d = w - self._gust_last[1]
+            k = min(1.0, (t_s - self._gust_last[0]) / GUST_TAU_S)
+            self._gust_ms += k * (float(d @ d) - self._gust_ms)
+        self._gust_last = (t_s, w)
+        self._gust_hist.append((t_s, self._gust_ms))
+        while self._gust_hist[0][0] < t_s - 2 * self.config.wind_rollback_s - GUST_SAMPLE_S:
+            self._gust_hist.popleft()
+
+    def gustiness(self, t_s: float | None = None) -> float:
+        """The rms change of the free horizontal wind estimate per GUST_SAMPLE_S (ft/s), as
+        it was at t_s (the latest sample not after it; None: now): about 0.1 in calm air (the
+        estimate's own noise), several times that in turbulence."""
+        if t_s is None or not self._gust_hist:
+            return math.sqrt(self._gust_ms)
+        past = [v for t, v in self._gust_hist if t <= t_s]
+        return math.sqrt(past[-1] if past else self._gust_hist[0][1])
 
     def _jump_step(self, t_s: float, dt: float, fused: bool,
                    est: StateEstimate) -> StateEstimate:

@@ -74,3 +74,23 @@ def test_an_xu_fault_in_gusts_names_xu_alone_for_the_whole_mission():
         p = m["params"][name]
         assert p["abs_err"] < 0.2 * abs(p["truth"]), (name, p)
     assert m["passed"], m["failures"]
+
+
+def test_fault_case_1_fast_in_a_gusty_side_wind_is_survived_where_the_oracle_survives():
+    """The wind sweep's shortfall (tests/bench/bench_wind_sweep.py --size medium): Xu -> 2.0 at
+    3 m/s in 3 m/s of wind from the right with 0.5 m/s of turbulence. The oracle flies it; with
+    the horizontal wind held hard for the whole fault fta-mpc's Xu wandered 1.8-2.3 with the
+    gusts and it crashed at 45 s. In gusty air the held wind follows slowly
+    (CoreConfig.wind_gust_fps, wind_hold_gust_scale): the mission completes near the path."""
+    scn = scenario.load("fault-case-1")
+    scn.mission = {**scn.mission, "speed_mps": 3.0}
+    scn.faults = [{**scn.faults[0], "value": 2.0}]
+    scn.wind = {"speed_mps": 3.0, "from_deg": 90.0, "turb_mps": 0.5}
+    scn.duration_s = 150.0
+    scn.criteria = {"completed": True, "crashed": False, "max_path_error_m": 3.0,
+                    "faults_reported": ["Xu"]}
+    m = scenario.run_inproc(scn)
+    assert m["completed"] and not m["crashed"], (m["crash_reason"], m["sim_s"])
+    assert m["passed"], m["failures"]
+    xu = m["params"]["Xu"]
+    assert xu["abs_err"] < 0.15 * abs(xu["truth"]), xu
