@@ -117,6 +117,11 @@ OPEN_AGAIN_S = 5.0
 # noise is what Xu competes with. CoreConfig(q_x=CORE_STATE_NOISE) flies it.
 CORE_STATE_NOISE = (1e-3, 1e-3, 1e-3) + tuple(float(q) for q in DEFAULT_STATE_NOISE[3:])
 
+# The air's gustiness (FlightCore.gustiness): the free wind estimate's horizontal change over
+# GUST_SAMPLE_S, its mean square averaged over GUST_TAU_S
+GUST_SAMPLE_S = 1.0
+GUST_TAU_S = 10.0
+
 # When the sensors are found inconsistent (autopilot.nav_check, a 1 s window), the parameters go
 # back to their belief this long before: what they learnt from the faulty readings is undone.
 NAV_ROLLBACK_S = 1.5
@@ -206,6 +211,17 @@ class CoreConfig:
     wind_rollback_s: float = 3.0
     wind_hold_p_scale: float = 0.01
     wind_hold_while_active: bool = True
+    # ... but in gusty air (FlightCore.gustiness above wind_gust_fps when the hold begins, as
+    # it was wind_rollback_s before; inf: never) the held wind's random walk is scaled by
+    # wind_hold_gust_scale instead. Held hard, the gusts it no longer follows are read as the
+    # fault's size and as other faults: fault-case-xu-wind's Xu ended 1.26 for 1.0 (within 10 %
+    # after 0.3 s and staying, with 0.05), and fault case 1 at 3 m/s in 3 m/s from the right
+    # with 0.5 m/s of turbulence crashed at Xu 2.0 (the oracle flies it; with 0.05 fta-mpc
+    # does too, 0.74 m from the path at most). Held softly in calm air, a few cm/s of wind
+    # error at low speed is an Xu error of 10 % (fault case 2 with 0.02: 2.23 for 2.5): the
+    # calm-air estimate's gustiness is 0.3-0.5 ft/s, the windy scenarios' 1.3-2.6
+    wind_gust_fps: float = 0.8
+    wind_hold_gust_scale: float = 0.05
     # A parameter outside the monitor's one-parameter band is opened (inflated, probed, the
     # wind axes that could explain it held) at once, not half a second later when the
     # monitor's hold confirms it (fault case 1 in that cross wind crashed in that half second)
@@ -217,10 +233,11 @@ class CoreConfig:
     # Jones' likelihood ratio on the joint filter's own signatures), for these fault
     # hypotheses (FaultMonitor's names: "col", "Xu", ...; empty: off): the filter's belief is
     # moved to where the jump puts it (the parameters, and the wind and states that had taken
-    # it up), and the monitor then decides what is reported. The random walks are slow, so
+    # it up; for jump_params_only, the parameters), and the monitor then decides what is
+    # reported. The random walks are slow, so
     # without it the collective's 95 % loss was explained by a vertical wind and Zcol crept
     # after it for minutes.
-    jump_hypotheses: tuple[str, ...] = ("col",)
+    jump_hypotheses: tuple[str, ...] = ("col", "Xu")
     # ... and the explanations they must beat (a jump is applied only when its likelihood
     # ratio is the largest): other parameters, and a step of the wind on each axis ("wind_n",
     # "wind_e", "wind_d": a gust, which the filter does not follow while the wind is held)
@@ -236,6 +253,26 @@ class CoreConfig:
     # steady collective (fault case 4 ended 14 % off after 400 s; 0.1: within 10 % only after
     # 51 s; 0.02: after 8 s, and fault-case-4-wind's within 0.9 s)
     jump_wind_scale: float = 0.02
+    # the hypotheses among jump_hypotheses whose jump moves their parameters only, not the
+    # states, and whose wind is rolled back and held hard, as a suspicion's (_open). On little
+    # information the jump's linear signature puts the states where they are not: fault case
+    # 1's Xu jump at nearly zero airspeed moved the u estimate by 5 of its sigmas, and the
+    # measurements pulling it back pulled Xu with it (2.6 -> 1.9 for 3.0). Tried and worse
+    # there: only opening the parameter instead of moving it (reported 4.3 s after the onset,
+    # the estimate 20 % low at 13 s), or inflating it after the jump (Xu swung to -3.7)
+    jump_params_only: tuple[str, ...] = ("Xu",)
+    # per hypothesis, how long its jump must stay the significant best before it is applied
+    # (JumpGLR's confirm_s: at the first crossing the size is the one the noise favoured; fault
+    # case 1's Xu: 5.7 then, for 3.0), and the monitor's hold counts from the first crossing
+    # (FaultMonitor.evidence). Fault case 1 (Xu -> 3 at 5 s, in the vertical climb at nearly
+    # zero airspeed): the jump at 7.38 s, 2.64; reported 2.38 s after the onset instead of 3.76
+    # (the filter alone crept to the band at 8.1 s), Xu within 10 % after 8.2 s instead of 4.1
+    # (the jump leaves it 12-18 % low until the circle's airspeed informs it), rms path error
+    # 0.1985 m instead of 0.1975. Confirmed 0.3 s or 0.7 s, Xu was within 10 % only after 11.8
+    # and 11.5 s. A jump of a hypothesis the filter has opened already (suspected, or in force)
+    # is not applied: fault case 2's Xu (at cruise) is found by the filter in 1.1 s, and its
+    # jump, 4.6 for 2.5, took the estimate's convergence from 7.8 to 9.5 s
+    jump_confirm_s: dict[str, float] = field(default_factory=lambda: {"Xu": 0.5})
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -324,9 +361,12 @@ class FlightCore:
                                     k_sigma=cfg.fault_k_sigma, hold_s=cfg.fault_hold_s)
         self.nav = NavCheck() if cfg.nav_check else None
         self.jump = self._jump_bank()
-        # the parameters the bank's jumps move (a fault of theirs in force does not stop it)
+        # the parameters the bank's jumps move (a fault of theirs in force does not stop it;
+        # a jump_params_only hypothesis's does, as any other fault's: its size is then the
+        # filter's to refine, and with its wind held hard the gusts would look like jumps)
         self._jump_params = {p for h, d in self.monitor.hypotheses
-                             if h in cfg.jump_hypotheses for p in d}
+                             if h in cfg.jump_hypotheses and h not in cfg.jump_params_only
+                             for p in d}
         self._jumped: dict[str, float] = {}  # parameter -> when a jump opened it (its fault's)
         self.jumps: list[Jump] = []  # the jumps applied, in order
         self.stats = CoreStats()
@@ -349,6 +389,13 @@ class FlightCore:
         self._wind_held: tuple[bool, ...] = (False, False, False)
         self._wind_soft = [False] * 3  # a held axis held softly (CoreConfig.jump_wind_scale)
         self._wind_soft_in_force: tuple[bool, ...] = (False, False, False)
+        # the air's gustiness as the free wind estimate shows it (GUST_SAMPLE_S increments of
+        # the horizontal wind, their mean square over GUST_TAU_S, (ft/s)^2), sampled with time
+        self._gust_ms = 0.0
+        self._gust_last: tuple[float, np.ndarray] | None = None
+        self._gust_hist: deque[tuple[float, float]] = deque()
+        self._wind_gusty = [False] * 3  # a held axis held in gusty air (wind_hold_gust_scale)
+        self._wind_gusty_in_force: tuple[bool, ...] = (False, False, False)
         self._col = [n for n in COL if n in names]
         self._col_nominal = {n: getattr(nominal, n) for n in self._col}
         self._col_noise = False  # the relative effectiveness noise in force
@@ -367,10 +414,11 @@ class FlightCore:
         # a name that is no hypothesis at all is an error; one whose parameters this filter
         # does not estimate (EST_ chose fewer, or no wind states) is simply not tested
         every = set(ESTIMABLE) | {"col", "wind_n", "wind_e", "wind_d"}
-        unknown = (set(cfg.jump_hypotheses) | set(cfg.jump_competitors)) - every
+        unknown = (set(cfg.jump_hypotheses) | set(cfg.jump_competitors) |
+                   set(cfg.jump_params_only) | set(cfg.jump_confirm_s)) - every
         if unknown:
-            raise ValueError(f"jump_hypotheses / jump_competitors: {sorted(unknown)} not among "
-                             f"{sorted(every)}")
+            raise ValueError(f"jump_hypotheses / jump_competitors / jump_params_only / "
+                             f"jump_confirm_s: {sorted(unknown)} not among {sorted(every)}")
         want = set(cfg.jump_hypotheses) | set(cfg.jump_competitors)
         hyps = [h for h in mon.hypotheses if h[0] in want]
         dirs = directions_for(hyps, self.ekf.idx, self.ekf.n)
@@ -385,7 +433,8 @@ class FlightCore:
             return None
         return JumpGLR(self.ekf.n, MEAS_INDEX, dirs, floors, act=act,
                        threshold=cfg.jump_threshold, window_s=cfg.jump_window_s,
-                       spacing_s=cfg.jump_spacing_s)
+                       spacing_s=cfg.jump_spacing_s,
+                       confirm_s={h: v for h, v in cfg.jump_confirm_s.items() if h in dirs})
 
     # -- configuration -------------------------------------------------------------------
     def set_oracle(self, truth: R50Params) -> None:
@@ -426,6 +475,8 @@ class FlightCore:
             self._wind_hold_until = [-math.inf] * 3
             self._wind_held = (False, False, False)
             self._wind_soft = [False] * 3
+            self._wind_gusty = [False] * 3
+            self._gust_last = None  # (the last flight's wind sample is not this one's)
             self._wind_hist.clear()
             self.ekf.set_wind_noise(self._q_wind)
             wb = self.ekf.wind_belief()
@@ -555,13 +606,19 @@ class FlightCore:
                 self._wind_hist.append((meas.t_s, *wb))
                 while self._wind_hist[0][0] < meas.t_s - 2 * cfg.wind_rollback_s:
                     self._wind_hist.popleft()
+            if not landed and not any(self._wind_held):
+                self._gust_sample(meas.t_s)
             hold = tuple(meas.t_s < h for h in self._wind_hold_until)
             soft = tuple(self._wind_soft)
-            if hold != self._wind_held or soft != self._wind_soft_in_force:
+            gusty = tuple(self._wind_gusty)
+            if hold != self._wind_held or soft != self._wind_soft_in_force or (
+                    gusty != self._wind_gusty_in_force):
                 self._wind_held = hold
                 self._wind_soft_in_force = soft
-                scale = np.array([(cfg.jump_wind_scale if s else cfg.wind_hold_scale)
-                                  if h else 1.0 for h, s in zip(hold, soft, strict=True)])
+                self._wind_gusty_in_force = gusty
+                scale = np.array([(cfg.jump_wind_scale if s else cfg.wind_hold_gust_scale if g
+                                   else cfg.wind_hold_scale) if h else 1.0
+                                  for h, s, g in zip(hold, soft, gusty, strict=True)])
                 self.ekf.set_wind_noise(self._q_wind * scale)
         active = self.monitor.active
         if active:
@@ -636,9 +693,11 @@ class FlightCore:
         # wind is separated already, held softly and not rolled back; another's holds hard
         soft = name in self._jumped
         fresh = [a for a in axes if t_s >= self._wind_hold_until[a]]
+        gusty = self.gustiness(t_s - cfg.wind_rollback_s) > cfg.wind_gust_fps
         for a in axes:
             if fresh and a in fresh:
                 self._wind_soft[a] = soft
+                self._wind_gusty[a] = gusty
             elif not soft:
                 self._wind_soft[a] = False
         roll_back = roll_back and not soft
@@ -646,6 +705,32 @@ class FlightCore:
             self._roll_back_wind(t_s - cfg.wind_rollback_s, fresh)
         for a in axes:
             self._wind_hold_until[a] = max(self._wind_hold_until[a], t_s + cfg.wind_hold_s)
+
+    def _gust_sample(self, t_s: float) -> None:
+        """The free wind estimate's horizontal change over the last GUST_SAMPLE_S, into the
+        mean square of such changes over GUST_TAU_S (a first-order average)."""
+        if self._gust_last is not None and t_s - self._gust_last[0] < GUST_SAMPLE_S - 1e-9:
+            return
+        wb = self.ekf.wind_belief()
+        assert wb is not None
+        w = wb[0][:2].copy()
+        if self._gust_last is not None:
+            d = w - self._gust_last[1]
+            k = min(1.0, (t_s - self._gust_last[0]) / GUST_TAU_S)
+            self._gust_ms += k * (float(d @ d) - self._gust_ms)
+        self._gust_last = (t_s, w)
+        self._gust_hist.append((t_s, self._gust_ms))
+        while self._gust_hist[0][0] < t_s - 2 * self.config.wind_rollback_s - GUST_SAMPLE_S:
+            self._gust_hist.popleft()
+
+    def gustiness(self, t_s: float | None = None) -> float:
+        """The rms change of the free horizontal wind estimate per GUST_SAMPLE_S (ft/s), as
+        it was at t_s (the latest sample not after it; None: now): about 0.1 in calm air (the
+        estimate's own noise), several times that in turbulence."""
+        if t_s is None or not self._gust_hist:
+            return math.sqrt(self._gust_ms)
+        past = [v for t, v in self._gust_hist if t <= t_s]
+        return math.sqrt(past[-1] if past else self._gust_hist[0][1])
 
     def _jump_step(self, t_s: float, dt: float, fused: bool,
                    est: StateEstimate) -> StateEstimate:
@@ -665,13 +750,24 @@ class FlightCore:
         j = self.jump.update(t_s, c.F, dt, c.K if ok else None, c.S, c.y)
         if j is None:
             return est
-        self.ekf.apply_jump(j.direction, j.nu, j.var)
+        hard = j.name in self.config.jump_params_only
+        params = next((tuple(d) for h, d in self.monitor.hypotheses if h == j.name), ())
+        if hard and any(p in self._suspected or p in self.monitor.active for p in params):
+            return est  # the filter has it already (opened): its size is the filter's to find
         self.jumps.append(j)
+        e = j.direction
+        if hard:
+            e = e.copy()
+            e[:NX] = 0.0
+        self.ekf.apply_jump(e, j.nu, j.var)
+        if math.isfinite(j.since_s):  # confirmed for a while: the monitor's hold counts too
+            self.monitor.evidence(j.name, j.since_s)
         for name, direction in self.monitor.hypotheses:
             if name == j.name:
                 for p in direction:
-                    self._jumped[p] = t_s
-                    self._open(p, t_s, inflate=False, roll_back=False)
+                    if not hard:  # its wind held softly (jump_wind_scale), not rolled back
+                        self._jumped[p] = t_s
+                    self._open(p, t_s, inflate=False, roll_back=hard)
         return self.ekf.estimate()
 
     def _suspect(self, est: StateEstimate) -> None:
