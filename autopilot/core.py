@@ -156,6 +156,12 @@ class CoreConfig:
     # rebuild the prediction model when theta has moved by more than adapt_tol sigma and more
     # than ADAPT_FLOOR (changes below it move the prediction by less than the noise)
     adapt_tol: float = 0.5
+    # ... and only when that would move the first move by more than adapt_move_tol (in the
+    # [-1, 1] units of the inputs, predicted from the MPC's sensitivities at the last solve's
+    # data: AdaptiveMPC.first_move_change); else the update waits until the change adds up to
+    # it. In fault case 1 nine updates in ten were Ac's estimate wandering within its noise,
+    # each moving the first move by about 2.5e-3; 0: every change past adapt_tol
+    adapt_move_tol: float = 5e-3
     # Fault monitor
     fault_k_sigma: float = 3.0
     fault_hold_s: float = 0.5
@@ -291,6 +297,7 @@ def predict_ahead(x: np.ndarray, u: np.ndarray, A: np.ndarray, B: np.ndarray,
 class CoreStats:
     cycles: int = 0
     model_updates: int = 0
+    model_skips: int = 0  # past adapt_tol, but not moving the first move (adapt_move_tol)
     mpc_fallbacks: int = 0
     handovers: int = 0
     gated: int = 0
@@ -757,6 +764,10 @@ class FlightCore:
         if any(abs(t - m) > max(k * s, f) for t, m, s, f in
                zip(theta, self.mpc_theta.tolist(), est.theta_std.tolist(),
                    self._adapt_floor.tolist(), strict=True)):
+            if (cfg.adapt_move_tol > 0.0 and self.mpc.first_move_change(
+                    theta, cfg.theta_names) <= cfg.adapt_move_tol):
+                self.stats.model_skips += 1
+                return
             self.mpc_theta = np.array(theta)
             if self.mpc.update_theta(theta, cfg.theta_names):
                 self.stats.model_updates += 1

@@ -157,6 +157,7 @@ With these the hover model tracks 10 ft/s u, 5 ft/s v, -3 ft/s w and 0.3 rad/s r
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -223,6 +224,17 @@ def auto_blocks(hp: int) -> tuple[int, ...]:
         out.append(length)
         used += length
     return (*out, hp - used)
+
+#: first_move_change: its derivatives by forward differences of this relative step (of at least
+#: SENS_STEP_FLOOR in the parameter's units) ...
+SENS_STEP = 1e-3
+SENS_STEP_FLOOR = 1e-2
+#: ... trusted within this fraction of a parameter's size (its magnitude, at least the nominal
+#: one) of where they were taken: fault case 1's Xu 0.5 off (17 %) predicted the first move's
+#: change 0.5-1.8 x (5th-95th percentile of its updates), 0 off 0.96-1.05 x
+SENS_RADIUS = 0.1
+#: estimable parameters that are rates on A's diagonal (their size: _sens_scale)
+RATE_PARAMS = frozenset({"Xu"})
 
 _ACCEPTED = {osqp.SolverStatus.OSQP_SOLVED}
 _INACCURATE = osqp.SolverStatus.OSQP_SOLVED_INACCURATE
@@ -418,6 +430,10 @@ class AdaptiveMPC:
         self._set_weights(q_weights, r_weights)
         self._set_rate(du_max)
         self.params = params
+        self._nominal_theta = {n: float(getattr(params, n)) for n in ESTIMABLE}
+        #: the first-move sensitivities (first_move_change): names, dG/dtheta, theta
+        self._sens: tuple | None = None
+        self.sensitivity_builds = 0
         self._w = np.zeros(NW)  # [x; d; r; u_prev], the data the linear cost is a map of
         self._v: np.ndarray | None = None  # the last accepted free inputs (hu, NU)
         self.reset()
@@ -492,6 +508,7 @@ class AdaptiveMPC:
         """The fixed parts of the QP (horizons, weights) and the condensation's index arrays."""
         N, nb = self.hp, self.hu
         nv = NU * nb
+        self._sens = None  # (first_move_change's, of the old QP)
         # moves: D v = [v_0; v_1 - v_0; ...]; cost sum_b c_b |(D v - [u_prev; 0])_b|^2_R
         D = np.eye(nv) - np.eye(nv, k=-NU)
         self._D = D
@@ -551,14 +568,23 @@ class AdaptiveMPC:
         if hit is not None:
             self._cache.move_to_end(key)
             return hit
+        prev = getattr(self, "model", None)
+        data = self._build(params, prev.Pf if prev is not None and prev.Qx is self.Qx else None,
+                           key)
+        self._cache[key] = data
+        while len(self._cache) > self._cache_size:
+            self._cache.popitem(last=False)
+        return data
+
+    def _build(self, params: R50Params, P0: np.ndarray | None,
+               key: tuple | None = None) -> ModelData:
+        """The model data of ``params`` (the DARE warm-started from ``P0`` when given)."""
         clock = time.process_time
         t0 = clock()
         A, B = system_matrices(params)
         Ad, Bd = discretise(A, B, self.dt)
         Aa, Ba = _augmented(Ad, Bd)
         t1 = clock()
-        prev = getattr(self, "model", None)
-        P0 = prev.Pf if prev is not None and prev.Qx is self.Qx else None
         Pf, how = solve_dare(Aa, Ba, self._Qa, self.R, P0, self.riccati)
         BtP = Ba.T @ Pf
         K = np.linalg.solve(self.R + BtP @ Ba, BtP @ Aa)
@@ -576,11 +602,8 @@ class AdaptiveMPC:
         Px = H.ravel().take(self._triu)
         cost = {"discretise": t1 - t0, "riccati": t2 - t1, "target": t3 - t2,
                 "condense": clock() - t3}
-        data = ModelData(key, Ad, Bd, Pf, Tinv, self.Qx, self.R, K, H, F, Px, how, cost)
-        self._cache[key] = data
-        while len(self._cache) > self._cache_size:
-            self._cache.popitem(last=False)
-        return data
+        return ModelData(_params_key(params) if key is None else key, Ad, Bd, Pf, Tinv, self.Qx,
+                         self.R, K, H, F, Px, how, cost)
 
     def _condense(self, Ad: np.ndarray, Bd: np.ndarray, Pf: np.ndarray,
                   Tinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -653,6 +676,58 @@ class AdaptiveMPC:
                      names: Sequence[str] = ESTIMABLE) -> bool:
         """:meth:`update_model` from an estimate vector of the named parameters."""
         return self.update_model(self.params.with_theta(names, theta))
+
+    # ------------------------------------------------------------------ the first move's gate
+    def first_move_gain(self, md: ModelData | None = None) -> np.ndarray:
+        """The unconstrained first move's gain (4, 34): ``u_0 = G w``, ``w = [x; d; r; u_prev]``
+        (``G = -(H^{-1} F)`` of the first block), of a model's QP (default: the current one)."""
+        md = self.model if md is None else md
+        return -np.linalg.solve(md.H, md.F)[:NU]
+
+    def _sensitivity(self, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """dG/dtheta_i of the current model by forward differences (n, 4 * 34), and the
+        parameter vector they were taken at. Each difference is a model built beside the current
+        one (its DARE warm from the current Pf), kept out of the cache."""
+        base = self.model
+        theta0 = np.array([getattr(self.params, n) for n in names])
+        G0 = self.first_move_gain(base)
+        S = np.empty((len(names), NU * NW))
+        for i, n in enumerate(names):
+            h = SENS_STEP * max(abs(theta0[i]), SENS_STEP_FLOOR)
+            md = self._build(self.params.replace(**{n: float(theta0[i] + h)}), base.Pf)
+            S[i] = ((self.first_move_gain(md) - G0) / h).ravel()
+        self.sensitivity_builds += 1
+        return S, theta0
+
+    def first_move_change(self, theta: Sequence[float] | np.ndarray,
+                          names: Sequence[str] = ESTIMABLE) -> float:
+        """How far the first move would move, ``max |u_0(theta) - u_0(current)|``, if the model
+        were rebuilt from the estimate ``theta`` of the named parameters, predicted to first order
+        from the current model's sensitivities (:meth:`first_move_gain`'s derivatives, taken by
+        differences when first asked and again once the model has moved more than
+        ``SENS_RADIUS`` of a parameter's size from where they were taken) at the data ``w`` of
+        the last :meth:`solve` (zero before the first). ``inf`` when ``theta`` itself is that
+        far from the current model: the first-order prediction is not trusted there."""
+        names = tuple(names)
+        theta = np.asarray(theta, dtype=float)
+        cur = np.array([getattr(self.params, n) for n in names])
+        scale = SENS_RADIUS * np.maximum(np.abs(cur), self._sens_scale(names))
+        if np.any(np.abs(theta - cur) > scale):
+            return math.inf
+        sens = self._sens
+        if sens is None or sens[0] != names or np.any(np.abs(cur - sens[2]) > scale):
+            S, th0 = self._sensitivity(names)
+            self._sens = sens = (names, S, th0)
+        dG = ((theta - cur) @ sens[1]).reshape(NU, NW)
+        return float(np.abs(dG @ self._w).max())
+
+    def _sens_scale(self, names: tuple[str, ...]) -> np.ndarray:
+        """A parameter's size for the sensitivities' radius: at least its nominal magnitude; a
+        rate on A's diagonal (Xu, 1/s) acts over the horizon as ``exp(Xu t)``, so its size is at
+        least one over the horizon's length (2 /s at Hp 25)."""
+        horizon = 1.0 / (self.hp * self.dt)
+        return np.array([max(abs(self._nominal_theta.get(n, 0.0)),
+                             horizon if n in RATE_PARAMS else 0.0) or 1.0 for n in names])
 
     def retune(
         self,

@@ -11,6 +11,14 @@ import scipy.linalg as sla
 
 RICCATI = ("newton", "doubling", "scipy")
 
+#: dare_newton stops once a step changes P by at most this (relative, max-norm): the error left
+#: is of the order of its square (measured on the R-50's adaptation steps: 1e-7 to 1e-5 of |P|,
+#: tests/test_mpc.py), far below what moves the QP's solution at OSQP's 1e-3 tolerances
+NEWTON_TOL = 3e-3
+#: ... and solve_dare accepts a fast answer whose relative DARE residual is below this (Newton
+#: iterates on until it is; the error is then at most about 70 times it)
+MAX_RESIDUAL = 2e-6
+
 
 def stein_doubling(A: np.ndarray, W: np.ndarray, tol: float = 1e-16,
                    max_doublings: int = 40, unchecked: int = 6) -> np.ndarray | None:
@@ -43,15 +51,21 @@ def dare_newton(
     Q: np.ndarray,
     R: np.ndarray,
     P0: np.ndarray,
-    tol: float = 2e-5,
+    tol: float = NEWTON_TOL,
     max_iter: int = 12,
+    max_residual: float | None = None,
 ) -> np.ndarray | None:
     """Stabilising DARE solution by Newton-Kleinman (Hewer) iterations from ``P0``.
 
     Each step takes the gain of the current iterate, ``K = (R + B^T P B)^{-1} B^T P A``, and
     solves the Stein equation of its closed loop, ``P+ = Acl^T P+ Acl + Q + K^T R K``
-    (:func:`stein_doubling`). Convergence is quadratic: a step that changes P by a relative
-    ``delta`` (max-norm) leaves an error of order ``delta^2``, so it stops at ``delta <= tol``.
+    (:func:`stein_doubling`): ``P+`` is the exact infinite-horizon cost of the stabilising gain
+    ``K``, so every iterate is a terminal cost that bounds the optimal one from above
+    (``P+ >= P*``) and stabilises. Convergence is quadratic: a step that changes P by a relative
+    ``delta`` (max-norm) leaves an error of order ``delta^2``, so it stops at ``delta <= tol``
+    (NEWTON_TOL: one or two steps for the adaptation's steps) and, when ``max_residual`` is
+    given, the relative DARE residual (:func:`dare_residual`) is at most that (a parameter that
+    moves only a small block of P, such as Ncol, converges with a larger constant).
     None when the gain of ``P0`` does not stabilise ``A`` (the Stein sum diverges) or the
     iterations do not converge: the caller falls back to a solver from scratch.
     """
@@ -66,7 +80,7 @@ def dare_newton(
         scale = float(np.abs(Pn).max())
         done = float(np.abs(Pn - P).max()) <= tol * scale
         P = Pn
-        if done:
+        if done and (max_residual is None or dare_residual(A, B, Q, R, P) <= max_residual):
             return P
     return None
 
@@ -117,7 +131,7 @@ def dare_residual(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
 
 def solve_dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
                P0: np.ndarray | None = None, method: str = "newton",
-               max_residual: float = 1e-8) -> tuple[np.ndarray, str]:
+               max_residual: float = MAX_RESIDUAL) -> tuple[np.ndarray, str]:
     """The stabilising DARE solution and the solver that produced it.
 
     ``method="newton"``: :func:`dare_newton` from ``P0`` (the previous model's solution), else
@@ -130,8 +144,8 @@ def solve_dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
     if method not in RICCATI:
         raise ValueError(f"method must be one of {RICCATI}, got {method!r}")
     if method == "newton" and P0 is not None:
-        P = dare_newton(A, B, Q, R, P0)
-        if P is not None and dare_residual(A, B, Q, R, P) <= max_residual:
+        P = dare_newton(A, B, Q, R, P0, max_residual=max_residual)
+        if P is not None:
             return P, "newton"
     if method in ("newton", "doubling"):
         P = dare_doubling(A, B, Q, R)

@@ -85,12 +85,14 @@ def test_terminal_cost_solves_the_dare_of_the_current_model(hover, fault):
     md = ctrl.model
     # Then its terminal cost satisfies the augmented DARE and is symmetric positive definite
     print(f"{fault}: DARE residual {md.dare_residual():.1e}")
-    assert md.dare_residual() < 1e-9
+    assert md.dare_residual() < riccati.MAX_RESIDUAL
     np.testing.assert_allclose(md.Pf, md.Pf.T, atol=1e-9)
     assert np.linalg.eigvalsh(md.Pf).min() > 0
-    # and the doubling solver gives SciPy's answer
+    # and the doubling solver gives SciPy's answer, the warm Newton path within its tolerance
     fast = AdaptiveMPC(hover.replace(**fault), riccati="doubling").model.Pf
-    np.testing.assert_allclose(fast, md.Pf, rtol=1e-7, atol=1e-9 * np.abs(md.Pf).max())
+    want = AdaptiveMPC(hover.replace(**fault), riccati="scipy").model.Pf
+    np.testing.assert_allclose(fast, want, rtol=1e-7, atol=1e-9 * np.abs(want).max())
+    assert np.abs(md.Pf - want).max() <= NEWTON_REL_ERR * np.abs(want).max()
 
 
 def test_dare_doubling_matches_scipy_on_a_random_stabilisable_system():
@@ -118,6 +120,12 @@ RICCATI_CASES = [
 ]
 
 
+#: The warm Newton path's stated accuracy against SciPy's DARE (max-norm, relative to |P|): it
+#: stops once a step moves P by at most riccati.NEWTON_TOL, leaving about that squared (1e-10 to
+#: 1.1e-4 measured on these cases and the adaptation's steps from faulted models)
+NEWTON_REL_ERR = 2e-4
+
+
 @pytest.mark.parametrize("change", RICCATI_CASES)
 def test_fast_riccati_matches_scipy_on_perturbed_and_faulted_models(hover, change):
     # Given the nominal model's terminal cost and a changed model (a fault, or a small step)
@@ -128,17 +136,38 @@ def test_fast_riccati_matches_scipy_on_perturbed_and_faulted_models(hover, chang
     # When its DARE is solved by the fast path, warm-started from the old solution
     got, how = mpc.solve_dare(*data, P0=P0)
     newton = mpc.dare_newton(*data, P0)
-    # Then it equals SciPy's to a relative 1e-8 (whichever fast solver answered)
-    err = np.linalg.norm(got - want) / np.linalg.norm(want)
+    # Then it equals SciPy's within the stated tolerance (whichever fast solver answered)
+    err = np.abs(got - want).max() / np.abs(want).max()
     print(f"{change}: {how}, relative error {err:.1e}, Newton "
           f"{'diverged' if newton is None else 'converged'}")
     assert how in ("newton", "doubling")
-    assert err < 1e-8
-    # and Newton itself, where the old gain stabilises the new model, converged to it
+    assert err < NEWTON_REL_ERR
+    # and Newton itself, where the old gain stabilises the new model, converged to it: run to a
+    # tight tolerance to SciPy's to 1e-8, and at the default its answer is the cost of a
+    # stabilising gain, so it bounds the optimal cost from above (P - P* >= 0)
     if newton is not None:
-        assert np.linalg.norm(newton - want) / np.linalg.norm(want) < 1e-8
+        tight = mpc.dare_newton(*data, P0, tol=1e-7)
+        assert np.linalg.norm(tight - want) / np.linalg.norm(want) < 1e-8
+        assert np.linalg.eigvalsh(newton - want).min() >= -1e-9 * np.abs(want).max()
     # and only the Ac = 5 jumps needed more than Newton from the old solution
     assert (how == "newton") == (change.get("Ac") != 5.0)
+
+
+# The adaptation's steps (about ADAPT_FLOOR, and the Ac steps fault case 1 makes) from faulted
+# models: the warm path within its tolerance of SciPy's
+@pytest.mark.parametrize("base", [{}, {"Xu": 3.0}, {"Zcol": -45.8 * 0.05, "Ncol": 0.15}])
+def test_warm_newton_is_within_its_tolerance_on_adaptation_steps(hover, base):
+    ctrl = AdaptiveMPC(hover)
+    b = hover.replace(**base)
+    P0 = sla.solve_discrete_are(*augmented_dare(b, ctrl))
+    for step in ({"Ac": 0.036}, {"Ac": 0.1}, {"Xu": 0.02}, {"Xu": 0.2}, {"Zcol": 1.0},
+                 {"Ncol": 0.06}, {"Alon": 0.002}, {"Alon": 0.01}, {"Xu": 0.5, "Ac": 0.1}):
+        data = augmented_dare(b.replace(**{k: getattr(b, k) + v for k, v in step.items()}),
+                              ctrl)
+        want = sla.solve_discrete_are(*data)
+        got, how = mpc.solve_dare(*data, P0=P0)
+        assert how == "newton", step
+        assert np.abs(got - want).max() <= NEWTON_REL_ERR * np.abs(want).max(), step
 
 
 def test_riccati_falls_back_when_the_fast_solvers_fail(hover, monkeypatch):
@@ -159,10 +188,12 @@ def test_riccati_falls_back_when_the_fast_solvers_fail(hover, monkeypatch):
     # and so does the controller: the faulted model's terminal cost comes from SciPy
     assert ctrl.update_model(hover.replace(Ac=5.0))
     assert ctrl.model.riccati == "scipy" and ctrl.model.dare_residual() < 1e-9
-    # and a fast answer with a large residual is not accepted
-    monkeypatch.setattr(riccati, "dare_newton", lambda *a, **k: want * 1.01)
-    P, how = mpc.solve_dare(*data, P0=want)
+    # and a fast answer with a large residual is not accepted: the doubling's is checked, and
+    # Newton iterates on until its own residual is below the bound (here: never)
+    monkeypatch.setattr(riccati, "dare_doubling", lambda *a, **k: want * 1.01)
+    P, how = mpc.solve_dare(*data, P0=None)
     assert how == "scipy"
+    assert riccati.dare_newton(*data, want, max_residual=0.0) is None
 
 
 def test_model_updates_in_flight_use_the_warm_newton_path(hover):
@@ -173,7 +204,7 @@ def test_model_updates_in_flight_use_the_warm_newton_path(hover):
         ctrl.update_model(hover.replace(Xu=hover.Xu + 0.02 * k, Zcol=hover.Zcol * (1 - 0.02 * k)))
         used.append(ctrl.model.riccati)
         # Then every terminal cost solves its DARE
-        assert ctrl.model.dare_residual() < 1e-9
+        assert ctrl.model.dare_residual() < riccati.MAX_RESIDUAL
     assert used == ["newton"] * 7
 
 
@@ -575,3 +606,58 @@ def test_rejects_bad_configuration(hover):
         ctrl.retune(q_weights=(2.0, 2.0, 2.0, 2.0), du_max=-1.0)
     assert (ctrl.hp, ctrl.blocks) == (25, (1,) * 25)  # nothing changed
     np.testing.assert_array_equal(ctrl.q_weights, DEFAULT_Q)
+
+
+# -- the first move's gate (AdaptiveMPC.first_move_change, CoreConfig.adapt_move_tol) ---------
+
+def _first_move(ctrl, md):
+    return ctrl.first_move_gain(md) @ ctrl._w
+
+
+@pytest.mark.parametrize("blocks", [None, "auto"])
+@pytest.mark.parametrize("base", [{}, {"Xu": 3.0}])
+def test_first_move_change_predicts_the_rebuilt_models_first_move(hover, base, blocks):
+    # Given a controller flying a setpoint on a (faulted) model, so that its data w is not zero
+    p = hover.replace(**base)
+    ctrl = AdaptiveMPC(p, blocks=blocks, time_limit_s=1.0)
+    fly(ctrl, ZohPlant(p), np.zeros(NX), np.array([3.0, 1.0, -0.5, 0.1]), 20)
+    names = ("Xu", "Zcol", "Ncol", "Ac", "Alon")
+    theta = np.array([getattr(p, n) for n in names])
+    u0 = _first_move(ctrl, ctrl.model)
+    # When the change of the unconstrained first move is predicted for the adaptation's steps
+    for step in ([0.02, 0, 0, 0, 0], [0, 1.0, 0, 0, 0], [0, 0, 0.06, 0, 0],
+                 [0, 0, 0, 0.036, 0], [0, 0, 0, 0, 0.002], [0.02, 1.0, 0.06, 0.036, 0.002]):
+        new = theta + np.array(step)
+        pred = ctrl.first_move_change(new, names)
+        # Then it is within 10 % of the change a model rebuilt from new would make
+        actual = np.abs(_first_move(ctrl, ctrl._build(p.with_theta(names, new), None)) - u0).max()
+        print(f"{step}: predicted {pred:.2e}, actual {actual:.2e}")
+        assert abs(pred - actual) <= 0.1 * actual + 1e-7
+    # and the sensitivities were taken once, at the model in use
+    assert ctrl.sensitivity_builds == 1
+    # and a step beyond their radius is not predicted (inf: the model must be rebuilt)
+    far = theta * (1 + 2 * mpc.SENS_RADIUS) + 0.1
+    assert ctrl.first_move_change(far, names) == np.inf
+
+
+def test_first_move_sensitivities_follow_the_model(hover):
+    # Given the sensitivities taken at the nominal model
+    ctrl = AdaptiveMPC(hover, blocks="auto")
+    fly(ctrl, ZohPlant(hover), np.zeros(NX), np.array([3.0, 0.0, 0.0, 0.0]), 5)
+    th = hover.theta()
+    ctrl.first_move_change(th, mpc.ESTIMABLE)
+    assert ctrl.sensitivity_builds == 1
+    # When the model in use moves within their radius, they are kept
+    near = hover.replace(Ac=hover.Ac * (1 + 0.5 * mpc.SENS_RADIUS))
+    ctrl.update_model(near)
+    ctrl.first_move_change(near.theta(), mpc.ESTIMABLE)
+    assert ctrl.sensitivity_builds == 1
+    # and once it has moved beyond it (Xu 3.0), they are taken again, at the new model
+    far = hover.replace(Xu=3.0)
+    ctrl.update_model(far)
+    ctrl.first_move_change(far.theta(), mpc.ESTIMABLE)
+    assert ctrl.sensitivity_builds == 2
+    # and a retune (new weights: a new QP) takes them again as well
+    ctrl.retune(r_weights=(30.0, 30.0, 30.0, 30.0))
+    ctrl.first_move_change(far.theta(), mpc.ESTIMABLE)
+    assert ctrl.sensitivity_builds == 3
