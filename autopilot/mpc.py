@@ -229,10 +229,12 @@ def auto_blocks(hp: int) -> tuple[int, ...]:
 #: SENS_STEP_FLOOR in the parameter's units) ...
 SENS_STEP = 1e-3
 SENS_STEP_FLOOR = 1e-2
-#: ... trusted within this fraction of a parameter's size (its magnitude, at least the nominal
-#: one) of where they were taken: fault case 1's Xu 0.5 off (17 %) predicted the first move's
-#: change 0.5-1.8 x (5th-95th percentile of its updates), 0 off 0.96-1.05 x
+#: ... a change of more than this fraction of a parameter's size (its magnitude, at least
+#: _sens_scale's) is not predicted (taken 0.5 of Xu away, at Xu 2.5, the sensitivities predicted
+#: fault case 1's updates at Xu 3 0.5-1.8 x, 5th-95th percentile; at Xu 3, 0.96-1.05 x)
 SENS_RADIUS = 0.1
+#: ... and taken again once the model has moved this far (between, secant corrections keep them)
+SENS_REFRESH = 0.5
 #: estimable parameters that are rates on A's diagonal (their size: _sens_scale)
 RATE_PARAMS = frozenset({"Xu"})
 
@@ -431,8 +433,8 @@ class AdaptiveMPC:
         self._set_rate(du_max)
         self.params = params
         self._nominal_theta = {n: float(getattr(params, n)) for n in ESTIMABLE}
-        #: the first-move sensitivities (first_move_change): names, dG/dtheta, theta
-        self._sens: tuple | None = None
+        #: the first-move sensitivities (first_move_change)
+        self._sens: dict | None = None
         self.sensitivity_builds = 0
         self._w = np.zeros(NW)  # [x; d; r; u_prev], the data the linear cost is a map of
         self._v: np.ndarray | None = None  # the last accepted free inputs (hu, NU)
@@ -509,6 +511,7 @@ class AdaptiveMPC:
         N, nb = self.hp, self.hu
         nv = NU * nb
         self._sens = None  # (first_move_change's, of the old QP)
+        self._first_cols = np.eye(nv)[:, :NU]
         # moves: D v = [v_0; v_1 - v_0; ...]; cost sum_b c_b |(D v - [u_prev; 0])_b|^2_R
         D = np.eye(nv) - np.eye(nv, k=-NU)
         self._D = D
@@ -680,14 +683,15 @@ class AdaptiveMPC:
     # ------------------------------------------------------------------ the first move's gate
     def first_move_gain(self, md: ModelData | None = None) -> np.ndarray:
         """The unconstrained first move's gain (4, 34): ``u_0 = G w``, ``w = [x; d; r; u_prev]``
-        (``G = -(H^{-1} F)`` of the first block), of a model's QP (default: the current one)."""
+        (``G = -(H^{-1} F)`` of the first block; ``H`` is symmetric, so its first rows are
+        ``H^{-1}``'s first columns transposed), of a model's QP (default: the current one)."""
         md = self.model if md is None else md
-        return -np.linalg.solve(md.H, md.F)[:NU]
+        return -(np.linalg.solve(md.H, self._first_cols).T @ md.F)
 
-    def _sensitivity(self, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
-        """dG/dtheta_i of the current model by forward differences (n, 4 * 34), and the
-        parameter vector they were taken at. Each difference is a model built beside the current
-        one (its DARE warm from the current Pf), kept out of the cache."""
+    def _sensitivity(self, names: tuple[str, ...]) -> np.ndarray:
+        """dG/dtheta_i of the current model by forward differences (n, 4 * 34). Each difference
+        is a model built beside the current one (its DARE warm from the current Pf), kept out of
+        the cache."""
         base = self.model
         theta0 = np.array([getattr(self.params, n) for n in names])
         G0 = self.first_move_gain(base)
@@ -697,32 +701,48 @@ class AdaptiveMPC:
             md = self._build(self.params.replace(**{n: float(theta0[i] + h)}), base.Pf)
             S[i] = ((self.first_move_gain(md) - G0) / h).ravel()
         self.sensitivity_builds += 1
-        return S, theta0
+        return S
 
     def first_move_change(self, theta: Sequence[float] | np.ndarray,
                           names: Sequence[str] = ESTIMABLE) -> float:
         """How far the first move would move, ``max |u_0(theta) - u_0(current)|``, if the model
-        were rebuilt from the estimate ``theta`` of the named parameters, predicted to first order
-        from the current model's sensitivities (:meth:`first_move_gain`'s derivatives, taken by
-        differences when first asked and again once the model has moved more than
-        ``SENS_RADIUS`` of a parameter's size from where they were taken) at the data ``w`` of
-        the last :meth:`solve` (zero before the first). ``inf`` when ``theta`` itself is that
-        far from the current model: the first-order prediction is not trusted there."""
+        were rebuilt from the estimate ``theta`` of the named parameters, predicted to first
+        order at the data ``w`` of the last :meth:`solve` (zero before the first) from the
+        sensitivities of :meth:`first_move_gain`: taken by differences when first asked (and
+        again after a retune, or once the model has moved ``SENS_REFRESH`` of a parameter's
+        size from where they were taken), and kept up to date in between by a secant (Broyden)
+        correction from each rebuilt model's actual gain, so that they are exact along the way
+        the estimate has moved. ``inf`` when ``theta`` is more than ``SENS_RADIUS`` of a
+        parameter's size from the current model: a first-order prediction is not trusted that
+        far, and such a change is worth a rebuild anyway."""
         names = tuple(names)
         theta = np.asarray(theta, dtype=float)
         cur = np.array([getattr(self.params, n) for n in names])
-        scale = SENS_RADIUS * np.maximum(np.abs(cur), self._sens_scale(names))
-        if np.any(np.abs(theta - cur) > scale):
+        size = np.maximum(np.abs(cur), self._sens_scale(names))
+        if np.any(np.abs(theta - cur) > SENS_RADIUS * size):
             return math.inf
-        sens = self._sens
-        if sens is None or sens[0] != names or np.any(np.abs(cur - sens[2]) > scale):
-            S, th0 = self._sensitivity(names)
-            self._sens = sens = (names, S, th0)
-        dG = ((theta - cur) @ sens[1]).reshape(NU, NW)
+        rest = self._rest_key(names)
+        st = self._sens
+        if (st is None or st["names"] != names or st["rest"] != rest
+                or np.any(np.abs(cur - st["theta_fd"]) > SENS_REFRESH * size)):
+            st = self._sens = {"names": names, "rest": rest, "S": self._sensitivity(names),
+                               "theta_fd": cur, "theta_G": cur,
+                               "G": self.first_move_gain().ravel()}
+        elif np.any(cur != st["theta_G"]):  # rebuilt since: the secant correction
+            G = self.first_move_gain().ravel()
+            z = (cur - st["theta_G"]) / size
+            r = G - st["G"] - (cur - st["theta_G"]) @ st["S"]
+            st["S"] += np.outer(z / (size * float(z @ z)), r)
+            st["G"], st["theta_G"] = G, cur
+        dG = ((theta - cur) @ st["S"]).reshape(NU, NW)
         return float(np.abs(dG @ self._w).max())
 
+    def _rest_key(self, names: tuple[str, ...]) -> tuple:
+        """The current model's other parameters (a change of those is no secant of names')."""
+        return tuple(getattr(self.params, f) for f in _PARAM_FIELDS if f not in names)
+
     def _sens_scale(self, names: tuple[str, ...]) -> np.ndarray:
-        """A parameter's size for the sensitivities' radius: at least its nominal magnitude; a
+        """A parameter's size for the sensitivities' radii: at least its nominal magnitude; a
         rate on A's diagonal (Xu, 1/s) acts over the horizon as ``exp(Xu t)``, so its size is at
         least one over the horizon's length (2 /s at Hp 25)."""
         horizon = 1.0 / (self.hp * self.dt)

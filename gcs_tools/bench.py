@@ -348,7 +348,8 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     scn.core = {**scn.core, "hp": int(hp), "theta_names": names}
     if blocks != "default":
         scn.core["blocks"] = blocks
-    parts = ("cycle", "step", "nav_check", "ekf", "monitor", "model_update", *UPDATE_PARTS,
+    parts = ("cycle", "step", "nav_check", "ekf", "monitor", "model_gate", "model_update",
+             *UPDATE_PARTS,
              "mpc_solve", "osqp_solve", "telemetry")
     rec: dict[str, list[float]] = {k: [] for k in parts}
     live_iters: list[int] = []
@@ -359,6 +360,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
 
     def on_core(core) -> None:
         seen["blocks"] = core.mpc.blocks
+        seen["core"] = core
         cur: dict[str, float] = {}
         mpc, prob = core.mpc, core.mpc.prob
         state: dict[str, Any] = {"prev": None, "solves": 0}
@@ -410,6 +412,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
         if core.nav is not None:
             core.nav.update = timed("nav_check", core.nav.update)
         mpc.solve = timed("mpc_solve", mpc.solve)
+        mpc.first_move_change = timed("model_gate", mpc.first_move_change)
         mpc.update_model = model_update
         prob.solve = p_solve
         core.step = cycle
@@ -430,6 +433,14 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     out["blocks"] = list(seen.get("blocks", ()))
     out["crashed"] = m["crashed"]
     out["telemetry_datagrams"] = telem.datagrams
+    core = seen.get("core")
+    if core is not None:  # the model updates made, and those the first-move gate skipped
+        upd, skip = core.stats.model_updates, core.stats.model_skips
+        cycles = max(1, out["cycle"]["n"])
+        out["model_updates_per_1000"] = 1000.0 * upd / cycles
+        out["model_skips_per_1000"] = 1000.0 * skip / cycles
+        out["update_skip_rate"] = skip / max(1, upd + skip)
+        out["sensitivity_builds"] = core.mpc.sensitivity_builds
     if bare:
         out["cycle_over_bare_solve"] = out["cycle"]["median_ms"] / out["bare_osqp_solve"][
             "median_ms"]
@@ -725,6 +736,7 @@ def table(entry: dict[str, Any]) -> str:
                          f"{f(c.get('live_solve_over_bare_solve'), 2)} x)")
             for part, label in (("nav_check", "sensor check"), ("ekf", "EKF step"),
                                 ("monitor", "fault monitor"),
+                                ("model_gate", "first-move gate"),
                                 ("model_update", "MPC model update"),
                                 ("update_discretise", "  discretise (expm)"),
                                 ("update_riccati", "  Riccati (warm)"),
@@ -739,6 +751,11 @@ def table(entry: dict[str, Any]) -> str:
                 if st.get("n"):
                     lines.append(f"    {label:22s} {st['median_ms']:7.3f} {st['p99_ms']:7.3f} "
                                  f"{st['max_ms']:7.2f}  ({st['n']})")
+            if "model_skips_per_1000" in c:
+                lines.append(f"    model updates per 1000 cycles {c['model_updates_per_1000']:.0f}"
+                             f", skipped by the first-move gate {c['model_skips_per_1000']:.0f} "
+                             f"(skip rate {100 * c['update_skip_rate']:.0f} %; sensitivities "
+                             f"taken {c['sensitivity_builds']} times)")
             del key
     if "growth" in r:
         g = r["growth"]

@@ -641,23 +641,35 @@ def test_first_move_change_predicts_the_rebuilt_models_first_move(hover, base, b
 
 
 def test_first_move_sensitivities_follow_the_model(hover):
-    # Given the sensitivities taken at the nominal model
+    # Given the sensitivities taken at the nominal model, the controller flying a setpoint
     ctrl = AdaptiveMPC(hover, blocks="auto")
-    fly(ctrl, ZohPlant(hover), np.zeros(NX), np.array([3.0, 0.0, 0.0, 0.0]), 5)
+    fly(ctrl, ZohPlant(hover), np.zeros(NX), np.array([3.0, 1.0, -0.5, 0.1]), 20)
+    names = mpc.ESTIMABLE
+    ctrl.first_move_change(hover.theta(), names)
+    assert ctrl.sensitivity_builds == 1
+    # When the model wanders as an estimate does (Ac and Alon up to 40 % off, Xu drifting),
+    # each rebuilt model correcting them by its actual gain (no new differences taken)
+    rng = np.random.default_rng(3)
     th = hover.theta()
-    ctrl.first_move_change(th, mpc.ESTIMABLE)
+    for k in range(30):
+        th = th + np.array([0.01, 0.3, 0.02, 0.03, 0.002]) * rng.standard_normal(5)
+        th = np.clip(th, hover.theta() - [0.2, 5, 0.3, 0.25, 0.04],
+                     hover.theta() + [0.2, 5, 0.3, 0.25, 0.04])
+        ctrl.update_theta(th)
+        step = np.array([0.02, 1.0, 0.06, 0.036, 0.002]) * rng.choice([-1, 1], 5)
+        pred = ctrl.first_move_change(th + step, names)
+        # Then each prediction is within 15 % of what rebuilding would change
+        u0 = _first_move(ctrl, ctrl.model)
+        new = ctrl._build(ctrl.params.with_theta(names, th + step), None)
+        actual = np.abs(_first_move(ctrl, new) - u0).max()
+        assert abs(pred - actual) <= 0.15 * actual + 1e-7, (k, pred, actual)
     assert ctrl.sensitivity_builds == 1
-    # When the model in use moves within their radius, they are kept
-    near = hover.replace(Ac=hover.Ac * (1 + 0.5 * mpc.SENS_RADIUS))
-    ctrl.update_model(near)
-    ctrl.first_move_change(near.theta(), mpc.ESTIMABLE)
-    assert ctrl.sensitivity_builds == 1
-    # and once it has moved beyond it (Xu 3.0), they are taken again, at the new model
+    # and once the model has moved beyond SENS_REFRESH of a parameter's size (Xu 3.0), they are
+    # taken again, at the new model; and after a retune (a new QP) as well
     far = hover.replace(Xu=3.0)
     ctrl.update_model(far)
-    ctrl.first_move_change(far.theta(), mpc.ESTIMABLE)
+    ctrl.first_move_change(far.theta(), names)
     assert ctrl.sensitivity_builds == 2
-    # and a retune (new weights: a new QP) takes them again as well
     ctrl.retune(r_weights=(30.0, 30.0, 30.0, 30.0))
-    ctrl.first_move_change(far.theta(), mpc.ESTIMABLE)
+    ctrl.first_move_change(far.theta(), names)
     assert ctrl.sensitivity_builds == 3
