@@ -159,9 +159,12 @@ class CoreConfig:
     # ... and only when that would move the first move by more than adapt_move_tol (in the
     # [-1, 1] units of the inputs, predicted from the MPC's sensitivities at the last solve's
     # data: AdaptiveMPC.first_move_change); else the update waits until the change adds up to
-    # it. In fault case 1 nine updates in ten were Ac's estimate wandering within its noise,
-    # each moving the first move by about 2.5e-3; 0: every change past adapt_tol
-    adapt_move_tol: float = 5e-3
+    # it; 0: every change past adapt_tol. 1e-3 is OSQP's own tolerance (at eps 1e-3 the first
+    # move is within 7e-4 of the exact QP's, median). Larger ones slowed the identification:
+    # fault case 1's Xu within 10 % after 3.3 s ungated and at 1e-3, 8.2 s at 2e-3, 11.4 s at
+    # 5e-3 (probably as the MPC's disturbance estimate takes up a stale model's error, and the
+    # plan then excites the fault less)
+    adapt_move_tol: float = 1e-3
     # Fault monitor
     fault_k_sigma: float = 3.0
     fault_hold_s: float = 0.5

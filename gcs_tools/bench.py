@@ -14,7 +14,9 @@ Sections (keys of the JSON):
   into its flight core (``FlightCore.step``, from its exit log) and the rest.
 - ``cycle``: the autopilot's cycle in process (plant library + flight core on fault case 1:
   takeoff, the Xu fault at 5 s, adaptation), per part: the sensor check (``NavCheck.update``),
-  joint-EKF step, fault monitor, MPC model update (when one is made; and its parts,
+  joint-EKF step, fault monitor, the MPC's first-move gate (``AdaptiveMPC.first_move_change``,
+  when the estimate has moved past CoreConfig.adapt_tol), MPC model update (when one is made;
+  and its parts,
   ``AdaptiveMPC.update_cost_s``: discretisation, warm Riccati solve, target map, condensation,
   OSQP's refactorisation of the new P), MPC solve
   (``AdaptiveMPC.solve``: the disturbance estimate, q, l, u and the OSQP solve), OSQP solve (the
@@ -26,8 +28,11 @@ Sections (keys of the JSON):
   (``AdaptiveMPC.qp``) are captured and solved, after the flight, by a fresh ``osqp.OSQP`` with
   the MPC's settings, warm-started from the previous cycle's solution.
   ``cycle_over_bare_solve`` = median cycle / median bare solve: how much the project adds
-  around the solver. At MPC_HP 25 (the default), 20 and 40, and at 25 with the MPC's move
-  blocking (``hp25_auto_blocks``, CoreConfig.blocks="auto").
+  around the solver. ``model_updates_per_1000`` and ``model_skips_per_1000`` (per 1000 cycles:
+  the updates made, and those the gate found not to move the first move), ``update_skip_rate``
+  (skips over both) and ``sensitivity_builds`` (the gate's sensitivities taken by differences).
+  At MPC_HP 25 (the default), 20 and 40, and at 25 with the other move blocking than
+  CoreConfig's default (``hp25_auto_blocks``, blocks="auto", or ``hp25_every_step_free``).
 - ``realtime``: overruns per thousand cycles of heli-autopilot in real-time mode (the plant
   against the wall clock, streaming at SIM_SENS_HZ = twice the control rate) at 50 and
   100 Hz at 1x, and at 50 Hz at the speed factors SPEEDS (SIM_SPEEDUP: 2, 4, 8) and once more
@@ -450,6 +455,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
 
 
 def bench_cycle_and_growth(p: dict, work: Path, log) -> tuple[dict, dict]:
+    from autopilot.core import CoreConfig
     from autopilot.lib.model import ESTIMABLE
 
     runs: dict[tuple[int, int], dict] = {}
@@ -461,8 +467,13 @@ def bench_cycle_and_growth(p: dict, work: Path, log) -> tuple[dict, dict]:
         runs[(25, n)] = cycle_profile(work, p["cycle_sim_s"], hp=25,
                                       theta_names=ESTIMABLE[:n])
     cycle = {f"hp{hp}": runs[(hp, len(ESTIMABLE))] for hp in (25, 20, 40)}
-    log("cycle: MPC_HP 25, move blocking (blocks=\"auto\")")
-    cycle["hp25_auto_blocks"] = cycle_profile(work, p["cycle_sim_s"], hp=25, blocks="auto")
+    # beside the default, the other way of blocking the moves
+    if CoreConfig().blocks is None:
+        log("cycle: MPC_HP 25, move blocking (blocks=\"auto\")")
+        cycle["hp25_auto_blocks"] = cycle_profile(work, p["cycle_sim_s"], hp=25, blocks="auto")
+    else:
+        log("cycle: MPC_HP 25, every step free (blocks=None)")
+        cycle["hp25_every_step_free"] = cycle_profile(work, p["cycle_sim_s"], hp=25, blocks=None)
 
     def row(r: dict) -> dict[str, float]:
         return {"cycle_median_ms": r["cycle"]["median_ms"], "cycle_p99_ms": r["cycle"]["p99_ms"],

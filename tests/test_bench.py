@@ -62,6 +62,12 @@ def test_bench_quick_json_and_history(tmp_path):
             assert 0 < c[part]["n"] <= c["model_update"]["n"], part
             assert c[part]["median_ms"] <= c["model_update"]["max_ms"], part
         assert c["cycle_over_bare_solve"] > 0 and c["captured_qps"] > 0
+        # the first-move gate: the updates made and skipped, counted from the flight core's
+        # own statistics, and its sensitivities taken at least once (it was asked)
+        assert c["model_updates_per_1000"] == pytest.approx(
+            1000.0 * c["model_update"]["n"] / c["cycle"]["n"])
+        assert c["model_gate"]["n"] >= c["model_update"]["n"]
+        assert 0.0 <= c["update_skip_rate"] <= 1.0 and c["sensitivity_builds"] >= 1
     assert [c["hp"] for c in res["cycle"].values()] == [25, 20, 40, 25]
     assert res["cycle"]["hp25"]["blocks"] == [1] * 25  # the default: every step free
     assert len(res["cycle"]["hp25_auto_blocks"]["blocks"]) == 8  # beside it, move blocking
