@@ -834,7 +834,7 @@ class AdaptiveMPC:
         w[2 * NX:2 * NX + NY] = setpoint
         w[2 * NX + NY:] = u_prev
         self._r = w[2 * NX:2 * NX + NY].copy()
-        self._q = q = md.F @ w
+        self._q = q = np.matmul(md.F, w, out=self._q)  # (no allocation)
         if self.du_max is None:
             self.prob.update(q=q)
         else:
