@@ -141,14 +141,16 @@ class CoreConfig:
     theta_names: tuple[str, ...] = ESTIMABLE
     # MPC
     hp: int = 25
-    # MPC move blocking (AdaptiveMPC's blocks): None, every step free; "auto" (mpc.auto_blocks:
-    # 8 free inputs at Hp 25, 32 QP variables instead of 100, the MPC about 2-3x cheaper, whole
-    # flights 15-20 % less CPU); or explicit lengths. Not the default, as it moves the fault-case
-    # table by more than 5 % (measured on the whole scenarios: rms path error 0.5-2 % lower in
-    # fault cases 1, 2, 4, Xu converged in 3.3 / 7.1 s instead of 4.1 / 7.8, fault case 4's
-    # Zcol / Ncol in 94 / 127 s instead of 114 / 135 and 4.9 % / 0.6 % from the truth instead of
-    # 5.8 % / 1.5 %; but the nominal double circle's rms path error 4.9 % higher)
-    blocks: tuple[int, ...] | str | None = None
+    # MPC move blocking (AdaptiveMPC's blocks): "auto" (mpc.auto_blocks: 8 free inputs at Hp 25,
+    # 32 QP variables instead of 100, the MPC 2-3x cheaper, whole flights 15-20 % less CPU);
+    # None, every step free (the unconstrained MPC is then the terminal LQR); or explicit
+    # lengths. Measured in process, whole scenarios, every step free -> auto: rms path error
+    # fault cases 1-4 0.1972/0.1963/0.1966/0.1915 -> 0.1954/0.1949/0.1948/0.1909 m; to within
+    # 10 % Xu 4.18 -> 3.30 s, Xu 7.76 -> 7.08 s, Ac 0.74 -> 0.68 s, Zcol/Ncol 8.06 -> 6.14 s
+    # (the jump detector: detected 2.40 -> 2.58 s); nominal 0.0378 -> 0.0397 m (+5.0 %),
+    # passive-xu 0.0477 -> 0.0483 m; stability 1-3's final output error 0.335/0.161/0.161 ->
+    # 0.306/0.167/0.170 (their criterion: 0.5)
+    blocks: tuple[int, ...] | str | None = "auto"
     q_weights: tuple[float, ...] | None = None
     r_weights: tuple[float, ...] | None = None
     max_iter: int = 400

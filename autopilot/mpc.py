@@ -109,6 +109,12 @@ that does not converge, or leaves a relative DARE residual above 1e-8, falls thr
 :func:`scipy.linalg.solve_discrete_are` (:func:`solve_dare`; ``ModelData.riccati`` says which
 one answered). ``riccati="doubling"`` or ``"scipy"`` start further down that chain.
 
+Which updates are worth making
+------------------------------
+:meth:`AdaptiveMPC.first_move_change` predicts, before any rebuild, how far the unconstrained
+first move would move (sensitivities by differences, kept by secant corrections from each
+rebuilt model); the flight core skips an update below ``CoreConfig.adapt_move_tol``.
+
 Bounded effort and fall-back
 ----------------------------
 Every solve has ``max_iter`` and ``time_limit_s``. Statuses ``solved`` and ``solved inaccurate``
@@ -134,9 +140,9 @@ tests/bench/bench_mpc.py`` times them. Move blocking (``blocks=``) shrinks the Q
 every per-update cost with it, and changes the closed loop a little (the held tail plans
 differently). ``blocks="auto"`` (:func:`auto_blocks`: held 1, 1, 1, 2, 2, 3, 4 steps, then the
 rest of the horizon; 32 variables at Hp = 25; ``CoreConfig.blocks="auto"`` in the flight core)
-solves about 3x cheaper than every step free and refactors OSQP's P about 4x cheaper; the
-flight core flies with it as well or better (CoreConfig.blocks has the numbers) but not the
-same, so the default stays every step free (the unconstrained MPC is then the terminal LQR).
+solves about 3x cheaper than every step free and refactors OSQP's P about 4x cheaper; it is
+the flight core's default (CoreConfig.blocks has the fault cases flown both ways), while this
+class's stays every step free (the unconstrained MPC is then the terminal LQR).
 On matrices this small a multithreaded BLAS is several times slower under load, hence
 ``OPENBLAS_NUM_THREADS=1`` (set in autopilot/__init__.py).
 

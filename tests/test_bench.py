@@ -69,8 +69,8 @@ def test_bench_quick_json_and_history(tmp_path):
         assert c["model_gate"]["n"] >= c["model_update"]["n"]
         assert 0.0 <= c["update_skip_rate"] <= 1.0 and c["sensitivity_builds"] >= 1
     assert [c["hp"] for c in res["cycle"].values()] == [25, 20, 40, 25]
-    assert res["cycle"]["hp25"]["blocks"] == [1] * 25  # the default: every step free
-    assert len(res["cycle"]["hp25_auto_blocks"]["blocks"]) == 8  # beside it, move blocking
+    assert len(res["cycle"]["hp25"]["blocks"]) == 8  # the default: move blocking ("auto")
+    assert res["cycle"]["hp25_every_step_free"]["blocks"] == [1] * 25  # beside it, every step
     for key in ("hz50", "hz100", *(f"x{x}" for x in bench.SPEEDS), f"x{bench.BURN_SPEED}_burn"):
         rt = res["realtime"][key]
         assert rt["summary_read"] and rt["cycles"] > 0 and rt["overruns_per_1000"] >= 0, key
