@@ -517,6 +517,7 @@ class AdaptiveMPC:
         N, nb = self.hp, self.hu
         nv = NU * nb
         self._sens = None  # (first_move_change's, of the old QP)
+        self._gate_base: tuple | None = None  # (first_move_change's, of the model in use)
         self._first_cols = np.eye(nv)[:, :NU]
         # moves: D v = [v_0; v_1 - v_0; ...]; cost sum_b c_b |(D v - [u_prev; 0])_b|^2_R
         D = np.eye(nv) - np.eye(nv, k=-NU)
@@ -723,11 +724,15 @@ class AdaptiveMPC:
         far, and such a change is worth a rebuild anyway."""
         names = tuple(names)
         theta = np.asarray(theta, dtype=float)
-        cur = np.array([getattr(self.params, n) for n in names])
-        size = np.maximum(np.abs(cur), self._sens_scale(names))
-        if np.any(np.abs(theta - cur) > SENS_RADIUS * size):
+        base = self._gate_base
+        if base is None or base[0] is not self.model or base[1] != names:
+            cur = np.array([getattr(self.params, n) for n in names])
+            size = np.maximum(np.abs(cur), self._sens_scale(names))
+            base = self._gate_base = (self.model, names, cur, size, SENS_RADIUS * size,
+                                      self._rest_key(names))
+        cur, size, radius, rest = base[2:]
+        if np.any(np.abs(theta - cur) > radius):
             return math.inf
-        rest = self._rest_key(names)
         st = self._sens
         if (st is None or st["names"] != names or st["rest"] != rest
                 or np.any(np.abs(cur - st["theta_fd"]) > SENS_REFRESH * size)):
