@@ -101,11 +101,14 @@ The terminal cost: a warm Riccati solve
 A model update moves the DARE's solution a little, so it is found by Newton-Kleinman (Hewer)
 iterations from the previous model's ``Pf`` (:func:`dare_newton`: the gain of the current
 iterate, then the Stein equation of its closed loop by Smith's doubling); convergence is
-quadratic, two to four steps from the size of step the adaptation makes. When the old gain does
+quadratic: one to three steps for the adaptation's steps, stopped once a step moves ``Pf`` by
+at most ``riccati.NEWTON_TOL`` and its residual is at most ``riccati.MAX_RESIDUAL`` (within 2e-4
+of SciPy's, tests/test_mpc.py; every iterate is the cost of a stabilising gain, so an upper
+bound of the optimal cost and a stabilising terminal cost). When the old gain does
 not stabilise the new model (a large jump such as Ac -> 5) the Stein sum diverges and the
 structured doubling algorithm solves from scratch (:func:`dare_doubling`; the solvers live in
 :mod:`autopilot.riccati`); an answer from either
-that does not converge, or leaves a relative DARE residual above 1e-8, falls through to
+that does not converge, or leaves a relative DARE residual above that, falls through to
 :func:`scipy.linalg.solve_discrete_are` (:func:`solve_dare`; ``ModelData.riccati`` says which
 one answered). ``riccati="doubling"`` or ``"scipy"`` start further down that chain.
 
