@@ -101,10 +101,8 @@ The terminal cost: a warm Riccati solve
 A model update moves the DARE's solution a little, so it is found by Newton-Kleinman (Hewer)
 iterations from the previous model's ``Pf`` (:func:`dare_newton`: the gain of the current
 iterate, then the Stein equation of its closed loop by Smith's doubling); convergence is
-quadratic: one to three steps for the adaptation's steps, stopped once a step moves ``Pf`` by
-at most ``riccati.NEWTON_TOL`` and its residual is at most ``riccati.MAX_RESIDUAL`` (within 2e-4
-of SciPy's, tests/test_mpc.py; every iterate is the cost of a stabilising gain, so an upper
-bound of the optimal cost and a stabilising terminal cost). When the old gain does
+quadratic: one to three steps, to riccati.NEWTON_TOL and MAX_RESIDUAL (2e-4 of SciPy's; each
+iterate is the cost of a stabilising gain, a stabilising terminal cost). When the old gain does
 not stabilise the new model (a large jump such as Ac -> 5) the Stein sum diverges and the
 structured doubling algorithm solves from scratch (:func:`dare_doubling`; the solvers live in
 :mod:`autopilot.riccati`); an answer from either
@@ -114,9 +112,8 @@ one answered). ``riccati="doubling"`` or ``"scipy"`` start further down that cha
 
 Which updates are worth making
 ------------------------------
-:meth:`AdaptiveMPC.first_move_change` predicts, before any rebuild, how far the unconstrained
-first move would move (sensitivities by differences, kept by secant corrections from each
-rebuilt model); the flight core skips an update below ``CoreConfig.adapt_move_tol``.
+:meth:`AdaptiveMPC.first_move_change` predicts how far a rebuild would move the first move;
+the flight core skips an update below ``CoreConfig.adapt_move_tol``.
 
 Bounded effort and fall-back
 ----------------------------
