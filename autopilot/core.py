@@ -158,15 +158,18 @@ class CoreConfig:
     # rebuild the prediction model when theta has moved by more than adapt_tol sigma and more
     # than ADAPT_FLOOR (changes below it move the prediction by less than the noise)
     adapt_tol: float = 0.5
-    # ... and only when that would move the first move by more than adapt_move_tol (in the
-    # [-1, 1] units of the inputs, predicted from the MPC's sensitivities at the last solve's
-    # data: AdaptiveMPC.first_move_change); else the update waits until the change adds up to
-    # it; 0: every change past adapt_tol. 1e-3 is OSQP's own tolerance (at eps 1e-3 the first
-    # move is within 7e-4 of the exact QP's, median). Larger ones slowed the identification:
-    # fault case 1's Xu within 10 % after 3.3 s ungated and at 1e-3, 8.2 s at 2e-3, 11.4 s at
-    # 5e-3 (probably as the MPC's disturbance estimate takes up a stale model's error, and the
-    # plan then excites the fault less)
-    adapt_move_tol: float = 1e-3
+    # ... and, when adapt_move_tol > 0, only when that would move the first move by more than
+    # it (in the [-1, 1] units of the inputs, predicted from the MPC's sensitivities at the last
+    # solve's data: AdaptiveMPC.first_move_change); else the update waits until the change adds
+    # up to it. Off (0) by default: at 1e-3 (OSQP's own tolerance; the first move is within
+    # 7e-4 of the exact QP's, median) it skipped 14-43 % of the updates of fault cases 1-4 and
+    # changed nothing in their table, but the gate costs what it saves (fault case 1: 15.03 s
+    # CPU off, 15.08 s at 1e-3), and a sensitivity build (2.7-4.8 ms, twice a flight) is longer
+    # than the 2.5 ms period at x8 real time. Larger tolerances slowed the identification: fault
+    # case 1's Xu within 10 % after 3.3 s off and at 1e-3, 8.2 s at 2e-3, 11.4 s at 5e-3
+    # (probably as the MPC's disturbance estimate takes up a stale model's error, and the plan
+    # then excites the fault less)
+    adapt_move_tol: float = 0.0
     # Fault monitor
     fault_k_sigma: float = 3.0
     fault_hold_s: float = 0.5

@@ -32,7 +32,8 @@ Sections (keys of the JSON):
   the updates made, and those the gate found not to move the first move), ``update_skip_rate``
   (skips over both) and ``sensitivity_builds`` (the gate's sensitivities taken by differences).
   At MPC_HP 25 (the default), 20 and 40, and at 25 with the other move blocking than
-  CoreConfig's default (``hp25_auto_blocks``, blocks="auto", or ``hp25_every_step_free``).
+  CoreConfig's default (``hp25_auto_blocks``, blocks="auto", or ``hp25_every_step_free``), and
+  at 25 with the first-move gate on at ``GATE_TOL`` (``hp25_move_gate``).
 - ``realtime``: overruns per thousand cycles of heli-autopilot in real-time mode (the plant
   against the wall clock, streaming at SIM_SENS_HZ = twice the control rate) at 50 and
   100 Hz at 1x, and at 50 Hz at the speed factors SPEEDS (SIM_SPEEDUP: 2, 4, 8) and once more
@@ -84,6 +85,7 @@ CTRL_HZ = 50
 CAPTURE_EVERY = 10
 # a model update's parts (AdaptiveMPC.update_cost_s): the discretisation, the warm Riccati solve,
 # the target map, the condensation, OSQP's refactorisation of the new P
+GATE_TOL = 1e-3  # the cycle section's row with the first-move gate on (CoreConfig.adapt_move_tol)
 UPDATE_PARTS = ("update_discretise", "update_riccati", "update_target", "update_condense",
                 "update_osqp")
 # the cycle section's clock: CPU time of this process (the other processes on a shared machine
@@ -341,9 +343,10 @@ def bare_solves(captures: list[dict]) -> tuple[list[float], list[int]]:
 def cycle_profile(work: Path, sim_s: float, hp: int = 25,
                   theta_names: tuple[str, ...] | None = None,
                   scenario_name: str = "fault-case-1",
-                  blocks: Any = "default") -> dict[str, Any]:
+                  blocks: Any = "default", core: dict[str, Any] | None = None) -> dict[str, Any]:
     """Fly the scenario's first sim_s seconds in process and time the cycle's parts
-    (``blocks``: the MPC's move blocking, CoreConfig.blocks; "default": CoreConfig's own)."""
+    (``blocks``: the MPC's move blocking, CoreConfig.blocks; "default": CoreConfig's own;
+    ``core``: other CoreConfig fields)."""
     from autopilot.lib.model import ESTIMABLE
     from gcs_tools import scenario
 
@@ -353,6 +356,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     scn.core = {**scn.core, "hp": int(hp), "theta_names": names}
     if blocks != "default":
         scn.core["blocks"] = blocks
+    scn.core.update(core or {})
     parts = ("cycle", "step", "nav_check", "ekf", "monitor", "model_gate", "model_update",
              *UPDATE_PARTS,
              "mpc_solve", "osqp_solve", "telemetry")
@@ -474,6 +478,10 @@ def bench_cycle_and_growth(p: dict, work: Path, log) -> tuple[dict, dict]:
     else:
         log("cycle: MPC_HP 25, every step free (blocks=None)")
         cycle["hp25_every_step_free"] = cycle_profile(work, p["cycle_sim_s"], hp=25, blocks=None)
+    # and the first-move gate (off by default) at OSQP's tolerance: what it skips, what it costs
+    log("cycle: MPC_HP 25, the first-move gate at 1e-3 (adapt_move_tol)")
+    cycle["hp25_move_gate"] = cycle_profile(work, p["cycle_sim_s"], hp=25,
+                                            core={"adapt_move_tol": GATE_TOL})
 
     def row(r: dict) -> dict[str, float]:
         return {"cycle_median_ms": r["cycle"]["median_ms"], "cycle_p99_ms": r["cycle"]["p99_ms"],
@@ -742,6 +750,8 @@ def table(entry: dict[str, Any]) -> str:
             nb = len(c.get("blocks") or ())
             free = "" if not nb else (", every step free" if nb == c["hp"] else
                                       f", {nb} move blocks")
+            if key == "hp25_move_gate":
+                free += f", the first-move gate at {GATE_TOL:g}"
             lines.append(f"  MPC_HP {c['hp']}{free}  (cycle / bare OSQP solve of the same QP = "
                          f"{f(c.get('cycle_over_bare_solve'), 1)} x; in-loop solve / bare = "
                          f"{f(c.get('live_solve_over_bare_solve'), 2)} x)")

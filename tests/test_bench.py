@@ -62,13 +62,15 @@ def test_bench_quick_json_and_history(tmp_path):
             assert 0 < c[part]["n"] <= c["model_update"]["n"], part
             assert c[part]["median_ms"] <= c["model_update"]["max_ms"], part
         assert c["cycle_over_bare_solve"] > 0 and c["captured_qps"] > 0
-        # the first-move gate: the updates made and skipped, counted from the flight core's
-        # own statistics, and its sensitivities taken at least once (it was asked)
+        # the first-move gate (CoreConfig.adapt_move_tol, off by default): the updates made and
+        # skipped, counted from the flight core's own statistics
         assert c["model_updates_per_1000"] == pytest.approx(
             1000.0 * c["model_update"]["n"] / c["cycle"]["n"])
-        assert c["model_gate"]["n"] >= c["model_update"]["n"]
-        assert 0.0 <= c["update_skip_rate"] <= 1.0 and c["sensitivity_builds"] >= 1
-    assert [c["hp"] for c in res["cycle"].values()] == [25, 20, 40, 25]
+        assert 0.0 <= c["update_skip_rate"] <= 1.0 and c["sensitivity_builds"] >= 0
+        assert c["model_gate"]["n"] == 0 or c["model_gate"]["n"] >= c["model_update"]["n"]
+    assert [c["hp"] for c in res["cycle"].values()] == [25, 20, 40, 25, 25]
+    gate = res["cycle"]["hp25_move_gate"]  # the gate on: asked, its sensitivities taken
+    assert gate["model_gate"]["n"] >= gate["model_update"]["n"] and gate["sensitivity_builds"] >= 1
     assert len(res["cycle"]["hp25"]["blocks"]) == 8  # the default: move blocking ("auto")
     assert res["cycle"]["hp25_every_step_free"]["blocks"] == [1] * 25  # beside it, every step
     for key in ("hz50", "hz100", *(f"x{x}" for x in bench.SPEEDS), f"x{bench.BURN_SPEED}_burn"):
