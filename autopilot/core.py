@@ -170,6 +170,14 @@ class CoreConfig:
     # (probably as the MPC's disturbance estimate takes up a stale model's error, and the plan
     # then excites the fault less)
     adapt_move_tol: float = 0.0
+    # the MPC's terminal cost kept while the model stays within this fraction of each
+    # parameter's size of the one whose DARE it solves (AdaptiveMPC.terminal_radius; 0: solved
+    # on every update). At 0.1 the kept cost is within 7 % of the exact one and its gain
+    # stabilises (tests/test_mpc.py); fault cases 1-4, nominal, passive-xu and stability 1-3
+    # flew the same to 1e-4 m of rms path error, the same detection and convergence times,
+    # and a model update's median went from 0.71 to 0.57 ms of CPU (the warm Riccati solve
+    # 0.28 -> 0.05 ms median; 30 s of fault case 1, blocks auto)
+    terminal_radius: float = 0.1
     # Fault monitor
     fault_k_sigma: float = 3.0
     fault_hold_s: float = 0.5
@@ -331,7 +339,8 @@ class FlightCore:
         if cfg.r_weights is not None:
             mpc_kw["r_weights"] = cfg.r_weights
         self.mpc = AdaptiveMPC(nominal, dt=cfg.dt, hp=cfg.hp, max_iter=cfg.max_iter,
-                               time_limit_s=cfg.time_limit_s, blocks=cfg.blocks, **mpc_kw)
+                               time_limit_s=cfg.time_limit_s, blocks=cfg.blocks,
+                               terminal_radius=cfg.terminal_radius, **mpc_kw)
         self.baseline = BaselineController(nominal, dt=cfg.dt)
         self.hinf = HinfController(nominal, dt=cfg.dt,
                                    shape=LoopShape().scaled(cfg.hinf_bandwidth))

@@ -108,7 +108,8 @@ structured doubling algorithm solves from scratch (:func:`dare_doubling`; the so
 :mod:`autopilot.riccati`); an answer from either
 that does not converge, or leaves a relative DARE residual above that, falls through to
 :func:`scipy.linalg.solve_discrete_are` (:func:`solve_dare`; ``ModelData.riccati`` says which
-one answered). ``riccati="doubling"`` or ``"scipy"`` start further down that chain.
+one answered). ``riccati="doubling"`` or ``"scipy"`` start further down that chain. With
+``terminal_radius`` a model that close to the one the DARE was solved for keeps that ``Pf``.
 
 Which updates are worth making
 ------------------------------
@@ -311,6 +312,7 @@ class ModelData:
     riccati: str  # the solver that produced Pf: "newton", "doubling" or "scipy"
     # CPU s of building it, by part: discretise, riccati, target, condense
     cost_s: dict[str, float] = dataclasses.field(default_factory=dict, compare=False)
+    pf_key: tuple = ()  # the parameters whose DARE Pf solves (key, unless it was kept)
 
     def target(self, d: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = self.target_map @ np.concatenate([d, r])
@@ -377,6 +379,8 @@ class AdaptiveMPC:
         accept_inaccurate: accept OSQP's "solved inaccurate" as a success.
         eps_abs, eps_rel: OSQP tolerances.
         model_cache_size: models kept (by parameter tuple) so a return to one costs nothing.
+        terminal_radius: keep the terminal cost while every estimable parameter stays within
+            this fraction of its size of the model it was solved for (0: solve on every update).
     """
 
     def __init__(
@@ -400,6 +404,7 @@ class AdaptiveMPC:
         eps_rel: float = 1e-3,
         model_cache_size: int = 8,
         blocks: Sequence[int] | str | None = None,
+        terminal_radius: float = 0.0,
     ):
         if dt <= 0:
             raise ValueError(f"dt must be positive, got {dt}")
@@ -439,6 +444,12 @@ class AdaptiveMPC:
         self._set_rate(du_max)
         self.params = params
         self._nominal_theta = {n: float(getattr(params, n)) for n in ESTIMABLE}
+        if not terminal_radius >= 0.0:
+            raise ValueError(f"terminal_radius must be >= 0, got {terminal_radius}")
+        #: a model within this fraction of each estimable parameter's size (_sens_scale's) of
+        #: the one whose DARE the terminal cost solves keeps that terminal cost (0: always solved)
+        self.terminal_radius = float(terminal_radius)
+        self._terminal_free = np.array([f in ESTIMABLE for f in _PARAM_FIELDS], dtype=float)
         #: the first-move sensitivities (first_move_change)
         self._sens: dict | None = None
         self.sensitivity_builds = 0
@@ -517,6 +528,9 @@ class AdaptiveMPC:
         N, nb = self.hp, self.hu
         nv = NU * nb
         self._sens = None  # (first_move_change's, of the old QP)
+        est = tuple(f for f in _PARAM_FIELDS if f in ESTIMABLE)
+        size = dict(zip(est, self._sens_scale(est), strict=True))
+        self._terminal_size = np.array([size.get(f, 0.0) for f in _PARAM_FIELDS])
         self._gate_base: tuple | None = None  # (first_move_change's, of the model in use)
         self._first_cols = np.eye(nv)[:, :NU]
         # moves: D v = [v_0; v_1 - v_0; ...]; cost sum_b c_b |(D v - [u_prev; 0])_b|^2_R
@@ -579,23 +593,34 @@ class AdaptiveMPC:
             self._cache.move_to_end(key)
             return hit
         prev = getattr(self, "model", None)
-        data = self._build(params, prev.Pf if prev is not None and prev.Qx is self.Qx else None,
-                           key)
+        if prev is not None and prev.Qx is not self.Qx:
+            prev = None
+        keep = prev is not None and self.terminal_radius > 0.0 and bool(np.all(
+            np.abs(np.subtract(key, prev.pf_key)) <= self.terminal_radius * np.maximum(
+                np.abs(prev.pf_key), self._terminal_size) * self._terminal_free))
+        data = self._build(params, None if prev is None else prev.Pf, key, keep,
+                           None if prev is None else prev.pf_key)
         self._cache[key] = data
         while len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
         return data
 
-    def _build(self, params: R50Params, P0: np.ndarray | None,
-               key: tuple | None = None) -> ModelData:
-        """The model data of ``params`` (the DARE warm-started from ``P0`` when given)."""
+    def _build(self, params: R50Params, P0: np.ndarray | None, key: tuple | None = None,
+               keep_terminal: bool = False, pf_key: tuple | None = None) -> ModelData:
+        """The model data of ``params`` (the DARE warm-started from ``P0`` when given;
+        ``keep_terminal``: ``P0``, the DARE solution of ``pf_key``'s model, kept as it is)."""
         clock = time.process_time
         t0 = clock()
         A, B = system_matrices(params)
         Ad, Bd = discretise(A, B, self.dt)
         Aa, Ba = _augmented(Ad, Bd)
         t1 = clock()
-        Pf, how = solve_dare(Aa, Ba, self._Qa, self.R, P0, self.riccati)
+        key = _params_key(params) if key is None else key
+        if keep_terminal and P0 is not None and pf_key is not None:
+            Pf, how = P0, "kept"
+        else:
+            Pf, how = solve_dare(Aa, Ba, self._Qa, self.R, P0, self.riccati)
+            pf_key = key
         BtP = Ba.T @ Pf
         K = np.linalg.solve(self.R + BtP @ Ba, BtP @ Aa)
         t2 = clock()
@@ -612,8 +637,7 @@ class AdaptiveMPC:
         Px = H.ravel().take(self._triu)
         cost = {"discretise": t1 - t0, "riccati": t2 - t1, "target": t3 - t2,
                 "condense": clock() - t3}
-        return ModelData(_params_key(params) if key is None else key, Ad, Bd, Pf, Tinv, self.Qx,
-                         self.R, K, H, F, Px, how, cost)
+        return ModelData(key, Ad, Bd, Pf, Tinv, self.Qx, self.R, K, H, F, Px, how, cost, pf_key)
 
     def _condense(self, Ad: np.ndarray, Bd: np.ndarray, Pf: np.ndarray,
                   Tinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

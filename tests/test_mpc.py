@@ -673,3 +673,31 @@ def test_first_move_sensitivities_follow_the_model(hover):
     ctrl.retune(r_weights=(30.0, 30.0, 30.0, 30.0))
     ctrl.first_move_change(far.theta(), names)
     assert ctrl.sensitivity_builds == 3
+
+
+def test_a_kept_terminal_cost_stays_close_and_stabilising_within_its_radius(hover):
+    # Given a controller that keeps its terminal cost while the model stays within 10 % of each
+    # parameter's size of the one whose DARE it solves
+    ctrl = AdaptiveMPC(hover, blocks="auto", terminal_radius=0.1)
+    r = 0.1
+    size = {"Xu": 1.0 / (ctrl.hp * ctrl.dt), "Zcol": abs(hover.Zcol), "Ncol": abs(hover.Ncol),
+            "Ac": abs(hover.Ac), "Alon": abs(hover.Alon)}
+    for name in mpc.ESTIMABLE:
+        # When one parameter moves to just inside the radius, the terminal cost is kept
+        p = hover.replace(**{name: getattr(hover, name) + 0.95 * r * size[name]})
+        assert ctrl.update_model(p)
+        assert ctrl.model.riccati == "kept", name
+        Aa, Ba, Qa, R = augmented_dare(p, ctrl)
+        want = sla.solve_discrete_are(Aa, Ba, Qa, R)
+        # Then it is within 10 % of the new model's DARE solution, and its LQR gain still
+        # stabilises the new model
+        err = np.abs(ctrl.model.Pf - want).max() / np.abs(want).max()
+        rho = np.abs(np.linalg.eigvals(Aa - Ba @ ctrl.model.K)).max()
+        print(f"{name}: kept Pf {err:.1e} off, closed loop spectral radius {rho:.4f}")
+        assert err < 0.1 and rho < 1.0
+        ctrl.update_model(hover)  # back (from the cache)
+    # and a move beyond the radius solves the DARE again (warm)
+    assert ctrl.update_model(hover.replace(Ac=hover.Ac * 1.2))
+    assert ctrl.model.riccati == "newton" and ctrl.model.dare_residual() < riccati.MAX_RESIDUAL
+    with pytest.raises(ValueError):
+        AdaptiveMPC(hover, terminal_radius=-0.1)
