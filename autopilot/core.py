@@ -146,14 +146,16 @@ class CoreConfig:
     theta_names: tuple[str, ...] = ESTIMABLE
     # MPC
     hp: int = 25
-    # MPC move blocking (AdaptiveMPC's blocks): None, every step free; "auto" (mpc.auto_blocks:
-    # 8 free inputs at Hp 25, 32 QP variables instead of 100, the MPC about 2-3x cheaper, whole
-    # flights 15-20 % less CPU); or explicit lengths. Not the default, as it moves the fault-case
-    # table by more than 5 % (measured on the whole scenarios: rms path error 0.5-2 % lower in
-    # fault cases 1, 2, 4, Xu converged in 3.3 / 7.1 s instead of 4.1 / 7.8, fault case 4's
-    # Zcol / Ncol in 94 / 127 s instead of 114 / 135 and 4.9 % / 0.6 % from the truth instead of
-    # 5.8 % / 1.5 %; but the nominal double circle's rms path error 4.9 % higher)
-    blocks: tuple[int, ...] | str | None = None
+    # MPC move blocking (AdaptiveMPC's blocks): "auto" (mpc.auto_blocks: 8 free inputs at Hp 25,
+    # 32 QP variables instead of 100, the MPC 2-3x cheaper, whole flights 15-20 % less CPU);
+    # None, every step free (the unconstrained MPC is then the terminal LQR); or explicit
+    # lengths. Measured in process, whole scenarios, every step free -> auto: rms path error
+    # fault cases 1-4 0.1972/0.1963/0.1966/0.1915 -> 0.1954/0.1949/0.1948/0.1909 m; to within
+    # 10 % Xu 4.18 -> 3.30 s, Xu 7.76 -> 7.08 s, Ac 0.74 -> 0.68 s, Zcol/Ncol 8.06 -> 6.14 s
+    # (the jump detector: detected 2.40 -> 2.58 s); nominal 0.0378 -> 0.0397 m (+5.0 %),
+    # passive-xu 0.0477 -> 0.0483 m; stability 1-3's final output error 0.335/0.161/0.161 ->
+    # 0.306/0.167/0.170 (their criterion: 0.5)
+    blocks: tuple[int, ...] | str | None = "auto"
     q_weights: tuple[float, ...] | None = None
     r_weights: tuple[float, ...] | None = None
     max_iter: int = 400
@@ -161,6 +163,26 @@ class CoreConfig:
     # rebuild the prediction model when theta has moved by more than adapt_tol sigma and more
     # than ADAPT_FLOOR (changes below it move the prediction by less than the noise)
     adapt_tol: float = 0.5
+    # ... and, when adapt_move_tol > 0, only when that would move the first move by more than
+    # it (in the [-1, 1] units of the inputs, predicted from the MPC's sensitivities at the last
+    # solve's data: AdaptiveMPC.first_move_change); else the update waits until the change adds
+    # up to it. Off (0) by default: at 1e-3 (OSQP's own tolerance; the first move is within
+    # 7e-4 of the exact QP's, median) it skipped 14-43 % of the updates of fault cases 1-4 and
+    # changed nothing in their table, but the gate costs what it saves (fault case 1: 15.03 s
+    # CPU off, 15.08 s at 1e-3), and a sensitivity build (2.7-4.8 ms, twice a flight) is longer
+    # than the 2.5 ms period at x8 real time. Larger tolerances slowed the identification: fault
+    # case 1's Xu within 10 % after 3.3 s off and at 1e-3, 8.2 s at 2e-3, 11.4 s at 5e-3
+    # (probably as the MPC's disturbance estimate takes up a stale model's error, and the plan
+    # then excites the fault less)
+    adapt_move_tol: float = 0.0
+    # the MPC's terminal cost kept while the model stays within this fraction of each
+    # parameter's size of the one whose DARE it solves (AdaptiveMPC.terminal_radius; 0: solved
+    # on every update). At 0.1 the kept cost is within 7 % of the exact one and its gain
+    # stabilises (tests/test_mpc.py); fault cases 1-4, nominal, passive-xu and stability 1-3
+    # flew the same to 1e-4 m of rms path error, the same detection and convergence times,
+    # and a model update's median went from 0.71 to 0.57 ms of CPU (the warm Riccati solve
+    # 0.28 -> 0.05 ms median; 30 s of fault case 1, blocks auto)
+    terminal_radius: float = 0.1
     # Fault monitor
     fault_k_sigma: float = 3.0
     fault_hold_s: float = 0.5
@@ -328,6 +350,7 @@ def predict_ahead(x: np.ndarray, u: np.ndarray, A: np.ndarray, B: np.ndarray,
 class CoreStats:
     cycles: int = 0
     model_updates: int = 0
+    model_skips: int = 0  # past adapt_tol, but not moving the first move (adapt_move_tol)
     mpc_fallbacks: int = 0
     handovers: int = 0
     gated: int = 0
@@ -353,7 +376,8 @@ class FlightCore:
         if cfg.r_weights is not None:
             mpc_kw["r_weights"] = cfg.r_weights
         self.mpc = AdaptiveMPC(nominal, dt=cfg.dt, hp=cfg.hp, max_iter=cfg.max_iter,
-                               time_limit_s=cfg.time_limit_s, blocks=cfg.blocks, **mpc_kw)
+                               time_limit_s=cfg.time_limit_s, blocks=cfg.blocks,
+                               terminal_radius=cfg.terminal_radius, **mpc_kw)
         self.baseline = BaselineController(nominal, dt=cfg.dt)
         self.hinf = HinfController(nominal, dt=cfg.dt,
                                    shape=LoopShape().scaled(cfg.hinf_bandwidth))
@@ -851,6 +875,10 @@ class FlightCore:
         if any(abs(t - m) > max(k * s, f) for t, m, s, f in
                zip(theta, self.mpc_theta.tolist(), est.theta_std.tolist(),
                    self._adapt_floor.tolist(), strict=True)):
+            if (cfg.adapt_move_tol > 0.0 and self.mpc.first_move_change(
+                    theta, cfg.theta_names) <= cfg.adapt_move_tol):
+                self.stats.model_skips += 1
+                return
             self.mpc_theta = np.array(theta)
             if self.mpc.update_theta(theta, cfg.theta_names):
                 self.stats.model_updates += 1

@@ -101,13 +101,20 @@ The terminal cost: a warm Riccati solve
 A model update moves the DARE's solution a little, so it is found by Newton-Kleinman (Hewer)
 iterations from the previous model's ``Pf`` (:func:`dare_newton`: the gain of the current
 iterate, then the Stein equation of its closed loop by Smith's doubling); convergence is
-quadratic, two to four steps from the size of step the adaptation makes. When the old gain does
+quadratic: one to three steps, to riccati.NEWTON_TOL and MAX_RESIDUAL (2e-4 of SciPy's; each
+iterate is the cost of a stabilising gain, a stabilising terminal cost). When the old gain does
 not stabilise the new model (a large jump such as Ac -> 5) the Stein sum diverges and the
 structured doubling algorithm solves from scratch (:func:`dare_doubling`; the solvers live in
 :mod:`autopilot.riccati`); an answer from either
-that does not converge, or leaves a relative DARE residual above 1e-8, falls through to
+that does not converge, or leaves a relative DARE residual above that, falls through to
 :func:`scipy.linalg.solve_discrete_are` (:func:`solve_dare`; ``ModelData.riccati`` says which
-one answered). ``riccati="doubling"`` or ``"scipy"`` start further down that chain.
+one answered). ``riccati="doubling"`` or ``"scipy"`` start further down that chain. With
+``terminal_radius`` a model that close to the one the DARE was solved for keeps that ``Pf``.
+
+Which updates are worth making
+------------------------------
+:meth:`AdaptiveMPC.first_move_change` predicts how far a rebuild would move the first move;
+the flight core skips an update below ``CoreConfig.adapt_move_tol``.
 
 Bounded effort and fall-back
 ----------------------------
@@ -134,9 +141,9 @@ tests/bench/bench_mpc.py`` times them. Move blocking (``blocks=``) shrinks the Q
 every per-update cost with it, and changes the closed loop a little (the held tail plans
 differently). ``blocks="auto"`` (:func:`auto_blocks`: held 1, 1, 1, 2, 2, 3, 4 steps, then the
 rest of the horizon; 32 variables at Hp = 25; ``CoreConfig.blocks="auto"`` in the flight core)
-solves about 3x cheaper than every step free and refactors OSQP's P about 4x cheaper; the
-flight core flies with it as well or better (CoreConfig.blocks has the numbers) but not the
-same, so the default stays every step free (the unconstrained MPC is then the terminal LQR).
+solves about 3x cheaper than every step free and refactors OSQP's P about 4x cheaper; it is
+the flight core's default (CoreConfig.blocks has the fault cases flown both ways), while this
+class's stays every step free (the unconstrained MPC is then the terminal LQR).
 On matrices this small a multithreaded BLAS is several times slower under load, hence
 ``OPENBLAS_NUM_THREADS=1`` (set in autopilot/__init__.py).
 
@@ -157,6 +164,7 @@ With these the hover model tracks 10 ft/s u, 5 ft/s v, -3 ft/s w and 0.3 rad/s r
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -223,6 +231,19 @@ def auto_blocks(hp: int) -> tuple[int, ...]:
         out.append(length)
         used += length
     return (*out, hp - used)
+
+#: first_move_change: its derivatives by forward differences of this relative step (of at least
+#: SENS_STEP_FLOOR in the parameter's units) ...
+SENS_STEP = 1e-3
+SENS_STEP_FLOOR = 1e-2
+#: ... a change of more than this fraction of a parameter's size (its magnitude, at least
+#: _sens_scale's) is not predicted (taken 0.5 of Xu away, at Xu 2.5, the sensitivities predicted
+#: fault case 1's updates at Xu 3 0.5-1.8 x, 5th-95th percentile; at Xu 3, 0.96-1.05 x)
+SENS_RADIUS = 0.1
+#: ... and taken again once the model has moved this far (between, secant corrections keep them)
+SENS_REFRESH = 0.5
+#: estimable parameters that are rates on A's diagonal (their size: _sens_scale)
+RATE_PARAMS = frozenset({"Xu"})
 
 _ACCEPTED = {osqp.SolverStatus.OSQP_SOLVED}
 _INACCURATE = osqp.SolverStatus.OSQP_SOLVED_INACCURATE
@@ -291,6 +312,7 @@ class ModelData:
     riccati: str  # the solver that produced Pf: "newton", "doubling" or "scipy"
     # CPU s of building it, by part: discretise, riccati, target, condense
     cost_s: dict[str, float] = dataclasses.field(default_factory=dict, compare=False)
+    pf_key: tuple = ()  # the parameters whose DARE Pf solves (key, unless it was kept)
 
     def target(self, d: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = self.target_map @ np.concatenate([d, r])
@@ -357,6 +379,8 @@ class AdaptiveMPC:
         accept_inaccurate: accept OSQP's "solved inaccurate" as a success.
         eps_abs, eps_rel: OSQP tolerances.
         model_cache_size: models kept (by parameter tuple) so a return to one costs nothing.
+        terminal_radius: keep the terminal cost while every estimable parameter stays within
+            this fraction of its size of the model it was solved for (0: solve on every update).
     """
 
     def __init__(
@@ -380,6 +404,7 @@ class AdaptiveMPC:
         eps_rel: float = 1e-3,
         model_cache_size: int = 8,
         blocks: Sequence[int] | str | None = None,
+        terminal_radius: float = 0.0,
     ):
         if dt <= 0:
             raise ValueError(f"dt must be positive, got {dt}")
@@ -418,6 +443,16 @@ class AdaptiveMPC:
         self._set_weights(q_weights, r_weights)
         self._set_rate(du_max)
         self.params = params
+        self._nominal_theta = {n: float(getattr(params, n)) for n in ESTIMABLE}
+        if not terminal_radius >= 0.0:
+            raise ValueError(f"terminal_radius must be >= 0, got {terminal_radius}")
+        #: a model within this fraction of each estimable parameter's size (_sens_scale's) of
+        #: the one whose DARE the terminal cost solves keeps that terminal cost (0: always solved)
+        self.terminal_radius = float(terminal_radius)
+        self._terminal_free = np.array([f in ESTIMABLE for f in _PARAM_FIELDS], dtype=float)
+        #: the first-move sensitivities (first_move_change)
+        self._sens: dict | None = None
+        self.sensitivity_builds = 0
         self._w = np.zeros(NW)  # [x; d; r; u_prev], the data the linear cost is a map of
         self._v: np.ndarray | None = None  # the last accepted free inputs (hu, NU)
         self.reset()
@@ -492,6 +527,12 @@ class AdaptiveMPC:
         """The fixed parts of the QP (horizons, weights) and the condensation's index arrays."""
         N, nb = self.hp, self.hu
         nv = NU * nb
+        self._sens = None  # (first_move_change's, of the old QP)
+        est = tuple(f for f in _PARAM_FIELDS if f in ESTIMABLE)
+        size = dict(zip(est, self._sens_scale(est), strict=True))
+        self._terminal_size = np.array([size.get(f, 0.0) for f in _PARAM_FIELDS])
+        self._gate_base: tuple | None = None  # (first_move_change's, of the model in use)
+        self._first_cols = np.eye(nv)[:, :NU]
         # moves: D v = [v_0; v_1 - v_0; ...]; cost sum_b c_b |(D v - [u_prev; 0])_b|^2_R
         D = np.eye(nv) - np.eye(nv, k=-NU)
         self._D = D
@@ -551,15 +592,35 @@ class AdaptiveMPC:
         if hit is not None:
             self._cache.move_to_end(key)
             return hit
+        prev = getattr(self, "model", None)
+        if prev is not None and prev.Qx is not self.Qx:
+            prev = None
+        keep = prev is not None and self.terminal_radius > 0.0 and bool(np.all(
+            np.abs(np.subtract(key, prev.pf_key)) <= self.terminal_radius * np.maximum(
+                np.abs(prev.pf_key), self._terminal_size) * self._terminal_free))
+        data = self._build(params, None if prev is None else prev.Pf, key, keep,
+                           None if prev is None else prev.pf_key)
+        self._cache[key] = data
+        while len(self._cache) > self._cache_size:
+            self._cache.popitem(last=False)
+        return data
+
+    def _build(self, params: R50Params, P0: np.ndarray | None, key: tuple | None = None,
+               keep_terminal: bool = False, pf_key: tuple | None = None) -> ModelData:
+        """The model data of ``params`` (the DARE warm-started from ``P0`` when given;
+        ``keep_terminal``: ``P0``, the DARE solution of ``pf_key``'s model, kept as it is)."""
         clock = time.process_time
         t0 = clock()
         A, B = system_matrices(params)
         Ad, Bd = discretise(A, B, self.dt)
         Aa, Ba = _augmented(Ad, Bd)
         t1 = clock()
-        prev = getattr(self, "model", None)
-        P0 = prev.Pf if prev is not None and prev.Qx is self.Qx else None
-        Pf, how = solve_dare(Aa, Ba, self._Qa, self.R, P0, self.riccati)
+        key = _params_key(params) if key is None else key
+        if keep_terminal and P0 is not None and pf_key is not None:
+            Pf, how = P0, "kept"
+        else:
+            Pf, how = solve_dare(Aa, Ba, self._Qa, self.R, P0, self.riccati)
+            pf_key = key
         BtP = Ba.T @ Pf
         K = np.linalg.solve(self.R + BtP @ Ba, BtP @ Aa)
         t2 = clock()
@@ -576,11 +637,7 @@ class AdaptiveMPC:
         Px = H.ravel().take(self._triu)
         cost = {"discretise": t1 - t0, "riccati": t2 - t1, "target": t3 - t2,
                 "condense": clock() - t3}
-        data = ModelData(key, Ad, Bd, Pf, Tinv, self.Qx, self.R, K, H, F, Px, how, cost)
-        self._cache[key] = data
-        while len(self._cache) > self._cache_size:
-            self._cache.popitem(last=False)
-        return data
+        return ModelData(key, Ad, Bd, Pf, Tinv, self.Qx, self.R, K, H, F, Px, how, cost, pf_key)
 
     def _condense(self, Ad: np.ndarray, Bd: np.ndarray, Pf: np.ndarray,
                   Tinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -653,6 +710,79 @@ class AdaptiveMPC:
                      names: Sequence[str] = ESTIMABLE) -> bool:
         """:meth:`update_model` from an estimate vector of the named parameters."""
         return self.update_model(self.params.with_theta(names, theta))
+
+    # ------------------------------------------------------------------ the first move's gate
+    def first_move_gain(self, md: ModelData | None = None) -> np.ndarray:
+        """The unconstrained first move's gain (4, 34): ``u_0 = G w``, ``w = [x; d; r; u_prev]``
+        (``G = -(H^{-1} F)`` of the first block; ``H`` is symmetric, so its first rows are
+        ``H^{-1}``'s first columns transposed), of a model's QP (default: the current one)."""
+        md = self.model if md is None else md
+        return -(np.linalg.solve(md.H, self._first_cols).T @ md.F)
+
+    def _sensitivity(self, names: tuple[str, ...]) -> np.ndarray:
+        """dG/dtheta_i of the current model by forward differences (n, 4 * 34). Each difference
+        is a model built beside the current one (its DARE warm from the current Pf), kept out of
+        the cache."""
+        base = self.model
+        theta0 = np.array([getattr(self.params, n) for n in names])
+        G0 = self.first_move_gain(base)
+        S = np.empty((len(names), NU * NW))
+        for i, n in enumerate(names):
+            h = SENS_STEP * max(abs(theta0[i]), SENS_STEP_FLOOR)
+            md = self._build(self.params.replace(**{n: float(theta0[i] + h)}), base.Pf)
+            S[i] = ((self.first_move_gain(md) - G0) / h).ravel()
+        self.sensitivity_builds += 1
+        return S
+
+    def first_move_change(self, theta: Sequence[float] | np.ndarray,
+                          names: Sequence[str] = ESTIMABLE) -> float:
+        """How far the first move would move, ``max |u_0(theta) - u_0(current)|``, if the model
+        were rebuilt from the estimate ``theta`` of the named parameters, predicted to first
+        order at the data ``w`` of the last :meth:`solve` (zero before the first) from the
+        sensitivities of :meth:`first_move_gain`: taken by differences when first asked (and
+        again after a retune, or once the model has moved ``SENS_REFRESH`` of a parameter's
+        size from where they were taken), and kept up to date in between by a secant (Broyden)
+        correction from each rebuilt model's actual gain, so that they are exact along the way
+        the estimate has moved. ``inf`` when ``theta`` is more than ``SENS_RADIUS`` of a
+        parameter's size from the current model: a first-order prediction is not trusted that
+        far, and such a change is worth a rebuild anyway."""
+        names = tuple(names)
+        theta = np.asarray(theta, dtype=float)
+        base = self._gate_base
+        if base is None or base[0] is not self.model or base[1] != names:
+            cur = np.array([getattr(self.params, n) for n in names])
+            size = np.maximum(np.abs(cur), self._sens_scale(names))
+            base = self._gate_base = (self.model, names, cur, size, SENS_RADIUS * size,
+                                      self._rest_key(names))
+        cur, size, radius, rest = base[2:]
+        if np.any(np.abs(theta - cur) > radius):
+            return math.inf
+        st = self._sens
+        if (st is None or st["names"] != names or st["rest"] != rest
+                or np.any(np.abs(cur - st["theta_fd"]) > SENS_REFRESH * size)):
+            st = self._sens = {"names": names, "rest": rest, "S": self._sensitivity(names),
+                               "theta_fd": cur, "theta_G": cur,
+                               "G": self.first_move_gain().ravel()}
+        elif np.any(cur != st["theta_G"]):  # rebuilt since: the secant correction
+            G = self.first_move_gain().ravel()
+            z = (cur - st["theta_G"]) / size
+            r = G - st["G"] - (cur - st["theta_G"]) @ st["S"]
+            st["S"] += np.outer(z / (size * float(z @ z)), r)
+            st["G"], st["theta_G"] = G, cur
+        dG = ((theta - cur) @ st["S"]).reshape(NU, NW)
+        return float(np.abs(dG @ self._w).max())
+
+    def _rest_key(self, names: tuple[str, ...]) -> tuple:
+        """The current model's other parameters (a change of those is no secant of names')."""
+        return tuple(getattr(self.params, f) for f in _PARAM_FIELDS if f not in names)
+
+    def _sens_scale(self, names: tuple[str, ...]) -> np.ndarray:
+        """A parameter's size for the sensitivities' radii: at least its nominal magnitude; a
+        rate on A's diagonal (Xu, 1/s) acts over the horizon as ``exp(Xu t)``, so its size is at
+        least one over the horizon's length (2 /s at Hp 25)."""
+        horizon = 1.0 / (self.hp * self.dt)
+        return np.array([max(abs(self._nominal_theta.get(n, 0.0)),
+                             horizon if n in RATE_PARAMS else 0.0) or 1.0 for n in names])
 
     def retune(
         self,
@@ -739,7 +869,7 @@ class AdaptiveMPC:
         w[2 * NX:2 * NX + NY] = setpoint
         w[2 * NX + NY:] = u_prev
         self._r = w[2 * NX:2 * NX + NY].copy()
-        self._q = q = md.F @ w
+        self._q = q = np.matmul(md.F, w, out=self._q)  # (no allocation)
         if self.du_max is None:
             self.prob.update(q=q)
         else:

@@ -16,7 +16,9 @@ Sections (keys of the JSON):
   the figure the machine's other load moves least.
 - ``cycle``: the autopilot's cycle in process (plant library + flight core on fault case 1:
   takeoff, the Xu fault at 5 s, adaptation), per part: the sensor check (``NavCheck.update``),
-  joint-EKF step, fault monitor, MPC model update (when one is made; and its parts,
+  joint-EKF step, fault monitor, the MPC's first-move gate (``AdaptiveMPC.first_move_change``,
+  when the estimate has moved past CoreConfig.adapt_tol), MPC model update (when one is made;
+  and its parts,
   ``AdaptiveMPC.update_cost_s``: discretisation, warm Riccati solve, target map, condensation,
   OSQP's refactorisation of the new P), MPC solve
   (``AdaptiveMPC.solve``: the disturbance estimate, q, l, u and the OSQP solve), OSQP solve (the
@@ -28,8 +30,12 @@ Sections (keys of the JSON):
   (``AdaptiveMPC.qp``) are captured and solved, after the flight, by a fresh ``osqp.OSQP`` with
   the MPC's settings, warm-started from the previous cycle's solution.
   ``cycle_over_bare_solve`` = median cycle / median bare solve: how much the project adds
-  around the solver. At MPC_HP 25 (the default), 20 and 40, and at 25 with the MPC's move
-  blocking (``hp25_auto_blocks``, CoreConfig.blocks="auto").
+  around the solver. ``model_updates_per_1000`` and ``model_skips_per_1000`` (per 1000 cycles:
+  the updates made, and those the gate found not to move the first move), ``update_skip_rate``
+  (skips over both) and ``sensitivity_builds`` (the gate's sensitivities taken by differences).
+  At MPC_HP 25 (the default), 20 and 40, and at 25 with the other move blocking than
+  CoreConfig's default (``hp25_auto_blocks``, blocks="auto", or ``hp25_every_step_free``), and
+  at 25 with the first-move gate on at ``GATE_TOL`` (``hp25_move_gate``).
 - ``realtime``: overruns per thousand cycles of heli-autopilot in real-time mode (the plant
   against the wall clock, streaming at SIM_SENS_HZ = twice the control rate) at 50 and
   100 Hz at 1x, and at 50 Hz at the speed factors SPEEDS (SIM_SPEEDUP: 2, 4, 8) and once more
@@ -81,6 +87,7 @@ CTRL_HZ = 50
 CAPTURE_EVERY = 10
 # a model update's parts (AdaptiveMPC.update_cost_s): the discretisation, the warm Riccati solve,
 # the target map, the condensation, OSQP's refactorisation of the new P
+GATE_TOL = 1e-3  # the cycle section's row with the first-move gate on (CoreConfig.adapt_move_tol)
 UPDATE_PARTS = ("update_discretise", "update_riccati", "update_target", "update_condense",
                 "update_osqp")
 # the cycle section's clock: CPU time of this process (the other processes on a shared machine
@@ -342,9 +349,10 @@ def bare_solves(captures: list[dict]) -> tuple[list[float], list[int]]:
 def cycle_profile(work: Path, sim_s: float, hp: int = 25,
                   theta_names: tuple[str, ...] | None = None,
                   scenario_name: str = "fault-case-1",
-                  blocks: Any = "default") -> dict[str, Any]:
+                  blocks: Any = "default", core: dict[str, Any] | None = None) -> dict[str, Any]:
     """Fly the scenario's first sim_s seconds in process and time the cycle's parts
-    (``blocks``: the MPC's move blocking, CoreConfig.blocks; "default": CoreConfig's own)."""
+    (``blocks``: the MPC's move blocking, CoreConfig.blocks; "default": CoreConfig's own;
+    ``core``: other CoreConfig fields)."""
     from autopilot.lib.model import ESTIMABLE
     from gcs_tools import scenario
 
@@ -354,7 +362,9 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     scn.core = {**scn.core, "hp": int(hp), "theta_names": names}
     if blocks != "default":
         scn.core["blocks"] = blocks
-    parts = ("cycle", "step", "nav_check", "ekf", "monitor", "model_update", *UPDATE_PARTS,
+    scn.core.update(core or {})
+    parts = ("cycle", "step", "nav_check", "ekf", "monitor", "model_gate", "model_update",
+             *UPDATE_PARTS,
              "mpc_solve", "osqp_solve", "telemetry")
     rec: dict[str, list[float]] = {k: [] for k in parts}
     live_iters: list[int] = []
@@ -365,6 +375,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
 
     def on_core(core) -> None:
         seen["blocks"] = core.mpc.blocks
+        seen["core"] = core
         cur: dict[str, float] = {}
         mpc, prob = core.mpc, core.mpc.prob
         state: dict[str, Any] = {"prev": None, "solves": 0}
@@ -416,6 +427,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
         if core.nav is not None:
             core.nav.update = timed("nav_check", core.nav.update)
         mpc.solve = timed("mpc_solve", mpc.solve)
+        mpc.first_move_change = timed("model_gate", mpc.first_move_change)
         mpc.update_model = model_update
         prob.solve = p_solve
         core.step = cycle
@@ -436,6 +448,14 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     out["blocks"] = list(seen.get("blocks", ()))
     out["crashed"] = m["crashed"]
     out["telemetry_datagrams"] = telem.datagrams
+    core = seen.get("core")
+    if core is not None:  # the model updates made, and those the first-move gate skipped
+        upd, skip = core.stats.model_updates, core.stats.model_skips
+        cycles = max(1, out["cycle"]["n"])
+        out["model_updates_per_1000"] = 1000.0 * upd / cycles
+        out["model_skips_per_1000"] = 1000.0 * skip / cycles
+        out["update_skip_rate"] = skip / max(1, upd + skip)
+        out["sensitivity_builds"] = core.mpc.sensitivity_builds
     if bare:
         out["cycle_over_bare_solve"] = out["cycle"]["median_ms"] / out["bare_osqp_solve"][
             "median_ms"]
@@ -445,6 +465,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
 
 
 def bench_cycle_and_growth(p: dict, work: Path, log) -> tuple[dict, dict]:
+    from autopilot.core import CoreConfig
     from autopilot.lib.model import ESTIMABLE
 
     runs: dict[tuple[int, int], dict] = {}
@@ -456,8 +477,17 @@ def bench_cycle_and_growth(p: dict, work: Path, log) -> tuple[dict, dict]:
         runs[(25, n)] = cycle_profile(work, p["cycle_sim_s"], hp=25,
                                       theta_names=ESTIMABLE[:n])
     cycle = {f"hp{hp}": runs[(hp, len(ESTIMABLE))] for hp in (25, 20, 40)}
-    log("cycle: MPC_HP 25, move blocking (blocks=\"auto\")")
-    cycle["hp25_auto_blocks"] = cycle_profile(work, p["cycle_sim_s"], hp=25, blocks="auto")
+    # beside the default, the other way of blocking the moves
+    if CoreConfig().blocks is None:
+        log("cycle: MPC_HP 25, move blocking (blocks=\"auto\")")
+        cycle["hp25_auto_blocks"] = cycle_profile(work, p["cycle_sim_s"], hp=25, blocks="auto")
+    else:
+        log("cycle: MPC_HP 25, every step free (blocks=None)")
+        cycle["hp25_every_step_free"] = cycle_profile(work, p["cycle_sim_s"], hp=25, blocks=None)
+    # and the first-move gate (off by default) at OSQP's tolerance: what it skips, what it costs
+    log("cycle: MPC_HP 25, the first-move gate at 1e-3 (adapt_move_tol)")
+    cycle["hp25_move_gate"] = cycle_profile(work, p["cycle_sim_s"], hp=25,
+                                            core={"adapt_move_tol": GATE_TOL})
 
     def row(r: dict) -> dict[str, float]:
         return {"cycle_median_ms": r["cycle"]["median_ms"], "cycle_p99_ms": r["cycle"]["p99_ms"],
@@ -730,11 +760,14 @@ def table(entry: dict[str, Any]) -> str:
             nb = len(c.get("blocks") or ())
             free = "" if not nb else (", every step free" if nb == c["hp"] else
                                       f", {nb} move blocks")
+            if key == "hp25_move_gate":
+                free += f", the first-move gate at {GATE_TOL:g}"
             lines.append(f"  MPC_HP {c['hp']}{free}  (cycle / bare OSQP solve of the same QP = "
                          f"{f(c.get('cycle_over_bare_solve'), 1)} x; in-loop solve / bare = "
                          f"{f(c.get('live_solve_over_bare_solve'), 2)} x)")
             for part, label in (("nav_check", "sensor check"), ("ekf", "EKF step"),
                                 ("monitor", "fault monitor"),
+                                ("model_gate", "first-move gate"),
                                 ("model_update", "MPC model update"),
                                 ("update_discretise", "  discretise (expm)"),
                                 ("update_riccati", "  Riccati (warm)"),
@@ -749,6 +782,11 @@ def table(entry: dict[str, Any]) -> str:
                 if st.get("n"):
                     lines.append(f"    {label:22s} {st['median_ms']:7.3f} {st['p99_ms']:7.3f} "
                                  f"{st['max_ms']:7.2f}  ({st['n']})")
+            if "model_skips_per_1000" in c:
+                lines.append(f"    model updates per 1000 cycles {c['model_updates_per_1000']:.0f}"
+                             f", skipped by the first-move gate {c['model_skips_per_1000']:.0f} "
+                             f"(skip rate {100 * c['update_skip_rate']:.0f} %; sensitivities "
+                             f"taken {c['sensitivity_builds']} times)")
             del key
     if "growth" in r:
         g = r["growth"]
