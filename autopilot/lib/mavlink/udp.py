@@ -96,19 +96,7 @@ class MavUdp:
                 return out
             except ConnectionError:  # ICMP port unreachable from an earlier send: ignore
                 continue
-            self.stats.rx_datagrams += 1
-            msgs = self._parse(data)
-            if self.signing is not None:
-                # only an authenticated sender may steer where a udpin link answers
-                msgs = [m for m in msgs if self.signing.accept(m, addr)]
-                self.stats.rx_refused = self.signing.refused_total
-                if not msgs:
-                    continue
-            if not msgs:  # garbage does not steer where a udpin link answers either
-                continue
-            self.last_peer = addr
-            for msg in msgs:
-                out.append((msg, addr))
+            out.extend((msg, addr) for msg in self._accept(data, addr))
 
     def recv_next(self, timeout_s: float | None = 0.2
                   ) -> list[tuple[mavlink.MAVLink_message, Address]]:
@@ -126,15 +114,19 @@ class MavUdp:
             except ConnectionError:  # ICMP port unreachable from an earlier send: ignore
                 continue
             break
+        return [(m, addr) for m in self._accept(data, addr)]
+
+    def _accept(self, data: bytes, addr: Address) -> list[mavlink.MAVLink_message]:
+        """One datagram's messages this link accepts; their sender becomes the peer."""
         self.stats.rx_datagrams += 1
         msgs = self._parse(data)
         if self.signing is not None:
+            # only an authenticated sender may steer where a udpin link answers
             msgs = [m for m in msgs if self.signing.accept(m, addr)]
             self.stats.rx_refused = self.signing.refused_total
-        if not msgs:
-            return []
-        self.last_peer = addr
-        return [(m, addr) for m in msgs]
+        if msgs:  # garbage does not steer where a udpin link answers either
+            self.last_peer = addr
+        return msgs
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
         fast = wire.decode_datagram(data)  # clean unsigned MAVLink 2 frames (the usual case)
