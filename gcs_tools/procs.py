@@ -221,7 +221,10 @@ def launch_fleet(workdir: Path, n: int, lockstep: bool = True,
         raise ValueError(f"vehicles: {n!r} out of range (1..{MAX_VEHICLES})")
     step = ["--lockstep"] if lockstep else []
     with contextlib.ExitStack() as stack:
-        gs = stack.enter_context(GroundStation("udpin:127.0.0.1:0"))
+        # a command's ACK waited for 3 s a try, not 1: N lockstep vehicles stream into this one
+        # process as fast as their CPU allows, and on a loaded machine an ACK queued behind
+        # their telemetry missed four 1 s tries (the arming of test_fleet's vehicle 2)
+        gs = stack.enter_context(GroundStation("udpin:127.0.0.1:0", timeout_s=3.0))
         gport = gs.conn.port.getsockname()[1]
         procs: dict[int, dict[str, Any]] = {}
         for sysid in range(1, n + 1):
