@@ -631,3 +631,47 @@ def test_the_wind_input_is_the_rotation_of_body_to_ned():
         u, e = rng.normal(size=NU), rng.uniform(-3.5, 3.5, 3)
         np.testing.assert_array_equal(_JointModel.wind_input(u, e),
                                       np.concatenate([u, body_to_ned(*e).T.ravel()]))
+
+
+def test_the_fused_step_is_predict_then_update_of_the_reference():
+    """JointEKF.step's fused path (the flight core's call: the fast propagation, one
+    positive-definiteness test a cycle, the wrappers' checks in plain floats) against
+    predict then update of the reference propagation (HybridEKF._discrete_step,
+    fast=False), wind states on, over 300 cycles of random inputs, attitudes and readings
+    that keep the parameters moving, with the flight core's other calls mixed in (an
+    inflation, a tighter gate that refuses some readings). Measured: mean within 5e-13 of its
+    standard deviation, covariance within 1e-14 (correlation units)."""
+    rng = np.random.default_rng(14)
+    fused = JointEKF(P_HOVER, ESTIMABLE, wind=True)
+    ref = JointEKF(P_HOVER, ESTIMABLE, wind=True, fast=False)
+    x0 = rng.normal(0.0, 0.3, NX)
+    for e in (fused, ref):
+        e.core.x[:NX] = x0
+    worst_x = worst_p = 0.0
+    rejected = gated = 0
+    for k in range(300):
+        u = rng.uniform(-0.2, 0.2, NU)
+        y = ref.x[MEAS_INDEX] + rng.normal(0.0, 0.01, 8)
+        y[:3] += 0.3 * np.sin(0.05 * k)  # a moving reading: the parameters keep moving
+        euler = np.array([y[6], y[7], rng.uniform(-np.pi, np.pi)])
+        meas = Measurement(0.02 * (k + 1), y[:3].copy(), y[3:6].copy(), euler, np.zeros(3))
+        gate = (1.0, 1e4)[k % 2] if k % 7 == 3 else None  # some refused, some not
+        if k == 100:
+            for e in (fused, ref):
+                e.inflate_theta(["Xu", "Ac"], 50.0)
+        est = fused.step(u, DT, meas, gate=gate)
+        ref.predict(u, DT)
+        ref.update(meas, gate)
+        assert fused.rejected == ref.rejected
+        rejected += ref.rejected
+        gated += gate is not None
+        sd = np.sqrt(np.diag(ref.P))
+        worst_x = max(worst_x, float(np.max(np.abs(fused.x - ref.x) / sd)))
+        worst_p = max(worst_p, float(np.max(np.abs(fused.P - ref.P) / np.outer(sd, sd))))
+        np.testing.assert_allclose(fused.core.F, ref.core.F, rtol=1e-9, atol=1e-12)
+        np.testing.assert_array_equal(fused.euler, ref.euler)
+        assert est.t_s == ref.t and np.isclose(est.nis, ref.nis, rtol=1e-9)
+    assert 0 < rejected < gated  # the gate's refusal was taken, and not always
+    assert worst_x < 1e-9 and worst_p < 1e-10, (worst_x, worst_p)
+    np.testing.assert_array_equal(fused.P, fused.P.T)
+    np.linalg.cholesky(fused.P)

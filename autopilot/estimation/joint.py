@@ -236,11 +236,12 @@ class _JointModel:
     def wind_input(u: Vector, euler: Vector) -> Vector:
         """[u; C.ravel()] with C = T_i^b(phi, theta, psi), the NED-to-body rotation (Castillo's
         eq. 43, frames.body_to_ned's transpose: its expressions, row by row, in one array)."""
-        phi, th, psi = (float(a) for a in euler)
+        phi, th, psi = (euler.tolist() if isinstance(euler, np.ndarray)
+                        else [float(a) for a in euler])
         cf, sf = math.cos(phi), math.sin(phi)
         ct, st = math.cos(th), math.sin(th)
         cp, sp = math.cos(psi), math.sin(psi)
-        return np.array([*(float(a) for a in u),
+        return np.array([*(u.tolist() if isinstance(u, np.ndarray) else [float(a) for a in u]),
                          ct * cp, ct * sp, -st,
                          sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct,
                          cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct])
@@ -501,7 +502,7 @@ class _JointFilter:
         """The attitude [phi theta psi] (rad) the wind is rotated into body axes with over the
         next predictions; a Measurement given to update sets it (non-finite: kept)."""
         e = _vector("euler", euler, 3)
-        if np.isfinite(e).all():
+        if all(map(math.isfinite, e.tolist())):  # (three floats: no array temporaries)
             self.euler = e.copy()
 
     def predict(self, u, dt: float) -> None:
@@ -549,7 +550,8 @@ class _JointFilter:
         return StateEstimate(
             t_s=self.t, x=x[:NX], theta=x[self._th], theta_names=self.theta_names,
             P=P[:nxt, :nxt].copy(), nis=self.core.nis,
-            innovation=np.zeros(0) if y is None else np.array(y, dtype=float).reshape(-1),
+            # (the update's innovation is a new array each time, never written: not copied)
+            innovation=np.zeros(0) if y is None else np.asarray(y, dtype=float).reshape(-1),
             wind_ned_fps=x[self._w] if self.wind else None,
             wind_P=P[self._w, self._w].copy() if self.wind else None,
         )
@@ -809,6 +811,36 @@ class JointEKF(_JointFilter):
     def _core_update(self, y, gate=None):
         # h is linear, a selection of the states: the update by slices
         return self.core.update_selected(y, self._meas_idx, self.R, gate)
+
+    def step(self, u, dt: float, meas: Measurement | Sequence[float] | np.ndarray | None,
+             gate: float | None = None) -> StateEstimate:
+        """predict(u, dt), then update(meas): the flight core's call, fused when the fast
+        discrete propagation runs one step and a Measurement follows. The same arithmetic as
+        predict then update, without their layers, and with one positive-definiteness test a
+        cycle instead of two: the prior goes into the update as propagated (not symmetrised,
+        not tested), and the posterior is symmetrised and tested (Cholesky, repaired if it
+        fails) as the update always does; a prior the gate refuses is symmetrised and tested
+        as predict does. The results agree with predict-then-update to round-off
+        (tests/test_estimation.py pins it); they differ only when the prior itself is not
+        positive definite, which predict would have repaired before the update and this
+        repairs after it."""
+        prop = self.propagator
+        if prop is None or self.steps != 1 or not isinstance(meas, Measurement) or not dt > 0:
+            return super().step(u, dt, meas, gate)
+        core = self.core
+        x, P, core.F = prop(core.x, core.P, self._input(u), dt, core.Q)
+        self.t = meas.t_s
+        core.x_prior, core.P_prior = x, P
+        core.x, core.P = x, P
+        y = _vector("y", meas.y, NZ)
+        core.update_selected(y if self._ysel is None else y[self._ysel], self._meas_idx,
+                             self.R, gate)
+        if core.rejected:  # P as predicted: symmetrised and tested as predict does
+            core.P = _ensure_pd_inplace(P)
+            core.x_prior, core.P_prior = x.copy(), core.P.copy()
+        self._clip()
+        self.set_attitude(meas.euler_rad)
+        return self.estimate()
 
 
 class JointUKF(_JointFilter):
