@@ -397,7 +397,11 @@ class FlightCore:
         self.u_prev = np.zeros(NU)
         self.t_prev: float | None = None
         self.mpc_theta = nominal.theta(names)
-        self._adapt_floor = np.array([ADAPT_FLOOR[n] for n in names])
+        self._adapt_floor = [ADAPT_FLOOR[n] for n in names]
+        # this cycle's estimate's theta and standard deviations as plain floats (the gates
+        # read five of each: numpy's call overhead would be most of their cost)
+        self._floats: tuple[StateEstimate | None, list[float], list[float]] = (None, [], [])
+        self._probe_w = [[(2.0 * math.pi * f, a) for f, a in sines] for sines in PROBE_SINES]
         self.oracle: R50Params | None = None
         self.handed_over = False
         self.first_fault_s: float | None = None
@@ -802,8 +806,8 @@ class FlightCore:
         mon = self.monitor
         active = mon.active
         now = set()
-        for n, v, sd in zip(est.theta_names, est.theta.tolist(), est.theta_std.tolist(),
-                            strict=True):
+        theta, std = self._theta_floats(est)
+        for n, v, sd in zip(est.theta_names, theta, std, strict=True):
             if n in active or n not in mon.nominal:
                 continue
             if abs(v - mon.nominal[n]) > mon.threshold(n, sd):
@@ -870,11 +874,10 @@ class FlightCore:
                 self.stats.model_updates += 1
             return
         # the gate in plain floats (five of them: numpy's call overhead would be most of it)
-        theta = est.theta.tolist()
+        theta, std = self._theta_floats(est)
         k = cfg.adapt_tol
         if any(abs(t - m) > max(k * s, f) for t, m, s, f in
-               zip(theta, self.mpc_theta.tolist(), est.theta_std.tolist(),
-                   self._adapt_floor.tolist(), strict=True)):
+               zip(theta, self.mpc_theta.tolist(), std, self._adapt_floor, strict=True)):
             if (cfg.adapt_move_tol > 0.0 and self.mpc.first_move_change(
                     theta, cfg.theta_names) <= cfg.adapt_move_tol):
                 self.stats.model_skips += 1
@@ -898,12 +901,22 @@ class FlightCore:
             self._lead_cache = (p, *system_matrices(p))
         return self._lead_cache[1], self._lead_cache[2]
 
+    def _theta_floats(self, est: StateEstimate) -> tuple[list[float], list[float]]:
+        """est's theta and theta_std as lists of floats, once per estimate (the same
+        values: sqrt of the variance floored at 0, NaN kept)."""
+        if self._floats[0] is not est:
+            var = est.P.diagonal()[est.x.shape[0]:].tolist()
+            self._floats = (est, est.theta.tolist(),
+                            [math.sqrt(v) if v > 0.0 else 0.0 if v <= 0.0 else v for v in var])
+        return self._floats[1], self._floats[2]
+
     def _uncertain(self, est: StateEstimate) -> bool:
         lim = self.config.probe_sigma
-        return any(s > lim.get(n, math.inf) for n, s in zip(est.theta_names, est.theta_std,
+        return any(s > lim.get(n, math.inf) for n, s in zip(est.theta_names,
+                                                           self._theta_floats(est)[1],
                                                            strict=True))
 
     def _probe(self, t_s: float) -> np.ndarray:
         amp = self.config.probe_amp  # (one sum of sines per input, PROBE_SINES: NU rows)
-        return np.array([amp * sum([a * math.sin(2 * math.pi * f * t_s) for f, a in sines])
-                         for sines in PROBE_SINES])
+        return np.array([amp * sum([a * math.sin(w * t_s) for w, a in sines])
+                         for sines in self._probe_w])
