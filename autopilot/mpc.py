@@ -169,6 +169,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import osqp
@@ -875,11 +876,11 @@ class AdaptiveMPC:
         else:
             self._rate_rows(u_prev)
             self.prob.update(q=q, l=self._l, u=self._u)
-        res = self.prob.solve(raise_error=False)
-        self.last_info = info = res.info  # OSQP's info (solve_time, update_time, ...)
+        info, sol = self._osqp_solve()
+        self.last_info = info  # OSQP's info (solve_time, update_time, ...)
         status_val = info.status_val
         ok = status_val in _ACCEPTED or (self.accept_inaccurate and status_val == _INACCURATE)
-        z = res.x if ok else None
+        z = sol.x if ok else None
         if z is not None and not np.isfinite(z).all():
             ok = False
         if ok:
@@ -907,6 +908,20 @@ class AdaptiveMPC:
             handover=self.consecutive_failures >= self.max_failures,
             consecutive_failures=self.consecutive_failures,
         )
+
+    def _osqp_solve(self) -> tuple[Any, Any]:
+        """OSQP's solve: (info, solution), solution.x and .y the primal and dual solutions
+        (copies), info the solver's own (read it before the next solve). osqp 1.x's
+        ``OSQP.solve`` builds a SimpleNamespace of every info field and of the solution on
+        each call (about 8 us of CPU, a sixth of the solve at Hp 25) around its extension
+        object's solve; this calls the extension object (``OSQP._solver``) and reads what
+        the cycle uses, with the public solve where that object is not there."""
+        ext = getattr(self.prob, "_solver", None)
+        if ext is None:
+            res = self.prob.solve(raise_error=False)
+            return res.info, res
+        ext.solve()
+        return ext.info, ext.solution
 
     def lqr_move(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """The terminal-cost LQR law ``u = u_prev - K [x - x_ss; u_prev - u_ss]`` (unclipped).

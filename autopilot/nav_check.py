@@ -103,21 +103,25 @@ Q_WALK = np.array([1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6])
 _STILL_STEP = STUCK_FRAC * SENSOR_SIGMA  # a step below this has "not moved"
 _LIVELY_STEP = LIVELY_FRAC * SENSOR_SIGMA
 _STILL_STEP_L = _STILL_STEP.tolist()
+_LIVELY_STEP_L = _LIVELY_STEP.tolist()
 
 
 _TWO_PI = 2.0 * math.pi
 
 
-def _track_still(raw: np.ndarray, last: np.ndarray, stuck: np.ndarray, step_avg: np.ndarray,
-                 lively: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _track_still(raw: np.ndarray, last: np.ndarray, stuck, step_avg,
+                 lively) -> tuple[list[int], list[float], list[float]]:
     """The twelve readings' stillness bookkeeping for one new sample, in plain floats, element
     by element the array expressions
 
         step = |raw - last|;  lively = where(stuck == 0, step_avg, lively)
         stuck = where(step > _STILL_STEP, 0, stuck + 1);  step_avg += LIVELY_GAIN (step - step_avg)
 
-    (the same numbers; tests/test_nav_check.py). Returns new (stuck, step_avg, lively)."""
-    st, av, lv = stuck.tolist(), step_avg.tolist(), lively.tolist()
+    (the same numbers; tests/test_nav_check.py). stuck, step_avg, lively: lists (the state
+    NavCheck keeps, so no conversion a sample) or arrays. Returns new (stuck, step_avg,
+    lively), lists."""
+    st, av, lv = (list(a) if isinstance(a, list) else a.tolist()
+                  for a in (stuck, step_avg, lively))
     for i, (r, q, still) in enumerate(zip(raw.tolist(), last.tolist(), _STILL_STEP_L,
                                           strict=True)):
         d = abs(r - q)
@@ -125,7 +129,7 @@ def _track_still(raw: np.ndarray, last: np.ndarray, stuck: np.ndarray, step_avg:
             lv[i] = av[i]
         st[i] = 0 if d > still else st[i] + 1
         av[i] += LIVELY_GAIN * (d - av[i])
-    return np.array(st), np.array(av), np.array(lv)
+    return st, av, lv
 
 
 def _filter_step(z: np.ndarray, s_pred: np.ndarray, P: np.ndarray, q_rate: np.ndarray,
@@ -258,9 +262,10 @@ class NavCheck:
         self.t_s: float | None = None
         self.rate_prev = np.zeros(len(CHANNELS))
         self._hist: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque()
-        self._stuck = np.zeros(len(SENSORS), dtype=int)
-        self._step_avg = np.zeros(len(SENSORS))  # mean |step| of each reading (noise + motion)
-        self._lively = np.zeros(len(SENSORS))  # ... when its current run of stillness began
+        # per reading, as lists (_track_still's plain floats): samples it has not moved for,
+        self._stuck: list[int] = [0] * len(SENSORS)
+        self._step_avg = [0.0] * len(SENSORS)  # mean |step| of each reading (noise + motion)
+        self._lively = [0.0] * len(SENSORS)  # ... when its current run of stillness began
         self._last: np.ndarray | None = None
         self._bias: _BiasFilter | None = None
         self._pending = bias is not None  # the correction restarts with the next samples
@@ -381,9 +386,11 @@ class NavCheck:
     # -- identification and correction ---------------------------------------------------
     def _frozen(self) -> list[int]:
         """Readings that moved like noisy sensors and then stopped for STUCK_N samples."""
-        if self._stuck.max() < STUCK_N:  # the common case, in one comparison
+        if max(self._stuck) < STUCK_N:  # the common case, in one comparison
             return []
-        return np.flatnonzero((self._stuck >= STUCK_N) & (self._lively >= _LIVELY_STEP)).tolist()
+        return [i for i, (n, lv, lim) in enumerate(zip(self._stuck, self._lively, _LIVELY_STEP_L,
+                                                       strict=True))
+                if n >= STUCK_N and lv >= lim]
 
     def _identify(self, worst: str) -> tuple[str, str, float]:
         """(reading, mode, first bias estimate) from the history (see the module docstring)."""

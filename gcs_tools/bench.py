@@ -22,7 +22,7 @@ Sections (keys of the JSON):
   ``AdaptiveMPC.update_cost_s``: discretisation, warm Riccati solve, target map, condensation,
   OSQP's refactorisation of the new P), MPC solve
   (``AdaptiveMPC.solve``: the disturbance estimate, q, l, u and the OSQP solve), OSQP solve (the
-  ``prob.solve`` call inside it), telemetry (the vehicle's own stream encoder
+  ``AdaptiveMPC._osqp_solve`` call inside it), telemetry (the vehicle's own stream encoder
   ``Vehicle._telemetry``, at its default rates, sent over loopback UDP), the whole cycle
   (``FlightCore.step`` + telemetry); median / p99 / max in ms of CPU time (``process_time``:
   on a shared machine the wall time of a 0.3 ms part is mostly the other processes'). Beside the
@@ -377,10 +377,10 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
         seen["blocks"] = core.mpc.blocks
         seen["core"] = core
         cur: dict[str, float] = {}
-        mpc, prob = core.mpc, core.mpc.prob
+        mpc = core.mpc
         state: dict[str, Any] = {"prev": None, "solves": 0}
         ekf_step, update_model, step = core.ekf.step, mpc.update_model, core.step
-        prob_solve = prob.solve
+        osqp_solve = mpc._osqp_solve
 
         def timed(name, f):
             def g(*a, **k):
@@ -391,16 +391,16 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
                     cur[name] = cur.get(name, 0.0) + _cpu() - t0
             return g
 
-        def p_solve(*a, **k):
+        def p_solve():
             t0 = _cpu()
-            res = prob_solve(*a, **k)
+            info, sol = osqp_solve()
             cur["osqp_solve"] = cur.get("osqp_solve", 0.0) + _cpu() - t0
-            live_iters.append(int(res.info.iter))
+            live_iters.append(int(info.iter))
             state["solves"] += 1
             if state["solves"] % CAPTURE_EVERY == 0:
                 captures.append(_capture(mpc, state["prev"]))
-            state["prev"] = (np.array(res.x), np.array(res.y))
-            return res
+            state["prev"] = (np.array(sol.x), np.array(sol.y))
+            return info, sol
 
         def model_update(params):
             t0 = _cpu()
@@ -429,7 +429,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
         mpc.solve = timed("mpc_solve", mpc.solve)
         mpc.first_move_change = timed("model_gate", mpc.first_move_change)
         mpc.update_model = model_update
-        prob.solve = p_solve
+        mpc._osqp_solve = p_solve
         core.step = cycle
 
     try:
