@@ -107,7 +107,8 @@ _EXPM_RHO = 0.7
 class _Expm:
     """e^Z and e^(Z/2) of a small square Z, by scaling and squaring of the degree-8 Taylor
     polynomial (Paterson-Stockmeyer: four products, then s >= 1 squarings; e^(Z/2) is the last
-    square root met on the way). The caller writes Z into :attr:`Z`; every buffer is reused."""
+    square root met on the way). The caller writes Z into :attr:`Z`; every buffer is reused,
+    the two results too (read them before the next call)."""
 
     def __init__(self, m: int):
         self.W = np.zeros((3, m, m))  # I, Z, Z^2
@@ -120,6 +121,7 @@ class _Expm:
         self._B = self._Bf.reshape(3, m, m)
         self._Z3 = np.empty((m, m))
         self._T = np.empty((m, m))
+        self._E = (np.empty((m, m)), np.empty((m, m)))  # the results, ping-pong
 
     def __call__(self) -> tuple[Matrix, Matrix]:
         Z, Z2, Z3, T, B = self.Z, self._Z2, self._Z3, self._T, self._B
@@ -133,11 +135,12 @@ class _Expm:
         np.matmul(C, self._Wf, out=self._Bf)
         np.matmul(Z3, B[2], out=T)
         T += B[1]
-        E = np.matmul(Z3, T)
+        b0, b1 = self._E
+        E = np.matmul(Z3, T, out=b0)
         E += B[0]
         Eh = E
-        for _ in range(s):
-            Eh, E = E, E @ E
+        for _ in range(s):  # (into the other buffer: Eh, the last square root, is kept)
+            Eh, E = E, np.matmul(E, E, out=b1 if E is b0 else b0)
         return E, Eh
 
 

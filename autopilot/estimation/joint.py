@@ -790,7 +790,8 @@ class JointEKF(_JointFilter):
                     same propagation with its parameter-only blocks cached, pinned to the
                     reference :meth:`HybridEKF._discrete_step` in tests/test_estimation.py)
 
-    Loop: ``step(u, dt, meas) -> StateEstimate`` (= predict then update); the core
+    Loop: ``step(u, dt, meas) -> StateEstimate`` (= predict then update, fused for a
+    Measurement with ``fast``: :meth:`step`); the core
     :class:`HybridEKF` is ``self.core`` (x, P, F, K, y, S, nis, prior and posterior). The update
     is :meth:`HybridEKF.update_selected` (y measures 8 of the states).
     """

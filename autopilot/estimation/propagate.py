@@ -54,6 +54,7 @@ class JointPropagator:
         self._M = np.zeros((2 * n, 2 * n))
         self._M_P, self._M_Q = self._M[:n, :n], self._M[n:, n:]
         self._dx = np.empty((NX, 2))  # the mean's move to h/2 and h (the states' rows)
+        self._LM = np.empty((n, 2 * n))  # L M, the congruence's first product
         # the linearisation: [A B] of theta on top of the stacked [dA_i dB_i] (the model's
         # _stack), times [x_air; u]: f's states and the parameter columns G in one product
         self._AB_flat = m._AB.reshape(-1)
@@ -117,7 +118,7 @@ class JointPropagator:
         Qs = np.multiply(Q, h / 6.0, out=self._M_Q)
         np.add(P, Qs, out=self._M_P)
         L = self._L
-        Pn = L @ self._M @ L.T
+        Pn = np.matmul(L, self._M, out=self._LM) @ L.T  # (a new array: it becomes the prior)
         Pn += Qs
         del fg
         return x + E[:n, n], Pn, F
