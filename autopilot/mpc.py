@@ -857,8 +857,9 @@ class AdaptiveMPC:
         ``[u_fps, v_fps, w_fps, r_radps]`` -> :class:`MPCResult`."""
         t0 = time.perf_counter()
         x = np.asarray(x, dtype=float).reshape(NX)
-        u_prev = np.asarray(u_prev, dtype=float).reshape(NU)
-        u_prev = np.minimum(np.maximum(u_prev, -1.0), 1.0)
+        # clipped to [-1, 1] in plain floats (four of them; NaN stays NaN, as np.minimum's)
+        u_prev = np.array([min(max(v, -1.0), 1.0) for v in
+                           np.asarray(u_prev, dtype=float).reshape(NU).tolist()])
         md = self.model
         if self._x_last is not None and self.disturbance_gain > 0.0:
             innov = x - md.Ad @ self._x_last - md.Bd @ u_prev
@@ -896,7 +897,7 @@ class AdaptiveMPC:
             else:
                 self._plan_age += 1
                 u = self._v[self._step_block[min(self._plan_age, self.hp - 1)]]
-        u = np.minimum(np.maximum(u, -1.0), 1.0)
+        u = np.array([min(max(v, -1.0), 1.0) for v in u.tolist()])  # (as u_prev's above)
         if self.du_max is not None:
             u = np.minimum(np.maximum(u, u_prev - self.du_max), u_prev + self.du_max)
         return MPCResult(
