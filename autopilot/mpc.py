@@ -873,7 +873,11 @@ class AdaptiveMPC:
         self._r = w[2 * NX:2 * NX + NY].copy()
         self._q = q = np.matmul(md.F, w, out=self._q)  # (no allocation)
         if self.du_max is None:
-            self.prob.update(q=q)
+            ext = getattr(self.prob, "_solver", None)  # (see _osqp_solve)
+            if ext is None:
+                self.prob.update(q=q)
+            else:  # OSQP.update's bookkeeping (derivative caches) is for what we never use
+                ext.update_data_vec(q=q, l=None, u=None)
         else:
             self._rate_rows(u_prev)
             self.prob.update(q=q, l=self._l, u=self._u)
