@@ -594,12 +594,14 @@ class FlightCore:
             if freeze_theta:
                 self.ekf.set_theta_belief(theta, P_tt)
                 est = self.ekf.estimate()
+            inflated = False  # (the filter's theta covariance then is no longer est's)
             if self.ekf.rejected:
                 self._rejected_run += 1
                 self.stats.gated += 1
             else:
                 if force and self._rejected_run and cfg.inflate_on_fault > 1.0:
                     self.ekf.inflate_theta(cfg.theta_names, cfg.inflate_on_fault)
+                    inflated = True
                 self._rejected_run = 0
             if self.jump is not None:
                 if freeze_theta:
@@ -611,7 +613,11 @@ class FlightCore:
             else:
                 events = tuple(self.monitor.update(est))
             if self.nav is not None:  # the belief a sensor fault can roll back to
-                self._theta_hist.append((meas.t_s, *self.ekf.theta_belief()))
+                # (est's, the filter's belief now, in arrays that are est's own copies,
+                # unless an inflation after gated readings has changed it since)
+                nx = est.x.shape[0]
+                self._theta_hist.append((meas.t_s, *self.ekf.theta_belief()) if inflated
+                                        else (meas.t_s, est.theta, est.P[nx:, nx:]))
                 while self._theta_hist[0][0] < meas.t_s - 2 * NAV_ROLLBACK_S:
                     self._theta_hist.popleft()
         for ev in events:
