@@ -11,7 +11,7 @@ from autopilot.core import CORE_THETA_NOISE
 from autopilot.estimation import DEFAULT_THETA_NOISE
 from autopilot.lib import model
 from autopilot.lib.params import ParamDef, ParamTable
-from autopilot.mpc import DEFAULT_Q, DEFAULT_R
+from autopilot.mpc import DEFAULT_DISTURBANCE_GAIN, DEFAULT_Q, DEFAULT_R
 
 CTRL_TYPES = {0: "fta-mpc", 1: "mpc", 2: "baseline", 3: "hinf"}
 THETA_KEYS = {"Xu": "XU", "Zcol": "ZCOL", "Ncol": "NCOL", "Ac": "AC", "Alon": "ALON"}
@@ -63,6 +63,9 @@ def _defs() -> list[ParamDef]:
         ParamDef("MPC_TLIM_MS", "float", 0.0, 0.0, 1000.0, "ms",
                  "OSQP wall-clock time cap per solve; 0 = none (lockstep runs stay "
                  "reproducible)"),
+        ParamDef("MPC_DIST_GAIN", "float", DEFAULT_DISTURBANCE_GAIN, 0.0, 1.0, "",
+                 "gain of the offset-free disturbance estimate per cycle; lower = smoother "
+                 "commands (less of the velocity noise) but a slower answer to a model error"),
     ]
     for out, w in zip(("U", "V", "W", "R"), DEFAULT_Q, strict=True):
         d.append(ParamDef(f"MPC_Q_{out}", "float", float(w), 0.0, 1e6, "",

@@ -21,7 +21,15 @@ Both mechanisms are used (``disturbance_gain=0`` switches the estimate off):
 * ``d`` (13,) is a filtered one-step prediction error of the current model,
   ``d <- d + L (x_k - Ad x_{k-1} - Bd u_{k-1} - d)`` with scalar gain ``L = disturbance_gain``
   (the state is measured in full, so an *output* disturbance would be identically zero; the
-  prediction error is its state-space equivalent). With the right model ``d`` stays 0.
+  prediction error is its state-space equivalent). With the right model ``d`` stays 0. The
+  gain is the estimate's bandwidth, and what it lets through of the estimated state's noise: the
+  one-step prediction error of a filtered velocity is its step-to-step change, and ``d`` on a
+  velocity row is an acceleration held over the whole horizon, so the target and the first move
+  follow that noise at about ``L`` times its size every cycle. On the R-50 this is most of the
+  commands' cycle-to-cycle chatter (``python3 tests/bench/bench_smoothness.py --sources``); a
+  lower gain smooths them, but answers a model error more slowly, and the command noise it
+  removes is also what excited the parameters before a fault was suspected
+  (``CoreConfig.disturbance_gain``, ``MPC_DIST_GAIN``).
 * The target ``(x_ss, u_ss)`` solves, for the current model and ``d``, the 17 x 17 system::
 
       [ I - Ad   -Bd ] [x_ss]   [d]
@@ -200,6 +208,8 @@ OUTPUT_STATES: tuple[int, ...] = (S.u, S.v, S.w, S.r)
 
 DEFAULT_Q: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 20.0)
 DEFAULT_R: tuple[float, float, float, float] = (20.0, 20.0, 20.0, 20.0)
+#: the offset-free disturbance estimate's gain per cycle (module docstring)
+DEFAULT_DISTURBANCE_GAIN = 0.2
 
 
 #: Default control horizon: every step free up to this many, held after (longer horizons keep
@@ -346,6 +356,17 @@ def _augmented_q(Qx: np.ndarray) -> np.ndarray:
     return Qa
 
 
+def _gain(g: float) -> float:
+    """A disturbance gain, validated: a number in [0, 1]."""
+    try:
+        ok = 0.0 <= float(g) <= 1.0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"disturbance_gain must be a number in [0, 1], got {g!r}")
+    return float(g)
+
+
 _PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(R50Params))
 
 
@@ -396,7 +417,7 @@ class AdaptiveMPC:
         max_iter: int = 400,
         time_limit_s: float = 0.010,
         max_failures: int = 5,
-        disturbance_gain: float = 0.2,
+        disturbance_gain: float = DEFAULT_DISTURBANCE_GAIN,
         eps_x: float = 1e-3,
         riccati: str = "newton",
         accept_inaccurate: bool = True,
@@ -412,11 +433,9 @@ class AdaptiveMPC:
             raise ValueError(f"riccati must be one of {RICCATI}, got {riccati!r}")
         if max_failures < 1:
             raise ValueError(f"max_failures must be >= 1, got {max_failures}")
-        if not 0.0 <= disturbance_gain <= 1.0:
-            raise ValueError(f"disturbance_gain must be in [0, 1], got {disturbance_gain}")
         self.dt = float(dt)
         self.max_failures = int(max_failures)
-        self.disturbance_gain = float(disturbance_gain)
+        self.disturbance_gain = _gain(disturbance_gain)
         self.eps_x = float(eps_x)
         self.riccati = riccati
         self.accept_inaccurate = bool(accept_inaccurate)
@@ -795,17 +814,21 @@ class AdaptiveMPC:
         max_iter: int | None = None,
         time_limit_s: float | None = None,
         blocks: Sequence[int] | str | None = None,
+        disturbance_gain: float | None = None,
     ) -> None:
-        """Change weights, horizons, move blocking, rate bound or effort caps in flight.
+        """Change weights, horizons, move blocking, rate bound, effort caps or the disturbance
+        estimate's gain in flight.
 
-        Every change rebuilds the model data; weights and the rate bound are pushed into the
-        same problem, a horizon or blocking change sets OSQP up again (rare).
+        Every change but the gain's rebuilds the model data; weights and the rate bound are
+        pushed into the same problem, a horizon or blocking change sets OSQP up again (rare).
         ``du_max="keep"`` leaves the rate bound, None removes it. The disturbance estimate and
-        failure count survive; the fall-back plan survives unless the horizons change. A bad
-        value raises ValueError and changes nothing.
+        failure count survive (a new gain filters the estimate on from where it is); the
+        fall-back plan survives unless the horizons change. A bad value raises ValueError and
+        changes nothing.
         """
         if isinstance(du_max, str) and du_max != "keep":
             raise ValueError(f"du_max: a bound, None or 'keep', not {du_max!r}")
+        new_gain = self.disturbance_gain if disturbance_gain is None else _gain(disturbance_gain)
         new_hp = self.hp if hp is None else int(hp)
         new_hw = self.hw if hw is None else int(hw)
         if blocks is None and hu is None:
@@ -836,6 +859,7 @@ class AdaptiveMPC:
             )
         if blocks is not None and not isinstance(blocks, str):
             self._blocks_arg = tuple(blocks)
+        self.disturbance_gain = new_gain
         weights_changed = q_weights is not None or r_weights is not None
         if horizons[:3] != (self.hp, self.hw, self.blocks):
             self._set_horizons(*horizons)

@@ -701,3 +701,69 @@ def test_a_kept_terminal_cost_stays_close_and_stabilising_within_its_radius(hove
     assert ctrl.model.riccati == "newton" and ctrl.model.dare_residual() < riccati.MAX_RESIDUAL
     with pytest.raises(ValueError):
         AdaptiveMPC(hover, terminal_radius=-0.1)
+
+
+# -- the disturbance estimate's gain (CoreConfig.disturbance_gain, MPC_DIST_GAIN) ------------
+
+def _noisy_loop(ctrl, plant, setpoint, n, rng, sigma=0.035, rho=0.92):
+    """Closed loop whose controller sees the state with a filtered estimate's velocity error
+    (AR(1) on u, v, w: std ``sigma`` ft/s, lag-one correlation ``rho``, as the joint filter's
+    in the nominal climb). Returns the true outputs (n, 4) and the inputs (n, 4)."""
+    x, u = np.zeros(NX), np.zeros(NU)
+    e = np.zeros(3)
+    ys, us = [], []
+    for _ in range(n):
+        e = rho * e + sigma * np.sqrt(1.0 - rho ** 2) * rng.standard_normal(3)
+        seen = x.copy()
+        seen[[S.u, S.v, S.w]] += e
+        u = ctrl.solve(seen, u, setpoint).u
+        x = plant.step(x, u)
+        ys.append(x[Y_IDX])
+        us.append(u)
+    return np.array(ys), np.array(us)
+
+
+def test_a_lower_disturbance_gain_passes_less_velocity_noise_into_the_commands(hover):
+    # Given the same noisy state estimate (seeded) and a v setpoint on the hover model
+    r = np.array([0.0, 3.0, 0.0, 0.0])
+    steps = {}
+    for gain in (0.2, 0.05):
+        ctrl = AdaptiveMPC(hover, blocks="auto", disturbance_gain=gain)
+        _, us = _noisy_loop(ctrl, ZohPlant(hover), r, 400, np.random.default_rng(7))
+        steps[gain] = np.sqrt(np.mean(np.diff(us[100:], axis=0) ** 2, axis=0))
+    # Then the commands' cycle-to-cycle change is much smaller at the lower gain: the one-step
+    # prediction error of a noisy velocity is its step-to-step change, passed at the gain
+    assert np.all(steps[0.05] < 0.7 * steps[0.2]), steps
+    assert np.all(steps[0.05][:2] < 0.5 * steps[0.2][:2]), steps  # the cyclics' half and more
+    assert steps[0.2][:2].min() > 0.01  # (at the default the noise alone moves them that much)
+
+
+@pytest.mark.parametrize("gain", [0.2, 0.05])
+def test_offset_free_at_any_disturbance_gain_on_a_wrong_model(hover, gain):
+    # Given a controller on the nominal model flying a plant whose Xu and Zcol are off
+    ctrl = AdaptiveMPC(hover, blocks="auto", disturbance_gain=gain)
+    plant = ZohPlant(hover.replace(Xu=hover.Xu - 0.5, Zcol=0.8 * hover.Zcol))
+    r = np.array([4.0, 0.0, -1.0, 0.0])
+    ys, _, _ = fly(ctrl, plant, np.zeros(NX), r, 1500)
+    # Then it still settles on the setpoint: a lower gain is slower, not biased
+    assert np.abs(ys[-1] - r).max() < 1e-2, ys[-1]
+
+
+def test_disturbance_gain_retunes_in_flight_and_bad_values_change_nothing(hover):
+    ctrl = AdaptiveMPC(hover, blocks="auto")
+    assert ctrl.disturbance_gain == mpc.DEFAULT_DISTURBANCE_GAIN
+    plant = ZohPlant(hover.replace(Xu=hover.Xu - 0.5))
+    fly(ctrl, plant, np.zeros(NX), np.array([3.0, 0.0, 0.0, 0.0]), 100)
+    prob, d = ctrl.solver, ctrl.d_hat.copy()
+    # When the gain changes in flight, the problem and the estimate so far are kept
+    ctrl.retune(disturbance_gain=0.05)
+    assert ctrl.disturbance_gain == 0.05 and ctrl.solver is prob
+    np.testing.assert_array_equal(ctrl.d_hat, d)
+    # and a bad gain is refused with a clear error, nothing changed (nor the weights with it)
+    for bad in (-0.1, 1.5, float("nan"), "fast"):
+        with pytest.raises(ValueError, match="disturbance_gain"):
+            ctrl.retune(r_weights=(40.0,) * 4, disturbance_gain=bad)
+        with pytest.raises(ValueError, match="disturbance_gain"):
+            AdaptiveMPC(hover, disturbance_gain=bad)
+    assert ctrl.disturbance_gain == 0.05
+    np.testing.assert_array_equal(ctrl.r_weights, mpc.DEFAULT_R)

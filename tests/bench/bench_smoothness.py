@@ -5,12 +5,18 @@ fractions of the [-1, 1] travel) while airborne on the mission, the same in the 
 (3.5-8 s) and in cruise, the rms noise of the u setpoint in the climb (ft/s, about its 0.5 s
 moving average), the rms and max path error (m), and whether the mission completed.
 
-    PYTHONPATH=. python3 tests/bench/bench_smoothness.py [--speeds 0.5 2] [--json FILE]
-        [--core JSON] [--noise JSON] [--duration S]
+    PYTHONPATH=. python3 tests/bench/bench_smoothness.py [--speeds 0.5 2 3] [--json FILE]
+        [--core JSON] [--noise JSON] [--duration S] [--sources]
 
 --noise: navigation noise overrides (SIM_NSE_ keys, SI: {"U": 0, ...}) to find where the chatter
-comes from (one channel's noise at a time); --core: CoreConfig overrides; --duration: a shorter
-flight (the climb is 3.5-8 s, cruise from 20 s).
+comes from (one channel's noise at a time); --core: CoreConfig overrides (the smooth setting:
+'{"disturbance_gain": 0.05}'); --duration: a shorter flight (the climb is 3.5-8 s, cruise from
+20 s). --sources flies the first speed calm once per suspect instead: as configured, each
+group of navigation noise off (velocities, rates, attitude, position), all of it off, and the
+MPC's disturbance estimate off (CoreConfig.disturbance_gain 0); what a row's steps lose is
+that source's share. (Without any noise the steps left in cruise are the answer to the
+double circle's corners: 15 degrees at every waypoint, the guidance's velocity command ramped
+at its cmd_accel_mps2.)
 """
 
 from __future__ import annotations
@@ -25,6 +31,16 @@ import numpy as np
 from gcs_tools import scenario
 
 WIND = {"speed_mps": 3.0, "from_deg": 270.0, "turb_mps": 0.5}
+
+_GROUPS = {"velocity": ("U", "V", "W"), "rates": ("P", "Q", "R"), "attitude": ("PHI", "THE", "PSI"),
+           "position": ("N", "E", "D")}
+#: --sources: (label, navigation noise overrides, CoreConfig overrides)
+SOURCES: tuple[tuple[str, dict, dict], ...] = (
+    ("as configured", {}, {}),
+    *((f"no {g} noise", dict.fromkeys(chs, 0.0), {}) for g, chs in _GROUPS.items()),
+    ("no noise at all", {ch: 0.0 for chs in _GROUPS.values() for ch in chs}, {}),
+    ("no disturbance estimate", {}, {"disturbance_gain": 0.0}),
+)
 
 
 def _rms_step(u: np.ndarray) -> list[float]:
@@ -86,16 +102,25 @@ def fmt(r: dict) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--speeds", type=float, nargs="+", default=[0.5, 2.0])
+    ap.add_argument("--speeds", type=float, nargs="+", default=[0.5, 2.0, 3.0])
     ap.add_argument("--calm-only", action="store_true")
     ap.add_argument("--core", type=json.loads, default=None, help="CoreConfig overrides, JSON")
     ap.add_argument("--noise", type=json.loads, default=None,
                     help="navigation noise overrides (SIM_NSE_ keys, SI), JSON")
     ap.add_argument("--duration", type=float, default=None, help="simulated s (a segment)")
+    ap.add_argument("--sources", action="store_true",
+                    help="where the chatter comes from: one flight per suspect source")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     out = []
-    for speed in a.speeds:
+    if a.sources:
+        for label, noise, core in SOURCES:
+            r = fly(a.speeds[0], False, {**(a.core or {}), **core},
+                    noise={**(a.noise or {}), **noise}, duration_s=a.duration)
+            r["source"] = label
+            print(f"{label:24s} {fmt(r)}", flush=True)
+            out.append(r)
+    for speed in [] if a.sources else a.speeds:
         for wind in (False,) if a.calm_only else (False, True):
             r = fly(speed, wind, a.core, noise=a.noise, duration_s=a.duration)
             print(fmt(r), flush=True)

@@ -1,0 +1,94 @@
+"""Smooth commands (issue 13): the MPC's disturbance estimate gain (CoreConfig.disturbance_gain,
+MPC_DIST_GAIN) and what it does to the commands' change per cycle in the nominal flight.
+
+tests/bench/bench_smoothness.py measures whole flights at every nominal speed, calm and windy,
+and (--sources) where the chatter comes from; this keeps the short version of its property: in
+the nominal flight's steady climb, where the commands move only by what the navigation noise
+makes them, the rms change per cycle of every command is under 0.01 of the travel at the
+smooth gain and is not at the default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import socket
+
+import numpy as np
+import pytest
+
+from autopilot import ap_params
+from autopilot.lib.params import ParamStore
+from autopilot.mpc import DEFAULT_DISTURBANCE_GAIN
+from autopilot.vehicle import Vehicle
+from gcs_tools import scenario
+
+SMOOTH_GAIN = 0.05
+CLIMB = (3.5, 8.0)  # s: the nominal mission's steady climb (bench_smoothness's window)
+
+
+def _climb(gain: float) -> tuple[np.ndarray, float]:
+    """The nominal double circle at 2 m/s, flown for 10 s in process: the rms change per cycle
+    of each command in the climb (fractions of the [-1, 1] travel), and the rms path error."""
+    scn = scenario.load("nominal")
+    assert scn.mission["speed_mps"] == 2.0
+    scn = dataclasses.replace(scn, duration_s=10.0,
+                              core={**scn.core, "disturbance_gain": gain})
+    rec: list = []
+    m = scenario.run_inproc(scn, record=rec)
+    t = np.array([r[0] for r in rec])
+    u = np.array([r[2].command.u for r in rec])
+    climb = (t >= CLIMB[0]) & (t <= CLIMB[1])
+    assert climb.sum() > 200
+    return np.sqrt(np.mean(np.diff(u[climb], axis=0) ** 2, axis=0)), m["rms_path_error_m"]
+
+
+@pytest.mark.inproc
+def test_the_smooth_gain_keeps_every_command_under_a_hundredth_of_its_travel_per_cycle():
+    smooth, path_smooth = _climb(SMOOTH_GAIN)
+    default, path_default = _climb(DEFAULT_DISTURBANCE_GAIN)
+    # the smooth gain: every command moves less than 0.01 of its travel per cycle, rms ...
+    assert np.all(smooth < 0.01), smooth
+    # ... where the default's cyclics move half as much again (the velocity noise through the
+    # disturbance estimate)
+    assert np.all(default[:2] > 0.012), default
+    # and the path is followed as well (the climb's lateral error is the navigation noise's)
+    assert path_smooth <= 1.05 * path_default, (path_smooth, path_default)
+
+
+def _vehicle(store: ParamStore, port: int) -> Vehicle:
+    return Vehicle(store, plant=("127.0.0.1", port), gcs_urls=(f"udpout:127.0.0.1:{port}",),
+                   lockstep=True, mission_path=None, home=(28.0587, -82.4139, 10.0),
+                   log=lambda s: None)
+
+
+def _close(v: Vehicle) -> None:
+    for g in v.gcs:
+        g.link.close()
+    v.plant.close()
+
+
+@pytest.mark.inproc
+def test_mpc_dist_gain_reaches_the_controller_in_flight_and_a_bad_value_changes_nothing():
+    wire = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # a plant and a GCS that never talk
+    wire.bind(("127.0.0.1", 0))
+    port = wire.getsockname()[1]
+    store = ParamStore(ap_params.TABLE, None)
+    assert store["MPC_DIST_GAIN"] == DEFAULT_DISTURBANCE_GAIN
+    vehicles = [_vehicle(store, port)]
+    try:
+        v = vehicles[0]
+        assert v.core.mpc.disturbance_gain == DEFAULT_DISTURBANCE_GAIN
+        prob = v.core.mpc.solver
+        assert store.set("MPC_DIST_GAIN", SMOOTH_GAIN).ok
+        assert v.core.mpc.disturbance_gain == SMOOTH_GAIN
+        assert v.core.config.disturbance_gain == SMOOTH_GAIN
+        assert v.core.mpc.solver is prob  # in flight: the same problem
+        assert not store.set("MPC_DIST_GAIN", 1.5).ok  # out of range: refused
+        assert v.core.mpc.disturbance_gain == SMOOTH_GAIN
+        # a vehicle built with the parameter set starts with it
+        vehicles.append(_vehicle(store, port))
+        assert vehicles[1].core.mpc.disturbance_gain == SMOOTH_GAIN
+    finally:
+        for v in vehicles:
+            _close(v)
+        wire.close()
