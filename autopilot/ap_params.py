@@ -63,9 +63,10 @@ def _defs() -> list[ParamDef]:
         ParamDef("MPC_TLIM_MS", "float", 0.0, 0.0, 1000.0, "ms",
                  "OSQP wall-clock time cap per solve; 0 = none (lockstep runs stay "
                  "reproducible)"),
-        ParamDef("MPC_DIST_GAIN", "float", DEFAULT_DISTURBANCE_GAIN, 0.0, 1.0, "",
-                 "gain of the offset-free disturbance estimate per cycle; lower = smoother "
-                 "commands (less of the velocity noise) but a slower answer to a model error"),
+        ParamDef("MPC_DIST_GAIN_XY", "float", DEFAULT_DISTURBANCE_GAIN, 0.0, 1.0, "",
+                 "gain per cycle of the offset-free disturbance estimate on the horizontal "
+                 "velocities; lower = smoother cyclics (less of the velocity noise) but a "
+                 "slower answer to a model error"),
     ]
     for out, w in zip(("U", "V", "W", "R"), DEFAULT_Q, strict=True):
         d.append(ParamDef(f"MPC_Q_{out}", "float", float(w), 0.0, 1e6, "",

@@ -58,7 +58,12 @@ from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, system_matrices
 from autopilot.lib.units import FT_TO_M
 from autopilot.messages import ActuatorCommand, FaultReport, Measurement, Setpoint, StateEstimate
-from autopilot.mpc import DEFAULT_DISTURBANCE_GAIN, AdaptiveMPC, MPCResult
+from autopilot.mpc import (
+    DEFAULT_DISTURBANCE_GAIN,
+    AdaptiveMPC,
+    MPCResult,
+    disturbance_gains,
+)
 from autopilot.nav_check import NavCheck, NavHealth
 
 CONTROLLERS = ("fta-mpc", "mpc", "baseline", "oracle", "hinf")
@@ -158,11 +163,12 @@ class CoreConfig:
     blocks: tuple[int, ...] | str | None = "auto"
     q_weights: tuple[float, ...] | None = None
     r_weights: tuple[float, ...] | None = None
-    # the MPC's offset-free disturbance estimate's gain (AdaptiveMPC.disturbance_gain, the
-    # MPC_DIST_GAIN parameter): lower is smoother commands (the estimated velocities' noise passes
-    # into the target at this gain) but a slower answer to a model error before it is identified;
-    # tests/bench/bench_smoothness.py and the fault-case table measure both
-    disturbance_gain: float = DEFAULT_DISTURBANCE_GAIN
+    # the gain of the MPC's offset-free disturbance estimate on the horizontal velocities' rows
+    # (mpc.disturbance_gains, MPC_DIST_GAIN_XY; the other rows keep the default): lower is
+    # smoother cyclics (the estimated velocities' noise passes into the target at this gain) but
+    # a slower answer to a model error before it is identified; tests/bench/bench_smoothness.py
+    # and the fault-case scenarios measure both
+    disturbance_gain_xy: float = DEFAULT_DISTURBANCE_GAIN
     max_iter: int = 400
     time_limit_s: float = 1e10  # wall clock: off in lockstep (results must not depend on load)
     # rebuild the prediction model when theta has moved by more than adapt_tol sigma and more
@@ -383,7 +389,8 @@ class FlightCore:
         self.mpc = AdaptiveMPC(nominal, dt=cfg.dt, hp=cfg.hp, max_iter=cfg.max_iter,
                                time_limit_s=cfg.time_limit_s, blocks=cfg.blocks,
                                terminal_radius=cfg.terminal_radius,
-                               disturbance_gain=cfg.disturbance_gain, **mpc_kw)
+                               disturbance_gain=disturbance_gains(cfg.disturbance_gain_xy),
+                               **mpc_kw)
         self.baseline = BaselineController(nominal, dt=cfg.dt)
         self.hinf = HinfController(nominal, dt=cfg.dt,
                                    shape=LoopShape().scaled(cfg.hinf_bandwidth))

@@ -19,7 +19,8 @@ Offset-free tracking: steady-state target **and** state-disturbance estimate
 Both mechanisms are used (``disturbance_gain=0`` switches the estimate off):
 
 * ``d`` (13,) is a filtered one-step prediction error of the current model,
-  ``d <- d + L (x_k - Ad x_{k-1} - Bd u_{k-1} - d)`` with scalar gain ``L = disturbance_gain``
+  ``d <- d + L (x_k - Ad x_{k-1} - Bd u_{k-1} - d)`` with gain ``L = disturbance_gain`` (one
+  for every row, or one per state row)
   (the state is measured in full, so an *output* disturbance would be identically zero; the
   prediction error is its state-space equivalent). With the right model ``d`` stays 0. The
   gain is the estimate's bandwidth, and what it lets through of the estimated state's noise: the
@@ -28,8 +29,10 @@ Both mechanisms are used (``disturbance_gain=0`` switches the estimate off):
   follow that noise at about ``L`` times its size every cycle. On the R-50 this is most of the
   commands' cycle-to-cycle chatter (``python3 tests/bench/bench_smoothness.py --sources``); a
   lower gain smooths them, but answers a model error more slowly, and the command noise it
-  removes is also what excited the parameters before a fault was suspected
-  (``CoreConfig.disturbance_gain``, ``MPC_DIST_GAIN``).
+  removes is also what excited the parameters before a fault was suspected. The flight core
+  lowers it on the horizontal velocities' rows only (:func:`disturbance_gains`,
+  ``CoreConfig.disturbance_gain_xy``, ``MPC_DIST_GAIN_XY``): the cyclics' chatter comes from
+  those, and the vertical row's gain is what a loss of collective effectiveness is found by.
 * The target ``(x_ss, u_ss)`` solves, for the current model and ``d``, the 17 x 17 system::
 
       [ I - Ad   -Bd ] [x_ss]   [d]
@@ -356,15 +359,26 @@ def _augmented_q(Qx: np.ndarray) -> np.ndarray:
     return Qa
 
 
-def _gain(g: float) -> float:
-    """A disturbance gain, validated: a number in [0, 1]."""
+def _gain(g: float | Sequence[float] | np.ndarray) -> float | np.ndarray:
+    """A disturbance gain, validated: a number in [0, 1], or 13 of them (one per state row)."""
     try:
-        ok = 0.0 <= float(g) <= 1.0
+        a = np.asarray(g, dtype=float)
+        ok = a.shape in ((), (NX,)) and bool(np.all((a >= 0.0) & (a <= 1.0)))
     except (TypeError, ValueError):
         ok = False
     if not ok:
-        raise ValueError(f"disturbance_gain must be a number in [0, 1], got {g!r}")
-    return float(g)
+        raise ValueError(f"disturbance_gain must be a number in [0, 1] or {NX} of them, got {g!r}")
+    return float(a) if a.shape == () else a.copy()
+
+
+def disturbance_gains(xy: float, rest: float = DEFAULT_DISTURBANCE_GAIN) -> float | np.ndarray:
+    """The disturbance gain with ``xy`` on the horizontal velocities' rows (u, v) and ``rest``
+    on the others (a plain number when they are equal)."""
+    if xy == rest:
+        return _gain(rest)
+    g = np.full(NX, float(rest))
+    g[[S.u, S.v]] = xy
+    return _gain(g)
 
 
 _PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(R50Params))
@@ -393,7 +407,8 @@ class AdaptiveMPC:
         du_max: input-rate bound per step (scalar or (4,)); None: unbounded.
         max_iter, time_limit_s: OSQP effort caps of every solve.
         max_failures: consecutive non-accepted solves after which results say ``handover``.
-        disturbance_gain: gain of the one-step prediction-error disturbance estimate (0: off).
+        disturbance_gain: gain of the one-step prediction-error disturbance estimate (0: off),
+            one for every row or 13, one per state row (:func:`disturbance_gains`).
         eps_x: regulariser on all 13 states in the stage cost and DARE.
         riccati: "newton" (warm-started Newton-Kleinman, the default), "doubling" (from scratch)
             or "scipy" (scipy.linalg.solve_discrete_are); the fast ones fall back to SciPy.
@@ -417,7 +432,7 @@ class AdaptiveMPC:
         max_iter: int = 400,
         time_limit_s: float = 0.010,
         max_failures: int = 5,
-        disturbance_gain: float = DEFAULT_DISTURBANCE_GAIN,
+        disturbance_gain: float | Sequence[float] | np.ndarray = DEFAULT_DISTURBANCE_GAIN,
         eps_x: float = 1e-3,
         riccati: str = "newton",
         accept_inaccurate: bool = True,
@@ -814,7 +829,7 @@ class AdaptiveMPC:
         max_iter: int | None = None,
         time_limit_s: float | None = None,
         blocks: Sequence[int] | str | None = None,
-        disturbance_gain: float | None = None,
+        disturbance_gain: float | Sequence[float] | np.ndarray | None = None,
     ) -> None:
         """Change weights, horizons, move blocking, rate bound, effort caps or the disturbance
         estimate's gain in flight.
@@ -883,7 +898,7 @@ class AdaptiveMPC:
         u_prev = np.asarray(u_prev, dtype=float).reshape(NU)
         u_prev = np.minimum(np.maximum(u_prev, -1.0), 1.0)
         md = self.model
-        if self._x_last is not None and self.disturbance_gain > 0.0:
+        if self._x_last is not None and np.any(self.disturbance_gain):
             innov = x - md.Ad @ self._x_last - md.Bd @ u_prev
             self.d_hat = self.d_hat + self.disturbance_gain * (innov - self.d_hat)
         self._x_last = x.copy()

@@ -703,7 +703,7 @@ def test_a_kept_terminal_cost_stays_close_and_stabilising_within_its_radius(hove
         AdaptiveMPC(hover, terminal_radius=-0.1)
 
 
-# -- the disturbance estimate's gain (CoreConfig.disturbance_gain, MPC_DIST_GAIN) ------------
+# -- the disturbance estimate's gain (CoreConfig.disturbance_gain_xy, MPC_DIST_GAIN_XY) -------
 
 def _noisy_loop(ctrl, plant, setpoint, n, rng, sigma=0.035, rho=0.92):
     """Closed loop whose controller sees the state with a filtered estimate's velocity error
@@ -723,25 +723,39 @@ def _noisy_loop(ctrl, plant, setpoint, n, rng, sigma=0.035, rho=0.92):
     return np.array(ys), np.array(us)
 
 
-def test_a_lower_disturbance_gain_passes_less_velocity_noise_into_the_commands(hover):
+@pytest.mark.parametrize("low", ["every row", "horizontal rows"])
+def test_a_lower_disturbance_gain_passes_less_velocity_noise_into_the_commands(hover, low):
     # Given the same noisy state estimate (seeded) and a v setpoint on the hover model
     r = np.array([0.0, 3.0, 0.0, 0.0])
+    gains = {"every row": 0.05, "horizontal rows": mpc.disturbance_gains(0.05)}
     steps = {}
-    for gain in (0.2, 0.05):
+    for name, gain in (("default", mpc.DEFAULT_DISTURBANCE_GAIN), ("low", gains[low])):
         ctrl = AdaptiveMPC(hover, blocks="auto", disturbance_gain=gain)
         _, us = _noisy_loop(ctrl, ZohPlant(hover), r, 400, np.random.default_rng(7))
-        steps[gain] = np.sqrt(np.mean(np.diff(us[100:], axis=0) ** 2, axis=0))
-    # Then the commands' cycle-to-cycle change is much smaller at the lower gain: the one-step
+        steps[name] = np.sqrt(np.mean(np.diff(us[100:], axis=0) ** 2, axis=0))
+    # Then the cyclics' cycle-to-cycle change is less than half at the lower gain: the one-step
     # prediction error of a noisy velocity is its step-to-step change, passed at the gain
-    assert np.all(steps[0.05] < 0.7 * steps[0.2]), steps
-    assert np.all(steps[0.05][:2] < 0.5 * steps[0.2][:2]), steps  # the cyclics' half and more
-    assert steps[0.2][:2].min() > 0.01  # (at the default the noise alone moves them that much)
+    assert np.all(steps["low"][:2] < 0.5 * steps["default"][:2]), steps
+    assert np.all(steps["low"] < 0.8 * steps["default"]), steps  # the others no more either
+    assert steps["default"][:2].min() > 0.01  # (at the default the noise moves them that much)
 
 
-@pytest.mark.parametrize("gain", [0.2, 0.05])
+def test_disturbance_gains_lower_only_the_horizontal_velocities_rows():
+    g = mpc.disturbance_gains(0.05)
+    assert isinstance(g, np.ndarray) and g.shape == (NX,)
+    assert g[S.u] == g[S.v] == 0.05
+    assert np.all(np.delete(g, [S.u, S.v]) == mpc.DEFAULT_DISTURBANCE_GAIN)
+    # the default on every row is the plain number the controller always had
+    assert mpc.disturbance_gains(mpc.DEFAULT_DISTURBANCE_GAIN) == mpc.DEFAULT_DISTURBANCE_GAIN
+    with pytest.raises(ValueError, match="disturbance_gain"):
+        mpc.disturbance_gains(-0.5)
+
+
+@pytest.mark.parametrize("gain", [0.2, 0.05, "xy 0.05"])
 def test_offset_free_at_any_disturbance_gain_on_a_wrong_model(hover, gain):
     # Given a controller on the nominal model flying a plant whose Xu and Zcol are off
-    ctrl = AdaptiveMPC(hover, blocks="auto", disturbance_gain=gain)
+    g = mpc.disturbance_gains(0.05) if gain == "xy 0.05" else gain
+    ctrl = AdaptiveMPC(hover, blocks="auto", disturbance_gain=g)
     plant = ZohPlant(hover.replace(Xu=hover.Xu - 0.5, Zcol=0.8 * hover.Zcol))
     r = np.array([4.0, 0.0, -1.0, 0.0])
     ys, _, _ = fly(ctrl, plant, np.zeros(NX), r, 1500)
@@ -760,10 +774,18 @@ def test_disturbance_gain_retunes_in_flight_and_bad_values_change_nothing(hover)
     assert ctrl.disturbance_gain == 0.05 and ctrl.solver is prob
     np.testing.assert_array_equal(ctrl.d_hat, d)
     # and a bad gain is refused with a clear error, nothing changed (nor the weights with it)
-    for bad in (-0.1, 1.5, float("nan"), "fast"):
+    for bad in (-0.1, 1.5, float("nan"), "fast", (0.1, 0.1), np.full(NX, 2.0)):
         with pytest.raises(ValueError, match="disturbance_gain"):
             ctrl.retune(r_weights=(40.0,) * 4, disturbance_gain=bad)
         with pytest.raises(ValueError, match="disturbance_gain"):
             AdaptiveMPC(hover, disturbance_gain=bad)
     assert ctrl.disturbance_gain == 0.05
     np.testing.assert_array_equal(ctrl.r_weights, mpc.DEFAULT_R)
+    # one gain per state row: the rows filter at their own gains
+    g = np.linspace(0.0, 0.6, NX)
+    ctrl.retune(disturbance_gain=g)
+    d0, x_last = ctrl.d_hat.copy(), ctrl._x_last.copy()
+    x, u = x_last + 0.01, np.full(NU, 0.02)
+    ctrl.solve(x, u, np.zeros(4))
+    innov = x - ctrl.model.Ad @ x_last - ctrl.model.Bd @ u
+    np.testing.assert_allclose(ctrl.d_hat, d0 + g * (innov - d0), rtol=0, atol=1e-15)

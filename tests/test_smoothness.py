@@ -1,5 +1,6 @@
-"""Smooth commands (issue 13): the MPC's disturbance estimate gain (CoreConfig.disturbance_gain,
-MPC_DIST_GAIN) and what it does to the commands' change per cycle in the nominal flight.
+"""Smooth commands (issue 13): the gain of the MPC's disturbance estimate on the horizontal
+velocities (CoreConfig.disturbance_gain_xy, MPC_DIST_GAIN_XY) and what it does to the commands'
+change per cycle in the nominal flight.
 
 tests/bench/bench_smoothness.py measures whole flights at every nominal speed, calm and windy,
 and (--sources) where the chatter comes from; this keeps the short version of its property: in
@@ -17,6 +18,7 @@ import numpy as np
 import pytest
 
 from autopilot import ap_params
+from autopilot.lib.model import S
 from autopilot.lib.params import ParamStore
 from autopilot.mpc import DEFAULT_DISTURBANCE_GAIN
 from autopilot.vehicle import Vehicle
@@ -32,7 +34,7 @@ def _climb(gain: float) -> tuple[np.ndarray, float]:
     scn = scenario.load("nominal")
     assert scn.mission["speed_mps"] == 2.0
     scn = dataclasses.replace(scn, duration_s=10.0,
-                              core={**scn.core, "disturbance_gain": gain})
+                              core={**scn.core, "disturbance_gain_xy": gain})
     rec: list = []
     m = scenario.run_inproc(scn, record=rec)
     t = np.array([r[0] for r in rec])
@@ -68,26 +70,28 @@ def _close(v: Vehicle) -> None:
 
 
 @pytest.mark.inproc
-def test_mpc_dist_gain_reaches_the_controller_in_flight_and_a_bad_value_changes_nothing():
+def test_mpc_dist_gain_xy_reaches_the_controller_in_flight_and_a_bad_value_changes_nothing():
     wire = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # a plant and a GCS that never talk
     wire.bind(("127.0.0.1", 0))
     port = wire.getsockname()[1]
     store = ParamStore(ap_params.TABLE, None)
-    assert store["MPC_DIST_GAIN"] == DEFAULT_DISTURBANCE_GAIN
+    assert store["MPC_DIST_GAIN_XY"] == DEFAULT_DISTURBANCE_GAIN
+    smooth = np.full(13, DEFAULT_DISTURBANCE_GAIN)
+    smooth[[S.u, S.v]] = SMOOTH_GAIN  # the horizontal velocities' rows, the others as they were
     vehicles = [_vehicle(store, port)]
     try:
         v = vehicles[0]
         assert v.core.mpc.disturbance_gain == DEFAULT_DISTURBANCE_GAIN
         prob = v.core.mpc.solver
-        assert store.set("MPC_DIST_GAIN", SMOOTH_GAIN).ok
-        assert v.core.mpc.disturbance_gain == SMOOTH_GAIN
-        assert v.core.config.disturbance_gain == SMOOTH_GAIN
+        assert store.set("MPC_DIST_GAIN_XY", SMOOTH_GAIN).ok
+        np.testing.assert_array_equal(v.core.mpc.disturbance_gain, smooth)
+        assert v.core.config.disturbance_gain_xy == SMOOTH_GAIN
         assert v.core.mpc.solver is prob  # in flight: the same problem
-        assert not store.set("MPC_DIST_GAIN", 1.5).ok  # out of range: refused
-        assert v.core.mpc.disturbance_gain == SMOOTH_GAIN
+        assert not store.set("MPC_DIST_GAIN_XY", 1.5).ok  # out of range: refused
+        np.testing.assert_array_equal(v.core.mpc.disturbance_gain, smooth)
         # a vehicle built with the parameter set starts with it
         vehicles.append(_vehicle(store, port))
-        assert vehicles[1].core.mpc.disturbance_gain == SMOOTH_GAIN
+        np.testing.assert_array_equal(vehicles[1].core.mpc.disturbance_gain, smooth)
     finally:
         for v in vehicles:
             _close(v)

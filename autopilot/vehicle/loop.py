@@ -50,6 +50,7 @@ from autopilot.lib.params import ParamStore
 from autopilot.lib.rerun_log import FlightLog
 from autopilot.messages import Setpoint
 from autopilot.mission_protocol import MissionServer
+from autopilot.mpc import disturbance_gains
 from autopilot.nav_check import SENSOR_FIXED, SUSPECTS
 from autopilot.vehicle.actions import ActionsMixin
 from autopilot.vehicle.commander import Commander, CommanderConfig
@@ -169,7 +170,7 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
             rate_hz=self.rate_hz, theta_names=names, hp=int(st["MPC_HP"]),
             q_weights=tuple(st[f"MPC_Q_{c}"] for c in "UVWR"),
             r_weights=tuple(st[f"MPC_R_{c}"] for c in ("LAT", "LON", "PED", "COL")),
-            max_iter=int(st["MPC_MAX_ITER"]), disturbance_gain=st["MPC_DIST_GAIN"],
+            max_iter=int(st["MPC_MAX_ITER"]), disturbance_gain_xy=st["MPC_DIST_GAIN_XY"],
             time_limit_s=(st["MPC_TLIM_MS"] * 1e-3) if st["MPC_TLIM_MS"] > 0 else 1e10,
             fault_k_sigma=st["EST_FLT_K"], fault_hold_s=st["EST_FLT_T"],
             inflate_on_fault=st["EST_INFLATE"], probe=bool(st["EST_PROBE_EN"]),
@@ -216,9 +217,9 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
                 self.core.mpc.retune(r_weights=cfg.r_weights)
             elif name == "MPC_MAX_ITER":
                 self.core.mpc.retune(max_iter=int(value))
-            elif name == "MPC_DIST_GAIN":
-                cfg.disturbance_gain = float(value)
-                self.core.mpc.retune(disturbance_gain=float(value))
+            elif name == "MPC_DIST_GAIN_XY":
+                cfg.disturbance_gain_xy = float(value)
+                self.core.mpc.retune(disturbance_gain=disturbance_gains(float(value)))
             elif name == "MPC_TLIM_MS":
                 self.core.mpc.retune(time_limit_s=value * 1e-3 if value > 0 else 1e10)
         elif name.startswith("EST_") and name.endswith("_Q"):
