@@ -10,13 +10,13 @@ moving average), the rms and max path error (m), and whether the mission complet
 
 --noise: navigation noise overrides (SIM_NSE_ keys, SI: {"U": 0, ...}) to find where the chatter
 comes from (one channel's noise at a time); --core: CoreConfig overrides (the smooth setting:
-'{"disturbance_gain": 0.05}'); --duration: a shorter flight (the climb is 3.5-8 s, cruise from
-20 s). --sources flies the first speed calm once per suspect instead: as configured, each
-group of navigation noise off (velocities, rates, attitude, position), all of it off, and the
-MPC's disturbance estimate off (CoreConfig.disturbance_gain 0); what a row's steps lose is
-that source's share. (Without any noise the steps left in cruise are the answer to the
-double circle's corners: 15 degrees at every waypoint, the guidance's velocity command ramped
-at its cmd_accel_mps2.)
+'{"disturbance_gain_xy": 0.05}', MPC_DIST_GAIN_XY); --duration: a shorter flight (the climb is
+3.5-8 s, cruise from 20 s). --sources flies the first speed calm once per suspect instead: as
+configured, each group of navigation noise off (velocities, rates, attitude, position), all of
+it off, and the MPC's disturbance estimate on the horizontal velocities off
+(CoreConfig.disturbance_gain_xy 0); what a row's steps lose is that source's share. (Without
+any noise the steps left in cruise are the answer to the double circle's corners: 15 degrees
+at every waypoint, the guidance's velocity command ramped at its cmd_accel_mps2.)
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ SOURCES: tuple[tuple[str, dict, dict], ...] = (
     ("as configured", {}, {}),
     *((f"no {g} noise", dict.fromkeys(chs, 0.0), {}) for g, chs in _GROUPS.items()),
     ("no noise at all", {ch: 0.0 for chs in _GROUPS.values() for ch in chs}, {}),
-    ("no disturbance estimate", {}, {"disturbance_gain": 0.0}),
+    ("no disturbance est. u v", {}, {"disturbance_gain_xy": 0.0}),
 )
 
 
