@@ -164,10 +164,12 @@ class CoreConfig:
     q_weights: tuple[float, ...] | None = None
     r_weights: tuple[float, ...] | None = None
     # the gain of the MPC's offset-free disturbance estimate on the horizontal velocities' rows
-    # (mpc.disturbance_gains, MPC_DIST_GAIN_XY; the other rows keep the default): lower is
-    # smoother cyclics (the estimated velocities' noise passes into the target at this gain) but
-    # a slower answer to a model error before it is identified; tests/bench/bench_smoothness.py
-    # and the fault-case scenarios measure both
+    # in nominal flight (mpc.disturbance_gains, MPC_DIST_GAIN_XY; the other rows, and every row
+    # while a fault is suspected or in force, keep the default): lower is smoother cyclics (the
+    # estimated velocities' noise passes into the target at this gain) but a slower answer to a
+    # model error before it is identified (held low through fault-case-1-wind, the vehicle left
+    # the path by 4.1 m); tests/bench/bench_smoothness.py and the fault-case scenarios measure
+    # both
     disturbance_gain_xy: float = DEFAULT_DISTURBANCE_GAIN
     max_iter: int = 400
     time_limit_s: float = 1e10  # wall clock: off in lockstep (results must not depend on load)
@@ -391,6 +393,7 @@ class FlightCore:
                                terminal_radius=cfg.terminal_radius,
                                disturbance_gain=disturbance_gains(cfg.disturbance_gain_xy),
                                **mpc_kw)
+        self._d_gain = (cfg.disturbance_gain_xy, self.mpc.disturbance_gain)  # (_disturbance_gain)
         self.baseline = BaselineController(nominal, dt=cfg.dt)
         self.hinf = HinfController(nominal, dt=cfg.dt,
                                    shape=LoopShape().scaled(cfg.hinf_bandwidth))
@@ -689,6 +692,8 @@ class FlightCore:
             if self._last_used in ("baseline", "hinf"):  # back from them: no stale plan
                 self.mpc.reset()
             self._update_model(est)
+            self.mpc.disturbance_gain = self._disturbance_gain(
+                bool(active) or meas.t_s < self._probe_until)
             res = self.mpc.solve(x_plan, self.u_prev, sp)
             self.stats.solve_time_s.append(res.solve_time_s)
             if res.from_fallback:
@@ -710,6 +715,15 @@ class FlightCore:
         self.stats.cycles += 1
         cmd = ActuatorCommand(meas.t_s, u, source=used)
         return CycleOutput(meas.t_s, cmd, est, setpoint, res, events, used, probing, nav)
+
+    def _disturbance_gain(self, fault: bool) -> float | np.ndarray:
+        """The MPC's disturbance gain this cycle: CoreConfig.disturbance_gain_xy on the
+        horizontal velocities' rows in nominal flight; the default on every row while a fault is
+        suspected or in force (its probing window), where the gain is the fault's rejection."""
+        xy = DEFAULT_DISTURBANCE_GAIN if fault else self.config.disturbance_gain_xy
+        if xy != self._d_gain[0]:
+            self._d_gain = (xy, disturbance_gains(xy))
+        return self._d_gain[1]
 
     def _open(self, name: str, t_s: float, inflate: bool = True,
               roll_back: bool = True) -> None:

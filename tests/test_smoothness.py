@@ -84,11 +84,14 @@ def test_mpc_dist_gain_xy_reaches_the_controller_in_flight_and_a_bad_value_chang
         assert v.core.mpc.disturbance_gain == DEFAULT_DISTURBANCE_GAIN
         prob = v.core.mpc.solver
         assert store.set("MPC_DIST_GAIN_XY", SMOOTH_GAIN).ok
-        np.testing.assert_array_equal(v.core.mpc.disturbance_gain, smooth)
         assert v.core.config.disturbance_gain_xy == SMOOTH_GAIN
+        # the core's next cycle flies it in nominal flight, the default while a fault is
+        # suspected or in force
+        np.testing.assert_array_equal(v.core._disturbance_gain(fault=False), smooth)
+        assert v.core._disturbance_gain(fault=True) == DEFAULT_DISTURBANCE_GAIN
         assert v.core.mpc.solver is prob  # in flight: the same problem
         assert not store.set("MPC_DIST_GAIN_XY", 1.5).ok  # out of range: refused
-        np.testing.assert_array_equal(v.core.mpc.disturbance_gain, smooth)
+        np.testing.assert_array_equal(v.core._disturbance_gain(fault=False), smooth)
         # a vehicle built with the parameter set starts with it
         vehicles.append(_vehicle(store, port))
         np.testing.assert_array_equal(vehicles[1].core.mpc.disturbance_gain, smooth)
@@ -96,3 +99,20 @@ def test_mpc_dist_gain_xy_reaches_the_controller_in_flight_and_a_bad_value_chang
         for v in vehicles:
             _close(v)
         wire.close()
+
+
+@pytest.mark.inproc
+def test_the_smooth_gain_gives_way_while_a_fault_is_suspected():
+    """Fault case 1 in 3 m/s of wind (Xu -> 3 at 5 s, found in about a second): the horizontal
+    disturbance estimate is what holds the path until Xu is identified. With the smooth gain
+    held through the fault the vehicle left the path by 4.1 m (the criterion is 3 m); the
+    core flies the default gain while the fault is suspected or in force, and the path is held
+    as at the default."""
+    scn = scenario.load("fault-case-1-wind")
+    scn = dataclasses.replace(scn, core={**scn.core, "disturbance_gain_xy": SMOOTH_GAIN})
+    gains: list = []
+    m = scenario.run_inproc(scn, on_core=lambda core: gains.append(core))
+    assert m["passed"], m["failures"]
+    assert m["faults_reported"] == ["Xu"] and m["max_path_error_m"] < 0.5
+    # (and the core is back on the default gain: the fault is in force at the end)
+    assert gains[0].mpc.disturbance_gain == DEFAULT_DISTURBANCE_GAIN

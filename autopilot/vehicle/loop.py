@@ -50,7 +50,6 @@ from autopilot.lib.params import ParamStore
 from autopilot.lib.rerun_log import FlightLog
 from autopilot.messages import Setpoint
 from autopilot.mission_protocol import MissionServer
-from autopilot.mpc import disturbance_gains
 from autopilot.nav_check import SENSOR_FIXED, SUSPECTS
 from autopilot.vehicle.actions import ActionsMixin
 from autopilot.vehicle.commander import Commander, CommanderConfig
@@ -217,9 +216,8 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
                 self.core.mpc.retune(r_weights=cfg.r_weights)
             elif name == "MPC_MAX_ITER":
                 self.core.mpc.retune(max_iter=int(value))
-            elif name == "MPC_DIST_GAIN_XY":
+            elif name == "MPC_DIST_GAIN_XY":  # (FlightCore takes it up the next cycle)
                 cfg.disturbance_gain_xy = float(value)
-                self.core.mpc.retune(disturbance_gain=disturbance_gains(float(value)))
             elif name == "MPC_TLIM_MS":
                 self.core.mpc.retune(time_limit_s=value * 1e-3 if value > 0 else 1e10)
         elif name.startswith("EST_") and name.endswith("_Q"):
