@@ -30,9 +30,10 @@ Both mechanisms are used (``disturbance_gain=0`` switches the estimate off):
   commands' cycle-to-cycle chatter (``python3 tests/bench/bench_smoothness.py --sources``); a
   lower gain smooths them, but answers a model error more slowly, and the command noise it
   removes is also what excited the parameters before a fault was suspected. The flight core
-  lowers it on the horizontal velocities' rows only (:func:`disturbance_gains`,
-  ``CoreConfig.disturbance_gain_xy``, ``MPC_DIST_GAIN_XY``): the cyclics' chatter comes from
-  those, and the vertical row's gain is what a loss of collective effectiveness is found by.
+  can lower it on the horizontal velocities' rows only, in nominal flight only
+  (:func:`disturbance_gains`, ``CoreConfig.disturbance_gain_xy``, ``MPC_DIST_GAIN_XY``): the
+  cyclics' chatter comes from those rows, the vertical row's gain is what a loss of collective
+  effectiveness is found by, and a fault's model error is rejected at the default.
 * The target ``(x_ss, u_ss)`` solves, for the current model and ``d``, the 17 x 17 system::
 
       [ I - Ad   -Bd ] [x_ss]   [d]
