@@ -899,9 +899,10 @@ class AdaptiveMPC:
         u_prev = np.asarray(u_prev, dtype=float).reshape(NU)
         u_prev = np.minimum(np.maximum(u_prev, -1.0), 1.0)
         md = self.model
-        if self._x_last is not None and np.any(self.disturbance_gain):
+        g = self.disturbance_gain
+        if self._x_last is not None and (g > 0.0 if isinstance(g, float) else g.any()):
             innov = x - md.Ad @ self._x_last - md.Bd @ u_prev
-            self.d_hat = self.d_hat + self.disturbance_gain * (innov - self.d_hat)
+            self.d_hat = self.d_hat + g * (innov - self.d_hat)
         self._x_last = x.copy()
         w = self._w
         w[:NX] = x
