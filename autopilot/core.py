@@ -58,7 +58,12 @@ from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, system_matrices
 from autopilot.lib.units import FT_TO_M
 from autopilot.messages import ActuatorCommand, FaultReport, Measurement, Setpoint, StateEstimate
-from autopilot.mpc import AdaptiveMPC, MPCResult
+from autopilot.mpc import (
+    DEFAULT_DISTURBANCE_GAIN,
+    AdaptiveMPC,
+    MPCResult,
+    disturbance_gains,
+)
 from autopilot.nav_check import NavCheck, NavHealth
 
 CONTROLLERS = ("fta-mpc", "mpc", "baseline", "oracle", "hinf")
@@ -158,6 +163,14 @@ class CoreConfig:
     blocks: tuple[int, ...] | str | None = "auto"
     q_weights: tuple[float, ...] | None = None
     r_weights: tuple[float, ...] | None = None
+    # the gain of the MPC's offset-free disturbance estimate on the horizontal velocities' rows
+    # in nominal flight (mpc.disturbance_gains, MPC_DIST_GAIN_XY; the other rows, and every row
+    # while a fault is suspected or in force, keep the default): lower is smoother cyclics (the
+    # estimated velocities' noise passes into the target at this gain) but a slower answer to a
+    # model error before it is identified (held low through fault-case-1-wind, the vehicle left
+    # the path by 4.1 m); tests/bench/bench_smoothness.py and the fault-case scenarios measure
+    # both
+    disturbance_gain_xy: float = DEFAULT_DISTURBANCE_GAIN
     max_iter: int = 400
     time_limit_s: float = 1e10  # wall clock: off in lockstep (results must not depend on load)
     # rebuild the prediction model when theta has moved by more than adapt_tol sigma and more
@@ -377,7 +390,10 @@ class FlightCore:
             mpc_kw["r_weights"] = cfg.r_weights
         self.mpc = AdaptiveMPC(nominal, dt=cfg.dt, hp=cfg.hp, max_iter=cfg.max_iter,
                                time_limit_s=cfg.time_limit_s, blocks=cfg.blocks,
-                               terminal_radius=cfg.terminal_radius, **mpc_kw)
+                               terminal_radius=cfg.terminal_radius,
+                               disturbance_gain=disturbance_gains(cfg.disturbance_gain_xy),
+                               **mpc_kw)
+        self._d_gain = (cfg.disturbance_gain_xy, self.mpc.disturbance_gain)  # (_disturbance_gain)
         self.baseline = BaselineController(nominal, dt=cfg.dt)
         self.hinf = HinfController(nominal, dt=cfg.dt,
                                    shape=LoopShape().scaled(cfg.hinf_bandwidth))
@@ -686,6 +702,8 @@ class FlightCore:
             if self._last_used in ("baseline", "hinf"):  # back from them: no stale plan
                 self.mpc.reset()
             self._update_model(est)
+            self.mpc.disturbance_gain = self._disturbance_gain(
+                bool(active) or meas.t_s < self._probe_until)
             res = self.mpc.solve(x_plan, self.u_prev, sp)
             self.stats.solve_time_s.append(res.solve_time_s)
             if res.from_fallback:
@@ -707,6 +725,15 @@ class FlightCore:
         self.stats.cycles += 1
         cmd = ActuatorCommand(meas.t_s, u, source=used)
         return CycleOutput(meas.t_s, cmd, est, setpoint, res, events, used, probing, nav)
+
+    def _disturbance_gain(self, fault: bool) -> float | np.ndarray:
+        """The MPC's disturbance gain this cycle: CoreConfig.disturbance_gain_xy on the
+        horizontal velocities' rows in nominal flight; the default on every row while a fault is
+        suspected or in force (its probing window), where the gain is the fault's rejection."""
+        xy = DEFAULT_DISTURBANCE_GAIN if fault else self.config.disturbance_gain_xy
+        if xy != self._d_gain[0]:
+            self._d_gain = (xy, disturbance_gains(xy))
+        return self._d_gain[1]
 
     def _open(self, name: str, t_s: float, inflate: bool = True,
               roll_back: bool = True) -> None:

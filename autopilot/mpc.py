@@ -19,9 +19,21 @@ Offset-free tracking: steady-state target **and** state-disturbance estimate
 Both mechanisms are used (``disturbance_gain=0`` switches the estimate off):
 
 * ``d`` (13,) is a filtered one-step prediction error of the current model,
-  ``d <- d + L (x_k - Ad x_{k-1} - Bd u_{k-1} - d)`` with scalar gain ``L = disturbance_gain``
+  ``d <- d + L (x_k - Ad x_{k-1} - Bd u_{k-1} - d)`` with gain ``L = disturbance_gain`` (one
+  for every row, or one per state row)
   (the state is measured in full, so an *output* disturbance would be identically zero; the
-  prediction error is its state-space equivalent). With the right model ``d`` stays 0.
+  prediction error is its state-space equivalent). With the right model ``d`` stays 0. The
+  gain is the estimate's bandwidth, and what it lets through of the estimated state's noise: the
+  one-step prediction error of a filtered velocity is its step-to-step change, and ``d`` on a
+  velocity row is an acceleration held over the whole horizon, so the target and the first move
+  follow that noise at about ``L`` times its size every cycle. On the R-50 this is most of the
+  commands' cycle-to-cycle chatter (``python3 tests/bench/bench_smoothness.py --sources``); a
+  lower gain smooths them, but answers a model error more slowly, and the command noise it
+  removes is also what excited the parameters before a fault was suspected. The flight core
+  can lower it on the horizontal velocities' rows only, in nominal flight only
+  (:func:`disturbance_gains`, ``CoreConfig.disturbance_gain_xy``, ``MPC_DIST_GAIN_XY``): the
+  cyclics' chatter comes from those rows, the vertical row's gain is what a loss of collective
+  effectiveness is found by, and a fault's model error is rejected at the default.
 * The target ``(x_ss, u_ss)`` solves, for the current model and ``d``, the 17 x 17 system::
 
       [ I - Ad   -Bd ] [x_ss]   [d]
@@ -201,6 +213,8 @@ OUTPUT_STATES: tuple[int, ...] = (S.u, S.v, S.w, S.r)
 
 DEFAULT_Q: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 20.0)
 DEFAULT_R: tuple[float, float, float, float] = (20.0, 20.0, 20.0, 20.0)
+#: the offset-free disturbance estimate's gain per cycle (module docstring)
+DEFAULT_DISTURBANCE_GAIN = 0.2
 
 
 #: Default control horizon: every step free up to this many, held after (longer horizons keep
@@ -347,6 +361,28 @@ def _augmented_q(Qx: np.ndarray) -> np.ndarray:
     return Qa
 
 
+def _gain(g: float | Sequence[float] | np.ndarray) -> float | np.ndarray:
+    """A disturbance gain, validated: a number in [0, 1], or 13 of them (one per state row)."""
+    try:
+        a = np.asarray(g, dtype=float)
+        ok = a.shape in ((), (NX,)) and bool(np.all((a >= 0.0) & (a <= 1.0)))
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"disturbance_gain must be a number in [0, 1] or {NX} of them, got {g!r}")
+    return float(a) if a.shape == () else a.copy()
+
+
+def disturbance_gains(xy: float, rest: float = DEFAULT_DISTURBANCE_GAIN) -> float | np.ndarray:
+    """The disturbance gain with ``xy`` on the horizontal velocities' rows (u, v) and ``rest``
+    on the others (a plain number when they are equal)."""
+    if xy == rest:
+        return _gain(rest)
+    g = np.full(NX, float(rest))
+    g[[S.u, S.v]] = xy
+    return _gain(g)
+
+
 _PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(R50Params))
 
 
@@ -373,7 +409,8 @@ class AdaptiveMPC:
         du_max: input-rate bound per step (scalar or (4,)); None: unbounded.
         max_iter, time_limit_s: OSQP effort caps of every solve.
         max_failures: consecutive non-accepted solves after which results say ``handover``.
-        disturbance_gain: gain of the one-step prediction-error disturbance estimate (0: off).
+        disturbance_gain: gain of the one-step prediction-error disturbance estimate (0: off),
+            one for every row or 13, one per state row (:func:`disturbance_gains`).
         eps_x: regulariser on all 13 states in the stage cost and DARE.
         riccati: "newton" (warm-started Newton-Kleinman, the default), "doubling" (from scratch)
             or "scipy" (scipy.linalg.solve_discrete_are); the fast ones fall back to SciPy.
@@ -397,7 +434,7 @@ class AdaptiveMPC:
         max_iter: int = 400,
         time_limit_s: float = 0.010,
         max_failures: int = 5,
-        disturbance_gain: float = 0.2,
+        disturbance_gain: float | Sequence[float] | np.ndarray = DEFAULT_DISTURBANCE_GAIN,
         eps_x: float = 1e-3,
         riccati: str = "newton",
         accept_inaccurate: bool = True,
@@ -413,11 +450,9 @@ class AdaptiveMPC:
             raise ValueError(f"riccati must be one of {RICCATI}, got {riccati!r}")
         if max_failures < 1:
             raise ValueError(f"max_failures must be >= 1, got {max_failures}")
-        if not 0.0 <= disturbance_gain <= 1.0:
-            raise ValueError(f"disturbance_gain must be in [0, 1], got {disturbance_gain}")
         self.dt = float(dt)
         self.max_failures = int(max_failures)
-        self.disturbance_gain = float(disturbance_gain)
+        self.disturbance_gain = _gain(disturbance_gain)
         self.eps_x = float(eps_x)
         self.riccati = riccati
         self.accept_inaccurate = bool(accept_inaccurate)
@@ -796,17 +831,21 @@ class AdaptiveMPC:
         max_iter: int | None = None,
         time_limit_s: float | None = None,
         blocks: Sequence[int] | str | None = None,
+        disturbance_gain: float | Sequence[float] | np.ndarray | None = None,
     ) -> None:
-        """Change weights, horizons, move blocking, rate bound or effort caps in flight.
+        """Change weights, horizons, move blocking, rate bound, effort caps or the disturbance
+        estimate's gain in flight.
 
-        Every change rebuilds the model data; weights and the rate bound are pushed into the
-        same problem, a horizon or blocking change sets OSQP up again (rare).
+        Every change but the gain's rebuilds the model data; weights and the rate bound are
+        pushed into the same problem, a horizon or blocking change sets OSQP up again (rare).
         ``du_max="keep"`` leaves the rate bound, None removes it. The disturbance estimate and
-        failure count survive; the fall-back plan survives unless the horizons change. A bad
-        value raises ValueError and changes nothing.
+        failure count survive (a new gain filters the estimate on from where it is); the
+        fall-back plan survives unless the horizons change. A bad value raises ValueError and
+        changes nothing.
         """
         if isinstance(du_max, str) and du_max != "keep":
             raise ValueError(f"du_max: a bound, None or 'keep', not {du_max!r}")
+        new_gain = self.disturbance_gain if disturbance_gain is None else _gain(disturbance_gain)
         new_hp = self.hp if hp is None else int(hp)
         new_hw = self.hw if hw is None else int(hw)
         if blocks is None and hu is None:
@@ -837,6 +876,7 @@ class AdaptiveMPC:
             )
         if blocks is not None and not isinstance(blocks, str):
             self._blocks_arg = tuple(blocks)
+        self.disturbance_gain = new_gain
         weights_changed = q_weights is not None or r_weights is not None
         if horizons[:3] != (self.hp, self.hw, self.blocks):
             self._set_horizons(*horizons)
@@ -861,9 +901,10 @@ class AdaptiveMPC:
         u_prev = np.array([min(max(v, -1.0), 1.0) for v in
                            np.asarray(u_prev, dtype=float).reshape(NU).tolist()])
         md = self.model
-        if self._x_last is not None and self.disturbance_gain > 0.0:
+        g = self.disturbance_gain
+        if self._x_last is not None and (g > 0.0 if isinstance(g, float) else g.any()):
             innov = x - md.Ad @ self._x_last - md.Bd @ u_prev
-            self.d_hat = self.d_hat + self.disturbance_gain * (innov - self.d_hat)
+            self.d_hat = self.d_hat + g * (innov - self.d_hat)
         self._x_last = x.copy()
         w = self._w
         w[:NX] = x
