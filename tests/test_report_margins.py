@@ -53,6 +53,79 @@ def test_a_search_seeded_with_the_ceiling_needs_two_probes_when_it_matches_it():
     assert w.margin <= 1.1 < w.bad and w.bad - w.margin <= 0.25
 
 
+def _cell(rule_o, rule_f, case=2, tol=0.5, ok=0.0, bad=4.0, log=False):
+    """One cell's oracle and fta-mpc searches to their tolerance (the fta-mpc's seeded with the
+    oracle's bracket, as the campaign's), then refined by refine_to_line as the campaign does:
+    refine() between rounds, each unfinished search advanced one probe by its rule."""
+    from gcs_tools.report.flights.margins import refine_to_line
+
+    o = _search(flights.Bisection(case, "oracle", 1.0, ok, bad, 6, None, tol=tol, log=log),
+                rule_o)
+    f = flights.Bisection(case, "fta-mpc", 1.0, ok, bad, 6, None, tol=tol, log=log)
+    f.seed_from(o)
+    _search(f, rule_f)
+    refine = refine_to_line([o, f])
+    before = (o.probes[:], f.probes[:])
+    for _ in range(50):
+        refine()
+        moved = False
+        for b, rule in ((o, rule_o), (f, rule_f)):
+            if (v := b.next_value()) is not None:
+                b.update(v, rule(v))
+                moved = True
+        if not moved:
+            break
+    return o, f, before
+
+
+@pytest.mark.unit
+def test_a_cell_straddling_the_line_is_searched_until_its_verdict_is_decided():
+    from gcs_tools.report.flights.margins import line_verdict
+
+    # fault case 2 at 1 m/s as flown (seed 1, steps of 1/16): the oracle survives Xu 3.3125
+    # and crashes at 3.375, fta-mpc survives 2.75 and crashes at 2.8125. At the campaign's
+    # 0.5 the brackets were 3.0-3.5 and 2.625-3.0: 75-114 %, either side of 90 %.
+    rule_o, rule_f = (lambda v: v <= 3.3125), (lambda v: v <= 2.75)
+    o, f, (o0, f0) = _cell(rule_o, rule_f)
+    assert line_verdict(f, o).verdict == "short"
+    assert o.probes[:len(o0)] == o0 and f.probes[:len(f0)] == f0  # refined, not redone
+    assert len(o.probes) + len(f.probes) > len(o0) + len(f0)
+    v = line_verdict(f, o)
+    assert v.lo <= 2.75 / 3.3125 <= v.hi < 0.9  # the true ratio, 83 %, inside the bounds
+
+
+@pytest.mark.unit
+def test_equal_margins_are_refined_to_met_and_a_decided_cell_is_left_alone():
+    from gcs_tools.report.flights.margins import line_verdict
+
+    o, f, (o0, f0) = _cell(lambda v: v <= 2.6, lambda v: v <= 2.6)
+    assert line_verdict(f, o).verdict == "met"
+    assert f.bad - f.margin < 0.5 or o.bad - o.margin < 0.5  # at 0.5 it was open: 83-120 %
+    # both survive the extreme: met at once, nothing flown beyond the two probes of 4.0
+    o, f, (o0, f0) = _cell(lambda v: True, lambda v: True)
+    assert (o.probes, f.probes) == ([(4.0, True)], [(4.0, True)])
+    assert line_verdict(f, o).verdict == "met"
+    # far short: decided by the first brackets, no further probe
+    o, f, (o0, f0) = _cell(lambda v: v <= 3.9, lambda v: v <= 1.1)
+    assert (o.probes, f.probes) == (o0, f0) and line_verdict(f, o).verdict == "short"
+
+
+@pytest.mark.unit
+def test_refinement_stops_at_its_finest_step_and_the_loss_factor_compares_losses():
+    from gcs_tools.report.flights.cases import REFINE_TOL_FRACTION
+    from gcs_tools.report.flights.margins import line_verdict, verdict_of
+
+    # exactly on the line (2.7 = 90 % of 3.0): undecidable at any resolution; both brackets
+    # refined down to 1/8 of the tolerance, and no finer
+    o, f, _ = _cell(lambda v: v <= 3.0, lambda v: v <= 2.7)
+    assert line_verdict(f, o).verdict == "open"
+    for b in (o, f):
+        assert REFINE_TOL_FRACTION * 0.5 / 2 < b.width <= REFINE_TOL_FRACTION * 0.5 + 1e-12
+    # the collective (case 4, smaller is worse): a factor 0.1 is a 90 % loss, 0.01 a 99 % one
+    assert verdict_of(4, (0.1, 0.05, True), (0.01, 0.01, False)).verdict == "met"
+    assert verdict_of(4, (0.5, 0.4, True), (0.01, 0.01, False)).verdict == "short"
+
+
 def test_margin_runs_end_when_their_outcome_is_certain():
     # case 1 at 3 m/s: the oracle completes Xu = 0.5 (a watched run flies it to the end, the
     # same flight as an unwatched one) and crashes Xu = 4; the standard MPC leaves the 5 m
@@ -123,6 +196,9 @@ def test_the_margins_part_tabulates_hand_run_searches(tmp_path):
     rows = {r["controller"]: r for r in part.numbers["margins"]}
     assert rows["mpc"]["margin"] <= 1.1 < rows["mpc"]["bracket_bad"]
     (line,) = [x for x in part.md if x.startswith("| 1: ")]
-    cells = [c.strip() for c in line.split("|")[3:6]]  # fta-mpc, mpc, oracle
+    cells = [c.strip() for c in line.split("|")[3:8]]  # fta-mpc, mpc, oracle, diss., ratio
     assert cells[1] == f"{rows['mpc']['margin']:.3g} (fails {rows['mpc']['bracket_bad']:.3g})"
+    # fta-mpc's bracket is the oracle's (2.5, fails 3.0): 83-120 %, straddling the line
+    assert cells[4] == "undecided (83%-120%)"
+    assert any("at >= 90% of the oracle's margin in 0 of 1 cells" in x for x in part.md)
     assert (tmp_path / "flights_margins.csv").stat().st_size > 0

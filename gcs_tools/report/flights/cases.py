@@ -27,6 +27,11 @@ SCENARIO_SPEED = 0.5  # the fault-case scenarios' own mission speed
 MARGIN_MAX_PATH_M = 5.0
 FULL_STEPS = 6  # at most this many halvings per margin in the full run (tol ends it first)
 VALIDATE_SPEEDS = (3.0,)  # early "survived" verdicts flown again to the end at these
+# The adaptive controller's goal (issue 16): at least this fraction of the oracle's margin in
+# every cell; a cell whose brackets straddle the line is searched further, each time the wider
+# of the two brackets halved, down to REFINE_TOL_FRACTION of the case's tolerance
+LINE = 0.9
+REFINE_TOL_FRACTION = 0.125
 QUICK_NOTE = " (--quick: fault case 3 only, case 1 margins at one speed)"
 
 # Fault cases: the scenario, the faulted parameter(s) shown, the dissertation's largest
@@ -46,6 +51,13 @@ CASES: dict[int, dict[str, Any]] = {
         "label": "Zcol, Ncol factor at 20 s (smallest)",
         "figs": "88-89"},
 }
+
+
+def fault_size(case: int, value: float) -> float:
+    """How large a fault of `value` is, on the scale the margins are compared on (the oracle's
+    fraction): the faulted value itself for Xu and Ac, the loss (1 - factor) for the
+    collective's effectiveness."""
+    return 1.0 - value if CASES[case]["log"] else value
 
 
 def case_of(scenario_name: str) -> int:

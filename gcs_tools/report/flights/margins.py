@@ -8,7 +8,10 @@ runs; the results depend only on the jobs, not on the order they finish in, so b
 give the same numbers (tests/test_report_margins.py). The oracle's search of a case and speed is
 the ceiling of the others' (:func:`oracle_ceiling`); :func:`early_validation` flies an early
 "survived" verdict again to the end; :func:`fault_case_flight` names the fault-case flight that
-is a probe flown to the end, so it is not flown twice.
+is a probe flown to the end, so it is not flown twice. :func:`line_verdict` says whether the
+adaptive controller's margin is at least ``LINE`` of the oracle's in a cell, from the two
+brackets, and :func:`refine_to_line` searches a cell further while its brackets straddle that
+line.
 """
 
 from __future__ import annotations
@@ -25,7 +28,13 @@ from typing import Any
 from autopilot.lib.atomic import atomic_write
 from gcs_tools import scenario
 from gcs_tools.report.flights.backends import LocalBackend
-from gcs_tools.report.flights.cases import CASES, VALIDATE_SPEEDS
+from gcs_tools.report.flights.cases import (
+    CASES,
+    LINE,
+    REFINE_TOL_FRACTION,
+    VALIDATE_SPEEDS,
+    fault_size,
+)
 from gcs_tools.report.flights.jobs import Job
 from gcs_tools.report.flights.watch import survived
 
@@ -142,6 +151,12 @@ class Bisection:
     def verified(self) -> bool:
         return any(ok for _, ok in self.probes)
 
+    def reopen(self, tol: float) -> None:
+        """Search on until the bracket is no wider than tol (a finished search refined)."""
+        self.tol = tol
+        self.steps = max(self.steps, self.halvings + 1)
+        self.done = not self.bad_verified or self._narrow()
+
     def seed_from(self, ceiling: Bisection) -> None:
         """Probe the ceiling's (the oracle's) bracket next: its margin, then its first fail.
 
@@ -157,6 +172,75 @@ class Bisection:
         if ceiling.bad_verified:
             g.append(ceiling.bad)
         self.guesses = self.guesses + [v for v in g if v not in self.guesses]
+
+
+@dataclass(frozen=True)
+class LineVerdict:
+    """Is the adaptive controller's margin at least `line` of the oracle's, from the brackets.
+
+    Each true margin lies in [its search's largest survived, its smallest failed) (its ``ok``
+    and ``bad``; a search that survived the extreme has the extreme at both ends: the range is
+    the claim). lo and hi bound the ratio of the fault sizes (cases.fault_size): "met" when
+    even the lowest ratio reaches the line, "short" when even the highest does not, "open"
+    when the brackets straddle it."""
+
+    verdict: str  # "met", "short" or "open"
+    lo: float
+    hi: float
+    line: float = LINE
+
+
+def _size_bracket(case: int, ok: float, bad: float, bad_verified: bool) -> tuple[float, float]:
+    lo = fault_size(case, ok)
+    return lo, (fault_size(case, bad) if bad_verified else lo)
+
+
+def verdict_of(case: int, f: tuple[float, float, bool], o: tuple[float, float, bool],
+               line: float = LINE) -> LineVerdict:
+    """The verdict from two brackets, each (ok, bad, bad_verified): f the adaptive
+    controller's, o the oracle's, in one cell of `case`."""
+    f_lo, f_hi = _size_bracket(case, *f)
+    o_lo, o_hi = _size_bracket(case, *o)
+    lo = f_lo / o_hi if o_hi > 0 else math.inf
+    hi = f_hi / o_lo if o_lo > 0 else math.inf
+    if lo >= line:
+        return LineVerdict("met", lo, hi, line)
+    if f[2] and f_hi <= line * o_lo:
+        return LineVerdict("short", lo, hi, line)
+    return LineVerdict("open", lo, hi, line)
+
+
+def line_verdict(f: Bisection, o: Bisection, line: float = LINE) -> LineVerdict:
+    """The verdict of f (fta-mpc's search) against o (the oracle's, the same cell)."""
+    return verdict_of(f.case, (f.ok, f.bad, f.bad_verified), (o.ok, o.bad, o.bad_verified),
+                      line)
+
+
+def refine_to_line(bis: list[Bisection], controller: str = "fta-mpc", line: float = LINE,
+                   fraction: float = REFINE_TOL_FRACTION) -> Callable[[], None]:
+    """A campaign's ``refine``: every cell whose `controller` and oracle searches have both
+    finished and straddle the line (:func:`line_verdict` "open") is searched further, the wider
+    of the two brackets (the oracle's scaled by the line, on the fault-size scale) halved once
+    more, until the verdict is decided or both brackets are no wider than `fraction` of their
+    case's tolerance. The choice depends only on the searches' results, so every backend
+    refines the same way."""
+    oracle = {b.cell: b for b in bis if b.controller == "oracle"}
+    pairs = [(b, oracle[b.cell]) for b in bis if b.controller == controller and b.cell in oracle]
+
+    def refine() -> None:
+        for f, o in pairs:
+            if not (f.done and o.done) or line_verdict(f, o, line).verdict != "open":
+                continue
+            cands = []
+            for b, k in ((f, 1.0), (o, line)):
+                lo, hi = _size_bracket(b.case, b.ok, b.bad, b.bad_verified)
+                if b.tol is not None and b.bad_verified and \
+                        b.width > fraction * CASES[b.case]["tol"] + 1e-12:
+                    cands.append((k * (hi - lo), b))
+            if cands:
+                b = max(cands, key=lambda c: c[0])[1]
+                b.reopen(0.5 * b.width)
+    return refine
 
 
 def _outcome_of(m: dict[str, Any]) -> str:
@@ -222,7 +306,8 @@ def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
              done: Callable[[], None] | None = None,
              budget_s: float | None = None,
              reuse: Callable[[Job], int | None] | None = None,
-             cache_dir: Path | None = None) -> CampaignResult:
+             cache_dir: Path | None = None,
+             refine: Callable[[], None] | None = None) -> CampaignResult:
     """Fly the bisections and the fixed flights on `backend`, keeping its slots busy.
 
     A bisection with a ceiling (the oracle's bisection of its case and speed) starts when that
@@ -234,6 +319,8 @@ def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
     After `budget_s` no new probe starts (unfinished bisections are returned as such).
     cache_dir: every result is kept there, one file per job, and taken from there when the
     same job comes again (a stopped campaign resumed; valid for the same code only).
+    refine(): called whenever results have come in; it may reopen finished bisections
+    (:func:`refine_to_line`), whose further probes then come like any other's.
     """
     t0 = time.monotonic()
     cached = _Cached(backend, cache_dir)
@@ -283,6 +370,8 @@ def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
         return True
 
     while True:
+        if refine is not None:
+            refine()
         for i, b in enumerate(bis):
             if b.done and validate and i not in validated:
                 validated.add(i)

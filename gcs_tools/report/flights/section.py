@@ -25,6 +25,7 @@ from gcs_tools.report.flights.margins import (
     max_probes,
     offset,
     oracle_ceiling,
+    refine_to_line,
 )
 
 
@@ -66,8 +67,8 @@ def fly(p: dict[str, Any], quick: bool, backend: str = "local", workers: int = 2
         address: str | None = None, progress: Progress | None = None,
         budget_s: float | None = None, cache_dir: Path | None = None) -> CampaignResult:
     """Fly the plan on the named backend: the fixed flights, the margin searches and, in the
-    full run, the oracle's ceilings, the validations of early verdicts and the fault-case
-    flights taken as the probes they are."""
+    full run, the oracle's ceilings, the validations of early verdicts, the fault-case
+    flights taken as the probes they are, and the cells straddling the 90 % line refined."""
     flights = fixed_flights(p)
     done = _counter(progress, len(flights) + max_probes(p["bisections"]))
     reuse = offset(fault_case_flight(p["faults"]), len(flights) - len(p["faults"]))
@@ -77,7 +78,8 @@ def fly(p: dict[str, Any], quick: bool, backend: str = "local", workers: int = 2
                         ceiling=None if quick else oracle_ceiling(p["bisections"]),
                         validate=None if quick else early_validation(), done=done,
                         budget_s=budget_s, reuse=None if quick else reuse,
-                        cache_dir=cache_dir)
+                        cache_dir=cache_dir,
+                        refine=None if quick else refine_to_line(p["bisections"]))
     finally:
         be.close()
 

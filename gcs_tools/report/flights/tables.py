@@ -14,12 +14,14 @@ from gcs_tools.report.flights.cases import (
     CASES,
     CONTROLLERS,
     HINF_SLOW_SCALE,
+    LINE,
     MARGIN_MAX_PATH_M,
     QUICK_NOTE,
     QUICK_WINDOW_S,
+    REFINE_TOL_FRACTION,
     VALIDATE_SPEEDS,
 )
-from gcs_tools.report.flights.margins import Bisection
+from gcs_tools.report.flights.margins import Bisection, LineVerdict, verdict_of
 
 # -- cells and files -----------------------------------------------------------------------------
 
@@ -288,10 +290,22 @@ def margins_md(quick: bool, bis: list[Bisection], mrows: list[dict], speeds,
                validation: list[dict], unfinished: list[Bisection]) -> list[str]:
     md = ["### Fault margins against mission speed (dissertation 6.4)", "",
           margin_method(quick, bis), "",
-          "| case | speed (m/s) | " + " | ".join(CONTROLLERS) + " | dissertation |",
-          "|---|---|" + "---|" * len(CONTROLLERS) + "---|"]
+          "| case | speed (m/s) | " + " | ".join(CONTROLLERS) + " | dissertation | "
+          f"fta-mpc / oracle (goal >= {LINE:.0%}) |",
+          "|---|---|" + "---|" * len(CONTROLLERS) + "---|---|"]
     md += margin_table_rows(mrows, speeds)
     md.append("")
+    verdicts = [(case, s, v) for case in CASES for s in speeds
+                if (v := row_verdict(mrows, case, s)) is not None]
+    if verdicts:
+        met = [x for x in verdicts if x[2].verdict == "met"]
+        md += [f"**fta-mpc at >= {LINE:.0%} of the oracle's margin in {len(met)} of "
+               f"{len(verdicts)} cells.**"
+               + "".join(f" {name}: " + ", ".join(f"case {c} at {s:g} m/s ({verdict_cell(v)})"
+                                                  for c, s, v in verdicts
+                                                  if v.verdict == key) + "."
+                         for key, name in (("short", "Short"), ("open", "Undecided"))
+                         if any(v.verdict == key for _, _, v in verdicts)), ""]
     if validation:
         agree = sum(v["full_survived"] for v in validation)
         md += [f"Early verdicts checked: {agree} of {len(validation)} runs declared "
@@ -349,7 +363,15 @@ def margin_method(quick: bool, bis: list[Bisection]) -> str:
     value survived, then the smallest that failed; >= (<= for the factor) when it survived the
     extreme; * when no probe survived (the benign end is assumed); ? when the search did not
     finish. The oracle (the MPC told
-    the true faulted model at the fault) is the ceiling. Seeds: each scenario's own."""
+    the true faulted model at the fault) is the ceiling. Seeds: each scenario's own. The last
+    column compares fta-mpc's margin with the oracle's on the fault's size (the value for Xu
+    and Ac, the loss 1 - factor for the collective): each true margin lies between its
+    search's largest survived and smallest failed value, so the ratio has bounds; "met" when
+    even the lowest reaches {LINE:.0%}, "short" when even the highest does not. A cell whose
+    bounds straddle the line is searched further (the wider of the two brackets halved again,
+    down to {REFINE_TOL_FRACTION:g} of the tolerance above), so its verdict is the
+    campaign's, not the search's resolution; "undecided" is what remains at that
+    resolution."""
     return " ".join(text.split())
 
 
@@ -374,6 +396,27 @@ def margin_cell(r: dict) -> str:
     return txt + ("" if r.get("finished", True) else " ?")
 
 
+def row_verdict(mrows: list[dict], case: int, speed: float) -> LineVerdict | None:
+    """fta-mpc's margin against the oracle's in one cell, from their rows (None: either
+    missing, or a search unfinished)."""
+    got = {r["controller"]: r for r in mrows if r["case"] == case and r["speed_mps"] == speed}
+    f, o = got.get("fta-mpc"), got.get("oracle")
+    if f is None or o is None or not (f.get("finished", True) and o.get("finished", True)):
+        return None
+    return verdict_of(case, (f["margin"], f["bracket_bad"], f["bad_verified"]),
+                      (o["margin"], o["bracket_bad"], o["bad_verified"]))
+
+
+def verdict_cell(v: LineVerdict | None) -> str:
+    """A LineVerdict as a table cell: the verdict and the bounds on the ratio."""
+    if v is None:
+        return "-"
+    if v.verdict == "met":
+        return "met" + (f" (>= {v.lo:.0%})" if v.lo < 1.0 else "")
+    name = "short" if v.verdict == "short" else "undecided"
+    return f"{name} ({v.lo:.0%}-{v.hi:.0%})"
+
+
 def margin_table_rows(mrows: list[dict], speeds) -> list[str]:
     out = []
     for case in CASES:
@@ -386,7 +429,8 @@ def margin_table_rows(mrows: list[dict], speeds) -> list[str]:
             if all(x == "-" for x in cells):
                 continue
             out.append(f"| {case}: {CASES[case]['label']} | {s:g} | " + " | ".join(cells)
-                       + f" | {CASES[case]['diss']} |")
+                       + f" | {CASES[case]['diss']} | "
+                       + verdict_cell(row_verdict(mrows, case, s)) + " |")
     return out
 
 
