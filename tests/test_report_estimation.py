@@ -140,11 +140,28 @@ def test_detector_halves_the_dissertation_on_large_steps(section):
         assert any(row["aekf"]["alarms"]), case
     t3 = table["step_3"]
     assert abs(t3["aekf"]["final"] - 3.0) < 0.3
-    # and it costs nothing on the small changes: no alarm, no worse than the plain EKF's
-    # tuning (measured: the same errors as the plain EKF at its q)
-    for case in ("init_-0.061", "init_-0.183"):
+    # and it costs nothing where it sees nothing: on Tables 6-9 (a constant parameter, or a
+    # change of 0.122) no alarm, and it is the plain EKF (the same q), error for error
+    for case in ("init_-0.061", "init_-0.183", "step_0", "step_-0.244"):
         assert not any(table[case]["aekf"]["alarms"]), case
-        assert table[case]["aekf"]["rmse"] <= table[case]["ekf"]["rmse"] * 1.05, case
+        assert table[case]["aekf"]["rmse"] == pytest.approx(table[case]["ekf"]["rmse"],
+                                                            rel=1e-12), case
+
+
+def test_the_tables_shape_is_why_no_setup_brings_tables_8_and_10_in_band(section):
+    """The shape figure's claim on its numbers: the dissertation's error per unit of step is
+    2.4-2.8 times larger on the step to 1 than on the step to 0; ours is below 1 at every q
+    and every scaling of the rig's information, short of the factor 1.5 squared that would
+    put Tables 8 and 10 both within 1.5 of the dissertation's."""
+    s, out = section
+    sh = s.numbers["xu"]["shape"]
+    d = sh["dissertation"]
+    assert 2.7 < d["ekf"]["big_over_small"] < 2.9 and 2.3 < d["ukf"]["big_over_small"] < 2.4
+    ours = [v["big_over_small"] for v in sh["q_sweep"].values()] + list(sh["rig"].values())
+    assert len(sh["q_sweep"]) == len(est.XU_Q_SWEEP) and len(sh["rig"]) == 6
+    for fl in ("ekf", "ukf"):
+        assert max(ours) < 1.0 < d[fl]["big_over_small"] / 1.5 ** 2, fl
+    assert (out / "xu_step_shape.png").stat().st_size > 0
 
 
 def test_small_changes_bound_is_reported(section):

@@ -16,6 +16,7 @@ from gcs_tools.report.estimation.xu_tracking import (
     XU_NOISE_FACTORS,
     XU_P0,
     XU_Q_SWEEP,
+    XU_STEPS,
     XU_T_STEP,
     XU_U_AMP,
     XU_WIN,
@@ -185,10 +186,16 @@ def xu_md(xu: dict) -> list[str]:
           "in five channels it does not reach). When it exceeds "
           f"its 1 - {XU_ALPHA:g} quantile the Xu variance is raised to at least "
           f"{XU_INFLATE_TO:g} (`JointEKF.inflate_theta`, which keeps the correlations), and "
-          f"the window restarts; its q is {qt['aekf']:g}. Between alarms it is a plain EKF "
-          "with a smaller q than the plain filters' (so a lower floor); after a large change "
-          "it re-opens the parameter at once instead of waiting for the random walk's slow "
-          "growth.", "",
+          f"the window restarts; its q is {qt['aekf']:g}, the plain EKF's: between alarms it "
+          "is the plain EKF, so the detector only adds (after a large change it re-opens the "
+          "parameter at once instead of waiting for the random walk's slow growth). With a "
+          "third of that q (1e-4, the first version) it was worse than the plain EKF on "
+          "Tables 8-9 (2.01 and 1.60 times the better of the dissertation's two, five seeds, "
+          "against the plain filter's 1.84 and 1.46): the detector does not fire on a change "
+          "of 0.122 (no alarm in any seed; nor does the flight core's jump detector, "
+          "autopilot/jump_glr.py, at a threshold of 20 on these runs), and no alarm fires on "
+          "the constant parameter of Tables 6-7 either, so there it was only a slower random "
+          "walk.", "",
           "| case | diss. | EKF RMSE | x diss. | EKF MAE | diss. EKF RMSE | diss. EKF MAE = "
           "RMAE^2 | UKF RMSE | x diss. | UKF MAE | diss. UKF RMSE | diss. UKF MAE = RMAE^2 | "
           "EKF+detector RMSE | x better diss. | EKF+detector MAE |",
@@ -237,6 +244,40 @@ def xu_md(xu: dict) -> list[str]:
                 "relative to its small ones, than any one q of a plain random walk gives on "
                 "this rig. Those rows are left outside the band rather than fitted with a "
                 "different rig per table."))
+    sh = xu["shape"]
+    dsh = sh["dissertation"]
+    qs = sh["q_sweep"]
+    L.append("- **Why no setup brings every row in band: the tables' shape** ([figure]"
+             "(xu_step_shape.png)). The error per unit of step, RMSE / |step|, of the steps to "
+             "0 and -0.244 (0.122), 1, 2 and 3 (Tables 8-12): the dissertation's EKF "
+             + ", ".join(f"{dsh['ekf'][c]:.2f}" for c in XU_STEPS) + ", its UKF "
+             + ", ".join(f"{dsh['ukf'][c]:.2f}" for c in XU_STEPS)
+             + ": it tracked the small steps with about the error of Table 6's initial error "
+             "and the large ones 2-3 times slower per unit (Table 10's over Table 8's: EKF "
+             f"{dsh['ekf']['big_over_small']:.2f}, UKF {dsh['ukf']['big_over_small']:.2f}). "
+             "Ours is flat: the plain EKF at q = "
+             + ", ".join(f"{q}: {v['big_over_small']:.2f}" for q, v in qs.items())
+             + " (seed 0), the UKF and the detector's filter "
+             f"{sh['table']['ukf']['big_over_small']:.2f} and "
+             f"{sh['table']['aekf']['big_over_small']:.2f}. A linear random-walk filter follows "
+             "a step of any size in about the same time (Xu enters u' = Xu u linearly; only the "
+             "product with u makes the filter nonlinear), so its error grows in proportion to "
+             "the step. The information the rig gives (the excitation's amplitude, the sample "
+             "rate, the run's length) scales both steps' transients alike and leaves this "
+             "ratio (the plain EKF with the u reference's amplitude and the run's length "
+             "scaled: " + "; ".join(f"{k} {v:.2f}" for k, v in sh["rig"].items())
+             + "); q moves it the wrong way (a larger q helps the small step less than the "
+             "large one). For Tables 8 and 10 to be within a factor 1.5 each, the ratio must "
+             f"be within a factor 2.25 of the dissertation's, at least "
+             f"{dsh['ekf']['big_over_small'] / 2.25:.2f} for the EKF (its Tables 8 and 10 out "
+             "of band, opposite ways: 8 too large, 10-11 too small) and "
+             f"{dsh['ukf']['big_over_small'] / 2.25:.2f} for the UKF (its Table 8 too large). "
+             "The text gives no per-table setting (for Table 8: \"the settings that were used "
+             "in past simulation were maintained\"); it says its EKF was sensitive to a "
+             "cross-covariance term between Xu and u that its UKF ignored, whose value it does "
+             "not give, and its EKF and UKF differ on the large steps by 1.4-1.5 times where "
+             "ours, with the same q, agree to 1 %: its two filters were tuned apart in a way "
+             "we cannot recover from the text.")
     tb = xu["table"]
     small = [ck[0] for ck in XU_CASES[:4]]
     big = ["step_1", "step_2", "step_3"]

@@ -31,7 +31,11 @@ XU_LQR_Q = (100.0, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0, 10, 10)
 # The filters' tuning: the fictitious Xu random walk (spectral density, per filter), the state
 # process noise (u v w 10 (ft/s)^2/s: the project's 0.01 lets the 10 ft/s-noisy u estimate run
 # away from the truth after a large step), the initial Xu variance, and no effective bound.
-XU_Q_THETA = {"ekf": 3e-4, "ukf": 3e-4, "aekf": 1e-4, "told": 1e-5}
+# The detector's filter has the plain EKF's q: between alarms it is that filter, so the detector
+# only adds. (With 1e-4 it was slower than the plain EKF on the small changes of Tables 8-9,
+# which no detector here sees: 2.01 / 1.60 times the better of the dissertation's two instead
+# of the plain filter's 1.84 / 1.46, five seeds; Tables 10-12 0.42-0.46 times either way.)
+XU_Q_THETA = {"ekf": 3e-4, "ukf": 3e-4, "aekf": 3e-4, "told": 1e-5}
 XU_Q_X = np.array([10.0] * 3 + [1e-4] * 3 + [1e-6] * 5 + [1e-7] * 2)
 XU_P0 = 0.1**2  # initial Xu variance
 XU_BOUND = 50.0
@@ -47,6 +51,10 @@ XU_INFLATE_TO = 0.1
 XU_TOLD_TO = 0.01
 # The tuning trade-off: the plain EKF at these q (seed 0), every table.
 XU_Q_SWEEP = (3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
+# The tables' shape against the information the rig gives: the plain EKF on the steps to 0 and
+# to 1 with the reference's amplitude (ft/s) and the run's length (x XU_T) scaled
+XU_RIG_AMPS = (32.0, 64.0, 128.0)
+XU_RIG_T = (1.0, 2.0)
 
 XU_CASES: tuple[tuple[str, float, float, str, dict[str, float] | None], ...] = (
     # key, initial estimate, value after the step, the dissertation's table/figure, its numbers
@@ -77,6 +85,8 @@ XU_FILTERS = ("ekf", "ukf", "aekf")
 XU_FILTER_LABEL = {"ekf": "hybrid EKF", "ukf": "hybrid UKF",
                    "aekf": "EKF + u-innovation detector (ours)"}
 XU_NOISE_FACTORS = (1e-10, 1e-2, 1.0)
+# The step cases (Tables 8-12) and the size of each step
+XU_STEPS = {c[0]: abs(c[2] - XU_TRUE) for c in XU_CASES if c[4] and c[2] != XU_TRUE}
 XU_NOISE_CASE = "step_1"
 
 
@@ -106,10 +116,11 @@ def _xu_zoh(p, xu: float):
     return E[:nx, :nx], E[:nx, nx:]
 
 
-def _xu_excitation(t: float) -> tuple[float, np.ndarray]:
-    """The u reference (ft/s) the rig follows and a small dither on the four inputs."""
+def _xu_excitation(t: float, amp: float = XU_U_AMP) -> tuple[float, np.ndarray]:
+    """The u reference (ft/s, amplitude amp) the rig follows and a small dither on the four
+    inputs."""
     fade = 0.5 * (1.0 - math.cos(math.pi * min(t, 2.0) / 2.0))  # eased in over 2 s
-    u_ref = XU_U_AMP * fade * (math.sin(2 * math.pi * 0.12 * t)
+    u_ref = amp * fade * (math.sin(2 * math.pi * 0.12 * t)
                                + 0.5 * math.sin(2 * math.pi * 0.31 * t + 0.5))
     dither = 0.3 * np.array([
         0.05 * math.sin(2 * math.pi * 0.4 * t + 1.0),
@@ -120,7 +131,8 @@ def _xu_excitation(t: float) -> tuple[float, np.ndarray]:
     return u_ref, dither
 
 
-def xu_truth(xu_after: float, T: float = XU_T) -> tuple[np.ndarray, np.ndarray]:
+def xu_truth(xu_after: float, T: float = XU_T,
+             amp: float = XU_U_AMP) -> tuple[np.ndarray, np.ndarray]:
     """The true states (n, 13) after each step and the inputs (n, 4) held over it: the cruise
     model by exact ZOH, Xu stepping to xu_after at XU_T_STEP, the rig's LQR following the u
     reference. Deterministic (the noise is only on the measurements)."""
@@ -135,7 +147,7 @@ def xu_truth(xu_after: float, T: float = XU_T) -> tuple[np.ndarray, np.ndarray]:
     for k in range(n):
         t = k * XU_DT
         (Ad, Bd), K = rig[XU_TRUE if t < XU_T_STEP else xu_after]
-        u_ref, dither = _xu_excitation(t)
+        u_ref, dither = _xu_excitation(t, amp)
         u_in = us * u_ref - K @ (x - xs * u_ref) + dither
         x = Ad @ x + Bd @ u_in
         X[k], U[k] = x, u_in
@@ -149,10 +161,11 @@ def _xu_job(args) -> dict[str, Any]:
     from autopilot.estimation import MEAS_INDEX, JointEKF, JointUKF
     from autopilot.lib import model
 
-    case_key, filt, seed, T, noise_factor, q_theta = args
+    case_key, filt, seed, T, noise_factor, q_theta, *rest = args
+    amp = float(rest[0]) if rest else XU_U_AMP
     _, x0_est, xu_after, _, _ = next(c for c in XU_CASES if c[0] == case_key)
     p = model.load("cruise")
-    X, U = xu_truth(xu_after, T)
+    X, U = xu_truth(xu_after, T, amp)
     R = XU_R * noise_factor
     rng = np.random.default_rng([SEED, 1000 + seed])  # the same draws scaled for every R factor
     kw: dict[str, Any] = dict(together=True) if filt == "ukf" else {}
@@ -200,6 +213,7 @@ def _xu_job(args) -> dict[str, Any]:
     err = est - truth
     ok = ok and bool(np.all(np.isfinite(err)))
     return dict(case=case_key, filt=filt, seed=seed, noise=noise_factor, q=q_theta, t=t_s,
+                amp=amp, T=T,
                 est=est, truth=truth,
                 rmse=float(np.sqrt(np.mean(err**2))) if ok else float("nan"),
                 mae=float(np.mean(np.abs(err))) if ok else float("nan"),
@@ -231,6 +245,9 @@ def make_jobs(T_xu: float, seeds: tuple[int, ...]) -> list[tuple]:
               for q in XU_Q_SWEEP if q != XU_Q_THETA["ekf"]]
     xjobs += [(ck[0], "told", s, T_xu, 1.0, XU_Q_THETA["told"]) for ck in XU_CASES[:4]
               for s in seeds]
+    xjobs += [(c, "ekf", s, T_xu * k, 1.0, XU_Q_THETA["ekf"], a) for c in ("step_0", "step_1")
+              for a in XU_RIG_AMPS for k in XU_RIG_T if (a, k) != (XU_U_AMP, 1.0)
+              for s in seeds[:2]]
     xjobs.sort(key=lambda j: 0 if j[1] == "ukf" else 1)  # the UKF runs cost ~5x the EKF's
     return xjobs
 
@@ -316,6 +333,53 @@ def fig_tradeoff(path: Path, sweep: dict[str, dict[float, float]]) -> None:
     pyplot.close(fig)
 
 
+def step_shape(rmse: dict[str, float]) -> dict[str, float]:
+    """The error per unit of step, RMSE / |step|, of each step case (Tables 8-12) given there,
+    and "big_over_small": the step to 1's over the step to 0's (Table 10's over Table 8's).
+    The shape of the tables, nearly independent of how much information the rig gives (a
+    richer excitation, a faster sample rate or a longer run scale both steps' transients
+    alike: the report's "rig" numbers)."""
+    out = {c: rmse[c] / XU_STEPS[c] for c in XU_STEPS if c in rmse}
+    out["big_over_small"] = out["step_1"] / out["step_0"]
+    return out
+
+
+def diss_shapes() -> dict[str, dict[str, float]]:
+    """step_shape of the dissertation's EKF and UKF (Tables 8-12)."""
+    return {fl: step_shape({c[0]: c[4][f"{fl}_rmse"] for c in XU_CASES if c[4]})
+            for fl in ("ekf", "ukf")}
+
+
+def fig_shape(path: Path, sweep: dict[str, dict[float, float]],
+              table: dict[str, dict[str, Any]]) -> None:
+    """RMSE / |step| against the step (Tables 8-12): the dissertation's two filters, the plain
+    EKF at every q of the sweep (seed 0) and the three filters of the table."""
+    pyplot = plt()
+    fig, ax = pyplot.subplots(figsize=(8, 5))
+    cases = list(XU_STEPS)
+    x = [XU_STEPS[c] for c in cases]
+    for fl, mk in (("ekf", "s-"), ("ukf", "D-")):
+        d = diss_shapes()[fl]
+        ax.plot(x, [d[c] for c in cases], mk, color="k", lw=2,
+                label=f"dissertation {fl.upper()}")
+    for q in sorted(next(iter(sweep.values()))):
+        sh = step_shape({c: sweep[c][q] for c in cases})
+        ax.plot(x, [sh[c] for c in cases], "o:", lw=1, alpha=0.7, label=f"ours, EKF q={q:g}")
+    for fl, mk in (("ukf", "v--"), ("aekf", "^--")):
+        sh = step_shape({c: table[c][fl]["rmse"] for c in cases})
+        ax.plot(x, [sh[c] for c in cases], mk, label=f"ours, {XU_FILTER_LABEL[fl]}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("|step of Xu| (1/s): Tables 8-9 (0.122), 10, 11, 12")
+    ax.set_ylabel("RMSE / |step|")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title("Error per unit of step: the dissertation's grows with the step, ours does not")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    pyplot.close(fig)
+
+
 def experiment(out_dir: Path, quick: bool, workers: int, progress: Progress | None) -> Result:
     """Run every case, filter and seed; write the tables, the seed-0 traces and the figures."""
     T_xu = XU_T
@@ -325,8 +389,15 @@ def experiment(out_dir: Path, quick: bool, workers: int, progress: Progress | No
     xres = map_jobs(_xu_job, xjobs, workers, progress, "Xu tracking", 0.5, 0.5)
     xu_wall = time.monotonic() - t_xu
     by: dict[tuple[str, str, float, float], list[dict[str, Any]]] = {}
+    rig: dict[tuple[float, float], dict[str, list[float]]] = {}
     for r in xres:
+        if r["amp"] != XU_U_AMP or r["T"] != T_xu:  # the rig's scaling
+            rig.setdefault((r["amp"], r["T"] / T_xu), {}).setdefault(r["case"], []).append(
+                r["rmse"])
+            continue
         by.setdefault((r["case"], r["filt"], r["noise"], r["q"]), []).append(r)
+    rig[(XU_U_AMP, 1.0)] = {c: [r["rmse"] for r in by[(c, "ekf", 1.0, XU_Q_THETA["ekf"])]
+                                [:len(seeds[:2])]] for c in ("step_0", "step_1")}
     xu_table = {ck[0]: {fl: stat(by[(ck[0], fl, 1.0, XU_Q_THETA[fl])]) for fl in XU_FILTERS}
                 for ck in XU_CASES}
     xu_noise = {f"{nf:g}": {fl: stat(by[(XU_NOISE_CASE, fl, nf, XU_Q_THETA[fl])])
@@ -362,11 +433,21 @@ def experiment(out_dir: Path, quick: bool, workers: int, progress: Progress | No
               ((ck[0], q, sweep[ck[0]][q], ck[4]["ekf_rmse"]) for ck in XU_CASES if ck[4]
                for q in XU_Q_SWEEP))
     fig_tradeoff(out_dir / "xu_q_tradeoff.png", sweep)
-    files += ["xu_q_sweep.csv", "xu_q_tradeoff.png"]
+    fig_shape(out_dir / "xu_step_shape.png", sweep, xu_table)
+    files += ["xu_q_sweep.csv", "xu_q_tradeoff.png", "xu_step_shape.png"]
+    shape = {"dissertation": diss_shapes(),
+             "q_sweep": {f"{q:g}": step_shape({c: sweep[c][q] for c in XU_STEPS})
+                         for q in XU_Q_SWEEP},
+             "table": {fl: step_shape({c: xu_table[c][fl]["rmse"] for c in XU_STEPS})
+                       for fl in XU_FILTERS},
+             "rig": {f"{a:g} ft/s, {k * T_xu:g} s": step_shape(
+                 {c: float(np.mean(v)) for c, v in d.items()})["big_over_small"]
+                 for (a, k), d in sorted(rig.items())}}
     numbers = dict(duration_s=T_xu, dt_s=XU_DT, seeds=len(seeds), q_theta=dict(XU_Q_THETA),
                    q_x=XU_Q_X.tolist(), measured=list(XU_MEASURED), u_amp=XU_U_AMP,
                    q_sweep={c: {f"{q:g}": v for q, v in d.items()} for c, d in sweep.items()},
                    R=XU_R.tolist(), detector=dict(window=XU_WIN, alpha=XU_ALPHA,
                                                   inflate_to=XU_INFLATE_TO),
-                   told=told, told_to=XU_TOLD_TO, table=xu_table, noise=xu_noise)
+                   told=told, told_to=XU_TOLD_TO, table=xu_table, noise=xu_noise,
+                   shape=shape)
     return Result(numbers, files, xu_wall)
