@@ -356,21 +356,27 @@ def fig_shape(path: Path, sweep: dict[str, dict[float, float]],
     EKF at every q of the sweep (seed 0) and the three filters of the table."""
     pyplot = plt()
     fig, ax = pyplot.subplots(figsize=(8, 5))
-    cases = list(XU_STEPS)
+    cases = [c for c in XU_STEPS if c != "step_-0.244"]  # (Table 9's step: a marker)
     x = [XU_STEPS[c] for c in cases]
+
+    def draw(sh: dict[str, float], fmt: str, **kw) -> None:
+        (line,) = ax.plot(x, [sh[c] for c in cases], fmt, **kw)
+        ax.plot([XU_STEPS["step_-0.244"]], [sh["step_-0.244"]], fmt[0], color=line.get_color(),
+                mfc="none")
+
     for fl, mk in (("ekf", "s-"), ("ukf", "D-")):
-        d = diss_shapes()[fl]
-        ax.plot(x, [d[c] for c in cases], mk, color="k", lw=2,
-                label=f"dissertation {fl.upper()}")
+        draw(diss_shapes()[fl], mk, color="k", lw=2, label=f"dissertation {fl.upper()}")
     for q in sorted(next(iter(sweep.values()))):
-        sh = step_shape({c: sweep[c][q] for c in cases})
-        ax.plot(x, [sh[c] for c in cases], "o:", lw=1, alpha=0.7, label=f"ours, EKF q={q:g}")
+        draw(step_shape({c: sweep[c][q] for c in XU_STEPS}), "o:", lw=1, alpha=0.7,
+             label=f"ours, EKF q={q:g}")
     for fl, mk in (("ukf", "v--"), ("aekf", "^--")):
-        sh = step_shape({c: table[c][fl]["rmse"] for c in cases})
-        ax.plot(x, [sh[c] for c in cases], mk, label=f"ours, {XU_FILTER_LABEL[fl]}")
+        draw(step_shape({c: table[c][fl]["rmse"] for c in XU_STEPS}), mk,
+             label=f"ours, {XU_FILTER_LABEL[fl]}")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("|step of Xu| (1/s): Tables 8-9 (0.122), 10, 11, 12")
+    ax.set_xticks(x, [f"{v:.3g}" for v in x])
+    ax.tick_params(axis="x", which="minor", labelbottom=False)
+    ax.set_xlabel("|step of Xu| (1/s): Tables 8 (open: 9), 10, 11, 12")
     ax.set_ylabel("RMSE / |step|")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
