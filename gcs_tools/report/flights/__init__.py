@@ -15,7 +15,9 @@ default) or :class:`RayBackend` (``ray.remote(run_job)``, the optional ``ray`` e
 Ray or a cluster). :func:`campaign` keeps the backend's slots busy: the fixed flights first,
 then the margin probes (each bisection proposes its next probe as soon as its last one is
 back), then the validation runs; the results depend only on the jobs, not on the order they
-finish in, so both backends give the same numbers (tests/test_report_margins.py).
+finish in, so both backends give the same numbers (tests/test_report_margins.py). In the full
+run a cell whose fta-mpc and oracle brackets straddle 90 % of the oracle's margin is searched
+further (:func:`refine_to_line`) until the brackets decide it or reach 1/8 of the tolerance.
 
 Survival of a margin run (full run): the mission completed (landed) without a crash and never
 more than ``MARGIN_MAX_PATH_M`` from the path. :class:`SurvivalWatch` ends a run as soon as it
@@ -68,6 +70,7 @@ from gcs_tools.report.flights.margins import (
     early_validation,
     fault_case_flight,
     oracle_ceiling,
+    refine_to_line,
 )
 from gcs_tools.report.flights.section import run
 from gcs_tools.report.flights.tables import margin_method, margin_table_rows
@@ -81,4 +84,4 @@ __all__ = ["Job", "Bisection", "run", "run_job", "run_jobs", "bisect_margins", "
            "TRACE_EVERY", "MARGIN_MAX_PATH_M", "FULL_STEPS", "VALIDATE_SPEEDS", "QUICK_NOTE",
            "CASES", "FAULTED", "make_scenario", "SurvivalWatch", "LocalBackend", "RayBackend",
            "make_backend", "CampaignResult", "campaign", "fault_case_flight", "oracle_ceiling",
-           "early_validation", "margin_method", "margin_table_rows"]
+           "early_validation", "margin_method", "margin_table_rows", "refine_to_line"]
