@@ -231,6 +231,12 @@ class CoreConfig:
     wind_hold_s: float = 30.0
     wind_hold_scale: float = 0.0
     wind_rollback_s: float = 3.0
+    # ... to the mean of its belief over this long before then (0: the one sample). The free
+    # estimate wanders by about 0.1 m/s in 0.2 s in calm air, and a held wind that far off is
+    # an Xu error of about that over the airspeed: the short campaign's calm Xu fault after a
+    # windy mission (chain c10, Xu 1.53 at 1.08 m/s) was within 10 % after 18.5 s from one
+    # sample, 1.4 / 1.1 / 1.3 s from the mean over 1 / 2 / 3 s
+    wind_rollback_avg_s: float = 2.0
     wind_hold_p_scale: float = 0.01
     wind_hold_while_active: bool = True
     # ... but in gusty air (FlightCore.gustiness above wind_gust_fps when the hold begins, as
@@ -241,8 +247,12 @@ class CoreConfig:
     # with 0.5 m/s of turbulence crashed at Xu 2.0 (the oracle flies it; with 0.05 fta-mpc
     # does too, 0.74 m from the path at most). Held softly in calm air, a few cm/s of wind
     # error at low speed is an Xu error of 10 % (fault case 2 with 0.02: 2.23 for 2.5): the
-    # calm-air estimate's gustiness is 0.3-0.5 ft/s, the windy scenarios' 1.3-2.6
-    wind_gust_fps: float = 0.8
+    # calm-air estimate's gustiness is 0.3-0.5 ft/s, the windy scenarios' 1.3-2.6 (but see
+    # FlightCore.gustiness: the wind estimate's convergence after take-off counts too). 0.6,
+    # not 0.8: the short campaign's Xu 2.12 at 0.76 m/s in 0.8 m/s of wind with 0.7 m/s of
+    # turbulence measured 0.71 ft/s; held hard, Xu swung from 2.1 to 0.1 and it crashed (the
+    # oracle flies it); held softly it completes, Xu 2.28-2.41 (10 % high at times)
+    wind_gust_fps: float = 0.6
     wind_hold_gust_scale: float = 0.05
     # A parameter outside the monitor's one-parameter band is opened (inflated, probed, the
     # wind axes that could explain it held) at once, not half a second later when the
@@ -295,6 +305,15 @@ class CoreConfig:
     # is not applied: fault case 2's Xu (at cruise) is found by the filter in 1.1 s, and its
     # jump, 4.6 for 2.5, took the estimate's convergence from 7.8 to 9.5 s
     jump_confirm_s: dict[str, float] = field(default_factory=lambda: {"Xu": 0.5})
+    # a jump_params_only jump's size variance at least (jump_var_rel nu)^2: the bank's own
+    # variance (1 / b) is too small where the linear signature is wrong (fault case 1: Xu = 3
+    # makes u diverge within a second, and the size wanders from 6.2 to 1.6 as it is confirmed
+    # with a claimed sd of 0.3-1.1), and the filter then crept off a wrong size for 10 s or
+    # more. Fault case 1's Xu within 10 % after (s), jump_confirm_s 0 / 0.3 / 0.5 / 0.7 / 1.0:
+    # 0 (no floor): 11.7 / 11.8 / 2.3 / 11.6 / 11.6; 0.2: 6.5 / 6.5 / 2.3 / 11.4 / 11.5;
+    # 0.25: 6.4 / 7.8 / 8.1 / 8.6 / 11.3; 0.35: 7.8 / 8.1 / 8.1 / 8.3 / 8.2 (detected 2.3-2.8 s
+    # after the onset, as with none); 0.5: 7.9-8.2, but detected 2.8-5.1 s after it
+    jump_var_rel: float = 0.35
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -783,7 +802,10 @@ class FlightCore:
         if hard:
             e = e.copy()
             e[:NX] = 0.0
-        self.ekf.apply_jump(e, j.nu, j.var)
+        var = j.var
+        if hard:  # (see CoreConfig.jump_var_rel)
+            var = max(var, (self.config.jump_var_rel * j.nu) ** 2)
+        self.ekf.apply_jump(e, j.nu, var)
         if math.isfinite(j.since_s):  # confirmed for a while: the monitor's hold counts too
             self.monitor.evidence(j.name, j.since_s)
         for name, direction in self.monitor.hypotheses:
@@ -820,7 +842,12 @@ class FlightCore:
         belief = self.ekf.wind_belief()
         if not past or belief is None:
             return
-        w_then, P_then = past[-1][1:]
+        # the mean over wind_rollback_avg_s before t_s, not one sample: the free estimate
+        # wanders by about 0.1 m/s in 0.2 s in calm air, and the held wind's error is an Xu
+        # error of about that over the airspeed (CoreConfig.wind_rollback_avg_s)
+        avg = [h for h in past if h[0] >= t_s - self.config.wind_rollback_avg_s] or past[-1:]
+        w_then = np.mean([h[1] for h in avg], axis=0)
+        P_then = past[-1][2]
         w, P = belief
         ax = np.array(sorted(axes))
         w[ax] = w_then[ax]

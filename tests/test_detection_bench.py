@@ -167,3 +167,21 @@ def test_a_fault_mission_then_a_windy_one_with_the_estimator_carried_over(still)
     else:
         assert [p for _, p in res[1].clears] == ["Ac"] and res[1].clears[0][0] < 10.0
         assert in_force[1] == set()
+
+
+@pytest.mark.inproc
+def test_a_calm_xu_fault_after_a_windy_mission_is_identified_within_10_s():
+    """Given a fast circle in 4.4 m/s of wind, When the same flight core flies the next mission
+    in calm air and Xu steps to 1.53 at 48 s (the short campaign's chain c10, seed 13), Then
+    Xu alone is reported within 3 s and is within 10 % of the truth within 10 s. The held wind
+    goes back to its mean over the two seconds before the fault, not to one sample of the free
+    estimate (which wanders by 0.1 m/s in calm air: held there, Xu was 8 % high for 18 s)."""
+    chain = det.Chain("c10", (det.MissionSpec(2.80, (("speed_mps", 4.4), ("from_deg", 134.0),
+                                                      ("turb_mps", 0.3))),
+                              det.MissionSpec(1.08, CALM, "Xu", 1.53, 48.0)), seed=67899168)
+    res = det.run_chain(chain)
+    assert [r.outcome for r in res] == ["completed", "completed"]
+    assert res[0].reports == []
+    assert [p for _, p in res[1].reports] == ["Xu"] and res[1].reports[0][0] <= 51.0
+    conv = res[1].converged_s["Xu"]
+    assert conv is not None and conv <= 10.0, conv
