@@ -185,3 +185,24 @@ def test_a_calm_xu_fault_after_a_windy_mission_is_identified_within_10_s():
     assert [p for _, p in res[1].reports] == ["Xu"] and res[1].reports[0][0] <= 51.0
     conv = res[1].converged_s["Xu"]
     assert conv is not None and conv <= 10.0, conv
+
+
+@pytest.mark.inproc
+def test_an_xu_fault_at_low_speed_in_turbulence_is_survived_where_the_oracle_survives():
+    """Given a fast circle in 1 m/s of turbulence, When the same flight core flies the next
+    mission at 0.76 m/s in 0.8 m/s of wind with 0.7 m/s of turbulence and Xu steps to 2.12 at
+    78 s (the short campaign's chain c06, seed 13; the oracle completes it), Then Xu alone is
+    reported, the mission completes, and Xu ends within 20 % of the truth. The free wind
+    estimate's gustiness there is 0.71 ft/s: held hard (the threshold was 0.8), the gusts it
+    no longer followed swung Xu from 2.1 to 0.1 and the vehicle crashed."""
+    chain = det.Chain("c06", (
+        det.MissionSpec(2.85, (("speed_mps", 0.0), ("from_deg", 328.0), ("turb_mps", 1.0))),
+        det.MissionSpec(0.76, (("speed_mps", 0.8), ("from_deg", 115.0), ("turb_mps", 0.7)),
+                        "Xu", 2.12, 78.0)), seed=1066318520)
+    xu: list[float] = []
+    res = det.run_chain(chain, lambda core, rec: xu.append(dict(zip(
+        core.config.theta_names, core.ekf.theta_belief()[0].tolist(), strict=True))["Xu"]))
+    assert [r.outcome for r in res] == ["completed", "completed"]
+    assert res[0].reports == []
+    assert [p for _, p in res[1].reports] == ["Xu"] and res[1].reports[0][0] <= 81.0
+    assert xu[1] == pytest.approx(2.12, rel=0.2), xu
