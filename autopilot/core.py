@@ -253,6 +253,16 @@ class CoreConfig:
     # turbulence measured 0.71 ft/s; held hard, Xu swung from 2.1 to 0.1 and it crashed (the
     # oracle flies it); held softly it completes, Xu 2.28-2.41 (10 % high at times)
     wind_gust_fps: float = 0.6
+    # The gust measure counts the wind estimate's convergence after take-off (the first
+    # second's change, from the prior or the last flight's wind to this one's) as gusts: 4.5
+    # ft/s in nominal-wind, decaying over GUST_TAU_S to 1.3 at 60 s; fault-case-xu-wind's
+    # 1.3 at its fault (5 s) is all convergence. A change over which the wind's variance fell
+    # by more than this ratio is not counted (inf: every change counts). At 4 the take-off is
+    # not counted (nominal-wind 0.3-0.5 in the first 5 s, 0.9-1.0 at 20 s; calm unchanged), but
+    # fault-case-xu-wind then holds hard and its Xu ends 1.17 for 1.0 (was within 10 % after
+    # 0.3 s): the soft hold a fault soon after take-off in wind gets is the artefact's doing,
+    # and an honest measure needs another cue first (the steady wind's size?). Off.
+    gust_converging_ratio: float = math.inf
     wind_hold_gust_scale: float = 0.05
     # A parameter outside the monitor's one-parameter band is opened (inflated, probed, the
     # wind axes that could explain it held) at once, not half a second later when the
@@ -435,7 +445,7 @@ class FlightCore:
         # the air's gustiness as the free wind estimate shows it (GUST_SAMPLE_S increments of
         # the horizontal wind, their mean square over GUST_TAU_S, (ft/s)^2), sampled with time
         self._gust_ms = 0.0
-        self._gust_last: tuple[float, np.ndarray] | None = None
+        self._gust_last: tuple[float, np.ndarray, float] | None = None  # (t, wind, its var)
         self._gust_hist: deque[tuple[float, float]] = deque()
         self._wind_gusty = [False] * 3  # a held axis held in gusty air (wind_hold_gust_scale)
         self._wind_gusty_in_force: tuple[bool, ...] = (False, False, False)
@@ -757,11 +767,15 @@ class FlightCore:
         wb = self.ekf.wind_belief()
         assert wb is not None
         w = wb[0][:2].copy()
-        if self._gust_last is not None:
-            d = w - self._gust_last[1]
-            k = min(1.0, (t_s - self._gust_last[0]) / GUST_TAU_S)
+        var = float(wb[1][0, 0] + wb[1][1, 1])
+        # (CoreConfig.gust_converging_ratio: a change over which the variance fell by more is
+        # the estimate converging, not the air moving: it only starts the next sample)
+        last = self._gust_last
+        if last is not None and last[2] <= self.config.gust_converging_ratio * var:
+            d = w - last[1]
+            k = min(1.0, (t_s - last[0]) / GUST_TAU_S)
             self._gust_ms += k * (float(d @ d) - self._gust_ms)
-        self._gust_last = (t_s, w)
+        self._gust_last = (t_s, w, var)
         self._gust_hist.append((t_s, self._gust_ms))
         while self._gust_hist[0][0] < t_s - 2 * self.config.wind_rollback_s - GUST_SAMPLE_S:
             self._gust_hist.popleft()

@@ -217,3 +217,22 @@ def test_the_wind_estimate_is_logged_beside_the_plants_wind(tmp_path):
     for a in rerun_log.WIND_AXES:
         for suffix in ("", "_hi", "_lo", "_truth"):
             assert abs(count[f"/wind/{a}{suffix}"] - 4.0 * rerun_log.WIND_HZ) <= 2, (a, suffix)
+
+
+@pytest.mark.inproc
+def test_the_gust_measure_can_leave_the_wind_estimates_convergence_after_take_off_out():
+    """The free wind estimate's gustiness (FlightCore.gustiness) in the first 8 s of
+    nominal-wind (5 m/s of wind, 1 m/s of turbulence): by default its convergence after
+    take-off counts (about 4 ft/s, far above any turbulence); with
+    CoreConfig.gust_converging_ratio the changes over which the wind's variance fell by more
+    than that are left out, and what remains is the air's (below 1 ft/s)."""
+    def gust_after(over: dict) -> float:
+        scn = scenario.load("nominal-wind")
+        scn.core.update(over)
+        cores: list[FlightCore] = []
+        scenario.run_inproc(scn, on_core=cores.append,
+                            stop=lambda t, *_: "t" if t >= 8.0 else None)
+        return cores[0].gustiness()
+
+    assert gust_after({}) > 2.0
+    assert 0.1 < gust_after({"gust_converging_ratio": 4.0}) < 1.0
