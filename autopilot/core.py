@@ -231,11 +231,9 @@ class CoreConfig:
     wind_hold_s: float = 30.0
     wind_hold_scale: float = 0.0
     wind_rollback_s: float = 3.0
-    # ... to the mean of its belief over this long before then (0: the one sample). The free
-    # estimate wanders by about 0.1 m/s in 0.2 s in calm air, and a held wind that far off is
-    # an Xu error of about that over the airspeed: the short campaign's calm Xu fault after a
-    # windy mission (chain c10, Xu 1.53 at 1.08 m/s) was within 10 % after 18.5 s from one
-    # sample, 1.4 / 1.1 / 1.3 s from the mean over 1 / 2 / 3 s
+    # ... to its mean belief over this long before then (0: one sample, which in calm air is
+    # up to 0.1 m/s off: the short campaign's calm Xu 1.53 after a windy mission, chain c10,
+    # within 10 % after 18.5 s from one sample, 1.4 / 1.1 / 1.3 s from the 1 / 2 / 3 s mean)
     wind_rollback_avg_s: float = 2.0
     wind_hold_p_scale: float = 0.01
     wind_hold_while_active: bool = True
@@ -247,21 +245,15 @@ class CoreConfig:
     # with 0.5 m/s of turbulence crashed at Xu 2.0 (the oracle flies it; with 0.05 fta-mpc
     # does too, 0.74 m from the path at most). Held softly in calm air, a few cm/s of wind
     # error at low speed is an Xu error of 10 % (fault case 2 with 0.02: 2.23 for 2.5): the
-    # calm-air estimate's gustiness is 0.3-0.5 ft/s, the windy scenarios' 1.3-2.6 (but see
-    # FlightCore.gustiness: the wind estimate's convergence after take-off counts too). 0.6,
-    # not 0.8: the short campaign's Xu 2.12 at 0.76 m/s in 0.8 m/s of wind with 0.7 m/s of
-    # turbulence measured 0.71 ft/s; held hard, Xu swung from 2.1 to 0.1 and it crashed (the
-    # oracle flies it); held softly it completes, Xu 2.28-2.41 (10 % high at times)
+    # calm-air estimate's gustiness is 0.3-0.5 ft/s. 0.6, not 0.8: the campaign's Xu 2.12 at
+    # 0.76 m/s in 0.7 m/s of turbulence (chain c06) measured 0.71; held hard, Xu swung from
+    # 2.1 to 0.1 and it crashed (the oracle flies it); held softly, Xu 2.28-2.41, completed
     wind_gust_fps: float = 0.6
-    # The gust measure counts the wind estimate's convergence after take-off (the first
-    # second's change, from the prior or the last flight's wind to this one's) as gusts: 4.5
-    # ft/s in nominal-wind, decaying over GUST_TAU_S to 1.3 at 60 s; fault-case-xu-wind's
-    # 1.3 at its fault (5 s) is all convergence. A change over which the wind's variance fell
-    # by more than this ratio is not counted (inf: every change counts). At 4 the take-off is
-    # not counted (nominal-wind 0.3-0.5 in the first 5 s, 0.9-1.0 at 20 s; calm unchanged), but
-    # fault-case-xu-wind then holds hard and its Xu ends 1.17 for 1.0 (was within 10 % after
-    # 0.3 s): the soft hold a fault soon after take-off in wind gets is the artefact's doing,
-    # and an honest measure needs another cue first (the steady wind's size?). Off.
+    # The gust measure counts the wind estimate's convergence after take-off as gusts (4.5
+    # ft/s in nominal-wind, 1.3 at 60 s; fault-case-xu-wind's 1.3 at its fault is all of it).
+    # A change over which the wind's variance fell by more than this ratio is not counted
+    # (inf: off). At 4 nominal-wind reads 0.3-0.5 in its first 5 s, but fault-case-xu-wind
+    # then holds hard and its Xu ends 1.17 for 1.0 (within 10 % after 0.3 s with it off)
     gust_converging_ratio: float = math.inf
     wind_hold_gust_scale: float = 0.05
     # A parameter outside the monitor's one-parameter band is opened (inflated, probed, the
@@ -310,19 +302,17 @@ class CoreConfig:
     # zero airspeed): the jump at 7.38 s, 2.64; reported 2.38 s after the onset instead of 3.76
     # (the filter alone crept to the band at 8.1 s), Xu within 10 % after 8.2 s instead of 4.1
     # (the jump leaves it 12-18 % low until the circle's airspeed informs it), rms path error
-    # 0.1985 m instead of 0.1975. Confirmed 0.3 s or 0.7 s, Xu was within 10 % only after 11.8
-    # and 11.5 s. A jump of a hypothesis the filter has opened already (suspected, or in force)
+    # 0.1985 m instead of 0.1975 (confirmed 0.3 s or 0.7 s: 11.8 and 11.5 s; but see
+    # jump_var_rel). A jump of a hypothesis the filter has opened already (suspected, or in force)
     # is not applied: fault case 2's Xu (at cruise) is found by the filter in 1.1 s, and its
     # jump, 4.6 for 2.5, took the estimate's convergence from 7.8 to 9.5 s
     jump_confirm_s: dict[str, float] = field(default_factory=lambda: {"Xu": 0.5})
-    # a jump_params_only jump's size variance at least (jump_var_rel nu)^2: the bank's own
-    # variance (1 / b) is too small where the linear signature is wrong (fault case 1: Xu = 3
-    # makes u diverge within a second, and the size wanders from 6.2 to 1.6 as it is confirmed
-    # with a claimed sd of 0.3-1.1), and the filter then crept off a wrong size for 10 s or
-    # more. Fault case 1's Xu within 10 % after (s), jump_confirm_s 0 / 0.3 / 0.5 / 0.7 / 1.0:
-    # 0 (no floor): 11.7 / 11.8 / 2.3 / 11.6 / 11.6; 0.2: 6.5 / 6.5 / 2.3 / 11.4 / 11.5;
-    # 0.25: 6.4 / 7.8 / 8.1 / 8.6 / 11.3; 0.35: 7.8 / 8.1 / 8.1 / 8.3 / 8.2 (detected 2.3-2.8 s
-    # after the onset, as with none); 0.5: 7.9-8.2, but detected 2.8-5.1 s after it
+    # a jump_params_only jump's size variance at least (jump_var_rel nu)^2: the bank's 1 / b
+    # is too small where the linear signature is wrong (fault case 1: u diverges, the size
+    # wanders 6.2 -> 1.6 while confirmed, sd 1.1 -> 0.3), and the filter crept off a wrong
+    # size for 10 s. Fault case 1's Xu within 10 % after (s), jump_confirm_s 0/0.3/0.5/0.7/1:
+    # no floor 11.7/11.8/2.3/11.6/11.6; 0.25: 6.4/7.8/8.1/8.6/11.3; 0.35: 7.8/8.1/8.1/8.3/8.2
+    # (detected 2.3-2.8 s, as without); 0.5: 7.9-8.2, detected 2.8-5.1 s after the onset
     jump_var_rel: float = 0.35
 
     def __post_init__(self) -> None:
@@ -856,9 +846,7 @@ class FlightCore:
         belief = self.ekf.wind_belief()
         if not past or belief is None:
             return
-        # the mean over wind_rollback_avg_s before t_s, not one sample: the free estimate
-        # wanders by about 0.1 m/s in 0.2 s in calm air, and the held wind's error is an Xu
-        # error of about that over the airspeed (CoreConfig.wind_rollback_avg_s)
+        # the mean over wind_rollback_avg_s before t_s, not one noisy sample
         avg = [h for h in past if h[0] >= t_s - self.config.wind_rollback_avg_s] or past[-1:]
         w_then = np.mean([h[1] for h in avg], axis=0)
         P_then = past[-1][2]
