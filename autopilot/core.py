@@ -247,7 +247,10 @@ class CoreConfig:
     # error at low speed is an Xu error of 10 % (fault case 2 with 0.02: 2.23 for 2.5): the
     # calm-air estimate's gustiness is 0.3-0.5 ft/s. 0.6, not 0.8: the campaign's Xu 2.12 at
     # 0.76 m/s in 0.7 m/s of turbulence (chain c06) measured 0.71; held hard, Xu swung from
-    # 2.1 to 0.1 and it crashed (the oracle flies it); held softly, Xu 2.28-2.41, completed
+    # 2.1 to 0.1 and it crashed (the oracle flies it); held softly, it completes. Its Xu
+    # within 10 % after (s), wind_hold_gust_scale 0.05 / 0.1 / 0.15 / 0.2: never (2.28-2.41
+    # for 2.12) / 10.0 / 9.1 / 8.6; fault-case-1-wind's: never (3.38 for 3) / 24.2 / 21.0 /
+    # 18.0; fault-case-xu-wind's 0.32 at each
     wind_gust_fps: float = 0.6
     # The gust measure counts the wind estimate's convergence after take-off as gusts (4.5
     # ft/s in nominal-wind, 1.3 at 60 s; fault-case-xu-wind's 1.3 at its fault is all of it).
@@ -255,7 +258,7 @@ class CoreConfig:
     # (inf: off). At 4 nominal-wind reads 0.3-0.5 in its first 5 s, but fault-case-xu-wind
     # then holds hard and its Xu ends 1.17 for 1.0 (within 10 % after 0.3 s with it off)
     gust_converging_ratio: float = math.inf
-    wind_hold_gust_scale: float = 0.05
+    wind_hold_gust_scale: float = 0.15
     # A parameter outside the monitor's one-parameter band is opened (inflated, probed, the
     # wind axes that could explain it held) at once, not half a second later when the
     # monitor's hold confirms it (fault case 1 in that cross wind crashed in that half second)
