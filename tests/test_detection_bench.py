@@ -192,7 +192,8 @@ def test_an_xu_fault_at_low_speed_in_turbulence_is_survived_where_the_oracle_sur
     """Given a fast circle in 1 m/s of turbulence, When the same flight core flies the next
     mission at 0.76 m/s in 0.8 m/s of wind with 0.7 m/s of turbulence and Xu steps to 2.12 at
     78 s (the short campaign's chain c06, seed 13; the oracle completes it), Then Xu alone is
-    reported, the mission completes, and Xu ends within 20 % of the truth. The free wind
+    reported, the mission completes, and Xu is within 10 % of the truth from some time on
+    (9.1 s after the onset; at the end within 20 % whatever happens). The free wind
     estimate's gustiness there is 0.71 ft/s: held hard (the threshold was 0.8), the gusts it
     no longer followed swung Xu from 2.1 to 0.1 and the vehicle crashed."""
     chain = det.Chain("c06", (
@@ -206,3 +207,4 @@ def test_an_xu_fault_at_low_speed_in_turbulence_is_survived_where_the_oracle_sur
     assert res[0].reports == []
     assert [p for _, p in res[1].reports] == ["Xu"] and res[1].reports[0][0] <= 81.0
     assert xu[1] == pytest.approx(2.12, rel=0.2), xu
+    assert res[1].converged_s["Xu"] is not None, res[1].converged_s
