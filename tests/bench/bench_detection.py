@@ -19,6 +19,14 @@ Sizes (nominal simulated seconds, fault missions per kind): test (0, 0; with --n
 hand-sized run), quick (600, 1), short (1800, 3), full (7200, 8: the issue's two hours of
 nominal flight and 32 faults). ``heli-gcs report`` flies the same campaign as its "Fault
 detection campaign" section (quick with --quick). A benchmark: it prints, it asserts nothing.
+
+Measured, short, seed 13, 26 missions, 0.98 flight hours (170-220 CPU s on one worker): on
+c343781 precision and recall 100 %, 0 false reports, delays median / max 0.8 / 1.3 s, Xu
+within 10 % in 10 s 1/3 (c10's calm Xu after a windy mission 18 s, c06's in turbulence
+crashed), two crashes (c08's Xu 2.86 at 2.80 m/s calm crashes the oracle too); with the held
+wind's rollback averaged, the jump's variance floor and the gusty-air hold from 0.6 ft/s at
+0.15: the same precision, recall, false reports and delays, Xu 3/3 (c10 1 s, c06 9 s), one
+crash (c08).
 """
 
 from __future__ import annotations
