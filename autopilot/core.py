@@ -244,6 +244,10 @@ class CoreConfig:
     wind_hold_s: float = 30.0
     wind_hold_scale: float = 0.0
     wind_rollback_s: float = 3.0
+    # ... to its mean belief over this long before then (0: one sample, which in calm air is
+    # up to 0.1 m/s off: the short campaign's calm Xu 1.53 after a windy mission, chain c10,
+    # within 10 % after 18.5 s from one sample, 1.4 / 1.1 / 1.3 s from the 1 / 2 / 3 s mean)
+    wind_rollback_avg_s: float = 2.0
     wind_hold_p_scale: float = 0.01
     wind_hold_while_active: bool = True
     # ... but in gusty air (FlightCore.gustiness above wind_gust_fps when the hold begins, as
@@ -254,9 +258,20 @@ class CoreConfig:
     # with 0.5 m/s of turbulence crashed at Xu 2.0 (the oracle flies it; with 0.05 fta-mpc
     # does too, 0.74 m from the path at most). Held softly in calm air, a few cm/s of wind
     # error at low speed is an Xu error of 10 % (fault case 2 with 0.02: 2.23 for 2.5): the
-    # calm-air estimate's gustiness is 0.3-0.5 ft/s, the windy scenarios' 1.3-2.6
-    wind_gust_fps: float = 0.8
-    wind_hold_gust_scale: float = 0.05
+    # calm-air estimate's gustiness is 0.3-0.5 ft/s. 0.6, not 0.8: the campaign's Xu 2.12 at
+    # 0.76 m/s in 0.7 m/s of turbulence (chain c06) measured 0.71; held hard, Xu swung from
+    # 2.1 to 0.1 and it crashed (the oracle flies it); held softly, it completes. Its Xu
+    # within 10 % after (s), wind_hold_gust_scale 0.05 / 0.1 / 0.15 / 0.2: never (2.28-2.41
+    # for 2.12) / 10.0 / 9.1 / 8.6; fault-case-1-wind's: never (3.38 for 3) / 24.2 / 21.0 /
+    # 18.0; fault-case-xu-wind's 0.32 at each
+    wind_gust_fps: float = 0.6
+    # The gust measure counts the wind estimate's convergence after take-off as gusts (4.5
+    # ft/s in nominal-wind, 1.3 at 60 s; fault-case-xu-wind's 1.3 at its fault is all of it).
+    # A change over which the wind's variance fell by more than this ratio is not counted
+    # (inf: off). At 4 nominal-wind reads 0.3-0.5 in its first 5 s, but fault-case-xu-wind
+    # then holds hard and its Xu ends 1.17 for 1.0 (within 10 % after 0.3 s with it off)
+    gust_converging_ratio: float = math.inf
+    wind_hold_gust_scale: float = 0.15
     # A parameter outside the monitor's one-parameter band is opened (inflated, probed, the
     # wind axes that could explain it held) at once, not half a second later when the
     # monitor's hold confirms it (fault case 1 in that cross wind crashed in that half second)
@@ -303,11 +318,18 @@ class CoreConfig:
     # zero airspeed): the jump at 7.38 s, 2.64; reported 2.38 s after the onset instead of 3.76
     # (the filter alone crept to the band at 8.1 s), Xu within 10 % after 8.2 s instead of 4.1
     # (the jump leaves it 12-18 % low until the circle's airspeed informs it), rms path error
-    # 0.1985 m instead of 0.1975. Confirmed 0.3 s or 0.7 s, Xu was within 10 % only after 11.8
-    # and 11.5 s. A jump of a hypothesis the filter has opened already (suspected, or in force)
+    # 0.1985 m instead of 0.1975 (confirmed 0.3 s or 0.7 s: 11.8 and 11.5 s; but see
+    # jump_var_rel). A jump of a hypothesis the filter has opened already (suspected, or in force)
     # is not applied: fault case 2's Xu (at cruise) is found by the filter in 1.1 s, and its
     # jump, 4.6 for 2.5, took the estimate's convergence from 7.8 to 9.5 s
     jump_confirm_s: dict[str, float] = field(default_factory=lambda: {"Xu": 0.5})
+    # a jump_params_only jump's size variance at least (jump_var_rel nu)^2: the bank's 1 / b
+    # is too small where the linear signature is wrong (fault case 1: u diverges, the size
+    # wanders 6.2 -> 1.6 while confirmed, sd 1.1 -> 0.3), and the filter crept off a wrong
+    # size for 10 s. Fault case 1's Xu within 10 % after (s), jump_confirm_s 0/0.3/0.5/0.7/1:
+    # no floor 11.7/11.8/2.3/11.6/11.6; 0.25: 6.4/7.8/8.1/8.6/11.3; 0.35: 7.8/8.1/8.1/8.3/8.2
+    # (detected 2.3-2.8 s, as without); 0.5: 7.9-8.2, detected 2.8-5.1 s after the onset
+    jump_var_rel: float = 0.35
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -436,7 +458,7 @@ class FlightCore:
         # the air's gustiness as the free wind estimate shows it (GUST_SAMPLE_S increments of
         # the horizontal wind, their mean square over GUST_TAU_S, (ft/s)^2), sampled with time
         self._gust_ms = 0.0
-        self._gust_last: tuple[float, np.ndarray] | None = None
+        self._gust_last: tuple[float, np.ndarray, float] | None = None  # (t, wind, its var)
         self._gust_hist: deque[tuple[float, float]] = deque()
         self._wind_gusty = [False] * 3  # a held axis held in gusty air (wind_hold_gust_scale)
         self._wind_gusty_in_force: tuple[bool, ...] = (False, False, False)
@@ -775,11 +797,15 @@ class FlightCore:
         wb = self.ekf.wind_belief()
         assert wb is not None
         w = wb[0][:2].copy()
-        if self._gust_last is not None:
-            d = w - self._gust_last[1]
-            k = min(1.0, (t_s - self._gust_last[0]) / GUST_TAU_S)
+        var = float(wb[1][0, 0] + wb[1][1, 1])
+        # (CoreConfig.gust_converging_ratio: a change over which the variance fell by more is
+        # the estimate converging, not the air moving: it only starts the next sample)
+        last = self._gust_last
+        if last is not None and last[2] <= self.config.gust_converging_ratio * var:
+            d = w - last[1]
+            k = min(1.0, (t_s - last[0]) / GUST_TAU_S)
             self._gust_ms += k * (float(d @ d) - self._gust_ms)
-        self._gust_last = (t_s, w)
+        self._gust_last = (t_s, w, var)
         self._gust_hist.append((t_s, self._gust_ms))
         while self._gust_hist[0][0] < t_s - 2 * self.config.wind_rollback_s - GUST_SAMPLE_S:
             self._gust_hist.popleft()
@@ -820,7 +846,10 @@ class FlightCore:
         if hard:
             e = e.copy()
             e[:NX] = 0.0
-        self.ekf.apply_jump(e, j.nu, j.var)
+        var = j.var
+        if hard:  # (see CoreConfig.jump_var_rel)
+            var = max(var, (self.config.jump_var_rel * j.nu) ** 2)
+        self.ekf.apply_jump(e, j.nu, var)
         if math.isfinite(j.since_s):  # confirmed for a while: the monitor's hold counts too
             self.monitor.evidence(j.name, j.since_s)
         for name, direction in self.monitor.hypotheses:
@@ -857,7 +886,10 @@ class FlightCore:
         belief = self.ekf.wind_belief()
         if not past or belief is None:
             return
-        w_then, P_then = past[-1][1:]
+        # the mean over wind_rollback_avg_s before t_s, not one noisy sample
+        avg = [h for h in past if h[0] >= t_s - self.config.wind_rollback_avg_s] or past[-1:]
+        w_then = np.mean([h[1] for h in avg], axis=0)
+        P_then = past[-1][2]
         w, P = belief
         ax = np.array(sorted(axes))
         w[ax] = w_then[ax]
