@@ -25,6 +25,16 @@ def _hostport(text: str) -> tuple[str, int]:
     return host or "127.0.0.1", int(port)
 
 
+def _mission_timeout(text: str) -> float:
+    try:
+        s = float(text)
+    except ValueError:
+        s = float("nan")
+    if not 0.01 <= s <= 5.0:  # (NaN fails too)
+        raise argparse.ArgumentTypeError(f"{text!r}: expected seconds, 0.01 to 5")
+    return s
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="heli-autopilot",
@@ -60,6 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with signing: refuse every unsigned message but RADIO_STATUS/RADIO "
                          "(ArduPilot's rule); default: read-only requests (HEARTBEAT, parameter "
                          "and mission reads, TIMESYNC) pass unsigned")
+    ap.add_argument("--mission-timeout", type=_mission_timeout, default=None, metavar="S",
+                    help="re-request a missing mission item after S seconds of wall time "
+                         "(0.01 to 5; default 0.5, autopilot.vehicle.loop.MISSION_TIMEOUT_S); "
+                         "an upload is given up after 8 s without one")
     rerun_log.add_arguments(ap)
     return ap
 
@@ -92,7 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     rerun = rerun_log.open_log(args.rerun, args.rerun_id, args.params, "autopilot")
     try:
         v = Vehicle(store, plant=args.plant, gcs_urls=gcs, lockstep=args.lockstep,
-                    mission_path=mission_file, rerun=rerun, signing=signing)
+                    mission_path=mission_file, rerun=rerun, signing=signing,
+                    **({} if args.mission_timeout is None
+                       else {"mission_timeout_s": args.mission_timeout}))
     except (OSError, ValueError) as e:
         print(f"heli-autopilot: {e}", file=sys.stderr)
         rerun.close()

@@ -39,10 +39,11 @@ def _fields(it) -> tuple:
 
 @contextlib.contextmanager
 def lossy_stack(tmp_path, gcs_link: dict | None = None, plant_link: dict | None = None,
-                speed: float | None = None, seed: int = 1):
-    """Plant + autopilot (lockstep, or real time at ``speed``) + a GroundStation, with a
-    ``heli-gcs relay`` process on the GCS link and/or the plant link (its flags as a dict).
-    Yields a namespace (gcs, autopilot, sitl, relays, stats()); all stopped at the end."""
+                speed: float | None = None, seed: int = 1, ap_args: tuple[str, ...] = ()):
+    """Plant + autopilot (lockstep, or real time at ``speed``; more flags in ``ap_args``) + a
+    GroundStation, with a ``heli-gcs relay`` process on the GCS link and/or the plant link
+    (its flags as a dict). Yields a namespace (gcs, autopilot, sitl, relays, stats()); all
+    stopped at the end."""
     with contextlib.ExitStack() as stack:
         relays: dict[str, tuple[Proc, object]] = {}
 
@@ -71,7 +72,8 @@ def lossy_stack(tmp_path, gcs_link: dict | None = None, plant_link: dict | None 
         ap = Proc([sys.executable, "-m", "autopilot.cli", *(["--lockstep"] if speed is None
                                                            else []),
                    "--rerun", "off", "--plant", f"127.0.0.1:{pport}",
-                   "--gcs", f"udpout:127.0.0.1:{gport}", "--params", str(tmp_path / "ap.parm")])
+                   "--gcs", f"udpout:127.0.0.1:{gport}", "--params", str(tmp_path / "ap.parm"),
+                   *ap_args])
         stack.callback(ap.stop)
         ap.wait_for_line(re.compile("ready"))
         gs.wait_vehicle(timeout_s=30)
@@ -87,22 +89,34 @@ def lossy_stack(tmp_path, gcs_link: dict | None = None, plant_link: dict | None 
         yield SimpleNamespace(gcs=gs, autopilot=ap, sitl=sitl, stats=stats)
 
 
+# The lossy GCS link's exchanges wait out each lost datagram: about 30 of the 52-item mission's
+# steps up and as many down at 20 % loss each way. At both ends' default timeouts (0.5 s; 1 s for
+# a parameter) that was 33 wall seconds of a 41 s test; here both ends retry after 0.1 s (the
+# vehicle's --mission-timeout, the ground station's timeout_s), with as many tries for the same
+# 8 s of silence before giving up: the same retries, a fifth of the wait. Loopback answers in
+# milliseconds, so an early retry only adds a duplicate, which both ends must handle anyway.
+RETRY_S = 0.1
+RETRIES = 80  # 8 s of silence
+
+
 def test_mission_upload_and_parameter_set_survive_20_percent_loss_on_the_gcs_link(tmp_path):
     impair = {"loss": 0.2, "dup": 0.01, "reorder": 0.05, "delay_ms": 5}
-    # in real time: the vehicle stays on the ground while both ends wait out the lost datagrams
-    # (0.5 s each, wall clock: about 30 s), and in lockstep it would run the simulation flat
-    # out meanwhile (22 CPU s here, against a few in real time)
-    with lossy_stack(tmp_path, gcs_link=impair, speed=1.0, seed=7) as s:
+    # in real time: the vehicle stays on the ground while both ends wait out the lost datagrams,
+    # and in lockstep it would run the simulation flat out meanwhile (22 CPU s here, against a
+    # few in real time)
+    retry = {"timeout_s": RETRY_S, "retries": RETRIES}
+    with lossy_stack(tmp_path, gcs_link=impair, speed=1.0, seed=7,
+                     ap_args=("--mission-timeout", str(RETRY_S))) as s:
         gs = s.gcs
         items = mission_files.double_circle(*HOME, speed_mps=2.0)
-        gs.mission.upload(items)
-        back = gs.mission.download()
+        gs.mission.upload(items, **retry)
+        back = gs.mission.download(**retry)
         assert len(back) == len(items)
         assert [_fields(i) for i in back[1:]] == [_fields(i) for i in items[1:]]  # 0 is home
-        assert gs.param.set("WPNAV_SPEED", 1.5) == 1.5
-        assert gs.param.get("WPNAV_SPEED") == 1.5
-        assert gs.param.set("SIM_WIND_SPD", 0.5, component=25) == 0.5  # routed to the plant
-        assert gs.param.get("SIM_WIND_SPD", component=25) == 0.5
+        assert gs.param.set("WPNAV_SPEED", 1.5, **retry) == 1.5
+        assert gs.param.get("WPNAV_SPEED", **retry) == 1.5
+        assert gs.param.set("SIM_WIND_SPD", 0.5, component=25, **retry) == 0.5  # the plant's
+        assert gs.param.get("SIM_WIND_SPD", component=25, **retry) == 0.5
         resends = dict(gs.resends)
         st = s.stats("gcs")
     # the loss really happened, both ways, at about the rate asked for ...
@@ -143,19 +157,19 @@ def test_double_circle_in_real_time_with_5_percent_loss_on_the_plant_link(tmp_pa
 
 
 # Real time at this factor (simulated seconds per wall second): the double circle at 2 m/s is
-# about 100 simulated seconds, so about 55 wall seconds at x2 (107 at x1). A command that reaches
-# the plant after its next integration step is held one sensor period late, and a lost one not
-# at all; the plant reports what it held (APPLIED_FLAG echoes) and the filter predicts with that
-# (EST_APPLIED, tests/test_input_timing.py). Measured with 5 % loss at x1: 12 false FAULT
-# reports without the echoes, none with them. x2 crashed at about 25 s before the cycle got
-# shorter and the command went first (the controller then ran half a period late); it now
-# flies with a few overruns in 5,000 cycles (heli-gcs bench, real time), and this test passed
-# at x2 on a machine at load 9. Lockstep is no stand-in: it holds no command late (what the
-# echoes are for), and each lost exchange waits the autopilot's 0.25 s resend, so the same 5 %
-# would cost about as many wall seconds. The flight uses a fraction of a core:
-# tests/durations.json starts it among the first, beside the CPU-bound blocks on the other
-# worker, so that it never runs alone at the end.
-REALTIME_SPEED = 2.0
+# about 100 simulated seconds, so about 27 wall seconds at x4 (55 at x2, 107 at x1). A command
+# that reaches the plant after its next integration step is held one sensor period late, and a
+# lost one not at all; the plant reports what it held (APPLIED_FLAG echoes) and the filter
+# predicts with that (EST_APPLIED, tests/test_input_timing.py). Measured with 5 % loss at x1: 12
+# false FAULT reports without the echoes, none with them. x2 crashed at about 25 s before the
+# cycle got shorter and the command went first (the controller then ran half a period late);
+# x4 now flies it with 20 overruns in 4,943 cycles at load 6 (x2 passed at load 9), and the loss
+# per exchange is the same at any factor: x4 halves the wait and tests the same handling.
+# Lockstep is no stand-in: it holds no command late (what the echoes are for), and each lost
+# exchange waits the autopilot's 0.25 s resend, so the same 5 % would cost about as many wall
+# seconds. The flight uses a fraction of a core: tests/durations.json starts it among the first,
+# beside the CPU-bound blocks on the other workers, so that it never runs alone at the end.
+REALTIME_SPEED = 4.0
 
 
 def test_relay_core_is_seeded_and_applies_its_rates():
@@ -195,3 +209,18 @@ def test_relay_core_is_seeded_and_applies_its_rates():
     ch3.cfg = LinkImpairment()
     ch3.push(b"b", None, 0.01)
     assert [d for d, _ in ch3.due(0.02)] == [b"b", b"a"]
+
+
+def test_the_mission_timeout_option_takes_seconds_in_range_and_refuses_the_rest(capsys):
+    from autopilot.cli import build_parser
+    from autopilot.vehicle.loop import MISSION_TIMEOUT_S
+
+    parse = build_parser().parse_args
+    assert parse([]).mission_timeout is None  # the vehicle's own default, 0.5 s
+    assert MISSION_TIMEOUT_S == 0.5
+    assert parse(["--mission-timeout", "0.1"]).mission_timeout == 0.1
+    for bad in ("0", "-1", "nan", "inf", "5.5", "soon"):
+        with pytest.raises(SystemExit) as e:
+            parse(["--mission-timeout", bad])
+        assert e.value.code == 2
+        assert "--mission-timeout" in capsys.readouterr().err

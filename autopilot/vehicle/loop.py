@@ -65,6 +65,10 @@ HOME_DEFAULT = DEFAULT_HOME  # the guess until home is learnt from the plant (ve
 # the loop's wall-clock checks (heartbeats, link and failsafe timeouts, lockstep re-sends) run at
 # most this often, not on every datagram: their timeouts are 0.25 s and more
 HOUSEKEEPING_S = 0.01
+# a missing upload item re-requested this often (wall time), the upload given up after
+# MISSION_GIVE_UP_S without one (ArduPilot: 1 s and 8 s; PX4: 0.25 s and 5 s): survives 20 % loss
+MISSION_TIMEOUT_S = 0.5
+MISSION_GIVE_UP_S = 8.0
 
 
 class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, TelemetryMixin,
@@ -82,7 +86,10 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         log: Callable[[str], None] | None = None,
         rerun: FlightLog | None = None,
         signing: Signing | None = None,
+        mission_timeout_s: float = MISSION_TIMEOUT_S,
     ) -> None:
+        if not (math.isfinite(mission_timeout_s) and 0.01 <= mission_timeout_s <= 5.0):
+            raise ValueError(f"mission timeout {mission_timeout_s!r} s: must be 0.01 to 5")
         self.store = store
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.rerun = rerun or FlightLog()  # the flight view (lib.rerun_log); off by default
@@ -118,10 +125,10 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
             for g in self.gcs:
                 g.link.signing = signing
         self.params = ParamProtocol(store, self.mav, self.sysid, COMPID)
-        # a missing upload item re-requested every 0.5 s, the upload given up after 8 s
-        # without one (ArduPilot: 1 s and 8 s; PX4: 0.25 s and 5 s): survives 20 % loss
-        self.missions = MissionServer(self.mav, mission_path, self.home, timeout_s=0.5,
-                                      retries=16,
+        # a missing upload item re-requested every mission_timeout_s, given up after 8 s
+        self.missions = MissionServer(self.mav, mission_path, self.home,
+                                      timeout_s=mission_timeout_s,
+                                      retries=math.ceil(MISSION_GIVE_UP_S / mission_timeout_s),
                                       legacy_requests=True)  # as ArduPilot (modes.AUTOPILOT)
         self.missions.on_change = self._on_mission_change
         self.missions.on_set_current = self._on_set_current
