@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import re
 import sys
+import time
 from types import SimpleNamespace
 
 import pytest
@@ -107,6 +108,7 @@ def test_no_key_or_a_wrong_key_is_refused_but_can_read(signed, who):
     items = mission_files.double_circle(*HOME, speed_mps=2.0)
     good.mission.upload(items)
     before = _sign_rej(good)
+    started = time.monotonic()
     # a command: no answer at all (dropped, as ArduPilot drops it), the vehicle stays disarmed
     with pytest.raises(LinkTimeout):
         bad.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, retries=0, timeout_s=1.0)
@@ -126,8 +128,16 @@ def test_no_key_or_a_wrong_key_is_refused_but_can_read(signed, who):
     # ... and the refusals were counted (4 messages at least) and reported
     after = _sign_rej(good, at_least=before + 4)
     assert after >= before + 4
-    good.wait_message("STATUSTEXT", lambda m: "signing:" in m.text and "refused" in m.text,
-                      timeout_s=15, component=1)
+    # the refusal STATUSTEXT (at most every 10 s): the first, at the first refusal, is usually
+    # already in; waiting for the next one cost 5 s
+    def reported() -> bool:
+        return any("signing:" in t and "refused" in t
+                   for t in good.statustexts_since(started, component=1))
+
+    if not reported():
+        good.wait_message("STATUSTEXT", lambda m: "signing:" in m.text and "refused" in m.text,
+                          timeout_s=15, component=1)
+    assert reported()
     # reading stays open: telemetry arrives, read-only requests are answered
     assert bad.wait_message("ATTITUDE", timeout_s=5, component=1) is not None
     assert bad.param.get("MPC_HP") == 25
