@@ -35,6 +35,16 @@ def _mission_timeout(text: str) -> float:
     return s
 
 
+def _idle_speedup(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        x = float("nan")
+    if not 0 < x <= 1000:  # (NaN fails too)
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a factor above 0, at most 1000")
+    return x
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="heli-autopilot",
@@ -74,12 +84,20 @@ def build_parser() -> argparse.ArgumentParser:
                     help="re-request a missing mission item after S seconds of wall time "
                          "(0.01 to 5; default 0.5, autopilot.vehicle.loop.MISSION_TIMEOUT_S); "
                          "an upload is given up after 8 s without one")
+    ap.add_argument("--idle-speedup", type=_idle_speedup, default=None, metavar="X",
+                    help="with --lockstep: while disarmed, run the simulation at most X times "
+                         "the wall clock (as ArduPilot's SITL paces lockstep to SIM_SPEEDUP), so "
+                         "a vehicle waiting on the ground for its ground station leaves the CPU "
+                         "to other work; default: flat out, armed or not")
     rerun_log.add_arguments(ap)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.idle_speedup is not None and not args.lockstep:
+        parser.error("--idle-speedup: lockstep only (--lockstep)")
     store = ParamStore(ap_params.TABLE, args.params)
     if args.rate is not None:
         res = store.override("CTRL_RATE_HZ", args.rate)
@@ -107,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         v = Vehicle(store, plant=args.plant, gcs_urls=gcs, lockstep=args.lockstep,
                     mission_path=mission_file, rerun=rerun, signing=signing,
+                    idle_speedup=args.idle_speedup,
                     **({} if args.mission_timeout is None
                        else {"mission_timeout_s": args.mission_timeout}))
     except (OSError, ValueError) as e:

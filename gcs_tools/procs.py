@@ -25,6 +25,12 @@ from typing import Any
 from autopilot.lib.proc_hints import PARENT_ENV
 
 _LISTEN_RE = re.compile(r"listening on ([\d.]+):(\d+)")
+# heli-autopilot's flags for a lockstep vehicle that mostly waits on the ground (the test
+# suite's stacks): disarmed, with home learnt, the simulation runs at most 2 x the wall clock
+# instead of flat out while the ground station's exchanges and the 1 Hz (wall) heartbeats are
+# waited for (flat out that was about 13 x at 0.4 of a core on a loaded 2-core machine; 2 x
+# costs 0.13); armed, it flies flat out as before
+IDLE_PACE = ("--idle-speedup", "2")
 
 
 class Proc:
@@ -147,7 +153,8 @@ def _rerun_args(rerun: str, rerun_id: str) -> tuple[list[str], list[str], Path |
 
 @contextlib.contextmanager
 def launch(workdir: Path, lockstep: bool = True, sitl_args: tuple[str, ...] = (),
-           timeout_s: float = 30.0, rerun: str = "off", rerun_id: str | None = None):
+           timeout_s: float = 30.0, rerun: str = "off", rerun_id: str | None = None,
+           autopilot_args: tuple[str, ...] = ()):
     """The plant and the autopilot as subprocesses on free loopback ports, and a ground
     station connected to the autopilot and waiting until it is healthy (as MAVSDK waits before
     arming). Yields the GroundStation; both processes are stopped however the block ends.
@@ -159,6 +166,7 @@ def launch(workdir: Path, lockstep: bool = True, sitl_args: tuple[str, ...] = ()
     save=FILE.rrd, off), one recording (id rerun_id, default a new UUID). save=FILE: each
     process writes FILE's stem + .sitl.rrd / .autopilot.rrd, merged into FILE (one recording)
     once both have stopped; the parts are removed when the merge succeeds.
+    autopilot_args: more heli-autopilot flags (e.g. ``--idle-speedup X``).
     """
     import uuid
 
@@ -175,7 +183,8 @@ def launch(workdir: Path, lockstep: bool = True, sitl_args: tuple[str, ...] = ()
                 port = int(sitl.wait_for_line(_LISTEN_RE, timeout_s).group(2))
                 with Proc([sys.executable, "-m", "autopilot.cli", *step, "--plant",
                            f"127.0.0.1:{port}", "--gcs", f"udpout:127.0.0.1:{gport}",
-                           "--params", str(workdir / "heli-autopilot.parm"), *rr_ap]) as ap:
+                           "--params", str(workdir / "heli-autopilot.parm"), *rr_ap,
+                           *autopilot_args]) as ap:
                     ap.wait_for_line(re.compile("ready"), timeout_s)
                     gs.wait_vehicle(timeout_s=timeout_s)
                     gs.wait_message("SYS_STATUS",

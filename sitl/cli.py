@@ -71,14 +71,18 @@ def main(argv: list[str] | None = None) -> int:
             if not res.ok:
                 print(f"heli-sitl: {res.reason}", file=sys.stderr)
                 return 2
-    rerun = rerun_log.open_log(args.rerun, args.rerun_id, args.params, "sitl")
     try:
         server = PlantServer(store, condition=args.model, bind=(args.bind, args.port),
-                             lockstep=args.lockstep, rerun=rerun, sysid=args.sysid)
+                             lockstep=args.lockstep, sysid=args.sysid)
     except OSError as e:
         print(f"heli-sitl: cannot bind {args.bind}:{args.port}: {e}", file=sys.stderr)
-        rerun.close()
         return 1
+    # the address first, then the flight view: a launcher can start the autopilot meanwhile
+    # (rerun-sdk 0.46's connect_grpc waits 5 s for a viewer that is not there; the autopilot's
+    # own wait then overlaps this one, and what it sends waits in the socket until we serve)
+    server.announce()
+    rerun = rerun_log.open_log(args.rerun, args.rerun_id, args.params, "sitl")
+    server.rerun = rerun
 
     signing = None
     if args.signing_key is not None:

@@ -129,6 +129,7 @@ class PlantServer:
         self.peer: Address | None = None
         self.rejected_stale = 0
         self._stop = False
+        self._announced = False
         self._next_hb = 0.0
         self._last_rx = time.monotonic()
         self._reported_drops = 0
@@ -381,11 +382,18 @@ class PlantServer:
             if demoted is not None:
                 self.log(f"heli-sitl: {demoted}")
 
-    def run(self, max_wall_s: float | None = None) -> None:
-        deadline = None if max_wall_s is None else time.monotonic() + max_wall_s
+    def announce(self) -> None:
+        """Say the address bound ("listening on HOST:PORT", what launchers wait for), once."""
+        if self._announced:
+            return
+        self._announced = True
         mode = "lockstep" if self.lockstep else f"real time x{self.store['SIM_SPEEDUP']:g}"
         self.log(f"heli-sitl: {self.condition} model, {mode}, listening on "
                  f"{self.link.address[0]}:{self.link.address[1]}")
+
+    def run(self, max_wall_s: float | None = None) -> None:
+        deadline = None if max_wall_s is None else time.monotonic() + max_wall_s
+        self.announce()
         while not self._stop and (deadline is None or time.monotonic() < deadline):
             self._housekeeping()
             if self.lockstep:  # one datagram at a time: each step is one

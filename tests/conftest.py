@@ -42,7 +42,7 @@ from typing import Any
 import pytest
 
 from gcs_tools.plant_link import PlantLink
-from gcs_tools.procs import start_sitl
+from gcs_tools.procs import IDLE_PACE, start_sitl
 
 
 @pytest.fixture
@@ -113,7 +113,7 @@ def stack(tmp_path):
             pfile = tmp_path / "ap.parm"
             if params:
                 pfile.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
-            mode = ["--lockstep"] if self.speed is None else []
+            mode = ["--lockstep", *IDLE_PACE] if self.speed is None else []
             self.autopilot = Proc([sys.executable, "-m", "autopilot.cli", *mode, "--rerun", "off",
                                    "--plant", f"127.0.0.1:{self.sitl_port}",
                                    "--gcs", f"udpout:127.0.0.1:{self.gcs_port}",

@@ -43,7 +43,7 @@ from autopilot.lib.mavlink.modes import encode as px4_custom_mode
 from autopilot.lib.mavlink.modes import vehicle_mode as decode_mode
 from autopilot.mission import MissionItem
 from gcs_tools import mission_files
-from gcs_tools.procs import Proc
+from gcs_tools.procs import IDLE_PACE, Proc
 
 HOME = (28.0587, -82.4139, 10.0)
 ARM_TIMEOUT_S = 60.0
@@ -68,8 +68,8 @@ def vehicle(tmp_path):
                      "--params", str(tmp_path / "sitl.parm")])
         stack.callback(sitl.stop)
         m = sitl.wait_for_line(re.compile(r"listening on [\d.]+:(\d+)"))
-        ap = Proc([sys.executable, "-m", "autopilot.cli", "--lockstep", "--rerun", "off",
-                   "--plant", f"127.0.0.1:{m.group(1)}",
+        ap = Proc([sys.executable, "-m", "autopilot.cli", "--lockstep", *IDLE_PACE,
+                   "--rerun", "off", "--plant", f"127.0.0.1:{m.group(1)}",
                    "--gcs", f"udpout:127.0.0.1:{gcs_port}",
                    "--params", str(tmp_path / "ap.parm"),
                    "--mission-file", str(tmp_path / "mission.waypoints")])

@@ -6,6 +6,7 @@ Flights run in lockstep, in simulation time; waits are on events (messages), nev
 from __future__ import annotations
 
 import math
+import time
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -13,6 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.mission import MissionItem
 from gcs_tools import mission_files
 from gcs_tools.gcs import CommandFailed, MissionError, ParamRefused
+from gcs_tools.procs import IDLE_PACE
 
 HOME = (28.0587, -82.4139, 10.0)
 
@@ -249,3 +251,59 @@ def test_mission_protocol_error_paths_through_the_vehicle_keep_the_old_mission(s
     # after all that, the mission is the good one
     assert [(i.command, i.x, i.y) for i in s.gcs.mission.download()[1:]] == \
         [(i.command, i.x, i.y) for i in good[1:]]
+
+
+def test_lockstep_waits_on_the_ground_at_the_idle_speedup_and_flies_flat_out(stack):
+    # the stack fixture's autopilot runs with IDLE_PACE (--idle-speedup 2): on the ground,
+    # disarmed, simulation time runs at most twice the wall clock (flat out it was about 13 x
+    # on a loaded 2-core machine); armed, nothing holds the steps back
+    cap = float(IDLE_PACE[1])
+    s = stack()
+    gs = s.gcs
+
+    def sim_rate(until_sim_s: float, pred=lambda m: True) -> float:
+        v0, w0 = gs.telemetry.vehicle_time_s(), time.monotonic()
+        gs.wait_message("GLOBAL_POSITION_INT",
+                        lambda m: m.time_boot_ms * 1e-3 >= v0 + until_sim_s and pred(m),
+                        timeout_s=60, component=1)
+        return (gs.telemetry.vehicle_time_s() - v0) / (time.monotonic() - w0)
+
+    ground = sim_rate(3.0)
+    assert 0.5 * cap < ground <= 1.1 * cap, ground
+    gs.action.arm()
+    gs.action.takeoff(5.0)
+    air = sim_rate(3.0, lambda m: m.relative_alt > 4500)
+    assert air > 1.1 * cap, air  # (lockstep flies at 4-10 x even on a machine at load 7)
+    assert not any("CRASH" in t for t in texts(s))
+
+
+def test_idle_pacing_holds_each_step_until_its_wall_time_and_restarts_when_behind():
+    from autopilot.vehicle.loop import idle_due
+
+    origin = (10.0, 1_000_000)  # wall s, simulation us
+    due, kept = idle_due(origin, 1_020_000, 2.0, now=10.0)  # 20 ms of simulation at x2
+    assert due == pytest.approx(10.01) and kept == origin
+    due, kept = idle_due(origin, 3_000_000, 2.0, now=10.5)  # 2 s at x2: due at 11
+    assert due == pytest.approx(11.0) and kept == origin
+    # the simulation fell behind (slower than x2, or disarmed just now): from now, not late
+    due, kept = idle_due(origin, 1_020_000, 2.0, now=12.0)
+    assert due == 12.0 and kept == (12.0, 1_020_000)
+
+
+def test_the_idle_speedup_option_is_lockstep_only_and_refuses_bad_factors(capsys):
+    from autopilot.cli import build_parser, main
+
+    parse = build_parser().parse_args
+    assert parse(["--lockstep"]).idle_speedup is None  # flat out, armed or not
+    assert parse(["--lockstep", "--idle-speedup", "2"]).idle_speedup == 2.0
+    for bad in ("0", "-1", "nan", "inf", "1001", "fast"):
+        with pytest.raises(SystemExit) as e:
+            parse(["--lockstep", "--idle-speedup", bad])
+        assert e.value.code == 2 and "--idle-speedup" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:  # real time is paced by the plant already
+        main(["--idle-speedup", "2"])
+    assert e.value.code == 2 and "lockstep only" in capsys.readouterr().err
+    from autopilot.vehicle import Vehicle
+
+    with pytest.raises(ValueError, match="lockstep only"):
+        Vehicle(None, lockstep=False, idle_speedup=2.0)  # type: ignore[arg-type]

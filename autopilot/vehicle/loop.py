@@ -69,6 +69,20 @@ HOUSEKEEPING_S = 0.01
 # MISSION_GIVE_UP_S without one (ArduPilot: 1 s and 8 s; PX4: 0.25 s and 5 s): survives 20 % loss
 MISSION_TIMEOUT_S = 0.5
 MISSION_GIVE_UP_S = 8.0
+IDLE_SPEEDUP_MAX = 1000.0
+
+
+def idle_due(origin: tuple[float, int], target_us: int, speedup: float, now: float
+             ) -> tuple[float, tuple[float, int]]:
+    """Lockstep paced while disarmed (``--idle-speedup``): the wall time at which the step to
+    target_us may be asked for, simulation time running at most ``speedup`` times the wall clock
+    from origin (wall s, simulation us); and the origin to keep. A pace fallen behind by more
+    than a step (the simulation was slower, or it just disarmed) starts again from now."""
+    due = origin[0] + (target_us - origin[1]) * 1e-6 / speedup
+    if due < now - 0.05:
+        origin = (now, target_us)
+        due = now
+    return due, origin
 
 
 class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, TelemetryMixin,
@@ -87,9 +101,22 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         rerun: FlightLog | None = None,
         signing: Signing | None = None,
         mission_timeout_s: float = MISSION_TIMEOUT_S,
+        idle_speedup: float | None = None,
     ) -> None:
         if not (math.isfinite(mission_timeout_s) and 0.01 <= mission_timeout_s <= 5.0):
             raise ValueError(f"mission timeout {mission_timeout_s!r} s: must be 0.01 to 5")
+        if idle_speedup is not None and not (math.isfinite(idle_speedup)
+                                             and 0 < idle_speedup <= IDLE_SPEEDUP_MAX):
+            raise ValueError(f"idle speed-up {idle_speedup!r}: must be above 0, at most "
+                             f"{IDLE_SPEEDUP_MAX:g}")
+        if idle_speedup is not None and not lockstep:
+            raise ValueError("idle speed-up: lockstep only (in real time the plant is paced)")
+        # lockstep, disarmed (home learnt): simulation time at most this many times the wall
+        # clock (None: flat out), as ArduPilot's SITL paces lockstep to SIM_SPEEDUP; a vehicle
+        # on the ground waiting for its ground station then leaves the CPU to other work
+        self.idle_speedup = idle_speedup
+        self._pace_origin: tuple[float, int] | None = None
+        self._paced: tuple[float, int] | None = None  # (wall s due, target us) held back
         self.store = store
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.rerun = rerun or FlightLog()  # the flight view (lib.rerun_log); off by default
@@ -332,7 +359,19 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         real time, at once (and the next cycle's time set)."""
         assert self.t_us is not None
         if self.lockstep:
-            self._send_controls(self.t_us + self.dt_us)
+            target = self.t_us + self.dt_us
+            # paced once home is learnt (the first second's fixes run flat out: every start
+            # waits on them) until armed
+            if self.idle_speedup is not None and not self.armed and self.home_learnt:
+                now = time.monotonic()
+                due, self._pace_origin = idle_due(self._pace_origin or (now, self.t_us),
+                                                  target, self.idle_speedup, now)
+                if due > now:
+                    self._paced = (due, target)  # sent by the loop when due (run)
+                    return
+            else:
+                self._pace_origin = None
+            self._send_controls(target)
         else:
             self._send_controls(0)
             self._next_cycle_us = self.t_us + self.dt_us
@@ -350,7 +389,7 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
             if self.meas is None:
                 return
         self.tell(self.commander.plant_link(now, self.last_plant_rx, self.meas is not None))
-        if self.lockstep and self.pending_target_us is not None and \
+        if self.lockstep and self.pending_target_us is not None and self._paced is None and \
                 now - self.last_send_wall > LOCKSTEP_RESEND_S:
             self._send_controls(self.pending_target_us)  # the reply (or our message) was lost
         self._gcs_failsafe_check(now)
@@ -405,7 +444,14 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
                         dest = g.dest or g.link.last_peer
                         if dest is not None:
                             g.link.send(out, dest)
-            r, _, _ = select.select(rlist, [], [], 0.05)
+            wait_s = 0.05
+            if self._paced is not None:  # lockstep paced while disarmed: the next step's time
+                if self.armed or now >= self._paced[0]:
+                    self._send_controls(self._paced[1])
+                    self._paced = None
+                else:
+                    wait_s = min(wait_s, self._paced[0] - now)
+            r, _, _ = select.select(rlist, [], [], wait_s)
             for s in r:
                 gcs = socks[s]  # None: the plant
                 link = self.plant if gcs is None else gcs.link
