@@ -216,14 +216,15 @@ class Fleet:
 
 @contextlib.contextmanager
 def launch_fleet(workdir: Path, n: int, lockstep: bool = True,
-                 sitl_args: tuple[str, ...] = (), timeout_s: float = 30.0):
+                 sitl_args: tuple[str, ...] = (), timeout_s: float = 30.0,
+                 autopilot_args: tuple[str, ...] = ()):
     """N plant+autopilot pairs, system ids 1..N, each pair on its own free loopback ports, all
     reporting to one ground-station port, as ArduPilot's ``sim_vehicle.py -I N`` instances or
     PX4's multi-vehicle SITL report to one MAVProxy or QGroundControl. Each vehicle's files are
     in workdir/vehicle-N/ (heli-sitl.parm, heli-autopilot.parm: MAV_SYS_ID is written there;
     the rest as the caller left it). Yields a :class:`Fleet` once every vehicle is healthy;
     every process is stopped however the block ends. ValueError for n outside 1..MAX_VEHICLES,
-    before anything starts."""
+    before anything starts. autopilot_args: more flags for every heli-autopilot."""
     from gcs_tools.gcs import GroundStation
 
     if not isinstance(n, int) or not 1 <= n <= MAX_VEHICLES:
@@ -248,7 +249,7 @@ def launch_fleet(workdir: Path, n: int, lockstep: bool = True,
             ap = stack.enter_context(Proc(
                 [sys.executable, "-m", "autopilot.cli", *step, "--plant", f"127.0.0.1:{port}",
                  "--gcs", f"udpout:127.0.0.1:{gport}", "--params",
-                 str(d / "heli-autopilot.parm"), "--rerun", "off"]))
+                 str(d / "heli-autopilot.parm"), "--rerun", "off", *autopilot_args]))
             procs[sysid] = {"sitl": sitl, "autopilot": ap, "plant_port": port}
         vehicles = {}
         for sysid, p in procs.items():

@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs_tools import mission_files
 from gcs_tools.gcs import GroundStation
-from gcs_tools.procs import _LISTEN_RE, MAX_VEHICLES, Proc, launch_fleet
+from gcs_tools.procs import _LISTEN_RE, IDLE_PACE, MAX_VEHICLES, Proc, launch_fleet
 
 HOME = mission_files.DEFAULT_HOME
 PLANT = 25
@@ -23,7 +23,9 @@ PLANT = 25
 @pytest.mark.timeout(600)
 def test_three_vehicles_fly_their_missions_at_once_each_addressed_by_its_system_id(tmp_path):
     items = mission_files.double_circle(*HOME, speed_mps=3.0)
-    with launch_fleet(tmp_path, 3) as fleet:
+    # paced on the ground (IDLE_PACE): three idle vehicles no longer run flat out while the
+    # identities, the arming of one and the heartbeats of the others are waited for
+    with launch_fleet(tmp_path, 3, autopilot_args=IDLE_PACE) as fleet:
         v1, v2, v3 = fleet[1], fleet[2], fleet[3]
         for sysid, v in fleet.vehicles.items():
             hb = v.last("HEARTBEAT")
