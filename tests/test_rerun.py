@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import time
 import uuid
 from pathlib import Path
 
@@ -122,9 +121,8 @@ def test_a_short_flight_records_one_recording_from_both_processes(tmp_path):
         gs.mission.start()
         t0 = gs.telemetry.vehicle_time_s()
         gs.faults.inject("xu", 3.0, at_s=t0 + 4.0)
-        deadline = time.monotonic() + 120
-        while (gs.telemetry.vehicle_time_s() or 0.0) < t0 + fly_s and time.monotonic() < deadline:
-            time.sleep(0.1)
+        gs.wait_message("SYSTEM_TIME", lambda m: m.time_boot_ms * 1e-3 >= t0 + fly_s,
+                        timeout_s=120, component=1)  # simulation time, on messages
         assert gs.telemetry.vehicle_time_s() >= t0 + fly_s
     # both processes wrote a part with the same recording id; launch merged them into one
     assert out.exists()
@@ -192,11 +190,8 @@ def test_the_flight_goes_on_when_the_viewer_is_gone_or_hung(tmp_path, viewer):
             gs.action.arm()
             gs.mission.start()
             t0 = gs.telemetry.vehicle_time_s()
-            wall0 = time.monotonic()
-            deadline = wall0 + 120
-            while (gs.telemetry.vehicle_time_s() or 0.0) < t0 + fly_s \
-                    and time.monotonic() < deadline:
-                time.sleep(0.1)
+            gs.wait_message("SYSTEM_TIME", lambda m: m.time_boot_ms * 1e-3 >= t0 + fly_s,
+                            timeout_s=120, component=1)  # simulation time, on messages
             assert gs.telemetry.vehicle_time_s() >= t0 + fly_s
             cur = gs.last("MISSION_CURRENT", component=1)
             assert cur is not None and cur.seq >= 2  # took off and is on its way round
@@ -233,9 +228,8 @@ def test_connect_streams_both_processes_live_into_one_recording(tmp_path):
             gs.action.arm()
             gs.mission.start()
             t0 = gs.telemetry.vehicle_time_s()
-            deadline = time.monotonic() + 120
-            while (gs.telemetry.vehicle_time_s() or 0.0) < t0 + 8.0 and time.monotonic() < deadline:
-                time.sleep(0.1)
+            gs.wait_message("SYSTEM_TIME", lambda m: m.time_boot_ms * 1e-3 >= t0 + 8.0,
+                            timeout_s=120, component=1)  # simulation time, on messages
         # both processes flushed at exit; the receiver writes what it got when stopped
     assert out.exists() and out.stat().st_size > 0
     recs, _, rows, times, texts = _read(out)
