@@ -25,6 +25,12 @@ from typing import Any
 from autopilot.lib.proc_hints import PARENT_ENV
 
 _LISTEN_RE = re.compile(r"listening on ([\d.]+):(\d+)")
+# heli-autopilot's flags for a lockstep vehicle that mostly waits on the ground (the test
+# suite's stacks): disarmed, with home learnt, the simulation runs at most 2 x the wall clock
+# instead of flat out while the ground station's exchanges and the 1 Hz (wall) heartbeats are
+# waited for (flat out that was about 13 x at 0.4 of a core on a loaded 2-core machine; 2 x
+# costs 0.13); armed, it flies flat out as before
+IDLE_PACE = ("--idle-speedup", "2")
 
 
 class Proc:
@@ -147,7 +153,8 @@ def _rerun_args(rerun: str, rerun_id: str) -> tuple[list[str], list[str], Path |
 
 @contextlib.contextmanager
 def launch(workdir: Path, lockstep: bool = True, sitl_args: tuple[str, ...] = (),
-           timeout_s: float = 30.0, rerun: str = "off", rerun_id: str | None = None):
+           timeout_s: float = 30.0, rerun: str = "off", rerun_id: str | None = None,
+           autopilot_args: tuple[str, ...] = ()):
     """The plant and the autopilot as subprocesses on free loopback ports, and a ground
     station connected to the autopilot and waiting until it is healthy (as MAVSDK waits before
     arming). Yields the GroundStation; both processes are stopped however the block ends.
@@ -159,6 +166,7 @@ def launch(workdir: Path, lockstep: bool = True, sitl_args: tuple[str, ...] = ()
     save=FILE.rrd, off), one recording (id rerun_id, default a new UUID). save=FILE: each
     process writes FILE's stem + .sitl.rrd / .autopilot.rrd, merged into FILE (one recording)
     once both have stopped; the parts are removed when the merge succeeds.
+    autopilot_args: more heli-autopilot flags (e.g. ``--idle-speedup X``).
     """
     import uuid
 
@@ -175,7 +183,8 @@ def launch(workdir: Path, lockstep: bool = True, sitl_args: tuple[str, ...] = ()
                 port = int(sitl.wait_for_line(_LISTEN_RE, timeout_s).group(2))
                 with Proc([sys.executable, "-m", "autopilot.cli", *step, "--plant",
                            f"127.0.0.1:{port}", "--gcs", f"udpout:127.0.0.1:{gport}",
-                           "--params", str(workdir / "heli-autopilot.parm"), *rr_ap]) as ap:
+                           "--params", str(workdir / "heli-autopilot.parm"), *rr_ap,
+                           *autopilot_args]) as ap:
                     ap.wait_for_line(re.compile("ready"), timeout_s)
                     gs.wait_vehicle(timeout_s=timeout_s)
                     gs.wait_message("SYS_STATUS",
@@ -207,14 +216,15 @@ class Fleet:
 
 @contextlib.contextmanager
 def launch_fleet(workdir: Path, n: int, lockstep: bool = True,
-                 sitl_args: tuple[str, ...] = (), timeout_s: float = 30.0):
+                 sitl_args: tuple[str, ...] = (), timeout_s: float = 30.0,
+                 autopilot_args: tuple[str, ...] = ()):
     """N plant+autopilot pairs, system ids 1..N, each pair on its own free loopback ports, all
     reporting to one ground-station port, as ArduPilot's ``sim_vehicle.py -I N`` instances or
     PX4's multi-vehicle SITL report to one MAVProxy or QGroundControl. Each vehicle's files are
     in workdir/vehicle-N/ (heli-sitl.parm, heli-autopilot.parm: MAV_SYS_ID is written there;
     the rest as the caller left it). Yields a :class:`Fleet` once every vehicle is healthy;
     every process is stopped however the block ends. ValueError for n outside 1..MAX_VEHICLES,
-    before anything starts."""
+    before anything starts. autopilot_args: more flags for every heli-autopilot."""
     from gcs_tools.gcs import GroundStation
 
     if not isinstance(n, int) or not 1 <= n <= MAX_VEHICLES:
@@ -239,7 +249,7 @@ def launch_fleet(workdir: Path, n: int, lockstep: bool = True,
             ap = stack.enter_context(Proc(
                 [sys.executable, "-m", "autopilot.cli", *step, "--plant", f"127.0.0.1:{port}",
                  "--gcs", f"udpout:127.0.0.1:{gport}", "--params",
-                 str(d / "heli-autopilot.parm"), "--rerun", "off"]))
+                 str(d / "heli-autopilot.parm"), "--rerun", "off", *autopilot_args]))
             procs[sysid] = {"sitl": sitl, "autopilot": ap, "plant_port": port}
         vehicles = {}
         for sysid, p in procs.items():
