@@ -7,7 +7,7 @@ Declared once here (type, units, range, default, description); the vehicle appli
 from __future__ import annotations
 
 from autopilot import fence_rally
-from autopilot.core import CORE_THETA_NOISE
+from autopilot.core_config import CORE_THETA_NOISE
 from autopilot.estimation import DEFAULT_THETA_NOISE
 from autopilot.lib import model
 from autopilot.lib.params import ParamDef, ParamTable

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from autopilot.core import CORE_STATE_NOISE, CoreConfig, FlightCore
+from autopilot.core import CoreConfig, FlightCore
+from autopilot.core_config import CORE_STATE_NOISE
 from autopilot.estimation import DEFAULT_STATE_NOISE
 from autopilot.lib import model
 

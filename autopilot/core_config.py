@@ -1,0 +1,291 @@
+"""The flight core's tuning: :class:`CoreConfig` (every knob of one vehicle's control cycle,
+with the evidence for its default beside it) and the constants it and the core share.
+
+Kept apart from :mod:`autopilot.core`, the cycle itself: the defaults carry their measurements
+(the fault cases, the campaigns, the knob sweeps), which are read on their own.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from autopilot.estimation import DEFAULT_STATE_NOISE
+from autopilot.lib.model import ESTIMABLE
+from autopilot.mpc import DEFAULT_DISTURBANCE_GAIN
+
+CONTROLLERS = ("fta-mpc", "mpc", "baseline", "oracle", "hinf")
+
+# Probing multi-sine: per input, (frequency Hz, relative amplitude) pairs, incommensurate.
+PROBE_SINES = (
+    ((0.37, 0.6), (1.13, 0.4)),  # d_lat
+    ((0.29, 0.6), (0.83, 0.4)),  # d_lon: excites a, c (Ac, Alon) and u (Xu)
+    ((0.41, 0.5), (1.31, 0.5)),  # d_ped
+    ((0.23, 0.6), (0.71, 0.4)),  # d_col: Zcol, Ncol
+)
+
+
+# The core's filter can run Xu with far less random-walk noise than a free-running joint filter
+# (JointEKF's default 0.03 follows a step unaided): the fault monitor opens the covariance when
+# Xu moves, and between faults the small noise keeps the estimate still when the flight gives
+# little information about it (hover, vertical flight). On fault-case-1 q = 0.03 wanders out of
+# 10 % of the truth at low speed, and of the smaller values tried 0.0005 converges fastest.
+CORE_THETA_NOISE = {"Xu": 0.0005}
+
+# The collective's loss of effectiveness (the fault monitor's "col" hypothesis) scales Zcol and
+# Ncol alike: one effectiveness k, Zcol = k Zcol_0, Ncol = k Ncol_0. While the collective is in
+# fault:
+# - their noise is relative, q_i = q_i0 (theta_i / nominal_i)^2 (at least COL_NOISE_FLOOR^2 of
+#   it): a random walk on the effectiveness' logarithm, which at 5 % of nominal leaves the
+#   estimate still enough to sit within 10 % of it (absolute noise kept it +-0.9 about -2.3);
+# - the ratio is held: the pseudo-measurement Zcol / Zcol_0 - Ncol / Ncol_0 = 0 every cycle,
+#   its standard deviation COL_RATIO_REL of the effectiveness (JointEKF.constrain_theta), so
+#   the two columns are one parameter, seen through w' and r' both;
+# - the vertical wind is held (WIND_HOLD_AXES): at a near-constant collective the wind-down
+#   state's column is nearly collinear with Zcol's, and its random walk absorbed the fault.
+# Before a fault the two keep JointEKF's small noise. With 20 times it (s = 10 % of nominal in
+# 30 s) fault case 4 was reported 3.6-3.9 s after the onset instead of 8.6 s and both were
+# within 10 % of the truth after 8.1 s, but in turbulence Zcol wandered: a false Zcol report in
+# fault-case-xu-wind within 45 s, and Zcol and Ncol reported in fault-case-1-wind, which then
+# crashed at 134 s. Finding the loss fast without that needs a detection on the collective's
+# own evidence (the w and r innovations against d_col), not a freer random walk.
+COL = ("Zcol", "Ncol")
+COL_NOISE_FLOOR = 0.02
+COL_RATIO_REL = 0.01
+
+# The wind axes (north, east, down) a fault holds while it is identified: an Xu fault (and
+# the others) the horizontal wind, the collective's the vertical one.
+WIND_HOLD_AXES: dict[str, tuple[int, ...]] = {"Zcol": (2,), "Ncol": (2,)}
+WIND_HOLD_DEFAULT = (0, 1)
+
+# A parameter opened (FlightCore._open) is not inflated again within this
+OPEN_AGAIN_S = 5.0
+
+# Quieter velocities for the core's filter, tried for smooth commands and NOT the default: u v w
+# with a tenth of JointEKF's process noise (0.001 instead of 0.01 (ft/s)^2/s) halves the
+# commands' chatter (nominal double circle at 0.5 m/s, tests/bench/bench_smoothness.py: the rms
+# change per cycle of d_lat / d_lon 0.014 / 0.017 -> 0.008 / 0.009 of the travel, calm and wind,
+# path error 0.19 m unchanged), but fault case 1 then crashes at 11 s and fault case 2's largest
+# path error doubles (0.40 -> 0.78 m; tests/bench/bench_fault_cases.py --core): the velocity
+# noise is what Xu competes with. CoreConfig(q_x=CORE_STATE_NOISE) flies it.
+CORE_STATE_NOISE = (1e-3, 1e-3, 1e-3) + tuple(float(q) for q in DEFAULT_STATE_NOISE[3:])
+
+# The air's gustiness (FlightCore.gustiness): the free wind estimate's horizontal change over
+# GUST_SAMPLE_S, its mean square averaged over GUST_TAU_S
+GUST_SAMPLE_S = 1.0
+GUST_TAU_S = 10.0
+
+# When the sensors are found inconsistent (autopilot.nav_check, a 1 s window), the parameters go
+# back to their belief this long before: what they learnt from the faulty readings is undone.
+NAV_ROLLBACK_S = 1.5
+
+# At arming a parameter in fault gets a standard deviation of at least its distance from
+# nominal over this (FlightCore.arm).
+ARM_REOPEN_K = 2.0
+
+# Smallest parameter change worth a new prediction model (model units): ~2 % of the nominal
+# value, or 0.02 1/s for Xu, whose nominal value is close to zero.
+ADAPT_FLOOR = {"Xu": 0.02, "Zcol": 1.0, "Ncol": 0.06, "Ac": 0.02, "Alon": 0.002}
+
+# Probe while a parameter's standard deviation is above this: about a tenth of the fault it must
+# see (Xu, Ac), or a few percent of the nominal value (Alon, Zcol, Ncol).
+PROBE_SIGMA = {"Xu": 0.3, "Ac": 0.5, "Alon": 0.02, "Zcol": 3.0, "Ncol": 0.3}
+
+
+@dataclass
+class CoreConfig:
+    controller: str = "fta-mpc"
+    rate_hz: float = 50.0
+    theta_names: tuple[str, ...] = ESTIMABLE
+    # MPC
+    hp: int = 25
+    # MPC move blocking (AdaptiveMPC's blocks): "auto" (mpc.auto_blocks: 8 free inputs at Hp 25,
+    # 32 QP variables instead of 100, the MPC 2-3x cheaper, whole flights 15-20 % less CPU);
+    # None, every step free (the unconstrained MPC is then the terminal LQR); or explicit
+    # lengths. Measured in process, whole scenarios, every step free -> auto: rms path error
+    # fault cases 1-4 0.1972/0.1963/0.1966/0.1915 -> 0.1954/0.1949/0.1948/0.1909 m; to within
+    # 10 % Xu 4.18 -> 3.30 s, Xu 7.76 -> 7.08 s, Ac 0.74 -> 0.68 s, Zcol/Ncol 8.06 -> 6.14 s
+    # (the jump detector: detected 2.40 -> 2.58 s); nominal 0.0378 -> 0.0397 m (+5.0 %),
+    # passive-xu 0.0477 -> 0.0483 m; stability 1-3's final output error 0.335/0.161/0.161 ->
+    # 0.306/0.167/0.170 (their criterion: 0.5)
+    blocks: tuple[int, ...] | str | None = "auto"
+    q_weights: tuple[float, ...] | None = None
+    r_weights: tuple[float, ...] | None = None
+    # the gain of the MPC's offset-free disturbance estimate on the horizontal velocities' rows
+    # in nominal flight (mpc.disturbance_gains, MPC_DIST_GAIN_XY; the other rows, and every row
+    # while a fault is suspected or in force, keep the default): lower is smoother cyclics (the
+    # estimated velocities' noise passes into the target at this gain) but a slower answer to a
+    # model error before it is identified (held low through fault-case-1-wind, the vehicle left
+    # the path by 4.1 m); tests/bench/bench_smoothness.py and the fault-case scenarios measure
+    # both
+    disturbance_gain_xy: float = DEFAULT_DISTURBANCE_GAIN
+    max_iter: int = 400
+    time_limit_s: float = 1e10  # wall clock: off in lockstep (results must not depend on load)
+    # rebuild the prediction model when theta has moved by more than adapt_tol sigma and more
+    # than ADAPT_FLOOR (changes below it move the prediction by less than the noise)
+    adapt_tol: float = 0.5
+    # ... and, when adapt_move_tol > 0, only when that would move the first move by more than
+    # it (in the [-1, 1] units of the inputs, predicted from the MPC's sensitivities at the last
+    # solve's data: AdaptiveMPC.first_move_change); else the update waits until the change adds
+    # up to it. Off (0) by default: at 1e-3 (OSQP's own tolerance; the first move is within
+    # 7e-4 of the exact QP's, median) it skipped 14-43 % of the updates of fault cases 1-4 and
+    # changed nothing in their table, but the gate costs what it saves (fault case 1: 15.03 s
+    # CPU off, 15.08 s at 1e-3), and a sensitivity build (2.7-4.8 ms, twice a flight) is longer
+    # than the 2.5 ms period at x8 real time. Larger tolerances slowed the identification: fault
+    # case 1's Xu within 10 % after 3.3 s off and at 1e-3, 8.2 s at 2e-3, 11.4 s at 5e-3
+    # (probably as the MPC's disturbance estimate takes up a stale model's error, and the plan
+    # then excites the fault less)
+    adapt_move_tol: float = 0.0
+    # the MPC's terminal cost kept while the model stays within this fraction of each
+    # parameter's size of the one whose DARE it solves (AdaptiveMPC.terminal_radius; 0: solved
+    # on every update). At 0.1 the kept cost is within 7 % of the exact one and its gain
+    # stabilises (tests/test_mpc.py); fault cases 1-4, nominal, passive-xu and stability 1-3
+    # flew the same to 1e-4 m of rms path error, the same detection and convergence times,
+    # and a model update's median went from 0.71 to 0.57 ms of CPU (the warm Riccati solve
+    # 0.28 -> 0.05 ms median; 30 s of fault case 1, blocks auto)
+    terminal_radius: float = 0.1
+    # Fault monitor
+    fault_k_sigma: float = 3.0
+    fault_hold_s: float = 0.5
+    inflate_on_fault: float = 50.0
+    # Probing
+    probe: bool = True
+    # per input, of the [-1, 1] travel: with the guidance on filtered positions the commands no
+    # longer carry the position noise, and 0.03 then took fault case 1's Xu 11.5 s (0.05: 8.4 s)
+    probe_amp: float = 0.05
+    probe_hold_s: float = 15.0
+    # ... and while a parameter's standard deviation exceeds this (model units)
+    probe_sigma: dict[str, float] = field(default_factory=lambda: dict(PROBE_SIGMA))
+    # parameter random-walk noise (JointEKF's q_theta), overriding its defaults per name
+    q_theta: dict[str, float] = field(default_factory=lambda: dict(CORE_THETA_NOISE))
+    # the joint filter's state process noise, 13 spectral densities in model units (JointEKF's
+    # q_x; None: its DEFAULT_STATE_NOISE; CORE_STATE_NOISE: quieter velocities, see there)
+    q_x: tuple[float, ...] | None = None
+    # Innovation gate (off by default): a measurement whose NIS exceeds gate_nis is not fused,
+    # unless gate_max_rejects in a row were not (then it is, and theta's covariance is opened).
+    # chi-square(8) at 1 - 1e-6 is 45. Off, because a large fault (Ac -> 5) makes innovations of
+    # that size for a few cycles, and those are exactly the ones the filter must fuse.
+    gate_nis: float | None = None
+    gate_max_rejects: int = 10
+    # Sensor faults (autopilot.nav_check): while the navigation channels disagree with each
+    # other kinematically, the parameters are held (a sensor bias is not a changed derivative)
+    nav_check: bool = True
+    # Wind: the joint filter estimates the NED wind (three random-walk states) and its model's
+    # aerodynamics act on the air-relative velocity, as the plant's do; off, the filter has no
+    # wind and explains a wind by changed derivatives (false faults in wind)
+    wind_states: bool = True
+    # the wind's random-walk spectral density, (ft/s)^2/s, north east down (None: JointEKF's)
+    q_wind: tuple[float, float, float] | None = None
+    # While a fault is being identified the wind that could explain it is held: when a
+    # parameter is opened (suspected or raised, FlightCore._open), the wind on its
+    # WIND_HOLD_AXES (Xu and the others: north and east; Zcol, Ncol: down) goes back to its
+    # belief wind_rollback_s before (what it took of the fault before it was seen is undone),
+    # its covariance scaled by wind_hold_p_scale, and for wind_hold_s (renewed while the fault
+    # is in force, wind_hold_while_active) its random walk by wind_hold_scale. A fault is a
+    # fast change of the dynamics, the wind a slow one, and at low speed the two are nearly
+    # interchangeable (u' = Xu (u - wind): with u nearly steady, an Xu error looks like a
+    # wind). Released 10 s after the opening instead, the wind and Xu trade in calm air and Xu
+    # drifts off (fault case 1: 2.32 for 3.0 at the end, case 2: 1.82 for 2.5); renewed, a
+    # turbulent wind is not followed and its gusts bias the faulted parameter by about 10 %
+    # (fault case 1 in 3 m/s from the west, 0.5 m/s turbulence: Xu 3.37 at 30 s; released
+    # after 10 s: 3.19).
+    wind_hold_s: float = 30.0
+    wind_hold_scale: float = 0.0
+    wind_rollback_s: float = 3.0
+    # ... to its mean belief over this long before then (0: one sample, which in calm air is
+    # up to 0.1 m/s off: the short campaign's calm Xu 1.53 after a windy mission, chain c10,
+    # within 10 % after 18.5 s from one sample, 1.4 / 1.1 / 1.3 s from the 1 / 2 / 3 s mean)
+    wind_rollback_avg_s: float = 2.0
+    wind_hold_p_scale: float = 0.01
+    wind_hold_while_active: bool = True
+    # ... but in gusty air (FlightCore.gustiness above wind_gust_fps when the hold begins, as
+    # it was wind_rollback_s before; inf: never) the held wind's random walk is scaled by
+    # wind_hold_gust_scale instead. Held hard, the gusts it no longer follows are read as the
+    # fault's size and as other faults: fault-case-xu-wind's Xu ended 1.26 for 1.0 (within 10 %
+    # after 0.3 s and staying, with 0.05), and fault case 1 at 3 m/s in 3 m/s from the right
+    # with 0.5 m/s of turbulence crashed at Xu 2.0 (the oracle flies it; with 0.05 fta-mpc
+    # does too, 0.74 m from the path at most). Held softly in calm air, a few cm/s of wind
+    # error at low speed is an Xu error of 10 % (fault case 2 with 0.02: 2.23 for 2.5): the
+    # calm-air estimate's gustiness is 0.3-0.5 ft/s. 0.6, not 0.8: the campaign's Xu 2.12 at
+    # 0.76 m/s in 0.7 m/s of turbulence (chain c06) measured 0.71; held hard, Xu swung from
+    # 2.1 to 0.1 and it crashed (the oracle flies it); held softly, it completes. Its Xu
+    # within 10 % after (s), wind_hold_gust_scale 0.05 / 0.1 / 0.15 / 0.2: never (2.28-2.41
+    # for 2.12) / 10.0 / 9.1 / 8.6; fault-case-1-wind's: never (3.38 for 3) / 24.2 / 21.0 /
+    # 18.0; fault-case-xu-wind's 0.32 at each
+    wind_gust_fps: float = 0.6
+    # The gust measure counts the wind estimate's convergence after take-off as gusts (4.5
+    # ft/s in nominal-wind, 1.3 at 60 s; fault-case-xu-wind's 1.3 at its fault is all of it).
+    # A change over which the wind's variance fell by more than this ratio is not counted
+    # (inf: off). At 4 nominal-wind reads 0.3-0.5 in its first 5 s, but fault-case-xu-wind
+    # then holds hard and its Xu ends 1.17 for 1.0 (within 10 % after 0.3 s with it off)
+    gust_converging_ratio: float = math.inf
+    wind_hold_gust_scale: float = 0.15
+    # A parameter outside the monitor's one-parameter band is opened (inflated, probed, the
+    # wind axes that could explain it held) at once, not half a second later when the
+    # monitor's hold confirms it (fault case 1 in that cross wind crashed in that half second)
+    open_on_suspicion: bool = True
+    # the H-infinity controller's crossovers (autopilot.hinf.LoopShape) scaled by this: the
+    # report flies a slower design beside the default (1.0)
+    hinf_bandwidth: float = 1.0
+    # A jump of the parameters found from the innovations (autopilot.jump_glr: Willsky and
+    # Jones' likelihood ratio on the joint filter's own signatures), for these fault
+    # hypotheses (FaultMonitor's names: "col", "Xu", ...; empty: off): the filter's belief is
+    # moved to where the jump puts it (the parameters, and the wind and states that had taken
+    # it up; for jump_params_only, the parameters), and the monitor then decides what is
+    # reported. The random walks are slow, so
+    # without it the collective's 95 % loss was explained by a vertical wind and Zcol crept
+    # after it for minutes.
+    jump_hypotheses: tuple[str, ...] = ("col", "Xu")
+    # ... and the explanations they must beat (a jump is applied only when its likelihood
+    # ratio is the largest): other parameters, and a step of the wind on each axis ("wind_n",
+    # "wind_e", "wind_d": a gust, which the filter does not follow while the wind is held)
+    jump_competitors: tuple[str, ...] = ("Xu", "Ac", "Alon", "wind_n", "wind_e", "wind_d")
+    jump_threshold: float = 30.0  # on the likelihood ratio (chi-square, one dof)
+    jump_window_s: float = 3.0  # onsets tried this far back, every jump_spacing_s
+    jump_spacing_s: float = 0.25
+    # A fault found by a jump has its wind and its size separated already: its wind axes are
+    # held softly, their random walk scaled by jump_wind_scale instead of wind_hold_scale, and
+    # not rolled back. Held (0), the gusts the wind no longer follows are read as changes of
+    # the fault's size (a 50 % collective loss in 3 m/s of wind with 0.5 m/s of turbulence
+    # ended 28 % off); free (1), in calm air the vertical wind and the loss trade slowly at a
+    # steady collective (fault case 4 ended 14 % off after 400 s; 0.1: within 10 % only after
+    # 51 s; 0.02: after 8 s, and fault-case-4-wind's within 0.9 s)
+    jump_wind_scale: float = 0.02
+    # the hypotheses among jump_hypotheses whose jump moves their parameters only, not the
+    # states, and whose wind is rolled back and held hard, as a suspicion's (_open). On little
+    # information the jump's linear signature puts the states where they are not: fault case
+    # 1's Xu jump at nearly zero airspeed moved the u estimate by 5 of its sigmas, and the
+    # measurements pulling it back pulled Xu with it (2.6 -> 1.9 for 3.0). Tried and worse
+    # there: only opening the parameter instead of moving it (reported 4.3 s after the onset,
+    # the estimate 20 % low at 13 s), or inflating it after the jump (Xu swung to -3.7)
+    jump_params_only: tuple[str, ...] = ("Xu",)
+    # per hypothesis, how long its jump must stay the significant best before it is applied
+    # (JumpGLR's confirm_s: at the first crossing the size is the one the noise favoured; fault
+    # case 1's Xu: 5.7 then, for 3.0), and the monitor's hold counts from the first crossing
+    # (FaultMonitor.evidence). Fault case 1 (Xu -> 3 at 5 s, in the vertical climb at nearly
+    # zero airspeed): the jump at 7.38 s, 2.64; reported 2.38 s after the onset instead of 3.76
+    # (the filter alone crept to the band at 8.1 s), Xu within 10 % after 8.2 s instead of 4.1
+    # (the jump leaves it 12-18 % low until the circle's airspeed informs it), rms path error
+    # 0.1985 m instead of 0.1975 (confirmed 0.3 s or 0.7 s: 11.8 and 11.5 s; but see
+    # jump_var_rel). A jump of a hypothesis the filter has opened already (suspected, or in force)
+    # is not applied: fault case 2's Xu (at cruise) is found by the filter in 1.1 s, and its
+    # jump, 4.6 for 2.5, took the estimate's convergence from 7.8 to 9.5 s
+    jump_confirm_s: dict[str, float] = field(default_factory=lambda: {"Xu": 0.5})
+    # a jump_params_only jump's size variance at least (jump_var_rel nu)^2: the bank's 1 / b
+    # is too small where the linear signature is wrong (fault case 1: u diverges, the size
+    # wanders 6.2 -> 1.6 while confirmed, sd 1.1 -> 0.3), and the filter crept off a wrong
+    # size for 10 s. Fault case 1's Xu within 10 % after (s), jump_confirm_s 0/0.3/0.5/0.7/1:
+    # no floor 11.7/11.8/2.3/11.6/11.6; 0.25: 6.4/7.8/8.1/8.6/11.3; 0.35: 7.8/8.1/8.1/8.3/8.2
+    # (detected 2.3-2.8 s, as without); 0.5: 7.9-8.2, detected 2.8-5.1 s after the onset
+    jump_var_rel: float = 0.35
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller {self.controller!r}: choose from {CONTROLLERS}")
+        bad = set(self.theta_names) - set(ESTIMABLE)
+        if bad:
+            raise ValueError(f"theta_names: {sorted(bad)} not estimable ({ESTIMABLE})")
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.rate_hz
