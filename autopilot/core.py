@@ -69,6 +69,7 @@ from autopilot.estimation import DEFAULT_THETA_P0, DEFAULT_WIND_P0, JointEKF
 from autopilot.estimation.joint import MEAS_INDEX
 from autopilot.fault_monitor import FaultMonitor
 from autopilot.hinf import HinfController, LoopShape
+from autopilot.innovation_test import InnovationStepTest
 from autopilot.jump_glr import Jump, JumpGLR, directions_for
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, system_matrices
@@ -163,6 +164,12 @@ class FlightCore:
                                     k_sigma=cfg.fault_k_sigma, hold_s=cfg.fault_hold_s)
         self.nav = NavCheck() if cfg.nav_check else None
         self.jump = self._jump_bank()
+        # the u channel's innovation test (CoreConfig.innovation_open): opens Xu on a step
+        self.innovation = (InnovationStepTest(cfg.innovation_window, cfg.innovation_threshold)
+                           if cfg.innovation_open and "Xu" in names and "u" in self.ekf.measured
+                           else None)
+        self.innovation_opens: list[float] = []  # when it opened Xu
+        self._u_row = self.ekf.measured.index("u") if self.innovation is not None else 0
         # the parameters the bank's jumps move (a fault of theirs in force does not stop it;
         # a jump_params_only hypothesis's does, as any other fault's: its size is then the
         # filter's to refine, and with its wind held hard the gusts would look like jumps)
@@ -411,6 +418,9 @@ class FlightCore:
             del self._jumped[p]  # a jump the monitor never raised: its wind is held again
         if cfg.open_on_suspicion and not landed and not (nav is not None and nav.inconsistent):
             self._suspect(est)
+        if self.innovation is not None:
+            self._innovation_step(meas.t_s, landed or freeze_theta or not finite or (
+                nav is not None and nav.inconsistent))
         if cfg.wind_states:
             if cfg.wind_rollback_s > 0 and not landed:
                 wb = self.ekf.wind_belief()
@@ -599,6 +609,24 @@ class FlightCore:
                         self._jumped[p] = t_s
                     self._open(p, t_s, inflate=False, roll_back=hard)
         return self.ekf.estimate()
+
+    def _innovation_step(self, t_s: float, skip: bool) -> None:
+        """The u channel's innovation test (autopilot.innovation_test) on this update: a step
+        of its mean opens Xu (``_open``) unless Xu is in force or was opened in the last
+        OPEN_AGAIN_S. ``skip``: no update to judge (on the ground, the parameters held, nothing
+        fused), and the window starts again."""
+        assert self.innovation is not None
+        c = self.ekf.core
+        if skip or self.ekf.rejected or c.y.size == 0:
+            self.innovation.reset()
+            return
+        i = self._u_row
+        if not self.innovation.update(float(c.y[i]), float(c.S[i, i])):
+            return
+        if "Xu" in self.monitor.active or t_s - self._opened.get("Xu", -math.inf) < OPEN_AGAIN_S:
+            return
+        self.innovation_opens.append(t_s)
+        self._open("Xu", t_s)
 
     def _suspect(self, est: StateEstimate) -> None:
         """A parameter suspected: outside the monitor's one-parameter band (k_sigma of its

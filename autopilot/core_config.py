@@ -70,6 +70,16 @@ OPEN_AGAIN_S = 5.0
 # noise is what Xu competes with. CoreConfig(q_x=CORE_STATE_NOISE) flies it.
 CORE_STATE_NOISE = (1e-3, 1e-3, 1e-3) + tuple(float(q) for q in DEFAULT_STATE_NOISE[3:])
 
+# The prototype's tuning beside the innovation test (CoreConfig.innovation_open): u v w with ten
+# times JointEKF's process noise, 0.1 (ft/s)^2/s, and inflate_on_fault 500. With both, fault
+# case 2 at 1 m/s survives Xu 3.0 (today's defaults: 2.75); but for the whole flight they slow
+# the other faults' identification: fault case 1's Xu within 10 % after 24.2 s instead of 8.1
+# (reported 11.5 s after the onset instead of 2.3), fault case 4's Zcol and Ncol after 188 s
+# instead of 6.1. Raised only from the test's opening (the noise for 2 s, the velocities'
+# variances x10-1000, Xu's inflation 500), the cell crashed at 3.0: the noise must be in force
+# before the step. CoreConfig(q_x=FAST_XU_STATE_NOISE, inflate_on_fault=500) flies it
+FAST_XU_STATE_NOISE = (0.1, 0.1, 0.1) + tuple(float(q) for q in DEFAULT_STATE_NOISE[3:])
+
 # The air's gustiness (FlightCore.gustiness): the free wind estimate's horizontal change over
 # GUST_SAMPLE_S, its mean square averaged over GUST_TAU_S
 GUST_SAMPLE_S = 1.0
@@ -278,10 +288,26 @@ class CoreConfig:
     # no floor 11.7/11.8/2.3/11.6/11.6; 0.25: 6.4/7.8/8.1/8.6/11.3; 0.35: 7.8/8.1/8.1/8.3/8.2
     # (detected 2.3-2.8 s, as without); 0.5: 7.9-8.2, detected 2.8-5.1 s after the onset
     jump_var_rel: float = 0.35
+    # Xu opened (FlightCore._open: inflated, probed, its wind held) from the u channel's
+    # innovations (autopilot.innovation_test: the signed sum of the last innovation_window
+    # normalised u innovations over sqrt(window), |z| above innovation_threshold), when Xu
+    # is not in force and was not opened in the last OPEN_AGAIN_S. The monitor's band opens
+    # it only when the random walk has taken the step up: fault case 2 at 1 m/s 0.18 s after
+    # the step, and with the Xu pole at about +2.8 rad/s u has run too far by then (the oracle
+    # told the truth 0.1 s late survives Xu 2.8125, 0.2 s late it does not). The test fires
+    # 0.06-0.08 s after it. False (off): see innovation_open's evidence in the commit log
+    innovation_open: bool = False
+    innovation_window: int = 4
+    innovation_threshold: float = 3.5
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
             raise ValueError(f"controller {self.controller!r}: choose from {CONTROLLERS}")
+        if isinstance(self.innovation_window, bool) or not isinstance(
+                self.innovation_window, int) or self.innovation_window < 1:
+            raise ValueError(f"innovation_window {self.innovation_window!r}: an integer >= 1")
+        if not (math.isfinite(self.innovation_threshold) and self.innovation_threshold > 0):
+            raise ValueError(f"innovation_threshold {self.innovation_threshold!r}: finite > 0")
         bad = set(self.theta_names) - set(ESTIMABLE)
         if bad:
             raise ValueError(f"theta_names: {sorted(bad)} not estimable ({ESTIMABLE})")

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -77,3 +79,52 @@ def test_fault_case_1_is_reported_within_3_s_though_it_starts_at_nearly_zero_air
     assert abs(core.jumps[0].nu - 3.0) < 0.6, core.jumps[0]
     xu = core.ekf.theta[core.ekf.idx["Xu"] - model.NX]
     assert abs(xu - 3.0) < 0.2 * 3.0, xu
+
+
+def _margin_cell(xu: float, **core) -> tuple[bool, object]:
+    """The report's margins cell, fault case 2 at 1 m/s (Xu steps at 20 s, in cruise), flown as
+    the margins campaign flies it (its survival watch); the verdict and the core."""
+    from gcs_tools import scenario
+    from gcs_tools.report.flights.cases import MARGIN_MAX_PATH_M
+    from gcs_tools.report.flights.jobs import Job, make_scenario
+    from gcs_tools.report.flights.watch import SurvivalWatch, survived
+
+    scn = make_scenario(Job("fault-case-2", "fta-mpc", speed_mps=1.0, fault_value=xu,
+                            core=tuple(core.items())))
+    box: dict = {}
+    m = scenario.run_inproc(scn, controller="fta-mpc", on_core=lambda c: box.setdefault("c", c),
+                            stop=SurvivalWatch(scn, "fta-mpc", MARGIN_MAX_PATH_M))
+    m["job"] = {"window_s": None}
+    return survived(m), box["c"]
+
+
+def test_the_innovation_test_opens_xu_within_a_tenth_of_a_second_and_the_cell_survives_xu_3():
+    """Fault case 2 at 1 m/s with Xu stepping to 3.0 (the oracle survives 3.3125): the monitor's
+    band opens Xu 0.18 s after the step, u runs away on the +2.8 rad/s pole and the vehicle
+    crashes (today's defaults survive 2.75). The u channel's innovation test
+    (CoreConfig.innovation_open) opens it within 0.1 s; with the velocities' noise raised and
+    the larger inflation (FAST_XU_STATE_NOISE, inflate_on_fault 500) the cell survives."""
+    from autopilot.core_config import FAST_XU_STATE_NOISE
+
+    ok, core = _margin_cell(3.0, innovation_open=True, inflate_on_fault=500.0,
+                            q_x=FAST_XU_STATE_NOISE)
+    assert ok
+    assert len(core.innovation_opens) == 1 and 20.0 < core.innovation_opens[0] <= 20.1, (
+        core.innovation_opens)
+    off_ok, off = _margin_cell(3.0)  # without it (the defaults): crashed
+    assert not off_ok and off.innovation is None and off.innovation_opens == []
+
+
+@pytest.mark.unit
+def test_the_innovation_test_is_built_only_when_asked_and_refuses_a_bad_window():
+    nominal = model.load("hover")
+    assert FlightCore(nominal, CoreConfig()).innovation is None  # off by default
+    on = FlightCore(nominal, CoreConfig(innovation_open=True, innovation_window=6,
+                                        innovation_threshold=4.0)).innovation
+    assert on is not None and (on.window, on.threshold) == (6, 4.0)
+    no_xu = CoreConfig(innovation_open=True, theta_names=("Ac", "Alon"))
+    assert FlightCore(nominal, no_xu).innovation is None  # nothing to open
+    for bad in ({"innovation_window": 0}, {"innovation_window": 2.0},
+                {"innovation_threshold": -1.0}, {"innovation_threshold": math.nan}):
+        with pytest.raises(ValueError, match="innovation_"):
+            CoreConfig(**bad)  # type: ignore[arg-type]
