@@ -419,7 +419,7 @@ class FlightCore:
         if cfg.open_on_suspicion and not landed and not (nav is not None and nav.inconsistent):
             self._suspect(est)
         if self.innovation is not None:
-            self._innovation_step(meas.t_s, landed or freeze_theta or not finite or (
+            self._innovation_step(meas, est, landed or freeze_theta or not finite or (
                 nav is not None and nav.inconsistent))
         if cfg.wind_states:
             if cfg.wind_rollback_s > 0 and not landed:
@@ -610,14 +610,22 @@ class FlightCore:
                     self._open(p, t_s, inflate=False, roll_back=hard)
         return self.ekf.estimate()
 
-    def _innovation_step(self, t_s: float, skip: bool) -> None:
+    def _innovation_step(self, meas: Measurement, est: StateEstimate, skip: bool) -> None:
         """The u channel's innovation test (autopilot.innovation_test) on this update: a step
         of its mean opens Xu (``_open``) unless Xu is in force or was opened in the last
         OPEN_AGAIN_S. ``skip``: no update to judge (on the ground, the parameters held, nothing
-        fused), and the window starts again."""
+        fused), and the window starts again; so too below CoreConfig.innovation_min_airspeed_fps
+        of the estimated body-x airspeed, and in gusty air (innovation_max_gust_fps)."""
         assert self.innovation is not None
         c = self.ekf.core
-        if skip or self.ekf.rejected or c.y.size == 0:
+        t_s = meas.t_s
+        u_air = float(est.x[0])
+        if est.wind_ned_fps is not None:  # the wind's body-x component off
+            u_air -= float(body_to_ned(*meas.euler_rad)[:, 0] @ est.wind_ned_fps)
+        cfg = self.config
+        slow = abs(u_air) < cfg.innovation_min_airspeed_fps
+        gusty = cfg.wind_states and self.gustiness() > cfg.innovation_max_gust_fps
+        if skip or slow or gusty or self.ekf.rejected or c.y.size == 0:
             self.innovation.reset()
             return
         i = self._u_row

@@ -299,6 +299,17 @@ class CoreConfig:
     innovation_open: bool = False
     innovation_window: int = 4
     innovation_threshold: float = 3.5
+    # ... while the estimated airspeed along the body x axis is at least this (ft/s): the u
+    # innovation an Xu step makes grows with it (u' = Xu (u - wind)), so below it a u step is
+    # not Xu's to explain (a gust, a manoeuvre), and the jump bank finds a low-airspeed Xu
+    # fault (fault case 1, in the vertical climb: opened by the test at 6.6 s, with u -0.2
+    # ft/s, it was reported 2.42 s after the onset instead of 2.32)
+    innovation_min_airspeed_fps: float = 1.0
+    # ... and while the air is calm: FlightCore.gustiness at most this (ft/s; inf: always). A
+    # gust is a step of the u innovations' mean too: in fault-case-xu-wind (0.5 m/s of
+    # turbulence) the test opened Xu at 3.6 s, before the fault at 5 s, the wind was rolled
+    # back and held from then on, and Xu ended 1.14 for 1.0 (never within 10 %; 0.99 without)
+    innovation_max_gust_fps: float = 0.6
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:

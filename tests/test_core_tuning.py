@@ -128,3 +128,26 @@ def test_the_innovation_test_is_built_only_when_asked_and_refuses_a_bad_window()
                 {"innovation_threshold": -1.0}, {"innovation_threshold": math.nan}):
         with pytest.raises(ValueError, match="innovation_"):
             CoreConfig(**bad)  # type: ignore[arg-type]
+
+
+def test_the_innovation_test_leaves_a_low_airspeed_xu_fault_to_the_jump_bank():
+    """Fault case 1's step comes in the vertical climb, at centimetres per second of airspeed:
+    there a step of the u innovations is not Xu's to explain (opened by them at 6.6 s it was
+    reported 0.1 s later than by the jump bank alone), so below
+    CoreConfig.innovation_min_airspeed_fps the test is not run."""
+    from gcs_tools import scenario
+
+    scn = scenario.load("fault-case-1")
+    scn.core = {**scn.core, "innovation_open": True}
+    box: dict = {}
+    m = scenario.run_inproc(scn, on_core=lambda c: box.setdefault("core", c),
+                            stop=lambda t, truth, out, pe: "enough" if t >= 8.0 else None)
+    core = box["core"]
+    assert core.innovation is not None and core.innovation_opens == []
+    assert core.faults_raised == ["Xu"] and [j.name for j in core.jumps] == ["Xu"]
+    assert m["fault_detected_s"] is not None and m["fault_detected_s"] <= 2.5, m
+    scn.core["innovation_min_airspeed_fps"] = 0.0  # (the gate off: it opens before the jump)
+    box.clear()
+    scenario.run_inproc(scn, on_core=lambda c: box.setdefault("core", c),
+                        stop=lambda t, truth, out, pe: "enough" if t >= 8.0 else None)
+    assert box["core"].innovation_opens and box["core"].innovation_opens[0] < 7.0
