@@ -615,7 +615,8 @@ class FlightCore:
         of its mean opens Xu (``_open``) unless Xu is in force or was opened in the last
         OPEN_AGAIN_S. ``skip``: no update to judge (on the ground, the parameters held, nothing
         fused), and the window starts again; so too below CoreConfig.innovation_min_airspeed_fps
-        of the estimated body-x airspeed, and in gusty air (innovation_max_gust_fps)."""
+        of the estimated body-x airspeed, and in gusty air or wind (innovation_max_gust_fps,
+        innovation_max_wind_fps)."""
         assert self.innovation is not None
         c = self.ekf.core
         t_s = meas.t_s
@@ -624,7 +625,9 @@ class FlightCore:
             u_air -= float(body_to_ned(*meas.euler_rad)[:, 0] @ est.wind_ned_fps)
         cfg = self.config
         slow = abs(u_air) < cfg.innovation_min_airspeed_fps
-        gusty = cfg.wind_states and self.gustiness() > cfg.innovation_max_gust_fps
+        gusty = est.wind_ned_fps is not None and (
+            self.gustiness() > cfg.innovation_max_gust_fps
+            or math.hypot(*est.wind_ned_fps[:2]) > cfg.innovation_max_wind_fps)
         if skip or slow or gusty or self.ekf.rejected or c.y.size == 0:
             self.innovation.reset()
             return

@@ -310,6 +310,12 @@ class CoreConfig:
     # turbulence) the test opened Xu at 3.6 s, before the fault at 5 s, the wind was rolled
     # back and held from then on, and Xu ended 1.14 for 1.0 (never within 10 %; 0.99 without)
     innovation_max_gust_fps: float = 0.6
+    # ... and a horizontal wind estimate of at most this (ft/s; inf: any): in a wind the
+    # turbulence acts on the air-relative u, and its innovations are not white. Without it
+    # (the gust gate alone) the short detection campaign (seed 13) had 5 false reports (Zcol,
+    # Ncol, Xu, Zcol, Ncol) in one nominal mission at 0.59 m/s in 3.7 m/s of wind with 0.6 m/s
+    # of turbulence (chain c09): precision 75 % instead of 100 %
+    innovation_max_wind_fps: float = 3.0
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
