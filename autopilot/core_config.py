@@ -295,8 +295,15 @@ class CoreConfig:
     # it only when the random walk has taken the step up: fault case 2 at 1 m/s 0.18 s after
     # the step, and with the Xu pole at about +2.8 rad/s u has run too far by then (the oracle
     # told the truth 0.1 s late survives Xu 2.8125, 0.2 s late it does not). The test fires
-    # 0.06-0.08 s after it. False (off): see innovation_open's evidence in the commit log
-    innovation_open: bool = False
+    # 0.06-0.08 s after it. On (with the gates below), against off: the margins cell
+    # fault case 2 at 1 m/s survives Xu 2.8125 (fails 2.875; off 2.75 / 2.8125; the oracle
+    # 3.3125: 85 %), at 2 m/s 1.75 (fails 1.8125; off 1.6875 / 1.75; oracle 1.9375: 90 %); the
+    # shipped fault cases 1-4, nominal, nominal-wind, fault-case-xu-wind, fault-case-1-wind
+    # and sensor-bias-u flew with the same detections, identifications and reports, rms path
+    # within 1e-4 m (sensor-bias-u 0.402 -> 0.397 m); the short detection campaign (seed 13) kept
+    # precision and recall 100 %, no false report, delays median / max 0.8 / 1.3 -> 0.7 /
+    # 1.3 s. The 90 % at 1 m/s needs FAST_XU_STATE_NOISE too (see there)
+    innovation_open: bool = True
     innovation_window: int = 4
     innovation_threshold: float = 3.5
     # ... while the estimated airspeed along the body x axis is at least this (ft/s): the u

@@ -101,7 +101,7 @@ def _margin_cell(xu: float, **core) -> tuple[bool, object]:
 def test_the_innovation_test_opens_xu_within_a_tenth_of_a_second_and_the_cell_survives_xu_3():
     """Fault case 2 at 1 m/s with Xu stepping to 3.0 (the oracle survives 3.3125): the monitor's
     band opens Xu 0.18 s after the step, u runs away on the +2.8 rad/s pole and the vehicle
-    crashes (today's defaults survive 2.75). The u channel's innovation test
+    crashes (without the test the core survives 2.75). The u channel's innovation test
     (CoreConfig.innovation_open) opens it within 0.1 s; with the velocities' noise raised and
     the larger inflation (FAST_XU_STATE_NOISE, inflate_on_fault 500) the cell survives."""
     from autopilot.core_config import FAST_XU_STATE_NOISE
@@ -111,14 +111,15 @@ def test_the_innovation_test_opens_xu_within_a_tenth_of_a_second_and_the_cell_su
     assert ok
     assert len(core.innovation_opens) == 1 and 20.0 < core.innovation_opens[0] <= 20.1, (
         core.innovation_opens)
-    off_ok, off = _margin_cell(3.0)  # without it (the defaults): crashed
+    off_ok, off = _margin_cell(3.0, innovation_open=False)  # without it: crashed
     assert not off_ok and off.innovation is None and off.innovation_opens == []
 
 
 @pytest.mark.unit
 def test_the_innovation_test_is_built_only_when_asked_and_refuses_a_bad_window():
     nominal = model.load("hover")
-    assert FlightCore(nominal, CoreConfig()).innovation is None  # off by default
+    assert FlightCore(nominal, CoreConfig()).innovation is not None  # on by default
+    assert FlightCore(nominal, CoreConfig(innovation_open=False)).innovation is None
     on = FlightCore(nominal, CoreConfig(innovation_open=True, innovation_window=6,
                                         innovation_threshold=4.0)).innovation
     assert on is not None and (on.window, on.threshold) == (6, 4.0)
