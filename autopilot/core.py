@@ -620,6 +620,9 @@ class FlightCore:
         assert self.innovation is not None
         c = self.ekf.core
         t_s = meas.t_s
+        if skip or self.ekf.rejected or c.y.size == 0:
+            self.innovation.reset()
+            return
         u_air = float(est.x[0])
         if est.wind_ned_fps is not None:  # the wind's body-x component off
             u_air -= float(body_to_ned(*meas.euler_rad)[:, 0] @ est.wind_ned_fps)
@@ -628,7 +631,7 @@ class FlightCore:
         gusty = est.wind_ned_fps is not None and (
             self.gustiness() > cfg.innovation_max_gust_fps
             or math.hypot(*est.wind_ned_fps[:2]) > cfg.innovation_max_wind_fps)
-        if skip or slow or gusty or self.ekf.rejected or c.y.size == 0:
+        if slow or gusty:
             self.innovation.reset()
             return
         i = self._u_row
