@@ -126,7 +126,7 @@ one answered). ``riccati="doubling"`` or ``"scipy"`` start further down that cha
 Which updates are worth making
 ------------------------------
 :meth:`AdaptiveMPC.first_move_change` predicts how far a rebuild would move the first move;
-the flight core skips an update below ``CoreConfig.adapt_move_tol``.
+the flight core skips an update below ``CoreConfig.adapt_move_tol`` (:mod:`autopilot.first_move`).
 
 Bounded effort and fall-back
 ----------------------------
@@ -176,7 +176,6 @@ With these the hover model tracks 10 ft/s u, 5 ft/s v, -3 ft/s w and 0.3 rad/s r
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -197,6 +196,7 @@ from autopilot.condense import (
     condense,
     mirror_index,
 )
+from autopilot.first_move import _PARAM_FIELDS, FirstMoveGate
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, S, system_matrices
 from autopilot.riccati import (  # noqa: F401  (re-exported: the solvers' old home)
     RICCATI,
@@ -247,18 +247,6 @@ def auto_blocks(hp: int) -> tuple[int, ...]:
         used += length
     return (*out, hp - used)
 
-#: first_move_change: its derivatives by forward differences of this relative step (of at least
-#: SENS_STEP_FLOOR in the parameter's units) ...
-SENS_STEP = 1e-3
-SENS_STEP_FLOOR = 1e-2
-#: ... a change of more than this fraction of a parameter's size (its magnitude, at least
-#: _sens_scale's) is not predicted (taken 0.5 of Xu away, at Xu 2.5, the sensitivities predicted
-#: fault case 1's updates at Xu 3 0.5-1.8 x, 5th-95th percentile; at Xu 3, 0.96-1.05 x)
-SENS_RADIUS = 0.1
-#: ... and taken again once the model has moved this far (between, secant corrections keep them)
-SENS_REFRESH = 0.5
-#: estimable parameters that are rates on A's diagonal (their size: _sens_scale)
-RATE_PARAMS = frozenset({"Xu"})
 
 _ACCEPTED = {osqp.SolverStatus.OSQP_SOLVED}
 _INACCURATE = osqp.SolverStatus.OSQP_SOLVED_INACCURATE
@@ -383,15 +371,12 @@ def disturbance_gains(xy: float, rest: float = DEFAULT_DISTURBANCE_GAIN) -> floa
     return _gain(g)
 
 
-_PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(R50Params))
-
-
 def _params_key(p: R50Params) -> tuple[float, ...]:
     """The derivatives as a flat tuple (dataclasses.astuple deep-copies, far slower)."""
     return tuple(getattr(p, n) for n in _PARAM_FIELDS)
 
 
-class AdaptiveMPC:
+class AdaptiveMPC(FirstMoveGate):
     """Linear MPC on OSQP whose model is replaced in place (see the module docstring).
 
     Args:
@@ -746,79 +731,6 @@ class AdaptiveMPC:
                      names: Sequence[str] = ESTIMABLE) -> bool:
         """:meth:`update_model` from an estimate vector of the named parameters."""
         return self.update_model(self.params.with_theta(names, theta))
-
-    # ------------------------------------------------------------------ the first move's gate
-    def first_move_gain(self, md: ModelData | None = None) -> np.ndarray:
-        """The unconstrained first move's gain (4, 34): ``u_0 = G w``, ``w = [x; d; r; u_prev]``
-        (``G = -(H^{-1} F)`` of the first block; ``H`` is symmetric, so its first rows are
-        ``H^{-1}``'s first columns transposed), of a model's QP (default: the current one)."""
-        md = self.model if md is None else md
-        return -(np.linalg.solve(md.H, self._first_cols).T @ md.F)
-
-    def _sensitivity(self, names: tuple[str, ...]) -> np.ndarray:
-        """dG/dtheta_i of the current model by forward differences (n, 4 * 34). Each difference
-        is a model built beside the current one (its DARE warm from the current Pf), kept out of
-        the cache."""
-        base = self.model
-        theta0 = np.array([getattr(self.params, n) for n in names])
-        G0 = self.first_move_gain(base)
-        S = np.empty((len(names), NU * NW))
-        for i, n in enumerate(names):
-            h = SENS_STEP * max(abs(theta0[i]), SENS_STEP_FLOOR)
-            md = self._build(self.params.replace(**{n: float(theta0[i] + h)}), base.Pf)
-            S[i] = ((self.first_move_gain(md) - G0) / h).ravel()
-        self.sensitivity_builds += 1
-        return S
-
-    def first_move_change(self, theta: Sequence[float] | np.ndarray,
-                          names: Sequence[str] = ESTIMABLE) -> float:
-        """How far the first move would move, ``max |u_0(theta) - u_0(current)|``, if the model
-        were rebuilt from the estimate ``theta`` of the named parameters, predicted to first
-        order at the data ``w`` of the last :meth:`solve` (zero before the first) from the
-        sensitivities of :meth:`first_move_gain`: taken by differences when first asked (and
-        again after a retune, or once the model has moved ``SENS_REFRESH`` of a parameter's
-        size from where they were taken), and kept up to date in between by a secant (Broyden)
-        correction from each rebuilt model's actual gain, so that they are exact along the way
-        the estimate has moved. ``inf`` when ``theta`` is more than ``SENS_RADIUS`` of a
-        parameter's size from the current model: a first-order prediction is not trusted that
-        far, and such a change is worth a rebuild anyway."""
-        names = tuple(names)
-        theta = np.asarray(theta, dtype=float)
-        base = self._gate_base
-        if base is None or base[0] is not self.model or base[1] != names:
-            cur = np.array([getattr(self.params, n) for n in names])
-            size = np.maximum(np.abs(cur), self._sens_scale(names))
-            base = self._gate_base = (self.model, names, cur, size, SENS_RADIUS * size,
-                                      self._rest_key(names))
-        cur, size, radius, rest = base[2:]
-        if np.any(np.abs(theta - cur) > radius):
-            return math.inf
-        st = self._sens
-        if (st is None or st["names"] != names or st["rest"] != rest
-                or np.any(np.abs(cur - st["theta_fd"]) > SENS_REFRESH * size)):
-            st = self._sens = {"names": names, "rest": rest, "S": self._sensitivity(names),
-                               "theta_fd": cur, "theta_G": cur,
-                               "G": self.first_move_gain().ravel()}
-        elif np.any(cur != st["theta_G"]):  # rebuilt since: the secant correction
-            G = self.first_move_gain().ravel()
-            z = (cur - st["theta_G"]) / size
-            r = G - st["G"] - (cur - st["theta_G"]) @ st["S"]
-            st["S"] += np.outer(z / (size * float(z @ z)), r)
-            st["G"], st["theta_G"] = G, cur
-        dG = ((theta - cur) @ st["S"]).reshape(NU, NW)
-        return float(np.abs(dG @ self._w).max())
-
-    def _rest_key(self, names: tuple[str, ...]) -> tuple:
-        """The current model's other parameters (a change of those is no secant of names')."""
-        return tuple(getattr(self.params, f) for f in _PARAM_FIELDS if f not in names)
-
-    def _sens_scale(self, names: tuple[str, ...]) -> np.ndarray:
-        """A parameter's size for the sensitivities' radii: at least its nominal magnitude; a
-        rate on A's diagonal (Xu, 1/s) acts over the horizon as ``exp(Xu t)``, so its size is at
-        least one over the horizon's length (2 /s at Hp 25)."""
-        horizon = 1.0 / (self.hp * self.dt)
-        return np.array([max(abs(self._nominal_theta.get(n, 0.0)),
-                             horizon if n in RATE_PARAMS else 0.0) or 1.0 for n in names])
 
     def retune(
         self,

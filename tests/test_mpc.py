@@ -12,7 +12,7 @@ import pytest
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from autopilot import condense, mpc, riccati
+from autopilot import condense, first_move, mpc, riccati
 from autopilot.lib.model import NU, NX, S, load, system_matrices
 from autopilot.mpc import DEFAULT_Q, AdaptiveMPC, MPCResult, dare_doubling
 
@@ -636,7 +636,7 @@ def test_first_move_change_predicts_the_rebuilt_models_first_move(hover, base, b
     # and the sensitivities were taken once, at the model in use
     assert ctrl.sensitivity_builds == 1
     # and a step beyond their radius is not predicted (inf: the model must be rebuilt)
-    far = theta * (1 + 2 * mpc.SENS_RADIUS) + 0.1
+    far = theta * (1 + 2 * first_move.SENS_RADIUS) + 0.1
     assert ctrl.first_move_change(far, names) == np.inf
 
 
