@@ -122,6 +122,16 @@ def predict_ahead(x: np.ndarray, u: np.ndarray, A: np.ndarray, B: np.ndarray,
     return x
 
 
+def clip_command(u: np.ndarray, last: np.ndarray) -> np.ndarray:
+    """u clipped to [-1, 1], or the last command (clipped, NaN as 0) when u is not finite:
+    never a non-finite command. In plain floats (four values: numpy's per-call cost would be
+    most of it), the same numbers as np.minimum(np.maximum(u, -1), 1) (tests/test_core_tuning)."""
+    ul = [min(max(v, -1.0), 1.0) for v in u.tolist()]  # (NaN stays NaN, as np.minimum's)
+    if all(map(math.isfinite, ul)):
+        return np.array(ul)
+    return np.clip(np.nan_to_num(last), -1.0, 1.0)
+
+
 @dataclass
 class CoreStats:
     cycles: int = 0
@@ -490,9 +500,7 @@ class FlightCore:
                                                 self._uncertain(est))
         if probing:
             u = u + self._probe(meas.t_s)
-        u = np.minimum(np.maximum(u, -1.0), 1.0)  # (np.clip's dispatch costs more, on 4 values)
-        if not np.isfinite(u).all():  # never command a non-finite value
-            u = np.clip(np.nan_to_num(self.u_prev), -1.0, 1.0)
+        u = clip_command(u, self.u_prev)
         self.u_prev = u
         self.stats.cycles += 1
         cmd = ActuatorCommand(meas.t_s, u, source=used)

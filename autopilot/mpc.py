@@ -607,8 +607,8 @@ class AdaptiveMPC(FirstMoveGate):
                 "l": self._l.copy(), "u": self._u.copy()}
 
     # ------------------------------------------------------------------ model data
-    def _model_data(self, params: R50Params) -> ModelData:
-        key = _params_key(params)
+    def _model_data(self, params: R50Params, key: tuple[float, ...] | None = None) -> ModelData:
+        key = _params_key(params) if key is None else key
         hit = self._cache.get(key)
         if hit is not None:
             self._cache.move_to_end(key)
@@ -714,11 +714,11 @@ class AdaptiveMPC(FirstMoveGate):
         ``Px`` in place. Returns False (and does nothing) when the parameters are those already
         in use.
         """
-        if _params_key(params) == self.model.key:
+        key = _params_key(params)
+        if key == self.model.key:
             return False
-        self.params = params
-        cached = _params_key(params) in self._cache
-        self.model = self._model_data(params)
+        self.params, cached = params, key in self._cache
+        self.model = self._model_data(params, key)
         t0 = time.process_time()
         self.prob.update(Px=self.model.Px)
         # CPU s of this update by part (the bench's): the model data's (none from the cache)

@@ -132,19 +132,21 @@ def _track_still(raw: np.ndarray, last: np.ndarray, stuck, step_avg,
     return st, av, lv
 
 
-def _filter_step(z: np.ndarray, s_pred: np.ndarray, P: np.ndarray, q_rate: np.ndarray,
-                 q_walk: np.ndarray, r: np.ndarray, dt: float):
+def _filter_step(z: np.ndarray | list[float], s_pred: np.ndarray | list[float], P: np.ndarray,
+                 q_rate: np.ndarray, q_walk: np.ndarray, r: np.ndarray, dt: float):
     """The six scalar filters' predict (P) and update, in plain floats (six channels: numpy's
     per-call cost was most of the work), element by element the array expressions
 
         P += q_rate dt^2 + q_walk dt;  y = z - s (angles 3:6 wrapped);  S = P + r;  K = P / S
         s += K y (wrapped);  P = (1 - K) P;  nis = y^2 / S;  y / sqrt(S)
 
-    so the same numbers (tests/test_nav_check.py). Returns (s, P, nis, y / sqrt(S)), (6,)."""
+    so the same numbers (tests/test_nav_check.py). z and s_pred: arrays or lists of floats.
+    Returns (s, P, nis, y / sqrt(S)), (6,)."""
     s_l, P_l, nis_l, yn_l = [], [], [], []
     for i, (zi, si, Pi, qr, qw, ri) in enumerate(zip(
-            z.tolist(), s_pred.tolist(), P.tolist(), q_rate.tolist(), q_walk.tolist(),
-            r.tolist(), strict=True)):
+            z if isinstance(z, list) else z.tolist(),
+            s_pred if isinstance(s_pred, list) else s_pred.tolist(), P.tolist(),
+            q_rate.tolist(), q_walk.tolist(), r.tolist(), strict=True)):
         Pi = Pi + qr * dt * dt + qw * dt
         yi = zi - si
         if i >= 3:
@@ -159,6 +161,15 @@ def _filter_step(z: np.ndarray, s_pred: np.ndarray, P: np.ndarray, q_rate: np.nd
         nis_l.append(yi * yi / Si)
         yn_l.append(yi / math.sqrt(Si))
     return np.array(s_l), np.array(P_l), np.array(nis_l), np.array(yn_l)
+
+
+def _predict_integrated(s: np.ndarray, rate_prev: np.ndarray, rate_now: np.ndarray,
+                        dt: float) -> list[float]:
+    """The six integrated channels carried over dt by the trapezoid, in plain floats: element by
+    element ``s + dt * 0.5 * (rate_prev + rate_now)`` (the same numbers)."""
+    c = dt * 0.5
+    return [si + c * (a + b) for si, a, b in zip(s.tolist(), rate_prev.tolist(),
+                                                 rate_now.tolist(), strict=True)]
 
 
 @dataclass(frozen=True)
@@ -251,8 +262,10 @@ class NavCheck:
         bias = getattr(self, "_bias", None)
         self._b0: float | None = None if bias is None else float(bias.x[3])
         self.monitor.reset()
-        self._per_channel: deque[tuple[float, np.ndarray]] = deque()
-        self._per_sum = np.zeros(len(CHANNELS))  # the sum of the window's per-channel NIS
+        # the window's per-channel NIS and their sum, as lists of floats (six of them: the
+        # same sums as arrays', without numpy's per-call cost)
+        self._per_channel: deque[tuple[float, list[float]]] = deque()
+        self._per_sum = [0.0] * len(CHANNELS)
         self.inconsistent = bool(self.sensor)
         if self.sensor in SENSORS and SENSORS.index(self.sensor) not in INTEGRAND and \
                 getattr(self, "s", None) is not None:
@@ -340,16 +353,20 @@ class NavCheck:
         y12 = raw
         if self.sensor and self._bias is not None and not first:
             self._step_bias(dt, raw)
-        s_pred = rate_now = None
+        s_pred: np.ndarray | list[float] | None = None
+        rate_now = None
         if not first and self.s is not None:
             y_int = raw
             if self.sensor and SENSORS.index(self.sensor) in INTEGRAND and self._bias is not None:
                 y_int = raw.copy()
                 y_int[SENSORS.index(self.sensor)] -= self._bias.x[3]
             rate_now = self._rates(y_int)
-            s_pred = self.s + dt * 0.5 * (self.rate_prev + rate_now)
+            if self.sensor:
+                s_pred = self.s + dt * 0.5 * (self.rate_prev + rate_now)
+            else:  # (the same numbers in plain floats: nothing here reads them as an array)
+                s_pred = _predict_integrated(self.s, self.rate_prev, rate_now, dt)
         if self.sensor:
-            y12 = self._corrected(raw, s_pred)
+            y12 = self._corrected(raw, None if s_pred is None else np.asarray(s_pred))
         z = np.concatenate([y12[9:12], y12[6:9]])  # [pos; euler]
         if rate_now is not None and not self.sensor:
             rate = rate_now  # the same readings: the same rates
@@ -488,12 +505,14 @@ class NavCheck:
         mon = self.monitor
         h = mon.update(t_s, nis)
         if nis_i is not None:
-            self._per_channel.append((t_s, nis_i))
-            self._per_sum += nis_i
+            nis_l = nis_i.tolist()
+            self._per_channel.append((t_s, nis_l))
+            self._per_sum = [a + b for a, b in zip(self._per_sum, nis_l, strict=True)]
         while self._per_channel and self._per_channel[0][0] <= t_s - mon.window_s:
-            self._per_sum -= self._per_channel.popleft()[1]
+            old = self._per_channel.popleft()[1]
+            self._per_sum = [a - b for a, b in zip(self._per_sum, old, strict=True)]
         if not self._per_channel:
-            self._per_sum[:] = 0.0  # no round-off carried into the next window
+            self._per_sum = [0.0] * len(CHANNELS)  # no round-off carried into the next window
         before = self.inconsistent
         bound = max(h.bound, self.floor) if math.isfinite(h.bound) else math.nan
         if math.isfinite(h.mean_nis):
@@ -502,7 +521,8 @@ class NavCheck:
             self.inconsistent = True  # a frozen reading needs no NIS to be a fault
         worst = ""
         if self._per_channel:  # the largest mean is the largest sum
-            worst = CHANNELS[int(np.argmax(self._per_sum))]
+            ps = self._per_sum  # (np.argmax's: the first of the largest)
+            worst = CHANNELS[max(range(len(ps)), key=ps.__getitem__)]
         identified = False
         if self.inconsistent and not self.sensor and self._hist:
             self.sensor, self.mode, b0 = self._identify(worst)

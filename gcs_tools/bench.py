@@ -24,11 +24,15 @@ Sections (keys of the JSON):
   (``AdaptiveMPC.solve``: the disturbance estimate, q, l, u and the OSQP solve), OSQP solve (the
   ``AdaptiveMPC._osqp_solve`` call inside it), telemetry (the vehicle's own stream encoder
   ``Vehicle._telemetry``, at its default rates, sent over loopback UDP), the whole cycle
-  (``FlightCore.step`` + telemetry); median / p99 / max in ms of CPU time (``process_time``:
-  on a shared machine the wall time of a 0.3 ms part is mostly the other processes'). Beside the
-  bare OSQP solve of the identical QP: every ``CAPTURE_EVERY``-th cycle's P, q, A, l, u
-  (``AdaptiveMPC.qp``) are captured and solved, after the flight, by a fresh ``osqp.OSQP`` with
-  the MPC's settings, warm-started from the previous cycle's solution.
+  (``FlightCore.step`` + telemetry), and the step's other parts (STEP_PARTS: the jump bank,
+  the suspicion, the innovation test, the gust sample, the collective's effectiveness, the
+  adaptation ``FlightCore._update_model`` holding the gate and the update, the probing signal)
+  with ``step_other``, what none of them took (``per_cycle_mean_ms``, every part's mean over
+  all cycles: these add up to the step's); median / p99 / max in ms of CPU time
+  (``process_time``: on a shared machine the wall time of a 0.3 ms part is mostly the other
+  processes'). Beside the bare OSQP solve of the identical QP: every ``CAPTURE_EVERY``-th
+  cycle's P, q, A, l, u (``AdaptiveMPC.qp``) are captured and solved, after the flight, by a
+  fresh ``osqp.OSQP`` with the MPC's settings, warm-started from the previous cycle's solution.
   ``cycle_over_bare_solve`` = median cycle / median bare solve: how much the project adds
   around the solver. ``model_updates_per_1000`` and ``model_skips_per_1000`` (per 1000 cycles:
   the updates made, and those the gate found not to move the first move), ``update_skip_rate``
@@ -88,6 +92,10 @@ CAPTURE_EVERY = 10
 # a model update's parts (AdaptiveMPC.update_cost_s): the discretisation, the warm Riccati solve,
 # the target map, the condensation, OSQP's refactorisation of the new P
 GATE_TOL = 1e-3  # the cycle section's row with the first-move gate on (CoreConfig.adapt_move_tol)
+#: the step's parts that do not overlap (their sum and step_other, the rest, are the step):
+#: "adapt" (FlightCore._update_model) holds the first-move gate and the model update
+STEP_PARTS = ("nav_check", "ekf", "jump", "monitor", "suspect", "innovation", "gust",
+              "effectiveness", "adapt", "mpc_solve", "probe")
 UPDATE_PARTS = ("update_discretise", "update_riccati", "update_target", "update_condense",
                 "update_osqp")
 # the cycle section's clock: CPU time of this process (the other processes on a shared machine
@@ -365,7 +373,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     scn.core.update(core or {})
     parts = ("cycle", "step", "nav_check", "ekf", "monitor", "model_gate", "model_update",
              *UPDATE_PARTS,
-             "mpc_solve", "osqp_solve", "telemetry")
+             "mpc_solve", "osqp_solve", "telemetry", *STEP_PARTS, "step_other")
     rec: dict[str, list[float]] = {k: [] for k in parts}
     live_iters: list[int] = []
     captures: list[dict] = []
@@ -416,6 +424,8 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
             t0 = _cpu()
             out = step(meas, *a, **k)
             cur["step"] = _cpu() - t0
+            # what no named part took (the step's own code, estimates, the output's records)
+            cur["step_other"] = max(0.0, cur["step"] - sum(cur.get(p, 0.0) for p in STEP_PARTS))
             cur["telemetry"] = telem.time(meas, out.estimate)
             cur["cycle"] = cur["step"] + cur["telemetry"]
             for name, v in cur.items():
@@ -423,6 +433,11 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
             return out
 
         core.ekf.step = timed("ekf", ekf_step)
+        for name, attr in (("jump", "_jump_step"), ("innovation", "_innovation_step"),
+                           ("gust", "_gust_sample"), ("suspect", "_suspect"),
+                           ("effectiveness", "_effectiveness"), ("adapt", "_update_model"),
+                           ("probe", "_probe")):
+            setattr(core, attr, timed(name, getattr(core, attr)))
         core.monitor.update = timed("monitor", core.monitor.update)
         if core.nav is not None:
             core.nav.update = timed("nav_check", core.nav.update)
@@ -440,6 +455,10 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
         telem.close()
     bare, bare_iters = bare_solves(captures)
     out: dict[str, Any] = {k: stats_ms(v) for k, v in rec.items()}
+    # means over every cycle (a part not run in a cycle took 0 there): these add up, the step's
+    # to the sum of STEP_PARTS' and step_other's
+    n_cyc = max(1, len(rec["step"]))
+    out["per_cycle_mean_ms"] = {k: 1e3 * math.fsum(v) / n_cyc for k, v in rec.items() if v}
     out["bare_osqp_solve"] = stats_ms(bare)
     out["osqp_iterations_live"] = float(np.median(live_iters)) if live_iters else 0.0
     out["osqp_iterations_bare"] = float(np.median(bare_iters)) if bare_iters else 0.0
@@ -766,9 +785,12 @@ def table(entry: dict[str, Any]) -> str:
                          f"{f(c.get('cycle_over_bare_solve'), 1)} x; in-loop solve / bare = "
                          f"{f(c.get('live_solve_over_bare_solve'), 2)} x)")
             for part, label in (("nav_check", "sensor check"), ("ekf", "EKF step"),
-                                ("monitor", "fault monitor"),
-                                ("model_gate", "first-move gate"),
-                                ("model_update", "MPC model update"),
+                                ("jump", "jump bank"), ("monitor", "fault monitor"),
+                                ("suspect", "suspicion"), ("innovation", "innovation test"),
+                                ("gust", "gust sample"), ("effectiveness", "col effectiveness"),
+                                ("adapt", "adaptation (all of it)"),
+                                ("model_gate", "  first-move gate"),
+                                ("model_update", "  MPC model update"),
                                 ("update_discretise", "  discretise (expm)"),
                                 ("update_riccati", "  Riccati (warm)"),
                                 ("update_target", "  target map"),
@@ -777,11 +799,19 @@ def table(entry: dict[str, Any]) -> str:
                                 ("mpc_solve", "MPC solve (all of it)"),
                                 ("osqp_solve", "OSQP solve (in loop)"),
                                 ("bare_osqp_solve", "bare OSQP solve"),
+                                ("probe", "probing signal"), ("step_other", "the step's rest"),
+                                ("step", "flight core step"),
                                 ("telemetry", "telemetry"), ("cycle", "whole cycle")):
                 st = c.get(part, {})
                 if st.get("n"):
                     lines.append(f"    {label:22s} {st['median_ms']:7.3f} {st['p99_ms']:7.3f} "
                                  f"{st['max_ms']:7.2f}  ({st['n']})")
+            pm = c.get("per_cycle_mean_ms")
+            if pm and "step" in pm:
+                named = sorted(((pm[k], k) for k in (*STEP_PARTS, "step_other") if k in pm),
+                               reverse=True)
+                lines.append(f"    mean per cycle: step {pm['step']:.3f} ms = "
+                             + " + ".join(f"{k} {v:.3f}" for v, k in named))
             if "model_skips_per_1000" in c:
                 lines.append(f"    model updates per 1000 cycles {c['model_updates_per_1000']:.0f}"
                              f", skipped by the first-move gate {c['model_skips_per_1000']:.0f} "

@@ -62,6 +62,10 @@ def test_bench_quick_json_and_history(tmp_path):
             assert 0 < c[part]["n"] <= c["model_update"]["n"], part
             assert c[part]["median_ms"] <= c["model_update"]["max_ms"], part
         assert c["cycle_over_bare_solve"] > 0 and c["captured_qps"] > 0
+        # every part of the step is named: their means per cycle add up to the step's
+        pm = c["per_cycle_mean_ms"]
+        assert math.fsum(pm.get(k, 0.0) for k in (*bench.STEP_PARTS, "step_other")) == (
+            pytest.approx(pm["step"], rel=1e-9))
         # the first-move gate (CoreConfig.adapt_move_tol, off by default): the updates made and
         # skipped, counted from the flight core's own statistics
         assert c["model_updates_per_1000"] == pytest.approx(
