@@ -24,11 +24,13 @@ Sections (keys of the JSON):
   (``AdaptiveMPC.solve``: the disturbance estimate, q, l, u and the OSQP solve), OSQP solve (the
   ``AdaptiveMPC._osqp_solve`` call inside it), telemetry (the vehicle's own stream encoder
   ``Vehicle._telemetry``, at its default rates, sent over loopback UDP), the whole cycle
-  (``FlightCore.step`` + telemetry), and the step's other parts (STEP_PARTS: the jump bank,
-  the suspicion, the innovation test, the gust sample, the collective's effectiveness, the
-  adaptation ``FlightCore._update_model`` holding the gate and the update, the probing signal)
-  with ``step_other``, what none of them took (``per_cycle_mean_ms``, every part's mean over
-  all cycles: these add up to the step's); median / p99 / max in ms of CPU time
+  (``FlightCore.step`` + telemetry); in ``hp25_every_part`` also the step's other parts
+  (STEP_PARTS: the jump bank, the suspicion, the innovation test, the gust sample, the
+  collective's effectiveness, the adaptation ``FlightCore._update_model`` holding the gate and
+  the update, the probing signal) with ``step_other``, what none of them took
+  (``per_cycle_mean_ms``, every part's mean over all cycles: these add up to the step's; each
+  part's clock costs its step about 2 us, so the other rows time only the parts they always
+  have); median / p99 / max in ms of CPU time
   (``process_time``: on a shared machine the wall time of a 0.3 ms part is mostly the other
   processes'). Beside the bare OSQP solve of the identical QP: every ``CAPTURE_EVERY``-th
   cycle's P, q, A, l, u (``AdaptiveMPC.qp``) are captured and solved, after the flight, by a
@@ -39,7 +41,8 @@ Sections (keys of the JSON):
   (skips over both) and ``sensitivity_builds`` (the gate's sensitivities taken by differences).
   At MPC_HP 25 (the default), 20 and 40, and at 25 with the other move blocking than
   CoreConfig's default (``hp25_auto_blocks``, blocks="auto", or ``hp25_every_step_free``), and
-  at 25 with the first-move gate on at ``GATE_TOL`` (``hp25_move_gate``).
+  at 25 with the first-move gate on at ``GATE_TOL`` (``hp25_move_gate``), and at 25 with
+  every part timed (``hp25_every_part``).
 - ``realtime``: overruns per thousand cycles of heli-autopilot in real-time mode (the plant
   against the wall clock, streaming at SIM_SENS_HZ = twice the control rate) at 50 and
   100 Hz at 1x, and at 50 Hz at the speed factors SPEEDS (SIM_SPEEDUP: 2, 4, 8) and once more
@@ -357,10 +360,13 @@ def bare_solves(captures: list[dict]) -> tuple[list[float], list[int]]:
 def cycle_profile(work: Path, sim_s: float, hp: int = 25,
                   theta_names: tuple[str, ...] | None = None,
                   scenario_name: str = "fault-case-1",
-                  blocks: Any = "default", core: dict[str, Any] | None = None) -> dict[str, Any]:
+                  blocks: Any = "default", core: dict[str, Any] | None = None,
+                  every_part: bool = False) -> dict[str, Any]:
     """Fly the scenario's first sim_s seconds in process and time the cycle's parts
     (``blocks``: the MPC's move blocking, CoreConfig.blocks; "default": CoreConfig's own;
-    ``core``: other CoreConfig fields)."""
+    ``core``: other CoreConfig fields; ``every_part``: every part of the step timed, STEP_PARTS
+    and step_other, the rest, so they add up to the step; each part's clock costs about 2 us
+    of CPU a call, which the step then carries: off, the parts the history has always had)."""
     from autopilot.lib.model import ESTIMABLE
     from gcs_tools import scenario
 
@@ -424,8 +430,9 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
             t0 = _cpu()
             out = step(meas, *a, **k)
             cur["step"] = _cpu() - t0
-            # what no named part took (the step's own code, estimates, the output's records)
-            cur["step_other"] = max(0.0, cur["step"] - sum(cur.get(p, 0.0) for p in STEP_PARTS))
+            if every_part:  # what no named part took (the step's own code, the clocks' cost)
+                cur["step_other"] = max(0.0, cur["step"] - sum(cur.get(p, 0.0)
+                                                               for p in STEP_PARTS))
             cur["telemetry"] = telem.time(meas, out.estimate)
             cur["cycle"] = cur["step"] + cur["telemetry"]
             for name, v in cur.items():
@@ -436,7 +443,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
         for name, attr in (("jump", "_jump_step"), ("innovation", "_innovation_step"),
                            ("gust", "_gust_sample"), ("suspect", "_suspect"),
                            ("effectiveness", "_effectiveness"), ("adapt", "_update_model"),
-                           ("probe", "_probe")):
+                           ("probe", "_probe")) if every_part else ():
             setattr(core, attr, timed(name, getattr(core, attr)))
         core.monitor.update = timed("monitor", core.monitor.update)
         if core.nav is not None:
@@ -459,6 +466,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     # to the sum of STEP_PARTS' and step_other's
     n_cyc = max(1, len(rec["step"]))
     out["per_cycle_mean_ms"] = {k: 1e3 * math.fsum(v) / n_cyc for k, v in rec.items() if v}
+    out["every_part"] = every_part
     out["bare_osqp_solve"] = stats_ms(bare)
     out["osqp_iterations_live"] = float(np.median(live_iters)) if live_iters else 0.0
     out["osqp_iterations_bare"] = float(np.median(bare_iters)) if bare_iters else 0.0
@@ -507,6 +515,10 @@ def bench_cycle_and_growth(p: dict, work: Path, log) -> tuple[dict, dict]:
     log("cycle: MPC_HP 25, the first-move gate at 1e-3 (adapt_move_tol)")
     cycle["hp25_move_gate"] = cycle_profile(work, p["cycle_sim_s"], hp=25,
                                             core={"adapt_move_tol": GATE_TOL})
+    # the default once more with every part of the step named (their clocks cost the step a
+    # little, so the rows above, comparable with the history, do not carry them)
+    log("cycle: MPC_HP 25, every part of the step timed")
+    cycle["hp25_every_part"] = cycle_profile(work, p["cycle_sim_s"], hp=25, every_part=True)
 
     def row(r: dict) -> dict[str, float]:
         return {"cycle_median_ms": r["cycle"]["median_ms"], "cycle_p99_ms": r["cycle"]["p99_ms"],
@@ -781,6 +793,8 @@ def table(entry: dict[str, Any]) -> str:
                                       f", {nb} move blocks")
             if key == "hp25_move_gate":
                 free += f", the first-move gate at {GATE_TOL:g}"
+            if c.get("every_part"):
+                free += ", every part of the step timed"
             lines.append(f"  MPC_HP {c['hp']}{free}  (cycle / bare OSQP solve of the same QP = "
                          f"{f(c.get('cycle_over_bare_solve'), 1)} x; in-loop solve / bare = "
                          f"{f(c.get('live_solve_over_bare_solve'), 2)} x)")
@@ -807,7 +821,7 @@ def table(entry: dict[str, Any]) -> str:
                     lines.append(f"    {label:22s} {st['median_ms']:7.3f} {st['p99_ms']:7.3f} "
                                  f"{st['max_ms']:7.2f}  ({st['n']})")
             pm = c.get("per_cycle_mean_ms")
-            if pm and "step" in pm:
+            if pm and c.get("every_part") and "step" in pm:
                 named = sorted(((pm[k], k) for k in (*STEP_PARTS, "step_other") if k in pm),
                                reverse=True)
                 lines.append(f"    mean per cycle: step {pm['step']:.3f} ms = "

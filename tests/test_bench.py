@@ -62,17 +62,19 @@ def test_bench_quick_json_and_history(tmp_path):
             assert 0 < c[part]["n"] <= c["model_update"]["n"], part
             assert c[part]["median_ms"] <= c["model_update"]["max_ms"], part
         assert c["cycle_over_bare_solve"] > 0 and c["captured_qps"] > 0
-        # every part of the step is named: their means per cycle add up to the step's
-        pm = c["per_cycle_mean_ms"]
-        assert math.fsum(pm.get(k, 0.0) for k in (*bench.STEP_PARTS, "step_other")) == (
-            pytest.approx(pm["step"], rel=1e-9))
         # the first-move gate (CoreConfig.adapt_move_tol, off by default): the updates made and
         # skipped, counted from the flight core's own statistics
         assert c["model_updates_per_1000"] == pytest.approx(
             1000.0 * c["model_update"]["n"] / c["cycle"]["n"])
         assert 0.0 <= c["update_skip_rate"] <= 1.0 and c["sensitivity_builds"] >= 0
         assert c["model_gate"]["n"] == 0 or c["model_gate"]["n"] >= c["model_update"]["n"]
-    assert [c["hp"] for c in res["cycle"].values()] == [25, 20, 40, 25, 25]
+    assert [c["hp"] for c in res["cycle"].values()] == [25, 20, 40, 25, 25, 25]
+    # every part of the step named once: their means per cycle add up to the step's
+    pm = res["cycle"]["hp25_every_part"]["per_cycle_mean_ms"]
+    assert {"jump", "monitor", "ekf", "nav_check", "mpc_solve", "step_other"} <= set(pm)
+    assert math.fsum(pm.get(k, 0.0) for k in (*bench.STEP_PARTS, "step_other")) == (
+        pytest.approx(pm["step"], rel=1e-9))
+    assert "step_other" not in res["cycle"]["hp25"]["per_cycle_mean_ms"]
     gate = res["cycle"]["hp25_move_gate"]  # the gate on: asked, its sensitivities taken
     assert gate["model_gate"]["n"] >= gate["model_update"]["n"] and gate["sensitivity_builds"] >= 1
     assert len(res["cycle"]["hp25"]["blocks"]) == 8  # the default: move blocking ("auto")
