@@ -42,7 +42,8 @@ Sections (keys of the JSON):
   At MPC_HP 25 (the default), 20 and 40, and at 25 with the other move blocking than
   CoreConfig's default (``hp25_auto_blocks``, blocks="auto", or ``hp25_every_step_free``), and
   at 25 with the first-move gate on at ``GATE_TOL`` (``hp25_move_gate``), and at 25 with
-  every part timed (``hp25_every_part``).
+  every part timed (``hp25_every_part``) and with none (``hp25_step_only``: only the step and
+  the telemetry, the whole cycle without the parts' clocks).
 - ``realtime``: overruns per thousand cycles of heli-autopilot in real-time mode (the plant
   against the wall clock, streaming at SIM_SENS_HZ = twice the control rate) at 50 and
   100 Hz at 1x, and at 50 Hz at the speed factors SPEEDS (SIM_SPEEDUP: 2, 4, 8) and once more
@@ -361,12 +362,14 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
                   theta_names: tuple[str, ...] | None = None,
                   scenario_name: str = "fault-case-1",
                   blocks: Any = "default", core: dict[str, Any] | None = None,
-                  every_part: bool = False) -> dict[str, Any]:
+                  every_part: bool = False, step_only: bool = False) -> dict[str, Any]:
     """Fly the scenario's first sim_s seconds in process and time the cycle's parts
     (``blocks``: the MPC's move blocking, CoreConfig.blocks; "default": CoreConfig's own;
     ``core``: other CoreConfig fields; ``every_part``: every part of the step timed, STEP_PARTS
     and step_other, the rest, so they add up to the step; each part's clock costs about 2 us
-    of CPU a call, which the step then carries: off, the parts the history has always had)."""
+    of CPU a call, which the step then carries: off, the parts the history has always had;
+    ``step_only``: no part timed, only the step and the telemetry, so no part's clock is in
+    the whole cycle)."""
     from autopilot.lib.model import ESTIMABLE
     from gcs_tools import scenario
 
@@ -439,6 +442,9 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
                 rec[name].append(v)
             return out
 
+        core.step = cycle
+        if step_only:
+            return
         core.ekf.step = timed("ekf", ekf_step)
         for name, attr in (("jump", "_jump_step"), ("innovation", "_innovation_step"),
                            ("gust", "_gust_sample"), ("suspect", "_suspect"),
@@ -452,7 +458,6 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
         mpc.first_move_change = timed("model_gate", mpc.first_move_change)
         mpc.update_model = model_update
         mpc._osqp_solve = p_solve
-        core.step = cycle
 
     try:
         wall0 = time.perf_counter()
@@ -466,7 +471,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     # to the sum of STEP_PARTS' and step_other's
     n_cyc = max(1, len(rec["step"]))
     out["per_cycle_mean_ms"] = {k: 1e3 * math.fsum(v) / n_cyc for k, v in rec.items() if v}
-    out["every_part"] = every_part
+    out["every_part"], out["step_only"] = every_part, step_only
     out["bare_osqp_solve"] = stats_ms(bare)
     out["osqp_iterations_live"] = float(np.median(live_iters)) if live_iters else 0.0
     out["osqp_iterations_bare"] = float(np.median(bare_iters)) if bare_iters else 0.0
@@ -519,6 +524,9 @@ def bench_cycle_and_growth(p: dict, work: Path, log) -> tuple[dict, dict]:
     # little, so the rows above, comparable with the history, do not carry them)
     log("cycle: MPC_HP 25, every part of the step timed")
     cycle["hp25_every_part"] = cycle_profile(work, p["cycle_sim_s"], hp=25, every_part=True)
+    # and with no part timed: the whole cycle without any part's clock in it
+    log("cycle: MPC_HP 25, the step alone timed")
+    cycle["hp25_step_only"] = cycle_profile(work, p["cycle_sim_s"], hp=25, step_only=True)
 
     def row(r: dict) -> dict[str, float]:
         return {"cycle_median_ms": r["cycle"]["median_ms"], "cycle_p99_ms": r["cycle"]["p99_ms"],
@@ -795,6 +803,8 @@ def table(entry: dict[str, Any]) -> str:
                 free += f", the first-move gate at {GATE_TOL:g}"
             if c.get("every_part"):
                 free += ", every part of the step timed"
+            if c.get("step_only"):
+                free += ", the step alone timed (no part's clock in it)"
             lines.append(f"  MPC_HP {c['hp']}{free}  (cycle / bare OSQP solve of the same QP = "
                          f"{f(c.get('cycle_over_bare_solve'), 1)} x; in-loop solve / bare = "
                          f"{f(c.get('live_solve_over_bare_solve'), 2)} x)")

@@ -51,7 +51,10 @@ def test_bench_quick_json_and_history(tmp_path):
     for k in ("flight_rtf", "floor_rtf", "floor_over_flight", "floor_exchanges_per_s"):
         assert ls[k] > 0, k
     assert not ls["crashed"]
-    for c in res["cycle"].values():
+    alone = res["cycle"]["hp25_step_only"]  # no part timed: the step and the telemetry only
+    assert alone["cycle"]["n"] > 0 and alone["step"]["n"] == alone["cycle"]["n"]
+    assert alone["ekf"]["n"] == 0 and alone["captured_qps"] == 0
+    for c in [c for c in res["cycle"].values() if not c["step_only"]]:
         for part in ("cycle", "ekf", "osqp_solve", "bare_osqp_solve", "telemetry"):
             assert c[part]["n"] > 0 and c[part]["median_ms"] > 0, part
         assert c["model_update"]["n"] > 0  # fault case 1: the Xu fault moves the model
@@ -68,7 +71,7 @@ def test_bench_quick_json_and_history(tmp_path):
             1000.0 * c["model_update"]["n"] / c["cycle"]["n"])
         assert 0.0 <= c["update_skip_rate"] <= 1.0 and c["sensitivity_builds"] >= 0
         assert c["model_gate"]["n"] == 0 or c["model_gate"]["n"] >= c["model_update"]["n"]
-    assert [c["hp"] for c in res["cycle"].values()] == [25, 20, 40, 25, 25, 25]
+    assert [c["hp"] for c in res["cycle"].values()] == [25, 20, 40, 25, 25, 25, 25]
     # every part of the step named once: their means per cycle add up to the step's
     pm = res["cycle"]["hp25_every_part"]["per_cycle_mean_ms"]
     assert {"jump", "monitor", "ekf", "nav_check", "mpc_solve", "step_other"} <= set(pm)
