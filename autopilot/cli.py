@@ -145,6 +145,9 @@ def main(argv: list[str] | None = None) -> int:
     proc_hints.settle_gc()  # start-up's objects out of the collector's way (lib.proc_hints)
     v.run(max_wall_s=args.duration)
     rerun.close()
+    if v.rt is not None:  # real time: what the overruns were (autopilot.vehicle.rt_trace)
+        print(f"heli-autopilot: overrun causes: {v.rt.summary()}; model updates deferred "
+              f"{v.rt.deferred}", file=sys.stderr)
     print(f"heli-autopilot: stopped after {v.cycles} cycles, {v.overruns} overruns"
           + (f"; rerun: {rerun.failures} failed calls" if rerun.failures else "")
           + (f"; {signing.summary()}" if signing is not None else ""),

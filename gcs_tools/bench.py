@@ -98,6 +98,8 @@ DEFAULT_HISTORY = REPO / "tests" / "bench" / "history.jsonl"
 MISSION_TIMEOUT_S = 400.0  # simulated s; the double circle at 2 m/s takes about 100
 RT_TIMEOUT_S = 250.0  # real time: given up after this (wall = simulated s at 1x)
 _SUMMARY_RE = re.compile(r"stopped after (\d+) cycles, (\d+) overruns")
+_LATE_RE = re.compile(r"heli-sitl: (\d+) states sent a sensor period late")
+_CAUSES_RE = re.compile(r"overrun causes: (.*); model updates deferred (\d+)")
 _CORE_RE = re.compile(r"flight core ([\d.]+) s CPU in (\d+) cycles")
 
 
@@ -211,6 +213,7 @@ def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_
     error = None
     with launch(workdir, lockstep=lockstep, sitl_args=sitl_args) as gs:
         ap = gs.processes["autopilot"]
+        sitl = gs.processes["sitl"]
         pids = {"sitl": gs.processes["sitl"].popen.pid, "autopilot": ap.popen.pid}
         gs.mission.upload(items)
         gs.action.arm()
@@ -247,6 +250,15 @@ def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_
     summary = [m for m in map(_SUMMARY_RE.search, ap.lines) if m]
     if summary:
         out["cycles"], out["overruns"] = int(summary[-1].group(1)), int(summary[-1].group(2))
+    causes = [m for m in map(_CAUSES_RE.search, ap.lines) if m]
+    if causes:  # real time: what the overruns were (autopilot.vehicle.rt_trace)
+        out["overrun_causes"] = causes[-1].group(1)
+        out["models_deferred"] = int(causes[-1].group(2))
+        out["overrun_lines"] = [ln for ln in ap.lines if "overrun at" in ln][:10]
+    late = [m for m in map(_LATE_RE.search, sitl.lines) if m]
+    if late:  # real time: the plant's own lateness (sitl.server), the "plant late" overruns
+        out["plant_late_states"] = int(late[-1].group(1))
+        out["plant_late_lines"] = [ln for ln in sitl.lines if "ms late" in ln][:10]
     core = [m for m in map(_CORE_RE.search, ap.lines) if m]
     if core and int(core[-1].group(2)):
         out["core_cpu_ms_per_cycle"] = 1e3 * float(core[-1].group(1)) / int(core[-1].group(2))

@@ -114,6 +114,9 @@ def main(argv: list[str] | None = None) -> int:
     server.run(max_wall_s=args.duration)
     rerun.close()
     s = server.link.stats
+    if not args.lockstep:
+        print(f"heli-sitl: {server.late_states} states sent a sensor period late or more",
+              file=sys.stderr)
     print(f"heli-sitl: stopped at t={server.plant.s.t_us * 1e-6:.3f} s; received "
           f"{s.rx_messages} messages, dropped {s.dropped} datagrams ({s.rx_bad} bad, "
           f"{s.rx_truncated} truncated), rejected {server.plant.rejected_commands} commands"

@@ -139,6 +139,12 @@ class PlantServer:
         # real time: the clock may run in SCHED_FIFO (sitl.cli); if it cannot keep up, it must
         # not hold a CPU against everything else (lib.proc_hints.FifoGuard)
         self._fifo_guard = proc_hints.FifoGuard()
+        # real time: states sent a whole sensor period late, and what the process did before
+        self.late_states = 0
+        self._clock = proc_hints.SchedClock()
+        self._step_mark = (time.perf_counter(), 0.0, 0.0)
+        self._step_s = 0.0
+        self._handled: dict[str, float] = {}
         if bind[0] not in ("127.0.0.1", "localhost"):
             self.log(f"heli-sitl: plant link bound to {bind[0]}:{bind[1]}, not loopback only")
         for w in getattr(store, "load_warnings", []):
@@ -402,9 +408,34 @@ class PlantServer:
                 msgs = self.link.recv(timeout_s=self._realtime_step())
             if msgs:
                 self._last_rx = time.monotonic()
-            for msg, addr in msgs:
-                self.handle(msg, addr)
+            if self.lockstep:
+                for msg, addr in msgs:
+                    self.handle(msg, addr)
+            else:  # timed (_late)
+                for msg, addr in msgs:
+                    w = time.perf_counter()
+                    self.handle(msg, addr)
+                    t = msg.get_type()
+                    self._handled[t] = self._handled.get(t, 0.0) + time.perf_counter() - w
         self.link.close()
+        self._clock.close()
+
+    def _late(self, late_s: float, speed: float, period_us: int) -> None:
+        """Real time: a state sent late_s after its time (wall): counted, and the first ones
+        told on stderr with what this process did meanwhile (the autopilot counts the
+        overrun it causes as one of its own: autopilot.vehicle.rt_trace's "plant late")."""
+        self.late_states += 1
+        if self.late_states <= 10 or self.late_states % 100 == 0:
+            w, delay, gc_s = self._step_mark
+            what = max(self._handled, key=lambda k: self._handled[k], default="nothing")
+            self.log(f"heli-sitl: state at t={self._next_sens_us * 1e-6:.3f} s sent "
+                     f"{late_s * 1e3:.2f} ms late (sensor period {period_us / speed * 1e-3:.2f}"
+                     f" ms wall; {self.late_states} so far); since the last step "
+                     f"{(time.perf_counter() - w) * 1e3:.2f} ms: run queue "
+                     f"{(self._clock.run_delay_s() - delay) * 1e3:.2f}, gc "
+                     f"{(self._clock.gc_s - gc_s) * 1e3:.2f}, messages "
+                     f"{sum(self._handled.values()) * 1e3:.2f} (most {what}), the last step "
+                     f"{self._step_s * 1e3:.2f}")
 
     def _realtime_step(self) -> float:
         """Advance to the wall clock; send the state when due; return the wait until next."""
@@ -416,10 +447,19 @@ class PlantServer:
         w0, s0 = self._rt_anchor
         target = s0 + int((now - w0) * speed * 1e6)
         period = 1_000_000 // int(self.store["SIM_SENS_HZ"])
+        if self._next_sens_us <= target - period and self.peer is not None:
+            # a state a whole sensor period late: the autopilot sees a burst (its overrun)
+            self._late(now - w0 - (self._next_sens_us - s0) / (speed * 1e6), speed, period)
+        w0_step = time.perf_counter()
         while self._next_sens_us <= target:
             self.plant.advance(self._next_sens_us - self.plant.s.t_us)
             self.send_state()
             self._next_sens_us += period
+        w1_step = time.perf_counter()
+        if w1_step - w0_step > 1e-5:  # a step taken: what follows is timed from here
+            self._step_s = w1_step - w0_step
+            self._step_mark = (w1_step, self._clock.run_delay_s(), self._clock.gc_s)
+            self._handled.clear()
         wait_sim_us = self._next_sens_us - s0
         return max(0.0, min(0.2, w0 + wait_sim_us / (speed * 1e6) - time.monotonic()))
 

@@ -182,3 +182,44 @@ class FifoGuard:
             return f"process priority: {share:.0%} of a CPU, SCHED_FIFO kept ({e})"
         return (f"process priority: {share:.0%} of a CPU over {wall_s - w0:.1f} s in SCHED_FIFO:"
                 f" back to the ordinary class ({raise_priority(self.fallback_nice)[1]})")
+
+
+class SchedClock:
+    """Two clocks of this thread for a loop with a deadline, to tell why it was late: the time
+    it spent ready but not running (waiting on a run queue: preempted, or woken late because
+    the CPUs were taken; the second field of Linux's ``/proc/thread-self/schedstat``, ns; 0
+    where there is none), and the time the garbage collector ran (``gc.callbacks``), with the
+    number of collections. ``close`` stops counting."""
+
+    def __init__(self) -> None:
+        try:
+            self._fd: int | None = os.open("/proc/thread-self/schedstat", os.O_RDONLY)
+        except OSError:
+            self._fd = None
+        self.gc_s = 0.0
+        self.gc_n = 0
+        self._gc_t0 = 0.0
+        gc.callbacks.append(self._on_gc)
+
+    def _on_gc(self, phase: str, info: dict) -> None:  # noqa: ARG002
+        if phase == "start":
+            self._gc_t0 = time.perf_counter()
+        else:
+            self.gc_s += time.perf_counter() - self._gc_t0
+            self.gc_n += 1
+
+    def run_delay_s(self) -> float:
+        """Seconds this thread has waited on a run queue so far (0 where not known)."""
+        if self._fd is None:
+            return 0.0
+        try:
+            return int(os.pread(self._fd, 128, 0).split()[1]) * 1e-9
+        except (OSError, IndexError, ValueError):
+            return 0.0
+
+    def close(self) -> None:
+        if self._on_gc in gc.callbacks:
+            gc.callbacks.remove(self._on_gc)
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None

@@ -15,6 +15,7 @@ to its first waypoint's altitude first, as PX4); ARM_DISARM with param2 = 21196 
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 
@@ -47,8 +48,13 @@ class CommandsMixin(VehicleState):
         if tsys not in (None, 0, self.sysid) or tcomp not in (None, 0, COMPID):
             return
         if t.startswith("PARAM_"):
-            for reply in self.params.handle(msg):
-                g.link.send(reply, addr)
+            replies = self.params.handle(msg)
+            if len(replies) > 1:  # a list (a hundred values): real time, spread over cycles
+                self._gcs_later([(functools.partial(g.link.send, r, addr), "PARAM_VALUE")
+                                 for r in replies])
+            else:
+                for reply in replies:
+                    g.link.send(reply, addr)
         elif t.startswith("MISSION_"):
             for reply, _ in self.missions.handle(msg, id(g), self._now_s()):
                 g.link.send(reply, addr)

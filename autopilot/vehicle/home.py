@@ -197,9 +197,13 @@ class HomeMixin(VehicleState):
         if self.home_path is None:
             return
         lat, lon, alt = self.home
+        data = json.dumps({"lat": lat, "lon": lon, "alt": alt,
+                           "source": self.home_source}).encode()
+        if self._writer is not None:  # real time: off the loop (autopilot.vehicle.storage)
+            self._writer.write(self.home_path, data, "home")
+            return
         try:
-            atomic_write(self.home_path, json.dumps(
-                {"lat": lat, "lon": lon, "alt": alt, "source": self.home_source}).encode())
+            atomic_write(self.home_path, data)
         except OSError as e:
             self.log(f"heli-autopilot: home not saved: {e}")
 

@@ -27,10 +27,12 @@ telemetry due.
 
 from __future__ import annotations
 
+import functools
 import math
 import socket
 import sys
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
@@ -59,6 +61,8 @@ from autopilot.vehicle.fence import mission_cycle
 from autopilot.vehicle.home import HOME_SAMPLES, HomeMixin
 from autopilot.vehicle.links import COMPID, GcsLink, LinksMixin, parse_url
 from autopilot.vehicle.plant import LOCKSTEP_RESEND_S, CommandLatency, PlantLinkMixin
+from autopilot.vehicle.rt_trace import RtTrace
+from autopilot.vehicle.storage import BackgroundWriter, DeferredMissionStore
 from autopilot.vehicle.telemetry import TelemetryMixin
 
 HOME_DEFAULT = DEFAULT_HOME  # the guess until home is learnt from the plant (vehicle.home)
@@ -70,6 +74,12 @@ HOUSEKEEPING_S = 0.01
 MISSION_TIMEOUT_S = 0.5
 MISSION_GIVE_UP_S = 8.0
 IDLE_SPEEDUP_MAX = 1000.0
+# real time: a ground station's message waits for the next cycle when less than this share of
+# the control period is left before it (handled after that cycle's command is out), unless it
+# has waited GCS_WAIT_MAX_S already (autopilot.vehicle.rt_trace; ArduPilot's scheduler runs
+# its GCS tasks in the loop's spare time the same way)
+GCS_RESERVE = 0.4
+GCS_WAIT_MAX_S = 0.1
 
 
 def idle_due(origin: tuple[float, int], target_us: int, speedup: float, now: float
@@ -158,6 +168,15 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
                                       retries=math.ceil(MISSION_GIVE_UP_S / mission_timeout_s),
                                       legacy_requests=True)  # as ArduPilot (modes.AUTOPILOT)
         self.missions.on_change = self._on_mission_change
+        # real time: the files written off the loop (autopilot.vehicle.storage)
+        self._writer: BackgroundWriter | None = None
+        if not lockstep:
+            self._writer = BackgroundWriter()
+            old = self.missions.store
+            self.missions.store = DeferredMissionStore(old.path, self._writer)
+            self.missions.store.px4_numbering = old.px4_numbering
+            for k, st in self.missions.stores.items():
+                self.missions.stores[k] = DeferredMissionStore(st.path, self._writer)
         self.missions.on_set_current = self._on_set_current
         for w in getattr(self.missions, "load_warnings", []):
             self.log(f"heli-autopilot: mission file: {w}")
@@ -178,6 +197,10 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         self.rejected_states = 0  # HIL_STATE_QUATERNION with an impossible time (_on_state)
         self.cycles = 0
         self.latency = CommandLatency()
+        # real time: where the wall time between cycles goes (the overruns' causes)
+        self.rt: RtTrace | None = None if lockstep else RtTrace()
+        # real time: ground-station work waiting for the period's spare time (_gcs_work)
+        self._gcs_backlog: deque[tuple[float, Callable[[], None], str]] = deque()
         self.core_cpu_s = 0.0  # CPU time spent in FlightCore.step (the exit summary's split)
         self._stop = False
         self._next_hb = 0.0
@@ -286,6 +309,9 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
     def _cycle(self) -> None:
         meas = self.meas
         assert meas is not None and self.t_us is not None
+        rt = self.rt
+        if rt is not None:
+            w_c0 = time.perf_counter()
         t = meas.t_s
         pos = meas.pos_ned_m
         alt = -pos[2]
@@ -294,6 +320,8 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         sp, status = self.guidance.update(t, g_pos, g_vel, g_euler, self.landed)
         self._status = status
         mission_cycle(self, status, g_pos)  # DO_SET_HOME, rally points, geofence (issue 17)
+        if rt is not None:
+            w_g = time.perf_counter()
         reached = list(status.reached)
         if reached and status.mission_state == "complete" and self._mission_loaded:
             # DO_ items after the last navigation item (MAVSDK appends a DO_CHANGE_SPEED to a
@@ -312,6 +340,8 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         if not self.lockstep and self.store["EST_APPLIED"]:  # what the plant held (echoes)
             applied = sorted((a for a in self._applied if a[0] <= t + 1e-9), key=lambda a: a[0])
             self._applied = [a for a in self._applied if a[0] > t + 1e-9]
+        if rt is not None:
+            w_step = time.perf_counter()
         cpu0 = time.thread_time()
         lead = 0.0 if self.lockstep else self.latency.lead_s()
         out = self.core.step(meas, sp, landed=self.commander.resting, excite=not near_ground,
@@ -323,6 +353,8 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         self.u = out.command.u if self.armed else np.zeros(4)
         done = self.commander.mission_progress(status.mission_state == "complete")
         self._output()
+        if rt is not None:
+            w_out = time.perf_counter()
         self.tell(done)
         self._last_est = out.estimate
         self.rerun.cycle(meas, sp, out)
@@ -355,6 +387,12 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         self.cycles += 1
         self._telemetry()
         self._home_news_out()
+        if rt is not None:
+            w_end = time.perf_counter()
+            rt.last_cycle = {"rx": w_c0 - (rt.cycle_wall or w_c0), "guid": w_g - w_c0,
+                             "pre": w_step - w_g, "step": w_out - w_step, "post": w_end - w_out}
+            for k, v in rt.last_cycle.items():
+                rt.add(k, v)
 
     def _output(self) -> None:
         """This cycle's command to the plant: lockstep, held until the next cycle's time;
@@ -396,6 +434,9 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
             self._send_controls(self.pending_target_us)  # the reply (or our message) was lost
         self._gcs_failsafe_check(now)
         self._failure_timeouts(now)
+        if self._writer is not None:
+            for e in self._writer.errors():
+                self.statustext(e, mavlink.MAV_SEVERITY_ERROR)
 
     def prearm(self) -> str:
         """The commander's pre-arm checks (autopilot.vehicle.actions), and home learnt."""
@@ -435,17 +476,24 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
                                 mavlink.MAV_SEVERITY_WARNING)
         rlist = list(socks)
         next_housekeeping = 0.0
+        rt = self.rt
         while not self._stop and (deadline is None or time.monotonic() < deadline):
             now = time.monotonic()
             if now >= next_housekeeping:  # wall-clock checks, every HOUSEKEEPING_S at most
                 next_housekeeping = now + HOUSEKEEPING_S
                 self._housekeeping()
+                if rt is not None:
+                    rt.add("house", time.perf_counter() - now)
+            if rt is not None:
+                w0 = time.perf_counter()
             for out, link in self.missions.tick(self._now_s()):
                 for g in self.gcs:
                     if id(g) == link:
                         dest = g.dest or g.link.last_peer
                         if dest is not None:
                             g.link.send(out, dest)
+            if rt is not None:
+                rt.add("missions", time.perf_counter() - w0)
             wait_s = 0.05
             if self._paced is not None:  # lockstep paced while disarmed: the next step's time
                 if self.armed or now >= self._paced[0]:
@@ -453,7 +501,12 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
                     self._paced = None
                 else:
                     wait_s = min(wait_s, self._paced[0] - now)
-            r, _, _ = select.select(rlist, [], [], wait_s)
+            if rt is not None:
+                rt.idle_begin()
+                r, _, _ = select.select(rlist, [], [], wait_s)
+                rx_wall = rt.idle_end()
+            else:
+                r, _, _ = select.select(rlist, [], [], wait_s)
             for s in r:
                 gcs = socks[s]  # None: the plant
                 link = self.plant if gcs is None else gcs.link
@@ -476,13 +529,52 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
                             self._from_plant(msg)
                         else:
                             self._from_plant_rt(msg, stale=i < newest)
+                    elif rt is not None:  # in the period's spare time (_gcs_work)
+                        self._gcs_backlog.append((
+                            rx_wall, functools.partial(self._from_gcs, msg, gcs, addr),
+                            msg.get_type()))
                     else:
                         self._from_gcs(msg, gcs, addr)
+            if rt is not None and self._gcs_backlog:
+                self._gcs_work(rt)
         self.log(f"heli-autopilot: flight core {self.core_cpu_s:.3f} s CPU in {self.cycles} "
                  f"cycles, process {time.process_time():.3f} s CPU")
+        if self._writer is not None:
+            self._writer.close()
+        if self.rt is not None:
+            self.rt.close()
         for g in self.gcs:
             g.link.close()
         self.plant.close()
+
+    def _gcs_work(self, rt: RtTrace) -> None:
+        """Real time: the ground stations' work waiting (their messages, in arrival order,
+        and the replies queued by ``_gcs_later``), done while the period has more than
+        GCS_RESERVE of itself left before the next cycle, or once a piece has waited
+        GCS_WAIT_MAX_S; the rest after the next cycle's command. Before the plant's speed is
+        known, all at once."""
+        backlog = self._gcs_backlog
+        while backlog:
+            now = time.perf_counter()
+            since, job, what = backlog[0]
+            left = rt.budget_s(rt.cycle_wall or now, self.dt_us, now)
+            if left is not None and now - since < GCS_WAIT_MAX_S and \
+                    left < GCS_RESERVE * self.dt_us * 1e-6 / (rt.speed() or 1.0):
+                return
+            backlog.popleft()
+            job()
+            rt.add("gcs", time.perf_counter() - now, what)
+
+    def _gcs_later(self, jobs: list[tuple[Callable[[], None], str]]) -> None:
+        """Real time: work a ground station's message asked for (a parameter list's values),
+        done next, before any later message, in the period's spare time (``_gcs_work``);
+        lockstep: at once."""
+        if self.rt is None:
+            for job, _ in jobs:
+                job()
+            return
+        now = time.perf_counter()
+        self._gcs_backlog.extendleft((now, job, what) for job, what in reversed(jobs))
 
     def _now_s(self) -> float:
         return time.monotonic()

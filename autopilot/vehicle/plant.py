@@ -145,6 +145,8 @@ class PlantLinkMixin(VehicleState):
             self._stream_next.clear()
             self._rates_changed()
             self._next_cycle_us = None
+            if self.rt is not None:
+                self.rt.reset_speed()
         elif self.t_us is not None and t_us == self.t_us and self.meas is not None:
             return  # a duplicate (our retry crossed its answer)
         first = self.t_us is None
@@ -184,14 +186,19 @@ class PlantLinkMixin(VehicleState):
         nxt = self._next_cycle_us
         if nxt is not None and self.t_us < nxt:
             return
+        rt = self.rt
+        now = time.perf_counter() if rt is None else rt.rx_wall  # when it was read
         if nxt is not None and self.t_us >= nxt + self.dt_us:
             missed = (self.t_us - nxt) // self.dt_us
             self.overruns += missed
             self.overrun_events += 1
+            why = "" if rt is None else rt.explain(now, self.dt_us)
             if self.overrun_events <= 10 or self.overrun_events % 100 == 0:  # where, on stderr
                 self.log(f"heli-autopilot: overrun at t={self.t_us * 1e-6:.2f} s: {missed} "
                          f"cycle(s) missed ({self.overruns} so far, armed {self.armed}, "
-                         f"mode {self.mode})")
+                         f"mode {self.mode}): {why}")
+        if rt is not None:
+            rt.cycle_begins(now, self.t_us)
         self._cycle()  # its command goes out as soon as it is computed (Vehicle._output)
 
     def _send_controls(self, target_us: int) -> None:

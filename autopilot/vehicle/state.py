@@ -26,6 +26,8 @@ if TYPE_CHECKING:
     from autopilot.vehicle.commander import Commander, Decision
     from autopilot.vehicle.links import GcsLink
     from autopilot.vehicle.plant import CommandLatency
+    from autopilot.vehicle.rt_trace import RtTrace
+    from autopilot.vehicle.storage import BackgroundWriter
 
 
 class VehicleState:
@@ -66,6 +68,8 @@ class VehicleState:
     foreign_plant_msgs: int
     cycles: int
     latency: CommandLatency  # real time: when commands take effect (FlightCore's lead_s)
+    _writer: BackgroundWriter | None = None  # real time: files written off the loop
+    rt: RtTrace | None  # real time: where the wall time between cycles goes (None: lockstep)
     core_cpu_s: float
     _applied: list[tuple[float, np.ndarray]]  # real time: the plant's echoes of held inputs
     _next_cycle_us: int | None  # real time: simulation time of the next cycle
@@ -83,6 +87,8 @@ class VehicleState:
     _telemetry_due: int  # the earliest _stream_next of a stream that is on (0: look again)
     _next_hb: float  # wall clock of the next HEARTBEAT
 
+
+    def _gcs_later(self, jobs: list[tuple[Callable[[], None], str]]) -> None: ...
 
     # the commander's state (autopilot.vehicle.commander), as the vehicle has always shown it
     @property
