@@ -315,7 +315,7 @@ class FlightCore:
     def step(self, meas: Measurement, setpoint: Setpoint, landed: bool = False,
              excite: bool = True, freeze_theta: bool = False,
              applied: list[tuple[float, np.ndarray]] | None = None,
-             lead_s: float = 0.0) -> CycleOutput:
+             lead_s: float = 0.0, defer_model: bool = False) -> CycleOutput:
         """One cycle. ``landed``: the land detector says the vehicle rests on the ground;
         ``excite``: probing is allowed now (the caller forbids it near the ground);
         ``freeze_theta``: estimate the states but hold the parameters (touching down: the
@@ -329,7 +329,9 @@ class FlightCore:
         controller then plans from the estimate predicted to that time with its current model
         and the command in force meanwhile (``predict_ahead``), as PX4's estimator predicts to
         its output time; the returned estimate stays the one at the measurement. 0: lockstep,
-        in process."""
+        in process;
+        ``defer_model``: the controller's model is not updated this cycle (real time, the
+        period's budget short: the model in force stays valid, the update comes later)."""
         cfg = self.config
         dt = cfg.dt if self.t_prev is None else max(1e-6, meas.t_s - self.t_prev)
         self.t_prev = meas.t_s
@@ -473,7 +475,8 @@ class FlightCore:
         else:
             if self._last_used in ("baseline", "hinf"):  # back from them: no stale plan
                 self.mpc.reset()
-            self._update_model(est)
+            if not defer_model:
+                self._update_model(est)
             self.mpc.disturbance_gain = self._disturbance_gain(
                 bool(active) or meas.t_s < self._probe_until)
             res = self.mpc.solve(x_plan, self.u_prev, sp)

@@ -41,7 +41,10 @@ Sections (keys of the JSON):
   100 Hz at 1x, and at 50 Hz at the speed factors SPEEDS (SIM_SPEEDUP: 2, 4, 8) and once more
   at BURN_SPEED with a CPU-burning process on the machine's last CPU beside it, each with
   crashed / completed; from the autopilot's exit summary ("stopped after N cycles, M
-  overruns": its whole run, startup and landing included). The full run flies the whole
+  overruns": its whole run, startup and landing included), with their causes (the
+  autopilot's "overrun causes" line: autopilot.vehicle.rt_trace), the states the plant sent a
+  sensor period late or more (sitl.server) and the cycles whose model update was deferred for
+  the period's budget (autopilot.vehicle.loop, MODEL_RESERVE_S). The full run flies the whole
   mission (about 100 wall s at 1x, 13 s at 8x); ``--quick`` a short segment after
   MISSION_START.
 - ``scenarios``: in-process speed (simulated s per wall s, and per CPU s of this process: the
@@ -553,7 +556,22 @@ def _rt_row(fl: dict[str, Any], **extra) -> dict[str, Any]:
             "summary_read": "cycles" in fl,
             "preempted_per_1000": {k: 1000.0 * v / max(cycles, 1)
                                    for k, v in fl.get("preemptions", {}).items()},
-            "priority": fl.get("priority"), **extra}
+            "priority": fl.get("priority"), "overrun_causes": fl.get("overrun_causes"),
+            "models_deferred": fl.get("models_deferred"),
+            "plant_late_states": fl.get("plant_late_states"), **extra}
+
+
+def _rt_why(x: dict[str, Any]) -> str:
+    """A real-time row's overrun causes (autopilot.vehicle.rt_trace), the states the plant
+    sent late (sitl.server) and the cycles whose model update waited, where known."""
+    out = ""
+    if x.get("overruns") and x.get("overrun_causes"):
+        out += f"; causes: {x['overrun_causes']}"
+    if x.get("plant_late_states"):
+        out += f"; plant late {x['plant_late_states']} states"
+    if x.get("models_deferred"):
+        out += f"; model update deferred in {x['models_deferred']} cycles"
+    return out
 
 
 def bench_realtime(p: dict, work: Path, log) -> dict[str, Any]:
@@ -818,7 +836,8 @@ def table(entry: dict[str, Any]) -> str:
             x = s[f"hz{hz}"]
             lines.append(f"  {hz:3d} Hz  {x['overruns_per_1000']:7.2f}  ({x['overruns']} of "
                          f"{x['cycles']} cycles{', CRASHED' if x['crashed'] else ''}"
-                         f"{'' if x['completed'] else ', mission NOT completed'})")
+                         f"{'' if x['completed'] else ', mission NOT completed'})"
+                         + _rt_why(x))
         for key, x in s.items():
             if not (isinstance(x, dict) and "speed" in x):
                 continue
@@ -830,7 +849,8 @@ def table(entry: dict[str, Any]) -> str:
                          + (f"; preempted per 1000 cycles: autopilot "
                             f"{pre['autopilot']:.0f}, sitl {pre['sitl']:.0f}"
                             if "autopilot" in pre else "")
-                         + (f"; {x['priority']}" if x.get("priority") else ""))
+                         + (f"; {x['priority']}" if x.get("priority") else "")
+                         + _rt_why(x))
             del key
     if "scenarios" in r:
         s = r["scenarios"]

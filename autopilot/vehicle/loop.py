@@ -80,6 +80,12 @@ IDLE_SPEEDUP_MAX = 1000.0
 # its GCS tasks in the loop's spare time the same way)
 GCS_RESERVE = 0.4
 GCS_WAIT_MAX_S = 0.1
+# real time: the controller's model update (FlightCore.step's defer_model; an "anytime" part:
+# the model in force stays valid) waits for a later cycle when less than this much wall time is
+# left of the period as the step begins (an update measured 0.45 ms median, 1.7 ms at most, at
+# --speed 8 where the period is 2.5 ms), at most MODEL_DEFER_MAX cycles in a row
+MODEL_RESERVE_S = 1.5e-3
+MODEL_DEFER_MAX = 10
 
 
 def idle_due(origin: tuple[float, int], target_us: int, speedup: float, now: float
@@ -342,10 +348,13 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
             self._applied = [a for a in self._applied if a[0] > t + 1e-9]
         if rt is not None:
             w_step = time.perf_counter()
+        defer = rt is not None and rt.defer_model(w_step, self.dt_us, MODEL_RESERVE_S,
+                                                  MODEL_DEFER_MAX)
         cpu0 = time.thread_time()
         lead = 0.0 if self.lockstep else self.latency.lead_s()
         out = self.core.step(meas, sp, landed=self.commander.resting, excite=not near_ground,
-                             freeze_theta=touching, applied=applied, lead_s=lead)
+                             freeze_theta=touching, applied=applied, lead_s=lead,
+                             defer_model=defer)
         self.core_cpu_s += time.thread_time() - cpu0
         # the command goes out first: everything after it (reports, telemetry, the flight
         # view) runs while the plant integrates the step (lockstep) or holds the new command

@@ -47,7 +47,8 @@ class RtTrace:
         self.last_cycle: dict[str, float] = {}  # the last cycle's parts (pre, step, post)
         self._points: deque[tuple[float, int]] = deque(maxlen=SPEED_WINDOW)
         self.causes: Counter[str] = Counter()
-        self.deferred = 0  # model updates deferred for the budget (autopilot.vehicle.loop)
+        self.deferred = 0  # cycles whose model update was deferred (defer_model)
+        self._model_waits = 0  # ... in a row, now
 
     def close(self) -> None:
         self.clock.close()
@@ -82,6 +83,18 @@ class RtTrace:
         if sp is None:
             return None
         return dt_us * 1e-6 / sp - (now - wall_begun)
+
+    def defer_model(self, now: float, dt_us: int, reserve_s: float, max_in_row: int) -> bool:
+        """Whether the cycle begun at ``cycle_wall`` defers its model update (FlightCore.step's
+        defer_model): less than reserve_s of the period left now, and not deferred max_in_row
+        cycles in a row already (the update then runs, late); counted in ``deferred``."""
+        left = self.budget_s(self.cycle_wall or now, dt_us, now)
+        if left is None or left >= reserve_s or self._model_waits >= max_in_row:
+            self._model_waits = 0
+            return False
+        self._model_waits += 1
+        self.deferred += 1
+        return True
 
     def period_s(self, dt_us: int) -> float | None:
         """The control period in wall seconds (None while the speed is not known)."""

@@ -41,9 +41,10 @@ class BackgroundWriter:
             what, fn = job
             try:
                 fn()
-            except OSError as e:
+            except Exception as e:  # noqa: BLE001  (told, and the thread writes on)
                 with self._lock:
-                    self._errors.append(f"{what} not saved: {e.strerror or e}")
+                    self._errors.append(f"{what} not saved: "
+                                        f"{getattr(e, 'strerror', None) or e}")
 
     def write(self, path: Path, data: bytes, what: str) -> None:
         """path replaced atomically by data, later, after every write submitted before."""
