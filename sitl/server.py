@@ -142,7 +142,7 @@ class PlantServer:
         # real time: states sent a whole sensor period late, and what the process did before
         self.late_states = 0
         self._clock = proc_hints.SchedClock()
-        self._step_mark = (time.perf_counter(), 0.0, 0.0)
+        self._step_mark = (time.perf_counter(), 0.0, 0.0, 0.0)
         self._step_s = 0.0
         self._handled: dict[str, float] = {}
         if bind[0] not in ("127.0.0.1", "localhost"):
@@ -426,13 +426,14 @@ class PlantServer:
         overrun it causes as one of its own: autopilot.vehicle.rt_trace's "plant late")."""
         self.late_states += 1
         if self.late_states <= 10 or self.late_states % 100 == 0:
-            w, delay, gc_s = self._step_mark
+            w, delay, gc_s, steal = self._step_mark
             what = max(self._handled, key=lambda k: self._handled[k], default="nothing")
             self.log(f"heli-sitl: state at t={self._next_sens_us * 1e-6:.3f} s sent "
                      f"{late_s * 1e3:.2f} ms late (sensor period {period_us / speed * 1e-3:.2f}"
                      f" ms wall; {self.late_states} so far); since the last step "
                      f"{(time.perf_counter() - w) * 1e3:.2f} ms: run queue "
-                     f"{(self._clock.run_delay_s() - delay) * 1e3:.2f}, gc "
+                     f"{(self._clock.run_delay_s() - delay) * 1e3:.2f}, host steal "
+                     f"{(self._clock.steal_s() - steal) * 1e3:.0f}, gc "
                      f"{(self._clock.gc_s - gc_s) * 1e3:.2f}, messages "
                      f"{sum(self._handled.values()) * 1e3:.2f} (most {what}), the last step "
                      f"{self._step_s * 1e3:.2f}")
@@ -458,7 +459,8 @@ class PlantServer:
         w1_step = time.perf_counter()
         if w1_step - w0_step > 1e-5:  # a step taken: what follows is timed from here
             self._step_s = w1_step - w0_step
-            self._step_mark = (w1_step, self._clock.run_delay_s(), self._clock.gc_s)
+            self._step_mark = (w1_step, self._clock.run_delay_s(), self._clock.gc_s,
+                               self._clock.steal_s())
             self._handled.clear()
         wait_sim_us = self._next_sens_us - s0
         return max(0.0, min(0.2, w0 + wait_sim_us / (speed * 1e6) - time.monotonic()))

@@ -189,13 +189,20 @@ class SchedClock:
     it spent ready but not running (waiting on a run queue: preempted, or woken late because
     the CPUs were taken; the second field of Linux's ``/proc/thread-self/schedstat``, ns; 0
     where there is none), and the time the garbage collector ran (``gc.callbacks``), with the
-    number of collections. ``close`` stops counting."""
+    number of collections; and the time the machine's virtual CPUs were taken by the host
+    (steal, /proc/stat, in clock ticks of 10 ms: a stall no process on the machine can see
+    otherwise). ``close`` stops counting."""
 
     def __init__(self) -> None:
         try:
             self._fd: int | None = os.open("/proc/thread-self/schedstat", os.O_RDONLY)
         except OSError:
             self._fd = None
+        try:
+            self._stat: int | None = os.open("/proc/stat", os.O_RDONLY)
+            self._tick_s = 1.0 / os.sysconf("SC_CLK_TCK")
+        except (OSError, ValueError, AttributeError):
+            self._stat = None
         self.gc_s = 0.0
         self.gc_n = 0
         self._gc_t0 = 0.0
@@ -217,9 +224,20 @@ class SchedClock:
         except (OSError, IndexError, ValueError):
             return 0.0
 
+    def steal_s(self) -> float:
+        """CPU seconds the host has taken from this machine's CPUs so far (0 where unknown)."""
+        if self._stat is None:
+            return 0.0
+        try:
+            return int(os.pread(self._stat, 256, 0).split(b"\n", 1)[0].split()[8]) * \
+                self._tick_s
+        except (OSError, IndexError, ValueError):
+            return 0.0
+
     def close(self) -> None:
         if self._on_gc in gc.callbacks:
             gc.callbacks.remove(self._on_gc)
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
+        for fd in (self._fd, self._stat):
+            if fd is not None:
+                os.close(fd)
+        self._fd = self._stat = None

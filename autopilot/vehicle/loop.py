@@ -351,11 +351,13 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         defer = rt is not None and rt.defer_model(w_step, self.dt_us, MODEL_RESERVE_S,
                                                   MODEL_DEFER_MAX)
         cpu0 = time.thread_time()
+        updates0 = self.core.stats.model_updates
         lead = 0.0 if self.lockstep else self.latency.lead_s()
         out = self.core.step(meas, sp, landed=self.commander.resting, excite=not near_ground,
                              freeze_theta=touching, applied=applied, lead_s=lead,
                              defer_model=defer)
-        self.core_cpu_s += time.thread_time() - cpu0
+        step_cpu = time.thread_time() - cpu0
+        self.core_cpu_s += step_cpu
         # the command goes out first: everything after it (reports, telemetry, the flight
         # view) runs while the plant integrates the step (lockstep) or holds the new command
         # (real time), no longer between the measurement and the output
@@ -399,9 +401,16 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         if rt is not None:
             w_end = time.perf_counter()
             rt.last_cycle = {"rx": w_c0 - (rt.cycle_wall or w_c0), "guid": w_g - w_c0,
-                             "pre": w_step - w_g, "step": w_out - w_step, "post": w_end - w_out}
-            for k, v in rt.last_cycle.items():
-                rt.add(k, v)
+                             "pre": w_step - w_g, "step": w_out - w_step, "post": w_end - w_out,
+                             "step cpu": step_cpu, "model updated":
+                             float(self.core.stats.model_updates - updates0),
+                             "solve": out.mpc.solve_time_s if out.mpc is not None else 0.0}
+            mpc = self.core.mpc
+            rt.last_note = "" if self.core.stats.model_updates == updates0 else (
+                f"; the model update's CPU ms: {getattr(mpc.model, 'riccati', '?')} " + ", ".join(
+                    f"{k} {v * 1e3:.2f}" for k, v in getattr(mpc, "update_cost_s", {}).items()))
+            for k in ("rx", "guid", "pre", "step", "post"):
+                rt.add(k, rt.last_cycle[k])
 
     def _output(self) -> None:
         """This cycle's command to the plant: lockstep, held until the next cycle's time;

@@ -44,7 +44,9 @@ class RtTrace:
         self.rx_wall = 0.0  # when the last wait in select ended (what came was read then)
         self.cycle_wall: float | None = None  # when the last cycle began
         self._cycle_delay = 0.0  # run_delay then
+        self._cycle_steal = 0.0  # the host's steal then
         self.last_cycle: dict[str, float] = {}  # the last cycle's parts (pre, step, post)
+        self.last_note = ""  # what its model update cost, if it made one
         self._points: deque[tuple[float, int]] = deque(maxlen=SPEED_WINDOW)
         self.causes: Counter[str] = Counter()
         self.deferred = 0  # cycles whose model update was deferred (defer_model)
@@ -109,6 +111,7 @@ class RtTrace:
         self._points.append((wall, t_us))
         self.cycle_wall = wall
         self._cycle_delay = self.clock.run_delay_s()
+        self._cycle_steal = self.clock.steal_s()
         for k in self.parts:
             self.parts[k] = 0.0
         self.idle_s = 0.0
@@ -124,7 +127,9 @@ class RtTrace:
         delay = self.clock.run_delay_s() - self._cycle_delay
         gc_s, gc_n = self.clock.gc_s - self._gc0[0], self.clock.gc_n - self._gc0[1]
         sp = self.speed()
-        shares = {"preempted": delay, "gc": gc_s, "plant late": self.idle_s}
+        steal = self.clock.steal_s() - self._cycle_steal
+        shares = {"preempted": delay, "gc": gc_s, "plant late": self.idle_s,
+                  "host stole the CPU": steal}
         shares.update({f"busy {k}": v for k, v in self.parts.items()})
         own = sum(self.parts.values())
         other = max(0.0, span - own - self.idle_s)  # receiving, decoding, the loop itself
@@ -133,14 +138,16 @@ class RtTrace:
         self.causes[cause] += 1
         period = "?" if sp is None else f"{dt_us * 1e-3 / sp:.2f}"
         return (f"cause {cause}; {span * 1e3:.2f} ms wall since the last cycle began (period "
-                f"{period} ms): run queue {delay * 1e3:.2f}, gc {gc_s * 1e3:.2f} "
+                f"{period} ms): run queue {delay * 1e3:.2f}, host steal {steal * 1e3:.0f}, gc "
+                f"{gc_s * 1e3:.2f} "
                 f"({gc_n}), idle {self.idle_s * 1e3:.2f}, own work {own * 1e3:.2f} ("
                 + ", ".join(f"{k} {v * 1e3:.2f}" for k, v in self.parts.items())
                 + f", other {other * 1e3:.2f}"
                 + (f"; slowest {self.slowest[0]} {self.slowest[1] * 1e3:.2f}"
                    if self.slowest[0] else "")
-                + "; last cycle " + ", ".join(f"{k} {v * 1e3:.2f}"
-                                                for k, v in self.last_cycle.items()))
+                + "; last cycle (ms) " + ", ".join(
+                    f"{k} {v:g}" if k == "model updated" else f"{k} {v * 1e3:.2f}"
+                    for k, v in self.last_cycle.items()) + self.last_note)
 
     def summary(self) -> str:
         return ", ".join(f"{k} {n}" for k, n in self.causes.most_common()) or "none"
