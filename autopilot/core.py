@@ -330,8 +330,9 @@ class FlightCore:
         and the command in force meanwhile (``predict_ahead``), as PX4's estimator predicts to
         its output time; the returned estimate stays the one at the measurement. 0: lockstep,
         in process;
-        ``defer_model``: the controller's model is not updated this cycle (real time, the
-        period's budget short: the model in force stays valid, the update comes later)."""
+        ``defer_model``: the controller's model is not updated this cycle (real time: the
+        model in force stays valid; :meth:`update_model` makes the update after the command
+        is out, or a later cycle does)."""
         cfg = self.config
         dt = cfg.dt if self.t_prev is None else max(1e-6, meas.t_s - self.t_prev)
         self.t_prev = meas.t_s
@@ -714,6 +715,12 @@ class FlightCore:
         past = [h for h in self._theta_hist if h[0] <= t_s]
         if past:
             self.ekf.set_theta_belief(*past[-1][1:])
+
+    def update_model(self, est: StateEstimate) -> None:
+        """The adaptive controller's model update from est alone: what a step with
+        ``defer_model`` left out (nothing while the baseline or H-infinity flies)."""
+        if self.config.controller not in ("hinf", "baseline") and not self.handed_over:
+            self._update_model(est)
 
     def _update_model(self, est: StateEstimate) -> None:
         cfg = self.config

@@ -61,8 +61,11 @@ def test_an_overrun_is_blamed_on_the_largest_part_of_the_span():
     rt.idle_end()
     rt.idle_s = 4.0e-3  # waited in select for 4 ms: the states then came in a burst
     assert rt.explain(begun + 10e-3, DT_US).startswith("cause plant late;")
-    assert rt.causes == {"busy gcs": 1, "plant late": 1}
-    assert rt.summary() == "busy gcs 1, plant late 1"
+    rt.cycle_begins(begun + 10e-3, 23 * DT_US)
+    # 1 ms of wall later a state 3 periods on: the plant sent a burst (it had stalled)
+    assert rt.explain(begun + 11e-3, DT_US, 26 * DT_US).startswith("cause plant late;")
+    assert rt.causes == {"busy gcs": 1, "plant late": 2}
+    assert rt.summary() == "plant late 2, busy gcs 1"  # most first
     rt.close()
 
 
@@ -94,9 +97,10 @@ def test_the_model_update_is_deferred_only_when_the_budget_is_short_and_not_fore
     unknown.close()
 
 
-def _fly(defer_every: int, seconds: float = 12.0) -> FlightCore:
+def _fly(defer_every: int, seconds: float = 12.0, after: bool = False) -> FlightCore:
     """Fault case 1 in process (Xu steps at 5 s), the model update deferred on every
-    defer_every-th cycle (0: never)."""
+    defer_every-th cycle (0: never); after: made after the command (FlightCore.update_model),
+    as the vehicle does in real time."""
     scn = sc.load("fault-case-1")
     nominal = model.load(scn.model)
     sched = sc._schedule(scn)
@@ -120,6 +124,8 @@ def _fly(defer_every: int, seconds: float = 12.0) -> FlightCore:
         out = core.step(meas, sp, landed=truth.on_ground, excite=-nav.pos_ned_m[2] > 3.0,
                         defer_model=defer_every > 0 and k % defer_every == 0)
         plant.set_command(out.command.u, True)
+        if after:
+            core.update_model(out.estimate)
         plant.advance(20_000)
         k += 1
     return core
@@ -134,6 +140,16 @@ def test_a_deferred_model_update_comes_on_a_later_cycle():
     # half the cycles may not update: the updates still come, on the cycles that may
     assert every_other.stats.model_updates > 0
     assert np.allclose(every_other.mpc_theta, never.mpc_theta, rtol=0.1, atol=0.05)
+
+
+def test_the_model_update_after_the_command_tracks_the_one_in_the_step():
+    """Real time's order (the step without the update, the command out, then the update) flies
+    fault case 1 with the model following the estimate as the step's own update does."""
+    inline, after = _fly(0), _fly(1, after=True)
+    xu0 = inline.nominal.theta(inline.config.theta_names)[0]
+    assert inline.mpc_theta[0] - xu0 > 2.0  # Xu's step (to 3.5) is in the model
+    assert after.stats.model_updates > 0.5 * inline.stats.model_updates
+    assert np.allclose(after.mpc_theta, inline.mpc_theta, rtol=0.1, atol=0.05)
 
 
 def test_background_writes_land_in_order_and_failures_are_told(tmp_path):

@@ -80,10 +80,12 @@ IDLE_SPEEDUP_MAX = 1000.0
 # its GCS tasks in the loop's spare time the same way)
 GCS_RESERVE = 0.4
 GCS_WAIT_MAX_S = 0.1
-# real time: the controller's model update (FlightCore.step's defer_model; an "anytime" part:
-# the model in force stays valid) waits for a later cycle when less than this much wall time is
-# left of the period as the step begins (an update measured 0.45 ms median, 1.7 ms at most, at
-# --speed 8 where the period is 2.5 ms), at most MODEL_DEFER_MAX cycles in a row
+# real time: the controller's model update (FlightCore.step's defer_model, then
+# FlightCore.update_model; an "anytime" part: the model in force stays valid) is made after the
+# command is out, and waits for a later cycle when less than this much wall time is left of the
+# period then (an update measured 0.45 ms median, 1.7 ms at most on a quiet machine, 3-5 ms
+# under a load of 10, at --speed 8 where the period is 2.5 ms), at most MODEL_DEFER_MAX cycles
+# in a row
 MODEL_RESERVE_S = 1.5e-3
 MODEL_DEFER_MAX = 10
 
@@ -348,14 +350,12 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
             self._applied = [a for a in self._applied if a[0] > t + 1e-9]
         if rt is not None:
             w_step = time.perf_counter()
-        defer = rt is not None and rt.defer_model(w_step, self.dt_us, MODEL_RESERVE_S,
-                                                  MODEL_DEFER_MAX)
         cpu0 = time.thread_time()
         updates0 = self.core.stats.model_updates
         lead = 0.0 if self.lockstep else self.latency.lead_s()
         out = self.core.step(meas, sp, landed=self.commander.resting, excite=not near_ground,
                              freeze_theta=touching, applied=applied, lead_s=lead,
-                             defer_model=defer)
+                             defer_model=rt is not None)  # real time: after the command
         step_cpu = time.thread_time() - cpu0
         self.core_cpu_s += step_cpu
         # the command goes out first: everything after it (reports, telemetry, the flight
@@ -399,17 +399,23 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         self._telemetry()
         self._home_news_out()
         if rt is not None:
+            w_post = time.perf_counter()
+            # the model update, an "anytime" part (the model in force stays valid), once the
+            # command is out and the reports sent, if the period has room for it (else a later
+            # cycle's, at most MODEL_DEFER_MAX later)
+            if not rt.defer_model(w_post, self.dt_us, MODEL_RESERVE_S, MODEL_DEFER_MAX):
+                self.core.update_model(out.estimate)
             w_end = time.perf_counter()
             rt.last_cycle = {"rx": w_c0 - (rt.cycle_wall or w_c0), "guid": w_g - w_c0,
-                             "pre": w_step - w_g, "step": w_out - w_step, "post": w_end - w_out,
-                             "step cpu": step_cpu, "model updated":
+                             "pre": w_step - w_g, "step": w_out - w_step, "post": w_post - w_out,
+                             "model": w_end - w_post, "step cpu": step_cpu, "model updated":
                              float(self.core.stats.model_updates - updates0),
                              "solve": out.mpc.solve_time_s if out.mpc is not None else 0.0}
             mpc = self.core.mpc
             rt.last_note = "" if self.core.stats.model_updates == updates0 else (
                 f"; the model update's CPU ms: {getattr(mpc.model, 'riccati', '?')} " + ", ".join(
                     f"{k} {v * 1e3:.2f}" for k, v in getattr(mpc, "update_cost_s", {}).items()))
-            for k in ("rx", "guid", "pre", "step", "post"):
+            for k in ("rx", "guid", "pre", "step", "post", "model"):
                 rt.add(k, rt.last_cycle[k])
 
     def _output(self) -> None:

@@ -192,7 +192,7 @@ class PlantLinkMixin(VehicleState):
             missed = (self.t_us - nxt) // self.dt_us
             self.overruns += missed
             self.overrun_events += 1
-            why = "" if rt is None else rt.explain(now, self.dt_us)
+            why = "" if rt is None else rt.explain(now, self.dt_us, self.t_us)
             if self.overrun_events <= 10 or self.overrun_events % 100 == 0:  # where, on stderr
                 self.log(f"heli-autopilot: overrun at t={self.t_us * 1e-6:.2f} s: {missed} "
                          f"cycle(s) missed ({self.overruns} so far, armed {self.armed}, "

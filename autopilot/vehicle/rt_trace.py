@@ -29,7 +29,8 @@ from autopilot.lib import proc_hints
 # rx: from the read to the cycle (decoding the batch, the older states taken in); guid: the
 # land detector, navigation, guidance, the mission; pre: the rest before FlightCore.step;
 # post: after the command (reports, telemetry, the flight view)
-PARTS = ("rx", "guid", "pre", "step", "post", "gcs", "house", "missions")
+# model: the model update after them (autopilot.vehicle.loop)
+PARTS = ("rx", "guid", "pre", "step", "post", "model", "gcs", "house", "missions")
 SPEED_WINDOW = 100  # cycles over which the plant's speed (simulation per wall second) is taken
 
 
@@ -118,17 +119,22 @@ class RtTrace:
         self._gc0 = (self.clock.gc_s, self.clock.gc_n)
         self.slowest = ("", 0.0)
 
-    def explain(self, now: float, dt_us: int) -> str:
-        """The cause of an overrun found now (the span since the last cycle began), and the
-        figures, as one line; counted in ``causes``."""
+    def explain(self, now: float, dt_us: int, t_us: int | None = None) -> str:
+        """The cause of an overrun found now on the measurement at t_us (the span since the
+        last cycle began), and the figures, as one line; counted in ``causes``. "plant late":
+        the loop waited in select, or the simulation moved on further since the last cycle
+        than the wall clock did (times the speed): the states came in a burst."""
         if self.cycle_wall is None:
             return "first cycle"
         span = now - self.cycle_wall
+        sp = self.speed()
+        burst = 0.0
+        if t_us is not None and sp is not None and self._points:
+            burst = max(0.0, (t_us - self._points[-1][1]) * 1e-6 / sp - span)
         delay = self.clock.run_delay_s() - self._cycle_delay
         gc_s, gc_n = self.clock.gc_s - self._gc0[0], self.clock.gc_n - self._gc0[1]
-        sp = self.speed()
         steal = self.clock.steal_s() - self._cycle_steal
-        shares = {"preempted": delay, "gc": gc_s, "plant late": self.idle_s,
+        shares = {"preempted": delay, "gc": gc_s, "plant late": max(self.idle_s, burst),
                   "host stole the CPU": steal}
         shares.update({f"busy {k}": v for k, v in self.parts.items()})
         own = sum(self.parts.values())
@@ -139,8 +145,8 @@ class RtTrace:
         period = "?" if sp is None else f"{dt_us * 1e-3 / sp:.2f}"
         return (f"cause {cause}; {span * 1e3:.2f} ms wall since the last cycle began (period "
                 f"{period} ms): run queue {delay * 1e3:.2f}, host steal {steal * 1e3:.0f}, gc "
-                f"{gc_s * 1e3:.2f} "
-                f"({gc_n}), idle {self.idle_s * 1e3:.2f}, own work {own * 1e3:.2f} ("
+                f"{gc_s * 1e3:.2f} ({gc_n}), idle {self.idle_s * 1e3:.2f}, burst "
+                f"{burst * 1e3:.2f}, own work {own * 1e3:.2f} ("
                 + ", ".join(f"{k} {v * 1e3:.2f}" for k, v in self.parts.items())
                 + f", other {other * 1e3:.2f}"
                 + (f"; slowest {self.slowest[0]} {self.slowest[1] * 1e3:.2f}"
