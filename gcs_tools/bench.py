@@ -101,7 +101,8 @@ DEFAULT_HISTORY = REPO / "tests" / "bench" / "history.jsonl"
 MISSION_TIMEOUT_S = 400.0  # simulated s; the double circle at 2 m/s takes about 100
 RT_TIMEOUT_S = 250.0  # real time: given up after this (wall = simulated s at 1x)
 _SUMMARY_RE = re.compile(r"stopped after (\d+) cycles, (\d+) overruns")
-_LATE_RE = re.compile(r"heli-sitl: (\d+) states sent a sensor period late")
+_LATE_RE = re.compile(r"heli-sitl: (\d+) states sent a sensor period late or more; the "
+                      r"simulation paused ([\d.]+) ms")
 _CAUSES_RE = re.compile(r"overrun causes: (.*); model updates deferred (\d+)")
 _CORE_RE = re.compile(r"flight core ([\d.]+) s CPU in (\d+) cycles")
 
@@ -261,6 +262,7 @@ def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_
     late = [m for m in map(_LATE_RE.search, sitl.lines) if m]
     if late:  # real time: the plant's own lateness (sitl.server), the "plant late" overruns
         out["plant_late_states"] = int(late[-1].group(1))
+        out["plant_paused_ms"] = float(late[-1].group(2))
         out["plant_late_lines"] = [ln for ln in sitl.lines if "ms late" in ln][:10]
     core = [m for m in map(_CORE_RE.search, ap.lines) if m]
     if core and int(core[-1].group(2)):
@@ -558,7 +560,8 @@ def _rt_row(fl: dict[str, Any], **extra) -> dict[str, Any]:
                                    for k, v in fl.get("preemptions", {}).items()},
             "priority": fl.get("priority"), "overrun_causes": fl.get("overrun_causes"),
             "models_deferred": fl.get("models_deferred"),
-            "plant_late_states": fl.get("plant_late_states"), **extra}
+            "plant_late_states": fl.get("plant_late_states"),
+            "plant_paused_ms": fl.get("plant_paused_ms"), **extra}
 
 
 def _rt_why(x: dict[str, Any]) -> str:
@@ -568,7 +571,8 @@ def _rt_why(x: dict[str, Any]) -> str:
     if x.get("overruns") and x.get("overrun_causes"):
         out += f"; causes: {x['overrun_causes']}"
     if x.get("plant_late_states"):
-        out += f"; plant late {x['plant_late_states']} states"
+        out += (f"; plant late {x['plant_late_states']} states (paused "
+                f"{x.get('plant_paused_ms') or 0:.0f} ms)")
     if x.get("models_deferred"):
         out += f"; model update deferred in {x['models_deferred']} cycles"
     return out

@@ -115,8 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     rerun.close()
     s = server.link.stats
     if not args.lockstep:
-        print(f"heli-sitl: {server.late_states} states sent a sensor period late or more",
-              file=sys.stderr)
+        print(f"heli-sitl: {server.late_states} states sent a sensor period late or more; the "
+              f"simulation paused {server.slipped_s * 1e3:.1f} ms for them", file=sys.stderr)
     print(f"heli-sitl: stopped at t={server.plant.s.t_us * 1e-6:.3f} s; received "
           f"{s.rx_messages} messages, dropped {s.dropped} datagrams ({s.rx_bad} bad, "
           f"{s.rx_truncated} truncated), rejected {server.plant.rejected_commands} commands"

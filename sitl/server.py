@@ -141,6 +141,7 @@ class PlantServer:
         self._fifo_guard = proc_hints.FifoGuard()
         # real time: states sent a whole sensor period late, and what the process did before
         self.late_states = 0
+        self.slipped_s = 0.0  # wall time the simulation paused for them
         self._clock = proc_hints.SchedClock()
         self._step_mark = (time.perf_counter(), 0.0, 0.0, 0.0)
         self._step_s = 0.0
@@ -449,8 +450,15 @@ class PlantServer:
         target = s0 + int((now - w0) * speed * 1e6)
         period = 1_000_000 // int(self.store["SIM_SENS_HZ"])
         if self._next_sens_us <= target - period and self.peer is not None:
-            # a state a whole sensor period late: the autopilot sees a burst (its overrun)
-            self._late(now - w0 - (self._next_sens_us - s0) / (speed * 1e6), speed, period)
+            # a state a whole sensor period late (this process stalled: the CPU taken, the host
+            # stealing it): the simulated world pauses with it, as a simulator that cannot keep
+            # real time slows down (Gazebo's real-time factor), rather than replaying the stall
+            # in a burst the autopilot would read as its own missed cycles
+            late_s = now - w0 - (self._next_sens_us - s0) / (speed * 1e6)
+            self._late(late_s, speed, period)
+            self.slipped_s += late_s
+            self._rt_anchor = w0, s0 = (now, self._next_sens_us)
+            target = self._next_sens_us
         w0_step = time.perf_counter()
         while self._next_sens_us <= target:
             self.plant.advance(self._next_sens_us - self.plant.s.t_us)

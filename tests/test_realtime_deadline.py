@@ -192,3 +192,33 @@ def test_real_time_parameter_list_and_mission_upload(stack, tmp_path):
     loaded, warnings = MissionStore(tmp_path / "ap.mission.waypoints").load()
     assert warnings == [] and loaded is not None and len(loaded) == len(items)
     assert any("overrun causes:" in ln for ln in s.autopilot.lines)
+
+
+@pytest.mark.timeout(120)
+def test_a_stalled_plant_pauses_its_world_rather_than_replaying_the_stall(sitl):
+    """heli-sitl in real time stopped for 0.2 s (SIGSTOP: the CPU taken from it): it then
+    sends the next state and goes on from there, the simulation paused for the stall, where
+    it used to replay the stall as a burst of states an autopilot would count as its own
+    missed cycles; the exit summary says how long it paused."""
+    import os
+    import signal
+    import time
+
+    proc, _, link = sitl("--speed", "1", params={"SIM_SENS_HZ": 100}, lockstep=False)
+    link.hello()
+    for _ in range(10):
+        link._recv({"HIL_STATE_QUATERNION"})
+    t0, w0 = link._recv({"HIL_STATE_QUATERNION"}).time_usec, time.monotonic()
+    os.kill(proc.popen.pid, signal.SIGSTOP)
+    try:
+        time.sleep(0.2)  # the stall itself (not a wait for an event)
+    finally:
+        os.kill(proc.popen.pid, signal.SIGCONT)
+    times = [link._recv({"HIL_STATE_QUATERNION"}).time_usec for _ in range(20)]
+    wall = time.monotonic() - w0
+    assert np.all(np.diff([t0, *times]) == 10_000)  # every state, none skipped
+    assert (times[-1] - t0) * 1e-6 < wall - 0.15  # the world paused for the stall
+    assert proc.stop() == 0
+    line = next(ln for ln in proc.lines if "sensor period late" in ln)
+    paused_ms = float(line.split("paused ")[1].split(" ms")[0])
+    assert paused_ms >= 150.0

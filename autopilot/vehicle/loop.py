@@ -82,11 +82,14 @@ GCS_RESERVE = 0.4
 GCS_WAIT_MAX_S = 0.1
 # real time: the controller's model update (FlightCore.step's defer_model, then
 # FlightCore.update_model; an "anytime" part: the model in force stays valid) is made after the
-# command is out, and waits for a later cycle when less than this much wall time is left of the
-# period then (an update measured 0.45 ms median, 1.7 ms at most on a quiet machine, 3-5 ms
-# under a load of 10, at --speed 8 where the period is 2.5 ms), at most MODEL_DEFER_MAX cycles
-# in a row
-MODEL_RESERVE_S = 1.5e-3
+# command is out, so it never delays a command, and waits for a later cycle when the next
+# deadline is near (less than this much wall time left of the period), at most
+# MODEL_DEFER_MAX cycles in a row. An update measured 0.45 ms median, 1.7 ms at most on a quiet
+# machine, 3-5 ms under a load of 10; at --speed 8 the period is 2.5 ms and a cycle leaves
+# about 1.4 ms of it: an update then delays the next cycle's start by a millisecond or two, far
+# from the two periods that make an overrun; one demanded while the next state is already due
+# would add itself to a late cycle
+MODEL_RESERVE_S = 0.5e-3
 MODEL_DEFER_MAX = 10
 
 
