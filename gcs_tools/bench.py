@@ -561,7 +561,9 @@ def _rt_row(fl: dict[str, Any], **extra) -> dict[str, Any]:
             "priority": fl.get("priority"), "overrun_causes": fl.get("overrun_causes"),
             "models_deferred": fl.get("models_deferred"),
             "plant_late_states": fl.get("plant_late_states"),
-            "plant_paused_ms": fl.get("plant_paused_ms"), **extra}
+            "plant_paused_ms": fl.get("plant_paused_ms"),
+            "overrun_lines": fl.get("overrun_lines", []),
+            "plant_late_lines": fl.get("plant_late_lines", []), **extra}
 
 
 def _rt_why(x: dict[str, Any]) -> str:

@@ -180,10 +180,16 @@ class PlantLinkMixin(VehicleState):
             self._from_plant(msg)
             return
         self.last_plant_rx = time.monotonic()
+        nxt = self._next_cycle_us
+        t_us, last = int(msg.time_usec), self.t_us
+        if (stale or (nxt is not None and t_us < nxt)) and last is not None and \
+                last < t_us <= last + MAX_PLANT_JUMP_US and self.meas is not None:
+            # a state that runs no cycle (a newer one is waiting, or the next cycle is not
+            # due), neither a restart nor garbage: not decoded (the cycle's state will be)
+            return
         self._on_state(msg, run_cycle=False)
         if self.t_us is None or stale:
             return
-        nxt = self._next_cycle_us
         if nxt is not None and self.t_us < nxt:
             return
         rt = self.rt

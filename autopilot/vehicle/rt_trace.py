@@ -99,6 +99,12 @@ class RtTrace:
         self.deferred += 1
         return True
 
+    def short_of(self, now: float, dt_us: int, reserve_s: float) -> bool:
+        """Less than reserve_s of the period of the cycle begun at ``cycle_wall`` left now
+        (False while the speed is not known)."""
+        left = self.budget_s(self.cycle_wall or now, dt_us, now)
+        return left is not None and left < reserve_s
+
     def period_s(self, dt_us: int) -> float | None:
         """The control period in wall seconds (None while the speed is not known)."""
         sp = self.speed()

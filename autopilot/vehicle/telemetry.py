@@ -35,6 +35,10 @@ from autopilot.lib.mavlink.params import PARAM_CAPABILITIES
 from autopilot.vehicle import standard_modes
 from autopilot.vehicle.state import VehicleState
 
+# real time: the streams due at a cycle (at 1 Hz a dozen fall due together) go out while this
+# much of the period is left, the rest at the next cycle (one at least per cycle)
+TELEMETRY_RESERVE_S = 0.5e-3
+
 
 class TelemetryMixin(VehicleState):
     STREAMS: dict[str, str | None] = {  # name -> rate parameter (None: off unless asked)
@@ -125,11 +129,15 @@ class TelemetryMixin(VehicleState):
             ivs = self._stream_ivs = [(s, iv) for s in self.STREAMS
                                       if (iv := self._interval_us(s)) is not None]
         nxt = None
+        rt = self.rt
+        sent = 0
         for stream, iv in ivs:
             due = self._stream_next.get(stream, 0)
-            if t >= due:
+            if t >= due and (rt is None or sent == 0 or not rt.short_of(
+                    time.perf_counter(), self.dt_us, TELEMETRY_RESERVE_S)):
                 due = self._stream_next[stream] = (t // iv + 1) * iv
                 self._send_stream(stream)
+                sent += 1
             nxt = due if nxt is None or due < nxt else nxt
         self._telemetry_due = 2**63 if nxt is None else nxt
 
