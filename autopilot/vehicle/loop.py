@@ -585,8 +585,10 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
             now = time.perf_counter()
             since, job, what = backlog[0]
             left = rt.budget_s(rt.cycle_wall or now, self.dt_us, now)
+            period = self.dt_us * 1e-6 / (rt.speed() or 1.0)
+            # (a cycle overdue by a whole period: the plant is not streaming, nothing to wait for)
             if left is not None and now - since < GCS_WAIT_MAX_S and \
-                    left < GCS_RESERVE * self.dt_us * 1e-6 / (rt.speed() or 1.0):
+                    -period < left < GCS_RESERVE * period:
                 return
             backlog.popleft()
             job()
