@@ -16,7 +16,7 @@ from autopilot.lib import model, proc_hints
 from autopilot.lib.atomic import backup_path
 from autopilot.messages import Measurement
 from autopilot.mission_store import MissionStore
-from autopilot.vehicle.rt_trace import RtTrace
+from autopilot.vehicle.rt_trace import PARTS, RtTrace, blame
 from autopilot.vehicle.storage import BackgroundWriter, DeferredMissionStore
 from gcs_tools import mission_files
 from gcs_tools import scenario as sc
@@ -48,24 +48,37 @@ def test_the_plant_speed_and_the_period_budget_come_from_the_cycles():
 
 
 def test_an_overrun_is_blamed_on_the_largest_part_of_the_span():
+    ms = 1e-3
+    parts = dict.fromkeys(PARTS, 0.0)
+    gcs = {**parts, "step": 0.4 * ms, "gcs": 4.5 * ms}  # a 4.5 ms message, all of it CPU
+    assert blame(5.2 * ms, 5.0 * ms, 0.1 * ms, 0.1 * ms, 0.0, 0.0, 0.0, gcs) == "busy gcs"
+    # the same wall time, 1 ms of CPU and nothing else: the host took the virtual CPU
+    assert blame(5.2 * ms, 1.0 * ms, 0.1 * ms, 0.1 * ms, 0.0, 0.0, 0.0, gcs) == \
+        "host stole the CPU"
+    # 8 ms on the run queue (inside the wait in select: woken, not run)
+    assert blame(10 * ms, 1.0 * ms, 8.0 * ms, 8.5 * ms, 0.0, 0.0, 0.0,
+                 {**parts, "step": 1.0 * ms}) == "preempted"
+    # asleep in select while no state came, or a burst of states: the plant
+    assert blame(9 * ms, 1.0 * ms, 0.0, 7.5 * ms, 0.0, 0.0, 0.0,
+                 {**parts, "step": 1.0 * ms}) == "plant late"
+    assert blame(1.2 * ms, 1.0 * ms, 0.0, 0.0, 0.0, 0.0, 6.0 * ms,
+                 {**parts, "step": 1.0 * ms}) == "plant late"
+    assert blame(9 * ms, 8.5 * ms, 0.0, 0.0, 0.0, 7.0 * ms, 0.0,
+                 {**parts, "post": 8.5 * ms}) == "gc"
+
+
+def test_an_overrun_line_names_its_cause_and_the_causes_are_counted():
     rt = _trace_at(8.0)
     begun = rt.cycle_wall
     assert begun is not None
-    rt.add("step", 0.4e-3)
-    rt.add("gcs", 4.5e-3, "MISSION_ITEM_INT")
-    line = rt.explain(begun + 5.2e-3, DT_US)
-    assert line.startswith("cause busy gcs;")
-    assert "slowest MISSION_ITEM_INT 4.50" in line and "(period 2.50 ms)" in line
-    rt.cycle_begins(begun + 5.2e-3, 21 * DT_US)  # the next span starts clean
-    rt.idle_begin()
-    rt.idle_end()
-    rt.idle_s = 4.0e-3  # waited in select for 4 ms: the states then came in a burst
-    assert rt.explain(begun + 10e-3, DT_US).startswith("cause plant late;")
-    rt.cycle_begins(begun + 10e-3, 23 * DT_US)
-    # 1 ms of wall later a state 3 periods on: the plant sent a burst (it had stalled)
-    assert rt.explain(begun + 11e-3, DT_US, 26 * DT_US).startswith("cause plant late;")
-    assert rt.causes == {"busy gcs": 1, "plant late": 2}
-    assert rt.summary() == "plant late 2, busy gcs 1"  # most first
+    rt.add("gcs", 1e-3, "MISSION_ITEM_INT")
+    # the next state 3 periods on, 1 ms of wall later: the plant sent a burst (it had stalled)
+    line = rt.explain(begun + 1e-3, DT_US, 22 * DT_US)
+    assert line.startswith("cause plant late;")
+    assert "slowest MISSION_ITEM_INT 1.00" in line and "(period 2.50 ms)" in line
+    rt.cycle_begins(begun + 1e-3, 22 * DT_US)
+    rt.explain(begun + 2e-3, DT_US, 25 * DT_US)
+    assert rt.causes == {"plant late": 2} and rt.summary() == "plant late 2"
     rt.close()
 
 

@@ -34,6 +34,29 @@ PARTS = ("rx", "guid", "pre", "step", "post", "model", "gcs", "house", "missions
 SPEED_WINDOW = 100  # cycles over which the plant's speed (simulation per wall second) is taken
 
 
+def blame(span: float, cpu: float, run_queue: float, idle: float, steal: float, gc_s: float,
+          burst: float, parts: dict[str, float]) -> str:
+    """The cause of an overrun from the wall span since the last cycle began and what it held
+    (seconds): this thread's CPU time, its wait on the run queue, its wait in select (idle),
+    the host's steal, the collector's time, the plant's burst (how much further the
+    simulation moved than the wall clock allowed), and the wall time of each part of the loop.
+    The largest share wins: "host stole the CPU" (the steal, or the wall time neither running
+    as this machine sees it, nor on the run queue, nor asleep in select), "preempted" (the run
+    queue), "gc", "plant late" (asleep in select, or the burst), "busy PART" (the CPU time
+    less the collector's, shared among the parts by their wall time; "other": the loop
+    itself)."""
+    asleep = max(0.0, idle - run_queue)
+    lost = max(0.0, span - cpu - run_queue - asleep)
+    shares = {"host stole the CPU": max(steal, lost), "preempted": run_queue, "gc": gc_s,
+              "plant late": max(asleep, burst)}
+    other = max(0.0, span - sum(parts.values()) - idle)
+    busy_wall = sum(parts.values()) + other
+    scale = min(1.0, max(0.0, cpu - gc_s) / busy_wall) if busy_wall > 0.0 else 0.0
+    shares.update({f"busy {k}": v * scale for k, v in parts.items()})
+    shares["busy other"] = other * scale
+    return max(shares, key=lambda k: shares[k])
+
+
 class RtTrace:
     def __init__(self) -> None:
         self.clock = proc_hints.SchedClock()
@@ -46,6 +69,7 @@ class RtTrace:
         self.cycle_wall: float | None = None  # when the last cycle began
         self._cycle_delay = 0.0  # run_delay then
         self._cycle_steal = 0.0  # the host's steal then
+        self._cycle_cpu = 0.0  # this thread's CPU time then
         self.last_cycle: dict[str, float] = {}  # the last cycle's parts (pre, step, post)
         self.last_note = ""  # what its model update cost, if it made one
         self._points: deque[tuple[float, int]] = deque(maxlen=SPEED_WINDOW)
@@ -119,6 +143,7 @@ class RtTrace:
         self.cycle_wall = wall
         self._cycle_delay = self.clock.run_delay_s()
         self._cycle_steal = self.clock.steal_s()
+        self._cycle_cpu = time.thread_time()
         for k in self.parts:
             self.parts[k] = 0.0
         self.idle_s = 0.0
@@ -128,8 +153,12 @@ class RtTrace:
     def explain(self, now: float, dt_us: int, t_us: int | None = None) -> str:
         """The cause of an overrun found now on the measurement at t_us (the span since the
         last cycle began), and the figures, as one line; counted in ``causes``. "plant late":
-        the loop waited in select, or the simulation moved on further since the last cycle
-        than the wall clock did (times the speed): the states came in a burst."""
+        the loop slept in select (its wait less what it spent on the run queue), or the
+        simulation moved on further since the last cycle than the wall clock did (times the
+        speed): the states came in a burst. The loop's own parts share the CPU time this thread
+        had in proportion to their wall time; the wall time neither running (as this machine
+        sees it), nor on the run queue, nor asleep is the host's (a virtual CPU taken: the
+        steal of /proc/stat counts it in 10 ms ticks only)."""
         if self.cycle_wall is None:
             return "first cycle"
         span = now - self.cycle_wall
@@ -140,17 +169,16 @@ class RtTrace:
         delay = self.clock.run_delay_s() - self._cycle_delay
         gc_s, gc_n = self.clock.gc_s - self._gc0[0], self.clock.gc_n - self._gc0[1]
         steal = self.clock.steal_s() - self._cycle_steal
-        shares = {"preempted": delay, "gc": gc_s, "plant late": max(self.idle_s, burst),
-                  "host stole the CPU": steal}
-        shares.update({f"busy {k}": v for k, v in self.parts.items()})
+        cpu = time.thread_time() - self._cycle_cpu
         own = sum(self.parts.values())
         other = max(0.0, span - own - self.idle_s)  # receiving, decoding, the loop itself
-        shares["busy other"] = other
-        cause = max(shares, key=lambda k: shares[k])
+        lost = max(0.0, span - cpu - delay - max(0.0, self.idle_s - delay))
+        cause = blame(span, cpu, delay, self.idle_s, steal, gc_s, burst, self.parts)
         self.causes[cause] += 1
         period = "?" if sp is None else f"{dt_us * 1e-3 / sp:.2f}"
         return (f"cause {cause}; {span * 1e3:.2f} ms wall since the last cycle began (period "
-                f"{period} ms): run queue {delay * 1e3:.2f}, host steal {steal * 1e3:.0f}, gc "
+                f"{period} ms): CPU {cpu * 1e3:.2f}, run queue {delay * 1e3:.2f}, host steal "
+                f"{steal * 1e3:.0f} (unseen {lost * 1e3:.2f}), gc "
                 f"{gc_s * 1e3:.2f} ({gc_n}), idle {self.idle_s * 1e3:.2f}, burst "
                 f"{burst * 1e3:.2f}, own work {own * 1e3:.2f} ("
                 + ", ".join(f"{k} {v * 1e3:.2f}" for k, v in self.parts.items())
