@@ -49,7 +49,10 @@ Sections (keys of the JSON):
   100 Hz at 1x, and at 50 Hz at the speed factors SPEEDS (SIM_SPEEDUP: 2, 4, 8) and once more
   at BURN_SPEED with a CPU-burning process on the machine's last CPU beside it, each with
   crashed / completed; from the autopilot's exit summary ("stopped after N cycles, M
-  overruns": its whole run, startup and landing included). The full run flies the whole
+  overruns": its whole run, startup and landing included), with their causes (the
+  autopilot's "overrun causes" line: autopilot.vehicle.rt_trace), the states the plant sent a
+  sensor period late or more (sitl.server) and the cycles whose model update was deferred for
+  the period's budget (autopilot.vehicle.loop, MODEL_RESERVE_S). The full run flies the whole
   mission (about 100 wall s at 1x, 13 s at 8x); ``--quick`` a short segment after
   MISSION_START.
 - ``scenarios``: in-process speed (simulated s per wall s, and per CPU s of this process: the
@@ -110,6 +113,9 @@ DEFAULT_HISTORY = REPO / "tests" / "bench" / "history.jsonl"
 MISSION_TIMEOUT_S = 400.0  # simulated s; the double circle at 2 m/s takes about 100
 RT_TIMEOUT_S = 250.0  # real time: given up after this (wall = simulated s at 1x)
 _SUMMARY_RE = re.compile(r"stopped after (\d+) cycles, (\d+) overruns")
+_LATE_RE = re.compile(r"heli-sitl: (\d+) states sent a sensor period late or more; the "
+                      r"simulation paused ([\d.]+) ms")
+_CAUSES_RE = re.compile(r"overrun causes: (.*); model updates deferred (\d+)")
 _CORE_RE = re.compile(r"flight core ([\d.]+) s CPU in (\d+) cycles")
 
 
@@ -223,6 +229,7 @@ def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_
     error = None
     with launch(workdir, lockstep=lockstep, sitl_args=sitl_args) as gs:
         ap = gs.processes["autopilot"]
+        sitl = gs.processes["sitl"]
         pids = {"sitl": gs.processes["sitl"].popen.pid, "autopilot": ap.popen.pid}
         gs.mission.upload(items)
         gs.action.arm()
@@ -259,6 +266,16 @@ def fly_double_circle(workdir: Path, lockstep: bool = True, rate_hz: int = CTRL_
     summary = [m for m in map(_SUMMARY_RE.search, ap.lines) if m]
     if summary:
         out["cycles"], out["overruns"] = int(summary[-1].group(1)), int(summary[-1].group(2))
+    causes = [m for m in map(_CAUSES_RE.search, ap.lines) if m]
+    if causes:  # real time: what the overruns were (autopilot.vehicle.rt_trace)
+        out["overrun_causes"] = causes[-1].group(1)
+        out["models_deferred"] = int(causes[-1].group(2))
+        out["overrun_lines"] = [ln for ln in ap.lines if "overrun at" in ln][:10]
+    late = [m for m in map(_LATE_RE.search, sitl.lines) if m]
+    if late:  # real time: the plant's own lateness (sitl.server), the "plant late" overruns
+        out["plant_late_states"] = int(late[-1].group(1))
+        out["plant_paused_ms"] = float(late[-1].group(2))
+        out["plant_late_lines"] = [ln for ln in sitl.lines if "ms late" in ln][:10]
     core = [m for m in map(_CORE_RE.search, ap.lines) if m]
     if core and int(core[-1].group(2)):
         out["core_cpu_ms_per_cycle"] = 1e3 * float(core[-1].group(1)) / int(core[-1].group(2))
@@ -580,7 +597,26 @@ def _rt_row(fl: dict[str, Any], **extra) -> dict[str, Any]:
             "summary_read": "cycles" in fl,
             "preempted_per_1000": {k: 1000.0 * v / max(cycles, 1)
                                    for k, v in fl.get("preemptions", {}).items()},
-            "priority": fl.get("priority"), **extra}
+            "priority": fl.get("priority"), "overrun_causes": fl.get("overrun_causes"),
+            "models_deferred": fl.get("models_deferred"),
+            "plant_late_states": fl.get("plant_late_states"),
+            "plant_paused_ms": fl.get("plant_paused_ms"),
+            "overrun_lines": fl.get("overrun_lines", []),
+            "plant_late_lines": fl.get("plant_late_lines", []), **extra}
+
+
+def _rt_why(x: dict[str, Any]) -> str:
+    """A real-time row's overrun causes (autopilot.vehicle.rt_trace), the states the plant
+    sent late (sitl.server) and the cycles whose model update waited, where known."""
+    out = ""
+    if x.get("overruns") and x.get("overrun_causes"):
+        out += f"; causes: {x['overrun_causes']}"
+    if x.get("plant_late_states"):
+        out += (f"; plant late {x['plant_late_states']} states (paused "
+                f"{x.get('plant_paused_ms') or 0:.0f} ms)")
+    if x.get("models_deferred"):
+        out += f"; model update deferred in {x['models_deferred']} cycles"
+    return out
 
 
 def bench_realtime(p: dict, work: Path, log) -> dict[str, Any]:
@@ -860,7 +896,8 @@ def table(entry: dict[str, Any]) -> str:
             x = s[f"hz{hz}"]
             lines.append(f"  {hz:3d} Hz  {x['overruns_per_1000']:7.2f}  ({x['overruns']} of "
                          f"{x['cycles']} cycles{', CRASHED' if x['crashed'] else ''}"
-                         f"{'' if x['completed'] else ', mission NOT completed'})")
+                         f"{'' if x['completed'] else ', mission NOT completed'})"
+                         + _rt_why(x))
         for key, x in s.items():
             if not (isinstance(x, dict) and "speed" in x):
                 continue
@@ -872,7 +909,8 @@ def table(entry: dict[str, Any]) -> str:
                          + (f"; preempted per 1000 cycles: autopilot "
                             f"{pre['autopilot']:.0f}, sitl {pre['sitl']:.0f}"
                             if "autopilot" in pre else "")
-                         + (f"; {x['priority']}" if x.get("priority") else ""))
+                         + (f"; {x['priority']}" if x.get("priority") else "")
+                         + _rt_why(x))
             del key
     if "scenarios" in r:
         s = r["scenarios"]
