@@ -641,6 +641,11 @@ class FlightCore:
             return
         self.innovation_opens.append(t_s)
         self._open("Xu", t_s)
+        k = self.ekf.idx["Xu"]
+        var = float(self.ekf.core.P[k, k])
+        floor = cfg.innovation_open_sd ** 2
+        if cfg.controller != "oracle" and 0.0 < var < floor:  # (CoreConfig.innovation_open_sd)
+            self.ekf.inflate_theta("Xu", floor / var)
 
     def _suspect(self, est: StateEstimate) -> None:
         """A parameter suspected: outside the monitor's one-parameter band (k_sigma of its

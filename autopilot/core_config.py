@@ -304,7 +304,7 @@ class CoreConfig:
     # precision and recall 100 %, no false report, delays median / max 0.8 / 1.3 -> 0.7 /
     # 1.3 s. The 90 % at 1 m/s needs FAST_XU_STATE_NOISE too (see there)
     innovation_open: bool = True
-    innovation_window: int = 4
+    innovation_window: int = 2
     innovation_threshold: float = 3.5
     # ... while the estimated airspeed along the body x axis is at least this (ft/s): the u
     # innovation an Xu step makes grows with it (u' = Xu (u - wind)), so below it a u step is
@@ -323,6 +323,15 @@ class CoreConfig:
     # Ncol, Xu, Zcol, Ncol) in one nominal mission at 0.59 m/s in 3.7 m/s of wind with 0.6 m/s
     # of turbulence (chain c09): precision 75 % instead of 100 %
     innovation_max_wind_fps: float = 3.0
+    # ... and the Xu it opens has a standard deviation of at least this (model units, 1/s; 0:
+    # the inflation alone): inflate_on_fault multiplies Xu's variance, and at cruise its sd is
+    # about 0.04 before a step, so x50 gives 0.28, which the filter's updates take 0.26 s to
+    # cross to an Xu of 3 (the margins cell fault case 2 at 1 m/s). FAST_XU_STATE_NOISE helped
+    # that cell for this reason only: its noisier velocities leave Xu's sd at 0.083, and x500
+    # then gives 1.9, so Xu is within 10 % 0.04 s after the opening. A floor on the opened sd
+    # does that without the noise (fault case 1 and the collective's identification keep the
+    # default's speed). Scaled as inflate_theta scales (its correlations kept)
+    innovation_open_sd: float = 1.5
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -332,6 +341,8 @@ class CoreConfig:
             raise ValueError(f"innovation_window {self.innovation_window!r}: an integer >= 1")
         if not (math.isfinite(self.innovation_threshold) and self.innovation_threshold > 0):
             raise ValueError(f"innovation_threshold {self.innovation_threshold!r}: finite > 0")
+        if not (math.isfinite(self.innovation_open_sd) and self.innovation_open_sd >= 0):
+            raise ValueError(f"innovation_open_sd {self.innovation_open_sd!r}: finite >= 0")
         bad = set(self.theta_names) - set(ESTIMABLE)
         if bad:
             raise ValueError(f"theta_names: {sorted(bad)} not estimable ({ESTIMABLE})")
