@@ -77,7 +77,12 @@ CORE_STATE_NOISE = (1e-3, 1e-3, 1e-3) + tuple(float(q) for q in DEFAULT_STATE_NO
 # (reported 11.5 s after the onset instead of 2.3), fault case 4's Zcol and Ncol after 188 s
 # instead of 6.1. Raised only from the test's opening (the noise for 2 s, the velocities'
 # variances x10-1000, Xu's inflation 500), the cell crashed at 3.0: the noise must be in force
-# before the step. CoreConfig(q_x=FAST_XU_STATE_NOISE, inflate_on_fault=500) flies it
+# before the step. CoreConfig(q_x=FAST_XU_STATE_NOISE, inflate_on_fault=500) flies it. Why it
+# helped (fault case 2 at 1 m/s, Xu 2.875, per cycle): with u's noise x10 the filter knows Xu
+# less well before the step (sd 0.083 instead of 0.040), and x500 of that opens Xu to sd 1.9
+# where the default's x50 gives 0.28: Xu was within 10 % 0.04 s after the opening instead of
+# 0.26 s. The same noise is what slows fault case 1 (u's noise competes with Xu at nearly zero
+# airspeed). CoreConfig.innovation_open_sd takes the first without the second
 FAST_XU_STATE_NOISE = (0.1, 0.1, 0.1) + tuple(float(q) for q in DEFAULT_STATE_NOISE[3:])
 
 # The air's gustiness (FlightCore.gustiness): the free wind estimate's horizontal change over
@@ -294,15 +299,17 @@ class CoreConfig:
     # is not in force and was not opened in the last OPEN_AGAIN_S. The monitor's band opens
     # it only when the random walk has taken the step up: fault case 2 at 1 m/s 0.18 s after
     # the step, and with the Xu pole at about +2.8 rad/s u has run too far by then (the oracle
-    # told the truth 0.1 s late survives Xu 2.8125, 0.2 s late it does not). The test fires
-    # 0.06-0.08 s after it. On (with the gates below), against off: the margins cell
+    # told the truth 0.1 s late survives Xu 2.8125, 0.2 s late it does not). With window 4
+    # the test fired 0.06-0.08 s after the step; with 2, 0.04 s (the first two updates after
+    # it, at 2.3 and 2.9 sigma, 1 m/s, Xu 3.0). On (window 4, no innovation_open_sd), against
+    # off: the margins cell
     # fault case 2 at 1 m/s survives Xu 2.8125 (fails 2.875; off 2.75 / 2.8125; the oracle
     # 3.3125: 85 %), at 2 m/s 1.75 (fails 1.8125; off 1.6875 / 1.75; oracle 1.9375: 90 %); the
     # shipped fault cases 1-4, nominal, nominal-wind, fault-case-xu-wind, fault-case-1-wind
     # and sensor-bias-u flew with the same detections, identifications and reports, rms path
     # within 1e-4 m (sensor-bias-u 0.402 -> 0.397 m); the short detection campaign (seed 13) kept
     # precision and recall 100 %, no false report, delays median / max 0.8 / 1.3 -> 0.7 /
-    # 1.3 s. The 90 % at 1 m/s needs FAST_XU_STATE_NOISE too (see there)
+    # 1.3 s. Window 2 and innovation_open_sd 1.5 (below) take both cells past 90 %
     innovation_open: bool = True
     innovation_window: int = 2
     innovation_threshold: float = 3.5

@@ -98,21 +98,19 @@ def _margin_cell(xu: float, **core) -> tuple[bool, object]:
     return survived(m), box["c"]
 
 
-def test_the_innovation_test_opens_xu_within_a_tenth_of_a_second_and_the_cell_survives_xu_3():
+def test_the_innovation_test_opens_xu_wide_within_0_05_s_and_the_cell_survives_xu_3():
     """Fault case 2 at 1 m/s with Xu stepping to 3.0 (the oracle survives 3.3125): the monitor's
     band opens Xu 0.18 s after the step, u runs away on the +2.8 rad/s pole and the vehicle
-    crashes (without the test the core survives 2.75). The u channel's innovation test
-    (CoreConfig.innovation_open) opens it within 0.1 s; with the velocities' noise raised and
-    the larger inflation (FAST_XU_STATE_NOISE, inflate_on_fault 500) the cell survives."""
-    from autopilot.core_config import FAST_XU_STATE_NOISE
-
-    ok, core = _margin_cell(3.0, innovation_open=True, inflate_on_fault=500.0,
-                            q_x=FAST_XU_STATE_NOISE)
+    crashes. The u channel's innovation test (CoreConfig.innovation_open, window 2) opens it
+    0.04 s after the step, with Xu's standard deviation raised to CoreConfig.innovation_open_sd
+    (the x50 inflation alone leaves it at 0.28, which the filter's updates take a quarter of a
+    second to cross): the cell survives. With the inflation alone it crashes."""
+    ok, core = _margin_cell(3.0)
     assert ok
-    assert len(core.innovation_opens) == 1 and 20.0 < core.innovation_opens[0] <= 20.1, (
+    assert len(core.innovation_opens) == 1 and 20.0 < core.innovation_opens[0] <= 20.05, (
         core.innovation_opens)
-    off_ok, off = _margin_cell(3.0, innovation_open=False)  # without it: crashed
-    assert not off_ok and off.innovation is None and off.innovation_opens == []
+    narrow_ok, narrow = _margin_cell(3.0, innovation_open_sd=0.0)  # the inflation alone
+    assert not narrow_ok and narrow.innovation_opens == core.innovation_opens
 
 
 @pytest.mark.unit
@@ -126,7 +124,8 @@ def test_the_innovation_test_is_built_only_when_asked_and_refuses_a_bad_window()
     no_xu = CoreConfig(innovation_open=True, theta_names=("Ac", "Alon"))
     assert FlightCore(nominal, no_xu).innovation is None  # nothing to open
     for bad in ({"innovation_window": 0}, {"innovation_window": 2.0},
-                {"innovation_threshold": -1.0}, {"innovation_threshold": math.nan}):
+                {"innovation_threshold": -1.0}, {"innovation_threshold": math.nan},
+                {"innovation_open_sd": -0.1}, {"innovation_open_sd": math.inf}):
         with pytest.raises(ValueError, match="innovation_"):
             CoreConfig(**bad)  # type: ignore[arg-type]
 
