@@ -17,13 +17,15 @@ def _fires(test: InnovationStepTest, e: np.ndarray, s: float) -> list[int]:
     return [k for k, ek in enumerate(e) if test.update(float(ek) * math.sqrt(s), s)]
 
 
-def test_a_step_of_the_mean_fires_within_a_few_updates_of_it():
+@pytest.mark.parametrize(("window", "within", "share"), [(4, 3, 0.95), (2, 2, 0.9)])
+def test_a_step_of_the_mean_fires_within_a_few_updates_of_it(window, within, share):
     # Given white innovations of variance 4 (ft/s)^2, whose mean steps by 3 sigma at update 500
+    # (the flight core's window is 2: CoreConfig.innovation_window)
     rng = np.random.default_rng(16)
     delays = []
     early = 0
     for _ in range(200):
-        t = InnovationStepTest(window=4, threshold=3.5)
+        t = InnovationStepTest(window=window, threshold=3.5)
         e = rng.standard_normal(600)
         e[500:] += 3.0
         # When the filter's updates are fed in
@@ -31,11 +33,11 @@ def test_a_step_of_the_mean_fires_within_a_few_updates_of_it():
         after = [k - 500 for k in fires if k >= 500]
         delays.append(after[0] if after else math.inf)
         early += len(fires) - len(after)
-    # Then it fires within the window's length of the step (z's mean is 6 once the window is
-    # all after the step), and before it no more often than
+    # Then it fires within the window's length of the step (z's mean is 3 sqrt(window) once
+    # the window is all after the step), and before it no more often than
     # white noise does (the next test)
     delays_a = np.array(delays)
-    assert np.mean(delays_a <= 3) >= 0.95, delays
+    assert np.mean(delays_a <= within) >= share, delays
     assert delays_a.max() <= 6, delays
     assert early <= 200 * 500 * math.erfc(3.5 / math.sqrt(2.0)), early
 
