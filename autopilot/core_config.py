@@ -337,7 +337,15 @@ class CoreConfig:
     # that cell for this reason only: its noisier velocities leave Xu's sd at 0.083, and x500
     # then gives 1.9, so Xu is within 10 % 0.04 s after the opening. A floor on the opened sd
     # does that without the noise (fault case 1 and the collective's identification keep the
-    # default's speed). Scaled as inflate_theta scales (its correlations kept)
+    # default's speed). Scaled as inflate_theta scales (its correlations kept). The margins
+    # campaign's cells, fta-mpc survives / fails against the oracle's: fault case 2 at 1 m/s
+    # 3.0625 / 3.125 against 3.25 / 3.375 (91-96 %; window 4 without the floor 2.8125 / 2.875,
+    # with it 3.0 / 3.125; window 2 without it crashes at 3.0), at 2 m/s 1.8125 / 1.875 against
+    # 1.875 / 2.0 (91-100 %; window 4: fails 1.8125 with or without the floor; window 2 alone
+    # survives it): the floor is what 1 m/s needs, the 0.02-0.04 s the shorter window gains is
+    # what 2 m/s needs. The shorter window also stopped the two false openings the window of 4
+    # had in the shipped scenarios (fault-case-3 at 166 s, sensor-bias-u's bias): a small
+    # lasting offset grows z as sqrt(window)
     innovation_open_sd: float = 1.5
 
     def __post_init__(self) -> None:
