@@ -345,7 +345,13 @@ class CoreConfig:
     # survives it): the floor is what 1 m/s needs, the 0.02-0.04 s the shorter window gains is
     # what 2 m/s needs. The shorter window also stopped the two false openings the window of 4
     # had in the shipped scenarios (fault-case-3 at 166 s, sensor-bias-u's bias): a small
-    # lasting offset grows z as sqrt(window)
+    # lasting offset grows z as sqrt(window). The whole margins table (the report's campaign,
+    # fault cases 1-4 at 0.25-3 m/s, fta-mpc and the oracle, refined to the line): every cell
+    # at least 90 % (the lowest 0.90-1.25, case 1 at 3 m/s, as before). The fault-case table
+    # (cases 1-4, nominal, nominal-wind, fault-case-xu-wind, fault-case-1-wind): the same
+    # detections, identifications and rms path to 1e-4 m; sensor-bias-u 0.3968 -> 0.4024 m
+    # (its false opening gone: as with the test off). The short detection campaign (seed 13):
+    # precision and recall 100 %, no false report, delays 0.7 / 1.3 s, Xu within 10 % 3/3
     innovation_open_sd: float = 1.5
 
     def __post_init__(self) -> None:
