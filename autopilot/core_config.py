@@ -349,7 +349,8 @@ class CoreConfig:
     # fault cases 1-4 at 0.25-3 m/s, fta-mpc and the oracle, refined to the line): every cell
     # at least 90 % (the lowest 0.90-1.25, case 1 at 3 m/s, as before). The fault-case table
     # (cases 1-4, nominal, nominal-wind, fault-case-xu-wind, fault-case-1-wind): the same
-    # detections, identifications and rms path to 1e-4 m; sensor-bias-u 0.3968 -> 0.4024 m
+    # detections, identifications and reports, rms path within 2e-4 m (fault-case-4 0.1906 ->
+    # 0.1908, fault-case-3 0.1954 -> 0.1953); sensor-bias-u 0.3968 -> 0.4024 m
     # (its false opening gone: as with the test off). The short detection campaign (seed 13):
     # precision and recall 100 %, no false report, delays 0.7 / 1.3 s, Xu within 10 % 3/3
     innovation_open_sd: float = 1.5
