@@ -77,7 +77,12 @@ CORE_STATE_NOISE = (1e-3, 1e-3, 1e-3) + tuple(float(q) for q in DEFAULT_STATE_NO
 # (reported 11.5 s after the onset instead of 2.3), fault case 4's Zcol and Ncol after 188 s
 # instead of 6.1. Raised only from the test's opening (the noise for 2 s, the velocities'
 # variances x10-1000, Xu's inflation 500), the cell crashed at 3.0: the noise must be in force
-# before the step. CoreConfig(q_x=FAST_XU_STATE_NOISE, inflate_on_fault=500) flies it
+# before the step. CoreConfig(q_x=FAST_XU_STATE_NOISE, inflate_on_fault=500) flies it. Why it
+# helped (fault case 2 at 1 m/s, Xu 2.875, per cycle): with u's noise x10 the filter knows Xu
+# less well before the step (sd 0.083 instead of 0.040), and x500 of that opens Xu to sd 1.9
+# where the default's x50 gives 0.28: Xu was within 10 % 0.04 s after the opening instead of
+# 0.26 s. The same noise is what slows fault case 1 (u's noise competes with Xu at nearly zero
+# airspeed). CoreConfig.innovation_open_sd takes the first without the second
 FAST_XU_STATE_NOISE = (0.1, 0.1, 0.1) + tuple(float(q) for q in DEFAULT_STATE_NOISE[3:])
 
 # The air's gustiness (FlightCore.gustiness): the free wind estimate's horizontal change over
@@ -294,17 +299,19 @@ class CoreConfig:
     # is not in force and was not opened in the last OPEN_AGAIN_S. The monitor's band opens
     # it only when the random walk has taken the step up: fault case 2 at 1 m/s 0.18 s after
     # the step, and with the Xu pole at about +2.8 rad/s u has run too far by then (the oracle
-    # told the truth 0.1 s late survives Xu 2.8125, 0.2 s late it does not). The test fires
-    # 0.06-0.08 s after it. On (with the gates below), against off: the margins cell
+    # told the truth 0.1 s late survives Xu 2.8125, 0.2 s late it does not). With window 4
+    # the test fired 0.06-0.08 s after the step; with 2, 0.04 s (the first two updates after
+    # it, at 2.3 and 2.9 sigma, 1 m/s, Xu 3.0). On (window 4, no innovation_open_sd), against
+    # off: the margins cell
     # fault case 2 at 1 m/s survives Xu 2.8125 (fails 2.875; off 2.75 / 2.8125; the oracle
     # 3.3125: 85 %), at 2 m/s 1.75 (fails 1.8125; off 1.6875 / 1.75; oracle 1.9375: 90 %); the
     # shipped fault cases 1-4, nominal, nominal-wind, fault-case-xu-wind, fault-case-1-wind
     # and sensor-bias-u flew with the same detections, identifications and reports, rms path
     # within 1e-4 m (sensor-bias-u 0.402 -> 0.397 m); the short detection campaign (seed 13) kept
     # precision and recall 100 %, no false report, delays median / max 0.8 / 1.3 -> 0.7 /
-    # 1.3 s. The 90 % at 1 m/s needs FAST_XU_STATE_NOISE too (see there)
+    # 1.3 s. Window 2 and innovation_open_sd 1.5 (below) take both cells past 90 %
     innovation_open: bool = True
-    innovation_window: int = 4
+    innovation_window: int = 2
     innovation_threshold: float = 3.5
     # ... while the estimated airspeed along the body x axis is at least this (ft/s): the u
     # innovation an Xu step makes grows with it (u' = Xu (u - wind)), so below it a u step is
@@ -323,6 +330,30 @@ class CoreConfig:
     # Ncol, Xu, Zcol, Ncol) in one nominal mission at 0.59 m/s in 3.7 m/s of wind with 0.6 m/s
     # of turbulence (chain c09): precision 75 % instead of 100 %
     innovation_max_wind_fps: float = 3.0
+    # ... and the Xu it opens has a standard deviation of at least this (model units, 1/s; 0:
+    # the inflation alone): inflate_on_fault multiplies Xu's variance, and at cruise its sd is
+    # about 0.04 before a step, so x50 gives 0.28, which the filter's updates take 0.26 s to
+    # cross to an Xu of 3 (the margins cell fault case 2 at 1 m/s). FAST_XU_STATE_NOISE helped
+    # that cell for this reason only: its noisier velocities leave Xu's sd at 0.083, and x500
+    # then gives 1.9, so Xu is within 10 % 0.04 s after the opening. A floor on the opened sd
+    # does that without the noise (fault case 1 and the collective's identification keep the
+    # default's speed). Scaled as inflate_theta scales (its correlations kept). The margins
+    # campaign's cells, fta-mpc survives / fails against the oracle's: fault case 2 at 1 m/s
+    # 3.0625 / 3.125 against 3.25 / 3.375 (91-96 %; window 4 without the floor 2.8125 / 2.875,
+    # with it 3.0 / 3.125; window 2 without it crashes at 3.0), at 2 m/s 1.8125 / 1.875 against
+    # 1.875 / 2.0 (91-100 %; window 4: fails 1.8125 with or without the floor; window 2 alone
+    # survives it): the floor is what 1 m/s needs, the 0.02-0.04 s the shorter window gains is
+    # what 2 m/s needs. The shorter window also stopped the two false openings the window of 4
+    # had in the shipped scenarios (fault-case-3 at 166 s, sensor-bias-u's bias): a small
+    # lasting offset grows z as sqrt(window). The whole margins table (the report's campaign,
+    # fault cases 1-4 at 0.25-3 m/s, fta-mpc and the oracle, refined to the line): every cell
+    # at least 90 % (the lowest 0.90-1.25, case 1 at 3 m/s, as before). The fault-case table
+    # (cases 1-4, nominal, nominal-wind, fault-case-xu-wind, fault-case-1-wind): the same
+    # detections, identifications and reports, rms path within 2e-4 m (fault-case-4 0.1906 ->
+    # 0.1908, fault-case-3 0.1954 -> 0.1953); sensor-bias-u 0.3968 -> 0.4024 m
+    # (its false opening gone: as with the test off). The short detection campaign (seed 13):
+    # precision and recall 100 %, no false report, delays 0.7 / 1.3 s, Xu within 10 % 3/3
+    innovation_open_sd: float = 1.5
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -332,6 +363,8 @@ class CoreConfig:
             raise ValueError(f"innovation_window {self.innovation_window!r}: an integer >= 1")
         if not (math.isfinite(self.innovation_threshold) and self.innovation_threshold > 0):
             raise ValueError(f"innovation_threshold {self.innovation_threshold!r}: finite > 0")
+        if not (math.isfinite(self.innovation_open_sd) and self.innovation_open_sd >= 0):
+            raise ValueError(f"innovation_open_sd {self.innovation_open_sd!r}: finite >= 0")
         bad = set(self.theta_names) - set(ESTIMABLE)
         if bad:
             raise ValueError(f"theta_names: {sorted(bad)} not estimable ({ESTIMABLE})")
