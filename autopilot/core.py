@@ -194,6 +194,7 @@ class FlightCore:
         self.first_sensor_fault_s: float | None = None  # the sensors first disagreed
         self.sensor_fault: tuple[str, str, float] | None = None  # (reading, mode, t) found
         self._theta_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self._pending_since: float | None = None  # the sensor check's test on its way (since)
         self._probe_until = -math.inf
         self._rejected_run = 0
         self._last_used = cfg.controller
@@ -284,6 +285,7 @@ class FlightCore:
         self.handed_over = False
         self.hinf.reset()  # its integrators start from zero on each flight
         self.monitor.rearm()
+        self._pending_since = None
         if self.config.wind_states:
             self._wind_hold_until = [-math.inf] * 3
             self._wind_held = (False, False, False)
@@ -396,7 +398,7 @@ class FlightCore:
             if nav is not None and nav.inconsistent:
                 events = ()  # the parameters are held: nothing to judge
             else:
-                events = tuple(self.monitor.update(est))
+                events = tuple(self.monitor.update(est, self._sensor_pending(nav, meas.t_s)))
             if self.nav is not None:  # the belief a sensor fault can roll back to
                 # (est's, the filter's belief now, in arrays that are est's own copies,
                 # unless an inflation after gated readings has changed it since)
@@ -711,6 +713,19 @@ class FlightCore:
         past = [h for h in self._theta_hist if h[0] <= t_s]
         if past:
             self.ekf.set_theta_belief(*past[-1][1:])
+        self.monitor.drop_pending()  # what the monitor was timing was the sensor's doing
+
+    def _sensor_pending(self, nav: NavHealth | None, t_s: float) -> bool:
+        """The sensor check's test is on its way to flagging (its window's mean NIS above
+        CoreConfig.sensor_pending_ratio of its bound, for at most sensor_pending_max_s): a
+        parameter fault raised now could be a sensor's bias read as a changed derivative."""
+        cfg = self.config
+        if nav is None or not nav.mean_nis > cfg.sensor_pending_ratio * nav.bound:
+            self._pending_since = None
+            return False
+        if self._pending_since is None:
+            self._pending_since = t_s
+        return t_s - self._pending_since < cfg.sensor_pending_max_s
 
     def _update_model(self, est: StateEstimate) -> None:
         cfg = self.config

@@ -180,6 +180,15 @@ class CoreConfig:
     # Sensor faults (autopilot.nav_check): while the navigation channels disagree with each
     # other kinematically, the parameters are held (a sensor bias is not a changed derivative)
     nav_check: bool = True
+    # ... and while its test is on its way to flagging (the window's mean NIS above
+    # sensor_pending_ratio of its bound), the fault monitor raises nothing (FaultMonitor.update's
+    # defer), for at most sensor_pending_max_s: a 1 m/s bias on u opened Xu within 0.04 s (the
+    # innovation test) and the monitor raised FAULT Xu 0.5 s after the onset, 0.02-0.1 s before
+    # the check flagged (sensor-bias-u at 1 m/s of bias, seeds 1-3; over MAVLink, the soak's seed
+    # 23). The check's mean crosses 0.6 of its bound 0.16-0.22 s before it flags; in the
+    # fault-case table's flights (calm and windy) it never exceeded 0.51 of it. inf: off
+    sensor_pending_ratio: float = 0.6
+    sensor_pending_max_s: float = 1.0
     # Wind: the joint filter estimates the NED wind (three random-walk states) and its model's
     # aerodynamics act on the air-relative velocity, as the plant's do; off, the filter has no
     # wind and explains a wind by changed derivatives (false faults in wind)
@@ -332,6 +341,11 @@ class CoreConfig:
             raise ValueError(f"innovation_window {self.innovation_window!r}: an integer >= 1")
         if not (math.isfinite(self.innovation_threshold) and self.innovation_threshold > 0):
             raise ValueError(f"innovation_threshold {self.innovation_threshold!r}: finite > 0")
+        if not (self.sensor_pending_ratio > 0 and self.sensor_pending_max_s >= 0
+                and math.isfinite(self.sensor_pending_max_s)):
+            raise ValueError(f"sensor_pending_ratio {self.sensor_pending_ratio!r}: > 0 (inf: "
+                             f"off); sensor_pending_max_s {self.sensor_pending_max_s!r}: "
+                             "finite >= 0")
         bad = set(self.theta_names) - set(ESTIMABLE)
         if bad:
             raise ValueError(f"theta_names: {sorted(bad)} not estimable ({ESTIMABLE})")

@@ -129,6 +129,11 @@ class FaultMonitor:
         self._since = {}
         self._last_change = -math.inf
 
+    def drop_pending(self) -> None:
+        """What the parameters showed is explained otherwise (a sensor fault, their belief
+        rolled back): the timers of the hypotheses not in force restart."""
+        self._since = {k: v for k, v in self._since.items() if k in self._raised}
+
     @property
     def active(self) -> dict[str, FaultReport]:
         """The faults in force: parameter name -> the report that raised it."""
@@ -171,11 +176,16 @@ class FaultMonitor:
             return
         self._since[name] = min(self._since.get(name, since_s), float(since_s))
 
-    def update(self, est: StateEstimate) -> list[FaultReport]:
+    def update(self, est: StateEstimate, defer: bool = False) -> list[FaultReport]:
         """Feed one estimate; the faults raised or cleared by it (usually none).
 
         Parameters not in ``nominal`` are ignored; a non-finite estimate or covariance carries
-        no information and leaves the timers as they are.
+        no information and leaves the timers as they are. ``defer``: another decision is
+        pending that may explain the parameters' departure (the sensor check's: a biased
+        reading moves the estimates as a changed derivative would), so nothing is raised by
+        this update; the timers run and clears happen as usual, and a raise that is due goes
+        out with the first update not deferred (or never, if the other decision took the
+        departure away: :meth:`drop_pending`).
         """
         t = float(est.t_s)
         b = self._belief(est)
@@ -233,8 +243,8 @@ class FaultMonitor:
             # persistent: something about these parameters has been significant that long
             # (Zcol alone first, then the collective as the better explanation: one fault)
             since = min(self._since[h.name] for _, h in scored if h.pset & hyp.pset)
-            if t - since < (self.hold_more_s if busy else self.hold_s):
-                break  # the best explanation is not yet persistent: wait for it
+            if t - since < (self.hold_more_s if busy else self.hold_s) or defer:
+                break  # the best explanation is not yet persistent (or must wait): wait
             del self._since[hyp.name]
             self._last_change = t
             # the parameters this hypothesis moves (for "col", those of the collective)

@@ -419,3 +419,46 @@ def test_arming_ends_the_wind_hold_and_reopens_the_wind_belief():
     core.ekf.set_wind_belief(w, np.diag(4.0 * DEFAULT_WIND_P0))
     core.arm()
     assert np.allclose(np.diag(core.ekf.wind_belief()[1]), 4.0 * DEFAULT_WIND_P0)
+
+
+def test_a_deferred_update_raises_nothing_and_the_raise_goes_out_once_it_is_not():
+    # Given a Zcol 50 % off from t = 0, judged with the sensor check's decision pending
+    mon = FaultMonitor(NOMINAL, k_sigma=3.0, hold_s=0.5)
+    nom = nominal_vec()
+    sigma = 0.02 * np.abs(nom)
+    faulty = nom.copy()
+    faulty[1] *= 1.5
+    # When every update for 1 s (twice the hold) is deferred: nothing is raised
+    for t in np.round(np.arange(0.0, 1.0 + 1e-9, DT), 9):
+        assert mon.update(estimate(t, faulty, sigma), defer=True) == []
+    assert mon.active == {}
+    # Then the first update not deferred raises it (its hold ran meanwhile)
+    assert [e.param for e in mon.update(estimate(1.02, faulty, sigma))] == ["Zcol"]
+    # and once a pending raise is explained otherwise (drop_pending) its hold starts again
+    mon2 = FaultMonitor(NOMINAL, k_sigma=3.0, hold_s=0.5)
+    for t in np.round(np.arange(0.0, 1.0 + 1e-9, DT), 9):
+        mon2.update(estimate(t, faulty, sigma), defer=True)
+    mon2.drop_pending()
+    assert mon2.update(estimate(1.02, faulty, sigma)) == []
+    assert [e.param for e in mon2.update(estimate(1.52, faulty, sigma))] == ["Zcol"]
+
+
+def test_a_smaller_u_bias_is_the_sensors_not_an_xu_fault():
+    # Given sensor-bias-u with a 1 m/s bias (the soak's; over MAVLink, seed 23, it raised a
+    # false FAULT Xu 0.6 s after the onset): the innovation test opens Xu within 0.04 s and the
+    # monitor's 0.5 s hold ran out 0.02-0.1 s before the sensor check flagged
+    import dataclasses
+
+    from gcs_tools import scenario
+
+    base = scenario.load("sensor-bias-u")
+    scn = dataclasses.replace(base, faults=[dict(base.faults[0], value=1.0)], duration_s=30.0,
+                              seed=1, criteria={})
+    cores: list = []
+    m = scenario.run_inproc(scn, on_core=cores.append)
+    # When it is flown in process, Then the u reading is found biased within 1 s and no
+    # parameter fault is reported
+    core = cores[0]
+    assert core.sensor_fault is not None and core.sensor_fault[:2] == ("U", "bias")
+    assert core.sensor_fault[2] - 20.0 < 1.0
+    assert core.faults_raised == [], m.get("faults_reported")

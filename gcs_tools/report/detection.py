@@ -413,6 +413,12 @@ def fly(chains: Sequence[Chain], backend: str = "local", workers: int = 2,
         raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
     res: list[list[MissionResult]] = [[] for _ in chains]
     try:
+        if getattr(be, "pool", True) is None:  # one worker, in this process: one at a time,
+            for i, c in enumerate(chains):  # each chain's results handed on as it ends
+                res[i] = run_chain(c)
+                if done is not None:
+                    done(res[i])
+            return [m for chain in res for m in chain]
         left = {be.submit(c): i for i, c in enumerate(chains)}
         while left:
             for h in be.wait(list(left)):
