@@ -208,3 +208,36 @@ def test_an_xu_fault_at_low_speed_in_turbulence_is_survived_where_the_oracle_sur
     assert [p for _, p in res[1].reports] == ["Xu"] and res[1].reports[0][0] <= 81.0
     assert xu[1] == pytest.approx(2.12, rel=0.2), xu
     assert res[1].converged_s["Xu"] is not None, res[1].converged_s
+
+
+@pytest.mark.unit
+def test_a_crashed_flights_identification_is_no_success():
+    # Given an Xu fault survived (within 10 % after 4 s) and one that crashed 0.1 s after its
+    # onset, its trace "within 10 % from the onset" (the short campaign's c08), the oracle
+    # crashing it too
+    ok = mission(det.MissionSpec(1.0, CALM, "Xu", 2.0, 50.0), reports=[(51.0, "Xu")],
+                 converged={"Xu": 4.0})
+    crashed = mission(det.MissionSpec(2.8, CALM, "Xu", 2.86, 60.0), converged={"Xu": 0.0})
+    crashed.outcome, crashed.oracle = "crashed", "crashed"
+    s = det.score([ok, crashed])["all"]
+    # Then the crash is counted apart, not as an identification within 10 s
+    assert s["identification_s"]["Xu"] == {"n": 1, "median": 4.0, "max": 4.0, "within_10s": 1,
+                                           "never": 0, "crashed": 1}
+    assert (s["crashed_fault"], s["oracle_flown"], s["oracle_crashed"]) == (1, 1, 1)
+    assert s["per_kind"]["Xu"]["crashed"] == 1
+    md = "\n".join(det.summary_md(det.score([ok, crashed])))
+    assert "1/1 in 10 s (+1 crashed)" in md and "oracle crashes 1/1" in md
+    assert "[oracle crashed]" in "\n".join(det.mission_table([crashed]))
+
+
+def test_a_crashed_fault_mission_is_flown_again_by_the_oracle():
+    # Given a chain whose Ac fault mission is recorded as crashed (a fault the oracle survives)
+    chain = det.Chain("t", (det.MissionSpec(3.0, CALM, "Ac", 4.0, 20.0, radius_m=5.0),),
+                      seed=5)
+    r = det.MissionResult("t", 0, chain.missions[0], outcome="crashed")
+    nominal = det.MissionResult("t", 1, det.MissionSpec(3.0, CALM), outcome="crashed")
+    # When the oracle check runs, Then the oracle flies it to completion; a nominal crash is
+    # not flown again (no fault to tell the oracle)
+    det.oracle_check([r, nominal], [chain])
+    assert r.oracle == "completed"
+    assert nominal.oracle == ""

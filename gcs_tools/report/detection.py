@@ -35,7 +35,11 @@ active=True) and the sensor check's flags (``NavHealth`` turning inconsistent):
   injected, so every one is false), over the missions' flown time; also over the nominal
   missions alone;
 - identification: per faulted parameter, the time after the onset from which the estimate
-  stays within 10 % of the truth to the end of the mission (None: not there at the end).
+  stays within 10 % of the truth to the end of the mission (None: not there at the end). A
+  crashed mission's identification is no success (its trace ends at the crash, often within
+  10 % "from the onset"): it is counted apart, as crashed, and :func:`oracle_check` flies each
+  crashed fault mission again with the oracle (the MPC told the true faulted model): a fault
+  the oracle does not survive either is beyond the physical limit.
 
 Everything is split calm / windy, since wind is a disturbance the estimator must not read as a
 fault.
@@ -141,6 +145,7 @@ class MissionResult:
     converged_s: dict[str, float | None] = field(default_factory=dict)  # faulted parameters
     rms_path_error_m: float | None = None
     cpu_s: float = 0.0
+    oracle: str = ""  # a crashed fault mission flown by the oracle: completed | crashed | ...
 
 
 def mission_timeout_s(spec: MissionSpec) -> float:
@@ -237,8 +242,10 @@ def run_chain(chain: Chain, on_mission: Callable[[FlightCore, MissionResult], No
 
 
 def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.SeedSequence,
-                 t_offset: float, rec: MissionResult) -> float:
-    """One mission on the given core, its clock starting at t_offset; the next one's offset."""
+                 t_offset: float, rec: MissionResult, oracle: tuple[float, Any] | None = None
+                 ) -> float:
+    """One mission on the given core, its clock starting at t_offset; the next one's offset.
+    oracle: (onset, the true faulted model) told to an oracle core at the onset."""
     from sitl.plant import NavSensor, Plant, PlantConfig
     from sitl.sim_params import DEFAULT_NOISE
 
@@ -281,6 +288,9 @@ def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.See
         if truth.crashed:
             rec.outcome = "crashed"
             break
+        if oracle is not None and t >= oracle[0]:
+            core.set_oracle(oracle[1])
+            oracle = None
         nav = sensor.measure(truth)
         tt = t + t_offset
         meas = Measurement.from_si(tt, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
@@ -477,6 +487,7 @@ def _score(results: Sequence[MissionResult]) -> dict[str, Any]:
     ident: dict[str, list[float]] = {}
     never: dict[str, int] = {}
     within_10: dict[str, int] = {}
+    crashed_id: dict[str, int] = {}  # faulted parameters of crashed missions
     per_kind: dict[str, dict[str, int]] = {}
     for r in results:
         spec = r.spec
@@ -504,6 +515,13 @@ def _score(results: Sequence[MissionResult]) -> dict[str, Any]:
             if nf == 0:
                 named_right += 1
                 k["named_right"] += 1
+        if r.outcome == "crashed":  # identified until the crash is no identification
+            for n in r.converged_s:
+                crashed_id[n] = crashed_id.get(n, 0) + 1
+            k["crashed"] = k.get("crashed", 0) + 1
+            if r.oracle == "crashed":
+                k["oracle_crashed"] = k.get("oracle_crashed", 0) + 1
+            continue
         for n, c in r.converged_s.items():
             if c is None:
                 never[n] = never.get(n, 0) + 1
@@ -530,13 +548,16 @@ def _score(results: Sequence[MissionResult]) -> dict[str, Any]:
         "sensor_reports": sensor, "sensor_per_h": rate(sensor, hours),
         "sensor_nominal": sensor_nominal, "sensor_nominal_per_h": rate(sensor_nominal, hours_nom),
         "delay_s": _stats(delays),
-        "identification_s": {n: {**_stats(v), "within_10s": within_10.get(n, 0),
-                                 "never": never.get(n, 0)}
-                             for n, v in sorted(ident.items())}
-        | {n: {"n": 0, "median": None, "max": None, "within_10s": 0, "never": c}
-           for n, c in never.items() if n not in ident},
+        "identification_s": {n: {**_stats(ident.get(n, [])), "within_10s": within_10.get(n, 0),
+                                 "never": never.get(n, 0), "crashed": crashed_id.get(n, 0)}
+                             for n in sorted(set(ident) | set(never) | set(crashed_id))},
         "per_kind": per_kind,
         "crashed": sum(r.outcome == "crashed" for r in results),
+        "crashed_fault": sum(r.outcome == "crashed" and r.spec.fault_kind is not None
+                             for r in results),
+        "oracle_crashed": sum(r.outcome == "crashed" and r.oracle == "crashed"
+                              for r in results),
+        "oracle_flown": sum(r.outcome == "crashed" and bool(r.oracle) for r in results),
         "timed_out": sum(r.outcome == "timed out" for r in results),
     }
 
@@ -586,10 +607,20 @@ def summary_md(sc: dict[str, Any]) -> list[str]:
             if not d:
                 return "-"
             tot = d["n"] + d["never"]
-            return (f"{d['within_10s']}/{tot} in 10 s; median {_f(d['median'], '.0f')}, "
-                    f"max {_f(d['max'], '.0f')}")
-        line(f"{n} within 10 % (s after the onset)", ident)
+            crashed = f" (+{d['crashed']} crashed)" if d.get("crashed") else ""
+            return (f"{d['within_10s']}/{tot} in 10 s{crashed}; median "
+                    f"{_f(d['median'], '.0f')}, max {_f(d['max'], '.0f')}")
+        line(f"{n} within 10 % (s after the onset; flights that survived)", ident)
     line("crashed / timed out", lambda v: f"{v['crashed']} / {v['timed_out']}")
+
+    def oracle(v: dict) -> str:
+        if not v.get("crashed_fault"):
+            return "-"
+        if not v.get("oracle_flown"):
+            return f"{v['crashed_fault']} (oracle not flown)"
+        return (f"{v['crashed_fault']}: oracle crashes {v['oracle_crashed']}/"
+                f"{v['oracle_flown']}")
+    line("crashed fault missions: the oracle crashes too (the physical limit)", oracle)
     return lines
 
 
@@ -603,8 +634,29 @@ def mission_table(results: Sequence[MissionResult]) -> list[str]:
         conv = " ".join(f"{n}:{_f(c, '.0f', 'never')}s" for n, c in r.converged_s.items())
         lines.append(f"{r.chain:<6}{r.index:>2} {r.transport[:3]:<3} {r.spec.label():<44} "
                      f"{r.outcome:<10} {r.flown_s:5.0f} {_f(r.rms_path_error_m):>5}  "
-                     f"{' '.join(rep) or '-'}" + (f"  [id {conv}]" if conv else ""))
+                     f"{' '.join(rep) or '-'}" + (f"  [id {conv}]" if conv else "")
+                     + (f"  [oracle {r.oracle}]" if r.oracle else ""))
     return lines
+
+
+def oracle_check(results: Sequence[MissionResult], chains: Sequence[Chain]) -> None:
+    """Each crashed fault mission flown again, alone, by the oracle (the MPC told the true
+    faulted model from the onset; the same plant seed): its outcome goes to ``oracle``. A
+    fault the oracle does not survive is beyond what any controller could be asked."""
+    by_name = {c.name: c for c in chains}
+    for r in results:
+        if r.outcome != "crashed" or r.spec.fault_kind is None or r.transport != "inproc":
+            continue
+        chain = by_name[r.chain]
+        ss = np.random.SeedSequence(chain.seed).spawn(len(chain.missions))[r.index]
+        core = FlightCore(model.load("hover"), CoreConfig(**{**dict(chain.core),
+                                                            "controller": "oracle"}))
+        sched = scenario._schedule(r.spec.as_scenario(r.chain, 0))
+        onset = r.spec.onset_s or 0.0
+        rec = MissionResult(r.chain, r.index, r.spec)
+        _fly_mission(core, core.nominal, r.spec, ss, 0.0, rec,
+                     oracle=(onset, sched.true_params(core.nominal, int(1e12))))
+        r.oracle = rec.outcome
 
 
 def to_json(results: Sequence[MissionResult]) -> list[dict[str, Any]]:
@@ -636,6 +688,7 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None,
             progress("detection", min(count[0] / len(chains), 0.99))
 
     results = fly(chains, backend, workers, address, done)
+    oracle_check(results, chains)
     sec = section(results, size, seed, backend, time.monotonic() - wall0)
     (out_dir / "detection.json").write_text(json.dumps(
         {"size": size, "seed": seed, "score": sec.numbers["score"],

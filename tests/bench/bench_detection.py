@@ -79,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--core", type=json.loads, default={}, metavar="JSON",
                     help="CoreConfig overrides for every chain (in process), e.g. "
                          "'{\"jump_hypotheses\": [\"col\"]}': an A/B of a tuning")
+    ap.add_argument("--no-oracle", action="store_true",
+                    help="do not fly the crashed fault missions again with the oracle")
     ap.add_argument("--partial", type=Path,
                     help="append each mission's result here (JSON lines) as its chain ends")
     ap.add_argument("--score", type=Path, nargs="+", metavar="FILE",
@@ -125,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr, flush=True)
 
     results = det.fly(chains, args.backend, args.workers, args.address, done)
+    if not args.no_oracle:
+        det.oracle_check(results, chains)  # the crashed fault missions, flown by the oracle
     m_rng = np.random.default_rng([args.seed, 1])
     for i in range(args.mavlink):
         spec = mavlink_spec(m_rng, i, args)
