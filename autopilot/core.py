@@ -195,6 +195,7 @@ class FlightCore:
         self.sensor_fault: tuple[str, str, float] | None = None  # (reading, mode, t) found
         self._theta_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._pending_since: float | None = None  # the sensor check's test on its way (since)
+        self._identified_s: float | None = None  # a faulty reading identified (since)
         self._probe_until = -math.inf
         self._rejected_run = 0
         self._last_used = cfg.controller
@@ -336,6 +337,7 @@ class FlightCore:
         dt = cfg.dt if self.t_prev is None else max(1e-6, meas.t_s - self.t_prev)
         self.t_prev = meas.t_s
         nav = None
+        held = False  # the sensors disagree, unexplained: the parameters are held
         if self.nav is not None:
             # resting, or touching down (the caller's freeze_theta): the ground's contact moves
             # the attitude and stops the descent without the rates and velocities saying so
@@ -351,7 +353,8 @@ class FlightCore:
                     meas.pos_ned_m))
             if nav.inconsistent and nav.changed:
                 self._roll_back_theta(meas.t_s - NAV_ROLLBACK_S)
-            freeze_theta = freeze_theta or nav.inconsistent
+            held = self._sensors_held(nav, meas.t_s)
+            freeze_theta = freeze_theta or held
             if nav.inconsistent and self.first_sensor_fault_s is None:
                 self.first_sensor_fault_s = meas.t_s
         finite = bool(np.isfinite(meas.y).all())  # a non-finite sample is not fused
@@ -395,7 +398,7 @@ class FlightCore:
                     self.jump.reset()  # the parameter belief was replaced, not learnt
                 else:
                     est = self._jump_step(meas.t_s, dt, finite, est)
-            if nav is not None and nav.inconsistent:
+            if held:
                 events = ()  # the parameters are held: nothing to judge
             else:
                 events = tuple(self.monitor.update(est, self._sensor_pending(nav, meas.t_s)))
@@ -418,11 +421,10 @@ class FlightCore:
         for p in [p for p, tj in self._jumped.items()
                   if p not in self.monitor.active and meas.t_s - tj >= OPEN_AGAIN_S]:
             del self._jumped[p]  # a jump the monitor never raised: its wind is held again
-        if cfg.open_on_suspicion and not landed and not (nav is not None and nav.inconsistent):
+        if cfg.open_on_suspicion and not landed and not held:
             self._suspect(est)
         if self.innovation is not None:
-            self._innovation_step(meas, est, landed or freeze_theta or not finite or (
-                nav is not None and nav.inconsistent))
+            self._innovation_step(meas, est, landed or freeze_theta or not finite or held)
         if cfg.wind_states:
             if cfg.wind_rollback_s > 0 and not landed:
                 wb = self.ekf.wind_belief()
@@ -714,6 +716,24 @@ class FlightCore:
         if past:
             self.ekf.set_theta_belief(*past[-1][1:])
         self.monitor.drop_pending()  # what the monitor was timing was the sensor's doing
+
+    def _sensors_held(self, nav: NavHealth, t_s: float) -> bool:
+        """The parameters are held (not learnt, not judged) while the sensor check finds the
+        sensors inconsistent, unless the faulty reading is identified and corrected (or dropped)
+        since CoreConfig.sensor_settle_s and the check's window is back below
+        sensor_pending_ratio of its bound: the filter then fuses corrected readings, and a
+        model fault must still be found (the check keeps a reading found faulty for good, and
+        its "inconsistent" with it: a soak over MAVLink, seed 23, reported none of the 18 model
+        faults of the missions after a sensor fault until the simulation restarted)."""
+        if not nav.inconsistent:
+            self._identified_s = None
+            return False
+        if not nav.sensor:
+            return True
+        if self._identified_s is None:
+            self._identified_s = t_s
+        return (t_s - self._identified_s < self.config.sensor_settle_s
+                or not nav.mean_nis <= self.config.sensor_pending_ratio * nav.bound)
 
     def _sensor_pending(self, nav: NavHealth | None, t_s: float) -> bool:
         """The sensor check's test is on its way to flagging (its window's mean NIS above

@@ -189,6 +189,10 @@ class CoreConfig:
     # fault-case table's flights (calm and windy) it never exceeded 0.51 of it. inf: off
     sensor_pending_ratio: float = 0.6
     sensor_pending_max_s: float = 1.0
+    # A reading identified faulty and corrected (or dropped) stays so (autopilot.nav_check);
+    # from sensor_settle_s after that, while the check's window is below sensor_pending_ratio of
+    # its bound, the parameters are learnt and judged again (FlightCore._sensors_held)
+    sensor_settle_s: float = 2.0
     # Wind: the joint filter estimates the NED wind (three random-walk states) and its model's
     # aerodynamics act on the air-relative velocity, as the plant's do; off, the filter has no
     # wind and explains a wind by changed derivatives (false faults in wind)
@@ -342,10 +346,11 @@ class CoreConfig:
         if not (math.isfinite(self.innovation_threshold) and self.innovation_threshold > 0):
             raise ValueError(f"innovation_threshold {self.innovation_threshold!r}: finite > 0")
         if not (self.sensor_pending_ratio > 0 and self.sensor_pending_max_s >= 0
-                and math.isfinite(self.sensor_pending_max_s)):
+                and math.isfinite(self.sensor_pending_max_s) and self.sensor_settle_s >= 0):
             raise ValueError(f"sensor_pending_ratio {self.sensor_pending_ratio!r}: > 0 (inf: "
                              f"off); sensor_pending_max_s {self.sensor_pending_max_s!r}: "
-                             "finite >= 0")
+                             f"finite >= 0; sensor_settle_s {self.sensor_settle_s!r}: >= 0 "
+                             "(inf: held for good)")
         bad = set(self.theta_names) - set(ESTIMABLE)
         if bad:
             raise ValueError(f"theta_names: {sorted(bad)} not estimable ({ESTIMABLE})")

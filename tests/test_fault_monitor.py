@@ -462,3 +462,27 @@ def test_a_smaller_u_bias_is_the_sensors_not_an_xu_fault():
     assert core.sensor_fault is not None and core.sensor_fault[:2] == ("U", "bias")
     assert core.sensor_fault[2] - 20.0 < 1.0
     assert core.faults_raised == [], m.get("faults_reported")
+
+
+def test_a_model_fault_after_a_sensor_fault_is_still_found():
+    # Given sensor-bias-u (u biased 1.5 m/s from 20 s, identified and corrected within 1 s; the
+    # sensor check keeps the reading faulty for good) and the collective losing 70 % of its
+    # effectiveness at 45 s: the parameters were held, and the monitor silent, for as long as
+    # the check called the sensors inconsistent, i.e. for the rest of the flight (and over
+    # MAVLink for every later mission of the process)
+    import dataclasses
+
+    from gcs_tools import scenario
+
+    base = scenario.load("sensor-bias-u")
+    scn = dataclasses.replace(base, faults=[*base.faults, {"param": "col", "value": 0.3,
+                                                           "at_s": 45.0}],
+                              duration_s=60.0, criteria={})
+    cores: list = []
+    scenario.run_inproc(scn, on_core=cores.append)
+    # When it is flown in process, Then the collective's loss is reported within 3 s, and
+    # nothing else
+    core = cores[0]
+    assert core.sensor_fault is not None and core.sensor_fault[:2] == ("U", "bias")
+    assert sorted(core.faults_raised) == ["Ncol", "Zcol"]
+    assert core.first_fault_s is not None and 45.0 < core.first_fault_s < 48.0
