@@ -195,7 +195,7 @@ class FlightCore:
         self.sensor_fault: tuple[str, str, float] | None = None  # (reading, mode, t) found
         self._theta_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._pending_since: float | None = None  # the sensor check's test on its way (since)
-        self._identified_s: float | None = None  # a faulty reading identified (since)
+        self._unexplained_s: float | None = None  # the sensors last disagreed unexplained
         self._probe_until = -math.inf
         self._rejected_run = 0
         self._last_used = cfg.controller
@@ -719,21 +719,29 @@ class FlightCore:
 
     def _sensors_held(self, nav: NavHealth, t_s: float) -> bool:
         """The parameters are held (not learnt, not judged) while the sensor check finds the
-        sensors inconsistent, unless the faulty reading is identified and corrected (or dropped)
-        since CoreConfig.sensor_settle_s and the check's window is back below
-        sensor_pending_ratio of its bound: the filter then fuses corrected readings, and a
-        model fault must still be found (the check keeps a reading found faulty for good, and
-        its "inconsistent" with it: a soak over MAVLink, seed 23, reported none of the 18 model
-        faults of the missions after a sensor fault until the simulation restarted)."""
+        sensors inconsistent, unless the faulty reading is identified and corrected (or
+        dropped) and the check's window has stayed below sensor_pending_ratio of its bound for
+        CoreConfig.sensor_settle_s: the filter then fuses corrected readings, and a model fault
+        must still be found (the check keeps a reading found faulty for good, and its
+        "inconsistent" with it: over MAVLink, a soak with seed 23 reported none of the model
+        faults of the missions after a sensor fault until the simulation restarted). The
+        window rising again (the fault changed or went: the correction is now wrong) is a new
+        disagreement: the parameters go back to their belief before it and are held again."""
         if not nav.inconsistent:
-            self._identified_s = None
+            self._unexplained_s = None
             return False
-        if not nav.sensor:
+        settle = self.config.sensor_settle_s
+        if not nav.sensor or self._unexplained_s is None:  # (identified at once: frozen)
+            self._unexplained_s = t_s
             return True
-        if self._identified_s is None:
-            self._identified_s = t_s
-        return (t_s - self._identified_s < self.config.sensor_settle_s
-                or not nav.mean_nis <= self.config.sensor_pending_ratio * nav.bound)
+        m = nav.mean_nis
+        if math.isnan(m):  # the check's window restarted (a new flight): not yet known
+            self._unexplained_s = t_s
+        elif m > self.config.sensor_pending_ratio * nav.bound:
+            if t_s - self._unexplained_s >= settle:  # explained until now: a new disagreement
+                self._roll_back_theta(t_s - NAV_ROLLBACK_S)
+            self._unexplained_s = t_s
+        return t_s - self._unexplained_s < settle
 
     def _sensor_pending(self, nav: NavHealth | None, t_s: float) -> bool:
         """The sensor check's test is on its way to flagging (its window's mean NIS above

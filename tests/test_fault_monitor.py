@@ -486,3 +486,61 @@ def test_a_model_fault_after_a_sensor_fault_is_still_found():
     assert core.sensor_fault is not None and core.sensor_fault[:2] == ("U", "bias")
     assert sorted(core.faults_raised) == ["Ncol", "Zcol"]
     assert core.first_fault_s is not None and 45.0 < core.first_fault_s < 48.0
+
+
+def fly_sensor_fault_cleared(at_s, clear_s, model_fault, until_s, speed=1.5, seed=3):
+    """The double circle in process (the plant library and the flight core, lockstep, as
+    gcs_tools.scenario.run_inproc flies it) with u biased 1 m/s from at_s to clear_s (the
+    ground station clearing it, as the soak does) and a model fault; the flight core after."""
+    from autopilot.core import FlightCore
+    from autopilot.guidance import Guidance
+    from autopilot.messages import Measurement
+    from gcs_tools import scenario
+    from sitl.faults import SENSOR_CHANNELS, ModelFault, SensorFault, SensorMode
+    from sitl.plant import NavSensor, Plant, PlantConfig
+    from sitl.sim_params import DEFAULT_NOISE
+
+    scn = scenario.Scenario("cleared", mission={"name": "double_circle", "speed_mps": speed},
+                            seed=seed)
+    sched = scenario._schedule(scn)
+    u = SENSOR_CHANNELS.index("U")
+    sched.set_sensor_fault(SensorFault(u, SensorMode.BIAS, 1.0, int(at_s * 1e6)))
+    sched.set_model_fault(ModelFault(*model_fault))
+    s_rng, w_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+    nominal = model.load("hover")
+    home = scenario.HOME
+    plant = Plant(nominal, PlantConfig(home_lat_deg=home[0], home_lon_deg=home[1],
+                                       home_alt_m=home[2]), scenario._initial(scn), sched,
+                  rng=w_rng)
+    sensor = NavSensor(list(DEFAULT_NOISE.values()), sched, s_rng)
+    mission = scenario.build_mission(scn)
+    assert mission is not None
+    guidance = Guidance(mission)
+    assert guidance.start()[0]
+    core = FlightCore(nominal)
+    while plant.s.t_us < int(until_s * 1e6):
+        truth = plant.truth()
+        assert not truth.crashed
+        if truth.t_s >= clear_s and u in sched.sensor:
+            sched.set_sensor_fault(None, u)
+        nav = sensor.measure(truth)
+        meas = Measurement.from_si(truth.t_s, nav.vel_body_mps, nav.rates_radps,
+                                   nav.euler_rad, nav.pos_ned_m)
+        sp, status = guidance.update(truth.t_s, *core.navigation(meas), truth.on_ground)
+        out = core.step(meas, sp, landed=truth.on_ground, excite=nav.pos_ned_m[2] < -3.0)
+        plant.set_command(out.command.u, True)
+        plant.advance(int(1e6 / core.config.rate_hz))
+    return core
+
+
+def test_a_sensor_fault_that_goes_away_is_no_model_fault_and_one_after_it_is_found():
+    # Given u biased 1 m/s from 30 s, identified and corrected, the bias gone at 43 s (the
+    # correction is then wrong by as much, until the check's bias estimate follows), and the
+    # collective losing 70 % of its effectiveness at 70 s
+    core = fly_sensor_fault_cleared(30.0, 43.0, ("col", 0.3, int(70e6)), 74.0)
+    # Then the bias is identified, nothing is reported for the 27 s after it went (held while
+    # the check disagrees again, the parameters rolled back), and the model fault is
+    assert core.sensor_fault is not None and core.sensor_fault[:2] == ("U", "bias")
+    assert "Xu" not in core.faults_raised
+    assert core.first_fault_s is not None and 70.0 < core.first_fault_s < 73.0, (
+        core.first_fault_s, core.faults_raised)
