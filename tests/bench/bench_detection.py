@@ -13,7 +13,9 @@ times, half of them in wind; shuffled into chains of 1-4 missions flown by one f
 estimator carried over, as between a vehicle's missions). The chains fly in process on the
 report's campaign runner (a local process pool of ``--workers``, or Ray); ``--mavlink N`` also
 flies N single missions (drawn the same way, fresh estimator) through heli-sitl and
-heli-autopilot, one at a time.
+heli-autopilot, one at a time. Each crashed fault mission is then flown again, alone, by the
+oracle (``det.oracle_check``; ``--no-oracle`` skips it): a crash the oracle shares is the
+physical limit, and a crashed flight's identification is counted apart, never as a success.
 
 Sizes (nominal simulated seconds, fault missions per kind): test (0, 0; with --nominal-s for a
 hand-sized run), quick (600, 1), short (1800, 3), full (7200, 8: the issue's two hours of
