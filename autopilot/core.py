@@ -309,6 +309,8 @@ class FlightCore:
             want = DEFAULT_THETA_P0[n]
             if n in self.monitor.active:
                 want = max(want, ((theta[i] - getattr(self.nominal, n)) / ARM_REOPEN_K) ** 2)
+                if self.config.arm_reanchor:  # the next flight starts from nominal
+                    theta[i] = getattr(self.nominal, n)
             if P[i, i] > 0.0 and want > P[i, i]:
                 factors[i] = want / P[i, i]
         d = np.sqrt(factors)

@@ -193,6 +193,10 @@ class CoreConfig:
     # from sensor_settle_s after that, while the check's window is below sensor_pending_ratio of
     # its bound, the parameters are learnt and judged again (FlightCore._sensors_held)
     sensor_settle_s: float = 2.0
+    # At arming, a parameter in fault starts the flight from its nominal value (its variance
+    # widened as before, so a fault still there is found again) instead of from the last
+    # flight's faulted estimate (off: an experiment, see FlightCore.arm)
+    arm_reanchor: bool = False
     # Wind: the joint filter estimates the NED wind (three random-walk states) and its model's
     # aerodynamics act on the air-relative velocity, as the plant's do; off, the filter has no
     # wind and explains a wind by changed derivatives (false faults in wind)

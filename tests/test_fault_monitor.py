@@ -544,3 +544,30 @@ def test_a_sensor_fault_that_goes_away_is_no_model_fault_and_one_after_it_is_fou
     assert "Xu" not in core.faults_raised
     assert core.first_fault_s is not None and 70.0 < core.first_fault_s < 73.0, (
         core.first_fault_s, core.faults_raised)
+
+
+def test_arming_with_reanchor_starts_a_parameter_in_fault_from_nominal():
+    # Given an Xu fault learnt and raised on the last flight (Xu 2.0, believed to 1e-4)
+    from autopilot.core import ARM_REOPEN_K, CoreConfig, FlightCore
+
+    nominal = model.load("hover")
+    core = FlightCore(nominal, CoreConfig(arm_reanchor=True))
+    names = core.config.theta_names
+    theta, P = core.ekf.theta_belief()
+    i_xu = names.index("Xu")
+    theta[i_xu] = 2.0
+    core.ekf.set_theta_belief(theta, P * 1e-4)
+    est = core.ekf.estimate()
+    for t in np.arange(0.0, 1.0, DT):
+        core.monitor.update(StateEstimate(t_s=t, x=est.x, theta=est.theta, theta_names=names,
+                                          P=est.P))
+    assert set(core.monitor.active) == {"Xu"}
+    # When the next flight is armed with CoreConfig.arm_reanchor
+    core.arm()
+    theta2, P2 = core.ekf.theta_belief()
+    # Then Xu starts from nominal, its variance still wide enough to find the fault again,
+    # and the other parameters keep their values
+    assert theta2[i_xu] == pytest.approx(nominal.Xu)
+    assert P2[i_xu, i_xu] >= ((2.0 - nominal.Xu) / ARM_REOPEN_K) ** 2 * (1 - 1e-9)
+    others = [i for i in range(len(names)) if i != i_xu]
+    assert np.array_equal(theta2[others], theta[others])
