@@ -29,6 +29,15 @@ crashed), two crashes (c08's Xu 2.86 at 2.80 m/s calm crashes the oracle too); w
 wind's rollback averaged, the jump's variance floor and the gusty-air hold from 0.6 ft/s at
 0.15: the same precision, recall, false reports and delays, Xu 3/3 (c10 1 s, c06 9 s), one
 crash (c08).
+
+Full, seed 13, 81 missions, 3.14 flight hours (1.98 nominal), one worker, 679 CPU s, on e57d992
+(rescored by the crash-aware scorer, the oracle check flown after): recall 100 % (32/32),
+precision 87 % (40/46: calm 100 %, windy 77 %), 6 false reports, all windy: 5 in c12's nominal
+mission after a calm Xu fault mission (none when it is flown on a fresh core, none with
+CoreConfig.arm_reanchor), one Xu during c24's Alon fault; 0 sensor reports; delays median/max
+0.8/2.8 s; within 10 % in 10 s Ac 8/8, Zcol and Ncol 8/8 (max 7 s), Xu 4/5 of the survived
+(c33's calm Xu 2.15 never), Alon 2/8; 3 crashes, all windy Xu faults: the oracle crashes c15's
+and c29's too, survives c34's (Xu 1.78 at 1.63 m/s in 1 m/s of wind: a shortfall).
 """
 
 from __future__ import annotations
