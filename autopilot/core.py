@@ -204,6 +204,8 @@ class FlightCore:
         self.first_sensor_fault_s: float | None = None  # the sensors first disagreed
         self.sensor_fault: tuple[str, str, float] | None = None  # (reading, mode, t) found
         self._theta_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self._pending_since: float | None = None  # the sensor check's test on its way (since)
+        self._unexplained_s: float | None = None  # the sensors last disagreed unexplained
         self._probe_until = -math.inf
         self._rejected_run = 0
         self._last_used = cfg.controller
@@ -294,6 +296,7 @@ class FlightCore:
         self.handed_over = False
         self.hinf.reset()  # its integrators start from zero on each flight
         self.monitor.rearm()
+        self._pending_since = None
         if self.config.wind_states:
             self._wind_hold_until = [-math.inf] * 3
             self._wind_held = (False, False, False)
@@ -316,6 +319,8 @@ class FlightCore:
             want = DEFAULT_THETA_P0[n]
             if n in self.monitor.active:
                 want = max(want, ((theta[i] - getattr(self.nominal, n)) / ARM_REOPEN_K) ** 2)
+                if self.config.arm_reanchor:  # the next flight starts from nominal
+                    theta[i] = getattr(self.nominal, n)
             if P[i, i] > 0.0 and want > P[i, i]:
                 factors[i] = want / P[i, i]
         d = np.sqrt(factors)
@@ -347,6 +352,7 @@ class FlightCore:
         dt = cfg.dt if self.t_prev is None else max(1e-6, meas.t_s - self.t_prev)
         self.t_prev = meas.t_s
         nav = None
+        held = False  # the sensors disagree, unexplained: the parameters are held
         if self.nav is not None:
             # resting, or touching down (the caller's freeze_theta): the ground's contact moves
             # the attitude and stops the descent without the rates and velocities saying so
@@ -362,7 +368,8 @@ class FlightCore:
                     meas.pos_ned_m))
             if nav.inconsistent and nav.changed:
                 self._roll_back_theta(meas.t_s - NAV_ROLLBACK_S)
-            freeze_theta = freeze_theta or nav.inconsistent
+            held = self._sensors_held(nav, meas.t_s)
+            freeze_theta = freeze_theta or held
             if nav.inconsistent and self.first_sensor_fault_s is None:
                 self.first_sensor_fault_s = meas.t_s
         finite = bool(np.isfinite(meas.y).all())  # a non-finite sample is not fused
@@ -406,10 +413,10 @@ class FlightCore:
                     self.jump.reset()  # the parameter belief was replaced, not learnt
                 else:
                     est = self._jump_step(meas.t_s, dt, finite, est)
-            if nav is not None and nav.inconsistent:
+            if held:
                 events = ()  # the parameters are held: nothing to judge
             else:
-                events = tuple(self.monitor.update(est))
+                events = tuple(self.monitor.update(est, self._sensor_pending(nav, meas.t_s)))
             if self.nav is not None:  # the belief a sensor fault can roll back to
                 # (est's, the filter's belief now, in arrays that are est's own copies,
                 # unless an inflation after gated readings has changed it since)
@@ -429,11 +436,10 @@ class FlightCore:
         for p in [p for p, tj in self._jumped.items()
                   if p not in self.monitor.active and meas.t_s - tj >= OPEN_AGAIN_S]:
             del self._jumped[p]  # a jump the monitor never raised: its wind is held again
-        if cfg.open_on_suspicion and not landed and not (nav is not None and nav.inconsistent):
+        if cfg.open_on_suspicion and not landed and not held:
             self._suspect(est)
         if self.innovation is not None:
-            self._innovation_step(meas, est, landed or freeze_theta or not finite or (
-                nav is not None and nav.inconsistent))
+            self._innovation_step(meas, est, landed or freeze_theta or not finite or held)
         if cfg.wind_states:
             if cfg.wind_rollback_s > 0 and not landed:
                 wb = self.ekf.wind_belief()
@@ -728,6 +734,45 @@ class FlightCore:
         past = [h for h in self._theta_hist if h[0] <= t_s]
         if past:
             self.ekf.set_theta_belief(*past[-1][1:])
+        self.monitor.drop_pending()  # what the monitor was timing was the sensor's doing
+
+    def _sensors_held(self, nav: NavHealth, t_s: float) -> bool:
+        """The parameters are held (not learnt, not judged) while the sensor check finds the
+        sensors inconsistent, unless the faulty reading is identified and corrected (or
+        dropped) and the check's window has stayed below sensor_pending_ratio of its bound for
+        CoreConfig.sensor_settle_s: the filter then fuses corrected readings, and a model fault
+        must still be found (the check keeps a reading found faulty for good, and its
+        "inconsistent" with it: over MAVLink, a soak with seed 23 reported none of the model
+        faults of the missions after a sensor fault until the simulation restarted). The
+        window rising again (the fault changed or went: the correction is now wrong) is a new
+        disagreement: the parameters go back to their belief before it and are held again."""
+        if not nav.inconsistent:
+            self._unexplained_s = None
+            return False
+        settle = self.config.sensor_settle_s
+        if not nav.sensor or self._unexplained_s is None:  # (identified at once: frozen)
+            self._unexplained_s = t_s
+            return True
+        m = nav.mean_nis
+        if math.isnan(m):  # the check's window restarted (a new flight): not yet known
+            self._unexplained_s = t_s
+        elif m > self.config.sensor_pending_ratio * nav.bound:
+            if t_s - self._unexplained_s >= settle:  # explained until now: a new disagreement
+                self._roll_back_theta(t_s - NAV_ROLLBACK_S)
+            self._unexplained_s = t_s
+        return t_s - self._unexplained_s < settle
+
+    def _sensor_pending(self, nav: NavHealth | None, t_s: float) -> bool:
+        """The sensor check's test is on its way to flagging (its window's mean NIS above
+        CoreConfig.sensor_pending_ratio of its bound, for at most sensor_pending_max_s): a
+        parameter fault raised now could be a sensor's bias read as a changed derivative."""
+        cfg = self.config
+        if nav is None or not nav.mean_nis > cfg.sensor_pending_ratio * nav.bound:
+            self._pending_since = None
+            return False
+        if self._pending_since is None:
+            self._pending_since = t_s
+        return t_s - self._pending_since < cfg.sensor_pending_max_s
 
     def update_model(self, est: StateEstimate) -> None:
         """The adaptive controller's model update from est alone: what a step with

@@ -419,3 +419,155 @@ def test_arming_ends_the_wind_hold_and_reopens_the_wind_belief():
     core.ekf.set_wind_belief(w, np.diag(4.0 * DEFAULT_WIND_P0))
     core.arm()
     assert np.allclose(np.diag(core.ekf.wind_belief()[1]), 4.0 * DEFAULT_WIND_P0)
+
+
+def test_a_deferred_update_raises_nothing_and_the_raise_goes_out_once_it_is_not():
+    # Given a Zcol 50 % off from t = 0, judged with the sensor check's decision pending
+    mon = FaultMonitor(NOMINAL, k_sigma=3.0, hold_s=0.5)
+    nom = nominal_vec()
+    sigma = 0.02 * np.abs(nom)
+    faulty = nom.copy()
+    faulty[1] *= 1.5
+    # When every update for 1 s (twice the hold) is deferred: nothing is raised
+    for t in np.round(np.arange(0.0, 1.0 + 1e-9, DT), 9):
+        assert mon.update(estimate(t, faulty, sigma), defer=True) == []
+    assert mon.active == {}
+    # Then the first update not deferred raises it (its hold ran meanwhile)
+    assert [e.param for e in mon.update(estimate(1.02, faulty, sigma))] == ["Zcol"]
+    # and once a pending raise is explained otherwise (drop_pending) its hold starts again
+    mon2 = FaultMonitor(NOMINAL, k_sigma=3.0, hold_s=0.5)
+    for t in np.round(np.arange(0.0, 1.0 + 1e-9, DT), 9):
+        mon2.update(estimate(t, faulty, sigma), defer=True)
+    mon2.drop_pending()
+    assert mon2.update(estimate(1.02, faulty, sigma)) == []
+    assert [e.param for e in mon2.update(estimate(1.52, faulty, sigma))] == ["Zcol"]
+
+
+def test_a_smaller_u_bias_is_the_sensors_not_an_xu_fault():
+    # Given sensor-bias-u with a 1 m/s bias (the soak's; over MAVLink, seed 23, it raised a
+    # false FAULT Xu 0.6 s after the onset): the innovation test opens Xu within 0.04 s and the
+    # monitor's 0.5 s hold ran out 0.02-0.1 s before the sensor check flagged
+    import dataclasses
+
+    from gcs_tools import scenario
+
+    base = scenario.load("sensor-bias-u")
+    scn = dataclasses.replace(base, faults=[dict(base.faults[0], value=1.0)], duration_s=30.0,
+                              seed=1, criteria={})
+    cores: list = []
+    m = scenario.run_inproc(scn, on_core=cores.append)
+    # When it is flown in process, Then the u reading is found biased within 1 s and no
+    # parameter fault is reported
+    core = cores[0]
+    assert core.sensor_fault is not None and core.sensor_fault[:2] == ("U", "bias")
+    assert core.sensor_fault[2] - 20.0 < 1.0
+    assert core.faults_raised == [], m.get("faults_reported")
+
+
+def test_a_model_fault_after_a_sensor_fault_is_still_found():
+    # Given sensor-bias-u (u biased 1.5 m/s from 20 s, identified and corrected within 1 s; the
+    # sensor check keeps the reading faulty for good) and the collective losing 70 % of its
+    # effectiveness at 45 s: the parameters were held, and the monitor silent, for as long as
+    # the check called the sensors inconsistent, i.e. for the rest of the flight (and over
+    # MAVLink for every later mission of the process)
+    import dataclasses
+
+    from gcs_tools import scenario
+
+    base = scenario.load("sensor-bias-u")
+    scn = dataclasses.replace(base, faults=[*base.faults, {"param": "col", "value": 0.3,
+                                                           "at_s": 45.0}],
+                              duration_s=60.0, criteria={})
+    cores: list = []
+    scenario.run_inproc(scn, on_core=cores.append)
+    # When it is flown in process, Then the collective's loss is reported within 3 s, and
+    # nothing else
+    core = cores[0]
+    assert core.sensor_fault is not None and core.sensor_fault[:2] == ("U", "bias")
+    assert sorted(core.faults_raised) == ["Ncol", "Zcol"]
+    assert core.first_fault_s is not None and 45.0 < core.first_fault_s < 48.0
+
+
+def fly_sensor_fault_cleared(at_s, clear_s, model_fault, until_s, speed=1.5, seed=3):
+    """The double circle in process (the plant library and the flight core, lockstep, as
+    gcs_tools.scenario.run_inproc flies it) with u biased 1 m/s from at_s to clear_s (the
+    ground station clearing it, as the soak does) and a model fault; the flight core after."""
+    from autopilot.core import FlightCore
+    from autopilot.guidance import Guidance
+    from autopilot.messages import Measurement
+    from gcs_tools import scenario
+    from sitl.faults import SENSOR_CHANNELS, ModelFault, SensorFault, SensorMode
+    from sitl.plant import NavSensor, Plant, PlantConfig
+    from sitl.sim_params import DEFAULT_NOISE
+
+    scn = scenario.Scenario("cleared", mission={"name": "double_circle", "speed_mps": speed},
+                            seed=seed)
+    sched = scenario._schedule(scn)
+    u = SENSOR_CHANNELS.index("U")
+    sched.set_sensor_fault(SensorFault(u, SensorMode.BIAS, 1.0, int(at_s * 1e6)))
+    sched.set_model_fault(ModelFault(*model_fault))
+    s_rng, w_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+    nominal = model.load("hover")
+    home = scenario.HOME
+    plant = Plant(nominal, PlantConfig(home_lat_deg=home[0], home_lon_deg=home[1],
+                                       home_alt_m=home[2]), scenario._initial(scn), sched,
+                  rng=w_rng)
+    sensor = NavSensor(list(DEFAULT_NOISE.values()), sched, s_rng)
+    mission = scenario.build_mission(scn)
+    assert mission is not None
+    guidance = Guidance(mission)
+    assert guidance.start()[0]
+    core = FlightCore(nominal)
+    while plant.s.t_us < int(until_s * 1e6):
+        truth = plant.truth()
+        assert not truth.crashed
+        if truth.t_s >= clear_s and u in sched.sensor:
+            sched.set_sensor_fault(None, u)
+        nav = sensor.measure(truth)
+        meas = Measurement.from_si(truth.t_s, nav.vel_body_mps, nav.rates_radps,
+                                   nav.euler_rad, nav.pos_ned_m)
+        sp, status = guidance.update(truth.t_s, *core.navigation(meas), truth.on_ground)
+        out = core.step(meas, sp, landed=truth.on_ground, excite=nav.pos_ned_m[2] < -3.0)
+        plant.set_command(out.command.u, True)
+        plant.advance(int(1e6 / core.config.rate_hz))
+    return core
+
+
+def test_a_sensor_fault_that_goes_away_is_no_model_fault_and_one_after_it_is_found():
+    # Given u biased 1 m/s from 30 s, identified and corrected, the bias gone at 43 s (the
+    # correction is then wrong by as much, until the check's bias estimate follows), and the
+    # collective losing 70 % of its effectiveness at 70 s
+    core = fly_sensor_fault_cleared(30.0, 43.0, ("col", 0.3, int(70e6)), 74.0)
+    # Then the bias is identified, nothing is reported for the 27 s after it went (held while
+    # the check disagrees again, the parameters rolled back), and the model fault is
+    assert core.sensor_fault is not None and core.sensor_fault[:2] == ("U", "bias")
+    assert "Xu" not in core.faults_raised
+    assert core.first_fault_s is not None and 70.0 < core.first_fault_s < 73.0, (
+        core.first_fault_s, core.faults_raised)
+
+
+def test_arming_with_reanchor_starts_a_parameter_in_fault_from_nominal():
+    # Given an Xu fault learnt and raised on the last flight (Xu 2.0, believed to 1e-4)
+    from autopilot.core import ARM_REOPEN_K, CoreConfig, FlightCore
+
+    nominal = model.load("hover")
+    core = FlightCore(nominal, CoreConfig(arm_reanchor=True))
+    names = core.config.theta_names
+    theta, P = core.ekf.theta_belief()
+    i_xu = names.index("Xu")
+    theta[i_xu] = 2.0
+    core.ekf.set_theta_belief(theta, P * 1e-4)
+    est = core.ekf.estimate()
+    for t in np.arange(0.0, 1.0, DT):
+        core.monitor.update(StateEstimate(t_s=t, x=est.x, theta=est.theta, theta_names=names,
+                                          P=est.P))
+    assert set(core.monitor.active) == {"Xu"}
+    # When the next flight is armed with CoreConfig.arm_reanchor
+    core.arm()
+    theta2, P2 = core.ekf.theta_belief()
+    # Then Xu starts from nominal, its variance still wide enough to find the fault again,
+    # and the other parameters keep their values
+    assert theta2[i_xu] == pytest.approx(nominal.Xu)
+    assert P2[i_xu, i_xu] >= ((2.0 - nominal.Xu) / ARM_REOPEN_K) ** 2 * (1 - 1e-9)
+    others = [i for i in range(len(names)) if i != i_xu]
+    assert np.array_equal(theta2[others], theta[others])

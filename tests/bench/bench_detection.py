@@ -13,7 +13,9 @@ times, half of them in wind; shuffled into chains of 1-4 missions flown by one f
 estimator carried over, as between a vehicle's missions). The chains fly in process on the
 report's campaign runner (a local process pool of ``--workers``, or Ray); ``--mavlink N`` also
 flies N single missions (drawn the same way, fresh estimator) through heli-sitl and
-heli-autopilot, one at a time.
+heli-autopilot, one at a time. Each crashed fault mission is then flown again, alone, by the
+oracle (``det.oracle_check``; ``--no-oracle`` skips it): a crash the oracle shares is the
+physical limit, and a crashed flight's identification is counted apart, never as a success.
 
 Sizes (nominal simulated seconds, fault missions per kind): test (0, 0; with --nominal-s for a
 hand-sized run), quick (600, 1), short (1800, 3), full (7200, 8: the issue's two hours of
@@ -27,6 +29,15 @@ crashed), two crashes (c08's Xu 2.86 at 2.80 m/s calm crashes the oracle too); w
 wind's rollback averaged, the jump's variance floor and the gusty-air hold from 0.6 ft/s at
 0.15: the same precision, recall, false reports and delays, Xu 3/3 (c10 1 s, c06 9 s), one
 crash (c08).
+
+Full, seed 13, 81 missions, 3.14 flight hours (1.98 nominal), one worker, 679 CPU s, on e57d992
+(rescored by the crash-aware scorer, the oracle check flown after): recall 100 % (32/32),
+precision 87 % (40/46: calm 100 %, windy 77 %), 6 false reports, all windy: 5 in c12's nominal
+mission after a calm Xu fault mission (none when it is flown on a fresh core, none with
+CoreConfig.arm_reanchor), one Xu during c24's Alon fault; 0 sensor reports; delays median/max
+0.8/2.8 s; within 10 % in 10 s Ac 8/8, Zcol and Ncol 8/8 (max 7 s), Xu 4/5 of the survived
+(c33's calm Xu 2.15 never), Alon 2/8; 3 crashes, all windy Xu faults: the oracle crashes c15's
+and c29's too, survives c34's (Xu 1.78 at 1.63 m/s in 1 m/s of wind: a shortfall).
 """
 
 from __future__ import annotations
@@ -79,6 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--core", type=json.loads, default={}, metavar="JSON",
                     help="CoreConfig overrides for every chain (in process), e.g. "
                          "'{\"jump_hypotheses\": [\"col\"]}': an A/B of a tuning")
+    ap.add_argument("--no-oracle", action="store_true",
+                    help="do not fly the crashed fault missions again with the oracle")
     ap.add_argument("--partial", type=Path,
                     help="append each mission's result here (JSON lines) as its chain ends")
     ap.add_argument("--score", type=Path, nargs="+", metavar="FILE",
@@ -125,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr, flush=True)
 
     results = det.fly(chains, args.backend, args.workers, args.address, done)
+    if not args.no_oracle:
+        det.oracle_check(results, chains)  # the crashed fault missions, flown by the oracle
     m_rng = np.random.default_rng([args.seed, 1])
     for i in range(args.mavlink):
         spec = mavlink_spec(m_rng, i, args)
