@@ -295,8 +295,8 @@ def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.See
         tt = t + t_offset
         meas = Measurement.from_si(tt, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
                                    nav.pos_ned_m)
-        sp, status = guidance.update(tt, nav.pos_ned_m, nav.vel_ned_mps, nav.euler_rad,
-                                     truth.on_ground)
+        pos, vel, euler = core.navigation(meas)  # filtered, a faulty reading corrected
+        sp, status = guidance.update(tt, pos, vel, euler, truth.on_ground)
         d = float(_point_to_polyline(truth.pos_ned_m[None, :], poly)[0])
         pe2 += d * d
         n_pe += 1
