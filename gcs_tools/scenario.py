@@ -57,7 +57,7 @@ from autopilot.guidance import Guidance
 from autopilot.lib import model
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.geodesy import DEFAULT_HOME, geodetic_to_ned
-from autopilot.lib.model import S
+from autopilot.lib.model import R50Params, S
 from autopilot.lib.units import FT_TO_M, M_TO_FT
 from autopilot.messages import Measurement, Setpoint
 from autopilot.mission import Mission, _point_to_polyline, path_error_m
@@ -214,6 +214,23 @@ def path_errors(points: Sequence[np.ndarray], poly: np.ndarray, chunk: int = 512
     return out
 
 
+def plant_and_sensor(scn: Scenario, seed: int | None = None
+                     ) -> tuple[R50Params, Plant, NavSensor]:
+    """The scenario's nominal model, its plant (home, initial state, faults, wind) and its
+    navigation sensor (noise, sensor faults), seeded from seed (default the scenario's): what
+    run_inproc flies, for a caller that steps the flight core itself."""
+    seed = scn.seed if seed is None else seed
+    nominal = model.load(scn.model)
+    sched = _schedule(scn)
+    s_rng, w_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+    plant = Plant(nominal, PlantConfig(home_lat_deg=HOME[0], home_lon_deg=HOME[1],
+                                       home_alt_m=HOME[2]), _initial(scn), sched,
+                  wind=scn.wind_config, rng=w_rng)
+    noise = dict(DEFAULT_NOISE)
+    noise.update(scn.noise)
+    return nominal, plant, NavSensor([noise[k] for k in DEFAULT_NOISE], sched, s_rng)
+
+
 def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = None,
                progress: Callable[[float, float], None] | None = None,
                record: list | None = None,
@@ -228,15 +245,8 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
     wall0 = time.monotonic()
     ctrl = controller or scn.controller
     seed = scn.seed if seed is None else seed
-    nominal = model.load(scn.model)
-    sched = _schedule(scn)
-    s_rng, w_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
-    plant = Plant(nominal, PlantConfig(home_lat_deg=HOME[0], home_lon_deg=HOME[1],
-                                       home_alt_m=HOME[2]), _initial(scn), sched,
-                  wind=scn.wind_config, rng=w_rng)
-    noise = dict(DEFAULT_NOISE)
-    noise.update(scn.noise)
-    sensor = NavSensor([noise[k] for k in DEFAULT_NOISE], sched, s_rng)
+    nominal, plant, sensor = plant_and_sensor(scn, seed)
+    sched = plant.faults
     cfg = CoreConfig(controller=ctrl, rate_hz=scn.rate_hz, **scn.core)
     core = FlightCore(nominal, cfg)
     if on_core is not None:

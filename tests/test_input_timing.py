@@ -16,21 +16,13 @@ import pytest
 
 from autopilot.core import CoreConfig, FlightCore
 from autopilot.guidance import Guidance
-from autopilot.lib import model
 from autopilot.messages import Measurement
 from gcs_tools import scenario as sc
-from sitl.plant import NavSensor, Plant, PlantConfig
 
 
 def fly_with_late_commands(tell_the_filter: bool, seconds: float = 40.0) -> FlightCore:
     scn = sc.load("nominal")
-    nominal = model.load(scn.model)
-    sched = sc._schedule(scn)
-    s_rng, w_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(2))
-    plant = Plant(nominal, PlantConfig(home_lat_deg=sc.HOME[0], home_lon_deg=sc.HOME[1],
-                                       home_alt_m=sc.HOME[2]), sc._initial(scn), sched,
-                  rng=w_rng)
-    sensor = NavSensor(list(sc.DEFAULT_NOISE.values()), sched, s_rng)
+    nominal, plant, sensor = sc.plant_and_sensor(scn)
     core = FlightCore(nominal, CoreConfig(rate_hz=50))
     guidance = Guidance(sc.build_mission(scn))
     guidance.start()

@@ -12,7 +12,7 @@ import pytest
 from autopilot import ap_params
 from autopilot.core import CoreConfig, FlightCore
 from autopilot.guidance import Guidance
-from autopilot.lib import model, proc_hints
+from autopilot.lib import proc_hints
 from autopilot.lib.atomic import backup_path
 from autopilot.messages import Measurement
 from autopilot.mission_store import MissionStore
@@ -20,7 +20,6 @@ from autopilot.vehicle.rt_trace import PARTS, RtTrace, blame
 from autopilot.vehicle.storage import BackgroundWriter, DeferredMissionStore
 from gcs_tools import mission_files
 from gcs_tools import scenario as sc
-from sitl.plant import NavSensor, Plant, PlantConfig
 
 DT_US = 20_000  # 50 Hz
 
@@ -115,13 +114,7 @@ def _fly(defer_every: int, seconds: float = 12.0, after: bool = False) -> Flight
     defer_every-th cycle (0: never); after: made after the command (FlightCore.update_model),
     as the vehicle does in real time."""
     scn = sc.load("fault-case-1")
-    nominal = model.load(scn.model)
-    sched = sc._schedule(scn)
-    s_rng, w_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(2))
-    plant = Plant(nominal, PlantConfig(home_lat_deg=sc.HOME[0], home_lon_deg=sc.HOME[1],
-                                       home_alt_m=sc.HOME[2]), sc._initial(scn), sched,
-                  rng=w_rng)
-    sensor = NavSensor(list(sc.DEFAULT_NOISE.values()), sched, s_rng)
+    nominal, plant, sensor = sc.plant_and_sensor(scn)
     core = FlightCore(nominal, CoreConfig(rate_hz=50))
     guidance = Guidance(sc.build_mission(scn))
     guidance.start()
