@@ -619,7 +619,7 @@ class FlightCore:
             var = max(var, (self.config.jump_var_rel * j.nu) ** 2)
         self.ekf.apply_jump(e, j.nu, var)
         if math.isfinite(j.since_s):  # confirmed for a while: the monitor's hold counts too
-            self.monitor.evidence(j.name, j.since_s)
+            self.monitor.evidence(j.name, j.since_s, t_s)
         for name, direction in self.monitor.hypotheses:
             if name == j.name:
                 for p in direction:

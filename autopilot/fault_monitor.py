@@ -120,6 +120,8 @@ class FaultMonitor:
 
     def reset(self) -> None:
         self._since: dict[str, float] = {}  # hypothesis -> time its (dis)agreement began
+        # hypothesis -> (since, until): other evidence (evidence()) its timer starts from
+        self._evidence: dict[str, tuple[float, float]] = {}
         self._raised: dict[str, list[str]] = {}  # hypothesis in force -> parameters it raised
         self._active: dict[str, FaultReport] = {}
         self._last_change = -math.inf  # a hypothesis was last raised or cleared
@@ -127,12 +129,14 @@ class FaultMonitor:
     def rearm(self) -> None:
         """A fresh arming: the pending timers restart; the faults in force stay."""
         self._since = {}
+        self._evidence = {}
         self._last_change = -math.inf
 
     def drop_pending(self) -> None:
         """What the parameters showed is explained otherwise (a sensor fault, their belief
         rolled back): the timers of the hypotheses not in force restart."""
         self._since = {k: v for k, v in self._since.items() if k in self._raised}
+        self._evidence = {}
 
     @property
     def active(self) -> dict[str, FaultReport]:
@@ -167,14 +171,24 @@ class FaultMonitor:
             return max(self.min_abs[n], rel * abs(self.nominal[n])) / abs(scale)
         return rel
 
-    def evidence(self, name: str, since_s: float) -> None:
-        """Other evidence (autopilot.jump_glr: a jump the innovations have shown for a while)
-        says hypothesis ``name`` has held since ``since_s``: its hold counts from then, if the
-        next ``update`` finds it significant (if not, the evidence is dropped with its timer).
-        Names that are no hypothesis, or are in force, are ignored."""
+    def evidence(self, name: str, since_s: float, t_s: float | None = None) -> None:
+        """Other evidence (autopilot.jump_glr: a jump the innovations have shown for a while),
+        given at ``t_s`` (default since_s), says hypothesis ``name`` has held since
+        ``since_s``: its hold counts from then whenever an ``update`` in the next hold_s
+        finds it significant. Kept that long, not only for the next update: a jump is applied
+        with its size's variance floored (CoreConfig.jump_var_rel), which leaves the jump alone
+        just under the monitor's k_sigma, so the first update's verdict is a knife edge (fault
+        case 1's Xu at jump_confirm_s 0.3 was reported 2.3 or 4.0 s after its onset as the
+        controller's model came one cycle earlier or later). Names that are no hypothesis, or
+        are in force, are ignored."""
         if name in self._raised or all(h[0] != name for h in self.hypotheses):
             return
-        self._since[name] = min(self._since.get(name, since_s), float(since_s))
+        since = float(since_s)
+        old = self._evidence.get(name)
+        until = (since if t_s is None else float(t_s)) + self.hold_s
+        self._evidence[name] = (since, until) if old is None else (
+            min(old[0], since), max(old[1], until))
+        self._since[name] = min(self._since.get(name, since), since)
 
     def update(self, est: StateEstimate, defer: bool = False) -> list[FaultReport]:
         """Feed one estimate; the faults raised or cleared by it (usually none).
@@ -194,6 +208,9 @@ class FaultMonitor:
         hyps = b.hyps
         by_name = {h.name: h for h in hyps}
         thr = self.k_sigma ** 2
+        if self._evidence:
+            self._evidence = {k: v for k, v in self._evidence.items()
+                              if v[1] >= t and k not in self._raised}
         events: list[FaultReport] = []
         # clear: a hypothesis in force no longer needed to explain the departure
         for name in list(self._raised):
@@ -232,7 +249,10 @@ class FaultMonitor:
                     continue
                 lam, delta = (0.0, 0.0) if fit is None else fit.glr(hyp.direction)
                 if lam > thr and abs(delta) > (hyp.floor_more if self._raised else hyp.floor):
-                    self._since.setdefault(name, t)
+                    start = self._since.setdefault(name, t)
+                    ev = self._evidence.get(name)
+                    if ev is not None and ev[0] < start:
+                        self._since[name] = ev[0]
                     scored.append((lam, hyp))
                 else:
                     self._since.pop(name, None)

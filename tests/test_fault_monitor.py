@@ -67,6 +67,25 @@ def test_raises_after_hold_not_before_with_the_right_fields():
     assert mon.update(estimate(2.02, faulty, sigma)) == []  # no repeat
 
 
+def test_other_evidence_starts_the_hold_when_significant_within_hold_s_not_only_at_once():
+    """A confirmed jump (autopilot.jump_glr) tells the monitor Xu has held since 0.6 s, at
+    1.0 s. The estimate the jump leaves is just short of significant at first (its variance
+    floored): the hold still counts from 0.6 s once an update within hold_s finds it, not from
+    that update; evidence older than hold_s is not used."""
+    nom = nominal_vec()
+    sigma = 0.02 * np.abs(nom)
+    faulty = nom.copy()
+    faulty[0] *= 2.0
+    for first_significant, raised_at in ((1.02, 1.1), (1.6, 2.1)):
+        mon = FaultMonitor(NOMINAL, k_sigma=3.0, hold_s=0.5, clear_s=2.0)
+        mon.evidence("Xu", 0.6, 1.0)
+        times = np.round(np.arange(1.0, 3.0, DT), 9)
+        events = run(mon, times, lambda t, f=first_significant: faulty if t >= f - 1e-9 else nom,
+                     lambda t: sigma)
+        assert [(e.param, e.active) for e in events] == [("Xu", True)]
+        assert events[0].t_s == pytest.approx(raised_at)
+
+
 def test_clears_after_clear_s_back_at_nominal():
     mon = FaultMonitor(NOMINAL, hold_s=1.0, clear_s=2.0)
     nom = nominal_vec()
