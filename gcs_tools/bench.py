@@ -445,11 +445,11 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
                     cur[f"update_{k}"] = v
             return changed
 
-        def cycle(meas, *a, **k):
-            cur.clear()
-            t0 = _cpu()
-            out = step(meas, *a, **k)
-            cur["step"] = _cpu() - t0
+        def flush() -> None:  # the cycle's record, once its deferred model update is in
+            if state.get("out") is None:
+                return
+            meas, out = state.pop("meas"), state.pop("out")
+            state["out"] = None
             if every_part:  # what no named part took (the step's own code, the clocks' cost)
                 cur["step_other"] = max(0.0, cur["step"] - sum(cur.get(p, 0.0)
                                                                for p in STEP_PARTS))
@@ -457,9 +457,28 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
             cur["cycle"] = cur["step"] + cur["telemetry"]
             for name, v in cur.items():
                 rec[name].append(v)
+
+        def cycle(meas, *a, **k):
+            flush()
+            cur.clear()
+            t0 = _cpu()
+            out = step(meas, *a, **k)
+            cur["step"] = _cpu() - t0
+            state["meas"], state["out"] = meas, out
             return out
 
+        def deferred_update(est):  # after the command (run_inproc): still the cycle's step
+            t0 = _cpu()
+            try:
+                return core_update(est)
+            finally:
+                cur["step"] = cur.get("step", 0.0) + _cpu() - t0
+                flush()
+
+        core_update = core.update_model
+        seen["flush"] = flush
         core.step = cycle
+        core.update_model = deferred_update
         if step_only:
             return
         core.ekf.step = timed("ekf", ekf_step)
@@ -479,6 +498,7 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
     try:
         wall0 = time.perf_counter()
         m = scenario.run_inproc(scn, on_core=on_core)
+        seen["flush"]()  # the last cycle
         wall = time.perf_counter() - wall0
     finally:
         telem.close()

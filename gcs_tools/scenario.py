@@ -299,8 +299,11 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
             "land", "land_approach", "idle", "done"))
         touching = guidance is not None and nav.pos_ned_m[2] > -1.0 and status.phase in (
             "land", "land_approach")
+        # the controller's model updated after the command, as the vehicle does it (its loop:
+        # the cycle's solve uses the model made from the last cycle's estimate)
         out = core.step(meas, sp, landed=truth.on_ground, excite=not near_ground,
-                        freeze_theta=touching)
+                        freeze_theta=touching, defer_model=True)
+        core.update_model(out.estimate)
         if stop is not None:
             stopped = stop(t, truth, out, trace.path_err[-1] if guidance is not None else None)
             if stopped is not None:

@@ -80,15 +80,18 @@ IDLE_SPEEDUP_MAX = 1000.0
 # its GCS tasks in the loop's spare time the same way)
 GCS_RESERVE = 0.4
 GCS_WAIT_MAX_S = 0.1
-# real time: the controller's model update (FlightCore.step's defer_model, then
-# FlightCore.update_model; an "anytime" part: the model in force stays valid) is made after the
-# command is out, so it never delays a command, and waits for a later cycle when the next
-# deadline is near (less than this much wall time left of the period), at most
-# MODEL_DEFER_MAX cycles in a row. An update measured 0.45 ms median, 1.7 ms at most on a quiet
-# machine, 3-5 ms under a load of 10; at --speed 8 the period is 2.5 ms and a cycle leaves
-# about 1.4 ms of it: an update then delays the next cycle's start by a millisecond or two, far
-# from the two periods that make an overrun; one demanded while the next state is already due
-# would add itself to a late cycle
+# the controller's model update (FlightCore.step's defer_model, then FlightCore.update_model;
+# an "anytime" part: the model in force stays valid) is made after the command is out, so it
+# never delays a command: the cycle's solve uses the model made from the last cycle's estimate.
+# Lockstep and in process (gcs_tools.scenario) do the same, every cycle, so that what is tested
+# there is the timing that flies in real time; in lockstep it also takes the update off the
+# path the plant waits on (the plant integrates the step meanwhile). In real time the update
+# waits for a later cycle when the next deadline is near (less than this much wall time left
+# of the period), at most MODEL_DEFER_MAX cycles in a row. An update measured 0.45 ms median,
+# 1.7 ms at most on a quiet machine, 3-5 ms under a load of 10; at --speed 8 the period is
+# 2.5 ms and a cycle leaves about 1.4 ms of it: an update then delays the next cycle's start by
+# a millisecond or two, far from the two periods that make an overrun; one demanded while the
+# next state is already due would add itself to a late cycle
 MODEL_RESERVE_S = 0.5e-3
 MODEL_DEFER_MAX = 10
 
@@ -358,7 +361,7 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         lead = 0.0 if self.lockstep else self.latency.lead_s()
         out = self.core.step(meas, sp, landed=self.commander.resting, excite=not near_ground,
                              freeze_theta=touching, applied=applied, lead_s=lead,
-                             defer_model=rt is not None)  # real time: after the command
+                             defer_model=True)  # the model's update: after the command
         step_cpu = time.thread_time() - cpu0
         self.core_cpu_s += step_cpu
         # the command goes out first: everything after it (reports, telemetry, the flight
@@ -401,6 +404,10 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         self.cycles += 1
         self._telemetry()
         self._home_news_out()
+        if rt is None:  # lockstep: every cycle, while the plant integrates the step
+            cpu0 = time.thread_time()
+            self.core.update_model(out.estimate)
+            self.core_cpu_s += time.thread_time() - cpu0
         if rt is not None:
             w_post = time.perf_counter()
             # the model update, an "anytime" part (the model in force stays valid), once the
