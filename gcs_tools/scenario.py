@@ -32,7 +32,9 @@ Scenario file fields:
 
 Metrics (keys other tools read): scenario, controller, completed, crashed, sim_s, wall_s,
 rms_path_error_m, max_path_error_m, final_output_error, fault_detected_s, faults_reported,
-params (per estimated parameter: truth, final, abs_err, converged_s), wind_rms_error_mps and
+params (per estimated parameter: truth, final, abs_err, converged_s), fault_late_s and
+sensor_fault_late_s (over MAVLink: how late the plant started the faults, by its own reports;
+the delays count from that onset), wind_rms_error_mps and
 wind_final_mps (the filter's wind estimate against the plant's wind, in process; None without
 wind states), plus passed and failures.
 """
@@ -42,6 +44,7 @@ from __future__ import annotations
 import concurrent.futures
 import json
 import math
+import re
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -494,7 +497,7 @@ def run_fleet(scn: Scenario, n: int, controller: str | None = None, seed: int | 
     """The scenario on N vehicles at once (system ids 1..N, one ground station; vehicle K's
     plant seeded seed + K - 1, so each flies its own noise and turbulence): the metrics of
     run_mavlink per vehicle (``vehicles``: system id -> metrics), ``passed`` when all pass."""
-    from gcs_tools.procs import MAX_VEHICLES, launch_fleet
+    from gcs_tools.procs import IDLE_PACE, MAX_VEHICLES, launch_fleet
 
     if not isinstance(n, int) or not 1 <= n <= MAX_VEHICLES:
         raise ValueError(f"vehicles: {n!r} out of range (1..{MAX_VEHICLES})")
@@ -504,7 +507,11 @@ def run_fleet(scn: Scenario, n: int, controller: str | None = None, seed: int | 
     for k in range(1, n + 1):
         _write_params(scn, ctrl, seed + k - 1, work / f"vehicle-{k}")
     wall0 = time.monotonic()
-    with launch_fleet(work, n, sitl_args=("--model", scn.model)) as fleet, \
+    # paced on the ground (IDLE_PACE), flat out once armed: N idle vehicles flat out flood the
+    # one ground station, and on a loaded machine the arming's COMMAND_ACK, queued behind their
+    # telemetry, missed all four tries (3 s each, wall clock)
+    with launch_fleet(work, n, sitl_args=("--model", scn.model),
+                      autopilot_args=IDLE_PACE) as fleet, \
             concurrent.futures.ThreadPoolExecutor(n) as pool:
         jobs = {k: pool.submit(_fly_one, v, scn, ctrl, None)
                 for k, v in fleet.vehicles.items()}
@@ -537,26 +544,46 @@ def _write_params(scn: Scenario, ctrl: str, seed: int, work: Path) -> None:
 
 def _fly_one(gs, scn: Scenario, ctrl: str, progress) -> dict[str, Any]:
     """The scenario flown on the vehicle gs targets: mission, arming, faults, the flight's
-    messages from that system only, its metrics."""
+    messages from that system only, its metrics.
+
+    Times are the vehicle's (simulation time), never the ground station's: t0 is the vehicle's
+    clock when the start's COMMAND_ACK arrived (taken on the link's I/O thread, not when a
+    loaded caller woke up), and each fault is measured from the onset the plant reports (its
+    "SIM: fault ... at T s" STATUSTEXT): T, or the vehicle's time when that report arrived if
+    the PARAM_SETs reached the plant after T (in lockstep the simulation runs on while a loaded
+    ground station lags; the plant then starts the fault on receipt). ``fault_late_s`` says by
+    how much the latest fault landed after its nominal onset (0.0: on time).
+    """
     mission = build_mission(scn)
     nominal = model.load(scn.model)
     names = tuple(scn.core.get("theta_names", model.ESTIMABLE))
     types = ["SIM_STATE", "NAMED_VALUE_FLOAT", "STATUSTEXT", "MISSION_ITEM_REACHED",
              "MISSION_CURRENT", "EXTENDED_SYS_STATE", "ATTITUDE"]
     sysid = gs.target_system
+    acked: list[float] = []
+
+    def ack_clock(cmd: int) -> Callable[[Any], bool]:
+        def pred(m) -> bool:  # on the I/O thread: the clock as of this ACK's arrival
+            if m.get_srcSystem() == sysid and m.command == cmd and not acked:
+                acked.append(gs.telemetry.vehicle_time_s() or 0.0)
+            return False
+        return pred
+
     with gs.subscribe(types, lambda m: m.get_srcSystem() == sysid) as w:
         if mission is not None:
             items = mission_files.double_circle(*HOME, **{
                 k: v for k, v in scn.mission.items() if k != "name"})
             gs.mission.upload(items)
             gs.action.arm()
-            gs.mission.start()
+            with gs.subscribe(["COMMAND_ACK"], ack_clock(300)):  # MAV_CMD_MISSION_START
+                gs.mission.start()
         else:
             items = None
-            res = gs.command_long(400, 1, 21196)  # airborne: a forced arm
+            with gs.subscribe(["COMMAND_ACK"], ack_clock(400)):
+                res = gs.command_long(400, 1, 21196)  # airborne: a forced arm
             if res != 0:
                 raise RuntimeError(f"scenario {scn.name}: arming refused ({res})")
-        t0 = gs.telemetry.vehicle_time_s() or 0.0
+        t0 = acked[0] if acked else gs.telemetry.vehicle_time_s() or 0.0
         for f in scn.faults:
             if "sensor" in f:
                 mode = f["mode"].lower()
@@ -570,9 +597,26 @@ def _fly_one(gs, scn: Scenario, ctrl: str, progress) -> dict[str, Any]:
     return _mavlink_metrics(scn, ctrl, m, mission, nominal, names)
 
 
+# the plant's report of a fault it scheduled (sitl.sim_params.apply_fault_group, sent as
+# "SIM: <text>"): the kind, and the onset in simulation seconds (mode "none": a clearing)
+_ONSET_RE = re.compile(
+    r"^SIM: (fault|sensor|actuator) \S+ (?!none )(?:.* )?at (-?\d+(?:\.\d+)?) s$")
+
+
+def plant_onset(text: str, vt: float) -> tuple[str, float] | None:
+    """(kind, effective onset s) from the plant's fault report received at vehicle time vt:
+    the onset it names, or vt if that is already past (the plant starts a fault whose onset
+    it received late at once); None for any other text. kind: fault | sensor | actuator."""
+    m = _ONSET_RE.match(text)
+    if m is None:
+        return None
+    return m.group(1), max(float(m.group(2)), vt)
+
+
 def _collect(w, gs, scn: Scenario, items, t0: float, progress) -> dict:
     last_seq = len(items) - 1 if items else None
     truth, est, texts = [], {}, []
+    onsets: dict[str, list[float]] = {}
     reached_last = landed = crashed = False
     vt = t0
     stall = time.monotonic()
@@ -584,14 +628,17 @@ def _collect(w, gs, scn: Scenario, items, t0: float, progress) -> dict:
             continue
         stall = time.monotonic()
         t = msg.get_type()
-        vt = gs.telemetry.vehicle_time_s() or vt
         comp = msg.get_srcComponent()
+        if t == "ATTITUDE":  # the vehicle's time in the queue's order (not the link's latest:
+            vt = max(vt, msg.time_boot_ms * 1e-3)  # a loaded reader lags behind the I/O thread)
         if t == "SIM_STATE":
             truth.append((vt, msg))
         elif t == "NAMED_VALUE_FLOAT" and comp == 1:
             est.setdefault(msg.name, []).append((msg.time_boot_ms * 1e-3, msg.value))
         elif t == "STATUSTEXT":
             texts.append((vt, comp, msg.text))
+            if (on := plant_onset(msg.text, vt)) is not None:
+                onsets.setdefault(on[0], []).append(on[1])
             if "CRASH" in msg.text:
                 crashed = True
                 break
@@ -610,12 +657,27 @@ def _collect(w, gs, scn: Scenario, items, t0: float, progress) -> dict:
         if progress is not None and t == "ATTITUDE" and msg.time_boot_ms % 5000 < 100:
             progress(vt - t0, scn.duration_s)
     return {"truth": truth, "est": est, "texts": texts, "crashed": crashed,
-            "completed": (landed if items else not crashed), "t0": t0, "t_end": vt}
+            "completed": (landed if items else not crashed), "t0": t0, "t_end": vt,
+            "onsets": onsets}
+
+
+def _onset(c: dict, kind: str, nominal: float | None) -> tuple[float | None, float | None]:
+    """(onset s from t0, lateness s) of the first fault of a kind: as the plant reported it,
+    else the nominal one (lateness None: the plant's report was not heard)."""
+    if nominal is None:
+        return None, None
+    heard = c["onsets"].get(kind)
+    if not heard:
+        return nominal, None
+    on = min(heard) - c["t0"]
+    return on, max(0.0, on - nominal)
 
 
 def _mavlink_metrics(scn, ctrl, c, mission, nominal, names) -> dict[str, Any]:
     t0 = c["t0"]
-    fault_t = min((f["at_s"] for f in scn.faults if "sensor" not in f), default=None)
+    fault_t, late = _onset(c, "fault", min((f["at_s"] for f in scn.faults if "sensor" not in f),
+                                           default=None))
+    sensor_t, sensor_late = _onset(c, "sensor", _sensor_fault_t(scn))
     sched = _schedule(scn)
     final_truth = sched.true_params(nominal, int(1e12))
     pe = []
@@ -659,11 +721,12 @@ def _mavlink_metrics(scn, ctrl, c, mission, nominal, names) -> dict[str, Any]:
         "fault_detected_s": (detected[0] - t0 - fault_t if detected and fault_t is not None
                              else None),
         "faults_reported": list(dict.fromkeys(raised)),
-        "sensor_fault_detected_s": _since(sensor[0] - t0 if sensor else None,
-                                          _sensor_fault_t(scn)),
+        "sensor_fault_detected_s": _since(sensor[0] - t0 if sensor else None, sensor_t),
         "sensor_fault_first_s": sensor[0] - t0 if sensor else None,
         "sensor_fault": [named[0][0], named[0][1].strip("():")] if named else None,
         "params": params,
+        # how late the plant started the faults (from its own reports; None: none heard)
+        "fault_late_s": late, "sensor_fault_late_s": sensor_late,
     }
     m["failures"] = check(scn, m)
     m["passed"] = not m["failures"]

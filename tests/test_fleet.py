@@ -119,8 +119,36 @@ def test_a_scenario_flies_on_two_vehicles_each_with_its_own_fault_and_noise(tmp_
         # estimate streams at 10 Hz). The "FAULT Ac" STATUSTEXT is one datagram, which a
         # loaded 2-core CI machine lost once on loopback (vehicle 2, all else passed): it is
         # not asserted per vehicle, only that the fleet's ground station heard one
+        # (counted from the onset the plant reported: on a loaded machine the fault's
+        # PARAM_SETs may reach it after the nominal onset, the simulation running on meanwhile)
         conv = r["params"]["Ac"]["converged_s"]
         assert r["completed"] and conv is not None and conv <= 10.0, (k, r["params"])
+        assert r["fault_late_s"] is not None and r["fault_late_s"] >= 0.0, r  # report heard
     assert any("Ac" in r["faults_reported"] for r in m["vehicles"].values()), m
     # each its own seed: the same mission, different noise
     assert m["vehicles"][1]["rms_path_error_m"] != m["vehicles"][2]["rms_path_error_m"]
+
+
+@pytest.mark.parametrize("name, value", [("ac", 5.0), ("su", "bias:0.5"), ("dlat", "lock")])
+def test_the_harness_reads_each_fault_onset_from_the_plants_own_report(name, value):
+    """scenario.plant_onset against the text the plant sends when a fault's parameters are set
+    (sitl.sim_params.apply_fault_group, as "SIM: <text>"): the onset it names when that is
+    still ahead, the arrival time when the set came late (the plant then starts it at once)."""
+    from autopilot.lib.params import ParamStore
+    from gcs_tools import scenario
+    from gcs_tools.gcs.faults import fault_params, fault_spec
+    from sitl import sim_params
+    from sitl.faults import FaultSchedule
+
+    kind = {"model": "fault"}.get(fault_spec(name).kind, fault_spec(name).kind)
+    for now_s, onset_s, want in ((3.0, 20.25, 20.25), (42.5, 20.25, 42.5)):
+        store, sched = ParamStore(sim_params.TABLE), FaultSchedule()
+        for pname, v in fault_params(name, value, at_s=onset_s):
+            store.set(pname, v)
+        text = "SIM: " + sim_params.apply_fault_group(sched, store, fault_spec(name).group,
+                                                      int(now_s * 1e6))
+        assert scenario.plant_onset(text, now_s) == (kind, want), text
+    store.set(fault_params(name, value)[-1][0], 0)  # cleared: no onset
+    cleared = "SIM: " + sim_params.apply_fault_group(sched, store, fault_spec(name).group, 0)
+    assert scenario.plant_onset(cleared, 1.0) is None, cleared
+    assert scenario.plant_onset("SIM: CRASH at t=3.00 s: hard landing", 1.0) is None
