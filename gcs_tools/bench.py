@@ -47,7 +47,8 @@ Sections (keys of the JSON):
 - ``realtime``: overruns per thousand cycles of heli-autopilot in real-time mode (the plant
   against the wall clock, streaming at SIM_SENS_HZ = twice the control rate) at 50 and
   100 Hz at 1x, and at 50 Hz at the speed factors SPEEDS (SIM_SPEEDUP: 2, 4, 8) and once more
-  at BURN_SPEED with a CPU-burning process on the machine's last CPU beside it, each with
+  at BURN_SPEED with a CPU-burning process on the machine's last CPU beside it (``--quick``:
+  at idle priority, burner_policy "idle", so that it does not take a CPU from other work), each with
   crashed / completed; from the autopilot's exit summary ("stopped after N cycles, M
   overruns": its whole run, startup and landing included), with their causes (the
   autopilot's "overrun causes" line: autopilot.vehicle.rt_trace), the states the plant sent a
@@ -122,11 +123,13 @@ _CORE_RE = re.compile(r"flight core ([\d.]+) s CPU in (\d+) cycles")
 def plan(quick: bool) -> dict[str, Any]:
     """How much each section measures (the full run: about 15 minutes on two cores)."""
     if quick:
+        # the burner at idle priority: in the test suite it would take the other worker's
+        # core (tests run two at once on two cores); the full run's burner competes
         return {"exchanges": 400, "lockstep_segment_s": 6.0, "realtime_segment_s": 3.0,
-                "cycle_sim_s": 5.5, "scenario_sim_s": 6.0, "campaign_steps": 1,
+                "burner_idle": True, "cycle_sim_s": 5.5, "scenario_sim_s": 6.0, "campaign_steps": 1,
                 "campaign_window_s": 3.0, "campaign_cases": (1,)}
     return {"exchanges": 3000, "lockstep_segment_s": None, "realtime_segment_s": None,
-            "cycle_sim_s": 30.0, "scenario_sim_s": None, "campaign_steps": 2,
+            "burner_idle": False, "cycle_sim_s": 30.0, "scenario_sim_s": None, "campaign_steps": 2,
             "campaign_window_s": 30.0, "campaign_cases": (1, 3)}
 
 
@@ -576,11 +579,15 @@ def _burn() -> None:
 
 
 @contextlib.contextmanager
-def cpu_burner():
-    """A process burning one CPU (the last one) for the duration of the block."""
+def cpu_burner(idle: bool = False):
+    """A process burning one CPU (the last one) for the duration of the block (idle: at
+    idle priority, see _burn)."""
     ctx = mp.get_context("spawn")
     proc = ctx.Process(target=_burn, daemon=True)
     proc.start()
+    if idle:  # SCHED_IDLE (Linux): it runs only when nothing else wants that CPU
+        with contextlib.suppress(AttributeError, OSError):
+            os.sched_setscheduler(proc.pid, os.SCHED_IDLE, os.sched_param(0))
     try:
         yield proc
     finally:
@@ -636,13 +643,15 @@ def bench_realtime(p: dict, work: Path, log) -> dict[str, Any]:
         log(f"real time: x{speed}, 50 Hz" + (", a CPU burner beside it" if burn else "")
             + ("" if p["realtime_segment_s"] is None else
                f", {p['realtime_segment_s']:g} s segment"))
-        with cpu_burner() if burn else contextlib.nullcontext():
+        with cpu_burner(p["burner_idle"]) if burn else contextlib.nullcontext():
             fl = fly_double_circle(work / f"rt-{key}", lockstep=False, rate_hz=CTRL_HZ,
                                    segment_s=p["realtime_segment_s"],
                                    sitl_params={"SIM_SENS_HZ": 2 * CTRL_HZ,
                                                 "SIM_SPEEDUP": speed},
                                    timeout_s=RT_TIMEOUT_S)
-        out[key] = _rt_row(fl, speed=speed, cpu_burner=burn, sim_sens_hz=2 * CTRL_HZ)
+        out[key] = _rt_row(fl, speed=speed, cpu_burner=burn, sim_sens_hz=2 * CTRL_HZ,
+                           **({"burner_policy": "idle" if p["burner_idle"] else "normal"}
+                              if burn else {}))
     return out
 
 
@@ -901,7 +910,8 @@ def table(entry: dict[str, Any]) -> str:
         for key, x in s.items():
             if not (isinstance(x, dict) and "speed" in x):
                 continue
-            label = f"x{x['speed']} 50 Hz" + (" + CPU burner" if x["cpu_burner"] else "")
+            label = f"x{x['speed']} 50 Hz" + (" + CPU burner" if x["cpu_burner"] else "") + (
+                " (idle priority)" if x.get("burner_policy") == "idle" else "")
             pre = x.get("preempted_per_1000") or {}
             lines.append(f"  {label:21s} {x['overruns_per_1000']:7.2f}  ({x['overruns']} of "
                          f"{x['cycles']} cycles{', CRASHED' if x['crashed'] else ''}"

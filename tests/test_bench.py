@@ -88,6 +88,8 @@ def test_bench_quick_json_and_history(tmp_path):
         assert set(rt["preempted_per_1000"]) == {"sitl", "autopilot"}, key
         assert rt["priority"].startswith(("SCHED_FIFO", "nice")), key  # the hint's outcome
     assert res["realtime"][f"x{bench.BURN_SPEED}_burn"]["cpu_burner"]
+    # --quick's burner at idle priority: beside the suite's other worker it takes no CPU
+    assert res["realtime"][f"x{bench.BURN_SPEED}_burn"]["burner_policy"] == "idle"
     ps = ls["per_step_ms"]
     assert ps["wall"] > 0 and ps["cpu_autopilot_core"] > 0 and ps["cpu_sitl"] > 0
     assert ps["preempted_sitl"] >= 0 and ps["preempted_autopilot"] >= 0
@@ -106,3 +108,13 @@ def test_bench_quick_json_and_history(tmp_path):
     lines = bench.read_history(hist)
     assert len(lines) == 2 and lines[0]["date"] == "earlier"
     assert lines[1]["results"] == res and lines[1]["commit"] == entry["commit"]
+
+
+def test_the_cpu_burner_runs_at_idle_priority_when_asked():
+    import os
+
+    with bench.cpu_burner(idle=True) as proc:
+        policy = os.sched_getscheduler(proc.pid)
+        assert proc.is_alive()
+    assert policy == os.SCHED_IDLE  # (the full run's burner: SCHED_OTHER, as it starts)
+    assert not proc.is_alive()
