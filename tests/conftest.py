@@ -358,6 +358,28 @@ def pytest_configure(config: pytest.Config) -> None:
                                   "heli-schedule")
 
 
+# -n auto: one and a half workers a CPU (3 on 2 cores), not one. The stack tests wait on the
+# wall clock for much of their time (real-time flights, refusals answered by silence, 1 Hz
+# heartbeats, process start-ups): on a loaded 2-core machine test_signing took 42 wall s for
+# 10 CPU s (its processes included), test_lossy 59 for 21, the quick bench 78 for 24, and with a
+# worker a core those waits left a core idle. Lockstep flights run in simulation time, so a
+# third worker slows them without changing them; the real-time tests stay in one xdist group.
+def workers_for(cpus: int) -> int:
+    """xdist workers for -n auto on a machine with this many usable CPUs."""
+    return max(1, cpus + cpus // 2)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
+    import os
+
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cpus = os.cpu_count() or 1
+    return workers_for(cpus)
+
+
 def _argv(args: Any) -> list[str]:
     """Popen's args as a list of strings (a command line is split as the shell would)."""
     if isinstance(args, str | bytes):
