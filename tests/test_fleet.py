@@ -123,8 +123,11 @@ def test_a_scenario_flies_on_two_vehicles_each_with_its_own_fault_and_noise(tmp_
         # PARAM_SETs may reach it after the nominal onset, the simulation running on meanwhile)
         conv = r["params"]["Ac"]["converged_s"]
         assert r["completed"] and conv is not None and conv <= 10.0, (k, r["params"])
-        assert r["fault_late_s"] is not None and r["fault_late_s"] >= 0.0, r  # report heard
+        assert r["fault_late_s"] is None or r["fault_late_s"] >= 0.0, r
     assert any("Ac" in r["faults_reported"] for r in m["vehicles"].values()), m
+    # the plant's report of the onset is one STATUSTEXT datagram too (None: not heard, the
+    # nominal onset used): heard from the fleet
+    assert any(r["fault_late_s"] is not None for r in m["vehicles"].values()), m
     # each its own seed: the same mission, different noise
     assert m["vehicles"][1]["rms_path_error_m"] != m["vehicles"][2]["rms_path_error_m"]
 
