@@ -312,7 +312,8 @@ def bench_lockstep(p: dict, work: Path, log: Callable[[str], None]) -> dict[str,
             "flight_rtf": rtf, "flight_exchanges_per_s": rtf * CTRL_HZ,
             "floor_exchanges_per_s": floor, "floor_exchanges_per_s_before": before,
             "floor_exchanges_per_s_after": after, "floor_rtf": floor / CTRL_HZ,
-            "floor_over_flight": floor / CTRL_HZ / rtf}
+            "floor_over_flight": floor / CTRL_HZ / rtf,
+            "flight_over_floor": rtf * CTRL_HZ / floor}  # issue 14's goal: at least 0.15
 
 
 # -- 2. the autopilot cycle, part by part -------------------------------------------------
@@ -841,7 +842,7 @@ def table(entry: dict[str, Any]) -> str:
         span = "whole mission" if s["whole_mission"] else f"{s['flight_sim_s']:.0f} s segment"
         lines += ["", "lockstep flight (sim s per wall s)          measured    floor   ratio",
                   f"  double circle, 3 processes ({span:>13s}) {s['flight_rtf']:8.1f} "
-                  f"{s['floor_rtf']:8.1f} {s['floor_over_flight']:7.2f}"
+                  f"{s['floor_rtf']:8.1f} {s['flight_rtf'] / s['floor_rtf']:7.3f}"
                   f"   (floor: pymavlink ping-pong, {s['floor_exchanges_per_s']:.0f}/s / 50)"]
         ps = s.get("per_step_ms", {})
         if "cpu_sitl" in ps:
