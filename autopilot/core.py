@@ -172,7 +172,7 @@ class FlightCore:
                                    shape=LoopShape().scaled(cfg.hinf_bandwidth))
         self.monitor = FaultMonitor({n: getattr(nominal, n) for n in names},
                                     k_sigma=cfg.fault_k_sigma, hold_s=cfg.fault_hold_s)
-        self.nav = NavCheck() if cfg.nav_check else None
+        self.nav = NavCheck(rearm_s=cfg.sensor_rearm_s) if cfg.nav_check else None
         self.jump = self._jump_bank()
         # the u channel's innovation test (CoreConfig.innovation_open): opens Xu on a step
         self.innovation = (InnovationStepTest(cfg.innovation_window, cfg.innovation_threshold)
@@ -741,11 +741,12 @@ class FlightCore:
         sensors inconsistent, unless the faulty reading is identified and corrected (or
         dropped) and the check's window has stayed below sensor_pending_ratio of its bound for
         CoreConfig.sensor_settle_s: the filter then fuses corrected readings, and a model fault
-        must still be found (the check keeps a reading found faulty for good, and its
-        "inconsistent" with it: over MAVLink, a soak with seed 23 reported none of the model
-        faults of the missions after a sensor fault until the simulation restarted). The
-        window rising again (the fault changed or went: the correction is now wrong) is a new
-        disagreement: the parameters go back to their belief before it and are held again."""
+        must still be found (the check keeps its "inconsistent" while the reading is faulty:
+        over MAVLink, a soak with seed 23 reported none of the model faults of the missions
+        after a sensor fault until the simulation restarted). The window rising again (the
+        fault changed or went: the correction is now wrong) is a new disagreement: the
+        parameters go back to their belief before it and are held again, until the check
+        trusts the reading again (CoreConfig.sensor_rearm_s) or the correction settles."""
         if not nav.inconsistent:
             self._unexplained_s = None
             return False

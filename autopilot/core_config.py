@@ -194,10 +194,17 @@ class CoreConfig:
     # fault-case table's flights (calm and windy) it never exceeded 0.51 of it. inf: off
     sensor_pending_ratio: float = 0.6
     sensor_pending_max_s: float = 1.0
-    # A reading identified faulty and corrected (or dropped) stays so (autopilot.nav_check);
-    # from sensor_settle_s after that, while the check's window is below sensor_pending_ratio of
+    # A reading identified faulty is corrected (or dropped) (autopilot.nav_check); from
+    # sensor_settle_s after that, while the check's window is below sensor_pending_ratio of
     # its bound, the parameters are learnt and judged again (FlightCore._sensors_held)
     sensor_settle_s: float = 2.0
+    # ... until the fault goes: the reading is trusted again once the check run on the raw
+    # readings has agreed for sensor_rearm_s (NavCheck's rearm_s), so a later sensor fault, on
+    # it or another reading, is found and flown through as the first was. Before, a reading
+    # found faulty stayed so for good: over MAVLink (bench_soak.py --seed 23) only the first
+    # sensor fault was reported, the later N/E freezes neither named nor flown through.
+    # None: for good
+    sensor_rearm_s: float | None = 1.0
     # At arming, a parameter in fault starts the flight from its nominal value (its variance
     # widened as before, so a fault still there is found again) instead of from the last
     # flight's faulted estimate (off: an experiment, see FlightCore.arm)
@@ -388,6 +395,11 @@ class CoreConfig:
                              f"off); sensor_pending_max_s {self.sensor_pending_max_s!r}: "
                              f"finite >= 0; sensor_settle_s {self.sensor_settle_s!r}: >= 0 "
                              "(inf: held for good)")
+        r = self.sensor_rearm_s
+        if r is not None and (isinstance(r, bool) or not isinstance(r, (int, float))
+                              or not (math.isfinite(r) and r > 0)):
+            raise ValueError(f"sensor_rearm_s {r!r}: finite > 0, or None (a reading found "
+                             "faulty stays so for good)")
         bad = set(self.theta_names) - set(ESTIMABLE)
         if bad:
             raise ValueError(f"theta_names: {sorted(bad)} not estimable ({ESTIMABLE})")

@@ -53,8 +53,19 @@ estimates the bias from the position or attitude fixes, and the reading minus th
 from then on (by the integrators, the joint filter, guidance). A position or angle reading
 found faulty is dropped: its channel is integrated from the (good) velocities or rates alone,
 restarted from its estimate of ``REWIND_S`` before the flag. The identification is reported
-in :class:`NavHealth` (``sensor``, ``mode``) and stays for the flight: the correction is what
-the vehicle flies on (:meth:`NavCheck.correct`).
+in :class:`NavHealth` (``sensor``, ``mode``): the correction is what the vehicle flies on
+(:meth:`NavCheck.correct`), until the fault goes.
+
+Re-arming. While a reading is found faulty, the same check runs on the raw readings (a shadow
+started at the identification). A sensor fault that goes (a bias or freeze cleared) leaves the
+raw readings consistent again: once the shadow's window is below ``REARM_RATIO`` of its bound,
+the reading not stuck, for ``REARM_S`` (or at once while this check's own window, fed the now
+wrong correction, is above its bound), the reading is trusted again (``NavHealth.cleared``) and
+the shadow's filters carry on as the check's. A later fault on any reading is then flagged and
+named as the first was. A fault still there keeps the shadow above it (a 0.5 m/s bias on u: a
+mean NIS near 20 against 9), a frozen reading is stuck, and a dropped position or angle must
+also be back on its dead-reckoned estimate (``REARM_K``): a constant bias on it is consistent
+with the velocities or rates, only its onset was not.
 """
 
 from __future__ import annotations
@@ -88,6 +99,16 @@ LIVELY_GAIN = 0.05  # the mean step's averaging gain per sample (about 1 s)
 JUMP_SIGMA = 6.0  # a step (or innovation) this many sigma is a jump
 JUMP_N = 5  # a velocity or rate step: the mean of the next JUMP_N readings less the last JUMP_N
 REWIND_S = 1.0  # a dropped position or angle restarts from its estimate this long before
+# Re-arming: a reading found faulty is trusted again (no longer corrected or dropped) once the
+# same check run on the raw readings (the shadow, started when the reading is identified) has
+# had its window's mean NIS below REARM_RATIO of its bound, and the reading has not been stuck,
+# for REARM_S: the fault cleared (over MAVLink the ground station clears it, FLT_SNS_MODE 0).
+# Then a later fault, on it or another reading, is flagged and named as the first was.
+REARM_S = 1.0
+REARM_RATIO = 0.6
+# A dropped position or angle must also be back within REARM_K sigma of its dead-reckoned
+# estimate (a constant bias on it is consistent with the velocities or rates)
+REARM_K = 3.0
 # Bias random walk of a corrected reading per mode (units^2 / s): a bias holds, a drift moves, a
 # frozen reading's "bias" is the whole motion of the true value
 BIAS_WALK = {"bias": 1e-4, "drift": 0.05, "freeze": 5.0}
@@ -185,6 +206,7 @@ class NavHealth:
     mode: str = ""  # its fault: freeze, bias or drift
     identified: bool = False  # the faulty reading was identified with this update
     bias: float = math.nan  # the corrected reading's estimated bias (SI), nan otherwise
+    cleared: str = ""  # the reading trusted again with this update (its fault went), else ""
 
 
 def euler_rates(phi: float, theta: float, pqr) -> np.ndarray:
@@ -243,22 +265,48 @@ class NavCheck:
 
     def __init__(self, rate_sigma=RATE_SIGMA, meas_sigma=MEAS_SIGMA, margin: float = 2.0,
                  q_walk=Q_WALK, window_s: float = 1.0, threshold: float = 0.9999,
-                 floor: float = 15.0) -> None:
+                 floor: float = 15.0, rearm_s: float | None = REARM_S,
+                 rearm_ratio: float = REARM_RATIO, identify: bool = True) -> None:
         """margin: factor on the rate noise; q_walk: random-walk variance per second per
         channel (units^2 / s); window_s, threshold: the NIS test (NisMonitor); floor: the mean
-        NIS (6 dof: about 6 when consistent) never flags below it."""
+        NIS (6 dof: about 6 when consistent) never flags below it; rearm_s, rearm_ratio: a
+        reading found faulty is trusted again once the raw readings' check (the shadow) has
+        stayed below rearm_ratio of its bound, the reading not stuck, for rearm_s (None: a
+        reading found faulty stays so for good); identify: name the faulty reading when the
+        test flags (False: the shadow, which only tests)."""
+        for name, v in (("rearm_s", rearm_s), ("rearm_ratio", rearm_ratio)):
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v)
+                                      and v > 0.0):
+                raise ValueError(f"NavCheck: {name} must be a finite positive number, got {v!r}")
+        if rearm_ratio >= 1.0:
+            raise ValueError(f"NavCheck: rearm_ratio must be below 1, got {rearm_ratio!r}")
+        self._args = dict(rate_sigma=rate_sigma, meas_sigma=meas_sigma, margin=margin,
+                          q_walk=q_walk, window_s=window_s, threshold=threshold, floor=floor)
         self.q_rate = (margin * np.asarray(rate_sigma, dtype=float)) ** 2
         self.r = np.asarray(meas_sigma, dtype=float) ** 2
         self.q_walk = np.asarray(q_walk, dtype=float)
         self.floor = float(floor)
+        self.rearm_s = None if rearm_s is None else float(rearm_s)
+        self.rearm_ratio = float(rearm_ratio)
+        self.identify = identify
         self.monitor = NisMonitor(dof=len(CHANNELS), window_s=window_s, threshold=threshold)
-        self.sensor = ""  # the reading found faulty, kept until reset()
+        self.sensor = ""  # the reading found faulty, kept until it agrees again (or reset())
         self.mode = ""
+        self.cleared = ""  # the reading last trusted again (re-armed), "" before any
+        self._shadow: NavCheck | None = None  # the raw readings' check while one is faulty
+        self._shadow_t0 = math.inf  # ... started at
+        self._agree_since: float | None = None  # ... agreeing since
         self.reset()
 
     def reset(self) -> None:
         """Forget the filters and the history (on the ground). A reading found faulty stays
-        faulty (a sensor does not heal by landing); its correction restarts."""
+        faulty (a sensor does not heal by landing); its correction restarts, and so does the
+        check of the raw readings that re-arms it."""
+        self._shadow = None  # (made again on the next sample)
+        if not hasattr(self, "_dr_var"):
+            self._dr_var = 0.0  # a dropped reading's dead-reckoned variance since the drop
+        self._shadow_t0 = math.inf
+        self._agree_since = None
         bias = getattr(self, "_bias", None)
         self._b0: float | None = None if bias is None else float(bias.x[3])
         self.monitor.reset()
@@ -342,6 +390,57 @@ class NavCheck:
             raise ValueError(f"NavCheck.update: 12 readings (3 + 3 + 3 + 3), got {raw.shape}")
         if not np.isfinite(raw).all():
             return self._health(t_s, math.nan, False)
+        h = self._update(t_s, raw)
+        if self.sensor and not h.identified and self.rearm_s is not None:
+            h = self._watch_clear(t_s, raw, h)
+        return h
+
+    def _watch_clear(self, t_s: float, raw: np.ndarray, h: NavHealth) -> NavHealth:
+        """The faulty reading's re-arming (REARM_S): the shadow check of the raw readings steps
+        with this sample; once it agrees (its mean NIS below rearm_ratio of its bound, the
+        reading not stuck) for rearm_s, or at once while it agrees and this check's window,
+        fed the correction, is above its bound (the fault went: the correction is now what is
+        wrong), the reading is trusted again and the shadow's filters become this check's."""
+        if self._shadow is None:
+            self._shadow = NavCheck(**self._args, rearm_s=None, identify=False)
+            self._shadow_t0 = t_s
+        sh = self._shadow.update(t_s, raw[0:3], raw[3:6], raw[6:9], raw[9:12])
+        c = SENSORS.index(self.sensor)
+        # (the shadow's window full: a window of its first samples says little)
+        agree = (t_s - self._shadow_t0 >= self.monitor.window_s and math.isfinite(sh.mean_nis)
+                 and sh.mean_nis < self.rearm_ratio * sh.bound and self._stuck[c] < STUCK_N)
+        if agree and c in INTEGRATED and self.s is not None:
+            # a position or angle biased by a constant is consistent with the velocities or
+            # rates (only its jump was not): the reading must also be back on the channel's
+            # dead-reckoned estimate
+            ch = INTEGRATED.index(c)
+            y = raw[c] - self.s[ch]
+            if ch >= 3:
+                y = wrap_pi(y)
+            agree = abs(y) < REARM_K * math.sqrt(self._dr_var + self.r[ch])
+        if not agree:
+            self._agree_since = None
+            return h
+        if self._agree_since is None:
+            self._agree_since = t_s
+        assert self.rearm_s is not None
+        if t_s - self._agree_since < self.rearm_s and not h.mean_nis > h.bound:
+            return h
+        # re-armed: the shadow's filters, window and history (all of the raw readings) go on
+        # as this check's; the stillness bookkeeping was of the raw readings already
+        shadow = self._shadow
+        self.s, self.P, self.t_s = shadow.s, shadow.P, shadow.t_s
+        self.rate_prev, self._hist, self.monitor = shadow.rate_prev, shadow._hist, shadow.monitor
+        self._per_channel, self._per_sum = shadow._per_channel, shadow._per_sum
+        self.cleared, self.sensor, self.mode = self.sensor, "", ""
+        self._bias, self._b0, self._pending = None, None, False
+        self._shadow, self._agree_since = None, None
+        self.inconsistent = False
+        return NavHealth(float(t_s), sh.nis, sh.mean_nis, sh.bound, False, h.inconsistent,
+                         sh.worst, cleared=self.cleared)
+
+    def _update(self, t_s: float, raw: np.ndarray) -> NavHealth:
+        """update()'s check and correction of one finite sample."""
         if self._last is not None:
             self._stuck, self._step_avg, self._lively = _track_still(
                 raw, self._last, self._stuck, self._step_avg, self._lively)
@@ -380,6 +479,9 @@ class NavCheck:
         self.rate_prev = rate
         self.s, self.P, nis_i, yn = _filter_step(z, s_pred, self.P, self.q_rate, self.q_walk,
                                                  self.r, dt)
+        if self.sensor and not self._pending and SENSORS.index(self.sensor) in INTEGRATED:
+            ch = INTEGRATED.index(SENSORS.index(self.sensor))  # dead-reckoned: its variance
+            self._dr_var += self.q_rate[ch] * dt * dt + self.q_walk[ch] * dt
         self._hist.append((t_s, raw, yn, self.s.copy()))
         while self._hist and self._hist[0][0] < t_s - HISTORY_S:
             self._hist.popleft()
@@ -473,6 +575,7 @@ class NavCheck:
                     prev = (t, rate)
                 self.s[ch] = acc
                 self.P[ch] = self.r[ch]
+                self._dr_var = REWIND_S * (self.q_rate[ch] + self.q_walk[ch])
             return
         group, k = divmod(c, 3)
         z = raw[[9, 10, 11]] if group == 0 else raw[[6, 7, 8]]
@@ -524,7 +627,7 @@ class NavCheck:
             ps = self._per_sum  # (np.argmax's: the first of the largest)
             worst = CHANNELS[max(range(len(ps)), key=ps.__getitem__)]
         identified = False
-        if self.inconsistent and not self.sensor and self._hist:
+        if self.identify and self.inconsistent and not self.sensor and self._hist:
             self.sensor, self.mode, b0 = self._identify(worst)
             self._b0 = b0
             self._pending = True

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from autopilot.core_config import CoreConfig
 from autopilot.lib.frames import body_to_ned
 from autopilot.nav_check import CHANNELS, SENSORS, NavCheck
 from gcs_tools import scenario
@@ -125,6 +126,75 @@ def test_the_faulty_reading_is_named_and_flown_through(channel, mode, value, sen
     if channel in (0, 1, 5) and mode == "bias":
         assert hs[-1].bias == pytest.approx(value, abs=0.1 * value)
     assert all(h.inconsistent and h.sensor == sensor for h in hs if h.t_s >= first.t_s)
+
+
+def _faults(spec):
+    """fault(t, y) for _flight from (reading, mode, value, onset_s, cleared_s) tuples."""
+    frozen = {}
+
+    def fault(t, y):
+        y = y.copy()
+        for ch, mode, value, t0, t1 in spec:
+            if t0 <= t < t1:
+                if mode == "bias":
+                    y[ch] += value
+                elif mode == "drift":
+                    y[ch] += value * (t - t0)
+                else:
+                    y[ch] = frozen.setdefault((ch, t0), y[ch])
+        return y
+    return fault
+
+
+@pytest.mark.parametrize("first,second", [
+    ((0, "bias", 1.0), (9, "freeze", 0.0)),  # u biased, then the north position frozen
+    ((9, "freeze", 0.0), (1, "bias", 0.8)),  # north frozen, then v biased
+    ((11, "drift", 1.0), (0, "bias", 0.5)),  # height drifting, then u biased
+    ((6, "freeze", 0.0), (5, "bias", 0.05)),  # roll frozen, then r biased
+    ((0, "bias", 1.0), (0, "bias", -1.0)),  # the same reading twice
+    ((10, "bias", 1.0), (10, "freeze", 0.0)),  # east biased (dropped), then frozen
+])
+def test_a_reading_is_trusted_again_once_its_fault_goes_and_a_later_one_is_found(first, second):
+    # Given a first sensor fault from 10 to 20 s and a second from 30 to 40 s
+    hs = _flight(np.random.default_rng(2), 50.0, _faults([(*first, 10.0, 20.0),
+                                                            (*second, 30.0, 40.0)]))
+    named = [h for h in hs if h.identified]
+    cleared = [h for h in hs if h.cleared]
+    # Then each is named when it begins, as fast as on a fresh check (1.5 s: a 0.5 m/s bias
+    # on u takes 1.2), and nothing else is
+    assert [(h.sensor, h.mode) for h in named] == [
+        (SENSORS[first[0]], "drift" if first[1] == "drift" else first[1]),
+        (SENSORS[second[0]], second[1])], named
+    assert 10.0 <= named[0].t_s <= 11.5 and 30.0 <= named[1].t_s <= 31.5, named
+    # and each reading is trusted again within 5 s of its fault going, not before
+    assert [h.cleared for h in cleared] == [SENSORS[first[0]], SENSORS[second[0]]], cleared
+    assert 20.0 < cleared[0].t_s < 25.0 and 40.0 < cleared[1].t_s < 45.0, cleared
+    assert all(h.changed and not h.inconsistent and not h.sensor for h in cleared)
+    # and while the reading is faulty the check flies the correction; after, the raw readings
+    assert all(h.sensor for h in hs if named[0].t_s <= h.t_s < cleared[0].t_s)
+    assert not any(h.inconsistent for h in hs if cleared[0].t_s <= h.t_s < 30.0)
+    assert not any(h.inconsistent for h in hs if h.t_s >= cleared[1].t_s)
+
+
+@pytest.mark.parametrize("fault", [(0, "bias", 0.5), (10, "bias", 1.0), (9, "freeze", 0.0),
+                                   (5, "bias", 0.05), (11, "drift", 0.5)])
+def test_a_fault_that_stays_is_never_trusted_again(fault):
+    # Given a sensor fault from 10 s to the end (a constant bias on a position too: kinematically
+    # consistent after its onset, but not back on the dead-reckoned estimate)
+    hs = _flight(np.random.default_rng(3), 60.0, _faults([(*fault, 10.0, math.inf)]))
+    # Then the reading stays faulty
+    first = next(h for h in hs if h.identified)
+    assert first.sensor == SENSORS[fault[0]]
+    assert not any(h.cleared for h in hs)
+    assert all(h.sensor == first.sensor for h in hs if h.t_s >= first.t_s)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf, "1"])
+def test_a_bad_rearm_time_is_refused(bad):
+    with pytest.raises(ValueError, match="rearm_s"):
+        NavCheck(rearm_s=bad)
+    with pytest.raises(ValueError, match="sensor_rearm_s"):
+        CoreConfig(sensor_rearm_s=bad)
 
 
 def test_the_running_window_sums_equal_the_window_recomputed():
