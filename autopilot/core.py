@@ -206,6 +206,7 @@ class FlightCore:
         self._theta_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._pending_since: float | None = None  # the sensor check's test on its way (since)
         self._unexplained_s: float | None = None  # the sensors last disagreed unexplained
+        self._rearmed_s = -math.inf  # a reading found faulty was last trusted again
         self._probe_until = -math.inf
         self._rejected_run = 0
         self._last_used = cfg.controller
@@ -747,10 +748,18 @@ class FlightCore:
         fault changed or went: the correction is now wrong) is a new disagreement: the
         parameters go back to their belief before it and are held again, until the check
         trusts the reading again (CoreConfig.sensor_rearm_s) or the correction settles."""
+        settle = self.config.sensor_settle_s
+        if nav.cleared:
+            # the reading is trusted again: the fault went up to a second or two ago, and since
+            # then its correction was wrong; the filter's states were fed it (the parameters
+            # held, or not yet). Back to the oldest belief kept, and held for sensor_settle_s
+            # while the states settle on the raw readings (in process, u biased 1 m/s from 30 s
+            # to 40 s at 1.5 m/s, trusted again at 41.3 s: FAULT Xu 0.6 s later, without this)
+            self._roll_back_theta(t_s - 2 * NAV_ROLLBACK_S)
+            self._rearmed_s = t_s
         if not nav.inconsistent:
             self._unexplained_s = None
-            return False
-        settle = self.config.sensor_settle_s
+            return t_s - self._rearmed_s < settle
         if not nav.sensor or self._unexplained_s is None:  # (identified at once: frozen)
             self._unexplained_s = t_s
             return True

@@ -397,3 +397,83 @@ def test_the_plain_float_pieces_equal_the_numpy_ones_they_replace():
 
     _flight(np.random.default_rng(4), 12.0, bias, after)
     assert seen[0] == "" and seen[-1] == "U"  # before and after the reading was corrected
+
+
+def _fly_sensor_faults(faults, rearm_s=1.0, speed=1.5, seed=3):
+    """The double circle in process (scenario.plant_and_sensor's plant and sensor, the flight
+    core, lockstep, as run_inproc flies it) with sensor faults (reading, mode, value, onset_s,
+    cleared_s) set and cleared by the ground station (as the soak does). Returns (the
+    identifications and re-armings [(t, sensor, mode, cleared)], the true position's distance
+    to the path each cycle [(t, m)], the core, completed (False: crashed or out of time))."""
+    from autopilot.core import FlightCore
+    from autopilot.guidance import Guidance
+    from autopilot.messages import Measurement
+    from autopilot.mission import _point_to_polyline
+    from sitl.faults import SENSOR_CHANNELS, SensorFault, SensorMode
+
+    scn = scenario.Scenario("two-sensor-faults",
+                            mission={"name": "double_circle", "speed_mps": speed}, seed=seed)
+    nominal, plant, sensor = scenario.plant_and_sensor(scn)
+    sched = plant.faults
+    core = FlightCore(nominal, CoreConfig(sensor_rearm_s=rearm_s))
+    mission = scenario.build_mission(scn)
+    assert mission is not None
+    poly = mission.path_ned_m()
+    guidance = Guidance(mission)
+    assert guidance.start()[0]
+    todo = sorted(faults, key=lambda f: f[3])
+    live: dict[int, float] = {}  # channel -> cleared at
+    events, err = [], []
+    completed = False
+    while plant.s.t_us < int(400e6) and not completed:
+        truth = plant.truth()
+        if truth.crashed:
+            break
+        t = truth.t_s
+        while todo and t >= todo[0][3]:
+            name, mode, value, t0, t1 = todo.pop(0)
+            ch = SENSOR_CHANNELS.index(name)
+            sched.set_sensor_fault(SensorFault(ch, SensorMode[mode.upper()], value,
+                                               int(round(t * 1e6))))
+            live[ch] = t1
+        for ch, t1 in list(live.items()):
+            if t >= t1:
+                sched.set_sensor_fault(None, ch)
+                del live[ch]
+        nav = sensor.measure(truth)
+        meas = Measurement.from_si(t, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
+                                   nav.pos_ned_m)
+        sp, status = guidance.update(t, *core.navigation(meas), truth.on_ground)
+        completed = status.mission_state == "complete"
+        out = core.step(meas, sp, landed=truth.on_ground, excite=nav.pos_ned_m[2] < -3.0)
+        h = out.nav
+        if h is not None and (h.identified or h.cleared):
+            events.append((t, h.sensor, h.mode, h.cleared))
+        err.append((t, float(_point_to_polyline(truth.pos_ned_m[None, :], poly)[0])))
+        plant.set_command(out.command.u, True)
+        plant.advance(int(1e6 / core.config.rate_hz))
+    return events, err, core, completed
+
+
+@pytest.mark.timeout(900)
+def test_two_sensor_faults_in_sequence_are_each_found_and_flown_through():
+    """In flight, in process: u biased 1 m/s from 30 s to 40 s (the ground station clears it),
+    then the north position frozen from 60 s to 75 s: each is named within a second of its
+    onset and flown through (the true position within 3 m of the path all along), the u reading
+    trusted again between them, and no parameter fault reported. Before the check re-armed
+    (sensor_rearm_s None), u stayed "faulty" for the flight and its now wrong correction was
+    flown: the freeze was never named, and the vehicle crashed."""
+    faults = [("U", "bias", 1.0, 30.0, 40.0), ("N", "freeze", 0.0, 60.0, 75.0)]
+    events, err, core, completed = _fly_sensor_faults(faults)
+    named = [(round(t, 2), s, m) for t, s, m, c in events if not c]
+    cleared = [(round(t, 2), c) for t, s, m, c in events if c]
+    assert [(s, m) for _, s, m in named] == [("U", "bias"), ("N", "freeze")], events
+    assert 30.0 <= named[0][0] <= 31.0 and 60.0 <= named[1][0] <= 61.0, events
+    assert [c for _, c in cleared][:1] == ["U"] and 40.0 < cleared[0][0] < 45.0, events
+    assert completed
+    worst = max(e for _, e in err)
+    assert worst < 3.0, worst
+    assert core.faults_raised == [], core.faults_raised
+
+    events, err, core, completed = _fly_sensor_faults(faults, rearm_s=None)
+    assert not completed or [(s, m) for t, s, m, c in events] == [("U", "bias")], events

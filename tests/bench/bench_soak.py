@@ -110,6 +110,11 @@ class MissionRecord:
     fault_reports: list[str] = field(default_factory=list)  # the autopilot's FAULT ... texts
     sensor_reports: list[str] = field(default_factory=list)  # EKF: sensors disagree ...
     false_sensor_reports: int = 0  # of those, outside every sensor fault (onset to clear + 5 s)
+    # EKF: sensor fault X (mode) ...: the reading named, as "t reading mode" (t after
+    # MISSION_START), and of the injected sensor faults, the seconds from onset to their reading
+    # being named (None: not named before it was cleared)
+    sensor_named: list[str] = field(default_factory=list)
+    sensor_delays_s: list[float | None] = field(default_factory=list)
     # FAULT texts naming no parameter of a model fault injected before them (a false report)
     unexpected_fault_reports: int = 0
     crash: str = ""
@@ -251,6 +256,9 @@ class Soak:
                     if not any(f.clear_after_s is None and f.at_s <= ts
                                and param in FAULTED[FAULT_KIND[f.name]] for f in rec.faults):
                         rec.unexpected_fault_reports += 1
+                elif comp == 1 and text.startswith("EKF: sensor fault "):
+                    words = text.split()
+                    rec.sensor_named.append(f"{ts:.2f} {words[3]} {words[4].strip('():')}")
                 elif comp == 1 and text.startswith("EKF: sensors disagree"):
                     rec.sensor_reports.append(f"{ts:.0f}s {text}")
                     if not any(f.clear_after_s is not None
@@ -273,6 +281,7 @@ class Soak:
                 break
         rec.sim_s = self.vt() - t0
         rec.wall_s = time.monotonic() - wall0
+        rec.sensor_delays_s = sensor_delays(rec)
         if truth and rec.outcome == "completed":
             pos = np.array([geodetic_to_ned(la, lo, al, *HOME) for la, lo, al in truth])
             pe = path_error_m(pos, mission)
@@ -396,6 +405,24 @@ def exit_summaries(procs: dict) -> dict:
     return out
 
 
+SENSOR_READING = {"su": "U", "sv": "V", "sn": "N", "se": "E"}  # fault name -> reading named
+
+
+def sensor_delays(rec: MissionRecord) -> list[float | None]:
+    """Per injected sensor fault of the mission (in order), the seconds from its onset to the
+    autopilot naming its reading (the first "EKF: sensor fault" text for it between the onset
+    and the clear), None if it was not named."""
+    named = [(float(t), r) for t, r, _ in (x.split() for x in rec.sensor_named)]
+    out: list[float | None] = []
+    for f in rec.faults:
+        if f.clear_after_s is None:
+            continue
+        hits = [t - f.at_s for t, r in named if r == SENSOR_READING.get(f.name)
+                and f.at_s <= t <= f.at_s + f.clear_after_s]
+        out.append(min(hits) if hits else None)
+    return out
+
+
 def table(records: list[MissionRecord], summary: dict) -> str:
     lines = [f"{'#':>3} {'m/s':>4} {'faults':<34} {'outcome':<10} {'sim s':>6} "
              f"{'rms m':>6}  reported"]
@@ -408,6 +435,8 @@ def table(records: list[MissionRecord], summary: dict) -> str:
         if r.sensor_reports:
             rep.append(f"sensor x{len(r.sensor_reports)}"
                        + (f" ({r.false_sensor_reports} false)" if r.false_sensor_reports else ""))
+        for x in r.sensor_named:
+            rep.append("named " + x.split(" ", 1)[1])
         lines.append(f"{r.index:3d} {r.speed_mps:4.1f} {faults:<34} {r.outcome:<10} "
                      f"{r.sim_s:6.0f} {rms}  {', '.join(rep) or '-'}"
                      + (f"  [{r.crash or r.error}]" if r.crash or r.error else ""))
@@ -416,7 +445,9 @@ def table(records: list[MissionRecord], summary: dict) -> str:
     lines += ["", f"missions {len(records)}: {outcomes}; simulation restarts {s['restarts']}; "
               f"FAULT reports {s['fault_reports']} ({s['unexpected_fault_reports']} naming no "
               f"injected model fault's parameter), sensor-fault reports {s['sensor_reports']} "
-              f"({s['false_sensor_reports']} outside a sensor fault)",
+              f"({s['false_sensor_reports']} outside a sensor fault); sensor faults injected "
+              f"{s['sensor_faults']}, their reading named {s['sensor_faults_named']} "
+              f"({s['sensor_faults_named_1s']} within 1 s of the onset)",
               f"simulated {s['sim_s']:.0f} s ({s['flown_s']:.0f} s in missions) in "
               f"{s['wall_s']:.0f} wall s: real-time factor {s['rtf']:.2f}"]
     for k in ("sitl", "autopilot", "gcs"):
@@ -499,6 +530,10 @@ def main(argv: list[str] | None = None) -> int:
         "unexpected_fault_reports": sum(r.unexpected_fault_reports for r in records),
         "sensor_reports": sum(len(r.sensor_reports) for r in records),
         "false_sensor_reports": sum(r.false_sensor_reports for r in records),
+        "sensor_faults": sum(len(r.sensor_delays_s) for r in records),
+        "sensor_faults_named": sum(d is not None for r in records for d in r.sensor_delays_s),
+        "sensor_faults_named_1s": sum(d is not None and d <= 1.0 for r in records
+                                      for d in r.sensor_delays_s),
         "memory": {k: memory_summary(soak.memory, k) for k in ("sitl", "autopilot", "gcs")},
         "exit": exit_summaries(procs), "error": error,
     }
