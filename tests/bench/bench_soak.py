@@ -24,6 +24,13 @@ rms distance of the true position (SIM_STATE) to the path; over the run the resi
 end, max, growth per simulated hour: least-squares slope after the first ten minutes), the
 autopilot's cycles and overruns and the plant's dropped datagrams and rejected commands (their
 exit summaries), wall time and real-time factor. A benchmark: it prints, it asserts nothing.
+Per sensor fault: the seconds from its onset to the autopilot naming its reading ("EKF: sensor
+fault N (freeze)"), and how many were named within 1 s.
+
+Measured, ``--sim-s 2400 --seed 23`` (18 missions, all completed, 17 FAULT reports, none
+false): on 17a1899 (the check kept a reading found faulty for good) the u bias of mission 6
+was named in 0.42 s, mission 16's north freeze never (no report; 3.52 m rms, 15.1 m max off
+the path); with the check re-armed both, in 0.62 and 0.20 s (0.20 m rms, 0.47 m max).
 """
 
 from __future__ import annotations
