@@ -290,10 +290,12 @@ class FlightCore:
         prior (a belief narrowed over earlier flights must not turn the next take-off's
         transient into a fault), and a parameter in fault widened until nominal is within
         ARM_REOPEN_K of its standard deviations (the next flight decides whether the fault is
-        still there). The wind is this flight's: its hold (a fault's identification on the last
-        flight) ends and its variances are at least the prior's again (a wind believed to
-        centimetres per second at the last landing, held since, would make the next flight's
-        wind look like changed derivatives)."""
+        still there), starting from nominal (CoreConfig.arm_reanchor, the default: the vehicle
+        was most likely repaired; a faulted estimate carried into a sound vehicle's take-off
+        is read as other faults). The wind is this flight's: its hold (a fault's
+        identification on the last flight) ends and its variances are at least the prior's
+        again (a wind believed to centimetres per second at the last landing, held since,
+        would make the next flight's wind look like changed derivatives)."""
         self.handed_over = False
         self.hinf.reset()  # its integrators start from zero on each flight
         self.monitor.rearm()

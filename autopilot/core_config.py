@@ -207,8 +207,19 @@ class CoreConfig:
     sensor_rearm_s: float | None = 1.0
     # At arming, a parameter in fault starts the flight from its nominal value (its variance
     # widened as before, so a fault still there is found again) instead of from the last
-    # flight's faulted estimate (off: an experiment, see FlightCore.arm)
-    arm_reanchor: bool = False
+    # flight's faulted estimate: a vehicle is re-armed after a landing, most often repaired,
+    # and a faulted estimate carried into a sound vehicle's take-off is read against the data
+    # as other faults. The full detection campaign (bench_detection.py --size full --seed 13):
+    # chain c12's windy nominal mission after a calm Xu 1.88 fault mission raised 3 false
+    # reports (Xu, Zcol, Xu) with it off, none with it on; the other 80 missions' reports the
+    # same (a fault still there is found again: kept on, Xu is re-reported 5.02 s after the
+    # onset, 5.08 without). ArduPilot's and PX4's estimators re-learn what they can on each
+    # flight likewise: EKF3 zeroes the wind states' learning on the ground and re-initialises
+    # them when it starts again, and redoes the in-flight magnetic field initialisation for
+    # each take-off (NavEKF3_core::setWindMagStateLearningMode); PX4's EKF2 resets the wind to
+    # zero with its initial variance (Ekf::resetWindToZero, resetWindCov) when wind
+    # estimation starts. False: the last flight's estimate, widened (FlightCore.arm)
+    arm_reanchor: bool = True
     # Wind: the joint filter estimates the NED wind (three random-walk states) and its model's
     # aerodynamics act on the air-relative velocity, as the plant's do; off, the filter has no
     # wind and explains a wind by changed derivatives (false faults in wind)

@@ -287,11 +287,12 @@ def test_while_a_fault_is_in_force_a_further_one_needs_the_larger_floor():
 
 @pytest.mark.unit
 def test_arming_reopens_the_parameter_belief_and_keeps_the_faults_in_force():
-    from autopilot.core import ARM_REOPEN_K, FlightCore
+    # (with CoreConfig.arm_reanchor off: the values kept; on, the default, see below)
+    from autopilot.core import ARM_REOPEN_K, CoreConfig, FlightCore
     from autopilot.estimation import DEFAULT_THETA_P0
 
     nominal = model.load("hover")
-    core = FlightCore(nominal)
+    core = FlightCore(nominal, CoreConfig(arm_reanchor=False))
     names = core.config.theta_names
     theta, P = core.ekf.theta_belief()
     i_xu = names.index("Xu")
@@ -548,10 +549,10 @@ def test_a_sensor_fault_that_goes_away_is_no_model_fault_and_one_after_it_is_fou
 
 def test_arming_with_reanchor_starts_a_parameter_in_fault_from_nominal():
     # Given an Xu fault learnt and raised on the last flight (Xu 2.0, believed to 1e-4)
-    from autopilot.core import ARM_REOPEN_K, CoreConfig, FlightCore
+    from autopilot.core import ARM_REOPEN_K, FlightCore
 
     nominal = model.load("hover")
-    core = FlightCore(nominal, CoreConfig(arm_reanchor=True))
+    core = FlightCore(nominal)  # (CoreConfig.arm_reanchor: the default)
     names = core.config.theta_names
     theta, P = core.ekf.theta_belief()
     i_xu = names.index("Xu")
@@ -562,7 +563,7 @@ def test_arming_with_reanchor_starts_a_parameter_in_fault_from_nominal():
         core.monitor.update(StateEstimate(t_s=t, x=est.x, theta=est.theta, theta_names=names,
                                           P=est.P))
     assert set(core.monitor.active) == {"Xu"}
-    # When the next flight is armed with CoreConfig.arm_reanchor
+    # When the next flight is armed
     core.arm()
     theta2, P2 = core.ekf.theta_belief()
     # Then Xu starts from nominal, its variance still wide enough to find the fault again,

@@ -38,6 +38,20 @@ CoreConfig.arm_reanchor), one Xu during c24's Alon fault; 0 sensor reports; dela
 0.8/2.8 s; within 10 % in 10 s Ac 8/8, Zcol and Ncol 8/8 (max 7 s), Xu 4/5 of the survived
 (c33's calm Xu 2.15 never), Alon 2/8; 3 crashes, all windy Xu faults: the oracle crashes c15's
 and c29's too, survives c34's (Xu 1.78 at 1.63 m/s in 1 m/s of wind: a shortfall).
+
+Full, seed 13, on 36ad814 with CoreConfig.arm_reanchor on (now the default), one worker, 626
+CPU s in the flights: recall 100 % (32/32), precision 98 % (40/41: calm 100 %, windy 95 %),
+0 false reports in the nominal missions; the one false is c34's Zcol at 97 s in its crashed
+windy Xu mission (fresh core). Delays 0.8/3.9 s (c05's windy col 0.51: 3.94 s, 1.62 on e57d992).
+The chains whose missions arm with a fault in force (c01-c04, c11, c12, c16, c19, c22, c24,
+c26, c28-c30, c34) flown again with it off: the same reports in every mission but c12's windy
+nominal one (off: false Xu, Zcol, Xu at 24, 49, 83 s; on: none); c19's windy col identified
+in 4.3 s for 5.4. So off, on this commit: precision 91 % (40/44). c24's false Xu during its
+Alon fault (on e57d992, at 120 s) is gone on this commit (the flight differs since c64ab03's
+guidance on the filtered position); on e57d992 it was the north-east wind held from the Alon
+report on (wind_hold_while_active): Xu crept from -0.05 to +0.17 in 21 s, its correlation with
+Alon 0.00; with the hold released after 5 s, none. 4 crashes, 2 of them the oracle's too
+(c15, c29); c06's calm Xu 1.55 at 2.53 m/s and c34's the oracle survives.
 """
 
 from __future__ import annotations
