@@ -172,7 +172,7 @@ class FlightCore:
                                    shape=LoopShape().scaled(cfg.hinf_bandwidth))
         self.monitor = FaultMonitor({n: getattr(nominal, n) for n in names},
                                     k_sigma=cfg.fault_k_sigma, hold_s=cfg.fault_hold_s)
-        self.nav = NavCheck() if cfg.nav_check else None
+        self.nav = NavCheck(rearm_s=cfg.sensor_rearm_s) if cfg.nav_check else None
         self.jump = self._jump_bank()
         # the u channel's innovation test (CoreConfig.innovation_open): opens Xu on a step
         self.innovation = (InnovationStepTest(cfg.innovation_window, cfg.innovation_threshold)
@@ -206,6 +206,7 @@ class FlightCore:
         self._theta_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._pending_since: float | None = None  # the sensor check's test on its way (since)
         self._unexplained_s: float | None = None  # the sensors last disagreed unexplained
+        self._rearmed_s = -math.inf  # a reading found faulty was last trusted again
         self._probe_until = -math.inf
         self._rejected_run = 0
         self._last_used = cfg.controller
@@ -289,10 +290,12 @@ class FlightCore:
         prior (a belief narrowed over earlier flights must not turn the next take-off's
         transient into a fault), and a parameter in fault widened until nominal is within
         ARM_REOPEN_K of its standard deviations (the next flight decides whether the fault is
-        still there). The wind is this flight's: its hold (a fault's identification on the last
-        flight) ends and its variances are at least the prior's again (a wind believed to
-        centimetres per second at the last landing, held since, would make the next flight's
-        wind look like changed derivatives)."""
+        still there), starting from nominal (CoreConfig.arm_reanchor, the default: the vehicle
+        was most likely repaired; a faulted estimate carried into a sound vehicle's take-off
+        is read as other faults). The wind is this flight's: its hold (a fault's
+        identification on the last flight) ends and its variances are at least the prior's
+        again (a wind believed to centimetres per second at the last landing, held since,
+        would make the next flight's wind look like changed derivatives)."""
         self.handed_over = False
         self.hinf.reset()  # its integrators start from zero on each flight
         self.monitor.rearm()
@@ -741,15 +744,24 @@ class FlightCore:
         sensors inconsistent, unless the faulty reading is identified and corrected (or
         dropped) and the check's window has stayed below sensor_pending_ratio of its bound for
         CoreConfig.sensor_settle_s: the filter then fuses corrected readings, and a model fault
-        must still be found (the check keeps a reading found faulty for good, and its
-        "inconsistent" with it: over MAVLink, a soak with seed 23 reported none of the model
-        faults of the missions after a sensor fault until the simulation restarted). The
-        window rising again (the fault changed or went: the correction is now wrong) is a new
-        disagreement: the parameters go back to their belief before it and are held again."""
+        must still be found (the check keeps its "inconsistent" while the reading is faulty:
+        over MAVLink, a soak with seed 23 reported none of the model faults of the missions
+        after a sensor fault until the simulation restarted). The window rising again (the
+        fault changed or went: the correction is now wrong) is a new disagreement: the
+        parameters go back to their belief before it and are held again, until the check
+        trusts the reading again (CoreConfig.sensor_rearm_s) or the correction settles."""
+        settle = self.config.sensor_settle_s
+        if nav.cleared:
+            # the reading is trusted again: the fault went up to a second or two ago, and since
+            # then its correction was wrong; the filter's states were fed it (the parameters
+            # held, or not yet). Back to the oldest belief kept, and held for sensor_settle_s
+            # while the states settle on the raw readings (in process, u biased 1 m/s from 30 s
+            # to 40 s at 1.5 m/s, trusted again at 41.3 s: FAULT Xu 0.6 s later, without this)
+            self._roll_back_theta(t_s - 2 * NAV_ROLLBACK_S)
+            self._rearmed_s = t_s
         if not nav.inconsistent:
             self._unexplained_s = None
-            return False
-        settle = self.config.sensor_settle_s
+            return t_s - self._rearmed_s < settle
         if not nav.sensor or self._unexplained_s is None:  # (identified at once: frozen)
             self._unexplained_s = t_s
             return True

@@ -194,14 +194,32 @@ class CoreConfig:
     # fault-case table's flights (calm and windy) it never exceeded 0.51 of it. inf: off
     sensor_pending_ratio: float = 0.6
     sensor_pending_max_s: float = 1.0
-    # A reading identified faulty and corrected (or dropped) stays so (autopilot.nav_check);
-    # from sensor_settle_s after that, while the check's window is below sensor_pending_ratio of
+    # A reading identified faulty is corrected (or dropped) (autopilot.nav_check); from
+    # sensor_settle_s after that, while the check's window is below sensor_pending_ratio of
     # its bound, the parameters are learnt and judged again (FlightCore._sensors_held)
     sensor_settle_s: float = 2.0
+    # ... until the fault goes: the reading is trusted again once the check run on the raw
+    # readings has agreed for sensor_rearm_s (NavCheck's rearm_s), so a later sensor fault, on
+    # it or another reading, is found and flown through as the first was. Before, a reading
+    # found faulty stayed so for good: over MAVLink (bench_soak.py --seed 23) only the first
+    # sensor fault was reported, the later N/E freezes neither named nor flown through.
+    # None: for good
+    sensor_rearm_s: float | None = 1.0
     # At arming, a parameter in fault starts the flight from its nominal value (its variance
     # widened as before, so a fault still there is found again) instead of from the last
-    # flight's faulted estimate (off: an experiment, see FlightCore.arm)
-    arm_reanchor: bool = False
+    # flight's faulted estimate: a vehicle is re-armed after a landing, most often repaired,
+    # and a faulted estimate carried into a sound vehicle's take-off is read against the data
+    # as other faults. The full detection campaign (bench_detection.py --size full --seed 13):
+    # chain c12's windy nominal mission after a calm Xu 1.88 fault mission raised 3 false
+    # reports (Xu, Zcol, Xu) with it off, none with it on; the other 80 missions' reports the
+    # same (a fault still there is found again: kept on, Xu is re-reported 5.02 s after the
+    # onset, 5.08 without). ArduPilot's and PX4's estimators re-learn what they can on each
+    # flight likewise: EKF3 zeroes the wind states' learning on the ground and re-initialises
+    # them when it starts again, and redoes the in-flight magnetic field initialisation for
+    # each take-off (NavEKF3_core::setWindMagStateLearningMode); PX4's EKF2 resets the wind to
+    # zero with its initial variance (Ekf::resetWindToZero, resetWindCov) when wind
+    # estimation starts. False: the last flight's estimate, widened (FlightCore.arm)
+    arm_reanchor: bool = True
     # Wind: the joint filter estimates the NED wind (three random-walk states) and its model's
     # aerodynamics act on the air-relative velocity, as the plant's do; off, the filter has no
     # wind and explains a wind by changed derivatives (false faults in wind)
@@ -388,6 +406,11 @@ class CoreConfig:
                              f"off); sensor_pending_max_s {self.sensor_pending_max_s!r}: "
                              f"finite >= 0; sensor_settle_s {self.sensor_settle_s!r}: >= 0 "
                              "(inf: held for good)")
+        r = self.sensor_rearm_s
+        if r is not None and (isinstance(r, bool) or not isinstance(r, (int, float))
+                              or not (math.isfinite(r) and r > 0)):
+            raise ValueError(f"sensor_rearm_s {r!r}: finite > 0, or None (a reading found "
+                             "faulty stays so for good)")
         bad = set(self.theta_names) - set(ESTIMABLE)
         if bad:
             raise ValueError(f"theta_names: {sorted(bad)} not estimable ({ESTIMABLE})")

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from autopilot.core_config import CoreConfig
 from autopilot.lib.frames import body_to_ned
 from autopilot.nav_check import CHANNELS, SENSORS, NavCheck
 from gcs_tools import scenario
@@ -125,6 +126,75 @@ def test_the_faulty_reading_is_named_and_flown_through(channel, mode, value, sen
     if channel in (0, 1, 5) and mode == "bias":
         assert hs[-1].bias == pytest.approx(value, abs=0.1 * value)
     assert all(h.inconsistent and h.sensor == sensor for h in hs if h.t_s >= first.t_s)
+
+
+def _faults(spec):
+    """fault(t, y) for _flight from (reading, mode, value, onset_s, cleared_s) tuples."""
+    frozen = {}
+
+    def fault(t, y):
+        y = y.copy()
+        for ch, mode, value, t0, t1 in spec:
+            if t0 <= t < t1:
+                if mode == "bias":
+                    y[ch] += value
+                elif mode == "drift":
+                    y[ch] += value * (t - t0)
+                else:
+                    y[ch] = frozen.setdefault((ch, t0), y[ch])
+        return y
+    return fault
+
+
+@pytest.mark.parametrize("first,second", [
+    ((0, "bias", 1.0), (9, "freeze", 0.0)),  # u biased, then the north position frozen
+    ((9, "freeze", 0.0), (1, "bias", 0.8)),  # north frozen, then v biased
+    ((11, "drift", 1.0), (0, "bias", 0.5)),  # height drifting, then u biased
+    ((6, "freeze", 0.0), (5, "bias", 0.05)),  # roll frozen, then r biased
+    ((0, "bias", 1.0), (0, "bias", -1.0)),  # the same reading twice
+    ((10, "bias", 1.0), (10, "freeze", 0.0)),  # east biased (dropped), then frozen
+])
+def test_a_reading_is_trusted_again_once_its_fault_goes_and_a_later_one_is_found(first, second):
+    # Given a first sensor fault from 10 to 20 s and a second from 30 to 40 s
+    hs = _flight(np.random.default_rng(2), 50.0, _faults([(*first, 10.0, 20.0),
+                                                            (*second, 30.0, 40.0)]))
+    named = [h for h in hs if h.identified]
+    cleared = [h for h in hs if h.cleared]
+    # Then each is named when it begins, as fast as on a fresh check (1.5 s: a 0.5 m/s bias
+    # on u takes 1.2), and nothing else is
+    assert [(h.sensor, h.mode) for h in named] == [
+        (SENSORS[first[0]], "drift" if first[1] == "drift" else first[1]),
+        (SENSORS[second[0]], second[1])], named
+    assert 10.0 <= named[0].t_s <= 11.5 and 30.0 <= named[1].t_s <= 31.5, named
+    # and each reading is trusted again within 5 s of its fault going, not before
+    assert [h.cleared for h in cleared] == [SENSORS[first[0]], SENSORS[second[0]]], cleared
+    assert 20.0 < cleared[0].t_s < 25.0 and 40.0 < cleared[1].t_s < 45.0, cleared
+    assert all(h.changed and not h.inconsistent and not h.sensor for h in cleared)
+    # and while the reading is faulty the check flies the correction; after, the raw readings
+    assert all(h.sensor for h in hs if named[0].t_s <= h.t_s < cleared[0].t_s)
+    assert not any(h.inconsistent for h in hs if cleared[0].t_s <= h.t_s < 30.0)
+    assert not any(h.inconsistent for h in hs if h.t_s >= cleared[1].t_s)
+
+
+@pytest.mark.parametrize("fault", [(0, "bias", 0.5), (10, "bias", 1.0), (9, "freeze", 0.0),
+                                   (5, "bias", 0.05), (11, "drift", 0.5)])
+def test_a_fault_that_stays_is_never_trusted_again(fault):
+    # Given a sensor fault from 10 s to the end (a constant bias on a position too: kinematically
+    # consistent after its onset, but not back on the dead-reckoned estimate)
+    hs = _flight(np.random.default_rng(3), 60.0, _faults([(*fault, 10.0, math.inf)]))
+    # Then the reading stays faulty
+    first = next(h for h in hs if h.identified)
+    assert first.sensor == SENSORS[fault[0]]
+    assert not any(h.cleared for h in hs)
+    assert all(h.sensor == first.sensor for h in hs if h.t_s >= first.t_s)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf, "1"])
+def test_a_bad_rearm_time_is_refused(bad):
+    with pytest.raises(ValueError, match="rearm_s"):
+        NavCheck(rearm_s=bad)
+    with pytest.raises(ValueError, match="sensor_rearm_s"):
+        CoreConfig(sensor_rearm_s=bad)
 
 
 def test_the_running_window_sums_equal_the_window_recomputed():
@@ -327,3 +397,83 @@ def test_the_plain_float_pieces_equal_the_numpy_ones_they_replace():
 
     _flight(np.random.default_rng(4), 12.0, bias, after)
     assert seen[0] == "" and seen[-1] == "U"  # before and after the reading was corrected
+
+
+def _fly_sensor_faults(faults, rearm_s=1.0, speed=1.5, seed=3):
+    """The double circle in process (scenario.plant_and_sensor's plant and sensor, the flight
+    core, lockstep, as run_inproc flies it) with sensor faults (reading, mode, value, onset_s,
+    cleared_s) set and cleared by the ground station (as the soak does). Returns (the
+    identifications and re-armings [(t, sensor, mode, cleared)], the true position's distance
+    to the path each cycle [(t, m)], the core, completed (False: crashed or out of time))."""
+    from autopilot.core import FlightCore
+    from autopilot.guidance import Guidance
+    from autopilot.messages import Measurement
+    from autopilot.mission import _point_to_polyline
+    from sitl.faults import SENSOR_CHANNELS, SensorFault, SensorMode
+
+    scn = scenario.Scenario("two-sensor-faults",
+                            mission={"name": "double_circle", "speed_mps": speed}, seed=seed)
+    nominal, plant, sensor = scenario.plant_and_sensor(scn)
+    sched = plant.faults
+    core = FlightCore(nominal, CoreConfig(sensor_rearm_s=rearm_s))
+    mission = scenario.build_mission(scn)
+    assert mission is not None
+    poly = mission.path_ned_m()
+    guidance = Guidance(mission)
+    assert guidance.start()[0]
+    todo = sorted(faults, key=lambda f: f[3])
+    live: dict[int, float] = {}  # channel -> cleared at
+    events, err = [], []
+    completed = False
+    while plant.s.t_us < int(400e6) and not completed:
+        truth = plant.truth()
+        if truth.crashed:
+            break
+        t = truth.t_s
+        while todo and t >= todo[0][3]:
+            name, mode, value, t0, t1 = todo.pop(0)
+            ch = SENSOR_CHANNELS.index(name)
+            sched.set_sensor_fault(SensorFault(ch, SensorMode[mode.upper()], value,
+                                               int(round(t * 1e6))))
+            live[ch] = t1
+        for ch, t1 in list(live.items()):
+            if t >= t1:
+                sched.set_sensor_fault(None, ch)
+                del live[ch]
+        nav = sensor.measure(truth)
+        meas = Measurement.from_si(t, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
+                                   nav.pos_ned_m)
+        sp, status = guidance.update(t, *core.navigation(meas), truth.on_ground)
+        completed = status.mission_state == "complete"
+        out = core.step(meas, sp, landed=truth.on_ground, excite=nav.pos_ned_m[2] < -3.0)
+        h = out.nav
+        if h is not None and (h.identified or h.cleared):
+            events.append((t, h.sensor, h.mode, h.cleared))
+        err.append((t, float(_point_to_polyline(truth.pos_ned_m[None, :], poly)[0])))
+        plant.set_command(out.command.u, True)
+        plant.advance(int(1e6 / core.config.rate_hz))
+    return events, err, core, completed
+
+
+@pytest.mark.timeout(900)
+def test_two_sensor_faults_in_sequence_are_each_found_and_flown_through():
+    """In flight, in process: u biased 1 m/s from 30 s to 40 s (the ground station clears it),
+    then the north position frozen from 60 s to 75 s: each is named within a second of its
+    onset and flown through (the true position within 3 m of the path all along), the u reading
+    trusted again between them, and no parameter fault reported. Before the check re-armed
+    (sensor_rearm_s None), u stayed "faulty" for the flight and its now wrong correction was
+    flown: the freeze was never named, and the vehicle crashed."""
+    faults = [("U", "bias", 1.0, 30.0, 40.0), ("N", "freeze", 0.0, 60.0, 75.0)]
+    events, err, core, completed = _fly_sensor_faults(faults)
+    named = [(round(t, 2), s, m) for t, s, m, c in events if not c]
+    cleared = [(round(t, 2), c) for t, s, m, c in events if c]
+    assert [(s, m) for _, s, m in named] == [("U", "bias"), ("N", "freeze")], events
+    assert 30.0 <= named[0][0] <= 31.0 and 60.0 <= named[1][0] <= 61.0, events
+    assert [c for _, c in cleared][:1] == ["U"] and 40.0 < cleared[0][0] < 45.0, events
+    assert completed
+    worst = max(e for _, e in err)
+    assert worst < 3.0, worst
+    assert core.faults_raised == [], core.faults_raised
+
+    events, err, core, completed = _fly_sensor_faults(faults, rearm_s=None)
+    assert not completed or [(s, m) for t, s, m, c in events] == [("U", "bias")], events
