@@ -308,8 +308,10 @@ def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.See
         near_ground = nav.pos_ned_m[2] > -3.0 or status.phase in (
             "land", "land_approach", "idle", "done")
         touching = nav.pos_ned_m[2] > -1.0 and status.phase in ("land", "land_approach")
+        # the controller's model after the command, as the vehicle and run_inproc do it
         o = core.step(meas, sp, landed=truth.on_ground, excite=not near_ground,
-                      freeze_theta=touching)
+                      freeze_theta=touching, defer_model=True)
+        core.update_model(o.estimate)
         for ev in o.fault_events:
             (rec.reports if ev.active else rec.clears).append((round(t, 2), ev.param))
         if o.nav is not None and o.nav.changed and o.nav.inconsistent:
