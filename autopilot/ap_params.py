@@ -86,6 +86,12 @@ def _defs() -> list[ParamDef]:
         ParamDef("WPNAV_RADIUS", "float", 1.0, 0.1, 50.0, "m", "waypoint acceptance radius"),
         ParamDef("WPNAV_ACCEL", "float", 0.5, 0.05, 5.0, "m/s/s",
                  "horizontal acceleration before stops"),
+        ParamDef("WPNAV_JERK", "float", 1.0, 0.0, 20.0, "m/s/s/s",
+                 "jerk limit of the velocity command (ArduPilot's S-curves, PX4's "
+                 "MPC_JERK_AUTO); 0 = only its acceleration limited"),
+        ParamDef("WPNAV_ACCEL_C", "float", 1.0, 0.0, 5.0, "m/s/s",
+                 "acceleration through a blended corner: its speed is at most "
+                 "sqrt(WPNAV_ACCEL_C x the arc's radius); 0 = no limit"),
         ParamDef("WPNAV_LAND_SPD", "float", 0.5, 0.1, 3.0, "m/s", "landing speed"),
         ParamDef("WPNAV_RTL_ALT", "float", 10.0, 2.0, 200.0, "m",
                  "minimum height for return to launch"),

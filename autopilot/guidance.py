@@ -58,11 +58,17 @@ Speed limits: horizontal <= the cruise speed (``cruise_speed_mps``, DO_CHANGE_SP
 :meth:`Guidance.set_speed`), climb <= ``climb_speed_mps``, descent <= ``descent_speed_mps``. The
 path-following command is scaled as a whole (its direction kept) to meet them.
 
-Command rate: the velocity command changes by at most ``cmd_accel_mps2`` per second (a vector
-limit in NED, before the rotation), so a waypoint's corner or a jump of the path correction
-ramps instead of stepping the setpoint; the MPC, which holds the setpoint constant over its
-horizon, answers a step with a ringing attitude (the double circle's 15 degree corners at
-2 m/s rang at about 1.4 Hz, the commands moving 0.04 of their travel per cycle).
+Corners and command rate (:mod:`autopilot.scurve`, jerk-limited waypoint navigation as
+ArduPilot's S-curves and PX4's jerk-limited auto trajectory): a waypoint passed without
+stopping is flown as the arc tangent to both legs at up to ``corner_blend_m`` (and half of
+either leg) from it, at most sqrt(``corner_accel_mps2`` * its radius) fast (WPNAV_ACCEL_C),
+its centripetal acceleration fed forward for ``corner_lead_s`` (the MPC holds its setpoint over
+its horizon and so lags a turning one); the double circle, a waypoint every 15 degrees, is a
+circle again. The velocity command's acceleration is then limited to ``cmd_accel_mps2`` and
+its jerk to ``cmd_jerk_mps3`` (WPNAV_JERK; 0: the acceleration alone, as a vector slew). The
+double circle's 15 degree kinks stepped the command by 2 v sin(7.5 deg) at every waypoint:
+ramped at 1 m/s^2 without a jerk limit, the cyclics moved 0.012-0.013 of their travel per
+cycle at 2 m/s with no sensor noise at all; blended, 0.001-0.002.
 
 Heading: this helicopter flies the mission with body velocities at a constant heading -- the
 heading it had when the mission started -- like the dissertation's double circle, flown with u and
@@ -82,7 +88,7 @@ from typing import Literal
 
 import numpy as np
 
-from autopilot import loiter
+from autopilot import loiter, scurve
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.geodesy import ned_to_geodetic
 from autopilot.lib.units import M_TO_FT
@@ -101,6 +107,7 @@ from autopilot.mission import (
     SpeedChange,
     Waypoint,
 )
+from autopilot.scurve import sqrt_controller
 
 MissionState = Literal["idle", "active", "paused", "complete"]
 
@@ -132,6 +139,10 @@ class GuidanceConfig:
     yaw_rate_max_radps: float = 0.5
     yaw_mode: Literal["hold", "path"] = "hold"
     cmd_accel_mps2: float = 1.0  # the velocity command changes no faster (0: unlimited)
+    cmd_jerk_mps3: float = 4.0  # WPNAV_JERK: ... nor its acceleration (0: only cmd_accel)
+    corner_accel_mps2: float = 1.0  # WPNAV_ACCEL_C: the speed through a blended corner's arc
+    corner_blend_m: float = 5.0  # a corner passed is blended from this far (0: not blended)
+    corner_lead_s: float = 0.3  # the arc's centripetal acceleration fed forward times this
 
 
 @dataclass(frozen=True)
@@ -150,28 +161,6 @@ class GuidanceStatus:
     vel_cmd_ned_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))  # before rotation
     yaw_target_rad: float = 0.0
     set_home: tuple[float, float, float] | None = None  # DO_SET_HOME: (lat, lon, alt AMSL)
-
-
-def sqrt_controller(err: float, k: float, accel: float) -> float:
-    """ArduPilot's sqrt_controller: k * err near zero, sqrt(2 accel |err|) far, continuous."""
-    if k <= 0.0:
-        return math.copysign(math.sqrt(2.0 * accel * abs(err)), err)
-    lin = accel / (k * k)
-    if abs(err) <= lin:
-        return k * err
-    return math.copysign(math.sqrt(2.0 * accel * (abs(err) - 0.5 * lin)), err)
-
-
-def _limit(v: np.ndarray, vh_max: float, climb_max: float, descent_max: float) -> np.ndarray:
-    """Scale the whole NED vector (direction kept) so every limit holds."""
-    scale = 1.0
-    vh = math.hypot(v[0], v[1])
-    if vh > vh_max:
-        scale = min(scale, vh_max / vh)
-    vz_max = climb_max if v[2] < 0.0 else descent_max
-    if abs(v[2]) > vz_max:
-        scale = min(scale, vz_max / abs(v[2]))
-    return v * scale
 
 
 class Guidance:
@@ -229,6 +218,9 @@ class Guidance:
         self._rtl_climb_at = self._rtl_from = np.zeros(3)
         self._v_cmd: np.ndarray | None = None  # the last velocity command (NED) and its time
         self._t_cmd = 0.0
+        self._shaper = scurve.JerkShaper()  # (cmd_jerk_mps3)
+        self._blend_in: scurve.Blend | None = None  # the corner the leg starts in (blended)
+        self._blend_out: tuple[tuple, scurve.Blend | None] | None = None  # (leg key, its end's)
         # _pass_speed's answer: it depends on the mission, the leg and the speed limit only
         self._pass_cache: tuple[GuidanceConfig, tuple, float] | None = None
 
@@ -397,11 +389,12 @@ class Guidance:
         if self._mode in ("idle", "done"):
             v = np.zeros(3)
             self._v_cmd, self._t_cmd = v, t_s
+            self._shaper.reset(v, t_s)
             self._yaw_ref = psi
             r = 0.0
             target = pos.copy() if self._target is None else self._target
         else:
-            v = self._slew(t_s, _limit(v, self.cruise_mps, self.climb_mps, self.descent_mps))
+            v = self._slew(t_s, self._limited(v))
             roi = None if self._roi is None else loiter.roi_heading(pos, self._roi)
             ff = 0.0  # the ROI's bearing turns as the vehicle moves: fed forward
             if roi is not None and self._roi is not None:
@@ -430,6 +423,9 @@ class Guidance:
         )
         return sp, status
 
+    def _limited(self, v: np.ndarray) -> np.ndarray:
+        return scurve.limit_velocity(v, self.cruise_mps, self.climb_mps, self.descent_mps)
+
     def _slew(self, t_s: float, v: np.ndarray) -> np.ndarray:
         """The velocity command moved from the last one by at most cmd_accel_mps2 * dt: a
         leg's corner (15 degrees at each waypoint of the double circle: a 0.5 m/s step at
@@ -437,7 +433,12 @@ class Guidance:
         or one after a gap of more than 0.2 s, is not limited."""
         a = self.config.cmd_accel_mps2
         prev, dt = self._v_cmd, t_s - self._t_cmd
-        if a > 0.0 and prev is not None and 0.0 < dt <= 0.2:
+        if a > 0.0 and self.config.cmd_jerk_mps3 > 0.0:
+            # (the shaped command within the speed limits too: an along-track ramp's end is a
+            # step of its acceleration, which the jerk limit would carry over the limit)
+            v = self._limited(self._shaper.step(t_s, v, a, self.config.cmd_jerk_mps3))
+            self._shaper.v = v.copy()
+        elif a > 0.0 and prev is not None and 0.0 < dt <= 0.2:
             dv = v - prev
             n = math.hypot(*dv.tolist())  # (plain floats: a 3-vector's norm)
             if n > a * dt:
@@ -532,6 +533,10 @@ class Guidance:
         self._origin = self._current_target().copy() if wp.kind != "loiter_turns" else pos.copy()
         self._origin_speed = self._v_at if wp.kind == "waypoint" and self._hold_until is None \
             and self._mission().flows_on(self._i) else 0.0
+        # the corner just entered goes on into the next leg (its second half)
+        bo = self._blend_out[1] if self._blend_out is not None else None
+        self._blend_in = bo if self._origin_speed > 0.0 and bo is not None \
+            and bo.corner == tuple(self._origin.tolist()) else None
         self._i = j
         self._activate(pos)
 
@@ -601,7 +606,8 @@ class Guidance:
         origin = self._leg_origin()
         v_end = self._pass_speed(self._i, origin)
         stop = v_end <= 0.0
-        v, passed = self._follow(pos, origin, tgt, v_end, self._origin_speed)
+        v, passed = self._follow(pos, origin, tgt, v_end, self._origin_speed,
+                                 self._blend_in, self._leg_blend(origin, tgt, stop))
         arrived = math.hypot(*(tgt - pos).tolist()) <= radius and (
             not stop or self._v_at <= self.config.stop_speed_mps)
         if arrived or (passed and not stop):
@@ -614,26 +620,21 @@ class Guidance:
         return v
 
     # -- path following ----------------------------------------------------------------------------
-    def _corner_speed(self, j: int, incoming: np.ndarray) -> float:
-        """Speed allowed passing waypoint j, arriving along ``incoming`` (0: stop there)."""
-        cfg = self.config
-        wps = self._waypoints()
-        wp = wps[j]
-        if (wp.kind != "waypoint" or wp.hold_s > 0.0 or not self._mission().flows_on(j)
-                or wps[j + 1].kind != "waypoint" or wps[j + 1].here):
-            return 0.0
-        out = np.asarray(wps[j + 1].pos_ned_m) - np.asarray(wp.pos_ned_m)
-        n_in, n_out = np.linalg.norm(incoming), np.linalg.norm(out)
-        if n_in < 1e-6 or n_out < 1e-6:
-            return self.cruise_mps
-        cosang = float(np.clip(incoming @ out / (n_in * n_out), -1.0, 1.0))
-        ang = math.degrees(math.acos(cosang))
-        if ang <= cfg.corner_free_deg:
-            return self.cruise_mps
-        if ang >= cfg.corner_stop_deg:
-            return 0.0
-        return self.cruise_mps * (cfg.corner_stop_deg - ang) / (cfg.corner_stop_deg
-                                                               - cfg.corner_free_deg)
+    def _leg_blend(self, a: np.ndarray, b: np.ndarray, stop: bool) -> scurve.Blend | None:
+        """The blend of the corner this leg ends in (None: it stops there, or is not blended);
+        computed once per leg."""
+        key = (self._i, stop, *a.tolist(), *b.tolist())
+        if self._blend_out is not None and self._blend_out[0] == key:
+            return self._blend_out[1]
+        bl = None
+        if not stop and self.config.corner_blend_m > 0.0:
+            wps = self._waypoints()
+            if self._i + 1 < len(wps) and wps[self._i + 1].kind == "waypoint" \
+                    and not wps[self._i + 1].here:
+                bl = scurve.corner_blend(a, b, wps[self._i + 1].pos_ned_m,
+                                         self.config.corner_blend_m)
+        self._blend_out = (key, bl)
+        return bl
 
     def _pass_speed(self, i: int, origin: np.ndarray) -> float:
         """Speed allowed at waypoint i, looking ahead at the stops and corners after it (a
@@ -642,36 +643,23 @@ class Guidance:
         c = self._pass_cache
         if c is not None and c[0] is self.config and c[1] == key:  # (the config is replaced
             return c[2]  # whole when a WPNAV_ parameter changes)
-        v = self._pass_speed_of(i, origin)
+        v = scurve.pass_speed(self._mission(), i, self._current_target() - origin,
+                              self.cruise_mps, self.config)
         self._pass_cache = (self.config, key, v)
         return v
 
-    def _pass_speed_of(self, i: int, origin: np.ndarray) -> float:
-        wps = self._waypoints()
-        a = self.config.accel_mps2
-        horizon = self.cruise_mps**2 / (2.0 * a)
-        v_allowed = math.inf
-        dist = 0.0
-        incoming = self._current_target() - origin
-        for j in range(i, len(wps)):
-            vj = self._corner_speed(j, incoming)
-            v_allowed = min(v_allowed, math.sqrt(vj * vj + 2.0 * a * dist))
-            if vj <= 0.0 or v_allowed <= 0.0:
-                break
-            nxt = np.asarray(wps[j + 1].pos_ned_m)
-            incoming = nxt - np.asarray(wps[j].pos_ned_m)
-            dist += float(np.linalg.norm(incoming))
-            if dist > horizon:
-                break
-        return v_allowed
-
     def _follow(self, pos: np.ndarray, a: np.ndarray, b: np.ndarray, v_end: float,
-                v_start: float = 0.0) -> tuple[np.ndarray, bool]:
+                v_start: float = 0.0, blend_in: scurve.Blend | None = None,
+                blend_out: scurve.Blend | None = None) -> tuple[np.ndarray, bool]:
         """Command along the leg a -> b, leaving a at v_start, passing b at v_end (0: stop at b).
 
         The along-track speed is the least of: the path speed at the limits, the deceleration
         profile into b, and the acceleration ramp out of a (from max(v_start, stop_speed_mps) at
         ``accel_mps2``), so a stop-and-go corner does not step the command.
+
+        Within a blended corner's reach of a (blend_in, the corner at a) or of b (blend_out)
+        the reference is the corner's arc (:func:`autopilot.scurve.blend_reference`): the
+        speed along its tangent, the correction towards its nearest point.
 
         Returns (NED velocity, whether the along-track progress has passed b).
         """
@@ -704,13 +692,30 @@ class Guidance:
         v0 = max(v_start, cfg.stop_speed_mps)
         v_at = min(v_at, math.sqrt(v0 * v0 + 2.0 * cfg.accel_mps2 * max(s, 0.0)))
         self._v_at = v_at
+        bl = None
+        if blend_out is not None and s > length - blend_out.d_m:
+            bl = blend_out
+        elif blend_in is not None and s < blend_in.d_m and blend_in.corner == (ax, ay, az) \
+                and blend_in.t_out @ np.array([tx, ty, tz]) > 1.0 - 1e-9:
+            bl = blend_in
+        ref = None if bl is None else scurve.blend_reference(bl, pos)
+        lx = ly = lz = 0.0
+        if ref is not None and bl is not None:
+            q, tan = ref
+            (ex, ey, ez), (tx, ty, tz) = (q - pos).tolist(), tan.tolist()
+            self._xtrack = math.sqrt(ex * ex + ey * ey + ez * ez)
+            # the turn's lead: the centripetal acceleration times corner_lead_s, towards the
+            # centre (the MPC holds its setpoint over the horizon and lags a turning one)
+            k = cfg.corner_lead_s * v_at * v_at / (bl.radius_m * bl.radius_m)
+            lx, ly, lz = (k * (bl.center - q)).tolist()
         k_xt = max(abs(v_at), cfg.min_xtrack_speed_mps) / cfg.lookahead_m
         cx, cy, cz = k_xt * ex, k_xt * ey, k_xt * ez
         nc = math.sqrt(cx * cx + cy * cy + cz * cz)
         if nc > self.cruise_mps:
             f = self.cruise_mps / nc
             cx, cy, cz = cx * f, cy * f, cz * f
-        return np.array([v_at * tx + cx, v_at * ty + cy, v_at * tz + cz]), s >= length
+        return np.array([v_at * tx + cx + lx, v_at * ty + cy + ly, v_at * tz + cz + lz]), \
+            s >= length
 
     def _hold_at(self, pos: np.ndarray, tgt: np.ndarray) -> np.ndarray:
         """Position hold: sqrt controller on the horizontal and the vertical errors."""

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
+from autopilot import scurve
 from autopilot.guidance import Guidance, GuidanceConfig, sqrt_controller
 from autopilot.lib.frames import body_to_ned, wrap_pi
 from autopilot.lib.geodesy import ned_to_geodetic
@@ -152,8 +153,9 @@ def test_double_circle_stays_on_the_path_at_cruise_speed(double_circle_flight):
     assert err.max() < 1.0  # measured 0.40 m (at the top, where the climb turns into descent)
     on_circle = np.array([p == "waypoint" for p in log.phase])
     vh = np.hypot(vel[:, 0], vel[:, 1])
-    # flown smoothly: once up to speed (a 0.5 m/s^2 ramp from the takeoff) it never slows
-    settle = on_circle & (t > t[on_circle][0] + 5.0)
+    # flown smoothly: once up to speed (a 0.5 m/s^2 ramp from the takeoff, its ends
+    # jerk-limited) it never slows
+    settle = on_circle & (t > t[on_circle][0] + 6.0)
     last = np.nonzero(on_circle)[0][-1]
     settle[last - 250:] = False  # the last 5 s: slowing to stop above the landing point
     assert vh[settle].min() > 1.95
@@ -170,9 +172,9 @@ def test_double_circle_respects_the_speed_limits(double_circle_flight):
     assert -vel[:, 2].max() >= -cfg.descent_speed_mps - 1e-9
     assert -vel[:, 2].min() <= cfg.climb_speed_mps + 1e-9
     landing = np.array([p == "land" for p in log.phase])
-    low = landing & (-pos[:, 2] < 1.9)
+    low = landing & (-pos[:, 2] < 1.5)  # (the change of speed at 2 m is jerk-limited)
     high = landing & (-pos[:, 2] > 2.1)
-    assert vel[low, 2].max() == pytest.approx(0.3)  # slower near the ground
+    assert vel[low, 2].max() == pytest.approx(0.3, abs=0.01)  # slower near the ground
     assert vel[high, 2].max() == pytest.approx(0.5)
 
 
@@ -261,7 +263,8 @@ class UncachedGuidance(Guidance):
     """The reference: the look-ahead speed computed afresh every cycle (no per-leg cache)."""
 
     def _pass_speed(self, i, origin):
-        return self._pass_speed_of(i, origin)
+        return scurve.pass_speed(self._mission(), i, self._current_target() - origin,
+                                 self.cruise_mps, self.config)
 
 
 def test_the_per_leg_pass_speed_is_the_one_computed_every_cycle():
@@ -362,8 +365,10 @@ def test_hold_keeps_position_then_start_resumes():
     veh.fly(g, veh.t + 10.0, log=log)
     _, pos, _, _ = log.arrays()
     assert set(log.phase) == {"loiter"} and log.status[-1].mission_state == "paused"
-    # it brakes at the command's rate limit (2 m/s at 1 m/s^2: 2 m) and comes back
-    brake = g.cruise_mps ** 2 / (2 * g.config.cmd_accel_mps2)
+    # it brakes at the command's rate limits (2 m/s at 1 m/s^2: 2 m, and the jerk limit's
+    # 4 m/s^3 takes 0.25 s to reach that deceleration: 0.25 m more) and comes back
+    v, a, j = g.cruise_mps, g.config.cmd_accel_mps2, g.config.cmd_jerk_mps3
+    brake = v**2 / (2 * a) + v * a / (2 * j)
     assert np.linalg.norm(pos - pos[0], axis=1).max() < brake + 0.2
     assert np.linalg.norm(pos[-1] - pos[0]) < 0.1  # held where it was
     assert g.start()[0]

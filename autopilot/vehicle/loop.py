@@ -224,6 +224,7 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
             descent_speed_mps=st["WPNAV_SPEED_DN"], accept_radius_m=st["WPNAV_RADIUS"],
             accel_mps2=st["WPNAV_ACCEL"], land_speed_mps=st["WPNAV_LAND_SPD"],
             rtl_alt_m=st["WPNAV_RTL_ALT"],
+            cmd_jerk_mps3=st["WPNAV_JERK"], corner_accel_mps2=st["WPNAV_ACCEL_C"],
         )
 
     def _commander_config(self) -> CommanderConfig:
