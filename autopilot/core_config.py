@@ -12,7 +12,15 @@ from dataclasses import dataclass, field
 
 from autopilot.estimation import DEFAULT_STATE_NOISE
 from autopilot.lib.model import ESTIMABLE
-from autopilot.mpc import DEFAULT_DISTURBANCE_GAIN
+
+#: the horizontal disturbance estimate's gain per cycle in nominal flight (CoreConfig
+#: .disturbance_gain_xy, MPC_DIST_GAIN_XY). With the corners blended and the command
+#: jerk-limited (autopilot.scurve) the velocity noise through this estimate is most of what is
+#: left of the cyclics' chatter; the nominal double circle calm, rms change per cycle of
+#: d_lat/d_lon over the flight (tests/bench/bench_smoothness.py, WPNAV_JERK 2): at 2 m/s
+#: 0.008/0.009 at 0.03, 0.007/0.008 at 0.02; at 3 m/s 0.009/0.009 at 0.02 (0.2: see the
+#: README's table)
+SMOOTH_DISTURBANCE_GAIN_XY = 0.02
 
 CONTROLLERS = ("fta-mpc", "mpc", "baseline", "oracle", "hinf")
 
@@ -127,8 +135,8 @@ class CoreConfig:
     # estimated velocities' noise passes into the target at this gain) but a slower answer to a
     # model error before it is identified (held low through fault-case-1-wind, the vehicle left
     # the path by 4.1 m); tests/bench/bench_smoothness.py and the fault-case scenarios measure
-    # both
-    disturbance_gain_xy: float = DEFAULT_DISTURBANCE_GAIN
+    # both. SMOOTH_DISTURBANCE_GAIN_XY by default (issue 13's smooth commands; see there)
+    disturbance_gain_xy: float = SMOOTH_DISTURBANCE_GAIN_XY
     max_iter: int = 400
     time_limit_s: float = 1e10  # wall clock: off in lockstep (results must not depend on load)
     # rebuild the prediction model when theta has moved by more than adapt_tol sigma and more

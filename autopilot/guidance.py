@@ -139,7 +139,7 @@ class GuidanceConfig:
     yaw_rate_max_radps: float = 0.5
     yaw_mode: Literal["hold", "path"] = "hold"
     cmd_accel_mps2: float = 1.0  # the velocity command changes no faster (0: unlimited)
-    cmd_jerk_mps3: float = 4.0  # WPNAV_JERK: ... nor its acceleration (0: only cmd_accel)
+    cmd_jerk_mps3: float = 2.0  # WPNAV_JERK: ... nor its acceleration (0: only cmd_accel)
     corner_accel_mps2: float = 1.0  # WPNAV_ACCEL_C: the speed through a blended corner's arc
     corner_blend_m: float = 5.0  # a corner passed is blended from this far (0: not blended)
     corner_lead_s: float = 0.3  # the arc's centripetal acceleration fed forward times this

@@ -404,6 +404,67 @@ def test_sqrt_controller_is_continuous():
     assert sqrt_controller(-2.0, k, a) == -sqrt_controller(2.0, k, a)
 
 
+# -- jerk-limited navigation (autopilot.scurve) ---------------------------------------------------
+
+def test_the_jerk_shaper_keeps_its_limits_on_a_step_and_settles_without_overshoot():
+    sh, dt, accel, jerk = scurve.JerkShaper(), 0.02, 1.0, 4.0
+    out = np.array([sh.step(k * dt, [0.0, 0.0, 0.0] if k < 5 else [0.5, -0.3, 0.1], accel, jerk)
+                    for k in range(400)])
+    a = np.diff(out, axis=0) / dt
+    assert np.linalg.norm(a, axis=1).max() <= accel + 1e-9
+    assert np.linalg.norm(np.diff(a, axis=0), axis=1).max() / dt <= jerk * (1 + 1e-9)
+    target = np.array([0.5, -0.3, 0.1])
+    along = out @ target / (target @ target)  # the step's fraction done
+    assert along.max() <= 1.0 + 1e-6 and np.linalg.norm(out[-1] - target) < 1e-6
+    # a target within the limits is passed through unchanged (its change fed forward)
+    sh = scurve.JerkShaper()
+    ts = np.arange(300) * dt
+    smooth = np.stack([0.5 * (1.0 - np.cos(ts)), 0.2 * (1.0 - np.cos(0.5 * ts)), 0 * ts], axis=1)
+    got = np.array([sh.step(t, v, accel, jerk) for t, v in zip(ts, smooth, strict=True)])
+    np.testing.assert_allclose(got, smooth, atol=1e-12)
+
+
+def test_a_blended_corner_is_the_arc_tangent_to_both_legs():
+    a, b = np.array([0.0, 0.0, -5.0]), np.array([10.0, 0.0, -5.0])
+    c = b + 10.0 * np.array([math.cos(math.radians(40.0)), math.sin(math.radians(40.0)), 0.0])
+    bl = scurve.corner_blend(a, b, c, 2.0)
+    assert bl is not None and bl.d_m == 2.0
+    assert bl.radius_m == pytest.approx(2.0 / math.tan(math.radians(20.0)))
+    # it starts on the incoming leg, d before the corner, along it; ends on the outgoing one
+    q, tan = scurve.blend_reference(bl, b - [2.0, 0.0, 0.0])
+    np.testing.assert_allclose(q, b - [2.0, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(tan, bl.t_in, atol=1e-9)
+    end = b + 2.0 * bl.t_out
+    q, tan = scurve.blend_reference(bl, end - 1e-7 * bl.t_out)
+    np.testing.assert_allclose(q, end, atol=1e-6)
+    np.testing.assert_allclose(tan, bl.t_out, atol=1e-6)
+    assert scurve.blend_reference(bl, b - [5.0, 0.0, 0.0]) is None  # on the straight part
+    # half of the shorter leg at most; nothing to blend in line or for a zero-length leg
+    assert scurve.corner_blend(a, b, b + 0.4 * bl.t_out, 2.0).d_m == pytest.approx(0.2)
+    assert scurve.corner_blend(a, b, 2 * b - a, 2.0) is None
+    assert scurve.corner_blend(a, b, b, 2.0) is None
+
+
+def test_the_double_circle_command_turns_within_the_acceleration_and_jerk_limits(
+        double_circle_flight):
+    """The command on the circle: the 15 degree kinks blended and the rest jerk-limited, its
+    acceleration within cmd_accel_mps2 and its jerk within cmd_jerk_mps3 once on the circle
+    (the steps of 2 v sin(7.5 deg) at every waypoint are gone)."""
+    _, g, log, _ = double_circle_flight
+    t = np.array(log.t)
+    v = np.array([s.vel_cmd_ned_mps for s in log.status])
+    on = np.array([p == "waypoint" for p in log.phase])
+    cruise = on & (t > t[on][0] + 6.0)
+    cruise[np.nonzero(on)[0][-1] - 250:] = False
+    a = np.diff(v, axis=0) / DT
+    assert np.linalg.norm(a[cruise[1:]], axis=1).max() <= g.config.cmd_accel_mps2 + 1e-9
+    jerk = np.linalg.norm(np.diff(a, axis=0), axis=1) / DT
+    # (1 %: the speed limits scale the shaped command)
+    assert jerk[cruise[2:]].max() <= g.config.cmd_jerk_mps3 * 1.01
+    # and on the circle the acceleration is the turn's, about v^2 / r (2 m/s on 10 m)
+    assert np.median(np.linalg.norm(a[cruise[1:], :2], axis=1)) == pytest.approx(0.4, rel=0.1)
+
+
 # -- in flight: the commands guidance leads to ------------------------------------------------
 
 def _command_steps(rec) -> np.ndarray:

@@ -1,12 +1,13 @@
-"""Smooth commands (issue 13): the gain of the MPC's disturbance estimate on the horizontal
-velocities (CoreConfig.disturbance_gain_xy, MPC_DIST_GAIN_XY) and what it does to the commands'
-change per cycle in the nominal flight.
+"""Smooth commands (issue 13): every command's rms change per cycle under 0.01 of its travel in
+the nominal flight, with the path followed as before; the pieces: guidance's blended corners
+and jerk-limited command (autopilot.scurve, WPNAV_JERK, WPNAV_ACCEL_C) and the gain of the
+MPC's disturbance estimate on the horizontal velocities (CoreConfig.disturbance_gain_xy,
+MPC_DIST_GAIN_XY) in nominal flight.
 
 tests/bench/bench_smoothness.py measures whole flights at every nominal speed, calm and windy,
-and (--sources) where the chatter comes from; this keeps the short version of its property: in
-the nominal flight's steady climb, where the commands move only by what the navigation noise
-makes them, the rms change per cycle of every command is under 0.01 of the travel at the
-smooth gain and is not at the default.
+and (--sources) where the chatter comes from; this keeps the short version: the shipped
+nominal flight whole, and its steady climb, where the commands move only by what the
+navigation noise makes them, at the smooth gain and at the old one.
 """
 
 from __future__ import annotations
@@ -18,13 +19,14 @@ import numpy as np
 import pytest
 
 from autopilot import ap_params
+from autopilot.core_config import SMOOTH_DISTURBANCE_GAIN_XY
 from autopilot.lib.model import S
 from autopilot.lib.params import ParamStore
 from autopilot.mpc import DEFAULT_DISTURBANCE_GAIN
 from autopilot.vehicle import Vehicle
 from gcs_tools import scenario
 
-SMOOTH_GAIN = 0.05
+SMOOTH_GAIN = SMOOTH_DISTURBANCE_GAIN_XY  # the default in nominal flight
 CLIMB = (3.5, 8.0)  # s: the nominal mission's steady climb (bench_smoothness's window)
 
 
@@ -45,16 +47,35 @@ def _climb(gain: float) -> tuple[np.ndarray, float]:
 
 
 @pytest.mark.inproc
-def test_the_smooth_gain_keeps_every_command_under_a_hundredth_of_its_travel_per_cycle():
+@pytest.mark.timeout(900)
+def test_every_command_moves_under_a_hundredth_of_its_travel_per_cycle_in_the_nominal_flight():
+    """The shipped nominal flight (the double circle at 2 m/s, the defaults), airborne: the
+    rms change per 20 ms cycle of d_lat, d_lon, d_ped and d_col each under 0.01 of the
+    [-1, 1] travel (0.019/0.022/0.006/0.010 with the corners flown as kinks and the gain at
+    0.2), the path followed as well as then (rms 0.04 m, max 0.14 m; 0.05 / 0.13 now)."""
+    scn = scenario.load("nominal")
+    rec: list = []
+    m = scenario.run_inproc(scn, record=rec)
+    assert m["passed"], m["failures"]
+    assert m["faults_reported"] == [] and m["sensor_fault_first_s"] is None
+    u = np.array([r[2].command.u for r in rec if -r[1].pos_ned_m[2] > 0.5])
+    assert len(u) > 4000
+    steps = np.sqrt(np.mean(np.diff(u, axis=0) ** 2, axis=0))
+    assert np.all(steps < 0.01), steps
+    assert m["rms_path_error_m"] <= 0.06 and m["max_path_error_m"] <= 0.2, m
+
+
+@pytest.mark.inproc
+def test_the_smooth_gain_is_smoother_than_the_old_one_in_the_climb():
     smooth, path_smooth = _climb(SMOOTH_GAIN)
-    default, path_default = _climb(DEFAULT_DISTURBANCE_GAIN)
+    old, path_old = _climb(DEFAULT_DISTURBANCE_GAIN)
     # the smooth gain: every command moves less than 0.01 of its travel per cycle, rms ...
     assert np.all(smooth < 0.01), smooth
-    # ... where the default's cyclics move half as much again (the velocity noise through the
-    # disturbance estimate)
-    assert np.all(default[:2] > 0.012), default
+    # ... where at the old gain the cyclics move a quarter as much again (the velocity noise
+    # through the disturbance estimate)
+    assert np.all(old[:2] > 1.25 * smooth[:2]), (old, smooth)
     # and the path is followed as well (the climb's lateral error is the navigation noise's)
-    assert path_smooth <= 1.05 * path_default, (path_smooth, path_default)
+    assert path_smooth <= 1.05 * path_old, (path_smooth, path_old)
 
 
 def _vehicle(store: ParamStore, port: int) -> Vehicle:
@@ -75,16 +96,17 @@ def test_mpc_dist_gain_xy_reaches_the_controller_in_flight_and_a_bad_value_chang
     wire.bind(("127.0.0.1", 0))
     port = wire.getsockname()[1]
     store = ParamStore(ap_params.TABLE, None)
-    assert store["MPC_DIST_GAIN_XY"] == DEFAULT_DISTURBANCE_GAIN
+    assert store["MPC_DIST_GAIN_XY"] == SMOOTH_GAIN  # the default
+    other = 0.05
     smooth = np.full(13, DEFAULT_DISTURBANCE_GAIN)
-    smooth[[S.u, S.v]] = SMOOTH_GAIN  # the horizontal velocities' rows, the others as they were
+    smooth[[S.u, S.v]] = other  # the horizontal velocities' rows, the others as they were
     vehicles = [_vehicle(store, port)]
     try:
         v = vehicles[0]
-        assert v.core.mpc.disturbance_gain == DEFAULT_DISTURBANCE_GAIN
-        prob = v.core.mpc.solver
-        assert store.set("MPC_DIST_GAIN_XY", SMOOTH_GAIN).ok
         assert v.core.config.disturbance_gain_xy == SMOOTH_GAIN
+        prob = v.core.mpc.solver
+        assert store.set("MPC_DIST_GAIN_XY", other).ok
+        assert v.core.config.disturbance_gain_xy == other
         # the core's next cycle flies it in nominal flight, the default while a fault is
         # suspected or in force
         np.testing.assert_array_equal(v.core._disturbance_gain(fault=False), smooth)
@@ -95,6 +117,12 @@ def test_mpc_dist_gain_xy_reaches_the_controller_in_flight_and_a_bad_value_chang
         # a vehicle built with the parameter set starts with it
         vehicles.append(_vehicle(store, port))
         np.testing.assert_array_equal(vehicles[1].core.mpc.disturbance_gain, smooth)
+        # the jerk-limited navigation's parameters reach guidance the same way
+        assert v.guidance.config.cmd_jerk_mps3 == store["WPNAV_JERK"] == 2.0
+        assert store.set("WPNAV_JERK", 5.0).ok and store.set("WPNAV_ACCEL_C", 2.0).ok
+        assert v.guidance.config.cmd_jerk_mps3 == 5.0
+        assert v.guidance.config.corner_accel_mps2 == 2.0
+        assert not store.set("WPNAV_JERK", -1.0).ok and v.guidance.config.cmd_jerk_mps3 == 5.0
     finally:
         for v in vehicles:
             _close(v)

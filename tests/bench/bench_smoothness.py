@@ -16,7 +16,9 @@ configured, each group of navigation noise off (velocities, rates, attitude, pos
 it off, and the MPC's disturbance estimate on the horizontal velocities off
 (CoreConfig.disturbance_gain_xy 0); what a row's steps lose is that source's share. (Without
 any noise the steps left in cruise are the answer to the double circle's corners: 15 degrees
-at every waypoint, the guidance's velocity command ramped at its cmd_accel_mps2.)
+at every waypoint, stepping the velocity command by 2 v sin(7.5 deg) when flown as kinks;
+blended and jerk-limited (autopilot.scurve) the cyclics' went 0.012/0.013 -> 0.002/0.001 at
+2 m/s.)
 """
 
 from __future__ import annotations
