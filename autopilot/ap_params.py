@@ -7,11 +7,11 @@ Declared once here (type, units, range, default, description); the vehicle appli
 from __future__ import annotations
 
 from autopilot import fence_rally
-from autopilot.core_config import CORE_THETA_NOISE, SMOOTH_DISTURBANCE_GAIN_XY
+from autopilot.core_config import CORE_THETA_NOISE
 from autopilot.estimation import DEFAULT_THETA_NOISE
 from autopilot.lib import model
 from autopilot.lib.params import ParamDef, ParamTable
-from autopilot.mpc import DEFAULT_Q, DEFAULT_R
+from autopilot.mpc import DEFAULT_DISTURBANCE_GAIN, DEFAULT_Q, DEFAULT_R
 
 CTRL_TYPES = {0: "fta-mpc", 1: "mpc", 2: "baseline", 3: "hinf"}
 THETA_KEYS = {"Xu": "XU", "Zcol": "ZCOL", "Ncol": "NCOL", "Ac": "AC", "Alon": "ALON"}
@@ -63,7 +63,7 @@ def _defs() -> list[ParamDef]:
         ParamDef("MPC_TLIM_MS", "float", 0.0, 0.0, 1000.0, "ms",
                  "OSQP wall-clock time cap per solve; 0 = none (lockstep runs stay "
                  "reproducible)"),
-        ParamDef("MPC_DIST_GAIN_XY", "float", SMOOTH_DISTURBANCE_GAIN_XY, 0.0, 1.0, "",
+        ParamDef("MPC_DIST_GAIN_XY", "float", DEFAULT_DISTURBANCE_GAIN, 0.0, 1.0, "",
                  "gain per cycle of the offset-free disturbance estimate on the horizontal "
                  "velocities; lower = smoother cyclics (less of the velocity noise) but a "
                  "slower answer to a model error"),

@@ -12,14 +12,18 @@ from dataclasses import dataclass, field
 
 from autopilot.estimation import DEFAULT_STATE_NOISE
 from autopilot.lib.model import ESTIMABLE
+from autopilot.mpc import DEFAULT_DISTURBANCE_GAIN
 
-#: the horizontal disturbance estimate's gain per cycle in nominal flight (CoreConfig
-#: .disturbance_gain_xy, MPC_DIST_GAIN_XY). With the corners blended and the command
-#: jerk-limited (autopilot.scurve) the velocity noise through this estimate is most of what is
-#: left of the cyclics' chatter; the nominal double circle calm, rms change per cycle of
-#: d_lat/d_lon over the flight (tests/bench/bench_smoothness.py, WPNAV_JERK 2): at 2 m/s
-#: 0.008/0.009 at 0.03, 0.007/0.008 at 0.02; at 3 m/s 0.009/0.009 at 0.02 (0.2: see the
-#: README's table)
+#: the smooth setting of the horizontal disturbance estimate's gain per cycle in nominal flight
+#: (CoreConfig.disturbance_gain_xy, MPC_DIST_GAIN_XY), opt-in. With the corners blended and the
+#: command jerk-limited (autopilot.scurve) the velocity noise through this estimate is most of
+#: what is left of the cyclics' chatter: the nominal double circle calm, airborne rms change
+#: per cycle of d_lat/d_lon (tests/bench/bench_smoothness.py, WPNAV_JERK 2): 2 m/s 0.015/0.018
+#: at 0.2, 0.008/0.009 at 0.03, 0.007/0.008 at 0.02; 3 m/s 0.016/0.019 at 0.2, 0.009/0.009 at
+#: 0.02. Not the default: at 0.02 fault case 1's report came 2.32 -> 2.92 s after the onset and
+#: its Xu within 10 % after 8.1 -> 14.1 s, case 4's Zcol/Ncol 6.1 -> 9.2 s, and the nominal
+#: double circle at 0.5 m/s in 3 m/s of wind (0.5 m/s turbulence, seed 1) reported Zcol and
+#: Ncol falsely (at 0.05 too; at 0.2 none)
 SMOOTH_DISTURBANCE_GAIN_XY = 0.02
 
 CONTROLLERS = ("fta-mpc", "mpc", "baseline", "oracle", "hinf")
@@ -135,8 +139,8 @@ class CoreConfig:
     # estimated velocities' noise passes into the target at this gain) but a slower answer to a
     # model error before it is identified (held low through fault-case-1-wind, the vehicle left
     # the path by 4.1 m); tests/bench/bench_smoothness.py and the fault-case scenarios measure
-    # both. SMOOTH_DISTURBANCE_GAIN_XY by default (issue 13's smooth commands; see there)
-    disturbance_gain_xy: float = SMOOTH_DISTURBANCE_GAIN_XY
+    # both (SMOOTH_DISTURBANCE_GAIN_XY: the smooth setting, opt-in; see there)
+    disturbance_gain_xy: float = DEFAULT_DISTURBANCE_GAIN
     max_iter: int = 400
     time_limit_s: float = 1e10  # wall clock: off in lockstep (results must not depend on load)
     # rebuild the prediction model when theta has moved by more than adapt_tol sigma and more

@@ -26,7 +26,7 @@ from autopilot.mpc import DEFAULT_DISTURBANCE_GAIN
 from autopilot.vehicle import Vehicle
 from gcs_tools import scenario
 
-SMOOTH_GAIN = SMOOTH_DISTURBANCE_GAIN_XY  # the default in nominal flight
+SMOOTH_GAIN = SMOOTH_DISTURBANCE_GAIN_XY  # the smooth setting (opt-in) in nominal flight
 CLIMB = (3.5, 8.0)  # s: the nominal mission's steady climb (bench_smoothness's window)
 
 
@@ -49,11 +49,13 @@ def _climb(gain: float) -> tuple[np.ndarray, float]:
 @pytest.mark.inproc
 @pytest.mark.timeout(900)
 def test_every_command_moves_under_a_hundredth_of_its_travel_per_cycle_in_the_nominal_flight():
-    """The shipped nominal flight (the double circle at 2 m/s, the defaults), airborne: the
-    rms change per 20 ms cycle of d_lat, d_lon, d_ped and d_col each under 0.01 of the
-    [-1, 1] travel (0.019/0.022/0.006/0.010 with the corners flown as kinks and the gain at
-    0.2), the path followed as well as then (rms 0.04 m, max 0.14 m; 0.05 / 0.13 now)."""
+    """The shipped nominal flight (the double circle at 2 m/s) with the smooth gain
+    (MPC_DIST_GAIN_XY 0.02), airborne: the rms change per 20 ms cycle of d_lat, d_lon, d_ped
+    and d_col each under 0.01 of the [-1, 1] travel (0.019/0.022/0.006/0.010 with the corners
+    flown as kinks at the default gain; 0.015/0.018/0.005/0.009 blended at the default gain),
+    the path followed as well as then (rms 0.04 m, max 0.14 m; 0.05 / 0.13 now)."""
     scn = scenario.load("nominal")
+    scn = dataclasses.replace(scn, core={**scn.core, "disturbance_gain_xy": SMOOTH_GAIN})
     rec: list = []
     m = scenario.run_inproc(scn, record=rec)
     assert m["passed"], m["failures"]
@@ -96,14 +98,14 @@ def test_mpc_dist_gain_xy_reaches_the_controller_in_flight_and_a_bad_value_chang
     wire.bind(("127.0.0.1", 0))
     port = wire.getsockname()[1]
     store = ParamStore(ap_params.TABLE, None)
-    assert store["MPC_DIST_GAIN_XY"] == SMOOTH_GAIN  # the default
-    other = 0.05
+    assert store["MPC_DIST_GAIN_XY"] == DEFAULT_DISTURBANCE_GAIN  # the default
+    other = SMOOTH_GAIN
     smooth = np.full(13, DEFAULT_DISTURBANCE_GAIN)
     smooth[[S.u, S.v]] = other  # the horizontal velocities' rows, the others as they were
     vehicles = [_vehicle(store, port)]
     try:
         v = vehicles[0]
-        assert v.core.config.disturbance_gain_xy == SMOOTH_GAIN
+        assert v.core.mpc.disturbance_gain == DEFAULT_DISTURBANCE_GAIN
         prob = v.core.mpc.solver
         assert store.set("MPC_DIST_GAIN_XY", other).ok
         assert v.core.config.disturbance_gain_xy == other
