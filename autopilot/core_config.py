@@ -20,8 +20,9 @@ from autopilot.mpc import DEFAULT_DISTURBANCE_GAIN
 #: what is left of the cyclics' chatter: the nominal double circle calm, airborne rms change
 #: per cycle of d_lat/d_lon (tests/bench/bench_smoothness.py, WPNAV_JERK 2): 2 m/s 0.015/0.018
 #: at 0.2, 0.008/0.009 at 0.03, 0.007/0.008 at 0.02; 3 m/s 0.016/0.019 at 0.2, 0.009/0.009 at
-#: 0.02. Not the default: at 0.02 fault case 1's report came 2.32 -> 2.92 s after the onset and
-#: its Xu within 10 % after 8.1 -> 14.1 s, case 4's Zcol/Ncol 6.1 -> 9.2 s, and the nominal
+#: 0.02. Not the default: against 0.2 (the same guidance), at 0.02 fault case 1's report came
+#: 2.20 -> 2.92 s after the onset and its Xu within 10 % after 8.2 -> 14.1 s, case 4's
+#: Zcol/Ncol 8.1 -> 9.2 s, and the nominal
 #: double circle at 0.5 m/s in 3 m/s of wind (0.5 m/s turbulence, seed 1) reported Zcol and
 #: Ncol falsely (at 0.05 too; at 0.2 none)
 SMOOTH_DISTURBANCE_GAIN_XY = 0.02
