@@ -196,6 +196,10 @@ class JerkShaper:
         # held back) closed at the sqrt controller's rate
         a_ff = (target - self._target) / dt
         err = self._target - self.v
+        if float(np.linalg.norm(a_ff)) > accel:
+            # not a change the limits allow (a step, or a noisy target): not fed forward but
+            # closed as an error, the shaper then a low-pass filter of the target
+            a_ff, err = np.zeros(3), target - self.v
         e = float(np.linalg.norm(err))
         a_des = a_ff.copy()
         if e > 1e-12:
