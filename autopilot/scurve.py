@@ -86,6 +86,9 @@ def blend_reference(bl: Blend, pos) -> tuple[np.ndarray, np.ndarray] | None:
     return bl.center + bl.radius_m * radial, tangent
 
 
+#: a target's change faster than this many times the acceleration limit is not fed forward (at
+#: 1 the double circle at 3 m/s, 0.9 m/s^2 of turn, lost it at times: rms path 0.08 -> 0.13 m)
+FF_MAX = 2.0
 #: 1/s: the shaper's velocity-error gain near zero error (the sqrt controller's linear part;
 #: ArduPilot's jerk / accel, 1/s here, leaves a 0.5 m/s step 99 % done only after 5 s)
 SHAPE_GAIN = 3.0
@@ -196,9 +199,9 @@ class JerkShaper:
         # held back) closed at the sqrt controller's rate
         a_ff = (target - self._target) / dt
         err = self._target - self.v
-        if float(np.linalg.norm(a_ff)) > accel:
-            # not a change the limits allow (a step, or a noisy target): not fed forward but
-            # closed as an error, the shaper then a low-pass filter of the target
+        if float(np.linalg.norm(a_ff)) > FF_MAX * accel:
+            # far from a change the limits allow (a step, or a noisy target): not fed forward
+            # but closed as an error, the shaper then a low-pass filter of the target
             a_ff, err = np.zeros(3), target - self.v
         e = float(np.linalg.norm(err))
         a_des = a_ff.copy()
