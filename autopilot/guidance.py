@@ -219,6 +219,7 @@ class Guidance:
         self._v_cmd: np.ndarray | None = None  # the last velocity command (NED) and its time
         self._t_cmd = 0.0
         self._shaper = scurve.JerkShaper()  # (cmd_jerk_mps3)
+        self._xy_hold = False
         self._blend_in: scurve.Blend | None = None  # the corner the leg starts in (blended)
         self._blend_out: tuple[tuple, scurve.Blend | None] | None = None  # (leg key, its end's)
         # _pass_speed's answer: it depends on the mission, the leg and the speed limit only
@@ -364,6 +365,7 @@ class Guidance:
         self._vel = np.asarray(vel_ned_mps, dtype=float)
         self._reached = []
         self._xtrack = 0.0
+        self._xy_hold = False  # this cycle's horizontal command is a position hold's
         self._set_home = None
         self._psi, self._t = psi, t_s
         if self._yaw_ref is None:
@@ -436,7 +438,10 @@ class Guidance:
         if a > 0.0 and self.config.cmd_jerk_mps3 > 0.0:
             # (the shaped command within the speed limits too: an along-track ramp's end is a
             # step of its acceleration, which the jerk limit would carry over the limit)
-            v = self._limited(self._shaper.step(t_s, v, a, self.config.cmd_jerk_mps3))
+            # (a position hold's horizontal command is feedback: its change limited, not its
+            # jerk; scurve.JerkShaper.step's free_xy)
+            v = self._limited(self._shaper.step(t_s, v, a, self.config.cmd_jerk_mps3,
+                                                free_xy=self._xy_hold))
             self._shaper.v = v.copy()
         elif a > 0.0 and prev is not None and 0.0 < dt <= 0.2:
             dv = v - prev
@@ -720,6 +725,7 @@ class Guidance:
     def _hold_at(self, pos: np.ndarray, tgt: np.ndarray) -> np.ndarray:
         """Position hold: sqrt controller on the horizontal and the vertical errors."""
         cfg = self.config
+        self._xy_hold = True
         err = tgt - pos
         eh = math.hypot(err[0], err[1])
         v = np.zeros(3)

@@ -182,10 +182,19 @@ class JerkShaper:
         self._target: np.ndarray | None = None if self.v is None else self.v.copy()
         self.t_s = t_s
 
-    def step(self, t_s: float, target, accel: float, jerk: float) -> np.ndarray:
+    def step(self, t_s: float, target, accel: float, jerk: float,
+             free_xy: bool = False) -> np.ndarray:
         """The command at t_s for this target (accel, jerk > 0). The first call, one after a
         gap of more than 0.2 s or one going back in time starts at the target; a second call
-        at the same time returns the same command."""
+        at the same time returns the same command.
+
+        ``free_xy``: the horizontal target is a position hold's feedback, not a path: it is
+        followed with its change limited to ``accel`` only (no jerk limit, nothing of it in the
+        vertical's limits), as ArduPilot's position controller shapes the target's kinematic
+        path (input_pos_vel_accel) and adds the position error's correction unshaped. A
+        jerk-limited hold filtered the correction's noise, which near hover is much of the u
+        excitation the parameter estimate has: fault case 1 (Xu steps in the vertical climb)
+        was reported 4.98 s after the onset instead of 2.32 (jump_confirm_s 0.3)."""
         target = np.asarray(target, dtype=float)
         if self.v is None or self.t_s is None or self._target is None or not (
                 0.0 <= t_s - self.t_s <= 0.2):
@@ -199,6 +208,11 @@ class JerkShaper:
         # held back) closed at the sqrt controller's rate
         a_ff = (target - self._target) / dt
         err = self._target - self.v
+        v_xy = self.v[:2].copy()
+        if free_xy:
+            a_ff[:2] = 0.0
+            err[:2] = 0.0
+            self.a[:2] = 0.0
         if float(np.linalg.norm(a_ff)) > FF_MAX * accel:
             # far from a change the limits allow (a step, or a noisy target): not fed forward
             # but closed as an error, the shaper then a low-pass filter of the target
@@ -216,5 +230,12 @@ class JerkShaper:
             da *= jerk * dt / nda
         self.a = self.a + da
         self.v = self.v + self.a * dt
+        if free_xy:
+            dv = target[:2] - v_xy
+            n = math.hypot(float(dv[0]), float(dv[1]))
+            if n > accel * dt:
+                dv *= accel * dt / n
+            self.v[:2] = v_xy + dv
+            self.a[:2] = dv / dt
         self._target, self.t_s = target, t_s
         return self.v.copy()

@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.core import CoreConfig, FlightCore
-from autopilot.guidance import Guidance
+from autopilot.guidance import Guidance, GuidanceConfig
 from autopilot.lib import model
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.geodesy import DEFAULT_HOME, geodetic_to_ned
@@ -89,13 +89,25 @@ class Scenario:
     rate_hz: float = 50.0
     core: dict = field(default_factory=dict)  # CoreConfig overrides (probe, theta_names, ...)
     wind: dict = field(default_factory=dict)  # WIND_FIELDS keys; {} is calm air
+    guidance: dict = field(default_factory=dict)  # GuidanceConfig overrides (cmd_jerk_mps3, ...)
 
     def __post_init__(self) -> None:
         self.wind_config  # noqa: B018 -- a bad wind field is refused when the file is read
+        self.guidance_config  # noqa: B018 -- and a bad guidance field
 
     @property
     def wind_config(self) -> WindConfig:
         return wind_config(self.wind, f"scenario {self.name!r}")
+
+    @property
+    def guidance_config(self) -> GuidanceConfig:
+        if not isinstance(self.guidance, dict):
+            raise ValueError(f"scenario {self.name!r}: guidance must be a mapping, "
+                             f"not {type(self.guidance).__name__}")
+        try:
+            return GuidanceConfig(**self.guidance)
+        except TypeError as e:
+            raise ValueError(f"scenario {self.name!r}: guidance: {e}") from None
 
     @staticmethod
     def from_dict(d: dict) -> Scenario:
@@ -252,7 +264,7 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
     if on_core is not None:
         on_core(core)
     mission = build_mission(scn)
-    guidance = Guidance(mission) if mission is not None else None
+    guidance = Guidance(mission, scn.guidance_config) if mission is not None else None
     if guidance is not None:
         ok, why = guidance.start()
         if not ok:
