@@ -68,7 +68,13 @@ circle again. The velocity command's acceleration is then limited to ``cmd_accel
 its jerk to ``cmd_jerk_mps3`` (WPNAV_JERK; 0: the acceleration alone, as a vector slew). The
 double circle's 15 degree kinks stepped the command by 2 v sin(7.5 deg) at every waypoint:
 ramped at 1 m/s^2 without a jerk limit, the cyclics moved 0.012-0.013 of their travel per
-cycle at 2 m/s with no sensor noise at all; blended, 0.001-0.002.
+cycle at 2 m/s with no sensor noise at all; blended, 0.001-0.002. A position hold's horizontal
+command near hover (under ``stop_speed_mps``: the takeoff's climb, a hold, the landing's
+descent) is the position error's correction, not a path: it is only slewed at
+``cmd_accel_mps2``, as ArduPilot's position controller adds its correction to the shaped
+target unshaped (jerk-limited, that correction's noise was filtered out of the u excitation
+the estimator has near hover, and fault case 1's Xu, stepping in the climb, was reported
+2.7 s later).
 
 Heading: this helicopter flies the mission with body velocities at a constant heading -- the
 heading it had when the mission started -- like the dissertation's double circle, flown with u and
@@ -438,10 +444,15 @@ class Guidance:
         if a > 0.0 and self.config.cmd_jerk_mps3 > 0.0:
             # (the shaped command within the speed limits too: an along-track ramp's end is a
             # step of its acceleration, which the jerk limit would carry over the limit)
-            # (a position hold's horizontal command is feedback: its change limited, not its
-            # jerk; scurve.JerkShaper.step's free_xy)
+            # (a position hold's horizontal command near hover is feedback, a correction of
+            # centimetres per second: its change limited, not its jerk, JerkShaper.step's
+            # free_xy; a hold entered at speed brakes jerk-limited)
+            slow = self.config.stop_speed_mps
+            sv = self._shaper.v
+            free = self._xy_hold and math.hypot(v[0], v[1]) <= slow and (
+                sv is None or math.hypot(sv[0], sv[1]) <= slow)
             v = self._limited(self._shaper.step(t_s, v, a, self.config.cmd_jerk_mps3,
-                                                free_xy=self._xy_hold))
+                                                free_xy=free))
             self._shaper.v = v.copy()
         elif a > 0.0 and prev is not None and 0.0 < dt <= 0.2:
             dv = v - prev

@@ -424,6 +424,66 @@ def test_the_jerk_shaper_keeps_its_limits_on_a_step_and_settles_without_overshoo
     np.testing.assert_allclose(got, smooth, atol=1e-12)
 
 
+def test_the_jerk_shaper_leaves_a_free_horizontal_to_its_acceleration_limit_alone():
+    """free_xy: the horizontal follows its target with the change limited to accel only (a
+    position hold's correction), the vertical still jerk-limited, and neither in the other's
+    limits; back to shaped, the horizontal goes on from where it was, without a step."""
+    rng = np.random.default_rng(7)
+    sh, dt, accel, jerk = scurve.JerkShaper(), 0.02, 1.0, 2.0
+    noise = 0.004 * rng.standard_normal((200, 2))  # mm/s of correction, changing each cycle
+    out = []
+    for k in range(200):
+        tgt = [noise[k, 0], noise[k, 1], -1.0 if k >= 10 else 0.0]  # a climb starts at 0.2 s
+        out.append(sh.step(k * dt, tgt, accel, jerk, free_xy=True))
+    got = np.array(out)
+    np.testing.assert_allclose(got[1:, :2], noise[1:], atol=1e-12)  # passed through
+    az = np.diff(got[:, 2]) / dt
+    assert np.abs(np.diff(az)).max() / dt <= jerk * (1 + 1e-9)  # the vertical jerk-limited
+    assert got[-1, 2] == pytest.approx(-1.0, abs=1e-3)
+    # the same target shaped whole: the horizontal noise is filtered (what near hover took
+    # the u excitation away from the parameter estimate)
+    sh2 = scurve.JerkShaper()
+    shaped = np.array([sh2.step(k * dt, [noise[k, 0], noise[k, 1], 0.0], accel, jerk)
+                       for k in range(200)])
+    assert np.std(np.diff(shaped[:, 0])) < 0.5 * np.std(np.diff(noise[:, 0]))
+    # a step beyond the acceleration limit is slewed at it
+    before = sh.v[:2].copy()
+    sh.step(4.0, [1.0, 0.0, -1.0], accel, jerk, free_xy=True)
+    assert np.linalg.norm(sh.v[:2] - before) == pytest.approx(accel * dt)
+    # shaped again: continuous, then within the limits
+    nxt = [sh.step(4.0 + k * dt, [1.0, 0.0, -1.0], accel, jerk) for k in range(1, 4)]
+    assert abs(nxt[0][0] - sh.v[0]) <= 3 * accel * dt
+
+
+def test_the_takeoff_climbs_hold_is_the_position_laws_correction_unshaped():
+    """In the vertical climb the horizontal command is the hold's correction of the
+    navigation position's noise (pos_gain times the error), not a jerk-filtered version of it;
+    on the legs after it the command is jerk-limited again (the double circle's test)."""
+    rng = np.random.default_rng(3)
+    g, veh = started(circle_mission(speed_mps=2.0))
+    cfg = g.config
+    errs, cmds = [], []
+    for _ in range(150):
+        noisy = veh.pos + np.array([*(0.003 * rng.standard_normal(2)), 0.0])
+        sp, st = g.update(veh.t, noisy, np.zeros(3), np.array([0.0, 0.0, veh.psi]), veh.landed)
+        assert st.phase == "takeoff"
+        errs.append((st.target_ned_m - noisy)[:2])
+        cmds.append(st.vel_cmd_ned_mps[:2])
+        veh.pos = veh.pos + st.vel_cmd_ned_mps * DT
+        veh.landed = False
+        veh.t = round(veh.t + DT, 9)
+    want = cfg.pos_gain * np.array(errs)
+    # (within 1 %: the climb's shaped vertical, a hair over the climb limit as it levels off,
+    # scales the whole vector back to it)
+    np.testing.assert_allclose(np.array(cmds)[5:], want[5:], rtol=0.01, atol=1e-9)
+    # jerk-limited, the same correction came out filtered: its changes per cycle a fraction
+    # of the law's
+    sh = scurve.JerkShaper()
+    shaped = np.array([sh.step(k * DT, [*w, 0.0], cfg.cmd_accel_mps2, cfg.cmd_jerk_mps3)
+                       for k, w in enumerate(want)])
+    assert np.std(np.diff(shaped[5:, 0])) < 0.5 * np.std(np.diff(np.array(cmds)[5:, 0]))
+
+
 def test_a_blended_corner_is_the_arc_tangent_to_both_legs():
     a, b = np.array([0.0, 0.0, -5.0]), np.array([10.0, 0.0, -5.0])
     c = b + 10.0 * np.array([math.cos(math.radians(40.0)), math.sin(math.radians(40.0)), 0.0])
