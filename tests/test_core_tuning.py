@@ -99,17 +99,19 @@ def _margin_cell(xu: float, **core) -> tuple[bool, object]:
 
 
 def test_the_innovation_test_opens_xu_wide_within_0_05_s_and_the_cell_survives_xu_3():
-    """Fault case 2 at 1 m/s with Xu stepping to 3.0 (the oracle survives 3.3125): the monitor's
+    """Fault case 2 at 1 m/s with Xu stepping to 3.125 (the oracle survives 3.3125; 3.0 before
+    the jerk-limited guidance, whose calmer cruise survives 3.0 even with the inflation
+    alone): the monitor's
     band opens Xu 0.18 s after the step, u runs away on the +2.8 rad/s pole and the vehicle
     crashes. The u channel's innovation test (CoreConfig.innovation_open, window 2) opens it
     0.04 s after the step, with Xu's standard deviation raised to CoreConfig.innovation_open_sd
     (the x50 inflation alone leaves it at 0.28, which the filter's updates take a quarter of a
     second to cross): the cell survives. With the inflation alone it crashes."""
-    ok, core = _margin_cell(3.0)
+    ok, core = _margin_cell(3.125)
     assert ok
     assert len(core.innovation_opens) == 1 and 20.0 < core.innovation_opens[0] <= 20.05, (
         core.innovation_opens)
-    narrow_ok, narrow = _margin_cell(3.0, innovation_open_sd=0.0)  # the inflation alone
+    narrow_ok, narrow = _margin_cell(3.125, innovation_open_sd=0.0)  # the inflation alone
     assert not narrow_ok and narrow.innovation_opens == core.innovation_opens
 
 
