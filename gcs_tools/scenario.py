@@ -22,6 +22,10 @@ Scenario file fields:
                         {"speed_mps": 3, "from_deg": 270, "turb_mps": 0.5, "length_m": 50}
                         (from_deg: the direction it blows from, degrees from north; each key
                         optional, defaults calm; out of range or not a number: refused)
+    guidance            optional autopilot.guidance.GuidanceConfig overrides (the WPNAV_
+                        parameters' fields), SI: {"cmd_jerk_mps3": 0} (the command's jerk
+                        unlimited); an unknown field or a value not a finite number >= 0
+                        (yaw_mode: "hold" or "path"): refused
     duration_s          simulated time at most
     seed                noise seed
     criteria            what a pass needs: {"completed": true, "crashed": false,
@@ -104,10 +108,18 @@ class Scenario:
         if not isinstance(self.guidance, dict):
             raise ValueError(f"scenario {self.name!r}: guidance must be a mapping, "
                              f"not {type(self.guidance).__name__}")
-        try:
-            return GuidanceConfig(**self.guidance)
-        except TypeError as e:
-            raise ValueError(f"scenario {self.name!r}: guidance: {e}") from None
+        known = GuidanceConfig.__dataclass_fields__
+        for k, v in self.guidance.items():
+            if k not in known:
+                raise ValueError(f"scenario {self.name!r}: guidance: unknown field {k!r}")
+            ok = v in ("hold", "path") if k == "yaw_mode" else (
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                and v >= 0.0)
+            if not ok:
+                raise ValueError(f"scenario {self.name!r}: guidance: {k} = {v!r} is not "
+                                 + ('"hold" or "path"' if k == "yaw_mode"
+                                    else "a finite number >= 0"))
+        return GuidanceConfig(**self.guidance)
 
     @staticmethod
     def from_dict(d: dict) -> Scenario:

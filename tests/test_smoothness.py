@@ -13,6 +13,7 @@ navigation noise makes them, at the smooth gain and at the old one.
 from __future__ import annotations
 
 import dataclasses
+import math
 import socket
 
 import numpy as np
@@ -146,3 +147,32 @@ def test_the_smooth_gain_gives_way_while_a_fault_is_suspected():
     assert m["faults_reported"] == ["Xu"] and m["max_path_error_m"] < 0.5
     # (and the core is back on the default gain: the fault is in force at the end)
     assert gains[0].mpc.disturbance_gain == DEFAULT_DISTURBANCE_GAIN
+
+
+@pytest.mark.inproc
+def test_a_scenarios_guidance_field_reaches_the_flight_and_a_bad_one_is_refused():
+    """The scenario's guidance overrides (GuidanceConfig fields) are what run_inproc's guidance
+    flies: the nominal flight's first 25 s (the climb and the circle's start at 2 m/s) without
+    navigation noise, its corners flown as kinks and the command's jerk unlimited
+    (corner_blend_m 0, WPNAV_JERK 0), moves the cyclics several times as much per cycle as at
+    the default (the 15 degree kinks' steps); an unknown field or a bad value is refused when
+    the scenario is read."""
+    quiet = dict.fromkeys(("U", "V", "W", "P", "Q", "R", "PHI", "THE", "PSI", "N", "E", "D"),
+                          0.0)
+
+    def cyclic_steps(guidance: dict) -> np.ndarray:
+        scn = dataclasses.replace(scenario.load("nominal"), duration_s=25.0, guidance=guidance,
+                                  noise=quiet)
+        rec: list = []
+        scenario.run_inproc(scn, record=rec)
+        u = np.array([r[2].command.u for r in rec if r[0] > 12.0])  # on the circle
+        return np.sqrt(np.mean(np.diff(u, axis=0) ** 2, axis=0))[:2]
+
+    kinks, smooth = cyclic_steps({"corner_blend_m": 0.0, "cmd_jerk_mps3": 0.0}), cyclic_steps({})
+    assert np.all(kinks > 3.0 * smooth), (kinks, smooth)
+    base = scenario.load("nominal")
+    d = {f: getattr(base, f) for f in base.__dataclass_fields__}
+    for bad in ({"cmd_jerk": 2.0}, {"cmd_jerk_mps3": -1.0}, {"cmd_jerk_mps3": math.nan},
+                {"cmd_jerk_mps3": "2"}, {"yaw_mode": "north"}, [("cmd_jerk_mps3", 2.0)]):
+        with pytest.raises(ValueError, match="guidance"):
+            scenario.Scenario.from_dict({**d, "guidance": bad})
