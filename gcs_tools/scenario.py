@@ -22,6 +22,10 @@ Scenario file fields:
                         {"speed_mps": 3, "from_deg": 270, "turb_mps": 0.5, "length_m": 50}
                         (from_deg: the direction it blows from, degrees from north; each key
                         optional, defaults calm; out of range or not a number: refused)
+    guidance            optional autopilot.guidance.GuidanceConfig overrides (the WPNAV_
+                        parameters' fields), SI: {"cmd_jerk_mps3": 0} (the command's jerk
+                        unlimited); an unknown field or a value not a finite number >= 0
+                        (yaw_mode: "hold" or "path"): refused
     duration_s          simulated time at most
     seed                noise seed
     criteria            what a pass needs: {"completed": true, "crashed": false,
@@ -56,7 +60,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.core import CoreConfig, FlightCore
-from autopilot.guidance import Guidance
+from autopilot.guidance import Guidance, GuidanceConfig
 from autopilot.lib import model
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.geodesy import DEFAULT_HOME, geodetic_to_ned
@@ -92,13 +96,33 @@ class Scenario:
     rate_hz: float = 50.0
     core: dict = field(default_factory=dict)  # CoreConfig overrides (probe, theta_names, ...)
     wind: dict = field(default_factory=dict)  # WIND_FIELDS keys; {} is calm air
+    guidance: dict = field(default_factory=dict)  # GuidanceConfig overrides (cmd_jerk_mps3, ...)
 
     def __post_init__(self) -> None:
         self.wind_config  # noqa: B018 -- a bad wind field is refused when the file is read
+        self.guidance_config  # noqa: B018 -- and a bad guidance field
 
     @property
     def wind_config(self) -> WindConfig:
         return wind_config(self.wind, f"scenario {self.name!r}")
+
+    @property
+    def guidance_config(self) -> GuidanceConfig:
+        if not isinstance(self.guidance, dict):
+            raise ValueError(f"scenario {self.name!r}: guidance must be a mapping, "
+                             f"not {type(self.guidance).__name__}")
+        known = GuidanceConfig.__dataclass_fields__
+        for k, v in self.guidance.items():
+            if k not in known:
+                raise ValueError(f"scenario {self.name!r}: guidance: unknown field {k!r}")
+            ok = v in ("hold", "path") if k == "yaw_mode" else (
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                and v >= 0.0)
+            if not ok:
+                raise ValueError(f"scenario {self.name!r}: guidance: {k} = {v!r} is not "
+                                 + ('"hold" or "path"' if k == "yaw_mode"
+                                    else "a finite number >= 0"))
+        return GuidanceConfig(**self.guidance)
 
     @staticmethod
     def from_dict(d: dict) -> Scenario:
@@ -255,7 +279,7 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
     if on_core is not None:
         on_core(core)
     mission = build_mission(scn)
-    guidance = Guidance(mission) if mission is not None else None
+    guidance = Guidance(mission, scn.guidance_config) if mission is not None else None
     if guidance is not None:
         ok, why = guidance.start()
         if not ok:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
+from autopilot import scurve
 from autopilot.guidance import Guidance, GuidanceConfig, sqrt_controller
 from autopilot.lib.frames import body_to_ned, wrap_pi
 from autopilot.lib.geodesy import ned_to_geodetic
@@ -152,8 +153,9 @@ def test_double_circle_stays_on_the_path_at_cruise_speed(double_circle_flight):
     assert err.max() < 1.0  # measured 0.40 m (at the top, where the climb turns into descent)
     on_circle = np.array([p == "waypoint" for p in log.phase])
     vh = np.hypot(vel[:, 0], vel[:, 1])
-    # flown smoothly: once up to speed (a 0.5 m/s^2 ramp from the takeoff) it never slows
-    settle = on_circle & (t > t[on_circle][0] + 5.0)
+    # flown smoothly: once up to speed (a 0.5 m/s^2 ramp from the takeoff, its ends
+    # jerk-limited) it never slows
+    settle = on_circle & (t > t[on_circle][0] + 6.0)
     last = np.nonzero(on_circle)[0][-1]
     settle[last - 250:] = False  # the last 5 s: slowing to stop above the landing point
     assert vh[settle].min() > 1.95
@@ -170,9 +172,9 @@ def test_double_circle_respects_the_speed_limits(double_circle_flight):
     assert -vel[:, 2].max() >= -cfg.descent_speed_mps - 1e-9
     assert -vel[:, 2].min() <= cfg.climb_speed_mps + 1e-9
     landing = np.array([p == "land" for p in log.phase])
-    low = landing & (-pos[:, 2] < 1.9)
+    low = landing & (-pos[:, 2] < 1.5)  # (the change of speed at 2 m is jerk-limited)
     high = landing & (-pos[:, 2] > 2.1)
-    assert vel[low, 2].max() == pytest.approx(0.3)  # slower near the ground
+    assert vel[low, 2].max() == pytest.approx(0.3, abs=0.01)  # slower near the ground
     assert vel[high, 2].max() == pytest.approx(0.5)
 
 
@@ -261,7 +263,8 @@ class UncachedGuidance(Guidance):
     """The reference: the look-ahead speed computed afresh every cycle (no per-leg cache)."""
 
     def _pass_speed(self, i, origin):
-        return self._pass_speed_of(i, origin)
+        return scurve.pass_speed(self._mission(), i, self._current_target() - origin,
+                                 self.cruise_mps, self.config)
 
 
 def test_the_per_leg_pass_speed_is_the_one_computed_every_cycle():
@@ -362,8 +365,10 @@ def test_hold_keeps_position_then_start_resumes():
     veh.fly(g, veh.t + 10.0, log=log)
     _, pos, _, _ = log.arrays()
     assert set(log.phase) == {"loiter"} and log.status[-1].mission_state == "paused"
-    # it brakes at the command's rate limit (2 m/s at 1 m/s^2: 2 m) and comes back
-    brake = g.cruise_mps ** 2 / (2 * g.config.cmd_accel_mps2)
+    # it brakes at the command's rate limits (2 m/s at 1 m/s^2: 2 m, and the jerk limit's
+    # 4 m/s^3 takes 0.25 s to reach that deceleration: 0.25 m more) and comes back
+    v, a, j = g.cruise_mps, g.config.cmd_accel_mps2, g.config.cmd_jerk_mps3
+    brake = v**2 / (2 * a) + v * a / (2 * j)
     assert np.linalg.norm(pos - pos[0], axis=1).max() < brake + 0.2
     assert np.linalg.norm(pos[-1] - pos[0]) < 0.1  # held where it was
     assert g.start()[0]
@@ -397,6 +402,127 @@ def test_sqrt_controller_is_continuous():
     lin = a / k**2
     assert sqrt_controller(lin - 1e-9, k, a) == pytest.approx(sqrt_controller(lin + 1e-9, k, a))
     assert sqrt_controller(-2.0, k, a) == -sqrt_controller(2.0, k, a)
+
+
+# -- jerk-limited navigation (autopilot.scurve) ---------------------------------------------------
+
+def test_the_jerk_shaper_keeps_its_limits_on_a_step_and_settles_without_overshoot():
+    sh, dt, accel, jerk = scurve.JerkShaper(), 0.02, 1.0, 4.0
+    out = np.array([sh.step(k * dt, [0.0, 0.0, 0.0] if k < 5 else [0.5, -0.3, 0.1], accel, jerk)
+                    for k in range(400)])
+    a = np.diff(out, axis=0) / dt
+    assert np.linalg.norm(a, axis=1).max() <= accel + 1e-9
+    assert np.linalg.norm(np.diff(a, axis=0), axis=1).max() / dt <= jerk * (1 + 1e-9)
+    target = np.array([0.5, -0.3, 0.1])
+    along = out @ target / (target @ target)  # the step's fraction done
+    assert along.max() <= 1.0 + 1e-6 and np.linalg.norm(out[-1] - target) < 1e-6
+    # a target within the limits is passed through unchanged (its change fed forward)
+    sh = scurve.JerkShaper()
+    ts = np.arange(300) * dt
+    smooth = np.stack([0.5 * (1.0 - np.cos(ts)), 0.2 * (1.0 - np.cos(0.5 * ts)), 0 * ts], axis=1)
+    got = np.array([sh.step(t, v, accel, jerk) for t, v in zip(ts, smooth, strict=True)])
+    np.testing.assert_allclose(got, smooth, atol=1e-12)
+
+
+def test_the_jerk_shaper_leaves_a_free_horizontal_to_its_acceleration_limit_alone():
+    """free_xy: the horizontal follows its target with the change limited to accel only (a
+    position hold's correction), the vertical still jerk-limited, and neither in the other's
+    limits; back to shaped, the horizontal goes on from where it was, without a step."""
+    rng = np.random.default_rng(7)
+    sh, dt, accel, jerk = scurve.JerkShaper(), 0.02, 1.0, 2.0
+    noise = 0.004 * rng.standard_normal((200, 2))  # mm/s of correction, changing each cycle
+    out = []
+    for k in range(200):
+        tgt = [noise[k, 0], noise[k, 1], -1.0 if k >= 10 else 0.0]  # a climb starts at 0.2 s
+        out.append(sh.step(k * dt, tgt, accel, jerk, free_xy=True))
+    got = np.array(out)
+    np.testing.assert_allclose(got[1:, :2], noise[1:], atol=1e-12)  # passed through
+    az = np.diff(got[:, 2]) / dt
+    assert np.abs(np.diff(az)).max() / dt <= jerk * (1 + 1e-9)  # the vertical jerk-limited
+    assert got[-1, 2] == pytest.approx(-1.0, abs=1e-3)
+    # the same target shaped whole: the horizontal noise is filtered (what near hover took
+    # the u excitation away from the parameter estimate)
+    sh2 = scurve.JerkShaper()
+    shaped = np.array([sh2.step(k * dt, [noise[k, 0], noise[k, 1], 0.0], accel, jerk)
+                       for k in range(200)])
+    assert np.std(np.diff(shaped[:, 0])) < 0.5 * np.std(np.diff(noise[:, 0]))
+    # a step beyond the acceleration limit is slewed at it
+    before = sh.v[:2].copy()
+    sh.step(4.0, [1.0, 0.0, -1.0], accel, jerk, free_xy=True)
+    assert np.linalg.norm(sh.v[:2] - before) == pytest.approx(accel * dt)
+    # shaped again: continuous, then within the limits
+    nxt = [sh.step(4.0 + k * dt, [1.0, 0.0, -1.0], accel, jerk) for k in range(1, 4)]
+    assert abs(nxt[0][0] - sh.v[0]) <= 3 * accel * dt
+
+
+def test_the_takeoff_climbs_hold_is_the_position_laws_correction_unshaped():
+    """In the vertical climb the horizontal command is the hold's correction of the
+    navigation position's noise (pos_gain times the error), not a jerk-filtered version of it;
+    on the legs after it the command is jerk-limited again (the double circle's test)."""
+    rng = np.random.default_rng(3)
+    g, veh = started(circle_mission(speed_mps=2.0))
+    cfg = g.config
+    errs, cmds = [], []
+    for _ in range(150):
+        noisy = veh.pos + np.array([*(0.003 * rng.standard_normal(2)), 0.0])
+        sp, st = g.update(veh.t, noisy, np.zeros(3), np.array([0.0, 0.0, veh.psi]), veh.landed)
+        assert st.phase == "takeoff"
+        errs.append((st.target_ned_m - noisy)[:2])
+        cmds.append(st.vel_cmd_ned_mps[:2])
+        veh.pos = veh.pos + st.vel_cmd_ned_mps * DT
+        veh.landed = False
+        veh.t = round(veh.t + DT, 9)
+    want = cfg.pos_gain * np.array(errs)
+    # (within 1 %: the climb's shaped vertical, a hair over the climb limit as it levels off,
+    # scales the whole vector back to it)
+    np.testing.assert_allclose(np.array(cmds)[5:], want[5:], rtol=0.01, atol=1e-9)
+    # jerk-limited, the same correction came out filtered: its changes per cycle a fraction
+    # of the law's
+    sh = scurve.JerkShaper()
+    shaped = np.array([sh.step(k * DT, [*w, 0.0], cfg.cmd_accel_mps2, cfg.cmd_jerk_mps3)
+                       for k, w in enumerate(want)])
+    assert np.std(np.diff(shaped[5:, 0])) < 0.5 * np.std(np.diff(np.array(cmds)[5:, 0]))
+
+
+def test_a_blended_corner_is_the_arc_tangent_to_both_legs():
+    a, b = np.array([0.0, 0.0, -5.0]), np.array([10.0, 0.0, -5.0])
+    c = b + 10.0 * np.array([math.cos(math.radians(40.0)), math.sin(math.radians(40.0)), 0.0])
+    bl = scurve.corner_blend(a, b, c, 2.0)
+    assert bl is not None and bl.d_m == 2.0
+    assert bl.radius_m == pytest.approx(2.0 / math.tan(math.radians(20.0)))
+    # it starts on the incoming leg, d before the corner, along it; ends on the outgoing one
+    q, tan = scurve.blend_reference(bl, b - [2.0, 0.0, 0.0])
+    np.testing.assert_allclose(q, b - [2.0, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(tan, bl.t_in, atol=1e-9)
+    end = b + 2.0 * bl.t_out
+    q, tan = scurve.blend_reference(bl, end - 1e-7 * bl.t_out)
+    np.testing.assert_allclose(q, end, atol=1e-6)
+    np.testing.assert_allclose(tan, bl.t_out, atol=1e-6)
+    assert scurve.blend_reference(bl, b - [5.0, 0.0, 0.0]) is None  # on the straight part
+    # half of the shorter leg at most; nothing to blend in line or for a zero-length leg
+    assert scurve.corner_blend(a, b, b + 0.4 * bl.t_out, 2.0).d_m == pytest.approx(0.2)
+    assert scurve.corner_blend(a, b, 2 * b - a, 2.0) is None
+    assert scurve.corner_blend(a, b, b, 2.0) is None
+
+
+def test_the_double_circle_command_turns_within_the_acceleration_and_jerk_limits(
+        double_circle_flight):
+    """The command on the circle: the 15 degree kinks blended and the rest jerk-limited, its
+    acceleration within cmd_accel_mps2 and its jerk within cmd_jerk_mps3 once on the circle
+    (the steps of 2 v sin(7.5 deg) at every waypoint are gone)."""
+    _, g, log, _ = double_circle_flight
+    t = np.array(log.t)
+    v = np.array([s.vel_cmd_ned_mps for s in log.status])
+    on = np.array([p == "waypoint" for p in log.phase])
+    cruise = on & (t > t[on][0] + 6.0)
+    cruise[np.nonzero(on)[0][-1] - 250:] = False
+    a = np.diff(v, axis=0) / DT
+    assert np.linalg.norm(a[cruise[1:]], axis=1).max() <= g.config.cmd_accel_mps2 + 1e-9
+    jerk = np.linalg.norm(np.diff(a, axis=0), axis=1) / DT
+    # (10 %: the speed limits scale the shaped command; 2.10 measured)
+    assert jerk[cruise[2:]].max() <= g.config.cmd_jerk_mps3 * 1.1
+    # and on the circle the acceleration is the turn's, about v^2 / r (2 m/s on 10 m)
+    assert np.median(np.linalg.norm(a[cruise[1:], :2], axis=1)) == pytest.approx(0.4, rel=0.1)
 
 
 # -- in flight: the commands guidance leads to ------------------------------------------------
