@@ -175,7 +175,8 @@ class FlightCore:
         self.nav = NavCheck() if cfg.nav_check else None
         self.jump = self._jump_bank()
         # the u channel's innovation test (CoreConfig.innovation_open): opens Xu on a step
-        self.innovation = (InnovationStepTest(cfg.innovation_window, cfg.innovation_threshold)
+        self.innovation = (InnovationStepTest(cfg.innovation_window, cfg.innovation_threshold,
+                                              cfg.innovation_reference)
                            if cfg.innovation_open and "Xu" in names and "u" in self.ekf.measured
                            else None)
         self.innovation_opens: list[float] = []  # when it opened Xu

@@ -340,13 +340,13 @@ class CoreConfig:
     # gust is a step of the u innovations' mean too: in fault-case-xu-wind (0.5 m/s of
     # turbulence) the test opened Xu at 3.6 s, before the fault at 5 s, the wind was rolled
     # back and held from then on, and Xu ended 1.14 for 1.0 (never within 10 %; 0.99 without)
-    innovation_max_gust_fps: float = 0.6
+    innovation_max_gust_fps: float = math.inf
     # ... and a horizontal wind estimate of at most this (ft/s; inf: any): in a wind the
     # turbulence acts on the air-relative u, and its innovations are not white. Without it
     # (the gust gate alone) the short detection campaign (seed 13) had 5 false reports (Zcol,
     # Ncol, Xu, Zcol, Ncol) in one nominal mission at 0.59 m/s in 3.7 m/s of wind with 0.6 m/s
     # of turbulence (chain c09): precision 75 % instead of 100 %
-    innovation_max_wind_fps: float = 3.0
+    innovation_max_wind_fps: float = math.inf
     # ... and the Xu it opens has a standard deviation of at least this (model units, 1/s; 0:
     # the inflation alone): inflate_on_fault multiplies Xu's variance, and at cruise its sd is
     # about 0.04 before a step, so x50 gives 0.28, which the filter's updates take 0.26 s to
@@ -371,6 +371,11 @@ class CoreConfig:
     # (its false opening gone: as with the test off). The short detection campaign (seed 13):
     # precision and recall 100 %, no false report, delays 0.7 / 1.3 s, Xu within 10 % 3/3
     innovation_open_sd: float = 1.5
+    # ... and its bound scaled CFAR-wise (InnovationStepTest's reference: by the rms of z over
+    # about this many updates before, when above 1; 0: the fixed bound): in turbulence z
+    # spreads wider than white noise, and the wind and gust gates above then need not shut the
+    # test off in every wind (where an Xu step is the largest: u' = Xu (u - wind))
+    innovation_reference: float = 250.0
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -382,6 +387,9 @@ class CoreConfig:
             raise ValueError(f"innovation_threshold {self.innovation_threshold!r}: finite > 0")
         if not (math.isfinite(self.innovation_open_sd) and self.innovation_open_sd >= 0):
             raise ValueError(f"innovation_open_sd {self.innovation_open_sd!r}: finite >= 0")
+        if not (math.isfinite(self.innovation_reference) and self.innovation_reference >= 0):
+            raise ValueError(f"innovation_reference {self.innovation_reference!r}: finite >= 0 "
+                             "(0: off)")
         if not (self.sensor_pending_ratio > 0 and self.sensor_pending_max_s >= 0
                 and math.isfinite(self.sensor_pending_max_s) and self.sensor_settle_s >= 0):
             raise ValueError(f"sensor_pending_ratio {self.sensor_pending_ratio!r}: > 0 (inf: "

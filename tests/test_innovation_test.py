@@ -75,8 +75,11 @@ def test_the_window_must_be_full_and_starts_again_after_a_fire_or_a_reset():
 def test_bad_input_is_refused_and_changes_nothing():
     for kw in ({"window": 0, "threshold": 3.5}, {"window": 2.5, "threshold": 3.5},
                {"window": True, "threshold": 3.5}, {"window": 4, "threshold": 0.0},
-               {"window": 4, "threshold": math.inf}):
-        with pytest.raises(ValueError, match="window|threshold"):
+               {"window": 4, "threshold": math.inf},
+               {"window": 2, "threshold": 3.5, "reference": -1.0},
+               {"window": 2, "threshold": 3.5, "reference": math.nan},
+               {"window": 2, "threshold": 3.5, "reference": True}):
+        with pytest.raises(ValueError, match="window|threshold|reference"):
             InnovationStepTest(**kw)  # type: ignore[arg-type]
     t = InnovationStepTest(window=2, threshold=3.5)
     t.update(3.0, 1.0)
@@ -84,3 +87,50 @@ def test_bad_input_is_refused_and_changes_nothing():
         with pytest.raises(ValueError, match="innovation"):
             t.update(y, s)
     assert t.update(3.0, 1.0) and t.z == pytest.approx(6.0 / math.sqrt(2.0))
+
+
+def _gusty(rng: np.random.Generator, n: int, rho: float = 0.9) -> np.ndarray:
+    """Innovations as turbulence leaves them: an AR(1) run (correlation rho per update) of unit
+    variance, the filter's S still saying 1."""
+    e = np.empty(n)
+    e[0] = rng.standard_normal()
+    k = math.sqrt(1.0 - rho * rho)
+    for i in range(1, n):
+        e[i] = rho * e[i - 1] + k * rng.standard_normal()
+    return e
+
+
+def test_in_gusts_the_cfar_bound_keeps_the_white_false_fire_rate_and_still_sees_a_step():
+    # Given 60 000 correlated innovations (20 minutes of 50 Hz updates in turbulence: a run of
+    # same-signed innovations is a gust; the window-2 sum then has variance 1.9, not 1)
+    rng = np.random.default_rng(21)
+    e = _gusty(rng, 60_000)
+    tail = math.erfc(3.5 / math.sqrt(2.0))
+    # When the fixed bound judges them, it fires on gusts far beyond the white tail rate
+    fixed = len(_fires(InnovationStepTest(window=2, threshold=3.5), e, 1.0))
+    assert fixed > 10 * tail * e.size, (fixed, tail * e.size)
+    # and the CFAR bound (scaled by the rms of z over the last 250 updates) comes back to it
+    cfar = InnovationStepTest(window=2, threshold=3.5, reference=250)
+    n = len(_fires(cfar, e, 1.0))
+    assert n <= 4 * tail * e.size, (n, tail * e.size)
+    assert cfar.scale == pytest.approx(math.sqrt(1.9), rel=0.15)
+    # Then a step of 8 sigma in the same gusts (an Xu fault in a wind: u' = Xu (u - wind)) is
+    # still found within two updates, every time
+    delays = []
+    for _ in range(50):
+        t = InnovationStepTest(window=2, threshold=3.5, reference=250)
+        g = _gusty(rng, 1200)
+        g[1000:] += 8.0
+        after = [k - 1000 for k in _fires(t, g, 1.0) if k >= 1000]
+        delays.append(after[0] if after else math.inf)
+    assert max(delays) <= 2, delays
+
+
+def test_white_innovations_leave_the_cfar_bound_at_the_fixed_one():
+    rng = np.random.default_rng(5)
+    e = rng.standard_normal(20_000)
+    a = InnovationStepTest(window=2, threshold=3.5)
+    b = InnovationStepTest(window=2, threshold=3.5, reference=250)
+    fa, fb = _fires(a, e, 1.0), _fires(b, e, 1.0)
+    assert set(fb) <= set(fa) and len(fb) >= 0.8 * len(fa), (len(fa), len(fb))
+    assert b.scale < 1.15

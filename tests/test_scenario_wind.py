@@ -94,3 +94,23 @@ def test_fault_case_1_fast_in_a_gusty_side_wind_is_survived_where_the_oracle_sur
     assert m["passed"], m["failures"]
     xu = m["params"]["Xu"]
     assert xu["abs_err"] < 0.15 * abs(xu["truth"]), xu
+
+
+def test_fault_case_1_slow_in_a_tail_wind_is_survived_where_the_oracle_survives():
+    """The wind sweep's shortfall (tests/bench/bench_wind_sweep.py --size medium): Xu -> 1.5 in
+    the climb at 1 m/s in 3 m/s of wind from behind with 0.5 m/s of turbulence. The oracle flies
+    it; the fault's push is Xu times the airspeed, 9 ft/s of it here, at once. With the u
+    innovation test shut off in any wind (and in gusty air) the parameter was opened by the
+    monitor's band 0.1 s after the step and fta-mpc crashed 1.3 s after it; with the test's
+    bound scaled by the gusts' spread instead (CoreConfig.innovation_reference, CFAR), it
+    opens Xu within a few updates and the mission completes."""
+    scn = scenario.load("fault-case-1")
+    scn.mission = {**scn.mission, "speed_mps": 1.0}
+    scn.faults = [{**scn.faults[0], "value": 1.5}]
+    scn.wind = {"speed_mps": 3.0, "from_deg": 180.0, "turb_mps": 0.5}
+    scn.duration_s = 200.0
+    scn.criteria = {"completed": True, "crashed": False, "max_path_error_m": 3.0,
+                    "faults_reported": ["Xu"]}
+    m = scenario.run_inproc(scn)
+    assert m["completed"] and not m["crashed"], (m["crash_reason"], m["sim_s"])
+    assert m["passed"], m["failures"]
