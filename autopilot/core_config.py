@@ -338,14 +338,17 @@ class CoreConfig:
     innovation_min_airspeed_fps: float = 1.0
     # ... and while the air is calm: FlightCore.gustiness at most this (ft/s; inf: always). A
     # gust is a step of the u innovations' mean too: in fault-case-xu-wind (0.5 m/s of
-    # turbulence) the test opened Xu at 3.6 s, before the fault at 5 s, the wind was rolled
-    # back and held from then on, and Xu ended 1.14 for 1.0 (never within 10 %; 0.99 without)
+    # turbulence) the fixed bound opened Xu at 3.6 s, before the fault at 5 s, the wind was
+    # rolled back and held from then on, and Xu ended 1.14 for 1.0 (never within 10 %; 0.99
+    # without). It was 0.6; with the CFAR bound (innovation_reference) it is off: gated, the
+    # test was shut in every gusty wind, where an Xu step pushes hardest (below)
     innovation_max_gust_fps: float = math.inf
     # ... and a horizontal wind estimate of at most this (ft/s; inf: any): in a wind the
     # turbulence acts on the air-relative u, and its innovations are not white. Without it
     # (the gust gate alone) the short detection campaign (seed 13) had 5 false reports (Zcol,
     # Ncol, Xu, Zcol, Ncol) in one nominal mission at 0.59 m/s in 3.7 m/s of wind with 0.6 m/s
-    # of turbulence (chain c09): precision 75 % instead of 100 %
+    # of turbulence (chain c09): precision 75 % instead of 100 %. It was 3.0 (0.9 m/s); with
+    # the CFAR bound it is off (inf)
     innovation_max_wind_fps: float = math.inf
     # ... and the Xu it opens has a standard deviation of at least this (model units, 1/s; 0:
     # the inflation alone): inflate_on_fault multiplies Xu's variance, and at cruise its sd is
@@ -372,9 +375,14 @@ class CoreConfig:
     # precision and recall 100 %, no false report, delays 0.7 / 1.3 s, Xu within 10 % 3/3
     innovation_open_sd: float = 1.5
     # ... and its bound scaled CFAR-wise (InnovationStepTest's reference: by the rms of z over
-    # about this many updates before, when above 1; 0: the fixed bound): in turbulence z
-    # spreads wider than white noise, and the wind and gust gates above then need not shut the
-    # test off in every wind (where an Xu step is the largest: u' = Xu (u - wind))
+    # about this many updates before, when above 1; 0: the fixed bound): in turbulence the u
+    # innovations come in same-signed runs and z spreads wider than white noise, so the bound
+    # widens with the air's own spread instead of the test being shut off in wind (the gates
+    # above). In a wind an Xu step pushes hardest, u' = Xu (u - wind): fault case 1 at 1 m/s
+    # in 3 m/s from behind with 0.5 m/s of turbulence, Xu -> 1.5 in the climb (9 ft/s of
+    # airspeed), gated, was opened by the monitor's band 0.1 s after the step and crashed 1.3 s
+    # after it (the oracle flies it); with the CFAR bound and no gates it completes
+    # (tests/test_scenario_wind.py). 250 updates: 5 s at 50 Hz, long beside a gust's run
     innovation_reference: float = 250.0
 
     def __post_init__(self) -> None:
