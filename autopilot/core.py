@@ -634,9 +634,9 @@ class FlightCore:
         of its mean opens Xu (``_open``) unless Xu is in force or was opened in the last
         OPEN_AGAIN_S. ``skip``: no update to judge (on the ground, the parameters held, nothing
         fused), and the window starts again; so too below CoreConfig.innovation_min_airspeed_fps
-        of the estimated body-x airspeed, and in gusty air or wind if those gates are set
-        (innovation_max_gust_fps, innovation_max_wind_fps; off by default: the test's bound
-        is scaled by the air's own spread instead, innovation_reference)."""
+        of the estimated body-x airspeed, and in gusty air or wind (innovation_max_gust_fps,
+        innovation_max_wind_fps; the test's bound can be scaled by the air's own spread
+        instead, innovation_reference, off by default)."""
         assert self.innovation is not None
         c = self.ekf.core
         t_s = meas.t_s

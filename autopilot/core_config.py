@@ -340,16 +340,15 @@ class CoreConfig:
     # gust is a step of the u innovations' mean too: in fault-case-xu-wind (0.5 m/s of
     # turbulence) the fixed bound opened Xu at 3.6 s, before the fault at 5 s, the wind was
     # rolled back and held from then on, and Xu ended 1.14 for 1.0 (never within 10 %; 0.99
-    # without). It was 0.6; with the CFAR bound (innovation_reference) it is off: gated, the
-    # test was shut in every gusty wind, where an Xu step pushes hardest (below)
-    innovation_max_gust_fps: float = math.inf
+    # without). Gated, the test is shut in every gusty wind, where an Xu step pushes hardest
+    # (see innovation_reference)
+    innovation_max_gust_fps: float = 0.6
     # ... and a horizontal wind estimate of at most this (ft/s; inf: any): in a wind the
     # turbulence acts on the air-relative u, and its innovations are not white. Without it
     # (the gust gate alone) the short detection campaign (seed 13) had 5 false reports (Zcol,
     # Ncol, Xu, Zcol, Ncol) in one nominal mission at 0.59 m/s in 3.7 m/s of wind with 0.6 m/s
-    # of turbulence (chain c09): precision 75 % instead of 100 %. It was 3.0 (0.9 m/s); with
-    # the CFAR bound it is off (inf)
-    innovation_max_wind_fps: float = math.inf
+    # of turbulence (chain c09): precision 75 % instead of 100 %
+    innovation_max_wind_fps: float = 3.0
     # ... and the Xu it opens has a standard deviation of at least this (model units, 1/s; 0:
     # the inflation alone): inflate_on_fault multiplies Xu's variance, and at cruise its sd is
     # about 0.04 before a step, so x50 gives 0.28, which the filter's updates take 0.26 s to
@@ -381,9 +380,15 @@ class CoreConfig:
     # above). In a wind an Xu step pushes hardest, u' = Xu (u - wind): fault case 1 at 1 m/s
     # in 3 m/s from behind with 0.5 m/s of turbulence, Xu -> 1.5 in the climb (9 ft/s of
     # airspeed), gated, was opened by the monitor's band 0.1 s after the step and crashed 1.3 s
-    # after it (the oracle flies it); with the CFAR bound and no gates it completes
-    # (tests/test_scenario_wind.py). 250 updates: 5 s at 50 Hz, long beside a gust's run
-    innovation_reference: float = 250.0
+    # after it (the oracle flies it); with the CFAR bound at 250 updates (5 s at 50 Hz) and
+    # both gates off (inf) it completes (tests/test_scenario_wind.py), and the medium wind
+    # sweep's 1 m/s cells go from 3 shortfalls of 6 to 2; the fault-case table is unchanged.
+    # OFF by default: so set, the short detection campaign (seed 13) had 6 false reports in
+    # chain c09's nominal mission (0.59 m/s in 3.7 m/s of wind, 0.6 m/s of turbulence: the
+    # one the wind gate was made for), precision 71 % instead of 100 %: the spread of z there
+    # is not what opens Xu falsely, a slow gust's run is (the bound needs the wind's own
+    # evidence, e.g. the jump bank's wind hypotheses, not z's spread alone)
+    innovation_reference: float = 0.0
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:

@@ -2,6 +2,7 @@
 MAVLink (the SIM_WIND_ parameters), and refused with a clear error when it is out of range."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -101,14 +102,17 @@ def test_fault_case_1_slow_in_a_tail_wind_is_survived_where_the_oracle_survives(
     the climb at 1 m/s in 3 m/s of wind from behind with 0.5 m/s of turbulence. The oracle flies
     it; the fault's push is Xu times the airspeed, 9 ft/s of it here, at once. With the u
     innovation test shut off in any wind (and in gusty air) the parameter was opened by the
-    monitor's band 0.1 s after the step and fta-mpc crashed 1.3 s after it; with the test's
-    bound scaled by the gusts' spread instead (CoreConfig.innovation_reference, CFAR), it
-    opens Xu within a few updates and the mission completes."""
+    monitor's band 0.1 s after the step and fta-mpc crashed 1.3 s after it (the defaults);
+    with the test's bound scaled by the gusts' spread instead (CoreConfig.innovation_reference,
+    CFAR, off by default: see there) and the gates off, it opens Xu within a few updates and
+    the mission completes."""
     scn = scenario.load("fault-case-1")
     scn.mission = {**scn.mission, "speed_mps": 1.0}
     scn.faults = [{**scn.faults[0], "value": 1.5}]
     scn.wind = {"speed_mps": 3.0, "from_deg": 180.0, "turb_mps": 0.5}
     scn.duration_s = 200.0
+    scn.core = {**scn.core, "innovation_reference": 250.0,
+                "innovation_max_gust_fps": math.inf, "innovation_max_wind_fps": math.inf}
     scn.criteria = {"completed": True, "crashed": False, "max_path_error_m": 3.0,
                     "faults_reported": ["Xu"]}
     m = scenario.run_inproc(scn)
