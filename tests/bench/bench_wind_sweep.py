@@ -14,6 +14,15 @@ and print its estimates over time (the faulted parameter, its standard deviation
 path error, the monitor's reports). ``heli-gcs report`` shows the same sweep as its "Fault
 margins in wind" section (quick with --quick, else full). A benchmark: it prints, it asserts
 nothing.
+
+Measured, medium, on 17a1899 (one worker, 65 flights, 211 CPU s): 4 shortfalls of 12 cells (case
+1; the oracle's margin / fta-mpc's failure): 3 m/s from 270 deg at 3 m/s, Xu 2 / 2 (crashed at
+56.9 s, estimates within 2 %: with CoreConfig probe off it completes); at 1 m/s from 180 deg,
+1.5 / 1.5 (6.3 s: the u innovation test is gated off in wind, Xu opened by the band 0.1 s after
+the step); from 270 deg, 3 / 3 (145 s, in the landing); 5 m/s from 0 deg, 1 / 1 (6.3 s, Xu
+right 0.15 s after the step: at the oracle's own edge, it fails 1.5). With the test's CFAR bound
+on and its gates off (innovation_reference 250, innovation_max_*_fps inf; off by default, see
+there) the 1 m/s cells' shortfalls go from 3 to 2 (180 deg met).
 """
 
 from __future__ import annotations
