@@ -175,7 +175,8 @@ class FlightCore:
         self.nav = NavCheck(rearm_s=cfg.sensor_rearm_s) if cfg.nav_check else None
         self.jump = self._jump_bank()
         # the u channel's innovation test (CoreConfig.innovation_open): opens Xu on a step
-        self.innovation = (InnovationStepTest(cfg.innovation_window, cfg.innovation_threshold)
+        self.innovation = (InnovationStepTest(cfg.innovation_window, cfg.innovation_threshold,
+                                              cfg.innovation_reference)
                            if cfg.innovation_open and "Xu" in names and "u" in self.ekf.measured
                            else None)
         self.innovation_opens: list[float] = []  # when it opened Xu
@@ -637,7 +638,8 @@ class FlightCore:
         OPEN_AGAIN_S. ``skip``: no update to judge (on the ground, the parameters held, nothing
         fused), and the window starts again; so too below CoreConfig.innovation_min_airspeed_fps
         of the estimated body-x airspeed, and in gusty air or wind (innovation_max_gust_fps,
-        innovation_max_wind_fps)."""
+        innovation_max_wind_fps; the test's bound can be scaled by the air's own spread
+        instead, innovation_reference, off by default)."""
         assert self.innovation is not None
         c = self.ekf.core
         t_s = meas.t_s

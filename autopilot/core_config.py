@@ -369,8 +369,10 @@ class CoreConfig:
     innovation_min_airspeed_fps: float = 1.0
     # ... and while the air is calm: FlightCore.gustiness at most this (ft/s; inf: always). A
     # gust is a step of the u innovations' mean too: in fault-case-xu-wind (0.5 m/s of
-    # turbulence) the test opened Xu at 3.6 s, before the fault at 5 s, the wind was rolled
-    # back and held from then on, and Xu ended 1.14 for 1.0 (never within 10 %; 0.99 without)
+    # turbulence) the fixed bound opened Xu at 3.6 s, before the fault at 5 s, the wind was
+    # rolled back and held from then on, and Xu ended 1.14 for 1.0 (never within 10 %; 0.99
+    # without). Gated, the test is shut in every gusty wind, where an Xu step pushes hardest
+    # (see innovation_reference)
     innovation_max_gust_fps: float = 0.6
     # ... and a horizontal wind estimate of at most this (ft/s; inf: any): in a wind the
     # turbulence acts on the air-relative u, and its innovations are not white. Without it
@@ -402,6 +404,22 @@ class CoreConfig:
     # (its false opening gone: as with the test off). The short detection campaign (seed 13):
     # precision and recall 100 %, no false report, delays 0.7 / 1.3 s, Xu within 10 % 3/3
     innovation_open_sd: float = 1.5
+    # ... and its bound scaled CFAR-wise (InnovationStepTest's reference: by the rms of z over
+    # about this many updates before, when above 1; 0: the fixed bound): in turbulence the u
+    # innovations come in same-signed runs and z spreads wider than white noise, so the bound
+    # widens with the air's own spread instead of the test being shut off in wind (the gates
+    # above). In a wind an Xu step pushes hardest, u' = Xu (u - wind): fault case 1 at 1 m/s
+    # in 3 m/s from behind with 0.5 m/s of turbulence, Xu -> 1.5 in the climb (9 ft/s of
+    # airspeed), gated, was opened by the monitor's band 0.1 s after the step and crashed 1.3 s
+    # after it (the oracle flies it); with the CFAR bound at 250 updates (5 s at 50 Hz) and
+    # both gates off (inf) it completes (tests/test_scenario_wind.py), and the medium wind
+    # sweep's 1 m/s cells go from 3 shortfalls of 6 to 2; the fault-case table is unchanged.
+    # OFF by default: so set, the short detection campaign (seed 13) had 6 false reports in
+    # chain c09's nominal mission (0.59 m/s in 3.7 m/s of wind, 0.6 m/s of turbulence: the
+    # one the wind gate was made for), precision 71 % instead of 100 %: the spread of z there
+    # is not what opens Xu falsely, a slow gust's run is (the bound needs the wind's own
+    # evidence, e.g. the jump bank's wind hypotheses, not z's spread alone)
+    innovation_reference: float = 0.0
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -413,6 +431,9 @@ class CoreConfig:
             raise ValueError(f"innovation_threshold {self.innovation_threshold!r}: finite > 0")
         if not (math.isfinite(self.innovation_open_sd) and self.innovation_open_sd >= 0):
             raise ValueError(f"innovation_open_sd {self.innovation_open_sd!r}: finite >= 0")
+        if not (math.isfinite(self.innovation_reference) and self.innovation_reference >= 0):
+            raise ValueError(f"innovation_reference {self.innovation_reference!r}: finite >= 0 "
+                             "(0: off)")
         if not (self.sensor_pending_ratio > 0 and self.sensor_pending_max_s >= 0
                 and math.isfinite(self.sensor_pending_max_s) and self.sensor_settle_s >= 0):
             raise ValueError(f"sensor_pending_ratio {self.sensor_pending_ratio!r}: > 0 (inf: "
