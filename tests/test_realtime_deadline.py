@@ -109,10 +109,12 @@ def test_the_model_update_is_deferred_only_when_the_budget_is_short_and_not_fore
     unknown.close()
 
 
-def _fly(defer_every: int, seconds: float = 12.0, after: bool = False) -> FlightCore:
+def _fly(defer_every: int, seconds: float = 20.0, after: bool = False) -> FlightCore:
     """Fault case 1 in process (Xu steps at 5 s), the model update deferred on every
     defer_every-th cycle (0: never); after: made after the command (FlightCore.update_model),
-    as the vehicle does in real time."""
+    as the vehicle does in real time. 20 s: this loop steers by the raw position, and Xu is
+    found 3.7-4.9 s after its onset and settles by about 15 s; at 12 s the variants were still
+    in that transient (Xu in the model 2.4-3.5, 2.9-3.0 at 20 s)."""
     scn = sc.load("fault-case-1")
     nominal, plant, sensor = sc.plant_and_sensor(scn)
     core = FlightCore(nominal, CoreConfig(rate_hz=50))
