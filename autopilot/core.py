@@ -673,8 +673,10 @@ class FlightCore:
     def _suspect(self, est: StateEstimate) -> None:
         """A parameter suspected: outside the monitor's one-parameter band (k_sigma of its
         standard deviation and its floor, FaultMonitor.threshold) before the monitor's hold
-        has confirmed it. It is opened at once (``_open``); the monitor then decides what is
-        reported. Plain floats: five comparisons a cycle."""
+        has confirmed it; with CoreConfig.suspect_pending, also every parameter of a hypothesis
+        the monitor holds significant (FaultMonitor.pending: two correlated ones, Ac and Alon,
+        are then both free for the filter to tell apart). It is opened at once (``_open``); the
+        monitor then decides what is reported. Plain floats: five comparisons a cycle."""
         mon = self.monitor
         active = mon.active
         now = set()
@@ -686,6 +688,17 @@ class FlightCore:
                 now.add(n)
                 if n not in self._suspected:
                     self._open(n, est.t_s)
+        if self.config.suspect_pending:
+            pending = set(mon.pending)
+            for h, direction in mon.hypotheses:
+                if h not in pending:
+                    continue
+                for n in direction:
+                    if n in active or n in now:
+                        continue
+                    now.add(n)
+                    if n not in self._suspected:
+                        self._open(n, est.t_s)
         self._suspected = now
 
     def _roll_back_wind(self, t_s: float, axes: list[int]) -> None:

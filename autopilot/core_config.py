@@ -287,6 +287,15 @@ class CoreConfig:
     # wind axes that could explain it held) at once, not half a second later when the
     # monitor's hold confirms it (fault case 1 in that cross wind crashed in that half second)
     open_on_suspicion: bool = True
+    # ... and so is every parameter of a hypothesis the monitor finds significant (its hold
+    # running), not only one outside its own band: correlated parameters are then told apart
+    # by the filter before the monitor decides. The short campaign's c08 (Alon 0.169 at 31 s,
+    # 2.55 m/s, 2.4 m/s of wind): the filter put the change on Ac first, only Ac was opened,
+    # and FAULT Ac came at 31.6 s, Alon 3.4 s later (a second fault waits hold_more_s); with
+    # this, Alon alone at 31.6 s. Short campaign (seed 13): precision 94 -> 100 %, max delay
+    # 4.0 -> 2.2 s; fault-case table the same but case 3's Ac/Alon within 10 % 0.90/2.02 ->
+    # 1.20/2.20 s
+    suspect_pending: bool = True
     # the H-infinity controller's crossovers (autopilot.hinf.LoopShape) scaled by this: the
     # report flies a slower design beside the default (1.0)
     hinf_bandwidth: float = 1.0

@@ -147,6 +147,12 @@ class FaultMonitor:
     def active_hypotheses(self) -> tuple[str, ...]:
         return tuple(self._raised)
 
+    @property
+    def pending(self) -> tuple[str, ...]:
+        """The hypotheses significant at the last update and not in force (their hold
+        running)."""
+        return tuple(n for n in self._since if n not in self._raised)
+
     def threshold(self, name: str, sigma: float) -> float:
         """The deviation from nominal above which ``name`` alone counts as changed: k_sigma of
         its standard deviation, min_abs, and min_rel of its nominal value, or min_rel_more of

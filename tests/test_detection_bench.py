@@ -188,6 +188,23 @@ def test_a_calm_xu_fault_after_a_windy_mission_is_identified_within_10_s():
 
 
 @pytest.mark.inproc
+def test_a_windy_alon_fault_is_named_alon_not_first_ac():
+    """Given Alon stepping to 0.169 at 31 s at 2.55 m/s in 2.4 m/s of wind (the short
+    campaign's chain c08, seed 13), Then Alon alone is reported, within 3 s. The joint filter
+    puts the change on Ac first (0.65 -> 0.89 in 0.1 s), both hypotheses are significant at
+    31.1 s, and a suspicion that opened only the parameter outside its own band (Ac) let the
+    filter keep explaining the change by Ac until FAULT Ac at 31.6 s; Alon, then a second fault,
+    waited 3 s more. Every parameter of a significant hypothesis is opened (suspect_pending)."""
+    chain = det.Chain("c08", (det.MissionSpec(2.55, (("speed_mps", 2.41), ("from_deg", 192.4),
+                                                      ("turb_mps", 0.46)), "Alon", 0.1687, 31.0),),
+                      seed=901174897)
+    res = det.run_chain(chain)
+    assert res[0].outcome == "completed"
+    assert [p for _, p in res[0].reports] == ["Alon"], res[0].reports
+    assert res[0].reports[0][0] <= 34.0
+
+
+@pytest.mark.inproc
 def test_an_xu_fault_at_low_speed_in_turbulence_is_survived_where_the_oracle_survives():
     """Given a fast circle in 1 m/s of turbulence, When the same flight core flies the next
     mission at 0.76 m/s in 0.8 m/s of wind with 0.7 m/s of turbulence and Xu steps to 2.12 at
