@@ -96,6 +96,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # started by a launcher: stop when it is gone. First, before a start-up that can take
+    # seconds: a launcher killed meanwhile is a SIGTERM now (its default ends us; the handler
+    # installed below stops the loop)
+    proc_hints.exit_with_parent()
     if args.idle_speedup is not None and not args.lockstep:
         parser.error("--idle-speedup: lockstep only (--lockstep)")
     store = ParamStore(ap_params.TABLE, args.params)
@@ -138,7 +142,6 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    proc_hints.exit_with_parent()  # started by a launcher: stop when it is gone
     if not args.lockstep:  # a deadline every period: ask to be scheduled before other work
         print(f"heli-autopilot: {proc_hints.realtime_priority(RT_FIFO, RT_NICE)[1]}",
               file=sys.stderr, flush=True)

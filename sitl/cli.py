@@ -61,6 +61,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # started by a launcher: stop when it is gone. First, before a start-up that can take
+    # seconds: a launcher killed meanwhile is a SIGTERM now (its default ends us; the handler
+    # installed below stops the loop)
+    proc_hints.exit_with_parent()
     if not 1 <= args.sysid <= 254:
         print(f"heli-sitl: --sysid {args.sysid} out of range (1..254)", file=sys.stderr)
         return 2
@@ -106,7 +110,6 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    proc_hints.exit_with_parent()  # started by a launcher: stop when it is gone
     if not args.lockstep:  # the clock of a real-time flight: ask to be scheduled first
         print(f"heli-sitl: {proc_hints.realtime_priority(RT_FIFO, RT_NICE)[1]}",
               file=sys.stderr, flush=True)

@@ -79,3 +79,17 @@ def test_a_launcher_further_up_is_not_ours_to_watch():
 def test_a_malformed_launcher_pid_is_a_clear_error():
     with pytest.raises(ValueError, match="not a process id"):
         proc_hints.exit_with_parent({proc_hints.PARENT_ENV: "abc"})
+
+
+def test_a_launcher_killed_but_not_yet_reaped_counts_as_gone():
+    # the race CI hit: the launcher killed while the child was still starting; the child,
+    # reparented, found the launcher a zombie (os.kill(pid, 0) succeeds on one) and took it for
+    # a launcher further up, alive, so it watched nothing and flew on
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    try:
+        os.waitid(os.P_PID, p.pid, os.WEXITED | os.WNOWAIT)  # exited, left a zombie
+        os.kill(p.pid, 0)  # a zombie still answers
+        assert proc_hints._exited(p.pid)
+        assert not proc_hints._exited(os.getpid())
+    finally:
+        p.wait()

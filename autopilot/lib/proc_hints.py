@@ -77,14 +77,9 @@ def exit_with_parent(environ: dict[str, str] | None = None,
         os.kill(os.getpid(), signal.SIGTERM)
 
     if os.getppid() != parent:
-        try:
-            os.kill(parent, 0)
-        except ProcessLookupError:  # the launcher died before we looked: orphaned already
+        if _exited(parent):  # the launcher died before we looked: orphaned already
             gone()
-            return None
-        except PermissionError:
-            pass
-        return None  # named by a launcher further up (inherited through another process)
+        return None  # else named by a launcher further up (inherited through another process)
     pidfd = None
     if hasattr(os, "pidfd_open"):
         try:
@@ -103,6 +98,30 @@ def exit_with_parent(environ: dict[str, str] | None = None,
     t = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
     t.start()
     return t
+
+
+def _exited(pid: int) -> bool:
+    """Whether pid has exited, a zombie not yet reaped by its parent included (``os.kill(pid,
+    0)`` succeeds on a zombie: a launcher killed a moment ago still answers it)."""
+    if hasattr(os, "pidfd_open"):
+        try:
+            fd = os.pidfd_open(pid)
+        except ProcessLookupError:
+            return True
+        except OSError:
+            fd = None
+        if fd is not None:
+            try:
+                return bool(select.select([fd], [], [], 0)[0])  # readable once it has exited
+            finally:
+                os.close(fd)
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        pass
+    return False
 
 
 def raise_priority(nice: int) -> tuple[bool, str]:
