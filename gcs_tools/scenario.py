@@ -62,12 +62,13 @@ import numpy as np
 from autopilot.core import CoreConfig, FlightCore
 from autopilot.guidance import Guidance, GuidanceConfig
 from autopilot.lib import model
-from autopilot.lib.frames import body_to_ned
+from autopilot.lib.frames import body_to_ned, body_to_ned_vec
 from autopilot.lib.geodesy import DEFAULT_HOME, geodetic_to_ned
 from autopilot.lib.model import R50Params, S
 from autopilot.lib.units import FT_TO_M, M_TO_FT
 from autopilot.messages import Measurement, Setpoint
 from autopilot.mission import Mission, _point_to_polyline, path_error_m
+from autopilot.vehicle.commander import LandDetector
 from gcs_tools import mission_files
 from gcs_tools.procs import launch, resolve_rerun
 from sitl.faults import SENSOR_CHANNELS, FaultSchedule, ModelFault, SensorFault, SensorMode
@@ -294,6 +295,12 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
     t_end_us = int(scn.duration_s * 1e6)
     poly = mission.path_ned_m() if mission is not None else None  # path_error_m's polyline
     stopped = None
+    # landed or flying as the vehicle knows it: its land detector on the measured altitude and
+    # vertical speed (the plant's contact switch is truth the vehicle does not have: with it,
+    # these flights never lived through the touchdown's half second before the detector
+    # confirms, where over MAVLink a faulted helicopter rolled over)
+    land = LandDetector(1.0 / scn.rate_hz)
+    phase, descent = "idle", 0.0  # guidance's phase and descent, the last cycle's (as the vehicle)
     while plant.s.t_us < t_end_us:
         truth = plant.truth()
         t = truth.t_s
@@ -302,13 +309,17 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
         nav = sensor.measure(truth)
         meas = Measurement.from_si(t, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
                                    nav.pos_ned_m)
+        euler = nav.euler_rad.tolist()
+        land.update(-float(nav.pos_ned_m[2]),
+                    body_to_ned_vec(*euler, *nav.vel_body_mps.tolist())[2], armed, phase,
+                    descent)
         if ctrl == "oracle" and fault_t is not None and not oracle_set and t >= fault_t:
             core.set_oracle(sched.true_params(nominal, truth.t_us))
             oracle_set = True
         if guidance is not None:
-            landed = truth.on_ground  # the ground contact switch the vehicle would read
-            pos, vel, euler = core.navigation(meas)  # filtered, a faulty reading corrected
-            sp, status = guidance.update(t, pos, vel, euler, landed)
+            pos, vel, g_euler = core.navigation(meas)  # filtered, a faulty reading corrected
+            sp, status = guidance.update(t, pos, vel, g_euler, land.landed)
+            phase, descent = status.phase, sp.w_fps * FT_TO_M
             if stop is None:  # the path errors are taken together after the flight
                 trace.path_pos.append(truth.pos_ned_m)
             else:  # the caller reads them as the flight goes
@@ -328,7 +339,7 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
             "land", "land_approach")
         # the controller's model updated after the command, as the vehicle does it (its loop:
         # the cycle's solve uses the model made from the last cycle's estimate)
-        out = core.step(meas, sp, landed=truth.on_ground, excite=not near_ground,
+        out = core.step(meas, sp, landed=land.resting, excite=not near_ground,
                         freeze_theta=touching, defer_model=True)
         core.update_model(out.estimate)
         if stop is not None:

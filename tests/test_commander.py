@@ -256,6 +256,45 @@ def test_a_bounce_or_a_descent_still_moving_is_not_a_touchdown(c):
     assert not c.landed and c.landed_state == LandedState.IN_AIR
 
 
+def descend(c: Commander, n: int, alt: float, vz: float, asked: float = 0.5) -> None:
+    """n landing cycles at altitude alt, vertical speed vz, guidance asking for `asked` down."""
+    for _ in range(n):
+        c.detect_landed(alt, vz, "land", asked)
+
+
+def test_ground_contact_rests_the_estimator_0_2_s_after_the_descent_stops():
+    # the half second before the land detector confirms: the estimator's model (a faulted
+    # Xu 3.0 in it) predicted motion the ground had stopped, ran its velocity away from the
+    # measured zero, and the controller put the cyclics at their stops on the ground
+    c = flying(Commander(CommanderConfig(cycle_s=CYCLE)))
+    descend(c, 50, 0.8, vz=0.5)  # coming down as asked
+    assert not c.resting
+    descend(c, 9, 0.05, vz=0.02)  # stopped on the ground: 0.18 s
+    assert not c.resting
+    descend(c, 1, 0.05, vz=0.02)  # 0.2 s
+    assert c.resting and not c.landed and c.landed_state == LandedState.LANDING
+    descend(c, 15, 0.05, vz=0.02)  # then the land detector confirms, at 0.5 s
+    assert c.landed and c.resting
+
+
+def test_no_ground_contact_before_the_descent_begins_above_0_5_m_or_while_sinking():
+    c = flying(Commander(CommanderConfig(cycle_s=CYCLE)))
+    # a LAND from a hover at 0.3 m: not moving yet is not the ground (held at rest there, the
+    # controller would drive the collective down and drop it)
+    descend(c, 50, 0.3, vz=0.0)
+    assert not c.resting
+    descend(c, 5, 0.3, vz=0.4)  # now coming down
+    descend(c, 50, 0.7, vz=0.02)  # stopped above 0.5 m: not the ground either
+    assert not c.resting
+    descend(c, 50, 0.3, vz=0.2)  # sinking slower than asked, but sinking (0.2 of 0.5 m/s)
+    assert not c.resting
+    # guidance asking for 0.2 m/s: "stopped" is under 0.1
+    descend(c, 50, 0.3, vz=0.12, asked=0.2)
+    assert not c.resting
+    descend(c, 10, 0.3, vz=0.02, asked=0.2)
+    assert c.resting and not c.landed
+
+
 # -- failsafes ------------------------------------------------------------------------------
 
 def test_gcs_loss_holds_then_returns_to_launch_and_the_link_back_ends_it(c):

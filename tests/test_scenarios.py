@@ -155,3 +155,26 @@ def test_oracle_knows_the_faulted_model_from_the_fault_instant():
     assert not m["crashed"], m["crash_reason"]
     assert m["params"]["Ac"]["final"] == pytest.approx(5.0, abs=1e-6)  # told, not found
     assert m["model_updates"] >= 1
+
+
+def test_a_faulted_helicopter_touches_down_with_the_cyclics_off_their_stops():
+    # Fault case 1 at 2 m/s: the filter's model has Xu 3.0, unstable in u. Between the
+    # touchdown and the land detector's confirmation (0.5 s at least of a quiet altitude), the
+    # ground holds still what that model predicts moving: the filter, its parameters (and then
+    # its wind) held, ran its u estimate to 3.4 ft/s against the measured zero and the MPC put
+    # the cyclics at their stops on the ground (seeds 1-8: 8-78 cycles of 67-152 from the
+    # touchdown to the end in 7 of them, 71 in seed 1's; over MAVLink one flight in three
+    # rolled over there). Ground contact (autopilot.vehicle.commander) now rests the estimator
+    # 0.2 s after the descent stops: 0-2 cycles.
+    scn = scenario.load("fault-case-1")
+    scn.mission["speed_mps"] = 2.0
+    scn.faults[0]["at_s"] = 6.0
+    scn.duration_s = 200
+    rec: list = []
+    m = scenario.run_inproc(scn, seed=1, record=rec)
+    assert m["completed"] and not m["crashed"], m
+    t_down = next(t for t, truth, _ in rec if t > 20.0 and truth.on_ground)
+    after = [out.command.u for t, _, out in rec if t >= t_down]
+    assert len(after) >= 25  # the land detector's half second at least
+    at_stops = sum(max(abs(u[0]), abs(u[1])) > 0.99 for u in after)
+    assert at_stops <= 2, f"{at_stops} of {len(after)} cycles with a cyclic at its stop"

@@ -45,10 +45,13 @@ def test_identity_heartbeat_and_autopilot_version(stack):
 def test_fault_case_1_injected_from_the_gcs_is_survived_and_identified(stack):
     # the injection, the report and the estimate's stream over MAVLink are under test here;
     # tests/test_scenarios.py flies the case as shipped (its double circle at 0.5 m/s, 280
-    # simulated seconds). At 2 m/s it takes 100, and in process Xu is detected 3.8 s after the
-    # onset and within 10 % of 3.0 in 4.1 s
+    # simulated seconds). At 1 m/s it takes 160, and in process Xu is detected 2.3-7.4 s after
+    # the onset (seeds 1-4). Not at 2 m/s: there Xu 3.0 is near the physical limit (in process
+    # Xu 3.5 crashes the oracle in 4 of 12 seeds and fta-mpc in 7, at the double circle's
+    # reversal, 55-75 s, pitched past 60 deg to hold the speed down), and over MAVLink 1 flight
+    # in 10 crashed there; at 1 m/s both survive 4.0 and the pitch stays under 27 deg
     s = stack()
-    s.gcs.mission.upload(mission_files.double_circle(*HOME, speed_mps=2.0))
+    s.gcs.mission.upload(mission_files.double_circle(*HOME, speed_mps=1.0))
     s.gcs.action.arm()
     s.gcs.mission.start()
     # "Xu to 3.0 at 5 s after mission start": the plant's FLT_ parameters, set through the

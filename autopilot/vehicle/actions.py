@@ -18,6 +18,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.lib.geodesy import deg_to_e7
+from autopilot.lib.units import FT_TO_M
 from autopilot.messages import StateEstimate
 from autopilot.mission import Mission, MissionItem
 from autopilot.vehicle.commander import NavAction, Readiness
@@ -141,9 +142,11 @@ class ActionsMixin(VehicleState):
 
     # -- each cycle: the land detector, the estimator's health ------------------------------
     def _detect_landed(self, alt: float) -> None:
-        """The land detector's cycle; guidance's phase is the last cycle's."""
+        """The land detector's cycle; guidance's phase and descent are the last cycle's."""
         phase = self._status.phase if self._status is not None else "idle"
-        self.commander.detect_landed(alt, self.vel_ned[2], phase)
+        sp = self._last_sp
+        self.commander.detect_landed(alt, self.vel_ned[2], phase,
+                                     0.0 if sp is None else sp.w_fps * FT_TO_M)
 
     def _ekf_health(self, est: StateEstimate) -> None:
         self.tell(self.commander.ekf_health(est.t_s, est.nis))

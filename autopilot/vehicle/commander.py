@@ -28,6 +28,13 @@ height for 0.3 s, or above three times it at once; the lift-off height is 0.3 m 
 disarmed (ArduCopter and PX4 hold "landed" while disarmed: 0.3 m alone is crossed by the
 plant's altitude noise every few seconds on the ground). Flying -> landed: below 0.15 m and
 slower than 0.2 m/s vertically for 0.5 s. A mission complete and landed disarms.
+Before that, ground contact (PX4's first stage, "ground_contact", before "maybe_landed"):
+landing, below 0.5 m, a descent flown, and then for 0.2 s the vertical speed under half the
+descent guidance asks for (at most 0.2 m/s). The estimator then holds the states as on the
+ground (``resting``): the ground has stopped the descent the model still predicts. Without it,
+over MAVLink, the filter's model of a faulted helicopter (Xu 3.0) ran its velocity estimate
+away from the measured zero while the land detector waited for a quiet altitude, the
+controller put the cyclics at their stops on the ground, and one flight in three rolled over.
 
 Failsafes. GCS link (``gcs_link``; FS_GCS_ENABLE, armed and flying, and only once a ground
 station has been heard: flying from a script is allowed): no GCS heartbeat for FS_GCS_TIMEOUT
@@ -55,6 +62,9 @@ LIFT_OFF_ARMED_M = 0.3  # landed, armed: above this ...
 LIFT_OFF_DISARMED_M = 1.0  # ... (disarmed: 10 sigma of the plant's default altitude noise) ...
 LIFT_OFF_CONFIRM_S = 0.3  # ... for this long, ...
 LIFT_OFF_CLEAR = 3.0  # ... or above this many times it at once: flying
+GROUND_CONTACT_ALT_M = 0.5  # landing, below this ...
+GROUND_CONTACT_SPEED_FRAC = 0.5  # ... slower than this fraction of the descent asked for ...
+GROUND_CONTACT_S = 0.2  # ... for this long: ground contact
 
 # FENCE_ACTION -> the mode a breach switches to (ArduCopter's: 3 SmartRTL-or-RTL and 5
 # SmartRTL-or-land are RTL here, 4 brake-or-land is a hold); 0 reports only
@@ -168,10 +178,25 @@ class LandDetector:
         self.landed_for = 0.0  # flying: time on the ground so far
         self.above_for = 0.0  # landed: time above the lift-off height so far
         self.climbing = False  # this cycle's vertical speed says it is rising
+        self.contact_for = 0.0  # landing: time the descent has stood still so far
+        self.descended = False  # landing: the descent asked for has been flown
+        self.ground_contact = False
 
-    def update(self, alt_m: float, vz_mps: float, armed: bool, phase: str) -> LandedState:
-        """One cycle: alt_m above home, vz_mps down; ``phase`` is guidance's (the last one)."""
+    def update(self, alt_m: float, vz_mps: float, armed: bool, phase: str,
+               descent_mps: float = 0.0) -> LandedState:
+        """One cycle: alt_m above home, vz_mps down; ``phase`` is guidance's (the last one),
+        ``descent_mps`` the vertical speed it asked for (down; the last cycle's setpoint)."""
         on_ground_now = alt_m < ON_GROUND_ALT_M and abs(vz_mps) < ON_GROUND_VZ_MPS
+        landing = not self.landed and phase in ("land", "land_approach")
+        slow = min(ON_GROUND_VZ_MPS, GROUND_CONTACT_SPEED_FRAC * descent_mps)
+        # a descent that stops, not one yet to begin (a LAND from a hover below 0.5 m: held at
+        # rest there, the controller would drive the collective down and drop it)
+        self.descended = landing and (self.descended or vz_mps > max(slow, 0.05))
+        if self.descended and alt_m < GROUND_CONTACT_ALT_M and abs(vz_mps) < slow:
+            self.contact_for += self.cycle_s
+        else:
+            self.contact_for = 0.0
+        self.ground_contact = self.contact_for >= GROUND_CONTACT_S - 1e-9
         lift_off_m = LIFT_OFF_ARMED_M if armed else LIFT_OFF_DISARMED_M
         self.climbing = vz_mps < -ON_GROUND_VZ_MPS
         if self.landed:
@@ -203,8 +228,9 @@ class LandDetector:
         """Landed and not rising: the states are known to be zero (the estimator may hold
         them). A lift-off is confirmed LIFT_OFF_CONFIRM_S after the climb begins; the states
         are not held meanwhile (held, the controller saw w = 0 while the helicopter rose at
-        4 m/s, and drove the collective to its stop)."""
-        return self.landed and not self.climbing
+        4 m/s, and drove the collective to its stop). Ground contact, before the landing is
+        confirmed, rests too (module docstring)."""
+        return (self.landed and not self.climbing) or self.ground_contact
 
 
 class Commander:
@@ -334,9 +360,10 @@ class Commander:
         return Decision(notices=(Notice(f"takeoff to {alt_m:g} m"),))
 
     # -- the land detector ---------------------------------------------------------------
-    def detect_landed(self, alt_m: float, vz_mps: float, phase: str) -> LandedState:
+    def detect_landed(self, alt_m: float, vz_mps: float, phase: str,
+                      descent_mps: float = 0.0) -> LandedState:
         """One control cycle of the land detector (module docstring)."""
-        return self.land.update(alt_m, vz_mps, self.armed, phase)
+        return self.land.update(alt_m, vz_mps, self.armed, phase, descent_mps)
 
     def mission_progress(self, mission_complete: bool) -> Decision:
         """After a cycle: a mission complete and landed disarms."""

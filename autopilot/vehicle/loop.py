@@ -225,6 +225,7 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         self._applied: list[tuple[float, np.ndarray]] = []  # real time: the plant's echoes
         self._nav = None  # the last NavHealth (sensor consistency)
         self._status = None
+        self._last_sp = None
         self._last_est = None
         self._intervals: dict[str, int] = {}  # SET_MESSAGE_INTERVAL overrides, us (-1 = off)
         self._next_cycle_us: int | None = None  # real time: simulation time of the next cycle
@@ -348,6 +349,7 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         near_ground = alt < 3.0 or status.phase in ("land", "land_approach", "idle", "done")
         if not self.armed:
             sp = Setpoint(t, 0.0, 0.0, 0.0, 0.0)
+        self._last_sp = sp
         # touching down: the land detector confirms 0.5 s later; the touchdown's jolt must
         # not reach the parameter estimates meanwhile
         touching = alt < 1.0 and status.phase in ("land", "land_approach")

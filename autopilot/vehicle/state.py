@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     from autopilot.lib.mavlink.udp import Address, MavUdp
     from autopilot.lib.params import ParamStore
     from autopilot.lib.rerun_log import FlightLog
-    from autopilot.messages import Measurement, StateEstimate
+    from autopilot.messages import Measurement, Setpoint, StateEstimate
     from autopilot.mission_protocol import MissionServer
     from autopilot.nav_check import NavHealth
     from autopilot.vehicle.commander import Commander, Decision
@@ -75,6 +75,7 @@ class VehicleState:
     _next_cycle_us: int | None  # real time: simulation time of the next cycle
     # the last cycle's outputs
     _status: GuidanceStatus | None
+    _last_sp: Setpoint | None  # the last cycle's setpoint (the land detector's descent)
     _last_est: StateEstimate | None
     _nav: NavHealth | None  # the sensors' consistency
     _handover_reported: bool
