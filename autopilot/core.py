@@ -337,9 +337,8 @@ class FlightCore:
              lead_s: float = 0.0, defer_model: bool = False) -> CycleOutput:
         """One cycle. ``landed``: the land detector says the vehicle rests on the ground;
         ``excite``: probing is allowed now (the caller forbids it near the ground);
-        ``freeze_theta``: estimate the states but hold the parameters and the wind (touching
-        down: the ground's reaction is not in the model and must not be read as a fault, nor
-        as a wind);
+        ``freeze_theta``: estimate the states but hold the parameters (touching down: the
+        ground's reaction is not in the model and must not be read as a fault);
         ``applied``: what the plant says it held since the last cycle, as (until_s, u) in time
         order (real time: a command can be late or lost); the filter predicts with those
         pieces, and with the last command for what they do not cover. None: the last command
@@ -358,7 +357,6 @@ class FlightCore:
         self.t_prev = meas.t_s
         nav = None
         held = False  # the sensors disagree, unexplained: the parameters are held
-        touching = freeze_theta and not landed  # the caller's: touching down (see below)
         if self.nav is not None:
             # resting, or touching down (the caller's freeze_theta): the ground's contact moves
             # the attitude and stops the descent without the rates and velocities saying so
@@ -389,13 +387,6 @@ class FlightCore:
             force = cfg.gate_nis is None or self._rejected_run >= cfg.gate_max_rejects
             if freeze_theta:
                 theta, P_tt = self.ekf.theta_belief()
-            # touching down, the wind is held too, as EKF3 inhibits its wind states on the
-            # ground: the ground stops the descent the model still predicts, and the filter,
-            # the parameters held, explained that by a wind (measured over MAVLink, fault case
-            # 1 at 2 m/s: 60-80 ft/s of "wind" within 3 s of the touchdown, the cyclics at
-            # their stops on the ground until the land detector confirmed, one flight in three
-            # rolled over)
-            wind_held = self.ekf.wind_belief() if touching else None
             gate = None if force else cfg.gate_nis
             rest = dt  # what the plant's reports of held inputs leave to the last command
             for until, u_held in applied or ():
@@ -411,8 +402,6 @@ class FlightCore:
                 est = self.ekf.estimate()
             if freeze_theta:
                 self.ekf.set_theta_belief(theta, P_tt)
-                if wind_held is not None:
-                    self.ekf.set_wind_belief(*wind_held)
                 est = self.ekf.estimate()
             inflated = False  # (the filter's theta covariance then is no longer est's)
             if self.ekf.rejected:
@@ -511,8 +500,6 @@ class FlightCore:
                 self._update_model(est)
             self.mpc.disturbance_gain = self._disturbance_gain(
                 bool(active) or meas.t_s < self._probe_until)
-            if landed:
-                self.mpc.rest()
             res = self.mpc.solve(x_plan, self.u_prev, sp)
             self.stats.solve_time_s.append(res.solve_time_s)
             if res.from_fallback:

@@ -696,14 +696,6 @@ class AdaptiveMPC(FirstMoveGate):
         self._plan_age = 0
         self.consecutive_failures = 0
 
-    def rest(self) -> None:
-        """Resting on the ground: no disturbance to estimate (the states are held at zero, not
-        measured, so every command would read as one: at rest with the collective down, it
-        wound the cyclics up to 0.9 in 2 s), as ArduPilot resets its integrators landed. The
-        estimate is zero; after the lift-off it is learnt again from there."""
-        self.d_hat[:] = 0.0
-        self._x_last = None
-
     @property
     def x_ss(self) -> np.ndarray:
         """State target of the last :meth:`solve` (current model, disturbance and setpoint)."""

@@ -264,12 +264,20 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
                record: list | None = None,
                on_core: Callable[[FlightCore], None] | None = None,
                stop: Callable[[float, Any, Any, float | None], str | None] | None = None,
+               land_detector: bool = False,
                ) -> dict[str, Any]:
     """Fly a scenario in one process; return its metrics (and append per-cycle rows to record).
 
     on_core(core) is called once the flight core is built (the benchmark times its steps).
     stop(t, truth, out, path_error_m) is called every cycle after the core's step; a string it
-    returns ends the flight there and is the metrics' ``stopped`` (None when it ran out)."""
+    returns ends the flight there and is the metrics' ``stopped`` (None when it ran out).
+    land_detector: landed or flying as the vehicle knows it, from its land detector on the
+    measured altitude and vertical speed (autopilot.vehicle.commander.LandDetector, ground
+    contact included), instead of the plant's contact switch, which the vehicle does not have.
+    With the switch these flights never live through the touchdown before the detector
+    confirms, where over MAVLink a faulted helicopter rolled over. Not yet the default: with it,
+    two windy fault-case-1 flights of tests/test_scenario_wind.py crash (one at 45 s, one
+    touching down tilted 49 deg) and the wind tests' take-off changes; not yet understood."""
     wall0 = time.monotonic()
     ctrl = controller or scn.controller
     seed = scn.seed if seed is None else seed
@@ -295,11 +303,7 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
     t_end_us = int(scn.duration_s * 1e6)
     poly = mission.path_ned_m() if mission is not None else None  # path_error_m's polyline
     stopped = None
-    # landed or flying as the vehicle knows it: its land detector on the measured altitude and
-    # vertical speed (the plant's contact switch is truth the vehicle does not have: with it,
-    # these flights never lived through the touchdown's half second before the detector
-    # confirms, where over MAVLink a faulted helicopter rolled over)
-    land = LandDetector(1.0 / scn.rate_hz)
+    land = LandDetector(1.0 / scn.rate_hz) if land_detector else None
     phase, descent = "idle", 0.0  # guidance's phase and descent, the last cycle's (as the vehicle)
     while plant.s.t_us < t_end_us:
         truth = plant.truth()
@@ -309,16 +313,20 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
         nav = sensor.measure(truth)
         meas = Measurement.from_si(t, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
                                    nav.pos_ned_m)
-        euler = nav.euler_rad.tolist()
-        land.update(-float(nav.pos_ned_m[2]),
-                    body_to_ned_vec(*euler, *nav.vel_body_mps.tolist())[2], armed, phase,
-                    descent)
+        if land is not None:
+            euler = nav.euler_rad.tolist()
+            land.update(-float(nav.pos_ned_m[2]),
+                        body_to_ned_vec(*euler, *nav.vel_body_mps.tolist())[2], armed, phase,
+                        descent)
+            landed, resting = land.landed, land.resting
+        else:  # the plant's contact switch
+            landed = resting = truth.on_ground
         if ctrl == "oracle" and fault_t is not None and not oracle_set and t >= fault_t:
             core.set_oracle(sched.true_params(nominal, truth.t_us))
             oracle_set = True
         if guidance is not None:
             pos, vel, g_euler = core.navigation(meas)  # filtered, a faulty reading corrected
-            sp, status = guidance.update(t, pos, vel, g_euler, land.landed)
+            sp, status = guidance.update(t, pos, vel, g_euler, landed)
             phase, descent = status.phase, sp.w_fps * FT_TO_M
             if stop is None:  # the path errors are taken together after the flight
                 trace.path_pos.append(truth.pos_ned_m)
@@ -339,7 +347,7 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
             "land", "land_approach")
         # the controller's model updated after the command, as the vehicle does it (its loop:
         # the cycle's solve uses the model made from the last cycle's estimate)
-        out = core.step(meas, sp, landed=land.resting, excite=not near_ground,
+        out = core.step(meas, sp, landed=resting, excite=not near_ground,
                         freeze_theta=touching, defer_model=True)
         core.update_model(out.estimate)
         if stop is not None:

@@ -85,27 +85,21 @@ def test_xu_faults_are_survived_and_identified_within_10_s(name, param):
     assert m["passed"], m["failures"]
 
 
-@pytest.mark.parametrize(("confirm_s", "detect_s"), [(0.3, 3.0), (0.5, 3.0), (0.7, 4.0)])
-def test_fault_case_1s_xu_is_within_10_percent_in_10_s_whatever_the_jumps_confirmation(
-        confirm_s, detect_s):
+@pytest.mark.parametrize("confirm_s", [0.3, 0.7])
+def test_fault_case_1s_xu_is_within_10_percent_in_10_s_whatever_the_jumps_confirmation(confirm_s):
     """Fault case 1's Xu (3.0 at 5 s, in the vertical climb at nearly zero airspeed) is found
     by the jump detector, whose size estimate there is far off at first (5.7 at the first
     crossing) and wanders as it is confirmed. Its confirmation time shorter or longer than the
     default 0.5 s (CoreConfig.jump_confirm_s), the estimate is still within 10 % in 10 s: the
     jump's size variance has a floor relative to its size (jump_var_rel), so the filter moves
-    off a wrong size at once. (Before the floor: 11.8 s at 0.3, 11.6 s at 0.7.)
-
-    Reported within 3 s at 0.3 and the default 0.5 (1.8 s both). At 0.7 the jump comes at
-    7.0 s, where its floored variance leaves it just under the monitor's k_sigma until the
-    filter has narrowed it: 3.24 s since the flights take the vehicle's land detector (the
-    take-off changed; 2.52 s before)."""
+    off a wrong size at once. (Before the floor: 11.8 s at 0.3, 11.6 s at 0.7.)"""
     scn = scenario.load("fault-case-1")
     scn.core["jump_confirm_s"] = {"Xu": confirm_s}
     m = _check(scn, scenario.run_inproc(scn))
     assert m["completed"] and not m["crashed"], m
     p = m["params"]["Xu"]
     assert p["converged_s"] is not None and p["converged_s"] <= 10.0, p
-    assert m["fault_detected_s"] is not None and m["fault_detected_s"] < detect_s, m
+    assert m["fault_detected_s"] is not None and m["fault_detected_s"] < 3.0, m
     assert m["faults_reported"] == ["Xu"]
 
 
@@ -166,18 +160,18 @@ def test_oracle_knows_the_faulted_model_from_the_fault_instant():
 def test_a_faulted_helicopter_touches_down_with_the_cyclics_off_their_stops():
     # Fault case 1 at 2 m/s: the filter's model has Xu 3.0, unstable in u. Between the
     # touchdown and the land detector's confirmation (0.5 s at least of a quiet altitude), the
-    # ground holds still what that model predicts moving: the filter, its parameters (and then
-    # its wind) held, ran its u estimate to 3.4 ft/s against the measured zero and the MPC put
-    # the cyclics at their stops on the ground (seeds 1-8: 8-78 cycles of 67-152 from the
-    # touchdown to the end in 7 of them, 71 in seed 1's; over MAVLink one flight in three
-    # rolled over there). Ground contact (autopilot.vehicle.commander) now rests the estimator
-    # 0.2 s after the descent stops: 0-2 cycles.
+    # ground holds still what that model predicts moving: the filter, its parameters held, ran
+    # its u estimate to 3.4 ft/s against the measured zero (and its wind to 60-80 ft/s) and the
+    # MPC put the cyclics at their stops on the ground (seed 1: 64 of the 66 cycles from the
+    # touchdown to the end; over MAVLink one flight in three rolled over there). Ground
+    # contact (autopilot.vehicle.commander) now rests the estimator 0.2 s after the descent
+    # stops: 0 cycles in seeds 1-8.
     scn = scenario.load("fault-case-1")
     scn.mission["speed_mps"] = 2.0
     scn.faults[0]["at_s"] = 6.0
     scn.duration_s = 200
     rec: list = []
-    m = scenario.run_inproc(scn, seed=1, record=rec)
+    m = scenario.run_inproc(scn, seed=1, record=rec, land_detector=True)
     assert m["completed"] and not m["crashed"], m
     t_down = next(t for t, truth, _ in rec if t > 20.0 and truth.on_ground)
     after = [out.command.u for t, _, out in rec if t >= t_down]
