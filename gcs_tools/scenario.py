@@ -259,12 +259,26 @@ def plant_and_sensor(scn: Scenario, seed: int | None = None
     return nominal, plant, NavSensor([noise[k] for k in DEFAULT_NOISE], sched, s_rng)
 
 
+def detect_landed(land: LandDetector | None, truth, nav, armed: bool, phase: str,
+                  descent_mps: float) -> tuple[bool, bool]:
+    """(landed, resting) this cycle, as the vehicle's land detector reads the navigation
+    solution (the altitude, the vertical speed; guidance's last phase and descent); with no
+    detector, the plant's contact switch (both)."""
+    if land is None:
+        return truth.on_ground, truth.on_ground
+    euler = nav.euler_rad.tolist()
+    land.update(-float(nav.pos_ned_m[2]),
+                body_to_ned_vec(*euler, *nav.vel_body_mps.tolist())[2], armed, phase,
+                descent_mps)
+    return land.landed, land.resting
+
+
 def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = None,
                progress: Callable[[float, float], None] | None = None,
                record: list | None = None,
                on_core: Callable[[FlightCore], None] | None = None,
                stop: Callable[[float, Any, Any, float | None], str | None] | None = None,
-               land_detector: bool = False,
+               land_detector: bool = True,
                ) -> dict[str, Any]:
     """Fly a scenario in one process; return its metrics (and append per-cycle rows to record).
 
@@ -272,12 +286,12 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
     stop(t, truth, out, path_error_m) is called every cycle after the core's step; a string it
     returns ends the flight there and is the metrics' ``stopped`` (None when it ran out).
     land_detector: landed or flying as the vehicle knows it, from its land detector on the
-    measured altitude and vertical speed (autopilot.vehicle.commander.LandDetector, ground
-    contact included), instead of the plant's contact switch, which the vehicle does not have.
-    With the switch these flights never live through the touchdown before the detector
-    confirms, where over MAVLink a faulted helicopter rolled over. Not yet the default: with it,
-    two windy fault-case-1 flights of tests/test_scenario_wind.py crash (one at 45 s, one
-    touching down tilted 49 deg) and the wind tests' take-off changes; not yet understood."""
+    measured altitude and vertical speed (autopilot.vehicle.commander.LandDetector: the
+    take-off, ground contact, the landing's confirmation), as the vehicle flies; False: the
+    plant's contact switch, which the vehicle does not have. With the switch these flights
+    never lived through the touchdown before the detector confirms, where over MAVLink a
+    faulted helicopter rolled over, nor through the take-off's states held at zero now and
+    then mid-climb."""
     wall0 = time.monotonic()
     ctrl = controller or scn.controller
     seed = scn.seed if seed is None else seed
@@ -313,14 +327,7 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
         nav = sensor.measure(truth)
         meas = Measurement.from_si(t, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
                                    nav.pos_ned_m)
-        if land is not None:
-            euler = nav.euler_rad.tolist()
-            land.update(-float(nav.pos_ned_m[2]),
-                        body_to_ned_vec(*euler, *nav.vel_body_mps.tolist())[2], armed, phase,
-                        descent)
-            landed, resting = land.landed, land.resting
-        else:  # the plant's contact switch
-            landed = resting = truth.on_ground
+        landed, resting = detect_landed(land, truth, nav, armed, phase, descent)
         if ctrl == "oracle" and fault_t is not None and not oracle_set and t >= fault_t:
             core.set_oracle(sched.true_params(nominal, truth.t_us))
             oracle_set = True

@@ -204,8 +204,21 @@ def test_rising_before_the_lift_off_is_confirmed_the_states_are_not_held(c):
     cycles(c, 1, 0.05, vz=-0.5, phase="takeoff")
     # Then it still counts as landed, but not as resting
     assert c.landed and not c.resting
-    # and settling back (no vertical speed) it rests again
+    # nor when one reading of the slow rise is under the "rising" speed (it came back to rest
+    # on such readings, and each time the estimator's states went to zero mid-climb)
+    cycles(c, 1, 0.05, vz=-0.1, phase="takeoff")
+    assert c.landed and not c.resting
+    # but settled back on the ground as a landing is (low and slow for 0.5 s, that reading
+    # included) it rests again
+    cycles(c, 23, 0.05, vz=0.0, phase="takeoff")
+    assert not c.resting
     cycles(c, 1, 0.05, vz=0.0, phase="takeoff")
+    assert c.resting
+    # and disarmed at once
+    cycles(c, 1, 0.05, vz=-0.5, phase="takeoff")
+    assert not c.resting
+    assert c.disarm().ok
+    cycles(c, 1, 0.05, vz=0.0)
     assert c.resting
 
 

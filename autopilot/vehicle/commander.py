@@ -181,6 +181,8 @@ class LandDetector:
         self.contact_for = 0.0  # landing: time the descent has stood still so far
         self.descended = False  # landing: the descent asked for has been flown
         self.ground_contact = False
+        self.lifting = False  # armed on the ground, a climb begun: until it settles back
+        self.settle_for = 0.0  # lifting: time back on the ground, low and slow, so far
 
     def update(self, alt_m: float, vz_mps: float, armed: bool, phase: str,
                descent_mps: float = 0.0) -> LandedState:
@@ -199,6 +201,13 @@ class LandDetector:
         self.ground_contact = self.contact_for >= GROUND_CONTACT_S - 1e-9
         lift_off_m = LIFT_OFF_ARMED_M if armed else LIFT_OFF_DISARMED_M
         self.climbing = vz_mps < -ON_GROUND_VZ_MPS
+        if not self.landed or not armed:
+            self.lifting = False
+        elif self.climbing:
+            self.lifting, self.settle_for = True, 0.0
+        elif self.lifting:  # an aborted take-off rests again once settled as a landing is
+            self.settle_for = self.settle_for + self.cycle_s if on_ground_now else 0.0
+            self.lifting = self.settle_for < LANDED_CONFIRM_S - 1e-9
         if self.landed:
             # above it for 0.3 s (a single noisy sample at 3 sigma is not a lift-off: armed on
             # the ground it refused a disarm "in the air" now and then), or clearly above it
@@ -228,9 +237,12 @@ class LandDetector:
         """Landed and not rising: the states are known to be zero (the estimator may hold
         them). A lift-off is confirmed LIFT_OFF_CONFIRM_S after the climb begins; the states
         are not held meanwhile (held, the controller saw w = 0 while the helicopter rose at
-        4 m/s, and drove the collective to its stop). Ground contact, before the landing is
-        confirmed, rests too (module docstring)."""
-        return (self.landed and not self.climbing) or self.ground_contact
+        4 m/s, and drove the collective to its stop); nor once the climb has begun, until it
+        settles back as a landing would (the rise's first 0.3 m at 0.25 m/s, read with 0.05 m/s
+        of noise, came under "rising" now and then: each time the estimator's states went back
+        to zero, the collective jumped and the wind estimate took 3 ft/s). Ground contact,
+        before the landing is confirmed, rests too (module docstring)."""
+        return (self.landed and not self.climbing and not self.lifting) or self.ground_contact
 
 
 class Commander:

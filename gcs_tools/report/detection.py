@@ -60,11 +60,14 @@ import numpy as np
 from autopilot.core import CoreConfig, FlightCore
 from autopilot.guidance import Guidance
 from autopilot.lib import model
+from autopilot.lib.units import FT_TO_M
 from autopilot.messages import Measurement
 from autopilot.mission import _point_to_polyline
+from autopilot.vehicle.commander import LandDetector
 from gcs_tools import scenario
 from gcs_tools.report.flights.backends import LocalBackend, RayBackend
 from gcs_tools.report.flights.watch import FAULTED
+from gcs_tools.scenario import detect_landed
 
 KINDS = ("Xu", "Ac", "Alon", "col")
 # Reference fault per kind: (nominal, faulted value at the full magnitude). Xu, Ac and col are
@@ -282,6 +285,8 @@ def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.See
     rec.outcome = "timed out"
     cycle = 0
     t = 0.0
+    land = LandDetector(1.0 / rate)  # as the vehicle knows it (scenario.run_inproc's)
+    phase, descent = "idle", 0.0
     while plant.s.t_us < t_end_us:
         truth = plant.truth()
         t = truth.t_s
@@ -295,8 +300,10 @@ def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.See
         tt = t + t_offset
         meas = Measurement.from_si(tt, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
                                    nav.pos_ned_m)
+        landed, resting = detect_landed(land, truth, nav, True, phase, descent)
         pos, vel, euler = core.navigation(meas)  # filtered, a faulty reading corrected
-        sp, status = guidance.update(tt, pos, vel, euler, truth.on_ground)
+        sp, status = guidance.update(tt, pos, vel, euler, landed)
+        phase, descent = status.phase, sp.w_fps * FT_TO_M
         d = float(_point_to_polyline(truth.pos_ned_m[None, :], poly)[0])
         pe2 += d * d
         n_pe += 1
@@ -309,7 +316,7 @@ def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.See
             "land", "land_approach", "idle", "done")
         touching = nav.pos_ned_m[2] > -1.0 and status.phase in ("land", "land_approach")
         # the controller's model after the command, as the vehicle and run_inproc do it
-        o = core.step(meas, sp, landed=truth.on_ground, excite=not near_ground,
+        o = core.step(meas, sp, landed=resting, excite=not near_ground,
                       freeze_theta=touching, defer_model=True)
         core.update_model(o.estimate)
         for ev in o.fault_events:
