@@ -259,17 +259,15 @@ def plant_and_sensor(scn: Scenario, seed: int | None = None
     return nominal, plant, NavSensor([noise[k] for k in DEFAULT_NOISE], sched, s_rng)
 
 
-def detect_landed(land: LandDetector | None, truth, nav, armed: bool, phase: str,
+def detect_landed(land: LandDetector | None, truth, pos_ned_m: np.ndarray,
+                  vel_ned_mps: np.ndarray, armed: bool, phase: str,
                   descent_mps: float) -> tuple[bool, bool]:
-    """(landed, resting) this cycle, as the vehicle's land detector reads the navigation
-    solution (the altitude, the vertical speed; guidance's last phase and descent); with no
-    detector, the plant's contact switch (both)."""
+    """(landed, resting) this cycle, as the vehicle's land detector reads what guidance steers
+    by (FlightCore.navigation: a faulty reading corrected or dropped), with guidance's last
+    phase and descent; with no detector, the plant's contact switch (both)."""
     if land is None:
         return truth.on_ground, truth.on_ground
-    euler = nav.euler_rad.tolist()
-    land.update(-float(nav.pos_ned_m[2]),
-                body_to_ned_vec(*euler, *nav.vel_body_mps.tolist())[2], armed, phase,
-                descent_mps)
+    land.update(-float(pos_ned_m[2]), float(vel_ned_mps[2]), armed, phase, descent_mps)
     return land.landed, land.resting
 
 
@@ -327,12 +325,12 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
         nav = sensor.measure(truth)
         meas = Measurement.from_si(t, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
                                    nav.pos_ned_m)
-        landed, resting = detect_landed(land, truth, nav, armed, phase, descent)
         if ctrl == "oracle" and fault_t is not None and not oracle_set and t >= fault_t:
             core.set_oracle(sched.true_params(nominal, truth.t_us))
             oracle_set = True
         if guidance is not None:
             pos, vel, g_euler = core.navigation(meas)  # filtered, a faulty reading corrected
+            landed, resting = detect_landed(land, truth, pos, vel, armed, phase, descent)
             sp, status = guidance.update(t, pos, vel, g_euler, landed)
             phase, descent = status.phase, sp.w_fps * FT_TO_M
             if stop is None:  # the path errors are taken together after the flight
@@ -347,10 +345,15 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
                     armed = False
                     break
         else:
+            landed, resting = detect_landed(
+                land, truth, nav.pos_ned_m,
+                body_to_ned_vec(*nav.euler_rad.tolist(), *nav.vel_body_mps.tolist()), armed,
+                phase, descent)
             sp = Setpoint(t, 0.0, 0.0, 0.0, 0.0)
-        near_ground = nav.pos_ned_m[2] > -3.0 or (guidance is not None and status.phase in (
+        down = pos[2] if guidance is not None else nav.pos_ned_m[2]  # (as the vehicle reads it)
+        near_ground = down > -3.0 or (guidance is not None and status.phase in (
             "land", "land_approach", "idle", "done"))
-        touching = guidance is not None and nav.pos_ned_m[2] > -1.0 and status.phase in (
+        touching = guidance is not None and down > -1.0 and status.phase in (
             "land", "land_approach")
         # the controller's model updated after the command, as the vehicle does it (its loop:
         # the cycle's solve uses the model made from the last cycle's estimate)

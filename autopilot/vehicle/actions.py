@@ -141,11 +141,11 @@ class ActionsMixin(VehicleState):
         return True, ""
 
     # -- each cycle: the land detector, the estimator's health ------------------------------
-    def _detect_landed(self, alt: float) -> None:
+    def _detect_landed(self, alt: float, vz: float) -> None:
         """The land detector's cycle; guidance's phase and descent are the last cycle's."""
         phase = self._status.phase if self._status is not None else "idle"
         sp = self._last_sp
-        self.commander.detect_landed(alt, self.vel_ned[2], phase,
+        self.commander.detect_landed(alt, vz, phase,
                                      0.0 if sp is None else sp.w_fps * FT_TO_M)
 
     def _ekf_health(self, est: StateEstimate) -> None:

@@ -329,10 +329,13 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         if rt is not None:
             w_c0 = time.perf_counter()
         t = meas.t_s
-        pos = meas.pos_ned_m
-        alt = -pos[2]
-        self._detect_landed(alt)
         g_pos, g_vel, g_euler = self.core.navigation(meas)  # filtered, a faulty reading fixed
+        # the altitude and the vertical speed the land detector and the ground checks read:
+        # the navigation solution's, as guidance's (a drifting height reading, dropped by the
+        # sensor check, read raw kept the land detector from ever seeing the ground: fault
+        # sensor-drift-d rolled over touching down)
+        alt = -float(g_pos[2])
+        self._detect_landed(alt, float(g_vel[2]))
         sp, status = self.guidance.update(t, g_pos, g_vel, g_euler, self.landed)
         self._status = status
         mission_cycle(self, status, g_pos)  # DO_SET_HOME, rally points, geofence (issue 17)

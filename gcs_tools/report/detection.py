@@ -300,8 +300,8 @@ def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.See
         tt = t + t_offset
         meas = Measurement.from_si(tt, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
                                    nav.pos_ned_m)
-        landed, resting = detect_landed(land, truth, nav, True, phase, descent)
         pos, vel, euler = core.navigation(meas)  # filtered, a faulty reading corrected
+        landed, resting = detect_landed(land, truth, pos, vel, True, phase, descent)
         sp, status = guidance.update(tt, pos, vel, euler, landed)
         phase, descent = status.phase, sp.w_fps * FT_TO_M
         d = float(_point_to_polyline(truth.pos_ned_m[None, :], poly)[0])
@@ -312,9 +312,9 @@ def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.See
             if landed_for >= 1.0:
                 rec.outcome = "completed"
                 break
-        near_ground = nav.pos_ned_m[2] > -3.0 or status.phase in (
+        near_ground = pos[2] > -3.0 or status.phase in (  # (as the vehicle reads it)
             "land", "land_approach", "idle", "done")
-        touching = nav.pos_ned_m[2] > -1.0 and status.phase in ("land", "land_approach")
+        touching = pos[2] > -1.0 and status.phase in ("land", "land_approach")
         # the controller's model after the command, as the vehicle and run_inproc do it
         o = core.step(meas, sp, landed=resting, excite=not near_ground,
                       freeze_theta=touching, defer_model=True)
