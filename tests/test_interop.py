@@ -376,7 +376,6 @@ def test_px4_style_mission_numbering_implicit_takeoff_and_landing(stack):
 def test_disarmed_on_the_ground_altitude_noise_is_not_a_lift_off(tmp_path):
     """Sitting disarmed, 0.5 m of altitude noise keeps "landed" (arming stays possible); armed,
     0.5 m held for 0.3 s is a lift-off; disarmed, a clear height (an airborne start) is one."""
-    import numpy as np
 
     from autopilot import ap_params
     from autopilot.lib.params import ParamStore
@@ -385,17 +384,16 @@ def test_disarmed_on_the_ground_altitude_noise_is_not_a_lift_off(tmp_path):
     v = Vehicle(ParamStore(ap_params.TABLE, tmp_path / "ap.parm"), gcs_urls=(),
                 mission_path=None)
     try:
-        v.vel_ned = np.zeros(3)
-        v._detect_landed(0.5)
+        v._detect_landed(0.5, 0.0)
         assert v.landed
         v.armed = True
-        v._detect_landed(0.5)
+        v._detect_landed(0.5, 0.0)
         assert v.landed  # armed, one noisy sample above 0.3 m is not a lift-off ...
         for _ in range(20):  # ... 0.4 s of them is
-            v._detect_landed(0.5)
+            v._detect_landed(0.5, 0.0)
         assert not v.landed
         v.armed, v.landed = False, True
-        v._detect_landed(5.0)
+        v._detect_landed(5.0, 0.0)
         assert not v.landed
     finally:
         v.plant.close()
