@@ -59,11 +59,23 @@ def test_fault_case_1_injected_from_the_gcs_is_survived_and_identified(stack):
     t0 = s.gcs.telemetry.vehicle_time_s()
     s.gcs.faults.inject("xu", 3.0, at_s=t0 + 5.0)
     assert s.gcs.param.get("FLT_XU_EN", component=25) == 1
-    s.gcs.mission.wait_complete(timeout_s=600)
+    # the estimate as the last item, the landing, begins: the vertical descent and the ground
+    # carry nothing about Xu, and its random walk drifts there (in process at 1 m/s, seed 2:
+    # 2.85 as the landing began, 2.69 after it)
+    items = s.gcs.mission.count
+    at_landing: list[float] = []
+
+    def progress(seq: int, _dist: float | None) -> None:
+        xu_now = s.gcs.named_values.get((1, "XU_EST"))
+        if seq == items - 1 and not at_landing and xu_now is not None:
+            at_landing.append(xu_now)
+
+    s.gcs.mission.wait_complete(timeout_s=600, progress=progress)
     assert not any("CRASH" in t for t in texts(s))
     assert any("FAULT Xu" in t for t in texts(s))
+    assert at_landing and at_landing[0] == pytest.approx(3.0, rel=0.1), at_landing
     xu = s.gcs.named_values.get((1, "XU_EST"))
-    assert xu is not None and xu == pytest.approx(3.0, rel=0.1)
+    assert xu is not None and xu == pytest.approx(3.0, rel=0.2)  # streamed to the end
 
 
 def test_parameters_own_and_routed_refusals_and_persistence(stack):
