@@ -284,8 +284,9 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
     stop(t, truth, out, path_error_m) is called every cycle after the core's step; a string it
     returns ends the flight there and is the metrics' ``stopped`` (None when it ran out).
     land_detector: landed or flying as the vehicle knows it, from its land detector on the
-    measured altitude and vertical speed (autopilot.vehicle.commander.LandDetector: the
-    take-off, ground contact, the landing's confirmation), as the vehicle flies; False: the
+    navigation solution's altitude and vertical speed (:func:`detect_landed`;
+    autopilot.vehicle.commander.LandDetector: the take-off, ground contact, the landing's
+    confirmation), as the vehicle flies; False: the
     plant's contact switch, which the vehicle does not have. With the switch these flights
     never lived through the touchdown before the detector confirms, where over MAVLink a
     faulted helicopter rolled over, nor through the take-off's states held at zero now and

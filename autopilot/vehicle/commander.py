@@ -35,6 +35,8 @@ ground (``resting``): the ground has stopped the descent the model still predict
 over MAVLink, the filter's model of a faulted helicopter (Xu 3.0) ran its velocity estimate
 away from the measured zero while the land detector waited for a quiet altitude, the
 controller put the cyclics at their stops on the ground, and one flight in three rolled over.
+Taking off, once the climb has begun the states are not held again until the vehicle settles
+back as a landing would, or is disarmed (``resting``).
 
 Failsafes. GCS link (``gcs_link``; FS_GCS_ENABLE, armed and flying, and only once a ground
 station has been heard: flying from a script is allowed): no GCS heartbeat for FS_GCS_TIMEOUT
