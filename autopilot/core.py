@@ -258,10 +258,17 @@ class FlightCore:
         act = [h for h in cfg.jump_hypotheses if h in dirs]
         if not act:
             return None
+        # a parameter hypothesis's signature is taken at the wind of its onset (JumpGLR's air):
+        # an Xu fault in the vertical climb, at nearly zero airspeed, makes u diverge, the
+        # wind states take up the first of it, and at the current wind the airspeed's sign
+        # (and the fitted jump's) was the wrong one (over MAVLink 14 of 15 first jumps)
+        air = ((self.ekf.idx_theta, [h for h in dirs if h not in wind_axes])
+               if cfg.wind_states else None)
         return JumpGLR(self.ekf.n, MEAS_INDEX, dirs, floors, act=act,
                        threshold=cfg.jump_threshold, window_s=cfg.jump_window_s,
                        spacing_s=cfg.jump_spacing_s,
-                       confirm_s={h: v for h, v in cfg.jump_confirm_s.items() if h in dirs})
+                       confirm_s={h: v for h, v in cfg.jump_confirm_s.items() if h in dirs},
+                       air=air)
 
     # -- configuration -------------------------------------------------------------------
     def set_oracle(self, truth: R50Params) -> None:
@@ -606,7 +613,14 @@ class FlightCore:
             return est
         c = self.ekf.core
         ok = fused and not self.ekf.rejected
-        j = self.jump.update(t_s, c.F, dt, c.K if ok else None, c.S, c.y)
+        wind = dG_dw = None
+        if self.config.wind_states:
+            wb = self.ekf.wind_belief()
+            assert wb is not None  # (the filter has wind states)
+            wind = wb[0]
+            dG_dw = self.ekf.air_sensitivity()
+        j = self.jump.update(t_s, c.F, dt, c.K if ok else None, c.S, c.y, wind=wind,
+                             dG_dw=dG_dw)
         if j is None:
             return est
         hard = j.name in self.config.jump_params_only

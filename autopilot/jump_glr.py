@@ -30,6 +30,14 @@ mean and e e' / b to the covariance (the correction of Willsky and Jones), which
 parameters, the wind and the states to where the jump puts them, and leaves the filter's own
 fault monitor to decide what is reported.
 
+A parameter acting on the airspeed (Xu: u' = Xu (u - w) + ...) has a signature that depends on
+the wind at which F is taken. The filter's wind states take up the first of a jump's effect (in
+the vertical climb, at nearly zero airspeed, u diverges and the wind estimate runs past it), so
+at the wind of the moment the airspeed's sign, and the fitted size's, can be the wrong one. With
+``air``, those hypotheses' signatures are propagated with F's parameter columns at the wind the
+filter had when the onset was tried: the hypothesis is a jump of the parameter with the wind
+steady, and what the filter's wind took up since is the jump's.
+
 Phi is the transition of the filter's Jacobian F over the step, exp(F dt) by a fourth-order
 Taylor series applied to the signatures (the filter's step is 20 ms; its own transition adds a
 correction for the Jacobian moving along the step, which a signature does not need).
@@ -72,7 +80,8 @@ class JumpGLR:
                  threshold: float = 30.0, window_s: float = 3.0, spacing_s: float = 0.25,
                  refractory_s: float = 2.0, min_age_s: float = 0.5,
                  act: Sequence[str] | None = None,
-                 confirm_s: Mapping[str, float] | None = None) -> None:
+                 confirm_s: Mapping[str, float] | None = None,
+                 air: tuple[slice, Sequence[str]] | None = None) -> None:
         """n: the augmented state's size; meas_index: the measured states (H selects them);
         directions: hypothesis name -> its direction (n,) in the augmented state (zero but for
         the parameters' rows); floors: name -> the smallest |nu| worth a jump; threshold: on
@@ -89,7 +98,12 @@ class JumpGLR:
         crossing of the threshold picks, among the onsets and cycles tested, the one the noise
         favoured most, and on little information (an Xu fault at nearly zero airspeed) its size
         is far too large (fault case 1: 5.7 for a jump of 3.0 at the first crossing, 2.5 half a
-        second later)."""
+        second later); air: (the parameters' rows of the augmented state, the hypotheses whose
+        signatures are linearised at the wind of their onset): the filter's Jacobian is taken
+        at its current wind, and a parameter acting on the airspeed (Xu) is sensitive to it;
+        with the wind given to :meth:`update`, those signatures' parameter columns are taken
+        at the wind the filter had when the onset was tried, as the hypothesis has it (the
+        true wind did not move; what the filter's wind took up since is the jump's)."""
         if not directions:
             raise ValueError("JumpGLR: no hypothesis")
         if threshold <= 0.0 or window_s <= 0.0 or spacing_s <= 0.0 or refractory_s < 0.0:
@@ -127,6 +141,15 @@ class JumpGLR:
         self.spacing_s = float(spacing_s)
         self.refractory_s = float(refractory_s)
         self.min_age_s = float(min_age_s)
+        self._theta_rows: slice | None = None
+        self._held = np.zeros(len(self.names) * self.slots, dtype=bool)
+        if air is not None:
+            rows, held = air
+            unknown = set(held) - set(self.names)
+            if unknown:
+                raise ValueError(f"JumpGLR: air {sorted(unknown)} not a hypothesis")
+            self._theta_rows = rows
+            self._held = np.repeat(np.array([h in set(held) for h in self.names]), self.slots)
         self.reset()
 
     def reset(self) -> None:
@@ -138,6 +161,7 @@ class JumpGLR:
         self.a = np.zeros(c)
         self.b = np.full(c, _TINY)  # (an empty or fresh slot: lambda = nu = 0)
         self.born = np.full(c, math.nan)  # onset time of each slot (nan: empty)
+        self.w_born = np.zeros((3, c))  # the filter's wind at each slot's onset (air)
         self._next = 0  # the slot the next onset takes (per hypothesis, round robin)
         self._next_t = -math.inf
         self._quiet_until = -math.inf
@@ -158,10 +182,15 @@ class JumpGLR:
         return self.a * nu, nu
 
     def update(self, t_s: float, F: np.ndarray, dt: float, K: np.ndarray | None,
-               S: np.ndarray | None, y: np.ndarray | None) -> Jump | None:
+               S: np.ndarray | None, y: np.ndarray | None,
+               wind: np.ndarray | None = None,
+               dG_dw: np.ndarray | None = None) -> Jump | None:
         """One filter step (predict over dt with Jacobian F, then the update with gain K,
         innovation covariance S and innovation y; K None: no measurement fused); the jump
-        found, if any. Call it after the filter's update, before anything else changes it."""
+        found, if any. Call it after the filter's update, before anything else changes it.
+        wind (3,), dG_dw (k, m, 3): the filter's wind now, at which F was taken, and the
+        parameter columns' change with it (G(w') - G(w) = dG_dw @ (w' - w) in F's first m
+        rows, per parameter), for the ``air`` hypotheses' slots (None: F as it is)."""
         # e_k|k-1 = exp(F dt) e_k-1|k-1, exp by Taylor to fourth order (Horner: three n x n
         # products, then one with the signatures)
         Fh = F * dt
@@ -173,6 +202,17 @@ class JumpGLR:
                 Phi /= k
         Phi.flat[:: self.n + 1] += 1.0
         Ep = Phi @ self.E
+        held = self._held & ~np.isnan(self.born)
+        if wind is not None and dG_dw is not None and self._theta_rows is not None and held.any():
+            # their F + dF, dF the parameter columns' change back to the onset's wind: exp of
+            # it to second order in dt, dF's products with F and dF's own vanishing but
+            # F dF (dF's rows are the model's m; the parameters' rows of F are zero)
+            dw = self.w_born[:, held] - wind[:, None]
+            th = self.E[self._theta_rows][:, held]
+            m = dG_dw.shape[1]
+            v = np.einsum("kil,ks,ls->is", dG_dw, th, dw)  # dF e (m, slots)
+            Ep[:, held] += dt * (np.vstack((v, np.zeros((self.n - m, v.shape[1]))))
+                                 + (0.5 * dt) * (F[:, :m] @ v))
         if K is not None and S is not None and y is not None:
             R = Ep[self.meas_index]  # rho = H e_k|k-1
             rhs = np.column_stack((y, R))
@@ -191,6 +231,8 @@ class JumpGLR:
             self.a[cols] = 0.0
             self.b[cols] = _TINY
             self.born[cols] = t_s
+            if wind is not None:
+                self.w_born[:, cols] = wind[:, None]
             self._next = (self._next + 1) % self.slots
         if t_s < self._quiet_until:
             return None

@@ -106,6 +106,42 @@ def test_bad_configuration_is_refused():
         JumpGLR(2, np.array([0]), g, {"theta": 0.1}, confirm_s={"theta": -1.0})
     with pytest.raises(ValueError, match="confirm_s"):
         JumpGLR(2, np.array([0]), g, {"theta": 0.1}, confirm_s={"phi": 0.5})
+    with pytest.raises(ValueError, match="air"):
+        JumpGLR(2, np.array([0]), g, {"theta": 0.1}, air=(slice(1, 2), ["phi"]))
+
+
+def _wind_jacobian(theta: float, x: float, w: np.ndarray) -> np.ndarray:
+    """F of x' = theta (x - w_1) on [x, theta, w (3,)]: the parameter acts on the airspeed."""
+    F = np.zeros((5, 5))
+    F[0, 0], F[0, 1], F[0, 2] = theta, x - w[0], -theta
+    return F
+
+
+def test_a_parameter_on_the_airspeed_is_tried_at_the_wind_of_its_onset():
+    # x' = theta (x - w_1): the filter's Jacobian is taken at its wind now, and with the wind
+    # given, a held hypothesis's signature propagates as if taken at the wind of its onset
+    # (the filter's wind that took up a jump since must not flip the airspeed's sign)
+    g = {"theta": np.array([0.0, 1.0, 0.0, 0.0, 0.0])}
+    kw = dict(window_s=1.0, spacing_s=1.0)  # one slot, started at the first step
+    held = JumpGLR(5, np.array([0]), g, {"theta": 0.1}, air=(slice(1, 2), ["theta"]), **kw)
+    ref = JumpGLR(5, np.array([0]), g, {"theta": 0.1}, **kw)
+    plain = JumpGLR(5, np.array([0]), g, {"theta": 0.1}, **kw)
+    dG_dw = np.zeros((1, 1, 3))
+    dG_dw[0, 0, 0] = -1.0  # d(x - w_1)/dw_1
+    rng = np.random.default_rng(5)
+    w0 = np.array([-0.1, 0.0, 0.0])
+    for k in range(40):
+        x = 0.05 + 0.01 * k
+        w = w0 + np.array([0.02 * k, 0.0, 0.0])  # the wind estimate runs past the airspeed
+        K = rng.normal(0.0, 0.1, (5, 1))
+        S, y = np.array([[0.01]]), rng.normal(0.0, 0.1, 1)
+        held.update(k * DT, _wind_jacobian(-0.5, x, w), DT, K, S, y, wind=w, dG_dw=dG_dw)
+        ref.update(k * DT, _wind_jacobian(-0.5, x, w0), DT, K, S, y)  # F at the onset's wind
+        plain.update(k * DT, _wind_jacobian(-0.5, x, w), DT, K, S, y)
+    assert held.born[0] == 0.0 and np.isnan(held.born[1:]).all()
+    np.testing.assert_allclose(held.E, ref.E, rtol=1e-3, atol=1e-6)
+    # without the wind it is the plain bank's: the signature taken at the wind now differs
+    assert np.abs(plain.E - ref.E).max() > 100 * np.abs(held.E - ref.E).max()
 
 
 def test_directions_of_the_monitor_hypotheses():

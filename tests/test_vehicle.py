@@ -42,28 +42,29 @@ def test_identity_heartbeat_and_autopilot_version(stack):
     assert not s.gcs.telemetry.armed
 
 
-def test_an_xu_step_injected_from_the_gcs_in_cruise_is_survived_and_identified(stack):
-    # the injection, the report and the estimate's stream over MAVLink are under test here:
-    # the dissertation's parameter-tracking step (Tables 10-12: Xu from nominal to 1), in
-    # cruise on the double circle at 1 m/s, 30 s after the mission start. In process (seeds
-    # 1-8) it is reported 0.7 s after the onset and within 10 % in 0.7-2.6 s.
-    # Not fault case 1 (Xu to 3.0 at 5 s, in the vertical climb), which test_scenarios.py flies
-    # in process: over MAVLink its first Xu jump carries the wrong sign in nearly every flight
-    # (the wind states take the first divergence at near-zero airspeed and flip the sign of
-    # the airspeed the jump's signature is built on), and 2 flights in 12 crashed in the climb
-    # after it (FAULT Xu: -2.1, -2.5); open in issue 13. Nor Xu 3.0 in cruise: at 1 m/s that
-    # crashes every seed in process, identified in 0.5 s (beyond the physical limit).
+def test_fault_case_1_injected_from_the_gcs_is_survived_and_identified(stack):
+    # the injection, the report and the estimate's stream over MAVLink are under test here;
+    # tests/test_scenarios.py flies the case as shipped (its double circle at 0.5 m/s, 280
+    # simulated seconds). At 1 m/s it takes 160. Xu -> 3.0 5 s after the mission start, in
+    # the vertical climb at nearly zero airspeed: the wind states take up the first of u's
+    # divergence, and the jump bank's Xu signature is taken at the wind of its onset
+    # (JumpGLR's air); at the wind of the moment, the airspeed's sign and the jump's were
+    # wrong in 6 of 13 first jumps over MAVLink (SIM_SEED 1-16) and 2 of those 16 flights
+    # crashed in the climb (FAULT Xu -1.84, -1.89); now 1 of 18 (SIM_SEED 1-20), none
+    # crashed, each reported Xu alone. Not at 2 m/s: there Xu 3.0 is near the physical limit
+    # (in process Xu 3.5 crashes the oracle in 4 of 12 seeds, at the double circle's reversal)
     s = stack()
     s.gcs.mission.upload(mission_files.double_circle(*HOME, speed_mps=1.0))
     s.gcs.action.arm()
     s.gcs.mission.start()
-    # the plant's FLT_ parameters, set through the autopilot's routing (component 25), with the
-    # onset in simulation time
+    # "Xu to 3.0 at 5 s after mission start": the plant's FLT_ parameters, set through the
+    # autopilot's routing (component 25), with the onset in simulation time
     t0 = s.gcs.telemetry.vehicle_time_s()
-    s.gcs.faults.inject("xu", 1.0, at_s=t0 + 30.0)
+    s.gcs.faults.inject("xu", 3.0, at_s=t0 + 5.0)
     assert s.gcs.param.get("FLT_XU_EN", component=25) == 1
     # the estimate as the last item, the landing, begins: the vertical descent and the ground
-    # carry nothing about Xu, and its random walk drifts there
+    # carry nothing about Xu, and its random walk drifts there (over MAVLink, SIM_SEED 1-20:
+    # 2.74-3.06 20 s before the touchdown, 2.60-3.04 at the end)
     items = s.gcs.mission.count
     at_landing: list[float] = []
 
@@ -76,9 +77,9 @@ def test_an_xu_step_injected_from_the_gcs_in_cruise_is_survived_and_identified(s
     assert not any("CRASH" in t for t in texts(s))
     reports = [t for t in texts(s) if t.startswith("FAULT")]
     assert reports and all(t.startswith("FAULT Xu") for t in reports), reports
-    assert at_landing and at_landing[0] == pytest.approx(1.0, rel=0.1), at_landing
+    assert at_landing and at_landing[0] == pytest.approx(3.0, rel=0.1), at_landing
     xu = s.gcs.named_values.get((1, "XU_EST"))
-    assert xu is not None and xu == pytest.approx(1.0, rel=0.2)  # streamed to the end
+    assert xu is not None and xu == pytest.approx(3.0, rel=0.2)  # streamed to the end
 
 
 def test_parameters_own_and_routed_refusals_and_persistence(stack):

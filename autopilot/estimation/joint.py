@@ -471,6 +471,21 @@ class _JointFilter:
         return self.core.x[self._w].copy(), self.core.P[self._w, self._w].copy()
 
     @property
+    def idx_theta(self) -> slice:
+        """The parameters' rows of the augmented state."""
+        return self._th
+
+    def air_sensitivity(self) -> np.ndarray:
+        """dG/dw (k, 13, 3): how the Jacobian's parameter columns G[:, i] = dA_i x_air + dB_i u
+        change with the wind (x_air = x - E C w: -dA_i E C, C from the last measured
+        attitude); zeros without wind states."""
+        m = self.model
+        if not self.wind:
+            return np.zeros((m.k, NX, 3))
+        C = m.wind_input(np.zeros(NU), self.euler)[NU:].reshape(3, 3)
+        return -(m.dA_vel @ C)
+
+    @property
     def Q(self) -> Matrix:
         """Process-noise spectral density (n, n), the core's own (edit via setters)."""
         return self.core.Q
