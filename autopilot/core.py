@@ -258,12 +258,22 @@ class FlightCore:
         act = [h for h in cfg.jump_hypotheses if h in dirs]
         if not act:
             return None
-        # a parameter hypothesis's signature is taken at the wind of its onset (JumpGLR's air):
-        # an Xu fault in the vertical climb, at nearly zero airspeed, makes u diverge, the
-        # wind states take up the first of it, and at the current wind the airspeed's sign
-        # (and the fitted jump's) was the wrong one (over MAVLink 14 of 15 first jumps)
-        air = ((self.ekf.idx_theta, [h for h in dirs if h not in wind_axes])
-               if cfg.wind_states else None)
+        # a parameter acting on the airspeed (Xu) has its signature taken where its jump puts
+        # the filter (JumpGLR's air), its size's prior sd a quarter of its bounds' span: an
+        # Xu fault in the vertical climb, at nearly zero airspeed, makes u diverge, the wind
+        # states take up the first of it, and at the filter's wind the airspeed's sign (and
+        # the fitted jump's) was the wrong one (over MAVLink 6 of 13 first jumps)
+        air = None
+        if cfg.wind_states:
+            on_air = np.abs(self.ekf.model.dA_vel).sum(axis=(1, 2)) > 0.0
+            sd = {}
+            for h, d in hyps:
+                if h in dirs and len(d) == 1:
+                    (p, scale), = d.items()
+                    i = self.ekf.idx[p] - NX
+                    if on_air[i]:
+                        sd[h] = (self.ekf.hi[i] - self.ekf.lo[i]) / 4.0 / abs(scale)
+            air = (self.ekf.idx_theta, sd) if sd else None
         return JumpGLR(self.ekf.n, MEAS_INDEX, dirs, floors, act=act,
                        threshold=cfg.jump_threshold, window_s=cfg.jump_window_s,
                        spacing_s=cfg.jump_spacing_s,
@@ -613,14 +623,8 @@ class FlightCore:
             return est
         c = self.ekf.core
         ok = fused and not self.ekf.rejected
-        wind = dG_dw = None
-        if self.config.wind_states:
-            wb = self.ekf.wind_belief()
-            assert wb is not None  # (the filter has wind states)
-            wind = wb[0]
-            dG_dw = self.ekf.air_sensitivity()
-        j = self.jump.update(t_s, c.F, dt, c.K if ok else None, c.S, c.y, wind=wind,
-                             dG_dw=dG_dw)
+        dG = self.ekf.param_column_sensitivity() if self.config.wind_states else None
+        j = self.jump.update(t_s, c.F, dt, c.K if ok else None, c.S, c.y, dG=dG)
         if j is None:
             return est
         hard = j.name in self.config.jump_params_only

@@ -31,12 +31,15 @@ parameters, the wind and the states to where the jump puts them, and leaves the 
 fault monitor to decide what is reported.
 
 A parameter acting on the airspeed (Xu: u' = Xu (u - w) + ...) has a signature that depends on
-the wind at which F is taken. The filter's wind states take up the first of a jump's effect (in
-the vertical climb, at nearly zero airspeed, u diverges and the wind estimate runs past it), so
-at the wind of the moment the airspeed's sign, and the fitted size's, can be the wrong one. With
-``air``, those hypotheses' signatures are propagated with F's parameter columns at the wind the
-filter had when the onset was tried: the hypothesis is a jump of the parameter with the wind
-steady, and what the filter's wind took up since is the jump's.
+the states and the wind at which F is taken. The filter's wind states take up the first of a
+jump's effect (in the vertical climb, at nearly zero airspeed, u diverges and the wind estimate
+runs past it), so at the filter's mean the airspeed's sign, and the fitted size's, can be the
+wrong one. With ``air``, those hypotheses' signatures are propagated with F's parameter columns
+taken where the jump puts the filter, mean + nu e, nu each slot's size so far under a prior
+(a / (b + 1 / sd^2): a fresh slot's a / b is noise). What the filter's wind took up of the jump
+is then given back; a wind the filter is still learning (a take-off into a steady wind) is not
+the jump's, and stays (taken at the wind of the onset instead, such a take-off read as an Xu
+jump: a false FAULT Xu 2 s after a take-off into 2 m/s of wind, in the detection campaign).
 
 Phi is the transition of the filter's Jacobian F over the step, exp(F dt) by a fourth-order
 Taylor series applied to the signatures (the filter's step is 20 ms; its own transition adds a
@@ -81,7 +84,7 @@ class JumpGLR:
                  refractory_s: float = 2.0, min_age_s: float = 0.5,
                  act: Sequence[str] | None = None,
                  confirm_s: Mapping[str, float] | None = None,
-                 air: tuple[slice, Sequence[str]] | None = None) -> None:
+                 air: tuple[slice, Mapping[str, float]] | None = None) -> None:
         """n: the augmented state's size; meas_index: the measured states (H selects them);
         directions: hypothesis name -> its direction (n,) in the augmented state (zero but for
         the parameters' rows); floors: name -> the smallest |nu| worth a jump; threshold: on
@@ -98,12 +101,9 @@ class JumpGLR:
         crossing of the threshold picks, among the onsets and cycles tested, the one the noise
         favoured most, and on little information (an Xu fault at nearly zero airspeed) its size
         is far too large (fault case 1: 5.7 for a jump of 3.0 at the first crossing, 2.5 half a
-        second later); air: (the parameters' rows of the augmented state, the hypotheses whose
-        signatures are linearised at the wind of their onset): the filter's Jacobian is taken
-        at its current wind, and a parameter acting on the airspeed (Xu) is sensitive to it;
-        with the wind given to :meth:`update`, those signatures' parameter columns are taken
-        at the wind the filter had when the onset was tried, as the hypothesis has it (the
-        true wind did not move; what the filter's wind took up since is the jump's)."""
+        second later); air: (the parameters' rows of the augmented state, {hypothesis: the sd of
+        its size's prior}): the hypotheses whose signatures are taken where their jump puts
+        the filter (with dG given to :meth:`update`; see the module's docstring)."""
         if not directions:
             raise ValueError("JumpGLR: no hypothesis")
         if threshold <= 0.0 or window_s <= 0.0 or spacing_s <= 0.0 or refractory_s < 0.0:
@@ -143,13 +143,17 @@ class JumpGLR:
         self.min_age_s = float(min_age_s)
         self._theta_rows: slice | None = None
         self._held = np.zeros(len(self.names) * self.slots, dtype=bool)
+        self._nu_prec = np.zeros(len(self.names) * self.slots)  # 1 / sd^2 of nu's prior
         if air is not None:
             rows, held = air
             unknown = set(held) - set(self.names)
-            if unknown:
-                raise ValueError(f"JumpGLR: air {sorted(unknown)} not a hypothesis")
+            if unknown or any(not (math.isfinite(v) and v > 0.0) for v in held.values()):
+                raise ValueError(f"JumpGLR: air {dict(held)}: hypotheses with a prior sd > 0 "
+                                 f"({sorted(unknown)} not a hypothesis)")
             self._theta_rows = rows
-            self._held = np.repeat(np.array([h in set(held) for h in self.names]), self.slots)
+            self._held = np.repeat(np.array([h in held for h in self.names]), self.slots)
+            self._nu_prec = np.repeat(np.array([held[h] ** -2.0 if h in held else 0.0
+                                                for h in self.names]), self.slots)
         self.reset()
 
     def reset(self) -> None:
@@ -161,7 +165,6 @@ class JumpGLR:
         self.a = np.zeros(c)
         self.b = np.full(c, _TINY)  # (an empty or fresh slot: lambda = nu = 0)
         self.born = np.full(c, math.nan)  # onset time of each slot (nan: empty)
-        self.w_born = np.zeros((3, c))  # the filter's wind at each slot's onset (air)
         self._next = 0  # the slot the next onset takes (per hypothesis, round robin)
         self._next_t = -math.inf
         self._quiet_until = -math.inf
@@ -183,14 +186,13 @@ class JumpGLR:
 
     def update(self, t_s: float, F: np.ndarray, dt: float, K: np.ndarray | None,
                S: np.ndarray | None, y: np.ndarray | None,
-               wind: np.ndarray | None = None,
-               dG_dw: np.ndarray | None = None) -> Jump | None:
+               dG: np.ndarray | None = None) -> Jump | None:
         """One filter step (predict over dt with Jacobian F, then the update with gain K,
         innovation covariance S and innovation y; K None: no measurement fused); the jump
         found, if any. Call it after the filter's update, before anything else changes it.
-        wind (3,), dG_dw (k, m, 3): the filter's wind now, at which F was taken, and the
-        parameter columns' change with it (G(w') - G(w) = dG_dw @ (w' - w) in F's first m
-        rows, per parameter), for the ``air`` hypotheses' slots (None: F as it is)."""
+        dG (k, m, n): how F's parameter columns (its first m rows) change with the augmented
+        state where F was taken, G_i(xa + d) - G_i(xa) = dG[i] @ d (F is affine in the states
+        and the wind), for the ``air`` hypotheses' slots (None: F as it is for every slot)."""
         # e_k|k-1 = exp(F dt) e_k-1|k-1, exp by Taylor to fourth order (Horner: three n x n
         # products, then one with the signatures)
         Fh = F * dt
@@ -203,14 +205,17 @@ class JumpGLR:
         Phi.flat[:: self.n + 1] += 1.0
         Ep = Phi @ self.E
         held = self._held & ~np.isnan(self.born)
-        if wind is not None and dG_dw is not None and self._theta_rows is not None and held.any():
-            # their F + dF, dF the parameter columns' change back to the onset's wind: exp of
-            # it to second order in dt, dF's products with F and dF's own vanishing but
-            # F dF (dF's rows are the model's m; the parameters' rows of F are zero)
-            dw = self.w_born[:, held] - wind[:, None]
-            th = self.E[self._theta_rows][:, held]
-            m = dG_dw.shape[1]
-            v = np.einsum("kil,ks,ls->is", dG_dw, th, dw)  # dF e (m, slots)
+        if dG is not None and self._theta_rows is not None and held.any():
+            # their F is taken where the jump puts the filter (truth = mean + nu e), nu the
+            # slot's size so far under its prior (a / (b + 1 / sd^2): a fresh slot's a / b is
+            # noise): F + dF, dF e = v the parameter columns' change; exp of it to second order
+            # in dt, dF's products with F and with itself vanishing but F dF (dF's rows are
+            # the model's m, and F's parameter rows are zero)
+            Eh = self.E[:, held]
+            nu = self.a[held] / (self.b[held] + self._nu_prec[held])
+            dGd = np.einsum("kmn,ns->kms", dG, Eh * nu)  # (k, m, slots)
+            v = np.einsum("kms,ks->ms", dGd, Eh[self._theta_rows])  # dF e (m, slots)
+            m = dG.shape[1]
             Ep[:, held] += dt * (np.vstack((v, np.zeros((self.n - m, v.shape[1]))))
                                  + (0.5 * dt) * (F[:, :m] @ v))
         if K is not None and S is not None and y is not None:
@@ -231,8 +236,6 @@ class JumpGLR:
             self.a[cols] = 0.0
             self.b[cols] = _TINY
             self.born[cols] = t_s
-            if wind is not None:
-                self.w_born[:, cols] = wind[:, None]
             self._next = (self._next + 1) % self.slots
         if t_s < self._quiet_until:
             return None

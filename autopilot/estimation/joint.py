@@ -475,15 +475,18 @@ class _JointFilter:
         """The parameters' rows of the augmented state."""
         return self._th
 
-    def air_sensitivity(self) -> np.ndarray:
-        """dG/dw (k, 13, 3): how the Jacobian's parameter columns G[:, i] = dA_i x_air + dB_i u
-        change with the wind (x_air = x - E C w: -dA_i E C, C from the last measured
-        attitude); zeros without wind states."""
+    def param_column_sensitivity(self) -> np.ndarray:
+        """dG (k, 13, n): how the Jacobian's parameter columns G[:, i] = dA_i x_air + dB_i u
+        change with the augmented state, G_i(xa + d) - G_i(xa) = dG[i] @ d: x_air = x - E C w
+        (C from the last measured attitude), so dA_i on the states and -dA_i E C on the
+        wind, zero on the parameters."""
         m = self.model
-        if not self.wind:
-            return np.zeros((m.k, NX, 3))
-        C = m.wind_input(np.zeros(NU), self.euler)[NU:].reshape(3, 3)
-        return -(m.dA_vel @ C)
+        out = np.zeros((m.k, NX, self.n))
+        out[:, :, :NX] = m.dA
+        if self.wind:
+            C = m.wind_input(np.zeros(NU), self.euler)[NU:].reshape(3, 3)
+            out[:, :, self._w] = -(m.dA_vel @ C)
+        return out
 
     @property
     def Q(self) -> Matrix:
