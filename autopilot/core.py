@@ -264,8 +264,11 @@ class FlightCore:
         # states take up the first of it, and at the filter's wind the airspeed's sign (and
         # the fitted jump's) was the wrong one (over MAVLink 6 of 13 first jumps)
         air = None
+        self._air_params: tuple[str, ...] = ()
         if cfg.wind_states:
             on_air = np.abs(self.ekf.model.dA_vel).sum(axis=(1, 2)) > 0.0
+            self._air_params = tuple(n for n, a in zip(cfg.theta_names, on_air, strict=True)
+                                     if a)
             sd = {}
             for h, d in hyps:
                 if h in dirs and len(d) == 1:
@@ -273,7 +276,9 @@ class FlightCore:
                     i = self.ekf.idx[p] - NX
                     if on_air[i]:
                         sd[h] = (self.ekf.hi[i] - self.ekf.lo[i]) / 4.0 / abs(scale)
-            air = (self.ekf.idx_theta, sd) if sd else None
+            air = ([self.ekf.idx[p] for p in self._air_params], sd) if sd else None
+            if air is None:
+                self._air_params = ()
         return JumpGLR(self.ekf.n, MEAS_INDEX, dirs, floors, act=act,
                        threshold=cfg.jump_threshold, window_s=cfg.jump_window_s,
                        spacing_s=cfg.jump_spacing_s,
@@ -623,7 +628,8 @@ class FlightCore:
             return est
         c = self.ekf.core
         ok = fused and not self.ekf.rejected
-        dG = self.ekf.param_column_sensitivity() if self.config.wind_states else None
+        dG = (self.ekf.param_column_sensitivity(self._air_params) if self._air_params
+              else None)
         j = self.jump.update(t_s, c.F, dt, c.K if ok else None, c.S, c.y, dG=dG)
         if j is None:
             return est

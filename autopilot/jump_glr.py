@@ -84,7 +84,7 @@ class JumpGLR:
                  refractory_s: float = 2.0, min_age_s: float = 0.5,
                  act: Sequence[str] | None = None,
                  confirm_s: Mapping[str, float] | None = None,
-                 air: tuple[slice, Mapping[str, float]] | None = None) -> None:
+                 air: tuple[Sequence[int], Mapping[str, float]] | None = None) -> None:
         """n: the augmented state's size; meas_index: the measured states (H selects them);
         directions: hypothesis name -> its direction (n,) in the augmented state (zero but for
         the parameters' rows); floors: name -> the smallest |nu| worth a jump; threshold: on
@@ -101,9 +101,10 @@ class JumpGLR:
         crossing of the threshold picks, among the onsets and cycles tested, the one the noise
         favoured most, and on little information (an Xu fault at nearly zero airspeed) its size
         is far too large (fault case 1: 5.7 for a jump of 3.0 at the first crossing, 2.5 half a
-        second later); air: (the parameters' rows of the augmented state, {hypothesis: the sd of
-        its size's prior}): the hypotheses whose signatures are taken where their jump puts
-        the filter (with dG given to :meth:`update`; see the module's docstring)."""
+        second later); air: (the augmented state's rows of the parameters acting on
+        the airspeed, {hypothesis: the sd of its size's prior}): the hypotheses whose
+        signatures are taken where their jump puts the filter (with dG given to
+        :meth:`update`; see the module's docstring)."""
         if not directions:
             raise ValueError("JumpGLR: no hypothesis")
         if threshold <= 0.0 or window_s <= 0.0 or spacing_s <= 0.0 or refractory_s < 0.0:
@@ -141,7 +142,7 @@ class JumpGLR:
         self.spacing_s = float(spacing_s)
         self.refractory_s = float(refractory_s)
         self.min_age_s = float(min_age_s)
-        self._theta_rows: slice | None = None
+        self._theta_rows: np.ndarray | None = None
         self._held = np.zeros(len(self.names) * self.slots, dtype=bool)
         self._nu_prec = np.zeros(len(self.names) * self.slots)  # 1 / sd^2 of nu's prior
         if air is not None:
@@ -150,7 +151,7 @@ class JumpGLR:
             if unknown or any(not (math.isfinite(v) and v > 0.0) for v in held.values()):
                 raise ValueError(f"JumpGLR: air {dict(held)}: hypotheses with a prior sd > 0 "
                                  f"({sorted(unknown)} not a hypothesis)")
-            self._theta_rows = rows
+            self._theta_rows = np.asarray(rows, dtype=int)
             self._held = np.repeat(np.array([h in held for h in self.names]), self.slots)
             self._nu_prec = np.repeat(np.array([held[h] ** -2.0 if h in held else 0.0
                                                 for h in self.names]), self.slots)
@@ -190,9 +191,10 @@ class JumpGLR:
         """One filter step (predict over dt with Jacobian F, then the update with gain K,
         innovation covariance S and innovation y; K None: no measurement fused); the jump
         found, if any. Call it after the filter's update, before anything else changes it.
-        dG (k, m, n): how F's parameter columns (its first m rows) change with the augmented
-        state where F was taken, G_i(xa + d) - G_i(xa) = dG[i] @ d (F is affine in the states
-        and the wind), for the ``air`` hypotheses' slots (None: F as it is for every slot)."""
+        dG (r, m, n): how F's columns of the ``air`` parameters (r of them, its first m rows)
+        change with the augmented state where F was taken, G_i(xa + d) - G_i(xa) = dG[i] @ d
+        (F is affine in the states and the wind), for the ``air`` hypotheses' slots (None: F
+        as it is for every slot)."""
         # e_k|k-1 = exp(F dt) e_k-1|k-1, exp by Taylor to fourth order (Horner: three n x n
         # products, then one with the signatures)
         Fh = F * dt
@@ -213,9 +215,9 @@ class JumpGLR:
             # the model's m, and F's parameter rows are zero)
             Eh = self.E[:, held]
             nu = self.a[held] / (self.b[held] + self._nu_prec[held])
-            dGd = np.einsum("kmn,ns->kms", dG, Eh * nu)  # (k, m, slots)
-            v = np.einsum("kms,ks->ms", dGd, Eh[self._theta_rows])  # dF e (m, slots)
-            m = dG.shape[1]
+            r, m, _ = dG.shape
+            dGd = (dG.reshape(r * m, self.n) @ (Eh * nu)).reshape(r, m, -1)  # (r, m, slots)
+            v = (dGd * Eh[self._theta_rows][:, None, :]).sum(axis=0)  # dF e (m, slots)
             Ep[:, held] += dt * (np.vstack((v, np.zeros((self.n - m, v.shape[1]))))
                                  + (0.5 * dt) * (F[:, :m] @ v))
         if K is not None and S is not None and y is not None:

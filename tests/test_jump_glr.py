@@ -107,9 +107,9 @@ def test_bad_configuration_is_refused():
     with pytest.raises(ValueError, match="confirm_s"):
         JumpGLR(2, np.array([0]), g, {"theta": 0.1}, confirm_s={"phi": 0.5})
     with pytest.raises(ValueError, match="air"):
-        JumpGLR(2, np.array([0]), g, {"theta": 0.1}, air=(slice(1, 2), {"phi": 1.0}))
+        JumpGLR(2, np.array([0]), g, {"theta": 0.1}, air=([1], {"phi": 1.0}))
     with pytest.raises(ValueError, match="air"):
-        JumpGLR(2, np.array([0]), g, {"theta": 0.1}, air=(slice(1, 2), {"theta": 0.0}))
+        JumpGLR(2, np.array([0]), g, {"theta": 0.1}, air=([1], {"theta": 0.0}))
 
 
 def _wind_jacobian(theta: float, x: float, w: np.ndarray) -> np.ndarray:
@@ -127,7 +127,7 @@ def test_a_parameter_on_the_airspeed_is_tried_where_its_jump_puts_the_filter():
     g = {"theta": np.array([0.0, 1.0, 0.0, 0.0, 0.0])}
     kw = dict(window_s=1.0, spacing_s=1.0)  # one slot, started at the first step
     sd = 2.0
-    held = JumpGLR(5, np.array([0]), g, {"theta": 0.1}, air=(slice(1, 2), {"theta": sd}), **kw)
+    held = JumpGLR(5, np.array([0]), g, {"theta": 0.1}, air=([1], {"theta": sd}), **kw)
     ref = JumpGLR(5, np.array([0]), g, {"theta": 0.1}, **kw)
     plain = JumpGLR(5, np.array([0]), g, {"theta": 0.1}, **kw)
     dG = np.zeros((1, 1, 5))

@@ -392,6 +392,7 @@ class _JointFilter:
         self._w = slice(NX + m.k, m.n)  # the wind's (empty without wind)
         self.euler = np.zeros(3)  # the attitude the wind is rotated with (the last measured)
         self.idx = {nm: NX + i for i, nm in enumerate(names)}
+        self._dG: dict[tuple[str, ...], np.ndarray] = {}  # param_column_sensitivity's buffers
         self.theta_nominal = self.params.theta(names)
         b = dict(DEFAULT_BOUNDS)
         b.update(bounds or {})
@@ -475,18 +476,25 @@ class _JointFilter:
         """The parameters' rows of the augmented state."""
         return self._th
 
-    def param_column_sensitivity(self) -> np.ndarray:
-        """dG (k, 13, n): how the Jacobian's parameter columns G[:, i] = dA_i x_air + dB_i u
-        change with the augmented state, G_i(xa + d) - G_i(xa) = dG[i] @ d: x_air = x - E C w
-        (C from the last measured attitude), so dA_i on the states and -dA_i E C on the
-        wind, zero on the parameters."""
+    def param_column_sensitivity(self, names: Sequence[str] | None = None) -> np.ndarray:
+        """dG (r, 13, n): how the Jacobian's columns of the parameters ``names`` (default all,
+        r of them) G[:, i] = dA_i x_air + dB_i u change with the augmented state,
+        G_i(xa + d) - G_i(xa) = dG[i] @ d: x_air = x - E C w (C from the last measured
+        attitude), so dA_i on the states and -dA_i E C on the wind, zero on the parameters.
+        A buffer kept per ``names`` and rewritten by the next call: copy it to keep it."""
         m = self.model
-        out = np.zeros((m.k, NX, self.n))
-        out[:, :, :NX] = m.dA
+        key = tuple(self.theta_names if names is None else names)
+        buf = self._dG.get(key)
+        if buf is None:
+            rows = [self.theta_names.index(nm) for nm in key]
+            buf = np.zeros((len(rows), NX, self.n))
+            buf[:, :, :NX] = m.dA[rows]
+            self._dG[key] = buf
         if self.wind:
+            rows = [self.theta_names.index(nm) for nm in key]
             C = m.wind_input(np.zeros(NU), self.euler)[NU:].reshape(3, 3)
-            out[:, :, self._w] = -(m.dA_vel @ C)
-        return out
+            np.negative(m.dA_vel[rows] @ C, out=buf[:, :, self._w])
+        return buf
 
     @property
     def Q(self) -> Matrix:
