@@ -68,7 +68,7 @@ from autopilot.lib.model import R50Params, S
 from autopilot.lib.units import FT_TO_M, M_TO_FT
 from autopilot.messages import Measurement, Setpoint
 from autopilot.mission import Mission, _point_to_polyline, path_error_m
-from autopilot.vehicle.commander import LandDetector
+from autopilot.vehicle.commander import LandDetector, in_ground_effect, near_ground
 from gcs_tools import mission_files
 from gcs_tools.procs import launch, resolve_rerun
 from sitl.faults import SENSOR_CHANNELS, FaultSchedule, ModelFault, SensorFault, SensorMode
@@ -352,13 +352,11 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
                 phase, descent)
             sp = Setpoint(t, 0.0, 0.0, 0.0, 0.0)
         down = pos[2] if guidance is not None else nav.pos_ned_m[2]  # (as the vehicle reads it)
-        near_ground = down > -3.0 or (guidance is not None and status.phase in (
-            "land", "land_approach", "idle", "done"))
-        touching = guidance is not None and down > -1.0 and status.phase in (
-            "land", "land_approach")
+        low = near_ground(-down, status.phase if guidance is not None else "")
+        touching = guidance is not None and in_ground_effect(-down, status.phase)
         # the controller's model updated after the command, as the vehicle does it (its loop:
         # the cycle's solve uses the model made from the last cycle's estimate)
-        out = core.step(meas, sp, landed=resting, excite=not near_ground,
+        out = core.step(meas, sp, landed=resting, excite=not low,
                         freeze_theta=touching, defer_model=True)
         core.update_model(out.estimate)
         if stop is not None:

@@ -68,6 +68,31 @@ GROUND_CONTACT_ALT_M = 0.5  # landing, below this ...
 GROUND_CONTACT_SPEED_FRAC = 0.5  # ... slower than this fraction of the descent asked for ...
 GROUND_CONTACT_S = 0.2  # ... for this long: ground contact
 
+# Near the ground the flight core is told so (pure functions of the navigation altitude and
+# guidance's phase, the vehicle's loop and the in-process flights alike)
+NEAR_GROUND_M = 3.0  # below this, or landing, idle or done: no probing signal
+GROUND_EFFECT_M = 1.0  # below this touching down: the parameters are held
+NEAR_GROUND_PHASES = ("land", "land_approach", "idle", "done")
+# Not the take-off's first metre: held there, the detection campaign's false reports went (short,
+# seed 13: precision 83 % -> 100 %), but fault case 1 (Xu 3.0 at 5 s) lost the few hundredths
+# of Xu the take-off had taught and its report came 5.6 s after the onset instead of 2.3, the
+# estimate 12 % low at 60 s (at a steady airspeed Xu trades with the along-track wind)
+GROUND_EFFECT_PHASES = ("land", "land_approach")
+
+
+def near_ground(alt_m: float, phase: str) -> bool:
+    """No probing signal (persistent excitation) this close to the ground, nor while landing."""
+    return alt_m < NEAR_GROUND_M or phase in NEAR_GROUND_PHASES
+
+
+def in_ground_effect(alt_m: float, phase: str) -> bool:
+    """Touching down below GROUND_EFFECT_M: the flight core estimates the states but holds the
+    parameters (its freeze_theta). The ground effect, the skids' contact and the touchdown's
+    jolt are not in the model, and the land detector confirms a landing only 0.5 s after the
+    touchdown."""
+    return alt_m < GROUND_EFFECT_M and phase in GROUND_EFFECT_PHASES
+
+
 # FENCE_ACTION -> the mode a breach switches to (ArduCopter's: 3 SmartRTL-or-RTL and 5
 # SmartRTL-or-land are RTL here, 4 brake-or-land is a hold); 0 reports only
 FENCE_MODES = {1: "AUTO.RTL", 2: "AUTO.LAND", 3: "AUTO.RTL", 4: "AUTO.LOITER", 5: "AUTO.RTL"}

@@ -54,7 +54,12 @@ from autopilot.messages import Setpoint
 from autopilot.mission_protocol import MissionServer
 from autopilot.nav_check import SENSOR_FIXED, SUSPECTS
 from autopilot.vehicle.actions import ActionsMixin
-from autopilot.vehicle.commander import Commander, CommanderConfig
+from autopilot.vehicle.commander import (
+    Commander,
+    CommanderConfig,
+    in_ground_effect,
+    near_ground,
+)
 from autopilot.vehicle.commands import CommandsMixin
 from autopilot.vehicle.failure_inject import FailureInjectMixin
 from autopilot.vehicle.fence import mission_cycle
@@ -349,13 +354,13 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
             reached += range(reached[-1] + 1, len(self.missions.items))
         for seq in reached:
             self.to_gcs(self.mav.mission_item_reached_encode(self.missions.to_wire(seq)))
-        near_ground = alt < 3.0 or status.phase in ("land", "land_approach", "idle", "done")
+        low = near_ground(alt, status.phase)
         if not self.armed:
             sp = Setpoint(t, 0.0, 0.0, 0.0, 0.0)
         self._last_sp = sp
-        # touching down: the land detector confirms 0.5 s later; the touchdown's jolt must
-        # not reach the parameter estimates meanwhile
-        touching = alt < 1.0 and status.phase in ("land", "land_approach")
+        # taking off or touching down (the land detector confirms 0.5 s after the touchdown):
+        # the ground's effect and its jolt must not reach the parameter estimates
+        touching = in_ground_effect(alt, status.phase)
         applied = None
         if not self.lockstep and self.store["EST_APPLIED"]:  # what the plant held (echoes)
             applied = sorted((a for a in self._applied if a[0] <= t + 1e-9), key=lambda a: a[0])
@@ -365,7 +370,7 @@ class Vehicle(HomeMixin, FailureInjectMixin, ActionsMixin, CommandsMixin, Teleme
         cpu0 = time.thread_time()
         updates0 = self.core.stats.model_updates
         lead = 0.0 if self.lockstep else self.latency.lead_s()
-        out = self.core.step(meas, sp, landed=self.commander.resting, excite=not near_ground,
+        out = self.core.step(meas, sp, landed=self.commander.resting, excite=not low,
                              freeze_theta=touching, applied=applied, lead_s=lead,
                              defer_model=True)  # the model's update: after the command
         step_cpu = time.thread_time() - cpu0

@@ -63,7 +63,7 @@ from autopilot.lib import model
 from autopilot.lib.units import FT_TO_M
 from autopilot.messages import Measurement
 from autopilot.mission import _point_to_polyline
-from autopilot.vehicle.commander import LandDetector
+from autopilot.vehicle.commander import LandDetector, in_ground_effect, near_ground
 from gcs_tools import scenario
 from gcs_tools.report.flights.backends import LocalBackend, RayBackend
 from gcs_tools.report.flights.watch import FAULTED
@@ -312,11 +312,10 @@ def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.See
             if landed_for >= 1.0:
                 rec.outcome = "completed"
                 break
-        near_ground = pos[2] > -3.0 or status.phase in (  # (as the vehicle reads it)
-            "land", "land_approach", "idle", "done")
-        touching = pos[2] > -1.0 and status.phase in ("land", "land_approach")
+        low = near_ground(-pos[2], status.phase)  # (as the vehicle reads it)
+        touching = in_ground_effect(-pos[2], status.phase)
         # the controller's model after the command, as the vehicle and run_inproc do it
-        o = core.step(meas, sp, landed=resting, excite=not near_ground,
+        o = core.step(meas, sp, landed=resting, excite=not low,
                       freeze_theta=touching, defer_model=True)
         core.update_model(o.estimate)
         for ev in o.fault_events:
