@@ -97,12 +97,6 @@ class CycleOutput:
     nav: NavHealth | None = None  # the sensors' kinematic consistency (None: check off)
 
 
-# the jump bank tries onsets at the wind of their onset (JumpGLR's air) from this long after
-# the lift-off: before it the filter is still learning the wind (the arming re-opened its
-# variance), and that change is not a jump's (a take-off into 2 m/s of wind, held from the
-# start, was read as an Xu jump: a false FAULT Xu 2 s after it, detection campaign short/13)
-AIR_HOLD_AFTER_S = 3.0
-
 SOLVE_TIMES_KEPT = 3000  # one minute at 50 Hz
 
 # FlightCore.step's lead_s: at most this far ahead (a longer delay is a late cycle, not a
@@ -195,7 +189,6 @@ class FlightCore:
                              for p in d}
         self._jumped: dict[str, float] = {}  # parameter -> when a jump opened it (its fault's)
         self.jumps: list[Jump] = []  # the jumps applied, in order
-        self._lift_t: float | None = None  # the jump bank's first cycle airborne
         self.stats = CoreStats()
         self.u_prev = np.zeros(NU)
         self.t_prev: float | None = None
@@ -265,21 +258,25 @@ class FlightCore:
         act = [h for h in cfg.jump_hypotheses if h in dirs]
         if not act:
             return None
-        # a parameter acting on the airspeed (Xu) has its signature taken at the wind of its
-        # onset (JumpGLR's air): an Xu fault in the vertical climb, at nearly zero airspeed,
-        # makes u diverge, the wind states take up the first of it, and at the filter's wind
-        # the airspeed's sign (and the fitted jump's) was the wrong one (over MAVLink 6 of 13
-        # first jumps)
+        # a parameter acting on the airspeed (Xu) has its signature taken where its jump puts
+        # the filter (JumpGLR's air), its size's prior sd a quarter of its bounds' span: an
+        # Xu fault in the vertical climb, at nearly zero airspeed, makes u diverge, the wind
+        # states take up the first of it, and at the filter's wind the airspeed's sign (and
+        # the fitted jump's) was the wrong one (over MAVLink 6 of 13 first jumps)
         air = None
         self._air_params: tuple[str, ...] = ()
         if cfg.wind_states:
             on_air = np.abs(self.ekf.model.dA_vel).sum(axis=(1, 2)) > 0.0
             self._air_params = tuple(n for n, a in zip(cfg.theta_names, on_air, strict=True)
                                      if a)
-            held = [h for h, d in hyps if h in dirs and len(d) == 1
-                    and on_air[self.ekf.idx[next(iter(d))] - NX]]
-            air = (([self.ekf.idx[p] for p in self._air_params], self.ekf.idx_wind, held)
-                   if held else None)
+            sd = {}
+            for h, d in hyps:
+                if h in dirs and len(d) == 1:
+                    (p, scale), = d.items()
+                    i = self.ekf.idx[p] - NX
+                    if on_air[i]:
+                        sd[h] = (self.ekf.hi[i] - self.ekf.lo[i]) / 4.0 / abs(scale)
+            air = ([self.ekf.idx[p] for p in self._air_params], sd) if sd else None
             if air is None:
                 self._air_params = ()
         return JumpGLR(self.ekf.n, MEAS_INDEX, dirs, floors, act=act,
@@ -403,7 +400,6 @@ class FlightCore:
                 self.first_sensor_fault_s = meas.t_s
         finite = bool(np.isfinite(meas.y).all())  # a non-finite sample is not fused
         if landed:
-            self._lift_t = None
             est = self._hold_on_ground(meas.t_s)
             events: tuple[FaultReport, ...] = ()
         else:
@@ -634,15 +630,7 @@ class FlightCore:
         ok = fused and not self.ekf.rejected
         dG = (self.ekf.param_column_sensitivity(self._air_params) if self._air_params
               else None)
-        wind = None
-        if dG is not None:
-            wb = self.ekf.wind_belief()
-            assert wb is not None
-            wind = wb[0]
-        if self._lift_t is None:
-            self._lift_t = t_s
-        j = self.jump.update(t_s, c.F, dt, c.K if ok else None, c.S, c.y, dG=dG, wind=wind,
-                             hold_onsets=t_s - self._lift_t >= AIR_HOLD_AFTER_S)
+        j = self.jump.update(t_s, c.F, dt, c.K if ok else None, c.S, c.y, dG=dG)
         if j is None:
             return est
         hard = j.name in self.config.jump_params_only

@@ -31,15 +31,15 @@ parameters, the wind and the states to where the jump puts them, and leaves the 
 fault monitor to decide what is reported.
 
 A parameter acting on the airspeed (Xu: u' = Xu (u - w) + ...) has a signature that depends on
-the wind at which F is taken. The filter's wind states take up the first of a jump's effect (in
-the vertical climb, at nearly zero airspeed, u diverges and the filter's wind runs past it), so
-at the filter's wind of the moment the airspeed's sign, and the fitted size's, can be the wrong
-one. With ``air``, those hypotheses' signatures are propagated with F's parameter columns taken
-at the wind the filter had when the onset was tried: the hypothesis is a jump of the parameter
-in a steady wind, and what the filter's wind took up since is the jump's. An onset tried while
-the filter is still learning the wind (the first seconds after a take-off: the arming re-opens
-its variance) is not held so: that change of the wind is learning, not the jump's (held, a
-take-off into 2 m/s of wind was read as an Xu jump: a false FAULT Xu 2 s after it).
+the states and the wind at which F is taken. The filter's wind states take up the first of a
+jump's effect (in the vertical climb, at nearly zero airspeed, u diverges and the wind estimate
+runs past it), so at the filter's mean the airspeed's sign, and the fitted size's, can be the
+wrong one. With ``air``, those hypotheses' signatures are propagated with F's parameter columns
+taken where the jump puts the filter, mean + nu e, nu each slot's size so far under a prior
+(a / (b + 1 / sd^2): a fresh slot's a / b is noise). What the filter's wind took up of the jump
+is then given back; a wind the filter is still learning (a take-off into a steady wind) is not
+the jump's, and stays (taken at the wind of the onset instead, such a take-off read as an Xu
+jump: a false FAULT Xu 2 s after a take-off into 2 m/s of wind, in the detection campaign).
 
 Phi is the transition of the filter's Jacobian F over the step, exp(F dt) by a fourth-order
 Taylor series applied to the signatures (the filter's step is 20 ms; its own transition adds a
@@ -84,7 +84,7 @@ class JumpGLR:
                  refractory_s: float = 2.0, min_age_s: float = 0.5,
                  act: Sequence[str] | None = None,
                  confirm_s: Mapping[str, float] | None = None,
-                 air: tuple[Sequence[int], slice, Sequence[str]] | None = None) -> None:
+                 air: tuple[Sequence[int], Mapping[str, float]] | None = None) -> None:
         """n: the augmented state's size; meas_index: the measured states (H selects them);
         directions: hypothesis name -> its direction (n,) in the augmented state (zero but for
         the parameters' rows); floors: name -> the smallest |nu| worth a jump; threshold: on
@@ -102,8 +102,9 @@ class JumpGLR:
         favoured most, and on little information (an Xu fault at nearly zero airspeed) its size
         is far too large (fault case 1: 5.7 for a jump of 3.0 at the first crossing, 2.5 half a
         second later); air: (the augmented state's rows of the parameters acting on
-        the airspeed, its wind's rows, the hypotheses whose signatures are taken at the wind
-        of their onset; see the module's docstring and :meth:`update`)."""
+        the airspeed, {hypothesis: the sd of its size's prior}): the hypotheses whose
+        signatures are taken where their jump puts the filter (with dG given to
+        :meth:`update`; see the module's docstring)."""
         if not directions:
             raise ValueError("JumpGLR: no hypothesis")
         if threshold <= 0.0 or window_s <= 0.0 or spacing_s <= 0.0 or refractory_s < 0.0:
@@ -143,15 +144,17 @@ class JumpGLR:
         self.min_age_s = float(min_age_s)
         self._theta_rows: np.ndarray | None = None
         self._held = np.zeros(len(self.names) * self.slots, dtype=bool)
-        self._wind_rows = slice(0, 0)
+        self._nu_prec = np.zeros(len(self.names) * self.slots)  # 1 / sd^2 of nu's prior
         if air is not None:
-            rows, wind_rows, held = air
+            rows, held = air
             unknown = set(held) - set(self.names)
-            if unknown:
-                raise ValueError(f"JumpGLR: air {sorted(unknown)} not a hypothesis")
+            if unknown or any(not (math.isfinite(v) and v > 0.0) for v in held.values()):
+                raise ValueError(f"JumpGLR: air {dict(held)}: hypotheses with a prior sd > 0 "
+                                 f"({sorted(unknown)} not a hypothesis)")
             self._theta_rows = np.asarray(rows, dtype=int)
-            self._wind_rows = wind_rows
-            self._held = np.repeat(np.array([h in set(held) for h in self.names]), self.slots)
+            self._held = np.repeat(np.array([h in held for h in self.names]), self.slots)
+            self._nu_prec = np.repeat(np.array([held[h] ** -2.0 if h in held else 0.0
+                                                for h in self.names]), self.slots)
         self.reset()
 
     def reset(self) -> None:
@@ -163,9 +166,6 @@ class JumpGLR:
         self.a = np.zeros(c)
         self.b = np.full(c, _TINY)  # (an empty or fresh slot: lambda = nu = 0)
         self.born = np.full(c, math.nan)  # onset time of each slot (nan: empty)
-        nw = len(range(*self._wind_rows.indices(self.n)))
-        self.w_born = np.zeros((nw, c))  # the filter's wind at each slot's onset (air)
-        self._born_held = np.zeros(c, dtype=bool)  # the onset's wind holds for the slot
         self._next = 0  # the slot the next onset takes (per hypothesis, round robin)
         self._next_t = -math.inf
         self._quiet_until = -math.inf
@@ -187,16 +187,14 @@ class JumpGLR:
 
     def update(self, t_s: float, F: np.ndarray, dt: float, K: np.ndarray | None,
                S: np.ndarray | None, y: np.ndarray | None,
-               dG: np.ndarray | None = None, wind: np.ndarray | None = None,
-               hold_onsets: bool = True) -> Jump | None:
+               dG: np.ndarray | None = None) -> Jump | None:
         """One filter step (predict over dt with Jacobian F, then the update with gain K,
         innovation covariance S and innovation y; K None: no measurement fused); the jump
         found, if any. Call it after the filter's update, before anything else changes it.
         dG (r, m, n): how F's columns of the ``air`` parameters (r of them, its first m rows)
         change with the augmented state where F was taken, G_i(xa + d) - G_i(xa) = dG[i] @ d
-        (F is affine in the states and the wind); wind: the filter's wind now, at which F was
-        taken; with both, the ``air`` hypotheses' slots started while ``hold_onsets`` was true
-        have F's parameter columns taken at the wind of their onset (else F as it is)."""
+        (F is affine in the states and the wind), for the ``air`` hypotheses' slots (None: F
+        as it is for every slot)."""
         # e_k|k-1 = exp(F dt) e_k-1|k-1, exp by Taylor to fourth order (Horner: three n x n
         # products, then one with the signatures)
         Fh = F * dt
@@ -208,16 +206,17 @@ class JumpGLR:
                 Phi /= k
         Phi.flat[:: self.n + 1] += 1.0
         Ep = Phi @ self.E
-        held = self._held & ~np.isnan(self.born) & self._born_held
-        if dG is not None and wind is not None and self._theta_rows is not None and held.any():
-            # their F + dF, dF the parameter columns' change back to the onset's wind (dF e = v);
-            # exp of it to second order in dt, dF's products with F and with itself vanishing
-            # but F dF (dF's rows are the model's m, and F's parameter rows are zero)
+        held = self._held & ~np.isnan(self.born)
+        if dG is not None and self._theta_rows is not None and held.any():
+            # their F is taken where the jump puts the filter (truth = mean + nu e), nu the
+            # slot's size so far under its prior (a / (b + 1 / sd^2): a fresh slot's a / b is
+            # noise): F + dF, dF e = v the parameter columns' change; exp of it to second order
+            # in dt, dF's products with F and with itself vanishing but F dF (dF's rows are
+            # the model's m, and F's parameter rows are zero)
             Eh = self.E[:, held]
-            d = np.zeros((self.n, Eh.shape[1]))
-            d[self._wind_rows] = self.w_born[:, held] - wind[:, None]
+            nu = self.a[held] / (self.b[held] + self._nu_prec[held])
             r, m, _ = dG.shape
-            dGd = (dG.reshape(r * m, self.n) @ d).reshape(r, m, -1)  # (r, m, slots)
+            dGd = (dG.reshape(r * m, self.n) @ (Eh * nu)).reshape(r, m, -1)  # (r, m, slots)
             v = (dGd * Eh[self._theta_rows][:, None, :]).sum(axis=0)  # dF e (m, slots)
             Ep[:, held] += dt * (np.vstack((v, np.zeros((self.n - m, v.shape[1]))))
                                  + (0.5 * dt) * (F[:, :m] @ v))
@@ -239,9 +238,6 @@ class JumpGLR:
             self.a[cols] = 0.0
             self.b[cols] = _TINY
             self.born[cols] = t_s
-            if wind is not None:
-                self.w_born[:, cols] = wind[:, None]
-            self._born_held[cols] = hold_onsets and wind is not None
             self._next = (self._next + 1) % self.slots
         if t_s < self._quiet_until:
             return None

@@ -76,8 +76,8 @@ def test_fault_case_1_is_reported_within_3_s_though_it_starts_at_nearly_zero_air
     assert core.faults_raised == ["Xu"], core.faults_raised
     assert m["fault_detected_s"] is not None and 0.0 < m["fault_detected_s"] <= 3.0, m
     assert [j.name for j in core.jumps] == ["Xu"]
-    # its size on two seconds at nearly zero airspeed (seed 1: 2.36 with its signature taken
-    # at the wind of its onset, 2.97 before; seeds 1-8: 2.4-8.7, and seed 7's -2.3)
+    # its size on two seconds at nearly zero airspeed (seed 1: 2.53 with its signature taken
+    # where the jump puts the filter, 2.97 before; seeds 1-8: 2.3-3.3, and seed 4's -1.9)
     assert abs(core.jumps[0].nu - 3.0) < 0.25 * 3.0, core.jumps[0]
     xu = core.ekf.theta[core.ekf.idx["Xu"] - model.NX]
     assert abs(xu - 3.0) < 0.2 * 3.0, xu

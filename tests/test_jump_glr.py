@@ -107,7 +107,9 @@ def test_bad_configuration_is_refused():
     with pytest.raises(ValueError, match="confirm_s"):
         JumpGLR(2, np.array([0]), g, {"theta": 0.1}, confirm_s={"phi": 0.5})
     with pytest.raises(ValueError, match="air"):
-        JumpGLR(2, np.array([0]), g, {"theta": 0.1}, air=([1], slice(0, 0), ["phi"]))
+        JumpGLR(2, np.array([0]), g, {"theta": 0.1}, air=([1], {"phi": 1.0}))
+    with pytest.raises(ValueError, match="air"):
+        JumpGLR(2, np.array([0]), g, {"theta": 0.1}, air=([1], {"theta": 0.0}))
 
 
 def _wind_jacobian(theta: float, x: float, w: np.ndarray) -> np.ndarray:
@@ -117,36 +119,34 @@ def _wind_jacobian(theta: float, x: float, w: np.ndarray) -> np.ndarray:
     return F
 
 
-def test_a_parameter_on_the_airspeed_is_tried_at_the_wind_of_its_onset():
-    # x' = theta (x - w_1): the filter's Jacobian is taken at its wind now, and with the wind
-    # given, a held hypothesis's signature propagates as if taken at the wind of its onset
-    # (the filter's wind that took up a jump since must not flip the airspeed's sign); an
-    # onset tried while the wind is being learnt (hold_onsets False) is not held
+def test_a_parameter_on_the_airspeed_is_tried_where_its_jump_puts_the_filter():
+    # x' = theta (x - w_1): the filter's Jacobian is taken at its mean, and a held hypothesis's
+    # signature propagates with F taken where its jump puts the filter, mean + nu e (nu its
+    # size so far under its prior): the filter's wind that took up the jump must not flip the
+    # airspeed's sign
     g = {"theta": np.array([0.0, 1.0, 0.0, 0.0, 0.0])}
     kw = dict(window_s=1.0, spacing_s=1.0)  # one slot, started at the first step
-    air = ([1], slice(2, 5), ["theta"])
-    held = JumpGLR(5, np.array([0]), g, {"theta": 0.1}, air=air, **kw)
-    learning = JumpGLR(5, np.array([0]), g, {"theta": 0.1}, air=air, **kw)
+    sd = 2.0
+    held = JumpGLR(5, np.array([0]), g, {"theta": 0.1}, air=([1], {"theta": sd}), **kw)
     ref = JumpGLR(5, np.array([0]), g, {"theta": 0.1}, **kw)
     plain = JumpGLR(5, np.array([0]), g, {"theta": 0.1}, **kw)
     dG = np.zeros((1, 1, 5))
     dG[0, 0, 0], dG[0, 0, 2] = 1.0, -1.0  # d(x - w_1)/d(x, w_1)
     rng = np.random.default_rng(5)
-    w0 = np.array([-0.1, 0.0, 0.0])
     for k in range(40):
         x = 0.05 + 0.01 * k
-        w = w0 + np.array([0.02 * k, 0.0, 0.0])  # the wind estimate runs past the airspeed
-        F = _wind_jacobian(-0.5, x, w)
+        w = np.array([-0.1 + 0.02 * k, 0.0, 0.0])  # the wind estimate runs past the airspeed
         K = rng.normal(0.0, 0.1, (5, 1))
-        S, y = np.array([[0.01]]), rng.normal(0.0, 0.1, 1)
-        held.update(k * DT, F, DT, K, S, y, dG=dG, wind=w)
-        learning.update(k * DT, F, DT, K, S, y, dG=dG, wind=w, hold_onsets=False)
-        ref.update(k * DT, _wind_jacobian(-0.5, x, w0), DT, K, S, y)  # F at the onset's wind
-        plain.update(k * DT, F, DT, K, S, y)
+        S, y = np.array([[0.01]]), rng.normal(0.0, 0.3, 1) + 0.2
+        nu = float(held.a[0] / (held.b[0] + sd ** -2.0))
+        e = held.E[:, 0]
+        at_jump = _wind_jacobian(-0.5, x + nu * e[0], w + nu * e[2:])
+        held.update(k * DT, _wind_jacobian(-0.5, x, w), DT, K, S, y, dG=dG)
+        ref.update(k * DT, at_jump, DT, K, S, y)
+        plain.update(k * DT, _wind_jacobian(-0.5, x, w), DT, K, S, y)
     assert held.born[0] == 0.0 and np.isnan(held.born[1:]).all()
     np.testing.assert_allclose(held.E, ref.E, rtol=1e-3, atol=1e-6)
-    # without the hold it is the plain bank's: the signature taken at the wind now differs
-    np.testing.assert_array_equal(learning.E, plain.E)
+    # without dG it is the plain bank's: the signature taken at the mean differs
     assert np.abs(plain.E - ref.E).max() > 100 * np.abs(held.E - ref.E).max()
 
 

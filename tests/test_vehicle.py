@@ -47,12 +47,12 @@ def test_fault_case_1_injected_from_the_gcs_is_survived_and_identified(stack):
     # tests/test_scenarios.py flies the case as shipped (its double circle at 0.5 m/s, 280
     # simulated seconds). At 1 m/s it takes 160. Xu -> 3.0 5 s after the mission start, in
     # the vertical climb at nearly zero airspeed: the wind states take up the first of u's
-    # divergence, and the jump bank's Xu signature is taken at the wind of its onset
+    # divergence, and the jump bank's Xu signature is taken where its jump puts the filter
     # (JumpGLR's air); at the filter's own wind, the airspeed's sign and the jump's were wrong
     # in 6 of 13 first jumps over MAVLink (SIM_SEED 1-16) and 2 of those 16 flights crashed in
-    # the climb (FAULT Xu -1.84, -1.89); now 0 of 12 (SIM_SEED 1-8, and 0 four times), none
-    # crashed, each reported Xu alone, 2.6-8.1 s after the onset. Not at 2 m/s: there Xu 3.0
-    # is near the physical limit (in process Xu 3.5 crashes the oracle in 4 of 12 seeds)
+    # the climb (FAULT Xu -1.84, -1.89); now 1 of 12 (SIM_SEED 1-12), none crashed, each
+    # reported Xu alone, 2.4-8.1 s after the onset. Not at 2 m/s: there Xu 3.0 is near the
+    # physical limit (in process Xu 3.5 crashes the oracle in 4 of 12 seeds, at the reversal)
     s = stack()
     s.gcs.mission.upload(mission_files.double_circle(*HOME, speed_mps=1.0))
     s.gcs.action.arm()
@@ -63,8 +63,8 @@ def test_fault_case_1_injected_from_the_gcs_is_survived_and_identified(stack):
     s.gcs.faults.inject("xu", 3.0, at_s=t0 + 5.0)
     assert s.gcs.param.get("FLT_XU_EN", component=25) == 1
     # the estimate as the last item, the landing, begins: the vertical descent and the ground
-    # carry nothing about Xu, and its random walk drifts there (over MAVLink, SIM_SEED 1-8 and 0:
-    # 2.73-3.02 20 s before the touchdown, 2.61-3.04 at the end)
+    # carry nothing about Xu, and its random walk drifts there (over MAVLink, SIM_SEED 1-12:
+    # 2.83-3.09 20 s before the touchdown, 2.69-3.04 at the end)
     items = s.gcs.mission.count
     at_landing: list[float] = []
 

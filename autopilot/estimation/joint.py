@@ -476,11 +476,6 @@ class _JointFilter:
         """The parameters' rows of the augmented state."""
         return self._th
 
-    @property
-    def idx_wind(self) -> slice:
-        """The wind's rows of the augmented state (empty without wind states)."""
-        return self._w
-
     def param_column_sensitivity(self, names: Sequence[str] | None = None) -> np.ndarray:
         """dG (r, 13, n): how the Jacobian's columns of the parameters ``names`` (default all,
         r of them) G[:, i] = dA_i x_air + dB_i u change with the augmented state,
