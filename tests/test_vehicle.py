@@ -50,9 +50,11 @@ def test_fault_case_1_injected_from_the_gcs_is_survived_and_identified(stack):
     # divergence, and the jump bank's Xu signature is taken where its jump puts the filter
     # (JumpGLR's air); at the filter's own wind, the airspeed's sign and the jump's were wrong
     # in 6 of 13 first jumps over MAVLink (SIM_SEED 1-16) and 2 of those 16 flights crashed in
-    # the climb (FAULT Xu -1.84, -1.89); now 1 of 12 (SIM_SEED 1-12), none crashed, each
-    # reported Xu alone, 2.4-8.1 s after the onset. Not at 2 m/s: there Xu 3.0 is near the
-    # physical limit (in process Xu 3.5 crashes the oracle in 4 of 12 seeds, at the reversal)
+    # the climb (FAULT Xu -1.84, -1.89); now 3 of 16 (SIM_SEED 1-12, and 0 four times: -6.1
+    # and -10.2 there, Xu held at its bound until the filter turns it), none crashed, each
+    # reporting Xu alone and right-signed, 2.4-8.1 s after the onset (issue 13). Not at 2 m/s:
+    # there Xu 3.0 is near the physical limit (in process Xu 3.5 crashes the oracle in 4 of
+    # 12 seeds, at the double circle's reversal)
     s = stack()
     s.gcs.mission.upload(mission_files.double_circle(*HOME, speed_mps=1.0))
     s.gcs.action.arm()
