@@ -471,11 +471,6 @@ class _JointFilter:
             return None
         return self.core.x[self._w].copy(), self.core.P[self._w, self._w].copy()
 
-    @property
-    def idx_theta(self) -> slice:
-        """The parameters' rows of the augmented state."""
-        return self._th
-
     def param_column_sensitivity(self, names: Sequence[str] | None = None) -> np.ndarray:
         """dG (r, 13, n): how the Jacobian's columns of the parameters ``names`` (default all,
         r of them) G[:, i] = dA_i x_air + dB_i u change with the augmented state,
