@@ -392,7 +392,8 @@ class _JointFilter:
         self._w = slice(NX + m.k, m.n)  # the wind's (empty without wind)
         self.euler = np.zeros(3)  # the attitude the wind is rotated with (the last measured)
         self.idx = {nm: NX + i for i, nm in enumerate(names)}
-        self._dG: dict[tuple[str, ...], np.ndarray] = {}  # param_column_sensitivity's buffers
+        # param_column_sensitivity's buffers and their parameters' dA_vel, by names
+        self._dG: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray]] = {}
         self.theta_nominal = self.params.theta(names)
         b = dict(DEFAULT_BOUNDS)
         b.update(bounds or {})
@@ -479,16 +480,16 @@ class _JointFilter:
         A buffer kept per ``names`` and rewritten by the next call: copy it to keep it."""
         m = self.model
         key = tuple(self.theta_names if names is None else names)
-        buf = self._dG.get(key)
-        if buf is None:
+        cached = self._dG.get(key)
+        if cached is None:
             rows = [self.theta_names.index(nm) for nm in key]
             buf = np.zeros((len(rows), NX, self.n))
             buf[:, :, :NX] = m.dA[rows]
-            self._dG[key] = buf
+            cached = self._dG[key] = (buf, m.dA_vel[rows])
+        buf, dA_vel = cached
         if self.wind:
-            rows = [self.theta_names.index(nm) for nm in key]
             C = m.wind_input(np.zeros(NU), self.euler)[NU:].reshape(3, 3)
-            np.negative(m.dA_vel[rows] @ C, out=buf[:, :, self._w])
+            np.negative(dA_vel @ C, out=buf[:, :, self._w])
         return buf
 
     @property
