@@ -381,8 +381,12 @@ class FlightCore:
         held = False  # the sensors disagree, unexplained: the parameters are held
         if self.nav is not None:
             # resting, or touching down (the caller's freeze_theta): the ground's contact moves
-            # the attitude and stops the descent without the rates and velocities saying so
-            if landed or freeze_theta:
+            # the attitude and stops the descent without the rates and velocities saying so.
+            # Touching down with a reading already found faulty, the check goes on: its
+            # correction is what the filter flies by (reset every cycle of the landing's last
+            # metre, a u biased 1.5 m/s went uncorrected there and the helicopter slid 2-3 m
+            # off the landing point), and a check that has a fault raises no new one
+            if landed or (freeze_theta and not self.nav.sensor):
                 self.nav.reset()
             nav = self.nav.update(meas.t_s, meas.vel_body_fps * FT_TO_M, meas.rates_radps,
                                   meas.euler_rad, meas.pos_ned_m)

@@ -273,13 +273,15 @@ def test_non_finite_readings_are_skipped():
 @pytest.mark.timeout(300)
 def test_a_velocity_bias_is_flown_through_not_read_as_an_xu_fault():
     """In flight: the u reading's 1.5 m/s bias is flagged within a second, the u reading named,
-    its bias estimated and removed: the mission completes within 3 m of the path and no
-    parameter fault is reported; without the check, the same flight reports a (false) Xu
-    fault."""
+    its bias estimated and removed: the mission completes within 3 m of the path (the
+    scenario's criterion; flown 0.17-0.31 m, seeds 1-8) and no parameter fault is reported;
+    without the check, the same flight reports a (false) Xu fault. The landing's last metre
+    too flies on the corrected reading: when the check restarted there every cycle, the
+    helicopter slid 2.2-2.4 m off the landing point on the raw one."""
     scn = scenario.load("sensor-bias-u")
     m = scenario.run_inproc(scn)
     assert m["passed"], m["failures"]
-    assert m["completed"] and m["max_path_error_m"] < 3.0, m["max_path_error_m"]
+    assert m["completed"] and m["max_path_error_m"] < 1.0, m["max_path_error_m"]
     assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0
     assert m["sensor_fault"] == ["U", "bias"]
     assert m["faults_reported"] == []
@@ -325,7 +327,9 @@ def test_a_velocity_bias_injected_over_mavlink_is_reported_and_named():
     assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0, m["sensor_fault_detected_s"]
     assert m["sensor_fault"] == ["U", "bias"], m["sensor_fault"]
     assert m["faults_reported"] == [], m["faults_reported"]
-    assert m["completed"] and m["max_path_error_m"] < 3.0, m["max_path_error_m"]
+    # (flown 0.47-0.92 m: the onset lands late when the ground station lags, fault_late_s)
+    assert m["completed"] and m["max_path_error_m"] < 3.0, (m["max_path_error_m"],
+                                                           m.get("sensor_fault_late_s"))
 
 
 def test_the_plain_float_pieces_equal_the_numpy_ones_they_replace():
