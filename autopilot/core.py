@@ -540,6 +540,16 @@ class FlightCore:
                                                 self._uncertain(est))
         if probing:
             u = u + self._probe(meas.t_s)
+        if landed:
+            # resting on the ground (the land detector's verdict: before the lift-off, and from
+            # the landing's confirmation to the disarm) the cyclics and the pedal are neutral
+            # and the MPC's disturbance estimate is forgotten, as ArduPilot and PX4 relax their
+            # attitude loops and reset their integrators when landed: the ground holds still
+            # what the model predicts moving, and the estimate wound the cyclics to their stops
+            # within 2 s of a confirmed landing (and would carry that into the next take-off)
+            u = np.array([0.0, 0.0, 0.0, float(u[3])])
+            if used not in ("baseline", "hinf"):
+                self.mpc.reset()
         u = clip_command(u, self.u_prev)
         self.u_prev = u
         self.stats.cycles += 1

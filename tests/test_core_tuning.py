@@ -155,3 +155,33 @@ def test_the_innovation_test_leaves_a_low_airspeed_xu_fault_to_the_jump_bank():
     scenario.run_inproc(scn, on_core=lambda c: box.setdefault("core", c),
                         stop=lambda t, truth, out, pe: "enough" if t >= 8.0 else None)
     assert box["core"].innovation_opens and box["core"].innovation_opens[0] < 7.0
+
+
+@pytest.mark.inproc
+def test_resting_on_the_ground_the_cyclics_and_pedal_are_neutral_and_nothing_winds_up():
+    # Given a core that has flown (a forward-speed setpoint, the MPC's disturbance estimate
+    # taken up) and then rests on the ground (the land detector's landed) while guidance still
+    # asks for 4 ft/s (over MAVLink, after a landing 2 m off its point): the model predicts the
+    # vehicle moving, the ground holds it still, and the disturbance estimate wound the
+    # cyclics to their stops within 2 s
+    from autopilot.messages import Measurement, Setpoint
+
+    core = FlightCore(model.load("hover"), CoreConfig())
+    rng = np.random.default_rng(4)
+    sp = Setpoint(0.0, 4.0, 0.0, 0.0, 0.0)
+    t = 0.0
+    for _ in range(100):  # flying: readings of a slow forward drift
+        t += 0.02
+        core.step(Measurement(t, np.array([0.5, 0.0, 0.0]) + 0.05 * rng.standard_normal(3),
+                              np.zeros(3), np.zeros(3), np.array([t * 0.15, 0.0, -5.0])), sp)
+    assert np.abs(core.mpc.d_hat).max() > 0.0
+    outs = []
+    for _ in range(150):  # three seconds at rest
+        t += 0.02
+        outs.append(core.step(Measurement(t, np.zeros(3), np.zeros(3), np.zeros(3),
+                                          np.array([2.0, 0.0, 0.0])), sp, landed=True))
+    # Then the cyclics and the pedal are at neutral from the first resting cycle on, and the
+    # disturbance estimate is zero (the next take-off starts from none)
+    u = np.array([o.command.u for o in outs])
+    assert np.abs(u[:, :3]).max() == 0.0, np.abs(u[:, :3]).max()
+    assert np.abs(core.mpc.d_hat).max() == 0.0
