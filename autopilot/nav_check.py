@@ -41,7 +41,10 @@ Which sensor, and flying through it. When the test flags, the faulty reading of 
    the means of ``JUMP_N`` readings after and before, a position or angle reading by its
    filter's normalised innovation, each against ``JUMP_SIGMA``; a velocity or rate that jumps
    is biased (the step is the first bias estimate), a position or angle whose innovation leaps
-   from below half the bound is biased, one that creeps up to it drifts;
+   from below half the bound is biased, one that creeps up to it drifts. For the rates and
+   the attitude only the flagged angle's own axis is searched (a manoeuvre steps the other
+   axes' rates), and an angle whose innovation leaps past ``LEAP_SIGMA`` in one sample is the
+   one, whatever rate stepped before it;
 3. else the position or angle reading of the flagged channel drifts.
 
 A velocity or rate that drifts without a jump reads, over the second the test takes, like a
@@ -97,6 +100,7 @@ STUCK_FRAC = 0.1  # "not moved": by less than this fraction of its noise
 LIVELY_FRAC = 0.5
 LIVELY_GAIN = 0.05  # the mean step's averaging gain per sample (about 1 s)
 JUMP_SIGMA = 6.0  # a step (or innovation) this many sigma is a jump
+LEAP_SIGMA = 2.0 * JUMP_SIGMA  # a position or angle innovation's leap: from below half the bound
 JUMP_N = 5  # a velocity or rate step: the mean of the next JUMP_N readings less the last JUMP_N
 REWIND_S = 1.0  # a dropped position or angle restarts from its estimate this long before
 # Re-arming: a reading found faulty is trusted again (no longer corrected or dropped) once the
@@ -521,7 +525,14 @@ class NavCheck:
         hist = list(self._hist)
         n = JUMP_N
         first: tuple[int, int, str, float] | None = None  # (sample, reading, mode, step)
-        for j in range(3):
+        leap: tuple[int, int] | None = None  # (sample, reading): a position or angle's leap
+        # the rates and the attitude: the flagged angle's own axis only (its Euler rate is
+        # nearly its body rate at these attitudes). A roll into a turn steps p by far more than
+        # JUMP_SIGMA of the gyro's noise, and taken from all three axes, a q or r bias and an
+        # angle's bias were named a p bias from a manoeuvre before the onset. (The velocities
+        # go to the position through the heading: all three are the flagged position's.)
+        axes = range(3) if group == 0 or worst not in CHANNELS else (ch - 3,)
+        for j in axes:
             c_int = INTEGRAND[3 * group + j]
             c_meas = INTEGRATED[3 * group + j]
             vals = np.array([h[1][c_int] for h in hist])
@@ -539,9 +550,19 @@ class NavCheck:
             for k in range(len(hist)):
                 if abs(hist[k][2][3 * group + j]) > JUMP_SIGMA:
                     jump = k > 0 and abs(hist[k - 1][2][3 * group + j]) < 0.5 * JUMP_SIGMA
+                    if jump and abs(hist[k][2][3 * group + j]) > LEAP_SIGMA and (
+                            leap is None or k < leap[0]):
+                        leap = (k, c_meas)
                     if first is None or k < first[0]:
                         first = (k, c_meas, "bias" if jump else "drift", 0.0)
                     break
+        if leap is not None:
+            # a position or angle whose innovation leaps far past the bound in one sample is
+            # biased, whatever stepped before it on its axis (the rate of a manoeuvre: a theta
+            # bias of 0.1 rad was named a q bias). A biased velocity or rate moves its
+            # integral's innovation gradually: it crosses JUMP_SIGMA from below half of it only
+            # by the innovation's noise, never to LEAP_SIGMA
+            return SENSORS[leap[1]], "bias", 0.0
         if first is not None:
             return SENSORS[first[1]], first[2], first[3]
         return SENSORS[INTEGRATED[ch]], "drift", 0.0

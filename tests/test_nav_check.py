@@ -481,3 +481,21 @@ def test_two_sensor_faults_in_sequence_are_each_found_and_flown_through():
 
     events, err, core, completed = _fly_sensor_faults(faults, rearm_s=None)
     assert not completed or [(s, m) for t, s, m, c in events] == [("U", "bias")], events
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("sensor,value", [("THE", 0.1), ("R", 0.1)])
+def test_a_gyro_or_attitude_bias_in_flight_is_named_on_its_own_axis(sensor, value):
+    """The double circle's manoeuvres step the body rates by far more than the gyro's noise:
+    identified from all three axes, the reading that stepped first, a theta bias of 0.1 rad
+    was named a q bias (with a false FAULT Xu) and an r bias a p bias. Named from the flagged
+    angle's own axis (and an angle whose innovation leaps, before its rate's step), both are
+    named right, and flown through with no parameter fault."""
+    scn = dataclasses.replace(scenario.load("sensor-bias-u"), name=f"sensor-bias-{sensor}",
+                              faults=[{"sensor": sensor, "mode": "bias", "value": value,
+                                       "at_s": 20.0}], duration_s=35.0, criteria={})
+    m = scenario.run_inproc(scn, seed=3)
+    assert m["sensor_fault"] == [sensor, "bias"], m["sensor_fault"]
+    assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0
+    assert m["faults_reported"] == [], m["faults_reported"]
+    assert not m["crashed"] and m["max_path_error_m"] < 1.0, m["max_path_error_m"]
