@@ -81,7 +81,7 @@ from autopilot.mpc import (
     MPCResult,
     disturbance_gains,
 )
-from autopilot.nav_check import NavCheck, NavHealth
+from autopilot.nav_check import INTEGRAND, SENSORS, NavCheck, NavHealth
 
 
 @dataclass(frozen=True)
@@ -98,6 +98,10 @@ class CycleOutput:
 
 
 SOLVE_TIMES_KEPT = 3000  # one minute at 50 Hz
+
+# the readings the sensor check corrects (velocities and rates: their bias estimated from
+# the fixes) rather than drops (positions and angles: integrated from the good rates)
+_RECONSTRUCTED = frozenset(SENSORS[i] for i in INTEGRAND)
 
 # FlightCore.step's lead_s: at most this far ahead (a longer delay is a late cycle, not a
 # delay to predict across), in RK4 sub-steps of at most LEAD_STEP_S
@@ -804,6 +808,12 @@ class FlightCore:
         parameters go back to their belief before it and are held again, until the check
         trusts the reading again (CoreConfig.sensor_rearm_s) or the correction settles."""
         settle = self.config.sensor_settle_s
+        if nav.mode == "freeze" and nav.sensor in _RECONSTRUCTED:
+            # a frozen velocity or rate: what the filter is fed in its place is rebuilt from
+            # the position or attitude fixes (a fast-walking bias), lagged and noisy: learnt
+            # from, a frozen u taught Xu 0.18-5.0 (four false FAULT Xu in one double circle)
+            # and a frozen r Zcol and Ncol. Held for as long as the reading stays frozen
+            return True
         if nav.cleared:
             # the reading is trusted again: the fault went up to a second or two ago, and since
             # then its correction was wrong; the filter's states were fed it (the parameters

@@ -499,3 +499,20 @@ def test_a_gyro_or_attitude_bias_in_flight_is_named_on_its_own_axis(sensor, valu
     assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0
     assert m["faults_reported"] == [], m["faults_reported"]
     assert not m["crashed"] and m["max_path_error_m"] < 1.0, m["max_path_error_m"]
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("sensor", ["U", "R"])
+def test_a_frozen_velocity_or_rate_in_flight_teaches_the_parameters_nothing(sensor):
+    """A frozen velocity or rate is flown on a reading rebuilt from the fixes (a fast-walking
+    bias), lagged and noisy: learnt from, a frozen u raised FAULT Xu 2.7 s after the onset
+    (and three more in the flight, Xu once at its bound 5.0) and a frozen r FAULT Zcol and
+    Ncol 3.3 s after it. The parameters are held while it stays frozen."""
+    scn = dataclasses.replace(scenario.load("sensor-bias-u"), name=f"sensor-freeze-{sensor}",
+                              faults=[{"sensor": sensor, "mode": "freeze", "value": 0.0,
+                                       "at_s": 20.0}], duration_s=35.0, criteria={})
+    m = scenario.run_inproc(scn, seed=3)
+    assert m["sensor_fault"] == [sensor, "freeze"], m["sensor_fault"]
+    assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0
+    assert m["faults_reported"] == [], m["faults_reported"]
+    assert not m["crashed"] and m["max_path_error_m"] < 1.0, m["max_path_error_m"]
