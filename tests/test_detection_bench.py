@@ -258,3 +258,24 @@ def test_a_crashed_fault_mission_is_flown_again_by_the_oracle():
     det.oracle_check([r, nominal], [chain])
     assert r.oracle == "completed"
     assert nominal.oracle == ""
+
+
+@pytest.mark.inproc
+@pytest.mark.timeout(600)
+def test_a_landing_leaves_nothing_wound_up_for_the_next_missions_take_off():
+    """The short campaign's chain c09 (seed 13), its first two missions: a slow circle in
+    3.7 m/s of wind, then the Ac fault (Ac 3.93 at 47.5 s) at 1.77 m/s in 2 m/s, the
+    estimator carried over. Resting on the ground after the first landing, the MPC's
+    disturbance estimate wound the cyclics to their stops, and the second mission's take-off
+    carried that into the filter: FAULT Alon at 17.2 s and again at 45.0 s, both false (and in
+    chain c08 a false FAULT Xu 3.7 s after a take-off). Resting, the cyclics are neutral and
+    the estimate is forgotten: only the Ac fault is reported."""
+    import dataclasses
+
+    chain = det.plan(np.random.default_rng(13), *det.SIZES["short"], 4)[8]
+    assert chain.name == "c09" and chain.missions[1].fault_kind == "Ac"
+    res = det.run_chain(dataclasses.replace(chain, missions=chain.missions[:2]))
+    assert [r.outcome for r in res] == ["completed", "completed"]
+    assert res[0].reports == [], res[0].reports
+    assert [p for _, p in res[1].reports] == ["Ac"], res[1].reports
+    assert 47.5 <= res[1].reports[0][0] <= 47.5 + 3.0, res[1].reports
