@@ -44,7 +44,9 @@ Which sensor, and flying through it. When the test flags, the faulty reading of 
    from below half the bound is biased, one that creeps up to it drifts. For the rates and
    the attitude only the flagged angle's own axis is searched (a manoeuvre steps the other
    axes' rates), and an angle whose innovation leaps past ``LEAP_SIGMA`` in one sample is the
-   one, whatever rate stepped before it;
+   one, whatever rate stepped before it. A reading that stands still within
+   ``RENAME_FROZEN_S`` of that naming (the test flagged before it had for ``STUCK_N``
+   samples) is the one after all, frozen;
 3. else the position or angle reading of the flagged channel drifts.
 
 A velocity or rate that drifts without a jump reads, over the second the test takes, like a
@@ -94,6 +96,8 @@ INTEGRATED = (9, 10, 11, 6, 7, 8)
 SENSOR_FIXED = tuple(SENSORS[i] for i in INTEGRAND)
 HISTORY_S = 2.0  # the readings kept for the identification
 STUCK_N = 10  # samples a reading must not move to be frozen
+# a reading named biased or drifting is renamed frozen if one stands still this soon after
+RENAME_FROZEN_S = 0.5
 STUCK_FRAC = 0.1  # "not moved": by less than this fraction of its noise
 # ... and it moved before: its mean step (about 1.13 sigma for noise alone) was at least this
 # fraction of its noise (a reading without noise, as in a noise-free simulation, is never frozen)
@@ -295,6 +299,7 @@ class NavCheck:
         self.identify = identify
         self.monitor = NisMonitor(dof=len(CHANNELS), window_s=window_s, threshold=threshold)
         self.sensor = ""  # the reading found faulty, kept until it agrees again (or reset())
+        self._named_t = -math.inf  # when it was named
         self.mode = ""
         self.cleared = ""  # the reading last trusted again (re-armed), "" before any
         self._shadow: NavCheck | None = None  # the raw readings' check while one is faulty
@@ -652,6 +657,17 @@ class NavCheck:
             self.sensor, self.mode, b0 = self._identify(worst)
             self._b0 = b0
             self._pending = True
+            self._named_t = t_s
+            identified = True
+        elif self.identify and self.sensor and self.mode != "freeze" and \
+                t_s - self._named_t <= RENAME_FROZEN_S and (stuck := self._frozen()):
+            # named before a reading had stood still for STUCK_N samples (the test flagged
+            # first): a frozen reading is unambiguous, and it is the one. A frozen p named a p
+            # bias was corrected by a slow bias and the helicopter crashed; a frozen roll was
+            # named a p bias
+            self.sensor, self.mode = SENSORS[stuck[0]], "freeze"
+            self._bias, self._b0, self._pending = None, None, True
+            self._named_t = t_s
             identified = True
         bias = self._bias.x[3] if self._bias is not None else math.nan
         return NavHealth(float(t_s), nis, h.mean_nis, bound, self.inconsistent,

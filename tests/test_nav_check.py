@@ -516,3 +516,19 @@ def test_a_frozen_velocity_or_rate_in_flight_teaches_the_parameters_nothing(sens
     assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0
     assert m["faults_reported"] == [], m["faults_reported"]
     assert not m["crashed"] and m["max_path_error_m"] < 1.0, m["max_path_error_m"]
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("sensor", ["P", "PHI"])
+def test_a_reading_named_before_it_had_stood_still_is_renamed_frozen(sensor):
+    """A frozen p or roll angle is flagged (0.18 s) before it has stood still for STUCK_N
+    samples, and was named a p bias: the p reading was then corrected by a slow bias and the
+    helicopter crashed (frozen p), or the roll was flown on a 'corrected' p (frozen roll). A
+    reading that stands still within RENAME_FROZEN_S of the naming is the one, frozen."""
+    scn = dataclasses.replace(scenario.load("sensor-bias-u"), name=f"sensor-freeze-{sensor}",
+                              faults=[{"sensor": sensor, "mode": "freeze", "value": 0.0,
+                                       "at_s": 20.0}], duration_s=24.0, criteria={})
+    m = scenario.run_inproc(scn, seed=3)
+    assert m["sensor_fault"] == [sensor, "freeze"], m["sensor_fault"]
+    assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0
+    assert not m["crashed"]
