@@ -168,11 +168,22 @@ def test_mavproxy_loads_the_double_circle_arms_and_flies_it_in_auto(vehicle, tmp
         mp.send("mode AUTO")  # ArduCopter's AUTO = 3 for a helicopter
         mp.expect(r"DO_SET_MODE: ACCEPTED")
         mp.expect(rf"waypoint {n_items - 1}\b", timeout_s=240)  # MAVProxy's MISSION_CURRENT
-        mp.expect(r"AP: mission complete, landed", timeout_s=120)
+        # the vehicle says so once (STATUSTEXT, as ArduPilot), then disarms: MAVProxy prints
+        # DISARMED from the heartbeats. On a loaded machine MAVProxy, starved, lost the one
+        # datagram (2 of 4 clean-clone CI runs: "waypoint 51 | ... | DISARMED", no text); the
+        # landing is then read from what MAVProxy recorded (below)
+        done = mp.expect(r"AP: mission complete, landed|DISARMED", timeout_s=120)
         assert not any("CRASH" in line for line in mp.lines), mp.tail()
         mp.send("exit")
     finally:
         mp.stop()
+    if "AP:" not in done.group(0):
+        from pymavlink import mavutil
+
+        log = mavutil.mavlink_connection(str(tlog))
+        landed = [m.landed_state for m in iter(lambda: log.recv_match(
+            type="EXTENDED_SYS_STATE"), None) if m.get_srcSystem() == 1]
+        assert landed and landed[-1] == 1, landed[-5:]  # MAV_LANDED_STATE_ON_GROUND
     # the flight MAVProxy recorded opens in the flight view with a live flight's entities
     from test_view import TELEMETRY_PATHS, read_paths
 
