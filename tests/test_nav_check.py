@@ -483,6 +483,15 @@ def test_two_sensor_faults_in_sequence_are_each_found_and_flown_through():
     assert not completed or [(s, m) for t, s, m, c in events] == [("U", "bias")], events
 
 
+def _sensor_flight(sensor: str, mode: str, value: float, duration_s: float) -> dict:
+    """sensor-bias-u's flight (the double circle at 2 m/s, seed 3) with this sensor fault at
+    20 s instead, for duration_s, in process: its metrics."""
+    scn = dataclasses.replace(scenario.load("sensor-bias-u"), name=f"sensor-{mode}-{sensor}",
+                              faults=[{"sensor": sensor, "mode": mode, "value": value,
+                                       "at_s": 20.0}], duration_s=duration_s, criteria={})
+    return scenario.run_inproc(scn, seed=3)
+
+
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("sensor,value", [("THE", 0.1), ("R", 0.1)])
 def test_a_gyro_or_attitude_bias_in_flight_is_named_on_its_own_axis(sensor, value):
@@ -491,10 +500,7 @@ def test_a_gyro_or_attitude_bias_in_flight_is_named_on_its_own_axis(sensor, valu
     was named a q bias (with a false FAULT Xu) and an r bias a p bias. Named from the flagged
     angle's own axis (and an angle whose innovation leaps, before its rate's step), both are
     named right, and flown through with no parameter fault."""
-    scn = dataclasses.replace(scenario.load("sensor-bias-u"), name=f"sensor-bias-{sensor}",
-                              faults=[{"sensor": sensor, "mode": "bias", "value": value,
-                                       "at_s": 20.0}], duration_s=35.0, criteria={})
-    m = scenario.run_inproc(scn, seed=3)
+    m = _sensor_flight(sensor, "bias", value, 35.0)
     assert m["sensor_fault"] == [sensor, "bias"], m["sensor_fault"]
     assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0
     assert m["faults_reported"] == [], m["faults_reported"]
@@ -508,10 +514,7 @@ def test_a_frozen_velocity_or_rate_in_flight_teaches_the_parameters_nothing(sens
     bias), lagged and noisy: learnt from, a frozen u raised FAULT Xu 2.7 s after the onset
     (and three more in the flight, Xu once at its bound 5.0) and a frozen r FAULT Zcol and
     Ncol 3.3 s after it. The parameters are held while it stays frozen."""
-    scn = dataclasses.replace(scenario.load("sensor-bias-u"), name=f"sensor-freeze-{sensor}",
-                              faults=[{"sensor": sensor, "mode": "freeze", "value": 0.0,
-                                       "at_s": 20.0}], duration_s=35.0, criteria={})
-    m = scenario.run_inproc(scn, seed=3)
+    m = _sensor_flight(sensor, "freeze", 0.0, 35.0)
     assert m["sensor_fault"] == [sensor, "freeze"], m["sensor_fault"]
     assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0
     assert m["faults_reported"] == [], m["faults_reported"]
@@ -525,10 +528,7 @@ def test_a_reading_named_before_it_had_stood_still_is_renamed_frozen(sensor):
     samples, and was named a p bias: the p reading was then corrected by a slow bias and the
     helicopter crashed (frozen p), or the roll was flown on a 'corrected' p (frozen roll). A
     reading that stands still within RENAME_FROZEN_S of the naming is the one, frozen."""
-    scn = dataclasses.replace(scenario.load("sensor-bias-u"), name=f"sensor-freeze-{sensor}",
-                              faults=[{"sensor": sensor, "mode": "freeze", "value": 0.0,
-                                       "at_s": 20.0}], duration_s=24.0, criteria={})
-    m = scenario.run_inproc(scn, seed=3)
+    m = _sensor_flight(sensor, "freeze", 0.0, 24.0)
     assert m["sensor_fault"] == [sensor, "freeze"], m["sensor_fault"]
     assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0
     assert not m["crashed"]
