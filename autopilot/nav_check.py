@@ -49,8 +49,17 @@ Which sensor, and flying through it. When the test flags, the faulty reading of 
    samples) is the one after all, frozen;
 3. else the position or angle reading of the flagged channel drifts.
 
-A velocity or rate that drifts without a jump reads, over the second the test takes, like a
-position or angle that drifts (the innovation grows either way): it is taken for the latter.
+A drift test (``DRIFT_BOUND``) runs beside the NIS test while nothing is faulty: every
+``DRIFT_EVERY_N`` samples it fits a bias-plus-drift of each velocity and rate reading, and a
+drift of each position and angle, to the fixes' disagreement with their dead reckoning over
+the last ``DRIFT_WINDOW_S`` (:func:`_drift_stats`), and flags what the fit explains past its
+bound: a 0.3 m/s/s drift on u in 0.8-1.0 s (the NIS test, whose filters follow a slow
+departure, took 2.2 s), a 0.01 rad/s/s drift on p in 1.2 s (4.4 s). What it flags is named from
+the fit of the onset over the last ``SHAPE_S`` (:func:`_drift_fit`): a drifting velocity makes
+the position a parabola, a drifting position a line, a biased velocity a line from the onset;
+the reading's own step at the fitted onset says biased (a rate's bias and an angle's drift are
+the same line to kinematics). A position or angle named drifting is looked at again for
+``RESHAPE_S``: a velocity or rate drift the fit tells apart only later is renamed.
 
 A velocity or rate reading found faulty is corrected: a 4-state Kalman filter of the pair's
 three integrated channels and that reading's bias (a random walk, fast for a frozen reading)
@@ -94,7 +103,15 @@ INTEGRAND = (0, 1, 2, 3, 4, 5)
 INTEGRATED = (9, 10, 11, 6, 7, 8)
 # The readings a fault is corrected on (their bias estimated); the others are dropped
 SENSOR_FIXED = tuple(SENSORS[i] for i in INTEGRAND)
-HISTORY_S = 2.0  # the readings kept for the identification
+HISTORY_S = 2.0  # the readings searched for the identification's jumps
+# ... and kept, for the shape of a drift's growth (_drift_shape): the parabola a drifting
+# velocity makes of the position departs from a drifting position's line by its curvature
+# times the window squared, so the evidence grows as the window's fifth power
+SHAPE_S = 4.0
+# a position or angle named drifting is looked at again every RESHAPE_EVERY_S for RESHAPE_S
+# after the naming: a velocity or rate drift that the fit tells apart only later is renamed
+RESHAPE_S = 4.0
+RESHAPE_EVERY_S = 0.2
 STUCK_N = 10  # samples a reading must not move to be frozen
 # a reading named biased or drifting is renamed frozen if one stands still this soon after
 RENAME_FROZEN_S = 0.5
@@ -106,6 +123,23 @@ LIVELY_GAIN = 0.05  # the mean step's averaging gain per sample (about 1 s)
 JUMP_SIGMA = 6.0  # a step (or innovation) this many sigma is a jump
 LEAP_SIGMA = 2.0 * JUMP_SIGMA  # a position or angle innovation's leap: from below half the bound
 JUMP_N = 5  # a velocity or rate step: the mean of the next JUMP_N readings less the last JUMP_N
+# a velocity or rate drift is named over a position or angle drift only when its fit of the
+# history (_drift_shape) is better by this much (weighted residual, in noise variances)
+DRIFT_MARGIN = 25.0
+# a velocity or rate that stepped this close to a position or angle drift's fitted onset is
+# the one, biased
+STEP_AT_ONSET_S = 0.3
+DRIFT_BLOCK = 5  # the fit's samples averaged in blocks of this many (0.1 s at 50 Hz)
+# The drift test: while no reading is faulty, every DRIFT_EVERY_N samples the velocities' and
+# rates' drift is fitted to the last DRIFT_WINDOW_S (_drift_fit); the check flags when the
+# fit explains more than DRIFT_BOUND (weighted sum of squares, noise variances: the largest of
+# many one-parameter chi-square fits under no fault). A drifting velocity makes the position a
+# parabola the windowed NIS test sees late (a 0.3 m/s/s drift on u in 2.2 s, a 0.01 rad/s/s
+# drift on p in 4.4 s: the filters follow a slow departure), and the joint filter reads it
+# as a changed derivative first
+DRIFT_EVERY_N = 10
+DRIFT_WINDOW_S = 2.0
+DRIFT_BOUND = 75.0
 REWIND_S = 1.0  # a dropped position or angle restarts from its estimate this long before
 # Re-arming: a reading found faulty is trusted again (no longer corrected or dropped) once the
 # same check run on the raw readings (the shadow, started when the reading is identified) has
@@ -267,6 +301,168 @@ class _BiasFilter:
         self.P = P - K @ S @ K.T
 
 
+def _kinematics(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For readings raw (K, 12): the pairs' integrated rates (K, 6) (:meth:`NavCheck._rates`
+    of each sample) and their maps d(rates)/d(readings) (K, 2, 3, 3) (:func:`_rate_map`), in
+    whole-array expressions (the same numbers)."""
+    phi, th, psi = raw[:, 6], raw[:, 7], raw[:, 8]
+    cf, sf, ct, st, cp, sp = (np.cos(phi), np.sin(phi), np.cos(th), np.sin(th), np.cos(psi),
+                              np.sin(psi))
+    K = raw.shape[0]
+    M = np.zeros((K, 2, 3, 3))
+    R = M[:, 0]
+    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp
+    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp
+    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = -st, sf * ct, cf * ct
+    cti = np.maximum(ct, 1e-3)
+    E = M[:, 1]
+    E[:, 0, 0] = E[:, 1, 1] = 1.0
+    E[:, 2, 1], E[:, 2, 2] = sf / cti, cf / cti
+    rates = np.concatenate([np.einsum("kij,kj->ki", R, raw[:, 0:3]),
+                            np.einsum("kij,kj->ki", E, raw[:, 3:6])], axis=1)
+    return rates, M
+
+
+def _drift_fit(t: np.ndarray, raw: np.ndarray, group: int, onsets: bool = False):
+    """The weighted least-squares fit of a drift to the disagreement of a pair's fixes with
+    their dead reckoning over the samples (t (K,), raw (K, 12)):
+
+        e(t) = z(t) - z(t_0) - integral of the pair's rates from the readings
+
+    A velocity or rate reading j drifting at r from t0 (its bias r (t - t0)+) makes it
+    a - r integral M(tau) e_j (tau - t0)+ (M = R(euler) or the Euler-rate map: a ramp on the
+    velocity is a parabola on the position); a position or angle drifting at r makes it
+    a + r e_j (t - t0)+. a (per channel) and r are fitted for every onset t0 on a grid of
+    DRIFT_BLOCK samples over the samples and their span before them, on the means of blocks of
+    DRIFT_BLOCK samples (the same fit, to the noise's averaging, at a fifth of the cost). With
+    U(t) and V(t) the integrals of M tau and of M, the velocity's term is
+    -r ((U(t) - U(t0)) - t0 (V(t) - V(t0))) after t0: every onset from two running sums.
+    A velocity or rate bias r from t0 makes it a - r integral M(tau) e_j after t0.
+    Returns (explained, size), each (3 kinds, n_t0, 3 readings): the weighted sum of squares
+    (in noise variances) the fit explains, and the fault's size now (the reading's bias at
+    t[-1], with its sign: r (t[-1] - t0) for a drift, r for a bias), kind 0 the velocities'
+    or rates' drift, kind 1 the positions' or angles' drift, kind 2 the velocities' or rates'
+    bias."""
+    rates_all, M_all = _kinematics(raw)
+    g = slice(3 * group, 3 * group + 3)
+    z = raw[:, list(INTEGRATED[3 * group:3 * group + 3])]
+    rates, M = rates_all[:, g], M_all[:, group]
+    dt = np.diff(t)
+    h = 0.5 * dt[:, None]
+    dr = np.zeros_like(z)
+    dr[1:] = np.cumsum(h * (rates[1:] + rates[:-1]), axis=0)
+    e = z - z[0] - dr
+    if group == 1:
+        e = (e + math.pi) % _TWO_PI - math.pi
+    Mt = M * t[:, None, None]
+    U = np.zeros_like(M)
+    V = np.zeros_like(M)
+    U[1:] = np.cumsum(h[:, :, None] * (Mt[1:] + Mt[:-1]), axis=0)
+    V[1:] = np.cumsum(h[:, :, None] * (M[1:] + M[:-1]), axis=0)
+    n = DRIFT_BLOCK
+    nb = len(t) // n
+    k0 = len(t) - nb * n  # the oldest samples that fill no block are left out
+    tb = t[k0:].reshape(nb, n).mean(axis=1)
+    eb = e[k0:].reshape(nb, n, 3).mean(axis=1)
+    Ub = U[k0:].reshape(nb, n, 3, 3).mean(axis=1)
+    Vb = V[k0:].reshape(nb, n, 3, 3).mean(axis=1)
+    # the onsets: every block's first sample (but the last two), and the span before them
+    ts = t[k0::n][:nb - 2]
+    span = t[-1] - t[k0]
+    step = ts[1] - ts[0] if len(ts) > 1 else span
+    before = ts[0] - step * np.arange(int(span / step), 0, -1)
+    t0 = np.concatenate([before, ts])
+    b0 = np.concatenate([np.zeros(len(before), dtype=int), np.arange(len(ts))])
+    U0 = np.concatenate([np.repeat(U[k0:k0 + 1], len(before), axis=0), U[k0::n][:nb - 2]])
+    V0 = np.concatenate([np.repeat(V[k0:k0 + 1], len(before), axis=0), V[k0::n][:nb - 2]])
+    after = (np.arange(nb)[None, :] >= b0[:, None]).astype(float)  # (n_t0, nb)
+    B0 = -((Ub[None] - U0[:, None]) - t0[:, None, None, None] * (Vb[None] - V0[:, None]))
+    B0 *= after[:, :, None, None]
+    ramp = np.maximum(tb[None, :] - t0[:, None], 0.0) * after
+    B1 = ramp[:, :, None, None] * np.eye(3)[None, None]
+    B2 = -(Vb[None] - V0[:, None]) * after[:, :, None, None]  # a velocity or rate bias
+    w = (n / MEAS_SIGMA[g] ** 2)[None, None, :, None]
+    ec = (eb - eb.mean(axis=0))[None, :, :, None]
+    out_x, out_b = [], []
+    for k, B in enumerate((B0, B1, B2)):
+        Bc = B - B.mean(axis=1, keepdims=True)
+        wBc = w * Bc
+        den = (wBc * Bc).sum(axis=(1, 2))
+        num = (wBc * ec).sum(axis=(1, 2))
+        r = np.divide(num, den, out=np.zeros_like(num), where=den > 0.0)
+        out_x.append(r * num)
+        out_b.append(r if k == 2 else r * (t[-1] - t0)[:, None])
+    if onsets:
+        return np.array(out_x), np.array(out_b), t0
+    return np.array(out_x), np.array(out_b)
+
+
+def _drift_stats(t: np.ndarray, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The drift test's statistics over the samples (t (K,), raw (K, 12)): what a fault of
+    each reading explains of the fixes' disagreement with their dead reckoning (e(t) of
+    :func:`_drift_fit`, both pairs), as a weighted sum of squares in noise variances.
+
+    Per velocity or rate reading j (x0 (2 pairs, 3)): an error affine in time, bias + drift
+    tau, integrated: e = a - integral M(tau) e_j (alpha + beta tau) (two parameters, the
+    onset's kink left out: the test's, not the naming's, fit). Per position or angle (x1
+    (2, 3)): a drift, e_j = a + beta tau (one). Whole-array expressions, a few dozen numpy
+    calls whatever the window (the test runs while nothing is found faulty)."""
+    rates, M = _kinematics(raw)  # (K, 6), (K, 2, 3, 3)
+    z = raw[:, list(INTEGRATED)]  # [N E D phi theta psi]
+    tau = t - t[-1]
+    h = (0.5 * np.diff(t))[:, None]
+    e = np.empty_like(z)
+    e[0] = 0.0
+    np.cumsum(h * (rates[1:] + rates[:-1]), axis=0, out=e[1:])
+    e = z - z[0] - e
+    e[:, 3:] = (e[:, 3:] + math.pi) % _TWO_PI - math.pi
+    ec = (e - e.mean(axis=0)).reshape(-1, 2, 3, 1)
+    h4 = h[:, :, None, None]
+    V = np.zeros_like(M)
+    U = np.zeros_like(M)
+    np.cumsum(h4 * (M[1:] + M[:-1]), axis=0, out=V[1:])
+    Mt = M * tau[:, None, None, None]
+    np.cumsum(h4 * (Mt[1:] + Mt[:-1]), axis=0, out=U[1:])
+    V -= V.mean(axis=0)
+    U -= U.mean(axis=0)
+    w = (1.0 / MEAS_SIGMA.reshape(2, 3) ** 2)[None, :, :, None]
+    wV, wU = w * V, w * U
+    gvv, guu, guv = ((wV * V).sum(axis=(0, 2)), (wU * U).sum(axis=(0, 2)),
+                     (wV * U).sum(axis=(0, 2)))
+    bv, bu = (wV * ec).sum(axis=(0, 2)), (wU * ec).sum(axis=(0, 2))
+    det = gvv * guu - guv * guv
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x0 = np.where(det > 0.0, (guu * bv * bv - 2.0 * guv * bv * bu + gvv * bu * bu) / det,
+                      0.0)
+    tc = tau - tau.mean()
+    x1 = (ec[:, :, :, 0] * tc[:, None, None]).sum(axis=0) ** 2 / float(tc @ tc) * w[0, :, :, 0]
+    return x0, x1
+
+
+def _drift_shape(group: int, hist, any_kind: bool = False
+                 ) -> tuple[int, str, float, float] | None:
+    """Which of a pair's six readings drifts (or, a velocity or rate, is biased), from the
+    shape of the growth of the fixes' disagreement with their dead reckoning over the history
+    (:func:`_drift_fit`): (a velocity or rate reading, "drift" or "bias", its bias now, the
+    onset) when it explains the history better than any position's or angle's drift by
+    DRIFT_MARGIN, else (any_kind) (the best position or angle, "drift", its drift now, the
+    onset), or None."""
+    if len(hist) < 4 * JUMP_N:
+        return None
+    x, b, t0 = _drift_fit(np.array([h[0] for h in hist]), np.array([h[1] for h in hist]),
+                          group, onsets=True)
+    xv = np.maximum(x[0], x[2])
+    if xv.max() > x[1].max() + DRIFT_MARGIN:
+        kind = 0 if x[0].max() >= x[2].max() else 2
+    elif any_kind:
+        kind = 1
+    else:
+        return None
+    i, j = np.unravel_index(int(np.argmax(x[kind])), x[kind].shape)
+    return ((INTEGRATED if kind == 1 else INTEGRAND)[3 * group + int(j)],
+            "bias" if kind == 2 else "drift", float(b[kind, i, j]), float(t0[i]))
+
+
 class NavCheck:
     """Velocity against position, rates against attitude: six scalar Kalman filters and the
     windowed mean of their total NIS; the faulty reading identified and flown through."""
@@ -300,6 +496,8 @@ class NavCheck:
         self.monitor = NisMonitor(dof=len(CHANNELS), window_s=window_s, threshold=threshold)
         self.sensor = ""  # the reading found faulty, kept until it agrees again (or reset())
         self._named_t = -math.inf  # when it was named
+        self._drift_from = -math.inf  # the drift test's samples from (a fault's re-arming)
+        self._reshape_t = -math.inf  # when a drift's naming is looked at again (RESHAPE_S)
         self.mode = ""
         self.cleared = ""  # the reading last trusted again (re-armed), "" before any
         self._shadow: NavCheck | None = None  # the raw readings' check while one is faulty
@@ -338,6 +536,10 @@ class NavCheck:
         self._lively = [0.0] * len(SENSORS)  # ... when its current run of stillness began
         self._last: np.ndarray | None = None
         self._bias: _BiasFilter | None = None
+        self._drift_n = 0  # samples since the drift test last ran
+        self.drift_stat = 0.0  # its last statistic (what its fit explains)
+        # ... and its (reading, mode, size, onset)
+        self._drift_best: tuple[int, str, float, float] | None = None
         self._pending = bias is not None  # the correction restarts with the next samples
 
     # -- the navigation solution ---------------------------------------------------------
@@ -442,6 +644,7 @@ class NavCheck:
         self.rate_prev, self._hist, self.monitor = shadow.rate_prev, shadow._hist, shadow.monitor
         self._per_channel, self._per_sum = shadow._per_channel, shadow._per_sum
         self.cleared, self.sensor, self.mode = self.sensor, "", ""
+        self._drift_from = t_s  # (the history before is of the fault that went)
         self._bias, self._b0, self._pending = None, None, False
         self._shadow, self._agree_since = None, None
         self.inconsistent = False
@@ -492,9 +695,29 @@ class NavCheck:
             ch = INTEGRATED.index(SENSORS.index(self.sensor))  # dead-reckoned: its variance
             self._dr_var += self.q_rate[ch] * dt * dt + self.q_walk[ch] * dt
         self._hist.append((t_s, raw, yn, self.s.copy()))
-        while self._hist and self._hist[0][0] < t_s - HISTORY_S:
+        while self._hist and self._hist[0][0] < t_s - SHAPE_S:
             self._hist.popleft()
+        self._drift_n += 1
+        if not self.sensor and self._drift_n >= DRIFT_EVERY_N:
+            self._drift_n = 0
+            self._drift_test(t_s)
         return self._health(t_s, float(nis_i.sum()), True, nis_i)
+
+    def _drift_test(self, t_s: float) -> None:
+        """The drift test (DRIFT_BOUND) on the last DRIFT_WINDOW_S of the history."""
+        hist = [h for h in self._hist if h[0] >= max(t_s - DRIFT_WINDOW_S, self._drift_from)]
+        if len(hist) < 0.9 * DRIFT_WINDOW_S / max(hist[-1][0] - hist[-2][0], 1e-3) \
+                if len(hist) > 1 else True:
+            self.drift_stat, self._drift_best = 0.0, None
+            return
+        t = np.array([h[0] for h in hist])
+        raw = np.array([h[1] for h in hist])
+        x0, x1 = _drift_stats(t, raw)
+        stat = float(max(x0.max(), x1.max()))
+        self.drift_stat, self._drift_best = stat, None
+        if stat > DRIFT_BOUND:  # named from the fit of the onset (the history's last SHAPE_S)
+            group = int(np.argmax(np.maximum(x0.max(axis=1), x1.max(axis=1))))
+            self._drift_best = _drift_shape(group, list(self._hist), any_kind=True)
 
     @staticmethod
     def _rates(y: np.ndarray) -> np.ndarray:
@@ -520,14 +743,20 @@ class NavCheck:
                                                        strict=True))
                 if n >= STUCK_N and lv >= lim]
 
-    def _identify(self, worst: str) -> tuple[str, str, float]:
-        """(reading, mode, first bias estimate) from the history (see the module docstring)."""
+    def _identify(self, worst: str, hint: tuple[int, str, float, float] | None = None
+                  ) -> tuple[str, str, float]:
+        """(reading, mode, first bias estimate) from the history (see the module docstring);
+        hint: the drift test's (reading, mode, size, onset) when it flagged, the one named if
+        no reading froze or leapt (or, a position or angle drift, its velocity or rate reading
+        stepped at the onset: that reading's bias)."""
         stuck = self._frozen()
         if stuck:
             return SENSORS[stuck[0]], "freeze", 0.0
         ch = CHANNELS.index(worst) if worst in CHANNELS else 0
         group = 0 if ch < 3 else 1
         hist = list(self._hist)
+        shape_hist = hist
+        hist = [h for h in hist if h[0] >= hist[-1][0] - HISTORY_S]
         n = JUMP_N
         first: tuple[int, int, str, float] | None = None  # (sample, reading, mode, step)
         leap: tuple[int, int] | None = None  # (sample, reading): a position or angle's leap
@@ -568,9 +797,30 @@ class NavCheck:
             # integral's innovation gradually: it crosses JUMP_SIGMA from below half of it only
             # by the innovation's noise, never to LEAP_SIGMA
             return SENSORS[leap[1]], "bias", 0.0
-        if first is not None:
+        if hint is not None:  # the drift test's fit of the onset, over any step found
+            # a rate's bias is an angle's drift to kinematics (so is a velocity's, a
+            # position's, at a steady heading), and the drift of either fits a step's
+            # first second: the reading's own step at the onset tells
+            cands = ((hint[0],) if hint[0] in INTEGRAND else INTEGRAND[:3] if group == 0
+                     else (INTEGRAND[INTEGRATED.index(hint[0])],))
+            ks = [k for k in range(n, len(hist) - n + 1)
+                  if abs(hist[k][0] - hint[3]) <= STEP_AT_ONSET_S]
+            for c in cands:
+                vl = [float(h[1][c]) for h in hist]
+                lim = JUMP_SIGMA * math.sqrt(2.0 / n) * SENSOR_SIGMA[c]
+                steps = [sum(vl[k:k + n]) / n - sum(vl[k - n:k]) / n for k in ks]
+                if steps and max(map(abs, steps)) > lim:
+                    return SENSORS[c], "bias", max(steps, key=abs)
+            return SENSORS[hint[0]], hint[1], hint[2]
+        if first is not None and not (first[2] == "drift" and first[1] in INTEGRATED):
             return SENSORS[first[1]], first[2], first[3]
-        return SENSORS[INTEGRATED[ch]], "drift", 0.0
+        # a position or angle that creeps: or the velocity or rate it integrates, drifting
+        # (the innovation grows either way; only the shape of its growth tells them apart)
+        c_drift = first[1] if first is not None else INTEGRATED[ch]
+        shape = _drift_shape(group, shape_hist)
+        if shape is not None and shape[0] in INTEGRAND:
+            return SENSORS[shape[0]], shape[1], shape[2]
+        return SENSORS[c_drift], "drift", 0.0
 
     @staticmethod
     def _step_size(hist, k: int, c: int, n: int = 5) -> float:
@@ -648,13 +898,22 @@ class NavCheck:
             self.inconsistent = h.mean_nis > bound or bool(self.sensor)
         if not self.inconsistent and fused and self._frozen():
             self.inconsistent = True  # a frozen reading needs no NIS to be a fault
+        drifting = not self.sensor and self.drift_stat > DRIFT_BOUND and \
+            self._drift_best is not None
+        if drifting:
+            self.inconsistent = True
         worst = ""
         if self._per_channel:  # the largest mean is the largest sum
             ps = self._per_sum  # (np.argmax's: the first of the largest)
             worst = CHANNELS[max(range(len(ps)), key=ps.__getitem__)]
         identified = False
         if self.identify and self.inconsistent and not self.sensor and self._hist:
-            self.sensor, self.mode, b0 = self._identify(worst)
+            hint = self._drift_best if drifting else None
+            if hint is not None:  # the drift test's pair, and axis (the angles')
+                c = hint[0]
+                worst = CHANNELS[INTEGRATED.index(c) if c in INTEGRATED else
+                                 0 if c < 3 else c]
+            self.sensor, self.mode, b0 = self._identify(worst, hint)
             self._b0 = b0
             self._pending = True
             self._named_t = t_s
@@ -669,6 +928,22 @@ class NavCheck:
             self._bias, self._b0, self._pending = None, None, True
             self._named_t = t_s
             identified = True
+        elif self.identify and self.mode == "drift" and t_s >= self._reshape_t and \
+                t_s - self._named_t <= RESHAPE_S and self.sensor in SENSORS and \
+                SENSORS.index(self.sensor) in INTEGRATED and self._hist:
+            # a position or angle named drifting: a velocity or rate drift reads the same over
+            # the second the test takes, and the shape of the growth tells them apart as the
+            # evidence accumulates (the raw readings' history: the correction is not in it). A
+            # u drift named an N drift had its (good) north fix dropped and the position dead-
+            # reckoned from the drifting u: the helicopter flew away
+            self._reshape_t = t_s + RESHAPE_EVERY_S
+            group = 0 if INTEGRATED.index(SENSORS.index(self.sensor)) < 3 else 1
+            shape = _drift_shape(group, list(self._hist))
+            if shape is not None and shape[0] in INTEGRAND:
+                self.sensor, self.mode = SENSORS[shape[0]], shape[1]
+                self._bias, self._b0, self._pending = None, shape[2], True
+                self._named_t = t_s
+                identified = True
         bias = self._bias.x[3] if self._bias is not None else math.nan
         return NavHealth(float(t_s), nis, h.mean_nis, bound, self.inconsistent,
                          self.inconsistent != before, worst, self.sensor, self.mode, identified,

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from autopilot import nav_check
 from autopilot.core_config import CoreConfig
 from autopilot.lib.frames import body_to_ned
 from autopilot.nav_check import CHANNELS, SENSORS, NavCheck
@@ -126,6 +127,33 @@ def test_the_faulty_reading_is_named_and_flown_through(channel, mode, value, sen
     if channel in (0, 1, 5) and mode == "bias":
         assert hs[-1].bias == pytest.approx(value, abs=0.1 * value)
     assert all(h.inconsistent and h.sensor == sensor for h in hs if h.t_s >= first.t_s)
+
+
+@pytest.mark.parametrize("channel,value", [(0, 0.3), (1, 0.3), (3, 0.02), (4, 0.02)])
+def test_a_drifting_velocity_or_rate_is_found_within_about_a_second_and_named(channel, value):
+    """A drifting velocity or rate makes a parabola of the position or angle its integral
+    departs from: the drift test (a fit of it to the fixes' disagreement with their dead
+    reckoning) flags it within about a second, and the shape of the growth names the reading
+    within RESHAPE_S (a drifting position or angle makes a line). Before the test, a u drift
+    of 0.3 m/s/s was flagged after 2.2 s and named a north position drift: the good north fix
+    was dropped and the helicopter, dead-reckoning on the drifting u, flew away."""
+
+    def fault(t, y):
+        if t < 10.0:
+            return y
+        y = y.copy()
+        y[channel] += value * (t - 10.0)
+        return y
+
+    hs = _flight(np.random.default_rng(2), 30.0, fault)
+    assert not any(h.inconsistent for h in hs if h.t_s < 10.0)
+    first = next(h for h in hs if h.inconsistent)
+    assert 10.0 <= first.t_s <= 11.25, first
+    named = [h for h in hs if h.identified]
+    assert (named[-1].sensor, named[-1].mode) == (SENSORS[channel], "drift"), named
+    assert named[-1].t_s <= first.t_s + nav_check.RESHAPE_S
+    late = [h.mean_nis for h in hs if h.t_s > 25.0]
+    assert np.mean(late) < 10.0, np.mean(late)  # flown on the corrected reading
 
 
 def _faults(spec):
