@@ -803,12 +803,12 @@ class NavCheck:
             # first second: the reading's own step at the onset tells
             cands = ((hint[0],) if hint[0] in INTEGRAND else INTEGRAND[:3] if group == 0
                      else (INTEGRAND[INTEGRATED.index(hint[0])],))
-            ks = [k for k in range(n, len(hist) - n + 1)
-                  if abs(hist[k][0] - hint[3]) <= STEP_AT_ONSET_S]
+            near = [k for k in range(n, len(hist) - n + 1)
+                    if abs(hist[k][0] - hint[3]) <= STEP_AT_ONSET_S]
             for c in cands:
                 vl = [float(h[1][c]) for h in hist]
                 lim = JUMP_SIGMA * math.sqrt(2.0 / n) * SENSOR_SIGMA[c]
-                steps = [sum(vl[k:k + n]) / n - sum(vl[k - n:k]) / n for k in ks]
+                steps = [sum(vl[k:k + n]) / n - sum(vl[k - n:k]) / n for k in near]
                 if steps and max(map(abs, steps)) > lim:
                     return SENSORS[c], "bias", max(steps, key=abs)
             return SENSORS[hint[0]], hint[1], hint[2]
