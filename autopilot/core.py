@@ -842,7 +842,8 @@ class FlightCore:
         CoreConfig.sensor_pending_ratio of its bound, for at most sensor_pending_max_s): a
         parameter fault raised now could be a sensor's bias read as a changed derivative."""
         cfg = self.config
-        if nav is None or not nav.mean_nis > cfg.sensor_pending_ratio * nav.bound:
+        if nav is None or not (nav.mean_nis > cfg.sensor_pending_ratio * nav.bound
+                               or nav.drift_pending):
             self._pending_since = None
             return False
         if self._pending_since is None:

@@ -140,6 +140,10 @@ DRIFT_BLOCK = 5  # the fit's samples averaged in blocks of this many (0.1 s at 5
 DRIFT_EVERY_N = 10
 DRIFT_WINDOW_S = 2.0
 DRIFT_BOUND = 75.0
+# ... and is on its way to flagging above this fraction of it (NavHealth.drift_pending: the
+# fault monitor raises nothing meanwhile, as while the NIS test's window climbs); nominal
+# flights reach 0.63 of the bound
+DRIFT_PENDING = 0.8
 REWIND_S = 1.0  # a dropped position or angle restarts from its estimate this long before
 # Re-arming: a reading found faulty is trusted again (no longer corrected or dropped) once the
 # same check run on the raw readings (the shadow, started when the reading is identified) has
@@ -154,6 +158,9 @@ REARM_K = 3.0
 # Bias random walk of a corrected reading per mode (units^2 / s): a bias holds, a drift moves, a
 # frozen reading's "bias" is the whole motion of the true value
 BIAS_WALK = {"bias": 1e-4, "drift": 0.05, "freeze": 5.0}
+# ... and a drifting reading's bias rate, its own random walk (units^2 / s^3): the drift's
+# bias follows the rate (_BiasFilter's fifth state)
+DRIFT_RATE_WALK = 1e-3
 # Which sensors a steady innovation on a channel accuses: the integrated rate or the measurement.
 SUSPECTS = {"N": "velocity or north position", "E": "velocity or east position",
             "D": "velocity or down position", "PHI": "rates or roll", "THE": "rates or pitch",
@@ -249,6 +256,8 @@ class NavHealth:
     identified: bool = False  # the faulty reading was identified with this update
     bias: float = math.nan  # the corrected reading's estimated bias (SI), nan otherwise
     cleared: str = ""  # the reading trusted again with this update (its fault went), else ""
+    # the drift test is on its way to flagging (above DRIFT_PENDING of its bound)
+    drift_pending: bool = False
 
 
 def euler_rates(phi: float, theta: float, pqr) -> np.ndarray:
@@ -272,26 +281,41 @@ def _rate_map(group: int, euler: np.ndarray) -> np.ndarray:
 
 
 class _BiasFilter:
-    """The pair's three integrated channels and one reading's bias: x = [s0 s1 s2 b].
+    """The pair's three integrated channels and one reading's bias: x = [s0 s1 s2 b], and for
+    a drifting reading its rate, x = [s0 s1 s2 b b'] (a ramp followed without lag: a random
+    walk lagged a 0.3 m/s/s drift on w by enough that the joint filter read the remainder as a
+    changed Zcol and Ncol, again and again over the flight).
 
-    predict  s += dt M (v - b e_k),  b random walk;  update  with the pair's three fixes."""
+    predict  s += dt M (v - b e_k),  b += dt b' (drift),  b (or b') random walk;
+    update   with the pair's three fixes."""
 
     def __init__(self, group: int, k: int, s0: np.ndarray, b0: float, p_b0: float,
-                 q: np.ndarray, r: np.ndarray, q_b: float) -> None:
+                 q: np.ndarray, r: np.ndarray, q_b: float, q_rate: float | None = None,
+                 p_rate0: float = 0.0) -> None:
         self.group, self.k = group, k
-        self.x = np.concatenate([s0, [b0]])
-        self.P = np.diag(np.concatenate([r, [p_b0]]))
-        self.q, self.r, self.q_b = q, r, q_b
+        self.n = 5 if q_rate is not None else 4
+        self.x = np.concatenate([s0, [b0], [0.0] * (self.n - 4)])
+        self.P = np.diag(np.concatenate([r, [p_b0], [p_rate0] * (self.n - 4)]))
+        self.q, self.r, self.q_b, self.q_rate = q, r, q_b, q_rate
 
     def step(self, dt: float, rate: np.ndarray, M: np.ndarray, z: np.ndarray) -> None:
         """rate: the pair's integrated rate from the raw readings (trapezoid)."""
-        F = np.eye(4)
+        n = self.n
+        F = np.eye(n)
         F[:3, 3] = -dt * M[:, self.k]
         x = self.x.copy()
         x[:3] += dt * rate - dt * M[:, self.k] * x[3]
+        if n == 5:
+            F[:3, 4] = -0.5 * dt * dt * M[:, self.k]
+            F[3, 4] = dt
+            x[:3] -= 0.5 * dt * dt * M[:, self.k] * x[4]
+            x[3] += dt * x[4]
         P = F @ self.P @ F.T
         P[np.diag_indices(3)] += self.q
         P[3, 3] += self.q_b * dt
+        if n == 5:
+            assert self.q_rate is not None
+            P[4, 4] += self.q_rate * dt
         y = z - x[:3]
         if self.group == 1:
             y = np.array([wrap_pi(v) for v in y])
@@ -859,8 +883,14 @@ class NavCheck:
         b0 = self._b0 if self._b0 is not None else 0.0
         p_b0 = 4.0 * SENSOR_SIGMA[c] ** 2 if self._b0 else (20.0 * SENSOR_SIGMA[c]) ** 2
         q = self.q_rate[chans] * 4e-4 + self.q_walk[chans] * 0.02  # per 20 ms sample
-        walk = BIAS_WALK[self.mode] * (1.0 if group == 0 else 1e-2)
-        self._bias = _BiasFilter(group, k, z.copy(), b0, p_b0, q, self.r[chans], walk)
+        scale = 1.0 if group == 0 else 1e-2
+        if self.mode == "drift":  # a ramp: bias and rate, the rate a slow walk
+            self._bias = _BiasFilter(group, k, z.copy(), b0, p_b0, q, self.r[chans],
+                                     BIAS_WALK["bias"] * scale, DRIFT_RATE_WALK * scale,
+                                     (20.0 * SENSOR_SIGMA[c]) ** 2)
+        else:
+            self._bias = _BiasFilter(group, k, z.copy(), b0, p_b0, q, self.r[chans],
+                                     BIAS_WALK[self.mode] * scale)
         self._b0 = None
         self._bias_rate_prev: np.ndarray | None = None
         if self.s is not None:
@@ -947,4 +977,4 @@ class NavCheck:
         bias = self._bias.x[3] if self._bias is not None else math.nan
         return NavHealth(float(t_s), nis, h.mean_nis, bound, self.inconsistent,
                          self.inconsistent != before, worst, self.sensor, self.mode, identified,
-                         float(bias))
+                         float(bias), drift_pending=self.drift_stat > DRIFT_PENDING * DRIFT_BOUND)
