@@ -129,6 +129,7 @@ DRIFT_MARGIN = 25.0
 # a velocity or rate that stepped this close to a position or angle drift's fitted onset is
 # the one, biased
 STEP_AT_ONSET_S = 0.3
+STEP_MATCH = 0.5  # ... and would drift it at its fitted rate, within this fraction
 DRIFT_BLOCK = 5  # the fit's samples averaged in blocks of this many (0.1 s at 50 Hz)
 # The drift test: while no reading is faulty, every DRIFT_EVERY_N samples the velocities' and
 # rates' drift is fitted to the last DRIFT_WINDOW_S (_drift_fit); the check flags when the
@@ -829,12 +830,25 @@ class NavCheck:
                      else (INTEGRAND[INTEGRATED.index(hint[0])],))
             near = [k for k in range(n, len(hist) - n + 1)
                     if abs(hist[k][0] - hint[3]) <= STEP_AT_ONSET_S]
+            if hint[0] in INTEGRATED:
+                ch = INTEGRATED.index(hint[0])
+                rate = hint[2] / max(hist[-1][0] - hint[3], 1e-3)  # the drift's, per second
+                M = _rate_map(group, hist[-1][1][6:9])
             for c in cands:
                 vl = [float(h[1][c]) for h in hist]
                 lim = JUMP_SIGMA * math.sqrt(2.0 / n) * SENSOR_SIGMA[c]
                 steps = [sum(vl[k:k + n]) / n - sum(vl[k - n:k]) / n for k in near]
-                if steps and max(map(abs, steps)) > lim:
-                    return SENSORS[c], "bias", max(steps, key=abs)
+                big = [st for st in steps if abs(st) > lim]
+                if hint[0] in INTEGRAND:
+                    if big:
+                        return SENSORS[c], "bias", max(big, key=abs)
+                    continue
+                # ... a step that makes that drift: a bias b on reading c drifts the channel
+                # at -M[ch, c] b (a manoeuvre's step near the onset does not, but by chance;
+                # the manoeuvre's own steps are on it too: the step that matches best)
+                miss = [(abs(-M[ch % 3, c % 3] * st - rate), st) for st in big]
+                if miss and min(miss)[0] <= STEP_MATCH * abs(rate):
+                    return SENSORS[c], "bias", min(miss)[1]
             return SENSORS[hint[0]], hint[1], hint[2]
         if first is not None and not (first[2] == "drift" and first[1] in INTEGRATED):
             return SENSORS[first[1]], first[2], first[3]
