@@ -550,6 +550,19 @@ def test_a_frozen_velocity_or_rate_in_flight_teaches_the_parameters_nothing(sens
 
 
 @pytest.mark.timeout(300)
+def test_a_drifting_height_rate_in_flight_is_followed_without_a_false_zcol():
+    """A w reading drifting 0.3 m/s/s from 20 s: found within 1.6 s and named a w drift (the
+    NIS test alone named it a w bias after 2.4 s), and corrected by a bias and its rate: a
+    random-walk bias lagged the ramp by enough that the joint filter read the remainder as a
+    changed Zcol and Ncol (FAULT Zcol, Ncol 6.7 s after the onset, and again and again)."""
+    m = _sensor_flight("W", "drift", 0.3, 35.0)
+    assert m["sensor_fault"] == ["W", "drift"], m["sensor_fault"]
+    assert 0.0 <= m["sensor_fault_detected_s"] <= 1.6
+    assert m["faults_reported"] == [], m["faults_reported"]
+    assert not m["crashed"] and m["max_path_error_m"] < 2.0, m["max_path_error_m"]
+
+
+@pytest.mark.timeout(300)
 @pytest.mark.parametrize("sensor", ["P", "PHI"])
 def test_a_reading_named_before_it_had_stood_still_is_renamed_frozen(sensor):
     """A frozen p or roll angle is flagged (0.18 s) before it has stood still for STUCK_N
