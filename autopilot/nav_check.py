@@ -723,7 +723,8 @@ class NavCheck:
         while self._hist and self._hist[0][0] < t_s - SHAPE_S:
             self._hist.popleft()
         self._drift_n += 1
-        if not self.sensor and self._drift_n >= DRIFT_EVERY_N:
+        if self.identify and not self.sensor and self._drift_n >= DRIFT_EVERY_N:
+            # (not in the shadow check of a faulty reading: it tests only its NIS)
             self._drift_n = 0
             self._drift_test(t_s)
         return self._health(t_s, float(nis_i.sum()), True, nis_i)
@@ -731,8 +732,7 @@ class NavCheck:
     def _drift_test(self, t_s: float) -> None:
         """The drift test (DRIFT_BOUND) on the last DRIFT_WINDOW_S of the history."""
         hist = [h for h in self._hist if h[0] >= max(t_s - DRIFT_WINDOW_S, self._drift_from)]
-        if len(hist) < 0.9 * DRIFT_WINDOW_S / max(hist[-1][0] - hist[-2][0], 1e-3) \
-                if len(hist) > 1 else True:
+        if len(hist) < 2 or hist[-1][0] - hist[0][0] < 0.9 * DRIFT_WINDOW_S:
             self.drift_stat, self._drift_best = 0.0, None
             return
         t = np.array([h[0] for h in hist])
