@@ -646,6 +646,7 @@ class NisMonitor:
 
     def reset(self) -> None:
         self._window: deque[tuple[float, float]] = deque()
+        self._values: deque[float] = deque()  # the window's NIS values alone (for fsum)
         self.inconsistent = False
 
     def bound(self, n: int) -> float:
@@ -656,14 +657,16 @@ class NisMonitor:
         """Add one NIS sample (NaN: no measurement update, skipped; +inf counts, as divergence)."""
         if not math.isnan(nis):
             self._window.append((float(t_s), float(nis)))
+            self._values.append(float(nis))
         while self._window and self._window[0][0] <= t_s - self.window_s:
             self._window.popleft()
+            self._values.popleft()
         n = len(self._window)
         before = self.inconsistent
         if n < self.min_samples:
             mean, bound = math.nan, math.nan
         else:
-            mean = math.fsum(v for _, v in self._window) / n  # fsum: no drift, inf-safe
+            mean = math.fsum(self._values) / n  # fsum: no drift, inf-safe
             bound = self.bound(n)
             self.inconsistent = mean > bound
         return NisHealth(float(t_s), mean, bound, n, self.inconsistent,

@@ -144,6 +144,7 @@ class JumpGLR:
         self.min_age_s = float(min_age_s)
         self._theta_rows: np.ndarray | None = None
         self._held = np.zeros(len(self.names) * self.slots, dtype=bool)
+        self._held_slice: slice | None = None  # _held's slots when they are one block
         self._nu_prec = np.zeros(len(self.names) * self.slots)  # 1 / sd^2 of nu's prior
         if air is not None:
             rows, held = air
@@ -153,6 +154,9 @@ class JumpGLR:
                                  f"({sorted(unknown)} not a hypothesis)")
             self._theta_rows = np.asarray(rows, dtype=int)
             self._held = np.repeat(np.array([h in held for h in self.names]), self.slots)
+            idx = np.flatnonzero(self._held)
+            if idx.size and idx[-1] - idx[0] + 1 == idx.size:  # one block of slots
+                self._held_slice = slice(int(idx[0]), int(idx[-1]) + 1)
             self._nu_prec = np.repeat(np.array([held[h] ** -2.0 if h in held else 0.0
                                                 for h in self.names]), self.slots)
         self.reset()
@@ -166,6 +170,7 @@ class JumpGLR:
         self.a = np.zeros(c)
         self.b = np.full(c, _TINY)  # (an empty or fresh slot: lambda = nu = 0)
         self.born = np.full(c, math.nan)  # onset time of each slot (nan: empty)
+        self._held_full = False  # every air slot has had its onset (none is empty)
         self._next = 0  # the slot the next onset takes (per hypothesis, round robin)
         self._next_t = -math.inf
         self._quiet_until = -math.inf
@@ -200,14 +205,24 @@ class JumpGLR:
         Fh = F * dt
         Phi = Fh * 0.25
         for k in (3.0, 2.0, 1.0):
-            Phi.flat[:: self.n + 1] += 1.0
+            Phi.reshape(-1)[:: self.n + 1] += 1.0  # (the diagonal, as a view)
             Phi = Fh @ Phi
             if k != 1.0:
                 Phi /= k
-        Phi.flat[:: self.n + 1] += 1.0
+        Phi.reshape(-1)[:: self.n + 1] += 1.0
         Ep = Phi @ self.E
-        held = self._held & ~np.isnan(self.born)
-        if dG is not None and self._theta_rows is not None and held.any():
+        held: np.ndarray | slice | None = None
+        if dG is not None and self._theta_rows is not None:
+            if self._held_full:  # every air slot has its onset: their block, as a view
+                held = self._held_slice
+            else:
+                mask = self._held & ~np.isnan(self.born)
+                held = mask if mask.any() else None
+                if held is not None and self._held_slice is not None and mask.sum() == (
+                        self._held_slice.stop - self._held_slice.start):
+                    self._held_full = True
+        if held is not None:
+            assert dG is not None and self._theta_rows is not None
             # their F is taken where the jump puts the filter (truth = mean + nu e), nu the
             # slot's size so far under its prior (a / (b + 1 / sd^2): a fresh slot's a / b is
             # noise): F + dF, dF e = v the parameter columns' change; exp of it to second order
@@ -218,8 +233,11 @@ class JumpGLR:
             r, m, _ = dG.shape
             dGd = (dG.reshape(r * m, self.n) @ (Eh * nu)).reshape(r, m, -1)  # (r, m, slots)
             v = (dGd * Eh[self._theta_rows][:, None, :]).sum(axis=0)  # dF e (m, slots)
-            Ep[:, held] += dt * (np.vstack((v, np.zeros((self.n - m, v.shape[1]))))
-                                 + (0.5 * dt) * (F[:, :m] @ v))
+            # dt (v + (dt / 2) F[:, :m] v), v padded with zero rows below m
+            T = (0.5 * dt) * (F[:, :m] @ v)
+            T[:m] += v
+            T *= dt
+            Ep[:, held] += T
         if K is not None and S is not None and y is not None:
             R = Ep[self.meas_index]  # rho = H e_k|k-1
             rhs = np.column_stack((y, R))

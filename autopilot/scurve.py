@@ -34,6 +34,12 @@ if TYPE_CHECKING:
     from autopilot.mission import Mission
 
 
+def _norm(x: np.ndarray) -> float:
+    """``float(np.linalg.norm(x))`` of a vector without its dispatch: the same sqrt(x . x)
+    it computes (the same float), for the shaper's four norms a cycle."""
+    return math.sqrt(float(x.dot(x)))
+
+
 @dataclass(frozen=True)
 class Blend:
     """The arc replacing the corner at ``corner`` between the unit leg directions t_in, t_out."""
@@ -213,19 +219,19 @@ class JerkShaper:
             a_ff[:2] = 0.0
             err[:2] = 0.0
             self.a[:2] = 0.0
-        if float(np.linalg.norm(a_ff)) > FF_MAX * accel:
+        if _norm(a_ff) > FF_MAX * accel:
             # far from a change the limits allow (a step, or a noisy target): not fed forward
             # but closed as an error, the shaper then a low-pass filter of the target
             a_ff, err = np.zeros(3), target - self.v
-        e = float(np.linalg.norm(err))
+        e = _norm(err)
         a_des = a_ff.copy()
         if e > 1e-12:
             a_des += err / e * min(sqrt_controller(e, SHAPE_GAIN, jerk), e / dt)
-        na = float(np.linalg.norm(a_des))
+        na = _norm(a_des)
         if na > accel:
             a_des *= accel / na
         da = a_des - self.a
-        nda = float(np.linalg.norm(da))
+        nda = _norm(da)
         if nda > jerk * dt:
             da *= jerk * dt / nda
         self.a = self.a + da

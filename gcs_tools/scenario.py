@@ -367,7 +367,8 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
                 break
         w_est = out.estimate.wind_ned_mps
         if w_est is not None and not truth.on_ground:
-            trace.wind_err.append(float(np.linalg.norm(w_est - truth.wind_ned_mps)))
+            dw = w_est - truth.wind_ned_mps  # (its norm as np.linalg.norm computes it)
+            trace.wind_err.append(math.sqrt(float(dw.dot(dw))))
             trace.wind_last = (w_est, truth.wind_ned_mps)
         plant.set_command(out.command.u, armed)
         plant.advance(dt_us)

@@ -76,3 +76,84 @@ def test_the_sensor_checks_prediction_and_window_sums_in_floats_are_numpys():
             run[:] = 0.0
         np.testing.assert_array_equal(nc._per_sum, run)
     assert len(window) > 10
+
+
+def test_the_jump_banks_air_slots_as_one_view_are_the_masked_ones():
+    """JumpGLR.update's air slots (their signatures taken where the jump puts the filter) as a
+    view of their block once every one has its onset, against the boolean mask it took before
+    (forced on a copy of the bank): the signatures, sums and jumps bit for bit over 400 steps
+    of a flight's Jacobian with random gains and innovations; and the padded update
+    dt (vstack(v, 0) + dt/2 F v) it replaced by one array written in place, equal bit for bit."""
+    import copy
+
+    from autopilot.core import FlightCore
+    from autopilot.core_config import CoreConfig
+    from autopilot.lib import model
+    from autopilot.messages import Measurement
+
+    core = FlightCore(model.load("hover"), CoreConfig())
+    assert core.jump is not None and core.jump._held_slice is not None
+    core.ekf.step(np.zeros(4), 0.02, Measurement.from_si(0.02, np.array([1.0, 0.2, 0.0]),
+                                                         np.zeros(3), np.zeros(3), np.zeros(3)))
+    F = core.ekf.core.F.copy()
+    n = F.shape[0]
+    assert np.abs(F).max() > 0.0
+    view, masked = copy.deepcopy(core.jump), copy.deepcopy(core.jump)
+    masked._held_slice = None  # never one block: the mask every step
+    rng = np.random.default_rng(21)
+    m = len(view.meas_index)
+    used_view = False
+    for k in range(400):
+        A = rng.normal(0.0, 1.0, (m, m))
+        S = A @ A.T + m * np.eye(m)
+        K = rng.normal(0.0, 0.05, (n, m))
+        y = rng.normal(0.0, 1.0, m)
+        dG = rng.normal(0.0, 0.1, (1, 13, n))
+        fused = k % 7 != 3
+        args = (0.02 * (k + 1), F, 0.02, K if fused else None, S, y)
+        jv = view.update(*args, dG=dG)
+        jm = masked.update(*args, dG=dG)
+        used_view |= view._held_full
+        for a, b in ((view.E, masked.E), (view.a, masked.a), (view.b, masked.b)):
+            np.testing.assert_array_equal(a, b)
+        assert (jv is None) == (jm is None)
+        if jv is not None:
+            assert (jv.name, jv.nu, jv.onset_s) == (jm.name, jm.nu, jm.onset_s)
+    assert used_view and not masked._held_full
+    for _ in range(200):
+        mm, c, dt = 13, 12, float(rng.uniform(0.001, 0.05))
+        v = rng.normal(0.0, 1.0, (mm, c))
+        Fm = rng.normal(0.0, 10.0, (n, mm))
+        Fv = Fm @ v
+        want = dt * (np.vstack((v, np.zeros((n - mm, c)))) + (0.5 * dt) * Fv)
+        T = (0.5 * dt) * Fv
+        T[:mm] += v
+        T *= dt
+        np.testing.assert_array_equal(T, want)
+
+
+def test_the_shapers_norm_and_the_nis_windows_sum_are_numpys_and_fsums():
+    """scurve._norm against float(np.linalg.norm(x)) bit for bit (zeros, tiny and huge
+    vectors); NisMonitor's mean from its values' own deque against math.fsum over the window's
+    (t, nis) pairs it replaced, NaN samples and the window's edge included."""
+    import math
+
+    from autopilot.fault_monitor import NisMonitor
+    from autopilot.scurve import _norm
+
+    rng = np.random.default_rng(13)
+    for _ in range(3000):
+        x = rng.normal(0.0, 1.0, 3) * rng.choice([0.0, 1e-160, 1e-8, 1.0, 1e150])
+        assert _norm(x) == float(np.linalg.norm(x))
+    mon = NisMonitor(8, window_s=2.0)
+    window: list[tuple[float, float]] = []
+    for k in range(600):
+        t = 0.02 * k
+        nis = math.nan if k % 11 == 5 else float(rng.chisquare(8) * rng.choice([1.0, 3.0]))
+        h = mon.update(t, nis)
+        if not math.isnan(nis):
+            window.append((t, nis))
+        window = [(s, v) for s, v in window if s > t - 2.0]
+        if len(window) >= mon.min_samples:
+            assert h.mean_nis == math.fsum(v for _, v in window) / len(window)
+            assert h.n == len(window)
