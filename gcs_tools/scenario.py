@@ -70,7 +70,7 @@ from autopilot.messages import Measurement, Setpoint
 from autopilot.mission import Mission, _point_to_polyline, path_error_m
 from autopilot.vehicle.commander import LandDetector, in_ground_effect, near_ground
 from gcs_tools import mission_files
-from gcs_tools.procs import launch, resolve_rerun
+from gcs_tools.procs import IDLE_PACE, launch, resolve_rerun
 from sitl.faults import SENSOR_CHANNELS, FaultSchedule, ModelFault, SensorFault, SensorMode
 from sitl.plant import InitialCondition, NavSensor, Plant, PlantConfig
 from sitl.sim_params import DEFAULT_NOISE
@@ -538,7 +538,12 @@ def run_mavlink(scn: Scenario, controller: str | None = None, seed: int | None =
     _write_params(scn, ctrl, seed, work)
     rerun = resolve_rerun(rerun, work)
     wall0 = time.monotonic()
-    with launch(work, sitl_args=("--model", scn.model), rerun=rerun) as gs:
+    # paced on the ground (IDLE_PACE, as the fleet's and the test stacks' vehicles): disarmed
+    # and flat out, the two processes took the CPU the ground station needed for the upload
+    # and the arming, the longer the more loaded the machine (a 52 s mission over MAVLink: 61
+    # s of the children's CPU and 72 s wall in the loaded test suite, 10 and 9 alone)
+    with launch(work, sitl_args=("--model", scn.model), rerun=rerun,
+                autopilot_args=IDLE_PACE) as gs:
         out = _fly_one(gs, scn, ctrl, progress)
         if after is not None:
             after(gs)
@@ -553,7 +558,7 @@ def run_fleet(scn: Scenario, n: int, controller: str | None = None, seed: int | 
     """The scenario on N vehicles at once (system ids 1..N, one ground station; vehicle K's
     plant seeded seed + K - 1, so each flies its own noise and turbulence): the metrics of
     run_mavlink per vehicle (``vehicles``: system id -> metrics), ``passed`` when all pass."""
-    from gcs_tools.procs import IDLE_PACE, MAX_VEHICLES, launch_fleet
+    from gcs_tools.procs import MAX_VEHICLES, launch_fleet
 
     if not isinstance(n, int) or not 1 <= n <= MAX_VEHICLES:
         raise ValueError(f"vehicles: {n!r} out of range (1..{MAX_VEHICLES})")

@@ -351,7 +351,7 @@ def run_mavlink_mission(spec: MissionSpec, seed: int, name: str = "m",
     import tempfile
 
     from gcs_tools import mission_files
-    from gcs_tools.procs import launch
+    from gcs_tools.procs import IDLE_PACE, launch
 
     scn = spec.as_scenario(name, seed)
     rec = MissionResult(name, 0, spec, transport="mavlink")
@@ -362,7 +362,7 @@ def run_mavlink_mission(spec: MissionSpec, seed: int, name: str = "m",
     types = ["SIM_STATE", "NAMED_VALUE_FLOAT", "STATUSTEXT", "MISSION_ITEM_REACHED",
              "EXTENDED_SYS_STATE", "ATTITUDE"]
     cpu0 = time.process_time()
-    with launch(work) as gs, gs.subscribe(types) as w:
+    with launch(work, autopilot_args=IDLE_PACE) as gs, gs.subscribe(types) as w:  # (as run_mavlink)
         items = mission_files.double_circle(*scenario.HOME, speed_mps=spec.speed_mps,
                                             radius_m=spec.radius_m)
         gs.mission.upload(items)
