@@ -135,7 +135,9 @@ def test_the_guard_refuses_a_program_and_a_flight_in_a_unit_test():
 def test_the_run_takes_the_longest_blocks_first_each_in_one_piece(request):
     """The collection order xdist hands out (conftest.schedule_order): each block (an xdist
     group, else a module) in one piece, the blocks by their cost in tests/durations.json."""
-    if request.config.getoption("failedfirst") or request.config.getoption("newfirst"):
+    # (the options are the cache plugin's: absent, False, under -p no:cacheprovider)
+    if request.config.getoption("failedfirst", False) or request.config.getoption("newfirst",
+                                                                                  False):
         pytest.skip("--ff / --nf put their own tests first")
     items = request.session.items
     costs = json.loads(conftest.DURATIONS.read_text())
