@@ -146,6 +146,12 @@ DRIFT_BOUND = 75.0
 # flights reach 0.63 of the bound
 DRIFT_PENDING = 0.8
 REWIND_S = 1.0  # a dropped position or angle restarts from its estimate this long before
+# ... or, named drifting from the drift test's fit, from its estimate this long before the
+# drift's fitted onset (a 0.1 s grid) when that is earlier: the estimate REWIND_S back had
+# taken up the drift since the onset. A theta drift of 0.02 rad/s named 4.3 s after it (first
+# named a q bias, then trusted again) restarted theta 0.05 rad off, and the joint filter read
+# the gravity that put on u as Xu 1.2-2.0: FAULT Xu 3.4 s later
+ONSET_MARGIN_S = 0.2
 # Re-arming: a reading found faulty is trusted again (no longer corrected or dropped) once the
 # same check run on the raw readings (the shadow, started when the reading is identified) has
 # had its window's mean NIS below REARM_RATIO of its bound, and the reading has not been stuck,
@@ -521,6 +527,7 @@ class NavCheck:
         self.monitor = NisMonitor(dof=len(CHANNELS), window_s=window_s, threshold=threshold)
         self.sensor = ""  # the reading found faulty, kept until it agrees again (or reset())
         self._named_t = -math.inf  # when it was named
+        self._onset: float | None = None  # a drift's fitted onset, for _start_fix
         self._drift_from = -math.inf  # the drift test's samples from (a fault's re-arming)
         self._reshape_t = -math.inf  # when a drift's naming is looked at again (RESHAPE_S)
         self.mode = ""
@@ -875,7 +882,11 @@ class NavCheck:
                 # drop the reading: its channel restarts from its estimate REWIND_S ago,
                 # carried to now by the integrated rate (the samples in between were faulty)
                 t_now = self._hist[-1][0]
-                old = [h for h in self._hist if h[0] <= t_now - REWIND_S] or [self._hist[0]]
+                back = t_now - REWIND_S
+                if self._onset is not None:  # (ONSET_MARGIN_S)
+                    back = min(back, self._onset - ONSET_MARGIN_S)
+                    self._onset = None
+                old = [h for h in self._hist if h[0] <= back] or [self._hist[0]]
                 t0, _, _, s0 = old[-1]
                 ch = INTEGRATED.index(c)
                 acc = s0[ch]
@@ -959,6 +970,9 @@ class NavCheck:
                                  0 if c < 3 else c]
             self.sensor, self.mode, b0 = self._identify(worst, hint)
             self._b0 = b0
+            # a position or angle named drifting from the drift test's fit: its onset
+            self._onset = hint[3] if hint is not None and self.mode == "drift" and \
+                SENSORS.index(self.sensor) in INTEGRATED else None
             self._pending = True
             self._named_t = t_s
             identified = True

@@ -156,6 +156,35 @@ def test_a_drifting_velocity_or_rate_is_found_within_about_a_second_and_named(ch
     assert np.mean(late) < 10.0, np.mean(late)  # flown on the corrected reading
 
 
+
+@pytest.mark.parametrize("value", [0.006, 0.01])
+def test_a_drifting_angle_restarts_from_before_the_drifts_onset(value):
+    """A pitch reading drifting slowly (rad/s) is dropped and the pitch dead-reckoned from the
+    rates, restarted from its estimate before the drift test's fitted onset: trusted again
+    after a while (its NIS stays low) and named again, it was restarted from its estimate
+    REWIND_S back, which had taken up seconds of the drift (0.034-0.052 rad off the truth; the
+    joint filter reads that as gravity on u, a false Xu). Within 0.02 rad of the truth."""
+
+    def fault(t, y):
+        if t < 10.0:
+            return y
+        y = y.copy()
+        y[7] += value * (t - 10.0)
+        return y
+
+    err: list[float] = []
+
+    def after(nc):
+        if nc.t_s is not None and nc.t_s > 15.0 and nc.s is not None:
+            err.append(abs(float(nc.s[4]) - 0.03 * math.cos(0.1 * nc.t_s)))  # (_flight's theta)
+
+    hs = _flight(np.random.default_rng(2), 20.0, fault, after)
+    named = [h for h in hs if h.identified]
+    assert named and all((h.sensor, h.mode) == ("THE", "drift") for h in named), named
+    assert named[0].t_s <= 11.5 and len(err) > 200
+    assert max(err) < 0.02, max(err)
+
+
 def _faults(spec):
     """fault(t, y) for _flight from (reading, mode, value, onset_s, cleared_s) tuples."""
     frozen = {}
