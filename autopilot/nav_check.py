@@ -66,7 +66,8 @@ three integrated channels and that reading's bias (a random walk, fast for a fro
 estimates the bias from the position or attitude fixes, and the reading minus the bias is used
 from then on (by the integrators, the joint filter, guidance). A position or angle reading
 found faulty is dropped: its channel is integrated from the (good) velocities or rates alone,
-restarted from its estimate of ``REWIND_S`` before the flag. The identification is reported
+restarted from its estimate of ``REWIND_S`` before the flag (a drift the drift test named:
+before its fitted onset, ``ONSET_MARGIN_S``). The identification is reported
 in :class:`NavHealth` (``sensor``, ``mode``): the correction is what the vehicle flies on
 (:meth:`NavCheck.correct`), until the fault goes.
 
@@ -879,7 +880,8 @@ class NavCheck:
         c = SENSORS.index(self.sensor)
         if c not in INTEGRAND:
             if self.s is not None and self._hist:
-                # drop the reading: its channel restarts from its estimate REWIND_S ago,
+                # drop the reading: its channel restarts from its estimate REWIND_S ago (or
+                # before a fitted drift's onset),
                 # carried to now by the integrated rate (the samples in between were faulty)
                 t_now = self._hist[-1][0]
                 back = t_now - REWIND_S
