@@ -645,8 +645,8 @@ class NisMonitor:
         self.reset()
 
     def reset(self) -> None:
-        self._window: deque[tuple[float, float]] = deque()
-        self._values: deque[float] = deque()  # the window's NIS values alone (for fsum)
+        self._times: deque[float] = deque()  # the window's samples: their times ...
+        self._values: deque[float] = deque()  # ... and NIS values (fsum takes these whole)
         self.inconsistent = False
 
     def bound(self, n: int) -> float:
@@ -656,12 +656,12 @@ class NisMonitor:
     def update(self, t_s: float, nis: float) -> NisHealth:
         """Add one NIS sample (NaN: no measurement update, skipped; +inf counts, as divergence)."""
         if not math.isnan(nis):
-            self._window.append((float(t_s), float(nis)))
+            self._times.append(float(t_s))
             self._values.append(float(nis))
-        while self._window and self._window[0][0] <= t_s - self.window_s:
-            self._window.popleft()
+        while self._times and self._times[0] <= t_s - self.window_s:
+            self._times.popleft()
             self._values.popleft()
-        n = len(self._window)
+        n = len(self._values)
         before = self.inconsistent
         if n < self.min_samples:
             mean, bound = math.nan, math.nan
