@@ -548,7 +548,20 @@ class NavCheck:
         self._shadow_t0 = math.inf
         self._agree_since = None
         bias = getattr(self, "_bias", None)
-        self._b0: float | None = None if bias is None else float(bias.x[3])
+        if bias is not None:
+            # the correction in force is held (a drift carried on at its rate, _held_bias)
+            # until it restarts: on the ground this is called every cycle, and a v drifting
+            # for 80 s (24 m/s of bias) went uncorrected there once the first reset had
+            # dropped the filter, until the controller, reading 79 ft/s, put the cyclic at its
+            # stops and tipped the helicopter over on the ground
+            self._b0: float | None = float(bias.x[3])
+            self._b0_rate = float(bias.x[4]) if bias.n == 5 else 0.0
+            self._b0_t: float | None = self.t_s
+            # ... and its variance then: the bias's, the rate's and the bias's walk per second
+            self._b0_var = (float(bias.P[3, 3]), float(bias.P[4, 4]) if bias.n == 5 else 0.0,
+                            bias.q_b)
+        elif not hasattr(self, "_b0"):
+            self._b0, self._b0_rate, self._b0_t = None, 0.0, None
         self.monitor.reset()
         # the window's per-channel NIS and their sum, as lists of floats (six of them: the
         # same sums as arrays', without numpy's per-call cost)
@@ -573,7 +586,9 @@ class NavCheck:
         self.drift_stat = 0.0  # its last statistic (what its fit explains)
         # ... and its (reading, mode, size, onset)
         self._drift_best: tuple[int, str, float, float] | None = None
-        self._pending = bias is not None  # the correction restarts with the next samples
+        # the correction restarts with the next samples (every reset: after the second, a
+        # faulty reading had gone uncorrected for good, the next mission's take-off included)
+        self._pending = bool(self.sensor)
 
     # -- the navigation solution ---------------------------------------------------------
     def correct(self, vel_body_mps, rates_radps, euler_rad, pos_ned_m):
@@ -618,6 +633,8 @@ class NavCheck:
         if c in INTEGRAND:
             if self._bias is not None:
                 y[c] -= self._bias.x[3]
+            elif self._b0 is not None:  # (its correction restarting: the bias it had)
+                y[c] -= self._held_bias()
         else:
             ch = INTEGRATED.index(c)
             if s_pred is not None:
@@ -625,6 +642,14 @@ class NavCheck:
             elif self.s is not None and self.t_s is not None:
                 y[c] = self.s[ch]  # the caller carries it to now (predict)
         return y
+
+    def _held_bias(self) -> float:
+        """The bias of a velocity or rate reading whose correction is restarting (after a
+        reset): the estimate it had, a drift carried to the last sample at its rate."""
+        b = self._b0 if self._b0 is not None else 0.0
+        if self._b0_t is not None and self.t_s is not None:
+            b += self._b0_rate * (self.t_s - self._b0_t)
+        return b
 
     # -- the cycle -----------------------------------------------------------------------
     def update(self, t_s: float, vel_body_mps, rates_radps, euler_rad, pos_ned_m) -> NavHealth:
@@ -678,7 +703,7 @@ class NavCheck:
         self._per_channel, self._per_sum = shadow._per_channel, shadow._per_sum
         self.cleared, self.sensor, self.mode = self.sensor, "", ""
         self._drift_from = t_s  # (the history before is of the fault that went)
-        self._bias, self._b0, self._pending = None, None, False
+        self._bias, self._b0, self._b0_t, self._pending = None, None, None, False
         self._shadow, self._agree_since = None, None
         self.inconsistent = False
         return NavHealth(float(t_s), sh.nis, sh.mean_nis, sh.bound, False, h.inconsistent,
@@ -701,9 +726,11 @@ class NavCheck:
         rate_now = None
         if not first and self.s is not None:
             y_int = raw
-            if self.sensor and SENSORS.index(self.sensor) in INTEGRAND and self._bias is not None:
+            if self.sensor and SENSORS.index(self.sensor) in INTEGRAND and (
+                    self._bias is not None or self._b0 is not None):
                 y_int = raw.copy()
-                y_int[SENSORS.index(self.sensor)] -= self._bias.x[3]
+                y_int[SENSORS.index(self.sensor)] -= (
+                    self._bias.x[3] if self._bias is not None else self._held_bias())
             rate_now = self._rates(y_int)
             if self.sensor:
                 s_pred = self.s + dt * 0.5 * (self.rate_prev + rate_now)
@@ -907,8 +934,13 @@ class NavCheck:
         group, k = divmod(c, 3)
         z = raw[[9, 10, 11]] if group == 0 else raw[[6, 7, 8]]
         chans = slice(0, 3) if group == 0 else slice(3, 6)
-        b0 = self._b0 if self._b0 is not None else 0.0
+        b0 = self._held_bias()
+        rate0 = self._b0_rate if self._b0_t is not None else 0.0
         p_b0 = 4.0 * SENSOR_SIGMA[c] ** 2 if self._b0 else (20.0 * SENSOR_SIGMA[c]) ** 2
+        if self._b0_t is not None and self.t_s is not None:  # held since a reset: as predicted
+            held = self.t_s - self._b0_t
+            p_bb, p_rr, q_b = self._b0_var
+            p_b0 = max(p_b0, p_bb + p_rr * held * held + q_b * held)
         q = self.q_rate[chans] * 4e-4 + self.q_walk[chans] * 0.02  # per 20 ms sample
         scale = 1.0 if group == 0 else 1e-2
         if self.mode == "drift":  # a ramp: bias and rate, the rate a slow walk
@@ -918,7 +950,9 @@ class NavCheck:
         else:
             self._bias = _BiasFilter(group, k, z.copy(), b0, p_b0, q, self.r[chans],
                                      BIAS_WALK[self.mode] * scale)
-        self._b0 = None
+        if self.mode == "drift":
+            self._bias.x[4] = rate0  # (a drift's correction restarted: at the rate it had)
+        self._b0, self._b0_t = None, None
         self._bias_rate_prev: np.ndarray | None = None
         if self.s is not None:
             self.s[chans] = z  # the fixes are good: the integrators restart on them
@@ -971,7 +1005,7 @@ class NavCheck:
                 worst = CHANNELS[INTEGRATED.index(c) if c in INTEGRATED else
                                  0 if c < 3 else c]
             self.sensor, self.mode, b0 = self._identify(worst, hint)
-            self._b0 = b0
+            self._b0, self._b0_t = b0, None
             # a position or angle named drifting from the drift test's fit: its onset
             self._onset = hint[3] if hint is not None and self.mode == "drift" and \
                 SENSORS.index(self.sensor) in INTEGRATED else None
@@ -985,7 +1019,7 @@ class NavCheck:
             # bias was corrected by a slow bias and the helicopter crashed; a frozen roll was
             # named a p bias
             self.sensor, self.mode = SENSORS[stuck[0]], "freeze"
-            self._bias, self._b0, self._pending = None, None, True
+            self._bias, self._b0, self._b0_t, self._pending = None, None, None, True
             self._named_t = t_s
             identified = True
         elif self.identify and self.mode == "drift" and t_s >= self._reshape_t and \
@@ -1001,7 +1035,7 @@ class NavCheck:
             shape = _drift_shape(group, list(self._hist))
             if shape is not None and shape[0] in INTEGRAND:
                 self.sensor, self.mode = SENSORS[shape[0]], shape[1]
-                self._bias, self._b0, self._pending = None, shape[2], True
+                self._bias, self._b0, self._b0_t, self._pending = None, shape[2], None, True
                 self._named_t = t_s
                 identified = True
         bias = self._bias.x[3] if self._bias is not None else math.nan

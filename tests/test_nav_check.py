@@ -185,6 +185,47 @@ def test_a_drifting_angle_restarts_from_before_the_drifts_onset(value):
     assert max(err) < 0.02, max(err)
 
 
+@pytest.mark.parametrize("channel,mode,value", [(0, "drift", 0.3), (1, "bias", 1.5),
+                                                (3, "drift", 0.01)])
+def test_a_corrected_reading_stays_corrected_through_a_landing_and_after_it(channel, mode,
+                                                                           value):
+    """On the ground the check is reset every cycle (the ground's contact is not in its
+    kinematics). A reading found faulty stays corrected meanwhile, by the bias it had (a drift
+    carried on at its rate), and its correction restarts once the resets stop (the next
+    take-off). Before, the second reset dropped the correction for good: a v drifting for
+    80 s went uncorrected on the ground (79 ft/s read), the controller put the cyclic at its
+    stops and the helicopter tipped over; a next mission would have flown on the raw reading."""
+    last: dict = {}
+
+    def fault(t, y):
+        if t >= 10.0:
+            y = y.copy()
+            y[channel] += value * (t - 10.0) if mode == "drift" else value
+        last["t"], last["y"] = t, y.copy()
+        return y
+
+    truth = {0: lambda t: 2.0 + math.sin(0.3 * t), 1: lambda t: 0.3 * math.cos(0.5 * t),
+             3: lambda t: 0.1 * math.cos(0.5 * t)}[channel]
+    err: list[tuple[float, float]] = []
+
+    def after(nc):
+        t, y = last["t"], last["y"]
+        vb, pqr, _, _ = nc.correct(y[0:3], y[3:6], y[6:9], y[9:12])
+        err.append((t, float(np.concatenate([vb, pqr])[channel]) - truth(t)))
+        if 20.0 <= t < 23.0:
+            nc.reset()  # landed: before every update, as FlightCore.step does
+
+    hs = _flight(np.random.default_rng(2), 30.0, fault, after)
+    assert hs[-1].sensor == SENSORS[channel], [(h.t_s, h.sensor) for h in hs if h.identified]
+    e = np.array(err)
+    sig = nav_check.SENSOR_SIGMA[channel]
+    before = np.abs(e[(e[:, 0] >= 15.0) & (e[:, 0] < 20.0), 1]).max()
+    for a, b in ((20.0, 23.0), (23.0, 24.0), (24.0, 30.0)):  # on the ground, lifting, flying
+        worst = np.abs(e[(e[:, 0] >= a) & (e[:, 0] < b), 1]).max()
+        assert worst < max(1.5 * before, 5.0 * sig), (a, b, worst, before)
+    assert hs[-1].bias == pytest.approx(value * 20.0 if mode == "drift" else value, rel=0.1)
+
+
 def _faults(spec):
     """fault(t, y) for _flight from (reading, mode, value, onset_s, cleared_s) tuples."""
     frozen = {}
