@@ -311,6 +311,12 @@ class FlightCore:
             return pos, body_to_ned(*euler) @ vb, euler
         return self.nav.navigation(meas.t_s, vb, pqr, euler, pos)
 
+    def vertical_speed_sd(self) -> float:
+        """What a corrected velocity reading adds to the uncertainty of :meth:`navigation`'s
+        vertical speed (m/s; 0 with sound readings or the check off): the land detector's
+        allowance (:meth:`NavCheck.vertical_speed_sd`)."""
+        return 0.0 if self.nav is None else self.nav.vertical_speed_sd()
+
     def arm(self) -> None:
         """A fresh arming (a new mission): the MPC gets its chance again, the fault monitor's
         timers restart, and the parameter belief is re-opened: every variance at least its

@@ -643,6 +643,20 @@ class NavCheck:
                 y[c] = self.s[ch]  # the caller carries it to now (predict)
         return y
 
+    def vertical_speed_sd(self) -> float:
+        """The standard deviation the correction of a faulty velocity reading adds to the
+        vertical speed (m/s; NED down, as :meth:`navigation` gives it): the bias filter's, along
+        the reading's axis; 0 while no velocity reading is corrected. A frozen w is rebuilt
+        from the height fixes alone (its "bias" walks fast: the whole motion of the true w),
+        and reads 0.1-0.4 m/s of noise at rest: the land detector allows for it."""
+        bf = self._bias
+        if bf is None or bf.group != 0 or not self.sensor:
+            return 0.0
+        phi, theta = (self._last[6], self._last[7]) if self._last is not None else (0.0, 0.0)
+        row = (-math.sin(theta), math.sin(phi) * math.cos(theta),
+               math.cos(phi) * math.cos(theta))  # the down row of body_to_ned
+        return abs(row[bf.k]) * math.sqrt(max(float(bf.P[3, 3]), 0.0))
+
     def _held_bias(self) -> float:
         """The bias of a velocity or rate reading whose correction is restarting (after a
         reset): the estimate it had, a drift carried to the last sample at its rate."""

@@ -261,13 +261,15 @@ def plant_and_sensor(scn: Scenario, seed: int | None = None
 
 def detect_landed(land: LandDetector | None, truth, pos_ned_m: np.ndarray,
                   vel_ned_mps: np.ndarray, armed: bool, phase: str,
-                  descent_mps: float) -> tuple[bool, bool]:
+                  descent_mps: float, vz_sd_mps: float = 0.0) -> tuple[bool, bool]:
     """(landed, resting) this cycle, as the vehicle's land detector reads what guidance steers
-    by (FlightCore.navigation: a faulty reading corrected or dropped), with guidance's last
-    phase and descent; with no detector, the plant's contact switch (both)."""
+    by (FlightCore.navigation: a faulty reading corrected or dropped; vz_sd_mps what the
+    correction adds to the vertical speed's uncertainty, FlightCore.vertical_speed_sd), with
+    guidance's last phase and descent; with no detector, the plant's contact switch (both)."""
     if land is None:
         return truth.on_ground, truth.on_ground
-    land.update(-float(pos_ned_m[2]), float(vel_ned_mps[2]), armed, phase, descent_mps)
+    land.update(-float(pos_ned_m[2]), float(vel_ned_mps[2]), armed, phase, descent_mps,
+                vz_sd_mps)
     return land.landed, land.resting
 
 
@@ -331,7 +333,8 @@ def run_inproc(scn: Scenario, controller: str | None = None, seed: int | None = 
             oracle_set = True
         if guidance is not None:
             pos, vel, g_euler = core.navigation(meas)  # filtered, a faulty reading corrected
-            landed, resting = detect_landed(land, truth, pos, vel, armed, phase, descent)
+            landed, resting = detect_landed(land, truth, pos, vel, armed, phase, descent,
+                                            core.vertical_speed_sd())
             sp, status = guidance.update(t, pos, vel, g_euler, landed)
             phase, descent = status.phase, sp.w_fps * FT_TO_M
             if stop is None:  # the path errors are taken together after the flight

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from autopilot import ap_params
@@ -306,6 +307,28 @@ def test_no_ground_contact_before_the_descent_begins_above_0_5_m_or_while_sinkin
     assert not c.resting
     descend(c, 10, 0.3, vz=0.02, asked=0.2)
     assert c.resting and not c.landed
+
+
+def test_a_landing_read_through_a_corrected_vertical_speed_is_confirmed_allowing_for_its_noise():
+    # a frozen w rebuilt from the height fixes reads 0.1-0.4 m/s of noise at rest (the sensor
+    # check's bias filter): the land detector, asking under 0.2 m/s for 0.5 s, never confirmed
+    # the landing, and the mission never ended. Told that noise (sd 0.15 m/s here), it allows
+    # VZ_SD_K of it; without it the same readings are not a landing, and neither is a descent
+    # faster than the allowance
+    rng = np.random.default_rng(4)
+    vz = 0.15 * rng.standard_normal(200)
+    c = flying(Commander(CommanderConfig(cycle_s=CYCLE)))
+    for v in vz:
+        c.detect_landed(0.05, float(v), "land", 0.3)
+    assert not c.landed
+    c = flying(Commander(CommanderConfig(cycle_s=CYCLE)))
+    for v in vz:
+        c.detect_landed(0.05, float(v), "land", 0.3, vz_sd_mps=0.15)
+    assert c.landed
+    c = flying(Commander(CommanderConfig(cycle_s=CYCLE)))
+    for v in vz:
+        c.detect_landed(0.05, 0.8 + float(v), "land", 0.3, vz_sd_mps=0.15)
+    assert not c.landed
 
 
 # -- failsafes ------------------------------------------------------------------------------

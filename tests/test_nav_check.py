@@ -226,6 +226,37 @@ def test_a_corrected_reading_stays_corrected_through_a_landing_and_after_it(chan
     assert hs[-1].bias == pytest.approx(value * 20.0 if mode == "drift" else value, rel=0.1)
 
 
+def test_a_frozen_vertical_velocity_tells_the_land_detector_how_uncertain_its_correction_is():
+    """The correction of a frozen w comes from the height fixes alone: vertical_speed_sd says
+    how noisy (what the land detector allows for); 0 while the readings are sound and for a
+    fault that is not a velocity's."""
+    sd: list[tuple[float, float]] = []
+
+    def freeze_w(t, y):
+        if t >= 10.0:
+            y = y.copy()
+            y[2] = -0.5
+        return y
+
+    _flight(np.random.default_rng(3), 20.0, freeze_w,
+            lambda nc: sd.append((nc.t_s, nc.vertical_speed_sd())))
+    before = [v for t, v in sd if t < 10.0]
+    after = [v for t, v in sd if t > 12.0]
+    assert max(before) == 0.0
+    assert 0.05 < min(after) and max(after) < 1.0, (min(after), max(after))
+    sd.clear()
+
+    def bias_r(t, y):
+        if t >= 10.0:
+            y = y.copy()
+            y[5] += 0.1
+        return y
+
+    hs = _flight(np.random.default_rng(3), 15.0, bias_r,
+                 lambda nc: sd.append((nc.t_s, nc.vertical_speed_sd())))
+    assert hs[-1].sensor == "R" and max(v for _, v in sd) == 0.0
+
+
 def _faults(spec):
     """fault(t, y) for _flight from (reading, mode, value, onset_s, cleared_s) tuples."""
     frozen = {}

@@ -146,7 +146,8 @@ class ActionsMixin(VehicleState):
         phase = self._status.phase if self._status is not None else "idle"
         sp = self._last_sp
         self.commander.detect_landed(alt, vz, phase,
-                                     0.0 if sp is None else sp.w_fps * FT_TO_M)
+                                     0.0 if sp is None else sp.w_fps * FT_TO_M,
+                                     self.core.vertical_speed_sd())
 
     def _ekf_health(self, est: StateEstimate) -> None:
         self.tell(self.commander.ekf_health(est.t_s, est.nis))

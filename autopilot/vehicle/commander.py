@@ -67,6 +67,12 @@ LIFT_OFF_CLEAR = 3.0  # ... or above this many times it at once: flying
 GROUND_CONTACT_ALT_M = 0.5  # landing, below this ...
 GROUND_CONTACT_SPEED_FRAC = 0.5  # ... slower than this fraction of the descent asked for ...
 GROUND_CONTACT_S = 0.2  # ... for this long: ground contact
+# The landing's "slower than": than ON_GROUND_VZ_MPS plus this many standard deviations of
+# the vertical speed's correction (a frozen w rebuilt from the height fixes reads 0.1-0.4 m/s
+# of noise at rest, and a landing with it was never confirmed: the mission never ended); 0
+# with sound readings. Not the ground contact's (resting the states early, a frozen u slid
+# 0.35 m sideways touching down)
+VZ_SD_K = 3.0
 
 # Near the ground the flight core is told so (pure functions of the navigation altitude and
 # guidance's phase, the vehicle's loop and the in-process flights alike)
@@ -212,10 +218,13 @@ class LandDetector:
         self.settle_for = 0.0  # lifting: time back on the ground, low and slow, so far
 
     def update(self, alt_m: float, vz_mps: float, armed: bool, phase: str,
-               descent_mps: float = 0.0) -> LandedState:
+               descent_mps: float = 0.0, vz_sd_mps: float = 0.0) -> LandedState:
         """One cycle: alt_m above home, vz_mps down; ``phase`` is guidance's (the last one),
-        ``descent_mps`` the vertical speed it asked for (down; the last cycle's setpoint)."""
-        on_ground_now = alt_m < ON_GROUND_ALT_M and abs(vz_mps) < ON_GROUND_VZ_MPS
+        ``descent_mps`` the vertical speed it asked for (down; the last cycle's setpoint);
+        ``vz_sd_mps`` what a corrected velocity reading adds to vz_mps's uncertainty
+        (FlightCore.vertical_speed_sd; VZ_SD_K)."""
+        allow = VZ_SD_K * vz_sd_mps
+        on_ground_now = alt_m < ON_GROUND_ALT_M and abs(vz_mps) < ON_GROUND_VZ_MPS + allow
         landing = not self.landed and phase in ("land", "land_approach")
         slow = min(ON_GROUND_VZ_MPS, GROUND_CONTACT_SPEED_FRAC * descent_mps)
         # a descent that stops, not one yet to begin (a LAND from a hover below 0.5 m: held at
@@ -400,9 +409,9 @@ class Commander:
 
     # -- the land detector ---------------------------------------------------------------
     def detect_landed(self, alt_m: float, vz_mps: float, phase: str,
-                      descent_mps: float = 0.0) -> LandedState:
+                      descent_mps: float = 0.0, vz_sd_mps: float = 0.0) -> LandedState:
         """One control cycle of the land detector (module docstring)."""
-        return self.land.update(alt_m, vz_mps, self.armed, phase, descent_mps)
+        return self.land.update(alt_m, vz_mps, self.armed, phase, descent_mps, vz_sd_mps)
 
     def mission_progress(self, mission_complete: bool) -> Decision:
         """After a cycle: a mission complete and landed disarms."""

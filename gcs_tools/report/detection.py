@@ -301,7 +301,8 @@ def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.See
         meas = Measurement.from_si(tt, nav.vel_body_mps, nav.rates_radps, nav.euler_rad,
                                    nav.pos_ned_m)
         pos, vel, euler = core.navigation(meas)  # filtered, a faulty reading corrected
-        landed, resting = detect_landed(land, truth, pos, vel, True, phase, descent)
+        landed, resting = detect_landed(land, truth, pos, vel, True, phase, descent,
+                                        core.vertical_speed_sd())
         sp, status = guidance.update(tt, pos, vel, euler, landed)
         phase, descent = status.phase, sp.w_fps * FT_TO_M
         d = float(_point_to_polyline(truth.pos_ned_m[None, :], poly)[0])
