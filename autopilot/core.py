@@ -66,14 +66,14 @@ from autopilot.core_config import (  # re-exported: autopilot.core.CoreConfig is
     CoreConfig,
 )
 from autopilot.estimation import DEFAULT_THETA_P0, DEFAULT_WIND_P0, JointEKF
-from autopilot.estimation.joint import MEAS_INDEX
+from autopilot.estimation.joint import MEAS_INDEX, MEAS_STATES
 from autopilot.fault_monitor import FaultMonitor
 from autopilot.hinf import HinfController, LoopShape
 from autopilot.innovation_test import InnovationStepTest
 from autopilot.jump_glr import Jump, JumpGLR, directions_for
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, system_matrices
-from autopilot.lib.units import FT_TO_M
+from autopilot.lib.units import FT_TO_M, M_TO_FT
 from autopilot.messages import ActuatorCommand, FaultReport, Measurement, Setpoint, StateEstimate
 from autopilot.mpc import (
     DEFAULT_DISTURBANCE_GAIN,
@@ -311,6 +311,25 @@ class FlightCore:
             return pos, body_to_ned(*euler) @ vb, euler
         return self.nav.navigation(meas.t_s, vb, pqr, euler, pos)
 
+    def _correction_noise(self) -> tuple[int, float] | None:
+        """Before the filter's update: a frozen velocity or rate reading, rebuilt by the
+        sensor check, is fused with the variance of its correction added to its own (the bias
+        filter's, NavCheck.correction_var: a frozen p rebuilt from the roll fixes, late, and
+        fused as if measured, set the roll loop swinging, p at 7 rad/s). Returns (row,
+        variance to restore after the update), or None when nothing was changed."""
+        cv = None if self.nav is None else self.nav.correction_var()
+        if cv is None:
+            return None
+        c, var = cv
+        name = MEAS_STATES[c]
+        if name not in self.ekf.measured:
+            return None
+        i = self.ekf.measured.index(name)
+        scale = M_TO_FT if c < 3 else 1.0
+        base = float(self.ekf.R[i, i])
+        self.ekf.R[i, i] = base + var * scale * scale
+        return i, base
+
     def vertical_speed_sd(self) -> float:
         """What a corrected velocity reading adds to the uncertainty of :meth:`navigation`'s
         vertical speed (m/s; 0 with sound readings or the check off): the land detector's
@@ -430,12 +449,15 @@ class FlightCore:
                 if start + 1e-9 < until <= meas.t_s + 1e-9:
                     self.ekf.predict(u_held, until - start)
                     rest = meas.t_s - until
+            R_row = self._correction_noise()  # a corrected reading: its correction's noise
             if rest > 1e-9:
                 est = self.ekf.step(self.u_prev, rest, meas if finite else None, gate=gate)
             else:
                 if finite:
                     self.ekf.update(meas, gate)
                 est = self.ekf.estimate()
+            if R_row is not None:
+                self.ekf.R[R_row[0], R_row[0]] = R_row[1]
             if freeze_theta:
                 self.ekf.set_theta_belief(theta, P_tt)
                 est = self.ekf.estimate()

@@ -643,6 +643,19 @@ class NavCheck:
                 y[c] = self.s[ch]  # the caller carries it to now (predict)
         return y
 
+    def correction_var(self) -> tuple[int, float] | None:
+        """(the frozen velocity or rate reading, as its index in SENSORS (0-5), the variance
+        its correction adds: the bias filter's, SI units squared), or None while no velocity
+        or rate reading is frozen and corrected by a running bias filter. Only a frozen one:
+        it says nothing, and its "bias" walks with the whole motion of the true value. A
+        biased or drifting reading still measures the motion; fused with its correction's
+        variance too, a w drift raised false Zcol and Ncol faults (the model, then trusted
+        over the reading, took up the drift's remainder)."""
+        bf = self._bias
+        if bf is None or not self.sensor or self.mode != "freeze":
+            return None
+        return 3 * bf.group + bf.k, max(float(bf.P[3, 3]), 0.0)
+
     def vertical_speed_sd(self) -> float:
         """The standard deviation the correction of a faulty velocity reading adds to the
         vertical speed (m/s; NED down, as :meth:`navigation` gives it): the bias filter's, along

@@ -637,12 +637,15 @@ def test_a_gyro_or_attitude_bias_in_flight_is_named_on_its_own_axis(sensor, valu
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("sensor", ["U", "R"])
+@pytest.mark.parametrize("sensor", ["U", "P", "R"])
 def test_a_frozen_velocity_or_rate_in_flight_teaches_the_parameters_nothing(sensor):
     """A frozen velocity or rate is flown on a reading rebuilt from the fixes (a fast-walking
     bias), lagged and noisy: learnt from, a frozen u raised FAULT Xu 2.7 s after the onset
     (and three more in the flight, Xu once at its bound 5.0) and a frozen r FAULT Zcol and
-    Ncol 3.3 s after it. The parameters are held while it stays frozen."""
+    Ncol 3.3 s after it. The parameters are held while it stays frozen, and the rebuilt
+    reading is fused with its own noise (the bias filter's variance added to the sensor's):
+    fused as if measured, a frozen p rebuilt from the roll fixes, late, set the roll loop
+    swinging within a second (p to 7 rad/s, 6 m off the path by 35 s)."""
     m = _sensor_flight(sensor, "freeze", 0.0, 35.0)
     assert m["sensor_fault"] == [sensor, "freeze"], m["sensor_fault"]
     assert 0.0 <= m["sensor_fault_detected_s"] <= 1.0
