@@ -102,6 +102,9 @@ SOLVE_TIMES_KEPT = 3000  # one minute at 50 Hz
 # the readings the sensor check corrects (velocities and rates: their bias estimated from
 # the fixes) rather than drops (positions and angles: integrated from the good rates)
 _RECONSTRUCTED = frozenset(SENSORS[i] for i in INTEGRAND)
+# the dropped readings the joint filter measures (the attitude: gravity couples it into the
+# velocities' dynamics)
+_DROPPED_ATTITUDE = frozenset(("PHI", "THE"))
 
 # FlightCore.step's lead_s: at most this far ahead (a longer delay is a late cycle, not a
 # delay to predict across), in RK4 sub-steps of at most LEAD_STEP_S
@@ -836,6 +839,12 @@ class FlightCore:
         parameters go back to their belief before it and are held again, until the check
         trusts the reading again (CoreConfig.sensor_rearm_s) or the correction settles."""
         settle = self.config.sensor_settle_s
+        if nav.sensor in _DROPPED_ATTITUDE and not nav.cleared:
+            # a dropped roll or pitch: dead-reckoned from the rates, its error a random walk
+            # (0.006 rad a minute from a 0.005 rad/s gyro), which gravity puts on the
+            # velocities: learnt from, a frozen theta taught Xu 0.03 over 55 s, then FAULT Xu
+            # (theta 0.011 rad off). Held for as long as the reading stays dropped
+            return True
         if nav.mode == "freeze" and nav.sensor in _RECONSTRUCTED:
             # a frozen velocity or rate: what the filter is fed in its place is rebuilt from
             # the position or attitude fixes (a fast-walking bias), lagged and noisy: learnt

@@ -654,6 +654,24 @@ def test_a_frozen_velocity_or_rate_in_flight_teaches_the_parameters_nothing(sens
 
 
 @pytest.mark.timeout(300)
+def test_a_dropped_pitch_reading_in_flight_teaches_the_parameters_nothing():
+    """A pitch reading found faulty is dropped and the pitch dead-reckoned from q: its error a
+    random walk that gravity puts on u. Learnt from, a frozen theta taught Xu 0.03 over 55 s,
+    then FAULT Xu (seed 2 of the sensor bench); here Xu moved by 0.05 within 15 s. The
+    parameters are held while it stays dropped, and the flight goes on."""
+    scn = dataclasses.replace(scenario.load("sensor-bias-u"), name="sensor-freeze-THE",
+                              faults=[{"sensor": "THE", "mode": "freeze", "value": 0.0,
+                                       "at_s": 20.0}], duration_s=35.0, criteria={})
+    rec: list = []
+    m = scenario.run_inproc(scn, seed=2, record=rec)
+    assert m["sensor_fault"] == ["THE", "freeze"] and m["faults_reported"] == []
+    named = next(t for t, _, out in rec if out.nav is not None and out.nav.identified)
+    theta = [out.estimate.theta for t, _, out in rec if t > named + 0.1]
+    assert np.ptp(np.array(theta), axis=0).max() < 1e-9, np.ptp(np.array(theta), axis=0)
+    assert not m["crashed"] and m["max_path_error_m"] < 1.0, m["max_path_error_m"]
+
+
+@pytest.mark.timeout(300)
 def test_a_drifting_height_rate_in_flight_is_followed_without_a_false_zcol():
     """A w reading drifting 0.3 m/s/s from 20 s: found within 1.6 s and named a w drift (the
     NIS test alone named it a w bias after 2.4 s), and corrected by a bias and its rate: a
