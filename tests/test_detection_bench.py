@@ -170,6 +170,30 @@ def test_a_fault_mission_then_a_windy_one_with_the_estimator_carried_over(still)
 
 
 @pytest.mark.inproc
+def test_a_velocity_bias_still_there_in_the_next_mission_is_flown_through_from_its_take_off():
+    """Given a u reading biased 1.5 m/s from 20 s into a mission (found and corrected), When
+    the same flight core lands, arms again and flies the next mission with the bias still
+    there from its start, Then that mission completes on the path as the first did, with no
+    new report. (On the ground the sensor check is reset every cycle; the second reset
+    dropped the correction for good, and the next mission took off on the raw reading: timed
+    out, 5.8 m rms off the path.)"""
+    bias = ("U", "bias", 1.5)
+    chain = det.Chain("sensor-carry",
+                      (det.MissionSpec(2.0, CALM, radius_m=5.0, sensor_fault=(*bias, 20.0)),
+                       det.MissionSpec(2.0, CALM, radius_m=5.0, sensor_fault=(*bias, 0.0))),
+                      seed=5)
+    named: list = []
+    res = det.run_chain(chain, lambda core, rec: named.append(core.sensor_fault[:2]))
+    assert [r.outcome for r in res] == ["completed", "completed"]
+    assert named == [("U", "bias")] * 2
+    assert len(res[0].sensor_reports) == 1 and res[1].sensor_reports == []
+    assert res[0].reports == [] and res[1].reports == []
+    first, second = (r.rms_path_error_m for r in res)
+    assert first is not None and second is not None
+    assert second < max(2.0 * first, 0.3), (first, second)
+
+
+@pytest.mark.inproc
 def test_a_calm_xu_fault_after_a_windy_mission_is_identified_within_10_s():
     """Given a fast circle in 4.4 m/s of wind, When the same flight core flies the next mission
     in calm air and Xu steps to 1.53 at 48 s (the short campaign's chain c10, seed 13), Then

@@ -98,6 +98,9 @@ class MissionSpec:
     fault_value: float | None = None
     onset_s: float | None = None  # after the mission start
     radius_m: float = 10.0
+    # a sensor fault (reading, mode, value, onset s; the plant's sensor fault keys), not drawn
+    # by the campaign's plans: a fault still there in the next mission is its own spec's
+    sensor_fault: tuple[str, str, float, float] | None = None
 
     @property
     def windy(self) -> bool:
@@ -110,12 +113,19 @@ class MissionSpec:
                 f"{w.get('turb_mps', 0):.1f}" if self.windy else "calm")
         fault = (f"{self.fault_kind}={self.fault_value:.3g}@{self.onset_s:.0f}s"
                  if self.fault_kind else "-")
+        if self.sensor_fault is not None:
+            sen, mode, value, at = self.sensor_fault
+            fault += f" {sen} {mode} {value:g}@{at:.0f}s"
         return f"{self.speed_mps:4.2f} m/s {wind:<13} {fault}"
 
     def as_scenario(self, name: str, seed: int) -> scenario.Scenario:
-        faults = [] if self.fault_kind is None else [
+        faults: list[dict] = [] if self.fault_kind is None else [
             {"param": self.fault_kind, "value": float(self.fault_value or 0.0),
              "at_s": float(self.onset_s or 0.0)}]
+        if self.sensor_fault is not None:
+            sen, mode, value, at = self.sensor_fault
+            faults.append({"sensor": sen, "mode": mode, "value": float(value),
+                           "at_s": float(at)})
         return scenario.Scenario(
             name=name, mission={"name": "double_circle", "speed_mps": self.speed_mps,
                                 "radius_m": self.radius_m},
