@@ -59,7 +59,11 @@ the fit of the onset over the last ``SHAPE_S`` (:func:`_drift_fit`): a drifting 
 the position a parabola, a drifting position a line, a biased velocity a line from the onset;
 the reading's own step at the fitted onset says biased (a rate's bias and an angle's drift are
 the same line to kinematics). A position or angle named drifting is looked at again for
-``RESHAPE_S``: a velocity or rate drift the fit tells apart only later is renamed.
+``RESHAPE_S``: a velocity or rate drift the fit tells apart only later is renamed. A roll or
+pitch rate named biased, or its angle named drifting, is looked at again too
+(``ATTITUDE_MARGIN``): the two are the same line to the attitude's kinematics, but the angle the
+velocity readings are rotated by decides the vertical speed they integrate to, which the height
+fixes measure (:func:`_attitude_hypotheses`).
 
 A velocity or rate reading found faulty is corrected: a 4-state Kalman filter of the pair's
 three integrated channels and that reading's bias (a random walk, fast for a frozen reading)
@@ -153,6 +157,18 @@ REWIND_S = 1.0  # a dropped position or angle restarts from its estimate this lo
 # named a q bias, then trusted again) restarted theta 0.05 rad off, and the joint filter read
 # the gravity that put on u as Xu 1.2-2.0: FAULT Xu 3.4 s later
 ONSET_MARGIN_S = 0.2
+# A rate's bias and its angle's drift are the same line to the attitude's kinematics: a q bias
+# named where the pitch reading drifts (or the other way round) trusts the wrong one, and the
+# helicopter pitches away on it (a theta drift of 0.02 rad/s named a q bias: FAULT Xu, 42 m
+# off). The velocities tell them apart: the pitch (roll) the velocity readings are rotated by
+# decides the vertical speed they integrate to, which the height fixes measure. Every
+# RESHAPE_EVERY_S for as long as the history reaches back to ATTITUDE_LOOK_S before the
+# naming, the two hypotheses' height residuals (_attitude_hypotheses) are compared, and the
+# naming changes when the other one's is better by ATTITUDE_MARGIN (noise variances)
+ATTITUDE_LOOK_S = REWIND_S
+ATTITUDE_MARGIN = 25.0
+# the ambiguous pairs: (rate reading, its angle reading, the angle's axis in [phi theta])
+ATTITUDE_PAIRS = {"P": ("PHI", 0), "Q": ("THE", 1), "PHI": ("P", 0), "THE": ("Q", 1)}
 # Re-arming: a reading found faulty is trusted again (no longer corrected or dropped) once the
 # same check run on the raw readings (the shadow, started when the reading is identified) has
 # had its window's mean NIS below REARM_RATIO of its bound, and the reading has not been stuck,
@@ -471,6 +487,43 @@ def _drift_stats(t: np.ndarray, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return x0, x1
 
 
+def _attitude_hypotheses(t: np.ndarray, raw: np.ndarray, s0: np.ndarray, axis: int
+                         ) -> tuple[float, float, float]:
+    """Is the rate or the angle of an attitude axis (0 roll, 1 pitch) the faulty reading,
+    from the samples since a consistent start (t (K,), raw (K, 12) from t[0], s0 the check's
+    estimate [N E D phi theta psi] then)? Under "the angle drifts" the angle is dead-reckoned
+    from s0 by its rate reading; under "the rate is biased" it is the angle reading. Each
+    rotates the velocity readings into a vertical speed, integrated from s0's height and
+    compared with the height fixes (an offset fitted). Returns (the rate-bias hypothesis's
+    weighted sum of squared residuals, the angle-drift one's, in noise variances; the rate's
+    bias the rate-bias hypothesis implies, the least-squares slope of the dead-reckoned angle
+    less the reading's: a bias b on the rate dead-reckons the angle away at +b)."""
+    h = 0.5 * np.diff(t)
+    ang_read = raw[:, 6 + axis]
+    rate = raw[:, 3 + axis]
+    ang_dr = np.empty_like(ang_read)
+    ang_dr[0] = s0[3 + axis]
+    np.cumsum(h * (rate[1:] + rate[:-1]), out=ang_dr[1:])
+    ang_dr[1:] += s0[3 + axis]
+    out = []
+    for ang in (ang_read, ang_dr):
+        phi = ang if axis == 0 else raw[:, 6]
+        th = ang if axis == 1 else raw[:, 7]
+        vd = (-np.sin(th) * raw[:, 0] + np.sin(phi) * np.cos(th) * raw[:, 1]
+              + np.cos(phi) * np.cos(th) * raw[:, 2])
+        d = np.empty_like(vd)
+        d[0] = s0[2]
+        np.cumsum(h * (vd[1:] + vd[:-1]), out=d[1:])
+        d[1:] += s0[2]
+        e = raw[:, 11] - d
+        e -= e.mean()
+        out.append(float(e @ e) / float(MEAS_SIGMA[2]) ** 2)
+    tc = t - t.mean()
+    den = float(tc @ tc)
+    slope = float(tc @ (ang_dr - ang_read)) / den if den > 0.0 else 0.0
+    return out[0], out[1], slope
+
+
 def _drift_shape(group: int, hist, any_kind: bool = False
                  ) -> tuple[int, str, float, float] | None:
     """Which of a pair's six readings drifts (or, a velocity or rate, is biased), from the
@@ -531,6 +584,10 @@ class NavCheck:
         self._onset: float | None = None  # a drift's fitted onset, for _start_fix
         self._drift_from = -math.inf  # the drift test's samples from (a fault's re-arming)
         self._reshape_t = -math.inf  # when a drift's naming is looked at again (RESHAPE_S)
+        # a rate's bias or its angle's drift named: (the consistent start the two hypotheses
+        # are fitted from, its estimate [N E D phi theta psi]) (ATTITUDE_PAIRS), else None
+        self._attitude_from: tuple[float, np.ndarray] | None = None
+        self._attitude_t = -math.inf  # ... looked at again from
         self.mode = ""
         self.cleared = ""  # the reading last trusted again (re-armed), "" before any
         self._shadow: NavCheck | None = None  # the raw readings' check while one is faulty
@@ -656,6 +713,47 @@ class NavCheck:
             return None
         return 3 * bf.group + bf.k, max(float(bf.P[3, 3]), 0.0)
 
+    def _attitude_start(self, t_s: float) -> tuple[float, np.ndarray] | None:
+        """At a naming: the start the attitude hypotheses are fitted from (the history's last
+        sample ATTITUDE_LOOK_S before it, the check's estimate then), for a rate's bias or an
+        angle's drift of roll or pitch; None for any other naming."""
+        pair = ATTITUDE_PAIRS.get(self.sensor)
+        if pair is None or self.mode != ("bias" if self.sensor in ("P", "Q") else "drift"):
+            return None
+        old = [h for h in self._hist if h[0] <= t_s - ATTITUDE_LOOK_S]
+        if not old:
+            return None
+        return old[-1][0], old[-1][3].copy()
+
+    def _attitude_look(self, t_s: float) -> bool:
+        """The attitude hypotheses fitted again (ATTITUDE_MARGIN): renamed (True) when the
+        other reading of the pair is the faulty one after all."""
+        assert self._attitude_from is not None
+        t0, s0 = self._attitude_from
+        rows = [h for h in self._hist if h[0] >= t0]
+        if len(rows) < 10:
+            return False
+        t = np.array([h[0] for h in rows])
+        raw = np.array([h[1] for h in rows])
+        angle_name, axis = ATTITUDE_PAIRS[self.sensor]
+        rate_named = self.sensor in ("P", "Q")
+        sse_rate, sse_angle, bias = _attitude_hypotheses(t, raw, s0, axis)
+        if rate_named and sse_rate > sse_angle + ATTITUDE_MARGIN:
+            # the angle drifts: dropped, restarted from before the start (_start_fix)
+            self.sensor, self.mode = angle_name, "drift"
+            self._onset = t0 + ONSET_MARGIN_S
+        elif not rate_named and sse_angle > sse_rate + ATTITUDE_MARGIN:
+            self.sensor, self.mode = angle_name, "bias"  # (angle_name: the rate, here)
+            self._b0 = bias
+        else:
+            return False
+        self._bias, self._b0_t, self._pending = None, None, True
+        if rate_named:
+            self._b0 = None
+        self._attitude_from = None  # (renamed once: the evidence decided)
+        self._named_t = t_s
+        return True
+
     def vertical_speed_sd(self) -> float:
         """The standard deviation the correction of a faulty velocity reading adds to the
         vertical speed (m/s; NED down, as :meth:`navigation` gives it): the bias filter's, along
@@ -731,6 +829,7 @@ class NavCheck:
         self.cleared, self.sensor, self.mode = self.sensor, "", ""
         self._drift_from = t_s  # (the history before is of the fault that went)
         self._bias, self._b0, self._b0_t, self._pending = None, None, None, False
+        self._attitude_from = None
         self._shadow, self._agree_since = None, None
         self.inconsistent = False
         return NavHealth(float(t_s), sh.nis, sh.mean_nis, sh.bound, False, h.inconsistent,
@@ -1038,6 +1137,7 @@ class NavCheck:
                 SENSORS.index(self.sensor) in INTEGRATED else None
             self._pending = True
             self._named_t = t_s
+            self._attitude_from = self._attitude_start(t_s)
             identified = True
         elif self.identify and self.sensor and self.mode != "freeze" and \
                 t_s - self._named_t <= RENAME_FROZEN_S and (stuck := self._frozen()):
@@ -1047,8 +1147,13 @@ class NavCheck:
             # named a p bias
             self.sensor, self.mode = SENSORS[stuck[0]], "freeze"
             self._bias, self._b0, self._b0_t, self._pending = None, None, None, True
+            self._attitude_from = None
             self._named_t = t_s
             identified = True
+        elif self.identify and self._attitude_from is not None and t_s >= self._attitude_t \
+                and self._hist and self._hist[0][0] <= self._attitude_from[0]:
+            self._attitude_t = t_s + RESHAPE_EVERY_S
+            identified = self._attitude_look(t_s)
         elif self.identify and self.mode == "drift" and t_s >= self._reshape_t and \
                 t_s - self._named_t <= RESHAPE_S and self.sensor in SENSORS and \
                 SENSORS.index(self.sensor) in INTEGRATED and self._hist:

@@ -671,6 +671,55 @@ def test_a_dropped_pitch_reading_in_flight_teaches_the_parameters_nothing():
     assert not m["crashed"] and m["max_path_error_m"] < 1.0, m["max_path_error_m"]
 
 
+def test_the_velocities_tell_a_pitch_drift_from_a_pitch_rate_bias():
+    """A q bias and a pitch drift are the same line to the attitude's kinematics; the pitch
+    the velocity readings are rotated by decides the vertical speed they integrate to, which
+    the height fixes measure (at 2 m/s forward, 0.02 rad/s for 3 s). Each hypothesis's height
+    residual is small where it holds and large where it does not, and the rate-bias one's
+    slope is the bias."""
+    rng = np.random.default_rng(7)
+    t = np.arange(0.0, 3.0, DT)
+    theta = 0.03 * np.sin(0.7 * t)
+    q = 0.03 * 0.7 * np.cos(0.7 * t)
+    vb = np.column_stack([np.full_like(t, 2.0), np.zeros_like(t), 0.1 * np.sin(t)])
+    down = np.concatenate([[0.0], np.cumsum(0.5 * DT * ((-np.sin(theta) * vb[:, 0] + np.cos(
+        theta) * vb[:, 2])[1:] + (-np.sin(theta) * vb[:, 0] + np.cos(theta) * vb[:, 2])[:-1]))])
+    sig = nav_check.SENSOR_SIGMA
+
+    def readings(theta_read, q_read):
+        raw = np.zeros((len(t), 12))
+        raw[:, 0:3], raw[:, 4], raw[:, 7], raw[:, 11] = vb, q_read, theta_read, down
+        return raw + sig * rng.standard_normal(raw.shape)
+
+    s0 = np.array([0.0, 0.0, 0.0, 0.0, theta[0], 0.0])
+    drift = nav_check._attitude_hypotheses(t, readings(theta + 0.02 * t, q), s0, 1)
+    bias = nav_check._attitude_hypotheses(t, readings(theta, q + 0.02), s0, 1)
+    assert drift[0] > drift[1] + nav_check.ATTITUDE_MARGIN, drift  # the angle drifts
+    assert bias[1] > bias[0] + nav_check.ATTITUDE_MARGIN, bias  # the rate is biased
+    assert bias[2] == pytest.approx(0.02, abs=0.003)
+    for sse in (drift[1], bias[0]):  # where each holds: the noise's chi-square (150 samples)
+        assert sse < 300.0
+
+
+@pytest.mark.timeout(300)
+def test_a_pitch_drift_first_named_a_q_bias_is_renamed_and_flown_through():
+    """A pitch reading drifting 0.02 rad/s in the double circle: the closed loop steps the
+    true q at the onset, and the reading that stepped first named a q bias. Trusted, the
+    drifting pitch tilted the helicopter: FAULT Xu, and 42 m off the path by the landing
+    (sensor bench seed 2). The velocities and the height fixes rename it within seconds."""
+    scn = dataclasses.replace(scenario.load("sensor-bias-u"), name="sensor-drift-THE",
+                              faults=[{"sensor": "THE", "mode": "drift", "value": 0.02,
+                                       "at_s": 20.0}], duration_s=35.0, criteria={})
+    rec: list = []
+    m = scenario.run_inproc(scn, seed=2, record=rec)
+    named = [(out.nav.sensor, out.nav.mode) for _, _, out in rec
+             if out.nav is not None and out.nav.identified]
+    assert named == [("Q", "bias"), ("THE", "drift")], named
+    assert m["sensor_fault"] == ["THE", "drift"], m["sensor_fault"]
+    assert m["faults_reported"] == [], m["faults_reported"]
+    assert not m["crashed"] and m["max_path_error_m"] < 1.0, m["max_path_error_m"]
+
+
 @pytest.mark.timeout(300)
 def test_a_drifting_height_rate_in_flight_is_followed_without_a_false_zcol():
     """A w reading drifting 0.3 m/s/s from 20 s: found within 1.6 s and named a w drift (the
