@@ -1021,12 +1021,6 @@ class NavCheck:
             return SENSORS[shape[0]], shape[1], shape[2]
         return SENSORS[c_drift], "drift", 0.0
 
-    @staticmethod
-    def _step_size(hist, k: int, c: int, n: int = 5) -> float:
-        before = [h[1][c] for h in hist[max(0, k - n):k]]
-        after = [h[1][c] for h in hist[k:k + n]]
-        return float(np.mean(after) - np.mean(before))
-
     def _start_fix(self, raw: np.ndarray) -> None:
         """Begin (or, after a reset, restart) the correction of the faulty reading."""
         self._pending = False
