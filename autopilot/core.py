@@ -453,14 +453,16 @@ class FlightCore:
                     self.ekf.predict(u_held, until - start)
                     rest = meas.t_s - until
             R_row = self._correction_noise()  # a corrected reading: its correction's noise
-            if rest > 1e-9:
-                est = self.ekf.step(self.u_prev, rest, meas if finite else None, gate=gate)
-            else:
-                if finite:
-                    self.ekf.update(meas, gate)
-                est = self.ekf.estimate()
-            if R_row is not None:
-                self.ekf.R[R_row[0], R_row[0]] = R_row[1]
+            try:
+                if rest > 1e-9:
+                    est = self.ekf.step(self.u_prev, rest, meas if finite else None, gate=gate)
+                else:
+                    if finite:
+                        self.ekf.update(meas, gate)
+                    est = self.ekf.estimate()
+            finally:  # (R as it was, whatever the update did)
+                if R_row is not None:
+                    self.ekf.R[R_row[0], R_row[0]] = R_row[1]
             if freeze_theta:
                 self.ekf.set_theta_belief(theta, P_tt)
                 est = self.ekf.estimate()
