@@ -507,10 +507,9 @@ def _attitude_hypotheses(t: np.ndarray, raw: np.ndarray, s0: np.ndarray, axis: i
     ang_dr[1:] += s0[3 + axis]
     out = []
     for ang in (ang_read, ang_dr):
-        phi = ang if axis == 0 else raw[:, 6]
-        th = ang if axis == 1 else raw[:, 7]
-        vd = (-np.sin(th) * raw[:, 0] + np.sin(phi) * np.cos(th) * raw[:, 1]
-              + np.cos(phi) * np.cos(th) * raw[:, 2])
+        hyp = raw.copy()
+        hyp[:, 6 + axis] = ang
+        vd = _kinematics(hyp)[0][:, 2]  # the velocity readings' down component, so rotated
         d = np.empty_like(vd)
         d[0] = s0[2]
         np.cumsum(h * (vd[1:] + vd[:-1]), out=d[1:])
@@ -764,9 +763,8 @@ class NavCheck:
         if bf is None or bf.group != 0 or not self.sensor:
             return 0.0
         phi, theta = (self._last[6], self._last[7]) if self._last is not None else (0.0, 0.0)
-        row = (-math.sin(theta), math.sin(phi) * math.cos(theta),
-               math.cos(phi) * math.cos(theta))  # the down row of body_to_ned
-        return abs(row[bf.k]) * math.sqrt(max(float(bf.P[3, 3]), 0.0))
+        down = body_to_ned(phi, theta, 0.0)[2, bf.k]  # (the heading does not enter the row)
+        return abs(float(down)) * math.sqrt(max(float(bf.P[3, 3]), 0.0))
 
     def _held_bias(self) -> float:
         """The bias of a velocity or rate reading whose correction is restarting (after a
