@@ -92,6 +92,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -302,6 +303,18 @@ def _rate_map(group: int, euler: np.ndarray) -> np.ndarray:
     ct = max(math.cos(euler[1]), 1e-3)
     return np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0],
                      [0.0, math.sin(euler[0]) / ct, math.cos(euler[0]) / ct]])
+
+
+class _Held(NamedTuple):
+    """A velocity or rate reading's correction held through a reset (NavCheck.reset), until it
+    restarts: the bias itself is NavCheck._b0; a drift's rate, the last sample's time then,
+    and its variances then (the bias's, the rate's) and the bias's walk per second."""
+
+    rate: float
+    t_s: float | None
+    var_bias: float
+    var_rate: float
+    walk: float
 
 
 class _BiasFilter:
@@ -603,6 +616,7 @@ class NavCheck:
             self._dr_var = 0.0  # a dropped reading's dead-reckoned variance since the drop
         self._shadow_t0 = math.inf
         self._agree_since = None
+        self._attitude_from = None  # (its history is gone: the attitude look with it)
         bias = getattr(self, "_bias", None)
         if bias is not None:
             # the correction in force is held (a drift carried on at its rate, _held_bias)
@@ -610,14 +624,13 @@ class NavCheck:
             # for 80 s (24 m/s of bias) went uncorrected there once the first reset had
             # dropped the filter, until the controller, reading 79 ft/s, put the cyclic at its
             # stops and tipped the helicopter over on the ground
+            drifting = bias.n == 5
             self._b0: float | None = float(bias.x[3])
-            self._b0_rate = float(bias.x[4]) if bias.n == 5 else 0.0
-            self._b0_t: float | None = self.t_s
-            # ... and its variance then: the bias's, the rate's and the bias's walk per second
-            self._b0_var = (float(bias.P[3, 3]), float(bias.P[4, 4]) if bias.n == 5 else 0.0,
-                            bias.q_b)
+            self._held: _Held | None = _Held(
+                float(bias.x[4]) if drifting else 0.0, self.t_s, float(bias.P[3, 3]),
+                float(bias.P[4, 4]) if drifting else 0.0, bias.q_b)
         elif not hasattr(self, "_b0"):
-            self._b0, self._b0_rate, self._b0_t = None, 0.0, None
+            self._b0, self._held = None, None
         self.monitor.reset()
         # the window's per-channel NIS and their sum, as lists of floats (six of them: the
         # same sums as arrays', without numpy's per-call cost)
@@ -746,7 +759,7 @@ class NavCheck:
             self._b0 = bias
         else:
             return False
-        self._bias, self._b0_t, self._pending = None, None, True
+        self._bias, self._held, self._pending = None, None, True
         if rate_named:
             self._b0 = None
         self._attitude_from = None  # (renamed once: the evidence decided)
@@ -770,8 +783,9 @@ class NavCheck:
         """The bias of a velocity or rate reading whose correction is restarting (after a
         reset): the estimate it had, a drift carried to the last sample at its rate."""
         b = self._b0 if self._b0 is not None else 0.0
-        if self._b0_t is not None and self.t_s is not None:
-            b += self._b0_rate * (self.t_s - self._b0_t)
+        held = self._held
+        if held is not None and held.t_s is not None and self.t_s is not None:
+            b += held.rate * (self.t_s - held.t_s)
         return b
 
     # -- the cycle -----------------------------------------------------------------------
@@ -826,7 +840,7 @@ class NavCheck:
         self._per_channel, self._per_sum = shadow._per_channel, shadow._per_sum
         self.cleared, self.sensor, self.mode = self.sensor, "", ""
         self._drift_from = t_s  # (the history before is of the fault that went)
-        self._bias, self._b0, self._b0_t, self._pending = None, None, None, False
+        self._bias, self._b0, self._held, self._pending = None, None, None, False
         self._attitude_from = None
         self._shadow, self._agree_since = None, None
         self.inconsistent = False
@@ -1053,12 +1067,12 @@ class NavCheck:
         z = raw[[9, 10, 11]] if group == 0 else raw[[6, 7, 8]]
         chans = slice(0, 3) if group == 0 else slice(3, 6)
         b0 = self._held_bias()
-        rate0 = self._b0_rate if self._b0_t is not None else 0.0
+        held = self._held
+        rate0 = held.rate if held is not None and held.t_s is not None else 0.0
         p_b0 = 4.0 * SENSOR_SIGMA[c] ** 2 if self._b0 else (20.0 * SENSOR_SIGMA[c]) ** 2
-        if self._b0_t is not None and self.t_s is not None:  # held since a reset: as predicted
-            held = self.t_s - self._b0_t
-            p_bb, p_rr, q_b = self._b0_var
-            p_b0 = max(p_b0, p_bb + p_rr * held * held + q_b * held)
+        if held is not None and held.t_s is not None and self.t_s is not None:
+            dt = self.t_s - held.t_s  # held since a reset: its variance as predicted
+            p_b0 = max(p_b0, held.var_bias + held.var_rate * dt * dt + held.walk * dt)
         q = self.q_rate[chans] * 4e-4 + self.q_walk[chans] * 0.02  # per 20 ms sample
         scale = 1.0 if group == 0 else 1e-2
         if self.mode == "drift":  # a ramp: bias and rate, the rate a slow walk
@@ -1070,7 +1084,7 @@ class NavCheck:
                                      BIAS_WALK[self.mode] * scale)
         if self.mode == "drift":
             self._bias.x[4] = rate0  # (a drift's correction restarted: at the rate it had)
-        self._b0, self._b0_t = None, None
+        self._b0, self._held = None, None
         self._bias_rate_prev: np.ndarray | None = None
         if self.s is not None:
             self.s[chans] = z  # the fixes are good: the integrators restart on them
@@ -1123,7 +1137,7 @@ class NavCheck:
                 worst = CHANNELS[INTEGRATED.index(c) if c in INTEGRATED else
                                  0 if c < 3 else c]
             self.sensor, self.mode, b0 = self._identify(worst, hint)
-            self._b0, self._b0_t = b0, None
+            self._b0, self._held = b0, None
             # a position or angle named drifting from the drift test's fit: its onset
             self._onset = hint[3] if hint is not None and self.mode == "drift" and \
                 SENSORS.index(self.sensor) in INTEGRATED else None
@@ -1138,7 +1152,7 @@ class NavCheck:
             # bias was corrected by a slow bias and the helicopter crashed; a frozen roll was
             # named a p bias
             self.sensor, self.mode = SENSORS[stuck[0]], "freeze"
-            self._bias, self._b0, self._b0_t, self._pending = None, None, None, True
+            self._bias, self._b0, self._held, self._pending = None, None, None, True
             self._attitude_from = None
             self._named_t = t_s
             identified = True
@@ -1159,7 +1173,7 @@ class NavCheck:
             shape = _drift_shape(group, list(self._hist))
             if shape is not None and shape[0] in INTEGRAND:
                 self.sensor, self.mode = SENSORS[shape[0]], shape[1]
-                self._bias, self._b0, self._b0_t, self._pending = None, shape[2], None, True
+                self._bias, self._b0, self._held, self._pending = None, shape[2], None, True
                 self._named_t = t_s
                 identified = True
         bias = self._bias.x[3] if self._bias is not None else math.nan
