@@ -159,6 +159,9 @@ class JumpGLR:
                 self._held_slice = slice(int(idx[0]), int(idx[-1]) + 1)
             self._nu_prec = np.repeat(np.array([held[h] ** -2.0 if h in held else 0.0
                                                 for h in self.names]), self.slots)
+        self._Fh = np.empty((self.n, self.n))
+        self._taylor = (np.empty((self.n, self.n)), np.empty((self.n, self.n)))
+        self._taylor_diag = tuple(b.reshape(-1)[:: self.n + 1] for b in self._taylor)
         self.reset()
 
     def reset(self) -> None:
@@ -201,16 +204,22 @@ class JumpGLR:
         (F is affine in the states and the wind), for the ``air`` hypotheses' slots (None: F
         as it is for every slot)."""
         # e_k|k-1 = exp(F dt) e_k-1|k-1, exp by Taylor to fourth order (Horner: three n x n
-        # products, then one with the signatures)
-        Fh = F * dt
-        Phi = Fh * 0.25
-        for k in (3.0, 2.0, 1.0):
-            Phi.reshape(-1)[:: self.n + 1] += 1.0  # (the diagonal, as a view)
-            Phi = Fh @ Phi
-            if k != 1.0:
-                Phi /= k
-        Phi.reshape(-1)[:: self.n + 1] += 1.0
-        Ep = Phi @ self.E
+        # products, then one with the signatures), in buffers made once:
+        # I + Fh (I + Fh/2 (I + Fh/3 (I + Fh/4)))
+        Fh = np.multiply(F, dt, out=self._Fh)
+        A, B = self._taylor
+        dA, dB = self._taylor_diag  # (their diagonals, as views)
+        np.multiply(Fh, 0.25, out=A)
+        dA += 1.0
+        np.matmul(Fh, A, out=B)
+        B /= 3.0
+        dB += 1.0
+        np.matmul(Fh, B, out=A)
+        A /= 2.0
+        dA += 1.0
+        np.matmul(Fh, A, out=B)
+        dB += 1.0
+        Ep = B @ self.E
         held: np.ndarray | slice | None = None
         if dG is not None and self._theta_rows is not None:
             if self._held_full:  # every air slot has its onset: their block, as a view
@@ -231,8 +240,12 @@ class JumpGLR:
             Eh = self.E[:, held]
             nu = self.a[held] / (self.b[held] + self._nu_prec[held])
             r, m, _ = dG.shape
-            dGd = (dG.reshape(r * m, self.n) @ (Eh * nu)).reshape(r, m, -1)  # (r, m, slots)
-            v = (dGd * Eh[self._theta_rows][:, None, :]).sum(axis=0)  # dF e (m, slots)
+            Eh_nu = Eh * nu
+            if r == 1:  # one air parameter (Xu): the sum below has one term
+                v = (dG[0] @ Eh_nu) * Eh[self._theta_rows[0]]  # dF e (m, slots)
+            else:
+                dGd = (dG.reshape(r * m, self.n) @ Eh_nu).reshape(r, m, -1)  # (r, m, slots)
+                v = (dGd * Eh[self._theta_rows][:, None, :]).sum(axis=0)
             # dt (v + (dt / 2) F[:, :m] v), v padded with zero rows below m
             T = (0.5 * dt) * (F[:, :m] @ v)
             T[:m] += v
