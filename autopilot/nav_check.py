@@ -52,18 +52,18 @@ Which sensor, and flying through it. When the test flags, the faulty reading of 
 A drift test (``DRIFT_BOUND``) runs beside the NIS test while nothing is faulty: every
 ``DRIFT_EVERY_N`` samples it fits a bias-plus-drift of each velocity and rate reading, and a
 drift of each position and angle, to the fixes' disagreement with their dead reckoning over
-the last ``DRIFT_WINDOW_S`` (:func:`_drift_stats`), and flags what the fit explains past its
-bound: a 0.3 m/s/s drift on u in 0.8-1.0 s (the NIS test, whose filters follow a slow
-departure, took 2.2 s), a 0.01 rad/s/s drift on p in 1.2 s (4.4 s). What it flags is named from
-the fit of the onset over the last ``SHAPE_S`` (:func:`_drift_fit`): a drifting velocity makes
-the position a parabola, a drifting position a line, a biased velocity a line from the onset;
-the reading's own step at the fitted onset says biased (a rate's bias and an angle's drift are
-the same line to kinematics). A position or angle named drifting is looked at again for
-``RESHAPE_S``: a velocity or rate drift the fit tells apart only later is renamed. A roll or
-pitch rate named biased, or its angle named drifting, is looked at again too
-(``ATTITUDE_MARGIN``): the two are the same line to the attitude's kinematics, but the angle the
-velocity readings are rotated by decides the vertical speed they integrate to, which the height
-fixes measure (:func:`_attitude_hypotheses`).
+the last ``DRIFT_WINDOW_S``, and flags what the fit explains past its bound: a 0.3 m/s/s
+drift on u in 0.8-1.0 s (the NIS test, whose filters follow a slow departure, took 2.2 s), a
+0.01 rad/s/s drift on p in 1.2 s (4.4 s). What it flags is named from the fit of the onset
+over the last ``SHAPE_S``: a drifting velocity makes the position a parabola, a drifting
+position a line, a biased velocity a line from the onset; the reading's own step at the
+fitted onset says biased (a rate's bias and an angle's drift are the same line to
+kinematics). A position or angle named drifting is looked at again for ``RESHAPE_S``: a
+velocity or rate drift the fit tells apart only later is renamed. A roll or pitch rate named
+biased, or its angle named drifting, is looked at again too (``ATTITUDE_MARGIN``): the two are
+the same line to the attitude's kinematics, but the angle the velocity readings are rotated
+by decides the vertical speed they integrate to, which the height fixes measure. The fits
+(the test's, the naming's, the attitude's) are :mod:`autopilot.nav_kinematics`.
 
 A velocity or rate reading found faulty is corrected: a 4-state Kalman filter of the pair's
 three integrated channels and that reading's bias (a random walk, fast for a frozen reading)
@@ -98,15 +98,22 @@ import numpy as np
 
 from autopilot.fault_monitor import NisMonitor
 from autopilot.lib.frames import body_to_ned, wrap_pi
+from autopilot.nav_kinematics import (
+    INTEGRAND,
+    INTEGRATED,
+    MEAS_SIGMA,
+    TWO_PI,
+    BiasFilter,
+    attitude_hypotheses,
+    drift_fit,
+    drift_stats,
+    rate_map,
+)
 
 CHANNELS = ("N", "E", "D", "PHI", "THE", "PSI")
 # The readings, in the order [u v w | p q r | phi theta psi | N E D] (the plant's sensor channels)
 SENSORS = ("U", "V", "W", "P", "Q", "R", "PHI", "THE", "PSI", "N", "E", "D")
 SENSOR_SIGMA = np.array([0.05] * 3 + [0.005] * 3 + [0.002, 0.002, 0.005] + [0.05, 0.05, 0.1])
-# The integrated readings (velocity, rates) and the integrating ones (position, attitude) of the
-# two pairs, as indices into SENSORS, by filter channel
-INTEGRAND = (0, 1, 2, 3, 4, 5)
-INTEGRATED = (9, 10, 11, 6, 7, 8)
 # The readings a fault is corrected on (their bias estimated); the others are dropped
 SENSOR_FIXED = tuple(SENSORS[i] for i in INTEGRAND)
 HISTORY_S = 2.0  # the readings searched for the identification's jumps
@@ -136,9 +143,8 @@ DRIFT_MARGIN = 25.0
 # the one, biased
 STEP_AT_ONSET_S = 0.3
 STEP_MATCH = 0.5  # ... and would drift it at its fitted rate, within this fraction
-DRIFT_BLOCK = 5  # the fit's samples averaged in blocks of this many (0.1 s at 50 Hz)
 # The drift test: while no reading is faulty, every DRIFT_EVERY_N samples the velocities' and
-# rates' drift is fitted to the last DRIFT_WINDOW_S (_drift_fit); the check flags when the
+# rates' drift is fitted to the last DRIFT_WINDOW_S (drift_fit); the check flags when the
 # fit explains more than DRIFT_BOUND (weighted sum of squares, noise variances: the largest of
 # many one-parameter chi-square fits under no fault). A drifting velocity makes the position a
 # parabola the windowed NIS test sees late (a 0.3 m/s/s drift on u in 2.2 s, a 0.01 rad/s/s
@@ -164,7 +170,7 @@ ONSET_MARGIN_S = 0.2
 # off). The velocities tell them apart: the pitch (roll) the velocity readings are rotated by
 # decides the vertical speed they integrate to, which the height fixes measure. Every
 # RESHAPE_EVERY_S for as long as the history reaches back to ATTITUDE_LOOK_S before the
-# naming, the two hypotheses' height residuals (_attitude_hypotheses) are compared, and the
+# naming, the two hypotheses' height residuals (attitude_hypotheses) are compared, and the
 # naming changes when the other one's is better by ATTITUDE_MARGIN (noise variances)
 ATTITUDE_LOOK_S = REWIND_S
 ATTITUDE_MARGIN = 25.0
@@ -184,7 +190,7 @@ REARM_K = 3.0
 # frozen reading's "bias" is the whole motion of the true value
 BIAS_WALK = {"bias": 1e-4, "drift": 0.05, "freeze": 5.0}
 # ... and a drifting reading's bias rate, its own random walk (units^2 / s^3): the drift's
-# bias follows the rate (_BiasFilter's fifth state)
+# bias follows the rate (BiasFilter's fifth state)
 DRIFT_RATE_WALK = 1e-3
 # Which sensors a steady innovation on a channel accuses: the integrated rate or the measurement.
 SUSPECTS = {"N": "velocity or north position", "E": "velocity or east position",
@@ -192,7 +198,6 @@ SUSPECTS = {"N": "velocity or north position", "E": "velocity or east position",
             "PSI": "rates or heading"}
 # The plant's default noise, SI (sitl.sim_params.DEFAULT_NOISE)
 RATE_SIGMA = np.array([0.05, 0.05, 0.05, 0.005, 0.005, 0.005])  # of v_ned (m/s), euler rates
-MEAS_SIGMA = np.array([0.05, 0.05, 0.1, 0.002, 0.002, 0.005])  # of N E D (m), phi theta psi
 # What the trapezoid and the quantisation of the MAVLink fields miss, per second (m^2, rad^2)
 Q_WALK = np.array([1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6])
 _STILL_STEP = STUCK_FRAC * SENSOR_SIGMA  # a step below this has "not moved"
@@ -201,7 +206,6 @@ _STILL_STEP_L = _STILL_STEP.tolist()
 _LIVELY_STEP_L = _LIVELY_STEP.tolist()
 
 
-_TWO_PI = 2.0 * math.pi
 
 
 def _track_still(raw: np.ndarray, last: np.ndarray, stuck, step_avg,
@@ -245,12 +249,12 @@ def _filter_step(z: np.ndarray | list[float], s_pred: np.ndarray | list[float], 
         Pi = Pi + qr * dt * dt + qw * dt
         yi = zi - si
         if i >= 3:
-            yi = (yi + math.pi) % _TWO_PI - math.pi  # wrap_pi
+            yi = (yi + math.pi) % TWO_PI - math.pi  # wrap_pi
         Si = Pi + ri
         Ki = Pi / Si
         si = si + Ki * yi
         if i >= 3:
-            si = (si + math.pi) % _TWO_PI - math.pi
+            si = (si + math.pi) % TWO_PI - math.pi
         s_l.append(si)
         P_l.append((1.0 - Ki) * Pi)
         nis_l.append(yi * yi / Si)
@@ -285,26 +289,6 @@ class NavHealth:
     drift_pending: bool = False
 
 
-def euler_rates(phi: float, theta: float, pqr) -> np.ndarray:
-    """d/dt [phi theta psi] from body rates, as the plant's model has them: Mettler's model
-    linearises phi' = p and theta' = q about hover (they are states of the 13-state model);
-    the heading follows psi' = (q sin phi + r cos phi) / cos theta (Castillo eq. 43-44). A real
-    airframe's check would use the full Euler kinematics for all three."""
-    p, q, r = pqr
-    ct = max(math.cos(theta), 1e-3)
-    return np.array([p, q, (q * math.sin(phi) + r * math.cos(phi)) / ct])
-
-
-def _rate_map(group: int, euler: np.ndarray) -> np.ndarray:
-    """d(integrated channels)/d(readings) of a pair: R(euler) for the velocities, the Euler
-    kinematics of euler_rates for the rates (linear in pqr)."""
-    if group == 0:
-        return body_to_ned(*euler)
-    ct = max(math.cos(euler[1]), 1e-3)
-    return np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0],
-                     [0.0, math.sin(euler[0]) / ct, math.cos(euler[0]) / ct]])
-
-
 class _Held(NamedTuple):
     """A velocity or rate reading's correction held through a reset (NavCheck.reset), until it
     restarts: the bias itself is NavCheck._b0; a drift's rate, the last sample's time then,
@@ -317,236 +301,17 @@ class _Held(NamedTuple):
     walk: float
 
 
-class _BiasFilter:
-    """The pair's three integrated channels and one reading's bias: x = [s0 s1 s2 b], and for
-    a drifting reading its rate, x = [s0 s1 s2 b b'] (a ramp followed without lag: a random
-    walk lagged a 0.3 m/s/s drift on w by enough that the joint filter read the remainder as a
-    changed Zcol and Ncol, again and again over the flight).
-
-    predict  s += dt M (v - b e_k),  b += dt b' (drift),  b (or b') random walk;
-    update   with the pair's three fixes."""
-
-    def __init__(self, group: int, k: int, s0: np.ndarray, b0: float, p_b0: float,
-                 q: np.ndarray, r: np.ndarray, q_b: float, q_rate: float | None = None,
-                 p_rate0: float = 0.0) -> None:
-        self.group, self.k = group, k
-        self.n = 5 if q_rate is not None else 4
-        self.x = np.concatenate([s0, [b0], [0.0] * (self.n - 4)])
-        self.P = np.diag(np.concatenate([r, [p_b0], [p_rate0] * (self.n - 4)]))
-        self.q, self.r, self.q_b, self.q_rate = q, r, q_b, q_rate
-
-    def step(self, dt: float, rate: np.ndarray, M: np.ndarray, z: np.ndarray) -> None:
-        """rate: the pair's integrated rate from the raw readings (trapezoid)."""
-        n = self.n
-        F = np.eye(n)
-        F[:3, 3] = -dt * M[:, self.k]
-        x = self.x.copy()
-        x[:3] += dt * rate - dt * M[:, self.k] * x[3]
-        if n == 5:
-            F[:3, 4] = -0.5 * dt * dt * M[:, self.k]
-            F[3, 4] = dt
-            x[:3] -= 0.5 * dt * dt * M[:, self.k] * x[4]
-            x[3] += dt * x[4]
-        P = F @ self.P @ F.T
-        P[np.diag_indices(3)] += self.q
-        P[3, 3] += self.q_b * dt
-        if n == 5:
-            assert self.q_rate is not None
-            P[4, 4] += self.q_rate * dt
-        y = z - x[:3]
-        if self.group == 1:
-            y = np.array([wrap_pi(v) for v in y])
-        S = P[:3, :3] + np.diag(self.r)
-        K = P[:, :3] @ np.linalg.inv(S)
-        self.x = x + K @ y
-        self.P = P - K @ S @ K.T
-
-
-def _kinematics(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For readings raw (K, 12): the pairs' integrated rates (K, 6) (:meth:`NavCheck._rates`
-    of each sample) and their maps d(rates)/d(readings) (K, 2, 3, 3) (:func:`_rate_map`), in
-    whole-array expressions (the same numbers)."""
-    phi, th, psi = raw[:, 6], raw[:, 7], raw[:, 8]
-    cf, sf, ct, st, cp, sp = (np.cos(phi), np.sin(phi), np.cos(th), np.sin(th), np.cos(psi),
-                              np.sin(psi))
-    K = raw.shape[0]
-    M = np.zeros((K, 2, 3, 3))
-    R = M[:, 0]
-    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp
-    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp
-    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = -st, sf * ct, cf * ct
-    cti = np.maximum(ct, 1e-3)
-    E = M[:, 1]
-    E[:, 0, 0] = E[:, 1, 1] = 1.0
-    E[:, 2, 1], E[:, 2, 2] = sf / cti, cf / cti
-    rates = np.concatenate([np.einsum("kij,kj->ki", R, raw[:, 0:3]),
-                            np.einsum("kij,kj->ki", E, raw[:, 3:6])], axis=1)
-    return rates, M
-
-
-def _drift_fit(t: np.ndarray, raw: np.ndarray, group: int, onsets: bool = False):
-    """The weighted least-squares fit of a drift to the disagreement of a pair's fixes with
-    their dead reckoning over the samples (t (K,), raw (K, 12)):
-
-        e(t) = z(t) - z(t_0) - integral of the pair's rates from the readings
-
-    A velocity or rate reading j drifting at r from t0 (its bias r (t - t0)+) makes it
-    a - r integral M(tau) e_j (tau - t0)+ (M = R(euler) or the Euler-rate map: a ramp on the
-    velocity is a parabola on the position); a position or angle drifting at r makes it
-    a + r e_j (t - t0)+. a (per channel) and r are fitted for every onset t0 on a grid of
-    DRIFT_BLOCK samples over the samples and their span before them, on the means of blocks of
-    DRIFT_BLOCK samples (the same fit, to the noise's averaging, at a fifth of the cost). With
-    U(t) and V(t) the integrals of M tau and of M, the velocity's term is
-    -r ((U(t) - U(t0)) - t0 (V(t) - V(t0))) after t0: every onset from two running sums.
-    A velocity or rate bias r from t0 makes it a - r integral M(tau) e_j after t0.
-    Returns (explained, size), each (3 kinds, n_t0, 3 readings): the weighted sum of squares
-    (in noise variances) the fit explains, and the fault's size now (the reading's bias at
-    t[-1], with its sign: r (t[-1] - t0) for a drift, r for a bias), kind 0 the velocities'
-    or rates' drift, kind 1 the positions' or angles' drift, kind 2 the velocities' or rates'
-    bias."""
-    rates_all, M_all = _kinematics(raw)
-    g = slice(3 * group, 3 * group + 3)
-    z = raw[:, list(INTEGRATED[3 * group:3 * group + 3])]
-    rates, M = rates_all[:, g], M_all[:, group]
-    dt = np.diff(t)
-    h = 0.5 * dt[:, None]
-    dr = np.zeros_like(z)
-    dr[1:] = np.cumsum(h * (rates[1:] + rates[:-1]), axis=0)
-    e = z - z[0] - dr
-    if group == 1:
-        e = (e + math.pi) % _TWO_PI - math.pi
-    Mt = M * t[:, None, None]
-    U = np.zeros_like(M)
-    V = np.zeros_like(M)
-    U[1:] = np.cumsum(h[:, :, None] * (Mt[1:] + Mt[:-1]), axis=0)
-    V[1:] = np.cumsum(h[:, :, None] * (M[1:] + M[:-1]), axis=0)
-    n = DRIFT_BLOCK
-    nb = len(t) // n
-    k0 = len(t) - nb * n  # the oldest samples that fill no block are left out
-    tb = t[k0:].reshape(nb, n).mean(axis=1)
-    eb = e[k0:].reshape(nb, n, 3).mean(axis=1)
-    Ub = U[k0:].reshape(nb, n, 3, 3).mean(axis=1)
-    Vb = V[k0:].reshape(nb, n, 3, 3).mean(axis=1)
-    # the onsets: every block's first sample (but the last two), and the span before them
-    ts = t[k0::n][:nb - 2]
-    span = t[-1] - t[k0]
-    step = ts[1] - ts[0] if len(ts) > 1 else span
-    before = ts[0] - step * np.arange(int(span / step), 0, -1)
-    t0 = np.concatenate([before, ts])
-    b0 = np.concatenate([np.zeros(len(before), dtype=int), np.arange(len(ts))])
-    U0 = np.concatenate([np.repeat(U[k0:k0 + 1], len(before), axis=0), U[k0::n][:nb - 2]])
-    V0 = np.concatenate([np.repeat(V[k0:k0 + 1], len(before), axis=0), V[k0::n][:nb - 2]])
-    after = (np.arange(nb)[None, :] >= b0[:, None]).astype(float)  # (n_t0, nb)
-    B0 = -((Ub[None] - U0[:, None]) - t0[:, None, None, None] * (Vb[None] - V0[:, None]))
-    B0 *= after[:, :, None, None]
-    ramp = np.maximum(tb[None, :] - t0[:, None], 0.0) * after
-    B1 = ramp[:, :, None, None] * np.eye(3)[None, None]
-    B2 = -(Vb[None] - V0[:, None]) * after[:, :, None, None]  # a velocity or rate bias
-    w = (n / MEAS_SIGMA[g] ** 2)[None, None, :, None]
-    ec = (eb - eb.mean(axis=0))[None, :, :, None]
-    out_x, out_b = [], []
-    for k, B in enumerate((B0, B1, B2)):
-        Bc = B - B.mean(axis=1, keepdims=True)
-        wBc = w * Bc
-        den = (wBc * Bc).sum(axis=(1, 2))
-        num = (wBc * ec).sum(axis=(1, 2))
-        r = np.divide(num, den, out=np.zeros_like(num), where=den > 0.0)
-        out_x.append(r * num)
-        out_b.append(r if k == 2 else r * (t[-1] - t0)[:, None])
-    if onsets:
-        return np.array(out_x), np.array(out_b), t0
-    return np.array(out_x), np.array(out_b)
-
-
-def _drift_stats(t: np.ndarray, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The drift test's statistics over the samples (t (K,), raw (K, 12)): what a fault of
-    each reading explains of the fixes' disagreement with their dead reckoning (e(t) of
-    :func:`_drift_fit`, both pairs), as a weighted sum of squares in noise variances.
-
-    Per velocity or rate reading j (x0 (2 pairs, 3)): an error affine in time, bias + drift
-    tau, integrated: e = a - integral M(tau) e_j (alpha + beta tau) (two parameters, the
-    onset's kink left out: the test's, not the naming's, fit). Per position or angle (x1
-    (2, 3)): a drift, e_j = a + beta tau (one). Whole-array expressions, a few dozen numpy
-    calls whatever the window (the test runs while nothing is found faulty)."""
-    rates, M = _kinematics(raw)  # (K, 6), (K, 2, 3, 3)
-    z = raw[:, list(INTEGRATED)]  # [N E D phi theta psi]
-    tau = t - t[-1]
-    h = (0.5 * np.diff(t))[:, None]
-    e = np.empty_like(z)
-    e[0] = 0.0
-    np.cumsum(h * (rates[1:] + rates[:-1]), axis=0, out=e[1:])
-    e = z - z[0] - e
-    e[:, 3:] = (e[:, 3:] + math.pi) % _TWO_PI - math.pi
-    ec = (e - e.mean(axis=0)).reshape(-1, 2, 3, 1)
-    h4 = h[:, :, None, None]
-    V = np.zeros_like(M)
-    U = np.zeros_like(M)
-    np.cumsum(h4 * (M[1:] + M[:-1]), axis=0, out=V[1:])
-    Mt = M * tau[:, None, None, None]
-    np.cumsum(h4 * (Mt[1:] + Mt[:-1]), axis=0, out=U[1:])
-    V -= V.mean(axis=0)
-    U -= U.mean(axis=0)
-    w = (1.0 / MEAS_SIGMA.reshape(2, 3) ** 2)[None, :, :, None]
-    wV, wU = w * V, w * U
-    gvv, guu, guv = ((wV * V).sum(axis=(0, 2)), (wU * U).sum(axis=(0, 2)),
-                     (wV * U).sum(axis=(0, 2)))
-    bv, bu = (wV * ec).sum(axis=(0, 2)), (wU * ec).sum(axis=(0, 2))
-    det = gvv * guu - guv * guv
-    with np.errstate(invalid="ignore", divide="ignore"):
-        x0 = np.where(det > 0.0, (guu * bv * bv - 2.0 * guv * bv * bu + gvv * bu * bu) / det,
-                      0.0)
-    tc = tau - tau.mean()
-    x1 = (ec[:, :, :, 0] * tc[:, None, None]).sum(axis=0) ** 2 / float(tc @ tc) * w[0, :, :, 0]
-    return x0, x1
-
-
-def _attitude_hypotheses(t: np.ndarray, raw: np.ndarray, s0: np.ndarray, axis: int
-                         ) -> tuple[float, float, float]:
-    """Is the rate or the angle of an attitude axis (0 roll, 1 pitch) the faulty reading,
-    from the samples since a consistent start (t (K,), raw (K, 12) from t[0], s0 the check's
-    estimate [N E D phi theta psi] then)? Under "the angle drifts" the angle is dead-reckoned
-    from s0 by its rate reading; under "the rate is biased" it is the angle reading. Each
-    rotates the velocity readings into a vertical speed, integrated from s0's height and
-    compared with the height fixes (an offset fitted). Returns (the rate-bias hypothesis's
-    weighted sum of squared residuals, the angle-drift one's, in noise variances; the rate's
-    bias the rate-bias hypothesis implies, the least-squares slope of the dead-reckoned angle
-    less the reading's: a bias b on the rate dead-reckons the angle away at +b)."""
-    h = 0.5 * np.diff(t)
-    ang_read = raw[:, 6 + axis]
-    rate = raw[:, 3 + axis]
-    ang_dr = np.empty_like(ang_read)
-    ang_dr[0] = s0[3 + axis]
-    np.cumsum(h * (rate[1:] + rate[:-1]), out=ang_dr[1:])
-    ang_dr[1:] += s0[3 + axis]
-    out = []
-    for ang in (ang_read, ang_dr):
-        hyp = raw.copy()
-        hyp[:, 6 + axis] = ang
-        vd = _kinematics(hyp)[0][:, 2]  # the velocity readings' down component, so rotated
-        d = np.empty_like(vd)
-        d[0] = s0[2]
-        np.cumsum(h * (vd[1:] + vd[:-1]), out=d[1:])
-        d[1:] += s0[2]
-        e = raw[:, 11] - d
-        e -= e.mean()
-        out.append(float(e @ e) / float(MEAS_SIGMA[2]) ** 2)
-    tc = t - t.mean()
-    den = float(tc @ tc)
-    slope = float(tc @ (ang_dr - ang_read)) / den if den > 0.0 else 0.0
-    return out[0], out[1], slope
-
-
 def _drift_shape(group: int, hist, any_kind: bool = False
                  ) -> tuple[int, str, float, float] | None:
     """Which of a pair's six readings drifts (or, a velocity or rate, is biased), from the
     shape of the growth of the fixes' disagreement with their dead reckoning over the history
-    (:func:`_drift_fit`): (a velocity or rate reading, "drift" or "bias", its bias now, the
-    onset) when it explains the history better than any position's or angle's drift by
-    DRIFT_MARGIN, else (any_kind) (the best position or angle, "drift", its drift now, the
-    onset), or None."""
+    (:func:`autopilot.nav_kinematics.drift_fit`): (a velocity or rate reading, "drift" or
+    "bias", its bias now, the onset) when it explains the history better than any position's
+    or angle's drift by DRIFT_MARGIN, else (any_kind) (the best position or angle, "drift",
+    its drift now, the onset), or None."""
     if len(hist) < 4 * JUMP_N:
         return None
-    x, b, t0 = _drift_fit(np.array([h[0] for h in hist]), np.array([h[1] for h in hist]),
+    x, b, t0 = drift_fit(np.array([h[0] for h in hist]), np.array([h[1] for h in hist]),
                           group, onsets=True)
     xv = np.maximum(x[0], x[2])
     if xv.max() > x[1].max() + DRIFT_MARGIN:
@@ -650,7 +415,7 @@ class NavCheck:
         self._step_avg = [0.0] * len(SENSORS)  # mean |step| of each reading (noise + motion)
         self._lively = [0.0] * len(SENSORS)  # ... when its current run of stillness began
         self._last: np.ndarray | None = None
-        self._bias: _BiasFilter | None = None
+        self._bias: BiasFilter | None = None
         self._drift_n = 0  # samples since the drift test last ran
         self.drift_stat = 0.0  # its last statistic (what its fit explains)
         # ... and its (reading, mode, size, onset)
@@ -749,7 +514,7 @@ class NavCheck:
         raw = np.array([h[1] for h in rows])
         angle_name, axis = ATTITUDE_PAIRS[self.sensor]
         rate_named = self.sensor in ("P", "Q")
-        sse_rate, sse_angle, bias = _attitude_hypotheses(t, raw, s0, axis)
+        sse_rate, sse_angle, bias = attitude_hypotheses(t, raw, s0, axis)
         if rate_named and sse_rate > sse_angle + ATTITUDE_MARGIN:
             # the angle drifts: dropped, restarted from before the start (_start_fix)
             self.sensor, self.mode = angle_name, "drift"
@@ -910,7 +675,7 @@ class NavCheck:
             return
         t = np.array([h[0] for h in hist])
         raw = np.array([h[1] for h in hist])
-        x0, x1 = _drift_stats(t, raw)
+        x0, x1 = drift_stats(t, raw)
         stat = float(max(x0.max(), x1.max()))
         self.drift_stat, self._drift_best = stat, None
         if stat > DRIFT_BOUND:  # named from the fit of the onset (the history's last SHAPE_S)
@@ -1006,7 +771,7 @@ class NavCheck:
             if hint[0] in INTEGRATED:
                 ch = INTEGRATED.index(hint[0])
                 rate = hint[2] / max(hist[-1][0] - hint[3], 1e-3)  # the drift's, per second
-                M = _rate_map(group, hist[-1][1][6:9])
+                M = rate_map(group, hist[-1][1][6:9])
             for c in cands:
                 vl = [float(h[1][c]) for h in hist]
                 lim = JUMP_SIGMA * math.sqrt(2.0 / n) * SENSOR_SIGMA[c]
@@ -1076,11 +841,11 @@ class NavCheck:
         q = self.q_rate[chans] * 4e-4 + self.q_walk[chans] * 0.02  # per 20 ms sample
         scale = 1.0 if group == 0 else 1e-2
         if self.mode == "drift":  # a ramp: bias and rate, the rate a slow walk
-            self._bias = _BiasFilter(group, k, z.copy(), b0, p_b0, q, self.r[chans],
+            self._bias = BiasFilter(group, k, z.copy(), b0, p_b0, q, self.r[chans],
                                      BIAS_WALK["bias"] * scale, DRIFT_RATE_WALK * scale,
                                      (20.0 * SENSOR_SIGMA[c]) ** 2)
         else:
-            self._bias = _BiasFilter(group, k, z.copy(), b0, p_b0, q, self.r[chans],
+            self._bias = BiasFilter(group, k, z.copy(), b0, p_b0, q, self.r[chans],
                                      BIAS_WALK[self.mode] * scale)
         if self.mode == "drift":
             self._bias.x[4] = rate0  # (a drift's correction restarted: at the rate it had)
@@ -1094,7 +859,7 @@ class NavCheck:
         bf = self._bias
         assert bf is not None
         euler = raw[6:9]
-        M = _rate_map(bf.group, euler)
+        M = rate_map(bf.group, euler)
         v = raw[0:3] if bf.group == 0 else raw[3:6]
         rate = M @ v
         prev = self._bias_rate_prev if self._bias_rate_prev is not None else rate

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from autopilot import nav_check
+from autopilot import nav_check, nav_kinematics
 from autopilot.core_config import CoreConfig
 from autopilot.lib.frames import body_to_ned
 from autopilot.nav_check import CHANNELS, SENSORS, NavCheck
@@ -469,13 +469,8 @@ def test_the_plain_float_pieces_equal_the_numpy_ones_they_replace():
     found and corrected: equal to 1e-15 of the products' size (the same expressions; some sums
     in another order)."""
     from autopilot.lib.frames import wrap_pi
-    from autopilot.nav_check import (
-        _STILL_STEP,
-        LIVELY_GAIN,
-        _filter_step,
-        _track_still,
-        euler_rates,
-    )
+    from autopilot.nav_check import _STILL_STEP, LIVELY_GAIN, _filter_step, _track_still
+    from autopilot.nav_kinematics import euler_rates
 
     rng = np.random.default_rng(8)
     for _ in range(2000):
@@ -692,8 +687,8 @@ def test_the_velocities_tell_a_pitch_drift_from_a_pitch_rate_bias():
         return raw + sig * rng.standard_normal(raw.shape)
 
     s0 = np.array([0.0, 0.0, 0.0, 0.0, theta[0], 0.0])
-    drift = nav_check._attitude_hypotheses(t, readings(theta + 0.02 * t, q), s0, 1)
-    bias = nav_check._attitude_hypotheses(t, readings(theta, q + 0.02), s0, 1)
+    drift = nav_kinematics.attitude_hypotheses(t, readings(theta + 0.02 * t, q), s0, 1)
+    bias = nav_kinematics.attitude_hypotheses(t, readings(theta, q + 0.02), s0, 1)
     assert drift[0] > drift[1] + nav_check.ATTITUDE_MARGIN, drift  # the angle drifts
     assert bias[1] > bias[0] + nav_check.ATTITUDE_MARGIN, bias  # the rate is biased
     assert bias[2] == pytest.approx(0.02, abs=0.003)
