@@ -144,18 +144,18 @@ DRIFT_MARGIN = 25.0
 STEP_AT_ONSET_S = 0.3
 STEP_MATCH = 0.5  # ... and would drift it at its fitted rate, within this fraction
 # The drift test: while no reading is faulty, every DRIFT_EVERY_N samples the velocities' and
-# rates' drift is fitted to the last DRIFT_WINDOW_S (drift_fit); the check flags when the
-# fit explains more than DRIFT_BOUND (weighted sum of squares, noise variances: the largest of
-# many one-parameter chi-square fits under no fault). A drifting velocity makes the position a
+# rates' drift is fitted to the last DRIFT_WINDOW_S (nav_kinematics.drift_stats); the check
+# flags when the fit explains more than DRIFT_BOUND (its generalised least-squares explained
+# sum of squares: chi-square with 1 or 2 degrees of freedom under no fault, the largest of the
+# twelve readings' in nominal flight 18-20). A drifting velocity makes the position a
 # parabola the windowed NIS test sees late (a 0.3 m/s/s drift on u in 2.2 s, a 0.01 rad/s/s
 # drift on p in 4.4 s: the filters follow a slow departure), and the joint filter reads it
 # as a changed derivative first
 DRIFT_EVERY_N = 10
 DRIFT_WINDOW_S = 2.0
-DRIFT_BOUND = 75.0
+DRIFT_BOUND = 40.0
 # ... and is on its way to flagging above this fraction of it (NavHealth.drift_pending: the
-# fault monitor raises nothing meanwhile, as while the NIS test's window climbs); nominal
-# flights reach 0.63 of the bound
+# fault monitor raises nothing meanwhile, as while the NIS test's window climbs)
 DRIFT_PENDING = 0.8
 REWIND_S = 1.0  # a dropped position or angle restarts from its estimate this long before
 # ... or, named drifting from the drift test's fit, from its estimate this long before the

@@ -32,6 +32,9 @@ INTEGRATED = (9, 10, 11, 6, 7, 8)
 # The fixes' noise, SI (sitl.sim_params.DEFAULT_NOISE)
 MEAS_SIGMA = np.array([0.05, 0.05, 0.1, 0.002, 0.002, 0.005])  # of N E D (m), phi theta psi
 DRIFT_BLOCK = 5  # the fit's samples averaged in blocks of this many (0.1 s at 50 Hz)
+# ... and the integrands' noise, per channel (the velocity readings' rotated into N E D, the
+# rates' into the Euler rates): the dead reckoning's random walk
+RATE_NOISE = np.array([0.05, 0.05, 0.05, 0.005, 0.005, 0.005])
 TWO_PI = 2.0 * math.pi
 
 
@@ -196,16 +199,49 @@ def drift_fit(t: np.ndarray, raw: np.ndarray, group: int, onsets: bool = False):
     return np.array(out_x), np.array(out_b)
 
 
+def _whitener(k: int, dt: float) -> np.ndarray:
+    """(6, k, k): per channel [N E D phi theta psi], the inverse Cholesky factor of the
+    covariance of the fixes' disagreement with their dead reckoning at samples 1..k of a window
+    (e is 0 at sample 0, its origin), under no fault:
+
+        C = sigma_z^2 I + (sigma_r dt)^2 (min(i, j) - 1/4 - delta_ij / 4)
+
+    the fix's white noise (MEAS_SIGMA) and the dead reckoning's random walk, the rate
+    readings' white noise (RATE_NOISE) integrated by the trapezoid. Made once per window length
+    and step (the windows of a flight are the same)."""
+    key = (k, round(dt, 9))
+    W = _WHITEN.get(key)
+    if W is None:
+        i = np.arange(1, k + 1, dtype=float)
+        rw = np.minimum.outer(i, i) - 0.25 - 0.25 * np.eye(k)
+        W = np.empty((6, k, k))
+        for c in range(6):
+            C = MEAS_SIGMA[c] ** 2 * np.eye(k) + (RATE_NOISE[c] * dt) ** 2 * rw
+            W[c] = np.linalg.inv(np.linalg.cholesky(C))
+        if len(_WHITEN) >= 8:
+            _WHITEN.clear()
+        _WHITEN[key] = W
+    return W
+
+
+_WHITEN: dict[tuple[int, float], np.ndarray] = {}
+
+
 def drift_stats(t: np.ndarray, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The drift test's statistics over the samples (t (K,), raw (K, 12)): what a fault of
     each reading explains of the fixes' disagreement with their dead reckoning (e(t) of
-    :func:`drift_fit`, both pairs), as a weighted sum of squares in noise variances.
+    :func:`drift_fit`, both pairs), as the generalised least-squares fit's explained sum of
+    squares: under no fault chi-square with 2 (x0) and 1 (x1) degrees of freedom.
 
     Per velocity or rate reading j (x0 (2 pairs, 3)): an error affine in time, bias + drift
     tau, integrated: e = a - integral M(tau) e_j (alpha + beta tau) (two parameters, the
     onset's kink left out: the test's, not the naming's, fit). Per position or angle (x1
-    (2, 3)): a drift, e_j = a + beta tau (one). Whole-array expressions, a few dozen numpy
-    calls whatever the window (the test runs while nothing is found faulty)."""
+    (2, 3)): a drift, e_j = a + beta tau (one). e's noise is the fix's (white) and the dead
+    reckoning's (a random walk: the rate readings' noise integrated), whitened per channel
+    (:func:`_whitener`); weighted as if white by the fixes' noise alone, a still vehicle's
+    roll and pitch readings explained 3.5 times what chi-square allows on average, and a
+    nominal flight's noise reached the bound now and then (a false pitch drift at 2.9 m/s in
+    the detection campaign). The samples are taken as evenly spaced (their mean step)."""
     rates, M = kinematics(raw)  # (K, 6), (K, 2, 3, 3)
     z = raw[:, list(INTEGRATED)]  # [N E D phi theta psi]
     tau = t - t[-1]
@@ -215,26 +251,36 @@ def drift_stats(t: np.ndarray, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     np.cumsum(h * (rates[1:] + rates[:-1]), axis=0, out=e[1:])
     e = z - z[0] - e
     e[:, 3:] = (e[:, 3:] + math.pi) % TWO_PI - math.pi
-    ec = (e - e.mean(axis=0)).reshape(-1, 2, 3, 1)
     h4 = h[:, :, None, None]
     V = np.zeros_like(M)
     U = np.zeros_like(M)
     np.cumsum(h4 * (M[1:] + M[:-1]), axis=0, out=V[1:])
     Mt = M * tau[:, None, None, None]
     np.cumsum(h4 * (Mt[1:] + Mt[:-1]), axis=0, out=U[1:])
-    V -= V.mean(axis=0)
-    U -= U.mean(axis=0)
-    w = (1.0 / MEAS_SIGMA.reshape(2, 3) ** 2)[None, :, :, None]
-    wV, wU = w * V, w * U
-    gvv, guu, guv = ((wV * V).sum(axis=(0, 2)), (wU * U).sum(axis=(0, 2)),
-                     (wV * U).sum(axis=(0, 2)))
-    bv, bu = (wV * ec).sum(axis=(0, 2)), (wU * ec).sum(axis=(0, 2))
+    n = len(t) - 1
+    W = _whitener(n, float(t[-1] - t[0]) / n)  # (6, n, n)
+    # whitened per channel (samples 1..K-1): the disagreement, the offset's column, tau and
+    # the readings' regressors V, U (channel-major: (6, n, ...))
+    cols = np.concatenate([e[1:].T[:, :, None], np.ones((6, n, 1)), np.broadcast_to(
+        tau[1:, None, None], (n, 6, 1)).transpose(1, 0, 2),
+        V[1:].reshape(n, 6, 3).transpose(1, 0, 2), U[1:].reshape(n, 6, 3).transpose(1, 0, 2)],
+        axis=2)  # (6, n, 9): e, 1, tau, V (3 readings), U (3 readings)
+    Xw = W @ cols
+    one = Xw[:, :, 1:2]
+    Xw = Xw - one * ((one * Xw).sum(axis=1, keepdims=True) / (one * one).sum(axis=1,
+                                                                               keepdims=True))
+    ew, tw, Vw, Uw = Xw[:, :, 0], Xw[:, :, 2], Xw[:, :, 3:6], Xw[:, :, 6:9]
+    # x0: the pair's three channels share alpha and beta (each its own offset)
+    Vp, Up = Vw.reshape(2, 3, n, 3), Uw.reshape(2, 3, n, 3)
+    ep = ew.reshape(2, 3, n, 1)
+    gvv, guu, guv = ((Vp * Vp).sum(axis=(1, 2)), (Up * Up).sum(axis=(1, 2)),
+                     (Vp * Up).sum(axis=(1, 2)))
+    bv, bu = (Vp * ep).sum(axis=(1, 2)), (Up * ep).sum(axis=(1, 2))
     det = gvv * guu - guv * guv
     with np.errstate(invalid="ignore", divide="ignore"):
         x0 = np.where(det > 0.0, (guu * bv * bv - 2.0 * guv * bv * bu + gvv * bu * bu) / det,
                       0.0)
-    tc = tau - tau.mean()
-    x1 = (ec[:, :, :, 0] * tc[:, None, None]).sum(axis=0) ** 2 / float(tc @ tc) * w[0, :, :, 0]
+    x1 = ((tw * ew).sum(axis=1) ** 2 / (tw * tw).sum(axis=1)).reshape(2, 3)
     return x0, x1
 
 

@@ -129,6 +129,35 @@ def test_the_faulty_reading_is_named_and_flown_through(channel, mode, value, sen
     assert all(h.inconsistent and h.sensor == sensor for h in hs if h.t_s >= first.t_s)
 
 
+@pytest.mark.parametrize("attitude", [(0.0, 0.0, 0.0), (0.2, -0.15, 2.0)])
+def test_the_drift_tests_statistics_are_chi_square_when_nothing_drifts(attitude):
+    """Under no fault the drift test's fit (nav_kinematics.drift_stats) explains what
+    chi-square allows: 2 degrees of freedom for each velocity's or rate's bias and drift, 1 for
+    each position's or angle's drift, so that DRIFT_BOUND is a false-alarm rate. The fixes'
+    disagreement with their dead reckoning carries the rate readings' noise integrated (a
+    random walk) beside the fixes' own: weighted as if it were white, a still vehicle's roll
+    and pitch drifts explained 3.5 times their share on average, the largest of the twelve
+    reached 69 in 3,000 windows of noise (the bound was 75; it is 40 now), and in the
+    detection campaign a nominal flight at 2.9 m/s raised a false pitch drift. Windows of 2 s
+    at 50 Hz, the plant's default noise, level and banked-pitched-turned."""
+    rng = np.random.default_rng(21)
+    k, n = 101, 1000
+    t = np.arange(k) * 0.02
+    x0s, x1s = [], []
+    for _ in range(n):
+        raw = nav_check.SENSOR_SIGMA * rng.standard_normal((k, 12))
+        raw[:, 6:9] += attitude  # (the velocities and rates zero: a constant attitude)
+        x0, x1 = nav_kinematics.drift_stats(t, raw)
+        x0s.append(x0)
+        x1s.append(x1)
+    m0, m1 = np.mean(x0s, axis=0), np.mean(x1s, axis=0)
+    se0, se1 = 2.0 / math.sqrt(n), math.sqrt(2.0 / n)  # chi-square's sd over sqrt(n)
+    assert np.all(np.abs(m0 - 2.0) < 5 * se0), m0
+    assert np.all(np.abs(m1 - 1.0) < 5 * se1), m1
+    worst = np.maximum(np.max(x0s, axis=(1, 2)), np.max(x1s, axis=(1, 2)))
+    assert worst.max() < 0.75 * nav_check.DRIFT_BOUND, worst.max()
+
+
 @pytest.mark.parametrize("channel,value", [(0, 0.3), (1, 0.3), (3, 0.02), (4, 0.02)])
 def test_a_drifting_velocity_or_rate_is_found_within_about_a_second_and_named(channel, value):
     """A drifting velocity or rate makes a parabola of the position or angle its integral
