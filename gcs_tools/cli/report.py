@@ -19,9 +19,14 @@ def cmd_report(args: argparse.Namespace) -> int:
             last[0] = line
             print(line, end="", file=sys.stderr, flush=True)
 
-    path = report.build(args.out, quick=args.quick, workers=args.workers, progress=progress,
-                        backend=args.backend, address=args.ray_address,
-                        budget_s=None if args.budget_min is None else 60.0 * args.budget_min)
+    try:
+        path = report.build(args.out, quick=args.quick, workers=args.workers,
+                            progress=progress, backend=args.backend, address=args.ray_address,
+                            budget_s=None if args.budget_min is None else 60.0 * args.budget_min,
+                            cache_dir=args.cache)
+    except report.CacheMismatch as e:
+        print(f"heli-gcs report: {e}", file=sys.stderr)
+        return 2
     print(file=sys.stderr)
     print(f"report written: {path}")
     return 0
@@ -44,4 +49,9 @@ def register(subparsers) -> None:
     rp.add_argument("--budget-min", type=float, default=None, metavar="MIN",
                     help="start no margin probe after MIN minutes (unfinished searches are "
                          "reported as such); default: no limit")
+    rp.add_argument("--cache", type=Path, default=None, metavar="DIR",
+                    help="keep every margin-search and wind-sweep run in DIR and take them "
+                         "from there when run again with it: a stopped report resumed (the "
+                         "same commit only, no uncommitted changes; the duration is every "
+                         "run's)")
     rp.set_defaults(func=cmd_report)
