@@ -164,9 +164,10 @@ def test_bad_injections_are_refused_with_a_reason_and_change_nothing(stack):
     assert s.gcs.param.set("SYS_FAILURE_EN", 1) == 1
     # and COMMAND_INT carries it the same way (PX4 reads param1..3 of either)
     assert s.gcs.param.get("FLT_DPED_MODE", component=25) == 0
-    s.gcs.send("command_int", 1, 1, 0, INJECT, 0, 0, 102, 4, 3, 0, 0, 0, 0.0)
-    s.gcs.wait_message("COMMAND_ACK", lambda m: m.command == INJECT and m.result == 0,
-                       timeout_s=10, component=1)
+    with s.gcs.subscribe(["COMMAND_ACK"], lambda m: m.command == INJECT) as w:  # (then send)
+        s.gcs.send("command_int", 1, 1, 0, INJECT, 0, 0, 102, 4, 3, 0, 0, 0, 0.0)
+        ack = w.get(10.0)
+    assert ack is not None and ack.result == 0, ack
     assert s.gcs.param.get("FLT_DPED_MODE", component=25) == int(ActuatorMode.HARDOVER)
     # the ground station's own call (gs.faults.inject_failure), by name
     s.gcs.faults.inject_failure("gps", "wrong", 1)

@@ -150,11 +150,14 @@ def test_do_set_home_on_the_ground_its_refusals_and_a_restart_keep_it(stack):
     same = s.gcs.wait_message("HOME_POSITION", timeout_s=10, component=1)
     assert (same.latitude, same.longitude) == (moved.latitude, moved.longitude)
     # param1 = 1: home where the vehicle is (COMMAND_INT: degrees * 1e7 unused)
-    s.gcs.send("command_int", 1, 1, 0, mavlink.MAV_CMD_DO_SET_HOME, 0, 0, 1, 0, 0, 0, 0, 0, 0.0)
-    s.gcs.wait_message("COMMAND_ACK", lambda m: m.command == mavlink.MAV_CMD_DO_SET_HOME
-                       and m.result == mavlink.MAV_RESULT_ACCEPTED, timeout_s=10, component=1)
-    back = s.gcs.wait_message("HOME_POSITION", lambda m: m.latitude != moved.latitude,
-                              timeout_s=10, component=1)
+    with s.gcs.subscribe(["COMMAND_ACK"], lambda m: m.command == mavlink.MAV_CMD_DO_SET_HOME
+                         ) as acks, s.gcs.subscribe(["HOME_POSITION"], lambda m: (
+                             m.latitude != moved.latitude)) as homes:  # listening, then send
+        s.gcs.send("command_int", 1, 1, 0, mavlink.MAV_CMD_DO_SET_HOME, 0, 0, 1, 0, 0, 0, 0, 0,
+                   0.0)
+        ack, back = acks.get(10.0), homes.get(10.0)
+    assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED, ack
+    assert back is not None
     start = (first.latitude * 1e-7, first.longitude * 1e-7, first.altitude * 1e-3)
     d = _ned(back.latitude, back.longitude, back.altitude, start)
     assert math.hypot(d[0], d[1]) < 0.5, d  # back where the vehicle stands

@@ -64,9 +64,12 @@ def test_a_solver_failure_storm_hands_over_to_the_baseline_and_the_flight_goes_o
     s.gcs.wait_message("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 7500, timeout_s=60,
                        component=1)
     s.gcs.action.set_mode("AUTO.LOITER")
-    assert s.gcs.param.set("MPC_TLIM_MS", 0.001) == pytest.approx(0.001)
-    s.gcs.wait_message("STATUSTEXT", lambda m: "baseline controller took over" in m.text,
-                       timeout_s=30)
+    # listening before the parameter goes up: the handover can come a few cycles after the
+    # PARAM_VALUE, before a wait started on its return would listen (it failed so under load)
+    with s.gcs.subscribe(["STATUSTEXT"],
+                         lambda m: "baseline controller took over" in m.text) as w:
+        assert s.gcs.param.set("MPC_TLIM_MS", 0.001) == pytest.approx(0.001)
+        assert w.get(30.0) is not None, texts(s)
     t0 = s.gcs.telemetry.vehicle_time_s()
     pos = s.gcs.wait_message("GLOBAL_POSITION_INT",
                              lambda m: s.gcs.telemetry.vehicle_time_s() > t0 + 15.0, timeout_s=60,
