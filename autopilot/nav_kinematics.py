@@ -225,6 +225,7 @@ def _whitener(k: int, dt: float) -> np.ndarray:
 
 
 _WHITEN: dict[tuple[int, float], np.ndarray] = {}
+_READINGS = np.arange(3)
 
 
 def drift_stats(t: np.ndarray, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -259,28 +260,30 @@ def drift_stats(t: np.ndarray, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     np.cumsum(h4 * (Mt[1:] + Mt[:-1]), axis=0, out=U[1:])
     n = len(t) - 1
     W = _whitener(n, float(t[-1] - t[0]) / n)  # (6, n, n)
-    # whitened per channel (samples 1..K-1): the disagreement, the offset's column, tau and
-    # the readings' regressors V, U (channel-major: (6, n, ...))
-    cols = np.concatenate([e[1:].T[:, :, None], np.ones((6, n, 1)), np.broadcast_to(
-        tau[1:, None, None], (n, 6, 1)).transpose(1, 0, 2),
-        V[1:].reshape(n, 6, 3).transpose(1, 0, 2), U[1:].reshape(n, 6, 3).transpose(1, 0, 2)],
-        axis=2)  # (6, n, 9): e, 1, tau, V (3 readings), U (3 readings)
+    # whitened per channel (samples 1..K-1), channel-major (6, n, 9): the disagreement e, the
+    # offset's column, tau, and the readings' regressors V and U (3 readings each); every
+    # product of two of them in one batched product, the offset partialled out of each
+    # (x.y - (o.x)(o.y) / (o.o): the fit with a free offset per channel)
+    cols = np.empty((6, n, 9))
+    cols[:, :, 0] = e[1:].T
+    cols[:, :, 1] = 1.0
+    cols[:, :, 2] = tau[1:]
+    cols[:, :, 3:6] = V[1:].reshape(n, 6, 3).transpose(1, 0, 2)
+    cols[:, :, 6:9] = U[1:].reshape(n, 6, 3).transpose(1, 0, 2)
     Xw = W @ cols
-    one = Xw[:, :, 1:2]
-    Xw = Xw - one * ((one * Xw).sum(axis=1, keepdims=True) / (one * one).sum(axis=1,
-                                                                               keepdims=True))
-    ew, tw, Vw, Uw = Xw[:, :, 0], Xw[:, :, 2], Xw[:, :, 3:6], Xw[:, :, 6:9]
+    G = Xw.transpose(0, 2, 1) @ Xw  # (6, 9, 9)
+    g1 = G[:, :, 1]
+    G -= g1[:, :, None] * g1[:, None, :] / G[:, 1, 1][:, None, None]
     # x0: the pair's three channels share alpha and beta (each its own offset)
-    Vp, Up = Vw.reshape(2, 3, n, 3), Uw.reshape(2, 3, n, 3)
-    ep = ew.reshape(2, 3, n, 1)
-    gvv, guu, guv = ((Vp * Vp).sum(axis=(1, 2)), (Up * Up).sum(axis=(1, 2)),
-                     (Vp * Up).sum(axis=(1, 2)))
-    bv, bu = (Vp * ep).sum(axis=(1, 2)), (Up * ep).sum(axis=(1, 2))
+    Gp = G.reshape(2, 3, 9, 9).sum(axis=1)
+    j = _READINGS
+    gvv, guu, guv = Gp[:, 3 + j, 3 + j], Gp[:, 6 + j, 6 + j], Gp[:, 3 + j, 6 + j]
+    bv, bu = Gp[:, 0, 3 + j], Gp[:, 0, 6 + j]
     det = gvv * guu - guv * guv
     with np.errstate(invalid="ignore", divide="ignore"):
         x0 = np.where(det > 0.0, (guu * bv * bv - 2.0 * guv * bv * bu + gvv * bu * bu) / det,
                       0.0)
-    x1 = ((tw * ew).sum(axis=1) ** 2 / (tw * tw).sum(axis=1)).reshape(2, 3)
+    x1 = (G[:, 0, 2] ** 2 / G[:, 2, 2]).reshape(2, 3)
     return x0, x1
 
 

@@ -158,6 +158,60 @@ def test_the_drift_tests_statistics_are_chi_square_when_nothing_drifts(attitude)
     assert worst.max() < 0.75 * nav_check.DRIFT_BOUND, worst.max()
 
 
+def _explained(W, blocks, extra) -> float:
+    """The whitened least-squares fit's explained sum of squares beyond the offsets: blocks
+    [(channel, y)], each with an offset of its own and its extra columns (extra, per block)."""
+    n = W.shape[1]
+    y = np.concatenate([W[c] @ yc for c, yc in blocks])
+    base = np.zeros((len(y), len(blocks)))
+    for i, (c, _) in enumerate(blocks):
+        base[i * n:(i + 1) * n, i] = W[c] @ np.ones(n)
+    full = np.hstack([base, np.vstack([np.column_stack([W[c] @ v for v in vs])
+                                       for (c, _), vs in zip(blocks, extra, strict=True)])])
+    r0 = y - base @ np.linalg.lstsq(base, y, rcond=None)[0]
+    r1 = y - full @ np.linalg.lstsq(full, y, rcond=None)[0]
+    return float(r0 @ r0 - r1 @ r1)
+
+
+def test_the_drift_tests_statistics_are_the_generalised_least_squares_fits():
+    """drift_stats (every product at once, the offsets partialled out of a Gram matrix) against
+    the fits written out: per reading, the whitened design of its pair's three channels (an
+    offset each, and the reading's two regressors) solved by np.linalg.lstsq, its explained sum
+    of squares beyond the offsets'; per position or angle, its channel's offset and drift. The
+    same to 1e-8, with and without a drift in the window."""
+    rng = np.random.default_rng(22)
+    for k in range(12):
+        n_s = int(rng.integers(60, 102))
+        t = 40.0 + 0.02 * np.arange(n_s)
+        raw = nav_check.SENSOR_SIGMA * rng.standard_normal((n_s, 12))
+        raw[:, 6:9] += rng.normal(0.0, 0.2, 3)
+        if k % 2:
+            raw[:, k % 6] += 0.2 * np.maximum(t - t[n_s // 2], 0.0)
+        x0, x1 = nav_kinematics.drift_stats(t, raw)
+        rates, M = nav_kinematics.kinematics(raw)
+        z = raw[:, list(nav_kinematics.INTEGRATED)]
+        h = 0.5 * np.diff(t)[:, None]
+        e = z - z[0] - np.vstack([np.zeros(6), np.cumsum(h * (rates[1:] + rates[:-1]), 0)])
+        tau = t - t[-1]
+        V = np.concatenate([np.zeros((1, 2, 3, 3)),
+                            np.cumsum(h[:, :, None, None] * (M[1:] + M[:-1]), 0)])
+        Mt = M * tau[:, None, None, None]
+        U = np.concatenate([np.zeros((1, 2, 3, 3)),
+                            np.cumsum(h[:, :, None, None] * (Mt[1:] + Mt[:-1]), 0)])
+        n = n_s - 1
+        W = nav_kinematics._whitener(n, float(t[-1] - t[0]) / n)
+
+        for p in range(2):
+            for j in range(3):
+                chans = [3 * p + c for c in range(3)]
+                want = _explained(W, [(c, e[1:, c]) for c in chans],
+                                 [(V[1:, p, c % 3, j], U[1:, p, c % 3, j]) for c in chans])
+                assert x0[p, j] == pytest.approx(want, rel=1e-8, abs=1e-8)
+                c = 3 * p + j
+                assert x1[p, j] == pytest.approx(_explained(W, [(c, e[1:, c])], [(tau[1:],)]),
+                                                 rel=1e-8, abs=1e-8)
+
+
 @pytest.mark.parametrize("channel,value", [(0, 0.3), (1, 0.3), (3, 0.02), (4, 0.02)])
 def test_a_drifting_velocity_or_rate_is_found_within_about_a_second_and_named(channel, value):
     """A drifting velocity or rate makes a parabola of the position or angle its integral
