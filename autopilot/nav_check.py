@@ -102,6 +102,7 @@ from autopilot.nav_kinematics import (
     INTEGRAND,
     INTEGRATED,
     MEAS_SIGMA,
+    RATE_SIGMA,
     TWO_PI,
     BiasFilter,
     attitude_hypotheses,
@@ -196,8 +197,6 @@ DRIFT_RATE_WALK = 1e-3
 SUSPECTS = {"N": "velocity or north position", "E": "velocity or east position",
             "D": "velocity or down position", "PHI": "rates or roll", "THE": "rates or pitch",
             "PSI": "rates or heading"}
-# The plant's default noise, SI (sitl.sim_params.DEFAULT_NOISE)
-RATE_SIGMA = np.array([0.05, 0.05, 0.05, 0.005, 0.005, 0.005])  # of v_ned (m/s), euler rates
 # What the trapezoid and the quantisation of the MAVLink fields miss, per second (m^2, rad^2)
 Q_WALK = np.array([1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6])
 _STILL_STEP = STUCK_FRAC * SENSOR_SIGMA  # a step below this has "not moved"

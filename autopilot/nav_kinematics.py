@@ -29,12 +29,12 @@ from autopilot.lib.frames import body_to_ned, wrap_pi
 # two pairs, as indices into SENSORS, by filter channel
 INTEGRAND = (0, 1, 2, 3, 4, 5)
 INTEGRATED = (9, 10, 11, 6, 7, 8)
-# The fixes' noise, SI (sitl.sim_params.DEFAULT_NOISE)
+# The plant's default noise, SI (sitl.sim_params.DEFAULT_NOISE), per channel: the fixes' and
+# the integrands' (the velocity readings' rotated into N E D, the rates' into the Euler rates:
+# integrated, the dead reckoning's random walk)
 MEAS_SIGMA = np.array([0.05, 0.05, 0.1, 0.002, 0.002, 0.005])  # of N E D (m), phi theta psi
+RATE_SIGMA = np.array([0.05, 0.05, 0.05, 0.005, 0.005, 0.005])  # of v_ned (m/s), euler rates
 DRIFT_BLOCK = 5  # the fit's samples averaged in blocks of this many (0.1 s at 50 Hz)
-# ... and the integrands' noise, per channel (the velocity readings' rotated into N E D, the
-# rates' into the Euler rates): the dead reckoning's random walk
-RATE_NOISE = np.array([0.05, 0.05, 0.05, 0.005, 0.005, 0.005])
 TWO_PI = 2.0 * math.pi
 
 
@@ -207,7 +207,7 @@ def _whitener(k: int, dt: float) -> np.ndarray:
         C = sigma_z^2 I + (sigma_r dt)^2 (min(i, j) - 1/4 - delta_ij / 4)
 
     the fix's white noise (MEAS_SIGMA) and the dead reckoning's random walk, the rate
-    readings' white noise (RATE_NOISE) integrated by the trapezoid. Made once per window length
+    readings' white noise (RATE_SIGMA) integrated by the trapezoid. Made once per window length
     and step (the windows of a flight are the same)."""
     key = (k, round(dt, 9))
     W = _WHITEN.get(key)
@@ -216,7 +216,7 @@ def _whitener(k: int, dt: float) -> np.ndarray:
         rw = np.minimum.outer(i, i) - 0.25 - 0.25 * np.eye(k)
         W = np.empty((6, k, k))
         for c in range(6):
-            C = MEAS_SIGMA[c] ** 2 * np.eye(k) + (RATE_NOISE[c] * dt) ** 2 * rw
+            C = MEAS_SIGMA[c] ** 2 * np.eye(k) + (RATE_SIGMA[c] * dt) ** 2 * rw
             W[c] = np.linalg.inv(np.linalg.cholesky(C))
         if len(_WHITEN) >= 8:
             _WHITEN.clear()
