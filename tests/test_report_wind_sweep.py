@@ -108,7 +108,9 @@ def test_the_section_tabulates_a_shortfall():
 
 
 def test_the_quick_sweep_on_the_campaign_runner(tmp_path):
-    s = wind_sweep.run(tmp_path, quick=True, workers=1)
+    cache = tmp_path / "cache"
+    s = wind_sweep.run(tmp_path, quick=True, workers=1, cache_dir=cache)
+    assert "from the cache" not in s.markdown and s.numbers["jobs_cached"] == 0
     assert isinstance(s, Section) and s.title == wind_sweep.TITLE
     for f in s.files:
         assert (tmp_path / f).stat().st_size > 0, f
@@ -129,3 +131,10 @@ def test_the_quick_sweep_on_the_campaign_runner(tmp_path):
               wind=tuple(c["wind"].items()), core=wind_sweep.CORE)
     (res,) = run_jobs([job], workers=1)
     assert survived(res) == oracle[0][1]
+    # run again on its cache (a stopped report resumed): nothing flies, the same cells, and
+    # the section says where its runs came from (its time is this run's only)
+    again = wind_sweep.run(tmp_path / "again", quick=True, workers=1, cache_dir=cache)
+    assert again.numbers["jobs_cached"] == len(oracle) + len(fta)
+    assert json.loads((tmp_path / "again" / "wind_sweep.json").read_text())["cells"] == \
+        data["cells"]
+    assert f"({len(oracle) + len(fta)} of the runs taken from the cache" in again.markdown

@@ -42,7 +42,7 @@ from typing import Any
 from gcs_tools.report.flights.backends import make_backend
 from gcs_tools.report.flights.cases import CASES, FULL_STEPS
 from gcs_tools.report.flights.margins import Bisection, CampaignResult, campaign, oracle_ceiling
-from gcs_tools.report.flights.tables import margin_cell, margin_row, write_csv
+from gcs_tools.report.flights.tables import cache_note, margin_cell, margin_row, write_csv
 
 TITLE = "Fault margins in wind: fta-mpc against the oracle"
 CORE = (("wind_states", True),)  # the vehicle's filter, for every flight of the sweep
@@ -248,7 +248,7 @@ def fig_sweep(path: Path, sc: dict[str, Any]) -> None:
 
 
 def section(sc: dict[str, Any], size_name: str, backend: str, workers: int, wall_s: float,
-            out_dir: Path):
+            out_dir: Path, cached: int = 0):
     """The section's Markdown and numbers from a sweep's score; writes its CSV and figure."""
     from gcs_tools.report import Section
 
@@ -266,12 +266,12 @@ def section(sc: dict[str, Any], size_name: str, backend: str, workers: int, wall
           f"{sc['shortfalls']} of {sc['n_cells']}** (goal: 0; {sc['oracle_survives_none']} "
           f"cells where the oracle survives no probe; {sc['unfinished']} unfinished; "
           f"{sc['flights']} flights on the {backend} backend, {workers} workers, "
-          f"{wall_s:.0f} s).", "", *table_md(sc), ""]
+          f"{wall_s:.0f} s{cache_note(cached)}).", "", *table_md(sc), ""]
     if short:
         md += ["The shortfalls:", "", *[f"- {s}" for s in short], ""]
     md += ["![wind sweep](wind_sweep.png)", ""]
     numbers = {"size": size_name, **{k: v for k, v in sc.items() if k != "cells"},
-               "cells": sc["cells"], "wall_s": wall_s}
+               "cells": sc["cells"], "wall_s": wall_s, "jobs_cached": cached}
     return Section(TITLE, "\n".join(md), numbers, ["wind_sweep.csv", "wind_sweep.png"])
 
 
@@ -298,7 +298,7 @@ def run(out_dir: Path, quick: bool = False, workers: int = 2, progress=None,
     cres = fly(bis, backend, workers, address, done, budget_s, cache_dir)
     wall = time.monotonic() - wall0
     sc = score(cres.bisections, cres.unfinished)
-    sec = section(sc, name, backend, workers, wall, out_dir)
+    sec = section(sc, name, backend, workers, wall, out_dir, cres.jobs_cached)
     (out_dir / "wind_sweep.json").write_text(json.dumps(sec.numbers, indent=2, default=_json)
                                              + "\n")
     sec.files.append("wind_sweep.json")

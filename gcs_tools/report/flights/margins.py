@@ -261,6 +261,7 @@ class CampaignResult:
     unfinished: list[Bisection]
     jobs_run: int
     wall_s: float = math.nan
+    jobs_cached: int = 0  # of the results, taken from the cache (an earlier run's)
 
 
 class _Done:
@@ -277,6 +278,7 @@ class _Cached:
     def __init__(self, backend, cache_dir: Path | None) -> None:
         self.backend, self.cache_dir = backend, cache_dir
         self.jobs_of: dict[Any, Job] = {}
+        self.hits = 0  # results taken from the cache
 
     def _key(self, job: Job) -> Path:
         return Path(self.cache_dir) / (hashlib.sha1(repr(job).encode()).hexdigest() + ".pkl")
@@ -285,7 +287,9 @@ class _Cached:
         """The backend's handle, or a _Done when the result is kept already."""
         if self.cache_dir is not None and self._key(job).is_file():
             with self._key(job).open("rb") as f:
-                return _Done(pickle.load(f), job)
+                done = _Done(pickle.load(f), job)
+            self.hits += 1
+            return done
         h = self.backend.submit(job)
         self.jobs_of[h] = job
         return h
@@ -415,7 +419,8 @@ def campaign(bis: list[Bisection], backend, flights: list[Job] = (),
                           if ok and pv == m["job"]["fault_value"]),
             "full": _outcome_of(m), "full_survived": survived(m)}
            for i, m in sorted(v_res.items())]
-    return CampaignResult(f_res, bis, val, [b for b in bis if not b.done], n)
+    return CampaignResult(f_res, bis, val, [b for b in bis if not b.done], n,
+                          jobs_cached=cached.hits)
 
 
 def bisect_margins(bis: list[Bisection], workers: int = 2, pool=None, done=None,

@@ -125,7 +125,9 @@ def summary(p: dict[str, Any], cres: CampaignResult, got: Flown, quick: bool, wo
             "fault_cases": {str(k): {c: slim(m) for c, m in v.items()}
                             for k, v in got.faults.items()},
         }}
-    return Part(numbers, tables.summary_md(runs, backend, workers, cres.wall_s, quick), [])
+    numbers["jobs_cached"] = cres.jobs_cached
+    return Part(numbers, tables.summary_md(runs, backend, workers, cres.wall_s, quick,
+                                           cres.jobs_cached), [])
 
 
 def write_section(out_dir: Path, quick: bool, parts: list[Part]) -> Section:

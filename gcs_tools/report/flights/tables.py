@@ -436,12 +436,20 @@ def margin_table_rows(mrows: list[dict], speeds) -> list[str]:
 
 # -- the whole section ---------------------------------------------------------------------------
 
+def cache_note(cached: int) -> str:
+    """After a section's time: how many of its runs came from the cache (none: nothing)."""
+    return (f" ({cached} of the runs taken from the cache of an earlier run, whose time is "
+            "the report's total only)" if cached else "")
+
+
 def summary_md(runs: dict[str, int], backend: str, workers: int, wall: float,
-               quick: bool) -> list[str]:
-    """What the section flew, where, and how long it took."""
+               quick: bool, cached: int = 0) -> list[str]:
+    """What the section flew, where, and how long it took (this run: cached of the jobs
+    were taken from the cache of an earlier one)."""
     return [f"This section flew {runs['flights']} flights, "
             f"{runs['margin_runs']} margin runs and "
             f"{runs['validation_runs']} validation runs on the {backend} backend "
-            f"({workers} workers) in {wall:.0f} s{QUICK_NOTE if quick else ''}. "
+            f"({workers} workers) in {wall:.0f} s{cache_note(cached)}"
+            f"{QUICK_NOTE if quick else ''}. "
             "`heli-gcs report --backend ray [--ray-address ADDR]` hands the same jobs to Ray; "
             "each job is seeded from its scenario, so the results are the same.", ""]
