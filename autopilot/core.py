@@ -228,8 +228,10 @@ class FlightCore:
         self._gust_ms = 0.0
         self._gust_last: tuple[float, np.ndarray, float] | None = None  # (t, wind, its var)
         self._gust_hist: deque[tuple[float, float]] = deque()
-        self._wind_gusty = [False] * 3  # a held axis held in gusty air (wind_hold_gust_scale)
-        self._wind_gusty_in_force: tuple[bool, ...] = (False, False, False)
+        # a held axis's random walk, as a fraction of the free one's, from the air's gustiness
+        # when the hold began (FlightCore.held_wind_scale); 0: held hard
+        self._wind_gusty = [0.0] * 3
+        self._wind_gusty_in_force: tuple[float, ...] = (0.0, 0.0, 0.0)
         self._col = [n for n in COL if n in names]
         self._col_nominal = {n: getattr(nominal, n) for n in self._col}
         self._col_noise = False  # the relative effectiveness noise in force
@@ -359,7 +361,7 @@ class FlightCore:
             self._wind_hold_until = [-math.inf] * 3
             self._wind_held = (False, False, False)
             self._wind_soft = [False] * 3
-            self._wind_gusty = [False] * 3
+            self._wind_gusty = [0.0] * 3
             self._gust_last = None  # (the last flight's wind sample is not this one's)
             self._wind_hist.clear()
             self.ekf.set_wind_noise(self._q_wind)
@@ -524,8 +526,8 @@ class FlightCore:
                 self._wind_held = hold
                 self._wind_soft_in_force = soft
                 self._wind_gusty_in_force = gusty
-                scale = np.array([(cfg.jump_wind_scale if s else cfg.wind_hold_gust_scale if g
-                                   else cfg.wind_hold_scale) if h else 1.0
+                scale = np.array([(cfg.jump_wind_scale if s else max(g, cfg.wind_hold_scale))
+                                  if h else 1.0
                                   for h, s, g in zip(hold, soft, gusty, strict=True)])
                 self.ekf.set_wind_noise(self._q_wind * scale)
         active = self.monitor.active
@@ -621,7 +623,7 @@ class FlightCore:
         # wind is separated already, held softly and not rolled back; another's holds hard
         soft = name in self._jumped
         fresh = [a for a in axes if t_s >= self._wind_hold_until[a]]
-        gusty = self.gustiness(t_s - cfg.wind_rollback_s) > cfg.wind_gust_fps
+        gusty = self.held_wind_scale(self.gustiness(t_s - cfg.wind_rollback_s))
         for a in axes:
             if fresh and a in fresh:
                 self._wind_soft[a] = soft
@@ -654,6 +656,26 @@ class FlightCore:
         self._gust_hist.append((t_s, self._gust_ms))
         while self._gust_hist[0][0] < t_s - 2 * self.config.wind_rollback_s - GUST_SAMPLE_S:
             self._gust_hist.popleft()
+
+    def held_wind_scale(self, gust_fps: float) -> float:
+        """The held wind's random walk as a fraction of the free one's, for the gustiness
+        gust_fps (ft/s, :meth:`gustiness`) the hold began in: 0 (held hard) at and below
+        c = wind_gust_calm_fps, wind_hold_gust_scale from wind_gust_fps up, and between the two
+        in proportion to the gust power above calm air's, (g^2 - c^2) / (wind_gust_fps^2 - c^2)
+        (a random walk's increments have the variance of its spectral density: the gust power
+        is what the held wind must still follow). Not above wind_hold_gust_scale: the measure
+        also counts the wind estimate's convergence after a take-off (gustiness 1.2-2.1 at a
+        fault 6 s into a mission), and a wind let free there traded with Xu (the full
+        campaign's c15, Xu 2.79 at 2.64 m/s in 2.6 m/s of wind: crashed). c at or above
+        wind_gust_fps: the step there."""
+        cfg = self.config
+        ref, calm = cfg.wind_gust_fps, cfg.wind_gust_calm_fps
+        if gust_fps >= ref:
+            return cfg.wind_hold_gust_scale
+        if gust_fps <= calm:
+            return 0.0
+        return cfg.wind_hold_gust_scale * (gust_fps * gust_fps - calm * calm) / (
+            ref * ref - calm * calm)
 
     def gustiness(self, t_s: float | None = None) -> float:
         """The rms change of the free horizontal wind estimate per GUST_SAMPLE_S (ft/s), as

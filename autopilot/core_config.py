@@ -283,6 +283,18 @@ class CoreConfig:
     # then holds hard and its Xu ends 1.17 for 1.0 (within 10 % after 0.3 s with it off)
     gust_converging_ratio: float = math.inf
     wind_hold_gust_scale: float = 0.15
+    # ... graded between calm and gusty air (FlightCore.held_wind_scale): from 0 at this
+    # gustiness to wind_hold_gust_scale at wind_gust_fps, in proportion to the gust power above
+    # it (at or above wind_gust_fps: the step there). The two airs overlap on the measure
+    # (nominal missions, 10th-90th percentile and max, 0.5-3 m/s: calm 0.26-0.45, max 0.53;
+    # 2 m/s of wind with 0.25 m/s of turbulence 0.35-0.62; with 0.5 m/s 0.47-0.75), and a
+    # step put the full campaign's c34 (Xu 1.78 at 1.63 m/s in 1 m/s of wind with 0.44 m/s
+    # of turbulence: 0.57) on the calm side: held hard, Xu slid from 1.8 to -3 with the gusts
+    # and it crashed (the oracle completes; graded, 0.12: completed, Xu within 10 % in 7 s).
+    # So did c24 (Alon 0.022 at 0.58 m/s in 3.1 m/s with 0.6): a false Xu 22 s into the
+    # fault; graded, Alon alone. The full campaign (seed 13): precision 98 -> 100 %, no
+    # crash the oracle survives
+    wind_gust_calm_fps: float = 0.45
     # A parameter outside the monitor's one-parameter band is opened (inflated, probed, the
     # wind axes that could explain it held) at once, not half a second later when the
     # monitor's hold confirms it (fault case 1 in that cross wind crashed in that half second)

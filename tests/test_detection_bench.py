@@ -251,6 +251,41 @@ def test_an_xu_fault_at_low_speed_in_turbulence_is_survived_where_the_oracle_sur
     assert res[1].converged_s["Xu"] is not None, res[1].converged_s
 
 
+@pytest.mark.inproc
+def test_an_xu_fault_in_light_turbulence_is_survived_where_the_oracle_survives():
+    """Given Xu stepping to 1.78 at 24.5 s at 1.63 m/s in 1 m/s of wind with 0.44 m/s of
+    turbulence (the full campaign's chain c34, seed 13; the oracle completes it), Then Xu alone
+    is reported, the mission completes and Xu is within 10 % of the truth within 10 s. The
+    free wind estimate's gustiness there is 0.57 ft/s, just under the gusty line (0.6): held
+    hard, the wind stood still while the air moved 4 ft/s over 20 s, Xu slid from 1.8 through
+    0 to -3 and the vehicle crashed 35 s after the onset. The held wind's walk is graded with
+    the gust power between calm air (0.45) and that line (FlightCore.held_wind_scale)."""
+    chain = det.Chain("c34", (det.MissionSpec(1.63, (("speed_mps", 1.01), ("from_deg", 187.3),
+                                                      ("turb_mps", 0.44)), "Xu", 1.7836, 24.5),),
+                      seed=1818699425)
+    (res,) = det.run_chain(chain)
+    assert res.outcome == "completed"
+    assert [p for _, p in res.reports] == ["Xu"], res.reports
+    conv = res.converged_s["Xu"]
+    assert conv is not None and conv <= 10.0, conv
+
+
+@pytest.mark.unit
+def test_the_held_winds_walk_grows_with_the_gust_power_between_calm_and_gusty_air():
+    from autopilot.core import CoreConfig, FlightCore
+    from autopilot.lib import model
+
+    cfg = CoreConfig()
+    core = FlightCore(model.load("hover"), cfg)
+    calm, ref, top = cfg.wind_gust_calm_fps, cfg.wind_gust_fps, cfg.wind_hold_gust_scale
+    assert core.held_wind_scale(0.1) == core.held_wind_scale(calm) == 0.0
+    assert core.held_wind_scale(ref) == core.held_wind_scale(3.0) == top  # (take-off's)
+    mid = (calm * calm + ref * ref) / 2.0  # half the gust power between them: half the walk
+    assert core.held_wind_scale(mid ** 0.5) == pytest.approx(top / 2.0)
+    step = FlightCore(model.load("hover"), CoreConfig(wind_gust_calm_fps=ref))
+    assert step.held_wind_scale(ref - 1e-3) == 0.0 and step.held_wind_scale(ref + 1e-3) == top
+
+
 @pytest.mark.unit
 def test_a_crashed_flights_identification_is_no_success():
     # Given an Xu fault survived (within 10 % after 4 s) and one that crashed 0.1 s after its
