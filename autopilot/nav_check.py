@@ -812,20 +812,25 @@ class NavCheck:
                     back = min(back, self._onset - ONSET_MARGIN_S)
                     self._onset = None
                 old = [h for h in self._hist if h[0] <= back] or [self._hist[0]]
-                t0, _, _, s0 = old[-1]
+                t0, raw0, _, s0 = old[-1]
                 ch = INTEGRATED.index(c)
                 acc = s0[ch]
-                prev = None
+                # its variance: the dead reckoning's own over the samples it integrates (as
+                # _filter_step predicts one, q_rate dt^2 + q_walk dt a sample), from the
+                # estimate's at t0
+                var = float(self.r[ch])
+                prev = (t0, self._rates(raw0)[ch])  # (integrated from t0 on)
                 for t, r, _, _ in self._hist:
                     if t <= t0:
                         continue
                     rate = self._rates(r)[ch]
-                    if prev is not None:
-                        acc += (t - prev[0]) * 0.5 * (prev[1] + rate)
+                    dt = t - prev[0]
+                    acc += dt * 0.5 * (prev[1] + rate)
+                    var += self.q_rate[ch] * dt * dt + self.q_walk[ch] * dt
                     prev = (t, rate)
                 self.s[ch] = acc
                 self.P[ch] = self.r[ch]
-                self._dr_var = REWIND_S * (self.q_rate[ch] + self.q_walk[ch])
+                self._dr_var = var
             return
         group, k = divmod(c, 3)
         z = raw[[9, 10, 11]] if group == 0 else raw[[6, 7, 8]]

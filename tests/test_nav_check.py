@@ -268,6 +268,32 @@ def test_a_drifting_angle_restarts_from_before_the_drifts_onset(value):
     assert max(err) < 0.02, max(err)
 
 
+@pytest.mark.parametrize("channel,value", [(6, 0.02), (7, 0.02), (9, 0.3)])
+def test_a_dropped_reading_that_stays_biased_is_not_trusted_again(channel, value):
+    """A position or angle that jumps by a constant is consistent with the velocities or rates
+    afterwards; it is trusted again only once back within REARM_K sigma of its dead-reckoned
+    estimate, whose variance is the dead reckoning's since the estimate it restarted from.
+    That variance was once taken as REWIND_S x the rate noise per second, 50 times the
+    integrated rate noise of a second at 50 Hz: a roll or pitch reading 0.02 rad off (ten times
+    its noise; gravity on u or v, which the joint filter reads as a changed derivative) was
+    trusted again 2 s after it was dropped (a north fix 0.3 m off after 12 s). Here: still
+    dropped 10 s on."""
+
+    def fault(t, y):
+        if t < 10.0:
+            return y
+        y = y.copy()
+        y[channel] += value
+        return y
+
+    hs = _flight(np.random.default_rng(2), 20.0, fault)
+    named = [h for h in hs if h.identified]
+    assert named and named[0].t_s <= 10.5, named[:1]
+    since = [h for h in hs if h.t_s >= named[0].t_s]
+    assert all(h.sensor == SENSORS[channel] for h in since), \
+        next((h.t_s, h.sensor) for h in since if h.sensor != SENSORS[channel])
+
+
 @pytest.mark.parametrize("channel,mode,value", [(0, "drift", 0.3), (1, "bias", 1.5),
                                                 (3, "drift", 0.01)])
 def test_a_corrected_reading_stays_corrected_through_a_landing_and_after_it(channel, mode,
