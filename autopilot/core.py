@@ -230,8 +230,8 @@ class FlightCore:
         self._gust_hist: deque[tuple[float, float]] = deque()
         # a held axis's random walk, as a fraction of the free one's, from the air's gustiness
         # when the hold began (FlightCore.held_wind_scale); 0: held hard
-        self._wind_gusty = [0.0] * 3
-        self._wind_gusty_in_force: tuple[float, ...] = (0.0, 0.0, 0.0)
+        self._wind_walk = [0.0] * 3
+        self._wind_walk_in_force: tuple[float, ...] = (0.0, 0.0, 0.0)
         self._col = [n for n in COL if n in names]
         self._col_nominal = {n: getattr(nominal, n) for n in self._col}
         self._col_noise = False  # the relative effectiveness noise in force
@@ -361,7 +361,7 @@ class FlightCore:
             self._wind_hold_until = [-math.inf] * 3
             self._wind_held = (False, False, False)
             self._wind_soft = [False] * 3
-            self._wind_gusty = [0.0] * 3
+            self._wind_walk = [0.0] * 3
             self._gust_last = None  # (the last flight's wind sample is not this one's)
             self._wind_hist.clear()
             self.ekf.set_wind_noise(self._q_wind)
@@ -520,15 +520,15 @@ class FlightCore:
                 self._gust_sample(meas.t_s)
             hold = tuple(meas.t_s < h for h in self._wind_hold_until)
             soft = tuple(self._wind_soft)
-            gusty = tuple(self._wind_gusty)
+            walk = tuple(self._wind_walk)
             if hold != self._wind_held or soft != self._wind_soft_in_force or (
-                    gusty != self._wind_gusty_in_force):
+                    walk != self._wind_walk_in_force):
                 self._wind_held = hold
                 self._wind_soft_in_force = soft
-                self._wind_gusty_in_force = gusty
-                scale = np.array([(cfg.jump_wind_scale if s else max(g, cfg.wind_hold_scale))
+                self._wind_walk_in_force = walk
+                scale = np.array([(cfg.jump_wind_scale if s else max(w, cfg.wind_hold_scale))
                                   if h else 1.0
-                                  for h, s, g in zip(hold, soft, gusty, strict=True)])
+                                  for h, s, w in zip(hold, soft, walk, strict=True)])
                 self.ekf.set_wind_noise(self._q_wind * scale)
         active = self.monitor.active
         if active:
@@ -623,11 +623,11 @@ class FlightCore:
         # wind is separated already, held softly and not rolled back; another's holds hard
         soft = name in self._jumped
         fresh = [a for a in axes if t_s >= self._wind_hold_until[a]]
-        gusty = self.held_wind_scale(self.gustiness(t_s - cfg.wind_rollback_s))
+        walk = self.held_wind_scale(self.gustiness(t_s - cfg.wind_rollback_s))
         for a in axes:
             if fresh and a in fresh:
                 self._wind_soft[a] = soft
-                self._wind_gusty[a] = gusty
+                self._wind_walk[a] = walk
             elif not soft:
                 self._wind_soft[a] = False
         roll_back = roll_back and not soft
