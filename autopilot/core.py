@@ -58,6 +58,7 @@ from autopilot.core_config import (  # re-exported: autopilot.core.CoreConfig is
     COL_RATIO_REL,
     GUST_SAMPLE_S,
     GUST_TAU_S,
+    JUMP_PROBE_INPUTS,
     NAV_ROLLBACK_S,
     OPEN_AGAIN_S,
     PROBE_SINES,
@@ -216,6 +217,8 @@ class FlightCore:
         self._unexplained_s: float | None = None  # the sensors last disagreed unexplained
         self._rearmed_s = -math.inf  # a reading found faulty was last trusted again
         self._probe_until = -math.inf
+        # hypothesis -> until when its inputs are probed on the jump bank's suspicion
+        self._jump_probe_until: dict[str, float] = {}
         self._rejected_run = 0
         self._last_used = cfg.controller
         self._q_wind = self.ekf.wind_noise() if cfg.wind_states else np.zeros(0)
@@ -251,10 +254,17 @@ class FlightCore:
         # does not estimate (EST_ chose fewer, or no wind states) is simply not tested
         every = set(ESTIMABLE) | {"col", "wind_n", "wind_e", "wind_d"}
         unknown = (set(cfg.jump_hypotheses) | set(cfg.jump_competitors) |
-                   set(cfg.jump_params_only) | set(cfg.jump_confirm_s)) - every
+                   set(cfg.jump_params_only) | set(cfg.jump_confirm_s) |
+                   set(cfg.jump_probe)) - every
         if unknown:
             raise ValueError(f"jump_hypotheses / jump_competitors / jump_params_only / "
-                             f"jump_confirm_s: {sorted(unknown)} not among {sorted(every)}")
+                             f"jump_confirm_s / jump_probe: {sorted(unknown)} not among "
+                             f"{sorted(every)}")
+        if any(not v > 0.0 for v in cfg.jump_probe.values()) or not (
+                cfg.jump_probe_hold_s >= 0.0 and 0.0 <= cfg.jump_probe_amp <= 1.0):
+            raise ValueError(f"jump_probe {cfg.jump_probe} (lambdas > 0), jump_probe_hold_s "
+                             f"{cfg.jump_probe_hold_s} (>= 0), jump_probe_amp "
+                             f"{cfg.jump_probe_amp} (0..1)")
         want = set(cfg.jump_hypotheses) | set(cfg.jump_competitors)
         hyps = [h for h in mon.hypotheses if h[0] in want]
         dirs = directions_for(hyps, self.ekf.idx, self.ekf.n)
@@ -579,6 +589,11 @@ class FlightCore:
                                                 self._uncertain(est))
         if probing:
             u = u + self._probe(meas.t_s)
+        elif self._jump_probe_until and cfg.probe and excite and not landed:
+            mask = self._jump_probe_mask(meas.t_s)
+            if mask is not None:
+                u = u + self._probe(meas.t_s) * (mask * (cfg.jump_probe_amp / cfg.probe_amp))
+                probing = True
         if landed:
             # resting on the ground (the land detector's verdict: before the lift-off, and from
             # the landing's confirmation to the disarm) the cyclics and the pedal are neutral
@@ -704,6 +719,9 @@ class FlightCore:
         dG = (self.ekf.param_column_sensitivity(self._air_params) if self._air_params
               else None)
         j = self.jump.update(t_s, c.F, dt, c.K if ok else None, c.S, c.y, dG=dG)
+        lead = self.jump.leading
+        if lead is not None and lead[1] > self.config.jump_probe.get(lead[0], math.inf):
+            self._jump_probe_until[lead[0]] = t_s + self.config.jump_probe_hold_s
         if j is None:
             return est
         hard = j.name in self.config.jump_params_only
@@ -967,6 +985,20 @@ class FlightCore:
         return any(s > lim.get(n, math.inf) for n, s in zip(est.theta_names,
                                                            self._theta_floats(est)[1],
                                                            strict=True))
+
+    def _jump_probe_mask(self, t_s: float) -> np.ndarray | None:
+        """The inputs probed now on the jump bank's suspicions (JUMP_PROBE_INPUTS of each
+        hypothesis whose lambda passed CoreConfig.jump_probe in the last jump_probe_hold_s), as
+        a 0/1 mask; None: none (the expired ones forgotten)."""
+        live = [h for h, until in self._jump_probe_until.items() if t_s < until]
+        if len(live) != len(self._jump_probe_until):
+            self._jump_probe_until = {h: self._jump_probe_until[h] for h in live}
+        if not live:
+            return None
+        mask = np.zeros(NU)
+        for h in live:
+            mask[list(JUMP_PROBE_INPUTS.get(h, range(NU)))] = 1.0
+        return mask
 
     def _probe(self, t_s: float) -> np.ndarray:
         amp = self.config.probe_amp  # (one sum of sines per input, PROBE_SINES: NU rows)

@@ -36,6 +36,9 @@ PROBE_SINES = (
     ((0.41, 0.5), (1.31, 0.5)),  # d_ped
     ((0.23, 0.6), (0.71, 0.4)),  # d_col: Zcol, Ncol
 )
+#: the inputs (indices of PROBE_SINES' rows) a jump hypothesis's suspicion probes
+#: (CoreConfig.jump_probe): the collective's loss acts on its deviation from trim alone
+JUMP_PROBE_INPUTS = {"col": (3,), "Xu": (1,)}
 
 
 # The core's filter can run Xu with far less random-walk noise than a free-running joint filter
@@ -362,6 +365,25 @@ class CoreConfig:
     # no floor 11.7/11.8/2.3/11.6/11.6; 0.25: 6.4/7.8/8.1/8.6/11.3; 0.35: 7.8/8.1/8.1/8.3/8.2
     # (detected 2.3-2.8 s, as without); 0.5: 7.9-8.2, detected 2.8-5.1 s after the onset
     jump_var_rel: float = 0.35
+    # Active diagnosis: while the jump bank's leading reportable hypothesis (JumpGLR.leading,
+    # the one no competitor explains as well) has a lambda above jump_probe[name], well below
+    # jump_threshold, its inputs (JUMP_PROBE_INPUTS) are probed for jump_probe_hold_s. In
+    # this linear model the collective's loss of effectiveness acts on the collective's
+    # deviation from trim only, so in steady flight it hardly shows: the full detection
+    # campaign's c05 mission 3 (0.51 at 1.07 m/s, 0.6 m/s of turbulence) had lambda 10 a
+    # second after the onset and 12 for the next two, and was reported 8.4 s after it. Over
+    # the same campaign's nominal missions the collective's leading lambda reached 14 at most
+    # (above 10 in 7 of 81 missions): the probe then runs a few seconds for nothing. With the
+    # probe at 0.05 / 0.1 / 0.15 of the travel, c05 was reported 4.7 / 3.1 / 2.7 s after the
+    # onset (a trigger at 6 instead of 10: 3.1 at 0.1); at 0.15 the full campaign's maximum
+    # delay is 3.0 s (from 8.4; c02's 3.4 -> 2.0), Zcol and Ncol within 10 % in 10 s in 8 of 8
+    # (from 7), precision and recall as before (100 %), no false report; fault case 4 is
+    # reported after 1.98 s instead of 2.72, Zcol within 10 % after 7.3 s instead of 8.1, rms
+    # path error 0.048 -> 0.047 m; fault cases 1-3 fly as before (the probe never runs there).
+    # At 0.15 its sines change the collective by at most 0.008 of the travel a cycle
+    jump_probe: dict[str, float] = field(default_factory=lambda: {"col": 10.0})
+    jump_probe_hold_s: float = 3.0
+    jump_probe_amp: float = 0.15  # (probe_amp's sines, this amplitude)
     # Xu opened (FlightCore._open: inflated, probed, its wind held) from the u channel's
     # innovations (autopilot.innovation_test: the signed sum of the last innovation_window
     # normalised u innovations over sqrt(window), |z| above innovation_threshold), when Xu

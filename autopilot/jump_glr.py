@@ -178,6 +178,10 @@ class JumpGLR:
         self._next_t = -math.inf
         self._quiet_until = -math.inf
         self._best_since: tuple[str, float] | None = None  # (hypothesis, since) confirming
+        # the reportable hypothesis that explains the innovations best at the last update and
+        # its lambda (below the threshold too; None: none beats the competitors), a suspicion
+        # the caller can act on (FlightCore probes the collective on it)
+        self.leading: tuple[str, float] | None = None
 
     def statistics(self) -> dict[str, tuple[float, float, float]]:
         """Each hypothesis's best slot: (lambda, nu, onset time) (for logs and tests)."""
@@ -270,6 +274,7 @@ class JumpGLR:
             self.b[cols] = _TINY
             self.born[cols] = t_s
             self._next = (self._next + 1) % self.slots
+        self.leading = None
         if t_s < self._quiet_until:
             return None
         lam, nu = self._lam_nu()
@@ -278,8 +283,11 @@ class JumpGLR:
         cand &= np.abs(nu) > self._floor_slots
         lam_c = lam * cand
         j = int(lam_c.argmax())
-        if not lam_c[j] > self.threshold or (
-                float((lam * (old & self._other_slots)).max()) >= lam_c[j]):
+        best = float(lam_c[j])
+        beaten = float((lam * (old & self._other_slots)).max()) >= best
+        if best > 0.0 and not beaten:
+            self.leading = (self.names[j // self.slots], best)
+        if not best > self.threshold or beaten:
             self._best_since = None  # none, or another explanation fits as well
             return None
         name = self.names[j // self.slots]

@@ -43,6 +43,27 @@ def test_the_jump_bank_tests_the_hypotheses_asked_for_and_refuses_unknown_ones()
         FlightCore(nominal, CoreConfig(jump_competitors=("wind_x",)))
     with pytest.raises(ValueError, match="Zw"):
         FlightCore(nominal, CoreConfig(jump_hypotheses=("Zw",)))
+    with pytest.raises(ValueError, match="collective"):
+        FlightCore(nominal, CoreConfig(jump_probe={"collective": 10.0}))
+    for bad in ({"jump_probe": {"col": 0.0}}, {"jump_probe_hold_s": -1.0},
+                {"jump_probe_amp": 1.5}):
+        with pytest.raises(ValueError, match="jump_probe"):
+            FlightCore(nominal, CoreConfig(**bad))
+
+
+@pytest.mark.unit
+def test_the_jump_banks_suspicion_of_the_collective_probes_the_collective_alone():
+    # Given the bank's leading hypothesis the collective at a lambda above jump_probe's but
+    # below the threshold, Then for jump_probe_hold_s the collective alone carries the probing
+    # sines at jump_probe_amp, and after it nothing is probed
+    core = FlightCore(model.load("hover"), CoreConfig())
+    cfg = core.config
+    core._jump_probe_until["col"] = 10.0 + cfg.jump_probe_hold_s
+    mask = core._jump_probe_mask(11.0)
+    assert mask is not None and mask.tolist() == [0.0, 0.0, 0.0, 1.0]
+    assert core._jump_probe_mask(10.0 + cfg.jump_probe_hold_s) is None
+    assert core._jump_probe_until == {}
+    assert cfg.jump_probe["col"] < cfg.jump_threshold
 
 
 @pytest.mark.unit

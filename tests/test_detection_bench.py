@@ -270,6 +270,24 @@ def test_an_xu_fault_in_light_turbulence_is_survived_where_the_oracle_survives()
     assert conv is not None and conv <= 10.0, conv
 
 
+@pytest.mark.inproc
+@pytest.mark.parametrize("seed", [3, 4])
+def test_a_collective_loss_in_steady_flight_is_reported_within_3_s(seed):
+    """Given the collective losing 60 % of its effectiveness 12.7 s into a calm circle at
+    2.71 m/s (the full campaign's c02 mission 2), Then Zcol and Ncol alone are reported within
+    3 s of the onset and within 10 % of the truth within 10 s. In this linear model the loss
+    acts on the collective's deviation from trim, which in steady flight is small: the jump
+    bank's lambda climbs slowly, and these flights were reported 4.8 and 3.5 s after the onset
+    until the bank's leading suspicion probed the collective (CoreConfig.jump_probe)."""
+    spec = det.MissionSpec(2.71, CALM, "col", 0.4033, 12.7)
+    (res,) = det.run_chain(det.Chain("c02", (spec,), seed=seed))
+    assert res.outcome == "completed"
+    assert sorted(p for _, p in res.reports) == ["Ncol", "Zcol"], res.reports
+    assert max(t for t, _ in res.reports) - spec.onset_s <= 3.0, res.reports
+    for p in ("Zcol", "Ncol"):
+        assert res.converged_s[p] is not None and res.converged_s[p] <= 10.0, res.converged_s
+
+
 @pytest.mark.unit
 def test_the_held_winds_walk_grows_with_the_gust_power_between_calm_and_gusty_air():
     from autopilot.core import CoreConfig, FlightCore

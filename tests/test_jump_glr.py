@@ -14,11 +14,12 @@ Q_THETA = 1e-6  # theta's random walk: far too slow to follow a jump unaided
 
 
 def _fly(jump_at: float | None, jump: float, t_end: float, seed: int, threshold: float = 30.0,
-         amp: float = 1.0, confirm_s: dict[str, float] | None = None):
+         amp: float = 1.0, confirm_s: dict[str, float] | None = None,
+         leads: list | None = None):
     """A Kalman filter on [x, theta] (x' = theta u, u a known sine of amplitude ``amp``) with
     the bank watching it; the truth's theta steps from 1 by ``jump`` at ``jump_at``. Returns
     the jumps found and the filter's theta (with each jump applied as the flight core applies
-    it)."""
+    it); ``leads`` gets (t, the bank's leading hypothesis) every step."""
     rng = np.random.default_rng(seed)
     bank = JumpGLR(2, np.array([0]), {"theta": np.array([0.0, 1.0])}, {"theta": 0.1},
                    threshold=threshold, window_s=3.0, spacing_s=0.25, confirm_s=confirm_s)
@@ -45,6 +46,8 @@ def _fly(jump_at: float | None, jump: float, t_end: float, seed: int, threshold:
         xh = xh + (K @ y)
         P = P - K @ P[:1, :]
         j = bank.update(t, F, DT, K, S, y)
+        if leads is not None:
+            leads.append((t, bank.leading))
         if j is not None:
             xh = xh + j.shift
             P = P + j.var * np.outer(j.direction, j.direction)
@@ -92,6 +95,20 @@ def test_below_its_floor_a_significant_change_is_no_jump():
     # a 5 % step is seen (lambda far above the threshold) but is below the 0.1 floor
     found, _, _ = _fly(10.0, 0.05, 20.0, seed=1)
     assert not found
+
+
+def test_below_the_threshold_the_leading_hypothesis_and_its_lambda_are_known():
+    # Given a jump the bank may not report (threshold out of reach), Then after the step its
+    # hypothesis leads with a lambda far above noise's (what the flight core probes on), and
+    # in noise alone the lead stays small
+    leads: list = []
+    found, _, _ = _fly(10.0, -0.5, 12.0, seed=3, threshold=1e9, leads=leads)
+    assert not found
+    before = [lead[1] for t, lead in leads if t < 10.0 and lead is not None]
+    after = [lead for t, lead in leads if 11.0 <= t and lead is not None]
+    assert max(before) < 15.0
+    assert after and all(name == "theta" for name, _ in after)
+    assert min(lam for _, lam in after) > 100.0
 
 
 def test_bad_configuration_is_refused():
