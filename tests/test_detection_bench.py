@@ -270,16 +270,23 @@ def test_an_xu_fault_in_light_turbulence_is_survived_where_the_oracle_survives()
     assert conv is not None and conv <= 10.0, conv
 
 
+C09_WIND = (("speed_mps", 1.97), ("from_deg", 87.6), ("turb_mps", 0.47))
+
+
 @pytest.mark.inproc
-@pytest.mark.parametrize("seed", [3, 4])
-def test_a_collective_loss_in_steady_flight_is_reported_within_3_s(seed):
+@pytest.mark.parametrize("speed, wind, factor, onset, seed", [
+    (2.71, CALM, 0.4033, 12.7, 3), (1.01, C09_WIND, 0.2949, 93.4, 1)], ids=["calm", "wind"])
+def test_a_collective_loss_in_steady_flight_is_reported_within_3_s(speed, wind, factor, onset,
+                                                                    seed):
     """Given the collective losing 60 % of its effectiveness 12.7 s into a calm circle at
-    2.71 m/s (the full campaign's c02 mission 2), Then Zcol and Ncol alone are reported within
-    3 s of the onset and within 10 % of the truth within 10 s. In this linear model the loss
-    acts on the collective's deviation from trim, which in steady flight is small: the jump
-    bank's lambda climbs slowly, and these flights were reported 4.8 and 3.5 s after the onset
-    until the bank's leading suspicion probed the collective (CoreConfig.jump_probe)."""
-    spec = det.MissionSpec(2.71, CALM, "col", 0.4033, 12.7)
+    2.71 m/s (the full campaign's c02 mission 2), or 70 % at 93.4 s at 1.01 m/s in 2 m/s of
+    wind with 0.47 m/s of turbulence (c09's), Then Zcol and Ncol alone are reported within 3 s
+    of the onset and within 10 % of the truth within 10 s. In this linear model the loss acts
+    on the collective's deviation from trim, which in steady flight is small: the jump bank's
+    lambda climbs slowly, and these flights were reported 4.8 and 3.0 s after the onset (seed 4
+    of the calm one: 3.5) until the bank's leading suspicion probed the collective
+    (CoreConfig.jump_probe; now 1.2 and 1.0 s)."""
+    spec = det.MissionSpec(speed, wind, "col", factor, onset)
     (res,) = det.run_chain(det.Chain("c02", (spec,), seed=seed))
     assert res.outcome == "completed"
     assert sorted(p for _, p in res.reports) == ["Ncol", "Zcol"], res.reports
