@@ -592,7 +592,7 @@ class FlightCore:
         elif self._jump_probe_until and cfg.probe and excite and not landed:
             mask = self._jump_probe_mask(meas.t_s)
             if mask is not None:
-                u = u + self._probe(meas.t_s) * (mask * (cfg.jump_probe_amp / cfg.probe_amp))
+                u = u + self._probe(meas.t_s, cfg.jump_probe_amp) * mask
                 probing = True
         if landed:
             # resting on the ground (the land detector's verdict: before the lift-off, and from
@@ -1000,7 +1000,9 @@ class FlightCore:
             mask[list(JUMP_PROBE_INPUTS.get(h, range(NU)))] = 1.0
         return mask
 
-    def _probe(self, t_s: float) -> np.ndarray:
-        amp = self.config.probe_amp  # (one sum of sines per input, PROBE_SINES: NU rows)
+    def _probe(self, t_s: float, amp: float | None = None) -> np.ndarray:
+        """The probing sines at t_s (PROBE_SINES: one sum per input), at amplitude amp
+        (default CoreConfig.probe_amp)."""
+        amp = self.config.probe_amp if amp is None else amp
         return np.array([amp * sum([a * math.sin(w * t_s) for w, a in sines])
                          for sines in self._probe_w])

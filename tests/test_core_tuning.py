@@ -64,6 +64,11 @@ def test_the_jump_banks_suspicion_of_the_collective_probes_the_collective_alone(
     assert core._jump_probe_mask(10.0 + cfg.jump_probe_hold_s) is None
     assert core._jump_probe_until == {}
     assert cfg.jump_probe["col"] < cfg.jump_threshold
+    # its amplitude is its own, whatever EST_PROBE_AMP (0: the fault probe off) says
+    quiet = FlightCore(model.load("hover"), CoreConfig(probe_amp=0.0))
+    assert not quiet._probe(1.0).any()
+    np.testing.assert_allclose(quiet._probe(1.0, cfg.jump_probe_amp),
+                               core._probe(1.0) * (cfg.jump_probe_amp / cfg.probe_amp))
 
 
 @pytest.mark.unit
