@@ -73,7 +73,7 @@ from autopilot.hinf import HinfController, LoopShape
 from autopilot.innovation_test import InnovationStepTest
 from autopilot.jump_glr import Jump, JumpGLR, directions_for
 from autopilot.lib.frames import body_to_ned
-from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, system_matrices
+from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, S, system_matrices
 from autopilot.lib.units import FT_TO_M, M_TO_FT
 from autopilot.messages import ActuatorCommand, FaultReport, Measurement, Setpoint, StateEstimate
 from autopilot.mpc import (
@@ -260,11 +260,6 @@ class FlightCore:
             raise ValueError(f"jump_hypotheses / jump_competitors / jump_params_only / "
                              f"jump_confirm_s / jump_probe: {sorted(unknown)} not among "
                              f"{sorted(every)}")
-        if any(not v > 0.0 for v in cfg.jump_probe.values()) or not (
-                cfg.jump_probe_hold_s >= 0.0 and 0.0 <= cfg.jump_probe_amp <= 1.0):
-            raise ValueError(f"jump_probe {cfg.jump_probe} (lambdas > 0), jump_probe_hold_s "
-                             f"{cfg.jump_probe_hold_s} (>= 0), jump_probe_amp "
-                             f"{cfg.jump_probe_amp} (0..1)")
         want = set(cfg.jump_hypotheses) | set(cfg.jump_competitors)
         hyps = [h for h in mon.hypotheses if h[0] in want]
         dirs = directions_for(hyps, self.ekf.idx, self.ekf.n)
@@ -585,6 +580,7 @@ class FlightCore:
                 self.baseline.reset(x_plan, self.u_prev, sp)
         self._last_used = used
         u = res.u
+        excite = excite and self._room_to_probe(est)
         probing = cfg.probe and excite and not landed and (meas.t_s < self._probe_until or
                                                 self._uncertain(est))
         if probing:
@@ -985,6 +981,15 @@ class FlightCore:
         return any(s > lim.get(n, math.inf) for n, s in zip(est.theta_names,
                                                            self._theta_floats(est)[1],
                                                            strict=True))
+
+    def _room_to_probe(self, est: StateEstimate) -> bool:
+        """Whether the vehicle has the room to be probed: roll and pitch (the estimate's)
+        within CoreConfig.probe_max_tilt_rad (inf: always)."""
+        lim = self.config.probe_max_tilt_rad
+        if not math.isfinite(lim):
+            return True
+        x = est.x
+        return abs(float(x[S.phi])) <= lim and abs(float(x[S.theta])) <= lim
 
     def _jump_probe_mask(self, t_s: float) -> np.ndarray | None:
         """The inputs probed now on the jump bank's suspicions (JUMP_PROBE_INPUTS of each

@@ -185,6 +185,16 @@ class CoreConfig:
     # longer carry the position noise, and 0.03 then took fault case 1's Xu 11.5 s (0.05: 8.4 s)
     probe_amp: float = 0.05
     probe_hold_s: float = 15.0
+    # ... but not while roll or pitch (the estimate's) is beyond this (rad; inf: no limit): a
+    # vehicle near its limit has no room for the kicks. The margins cell fault case 1 at 3 m/s
+    # (the oracle survives Xu 2.5, fails 2.56): fta-mpc had Xu at 2.50 (sd under probe_sigma),
+    # but the fault in force kept the probe on while the pitch swung +-45 deg on the unstable u
+    # mode, and it crashed at 44.6 s; probing off, it completes. At 15 deg it completes (20
+    # deg: crashes at 56.9 s), and of the full wind sweep's 20 shortfalls flown again at the
+    # oracle's margin 7 now survive (all Xu steps in fault case 1; none did before). Fault
+    # cases 1-4 fly as before but case 2's maximum path error (0.174 -> 0.169 m; its Xu within
+    # 10 % after 7.76 s instead of 7.72); the full detection campaign scores the same
+    probe_max_tilt_rad: float = 0.26
     # ... and while a parameter's standard deviation exceeds this (model units)
     probe_sigma: dict[str, float] = field(default_factory=lambda: dict(PROBE_SIGMA))
     # parameter random-walk noise (JointEKF's q_theta), overriding its defaults per name
@@ -491,6 +501,14 @@ class CoreConfig:
         bad = set(self.theta_names) - set(ESTIMABLE)
         if bad:
             raise ValueError(f"theta_names: {sorted(bad)} not estimable ({ESTIMABLE})")
+        if any(not v > 0.0 for v in self.jump_probe.values()) or not (
+                self.jump_probe_hold_s >= 0.0 and 0.0 <= self.jump_probe_amp <= 1.0):
+            raise ValueError(f"jump_probe {self.jump_probe} (lambdas > 0), jump_probe_hold_s "
+                             f"{self.jump_probe_hold_s} (>= 0), jump_probe_amp "
+                             f"{self.jump_probe_amp} (0..1)")
+        if not self.probe_max_tilt_rad > 0.0:
+            raise ValueError(f"probe_max_tilt_rad {self.probe_max_tilt_rad!r}: > 0 (inf: no "
+                             "limit)")
 
     @property
     def dt(self) -> float:

@@ -46,9 +46,10 @@ def test_the_jump_bank_tests_the_hypotheses_asked_for_and_refuses_unknown_ones()
     with pytest.raises(ValueError, match="collective"):
         FlightCore(nominal, CoreConfig(jump_probe={"collective": 10.0}))
     for bad in ({"jump_probe": {"col": 0.0}}, {"jump_probe_hold_s": -1.0},
-                {"jump_probe_amp": 1.5}):
-        with pytest.raises(ValueError, match="jump_probe"):
-            FlightCore(nominal, CoreConfig(**bad))
+                {"jump_probe_amp": 1.5}, {"probe_max_tilt_rad": 0.0},
+                {"probe_max_tilt_rad": math.nan}):
+        with pytest.raises(ValueError, match="jump_probe|probe_max_tilt"):
+            CoreConfig(**bad)
 
 
 @pytest.mark.unit
@@ -109,21 +110,36 @@ def test_fault_case_1_is_reported_within_3_s_though_it_starts_at_nearly_zero_air
     assert abs(xu - 3.0) < 0.2 * 3.0, xu
 
 
-def _margin_cell(xu: float, **core) -> tuple[bool, object]:
-    """The report's margins cell, fault case 2 at 1 m/s (Xu steps at 20 s, in cruise), flown as
-    the margins campaign flies it (its survival watch); the verdict and the core."""
+def _margin_cell(xu: float, case: str = "fault-case-2", speed_mps: float = 1.0,
+                 **core) -> tuple[bool, object]:
+    """The report's margins cell, by default fault case 2 at 1 m/s (Xu steps at 20 s, in
+    cruise), flown as the margins campaign flies it (its survival watch); the verdict and the
+    core."""
     from gcs_tools import scenario
     from gcs_tools.report.flights.cases import MARGIN_MAX_PATH_M
     from gcs_tools.report.flights.jobs import Job, make_scenario
     from gcs_tools.report.flights.watch import SurvivalWatch, survived
 
-    scn = make_scenario(Job("fault-case-2", "fta-mpc", speed_mps=1.0, fault_value=xu,
+    scn = make_scenario(Job(case, "fta-mpc", speed_mps=speed_mps, fault_value=xu,
                             core=tuple(core.items())))
     box: dict = {}
     m = scenario.run_inproc(scn, controller="fta-mpc", on_core=lambda c: box.setdefault("c", c),
                             stop=SurvivalWatch(scn, "fta-mpc", MARGIN_MAX_PATH_M))
     m["job"] = {"window_s": None}
     return survived(m), box["c"]
+
+
+@pytest.mark.inproc
+def test_a_vehicle_near_its_limit_is_not_probed_and_survives_the_oracles_margin():
+    """Fault case 1 at 3 m/s with Xu 2.5 (the margins cell's oracle survives 2.5, fails 2.56):
+    Xu is identified (2.50, its sd under probe_sigma), but the fault in force keeps the probing
+    on, and with the pitch swinging +-45 deg on the unstable u mode the probe's kicks crashed it
+    at 44.6 s. Probing waits while roll or pitch is beyond CoreConfig.probe_max_tilt_rad (15
+    deg): the mission completes. Unlimited, it crashes as before."""
+    ok, core = _margin_cell(2.5, "fault-case-1", 3.0)
+    assert ok
+    assert core.faults_raised == ["Xu"]
+    assert not _margin_cell(2.5, "fault-case-1", 3.0, probe_max_tilt_rad=math.inf)[0]
 
 
 def test_the_innovation_test_opens_xu_wide_within_0_05_s_and_the_cell_survives_xu_3():
