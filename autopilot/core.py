@@ -37,7 +37,9 @@ jump signatures), and the filter's belief is moved to where the jump puts it at 
 Persistent excitation (the dissertation's future work): a small multi-sine, bounded by
 ``probe_amp`` per input, added to the MPC's move while a fault is suspected or active and for
 ``probe_hold_s`` after, so that the parameters that only show in rarely-excited states (Ac through
-the stabilizer bar, Zcol and Ncol through the collective) can be identified.
+the stabilizer bar, Zcol and Ncol through the collective) can be identified; on the collective
+alone while the jump bank's leading suspicion is the collective's loss (``jump_probe``), and
+never while roll or pitch is beyond ``probe_max_tilt_rad`` (no room for the kicks).
 """
 
 from __future__ import annotations
