@@ -129,13 +129,14 @@ def test_refinement_stops_at_its_finest_step_and_the_loss_factor_compares_losses
 def test_margin_runs_end_when_their_outcome_is_certain():
     # case 1 at 3 m/s: the oracle completes Xu = 0.5 (a watched run flies it to the end, the
     # same flight as an unwatched one) and crashes Xu = 4; the standard MPC leaves the 5 m
-    # corridor with Xu = 1.3 and is failed there, before it crashes (with the vehicle's filter,
-    # wind states on: at 1.2 and 1.4 it crashes first inside the corridor, and at 1.5; which
-    # way a run near the edge goes moves with any change of the filter or the controller)
+    # corridor with Xu = 1.2 and is failed there, before it crashes (with probing held back
+    # beyond 15 deg of tilt, CoreConfig.probe_max_tilt_rad: at 1.3-1.5 and 1.8 it crashes first
+    # inside the corridor, at 1.6 it leaves it; before, 1.3 left it; which way a run near the
+    # edge goes moves with any change of the filter or the controller)
     jobs = [flights.Job("fault-case-1", "oracle", speed_mps=3.0, fault_value=0.5, watch=True),
             flights.Job("fault-case-1", "oracle", speed_mps=3.0, fault_value=0.5),
             flights.Job("fault-case-1", "oracle", speed_mps=3.0, fault_value=4.0, watch=True),
-            flights.Job("fault-case-1", "mpc", speed_mps=3.0, fault_value=1.3, watch=True)]
+            flights.Job("fault-case-1", "mpc", speed_mps=3.0, fault_value=1.2, watch=True)]
     watched, full, crash, left = flights.run_jobs(jobs, workers=2)
     assert watched["stopped"] is None and watched["completed"] and flights.survived(watched)
     assert (watched["sim_s"], watched["rms_path_error_m"]) == (full["sim_s"],

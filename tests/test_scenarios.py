@@ -165,7 +165,8 @@ def test_a_faulted_helicopter_touches_down_with_the_cyclics_off_their_stops():
     # MPC put the cyclics at their stops on the ground (seed 1: 64 of the 66 cycles from the
     # touchdown to the end; over MAVLink one flight in three rolled over there). Ground
     # contact (autopilot.vehicle.commander) now rests the estimator 0.2 s after the descent
-    # stops: 0 cycles in seeds 1-8.
+    # stops: from then on no cycle at a stop (seed 1: 3 cycles at the impact, 0.06-0.10 s
+    # after the touchdown; seed 2: none).
     scn = scenario.load("fault-case-1")
     scn.mission["speed_mps"] = 2.0
     scn.faults[0]["at_s"] = 6.0
@@ -174,7 +175,8 @@ def test_a_faulted_helicopter_touches_down_with_the_cyclics_off_their_stops():
     m = scenario.run_inproc(scn, seed=1, record=rec, land_detector=True)
     assert m["completed"] and not m["crashed"], m
     t_down = next(t for t, truth, _ in rec if t > 20.0 and truth.on_ground)
-    after = [out.command.u for t, _, out in rec if t >= t_down]
+    after = [(t, out.command.u) for t, _, out in rec if t >= t_down]
     assert len(after) >= 25  # the land detector's half second at least
-    at_stops = sum(max(abs(u[0]), abs(u[1])) > 0.99 for u in after)
-    assert at_stops <= 2, f"{at_stops} of {len(after)} cycles with a cyclic at its stop"
+    at_stops = [round(t - t_down, 2) for t, u in after if max(abs(u[0]), abs(u[1])) > 0.99]
+    assert all(dt < 0.2 for dt in at_stops), f"a cyclic at its stop {at_stops} s after it"
+    assert len(at_stops) <= 5, f"{len(at_stops)} of {len(after)} cycles at a stop"
