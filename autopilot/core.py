@@ -582,12 +582,13 @@ class FlightCore:
                 self.baseline.reset(x_plan, self.u_prev, sp)
         self._last_used = used
         u = res.u
-        excite = excite and self._room_to_probe(est)
+        # (the tilt is judged only where a probe would run: most cycles have none)
         probing = cfg.probe and excite and not landed and (meas.t_s < self._probe_until or
-                                                self._uncertain(est))
+                                                self._uncertain(est)) and self._room_to_probe(est)
         if probing:
             u = u + self._probe(meas.t_s)
-        elif self._jump_probe_until and cfg.probe and excite and not landed:
+        elif (self._jump_probe_until and cfg.probe and excite and not landed
+              and self._room_to_probe(est)):
             mask = self._jump_probe_mask(meas.t_s)
             if mask is not None:
                 u = u + self._probe(meas.t_s, cfg.jump_probe_amp) * mask
