@@ -151,7 +151,8 @@ class GatherCondensation:
     ``Z = [[Ad, Bd, I], [0, I, 0], [0, 0, I]]``, whose top rows are ``[Ad^k | Gam_k | Psi_k]``
     with ``Gam_k = Psi_k Bd`` (a unit input held k steps): block b's column of ``S_k`` is
     ``Gam_{k - s_b} - Gam_{k - min(e_b, k)}`` (block b spans steps ``s_b .. e_b - 1``). The
-    index arrays are fixed here; a call is one batched doubling, two gathers and two products,
+    index arrays are fixed here; a call is a doubling of the powers' top rows (the only rows
+    read; one 2-D product a level), two gathers and two products,
     ``sum_k S_k^T Qx S_k`` written out (its cost grows with the number of blocks times the
     horizon). Same result as :func:`condense` then :func:`block_sum` (tests/test_mpc.py).
     """
@@ -168,16 +169,19 @@ class GatherCondensation:
         idx_lo = np.maximum(k - ends[None, :], 0)  # Gam[k - s_b] - Gam[k - min(e_b, k)]
         stage = np.arange(hw, N)
         nz = na + NX
-        size = (N + 1) * nz * nz
+        pz = NX * nz  # one power's top rows
+        size = (N + 1) * pz
         t_off, zero, one = size, size + na * na, size + na * na + 1
-        # the gather's source: the powers (a view: the doubling writes them in place), T^{-1},
-        # a zero and a one
+        # the gather's source: the powers' top rows (a view: the doubling writes them in
+        # place), T^{-1}, a zero and a one. Z's lower rows [0 I 0; 0 0 I] are every power's,
+        # so the top rows are all that is kept: top(Z^(j+m)) = top(Z^j) Z^m, one 2-D product
+        # a doubling (a third of the full powers' products and their memory)
         self._src = np.zeros(size + na * na + 2)
         self._src[one] = 1.0
-        self._Zp = self._src[:size].reshape(N + 1, nz, nz)
-        self._Zp[:] = np.eye(nz)
-        self._Zp[1, :NX, :NX] = 0.0
-        self._Zp[1, :NX, na:] = np.eye(NX)
+        self._Zp = self._src[:size].reshape(N + 1, NX, nz)
+        self._Zp[0, :, :NX] = np.eye(NX)
+        self._Zp[1, :, na:] = np.eye(NX)
+        self._Zm = np.eye(nz)  # Z^m whole: its top rows copied in, its lower rows Z's
         ks = np.concatenate([stage, [N]])  # stage rows, then the terminal state's
         ncol = nv + NWM
         hi_idx = np.full((ks.size, NX, ncol), zero, dtype=np.intp)
@@ -187,11 +191,11 @@ class GatherCondensation:
         jj = np.arange(NU)
         hb = idx_hi[ks][:, None, :, None]  # (nk, 1, nb, 1)
         lb = idx_lo[ks][:, None, :, None]
-        hi_idx[:, :, :nv] = (hb * nz * nz + i[..., None] * nz + NX + jj).reshape(ks.size, NX, nv)
-        lo_idx[:, :, :nv] = (lb * nz * nz + i[..., None] * nz + NX + jj).reshape(ks.size, NX, nv)
+        hi_idx[:, :, :nv] = (hb * pz + i[..., None] * nz + NX + jj).reshape(ks.size, NX, nv)
+        lo_idx[:, :, :nv] = (lb * pz + i[..., None] * nz + NX + jj).reshape(ks.size, NX, nv)
         c13 = np.arange(NX)[None, None, :]
-        hi_idx[:, :, nv:nv + NX] = kk * nz * nz + i * nz + c13  # Phi_k
-        hi_idx[:, :, nv + NX:nv + 2 * NX] = kk * nz * nz + i * nz + na + c13  # Psi_k ...
+        hi_idx[:, :, nv:nv + NX] = kk * pz + i * nz + c13  # Phi_k
+        hi_idx[:, :, nv + NX:nv + 2 * NX] = kk * pz + i * nz + na + c13  # Psi_k ...
         lo_idx[:, :, nv + NX:nv + 2 * NX] = t_off + i * na + c13  # ... minus Tinv[x, d]
         lo_idx[:, :, nv + 2 * NX:] = t_off + i * na + NX + jj[None, None, :]  # -Tinv[x, r]
         term_hi = np.full((NU, ncol), zero, dtype=np.intp)
@@ -208,13 +212,16 @@ class GatherCondensation:
                  target_map: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``H`` (4 nb, 4 nb) and ``F`` (4 nb, 30), as :func:`condense` + :func:`block_sum`."""
         N, nv = self.hp, self.nv
-        Zp = self._Zp
-        Zp[1, :NX, :NX] = Ad
-        Zp[1, :NX, NX:NX + NU] = Bd
+        Zp, Zm = self._Zp, self._Zm
+        nz = Zm.shape[0]
+        Zp[1, :, :NX] = Ad
+        Zp[1, :, NX:NX + NU] = Bd
         m = 1
         while m < N:
             hi = min(2 * m, N)
-            np.matmul(Zp[m], Zp[1:hi - m + 1], out=Zp[m + 1:hi + 1])
+            Zm[:NX] = Zp[m]
+            np.matmul(Zp[1:hi - m + 1].reshape(-1, nz), Zm,
+                      out=Zp[m + 1:hi + 1].reshape(-1, nz))
             m = hi
         src = self._src  # (Zp is its head)
         src[Zp.size:Zp.size + target_map.size] = target_map.ravel()
