@@ -116,7 +116,7 @@ def test_refinement_stops_at_its_finest_step_and_the_loss_factor_compares_losses
     from gcs_tools.report.flights.margins import line_verdict, verdict_of
 
     # exactly on the line (2.7 = 90 % of 3.0): undecidable at any resolution; both brackets
-    # refined down to 1/8 of the tolerance, and no finer
+    # refined down to REFINE_TOL_FRACTION of the tolerance, and no finer
     o, f, _ = _cell(lambda v: v <= 3.0, lambda v: v <= 2.7)
     assert line_verdict(f, o).verdict == "open"
     for b in (o, f):

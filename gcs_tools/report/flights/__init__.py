@@ -17,7 +17,7 @@ then the margin probes (each bisection proposes its next probe as soon as its la
 back), then the validation runs; the results depend only on the jobs, not on the order they
 finish in, so both backends give the same numbers (tests/test_report_margins.py). In the full
 run a cell whose fta-mpc and oracle brackets straddle 90 % of the oracle's margin is searched
-further (:func:`refine_to_line`) until the brackets decide it or reach 1/8 of the tolerance.
+further (:func:`refine_to_line`) until the brackets decide it or reach 1/32 of the tolerance.
 
 Survival of a margin run (full run): the mission completed (landed) without a crash and never
 more than ``MARGIN_MAX_PATH_M`` from the path. :class:`SurvivalWatch` ends a run as soon as it

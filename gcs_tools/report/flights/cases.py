@@ -29,9 +29,14 @@ FULL_STEPS = 6  # at most this many halvings per margin in the full run (tol end
 VALIDATE_SPEEDS = (3.0,)  # early "survived" verdicts flown again to the end at these
 # The adaptive controller's goal (issue 16): at least this fraction of the oracle's margin in
 # every cell; a cell whose brackets straddle the line is searched further, each time the wider
-# of the two brackets halved, down to REFINE_TOL_FRACTION of the case's tolerance
+# of the two brackets halved, down to REFINE_TOL_FRACTION of the case's tolerance. At 1/8
+# (0.0625 in Xu) fault case 2 at 3 m/s stayed undecided, 87-95 %: fta-mpc survives 1.25 and
+# fails 1.3125, the oracle 1.375 and 1.4375. There the oracle survives 1.375 only when told
+# the truth in the step's own cycle: told one cycle (20 ms) late it crashes, as at 1.39.
+# Flown at finer values fta-mpc survives 1.28 and fails 1.295: 92-94 %. At 1/32 the
+# campaign's own search gets there (a few more flights, in straddling cells only)
 LINE = 0.9
-REFINE_TOL_FRACTION = 0.125
+REFINE_TOL_FRACTION = 1.0 / 32.0
 QUICK_NOTE = " (--quick: fault case 3 only, case 1 margins at one speed)"
 
 # Fault cases: the scenario, the faulted parameter(s) shown, the dissertation's largest
