@@ -196,6 +196,7 @@ from autopilot.condense import (
     condense,
     mirror_index,
 )
+from autopilot.estimation.filters import _Expm
 from autopilot.first_move import _PARAM_FIELDS, FirstMoveGate
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, S, system_matrices
 from autopilot.riccati import (  # noqa: F401  (re-exported: the solvers' old home)
@@ -456,6 +457,7 @@ class AdaptiveMPC(FirstMoveGate):
         )
         self._cache: OrderedDict[tuple, ModelData] = OrderedDict()
         self._cache_size = int(model_cache_size)
+        self._expm = _Expm(NX + NU)  # the model update's ZOH (see _build)
         self.update_cost_s: dict[str, float] = {}  # (update_model)
         self._blocks_mode = "default"
         self._blocks_arg: tuple[int, ...] | None = (None if blocks is None or isinstance(
@@ -633,7 +635,15 @@ class AdaptiveMPC(FirstMoveGate):
         clock = time.process_time
         t0 = clock()
         A, B = system_matrices(params)
-        Ad, Bd = discretise(A, B, self.dt)
+        # the ZOH of discretise, by the estimator's scaling-and-squaring exponential (degree-8
+        # Taylor: within 1e-9 of scipy's expm, tests/test_mpc.py) in buffers made once: on
+        # every model update scipy's expm (its norm estimates and Pade choice on a 17 x 17)
+        # cost 0.13-0.19 ms of the update's 0.6-0.9 (the bench's median, in flight)
+        ex = self._expm
+        np.multiply(A, self.dt, out=ex.Z[:NX, :NX])
+        np.multiply(B, self.dt, out=ex.Z[:NX, NX:])
+        E = ex()[0]
+        Ad, Bd = E[:NX, :NX].copy(), E[:NX, NX:].copy()
         Aa, Ba = _augmented(Ad, Bd)
         t1 = clock()
         key = _params_key(params) if key is None else key

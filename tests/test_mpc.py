@@ -95,6 +95,19 @@ def test_terminal_cost_solves_the_dare_of_the_current_model(hover, fault):
     assert np.abs(md.Pf - want).max() <= NEWTON_REL_ERR * np.abs(want).max()
 
 
+@pytest.mark.parametrize("fault", [{}, {"Xu": 3.0}, {"Ac": 5.0}, {"Zcol": -22.9, "Ncol": 1.5},
+                                   {"Xu": -0.0305}])
+def test_the_model_updates_zoh_is_scipys_discretisation(hover, fault):
+    # the controller's Ad, Bd (the estimator's exponential, in buffers) against discretise's
+    # (scipy's expm), on the first model and after an update
+    ctrl = AdaptiveMPC(hover)
+    for p in (hover, hover.replace(**fault)):
+        ctrl.update_model(p)
+        Ad, Bd = mpc.discretise(*system_matrices(p), ctrl.dt)
+        for got, want in ((ctrl.model.Ad, Ad), (ctrl.model.Bd, Bd)):
+            assert np.max(np.abs(got - want)) < 1e-9 * np.max(np.abs(want)), fault
+
+
 def test_dare_doubling_matches_scipy_on_a_random_stabilisable_system():
     rng = np.random.default_rng(7)
     A = rng.normal(size=(6, 6)) * 0.5
