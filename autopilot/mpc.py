@@ -146,7 +146,8 @@ OSQP runs with warm starting, no polishing, ``check_termination=5``, ``eps_abs =
 and no Ruiz scaling (``scaling=0``: a scaled problem is re-scaled on every ``Px`` update and the
 warm start stops matching it). The condensed QP has ``4 Hu`` variables and ``8 Hu`` constraint
 rows (100 and 200 at Hp = 25) against ``13 (Hp + 1) + 4 Hu`` variables with the states kept, and
-a cycle builds one vector. A model update costs the discretisation (one 17 x 17 ``expm``), the
+a cycle builds one vector. A model update costs the discretisation (one 17 x 17 exponential,
+the estimator's scaling and squaring: scipy's ``expm`` to 2e-10, at half its cost), the
 warm Riccati solve, the LU solve of the target system, the condensation (a batched power and a
 backward recursion over the horizon) and OSQP's refactorisation of the new ``P``; ``python3
 tests/bench/bench_mpc.py`` times them. Move blocking (``blocks=``) shrinks the QP several-fold and
