@@ -945,6 +945,26 @@ class NavCheck:
                 self._bias, self._b0, self._held, self._pending = None, shape[2], None, True
                 self._named_t = t_s
                 identified = True
+        elif self.identify and self.mode == "bias" and t_s >= self._reshape_t and \
+                t_s - self._named_t <= RESHAPE_S and self.sensor in SENSOR_FIXED and \
+                len(self._hist) >= 4 * JUMP_N:
+            # a velocity or rate named biased (its step at the naming was the noise's): a
+            # drift is a bias to the jump search over the second the test takes, and the
+            # growth's shape tells them apart as the history lengthens. A 0.3 m/s/s drift on
+            # w named a bias was corrected by a bias's slow walk, which lagged the ramp: the
+            # helicopter left the path by 4.7 m and did not complete its mission
+            self._reshape_t = t_s + RESHAPE_EVERY_S
+            group, k = divmod(SENSORS.index(self.sensor), 3)
+            hist = list(self._hist)
+            x, b, _ = drift_fit(np.array([h[0] for h in hist]), np.array([h[1] for h in hist]),
+                                group, onsets=True)
+            i = int(np.argmax(x[0][:, k]))
+            if x[0][i, k] > x[2][:, k].max() + DRIFT_MARGIN:  # the ramp, by far
+                self.mode = "drift"
+                self._bias, self._b0, self._held, self._pending = (None, float(b[0, i, k]),
+                                                                    None, True)
+                self._named_t = t_s
+                identified = True
         bias = self._bias.x[3] if self._bias is not None else math.nan
         return NavHealth(float(t_s), nis, h.mean_nis, bound, self.inconsistent,
                          self.inconsistent != before, worst, self.sensor, self.mode, identified,

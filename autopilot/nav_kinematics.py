@@ -125,6 +125,51 @@ def kinematics(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rates, M
 
 
+def drift_information(reading: int, rate: float, since_s: float, dt: float = 0.02) -> float:
+    """What an ideal test knows of a drift of ``rate`` (SI per second) on reading ``reading``
+    (an index into SENSORS) ``since_s`` after its onset, with the plant's default noise: the
+    noncentrality s' C^-1 s of the drift's signature s on the channel its pair's fixes measure,
+    C the covariance of that channel's disagreement with its dead reckoning (:func:`_whitener`'s:
+    the fixes' white noise and the rate readings' random walk), one sample per ``dt``.
+
+    The test is ideal in that it is told the onset and the shape and fits one number, the rate:
+    a velocity or rate drifting at r makes the channel r t^2 / 2 (a level, unrotated flight: a
+    rotation shares it between channels of equal noise), a position or angle drifting makes
+    it r t. No test that fits more (the drift test fits a bias, a drift and an offset, the onset
+    unknown) explains more of the same signal, so the first ``since_s`` at which this reaches
+    a test's bound less its degree of freedom (its statistic's mean then reaches the bound) is
+    a floor under that test's detection delay: the sensors' noise, not the test, sets it.
+    """
+    k = int(round(since_s / dt))
+    if k < 1:
+        return 0.0
+    ch = reading if reading < 6 else INTEGRATED.index(reading)  # (INTEGRAND[c] is c)
+    tk = np.arange(1, k + 1) * dt
+    s = 0.5 * rate * tk * tk if reading < 6 else rate * tk
+    i = np.arange(1, k + 1, dtype=float)
+    C = (MEAS_SIGMA[ch] ** 2 * np.eye(k)
+         + (RATE_SIGMA[ch] * dt) ** 2 * (np.minimum.outer(i, i) - 0.25 - 0.25 * np.eye(k)))
+    return float(s @ np.linalg.solve(C, s))
+
+
+def drift_floor_s(reading: int, rate: float, bound: float, dof: int = 1, dt: float = 0.02,
+                  limit_s: float = 10.0) -> float:
+    """The first time after a drift's onset at which :func:`drift_information` plus ``dof``
+    reaches ``bound``, to ``dt`` (inf if not within ``limit_s``): no test at that bound flags
+    that drift, on average, sooner (the information grows with the time: bisected)."""
+    def reached(k: int) -> bool:
+        return drift_information(reading, rate, k * dt, dt) + dof >= bound
+
+    hi = int(round(limit_s / dt))
+    if not reached(hi):
+        return math.inf
+    lo = 0  # (not reached: no sample yet)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if reached(mid) else (mid, hi)
+    return hi * dt
+
+
 def drift_fit(t: np.ndarray, raw: np.ndarray, group: int, onsets: bool = False):
     """The weighted least-squares fit of a drift to the disagreement of a pair's fixes with
     their dead reckoning over the samples (t (K,), raw (K, 12)):

@@ -158,6 +158,41 @@ def test_the_drift_tests_statistics_are_chi_square_when_nothing_drifts(attitude)
     assert worst.max() < 0.75 * nav_check.DRIFT_BOUND, worst.max()
 
 
+def test_no_drift_test_at_the_bound_flags_a_drift_before_its_information_floor():
+    """nav_kinematics.drift_information is what an ideal test (told the onset and the shape,
+    fitting the rate alone) knows of a drift; drift_floor_s the first time it reaches a
+    bound: a floor under any test's delay at that bound, which the sensor bench prints beside
+    each drift's delay (tests/bench/bench_sensor_faults.py). The drift test fits more (a bias,
+    the drift, an offset, the onset unknown), so of a noiseless drift, at any time since its
+    onset, it explains no more than the ideal; of a velocity's or rate's drift a second or
+    more old it explains at least half of it (its delay is near the floor: it is the noise
+    that keeps the 0.3 m/s/s w and the 0.01 rad/s/s p, q, r drifts of the failure-injection
+    table from being flagged within 1 s at DRIFT_BOUND, not the test)."""
+    n = int(round(nav_check.DRIFT_WINDOW_S / 0.02)) + 1
+    for j, reading in enumerate(nav_check.SENSORS):
+        rate = 0.3 if j < 3 else 0.01 if j < 6 else 0.02 if j < 9 else 1.0
+        for since in (0.3, 0.5, 1.0, 1.5, 2.0):
+            t = np.arange(n) * 0.02 - (n - 1) * 0.02 + since  # the onset at t = 0
+            raw = np.zeros((n, 12))
+            raw[:, j] = rate * np.maximum(t, 0.0)
+            x0, x1 = nav_kinematics.drift_stats(t, raw)
+            c = j if j < 6 else nav_kinematics.INTEGRATED.index(j)
+            stat = (x0 if j < 6 else x1)[c // 3, c % 3]
+            ideal = nav_kinematics.drift_information(j, rate, since)
+            assert stat <= ideal * (1.0 + 1e-9), (reading, since, stat, ideal)
+            if j < 6 and since >= 1.0:
+                assert stat >= 0.5 * ideal, (reading, since, stat, ideal)
+    bound = nav_check.DRIFT_BOUND
+    for j, rate in ((0, 0.3), (2, 0.3), (3, 0.01), (5, 0.01), (7, 0.02)):
+        f = nav_kinematics.drift_floor_s(j, rate, bound)
+        assert nav_kinematics.drift_information(j, rate, f) + 1.0 >= bound
+        assert nav_kinematics.drift_information(j, rate, f - 0.02) + 1.0 < bound
+    # the failure-injection table's drifts: u's floor under 1 s, w's, p's and r's over it
+    floors = [nav_kinematics.drift_floor_s(j, r, bound) for j, r in
+              ((0, 0.3), (2, 0.3), (3, 0.01), (5, 0.01))]
+    assert floors[0] < 1.0 < min(floors[1:]), floors
+
+
 def _explained(W, blocks, extra) -> float:
     """The whitened least-squares fit's explained sum of squares beyond the offsets: blocks
     [(channel, y)], each with an offset of its own and its extra columns (extra, per block)."""
@@ -529,6 +564,24 @@ def test_a_velocity_bias_is_flown_through_not_read_as_an_xu_fault():
     b = scenario.run_inproc(blind)
     assert b["sensor_fault_first_s"] is None
     assert "Xu" in b["faults_reported"], b["faults_reported"]
+
+
+@pytest.mark.timeout(300)
+def test_a_drift_first_named_a_bias_is_renamed_and_flown_through():
+    """The sensor bench's w drift (0.3 m/s/s from 20 s into sensor-bias-u's double circle at
+    2 m/s, seed 1): flagged 1.44 s after the onset and named a w bias (the jump search's step
+    was the noise's), it was corrected by a bias's slow walk, which lagged the ramp: 4.7 m off
+    the path, the mission not completed. Looked at again, the growth's shape is a ramp's: the
+    reading is renamed drifting, corrected as a ramp, and the mission completes close to the
+    path with no parameter fault."""
+    scn = dataclasses.replace(scenario.load("sensor-bias-u"), name="W-drift",
+                              faults=[{"sensor": "W", "mode": "drift", "value": 0.3,
+                                       "at_s": 20.0}], criteria={})
+    m = scenario.run_inproc(scn, seed=1)
+    assert m["sensor_fault"] == ["W", "drift"], m["sensor_fault"]
+    assert m["completed"] and not m["crashed"], m
+    assert m["max_path_error_m"] < 1.5, m["max_path_error_m"]
+    assert m["faults_reported"] == [], m["faults_reported"]
 
 
 @pytest.mark.timeout(300)

@@ -11,7 +11,11 @@ injection uses (gcs_tools' MAV_CMD_INJECT_FAILURE table) or, for the velocities,
 scenario's. Prints per case the reading named and how, the detection delay, the mission's end,
 its max path error and the parameter faults reported (all false: no model fault is
 injected); then the share that meets the fault-detection goal (named right, detected within
-1 s, completed within 3 m of the path, no parameter fault). Asserts nothing.
+1 s, completed within 3 m of the path, no parameter fault). A drift's row also gives its
+floor (autopilot.nav_kinematics.drift_floor_s): the earliest an ideal test, told the onset
+and the shape, reaches the drift test's bound on average with the plant's noise; where it is
+above 1 s no test at that bound meets the 1 s goal for that drift's size, and the summary
+says which. Asserts nothing.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ import dataclasses
 import json
 from concurrent.futures import ProcessPoolExecutor
 
+from autopilot.nav_check import DRIFT_BOUND, SENSORS
+from autopilot.nav_kinematics import drift_floor_s
 from gcs_tools import scenario
 
 # (reading, mode) -> size: velocities m/s (drift m/s per s), rates rad/s, angles rad, positions m
@@ -47,7 +53,9 @@ def _run(job: tuple[str, str, float, float, int]) -> dict:
     return {"sensor": sensor, "mode": mode, "value": value, "seed": seed, "named": named,
             "detected_s": m["sensor_fault_detected_s"], "completed": m["completed"],
             "crashed": m["crashed"], "max_path_error_m": m["max_path_error_m"],
-            "faults_reported": m["faults_reported"], "meets_goal": ok}
+            "faults_reported": m["faults_reported"], "meets_goal": ok,
+            "floor_s": (drift_floor_s(SENSORS.index(sensor), value, DRIFT_BOUND)
+                        if mode == "drift" else None)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -71,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [(s, mode, SIZES[mode][s], a.at, seed) for mode in modes for s in SIZES[mode]
             if not only or s in only for seed in seeds]
     print(f"{'reading':8} {'mode':6} {'size':>6} {'seed':>4}  {'named':12} {'found s':>7} "
-          f"{'end':10} {'max m':>6}  parameter faults")
+          f"{'floor':>5} {'end':10} {'max m':>6}  parameter faults")
     rows = []
     with ProcessPoolExecutor(a.workers) as pool:
         for r in pool.map(_run, jobs):
@@ -80,13 +88,20 @@ def main(argv: list[str] | None = None) -> int:
             named = " ".join(r["named"]) if r["named"] else "-"
             found = "-" if r["detected_s"] is None else f"{r['detected_s']:.2f}"
             pe = r["max_path_error_m"]
+            floor = "" if r["floor_s"] is None else f"{r['floor_s']:.2f}"
             print(f"{r['sensor']:8} {r['mode']:6} {r['value']:6g} {r['seed']:4d}  {named:12} "
-                  f"{found:>7} {end:10} {pe if pe is None else round(pe, 2)!s:>6}  "
+                  f"{found:>7} {floor:>5} {end:10} {pe if pe is None else round(pe, 2)!s:>6}  "
                   f"{', '.join(r['faults_reported']) or '-'}{'' if r['meets_goal'] else '  *'}",
                   flush=True)
     met = sum(r["meets_goal"] for r in rows)
     print(f"\nmeet the goal (named right, found within 1 s, completed within 3 m, no parameter "
           f"fault; * when not): {met} of {len(rows)}")
+    over = sorted({(r["sensor"], r["floor_s"]) for r in rows
+                   if r["floor_s"] is not None and r["floor_s"] > 1.0})
+    if over:
+        print("drifts whose floor is over 1 s (no test at the drift test's bound, "
+              f"{DRIFT_BOUND:g}, flags them within 1 s on average at this size): "
+              + ", ".join(f"{k} {f:.2f} s" for k, f in over))
     if a.json:
         with open(a.json, "w") as f:
             json.dump(rows, f, indent=1)
