@@ -50,7 +50,8 @@ Which sensor, and flying through it. When the test flags, the faulty reading of 
 3. else the position or angle reading of the flagged channel drifts.
 
 A drift test (``DRIFT_BOUND``) runs beside the NIS test while nothing is faulty: every
-``DRIFT_EVERY_N`` samples it fits a bias-plus-drift of each velocity and rate reading, and a
+``DRIFT_EVERY_N`` samples (every sample while its statistic is above ``DRIFT_CLOSE`` of the
+bound) it fits a bias-plus-drift of each velocity and rate reading, and a
 drift of each position and angle, to the fixes' disagreement with their dead reckoning over
 the last ``DRIFT_WINDOW_S``, and flags what the fit explains past its bound: a 0.3 m/s/s
 drift on u in 0.8-1.0 s (the NIS test, whose filters follow a slow departure, took 2.2 s), a
@@ -158,6 +159,16 @@ DRIFT_BOUND = 40.0
 # ... and is on its way to flagging above this fraction of it (NavHealth.drift_pending: the
 # fault monitor raises nothing meanwhile, as while the NIS test's window climbs)
 DRIFT_PENDING = 0.8
+# The drift test runs every sample, not every DRIFT_EVERY_N, while its last statistic is above
+# this fraction of the bound: a drift's statistic grows with about the fourth or fifth power of
+# its age, so from here to the bound takes the last quarter of it, and a drift is flagged when
+# its statistic crosses the bound rather than up to DRIFT_EVERY_N samples later. Sensor bench,
+# seeds 1 and 3, onset 20 s: u's 0.3 m/s/s drift 1.04 and 0.84 s -> 1.02 and 0.80; v's 1.04
+# and 1.04 -> 0.96 and 0.90; q's 0.01 rad/s/s 1.24 and 1.24 -> 1.06 and 1.20; roll's 0.02 rad/s
+# 0.64 and 0.44 -> 0.48 and 0.38. Nominal flight's statistics are seldom above it: the double
+# circle makes 525 calls (0.3 ms each) instead of 477, calm or in 3 m/s of wind with 1 m/s of
+# turbulence
+DRIFT_CLOSE = 0.3
 REWIND_S = 1.0  # a dropped position or angle restarts from its estimate this long before
 # ... or, named drifting from the drift test's fit, from its estimate this long before the
 # drift's fitted onset (a 0.1 s grid) when that is earlier: the estimate REWIND_S back had
@@ -660,7 +671,8 @@ class NavCheck:
         while self._hist and self._hist[0][0] < t_s - SHAPE_S:
             self._hist.popleft()
         self._drift_n += 1
-        if self.identify and not self.sensor and self._drift_n >= DRIFT_EVERY_N:
+        every = 1 if self.drift_stat > DRIFT_CLOSE * DRIFT_BOUND else DRIFT_EVERY_N
+        if self.identify and not self.sensor and self._drift_n >= every:
             # (not in the shadow check of a faulty reading: it tests only its NIS)
             self._drift_n = 0
             self._drift_test(t_s)

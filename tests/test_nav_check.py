@@ -275,6 +275,39 @@ def test_a_drifting_velocity_or_rate_is_found_within_about_a_second_and_named(ch
 
 
 
+def test_a_drift_close_to_the_bound_is_tested_every_sample_and_flagged_as_it_crosses():
+    """The drift test runs every DRIFT_EVERY_N samples, and every sample once its statistic is
+    above DRIFT_CLOSE of its bound: a drift is flagged at the sample its statistic crosses the
+    bound, not up to DRIFT_EVERY_N samples later (a 0.3 m/s/s v drift in the sensor bench: 1.04
+    s -> 0.90-0.96). A u drift of 0.3 m/s/s from 10 s: far below DRIFT_CLOSE the statistic is
+    taken every DRIFT_EVERY_N samples, above it every sample, and the sample that flags is the
+    first whose statistic is past the bound."""
+    stats: list[tuple[float, float, bool]] = []
+
+    def after(nc):
+        stats.append((nc.t_s, nc.drift_stat, nc.inconsistent))
+
+    def fault(t, y):
+        if t < 10.0:
+            return y
+        y = y.copy()
+        y[0] += 0.3 * (t - 10.0)
+        return y
+
+    _flight(np.random.default_rng(2), 12.0, fault, after)
+    bound, close = nav_check.DRIFT_BOUND, nav_check.DRIFT_CLOSE * nav_check.DRIFT_BOUND
+    k_flag = next(k for k, (_, _, bad) in enumerate(stats) if bad)
+    assert 10.0 < stats[k_flag][0] < 11.25, stats[k_flag]
+    assert stats[k_flag][1] > bound and stats[k_flag - 1][1] <= bound, stats[k_flag - 1:k_flag + 1]
+    # the statistic's updates: every sample just before the flag, every DRIFT_EVERY_N well below
+    changed = [k for k in range(1, k_flag) if stats[k][1] != stats[k - 1][1]]
+    low = [k for k in changed if stats[k - 1][1] < 0.5 * close]
+    high = [k for k in changed if stats[k - 1][1] > close]
+    assert high and all(b - a == 1 for a, b in zip(high, high[1:], strict=False)), high
+    gaps = [b - a for a, b in zip(low, low[1:], strict=False) if stats[a][1] < 0.5 * close]
+    assert len(gaps) > 10 and set(gaps) == {nav_check.DRIFT_EVERY_N}, gaps
+
+
 @pytest.mark.parametrize("value", [0.006, 0.01])
 def test_a_drifting_angle_restarts_from_before_the_drifts_onset(value):
     """A pitch reading drifting slowly (rad/s) is dropped and the pitch dead-reckoned from the
