@@ -880,6 +880,16 @@ class FlightCore:
         parameters go back to their belief before it and are held again, until the check
         trusts the reading again (CoreConfig.sensor_rearm_s) or the correction settles."""
         settle = self.config.sensor_settle_s
+        if nav.identified and nav.inconsistent and not nav.changed and self._theta_hist:
+            # renamed (a drift's shape, an attitude's hypotheses, a reading found frozen): the
+            # correction the filter was fed until now was the wrong one, so what the parameters
+            # learnt on it is undone (the oldest belief kept) and the settling starts again. A
+            # w drift first named a height drift (the good height fix dropped, the drifting w
+            # fused raw) taught Zcol for the 1.8 s to the rename: FAULT Zcol 1.3 s after it
+            self.ekf.set_theta_belief(*self._theta_hist[0][1:])
+            self.monitor.drop_pending()
+            self._unexplained_s = t_s
+            return True
         if nav.sensor in _DROPPED_ATTITUDE and not nav.cleared:
             # a dropped roll or pitch: dead-reckoned from the rates, its error a random walk
             # (0.006 rad a minute from a 0.005 rad/s gyro), which gravity puts on the
