@@ -618,6 +618,23 @@ def test_a_drift_first_named_a_bias_is_renamed_and_flown_through():
 
 
 @pytest.mark.timeout(300)
+def test_what_the_parameters_learnt_on_a_wrong_correction_is_undone_at_the_rename():
+    """The sensor bench's w drift with seed 2 (0.3 m/s/s from 20 s, the double circle at
+    2 m/s): flagged at 1.0 s and named a height drift, the good height fix dropped and the
+    drifting w fused raw, it is renamed a w drift 1.8 s later. Zcol had learnt from the raw w
+    meanwhile: a false FAULT Zcol 1.3 s after the rename. At the rename the parameters go
+    back to their belief before and settle again: no parameter fault, the mission completed."""
+    scn = dataclasses.replace(scenario.load("sensor-bias-u"), name="W-drift",
+                              faults=[{"sensor": "W", "mode": "drift", "value": 0.3,
+                                       "at_s": 20.0}], criteria={})
+    m = scenario.run_inproc(scn, seed=2)
+    assert m["sensor_fault"] == ["W", "drift"], m["sensor_fault"]
+    assert m["sensor_fault_detected_s"] <= 1.0 + 1e-9
+    assert m["faults_reported"] == [], m["faults_reported"]
+    assert m["completed"] and m["max_path_error_m"] < 3.0, m["max_path_error_m"]
+
+
+@pytest.mark.timeout(300)
 def test_a_frozen_position_reading_is_dropped_and_the_mission_completes():
     m = scenario.run_inproc(scenario.load("sensor-freeze-n"))
     assert m["passed"], m["failures"]
