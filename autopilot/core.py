@@ -886,8 +886,7 @@ class FlightCore:
             # learnt on it is undone (the oldest belief kept) and the settling starts again. A
             # w drift first named a height drift (the good height fix dropped, the drifting w
             # fused raw) taught Zcol for the 1.8 s to the rename: FAULT Zcol 1.3 s after it
-            self.ekf.set_theta_belief(*self._theta_hist[0][1:])
-            self.monitor.drop_pending()
+            self._roll_back_theta(self._theta_hist[0][0])
             self._unexplained_s = t_s
             return True
         if nav.sensor in _DROPPED_ATTITUDE and not nav.cleared:

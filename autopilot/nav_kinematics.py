@@ -146,10 +146,7 @@ def drift_information(reading: int, rate: float, since_s: float, dt: float = 0.0
     ch = reading if reading < 6 else INTEGRATED.index(reading)  # (INTEGRAND[c] is c)
     tk = np.arange(1, k + 1) * dt
     s = 0.5 * rate * tk * tk if reading < 6 else rate * tk
-    i = np.arange(1, k + 1, dtype=float)
-    C = (MEAS_SIGMA[ch] ** 2 * np.eye(k)
-         + (RATE_SIGMA[ch] * dt) ** 2 * (np.minimum.outer(i, i) - 0.25 - 0.25 * np.eye(k)))
-    return float(s @ np.linalg.solve(C, s))
+    return float(s @ np.linalg.solve(_disagreement_cov(ch, k, dt), s))
 
 
 def drift_floor_s(reading: int, rate: float, bound: float, dof: int = 1, dt: float = 0.02,
@@ -257,16 +254,20 @@ def _whitener(k: int, dt: float) -> np.ndarray:
     key = (k, round(dt, 9))
     W = _WHITEN.get(key)
     if W is None:
-        i = np.arange(1, k + 1, dtype=float)
-        rw = np.minimum.outer(i, i) - 0.25 - 0.25 * np.eye(k)
         W = np.empty((6, k, k))
         for c in range(6):
-            C = MEAS_SIGMA[c] ** 2 * np.eye(k) + (RATE_SIGMA[c] * dt) ** 2 * rw
-            W[c] = np.linalg.inv(np.linalg.cholesky(C))
+            W[c] = np.linalg.inv(np.linalg.cholesky(_disagreement_cov(c, k, dt)))
         if len(_WHITEN) >= 8:
             _WHITEN.clear()
         _WHITEN[key] = W
     return W
+
+
+def _disagreement_cov(c: int, k: int, dt: float) -> np.ndarray:
+    """(k, k): :func:`_whitener`'s C of channel c, samples 1..k, ``dt`` apart."""
+    i = np.arange(1, k + 1, dtype=float)
+    rw = np.minimum.outer(i, i) - 0.25 - 0.25 * np.eye(k)
+    return MEAS_SIGMA[c] ** 2 * np.eye(k) + (RATE_SIGMA[c] * dt) ** 2 * rw
 
 
 _WHITEN: dict[tuple[int, float], np.ndarray] = {}
