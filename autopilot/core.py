@@ -58,8 +58,6 @@ from autopilot.core_config import (  # re-exported: autopilot.core.CoreConfig is
     COL,
     COL_NOISE_FLOOR,
     COL_RATIO_REL,
-    GUST_SAMPLE_S,
-    GUST_TAU_S,
     JUMP_PROBE_INPUTS,
     NAV_ROLLBACK_S,
     OPEN_AGAIN_S,
@@ -85,6 +83,7 @@ from autopilot.mpc import (
     disturbance_gains,
 )
 from autopilot.nav_check import INTEGRAND, SENSORS, NavCheck, NavHealth
+from autopilot.wind_hold import WindHold
 
 
 @dataclass(frozen=True)
@@ -223,27 +222,14 @@ class FlightCore:
         self._jump_probe_until: dict[str, float] = {}
         self._rejected_run = 0
         self._last_used = cfg.controller
-        self._q_wind = self.ekf.wind_noise() if cfg.wind_states else np.zeros(0)
-        self._wind_hold_until = [-math.inf] * 3  # north, east, down
-        self._wind_held: tuple[bool, ...] = (False, False, False)
-        self._wind_soft = [False] * 3  # a held axis held softly (CoreConfig.jump_wind_scale)
-        self._wind_soft_in_force: tuple[bool, ...] = (False, False, False)
-        # the air's gustiness as the free wind estimate shows it (GUST_SAMPLE_S increments of
-        # the horizontal wind, their mean square over GUST_TAU_S, (ft/s)^2), sampled with time
-        self._gust_ms = 0.0
-        self._gust_last: tuple[float, np.ndarray, float] | None = None  # (t, wind, its var)
-        self._gust_hist: deque[tuple[float, float]] = deque()
-        # a held axis's random walk, as a fraction of the free one's, from the air's gustiness
-        # when the hold began (FlightCore.held_wind_scale); 0: held hard
-        self._wind_walk = [0.0] * 3
-        self._wind_walk_in_force: tuple[float, ...] = (0.0, 0.0, 0.0)
+        # the wind a fault's identification holds, and the air's gustiness
+        self.wind = WindHold(cfg, self.ekf.wind_noise() if cfg.wind_states else np.zeros(0))
         self._col = [n for n in COL if n in names]
         self._col_nominal = {n: getattr(nominal, n) for n in self._col}
         self._col_noise = False  # the relative effectiveness noise in force
         self._col_q0: dict[str, float] = {}  # ... and the noise it replaced
         self._opened: dict[str, float] = {}  # parameter -> when it was last opened (_open)
         self._suspected: set[str] = set()
-        self._wind_hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._lead_cache: tuple[R50Params, np.ndarray, np.ndarray] | None = None
 
     def _jump_bank(self) -> JumpGLR | None:
@@ -365,13 +351,8 @@ class FlightCore:
         self.monitor.rearm()
         self._pending_since = None
         if self.config.wind_states:
-            self._wind_hold_until = [-math.inf] * 3
-            self._wind_held = (False, False, False)
-            self._wind_soft = [False] * 3
-            self._wind_walk = [0.0] * 3
-            self._gust_last = None  # (the last flight's wind sample is not this one's)
-            self._wind_hist.clear()
-            self.ekf.set_wind_noise(self._q_wind)
+            self.wind.rearm()
+            self.ekf.set_wind_noise(self.wind.q)
             wb = self.ekf.wind_belief()
             assert wb is not None
             w, P = wb
@@ -520,31 +501,19 @@ class FlightCore:
             if cfg.wind_rollback_s > 0 and not landed:
                 wb = self.ekf.wind_belief()
                 assert wb is not None
-                self._wind_hist.append((meas.t_s, *wb))
-                while self._wind_hist[0][0] < meas.t_s - 2 * cfg.wind_rollback_s:
-                    self._wind_hist.popleft()
-            if not landed and not any(self._wind_held):
-                self._gust_sample(meas.t_s)
-            hold = tuple(meas.t_s < h for h in self._wind_hold_until)
-            soft = tuple(self._wind_soft)
-            walk = tuple(self._wind_walk)
-            if hold != self._wind_held or soft != self._wind_soft_in_force or (
-                    walk != self._wind_walk_in_force):
-                self._wind_held = hold
-                self._wind_soft_in_force = soft
-                self._wind_walk_in_force = walk
-                scale = np.array([(cfg.jump_wind_scale if s else max(w, cfg.wind_hold_scale))
-                                  if h else 1.0
-                                  for h, s, w in zip(hold, soft, walk, strict=True)])
-                self.ekf.set_wind_noise(self._q_wind * scale)
+                self.wind.record(meas.t_s, wb)
+            if not landed and not any(self.wind.held):
+                self.wind.gust_sample(meas.t_s, self.ekf.wind_belief)
+            q_wind = self.wind.noise(meas.t_s)
+            if q_wind is not None:
+                self.ekf.set_wind_noise(q_wind)
         active = self.monitor.active
         if active:
             self._probe_until = max(self._probe_until, meas.t_s + cfg.probe_hold_s)
             if cfg.wind_states and cfg.wind_hold_while_active:
-                for a in {a for p in active for a in WIND_HOLD_AXES.get(p, WIND_HOLD_DEFAULT)}:
-                    if self._wind_held[a]:
-                        self._wind_hold_until[a] = max(self._wind_hold_until[a],
-                                                       meas.t_s + cfg.wind_hold_s)
+                self.wind.extend(sorted({a for p in active
+                                         for a in WIND_HOLD_AXES.get(p, WIND_HOLD_DEFAULT)}),
+                                 meas.t_s)
         if not landed and cfg.controller != "oracle" and (
                 self._col_noise or any(n in active for n in self._col)):
             self._effectiveness(active)
@@ -636,69 +605,21 @@ class FlightCore:
         # a fault a jump found (until it clears, or OPEN_AGAIN_S if it is never raised): its
         # wind is separated already, held softly and not rolled back; another's holds hard
         soft = name in self._jumped
-        fresh = [a for a in axes if t_s >= self._wind_hold_until[a]]
-        walk = self.held_wind_scale(self.gustiness(t_s - cfg.wind_rollback_s))
-        for a in axes:
-            if fresh and a in fresh:
-                self._wind_soft[a] = soft
-                self._wind_walk[a] = walk
-            elif not soft:
-                self._wind_soft[a] = False
-        roll_back = roll_back and not soft
-        if cfg.wind_states and fresh and roll_back:
-            self._roll_back_wind(t_s - cfg.wind_rollback_s, fresh)
-        for a in axes:
-            self._wind_hold_until[a] = max(self._wind_hold_until[a], t_s + cfg.wind_hold_s)
-
-    def _gust_sample(self, t_s: float) -> None:
-        """The free wind estimate's horizontal change over the last GUST_SAMPLE_S, into the
-        mean square of such changes over GUST_TAU_S (a first-order average)."""
-        if self._gust_last is not None and t_s - self._gust_last[0] < GUST_SAMPLE_S - 1e-9:
-            return
-        wb = self.ekf.wind_belief()
-        assert wb is not None
-        w = wb[0][:2].copy()
-        var = float(wb[1][0, 0] + wb[1][1, 1])
-        # (CoreConfig.gust_converging_ratio: a change over which the variance fell by more is
-        # the estimate converging, not the air moving: it only starts the next sample)
-        last = self._gust_last
-        if last is not None and last[2] <= self.config.gust_converging_ratio * var:
-            d = w - last[1]
-            k = min(1.0, (t_s - last[0]) / GUST_TAU_S)
-            self._gust_ms += k * (float(d @ d) - self._gust_ms)
-        self._gust_last = (t_s, w, var)
-        self._gust_hist.append((t_s, self._gust_ms))
-        while self._gust_hist[0][0] < t_s - 2 * self.config.wind_rollback_s - GUST_SAMPLE_S:
-            self._gust_hist.popleft()
+        fresh = self.wind.hold(axes, t_s, soft)
+        if cfg.wind_states and fresh and roll_back and not soft:
+            belief = self.ekf.wind_belief()
+            rolled = (None if belief is None else
+                      self.wind.rolled_back(t_s - cfg.wind_rollback_s, fresh, belief))
+            if rolled is not None:
+                self.ekf.set_wind_belief(*rolled)
 
     def held_wind_scale(self, gust_fps: float) -> float:
-        """The held wind's random walk as a fraction of the free one's, for the gustiness
-        gust_fps (ft/s, :meth:`gustiness`) the hold began in: 0 (held hard) at and below
-        c = wind_gust_calm_fps, wind_hold_gust_scale from wind_gust_fps up, and between the two
-        in proportion to the gust power above calm air's, (g^2 - c^2) / (wind_gust_fps^2 - c^2)
-        (a random walk's increments have the variance of its spectral density: the gust power
-        is what the held wind must still follow). Not above wind_hold_gust_scale: the measure
-        also counts the wind estimate's convergence after a take-off (gustiness 1.2-2.1 at a
-        fault 6 s into a mission), and a wind let free there traded with Xu (the full
-        campaign's c15, Xu 2.79 at 2.64 m/s in 2.6 m/s of wind: crashed). c at or above
-        wind_gust_fps: the step there."""
-        cfg = self.config
-        ref, calm = cfg.wind_gust_fps, cfg.wind_gust_calm_fps
-        if gust_fps >= ref:
-            return cfg.wind_hold_gust_scale
-        if gust_fps <= calm:
-            return 0.0
-        return cfg.wind_hold_gust_scale * (gust_fps * gust_fps - calm * calm) / (
-            ref * ref - calm * calm)
+        """:meth:`autopilot.wind_hold.WindHold.held_scale` of this core's configuration."""
+        return self.wind.held_scale(gust_fps)
 
     def gustiness(self, t_s: float | None = None) -> float:
-        """The rms change of the free horizontal wind estimate per GUST_SAMPLE_S (ft/s), as
-        it was at t_s (the latest sample not after it; None: now): about 0.1 in calm air (the
-        estimate's own noise), several times that in turbulence."""
-        if t_s is None or not self._gust_hist:
-            return math.sqrt(self._gust_ms)
-        past = [v for t, v in self._gust_hist if t <= t_s]
-        return math.sqrt(past[-1] if past else self._gust_hist[0][1])
+        """The air's gustiness (ft/s), :meth:`autopilot.wind_hold.WindHold.gustiness`."""
+        return self.wind.gustiness(t_s)
 
     def _jump_step(self, t_s: float, dt: float, fused: bool,
                    est: StateEstimate) -> StateEstimate:
@@ -814,26 +735,6 @@ class FlightCore:
                     if n not in self._suspected:
                         self._open(n, est.t_s)
         self._suspected = now
-
-    def _roll_back_wind(self, t_s: float, axes: list[int]) -> None:
-        """A fault was raised: the wind on these axes (north, east, down: WIND_HOLD_AXES) back
-        to its belief at t_s (before the fault moved it), held (its covariance scaled by
-        wind_hold_p_scale, uncorrelated); the other axes kept as they are."""
-        past = [h for h in self._wind_hist if h[0] <= t_s]
-        belief = self.ekf.wind_belief()
-        if not past or belief is None:
-            return
-        # the mean over wind_rollback_avg_s before t_s, not one noisy sample
-        avg = [h for h in past if h[0] >= t_s - self.config.wind_rollback_avg_s] or past[-1:]
-        w_then = np.mean([h[1] for h in avg], axis=0)
-        P_then = past[-1][2]
-        w, P = belief
-        ax = np.array(sorted(axes))
-        w[ax] = w_then[ax]
-        P[ax, :] = 0.0
-        P[:, ax] = 0.0
-        P[np.ix_(ax, ax)] = P_then[np.ix_(ax, ax)] * self.config.wind_hold_p_scale
-        self.ekf.set_wind_belief(w, P)
 
     def _effectiveness(self, active: dict[str, FaultReport]) -> None:
         """The collective in fault (COL): Zcol and Ncol one effectiveness, their noise relative

@@ -487,10 +487,12 @@ def cycle_profile(work: Path, sim_s: float, hp: int = 25,
             return
         core.ekf.step = timed("ekf", ekf_step)
         for name, attr in (("jump", "_jump_step"), ("innovation", "_innovation_step"),
-                           ("gust", "_gust_sample"), ("suspect", "_suspect"),
+                           ("suspect", "_suspect"),
                            ("effectiveness", "_effectiveness"), ("adapt", "_update_model"),
                            ("probe", "_probe")) if every_part else ():
             setattr(core, attr, timed(name, getattr(core, attr)))
+        if every_part:
+            core.wind.gust_sample = timed("gust", core.wind.gust_sample)
         core.monitor.update = timed("monitor", core.monitor.update)
         if core.nav is not None:
             core.nav.update = timed("nav_check", core.nav.update)

@@ -425,7 +425,7 @@ def test_arming_ends_the_wind_hold_and_reopens_the_wind_belief():
     w = np.array([3.0, -1.0, 0.2])
     core.ekf.set_wind_belief(w, np.diag([0.05 ** 2, 0.05 ** 2, 0.3 ** 2]))
     core.ekf.set_wind_noise(q * np.array([0.0, 0.0, 1.0]))
-    core._wind_held, core._wind_hold_until = (True, True, True), [1e9] * 3
+    core.wind.held, core.wind.until = (True, True, True), [1e9] * 3
     # When it arms for the next flight
     core.arm()
     # Then the wind is the new flight's to learn: its noise back, at least its prior variance,
@@ -434,7 +434,7 @@ def test_arming_ends_the_wind_hold_and_reopens_the_wind_belief():
     assert np.array_equal(w2, w)
     assert np.allclose(np.diag(P2), DEFAULT_WIND_P0)
     assert np.array_equal(core.ekf.wind_noise(), q)
-    assert not any(core._wind_held) and core._wind_hold_until == [-np.inf] * 3
+    assert not any(core.wind.held) and core.wind.until == [-np.inf] * 3
     # a wind belief already wider than the prior is left as it is
     core.ekf.set_wind_belief(w, np.diag(4.0 * DEFAULT_WIND_P0))
     core.arm()
