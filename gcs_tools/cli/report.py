@@ -47,8 +47,9 @@ def register(subparsers) -> None:
                     help="with --backend ray: a cluster to join ('auto', 'ray://HOST:10001'); "
                          "default: a local Ray of --workers CPUs")
     rp.add_argument("--budget-min", type=float, default=None, metavar="MIN",
-                    help="start no margin probe after MIN minutes (unfinished searches are "
-                         "reported as such); default: no limit")
+                    help="start no margin probe MIN minutes after the report began "
+                         "(unfinished searches are reported as such; with --cache, this "
+                         "run's minutes); default: no limit")
     rp.add_argument("--cache", type=Path, default=None, metavar="DIR",
                     help="keep every margin-search and wind-sweep run in DIR and take them "
                          "from there when run again with it: a stopped report resumed (the "

@@ -69,7 +69,8 @@ def build(out_dir: Path, quick: bool = False, workers: int = 2,
           cache_dir: Path | None = None, **options: Any) -> Path:
     """Run every part, write report.md and report.json into out_dir; return report.md.
 
-    options (backend, address, budget_s) go to the parts whose run() takes them. cache_dir:
+    options (backend, address, budget_s) go to the parts whose run() takes them; budget_s
+    is the whole report's from its start (a part is given what is left of it). cache_dir:
     the margin searches' and the wind sweep's runs are kept there, one file each, and taken
     from there when the report is built again with it (a stopped report resumed: the other
     parts fly again); it belongs to one commit (:func:`_open_cache`), and the report's
@@ -104,10 +105,13 @@ def build(out_dir: Path, quick: bool = False, workers: int = 2,
 
     out_dir.mkdir(parents=True, exist_ok=True)
     sections: list[Section] = []
+    budget_s = options.pop("budget_s", None)  # the whole report's, from its start
     for name in parts:
         mod = importlib.import_module(name)
         takes = inspect.signature(mod.run).parameters
         kw = {k: v for k, v in options.items() if k in takes}
+        if budget_s is not None and "budget_s" in takes:  # what is left of it for this part
+            kw["budget_s"] = max(0.0, budget_s - (time.monotonic() - t0))
         sections.append(mod.run(out_dir, quick=quick, workers=workers, progress=progress, **kw))
     duration_s = time.monotonic() - t0
     runs_s = [duration_s]
