@@ -1,7 +1,7 @@
 """The READMEs point at things that exist.
 
-Every relative Markdown link in the front README, the package READMEs and the generated
-parameter pages resolves to a file in the repository, and no document sends a reader to a file
+Every relative Markdown link in the front README, the package READMEs, the generated
+parameter pages and the published report (its figures and tables) resolves to a file in the repository, and no document sends a reader to a file
 outside it.
 """
 
@@ -14,7 +14,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ["README.md", "autopilot/README.md", "sitl/README.md", "gcs_tools/README.md",
-        "autopilot/PARAMETERS.md", "sitl/PARAMETERS.md"]
+        "autopilot/PARAMETERS.md", "sitl/PARAMETERS.md", "gcs_tools/docs/report/report.md"]
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 
 
