@@ -1,8 +1,8 @@
 """The READMEs point at things that exist.
 
 Every relative Markdown link in the front README, the package READMEs, the generated
-parameter pages and the published report (its figures and tables) resolves to a file in the repository, and no document sends a reader to a file
-outside it.
+parameter pages and the published report (its figures and tables) resolves to a file in the
+repository, and no document sends a reader to a file outside it.
 """
 
 from __future__ import annotations
