@@ -356,28 +356,6 @@ def _source(path: str) -> str:
 def pytest_configure(config: pytest.Config) -> None:
     config.pluginmanager.register(_Schedule(config.getoption("store_durations")),
                                   "heli-schedule")
-    cache_bytecode(config.rootpath / ".pytest_cache" / "pycache")
-
-
-# The suite starts some 200 Python processes (the programs it tests), and each xdist worker
-# imports every test module. With PYTHONDONTWRITEBYTECODE set (as in this project's CI sandbox)
-# nothing is cached: every process compiled every module of ours from source (about 0.2 CPU s
-# of a heli-autopilot's start, 0.15 of a ground station's) and every worker rewrote every test
-# module's asserts again (collection 9.2 CPU s a worker, 3.5 with the bytecode cached). Their
-# bytecode goes to a cache outside the source tree instead (PYTHONPYCACHEPREFIX), which keeps
-# the tree as clean of it as the setting asked, and the programs started after this inherit it.
-def cache_bytecode(prefix: Path) -> None:
-    """Cache compiled bytecode under prefix for this process and the ones it starts, when the
-    environment forbids writing it (PYTHONDONTWRITEBYTECODE); otherwise leave it as it is."""
-    import os
-    import sys
-
-    if not os.environ.get("PYTHONDONTWRITEBYTECODE"):
-        return
-    del os.environ["PYTHONDONTWRITEBYTECODE"]
-    os.environ["PYTHONPYCACHEPREFIX"] = str(prefix)
-    sys.dont_write_bytecode = False
-    sys.pycache_prefix = str(prefix)
 
 
 # -n auto: one and a half workers a CPU (3 on 2 cores), not one. The stack tests wait on the
