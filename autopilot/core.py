@@ -495,8 +495,11 @@ class FlightCore:
             del self._jumped[p]  # a jump the monitor never raised: its wind is held again
         if cfg.open_on_suspicion and not landed and not held:
             self._suspect(est)
+        model_now = False  # the controller's model made before this cycle's solve
         if self.innovation is not None:
-            self._innovation_step(meas, est, landed or freeze_theta or not finite or held)
+            again = self._innovation_step(meas, est, landed or freeze_theta or not finite or held)
+            if again is not None:  # Xu opened and this measurement fused again
+                est, model_now = again, True
         if cfg.wind_states:
             if cfg.wind_rollback_s > 0 and not landed:
                 wb = self.ekf.wind_belief()
@@ -537,7 +540,7 @@ class FlightCore:
         else:
             if self._last_used in ("baseline", "hinf"):  # back from them: no stale plan
                 self.mpc.reset()
-            if not defer_model:
+            if not defer_model or model_now:
                 self._update_model(est)
             self.mpc.disturbance_gain = self._disturbance_gain(
                 bool(active) or meas.t_s < self._probe_until)
@@ -667,43 +670,59 @@ class FlightCore:
                     self._open(p, t_s, inflate=False, roll_back=hard)
         return self.ekf.estimate()
 
-    def _innovation_step(self, meas: Measurement, est: StateEstimate, skip: bool) -> None:
+    def _innovation_step(self, meas: Measurement, est: StateEstimate,
+                         skip: bool) -> StateEstimate | None:
         """The u channel's innovation test (autopilot.innovation_test) on this update: a step
         of its mean opens Xu (``_open``) unless Xu is in force or was opened in the last
         OPEN_AGAIN_S. ``skip``: no update to judge (on the ground, the parameters held, nothing
         fused), and the window starts again; so too below CoreConfig.innovation_min_airspeed_fps
-        of the estimated body-x airspeed, and in gusty air or wind (innovation_max_gust_fps,
-        innovation_max_wind_fps; the test's bound can be scaled by the air's own spread
-        instead, innovation_reference, off by default)."""
+        of the estimated body-x airspeed, and in a wind above innovation_max_wind_fps (off by
+        default); in gusty air (gustiness above innovation_max_gust_fps) its bound is
+        innovation_gusty_threshold (0: the test shut there; the bound can also be scaled by
+        the air's own spread, innovation_reference, off by default). With
+        innovation_reupdate the update the test fired on is made again from its prior with Xu
+        opened there, and the estimate returned (the caller makes the controller's model from
+        it before this cycle's solve); None otherwise."""
         assert self.innovation is not None
         c = self.ekf.core
         t_s = meas.t_s
         if skip or self.ekf.rejected or c.y.size == 0:
             self.innovation.reset()
-            return
+            return None
         u_air = float(est.x[0])
         if est.wind_ned_fps is not None:  # the wind's body-x component off
             u_air -= float(body_to_ned(*meas.euler_rad)[:, 0] @ est.wind_ned_fps)
         cfg = self.config
         slow = abs(u_air) < cfg.innovation_min_airspeed_fps
-        gusty = est.wind_ned_fps is not None and (
-            self.gustiness() > cfg.innovation_max_gust_fps
-            or math.hypot(*est.wind_ned_fps[:2]) > cfg.innovation_max_wind_fps)
-        if slow or gusty:
+        windy = gusty = False
+        if est.wind_ned_fps is not None:
+            windy = math.hypot(*est.wind_ned_fps[:2]) > cfg.innovation_max_wind_fps
+            gusty = self.gustiness() > cfg.innovation_max_gust_fps
+        if slow or windy or (gusty and not cfg.innovation_gusty_threshold > 0.0):
             self.innovation.reset()
-            return
+            return None
+        # (in gusty air the higher bound: CoreConfig.innovation_gusty_threshold)
+        self.innovation.threshold = (cfg.innovation_gusty_threshold if gusty
+                                     else cfg.innovation_threshold)
         i = self._u_row
         if not self.innovation.update(float(c.y[i]), float(c.S[i, i])):
-            return
+            return None
         if "Xu" in self.monitor.active or t_s - self._opened.get("Xu", -math.inf) < OPEN_AGAIN_S:
-            return
+            return None
         self.innovation_opens.append(t_s)
+        again = cfg.innovation_reupdate and cfg.controller != "oracle"
+        if again:  # (CoreConfig.innovation_reupdate) opened in the prior of this update
+            self.ekf.restore_prior()
         self._open("Xu", t_s)
         k = self.ekf.idx["Xu"]
         var = float(self.ekf.core.P[k, k])
         floor = cfg.innovation_open_sd ** 2
         if cfg.controller != "oracle" and 0.0 < var < floor:  # (CoreConfig.innovation_open_sd)
             self.ekf.inflate_theta("Xu", floor / var)
+        if not again:
+            return None
+        self.ekf.update(meas)  # (the test judged it fused: no gate)
+        return self.ekf.estimate()
 
     def _suspect(self, est: StateEstimate) -> None:
         """A parameter suspected: outside the monitor's one-parameter band (k_sigma of its

@@ -420,19 +420,24 @@ class CoreConfig:
     # fault (fault case 1, in the vertical climb: opened by the test at 6.6 s, with u -0.2
     # ft/s, it was reported 2.42 s after the onset instead of 2.32)
     innovation_min_airspeed_fps: float = 1.0
-    # ... and while the air is calm: FlightCore.gustiness at most this (ft/s; inf: always). A
-    # gust is a step of the u innovations' mean too: in fault-case-xu-wind (0.5 m/s of
-    # turbulence) the fixed bound opened Xu at 3.6 s, before the fault at 5 s, the wind was
-    # rolled back and held from then on, and Xu ended 1.14 for 1.0 (never within 10 %; 0.99
-    # without). Gated, the test is shut in every gusty wind, where an Xu step pushes hardest
-    # (see innovation_reference)
+    # ... with the bound innovation_gusty_threshold instead in gusty air: FlightCore.gustiness
+    # above this (ft/s). A gust is a step of the u innovations' mean too: in
+    # fault-case-xu-wind (0.5 m/s of turbulence) the bound of 3.5 opened Xu at 3.54 s (z 4.04,
+    # gustiness 1.08), before the fault at 5 s, the wind was rolled back and held from then on,
+    # and Xu ended 1.12 for 1.0 (never within 10 %; 1.00 without). The bound there was first a
+    # gate (the test shut in gusty air: innovation_gusty_threshold 0), which left every Xu step
+    # in turbulence to the monitor's band, 0.1-0.2 s late: the wind sweep's fault case 2 cells
+    # that crash 1.2-1.3 s after the step where the oracle survives (below)
     innovation_max_gust_fps: float = 0.6
-    # ... and a horizontal wind estimate of at most this (ft/s; inf: any): in a wind the
-    # turbulence acts on the air-relative u, and its innovations are not white. Without it
-    # (the gust gate alone) the short detection campaign (seed 13) had 5 false reports (Zcol,
-    # Ncol, Xu, Zcol, Ncol) in one nominal mission at 0.59 m/s in 3.7 m/s of wind with 0.6 m/s
-    # of turbulence (chain c09): precision 75 % instead of 100 %
-    innovation_max_wind_fps: float = 3.0
+    innovation_gusty_threshold: float = 4.5
+    # ... and in a horizontal wind estimate of at most this (ft/s; inf: any; the test shut
+    # above it). It was 3.0: in chain c09 of the short detection campaign (seed 13; 0.59 m/s in
+    # 3.7 m/s of wind with 0.6 m/s of turbulence) the test without it opened Xu falsely and 5
+    # false reports followed. No longer: on 867deb6 the largest |z| of nominal double circles
+    # in 2.5-5 m/s of wind with 0.5-1 m/s of turbulence at 0.5-3 m/s (six flights, seeds 1-2,
+    # c09's own wind among them) was 3.28-3.47, and the short campaign with both gates off had
+    # precision and recall 100 % and no false report, as with them on
+    innovation_max_wind_fps: float = math.inf
     # ... and the Xu it opens has a standard deviation of at least this (model units, 1/s; 0:
     # the inflation alone): inflate_on_fault multiplies Xu's variance, and at cruise its sd is
     # about 0.04 before a step, so x50 gives 0.28, which the filter's updates take 0.26 s to
@@ -473,6 +478,24 @@ class CoreConfig:
     # is not what opens Xu falsely, a slow gust's run is (the bound needs the wind's own
     # evidence, e.g. the jump bank's wind hypotheses, not z's spread alone)
     innovation_reference: float = 0.0
+    # ... and the update that fired it made again from its prior with Xu opened there, the
+    # controller's model made from that estimate before this cycle's solve (True), instead of
+    # Xu moving from the next update on and the model following after that cycle's command
+    # (False, as before): the step is flown from the cycle the test finds it in, two cycles
+    # sooner (one more filter update and one model update in that cycle). Why it matters: the
+    # wind sweep's fault case 2 shortfalls are cells at the oracle's very edge, where the
+    # oracle told the truth 1-3 cycles late crashes too (1.5 m/s calm, seed 2, Xu 2.5: told
+    # one cycle late it crashes; 0.5 m/s in 2.5 m/s from 0 deg, seed 1, Xu 1.5: three), and
+    # the test fires on the 2nd-4th update after the step. Of ten such cells (867deb6's
+    # shortfalls), flown 60 s: the gated test saves none; the wind gate off, the gust bound
+    # 4.5 and this, three; the test ungated at 3.5 and this, five (at fault-case-xu-wind's cost
+    # above). The fault-case table (cases 1-4, nominal, nominal-wind, fault-case-xu-wind,
+    # fault-case-1-wind, fault-case-4-wind, sensor-bias-u, sensor-freeze-n) is unchanged but
+    # for the two windy Xu cases: fault-case-xu-wind found in 0.64 s for 0.68, rms path
+    # 0.0532 -> 0.0525 m; fault-case-1-wind 0.80 s for 0.90, its Xu within 10 % after 15.3 s
+    # for 18.0, max path 0.209 -> 0.162 m. The short detection campaign (seed 13): precision
+    # and recall 100 %, no false report, delays 0.7 / 1.9 s, as before
+    innovation_reupdate: bool = True
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -484,6 +507,10 @@ class CoreConfig:
             raise ValueError(f"innovation_threshold {self.innovation_threshold!r}: finite > 0")
         if not (math.isfinite(self.innovation_open_sd) and self.innovation_open_sd >= 0):
             raise ValueError(f"innovation_open_sd {self.innovation_open_sd!r}: finite >= 0")
+        if not (math.isfinite(self.innovation_gusty_threshold)
+                and self.innovation_gusty_threshold >= 0):
+            raise ValueError(f"innovation_gusty_threshold {self.innovation_gusty_threshold!r}: "
+                             "finite >= 0 (0: the test shut in gusty air)")
         if not (math.isfinite(self.innovation_reference) and self.innovation_reference >= 0):
             raise ValueError(f"innovation_reference {self.innovation_reference!r}: finite >= 0 "
                              "(0: off)")

@@ -159,6 +159,51 @@ def test_the_innovation_test_opens_xu_wide_within_0_05_s_and_the_cell_survives_x
     assert not narrow_ok and narrow.innovation_opens == core.innovation_opens
 
 
+def _gusty_xu_step(**core) -> tuple[bool, object, list]:
+    """Fault case 2 at 1.5 m/s in 2.5 m/s of wind from the west with 0.5 m/s of turbulence,
+    seed 2, Xu stepping to 2.0 at 20 s (a cell of the report's wind sweep: the oracle
+    survives it), flown to 30 s: whether it is still flying then, the core, and per cycle
+    (t, the Xu estimate the cycle's solve used)."""
+    from gcs_tools import scenario
+    from gcs_tools.report.flights.jobs import Job, make_scenario
+
+    wind = (("speed_mps", 2.5), ("from_deg", 270.0), ("turb_mps", 0.5))
+    scn = make_scenario(Job("fault-case-2", "fta-mpc", speed_mps=1.5, fault_value=2.0, seed=2,
+                            wind=wind, core=tuple(core.items())))
+    box: dict = {}
+    rows: list = []
+
+    def stop(t, truth, out, pe):
+        c = box["c"]
+        rows.append((t, float(out.estimate.theta[c.config.theta_names.index("Xu")])))
+        return "enough" if t >= 30.0 else None
+
+    m = scenario.run_inproc(scn, seed=2, on_core=lambda c: box.setdefault("c", c), stop=stop)
+    return m["stopped"] == "enough" and not m["crashed"], box["c"], rows
+
+
+@pytest.mark.inproc
+def test_an_xu_step_in_gusty_air_is_flown_from_the_cycle_the_innovation_test_finds_it():
+    """In turbulence the innovation test runs with the higher bound
+    (CoreConfig.innovation_gusty_threshold), and the update it fires on is made again with Xu
+    opened (innovation_reupdate): that cycle's estimate, which its solve plans with, has Xu
+    opened already (2.6-4 for the true 2.0; -0.05 before), and the helicopter survives the
+    step. The test shut in gusty air (the bound 0, as it was), the monitor's band opens Xu
+    0.16 s after the step and it crashes 1.3 s after it; without the re-update, Xu moves from
+    the next update on, the model two cycles after the opening, and it crashes too."""
+    ok, core, rows = _gusty_xu_step()
+    assert ok
+    assert len(core.innovation_opens) == 1 and 20.0 < core.innovation_opens[0] <= 20.1, (
+        core.innovation_opens)
+    xu_at = dict(rows)
+    assert xu_at[core.innovation_opens[0]] > 1.0, rows
+    gated_ok, gated, _ = _gusty_xu_step(innovation_gusty_threshold=0.0)
+    assert not gated_ok and gated.innovation_opens == []
+    late_ok, late, late_rows = _gusty_xu_step(innovation_reupdate=False)
+    assert not late_ok and late.innovation_opens == core.innovation_opens
+    assert dict(late_rows)[late.innovation_opens[0]] < 0.5
+
+
 @pytest.mark.unit
 def test_the_innovation_test_is_built_only_when_asked_and_refuses_a_bad_window():
     nominal = model.load("hover")
@@ -171,7 +216,8 @@ def test_the_innovation_test_is_built_only_when_asked_and_refuses_a_bad_window()
     assert FlightCore(nominal, no_xu).innovation is None  # nothing to open
     for bad in ({"innovation_window": 0}, {"innovation_window": 2.0},
                 {"innovation_threshold": -1.0}, {"innovation_threshold": math.nan},
-                {"innovation_open_sd": -0.1}, {"innovation_open_sd": math.inf}):
+                {"innovation_open_sd": -0.1}, {"innovation_open_sd": math.inf},
+                {"innovation_gusty_threshold": -1.0}, {"innovation_gusty_threshold": math.inf}):
         with pytest.raises(ValueError, match="innovation_"):
             CoreConfig(**bad)  # type: ignore[arg-type]
 

@@ -675,3 +675,40 @@ def test_the_fused_step_is_predict_then_update_of_the_reference():
     assert worst_x < 1e-9 and worst_p < 1e-10, (worst_x, worst_p)
     np.testing.assert_array_equal(fused.P, fused.P.T)
     np.linalg.cholesky(fused.P)
+
+
+def test_restore_prior_takes_the_filter_back_before_its_update():
+    """JointEKF.restore_prior (the flight core's re-update when the innovation test opens Xu):
+    after a fused step the filter is back at that step's prior; the same reading fused again
+    gives the step's posterior (to round-off), and with Xu's prior variance raised first it
+    moves Xu further than the step did (the cross-covariance the predict built scales with
+    it), its states' estimate the same to within their spread."""
+    rng = np.random.default_rng(15)
+    ekf = JointEKF(P_HOVER, ESTIMABLE, wind=True)
+    ekf.core.x[:NX] = rng.normal(0.0, 0.3, NX)
+    for k in range(50):
+        u = rng.uniform(-0.2, 0.2, NU)
+        y = ekf.x[MEAS_INDEX] + rng.normal(0.0, 0.01, 8)
+        meas = Measurement(0.02 * (k + 1), y[:3].copy(), y[3:6].copy(),
+                           np.array([y[6], y[7], 0.3]), np.zeros(3))
+        ekf.step(u, DT, meas)
+    y = ekf.x[MEAS_INDEX].copy()
+    y[0] += 0.5  # a u reading off the model: what an Xu step leaves
+    meas = Measurement(0.02 * 51, y[:3].copy(), y[3:6].copy(), np.array([y[6], y[7], 0.3]),
+                       np.zeros(3))
+    ekf.step(rng.uniform(-0.2, 0.2, NU), DT, meas)
+    x_post, P_post = ekf.x.copy(), ekf.P.copy()
+    x_prior, P_prior = ekf.core.x_prior.copy(), ekf.core.P_prior.copy()
+    ekf.restore_prior()
+    np.testing.assert_array_equal(ekf.x, x_prior)
+    np.testing.assert_array_equal(ekf.P, P_prior)
+    ekf.update(meas)
+    np.testing.assert_allclose(ekf.x, x_post, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ekf.P, P_post, rtol=0, atol=1e-12)
+    k_xu = ekf.idx["Xu"]
+    ekf.restore_prior()
+    ekf.inflate_theta("Xu", 100.0)
+    ekf.update(meas)
+    assert abs(ekf.x[k_xu] - x_prior[k_xu]) > 5.0 * abs(x_post[k_xu] - x_prior[k_xu])
+    sd = np.sqrt(np.diag(P_post))[:NX]
+    assert np.all(np.abs(ekf.x[:NX] - x_post[:NX]) < 3.0 * sd + 1e-9)

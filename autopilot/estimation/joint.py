@@ -718,6 +718,13 @@ class _JointFilter:
         """Whether the innovation gate refused the last update's measurement (EKF only)."""
         return bool(getattr(self.core, "rejected", False))
 
+    def restore_prior(self) -> None:
+        """Back to this cycle's prior: the mean and covariance as the last predict left them,
+        before the update fused since (the caller changes the prior, e.g. opens a parameter,
+        and fuses the same measurement again with :meth:`update`)."""
+        core = self.core
+        core.x, core.P = np.array(core.x_prior), np.array(core.P_prior)
+
     def theta_belief(self) -> tuple[Vector, Matrix]:
         """The parameter belief: (theta (k,), its covariance (k, k)), copies."""
         th = self._th
