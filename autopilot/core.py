@@ -189,6 +189,7 @@ class FlightCore:
                            if cfg.innovation_open and "Xu" in names and "u" in self.ekf.measured
                            else None)
         self.innovation_opens: list[float] = []  # when it opened Xu
+        self._innovation_t0: float | None = None  # the test's first update (its warm-up)
         self._u_row = self.ekf.measured.index("u") if self.innovation is not None else 0
         # the parameters the bank's jumps move (a fault of theirs in force does not stop it;
         # a jump_params_only hypothesis's does, as any other fault's: its size is then the
@@ -688,6 +689,11 @@ class FlightCore:
         t_s = meas.t_s
         if skip or self.ekf.rejected or c.y.size == 0:
             self.innovation.reset()
+            return None
+        if self._innovation_t0 is None:
+            self._innovation_t0 = t_s
+        if t_s - self._innovation_t0 < self.config.innovation_warmup_s:
+            self.innovation.reset()  # (the filter's first updates: its start-up transient)
             return None
         u_air = float(est.x[0])
         if est.wind_ned_fps is not None:  # the wind's body-x component off

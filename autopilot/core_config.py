@@ -420,6 +420,13 @@ class CoreConfig:
     # fault (fault case 1, in the vertical climb: opened by the test at 6.6 s, with u -0.2
     # ft/s, it was reported 2.42 s after the onset instead of 2.32)
     innovation_min_airspeed_fps: float = 1.0
+    # ... and from this long after the core's first update on (s): a filter started with the
+    # vehicle airborne and moving (the stability tests: u 6 ft/s at t = 0 against a belief at
+    # rest) has innovations far from white in its first updates, and with
+    # innovation_reupdate the test's opening at 0.02 s put that transient into Xu: a false
+    # FAULT Xu in stability-2 (none with the re-update off, nor with the gates of 867deb6).
+    # A vehicle starting on the ground is landed then (the test not run)
+    innovation_warmup_s: float = 2.0
     # ... with the bound innovation_gusty_threshold instead in gusty air: FlightCore.gustiness
     # above this (ft/s). A gust is a step of the u innovations' mean too: in
     # fault-case-xu-wind (0.5 m/s of turbulence) the bound of 3.5 opened Xu at 3.54 s (z 4.04,
@@ -507,6 +514,8 @@ class CoreConfig:
             raise ValueError(f"innovation_threshold {self.innovation_threshold!r}: finite > 0")
         if not (math.isfinite(self.innovation_open_sd) and self.innovation_open_sd >= 0):
             raise ValueError(f"innovation_open_sd {self.innovation_open_sd!r}: finite >= 0")
+        if not (math.isfinite(self.innovation_warmup_s) and self.innovation_warmup_s >= 0):
+            raise ValueError(f"innovation_warmup_s {self.innovation_warmup_s!r}: finite >= 0")
         if not (math.isfinite(self.innovation_gusty_threshold)
                 and self.innovation_gusty_threshold >= 0):
             raise ValueError(f"innovation_gusty_threshold {self.innovation_gusty_threshold!r}: "

@@ -204,6 +204,25 @@ def test_an_xu_step_in_gusty_air_is_flown_from_the_cycle_the_innovation_test_fin
     assert dict(late_rows)[late.innovation_opens[0]] < 0.5
 
 
+@pytest.mark.inproc
+def test_the_innovation_test_waits_out_the_filters_start_up_when_airborne():
+    """stability-2 starts airborne at u 6 ft/s against a filter that believes it at rest: its
+    first innovations are the start-up transient, not a step. Opened on them at 0.02 s, with
+    the re-update, the transient went into Xu and FAULT Xu was raised; the test waits
+    CoreConfig.innovation_warmup_s, and no fault is reported."""
+    from gcs_tools import scenario
+
+    for warmup, opened in ((2.0, False), (0.0, True)):
+        scn = scenario.load("stability-2")
+        scn.core = {**scn.core, "innovation_warmup_s": warmup}
+        cores: list = []
+        m = scenario.run_inproc(scn, on_core=cores.append)
+        core = cores[0]
+        assert bool(core.innovation_opens) == opened, (warmup, core.innovation_opens)
+        assert (core.faults_raised == []) == (not opened), (warmup, core.faults_raised)
+        assert not m["crashed"]
+
+
 @pytest.mark.unit
 def test_the_innovation_test_is_built_only_when_asked_and_refuses_a_bad_window():
     nominal = model.load("hover")
@@ -217,7 +236,8 @@ def test_the_innovation_test_is_built_only_when_asked_and_refuses_a_bad_window()
     for bad in ({"innovation_window": 0}, {"innovation_window": 2.0},
                 {"innovation_threshold": -1.0}, {"innovation_threshold": math.nan},
                 {"innovation_open_sd": -0.1}, {"innovation_open_sd": math.inf},
-                {"innovation_gusty_threshold": -1.0}, {"innovation_gusty_threshold": math.inf}):
+                {"innovation_gusty_threshold": -1.0}, {"innovation_gusty_threshold": math.inf},
+                {"innovation_warmup_s": -1.0}, {"innovation_warmup_s": math.nan}):
         with pytest.raises(ValueError, match="innovation_"):
             CoreConfig(**bad)  # type: ignore[arg-type]
 
