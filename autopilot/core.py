@@ -727,7 +727,12 @@ class FlightCore:
             self.ekf.inflate_theta("Xu", floor / var)
         if not again:
             return None
-        self.ekf.update(meas)  # (the test judged it fused: no gate)
+        R_row = self._correction_noise()  # (as the first update had it)
+        try:
+            self.ekf.update(meas)  # (the test judged it fused: no gate)
+        finally:
+            if R_row is not None:
+                self.ekf.R[R_row[0], R_row[0]] = R_row[1]
         return self.ekf.estimate()
 
     def _suspect(self, est: StateEstimate) -> None:

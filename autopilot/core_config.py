@@ -501,7 +501,10 @@ class CoreConfig:
     # for the two windy Xu cases: fault-case-xu-wind found in 0.64 s for 0.68, rms path
     # 0.0532 -> 0.0525 m; fault-case-1-wind 0.80 s for 0.90, its Xu within 10 % after 15.3 s
     # for 18.0, max path 0.209 -> 0.162 m. The short detection campaign (seed 13): precision
-    # and recall 100 %, no false report, delays 0.7 / 1.9 s, as before
+    # and recall 100 %, no false report, delays 0.7 / 1.9 s, as before. The full report at
+    # c59e20d (these three changes): the wind sweep's shortfalls 15 -> 11 of 216, the margins
+    # table's case 2 at 2 and 3 m/s 1.75 -> 1.81 and 1.28 -> 1.31 (the oracle 1.88, 1.38), the
+    # full detection campaign as before (precision and recall 100 %, no false report)
     innovation_reupdate: bool = True
 
     def __post_init__(self) -> None:
