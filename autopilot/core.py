@@ -398,6 +398,8 @@ class FlightCore:
         model in force stays valid; :meth:`update_model` makes the update after the command
         is out, or a later cycle does)."""
         cfg = self.config
+        if self.t_prev is None and not landed and cfg.airborne_start_wide:
+            self.ekf.open_states()  # found airborne: its state unknown (CoreConfig's comment)
         dt = cfg.dt if self.t_prev is None else max(1e-6, meas.t_s - self.t_prev)
         self.t_prev = meas.t_s
         nav = None

@@ -197,6 +197,15 @@ class CoreConfig:
     probe_max_tilt_rad: float = 0.26
     # ... and while a parameter's standard deviation exceeds this (model units)
     probe_sigma: dict[str, float] = field(default_factory=lambda: dict(PROBE_SIGMA))
+    # Found airborne (the core's first cycle not landed: the stability flights, an autopilot
+    # restarted in the air) the vehicle's state is unknown: the filter's state belief starts
+    # wide (JointEKF.open_states, AIRBORNE_STATE_P0) instead of at rest's, and its first updates
+    # set what the sensors measure. From rest's belief (the unmeasured yaw damper known to 0.01
+    # rad/s) stability-1 (rfb -1 at t = 0) explained the damper's transient by Ncol: 3 -> 1.2 in
+    # 0.5 s, a false FAULT Ncol at 0.68 s, Ncol 2.52 at the end; wide, no report and Ncol 3.04
+    # at the end, final output errors 0.306 / 0.168 / 0.170 -> 0.174 / 0.175 / 0.174
+    # (stability 1 / 2 / 3). A vehicle starting on the ground is landed then: unchanged
+    airborne_start_wide: bool = True
     # parameter random-walk noise (JointEKF's q_theta), overriding its defaults per name
     q_theta: dict[str, float] = field(default_factory=lambda: dict(CORE_THETA_NOISE))
     # the joint filter's state process noise, 13 spectral densities in model units (JointEKF's
@@ -425,7 +434,9 @@ class CoreConfig:
     # rest) has innovations far from white in its first updates, and with
     # innovation_reupdate the test's opening at 0.02 s put that transient into Xu: a false
     # FAULT Xu in stability-2 (none with the re-update off, nor with the gates of 867deb6).
-    # A vehicle starting on the ground is landed then (the test not run)
+    # airborne_start_wide keeps that transient out too (either guard suffices; both are kept:
+    # this one also covers an airborne start with the wide belief turned off). A vehicle
+    # starting on the ground is landed then (the test not run)
     innovation_warmup_s: float = 2.0
     # ... with the bound innovation_gusty_threshold instead in gusty air: FlightCore.gustiness
     # above this (ft/s). A gust is a step of the u innovations' mean too: in

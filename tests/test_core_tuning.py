@@ -207,21 +207,47 @@ def test_an_xu_step_in_gusty_air_is_flown_from_the_cycle_the_innovation_test_fin
 
 @pytest.mark.inproc
 def test_the_innovation_test_waits_out_the_filters_start_up_when_airborne():
-    """stability-2 starts airborne at u 6 ft/s against a filter that believes it at rest: its
-    first innovations are the start-up transient, not a step. Opened on them at 0.02 s, with
-    the re-update, the transient went into Xu and FAULT Xu was raised; the test waits
-    CoreConfig.innovation_warmup_s, and no fault is reported."""
+    """stability-2 starts airborne at u 6 ft/s. From a belief at rest its first innovations are
+    the filter's start-up transient, not a step: opened on them at 0.02 s, with the re-update,
+    the transient went into Xu and FAULT Xu was raised. Either guard keeps it out: the wide
+    belief a core found airborne starts from (CoreConfig.airborne_start_wide: the first update
+    sets u) or the test's warm-up (innovation_warmup_s)."""
     from gcs_tools import scenario
 
-    for warmup, opened in ((2.0, False), (0.0, True)):
+    for wide, warmup, opened in ((True, 2.0, False), (True, 0.0, False), (False, 2.0, False),
+                                 (False, 0.0, True)):
         scn = scenario.load("stability-2")
-        scn.core = {**scn.core, "innovation_warmup_s": warmup}
+        scn.core = {**scn.core, "innovation_warmup_s": warmup, "airborne_start_wide": wide}
         cores: list = []
         m = scenario.run_inproc(scn, on_core=cores.append)
         core = cores[0]
-        assert bool(core.innovation_opens) == opened, (warmup, core.innovation_opens)
-        assert (core.faults_raised == []) == (not opened), (warmup, core.faults_raised)
+        assert bool(core.innovation_opens) == opened, (wide, warmup, core.innovation_opens)
+        assert (core.faults_raised == []) == (not opened), (wide, warmup, core.faults_raised)
         assert not m["crashed"]
+
+
+def test_a_core_found_airborne_does_not_read_the_unknown_state_as_a_fault():
+    """stability-1 starts airborne with the yaw damper's state at -1 rad/s, a state no sensor
+    measures. From the belief at rest (that state known to 0.01 rad/s) the filter explained the
+    yaw rate it drives by Ncol, 3 -> 1.2 in half a second: a false FAULT Ncol and Ncol 2.5 at
+    the end. Found airborne, the core starts from a wide belief of the states
+    (JointEKF.open_states): no report, Ncol within 5 % of its truth, and the outputs brought
+    closer to zero (final output error 0.31 -> 0.17)."""
+    from gcs_tools import scenario
+
+    got = {}
+    for wide in (True, False):
+        scn = scenario.load("stability-1")
+        scn.core = {**scn.core, "airborne_start_wide": wide}
+        cores: list = []
+        m = scenario.run_inproc(scn, on_core=cores.append)
+        assert not m["crashed"]
+        got[wide] = (cores[0].faults_raised, m["params"]["Ncol"]["final"],
+                     m["final_output_error"])
+    raised, ncol, err = got[True]
+    assert raised == [] and abs(ncol - 3.0) < 0.15 and err < 0.2, got
+    raised, ncol, err = got[False]
+    assert raised == ["Ncol"] and ncol < 2.8 and err > 0.25, got
 
 
 @pytest.mark.unit

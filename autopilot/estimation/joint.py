@@ -146,6 +146,14 @@ DEFAULT_STATE_NOISE = np.array(
 DEFAULT_STATE_P0 = np.array(
     [1.0, 1.0, 1.0, 0.01, 0.01, 0.01, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4]
 )
+# ... and for a vehicle found airborne (its state unknown: JointEKF.open_states): velocities to
+# 10 ft/s, rates and the yaw damper's state to 1 rad/s, flapping to 0.1 rad, attitude to 0.3
+# rad (sd). At rest's P0 the unmeasured yaw damper is known to 0.01 rad/s, and the r it drives
+# (Nrfb -33 /s) can only be explained by the parameters
+AIRBORNE_STATE_P0 = np.array(
+    # u      v      w      p    q    r    a     b     c     d     rfb  phi  theta
+    [100.0, 100.0, 100.0, 1.0, 1.0, 1.0, 0.01, 0.01, 0.01, 0.01, 1.0, 0.1, 0.1]
+)
 DEFAULT_THETA_NOISE: dict[str, float] = {
     "Xu": 0.03, "Zcol": 0.025, "Ncol": 1e-4, "Ac": 0.03, "Alon": 3e-5,
 }
@@ -753,6 +761,17 @@ class _JointFilter:
         P[w, :] = 0.0
         P[:, w] = 0.0
         P[w, w] = _matrix("P_ww", P_ww, (NW, NW))
+        core.P = P
+
+    def open_states(self, P0_x=AIRBORNE_STATE_P0) -> None:
+        """The states unknown (a vehicle found airborne): their covariance P0_x ((13,) or
+        (13, 13)), uncorrelated with the parameters and the wind, whose belief is kept; the
+        mean is left as it is (the next update sets what the sensors measure)."""
+        core = self.core
+        P = core.P.copy()
+        P[:NX, :] = 0.0
+        P[:, :NX] = 0.0
+        P[:NX, :NX] = _cov("P0_x", P0_x, NX)
         core.P = P
 
     def hold_states(self, t_s: float) -> None:
