@@ -162,6 +162,9 @@ class JumpGLR:
         self._Fh = np.empty((self.n, self.n))
         self._taylor = (np.empty((self.n, self.n)), np.empty((self.n, self.n)))
         self._taylor_diag = tuple(b.reshape(-1)[:: self.n + 1] for b in self._taylor)
+        # update's right-hand sides [y R] (measured, slots + 1), Fortran-ordered for posv
+        self._rhs = np.empty((len(self.meas_index), len(self.names) * self.slots + 1),
+                             order="F")
         self.reset()
 
     def reset(self) -> None:
@@ -256,10 +259,16 @@ class JumpGLR:
             T *= dt
             Ep[:, held] += T
         if K is not None and S is not None and y is not None:
-            R = Ep[self.meas_index]  # rho = H e_k|k-1
-            rhs = np.column_stack((y, R))
-            _, sol, info = _posv(S, rhs, lower=1)  # S is symmetric positive definite
+            R = Ep.take(self.meas_index, axis=0)  # rho = H e_k|k-1 (take: Ep[meas_index])
+            # [y R] in a Fortran-ordered buffer made once, which posv then solves in place
+            # (its own copy of a C-ordered rhs is what it would solve: the same numbers)
+            rhs = self._rhs
+            rhs[:, 0] = y
+            rhs[:, 1:] = R
+            _, sol, info = _posv(S, rhs, lower=1, overwrite_b=1)  # S is symmetric pos. def.
             if info != 0:
+                rhs[:, 0] = y  # (posv may have overwritten it)
+                rhs[:, 1:] = R
                 sol = np.linalg.solve(S, rhs)
             self.a += R.T @ sol[:, 0]
             self.b += np.einsum("ij,ij->j", R, sol[:, 1:])
