@@ -95,7 +95,7 @@ from typing import Literal
 import numpy as np
 
 from autopilot import loiter, scurve
-from autopilot.lib.frames import body_to_ned
+from autopilot.lib.frames import ned_to_body
 from autopilot.lib.geodesy import ned_to_geodetic
 from autopilot.lib.units import M_TO_FT
 from autopilot.messages import Setpoint
@@ -418,8 +418,8 @@ class Guidance:
             r = min(max(self.config.yaw_gain * err + ff, -lim), lim)
             target = pos.copy() if self._target is None else self._target
 
-        v_body = body_to_ned(*euler.tolist()).T @ v  # eq. 43: inertial to body
-        u_fps, v_fps, w_fps = (v_body * M_TO_FT).tolist()
+        # eq. 43: inertial to body (ned_to_body: body_to_ned(euler).T @ v in plain floats)
+        u_fps, v_fps, w_fps = (c * M_TO_FT for c in ned_to_body(*euler.tolist(), *v.tolist()))
         sp = Setpoint(t_s, u_fps, v_fps, w_fps, float(r))
         target = np.array(target, dtype=float)
         status = GuidanceStatus(

@@ -40,6 +40,12 @@ def _norm(x: np.ndarray) -> float:
     return math.sqrt(float(x.dot(x)))
 
 
+def _norm3(x: float, y: float, z: float) -> float:
+    """:func:`_norm` of (x, y, z) in plain floats: BLAS's dot of a 3-vector sums the three
+    products in order, without fused multiply-adds (the same float)."""
+    return math.sqrt(x * x + y * y + z * z)
+
+
 @dataclass(frozen=True)
 class Blend:
     """The arc replacing the corner at ``corner`` between the unit leg directions t_in, t_out."""
@@ -210,38 +216,45 @@ class JerkShaper:
         dt = t_s - self.t_s
         if dt == 0.0:
             return self.v.copy()
+        # in plain floats, element by element the array expressions of the comments (the
+        # same numbers: numpy's per-call cost on 3-vectors was most of the work; _norm3 is
+        # _norm's sqrt(x . x) of the same three products)
+        (tx, ty, tz), (px, py, pz), (vx, vy, vz), (ax, ay, az) = (
+            x.tolist() for x in (target, self._target, self.v, self.a))
         # the target's change, fed forward, and the error left from before (what the limits
         # held back) closed at the sqrt controller's rate
-        a_ff = (target - self._target) / dt
-        err = self._target - self.v
-        v_xy = self.v[:2].copy()
+        fx, fy, fz = (tx - px) / dt, (ty - py) / dt, (tz - pz) / dt  # (target - _target) / dt
+        ex, ey, ez = px - vx, py - vy, pz - vz  # _target - v
         if free_xy:
-            a_ff[:2] = 0.0
-            err[:2] = 0.0
-            self.a[:2] = 0.0
-        if _norm(a_ff) > FF_MAX * accel:
+            fx = fy = ex = ey = ax = ay = 0.0
+        if _norm3(fx, fy, fz) > FF_MAX * accel:
             # far from a change the limits allow (a step, or a noisy target): not fed forward
             # but closed as an error, the shaper then a low-pass filter of the target
-            a_ff, err = np.zeros(3), target - self.v
-        e = _norm(err)
-        a_des = a_ff.copy()
-        if e > 1e-12:
-            a_des += err / e * min(sqrt_controller(e, SHAPE_GAIN, jerk), e / dt)
-        na = _norm(a_des)
-        if na > accel:
-            a_des *= accel / na
-        da = a_des - self.a
-        nda = _norm(da)
-        if nda > jerk * dt:
-            da *= jerk * dt / nda
-        self.a = self.a + da
-        self.v = self.v + self.a * dt
+            fx = fy = fz = 0.0
+            ex, ey, ez = tx - vx, ty - vy, tz - vz  # target - v
+        e = _norm3(ex, ey, ez)
+        if e > 1e-12:  # a_des = a_ff + err / e * min(...)
+            k = min(sqrt_controller(e, SHAPE_GAIN, jerk), e / dt)
+            fx, fy, fz = fx + ex / e * k, fy + ey / e * k, fz + ez / e * k
+        na = _norm3(fx, fy, fz)
+        if na > accel:  # a_des *= accel / na
+            k = accel / na
+            fx, fy, fz = fx * k, fy * k, fz * k
+        dx, dy, dz = fx - ax, fy - ay, fz - az  # da = a_des - a
+        nda = _norm3(dx, dy, dz)
+        if nda > jerk * dt:  # da *= jerk dt / nda
+            k = jerk * dt / nda
+            dx, dy, dz = dx * k, dy * k, dz * k
+        a1 = [ax + dx, ay + dy, az + dz]  # a + da
+        v1 = [vx + a1[0] * dt, vy + a1[1] * dt, vz + a1[2] * dt]  # v + a dt
         if free_xy:
-            dv = target[:2] - v_xy
-            n = math.hypot(float(dv[0]), float(dv[1]))
-            if n > accel * dt:
-                dv *= accel * dt / n
-            self.v[:2] = v_xy + dv
-            self.a[:2] = dv / dt
+            dx, dy = tx - vx, ty - vy  # dv = target[:2] - v[:2]
+            n = math.hypot(dx, dy)
+            if n > accel * dt:  # dv *= accel dt / n
+                k = accel * dt / n
+                dx, dy = dx * k, dy * k
+            v1[0], v1[1] = vx + dx, vy + dy
+            a1[0], a1[1] = dx / dt, dy / dt
+        self.a, self.v = np.array(a1), np.array(v1)
         self._target, self.t_s = target, t_s
         return self.v.copy()
