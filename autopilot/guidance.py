@@ -118,6 +118,12 @@ from autopilot.scurve import sqrt_controller
 MissionState = Literal["idle", "active", "paused", "complete"]
 
 
+def _dot3(a: list[float], x: float, y: float, z: float) -> float:
+    """a @ (x, y, z) in plain floats (the three products summed in order, as BLAS's dot of
+    3-vectors does: the same float)."""
+    return a[0] * x + a[1] * y + a[2] * z
+
+
 @dataclass(frozen=True)
 class GuidanceConfig:
     """Tuning (the WPNAV_ parameters), SI units."""
@@ -712,18 +718,19 @@ class Guidance:
         if blend_out is not None and s > length - blend_out.d_m:
             bl = blend_out
         elif blend_in is not None and s < blend_in.d_m and blend_in.corner == (ax, ay, az) \
-                and blend_in.t_out @ np.array([tx, ty, tz]) > 1.0 - 1e-9:
+                and _dot3(blend_in.t_out.tolist(), tx, ty, tz) > 1.0 - 1e-9:
             bl = blend_in
-        ref = None if bl is None else scurve.blend_reference(bl, pos)
+        ref = None if bl is None else scurve.blend_reference_f(bl, px, py, pz)
         lx = ly = lz = 0.0
         if ref is not None and bl is not None:
-            q, tan = ref
-            (ex, ey, ez), (tx, ty, tz) = (q - pos).tolist(), tan.tolist()
+            (qx, qy, qz), (tx, ty, tz) = ref
+            ex, ey, ez = qx - px, qy - py, qz - pz  # q - pos
             self._xtrack = math.sqrt(ex * ex + ey * ey + ez * ez)
             # the turn's lead: the centripetal acceleration times corner_lead_s, towards the
             # centre (the MPC holds its setpoint over the horizon and lags a turning one)
             k = cfg.corner_lead_s * v_at * v_at / (bl.radius_m * bl.radius_m)
-            lx, ly, lz = (k * (bl.center - q)).tolist()
+            ox, oy, oz = bl.center.tolist()
+            lx, ly, lz = k * (ox - qx), k * (oy - qy), k * (oz - qz)  # k (center - q)
         k_xt = max(abs(v_at), cfg.min_xtrack_speed_mps) / cfg.lookahead_m
         cx, cy, cz = k_xt * ex, k_xt * ey, k_xt * ez
         nc = math.sqrt(cx * cx + cy * cy + cz * cz)

@@ -86,16 +86,29 @@ def corner_blend(a, b, c, d_max_m: float) -> Blend | None:
 def blend_reference(bl: Blend, pos) -> tuple[np.ndarray, np.ndarray] | None:
     """The arc's point nearest ``pos`` and the path's unit direction there, or None when the
     nearest point of its circle is outside the arc (the leg's straight part is the reference)."""
-    w = np.asarray(pos, dtype=float) - bl.center
+    ref = blend_reference_f(bl, *np.asarray(pos, dtype=float).tolist())
+    return None if ref is None else (np.array(ref[0]), np.array(ref[1]))
+
+
+def blend_reference_f(bl: Blend, px: float, py: float, pz: float
+                      ) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
+    """:func:`blend_reference` of the position (px, py, pz) in plain floats (the guidance's
+    every cycle in a corner): element by element its array expressions, the dot products of
+    3-vectors summed in order as BLAS's are (the same numbers)."""
+    (cx, cy, cz), (nx, ny, nz), (ix, iy, iz) = bl.center.tolist(), bl.n.tolist(), \
+        bl.t_in.tolist()
+    wx, wy, wz = px - cx, py - cy, pz - cz  # w = pos - center
     # in the legs' plane: the components along -n (the arc's start, seen from the centre) and t_in
-    x, y = -float(w @ bl.n), float(w @ bl.t_in)
+    x, y = -(wx * nx + wy * ny + wz * nz), wx * ix + wy * iy + wz * iz
     phi = math.atan2(y, x)
     if not (0.0 <= phi <= bl.angle_rad) or math.hypot(x, y) < 1e-9:
         return None
     cp, sp = math.cos(phi), math.sin(phi)
-    radial = -cp * bl.n + sp * bl.t_in  # unit, centre to the arc's point
-    tangent = sp * bl.n + cp * bl.t_in
-    return bl.center + bl.radius_m * radial, tangent
+    mcp, r = -cp, bl.radius_m
+    # radial = -cp n + sp t_in (unit, centre to the arc's point); tangent = sp n + cp t_in
+    rx, ry, rz = mcp * nx + sp * ix, mcp * ny + sp * iy, mcp * nz + sp * iz
+    return ((cx + r * rx, cy + r * ry, cz + r * rz),
+            (sp * nx + cp * ix, sp * ny + cp * iy, sp * nz + cp * iz))
 
 
 #: a target's change faster than this many times the acceleration limit is not fed forward (at
