@@ -680,7 +680,8 @@ class NavCheck:
 
     def _drift_test(self, t_s: float) -> None:
         """The drift test (DRIFT_BOUND) on the last DRIFT_WINDOW_S of the history."""
-        hist = [h for h in self._hist if h[0] >= max(t_s - DRIFT_WINDOW_S, self._drift_from)]
+        start = max(t_s - DRIFT_WINDOW_S, self._drift_from)  # (once, not per sample)
+        hist = [h for h in self._hist if h[0] >= start]
         if len(hist) < 2 or hist[-1][0] - hist[0][0] < 0.9 * DRIFT_WINDOW_S:
             self.drift_stat, self._drift_best = 0.0, None
             return
