@@ -126,6 +126,32 @@ def test_a_short_chain_is_flown_and_scored():
     assert table.count("*") == false
 
 
+def test_a_chain_flies_over_mavlink_with_the_estimator_carried_over_and_the_wind_set():
+    """The same kind of chain through heli-sitl and heli-autopilot (one launch; the
+    campaign's --transport mavlink): an Ac fault found and identified in the first mission,
+    then a mission in a wind the ground station set on the plant between the two (SIM_WIND_*)
+    with the fault cleared: both complete near the path, the second with no report, and the
+    autopilot's wind estimate in its cruise within 1 m/s of the wind set, where the first
+    mission's (calm) is within 0.5 m/s of calm."""
+    wind = (("speed_mps", 4.0), ("from_deg", 200.0), ("turb_mps", 0.3))
+    chain = det.Chain("m", (det.MissionSpec(3.0, CALM, "Ac", 4.0, 20.0, radius_m=5.0),
+                            det.MissionSpec(3.0, wind, radius_m=5.0)), seed=5)
+    res = det.fly([chain], workers=1, transport="mavlink")
+    assert [(r.transport, r.index, r.outcome) for r in res] == [
+        ("mavlink", 0, "completed"), ("mavlink", 1, "completed")]
+    first_ac = [t for t, p in res[0].reports if p == "Ac"]
+    assert first_ac and 20.0 <= first_ac[0] <= 23.0, res[0].reports
+    assert res[0].converged_s.get("Ac") is not None and res[0].converged_s["Ac"] <= 10.0
+    assert res[1].reports == [] and res[1].sensor_reports == []
+    assert all(r.rms_path_error_m is not None and r.rms_path_error_m < 1.0 for r in res)
+    # blowing from 200 deg: towards 20 deg, north and a little east
+    true_wind = 4.0 * np.array([np.cos(np.radians(20.0)), np.sin(np.radians(20.0))])
+    w0, w1 = (np.array(r.wind_est_mps[:2]) for r in res)
+    assert np.linalg.norm(w0) < 0.5 and np.linalg.norm(w1 - true_wind) < 1.0, (w0, w1)
+    with pytest.raises(ValueError, match="in process"):
+        det.run_mavlink_chain(det.Chain("x", chain.missions, 5, (("probe", False),)))
+
+
 @pytest.mark.unit
 def test_the_report_section_tabulates_the_numbers():
     sec = det.section(hand_checked(), "test", 1, "local", 0.0)

@@ -19,7 +19,9 @@ chain, and the one after a crash (the simulation restarted), with a fresh estima
 :func:`run_chain` flies one chain in process (the plant library and the flight core, lockstep,
 simulation time); the chains run on the report's campaign
 runner (:mod:`gcs_tools.report.flights.backends`: a local process pool or Ray).
-:func:`run_mavlink_mission` flies one mission through heli-sitl and heli-autopilot instead.
+:func:`run_mavlink_chain` flies a chain through heli-sitl and heli-autopilot instead (one launch,
+the autopilot's estimator carried over; the plant's wind set and the last fault cleared between
+missions), :func:`run_mavlink_mission` one mission with a fresh estimator.
 
 Scoring (:func:`score`), per mission, from the reports the core raised (``FaultReport`` with
 active=True) and the sensor check's flags (``NavHealth`` turning inconsistent):
@@ -47,6 +49,7 @@ fault.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import statistics
 import time
@@ -60,9 +63,10 @@ import numpy as np
 from autopilot.core import CoreConfig, FlightCore
 from autopilot.guidance import Guidance
 from autopilot.lib import model
+from autopilot.lib.geodesy import geodetic_to_ned
 from autopilot.lib.units import FT_TO_M
 from autopilot.messages import Measurement
-from autopilot.mission import _point_to_polyline
+from autopilot.mission import Mission, _point_to_polyline, path_error_m
 from autopilot.vehicle.commander import LandDetector, in_ground_effect, near_ground
 from gcs_tools import scenario
 from gcs_tools.report.flights.backends import LocalBackend, RayBackend
@@ -157,6 +161,9 @@ class MissionResult:
     sensor_reports: list[float] = field(default_factory=list)
     converged_s: dict[str, float | None] = field(default_factory=dict)  # faulted parameters
     rms_path_error_m: float | None = None
+    # the estimator's wind (NED, m/s), its mean over the middle third of the mission (in
+    # flight: on the ground the wind is not observed, and its estimate wanders)
+    wind_est_mps: list[float] | None = None
     cpu_s: float = 0.0
     oracle: str = ""  # a crashed fault mission flown by the oracle: completed | crashed | ...
 
@@ -289,6 +296,7 @@ def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.See
     idx = [names.index(n) for n in faulted if n in names]
     trace_t: list[float] = []
     trace_th: list[np.ndarray] = []
+    trace_w: list[tuple[float, np.ndarray]] = []
     pe2 = 0.0
     n_pe = 0
     landed_for = 0.0
@@ -335,14 +343,18 @@ def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.See
             rec.sensor_reports.append(round(t, 2))
         if not truth.on_ground:
             rec.airborne_s += 1.0 / rate
-        if idx and cycle % TRACE_EVERY == 0:
-            trace_t.append(t)
-            trace_th.append(o.estimate.theta[idx])
+        if cycle % TRACE_EVERY == 0:
+            if idx:
+                trace_t.append(t)
+                trace_th.append(o.estimate.theta[idx])
+            if o.estimate.wind_ned_fps is not None:
+                trace_w.append((t, o.estimate.wind_ned_fps * FT_TO_M))
         cycle += 1
         plant.set_command(o.command.u, True)
         plant.advance(dt_us)
     rec.flown_s = t
     rec.rms_path_error_m = math.sqrt(pe2 / n_pe) if n_pe else None
+    rec.wind_est_mps = _middle_mean(trace_w, t)
     if idx and trace_t:
         truth_p = sched.true_params(nominal, int(1e12))
         th = np.array(trace_th)
@@ -354,37 +366,73 @@ def _fly_mission(core: FlightCore, nominal, spec: MissionSpec, ss: np.random.See
     return t_offset + t + 5.0
 
 
+MAVLINK_TYPES = ["SIM_STATE", "NAMED_VALUE_FLOAT", "STATUSTEXT", "MISSION_ITEM_REACHED",
+                 "MISSION_CURRENT", "EXTENDED_SYS_STATE", "ATTITUDE", "SYS_STATUS"]
+
+
 def run_mavlink_mission(spec: MissionSpec, seed: int, name: str = "m",
                         workdir: Path | None = None) -> MissionResult:
     """One mission through heli-sitl and heli-autopilot (lockstep, loopback UDP), a fresh
     estimator; the reports are the autopilot's FAULT and "EKF: sensors disagree" STATUSTEXTs,
     the estimates its NAMED_VALUE_FLOAT stream (10 Hz)."""
+    return run_mavlink_chain(Chain(name, (spec,), seed), workdir)[0]
+
+
+def run_mavlink_chain(chain: Chain, workdir: Path | None = None) -> list[MissionResult]:
+    """Fly a chain through heli-sitl and heli-autopilot (lockstep, loopback UDP): one launch for
+    all its missions, so the autopilot's estimator is carried over from one mission to the next
+    as the vehicle carries it (:func:`run_chain`'s flight core, over MAVLink). Before each
+    mission the plant's wind is set (SIM_WIND_*) and the last mission's fault cleared; after a
+    crash the simulation is restarted (the autopilot rebuilds its estimator: a fresh one, as in
+    process), after a time-out the vehicle is landed (NAV_LAND), else restarted too."""
     import tempfile
 
-    from gcs_tools import mission_files
     from gcs_tools.procs import IDLE_PACE, launch
 
-    scn = spec.as_scenario(name, seed)
-    rec = MissionResult(name, 0, spec, transport="mavlink")
+    if chain.core:
+        raise ValueError(f"{chain.name}: CoreConfig overrides {dict(chain.core)} are for the "
+                         "flights in process (over MAVLink the autopilot flies its defaults)")
     work = Path(workdir or tempfile.mkdtemp(prefix="heli-detect-"))
+    first = chain.missions[0].as_scenario(chain.name, chain.seed)
     (work / "heli-sitl.parm").write_text("".join(
-        f"{k} {v}\n" for k, v in scenario._sitl_params(scn, seed).items()))
+        f"{k} {v}\n" for k, v in scenario._sitl_params(first, chain.seed).items()))
     (work / "heli-autopilot.parm").write_text("MAV_RATE_EST 10\n")
-    types = ["SIM_STATE", "NAMED_VALUE_FLOAT", "STATUSTEXT", "MISSION_ITEM_REACHED",
-             "EXTENDED_SYS_STATE", "ATTITUDE"]
-    cpu0 = time.process_time()
-    with launch(work, autopilot_args=IDLE_PACE) as gs, gs.subscribe(types) as w:  # (as run_mavlink)
-        items = mission_files.double_circle(*scenario.HOME, speed_mps=spec.speed_mps,
-                                            radius_m=spec.radius_m)
-        gs.mission.upload(items)
-        gs.action.arm()
-        gs.mission.start()
-        t0 = gs.telemetry.vehicle_time_s() or 0.0
-        if spec.fault_kind is not None:
-            gs.faults.inject(scenario._FAULT_NAMES[spec.fault_kind], spec.fault_value,
-                             at_s=t0 + (spec.onset_s or 0.0))
-        c = scenario._collect(w, gs, scn, items, t0, None)
-    rec.cpu_s = time.process_time() - cpu0
+    out: list[MissionResult] = []
+    with launch(work, autopilot_args=IDLE_PACE) as gs, \
+            gs.subscribe(MAVLINK_TYPES) as w:  # (as scenario.run_mavlink)
+        for i, spec in enumerate(chain.missions):
+            rec = MissionResult(chain.name, i, spec, transport="mavlink")
+            cpu0 = time.process_time()
+            _mavlink_mission(gs, w, spec, spec.as_scenario(chain.name, chain.seed), rec,
+                             set_wind=i > 0)
+            rec.cpu_s = time.process_time() - cpu0
+            out.append(rec)
+            _between_missions(gs, w, spec, rec)
+    return out
+
+
+def _mavlink_mission(gs, w, spec: MissionSpec, scn: scenario.Scenario, rec: MissionResult,
+                     set_wind: bool) -> None:
+    from gcs_tools import mission_files
+    from gcs_tools.gcs import PLANT_COMPID
+
+    if set_wind:  # (the first mission's is in the plant's parameter file)
+        wind = dict(spec.wind)
+        for key in ("speed_mps", "from_deg", "turb_mps"):
+            gs.param.set(scenario.WIND_FIELDS[key], float(wind.get(key, 0.0)),
+                          component=PLANT_COMPID)
+    items = mission_files.double_circle(*scenario.HOME, speed_mps=spec.speed_mps,
+                                        radius_m=spec.radius_m)
+    gs.mission.upload(items)
+    while w.get(0.0) is not None:  # what came before this mission is not its
+        pass
+    gs.action.arm()
+    gs.mission.start()
+    t0 = gs.telemetry.vehicle_time_s() or 0.0
+    if spec.fault_kind is not None:
+        gs.faults.inject(scenario._FAULT_NAMES[spec.fault_kind], spec.fault_value,
+                         at_s=t0 + (spec.onset_s or 0.0))
+    c = scenario._collect(w, gs, scn, items, t0, None)
     rec.outcome = "crashed" if c["crashed"] else "completed" if c["completed"] else "timed out"
     rec.flown_s = c["t_end"] - t0
     for vt, comp, text in c["texts"]:
@@ -397,6 +445,15 @@ def run_mavlink_mission(spec: MissionSpec, seed: int, name: str = "m",
         elif text.startswith("EKF: sensors disagree"):
             rec.sensor_reports.append(round(vt - t0, 2))
     rec.airborne_s = rec.flown_s  # not measured over MAVLink: the mission's time
+    if c["truth"]:  # SIM_STATE: the true position, against the mission's path
+        mission = Mission.from_items(items, *scenario.HOME)
+        pos = np.array([geodetic_to_ned(m.lat, m.lon, m.alt, *scenario.HOME)
+                        for _, m in c["truth"]])
+        rec.rms_path_error_m = float(np.sqrt(np.mean(path_error_m(pos, mission) ** 2)))
+    wind = [c["est"].get(f"WIND_{a}_EST", []) for a in "NED"]  # (m/s)
+    if all(wind) and len({len(x) for x in wind}) == 1:
+        rec.wind_est_mps = _middle_mean([(a[0] - t0, np.array([a[1], b[1], d[1]]))
+                                         for a, b, d in zip(*wind, strict=True)], rec.flown_s)
     nominal = model.load("hover")
     truth_p = scenario._schedule(scn).true_params(nominal, int(1e12))
     keys = {"Xu": "XU", "Zcol": "ZCOL", "Ncol": "NCOL", "Ac": "AC", "Alon": "ALON"}
@@ -409,42 +466,105 @@ def run_mavlink_mission(spec: MissionSpec, seed: int, name: str = "m",
                                                        spec.onset_s or 0.0)
         else:
             rec.converged_s[n] = None
-    return rec
+
+
+def _middle_mean(trace: list[tuple[float, np.ndarray]], end_s: float) -> list[float] | None:
+    """The mean of a trace's vectors over the middle third of [0, end_s] (None: none there)."""
+    mid = [v for t, v in trace if end_s / 3.0 <= t <= 2.0 * end_s / 3.0]
+    return [round(float(x), 3) for x in np.mean(mid, axis=0)] if mid else None
+
+
+def _between_missions(gs, w, spec: MissionSpec, rec: MissionResult) -> None:
+    """After a mission of a chain: its fault cleared; a crashed (or not landed) vehicle's
+    simulation restarted, a landed one disarmed."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from gcs_tools.gcs import PLANT_COMPID, GcsError
+    from gcs_tools.procs import AHRS_HEALTHY
+
+    if spec.fault_kind is not None:
+        gs.faults.clear(scenario._FAULT_NAMES[spec.fault_kind])
+    if rec.outcome == "timed out":
+        with contextlib.suppress(GcsError):
+            gs.action.land()
+        if not _wait(w, lambda m: m.get_type() == "EXTENDED_SYS_STATE" and
+                     m.get_srcComponent() == 1 and
+                     m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND, 120.0):
+            rec.outcome = "crashed"  # not down: restarted as a crash is
+    if rec.outcome == "crashed":
+        gs.command(mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1, component=PLANT_COMPID)
+        if not _wait(w, lambda m: m.get_type() == "STATUSTEXT" and m.get_srcComponent() == 1
+                     and "plant time went back" in m.text, 30.0):
+            raise GcsError(f"{rec.chain}: the autopilot did not report the simulation's "
+                           "restart")
+        if not _wait(w, lambda m: m.get_type() == "SYS_STATUS" and m.get_srcComponent() == 1
+                     and m.onboard_control_sensors_health & AHRS_HEALTHY, 30.0):
+            raise GcsError(f"{rec.chain}: the estimator did not become healthy again")
+    elif gs.telemetry.armed:  # landed: the vehicle disarms itself; make sure
+        with contextlib.suppress(GcsError):
+            gs.action.disarm()
+
+
+def _wait(w, pred, wall_timeout_s: float) -> bool:
+    """Whether a message satisfying pred arrives within wall_timeout_s (wall seconds: the
+    vehicle's clock runs as fast as the lockstep allows)."""
+    deadline = time.monotonic() + wall_timeout_s
+    while (left := deadline - time.monotonic()) > 0:
+        m = w.get(min(0.5, left))
+        if m is not None and pred(m):
+            return True
+    return False
+
+
+# how a chain is flown: in process (the plant library and the flight core) or through the
+# three processes over MAVLink
+RUNNERS: dict[str, Callable[[Chain], list[MissionResult]]] = {
+    "inproc": run_chain, "mavlink": run_mavlink_chain}
 
 
 class _ChainLocal(LocalBackend):
+    def __init__(self, workers: int, runner: Callable[[Chain], list[MissionResult]]) -> None:
+        super().__init__(workers)
+        self._runner = runner
+
     def submit(self, job):
         if self.pool is None:
             from concurrent.futures import Future
 
             f: Future = Future()
-            f.set_result(run_chain(job))
+            f.set_result(self._runner(job))
             return f
-        return self.pool.submit(run_chain, job)
+        return self.pool.submit(self._runner, job)
 
 
 class _ChainRay(RayBackend):
-    def __init__(self, address: str | None = None, workers: int = 2) -> None:
+    def __init__(self, address: str | None, workers: int,
+                 runner: Callable[[Chain], list[MissionResult]]) -> None:
         super().__init__(address, workers)
-        self._fn = self.ray.remote(num_cpus=1)(run_chain)
+        self._fn = self.ray.remote(num_cpus=1)(runner)
 
 
 def fly(chains: Sequence[Chain], backend: str = "local", workers: int = 2,
-        address: str | None = None, done: Callable[[list[MissionResult]], None] | None = None
-        ) -> list[MissionResult]:
+        address: str | None = None, done: Callable[[list[MissionResult]], None] | None = None,
+        transport: str = "inproc") -> list[MissionResult]:
     """Fly the chains on the campaign runner; the results in plan order. done(results of one
-    chain) is called as each chain comes back (a long campaign can keep them as it goes)."""
+    chain) is called as each chain comes back (a long campaign can keep them as it goes).
+    transport: "inproc" (:func:`run_chain`) or "mavlink" (:func:`run_mavlink_chain`: each chain
+    through its own heli-sitl and heli-autopilot)."""
+    runner = RUNNERS.get(transport)
+    if runner is None:
+        raise ValueError(f"transport must be one of {sorted(RUNNERS)}, got {transport!r}")
     if backend == "local":
-        be: Any = _ChainLocal(workers)
+        be: Any = _ChainLocal(workers, runner)
     elif backend == "ray":
-        be = _ChainRay(address, workers)
+        be = _ChainRay(address, workers, runner)
     else:
         raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
     res: list[list[MissionResult]] = [[] for _ in chains]
     try:
         if getattr(be, "pool", True) is None:  # one worker, in this process: one at a time,
             for i, c in enumerate(chains):  # each chain's results handed on as it ends
-                res[i] = run_chain(c)
+                res[i] = runner(c)
                 if done is not None:
                     done(res[i])
             return [m for chain in res for m in chain]
@@ -661,10 +781,12 @@ def mission_table(results: Sequence[MissionResult]) -> list[str]:
 def oracle_check(results: Sequence[MissionResult], chains: Sequence[Chain]) -> None:
     """Each crashed fault mission flown again, alone, by the oracle (the MPC told the true
     faulted model from the onset; the same plant seed): its outcome goes to ``oracle``. A
-    fault the oracle does not survive is beyond what any controller could be asked."""
+    fault the oracle does not survive is beyond what any controller could be asked. (A mission
+    flown over MAVLink is flown again in process: the same mission, wind and fault, the plant
+    library's noise.)"""
     by_name = {c.name: c for c in chains}
     for r in results:
-        if r.outcome != "crashed" or r.spec.fault_kind is None or r.transport != "inproc":
+        if r.outcome != "crashed" or r.spec.fault_kind is None:
             continue
         chain = by_name[r.chain]
         ss = np.random.SeedSequence(chain.seed).spawn(len(chain.missions))[r.index]

@@ -3,7 +3,8 @@ and identification times of the fault decision, over a seeded set of flights.
 
     python tests/bench/bench_detection.py [--size test|quick|short|full] [--seed 13]
         [--nominal-s S] [--faults-per-kind N] [--calm-only | --windy-only]
-        [--mavlink N] [--backend local|ray] [--workers 2] [--json F] [--core JSON]
+        [--mavlink N] [--transport inproc|mavlink] [--backend local|ray] [--workers 2]
+        [--json F] [--core JSON]
 
 The campaign (gcs_tools.report.detection): nominal double circles over the speed and wind grid
 (0.25-3 m/s; calm, or 0-5 m/s of wind from any direction with up to 1 m/s of turbulence) until
@@ -13,7 +14,10 @@ times, half of them in wind; shuffled into chains of 1-4 missions flown by one f
 estimator carried over, as between a vehicle's missions). The chains fly in process on the
 report's campaign runner (a local process pool of ``--workers``, or Ray); ``--mavlink N`` also
 flies N single missions (drawn the same way, fresh estimator) through heli-sitl and
-heli-autopilot, one at a time. Each crashed fault mission is then flown again, alone, by the
+heli-autopilot, one at a time; ``--transport mavlink`` flies the campaign's chains themselves
+through heli-sitl and heli-autopilot, each chain one launch (the autopilot's estimator carried
+over between its missions, the plant's wind set and the last fault cleared between them). Each
+crashed fault mission is then flown again, alone, by the
 oracle (``det.oracle_check``; ``--no-oracle`` skips it): a crash the oracle shares is the
 physical limit, and a crashed flight's identification is counted apart, never as a success.
 
@@ -97,6 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     wind.add_argument("--windy-only", action="store_true", help="drop the calm missions")
     ap.add_argument("--kinds", nargs="+", choices=det.KINDS, help="fault kinds kept")
     ap.add_argument("--mavlink", type=int, default=0, help="also fly N missions over MAVLink")
+    ap.add_argument("--transport", choices=sorted(det.RUNNERS), default="inproc",
+                    help="fly the chains in process or through heli-sitl and heli-autopilot")
     ap.add_argument("--backend", choices=("local", "ray"), default="local")
     ap.add_argument("--address", help="Ray cluster address (default: a local Ray)")
     ap.add_argument("--workers", type=int, default=2)
@@ -136,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
                   for c in chains]
     n_m = sum(len(c.missions) for c in chains)
     print(f"detection campaign: size {args.size}, seed {args.seed}, {len(chains)} chains, "
-          f"{n_m} missions in process, {args.mavlink} over MAVLink; commit {git_state()}; "
+          f"{n_m} missions {'in process' if args.transport == 'inproc' else 'over MAVLink'}"
+          f", {args.mavlink} more over MAVLink; commit {git_state()}; "
           f"load {os.getloadavg()[0]:.1f}", file=sys.stderr, flush=True)
     wall0 = time.monotonic()
     cpu0 = time.process_time()
@@ -151,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {count[0]}/{len(chains)} chains flown, wall {time.monotonic() - wall0:.0f} s",
               file=sys.stderr, flush=True)
 
-    results = det.fly(chains, args.backend, args.workers, args.address, done)
+    results = det.fly(chains, args.backend, args.workers, args.address, done, args.transport)
     if not args.no_oracle:
         det.oracle_check(results, chains)  # the crashed fault missions, flown by the oracle
     m_rng = np.random.default_rng([args.seed, 1])
