@@ -16,6 +16,18 @@ from autopilot.lib.geodesy import e7_to_deg, geodetic_to_ned
 from autopilot.lib.mavlink.plant_link import LOCKSTEP_FLAG, PLANT_COMPID, PLANT_SYSID
 
 
+def sim_state_geodetic(m) -> tuple[float, float, float]:
+    """SIM_STATE's true position (degrees, degrees, m AMSL): its lat_int / lon_int (1e-7
+    degrees, about a centimetre) where the sender fills them, else its float fields, which the
+    MAVLink spec deprecates for them: a float32 of -82 degrees has a step of 7.6e-6 degrees,
+    0.75 m of east (at 28 degrees of latitude), and a path error taken from it was about 0.2 m
+    rms of that alone."""
+    lat_i, lon_i = getattr(m, "lat_int", 0), getattr(m, "lon_int", 0)
+    if lat_i or lon_i:
+        return e7_to_deg(lat_i), e7_to_deg(lon_i), float(m.alt)
+    return float(m.lat), float(m.lon), float(m.alt)
+
+
 @dataclass(frozen=True)
 class NavState:
     """A decoded HIL_STATE_QUATERNION (SI)."""

@@ -70,6 +70,7 @@ from autopilot.messages import Measurement, Setpoint
 from autopilot.mission import Mission, _point_to_polyline, path_error_m
 from autopilot.vehicle.commander import LandDetector, in_ground_effect, near_ground
 from gcs_tools import mission_files
+from gcs_tools.plant_link import sim_state_geodetic
 from gcs_tools.procs import IDLE_PACE, launch, resolve_rerun
 from sitl.faults import SENSOR_CHANNELS, FaultSchedule, ModelFault, SensorFault, SensorMode
 from sitl.plant import InitialCondition, NavSensor, Plant, PlantConfig
@@ -747,7 +748,7 @@ def _mavlink_metrics(scn, ctrl, c, mission, nominal, names) -> dict[str, Any]:
     pe = []
     y = np.zeros(6)
     for _, s in c["truth"]:
-        pos = geodetic_to_ned(s.lat, s.lon, s.alt, *HOME)
+        pos = geodetic_to_ned(*sim_state_geodetic(s), *HOME)
         if mission is not None:
             pe.append(float(path_error_m(pos, mission)))
         v_b = body_to_ned(s.roll, s.pitch, s.yaw).T @ np.array([s.vn, s.ve, s.vd])

@@ -49,6 +49,7 @@ from autopilot.lib.mavlink import modes
 from autopilot.lib.units import M_TO_FT
 from autopilot.mission import Mission, MissionItem
 from autopilot.mission_protocol import home_item, looks_like_home
+from gcs_tools.plant_link import sim_state_geodetic
 
 PARAM_OF_KEY = {key: name for name, key in THETA_KEYS.items()}
 WIND_KEYS = {"WIND_N_EST": "north", "WIND_E_EST": "east", "WIND_D_EST": "down"}
@@ -186,10 +187,8 @@ class _Replay:
     def _on_sim_state(self, m) -> None:
         if self.home is None:
             return
-        lat = m.lat_int * 1e-7 if getattr(m, "lat_int", 0) else m.lat
-        lon = m.lon_int * 1e-7 if getattr(m, "lon_int", 0) else m.lon
         euler = (m.roll, m.pitch, m.yaw)
-        pos = geodetic_to_ned(lat, lon, m.alt, *self.home)
+        pos = geodetic_to_ned(*sim_state_geodetic(m), *self.home)
         vb = body_to_ned(*euler).T @ np.array([m.vn, m.ve, m.vd]) * M_TO_FT
         self.flog.pose("truth", self.t_s, pos, euler, color=rerun_log.TRUTH_COLOR)
         self.flog.scalars("truth", [f"/timeseries/{a}_truth" for a in rerun_log.AXES],

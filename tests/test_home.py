@@ -25,6 +25,7 @@ from autopilot.mission import (
     FRAME_RELATIVE_ALT,
     MissionItem,
 )
+from gcs_tools.plant_link import sim_state_geodetic
 
 SYDNEY = (-33.86, 151.21, 10.0)  # lat deg, lon deg, ground alt m AMSL (SIM_HOME_ALT default)
 WP_NED = (20.0, 10.0, -6.0)  # the mission's one waypoint from home, m
@@ -46,7 +47,7 @@ def _ned(lat_e7: int, lon_e7: int, alt_mm: int, home=SYDNEY):
 
 def _truth_ned(m, home=SYDNEY):
     """SIM_STATE (the plant's truth: degrees, m AMSL) as NED from the plant's home."""
-    return geodetic_to_ned(m.lat, m.lon, m.alt, *home)
+    return geodetic_to_ned(*sim_state_geodetic(m), *home)
 
 
 def _learnt_home(s):

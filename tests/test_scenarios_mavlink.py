@@ -36,7 +36,10 @@ def test_nominal_over_mavlink_completes_close_to_the_path():
     m = scenario.run_mavlink(scn, after=_double_circle_flown_to_the_end_and_landed)
     assert m["transport"] == "mavlink"
     assert m["completed"] and not m["crashed"], m
-    assert m["max_path_error_m"] < 1.5
+    # the truth from SIM_STATE's lat_int / lon_int: the float fields alone are 0.75 m steps
+    # of east here, and read from them this flight's rms was 0.19 m (0.047 m; 0.046 in
+    # process, tests/test_scenarios.py)
+    assert m["rms_path_error_m"] < 0.1 and m["max_path_error_m"] < 0.3, m
     assert set(m["params"]) == {"Xu", "Zcol", "Ncol", "Ac", "Alon"}
     assert m["passed"], m["failures"]
 

@@ -69,6 +69,7 @@ from autopilot.messages import Measurement
 from autopilot.mission import Mission, _point_to_polyline, path_error_m
 from autopilot.vehicle.commander import LandDetector, in_ground_effect, near_ground
 from gcs_tools import scenario
+from gcs_tools.plant_link import sim_state_geodetic
 from gcs_tools.report.flights.backends import LocalBackend, RayBackend
 from gcs_tools.report.flights.watch import FAULTED
 from gcs_tools.scenario import detect_landed
@@ -447,7 +448,7 @@ def _mavlink_mission(gs, w, spec: MissionSpec, scn: scenario.Scenario, rec: Miss
     rec.airborne_s = rec.flown_s  # not measured over MAVLink: the mission's time
     if c["truth"]:  # SIM_STATE: the true position, against the mission's path
         mission = Mission.from_items(items, *scenario.HOME)
-        pos = np.array([geodetic_to_ned(m.lat, m.lon, m.alt, *scenario.HOME)
+        pos = np.array([geodetic_to_ned(*sim_state_geodetic(m), *scenario.HOME)
                         for _, m in c["truth"]])
         rec.rms_path_error_m = float(np.sqrt(np.mean(path_error_m(pos, mission) ** 2)))
     wind = [c["est"].get(f"WIND_{a}_EST", []) for a in "NED"]  # (m/s)

@@ -56,6 +56,7 @@ from autopilot.lib.geodesy import geodetic_to_ned
 from autopilot.mission import Mission, path_error_m
 from gcs_tools import mission_files
 from gcs_tools.gcs import PLANT_COMPID, GcsError
+from gcs_tools.plant_link import sim_state_geodetic
 from gcs_tools.procs import AHRS_HEALTHY, launch
 from gcs_tools.report.flights.watch import FAULTED
 
@@ -253,7 +254,7 @@ class Soak:
                 continue
             t, comp = m.get_type(), m.get_srcComponent()
             if t == "SIM_STATE":
-                truth.append((m.lat, m.lon, m.alt))
+                truth.append(sim_state_geodetic(m))
             elif t == "STATUSTEXT":
                 text = m.text
                 ts = vt - t0
