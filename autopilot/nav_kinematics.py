@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg import lapack
 
 from autopilot.lib.frames import body_to_ned, wrap_pi
 
@@ -250,14 +251,29 @@ def _whitener(k: int, dt: float) -> np.ndarray:
 
     the fix's white noise (MEAS_SIGMA) and the dead reckoning's random walk, the rate
     readings' white noise (RATE_SIGMA) integrated by the trapezoid. Made once per window length
-    and step (the windows of a flight are the same)."""
-    key = (k, round(dt, 9))
+    and step, the step rounded to WHITEN_DT_S (and made for the rounded step): the windows of a
+    flight in lockstep have one step, but in real time the samples' spacing jitters and each
+    window's mean step differed, and made again for each (about 3 ms at the 100 samples of a 2 s
+    window), the test put busy steps of 4-5 ms into x8 real time's 2.5 ms cycle (18 overruns in
+    a double circle). Channels with the same two sigmas (N and E; phi and theta) share their
+    factor; its inverse is LAPACK's triangular one (trtri)."""
+    q = int(round(dt / WHITEN_DT_S))
+    key = (k, q)
     W = _WHITEN.get(key)
     if W is None:
         W = np.empty((6, k, k))
+        made: dict[tuple[float, float], int] = {}
         for c in range(6):
-            W[c] = np.linalg.inv(np.linalg.cholesky(_disagreement_cov(c, k, dt)))
-        if len(_WHITEN) >= 8:
+            pair = (float(MEAS_SIGMA[c]), float(RATE_SIGMA[c]))
+            if pair in made:
+                W[c] = W[made[pair]]
+                continue
+            L = np.linalg.cholesky(_disagreement_cov(c, k, q * WHITEN_DT_S))
+            W[c], info = _trtri(L, lower=1)  # (L's upper triangle is zero: so is W's)
+            if info != 0:
+                raise np.linalg.LinAlgError(f"_whitener: trtri info {info}")
+            made[pair] = c
+        if len(_WHITEN) >= _WHITEN_MAX:
             _WHITEN.clear()
         _WHITEN[key] = W
     return W
@@ -270,8 +286,13 @@ def _disagreement_cov(c: int, k: int, dt: float) -> np.ndarray:
     return MEAS_SIGMA[c] ** 2 * np.eye(k) + (RATE_SIGMA[c] * dt) ** 2 * rw
 
 
-_WHITEN: dict[tuple[int, float], np.ndarray] = {}
+_WHITEN: dict[tuple[int, int], np.ndarray] = {}
+WHITEN_DT_S = 1e-4  # the whitener's step resolution (s): 0.5 % of the 20 ms cycle
+# ... and how many it keeps (in real time the windows' lengths and steps vary by a sample
+# and a tenth of a millisecond or two: a handful of keys; 0.5 MB each at 100 samples)
+_WHITEN_MAX = 16
 _READINGS = np.arange(3)
+_trtri = lapack.dtrtri
 
 
 def drift_stats(t: np.ndarray, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

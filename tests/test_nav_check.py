@@ -247,6 +247,27 @@ def test_the_drift_tests_statistics_are_the_generalised_least_squares_fits():
                                                  rel=1e-8, abs=1e-8)
 
 
+@pytest.mark.unit
+def test_the_whitener_is_the_inverse_cholesky_factor_and_a_jittered_step_reuses_it():
+    """The drift test's whitener is, per channel, the inverse of the Cholesky factor of its
+    disagreement covariance (to 1e-12), made for the window's step rounded to WHITEN_DT_S. In
+    real time the samples' spacing jitters, and each window's mean step differs in its last
+    digits: those windows share one whitener instead of making it again (about 3 ms at 100
+    samples, the busy steps of x8 real time)."""
+    k = 100
+    for dt in (0.02, 0.0203, 0.01):
+        W = nav_kinematics._whitener(k, dt)
+        dtq = round(dt / nav_kinematics.WHITEN_DT_S) * nav_kinematics.WHITEN_DT_S
+        for c in range(6):
+            ref = np.linalg.inv(np.linalg.cholesky(nav_kinematics._disagreement_cov(c, k, dtq)))
+            assert np.allclose(W[c], ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max()), (dt, c)
+            assert not np.triu(W[c], 1).any()
+    base = nav_kinematics._whitener(k, 2.0 / 100)
+    jittered = [(2.0 + d) / 100 for d in (1e-12, -3e-12, 0.002)]  # spans off by a bit, 2 ms
+    assert all(nav_kinematics._whitener(k, dt) is base for dt in jittered)
+    assert nav_kinematics._whitener(k, 0.0201) is not base  # a tenth of a millisecond: made
+
+
 @pytest.mark.parametrize("channel,value", [(0, 0.3), (1, 0.3), (3, 0.02), (4, 0.02)])
 def test_a_drifting_velocity_or_rate_is_found_within_about_a_second_and_named(channel, value):
     """A drifting velocity or rate makes a parabola of the position or angle its integral

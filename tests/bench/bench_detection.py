@@ -56,6 +56,15 @@ guidance on the filtered position); on e57d992 it was the north-east wind held f
 report on (wind_hold_while_active): Xu crept from -0.05 to +0.17 in 21 s, its correlation with
 Alon 0.00; with the hold released after 5 s, none. 4 crashes, 2 of them the oracle's too
 (c15, c29); c06's calm Xu 1.55 at 2.53 m/s and c34's the oracle survives.
+
+Full, seed 13, ``--transport mavlink`` on 3801a90 (the 34 chains through heli-sitl and
+heli-autopilot in lockstep, two at a time, 718 s wall, 11,515 simulated s): recall 100 %
+(32/32), precision 100 % (40/40), every fault named right, 0 false fault and 0 sensor reports
+in 3.20 flight hours (2.01 nominal); delays median / max 0.6 / 2.4 s; within 10 % in 10 s Ac
+8/8, Zcol and Ncol 7/8 (c05's windy col 0.51: 25 s), Xu 4/6 of the survived (c12's calm Xu
+1.88 after 20 s, c33's calm Xu 2.15 never, as in process on e57d992), Alon 2/8; 2 crashes, both
+windy Xu faults the oracle crashes too (c15, c29). The missions' rms path errors 0.05-0.19 m,
+as in process.
 """
 
 from __future__ import annotations
