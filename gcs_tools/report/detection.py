@@ -408,7 +408,8 @@ def run_mavlink_chain(chain: Chain, workdir: Path | None = None) -> list[Mission
                              set_wind=i > 0)
             rec.cpu_s = time.process_time() - cpu0
             out.append(rec)
-            _between_missions(gs, w, spec, rec)
+            if i + 1 < len(chain.missions):
+                _between_missions(gs, w, spec, rec)
     return out
 
 
