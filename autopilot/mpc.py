@@ -478,6 +478,7 @@ class AdaptiveMPC(FirstMoveGate):
         self._sens: dict | None = None
         self.sensitivity_builds = 0
         self._w = np.zeros(NW)  # [x; d; r; u_prev], the data the linear cost is a map of
+        self._z0: np.ndarray | None = None  # zeros for the solution's finiteness test
         self._v: np.ndarray | None = None  # the last accepted free inputs (hu, NU)
         self.reset()
         self._setup()
@@ -820,9 +821,9 @@ class AdaptiveMPC(FirstMoveGate):
         ``[u_fps, v_fps, w_fps, r_radps]`` -> :class:`MPCResult`."""
         t0 = time.perf_counter()
         x = np.asarray(x, dtype=float).reshape(NX)
-        # clipped to [-1, 1] in plain floats (four of them; NaN stays NaN, as np.minimum's)
-        u_prev = np.array([min(max(v, -1.0), 1.0) for v in
-                           np.asarray(u_prev, dtype=float).reshape(NU).tolist()])
+        # clipped to [-1, 1] (a new array; NaN stays NaN)
+        u_prev = np.maximum(np.asarray(u_prev, dtype=float).reshape(NU), -1.0)
+        np.minimum(u_prev, 1.0, out=u_prev)
         md = self.model
         g = self.disturbance_gain
         if self._x_last is not None and (g > 0.0 if isinstance(g, float) else g.any()):
@@ -850,7 +851,9 @@ class AdaptiveMPC(FirstMoveGate):
         status_val = info.status_val
         ok = status_val in _ACCEPTED or (self.accept_inaccurate and status_val == _INACCURATE)
         z = sol.x if ok else None
-        if z is not None and not np.isfinite(z).all():
+        # z . 0 is 0 when z is finite, NaN when not (NaN and inf times 0 are NaN): one BLAS
+        # dot in place of isfinite's array and its reduction
+        if z is not None and not z.dot(self._zeros(z.shape[0])) == 0.0:
             ok = False
         if ok:
             assert z is not None  # accepted: the solution, finite
@@ -865,7 +868,8 @@ class AdaptiveMPC(FirstMoveGate):
             else:
                 self._plan_age += 1
                 u = self._v[self._step_block[min(self._plan_age, self.hp - 1)]]
-        u = np.array([min(max(v, -1.0), 1.0) for v in u.tolist()])  # (as u_prev's above)
+        u = np.maximum(u, -1.0)  # clipped as u_prev above (a new array, not a view of the plan)
+        np.minimum(u, 1.0, out=u)
         if self.du_max is not None:
             u = np.minimum(np.maximum(u, u_prev - self.du_max), u_prev + self.du_max)
         return MPCResult(
@@ -877,6 +881,13 @@ class AdaptiveMPC(FirstMoveGate):
             handover=self.consecutive_failures >= self.max_failures,
             consecutive_failures=self.consecutive_failures,
         )
+
+    def _zeros(self, n: int) -> np.ndarray:
+        """A zero vector of length n, kept (read only by the finiteness test)."""
+        z0 = self._z0
+        if z0 is None or z0.shape[0] != n:
+            self._z0 = z0 = np.zeros(n)
+        return z0
 
     def _osqp_solve(self) -> tuple[Any, Any]:
         """OSQP's solve: (info, solution), solution.x and .y the primal and dual solutions
