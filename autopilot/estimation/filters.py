@@ -407,7 +407,7 @@ class HybridEKF:
             return self.update(z, None, H, R, gate)
         solT = sol.T  # (n + 1, m): [K; (S^-1 y)^T]
         K = solT[:n]
-        self.nis = float(y @ solT[n])
+        self.nis = float(y.dot(solT[n]))  # (y @ v's dot, without matmul's dispatch)
         self.rejected = gate is not None and not self.nis <= gate
         if self.rejected:
             self.y, self.S, self.H, self.R = y, S, H, R
