@@ -131,6 +131,18 @@ def predict_ahead(x: np.ndarray, u: np.ndarray, A: np.ndarray, B: np.ndarray,
     return x
 
 
+_ZEROS: dict[int, np.ndarray] = {}  # zero vectors by length (_all_finite's)
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    """np.isfinite(a).all() of a 1-D array as one dot: a . 0 is 0 when every element is
+    finite, NaN when one is not (NaN and inf times 0 are NaN)."""
+    z = _ZEROS.get(a.shape[0])
+    if z is None:
+        z = _ZEROS[a.shape[0]] = np.zeros(a.shape[0])
+    return bool(a.dot(z) == 0.0)
+
+
 def clip_command(u: np.ndarray, last: np.ndarray) -> np.ndarray:
     """u clipped to [-1, 1], or the last command (clipped, NaN as 0) when u is not finite:
     never a non-finite command. In plain floats (four values: numpy's per-call cost would be
@@ -427,7 +439,7 @@ class FlightCore:
             freeze_theta = freeze_theta or held
             if nav.inconsistent and self.first_sensor_fault_s is None:
                 self.first_sensor_fault_s = meas.t_s
-        finite = bool(np.isfinite(meas.y).all())  # a non-finite sample is not fused
+        finite = _all_finite(meas.y)  # a non-finite sample is not fused
         if landed:
             est = self._hold_on_ground(meas.t_s)
             events: tuple[FaultReport, ...] = ()
@@ -698,13 +710,19 @@ class FlightCore:
             self.innovation.reset()  # (the filter's first updates: its start-up transient)
             return None
         u_air = float(est.x[0])
-        if est.wind_ned_fps is not None:  # the wind's body-x component off
-            u_air -= float(body_to_ned(*meas.euler_rad)[:, 0] @ est.wind_ned_fps)
+        wind = None if est.wind_ned_fps is None else est.wind_ned_fps.tolist()
+        if wind is not None:  # the wind's body-x component off: body_to_ned's first column
+            # (ct cp, ct sp, -st) . wind in plain floats, the products summed in order (the
+            # same bits as body_to_ned(*euler)[:, 0] @ wind's dot)
+            _, th, psi = meas.euler_rad.tolist()
+            ct = math.cos(th)
+            u_air -= ct * math.cos(psi) * wind[0] + ct * math.sin(psi) * wind[1] + \
+                -math.sin(th) * wind[2]
         cfg = self.config
         slow = abs(u_air) < cfg.innovation_min_airspeed_fps
         windy = gusty = False
-        if est.wind_ned_fps is not None:
-            windy = math.hypot(*est.wind_ned_fps[:2]) > cfg.innovation_max_wind_fps
+        if wind is not None:
+            windy = math.hypot(wind[0], wind[1]) > cfg.innovation_max_wind_fps
             gusty = self.gustiness() > cfg.innovation_max_gust_fps
         if slow or windy or (gusty and not cfg.innovation_gusty_threshold > 0.0):
             self.innovation.reset()
