@@ -394,7 +394,8 @@ class Plant:
         gk, gm, gk1 = g[0:-1:2], g[1::2], g[2::2]
         psi_full = st.psi_full
         psi_full[0] = 0.0
-        np.cumsum(h / 6.0 * (gk + 4 * gm + gk1), out=psi_full[1:])
+        # (np.add.accumulate: what np.cumsum calls, without its dispatch layers)
+        np.add.accumulate(h / 6.0 * (gk + 4 * gm + gk1), out=psi_full[1:])
         psi_full += s.psi
         psi_mid = psi_full[:-1] + h / 24.0 * (5 * gk + 8 * gm - gk1)
         psi = st.psi
@@ -406,7 +407,7 @@ class Plant:
         incr = h / 6.0 * (vel[0:-1:2] + 4 * vel[1::2] + vel[2::2])
         pos = st.pos
         pos[0] = 0.0
-        np.cumsum(incr, axis=0, out=pos[1:])
+        np.add.accumulate(incr, axis=0, out=pos[1:])  # (np.cumsum's, as above)
         pos += s.pos  # (n + 1, 3)
         vd = vel[:, 2]
 
