@@ -230,15 +230,17 @@ def _track_still(raw: np.ndarray, last: np.ndarray, stuck, step_avg,
     (the same numbers; tests/test_nav_check.py). stuck, step_avg, lively: lists (the state
     NavCheck keeps, so no conversion a sample) or arrays. Returns new (stuck, step_avg,
     lively), lists."""
-    st, av, lv = (list(a) if isinstance(a, list) else a.tolist()
-                  for a in (stuck, step_avg, lively))
-    for i, (r, q, still) in enumerate(zip(raw.tolist(), last.tolist(), _STILL_STEP_L,
-                                          strict=True)):
+    st, av, lv = [], [], []  # (built by appending: no index look-ups)
+    g = LIVELY_GAIN
+    for r, q, still, s, a, b in zip(raw.tolist(), last.tolist(), _STILL_STEP_L,
+                                    stuck if isinstance(stuck, list) else stuck.tolist(),
+                                    step_avg if isinstance(step_avg, list) else step_avg.tolist(),
+                                    lively if isinstance(lively, list) else lively.tolist(),
+                                    strict=True):
         d = abs(r - q)
-        if st[i] == 0:
-            lv[i] = av[i]
-        st[i] = 0 if d > still else st[i] + 1
-        av[i] += LIVELY_GAIN * (d - av[i])
+        lv.append(a if s == 0 else b)  # (the average before this sample's step)
+        st.append(0 if d > still else s + 1)
+        av.append(a + g * (d - a))
     return st, av, lv
 
 
