@@ -250,7 +250,7 @@ class FaultMonitor:
                 name = hyp.name
                 if name in self._raised:
                     continue
-                if any(p in self._active for p in hyp.params):
+                if self._active and any(p in self._active for p in hyp.params):
                     self._since.pop(name, None)  # its parameters are explained already
                     continue
                 lam, delta = (0.0, 0.0) if fit is None else fit.glr(hyp.direction)
@@ -357,6 +357,9 @@ class _Hyp:
     floor_more: float  # ... while another hypothesis is in force (min_rel_more)
 
 
+_COLS: dict[tuple[str, ...], dict[str, int]] = {}  # _Belief.col by its names
+
+
 class _Belief:
     """One estimate's monitored parameters in plain floats (a handful of them: numpy's call
     overhead would be most of the work): the deviation d from nominal, W = P^-1 and z = W d;
@@ -369,7 +372,10 @@ class _Belief:
     def __init__(self, names: tuple[str, ...], theta: list[float], nominal: list[float],
                  P: list[list[float]], joint: bool, hyps: list[_Hyp]) -> None:
         n = len(names)
-        self.col = {p: i for i, p in enumerate(names)}
+        col = _COLS.get(names)
+        if col is None:
+            col = _COLS[names] = {p: i for i, p in enumerate(names)}
+        self.col = col  # (shared by the beliefs over these names: read only)
         self.theta = theta
         self.hyps = hyps
         self.d = d = [a - b for a, b in zip(theta, nominal, strict=True)]
@@ -389,13 +395,12 @@ class _Belief:
             with np.errstate(over="ignore", invalid="ignore"):
                 W = _inverse(Pa).tolist()
         self.W = W
-        z = [0.0] * n
-        for i in range(n):
-            Wi = W[i]
+        z = []
+        for Wi in W:  # z_i = sum_j W_ij d_j, in order
             acc = 0.0
-            for j in range(n):
-                acc += Wi[j] * d[j]
-            z[i] = acc
+            for w, dj in zip(Wi, d, strict=True):
+                acc += w * dj
+            z.append(acc)
         self.z = z
 
     def inner(self, u: Direction, v: Direction) -> float:
