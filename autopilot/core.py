@@ -72,6 +72,7 @@ from autopilot.fault_monitor import FaultMonitor
 from autopilot.hinf import HinfController, LoopShape
 from autopilot.innovation_test import InnovationStepTest
 from autopilot.jump_glr import Jump, JumpGLR, directions_for
+from autopilot.lib.fastnum import all_finite
 from autopilot.lib.frames import body_to_ned
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, S, system_matrices
 from autopilot.lib.units import FT_TO_M, M_TO_FT
@@ -129,18 +130,6 @@ def predict_ahead(x: np.ndarray, u: np.ndarray, A: np.ndarray, B: np.ndarray,
         k4 = A @ (x + h * k3) + bu
         x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return x
-
-
-_ZEROS: dict[int, np.ndarray] = {}  # zero vectors by length (_all_finite's)
-
-
-def _all_finite(a: np.ndarray) -> bool:
-    """np.isfinite(a).all() of a 1-D array as one dot: a . 0 is 0 when every element is
-    finite, NaN when one is not (NaN and inf times 0 are NaN)."""
-    z = _ZEROS.get(a.shape[0])
-    if z is None:
-        z = _ZEROS[a.shape[0]] = np.zeros(a.shape[0])
-    return bool(a.dot(z) == 0.0)
 
 
 def clip_command(u: np.ndarray, last: np.ndarray) -> np.ndarray:
@@ -439,7 +428,7 @@ class FlightCore:
             freeze_theta = freeze_theta or held
             if nav.inconsistent and self.first_sensor_fault_s is None:
                 self.first_sensor_fault_s = meas.t_s
-        finite = _all_finite(meas.y)  # a non-finite sample is not fused
+        finite = all_finite(meas.y)  # a non-finite sample is not fused
         if landed:
             est = self._hold_on_ground(meas.t_s)
             events: tuple[FaultReport, ...] = ()

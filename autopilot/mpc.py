@@ -199,6 +199,7 @@ from autopilot.condense import (
 )
 from autopilot.estimation.filters import _Expm
 from autopilot.first_move import _PARAM_FIELDS, FirstMoveGate
+from autopilot.lib.fastnum import all_finite
 from autopilot.lib.model import ESTIMABLE, NU, NX, R50Params, S, system_matrices
 from autopilot.riccati import (  # noqa: F401  (re-exported: the solvers' old home)
     RICCATI,
@@ -478,7 +479,6 @@ class AdaptiveMPC(FirstMoveGate):
         self._sens: dict | None = None
         self.sensitivity_builds = 0
         self._w = np.zeros(NW)  # [x; d; r; u_prev], the data the linear cost is a map of
-        self._z0: np.ndarray | None = None  # zeros for the solution's finiteness test
         self._v: np.ndarray | None = None  # the last accepted free inputs (hu, NU)
         self.reset()
         self._setup()
@@ -851,9 +851,7 @@ class AdaptiveMPC(FirstMoveGate):
         status_val = info.status_val
         ok = status_val in _ACCEPTED or (self.accept_inaccurate and status_val == _INACCURATE)
         z = sol.x if ok else None
-        # z . 0 is 0 when z is finite, NaN when not (NaN and inf times 0 are NaN): one BLAS
-        # dot in place of isfinite's array and its reduction
-        if z is not None and not z.dot(self._zeros(z.shape[0])) == 0.0:
+        if z is not None and not all_finite(z):
             ok = False
         if ok:
             assert z is not None  # accepted: the solution, finite
@@ -881,13 +879,6 @@ class AdaptiveMPC(FirstMoveGate):
             handover=self.consecutive_failures >= self.max_failures,
             consecutive_failures=self.consecutive_failures,
         )
-
-    def _zeros(self, n: int) -> np.ndarray:
-        """A zero vector of length n, kept (read only by the finiteness test)."""
-        z0 = self._z0
-        if z0 is None or z0.shape[0] != n:
-            self._z0 = z0 = np.zeros(n)
-        return z0
 
     def _osqp_solve(self) -> tuple[Any, Any]:
         """OSQP's solve: (info, solution), solution.x and .y the primal and dual solutions

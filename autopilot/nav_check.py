@@ -98,6 +98,7 @@ from typing import NamedTuple
 import numpy as np
 
 from autopilot.fault_monitor import NisMonitor
+from autopilot.lib.fastnum import all_finite
 from autopilot.lib.frames import body_to_ned, wrap_pi
 from autopilot.nav_kinematics import (
     INTEGRAND,
@@ -213,7 +214,6 @@ Q_WALK = np.array([1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6])
 _STILL_STEP = STUCK_FRAC * SENSOR_SIGMA  # a step below this has "not moved"
 _LIVELY_STEP = LIVELY_FRAC * SENSOR_SIGMA
 _STILL_STEP_L = _STILL_STEP.tolist()
-_ZEROS12 = np.zeros(12)  # raw . 0: 0 when the twelve readings are finite, NaN when not
 _LIVELY_STEP_L = _LIVELY_STEP.tolist()
 
 
@@ -572,7 +572,7 @@ class NavCheck:
         raw = np.concatenate((vel_body_mps, rates_radps, euler_rad, pos_ned_m), dtype=float)
         if raw.shape != (12,):
             raise ValueError(f"NavCheck.update: 12 readings (3 + 3 + 3 + 3), got {raw.shape}")
-        if not raw.dot(_ZEROS12) == 0.0:  # not all finite (NaN and inf times 0 are NaN)
+        if not all_finite(raw):
             return self._health(t_s, math.nan, False)
         h = self._update(t_s, raw)
         if self.sensor and not h.identified and self.rearm_s is not None:

@@ -157,3 +157,20 @@ def test_the_shapers_norm_and_the_nis_windows_sum_are_numpys_and_fsums():
         if len(window) >= mon.min_samples:
             assert h.mean_nis == math.fsum(v for _, v in window) / len(window)
             assert h.n == len(window)
+
+
+def test_all_finite_by_one_dot_is_isfinite_all():
+    """autopilot.lib.fastnum.all_finite (a . 0 == 0) against np.isfinite(a).all(): random
+    vectors of the hot path's lengths, with the largest finite values, and with one NaN, +inf
+    or -inf anywhere."""
+    from autopilot.lib.fastnum import all_finite
+
+    rng = np.random.default_rng(9)
+    for n in (4, 8, 12, 32):
+        for _ in range(200):
+            a = rng.normal(0.0, 10.0 ** rng.uniform(-3, 300), n)
+            if rng.random() < 0.3:
+                a[rng.integers(n)] = np.finfo(float).max * rng.choice([-1.0, 1.0])
+            if rng.random() < 0.5:
+                a[rng.integers(n)] = rng.choice([np.nan, np.inf, -np.inf])
+            assert all_finite(a) == bool(np.isfinite(a).all()), a
