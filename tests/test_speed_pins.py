@@ -173,4 +173,6 @@ def test_all_finite_by_one_dot_is_isfinite_all():
                 a[rng.integers(n)] = np.finfo(float).max * rng.choice([-1.0, 1.0])
             if rng.random() < 0.5:
                 a[rng.integers(n)] = rng.choice([np.nan, np.inf, -np.inf])
-            assert all_finite(a) == bool(np.isfinite(a).all()), a
+            with np.errstate(invalid="ignore"):  # (inf times 0's flag: the case under test)
+                got = all_finite(a)
+            assert got == bool(np.isfinite(a).all()), a

@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
+
+# inf times 0 raises numpy's "invalid value" flag, the very case all_finite answers: no warning
+# for it (the filter is consulted only when a warning is issued, not per call)
+warnings.filterwarnings("ignore", "invalid value encountered in dot", RuntimeWarning,
+                        module=__name__)
 
 _ZEROS: dict[int, np.ndarray] = {}  # zero vectors by length (read only)
 
