@@ -767,24 +767,24 @@ class _JointFilter:
         """The states unknown (a vehicle found airborne): their covariance P0_x ((13,) or
         (13, 13)), uncorrelated with the parameters and the wind, whose belief is kept; the
         mean is left as it is (the next update sets what the sensors measure)."""
+        self._state_cov(_cov("P0_x", P0_x, NX))
+
+    def _state_cov(self, P_xx) -> None:
+        """The states' covariance P_xx (13, 13), uncorrelated with the parameters and the
+        wind, whose belief is kept."""
         core = self.core
         P = core.P.copy()
         P[:NX, :] = 0.0
         P[:, :NX] = 0.0
-        P[:NX, :NX] = _cov("P0_x", P0_x, NX)
+        P[:NX, :NX] = P_xx
         core.P = P
 
     def hold_states(self, t_s: float) -> None:
         """The states known: zero (at rest), with their covariance at construction,
         uncorrelated with the parameters and the wind, whose belief is kept; the filter's time
         is t_s."""
-        core = self.core
-        core.x[:NX] = 0.0
-        P = core.P.copy()
-        P[:NX, :] = 0.0
-        P[:, :NX] = 0.0
-        P[:NX, :NX] = self._P0[:NX, :NX]
-        core.P = P
+        self.core.x[:NX] = 0.0
+        self._state_cov(self._P0[:NX, :NX])
         self.t = t_s
 
     def know_theta(self, theta, var: float = 1e-12) -> None:
