@@ -345,9 +345,11 @@ class FlightCore:
         still there), starting from nominal (CoreConfig.arm_reanchor, the default: the vehicle
         was most likely repaired; a faulted estimate carried into a sound vehicle's take-off
         is read as other faults). The wind is this flight's: its hold (a fault's
-        identification on the last flight) ends and its variances are at least the prior's
-        again (a wind believed to centimetres per second at the last landing, held since,
-        would make the next flight's wind look like changed derivatives)."""
+        identification on the last flight) ends and it starts again from zero with the prior's
+        covariance, as a fresh core's (CoreConfig.arm_wind_zero; off: the last flight's,
+        its variances at least the prior's again: a wind believed to centimetres per second
+        at the last landing, held since, would make the next flight's wind look like changed
+        derivatives)."""
         self.handed_over = False
         self.hinf.reset()  # its integrators start from zero on each flight
         self.monitor.rearm()
@@ -358,8 +360,11 @@ class FlightCore:
             wb = self.ekf.wind_belief()
             assert wb is not None
             w, P = wb
-            d = np.sqrt(np.maximum(DEFAULT_WIND_P0 / np.maximum(np.diag(P), 1e-300), 1.0))
-            self.ekf.set_wind_belief(w, P * np.outer(d, d))
+            if self.config.arm_wind_zero:  # this flight's air, learnt anew
+                self.ekf.set_wind_belief(np.zeros(3), np.diag(DEFAULT_WIND_P0))
+            else:
+                d = np.sqrt(np.maximum(DEFAULT_WIND_P0 / np.maximum(np.diag(P), 1e-300), 1.0))
+                self.ekf.set_wind_belief(w, P * np.outer(d, d))
         if self.config.controller == "oracle":
             return
         theta, P = self.ekf.theta_belief()

@@ -255,6 +255,17 @@ class CoreConfig:
     # zero with its initial variance (Ekf::resetWindToZero, resetWindCov) when wind
     # estimation starts. False: the last flight's estimate, widened (FlightCore.arm)
     arm_reanchor: bool = True
+    # ... and the wind likewise (the two estimators' resets above): at arming it starts again
+    # from zero with its prior covariance (DEFAULT_WIND_P0), as a fresh core's. Off (the
+    # last flight's wind, widened to at least the prior), the wind estimate converged after
+    # the take-off from the last flight's air to this one's, and the gust measure
+    # (FlightCore.gustiness) counted that convergence as gusts: the full campaign's chain c33
+    # (a calm Xu 2.15 fault at 0.68 m/s after a mission in 3.7 m/s of wind, its estimate
+    # 4.5 m/s at the landing) measured 1.65 ft/s at the fault, 20 s after the take-off in
+    # calm air (the same mission flown first: 0.33), so the wind was held softly and traded
+    # with Xu at the low airspeed: 1.84-2.03 from 50 s after the onset, never within 10 %
+    # to the end (the same mission first: 2.11-2.17)
+    arm_wind_zero: bool = True
     # Wind: the joint filter estimates the NED wind (three random-walk states) and its model's
     # aerodynamics act on the air-relative velocity, as the plant's do; off, the filter has no
     # wind and explains a wind by changed derivatives (false faults in wind)

@@ -238,6 +238,26 @@ def test_a_calm_xu_fault_after_a_windy_mission_is_identified_within_10_s():
 
 
 @pytest.mark.inproc
+def test_a_slow_calm_xu_fault_after_a_windy_mission_holds_the_wind_as_calm_air():
+    """Given a mission in 3.7 m/s of wind (its wind estimate 4.5 m/s at the landing), When the
+    same flight core flies the next one at 0.68 m/s in calm air and Xu steps to 2.15 20 s
+    after its start (the full campaign's chain c33, seed 13), Then Xu alone is reported and is
+    within 10 % of the truth within 10 s, to the end. At arming the wind starts again from zero
+    (CoreConfig.arm_wind_zero): carried over, its convergence after the take-off read as gusts
+    (1.65 ft/s at the fault), the wind was held softly and traded with Xu at this airspeed
+    (1.84-2.03 to the end)."""
+    chain = det.Chain("c33", (det.MissionSpec(1.14, (("speed_mps", 3.69), ("from_deg", 220.4),
+                                                      ("turb_mps", 0.58))),
+                              det.MissionSpec(0.68, CALM, "Xu", 2.1468, 20.5)), seed=613616276)
+    res = det.run_chain(chain)
+    assert [r.outcome for r in res] == ["completed", "completed"]
+    assert res[0].reports == []
+    assert [p for _, p in res[1].reports] == ["Xu"] and res[1].reports[0][0] <= 23.5
+    conv = res[1].converged_s["Xu"]
+    assert conv is not None and conv <= 10.0, conv
+
+
+@pytest.mark.inproc
 def test_a_windy_alon_fault_is_named_alon_not_first_ac():
     """Given Alon stepping to 0.169 at 31 s at 2.55 m/s in 2.4 m/s of wind (the short
     campaign's chain c08, seed 13), Then Alon alone is reported, within 3 s. The joint filter

@@ -414,28 +414,40 @@ def test_the_fast_path_falls_back_to_the_reference_off_positive_definite():
 
 
 @pytest.mark.unit
-def test_arming_ends_the_wind_hold_and_reopens_the_wind_belief():
+def test_arming_ends_the_wind_hold_and_starts_the_wind_again_from_zero():
     # Given a core whose horizontal wind was held after a fault (random walk 0, covariance
     # narrowed to 0.05 ft/s) until well after the landing
-    from autopilot.core import FlightCore
+    from autopilot.core import CoreConfig, FlightCore
     from autopilot.estimation import DEFAULT_WIND_P0
 
-    core = FlightCore(model.load("hover"))
-    q = core.ekf.wind_noise()
+    def held_core(**cfg):
+        core = FlightCore(model.load("hover"), CoreConfig(**cfg))
+        q = core.ekf.wind_noise()
+        core.ekf.set_wind_belief(w, np.diag([0.05 ** 2, 0.05 ** 2, 0.3 ** 2]))
+        core.ekf.set_wind_noise(q * np.array([0.0, 0.0, 1.0]))
+        core.wind.held, core.wind.until = (True, True, True), [1e9] * 3
+        return core, q
+
     w = np.array([3.0, -1.0, 0.2])
-    core.ekf.set_wind_belief(w, np.diag([0.05 ** 2, 0.05 ** 2, 0.3 ** 2]))
-    core.ekf.set_wind_noise(q * np.array([0.0, 0.0, 1.0]))
-    core.wind.held, core.wind.until = (True, True, True), [1e9] * 3
+    core, q = held_core()
+    fresh = FlightCore(model.load("hover")).ekf.wind_belief()
     # When it arms for the next flight
     core.arm()
-    # Then the wind is the new flight's to learn: its noise back, at least its prior variance,
-    # the mean kept, and no hold pending
+    # Then the wind is the new flight's to learn, as a fresh core's: zero with the prior's
+    # covariance (CoreConfig.arm_wind_zero), its noise back, and no hold pending
+    w2, P2 = core.ekf.wind_belief()
+    assert np.array_equal(w2, np.zeros(3)) and np.array_equal(w2, fresh[0])
+    assert np.array_equal(P2, np.diag(DEFAULT_WIND_P0)) and np.array_equal(P2, fresh[1])
+    assert np.array_equal(core.ekf.wind_noise(), q)
+    assert not any(core.wind.held) and core.wind.until == [-np.inf] * 3
+    # with arm_wind_zero off: the mean kept, the variances at least the prior's
+    core, q = held_core(arm_wind_zero=False)
+    core.arm()
     w2, P2 = core.ekf.wind_belief()
     assert np.array_equal(w2, w)
     assert np.allclose(np.diag(P2), DEFAULT_WIND_P0)
     assert np.array_equal(core.ekf.wind_noise(), q)
-    assert not any(core.wind.held) and core.wind.until == [-np.inf] * 3
-    # a wind belief already wider than the prior is left as it is
+    # ... and a wind belief already wider than the prior is left as it is
     core.ekf.set_wind_belief(w, np.diag(4.0 * DEFAULT_WIND_P0))
     core.arm()
     assert np.allclose(np.diag(core.ekf.wind_belief()[1]), 4.0 * DEFAULT_WIND_P0)
