@@ -607,6 +607,24 @@ def _write_params(scn: Scenario, ctrl: str, seed: int, work: Path) -> None:
     (work / "heli-autopilot.parm").write_text("".join(f"{k} {v}\n" for k, v in ap.items()))
 
 
+def acked_clock(gs, cmd: int, send: Callable[[], Any]) -> tuple[Any, float]:
+    """send() a command the vehicle gs targets acknowledges with COMMAND_ACK of cmd; its result
+    and the vehicle's clock (s) when that ACK arrived, taken on the link's I/O thread (when a
+    loaded caller wakes up after it, the lockstep simulation has run on), else the clock as
+    last reported."""
+    sysid = gs.target_system
+    acked: list[float] = []
+
+    def pred(m) -> bool:  # on the I/O thread: the clock as of this ACK's arrival
+        if m.get_srcSystem() == sysid and m.command == cmd and not acked:
+            acked.append(gs.telemetry.vehicle_time_s() or 0.0)
+        return False
+
+    with gs.subscribe(["COMMAND_ACK"], pred):
+        res = send()
+    return res, acked[0] if acked else gs.telemetry.vehicle_time_s() or 0.0
+
+
 def _fly_one(gs, scn: Scenario, ctrl: str, progress) -> dict[str, Any]:
     """The scenario flown on the vehicle gs targets: mission, arming, faults, the flight's
     messages from that system only, its metrics.
@@ -625,30 +643,18 @@ def _fly_one(gs, scn: Scenario, ctrl: str, progress) -> dict[str, Any]:
     types = ["SIM_STATE", "NAMED_VALUE_FLOAT", "STATUSTEXT", "MISSION_ITEM_REACHED",
              "MISSION_CURRENT", "EXTENDED_SYS_STATE", "ATTITUDE"]
     sysid = gs.target_system
-    acked: list[float] = []
-
-    def ack_clock(cmd: int) -> Callable[[Any], bool]:
-        def pred(m) -> bool:  # on the I/O thread: the clock as of this ACK's arrival
-            if m.get_srcSystem() == sysid and m.command == cmd and not acked:
-                acked.append(gs.telemetry.vehicle_time_s() or 0.0)
-            return False
-        return pred
-
     with gs.subscribe(types, lambda m: m.get_srcSystem() == sysid) as w:
         if mission is not None:
             items = mission_files.double_circle(*HOME, **{
                 k: v for k, v in scn.mission.items() if k != "name"})
             gs.mission.upload(items)
             gs.action.arm()
-            with gs.subscribe(["COMMAND_ACK"], ack_clock(300)):  # MAV_CMD_MISSION_START
-                gs.mission.start()
+            _, t0 = acked_clock(gs, 300, gs.mission.start)  # MAV_CMD_MISSION_START
         else:
             items = None
-            with gs.subscribe(["COMMAND_ACK"], ack_clock(400)):
-                res = gs.command_long(400, 1, 21196)  # airborne: a forced arm
-            if res != 0:
+            res, t0 = acked_clock(gs, 400, lambda: gs.command_long(400, 1, 21196))
+            if res != 0:  # (airborne: a forced arm)
                 raise RuntimeError(f"scenario {scn.name}: arming refused ({res})")
-        t0 = acked[0] if acked else gs.telemetry.vehicle_time_s() or 0.0
         for f in scn.faults:
             if "sensor" in f:
                 mode = f["mode"].lower()

@@ -83,6 +83,25 @@ def test_a_report_before_the_onset_or_for_another_parameter_is_false():
 
 
 @pytest.mark.unit
+def test_a_fault_the_plant_started_late_is_scored_from_when_it_started():
+    # Given a MAVLink mission whose Xu fault, planned at 10 s, the plant started 1.5 s late
+    # (its PARAM_SETs arrived after the onset), reported at 12 s and within 10 % at once
+    spec = det.MissionSpec(1.0, CALM, "Xu", 2.0, 10.0)
+    r = det.MissionResult("c01", 0, spec, transport="mavlink", outcome="completed",
+                          flown_s=100.0, reports=[(12.0, "Xu")], onset_late_s=1.5)
+    # Then its onset is 11.5 s, the delay 0.5 s, and a report at 11 s would have been false
+    assert r.onset_s == 11.5
+    sc = det.score([r])["all"]
+    assert sc["precision"] == 1.0 and sc["delay_s"]["median"] == pytest.approx(0.5)
+    early = det.MissionResult("c01", 0, spec, transport="mavlink", reports=[(11.0, "Xu")],
+                              onset_late_s=1.5)
+    assert det.score([early])["all"]["false_reports"] == 1
+    # and in process (no lateness) the spec's onset is the onset
+    assert det.MissionResult("c01", 0, spec).onset_s == 10.0
+    assert det.from_json(det.to_json([r]))[0].onset_s == 11.5
+
+
+@pytest.mark.unit
 def test_the_plan_is_seeded_and_sized():
     a = det.plan(np.random.default_rng(5), 1200.0, 2)
     b = det.plan(np.random.default_rng(5), 1200.0, 2)

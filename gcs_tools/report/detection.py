@@ -54,7 +54,7 @@ import math
 import statistics
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -167,6 +167,15 @@ class MissionResult:
     wind_est_mps: list[float] | None = None
     cpu_s: float = 0.0
     oracle: str = ""  # a crashed fault mission flown by the oracle: completed | crashed | ...
+    # over MAVLink: how long after its planned onset the plant started the fault, by its
+    # report (0.0 on time; None: in process, or not heard); the onsets below are the real ones
+    onset_late_s: float | None = None
+
+    @property
+    def onset_s(self) -> float | None:
+        """The model fault's onset (s after the mission's start) as it happened."""
+        on = self.spec.onset_s
+        return None if on is None else on + (self.onset_late_s or 0.0)
 
 
 def mission_timeout_s(spec: MissionSpec) -> float:
@@ -429,12 +438,15 @@ def _mavlink_mission(gs, w, spec: MissionSpec, scn: scenario.Scenario, rec: Miss
     while w.get(0.0) is not None:  # what came before this mission is not its
         pass
     gs.action.arm()
-    gs.mission.start()
-    t0 = gs.telemetry.vehicle_time_s() or 0.0
+    # the mission's clock: the vehicle's as the start's ACK arrived (as scenario.run_mavlink;
+    # read after the call returned, a loaded ground station's lag, a second or two of the
+    # lockstep simulation, moved every onset earlier in the mission)
+    _, t0 = scenario.acked_clock(gs, 300, gs.mission.start)  # MAV_CMD_MISSION_START
     if spec.fault_kind is not None:
         gs.faults.inject(scenario._FAULT_NAMES[spec.fault_kind], spec.fault_value,
                          at_s=t0 + (spec.onset_s or 0.0))
     c = scenario._collect(w, gs, scn, items, t0, None)
+    rec.onset_late_s = scenario._onset(c, "fault", spec.onset_s)[1]
     rec.outcome = "crashed" if c["crashed"] else "completed" if c["completed"] else "timed out"
     rec.flown_s = c["t_end"] - t0
     for vt, comp, text in c["texts"]:
@@ -465,7 +477,7 @@ def _mavlink_mission(gs, w, spec: MissionSpec, scn: scenario.Scenario, rec: Miss
             ts = np.array([a for a, _ in series]) - t0
             vs = np.array([b for _, b in series])
             rec.converged_s[n] = scenario._converged_s(ts, vs, getattr(truth_p, n),
-                                                       spec.onset_s or 0.0)
+                                                       rec.onset_s or 0.0)
         else:
             rec.converged_s[n] = None
 
@@ -596,9 +608,11 @@ def from_json(rows: Sequence[dict[str, Any]]) -> list[MissionResult]:
 
 # -- scoring -------------------------------------------------------------------------------------
 
-def is_true(spec: MissionSpec, t_s: float, param: str) -> bool:
-    """A fault report is true when a model fault is in force and it names a faulted parameter."""
-    return (spec.fault_kind is not None and spec.onset_s is not None and t_s >= spec.onset_s
+def is_true(spec: MissionSpec, t_s: float, param: str, onset_s: float | None = None) -> bool:
+    """A fault report is true when a model fault is in force and it names a faulted parameter
+    (onset_s: when it began, if not at the spec's onset)."""
+    on = spec.onset_s if onset_s is None else onset_s
+    return (spec.fault_kind is not None and on is not None and t_s >= on
             and param in FAULTED[spec.fault_kind])
 
 
@@ -632,7 +646,7 @@ def _score(results: Sequence[MissionResult]) -> dict[str, Any]:
     per_kind: dict[str, dict[str, int]] = {}
     for r in results:
         spec = r.spec
-        truths = [is_true(spec, t, p) for t, p in r.reports]
+        truths = [is_true(spec, t, p, r.onset_s) for t, p in r.reports]
         nt = sum(truths)
         nf = len(truths) - nt
         n_true += nt
@@ -652,7 +666,7 @@ def _score(results: Sequence[MissionResult]) -> dict[str, Any]:
         if first:
             detected += 1
             k["detected"] += 1
-            delays.append(first[0] - (spec.onset_s or 0.0))
+            delays.append(first[0] - (r.onset_s or 0.0))
             if nf == 0:
                 named_right += 1
                 k["named_right"] += 1
@@ -784,8 +798,8 @@ def oracle_check(results: Sequence[MissionResult], chains: Sequence[Chain]) -> N
     """Each crashed fault mission flown again, alone, by the oracle (the MPC told the true
     faulted model from the onset; the same plant seed): its outcome goes to ``oracle``. A
     fault the oracle does not survive is beyond what any controller could be asked. (A mission
-    flown over MAVLink is flown again in process: the same mission, wind and fault, the plant
-    library's noise.)"""
+    flown over MAVLink is flown again in process: the same mission, wind and fault, at the
+    onset the plant reported, with the plant library's noise.)"""
     by_name = {c.name: c for c in chains}
     for r in results:
         if r.outcome != "crashed" or r.spec.fault_kind is None:
@@ -795,9 +809,10 @@ def oracle_check(results: Sequence[MissionResult], chains: Sequence[Chain]) -> N
         core = FlightCore(model.load("hover"), CoreConfig(**{**dict(chain.core),
                                                             "controller": "oracle"}))
         sched = scenario._schedule(r.spec.as_scenario(r.chain, 0))
-        onset = r.spec.onset_s or 0.0
-        rec = MissionResult(r.chain, r.index, r.spec)
-        _fly_mission(core, core.nominal, r.spec, ss, 0.0, rec,
+        onset = r.onset_s or 0.0  # (over MAVLink: when the plant started it)
+        spec = replace(r.spec, onset_s=onset)
+        rec = MissionResult(r.chain, r.index, spec)
+        _fly_mission(core, core.nominal, spec, ss, 0.0, rec,
                      oracle=(onset, sched.true_params(core.nominal, int(1e12))))
         r.oracle = rec.outcome
 
