@@ -65,6 +65,19 @@ in 3.20 flight hours (2.01 nominal); delays median / max 0.6 / 2.4 s; within 10 
 1.88 after 20 s, c33's calm Xu 2.15 never, as in process on e57d992), Alon 2/8; 2 crashes, both
 windy Xu faults the oracle crashes too (c15, c29). The missions' rms path errors 0.05-0.19 m,
 as in process.
+
+Full, seed 13, with CoreConfig.arm_wind_zero (2ba527d: the wind starts from zero at arming),
+in process, two workers, 349 s wall, 630 CPU s: precision and recall 100 % (40/40, 32/32),
+every fault named right, 0 false fault and 0 sensor reports, delays median / max 0.8 / 3.0 s;
+within 10 % in 10 s Xu 6/6 of the survived (c33's calm Xu 2.15 after a windy mission: 1 s;
+c12's 1 s), Ac, Zcol and Ncol 8/8, Alon 2/8; 2 crashes, both the oracle's too (c15, c29).
+Over MAVLink on fd04ef2 (the mission's clock from the start's ACK, each fault from the onset
+the plant reported; 640 s wall): the same precision, recall and 0 false reports in 3.20 flight
+hours (2.01 nominal), delays 0.7 / 2.7 s, within 10 % in 10 s Xu 6/6, Ac, Zcol and Ncol 8/8
+(c05's windy col 0.51: 1 s), Alon 2/8; the same 2 crashes, the oracle's too. (Before fd04ef2
+the mission's clock was read after the start's call returned, late by a loaded ground
+station's lag: the onsets fell earlier in the mission, and c06's calm Xu 1.55 at 2.53 m/s, at
+the edge the oracle itself crashes 1.5 s earlier, crashed in 4 of 7 runs.)
 """
 
 from __future__ import annotations
