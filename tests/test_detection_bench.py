@@ -238,40 +238,39 @@ def test_a_velocity_bias_still_there_in_the_next_mission_is_flown_through_from_i
     assert second < max(2.0 * first, 0.3), (first, second)
 
 
-@pytest.mark.inproc
-def test_a_calm_xu_fault_after_a_windy_mission_is_identified_within_10_s():
-    """Given a fast circle in 4.4 m/s of wind, When the same flight core flies the next mission
-    in calm air and Xu steps to 1.53 at 48 s (the short campaign's chain c10, seed 13), Then
-    Xu alone is reported within 3 s and is within 10 % of the truth within 10 s. The held wind
-    goes back to its mean over the two seconds before the fault, not to one sample of the free
-    estimate (which wanders by 0.1 m/s in calm air: held there, Xu was 8 % high for 18 s)."""
-    chain = det.Chain("c10", (det.MissionSpec(2.80, (("speed_mps", 4.4), ("from_deg", 134.0),
+# A calm Xu fault in the mission after a windy one, on the same flight core:
+# - c10 (the short campaign's, seed 13): a fast circle in 4.4 m/s of wind, then Xu 1.53 at
+#   48 s at 1.08 m/s. The held wind goes back to its mean over the two seconds before the
+#   fault, not to one sample of the free estimate (which wanders by 0.1 m/s in calm air: held
+#   there, Xu was 8 % high for 18 s);
+# - c33 (the full campaign's, seed 13): a mission in 3.7 m/s of wind (its wind estimate
+#   4.5 m/s at the landing), then Xu 2.15 20 s after the start at 0.68 m/s. At arming the wind
+#   starts again from zero (CoreConfig.arm_wind_zero): carried over, its convergence after the
+#   take-off read as gusts (1.65 ft/s at the fault), the wind was held softly and traded with
+#   Xu at this airspeed (1.84-2.03 to the end, never within 10 %).
+CALM_XU_AFTER_WIND = {
+    "c10": (det.Chain("c10", (det.MissionSpec(2.80, (("speed_mps", 4.4), ("from_deg", 134.0),
                                                       ("turb_mps", 0.3))),
-                              det.MissionSpec(1.08, CALM, "Xu", 1.53, 48.0)), seed=67899168)
-    res = det.run_chain(chain)
-    assert [r.outcome for r in res] == ["completed", "completed"]
-    assert res[0].reports == []
-    assert [p for _, p in res[1].reports] == ["Xu"] and res[1].reports[0][0] <= 51.0
-    conv = res[1].converged_s["Xu"]
-    assert conv is not None and conv <= 10.0, conv
+                              det.MissionSpec(1.08, CALM, "Xu", 1.53, 48.0)), seed=67899168),
+            51.0),
+    "c33": (det.Chain("c33", (det.MissionSpec(1.14, (("speed_mps", 3.69), ("from_deg", 220.4),
+                                                      ("turb_mps", 0.58))),
+                              det.MissionSpec(0.68, CALM, "Xu", 2.1468, 20.5)), seed=613616276),
+            23.5),
+}
 
 
 @pytest.mark.inproc
-def test_a_slow_calm_xu_fault_after_a_windy_mission_holds_the_wind_as_calm_air():
-    """Given a mission in 3.7 m/s of wind (its wind estimate 4.5 m/s at the landing), When the
-    same flight core flies the next one at 0.68 m/s in calm air and Xu steps to 2.15 20 s
-    after its start (the full campaign's chain c33, seed 13), Then Xu alone is reported and is
-    within 10 % of the truth within 10 s, to the end. At arming the wind starts again from zero
-    (CoreConfig.arm_wind_zero): carried over, its convergence after the take-off read as gusts
-    (1.65 ft/s at the fault), the wind was held softly and traded with Xu at this airspeed
-    (1.84-2.03 to the end)."""
-    chain = det.Chain("c33", (det.MissionSpec(1.14, (("speed_mps", 3.69), ("from_deg", 220.4),
-                                                      ("turb_mps", 0.58))),
-                              det.MissionSpec(0.68, CALM, "Xu", 2.1468, 20.5)), seed=613616276)
+@pytest.mark.parametrize("name", sorted(CALM_XU_AFTER_WIND))
+def test_a_calm_xu_fault_after_a_windy_mission_is_identified_within_10_s(name):
+    """Given a windy mission, When the same flight core flies the next one in calm air and Xu
+    steps (CALM_XU_AFTER_WIND), Then Xu alone is reported within 3 s of the onset and is within
+    10 % of the truth within 10 s, to the end."""
+    chain, report_by = CALM_XU_AFTER_WIND[name]
     res = det.run_chain(chain)
     assert [r.outcome for r in res] == ["completed", "completed"]
     assert res[0].reports == []
-    assert [p for _, p in res[1].reports] == ["Xu"] and res[1].reports[0][0] <= 23.5
+    assert [p for _, p in res[1].reports] == ["Xu"] and res[1].reports[0][0] <= report_by
     conv = res[1].converged_s["Xu"]
     assert conv is not None and conv <= 10.0, conv
 
