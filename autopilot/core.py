@@ -357,12 +357,12 @@ class FlightCore:
         if self.config.wind_states:
             self.wind.rearm()
             self.ekf.set_wind_noise(self.wind.q)
-            wb = self.ekf.wind_belief()
-            assert wb is not None
-            w, P = wb
             if self.config.arm_wind_zero:  # this flight's air, learnt anew
                 self.ekf.set_wind_belief(np.zeros(3), np.diag(DEFAULT_WIND_P0))
             else:
+                wb = self.ekf.wind_belief()
+                assert wb is not None
+                w, P = wb
                 d = np.sqrt(np.maximum(DEFAULT_WIND_P0 / np.maximum(np.diag(P), 1e-300), 1.0))
                 self.ekf.set_wind_belief(w, P * np.outer(d, d))
         if self.config.controller == "oracle":

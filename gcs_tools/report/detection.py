@@ -808,9 +808,9 @@ def oracle_check(results: Sequence[MissionResult], chains: Sequence[Chain]) -> N
         ss = np.random.SeedSequence(chain.seed).spawn(len(chain.missions))[r.index]
         core = FlightCore(model.load("hover"), CoreConfig(**{**dict(chain.core),
                                                             "controller": "oracle"}))
-        sched = scenario._schedule(r.spec.as_scenario(r.chain, 0))
         onset = r.onset_s or 0.0  # (over MAVLink: when the plant started it)
         spec = replace(r.spec, onset_s=onset)
+        sched = scenario._schedule(spec.as_scenario(r.chain, 0))
         rec = MissionResult(r.chain, r.index, spec)
         _fly_mission(core, core.nominal, spec, ss, 0.0, rec,
                      oracle=(onset, sched.true_params(core.nominal, int(1e12))))
